@@ -1,0 +1,32 @@
+cmake_minimum_required(VERSION 3.25)
+project(lensqc VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(LENSQC_WERROR "Treat compiler warnings as errors (on in CI)" OFF)
+option(LENSQC_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(LENSQC_BUILD_BENCH "Build the benchmarks in bench/" ON)
+
+list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
+include(Dependencies)
+include(LensqcTarget)
+
+# Module order follows the one direction of dependency:
+# core <- render <- registration; core <- nurbs, metrology, reports; all <- qc <- cli.
+foreach(module src/core nurbs metrology reports src/render src/registration src/qc src/cli)
+  add_subdirectory(${module})
+endforeach()
+
+if(LENSQC_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(LENSQC_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

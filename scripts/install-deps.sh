@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package lensqc needs to build, test and run, and nothing else.
+# Idempotent: packages already present are not touched; run as root.
+set -euo pipefail
+
+packages=(
+  build-essential cmake pkg-config git
+  # OpenCASCADE 7.6: the visualisation and OCAF dev packages are needed for its CMake config.
+  libocct-foundation-dev libocct-modeling-data-dev libocct-modeling-algorithms-dev
+  libocct-data-exchange-dev libocct-visualization-dev libocct-ocaf-dev
+  libeigen3-dev libcgal-dev libopencv-dev libnlopt-dev libnlopt-cxx-dev
+  nlohmann-json3-dev libnanoflann-dev libsqlite3-dev
+  # Headless OpenGL: libepoxy over EGL; Mesa's llvmpipe where there is no GPU.
+  libepoxy-dev libegl-dev libegl-mesa0 libgl1-mesa-dri
+  libgtest-dev googletest
+)
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "install-deps: all ${#packages[@]} packages present"
+  exit 0
+fi
+echo "install-deps: installing ${missing[*]}"
+if [ "$(id -u)" -ne 0 ]; then
+  echo "install-deps: must run as root to install packages" >&2
+  exit 1
+fi
+export DEBIAN_FRONTEND=noninteractive
+apt-get update -qq
+apt-get install -y -qq --no-install-recommends "${missing[@]}"

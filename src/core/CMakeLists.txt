@@ -1,0 +1,10 @@
+add_library(lensqc_core
+  exact_surface.cc
+  log.cc
+  mesh.cc
+  rigid3.cc
+)
+target_include_directories(lensqc_core PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(lensqc_core PUBLIC Eigen3::Eigen Threads::Threads)
+target_compile_definitions(lensqc_core PUBLIC LENSQC_VERSION="${PROJECT_VERSION}")
+lensqc_target_options(lensqc_core)

@@ -1,0 +1,43 @@
+// Typed errors of lensqc. Invalid input and I/O problems are exceptions; expected outcomes of an
+// algorithm (did not converge, too little overlap) are values in its result struct instead.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+
+namespace lensqc {
+
+// Base of every lensqc exception. what() is one line meant for the user.
+class Error : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// The content of a file or an option is invalid: the message names the file and line, or the field.
+class InvalidInputError : public Error {
+ public:
+  using Error::Error;
+};
+
+// A file or folder could not be opened, read or written.
+class IoError : public Error {
+ public:
+  using Error::Error;
+};
+
+// A numerical method could not run at all (as opposed to running and not converging).
+class SolverError : public Error {
+ public:
+  using Error::Error;
+};
+
+// The graphics system (EGL/OpenGL) could not be set up or failed.
+class RenderError : public Error {
+ public:
+  using Error::Error;
+};
+
+// "path:line: message", the form compilers use, so editors can jump to it.
+std::string AtLine(const std::string& path, long line, const std::string& message);
+
+}  // namespace lensqc

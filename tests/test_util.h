@@ -1,0 +1,46 @@
+// Helpers shared by the test suites: tolerance matchers for domain types, fixed-seed generators,
+// scratch folders.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <random>
+#include <string>
+
+#include "core/rigid3.h"
+
+namespace lensqc::testing {
+
+// Every test that draws random numbers uses this generator with its own fixed seed.
+inline std::mt19937_64 Rng(uint64_t seed = 42) { return std::mt19937_64(seed); }
+
+// A fresh, empty scratch folder under the build's temporary directory, unique per test.
+inline std::filesystem::path ScratchDir() {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  std::filesystem::path dir = std::filesystem::temp_directory_path() / "lensqc-tests" /
+                              (std::string(info->test_suite_name()) + "." + info->name());
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  return dir;
+}
+
+// Root of the source tree (samples/ lives there).
+inline std::filesystem::path SourceDir() {
+  const char* dir = std::getenv("LENSQC_SOURCE_DIR");
+  return dir ? std::filesystem::path(dir) : std::filesystem::current_path();
+}
+
+// Poses compared in physical units; the tolerances appear in the failure message.
+inline ::testing::AssertionResult PosesNear(const Rigid3d& a, const Rigid3d& b, double tol_um,
+                                            double tol_urad) {
+  const double dt_um = (a.translation - b.translation).norm() * 1e3;
+  const double dr_urad = RotationAngleRad(a.Inverse() * b) * 1e6;
+  if (dt_um <= tol_um && dr_urad <= tol_urad) return ::testing::AssertionSuccess();
+  return ::testing::AssertionFailure() << "poses differ by " << dt_um << " um (tolerance " << tol_um
+                                       << ") and " << dr_urad << " urad (tolerance " << tol_urad
+                                       << ")";
+}
+
+}  // namespace lensqc::testing
