@@ -2,6 +2,7 @@ add_library(lensqc_core
   exact_surface.cc
   log.cc
   mesh.cc
+  power.cc
   rigid3.cc
 )
 target_include_directories(lensqc_core PUBLIC ${PROJECT_SOURCE_DIR}/src)
