@@ -20,7 +20,9 @@ include(LensqcTarget)
 # Module order follows the one direction of dependency:
 # core <- render <- registration; core <- nurbs, metrology, reports; all <- qc <- cli.
 foreach(module src/core nurbs metrology reports src/render src/registration src/qc src/cli)
-  add_subdirectory(${module})
+  if(EXISTS ${PROJECT_SOURCE_DIR}/${module}/CMakeLists.txt)
+    add_subdirectory(${module})
+  endif()
 endforeach()
 
 if(LENSQC_BUILD_TESTS)

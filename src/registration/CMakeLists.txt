@@ -1,1 +1,0 @@
-# (module not built yet)
