@@ -1,4 +1,5 @@
 add_library(lensqc_core
+  atomic_file.cc
   exact_surface.cc
   log.cc
   mesh.cc

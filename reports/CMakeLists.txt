@@ -1,0 +1,8 @@
+add_library(lensqc_reports
+  colormap.cc
+  csv.cc
+  page.cc
+)
+target_include_directories(lensqc_reports PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(lensqc_reports PUBLIC lensqc_core PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)
+lensqc_target_options(lensqc_reports)

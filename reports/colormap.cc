@@ -1,0 +1,94 @@
+#include "reports/colormap.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+
+namespace lensqc::reports {
+namespace {
+
+// Viridis at 9 evenly spaced stops (matplotlib's table, sampled).
+constexpr std::array<std::array<double, 3>, 9> kViridis = {{{0.267, 0.005, 0.329},
+                                                           {0.282, 0.141, 0.458},
+                                                           {0.254, 0.265, 0.530},
+                                                           {0.207, 0.372, 0.553},
+                                                           {0.164, 0.471, 0.558},
+                                                           {0.128, 0.567, 0.551},
+                                                           {0.135, 0.659, 0.518},
+                                                           {0.267, 0.749, 0.441},
+                                                           {0.993, 0.906, 0.144}}};
+// ColorBrewer RdBu, 11 classes, reversed so that low values are blue.
+constexpr std::array<std::array<double, 3>, 11> kRdBu = {{{0.020, 0.188, 0.380},
+                                                         {0.129, 0.400, 0.675},
+                                                         {0.263, 0.576, 0.765},
+                                                         {0.573, 0.773, 0.871},
+                                                         {0.820, 0.898, 0.941},
+                                                         {0.969, 0.969, 0.969},
+                                                         {0.992, 0.859, 0.780},
+                                                         {0.957, 0.647, 0.510},
+                                                         {0.839, 0.376, 0.302},
+                                                         {0.698, 0.094, 0.169},
+                                                         {0.404, 0.000, 0.122}}};
+
+template <size_t N>
+Rgb Interpolate(const std::array<std::array<double, 3>, N>& table, double t) {
+  t = std::clamp(std::isfinite(t) ? t : 0.0, 0.0, 1.0) * (N - 1);
+  const size_t i = std::min(static_cast<size_t>(t), N - 2);
+  const double f = t - static_cast<double>(i);
+  Rgb out;
+  uint8_t* channels[3] = {&out.r, &out.g, &out.b};
+  for (int c = 0; c < 3; ++c)
+    *channels[c] =
+        static_cast<uint8_t>(std::lround(255.0 * ((1 - f) * table[i][c] + f * table[i + 1][c])));
+  return out;
+}
+
+}  // namespace
+
+Rgb PaletteColor(Palette palette, double t) {
+  return palette == Palette::kViridis ? Interpolate(kViridis, t) : Interpolate(kRdBu, t);
+}
+
+ValueRange CommonRange(const std::vector<const std::vector<double>*>& fields, double clip_percent,
+                       bool symmetric, double min_span) {
+  std::vector<double> all;
+  for (const auto* f : fields)
+    if (f)
+      for (double v : *f)
+        if (std::isfinite(v)) all.push_back(v);
+  ValueRange r{0.0, 0.0};
+  if (!all.empty()) {
+    std::sort(all.begin(), all.end());
+    const size_t clip = static_cast<size_t>(all.size() * std::clamp(clip_percent, 0.0, 49.0) / 100);
+    r = {all[clip], all[all.size() - 1 - clip]};
+  }
+  if (symmetric) {
+    const double m = std::max(std::abs(r.min), std::abs(r.max));
+    r = {-m, m};
+  }
+  if (r.max - r.min < min_span) {
+    const double c = symmetric ? 0.0 : 0.5 * (r.min + r.max);
+    r = {c - 0.5 * min_span, c + 0.5 * min_span};
+  }
+  return r;
+}
+
+std::vector<double> NiceTicks(const ValueRange& range, int approximate_count) {
+  const double span = range.max - range.min;
+  if (!(span > 0) || approximate_count < 1) return {range.min};
+  const double raw = span / approximate_count;
+  const double p = std::pow(10.0, std::floor(std::log10(raw)));
+  double step = 10 * p;
+  for (double m : {1.0, 2.0, 2.5, 5.0})
+    if (m * p >= raw) {
+      step = m * p;
+      break;
+    }
+  std::vector<double> ticks;
+  for (double v = std::ceil(range.min / step - 1e-9) * step; v <= range.max + 1e-9 * step;
+       v += step)
+    ticks.push_back(std::abs(v) < 1e-12 * step ? 0.0 : v);
+  return ticks;
+}
+
+}  // namespace lensqc::reports

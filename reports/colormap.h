@@ -1,0 +1,36 @@
+// Colour scales for maps. Both are readable by colour-blind viewers: viridis (sequential) for
+// power and curvature, ColorBrewer's RdBu (diverging, blue below zero, red above) for deviations.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+namespace lensqc::reports {
+
+enum class Palette {
+  kViridis,    // sequential: dark blue (low) to yellow (high)
+  kDiverging,  // ColorBrewer RdBu: blue (negative), white (zero), red (positive)
+};
+
+struct Rgb {
+  uint8_t r = 0, g = 0, b = 0;
+};
+
+// Colour at t in [0, 1] (clamped).
+Rgb PaletteColor(Palette palette, double t);
+
+struct ValueRange {
+  double min = 0.0;
+  double max = 1.0;
+};
+
+// A range covering the finite values of all `fields` after clipping `clip_percent` % at each end
+// (so one wild point does not wash out a map), widened to at least `min_span` and, if
+// `symmetric`, made symmetric about zero. Used to put several maps on one common scale.
+ValueRange CommonRange(const std::vector<const std::vector<double>*>& fields, double clip_percent,
+                       bool symmetric, double min_span);
+
+// Tick values at a "nice" step (1, 2, 2.5 or 5 times a power of ten) covering `range`.
+std::vector<double> NiceTicks(const ValueRange& range, int approximate_count);
+
+}  // namespace lensqc::reports

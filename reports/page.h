@@ -1,0 +1,61 @@
+// One-page PNG reports built from panels: colour-coded maps of a per-vertex field over a mesh
+// (seen from +z, x to the right, y up), histograms and text tables, under a header band.
+// The page is rendered with OpenCV and written atomically; OpenCV stays out of this header.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <utility>
+#include <variant>
+#include <vector>
+
+#include "core/mesh.h"
+#include "reports/colormap.h"
+
+namespace lensqc::reports {
+
+// A scalar field over a mesh, drawn as a filled colour map with a colour bar.
+struct MapPanel {
+  std::string title;           // above the map, e.g. "Design mean sphere"
+  std::string unit;            // shown on the colour bar, e.g. "D" or "um"
+  const Mesh* mesh = nullptr;  // the map's geometry: vertex x, y in mm (design frame)
+  std::vector<double> values;  // one per mesh vertex; NaN leaves a hole
+  ValueRange range;            // colour scale; values outside are clamped to the end colours
+  Palette palette = Palette::kViridis;
+  double iso_step = 0.0;       // iso-lines every iso_step units; 0 draws none
+  std::vector<double> marks;   // values marked across the colour bar (tolerance limits)
+};
+
+// A histogram of values with optional marks (tolerance limits).
+struct HistogramPanel {
+  std::string title;
+  std::string unit;
+  std::vector<double> values;  // NaN ignored
+  ValueRange range;            // horizontal axis; values outside fall into the end bins
+  int bins = 40;
+  Palette palette = Palette::kDiverging;  // bars coloured by their value
+  std::vector<double> marks;
+};
+
+// Rows of "label  value" text.
+struct TextPanel {
+  std::string title;
+  std::vector<std::pair<std::string, std::string>> rows;
+};
+
+using Panel = std::variant<MapPanel, HistogramPanel, TextPanel>;
+
+struct Page {
+  std::string title;                      // large text in the header band
+  std::vector<std::string> header_lines;  // smaller lines under the title
+  Rgb header_color{60, 60, 60};           // band colour (the verdict's colour on a check)
+  std::vector<Panel> panels;              // laid out row by row
+  int columns = 3;                        // panels per row
+  int panel_px = 520;                     // width and height of one panel cell, pixels
+};
+
+// Renders and writes the page as PNG. Throws InvalidInputError for an inconsistent panel (map
+// values not matching the mesh) and IoError if the file cannot be written.
+void WritePagePng(const Page& page, const std::filesystem::path& png_path);
+
+}  // namespace lensqc::reports

@@ -1,0 +1,1 @@
+lensqc_add_test(reports_test SOURCES reports_test.cc LIBS lensqc_reports opencv_core opencv_imgcodecs)
