@@ -1,0 +1,93 @@
+// The one translation unit with CGAL's jet fitting.
+#include "metrology/jet_curvature.h"
+
+#include <CGAL/Monge_via_jet_fitting.h>
+#include <CGAL/Simple_cartesian.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "metrology/neighbors.h"
+
+namespace lensqc::metrology {
+namespace {
+
+using Kernel = CGAL::Simple_cartesian<double>;
+using Fitting = CGAL::Monge_via_jet_fitting<Kernel>;
+
+Vec3 ToVec(const Kernel::Vector_3& v) { return Vec3(v.x(), v.y(), v.z()); }
+
+}  // namespace
+
+void JetOptions::Validate() const {
+  if (fitting_degree < 1 || fitting_degree > 4)
+    throw InvalidInputError(Str("JetOptions.fitting_degree must be in 1..4, got ", fitting_degree));
+  if (monge_degree < 2 || monge_degree > fitting_degree)
+    throw InvalidInputError(Str("JetOptions.monge_degree must be in 2..fitting_degree (",
+                                fitting_degree, "), got ", monge_degree));
+  const int needed = (fitting_degree + 1) * (fitting_degree + 2) / 2;
+  if (k < needed)
+    throw InvalidInputError(Str("JetOptions.k must be >= (d+1)(d+2)/2 = ", needed,
+                                " for fitting_degree ", fitting_degree, ", got ", k));
+  if (!towards.allFinite() || towards.norm() == 0)
+    throw InvalidInputError("JetOptions.towards must be a finite non-zero direction");
+  if (threads < 0) throw InvalidInputError(Str("JetOptions.threads must be >= 0, got ", threads));
+}
+
+std::vector<SurfaceCurvature> JetCurvature(const std::vector<Vec3>& points,
+                                           const JetOptions& options,
+                                           std::vector<Vec3>* normals) {
+  options.Validate();
+  if (points.size() < static_cast<size_t>(options.k))
+    throw InvalidInputError(
+        Str("JetCurvature: ", points.size(), " points, fewer than k = ", options.k));
+  for (size_t i = 0; i < points.size(); ++i)
+    if (!points[i].allFinite())
+      throw InvalidInputError(Str("JetCurvature: point ", i, " is not finite"));
+  const NeighborIndex index(points);
+  const Vec3 towards = options.towards.normalized();
+  std::vector<SurfaceCurvature> out(points.size());
+  if (normals) normals->assign(points.size(), Vec3::UnitZ());
+
+  auto fit_range = [&](size_t begin, size_t end) {
+    Fitting fitting;
+    std::vector<Kernel::Point_3> patch;
+    patch.reserve(static_cast<size_t>(options.k));
+    for (size_t i = begin; i < end; ++i) {
+      // Nearest first: CGAL fits around the first point of the range.
+      patch.clear();
+      for (uint32_t j : index.Nearest(points[i], options.k))
+        patch.emplace_back(points[j].x(), points[j].y(), points[j].z());
+      patch.front() = Kernel::Point_3(points[i].x(), points[i].y(), points[i].z());
+      const Fitting::Monge_form monge =
+          fitting(patch.begin(), patch.end(), options.fitting_degree, options.monge_degree);
+      // Monge form: z = (k1 x^2 + k2 y^2)/2 + ... over (d1, d2, n), n of arbitrary sign. With n
+      // turned towards the measured side (s = +-1), heights along it are s z; lensqc counts convex
+      // (centre of curvature on the -normal side, z' = -x^2/2R) as positive: kappa = -s k.
+      Vec3 n = ToVec(monge.normal_direction());
+      const double s = n.dot(towards) >= 0 ? 1.0 : -1.0;
+      n *= s;
+      const double c1 = -s * monge.principal_curvatures(0);
+      const double c2 = -s * monge.principal_curvatures(1);
+      const Vec3 d1 = ToVec(monge.maximal_principal_direction()).normalized();
+      const Vec3 d2 = ToVec(monge.minimal_principal_direction()).normalized();
+      SurfaceCurvature& c = out[i];
+      if (c1 >= c2) {
+        c.k1 = c1, c.k2 = c2, c.dir1 = d1, c.dir2 = d2;
+      } else {
+        c.k1 = c2, c.k2 = c1, c.dir1 = d2, c.dir2 = d1;
+      }
+      c.mean = 0.5 * (c.k1 + c.k2);
+      c.gaussian = c.k1 * c.k2;
+      c.umbilic = std::abs(c.k1 - c.k2) <= 1e-12;
+      if (normals) (*normals)[i] = n.normalized();
+    }
+  };
+
+  ParallelFor(points.size(), fit_range, static_cast<size_t>(options.threads));
+  return out;
+}
+
+}  // namespace lensqc::metrology

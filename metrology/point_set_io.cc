@@ -1,0 +1,765 @@
+#include "metrology/point_set_io.h"
+
+#include <algorithm>
+#include <bit>
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <iomanip>
+#include <sstream>
+#include <string_view>
+#include <system_error>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "core/timer.h"
+#include "core/atomic_file.h"
+#include "metrology/neighbors.h"
+
+namespace lensqc::metrology {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string Lower(std::string_view s) {
+  std::string out(s);
+  for (char& c : out) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return out;
+}
+
+std::string_view Trim(std::string_view s) {
+  while (!s.empty() && (s.front() == ' ' || s.front() == '\t' || s.front() == '\r'))
+    s.remove_prefix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r'))
+    s.remove_suffix(1);
+  return s;
+}
+
+// Splits on runs of spaces and tabs.
+void SplitWhitespace(std::string_view line, std::vector<std::string_view>* out) {
+  out->clear();
+  size_t i = 0;
+  while (i < line.size()) {
+    while (i < line.size() && (line[i] == ' ' || line[i] == '\t' || line[i] == '\r')) ++i;
+    size_t j = i;
+    while (j < line.size() && line[j] != ' ' && line[j] != '\t' && line[j] != '\r') ++j;
+    if (j > i) out->push_back(line.substr(i, j - i));
+    i = j;
+  }
+}
+
+void SplitOn(std::string_view line, char sep, std::vector<std::string_view>* out) {
+  out->clear();
+  size_t start = 0;
+  for (size_t i = 0; i <= line.size(); ++i) {
+    if (i == line.size() || line[i] == sep) {
+      std::string_view f = Trim(line.substr(start, i - start));
+      if (f.size() >= 2 && f.front() == '"' && f.back() == '"') f = f.substr(1, f.size() - 2);
+      out->push_back(f);
+      start = i + 1;
+    }
+  }
+}
+
+// Parses one coordinate field; throws "path:line: ..." naming the field (1-based) if it is not a
+// finite number. `decimal_comma` accepts "1,25" (semicolon-separated CSV from European locales).
+double ParseField(
+    std::string_view field, bool decimal_comma, const std::string& path, long line, int column) {
+  std::string buffer;
+  if (decimal_comma && field.find(',') != std::string_view::npos) {
+    buffer.assign(field);
+    std::replace(buffer.begin(), buffer.end(), ',', '.');
+    field = buffer;
+  }
+  std::string_view digits = field;
+  if (!digits.empty() && digits.front() == '+') digits.remove_prefix(1);
+  double value = 0;
+  const auto [ptr, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), value);
+  if (digits.empty() || ec == std::errc::invalid_argument || ptr != digits.data() + digits.size())
+    throw InvalidInputError(
+        AtLine(path, line, Str("field ", column, " ('", std::string(field), "') is not a number")));
+  if (ec == std::errc::result_out_of_range || !std::isfinite(value))
+    throw InvalidInputError(AtLine(
+        path, line, Str("field ", column, " ('", std::string(field), "') is not a finite number")));
+  return value;
+}
+
+std::string ReadWholeFile(const fs::path& path) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) throw IoError(Str(path.string(), ": no such file"));
+  if (fs::is_directory(path, ec)) throw IoError(Str(path.string(), ": is a directory, not a file"));
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw IoError(Str(path.string(), ": cannot open for reading"));
+  std::string data;
+  in.seekg(0, std::ios::end);
+  const std::streamoff size = in.tellg();
+  if (size < 0) throw IoError(Str(path.string(), ": cannot read"));
+  data.resize(static_cast<size_t>(size));
+  in.seekg(0, std::ios::beg);
+  in.read(data.data(), size);
+  if (!in) throw IoError(Str(path.string(), ": read failed"));
+  return data;
+}
+
+// Iterates over lines of a buffer, counting them from 1.
+class LineReader {
+ public:
+  explicit LineReader(std::string_view data, size_t offset = 0) : data_(data), pos_(offset) {}
+  bool Next(std::string_view* line) {
+    if (pos_ >= data_.size()) return false;
+    size_t end = data_.find('\n', pos_);
+    if (end == std::string_view::npos) end = data_.size();
+    *line = data_.substr(pos_, end - pos_);
+    if (!line->empty() && line->back() == '\r') line->remove_suffix(1);
+    pos_ = end + 1;
+    ++number_;
+    return true;
+  }
+  long number() const { return number_; }
+  size_t position() const { return pos_; }
+
+ private:
+  std::string_view data_;
+  size_t pos_ = 0;
+  long number_ = 0;
+};
+
+bool IsSkippable(std::string_view line) {
+  const std::string_view t = Trim(line);
+  return t.empty() || t.front() == '#';
+}
+
+void ReadXyz(const std::string& data,
+             const std::string& path,
+             const PointSetReadOptions& options,
+             PointSet* out,
+             PointSetReport* report) {
+  LineReader lines(data);
+  std::string_view line;
+  std::vector<std::string_view> fields;
+  size_t expected_columns = 0;
+  const int needed = *std::max_element(options.xyz_columns.begin(), options.xyz_columns.end()) + 1;
+  while (lines.Next(&line)) {
+    ++report->lines_read;
+    if (IsSkippable(line)) {
+      ++report->lines_skipped;
+      continue;
+    }
+    SplitWhitespace(line, &fields);
+    if (expected_columns == 0) {
+      // The first data line fixes the layout; a later line that differs is a corrupt record.
+      if (fields.size() < 3 || static_cast<int>(fields.size()) < needed)
+        throw InvalidInputError(AtLine(
+            path, lines.number(),
+            Str("expected at least ", std::max(3, needed), " columns, found ", fields.size())));
+      expected_columns = fields.size();
+    } else if (fields.size() != expected_columns) {
+      throw InvalidInputError(AtLine(path, lines.number(),
+                                     Str("expected ", expected_columns,
+                                         " columns (as on the first "
+                                         "data line), found ",
+                                         fields.size())));
+    }
+    Vec3 p;
+    for (int a = 0; a < 3; ++a) {
+      const int c = options.xyz_columns[a];
+      p[a] = ParseField(fields[c], false, path, lines.number(), c + 1);
+    }
+    out->points.push_back(p);
+    out->source_lines.push_back(lines.number());
+  }
+}
+
+void ReadCsv(const std::string& data,
+             const std::string& path,
+             const PointSetReadOptions& options,
+             PointSet* out,
+             PointSetReport* report) {
+  LineReader lines(data);
+  std::string_view line;
+  std::vector<std::string_view> fields;
+  // Header: the first line that is neither blank nor a '#' comment.
+  bool have_header = false;
+  while (lines.Next(&line)) {
+    ++report->lines_read;
+    if (IsSkippable(line)) {
+      ++report->lines_skipped;
+      continue;
+    }
+    have_header = true;
+    break;
+  }
+  if (!have_header) throw InvalidInputError(AtLine(path, 0, "no CSV header line (file is empty)"));
+  const long header_line = lines.number();
+  const char sep = line.find(';') != std::string_view::npos ? ';' : ',';
+  SplitOn(line, sep, &fields);
+  const size_t num_columns = fields.size();
+  std::array<size_t, 3> column{};
+  std::string names;
+  for (size_t i = 0; i < fields.size(); ++i) names += (i ? ", " : "") + std::string(fields[i]);
+  for (int a = 0; a < 3; ++a) {
+    const std::string want = Lower(options.csv_columns[a]);
+    size_t found = num_columns;
+    for (size_t i = 0; i < num_columns; ++i)
+      if (Lower(fields[i]) == want) {
+        found = i;
+        break;
+      }
+    if (found == num_columns)
+      throw InvalidInputError(AtLine(
+          path, header_line,
+          Str("CSV header has no column '", options.csv_columns[a], "' (columns: ", names, ")")));
+    column[a] = found;
+  }
+  while (lines.Next(&line)) {
+    ++report->lines_read;
+    if (IsSkippable(line)) {
+      ++report->lines_skipped;
+      continue;
+    }
+    SplitOn(line, sep, &fields);
+    if (fields.size() != num_columns)
+      throw InvalidInputError(AtLine(
+          path, lines.number(), Str("expected ", num_columns, " fields, found ", fields.size())));
+    Vec3 p;
+    for (int a = 0; a < 3; ++a)
+      p[a] = ParseField(fields[column[a]], sep == ';', path, lines.number(),
+                        static_cast<int>(column[a]) + 1);
+    out->points.push_back(p);
+    out->source_lines.push_back(lines.number());
+  }
+}
+
+// ---- PLY (vertices only) ----
+
+enum class PlyType { kInt8, kUint8, kInt16, kUint16, kInt32, kUint32, kFloat32, kFloat64 };
+
+bool ParsePlyType(std::string_view name, PlyType* type) {
+  static const std::pair<const char*, PlyType> kTypes[] = {
+      {"char", PlyType::kInt8},      {"int8", PlyType::kInt8},       {"uchar", PlyType::kUint8},
+      {"uint8", PlyType::kUint8},    {"short", PlyType::kInt16},     {"int16", PlyType::kInt16},
+      {"ushort", PlyType::kUint16},  {"uint16", PlyType::kUint16},   {"int", PlyType::kInt32},
+      {"int32", PlyType::kInt32},    {"uint", PlyType::kUint32},     {"uint32", PlyType::kUint32},
+      {"float", PlyType::kFloat32},  {"float32", PlyType::kFloat32}, {"double", PlyType::kFloat64},
+      {"float64", PlyType::kFloat64}};
+  for (const auto& [n, t] : kTypes)
+    if (name == n) {
+      *type = t;
+      return true;
+    }
+  return false;
+}
+
+size_t PlySize(PlyType t) {
+  switch (t) {
+    case PlyType::kInt8:
+    case PlyType::kUint8:
+      return 1;
+    case PlyType::kInt16:
+    case PlyType::kUint16:
+      return 2;
+    case PlyType::kInt32:
+    case PlyType::kUint32:
+    case PlyType::kFloat32:
+      return 4;
+    case PlyType::kFloat64:
+      return 8;
+  }
+  return 0;
+}
+
+struct PlyProperty {
+  std::string name;
+  PlyType type = PlyType::kFloat32;  // item type for lists
+  bool is_list = false;
+  PlyType count_type = PlyType::kUint8;
+};
+
+struct PlyElement {
+  std::string name;
+  size_t count = 0;
+  std::vector<PlyProperty> properties;
+};
+
+enum class PlyEncoding { kAscii, kBinaryLittle, kBinaryBig };
+
+// Reads one binary scalar at `pos`, advancing it; false if the data ends first.
+bool ReadBinary(std::string_view data, size_t* pos, PlyType type, bool swap, double* value) {
+  const size_t size = PlySize(type);
+  if (*pos + size > data.size()) return false;
+  unsigned char bytes[8];
+  std::memcpy(bytes, data.data() + *pos, size);
+  if (swap) std::reverse(bytes, bytes + size);
+  *pos += size;
+  switch (type) {
+    case PlyType::kInt8: {
+      int8_t v;
+      std::memcpy(&v, bytes, 1);
+      *value = v;
+      break;
+    }
+    case PlyType::kUint8: {
+      uint8_t v;
+      std::memcpy(&v, bytes, 1);
+      *value = v;
+      break;
+    }
+    case PlyType::kInt16: {
+      int16_t v;
+      std::memcpy(&v, bytes, 2);
+      *value = v;
+      break;
+    }
+    case PlyType::kUint16: {
+      uint16_t v;
+      std::memcpy(&v, bytes, 2);
+      *value = v;
+      break;
+    }
+    case PlyType::kInt32: {
+      int32_t v;
+      std::memcpy(&v, bytes, 4);
+      *value = v;
+      break;
+    }
+    case PlyType::kUint32: {
+      uint32_t v;
+      std::memcpy(&v, bytes, 4);
+      *value = v;
+      break;
+    }
+    case PlyType::kFloat32: {
+      float v;
+      std::memcpy(&v, bytes, 4);
+      *value = v;
+      break;
+    }
+    case PlyType::kFloat64: {
+      double v;
+      std::memcpy(&v, bytes, 8);
+      *value = v;
+      break;
+    }
+  }
+  return true;
+}
+
+void ReadPly(const std::string& data,
+             const std::string& path,
+             PointSet* out,
+             PointSetReport* report) {
+  LineReader lines(data);
+  std::string_view line;
+  std::vector<std::string_view> words;
+  if (!lines.Next(&line) || Trim(line) != "ply")
+    throw InvalidInputError(AtLine(path, 1, "not a PLY file (first line is not 'ply')"));
+  PlyEncoding encoding = PlyEncoding::kAscii;
+  bool have_format = false, have_end = false;
+  std::vector<PlyElement> elements;
+  while (lines.Next(&line)) {
+    SplitWhitespace(line, &words);
+    if (words.empty()) continue;
+    const long n = lines.number();
+    if (words[0] == "comment" || words[0] == "obj_info") continue;
+    if (words[0] == "end_header") {
+      have_end = true;
+      break;
+    }
+    if (words[0] == "format") {
+      if (words.size() < 2) throw InvalidInputError(AtLine(path, n, "PLY format line incomplete"));
+      if (words[1] == "ascii")
+        encoding = PlyEncoding::kAscii;
+      else if (words[1] == "binary_little_endian")
+        encoding = PlyEncoding::kBinaryLittle;
+      else if (words[1] == "binary_big_endian")
+        encoding = PlyEncoding::kBinaryBig;
+      else
+        throw InvalidInputError(AtLine(path, n, Str("unknown PLY format '", words[1], "'")));
+      have_format = true;
+    } else if (words[0] == "element") {
+      size_t count = 0;
+      if (words.size() != 3 ||
+          std::from_chars(words[2].data(), words[2].data() + words[2].size(), count).ptr !=
+              words[2].data() + words[2].size())
+        throw InvalidInputError(AtLine(path, n, "malformed PLY element line"));
+      elements.push_back({std::string(words[1]), count, {}});
+    } else if (words[0] == "property") {
+      if (elements.empty())
+        throw InvalidInputError(AtLine(path, n, "PLY property before any element"));
+      PlyProperty prop;
+      if (words.size() == 5 && words[1] == "list") {
+        prop.is_list = true;
+        if (!ParsePlyType(words[2], &prop.count_type) || !ParsePlyType(words[3], &prop.type))
+          throw InvalidInputError(AtLine(path, n, "unknown PLY list property type"));
+        prop.name = words[4];
+      } else if (words.size() == 3) {
+        if (!ParsePlyType(words[1], &prop.type))
+          throw InvalidInputError(
+              AtLine(path, n, Str("unknown PLY property type '", words[1], "'")));
+        prop.name = words[2];
+      } else {
+        throw InvalidInputError(AtLine(path, n, "malformed PLY property line"));
+      }
+      elements.back().properties.push_back(prop);
+    } else {
+      throw InvalidInputError(
+          AtLine(path, n, Str("unexpected PLY header line '", std::string(Trim(line)), "'")));
+    }
+  }
+  if (!have_format) throw InvalidInputError(AtLine(path, 0, "PLY header has no format line"));
+  if (!have_end) throw InvalidInputError(AtLine(path, 0, "PLY header has no end_header line"));
+  report->lines_read = lines.number();
+
+  size_t vertex_element = elements.size();
+  for (size_t e = 0; e < elements.size(); ++e)
+    if (elements[e].name == "vertex") {
+      vertex_element = e;
+      break;
+    }
+  if (vertex_element == elements.size())
+    throw InvalidInputError(AtLine(path, 0, "PLY file has no vertex element"));
+  const PlyElement& vertex = elements[vertex_element];
+  std::array<int, 6> slot;  // property index of x y z nx ny nz, -1 if absent
+  slot.fill(-1);
+  static const char* kNames[6] = {"x", "y", "z", "nx", "ny", "nz"};
+  for (size_t p = 0; p < vertex.properties.size(); ++p)
+    for (int s = 0; s < 6; ++s)
+      if (vertex.properties[p].name == kNames[s] && !vertex.properties[p].is_list)
+        slot[s] = static_cast<int>(p);
+  if (slot[0] < 0 || slot[1] < 0 || slot[2] < 0)
+    throw InvalidInputError(AtLine(path, 0, "PLY vertex element lacks x, y or z"));
+  const bool has_normals = slot[3] >= 0 && slot[4] >= 0 && slot[5] >= 0;
+
+  out->points.reserve(vertex.count);
+  out->source_lines.reserve(vertex.count);
+  if (has_normals) out->normals.reserve(vertex.count);
+  std::vector<double> values;
+
+  if (encoding == PlyEncoding::kAscii) {
+    // One record per line; elements before the vertices are skipped line by line.
+    for (size_t e = 0; e <= vertex_element; ++e) {
+      for (size_t r = 0; r < elements[e].count; ++r) {
+        if (!lines.Next(&line))
+          throw InvalidInputError(AtLine(path, lines.number(),
+                                         Str("truncated: ", elements[e].name, " record ", r + 1,
+                                             " of ", elements[e].count, " missing")));
+        if (e != vertex_element) continue;
+        SplitWhitespace(line, &words);
+        values.assign(6, 0.0);
+        size_t w = 0;
+        for (size_t p = 0; p < vertex.properties.size(); ++p) {
+          const PlyProperty& prop = vertex.properties[p];
+          if (w >= words.size())
+            throw InvalidInputError(
+                AtLine(path, lines.number(), "too few values in vertex record"));
+          if (prop.is_list) {
+            const double count =
+                ParseField(words[w], false, path, lines.number(), static_cast<int>(w) + 1);
+            w += 1 + static_cast<size_t>(std::max(0.0, count));
+            continue;
+          }
+          const double v =
+              ParseField(words[w], false, path, lines.number(), static_cast<int>(w) + 1);
+          for (int s = 0; s < 6; ++s)
+            if (slot[s] == static_cast<int>(p)) values[s] = v;
+          ++w;
+        }
+        if (w != words.size())
+          throw InvalidInputError(
+              AtLine(path, lines.number(),
+                     Str("expected ", w, " values in vertex record, found ", words.size())));
+        out->points.emplace_back(values[0], values[1], values[2]);
+        out->source_lines.push_back(lines.number());
+        if (has_normals) out->normals.emplace_back(values[3], values[4], values[5]);
+      }
+    }
+    report->lines_read = lines.number();
+  } else {
+    const bool swap =
+        (encoding == PlyEncoding::kBinaryBig) != (std::endian::native == std::endian::big);
+    std::string_view bytes(data);
+    size_t pos = lines.position();
+    for (size_t e = 0; e <= vertex_element; ++e) {
+      for (size_t r = 0; r < elements[e].count; ++r) {
+        values.assign(6, 0.0);
+        for (size_t p = 0; p < elements[e].properties.size(); ++p) {
+          const PlyProperty& prop = elements[e].properties[p];
+          double v = 0;
+          bool ok = true;
+          if (prop.is_list) {
+            double count = 0;
+            ok = ReadBinary(bytes, &pos, prop.count_type, swap, &count);
+            const size_t skip = static_cast<size_t>(std::max(0.0, count)) * PlySize(prop.type);
+            if (ok && pos + skip <= bytes.size())
+              pos += skip;
+            else
+              ok = false;
+          } else {
+            ok = ReadBinary(bytes, &pos, prop.type, swap, &v);
+          }
+          if (!ok)
+            throw InvalidInputError(AtLine(path, 0,
+                                           Str("truncated: ", elements[e].name, " record ", r + 1,
+                                               " of ", elements[e].count, " incomplete")));
+          if (e == vertex_element)
+            for (int s = 0; s < 6; ++s)
+              if (slot[s] == static_cast<int>(p)) values[s] = v;
+        }
+        if (e != vertex_element) continue;
+        // Binary records have no line: report the 1-based vertex record instead.
+        const long record = static_cast<long>(r) + 1;
+        for (int s = 0; s < (has_normals ? 6 : 3); ++s)
+          if (!std::isfinite(values[s]))
+            throw InvalidInputError(
+                AtLine(path, 0, Str("vertex record ", record, ": ", kNames[s], " is not finite")));
+        out->points.emplace_back(values[0], values[1], values[2]);
+        out->source_lines.push_back(record);
+        if (has_normals) out->normals.emplace_back(values[3], values[4], values[5]);
+      }
+    }
+    report->lines_read = static_cast<long>(vertex.count);
+  }
+  for (size_t i = 0; i < out->normals.size(); ++i) {
+    const double len = out->normals[i].norm();
+    if (!(len > 0))
+      throw InvalidInputError(AtLine(path,
+                                     encoding == PlyEncoding::kAscii ? out->source_lines[i] : 0,
+                                     Str("vertex ", i + 1, " has a zero normal")));
+    out->normals[i] /= len;
+  }
+}
+
+PointFormat FormatFromExtension(const fs::path& path) {
+  const std::string ext = Lower(path.extension().string());
+  if (ext == ".xyz" || ext == ".txt" || ext == ".asc") return PointFormat::kXyz;
+  if (ext == ".csv") return PointFormat::kCsv;
+  if (ext == ".ply") return PointFormat::kPly;
+  throw InvalidInputError(Str(path.string(), ": cannot tell the point format from extension '", ext,
+                              "' (use .xyz/.txt/.asc, .csv or .ply, or choose the format)"));
+}
+
+std::string FirstLines(const std::vector<long>& lines) {
+  std::string s;
+  for (size_t i = 0; i < lines.size() && i < 5; ++i)
+    s += (i ? ", " : "") + std::to_string(lines[i]);
+  if (lines.size() > 5) s += ", ...";
+  return s;
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  const auto mid = v.begin() + static_cast<long>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
+}
+
+void Warn(PointSetReport* report, const std::string& message) {
+  LogWarning(message);
+  report->warnings.push_back(message);
+}
+
+}  // namespace
+
+LengthUnit ParseLengthUnit(const std::string& text) {
+  const std::string t = Lower(text);
+  if (t == "um" || t == "µm" || t == "micrometre" || t == "micron") return LengthUnit::kMicrometre;
+  if (t == "mm") return LengthUnit::kMillimetre;
+  if (t == "m") return LengthUnit::kMetre;
+  throw InvalidInputError(Str("unknown length unit '", text, "' (use um, mm or m)"));
+}
+
+double MillimetresPer(LengthUnit unit) {
+  switch (unit) {
+    case LengthUnit::kMicrometre:
+      return 1e-3;
+    case LengthUnit::kMillimetre:
+      return 1.0;
+    case LengthUnit::kMetre:
+      return 1e3;
+  }
+  return 1.0;
+}
+
+std::string ToString(PointFormat format) {
+  switch (format) {
+    case PointFormat::kAuto:
+      return "auto";
+    case PointFormat::kXyz:
+      return "xyz";
+    case PointFormat::kCsv:
+      return "csv";
+    case PointFormat::kPly:
+      return "ply";
+  }
+  return "?";
+}
+
+void PointSetReadOptions::Validate() const {
+  for (int a = 0; a < 3; ++a)
+    if (xyz_columns[a] < 0)
+      throw InvalidInputError(
+          Str("PointSetReadOptions.xyz_columns: column ", xyz_columns[a], " must be >= 0"));
+  if (xyz_columns[0] == xyz_columns[1] || xyz_columns[0] == xyz_columns[2] ||
+      xyz_columns[1] == xyz_columns[2])
+    throw InvalidInputError("PointSetReadOptions.xyz_columns: x, y, z columns must differ");
+  for (const std::string& name : csv_columns)
+    if (name.empty()) throw InvalidInputError("PointSetReadOptions.csv_columns: empty name");
+  if (min_points < 3)
+    throw InvalidInputError(Str("PointSetReadOptions.min_points must be >= 3, got ", min_points));
+  if (!(duplicate_tolerance_mm >= 0) || !std::isfinite(duplicate_tolerance_mm))
+    throw InvalidInputError("PointSetReadOptions.duplicate_tolerance_mm must be >= 0");
+  if (far_neighbour_k < 1)
+    throw InvalidInputError("PointSetReadOptions.far_neighbour_k must be >= 1");
+  if (!(far_factor > 1) || !std::isfinite(far_factor))
+    throw InvalidInputError("PointSetReadOptions.far_factor must be > 1");
+}
+
+void CheckPointSet(const PointSet& set,
+                   const PointSetReadOptions& options,
+                   PointSetReport* report) {
+  options.Validate();
+  const size_t n = set.points.size();
+  auto line_of = [&](size_t i) {
+    return i < set.source_lines.size() ? set.source_lines[i] : static_cast<long>(i) + 1;
+  };
+  report->num_points = n;
+  report->duplicate_indices.clear();
+  report->duplicate_lines.clear();
+  report->duplicate_of_lines.clear();
+  report->far_indices.clear();
+  report->far_lines.clear();
+  const Vec3 extent = set.Bounds().Extent();
+  report->extent_mm = extent.maxCoeff();
+  report->unit_suspect =
+      options.check_units && n > 0 && (report->extent_mm > 1000.0 || report->extent_mm < 1.0);
+  if (report->unit_suspect)
+    Warn(report, Str(set.source_path, ": extent ", report->extent_mm,
+                     " mm, but a lens is 20-120 mm across: check the length unit (um, mm, m)"));
+  if (n < 2) return;
+
+  const NeighborIndex index(set.points);
+  const int k = options.far_neighbour_k;
+  const double tol2 = options.duplicate_tolerance_mm * options.duplicate_tolerance_mm;
+  std::vector<double> nn(n, 0.0), kth(n, 0.0);
+  std::vector<long> duplicate_of(n, -1);
+  ParallelFor(n, [&](size_t begin, size_t end) {
+    std::vector<double> d2;
+    for (size_t i = begin; i < end; ++i) {
+      const std::vector<uint32_t> nb = index.Nearest(set.points[i], k + 1, &d2);
+      // A point can have more duplicates than k: then an exact radius search decides.
+      size_t first_other = 0;
+      while (first_other < nb.size() && d2[first_other] <= tol2) ++first_other;
+      long dup = -1;
+      if (first_other == nb.size()) {
+        for (uint32_t j : index.WithinRadius(set.points[i], options.duplicate_tolerance_mm))
+          if (j < i) {
+            dup = j;
+            break;
+          }
+      } else {
+        for (size_t m = 0; m < first_other; ++m)
+          if (nb[m] < i && (dup < 0 || nb[m] < dup)) dup = nb[m];
+      }
+      duplicate_of[i] = dup;
+      nn[i] = first_other < nb.size() ? std::sqrt(d2[first_other]) : 0.0;
+      kth[i] = std::sqrt(d2.back());
+    }
+  });
+  std::vector<double> spacings;
+  spacings.reserve(n);
+  for (size_t i = 0; i < n; ++i) {
+    if (duplicate_of[i] >= 0) {
+      report->duplicate_indices.push_back(i);
+      report->duplicate_lines.push_back(line_of(i));
+      report->duplicate_of_lines.push_back(line_of(static_cast<size_t>(duplicate_of[i])));
+    }
+    if (nn[i] > 0) spacings.push_back(nn[i]);
+  }
+  report->median_spacing_mm = Median(spacings);
+  if (n > static_cast<size_t>(k)) {
+    report->far_threshold_mm = options.far_factor * Median(kth);
+    for (size_t i = 0; i < n; ++i)
+      if (report->far_threshold_mm > 0 && kth[i] > report->far_threshold_mm) {
+        report->far_indices.push_back(i);
+        report->far_lines.push_back(line_of(i));
+      }
+  }
+  if (!report->duplicate_indices.empty())
+    Warn(report, Str(set.source_path, ": ", report->duplicate_indices.size(),
+                     " duplicate points (within ", options.duplicate_tolerance_mm,
+                     " mm of an earlier point), lines ", FirstLines(report->duplicate_lines)));
+  if (!report->far_indices.empty())
+    Warn(report, Str(set.source_path, ": ", report->far_indices.size(),
+                     " points far from the others (", k, "-th neighbour beyond ",
+                     report->far_threshold_mm, " mm), lines ", FirstLines(report->far_lines)));
+}
+
+PointSet ReadPointSet(const fs::path& path,
+                      const PointSetReadOptions& options,
+                      PointSetReport* report_out) {
+  options.Validate();
+  const Timer timer;
+  PointSetReport local;
+  PointSetReport& report = report_out ? *report_out : local;
+  report = PointSetReport();
+  const PointFormat format =
+      options.format == PointFormat::kAuto ? FormatFromExtension(path) : options.format;
+  report.format = format;
+  const std::string name = path.string();
+  const std::string data = ReadWholeFile(path);
+  PointSet set;
+  set.source_path = name;
+  switch (format) {
+    case PointFormat::kXyz:
+      ReadXyz(data, name, options, &set, &report);
+      break;
+    case PointFormat::kCsv:
+      ReadCsv(data, name, options, &set, &report);
+      break;
+    case PointFormat::kPly:
+      ReadPly(data, name, &set, &report);
+      break;
+    case PointFormat::kAuto:
+      break;
+  }
+  if (set.points.size() < options.min_points)
+    throw InvalidInputError(AtLine(
+        name, 0,
+        set.points.empty() ? std::string(data.empty() ? "empty file: no points"
+                                                      : "no points (only comments or blank lines)")
+                           : Str("only ", set.points.size(), " points, at least ",
+                                 options.min_points, " needed")));
+  const double scale = MillimetresPer(options.unit);
+  if (scale != 1.0)
+    for (Vec3& p : set.points) p *= scale;
+  CheckPointSet(set, options, &report);
+  report.seconds = timer.Seconds();
+  LogDebug(name, ": read ", set.size(), " points (", ToString(format), ") in ", report.seconds,
+           " s");
+  return set;
+}
+
+void WriteXyz(const PointSet& set, const fs::path& path, const std::string& comment,
+              int significant_digits) {
+  if (significant_digits < 6 || significant_digits > 17)
+    throw InvalidInputError(Str(path.string(), ": significant_digits must be in 6..17"));
+  WriteFileAtomically(path, [&](std::ostream& out) {
+    out << "# lensqc point set, x y z in mm\n";
+    if (!comment.empty()) {
+      std::istringstream lines(comment);
+      std::string line;
+      while (std::getline(lines, line)) out << "# " << line << "\n";
+    }
+    char buffer[96];
+    for (const Vec3& p : set.points) {
+      const int len =
+          std::snprintf(buffer, sizeof buffer, "%.*g %.*g %.*g\n", significant_digits, p.x(),
+                        significant_digits, p.y(), significant_digits, p.z());
+      out.write(buffer, len);
+    }
+  });
+}
+
+}  // namespace lensqc::metrology

@@ -1,0 +1,95 @@
+// Reading measured point sets (probe ball centres or scanner points) from whitespace XYZ, CSV and
+// PLY files, with the checks a measurement file deserves: every bad field is an error naming its
+// line, and suspicious content (duplicates, far-away points, a unit mix-up) is reported, never
+// silently dropped.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "core/geometry.h"
+#include "core/point_set.h"
+
+namespace lensqc::metrology {
+
+enum class PointFormat {
+  kAuto,  // by extension: .xyz .txt .asc -> kXyz, .csv -> kCsv, .ply -> kPly
+  kXyz,   // whitespace-separated columns, '#' comment lines
+  kCsv,   // header line with column names; ',' or ';' separated
+  kPly,   // vertices of a PLY file (ascii, binary little or big endian)
+};
+
+enum class LengthUnit { kMicrometre, kMillimetre, kMetre };
+
+// "um" (or "µm"), "mm", "m"; throws InvalidInputError otherwise.
+LengthUnit ParseLengthUnit(const std::string& text);
+// Millimetres per unit: 1e-3, 1, 1e3.
+double MillimetresPer(LengthUnit unit);
+std::string ToString(PointFormat format);
+
+struct PointSetReadOptions {
+  PointFormat format = PointFormat::kAuto;     // kAuto picks by extension
+  LengthUnit unit = LengthUnit::kMillimetre;   // unit of the file's coordinates; scaled to mm
+  std::array<int, 3> xyz_columns = {0, 1, 2};  // 0-based columns of x, y, z in XYZ files
+  std::array<std::string, 3> csv_columns = {"x", "y", "z"};  // CSV header names (any case)
+  size_t min_points = 3;                 // fewer points than this is an error (>= 3)
+  // Points closer than this are duplicates (>= 0). 1 nm: far below any probe's resolution
+  // (0.1 um) and far above the round-off of coordinates of ~100 mm (1e-14 mm).
+  double duplicate_tolerance_mm = 1e-6;
+  int far_neighbour_k = 6;               // far-point rule uses the k-th nearest neighbour (>= 1)
+  double far_factor = 8.0;               // ... flagged beyond this times its median (> 1)
+  bool check_units = true;               // warn when the extent suggests a unit mix-up
+  void Validate() const;                 // throws InvalidInputError naming the field
+};
+
+// What the reader saw. Points are never dropped: duplicates and far points are listed here so the
+// caller decides (registration's robust kernel, or a message to the operator).
+struct PointSetReport {
+  PointFormat format = PointFormat::kAuto;  // the format actually read
+  size_t num_points = 0;
+  long lines_read = 0;           // text lines (or PLY vertex records) looked at
+  long lines_skipped = 0;        // comment and blank lines
+  double extent_mm = 0;          // largest side of the bounding box, after unit scaling
+  bool unit_suspect = false;     // extent_mm > 1000 or < 1: a lens is 20-120 mm across
+  double median_spacing_mm = 0;  // median nearest-neighbour distance (duplicates excluded)
+  // Points that repeat an earlier point within duplicate_tolerance_mm: their index, their source
+  // line and the source line of the earlier point they repeat.
+  std::vector<size_t> duplicate_indices;
+  std::vector<long> duplicate_lines;
+  std::vector<long> duplicate_of_lines;
+  // Points whose k-th nearest neighbour is farther than far_factor times the median of that
+  // distance over the set (k = far_neighbour_k): stray points away from the measured surface.
+  double far_threshold_mm = 0;
+  std::vector<size_t> far_indices;
+  std::vector<long> far_lines;
+  std::vector<std::string> warnings;  // each also logged with LogWarning
+  double seconds = 0;
+};
+
+// Reads a point set; coordinates in mm in the file's (measurement) frame. Fills source_lines
+// (text line, or 1-based vertex record for binary PLY) and, for PLY with nx, ny, nz, normals.
+// Throws IoError if the path is missing, a directory, or unreadable; InvalidInputError
+// "path:line: message" for bad content (non-numeric field, wrong column count, NaN or infinite
+// value, missing CSV column, malformed PLY, fewer than min_points points).
+PointSet ReadPointSet(const std::filesystem::path& path,
+                      const PointSetReadOptions& options = {},
+                      PointSetReport* report = nullptr);
+
+// The duplicate, far-point, spacing and unit checks that ReadPointSet runs, for point sets from
+// elsewhere. Fills the corresponding fields of `report` (and logs its warnings).
+void CheckPointSet(const PointSet& points,
+                   const PointSetReadOptions& options,
+                   PointSetReport* report);
+
+// Writes "x y z" lines (mm) with a '#' comment header; atomic (temporary file, then rename).
+// 12 significant digits keep 0.1 nm on 100 mm coordinates, far below any probe's resolution;
+// 17 is lossless. Throws IoError, or InvalidInputError for digits outside 6..17.
+void WriteXyz(const PointSet& points,
+              const std::filesystem::path& path,
+              const std::string& comment = "",
+              int significant_digits = 12);
+
+}  // namespace lensqc::metrology

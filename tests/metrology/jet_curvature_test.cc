@@ -1,0 +1,151 @@
+#include "metrology/jet_curvature.h"
+
+#include <gtest/gtest.h>
+
+#include "core/errors.h"
+#include "core/power.h"
+#include "metrology/analytic_surfaces.h"
+#include "metrology/probe.h"
+#include "metrology/synthetic_measurement.h"
+#include "test_util.h"
+
+namespace lensqc::metrology {
+namespace {
+
+constexpr double kIndex = 1.53;
+
+// A noise-free 1 mm raster of probe ball centres (R_ball = 1 mm) over a 60 mm aperture, compensated
+// along the jet normals of the ball centres (the ball-centre surface is an offset of the lens
+// surface: same normals). PCA normals would do inside, but on the rim their one-sided patches
+// tilt them and the 0.2 um they misplace rim points shows as 0.02 D a few mm inside.
+struct Surfaced {
+  SyntheticMeasurement m;
+  std::vector<Vec3> surface_points;  // measurement frame
+};
+
+Surfaced Measure(const ExactSurface& design, const Rigid3d& measurement_from_design) {
+  MeasurementSpec spec;
+  spec.raster_step_mm = 1.0;
+  spec.aperture_diameter_mm = 60.0;
+  spec.probe_radius_mm = 1.0;
+  spec.measurement_from_design = measurement_from_design;
+  Surfaced s{GenerateMeasurement(design, spec), {}};
+  const Vec3 up = measurement_from_design.rotation * Vec3::UnitZ();
+  JetOptions options;
+  options.towards = up;
+  std::vector<Vec3> normals;
+  JetCurvature(s.m.centres.points, options, &normals);
+  s.surface_points = CompensateProbe(s.m.centres, spec.probe_radius_mm, normals).points;
+  return s;
+}
+
+double AxisDifferenceDeg(double a, double b) {
+  const double d = std::fmod(std::abs(a - b), 180.0);
+  return std::min(d, 180.0 - d);
+}
+
+TEST(JetCurvature, SphereGivesSixDioptresAndNoCylinder) {
+  const double radius = 88.33;  // (1.53 - 1) / 88.33 mm = 6.0002 D
+  const testing::SphereSurface sphere(radius, 40.0);
+  // A tilted, shifted part on the machine: curvature must not care.
+  const Rigid3d pose = Rigid3d::FromAxisAngle(Vec3(0.3, -1, 0).normalized(), 0.05, Vec3(2, -1, 30));
+  const Surfaced s = Measure(sphere, pose);
+  JetOptions options;
+  options.towards = pose.rotation * Vec3::UnitZ();
+  std::vector<Vec3> normals;
+  const std::vector<SurfaceCurvature> k = JetCurvature(s.surface_points, options, &normals);
+  const double expected = (kIndex - 1) * 1000.0 / radius;
+  double worst_sphere = 0, worst_cyl = 0, worst_normal = 0;
+  size_t inner = 0;
+  for (size_t i = 0; i < k.size(); ++i) {
+    EXPECT_GE(k[i].k1, k[i].k2);
+    if (s.m.design_points[i].head<2>().norm() > 0.9 * 30.0) continue;
+    ++inner;
+    const SurfacePower p = PowerFromCurvature(k[i], kIndex);
+    worst_sphere = std::max(worst_sphere, std::abs(p.mean_sphere_dpt - expected));
+    worst_cyl = std::max(worst_cyl, p.cylinder_dpt);
+    worst_normal =
+        std::max(worst_normal, (normals[i] - pose.rotation * s.m.design_normals[i]).norm());
+  }
+  EXPECT_GT(inner, 2000u);
+  EXPECT_LT(worst_sphere, 0.01);
+  EXPECT_LT(worst_cyl, 0.01);
+  EXPECT_LT(worst_normal, 1e-4);
+  std::printf("[ figures  ] sphere 6 D: max |mean sphere error| %.2e D, max cylinder %.2e D\n",
+              worst_sphere, worst_cyl);
+}
+
+TEST(JetCurvature, ToricGivesCylinderAndAxis90) {
+  const testing::ToricSurface toric(80.0, 100.0, 40.0);
+  const Surfaced s = Measure(toric, Rigid3d());
+  const std::vector<SurfaceCurvature> k = JetCurvature(s.surface_points);
+  const double apex_cyl = (kIndex - 1) * (1.0 / 80 - 1.0 / 100) * 1000.0;  // 1.325 D
+  double worst_cyl = 0, worst_sphere = 0, worst_axis = 0, worst_apex_axis = 0;
+  for (size_t i = 0; i < k.size(); ++i) {
+    if (s.m.design_points[i].head<2>().norm() > 0.9 * 30.0) continue;
+    const SurfacePower p = PowerFromCurvature(k[i], kIndex);
+    const SurfacePower exact = PowerFromCurvature(toric.Curvature(s.m.design_uv[i]), kIndex);
+    worst_cyl = std::max(worst_cyl, std::abs(p.cylinder_dpt - exact.cylinder_dpt));
+    worst_sphere = std::max(worst_sphere, std::abs(p.mean_sphere_dpt - exact.mean_sphere_dpt));
+    worst_axis = std::max(worst_axis, AxisDifferenceDeg(p.axis_deg, exact.axis_deg));
+    worst_apex_axis = std::max(worst_apex_axis, AxisDifferenceDeg(p.axis_deg, 90.0));
+    if (s.m.design_points[i].head<2>().norm() < 0.5) {
+      EXPECT_NEAR(p.cylinder_dpt, apex_cyl, 0.005);
+      EXPECT_NEAR(p.axis_deg, 90.0, 0.1);
+      EXPECT_NEAR(exact.cylinder_dpt, apex_cyl, 1e-9);
+    }
+  }
+  EXPECT_LT(worst_cyl, 0.01);
+  EXPECT_LT(worst_sphere, 0.01);
+  EXPECT_LT(worst_axis, 0.5);
+  EXPECT_LT(worst_apex_axis, 5.0);  // the torus's principal directions turn a little off-axis
+  std::printf("[ figures  ] toric: max error cylinder %.2e D, sphere %.2e D, axis %.3f deg\n",
+              worst_cyl, worst_sphere, worst_axis);
+}
+
+TEST(JetCurvature, SignFollowsTowardsAndIsDeterministic) {
+  const testing::SphereSurface sphere(50.0, 20.0);
+  MeasurementSpec spec;
+  spec.aperture_diameter_mm = 30.0;
+  spec.probe_radius_mm = 0.0;
+  const SyntheticMeasurement m = GenerateMeasurement(sphere, spec);
+  JetOptions options;
+  options.fitting_degree = 3;
+  options.k = 30;
+  options.threads = 1;
+  const std::vector<SurfaceCurvature> up = JetCurvature(m.centres.points, options);
+  options.threads = 2;
+  const std::vector<SurfaceCurvature> up2 = JetCurvature(m.centres.points, options);
+  options.towards = -Vec3::UnitZ();
+  const std::vector<SurfaceCurvature> down = JetCurvature(m.centres.points, options);
+  for (size_t i = 0; i < up.size(); ++i) {
+    if (m.design_points[i].head<2>().norm() <= 12.0) {
+      EXPECT_NEAR(up[i].mean, 1.0 / 50.0, 5e-5);  // convex seen from +z
+    }
+    EXPECT_EQ(up[i].k1, up2[i].k1);
+    EXPECT_EQ(up[i].k2, up2[i].k2);
+    EXPECT_NEAR(down[i].mean, -up[i].mean, 1e-12);  // concave seen from -z
+    EXPECT_NEAR(down[i].k1, -up[i].k2, 1e-12);
+  }
+}
+
+TEST(JetCurvature, OptionsAreValidated) {
+  JetOptions options;
+  options.k = 5;  // a quadric has 6 coefficients
+  EXPECT_THROW(options.Validate(), InvalidInputError);
+  options = {};
+  options.fitting_degree = 4;
+  options.k = 14;  // needs 15
+  EXPECT_THROW(options.Validate(), InvalidInputError);
+  options = {};
+  options.monge_degree = 3;  // above the fitting degree
+  EXPECT_THROW(options.Validate(), InvalidInputError);
+  options = {};
+  options.towards = Vec3::Zero();
+  EXPECT_THROW(options.Validate(), InvalidInputError);
+  std::vector<Vec3> few(10, Vec3::Zero());
+  EXPECT_THROW(JetCurvature(few), InvalidInputError);  // fewer than k = 25
+}
+
+}  // namespace
+}  // namespace lensqc::metrology

@@ -1,0 +1,333 @@
+#include "metrology/point_set_io.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <fstream>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "test_util.h"
+
+namespace lensqc::metrology {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path WriteText(const fs::path& dir, const std::string& name, const std::string& text) {
+  const fs::path path = dir / name;
+  std::ofstream(path, std::ios::binary) << text;
+  return path;
+}
+
+// The message of the InvalidInputError that reading `path` throws ("" if none).
+std::string ReadError(const fs::path& path, const PointSetReadOptions& options = {}) {
+  try {
+    ReadPointSet(path, options);
+  } catch (const InvalidInputError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// A 5 x 5 raster at 1 mm, z = 0: a well-behaved little point set.
+std::string RasterXyz(int n = 5, double step = 1.0) {
+  std::string s;
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < n; ++i) s += Str(i * step, " ", j * step, " ", 0.01 * i * j, "\n");
+  return s;
+}
+
+TEST(PointSetIo, ReadsXyzWithCommentsBlankLinesAndExtraColumns) {
+  const fs::path dir = testing::ScratchDir();
+  const fs::path path = WriteText(dir, "a.xyz",
+                                  "# header comment\n\n1 10.5 -2 3 0.1\n  2\t11 -2.5 3.5 0.2\r\n"
+                                  "# mid comment\n3 12 -3 4 0.3\n");
+  PointSetReadOptions options;
+  options.xyz_columns = {1, 2, 3};  // column 0 is the point number
+  options.check_units = false;
+  PointSetReport report;
+  const PointSet set = ReadPointSet(path, options, &report);
+  ASSERT_EQ(set.size(), 3u);
+  EXPECT_EQ(set.points[1], Vec3(11, -2.5, 3.5));
+  EXPECT_EQ(set.source_lines, (std::vector<long>{3, 4, 6}));
+  EXPECT_EQ(report.format, PointFormat::kXyz);
+  EXPECT_EQ(report.lines_skipped, 3);
+  EXPECT_EQ(set.source_path, path.string());
+}
+
+TEST(PointSetIo, NonNumericFieldNamesLineAndField) {
+  const fs::path dir = testing::ScratchDir();
+  const fs::path path = WriteText(dir, "a.txt", "# c\n1 2 3\n4 5 6\n7 x8 9\n");
+  const std::string msg = ReadError(path);
+  EXPECT_NE(msg.find(path.string() + ":4: field 2 ('x8') is not a number"), std::string::npos)
+      << msg;
+}
+
+TEST(PointSetIo, WrongColumnCountIsAnError) {
+  const fs::path dir = testing::ScratchDir();
+  EXPECT_NE(
+      ReadError(WriteText(dir, "a.xyz", "1 2 3\n4 5 6\n7 8\n")).find(":3: expected 3 columns"),
+      std::string::npos);
+  EXPECT_NE(ReadError(WriteText(dir, "b.xyz", "1 2\n")).find(":1: expected at least 3 columns"),
+            std::string::npos);
+  PointSetReadOptions options;
+  options.xyz_columns = {0, 1, 4};
+  EXPECT_NE(ReadError(WriteText(dir, "c.xyz", "1 2 3 4\n"), options).find("at least 5 columns"),
+            std::string::npos);
+}
+
+TEST(PointSetIo, NanAndInfinityAreErrors) {
+  const fs::path dir = testing::ScratchDir();
+  EXPECT_NE(ReadError(WriteText(dir, "a.xyz", "1 2 3\n1 nan 3\n4 5 6\n"))
+                .find(":2: field 2 ('nan') is not a finite number"),
+            std::string::npos);
+  EXPECT_NE(ReadError(WriteText(dir, "b.xyz", "1 2 3\n4 5 6\n1 2 -inf\n")).find(":3: field 3"),
+            std::string::npos);
+  EXPECT_NE(ReadError(WriteText(dir, "c.xyz", "1 2 3\n4 5 6\n1 2 1e999\n")).find("not a finite"),
+            std::string::npos);
+}
+
+TEST(PointSetIo, TooFewEmptyAndCommentOnlyFiles) {
+  const fs::path dir = testing::ScratchDir();
+  EXPECT_NE(ReadError(WriteText(dir, "a.xyz", "1 2 3\n4 5 6\n")).find("only 2 points, at least 3"),
+            std::string::npos);
+  PointSetReadOptions options;
+  options.min_points = 10;
+  EXPECT_NE(ReadError(WriteText(dir, "b.xyz", RasterXyz(3)), options).find("only 9 points"),
+            std::string::npos);
+  EXPECT_NE(ReadError(WriteText(dir, "empty.xyz", "")).find("empty file"), std::string::npos);
+  EXPECT_NE(ReadError(WriteText(dir, "comments.xyz", "# a\n\n# b\n")).find("no points"),
+            std::string::npos);
+  EXPECT_NE(ReadError(WriteText(dir, "empty.csv", "")).find("no CSV header"), std::string::npos);
+}
+
+TEST(PointSetIo, MissingFileAndDirectoryAreIoErrors) {
+  const fs::path dir = testing::ScratchDir();
+  EXPECT_THROW(ReadPointSet(dir / "missing.xyz"), IoError);
+  fs::create_directories(dir / "folder.xyz");
+  EXPECT_THROW(ReadPointSet(dir / "folder.xyz"), IoError);
+  const fs::path dat = WriteText(dir, "a.dat", "1 2 3\n4 5 6\n7 8 10\n");
+  EXPECT_THROW(ReadPointSet(dat), InvalidInputError);  // unknown extension
+  PointSetReadOptions options;
+  options.format = PointFormat::kXyz;  // chosen explicitly
+  options.check_units = false;
+  EXPECT_EQ(ReadPointSet(dat, options).size(), 3u);
+}
+
+TEST(PointSetIo, OptionsAreValidated) {
+  PointSetReadOptions options;
+  options.xyz_columns = {0, 0, 1};
+  EXPECT_THROW(options.Validate(), InvalidInputError);
+  options = {};
+  options.min_points = 2;
+  EXPECT_THROW(options.Validate(), InvalidInputError);
+  options = {};
+  options.far_factor = 1.0;
+  EXPECT_THROW(options.Validate(), InvalidInputError);
+  EXPECT_EQ(ParseLengthUnit("UM"), LengthUnit::kMicrometre);
+  EXPECT_EQ(ParseLengthUnit("m"), LengthUnit::kMetre);
+  EXPECT_THROW(ParseLengthUnit("inch"), InvalidInputError);
+}
+
+TEST(PointSetIo, CsvColumnsByNameInAnyOrderAndCase) {
+  const fs::path dir = testing::ScratchDir();
+  const fs::path path =
+      WriteText(dir, "a.csv", "# exported\nId,Z,\"X\",y\n1,3.5,1,2\n2,4.5,2,3\n3,5.5,3,4.25\n");
+  PointSetReadOptions options;
+  options.check_units = false;
+  const PointSet set = ReadPointSet(path, options);
+  ASSERT_EQ(set.size(), 3u);
+  EXPECT_EQ(set.points[2], Vec3(3, 4.25, 5.5));
+  EXPECT_EQ(set.source_lines.front(), 3);
+  // Semicolons with decimal commas, columns chosen by option.
+  const fs::path semi = WriteText(dir, "b.csv", "px;py;pz\n1,5;2;3\n4;5,25;6\n7;8;9,75\n");
+  options.csv_columns = {"PX", "py", "pz"};
+  const PointSet s2 = ReadPointSet(semi, options);
+  EXPECT_EQ(s2.points[0], Vec3(1.5, 2, 3));
+  EXPECT_EQ(s2.points[2], Vec3(7, 8, 9.75));
+}
+
+TEST(PointSetIo, CsvErrors) {
+  const fs::path dir = testing::ScratchDir();
+  const std::string missing = ReadError(WriteText(dir, "a.csv", "x,y,w\n1,2,3\n"));
+  EXPECT_NE(missing.find(":1: CSV header has no column 'z' (columns: x, y, w)"), std::string::npos)
+      << missing;
+  EXPECT_NE(ReadError(WriteText(dir, "b.csv", "x,y,z\n1,2,3\n1,2\n")).find(":3: expected 3 fields"),
+            std::string::npos);
+  EXPECT_NE(
+      ReadError(WriteText(dir, "c.csv", "x,y,z\n1,2,3\n1,2,3\n1,abc,3\n")).find(":4: field 2"),
+      std::string::npos);
+}
+
+// PLY writer for tests: vertices with x y z (double) and optional nx ny nz (float), an extra
+// uchar property, a preceding "camera" element and a face list, in any encoding.
+std::string MakePly(const std::vector<Vec3>& points, const std::string& format, bool normals) {
+  std::string h =
+      "ply\nformat " + format + " 1.0\ncomment test\nelement camera 1\nproperty float f\n" +
+      "property list uchar int ids\n" + Str("element vertex ", points.size(), "\n") +
+      "property double x\nproperty uchar quality\nproperty double y\nproperty double z\n";
+  if (normals) h += "property float nx\nproperty float ny\nproperty float nz\n";
+  h += "element face 1\nproperty list uchar int vertex_indices\nend_header\n";
+  if (format == "ascii") {
+    h += "2.5 3 7 8 9\n";
+    for (const Vec3& p : points) {
+      h += Str(p.x(), " 7 ", p.y(), " ", p.z());
+      if (normals) h += " 0 0 2";
+      h += "\n";
+    }
+    h += "3 0 1 2\n";
+    return h;
+  }
+  const bool big = format == "binary_big_endian";
+  auto put = [&](const void* data, size_t size) {
+    std::string bytes(static_cast<const char*>(data), size);
+    if (big) std::reverse(bytes.begin(), bytes.end());
+    h += bytes;
+  };
+  const float f = 2.5f;
+  put(&f, 4);
+  const uint8_t three = 3;
+  put(&three, 1);
+  for (int32_t id : {7, 8, 9}) put(&id, 4);
+  for (const Vec3& p : points) {
+    put(&p.x(), 8);
+    const uint8_t q = 7;
+    put(&q, 1);
+    put(&p.y(), 8);
+    put(&p.z(), 8);
+    if (normals)
+      for (float c : {0.f, 0.f, 2.f}) put(&c, 4);
+  }
+  put(&three, 1);
+  for (int32_t id : {0, 1, 2}) put(&id, 4);
+  return h;
+}
+
+TEST(PointSetIo, PlyAllEncodingsWithNormalsAndSkippedElements) {
+  const fs::path dir = testing::ScratchDir();
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 12; ++i) pts.emplace_back(1.25 * i, 0.5 * (i % 4), 0.1 * i * i);
+  PointSetReadOptions options;
+  options.check_units = false;
+  for (const std::string format : {"ascii", "binary_little_endian", "binary_big_endian"}) {
+    SCOPED_TRACE(format);
+    const PointSet set =
+        ReadPointSet(WriteText(dir, format + ".ply", MakePly(pts, format, true)), options);
+    ASSERT_EQ(set.size(), pts.size());
+    for (size_t i = 0; i < pts.size(); ++i) EXPECT_LT((set.points[i] - pts[i]).norm(), 1e-12);
+    ASSERT_EQ(set.normals.size(), pts.size());
+    EXPECT_EQ(set.normals[3], Vec3(0, 0, 1));  // normalised
+    EXPECT_EQ(set.source_lines[0], format == "ascii" ? 19 : 1);
+    const PointSet plain =
+        ReadPointSet(WriteText(dir, format + "2.ply", MakePly(pts, format, false)), options);
+    EXPECT_TRUE(plain.normals.empty());
+  }
+}
+
+TEST(PointSetIo, PlyTruncatedAndGarbage) {
+  const fs::path dir = testing::ScratchDir();
+  std::vector<Vec3> pts(10, Vec3::Zero());
+  for (int i = 0; i < 10; ++i) pts[i] = Vec3(i, i * i, 1);
+  std::string bin = MakePly(pts, "binary_little_endian", false);
+  bin.resize(bin.size() - 60);  // cut into the vertices
+  EXPECT_NE(ReadError(WriteText(dir, "t.ply", bin)).find("truncated: vertex record"),
+            std::string::npos);
+  std::string ascii = MakePly(pts, "ascii", false);
+  ascii.resize(ascii.find("\n7 7 49 1\n") + 1);  // records 8.. missing
+  EXPECT_NE(ReadError(WriteText(dir, "a.ply", ascii)).find("truncated"), std::string::npos);
+  EXPECT_NE(ReadError(WriteText(dir, "g.ply", "garbage\x01\x02\n")).find("not a PLY file"),
+            std::string::npos);
+  EXPECT_NE(ReadError(WriteText(dir, "h.ply", "ply\nformat ascii 1.0\nelement vertex 3\n"))
+                .find("end_header"),
+            std::string::npos);
+  EXPECT_NE(ReadError(WriteText(dir, "n.ply",
+                                "ply\nformat ascii 1.0\nelement vertex 1\n"
+                                "property float x\nproperty float y\nend_header\n1 2\n"))
+                .find("lacks x, y or z"),
+            std::string::npos);
+  EXPECT_NE(ReadError(WriteText(dir, "v.ply",
+                                "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n"
+                                "property float y\nproperty float z\nend_header\n"
+                                "1 2 3\n4 5 6\n7 8 nan\n"))
+                .find(":10: field 3 ('nan') is not a finite number"),
+            std::string::npos);
+}
+
+TEST(PointSetIo, UnitsScaleAndMixUpWarns) {
+  const fs::path dir = testing::ScratchDir();
+  // A 40 mm raster written in micrometres.
+  std::string um;
+  for (int j = 0; j <= 4; ++j)
+    for (int i = 0; i <= 4; ++i) um += Str(i * 10000, " ", j * 10000, " ", 5 * i, "\n");
+  const fs::path path = WriteText(dir, "um.xyz", um);
+  PointSetReport report;
+  const PointSet as_mm = ReadPointSet(path, {}, &report);
+  EXPECT_TRUE(report.unit_suspect);  // 40000 "mm" across
+  ASSERT_FALSE(report.warnings.empty());
+  EXPECT_NE(report.warnings[0].find("check the length unit"), std::string::npos);
+  PointSetReadOptions options;
+  options.unit = LengthUnit::kMicrometre;
+  const PointSet set = ReadPointSet(path, options, &report);
+  EXPECT_FALSE(report.unit_suspect);
+  EXPECT_DOUBLE_EQ(report.extent_mm, 40.0);
+  EXPECT_LT((set.points.back() - Vec3(40, 40, 0.02)).norm(), 1e-12);
+  // The same raster in metres read as mm is 0.04 mm across: too small.
+  std::string m;
+  for (int j = 0; j <= 4; ++j)
+    for (int i = 0; i <= 4; ++i) m += Str(i * 0.01, " ", j * 0.01, " 0\n");
+  ReadPointSet(WriteText(dir, "m.xyz", m), {}, &report);
+  EXPECT_TRUE(report.unit_suspect);
+  options.unit = LengthUnit::kMetre;
+  ReadPointSet(WriteText(dir, "m.xyz", m), options, &report);
+  EXPECT_FALSE(report.unit_suspect);
+  EXPECT_NEAR(report.extent_mm, 40.0, 1e-9);
+}
+
+TEST(PointSetIo, DuplicatesAndFarPointsAreReportedNotDropped) {
+  const fs::path dir = testing::ScratchDir();
+  std::string text = "# raster with a repeated reading and a stray point\n";
+  for (int j = 0; j < 21; ++j)
+    for (int i = 0; i < 21; ++i) text += Str(i, " ", j, " 0\n");  // lines 2..442
+  text += "3 0 0\n";       // line 443 repeats line 5 (i = 3, j = 0)
+  text += "10 10 35\n";    // line 444: 35 mm above the raster
+  text += "10 10 1e-7\n";  // line 445: 0.1 nm from line 2 + 10*21 + 10 = 222: a duplicate
+  const fs::path path = WriteText(dir, "d.xyz", text);
+  PointSetReport report;
+  const PointSet set = ReadPointSet(path, {}, &report);
+  EXPECT_EQ(set.size(), 21u * 21u + 3u);  // nothing dropped
+  EXPECT_EQ(report.duplicate_lines, (std::vector<long>{443, 445}));
+  EXPECT_EQ(report.duplicate_of_lines, (std::vector<long>{5, 222}));
+  EXPECT_EQ(report.duplicate_indices, (std::vector<size_t>{441, 443}));
+  EXPECT_EQ(report.far_lines, (std::vector<long>{444}));
+  EXPECT_NEAR(report.median_spacing_mm, 1.0, 1e-12);
+  EXPECT_EQ(report.warnings.size(), 2u);
+}
+
+TEST(PointSetIo, CleanRasterHasNoFindings) {
+  const fs::path dir = testing::ScratchDir();
+  PointSetReport report;
+  ReadPointSet(WriteText(dir, "r.xyz", RasterXyz(30, 1.0)), {}, &report);
+  EXPECT_TRUE(report.duplicate_indices.empty());
+  EXPECT_TRUE(report.far_indices.empty());
+  EXPECT_TRUE(report.warnings.empty());
+  EXPECT_FALSE(report.unit_suspect);
+}
+
+TEST(PointSetIo, WriteXyzRoundTripsExactly) {
+  const fs::path dir = testing::ScratchDir();
+  PointSet set;
+  for (int i = 0; i < 50; ++i)
+    set.points.emplace_back(std::sqrt(i + 0.1) * 3.1, -i / 7.0, 1e-5 * i);
+  WriteXyz(set, dir / "w.xyz", "first line\nsecond line", 17);  // 17 digits: lossless
+  const PointSet back = ReadPointSet(dir / "w.xyz");
+  ASSERT_EQ(back.size(), set.size());
+  for (size_t i = 0; i < set.size(); ++i) EXPECT_EQ(back.points[i], set.points[i]);
+  EXPECT_EQ(back.source_lines[0], 4);  // after three comment lines
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir), fs::directory_iterator()),
+            1);  // no temp left
+}
+
+}  // namespace
+}  // namespace lensqc::metrology
