@@ -1,0 +1,230 @@
+#include "registration/depth_registration.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "core/timer.h"
+#include "render/depth_renderer.h"
+#include "render/view.h"
+
+namespace lensqc::registration {
+namespace {
+
+// The point-lookup functional on one fixed depth image.
+struct LookupFunctional {
+  const render::View* view;
+  const render::DepthImage* image;
+  const std::vector<Vec3>* points;
+  double min_overlap_fraction;
+  double trim_fraction;
+  mutable std::vector<double> squares;
+
+  struct Value {
+    double cost = std::numeric_limits<double>::infinity();  // penalised mean square, mm^2
+    double mean_square = 0;                                 // unpenalised, mm^2
+    double overlap_fraction = 0;
+  };
+
+  Value Evaluate(const Rigid3d& design_from_measurement) const {
+    squares.clear();
+    // One matrix per evaluation: view_from_measurement. For the orthographic views this stage
+    // uses, pixel coordinates are affine in the view frame (View::Project's formula, inlined: it
+    // is most of the evaluation's cost).
+    const Mat34 m = (view->view_from_world * design_from_measurement).ToMatrix3x4();
+    const bool ortho = view->projection == render::Projection::kOrthographic;
+    const double sx = 0.5 * view->width_px / view->half_width_mm;
+    const double sy = 0.5 * view->height_px / view->half_height_mm;
+    const double ox = 0.5 * view->width_px - 0.5, oy = 0.5 * view->height_px - 0.5;
+    for (const Vec3& p : *points) {
+      const Vec3 x = m.leftCols<3>() * p + m.col(3);
+      Vec2 px;
+      if (ortho) {
+        px = Vec2(x.x() * sx + ox, x.y() * sy + oy);
+      } else {
+        px = view->Project(view->view_from_world.Inverse() * x);
+      }
+      const std::optional<double> fixed = image->SampleBilinear(px.x(), px.y());
+      if (!fixed) continue;
+      const double dz = -x.z() - *fixed;  // eye depth is -z in the view frame
+      squares.push_back(dz * dz);
+    }
+    Value v;
+    if (squares.empty()) return v;
+    size_t kept = squares.size();
+    if (trim_fraction > 0) {
+      kept =
+          std::max<size_t>(1, size_t(std::floor((1.0 - trim_fraction) * double(squares.size()))));
+      std::nth_element(squares.begin(), squares.begin() + (kept - 1), squares.end());
+    }
+    double sum = 0;
+    for (size_t i = 0; i < kept; ++i) sum += squares[i];
+    v.mean_square = sum / double(kept);
+    v.overlap_fraction = double(squares.size()) / double(points->size());
+    // Fewer points on the surface must not look cheaper: penalise a shrinking overlap.
+    const double shortfall = std::min(1.0, v.overlap_fraction / min_overlap_fraction);
+    v.cost = v.mean_square / (shortfall * shortfall);
+    return v;
+  }
+};
+
+}  // namespace
+
+void DepthRegistrationOptions::Validate() const {
+  if (pixels.empty()) throw InvalidInputError("DepthRegistrationOptions.pixels: no levels");
+  for (int p : pixels)
+    if (p < 8 || p > 16384)
+      throw InvalidInputError(
+          Str("DepthRegistrationOptions.pixels: ", p, " (must be in [8, 16384])"));
+  for (double c : chords_mm)
+    if (!(c > 0) || !std::isfinite(c))
+      throw InvalidInputError(
+          Str("DepthRegistrationOptions.chords_mm: ", c, " (must be positive)"));
+  optimiser.Validate();
+  if (!(level_step_factor > 0 && level_step_factor <= 1))
+    throw InvalidInputError(Str("DepthRegistrationOptions.level_step_factor: ", level_step_factor,
+                                " (must be in (0, 1])"));
+  if (!(coarse_xtol_factor >= 1) || !std::isfinite(coarse_xtol_factor))
+    throw InvalidInputError(Str("DepthRegistrationOptions.coarse_xtol_factor: ", coarse_xtol_factor,
+                                " (must be >= 1)"));
+  if (!(min_overlap_fraction > 0 && min_overlap_fraction <= 1))
+    throw InvalidInputError(Str("DepthRegistrationOptions.min_overlap_fraction: ",
+                                min_overlap_fraction, " (must be in (0, 1])"));
+  if (!(trim_fraction >= 0 && trim_fraction < 0.5))
+    throw InvalidInputError(
+        Str("DepthRegistrationOptions.trim_fraction: ", trim_fraction, " (must be in [0, 0.5))"));
+  if (!(view_margin_mm > 0) || !std::isfinite(view_margin_mm))
+    throw InvalidInputError(
+        Str("DepthRegistrationOptions.view_margin_mm: ", view_margin_mm, " (must be positive)"));
+}
+
+DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
+                                              const std::vector<Mesh>& design_levels,
+                                              const std::vector<Vec3>& points_in_measurement,
+                                              const Rigid3d& design_from_measurement_initial,
+                                              const DepthRegistrationOptions& options) {
+  options.Validate();
+  if (points_in_measurement.empty()) throw InvalidInputError("RegisterByDepthBuffer: no points");
+  if (design_levels.size() != options.pixels.size())
+    throw InvalidInputError(Str("RegisterByDepthBuffer: ", design_levels.size(),
+                                " design levels but ", options.pixels.size(),
+                                " viewport sizes (DepthRegistrationOptions.pixels)"));
+  Timer total;
+  DepthRegistrationResult result;
+  Rigid3d pose = design_from_measurement_initial;
+
+  // One view extent for every level: both surfaces' bounds at the start, widened by how far the
+  // optimiser may move the points. Near and far stay fixed during each optimisation.
+  Aabb bounds;
+  for (const Mesh& m : design_levels) bounds.Extend(m.Bounds());
+  Aabb moving;
+  double radius = 0;
+  for (const Vec3& p : points_in_measurement) {
+    const Vec3 q = pose * p;
+    moving.Extend(q);
+    radius = std::max(radius, q.norm());
+  }
+  bounds.Extend(moving);
+  const double motion_mm =
+      options.optimiser.bound_translation_mm + options.optimiser.bound_rotation_rad * radius;
+  const double margin = options.view_margin_mm + motion_mm;
+
+  OptimiserOptions level_optimiser = options.optimiser;
+  for (size_t k = 0; k < design_levels.size(); ++k) {
+    DepthLevelReport report;
+    Timer render_timer;
+    const Mesh& mesh = design_levels[k];
+    report.triangles = mesh.NumTriangles();
+    report.pixels = options.pixels[k];
+    const render::View view =
+        render::OrthographicViewAlong(bounds, Vec3(0, 0, -1), options.pixels[k], margin);
+    report.pixel_mm = 2 * view.half_width_mm / view.width_px;
+    const render::MeshHandle handle = renderer.Upload(mesh);
+    render::DepthImage image;
+    try {
+      image = renderer.Render(handle, Rigid3d(), view);
+    } catch (...) {
+      renderer.Release(handle);
+      throw;
+    }
+    renderer.Release(handle);
+    report.render_seconds = render_timer.Seconds();
+
+    const LookupFunctional functional{
+        &view, &image, &points_in_measurement, options.min_overlap_fraction, options.trim_fraction,
+        {}};
+    const Rigid3d reference = pose;
+    const auto f = [&](const Vec6& p) {
+      return functional.Evaluate(PoseFromParams(p, reference)).cost;
+    };
+    // A coarse level cannot be more accurate than its pixels and triangles: stop it earlier.
+    OptimiserOptions this_level = level_optimiser;
+    if (k + 1 < design_levels.size()) {
+      this_level.xtol_rotation_urad *= options.coarse_xtol_factor;
+      this_level.xtol_translation_um *= options.coarse_xtol_factor;
+    }
+    const OptimiserResult opt = Minimise(f, Vec6::Zero(), this_level);
+    pose = PoseFromParams(opt.x, reference);
+    const LookupFunctional::Value final_value = functional.Evaluate(pose);
+    report.evaluations = opt.evaluations;
+    report.cost_mm2 = final_value.cost;
+    report.rms_um = std::sqrt(final_value.mean_square) * 1e3;
+    report.overlap_fraction = final_value.overlap_fraction;
+    report.termination = Str(ToString(level_optimiser.algorithm), ": ", opt.message);
+    report.converged = IsConverged(opt.termination);
+    report.optimise_seconds = opt.seconds;
+    report.design_from_measurement = pose;
+    result.evaluations += opt.evaluations;
+    LogDebug("depth level ", k, ": ", report.triangles, " triangles, ", report.pixels, " px (",
+             report.pixel_mm, " mm), ", report.evaluations, " evaluations, rms ", report.rms_um,
+             " um, overlap ", report.overlap_fraction, ", render ", report.render_seconds,
+             " s, optimise ", report.optimise_seconds, " s, ", report.termination);
+    result.levels.push_back(report);
+
+    // The next level starts where this one ended, with steps and box shrunk accordingly.
+    level_optimiser.initial_step_rotation_rad *= options.level_step_factor;
+    level_optimiser.initial_step_translation_mm *= options.level_step_factor;
+    if (level_optimiser.bound_rotation_rad > 0) {
+      level_optimiser.bound_rotation_rad =
+          std::max(level_optimiser.bound_rotation_rad * options.level_step_factor,
+                   3 * level_optimiser.initial_step_rotation_rad);
+      level_optimiser.bound_translation_mm =
+          std::max(level_optimiser.bound_translation_mm * options.level_step_factor,
+                   3 * level_optimiser.initial_step_translation_mm);
+    }
+  }
+  result.design_from_measurement = pose;
+  result.converged = result.levels.back().converged;
+  result.termination = result.levels.back().termination;
+  result.seconds = total.Seconds();
+  return result;
+}
+
+DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
+                                              const ExactSurface& design,
+                                              const std::vector<Vec3>& points_in_measurement,
+                                              const Rigid3d& design_from_measurement_initial,
+                                              const DepthRegistrationOptions& options) {
+  options.Validate();
+  if (options.chords_mm.size() != options.pixels.size())
+    throw InvalidInputError(Str("DepthRegistrationOptions: ", options.chords_mm.size(),
+                                " chords but ", options.pixels.size(), " viewport sizes"));
+  std::vector<Mesh> meshes;
+  std::vector<Tessellation> tessellations;
+  for (double chord : options.chords_mm) {  // in the given order: coarse first by convention
+    tessellations.push_back(design.Tessellate(chord));
+    meshes.push_back(tessellations.back().mesh);
+  }
+  DepthRegistrationResult result = RegisterByDepthBuffer(renderer, meshes, points_in_measurement,
+                                                         design_from_measurement_initial, options);
+  for (size_t k = 0; k < result.levels.size(); ++k) {
+    result.levels[k].chord_mm = tessellations[k].requested_chord_mm;
+    result.levels[k].achieved_chord_mm = tessellations[k].achieved_chord_mm;
+    result.levels[k].render_seconds += tessellations[k].seconds;
+  }
+  return result;
+}
+
+}  // namespace lensqc::registration

@@ -1,0 +1,91 @@
+// The depth-buffer stage (Labsik, Sturm, Greiner), in the variant PITFALLS.md measured 30x faster
+// and more accurate than the paper's: the FIXED design is tessellated and rendered ONCE per level
+// into a depth image (orthographic, looking down the optical axis over the clear aperture, near/far
+// fixed from both surfaces' bounds), and each evaluation transforms the MOVING measured points by
+// the candidate pose and looks their depth up bilinearly in that image:
+//   f(pose) = mean over points landing on the surface of (depth(T p) - image(T p))^2,
+// multiplied by (min_overlap_fraction / overlap)^2 when the overlap shrinks below the minimum, with
+// optionally the largest residuals trimmed. Minimised derivative-free (optimiser.h) from coarse to
+// fine levels (tessellation chord and viewport), each level starting from the previous result.
+// Rendering the triangulated measurement instead would bias the fit by its chord sag.
+//
+// What remains is the sag of the flat triangles and pixels (about 0.1 um at a 0.2 um chord and
+// 0.13 mm pixels); the exact refinement removes it.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "core/exact_surface.h"
+#include "core/mesh.h"
+#include "core/rigid3.h"
+#include "registration/optimiser.h"
+
+namespace lensqc::render {
+class DepthRenderer;
+}
+
+namespace lensqc::registration {
+
+struct DepthRegistrationOptions {
+  std::vector<double> chords_mm = {0.02, 0.002,
+                                   0.0002};   // design tessellation per level, coarse first
+  std::vector<int> pixels = {128, 256, 512};  // viewport (square) per level
+  OptimiserOptions optimiser;  // level 0's optimiser; later levels scale steps and box down
+  double level_step_factor =
+      0.2;  // initial steps and box of level k+1 = those of level k times this
+  double coarse_xtol_factor =
+      10.0;  // xtol of every level but the finest = optimiser xtol times this
+  double min_overlap_fraction =
+      0.8;                      // below this share of points on the surface the cost is penalised
+  double trim_fraction = 0.0;   // share of the largest squared residuals left out, in [0, 0.5)
+  double view_margin_mm = 2.0;  // margin of the view around both surfaces' bounds, mm
+
+  // Throws InvalidInputError naming the field (the optimiser's fields included).
+  void Validate() const;
+};
+
+// One level as it ran.
+struct DepthLevelReport {
+  double chord_mm = 0.0;            // requested tessellation chord
+  double achieved_chord_mm = 0.0;   // measured chord of the tessellation (0 for given meshes)
+  size_t triangles = 0;             // of the rendered design mesh
+  int pixels = 0;                   // viewport width = height
+  double pixel_mm = 0.0;            // pixel size
+  int evaluations = 0;              // functional evaluations of this level
+  double cost_mm2 = 0.0;            // final mean squared depth difference (penalised), mm^2
+  double rms_um = 0.0;              // sqrt of the unpenalised mean square, um
+  double overlap_fraction = 0.0;    // points landing on the rendered surface at the final pose
+  std::string termination;          // the optimiser's termination in words
+  bool converged = false;           // the optimiser converged
+  double render_seconds = 0.0;      // tessellation + the one render of the level
+  double optimise_seconds = 0.0;    // the minimisation
+  Rigid3d design_from_measurement;  // pose at the end of the level
+};
+
+struct DepthRegistrationResult {
+  Rigid3d design_from_measurement;       // pose after the finest level
+  bool converged = false;                // the finest level's optimiser converged
+  std::string termination;               // the finest level's termination
+  std::vector<DepthLevelReport> levels;  // coarse to fine
+  int evaluations = 0;                   // over all levels
+  double seconds = 0.0;                  // all levels
+};
+
+// Registers measured points to design meshes given coarse to fine (one level per mesh; the
+// viewport of level k is options.pixels[k], the chords are not used). Throws InvalidInputError for
+// invalid options, no points, or levels/pixels count mismatch; RenderError from the renderer.
+DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
+                                              const std::vector<Mesh>& design_levels,
+                                              const std::vector<Vec3>& points_in_measurement,
+                                              const Rigid3d& design_from_measurement_initial,
+                                              const DepthRegistrationOptions& options);
+
+// The same with the levels tessellated from the exact design at options.chords_mm.
+DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
+                                              const ExactSurface& design,
+                                              const std::vector<Vec3>& points_in_measurement,
+                                              const Rigid3d& design_from_measurement_initial,
+                                              const DepthRegistrationOptions& options);
+
+}  // namespace lensqc::registration

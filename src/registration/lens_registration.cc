@@ -1,0 +1,137 @@
+#include "registration/lens_registration.h"
+
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "core/timer.h"
+
+namespace lensqc::registration {
+
+void LensRegistrationOptions::Validate() const {
+  if (!initial_design_from_measurement.translation.allFinite() ||
+      !initial_design_from_measurement.rotation.coeffs().allFinite())
+    throw InvalidInputError(
+        "LensRegistrationOptions.initial_design_from_measurement is not finite");
+  initial_guess.Validate();
+  if (depth_buffer_stage) depth_buffer.Validate();
+  exact.Validate();
+}
+
+std::string RegistrationResult::BriefReport() const {
+  std::ostringstream out;
+  out << "registration " << (converged ? "converged" : "NOT converged") << " (" << termination
+      << ") in " << seconds << " s: residual RMS " << residual_rms_um << " um, max "
+      << residual_max_abs_um << " um, overlap " << 100 * overlap_fraction << " %\n";
+  for (const RegistrationStage& s : stages) {
+    out << "  " << s.name << ": " << s.evaluations << " evaluations";
+    if (!s.evaluations_per_level.empty()) {
+      out << " (per level";
+      for (int e : s.evaluations_per_level) out << " " << e;
+      out << ")";
+    }
+    out << ", cost " << s.cost << " " << s.cost_units << ", exact RMS " << s.residual_rms_um
+        << " um, " << s.seconds << " s, " << s.termination << "\n";
+  }
+  for (const UndeterminedDirection& d : undetermined)
+    out << "  undetermined (held at the initial guess): " << d.description << "\n";
+  out << "  standard uncertainty: rotation x y z " << standard_uncertainty[0] << " "
+      << standard_uncertainty[1] << " " << standard_uncertainty[2] << " urad, translation x y z "
+      << standard_uncertainty[3] << " " << standard_uncertainty[4] << " " << standard_uncertainty[5]
+      << " um";
+  return out.str();
+}
+
+RegistrationResult RegisterLens(const ExactSurface& design,
+                                const std::vector<Vec3>& points,
+                                const LensRegistrationOptions& options,
+                                render::DepthRenderer* renderer) {
+  options.Validate();
+  if (points.empty()) throw InvalidInputError("RegisterLens: no points");
+  Timer total;
+  RegistrationResult result;
+  Rigid3d pose = options.initial_design_from_measurement;
+
+  if (options.automatic_initial_guess) {
+    const InitialGuessResult guess = GuessLensPose(design, points, options.initial_guess);
+    RegistrationStage s;
+    s.name = "initial guess";
+    s.converged = std::isfinite(guess.best_cost_um);
+    s.termination = guess.message;
+    s.evaluations = guess.candidates_tried;
+    s.cost = guess.best_cost_um;
+    s.cost_units = "um RMS (subsample)";
+    s.residual_rms_um = guess.best_cost_um;
+    s.seconds = guess.seconds;
+    s.design_from_measurement = guess.design_from_measurement;
+    result.rotationally_symmetric = guess.rotationally_symmetric;
+    pose = guess.design_from_measurement;
+    result.stages.push_back(s);
+  }
+
+  // The exact RMS of a stage's pose, so that each stage can be judged on the same scale.
+  const auto exact_rms_um = [&](const Rigid3d& t) {
+    std::vector<Vec3> q(points.size());
+    for (size_t i = 0; i < points.size(); ++i) q[i] = t * points[i];
+    const std::vector<FootPoint> feet =
+        ProjectSeeded(design, q, std::vector<Vec2>(q.size()), std::vector<char>(q.size(), 0),
+                      options.exact.threads);
+    double sq = 0;
+    int n = 0;
+    for (const FootPoint& f : feet)
+      if (f.converged && f.inside) {
+        sq += f.signed_distance_mm * f.signed_distance_mm;
+        ++n;
+      }
+    return n > 0 ? std::sqrt(sq / n) * 1e3 : std::numeric_limits<double>::infinity();
+  };
+
+  if (renderer != nullptr && options.depth_buffer_stage) {
+    const DepthRegistrationResult depth =
+        RegisterByDepthBuffer(*renderer, design, points, pose, options.depth_buffer);
+    RegistrationStage d;
+    d.name = "depth buffer";
+    d.converged = depth.converged;
+    d.termination = depth.termination;
+    d.evaluations = depth.evaluations;
+    for (const DepthLevelReport& level : depth.levels)
+      d.evaluations_per_level.push_back(level.evaluations);
+    d.cost = depth.levels.back().cost_mm2;
+    d.cost_units = "mm^2 (mean squared depth difference, finest level)";
+    d.residual_rms_um = exact_rms_um(depth.design_from_measurement);
+    d.seconds = depth.seconds;
+    d.design_from_measurement = depth.design_from_measurement;
+    pose = depth.design_from_measurement;
+    result.stages.push_back(d);
+  }
+
+  const ExactRefinementResult exact = RefineExact(design, points, pose, options.exact);
+  RegistrationStage s;
+  s.name = "exact refinement";
+  s.converged = exact.converged;
+  s.termination = exact.message;
+  s.evaluations = exact.iterations;
+  s.cost = exact.cost;
+  s.cost_units = "mm^2 (weighted mean square)";
+  s.residual_rms_um = exact.residual_rms_um;
+  s.seconds = exact.seconds;
+  s.design_from_measurement = exact.design_from_measurement;
+  result.stages.push_back(s);
+
+  result.design_from_measurement = exact.design_from_measurement;
+  result.converged = exact.converged;
+  result.termination = exact.message;
+  result.final_cost = exact.cost;
+  result.overlap_fraction = double(exact.points_used) / double(points.size());
+  result.residual_rms_um = exact.residual_rms_um;
+  result.residual_max_abs_um = exact.residual_max_abs_um;
+  result.undetermined = exact.undetermined;
+  result.standard_uncertainty = exact.standard_uncertainty;
+  result.seconds = total.Seconds();
+  LogInfo(result.BriefReport());
+  return result;
+}
+
+}  // namespace lensqc::registration

@@ -1,0 +1,112 @@
+// The depth-buffer stage on the machine's EGL (llvmpipe without a GPU). Skipped, with the reason,
+// where no EGL context can be created at all.
+#include "registration/depth_registration.h"
+
+#include <gtest/gtest.h>
+
+#include <memory>
+
+#include "core/errors.h"
+#include "registration/exact_refinement.h"
+#include "registration/lens_registration.h"
+#include "registration_test_util.h"
+#include "render/depth_renderer.h"
+#include "render/egl_context.h"
+#include "test_util.h"
+
+namespace lensqc::registration {
+namespace {
+
+using testing::Misplacement;
+using testing::SampleMeasurement;
+
+class DepthRegistration : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    try {
+      context_ = std::make_unique<render::EglContext>();
+    } catch (const RenderError& e) {
+      GTEST_SKIP() << "no EGL context: " << e.what();
+    }
+    renderer_ = std::make_unique<render::DepthRenderer>(*context_);
+  }
+  void TearDown() override {
+    renderer_.reset();
+    context_.reset();
+  }
+  std::unique_ptr<render::EglContext> context_;
+  std::unique_ptr<render::DepthRenderer> renderer_;
+};
+
+// PITFALLS' set-up: a freeform started 0.5 mm / 1 deg off; the depth stage alone must come within
+// the sag of its pixels and triangles of the ideal fit.
+TEST_F(DepthRegistration, FreeformFromHalfAMillimetreAndOneDegree) {
+  const auto design = testing::TestFreeform();
+  const Rigid3d measurement_from_design = Misplacement(15, 10);
+  const auto points = SampleMeasurement(design, measurement_from_design, 0.3, 51);
+  const Rigid3d truth = measurement_from_design.Inverse();
+  const Rigid3d start =
+      Rigid3d::FromAxisAngle(Vec3(0.3, 1, 0.2), M_PI / 180, Vec3(0.3, -0.3, 0.25)) * truth;
+  const DepthRegistrationResult r = RegisterByDepthBuffer(*renderer_, design, points, start, {});
+  ASSERT_EQ(r.levels.size(), 3u);
+  EXPECT_TRUE(r.converged) << r.termination;
+  for (const DepthLevelReport& level : r.levels) {
+    EXPECT_GT(level.evaluations, 10);
+    EXPECT_GT(level.overlap_fraction, 0.99);
+    EXPECT_LE(level.achieved_chord_mm, level.chord_mm);
+  }
+  const ExactRefinementResult ideal = RefineExact(design, points, truth, {});
+  const double error_um = testing::MaxDistanceChangeUm(design, points, r.design_from_measurement,
+                                                       ideal.design_from_measurement);
+  EXPECT_LT(error_um, 0.5) << "depth stage alone";
+  EXPECT_LT(r.levels.back().rms_um, 0.5);
+}
+
+TEST_F(DepthRegistration, RegisterLensRunsAndReportsTheDepthStage) {
+  const auto design = testing::TestToric();
+  const Rigid3d measurement_from_design = Misplacement(15, 10, Vec3(1, -1, 0.5));
+  const auto points = SampleMeasurement(design, measurement_from_design, 0.5, 52);
+  const LensRegistrationOptions options;
+  const RegistrationResult r = RegisterLens(design, points, options, renderer_.get());
+  ASSERT_EQ(r.stages.size(), 3u);
+  EXPECT_EQ(r.stages[1].name, "depth buffer");
+  EXPECT_EQ(r.stages[1].evaluations_per_level.size(), 3u);
+  EXPECT_LT(r.stages[1].residual_rms_um, 1.0) << r.BriefReport();
+  EXPECT_TRUE(r.converged) << r.BriefReport();
+  const ExactRefinementResult ideal =
+      RefineExact(design, points, measurement_from_design.Inverse(), options.exact);
+  EXPECT_LT(testing::MaxDistanceChangeUm(design, points, r.design_from_measurement,
+                                         ideal.design_from_measurement),
+            0.2)
+      << r.BriefReport();
+}
+
+TEST_F(DepthRegistration, MeshLevelsMustMatchTheViewports) {
+  const auto design = testing::TestSphere();
+  const auto points = SampleMeasurement(design, Rigid3d(), 0.0, 53);
+  const std::vector<Mesh> one_level = {design.Tessellate(0.002).mesh};
+  EXPECT_THROW(RegisterByDepthBuffer(*renderer_, one_level, points, Rigid3d(), {}), InvalidInputError);
+  DepthRegistrationOptions o;
+  o.pixels = {256};
+  const DepthRegistrationResult r = RegisterByDepthBuffer(*renderer_, one_level, points, Rigid3d(), o);
+  ASSERT_EQ(r.levels.size(), 1u);
+  EXPECT_EQ(r.levels[0].chord_mm, 0.0);  // not known for given meshes
+  EXPECT_LT(r.levels[0].rms_um, 1.0);
+}
+
+TEST(DepthRegistrationOptions, ValidateNamesTheField) {
+  DepthRegistrationOptions o;
+  o.trim_fraction = 0.6;
+  try {
+    o.Validate();
+    FAIL();
+  } catch (const InvalidInputError& e) {
+    EXPECT_NE(std::string(e.what()).find("trim_fraction"), std::string::npos);
+  }
+  o.trim_fraction = 0;
+  o.pixels = {};
+  EXPECT_THROW(o.Validate(), InvalidInputError);
+}
+
+}  // namespace
+}  // namespace lensqc::registration

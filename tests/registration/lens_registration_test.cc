@@ -1,0 +1,93 @@
+#include "registration/lens_registration.h"
+
+#include <gtest/gtest.h>
+
+#include "core/errors.h"
+#include "registration_test_util.h"
+#include "test_util.h"
+
+namespace lensqc::registration {
+namespace {
+
+using testing::Misplacement;
+using testing::SampleMeasurement;
+
+struct Case {
+  const char* name;
+  const ExactSurface* design;
+  size_t undetermined;
+};
+
+// From the automatic initial guess, 10 mm + 15 deg off, 0.5 um noise: no measured point's distance
+// to the design changes by more than 0.2 um against the ideal least-squares fit (the exact
+// refinement started at the true transform).
+TEST(RegisterLens, MatchesTheIdealFitOnEveryFixture) {
+  const auto sphere = testing::TestSphere();
+  const auto toric = testing::TestToric();
+  const auto asphere = testing::TestAsphere();
+  const auto freeform = testing::TestFreeform();
+  const Case cases[] = {{"sphere", &sphere, 3},
+                        {"toric", &toric, 1},
+                        {"asphere", &asphere, 1},
+                        {"freeform", &freeform, 0}};
+  uint64_t seed = 31;
+  for (const Case& c : cases) {
+    const Rigid3d measurement_from_design =
+        Misplacement(15, 10, Vec3(0.5, 0.5, 0.3 * double(seed % 3)));
+    const auto points = SampleMeasurement(*c.design, measurement_from_design, 0.5, seed++);
+    const LensRegistrationOptions options;
+    const RegistrationResult r = RegisterLens(*c.design, points, options);
+    const ExactRefinementResult ideal =
+        RefineExact(*c.design, points, measurement_from_design.Inverse(), options.exact);
+    EXPECT_TRUE(r.converged) << c.name << ": " << r.BriefReport();
+    EXPECT_EQ(r.undetermined.size(), c.undetermined) << c.name << ": " << r.BriefReport();
+    EXPECT_LT(testing::MaxDistanceChangeUm(*c.design, points, r.design_from_measurement,
+                                           ideal.design_from_measurement),
+              0.2)
+        << c.name << ": " << r.BriefReport();
+    EXPECT_NEAR(r.residual_rms_um, 0.5, 0.06) << c.name;
+    EXPECT_GT(r.overlap_fraction, 0.99) << c.name;
+    ASSERT_EQ(r.stages.size(), 2u);
+    EXPECT_EQ(r.stages[0].name, "initial guess");
+    EXPECT_EQ(r.stages[1].name, "exact refinement");
+    EXPECT_EQ(r.rotationally_symmetric, c.undetermined > 0 && c.design != &toric) << c.name;
+    // Where the pose is fully determined, it is the true one to within the noise's effect.
+    if (c.undetermined == 0) {
+      EXPECT_LT(
+          testing::MaxErrorInSigmas(r.design_from_measurement, measurement_from_design.Inverse(),
+                                    r.standard_uncertainty),
+          5.0)
+          << r.BriefReport();
+    }
+  }
+}
+
+TEST(RegisterLens, StartsFromAGivenPoseWithoutTheGuess) {
+  const auto freeform = testing::TestFreeform();
+  const Rigid3d measurement_from_design = Misplacement(2, 1);
+  const auto points = SampleMeasurement(freeform, measurement_from_design, 0.3, 41);
+  LensRegistrationOptions o;
+  o.automatic_initial_guess = false;
+  o.initial_design_from_measurement =
+      Rigid3d::FromAxisAngle(Vec3(1, 0, 0), 0.003, Vec3(0.05, 0, 0)) *
+      measurement_from_design.Inverse();
+  const RegistrationResult r = RegisterLens(freeform, points, o);
+  ASSERT_EQ(r.stages.size(), 1u);
+  EXPECT_TRUE(r.converged);
+  EXPECT_LT(testing::MaxErrorInSigmas(r.design_from_measurement, measurement_from_design.Inverse(),
+                                      r.standard_uncertainty),
+            5.0)
+      << r.BriefReport();
+  EXPECT_NE(r.BriefReport().find("exact refinement"), std::string::npos);
+}
+
+TEST(RegisterLens, InvalidInputThrows) {
+  const auto sphere = testing::TestSphere();
+  EXPECT_THROW(RegisterLens(sphere, {}, {}), InvalidInputError);
+  LensRegistrationOptions o;
+  o.exact.max_iterations = -1;
+  EXPECT_THROW(RegisterLens(sphere, {Vec3::Zero()}, o), InvalidInputError);
+}
+
+}  // namespace
+}  // namespace lensqc::registration
