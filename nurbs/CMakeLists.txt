@@ -1,0 +1,15 @@
+# OpenCASCADE lives only in this module's .cc files; the public headers expose lensqc, Eigen and std
+# types. Debian's OCCT targets carry no include directories, so add them here, as SYSTEM.
+add_library(lensqc_nurbs
+  design_io.cc
+  face_surface.cc
+  sample_designs.cc
+)
+target_include_directories(lensqc_nurbs PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(lensqc_nurbs SYSTEM PRIVATE ${OpenCASCADE_INCLUDE_DIR})
+target_link_libraries(lensqc_nurbs
+  PUBLIC lensqc_core
+  PRIVATE lensqc_nanoflann
+          TKernel TKMath TKG2d TKG3d TKGeomBase TKGeomAlgo TKBRep TKTopAlgo
+          TKXSBase TKSTEP TKSTEPBase TKSTEPAttr TKSTEP209 TKIGES)
+lensqc_target_options(lensqc_nurbs)

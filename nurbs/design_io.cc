@@ -1,0 +1,405 @@
+// STEP and IGES reading and writing. OpenCASCADE's data-exchange layer keeps its settings in
+// process-wide statics (Interface_Static), so every read and write holds one mutex.
+#include <unistd.h>
+
+#include <BRepAdaptor_Surface.hxx>
+#include <BRepBuilderAPI_MakeFace.hxx>
+#include <BRepGProp.hxx>
+#include <BRep_Tool.hxx>
+#include <GProp_GProps.hxx>
+#include <GeomConvert.hxx>
+#include <Geom_BSplineSurface.hxx>
+#include <Geom_RectangularTrimmedSurface.hxx>
+#include <IFSelect_ReturnStatus.hxx>
+#include <IGESControl_Controller.hxx>
+#include <IGESControl_Reader.hxx>
+#include <IGESControl_Writer.hxx>
+#include <IGESData_GlobalSection.hxx>
+#include <IGESData_IGESModel.hxx>
+#include <Interface_Check.hxx>
+#include <Interface_CheckIterator.hxx>
+#include <Interface_InterfaceModel.hxx>
+#include <Interface_Static.hxx>
+#include <Message.hxx>
+#include <Message_Messenger.hxx>
+#include <Message_Printer.hxx>
+#include <Message_SequenceOfPrinters.hxx>
+#include <Precision.hxx>
+#include <STEPControl_Reader.hxx>
+#include <STEPControl_Writer.hxx>
+#include <Standard_Failure.hxx>
+#include <TColStd_SequenceOfAsciiString.hxx>
+#include <TCollection_AsciiString.hxx>
+#include <TCollection_HAsciiString.hxx>
+#include <TopExp.hxx>
+#include <TopTools_IndexedMapOfShape.hxx>
+#include <TopoDS.hxx>
+#include <TopoDS_Face.hxx>
+#include <TopoDS_Shape.hxx>
+#include <XSControl_TransferReader.hxx>
+#include <XSControl_WorkSession.hxx>
+#include <algorithm>
+#include <cctype>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+#include <system_error>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "nurbs/design.h"
+#include "nurbs/face_surface.h"
+
+namespace lensqc::nurbs {
+namespace {
+
+enum class Format { kStep, kIges, kUnknown };
+
+std::mutex& ExchangeMutex() {
+  static std::mutex m;
+  return m;
+}
+
+// OCCT reports through its default messenger on stdout; lensqc keeps stdout for results. The
+// default printers are replaced by one that keeps the failure messages of the current read (all
+// reads hold ExchangeMutex), so that they can go into the exception's text.
+class FailCollector final : public Message_Printer {
+ public:
+  mutable std::vector<std::string> fails;  // written under ExchangeMutex only
+
+ protected:
+  void send(const TCollection_AsciiString& text, const Message_Gravity gravity) const override {
+    if (gravity >= Message_Fail && fails.size() < 20) fails.emplace_back(text.ToCString());
+  }
+};
+
+FailCollector& OcctFailures() {
+  static Handle(FailCollector) collector = [] {
+    Handle(FailCollector) c = new FailCollector;
+    const Handle(Message_Messenger)& messenger = Message::DefaultMessenger();
+    Message_SequenceOfPrinters printers = messenger->Printers();
+    for (Message_SequenceOfPrinters::Iterator it(printers); it.More(); it.Next())
+      messenger->RemovePrinter(it.Value());
+    messenger->AddPrinter(c);
+    return c;
+  }();
+  return *collector;
+}
+
+// Starts collecting OCCT's failure messages for one read or write (under ExchangeMutex).
+void QuietOcctMessages() { OcctFailures().fails.clear(); }
+
+// The first failure message OCCT reported since QuietOcctMessages, trimmed, or "".
+std::string FirstOcctFailure() {
+  for (std::string text : OcctFailures().fails) {
+    const size_t a = text.find_first_not_of(" *\t\r\n");
+    const size_t b = text.find_last_not_of(" *\t\r\n");
+    if (a != std::string::npos) return text.substr(a, b - a + 1);
+  }
+  return "";
+}
+
+Format FormatOf(const std::filesystem::path& path) {
+  std::string ext = path.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  if (ext == ".step" || ext == ".stp") return Format::kStep;
+  if (ext == ".iges" || ext == ".igs") return Format::kIges;
+  return Format::kUnknown;
+}
+
+// "entities #12, #40 failed: <first message>" from a check list, or "" when nothing failed.
+std::string FailedEntities(const Interface_CheckIterator& checks,
+                           const Handle(Interface_InterfaceModel) & model) {
+  std::vector<std::string> labels;
+  std::string first;
+  for (Interface_CheckIterator it = checks; it.More(); it.Next()) {
+    const Handle(Interface_Check)& check = it.Value();
+    if (check.IsNull() || !check->HasFailed()) continue;
+    std::string label = Str(it.Number());
+    if (!model.IsNull() && !check->Entity().IsNull()) {
+      Handle(TCollection_HAsciiString) s = model->StringLabel(check->Entity());
+      if (!s.IsNull()) label = s->ToCString();
+    }
+    labels.push_back(label);
+    if (first.empty() && check->NbFails() > 0) {
+      first = check->CFail(1);
+      const size_t a = first.find_first_not_of(" \t");
+      first = a == std::string::npos ? "" : first.substr(a);
+    }
+  }
+  if (labels.empty()) return "";
+  std::ostringstream out;
+  out << (labels.size() == 1 ? "entity " : "entities ");
+  for (size_t i = 0; i < labels.size() && i < 10; ++i) out << (i ? ", " : "") << labels[i];
+  if (labels.size() > 10) out << " and " << labels.size() - 10 << " more";
+  out << " failed";
+  if (!first.empty()) out << ": " << first;
+  return out.str();
+}
+
+const char* SurfaceTypeName(const TopoDS_Face& face) {
+  switch (BRepAdaptor_Surface(face).GetType()) {
+    case GeomAbs_Plane:
+      return "Plane";
+    case GeomAbs_Cylinder:
+      return "CylindricalSurface";
+    case GeomAbs_Cone:
+      return "ConicalSurface";
+    case GeomAbs_Sphere:
+      return "SphericalSurface";
+    case GeomAbs_Torus:
+      return "ToroidalSurface";
+    case GeomAbs_BezierSurface:
+      return "BezierSurface";
+    case GeomAbs_BSplineSurface:
+      return "BSplineSurface";
+    case GeomAbs_SurfaceOfRevolution:
+      return "SurfaceOfRevolution";
+    case GeomAbs_SurfaceOfExtrusion:
+      return "SurfaceOfExtrusion";
+    case GeomAbs_OffsetSurface:
+      return "OffsetSurface";
+    default:
+      return "OtherSurface";
+  }
+}
+
+// Area and centroid from OCCT; bounds and the xy-projected area from each face's ExactSurface
+// (built for every face; the chosen one is kept). A face that cannot be built is listed with a
+// projected area of 0, so the rule never picks it.
+std::vector<FaceInfo> DescribeFaces(const std::string& where,
+                                    const TopTools_IndexedMapOfShape& faces,
+                                    std::vector<std::shared_ptr<const ExactSurface>>* surfaces) {
+  std::vector<FaceInfo> infos;
+  for (int i = 1; i <= faces.Extent(); ++i) {
+    const TopoDS_Face& face = TopoDS::Face(faces(i));
+    FaceInfo info;
+    info.index = i - 1;
+    info.surface_type = SurfaceTypeName(face);
+    GProp_GProps props;
+    BRepGProp::SurfaceProperties(face, props);
+    info.area_mm2 = props.Mass();
+    const gp_Pnt c = props.CentreOfMass();
+    info.centroid = Vec3(c.X(), c.Y(), c.Z());
+    std::shared_ptr<const ExactSurface> surface;
+    try {
+      surface = internal::MakeFaceSurface(face, Str("face ", info.index, " of ", where));
+      info.bounds = surface->Bounds();
+      info.projected_area_xy_mm2 = internal::ProjectedAreaXy(*surface);
+    } catch (const Error& e) {
+      LogWarning(where, ": face ", info.index, " is skipped: ", e.what());
+    }
+    surfaces->push_back(surface);
+    infos.push_back(info);
+  }
+  return infos;
+}
+
+int ChooseFace(const std::vector<FaceInfo>& faces) {
+  double best_projected = 0;
+  for (const FaceInfo& f : faces)
+    best_projected = std::max(best_projected, f.projected_area_xy_mm2);
+  int chosen = -1;
+  for (const FaceInfo& f : faces) {
+    if (f.projected_area_xy_mm2 < 0.99 * best_projected) continue;
+    if (chosen < 0 || f.centroid.z() > faces[chosen].centroid.z()) chosen = f.index;
+  }
+  return std::max(chosen, 0);
+}
+
+// IGES readers accept a file cut short and transfer what they parsed; a complete IGES file ends
+// with its Terminate section, one line with 'T' in column 73.
+void CheckIgesComplete(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string line, last;
+  long number = 0, last_number = 0;
+  while (std::getline(in, line)) {
+    ++number;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.find_first_not_of(" \t") == std::string::npos) continue;
+    last = line;
+    last_number = number;
+  }
+  if (last.size() < 73 || last[72] != 'T')
+    throw InvalidInputError(AtLine(path.string(), last_number,
+                                   "not a complete IGES file (no Terminate section at the end)"));
+}
+
+struct Loaded {
+  TopoDS_Shape shape;
+  std::string declared_unit;
+  std::string failures;  // entities OCCT failed to load or transfer, "" if none
+};
+
+Loaded LoadShape(const std::string& where, Format format) {
+  Loaded out;
+  std::unique_ptr<XSControl_Reader> reader;
+  if (format == Format::kStep)
+    reader = std::make_unique<STEPControl_Reader>();
+  else
+    reader = std::make_unique<IGESControl_Reader>();
+  if (!Interface_Static::SetCVal("xstep.cascade.unit", "MM"))
+    throw SolverError("OpenCASCADE refused xstep.cascade.unit = MM");
+  const IFSelect_ReturnStatus status = reader->ReadFile(where.c_str());
+  Handle(Interface_InterfaceModel) model = reader->Model();
+  if (status != IFSelect_RetDone || model.IsNull() || model->NbEntities() == 0) {
+    std::string failed =
+        model.IsNull() ? "" : FailedEntities(reader->WS()->ModelCheckList(), model);
+    if (failed.empty()) failed = FirstOcctFailure();
+    throw InvalidInputError(Str(where, ": not a readable ",
+                                format == Format::kStep ? "STEP" : "IGES", " file",
+                                failed.empty() ? "" : " (" + failed + ")"));
+  }
+  if (format == Format::kStep) {
+    TColStd_SequenceOfAsciiString lengths, angles, solid_angles;
+    static_cast<STEPControl_Reader*>(reader.get())->FileUnits(lengths, angles, solid_angles);
+    out.declared_unit = lengths.IsEmpty() ? "unknown" : lengths.First().ToCString();
+  } else {
+    Handle(IGESData_IGESModel) iges = Handle(IGESData_IGESModel)::DownCast(model);
+    const Handle(TCollection_HAsciiString) name =
+        iges.IsNull() ? nullptr : iges->GlobalSection().UnitName();
+    out.declared_unit = name.IsNull() ? "unknown" : name->ToCString();
+  }
+  const std::string load_failures = FailedEntities(reader->WS()->ModelCheckList(), model);
+  const int roots = reader->TransferRoots();
+  const std::string transfer_failures =
+      FailedEntities(reader->WS()->TransferReader()->LastCheckList(), model);
+  out.shape = roots > 0 ? reader->OneShape() : TopoDS_Shape();
+  if (out.shape.IsNull()) {
+    std::string why = !transfer_failures.empty() ? transfer_failures : load_failures;
+    throw InvalidInputError(Str(where, ": no shape could be transferred from ", model->NbEntities(),
+                                " entities", why.empty() ? "" : " (" + why + ")"));
+  }
+  out.failures = !transfer_failures.empty() ? transfer_failures : load_failures;
+  if (!out.failures.empty()) LogWarning(where, ": ", out.failures);
+  return out;
+}
+
+}  // namespace
+
+void DesignReadOptions::Validate() const {
+  if (face && *face < 0)
+    throw InvalidInputError(Str("DesignReadOptions: face must be 0 or more, got ", *face));
+}
+
+Design ReadDesign(const std::filesystem::path& path, const DesignReadOptions& options) {
+  options.Validate();
+  const std::string where = path.string();
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) throw IoError(where + ": no such file");
+  if (std::filesystem::is_directory(path, ec)) throw IoError(where + ": is a folder, not a file");
+  if (!std::ifstream(path, std::ios::binary).good()) throw IoError(where + ": cannot be opened");
+  const Format format = FormatOf(path);
+  if (format == Format::kUnknown)
+    throw InvalidInputError(where + ": unknown extension '" + path.extension().string() +
+                            "' (expected .step, .stp, .iges or .igs)");
+  if (format == Format::kIges) CheckIgesComplete(path);
+  Design design;
+  design.path = path;
+  design.format = format == Format::kStep ? "STEP" : "IGES";
+  std::vector<std::shared_ptr<const ExactSurface>> surfaces;
+  try {
+    std::lock_guard<std::mutex> lock(ExchangeMutex());
+    QuietOcctMessages();
+    Loaded loaded = LoadShape(where, format);
+    design.declared_unit = loaded.declared_unit;
+    TopTools_IndexedMapOfShape faces;
+    TopExp::MapShapes(loaded.shape, TopAbs_FACE, faces);
+    if (faces.IsEmpty())
+      throw InvalidInputError(where + ": the file holds no face" +
+                              (loaded.failures.empty() ? "" : " (" + loaded.failures + ")"));
+    design.faces = DescribeFaces(where, faces, &surfaces);
+  } catch (const Standard_Failure& e) {
+    throw InvalidInputError(Str(where, ": OpenCASCADE failed reading it: ", e.GetMessageString()));
+  }
+  const int n = static_cast<int>(design.faces.size());
+  if (options.face) {
+    if (*options.face >= n)
+      throw InvalidInputError(Str(where, ": face ", *options.face, " requested but the file has ",
+                                  n,
+                                  n == 1 ? " face (index 0)" : " faces (0 to " + Str(n - 1) + ")"));
+    design.face_index = *options.face;
+    design.selection_rule = Str("face ", design.face_index, " of ", n, ": chosen by the caller");
+  } else {
+    design.face_index = ChooseFace(design.faces);
+    const FaceInfo& f = design.faces[design.face_index];
+    design.selection_rule =
+        Str("face ", f.index, " of ", n, ": ", kSelectionRule, " (projected ",
+            f.projected_area_xy_mm2, " mm2, centroid z ", f.centroid.z(), " mm)");
+  }
+  design.surface = surfaces[design.face_index];
+  if (!design.surface)
+    throw InvalidInputError(Str(where, ": face ", design.face_index, " (",
+                                design.faces[design.face_index].surface_type,
+                                ") has no usable surface"));
+  LogInfo("read ", where, " (", design.format, ", unit ", design.declared_unit,
+          "): ", design.selection_rule);
+  return design;
+}
+
+void WriteDesign(const ExactSurface& surface, const std::filesystem::path& path) {
+  const std::string where = path.string();
+  const TopoDS_Face* face = internal::FaceOf(surface);
+  if (!face)
+    throw InvalidInputError(where + ": WriteDesign needs a surface made by lensqc::nurbs (" +
+                            surface.Describe() + ")");
+  const Format format = FormatOf(path);
+  if (format == Format::kUnknown)
+    throw InvalidInputError(where + ": unknown extension '" + path.extension().string() +
+                            "' (expected .step, .stp, .iges or .igs)");
+  std::error_code ec;
+  const std::filesystem::path folder = path.has_parent_path() ? path.parent_path() : ".";
+  if (!std::filesystem::is_directory(folder, ec)) throw IoError(where + ": folder does not exist");
+  const std::filesystem::path tmp = folder / Str(".", path.filename().string(), ".", ::getpid(),
+                                                 ".tmp", path.extension().string());
+  try {
+    std::lock_guard<std::mutex> lock(ExchangeMutex());
+    QuietOcctMessages();
+    TopoDS_Face out = *face;
+    if (internal::HasNaturalBoundary(surface)) {
+      // A bare B-spline face over the parameter box.
+      Handle(Geom_Surface) s = BRep_Tool::Surface(*face);
+      Handle(Geom_BSplineSurface) bs = Handle(Geom_BSplineSurface)::DownCast(s);
+      UvBox box = surface.Domain();
+      if (bs.IsNull()) {  // the box's patch, converted: same geometry, new parametrisation
+        bs = GeomConvert::SurfaceToBSplineSurface(new Geom_RectangularTrimmedSurface(
+            s, box.min.x(), box.max.x(), box.min.y(), box.max.y()));
+        bs->Bounds(box.min.x(), box.max.x(), box.min.y(), box.max.y());
+      }
+      BRepBuilderAPI_MakeFace make(bs, box.min.x(), box.max.x(), box.min.y(), box.max.y(),
+                                   Precision::Confusion());
+      if (!make.IsDone()) throw InvalidInputError(where + ": could not make a face to write");
+      out = make.Face();
+    }
+    bool ok = false;
+    if (format == Format::kStep) {
+      STEPControl_Writer writer;
+      Interface_Static::SetCVal("write.step.unit", "MM");
+      ok = writer.Transfer(out, STEPControl_AsIs) == IFSelect_RetDone &&
+           writer.Write(tmp.string().c_str()) == IFSelect_RetDone;
+    } else {
+      IGESControl_Controller::Init();
+      IGESControl_Writer writer("MM", 0);
+      if (writer.AddShape(out)) {
+        writer.ComputeModel();
+        ok = writer.Write(tmp.string().c_str());
+      }
+    }
+    if (!ok) {
+      std::filesystem::remove(tmp, ec);
+      throw IoError(where + ": OpenCASCADE could not write the file");
+    }
+  } catch (const Standard_Failure& e) {
+    std::filesystem::remove(tmp, ec);
+    throw IoError(Str(where, ": OpenCASCADE failed writing it: ", e.GetMessageString()));
+  }
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) {
+    const std::string why = ec.message();
+    std::filesystem::remove(tmp, ec);
+    throw IoError(where + ": cannot rename the temporary file into place: " + why);
+  }
+}
+
+}  // namespace lensqc::nurbs

@@ -1,0 +1,366 @@
+#include "nurbs/sample_designs.h"
+
+#include <BRepBuilderAPI_MakeFace.hxx>
+#include <Eigen/LU>
+#include <GeomConvert.hxx>
+#include <Geom_BSplineSurface.hxx>
+#include <Geom_RectangularTrimmedSurface.hxx>
+#include <Geom_SphericalSurface.hxx>
+#include <Geom_ToroidalSurface.hxx>
+#include <Precision.hxx>
+#include <Standard_Failure.hxx>
+#include <TColStd_Array1OfInteger.hxx>
+#include <TColStd_Array1OfReal.hxx>
+#include <TColStd_Array2OfReal.hxx>
+#include <TColgp_Array2OfPnt.hxx>
+#include <TopoDS_Face.hxx>
+#include <algorithm>
+#include <cmath>
+#include <gp_Ax3.hxx>
+#include <gp_Trsf.hxx>
+#include <vector>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "core/power.h"
+#include "nurbs/face_surface.h"
+
+namespace lensqc::nurbs {
+namespace {
+
+// Rounds a parameter half-width up to a multiple of 1/64 mm, so that the end knots are exact in
+// STEP and IGES.
+double RoundUpBinary(double x) { return std::ceil(x * 64.0) / 64.0; }
+
+double BlankRadius(const SampleDesignSpec& spec) { return 0.5 * spec.blank_diameter_mm + 1.0; }
+
+// Half-width of the square interpolation grid of the polynomial samples.
+double GridHalfWidth(const SampleDesignSpec& spec) {
+  return std::ceil(BlankRadius(spec) / spec.grid_step_mm) * spec.grid_step_mm;
+}
+
+double SphereZ(double radius, double r2) { return -(radius - std::sqrt(radius * radius - r2)); }
+
+// Same surface, knots mapped affinely so that the parameter box is [-hu, hu] x [-hv, hv].
+Handle(Geom_BSplineSurface)
+    Reparametrize(const Handle(Geom_BSplineSurface) & s, double hu, double hv) {
+  TColStd_Array1OfReal uk(1, s->NbUKnots()), vk(1, s->NbVKnots());
+  s->UKnots(uk);
+  s->VKnots(vk);
+  auto map = [](TColStd_Array1OfReal& k, double h) {
+    const double k0 = k.First(), k1 = k.Last();
+    for (int i = k.Lower(); i <= k.Upper(); ++i) k(i) = -h + 2 * h * (k(i) - k0) / (k1 - k0);
+    k(k.Lower()) = -h;
+    k(k.Upper()) = h;
+  };
+  map(uk, hu);
+  map(vk, hv);
+  TColgp_Array2OfPnt poles(1, s->NbUPoles(), 1, s->NbVPoles());
+  s->Poles(poles);
+  TColStd_Array2OfReal weights(1, s->NbUPoles(), 1, s->NbVPoles());
+  s->Weights(weights);
+  TColStd_Array1OfInteger um(1, s->NbUKnots()), vm(1, s->NbVKnots());
+  s->UMultiplicities(um);
+  s->VMultiplicities(vm);
+  return new Geom_BSplineSurface(poles, weights, uk, vk, um, vm, s->UDegree(), s->VDegree());
+}
+
+// The lens patch of an elementary surface of revolution around u = pi, v = 0, as a B-spline with
+// the parameter box [-hu, hu] x [-hv, hv] (mm-like).
+Handle(Geom_BSplineSurface)
+    ConvertPatch(const Handle(Geom_Surface) & s, double au, double av, double hu, double hv) {
+  Handle(Geom_RectangularTrimmedSurface) patch =
+      new Geom_RectangularTrimmedSurface(s, M_PI - au, M_PI + au, -av, av);
+  return Reparametrize(GeomConvert::SurfaceToBSplineSurface(patch), hu, hv);
+}
+
+// Poles on the y axis, the patch on the equator around the apex (0, 0, 0): u along x, v along y.
+Handle(Geom_BSplineSurface) MakeSphere(double radius, double rho) {
+  const double hv = RoundUpBinary(std::asin(rho / radius) * radius);
+  const double a = hv / radius;
+  const gp_Ax3 frame(gp_Pnt(0, 0, -radius), gp_Dir(0, 1, 0), gp_Dir(0, 0, -1));
+  return ConvertPatch(new Geom_SphericalSurface(frame, radius), a, a, hv, hv);
+}
+
+Handle(Geom_BSplineSurface) MakeToric(const SampleDesignSpec& spec, double rho) {
+  const double big = std::max(spec.radius_x_mm, spec.radius_y_mm);
+  const double minor = std::min(spec.radius_x_mm, spec.radius_y_mm);
+  Handle(Geom_BSplineSurface) s;
+  if (big - minor < 1e-9 * big) {
+    s = MakeSphere(big, rho);
+  } else {
+    // Torus axis along y: the major circle runs through the xz plane (radius `big` along x at the
+    // outer equator), the minor circle (radius `minor`) along y.
+    const double hv = RoundUpBinary(std::asin(rho / minor) * minor);
+    const double av = hv / minor;
+    const double major = big - minor;
+    const double hu =
+        RoundUpBinary(std::asin(std::min(1.0, rho / (major + minor * std::cos(av)))) * big);
+    const double au = hu / big;
+    const gp_Ax3 frame(gp_Pnt(0, 0, -big), gp_Dir(0, 1, 0), gp_Dir(0, 0, -1));
+    s = ConvertPatch(new Geom_ToroidalSurface(frame, major, minor), au, av, hu, hv);
+  }
+  // The built surface has `big` along x; turn it so that radius_x is in the xz meridian, then by
+  // the axis.
+  double angle_deg = spec.axis_deg + (spec.radius_y_mm > spec.radius_x_mm ? 90.0 : 0.0);
+  if (angle_deg != 0.0) {
+    gp_Trsf rot;
+    rot.SetRotation(gp_Ax1(gp_Pnt(0, 0, 0), gp_Dir(0, 0, 1)), angle_deg * M_PI / 180.0);
+    s->Transform(rot);
+  }
+  return s;
+}
+
+// Cox-de Boor: value (deriv = 0) or first derivative (deriv = 1) of the cubic basis function i of
+// the flat knot vector t at x (x below the last knot).
+double CubicBasis(const std::vector<double>& t, int i, double x, int deriv) {
+  // Degree-0 to degree-3 triangle of the four spans around basis i.
+  double n[4][5] = {};
+  for (int k = 0; k < 4; ++k) n[0][k] = (t[i + k] <= x && x < t[i + k + 1]) ? 1.0 : 0.0;
+  const auto ratio = [](double a, double b) { return b > 0 ? a / b : 0.0; };
+  for (int p = 1; p <= 3; ++p)
+    for (int k = 0; k + p < 4; ++k)
+      n[p][k] = ratio(x - t[i + k], t[i + k + p] - t[i + k]) * n[p - 1][k] +
+                ratio(t[i + k + p + 1] - x, t[i + k + p + 1] - t[i + k + 1]) * n[p - 1][k + 1];
+  if (deriv == 0) return n[3][0];
+  return 3 * (ratio(n[2][0], t[i + 3] - t[i]) - ratio(n[2][1], t[i + 4] - t[i + 1]));
+}
+
+// Bicubic "complete" spline interpolation of z = f(x, y) on a square grid: values at the nodes,
+// the formula's first derivatives along the edges and its twist at the corners as end conditions,
+// so that the error is O(h^4) up to the patch edges. Knots are the nodes (binary fractions).
+// (GeomAPI_PointsToBSplineSurface::Interpolate on z-values was tried first: its end conditions
+// leave errors of 0.1 mm and curvatures of 2/mm in the last grid cell.)
+Handle(Geom_BSplineSurface) MakeInterpolated(const SampleDesignSpec& spec) {
+  const double w = GridHalfWidth(spec), step = spec.grid_step_mm;
+  const int nodes = static_cast<int>(std::lround(2 * w / step)) + 1;
+  const int poles = nodes + 2;
+  std::vector<double> node(nodes), flat;
+  for (int i = 0; i < nodes; ++i) node[i] = -w + i * step;
+  for (int k = 0; k < 3; ++k) flat.push_back(node.front());
+  flat.insert(flat.end(), node.begin(), node.end());
+  for (int k = 0; k < 3; ++k) flat.push_back(node.back());
+  // Collocation rows: value at node 0, slope at node 0, values at the interior nodes, slope and
+  // value at the last node.
+  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(poles, poles);
+  a(0, 0) = 1;
+  a(1, 0) = -3 / step;
+  a(1, 1) = 3 / step;
+  for (int i = 1; i + 1 < nodes; ++i)
+    for (int j = std::max(0, i - 1); j <= std::min(poles - 1, i + 3); ++j)
+      a(i + 1, j) = CubicBasis(flat, j, node[i], 0);
+  a(poles - 2, poles - 2) = -3 / step;
+  a(poles - 2, poles - 1) = 3 / step;
+  a(poles - 1, poles - 1) = 1;
+  const Eigen::PartialPivLU<Eigen::MatrixXd> lu(a);
+  // Right-hand side from node values and the two end slopes.
+  const auto rhs = [&](const auto& value, double slope0, double slope1) {
+    Eigen::VectorXd b(poles);
+    b(0) = value(0);
+    b(1) = slope0;
+    for (int i = 1; i + 1 < nodes; ++i) b(i + 1) = value(i);
+    b(poles - 2) = slope1;
+    b(poles - 1) = value(nodes - 1);
+    return b;
+  };
+  const double e = 1e-3;  // central differences of the closed form
+  const auto f = [&](double x, double y) { return SampleDesignZ(spec, x, y); };
+  const auto fx = [&](double x, double y) { return (f(x + e, y) - f(x - e, y)) / (2 * e); };
+  const auto fy = [&](double x, double y) { return (f(x, y + e) - f(x, y - e)) / (2 * e); };
+  const auto fxy = [&](double x, double y) {
+    return (f(x + e, y + e) - f(x + e, y - e) - f(x - e, y + e) + f(x - e, y - e)) / (4 * e * e);
+  };
+  // Along x for every grid row, and for the y-slopes of the two end rows.
+  Eigen::MatrixXd q(poles, nodes), qy(poles, 2);
+  for (int j = 0; j < nodes; ++j)
+    q.col(j) = lu.solve(rhs([&](int i) { return f(node[i], node[j]); }, fx(node[0], node[j]),
+                            fx(node[nodes - 1], node[j])));
+  for (int end = 0; end < 2; ++end) {
+    const double y = end == 0 ? node[0] : node[nodes - 1];
+    qy.col(end) = lu.solve(
+        rhs([&](int i) { return fy(node[i], y); }, fxy(node[0], y), fxy(node[nodes - 1], y)));
+  }
+  // Along y for every pole column; pole abscissae from interpolating x itself (slope 1).
+  const Eigen::VectorXd coord = lu.solve(rhs([&](int i) { return node[i]; }, 1.0, 1.0));
+  TColgp_Array2OfPnt pts(1, poles, 1, poles);
+  for (int k = 0; k < poles; ++k) {
+    const Eigen::VectorXd col = lu.solve(rhs([&](int j) { return q(k, j); }, qy(k, 0), qy(k, 1)));
+    for (int l = 0; l < poles; ++l) pts(k + 1, l + 1) = gp_Pnt(coord(k), coord(l), col(l));
+  }
+  TColStd_Array1OfReal knots(1, nodes);
+  TColStd_Array1OfInteger mults(1, nodes);
+  for (int i = 0; i < nodes; ++i) {
+    knots(i + 1) = node[i];
+    mults(i + 1) = (i == 0 || i == nodes - 1) ? 4 : 1;
+  }
+  return new Geom_BSplineSurface(pts, knots, knots, mults, mults, 3, 3);
+}
+
+// Progressive: the corridor's smooth add in curvature (1/mm) and its double integral F.
+struct Corridor {
+  double c = 0, F = 0;
+};
+Corridor ProgressiveCorridor(const SampleDesignSpec& spec, double y) {
+  const double c_max = spec.add_dpt / (1000.0 * (spec.refractive_index - 1.0));
+  const double len = spec.y_fit_mm - spec.y_near_mm;
+  const double t_raw = (spec.y_fit_mm - y) / len;
+  Corridor out;
+  if (t_raw <= 0) return out;
+  if (t_raw <= 1) {
+    const double t = t_raw, t3 = t * t * t;
+    out.c = c_max * t3 * (10 - 15 * t + 6 * t * t);
+    out.F = len * len * c_max * t3 * t * t * (t * t / 7 - t / 2 + 0.5);
+  } else {
+    const double d = t_raw - 1;
+    out.c = c_max;
+    out.F = len * len * c_max * (1.0 / 7 + 0.5 * d + 0.5 * d * d);
+  }
+  return out;
+}
+
+void Require(bool ok, const char* field, const std::string& why) {
+  if (!ok) throw InvalidInputError(Str("sample design: ", field, " ", why));
+}
+
+}  // namespace
+
+std::string ToString(SampleDesignKind kind) {
+  switch (kind) {
+    case SampleDesignKind::kSphere:
+      return "sphere";
+    case SampleDesignKind::kToric:
+      return "toric";
+    case SampleDesignKind::kAsphere:
+      return "asphere";
+    case SampleDesignKind::kProgressive:
+      return "progressive";
+  }
+  return "unknown";
+}
+
+SampleDesignKind ParseSampleDesignKind(const std::string& name) {
+  for (auto kind : {SampleDesignKind::kSphere, SampleDesignKind::kToric, SampleDesignKind::kAsphere,
+                    SampleDesignKind::kProgressive})
+    if (name == ToString(kind)) return kind;
+  throw InvalidInputError(
+      Str("unknown sample design '", name, "' (expected sphere, toric, asphere or progressive)"));
+}
+
+void SampleDesignSpec::Validate() const {
+  const double rho = 0.5 * blank_diameter_mm + 1.0;
+  Require(std::isfinite(blank_diameter_mm) && blank_diameter_mm > 0 && blank_diameter_mm <= 200,
+          "blank_diameter_mm", "must be in (0, 200] mm");
+  Require(std::isfinite(grid_step_mm) && grid_step_mm > 0 && grid_step_mm <= 10 &&
+              std::floor(grid_step_mm * 1024) == grid_step_mm * 1024,
+          "grid_step_mm", "must be a binary fraction k/1024 in (0, 10] mm");
+  switch (kind) {
+    case SampleDesignKind::kSphere:
+      Require(std::isfinite(radius_mm) && radius_mm > rho, "radius_mm",
+              Str("must exceed the blank radius plus 1 mm (", rho, " mm)"));
+      break;
+    case SampleDesignKind::kToric:
+      Require(std::isfinite(radius_x_mm) && radius_x_mm > rho, "radius_x_mm",
+              Str("must exceed the blank radius plus 1 mm (", rho, " mm)"));
+      Require(std::isfinite(radius_y_mm) && radius_y_mm > rho, "radius_y_mm",
+              Str("must exceed the blank radius plus 1 mm (", rho, " mm)"));
+      Require(std::isfinite(axis_deg), "axis_deg", "must be finite");
+      break;
+    case SampleDesignKind::kAsphere: {
+      Require(std::isfinite(radius_mm) && radius_mm > 0, "radius_mm", "must be positive");
+      Require(std::isfinite(conic_constant), "conic_constant", "must be finite");
+      // The square grid's corners must lie where the conic is defined.
+      const double r = GridHalfWidth(*this) * std::sqrt(2.0);
+      Require(
+          1 - (1 + conic_constant) * r * r / (radius_mm * radius_mm) > 0, "radius_mm",
+          Str("and conic_constant leave the conic undefined at the patch corner r = ", r, " mm"));
+      break;
+    }
+    case SampleDesignKind::kProgressive: {
+      Require(std::isfinite(add_dpt) && add_dpt >= 1.0 && add_dpt <= 3.0, "add_dpt",
+              "must be in [1, 3] D");
+      Require(std::isfinite(refractive_index) && refractive_index > 1 && refractive_index < 3,
+              "refractive_index", "must be in (1, 3)");
+      Require(std::isfinite(base_dpt) && base_dpt > 0, "base_dpt", "must be positive");
+      Require(std::isfinite(y_fit_mm) && std::isfinite(y_near_mm) && y_fit_mm > y_near_mm,
+              "y_near_mm", "must lie below y_fit_mm");
+      const double base_r = 1000.0 * (refractive_index - 1) / base_dpt;
+      const double r = GridHalfWidth(*this) * std::sqrt(2.0);
+      Require(base_r > r, "base_dpt",
+              Str("gives a base radius of ", base_r, " mm, below the patch corner r = ", r, " mm"));
+      break;
+    }
+  }
+}
+
+double SampleDesignZ(const SampleDesignSpec& spec, double x, double y) {
+  const double r2 = x * x + y * y;
+  switch (spec.kind) {
+    case SampleDesignKind::kSphere:
+      return SphereZ(spec.radius_mm, r2);
+    case SampleDesignKind::kToric: {
+      // Into the frame where radius `big` lies along x', then the torus with its axis along y'.
+      const double big = std::max(spec.radius_x_mm, spec.radius_y_mm);
+      const double minor = std::min(spec.radius_x_mm, spec.radius_y_mm);
+      const double a =
+          -(spec.axis_deg + (spec.radius_y_mm > spec.radius_x_mm ? 90.0 : 0.0)) * M_PI / 180;
+      const double xp = std::cos(a) * x - std::sin(a) * y, yp = std::sin(a) * x + std::cos(a) * y;
+      const double rho = (big - minor) + std::sqrt(minor * minor - yp * yp);
+      return -big + std::sqrt(rho * rho - xp * xp);
+    }
+    case SampleDesignKind::kAsphere: {
+      const double c = 1.0 / spec.radius_mm;
+      return -c * r2 / (1 + std::sqrt(1 - (1 + spec.conic_constant) * c * c * r2));
+    }
+    case SampleDesignKind::kProgressive: {
+      const double base_r = 1000.0 * (spec.refractive_index - 1) / spec.base_dpt;
+      const Corridor k = ProgressiveCorridor(spec, y);
+      return SphereZ(base_r, r2) - 0.5 * k.c * x * x - k.F;
+    }
+  }
+  return 0;
+}
+
+std::shared_ptr<const ExactSurface> MakeSampleDesign(const SampleDesignSpec& spec) {
+  spec.Validate();
+  const double rho = BlankRadius(spec);
+  std::string what;
+  switch (spec.kind) {
+    case SampleDesignKind::kSphere:
+      what = Str("sample sphere R ", spec.radius_mm, " mm");
+      break;
+    case SampleDesignKind::kToric:
+      what = Str("sample toric Rx ", spec.radius_x_mm, " mm Ry ", spec.radius_y_mm, " mm axis ",
+                 spec.axis_deg, " deg");
+      break;
+    case SampleDesignKind::kAsphere:
+      what = Str("sample asphere R ", spec.radius_mm, " mm k ", spec.conic_constant);
+      break;
+    case SampleDesignKind::kProgressive:
+      what = Str("sample progressive base ", spec.base_dpt, " D add ", spec.add_dpt, " D n ",
+                 spec.refractive_index);
+      break;
+  }
+  try {
+    Handle(Geom_BSplineSurface) s;
+    switch (spec.kind) {
+      case SampleDesignKind::kSphere:
+        s = MakeSphere(spec.radius_mm, rho);
+        break;
+      case SampleDesignKind::kToric:
+        s = MakeToric(spec, rho);
+        break;
+      case SampleDesignKind::kAsphere:
+      case SampleDesignKind::kProgressive:
+        s = MakeInterpolated(spec);
+        break;
+    }
+    BRepBuilderAPI_MakeFace make(s, Precision::Confusion());
+    if (!make.IsDone()) throw SolverError("MakeSampleDesign: could not make a face of " + what);
+    return internal::MakeFaceSurface(make.Face(), what);
+  } catch (const Standard_Failure& e) {
+    throw SolverError(
+        Str("MakeSampleDesign: OpenCASCADE failed on ", what, ": ", e.GetMessageString()));
+  }
+}
+
+}  // namespace lensqc::nurbs

@@ -1,0 +1,73 @@
+// Reproducible sample lens designs for tests, benches and `lensqc make-sample`.
+//
+// Every sample is a convex front surface: apex at the origin, optical axis +z, the surface below
+// the apex (z = -sag), its parameter patch covering at least the blank's circle (plus 1 mm).
+// (The progressive's F puts z(0, 0) = -F(0) = 0.26 um below the origin with the defaults.)
+// Parameters (u, v) are close to millimetres, (0, 0) at the apex; u runs along x and v along y
+// except for a toric, whose u follows the meridian of the larger radius.
+//
+// - kSphere: radius R. An EXACT rational B-spline: a Geom_SphericalSurface with its poles on the
+//   y axis, so that the lens patch lies around the regular equator, trimmed and converted by
+//   GeomConvert, knots mapped affinely onto [-h, h] with h a multiple of 1/64 mm.
+// - kToric: sphero-cylinder, radius radius_x_mm in the xz meridian and radius_y_mm in the yz
+//   meridian, rotated by axis_deg about z. An EXACT rational B-spline of a torus patch at its outer
+//   equator: minor radius min(Rx, Ry), major radius |Rx - Ry|.
+// - kAsphere: conic of vertex radius R and conic constant k,
+//     sag(r) = r^2 / (R (1 + sqrt(1 - (1 + k) r^2 / R^2))),
+//   a bicubic polynomial B-spline interpolating z = -sag on a regular grid of grid_step_mm (a
+//   complete cubic spline: the formula's slopes at the edges), knots at the grid nodes.
+// - kProgressive: a progressive addition lens front surface, bicubic interpolation of
+//     z(x, y) = z_base(x, y) - 0.5 c(y) x^2 - F(y)
+//   where z_base is the sphere of radius R_b = 1000 (n - 1) / base_dpt,
+//     c(y) = A / (1000 (n - 1)) * s(t),  t = clamp((y_fit - y) / (y_fit - y_near), 0, 1),
+//     s(t) = 6 t^5 - 15 t^4 + 10 t^3 (C2 smoothstep),
+//   F'' = c with F(y_fit) = F'(y_fit) = 0, in closed form with L = y_fit - y_near:
+//     F = L^2 c_max (t^7/7 - t^6/2 + t^5/2)                       for 0 <= t <= 1,
+//     F = L^2 c_max (1/7 + (t - 1)/2 + (t - 1)^2/2), t unclamped   below y_near, 0 above y_fit.
+//   Along the corridor x = 0 the added curvature is umbilic and equals c(y), an add of A s(t)
+//   dioptres, to first order in the surface slope: the slope of the base and of F itself shorten
+//   it (defaults: 1.90 D instead of 2.00 at y_near, 1.66 D at y = -24 mm, with 0.1 D and 0.33 D
+//   of cylinder there).
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "core/exact_surface.h"
+
+namespace lensqc::nurbs {
+
+enum class SampleDesignKind { kSphere, kToric, kAsphere, kProgressive };
+
+// "sphere", "toric", "asphere", "progressive"; the parser throws InvalidInputError on other names.
+std::string ToString(SampleDesignKind kind);
+SampleDesignKind ParseSampleDesignKind(const std::string& name);
+
+struct SampleDesignSpec {
+  SampleDesignKind kind = SampleDesignKind::kSphere;
+  double blank_diameter_mm = 70.0;  // the patch covers this circle plus 1 mm
+  double radius_mm = 88.33;         // sphere radius; asphere vertex radius
+  double radius_x_mm = 80.0;        // toric: radius in the xz meridian
+  double radius_y_mm = 100.0;       // toric: radius in the yz meridian
+  double axis_deg = 0.0;            // toric: rotation of the meridians about +z, counter-clockwise
+  double conic_constant = 0.0;      // asphere: k (0 sphere, -1 paraboloid)
+  double base_dpt = 5.0;            // progressive: base curve surface power
+  double add_dpt = 2.0;             // progressive: addition A, 1.0 to 3.0 D
+  double refractive_index = 1.53;   // progressive: n, converts dioptres to curvature
+  double y_fit_mm = 4.0;            // progressive: top of the corridor (fitting cross side)
+  double y_near_mm = -14.0;         // progressive: where the full add is reached
+  double grid_step_mm = 0.5;  // asphere, progressive: interpolation grid step, a binary fraction;
+                              // y_fit and y_near on grid nodes keep the PAL's error O(h^4)
+
+  // Throws InvalidInputError naming the field if a value is out of range.
+  void Validate() const;
+};
+
+// Sag-type closed forms of the samples (z = -sag at (x, y)), for tests and for reporting the
+// interpolation error of the B-spline samples. Spheres and torics use their exact surface formula.
+double SampleDesignZ(const SampleDesignSpec& spec, double x_mm, double y_mm);
+
+// Builds the sample. Throws InvalidInputError (via Validate) for an invalid spec.
+std::shared_ptr<const ExactSurface> MakeSampleDesign(const SampleDesignSpec& spec);
+
+}  // namespace lensqc::nurbs

@@ -1,0 +1,194 @@
+// The ExactSurface of a face, on the sample designs: derivatives, foot points, tessellation.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "core/errors.h"
+#include "nurbs/sample_designs.h"
+#include "nurbs_test_util.h"
+#include "test_util.h"
+
+namespace lensqc::nurbs {
+namespace {
+
+TEST(FaceSurface, DerivativesMatchFiniteDifferences) {
+  for (const auto& [name, spec] : testing::AllSampleSpecs()) {
+    SCOPED_TRACE(name);
+    const auto s = MakeSampleDesign(spec);
+    const double h = 1e-4;
+    for (const Vec2& uv : testing::UvGrid(s->Domain(), 5)) {
+      const Vec2 c = s->Domain().Clamp(uv) * 0.98;  // keep the stencil inside the box
+      const SurfacePoint p = s->Evaluate(c);
+      const Vec2 du(h, 0), dv(0, h);
+      const auto pos = [&](const Vec2& q) { return s->Evaluate(q).position; };
+      const auto der_u = [&](const Vec2& q) { return s->Evaluate(q).du; };
+      EXPECT_LT((p.du - (pos(c + du) - pos(c - du)) / (2 * h)).norm(), 1e-6);
+      EXPECT_LT((p.dv - (pos(c + dv) - pos(c - dv)) / (2 * h)).norm(), 1e-6);
+      EXPECT_LT((p.duu - (der_u(c + du) - der_u(c - du)) / (2 * h)).norm(), 1e-6);
+      EXPECT_LT((p.duv - (der_u(c + dv) - der_u(c - dv)) / (2 * h)).norm(), 1e-6);
+      EXPECT_NEAR(p.normal.norm(), 1.0, 1e-12);
+      EXPECT_GT(p.normal.z(), 0.0);
+      EXPECT_LT(std::abs(p.normal.dot(p.du)), 1e-9 * p.du.norm());
+    }
+  }
+}
+
+// Points on the surface, and points moved along the normal by +-0.5 and +-2 mm, down to 0.01 mm
+// from the patch corners: the foot point is the original point.
+TEST(FaceSurface, FootPointsOnAndOffTheSurface) {
+  for (const auto& [name, spec] : testing::AllSampleSpecs()) {
+    SCOPED_TRACE(name);
+    const auto s = MakeSampleDesign(spec);
+    const UvBox box = s->Domain();
+    std::vector<Vec2> uvs = testing::UvGrid(box, 9);
+    const Vec2 eps(0.01, 0.01);
+    for (const Vec2& corner :
+         {box.min, box.max, Vec2(box.min.x(), box.max.y()), Vec2(box.max.x(), box.min.y())}) {
+      const Vec2 inward = (box.Center() - corner).cwiseSign();
+      uvs.push_back(corner + inward.cwiseProduct(eps));
+      uvs.push_back(corner + inward.cwiseProduct(Vec2(0.01, 3.0)));
+    }
+    for (const Vec2& uv : uvs) {
+      const SurfacePoint p = s->Evaluate(uv);
+      const bool on_box = !box.Contains(uv, -1e-12);
+      for (double offset : {0.0, 0.5, -0.5, 2.0, -2.0}) {
+        if (on_box && offset != 0.0) continue;  // beyond the edge the foot point moves
+        const Vec3 q = p.position + offset * p.normal;
+        const FootPoint fp = s->Project(q);
+        EXPECT_TRUE(fp.converged) << "uv " << uv.transpose() << " offset " << offset;
+        EXPECT_NEAR(fp.signed_distance_mm, offset, 1e-9) << "uv " << uv.transpose();
+        EXPECT_LT((fp.position - p.position).norm(), 1e-8) << "uv " << uv.transpose();
+        EXPECT_EQ(fp.inside, !on_box) << "uv " << uv.transpose();
+        const Vec2 seed = uv + Vec2(0.7, -0.4);
+        const FootPoint seeded = s->Project(q, &seed);
+        EXPECT_NEAR(seeded.signed_distance_mm, offset, 1e-9);
+      }
+    }
+  }
+}
+
+// Newton's foot point is the nearest of a dense set of surface samples, also beyond the edges and
+// corners of the patch, where it lands on the boundary (inside = false).
+TEST(FaceSurface, FootPointIsTheClosestPointIncludingTheBoundary) {
+  SampleDesignSpec spec;
+  spec.kind = SampleDesignKind::kProgressive;
+  const auto s = MakeSampleDesign(spec);
+  const UvBox box = s->Domain();
+  std::vector<Vec3> samples;
+  for (const Vec2& uv : testing::UvGrid(box, 301)) samples.push_back(s->Evaluate(uv).position);
+  auto rng = lensqc::testing::Rng(11);
+  std::uniform_real_distribution<double> xy(-45, 45), z(-12, 4);
+  int outside = 0;
+  for (int k = 0; k < 200; ++k) {
+    const Vec3 q(xy(rng), xy(rng), z(rng));
+    const FootPoint fp = s->Project(q);
+    ASSERT_TRUE(fp.converged);
+    double best = 1e300;
+    for (const Vec3& p : samples) best = std::min(best, (p - q).norm());
+    const double d = (fp.position - q).norm();
+    // No sample is nearer; inside, the offset is along the normal (orthogonality).
+    EXPECT_LE(d, best + 1e-9);
+    if (fp.inside) {
+      EXPECT_LT((q - fp.position).cross(fp.normal).norm(), 1e-9);
+    }
+    if (!fp.inside) {
+      ++outside;
+      EXPECT_FALSE(box.Contains(fp.uv, -1e-12));  // on the boundary
+    }
+  }
+  EXPECT_GT(outside, 10);
+  // Straight out beyond a corner: the foot point is the corner itself.
+  const SurfacePoint corner = s->Evaluate(box.max);
+  const Vec3 q = corner.position + 3.0 * (corner.du.normalized() + corner.dv.normalized());
+  const FootPoint fp = s->Project(q);
+  EXPECT_LT((fp.uv - box.max).norm(), 1e-12);
+  EXPECT_FALSE(fp.inside);
+}
+
+TEST(FaceSurface, ProjectAllIsDeterministicAndMatchesProject) {
+  SampleDesignSpec spec;
+  spec.kind = SampleDesignKind::kToric;
+  const auto s = MakeSampleDesign(spec);
+  auto rng = lensqc::testing::Rng(5);
+  std::uniform_real_distribution<double> xy(-34, 34), off(-1, 1);
+  std::vector<Vec3> queries;
+  for (int k = 0; k < 5000; ++k) {
+    const SurfacePoint p = s->Evaluate(Vec2(xy(rng), xy(rng)));
+    queries.push_back(p.position + off(rng) * p.normal);
+  }
+  const auto a = s->ProjectAll(queries), b = s->ProjectAll(queries);
+  ASSERT_EQ(a.size(), queries.size());
+  for (size_t i = 0; i < queries.size(); i += 1) {
+    EXPECT_EQ(a[i].uv, b[i].uv);
+    if (i % 97 == 0) {
+      const FootPoint one = s->Project(queries[i]);
+      EXPECT_EQ(one.uv, a[i].uv);
+      EXPECT_EQ(one.signed_distance_mm, a[i].signed_distance_mm);
+    }
+  }
+}
+
+// Independent check of a tessellation: every triangle sampled on a barycentric lattice of 28
+// points, each projected onto the surface from scratch.
+double DenseChordError(const ExactSurface& s, const Mesh& mesh) {
+  double worst = 0;
+  std::vector<Vec3> points;
+  constexpr int kN = 6;
+  for (const auto& t : mesh.triangles)
+    for (int i = 0; i <= kN; ++i)
+      for (int j = 0; i + j <= kN; ++j) {
+        const double a = double(i) / kN, b = double(j) / kN;
+        points.push_back((1 - a - b) * mesh.vertices[t[0]] + a * mesh.vertices[t[1]] +
+                         b * mesh.vertices[t[2]]);
+      }
+  for (const FootPoint& fp : s.ProjectAll(points))
+    worst = std::max(worst, std::abs(fp.signed_distance_mm));
+  return worst;
+}
+
+TEST(FaceSurface, TessellationMeetsTheChordTolerance) {
+  for (const auto& [name, spec] : testing::AllSampleSpecs()) {
+    if (spec.kind != SampleDesignKind::kToric && spec.kind != SampleDesignKind::kProgressive)
+      continue;
+    const auto s = MakeSampleDesign(spec);
+    for (double chord : {0.1, 0.02, 0.005}) {
+      SCOPED_TRACE(name + " chord " + std::to_string(chord));
+      const Tessellation t = s->Tessellate(chord);
+      EXPECT_EQ(t.requested_chord_mm, chord);
+      EXPECT_LE(t.achieved_chord_mm, chord);
+      EXPECT_GT(t.achieved_chord_mm, 0.2 * chord);  // not needlessly fine
+      EXPECT_NO_THROW(t.mesh.Validate());
+      ASSERT_EQ(t.mesh.normals.size(), t.mesh.vertices.size());
+      const double dense = DenseChordError(*s, t.mesh);
+      EXPECT_LE(dense, chord);
+      EXPECT_LE(dense, 1.05 * t.achieved_chord_mm + 1e-12);  // the reported figure is honest
+      // Counter-clockwise seen from +z, normals up, vertices on the surface.
+      for (const auto& tri : t.mesh.triangles) {
+        const Vec3 n = (t.mesh.vertices[tri[1]] - t.mesh.vertices[tri[0]])
+                           .cross(t.mesh.vertices[tri[2]] - t.mesh.vertices[tri[0]]);
+        ASSERT_GT(n.z(), 0.0);
+        ASSERT_GT(n.dot(t.mesh.normals[tri[0]]), 0.0);
+      }
+      const FootPoint v = s->Project(t.mesh.vertices[t.mesh.NumVertices() / 3]);
+      EXPECT_LT(std::abs(v.signed_distance_mm), 1e-9);
+    }
+  }
+}
+
+TEST(FaceSurface, TessellateRejectsBadChord) {
+  const auto s = MakeSampleDesign({});
+  EXPECT_THROW(s->Tessellate(0.0), InvalidInputError);
+  EXPECT_THROW(s->Tessellate(-1.0), InvalidInputError);
+  EXPECT_THROW(s->Tessellate(std::nan("")), InvalidInputError);
+}
+
+TEST(FaceSurface, DescribeNamesTheSurface) {
+  const auto s = MakeSampleDesign({});
+  EXPECT_NE(s->Describe().find("B-spline"), std::string::npos) << s->Describe();
+  EXPECT_NE(s->Describe().find("rational"), std::string::npos) << s->Describe();
+  EXPECT_NE(s->Describe().find("sphere"), std::string::npos) << s->Describe();
+}
+
+}  // namespace
+}  // namespace lensqc::nurbs

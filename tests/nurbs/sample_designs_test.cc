@@ -1,0 +1,179 @@
+#include "nurbs/sample_designs.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "core/errors.h"
+#include "core/power.h"
+#include "nurbs_test_util.h"
+
+namespace lensqc::nurbs {
+namespace {
+
+TEST(SampleDesigns, ApexAtOriginNormalUpAndBlankCovered) {
+  for (const auto& [name, spec] : testing::AllSampleSpecs()) {
+    SCOPED_TRACE(name);
+    const auto s = MakeSampleDesign(spec);
+    if (spec.kind != SampleDesignKind::kProgressive) {
+      const FootPoint apex = s->Project(Vec3(0, 0, 1));
+      EXPECT_LT(apex.position.norm(), 1e-9);
+      EXPECT_LT((apex.normal - Vec3::UnitZ()).norm(), 1e-9);
+      EXPECT_NEAR(apex.signed_distance_mm, 1.0, 1e-9);
+    } else {
+      // The corridor's add starts above the origin (y_fit = 4 mm): z(0, 0) = -F(0), not 0.
+      const Vec3 origin = s->Evaluate(Vec2(0, 0)).position;
+      EXPECT_NEAR(origin.z(), SampleDesignZ(spec, 0, 0), 1e-9);
+      EXPECT_LT(origin.z(), -1e-5);
+    }
+    // Every point of the 70 mm blank's rim has an inside foot point on the surface.
+    for (int k = 0; k < 72; ++k) {
+      const double a = k * M_PI / 36;
+      const Vec3 rim(35 * std::cos(a), 35 * std::sin(a), 0);
+      const Vec3 on = Vec3(rim.x(), rim.y(), SampleDesignZ(spec, rim.x(), rim.y()));
+      const FootPoint fp = s->Project(on);
+      EXPECT_TRUE(fp.inside) << "rim angle " << a;
+      EXPECT_LT(std::abs(fp.signed_distance_mm), 1e-5) << "rim angle " << a;
+      EXPECT_GT(fp.normal.z(), 0.8);
+    }
+    const Aabb box = s->Bounds();
+    EXPECT_LT(box.min.x(), -35);
+    EXPECT_GT(box.max.y(), 35);
+    if (spec.kind != SampleDesignKind::kProgressive) {
+      EXPECT_NEAR(box.max.z(), 0.0, 1e-6);
+    }
+  }
+}
+
+TEST(SampleDesigns, SphereCurvatureIsExact) {
+  SampleDesignSpec spec;
+  spec.radius_mm = 88.33;
+  const auto s = MakeSampleDesign(spec);
+  const Vec3 centre(0, 0, -88.33);
+  for (const Vec2& uv : testing::UvGrid(s->Domain(), 9)) {
+    const SurfacePoint p = s->Evaluate(uv);
+    EXPECT_NEAR((p.position - centre).norm(), 88.33, 1e-9);
+    EXPECT_LT((p.normal - (p.position - centre) / 88.33).norm(), 1e-9);
+    const SurfaceCurvature c = s->Curvature(uv);
+    EXPECT_NEAR(c.mean, 1 / 88.33, 1e-9);
+    EXPECT_NEAR(c.k1, 1 / 88.33, 1e-9);
+    EXPECT_NEAR(c.k2, 1 / 88.33, 1e-9);
+    EXPECT_NEAR(c.gaussian, 1 / (88.33 * 88.33), 1e-11);
+  }
+}
+
+TEST(SampleDesigns, ToricCurvaturesAndDirections) {
+  for (double axis_deg : {0.0, 30.0}) {
+    SampleDesignSpec spec;
+    spec.kind = SampleDesignKind::kToric;
+    spec.radius_x_mm = 80;
+    spec.radius_y_mm = 100;
+    spec.axis_deg = axis_deg;
+    const auto s = MakeSampleDesign(spec);
+    const double a = axis_deg * M_PI / 180;
+    const Vec3 x_dir(std::cos(a), std::sin(a), 0), y_dir(-std::sin(a), std::cos(a), 0);
+    const SurfaceCurvature c = s->Curvature(s->Project(Vec3(0, 0, 0)).uv);
+    EXPECT_NEAR(c.k1, 1.0 / 80, 1e-9);
+    EXPECT_NEAR(c.k2, 1.0 / 100, 1e-9);
+    EXPECT_NEAR(std::abs(c.dir1.dot(x_dir)), 1.0, 1e-9);
+    EXPECT_NEAR(std::abs(c.dir2.dot(y_dir)), 1.0, 1e-9);
+    EXPECT_FALSE(c.umbilic);
+    // The surface is the torus of the closed form everywhere on the patch.
+    for (const Vec2& uv : testing::UvGrid(s->Domain(), 7)) {
+      const Vec3 p = s->Evaluate(uv).position;
+      EXPECT_NEAR(p.z(), SampleDesignZ(spec, p.x(), p.y()), 1e-9);
+    }
+    // At n = 1.5: plus cylinder 500 (1/80 - 1/100) = 1.25 D, axis along the weaker (y) meridian.
+    const SurfacePower power = PowerFromCurvature(c, 1.5);
+    EXPECT_NEAR(power.cylinder_dpt, 1.25, 1e-6);
+    EXPECT_NEAR(power.axis_deg, 90 + axis_deg, 1e-6);
+  }
+}
+
+// The polynomial samples interpolate their formula; report the largest error over the patch.
+TEST(SampleDesigns, InterpolationErrorAgainstFormula) {
+  for (const auto& [name, spec] : testing::AllSampleSpecs()) {
+    if (spec.kind == SampleDesignKind::kSphere || spec.kind == SampleDesignKind::kToric) continue;
+    SCOPED_TRACE(name);
+    const auto s = MakeSampleDesign(spec);
+    double worst = 0;
+    const UvBox box = s->Domain();
+    for (double x = box.min.x(); x <= box.max.x(); x += 0.3125 * 0.55)
+      for (double y = box.min.y(); y <= box.max.y(); y += 0.3125 * 0.55) {
+        const Vec3 p = s->Evaluate(Vec2(x, y)).position;  // u = x, v = y for these samples
+        EXPECT_NEAR(p.x(), x, 1e-9);
+        EXPECT_NEAR(p.y(), y, 1e-9);
+        worst = std::max(worst, std::abs(p.z() - SampleDesignZ(spec, x, y)));
+      }
+    RecordProperty("max_interpolation_error_mm", std::to_string(worst));
+    std::printf("[ info     ] %s: largest |z - formula| over the patch: %.3e mm\n", name.c_str(),
+                worst);
+    EXPECT_LT(worst, 1e-5);
+  }
+}
+
+// Along the corridor x = 0 of z = f(x, y) (f_x = f_xy = 0 there) the principal curvatures are
+// -f_xx / sqrt(1 + f_y^2) across and -f_yy / (1 + f_y^2)^1.5 along; the formula's add c(y) is exact
+// to first order in the slope, so the add seen is A s(t) shortened by the slope (7 % at y_near)
+// and a little cylinder appears (0.1 D at y_near).
+TEST(SampleDesigns, ProgressiveCorridorShowsTheAdd) {
+  SampleDesignSpec spec;
+  spec.kind = SampleDesignKind::kProgressive;
+  const auto s = MakeSampleDesign(spec);
+  const double n = spec.refractive_index, h = 1e-2;
+  const auto f = [&](double x, double y) { return SampleDesignZ(spec, x, y); };
+  double previous_add = -1;
+  for (double y = 12; y >= -24; y -= 2) {
+    SCOPED_TRACE("y " + std::to_string(y));
+    const double t = std::clamp((spec.y_fit_mm - y) / (spec.y_fit_mm - spec.y_near_mm), 0.0, 1.0);
+    const double nominal_add = spec.add_dpt * t * t * t * (10 - 15 * t + 6 * t * t);
+    const double fy = (f(0, y + h) - f(0, y - h)) / (2 * h);
+    const double fxx = (f(h, y) - 2 * f(0, y) + f(-h, y)) / (h * h);
+    const double fyy = (f(0, y + h) - 2 * f(0, y) + f(0, y - h)) / (h * h);
+    const double k_across = -fxx / std::sqrt(1 + fy * fy);
+    const double k_along = -fyy / std::pow(1 + fy * fy, 1.5);
+    const SurfaceCurvature c = s->Curvature(Vec2(0, y));
+    // The B-spline has the formula's curvatures to 0.001 D.
+    EXPECT_NEAR(c.k1 + c.k2, k_across + k_along, 2e-3 / (1000 * (n - 1))) << "y " << y;
+    EXPECT_NEAR(c.k1 - c.k2, std::abs(k_across - k_along), 2e-3 / (1000 * (n - 1))) << "y " << y;
+    const SurfacePower p = PowerFromCurvature(c, n);
+    const double add = p.mean_sphere_dpt - spec.base_dpt;
+    if (y < spec.y_near_mm) continue;  // below, the growing slope shortens the add further
+    EXPECT_NEAR(add, nominal_add, 0.06 * nominal_add + 2e-3) << "y " << y;
+    EXPECT_LT(p.cylinder_dpt, 0.06 * spec.add_dpt) << "y " << y;  // umbilic to first order
+    if (y > spec.y_near_mm) {
+      EXPECT_GE(add, previous_add - 2e-3);  // grows down the corridor
+    }
+    previous_add = add;
+  }
+  // Distance zone: the base curve exactly; near zone: base plus the (slope-shortened) add.
+  EXPECT_NEAR(PowerFromCurvature(s->Curvature(Vec2(0, 10)), n).mean_sphere_dpt, 5.0, 1e-3);
+  EXPECT_NEAR(PowerFromCurvature(s->Curvature(Vec2(0, -14)), n).mean_sphere_dpt, 7.0, 0.2);
+}
+
+TEST(SampleDesigns, InvalidSpecsAreRejected) {
+  SampleDesignSpec spec;
+  spec.radius_mm = 30;  // below the 36 mm blank radius plus margin
+  EXPECT_THROW(MakeSampleDesign(spec), InvalidInputError);
+  spec = {};
+  spec.kind = SampleDesignKind::kProgressive;
+  spec.add_dpt = 3.5;
+  EXPECT_THROW(MakeSampleDesign(spec), InvalidInputError);
+  spec = {};
+  spec.grid_step_mm = 1.0 / 3;
+  EXPECT_THROW(spec.Validate(), InvalidInputError);
+  EXPECT_THROW(ParseSampleDesignKind("cylinder"), InvalidInputError);
+  EXPECT_EQ(ParseSampleDesignKind("progressive"), SampleDesignKind::kProgressive);
+  try {
+    spec = {};
+    spec.kind = SampleDesignKind::kToric;
+    spec.radius_y_mm = 10;
+    spec.Validate();
+    FAIL();
+  } catch (const InvalidInputError& e) {
+    EXPECT_NE(std::string(e.what()).find("radius_y_mm"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace lensqc::nurbs
