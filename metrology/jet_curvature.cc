@@ -34,12 +34,28 @@ void JetOptions::Validate() const {
   if (!towards.allFinite() || towards.norm() == 0)
     throw InvalidInputError("JetOptions.towards must be a finite non-zero direction");
   if (threads < 0) throw InvalidInputError(Str("JetOptions.threads must be >= 0, got ", threads));
+  if (!(radius_mm >= 0 && std::isfinite(radius_mm)))
+    throw InvalidInputError(Str("JetOptions.radius_mm must be >= 0, got ", radius_mm));
+  if (max_points < k)
+    throw InvalidInputError(Str("JetOptions.max_points must be >= k = ", k, ", got ", max_points));
 }
 
 std::vector<SurfaceCurvature> JetCurvature(const std::vector<Vec3>& points,
                                            const JetOptions& options,
                                            std::vector<Vec3>* normals) {
+  std::vector<uint32_t> all(points.size());
+  for (size_t i = 0; i < all.size(); ++i) all[i] = static_cast<uint32_t>(i);
+  return JetCurvatureAt(points, all, options, normals);
+}
+
+std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
+                                             const std::vector<uint32_t>& at,
+                                             const JetOptions& options,
+                                             std::vector<Vec3>* normals) {
   options.Validate();
+  for (uint32_t i : at)
+    if (i >= points.size())
+      throw InvalidInputError(Str("JetCurvatureAt: index ", i, " of ", points.size(), " points"));
   if (points.size() < static_cast<size_t>(options.k))
     throw InvalidInputError(
         Str("JetCurvature: ", points.size(), " points, fewer than k = ", options.k));
@@ -48,18 +64,28 @@ std::vector<SurfaceCurvature> JetCurvature(const std::vector<Vec3>& points,
       throw InvalidInputError(Str("JetCurvature: point ", i, " is not finite"));
   const NeighborIndex index(points);
   const Vec3 towards = options.towards.normalized();
-  std::vector<SurfaceCurvature> out(points.size());
-  if (normals) normals->assign(points.size(), Vec3::UnitZ());
+  std::vector<SurfaceCurvature> out(at.size());
+  if (normals) normals->assign(at.size(), Vec3::UnitZ());
 
   auto fit_range = [&](size_t begin, size_t end) {
     Fitting fitting;
     std::vector<Kernel::Point_3> patch;
     patch.reserve(static_cast<size_t>(options.k));
-    for (size_t i = begin; i < end; ++i) {
-      // Nearest first: CGAL fits around the first point of the range.
+    std::vector<double> d2;
+    for (size_t a = begin; a < end; ++a) {
+      const size_t i = at[a];
+      // Nearest first: CGAL fits around the first point of the range. With a radius, the patch
+      // is every point within it (nearest first, at least k, at most max_points).
       patch.clear();
-      for (uint32_t j : index.Nearest(points[i], options.k))
+      int count = options.k;
+      if (options.radius_mm > 0) count = std::max(options.k, options.max_points);
+      const std::vector<uint32_t> nearest = index.Nearest(points[i], count, &d2);
+      const double r2 = options.radius_mm * options.radius_mm;
+      for (size_t m = 0; m < nearest.size(); ++m) {
+        if (options.radius_mm > 0 && static_cast<int>(m) >= options.k && d2[m] > r2) break;
+        const uint32_t j = nearest[m];
         patch.emplace_back(points[j].x(), points[j].y(), points[j].z());
+      }
       patch.front() = Kernel::Point_3(points[i].x(), points[i].y(), points[i].z());
       const Fitting::Monge_form monge =
           fitting(patch.begin(), patch.end(), options.fitting_degree, options.monge_degree);
@@ -73,7 +99,7 @@ std::vector<SurfaceCurvature> JetCurvature(const std::vector<Vec3>& points,
       const double c2 = -s * monge.principal_curvatures(1);
       const Vec3 d1 = ToVec(monge.maximal_principal_direction()).normalized();
       const Vec3 d2 = ToVec(monge.minimal_principal_direction()).normalized();
-      SurfaceCurvature& c = out[i];
+      SurfaceCurvature& c = out[a];
       if (c1 >= c2) {
         c.k1 = c1, c.k2 = c2, c.dir1 = d1, c.dir2 = d2;
       } else {
@@ -82,11 +108,11 @@ std::vector<SurfaceCurvature> JetCurvature(const std::vector<Vec3>& points,
       c.mean = 0.5 * (c.k1 + c.k2);
       c.gaussian = c.k1 * c.k2;
       c.umbilic = std::abs(c.k1 - c.k2) <= 1e-12;
-      if (normals) (*normals)[i] = n.normalized();
+      if (normals) (*normals)[a] = n.normalized();
     }
   };
 
-  ParallelFor(points.size(), fit_range, static_cast<size_t>(options.threads));
+  ParallelFor(at.size(), fit_range, static_cast<size_t>(options.threads));
   return out;
 }
 

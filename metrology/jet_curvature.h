@@ -3,6 +3,7 @@
 // core/power.h PowerFromCurvature.
 #pragma once
 
+#include <cstdint>
 #include <vector>
 
 #include "core/exact_surface.h"
@@ -21,6 +22,10 @@ struct JetOptions {
   int monge_degree = 2;          // degree of the Monge form; 2 gives curvatures; 2 <= monge <= d
   Vec3 towards = Vec3::UnitZ();  // the measured side: normals are oriented so that n . towards > 0
   int threads = 0;               // 0: one per hardware thread; results do not depend on it
+  // > 0: fit over every point within this radius of the point (mm), at least k and at most
+  // max_points, so the fit's physical size (and its noise) does not depend on the point density.
+  double radius_mm = 0.0;
+  int max_points = 400;          // cap of a radius neighbourhood (>= k)
   void Validate() const;         // throws InvalidInputError naming the field
 };
 
@@ -32,5 +37,12 @@ struct JetOptions {
 std::vector<SurfaceCurvature> JetCurvature(const std::vector<Vec3>& points,
                                            const JetOptions& options = {},
                                            std::vector<Vec3>* normals = nullptr);
+
+// The same at the points listed in `at` only (neighbourhoods from all `points`); the results
+// (and `normals`) follow the order of `at`. Throws InvalidInputError for an index out of range.
+std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
+                                             const std::vector<uint32_t>& at,
+                                             const JetOptions& options = {},
+                                             std::vector<Vec3>* normals = nullptr);
 
 }  // namespace lensqc::metrology

@@ -128,14 +128,30 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
         }();
     }
   if (p.iso_step > 0) {
+    // A pixel is on an iso-line where the level index changes to its right or lower neighbour.
+    // Where the field is flat to within 2 % of the step over a few pixels (a zone whose value
+    // sits on a level, like a spherical distance zone exactly at 5.00 D) the crossing is
+    // numerical ripple, not a line: it is not drawn.
     auto level = [&](double v) { return static_cast<long>(std::floor(v / p.iso_step)); };
+    auto at = [&](int y, int x) {
+      return (x < side && y < side) ? field.at<double>(y, x)
+                                    : std::numeric_limits<double>::quiet_NaN();
+    };
     for (int y = 0; y + 1 < side; ++y)
       for (int x = 0; x + 1 < side; ++x) {
         const double v = field.at<double>(y, x);
         if (!std::isfinite(v)) continue;
-        const double r = field.at<double>(y, x + 1), d = field.at<double>(y + 1, x);
-        if ((std::isfinite(r) && level(r) != level(v)) || (std::isfinite(d) && level(d) != level(v)))
-          roi.at<cv::Vec3b>(y, x) = cv::Vec3b(40, 40, 40);
+        const double r = at(y, x + 1), d = at(y + 1, x);
+        if (!((std::isfinite(r) && level(r) != level(v)) || (std::isfinite(d) && level(d) != level(v))))
+          continue;
+        double lo = v, hi = v;
+        for (int dy = -2; dy <= 2; ++dy)
+          for (int dx = -2; dx <= 2; ++dx) {
+            const double w = (y + dy >= 0 && x + dx >= 0) ? at(y + dy, x + dx) : v;
+            if (std::isfinite(w)) lo = std::min(lo, w), hi = std::max(hi, w);
+          }
+        if (hi - lo < 0.02 * p.iso_step) continue;
+        roi.at<cv::Vec3b>(y, x) = cv::Vec3b(40, 40, 40);
       }
   }
   cv::rectangle(cell, area, kGrey, 1);

@@ -147,5 +147,24 @@ TEST(JetCurvature, OptionsAreValidated) {
   EXPECT_THROW(JetCurvature(few), InvalidInputError);  // fewer than k = 25
 }
 
+TEST(JetCurvature, RadiusNeighbourhoodAndSubsetAgreeWithTheFullFit) {
+  const testing::SphereSurface sphere(88.33, 40.0);
+  const Surfaced s = Measure(sphere, Rigid3d());
+  JetOptions options;
+  const std::vector<SurfaceCurvature> all = JetCurvature(s.surface_points, options);
+  const std::vector<uint32_t> at = {0, 17, 400, 1234};
+  const std::vector<SurfaceCurvature> some = JetCurvatureAt(s.surface_points, at, options);
+  ASSERT_EQ(some.size(), at.size());
+  for (size_t a = 0; a < at.size(); ++a) EXPECT_EQ(some[a].k1, all[at[a]].k1);
+  // A 3 mm radius holds about 28 points of a 1 mm raster: more than k, the same sphere.
+  options.radius_mm = 3.0;
+  options.max_points = 60;
+  const std::vector<SurfaceCurvature> wide = JetCurvatureAt(s.surface_points, {1234}, options);
+  EXPECT_NEAR(PowerFromCurvature(wide[0], kIndex).mean_sphere_dpt, 6.0, 0.01);
+  EXPECT_THROW(JetCurvatureAt(s.surface_points, {100000}, options), InvalidInputError);
+  options.max_points = 10;  // fewer than k
+  EXPECT_THROW(JetCurvatureAt(s.surface_points, {0}, options), InvalidInputError);
+}
+
 }  // namespace
 }  // namespace lensqc::metrology

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Regenerates the committed sample lenses in samples/ (reproducible: fixed seeds).
+# Usage: bash scripts/make-samples.sh [path/to/lensqc]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+lensqc=${1:-build/src/cli/lensqc}
+# A 1 mm interpolation grid keeps the design files small (the corridor ends y = 4 and -14 mm
+# lie on grid nodes); the B-spline is the design, whatever its distance to the formula.
+q="--quiet --grid-mm 1"
+# Progressive addition lens, 1 mm raster (about 2 800 points), a 2.5 um bump and 3 gross outliers.
+$lensqc make-sample $q --kind progressive --add-dpt 2 --seed 11 --shift-mm 3 --tilt-deg 2 \
+  --rotate-z-deg 12 --noise-um 0.3 --bump 8,-6,2.5,3 --outliers 3,40 --out samples/pal
+# The same design measured densely (about 40 000 points on a 0.265 mm raster).
+$lensqc make-sample $q --kind progressive --add-dpt 2 --seed 12 --step-mm 0.265 --shift-mm 3 \
+  --tilt-deg 2 --rotate-z-deg -8 --noise-um 0.3 --no-iges --out samples/pal-40k
+# Sphero-cylinder Rx = 80 mm, Ry = 100 mm, no defect, 0.5 um noise.
+$lensqc make-sample $q --kind toric --rx-mm 80 --ry-mm 100 --seed 13 --noise-um 0.5 --out samples/toric
+# Conic asphere on a spiral scan with a 2 um astigmatic form error.
+$lensqc make-sample $q --kind asphere --radius-mm 88.33 --conic -0.5 --seed 14 --pattern spiral \
+  --noise-um 0.4 --astig 2,30 --out samples/asphere
+# Sphere R = 88.33 mm (6.00 D at n = 1.53), noise-free: the curvature known answer.
+$lensqc make-sample $q --kind sphere --radius-mm 88.33 --seed 15 --noise-um 0 --out samples/sphere
+du -sh samples

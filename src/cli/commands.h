@@ -1,0 +1,31 @@
+// The lensqc subcommands. Each parses its own arguments, calls the library, and returns the exit
+// code: 0 success (a check passed), 1 a check failed or is indeterminate, 2 the job could not be
+// done (bad usage, unreadable or invalid input, I/O failure) with one line on stderr.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "cli/args.h"
+#include "nurbs/design.h"
+
+namespace lensqc::cli {
+
+inline constexpr int kExitOk = 0;
+inline constexpr int kExitFail = 1;
+inline constexpr int kExitError = 2;
+
+// Adds --quiet and --verbose to a command's options and applies them after parsing.
+void AddLoggingOptions(Args& args);
+void ApplyLoggingOptions(const Args& args);
+
+int RunCheck(const std::vector<std::string>& argv);
+int RunMakeSample(const std::vector<std::string>& argv);
+int RunCurvature(const std::vector<std::string>& argv);
+int RunTessellate(const std::vector<std::string>& argv);
+int RunInfo(const std::vector<std::string>& argv);
+
+// --face from a command's options, validated.
+nurbs::DesignReadOptions DesignOptionsFrom(const Args& args);
+
+}  // namespace lensqc::cli

@@ -1,0 +1,57 @@
+#include "cli/common.h"
+
+#include <cmath>
+#include <sstream>
+
+#include "cli/commands.h"
+#include "core/atomic_file.h"
+#include "core/log.h"
+
+namespace lensqc::cli {
+
+void AddLoggingOptions(Args& args) {
+  args.Flag("quiet", "print only errors and warnings");
+  args.Flag("verbose", "print debugging figures too");
+}
+
+void ApplyLoggingOptions(const Args& args) {
+  if (args.GetFlag("verbose")) SetLogLevel(LogLevel::kDebug);
+  if (args.GetFlag("quiet")) SetLogLevel(LogLevel::kWarning);
+}
+
+std::vector<double> ParseNumberList(const std::string& option, const std::string& text,
+                                    size_t count) {
+  std::vector<double> values;
+  std::stringstream in(text);
+  std::string item;
+  while (std::getline(in, item, ',')) {
+    size_t used = 0;
+    double v = 0;
+    try {
+      v = std::stod(item, &used);
+    } catch (...) {
+      used = 0;
+    }
+    if (item.empty() || used != item.size() || !std::isfinite(v))
+      throw UsageError("option --" + option + ": '" + item + "' is not a number");
+    values.push_back(v);
+  }
+  if (values.empty() || (count > 0 && values.size() != count))
+    throw UsageError(Str("option --", option, ": expected ",
+                         count ? std::to_string(count) : std::string("some"),
+                         " comma-separated numbers, got '", text, "'"));
+  return values;
+}
+
+nlohmann::json ToJson(const Rigid3d& t) {
+  const Mat4 m = t.ToMatrix4();
+  nlohmann::json rows = nlohmann::json::array();
+  for (int r = 0; r < 4; ++r) rows.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+  return rows;
+}
+
+void WriteJson(const nlohmann::json& j, const std::filesystem::path& path) {
+  WriteFileAtomically(path, j.dump(2) + "\n");
+}
+
+}  // namespace lensqc::cli

@@ -1,0 +1,77 @@
+// lensqc: ophthalmic lens metrology QA. A thin table of subcommands over the library.
+#include <exception>
+#include <functional>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include "cli/commands.h"
+#include "core/errors.h"
+#include "core/log.h"
+
+namespace {
+
+struct Command {
+  const char* name;
+  const char* summary;
+  std::function<int(const std::vector<std::string>&)> run;
+};
+
+const std::vector<Command>& Commands() {
+  static const std::vector<Command> commands = {
+      {"check", "check one lens: register, deviation from the design, verdict, report",
+       lensqc::cli::RunCheck},
+      {"curvature", "curvature and surface-power maps (PNG, CSV) of a design or a measurement",
+       lensqc::cli::RunCurvature},
+      {"info", "list the faces of a design file and the one lensqc would check",
+       lensqc::cli::RunInfo},
+      {"tessellate", "tessellate a design at chord tolerances (levels of detail) into meshes",
+       lensqc::cli::RunTessellate},
+      {"make-sample", "write synthetic sample designs and measurements with their truth",
+       lensqc::cli::RunMakeSample},
+  };
+  return commands;
+}
+
+void PrintHelp(std::ostream& out) {
+  out << "usage: lensqc COMMAND [options]   (lensqc COMMAND --help for a command's options)\n\n"
+         "lensqc " LENSQC_VERSION
+         " checks manufactured spectacle-lens surfaces against their NURBS design.\n\ncommands:\n";
+  for (const Command& c : Commands()) out << "  " << c.name << "\n      " << c.summary << "\n";
+  out << "\nexit codes: 0 success or pass, 1 fail or indeterminate, 2 could not be done\n";
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<std::string> args(argv + 1, argv + argc);
+  if (args.empty()) {
+    PrintHelp(std::cerr);
+    return lensqc::cli::kExitError;
+  }
+  const std::string name = args.front();
+  if (name == "--help" || name == "-h" || name == "help") {
+    PrintHelp(std::cout);
+    return lensqc::cli::kExitOk;
+  }
+  if (name == "--version") {
+    std::cout << "lensqc " LENSQC_VERSION "\n";
+    return lensqc::cli::kExitOk;
+  }
+  for (const Command& c : Commands()) {
+    if (name != c.name) continue;
+    args.erase(args.begin());
+    try {
+      return c.run(args);
+    } catch (const lensqc::cli::UsageError& e) {
+      lensqc::LogError(e.what());
+    } catch (const lensqc::Error& e) {
+      lensqc::LogError(e.what());
+    } catch (const std::exception& e) {
+      lensqc::LogError("internal error: ", e.what());
+    }
+    return lensqc::cli::kExitError;
+  }
+  lensqc::LogError("unknown command '", name, "' (see lensqc --help)");
+  return lensqc::cli::kExitError;
+}

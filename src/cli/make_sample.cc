@@ -1,0 +1,208 @@
+// lensqc make-sample: a synthetic lens design (STEP and IGES) and a tactile measurement of it with
+// every parameter known (truth.json), reproducibly from a seed.
+#include <cmath>
+#include <random>
+
+#include "cli/commands.h"
+#include "cli/common.h"
+#include "core/atomic_file.h"
+#include "core/log.h"
+#include "metrology/point_set_io.h"
+#include "metrology/synthetic_measurement.h"
+#include "nurbs/design.h"
+#include "nurbs/sample_designs.h"
+#include "reports/csv.h"
+
+namespace lensqc::cli {
+namespace {
+
+// A misplacement of `shift_mm` in a random direction and `tilt_deg` about a random axis, then
+// `rotate_z_deg` about the machine's z axis: how a lens lands on a measuring machine's fixture.
+Rigid3d RandomMisplacement(uint64_t seed, double shift_mm, double tilt_deg, double rotate_z_deg) {
+  std::mt19937_64 rng(seed ^ 0x9e3779b97f4a7c15ULL);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  Vec3 axis(normal(rng), normal(rng), normal(rng));
+  Vec3 dir(normal(rng), normal(rng), normal(rng));
+  const Rigid3d tilt = Rigid3d::FromAxisAngle(axis, tilt_deg * M_PI / 180, dir.normalized() * shift_mm);
+  return Rigid3d::FromAxisAngle(Vec3::UnitZ(), rotate_z_deg * M_PI / 180, Vec3::Zero()) * tilt;
+}
+
+nlohmann::json DesignJson(const nurbs::SampleDesignSpec& s) {
+  nlohmann::json j = {{"kind", nurbs::ToString(s.kind)}, {"blank_diameter_mm", s.blank_diameter_mm}};
+  switch (s.kind) {
+    case nurbs::SampleDesignKind::kSphere: j["radius_mm"] = s.radius_mm; break;
+    case nurbs::SampleDesignKind::kToric:
+      j["radius_x_mm"] = s.radius_x_mm;
+      j["radius_y_mm"] = s.radius_y_mm;
+      j["axis_deg"] = s.axis_deg;
+      break;
+    case nurbs::SampleDesignKind::kAsphere:
+      j["radius_mm"] = s.radius_mm;
+      j["conic_constant"] = s.conic_constant;
+      j["grid_step_mm"] = s.grid_step_mm;
+      break;
+    case nurbs::SampleDesignKind::kProgressive:
+      j["base_dpt"] = s.base_dpt;
+      j["add_dpt"] = s.add_dpt;
+      j["refractive_index"] = s.refractive_index;
+      j["y_fit_mm"] = s.y_fit_mm;
+      j["y_near_mm"] = s.y_near_mm;
+      j["grid_step_mm"] = s.grid_step_mm;
+      break;
+  }
+  return j;
+}
+
+}  // namespace
+
+int RunMakeSample(const std::vector<std::string>& argv) {
+  Args args("make-sample",
+            "Writes a synthetic lens design as design.step and design.iges, a simulated tactile\n"
+            "measurement of it (probe ball centres in machine coordinates) as measured.xyz, and\n"
+            "truth.json with every parameter and the true design_from_measurement transform.");
+  args.Option("kind", "KIND", "sphere, toric, asphere or progressive", "progressive")
+      .Option("out", "DIR", "output folder (created)")
+      .Option("seed", "N", "seed of the noise, outliers and misplacement direction", "1")
+      .Option("radius-mm", "R", "sphere radius or asphere vertex radius", "88.33")
+      .Option("rx-mm", "R", "toric radius in the xz meridian", "80")
+      .Option("ry-mm", "R", "toric radius in the yz meridian", "100")
+      .Option("axis-deg", "A", "toric rotation about z", "0")
+      .Option("conic", "K", "asphere conic constant", "-0.5")
+      .Option("base-dpt", "D", "progressive base curve", "5")
+      .Option("add-dpt", "D", "progressive addition (1 to 3)", "2")
+      .Option("index", "N", "refractive index used by the progressive design", "1.53")
+      .Option("blank-mm", "D", "blank diameter", "70")
+      .Option("grid-mm", "S", "asphere/progressive B-spline interpolation grid step", "0.5")
+      .Option("pattern", "P", "raster or spiral", "raster")
+      .Option("step-mm", "S", "raster step or spiral spacing", "1")
+      .Option("aperture-mm", "D", "clear aperture diameter measured", "60")
+      .Option("probe-radius", "MM", "probe ball radius (0: optical scanner)", "1")
+      .Option("noise-um", "S", "Gaussian noise sigma along the normal", "0.3")
+      .Option("shift-mm", "T", "misplacement: translation, random direction", "2")
+      .Option("tilt-deg", "A", "misplacement: rotation about a random axis", "3")
+      .Option("rotate-z-deg", "A", "misplacement: extra rotation about the machine z axis", "0")
+      .Option("bump", "X,Y,AMP_UM,SIGMA_MM", "add a Gaussian bump defect at design (x, y)")
+      .Option("astig", "AMP_UM,AXIS_DEG", "add an astigmatic form error")
+      .Option("outliers", "COUNT,MAG_UM", "add gross outliers of the given magnitude")
+      .Flag("truth-points", "also write truth_points.csv with each point's true deviation")
+      .Flag("no-iges", "write design.step only");
+  AddLoggingOptions(args);
+  if (!args.Parse(argv)) return kExitOk;
+  ApplyLoggingOptions(args);
+  if (!args.Has("out")) throw UsageError("make-sample needs --out DIR");
+
+  nurbs::SampleDesignSpec design;
+  design.kind = nurbs::ParseSampleDesignKind(args.Get("kind") == "pal" ? "progressive" : args.Get("kind"));
+  design.radius_mm = args.GetDouble("radius-mm");
+  design.radius_x_mm = args.GetDouble("rx-mm");
+  design.radius_y_mm = args.GetDouble("ry-mm");
+  design.axis_deg = args.GetDouble("axis-deg");
+  design.conic_constant = args.GetDouble("conic");
+  design.base_dpt = args.GetDouble("base-dpt");
+  design.add_dpt = args.GetDouble("add-dpt");
+  design.refractive_index = args.GetDouble("index");
+  design.blank_diameter_mm = args.GetDouble("blank-mm");
+  design.grid_step_mm = args.GetDouble("grid-mm");
+  design.Validate();
+
+  metrology::MeasurementSpec m;
+  const std::string pattern = args.Get("pattern");
+  if (pattern != "raster" && pattern != "spiral")
+    throw UsageError("option --pattern: expected raster or spiral, got '" + pattern + "'");
+  m.pattern = pattern == "raster" ? metrology::ScanPattern::kRaster : metrology::ScanPattern::kSpiral;
+  m.raster_step_mm = m.spiral_spacing_mm = args.GetDouble("step-mm");
+  m.aperture_diameter_mm = args.GetDouble("aperture-mm");
+  m.probe_radius_mm = args.GetDouble("probe-radius");
+  m.noise_sigma_um = args.GetDouble("noise-um");
+  m.seed = static_cast<uint64_t>(args.GetInt("seed"));
+  m.measurement_from_design = RandomMisplacement(m.seed, args.GetDouble("shift-mm"),
+                                                 args.GetDouble("tilt-deg"),
+                                                 args.GetDouble("rotate-z-deg"));
+  if (args.Has("bump")) {
+    const auto b = ParseNumberList("bump", args.Get("bump"), 4);
+    m.bump_centre_mm = Vec2(b[0], b[1]);
+    m.bump_amplitude_um = b[2];
+    m.bump_sigma_mm = b[3];
+  }
+  if (args.Has("astig")) {
+    const auto a = ParseNumberList("astig", args.Get("astig"), 2);
+    m.astig_amplitude_um = a[0];
+    m.astig_axis_deg = a[1];
+  }
+  if (args.Has("outliers")) {
+    const auto o = ParseNumberList("outliers", args.Get("outliers"), 2);
+    if (o[0] < 0 || o[0] != std::floor(o[0])) throw UsageError("option --outliers: COUNT must be a whole number");
+    m.outlier_count = static_cast<int>(o[0]);
+    m.outlier_magnitude_um = o[1];
+  }
+  m.Validate();
+
+  const std::filesystem::path out = args.Get("out");
+  EnsureDirectory(out);
+  const auto surface = nurbs::MakeSampleDesign(design);
+  const metrology::SyntheticMeasurement sm = metrology::GenerateMeasurement(*surface, m);
+
+  nurbs::WriteDesign(*surface, out / "design.step");
+  if (!args.GetFlag("no-iges")) nurbs::WriteDesign(*surface, out / "design.iges");
+  metrology::WriteXyz(sm.centres, out / "measured.xyz",
+                      Str("lensqc make-sample --kind ", nurbs::ToString(design.kind), " --seed ",
+                          m.seed, ": probe ball centres (mm), machine frame"));
+
+  double sum2 = 0, sum2_clean = 0, lo = INFINITY, hi = -INFINITY;
+  size_t outliers = 0;
+  std::vector<size_t> outlier_indices;
+  for (size_t i = 0; i < sm.true_deviation_um.size(); ++i) {
+    sum2 += sm.true_deviation_um[i] * sm.true_deviation_um[i];
+    if (sm.is_outlier[i]) {
+      ++outliers;
+      outlier_indices.push_back(i);
+      continue;
+    }
+    sum2_clean += sm.true_deviation_um[i] * sm.true_deviation_um[i];
+    lo = std::min(lo, sm.true_deviation_um[i]);
+    hi = std::max(hi, sm.true_deviation_um[i]);
+  }
+  const size_t n = sm.true_deviation_um.size();
+  nlohmann::json truth = {
+      {"lensqc_version", LENSQC_VERSION},
+      {"generator", "lensqc make-sample"},
+      {"design", DesignJson(design)},
+      {"design_files", args.GetFlag("no-iges") ? nlohmann::json{"design.step"}
+                                               : nlohmann::json{"design.step", "design.iges"}},
+      {"measurement",
+       {{"file", "measured.xyz"},
+        {"points", n},
+        {"pattern", pattern},
+        {"step_mm", m.raster_step_mm},
+        {"aperture_diameter_mm", m.aperture_diameter_mm},
+        {"probe_radius_mm", m.probe_radius_mm},
+        {"noise_sigma_um", m.noise_sigma_um},
+        {"seed", m.seed},
+        {"bump", {{"centre_mm", {m.bump_centre_mm.x(), m.bump_centre_mm.y()}},
+                  {"amplitude_um", m.bump_amplitude_um}, {"sigma_mm", m.bump_sigma_mm}}},
+        {"astigmatism", {{"amplitude_um", m.astig_amplitude_um}, {"axis_deg", m.astig_axis_deg}}},
+        {"outliers", {{"count", outliers}, {"magnitude_um", m.outlier_magnitude_um},
+                      {"indices", outlier_indices}}}}},
+      {"design_from_measurement", ToJson(sm.design_from_measurement)},
+      {"true_deviation",
+       {{"rms_um_all", n ? std::sqrt(sum2 / n) : 0.0},
+        {"rms_um_without_outliers", n > outliers ? std::sqrt(sum2_clean / (n - outliers)) : 0.0},
+        {"min_um_without_outliers", lo},
+        {"max_um_without_outliers", hi}}},
+  };
+  WriteJson(truth, out / "truth.json");
+  if (args.GetFlag("truth-points")) {
+    reports::CsvTable t;
+    t.columns = {"index", "design_x_mm", "design_y_mm", "design_z_mm", "true_deviation_um",
+                 "defect_um", "noise_um", "is_outlier"};
+    for (size_t i = 0; i < n; ++i)
+      t.rows.push_back({static_cast<double>(i), sm.design_points[i].x(), sm.design_points[i].y(),
+                        sm.design_points[i].z(), sm.true_deviation_um[i], sm.defect_um[i],
+                        sm.noise_um[i], static_cast<double>(sm.is_outlier[i])});
+    reports::WriteCsv(t, out / "truth_points.csv");
+  }
+  LogInfo("wrote ", nurbs::ToString(design.kind), " sample with ", n, " points to ", out.string());
+  return kExitOk;
+}
+
+}  // namespace lensqc::cli

@@ -1,0 +1,354 @@
+// report.png, result.json and deviations.csv of a check.
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <ctime>
+#include <iomanip>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "core/atomic_file.h"
+#include "core/errors.h"
+#include "core/log.h"
+#include "metrology/triangulate.h"
+#include "qc/check.h"
+#include "reports/csv.h"
+#include "reports/page.h"
+
+namespace lensqc::qc {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+nlohmann::json Matrix(const Rigid3d& t) {
+  const Mat4 m = t.ToMatrix4();
+  nlohmann::json rows = nlohmann::json::array();
+  for (int r = 0; r < 4; ++r) rows.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+  return rows;
+}
+
+// JSON has no NaN or infinity: write null.
+nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
+
+std::string UtcNow() {
+  const std::time_t t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%d %H:%M:%S UTC", &tm);
+  return buf;
+}
+
+std::string Fixed(double v, int decimals) {
+  if (!std::isfinite(v)) return "-";
+  std::ostringstream out;
+  out << std::fixed << std::setprecision(decimals) << v;
+  return out.str();
+}
+
+nlohmann::json OptionsJson(const CheckOptions& o) {
+  auto limit = [](double v) { return Num(v); };
+  return {{"design", o.design_path.string()},
+          {"measured", o.measured_path.string()},
+          {"face", o.face ? nlohmann::json(*o.face) : nlohmann::json()},
+          {"units_mm_per_unit", metrology::MillimetresPer(o.units)},
+          {"probe_radius_mm", o.probe_radius_mm},
+          {"refractive_index", o.refractive_index},
+          {"aperture_mm", o.aperture_mm},
+          {"tolerances",
+           {{"pv_um", limit(o.tolerances.pv_um)},
+            {"rms_um", limit(o.tolerances.rms_um)},
+            {"mean_sphere_dpt", limit(o.tolerances.mean_sphere_dpt)},
+            {"cylinder_dpt", limit(o.tolerances.cylinder_dpt)}}},
+          {"uncertainty_um", Num(o.uncertainty_um)},
+          {"power_uncertainty_dpt", Num(o.power_uncertainty_dpt)},
+          {"outlier_sigmas", o.outlier_sigmas},
+          {"outlier_floor_um", o.outlier_floor_um},
+          {"jet_k", o.jet_k},
+          {"power_radius_mm", o.power_radius_mm},
+          {"depth_buffer_stage", o.depth_buffer_stage}};
+}
+
+nlohmann::json ResultJson(const CheckResult& r) {
+  const auto& reg = r.registration;
+  nlohmann::json stages = nlohmann::json::array();
+  for (const auto& s : reg.stages)
+    stages.push_back({{"name", s.name},
+                      {"converged", s.converged},
+                      {"termination", s.termination},
+                      {"evaluations", s.evaluations},
+                      {"evaluations_per_level", s.evaluations_per_level},
+                      {"cost", Num(s.cost)},
+                      {"cost_units", s.cost_units},
+                      {"residual_rms_um", Num(s.residual_rms_um)},
+                      {"seconds", s.seconds},
+                      {"design_from_measurement", Matrix(s.design_from_measurement)}});
+  int evaluations = 0;
+  for (const auto& s : reg.stages) evaluations += s.evaluations;
+  nlohmann::json undetermined = nlohmann::json::array();
+  for (const auto& u : reg.undetermined) undetermined.push_back(u.description);
+  nlohmann::json u = nlohmann::json::array();
+  for (int i = 0; i < 6; ++i) u.push_back(Num(reg.standard_uncertainty(i)));
+  nlohmann::json criteria = nlohmann::json::array();
+  for (const auto& c : r.criteria)
+    criteria.push_back({{"name", c.name}, {"value", Num(c.value)}, {"limit", c.limit},
+                        {"uncertainty", Num(c.uncertainty)}, {"verdict", ToString(c.verdict)}});
+  nlohmann::json timing = nlohmann::json::object();
+  for (const auto& [name, sec] : r.stage_seconds) timing[name] = sec;
+  return {
+      {"lensqc_version", LENSQC_VERSION},
+      {"lens_id", r.lens_id},
+      {"checked_at", UtcNow()},
+      {"design", {{"path", r.options.design_path.string()}, {"sha256", r.design_sha256},
+                  {"face", r.face_index}}},
+      {"measurement",
+       {{"path", r.options.measured_path.string()},
+        {"sha256", r.measurement_sha256},
+        {"points_read", r.points_read},
+        {"points_used", r.points_used},
+        {"outliers", r.outliers},
+        {"outside_aperture", r.outside_aperture},
+        {"off_design", r.off_design},
+        {"probe_radius_mm", r.options.probe_radius_mm}}},
+      {"registration",
+       {{"design_from_measurement", Matrix(reg.design_from_measurement)},
+        {"converged", reg.converged},
+        {"termination", reg.termination},
+        {"evaluations", evaluations},
+        {"seconds", reg.seconds},
+        {"residual_rms_um", Num(reg.residual_rms_um)},
+        {"overlap_fraction", Num(reg.overlap_fraction)},
+        {"stages", stages},
+        {"undetermined_directions", undetermined},
+        {"standard_uncertainty_urad_um", u},
+        {"decentration_mm", {r.placement.decentration_mm.x(), r.placement.decentration_mm.y()}},
+        {"tilt_arcmin", r.placement.tilt_arcmin},
+        {"rotation_about_axis_deg", r.placement.rotation_about_axis_deg}}},
+      {"deviation",
+       {{"count", r.deviation.count},
+        {"rms_um", r.deviation.rms_um},
+        {"pv_um", r.deviation.pv_um},
+        {"mean_um", r.deviation.mean_um},
+        {"std_um", r.deviation.std_um},
+        {"min_um", r.deviation.min_um},
+        {"max_um", r.deviation.max_um},
+        {"p95_abs_um", r.deviation.p95_abs_um},
+        {"noise_um", Num(r.noise_um)}}},
+      {"form",
+       {{"sagitta_error_um", r.form.sagitta_error_um},
+        {"irregularity_pv_um", r.form.irregularity_pv_um},
+        {"irregularity_rms_um", r.form.irregularity_rms_um},
+        {"aperture_radius_mm", r.form.aperture_radius_mm}}},
+      {"power",
+       {{"refractive_index", r.options.refractive_index},
+        {"count", r.power.count},
+        {"mean_sphere_max_abs_dpt", r.power.mean_sphere_max_abs_dpt},
+        {"mean_sphere_rms_dpt", r.power.mean_sphere_rms_dpt},
+        {"mean_sphere_mean_dpt", r.power.mean_sphere_mean_dpt},
+        {"cylinder_max_abs_dpt", r.power.cylinder_max_abs_dpt},
+        {"cylinder_rms_dpt", r.power.cylinder_rms_dpt},
+        {"cylinder_mean_dpt", r.power.cylinder_mean_dpt},
+        {"mean_sphere_p95_abs_dpt", r.power.mean_sphere_p95_abs_dpt},
+        {"cylinder_p95_abs_dpt", r.power.cylinder_p95_abs_dpt},
+        {"fit_radius_mm", r.options.power_radius_mm}}},
+      {"uncertainty",
+       {{"form_U_um", Num(r.uncertainty_um)},
+        {"power_U_dpt", Num(r.power_uncertainty_dpt)},
+        {"noise_um", Num(r.noise_um)},
+        {"registration_u_um", Num(r.registration_u_um)}}},
+      {"criteria", criteria},
+      {"verdict", ToString(r.verdict)},
+      {"reason", r.reason},
+      {"warnings", r.warnings},
+      {"seconds", r.seconds},
+      {"timing_seconds", timing},
+      {"options", OptionsJson(r.options)},
+  };
+}
+
+reports::Rgb VerdictColour(Verdict v) {
+  switch (v) {
+    case Verdict::kPass: return {0, 128, 64};
+    case Verdict::kFail: return {190, 30, 30};
+    case Verdict::kIndeterminate: return {200, 130, 0};
+    case Verdict::kError: return {90, 90, 90};
+  }
+  return {90, 90, 90};
+}
+
+std::string Short(const std::string& hash) { return hash.substr(0, 12); }
+
+void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
+  // The map geometry: the compensated points in the design frame, triangulated (non-outliers).
+  PointSet pts;
+  std::vector<size_t> index;
+  for (size_t i = 0; i < r.surface_design.size(); ++i)
+    if (std::isfinite(r.deviation_um[i])) {
+      pts.points.push_back(r.surface_design[i]);
+      index.push_back(i);
+    }
+  const Mesh mesh = metrology::Triangulate(pts);
+  auto field = [&](const std::vector<double>& all, bool skip_outliers) {
+    std::vector<double> v;
+    for (size_t i : index) v.push_back(skip_outliers && r.is_outlier[i] ? kNaN : all[i]);
+    return v;
+  };
+  const std::vector<double> dev = field(r.deviation_um, true);
+  const std::vector<double>& ds = r.mean_sphere_deviation_dpt;
+  const std::vector<double>& dc = r.cylinder_deviation_dpt;
+  const Tolerances& tol = r.options.tolerances;
+  const double pv_half = std::isfinite(tol.pv_um) ? 0.5 * tol.pv_um : kNaN;
+  reports::ValueRange dev_range = reports::CommonRange({&dev}, 0.0, true, 1.0);
+  if (std::isfinite(pv_half)) dev_range.max = std::max(dev_range.max, 0.0), dev_range.min = -dev_range.max;
+  std::vector<double> dev_marks;
+  if (std::isfinite(pv_half)) dev_marks = {-pv_half, pv_half};
+
+  reports::Page page;
+  page.title = Str("lensqc check   ", r.lens_id, "   ", ToString(r.verdict));
+  for (char& c : page.title) c = c == '\n' ? ' ' : c;
+  page.header_color = VerdictColour(r.verdict);
+  page.header_lines = {
+      Str(UtcNow(), "   lensqc ", LENSQC_VERSION, "   ", r.reason),
+      Str("design ", r.options.design_path.filename().string(), " (face ", r.face_index,
+          ", sha256 ", Short(r.design_sha256), ")   measured ",
+          r.options.measured_path.filename().string(), " (sha256 ", Short(r.measurement_sha256),
+          ")")};
+  page.columns = 3;
+
+  reports::MapPanel dmap{"deviation from design (um)", "um", &mesh, dev, dev_range,
+                         reports::Palette::kDiverging, 0.0, dev_marks};
+  page.panels.push_back(dmap);
+  std::vector<double> hist_values;
+  for (size_t i = 0; i < r.deviation_um.size(); ++i)
+    if (std::isfinite(r.deviation_um[i]) && !r.is_outlier[i] && r.in_aperture[i])
+      hist_values.push_back(r.deviation_um[i]);
+  page.panels.push_back(reports::HistogramPanel{"histogram of deviations", "um", hist_values,
+                                                dev_range, 40, reports::Palette::kDiverging,
+                                                dev_marks});
+  const DeviationStats& s = r.deviation;
+  reports::TextPanel stats{"statistics (aperture, without outliers)", {}};
+  stats.rows = {{"points used / read", Str(r.points_used, " / ", r.points_read)},
+                {"outliers excluded", Str(r.outliers)},
+                {"RMS", Fixed(s.rms_um, 3) + " um"},
+                {"PV", Fixed(s.pv_um, 3) + " um"},
+                {"mean / std", Fixed(s.mean_um, 3) + " / " + Fixed(s.std_um, 3) + " um"},
+                {"min / max", Fixed(s.min_um, 3) + " / " + Fixed(s.max_um, 3) + " um"},
+                {"95 % of |d| below", Fixed(s.p95_abs_um, 3) + " um"},
+                {"sagitta error", Fixed(r.form.sagitta_error_um, 3) + " um"},
+                {"irregularity PV / RMS",
+                 Fixed(r.form.irregularity_pv_um, 3) + " / " + Fixed(r.form.irregularity_rms_um, 3) + " um"},
+                {"mean sphere dev. P95 / max",
+                 Fixed(r.power.mean_sphere_p95_abs_dpt, 3) + " / " + Fixed(r.power.mean_sphere_max_abs_dpt, 3) + " D"},
+                {"cylinder dev. P95 / max",
+                 Fixed(r.power.cylinder_p95_abs_dpt, 3) + " / " + Fixed(r.power.cylinder_max_abs_dpt, 3) + " D"},
+                {"noise (1 sigma)", Fixed(r.noise_um, 3) + " um"},
+                {"guard band U (form / power)",
+                 Fixed(r.uncertainty_um, 3) + " um / " + Fixed(r.power_uncertainty_dpt, 3) + " D"}};
+  page.panels.push_back(stats);
+
+  const std::vector<double> design_s = field(r.design_mean_sphere_dpt, true);
+  const std::vector<double> measured_s = field(r.measured_mean_sphere_dpt, true);
+  const reports::ValueRange s_range = reports::CommonRange({&design_s, &measured_s}, 0.5, false, 0.25);
+  page.panels.push_back(reports::MapPanel{"design mean sphere (D)", "D", &mesh, design_s, s_range,
+                                          reports::Palette::kViridis, 0.25, {}});
+  page.panels.push_back(reports::MapPanel{"measured mean sphere (D)", "D", &mesh, measured_s,
+                                          s_range, reports::Palette::kViridis, 0.25, {}});
+  const std::vector<double> ds_v = field(ds, true);
+  reports::ValueRange p_range = reports::CommonRange({&ds_v}, 0.5, true, 0.1);
+  std::vector<double> p_marks;
+  if (std::isfinite(tol.mean_sphere_dpt)) {
+    p_range.max = std::max(p_range.max, 1.2 * tol.mean_sphere_dpt);
+    p_range.min = -p_range.max;
+    p_marks = {-tol.mean_sphere_dpt, tol.mean_sphere_dpt};
+  }
+  page.panels.push_back(reports::MapPanel{"mean sphere: measured - design (D)", "D", &mesh, ds_v,
+                                          p_range, reports::Palette::kDiverging, 0.0, p_marks});
+  const std::vector<double> dc_v = field(dc, true);
+  reports::ValueRange c_range = reports::CommonRange({&dc_v}, 0.5, true, 0.1);
+  std::vector<double> c_marks;
+  if (std::isfinite(tol.cylinder_dpt)) {
+    c_range.max = std::max(c_range.max, 1.2 * tol.cylinder_dpt);
+    c_range.min = -c_range.max;
+    c_marks = {-tol.cylinder_dpt, tol.cylinder_dpt};
+  }
+  page.panels.push_back(reports::MapPanel{"cylinder: measured - design (D)", "D", &mesh, dc_v,
+                                          c_range, reports::Palette::kDiverging, 0.0, c_marks});
+  const auto& reg = r.registration;
+  reports::TextPanel regp{"registration (design_from_measurement)", {}};
+  regp.rows.push_back({"converged", reg.converged ? "yes" : ("no: " + reg.termination)});
+  for (const auto& st : reg.stages)
+    regp.rows.push_back({st.name, Str(st.evaluations, " evals, ", Fixed(st.residual_rms_um, 3),
+                                      " um RMS, ", Fixed(st.seconds, 3), " s")});
+  regp.rows.push_back({"residual RMS", Fixed(reg.residual_rms_um, 3) + " um"});
+  regp.rows.push_back({"decentration", Fixed(r.placement.decentration_mm.x(), 3) + ", " +
+                                           Fixed(r.placement.decentration_mm.y(), 3) + " mm"});
+  regp.rows.push_back({"tilt", Fixed(r.placement.tilt_arcmin, 2) + " arcmin"});
+  regp.rows.push_back({"rotation about axis", Fixed(r.placement.rotation_about_axis_deg, 3) + " deg"});
+  regp.rows.push_back({"undetermined directions", Str(reg.undetermined.size(),
+                                                      reg.undetermined.empty() ? "" : " (held)")});
+  regp.rows.push_back({"check time", Fixed(r.seconds, 3) + " s"});
+  page.panels.push_back(regp);
+  reports::TextPanel crit{"verdict: " + std::string(ToString(r.verdict)), {}};
+  for (const auto& c : r.criteria)
+    crit.rows.push_back({c.name, Str(Fixed(c.value, 3), " vs ", Fixed(c.limit, 3), " (U ",
+                                     Fixed(c.uncertainty, 3), "): ", ToString(c.verdict))});
+  crit.rows.push_back({"rule (ISO 14253-1)", "pass: v <= L - U; fail: v > L + U"});
+  for (const auto& w : r.warnings) crit.rows.push_back({"warning", w.substr(0, 48)});
+  page.panels.push_back(crit);
+  reports::WritePagePng(page, png);
+}
+
+void WriteDeviationsCsv(const CheckResult& r, const std::filesystem::path& path) {
+  reports::CsvTable t;
+  t.columns = {"index", "source_line", "x_measured_mm", "y_measured_mm", "z_measured_mm",
+               "x_design_mm", "y_design_mm", "z_design_mm", "deviation_um", "outlier",
+               "in_aperture", "design_mean_sphere_dpt", "measured_mean_sphere_dpt",
+               "design_cylinder_dpt", "measured_cylinder_dpt", "mean_sphere_deviation_dpt",
+               "cylinder_deviation_dpt"};
+  for (size_t i = 0; i < r.centres_measurement.size(); ++i) {
+    const Vec3& c = r.centres_measurement[i];
+    const Vec3& p = r.surface_design[i];
+    t.rows.push_back({static_cast<double>(i),
+                      i < r.source_lines.size() ? static_cast<double>(r.source_lines[i]) : kNaN,
+                      c.x(), c.y(), c.z(), p.x(), p.y(), p.z(), r.deviation_um[i],
+                      static_cast<double>(r.is_outlier[i]), static_cast<double>(r.in_aperture[i]),
+                      r.design_mean_sphere_dpt[i], r.measured_mean_sphere_dpt[i],
+                      r.design_cylinder_dpt[i], r.measured_cylinder_dpt[i],
+                      r.mean_sphere_deviation_dpt[i], r.cylinder_deviation_dpt[i]});
+  }
+  reports::WriteCsv(t, path);
+}
+
+}  // namespace
+
+void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
+  EnsureDirectory(dir);
+  // Every file is written to a temporary name first; only when all are complete are they renamed
+  // into place, so a failure leaves the folder as it was.
+  const std::string tag = Str(".tmp-", ::getpid(), "-");
+  std::vector<std::pair<std::filesystem::path, std::filesystem::path>> files;
+  try {
+    if (r.verdict != Verdict::kError) {
+      files.emplace_back(dir / (tag + "report.png"), dir / "report.png");
+      WriteReport(r, files.back().first);
+      files.emplace_back(dir / (tag + "deviations.csv"), dir / "deviations.csv");
+      WriteDeviationsCsv(r, files.back().first);
+    }
+    files.emplace_back(dir / (tag + "result.json"), dir / "result.json");
+    WriteFileAtomically(files.back().first, ResultJson(r).dump(2) + "\n");
+    for (const auto& [tmp, final_path] : files) {
+      std::error_code ec;
+      std::filesystem::rename(tmp, final_path, ec);
+      if (ec) throw IoError(final_path.string() + ": cannot write: " + ec.message());
+    }
+  } catch (...) {
+    for (const auto& [tmp, final_path] : files) {
+      std::error_code ignored;
+      std::filesystem::remove(tmp, ignored);
+    }
+    throw;
+  }
+}
+
+}  // namespace lensqc::qc

@@ -1,0 +1,77 @@
+#!/usr/bin/env bash
+# End-to-end checks of the lensqc command line on the bundled samples. Prints one line per check
+# and "N passed, M failed" at the end; exits non-zero on any failure.
+set -u
+lensqc=$1
+src=$2
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+passed=0
+failed=0
+ok() { echo "ok: $1"; passed=$((passed + 1)); }
+bad() { echo "FAILED: $1"; failed=$((failed + 1)); }
+# expect CODE DESCRIPTION -- command...
+expect() {
+  local code=$1 what=$2
+  shift 3
+  "$@" >"$tmp/out" 2>"$tmp/err"
+  local got=$?
+  if [ "$got" = "$code" ]; then ok "$what (exit $got)"; else bad "$what: exit $got, expected $code"; cat "$tmp/err"; fi
+}
+# The error is one line on stderr.
+one_line_error() {
+  local n
+  n=$(grep -c . "$tmp/err")
+  if [ "$n" = 1 ] && grep -q "error" "$tmp/err"; then ok "$1: one line on stderr"; else bad "$1: stderr has $n lines"; cat "$tmp/err"; fi
+}
+
+expect 0 "lensqc --help" -- "$lensqc" --help
+for c in check curvature info tessellate make-sample; do
+  expect 0 "lensqc $c --help" -- "$lensqc" "$c" --help
+  grep -q "usage: lensqc $c" "$tmp/out" && ok "$c help text" || bad "$c help text"
+done
+expect 2 "no command" -- "$lensqc"
+expect 2 "unknown command" -- "$lensqc" frobnicate
+one_line_error "unknown command"
+expect 2 "unknown option" -- "$lensqc" check --design x --bogus
+one_line_error "unknown option"
+grep -q -- "--bogus" "$tmp/err" && ok "unknown option named" || bad "unknown option not named"
+expect 2 "missing design file" -- "$lensqc" check --design "$tmp/none.step" --measured "$src/samples/pal/measured.xyz" --out "$tmp/c0"
+one_line_error "missing design file"
+grep -q "none.step" "$tmp/err" && ok "missing file named" || bad "missing file not named"
+[ ! -e "$tmp/c0/report.png" ] && ok "no report for an uncheckable lens" || bad "report written for an uncheckable lens"
+grep -q '"verdict": "error"' "$tmp/c0/result.json" && ok "result.json says error" || bad "result.json lacks the error"
+printf '1 2 3\n4 five 6\n' > "$tmp/bad.xyz"
+expect 2 "bad measurement field" -- "$lensqc" check --design "$src/samples/pal/design.step" --measured "$tmp/bad.xyz" --out "$tmp/c1"
+grep -q "bad.xyz:2" "$tmp/c1/result.json" && ok "bad field's line named" || bad "bad field's line not named"
+expect 2 "directory as design" -- "$lensqc" info "$tmp"
+one_line_error "directory as design"
+expect 2 "bad number" -- "$lensqc" check --design a --measured b --out c --probe-radius abc
+one_line_error "bad number"
+
+# The main job on the samples: pass, fail at a tight tolerance.
+expect 0 "check pal passes" -- "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal"
+for f in report.png result.json deviations.csv; do
+  [ -s "$tmp/pal/$f" ] && ok "check wrote $f" || bad "check did not write $f"
+done
+expect 1 "check pal fails a 1 um PV tolerance" -- "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --pv-um 1 --out "$tmp/pal-tight"
+grep -q '"verdict": "fail"' "$tmp/pal-tight/result.json" && ok "fail recorded" || bad "fail not recorded"
+expect 0 "check from IGES" -- "$lensqc" check --quiet --design "$src/samples/toric/design.iges" --measured "$src/samples/toric/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/toric"
+
+expect 0 "curvature maps" -- "$lensqc" curvature --quiet --design "$src/samples/sphere/design.step" --measured "$src/samples/sphere/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/curv"
+for f in mean_sphere.png cylinder.png gauss.png design_power.csv measured_power.csv; do
+  [ -s "$tmp/curv/$f" ] && ok "curvature wrote $f" || bad "curvature did not write $f"
+done
+expect 0 "info" -- "$lensqc" info "$src/samples/pal/design.iges"
+grep -q "chosen: face 0" "$tmp/out" && ok "info names the face" || bad "info does not name the face"
+expect 0 "tessellate" -- "$lensqc" tessellate --design "$src/samples/sphere/design.step" --chord-mm 0.1,0.01 --out "$tmp/lod"
+[ -s "$tmp/lod/lod_0.01mm.ply" ] && ok "tessellate wrote a level" || bad "tessellate wrote no level"
+expect 0 "make-sample" -- "$lensqc" make-sample --quiet --kind toric --seed 3 --out "$tmp/ms"
+for f in design.step design.iges measured.xyz truth.json; do
+  [ -s "$tmp/ms/$f" ] && ok "make-sample wrote $f" || bad "make-sample did not write $f"
+done
+expect 2 "output folder that is a file" -- "$lensqc" make-sample --quiet --kind toric --out "$tmp/ms/truth.json"
+one_line_error "output folder that is a file"
+
+echo "$passed passed, $failed failed"
+[ "$failed" = 0 ]

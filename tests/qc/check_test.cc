@@ -1,0 +1,214 @@
+// The per-lens check against known answers: a progressive design with a known misplacement, probe
+// radius, noise, a bump and gross outliers. Its figures must match the ideal least-squares fit of
+// the exact design to the non-outlier points.
+#include "qc/check.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "metrology/point_set_io.h"
+#include "metrology/synthetic_measurement.h"
+#include "nurbs/design.h"
+#include "nurbs/sample_designs.h"
+#include "registration/exact_refinement.h"
+#include "test_util.h"
+
+namespace lensqc::qc {
+namespace {
+namespace fs = std::filesystem;
+
+struct Case {
+  fs::path dir, design, measured;
+  metrology::SyntheticMeasurement truth;
+  std::shared_ptr<const ExactSurface> surface;
+};
+
+// One PAL case shared by the suite (generated once into a scratch folder).
+const Case& PalCase() {
+  static const Case c = [] {
+    Case k;
+    k.dir = fs::temp_directory_path() / "lensqc-tests" / "qc-pal-case";
+    fs::remove_all(k.dir);
+    fs::create_directories(k.dir);
+    nurbs::SampleDesignSpec spec;
+    spec.kind = nurbs::SampleDesignKind::kProgressive;
+    k.surface = nurbs::MakeSampleDesign(spec);
+    metrology::MeasurementSpec m;
+    m.raster_step_mm = 1.0;
+    m.aperture_diameter_mm = 60;
+    m.probe_radius_mm = 1.0;
+    m.noise_sigma_um = 0.4;
+    m.measurement_from_design =
+        Rigid3d::FromAxisAngle(Vec3(0.3, -0.8, 0.5), 5.0 * M_PI / 180, Vec3(1.5, -2.0, 1.0));
+    m.bump_amplitude_um = 3.0;
+    m.bump_centre_mm = Vec2(8, -6);
+    m.bump_sigma_mm = 3.0;
+    m.outlier_count = 3;
+    m.outlier_magnitude_um = 40;
+    m.seed = 7;
+    k.truth = metrology::GenerateMeasurement(*k.surface, m);
+    k.design = k.dir / "design.step";
+    k.measured = k.dir / "measured.xyz";
+    nurbs::WriteDesign(*k.surface, k.design);
+    metrology::WriteXyz(k.truth.centres, k.measured, "qc test", 17);
+    return k;
+  }();
+  return c;
+}
+
+CheckOptions OptionsFor(const Case& c) {
+  CheckOptions o;
+  o.design_path = c.design;
+  o.measured_path = c.measured;
+  o.probe_radius_mm = 1.0;
+  o.refractive_index = 1.53;
+  return o;
+}
+
+TEST(Check, MatchesTheIdealLeastSquaresFitOfTheNonOutliers) {
+  const Case& c = PalCase();
+  const CheckResult r = RunCheck(OptionsFor(c));
+  ASSERT_NE(r.verdict, Verdict::kError) << r.reason;
+  EXPECT_TRUE(r.registration.converged);
+  // The generated outliers, and only those, are flagged.
+  ASSERT_EQ(r.outliers, 3u);
+  for (size_t i = 0; i < r.is_outlier.size(); ++i) EXPECT_EQ(r.is_outlier[i], c.truth.is_outlier[i]) << i;
+
+  // Ideal fit: the true surface points (centre - R n at the truth) of the non-outliers, least
+  // squares from the true pose.
+  const Rigid3d measurement_from_design = c.truth.design_from_measurement.Inverse();
+  std::vector<Vec3> good;
+  for (size_t i = 0; i < c.truth.centres.size(); ++i)
+    if (!c.truth.is_outlier[i])
+      good.push_back(c.truth.centres.points[i] -
+                     measurement_from_design.rotation * c.truth.design_normals[i] * 1.0);
+  registration::ExactRefinementOptions lsq;
+  lsq.robust_kernel = registration::RobustKernel::kNone;
+  const auto ideal = registration::RefineExact(*c.surface, good, c.truth.design_from_measurement, lsq);
+  ASSERT_TRUE(ideal.converged);
+  double sum2 = 0, lo = INFINITY, hi = -INFINITY;
+  for (const Vec3& p : good) {
+    const double d = c.surface->Project(ideal.design_from_measurement * p).signed_distance_mm * 1e3;
+    sum2 += d * d;
+    lo = std::min(lo, d);
+    hi = std::max(hi, d);
+  }
+  const double ideal_rms = std::sqrt(sum2 / good.size());
+  EXPECT_NEAR(r.deviation.rms_um, ideal_rms, 0.05);
+  EXPECT_NEAR(r.deviation.pv_um, hi - lo, 0.05);
+  EXPECT_EQ(r.points_used, good.size());
+
+  // The bump shows where it was put: the largest deviation lies near (8, -6) mm.
+  size_t worst = 0;
+  for (size_t i = 0; i < r.deviation_um.size(); ++i)
+    if (!r.is_outlier[i] && std::isfinite(r.deviation_um[i]) &&
+        r.deviation_um[i] > r.deviation_um[worst])
+      worst = i;
+  EXPECT_LT((r.surface_design[worst].head<2>() - Vec2(8, -6)).norm(), 2.0);
+  EXPECT_GT(r.deviation.max_um, 2.5);
+  // The misplacement in lens terms: tilt 5 deg about an oblique axis has a tilt below 5 deg.
+  EXPECT_GT(r.placement.tilt_arcmin, 60.0);
+  EXPECT_LT(r.placement.tilt_arcmin, 300.0);
+}
+
+TEST(Check, VerdictChangesAtTheToleranceWithAGuardBand) {
+  const Case& c = PalCase();
+  CheckOptions o = OptionsFor(c);
+  o.depth_buffer_stage = false;  // same figures, faster; the depth stage is tested above
+  o.tolerances.mean_sphere_dpt = kUnset;
+  o.tolerances.cylinder_dpt = kUnset;
+  o.tolerances.rms_um = kUnset;
+  const CheckResult base = RunCheck(o);
+  ASSERT_NE(base.verdict, Verdict::kError) << base.reason;
+  const double pv = base.deviation.pv_um, u = base.uncertainty_um;
+  ASSERT_GT(u, 0.0);
+  o.tolerances.pv_um = pv + 2 * u;
+  EXPECT_EQ(RunCheck(o).verdict, Verdict::kPass);
+  o.tolerances.pv_um = pv;  // within the guard band
+  const CheckResult ind = RunCheck(o);
+  EXPECT_EQ(ind.verdict, Verdict::kIndeterminate);
+  EXPECT_EQ(ExitCode(ind), 1);
+  o.tolerances.pv_um = pv - 2 * u;
+  const CheckResult fail = RunCheck(o);
+  EXPECT_EQ(fail.verdict, Verdict::kFail);
+  EXPECT_EQ(ExitCode(fail), 1);
+}
+
+TEST(Check, AnUncheckableLensIsAnErrorWithItsReasonAndOnlyAResultFile) {
+  const Case& c = PalCase();
+  CheckOptions o = OptionsFor(c);
+  o.measured_path = c.dir / "does-not-exist.xyz";
+  const CheckResult r = RunCheck(o);
+  EXPECT_EQ(r.verdict, Verdict::kError);
+  EXPECT_EQ(ExitCode(r), 2);
+  EXPECT_NE(r.reason.find("does-not-exist.xyz"), std::string::npos) << r.reason;
+  const fs::path out = testing::ScratchDir();
+  WriteCheckOutputs(r, out);
+  EXPECT_FALSE(fs::exists(out / "report.png"));
+  std::ifstream in(out / "result.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["verdict"], "error");
+  EXPECT_NE(j["reason"].get<std::string>().find("does-not-exist"), std::string::npos);
+}
+
+TEST(Check, WritesTheThreeOutputsWithTheReliedOnFields) {
+  const Case& c = PalCase();
+  CheckOptions o = OptionsFor(c);
+  o.depth_buffer_stage = false;
+  o.lens_id = "L-001";
+  const CheckResult r = RunCheck(o);
+  ASSERT_NE(r.verdict, Verdict::kError) << r.reason;
+  const fs::path out = testing::ScratchDir();
+  WriteCheckOutputs(r, out);
+  EXPECT_TRUE(fs::file_size(out / "report.png") > 10000);
+  std::ifstream in(out / "result.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  for (const char* key : {"lensqc_version", "lens_id", "design", "measurement", "registration",
+                          "deviation", "verdict", "options"})
+    EXPECT_TRUE(j.contains(key)) << key;
+  EXPECT_EQ(j["lens_id"], "L-001");
+  EXPECT_EQ(j["design"]["sha256"].get<std::string>().size(), 64u);
+  EXPECT_EQ(j["measurement"]["points_read"], c.truth.centres.size());
+  EXPECT_EQ(j["measurement"]["outliers"], 3);
+  EXPECT_DOUBLE_EQ(j["measurement"]["probe_radius_mm"], 1.0);
+  const auto& m = j["registration"]["design_from_measurement"];
+  ASSERT_EQ(m.size(), 4u);
+  EXPECT_DOUBLE_EQ(m[3][3].get<double>(), 1.0);
+  const Mat4 t = r.registration.design_from_measurement.ToMatrix4();
+  EXPECT_DOUBLE_EQ(m[0][3].get<double>(), t(0, 3));
+  EXPECT_DOUBLE_EQ(j["deviation"]["rms_um"].get<double>(), r.deviation.rms_um);
+  std::ifstream csv(out / "deviations.csv");
+  std::string header;
+  std::getline(csv, header);
+  EXPECT_EQ(header.rfind("index,source_line,x_measured_mm", 0), 0u);
+  size_t lines = 0;
+  for (std::string line; std::getline(csv, line);) ++lines;
+  EXPECT_EQ(lines, c.truth.centres.size());
+}
+
+TEST(ToleranceFile, ReadsOverridesAndRejectsUnknownFields) {
+  const fs::path dir = testing::ScratchDir();
+  {
+    std::ofstream(dir / "t.json") << R"({"pv_um": 4, "rms_um": null, "uncertainty_um": 0.5})";
+  }
+  const ToleranceFile t = ReadToleranceFile(dir / "t.json", Tolerances{});
+  EXPECT_EQ(t.tolerances.pv_um, 4.0);
+  EXPECT_TRUE(std::isnan(t.tolerances.rms_um));
+  EXPECT_EQ(t.tolerances.mean_sphere_dpt, Tolerances{}.mean_sphere_dpt);
+  EXPECT_EQ(t.uncertainty_um, 0.5);
+  { std::ofstream(dir / "bad.json") << R"({"pv": 4})"; }
+  EXPECT_THROW(ReadToleranceFile(dir / "bad.json", Tolerances{}), InvalidInputError);
+  { std::ofstream(dir / "neg.json") << R"({"pv_um": -1})"; }
+  EXPECT_THROW(ReadToleranceFile(dir / "neg.json", Tolerances{}), InvalidInputError);
+  { std::ofstream(dir / "broken.json") << "{\n\"pv_um\": \n"; }
+  EXPECT_THROW(ReadToleranceFile(dir / "broken.json", Tolerances{}), InvalidInputError);
+  EXPECT_THROW(ReadToleranceFile(dir / "missing.json", Tolerances{}), IoError);
+}
+
+}  // namespace
+}  // namespace lensqc::qc
