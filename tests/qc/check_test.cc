@@ -4,6 +4,7 @@
 #include "qc/check.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <fstream>
@@ -32,7 +33,8 @@ struct Case {
 const Case& PalCase() {
   static const Case c = [] {
     Case k;
-    k.dir = fs::temp_directory_path() / "lensqc-tests" / "qc-pal-case";
+    // One folder per process: CTest runs each test as its own process, in parallel.
+    k.dir = fs::temp_directory_path() / "lensqc-tests" / ("qc-pal-case-" + std::to_string(::getpid()));
     fs::remove_all(k.dir);
     fs::create_directories(k.dir);
     nurbs::SampleDesignSpec spec;
