@@ -7,6 +7,8 @@ add_library(lensqc_metrology
   neighbors.cc
   point_set_io.cc
   probe.cc
+  range_grid_ply.cc
+  simplify.cc
   synthetic_measurement.cc
   triangulate.cc
 )

@@ -16,7 +16,7 @@ function(lensqc_add_test name)
     DISCOVERY_TIMEOUT 60)
 endfunction()
 
-foreach(dir core nurbs metrology render registration reports qc cli)
+foreach(dir core nurbs metrology render registration register reports qc cli batch)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()

@@ -5,6 +5,7 @@ add_library(lensqc_cli_commands STATIC
   curvature.cc
   design_commands.cc
   make_sample.cc
+  register.cc
 )
 target_include_directories(lensqc_cli_commands PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_cli_commands

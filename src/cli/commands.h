@@ -24,6 +24,8 @@ int RunMakeSample(const std::vector<std::string>& argv);
 int RunCurvature(const std::vector<std::string>& argv);
 int RunTessellate(const std::vector<std::string>& argv);
 int RunInfo(const std::vector<std::string>& argv);
+int RunRegister(const std::vector<std::string>& argv);
+
 
 // --face from a command's options, validated.
 nurbs::DesignReadOptions DesignOptionsFrom(const Args& args);

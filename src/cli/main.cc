@@ -27,6 +27,8 @@ const std::vector<Command>& Commands() {
        lensqc::cli::RunInfo},
       {"tessellate", "tessellate a design at chord tolerances (levels of detail) into meshes",
        lensqc::cli::RunTessellate},
+      {"register", "register two surfaces or range scans by depth buffer (the paper's first use)",
+       lensqc::cli::RunRegister},
       {"make-sample", "write synthetic sample designs and measurements with their truth",
        lensqc::cli::RunMakeSample},
   };

@@ -8,6 +8,7 @@ add_library(lensqc_registration
   lens_registration.cc
   optimiser.cc
   pose_params.cc
+  scan_registration.cc
 )
 target_include_directories(lensqc_registration PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(lensqc_registration PUBLIC lensqc_core lensqc_render PRIVATE NLopt::nlopt)
