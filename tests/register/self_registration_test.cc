@@ -1,0 +1,97 @@
+// The paper's accuracy test (Labsik, Sturm & Greiner, section 4): a mesh registered with itself
+// after a slight rotation and translation must come back with its largest vertex displacement
+// below 0.004 % of its bounding-box diagonal (the paper's figure); we aim for 0.0005 %.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <iostream>
+
+#include "core/errors.h"
+#include "metrology/range_grid_ply.h"
+#include "metrology/simplify.h"
+#include "registration/scan_registration.h"
+#include "render/depth_renderer.h"
+#include "render/egl_context.h"
+#include "stanford_data.h"
+
+namespace lensqc {
+namespace {
+
+// A smooth, nowhere-symmetric height field over 80 x 60 mm at 0.5 mm steps.
+Mesh Freeform() {
+  Mesh m;
+  const double h = 0.5;
+  const int nx = 161, ny = 121;
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const double x = -40 + i * h, y = -30 + j * h;
+      m.vertices.emplace_back(x, y, 6.0 * std::sin(x / 14.0) * std::cos(y / 11.0) + 0.004 * x * x -
+                                        0.003 * x * y);
+    }
+  for (int j = 0; j + 1 < ny; ++j)
+    for (int i = 0; i + 1 < nx; ++i) {
+      const uint32_t a = j * nx + i, b = a + 1, c = a + nx, d = c + 1;
+      m.triangles.push_back({a, b, d});
+      m.triangles.push_back({a, d, c});
+    }
+  return m;
+}
+
+// Registers `mesh` with a copy of itself moved by a slight rotation and translation; returns the
+// largest vertex displacement as a percentage of the bounding-box diagonal.
+double SelfRegistrationErrorPercent(const Mesh& mesh, const std::string& label) {
+  render::EglContext context;
+  render::DepthRenderer renderer(context);
+  const double diagonal = mesh.Bounds().Diagonal();
+  const Vec3 c = mesh.Bounds().Center();
+  // moving = slight motion of the mesh: 1 deg about an oblique axis through its centre, and 0.5 %
+  // of the diagonal; the truth is its inverse.
+  const Eigen::Quaterniond q(Eigen::AngleAxisd(1.0 * M_PI / 180, Vec3(0.3, -0.8, 0.5).normalized()));
+  const Rigid3d motion(q, c - q * c + 0.005 * diagonal * Vec3(0.6, 0.7, -0.4).normalized());
+  Mesh moving = mesh;
+  moving.Transform(motion);
+  const Rigid3d truth = motion.Inverse();  // fixed_from_moving
+  registration::ScanRegistrationOptions o;
+  o.pixels = {128, 256, 512};
+  o.trim_spacings = {8, 4, 2};
+  o.xtol_rotation_urad = 0.5;
+  o.xtol_translation_spacings = 1e-4;
+  o.max_evaluations_per_level = 1500;
+  const std::vector<Mesh> levels =
+      metrology::SimplifyLevels(moving, {5000, 20000, moving.NumTriangles()});
+  const registration::ScanRegistrationResult r =
+      registration::RegisterScans(renderer, mesh, levels, Rigid3d(), o);
+  double worst = 0;
+  for (const Vec3& v : moving.vertices)
+    worst = std::max(worst, (r.fixed_from_moving * v - truth * v).norm());
+  const double percent = 100.0 * worst / diagonal;
+  std::cout << label << ": " << mesh.NumTriangles() << " triangles, max vertex distance " << worst
+            << " (" << percent << " % of the diagonal " << diagonal << "), " << r.evaluations
+            << " evaluations, " << r.seconds << " s\n";
+  return percent;
+}
+
+TEST(SelfRegistration, FreeformMeshComesBackWithinThePapersFigure) {
+  try {
+    render::EglContext probe;
+  } catch (const RenderError& e) {
+    GTEST_SKIP() << "no EGL context: " << e.what();
+  }
+  const double percent = SelfRegistrationErrorPercent(Freeform(), "freeform");
+  EXPECT_LT(percent, 0.004);   // the paper's figure
+  EXPECT_LT(percent, 0.0005);  // our aim
+}
+
+TEST(SelfRegistration, StanfordBunnyScanComesBackWithinThePapersFigure) {
+  const std::filesystem::path data = testing::SharedDataDir();
+  if (data.empty() || !std::filesystem::exists(data / "stanford_bunny_scans" / "bun000.ply"))
+    GTEST_SKIP() << "Stanford scans not found (../shared/data is absent)";
+  const std::filesystem::path dir = data / "stanford_bunny_scans";
+  const Mesh bunny = metrology::ReadRangeGridPly(dir / "bun000.ply");
+  const double percent = SelfRegistrationErrorPercent(bunny, "bun000");
+  EXPECT_LT(percent, 0.004);
+  EXPECT_LT(percent, 0.0005);
+}
+
+}  // namespace
+}  // namespace lensqc
