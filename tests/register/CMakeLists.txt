@@ -8,3 +8,4 @@ target_include_directories(register_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 lensqc_add_test(register_cli_test
   SOURCES register_cli_test.cc
   LIBS lensqc_cli_commands lensqc_metrology)
+target_include_directories(register_cli_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})

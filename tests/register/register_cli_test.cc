@@ -11,28 +11,14 @@
 #include "cli/common.h"
 #include "core/errors.h"
 #include "metrology/mesh_io.h"
+#include "height_field.h"
 #include "test_util.h"
 
 namespace lensqc {
 namespace {
 
-double Height(double x, double y) {
-  return 6.0 * std::sin(x / 14.0) * std::cos(y / 11.0) + 0.004 * x * x - 0.003 * x * y;
-}
-
 Mesh Grid(double x0, double x1, double y0, double y1, double h) {
-  Mesh m;
-  const int nx = int(std::lround((x1 - x0) / h)) + 1, ny = int(std::lround((y1 - y0) / h)) + 1;
-  for (int j = 0; j < ny; ++j)
-    for (int i = 0; i < nx; ++i)
-      m.vertices.emplace_back(x0 + i * h, y0 + j * h, Height(x0 + i * h, y0 + j * h));
-  for (int j = 0; j + 1 < ny; ++j)
-    for (int i = 0; i + 1 < nx; ++i) {
-      const uint32_t a = j * nx + i, b = a + 1, c = a + nx, d = c + 1;
-      m.triangles.push_back({a, b, d});
-      m.triangles.push_back({a, d, c});
-    }
-  return m;
+  return testing::HeightFieldMesh(testing::FreeformHeight, x0, x1, y0, y1, h);
 }
 
 Mat4 RowMajor(const nlohmann::json& j) {

@@ -9,6 +9,7 @@
 #include "core/errors.h"
 #include "metrology/range_grid_ply.h"
 #include "metrology/simplify.h"
+#include "height_field.h"
 #include "register_pairs.h"
 #include "registration/scan_registration.h"
 #include "render/depth_renderer.h"
@@ -20,28 +21,10 @@ namespace {
 
 using registration::ScanRegistrationOptions;
 
-// A smooth, nowhere-symmetric height field (mm): registration is determined in all six DOF.
-double Height(double x, double y) {
-  return 6.0 * std::sin(x / 14.0) * std::cos(y / 11.0) + 0.004 * x * x - 0.003 * x * y +
-         2.0 * std::exp(-((x - 8) * (x - 8) + (y + 5) * (y + 5)) / 60.0);
-}
+double Height(double x, double y) { return testing::BumpedFreeformHeight(x, y); }
 
-// Grid mesh of the height field over [x0, x1] x [y0, y1], step h, wound towards +z.
 Mesh HeightFieldMesh(double x0, double x1, double y0, double y1, double h) {
-  Mesh m;
-  const int nx = int(std::lround((x1 - x0) / h)) + 1, ny = int(std::lround((y1 - y0) / h)) + 1;
-  for (int j = 0; j < ny; ++j)
-    for (int i = 0; i < nx; ++i) {
-      const double x = x0 + i * h, y = y0 + j * h;
-      m.vertices.emplace_back(x, y, Height(x, y));
-    }
-  for (int j = 0; j + 1 < ny; ++j)
-    for (int i = 0; i + 1 < nx; ++i) {
-      const uint32_t a = j * nx + i, b = a + 1, c = a + nx, d = c + 1;
-      m.triangles.push_back({a, b, d});
-      m.triangles.push_back({a, d, c});
-    }
-  return m;
+  return testing::HeightFieldMesh(Height, x0, x1, y0, y1, h);
 }
 
 Vec3 MeanNormal(const Mesh& m) {

@@ -12,30 +12,14 @@
 #include "registration/scan_registration.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
+#include "height_field.h"
 #include "stanford_data.h"
 
 namespace lensqc {
 namespace {
 
 // A smooth, nowhere-symmetric height field over 80 x 60 mm at 0.5 mm steps.
-Mesh Freeform() {
-  Mesh m;
-  const double h = 0.5;
-  const int nx = 161, ny = 121;
-  for (int j = 0; j < ny; ++j)
-    for (int i = 0; i < nx; ++i) {
-      const double x = -40 + i * h, y = -30 + j * h;
-      m.vertices.emplace_back(x, y, 6.0 * std::sin(x / 14.0) * std::cos(y / 11.0) + 0.004 * x * x -
-                                        0.003 * x * y);
-    }
-  for (int j = 0; j + 1 < ny; ++j)
-    for (int i = 0; i + 1 < nx; ++i) {
-      const uint32_t a = j * nx + i, b = a + 1, c = a + nx, d = c + 1;
-      m.triangles.push_back({a, b, d});
-      m.triangles.push_back({a, d, c});
-    }
-  return m;
-}
+Mesh Freeform() { return testing::HeightFieldMesh(testing::FreeformHeight, -40, 40, -30, 30, 0.5); }
 
 // Registers `mesh` with a copy of itself moved by a slight rotation and translation; returns the
 // largest vertex displacement as a percentage of the bounding-box diagonal.
