@@ -1,6 +1,7 @@
 add_library(lensqc_reports
   colormap.cc
   csv.cc
+  index_html.cc
   page.cc
 )
 target_include_directories(lensqc_reports PUBLIC ${PROJECT_SOURCE_DIR})

@@ -74,6 +74,40 @@ void DrawColourBar(cv::Mat& img, cv::Rect bar, const ValueRange& range, Palette 
   Text(img, unit, {bar.x - 2, bar.y - 8}, 0.45);
 }
 
+// The field over the mesh at `scale` pixels per mm about the xy point `c`, into a side x side
+// image of doubles, barycentric within each triangle; NaN marks "no surface".
+cv::Mat RasteriseField(const Mesh& mesh, const std::vector<double>& values, int side,
+                       const Vec3& c, double scale) {
+  auto to_px = [&](const Vec3& v) {
+    return Eigen::Vector2d(side / 2.0 + (v.x() - c.x()) * scale,
+                           side / 2.0 - (v.y() - c.y()) * scale);
+  };
+  cv::Mat field(side, side, CV_64F, cv::Scalar(std::numeric_limits<double>::quiet_NaN()));
+  for (const auto& t : mesh.triangles) {
+    const double v0 = values[t[0]], v1 = values[t[1]], v2 = values[t[2]];
+    if (!std::isfinite(v0) || !std::isfinite(v1) || !std::isfinite(v2)) continue;
+    const Eigen::Vector2d a = to_px(mesh.vertices[t[0]]);
+    const Eigen::Vector2d b = to_px(mesh.vertices[t[1]]);
+    const Eigen::Vector2d d = to_px(mesh.vertices[t[2]]);
+    const double det = (b - a).x() * (d - a).y() - (b - a).y() * (d - a).x();
+    if (std::abs(det) < 1e-12) continue;
+    const int x0 = std::max(0, static_cast<int>(std::floor(std::min({a.x(), b.x(), d.x()}))));
+    const int x1 = std::min(side - 1, static_cast<int>(std::ceil(std::max({a.x(), b.x(), d.x()}))));
+    const int y0 = std::max(0, static_cast<int>(std::floor(std::min({a.y(), b.y(), d.y()}))));
+    const int y1 = std::min(side - 1, static_cast<int>(std::ceil(std::max({a.y(), b.y(), d.y()}))));
+    for (int y = y0; y <= y1; ++y)
+      for (int x = x0; x <= x1; ++x) {
+        const Eigen::Vector2d q(x + 0.5, y + 0.5);
+        const double l1 = ((q - a).x() * (d - a).y() - (q - a).y() * (d - a).x()) / det;
+        const double l2 = ((b - a).x() * (q - a).y() - (b - a).y() * (q - a).x()) / det;
+        const double l0 = 1.0 - l1 - l2;
+        if (l0 < -1e-9 || l1 < -1e-9 || l2 < -1e-9) continue;
+        field.at<double>(y, x) = l0 * v0 + l1 * v1 + l2 * v2;
+      }
+  }
+  return field;
+}
+
 void DrawMap(cv::Mat& cell, const MapPanel& p) {
   if (!p.mesh) throw InvalidInputError("map panel '" + p.title + "' has no mesh");
   const Mesh& mesh = *p.mesh;
@@ -92,30 +126,7 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
     return Eigen::Vector2d(area.x + side / 2.0 + (v.x() - c.x()) * scale,
                            area.y + side / 2.0 - (v.y() - c.y()) * scale);
   };
-  // Rasterise the field with barycentric interpolation; NaN marks "no surface".
-  cv::Mat field(side, side, CV_64F, cv::Scalar(std::numeric_limits<double>::quiet_NaN()));
-  for (const auto& t : mesh.triangles) {
-    const double v0 = p.values[t[0]], v1 = p.values[t[1]], v2 = p.values[t[2]];
-    if (!std::isfinite(v0) || !std::isfinite(v1) || !std::isfinite(v2)) continue;
-    const Eigen::Vector2d a = to_px(mesh.vertices[t[0]]) - Eigen::Vector2d(area.x, area.y);
-    const Eigen::Vector2d b = to_px(mesh.vertices[t[1]]) - Eigen::Vector2d(area.x, area.y);
-    const Eigen::Vector2d d = to_px(mesh.vertices[t[2]]) - Eigen::Vector2d(area.x, area.y);
-    const double det = (b - a).x() * (d - a).y() - (b - a).y() * (d - a).x();
-    if (std::abs(det) < 1e-12) continue;
-    const int x0 = std::max(0, static_cast<int>(std::floor(std::min({a.x(), b.x(), d.x()}))));
-    const int x1 = std::min(side - 1, static_cast<int>(std::ceil(std::max({a.x(), b.x(), d.x()}))));
-    const int y0 = std::max(0, static_cast<int>(std::floor(std::min({a.y(), b.y(), d.y()}))));
-    const int y1 = std::min(side - 1, static_cast<int>(std::ceil(std::max({a.y(), b.y(), d.y()}))));
-    for (int y = y0; y <= y1; ++y)
-      for (int x = x0; x <= x1; ++x) {
-        const Eigen::Vector2d q(x + 0.5, y + 0.5);
-        const double l1 = ((q - a).x() * (d - a).y() - (q - a).y() * (d - a).x()) / det;
-        const double l2 = ((b - a).x() * (q - a).y() - (b - a).y() * (q - a).x()) / det;
-        const double l0 = 1.0 - l1 - l2;
-        if (l0 < -1e-9 || l1 < -1e-9 || l2 < -1e-9) continue;
-        field.at<double>(y, x) = l0 * v0 + l1 * v1 + l2 * v2;
-      }
-  }
+  const cv::Mat field = RasteriseField(mesh, p.values, side, c, scale);
   cv::Mat roi = cell(area);
   roi.setTo(cv::Scalar(245, 245, 245));
   for (int y = 0; y < side; ++y)
@@ -241,6 +252,34 @@ void WritePagePng(const Page& page, const std::filesystem::path& png_path) {
           else DrawText(cell, panel);
         },
         page.panels[i]);
+  }
+  std::vector<uchar> png;
+  if (!cv::imencode(".png", img, png)) throw IoError(png_path.string() + ": PNG encoding failed");
+  WriteFileAtomically(png_path,
+                      std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+}
+
+void WriteMapThumbnailPng(const MapPanel& panel, int size_px, const std::filesystem::path& png_path) {
+  if (!panel.mesh) throw InvalidInputError("thumbnail '" + panel.title + "' has no mesh");
+  if (size_px < 16 || size_px > 4096)
+    throw InvalidInputError(Str("thumbnail size must be 16 to 4096 px, got ", size_px));
+  const Mesh& mesh = *panel.mesh;
+  if (panel.values.size() != mesh.NumVertices())
+    throw InvalidInputError(Str("thumbnail '", panel.title, "': ", panel.values.size(),
+                                " values for ", mesh.NumVertices(), " vertices"));
+  cv::Mat img(size_px, size_px, CV_8UC3, cv::Scalar(245, 245, 245));
+  const Aabb box = mesh.Bounds();
+  if (!box.Empty()) {
+    const double extent = std::max({box.Extent().x(), box.Extent().y(), 1e-9});
+    const cv::Mat field =
+        RasteriseField(mesh, panel.values, size_px, box.Center(), (size_px - 4) / extent);
+    for (int y = 0; y < size_px; ++y)
+      for (int x = 0; x < size_px; ++x) {
+        const double v = field.at<double>(y, x);
+        if (!std::isfinite(v)) continue;
+        const Rgb col = PaletteColor(panel.palette, Normalised(v, panel.range));
+        img.at<cv::Vec3b>(y, x) = cv::Vec3b(col.b, col.g, col.r);
+      }
   }
   std::vector<uchar> png;
   if (!cv::imencode(".png", img, png)) throw IoError(png_path.string() + ": PNG encoding failed");

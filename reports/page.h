@@ -58,4 +58,9 @@ struct Page {
 // values not matching the mesh) and IoError if the file cannot be written.
 void WritePagePng(const Page& page, const std::filesystem::path& png_path);
 
+// Writes the map alone (no title, colour bar or scale) as a size_px square PNG: the thumbnail a
+// batch index shows per lens. Throws InvalidInputError for an inconsistent panel or a size outside
+// 16..4096 px, IoError if the file cannot be written.
+void WriteMapThumbnailPng(const MapPanel& panel, int size_px, const std::filesystem::path& png_path);
+
 }  // namespace lensqc::reports

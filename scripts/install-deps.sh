@@ -13,6 +13,7 @@ packages=(
   # Headless OpenGL: libepoxy over EGL; Mesa's llvmpipe where there is no GPU.
   libepoxy-dev libegl-dev libegl-mesa0 libgl1-mesa-dri
   libgtest-dev googletest
+  chromium  # headless check of the batch index.html (tests/batch)
 )
 
 missing=()

@@ -1,5 +1,6 @@
 add_library(lensqc_cli_commands STATIC
   args.cc
+  batch.cc
   check.cc
   common.cc
   curvature.cc

@@ -20,14 +20,11 @@ double LimitOption(const Args& args, const std::string& name, double fallback) {
 }
 }  // namespace
 
-void AddCheckOptions(Args& args) {
-  args.Option("design", "FILE", "STEP or IGES design")
-      .Option("measured", "FILE", "measured points (.xyz, .csv, .ply)")
-      .Option("face", "K", "force design face K (0-based) instead of the selection rule")
+void AddCheckSettingsOptions(Args& args) {
+  args.Option("face", "K", "force design face K (0-based) instead of the selection rule")
       .Option("probe-radius", "MM", "probe ball radius (0: the points are surface points)", "0")
       .Option("units", "U", "unit of the measured coordinates: um, mm or m", "mm")
       .Option("index", "N", "refractive index for surface power", "1.5")
-      .Option("lens-id", "ID", "lens identifier for the report (default: measurement name)")
       .Option("aperture-mm", "D", "clear aperture diameter about the design axis (0: all points)", "0")
       .Option("pv-um", "L", "PV tolerance ('off' disables)", "10")
       .Option("rms-um", "L", "RMS tolerance ('off' disables)", "2")
@@ -39,17 +36,12 @@ void AddCheckOptions(Args& args) {
       .Flag("no-depth-stage", "skip the depth-buffer registration stage (exact refinement only)");
 }
 
-qc::CheckOptions CheckOptionsFrom(const Args& args) {
+qc::CheckOptions CheckSettingsFrom(const Args& args) {
   qc::CheckOptions o;
-  if (!args.Has("design") || !args.Has("measured"))
-    throw UsageError("check needs --design FILE and --measured FILE");
-  o.design_path = args.Get("design");
-  o.measured_path = args.Get("measured");
   if (args.Has("face")) o.face = args.GetInt("face");
   o.probe_radius_mm = args.GetDouble("probe-radius");
   o.units = metrology::ParseLengthUnit(args.Get("units"));
   o.refractive_index = args.GetDouble("index");
-  o.lens_id = args.Get("lens-id");
   o.aperture_mm = args.GetDouble("aperture-mm");
   o.tolerances.pv_um = LimitOption(args, "pv-um", o.tolerances.pv_um);
   o.tolerances.rms_um = LimitOption(args, "rms-um", o.tolerances.rms_um);
@@ -64,9 +56,30 @@ qc::CheckOptions CheckOptionsFrom(const Args& args) {
   if (args.Has("uncertainty-um")) o.uncertainty_um = args.GetDouble("uncertainty-um");
   o.outlier_sigmas = args.GetDouble("outlier-sigmas");
   o.depth_buffer_stage = !args.GetFlag("no-depth-stage");
+  return o;
+}
+
+namespace {
+
+void AddCheckOptions(Args& args) {
+  args.Option("design", "FILE", "STEP or IGES design")
+      .Option("measured", "FILE", "measured points (.xyz, .csv, .ply)")
+      .Option("lens-id", "ID", "lens identifier for the report (default: measurement name)");
+  AddCheckSettingsOptions(args);
+}
+
+qc::CheckOptions CheckOptionsFrom(const Args& args) {
+  if (!args.Has("design") || !args.Has("measured"))
+    throw UsageError("check needs --design FILE and --measured FILE");
+  qc::CheckOptions o = CheckSettingsFrom(args);
+  o.design_path = args.Get("design");
+  o.measured_path = args.Get("measured");
+  o.lens_id = args.Get("lens-id");
   o.Validate();
   return o;
 }
+
+}  // namespace
 
 int RunCheck(const std::vector<std::string>& argv) {
   Args args("check",

@@ -9,6 +9,10 @@
 #include "cli/args.h"
 #include "nurbs/design.h"
 
+namespace lensqc::qc {
+struct CheckOptions;
+}
+
 namespace lensqc::cli {
 
 inline constexpr int kExitOk = 0;
@@ -25,7 +29,13 @@ int RunCurvature(const std::vector<std::string>& argv);
 int RunTessellate(const std::vector<std::string>& argv);
 int RunInfo(const std::vector<std::string>& argv);
 int RunRegister(const std::vector<std::string>& argv);
+int RunBatch(const std::vector<std::string>& argv);
 
+// The options of a check other than its input files and lens id, shared by check and batch.
+void AddCheckSettingsOptions(Args& args);
+// Those options resolved (paths and lens id left empty, not yet validated). Throws UsageError,
+// InvalidInputError (a tolerance file).
+qc::CheckOptions CheckSettingsFrom(const Args& args);
 
 // --face from a command's options, validated.
 nurbs::DesignReadOptions DesignOptionsFrom(const Args& args);

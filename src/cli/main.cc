@@ -21,6 +21,8 @@ const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {
       {"check", "check one lens: register, deviation from the design, verdict, report",
        lensqc::cli::RunCheck},
+      {"batch", "factory QC of many lenses: parallel, resumable, history database, index.html",
+       lensqc::cli::RunBatch},
       {"curvature", "curvature and surface-power maps (PNG, CSV) of a design or a measurement",
        lensqc::cli::RunCurvature},
       {"info", "list the faces of a design file and the one lensqc would check",

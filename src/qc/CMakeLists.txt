@@ -1,10 +1,12 @@
 # The pipelines on top of every module: the per-lens check (and later the batch runner).
 add_library(lensqc_qc
+  batch.cc
   check.cc
   check_output.cc
+  history.cc
 )
 target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc
   PUBLIC lensqc_core lensqc_nurbs lensqc_metrology lensqc_registration lensqc_reports
-  PRIVATE lensqc_render nlohmann_json::nlohmann_json OpenSSL::Crypto)
+  PRIVATE lensqc_render nlohmann_json::nlohmann_json OpenSSL::Crypto SQLite::SQLite3 Threads::Threads)
 lensqc_target_options(lensqc_qc)

@@ -219,6 +219,8 @@ ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Toleran
 }
 
 std::string Sha256File(const std::filesystem::path& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw IoError(path.string() + ": is a folder, not a file");
   std::ifstream in(path, std::ios::binary);
   if (!in) throw IoError(path.string() + ": cannot open");
   std::unique_ptr<EVP_MD_CTX, decltype(&EVP_MD_CTX_free)> ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free);
@@ -252,7 +254,34 @@ int ExitCode(const CheckResult& r) {
   return 2;
 }
 
-CheckResult RunCheck(const CheckOptions& options, std::shared_ptr<const nurbs::Design> design,
+std::string Sha256Hex(std::string_view bytes) {
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  if (EVP_Digest(bytes.data(), bytes.size(), digest, &len, EVP_sha256(), nullptr) != 1)
+    throw IoError("SHA-256 is not available");
+  static const char* hex = "0123456789abcdef";
+  std::string out;
+  for (unsigned int i = 0; i < len; ++i) {
+    out += hex[digest[i] >> 4];
+    out += hex[digest[i] & 15];
+  }
+  return out;
+}
+
+PreparedDesign PrepareDesign(const CheckOptions& options) {
+  PreparedDesign p;
+  nurbs::DesignReadOptions dro;
+  dro.face = options.face;
+  p.design = std::make_shared<const nurbs::Design>(nurbs::ReadDesign(options.design_path, dro));
+  p.sha256 = Sha256File(options.design_path);
+  if (options.depth_buffer_stage && options.registration.depth_buffer_stage)
+    p.depth_levels = std::make_shared<const registration::DesignLevels>(
+        registration::TessellateDesignLevels(*p.design->surface,
+                                             options.registration.depth_buffer));
+  return p;
+}
+
+CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared,
                      render::DepthRenderer* renderer) {
   CheckResult r;
   r.options = options;
@@ -267,13 +296,18 @@ CheckResult RunCheck(const CheckOptions& options, std::shared_ptr<const nurbs::D
     r.lens_id = options.lens_id.empty() ? options.measured_path.stem().string() : options.lens_id;
 
     // 1. Inputs.
-    if (!design) {
+    // The design: read here, or shared by a batch (then read, hashed and tessellated once).
+    PreparedDesign own;
+    if (!prepared) {
       nurbs::DesignReadOptions dro;
       dro.face = options.face;
-      design = std::make_shared<const nurbs::Design>(nurbs::ReadDesign(options.design_path, dro));
+      own.design = std::make_shared<const nurbs::Design>(nurbs::ReadDesign(options.design_path, dro));
+      own.sha256 = Sha256File(options.design_path);
+      prepared = &own;
     }
+    const std::shared_ptr<const nurbs::Design>& design = prepared->design;
     r.face_index = design->face_index;
-    r.design_sha256 = Sha256File(options.design_path);
+    r.design_sha256 = prepared->sha256;
     lap("read design");
     metrology::PointSetReadOptions pro;
     pro.unit = options.units;
@@ -326,7 +360,8 @@ CheckResult RunCheck(const CheckOptions& options, std::shared_ptr<const nurbs::D
     registration::LensRegistrationOptions ro = options.registration;
     ro.depth_buffer_stage = options.depth_buffer_stage && renderer;
     r.registration = registration::RegisterLens(*design->surface, surface_guess.points, ro,
-                                                ro.depth_buffer_stage ? renderer : nullptr);
+                                                ro.depth_buffer_stage ? renderer : nullptr,
+                                                prepared->depth_levels.get());
     lap("registration");
 
     // 4. Deviation passes: compensate with the design normals at the current pose, find outliers,

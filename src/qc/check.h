@@ -10,6 +10,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/exact_surface.h"
@@ -156,13 +157,35 @@ struct CheckResult {
   std::vector<std::pair<std::string, double>> stage_seconds;  // where the time went
 };
 
+// A design read, hashed and (for the depth-buffer stage) tessellated once, shared by every check
+// of a batch that uses it. Immutable after PrepareDesign; safe to share between threads.
+struct PreparedDesign {
+  std::shared_ptr<const nurbs::Design> design;  // the file as read with the options' face
+  std::string sha256;                           // of the design file
+  // The depth-buffer levels at options.registration.depth_buffer.chords_mm; null when the
+  // options have no depth-buffer stage.
+  std::shared_ptr<const registration::DesignLevels> depth_levels;
+};
+
+// Reads options.design_path with options.face, hashes it and tessellates the depth-buffer levels.
+// Throws IoError / InvalidInputError (the messages RunCheck would report).
+PreparedDesign PrepareDesign(const CheckOptions& options);
+
 // Runs the check. Bad input (unreadable files, invalid options, a measurement that cannot be
 // registered) is reported as verdict kError with the reason; it never throws for those.
-// `design` may be preloaded (a batch shares it); `renderer` (its context current on this thread)
-// is used for the depth-buffer stage, else one is made here when depth_buffer_stage is on.
-CheckResult RunCheck(const CheckOptions& options,
-                     std::shared_ptr<const nurbs::Design> design = nullptr,
+// `prepared` may hold the design already read (a batch shares it; it must come from
+// PrepareDesign with the same design path, face and registration options); `renderer` (its
+// context current on this thread) is used for the depth-buffer stage, else one is made here when
+// depth_buffer_stage is on.
+CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared = nullptr,
                      render::DepthRenderer* renderer = nullptr);
+
+// The resolved options as JSON text (what result.json records under "options"), so that a batch
+// can store and hash them.
+std::string CheckOptionsJson(const CheckOptions& options);
+
+// SHA-256 of bytes as lowercase hex.
+std::string Sha256Hex(std::string_view bytes);
 
 // Writes report.png, result.json and deviations.csv into `dir` (created), each atomically; for an
 // error result only result.json. Throws IoError.

@@ -322,6 +322,8 @@ void WriteDeviationsCsv(const CheckResult& r, const std::filesystem::path& path)
 
 }  // namespace
 
+std::string CheckOptionsJson(const CheckOptions& options) { return OptionsJson(options).dump(); }
+
 void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
   EnsureDirectory(dir);
   // Every file is written to a temporary name first; only when all are complete are they renamed

@@ -44,10 +44,24 @@ std::string RegistrationResult::BriefReport() const {
   return out.str();
 }
 
+DesignLevels TessellateDesignLevels(const ExactSurface& design,
+                                    const DepthRegistrationOptions& options) {
+  options.Validate();
+  DesignLevels levels;
+  for (double chord : options.chords_mm) {  // in the given order: coarse first by convention
+    Tessellation t = design.Tessellate(chord);
+    levels.meshes.push_back(std::move(t.mesh));
+    levels.chords_mm.push_back(t.requested_chord_mm);
+    levels.achieved_chords_mm.push_back(t.achieved_chord_mm);
+    levels.seconds.push_back(t.seconds);
+  }
+  return levels;
+}
+
 RegistrationResult RegisterLens(const ExactSurface& design,
                                 const std::vector<Vec3>& points,
                                 const LensRegistrationOptions& options,
-                                render::DepthRenderer* renderer) {
+                                render::DepthRenderer* renderer, const DesignLevels* levels) {
   options.Validate();
   if (points.empty()) throw InvalidInputError("RegisterLens: no points");
   Timer total;
@@ -89,8 +103,22 @@ RegistrationResult RegisterLens(const ExactSurface& design,
   };
 
   if (renderer != nullptr && options.depth_buffer_stage) {
-    const DepthRegistrationResult depth =
-        RegisterByDepthBuffer(*renderer, design, points, pose, options.depth_buffer);
+    DepthRegistrationResult depth;
+    if (levels != nullptr) {
+      if (levels->chords_mm != options.depth_buffer.chords_mm)
+        throw InvalidInputError(
+            "RegisterLens: the precomputed design levels were tessellated at other chords than "
+            "options.depth_buffer.chords_mm");
+      depth = RegisterByDepthBuffer(*renderer, levels->meshes, points, pose, options.depth_buffer);
+      // Report the levels as the tessellating overload does; the tessellation time was spent once
+      // for all registrations and is not charged to this one.
+      for (size_t k = 0; k < depth.levels.size(); ++k) {
+        depth.levels[k].chord_mm = levels->chords_mm[k];
+        depth.levels[k].achieved_chord_mm = levels->achieved_chords_mm[k];
+      }
+    } else {
+      depth = RegisterByDepthBuffer(*renderer, design, points, pose, options.depth_buffer);
+    }
     RegistrationStage d;
     d.name = "depth buffer";
     d.converged = depth.converged;

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "core/exact_surface.h"
+#include "core/mesh.h"
 #include "core/rigid3.h"
 #include "registration/depth_registration.h"
 #include "registration/exact_refinement.h"
@@ -61,14 +62,31 @@ struct RegistrationResult {
   std::string BriefReport() const;
 };
 
+// The design's depth-buffer levels tessellated once, so that many registrations against one design
+// (a batch of lenses) do not each tessellate it again (a fine PAL level takes a large share of a
+// check's time).
+struct DesignLevels {
+  std::vector<Mesh> meshes;                // coarse to fine, one per depth-buffer level
+  std::vector<double> chords_mm;           // requested chord of each level
+  std::vector<double> achieved_chords_mm;  // measured chord of each level
+  std::vector<double> seconds;             // tessellation time of each level
+};
+
+// Tessellates `design` at options.chords_mm. Throws InvalidInputError for invalid options.
+DesignLevels TessellateDesignLevels(const ExactSurface& design,
+                                    const DepthRegistrationOptions& options);
+
 // Registers measured points (measurement frame) to an exact design. The depth-buffer stage runs
 // when `renderer` is given (its EGL context current on this thread) and depth_buffer_stage is set;
-// without it the exact refinement starts from the initial guess. Throws InvalidInputError for
-// invalid options or points, RenderError from the renderer; expected outcomes (not converged,
-// little overlap) are in the result.
+// without it the exact refinement starts from the initial guess. `levels`, if given, are the
+// design's depth-buffer levels made by TessellateDesignLevels with the same chords (checked) and
+// are used instead of tessellating here. Throws InvalidInputError for invalid options or points or
+// levels of other chords, RenderError from the renderer; expected outcomes (not converged, little
+// overlap) are in the result.
 RegistrationResult RegisterLens(const ExactSurface& design,
                                 const std::vector<Vec3>& points,
                                 const LensRegistrationOptions& options,
-                                render::DepthRenderer* renderer = nullptr);
+                                render::DepthRenderer* renderer = nullptr,
+                                const DesignLevels* levels = nullptr);
 
 }  // namespace lensqc::registration

@@ -1,0 +1,170 @@
+// lensqc batch: factory QC of many lenses from a manifest CSV or a folder layout, in parallel,
+// resumable through the history database, with summary.csv, summary.json and index.html.
+#include <unistd.h>
+
+#include <atomic>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <iomanip>
+#include <iostream>
+#include <sstream>
+
+#include "cli/commands.h"
+#include "cli/common.h"
+#include "core/errors.h"
+#include "core/log.h"
+#include "qc/batch.h"
+
+namespace lensqc::cli {
+namespace {
+
+std::atomic<bool> g_stop{false};
+
+extern "C" void OnInterrupt(int) { g_stop = true; }
+
+std::string Duration(double seconds) {
+  if (!std::isfinite(seconds)) return "--";
+  const long s = std::lround(seconds);
+  std::ostringstream out;
+  if (s >= 3600) out << s / 3600 << "h" << std::setw(2) << std::setfill('0') << (s / 60) % 60 << "m";
+  else if (s >= 60) out << s / 60 << "m" << std::setw(2) << std::setfill('0') << s % 60 << "s";
+  else out << s << "s";
+  return out.str();
+}
+
+// One line redrawn in place on a terminal; one log line per lens otherwise (a log file, CI).
+class ProgressReporter {
+ public:
+  explicit ProgressReporter(bool terminal) : terminal_(terminal) {}
+  ~ProgressReporter() { Finish(); }
+
+  void operator()(const qc::BatchProgress& p) {
+    const qc::BatchLensResult& l = *p.last;
+    const std::string verdict = ToString(l.record.verdict);
+    if (!terminal_) {
+      // Written whole in one call, in the log's format (the library's own info lines are
+      // silenced during a batch unless --verbose).
+      const std::string line =
+          Str("lensqc: info: [", p.done, "/", p.total, "] ", l.lens_id, ": ",
+              l.status == qc::LensStatus::kSkipped ? "skipped (in history), " : "", verdict,
+              l.record.verdict == qc::Verdict::kError ? " (" + l.record.reason + ")" : "", "\n");
+      std::fputs(line.c_str(), stderr);
+      std::fflush(stderr);
+      return;
+    }
+    constexpr int kWidth = 30;
+    const int filled = p.total ? static_cast<int>(kWidth * p.done / p.total) : kWidth;
+    std::ostringstream line;
+    line << "\r\033[K[" << std::string(filled, '#') << std::string(kWidth - filled, '.') << "] "
+         << p.done << "/" << p.total << "  " << std::fixed << std::setprecision(1)
+         << p.lenses_per_minute << " lenses/min  left " << Duration(p.eta_seconds)
+         << "  failures " << p.failed + p.errors;
+    if (p.errors) line << " (" << p.errors << " not checkable)";
+    if (p.skipped) line << "  skipped " << p.skipped;
+    std::cerr << line.str() << std::flush;
+    drawn_ = true;
+  }
+  void Finish() {
+    if (drawn_) std::cerr << "\n" << std::flush;
+    drawn_ = false;
+  }
+
+ private:
+  bool terminal_;
+  bool drawn_ = false;
+};
+
+}  // namespace
+
+int RunBatch(const std::vector<std::string>& argv) {
+  Args args("batch",
+            "Checks many lenses (see 'lensqc check') in parallel. Input: --manifest CSV with a\n"
+            "header and the columns lens_id, design, measured (required) and face,\n"
+            "probe_radius_mm, index, pv_um, rms_um, mean_sphere_dpt, cylinder_dpt, aperture_mm\n"
+            "(optional; empty cells take the options below; tolerances accept 'off'); relative\n"
+            "paths resolve against the manifest's folder. Or --folder DIR with one subfolder per\n"
+            "lens, DIR/<lens_id>/design.{step,stp,iges,igs} and measured.{xyz,csv,ply}.\n"
+            "Each lens's outputs go to OUT/lenses/<lens_id>/; every check is a row of the\n"
+            "history database. A lens already in the history with the same files (by SHA-256)\n"
+            "and options is skipped unless --force, so an interrupted batch resumes where it\n"
+            "stopped (Ctrl-C finishes the lenses in progress, then stops). Writes summary.csv,\n"
+            "summary.json and index.html (sortable, with a deviation-map thumbnail per lens).\n"
+            "Exit code: 0 all pass, 1 some fail or indeterminate, 2 some could not be checked.");
+  args.Option("manifest", "CSV", "manifest of the lenses")
+      .Option("folder", "DIR", "folder layout instead of a manifest")
+      .Option("out", "DIR", "output folder (created)")
+      .Option("db", "PATH", "history database (default: OUT/history.sqlite)")
+      .Option("jobs", "N", "lenses checked in parallel (0: all cores)", "0")
+      .Flag("force", "check again lenses found in the history")
+      .Flag("common-scale", "one deviation colour scale for all thumbnails")
+      .Option("thumbnail-px", "N", "thumbnail size", "160");
+  AddCheckSettingsOptions(args);
+  AddLoggingOptions(args);
+  if (!args.Parse(argv)) return kExitOk;
+  ApplyLoggingOptions(args);
+  if (!args.Has("out")) throw UsageError("batch needs --out DIR");
+  if (args.Has("manifest") == args.Has("folder"))
+    throw UsageError("batch needs exactly one of --manifest CSV and --folder DIR");
+
+  qc::BatchOptions options;
+  options.defaults = CheckSettingsFrom(args);
+  options.out_dir = args.Get("out");
+  if (args.Has("db")) options.db_path = args.Get("db");
+  options.jobs = args.GetInt("jobs");
+  options.force = args.GetFlag("force");
+  options.common_scale = args.GetFlag("common-scale");
+  options.thumbnail_px = args.GetInt("thumbnail-px");
+  options.stop = &g_stop;
+  options.Validate();
+  // The whole manifest is read and validated before any lens runs.
+  const std::vector<qc::ManifestEntry> lenses = args.Has("manifest")
+                                                    ? qc::ReadManifest(args.Get("manifest"))
+                                                    : qc::ReadLensFolder(args.Get("folder"));
+
+  // Progress: a bar on a terminal, a line per lens otherwise, none with --quiet. The per-lens
+  // info lines of the check itself would bury it; they are shown with --verbose only.
+  const bool show_progress = LogEnabled(LogLevel::kInfo);
+  const LogLevel level = GetLogLevel();
+  if (level == LogLevel::kInfo) SetLogLevel(LogLevel::kWarning);
+  ProgressReporter reporter(::isatty(STDERR_FILENO));
+  g_stop = false;
+  auto previous_int = std::signal(SIGINT, OnInterrupt);
+  auto previous_term = std::signal(SIGTERM, OnInterrupt);
+  qc::BatchResult b;
+  try {
+    b = qc::RunBatch(lenses, options, [&](const qc::BatchProgress& p) {
+      if (show_progress) reporter(p);
+    });
+  } catch (...) {
+    std::signal(SIGINT, previous_int);
+    std::signal(SIGTERM, previous_term);
+    reporter.Finish();
+    SetLogLevel(level);
+    throw;
+  }
+  std::signal(SIGINT, previous_int);
+  std::signal(SIGTERM, previous_term);
+  reporter.Finish();
+  SetLogLevel(level);
+
+  std::cout << std::fixed << std::setprecision(1) << b.lenses.size() << " lenses: " << b.pass
+            << " pass, " << b.fail << " fail, " << b.indeterminate << " indeterminate, "
+            << b.errors << " could not be checked";
+  if (b.not_run) std::cout << ", " << b.not_run << " not run (stopped; run again to resume)";
+  std::cout << "\n  this run: " << b.checked << " checked, " << b.skipped
+            << " skipped (already in the history), " << b.jobs << " workers, " << b.check_seconds
+            << " s";
+  if (b.checked && b.check_seconds > 0)
+    std::cout << ", " << 60.0 * b.checked / b.check_seconds << " lenses/min";
+  std::cout << "\n";
+  for (const qc::BatchLensResult& l : b.lenses)
+    if (l.status != qc::LensStatus::kNotRun && l.record.verdict == qc::Verdict::kError)
+      std::cout << "  " << l.lens_id << ": could not be checked: " << l.record.reason << "\n";
+  std::cout << "  summary " << b.summary_csv.string() << ", " << b.summary_json.string()
+            << "\n  index " << b.index_html.string() << "\n  history " << b.db_path.string()
+            << "\n";
+  return b.ExitCode();
+}
+
+}  // namespace lensqc::cli

@@ -1,0 +1,130 @@
+// Factory batch QC: many lenses checked in parallel, resumable, with a history database.
+//
+// Inputs: a manifest CSV (ReadManifest) or a folder layout (ReadLensFolder). Each lens runs the
+// per-lens check (check.h) on a worker thread that owns its own EGL context and depth renderer;
+// a design shared by many lenses is read, hashed and tessellated once (a cache keyed by design
+// path, face and SHA-256). Each lens's outputs go to OUT/lenses/<lens_id>/; a row goes into the
+// history (history.h) after them. A lens whose row (same inputs by hash, same options) exists and
+// whose result.json is there is skipped unless forced, which is also how an interrupted batch
+// resumes. At the end: a thumbnail of every lens's deviation map, summary.csv, summary.json and
+// index.html in OUT. Results of a lens do not depend on the number of workers.
+#pragma once
+
+#include <atomic>
+#include <filesystem>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "qc/check.h"
+#include "qc/history.h"
+
+namespace lensqc::qc {
+
+// One lens to check. Unset optional fields take the batch defaults.
+struct ManifestEntry {
+  std::string lens_id;             // safe folder name (ValidateLensId)
+  long line = 0;                   // line of the manifest (0 for a folder layout)
+  std::filesystem::path design;    // resolved against the manifest's folder
+  std::filesystem::path measured;  // resolved against the manifest's folder
+  std::optional<int> face;
+  std::optional<double> probe_radius_mm, refractive_index, aperture_mm;
+  // Tolerances; a value NaN ("off" in the manifest) disables the limit.
+  std::optional<double> pv_um, rms_um, mean_sphere_dpt, cylinder_dpt;
+};
+
+// The manifest's columns: the first three are required, in any order.
+inline constexpr const char* kManifestColumns[] = {
+    "lens_id", "design",  "measured", "face",   "probe_radius_mm", "index",
+    "pv_um",   "rms_um", "mean_sphere_dpt", "cylinder_dpt", "aperture_mm"};
+
+// Reads a manifest: CSV with a header line naming columns of kManifestColumns; fields may be
+// double-quoted (RFC 4180); blank lines and lines starting with '#' are ignored; empty optional
+// cells take the defaults; tolerances accept "off". Relative paths resolve against the manifest's
+// folder. Throws IoError if unreadable; InvalidInputError "path:line: message" for unknown or
+// missing columns, a wrong number of fields, bad numbers, unsafe or duplicate lens ids (also ids
+// differing only in case, which collide on case-insensitive file systems), or no lenses.
+std::vector<ManifestEntry> ReadManifest(const std::filesystem::path& csv_path);
+
+// Reads a folder layout: every subfolder DIR/<lens_id>/ holding one design (design.step,
+// design.stp, design.iges or design.igs) and one measurement (measured.xyz, measured.csv or
+// measured.ply), in name order. A subfolder without them still becomes a lens (it is reported as
+// not checkable, with the missing file named). Throws IoError if DIR is unreadable;
+// InvalidInputError for an unsafe folder name, several candidate files, or no subfolders.
+std::vector<ManifestEntry> ReadLensFolder(const std::filesystem::path& dir);
+
+// Throws InvalidInputError with a clear message unless `id` is a safe folder name: 1 to 64 of
+// letters, digits, '.', '_' and '-', starting with a letter or digit (so never ".", "..", a path,
+// hidden, or a device name with a separator).
+void ValidateLensId(const std::string& id);
+
+// The check options of one lens: `defaults` with the entry's paths, id and overrides.
+CheckOptions OptionsForEntry(const ManifestEntry& entry, const CheckOptions& defaults);
+
+struct BatchOptions {
+  CheckOptions defaults;             // options of every lens (paths and lens id are ignored)
+  std::filesystem::path out_dir;     // output folder (created)
+  std::filesystem::path db_path;     // history database; empty: out_dir / "history.sqlite"
+  int jobs = 0;                      // worker threads; 0: all cores
+  bool force = false;                // re-check lenses found in the history
+  bool common_scale = false;         // one deviation colour scale for every thumbnail
+  int thumbnail_px = 160;            // thumbnail width = height
+  const std::atomic<bool>* stop = nullptr;  // when set true, no further lens is started
+
+  // Throws InvalidInputError naming the field.
+  void Validate() const;
+};
+
+enum class LensStatus {
+  kChecked,  // checked in this run
+  kSkipped,  // found in the history with the same inputs and options
+  kNotRun,   // the batch was stopped before this lens
+};
+const char* ToString(LensStatus s);
+
+struct BatchLensResult {
+  std::string lens_id;
+  LensStatus status = LensStatus::kNotRun;
+  HistoryRecord record;               // the history row (for kNotRun: only key.lens_id)
+  std::filesystem::path output_dir;   // OUT/lenses/<lens_id>
+  bool has_thumbnail = false;         // thumb.png written
+};
+
+// Progress after each lens, for a progress bar or log lines.
+struct BatchProgress {
+  size_t total = 0;        // lenses in the batch
+  size_t done = 0;         // checked + skipped so far
+  size_t checked = 0, skipped = 0;
+  size_t failed = 0;       // fail or indeterminate so far
+  size_t errors = 0;       // could not be checked so far
+  double elapsed_seconds = 0;
+  double lenses_per_minute = 0;  // checked lenses per minute of elapsed time
+  double eta_seconds = 0;        // at that rate; NaN before the first check
+  const BatchLensResult* last = nullptr;  // the lens just finished
+};
+using ProgressCallback = std::function<void(const BatchProgress&)>;
+
+struct BatchResult {
+  std::vector<BatchLensResult> lenses;  // in manifest order
+  size_t pass = 0, fail = 0, indeterminate = 0, errors = 0;  // over checked and skipped
+  size_t checked = 0, skipped = 0, not_run = 0;
+  size_t designs_prepared = 0;    // distinct designs read and tessellated
+  bool stopped = false;           // the stop flag ended the batch early
+  int jobs = 0;                   // worker threads used
+  double seconds = 0;             // whole batch
+  double check_seconds = 0;       // checking (without summary, thumbnails, index)
+  std::filesystem::path summary_csv, summary_json, index_html, db_path;
+
+  // 0 all pass, 1 some fail or indeterminate, 2 some could not be checked or were not run.
+  int ExitCode() const;
+};
+
+// Runs the batch. `progress` is called after every lens, one call at a time (from the worker
+// that finished it). A lens that cannot be checked is a row with verdict error and its reason.
+// Throws InvalidInputError for invalid options, IoError if the output folder or the history
+// cannot be written (the batch stops; committed rows stay, so a rerun resumes).
+BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOptions& options,
+                     const ProgressCallback& progress = {});
+
+}  // namespace lensqc::qc

@@ -1,0 +1,15 @@
+lensqc_add_test(batch_test SOURCES batch_test.cc
+  LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration lensqc_render lensqc_reports
+       nlohmann_json::nlohmann_json)
+
+# The generated index.html opened in headless Chromium (Debian's chromium package): the table and
+# one row per lens must be in the DOM after the page's own script ran. Skips (exit 77) without
+# chromium.
+add_test(NAME batch_index_chromium
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/index_chromium_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(batch_index_chromium PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
+
+# The command line: manifest errors before any lens, a folder layout, skip on rerun, --force.
+add_test(NAME batch_cli
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/batch_cli_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(batch_cli PROPERTIES TIMEOUT 180)
