@@ -32,7 +32,8 @@ void AddCheckSettingsOptions(Args& args) {
       .Option("cylinder-dpt", "L", "cylinder deviation tolerance ('off' disables)", "0.25")
       .Option("tolerances", "FILE", "JSON tolerance file (its values override the options above)")
       .Option("uncertainty-um", "U", "expanded uncertainty for PV and RMS (default: estimated)")
-      .Option("outlier-sigmas", "K", "outlier rule: |d - median| > K * 1.4826 MAD", "5")
+      .Option("outlier-sigmas", "K",
+              "outlier rule: |d - median of its 8 neighbours| > K robust sigmas (and > 1 um)", "5")
       .Flag("no-depth-stage", "skip the depth-buffer registration stage (exact refinement only)");
 }
 
