@@ -200,7 +200,9 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
   const Tolerances& tol = r.options.tolerances;
   const double pv_half = std::isfinite(tol.pv_um) ? 0.5 * tol.pv_um : kNaN;
   reports::ValueRange dev_range = reports::CommonRange({&dev}, 0.0, true, 1.0);
-  if (std::isfinite(pv_half)) dev_range.max = std::max(dev_range.max, 0.0), dev_range.min = -dev_range.max;
+  // The scale reaches at least the PV tolerance's half band, so a lens well within tolerance looks
+  // pale at a glance and the band marks on the colour bar are always visible.
+  if (std::isfinite(pv_half)) dev_range.max = std::max(dev_range.max, pv_half), dev_range.min = -dev_range.max;
   std::vector<double> dev_marks;
   if (std::isfinite(pv_half)) dev_marks = {-pv_half, pv_half};
 
@@ -293,7 +295,7 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
   for (const auto& c : r.criteria)
     crit.rows.push_back({c.name, Str(Fixed(c.value, 3), " vs ", Fixed(c.limit, 3), " (U ",
                                      Fixed(c.uncertainty, 3), "): ", ToString(c.verdict))});
-  crit.rows.push_back({"rule (ISO 14253-1)", "pass: v <= L - U; fail: v > L + U"});
+  crit.rows.push_back({"rule (ISO 14253-1)", "v<=L-U pass, v>L+U fail"});
   for (const auto& w : r.warnings) crit.rows.push_back({"warning", w.substr(0, 48)});
   page.panels.push_back(crit);
   reports::WritePagePng(page, png);
