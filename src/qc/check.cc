@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <future>
 #include <nlohmann/json.hpp>
 #include <numeric>
 
@@ -308,6 +309,14 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     const std::shared_ptr<const nurbs::Design>& design = prepared->design;
     r.face_index = design->face_index;
     r.design_sha256 = prepared->sha256;
+    // Without a batch's shared levels, tessellate the depth-buffer levels on a second thread while
+    // the measurement is read, compensated and the GL context opened (they need none of it).
+    std::future<registration::DesignLevels> levels_future;
+    if (!prepared->depth_levels && options.depth_buffer_stage &&
+        options.registration.depth_buffer_stage)
+      levels_future = std::async(std::launch::async, [&options, surface = design->surface] {
+        return registration::TessellateDesignLevels(*surface, options.registration.depth_buffer);
+      });
     lap("read design");
     metrology::PointSetReadOptions pro;
     pro.unit = options.units;
@@ -359,9 +368,12 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     }
     registration::LensRegistrationOptions ro = options.registration;
     ro.depth_buffer_stage = options.depth_buffer_stage && renderer;
+    std::optional<registration::DesignLevels> own_levels;
+    if (levels_future.valid()) own_levels = levels_future.get();
+    const registration::DesignLevels* levels =
+        prepared->depth_levels ? prepared->depth_levels.get() : (own_levels ? &*own_levels : nullptr);
     r.registration = registration::RegisterLens(*design->surface, surface_guess.points, ro,
-                                                ro.depth_buffer_stage ? renderer : nullptr,
-                                                prepared->depth_levels.get());
+                                                ro.depth_buffer_stage ? renderer : nullptr, levels);
     lap("registration");
 
     // 4. Deviation passes: compensate with the design normals at the current pose, find outliers,
