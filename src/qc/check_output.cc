@@ -256,26 +256,21 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
                                           reports::Palette::kViridis, 0.25, {}});
   page.panels.push_back(reports::MapPanel{"measured mean sphere (D)", "D", &mesh, measured_s,
                                           s_range, reports::Palette::kViridis, 0.25, {}});
-  const std::vector<double> ds_v = field(ds, true);
-  reports::ValueRange p_range = reports::CommonRange({&ds_v}, 0.5, true, 0.1);
-  std::vector<double> p_marks;
-  if (std::isfinite(tol.mean_sphere_dpt)) {
-    p_range.max = std::max(p_range.max, 1.2 * tol.mean_sphere_dpt);
-    p_range.min = -p_range.max;
-    p_marks = {-tol.mean_sphere_dpt, tol.mean_sphere_dpt};
-  }
-  page.panels.push_back(reports::MapPanel{"mean sphere: measured - design (D)", "D", &mesh, ds_v,
-                                          p_range, reports::Palette::kDiverging, 0.0, p_marks});
-  const std::vector<double> dc_v = field(dc, true);
-  reports::ValueRange c_range = reports::CommonRange({&dc_v}, 0.5, true, 0.1);
-  std::vector<double> c_marks;
-  if (std::isfinite(tol.cylinder_dpt)) {
-    c_range.max = std::max(c_range.max, 1.2 * tol.cylinder_dpt);
-    c_range.min = -c_range.max;
-    c_marks = {-tol.cylinder_dpt, tol.cylinder_dpt};
-  }
-  page.panels.push_back(reports::MapPanel{"cylinder: measured - design (D)", "D", &mesh, dc_v,
-                                          c_range, reports::Palette::kDiverging, 0.0, c_marks});
+  // A power-deviation map: symmetric scale reaching past the tolerance, its band marked.
+  auto deviation_map = [&](const std::string& title, const std::vector<double>& all, double limit) {
+    reports::MapPanel panel{title, "D", &mesh, field(all, true), {}, reports::Palette::kDiverging,
+                            0.0, {}};
+    panel.range = reports::CommonRange({&panel.values}, 0.5, true, 0.1);
+    if (std::isfinite(limit)) {
+      panel.range.max = std::max(panel.range.max, 1.2 * limit);
+      panel.range.min = -panel.range.max;
+      panel.marks = {-limit, limit};
+    }
+    return panel;
+  };
+  page.panels.push_back(
+      deviation_map("mean sphere: measured - design (D)", ds, tol.mean_sphere_dpt));
+  page.panels.push_back(deviation_map("cylinder: measured - design (D)", dc, tol.cylinder_dpt));
   const auto& reg = r.registration;
   reports::TextPanel regp{"registration (design_from_measurement)", {}};
   regp.rows.push_back({"converged", reg.converged ? "yes" : ("no: " + reg.termination)});
