@@ -285,6 +285,14 @@ struct PlyElement {
 
 enum class PlyEncoding { kAscii, kBinaryLittle, kBinaryBig };
 
+// The value of type T stored (in host byte order) at `bytes`, which need not be aligned.
+template <typename T>
+double Unaligned(const unsigned char* bytes) {
+  T v;
+  std::memcpy(&v, bytes, sizeof v);
+  return static_cast<double>(v);
+}
+
 // Reads one binary scalar at `pos`, advancing it; false if the data ends first.
 bool ReadBinary(std::string_view data, size_t* pos, PlyType type, bool swap, double* value) {
   const size_t size = PlySize(type);
@@ -294,54 +302,14 @@ bool ReadBinary(std::string_view data, size_t* pos, PlyType type, bool swap, dou
   if (swap) std::reverse(bytes, bytes + size);
   *pos += size;
   switch (type) {
-    case PlyType::kInt8: {
-      int8_t v;
-      std::memcpy(&v, bytes, 1);
-      *value = v;
-      break;
-    }
-    case PlyType::kUint8: {
-      uint8_t v;
-      std::memcpy(&v, bytes, 1);
-      *value = v;
-      break;
-    }
-    case PlyType::kInt16: {
-      int16_t v;
-      std::memcpy(&v, bytes, 2);
-      *value = v;
-      break;
-    }
-    case PlyType::kUint16: {
-      uint16_t v;
-      std::memcpy(&v, bytes, 2);
-      *value = v;
-      break;
-    }
-    case PlyType::kInt32: {
-      int32_t v;
-      std::memcpy(&v, bytes, 4);
-      *value = v;
-      break;
-    }
-    case PlyType::kUint32: {
-      uint32_t v;
-      std::memcpy(&v, bytes, 4);
-      *value = v;
-      break;
-    }
-    case PlyType::kFloat32: {
-      float v;
-      std::memcpy(&v, bytes, 4);
-      *value = v;
-      break;
-    }
-    case PlyType::kFloat64: {
-      double v;
-      std::memcpy(&v, bytes, 8);
-      *value = v;
-      break;
-    }
+    case PlyType::kInt8: *value = Unaligned<int8_t>(bytes); break;
+    case PlyType::kUint8: *value = Unaligned<uint8_t>(bytes); break;
+    case PlyType::kInt16: *value = Unaligned<int16_t>(bytes); break;
+    case PlyType::kUint16: *value = Unaligned<uint16_t>(bytes); break;
+    case PlyType::kInt32: *value = Unaligned<int32_t>(bytes); break;
+    case PlyType::kUint32: *value = Unaligned<uint32_t>(bytes); break;
+    case PlyType::kFloat32: *value = Unaligned<float>(bytes); break;
+    case PlyType::kFloat64: *value = Unaligned<double>(bytes); break;
   }
   return true;
 }
