@@ -1,10 +1,12 @@
 #include "cli/common.h"
 
 #include <cmath>
+#include <fstream>
 #include <sstream>
 
 #include "cli/commands.h"
 #include "core/atomic_file.h"
+#include "core/errors.h"
 #include "core/log.h"
 
 namespace lensqc::cli {
@@ -48,6 +50,16 @@ nlohmann::json ToJson(const Rigid3d& t) {
   nlohmann::json rows = nlohmann::json::array();
   for (int r = 0; r < 4; ++r) rows.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
   return rows;
+}
+
+nlohmann::json ReadJsonFile(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  if (!in) throw IoError(path.string() + ": cannot open");
+  try {
+    return nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception& e) {
+    throw InvalidInputError(path.string() + ": not valid JSON: " + e.what());
+  }
 }
 
 void WriteJson(const nlohmann::json& j, const std::filesystem::path& path) {

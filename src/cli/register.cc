@@ -56,14 +56,7 @@ Mesh ReadSurface(const std::filesystem::path& path, const metrology::RangeGridOp
 }
 
 Rigid3d ReadInitPose(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  if (!in) throw IoError(path.string() + ": cannot open");
-  nlohmann::json j;
-  try {
-    in >> j;
-  } catch (const nlohmann::json::exception& e) {
-    throw InvalidInputError(path.string() + ": not valid JSON: " + e.what());
-  }
+  nlohmann::json j = ReadJsonFile(path);
   if (!j.contains("fixed_from_moving") && j.contains("registration"))
     j = j["registration"];  // a previous RESULT.json can seed the next run
   if (!j.contains("fixed_from_moving") || !j["fixed_from_moving"].is_array() ||
@@ -86,14 +79,7 @@ Rigid3d ReadInitPose(const std::filesystem::path& path) {
 }
 
 std::vector<registration::ScanViewSpec> ReadViews(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  if (!in) throw IoError(path.string() + ": cannot open");
-  nlohmann::json j;
-  try {
-    in >> j;
-  } catch (const nlohmann::json::exception& e) {
-    throw InvalidInputError(path.string() + ": not valid JSON: " + e.what());
-  }
+  nlohmann::json j = ReadJsonFile(path);
   if (j.is_object() && j.contains("views")) j = j["views"];
   if (!j.is_array() || j.empty())
     throw InvalidInputError(path.string() + ": expected a non-empty list of views");
