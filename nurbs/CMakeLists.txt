@@ -2,6 +2,7 @@
 # types. Debian's OCCT targets carry no include directories, so add them here, as SYSTEM.
 add_library(lensqc_nurbs
   design_io.cc
+  occt_guard.cc
   face_surface.cc
   sample_designs.cc
 )

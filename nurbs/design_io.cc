@@ -49,6 +49,7 @@
 #include "core/log.h"
 #include "nurbs/design.h"
 #include "nurbs/face_surface.h"
+#include "nurbs/occt_guard.h"
 
 namespace lensqc::nurbs {
 namespace {
@@ -299,19 +300,19 @@ Design ReadDesign(const std::filesystem::path& path, const DesignReadOptions& op
   design.path = path;
   design.format = format == Format::kStep ? "STEP" : "IGES";
   std::vector<std::shared_ptr<const ExactSurface>> surfaces;
-  try {
+  {
     std::lock_guard<std::mutex> lock(ExchangeMutex());
-    QuietOcctMessages();
-    Loaded loaded = LoadShape(where, format);
-    design.declared_unit = loaded.declared_unit;
-    TopTools_IndexedMapOfShape faces;
-    TopExp::MapShapes(loaded.shape, TopAbs_FACE, faces);
-    if (faces.IsEmpty())
-      throw InvalidInputError(where + ": the file holds no face" +
-                              (loaded.failures.empty() ? "" : " (" + loaded.failures + ")"));
-    design.faces = DescribeFaces(where, faces, &surfaces);
-  } catch (const Standard_Failure& e) {
-    throw InvalidInputError(Str(where, ": OpenCASCADE failed reading it: ", e.GetMessageString()));
+    internal::RunContainingCrashes(where, [&] {
+      QuietOcctMessages();
+      Loaded loaded = LoadShape(where, format);
+      design.declared_unit = loaded.declared_unit;
+      TopTools_IndexedMapOfShape faces;
+      TopExp::MapShapes(loaded.shape, TopAbs_FACE, faces);
+      if (faces.IsEmpty())
+        throw InvalidInputError(where + ": the file holds no face" +
+                                (loaded.failures.empty() ? "" : " (" + loaded.failures + ")"));
+      design.faces = DescribeFaces(where, faces, &surfaces);
+    });
   }
   const int n = static_cast<int>(design.faces.size());
   if (options.face) {

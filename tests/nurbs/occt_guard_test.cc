@@ -1,0 +1,71 @@
+// Crash containment around OpenCASCADE (nurbs/occt_guard.h): a signal inside the guarded work
+// becomes an InvalidInputError naming the file, every time, and the process's own signal actions
+// are back in place afterwards.
+#include "nurbs/occt_guard.h"
+
+#include <gtest/gtest.h>
+#include <sys/mman.h>
+#include <unistd.h>
+
+#include <csignal>
+
+#include "core/errors.h"
+
+namespace lensqc::nurbs::internal {
+namespace {
+
+std::string MessageOf(const std::function<void()>& work) {
+  try {
+    RunContainingCrashes("lens.step", work);
+  } catch (const InvalidInputError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(OcctGuard, RaisedSegvBecomesAnErrorNamingTheFile) {
+  // Twice: the first contained crash must not leave SIGSEGV blocked or its handler gone.
+  for (int i = 0; i < 2; ++i) {
+    const std::string m = MessageOf([] { std::raise(SIGSEGV); });
+    EXPECT_EQ(m.rfind("lens.step: OpenCASCADE crashed reading it", 0), 0u) << m;
+  }
+}
+
+TEST(OcctGuard, RealAccessViolationIsContained) {
+  const long page = sysconf(_SC_PAGESIZE);
+  void* p = mmap(nullptr, page, PROT_NONE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+  ASSERT_NE(p, MAP_FAILED);
+  const std::string m = MessageOf([p] { (void)*static_cast<volatile int*>(p); });
+  munmap(p, page);
+  EXPECT_NE(m.find("OpenCASCADE crashed reading it"), std::string::npos) << m;
+  EXPECT_NE(m.find("SIGSEGV"), std::string::npos) << m;
+}
+
+TEST(OcctGuard, FloatingPointTrapIsContained) {
+  // OCCT turns SIGFPE into a numeric Standard_Failure rather than an OSD_Signal.
+  const std::string m = MessageOf([] { std::raise(SIGFPE); });
+  EXPECT_EQ(m.rfind("lens.step: OpenCASCADE ", 0), 0u) << m;
+  EXPECT_NE(m.find("SIGFPE"), std::string::npos) << m;
+}
+
+TEST(OcctGuard, LensqcErrorsPassThroughUnchanged) {
+  EXPECT_EQ(MessageOf([] { throw InvalidInputError("lens.step: the file holds no face"); }),
+            "lens.step: the file holds no face");
+}
+
+TEST(OcctGuard, RestoresTheProcesssSignalActions) {
+  struct sigaction before {}, after {};
+  sigaction(SIGSEGV, nullptr, &before);
+  sigaction(SIGINT, nullptr, &after);
+  const auto int_before = after.sa_handler;
+  RunContainingCrashes("lens.step", [] {});
+  MessageOf([] { std::raise(SIGSEGV); });
+  sigaction(SIGSEGV, nullptr, &after);
+  EXPECT_EQ(reinterpret_cast<void*>(after.sa_sigaction), reinterpret_cast<void*>(before.sa_sigaction));
+  EXPECT_EQ((after.sa_flags & SA_SIGINFO), (before.sa_flags & SA_SIGINFO));
+  sigaction(SIGINT, nullptr, &after);
+  EXPECT_EQ(reinterpret_cast<void*>(after.sa_handler), reinterpret_cast<void*>(int_before));
+}
+
+}  // namespace
+}  // namespace lensqc::nurbs::internal
