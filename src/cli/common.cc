@@ -63,7 +63,7 @@ nlohmann::json ReadJsonFile(const std::filesystem::path& path) {
 }
 
 void WriteJson(const nlohmann::json& j, const std::filesystem::path& path) {
-  WriteFileAtomically(path, j.dump(2) + "\n");
+  WriteFileAtomically(path, j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 }
 
 }  // namespace lensqc::cli

@@ -1,5 +1,6 @@
 #include "core/atomic_file.h"
 
+#include <fcntl.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -34,8 +35,49 @@ void EnsureDirectory(const fs::path& dir) {
   if (ec) throw IoError(Str(dir.string(), ": cannot create folder: ", ec.message()));
 }
 
+namespace {
+// Writes straight into an existing device or pipe (/dev/stdout, /dev/full, a FIFO): those cannot be
+// replaced by a rename, and must not be (a rename as root would put a regular file in /dev).
+void WriteInPlace(const fs::path& path, const std::function<void(std::ostream&)>& write) {
+  std::ofstream out(path, std::ios::binary);
+  if (!out) throw IoError(Str(path.string(), ": cannot write: ", std::strerror(errno)));
+  write(out);
+  out.flush();
+  const int flush_errno = errno;
+  if (!out) throw IoError(Str(path.string(), ": write failed: ", std::strerror(flush_errno)));
+}
+
+// Makes the file's bytes durable before the rename publishes it: without it a power cut can leave
+// a renamed but empty report on ext4 and others.
+bool SyncFile(const fs::path& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return false;
+  const bool ok = ::fsync(fd) == 0;
+  ::close(fd);
+  return ok;
+}
+
+void SyncFolder(const fs::path& dir) {  // best effort: the rename itself survives a power cut
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) return;
+  (void)::fsync(fd);
+  ::close(fd);
+}
+}  // namespace
+
 void WriteFileAtomically(const fs::path& path, const std::function<void(std::ostream&)>& write) {
+  std::error_code ec;
+  const fs::file_status status = fs::status(path, ec);
+  if (!ec && fs::exists(status) && !fs::is_regular_file(status)) {
+    if (fs::is_directory(status)) throw IoError(Str(path.string(), ": is a folder, not a file"));
+    WriteInPlace(path, write);
+    return;
+  }
   const fs::path tmp = TemporaryBeside(path);
+  auto discard = [&tmp] {
+    std::error_code ignored;
+    fs::remove(tmp, ignored);
+  };
   {
     std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
     if (!out) throw IoError(Str(path.string(), ": cannot write: ", std::strerror(errno)));
@@ -44,24 +86,30 @@ void WriteFileAtomically(const fs::path& path, const std::function<void(std::ost
       out.flush();
     } catch (...) {
       out.close();
-      std::error_code ignored;
-      fs::remove(tmp, ignored);
+      discard();
       throw;
     }
+    int write_errno = errno;
+    if (out) {
+      out.close();  // close can fail too (the last buffered bytes, network file systems)
+      write_errno = errno;
+    }
     if (!out) {
-      out.close();
-      std::error_code ignored;
-      fs::remove(tmp, ignored);
-      throw IoError(Str(path.string(), ": write failed (disk full?)"));
+      discard();
+      throw IoError(Str(path.string(), ": write failed: ", std::strerror(write_errno)));
     }
   }
-  std::error_code ec;
+  if (!SyncFile(tmp)) {
+    const int sync_errno = errno;
+    discard();
+    throw IoError(Str(path.string(), ": write failed: ", std::strerror(sync_errno)));
+  }
   fs::rename(tmp, path, ec);
   if (ec) {
-    std::error_code ignored;
-    fs::remove(tmp, ignored);
+    discard();
     throw IoError(Str(path.string(), ": cannot replace: ", ec.message()));
   }
+  SyncFolder(path.has_parent_path() ? path.parent_path() : fs::path("."));
 }
 
 void WriteFileAtomically(const fs::path& path, std::string_view bytes) {

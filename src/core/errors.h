@@ -7,10 +7,16 @@
 
 namespace lensqc {
 
-// Base of every lensqc exception. what() is one line meant for the user.
+// `text` made safe to print on one line and to store as JSON: control characters (newlines
+// included) and bytes that are not valid UTF-8 become "\xNN". Messages quote the user's bytes.
+std::string PrintableText(const std::string& text);
+
+// Base of every lensqc exception. what() is one line meant for the user: the message passes
+// through PrintableText, so a quoted field of random bytes can neither break the line nor the
+// JSON the error is recorded in.
 class Error : public std::runtime_error {
  public:
-  using std::runtime_error::runtime_error;
+  explicit Error(const std::string& message) : std::runtime_error(PrintableText(message)) {}
 };
 
 // The content of a file or an option is invalid: the message names the file and line, or the field.

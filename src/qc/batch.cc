@@ -108,7 +108,7 @@ std::string OptionsForHistory(const CheckOptions& o) {
   nlohmann::json j = nlohmann::json::parse(CheckOptionsJson(o));
   j.erase("design");
   j.erase("measured");
-  return j.dump();
+  return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
 std::string HashOrEmpty(const fs::path& path) {
@@ -491,7 +491,9 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
       {"lenses_per_minute", b.check_seconds > 0 ? Num(60.0 * b.checked / b.check_seconds) : nlohmann::json()},
       {"exit_code", b.ExitCode()},
       {"lenses", lenses}};
-  WriteFileAtomically(b.summary_json, j.dump(2) + "\n");
+  // Replace, not throw: ids and paths are the user's bytes and need not be valid UTF-8.
+  WriteFileAtomically(b.summary_json,
+                      j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 }
 
 // Thumbnails of every lens with a deviations.csv, in parallel, on one scale if asked. Returns

@@ -319,7 +319,9 @@ void WriteDeviationsCsv(const CheckResult& r, const std::filesystem::path& path)
 
 }  // namespace
 
-std::string CheckOptionsJson(const CheckOptions& options) { return OptionsJson(options).dump(); }
+std::string CheckOptionsJson(const CheckOptions& options) {
+  return OptionsJson(options).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
 
 void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
   EnsureDirectory(dir);
@@ -335,7 +337,9 @@ void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
       WriteDeviationsCsv(r, files.back().first);
     }
     files.emplace_back(dir / (tag + "result.json"), dir / "result.json");
-    WriteFileAtomically(files.back().first, ResultJson(r).dump(2) + "\n");
+    // Replace, not throw: paths and messages are the user's bytes, not always valid UTF-8.
+    WriteFileAtomically(files.back().first,
+                        ResultJson(r).dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
     for (const auto& [tmp, final_path] : files) {
       std::error_code ec;
       std::filesystem::rename(tmp, final_path, ec);

@@ -48,5 +48,24 @@ TEST(AtomicFile, UnwritableFolderIsAnIoError) {
   EXPECT_TRUE(fs::is_directory(dir / "a" / "b"));
 }
 
+TEST(AtomicFile, FullDiskIsAnIoErrorNamingTheFile) {
+  // /dev/full is a device: written in place (never renamed over), and every write fails ENOSPC.
+  try {
+    WriteFileAtomically("/dev/full", std::string(1 << 16, 'x'));
+    FAIL() << "no error";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("/dev/full: write failed: No space left"),
+              std::string::npos)
+        << e.what();
+  }
+  EXPECT_TRUE(fs::is_character_file("/dev/full"));
+}
+
+TEST(AtomicFile, FolderAsTargetIsAnIoError) {
+  const fs::path dir = testing::ScratchDir();
+  EXPECT_THROW(WriteFileAtomically(dir, "x"), IoError);
+  EXPECT_TRUE(fs::is_directory(dir));
+}
+
 }  // namespace
 }  // namespace lensqc
