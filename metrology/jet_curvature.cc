@@ -4,8 +4,10 @@
 #include <CGAL/Monge_via_jet_fitting.h>
 #include <CGAL/Simple_cartesian.h>
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "core/errors.h"
 #include "core/log.h"
@@ -19,6 +21,32 @@ using Fitting = CGAL::Monge_via_jet_fitting<Kernel>;
 
 Vec3 ToVec(const Kernel::Vector_3& v) { return Vec3(v.x(), v.y(), v.z()); }
 
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+// Whether the patch spans no plane: all points coincide or lie on one line (repeated points, a
+// scan line). A jet fit there has no answer; the point's curvature is reported as not fitted.
+bool Degenerate(const std::vector<Kernel::Point_3>& patch) {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& p : patch) mean += Eigen::Vector3d(p.x(), p.y(), p.z());
+  mean /= static_cast<double>(patch.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const auto& p : patch) {
+    const Eigen::Vector3d d = Eigen::Vector3d(p.x(), p.y(), p.z()) - mean;
+    cov += d * d.transpose();
+  }
+  const Eigen::Vector3d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(
+                                 cov, Eigen::EigenvaluesOnly).eigenvalues();  // ascending
+  return !(ev(2) > 0) || !(ev(1) > 1e-12 * ev(2));
+}
+
+// All NaN: no fit at this point (callers test std::isfinite(mean)).
+SurfaceCurvature NotFitted() {
+  SurfaceCurvature c;
+  c.k1 = c.k2 = c.mean = c.gaussian = kNaN;
+  c.dir1 = c.dir2 = Vec3::Constant(kNaN);
+  return c;
+}
 }  // namespace
 
 void JetOptions::Validate() const {
@@ -87,6 +115,11 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
         patch.emplace_back(points[j].x(), points[j].y(), points[j].z());
       }
       patch.front() = Kernel::Point_3(points[i].x(), points[i].y(), points[i].z());
+      if (Degenerate(patch)) {  // CGAL's fit divides by the patch's size: NaN, then a crash
+        out[a] = NotFitted();
+        if (normals) (*normals)[a] = Vec3::Constant(kNaN);
+        continue;
+      }
       const Fitting::Monge_form monge =
           fitting(patch.begin(), patch.end(), options.fitting_degree, options.monge_degree);
       // Monge form: z = (k1 x^2 + k2 y^2)/2 + ... over (d1, d2, n), n of arbitrary sign. With n

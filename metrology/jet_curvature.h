@@ -32,8 +32,9 @@ struct JetOptions {
 // Curvature at every point (at the foot of the point on its fitted jet), with the sign convention
 // of core/exact_surface.h: positive where the surface is convex seen from the normal oriented
 // towards `towards`; k1 >= k2, dir1/dir2 their unit tangent directions. `normals`, if given,
-// receives the oriented unit jet normals. Throws InvalidInputError for invalid options or fewer
-// than k points.
+// receives the oriented unit jet normals. A point whose neighbourhood spans no plane (its
+// neighbours all coincide or lie on one line) has no fit: its curvature fields and normal are NaN.
+// Throws InvalidInputError for invalid options or fewer than k points.
 std::vector<SurfaceCurvature> JetCurvature(const std::vector<Vec3>& points,
                                            const JetOptions& options = {},
                                            std::vector<Vec3>* normals = nullptr);

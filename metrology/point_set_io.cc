@@ -1,5 +1,6 @@
 #include "metrology/point_set_io.h"
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <bit>
 #include <charconv>
@@ -728,6 +729,29 @@ void WriteXyz(const PointSet& set, const fs::path& path, const std::string& comm
       out.write(buffer, len);
     }
   });
+}
+
+void RequireAreaCoverage(const std::filesystem::path& path, const std::vector<Vec3>& points,
+                         size_t duplicates, size_t min_distinct) {
+  const size_t distinct = points.size() - std::min(duplicates, points.size());
+  if (distinct < min_distinct)
+    throw InvalidInputError(Str(path.string(), ": only ", distinct, " distinct points of ",
+                                points.size(), " (at least ", min_distinct, " needed)"));
+  Vec3 mean = Vec3::Zero();
+  for (const Vec3& p : points) mean += p;
+  mean /= static_cast<double>(points.size());
+  Mat3 cov = Mat3::Zero();
+  for (const Vec3& p : points) cov += (p - mean) * (p - mean).transpose();
+  cov /= static_cast<double>(points.size());
+  const Vec3 ev = Eigen::SelfAdjointEigenSolver<Mat3>(cov, Eigen::EigenvaluesOnly).eigenvalues();
+  const double along = std::sqrt(std::max(ev(2), 0.0)), across = std::sqrt(std::max(ev(1), 0.0));
+  if (!(along > 1e-9))
+    throw InvalidInputError(Str(path.string(), ": all ", points.size(),
+                                " points are at one position"));
+  if (!(across > 0.01 * along))
+    throw InvalidInputError(Str(path.string(), ": the points lie along one line (spread ", along,
+                                " mm along it, ", across,
+                                " mm across, RMS): a lens measurement must cover an area"));
 }
 
 }  // namespace lensqc::metrology

@@ -84,6 +84,13 @@ void CheckPointSet(const PointSet& points,
                    const PointSetReadOptions& options,
                    PointSetReport* report);
 
+// A lens measurement covers an area: throws InvalidInputError naming `path` when fewer than
+// `min_distinct` points are distinct (`duplicates` from PointSetReport), when all points are at one
+// position, or when they lie along one line (RMS spread across below 1 % of that along: a single
+// scan line, a stuck axis).
+void RequireAreaCoverage(const std::filesystem::path& path, const std::vector<Vec3>& points,
+                         size_t duplicates, size_t min_distinct);
+
 // Writes "x y z" lines (mm) with a '#' comment header; atomic (temporary file, then rename).
 // 12 significant digits keep 0.1 nm on 100 mm coordinates, far below any probe's resolution;
 // 17 is lossless. Throws IoError, or InvalidInputError for digits outside 6..17.

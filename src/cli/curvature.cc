@@ -58,7 +58,11 @@ PowerField DesignPower(const Args& args, double index, double aperture_mm) {
 PowerField MeasuredPower(const Args& args, double index) {
   metrology::PointSetReadOptions ro;
   ro.unit = metrology::ParseLengthUnit(args.Get("units"));
-  PointSet points = metrology::ReadPointSet(args.Get("measured"), ro);
+  metrology::PointSetReport read_report;
+  PointSet points = metrology::ReadPointSet(args.Get("measured"), ro, &read_report);
+  metrology::RequireAreaCoverage(args.Get("measured"), points.points,
+                                 read_report.duplicate_indices.size(),
+                                 static_cast<size_t>(std::max(args.GetInt("k"), 6)));
   const double probe = args.GetDouble("probe-radius");
   if (probe < 0) throw UsageError("option --probe-radius must not be negative");
   metrology::TriangulationReport tri;

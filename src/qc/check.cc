@@ -193,7 +193,7 @@ ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Toleran
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(in);
-  } catch (const nlohmann::json::parse_error& e) {
+  } catch (const nlohmann::json::exception& e) {
     throw InvalidInputError(path.string() + ": not valid JSON: " + e.what());
   }
   if (!j.is_object()) throw InvalidInputError(path.string() + ": expected a JSON object");
@@ -339,6 +339,8 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
       throw InvalidInputError(Str(options.measured_path.string(), ": ", n,
                                   " points are too few for a check (at least ", options.jet_k + 1,
                                   ")"));
+    metrology::RequireAreaCoverage(options.measured_path, centres.points, report.duplicate_indices.size(),
+                        options.jet_k + 1);
     lap("read measurement");
 
     // 2. Probe compensation before registration, with normals from the points themselves
@@ -539,7 +541,9 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
       const SurfacePower pj = PowerFromCurvature(design_jet[g], options.refractive_index);
       r.mean_sphere_deviation_dpt[i] = pm.mean_sphere_dpt - pj.mean_sphere_dpt;
       r.cylinder_deviation_dpt[i] = pm.cylinder_dpt - pj.cylinder_dpt;
-      if (in_aperture[i] && r.surface_design[i].head<2>().norm() <= 0.9 * r_max) {
+      if (in_aperture[i] && r.surface_design[i].head<2>().norm() <= 0.9 * r_max &&
+          std::isfinite(r.mean_sphere_deviation_dpt[i]) &&
+          std::isfinite(r.cylinder_deviation_dpt[i])) {  // NaN: no jet fit (degenerate patch)
         r.in_power_zone[i] = 1;
         ds.push_back(r.mean_sphere_deviation_dpt[i]);
         dc.push_back(r.cylinder_deviation_dpt[i]);
