@@ -12,6 +12,7 @@ endif()
 option(LENSQC_WERROR "Treat compiler warnings as errors (on in CI)" OFF)
 option(LENSQC_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(LENSQC_BUILD_BENCH "Build the benchmarks in bench/" ON)
+option(LENSQC_BUILD_FUZZERS "Link tests/fuzz with libFuzzer (clang, scripts/fuzz.sh)" OFF)
 
 list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 include(Dependencies)

@@ -16,7 +16,7 @@ function(lensqc_add_test name)
     DISCOVERY_TIMEOUT 60)
 endfunction()
 
-foreach(dir core nurbs metrology render registration register reports qc cli batch)
+foreach(dir core nurbs metrology render registration register reports qc cli batch fuzz)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()

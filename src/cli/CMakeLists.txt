@@ -6,6 +6,7 @@ add_library(lensqc_cli_commands STATIC
   curvature.cc
   design_commands.cc
   make_sample.cc
+  pose_files.cc
   register.cc
 )
 target_include_directories(lensqc_cli_commands PUBLIC ${PROJECT_SOURCE_DIR}/src)

@@ -1,0 +1,20 @@
+// Fuzzes the PLY readers: the point-set reader (ASCII and binary, both byte orders, any vertex
+// properties) and the Stanford range-grid reader used by `lensqc register`.
+#include "fuzz_input.h"
+#include "metrology/point_set_io.h"
+#include "metrology/range_grid_ply.h"
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  using namespace lensqc;
+  const auto path = fuzz::WriteInput(data, size, ".ply");
+  fuzz::ExpectCleanOutcome([&] {
+    metrology::PointSetReport report;
+    metrology::ReadPointSet(path, {}, &report);
+  });
+  fuzz::ExpectCleanOutcome([&] {
+    if (!metrology::IsRangeGridPly(path)) return;
+    metrology::RangeGridReport report;
+    metrology::ReadRangeGridPly(path, {}, &report);
+  });
+  return 0;
+}
