@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <bit>
 #include <charconv>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -80,19 +81,27 @@ double ParseField(
   const auto [ptr, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), value);
   if (digits.empty() || ec == std::errc::invalid_argument || ptr != digits.data() + digits.size())
     throw InvalidInputError(
-        AtLine(path, line, Str("field ", column, " ('", std::string(field), "') is not a number")));
+        AtLine(path, line,
+               Str("field ", column, " ('", Excerpt(std::string(field)), "') is not a number")));
   if (ec == std::errc::result_out_of_range || !std::isfinite(value))
     throw InvalidInputError(AtLine(
-        path, line, Str("field ", column, " ('", std::string(field), "') is not a finite number")));
+        path, line,
+        Str("field ", column, " ('", Excerpt(std::string(field)), "') is not a finite number")));
   return value;
 }
 
-std::string ReadWholeFile(const fs::path& path) {
+void CheckReadableFile(const fs::path& path) {
   std::error_code ec;
   if (!fs::exists(path, ec)) throw IoError(Str(path.string(), ": no such file"));
-  if (fs::is_directory(path, ec)) throw IoError(Str(path.string(), ": is a directory, not a file"));
+  if (fs::is_directory(path, ec)) throw IoError(Str(path.string(), ": is a folder, not a file"));
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw IoError(Str(path.string(), ": cannot open for reading"));
+  if (!in) throw IoError(Str(path.string(), ": cannot be opened: ", std::strerror(errno)));
+}
+
+std::string ReadWholeFile(const fs::path& path) {
+  CheckReadableFile(path);
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw IoError(Str(path.string(), ": cannot be opened: ", std::strerror(errno)));
   std::string data;
   in.seekg(0, std::ios::end);
   const std::streamoff size = in.tellg();
@@ -345,7 +354,8 @@ void ReadPly(const std::string& data,
       else if (words[1] == "binary_big_endian")
         encoding = PlyEncoding::kBinaryBig;
       else
-        throw InvalidInputError(AtLine(path, n, Str("unknown PLY format '", words[1], "'")));
+        throw InvalidInputError(
+            AtLine(path, n, Str("unknown PLY format '", Excerpt(words[1]), "'")));
       have_format = true;
     } else if (words[0] == "element") {
       size_t count = 0;
@@ -366,15 +376,15 @@ void ReadPly(const std::string& data,
       } else if (words.size() == 3) {
         if (!ParsePlyType(words[1], &prop.type))
           throw InvalidInputError(
-              AtLine(path, n, Str("unknown PLY property type '", words[1], "'")));
+              AtLine(path, n, Str("unknown PLY property type '", Excerpt(words[1]), "'")));
         prop.name = words[2];
       } else {
         throw InvalidInputError(AtLine(path, n, "malformed PLY property line"));
       }
       elements.back().properties.push_back(prop);
     } else {
-      throw InvalidInputError(
-          AtLine(path, n, Str("unexpected PLY header line '", std::string(Trim(line)), "'")));
+      throw InvalidInputError(AtLine(
+          path, n, Str("unexpected PLY header line '", Excerpt(std::string(Trim(line))), "'")));
     }
   }
   if (!have_format) throw InvalidInputError(AtLine(path, 0, "PLY header has no format line"));
@@ -401,9 +411,12 @@ void ReadPly(const std::string& data,
     throw InvalidInputError(AtLine(path, 0, "PLY vertex element lacks x, y or z"));
   const bool has_normals = slot[3] >= 0 && slot[4] >= 0 && slot[5] >= 0;
 
-  out->points.reserve(vertex.count);
-  out->source_lines.reserve(vertex.count);
-  if (has_normals) out->normals.reserve(vertex.count);
+  // The header's count is the file's claim: every record takes at least one byte, so a file
+  // cannot hold more records than it has bytes (a claim of 4e9 vertices must not allocate 100 GB).
+  const size_t reserve = std::min<size_t>(vertex.count, data.size());
+  out->points.reserve(reserve);
+  out->source_lines.reserve(reserve);
+  if (has_normals) out->normals.reserve(reserve);
   std::vector<double> values;
 
   if (encoding == PlyEncoding::kAscii) {
@@ -673,6 +686,7 @@ PointSet ReadPointSet(const fs::path& path,
   PointSetReport local;
   PointSetReport& report = report_out ? *report_out : local;
   report = PointSetReport();
+  CheckReadableFile(path);  // a missing file or a folder is said so, before its extension
   const PointFormat format =
       options.format == PointFormat::kAuto ? FormatFromExtension(path) : options.format;
   report.format = format;

@@ -152,9 +152,13 @@ Mesh ReadRangeGridPly(const std::filesystem::path& path,
       throw InvalidInputError(AtLine(name, h.lines, "unexpected element '" + e + "'"));
 
   Mesh mesh;
-  mesh.vertices.reserve(size_t(h.num_vertices));
+  // Counts are the header's claim; a file cannot hold more records than it has bytes.
+  std::error_code size_ec;
+  const uintmax_t bytes = std::filesystem::file_size(path, size_ec);
+  const size_t cap = size_ec ? 0 : static_cast<size_t>(bytes);
+  mesh.vertices.reserve(std::min(size_t(h.num_vertices), cap));
   std::vector<int64_t> grid;
-  grid.reserve(size_t(h.num_grid));
+  grid.reserve(std::min(size_t(h.num_grid), cap));
   std::string line;
   std::vector<double> numbers;
   long line_no = h.lines;

@@ -1,4 +1,6 @@
 // lensqc: ophthalmic lens metrology QA. A thin table of subcommands over the library.
+#include <cerrno>
+#include <cstring>
 #include <exception>
 #include <functional>
 #include <iostream>
@@ -45,6 +47,15 @@ void PrintHelp(std::ostream& out) {
   out << "\nexit codes: 0 success or pass, 1 fail or indeterminate, 2 could not be done\n";
 }
 
+// What the command printed must have reached standard output: a result piped into a full disk or
+// a closed pipe is a failure of the job, not a silent success.
+int CheckedStdout(int code) {
+  std::cout.flush();
+  if (std::cout) return code;
+  lensqc::LogError("cannot write to standard output: ", std::strerror(errno));
+  return lensqc::cli::kExitError;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -56,17 +67,17 @@ int main(int argc, char** argv) {
   const std::string name = args.front();
   if (name == "--help" || name == "-h" || name == "help") {
     PrintHelp(std::cout);
-    return lensqc::cli::kExitOk;
+    return CheckedStdout(lensqc::cli::kExitOk);
   }
   if (name == "--version") {
     std::cout << "lensqc " LENSQC_VERSION "\n";
-    return lensqc::cli::kExitOk;
+    return CheckedStdout(lensqc::cli::kExitOk);
   }
   for (const Command& c : Commands()) {
     if (name != c.name) continue;
     args.erase(args.begin());
     try {
-      return c.run(args);
+      return CheckedStdout(c.run(args));
     } catch (const lensqc::cli::UsageError& e) {
       lensqc::LogError(e.what());
     } catch (const lensqc::Error& e) {

@@ -4,12 +4,17 @@
 
 #include <stdexcept>
 #include <string>
+#include <string_view>
 
 namespace lensqc {
 
 // `text` made safe to print on one line and to store as JSON: control characters (newlines
 // included) and bytes that are not valid UTF-8 become "\xNN". Messages quote the user's bytes.
 std::string PrintableText(const std::string& text);
+
+// At most `max_chars` bytes of `text` (cut at a UTF-8 boundary), "..." appended when cut: for
+// quoting a user's field or line in a message without pasting a whole binary file into it.
+std::string Excerpt(std::string_view text, size_t max_chars = 40);
 
 // Base of every lensqc exception. what() is one line meant for the user: the message passes
 // through PrintableText, so a quoted field of random bytes can neither break the line nor the

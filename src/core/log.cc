@@ -38,6 +38,13 @@ std::string AtLine(const std::string& path, long line, const std::string& messag
   return path + ": " + message;
 }
 
+std::string Excerpt(std::string_view text, size_t max_chars) {
+  if (text.size() <= max_chars) return std::string(text);
+  size_t cut = max_chars;
+  while (cut > 0 && (static_cast<unsigned char>(text[cut]) & 0xc0) == 0x80) --cut;
+  return std::string(text.substr(0, cut)) + "...";
+}
+
 std::string PrintableText(const std::string& text) {
   static const char* hex = "0123456789abcdef";
   std::string out;

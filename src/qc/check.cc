@@ -413,9 +413,13 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
         if (in_aperture[i] && std::isfinite(pass.deviation_um[i])) good.push_back(pass.deviation_um[i]);
       }
       if (good.size() < 0.5 * n)
-        throw InvalidInputError(Str(options.measured_path.string(), ": only ", good.size(), " of ",
-                                    n, " points lie on the design after registration: the "
-                                    "measurement does not match this design"));
+        throw InvalidInputError(Str(
+            options.measured_path.string(), ": only ", good.size(), " of ", n,
+            " points lie on the design after registration: the measurement does not match this "
+            "design",
+            report.unit_suspect ? Str(" (its extent of ", report.extent_mm,
+                                      " mm suggests a unit mix-up: check --units)")
+                                : std::string()));
       const std::vector<uint8_t> now = LocalOutliers(pass.surface_design, pass.deviation_um,
                                                      options.outlier_sigmas,
                                                      options.outlier_floor_um);

@@ -61,7 +61,8 @@ TEST(OcctGuard, RestoresTheProcesssSignalActions) {
   RunContainingCrashes("lens.step", [] {});
   MessageOf([] { std::raise(SIGSEGV); });
   sigaction(SIGSEGV, nullptr, &after);
-  EXPECT_EQ(reinterpret_cast<void*>(after.sa_sigaction), reinterpret_cast<void*>(before.sa_sigaction));
+  EXPECT_EQ(reinterpret_cast<void*>(after.sa_sigaction),
+            reinterpret_cast<void*>(before.sa_sigaction));
   EXPECT_EQ((after.sa_flags & SA_SIGINFO), (before.sa_flags & SA_SIGINFO));
   sigaction(SIGINT, nullptr, &after);
   EXPECT_EQ(reinterpret_cast<void*>(after.sa_handler), reinterpret_cast<void*>(int_before));

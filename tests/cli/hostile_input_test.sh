@@ -1,0 +1,210 @@
+#!/usr/bin/env bash
+# Hostile input: every case gets a clear one-line error naming the file (and line or field), the
+# documented exit code, finishes within a time bound, and leaves no half-written output (no
+# report or CSV for a lens that could not be checked, no temporary files, a result.json that is
+# whole JSON). Inputs are made here from the bundled samples with coreutils and awk only.
+#   hostile_input_test.sh LENSQC SOURCE_DIR
+set -u
+lensqc=$1
+src=$2
+tmp=$(mktemp -d)
+chmod 755 "$tmp"  # readable by the unprivileged user of the permission cases
+trap 'chmod -R u+rwX "$tmp" 2>/dev/null; rm -rf "$tmp"' EXIT
+design=$src/samples/pal/design.step
+measured=$src/samples/pal/measured.xyz
+bound_s=120  # no case may take longer (a hang is a failure)
+passed=0
+failed=0
+ok() { echo "ok: $1"; passed=$((passed + 1)); }
+bad() { echo "FAILED: $1"; failed=$((failed + 1)); }
+
+# run NAME CODE PATTERN -- command...: exit code CODE; for CODE 2 exactly one "error:" line on
+# stderr, containing PATTERN (grep -F); within bound_s.
+run() {
+  local name=$1 code=$2 pattern=$3
+  shift 4
+  local start=$SECONDS
+  timeout "$bound_s" "$@" >"$tmp/stdout" 2>"$tmp/stderr"
+  local got=$? took=$((SECONDS - start))
+  if [ "$got" = 124 ]; then bad "$name: still running after ${bound_s}s"; return; fi
+  if [ "$got" != "$code" ]; then
+    bad "$name: exit $got, expected $code"
+    head -5 "$tmp/stderr"
+    return
+  fi
+  if [ "$code" = 2 ]; then
+    local lines
+    lines=$(grep -c "error:" "$tmp/stderr")
+    if [ "$lines" != 1 ]; then bad "$name: $lines error lines"; cat "$tmp/stderr"; return; fi
+    if ! grep "error:" "$tmp/stderr" | grep -qF -- "$pattern"; then
+      bad "$name: error does not say '$pattern'"
+      cat "$tmp/stderr"
+      return
+    fi
+  fi
+  ok "$name (exit $got, ${took}s)"
+}
+
+# no_partial NAME DIR: an uncheckable lens leaves only a whole result.json saying "error".
+no_partial() {
+  local name=$1 dir=$2
+  if ls -A "$dir" 2>/dev/null | grep -q '\.tmp'; then bad "$name: temporary file left in $dir"; return; fi
+  for f in report.png deviations.csv; do
+    if [ -e "$dir/$f" ]; then bad "$name: $f written for a lens that could not be checked"; return; fi
+  done
+  if [ -e "$dir/result.json" ]; then
+    if ! tail -c 2 "$dir/result.json" | grep -q '}'; then bad "$name: result.json cut short"; return; fi
+    if ! grep -q '"verdict": "error"' "$dir/result.json"; then bad "$name: result.json lacks the error"; return; fi
+  fi
+  ok "$name: nothing half-written"
+}
+
+# check_case NAME PATTERN MEASURED [options]: a check that must be refused with exit 2.
+check_case() {
+  local name=$1 pattern=$2 file=$3
+  shift 3
+  run "$name" 2 "$pattern" -- "$lensqc" check --quiet --design "$design" --measured "$file" \
+    --probe-radius 1 --out "$tmp/out-$name" "$@"
+  no_partial "$name" "$tmp/out-$name"
+}
+
+# Deterministic bytes (awk's generator with a fixed seed): no /dev/urandom, same file every run.
+random_bytes() { awk -v n="$1" -v seed="$2" 'BEGIN { srand(seed); for (i = 0; i < n; i++) printf "%c", int(rand() * 255) + 1 }'; }
+points() { grep -v '^#' "$measured"; }  # the sample's data lines: x y z
+
+# --- measurement files -------------------------------------------------------------------------
+: >"$tmp/empty.xyz"
+check_case empty-file "empty.xyz: empty file" "$tmp/empty.xyz"
+printf '# probe ball centres\n# none\n\n' >"$tmp/comments.xyz"
+check_case comment-only "comments.xyz: no points" "$tmp/comments.xyz"
+points | awk 'NR == 7 { $3 = "nan" } { print }' >"$tmp/nan.xyz"
+check_case nan "nan.xyz:7: field 3 ('nan') is not a finite number" "$tmp/nan.xyz"
+points | awk 'NR == 9 { $1 = "-inf" } { print }' >"$tmp/inf.xyz"
+check_case inf "inf.xyz:9: field 1 ('-inf') is not a finite number" "$tmp/inf.xyz"
+points | awk 'NR == 3 { $2 = "1e999" } { print }' >"$tmp/overflow.xyz"
+check_case overflow "overflow.xyz:3: field 2" "$tmp/overflow.xyz"
+points | awk '{ printf "%.6e %.6e %.6e\n", $1 * 1e12, $2 * 1e12, $3 * 1e12 }' >"$tmp/huge.xyz"
+check_case 1e12-coordinates "huge.xyz: only 0 of" "$tmp/huge.xyz"
+awk 'BEGIN { for (i = 0; i < 200; i++) printf "%g %g 3\n", i * 0.3, i * 0.1 }' >"$tmp/line.xyz"
+check_case collinear "line.xyz: the points lie along one line" "$tmp/line.xyz"
+awk 'BEGIN { for (i = 0; i < 200; i++) print "1.5 -2 3.25" }' >"$tmp/equal.xyz"
+check_case all-equal "equal.xyz: only 1 distinct points of 200" "$tmp/equal.xyz"
+printf '0 0 0\n1 1 1\n' >"$tmp/two.xyz"
+check_case two-points "two.xyz: only 2 points, at least 3 needed" "$tmp/two.xyz"
+random_bytes 6000 11 >"$tmp/random.xyz"
+check_case random-xyz "random.xyz:1:" "$tmp/random.xyz"
+random_bytes 6000 12 >"$tmp/random.csv"
+check_case random-csv "random.csv:" "$tmp/random.csv"
+{ printf 'ply\n'; random_bytes 6000 13; } >"$tmp/random.ply"
+check_case random-ply "random.ply:" "$tmp/random.ply"
+printf 'ply\nformat binary_little_endian 1.0\nelement vertex 4000000000\nproperty double x\nproperty double y\nproperty double z\nend_header\n0123456789abcdef01234567' >"$tmp/claims.ply"
+check_case ply-claims-4e9-vertices "claims.ply" "$tmp/claims.ply"
+awk 'BEGIN { printf "0 0 "; for (i = 0; i < 3000000; i++) printf "7"; print "" }' >"$tmp/longline.xyz"
+check_case 3MB-line "longline.xyz:1:" "$tmp/longline.xyz"
+# Each point twice: reported, not dropped; the lens is still checked (and passes).
+{ points; points; } >"$tmp/dups.xyz"
+run duplicates 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$tmp/dups.xyz" \
+  --probe-radius 1 --out "$tmp/out-dups"
+grep -q "2821 duplicate points (first at line 2822)" "$tmp/out-dups/result.json" &&
+  ok "duplicates reported in result.json" || bad "duplicates not reported"
+
+# --- design files ------------------------------------------------------------------------------
+check_design() {
+  local name=$1 pattern=$2 file=$3
+  run "$name" 2 "$pattern" -- "$lensqc" check --quiet --design "$file" --measured "$measured" \
+    --out "$tmp/out-$name"
+  no_partial "$name" "$tmp/out-$name"
+}
+random_bytes 6000 21 >"$tmp/random.step"
+check_design random-step "random.step: not a readable STEP file" "$tmp/random.step"
+head -c 150000 "$design" >"$tmp/truncated.step"
+check_design truncated-step "truncated.step: not a readable STEP file" "$tmp/truncated.step"
+random_bytes 6000 22 >"$tmp/random.igs"
+check_design random-iges "random.igs" "$tmp/random.igs"
+head -c 100000 "$src/samples/pal/design.iges" >"$tmp/truncated.igs"
+check_design truncated-iges "truncated.igs" "$tmp/truncated.igs"
+cat >"$tmp/noface.step" <<'EOF'
+ISO-10303-21;
+HEADER;
+FILE_DESCRIPTION((''),'2;1');
+FILE_NAME('noface.step','2026-12-14T00:00:00',(''),(''),'','','');
+FILE_SCHEMA(('AUTOMOTIVE_DESIGN { 1 0 10303 214 1 1 1 1 }'));
+ENDSEC;
+DATA;
+#1=CARTESIAN_POINT('',(0.,0.,0.));
+ENDSEC;
+END-ISO-10303-21;
+EOF
+check_design step-without-faces "noface.step: no shape could be transferred" "$tmp/noface.step"
+cp "$design" "$tmp/design.txt"
+check_design unknown-extension "design.txt: unknown extension" "$tmp/design.txt"
+
+# --- a measurement of something else -----------------------------------------------------------
+points | awk '{ print $1 * 3, $2 * 3, $3 }' >"$tmp/wider.xyz"
+check_case not-overlapping "wider.xyz: only" "$tmp/wider.xyz"
+grep -q "does not match this design" "$tmp/stderr" && ok "not-overlapping: says it does not match" ||
+  bad "not-overlapping: message"
+points | awk '{ print $1 * 1000, $2 * 1000, $3 * 1000 }' >"$tmp/in_um.xyz"
+check_case unit-mix-up "suggests a unit mix-up: check --units" "$tmp/in_um.xyz"
+run unit-given 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$tmp/in_um.xyz" \
+  --units um --probe-radius 1 --out "$tmp/out-unit-given"
+
+# --- paths -------------------------------------------------------------------------------------
+check_case folder-as-file "is a folder, not a file" "$tmp"
+check_case missing-file "missing.xyz: no such file" "$tmp/missing.xyz"
+run folder-as-design 2 "is a folder" -- "$lensqc" check --quiet --design "$tmp" --measured "$measured" --out "$tmp/out-fd"
+points >"$tmp/secret.xyz"
+chmod 000 "$tmp/secret.xyz"
+as_user=()
+if [ "$(id -u)" = 0 ]; then as_user=(setpriv --reuid=65534 --regid=65534 --clear-groups); fi
+if [ "$(id -u)" = 0 ] && ! command -v setpriv >/dev/null; then
+  bad "unreadable file: running as root without setpriv, cannot drop the privilege"
+else
+  mkdir -m 777 "$tmp/anyone"
+  run unreadable-file 2 "secret.xyz: cannot be opened: Permission denied" -- "${as_user[@]}" \
+    "$lensqc" check --quiet --design "$design" --measured "$tmp/secret.xyz" --out "$tmp/anyone/out"
+  mkdir -p "$tmp/readonly"
+  chmod 555 "$tmp/readonly"
+  run unwritable-out-folder 2 "readonly/lens: cannot create folder" -- "${as_user[@]}" "$lensqc" \
+    check --quiet --design "$design" --measured "$measured" --out "$tmp/readonly/lens"
+fi
+printf 'x' >"$tmp/afile"
+run out-under-a-file 2 "afile" -- "$lensqc" check --quiet --design "$design" --measured "$measured" \
+  --out "$tmp/afile/lens"
+
+# --- full disk ---------------------------------------------------------------------------------
+run stdout-to-dev-full 2 "cannot write to standard output: No space left on device" -- \
+  sh -c "exec '$lensqc' info '$design' >/dev/full"
+"$lensqc" tessellate --quiet --design "$src/samples/sphere/design.step" --chord-mm 0.1 \
+  --out "$tmp/lod" >/dev/null
+run result-to-dev-full 2 "/dev/full: write failed: No space left on device" -- \
+  "$lensqc" register --quiet "$tmp/lod/lod_0.1mm.ply" "$tmp/lod/lod_0.1mm.ply" --out /dev/full
+[ -c /dev/full ] && ok "/dev/full is still a device" || bad "/dev/full was replaced"
+# A disk that fills during the check: files over 64 KiB cannot be written (RLIMIT_FSIZE, the
+# signal ignored so that write() fails with EFBIG as on a full disk). The report PNG is larger.
+run disk-fills-during-check 2 "report.png: write failed: File too large" -- \
+  bash -c "trap '' XFSZ; ulimit -f 128; exec '$lensqc' check --quiet --design '$design' --measured '$measured' --probe-radius 1 --out '$tmp/out-full'"
+no_partial disk-fills-during-check "$tmp/out-full"
+
+# --- lens ids ----------------------------------------------------------------------------------
+batch_case() {
+  local name=$1 id=$2 pattern=$3
+  printf 'lens_id,design,measured\nL1,%s,%s\n"%s",%s,%s\n' "$design" "$measured" "$id" "$design" \
+    "$measured" >"$tmp/$name.csv"
+  run "lens-id-$name" 2 "$pattern" -- "$lensqc" batch --quiet --manifest "$tmp/$name.csv" \
+    --out "$tmp/batch-$name"
+  if [ -e "$tmp/batch-$name" ] || [ -e "$tmp/escape" ]; then bad "lens-id-$name: wrote output"; else ok "lens-id-$name: nothing written"; fi
+}
+batch_case dotdot "../escape" "dotdot.csv:3: lens id '../escape'"
+batch_case slash "a/b" "slash.csv:3: lens id 'a/b' contains '/'"
+batch_case control "$(printf 'L\001x')" "control.csv:3: lens id 'L\\x01x' contains '\\x01'"
+batch_case sql "L2'; DROP TABLE lenses; --" "sql.csv:3: lens id 'L2'; DROP TABLE lenses; --' contains '''"
+batch_case dotdot-only ".." "dotdot-only.csv:3: lens id '..'"
+# A check's --lens-id goes into the report and result only: SQL and quotes are kept as text.
+run lens-id-sql-in-check 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$measured" \
+  --probe-radius 1 --lens-id "Robert'); DROP TABLE lenses;--" --out "$tmp/out-sql"
+grep -qF '"lens_id": "Robert'"'"'); DROP TABLE lenses;--"' "$tmp/out-sql/result.json" &&
+  ok "lens id kept verbatim in result.json" || bad "lens id not kept verbatim"
+
+echo "$passed passed, $failed failed"
+[ "$failed" = 0 ]
