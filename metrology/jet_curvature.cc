@@ -99,21 +99,29 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
     Fitting fitting;
     std::vector<Kernel::Point_3> patch;
     patch.reserve(static_cast<size_t>(options.k));
-    std::vector<double> d2;
+    std::vector<std::pair<double, uint32_t>> by_distance;
+    const size_t cap = static_cast<size_t>(std::max(options.k, options.max_points));
     for (size_t a = begin; a < end; ++a) {
       const size_t i = at[a];
       // Nearest first: CGAL fits around the first point of the range. With a radius, the patch
       // is every point within it (nearest first, at least k, at most max_points).
       patch.clear();
-      int count = options.k;
-      if (options.radius_mm > 0) count = std::max(options.k, options.max_points);
-      const std::vector<uint32_t> nearest = index.Nearest(points[i], count, &d2);
-      const double r2 = options.radius_mm * options.radius_mm;
-      for (size_t m = 0; m < nearest.size(); ++m) {
-        if (options.radius_mm > 0 && static_cast<int>(m) >= options.k && d2[m] > r2) break;
-        const uint32_t j = nearest[m];
-        patch.emplace_back(points[j].x(), points[j].y(), points[j].z());
+      std::vector<uint32_t> chosen;
+      if (options.radius_mm > 0) chosen = index.WithinRadius(points[i], options.radius_mm);
+      if (chosen.size() < static_cast<size_t>(options.k)) {
+        chosen = index.Nearest(points[i], options.k);  // sparse: the k nearest
+      } else {
+        // Every point within the radius, nearest first; more than max_points: an even subsample
+        // in distance order, so the fit still spans the whole radius (its physical size, and so
+        // its smoothing, must not shrink as the density grows).
+        by_distance.clear();
+        for (uint32_t j : chosen) by_distance.emplace_back((points[j] - points[i]).squaredNorm(), j);
+        std::sort(by_distance.begin(), by_distance.end());
+        const size_t m = by_distance.size(), keep = std::min(m, cap);
+        chosen.clear();
+        for (size_t q = 0; q < keep; ++q) chosen.push_back(by_distance[q * m / keep].second);
       }
+      for (uint32_t j : chosen) patch.emplace_back(points[j].x(), points[j].y(), points[j].z());
       patch.front() = Kernel::Point_3(points[i].x(), points[i].y(), points[i].z());
       if (Degenerate(patch)) {  // CGAL's fit divides by the patch's size: NaN, then a crash
         out[a] = NotFitted();

@@ -22,10 +22,12 @@ struct JetOptions {
   int monge_degree = 2;          // degree of the Monge form; 2 gives curvatures; 2 <= monge <= d
   Vec3 towards = Vec3::UnitZ();  // the measured side: normals are oriented so that n . towards > 0
   int threads = 0;               // 0: one per hardware thread; results do not depend on it
-  // > 0: fit over every point within this radius of the point (mm), at least k and at most
-  // max_points, so the fit's physical size (and its noise) does not depend on the point density.
+  // > 0: fit over the points within this radius of the point (mm), at least k (the k nearest
+  // where fewer lie within it), so the fit's physical size does not depend on the point density.
   double radius_mm = 0.0;
-  int max_points = 400;          // cap of a radius neighbourhood (>= k)
+  // Cap of a radius neighbourhood (>= k): beyond it an even subsample in distance order, which
+  // still spans the whole radius.
+  int max_points = 400;
   void Validate() const;         // throws InvalidInputError naming the field
 };
 

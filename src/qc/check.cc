@@ -8,6 +8,7 @@
 #include <future>
 #include <nlohmann/json.hpp>
 #include <numeric>
+#include <unordered_map>
 
 #include "core/errors.h"
 #include "core/log.h"
@@ -180,6 +181,8 @@ void CheckOptions::Validate() const {
   if (jet_k < 10) throw InvalidInputError("jet_k must be >= 10");
   if (!(power_radius_mm >= 0 && std::isfinite(power_radius_mm)))
     throw InvalidInputError("power_radius_mm must be >= 0");
+  if (!(power_site_mm > 0 && std::isfinite(power_site_mm)))
+    throw InvalidInputError("power_site_mm must be > 0");
   if (face && *face < 0) throw InvalidInputError("face must be >= 0");
   registration.Validate();
 }
@@ -527,25 +530,57 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     jo.towards = Vec3::UnitZ();
     jo.radius_mm = options.power_radius_mm;
     jo.max_points = std::max(jo.k, 150);
-    const std::vector<SurfaceCurvature> measured_curv = metrology::JetCurvature(good_points, jo);
+    // Power sites: the fits run at most once per power_site_mm cell (dense scans), at the point
+    // nearest the cell's centre; every other point of the cell carries that site's values. A
+    // tactile raster sparser than the cell keeps every point as a site.
+    std::vector<uint32_t> sites;          // indices into good_points
+    std::vector<uint32_t> site_of(good_points.size());  // position in `sites` of each point's cell
+    {
+      const double c = options.power_site_mm;
+      std::unordered_map<int64_t, uint32_t> best;  // cell -> good point nearest its centre
+      auto cell = [c](const Vec3& p) {
+        const int64_t cx = static_cast<int64_t>(std::floor(p.x() / c));
+        const int64_t cy = static_cast<int64_t>(std::floor(p.y() / c));
+        return std::pair<int64_t, Vec2>((cx << 32) ^ (cy & 0xffffffff),
+                                        Vec2((cx + 0.5) * c, (cy + 0.5) * c));
+      };
+      for (uint32_t g = 0; g < good_points.size(); ++g) {
+        const auto [key, centre] = cell(good_points[g]);
+        auto [it, inserted] = best.try_emplace(key, g);
+        if (!inserted && (good_points[g].head<2>() - centre).squaredNorm() <
+                             (good_points[it->second].head<2>() - centre).squaredNorm())
+          it->second = g;
+      }
+      for (const auto& [key, g] : best) sites.push_back(g);
+      std::sort(sites.begin(), sites.end());  // index order: independent of the hash map
+      std::unordered_map<int64_t, uint32_t> position;
+      for (uint32_t q = 0; q < sites.size(); ++q) position[cell(good_points[sites[q]]).first] = q;
+      for (uint32_t g = 0; g < good_points.size(); ++g)
+        site_of[g] = position.at(cell(good_points[g]).first);
+    }
+    r.power_sites = sites.size();
+    const std::vector<SurfaceCurvature> measured_curv =
+        metrology::JetCurvatureAt(good_points, sites, jo);
     std::vector<Vec3> design_under;
     for (size_t i : good_index) design_under.push_back(pass.feet[i].position);
-    const std::vector<SurfaceCurvature> design_jet = metrology::JetCurvature(design_under, jo);
+    const std::vector<SurfaceCurvature> design_jet =
+        metrology::JetCurvatureAt(design_under, sites, jo);
     std::vector<double> ds, dc;
     std::vector<Vec3> zone_pos;
     for (size_t g = 0; g < good_index.size(); ++g) {
       const size_t i = good_index[g];
+      const uint32_t q = site_of[g];
       const SurfacePower pd =
           PowerFromCurvature(surface.Curvature(pass.feet[i].uv), options.refractive_index);
-      const SurfacePower pm = PowerFromCurvature(measured_curv[g], options.refractive_index);
+      const SurfacePower pm = PowerFromCurvature(measured_curv[q], options.refractive_index);
       r.design_mean_sphere_dpt[i] = pd.mean_sphere_dpt;
       r.design_cylinder_dpt[i] = pd.cylinder_dpt;
       r.measured_mean_sphere_dpt[i] = pm.mean_sphere_dpt;
       r.measured_cylinder_dpt[i] = pm.cylinder_dpt;
-      const SurfacePower pj = PowerFromCurvature(design_jet[g], options.refractive_index);
+      const SurfacePower pj = PowerFromCurvature(design_jet[q], options.refractive_index);
       r.mean_sphere_deviation_dpt[i] = pm.mean_sphere_dpt - pj.mean_sphere_dpt;
       r.cylinder_deviation_dpt[i] = pm.cylinder_dpt - pj.cylinder_dpt;
-      if (in_aperture[i] && r.surface_design[i].head<2>().norm() <= 0.9 * r_max &&
+      if (sites[q] == g && in_aperture[i] && r.surface_design[i].head<2>().norm() <= 0.9 * r_max &&
           std::isfinite(r.mean_sphere_deviation_dpt[i]) &&
           std::isfinite(r.cylinder_deviation_dpt[i])) {  // NaN: no jet fit (degenerate patch)
         r.in_power_zone[i] = 1;

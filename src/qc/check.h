@@ -71,6 +71,8 @@ struct CheckOptions {
   int jet_k = 25;                       // least neighbours of a curvature fit (normals, power)
   double power_radius_mm = 2.5;         // surface power is fitted over this radius (a 5 mm zone,
                                         // like a lens mapper's aperture), whatever the density
+  double power_site_mm = 0.5;           // power is fitted once per cell of this size (dense
+                                        // scans); a sparser raster keeps every point (> 0)
   bool depth_buffer_stage = true;       // run the depth-buffer registration stage (needs EGL)
   registration::LensRegistrationOptions registration =
       DefaultCheckRegistration();  // stages and their options
@@ -150,7 +152,10 @@ struct CheckResult {
   std::vector<double> measured_mean_sphere_dpt, measured_cylinder_dpt;  // NaN for outliers
   // Measured minus design by the same jet operator (see RunCheck); NaN for outliers.
   std::vector<double> mean_sphere_deviation_dpt, cylinder_deviation_dpt;
-  std::vector<uint8_t> in_power_zone;  // used for the power statistics (inner 90 % radius)
+  // Power sites used for the power statistics (inner 90 % radius). Power is fitted at the sites
+  // (CheckOptions::power_site_mm); the other points carry their cell's site's values.
+  std::vector<uint8_t> in_power_zone;
+  size_t power_sites = 0;  // jet fits made for the power maps and statistics
 
   CheckOptions options;  // as resolved
   double seconds = 0;    // whole check

@@ -67,6 +67,7 @@ nlohmann::json OptionsJson(const CheckOptions& o) {
           {"outlier_floor_um", o.outlier_floor_um},
           {"jet_k", o.jet_k},
           {"power_radius_mm", o.power_radius_mm},
+          {"power_site_mm", o.power_site_mm},
           {"depth_buffer_stage", o.depth_buffer_stage}};
 }
 
@@ -151,7 +152,8 @@ nlohmann::json ResultJson(const CheckResult& r) {
         {"cylinder_mean_dpt", r.power.cylinder_mean_dpt},
         {"mean_sphere_p95_abs_dpt", r.power.mean_sphere_p95_abs_dpt},
         {"cylinder_p95_abs_dpt", r.power.cylinder_p95_abs_dpt},
-        {"fit_radius_mm", r.options.power_radius_mm}}},
+        {"fit_radius_mm", r.options.power_radius_mm},
+        {"sites", r.power_sites}}},
       {"uncertainty",
        {{"form_U_um", Num(r.uncertainty_um)},
         {"power_U_dpt", Num(r.power_uncertainty_dpt)},

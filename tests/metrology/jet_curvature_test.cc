@@ -166,5 +166,48 @@ TEST(JetCurvature, RadiusNeighbourhoodAndSubsetAgreeWithTheFullFit) {
   EXPECT_THROW(JetCurvatureAt(s.surface_points, {0}, options), InvalidInputError);
 }
 
+// The fit's physical size is the radius, whatever the density: on z = c x^4 (curvature 12 c x^2,
+// zero at the origin) a quadric over radius r sees a curvature of order c r^2 at x = 0. With a
+// 0.25 mm and a 0.1 mm raster (about 310 and 1960 points within 2.5 mm, both beyond the 150-point
+// cap) the answers agree; had the cap shrunk the patch to the 150 nearest points (radius 0.7 mm
+// on the fine raster) the fine raster's answer would be about 12 times smaller.
+TEST(JetCurvature, RadiusFitDoesNotShrinkWithDensity) {
+  const double c = 1e-2;
+  auto raster = [c](double step) {
+    std::vector<Vec3> p;
+    const int n = static_cast<int>(std::round(4.0 / step));
+    for (int i = -n; i <= n; ++i)
+      for (int j = -n; j <= n; ++j) {
+        const double x = i * step, y = j * step;
+        p.emplace_back(x, y, c * x * x * x * x);
+      }
+    return p;
+  };
+  JetOptions options;
+  options.radius_mm = 2.5;
+  options.max_points = 150;
+  auto centre_curvature = [&](const std::vector<Vec3>& p) {
+    size_t centre = 0;
+    for (size_t i = 0; i < p.size(); ++i)
+      if (p[i].head<2>().norm() < p[centre].head<2>().norm()) centre = i;
+    return JetCurvatureAt(p, {static_cast<uint32_t>(centre)}, options)[0];
+  };
+  const SurfaceCurvature coarse = centre_curvature(raster(0.25));
+  const SurfaceCurvature fine = centre_curvature(raster(0.1));
+  // Opening towards +z is concave seen from +z: negative.
+  ASSERT_LT(coarse.k2, -1e-3) << coarse.k1 << " " << coarse.k2;
+  EXPECT_NEAR(fine.k2 / coarse.k2, 1.0, 0.05) << coarse.k2 << " " << fine.k2;
+}
+
+TEST(JetCurvature, RepeatedPointsGiveNoFitInsteadOfACrash) {
+  std::vector<Vec3> p(40, Vec3(1.0, 2.0, 3.0));  // one position, 40 times
+  const std::vector<Vec3> q = p;
+  std::vector<Vec3> normals;
+  const std::vector<SurfaceCurvature> curv = JetCurvature(q, JetOptions(), &normals);
+  ASSERT_EQ(curv.size(), 40u);
+  EXPECT_TRUE(std::isnan(curv[0].mean));
+  EXPECT_TRUE(std::isnan(normals[0].x()));
+}
+
 }  // namespace
 }  // namespace lensqc::metrology
