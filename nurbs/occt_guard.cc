@@ -7,8 +7,10 @@
 #endif
 #include "nurbs/occt_guard.h"
 
-#include <csignal>
+#include <algorithm>
 #include <cfenv>
+#include <csignal>
+#include <iterator>
 #include <mutex>
 
 #include <OSD.hxx>
@@ -51,14 +53,65 @@ bool IsSignal(const Standard_Failure& e) {
   return e.IsKind(STANDARD_TYPE(OSD_Exception)) || e.IsKind(STANDARD_TYPE(OSD_Signal));
 }
 
+// The crash signals are routed through Dispatch: OCCT's handler runs only for the thread inside
+// RunContainingCrashes. Another thread (a batch worker rendering) that crashes meanwhile is not
+// ours to contain: it gets the process's own action back, as if no read were running (OCCT's
+// handler would find no catch point there and exit(1), which reads as "a lens failed").
+constexpr int kCrashSignals[] = {SIGSEGV, SIGBUS, SIGILL, SIGFPE};
+constexpr int kSignalSlots = 32;
+thread_local bool t_guarded = false;
+struct sigaction g_occt[kSignalSlots];    // OCCT's actions (OSD::SetSignal), for the guarded thread
+struct sigaction g_before[kSignalSlots];  // the process's own actions
+
+void Dispatch(int sig, siginfo_t* info, void* context) {
+  if (t_guarded) {
+    const struct sigaction& a = g_occt[sig];
+    if (a.sa_flags & SA_SIGINFO) {
+      a.sa_sigaction(sig, info, context);
+      return;
+    }
+    if (a.sa_handler != SIG_DFL && a.sa_handler != SIG_IGN) {
+      a.sa_handler(sig);
+      return;
+    }
+  }
+  // Back to the process's own action; a fault re-runs the faulting instruction under it, a sent
+  // signal is sent again.
+  sigaction(sig, &g_before[sig], nullptr);
+  if (info == nullptr || info->si_code <= 0) raise(sig);
+}
+
+// Installs OCCT's handlers for the crash signals only, behind Dispatch; every other signal keeps
+// the process's action (OSD::SetSignal also takes SIGINT, SIGHUP, SIGQUIT, ...).
+void InstallContainment() {
+  for (int s = 1; s < kSignalSlots; ++s) sigaction(s, nullptr, &g_before[s]);
+  OSD::SetSignal(OSD_SignalMode_Set, Standard_False);  // no FP traps: OCCT uses inf and NaN
+  for (int s = 1; s < kSignalSlots; ++s) {
+    const bool crash = std::find(std::begin(kCrashSignals), std::end(kCrashSignals), s) !=
+                       std::end(kCrashSignals);
+    if (!crash) {
+      sigaction(s, &g_before[s], nullptr);
+      continue;
+    }
+    sigaction(s, nullptr, &g_occt[s]);
+    struct sigaction routed = g_occt[s];  // OCCT's mask and flags (it longjmps out of them)
+    routed.sa_sigaction = Dispatch;
+    routed.sa_flags |= SA_SIGINFO;
+    sigaction(s, &routed, nullptr);
+  }
+}
+
 }  // namespace
 
 void RunContainingCrashes(const std::string& where, const std::function<void()>& work) {
   static std::mutex mutex;
   std::lock_guard<std::mutex> lock(mutex);
   SavedSignals saved;
-  // Without floating-point traps: OCCT computes with inf and NaN on purpose in places.
-  OSD::SetSignal(OSD_SignalMode_Set, Standard_False);
+  InstallContainment();
+  struct Guarded {  // this thread only, also when work() throws
+    Guarded() { t_guarded = true; }
+    ~Guarded() { t_guarded = false; }
+  } guarded;
   try {
     OCC_CATCH_SIGNALS
     work();

@@ -16,7 +16,9 @@ namespace lensqc::nurbs::internal {
 // Standard_Failure exceptions become InvalidInputError "<where>: OpenCASCADE failed reading it: ..."
 // too; lensqc exceptions pass through unchanged. The process's own signal actions and
 // floating-point environment are saved before and restored after, so code outside keeps its
-// handlers (a crash elsewhere still crashes loudly). One call at a time (serialised here).
+// handlers (a crash elsewhere still crashes loudly). Only the crash signals are taken over, and
+// only for the calling thread: another thread that crashes meanwhile gets the process's own
+// action, as if no read were running. One call at a time (serialised here).
 //
 // After a contained crash the memory OpenCASCADE held in the crashed frames is leaked and its
 // state may be inconsistent: the error says so, and a long-running batch reports that design as

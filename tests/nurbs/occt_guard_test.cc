@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <csignal>
+#include <thread>
 
 #include "core/errors.h"
 
@@ -66,6 +67,23 @@ TEST(OcctGuard, RestoresTheProcesssSignalActions) {
   EXPECT_EQ((after.sa_flags & SA_SIGINFO), (before.sa_flags & SA_SIGINFO));
   sigaction(SIGINT, nullptr, &after);
   EXPECT_EQ(reinterpret_cast<void*>(after.sa_handler), reinterpret_cast<void*>(int_before));
+}
+
+// Containment is for the thread reading the design: a crash in another thread at the same time
+// (a batch worker) still takes the process down, loudly, instead of being mistaken for a bad file
+// or ending in OCCT's exit(1). It dies by a signal: SIGSEGV, or SIGABRT where ASan reports it
+// (scripts/sanitize.sh sets abort_on_error=1).
+TEST(OcctGuardDeathTest, AnotherThreadsCrashIsNotContained) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  EXPECT_EXIT(
+      {
+        RunContainingCrashes("lens.step", [] {
+          std::thread other([] { std::raise(SIGSEGV); });
+          other.join();
+        });
+        std::exit(0);
+      },
+      [](int status) { return WIFSIGNALED(status); }, "");
 }
 
 }  // namespace
