@@ -19,7 +19,7 @@ ok() { echo "ok: $1"; passed=$((passed + 1)); }
 bad() { echo "FAILED: $1"; failed=$((failed + 1)); }
 
 # run NAME CODE PATTERN -- command...: exit code CODE; for CODE 2 exactly one "error:" line on
-# stderr, containing PATTERN (grep -F); within bound_s.
+# stderr, containing PATTERN (grep -F), unless PATTERN is "-"; within bound_s.
 run() {
   local name=$1 code=$2 pattern=$3
   shift 4
@@ -32,7 +32,7 @@ run() {
     head -5 "$tmp/stderr"
     return
   fi
-  if [ "$code" = 2 ]; then
+  if [ "$code" = 2 ] && [ "$pattern" != - ]; then
     local lines
     lines=$(grep -c "error:" "$tmp/stderr")
     if [ "$lines" != 1 ]; then bad "$name: $lines error lines"; cat "$tmp/stderr"; return; fi
@@ -138,6 +138,18 @@ EOF
 check_design step-without-faces "noface.step: no shape could be transferred" "$tmp/noface.step"
 cp "$design" "$tmp/design.txt"
 check_design unknown-extension "design.txt: unknown extension" "$tmp/design.txt"
+
+# A batch goes on past a broken design and a broken measurement, and reports them.
+printf 'lens_id,design,measured\nbad-design,%s,%s\nbad-measured,%s,%s\ngood,%s,%s\n' \
+  "$tmp/random.step" "$measured" "$design" "$tmp/random.xyz" "$design" "$measured" >"$tmp/mixed.csv"
+run batch-goes-on 2 - -- "$lensqc" batch --quiet --manifest "$tmp/mixed.csv" --probe-radius 1 \
+  --out "$tmp/batch-mixed"
+grep -q "3 lenses: 1 pass, 0 fail, 0 indeterminate, 2 could not be checked" "$tmp/stdout" &&
+  ok "batch-goes-on: summary line" || { bad "batch-goes-on: summary line"; cat "$tmp/stdout"; }
+grep -q '^good,checked,pass' "$tmp/batch-mixed/summary.csv" && ok "batch-goes-on: the good lens passed" ||
+  { bad "batch-goes-on: the good lens"; cat "$tmp/batch-mixed/summary.csv"; }
+grep -q 'random.step: not a readable STEP file' "$tmp/batch-mixed/summary.csv" &&
+  ok "batch-goes-on: the broken design is named" || bad "batch-goes-on: broken design not named"
 
 # --- a measurement of something else -----------------------------------------------------------
 points | awk '{ print $1 * 3, $2 * 3, $3 }' >"$tmp/wider.xyz"
