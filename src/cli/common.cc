@@ -45,23 +45,6 @@ std::vector<double> ParseNumberList(const std::string& option, const std::string
   return values;
 }
 
-nlohmann::json ToJson(const Rigid3d& t) {
-  const Mat4 m = t.ToMatrix4();
-  nlohmann::json rows = nlohmann::json::array();
-  for (int r = 0; r < 4; ++r) rows.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
-  return rows;
-}
-
-nlohmann::json ReadJsonFile(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  if (!in) throw IoError(path.string() + ": cannot open");
-  try {
-    return nlohmann::json::parse(in);
-  } catch (const nlohmann::json::exception& e) {
-    throw InvalidInputError(path.string() + ": not valid JSON: " + e.what());
-  }
-}
-
 void WriteJson(const nlohmann::json& j, const std::filesystem::path& path) {
   WriteFileAtomically(path, j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 }

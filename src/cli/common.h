@@ -16,13 +16,6 @@ namespace lensqc::cli {
 std::vector<double> ParseNumberList(const std::string& option, const std::string& text,
                                     size_t count = 0);
 
-// 4x4 row-major matrix of a transform, for result files.
-nlohmann::json ToJson(const Rigid3d& t);
-
-// Parses a JSON file. Throws IoError if it cannot be opened, InvalidInputError naming the file
-// if it is not valid JSON.
-nlohmann::json ReadJsonFile(const std::filesystem::path& path);
-
 // Writes pretty JSON atomically.
 void WriteJson(const nlohmann::json& j, const std::filesystem::path& path);
 

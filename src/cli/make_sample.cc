@@ -11,6 +11,7 @@
 #include "metrology/synthetic_measurement.h"
 #include "nurbs/design.h"
 #include "nurbs/sample_designs.h"
+#include "qc/json_io.h"
 #include "reports/csv.h"
 
 namespace lensqc::cli {
@@ -183,7 +184,7 @@ int RunMakeSample(const std::vector<std::string>& argv) {
         {"astigmatism", {{"amplitude_um", m.astig_amplitude_um}, {"axis_deg", m.astig_axis_deg}}},
         {"outliers", {{"count", outliers}, {"magnitude_um", m.outlier_magnitude_um},
                       {"indices", outlier_indices}}}}},
-      {"design_from_measurement", ToJson(sm.design_from_measurement)},
+      {"design_from_measurement", qc::RigidJson(sm.design_from_measurement)},
       {"true_deviation",
        {{"rms_um_all", n ? std::sqrt(sum2 / n) : 0.0},
         {"rms_um_without_outliers", n > outliers ? std::sqrt(sum2_clean / (n - outliers)) : 0.0},

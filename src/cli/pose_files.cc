@@ -6,11 +6,12 @@
 #include "cli/common.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "qc/json_io.h"
 
 namespace lensqc::cli {
 
 Rigid3d ReadInitPose(const std::filesystem::path& path) {
-  nlohmann::json j = ReadJsonFile(path);
+  nlohmann::json j = qc::ReadJsonFile(path);
   if (!j.contains("fixed_from_moving") && j.contains("registration"))
     j = j["registration"];  // a previous RESULT.json can seed the next run
   if (!j.contains("fixed_from_moving") || !j["fixed_from_moving"].is_array() ||
@@ -36,7 +37,7 @@ Rigid3d ReadInitPose(const std::filesystem::path& path) {
 }
 
 std::vector<registration::ScanViewSpec> ReadViews(const std::filesystem::path& path) {
-  nlohmann::json j = ReadJsonFile(path);
+  nlohmann::json j = qc::ReadJsonFile(path);
   if (j.is_object() && j.contains("views")) j = j["views"];
   if (!j.is_array() || j.empty())
     throw InvalidInputError(path.string() + ": expected a non-empty list of views");

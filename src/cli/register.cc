@@ -24,6 +24,7 @@
 #include "metrology/range_grid_ply.h"
 #include "metrology/simplify.h"
 #include "metrology/triangulate.h"
+#include "qc/json_io.h"
 #include "registration/scan_registration.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
@@ -151,9 +152,9 @@ int RunRegister(const std::vector<std::string>& argv) {
                           {"termination", l.termination},
                           {"converged", l.converged},
                           {"seconds", l.seconds},
-                          {"fixed_from_moving", ToJson(l.fixed_from_moving)}});
+                          {"fixed_from_moving", qc::RigidJson(l.fixed_from_moving)}});
   }
-  result_json["registration"] = {{"fixed_from_moving", ToJson(r.fixed_from_moving)},
+  result_json["registration"] = {{"fixed_from_moving", qc::RigidJson(r.fixed_from_moving)},
                                  {"converged", r.converged},
                                  {"termination", r.termination},
                                  {"evaluations", r.evaluations + guess.evaluations},
@@ -165,7 +166,7 @@ int RunRegister(const std::vector<std::string>& argv) {
                                  {"spacing", r.spacing},
                                  {"levels", level_json}};
   if (automatic)
-    result_json["initial_guess"] = {{"fixed_from_moving", ToJson(guess.fixed_from_moving)},
+    result_json["initial_guess"] = {{"fixed_from_moving", qc::RigidJson(guess.fixed_from_moving)},
                                     {"candidates_scored", guess.candidates_scored},
                                     {"candidates_refined", guess.candidates_refined},
                                     {"overlap_fraction", guess.best_score},

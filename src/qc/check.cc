@@ -17,6 +17,7 @@
 #include "metrology/jet_curvature.h"
 #include "metrology/neighbors.h"
 #include "metrology/probe.h"
+#include "qc/json_io.h"
 #include "registration/exact_refinement.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
@@ -188,17 +189,7 @@ void CheckOptions::Validate() const {
 }
 
 ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Tolerances& defaults) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec))
-    throw IoError(path.string() + ": is a folder, not a tolerance file");
-  std::ifstream in(path);
-  if (!in) throw IoError(path.string() + ": cannot open tolerance file");
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(in);
-  } catch (const nlohmann::json::exception& e) {
-    throw InvalidInputError(path.string() + ": not valid JSON: " + e.what());
-  }
+  const nlohmann::json j = ReadJsonFile(path);
   if (!j.is_object()) throw InvalidInputError(path.string() + ": expected a JSON object");
   ToleranceFile t{defaults, kNaN, kNaN};
   for (const auto& [key, value] : j.items()) {

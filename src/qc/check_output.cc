@@ -13,6 +13,7 @@
 #include "core/log.h"
 #include "metrology/triangulate.h"
 #include "qc/check.h"
+#include "qc/json_io.h"
 #include "reports/csv.h"
 #include "reports/page.h"
 
@@ -20,13 +21,6 @@ namespace lensqc::qc {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-nlohmann::json Matrix(const Rigid3d& t) {
-  const Mat4 m = t.ToMatrix4();
-  nlohmann::json rows = nlohmann::json::array();
-  for (int r = 0; r < 4; ++r) rows.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
-  return rows;
-}
 
 // JSON has no NaN or infinity: write null.
 nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
@@ -84,7 +78,7 @@ nlohmann::json ResultJson(const CheckResult& r) {
                       {"cost_units", s.cost_units},
                       {"residual_rms_um", Num(s.residual_rms_um)},
                       {"seconds", s.seconds},
-                      {"design_from_measurement", Matrix(s.design_from_measurement)}});
+                      {"design_from_measurement", RigidJson(s.design_from_measurement)}});
   int evaluations = 0;
   for (const auto& s : reg.stages) evaluations += s.evaluations;
   nlohmann::json undetermined = nlohmann::json::array();
@@ -113,7 +107,7 @@ nlohmann::json ResultJson(const CheckResult& r) {
         {"off_design", r.off_design},
         {"probe_radius_mm", r.options.probe_radius_mm}}},
       {"registration",
-       {{"design_from_measurement", Matrix(reg.design_from_measurement)},
+       {{"design_from_measurement", RigidJson(reg.design_from_measurement)},
         {"converged", reg.converged},
         {"termination", reg.termination},
         {"evaluations", evaluations},
