@@ -11,6 +11,7 @@
 #include "cli/common.h"
 #include "core/errors.h"
 #include "metrology/mesh_io.h"
+#include "qc/json_io.h"
 #include "height_field.h"
 #include "test_util.h"
 
@@ -40,7 +41,7 @@ class RegisterCli : public ::testing::Test {
     const Rigid3d start =
         Rigid3d::FromAxisAngle(Vec3(1, 0, 0), 0.03, Vec3(0.8, -0.5, 0.6)) * truth_;
     std::ofstream(dir_ / "init.json")
-        << nlohmann::json{{"fixed_from_moving", cli::ToJson(start)}}.dump();
+        << nlohmann::json{{"fixed_from_moving", qc::RigidJson(start)}}.dump();
   }
   std::vector<std::string> Base() const {
     return {(dir_ / "fixed.ply").string(),
