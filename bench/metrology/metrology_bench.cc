@@ -6,10 +6,10 @@
 #include <filesystem>
 #include <thread>
 
+#include "common/analytic_surfaces.h"
 #include "core/log.h"
 #include "core/power.h"
 #include "core/timer.h"
-#include "metrology/analytic_surfaces.h"
 #include "metrology/jet_curvature.h"
 #include "metrology/point_set_io.h"
 #include "metrology/probe.h"

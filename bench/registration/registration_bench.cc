@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "analytic_surfaces.h"
+#include "common/analytic_surfaces.h"
 #include "core/errors.h"
 #include "core/log.h"
 #include "core/timer.h"

@@ -1,7 +1,8 @@
-// Closed-form lens surfaces implementing lensqc::ExactSurface, for registration tests and benches:
-// a sphere, a toric (a true torus), a conic asphere and a freeform height field without any
-// symmetry. All are height fields z = h(x, y) over a circular face, parametrised by (u, v) = (x,
-// y), convex seen from +z with the apex at the origin and normal +z there.
+// Closed-form lens surfaces implementing lensqc::ExactSurface: the known answers of the metrology,
+// registration and qc tests and of the benches (header only, no GoogleTest). A sphere and a toric
+// (a true torus) with closed-form foot points, a conic asphere and a freeform height field without
+// any symmetry. All are height fields z = h(x, y) over a circular face, parametrised by
+// (u, v) = (x, y), convex seen from +z with the apex at the origin and normal +z there.
 #pragma once
 
 #include <Eigen/Eigenvalues>
@@ -150,6 +151,19 @@ class HeightFieldSurface : public ExactSurface {
 
   double FaceRadiusMm() const { return radius_; }
 
+ protected:
+  // The foot point `foot` of `query`, known in closed form.
+  FootPoint ExactFoot(const Vec3& query, const Vec3& foot) const {
+    FootPoint f;
+    f.uv = foot.head<2>();
+    f.position = foot;
+    f.normal = Evaluate(f.uv).normal;
+    f.signed_distance_mm = (query - foot).dot(f.normal);
+    f.converged = true;
+    f.inside = Contains(f.uv);
+    return f;
+  }
+
  private:
   Tessellation TessellateGrid(double h) const {
     const int n = std::max(2, int(std::ceil(2 * radius_ / h)));
@@ -199,6 +213,10 @@ class SphereSurface : public HeightFieldSurface {
     const double w3 = w * w * w;
     return {-r_ + w, -x / w, -y / w, -(r_ * r_ - y * y) / w3, -x * y / w3, -(r_ * r_ - x * x) / w3};
   }
+  FootPoint Project(const Vec3& query, const Vec2* = nullptr) const override {
+    const Vec3 c(0, 0, -r_);
+    return ExactFoot(query, c + r_ * (query - c).normalized());
+  }
   double RadiusMm() const { return r_; }
 
  private:
@@ -227,6 +245,15 @@ class ToricSurface : public HeightFieldSurface {
     j.hxy = x * rho * rho_y / w3;
     j.hyy = (rho_y * rho_y + rho * rho_yy) / w - (rho * rho_y) * (rho * rho_y) / w3;
     return j;
+  }
+  FootPoint Project(const Vec3& query, const Vec2* = nullptr) const override {
+    // In the meridian half-plane (y, rho) about the sweep axis the surface is the circle of
+    // radius Ry about (0, Rx - Ry).
+    const double rho = std::hypot(query.x(), query.z() + rx_);
+    const double phi = std::atan2(query.x(), query.z() + rx_);
+    const Vec2 c(0.0, rx_ - ry_);
+    const Vec2 f = c + ry_ * (Vec2(query.y(), rho) - c).normalized();
+    return ExactFoot(query, Vec3(f.y() * std::sin(phi), f.x(), f.y() * std::cos(phi) - rx_));
   }
   double RxMm() const { return rx_; }
 

@@ -2,9 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include "common/analytic_surfaces.h"
 #include "core/errors.h"
 #include "core/power.h"
-#include "metrology/analytic_surfaces.h"
 #include "metrology/probe.h"
 #include "metrology/synthetic_measurement.h"
 #include "test_util.h"

@@ -4,8 +4,8 @@
 
 #include <fstream>
 
+#include "common/analytic_surfaces.h"
 #include "core/errors.h"
-#include "metrology/analytic_surfaces.h"
 #include "test_util.h"
 
 namespace lensqc::metrology {

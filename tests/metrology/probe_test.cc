@@ -2,8 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include "common/analytic_surfaces.h"
 #include "core/errors.h"
-#include "metrology/analytic_surfaces.h"
 #include "metrology/jet_curvature.h"
 #include "metrology/synthetic_measurement.h"
 #include "test_util.h"

@@ -4,8 +4,8 @@
 
 #include <numeric>
 
+#include "common/analytic_surfaces.h"
 #include "core/errors.h"
-#include "metrology/analytic_surfaces.h"
 #include "metrology/neighbors.h"
 #include "test_util.h"
 

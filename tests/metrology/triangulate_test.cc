@@ -4,8 +4,8 @@
 
 #include <functional>
 
+#include "common/analytic_surfaces.h"
 #include "core/errors.h"
-#include "metrology/analytic_surfaces.h"
 #include "metrology/synthetic_measurement.h"
 #include "test_util.h"
 

@@ -1,6 +1,6 @@
 // The test fixtures themselves must be right: derivatives against finite differences, curvature
 // and foot points against closed forms.
-#include "analytic_surfaces.h"
+#include "common/analytic_surfaces.h"
 
 #include <gtest/gtest.h>
 

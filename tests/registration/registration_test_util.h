@@ -6,7 +6,7 @@
 #include <cmath>
 #include <vector>
 
-#include "analytic_surfaces.h"
+#include "common/analytic_surfaces.h"
 #include "core/exact_surface.h"
 #include "core/rigid3.h"
 
