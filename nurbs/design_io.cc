@@ -227,6 +227,46 @@ void CheckIgesComplete(const std::filesystem::path& path) {
                                    "not a complete IGES file (no Terminate section at the end)"));
 }
 
+// STEP nests parameter lists in parentheses, a handful of levels in any real file; OCCT's parser
+// recurses once per level. Deeper than kMaxStepNesting is refused before OCCT sees the file.
+// Strings ('...', '' inside is a quote) and comments (/* ... */) are skipped.
+constexpr int kMaxStepNesting = 1000;
+
+void CheckStepNesting(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::vector<char> buffer(1 << 16);
+  enum class State { kCode, kString, kComment } state = State::kCode;
+  int depth = 0;
+  long line = 1;
+  char previous = 0;
+  while (in) {
+    in.read(buffer.data(), static_cast<std::streamsize>(buffer.size()));
+    const std::streamsize got = in.gcount();
+    for (std::streamsize i = 0; i < got; ++i) {
+      const char c = buffer[static_cast<size_t>(i)];
+      if (c == '\n') ++line;
+      switch (state) {
+        case State::kCode:
+          if (c == '\'') state = State::kString;
+          else if (c == '*' && previous == '/') state = State::kComment;
+          else if (c == '(' && ++depth > kMaxStepNesting)
+            throw InvalidInputError(AtLine(path.string(), line,
+                                           Str("parentheses nested deeper than ", kMaxStepNesting,
+                                               " levels: not a usable STEP file")));
+          else if (c == ')' && depth > 0) --depth;
+          break;
+        case State::kString:  // '' inside a string reads as leaving and re-entering it
+          if (c == '\'') state = State::kCode;
+          break;
+        case State::kComment:
+          if (c == '/' && previous == '*') state = State::kCode;
+          break;
+      }
+      previous = state == State::kComment && c == '*' && previous == '/' ? 0 : c;
+    }
+  }
+}
+
 struct Loaded {
   TopoDS_Shape shape;
   std::string declared_unit;
@@ -296,6 +336,7 @@ Design ReadDesign(const std::filesystem::path& path, const DesignReadOptions& op
     throw InvalidInputError(where + ": unknown extension '" + path.extension().string() +
                             "' (expected .step, .stp, .iges or .igs)");
   if (format == Format::kIges) CheckIgesComplete(path);
+  if (format == Format::kStep) CheckStepNesting(path);
   Design design;
   design.path = path;
   design.format = format == Format::kStep ? "STEP" : "IGES";

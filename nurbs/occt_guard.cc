@@ -7,11 +7,15 @@
 #endif
 #include "nurbs/occt_guard.h"
 
+#include <pthread.h>
+
 #include <algorithm>
 #include <cfenv>
 #include <csignal>
+#include <exception>
 #include <iterator>
 #include <mutex>
+#include <vector>
 
 #include <OSD.hxx>
 #include <OSD_Exception.hxx>
@@ -47,6 +51,33 @@ class SavedSignals {
   struct sigaction actions_[kCount] = {};
   bool saved_[kCount] = {};
   fenv_t fenv_{};
+};
+
+// An alternate signal stack for the calling thread while it lives, if the thread has none.
+class AlternateStack {
+ public:
+  AlternateStack() {
+    stack_t current{};
+    if (sigaltstack(nullptr, &current) != 0 || !(current.ss_flags & SS_DISABLE)) return;
+    memory_.resize(kBytes);
+    stack_t mine{};
+    mine.ss_sp = memory_.data();
+    mine.ss_size = memory_.size();
+    installed_ = sigaltstack(&mine, nullptr) == 0;
+  }
+  ~AlternateStack() {
+    if (!installed_) return;
+    stack_t off{};
+    off.ss_flags = SS_DISABLE;
+    sigaltstack(&off, nullptr);
+  }
+  AlternateStack(const AlternateStack&) = delete;
+  AlternateStack& operator=(const AlternateStack&) = delete;
+
+ private:
+  static constexpr size_t kBytes = 256 * 1024;  // OCCT's handler formats and allocates its error
+  std::vector<char> memory_;
+  bool installed_ = false;
 };
 
 bool IsSignal(const Standard_Failure& e) {
@@ -96,18 +127,20 @@ void InstallContainment() {
     sigaction(s, nullptr, &g_occt[s]);
     struct sigaction routed = g_occt[s];  // OCCT's mask and flags (it longjmps out of them)
     routed.sa_sigaction = Dispatch;
-    routed.sa_flags |= SA_SIGINFO;
+    routed.sa_flags |= SA_SIGINFO | SA_ONSTACK;  // a stack overflow needs the alternate stack
     sigaction(s, &routed, nullptr);
   }
 }
 
 }  // namespace
 
-void RunContainingCrashes(const std::string& where, const std::function<void()>& work) {
-  static std::mutex mutex;
-  std::lock_guard<std::mutex> lock(mutex);
-  SavedSignals saved;
-  InstallContainment();
+namespace {
+
+// The guarded call itself, on whichever thread runs it.
+void RunGuarded(const std::string& where, const std::function<void()>& work) {
+  // A stack overflow raises SIGSEGV with no stack left to run a handler on: the thread gets an
+  // alternate signal stack unless it has one (ASan and libFuzzer install their own).
+  AlternateStack alternate;
   struct Guarded {  // this thread only, also when work() throws
     Guarded() { t_guarded = true; }
     ~Guarded() { t_guarded = false; }
@@ -123,6 +156,52 @@ void RunContainingCrashes(const std::string& where, const std::function<void()>&
                               "); the crash was contained, the file is not usable");
     throw InvalidInputError(where + ": OpenCASCADE failed reading it: " + what);
   }
+}
+
+// OCCT's STEP reader and shape transfer recurse over nesting and entity references; a thread's
+// default 8 MB stack overflows at some 10^5 levels, and recovering from an overflow in a signal
+// handler is unreliable (it can strike inside malloc, whose lock the handler then needs). The read
+// runs on its own thread with a 1 GiB stack instead: address space only, pages are committed as
+// they are touched.
+constexpr size_t kReaderStackBytes = size_t(1) << 30;
+
+struct ReaderCall {
+  const std::string* where;
+  const std::function<void()>* work;
+  std::exception_ptr error;
+};
+
+void* ReaderThread(void* arg) {
+  ReaderCall* call = static_cast<ReaderCall*>(arg);
+  try {
+    RunGuarded(*call->where, *call->work);
+  } catch (...) {
+    call->error = std::current_exception();
+  }
+  return nullptr;
+}
+
+}  // namespace
+
+void RunContainingCrashes(const std::string& where, const std::function<void()>& work) {
+  static std::mutex mutex;
+  std::lock_guard<std::mutex> lock(mutex);
+  SavedSignals saved;
+  InstallContainment();
+  ReaderCall call{&where, &work, nullptr};
+  pthread_attr_t attr;
+  pthread_t thread;
+  bool started = pthread_attr_init(&attr) == 0;
+  started = started && pthread_attr_setstacksize(&attr, kReaderStackBytes) == 0 &&
+            pthread_create(&thread, &attr, ReaderThread, &call) == 0;
+  pthread_attr_destroy(&attr);
+  if (started) {
+    pthread_join(thread, nullptr);
+  } else {
+    LogDebug("RunContainingCrashes: no large-stack thread, reading on the caller's stack");
+    ReaderThread(&call);
+  }
+  if (call.error) std::rethrow_exception(call.error);
 }
 
 }  // namespace lensqc::nurbs::internal

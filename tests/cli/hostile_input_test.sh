@@ -136,15 +136,28 @@ ENDSEC;
 END-ISO-10303-21;
 EOF
 check_design step-without-faces "noface.step: no shape could be transferred" "$tmp/noface.step"
+# 200 000 nested parentheses overflowed OpenCASCADE's recursive STEP parser's stack (found by the
+# fuzzer; in a batch the overflow struck inside malloc and the process hung): refused first.
+{
+  sed -n '1,/^DATA;/p' "$src/samples/sphere/design.step"
+  printf "#1=CARTESIAN_POINT('',"
+  printf '%*s' 200000 '' | tr ' ' '('
+  printf '0.'
+  printf '%*s' 200000 '' | tr ' ' ')'
+  printf ');\nENDSEC;\nEND-ISO-10303-21;\n'
+} >"$tmp/deep.step"
+check_design step-nested-200000-deep "deep.step:10: parentheses nested deeper than 1000 levels" \
+  "$tmp/deep.step"
 cp "$design" "$tmp/design.txt"
 check_design unknown-extension "design.txt: unknown extension" "$tmp/design.txt"
 
 # A batch goes on past a broken design and a broken measurement, and reports them.
-printf 'lens_id,design,measured\nbad-design,%s,%s\nbad-measured,%s,%s\ngood,%s,%s\n' \
-  "$tmp/random.step" "$measured" "$design" "$tmp/random.xyz" "$design" "$measured" >"$tmp/mixed.csv"
+printf 'lens_id,design,measured\nbad-design,%s,%s\ndeep-design,%s,%s\nbad-measured,%s,%s\ngood,%s,%s\n' \
+  "$tmp/random.step" "$measured" "$tmp/deep.step" "$measured" "$design" "$tmp/random.xyz" \
+  "$design" "$measured" >"$tmp/mixed.csv"
 run batch-goes-on 2 - -- "$lensqc" batch --quiet --manifest "$tmp/mixed.csv" --probe-radius 1 \
   --out "$tmp/batch-mixed"
-grep -q "3 lenses: 1 pass, 0 fail, 0 indeterminate, 2 could not be checked" "$tmp/stdout" &&
+grep -q "4 lenses: 1 pass, 0 fail, 0 indeterminate, 3 could not be checked" "$tmp/stdout" &&
   ok "batch-goes-on: summary line" || { bad "batch-goes-on: summary line"; cat "$tmp/stdout"; }
 grep -q '^good,checked,pass' "$tmp/batch-mixed/summary.csv" && ok "batch-goes-on: the good lens passed" ||
   { bad "batch-goes-on: the good lens"; cat "$tmp/batch-mixed/summary.csv"; }

@@ -69,6 +69,21 @@ TEST(OcctGuard, RestoresTheProcesssSignalActions) {
   EXPECT_EQ(reinterpret_cast<void*>(after.sa_handler), reinterpret_cast<void*>(int_before));
 }
 
+// OCCT's parser recurses once per nesting level: the read runs on a thread whose stack holds far
+// more than a default 8 MB thread stack (here 100 000 frames of 1 KiB, about 100 MB).
+int Recurse(int depth) {
+  volatile char frame[1024];
+  frame[0] = static_cast<char>(depth);
+  if (depth == 0) return frame[0];
+  return Recurse(depth - 1) + frame[0] % 2;
+}
+
+TEST(OcctGuard, ReadsRunOnALargeStack) {
+  int result = -1;
+  RunContainingCrashes("lens.step", [&] { result = Recurse(100000); });
+  EXPECT_GE(result, 0);
+}
+
 // Containment is for the thread reading the design: a crash in another thread at the same time
 // (a batch worker) still takes the process down, loudly, instead of being mistaken for a bad file
 // or ending in OCCT's exit(1). It dies by a signal: SIGSEGV, or SIGABRT where ASan reports it
