@@ -2,14 +2,7 @@
 # End-to-end checks of the lensqc command line on the bundled samples. Prints one line per check
 # and "N passed, M failed" at the end; exits non-zero on any failure.
 set -u
-lensqc=$1
-src=$2
-tmp=$(mktemp -d)
-trap 'rm -rf "$tmp"' EXIT
-passed=0
-failed=0
-ok() { echo "ok: $1"; passed=$((passed + 1)); }
-bad() { echo "FAILED: $1"; failed=$((failed + 1)); }
+. "$(dirname "$0")/test_lib.sh" "$@"
 # expect CODE DESCRIPTION -- command...
 expect() {
   local code=$1 what=$2
@@ -73,5 +66,4 @@ done
 expect 2 "output folder that is a file" -- "$lensqc" make-sample --quiet --kind toric --out "$tmp/ms/truth.json"
 one_line_error "output folder that is a file"
 
-echo "$passed passed, $failed failed"
-[ "$failed" = 0 ]
+finish

@@ -4,14 +4,7 @@
 # deviations.csv (byte for byte) and the batch's summary.json (timestamps and durations dropped).
 #   determinism_test.sh LENSQC SOURCE_DIR
 set -u
-lensqc=$1
-src=$2
-tmp=$(mktemp -d)
-trap 'rm -rf "$tmp"' EXIT
-passed=0
-failed=0
-ok() { echo "ok: $1"; passed=$((passed + 1)); }
-bad() { echo "FAILED: $1"; failed=$((failed + 1)); }
+. "$(dirname "$0")/test_lib.sh" "$@"
 # Timestamps and durations are the only fields allowed to differ.
 normalise() {
   sed -e '/"timing_seconds": {/,/}/d' -e '/"checked_at":/d' -e '/"seconds":/d' \
@@ -72,5 +65,4 @@ for jobs in 2 3; do
   done
 done
 
-echo "$passed passed, $failed failed"
-[ "$failed" = 0 ]
+finish

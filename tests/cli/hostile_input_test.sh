@@ -5,18 +5,11 @@
 # whole JSON). Inputs are made here from the bundled samples with coreutils and awk only.
 #   hostile_input_test.sh LENSQC SOURCE_DIR
 set -u
-lensqc=$1
-src=$2
-tmp=$(mktemp -d)
+. "$(dirname "$0")/test_lib.sh" "$@"
 chmod 755 "$tmp"  # readable by the unprivileged user of the permission cases
-trap 'chmod -R u+rwX "$tmp" 2>/dev/null; rm -rf "$tmp"' EXIT
 design=$src/samples/pal/design.step
 measured=$src/samples/pal/measured.xyz
 bound_s=120  # no case may take longer (a hang is a failure)
-passed=0
-failed=0
-ok() { echo "ok: $1"; passed=$((passed + 1)); }
-bad() { echo "FAILED: $1"; failed=$((failed + 1)); }
 
 # run NAME CODE PATTERN -- command...: exit code CODE; for CODE 2 exactly one "error:" line on
 # stderr, containing PATTERN (grep -F), unless PATTERN is "-"; within bound_s.
@@ -231,5 +224,4 @@ run lens-id-sql-in-check 0 "" -- "$lensqc" check --quiet --design "$design" --me
 grep -qF '"lens_id": "Robert'"'"'); DROP TABLE lenses;--"' "$tmp/out-sql/result.json" &&
   ok "lens id kept verbatim in result.json" || bad "lens id not kept verbatim"
 
-echo "$passed passed, $failed failed"
-[ "$failed" = 0 ]
+finish

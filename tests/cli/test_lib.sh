@@ -1,0 +1,18 @@
+# Sourced by the command-line test scripts: arguments, a scratch folder removed at exit, and the
+# ok/bad counters with their summary. Usage, first thing in a script:
+#   . "$(dirname "$0")/test_lib.sh" "$@"      (arguments: LENSQC SOURCE_DIR)
+#   ...; finish
+lensqc=$1
+src=$2
+tmp=$(mktemp -d)
+# Writable again before removal: the permission tests leave read-only files and folders.
+trap 'chmod -R u+rwX "$tmp" 2>/dev/null; rm -rf "$tmp"' EXIT
+passed=0
+failed=0
+ok() { echo "ok: $1"; passed=$((passed + 1)); }
+bad() { echo "FAILED: $1"; failed=$((failed + 1)); }
+# Prints the counts; the script's exit status is whether nothing failed.
+finish() {
+  echo "$passed passed, $failed failed"
+  [ "$failed" = 0 ]
+}
