@@ -29,30 +29,6 @@
 namespace lensqc::nurbs::internal {
 namespace {
 
-// Saves every catchable signal's action and the floating-point environment; restores them when
-// destroyed. OSD::SetSignal installs handlers for SIGFPE, SIGSEGV, SIGBUS, SIGILL and also SIGINT,
-// SIGHUP, SIGQUIT, SIGSYS: all of them go back to what they were.
-class SavedSignals {
- public:
-  SavedSignals() {
-    for (int s = 1; s < kCount; ++s) saved_[s] = sigaction(s, nullptr, &actions_[s]) == 0;
-    fegetenv(&fenv_);
-  }
-  ~SavedSignals() {
-    for (int s = 1; s < kCount; ++s)
-      if (saved_[s]) sigaction(s, &actions_[s], nullptr);
-    fesetenv(&fenv_);
-  }
-  SavedSignals(const SavedSignals&) = delete;
-  SavedSignals& operator=(const SavedSignals&) = delete;
-
- private:
-  static constexpr int kCount = 32;  // the classic signals; real-time ones are not touched
-  struct sigaction actions_[kCount] = {};
-  bool saved_[kCount] = {};
-  fenv_t fenv_{};
-};
-
 // An alternate signal stack for the calling thread while it lives, if the thread has none.
 class AlternateStack {
  public:
@@ -89,7 +65,7 @@ bool IsSignal(const Standard_Failure& e) {
 // ours to contain: it gets the process's own action back, as if no read were running (OCCT's
 // handler would find no catch point there and exit(1), which reads as "a lens failed").
 constexpr int kCrashSignals[] = {SIGSEGV, SIGBUS, SIGILL, SIGFPE};
-constexpr int kSignalSlots = 32;
+constexpr int kSignalSlots = 32;  // the classic signals 1..31; real-time ones are not touched
 thread_local bool t_guarded = false;
 struct sigaction g_occt[kSignalSlots];    // OCCT's actions (OSD::SetSignal), for the guarded thread
 struct sigaction g_before[kSignalSlots];  // the process's own actions
@@ -132,9 +108,24 @@ void InstallContainment() {
   }
 }
 
-}  // namespace
+// One read's containment: installed when made; when destroyed every signal action and the
+// floating-point environment are as they were before.
+class Containment {
+ public:
+  Containment() {
+    fegetenv(&fenv_);
+    InstallContainment();
+  }
+  ~Containment() {
+    for (int s = 1; s < kSignalSlots; ++s) sigaction(s, &g_before[s], nullptr);
+    fesetenv(&fenv_);
+  }
+  Containment(const Containment&) = delete;
+  Containment& operator=(const Containment&) = delete;
 
-namespace {
+ private:
+  fenv_t fenv_{};
+};
 
 // The guarded call itself, on whichever thread runs it.
 void RunGuarded(const std::string& where, const std::function<void()>& work) {
@@ -186,8 +177,7 @@ void* ReaderThread(void* arg) {
 void RunContainingCrashes(const std::string& where, const std::function<void()>& work) {
   static std::mutex mutex;
   std::lock_guard<std::mutex> lock(mutex);
-  SavedSignals saved;
-  InstallContainment();
+  Containment containment;
   ReaderCall call{&where, &work, nullptr};
   pthread_attr_t attr;
   pthread_t thread;
