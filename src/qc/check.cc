@@ -213,6 +213,19 @@ ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Toleran
   return t;
 }
 
+namespace {
+// Lower-case hex of a digest.
+std::string HexDigest(const unsigned char* digest, unsigned int len) {
+  static const char* hex = "0123456789abcdef";
+  std::string out;
+  for (unsigned int i = 0; i < len; ++i) {
+    out += hex[digest[i] >> 4];
+    out += hex[digest[i] & 15];
+  }
+  return out;
+}
+}  // namespace
+
 std::string Sha256File(const std::filesystem::path& path) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) throw IoError(path.string() + ": is a folder, not a file");
@@ -230,13 +243,7 @@ std::string Sha256File(const std::filesystem::path& path) {
   unsigned char digest[EVP_MAX_MD_SIZE];
   unsigned int len = 0;
   EVP_DigestFinal_ex(ctx.get(), digest, &len);
-  static const char* hex = "0123456789abcdef";
-  std::string out;
-  for (unsigned int i = 0; i < len; ++i) {
-    out += hex[digest[i] >> 4];
-    out += hex[digest[i] & 15];
-  }
-  return out;
+  return HexDigest(digest, len);
 }
 
 int ExitCode(const CheckResult& r) {
@@ -254,13 +261,7 @@ std::string Sha256Hex(std::string_view bytes) {
   unsigned int len = 0;
   if (EVP_Digest(bytes.data(), bytes.size(), digest, &len, EVP_sha256(), nullptr) != 1)
     throw IoError("SHA-256 is not available");
-  static const char* hex = "0123456789abcdef";
-  std::string out;
-  for (unsigned int i = 0; i < len; ++i) {
-    out += hex[digest[i] >> 4];
-    out += hex[digest[i] & 15];
-  }
-  return out;
+  return HexDigest(digest, len);
 }
 
 PreparedDesign PrepareDesign(const CheckOptions& options) {
