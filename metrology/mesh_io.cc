@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/errors.h"
+#include "core/input_file.h"
 #include "core/log.h"
 #include "core/atomic_file.h"
 
@@ -42,9 +43,8 @@ MeshFormat FormatOf(const fs::path& path) {
 Mesh ReadMesh(const fs::path& path) {
   const std::string name = path.string();
   const MeshFormat format = FormatOf(path);
+  OpenForReading(path);  // missing, a folder or unreadable
   std::error_code ec;
-  if (!fs::exists(path, ec)) throw IoError(Str(name, ": no such file"));
-  if (fs::is_directory(path, ec)) throw IoError(Str(name, ": is a directory, not a file"));
   if (fs::file_size(path, ec) == 0) throw InvalidInputError(AtLine(name, 0, "empty file"));
   std::vector<Point> points;
   std::vector<Polygon> polygons;

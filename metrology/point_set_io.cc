@@ -15,6 +15,7 @@
 #include <system_error>
 
 #include "core/errors.h"
+#include "core/input_file.h"
 #include "core/log.h"
 #include "core/timer.h"
 #include "core/atomic_file.h"
@@ -90,18 +91,7 @@ double ParseField(
   return value;
 }
 
-void CheckReadableFile(const fs::path& path) {
-  std::error_code ec;
-  if (!fs::exists(path, ec)) throw IoError(Str(path.string(), ": no such file"));
-  if (fs::is_directory(path, ec)) throw IoError(Str(path.string(), ": is a folder, not a file"));
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw IoError(Str(path.string(), ": cannot be opened: ", std::strerror(errno)));
-}
-
-std::string ReadWholeFile(const fs::path& path) {
-  CheckReadableFile(path);
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw IoError(Str(path.string(), ": cannot be opened: ", std::strerror(errno)));
+std::string ReadWholeFile(const fs::path& path, std::ifstream& in) {
   std::string data;
   in.seekg(0, std::ios::end);
   const std::streamoff size = in.tellg();
@@ -686,12 +676,12 @@ PointSet ReadPointSet(const fs::path& path,
   PointSetReport local;
   PointSetReport& report = report_out ? *report_out : local;
   report = PointSetReport();
-  CheckReadableFile(path);  // a missing file or a folder is said so, before its extension
+  std::ifstream in = OpenForReading(path);  // a missing file or a folder: said before its extension
   const PointFormat format =
       options.format == PointFormat::kAuto ? FormatFromExtension(path) : options.format;
   report.format = format;
   const std::string name = path.string();
-  const std::string data = ReadWholeFile(path);
+  const std::string data = ReadWholeFile(path, in);
   PointSet set;
   set.source_path = name;
   switch (format) {

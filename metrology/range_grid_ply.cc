@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "core/errors.h"
+#include "core/input_file.h"
 #include "core/log.h"
 #include "core/timer.h"
 
@@ -83,14 +84,6 @@ Header ReadHeader(std::istream& in, const std::string& path) {
   throw InvalidInputError(AtLine(path, h.lines, "PLY header without end_header"));
 }
 
-std::ifstream Open(const std::filesystem::path& path) {
-  if (!std::filesystem::exists(path)) throw IoError(path.string() + ": no such file");
-  if (std::filesystem::is_directory(path)) throw IoError(path.string() + ": is a directory");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw IoError(path.string() + ": cannot open");
-  return in;
-}
-
 // Parses the whitespace-separated numbers of one line into `out`; false on a bad token.
 bool ParseNumbers(const std::string& line, std::vector<double>& out) {
   out.clear();
@@ -118,7 +111,7 @@ void RangeGridOptions::Validate() const {
 }
 
 bool IsRangeGridPly(const std::filesystem::path& path) {
-  std::ifstream in = Open(path);
+  std::ifstream in = OpenForReading(path);
   try {
     return ReadHeader(in, path.string()).has_range_grid;
   } catch (const InvalidInputError&) {
@@ -132,7 +125,7 @@ Mesh ReadRangeGridPly(const std::filesystem::path& path,
   options.Validate();
   const Timer timer;
   const std::string name = path.string();
-  std::ifstream in = Open(path);
+  std::ifstream in = OpenForReading(path);
   const Header h = ReadHeader(in, name);
   if (!h.ascii)
     throw InvalidInputError(AtLine(name, 2, "only ASCII range-grid PLY files are supported"));

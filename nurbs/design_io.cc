@@ -46,6 +46,7 @@
 #include <system_error>
 
 #include "core/errors.h"
+#include "core/input_file.h"
 #include "core/log.h"
 #include "nurbs/design.h"
 #include "nurbs/face_surface.h"
@@ -327,10 +328,7 @@ void DesignReadOptions::Validate() const {
 Design ReadDesign(const std::filesystem::path& path, const DesignReadOptions& options) {
   options.Validate();
   const std::string where = path.string();
-  std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) throw IoError(where + ": no such file");
-  if (std::filesystem::is_directory(path, ec)) throw IoError(where + ": is a folder, not a file");
-  if (!std::ifstream(path, std::ios::binary).good()) throw IoError(where + ": cannot be opened");
+  OpenForReading(path);  // missing, a folder or unreadable: said before anything else
   const Format format = FormatOf(path);
   if (format == Format::kUnknown)
     throw InvalidInputError(where + ": unknown extension '" + path.extension().string() +

@@ -11,6 +11,7 @@
 #include <unordered_map>
 
 #include "core/errors.h"
+#include "core/input_file.h"
 #include "core/log.h"
 #include "core/power.h"
 #include "core/timer.h"
@@ -227,10 +228,7 @@ std::string HexDigest(const unsigned char* digest, unsigned int len) {
 }  // namespace
 
 std::string Sha256File(const std::filesystem::path& path) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw IoError(path.string() + ": is a folder, not a file");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw IoError(path.string() + ": cannot open");
+  std::ifstream in = OpenForReading(path);
   std::unique_ptr<EVP_MD_CTX, decltype(&EVP_MD_CTX_free)> ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free);
   if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1)
     throw IoError("SHA-256 is not available");
@@ -530,25 +528,21 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     {
       const double c = options.power_site_mm;
       std::unordered_map<int64_t, uint32_t> best;  // cell -> good point nearest its centre
-      auto cell = [c](const Vec3& p) {
-        const int64_t cx = static_cast<int64_t>(std::floor(p.x() / c));
-        const int64_t cy = static_cast<int64_t>(std::floor(p.y() / c));
-        return std::pair<int64_t, Vec2>((cx << 32) ^ (cy & 0xffffffff),
-                                        Vec2((cx + 0.5) * c, (cy + 0.5) * c));
-      };
+      std::vector<int64_t> key(good_points.size());  // each good point's cell
       for (uint32_t g = 0; g < good_points.size(); ++g) {
-        const auto [key, centre] = cell(good_points[g]);
-        auto [it, inserted] = best.try_emplace(key, g);
+        const int64_t cx = static_cast<int64_t>(std::floor(good_points[g].x() / c));
+        const int64_t cy = static_cast<int64_t>(std::floor(good_points[g].y() / c));
+        key[g] = (cx << 32) ^ (cy & 0xffffffff);
+        const Vec2 centre((cx + 0.5) * c, (cy + 0.5) * c);
+        auto [it, inserted] = best.try_emplace(key[g], g);
         if (!inserted && (good_points[g].head<2>() - centre).squaredNorm() <
                              (good_points[it->second].head<2>() - centre).squaredNorm())
           it->second = g;
       }
-      for (const auto& [key, g] : best) sites.push_back(g);
+      for (const auto& [cell, g] : best) sites.push_back(g);
       std::sort(sites.begin(), sites.end());  // index order: independent of the hash map
-      std::unordered_map<int64_t, uint32_t> position;
-      for (uint32_t q = 0; q < sites.size(); ++q) position[cell(good_points[sites[q]]).first] = q;
-      for (uint32_t g = 0; g < good_points.size(); ++g)
-        site_of[g] = position.at(cell(good_points[g]).first);
+      for (uint32_t q = 0; q < sites.size(); ++q) best[key[sites[q]]] = q;  // now: cell -> site
+      for (uint32_t g = 0; g < good_points.size(); ++g) site_of[g] = best.at(key[g]);
     }
     r.power_sites = sites.size();
     const std::vector<SurfaceCurvature> measured_curv =

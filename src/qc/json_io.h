@@ -1,14 +1,12 @@
 // JSON forms shared by qc's result files and readers and by the command line (which sits above
 // qc): one 4x4 matrix writer, one JSON file reader with lensqc's errors.
 #pragma once
-#include <cerrno>
-#include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
 
 #include "core/errors.h"
+#include "core/input_file.h"
 #include "core/rigid3.h"
 
 namespace lensqc::qc {
@@ -24,12 +22,7 @@ inline nlohmann::json RigidJson(const Rigid3d& t) {
 // Parses a JSON file. Throws IoError naming it if it is missing, a folder or unreadable;
 // InvalidInputError naming it if it is not valid JSON (numbers beyond double range included).
 inline nlohmann::json ReadJsonFile(const std::filesystem::path& path) {
-  std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) throw IoError(path.string() + ": no such file");
-  if (std::filesystem::is_directory(path, ec))
-    throw IoError(path.string() + ": is a folder, not a file");
-  std::ifstream in(path);
-  if (!in) throw IoError(path.string() + ": cannot be opened: " + std::strerror(errno));
+  std::ifstream in = OpenForReading(path);
   try {
     return nlohmann::json::parse(in);
   } catch (const nlohmann::json::exception& e) {
