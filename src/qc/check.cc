@@ -124,13 +124,6 @@ LensPlacement PlacementOf(const Rigid3d& design_from_measurement) {
   return p;
 }
 
-Criterion Judge(const std::string& name, double value, double limit, double u) {
-  Criterion c{name, value, limit, u, Verdict::kPass};
-  if (value > limit + u) c.verdict = Verdict::kFail;
-  else if (value > limit - u) c.verdict = Verdict::kIndeterminate;
-  return c;
-}
-
 // State of one deviation pass at a pose.
 struct Pass {
   std::vector<Vec3> surface_design;     // compensated points in the design frame
@@ -139,16 +132,6 @@ struct Pass {
 };
 
 }  // namespace
-
-const char* ToString(Verdict v) {
-  switch (v) {
-    case Verdict::kPass: return "pass";
-    case Verdict::kFail: return "fail";
-    case Verdict::kIndeterminate: return "indeterminate";
-    case Verdict::kError: return "error";
-  }
-  return "error";
-}
 
 registration::LensRegistrationOptions DefaultCheckRegistration() {
   registration::LensRegistrationOptions o;
@@ -619,15 +602,15 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
                                   : options.power_uncertainty_dpt;
     if (!std::isfinite(r.power_uncertainty_dpt)) r.power_uncertainty_dpt = 0;
     const Tolerances& tol = options.tolerances;
-    if (LimitSet(tol.pv_um)) r.criteria.push_back(Judge("pv_um", s.pv_um, tol.pv_um, r.uncertainty_um));
+    if (LimitSet(tol.pv_um)) r.criteria.push_back(Judge("pv_um", s.pv_um, tol.pv_um, r.uncertainty_um, 1, 1));
     if (LimitSet(tol.rms_um))
-      r.criteria.push_back(Judge("rms_um", s.rms_um, tol.rms_um, r.uncertainty_um));
+      r.criteria.push_back(Judge("rms_um", s.rms_um, tol.rms_um, r.uncertainty_um, 1, 1));
     if (LimitSet(tol.mean_sphere_dpt))
       r.criteria.push_back(Judge("mean_sphere_dpt", ps.mean_sphere_p95_abs_dpt, tol.mean_sphere_dpt,
-                                 r.power_uncertainty_dpt));
+                                 r.power_uncertainty_dpt, 1, 1));
     if (LimitSet(tol.cylinder_dpt))
       r.criteria.push_back(Judge("cylinder_dpt", ps.cylinder_p95_abs_dpt, tol.cylinder_dpt,
-                                 r.power_uncertainty_dpt));
+                                 r.power_uncertainty_dpt, 1, 1));
     r.verdict = Verdict::kPass;
     for (const Criterion& c : r.criteria) {
       if (c.verdict == Verdict::kFail) r.verdict = Verdict::kFail;

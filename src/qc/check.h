@@ -17,6 +17,7 @@
 #include "core/rigid3.h"
 #include "metrology/point_set_io.h"
 #include "nurbs/design.h"
+#include "qc/criteria.h"
 #include "registration/lens_registration.h"
 
 namespace lensqc::render {
@@ -79,18 +80,6 @@ struct CheckOptions {
 
   // Throws InvalidInputError naming the field.
   void Validate() const;
-};
-
-enum class Verdict { kPass, kFail, kIndeterminate, kError };
-const char* ToString(Verdict v);
-
-// One criterion of the verdict: value against limit with the guard band U.
-struct Criterion {
-  std::string name;        // "pv_um", ...
-  double value = 0.0;      // measured
-  double limit = 0.0;      // tolerance
-  double uncertainty = 0;  // expanded uncertainty U (same unit)
-  Verdict verdict = Verdict::kPass;  // pass: value <= limit - U; fail: value > limit + U
 };
 
 struct DeviationStats {
