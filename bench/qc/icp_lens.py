@@ -220,7 +220,7 @@ def run_lensqc(lensqc, sample_dir, out_dir, runs):
             "stages": sum(s["seconds"] for s in reg["stages"]),
             "register_lens": reg["seconds"],
             "registration_lap": r["timing_seconds"]["registration"],
-            "read_design": r["timing_seconds"]["read design"],
+            "read_design": r["timing_seconds"]["read_design"],
             "end_to_end": r["seconds"],
             "process_wall": wall,
         }

@@ -145,9 +145,14 @@ int RunMakeSample(const std::vector<std::string>& argv) {
 
   nurbs::WriteDesign(*surface, out / "design.step");
   if (!args.GetFlag("no-iges")) nurbs::WriteDesign(*surface, out / "design.iges");
+  // The settings line: what a measuring machine's program knows about its measurement, read back
+  // by the check (metrology/point_file_settings.h) when no option overrides it.
+  std::string settings = Str("aperture_mm=", m.aperture_diameter_mm, " probe_radius_mm=", m.probe_radius_mm);
+  if (design.kind == nurbs::SampleDesignKind::kProgressive)
+    settings += Str(" refractive_index=", design.refractive_index);
   metrology::WriteXyz(sm.centres, out / "measured.xyz",
                       Str("lensqc make-sample --kind ", nurbs::ToString(design.kind), " --seed ",
-                          m.seed, ": probe ball centres (mm), machine frame"));
+                          m.seed, ": probe ball centres (mm), machine frame\n", settings));
 
   double sum2 = 0, sum2_clean = 0, lo = INFINITY, hi = -INFINITY;
   size_t outliers = 0;

@@ -3,6 +3,7 @@ add_library(lensqc_qc
   batch.cc
   check.cc
   check_output.cc
+  check_stages.cc
   criteria.cc
   history.cc
 )

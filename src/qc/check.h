@@ -64,7 +64,10 @@ struct CheckOptions {
   double refractive_index = 1.5;        // for surface power
   std::string lens_id;                  // free text for reports; empty: the measurement's name
   Tolerances tolerances;                // limits of the verdict
-  double aperture_mm = 0.0;             // clear aperture diameter about the design axis; 0: all
+  double aperture_mm = 0.0;             // clear aperture diameter about the design axis; 0: the
+                                        // design's (DesignApertureMm)
+  double min_coverage = 0.9;            // least fraction of the aperture's area the points must
+                                        // cover (within their spacing) for a verdict, (0, 1]
   double uncertainty_um = kUnset;       // expanded (k = 2) uncertainty of PV and RMS; NaN: auto
   double power_uncertainty_dpt = kUnset;  // expanded uncertainty of power deviation; NaN: auto
   double outlier_sigmas = 5.0;          // |d - median| > this * 1.4826 MAD is an outlier (>= 3)
@@ -82,26 +85,50 @@ struct CheckOptions {
   void Validate() const;
 };
 
+// Figures are NaN until computed: a lens that could not be checked reports none (null in JSON).
 struct DeviationStats {
   size_t count = 0;  // points in the statistics (in aperture, not outliers)
-  double rms_um = 0, pv_um = 0, mean_um = 0, std_um = 0, min_um = 0, max_um = 0, p95_abs_um = 0;
+  double rms_um = kUnset, pv_um = kUnset, mean_um = kUnset, std_um = kUnset, min_um = kUnset,
+         max_um = kUnset, p95_abs_um = kUnset;
 };
 
 // Form after removing piston, tilt and a best-fit sphere from the deviation (ISO 10110-5 style).
 struct FormStats {
-  double sagitta_error_um = 0;   // the fitted sphere term's sag at the aperture edge (signed)
-  double irregularity_pv_um = 0;  // PV of what remains
-  double irregularity_rms_um = 0;
-  double aperture_radius_mm = 0;  // radius of the points used
+  double sagitta_error_um = kUnset;     // the fitted sphere term's sag at the aperture edge
+  double irregularity_pv_um = kUnset;   // PV of what remains
+  double irregularity_rms_um = kUnset;
+  double aperture_radius_mm = kUnset;   // radius of the points used
 };
 
 struct PowerStats {
-  size_t count = 0;  // points in the inner aperture used
-  double mean_sphere_max_abs_dpt = 0, mean_sphere_rms_dpt = 0, mean_sphere_mean_dpt = 0;
-  double cylinder_max_abs_dpt = 0, cylinder_rms_dpt = 0, cylinder_mean_dpt = 0;
+  size_t count = 0;  // power sites in the inner aperture used
+  double mean_sphere_max_abs_dpt = kUnset, mean_sphere_rms_dpt = kUnset,
+         mean_sphere_mean_dpt = kUnset;
+  double cylinder_max_abs_dpt = kUnset, cylinder_rms_dpt = kUnset, cylinder_mean_dpt = kUnset;
   // 95th percentiles of |deviation|: what the power criteria judge (the maximum of a noisy
   // field over thousands of points measures the noise's tail more than the lens).
-  double mean_sphere_p95_abs_dpt = 0, cylinder_p95_abs_dpt = 0;
+  double mean_sphere_p95_abs_dpt = kUnset, cylinder_p95_abs_dpt = kUnset;
+};
+
+// How much of the clear aperture the used points cover (a verdict needs min_fraction of it).
+struct Coverage {
+  double aperture_mm = 0;            // clear aperture diameter judged, about the design origin
+  std::string aperture_source;       // where it came from ("--aperture-mm", "the design's face")
+  double aperture_area_mm2 = 0;      // its area
+  double covered_area_mm2 = 0;       // area within spacing_mm of a used point
+  double fraction = 0;               // covered / aperture area
+  double spacing_mm = 0;             // the distance that counts as covered: the point spacing
+  double min_fraction = 0.9;         // what a verdict needs
+  bool sufficient = false;           // fraction >= min_fraction
+};
+
+// Whether the registration can be a lens lying on a measuring machine.
+struct Plausibility {
+  bool plausible = true;
+  double on_design_fraction = kUnset;  // points whose foot point lies inside the design
+  double origin_offset_mm = kUnset;    // design origin to the used points' centroid, design xy
+  double origin_limit_mm = kUnset;     // a quarter of the aperture radius
+  std::string reason;                  // why not, in words; empty when plausible
 };
 
 // The registration expressed in lens terms: how the lens sat on the machine.
@@ -121,13 +148,16 @@ struct CheckResult {
   size_t points_read = 0, points_used = 0, outliers = 0, outside_aperture = 0, off_design = 0;
   registration::RegistrationResult registration;
   LensPlacement placement;
+  Coverage coverage;
+  Plausibility plausibility;
   DeviationStats deviation;
   FormStats form;
   PowerStats power;
-  double noise_um = 0;             // local noise estimate of the deviations (1 sigma)
-  double registration_u_um = 0;    // RMS effect of the pose uncertainty on the deviations (1 sigma)
-  double uncertainty_um = 0;       // U used for PV and RMS (expanded, k = 2)
-  double power_uncertainty_dpt = 0;  // U used for power
+  double noise_um = kUnset;           // local noise estimate of the deviations (1 sigma)
+  double registration_u_um = kUnset;  // RMS effect of the pose uncertainty on the deviations
+  double uncertainty_um = kUnset;     // U used for PV (expanded, k = 2)
+  double rms_uncertainty_um = kUnset; // U used for RMS (expanded, k = 2): see RmsUncertaintyUm
+  double power_uncertainty_dpt = kUnset;  // U used for power
   std::vector<Criterion> criteria;
   std::vector<std::string> warnings;  // duplicates, far points, unit suspicion, EGL missing, ...
 
@@ -139,8 +169,11 @@ struct CheckResult {
   std::vector<uint8_t> is_outlier, in_aperture;
   std::vector<double> design_mean_sphere_dpt, design_cylinder_dpt;
   std::vector<double> measured_mean_sphere_dpt, measured_cylinder_dpt;  // NaN for outliers
-  // Measured minus design by the same jet operator (see RunCheck); NaN for outliers.
+  // Measured minus design by the same jet operator (see RunCheck); NaN for outliers. The
+  // cylinder deviation is the magnitude of the power-vector difference (J0, J45) as a cylinder,
+  // so noise does not bias it the way a difference of magnitudes does.
   std::vector<double> mean_sphere_deviation_dpt, cylinder_deviation_dpt;
+  std::vector<double> j0_deviation_dpt, j45_deviation_dpt;
   // Power sites used for the power statistics (inner 90 % radius). Power is fitted at the sites
   // (CheckOptions::power_site_mm); the other points carry their cell's site's values.
   std::vector<uint8_t> in_power_zone;

@@ -87,8 +87,14 @@ nlohmann::json ResultJson(const CheckResult& r) {
   for (int i = 0; i < 6; ++i) u.push_back(Num(reg.standard_uncertainty(i)));
   nlohmann::json criteria = nlohmann::json::array();
   for (const auto& c : r.criteria)
-    criteria.push_back({{"name", c.name}, {"value", Num(c.value)}, {"limit", c.limit},
-                        {"uncertainty", Num(c.uncertainty)}, {"verdict", ToString(c.verdict)}});
+    criteria.push_back({{"name", c.name},
+                        {"value", Num(c.value)},
+                        {"limit", Num(c.limit)},
+                        {"uncertainty", Num(c.uncertainty)},
+                        {"count", c.count},
+                        {"min_count", c.min_count},
+                        {"verdict", ToString(c.verdict)},
+                        {"note", c.note.empty() ? nlohmann::json() : nlohmann::json(c.note)}});
   nlohmann::json timing = nlohmann::json::object();
   for (const auto& [name, sec] : r.stage_seconds) timing[name] = sec;
   return {
@@ -120,36 +126,54 @@ nlohmann::json ResultJson(const CheckResult& r) {
         {"decentration_mm", {r.placement.decentration_mm.x(), r.placement.decentration_mm.y()}},
         {"tilt_arcmin", r.placement.tilt_arcmin},
         {"rotation_about_axis_deg", r.placement.rotation_about_axis_deg}}},
+      {"coverage",
+       {{"aperture_mm", Num(r.coverage.aperture_mm)},
+        {"aperture_source", r.coverage.aperture_source},
+        {"aperture_area_mm2", Num(r.coverage.aperture_area_mm2)},
+        {"covered_area_mm2", Num(r.coverage.covered_area_mm2)},
+        {"covered_fraction", Num(r.coverage.fraction)},
+        {"spacing_mm", Num(r.coverage.spacing_mm)},
+        {"min_fraction", Num(r.coverage.min_fraction)},
+        {"sufficient", r.coverage.sufficient}}},
+      {"plausibility",
+       {{"plausible", r.plausibility.plausible},
+        {"on_design_fraction", Num(r.plausibility.on_design_fraction)},
+        {"origin_offset_mm", Num(r.plausibility.origin_offset_mm)},
+        {"origin_limit_mm", Num(r.plausibility.origin_limit_mm)},
+        {"reason", r.plausibility.reason}}},
       {"deviation",
        {{"count", r.deviation.count},
-        {"rms_um", r.deviation.rms_um},
-        {"pv_um", r.deviation.pv_um},
-        {"mean_um", r.deviation.mean_um},
-        {"std_um", r.deviation.std_um},
-        {"min_um", r.deviation.min_um},
-        {"max_um", r.deviation.max_um},
-        {"p95_abs_um", r.deviation.p95_abs_um},
+        {"rms_um", Num(r.deviation.rms_um)},
+        {"pv_um", Num(r.deviation.pv_um)},
+        {"mean_um", Num(r.deviation.mean_um)},
+        {"std_um", Num(r.deviation.std_um)},
+        {"min_um", Num(r.deviation.min_um)},
+        {"max_um", Num(r.deviation.max_um)},
+        {"p95_abs_um", Num(r.deviation.p95_abs_um)},
         {"noise_um", Num(r.noise_um)}}},
       {"form",
-       {{"sagitta_error_um", r.form.sagitta_error_um},
-        {"irregularity_pv_um", r.form.irregularity_pv_um},
-        {"irregularity_rms_um", r.form.irregularity_rms_um},
-        {"aperture_radius_mm", r.form.aperture_radius_mm}}},
+       {{"sagitta_error_um", Num(r.form.sagitta_error_um)},
+        {"irregularity_pv_um", Num(r.form.irregularity_pv_um)},
+        {"irregularity_rms_um", Num(r.form.irregularity_rms_um)},
+        {"aperture_radius_mm", Num(r.form.aperture_radius_mm)}}},
       {"power",
        {{"refractive_index", r.options.refractive_index},
         {"count", r.power.count},
-        {"mean_sphere_max_abs_dpt", r.power.mean_sphere_max_abs_dpt},
-        {"mean_sphere_rms_dpt", r.power.mean_sphere_rms_dpt},
-        {"mean_sphere_mean_dpt", r.power.mean_sphere_mean_dpt},
-        {"cylinder_max_abs_dpt", r.power.cylinder_max_abs_dpt},
-        {"cylinder_rms_dpt", r.power.cylinder_rms_dpt},
-        {"cylinder_mean_dpt", r.power.cylinder_mean_dpt},
-        {"mean_sphere_p95_abs_dpt", r.power.mean_sphere_p95_abs_dpt},
-        {"cylinder_p95_abs_dpt", r.power.cylinder_p95_abs_dpt},
+        {"mean_sphere_max_abs_dpt", Num(r.power.mean_sphere_max_abs_dpt)},
+        {"mean_sphere_rms_dpt", Num(r.power.mean_sphere_rms_dpt)},
+        {"mean_sphere_mean_dpt", Num(r.power.mean_sphere_mean_dpt)},
+        {"cylinder_max_abs_dpt", Num(r.power.cylinder_max_abs_dpt)},
+        {"cylinder_rms_dpt", Num(r.power.cylinder_rms_dpt)},
+        {"cylinder_mean_dpt", Num(r.power.cylinder_mean_dpt)},
+        {"mean_sphere_p95_abs_dpt", Num(r.power.mean_sphere_p95_abs_dpt)},
+        {"cylinder_p95_abs_dpt", Num(r.power.cylinder_p95_abs_dpt)},
+        {"cylinder_deviation", "magnitude of the power-vector (J0, J45) difference, as a cylinder"},
         {"fit_radius_mm", r.options.power_radius_mm},
         {"sites", r.power_sites}}},
       {"uncertainty",
        {{"form_U_um", Num(r.uncertainty_um)},
+        {"pv_U_um", Num(r.uncertainty_um)},
+        {"rms_U_um", Num(r.rms_uncertainty_um)},
         {"power_U_dpt", Num(r.power_uncertainty_dpt)},
         {"noise_um", Num(r.noise_um)},
         {"registration_u_um", Num(r.registration_u_um)}}},
@@ -227,6 +251,9 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
   const DeviationStats& s = r.deviation;
   reports::TextPanel stats{"statistics (aperture, without outliers)", {}};
   stats.rows = {{"points used / read", Str(r.points_used, " / ", r.points_read)},
+                {"aperture covered", Fixed(100.0 * r.coverage.fraction, 1) + " % of " +
+                                         Fixed(r.coverage.aperture_mm, 1) + " mm (" +
+                                         Fixed(r.coverage.covered_area_mm2, 0) + " mm2)"},
                 {"outliers excluded", Str(r.outliers)},
                 {"RMS", Fixed(s.rms_um, 3) + " um"},
                 {"PV", Fixed(s.pv_um, 3) + " um"},
@@ -241,8 +268,9 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
                 {"cylinder dev. P95 / max",
                  Fixed(r.power.cylinder_p95_abs_dpt, 3) + " / " + Fixed(r.power.cylinder_max_abs_dpt, 3) + " D"},
                 {"noise (1 sigma)", Fixed(r.noise_um, 3) + " um"},
-                {"guard band U (form / power)",
-                 Fixed(r.uncertainty_um, 3) + " um / " + Fixed(r.power_uncertainty_dpt, 3) + " D"}};
+                {"guard band U: PV / RMS / power",
+                 Fixed(r.uncertainty_um, 3) + " / " + Fixed(r.rms_uncertainty_um, 3) + " um / " +
+                     Fixed(r.power_uncertainty_dpt, 3) + " D"}};
   page.panels.push_back(stats);
 
   const std::vector<double> design_s = field(r.design_mean_sphere_dpt, true);

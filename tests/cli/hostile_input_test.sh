@@ -77,7 +77,7 @@ check_case inf "inf.xyz:9: field 1 ('-inf') is not a finite number" "$tmp/inf.xy
 points | awk 'NR == 3 { $2 = "1e999" } { print }' >"$tmp/overflow.xyz"
 check_case overflow "overflow.xyz:3: field 2" "$tmp/overflow.xyz"
 points | awk '{ printf "%.6e %.6e %.6e\n", $1 * 1e12, $2 * 1e12, $3 * 1e12 }' >"$tmp/huge.xyz"
-check_case 1e12-coordinates "huge.xyz: only 0 of" "$tmp/huge.xyz"
+check_case 1e12-coordinates "huge.xyz: its extent of" "$tmp/huge.xyz"
 awk 'BEGIN { for (i = 0; i < 200; i++) printf "%g %g 3\n", i * 0.3, i * 0.1 }' >"$tmp/line.xyz"
 check_case collinear "line.xyz: the points lie along one line" "$tmp/line.xyz"
 awk 'BEGIN { for (i = 0; i < 200; i++) print "1.5 -2 3.25" }' >"$tmp/equal.xyz"
@@ -97,7 +97,7 @@ check_case 3MB-line "longline.xyz:1:" "$tmp/longline.xyz"
 # Each point twice: reported, not dropped; the lens is still checked (and passes).
 { points; points; } >"$tmp/dups.xyz"
 run duplicates 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$tmp/dups.xyz" \
-  --probe-radius 1 --out "$tmp/out-dups"
+  --probe-radius 1 --aperture-mm 60 --out "$tmp/out-dups"
 grep -q "2821 duplicate points (first at line 2822)" "$tmp/out-dups/result.json" &&
   ok "duplicates reported in result.json" || bad "duplicates not reported"
 
@@ -165,7 +165,7 @@ grep -q "does not match this design" "$tmp/stderr" && ok "not-overlapping: says 
 points | awk '{ print $1 * 1000, $2 * 1000, $3 * 1000 }' >"$tmp/in_um.xyz"
 check_case unit-mix-up "suggests a unit mix-up: check --units" "$tmp/in_um.xyz"
 run unit-given 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$tmp/in_um.xyz" \
-  --units um --probe-radius 1 --out "$tmp/out-unit-given"
+  --units um --probe-radius 1 --aperture-mm 60 --out "$tmp/out-unit-given"
 
 # --- paths -------------------------------------------------------------------------------------
 check_case folder-as-file "is a folder, not a file" "$tmp"
@@ -223,5 +223,48 @@ run lens-id-sql-in-check 0 "" -- "$lensqc" check --quiet --design "$design" --me
   --probe-radius 1 --lens-id "Robert'); DROP TABLE lenses;--" --out "$tmp/out-sql"
 grep -qF '"lens_id": "Robert'"'"'); DROP TABLE lenses;--"' "$tmp/out-sql/result.json" &&
   ok "lens id kept verbatim in result.json" || bad "lens id not kept verbatim"
+
+# --- no false pass (issue 12) ------------------------------------------------------------------
+# verdict_case NAME EXIT VERDICT PATTERN check options...: exit code, the verdict in
+# result.json, and PATTERN (grep -F) in its reason.
+verdict_case() {
+  local name=$1 code=$2 verdict=$3 pattern=$4
+  shift 4
+  run "$name" "$code" - -- "$lensqc" check --quiet --design "$design" --probe-radius 1 \
+    --out "$tmp/out-$name" "$@"
+  if grep -q "\"verdict\": \"$verdict\"" "$tmp/out-$name/result.json" &&
+    grep '"reason"' "$tmp/out-$name/result.json" | grep -qF -- "$pattern"; then
+    ok "$name: $verdict, says '$pattern'"
+  else
+    bad "$name: not $verdict with '$pattern'"
+    grep -E '"(verdict|reason)"' "$tmp/out-$name/result.json"
+  fi
+}
+points | awk '$1 * $1 + $2 * $2 < 25' >"$tmp/centre5.xyz"
+verdict_case centre-only 1 indeterminate "clear aperture (from the design's face" \
+  --measured "$tmp/centre5.xyz"
+verdict_case centre-only-wide-aperture 1 indeterminate "of the 60 mm clear aperture (from the aperture option" \
+  --measured "$tmp/centre5.xyz" --aperture-mm 60
+points | awk '$2 > 0' >"$tmp/half.xyz"
+verdict_case half-lens 1 indeterminate "clear aperture" --measured "$tmp/half.xyz" --aperture-mm 60
+verdict_case all-tolerances-off 1 indeterminate "no criterion enabled" --measured "$measured" \
+  --pv-um off --rms-um off --sphere-dpt off --cylinder-dpt off
+printf '{"pv_um": null, "rms_um": null, "mean_sphere_dpt": null, "cylinder_dpt": null}' >"$tmp/off.json"
+verdict_case tolerance-file-nulls 1 indeterminate "no criterion enabled" --measured "$measured" \
+  --tolerances "$tmp/off.json"
+check_case mm-read-as-um "check --units" "$measured" --units um
+grep -q '"pv_um": null' "$tmp/out-mm-read-as-um/result.json" && ok "mm-read-as-um: pv_um is null" ||
+  bad "mm-read-as-um: pv_um not null"
+verdict_case small-aperture 0 pass "all criteria met" --measured "$measured" --aperture-mm 20
+grep -q "does not match" "$tmp/out-small-aperture/result.json" && bad "small-aperture: called a mismatch" ||
+  ok "small-aperture: not called a mismatch"
+# The central 20 mm of a lens with a 30 um bump outside them: whole, it fails; the centre alone
+# never passes for the whole lens.
+points | awk '{ x = $1 - 18; y = $2 + 4; b = 30 * exp(-(x * x + y * y) / 18); print $1, $2, $3 + b / 1000 }' \
+  >"$tmp/bumped.xyz"
+verdict_case bumped-whole 1 fail "pv_um" --measured "$tmp/bumped.xyz" --aperture-mm 60
+awk '$1 * $1 + $2 * $2 < 100' "$tmp/bumped.xyz" >"$tmp/bumped-centre.xyz"
+verdict_case bumped-centre 1 indeterminate "clear aperture" --measured "$tmp/bumped-centre.xyz" \
+  --aperture-mm 60
 
 finish

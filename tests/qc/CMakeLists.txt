@@ -1,1 +1,2 @@
 lensqc_add_test(qc_test SOURCES check_test.cc lens_accuracy_test.cc samples_test.cc LIBS lensqc_render nlohmann_json::nlohmann_json lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration)
+lensqc_add_test(qc_stages_test SOURCES check_stages_test.cc LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration)

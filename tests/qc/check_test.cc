@@ -8,6 +8,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <nlohmann/json.hpp>
 
 #include "core/errors.h"
@@ -57,7 +58,7 @@ const Case& PalCase() {
     k.design = k.dir / "design.step";
     k.measured = k.dir / "measured.xyz";
     nurbs::WriteDesign(*k.surface, k.design);
-    metrology::WriteXyz(k.truth.centres, k.measured, "qc test", 17);
+    metrology::WriteXyz(k.truth.centres, k.measured, "qc test\naperture_mm=60", 17);
     return k;
   }();
   return c;
@@ -191,6 +192,89 @@ TEST(Check, WritesTheThreeOutputsWithTheReliedOnFields) {
   size_t lines = 0;
   for (std::string line; std::getline(csv, line);) ++lines;
   EXPECT_EQ(lines, c.truth.centres.size());
+}
+
+// Issue 12: a verdict is a promise. Part of a lens, every criterion off, or a unit read wrongly
+// never passes.
+fs::path WriteSubset(const Case& c, const std::string& name, const std::string& header,
+                     const std::function<bool(const Vec2& design_xy)>& keep) {
+  PointSet subset;
+  for (size_t i = 0; i < c.truth.centres.size(); ++i) {
+    const Vec3 design = c.truth.design_from_measurement * c.truth.centres.points[i];
+    if (keep(design.head<2>())) subset.points.push_back(c.truth.centres.points[i]);
+  }
+  const fs::path path = c.dir / name;
+  metrology::WriteXyz(subset, path, header, 17);
+  return path;
+}
+
+TEST(Check, OnlyTheCentreOrHalfTheLensIsIndeterminateWithItsCoverage) {
+  const Case& c = PalCase();
+  CheckOptions o = OptionsFor(c);
+  o.depth_buffer_stage = false;
+  o.measured_path = WriteSubset(c, "centre.xyz", "qc test", [](const Vec2& p) { return p.norm() < 5; });
+  const CheckResult centre = RunCheck(o);
+  EXPECT_EQ(centre.verdict, Verdict::kIndeterminate) << centre.reason;
+  EXPECT_NE(centre.reason.find("cover"), std::string::npos) << centre.reason;
+  EXPECT_LT(centre.coverage.fraction, 0.05);
+  // --aperture-mm larger than what was measured is not "all points".
+  o.aperture_mm = 60;
+  const CheckResult wide = RunCheck(o);
+  EXPECT_EQ(wide.verdict, Verdict::kIndeterminate) << wide.reason;
+  EXPECT_FALSE(wide.coverage.sufficient);
+  o.aperture_mm = 0;
+  o.measured_path = WriteSubset(c, "half.xyz", "qc test\naperture_mm=60", [](const Vec2& p) { return p.y() > 0; });
+  const CheckResult half = RunCheck(o);
+  EXPECT_EQ(half.verdict, Verdict::kIndeterminate) << half.reason;
+  // Half a lens registers where it fits best, so its covered fraction of the aperture is at most
+  // about half (it may slide); either way it is not the lens.
+  EXPECT_LT(half.coverage.fraction, 0.55);
+  EXPECT_FALSE(half.coverage.sufficient);
+  EXPECT_EQ(ExitCode(half), 1);
+  // The whole lens covers its aperture and passes.
+  o.measured_path = c.measured;
+  const CheckResult whole = RunCheck(o);
+  EXPECT_EQ(whole.verdict, Verdict::kPass) << whole.reason;
+  EXPECT_GT(whole.coverage.fraction, 0.99);
+  EXPECT_EQ(whole.coverage.aperture_mm, 60.0);
+}
+
+TEST(Check, EveryToleranceOffIsIndeterminateNeverPass) {
+  const Case& c = PalCase();
+  CheckOptions o = OptionsFor(c);
+  o.depth_buffer_stage = false;
+  o.tolerances = Tolerances{kUnset, kUnset, kUnset, kUnset};
+  const CheckResult r = RunCheck(o);
+  EXPECT_EQ(r.verdict, Verdict::kIndeterminate);
+  EXPECT_EQ(r.reason, "no criterion enabled");
+}
+
+TEST(Check, AMillimetreFileReadAsMicrometresIsAnErrorNamingUnits) {
+  const Case& c = PalCase();
+  CheckOptions o = OptionsFor(c);
+  o.depth_buffer_stage = false;
+  o.units = metrology::LengthUnit::kMicrometre;
+  const CheckResult r = RunCheck(o);
+  EXPECT_EQ(r.verdict, Verdict::kError);
+  EXPECT_NE(r.reason.find("check --units"), std::string::npos) << r.reason;
+  EXPECT_TRUE(std::isnan(r.deviation.pv_um));
+  const fs::path out = testing::ScratchDir();
+  WriteCheckOutputs(r, out);
+  std::ifstream in(out / "result.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_TRUE(j["deviation"]["pv_um"].is_null());
+  EXPECT_TRUE(j["deviation"]["rms_um"].is_null());
+}
+
+TEST(Check, ASmallApertureIsJudgedOverItsPointsNotCalledAMismatch) {
+  const Case& c = PalCase();
+  CheckOptions o = OptionsFor(c);
+  o.depth_buffer_stage = false;
+  o.aperture_mm = 5;
+  const CheckResult r = RunCheck(o);
+  EXPECT_NE(r.verdict, Verdict::kError) << r.reason;
+  EXPECT_EQ(r.reason.find("does not match"), std::string::npos) << r.reason;
+  EXPECT_LT(r.points_used, 30u);
 }
 
 TEST(ToleranceFile, ReadsOverridesAndRejectsUnknownFields) {

@@ -1,0 +1,26 @@
+// Settings a point file declares about its measurement in its leading comments, so that a
+// measuring machine's program (or lensqc make-sample) can carry them with the points:
+//   XYZ, CSV:  # aperture_mm=60 probe_radius_mm=1 refractive_index=1.53
+//   PLY:       comment aperture_mm=60
+// Only these keys are taken; any other word in a comment is ignored. An option given on the
+// command line or in a manifest always wins over the file (the check logs which was used).
+#pragma once
+
+#include <filesystem>
+#include <optional>
+
+namespace lensqc::metrology {
+
+struct PointFileSettings {
+  std::optional<double> aperture_mm;       // clear aperture diameter the file was measured over
+  std::optional<double> probe_radius_mm;   // probe ball radius of the measurement
+  std::optional<double> refractive_index;  // of the lens material
+};
+
+// Reads the comments before the first data line (at most the first 1000 lines). Throws IoError if
+// the file cannot be read; InvalidInputError "path:line: ..." for a known key whose value is not
+// a plain decimal number in its range (aperture and radius > 0 and < 1000 mm, index in (1, 3)),
+// or a key given twice.
+PointFileSettings ReadPointFileSettings(const std::filesystem::path& path);
+
+}  // namespace lensqc::metrology
