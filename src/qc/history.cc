@@ -13,10 +13,10 @@
 namespace lensqc::qc {
 namespace {
 
-constexpr int kSchemaVersion = 1;
+// 1: rows unique on the key (a re-check replaced its row). 2: append-only, with the version.
+constexpr int kSchemaVersion = 2;
 
-constexpr const char* kSchema = R"sql(
-CREATE TABLE IF NOT EXISTS checks (
+constexpr const char* kColumnDefinitions = R"sql(
   id INTEGER PRIMARY KEY,
   lens_id TEXT NOT NULL,
   started_utc TEXT NOT NULL,
@@ -34,15 +34,27 @@ CREATE TABLE IF NOT EXISTS checks (
   points_read INTEGER NOT NULL, points_used INTEGER NOT NULL, outliers INTEGER NOT NULL,
   check_seconds REAL NOT NULL,
   output_dir TEXT NOT NULL,
-  UNIQUE (lens_id, design_sha256, measured_sha256, options_sha256)
-);
+  lensqc_version TEXT NOT NULL DEFAULT ''
 )sql";
+
+// The key lookup and the folder lookup of a batch's skip test stay fast with many rows.
+constexpr const char* kIndexes =
+    "CREATE INDEX IF NOT EXISTS checks_key ON checks (lens_id, design_sha256, measured_sha256, "
+    "options_sha256);\n"
+    "CREATE INDEX IF NOT EXISTS checks_folder ON checks (output_dir);\n";
+
+// The version 1 columns, all kept by the migration (lensqc_version stays empty).
+constexpr const char* kVersion1Columns =
+    "id, lens_id, started_utc, finished_utc, design_path, design_sha256, measured_path, "
+    "measured_sha256, options_json, options_sha256, verdict, reason, rms_um, pv_um, min_um, "
+    "max_um, mean_sphere_p95_dpt, cylinder_p95_dpt, points_read, points_used, outliers, "
+    "check_seconds, output_dir";
 
 constexpr const char* kColumns =
     "lens_id, design_sha256, measured_sha256, options_sha256, started_utc, finished_utc, "
     "design_path, measured_path, options_json, verdict, reason, rms_um, pv_um, min_um, max_um, "
     "mean_sphere_p95_dpt, cylinder_p95_dpt, points_read, points_used, outliers, check_seconds, "
-    "output_dir";
+    "output_dir, lensqc_version, id";
 
 Verdict ParseVerdict(const std::string& s) {
   for (Verdict v : {Verdict::kPass, Verdict::kFail, Verdict::kIndeterminate, Verdict::kError})
@@ -114,6 +126,8 @@ struct History::Impl {
     r.outliers = sqlite3_column_int64(s.stmt, 19);
     r.check_seconds = sqlite3_column_double(s.stmt, 20);
     r.output_dir = Text(s, 21);
+    r.lensqc_version = Text(s, 22);
+    r.row_id = sqlite3_column_int64(s.stmt, 23);
     return r;
   }
 };
@@ -180,8 +194,43 @@ History::History(const std::filesystem::path& path) : impl_(std::make_unique<Imp
   // killed process leaves every committed row intact. synchronous=FULL also survives power loss.
   impl_->Exec("PRAGMA journal_mode=WAL");
   impl_->Exec("PRAGMA synchronous=FULL");
-  impl_->Exec(kSchema);
-  impl_->Exec(Str("PRAGMA user_version=", kSchemaVersion).c_str());
+  if (v < kSchemaVersion) {
+    // One transaction: a second process opening the database at the same time waits, then sees
+    // version 2; a failure leaves version 1 untouched.
+    impl_->Exec("BEGIN IMMEDIATE");
+    try {
+      bool has_table = false;
+      {
+        Statement t;
+        impl_->Prepare(t, "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'checks'");
+        has_table = sqlite3_step(t.stmt) == SQLITE_ROW;
+      }
+      int now = 0;  // read again inside the transaction: another process may have migrated
+      {
+        Statement version;
+        impl_->Prepare(version, "PRAGMA user_version");
+        if (sqlite3_step(version.stmt) == SQLITE_ROW) now = sqlite3_column_int(version.stmt, 0);
+      }
+      if (now < kSchemaVersion) {
+        if (has_table) {
+          // Version 1 (or an unversioned table of the same columns): SQLite cannot drop a UNIQUE
+          // constraint, so the rows move to a new table with their ids.
+          impl_->Exec(Str("CREATE TABLE checks_v2 (", kColumnDefinitions, ");").c_str());
+          impl_->Exec(Str("INSERT INTO checks_v2 (", kVersion1Columns, ") SELECT ",
+                          kVersion1Columns, " FROM checks ORDER BY id;").c_str());
+          impl_->Exec("DROP TABLE checks; ALTER TABLE checks_v2 RENAME TO checks;");
+        } else {
+          impl_->Exec(Str("CREATE TABLE checks (", kColumnDefinitions, ");").c_str());
+        }
+        impl_->Exec(kIndexes);
+        impl_->Exec(Str("PRAGMA user_version=", kSchemaVersion).c_str());
+      }
+      impl_->Exec("COMMIT");
+    } catch (...) {
+      sqlite3_exec(impl_->db, "ROLLBACK", nullptr, nullptr, nullptr);
+      throw;
+    }
+  }
 }
 
 History::~History() = default;
@@ -190,22 +239,17 @@ History& History::operator=(History&&) noexcept = default;
 
 const std::filesystem::path& History::Path() const { return impl_->path; }
 
-void History::Record(const HistoryRecord& r) {
+long long History::Record(const HistoryRecord& r) {
   std::lock_guard<std::mutex> lock(impl_->mutex);
   Statement s;
+  // A plain insert: the history is append-only, a re-check of the same key is a row of its own.
   impl_->Prepare(
-      s, Str("INSERT INTO checks (", kColumns,
-             ") VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, "
-             "?17, ?18, ?19, ?20, ?21, ?22) ON CONFLICT (lens_id, design_sha256, measured_sha256, "
-             "options_sha256) DO UPDATE SET started_utc = excluded.started_utc, finished_utc = "
-             "excluded.finished_utc, design_path = excluded.design_path, measured_path = "
-             "excluded.measured_path, options_json = excluded.options_json, verdict = "
-             "excluded.verdict, reason = excluded.reason, rms_um = excluded.rms_um, pv_um = "
-             "excluded.pv_um, min_um = excluded.min_um, max_um = excluded.max_um, "
-             "mean_sphere_p95_dpt = excluded.mean_sphere_p95_dpt, cylinder_p95_dpt = "
-             "excluded.cylinder_p95_dpt, points_read = excluded.points_read, points_used = "
-             "excluded.points_used, outliers = excluded.outliers, check_seconds = "
-             "excluded.check_seconds, output_dir = excluded.output_dir"));
+      s, Str("INSERT INTO checks (lens_id, design_sha256, measured_sha256, options_sha256, "
+             "started_utc, finished_utc, design_path, measured_path, options_json, verdict, "
+             "reason, rms_um, pv_um, min_um, max_um, mean_sphere_p95_dpt, cylinder_p95_dpt, "
+             "points_read, points_used, outliers, check_seconds, output_dir, lensqc_version) "
+             "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, "
+             "?17, ?18, ?19, ?20, ?21, ?22, ?23)"));
   Impl::BindText(s, 1, r.key.lens_id);
   Impl::BindText(s, 2, r.key.design_sha256);
   Impl::BindText(s, 3, r.key.measured_sha256);
@@ -228,6 +272,7 @@ void History::Record(const HistoryRecord& r) {
   sqlite3_bind_int64(s.stmt, 20, r.outliers);
   sqlite3_bind_double(s.stmt, 21, r.check_seconds);
   Impl::BindText(s, 22, r.output_dir);
+  Impl::BindText(s, 23, r.lensqc_version);
   // One statement in its own transaction: the row is there whole or not at all.
   impl_->Exec("BEGIN IMMEDIATE");
   if (sqlite3_step(s.stmt) != SQLITE_DONE) {
@@ -235,7 +280,9 @@ void History::Record(const HistoryRecord& r) {
     sqlite3_exec(impl_->db, "ROLLBACK", nullptr, nullptr, nullptr);
     throw IoError(Str(impl_->path.string(), ": cannot record lens '", r.key.lens_id, "': ", message));
   }
+  const long long id = sqlite3_last_insert_rowid(impl_->db);
   impl_->Exec("COMMIT");
+  return id;
 }
 
 std::optional<HistoryRecord> History::Find(const HistoryKey& key) const {
@@ -243,11 +290,23 @@ std::optional<HistoryRecord> History::Find(const HistoryKey& key) const {
   Statement s;
   impl_->Prepare(s, Str("SELECT ", kColumns,
                         " FROM checks WHERE lens_id = ?1 AND design_sha256 = ?2 AND "
-                        "measured_sha256 = ?3 AND options_sha256 = ?4"));
+                        "measured_sha256 = ?3 AND options_sha256 = ?4 ORDER BY id DESC LIMIT 1"));
   Impl::BindText(s, 1, key.lens_id);
   Impl::BindText(s, 2, key.design_sha256);
   Impl::BindText(s, 3, key.measured_sha256);
   Impl::BindText(s, 4, key.options_sha256);
+  const int rc = sqlite3_step(s.stmt);
+  if (rc == SQLITE_ROW) return Impl::Row(s);
+  if (rc != SQLITE_DONE) impl_->Fail("cannot query the history");
+  return std::nullopt;
+}
+
+std::optional<HistoryRecord> History::LatestInFolder(const std::string& output_dir) const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  Statement s;
+  impl_->Prepare(s, Str("SELECT ", kColumns,
+                        " FROM checks WHERE output_dir = ?1 ORDER BY id DESC LIMIT 1"));
+  Impl::BindText(s, 1, output_dir);
   const int rc = sqlite3_step(s.stmt);
   if (rc == SQLITE_ROW) return Impl::Row(s);
   if (rc != SQLITE_DONE) impl_->Fail("cannot query the history");

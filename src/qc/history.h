@@ -3,9 +3,12 @@
 // that a lens's outputs are complete: the batch writes it only after them, in its own
 // transaction, so an interrupted batch resumes with exactly the lenses that have no row.
 //
-// Rows are unique on (lens_id, design_sha256, measured_sha256, options_sha256): the same inputs
-// checked again with the same options are recognised and skipped; a forced re-check replaces
-// the row. SQLite types stay in history.cc.
+// The history is append-only: every check is a row, a forced re-check or another output folder
+// adds one and never replaces an earlier one. A check is identified by its key (lens id, the two
+// files' SHA-256 and the hash of the lensqc version and every resolved option); a batch skips a
+// lens whose folder holds the outputs of an earlier row with the same key. Schema version 2
+// (PRAGMA user_version); a version 1 database (rows unique on the key) is migrated on opening with
+// every row kept. SQLite types stay in history.cc.
 #pragma once
 
 #include <filesystem>
@@ -24,7 +27,7 @@ struct HistoryKey {
   std::string lens_id;
   std::string design_sha256;    // empty when the file could not be read
   std::string measured_sha256;  // empty when the file could not be read
-  std::string options_sha256;   // of HistoryRecord::options_json
+  std::string options_sha256;   // of the lensqc version and HistoryRecord::options_json
 
   bool operator==(const HistoryKey&) const = default;
 };
@@ -32,9 +35,12 @@ struct HistoryKey {
 // One row.
 struct HistoryRecord {
   HistoryKey key;
+  long long row_id = 0;                   // the row's id, increasing with insertion; 0: no row
+  std::string lensqc_version;             // that made the check ("" for rows before schema 2)
   std::string started_utc, finished_utc;  // ISO 8601, "2026-12-14T09:30:00Z"
   std::string design_path, measured_path;  // as given (absolute)
   std::string options_json;                // resolved options without the paths and lens id
+                                           // (registration options included)
   Verdict verdict = Verdict::kError;
   std::string reason;                      // why the verdict (or why the lens could not be checked)
   double rms_um = kUnset, pv_um = kUnset;  // deviation statistics; NaN for an error
@@ -57,8 +63,9 @@ std::string UtcNowIso();
 // An open history database. Thread-safe (one connection behind a mutex). Move-only.
 class History {
  public:
-  // Opens or creates the database (and its folder) in WAL mode and creates the table if needed.
-  // Throws IoError naming the file (not a database, locked, not writable, newer schema).
+  // Opens or creates the database (and its folder) in WAL mode, creates the table if needed and
+  // migrates a version 1 table (in one transaction, every row kept). Throws IoError naming the
+  // file (not a database, locked, not writable, newer schema).
   explicit History(const std::filesystem::path& path);
   ~History();
   History(History&&) noexcept;
@@ -66,10 +73,13 @@ class History {
   History(const History&) = delete;
   History& operator=(const History&) = delete;
 
-  // Inserts the row, replacing a row of the same key, in one transaction. Throws IoError.
-  void Record(const HistoryRecord& record);
-  // The row of `key`, if any. Throws IoError.
+  // Appends the row in one transaction and returns its id. Throws IoError.
+  long long Record(const HistoryRecord& record);
+  // The latest row of `key`, if any. Throws IoError.
   std::optional<HistoryRecord> Find(const HistoryKey& key) const;
+  // The latest row whose output_dir is `output_dir`: the check whose outputs that folder holds
+  // (when only batches write it). Throws IoError.
+  std::optional<HistoryRecord> LatestInFolder(const std::string& output_dir) const;
   // Number of rows. Throws IoError.
   size_t Count() const;
   // Every row in insertion order. Throws IoError.
