@@ -4,9 +4,11 @@
 
 #include "cli/commands.h"
 #include "cli/common.h"
+#include "core/atomic_file.h"
 #include "core/log.h"
 #include "metrology/point_set_io.h"
 #include "qc/check.h"
+#include "qc/check_output.h"
 
 namespace lensqc::cli {
 
@@ -96,6 +98,12 @@ int RunCheck(const std::vector<std::string>& argv) {
   ApplyLoggingOptions(args);
   if (!args.Has("out")) throw UsageError("check needs --out DIR");
   const qc::CheckOptions options = CheckOptionsFrom(args);
+  // No output may replace an input (a measurement named deviations.csv inside --out): refused
+  // before the check runs, by file identity (hard and symbolic links included).
+  std::vector<NamedInput> inputs = {{options.design_path, "--design"},
+                                    {options.measured_path, "--measured"}};
+  if (args.Has("tolerances")) inputs.push_back({args.Get("tolerances"), "--tolerances"});
+  RefuseOutputsOverInputs(qc::CheckOutputPaths(args.Get("out")), inputs);
   const qc::CheckResult r = qc::RunCheck(options);
   qc::WriteCheckOutputs(r, args.Get("out"));
   if (r.verdict == qc::Verdict::kError) {

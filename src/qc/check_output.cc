@@ -2,17 +2,21 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <cmath>
 #include <ctime>
+#include <functional>
 #include <iomanip>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <thread>
 
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
 #include "metrology/triangulate.h"
 #include "qc/check.h"
+#include "qc/check_output.h"
 #include "qc/json_io.h"
 #include "reports/csv.h"
 #include "reports/page.h"
@@ -319,35 +323,84 @@ std::string CheckOptionsJson(const CheckOptions& options) {
   return OptionsJson(options).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
-void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
-  EnsureDirectory(dir);
-  // Every file is written to a temporary name first; only when all are complete are they renamed
-  // into place, so a failure leaves the folder as it was.
-  const std::string tag = Str(".tmp-", ::getpid(), "-");
-  std::vector<std::pair<std::filesystem::path, std::filesystem::path>> files;
-  try {
-    if (r.verdict != Verdict::kError) {
-      files.emplace_back(dir / (tag + "report.png"), dir / "report.png");
-      WriteReport(r, files.back().first);
-      files.emplace_back(dir / (tag + "deviations.csv"), dir / "deviations.csv");
-      WriteDeviationsCsv(r, files.back().first);
-    }
-    files.emplace_back(dir / (tag + "result.json"), dir / "result.json");
-    // Replace, not throw: paths and messages are the user's bytes, not always valid UTF-8.
-    WriteFileAtomically(files.back().first,
-                        ResultJson(r).dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
-    for (const auto& [tmp, final_path] : files) {
-      std::error_code ec;
-      std::filesystem::rename(tmp, final_path, ec);
-      if (ec) throw IoError(final_path.string() + ": cannot write: " + ec.message());
-    }
-  } catch (...) {
-    for (const auto& [tmp, final_path] : files) {
-      std::error_code ignored;
-      std::filesystem::remove(tmp, ignored);
-    }
-    throw;
-  }
+std::vector<std::filesystem::path> CheckOutputPaths(const std::filesystem::path& dir) {
+  return {dir / "report.png", dir / "deviations.csv", dir / "result.json"};
 }
+
+void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
+  namespace fs = std::filesystem;
+  // Never over an input (a measurement named deviations.csv inside the folder): the command line
+  // refuses that before the check; this guards every other caller.
+  try {
+    RefuseOutputsOverInputs(CheckOutputPaths(dir), {{r.options.design_path, "design"},
+                                                    {r.options.measured_path, "measurement"}});
+  } catch (const InvalidInputError& e) {
+    throw IoError(e.what());
+  }
+  EnsureDirectory(dir);
+  RemoveStaleTemporaries(dir);
+  // Every file is written to a registered temporary name first (a SIGINT or SIGTERM removes
+  // them); only when all are complete are they renamed into place, so a failure leaves the
+  // folder as it was.
+  const bool maps = r.verdict != Verdict::kError;
+  std::vector<std::pair<TemporaryFile, fs::path>> files;
+  // A write error names the file the user will look for, not its temporary name.
+  auto stage = [&](const char* name, const std::function<void(const fs::path&)>& write) {
+    files.emplace_back(TemporaryFile(dir / name), dir / name);
+    const std::string tmp = files.back().first.Path().string();
+    try {
+      write(files.back().first.Path());
+    } catch (const IoError& e) {
+      const std::string m = e.what();
+      throw IoError(m.rfind(tmp, 0) == 0 ? (dir / name).string() + m.substr(tmp.size()) : m);
+    }
+  };
+  if (maps) {
+    stage("report.png", [&](const fs::path& p) { WriteReport(r, p); });
+    stage("deviations.csv", [&](const fs::path& p) { WriteDeviationsCsv(r, p); });
+  }
+  stage("result.json", [&](const fs::path& p) {
+    // Replace, not throw: paths and messages are the user's bytes, not always valid UTF-8.
+    WriteFileAtomically(
+        p, ResultJson(r).dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
+  });
+  // Tests stop here to deliver a signal while the temporaries exist.
+  if (const char* pause = std::getenv("LENSQC_TEST_PAUSE_BEFORE_RENAME_MS"))
+    std::this_thread::sleep_for(std::chrono::milliseconds(std::atol(pause)));
+  // An earlier run's maps that this result does not rewrite (an error after a pass) are moved
+  // aside before the new result.json appears, so that the folder never shows the new result beside
+  // an earlier report; they are deleted once the new files are in place.
+  std::vector<std::pair<TemporaryFile, fs::path>> earlier;
+  auto restore_earlier = [&] {
+    for (auto& [aside, original] : earlier) {
+      std::error_code ec;
+      fs::rename(aside.Path(), original, ec);
+      if (!ec) aside.Release();
+    }
+  };
+  if (!maps)
+    for (const char* name : {"report.png", "deviations.csv"}) {
+      std::error_code ec;
+      if (!fs::is_regular_file(fs::symlink_status(dir / name, ec))) continue;
+      earlier.emplace_back(TemporaryFile(dir / name), dir / name);
+      fs::rename(dir / name, earlier.back().first.Path(), ec);
+      if (ec) {
+        earlier.back().first.Release();  // still under its own name
+        earlier.pop_back();
+        restore_earlier();
+        throw IoError((dir / name).string() + ": cannot remove the earlier file: " + ec.message());
+      }
+    }
+  for (size_t k = 0; k < files.size(); ++k) {
+    std::error_code ec;
+    fs::rename(files[k].first.Path(), files[k].second, ec);
+    if (ec) {
+      if (k == 0) restore_earlier();  // nothing of the new result is in place yet
+      throw IoError(files[k].second.string() + ": cannot write: " + ec.message());
+    }
+    files[k].first.Release();
+  }
+  SyncFolder(dir);
+}  // `earlier` deletes the moved-aside files
 
 }  // namespace lensqc::qc
