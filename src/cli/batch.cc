@@ -2,6 +2,7 @@
 // resumable through the history database, with summary.csv, summary.json and index.html.
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <csignal>
@@ -9,6 +10,7 @@
 #include <iomanip>
 #include <iostream>
 #include <sstream>
+#include <thread>
 
 #include "cli/commands.h"
 #include "cli/common.h"
@@ -97,6 +99,9 @@ int RunBatch(const std::vector<std::string>& argv) {
       .Option("db", "PATH", "history database (default: OUT/history.sqlite)")
       .Option("jobs", "N", "lenses checked in parallel (0: all cores)", "0")
       .Flag("force", "check again lenses found in the history")
+      .Flag("reuse-older-results",
+            "skip a lens whose files match its earlier check, whatever that check's lensqc "
+            "version and options")
       .Flag("common-scale", "one deviation colour scale for all thumbnails")
       .Option("thumbnail-px", "N", "thumbnail size", "160");
   AddCheckSettingsOptions(args);
@@ -113,6 +118,7 @@ int RunBatch(const std::vector<std::string>& argv) {
   if (args.Has("db")) options.db_path = args.Get("db");
   options.jobs = args.GetInt("jobs");
   options.force = args.GetFlag("force");
+  options.reuse_older_results = args.GetFlag("reuse-older-results");
   options.common_scale = args.GetFlag("common-scale");
   options.thumbnail_px = args.GetInt("thumbnail-px");
   options.stop = &g_stop;
@@ -121,6 +127,19 @@ int RunBatch(const std::vector<std::string>& argv) {
   const std::vector<qc::ManifestEntry> lenses = args.Has("manifest")
                                                     ? qc::ReadManifest(args.Get("manifest"))
                                                     : qc::ReadLensFolder(args.Get("folder"));
+  // No output over an input: RunBatch refuses an --out equal to or inside --folder, and any
+  // output that is the manifest, the tolerance file or a lens's file.
+  if (args.Has("folder")) options.lens_folder = args.Get("folder");
+  if (args.Has("manifest")) options.other_inputs.push_back({args.Get("manifest"), "--manifest"});
+  if (args.Has("tolerances"))
+    options.other_inputs.push_back({args.Get("tolerances"), "--tolerances"});
+  if (const int cores = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+      options.jobs > cores)
+    LogInfo("--jobs ", options.jobs, " is more than the ", cores,
+            " cores of this machine: using ", cores);
+  if (options.reuse_older_results)
+    LogInfo("--reuse-older-results: a lens whose files match its earlier check is skipped whatever "
+            "that check's lensqc version and options");
 
   // Progress: a bar on a terminal, a line per lens otherwise, none with --quiet. The per-lens
   // info lines of the check itself would bury it; they are shown with --verbose only.

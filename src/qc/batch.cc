@@ -19,6 +19,7 @@
 #include "core/log.h"
 #include "core/timer.h"
 #include "metrology/triangulate.h"
+#include "qc/json_io.h"
 #include "reports/index_html.h"
 #include "reports/page.h"
 #include "render/depth_renderer.h"
@@ -102,13 +103,59 @@ std::string CsvNumber(double v) {
   return out.str();
 }
 
-// The resolved options of a lens as stored and hashed: without the paths (their content is
-// identified by hash) and the lens id (a key column of its own).
-std::string OptionsForHistory(const CheckOptions& o) {
-  nlohmann::json j = nlohmann::json::parse(CheckOptionsJson(o));
-  j.erase("design");
-  j.erase("measured");
-  return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+// The registration options as JSON, for the history key (CheckOptionsJson leaves them out). The
+// thread counts are not part of it: the figures do not depend on them.
+nlohmann::json RegistrationOptionsJson(const registration::LensRegistrationOptions& o) {
+  const registration::InitialGuessOptions& g = o.initial_guess;
+  const registration::DepthRegistrationOptions& d = o.depth_buffer;
+  const registration::OptimiserOptions& op = d.optimiser;
+  const registration::ExactRefinementOptions& x = o.exact;
+  return {
+      {"automatic_initial_guess", o.automatic_initial_guess},
+      {"initial_design_from_measurement", RigidJson(o.initial_design_from_measurement)},
+      {"initial_guess",
+       {{"coarse_angle_steps", g.coarse_angle_steps},
+        {"fine_angle_range_deg", g.fine_angle_range_deg},
+        {"fine_angle_step_deg", g.fine_angle_step_deg},
+        {"subsample_points", g.subsample_points},
+        {"refine_candidates", g.refine_candidates},
+        {"refine_iterations", g.refine_iterations},
+        {"min_candidate_separation_deg", g.min_candidate_separation_deg},
+        {"symmetry_tolerance_um", g.symmetry_tolerance_um},
+        {"plane_sag_mm", g.plane_sag_mm},
+        {"design_samples_per_axis", g.design_samples_per_axis}}},
+      {"depth_buffer_stage", o.depth_buffer_stage},
+      {"depth_buffer",
+       {{"chords_mm", d.chords_mm},
+        {"pixels", d.pixels},
+        {"optimiser",
+         {{"algorithm", registration::ToString(op.algorithm)},
+          {"initial_step_rotation_rad", op.initial_step_rotation_rad},
+          {"initial_step_translation_mm", op.initial_step_translation_mm},
+          {"xtol_rotation_urad", op.xtol_rotation_urad},
+          {"xtol_translation_um", op.xtol_translation_um},
+          {"ftol_relative", op.ftol_relative},
+          {"max_evaluations", op.max_evaluations},
+          {"bound_rotation_rad", op.bound_rotation_rad},
+          {"bound_translation_mm", op.bound_translation_mm}}},
+        {"level_step_factor", d.level_step_factor},
+        {"coarse_xtol_factor", d.coarse_xtol_factor},
+        {"min_overlap_fraction", d.min_overlap_fraction},
+        {"trim_fraction", d.trim_fraction},
+        {"view_margin_mm", d.view_margin_mm}}},
+      {"exact",
+       {{"max_iterations", x.max_iterations},
+        {"translation_tolerance_um", x.translation_tolerance_um},
+        {"rotation_tolerance_urad", x.rotation_tolerance_urad},
+        {"robust_kernel", registration::ToString(x.robust_kernel)},
+        {"huber_k_sigmas", x.huber_k_sigmas},
+        {"tukey_c_sigmas", x.tukey_c_sigmas},
+        {"min_robust_scale_um", x.min_robust_scale_um},
+        {"exclude_outside_face", x.exclude_outside_face},
+        {"undetermined_relative_eigenvalue", x.undetermined_relative_eigenvalue},
+        {"characteristic_length_mm", x.characteristic_length_mm},
+        {"max_step_rotation_rad", x.max_step_rotation_rad},
+        {"max_step_translation_mm", x.max_step_translation_mm}}}};
 }
 
 std::string HashOrEmpty(const fs::path& path) {
@@ -116,20 +163,6 @@ std::string HashOrEmpty(const fs::path& path) {
     return Sha256File(path);
   } catch (const IoError&) {
     return "";  // the check reports why the file cannot be read
-  }
-}
-
-// Files a killed run may have left half-written in a lens folder (temporary names of the atomic
-// writers); they are removed before the lens is checked again.
-void RemoveStaleTemporaries(const fs::path& dir) {
-  std::error_code ec;
-  if (!fs::is_directory(dir, ec)) return;
-  for (const auto& e : fs::directory_iterator(dir, ec)) {
-    const std::string name = e.path().filename().string();
-    if (name.find(".tmp-") != std::string::npos) {
-      std::error_code ignored;
-      fs::remove(e.path(), ignored);
-    }
   }
 }
 
@@ -244,6 +277,20 @@ struct WorkerRenderer {
 };
 
 }  // namespace
+
+std::string OptionsForHistory(const CheckOptions& o) {
+  nlohmann::json j = nlohmann::json::parse(CheckOptionsJson(o));
+  j.erase("design");
+  j.erase("measured");
+  j.erase("lens_id");
+  // Until CheckOptionsJson carries the registration options itself.
+  if (!j.contains("registration")) j["registration"] = RegistrationOptionsJson(o.registration);
+  return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
+std::string OptionsHash(const std::string& lensqc_version, const std::string& options_json) {
+  return Sha256Hex(lensqc_version + "\n" + options_json);
+}
 
 void ValidateLensId(const std::string& id) {
   const char* rule =
@@ -431,6 +478,46 @@ int BatchResult::ExitCode() const {
 
 namespace {
 
+// The status as the summaries and the index show it.
+std::string StatusText(const BatchLensResult& l) {
+  if (l.older_result) return "skipped (older result reused)";
+  return ToString(l.status);
+}
+
+fs::path CanonicalPath(const fs::path& p) {
+  std::error_code ec;
+  const fs::path c = fs::weakly_canonical(fs::absolute(p), ec);
+  return ec ? fs::absolute(p).lexically_normal() : c;
+}
+
+// Before anything is written: no output of the batch may replace or lie over one of its inputs.
+void RefuseOutputsOverInputs(const std::vector<ManifestEntry>& lenses, const BatchOptions& options,
+                             const fs::path& db_path) {
+  const fs::path& out = options.out_dir;
+  if (!options.lens_folder.empty() && IsSameOrInside(out, options.lens_folder))
+    throw InvalidInputError(Str("the output folder ", out.string(), " is the lens folder ",
+                                options.lens_folder.string(),
+                                " or inside it (a later run would read its outputs as a lens): "
+                                "choose an output folder outside it"));
+  std::vector<NamedInput> inputs = options.other_inputs;
+  for (const ManifestEntry& e : lenses) {
+    const std::string where = e.line > 0 ? Str(" (manifest line ", e.line, ")") : "";
+    inputs.push_back({e.design, Str("design of lens '", e.lens_id, "'", where)});
+    inputs.push_back({e.measured, Str("measurement of lens '", e.lens_id, "'", where)});
+  }
+  // The lens folders are this batch's: it replaces and removes files there.
+  const fs::path lens_root = out / "lenses";
+  for (const NamedInput& in : inputs)
+    if (IsSameOrInside(in.path, lens_root))
+      throw InvalidInputError(Str("the input ", in.given_as, " ", in.path.string(),
+                                  " lies inside ", lens_root.string(),
+                                  ", which this batch writes: choose another output folder"));
+  std::vector<fs::path> outputs = {out / "summary.csv", out / "summary.json", out / "index.html"};
+  for (const char* suffix : {"", "-wal", "-shm", "-journal"})
+    outputs.push_back(fs::path(db_path.string() + suffix));
+  lensqc::RefuseOutputsOverInputs(outputs, inputs);
+}
+
 void WriteSummaries(BatchResult& b, const BatchOptions& options) {
   std::ostringstream csv;
   csv << "lens_id,status,verdict,rms_um,pv_um,mean_sphere_p95_dpt,cylinder_p95_dpt,outliers,"
@@ -442,7 +529,7 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
     const bool ran = l.status != LensStatus::kNotRun;
     const std::string verdict = ran ? ToString(r.verdict) : "not run";
     const std::string folder = fs::relative(l.output_dir, options.out_dir).string();
-    csv << CsvField(l.lens_id) << "," << CsvField(ToString(l.status)) << "," << verdict << ","
+    csv << CsvField(l.lens_id) << "," << CsvField(StatusText(l)) << "," << verdict << ","
         << CsvNumber(r.rms_um) << "," << CsvNumber(r.pv_um) << ","
         << CsvNumber(r.mean_sphere_p95_dpt) << "," << CsvNumber(r.cylinder_p95_dpt) << ","
         << (ran ? Str(r.outliers) : "") << "," << (ran ? Str(r.points_used) : "") << ","
@@ -451,7 +538,7 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
         << CsvField(r.measured_path) << "," << r.key.design_sha256 << ","
         << r.key.measured_sha256 << "," << CsvField(folder) << "\n";
     lenses.push_back({{"lens_id", l.lens_id},
-                      {"status", ToString(l.status)},
+                      {"status", StatusText(l)},
                       {"verdict", verdict},
                       {"reason", r.reason},
                       {"rms_um", Num(r.rms_um)},
@@ -464,6 +551,7 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
                       {"check_seconds", r.check_seconds},
                       {"started_utc", r.started_utc},
                       {"finished_utc", r.finished_utc},
+                      {"lensqc_version", r.lensqc_version},
                       {"design", {{"path", r.design_path}, {"sha256", r.key.design_sha256}}},
                       {"measured", {{"path", r.measured_path}, {"sha256", r.key.measured_sha256}}},
                       {"folder", folder}});
@@ -485,6 +573,7 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
         {"skipped", b.skipped},
         {"not_run", b.not_run}}},
       {"stopped", b.stopped},
+      {"reuse_older_results", b.reuse_older_results},
       {"jobs", b.jobs},
       {"designs_prepared", b.designs_prepared},
       {"check_seconds", b.check_seconds},
@@ -519,7 +608,7 @@ std::string WriteThumbnails(BatchResult& b, const BatchOptions& options, int job
     for (std::thread& t : threads) t.join();
   };
   run([&](size_t i) {
-    if (b.lenses[i].status == LensStatus::kNotRun) return;
+    if (!b.lenses[i].outputs_current) return;
     if (b.lenses[i].record.verdict == Verdict::kError) return;
     maps[i] = ReadMap(b.lenses[i].output_dir / "deviations.csv");
     // At least +-PV/2 of the batch tolerance: a good lens looks pale, a defect stands out.
@@ -542,6 +631,13 @@ std::string WriteThumbnails(BatchResult& b, const BatchOptions& options, int job
     reports::WriteMapThumbnailPng(panel, options.thumbnail_px, b.lenses[i].output_dir / "thumb.png");
     b.lenses[i].has_thumbnail = true;
   });
+  // A lens that ran without a thumbnail keeps none of an earlier run.
+  for (const BatchLensResult& l : b.lenses)
+    if (l.status != LensStatus::kNotRun && !l.has_thumbnail) try {
+        RemoveAtomically(l.output_dir / "thumb.png");
+      } catch (const IoError& e) {
+        LogWarning("lens ", l.lens_id, ": ", e.what());
+      }
   if (!any) return "no deviation maps";
   return options.common_scale
              ? Str("thumbnails: one colour scale for the batch, ", common.min, " to ", common.max,
@@ -565,7 +661,7 @@ void WriteIndex(const BatchResult& b, const BatchOptions& options, const std::st
     reports::IndexRow row;
     row.lens_id = l.lens_id;
     row.verdict = l.status == LensStatus::kNotRun ? "not run" : ToString(r.verdict);
-    row.status = ToString(l.status);
+    row.status = StatusText(l);
     row.reason = r.reason;
     row.rms_um = r.rms_um;
     row.pv_um = r.pv_um;
@@ -576,9 +672,13 @@ void WriteIndex(const BatchResult& b, const BatchOptions& options, const std::st
     row.seconds = r.check_seconds;
     const fs::path rel = fs::relative(l.output_dir, options.out_dir);
     std::error_code ec;
+    // Links only to the outputs of the row shown (a lens not run or whose outputs could not be
+    // written may still hold an earlier run's files).
     if (l.has_thumbnail) row.thumbnail_href = (rel / "thumb.png").generic_string();
-    if (fs::exists(l.output_dir / "report.png", ec)) row.report_href = (rel / "report.png").generic_string();
-    if (fs::exists(l.output_dir / "result.json", ec)) row.result_href = (rel / "result.json").generic_string();
+    if (l.outputs_current && fs::exists(l.output_dir / "report.png", ec))
+      row.report_href = (rel / "report.png").generic_string();
+    if (l.outputs_current && fs::exists(l.output_dir / "result.json", ec))
+      row.result_href = (rel / "result.json").generic_string();
     page.rows.push_back(std::move(row));
   }
   reports::WriteIndexHtml(page, options.out_dir / "index.html");
@@ -591,9 +691,12 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   options.Validate();
   const Timer total;
   BatchResult b;
-  b.jobs = options.jobs > 0 ? options.jobs
-                            : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  // More workers than cores only cost memory (one renderer and check each) and time.
+  const int cores = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  b.jobs = options.jobs > 0 ? options.jobs : cores;
+  if (b.jobs > cores) b.jobs_capped_from = b.jobs, b.jobs = cores;
   b.jobs = std::max(1, std::min<int>(b.jobs, static_cast<int>(std::max<size_t>(lenses.size(), 1))));
+  b.reuse_older_results = options.reuse_older_results;
   {
     std::set<std::string> ids;
     for (const ManifestEntry& e : lenses) {
@@ -603,17 +706,20 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
       OptionsForEntry(e, options.defaults).Validate();
     }
   }
+  b.db_path = options.db_path.empty() ? options.out_dir / "history.sqlite" : options.db_path;
+  RefuseOutputsOverInputs(lenses, options, b.db_path);
   EnsureDirectory(options.out_dir);
+  RemoveStaleTemporaries(options.out_dir);  // of the summaries and the index
   const fs::path lens_root = options.out_dir / "lenses";
   EnsureDirectory(lens_root);
-  b.db_path = options.db_path.empty() ? options.out_dir / "history.sqlite" : options.db_path;
   History history(b.db_path);
 
   b.lenses.resize(lenses.size());
   for (size_t i = 0; i < lenses.size(); ++i) {
     b.lenses[i].lens_id = lenses[i].lens_id;
     b.lenses[i].record.key.lens_id = lenses[i].lens_id;
-    b.lenses[i].output_dir = fs::absolute(lens_root / lenses[i].lens_id);
+    // Canonical: the history finds a folder's latest check by this text.
+    b.lenses[i].output_dir = CanonicalPath(lens_root / lenses[i].lens_id);
   }
 
   DesignCache designs;
@@ -632,13 +738,20 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
     const CheckOptions o = OptionsForEntry(e, options.defaults);
     const std::string options_json = OptionsForHistory(o);
     const HistoryKey key{e.lens_id, HashOrEmpty(o.design_path), HashOrEmpty(o.measured_path),
-                         Sha256Hex(options_json)};
+                         OptionsHash(options.lensqc_version, options_json)};
     std::error_code ec;
     if (!options.force) {
-      if (std::optional<HistoryRecord> found = history.Find(key);
-          found && fs::exists(out.output_dir / "result.json", ec)) {
-        out.record = std::move(*found);
+      // Skipped when the folder holds an earlier check of this key: its latest row (only that
+      // one describes the files there, so the summary and the index never link other outputs).
+      std::optional<HistoryRecord> latest = history.LatestInFolder(out.output_dir.string());
+      if (latest && fs::exists(out.output_dir / "result.json", ec) &&
+          latest->key.lens_id == key.lens_id && latest->key.design_sha256 == key.design_sha256 &&
+          latest->key.measured_sha256 == key.measured_sha256 &&
+          (latest->key.options_sha256 == key.options_sha256 || options.reuse_older_results)) {
+        out.older_result = latest->key.options_sha256 != key.options_sha256;
+        out.record = std::move(*latest);
         out.status = LensStatus::kSkipped;
+        out.outputs_current = true;
         return;
       }
     }
@@ -647,14 +760,23 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
     RemoveStaleTemporaries(out.output_dir);
     CheckResult r = RunCheck(o, prepared.get(), renderer);
     try {
+      // The thumbnail is the batch's: made again at the end for a lens with a deviation map.
+      RemoveAtomically(out.output_dir / "thumb.png");
       WriteCheckOutputs(r, out.output_dir);
+      out.outputs_current = true;
     } catch (const IoError& err) {
       // The lens is recorded as not checkable; its folder may be unusable, the batch goes on.
+      // What it still holds is an earlier run's: not linked, removed where possible.
       r.verdict = Verdict::kError;
       r.reason = Str("outputs could not be written: ", err.what());
+      for (const char* name : {"report.png", "deviations.csv", "result.json"}) try {
+          RemoveAtomically(out.output_dir / name);
+        } catch (const IoError&) {
+        }
     }
     out.record = MakeHistoryRecord(r, key, options_json, started, UtcNowIso(), out.output_dir);
-    history.Record(out.record);  // only now: the lens's files are complete
+    out.record.lensqc_version = options.lensqc_version;
+    out.record.row_id = history.Record(out.record);  // only now: the lens's files are complete
     out.status = LensStatus::kChecked;
   };
 

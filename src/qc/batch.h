@@ -4,10 +4,12 @@
 // per-lens check (check.h) on a worker thread that owns its own EGL context and depth renderer;
 // a design shared by many lenses is read, hashed and tessellated once (a cache keyed by design
 // path, face and SHA-256). Each lens's outputs go to OUT/lenses/<lens_id>/; a row goes into the
-// history (history.h) after them. A lens whose row (same inputs by hash, same options) exists and
-// whose result.json is there is skipped unless forced, which is also how an interrupted batch
-// resumes. At the end: a thumbnail of every lens's deviation map, summary.csv, summary.json and
-// index.html in OUT. Results of a lens do not depend on the number of workers.
+// history (history.h) after them. A lens is skipped unless forced when its folder holds the
+// outputs of an earlier check with the same key (lens id, both files' SHA-256, and the hash of the
+// lensqc version with every resolved option, registration options included), which is also how
+// an interrupted batch resumes; reuse_older_results skips on the lens id and files alone. At
+// the end: a thumbnail of every lens's deviation map, summary.csv, summary.json and index.html in
+// OUT. Results of a lens do not depend on the number of workers.
 #pragma once
 
 #include <atomic>
@@ -17,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "core/atomic_file.h"
 #include "qc/check.h"
 #include "qc/history.h"
 
@@ -66,8 +69,19 @@ struct BatchOptions {
   CheckOptions defaults;             // options of every lens (paths and lens id are ignored)
   std::filesystem::path out_dir;     // output folder (created)
   std::filesystem::path db_path;     // history database; empty: out_dir / "history.sqlite"
-  int jobs = 0;                      // worker threads; 0: all cores
+  int jobs = 0;                      // worker threads; 0 or more than the cores: all cores
   bool force = false;                // re-check lenses found in the history
+  // Skip a lens whose folder holds an earlier check of the same lens id and files whatever the
+  // lensqc version and options of that check (a lab keeping older results on purpose).
+  bool reuse_older_results = false;
+  // The lensqc version that goes into the history key; tests set another to play an upgrade.
+  std::string lensqc_version = LENSQC_VERSION;
+  // The folder layout the lenses were read from (ReadLensFolder), if any: out_dir may be neither
+  // it nor inside it (a second run would read out_dir/lenses as a lens).
+  std::filesystem::path lens_folder;
+  // Other files the batch was made from (the manifest, a tolerance file), with how they were
+  // given; like every lens's files, no output may replace one.
+  std::vector<NamedInput> other_inputs;
   bool common_scale = false;         // one deviation colour scale for every thumbnail
   int thumbnail_px = 160;            // thumbnail width = height
   const std::atomic<bool>* stop = nullptr;  // when set true, no further lens is started
@@ -87,8 +101,10 @@ struct BatchLensResult {
   std::string lens_id;
   LensStatus status = LensStatus::kNotRun;
   HistoryRecord record;               // the history row (for kNotRun: only key.lens_id)
+  bool older_result = false;          // skipped by reuse_older_results: that row has another key
   std::filesystem::path output_dir;   // OUT/lenses/<lens_id>
   bool has_thumbnail = false;         // thumb.png written
+  bool outputs_current = false;       // the folder holds this row's outputs (the index links them)
 };
 
 // Progress after each lens, for a progress bar or log lines.
@@ -112,6 +128,8 @@ struct BatchResult {
   size_t designs_prepared = 0;    // distinct designs read and tessellated
   bool stopped = false;           // the stop flag ended the batch early
   int jobs = 0;                   // worker threads used
+  int jobs_capped_from = 0;       // the jobs asked for when more than the cores, else 0
+  bool reuse_older_results = false;  // as in the options
   double seconds = 0;             // whole batch
   double check_seconds = 0;       // checking (without summary, thumbnails, index)
   std::filesystem::path summary_csv, summary_json, index_html, db_path;
@@ -120,10 +138,18 @@ struct BatchResult {
   int ExitCode() const;
 };
 
+// The history key's options: the resolved options of a lens as JSON (CheckOptionsJson without the
+// paths, which are identified by their files' hashes, with the registration options) and its
+// hash, SHA-256 of the lensqc version, a newline and that JSON.
+std::string OptionsForHistory(const CheckOptions& options);
+std::string OptionsHash(const std::string& lensqc_version, const std::string& options_json);
+
 // Runs the batch. `progress` is called after every lens, one call at a time (from the worker
 // that finished it). A lens that cannot be checked is a row with verdict error and its reason.
-// Throws InvalidInputError for invalid options, IoError if the output folder or the history
-// cannot be written (the batch stops; committed rows stay, so a rerun resumes).
+// Throws InvalidInputError for invalid options and for an output that would replace an input (a
+// lens's file, the history, out_dir inside lens_folder, an input inside out_dir/lenses), before
+// anything is written; IoError if the output folder or the history cannot be written (the batch
+// stops; committed rows stay, so a rerun resumes).
 BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOptions& options,
                      const ProgressCallback& progress = {});
 

@@ -1,6 +1,6 @@
 lensqc_add_test(batch_test SOURCES batch_test.cc
   LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration lensqc_render lensqc_reports
-       nlohmann_json::nlohmann_json)
+       nlohmann_json::nlohmann_json SQLite::SQLite3)
 
 # The generated index.html opened in headless Chromium (Debian's chromium package): the table and
 # one row per lens must be in the DOM after the page's own script ran. Skips (exit 77) without

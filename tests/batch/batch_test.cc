@@ -5,10 +5,13 @@
 #include "qc/batch.h"
 
 #include <gtest/gtest.h>
+#include <sqlite3.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <fstream>
 #include <map>
+#include <thread>
 #include <nlohmann/json.hpp>
 
 #include "core/errors.h"
@@ -35,6 +38,15 @@ void WriteText(const fs::path& path, const std::string& text) {
 std::string ReadText(const fs::path& path) {
   std::ifstream in(path);
   return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+// A process id that belongs to no running process: a child that exited and was reaped.
+long DeadPid() {
+  const pid_t child = ::fork();
+  if (child == 0) ::_exit(0);
+  int status = 0;
+  ::waitpid(child, &status, 0);
+  return child;
 }
 
 // Expects ReadManifest to throw InvalidInputError whose message contains every part.
@@ -121,7 +133,7 @@ TEST(LensFolder, OneLensPerSubfolder) {
   EXPECT_THROW(ReadLensFolder(dir), InvalidInputError);
 }
 
-TEST(History, RecordsFindsReplacesAndPersists) {
+TEST(History, AppendsEveryCheckFindsTheLatestAndPersists) {
   const fs::path dir = testing::ScratchDir();
   HistoryRecord r;
   r.key = {"L1", "aa", "bb", "cc"};
@@ -130,30 +142,105 @@ TEST(History, RecordsFindsReplacesAndPersists) {
   r.rms_um = 1.25;
   r.points_read = 100;
   r.output_dir = "/x/L1";
+  r.lensqc_version = "9.9.9";
+  long long first = 0, third = 0;
   {
     History h(dir / "h.sqlite");
     EXPECT_EQ(h.Count(), 0u);
-    h.Record(r);
+    first = h.Record(r);
     HistoryRecord other = r;
     other.key.measured_sha256 = "dd";
+    other.output_dir = "/y/L1";
     h.Record(other);
     EXPECT_EQ(h.Count(), 2u);
-    r.verdict = Verdict::kPass;  // a forced re-check replaces its row
-    h.Record(r);
-    EXPECT_EQ(h.Count(), 2u);
+    r.verdict = Verdict::kPass;  // a forced re-check is a row of its own
+    third = h.Record(r);
+    EXPECT_EQ(h.Count(), 3u);
   }
+  EXPECT_LT(first, third);
   History h(dir / "h.sqlite");
   const auto found = h.Find({"L1", "aa", "bb", "cc"});
   ASSERT_TRUE(found);
+  EXPECT_EQ(found->row_id, third);  // the latest of the key
   EXPECT_EQ(found->verdict, Verdict::kPass);
   EXPECT_EQ(found->reason, "pv_um 12 > 10");
   EXPECT_DOUBLE_EQ(found->rms_um, 1.25);
   EXPECT_TRUE(std::isnan(found->pv_um));
   EXPECT_EQ(found->points_read, 100);
+  EXPECT_EQ(found->lensqc_version, "9.9.9");
   EXPECT_FALSE(h.Find({"L1", "aa", "bb", "zz"}));
-  EXPECT_EQ(h.All().size(), 2u);
+  const auto in_x = h.LatestInFolder("/x/L1");
+  ASSERT_TRUE(in_x);
+  EXPECT_EQ(in_x->row_id, third);
+  EXPECT_EQ(h.LatestInFolder("/y/L1")->key.measured_sha256, "dd");
+  EXPECT_FALSE(h.LatestInFolder("/z/L1"));
+  const std::vector<HistoryRecord> all = h.All();
+  ASSERT_EQ(all.size(), 3u);
+  EXPECT_EQ(all[0].verdict, Verdict::kFail);
+  EXPECT_EQ(all[2].verdict, Verdict::kPass);
   WriteText(dir / "not.sqlite", "this is not a database, just text that is long enough to fail");
   EXPECT_THROW(History(dir / "not.sqlite"), IoError);
+}
+
+// A version 1 database as lensqc 0.1 wrote it: rows unique on the key.
+void WriteVersion1Database(const fs::path& path) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  const char* sql = R"sql(
+CREATE TABLE checks (
+  id INTEGER PRIMARY KEY, lens_id TEXT NOT NULL, started_utc TEXT NOT NULL,
+  finished_utc TEXT NOT NULL, design_path TEXT NOT NULL, design_sha256 TEXT NOT NULL,
+  measured_path TEXT NOT NULL, measured_sha256 TEXT NOT NULL, options_json TEXT NOT NULL,
+  options_sha256 TEXT NOT NULL, verdict TEXT NOT NULL, reason TEXT NOT NULL,
+  rms_um REAL, pv_um REAL, min_um REAL, max_um REAL, mean_sphere_p95_dpt REAL,
+  cylinder_p95_dpt REAL, points_read INTEGER NOT NULL, points_used INTEGER NOT NULL,
+  outliers INTEGER NOT NULL, check_seconds REAL NOT NULL, output_dir TEXT NOT NULL,
+  UNIQUE (lens_id, design_sha256, measured_sha256, options_sha256));
+INSERT INTO checks VALUES (3, 'L1', 't0', 't1', '/d.step', 'aa', '/m1.xyz', 'b1', '{}', 'cc',
+  'pass', 'all criteria met', 1.5, 6.0, -3.0, 3.0, 0.01, 0.02, 100, 98, 2, 1.25, '/o/L1');
+INSERT INTO checks VALUES (7, 'L2', 't0', 't1', '/d.step', 'aa', '/m2.xyz', 'b2', '{}', 'cc',
+  'error', 'm2.xyz: empty file', NULL, NULL, NULL, NULL, NULL, NULL, 0, 0, 0, 0.5, '/o/L2');
+PRAGMA user_version=1;
+)sql";
+  char* message = nullptr;
+  ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, &message), SQLITE_OK) << message;
+  sqlite3_close(db);
+}
+
+TEST(History, Version1DatabaseMigratesWithEveryRowKept) {
+  const fs::path dir = testing::ScratchDir();
+  WriteVersion1Database(dir / "h.sqlite");
+  {
+    History h(dir / "h.sqlite");
+    const std::vector<HistoryRecord> rows = h.All();
+    ASSERT_EQ(rows.size(), 2u);
+    EXPECT_EQ(rows[0].row_id, 3);
+    EXPECT_EQ(rows[0].key, (HistoryKey{"L1", "aa", "b1", "cc"}));
+    EXPECT_EQ(rows[0].verdict, Verdict::kPass);
+    EXPECT_DOUBLE_EQ(rows[0].pv_um, 6.0);
+    EXPECT_EQ(rows[0].points_used, 98);
+    EXPECT_EQ(rows[0].output_dir, "/o/L1");
+    EXPECT_EQ(rows[0].lensqc_version, "");
+    EXPECT_EQ(rows[1].row_id, 7);
+    EXPECT_EQ(rows[1].reason, "m2.xyz: empty file");
+    EXPECT_TRUE(std::isnan(rows[1].rms_um));
+    // The same key again is a row of its own now (version 1 would have replaced row 3).
+    HistoryRecord again = rows[0];
+    again.verdict = Verdict::kFail;
+    EXPECT_GT(h.Record(again), 7);
+    EXPECT_EQ(h.Count(), 3u);
+  }
+  History reopened(dir / "h.sqlite");  // version 2 now: opened as it is
+  EXPECT_EQ(reopened.Count(), 3u);
+  EXPECT_EQ(reopened.Find({"L1", "aa", "b1", "cc"})->verdict, Verdict::kFail);
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open((dir / "h.sqlite").c_str(), &db), SQLITE_OK);
+  sqlite3_stmt* st = nullptr;
+  sqlite3_prepare_v2(db, "PRAGMA user_version", -1, &st, nullptr);
+  ASSERT_EQ(sqlite3_step(st), SQLITE_ROW);
+  EXPECT_EQ(sqlite3_column_int(st, 0), 2);
+  sqlite3_finalize(st);
+  sqlite3_close(db);
 }
 
 // 8 lenses of one toric design on a coarse raster: 5 good, 1 with a bump, 2 broken files.
@@ -263,20 +350,27 @@ TEST(Batch, RunsSkipsOnRerunAndForces) {
   EXPECT_EQ(again.errors, 2u);
   EXPECT_EQ(again.pass, 5u);
 
-  // --force checks them again; the history keeps one row per inputs and options.
+  // --force checks them again; every check is a row (the history is append-only).
   BatchOptions forced = Options(out, 2);
   forced.force = true;
   forced.common_scale = true;
   const BatchResult f = RunBatch(c.lenses, forced);
   EXPECT_EQ(f.checked, 8u);
-  EXPECT_EQ(History(out / "history.sqlite").Count(), 8u);
+  EXPECT_EQ(History(out / "history.sqlite").Count(), 16u);
 
   // Other options are another check: a tighter tolerance is not skipped.
   BatchOptions tighter = Options(out, 2);
   tighter.defaults.tolerances.pv_um = 0.5;
   const BatchResult t = RunBatch(c.lenses, tighter);
   EXPECT_EQ(t.skipped, 0u);
-  EXPECT_EQ(History(out / "history.sqlite").Count(), 16u);
+  EXPECT_EQ(History(out / "history.sqlite").Count(), 24u);
+  // Back to the first options: the folders now hold the tighter check, so the lenses are checked
+  // again rather than shown with outputs of another check.
+  const BatchResult back = RunBatch(c.lenses, Options(out, 2));
+  EXPECT_EQ(back.checked, 8u);
+  EXPECT_EQ(History(out / "history.sqlite").Count(), 32u);
+  const std::vector<HistoryRecord> all = History(out / "history.sqlite").All();
+  for (size_t i = 1; i < all.size(); ++i) EXPECT_LT(all[i - 1].row_id, all[i].row_id);
 }
 
 TEST(Batch, InterruptedBatchResumesWithoutRedoingAndResultsDoNotDependOnJobs) {
@@ -294,8 +388,11 @@ TEST(Batch, InterruptedBatchResumesWithoutRedoingAndResultsDoNotDependOnJobs) {
   EXPECT_EQ(first.ExitCode(), 2);
   EXPECT_EQ(History(out / "history.sqlite").Count(), 3u);
   // A killed run may leave temporaries; they must not disturb the resumed lens.
+  const long dead = DeadPid();
   fs::create_directories(out / "lenses" / "L5");
-  WriteText(out / "lenses" / "L5" / ".tmp-999-report.png", "half");
+  WriteText(out / "lenses" / "L5" / Str(".tmp-", dead, "-report.png"), "half");
+  WriteText(out / "lenses" / "L5" / Str(".lensqc.tmp-", dead, "-3-deviations.csv"), "half");
+  WriteText(out / Str(".lensqc.tmp-", dead, "-0-summary.csv"), "half");
 
   stop = false;
   const BatchResult second = RunBatch(c.lenses, Options(out, 2));
@@ -303,7 +400,9 @@ TEST(Batch, InterruptedBatchResumesWithoutRedoingAndResultsDoNotDependOnJobs) {
   EXPECT_EQ(second.skipped, 3u);
   EXPECT_EQ(second.checked, 5u);
   EXPECT_EQ(History(out / "history.sqlite").Count(), 8u);
-  EXPECT_FALSE(fs::exists(out / "lenses" / "L5" / ".tmp-999-report.png"));
+  EXPECT_FALSE(fs::exists(out / "lenses" / "L5" / Str(".tmp-", dead, "-report.png")));
+  EXPECT_FALSE(fs::exists(out / "lenses" / "L5" / Str(".lensqc.tmp-", dead, "-3-deviations.csv")));
+  EXPECT_FALSE(fs::exists(out / Str(".lensqc.tmp-", dead, "-0-summary.csv")));
   for (size_t i = 0; i < 3; ++i) EXPECT_EQ(second.lenses[i].status, LensStatus::kSkipped);
 
   // One worker and two workers give the same figures for every lens.
@@ -407,6 +506,178 @@ TEST(Batch, RejectsInvalidOptionsBeforeAnyLens) {
   o = Options(out / "y", 1);
   o.jobs = -2;
   EXPECT_THROW(RunBatch(c.lenses, o), InvalidInputError);
+}
+
+// Two lenses of the small batch that pass: enough for the history key and stale-output cases.
+std::vector<ManifestEntry> TwoGoodLenses() {
+  const BatchCase& c = SmallBatch();
+  return {c.lenses[0], c.lenses[1]};
+}
+
+TEST(HistoryKey, CoversTheVersionAndEveryOptionUnlessOlderResultsAreReused) {
+  const fs::path out = testing::ScratchDir();
+  const std::vector<ManifestEntry> lenses = TwoGoodLenses();
+  const BatchResult first = RunBatch(lenses, Options(out, 2));
+  ASSERT_EQ(first.checked, 2u);
+  EXPECT_EQ(RunBatch(lenses, Options(out, 2)).skipped, 2u);
+
+  // An upgrade (another version string) re-checks: its figures may differ.
+  BatchOptions upgraded = Options(out, 2);
+  upgraded.lensqc_version = "99.0.0-test";
+  const BatchResult u = RunBatch(lenses, upgraded);
+  EXPECT_EQ(u.checked, 2u);
+  EXPECT_EQ(u.lenses[0].record.lensqc_version, "99.0.0-test");
+  EXPECT_EQ(RunBatch(lenses, upgraded).skipped, 2u);
+
+  // Another registration option (not in result.json's options until the options table lands)
+  // re-checks too.
+  BatchOptions other = upgraded;
+  other.defaults.registration.exact.max_iterations = 49;
+  EXPECT_EQ(RunBatch(lenses, other).checked, 2u);
+  EXPECT_NE(OptionsForHistory(other.defaults), OptionsForHistory(upgraded.defaults));
+  EXPECT_NE(OptionsForHistory(other.defaults).find("\"max_iterations\":49"), std::string::npos);
+  EXPECT_NE(OptionsHash("1", "{}"), OptionsHash("2", "{}"));
+
+  // A lab that keeps older results asks for it: skipped whatever the version and options, and
+  // the summaries say so.
+  BatchOptions reuse = Options(out, 2);
+  reuse.reuse_older_results = true;
+  const BatchResult r = RunBatch(lenses, reuse);
+  EXPECT_EQ(r.skipped, 2u);
+  EXPECT_EQ(r.checked, 0u);
+  EXPECT_TRUE(r.lenses[0].older_result);
+  EXPECT_EQ(r.lenses[0].record.lensqc_version, "99.0.0-test");
+  const nlohmann::json summary = nlohmann::json::parse(ReadText(out / "summary.json"));
+  EXPECT_EQ(summary["reuse_older_results"], true);
+  EXPECT_EQ(summary["lenses"][0]["status"], "skipped (older result reused)");
+  EXPECT_EQ(summary["lenses"][0]["lensqc_version"], "99.0.0-test");
+  EXPECT_NE(ReadText(out / "summary.csv").find("L0,skipped (older result reused),pass"),
+            std::string::npos)
+      << ReadText(out / "summary.csv");
+  // Without the option the same run re-checks.
+  EXPECT_EQ(RunBatch(lenses, Options(out, 2)).checked, 2u);
+}
+
+TEST(Batch, TwoOutputFoldersOnOneHistoryKeepEveryRow) {
+  const fs::path dir = testing::ScratchDir();
+  const std::vector<ManifestEntry> lenses = TwoGoodLenses();
+  BatchOptions a = Options(dir / "a", 2), b = Options(dir / "b", 2);
+  a.db_path = b.db_path = dir / "history.sqlite";
+  EXPECT_EQ(RunBatch(lenses, a).checked, 2u);
+  EXPECT_EQ(RunBatch(lenses, b).checked, 2u);  // other folders: checked into them
+  EXPECT_EQ(History(dir / "history.sqlite").Count(), 4u);
+  EXPECT_EQ(RunBatch(lenses, a).skipped, 2u);
+  EXPECT_EQ(RunBatch(lenses, b).skipped, 2u);
+  a.force = true;
+  EXPECT_EQ(RunBatch(lenses, a).checked, 2u);
+  EXPECT_EQ(History(dir / "history.sqlite").Count(), 6u);
+}
+
+TEST(Batch, AnErrorAfterAPassLeavesNoStaleReportThumbnailOrLink) {
+  const fs::path dir = testing::ScratchDir();
+  const BatchCase& c = SmallBatch();
+  fs::copy_file(c.lenses[0].measured, dir / "m.xyz");
+  ManifestEntry e = c.lenses[0];
+  e.measured = dir / "m.xyz";
+  const fs::path out = dir / "out";
+  const BatchResult pass = RunBatch({e}, Options(out, 1));
+  ASSERT_EQ(pass.pass, 1u);
+  const fs::path lens = out / "lenses" / e.lens_id;
+  for (const char* f : {"report.png", "deviations.csv", "thumb.png", "result.json"})
+    ASSERT_TRUE(fs::exists(lens / f)) << f;
+
+  WriteText(dir / "m.xyz", "1 2 3\nbroken\n");  // the same lens measured again, badly
+  const BatchResult error = RunBatch({e}, Options(out, 1));
+  EXPECT_EQ(error.errors, 1u);
+  EXPECT_EQ(error.ExitCode(), 2);
+  for (const char* f : {"report.png", "deviations.csv", "thumb.png"})
+    EXPECT_FALSE(fs::exists(lens / f)) << f << " of the earlier pass left beside the error";
+  EXPECT_NE(ReadText(lens / "result.json").find("\"verdict\": \"error\""), std::string::npos);
+  const std::string html = ReadText(out / "index.html");
+  EXPECT_EQ(html.find("report.png"), std::string::npos);
+  EXPECT_EQ(html.find("thumb.png"), std::string::npos);
+  EXPECT_NE(html.find("result.json"), std::string::npos);
+  for (const auto& entry : fs::directory_iterator(lens))
+    EXPECT_EQ(entry.path().filename(), "result.json") << "left: " << entry.path();
+  // Checked again with a good file: every output is back.
+  fs::copy_file(c.lenses[0].measured, dir / "m.xyz", fs::copy_options::overwrite_existing);
+  EXPECT_EQ(RunBatch({e}, Options(out, 1)).pass, 1u);
+  EXPECT_TRUE(fs::exists(lens / "thumb.png"));
+}
+
+TEST(Batch, NotRunLensesLinkNoEarlierOutputs) {
+  const fs::path out = testing::ScratchDir();
+  const std::vector<ManifestEntry> lenses = TwoGoodLenses();
+  ASSERT_EQ(RunBatch(lenses, Options(out, 1)).pass, 2u);
+  std::atomic<bool> stop{true};  // stopped before any lens
+  BatchOptions o = Options(out, 1);
+  o.force = true;
+  o.stop = &stop;
+  const BatchResult b = RunBatch(lenses, o);
+  EXPECT_EQ(b.not_run, 2u);
+  const std::string html = ReadText(out / "index.html");
+  EXPECT_EQ(html.find("report.png"), std::string::npos);
+  EXPECT_EQ(html.find("thumb.png"), std::string::npos);
+}
+
+// Expects RunBatch to refuse with InvalidInputError containing every part, writing nothing.
+void ExpectRefused(const std::vector<ManifestEntry>& lenses, const BatchOptions& o,
+                   const std::vector<std::string>& parts) {
+  const bool existed = fs::exists(o.out_dir / "history.sqlite");
+  try {
+    RunBatch(lenses, o);
+    ADD_FAILURE() << "not refused";
+  } catch (const InvalidInputError& e) {
+    for (const std::string& p : parts)
+      EXPECT_NE(std::string(e.what()).find(p), std::string::npos) << e.what() << " lacks " << p;
+  }
+  EXPECT_EQ(fs::exists(o.out_dir / "history.sqlite"), existed);
+}
+
+TEST(Batch, RefusesOutputsOverInputs) {
+  const fs::path dir = testing::ScratchDir();
+  const BatchCase& c = SmallBatch();
+  ManifestEntry e = c.lenses[0];
+  // A measurement inside the lens tree the batch writes.
+  fs::create_directories(dir / "out" / "lenses" / "L0");
+  fs::copy_file(e.measured, dir / "out" / "lenses" / "L0" / "deviations.csv");
+  e.measured = dir / "out" / "lenses" / "L0" / "deviations.csv";
+  ExpectRefused({e}, Options(dir / "out", 1),
+                {"the input measurement of lens 'L0'", "deviations.csv lies inside",
+                 "choose another output folder"});
+  EXPECT_EQ(ReadText(e.measured), ReadText(c.lenses[0].measured));
+  // The history database, a summary and the manifest are outputs too.
+  BatchOptions db = Options(dir / "o2", 1);
+  db.db_path = c.lenses[0].measured;
+  ExpectRefused({c.lenses[0]}, db, {"would replace the input measurement of lens 'L0'"});
+  fs::create_directories(dir / "o3");
+  WriteText(dir / "o3" / "summary.csv", "lens_id,design,measured\n");
+  BatchOptions manifest = Options(dir / "o3", 1);
+  manifest.other_inputs = {{dir / "o3" / "summary.csv", "--manifest"}};
+  ExpectRefused({c.lenses[0]}, manifest, {"summary.csv would replace the input --manifest"});
+  EXPECT_FALSE(fs::exists(dir / "o2"));
+  // An output folder equal to or inside the lens folder layout.
+  for (const fs::path& out : {dir / "layout", dir / "layout" / "qc"}) {
+    BatchOptions o = Options(out, 1);
+    o.lens_folder = dir / "layout";
+    fs::create_directories(dir / "layout");
+    ExpectRefused({c.lenses[0]}, o, {"is the lens folder", "or inside it"});
+  }
+  EXPECT_FALSE(fs::exists(dir / "layout" / "qc"));
+  BatchOptions beside = Options(dir / "layout-qc", 1);  // a name prefix is not inside
+  beside.lens_folder = dir / "layout";
+  EXPECT_NO_THROW(RunBatch({c.lenses[7]}, beside));
+}
+
+TEST(Batch, JobsAreCappedAtTheCores) {
+  const BatchCase& c = SmallBatch();
+  std::vector<ManifestEntry> lenses = {c.lenses[6], c.lenses[7]};  // fast: broken files
+  BatchOptions o = Options(testing::ScratchDir(), 100000);
+  const BatchResult b = RunBatch(lenses, o);
+  EXPECT_EQ(b.jobs_capped_from, 100000);
+  EXPECT_LE(b.jobs, static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
+  EXPECT_LE(b.jobs, 2);
+  EXPECT_EQ(RunBatch(lenses, Options(testing::ScratchDir() / "one", 1)).jobs_capped_from, 0);
 }
 
 }  // namespace
