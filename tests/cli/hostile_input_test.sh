@@ -224,4 +224,114 @@ run lens-id-sql-in-check 0 "" -- "$lensqc" check --quiet --design "$design" --me
 grep -qF '"lens_id": "Robert'"'"'); DROP TABLE lenses;--"' "$tmp/out-sql/result.json" &&
   ok "lens id kept verbatim in result.json" || bad "lens id not kept verbatim"
 
+# --- data safety (issue 12) ---------------------------------------------------------------------
+# No output replaces an input: a measurement named deviations.csv inside --out is refused before
+# the check (exit 2, both paths named) and left byte for byte; so is a hard link to one.
+mkdir -p "$tmp/safe-out"
+cp "$measured" "$tmp/safe-out/deviations.csv"
+cp "$measured" "$tmp/safe-copy.xyz"
+run input-is-deviations-csv 2 "deviations.csv would replace the input --measured $tmp/safe-out/deviations.csv" -- \
+  "$lensqc" check --quiet --design "$design" --measured "$tmp/safe-out/deviations.csv" \
+  --probe-radius 1 --out "$tmp/safe-out"
+cmp -s "$tmp/safe-out/deviations.csv" "$tmp/safe-copy.xyz" && [ ! -e "$tmp/safe-out/result.json" ] &&
+  ok "input-is-deviations-csv: the measurement is untouched, nothing written" ||
+  bad "input-is-deviations-csv: the measurement was changed or outputs written"
+mkdir -p "$tmp/safe-link"
+ln "$tmp/safe-copy.xyz" "$tmp/safe-link/result.json"
+run input-hard-linked-as-result-json 2 "result.json would replace the input --measured $tmp/safe-copy.xyz" -- \
+  "$lensqc" check --quiet --design "$design" --measured "$tmp/safe-copy.xyz" --probe-radius 1 \
+  --out "$tmp/safe-link"
+cmp -s "$tmp/safe-copy.xyz" "$measured" && ok "hard link: the measurement is untouched" ||
+  bad "hard link: the measurement was changed"
+# In a batch: a lens's measurement as the summary, the manifest as the history database.
+mkdir -p "$tmp/safe-batch"
+cp "$measured" "$tmp/safe-batch/summary.csv"
+printf 'lens_id,design,measured\nL1,%s,%s\n' "$design" "$tmp/safe-batch/summary.csv" >"$tmp/safe.csv"
+run batch-input-is-summary-csv 2 "summary.csv would replace the input measurement of lens 'L1' (manifest line 2)" -- \
+  "$lensqc" batch --quiet --manifest "$tmp/safe.csv" --out "$tmp/safe-batch"
+cmp -s "$tmp/safe-batch/summary.csv" "$measured" && [ ! -e "$tmp/safe-batch/history.sqlite" ] &&
+  ok "batch-input-is-summary-csv: untouched, nothing written" || bad "batch-input-is-summary-csv: written"
+run batch-manifest-is-history 2 "would replace the input --manifest $tmp/safe.csv" -- \
+  "$lensqc" batch --quiet --manifest "$tmp/safe.csv" --out "$tmp/safe-batch2" --db "$tmp/safe.csv"
+grep -q '^lens_id,design,measured$' "$tmp/safe.csv" && ok "the manifest is untouched" ||
+  bad "the manifest was changed"
+
+# Stale reports: an error after a pass in the same folder leaves only the error's result.json.
+run stale-first-pass 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$measured" \
+  --probe-radius 1 --out "$tmp/stale"
+[ -e "$tmp/stale/report.png" ] && [ -e "$tmp/stale/deviations.csv" ] && ok "stale-first-pass: report written" ||
+  bad "stale-first-pass: no report"
+printf '1 2 3\nbroken\n' >"$tmp/stale-broken.xyz"
+run stale-then-error 2 "stale-broken.xyz:2:" -- "$lensqc" check --quiet --design "$design" \
+  --measured "$tmp/stale-broken.xyz" --probe-radius 1 --out "$tmp/stale"
+no_partial stale-then-error "$tmp/stale"
+[ "$(ls -A "$tmp/stale")" = result.json ] && ok "stale-then-error: only result.json in the folder" ||
+  bad "stale-then-error: left $(ls -A "$tmp/stale" | tr '\n' ' ')"
+
+# A signal during the output writes: the writer pauses (a test hook) while its temporaries exist;
+# SIGTERM (and SIGINT with its default action restored) removes them and ends the check by the
+# signal; nothing half-written is left.
+signal_case() {
+  local sig=$1 out=$tmp/signal-$1 pid i
+  LENSQC_TEST_PAUSE_BEFORE_RENAME_MS=20000 env --default-signal=INT "$lensqc" check --quiet \
+    --design "$src/samples/pal-40k/design.step" --measured "$src/samples/pal-40k/measured.xyz" \
+    --probe-radius 1 --out "$out" >/dev/null 2>&1 &
+  pid=$!
+  for ((i = 0; i < 1200; i++)); do  # up to 120 s for the check to reach its writes
+    [ -e "$out/result.json" ] || ls -A "$out" 2>/dev/null | grep -q '^\.lensqc.tmp-.*result\.json$' && break
+    kill -0 "$pid" 2>/dev/null || break
+    sleep 0.1
+  done
+  ls -A "$out" 2>/dev/null | grep -q '^\.lensqc.tmp-.*report\.png$' &&
+    ok "signal-$sig: temporaries exist before the signal" || bad "signal-$sig: no temporaries seen"
+  kill -s "$sig" "$pid"
+  wait "$pid"
+  local got=$? want=$((128 + $(kill -l "$sig")))
+  [ "$got" = "$want" ] && ok "signal-$sig: ended by the signal (exit $got)" ||
+    bad "signal-$sig: exit $got, expected $want"
+  [ -z "$(ls -A "$out" 2>/dev/null)" ] && ok "signal-$sig: no temporary or partial file left" ||
+    bad "signal-$sig: left $(ls -A "$out" | tr '\n' ' ')"
+}
+signal_case TERM
+signal_case INT
+# Temporaries of an ended run (this version's names and the earlier ones) are removed by the next
+# check and batch in the folders they own; another process's live temporary and other files stay.
+dead=$(sh -c 'echo $$')
+mkdir -p "$tmp/stale-tmp/lenses/L1"
+for f in ".lensqc.tmp-$dead-0-report.png" ".tmp-$dead-report.png" "..tmp-$dead-deviations.csv.tmp-$dead-1"; do
+  printf 'half' >"$tmp/stale/$f"
+  printf 'half' >"$tmp/stale-tmp/$f"
+  printf 'half' >"$tmp/stale-tmp/lenses/L1/$f"
+done
+printf 'keep' >"$tmp/stale/.lensqc.tmp-$$-0-report.png"  # this script is running
+printf 'keep' >"$tmp/stale/notes.tmp-1-2"
+run stale-temporaries-check 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$measured" \
+  --probe-radius 1 --out "$tmp/stale"
+[ "$(ls -A "$tmp/stale" | LC_ALL=C sort | tr '\n' ' ')" = ".lensqc.tmp-$$-0-report.png deviations.csv notes.tmp-1-2 report.png result.json " ] &&
+  ok "stale-temporaries-check: removed, the rest kept" || bad "stale-temporaries-check: $(ls -A "$tmp/stale" | tr '\n' ' ')"
+printf 'lens_id,design,measured\nL1,%s,%s\n' "$design" "$measured" >"$tmp/stale-tmp.csv"
+run stale-temporaries-batch 0 "" -- "$lensqc" batch --quiet --manifest "$tmp/stale-tmp.csv" \
+  --probe-radius 1 --out "$tmp/stale-tmp"
+if ls -A "$tmp/stale-tmp" "$tmp/stale-tmp/lenses/L1" | grep -q 'tmp-'; then
+  bad "stale-temporaries-batch: $(ls -A "$tmp/stale-tmp" "$tmp/stale-tmp/lenses/L1" | tr '\n' ' ')"
+else ok "stale-temporaries-batch: removed from the output and lens folders"; fi
+
+# --jobs beyond the cores is capped with one info line; --out equal to or inside --folder is
+# refused (a second run would read OUT/lenses as a lens), nothing written there.
+run jobs-100000 0 "" -- "$lensqc" batch --manifest "$tmp/stale-tmp.csv" --probe-radius 1 \
+  --out "$tmp/jobs" --jobs 100000
+[ "$(grep -c "info: --jobs 100000 is more than the [0-9]* cores of this machine: using [0-9]*$" "$tmp/stderr")" = 1 ] &&
+  ok "jobs-100000: capped, said in one info line" || { bad "jobs-100000: no info line"; cat "$tmp/stderr"; }
+mkdir -p "$tmp/layout"
+"$lensqc" make-sample --kind toric --out "$tmp/layout/P1" --step-mm 2 --aperture-mm 30 \
+  --blank-mm 40 --no-iges --quiet >/dev/null
+run batch-out-is-folder 2 "the output folder $tmp/layout is the lens folder $tmp/layout or inside it" -- \
+  "$lensqc" batch --quiet --folder "$tmp/layout" --out "$tmp/layout" --probe-radius 1
+run batch-out-inside-folder 2 "the output folder $tmp/layout/qc is the lens folder $tmp/layout or inside it" -- \
+  "$lensqc" batch --quiet --folder "$tmp/layout" --out "$tmp/layout/qc" --probe-radius 1
+[ "$(ls -A "$tmp/layout")" = P1 ] && ok "batch-out-in-folder: nothing written" ||
+  bad "batch-out-in-folder: wrote $(ls -A "$tmp/layout" | tr '\n' ' ')"
+run batch-out-beside-folder 0 "" -- "$lensqc" batch --quiet --folder "$tmp/layout" \
+  --out "$tmp/layout-qc" --probe-radius 1
+
 finish
