@@ -740,6 +740,8 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
     const HistoryKey key{e.lens_id, HashOrEmpty(o.design_path), HashOrEmpty(o.measured_path),
                          OptionsHash(options.lensqc_version, options_json)};
     std::error_code ec;
+    // Also for a lens skipped now: a run killed while writing the thumbnails leaves them there.
+    RemoveStaleTemporaries(out.output_dir);
     if (!options.force) {
       // Skipped when the folder holds an earlier check of this key: its latest row (only that
       // one describes the files there, so the summary and the index never link other outputs).
@@ -757,7 +759,6 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
     }
     const std::string started = UtcNowIso();
     const std::shared_ptr<const PreparedDesign> prepared = designs.Get(o, key.design_sha256);
-    RemoveStaleTemporaries(out.output_dir);
     CheckResult r = RunCheck(o, prepared.get(), renderer);
     try {
       // The thumbnail is the batch's: made again at the end for a lens with a deviation map.

@@ -393,6 +393,7 @@ TEST(Batch, InterruptedBatchResumesWithoutRedoingAndResultsDoNotDependOnJobs) {
   WriteText(out / "lenses" / "L5" / Str(".tmp-", dead, "-report.png"), "half");
   WriteText(out / "lenses" / "L5" / Str(".lensqc.tmp-", dead, "-3-deviations.csv"), "half");
   WriteText(out / Str(".lensqc.tmp-", dead, "-0-summary.csv"), "half");
+  WriteText(out / "lenses" / "L0" / Str(".lensqc.tmp-", dead, "-9-thumb.png"), "half");  // skipped
 
   stop = false;
   const BatchResult second = RunBatch(c.lenses, Options(out, 2));
@@ -403,6 +404,7 @@ TEST(Batch, InterruptedBatchResumesWithoutRedoingAndResultsDoNotDependOnJobs) {
   EXPECT_FALSE(fs::exists(out / "lenses" / "L5" / Str(".tmp-", dead, "-report.png")));
   EXPECT_FALSE(fs::exists(out / "lenses" / "L5" / Str(".lensqc.tmp-", dead, "-3-deviations.csv")));
   EXPECT_FALSE(fs::exists(out / Str(".lensqc.tmp-", dead, "-0-summary.csv")));
+  EXPECT_FALSE(fs::exists(out / "lenses" / "L0" / Str(".lensqc.tmp-", dead, "-9-thumb.png")));
   for (size_t i = 0; i < 3; ++i) EXPECT_EQ(second.lenses[i].status, LensStatus::kSkipped);
 
   // One worker and two workers give the same figures for every lens.
