@@ -5,6 +5,10 @@ add_library(lensqc_core
   mesh.cc
   power.cc
   rigid3.cc
+  # Form language (issue 15): Zernike fit, ISO 10110-5 figures, DCS sag-grid files.
+  iso10110_5.cc
+  sag_grid.cc
+  zernike.cc
 )
 target_include_directories(lensqc_core PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_core PUBLIC Eigen3::Eigen Threads::Threads)

@@ -1,1 +1,2 @@
-lensqc_add_test(core_test SOURCES atomic_file_test.cc errors_test.cc mesh_test.cc power_test.cc rigid3_test.cc LIBS lensqc_core)
+lensqc_add_test(core_test SOURCES atomic_file_test.cc errors_test.cc mesh_test.cc power_test.cc rigid3_test.cc
+  iso10110_5_test.cc sag_grid_test.cc zernike_test.cc LIBS lensqc_core)

@@ -1,0 +1,105 @@
+#include "core/iso10110_5.h"
+
+#include <Eigen/QR>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "core/zernike.h"
+
+namespace lensqc {
+namespace {
+
+double Rms(const Eigen::VectorXd& v) {
+  return v.size() ? std::sqrt(v.squaredNorm() / static_cast<double>(v.size())) : 0.0;
+}
+
+double Pv(const Eigen::VectorXd& v) { return v.size() ? v.maxCoeff() - v.minCoeff() : 0.0; }
+
+// Least-squares coefficients of b by the columns of a (pivoted QR); throws if they are not
+// determined by the points.
+Eigen::VectorXd Solve(const Eigen::MatrixXd& a, const Eigen::VectorXd& b, const char* what) {
+  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
+  if (qr.rank() < a.cols())
+    throw InvalidInputError(Str("ISO 10110-5 figures: the ", a.rows(),
+                                " points do not determine the ", what,
+                                " (too few or not spread over the aperture)"));
+  return qr.solve(b);
+}
+
+// Rounds up to 0.001 (1 nm in µm), with a margin for the binary representation of the value.
+std::string Up3(double v) {
+  const double up = std::ceil(v * 1000.0 - 1e-6) / 1000.0;
+  char text[64];
+  std::snprintf(text, sizeof text, "%.3f", std::max(0.0, up));
+  return text;
+}
+
+}  // namespace
+
+void Iso10110Options::Validate() const {
+  if (!(radius_mm >= 0.0) || !std::isfinite(radius_mm))
+    throw InvalidInputError(Str("ISO 10110-5 aperture radius must be 0 (automatic) or more, got ",
+                                radius_mm, " mm"));
+  if (radial_order < 2 || radial_order > 20 || radial_order % 2 != 0)
+    throw InvalidInputError(Str("ISO 10110-5 radial order must be even, 2 to 20, got ",
+                                radial_order));
+}
+
+std::string Iso10110Figures::Notation() const {
+  return "3/" + Up3(std::abs(sagitta_error_um)) + "(" + Up3(irregularity_pv_um) + "/" +
+         Up3(rotational_irregularity_pv_um) + ") RMSt<" + Up3(rms_total_um) + "; RMSi<" +
+         Up3(rms_irregularity_um) + "; RMSa<" + Up3(rms_asymmetric_um);
+}
+
+Iso10110Figures ComputeIso10110Figures(const std::vector<Vec2>& xy_mm,
+                                       const std::vector<double>& values_um,
+                                       const Iso10110Options& options) {
+  options.Validate();
+  if (xy_mm.size() != values_um.size())
+    throw InvalidInputError(Str("ISO 10110-5 figures: ", xy_mm.size(), " points but ",
+                                values_um.size(), " values"));
+  Iso10110Figures f;
+  f.radius_mm = options.radius_mm;
+  if (f.radius_mm == 0.0)
+    for (const Vec2& p : xy_mm) f.radius_mm = std::max(f.radius_mm, p.norm());
+  std::vector<size_t> inside;
+  for (size_t i = 0; i < xy_mm.size(); ++i) {
+    if (!std::isfinite(values_um[i]) || !xy_mm[i].allFinite())
+      throw InvalidInputError(Str("ISO 10110-5 figures: point ", i, " is not finite"));
+    if (xy_mm[i].norm() <= f.radius_mm * (1 + 1e-9)) inside.push_back(i);
+  }
+  const Eigen::Index n = static_cast<Eigen::Index>(inside.size());
+  const int radial_terms = options.radial_order / 2 + 1;
+  f.count = inside.size();
+  if (!(f.radius_mm > 0) || n < radial_terms + 3)
+    throw InvalidInputError(Str("ISO 10110-5 figures: ", n, " points within ", f.radius_mm,
+                                " mm, too few"));
+  // Columns 1, x/R, y/R, rho^2 (scaled so that the fits are well conditioned).
+  Eigen::MatrixXd sphere(n, 4);
+  Eigen::MatrixXd radial(n, radial_terms);
+  Eigen::VectorXd d(n);
+  for (Eigen::Index r = 0; r < n; ++r) {
+    const Vec2 p = xy_mm[inside[static_cast<size_t>(r)]] / f.radius_mm;
+    const double rho = p.norm();
+    sphere.row(r) << 1.0, p.x(), p.y(), rho * rho;
+    for (int k = 0; k < radial_terms; ++k) radial(r, k) = ZernikeRadial(2 * k, 0, rho);
+    d(r) = values_um[inside[static_cast<size_t>(r)]];
+  }
+  const Eigen::MatrixXd tilt = sphere.leftCols(3);
+  const Eigen::VectorXd t = d - tilt * Solve(tilt, d, "piston and tilt");
+  const Eigen::VectorXd s_coef = Solve(sphere, d, "best-fit sphere");
+  const Eigen::VectorXd e = d - sphere * s_coef;
+  const Eigen::VectorXd sym = radial * Solve(radial, e, "rotationally symmetric part");
+  f.sagitta_error_um = s_coef(3);
+  f.irregularity_pv_um = Pv(e);
+  f.rotational_irregularity_pv_um = Pv(sym);
+  f.rms_total_um = Rms(t);
+  f.rms_irregularity_um = Rms(e);
+  f.rms_asymmetric_um = Rms(e - sym);
+  return f;
+}
+
+}  // namespace lensqc

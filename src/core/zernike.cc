@@ -1,0 +1,180 @@
+#include "core/zernike.h"
+
+#include <Eigen/QR>
+#include <cmath>
+#include <cstdlib>
+
+#include "core/errors.h"
+#include "core/log.h"
+
+namespace lensqc {
+namespace {
+
+constexpr int kMaxOrder = 20;  // 231 terms; the factorials below stay exact in double
+
+struct NamedTerm {
+  int j;
+  const char* name;
+  const char* key;
+};
+
+// Common names as ANSI Z80.28 and the ophthalmic literature use them; "vertical" / "horizontal"
+// refer to the y / x axis of the design frame.
+constexpr NamedTerm kNamed[] = {
+    {0, "piston", "piston"},
+    {1, "tilt y (vertical)", "tilt_y"},
+    {2, "tilt x (horizontal)", "tilt_x"},
+    {3, "astigmatism 45° (oblique)", "astigmatism_oblique"},
+    {4, "defocus", "defocus"},
+    {5, "astigmatism 0°/90° (vertical)", "astigmatism_vertical"},
+    {6, "trefoil (vertical)", "trefoil_vertical"},
+    {7, "coma (vertical)", "coma_vertical"},
+    {8, "coma (horizontal)", "coma_horizontal"},
+    {9, "trefoil (oblique)", "trefoil_oblique"},
+    {10, "quadrafoil (oblique)", "quadrafoil_oblique"},
+    {11, "secondary astigmatism (oblique)", "secondary_astigmatism_oblique"},
+    {12, "primary spherical", "spherical"},
+    {13, "secondary astigmatism (vertical)", "secondary_astigmatism_vertical"},
+    {14, "quadrafoil (vertical)", "quadrafoil_vertical"},
+    {24, "secondary spherical", "secondary_spherical"},
+    {40, "tertiary spherical", "tertiary_spherical"},
+};
+
+const NamedTerm* FindNamed(int j) {
+  for (const NamedTerm& t : kNamed)
+    if (t.j == j) return &t;
+  return nullptr;
+}
+
+double Factorial(int k) {
+  double f = 1.0;
+  for (int i = 2; i <= k; ++i) f *= i;
+  return f;
+}
+
+// R_n^|m|(rho) by its explicit sum (exact coefficients up to order 20).
+double Radial(int n, int m, double rho) {
+  m = std::abs(m);
+  double sum = 0.0;
+  for (int s = 0; s <= (n - m) / 2; ++s) {
+    const double c = Factorial(n - s) /
+                     (Factorial(s) * Factorial((n + m) / 2 - s) * Factorial((n - m) / 2 - s));
+    sum += (s % 2 ? -c : c) * std::pow(rho, n - 2 * s);
+  }
+  return sum;
+}
+
+}  // namespace
+
+double ZernikeRadial(int n, int m, double rho) { return Radial(n, m, rho); }
+
+ZernikeIndex ZernikeNm(int j) {
+  if (j < 0) throw InvalidInputError(Str("Zernike index j must be 0 or more, got ", j));
+  int n = 0;
+  while ((n + 1) * (n + 2) / 2 <= j) ++n;
+  return {n, 2 * j - n * (n + 2)};
+}
+
+int ZernikeJ(int n, int m) {
+  if (n < 0 || std::abs(m) > n || (n - m) % 2 != 0)
+    throw InvalidInputError(Str("no Zernike term (n, m) = (", n, ", ", m, ")"));
+  return (n * (n + 2) + m) / 2;
+}
+
+int ZernikeTermCount(int order) { return (order + 1) * (order + 2) / 2; }
+
+double ZernikeValue(int j, double rho, double theta_rad) {
+  const ZernikeIndex z = ZernikeNm(j);
+  const double norm = std::sqrt(2.0 * (z.n + 1) / (z.m == 0 ? 2.0 : 1.0));
+  const double radial = Radial(z.n, z.m, rho);
+  if (z.m > 0) return norm * radial * std::cos(z.m * theta_rad);
+  if (z.m < 0) return norm * radial * std::sin(-z.m * theta_rad);
+  return norm * radial;
+}
+
+std::string ZernikeName(int j) {
+  if (const NamedTerm* t = FindNamed(j)) return t->name;
+  const ZernikeIndex z = ZernikeNm(j);
+  return Str("Z(", z.n, ",", z.m, ")");
+}
+
+std::string ZernikeKey(int j) {
+  if (const NamedTerm* t = FindNamed(j)) return t->key;
+  const ZernikeIndex z = ZernikeNm(j);
+  return Str("z_", z.n, z.m < 0 ? "_minus_" : "_", std::abs(z.m));
+}
+
+bool ZernikeIsNamed(int j) { return FindNamed(j) != nullptr; }
+
+void ZernikeFitOptions::Validate() const {
+  if (order < 0 || order > kMaxOrder)
+    throw InvalidInputError(Str("option --zernike-order: expected 0 to ", kMaxOrder, ", got ",
+                                order));
+  if (!(radius_mm >= 0.0) || !std::isfinite(radius_mm))
+    throw InvalidInputError(Str("Zernike fit radius must be 0 (automatic) or more, got ",
+                                radius_mm, " mm"));
+}
+
+double ZernikeFit::Coefficient(int j) const {
+  return j >= 0 && j < static_cast<int>(coefficients.size()) ? coefficients[j] : 0.0;
+}
+
+double ZernikeFit::Evaluate(double x_mm, double y_mm) const {
+  if (!(radius_mm > 0)) return 0.0;
+  const double rho = std::hypot(x_mm, y_mm) / radius_mm;
+  const double theta = std::atan2(y_mm, x_mm);
+  double sum = 0.0;
+  for (size_t j = 0; j < coefficients.size(); ++j)
+    if (coefficients[j] != 0.0) sum += coefficients[j] * ZernikeValue(static_cast<int>(j), rho, theta);
+  return sum;
+}
+
+ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm, const std::vector<double>& values,
+                      const ZernikeFitOptions& options) {
+  options.Validate();
+  if (xy_mm.size() != values.size())
+    throw InvalidInputError(Str("Zernike fit: ", xy_mm.size(), " points but ", values.size(),
+                                " values"));
+  ZernikeFit fit;
+  fit.order = options.order;
+  fit.radius_mm = options.radius_mm;
+  if (fit.radius_mm == 0.0)
+    for (const Vec2& p : xy_mm) fit.radius_mm = std::max(fit.radius_mm, p.norm());
+  const int terms = ZernikeTermCount(options.order);
+  std::vector<size_t> inside;
+  for (size_t i = 0; i < xy_mm.size(); ++i) {
+    if (!std::isfinite(values[i]) || !xy_mm[i].allFinite())
+      throw InvalidInputError(Str("Zernike fit: point ", i, " is not finite"));
+    if (xy_mm[i].norm() <= fit.radius_mm * (1 + 1e-9))
+      inside.push_back(i);
+    else
+      ++fit.excluded_outside_radius;
+  }
+  fit.count = inside.size();
+  if (!(fit.radius_mm > 0) || static_cast<int>(inside.size()) < terms)
+    throw InvalidInputError(Str("Zernike fit: ", inside.size(), " points within ", fit.radius_mm,
+                                " mm, fewer than the ", terms, " terms of radial order ",
+                                options.order));
+  Eigen::MatrixXd a(static_cast<Eigen::Index>(inside.size()), terms);
+  Eigen::VectorXd b(static_cast<Eigen::Index>(inside.size()));
+  for (size_t r = 0; r < inside.size(); ++r) {
+    const Vec2& p = xy_mm[inside[r]];
+    const double rho = p.norm() / fit.radius_mm, theta = std::atan2(p.y(), p.x());
+    for (int j = 0; j < terms; ++j) a(static_cast<Eigen::Index>(r), j) = ZernikeValue(j, rho, theta);
+    b(static_cast<Eigen::Index>(r)) = values[inside[r]];
+  }
+  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
+  const Eigen::VectorXd diag = qr.matrixR().diagonal().cwiseAbs();
+  fit.condition_estimate = diag.minCoeff() > 0 ? diag.maxCoeff() / diag.minCoeff() : INFINITY;
+  if (qr.rank() < terms || fit.condition_estimate > 1e8)
+    throw InvalidInputError(Str("Zernike fit: the ", inside.size(), " points within ",
+                                fit.radius_mm, " mm do not determine the ", terms,
+                                " terms of radial order ", options.order,
+                                " (not spread over the disk); use a lower order"));
+  const Eigen::VectorXd c = qr.solve(b);
+  fit.coefficients.assign(c.data(), c.data() + c.size());
+  fit.residual_rms = std::sqrt((a * c - b).squaredNorm() / static_cast<double>(inside.size()));
+  return fit;
+}
+
+}  // namespace lensqc

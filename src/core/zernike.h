@@ -1,0 +1,81 @@
+// Zernike decomposition of a form error over a circular aperture, in the ophthalmic convention of
+// ANSI Z80.28 / ISO 24157 (the OSA single index j), and the series it fits.
+//
+// Convention (README "Form language"):
+// - Polar coordinates in the design frame: rho = r / R with r = sqrt(x^2 + y^2) and R the fit
+//   radius; theta = atan2(y, x), counter-clockwise from +x seen from +z (the measured side).
+// - Z_j = N_n^m R_n^|m|(rho) cos(m theta) for m >= 0 and N_n^m R_n^|m|(rho) sin(|m| theta) for
+//   m < 0, N_n^m = sqrt(2 (n + 1) / (1 + delta_m0)): orthonormal on the unit disk (the mean of
+//   Z_j Z_k over the disk is delta_jk), so c_j is the RMS contribution of term j.
+// - j = (n (n + 2) + m) / 2, n = 0..order, m = -n, -n + 2, ..., n: order 8 is 45 terms.
+//   j = 1 is Z(1,-1) = 2 rho sin(theta) = 2 y / R (tilt about x, "tilt y"), j = 4 defocus
+//   sqrt(3) (2 rho^2 - 1), j = 5 Z(2,2) = sqrt(6) rho^2 cos(2 theta).
+// The coefficients are in the unit of the values fitted (µm for deviations).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "core/geometry.h"
+
+namespace lensqc {
+
+inline constexpr const char* kZernikeOrdering = "ANSI Z80.28 / OSA single index j";
+inline constexpr const char* kZernikeNormalisation = "orthonormal on the unit disk";
+
+// The (n, m) of OSA index j, and back. Throw InvalidInputError for j < 0 or an invalid (n, m).
+struct ZernikeIndex {
+  int n = 0;  // radial order
+  int m = 0;  // azimuthal frequency, negative for the sin terms
+};
+ZernikeIndex ZernikeNm(int j);
+int ZernikeJ(int n, int m);
+// Number of terms up to radial order n: (n + 1) (n + 2) / 2.
+int ZernikeTermCount(int order);
+
+// The radial polynomial R_n^|m|(rho) (n - |m| even, 0 <= |m| <= n), unnormalised: R_n^m(1) = 1.
+double ZernikeRadial(int n, int m, double rho);
+// Z_j at (rho, theta) (any rho, the polynomial is extrapolated beyond 1).
+double ZernikeValue(int j, double rho, double theta_rad);
+
+// The term's name for reports, e.g. "defocus", "astigmatism 0°/90° (vertical)"; for terms without a
+// common name "Z(n,m)". Key: the same as an identifier for JSON and CSV columns ("defocus",
+// "astigmatism_vertical", ...; "z_n_m" / "z_n_minus_m" without a common name).
+std::string ZernikeName(int j);
+std::string ZernikeKey(int j);
+// True if the term has a common name (j 0..14, and the secondary and tertiary spherical terms).
+bool ZernikeIsNamed(int j);
+
+struct ZernikeFitOptions {
+  int order = 8;           // highest radial order n fitted (0..20); 8 gives 45 terms
+  double radius_mm = 0.0;  // fit radius R (> 0); 0: the largest radius among the points
+  // Validates; throws InvalidInputError naming the option as the user types it.
+  void Validate() const;
+};
+
+struct ZernikeFit {
+  std::string ordering = kZernikeOrdering;
+  std::string normalisation = kZernikeNormalisation;
+  double radius_mm = 0.0;            // R the coordinates were normalised by
+  int order = 0;                     // highest radial order fitted
+  std::vector<double> coefficients;  // c_0 .. c_{J-1}, the unit of the values (µm)
+  double residual_rms = 0.0;         // RMS of value - series over the points fitted
+  size_t count = 0;                  // points fitted (within R)
+  size_t excluded_outside_radius = 0;  // points beyond R (not fitted)
+  double condition_estimate = 0.0;   // max/min |diagonal of R| of the pivoted QR (1 ideal)
+
+  // The fitted series at design (x, y) in mm; beyond R it is the polynomial extrapolated.
+  double Evaluate(double x_mm, double y_mm) const;
+  // Coefficient j, 0 when j is beyond the fitted terms.
+  double Coefficient(int j) const;
+};
+
+// Least-squares fit of values[i] at design (x, y) = xy_mm[i] by the Zernike terms up to
+// options.order over the disk of radius R, solved by column-pivoting Householder QR of the design
+// matrix. Points beyond R (1e-9 relative slack) are not fitted and are counted. Throws
+// InvalidInputError if the sizes differ, a value is not finite, fewer points than terms lie
+// within R, or the points do not determine every term (rank deficient: not spread over the disk).
+ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm, const std::vector<double>& values,
+                      const ZernikeFitOptions& options = {});
+
+}  // namespace lensqc
