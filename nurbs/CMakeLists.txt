@@ -5,6 +5,7 @@ add_library(lensqc_nurbs
   occt_guard.cc
   face_surface.cc
   sample_designs.cc
+  sag_grid_design.cc  # DCS sag grids as designs (issue 15)
 )
 target_include_directories(lensqc_nurbs PUBLIC ${PROJECT_SOURCE_DIR})
 target_include_directories(lensqc_nurbs SYSTEM PRIVATE ${OpenCASCADE_INCLUDE_DIR})

@@ -51,11 +51,12 @@
 #include "nurbs/design.h"
 #include "nurbs/face_surface.h"
 #include "nurbs/occt_guard.h"
+#include "nurbs/sag_grid_design.h"
 
 namespace lensqc::nurbs {
 namespace {
 
-enum class Format { kStep, kIges, kUnknown };
+enum class Format { kStep, kIges, kSdf, kUnknown };
 
 std::mutex& ExchangeMutex() {
   static std::mutex m;
@@ -107,6 +108,7 @@ Format FormatOf(const std::filesystem::path& path) {
                  [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
   if (ext == ".step" || ext == ".stp") return Format::kStep;
   if (ext == ".iges" || ext == ".igs") return Format::kIges;
+  if (ext == ".sdf") return Format::kSdf;  // a DCS sag grid (nurbs/sag_grid_design.h)
   return Format::kUnknown;
 }
 
@@ -330,9 +332,15 @@ Design ReadDesign(const std::filesystem::path& path, const DesignReadOptions& op
   const std::string where = path.string();
   OpenForReading(path);  // missing, a folder or unreadable: said before anything else
   const Format format = FormatOf(path);
+  if (format == Format::kSdf) {
+    if (options.face && *options.face != 0)
+      throw InvalidInputError(Str(where, ": face ", *options.face,
+                                  " requested but a sag grid has 1 face (index 0)"));
+    return ReadSagGridDesign(path);
+  }
   if (format == Format::kUnknown)
     throw InvalidInputError(where + ": unknown extension '" + path.extension().string() +
-                            "' (expected .step, .stp, .iges or .igs)");
+                            "' (expected .step, .stp, .iges, .igs or .sdf)");
   if (format == Format::kIges) CheckIgesComplete(path);
   if (format == Format::kStep) CheckStepNesting(path);
   Design design;
@@ -385,7 +393,7 @@ void WriteDesign(const ExactSurface& surface, const std::filesystem::path& path)
     throw InvalidInputError(where + ": WriteDesign needs a surface made by lensqc::nurbs (" +
                             surface.Describe() + ")");
   const Format format = FormatOf(path);
-  if (format == Format::kUnknown)
+  if (format == Format::kUnknown || format == Format::kSdf)
     throw InvalidInputError(where + ": unknown extension '" + path.extension().string() +
                             "' (expected .step, .stp, .iges or .igs)");
   std::error_code ec;

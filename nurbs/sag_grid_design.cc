@@ -1,0 +1,235 @@
+#include "nurbs/sag_grid_design.h"
+
+#include <BRepBuilderAPI_MakeFace.hxx>
+#include <BRepGProp.hxx>
+#include <GProp_GProps.hxx>
+#include <Geom_BSplineSurface.hxx>
+#include <Precision.hxx>
+#include <Standard_Failure.hxx>
+#include <TColStd_Array1OfInteger.hxx>
+#include <TColStd_Array1OfReal.hxx>
+#include <TColgp_Array2OfPnt.hxx>
+#include <TopoDS_Face.hxx>
+#include <Eigen/LU>
+#include <cmath>
+#include <vector>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "nurbs/face_surface.h"
+
+namespace lensqc::nurbs {
+namespace {
+
+// The largest rectangle of known nodes (maximal rectangle under the histogram of known runs per
+// column, one row at a time); ties go to the rectangle whose centre is nearest the grid centre.
+SagGridCoverage LargestKnownRectangle(const SagGrid& g) {
+  SagGridCoverage best;
+  long best_area = 0;
+  double best_offset = 0;
+  std::vector<int> height(static_cast<size_t>(g.columns), 0);
+  const double cc = 0.5 * (g.columns - 1), cr = 0.5 * (g.rows - 1);
+  for (int r = 0; r < g.rows; ++r) {
+    for (int c = 0; c < g.columns; ++c)
+      height[static_cast<size_t>(c)] = std::isfinite(g.At(c, r)) ? height[static_cast<size_t>(c)] + 1 : 0;
+    // Every maximal rectangle with its bottom on row r: for each column, the widest run of
+    // columns at least as high (quadratic in the columns; grids are a few hundred wide).
+    for (int c = 0; c < g.columns; ++c) {
+      const int h = height[static_cast<size_t>(c)];
+      if (h == 0) continue;
+      int left = c, right = c;
+      while (left > 0 && height[static_cast<size_t>(left - 1)] >= h) --left;
+      while (right + 1 < g.columns && height[static_cast<size_t>(right + 1)] >= h) ++right;
+      const long area = static_cast<long>(h) * (right - left + 1);
+      const double offset = std::hypot(0.5 * (left + right) - cc, (r - 0.5 * (h - 1)) - cr);
+      if (area > best_area || (area == best_area && offset < best_offset - 1e-12)) {
+        best_area = area;
+        best_offset = offset;
+        best.first_column = left;
+        best.last_column = right;
+        best.first_row = r - h + 1;
+        best.last_row = r;
+      }
+    }
+  }
+  best.nodes_used = static_cast<size_t>(best_area);
+  best.nodes_known = g.KnownCount();
+  return best;
+}
+
+// Cox-de Boor value of the cubic basis function i of the flat knot vector t at x (x below the
+// last knot).
+double CubicBasis(const std::vector<double>& t, int i, double x) {
+  double n[4][5] = {};
+  for (int k = 0; k < 4; ++k) n[0][k] = (t[i + k] <= x && x < t[i + k + 1]) ? 1.0 : 0.0;
+  const auto ratio = [](double a, double b) { return b > 0 ? a / b : 0.0; };
+  for (int p = 1; p <= 3; ++p)
+    for (int k = 0; k + p < 4; ++k)
+      n[p][k] = ratio(x - t[i + k], t[i + k + p] - t[i + k]) * n[p - 1][k] +
+                ratio(t[i + k + p + 1] - x, t[i + k + p + 1] - t[i + k + 1]) * n[p - 1][k + 1];
+  return n[3][0];
+}
+
+// The complete cubic spline through `nodes` equally spaced abscissae: poles from node values
+// and the two end slopes. Knots at the nodes (end knots of multiplicity 4).
+class CompleteSpline {
+ public:
+  CompleteSpline(double start, double step, int nodes) : step_(step), nodes_(nodes) {
+    for (int i = 0; i < nodes; ++i) node_.push_back(start + i * step);
+    for (int k = 0; k < 3; ++k) flat_.push_back(node_.front());
+    flat_.insert(flat_.end(), node_.begin(), node_.end());
+    for (int k = 0; k < 3; ++k) flat_.push_back(node_.back());
+    const int poles = nodes + 2;
+    Eigen::MatrixXd a = Eigen::MatrixXd::Zero(poles, poles);
+    a(0, 0) = 1;
+    a(1, 0) = -3 / step;
+    a(1, 1) = 3 / step;
+    for (int i = 1; i + 1 < nodes; ++i)
+      for (int j = std::max(0, i - 1); j <= std::min(poles - 1, i + 3); ++j)
+        a(i + 1, j) = CubicBasis(flat_, j, node_[static_cast<size_t>(i)]);
+    a(poles - 2, poles - 2) = -3 / step;
+    a(poles - 2, poles - 1) = 3 / step;
+    a(poles - 1, poles - 1) = 1;
+    lu_.compute(a);
+  }
+  int Poles() const { return nodes_ + 2; }
+  const std::vector<double>& Nodes() const { return node_; }
+
+  // Poles of the spline with `values` at the nodes and slopes `d0`, `d1` at the ends.
+  Eigen::VectorXd Solve(const Eigen::VectorXd& values, double d0, double d1) const {
+    Eigen::VectorXd b(Poles());
+    b(0) = values(0);
+    b(1) = d0;
+    for (int i = 1; i + 1 < nodes_; ++i) b(i + 1) = values(i);
+    b(Poles() - 2) = d1;
+    b(Poles() - 1) = values(nodes_ - 1);
+    return lu_.solve(b);
+  }
+  // One-sided four-point differences (error O(h^3)) for the end slopes of node values.
+  double StartSlope(const Eigen::VectorXd& f) const {
+    return (-11 * f(0) + 18 * f(1) - 9 * f(2) + 2 * f(3)) / (6 * step_);
+  }
+  double EndSlope(const Eigen::VectorXd& f) const {
+    const Eigen::Index n = f.size();
+    return (11 * f(n - 1) - 18 * f(n - 2) + 9 * f(n - 3) - 2 * f(n - 4)) / (6 * step_);
+  }
+
+ private:
+  double step_;
+  int nodes_;
+  std::vector<double> node_, flat_;
+  Eigen::PartialPivLU<Eigen::MatrixXd> lu_;
+};
+
+TopoDS_Face InterpolatedFace(const SagGrid& g, const SagGridCoverage& cov) {
+  const int nx = cov.last_column - cov.first_column + 1;
+  const int ny = cov.last_row - cov.first_row + 1;
+  const double hx = g.width_mm / (g.columns - 1), hy = g.height_mm / (g.rows - 1);
+  // Parameters increase with x and y: i along x from first_column, j along y from last_row up.
+  const CompleteSpline sx(g.X(cov.first_column), hx, nx), sy(g.Y(cov.last_row), hy, ny);
+  Eigen::MatrixXd f(nx, ny);
+  for (int i = 0; i < nx; ++i)
+    for (int j = 0; j < ny; ++j) f(i, j) = g.At(cov.first_column + i, cov.last_row - j);
+  // y-slopes along the first and last grid row of the rectangle (j = 0 and ny - 1).
+  Eigen::MatrixXd fy(nx, 2);
+  for (int i = 0; i < nx; ++i) {
+    const Eigen::VectorXd column = f.row(i).transpose();
+    fy(i, 0) = sy.StartSlope(column);
+    fy(i, 1) = sy.EndSlope(column);
+  }
+  Eigen::MatrixXd q(sx.Poles(), ny), qy(sx.Poles(), 2);
+  for (int j = 0; j < ny; ++j) {
+    const Eigen::VectorXd row = f.col(j);
+    q.col(j) = sx.Solve(row, sx.StartSlope(row), sx.EndSlope(row));
+  }
+  for (int end = 0; end < 2; ++end) {
+    const Eigen::VectorXd slopes = fy.col(end);
+    qy.col(end) = sx.Solve(slopes, sx.StartSlope(slopes), sx.EndSlope(slopes));
+  }
+  // Pole abscissae: the spline of x itself (slope 1) is x, so the parameters are x and y in mm.
+  const auto coords = [](const CompleteSpline& s) {
+    Eigen::VectorXd v(static_cast<Eigen::Index>(s.Nodes().size()));
+    for (size_t i = 0; i < s.Nodes().size(); ++i) v(static_cast<Eigen::Index>(i)) = s.Nodes()[i];
+    return s.Solve(v, 1.0, 1.0);
+  };
+  const Eigen::VectorXd cx = coords(sx), cy = coords(sy);
+  TColgp_Array2OfPnt poles(1, sx.Poles(), 1, sy.Poles());
+  for (int k = 0; k < sx.Poles(); ++k) {
+    const Eigen::VectorXd col = sy.Solve(q.row(k).transpose(), qy(k, 0), qy(k, 1));
+    for (int l = 0; l < sy.Poles(); ++l) poles(k + 1, l + 1) = gp_Pnt(cx(k), cy(l), col(l));
+  }
+  const auto knots = [](const CompleteSpline& s, TColStd_Array1OfReal& k, TColStd_Array1OfInteger& m) {
+    const int n = static_cast<int>(s.Nodes().size());
+    for (int i = 0; i < n; ++i) {
+      k(i + 1) = s.Nodes()[static_cast<size_t>(i)];
+      m(i + 1) = (i == 0 || i == n - 1) ? 4 : 1;
+    }
+  };
+  TColStd_Array1OfReal uk(1, nx), vk(1, ny);
+  TColStd_Array1OfInteger um(1, nx), vm(1, ny);
+  knots(sx, uk, um);
+  knots(sy, vk, vm);
+  Handle(Geom_BSplineSurface) s = new Geom_BSplineSurface(poles, uk, vk, um, vm, 3, 3);
+  BRepBuilderAPI_MakeFace make(s, Precision::Confusion());
+  if (!make.IsDone()) throw SolverError("sag grid: OpenCASCADE could not make a face");
+  return make.Face();
+}
+
+}  // namespace
+
+std::shared_ptr<const ExactSurface> MakeSagGridSurface(const SagGrid& grid,
+                                                       const std::string& description,
+                                                       SagGridCoverage* coverage) {
+  grid.Validate(description);
+  const SagGridCoverage cov = LargestKnownRectangle(grid);
+  if (cov.last_column - cov.first_column < 3 || cov.last_row - cov.first_row < 3)
+    throw InvalidInputError(Str(description, ": no 4 x 4 block of known nodes to interpolate (",
+                                cov.nodes_known, " of ", grid.z_mm.size(), " nodes known)"));
+  if (coverage) *coverage = cov;
+  try {
+    return internal::MakeFaceSurface(
+        InterpolatedFace(grid, cov),
+        Str("bicubic interpolation of columns ", cov.first_column, "-", cov.last_column, ", rows ",
+            cov.first_row, "-", cov.last_row, " of ", description));
+  } catch (const Standard_Failure& e) {
+    throw SolverError(Str(description, ": OpenCASCADE failed on the sag grid surface: ",
+                          e.GetMessageString()));
+  }
+}
+
+Design ReadSagGridDesign(const std::filesystem::path& path) {
+  const std::string where = path.string();
+  const SagGrid grid = ReadSagGrid(path);
+  SagGridCoverage cov;
+  Design design;
+  design.path = path;
+  design.format = "SDF";
+  design.declared_unit = "mm";
+  design.surface = MakeSagGridSurface(grid, where, &cov);
+  FaceInfo info;
+  info.index = 0;
+  info.surface_type = "BSplineSurface";
+  const TopoDS_Face* face = internal::FaceOf(*design.surface);
+  GProp_GProps props;
+  BRepGProp::SurfaceProperties(*face, props);
+  info.area_mm2 = props.Mass();
+  const gp_Pnt c = props.CentreOfMass();
+  info.centroid = Vec3(c.X(), c.Y(), c.Z());
+  info.bounds = design.surface->Bounds();
+  info.projected_area_xy_mm2 = internal::ProjectedAreaXy(*design.surface);
+  design.faces.push_back(info);
+  design.face_index = 0;
+  design.selection_rule =
+      Str("sag grid ", grid.eye, " ", grid.surface, " ", grid.columns, " x ", grid.rows, " nodes over ",
+          grid.width_mm, " x ", grid.height_mm, " mm; bicubic interpolation of columns ",
+          cov.first_column, "-", cov.last_column, ", rows ", cov.first_row, "-", cov.last_row,
+          " (", cov.nodes_used, " of ", cov.nodes_known, " known nodes",
+          cov.nodes_used < cov.nodes_known ? ": the largest fully known rectangle" : "", ")");
+  if (cov.nodes_used < cov.nodes_known)
+    LogWarning(where, ": ", cov.nodes_known - cov.nodes_used,
+               " known nodes lie outside the largest fully known rectangle and are not used");
+  LogInfo("read ", where, " (SDF): ", design.selection_rule);
+  return design;
+}
+
+}  // namespace lensqc::nurbs
