@@ -1,1 +1,1 @@
-lensqc_add_test(reports_test SOURCES reports_test.cc LIBS lensqc_reports opencv_core opencv_imgcodecs)
+lensqc_add_test(reports_test SOURCES reports_test.cc zernike_chart_test.cc LIBS lensqc_reports opencv_core opencv_imgcodecs)
