@@ -21,6 +21,8 @@
 namespace lensqc::nurbs {
 namespace {
 
+constexpr int kMaxNodes = 2001;
+
 // The largest rectangle of known nodes (maximal rectangle under the histogram of known runs per
 // column, one row at a time); ties go to the rectangle whose centre is nearest the grid centre.
 SagGridCoverage LargestKnownRectangle(const SagGrid& g) {
@@ -33,13 +35,26 @@ SagGridCoverage LargestKnownRectangle(const SagGrid& g) {
     for (int c = 0; c < g.columns; ++c)
       height[static_cast<size_t>(c)] = std::isfinite(g.At(c, r)) ? height[static_cast<size_t>(c)] + 1 : 0;
     // Every maximal rectangle with its bottom on row r: for each column, the widest run of
-    // columns at least as high (quadratic in the columns; grids are a few hundred wide).
+    // columns at least as high, from two monotonic stacks (linear in the columns).
+    std::vector<int> lefts(static_cast<size_t>(g.columns)), rights(static_cast<size_t>(g.columns));
+    std::vector<int> stack;
+    for (int c = 0; c < g.columns; ++c) {
+      while (!stack.empty() && height[static_cast<size_t>(stack.back())] >= height[static_cast<size_t>(c)])
+        stack.pop_back();
+      lefts[static_cast<size_t>(c)] = stack.empty() ? 0 : stack.back() + 1;
+      stack.push_back(c);
+    }
+    stack.clear();
+    for (int c = g.columns - 1; c >= 0; --c) {
+      while (!stack.empty() && height[static_cast<size_t>(stack.back())] >= height[static_cast<size_t>(c)])
+        stack.pop_back();
+      rights[static_cast<size_t>(c)] = stack.empty() ? g.columns - 1 : stack.back() - 1;
+      stack.push_back(c);
+    }
     for (int c = 0; c < g.columns; ++c) {
       const int h = height[static_cast<size_t>(c)];
       if (h == 0) continue;
-      int left = c, right = c;
-      while (left > 0 && height[static_cast<size_t>(left - 1)] >= h) --left;
-      while (right + 1 < g.columns && height[static_cast<size_t>(right + 1)] >= h) ++right;
+      const int left = lefts[static_cast<size_t>(c)], right = rights[static_cast<size_t>(c)];
       const long area = static_cast<long>(h) * (right - left + 1);
       const double offset = std::hypot(0.5 * (left + right) - cc, (r - 0.5 * (h - 1)) - cr);
       if (area > best_area || (area == best_area && offset < best_offset - 1e-12)) {
@@ -185,6 +200,13 @@ std::shared_ptr<const ExactSurface> MakeSagGridSurface(const SagGrid& grid,
   if (cov.last_column - cov.first_column < 3 || cov.last_row - cov.first_row < 3)
     throw InvalidInputError(Str(description, ": no 4 x 4 block of known nodes to interpolate (",
                                 cov.nodes_known, " of ", grid.z_mm.size(), " nodes known)"));
+  // The spline's collocation systems are solved densely: beyond 2001 nodes a side the memory
+  // (32 MB at 2001) and time grow as the square and cube; 2001 is 100 mm at 0.05 mm.
+  if (cov.last_column - cov.first_column >= kMaxNodes || cov.last_row - cov.first_row >= kMaxNodes)
+    throw InvalidInputError(Str(description, ": the known nodes span ",
+                                cov.last_column - cov.first_column + 1, " x ",
+                                cov.last_row - cov.first_row + 1, "; a sag grid design has at most ",
+                                kMaxNodes, " nodes a side"));
   if (coverage) *coverage = cov;
   try {
     return internal::MakeFaceSurface(

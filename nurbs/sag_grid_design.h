@@ -7,7 +7,7 @@
 // - Unknown nodes ('?'): a B-spline needs a full rectangle of values, and inventing values would
 //   pass them off as the design. The surface covers the LARGEST RECTANGLE OF KNOWN NODES (ties:
 //   the one nearest the grid centre); known nodes outside it are not used, and the count is said.
-//   At least 4 x 4 known nodes are needed.
+//   At least 4 x 4 known nodes are needed, at most 2001 a side.
 #pragma once
 
 #include <cstddef>
@@ -30,7 +30,7 @@ struct SagGridCoverage {
 
 // The interpolating surface (an ExactSurface like a STEP face: WriteDesign can write it).
 // `description` ends Describe(). Throws InvalidInputError (naming `description`) if the grid is
-// invalid or no 4 x 4 rectangle of known nodes exists.
+// invalid, no 4 x 4 rectangle of known nodes exists, or it is wider than 2001 nodes.
 std::shared_ptr<const ExactSurface> MakeSagGridSurface(const SagGrid& grid,
                                                        const std::string& description,
                                                        SagGridCoverage* coverage = nullptr);

@@ -150,13 +150,14 @@ SagGrid ParseSagGrid(const std::string& text, const std::string& where) {
         throw InvalidInputError(AtLine(where, number, Str("SURFMT grid ", grid.columns, " x ", grid.rows,
                                                           ": expected 2 to 100000 nodes each way, "
                                                           "at most 5e7 in all")));
-      try {
-        grid.z_mm.assign(static_cast<size_t>(grid.columns) * grid.rows, 0.0);
-        grid.Validate("SURFMT");
+      try {  // the header's fields alone: nothing is allocated from counts the file claims
+        SagGrid header = grid;
+        header.columns = header.rows = 2;
+        header.z_mm.assign(4, 0.0);
+        header.Validate("SURFMT");
       } catch (const InvalidInputError& e) {
         throw InvalidInputError(AtLine(where, number, e.what()));
       }
-      grid.z_mm.clear();
       have_header = true;
       header_line = number;
     } else if (label == "ZZ") {
