@@ -5,6 +5,9 @@ add_library(lensqc_qc
   check_output.cc
   criteria.cc
   history.cc
+  # Form language (issue 15): the generator's correction grid and the form JSON/columns.
+  correction.cc
+  form_json.cc
 )
 target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc
