@@ -21,8 +21,10 @@ nurbs::DesignReadOptions DesignOptionsFrom(const Args& args) {
 }
 
 int RunInfo(const std::vector<std::string>& argv) {
-  Args args("info", "Lists the faces of a STEP or IGES design and the one lensqc checks.");
-  args.Positional("DESIGN", "STEP (.step, .stp) or IGES (.iges, .igs) file")
+  Args args("info",
+            "Lists the faces of a STEP or IGES design (or the interpolated surface of a DCS sag "
+            "grid) and the one lensqc checks.");
+  args.Positional("DESIGN", "STEP (.step, .stp), IGES (.iges, .igs) or DCS sag grid (.sdf) file")
       .Option("face", "K", "force face K (0-based) instead of the selection rule");
   AddLoggingOptions(args);
   if (!args.Parse(argv)) return kExitOk;

@@ -119,6 +119,7 @@ TEST(Zernike, AstigmatismGivesC5OfASqrt6) {
   EXPECT_LT(std::abs(fit.Coefficient(0)), 1e-9);
   EXPECT_LT(fit.residual_rms, 1e-12);
   EXPECT_LT(fit.condition_estimate, 20);
+  std::printf("order 8 on 2821 raster points: QR condition estimate %.2f\n", fit.condition_estimate);
   // The series reproduces the form anywhere inside.
   EXPECT_NEAR(fit.Evaluate(10, -5), a * (100 - 25) / (kR * kR), 1e-12);
 }
