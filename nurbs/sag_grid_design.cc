@@ -2,6 +2,7 @@
 
 #include <BRepBuilderAPI_MakeFace.hxx>
 #include <BRepGProp.hxx>
+#include <Eigen/LU>
 #include <GProp_GProps.hxx>
 #include <Geom_BSplineSurface.hxx>
 #include <Precision.hxx>
@@ -10,7 +11,6 @@
 #include <TColStd_Array1OfReal.hxx>
 #include <TColgp_Array2OfPnt.hxx>
 #include <TopoDS_Face.hxx>
-#include <Eigen/LU>
 #include <cmath>
 #include <vector>
 
@@ -33,20 +33,23 @@ SagGridCoverage LargestKnownRectangle(const SagGrid& g) {
   const double cc = 0.5 * (g.columns - 1), cr = 0.5 * (g.rows - 1);
   for (int r = 0; r < g.rows; ++r) {
     for (int c = 0; c < g.columns; ++c)
-      height[static_cast<size_t>(c)] = std::isfinite(g.At(c, r)) ? height[static_cast<size_t>(c)] + 1 : 0;
+      height[static_cast<size_t>(c)] =
+          std::isfinite(g.At(c, r)) ? height[static_cast<size_t>(c)] + 1 : 0;
     // Every maximal rectangle with its bottom on row r: for each column, the widest run of
     // columns at least as high, from two monotonic stacks (linear in the columns).
     std::vector<int> lefts(static_cast<size_t>(g.columns)), rights(static_cast<size_t>(g.columns));
     std::vector<int> stack;
     for (int c = 0; c < g.columns; ++c) {
-      while (!stack.empty() && height[static_cast<size_t>(stack.back())] >= height[static_cast<size_t>(c)])
+      while (!stack.empty() &&
+             height[static_cast<size_t>(stack.back())] >= height[static_cast<size_t>(c)])
         stack.pop_back();
       lefts[static_cast<size_t>(c)] = stack.empty() ? 0 : stack.back() + 1;
       stack.push_back(c);
     }
     stack.clear();
     for (int c = g.columns - 1; c >= 0; --c) {
-      while (!stack.empty() && height[static_cast<size_t>(stack.back())] >= height[static_cast<size_t>(c)])
+      while (!stack.empty() &&
+             height[static_cast<size_t>(stack.back())] >= height[static_cast<size_t>(c)])
         stack.pop_back();
       rights[static_cast<size_t>(c)] = stack.empty() ? g.columns - 1 : stack.back() - 1;
       stack.push_back(c);
@@ -173,7 +176,8 @@ TopoDS_Face InterpolatedFace(const SagGrid& g, const SagGridCoverage& cov) {
     const Eigen::VectorXd col = sy.Solve(q.row(k).transpose(), qy(k, 0), qy(k, 1));
     for (int l = 0; l < sy.Poles(); ++l) poles(k + 1, l + 1) = gp_Pnt(cx(k), cy(l), col(l));
   }
-  const auto knots = [](const CompleteSpline& s, TColStd_Array1OfReal& k, TColStd_Array1OfInteger& m) {
+  const auto knots = [](const CompleteSpline& s, TColStd_Array1OfReal& k,
+                        TColStd_Array1OfInteger& m) {
     const int n = static_cast<int>(s.Nodes().size());
     for (int i = 0; i < n; ++i) {
       k(i + 1) = s.Nodes()[static_cast<size_t>(i)];
@@ -205,8 +209,8 @@ std::shared_ptr<const ExactSurface> MakeSagGridSurface(const SagGrid& grid,
   if (cov.last_column - cov.first_column >= kMaxNodes || cov.last_row - cov.first_row >= kMaxNodes)
     throw InvalidInputError(Str(description, ": the known nodes span ",
                                 cov.last_column - cov.first_column + 1, " x ",
-                                cov.last_row - cov.first_row + 1, "; a sag grid design has at most ",
-                                kMaxNodes, " nodes a side"));
+                                cov.last_row - cov.first_row + 1,
+                                "; a sag grid design has at most ", kMaxNodes, " nodes a side"));
   if (coverage) *coverage = cov;
   try {
     return internal::MakeFaceSurface(
@@ -214,8 +218,8 @@ std::shared_ptr<const ExactSurface> MakeSagGridSurface(const SagGrid& grid,
         Str("bicubic interpolation of columns ", cov.first_column, "-", cov.last_column, ", rows ",
             cov.first_row, "-", cov.last_row, " of ", description));
   } catch (const Standard_Failure& e) {
-    throw SolverError(Str(description, ": OpenCASCADE failed on the sag grid surface: ",
-                          e.GetMessageString()));
+    throw SolverError(
+        Str(description, ": OpenCASCADE failed on the sag grid surface: ", e.GetMessageString()));
   }
 }
 
@@ -241,12 +245,12 @@ Design ReadSagGridDesign(const std::filesystem::path& path) {
   info.projected_area_xy_mm2 = internal::ProjectedAreaXy(*design.surface);
   design.faces.push_back(info);
   design.face_index = 0;
-  design.selection_rule =
-      Str("sag grid ", grid.eye, " ", grid.surface, " ", grid.columns, " x ", grid.rows, " nodes over ",
-          grid.width_mm, " x ", grid.height_mm, " mm; bicubic interpolation of columns ",
-          cov.first_column, "-", cov.last_column, ", rows ", cov.first_row, "-", cov.last_row,
-          " (", cov.nodes_used, " of ", cov.nodes_known, " known nodes",
-          cov.nodes_used < cov.nodes_known ? ": the largest fully known rectangle" : "", ")");
+  design.selection_rule = Str(
+      "sag grid ", grid.eye, " ", grid.surface, " ", grid.columns, " x ", grid.rows, " nodes over ",
+      grid.width_mm, " x ", grid.height_mm, " mm; bicubic interpolation of columns ",
+      cov.first_column, "-", cov.last_column, ", rows ", cov.first_row, "-", cov.last_row, " (",
+      cov.nodes_used, " of ", cov.nodes_known, " known nodes",
+      cov.nodes_used < cov.nodes_known ? ": the largest fully known rectangle" : "", ")");
   if (cov.nodes_used < cov.nodes_known)
     LogWarning(where, ": ", cov.nodes_known - cov.nodes_used,
                " known nodes lie outside the largest fully known rectangle and are not used");

@@ -55,17 +55,18 @@ ZernikeChart MakeZernikeChart(const ZernikeFit& fit) {
   ZernikeChart chart;
   for (int j = 0; j < static_cast<int>(fit.coefficients.size()); ++j)
     if (ZernikeIsNamed(j))
-      chart.bars.push_back({Str("j", j, "  ", Ascii(ZernikeName(j))), fit.coefficients[static_cast<size_t>(j)]});
+      chart.bars.push_back(
+          {Str("j", j, "  ", Ascii(ZernikeName(j))), fit.coefficients[static_cast<size_t>(j)]});
   return chart;
 }
 
-void DrawZernikeChart(const ZernikeChart& chart, cv::Mat& image, int x, int y, int width,
-                      int height) {
+void DrawZernikeChart(
+    const ZernikeChart& chart, cv::Mat& image, int x, int y, int width, int height) {
   if (image.type() != CV_8UC3) throw InvalidInputError("Zernike chart: the image is not 8-bit BGR");
   if (width < 200 || height < 120 || x < 0 || y < 0 || x + width > image.cols ||
       y + height > image.rows)
-    throw InvalidInputError(Str("Zernike chart: region ", width, " x ", height, " at (", x, ", ",
-                                y, ") does not fit the ", image.cols, " x ", image.rows,
+    throw InvalidInputError(Str("Zernike chart: region ", width, " x ", height, " at (", x, ", ", y,
+                                ") does not fit the ", image.cols, " x ", image.rows,
                                 " image or is smaller than 200 x 120 px"));
   cv::Mat img = image(cv::Rect(x, y, width, height));
   img.setTo(cv::Scalar(255, 255, 255));
@@ -87,7 +88,8 @@ void DrawZernikeChart(const ZernikeChart& chart, cv::Mat& image, int x, int y, i
   if (right - left < 40 || chart.bars.empty()) return;
   const double mid = 0.5 * (left + right);
   const auto px = [&](double v) {
-    return static_cast<int>(std::lround(mid + std::clamp(v / range, -1.0, 1.0) * 0.5 * (right - left)));
+    return static_cast<int>(
+        std::lround(mid + std::clamp(v / range, -1.0, 1.0) * 0.5 * (right - left)));
   };
   // Axis: ticks and grid lines at a nice step.
   const std::vector<double> ticks = NiceTicks({-range, range}, 5);
@@ -114,8 +116,8 @@ void DrawZernikeChart(const ZernikeChart& chart, cv::Mat& image, int x, int y, i
     const int x0 = px(0), x1 = px(b.value_um);
     const int pad = std::max(1, static_cast<int>(row * 0.18));
     if (x1 != x0)
-      cv::rectangle(img, cv::Point(std::min(x0, x1), y0 + pad), cv::Point(std::max(x0, x1), y1 - pad),
-                    cv::Scalar(c.b, c.g, c.r), cv::FILLED);
+      cv::rectangle(img, cv::Point(std::min(x0, x1), y0 + pad),
+                    cv::Point(std::max(x0, x1), y1 - pad), cv::Scalar(c.b, c.g, c.r), cv::FILLED);
     char text[32];
     std::snprintf(text, sizeof text, "%.3f", b.value_um);
     cv::putText(img, text, {right + 8, cy + static_cast<int>(8 * scale / 0.5)}, kFont, scale, kInk,
@@ -124,11 +126,13 @@ void DrawZernikeChart(const ZernikeChart& chart, cv::Mat& image, int x, int y, i
   cv::rectangle(img, cv::Point(left, top), cv::Point(right, bottom), kInk, 1);
 }
 
-void WriteZernikeChartPng(const ZernikeChart& chart, int width, int height,
+void WriteZernikeChartPng(const ZernikeChart& chart,
+                          int width,
+                          int height,
                           const std::filesystem::path& png_path) {
   if (width < 200 || height < 120 || width > 4096 || height > 4096)
-    throw InvalidInputError(Str("Zernike chart: size ", width, " x ", height,
-                                " px outside 200..4096 x 120..4096"));
+    throw InvalidInputError(
+        Str("Zernike chart: size ", width, " x ", height, " px outside 200..4096 x 120..4096"));
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   DrawZernikeChart(chart, img, 0, 0, width, height);
   std::vector<uchar> png;

@@ -33,12 +33,14 @@ ZernikeChart MakeZernikeChart(const ZernikeFit& fit_um);
 // Draws the chart into the region (x, y, width, height) of an 8-bit 3-channel BGR image (the
 // report page), over a white background. Throws InvalidInputError if the region lies outside the
 // image, is smaller than 200 x 120 px, or the image is not 8-bit BGR.
-void DrawZernikeChart(const ZernikeChart& chart, cv::Mat& image, int x, int y, int width,
-                      int height);
+void DrawZernikeChart(
+    const ZernikeChart& chart, cv::Mat& image, int x, int y, int width, int height);
 
 // The chart alone as a width x height PNG (200..4096 px each), written atomically. Throws
 // InvalidInputError for a size out of range, IoError if the file cannot be written.
-void WriteZernikeChartPng(const ZernikeChart& chart, int width, int height,
+void WriteZernikeChartPng(const ZernikeChart& chart,
+                          int width,
+                          int height,
                           const std::filesystem::path& png_path);
 
 }  // namespace lensqc::reports

@@ -41,11 +41,11 @@ std::string Up3(double v) {
 
 void Iso10110Options::Validate() const {
   if (!(radius_mm >= 0.0) || !std::isfinite(radius_mm))
-    throw InvalidInputError(Str("ISO 10110-5 aperture radius must be 0 (automatic) or more, got ",
-                                radius_mm, " mm"));
+    throw InvalidInputError(
+        Str("ISO 10110-5 aperture radius must be 0 (automatic) or more, got ", radius_mm, " mm"));
   if (radial_order < 2 || radial_order > 20 || radial_order % 2 != 0)
-    throw InvalidInputError(Str("ISO 10110-5 radial order must be even, 2 to 20, got ",
-                                radial_order));
+    throw InvalidInputError(
+        Str("ISO 10110-5 radial order must be even, 2 to 20, got ", radial_order));
 }
 
 std::string Iso10110Figures::Notation() const {
@@ -59,8 +59,8 @@ Iso10110Figures ComputeIso10110Figures(const std::vector<Vec2>& xy_mm,
                                        const Iso10110Options& options) {
   options.Validate();
   if (xy_mm.size() != values_um.size())
-    throw InvalidInputError(Str("ISO 10110-5 figures: ", xy_mm.size(), " points but ",
-                                values_um.size(), " values"));
+    throw InvalidInputError(
+        Str("ISO 10110-5 figures: ", xy_mm.size(), " points but ", values_um.size(), " values"));
   Iso10110Figures f;
   f.radius_mm = options.radius_mm;
   if (f.radius_mm == 0.0)
@@ -75,8 +75,8 @@ Iso10110Figures ComputeIso10110Figures(const std::vector<Vec2>& xy_mm,
   const int radial_terms = options.radial_order / 2 + 1;
   f.count = inside.size();
   if (!(f.radius_mm > 0) || n < radial_terms + 3)
-    throw InvalidInputError(Str("ISO 10110-5 figures: ", n, " points within ", f.radius_mm,
-                                " mm, too few"));
+    throw InvalidInputError(
+        Str("ISO 10110-5 figures: ", n, " points within ", f.radius_mm, " mm, too few"));
   // Columns 1, x/R, y/R, rho^2 (scaled so that the fits are well conditioned).
   Eigen::MatrixXd sphere(n, 4);
   Eigen::MatrixXd radial(n, radial_terms);

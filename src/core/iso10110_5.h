@@ -26,20 +26,21 @@ namespace lensqc {
 
 struct Iso10110Options {
   double radius_mm = 0.0;  // aperture radius R (> 0); 0: the largest radius among the points
-  int radial_order = 8;    // the rotationally symmetric part is fitted up to rho^radial_order (2..20, even)
+  // The rotationally symmetric part is fitted up to rho^radial_order (even, 2..20).
+  int radial_order = 8;
   // Validates; throws InvalidInputError naming the option.
   void Validate() const;
 };
 
 struct Iso10110Figures {
-  double radius_mm = 0.0;             // aperture radius used
-  size_t count = 0;                   // points within the radius
-  double sagitta_error_um = 0.0;      // A, signed (see the file comment); |A| is its PV
-  double irregularity_pv_um = 0.0;    // B
+  double radius_mm = 0.0;                      // aperture radius used
+  size_t count = 0;                            // points within the radius
+  double sagitta_error_um = 0.0;               // A, signed (see the file comment); |A| is its PV
+  double irregularity_pv_um = 0.0;             // B
   double rotational_irregularity_pv_um = 0.0;  // C
-  double rms_total_um = 0.0;          // RMSt: after piston and tilt
-  double rms_irregularity_um = 0.0;   // RMSi: after the best-fit sphere
-  double rms_asymmetric_um = 0.0;     // RMSa: the non-rotationally-symmetric part of the irregularity
+  double rms_total_um = 0.0;                   // RMSt: after piston and tilt
+  double rms_irregularity_um = 0.0;            // RMSi: after the best-fit sphere
+  double rms_asymmetric_um = 0.0;  // RMSa: the non-rotationally-symmetric part of the irregularity
 
   // "3/A(B/C) RMSt<Dt; RMSi<Di; RMSa<Da", each figure in µm rounded UP to 0.001 µm (1 nm), so
   // that the line reads as the tightest specification of this form that the surface meets;

@@ -56,19 +56,19 @@ size_t SagGrid::KnownCount() const {
 
 void SagGrid::Validate(const std::string& where) const {
   if (columns < 2 || rows < 2)
-    throw InvalidInputError(Str(where, ": a sag grid needs at least 2 columns and 2 rows, got ",
-                                columns, " x ", rows));
+    throw InvalidInputError(
+        Str(where, ": a sag grid needs at least 2 columns and 2 rows, got ", columns, " x ", rows));
   if (!(width_mm > 0) || !(height_mm > 0) || !std::isfinite(width_mm) || !std::isfinite(height_mm))
     throw InvalidInputError(Str(where, ": grid width and height must be positive, got ", width_mm,
                                 " x ", height_mm, " mm"));
   if (z_mm.size() != static_cast<size_t>(columns) * static_cast<size_t>(rows))
-    throw InvalidInputError(Str(where, ": ", z_mm.size(), " values for a ", columns, " x ", rows,
-                                " grid"));
+    throw InvalidInputError(
+        Str(where, ": ", z_mm.size(), " values for a ", columns, " x ", rows, " grid"));
   if (eye != "R" && eye != "L")
     throw InvalidInputError(Str(where, ": eye must be R or L, got '", Excerpt(eye), "'"));
   if (surface.empty() || surface.find_first_of(";= \t\r\n") != std::string::npos)
-    throw InvalidInputError(Str(where, ": surface must be one token such as F or B, got '",
-                                Excerpt(surface), "'"));
+    throw InvalidInputError(
+        Str(where, ": surface must be one token such as F or B, got '", Excerpt(surface), "'"));
   for (double z : z_mm)
     if (std::isinf(z)) throw InvalidInputError(where + ": a sag value is infinite");
 }
@@ -102,7 +102,8 @@ std::string FormatSagGrid(const SagGrid& grid, const SagGridWriteOptions& option
   return out;
 }
 
-void WriteSagGrid(const SagGrid& grid, const std::filesystem::path& path,
+void WriteSagGrid(const SagGrid& grid,
+                  const std::filesystem::path& path,
                   const SagGridWriteOptions& options) {
   const std::string text = FormatSagGrid(grid, options);
   WriteFileAtomically(path, text);
@@ -123,33 +124,40 @@ SagGrid ParseSagGrid(const std::string& text, const std::string& where) {
     if (Trim(line).empty()) continue;
     const size_t eq = line.find('=');
     if (eq == std::string::npos)
-      throw InvalidInputError(AtLine(where, number, "not a LABEL=value record: '" + Excerpt(line) + "'"));
+      throw InvalidInputError(
+          AtLine(where, number, "not a LABEL=value record: '" + Excerpt(line) + "'"));
     const std::string label = Trim(line.substr(0, eq));
     const std::vector<std::string> fields = Split(line.substr(eq + 1), ';');
     if (label == "SURFMT") {
       if (have_header)
-        throw InvalidInputError(AtLine(where, number, Str("a second SURFMT record (the first is on line ",
-                                                          header_line, ")")));
+        throw InvalidInputError(AtLine(
+            where, number, Str("a second SURFMT record (the first is on line ", header_line, ")")));
       if (fields.size() < 7)
-        throw InvalidInputError(AtLine(where, number, Str("SURFMT needs 7 fields (format;eye;surface;"
-                                                          "columns;rows;width;height), got ",
-                                                          fields.size())));
+        throw InvalidInputError(AtLine(where, number,
+                                       Str("SURFMT needs 7 fields (format;eye;surface;"
+                                           "columns;rows;width;height), got ",
+                                           fields.size())));
       int format = 0;
       if (!ParseInt(Trim(fields[0]), &format) || format != 1)
-        throw InvalidInputError(AtLine(where, number, "SURFMT format '" + Excerpt(Trim(fields[0])) +
-                                                          "' is not supported (lensqc reads format 1: "
-                                                          "sag values in ZZ records)"));
+        throw InvalidInputError(AtLine(where, number,
+                                       "SURFMT format '" + Excerpt(Trim(fields[0])) +
+                                           "' is not supported (lensqc reads format 1: "
+                                           "sag values in ZZ records)"));
       grid.eye = Trim(fields[1]);
       grid.surface = Trim(fields[2]);
       if (!ParseInt(Trim(fields[3]), &grid.columns) || !ParseInt(Trim(fields[4]), &grid.rows))
-        throw InvalidInputError(AtLine(where, number, "SURFMT columns and rows must be whole numbers"));
-      if (!ParseDouble(Trim(fields[5]), &grid.width_mm) || !ParseDouble(Trim(fields[6]), &grid.height_mm))
-        throw InvalidInputError(AtLine(where, number, "SURFMT width and height must be numbers (mm)"));
+        throw InvalidInputError(
+            AtLine(where, number, "SURFMT columns and rows must be whole numbers"));
+      if (!ParseDouble(Trim(fields[5]), &grid.width_mm) ||
+          !ParseDouble(Trim(fields[6]), &grid.height_mm))
+        throw InvalidInputError(
+            AtLine(where, number, "SURFMT width and height must be numbers (mm)"));
       if (grid.columns < 2 || grid.rows < 2 || grid.columns > 100000 || grid.rows > 100000 ||
           static_cast<long long>(grid.columns) * grid.rows > 50'000'000)
-        throw InvalidInputError(AtLine(where, number, Str("SURFMT grid ", grid.columns, " x ", grid.rows,
-                                                          ": expected 2 to 100000 nodes each way, "
-                                                          "at most 5e7 in all")));
+        throw InvalidInputError(AtLine(where, number,
+                                       Str("SURFMT grid ", grid.columns, " x ", grid.rows,
+                                           ": expected 2 to 100000 nodes each way, "
+                                           "at most 5e7 in all")));
       try {  // the header's fields alone: nothing is allocated from counts the file claims
         SagGrid header = grid;
         header.columns = header.rows = 2;
@@ -164,18 +172,19 @@ SagGrid ParseSagGrid(const std::string& text, const std::string& where) {
       if (!have_header)
         throw InvalidInputError(AtLine(where, number, "a ZZ record before the SURFMT record"));
       if (zz_records == grid.rows)
-        throw InvalidInputError(AtLine(where, number, Str("more ZZ records than the ", grid.rows,
-                                                          " rows SURFMT declares")));
+        throw InvalidInputError(AtLine(
+            where, number, Str("more ZZ records than the ", grid.rows, " rows SURFMT declares")));
       if (static_cast<int>(fields.size()) != grid.columns)
-        throw InvalidInputError(AtLine(where, number, Str("ZZ record with ", fields.size(),
-                                                          " values, SURFMT declares ", grid.columns,
-                                                          " columns")));
+        throw InvalidInputError(AtLine(where, number,
+                                       Str("ZZ record with ", fields.size(),
+                                           " values, SURFMT declares ", grid.columns, " columns")));
       for (size_t c = 0; c < fields.size(); ++c) {
         const std::string f = Trim(fields[c]);
         double z = std::numeric_limits<double>::quiet_NaN();
         if (f != "?" && !ParseDouble(f, &z))
-          throw InvalidInputError(AtLine(where, number, Str("value ", c + 1, " '", Excerpt(f),
-                                                            "' is neither a number nor '?'")));
+          throw InvalidInputError(
+              AtLine(where, number,
+                     Str("value ", c + 1, " '", Excerpt(f), "' is neither a number nor '?'")));
         grid.z_mm.push_back(z);
       }
       ++zz_records;
@@ -184,8 +193,8 @@ SagGrid ParseSagGrid(const std::string& text, const std::string& where) {
   }
   if (!have_header) throw InvalidInputError(where + ": no SURFMT record (not a DCS surface file)");
   if (zz_records != grid.rows)
-    throw InvalidInputError(AtLine(where, number, Str(zz_records, " ZZ records, SURFMT declares ",
-                                                      grid.rows, " rows")));
+    throw InvalidInputError(AtLine(
+        where, number, Str(zz_records, " ZZ records, SURFMT declares ", grid.rows, " rows")));
   return grid;
 }
 

@@ -24,11 +24,11 @@
 namespace lensqc {
 
 struct SagGrid {
-  int columns = 0;        // nodes along x (>= 2)
-  int rows = 0;           // nodes along y (>= 2)
-  double width_mm = 0;    // total x extent, first to last column (> 0)
-  double height_mm = 0;   // total y extent, first to last row (> 0)
-  std::string eye = "R";  // "R" or "L"
+  int columns = 0;            // nodes along x (>= 2)
+  int rows = 0;               // nodes along y (>= 2)
+  double width_mm = 0;        // total x extent, first to last column (> 0)
+  double height_mm = 0;       // total y extent, first to last row (> 0)
+  std::string eye = "R";      // "R" or "L"
   std::string surface = "F";  // DCS surface letter: "F" front, "B" back (any one token)
   std::vector<double> z_mm;   // rows * columns, row-major, row 0 at +y; NaN where unknown ('?')
 
@@ -48,8 +48,10 @@ struct SagGridWriteOptions {
 
 // The file's text. Throws InvalidInputError if the grid is invalid.
 std::string FormatSagGrid(const SagGrid& grid, const SagGridWriteOptions& options = {});
-// Writes it atomically. Throws InvalidInputError for an invalid grid, IoError if it cannot be written.
-void WriteSagGrid(const SagGrid& grid, const std::filesystem::path& path,
+// Writes it atomically. Throws InvalidInputError for an invalid grid, IoError if it cannot be
+// written.
+void WriteSagGrid(const SagGrid& grid,
+                  const std::filesystem::path& path,
                   const SagGridWriteOptions& options = {});
 
 // Parses the text (a UTF-8 byte order mark and CRLF line ends accepted). Strict: a missing or

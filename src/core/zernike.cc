@@ -57,8 +57,8 @@ double Radial(int n, int m, double rho) {
   m = std::abs(m);
   double sum = 0.0;
   for (int s = 0; s <= (n - m) / 2; ++s) {
-    const double c = Factorial(n - s) /
-                     (Factorial(s) * Factorial((n + m) / 2 - s) * Factorial((n - m) / 2 - s));
+    const double c =
+        Factorial(n - s) / (Factorial(s) * Factorial((n + m) / 2 - s) * Factorial((n - m) / 2 - s));
     sum += (s % 2 ? -c : c) * std::pow(rho, n - 2 * s);
   }
   return sum;
@@ -108,11 +108,11 @@ bool ZernikeIsNamed(int j) { return FindNamed(j) != nullptr; }
 
 void ZernikeFitOptions::Validate() const {
   if (order < 0 || order > kMaxOrder)
-    throw InvalidInputError(Str("option --zernike-order: expected 0 to ", kMaxOrder, ", got ",
-                                order));
+    throw InvalidInputError(
+        Str("option --zernike-order: expected 0 to ", kMaxOrder, ", got ", order));
   if (!(radius_mm >= 0.0) || !std::isfinite(radius_mm))
-    throw InvalidInputError(Str("Zernike fit radius must be 0 (automatic) or more, got ",
-                                radius_mm, " mm"));
+    throw InvalidInputError(
+        Str("Zernike fit radius must be 0 (automatic) or more, got ", radius_mm, " mm"));
 }
 
 double ZernikeFit::Coefficient(int j) const {
@@ -125,16 +125,18 @@ double ZernikeFit::Evaluate(double x_mm, double y_mm) const {
   const double theta = std::atan2(y_mm, x_mm);
   double sum = 0.0;
   for (size_t j = 0; j < coefficients.size(); ++j)
-    if (coefficients[j] != 0.0) sum += coefficients[j] * ZernikeValue(static_cast<int>(j), rho, theta);
+    if (coefficients[j] != 0.0)
+      sum += coefficients[j] * ZernikeValue(static_cast<int>(j), rho, theta);
   return sum;
 }
 
-ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm, const std::vector<double>& values,
+ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm,
+                      const std::vector<double>& values,
                       const ZernikeFitOptions& options) {
   options.Validate();
   if (xy_mm.size() != values.size())
-    throw InvalidInputError(Str("Zernike fit: ", xy_mm.size(), " points but ", values.size(),
-                                " values"));
+    throw InvalidInputError(
+        Str("Zernike fit: ", xy_mm.size(), " points but ", values.size(), " values"));
   ZernikeFit fit;
   fit.order = options.order;
   fit.radius_mm = options.radius_mm;
@@ -160,7 +162,8 @@ ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm, const std::vector<double>&
   for (size_t r = 0; r < inside.size(); ++r) {
     const Vec2& p = xy_mm[inside[r]];
     const double rho = p.norm() / fit.radius_mm, theta = std::atan2(p.y(), p.x());
-    for (int j = 0; j < terms; ++j) a(static_cast<Eigen::Index>(r), j) = ZernikeValue(j, rho, theta);
+    for (int j = 0; j < terms; ++j)
+      a(static_cast<Eigen::Index>(r), j) = ZernikeValue(j, rho, theta);
     b(static_cast<Eigen::Index>(r)) = values[inside[r]];
   }
   const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);

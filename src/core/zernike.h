@@ -56,13 +56,13 @@ struct ZernikeFitOptions {
 struct ZernikeFit {
   std::string ordering = kZernikeOrdering;
   std::string normalisation = kZernikeNormalisation;
-  double radius_mm = 0.0;            // R the coordinates were normalised by
-  int order = 0;                     // highest radial order fitted
-  std::vector<double> coefficients;  // c_0 .. c_{J-1}, the unit of the values (µm)
-  double residual_rms = 0.0;         // RMS of value - series over the points fitted
-  size_t count = 0;                  // points fitted (within R)
+  double radius_mm = 0.0;              // R the coordinates were normalised by
+  int order = 0;                       // highest radial order fitted
+  std::vector<double> coefficients;    // c_0 .. c_{J-1}, the unit of the values (µm)
+  double residual_rms = 0.0;           // RMS of value - series over the points fitted
+  size_t count = 0;                    // points fitted (within R)
   size_t excluded_outside_radius = 0;  // points beyond R (not fitted)
-  double condition_estimate = 0.0;   // max/min |diagonal of R| of the pivoted QR (1 ideal)
+  double condition_estimate = 0.0;     // max/min |diagonal of R| of the pivoted QR (1 ideal)
 
   // The fitted series at design (x, y) in mm; beyond R it is the polynomial extrapolated.
   double Evaluate(double x_mm, double y_mm) const;
@@ -75,7 +75,8 @@ struct ZernikeFit {
 // matrix. Points beyond R (1e-9 relative slack) are not fitted and are counted. Throws
 // InvalidInputError if the sizes differ, a value is not finite, fewer points than terms lie
 // within R, or the points do not determine every term (rank deficient: not spread over the disk).
-ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm, const std::vector<double>& values,
+ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm,
+                      const std::vector<double>& values,
                       const ZernikeFitOptions& options = {});
 
 }  // namespace lensqc

@@ -11,19 +11,19 @@ namespace lensqc::qc {
 
 void CorrectionOptions::Validate() const {
   if (!(grid_step_mm >= 0.05 && grid_step_mm <= 5.0))
-    throw InvalidInputError(Str("option --correction-step: expected 0.05 to 5 mm, got ",
-                                grid_step_mm));
+    throw InvalidInputError(
+        Str("option --correction-step: expected 0.05 to 5 mm, got ", grid_step_mm));
   if (!(blank_diameter_mm >= 0.0) || !std::isfinite(blank_diameter_mm))
-    throw InvalidInputError(Str("option --blank-mm: expected 0 (from the design) or more, got ",
-                                blank_diameter_mm));
+    throw InvalidInputError(
+        Str("option --blank-mm: expected 0 (from the design) or more, got ", blank_diameter_mm));
   if (eye != "R" && eye != "L")
     throw InvalidInputError("option --eye: expected R or L, got '" + Excerpt(eye) + "'");
   if (surface.empty() || surface.find_first_of(";= \t\r\n") != std::string::npos)
     throw InvalidInputError("correction surface letter must be one token such as F or B");
 }
 
-bool DesignZAt(const ExactSurface& design, double x_mm, double y_mm, double* z_mm, Vec3* normal,
-               Vec2* seed) {
+bool DesignZAt(
+    const ExactSurface& design, double x_mm, double y_mm, double* z_mm, Vec3* normal, Vec2* seed) {
   const UvBox box = design.Domain();
   Vec2 uv;
   if (seed && box.Contains(*seed)) {
@@ -54,7 +54,8 @@ bool DesignZAt(const ExactSurface& design, double x_mm, double y_mm, double* z_m
   return false;
 }
 
-CorrectionGrid MakeCorrectionGrid(const ExactSurface& design, const ZernikeFit& deviation_um,
+CorrectionGrid MakeCorrectionGrid(const ExactSurface& design,
+                                  const ZernikeFit& deviation_um,
                                   const CorrectionOptions& options) {
   options.Validate();
   if (deviation_um.coefficients.empty() || !(deviation_um.radius_mm > 0))
@@ -64,7 +65,8 @@ CorrectionGrid MakeCorrectionGrid(const ExactSurface& design, const ZernikeFit& 
     const Aabb b = design.Bounds();
     side = 2 * std::min({-b.min.x(), b.max.x(), -b.min.y(), b.max.y()});
     if (!(side > 0))
-      throw InvalidInputError("correction surface: the design does not cover its origin; give --blank-mm");
+      throw InvalidInputError(
+          "correction surface: the design does not cover its origin; give --blank-mm");
   }
   const int steps = static_cast<int>(std::floor(side / options.grid_step_mm + 1e-9));
   if (steps < 1)

@@ -34,22 +34,27 @@ struct CorrectionOptions {
 };
 
 struct CorrectionGrid {
-  SagGrid grid;                     // z of the corrected surface, mm, NaN beyond the fit radius
-  size_t known_nodes = 0;           // nodes within the Zernike radius and on the design
-  size_t outside_radius_nodes = 0;  // '?' because beyond the measured (fitted) area
-  size_t off_design_nodes = 0;      // '?' because the design has no surface over the node
-  double max_abs_correction_um = 0; // largest |z_correction - z_design| over the known nodes
+  SagGrid grid;                      // z of the corrected surface, mm, NaN beyond the fit radius
+  size_t known_nodes = 0;            // nodes within the Zernike radius and on the design
+  size_t outside_radius_nodes = 0;   // '?' because beyond the measured (fitted) area
+  size_t off_design_nodes = 0;       // '?' because the design has no surface over the node
+  double max_abs_correction_um = 0;  // largest |z_correction - z_design| over the known nodes
 };
 
 // The design z over (x, y): the surface point with those design x, y; false (and z untouched) if
 // the design has none there (outside its face) or Newton's method does not converge. `seed`, if
 // given, is the starting (u, v) and receives the solution.
-bool DesignZAt(const ExactSurface& design, double x_mm, double y_mm, double* z_mm,
-               Vec3* normal = nullptr, Vec2* seed = nullptr);
+bool DesignZAt(const ExactSurface& design,
+               double x_mm,
+               double y_mm,
+               double* z_mm,
+               Vec3* normal = nullptr,
+               Vec2* seed = nullptr);
 
 // Builds the grid. `deviation_um` is the Zernike fit of the deviation in µm (FitZernike). Throws
 // InvalidInputError for invalid options or a fit without coefficients or radius.
-CorrectionGrid MakeCorrectionGrid(const ExactSurface& design, const ZernikeFit& deviation_um,
+CorrectionGrid MakeCorrectionGrid(const ExactSurface& design,
+                                  const ZernikeFit& deviation_um,
                                   const CorrectionOptions& options = {});
 
 }  // namespace lensqc::qc

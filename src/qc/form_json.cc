@@ -46,7 +46,8 @@ std::vector<std::pair<std::string, double>> FormColumns(const ZernikeFit& fit,
   std::vector<std::pair<std::string, double>> out;
   for (int j = 0; j < static_cast<int>(fit.coefficients.size()); ++j)
     if (ZernikeIsNamed(j))
-      out.emplace_back("zernike_" + ZernikeKey(j) + "_um", fit.coefficients[static_cast<size_t>(j)]);
+      out.emplace_back("zernike_" + ZernikeKey(j) + "_um",
+                       fit.coefficients[static_cast<size_t>(j)]);
   out.emplace_back("zernike_residual_rms_um", fit.residual_rms);
   out.emplace_back("zernike_radius_mm", fit.radius_mm);
   out.emplace_back("iso10110_sagitta_error_um", f.sagitta_error_um);

@@ -43,7 +43,8 @@ double Rms(const std::vector<double>& v) {
 TEST(Iso10110, PurePowerIsSagittaErrorOnly) {
   const auto p = Raster();
   const double power = -1.7;  // µm at the edge relative to the centre, plus a piston and a tilt
-  const auto d = Values(p, [&](double x, double y) { return 0.3 + 0.2 * x - 0.4 * y + power * (x * x + y * y); });
+  const auto d = Values(
+      p, [&](double x, double y) { return 0.3 + 0.2 * x - 0.4 * y + power * (x * x + y * y); });
   const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kR});
   EXPECT_NEAR(f.sagitta_error_um, power, 1e-12);
   EXPECT_LT(f.irregularity_pv_um, 1e-12);
@@ -51,7 +52,9 @@ TEST(Iso10110, PurePowerIsSagittaErrorOnly) {
   EXPECT_LT(f.rms_irregularity_um, 1e-12);
   EXPECT_LT(f.rms_asymmetric_um, 1e-12);
   // After piston and tilt, the power term about its mean (a symmetric raster: no tilt in it).
-  EXPECT_NEAR(f.rms_total_um, RmsAboutMean(Values(p, [&](double x, double y) { return power * (x * x + y * y); })), 1e-12);
+  EXPECT_NEAR(f.rms_total_um,
+              RmsAboutMean(Values(p, [&](double x, double y) { return power * (x * x + y * y); })),
+              1e-12);
   EXPECT_EQ(f.count, 2821u);
 }
 
@@ -80,7 +83,8 @@ TEST(Iso10110, PureSphericalIsRotationalIrregularity) {
   // Z12 is orthogonal to the sphere's 1 and rho^2 on the disk; on the 1 mm raster (its ragged
   // rim) only to 3 % of s: a power term of 0.027 s is taken out of it.
   EXPECT_NEAR(f.sagitta_error_um, 0.0, 0.04 * s);
-  EXPECT_NEAR(f.irregularity_pv_um, 1.5 * std::sqrt(5) * s, 0.02 * s);  // Z12 from -1/2 to 1 (x sqrt 5)
+  EXPECT_NEAR(f.irregularity_pv_um, 1.5 * std::sqrt(5) * s,
+              0.02 * s);  // Z12 from -1/2 to 1 (x sqrt 5)
   EXPECT_NEAR(f.rotational_irregularity_pv_um, f.irregularity_pv_um, 1e-12);
   EXPECT_LT(f.rms_asymmetric_um, 1e-12);
   EXPECT_NEAR(f.rms_irregularity_um, s, 0.01 * s);
@@ -95,7 +99,7 @@ TEST(Iso10110, SumsSeparate) {
     return power * r2 + a * 2 * x * y + s * std::sqrt(5) * (6 * r2 * r2 - 6 * r2 + 1);
   });
   const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kR});
-  EXPECT_NEAR(f.sagitta_error_um, power, 0.04 * s);  // the raster's share of Z12, as above
+  EXPECT_NEAR(f.sagitta_error_um, power, 0.04 * s);    // the raster's share of Z12, as above
   EXPECT_NEAR(f.rms_asymmetric_um, Rms(astig), 1e-9);  // the oblique astigmatism alone
   EXPECT_NEAR(f.rotational_irregularity_pv_um, 1.5 * std::sqrt(5) * s, 0.02 * s);
   EXPECT_NEAR(f.rms_irregularity_um, std::hypot(Rms(astig), s), 0.02 * s);

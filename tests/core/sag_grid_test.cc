@@ -95,19 +95,23 @@ TEST(SagGrid, StrictReaderNamesFileAndLine) {
             "lab.sdf:3: a second SURFMT record (the first is on line 1)");
   EXPECT_EQ(Errors("SURFMT=1;R;F;2;2;1;1\nZZ=1;2;3\n"),
             "lab.sdf:2: ZZ record with 3 values, SURFMT declares 2 columns");
-  EXPECT_EQ(Errors("SURFMT=1;R;F;2;2;1;1\nZZ=1;2\n"), "lab.sdf:2: 1 ZZ records, SURFMT declares 2 rows");
+  EXPECT_EQ(Errors("SURFMT=1;R;F;2;2;1;1\nZZ=1;2\n"),
+            "lab.sdf:2: 1 ZZ records, SURFMT declares 2 rows");
   EXPECT_EQ(Errors("SURFMT=1;R;F;2;2;1;1\nZZ=1;2\nZZ=1;2\nZZ=1;2\n"),
             "lab.sdf:4: more ZZ records than the 2 rows SURFMT declares");
   EXPECT_EQ(Errors("SURFMT=1;R;F;2;2;1;1\nZZ=1;x\nZZ=1;2\n"),
             "lab.sdf:2: value 2 'x' is neither a number nor '?'");
-  EXPECT_EQ(Errors("SURFMT=2;R;F;2;2;1;1\n"),
-            "lab.sdf:1: SURFMT format '2' is not supported (lensqc reads format 1: sag values in ZZ "
-            "records)");
+  EXPECT_EQ(
+      Errors("SURFMT=2;R;F;2;2;1;1\n"),
+      "lab.sdf:1: SURFMT format '2' is not supported (lensqc reads format 1: sag values in ZZ "
+      "records)");
   EXPECT_EQ(Errors("SURFMT=1;X;F;2;2;1;1\n"), "lab.sdf:1: SURFMT: eye must be R or L, got 'X'");
-  EXPECT_EQ(Errors("SURFMT=1;R;F;2;2;1\n"),
-            "lab.sdf:1: SURFMT needs 7 fields (format;eye;surface;columns;rows;width;height), got 6");
-  EXPECT_EQ(Errors("SURFMT=1;R;F;1;2;1;1\n"),
-            "lab.sdf:1: SURFMT grid 1 x 2: expected 2 to 100000 nodes each way, at most 5e7 in all");
+  EXPECT_EQ(
+      Errors("SURFMT=1;R;F;2;2;1\n"),
+      "lab.sdf:1: SURFMT needs 7 fields (format;eye;surface;columns;rows;width;height), got 6");
+  EXPECT_EQ(
+      Errors("SURFMT=1;R;F;1;2;1;1\n"),
+      "lab.sdf:1: SURFMT grid 1 x 2: expected 2 to 100000 nodes each way, at most 5e7 in all");
   EXPECT_EQ(Errors("hello\n"), "lab.sdf:1: not a LABEL=value record: 'hello'");
   EXPECT_EQ(Errors(""), "lab.sdf: no SURFMT record (not a DCS surface file)");
   EXPECT_EQ(Errors("SURFMT=1;R;F;2;2;0;1\n"),

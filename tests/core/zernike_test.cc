@@ -59,17 +59,17 @@ TEST(Zernike, OsaIndexAndNames) {
 // The closed forms of ANSI Z80.28 Table 2 (a sign or angle convention error shows here).
 TEST(Zernike, ClosedFormsAndSignConvention) {
   const double rho = 0.7, t = 0.4;
-  EXPECT_NEAR(ZernikeValue(1, rho, t), 2 * rho * std::sin(t), 1e-14);       // tilt y
-  EXPECT_NEAR(ZernikeValue(2, rho, t), 2 * rho * std::cos(t), 1e-14);       // tilt x
+  EXPECT_NEAR(ZernikeValue(1, rho, t), 2 * rho * std::sin(t), 1e-14);  // tilt y
+  EXPECT_NEAR(ZernikeValue(2, rho, t), 2 * rho * std::cos(t), 1e-14);  // tilt x
   EXPECT_NEAR(ZernikeValue(3, rho, t), std::sqrt(6) * rho * rho * std::sin(2 * t), 1e-14);
   EXPECT_NEAR(ZernikeValue(4, rho, t), std::sqrt(3) * (2 * rho * rho - 1), 1e-14);
   EXPECT_NEAR(ZernikeValue(5, rho, t), std::sqrt(6) * rho * rho * std::cos(2 * t), 1e-14);
-  EXPECT_NEAR(ZernikeValue(7, rho, t), std::sqrt(8) * (3 * std::pow(rho, 3) - 2 * rho) * std::sin(t),
+  EXPECT_NEAR(ZernikeValue(7, rho, t),
+              std::sqrt(8) * (3 * std::pow(rho, 3) - 2 * rho) * std::sin(t), 1e-14);
+  EXPECT_NEAR(ZernikeValue(8, rho, t),
+              std::sqrt(8) * (3 * std::pow(rho, 3) - 2 * rho) * std::cos(t), 1e-14);
+  EXPECT_NEAR(ZernikeValue(12, rho, t), std::sqrt(5) * (6 * std::pow(rho, 4) - 6 * rho * rho + 1),
               1e-14);
-  EXPECT_NEAR(ZernikeValue(8, rho, t), std::sqrt(8) * (3 * std::pow(rho, 3) - 2 * rho) * std::cos(t),
-              1e-14);
-  EXPECT_NEAR(ZernikeValue(12, rho, t),
-              std::sqrt(5) * (6 * std::pow(rho, 4) - 6 * rho * rho + 1), 1e-14);
   EXPECT_NEAR(ZernikeValue(24, rho, t),
               std::sqrt(7) * (20 * std::pow(rho, 6) - 30 * std::pow(rho, 4) + 12 * rho * rho - 1),
               1e-13);
@@ -119,7 +119,8 @@ TEST(Zernike, AstigmatismGivesC5OfASqrt6) {
   EXPECT_LT(std::abs(fit.Coefficient(0)), 1e-9);
   EXPECT_LT(fit.residual_rms, 1e-12);
   EXPECT_LT(fit.condition_estimate, 20);
-  std::printf("order 8 on 2821 raster points: QR condition estimate %.2f\n", fit.condition_estimate);
+  std::printf("order 8 on 2821 raster points: QR condition estimate %.2f\n",
+              fit.condition_estimate);
   // The series reproduces the form anywhere inside.
   EXPECT_NEAR(fit.Evaluate(10, -5), a * (100 - 25) / (kR * kR), 1e-12);
 }
@@ -131,24 +132,24 @@ TEST(Zernike, AstigmatismWithNoiseStaysWithinTheNoiseBound) {
   const auto p = Raster();
   std::mt19937_64 rng = testing::Rng(15);
   std::normal_distribution<double> noise(0.0, sigma);
-  const auto d = Values(p, [&](double x, double y) {
-    return a * (x * x - y * y) / (kR * kR) + noise(rng);
-  });
+  const auto d =
+      Values(p, [&](double x, double y) { return a * (x * x - y * y) / (kR * kR) + noise(rng); });
   const ZernikeFit fit = FitZernike(p, d, {.order = 8, .radius_mm = kR});
   // Orthonormal terms: each coefficient's standard error is about sigma / sqrt(N).
   const double se = sigma / std::sqrt(static_cast<double>(p.size()));
   ExpectOnly(fit, 5, a / std::sqrt(6), 0.01, 4.5 * se);
   EXPECT_NEAR(fit.residual_rms, sigma, 0.01);
-  std::printf("astigmatism 2.5 um + 0.1 um noise: c5 error %.5f um (bound 0.01), "
-              "largest other |c| %.5f um (sigma/sqrt(N) %.5f)\n",
-              fit.Coefficient(5) - a / std::sqrt(6),
-              [&] {
-                double m = 0;
-                for (int k = 1; k < 45; ++k)
-                  if (k != 5) m = std::max(m, std::abs(fit.Coefficient(k)));
-                return m;
-              }(),
-              se);
+  std::printf(
+      "astigmatism 2.5 um + 0.1 um noise: c5 error %.5f um (bound 0.01), "
+      "largest other |c| %.5f um (sigma/sqrt(N) %.5f)\n",
+      fit.Coefficient(5) - a / std::sqrt(6),
+      [&] {
+        double m = 0;
+        for (int k = 1; k < 45; ++k)
+          if (k != 5) m = std::max(m, std::abs(fit.Coefficient(k)));
+        return m;
+      }(),
+      se);
 }
 
 TEST(Zernike, DefocusAndComa) {
@@ -219,8 +220,9 @@ TEST(Zernike, EqualsAnIndependentFitOfDeviationsCsv) {
                        0.6 * rho2 * rho2 + 0.2 * x * y * y / (kR * kR * kR) + noise(rng);
       const bool outlier = i % 97 == 5;
       char line[512];
-      std::snprintf(line, sizeof line, "%d,%d,%.6f,%.6f,-1.0,%.6f,%.6f,-0.5,%.6f,%d,1,6,6,0,0,0,0\n",
-                    i, i + 2, x + 0.1, y - 0.2, x, y, outlier ? d + 40 : d, outlier ? 1 : 0);
+      std::snprintf(line, sizeof line,
+                    "%d,%d,%.6f,%.6f,-1.0,%.6f,%.6f,-0.5,%.6f,%d,1,6,6,0,0,0,0\n", i, i + 2,
+                    x + 0.1, y - 0.2, x, y, outlier ? d + 40 : d, outlier ? 1 : 0);
       out << line;
       ++i;
     }
@@ -259,7 +261,8 @@ TEST(Zernike, EqualsAnIndependentFitOfDeviationsCsv) {
     z << 1, 2 * y, 2 * x, 2 * std::sqrt(6) * x * y, std::sqrt(3) * (2 * r2 - 1),
         std::sqrt(6) * (x * x - y * y), std::sqrt(8) * (3 * x * x * y - y * y * y),
         std::sqrt(8) * (3 * r2 - 2) * y, std::sqrt(8) * (3 * r2 - 2) * x,
-        std::sqrt(8) * (x * x * x - 3 * x * y * y), std::sqrt(10) * 4 * (x * x * x * y - x * y * y * y),
+        std::sqrt(8) * (x * x * x - 3 * x * y * y),
+        std::sqrt(10) * 4 * (x * x * x * y - x * y * y * y),
         std::sqrt(10) * (4 * r2 - 3) * 2 * x * y, std::sqrt(5) * (6 * r2 * r2 - 6 * r2 + 1),
         std::sqrt(10) * (4 * r2 - 3) * (x * x - y * y),
         std::sqrt(10) * (x * x * x * x - 6 * x * x * y * y + y * y * y * y);

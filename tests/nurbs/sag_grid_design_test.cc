@@ -60,9 +60,10 @@ TEST(SagGridDesign, SphereOnHalfMillimetreGridNodesExactBetweenNodesBounded) {
     whole = std::max(whole, e);
     if (std::hypot(x, y) <= 30.0) inner = std::max(inner, e);
   }
-  std::printf("sphere R 88 mm, 0.5 mm grid: node error %.2e mm; between nodes max %.2e mm within "
-              "30 mm radius, %.2e mm over the 70 mm square\n",
-              node_err, inner, whole);
+  std::printf(
+      "sphere R 88 mm, 0.5 mm grid: node error %.2e mm; between nodes max %.2e mm within "
+      "30 mm radius, %.2e mm over the 70 mm square\n",
+      node_err, inner, whole);
   EXPECT_LT(inner, 1e-8);
   EXPECT_LT(whole, 1e-7);
   EXPECT_GT(s->Evaluate(s->Domain().Center()).normal.z(), 0.99);
@@ -109,7 +110,8 @@ TEST(SagGridDesign, UnknownNodesLeaveTheLargestKnownRectangle) {
   EXPECT_LT(cov.nodes_used, cov.nodes_known);
   // Every node of the rectangle is known, and it is centred on the disk (the ties' rule).
   for (int r = cov.first_row; r <= cov.last_row; ++r)
-    for (int c = cov.first_column; c <= cov.last_column; ++c) ASSERT_TRUE(std::isfinite(g.At(c, r)));
+    for (int c = cov.first_column; c <= cov.last_column; ++c)
+      ASSERT_TRUE(std::isfinite(g.At(c, r)));
   EXPECT_EQ(cov.first_column + cov.last_column, 60);
   EXPECT_EQ(cov.first_row + cov.last_row, 60);
   // The inscribed square of a 20 mm disk is 28.3 mm wide: 28 or 29 nodes; area beats squareness.

@@ -52,7 +52,8 @@ Lens MakeLens() {
 
 TEST(Correction, GridIsDesignMinusTheFittedDeviationAlongZ) {
   const Lens l = MakeLens();
-  const CorrectionGrid c = MakeCorrectionGrid(*l.design, l.fit, {.grid_step_mm = 0.5, .blank_diameter_mm = 70});
+  const CorrectionGrid c =
+      MakeCorrectionGrid(*l.design, l.fit, {.grid_step_mm = 0.5, .blank_diameter_mm = 70});
   const SagGrid& g = c.grid;
   EXPECT_EQ(g.columns, 141);
   EXPECT_EQ(g.rows, 141);
@@ -77,7 +78,8 @@ TEST(Correction, GridIsDesignMinusTheFittedDeviationAlongZ) {
 
 TEST(Correction, WrittenAndReadBackAsDesignReproducesTheCorrectedSag) {
   const Lens l = MakeLens();
-  const CorrectionGrid c = MakeCorrectionGrid(*l.design, l.fit, {.grid_step_mm = 0.5, .blank_diameter_mm = 70});
+  const CorrectionGrid c =
+      MakeCorrectionGrid(*l.design, l.fit, {.grid_step_mm = 0.5, .blank_diameter_mm = 70});
   const auto path = testing::ScratchDir() / "correction.sdf";
   WriteSagGrid(c.grid, path);
   const nurbs::Design back = nurbs::ReadDesign(path);
@@ -128,9 +130,9 @@ TEST(Correction, WrittenAndReadBackAsDesignReproducesTheCorrectedSag) {
     if (!box.Contains(p.head<2>(), -0.5)) continue;
     const FootPoint f = back.surface->Project(p);
     ASSERT_TRUE(f.converged);
-    vs_twice = std::max(vs_twice, std::abs(f.signed_distance_mm * 1e3 -
-                                           (l.measured.true_deviation_um[i] +
-                                            l.fit.Evaluate(p.x(), p.y()))));
+    vs_twice = std::max(vs_twice,
+                        std::abs(f.signed_distance_mm * 1e3 -
+                                 (l.measured.true_deviation_um[i] + l.fit.Evaluate(p.x(), p.y()))));
     ++used;
   }
   EXPECT_GT(used, 1500u);
@@ -149,11 +151,12 @@ TEST(Correction, WrittenAndReadBackAsDesignReproducesTheCorrectedSag) {
     const FootPoint f = l.design->Project(p);
     loop = std::max(loop, std::abs(f.signed_distance_mm * 1e3));
   }
-  std::printf("correction grid 141 x 141 at 0.5 mm, %zu known nodes: corrected sag error %.2e mm; "
-              "correction vs design + fitted deviation max %.4f um, + true defect max %.4f um; "
-              "measured vs correction - 2 d max %.4f um; recut lens vs design max %.4f um (defect "
-              "%.1f um)\n",
-              c.known_nodes, sag_err, vs_fit, vs_truth, vs_twice, loop, kAstigUm);
+  std::printf(
+      "correction grid 141 x 141 at 0.5 mm, %zu known nodes: corrected sag error %.2e mm; "
+      "correction vs design + fitted deviation max %.4f um, + true defect max %.4f um; "
+      "measured vs correction - 2 d max %.4f um; recut lens vs design max %.4f um (defect "
+      "%.1f um)\n",
+      c.known_nodes, sag_err, vs_fit, vs_truth, vs_twice, loop, kAstigUm);
   EXPECT_LT(loop, 0.1);
 }
 

@@ -42,7 +42,7 @@ TEST(ZernikeChart, DrawsInsideTheRegionOnlyAndWritesPng) {
   const ZernikeChart chart = MakeZernikeChart(SomeFit());
   cv::Mat page(700, 900, CV_8UC3, cv::Scalar(10, 20, 30));
   DrawZernikeChart(chart, page, 100, 50, 640, 520);
-  EXPECT_EQ(page.at<cv::Vec3b>(10, 10), cv::Vec3b(10, 20, 30));     // outside: untouched
+  EXPECT_EQ(page.at<cv::Vec3b>(10, 10), cv::Vec3b(10, 20, 30));  // outside: untouched
   EXPECT_EQ(page.at<cv::Vec3b>(600, 800), cv::Vec3b(10, 20, 30));
   // Some red (positive defocus) and some blue (negative oblique astigmatism) pixels inside.
   int red = 0, blue = 0;
@@ -61,7 +61,8 @@ TEST(ZernikeChart, DrawsInsideTheRegionOnlyAndWritesPng) {
   const cv::Mat back = cv::imread(png.string());
   EXPECT_EQ(back.cols, 640);
   EXPECT_EQ(back.rows, 520);
-  if (const char* keep = std::getenv("LENSQC_KEEP_CHART")) WriteZernikeChartPng(chart, 640, 520, keep);
+  if (const char* keep = std::getenv("LENSQC_KEEP_CHART"))
+    WriteZernikeChartPng(chart, 640, 520, keep);
   EXPECT_THROW(WriteZernikeChartPng(chart, 50, 50, png), InvalidInputError);
 }
 
