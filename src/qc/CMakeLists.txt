@@ -5,6 +5,9 @@ add_library(lensqc_qc
   check_output.cc
   criteria.cc
   history.cc
+  # Power at the reference points and the lens standards' tables (issue 14).
+  reference_points.cc
+  standards.cc
 )
 target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc
