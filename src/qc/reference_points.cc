@@ -211,6 +211,7 @@ PointPower PowerAtPoint(const std::string& name, const Vec2& xy_mm, const PointP
   pp.count = in_circle.size();
 
   // The design point above the reference point, its analytic power and its tangent frame.
+  pp.design.mean_sphere_dpt = pp.design.cylinder_dpt = pp.design.axis_deg = kNaN;
   SurfacePoint s0;
   const Vec3 seed = nearest < feet.size() ? Vec3(xy_mm.x(), xy_mm.y(), feet[nearest].z())
                                           : Vec3(xy_mm.x(), xy_mm.y(), 0.0);
@@ -475,6 +476,121 @@ std::vector<std::pair<std::string, double>> ReferencePointsFlat(const ReferenceP
     out.emplace_back(z.name + ".zone_count", static_cast<double>(z.count));
   }
   return out;
+}
+
+namespace {
+
+reports::JudgedFigure Judged(const ReferencePowerResult& r, const std::string& name, double value) {
+  reports::JudgedFigure f;
+  f.value = value;
+  for (const Criterion& c : r.criteria)
+    if (c.name == name) {
+      f.limit = c.limit;
+      f.uncertainty = c.uncertainty;
+      f.verdict = ToString(c.verdict);
+    }
+  return f;
+}
+
+}  // namespace
+
+reports::ReferenceTable ReferenceTableOf(const ReferencePowerResult& result) {
+  reports::ReferenceTable t;
+  t.title = "Power at the reference points";
+  for (const PointPower& p : result.points) {
+    reports::ReferenceTableRow row;
+    row.name = p.name;
+    row.xy_mm = p.xy_mm;
+    row.count = p.count;
+    row.design_mean_sphere_dpt = p.design.mean_sphere_dpt;
+    row.design_cylinder_dpt = p.design.cylinder_dpt;
+    if (p.fitted) {
+      row.measured_mean_sphere_dpt = p.measured.mean_sphere_dpt;
+      row.measured_cylinder_dpt = p.measured.cylinder_dpt;
+      row.axis_deg = p.measured.axis_deg;
+    }
+    const double f = p.fitted ? 1.0 : kNaN;
+    row.mean_sphere_error_dpt =
+        Judged(result, p.name + ".mean_sphere_error_dpt", f * p.error.mean_sphere_error_dpt);
+    row.cylinder_error_dpt =
+        Judged(result, p.name + ".cylinder_error_dpt", f * p.error.cylinder_error_dpt);
+    // An axis error means something only where the standard gives the design cylinder an axis
+    // tolerance; elsewhere the table shows none (result.json keeps the figure).
+    const bool has_axis = std::isfinite(LookupTolerance(
+        Tables(result.options.standard, result.options.lens_type).axis_deg, p.design.cylinder_dpt));
+    row.axis_error_deg =
+        Judged(result, p.name + ".axis_error_deg", has_axis ? f * p.axis_error_deg : kNaN);
+    t.rows.push_back(row);
+  }
+  if (std::isfinite(result.design_addition_dpt))
+    t.extra.emplace_back("Addition error (NRP - DRP)",
+                         Judged(result, "addition_error_dpt", result.addition_error_dpt));
+  for (const ZoneErrors& z : result.zones) {
+    t.extra.emplace_back(z.name + " zone max |dS|",
+                         Judged(result, z.name + ".zone_mean_sphere_error_dpt",
+                                z.max_abs_mean_sphere_error_dpt));
+    t.extra.emplace_back(z.name + " zone max |dC| (vector)",
+                         Judged(result, z.name + ".zone_cylinder_error_dpt",
+                                z.max_cylinder_error_dpt));
+  }
+  const ReferencePowerOptions& o = result.options;
+  t.notes.push_back(Str("Standard ", ToString(o.standard), " (", ToString(o.lens_type),
+                        "); figures D and deg, error / tolerance, tolerances by the design's "
+                        "surface power at the point."));
+  t.notes.push_back(Str("One quadric fit over ", o.point_radius_mm,
+                        " mm radius on the measured and on the design points; zones ",
+                        o.zone_radius_mm, " mm. |dC|: the power-vector difference as a cylinder."));
+  t.notes.push_back("Model: the lens's power error at a point = this surface's power error there "
+                    "(other surface and thickness as designed), to first order.");
+  return t;
+}
+
+std::vector<reports::MapMark> ReferenceMapMarks(const ReferencePowerResult& result) {
+  std::vector<reports::MapMark> marks;
+  for (const PointPower& p : result.points) {
+    reports::MapMark m;
+    m.name = p.name;
+    m.xy_mm = p.xy_mm;
+    if (p.name != "FC") m.point_radius_mm = result.options.point_radius_mm;
+    for (const ZoneErrors& z : result.zones)
+      if (z.name == p.name) m.zone_radius_mm = z.radius_mm;
+    marks.push_back(m);
+  }
+  return marks;
+}
+
+reports::CorridorProfile CorridorProfileOf(const ReferencePowerResult& result,
+                                           const PointPowerInput& input, double y_from_mm,
+                                           double y_to_mm, double step_mm) {
+  if (!(step_mm > 0 && std::isfinite(step_mm)))
+    throw InvalidInputError(Str("corridor profile step must be positive, got ", step_mm));
+  reports::CorridorProfile c;
+  c.title = "Corridor profile";
+  const PointPower* fc = nullptr;
+  const PointPower* drp = nullptr;
+  for (const PointPower& p : result.points) {
+    if (p.name == "FC") fc = &p, c.fc_y_mm = p.xy_mm.y();
+    if (p.name == "DRP") drp = &p, c.drp_y_mm = p.xy_mm.y();
+    if (p.name == "NRP") c.nrp_y_mm = p.xy_mm.y();
+  }
+  if (!fc && !drp) throw InvalidInputError("corridor profile needs the FC or the DRP");
+  c.x_mm = fc ? fc->xy_mm.x() : drp->xy_mm.x();
+  c.design_addition_dpt = result.design_addition_dpt;
+  c.measured_addition_dpt = result.design_addition_dpt + result.addition_error_dpt;
+  const double lo = std::min(y_from_mm, y_to_mm), hi = std::max(y_from_mm, y_to_mm);
+  for (double y = lo; y <= hi + 1e-9; y += step_mm) {
+    const PointPower p = PowerAtPoint("corridor", Vec2(c.x_mm, y), input, result.options);
+    reports::CorridorSample s;
+    s.y_mm = y;
+    s.design_mean_sphere_dpt = p.design.mean_sphere_dpt;
+    s.design_cylinder_dpt = p.design.cylinder_dpt;
+    if (p.fitted) {
+      s.measured_mean_sphere_dpt = p.measured.mean_sphere_dpt;
+      s.measured_cylinder_dpt = p.measured.cylinder_dpt;
+    }
+    if (std::isfinite(s.design_mean_sphere_dpt)) c.samples.push_back(s);
+  }
+  return c;
 }
 
 }  // namespace lensqc::qc

@@ -32,6 +32,7 @@
 #include "core/power.h"
 #include "qc/criteria.h"
 #include "qc/standards.h"
+#include "reports/reference_panel.h"
 
 namespace lensqc::qc {
 
@@ -173,5 +174,21 @@ nlohmann::json ReferencePointsJson(const ReferencePowerResult& result);
 // ("DRP.mean_sphere_error_dpt", 0.01), ("addition_error_dpt", 0.15),
 // ("DRP.zone_max_abs_mean_sphere_error_dpt", ...). Non-finite values are kept as NaN.
 std::vector<std::pair<std::string, double>> ReferencePointsFlat(const ReferencePowerResult& result);
+
+// Report pieces from a result (reports/reference_panel.h draws them):
+// the table of each point's figures with the verdicts of its criteria, the addition and zones;
+reports::ReferenceTable ReferenceTableOf(const ReferencePowerResult& result);
+// a mark per reference point with the fit's circle, and the zone circle for DRP and NRP where
+// the result has zones;
+std::vector<reports::MapMark> ReferenceMapMarks(const ReferencePowerResult& result);
+// the corridor profile of a progressive lens: the point fit (same operator and radius) every
+// `step_mm` along the meridian x = FC.x (or DRP.x without an FC) from y_from_mm to y_to_mm,
+// design (analytic) and measured (design + fitted error) mean sphere and cylinder; DRP, NRP and FC
+// marked, the design addition and the measured one (design + addition error). A sample whose
+// fit fails has NaN measured values. Throws InvalidInputError without FC and DRP or for a step
+// that is not positive.
+reports::CorridorProfile CorridorProfileOf(const ReferencePowerResult& result,
+                                           const PointPowerInput& input, double y_from_mm,
+                                           double y_to_mm, double step_mm = 0.5);
 
 }  // namespace lensqc::qc

@@ -148,8 +148,9 @@ TEST(ReferencePower, ExactDesignHasNoErrorAndTheAnalyticPower) {
 }
 
 // A progressive made with its addition off by 0.15 D and by 0.04 D: a paraboloid term
-// -(c/2) rho^2 about the NRP (exactly a quadric within 4 mm of it, windowed to nothing by 12 mm,
-// far from the DRP), every form criterion off (there are none here).
+// -(c/2) rho^2 about the NRP (exactly a quadric within 8 mm of it, so over the NRP's circle and
+// zone, windowed to nothing by 14 mm, clear of the DRP's circle and zone 22 mm away), every form
+// criterion off (there are none here).
 void CheckAddition(double add_error_dpt, double noise_um, Verdict expected) {
   const SampleDesignSpec spec = Progressive();
   const ReferencePoints points = PalPoints();
@@ -157,7 +158,7 @@ void CheckAddition(double add_error_dpt, double noise_um, Verdict expected) {
   const double c = add_error_dpt / (1000 * (kIndex - 1));  // 1/mm
   auto made = [&](double x, double y) {
     const double r2 = (Vec2(x, y) - nrp).squaredNorm();
-    return SampleDesignZ(spec, x, y) - 0.5 * c * r2 * Window(std::sqrt(r2), 4, 12);
+    return SampleDesignZ(spec, x, y) - 0.5 * c * r2 * Window(std::sqrt(r2), 8, 14);
   };
   const MadeLens lens = Make(spec, made, noise_um, 14);
   ReferencePowerOptions o;
@@ -370,6 +371,65 @@ TEST(ReferencePower, JsonAndFlatPairsCarryEveryField) {
   EXPECT_NEAR(it->second, 0.0, 0.02);
   EXPECT_EQ(flat.front().first, "DRP.x_mm");
   EXPECT_DOUBLE_EQ(Find(r, "addition_error_dpt")->limit, 0.12);
+}
+
+// The report pieces of a made progressive (addition +0.15 D and a 6 um bump in the distance
+// zone), written under the temp folder's lensqc_reference_panel/ for a person to look at.
+TEST(ReferencePower, ReportPiecesOfAMadeProgressive) {
+  const SampleDesignSpec spec = Progressive();
+  const ReferencePoints points = PalPoints();
+  const Vec2 nrp = *points.nrp_mm, bump(2, 11);
+  const double c = 0.15 / (1000 * (kIndex - 1));
+  auto made = [&](double x, double y) {
+    const double r2 = (Vec2(x, y) - nrp).squaredNorm();
+    return SampleDesignZ(spec, x, y) - 0.5 * c * r2 * Window(std::sqrt(r2), 8, 14) +
+           6e-3 * std::exp(-(Vec2(x, y) - bump).squaredNorm() / 8.0);
+  };
+  const MadeLens lens = Make(spec, made, 0.05, 3);
+  ReferencePowerOptions o;
+  o.lens_type = LensType::kProgressive;
+  const SiteErrors sites = Sites(lens, 1.0, 27.0, o);
+  const ReferencePowerResult r = EvaluateReferencePoints(points, lens.Input(), sites, o);
+  const reports::CorridorProfile profile = CorridorProfileOf(r, lens.Input(), -22, 16, 0.5);
+  ASSERT_EQ(profile.samples.size(), 77u);
+  // The bump's flank lowers the DRP's mean sphere too, so the addition error exceeds 0.15 D.
+  EXPECT_NEAR(profile.measured_addition_dpt - profile.design_addition_dpt, r.addition_error_dpt,
+              1e-12);
+  EXPECT_GT(r.addition_error_dpt, 0.15);
+  const reports::ReferenceTable table = ReferenceTableOf(r);
+  ASSERT_EQ(table.rows.size(), 4u);
+  EXPECT_EQ(table.rows[0].mean_sphere_error_dpt.verdict, "pass");
+  EXPECT_EQ(table.extra.at(0).second.verdict, "fail");  // the addition
+  const auto marks = ReferenceMapMarks(r);
+  ASSERT_EQ(marks.size(), 4u);
+  EXPECT_EQ(marks[0].zone_radius_mm, 5.0);
+  EXPECT_EQ(marks[3].point_radius_mm, 0.0);  // FC: a cross only
+  const auto dir = std::filesystem::temp_directory_path() / "lensqc_reference_panel";
+  std::filesystem::create_directories(dir);
+  reports::WritePng(reports::RenderCorridorProfile(profile), dir / "pal_corridor.png");
+  reports::WritePng(reports::RenderReferenceTable(table), dir / "pal_table.png");
+  // The sites' mean-sphere error as a grey map with the marks on it.
+  reports::Image map;
+  map.width = map.height = 480;
+  map.rgb.assign(480 * 480 * 3, 255);
+  reports::MapFrame frame;
+  frame.px_per_mm = 8;
+  frame.centre_px = Vec2(240, 240);
+  for (size_t i = 0; i < sites.xy_mm.size(); ++i) {
+    const Vec2 p = frame.ToPixel(sites.xy_mm[i]);
+    const double v = std::clamp(sites.mean_sphere_error_dpt[i] / 0.5, -1.0, 1.0);
+    for (int dy = -4; dy < 4; ++dy)
+      for (int dx = -4; dx < 4; ++dx) {
+        const int x = static_cast<int>(p.x()) + dx, y = static_cast<int>(p.y()) + dy;
+        if (x < 0 || y < 0 || x >= 480 || y >= 480) continue;
+        uint8_t* px = &map.rgb[(static_cast<size_t>(y) * 480 + x) * 3];
+        px[0] = static_cast<uint8_t>(v > 0 ? 255 : 255 * (1 + v));
+        px[1] = static_cast<uint8_t>(255 * (1 - std::abs(v)));
+        px[2] = static_cast<uint8_t>(v < 0 ? 255 : 255 * (1 - v));
+      }
+  }
+  reports::MarkReferencePoints(reports::View(map), frame, marks);
+  reports::WritePng(map, dir / "pal_marks.png");
 }
 
 class ReferencePointsFile : public ::testing::Test {
