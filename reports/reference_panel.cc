@@ -28,8 +28,12 @@ const cv::Scalar kIndeterminate(0, 140, 220);
 const cv::Scalar kSphere(180, 100, 30);
 const cv::Scalar kCylinder(20, 120, 230);
 
-void Text(cv::Mat& img, const std::string& s, cv::Point at, double scale = 0.45,
-          const cv::Scalar& color = kInk, int thickness = 1) {
+void Text(cv::Mat& img,
+          const std::string& s,
+          cv::Point at,
+          double scale = 0.45,
+          const cv::Scalar& color = kInk,
+          int thickness = 1) {
   cv::putText(img, s, at, kFont, scale, color, thickness, cv::LINE_AA);
 }
 
@@ -68,7 +72,11 @@ Image FromMat(const cv::Mat& bgr) {
   return out;
 }
 
-void DashedLine(cv::Mat& img, cv::Point2d a, cv::Point2d b, const cv::Scalar& c, int thickness,
+void DashedLine(cv::Mat& img,
+                cv::Point2d a,
+                cv::Point2d b,
+                const cv::Scalar& c,
+                int thickness,
                 double dash = 8) {
   const double len = cv::norm(b - a);
   if (len < 1e-9) return;
@@ -104,7 +112,8 @@ void WritePng(const Image& image, const std::filesystem::path& path) {
   cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
   std::vector<uchar> png;
   if (!cv::imencode(".png", bgr, png)) throw IoError(path.string() + ": PNG encoding failed");
-  WriteFileAtomically(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  WriteFileAtomically(path,
+                      std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
 }
 
 void MarkReferencePoints(ImageView view, const MapFrame& frame, const std::vector<MapMark>& marks) {
@@ -119,8 +128,7 @@ void MarkReferencePoints(ImageView view, const MapFrame& frame, const std::vecto
     for (int pass = 0; pass < 2; ++pass) {  // halo first, then ink on top
       const cv::Scalar& colour = pass == 0 ? halo : ink;
       const int t = pass == 0 ? 3 : 1;
-      if (m.zone_radius_mm > 0)
-        DashedCircle(img, c, m.zone_radius_mm * frame.px_per_mm, colour, t);
+      if (m.zone_radius_mm > 0) DashedCircle(img, c, m.zone_radius_mm * frame.px_per_mm, colour, t);
       if (m.point_radius_mm > 0)
         cv::circle(img, c, static_cast<int>(std::lround(m.point_radius_mm * frame.px_per_mm)),
                    colour, t, cv::LINE_AA);
@@ -147,35 +155,43 @@ Image RenderReferenceTable(const ReferenceTable& table, int width_px) {
   Text(img, table.title, {10, 24}, 0.6, kInk, 1);
   // Columns: point, position, mean sphere design/measured, error/limit, cylinder design/measured,
   // error/limit, axis, axis error/limit, points.
-  const char* heads[] = {"point", "x, y mm", "S design", "S meas.", "dS / tol D", "C design",
-                         "C meas.", "|dC| / tol D", "axis deg", "d axis / tol", "n"};
+  const char* heads[] = {"point",      "x, y mm",      "S design", "S meas.",
+                         "dS / tol D", "C design",     "C meas.",  "|dC| / tol D",
+                         "axis deg",   "d axis / tol", "n"};
   const double weights[] = {0.6, 1.1, 0.8, 0.8, 1.2, 0.8, 0.8, 1.2, 0.8, 1.2, 0.5};
   double sum = 0;
   for (double w : weights) sum += w;
   std::vector<int> x(12);
   x[0] = 10;
-  for (int i = 0; i < 11; ++i) x[i + 1] = x[i] + static_cast<int>((width_px - 20) * weights[i] / sum);
+  for (int i = 0; i < 11; ++i)
+    x[i + 1] = x[i] + static_cast<int>((width_px - 20) * weights[i] / sum);
   int y = top;
   cv::rectangle(img, cv::Rect(6, y, width_px - 12, row_h), kLight, cv::FILLED);
   for (int i = 0; i < 11; ++i) Text(img, heads[i], {x[i], y + 17}, 0.42);
   y += row_h;
   for (const ReferenceTableRow& r : table.rows) {
-    const std::string cells[] = {
-        r.name,
-        Fixed(r.xy_mm.x(), 1) + ", " + Fixed(r.xy_mm.y(), 1),
-        Fixed(r.design_mean_sphere_dpt, 2),
-        Fixed(r.measured_mean_sphere_dpt, 2),
-        Figure(r.mean_sphere_error_dpt, 3),
-        Fixed(r.design_cylinder_dpt, 2),
-        Fixed(r.measured_cylinder_dpt, 2),
-        Figure(r.cylinder_error_dpt, 3),
-        Fixed(r.axis_deg, 1),
-        Figure(r.axis_error_deg, 1),
-        std::to_string(r.count)};
-    const cv::Scalar colours[] = {kInk, kInk, kInk, kInk,
-                                  VerdictColour(r.mean_sphere_error_dpt.verdict), kInk, kInk,
-                                  VerdictColour(r.cylinder_error_dpt.verdict), kInk,
-                                  VerdictColour(r.axis_error_deg.verdict), kInk};
+    const std::string cells[] = {r.name,
+                                 Fixed(r.xy_mm.x(), 1) + ", " + Fixed(r.xy_mm.y(), 1),
+                                 Fixed(r.design_mean_sphere_dpt, 2),
+                                 Fixed(r.measured_mean_sphere_dpt, 2),
+                                 Figure(r.mean_sphere_error_dpt, 3),
+                                 Fixed(r.design_cylinder_dpt, 2),
+                                 Fixed(r.measured_cylinder_dpt, 2),
+                                 Figure(r.cylinder_error_dpt, 3),
+                                 Fixed(r.axis_deg, 1),
+                                 Figure(r.axis_error_deg, 1),
+                                 std::to_string(r.count)};
+    const cv::Scalar colours[] = {kInk,
+                                  kInk,
+                                  kInk,
+                                  kInk,
+                                  VerdictColour(r.mean_sphere_error_dpt.verdict),
+                                  kInk,
+                                  kInk,
+                                  VerdictColour(r.cylinder_error_dpt.verdict),
+                                  kInk,
+                                  VerdictColour(r.axis_error_deg.verdict),
+                                  kInk};
     for (int i = 0; i < 11; ++i)
       Text(img, cells[i], {x[i], y + 17}, 0.45, colours[i], colours[i] == kInk ? 1 : 2);
     cv::line(img, {6, y + row_h}, {width_px - 6, y + row_h}, kLight, 1);
@@ -200,8 +216,8 @@ Image RenderReferenceTable(const ReferenceTable& table, int width_px) {
 
 Image RenderCorridorProfile(const CorridorProfile& profile, int width_px, int height_px) {
   if (width_px < 200 || width_px > 4096 || height_px < 200 || height_px > 4096)
-    throw InvalidInputError(Str("corridor profile size must be 200 to 4096 px, got ", width_px,
-                                " x ", height_px));
+    throw InvalidInputError(
+        Str("corridor profile size must be 200 to 4096 px, got ", width_px, " x ", height_px));
   std::vector<CorridorSample> s = profile.samples;
   if (s.size() < 2) throw InvalidInputError("corridor profile needs at least 2 samples");
   std::sort(s.begin(), s.end(), [](const auto& a, const auto& b) { return a.y_mm < b.y_mm; });
@@ -236,8 +252,8 @@ Image RenderCorridorProfile(const CorridorProfile& profile, int width_px, int he
     Text(img, Fixed(y, 0), {static_cast<int>(a.x) - 8, plot.y + plot.height + 18}, 0.4, kGrey);
   }
   cv::rectangle(img, plot, kGrey, 1);
-  Text(img, "y (mm), top of the lens to the right", {plot.x + plot.width / 2 - 120,
-                                                     plot.y + plot.height + 38}, 0.42, kGrey);
+  Text(img, "y (mm), top of the lens to the right",
+       {plot.x + plot.width / 2 - 120, plot.y + plot.height + 38}, 0.42, kGrey);
   Text(img, "D", {20, plot.y + plot.height / 2}, 0.5, kGrey);
   // Reference points.
   auto vline = [&](double y, const std::string& label) {

@@ -47,8 +47,8 @@ struct MapFrame {
 };
 
 struct MapMark {
-  std::string name;           // "DRP", drawn beside the cross
-  Vec2 xy_mm = Vec2::Zero();  // design frame
+  std::string name;            // "DRP", drawn beside the cross
+  Vec2 xy_mm = Vec2::Zero();   // design frame
   double point_radius_mm = 0;  // the fit's circle (solid); 0 draws none
   double zone_radius_mm = 0;   // the zone's circle (dashed); 0 draws none
 };
@@ -80,11 +80,11 @@ struct ReferenceTableRow {
 };
 
 struct ReferenceTable {
-  std::string title;                        // e.g. "Power at the reference points"
+  std::string title;  // e.g. "Power at the reference points"
   std::vector<ReferenceTableRow> rows;
   // Lens-level figures under the rows: ("Addition error", ...), ("DRP zone max |dS|", ...).
   std::vector<std::pair<std::string, JudgedFigure>> extra;
-  std::vector<std::string> notes;           // the standard, the fit radius, the model
+  std::vector<std::string> notes;  // the standard, the fit radius, the model
 };
 
 // The table as an image `width_px` wide (the height follows from the rows). Each judged figure is
@@ -101,8 +101,8 @@ struct CorridorSample {
 
 struct CorridorProfile {
   std::string title = "Corridor profile";
-  double x_mm = 0;  // the meridian x = FC.x
-  std::vector<CorridorSample> samples;  // any order; NaN values leave gaps
+  double x_mm = 0;                                             // the meridian x = FC.x
+  std::vector<CorridorSample> samples;                         // any order; NaN values leave gaps
   double drp_y_mm = std::numeric_limits<double>::quiet_NaN();  // marked where finite
   double nrp_y_mm = std::numeric_limits<double>::quiet_NaN();
   double fc_y_mm = std::numeric_limits<double>::quiet_NaN();
@@ -114,7 +114,8 @@ struct CorridorProfile {
 // solid, measured dashed) and cylinder (design solid, measured dashed, its own colour), the
 // reference points as vertical lines, the addition as a bracket between DRP and NRP levels.
 // Throws InvalidInputError for fewer than 2 samples or a size outside 200..4096 px.
-Image RenderCorridorProfile(const CorridorProfile& profile, int width_px = 900,
+Image RenderCorridorProfile(const CorridorProfile& profile,
+                            int width_px = 900,
                             int height_px = 480);
 
 }  // namespace lensqc::reports

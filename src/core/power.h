@@ -24,7 +24,7 @@ inline constexpr double kDefaultIndex = 1.5;
 struct SurfacePower {
   double mean_sphere_dpt = 0;
   double cylinder_dpt = 0;
-  double axis_deg = 0;       // TABO, [0, 180)
+  double axis_deg = 0;         // TABO, [0, 180)
   double gaussian_per_m2 = 0;  // Gaussian curvature in 1/m^2 (for maps)
 };
 
@@ -76,9 +76,9 @@ PowerVector operator+(const PowerVector& a, const PowerVector& b);
 // the difference has zero mean under zero-mean noise, and the magnitude is zero only when the
 // astigmatism (magnitude and axis) is as designed.
 struct PowerError {
-  PowerVector delta;             // measured - design
-  double mean_sphere_error_dpt = 0;  // delta.m_dpt
-  double cylinder_error_dpt = 0;     // |dC| = 2 sqrt(dJ0^2 + dJ45^2) >= 0
+  PowerVector delta;                   // measured - design
+  double mean_sphere_error_dpt = 0;    // delta.m_dpt
+  double cylinder_error_dpt = 0;       // |dC| = 2 sqrt(dJ0^2 + dJ45^2) >= 0
   double cylinder_error_axis_deg = 0;  // axis of dC, TABO [0, 180); 0 when |dC| < 1e-9 D
 };
 PowerError VectorDifference(const PowerVector& measured, const PowerVector& design);

@@ -23,7 +23,9 @@ nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlo
 
 // The design surface point whose design-frame xy is `xy`: Newton on S(u, v).xy = xy from the
 // foot point of `seed`. Returns false if it does not converge inside the face.
-bool DesignPointAbove(const ExactSurface& design, const Vec2& xy, const Vec3& seed,
+bool DesignPointAbove(const ExactSurface& design,
+                      const Vec2& xy,
+                      const Vec3& seed,
                       SurfacePoint* out) {
   const FootPoint f = design.Project(seed);
   Vec2 uv = f.uv;
@@ -45,8 +47,14 @@ bool DesignPointAbove(const ExactSurface& design, const Vec2& xy, const Vec3& se
 
 // A quadric's curvature at the origin of its (u, v, w) frame as a SurfaceCurvature in the design
 // frame (directions through the frame's axes e1, e2, n).
-SurfaceCurvature QuadricCurvature(double b, double c, double d, double e, double f, const Vec3& e1,
-                                  const Vec3& e2, const Vec3& n) {
+SurfaceCurvature QuadricCurvature(double b,
+                                  double c,
+                                  double d,
+                                  double e,
+                                  double f,
+                                  const Vec3& e1,
+                                  const Vec3& e2,
+                                  const Vec3& n) {
   Eigen::Matrix2d first, hess;
   first << 1 + b * b, b * c, b * c, 1 + c * c;
   hess << 2 * d, e, e, 2 * f;
@@ -82,7 +90,8 @@ struct QuadricFit {
 
 // Least squares w = a + b u + c v + d u^2 + e u v + f v^2 in coordinates scaled by `radius`
 // (a well-conditioned normal matrix); `normal_inverse` receives (A^T A)^-1 in mm units.
-QuadricFit FitQuadric(const std::vector<Vec3>& local, double radius,
+QuadricFit FitQuadric(const std::vector<Vec3>& local,
+                      double radius,
                       Eigen::Matrix<double, 6, 6>* normal_inverse) {
   QuadricFit fit;
   Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
@@ -152,9 +161,8 @@ ReferencePoints ParseReferencePoints(const std::string& text, const std::string&
     if (it == std::end(kNames))
       throw InvalidInputError(source + ": unknown key '" + Excerpt(key) +
                               "' (expected DRP, NRP, PRP or FC)");
-    if (!value.is_array() || value.size() != 2 || !value[0].is_number() ||
-        !value[1].is_number() || !std::isfinite(value[0].get<double>()) ||
-        !std::isfinite(value[1].get<double>()))
+    if (!value.is_array() || value.size() != 2 || !value[0].is_number() || !value[1].is_number() ||
+        !std::isfinite(value[0].get<double>()) || !std::isfinite(value[1].get<double>()))
       throw InvalidInputError(source + ": " + key + " must be [x, y], two finite numbers in mm");
     *slots[it - std::begin(kNames)] = Vec2(value[0].get<double>(), value[1].get<double>());
   }
@@ -173,22 +181,24 @@ ReferencePoints ReadReferencePoints(const std::filesystem::path& path) {
 
 void ReferencePowerOptions::Validate() const {
   if (!(point_radius_mm > 0 && std::isfinite(point_radius_mm)))
-    throw InvalidInputError(Str("--reference-radius-mm must be a positive number, got ",
-                                point_radius_mm));
+    throw InvalidInputError(
+        Str("--reference-radius-mm must be a positive number, got ", point_radius_mm));
   if (!(zone_radius_mm > 0 && std::isfinite(zone_radius_mm)))
-    throw InvalidInputError(Str("--zone-radius-mm must be a positive number, got ",
-                                zone_radius_mm));
+    throw InvalidInputError(
+        Str("--zone-radius-mm must be a positive number, got ", zone_radius_mm));
   if (min_fit_points < 15)
-    throw InvalidInputError(Str("reference point fits need at least 15 points, got ",
-                                min_fit_points));
-  if (min_zone_sites < 1)
-    throw InvalidInputError("zones need at least 1 site");
+    throw InvalidInputError(
+        Str("reference point fits need at least 15 points, got ", min_fit_points));
+  if (min_zone_sites < 1) throw InvalidInputError("zones need at least 1 site");
 }
 
-PointPower PowerAtPoint(const std::string& name, const Vec2& xy_mm, const PointPowerInput& input,
+PointPower PowerAtPoint(const std::string& name,
+                        const Vec2& xy_mm,
+                        const PointPowerInput& input,
                         const ReferencePowerOptions& options) {
   if (!input.measured || !input.design_feet || !input.design)
-    throw InvalidInputError("reference point power: measured points, foot points and design needed");
+    throw InvalidInputError(
+        "reference point power: measured points, foot points and design needed");
   const std::vector<Vec3>& measured = *input.measured;
   const std::vector<Vec3>& feet = *input.design_feet;
   if (measured.size() != feet.size())
@@ -247,9 +257,9 @@ PointPower PowerAtPoint(const std::string& name, const Vec2& xy_mm, const PointP
     return pp;
   }
   auto power = [&](const QuadricFit& f) {
-    return ToPowerVector(QuadricCurvature(f.coef(1), f.coef(2), f.coef(3), f.coef(4), f.coef(5),
-                                          e1, e2, n),
-                         input.refractive_index);
+    return ToPowerVector(
+        QuadricCurvature(f.coef(1), f.coef(2), f.coef(3), f.coef(4), f.coef(5), e1, e2, n),
+        input.refractive_index);
   };
   const PowerVector m_fit = power(fm), d_fit = power(fd);
   pp.error = VectorDifference(m_fit, d_fit);
@@ -273,14 +283,15 @@ PointPower PowerAtPoint(const std::string& name, const Vec2& xy_mm, const PointP
   const double u_j = std::sqrt(0.5 * (pp.u_j0_dpt * pp.u_j0_dpt + pp.u_j45_dpt * pp.u_j45_dpt));
   pp.u_cylinder_error_dpt = 2 * u_j;
   // An axis turned by da moves J by C da at right angles to it.
-  pp.u_axis_error_deg = pp.design.cylinder_dpt > 1e-9
-                            ? u_j / pp.design.cylinder_dpt * 180.0 / M_PI
-                            : std::numeric_limits<double>::infinity();
+  pp.u_axis_error_deg = pp.design.cylinder_dpt > 1e-9 ? u_j / pp.design.cylinder_dpt * 180.0 / M_PI
+                                                      : std::numeric_limits<double>::infinity();
   pp.fitted = true;
   return pp;
 }
 
-ZoneErrors EvaluateZone(const std::string& name, const Vec2& centre_mm, double radius_mm,
+ZoneErrors EvaluateZone(const std::string& name,
+                        const Vec2& centre_mm,
+                        double radius_mm,
                         const SiteErrors& sites) {
   const size_t n = sites.xy_mm.size();
   if (sites.mean_sphere_error_dpt.size() != n || sites.j0_error_dpt.size() != n ||
@@ -315,8 +326,13 @@ double MeridianPower(const SurfacePower& p) {
   return std::max(std::abs(s), std::abs(s + p.cylinder_dpt));
 }
 
-Criterion JudgeOrNote(const std::string& name, double value, double limit, double u, size_t count,
-                      size_t min_count, const std::string& no_fit_note,
+Criterion JudgeOrNote(const std::string& name,
+                      double value,
+                      double limit,
+                      double u,
+                      size_t count,
+                      size_t min_count,
+                      const std::string& no_fit_note,
                       const std::string& standard) {
   if (!no_fit_note.empty()) return Unjudged(name, limit, no_fit_note);
   if (!std::isfinite(limit)) return Unjudged(name, limit, "no tolerance in " + standard);
@@ -326,7 +342,8 @@ Criterion JudgeOrNote(const std::string& name, double value, double limit, doubl
 }  // namespace
 
 ReferencePowerResult EvaluateReferencePoints(const ReferencePoints& points,
-                                             const PointPowerInput& input, const SiteErrors& sites,
+                                             const PointPowerInput& input,
+                                             const SiteErrors& sites,
                                              const ReferencePowerOptions& options) {
   options.Validate();
   ReferencePowerResult result;
@@ -348,19 +365,18 @@ ReferencePowerResult EvaluateReferencePoints(const ReferencePoints& points,
     const double meridian = MeridianPower(p.design);
     const double c = p.design.cylinder_dpt;
     const std::string note = fit_note(p);
-    result.criteria.push_back(JudgeOrNote(
-        p.name + ".mean_sphere_error_dpt", std::abs(p.error.mean_sphere_error_dpt),
-        LookupTolerance(tables.sphere, meridian), 2 * p.u_mean_sphere_dpt, p.count,
-        options.min_fit_points, note, tables.name));
-    result.criteria.push_back(JudgeOrNote(
-        p.name + ".cylinder_error_dpt", p.error.cylinder_error_dpt,
-        CylinderTolerance(tables, meridian, c), 2 * p.u_cylinder_error_dpt, p.count,
-        options.min_fit_points, note, tables.name));
+    result.criteria.push_back(
+        JudgeOrNote(p.name + ".mean_sphere_error_dpt", std::abs(p.error.mean_sphere_error_dpt),
+                    LookupTolerance(tables.sphere, meridian), 2 * p.u_mean_sphere_dpt, p.count,
+                    options.min_fit_points, note, tables.name));
+    result.criteria.push_back(
+        JudgeOrNote(p.name + ".cylinder_error_dpt", p.error.cylinder_error_dpt,
+                    CylinderTolerance(tables, meridian, c), 2 * p.u_cylinder_error_dpt, p.count,
+                    options.min_fit_points, note, tables.name));
     const double axis_tol = LookupTolerance(tables.axis_deg, c);
     if (std::isfinite(axis_tol))  // below the table's first bound no axis tolerance applies
-      result.criteria.push_back(JudgeOrNote(p.name + ".axis_error_deg",
-                                            std::abs(p.axis_error_deg), axis_tol,
-                                            2 * p.u_axis_error_deg, p.count,
+      result.criteria.push_back(JudgeOrNote(p.name + ".axis_error_deg", std::abs(p.axis_error_deg),
+                                            axis_tol, 2 * p.u_axis_error_deg, p.count,
                                             options.min_fit_points, note, tables.name));
   }
   double addition_tol = kNaN;
@@ -373,13 +389,13 @@ ReferencePowerResult EvaluateReferencePoints(const ReferencePoints& points,
       result.u_addition_error_dpt = std::hypot(nrp->u_mean_sphere_dpt, drp->u_mean_sphere_dpt);
     }
     if (progressive) {
-      const std::string note = !drp->fitted ? "DRP: " + drp->note
+      const std::string note = !drp->fitted   ? "DRP: " + drp->note
                                : !nrp->fitted ? "NRP: " + nrp->note
                                               : std::string();
-      result.criteria.push_back(JudgeOrNote(
-          "addition_error_dpt", std::abs(result.addition_error_dpt), addition_tol,
-          2 * result.u_addition_error_dpt, std::min(drp->count, nrp->count),
-          options.min_fit_points, note, tables.name));
+      result.criteria.push_back(
+          JudgeOrNote("addition_error_dpt", std::abs(result.addition_error_dpt), addition_tol,
+                      2 * result.u_addition_error_dpt, std::min(drp->count, nrp->count),
+                      options.min_fit_points, note, tables.name));
     }
   }
   if (!sites.xy_mm.empty()) {
@@ -432,15 +448,15 @@ nlohmann::json ReferencePointsJson(const ReferencePowerResult& result) {
   j["design_addition_dpt"] = Num(result.design_addition_dpt);
   nlohmann::json zones = nlohmann::json::object();
   for (const ZoneErrors& z : result.zones)
-    zones[z.name] = {{"x_mm", z.centre_mm.x()},
-                     {"y_mm", z.centre_mm.y()},
-                     {"radius_mm", z.radius_mm},
-                     {"count", z.count},
-                     {"max_abs_mean_sphere_error_dpt", Num(z.max_abs_mean_sphere_error_dpt)},
-                     {"max_mean_sphere_at_mm",
-                      {z.max_mean_sphere_at_mm.x(), z.max_mean_sphere_at_mm.y()}},
-                     {"max_cylinder_error_dpt", Num(z.max_cylinder_error_dpt)},
-                     {"max_cylinder_at_mm", {z.max_cylinder_at_mm.x(), z.max_cylinder_at_mm.y()}}};
+    zones[z.name] = {
+        {"x_mm", z.centre_mm.x()},
+        {"y_mm", z.centre_mm.y()},
+        {"radius_mm", z.radius_mm},
+        {"count", z.count},
+        {"max_abs_mean_sphere_error_dpt", Num(z.max_abs_mean_sphere_error_dpt)},
+        {"max_mean_sphere_at_mm", {z.max_mean_sphere_at_mm.x(), z.max_mean_sphere_at_mm.y()}},
+        {"max_cylinder_error_dpt", Num(z.max_cylinder_error_dpt)},
+        {"max_cylinder_at_mm", {z.max_cylinder_at_mm.x(), z.max_cylinder_at_mm.y()}}};
   j["zones"] = zones;
   j["standard"] = ToString(result.options.standard);
   j["lens_type"] = ToString(result.options.lens_type);
@@ -449,7 +465,8 @@ nlohmann::json ReferencePointsJson(const ReferencePowerResult& result) {
   return j;
 }
 
-std::vector<std::pair<std::string, double>> ReferencePointsFlat(const ReferencePowerResult& result) {
+std::vector<std::pair<std::string, double>> ReferencePointsFlat(
+    const ReferencePowerResult& result) {
   std::vector<std::pair<std::string, double>> out;
   for (const PointPower& p : result.points) {
     const double f = p.fitted ? 1.0 : kNaN;  // NaN-out the measured figures of a failed fit
@@ -526,12 +543,12 @@ reports::ReferenceTable ReferenceTableOf(const ReferencePowerResult& result) {
     t.extra.emplace_back("Addition error (NRP - DRP)",
                          Judged(result, "addition_error_dpt", result.addition_error_dpt));
   for (const ZoneErrors& z : result.zones) {
-    t.extra.emplace_back(z.name + " zone max |dS|",
-                         Judged(result, z.name + ".zone_mean_sphere_error_dpt",
-                                z.max_abs_mean_sphere_error_dpt));
-    t.extra.emplace_back(z.name + " zone max |dC| (vector)",
-                         Judged(result, z.name + ".zone_cylinder_error_dpt",
-                                z.max_cylinder_error_dpt));
+    t.extra.emplace_back(
+        z.name + " zone max |dS|",
+        Judged(result, z.name + ".zone_mean_sphere_error_dpt", z.max_abs_mean_sphere_error_dpt));
+    t.extra.emplace_back(
+        z.name + " zone max |dC| (vector)",
+        Judged(result, z.name + ".zone_cylinder_error_dpt", z.max_cylinder_error_dpt));
   }
   const ReferencePowerOptions& o = result.options;
   t.notes.push_back(Str("Standard ", ToString(o.standard), " (", ToString(o.lens_type),
@@ -540,8 +557,9 @@ reports::ReferenceTable ReferenceTableOf(const ReferencePowerResult& result) {
   t.notes.push_back(Str("One quadric fit over ", o.point_radius_mm,
                         " mm radius on the measured and on the design points; zones ",
                         o.zone_radius_mm, " mm. |dC|: the power-vector difference as a cylinder."));
-  t.notes.push_back("Model: the lens's power error at a point = this surface's power error there "
-                    "(other surface and thickness as designed), to first order.");
+  t.notes.push_back(
+      "Model: the lens's power error at a point = this surface's power error there "
+      "(other surface and thickness as designed), to first order.");
   return t;
 }
 
@@ -560,8 +578,10 @@ std::vector<reports::MapMark> ReferenceMapMarks(const ReferencePowerResult& resu
 }
 
 reports::CorridorProfile CorridorProfileOf(const ReferencePowerResult& result,
-                                           const PointPowerInput& input, double y_from_mm,
-                                           double y_to_mm, double step_mm) {
+                                           const PointPowerInput& input,
+                                           double y_from_mm,
+                                           double y_to_mm,
+                                           double step_mm) {
   if (!(step_mm > 0 && std::isfinite(step_mm)))
     throw InvalidInputError(Str("corridor profile step must be positive, got ", step_mm));
   reports::CorridorProfile c;

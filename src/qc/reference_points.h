@@ -84,15 +84,15 @@ struct ReferencePowerOptions {
 struct PointPower {
   std::string name;  // "DRP", ...
   Vec2 xy_mm = Vec2::Zero();
-  size_t count = 0;  // measured points in the circle
+  size_t count = 0;     // measured points in the circle
   bool fitted = false;  // false: too few points, or the points span no quadric (see note)
   std::string note;
   SurfacePower design;    // analytic, at the design point above xy
   SurfacePower measured;  // design + error
   PowerVector design_vector, measured_vector;
-  PowerError error;       // measured - design as power vectors
+  PowerError error;  // measured - design as power vectors
   double axis_error_deg = std::numeric_limits<double>::quiet_NaN();  // measured - design axis,
-                                                                      // (-90, 90]
+                                                                     // (-90, 90]
   // Standard uncertainties (k = 1) of the error from the fit's residuals (measured minus design
   // residuals: the probe noise and whatever error the quadric cannot follow).
   double u_mean_sphere_dpt = std::numeric_limits<double>::quiet_NaN();
@@ -105,7 +105,9 @@ struct PointPower {
 
 // The fit at one point (see the file comment). Never throws for too few points: `fitted` false
 // with a note. Throws InvalidInputError for inconsistent input (null pointers, sizes differ).
-PointPower PowerAtPoint(const std::string& name, const Vec2& xy_mm, const PointPowerInput& input,
+PointPower PowerAtPoint(const std::string& name,
+                        const Vec2& xy_mm,
+                        const PointPowerInput& input,
                         const ReferencePowerOptions& options);
 
 // Per-site power errors the check already computes (one fit per power site), as power vectors.
@@ -132,7 +134,9 @@ struct ZoneErrors {
   double max_cylinder_error_dpt = std::numeric_limits<double>::quiet_NaN();  // 2 |dJ|
   Vec2 max_cylinder_at_mm = Vec2::Zero();
 };
-ZoneErrors EvaluateZone(const std::string& name, const Vec2& centre_mm, double radius_mm,
+ZoneErrors EvaluateZone(const std::string& name,
+                        const Vec2& centre_mm,
+                        double radius_mm,
                         const SiteErrors& sites);
 
 struct ReferencePowerResult {
@@ -140,7 +144,7 @@ struct ReferencePowerResult {
   double addition_error_dpt = std::numeric_limits<double>::quiet_NaN();  // dM(NRP) - dM(DRP)
   double u_addition_error_dpt = std::numeric_limits<double>::quiet_NaN();
   double design_addition_dpt = std::numeric_limits<double>::quiet_NaN();  // M(NRP) - M(DRP)
-  std::vector<ZoneErrors> zones;  // DRP, NRP where given
+  std::vector<ZoneErrors> zones;                                          // DRP, NRP where given
   std::vector<Criterion> criteria;
   ReferencePowerOptions options;
 };
@@ -160,7 +164,8 @@ struct ReferencePowerResult {
 // cylinder, the addition by the design addition. Guard bands U = 2 u.
 // Throws InvalidInputError for invalid options or inconsistent input.
 ReferencePowerResult EvaluateReferencePoints(const ReferencePoints& points,
-                                             const PointPowerInput& input, const SiteErrors& sites,
+                                             const PointPowerInput& input,
+                                             const SiteErrors& sites,
                                              const ReferencePowerOptions& options);
 
 // result.json's "reference_points" object: one object per point (x_mm, y_mm,
@@ -188,7 +193,9 @@ std::vector<reports::MapMark> ReferenceMapMarks(const ReferencePowerResult& resu
 // fit fails has NaN measured values. Throws InvalidInputError without FC and DRP or for a step
 // that is not positive.
 reports::CorridorProfile CorridorProfileOf(const ReferencePowerResult& result,
-                                           const PointPowerInput& input, double y_from_mm,
-                                           double y_to_mm, double step_mm = 0.5);
+                                           const PointPowerInput& input,
+                                           double y_from_mm,
+                                           double y_to_mm,
+                                           double step_mm = 0.5);
 
 }  // namespace lensqc::qc

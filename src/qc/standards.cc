@@ -29,7 +29,8 @@ StandardTables AnsiSingleVision() {
   t.name = "ansi-z80.1-2015";
   t.citation = "ANSI Z80.1-2015, single vision and multifocal lenses";
   t.sphere = {{{6.50, true, 0.13, kAbs}, {kInf, true, 2, kPct}}};
-  t.cylinder = {{kInf, {{{2.00, true, 0.13, kAbs}, {4.50, true, 0.15, kAbs}, {kInf, true, 4, kPct}}}}};
+  t.cylinder = {
+      {kInf, {{{2.00, true, 0.13, kAbs}, {4.50, true, 0.15, kAbs}, {kInf, true, 4, kPct}}}}};
   t.axis_deg = kAnsiAxis;
   t.addition = kAnsiAddition;
   t.unverified = "numbers from public quick-reference summaries of ANSI Z80.1-2015";
@@ -41,7 +42,8 @@ StandardTables AnsiProgressive() {
   t.name = "ansi-z80.1-2015";
   t.citation = "ANSI Z80.1-2015, progressive addition lenses";
   t.sphere = {{{8.00, true, 0.16, kAbs}, {kInf, true, 2, kPct}}};
-  t.cylinder = {{kInf, {{{2.00, true, 0.16, kAbs}, {3.50, true, 0.18, kAbs}, {kInf, true, 5, kPct}}}}};
+  t.cylinder = {
+      {kInf, {{{2.00, true, 0.16, kAbs}, {3.50, true, 0.18, kAbs}, {kInf, true, 5, kPct}}}}};
   t.axis_deg = kAnsiAxis;
   t.addition = kAnsiAddition;
   t.unverified = "numbers from public quick-reference summaries of ANSI Z80.1-2015";
@@ -62,7 +64,9 @@ StandardTables Iso21987() {
   auto row = [](double up_to, double a, double b, double c, double d) {
     CylinderRow r;
     r.meridian_up_to_dpt = up_to;
-    r.by_cylinder.steps = {{0.75, true, a, kAbs}, {4.00, true, b, kAbs}, {6.00, true, c, kAbs},
+    r.by_cylinder.steps = {{0.75, true, a, kAbs},
+                           {4.00, true, b, kAbs},
+                           {6.00, true, c, kAbs},
                            {kInf, true, d, std::isnan(d) ? kNone : kAbs}};
     return r;
   };
@@ -115,9 +119,12 @@ double LookupTolerance(const ToleranceTable& table, double x) {
   for (const ToleranceStep& s : table.steps) {
     if (!(s.inclusive ? a <= s.up_to : a < s.up_to)) continue;
     switch (s.kind) {
-      case ToleranceKind::kAbsolute: return s.tolerance;
-      case ToleranceKind::kPercent: return s.tolerance / 100.0 * a;
-      case ToleranceKind::kNone: return std::nan("");
+      case ToleranceKind::kAbsolute:
+        return s.tolerance;
+      case ToleranceKind::kPercent:
+        return s.tolerance / 100.0 * a;
+      case ToleranceKind::kNone:
+        return std::nan("");
     }
   }
   return std::nan("");

@@ -41,7 +41,7 @@ enum class ToleranceKind {
 
 struct ToleranceStep {
   double up_to = std::numeric_limits<double>::infinity();  // upper bound of |x|
-  bool inclusive = true;  // the bound itself belongs to this step
+  bool inclusive = true;                                   // the bound itself belongs to this step
   double tolerance = 0;
   ToleranceKind kind = ToleranceKind::kAbsolute;
 };
@@ -62,13 +62,13 @@ struct CylinderRow {
 };
 
 struct StandardTables {
-  std::string name;      // as on the command line
-  std::string citation;  // the standard's title and tables, for the report
+  std::string name;       // as on the command line
+  std::string citation;   // the standard's title and tables, for the report
   ToleranceTable sphere;  // by |principal meridian power| (the larger in absolute value), D
   std::vector<CylinderRow> cylinder;  // rows by |meridian power|, columns by cylinder, D
-  ToleranceTable axis_deg;  // by cylinder (D), tolerance in degrees
-  ToleranceTable addition;  // by addition (D), D; progressive lenses only
-  std::string unverified;   // what in these tables was not checked against the standard's text
+  ToleranceTable axis_deg;            // by cylinder (D), tolerance in degrees
+  ToleranceTable addition;            // by addition (D), D; progressive lenses only
+  std::string unverified;  // what in these tables was not checked against the standard's text
 };
 
 // The tables of `standard` for `type` (ISO 21987 has one set for both).

@@ -21,8 +21,8 @@ TEST(SurfacePower, SphereOf88_33mmAtIndex1_53IsSixDioptres) {
 
 TEST(SurfacePower, ToricCylinderAndTaboAxis) {
   SurfaceCurvature c;
-  c.k1 = 1.0 / 80.0;  // along x
-  c.k2 = 1.0 / 100.0; // along y
+  c.k1 = 1.0 / 80.0;   // along x
+  c.k2 = 1.0 / 100.0;  // along y
   c.dir1 = Vec3::UnitX();
   c.dir2 = Vec3::UnitY();
   const SurfacePower p = PowerFromCurvature(c, 1.5);

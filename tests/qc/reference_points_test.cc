@@ -35,8 +35,12 @@ struct MadeLens {
 
 // A raster of `spacing_mm` within `radius_mm`: measured z = made(x, y) + N(0, noise_um), the design
 // point under it at z_design(x, y).
-MadeLens Make(const SampleDesignSpec& spec, const std::function<double(double, double)>& made,
-              double noise_um, unsigned seed, double spacing_mm = 0.5, double radius_mm = 30.0) {
+MadeLens Make(const SampleDesignSpec& spec,
+              const std::function<double(double, double)>& made,
+              double noise_um,
+              unsigned seed,
+              double spacing_mm = 0.5,
+              double radius_mm = 30.0) {
   MadeLens lens;
   lens.design = nurbs::MakeSampleDesign(spec);
   std::mt19937 rng(seed);
@@ -85,8 +89,8 @@ double MeanCurvature(const std::function<double(double, double)>& z, double x, d
   const double zy = (z(x, y + h) - z(x, y - h)) / (2 * h);
   const double zxx = (z(x + h, y) - 2 * z(x, y) + z(x - h, y)) / (h * h);
   const double zyy = (z(x, y + h) - 2 * z(x, y) + z(x, y - h)) / (h * h);
-  const double zxy = (z(x + h, y + h) - z(x + h, y - h) - z(x - h, y + h) + z(x - h, y - h)) /
-                     (4 * h * h);
+  const double zxy =
+      (z(x + h, y + h) - z(x + h, y - h) - z(x - h, y + h) + z(x - h, y - h)) / (4 * h * h);
   const double g = 1 + zx * zx + zy * zy;
   return -((1 + zy * zy) * zxx - 2 * zx * zy * zxy + (1 + zx * zx) * zyy) / (2 * std::pow(g, 1.5));
 }
@@ -104,7 +108,9 @@ const PointPower* FindPoint(const ReferencePowerResult& r, const std::string& na
 
 // Per-site errors on a grid over the lens, one fit per site (what the check's power sites give),
 // and twice the median of the sites' own u as the guard bands.
-SiteErrors Sites(const MadeLens& lens, double spacing_mm, double radius_mm,
+SiteErrors Sites(const MadeLens& lens,
+                 double spacing_mm,
+                 double radius_mm,
                  const ReferencePowerOptions& options) {
   SiteErrors s;
   std::vector<double> um, uc;
@@ -133,8 +139,8 @@ SiteErrors Sites(const MadeLens& lens, double spacing_mm, double radius_mm,
 
 TEST(ReferencePower, ExactDesignHasNoErrorAndTheAnalyticPower) {
   SampleDesignSpec spec;  // sphere R 88.33
-  const MadeLens lens = Make(spec, [&](double x, double y) { return SampleDesignZ(spec, x, y); },
-                             0.0, 1);
+  const MadeLens lens = Make(
+      spec, [&](double x, double y) { return SampleDesignZ(spec, x, y); }, 0.0, 1);
   ReferencePowerOptions o;
   const PointPower p = PowerAtPoint("PRP", Vec2(10, -5), lens.Input(), o);
   ASSERT_TRUE(p.fitted) << p.note;
@@ -167,12 +173,13 @@ void CheckAddition(double add_error_dpt, double noise_um, Verdict expected) {
   // The truth: the made surface's analytic mean-sphere change at the NRP (the slope there makes
   // it differ from (n - 1) c by ~1 %), none at the DRP.
   auto design = [&](double x, double y) { return SampleDesignZ(spec, x, y); };
-  const double truth = 1000 * (kIndex - 1) *
-                       (MeanCurvature(made, nrp.x(), nrp.y()) -
-                        MeanCurvature(design, nrp.x(), nrp.y()));
-  std::printf("addition off by %.2f D, noise %.2f um: analytic %.4f D, measured %.4f D "
-              "(u %.4f D)\n",
-              add_error_dpt, noise_um, truth, r.addition_error_dpt, r.u_addition_error_dpt);
+  const double truth =
+      1000 * (kIndex - 1) *
+      (MeanCurvature(made, nrp.x(), nrp.y()) - MeanCurvature(design, nrp.x(), nrp.y()));
+  std::printf(
+      "addition off by %.2f D, noise %.2f um: analytic %.4f D, measured %.4f D "
+      "(u %.4f D)\n",
+      add_error_dpt, noise_um, truth, r.addition_error_dpt, r.u_addition_error_dpt);
   EXPECT_NEAR(r.addition_error_dpt, add_error_dpt, 0.02);
   // Noise-free the fit follows the truth to 2 mD; with noise within 3 u of it.
   EXPECT_NEAR(r.addition_error_dpt, truth, std::max(0.002, 3 * r.u_addition_error_dpt));
@@ -210,8 +217,8 @@ void CheckRotatedToric(double rotation_deg, double noise_um, Verdict expected) {
   spec.kind = SampleDesignKind::kToric;  // R 80 along x, 100 along y: C = 1.325 D, axis 90
   SampleDesignSpec made_spec = spec;
   made_spec.axis_deg = rotation_deg;
-  const MadeLens lens =
-      Make(spec, [&](double x, double y) { return SampleDesignZ(made_spec, x, y); }, noise_um, 7);
+  const MadeLens lens = Make(
+      spec, [&](double x, double y) { return SampleDesignZ(made_spec, x, y); }, noise_um, 7);
   ReferencePoints points;
   points.prp_mm = Vec2(0, 0);
   ReferencePowerOptions o;  // single vision, ANSI
@@ -219,10 +226,11 @@ void CheckRotatedToric(double rotation_deg, double noise_um, Verdict expected) {
   const PointPower& p = r.points.at(0);
   ASSERT_TRUE(p.fitted) << p.note;
   const double c = 1000 * (kIndex - 1) * (1 / 80.0 - 1 / 100.0);
-  std::printf("toric rotated %.1f deg, noise %.2f um: axis error %.3f deg (u %.3f), cylinder error %.4f D "
-              "(expected %.4f)\n",
-              rotation_deg, noise_um, p.axis_error_deg, p.u_axis_error_deg, p.error.cylinder_error_dpt,
-              2 * c * std::sin(rotation_deg * M_PI / 180));
+  std::printf(
+      "toric rotated %.1f deg, noise %.2f um: axis error %.3f deg (u %.3f), cylinder error %.4f D "
+      "(expected %.4f)\n",
+      rotation_deg, noise_um, p.axis_error_deg, p.u_axis_error_deg, p.error.cylinder_error_dpt,
+      2 * c * std::sin(rotation_deg * M_PI / 180));
   EXPECT_NEAR(p.design.cylinder_dpt, c, 1e-3);
   EXPECT_NEAR(p.design.axis_deg, 90.0, 1e-6);
   // Noise-free to 0.02 deg and 1 mD; with noise within 3 u.
@@ -271,11 +279,12 @@ TEST(ReferencePower, DistanceZoneBumpFailsTheZoneWhileTheWholeLensP95Passes) {
   const ReferencePowerResult r = EvaluateReferencePoints(PalPoints(), lens.Input(), sites, o);
   ASSERT_EQ(r.zones.size(), 2u);
   const ZoneErrors& z = r.zones[0];
-  std::printf("bump: whole-lens P95 |dS| %.3f D over %zu sites; DRP zone max |dS| %.3f D at "
-              "(%.0f, %.0f) over %zu sites, max vector dC %.3f D; DRP point dS %.3f D\n",
-              p95, abs_ds.size(), z.max_abs_mean_sphere_error_dpt, z.max_mean_sphere_at_mm.x(),
-              z.max_mean_sphere_at_mm.y(), z.count, z.max_cylinder_error_dpt,
-              FindPoint(r, "DRP")->error.mean_sphere_error_dpt);
+  std::printf(
+      "bump: whole-lens P95 |dS| %.3f D over %zu sites; DRP zone max |dS| %.3f D at "
+      "(%.0f, %.0f) over %zu sites, max vector dC %.3f D; DRP point dS %.3f D\n",
+      p95, abs_ds.size(), z.max_abs_mean_sphere_error_dpt, z.max_mean_sphere_at_mm.x(),
+      z.max_mean_sphere_at_mm.y(), z.count, z.max_cylinder_error_dpt,
+      FindPoint(r, "DRP")->error.mean_sphere_error_dpt);
   EXPECT_LT(p95, 0.25 - sites.mean_sphere_uncertainty_dpt);  // the whole-lens criterion passes
   EXPECT_GT(z.max_abs_mean_sphere_error_dpt, 0.35);
   EXPECT_LT((z.max_mean_sphere_at_mm - bump).norm(), 1.5);
@@ -294,8 +303,8 @@ TEST(ReferencePower, DistanceZoneBumpFailsTheZoneWhileTheWholeLensP95Passes) {
 // cylinder error is within its own guard band; the difference of magnitudes is biased.
 TEST(ReferencePower, NoiseOnlyLensShowsNoCylinderBias) {
   SampleDesignSpec spec;  // sphere: the case where a difference of magnitudes misleads most
-  const MadeLens lens = Make(spec, [&](double x, double y) { return SampleDesignZ(spec, x, y); },
-                             0.3, 99);
+  const MadeLens lens = Make(
+      spec, [&](double x, double y) { return SampleDesignZ(spec, x, y); }, 0.3, 99);
   ReferencePowerOptions o;
   double sum_m = 0, sum_j0 = 0, sum_j45 = 0, sum_mag = 0, ss_j0 = 0, sum_u = 0;
   int n = 0;
@@ -314,14 +323,15 @@ TEST(ReferencePower, NoiseOnlyLensShowsNoCylinderBias) {
       ++n;
     }
   const double sd_j0 = std::sqrt(ss_j0 / n), u_j0 = sum_u / n, se = sd_j0 / std::sqrt(n);
-  std::printf("noise 0.3 um, %d circles: mean dM %.4f, dJ0 %.4f, dJ45 %.4f D (s.e. %.4f); "
-              "scatter of dJ0 %.4f D vs the fits' u %.4f D; mean |C_m| - |C_d| %.4f D\n",
-              n, sum_m / n, sum_j0 / n, sum_j45 / n, se, sd_j0, u_j0, sum_mag / n);
+  std::printf(
+      "noise 0.3 um, %d circles: mean dM %.4f, dJ0 %.4f, dJ45 %.4f D (s.e. %.4f); "
+      "scatter of dJ0 %.4f D vs the fits' u %.4f D; mean |C_m| - |C_d| %.4f D\n",
+      n, sum_m / n, sum_j0 / n, sum_j45 / n, se, sd_j0, u_j0, sum_mag / n);
   EXPECT_LT(std::abs(sum_m / n), 4 * se);
   EXPECT_LT(std::abs(sum_j0 / n), 4 * se);
   EXPECT_LT(std::abs(sum_j45 / n), 4 * se);
   EXPECT_NEAR(u_j0 / sd_j0, 1.0, 0.35);  // the guard bands come from an honest u
-  EXPECT_GT(sum_mag / n, 8 * se);         // |C| of noise alone is positive on average
+  EXPECT_GT(sum_mag / n, 8 * se);        // |C| of noise alone is positive on average
   ReferencePoints points;
   points.drp_mm = Vec2(0, 0);
   const ReferencePowerResult r = EvaluateReferencePoints(points, lens.Input(), {}, o);
@@ -334,8 +344,9 @@ TEST(ReferencePower, NoiseOnlyLensShowsNoCylinderBias) {
 
 TEST(ReferencePower, TooFewPointsIsIndeterminateWithANote) {
   SampleDesignSpec spec;
-  const MadeLens lens = Make(spec, [&](double x, double y) { return SampleDesignZ(spec, x, y); },
-                             0.1, 3, 2.0);  // a 2 mm raster: ~5 points in a 2.5 mm circle
+  const MadeLens lens = Make(
+      spec, [&](double x, double y) { return SampleDesignZ(spec, x, y); }, 0.1, 3,
+      2.0);  // a 2 mm raster: ~5 points in a 2.5 mm circle
   ReferencePoints points;
   points.drp_mm = Vec2(0.3, 0.2);
   const ReferencePowerResult r = EvaluateReferencePoints(points, lens.Input(), {}, {});
@@ -349,8 +360,8 @@ TEST(ReferencePower, TooFewPointsIsIndeterminateWithANote) {
 
 TEST(ReferencePower, JsonAndFlatPairsCarryEveryField) {
   const SampleDesignSpec spec = Progressive();
-  const MadeLens lens =
-      Make(spec, [&](double x, double y) { return SampleDesignZ(spec, x, y); }, 0.1, 5);
+  const MadeLens lens = Make(
+      spec, [&](double x, double y) { return SampleDesignZ(spec, x, y); }, 0.1, 5);
   ReferencePowerOptions o;
   o.lens_type = LensType::kProgressive;
   o.standard = Standard::kIso21987_2017;
@@ -462,8 +473,8 @@ TEST_F(ReferencePointsFile, ReadsAnySubset) {
   ASSERT_TRUE(p.drp_mm && p.nrp_mm);
   EXPECT_FALSE(p.prp_mm || p.fc_mm);
   EXPECT_EQ(*p.nrp_mm, Vec2(-2.5, -14));
-  const ReferencePoints all =
-      ReadReferencePoints(Write(R"({"FC": [0, 4], "PRP": [0, 0], "NRP": [1, -14], "DRP": [0, 8]})"));
+  const ReferencePoints all = ReadReferencePoints(
+      Write(R"({"FC": [0, 4], "PRP": [0, 0], "NRP": [1, -14], "DRP": [0, 8]})"));
   EXPECT_EQ(all.Named().size(), 4u);
   EXPECT_EQ(all.Named()[0].first, "DRP");
 }

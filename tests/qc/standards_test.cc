@@ -15,15 +15,23 @@ constexpr double kEps = 1e-6;
 
 // Expects `table` to give `below` just below `bound`, `at` at it and `above` just above it
 // (NaN: no tolerance). Percentages are checked as the value they give.
-void ExpectBreak(const ToleranceTable& table, double bound, double below, double at, double above,
+void ExpectBreak(const ToleranceTable& table,
+                 double bound,
+                 double below,
+                 double at,
+                 double above,
                  const char* what) {
   auto check = [&](double x, double expected) {
     const double got = LookupTolerance(table, x);
-    if (std::isnan(expected)) EXPECT_TRUE(std::isnan(got)) << what << " at " << x << ": " << got;
-    else EXPECT_NEAR(got, expected, 1e-9) << what << " at " << x;
+    if (std::isnan(expected))
+      EXPECT_TRUE(std::isnan(got)) << what << " at " << x << ": " << got;
+    else
+      EXPECT_NEAR(got, expected, 1e-9) << what << " at " << x;
     const double neg = LookupTolerance(table, -x);  // tables are read by |x|
-    if (std::isnan(expected)) EXPECT_TRUE(std::isnan(neg));
-    else EXPECT_NEAR(neg, expected, 1e-9) << what << " at " << -x;
+    if (std::isnan(expected))
+      EXPECT_TRUE(std::isnan(neg));
+    else
+      EXPECT_NEAR(neg, expected, 1e-9) << what << " at " << -x;
   };
   check(bound - kEps, below);
   check(bound, at);
@@ -127,9 +135,8 @@ TEST(Standards, ParseNamesAndRejectOthers) {
     EXPECT_NE(std::string(e.what()).find("--standard"), std::string::npos);
   }
   EXPECT_THROW(ParseLensType("bifocal"), InvalidInputError);
-  EXPECT_TRUE(std::isnan(LookupTolerance(Tables(Standard::kIso21987_2017,
-                                                LensType::kSingleVision).sphere,
-                                         std::nan(""))));
+  EXPECT_TRUE(std::isnan(LookupTolerance(
+      Tables(Standard::kIso21987_2017, LensType::kSingleVision).sphere, std::nan(""))));
 }
 
 }  // namespace

@@ -34,8 +34,10 @@ TEST(ReferencePanel, MarksLandWhereTheMappingPutsThem) {
   const Vec2 drp = frame.ToPixel(Vec2(0, 8));
   EXPECT_EQ(drp, Vec2(200, 160));  // y up
   MarkReferencePoints(View(img), frame,
-                      {{"DRP", Vec2(0, 8), 2.5, 5.0}, {"NRP", Vec2(-2, -14), 2.5, 5.0},
-                       {"FC", Vec2(0, 4), 0, 0}, {"far", Vec2(100, 100), 2.5, 5}});
+                      {{"DRP", Vec2(0, 8), 2.5, 5.0},
+                       {"NRP", Vec2(-2, -14), 2.5, 5.0},
+                       {"FC", Vec2(0, 4), 0, 0},
+                       {"far", Vec2(100, 100), 2.5, 5}});
   // The cross's centre is ink (black).
   const uint8_t* c = Pixel(img, 200, 160);
   EXPECT_LT(c[0] + c[1] + c[2], 60);
