@@ -289,6 +289,29 @@ PointPower PowerAtPoint(const std::string& name,
   return pp;
 }
 
+SiteErrors SiteErrorsFromCurvatures(const std::vector<Vec2>& xy_mm,
+                                    const std::vector<SurfaceCurvature>& measured,
+                                    const std::vector<SurfaceCurvature>& design,
+                                    double refractive_index) {
+  if (measured.size() != xy_mm.size() || design.size() != xy_mm.size())
+    throw InvalidInputError(Str("site errors: ", xy_mm.size(), " sites, ", measured.size(),
+                                " measured and ", design.size(), " design curvatures"));
+  ValidateRefractiveIndex(refractive_index);
+  SiteErrors s;
+  s.xy_mm = xy_mm;
+  for (size_t i = 0; i < xy_mm.size(); ++i) {
+    const bool ok = std::isfinite(measured[i].k1) && std::isfinite(measured[i].k2) &&
+                    std::isfinite(design[i].k1) && std::isfinite(design[i].k2);
+    const PowerVector d = ok ? ToPowerVector(measured[i], refractive_index) -
+                                   ToPowerVector(design[i], refractive_index)
+                             : PowerVector{kNaN, kNaN, kNaN};
+    s.mean_sphere_error_dpt.push_back(d.m_dpt);
+    s.j0_error_dpt.push_back(d.j0_dpt);
+    s.j45_error_dpt.push_back(d.j45_dpt);
+  }
+  return s;
+}
+
 ZoneErrors EvaluateZone(const std::string& name,
                         const Vec2& centre_mm,
                         double radius_mm,
@@ -405,12 +428,18 @@ ReferencePowerResult EvaluateReferencePoints(const ReferencePoints& points,
       const double meridian = MeridianPower(p->design);
       const double s_tol = p == nrp ? addition_tol : LookupTolerance(tables.sphere, meridian);
       const double c_tol = CylinderTolerance(tables, meridian, p->design.cylinder_dpt);
-      result.criteria.push_back(JudgeOrNote(
-          p->name + ".zone_mean_sphere_error_dpt", z.max_abs_mean_sphere_error_dpt, s_tol,
-          sites.mean_sphere_uncertainty_dpt, z.count, options.min_zone_sites, "", tables.name));
-      result.criteria.push_back(JudgeOrNote(
-          p->name + ".zone_cylinder_error_dpt", z.max_cylinder_error_dpt, c_tol,
-          sites.cylinder_uncertainty_dpt, z.count, options.min_zone_sites, "", tables.name));
+      const double u_s = std::isnan(sites.mean_sphere_uncertainty_dpt)
+                             ? 2 * p->u_mean_sphere_dpt
+                             : sites.mean_sphere_uncertainty_dpt;
+      const double u_c = std::isnan(sites.cylinder_uncertainty_dpt)
+                             ? 2 * p->u_cylinder_error_dpt
+                             : sites.cylinder_uncertainty_dpt;
+      result.criteria.push_back(JudgeOrNote(p->name + ".zone_mean_sphere_error_dpt",
+                                            z.max_abs_mean_sphere_error_dpt, s_tol, u_s, z.count,
+                                            options.min_zone_sites, "", tables.name));
+      result.criteria.push_back(JudgeOrNote(p->name + ".zone_cylinder_error_dpt",
+                                            z.max_cylinder_error_dpt, c_tol, u_c, z.count,
+                                            options.min_zone_sites, "", tables.name));
       result.zones.push_back(std::move(z));
     }
   }

@@ -117,11 +117,21 @@ struct SiteErrors {
   std::vector<double> j0_error_dpt;           // dJ0 per site
   std::vector<double> j45_error_dpt;          // dJ45 per site
   // Expanded uncertainties (k = 2) of one site's |dM| and 2 |dJ|: the guard bands of the zone
-  // criteria. The check's power_uncertainty_dpt (twice the local noise of dM) serves for the first;
-  // for the second, 2 x 2 sqrt((s_J0^2 + s_J45^2) / 2) with s the local noise of dJ0 and dJ45.
-  double mean_sphere_uncertainty_dpt = 0;
-  double cylinder_uncertainty_dpt = 0;
+  // criteria. NaN (the default): twice the zone's own reference-point fit's u, the same operator
+  // size and point density and so the same noise per site. (The local noise of overlapping site
+  // fits against their neighbours would understate it: neighbouring fits share most points.)
+  double mean_sphere_uncertainty_dpt = std::numeric_limits<double>::quiet_NaN();
+  double cylinder_uncertainty_dpt = std::numeric_limits<double>::quiet_NaN();
 };
+
+// SiteErrors from the check's per-site curvatures: the measured fit's and the design fit's
+// (the same jet operator) at each site, as power-vector differences. Sites where either
+// curvature is not finite get NaN errors (skipped by the zones). Throws InvalidInputError when
+// the lengths differ or for an invalid index.
+SiteErrors SiteErrorsFromCurvatures(const std::vector<Vec2>& xy_mm,
+                                    const std::vector<SurfaceCurvature>& measured,
+                                    const std::vector<SurfaceCurvature>& design,
+                                    double refractive_index);
 
 // The largest errors within a zone. A NaN site is skipped.
 struct ZoneErrors {

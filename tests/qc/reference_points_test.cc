@@ -271,7 +271,9 @@ TEST(ReferencePower, DistanceZoneBumpFailsTheZoneWhileTheWholeLensP95Passes) {
   const MadeLens lens = Make(spec, made, 0.1, 21);
   ReferencePowerOptions o;
   o.lens_type = LensType::kProgressive;
-  const SiteErrors sites = Sites(lens, 1.0, 27.0, o);  // the inner 90 % of the 30 mm radius
+  SiteErrors sites = Sites(lens, 1.0, 27.0, o);  // the inner 90 % of the 30 mm radius
+  const double site_u = sites.mean_sphere_uncertainty_dpt;
+  sites.mean_sphere_uncertainty_dpt = sites.cylinder_uncertainty_dpt = std::nan("");
   std::vector<double> abs_ds;
   for (double v : sites.mean_sphere_error_dpt) abs_ds.push_back(std::abs(v));
   std::sort(abs_ds.begin(), abs_ds.end());
@@ -285,7 +287,7 @@ TEST(ReferencePower, DistanceZoneBumpFailsTheZoneWhileTheWholeLensP95Passes) {
       p95, abs_ds.size(), z.max_abs_mean_sphere_error_dpt, z.max_mean_sphere_at_mm.x(),
       z.max_mean_sphere_at_mm.y(), z.count, z.max_cylinder_error_dpt,
       FindPoint(r, "DRP")->error.mean_sphere_error_dpt);
-  EXPECT_LT(p95, 0.25 - sites.mean_sphere_uncertainty_dpt);  // the whole-lens criterion passes
+  EXPECT_LT(p95, 0.25 - site_u);  // the whole-lens criterion passes
   EXPECT_GT(z.max_abs_mean_sphere_error_dpt, 0.35);
   EXPECT_LT((z.max_mean_sphere_at_mm - bump).norm(), 1.5);
   EXPECT_EQ(z.count, 81u);  // 1 mm sites within 5 mm
@@ -293,6 +295,10 @@ TEST(ReferencePower, DistanceZoneBumpFailsTheZoneWhileTheWholeLensP95Passes) {
   ASSERT_NE(zs, nullptr);
   EXPECT_EQ(zs->verdict, Verdict::kFail) << Describe(*zs);
   EXPECT_EQ(zs->min_count, 20u);
+  // Its guard band is the DRP fit's 2u; the bump's flank in the DRP's circle, which a quadric
+  // cannot follow, makes it larger than the sites' median (the residuals count it as noise).
+  EXPECT_DOUBLE_EQ(zs->uncertainty, 2 * FindPoint(r, "DRP")->u_mean_sphere_dpt);
+  EXPECT_GT(zs->uncertainty, 0.5 * site_u);
   // The near zone is untouched.
   const Criterion* ns = Find(r, "NRP.zone_mean_sphere_error_dpt");
   ASSERT_NE(ns, nullptr);
@@ -441,6 +447,30 @@ TEST(ReferencePower, ReportPiecesOfAMadeProgressive) {
   }
   reports::MarkReferencePoints(reports::View(map), frame, marks);
   reports::WritePng(map, dir / "pal_marks.png");
+}
+
+TEST(ReferencePower, SiteErrorsFromTheChecksCurvatures) {
+  SurfaceCurvature design, measured;
+  design.k1 = 1 / 80.0;
+  design.k2 = 1 / 100.0;
+  design.dir1 = Vec3::UnitX();
+  design.dir2 = Vec3::UnitY();  // axis 90
+  measured = design;
+  measured.dir1 = Vec3(std::cos(0.1), std::sin(0.1), 0);  // turned by 0.1 rad
+  measured.dir2 = Vec3(-std::sin(0.1), std::cos(0.1), 0);
+  SurfaceCurvature missing = design;
+  missing.k1 = std::nan("");
+  const SiteErrors s = SiteErrorsFromCurvatures({Vec2(0, 0), Vec2(1, 0)}, {measured, missing},
+                                                {design, design}, 1.5);
+  ASSERT_EQ(s.j0_error_dpt.size(), 2u);
+  const double c = 500 * (1 / 80.0 - 1 / 100.0);
+  EXPECT_NEAR(2 * std::hypot(s.j0_error_dpt[0], s.j45_error_dpt[0]), 2 * c * std::sin(0.1), 1e-12);
+  EXPECT_NEAR(s.mean_sphere_error_dpt[0], 0.0, 1e-12);
+  EXPECT_TRUE(std::isnan(s.mean_sphere_error_dpt[1]));
+  EXPECT_TRUE(std::isnan(s.mean_sphere_uncertainty_dpt));  // the point fits' u by default
+  const ZoneErrors z = EvaluateZone("DRP", Vec2(0, 0), 5, s);
+  EXPECT_EQ(z.count, 1u);
+  EXPECT_THROW(SiteErrorsFromCurvatures({Vec2(0, 0)}, {}, {design}, 1.5), InvalidInputError);
 }
 
 class ReferencePointsFile : public ::testing::Test {
