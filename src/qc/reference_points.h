@@ -54,7 +54,9 @@ ReferencePoints ParseReferencePoints(const std::string& text, const std::string&
 
 // The measured lens as the point fits see it. The vectors are the check's own (nothing copied).
 struct PointPowerInput {
-  const std::vector<Vec3>* measured = nullptr;     // probe-compensated points, design frame, mm
+  // Probe-compensated points in the design frame (mm), outliers and points off the design left
+  // out (the check's good points).
+  const std::vector<Vec3>* measured = nullptr;
   const std::vector<Vec3>* design_feet = nullptr;  // their foot points on the design, same order
   const ExactSurface* design = nullptr;            // for the analytic power and the frame
   double refractive_index = kDefaultIndex;
