@@ -9,6 +9,9 @@ add_library(lensqc_qc
   # Form language (issue 15): the generator's correction grid and the form JSON/columns.
   correction.cc
   form_json.cc
+  # Power at the reference points and the lens standards' tables (issue 14).
+  reference_points.cc
+  standards.cc
 )
 target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc

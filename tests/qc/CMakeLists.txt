@@ -1,6 +1,8 @@
 lensqc_add_test(qc_test SOURCES check_test.cc lens_accuracy_test.cc samples_test.cc LIBS lensqc_render nlohmann_json::nlohmann_json lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration)
-lensqc_add_test(qc_stages_test SOURCES check_stages_test.cc LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration)
-# Form language (issue 15): the correction surface and the form JSON, in their own executable so
-# that they build and run without the check's end-to-end cases.
-lensqc_add_test(qc_form_test SOURCES correction_test.cc form_json_test.cc
-  LIBS lensqc_qc lensqc_nurbs lensqc_metrology nlohmann_json::nlohmann_json)
+# The check's stages alone (no end-to-end check): the stages themselves, the form language
+# (issue 15: correction surface, form JSON) and power at the reference points with the standards'
+# tables (issue 14). One executable: each test executable links OpenCASCADE and CGAL again.
+lensqc_add_test(qc_unit_test
+  SOURCES check_stages_test.cc correction_test.cc form_json_test.cc reference_points_test.cc
+          standards_test.cc
+  LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration nlohmann_json::nlohmann_json)

@@ -1,1 +1,3 @@
-lensqc_add_test(reports_test SOURCES reports_test.cc zernike_chart_test.cc LIBS lensqc_reports opencv_core opencv_imgcodecs)
+lensqc_add_test(reports_test
+  SOURCES reports_test.cc zernike_chart_test.cc reference_panel_test.cc
+  LIBS lensqc_reports opencv_core opencv_imgcodecs)
