@@ -229,6 +229,22 @@ void DrawText(cv::Mat& cell, const TextPanel& p) {
   }
 }
 
+void DrawImage(cv::Mat& cell, const ImagePanel& p) {
+  Text(cell, p.title, {10, 24}, 0.6);
+  if (p.width <= 0 || p.height <= 0 || p.rgb.size() != static_cast<size_t>(p.width) * p.height * 3)
+    return;
+  cv::Mat rgb(p.height, p.width, CV_8UC3, const_cast<uint8_t*>(p.rgb.data()));
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  const int top = 36;
+  const double scale = std::min({1.0, (cell.cols - 8.0) / p.width, (cell.rows - top - 4.0) / p.height});
+  cv::Mat fitted;
+  cv::resize(bgr, fitted, cv::Size(std::max(1, static_cast<int>(p.width * scale)),
+                                   std::max(1, static_cast<int>(p.height * scale))),
+             0, 0, cv::INTER_AREA);
+  fitted.copyTo(cell(cv::Rect(4, top, fitted.cols, fitted.rows)));
+}
+
 }  // namespace
 
 void WritePagePng(const Page& page, const std::filesystem::path& png_path) {
@@ -249,7 +265,9 @@ void WritePagePng(const Page& page, const std::filesystem::path& png_path) {
           using T = std::decay_t<decltype(panel)>;
           if constexpr (std::is_same_v<T, MapPanel>) DrawMap(cell, panel);
           else if constexpr (std::is_same_v<T, HistogramPanel>) DrawHistogram(cell, panel);
-          else DrawText(cell, panel);
+          else if constexpr (std::is_same_v<T, TextPanel>) DrawText(cell, panel);
+          else if constexpr (std::is_same_v<T, ImagePanel>) DrawImage(cell, panel);
+          else DrawZernikeChart(panel.chart, cell, 0, 0, cell.cols, cell.rows);
         },
         page.panels[i]);
   }

@@ -3,6 +3,7 @@
 // The page is rendered with OpenCV and written atomically; OpenCV stays out of this header.
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
 #include <string>
 #include <utility>
@@ -11,6 +12,7 @@
 
 #include "core/mesh.h"
 #include "reports/colormap.h"
+#include "reports/zernike_chart.h"
 
 namespace lensqc::reports {
 
@@ -43,7 +45,19 @@ struct TextPanel {
   std::vector<std::pair<std::string, std::string>> rows;
 };
 
-using Panel = std::variant<MapPanel, HistogramPanel, TextPanel>;
+// A picture rendered elsewhere (a table, a profile plot), scaled down to fit the cell.
+struct ImagePanel {
+  std::string title;
+  int width = 0, height = 0;
+  std::vector<uint8_t> rgb;  // width * height * 3, R G B per pixel, rows top to bottom
+};
+
+// The named Zernike terms of the form as bars (reports/zernike_chart.h).
+struct ZernikePanel {
+  ZernikeChart chart;
+};
+
+using Panel = std::variant<MapPanel, HistogramPanel, TextPanel, ImagePanel, ZernikePanel>;
 
 struct Page {
   std::string title;                      // large text in the header band

@@ -2,6 +2,8 @@
 // scratch folders.
 #pragma once
 
+#include <unistd.h>
+
 #include <gtest/gtest.h>
 
 #include <cstdlib>
@@ -19,8 +21,10 @@ inline std::mt19937_64 Rng(uint64_t seed = 42) { return std::mt19937_64(seed); }
 // A fresh, empty scratch folder under the build's temporary directory, unique per test.
 inline std::filesystem::path ScratchDir() {
   const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  // The process id keeps two runs of the same test (two checkouts, two CTest runs) apart.
   std::filesystem::path dir = std::filesystem::temp_directory_path() / "lensqc-tests" /
-                              (std::string(info->test_suite_name()) + "." + info->name());
+                              (std::string(info->test_suite_name()) + "." + info->name() + "-" +
+                               std::to_string(::getpid()));
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
   return dir;

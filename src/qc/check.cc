@@ -72,6 +72,14 @@ void CheckOptions::Validate() const {
   if (!(power_site_mm > 0 && std::isfinite(power_site_mm)))
     throw InvalidInputError("power_site_mm must be > 0");
   if (face && *face < 0) throw InvalidInputError("face must be >= 0");
+  if (!(min_coverage > 0 && min_coverage <= 1))
+    throw InvalidInputError(Str("--min-coverage must be in (0, 1], got ", min_coverage));
+  if (zernike_order < 6 || zernike_order > 20)
+    throw InvalidInputError(Str("--zernike-order must be in 6..20, got ", zernike_order));
+  if (!(reference_radius_mm > 0 && reference_radius_mm <= 10))
+    throw InvalidInputError(Str("--reference-radius-mm must be in (0, 10] mm, got ", reference_radius_mm));
+  if (!(zone_radius_mm > 0 && zone_radius_mm <= 20))
+    throw InvalidInputError(Str("--zone-radius-mm must be in (0, 20] mm, got ", zone_radius_mm));
   registration.Validate();
 }
 
@@ -302,6 +310,7 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
         return registration::TessellateDesignLevels(*surface, options.registration.depth_buffer);
       });
     r.face_index = prepared->design->face_index;
+    r.design_surface = prepared->design->surface;
     r.design_sha256 = prepared->sha256;
     clock.Lap("read_design");
     const CheckInputs in = ReadCheckInputs(options, *prepared);
@@ -354,12 +363,31 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     r.form = ComputeForm(used_positions, used_um);
     clock.Lap("statistics");
 
+    // 6b. The form in the lab's language: Zernike terms and ISO 10110-5 figures.
+    FormLanguage language = ComputeFormLanguage(used_positions, used_um, 0.0, options.zernike_order);
+    r.zernike = std::move(language.zernike);
+    r.iso10110 = std::move(language.iso10110);
+    r.form_note = std::move(language.note);
+    clock.Lap("form_language");
+
     // 7. Surface power deviation.
     PowerField power = ComputePowerDeviation(surface, field, PowerOptionsFor(options));
+    clock.Lap("surface_power");
+
+    // 7b. Power at the reference points and in their zones, when they were given.
+    if (in.reference_points) {
+      ReferencePowerOptions ro;
+      ro.point_radius_mm = options.reference_radius_mm;
+      ro.zone_radius_mm = options.zone_radius_mm;
+      ro.standard = options.standard;
+      ro.lens_type = options.lens_type;
+      r.reference_power = ComputeReferencePower(*in.reference_points, surface, field, power,
+                                                options.refractive_index, ro);
+      clock.Lap("reference_points");
+    }
     const std::vector<Vec3> zone_positions = power.zone_positions;
     const std::vector<double> zone_ds = power.zone_mean_sphere_dpt;
     RecordPower(std::move(power), r);
-    clock.Lap("surface_power");
 
     // 8. Uncertainty: the guard bands (expanded, k = 2).
     r.noise_um = LocalNoise(used_positions, used_um, 8);
@@ -376,6 +404,9 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
 
     // 9. Verdict (ISO 14253-1), unless coverage, plausibility or convergence rule one out.
     r.criteria = JudgeTolerances(options.tolerances, r);
+    if (r.reference_power)
+      r.criteria.insert(r.criteria.end(), r.reference_power->criteria.begin(),
+                        r.reference_power->criteria.end());
     DecideVerdict(VerdictGates(r, r.plausibility), r);
     clock.Lap("verdict");
   } catch (const Error& e) {

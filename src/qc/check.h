@@ -17,7 +17,11 @@
 #include "core/rigid3.h"
 #include "metrology/point_set_io.h"
 #include "nurbs/design.h"
+#include "core/iso10110_5.h"
+#include "core/zernike.h"
 #include "qc/criteria.h"
+#include "qc/reference_points.h"
+#include "qc/standards.h"
 #include "registration/lens_registration.h"
 
 namespace lensqc::render {
@@ -80,6 +84,14 @@ struct CheckOptions {
   bool depth_buffer_stage = true;       // run the depth-buffer registration stage (needs EGL)
   registration::LensRegistrationOptions registration =
       DefaultCheckRegistration();  // stages and their options
+  // The lab's form language (issue 15): the deviation as Zernike terms (ANSI Z80.28 / OSA j).
+  int zernike_order = 8;                // highest radial order fitted (6..20; 8: 45 terms)
+  // Power at the lens's reference points (issue 14); all unset: no reference-point criteria.
+  std::filesystem::path reference_points_path;  // {"DRP": [x, y], ...} (mm, design frame)
+  LensType lens_type = LensType::kSingleVision;  // selects the standard's tables
+  Standard standard = Standard::kAnsiZ80_1_2015;  // the tolerance tables judged against
+  double reference_radius_mm = 2.5;     // circle each reference point's power is fitted over
+  double zone_radius_mm = 5.0;          // zones around DRP and NRP whose maxima are judged
 
   // Throws InvalidInputError naming the field.
   void Validate() const;
@@ -178,6 +190,17 @@ struct CheckResult {
   // (CheckOptions::power_site_mm); the other points carry their cell's site's values.
   std::vector<uint8_t> in_power_zone;
   size_t power_sites = 0;  // jet fits made for the power maps and statistics
+
+  // The form language (issue 15): the deviation's Zernike fit (um) and ISO 10110-5 figures over
+  // the statistics aperture, without outliers; unset when the points cannot determine them
+  // (form_note says why).
+  std::optional<ZernikeFit> zernike;
+  std::optional<Iso10110Figures> iso10110;
+  std::string form_note;
+  // Power at the reference points (issue 14), when reference points were given.
+  std::optional<ReferencePowerResult> reference_power;
+  // The design surface checked against (for outputs that need it: the correction grid).
+  std::shared_ptr<const ExactSurface> design_surface;
 
   CheckOptions options;  // as resolved
   double seconds = 0;    // whole check

@@ -17,6 +17,8 @@
 #include "metrology/triangulate.h"
 #include "qc/check.h"
 #include "qc/check_output.h"
+#include "qc/form_json.h"
+#include "qc/reference_points.h"
 #include "qc/json_io.h"
 #include "reports/csv.h"
 #include "reports/page.h"
@@ -191,6 +193,16 @@ nlohmann::json ResultJson(const CheckResult& r) {
   };
 }
 
+// The result with the lens-level stages' objects: form language, reference points.
+nlohmann::json FullResultJson(const CheckResult& r) {
+  nlohmann::json j = ResultJson(r);
+  j["form"]["zernike"] = r.zernike ? ZernikeJson(*r.zernike) : nlohmann::json();
+  j["form"]["iso10110_5"] = r.iso10110 ? Iso10110Json(*r.iso10110) : nlohmann::json();
+  if (!r.form_note.empty()) j["form"]["note"] = r.form_note;
+  j["reference_points"] = r.reference_power ? ReferencePointsJson(*r.reference_power) : nlohmann::json();
+  return j;
+}
+
 reports::Rgb VerdictColour(Verdict v) {
   switch (v) {
     case Verdict::kPass: return {0, 128, 64};
@@ -321,6 +333,28 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
   crit.rows.push_back({"rule (ISO 14253-1)", "v<=L-U pass, v>L+U fail"});
   for (const auto& w : r.warnings) crit.rows.push_back({"warning", w.substr(0, 48)});
   page.panels.push_back(crit);
+  // The lens-level stages: the form's Zernike terms, the reference points' table.
+  if (r.zernike) page.panels.push_back(reports::ZernikePanel{reports::MakeZernikeChart(*r.zernike)});
+  if (r.iso10110) {
+    const Iso10110Figures& f = *r.iso10110;
+    reports::TextPanel iso{"form, ISO 10110-5 (um)", {}};
+    iso.rows = {{"sagitta error A", Fixed(f.sagitta_error_um, 3)},
+                {"irregularity B", Fixed(f.irregularity_pv_um, 3)},
+                {"rot. sym. irregularity C", Fixed(f.rotational_irregularity_pv_um, 3)},
+                {"RMSt / RMSi / RMSa", Fixed(f.rms_total_um, 3) + " / " +
+                                           Fixed(f.rms_irregularity_um, 3) + " / " +
+                                           Fixed(f.rms_asymmetric_um, 3)},
+                {"aperture radius", Fixed(f.radius_mm, 2) + " mm"}};
+    const std::string notation = f.Notation();
+    for (size_t i = 0; i < notation.size(); i += 34)
+      iso.rows.push_back({i ? "" : "notation", notation.substr(i, 34)});
+    page.panels.push_back(iso);
+  }
+  if (r.reference_power) {
+    const reports::Image table = reports::RenderReferenceTable(ReferenceTableOf(*r.reference_power));
+    page.panels.push_back(
+        reports::ImagePanel{"reference points (surface power model)", table.width, table.height, table.rgb});
+  }
   reports::WritePagePng(page, png);
 }
 
@@ -390,7 +424,7 @@ void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
   stage("result.json", [&](const fs::path& p) {
     // Replace, not throw: paths and messages are the user's bytes, not always valid UTF-8.
     WriteFileAtomically(
-        p, ResultJson(r).dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
+        p, FullResultJson(r).dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
   });
   // Tests stop here to deliver a signal while the temporaries exist.
   if (const char* pause = std::getenv("LENSQC_TEST_PAUSE_BEFORE_RENAME_MS"))

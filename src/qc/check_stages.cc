@@ -33,13 +33,6 @@ double Quantile(std::vector<double> v, double q) {
   return v[i];
 }
 
-// Power-vector components (Thibos) of a surface power: J0 = -(C/2) cos 2a, J45 = -(C/2) sin 2a,
-// the same in plus- and minus-cylinder form.
-Vec2 CylinderVector(const SurfacePower& p) {
-  const double a = 2.0 * p.axis_deg * M_PI / 180.0;
-  return Vec2(-0.5 * p.cylinder_dpt * std::cos(a), -0.5 * p.cylinder_dpt * std::sin(a));
-}
-
 const char* UnitName(metrology::LengthUnit u) {
   switch (u) {
     case metrology::LengthUnit::kMicrometre: return "um";
@@ -117,6 +110,8 @@ CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& p
                                   "aperture about it: give --aperture-mm"));
   }
   LogDebug("clear aperture ", in.aperture_mm, " mm, from ", in.aperture_source);
+  if (!options.reference_points_path.empty())
+    in.reference_points = ReadReferencePoints(options.reference_points_path);
   return in;
 }
 
@@ -380,6 +375,27 @@ FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<doub
   return form;
 }
 
+FormLanguage ComputeFormLanguage(const std::vector<Vec3>& positions,
+                                 const std::vector<double>& deviation_um, double radius_mm,
+                                 int zernike_order) {
+  FormLanguage f;
+  std::vector<Vec2> xy;
+  xy.reserve(positions.size());
+  for (const Vec3& p : positions) xy.push_back(p.head<2>());
+  try {
+    ZernikeFitOptions zo;
+    zo.order = zernike_order;
+    zo.radius_mm = radius_mm;
+    f.zernike = FitZernike(xy, deviation_um, zo);
+    Iso10110Options io;
+    io.radius_mm = f.zernike->radius_mm;
+    f.iso10110 = ComputeIso10110Figures(xy, deviation_um, io);
+  } catch (const InvalidInputError& e) {
+    f.note = e.what();
+  }
+  return f;
+}
+
 // ---- 7. Surface power ------------------------------------------------------------------------
 
 PowerSites BinPowerSites(const std::vector<Vec3>& points, double cell_mm) {
@@ -440,6 +456,9 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
   const std::vector<SurfaceCurvature> measured = metrology::JetCurvatureAt(good_points, sites.sites, jo);
   const std::vector<SurfaceCurvature> design_jet =
       metrology::JetCurvatureAt(design_under, sites.sites, jo);
+  for (uint32_t site : sites.sites) p.site_xy.push_back(good_points[site].head<2>());
+  p.site_measured = measured;
+  p.site_design = design_jet;
   std::vector<double> ds, dc;
   for (size_t g = 0; g < good_index.size(); ++g) {
     const size_t i = good_index[g];
@@ -453,10 +472,10 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
     p.measured_mean_sphere_dpt[i] = pm.mean_sphere_dpt;
     p.measured_cylinder_dpt[i] = pm.cylinder_dpt;
     p.mean_sphere_deviation_dpt[i] = pm.mean_sphere_dpt - pj.mean_sphere_dpt;
-    const Vec2 dj = CylinderVector(pm) - CylinderVector(pj);
-    p.j0_deviation_dpt[i] = dj.x();
-    p.j45_deviation_dpt[i] = dj.y();
-    p.cylinder_deviation_dpt[i] = 2.0 * dj.norm();
+    const PowerError e = VectorDifference(ToPowerVector(pm), ToPowerVector(pj));
+    p.j0_deviation_dpt[i] = e.delta.j0_dpt;
+    p.j45_deviation_dpt[i] = e.delta.j45_dpt;
+    p.cylinder_deviation_dpt[i] = e.cylinder_error_dpt;
     if (sites.sites[q] == g && field.in_aperture[i] &&
         field.surface_design[i].head<2>().norm() <= options.zone_fraction * r_max &&
         std::isfinite(p.mean_sphere_deviation_dpt[i]) &&
@@ -486,6 +505,22 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
   summarise(dc, ps.cylinder_max_abs_dpt, ps.cylinder_rms_dpt, ps.cylinder_mean_dpt,
             ps.cylinder_p95_abs_dpt);
   return p;
+}
+
+ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
+                                           const ExactSurface& design, const DeviationField& field,
+                                           const PowerField& power, double refractive_index,
+                                           const ReferencePowerOptions& options) {
+  std::vector<Vec3> good, feet;
+  for (size_t i = 0; i < field.size(); ++i)
+    if (std::isfinite(field.deviation_um[i]) && !field.is_outlier[i]) {
+      good.push_back(field.surface_design[i]);
+      feet.push_back(field.feet[i].position);
+    }
+  const PointPowerInput input{&good, &feet, &design, refractive_index};
+  const SiteErrors sites =
+      SiteErrorsFromCurvatures(power.site_xy, power.site_measured, power.site_design, refractive_index);
+  return EvaluateReferencePoints(points, input, sites, options);
 }
 
 // ---- 8. Uncertainty --------------------------------------------------------------------------

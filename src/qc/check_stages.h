@@ -9,6 +9,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -19,6 +20,7 @@
 #include "metrology/point_set_io.h"
 #include "nurbs/design.h"
 #include "qc/check.h"
+#include "qc/reference_points.h"
 #include "registration/exact_refinement.h"
 
 namespace lensqc::qc {
@@ -34,6 +36,7 @@ struct CheckInputs {
   std::string measurement_sha256;
   std::vector<std::string> warnings;     // for the result: duplicates, far points, reader's
   metrology::PointFileSettings settings;  // what the point file declares in its comments
+  std::optional<ReferencePoints> reference_points;  // options.reference_points_path, read
   double aperture_mm = 0;                // the clear aperture the statistics and coverage use
   std::string aperture_source;           // where aperture_mm came from, in words
 };
@@ -136,6 +139,19 @@ DeviationStats ComputeDeviationStats(const std::vector<double>& used_um);
 // Piston, tilt and a sphere term (x^2 + y^2) fitted to the deviations by least squares.
 FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<double>& deviation_um);
 
+// The form in the lab's language (issue 15): the deviations' Zernike fit (ANSI Z80.28 / OSA j,
+// orthonormal on the unit disk of `radius_mm`) and the ISO 10110-5 figures. A point set that
+// cannot determine them (too few points, not spread over the disk) leaves them unset with the
+// reason in `note`: that is a missing figure, not a failed check.
+struct FormLanguage {
+  std::optional<ZernikeFit> zernike;
+  std::optional<Iso10110Figures> iso10110;
+  std::string note;
+};
+FormLanguage ComputeFormLanguage(const std::vector<Vec3>& positions,
+                                 const std::vector<double>& deviation_um, double radius_mm,
+                                 int zernike_order);
+
 // ---- 7. Surface power ------------------------------------------------------------------------
 
 // Power sites: at most one per `cell_mm` square (the point nearest its centre), in index order;
@@ -166,9 +182,19 @@ struct PowerField {
   PowerStats stats;
   std::vector<Vec3> zone_positions;               // the statistics' sites (design frame)
   std::vector<double> zone_mean_sphere_dpt;       // their mean-sphere deviations
+  // Every site's fits (for the reference-point zones): design xy, measured and design jets.
+  std::vector<Vec2> site_xy;
+  std::vector<SurfaceCurvature> site_measured, site_design;
 };
 PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationField& field,
                                  const PowerOptions& options);
+
+// Power at the reference points and in the zones around DRP and NRP (issue 14), with the
+// standard's criteria. The fits use the good points (on the design, not outliers).
+ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
+                                           const ExactSurface& design, const DeviationField& field,
+                                           const PowerField& power, double refractive_index,
+                                           const ReferencePowerOptions& options);
 
 // ---- 8. Uncertainty --------------------------------------------------------------------------
 
