@@ -3,7 +3,9 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <iterator>
 #include <limits>
+#include <sstream>
 #include <thread>
 
 #include "core/errors.h"
@@ -131,6 +133,240 @@ struct Linearisation {
   int used = 0, outside = 0, not_converged = 0, zero_weight = 0;
 };
 
+// The per-iteration linearisation at a pose, with the foot-point seeds carried between
+// iterations (each starts from the previous iteration's foot points).
+class Lineariser {
+ public:
+  Lineariser(const ExactSurface& design, const std::vector<Vec3>& points, double length_mm,
+             const ExactRefinementOptions& options)
+      : design_(design), points_(points), length_(length_mm), options_(options),
+        seeds_(points.size(), Vec2::Zero()), have_seed_(points.size(), 0), queries_(points.size()) {}
+
+  Linearisation At(const Rigid3d& pose) {
+    const size_t n = points_.size();
+    for (size_t i = 0; i < n; ++i) queries_[i] = pose * points_[i];
+    const std::vector<FootPoint> feet =
+        ProjectSeeded(design_, queries_, seeds_, have_seed_, options_.threads);
+    Linearisation lin;
+    std::vector<size_t> valid;
+    std::vector<double> residuals;
+    valid.reserve(n);
+    for (size_t i = 0; i < n; ++i) {
+      const FootPoint& f = feet[i];
+      if (!f.converged) {
+        ++lin.not_converged;
+        have_seed_[i] = 0;  // search afresh next time
+        continue;
+      }
+      seeds_[i] = f.uv;
+      have_seed_[i] = 1;
+      if (!f.inside) {
+        ++lin.outside;
+        if (options_.exclude_outside_face) continue;
+      }
+      valid.push_back(i);
+      residuals.push_back(f.signed_distance_mm);
+    }
+    if (valid.empty()) return lin;
+    const double med = Median(residuals);
+    std::vector<double> dev(residuals.size());
+    for (size_t k = 0; k < residuals.size(); ++k) dev[k] = std::abs(residuals[k] - med);
+    lin.scale_um = std::max(options_.min_robust_scale_um, 1.4826 * Median(dev) * 1e3);
+    Accumulate(feet, valid, residuals, lin);
+    return lin;
+  }
+
+ private:
+  // Weighted normal equations of the point-to-plane residuals.
+  void Accumulate(const std::vector<FootPoint>& feet, const std::vector<size_t>& valid,
+                  const std::vector<double>& residuals, Linearisation& lin) const {
+    const double scale_mm = lin.scale_um * 1e-3;
+    double sq = 0;
+    for (size_t k = 0; k < valid.size(); ++k) {
+      const size_t i = valid[k];
+      const double r = residuals[k];
+      const double w = RobustWeight(options_.robust_kernel, r, scale_mm, options_);
+      if (w <= 0) {
+        ++lin.zero_weight;
+        continue;
+      }
+      const Vec3& q = queries_[i];
+      const Vec3& nrm = feet[i].normal;
+      Vec6 j;
+      j.head<3>() = q.cross(nrm) / length_;
+      j.tail<3>() = nrm;
+      lin.h.noalias() += w * j * j.transpose();
+      lin.g.noalias() += w * r * j;
+      lin.weighted_sq += w * r * r;
+      lin.weight_sum += w;
+      sq += r * r;
+      lin.max_abs_um = std::max(lin.max_abs_um, std::abs(r) * 1e3);
+      ++lin.used;
+    }
+    lin.rms_um = lin.used > 0 ? std::sqrt(sq / lin.used) * 1e3 : 0.0;
+  }
+
+  const ExactSurface& design_;
+  const std::vector<Vec3>& points_;
+  double length_;
+  const ExactRefinementOptions& options_;
+  std::vector<Vec2> seeds_;
+  std::vector<char> have_seed_;
+  std::vector<Vec3> queries_;
+};
+
+Eigen::Quaterniond RotationFromVector(const Vec3& r) {
+  const double angle = r.norm();
+  return angle > 0 ? Eigen::Quaterniond(Eigen::AngleAxisd(angle, r / angle))
+                   : Eigen::Quaterniond::Identity();
+}
+
+Vec3 RotationVector(const Eigen::Quaterniond& q) {
+  const Eigen::AngleAxisd aa(q.normalized());
+  return aa.angle() * aa.axis();
+}
+
+// The coordinates the Gauss-Newton steps move in. Free: the left increment (L omega, t) of the
+// pose in the design frame, as always. Held: the free components theta of E = R * pose^-1 (its
+// rotation vector and translation, rotations scaled by L), the held ones pinned at zero.
+class PoseChart {
+ public:
+  PoseChart(const ExactRefinementOptions& o, double length_mm, const Rigid3d& initial)
+      : hold_(o.hold), reference_(o.hold_reference), length_(length_mm), pose_(initial) {
+    if (!hold_.Any()) return;
+    const Rigid3d e = reference_ * initial.Inverse();
+    theta_ << RotationVector(e.rotation), e.translation;
+    for (int i = 0; i < 6; ++i)
+      if (hold_.held[i]) theta_[i] = 0.0;
+    pose_ = PoseAt(theta_);
+  }
+
+  bool Held() const { return hold_.Any(); }
+  const Rigid3d& Pose() const { return pose_; }
+
+  // Columns: the scaled design-frame increment per unit scaled chart coordinate (zero for a held
+  // component), by central differences of the pose (compositions only, no foot points).
+  Mat6 Basis() const {
+    Mat6 m = Mat6::Zero();
+    if (!Held()) return Mat6::Identity();
+    const Rigid3d inverse = pose_.Inverse();
+    for (int j = 0; j < 6; ++j) {
+      if (hold_.held[j]) continue;
+      const double h = 1e-6, unit = j < 3 ? length_ : 1.0;
+      Vec6 plus = theta_, minus = theta_;
+      plus[j] += h;
+      minus[j] -= h;
+      const Rigid3d dp = PoseAt(plus) * inverse, dm = PoseAt(minus) * inverse;
+      Vec6 d;
+      d << length_ * (RotationVector(dp.rotation) - RotationVector(dm.rotation)),
+          dp.translation - dm.translation;
+      m.col(j) = d / (2 * h) / unit;
+    }
+    return m;
+  }
+
+  // Takes the scaled chart step divided by `shrink`.
+  void Apply(const Vec6& step_scaled, double shrink) {
+    Vec3 omega = step_scaled.head<3>() / length_ / shrink;
+    const Vec3 t = step_scaled.tail<3>() / shrink;
+    if (!Held()) {
+      pose_ = Rigid3d(RotationFromVector(omega), t) * pose_;
+      return;
+    }
+    theta_.head<3>() += omega;
+    theta_.tail<3>() += t;
+    for (int i = 0; i < 6; ++i)
+      if (hold_.held[i]) theta_[i] = 0.0;  // exactly, not to rounding
+    pose_ = PoseAt(theta_);
+  }
+
+ private:
+  Rigid3d PoseAt(const Vec6& theta) const {
+    return Rigid3d(RotationFromVector(theta.head<3>()), theta.tail<3>()).Inverse() * reference_;
+  }
+
+  HeldDofs hold_;
+  Rigid3d reference_;
+  double length_;
+  Rigid3d pose_;
+  Vec6 theta_ = Vec6::Zero();
+};
+
+// The normal equations in chart coordinates. A held component gets a diagonal entry no larger
+// than the largest eigenvalue (so the threshold is that of the free DOFs) and a zero gradient, so
+// it never moves and is never reported as undetermined.
+void ChartNormalEquations(const Linearisation& lin, const Mat6& basis, const HeldDofs& hold,
+                          Mat6* h, Vec6* g) {
+  if (!hold.Any()) {
+    *h = lin.h;
+    *g = lin.g;
+    return;
+  }
+  *h = basis.transpose() * lin.h * basis;
+  *g = basis.transpose() * lin.g;
+  const double pin = std::max(h->diagonal().maxCoeff(), std::numeric_limits<double>::min());
+  for (int i = 0; i < 6; ++i)
+    if (hold.held[i]) (*h)(i, i) = pin;
+}
+
+// Minimum-norm Gauss-Newton step in the well-determined subspace.
+Vec6 MinimumNormStep(const Eigen::SelfAdjointEigenSolver<Mat6>& eig, const Vec6& g,
+                     double threshold) {
+  Vec6 step = Vec6::Zero();
+  for (int k = 0; k < 6; ++k)
+    if (eig.eigenvalues()[k] > threshold) {
+      const Vec6 v = eig.eigenvectors().col(k);
+      step -= (v.dot(g) / eig.eigenvalues()[k]) * v;
+    }
+  return step;
+}
+
+double CharacteristicLength(const std::vector<Vec3>& points, const Rigid3d& pose,
+                            const ExactRefinementOptions& options) {
+  if (options.characteristic_length_mm != 0.0) return options.characteristic_length_mm;
+  double sum = 0;
+  for (const Vec3& p : points) sum += (pose * p).squaredNorm();
+  const double length = std::sqrt(sum / double(points.size()));
+  return length > 1e-6 ? length : 1.0;
+}
+
+// Eigen-structure, undetermined directions and covariance at the final pose.
+void FinalUncertainty(const Linearisation& lin, const Eigen::SelfAdjointEigenSolver<Mat6>& chart,
+                      const Mat6& basis, double threshold, ExactRefinementResult& result) {
+  const double length = result.characteristic_length_mm;
+  const Eigen::SelfAdjointEigenSolver<Mat6> full(lin.h);
+  result.eigenvalues = full.eigenvalues();
+  result.eigenvectors = full.eigenvectors();
+  const double lmax = std::max(result.eigenvalues[5], std::numeric_limits<double>::min());
+  // sigma^2 from the weighted residuals, with the determined free DOFs as the fitted parameters.
+  Mat6 h_pinv = Mat6::Zero();
+  int rank = -result.held.Count();  // the pinned held components are no parameters
+  std::vector<Vec6> null_space;
+  for (int k = 0; k < 6; ++k) {
+    const Vec6 v = chart.eigenvectors().col(k);
+    if (chart.eigenvalues()[k] > threshold) {
+      h_pinv += v * v.transpose() / chart.eigenvalues()[k];
+      ++rank;
+    } else {
+      null_space.push_back((basis * v).normalized());
+    }
+  }
+  result.undetermined = DescribeNullSpace(null_space, lin.h, lmax, length);
+  const double dof = std::max(1.0, double(lin.used - rank));
+  const double sigma2 = lin.weighted_sq / dof;
+  Mat6 unscale = Mat6::Identity();
+  unscale.topLeftCorner<3, 3>() /= length;
+  result.covariance = sigma2 * unscale * basis * h_pinv * basis.transpose() * unscale;
+  for (int i = 0; i < 6; ++i) {
+    bool involved = false;
+    for (const UndeterminedDirection& d : result.undetermined)
+      involved = involved || std::abs(d.direction_scaled[i]) > 1e-3;
+    const double sd = std::sqrt(std::max(0.0, result.covariance(i, i)));
+    result.standard_uncertainty[i] =
+        involved ? std::numeric_limits<double>::infinity() : sd * (i < 3 ? 1e6 : 1e3);
+  }
+}
+
 }  // namespace
 
 const char* ToString(RobustKernel kernel) {
@@ -150,6 +386,43 @@ RobustKernel ParseRobustKernel(const std::string& text, const std::string& what)
     if (text == ToString(k)) return k;
   throw InvalidInputError(
       Str(what, ": unknown robust kernel '", text, "' (expected none, huber or tukey)"));
+}
+
+namespace {
+constexpr const char* kDofNames[6] = {"rx", "ry", "rz", "tx", "ty", "tz"};
+}  // namespace
+
+bool HeldDofs::Any() const { return Count() > 0; }
+
+int HeldDofs::Count() const { return int(std::count(held.begin(), held.end(), true)); }
+
+std::string HeldDofs::ToString() const {
+  std::string out;
+  for (int i = 0; i < 6; ++i)
+    if (held[i]) out += (out.empty() ? "" : ",") + std::string(kDofNames[i]);
+  return out;
+}
+
+HeldDofs ParseHeldDofs(const std::string& text, const std::string& what) {
+  HeldDofs out;
+  std::stringstream in(text);
+  std::string word;
+  bool any = false;
+  while (std::getline(in, word, ',')) {
+    const auto* name = std::find(std::begin(kDofNames), std::end(kDofNames), word);
+    if (name == std::end(kDofNames))
+      throw InvalidInputError(Str(what, ": unknown degree of freedom '", Excerpt(word),
+                                  "' (expected a comma-separated subset of rx,ry,rz,tx,ty,tz)"));
+    const size_t i = size_t(name - std::begin(kDofNames));
+    if (out.held[i]) throw InvalidInputError(Str(what, ": '", word, "' is given twice"));
+    out.held[i] = true;
+    any = true;
+  }
+  if (!any || text.back() == ',')
+    throw InvalidInputError(
+        Str(what, ": expected a comma-separated subset of rx,ry,rz,tx,ty,tz (got '",
+            Excerpt(text), "')"));
+  return out;
 }
 
 void ExactRefinementOptions::Validate() const {
@@ -178,6 +451,9 @@ void ExactRefinementOptions::Validate() const {
   positive(max_step_translation_mm, "max_step_translation_mm");
   if (threads < 0)
     throw InvalidInputError(Str("ExactRefinementOptions.threads must be >= 0 (got ", threads, ")"));
+  if (hold.Any() &&
+      (!hold_reference.translation.allFinite() || !hold_reference.rotation.coeffs().allFinite()))
+    throw InvalidInputError("ExactRefinementOptions.hold_reference must be finite");
 }
 
 std::vector<FootPoint> ProjectSeeded(const ExactSurface& design,
@@ -217,95 +493,32 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
     if (!points_in_measurement[i].allFinite())
       throw InvalidInputError(Str("RefineExact: point ", i, " is not finite"));
   Timer timer;
-  const size_t n = points_in_measurement.size();
   ExactRefinementResult result;
-  result.points_total = int(n);
-  Rigid3d pose = design_from_measurement_initial;
-
-  double length = options.characteristic_length_mm;
-  if (length == 0.0) {
-    double sum = 0;
-    for (const Vec3& p : points_in_measurement) sum += (pose * p).squaredNorm();
-    length = std::sqrt(sum / double(n));
-    if (!(length > 1e-6)) length = 1.0;
-  }
+  result.points_total = int(points_in_measurement.size());
+  result.held = options.hold;
+  const double length =
+      CharacteristicLength(points_in_measurement, design_from_measurement_initial, options);
   result.characteristic_length_mm = length;
-
-  std::vector<Vec2> seeds(n, Vec2::Zero());
-  std::vector<char> have_seed(n, 0);
-  std::vector<Vec3> queries(n);
-  std::vector<double> residuals;
-
-  auto linearise = [&](const Rigid3d& t) {
-    for (size_t i = 0; i < n; ++i) queries[i] = t * points_in_measurement[i];
-    const std::vector<FootPoint> feet =
-        ProjectSeeded(design, queries, seeds, have_seed, options.threads);
-    Linearisation lin;
-    std::vector<size_t> valid;
-    valid.reserve(n);
-    residuals.clear();
-    for (size_t i = 0; i < n; ++i) {
-      const FootPoint& f = feet[i];
-      if (!f.converged) {
-        ++lin.not_converged;
-        have_seed[i] = 0;  // search afresh next time
-        continue;
-      }
-      seeds[i] = f.uv;
-      have_seed[i] = 1;
-      if (!f.inside) {
-        ++lin.outside;
-        if (options.exclude_outside_face) continue;
-      }
-      valid.push_back(i);
-      residuals.push_back(f.signed_distance_mm);
-    }
-    if (valid.empty()) return lin;
-    const double med = Median(residuals);
-    std::vector<double> dev(residuals.size());
-    for (size_t k = 0; k < residuals.size(); ++k) dev[k] = std::abs(residuals[k] - med);
-    lin.scale_um = std::max(options.min_robust_scale_um, 1.4826 * Median(dev) * 1e3);
-    const double scale_mm = lin.scale_um * 1e-3;
-    double sq = 0;
-    for (size_t k = 0; k < valid.size(); ++k) {
-      const size_t i = valid[k];
-      const double r = residuals[k];
-      const double w = RobustWeight(options.robust_kernel, r, scale_mm, options);
-      if (w <= 0) {
-        ++lin.zero_weight;
-        continue;
-      }
-      const Vec3& q = queries[i];
-      const Vec3& nrm = feet[i].normal;
-      Vec6 j;
-      j.head<3>() = q.cross(nrm) / length;
-      j.tail<3>() = nrm;
-      lin.h.noalias() += w * j * j.transpose();
-      lin.g.noalias() += w * r * j;
-      lin.weighted_sq += w * r * r;
-      lin.weight_sum += w;
-      sq += r * r;
-      lin.max_abs_um = std::max(lin.max_abs_um, std::abs(r) * 1e3);
-      ++lin.used;
-    }
-    lin.rms_um = lin.used > 0 ? std::sqrt(sq / lin.used) * 1e3 : 0.0;
-    return lin;
-  };
+  PoseChart chart(options, length, design_from_measurement_initial);
+  Lineariser linearise(design, points_in_measurement, length, options);
 
   Linearisation lin;
+  Mat6 basis = Mat6::Identity(), h;
+  Vec6 g;
   Eigen::SelfAdjointEigenSolver<Mat6> eig;
   bool last_step_small = false;
   double threshold = 0;
   for (int iter = 0;; ++iter) {
-    lin = linearise(pose);
+    lin = linearise.At(chart.Pose());
     if (lin.used < 6) {
       result.message = Str("only ", lin.used, " usable points (", lin.outside,
                            " outside the face, ", lin.not_converged, " without foot point)");
       break;
     }
-    eig.compute(lin.h);
-    const Vec6 lambda = eig.eigenvalues();
-    threshold = options.undetermined_relative_eigenvalue * std::max(lambda[5], 0.0);
+    basis = chart.Basis();
+    ChartNormalEquations(lin, basis, options.hold, &h, &g);
+    eig.compute(h);
+    threshold = options.undetermined_relative_eigenvalue * std::max(eig.eigenvalues()[5], 0.0);
     if (last_step_small) {
       result.converged = true;
       result.message = Str("converged after ", result.iterations, " steps");
@@ -315,32 +528,22 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
       result.message = Str("stopped at max_iterations (", options.max_iterations, ")");
       break;
     }
-    // Minimum-norm Gauss-Newton step in the well-determined subspace.
-    Vec6 step = Vec6::Zero();
-    for (int k = 0; k < 6; ++k)
-      if (lambda[k] > threshold) {
-        const Vec6 v = eig.eigenvectors().col(k);
-        step -= (v.dot(lin.g) / lambda[k]) * v;
-      }
-    Vec3 omega = step.head<3>() / length;
-    Vec3 t = step.tail<3>();
+    const Vec6 step = MinimumNormStep(eig, g, threshold);
+    const Vec6 motion = basis * step;  // the design-frame increment the step makes, scaled
+    const Vec3 omega = motion.head<3>() / length;
+    const Vec3 t = motion.tail<3>();
     const double shrink = std::max({1.0, omega.norm() / options.max_step_rotation_rad,
                                     t.norm() / options.max_step_translation_mm});
-    omega /= shrink;
-    t /= shrink;
-    const double angle = omega.norm();
-    const Eigen::Quaterniond dq = angle > 0
-                                      ? Eigen::Quaterniond(Eigen::AngleAxisd(angle, omega / angle))
-                                      : Eigen::Quaterniond::Identity();
-    pose = Rigid3d(dq, t) * pose;
+    chart.Apply(step, shrink);
     ++result.iterations;
-    last_step_small = shrink == 1.0 && t.norm() * 1e3 < options.translation_tolerance_um &&
-                      angle * 1e6 < options.rotation_tolerance_urad;
+    const double angle_urad = omega.norm() / shrink * 1e6, shift_um = t.norm() / shrink * 1e3;
+    last_step_small = shrink == 1.0 && shift_um < options.translation_tolerance_um &&
+                      angle_urad < options.rotation_tolerance_urad;
     LogDebug("exact refinement step ", result.iterations, ": rms ", lin.rms_um, " um, ", lin.used,
-             " points, step ", t.norm() * 1e3, " um / ", angle * 1e6, " urad");
+             " points, step ", shift_um, " um / ", angle_urad, " urad");
   }
 
-  result.design_from_measurement = pose;
+  result.design_from_measurement = chart.Pose();
   result.residual_rms_um = lin.rms_um;
   result.residual_max_abs_um = lin.max_abs_um;
   result.robust_scale_um = lin.scale_um;
@@ -349,42 +552,11 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
   result.points_outside = lin.outside;
   result.points_not_converged = lin.not_converged;
   result.points_zero_weight = lin.zero_weight;
-  if (lin.used >= 6) {
-    result.eigenvalues = eig.eigenvalues();
-    result.eigenvectors = eig.eigenvectors();
-    const double lmax = std::max(result.eigenvalues[5], std::numeric_limits<double>::min());
-    // sigma^2 from the weighted residuals, with the determined DOFs as the fitted parameters.
-    Mat6 h_pinv = Mat6::Zero();
-    int rank = 0;
-    std::vector<Vec6> null_space;
-    for (int k = 0; k < 6; ++k) {
-      const Vec6 v = result.eigenvectors.col(k);
-      if (result.eigenvalues[k] > threshold) {
-        h_pinv += v * v.transpose() / result.eigenvalues[k];
-        ++rank;
-      } else {
-        null_space.push_back(v);
-      }
-    }
-    result.undetermined = DescribeNullSpace(null_space, lin.h, lmax, length);
-    const double dof = std::max(1.0, double(lin.used - rank));
-    const double sigma2 = lin.weighted_sq / dof;
-    Mat6 unscale = Mat6::Identity();
-    unscale.topLeftCorner<3, 3>() /= length;
-    result.covariance = sigma2 * unscale * h_pinv * unscale;
-    for (int i = 0; i < 6; ++i) {
-      bool involved = false;
-      for (const UndeterminedDirection& d : result.undetermined)
-        involved = involved || std::abs(d.direction_scaled[i]) > 1e-3;
-      const double sd = std::sqrt(std::max(0.0, result.covariance(i, i)));
-      result.standard_uncertainty[i] =
-          involved ? std::numeric_limits<double>::infinity() : sd * (i < 3 ? 1e6 : 1e3);
-    }
-  }
+  if (lin.used >= 6) FinalUncertainty(lin, eig, basis, threshold, result);
   result.seconds = timer.Seconds();
   LogDebug("exact refinement: ", result.message, ", rms ", result.residual_rms_um, " um, ",
-           result.points_used, " of ", n, " points, ", result.undetermined.size(),
-           " undetermined directions");
+           result.points_used, " of ", result.points_total, " points, ",
+           result.undetermined.size(), " undetermined directions");
   return result;
 }
 

@@ -15,8 +15,18 @@
 // axis of a surface of revolution). Rule: every update is the minimum-norm solution in the
 // well-determined subspace (the pseudo-inverse of H), so undetermined directions keep the initial
 // guess's values.
+//
+// Held degrees of freedom (a constrained best fit, `--hold`): with a reference pose R (the
+// fixture's design_from_machine) the rigid motion E = R * design_from_measurement^-1 carries the
+// design onto the made surface in the design frame (made = E * design). E's components are its
+// rotation vector (angle * axis: rotations about the design's x, y, z through its origin) and its
+// translation (along design x, y, z). A held component stays at the reference's value, zero,
+// throughout the fit: the fit then moves in the remaining components of E only. Holding rz alone
+// means E has no twist about the optical axis (the z component of a rotation vector is zero
+// exactly when the swing-twist twist about z is).
 #pragma once
 
+#include <array>
 #include <string>
 #include <vector>
 
@@ -36,6 +46,17 @@ const char* ToString(RobustKernel kernel);
 // Parses "none", "huber", "tukey"; throws InvalidInputError naming `what`.
 RobustKernel ParseRobustKernel(const std::string& text, const std::string& what);
 
+// The six components of E (see above), in the order of the covariance: rx, ry, rz, tx, ty, tz.
+struct HeldDofs {
+  std::array<bool, 6> held{};  // true: that component of E stays at the reference's value
+  bool Any() const;
+  int Count() const;
+  std::string ToString() const;  // "rx,tz"; "" when none is held
+};
+// Parses "rx,ry,rz,tx,ty,tz" (any non-empty subset, any order, no repeats); throws
+// InvalidInputError naming `what` with the offending word.
+HeldDofs ParseHeldDofs(const std::string& text, const std::string& what);
+
 struct ExactRefinementOptions {
   int max_iterations = 50;                 // Gauss-Newton steps at most
   double translation_tolerance_um = 1e-3;  // converged when a step moves less than this, um
@@ -50,6 +71,8 @@ struct ExactRefinementOptions {
   double max_step_rotation_rad = 0.05;    // a longer Gauss-Newton step is shortened to this
   double max_step_translation_mm = 2.0;   // ... and to this translation, mm
   int threads = 0;                        // foot-point threads; 0 = hardware concurrency
+  HeldDofs hold;                          // components of E kept at the reference's (none)
+  Rigid3d hold_reference;  // R: the design_from_measurement at which E is the identity (fixture)
 
   // Throws InvalidInputError naming the field.
   void Validate() const;
@@ -82,12 +105,16 @@ struct ExactRefinementResult {
   int points_not_converged = 0;  // foot-point iteration failed (excluded)
   int points_zero_weight = 0;    // rejected by the Tukey kernel
   double characteristic_length_mm = 0.0;  // L used to scale rotations
-  // Eigenvalues of the scaled normal matrix, ascending (dimensionless: J is scaled to lengths).
+  HeldDofs held;  // the components of E that were held (options.hold)
+  // Eigenvalues of the scaled normal matrix, ascending (dimensionless: J is scaled to lengths);
+  // of all six DOFs, held or not: what the data determine.
   Vec6 eigenvalues = Vec6::Zero();
   Mat6 eigenvectors = Mat6::Zero();  // columns, unit, scaled coordinates (L * omega, t)
-  std::vector<UndeterminedDirection> undetermined;  // eigen-directions below the threshold
+  // Eigen-directions below the threshold among the DOFs that were free (not held).
+  std::vector<UndeterminedDirection> undetermined;
   // sigma^2 (J^T W J)^+ in physical units: rotations (rad, about the design origin) then
-  // translations (mm). Zero along undetermined directions (they are held, not estimated).
+  // translations (mm), of the left increment (exp(omega), t) of design_from_measurement. Zero
+  // along undetermined directions (they are held, not estimated) and along held components of E.
   Mat6 covariance = Mat6::Zero();
   // Per-DOF standard uncertainty: rotations about the design's x, y, z axes through its origin in
   // urad, translations in um. +infinity for a DOF that an undetermined direction involves.

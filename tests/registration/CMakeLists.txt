@@ -3,6 +3,7 @@ lensqc_add_test(registration_test
     analytic_surfaces_test.cc
     depth_registration_test.cc
     exact_refinement_test.cc
+    held_dofs_test.cc
     initial_guess_test.cc
     lens_registration_test.cc
     optimiser_test.cc
