@@ -3,6 +3,7 @@ add_library(lensqc_reports
   csv.cc
   index_html.cc
   page.cc
+  placement_panel.cc
 )
 target_include_directories(lensqc_reports PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(lensqc_reports PUBLIC lensqc_core PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)

@@ -1,1 +1,1 @@
-lensqc_add_test(reports_test SOURCES reports_test.cc LIBS lensqc_reports opencv_core opencv_imgcodecs)
+lensqc_add_test(reports_test SOURCES reports_test.cc placement_panel_test.cc LIBS lensqc_reports opencv_core opencv_imgcodecs opencv_imgproc)
