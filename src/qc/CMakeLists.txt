@@ -5,6 +5,7 @@ add_library(lensqc_qc
   check_output.cc
   criteria.cc
   history.cc
+  placement.cc  # issue 13: fixture placement and the probe-radius diagnostic
 )
 target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc
