@@ -56,6 +56,22 @@ Placement PlacementOf(const ExactSurface& design, const Rigid3d& e, double noise
   return ComputePlacement(design, FitOf(Fit(design, e, noise_um)), Fixture(), options);
 }
 
+// The figures against their truths, for the record of a run.
+void Print(const char* what, const Placement& p, double axis, double prism, double thickness,
+           const Vec2& decentration) {
+  std::cout << what << ": axis " << p.axis_error_deg.value - axis << " deg, prism "
+            << p.prism_dpt.value - prism << ", thickness "
+            << (p.thickness_error_mm.value - thickness) * 1e3 << " um, decentration ("
+            << (p.decentration_x_mm.determined
+                    ? std::to_string((p.decentration_x_mm.value - decentration.x()) * 1e3)
+                    : std::string("undetermined"))
+            << ", "
+            << (p.decentration_y_mm.determined
+                    ? std::to_string((p.decentration_y_mm.value - decentration.y()) * 1e3)
+                    : std::string("undetermined"))
+            << ") um off the truth\n";
+}
+
 const Criterion* Find(const Placement& p, const std::string& name) {
   for (const Criterion& c : p.criteria)
     if (c.name == name) return &c;
@@ -92,6 +108,7 @@ TEST(Placement, ToricFrontWithKnownAxisPrismAndThickness) {
   const auto design = testing::TestToric();  // Rx 100, Ry 80: 1.25 D of cylinder at n = 1.5
   const double beta = std::atan(0.25 / 50.0) / kDeg;  // 0.25 prism dioptres at n = 1.5
   const Placement p = PlacementOf(design, MadeFromDesign(4.0, beta, Vec3(0, 0, 0.12)));
+  Print("toric front", p, 4.0, 0.25, 0.12, Vec2::Zero());
   EXPECT_NEAR(p.axis_error_deg.value, 4.0, 0.05);
   EXPECT_TRUE(p.axis_error_deg.determined);
   EXPECT_GT(p.axis_error_deg.u, 0.0);
@@ -137,6 +154,7 @@ TEST(Placement, ConcaveToricBackSurface) {
   const ConcaveToric design;
   const double beta = std::atan(0.2 / 50.0) / kDeg;
   const Placement p = PlacementOf(design, MadeFromDesign(-2.5, beta, Vec3(0, 0, 0.08)));
+  Print("concave toric back", p, -2.5, 0.2, 0.08, Vec2::Zero());
   EXPECT_NEAR(p.axis_error_deg.value, -2.5, 0.05);
   EXPECT_NEAR(p.thickness_error_mm.value, 0.08, 0.003);
   EXPECT_NEAR(p.prism_dpt.value, 0.2, 0.02);
@@ -179,6 +197,7 @@ TEST(Placement, ProgressiveWithKnownDecentration) {
   const Vec3 back = e.rotation.inverse() * Vec3(-0.4, 0.3, 0);
   const double z_expected =
       nurbs::SampleDesignZ(spec, back.x(), back.y()) - nurbs::SampleDesignZ(spec, 0, 0);
+  Print("progressive", p, 1.5, p.prism_dpt.value, z_expected, Vec2(0.4, -0.3));
   EXPECT_NEAR(p.thickness_error_mm.value, z_expected, 0.003);
   EXPECT_EQ(Find(p, "decentration_mm")->verdict, Verdict::kPass);
   // The prism of a pure decentration (Prentice): the design slope at the shifted point.

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <iostream>
 
 #include "core/errors.h"
 #include "registration/exact_refinement.h"
@@ -75,6 +76,8 @@ TEST(RefineExactHold, FreeFitFindsTheAxisErrorAsAPose) {
   const Rigid3d e = Fixture() * r.design_from_measurement.Inverse();
   EXPECT_NEAR(TwistDeg(e), 4.0, 0.05);
   EXPECT_LT(r.residual_rms_um, 0.4);
+  std::cout << "free fit: axis error " << TwistDeg(e) << " deg, rms " << r.residual_rms_um
+            << " um, max " << r.residual_max_abs_um << " um\n";
 }
 
 TEST(RefineExactHold, HoldingRzTurnsTheAxisErrorIntoFormError) {
@@ -90,6 +93,8 @@ TEST(RefineExactHold, HoldingRzTurnsTheAxisErrorIntoFormError) {
   EXPECT_NEAR(RotationVector(e).z(), 0.0, 1e-12);  // held exactly
   EXPECT_NEAR(TwistDeg(e), 0.0, 1e-9);
   // A 4 degree twist of 1.25 D of cylinder over 60 mm: tens of micrometres of form error.
+  std::cout << "rz held: axis error " << TwistDeg(e) << " deg, rms " << r.residual_rms_um
+            << " um, max " << r.residual_max_abs_um << " um\n";
   EXPECT_GT(r.residual_rms_um, 20.0);
   EXPECT_GT(r.residual_max_abs_um, 50.0);
   // The held DOF has no variance left: the covariance of E's rz, mapped through the pose, is zero.
