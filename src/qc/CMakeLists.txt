@@ -12,6 +12,7 @@ add_library(lensqc_qc
   # Power at the reference points and the lens standards' tables (issue 14).
   reference_points.cc
   standards.cc
+  placement.cc  # issue 13: fixture placement and the probe-radius diagnostic
 )
 target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc
