@@ -5,6 +5,7 @@ add_library(lensqc_metrology
   jet_curvature.cc
   mesh_io.cc
   neighbors.cc
+  ply_header.cc
   point_set_io.cc
   probe.cc
   range_grid_ply.cc

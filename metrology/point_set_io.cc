@@ -17,9 +17,11 @@
 #include "core/errors.h"
 #include "core/input_file.h"
 #include "core/log.h"
+#include "core/text_lines.h"
 #include "core/timer.h"
 #include "core/atomic_file.h"
 #include "metrology/neighbors.h"
+#include "metrology/ply_header.h"
 
 namespace lensqc::metrology {
 namespace {
@@ -103,29 +105,6 @@ std::string ReadWholeFile(const fs::path& path, std::ifstream& in) {
   return data;
 }
 
-// Iterates over lines of a buffer, counting them from 1.
-class LineReader {
- public:
-  explicit LineReader(std::string_view data, size_t offset = 0) : data_(data), pos_(offset) {}
-  bool Next(std::string_view* line) {
-    if (pos_ >= data_.size()) return false;
-    size_t end = data_.find('\n', pos_);
-    if (end == std::string_view::npos) end = data_.size();
-    *line = data_.substr(pos_, end - pos_);
-    if (!line->empty() && line->back() == '\r') line->remove_suffix(1);
-    pos_ = end + 1;
-    ++number_;
-    return true;
-  }
-  long number() const { return number_; }
-  size_t position() const { return pos_; }
-
- private:
-  std::string_view data_;
-  size_t pos_ = 0;
-  long number_ = 0;
-};
-
 bool IsSkippable(std::string_view line) {
   const std::string_view t = Trim(line);
   return t.empty() || t.front() == '#';
@@ -136,7 +115,7 @@ void ReadXyz(const std::string& data,
              const PointSetReadOptions& options,
              PointSet* out,
              PointSetReport* report) {
-  LineReader lines(data);
+  TextLines lines(data);  // skips a UTF-8 BOM; CR, LF and CRLF end lines
   std::string_view line;
   std::vector<std::string_view> fields;
   size_t expected_columns = 0;
@@ -177,7 +156,7 @@ void ReadCsv(const std::string& data,
              const PointSetReadOptions& options,
              PointSet* out,
              PointSetReport* report) {
-  LineReader lines(data);
+  TextLines lines(data);  // skips a UTF-8 BOM; CR, LF and CRLF end lines
   std::string_view line;
   std::vector<std::string_view> fields;
   // Header: the first line that is neither blank nor a '#' comment.
@@ -199,6 +178,13 @@ void ReadCsv(const std::string& data,
   std::array<size_t, 3> column{};
   std::string names;
   for (size_t i = 0; i < fields.size(); ++i) names += (i ? ", " : "") + std::string(fields[i]);
+  // A column named twice (any case) would make "which x" depend on the order: an error.
+  for (size_t i = 0; i < num_columns; ++i)
+    for (size_t j = 0; j < i; ++j)
+      if (!fields[i].empty() && Lower(fields[i]) == Lower(fields[j]))
+        throw InvalidInputError(AtLine(path, header_line,
+                                       Str("CSV column '", Excerpt(fields[i]), "' appears twice (",
+                                           "columns ", j + 1, " and ", i + 1, ")")));
   for (int a = 0; a < 3; ++a) {
     const std::string want = Lower(options.csv_columns[a]);
     size_t found = num_columns;
@@ -234,57 +220,6 @@ void ReadCsv(const std::string& data,
 
 // ---- PLY (vertices only) ----
 
-enum class PlyType { kInt8, kUint8, kInt16, kUint16, kInt32, kUint32, kFloat32, kFloat64 };
-
-bool ParsePlyType(std::string_view name, PlyType* type) {
-  static const std::pair<const char*, PlyType> kTypes[] = {
-      {"char", PlyType::kInt8},      {"int8", PlyType::kInt8},       {"uchar", PlyType::kUint8},
-      {"uint8", PlyType::kUint8},    {"short", PlyType::kInt16},     {"int16", PlyType::kInt16},
-      {"ushort", PlyType::kUint16},  {"uint16", PlyType::kUint16},   {"int", PlyType::kInt32},
-      {"int32", PlyType::kInt32},    {"uint", PlyType::kUint32},     {"uint32", PlyType::kUint32},
-      {"float", PlyType::kFloat32},  {"float32", PlyType::kFloat32}, {"double", PlyType::kFloat64},
-      {"float64", PlyType::kFloat64}};
-  for (const auto& [n, t] : kTypes)
-    if (name == n) {
-      *type = t;
-      return true;
-    }
-  return false;
-}
-
-size_t PlySize(PlyType t) {
-  switch (t) {
-    case PlyType::kInt8:
-    case PlyType::kUint8:
-      return 1;
-    case PlyType::kInt16:
-    case PlyType::kUint16:
-      return 2;
-    case PlyType::kInt32:
-    case PlyType::kUint32:
-    case PlyType::kFloat32:
-      return 4;
-    case PlyType::kFloat64:
-      return 8;
-  }
-  return 0;
-}
-
-struct PlyProperty {
-  std::string name;
-  PlyType type = PlyType::kFloat32;  // item type for lists
-  bool is_list = false;
-  PlyType count_type = PlyType::kUint8;
-};
-
-struct PlyElement {
-  std::string name;
-  size_t count = 0;
-  std::vector<PlyProperty> properties;
-};
-
-enum class PlyEncoding { kAscii, kBinaryLittle, kBinaryBig };
-
 // The value of type T stored (in host byte order) at `bytes`, which need not be aligned.
 template <typename T>
 double Unaligned(const unsigned char* bytes) {
@@ -314,193 +249,150 @@ bool ReadBinary(std::string_view data, size_t* pos, PlyType type, bool swap, dou
   return true;
 }
 
-void ReadPly(const std::string& data,
-             const std::string& path,
-             PointSet* out,
-             PointSetReport* report) {
-  LineReader lines(data);
-  std::string_view line;
-  std::vector<std::string_view> words;
-  if (!lines.Next(&line) || Trim(line) != "ply")
-    throw InvalidInputError(AtLine(path, 1, "not a PLY file (first line is not 'ply')"));
-  PlyEncoding encoding = PlyEncoding::kAscii;
-  bool have_format = false, have_end = false;
-  std::vector<PlyElement> elements;
-  while (lines.Next(&line)) {
-    SplitWhitespace(line, &words);
-    if (words.empty()) continue;
-    const long n = lines.number();
-    if (words[0] == "comment" || words[0] == "obj_info") continue;
-    if (words[0] == "end_header") {
-      have_end = true;
-      break;
-    }
-    if (words[0] == "format") {
-      if (words.size() < 2) throw InvalidInputError(AtLine(path, n, "PLY format line incomplete"));
-      if (words[1] == "ascii")
-        encoding = PlyEncoding::kAscii;
-      else if (words[1] == "binary_little_endian")
-        encoding = PlyEncoding::kBinaryLittle;
-      else if (words[1] == "binary_big_endian")
-        encoding = PlyEncoding::kBinaryBig;
-      else
-        throw InvalidInputError(
-            AtLine(path, n, Str("unknown PLY format '", Excerpt(words[1]), "'")));
-      have_format = true;
-    } else if (words[0] == "element") {
-      size_t count = 0;
-      if (words.size() != 3 ||
-          std::from_chars(words[2].data(), words[2].data() + words[2].size(), count).ptr !=
-              words[2].data() + words[2].size())
-        throw InvalidInputError(AtLine(path, n, "malformed PLY element line"));
-      elements.push_back({std::string(words[1]), count, {}});
-    } else if (words[0] == "property") {
-      if (elements.empty())
-        throw InvalidInputError(AtLine(path, n, "PLY property before any element"));
-      PlyProperty prop;
-      if (words.size() == 5 && words[1] == "list") {
-        prop.is_list = true;
-        if (!ParsePlyType(words[2], &prop.count_type) || !ParsePlyType(words[3], &prop.type))
-          throw InvalidInputError(AtLine(path, n, "unknown PLY list property type"));
-        prop.name = words[4];
-      } else if (words.size() == 3) {
-        if (!ParsePlyType(words[1], &prop.type))
-          throw InvalidInputError(
-              AtLine(path, n, Str("unknown PLY property type '", Excerpt(words[1]), "'")));
-        prop.name = words[2];
-      } else {
-        throw InvalidInputError(AtLine(path, n, "malformed PLY property line"));
-      }
-      elements.back().properties.push_back(prop);
-    } else {
-      throw InvalidInputError(AtLine(
-          path, n, Str("unexpected PLY header line '", Excerpt(std::string(Trim(line))), "'")));
-    }
-  }
-  if (!have_format) throw InvalidInputError(AtLine(path, 0, "PLY header has no format line"));
-  if (!have_end) throw InvalidInputError(AtLine(path, 0, "PLY header has no end_header line"));
-  report->lines_read = lines.number();
-
-  size_t vertex_element = elements.size();
-  for (size_t e = 0; e < elements.size(); ++e)
-    if (elements[e].name == "vertex") {
-      vertex_element = e;
-      break;
-    }
-  if (vertex_element == elements.size())
-    throw InvalidInputError(AtLine(path, 0, "PLY file has no vertex element"));
-  const PlyElement& vertex = elements[vertex_element];
+// Where x, y, z (and nx, ny, nz) are among the vertex element's properties.
+struct VertexLayout {
+  size_t element = 0;       // index of the vertex element
   std::array<int, 6> slot;  // property index of x y z nx ny nz, -1 if absent
-  slot.fill(-1);
-  static const char* kNames[6] = {"x", "y", "z", "nx", "ny", "nz"};
+  bool has_normals = false;
+};
+
+constexpr const char* kVertexNames[6] = {"x", "y", "z", "nx", "ny", "nz"};
+
+VertexLayout FindVertexLayout(const PlyHeader& header, const std::string& path) {
+  VertexLayout layout;
+  layout.element = header.Find("vertex");
+  if (layout.element == header.elements.size())
+    throw InvalidInputError(AtLine(path, 0, "PLY file has no vertex element"));
+  const PlyElement& vertex = header.elements[layout.element];
+  layout.slot.fill(-1);
   for (size_t p = 0; p < vertex.properties.size(); ++p)
     for (int s = 0; s < 6; ++s)
-      if (vertex.properties[p].name == kNames[s] && !vertex.properties[p].is_list)
-        slot[s] = static_cast<int>(p);
-  if (slot[0] < 0 || slot[1] < 0 || slot[2] < 0)
+      if (vertex.properties[p].name == kVertexNames[s] && !vertex.properties[p].is_list)
+        layout.slot[s] = static_cast<int>(p);
+  if (layout.slot[0] < 0 || layout.slot[1] < 0 || layout.slot[2] < 0)
     throw InvalidInputError(AtLine(path, 0, "PLY vertex element lacks x, y or z"));
-  const bool has_normals = slot[3] >= 0 && slot[4] >= 0 && slot[5] >= 0;
+  layout.has_normals = layout.slot[3] >= 0 && layout.slot[4] >= 0 && layout.slot[5] >= 0;
+  return layout;
+}
 
-  // The header's count is the file's claim: every record takes at least one byte, so a file
-  // cannot hold more records than it has bytes (a claim of 4e9 vertices must not allocate 100 GB).
-  const size_t reserve = std::min<size_t>(vertex.count, data.size());
-  out->points.reserve(reserve);
-  out->source_lines.reserve(reserve);
-  if (has_normals) out->normals.reserve(reserve);
+void AddVertex(const VertexLayout& layout, const std::vector<double>& values, long source,
+               PointSet* out) {
+  out->points.emplace_back(values[0], values[1], values[2]);
+  out->source_lines.push_back(source);
+  if (layout.has_normals) out->normals.emplace_back(values[3], values[4], values[5]);
+}
+
+// ASCII records: one per line; elements before the vertices are skipped line by line.
+void ReadPlyAscii(const std::string& data, const PlyHeader& header, const VertexLayout& layout,
+                  const std::string& path, PointSet* out, PointSetReport* report) {
+  TextLines lines(data, header.data_offset, header.lines);
+  std::string_view line;
+  std::vector<std::string_view> words;
   std::vector<double> values;
-
-  if (encoding == PlyEncoding::kAscii) {
-    // One record per line; elements before the vertices are skipped line by line.
-    for (size_t e = 0; e <= vertex_element; ++e) {
-      for (size_t r = 0; r < elements[e].count; ++r) {
-        if (!lines.Next(&line))
-          throw InvalidInputError(AtLine(path, lines.number(),
-                                         Str("truncated: ", elements[e].name, " record ", r + 1,
-                                             " of ", elements[e].count, " missing")));
-        if (e != vertex_element) continue;
-        SplitWhitespace(line, &words);
-        values.assign(6, 0.0);
-        size_t w = 0;
-        for (size_t p = 0; p < vertex.properties.size(); ++p) {
-          const PlyProperty& prop = vertex.properties[p];
-          if (w >= words.size())
-            throw InvalidInputError(
-                AtLine(path, lines.number(), "too few values in vertex record"));
-          if (prop.is_list) {
-            const double count =
-                ParseField(words[w], false, path, lines.number(), static_cast<int>(w) + 1);
-            w += 1 + static_cast<size_t>(std::max(0.0, count));
-            continue;
-          }
-          const double v =
-              ParseField(words[w], false, path, lines.number(), static_cast<int>(w) + 1);
-          for (int s = 0; s < 6; ++s)
-            if (slot[s] == static_cast<int>(p)) values[s] = v;
-          ++w;
+  const PlyElement& vertex = header.elements[layout.element];
+  for (size_t e = 0; e <= layout.element; ++e) {
+    for (size_t r = 0; r < header.elements[e].count; ++r) {
+      if (!lines.Next(&line))
+        throw InvalidInputError(AtLine(path, lines.number(),
+                                       Str("truncated: ", header.elements[e].name, " record ",
+                                           r + 1, " of ", header.elements[e].count, " missing")));
+      if (e != layout.element) continue;
+      SplitWhitespace(line, &words);
+      values.assign(6, 0.0);
+      size_t w = 0;
+      for (size_t p = 0; p < vertex.properties.size(); ++p) {
+        if (w >= words.size())
+          throw InvalidInputError(AtLine(path, lines.number(), "too few values in vertex record"));
+        const double v = ParseField(words[w], false, path, lines.number(), static_cast<int>(w) + 1);
+        if (vertex.properties[p].is_list) {
+          w += 1 + static_cast<size_t>(std::max(0.0, v));
+          continue;
         }
-        if (w != words.size())
-          throw InvalidInputError(
-              AtLine(path, lines.number(),
-                     Str("expected ", w, " values in vertex record, found ", words.size())));
-        out->points.emplace_back(values[0], values[1], values[2]);
-        out->source_lines.push_back(lines.number());
-        if (has_normals) out->normals.emplace_back(values[3], values[4], values[5]);
+        for (int s = 0; s < 6; ++s)
+          if (layout.slot[s] == static_cast<int>(p)) values[s] = v;
+        ++w;
       }
+      if (w != words.size())
+        throw InvalidInputError(
+            AtLine(path, lines.number(),
+                   Str("expected ", w, " values in vertex record, found ", words.size())));
+      AddVertex(layout, values, lines.number(), out);
     }
-    report->lines_read = lines.number();
-  } else {
-    const bool swap =
-        (encoding == PlyEncoding::kBinaryBig) != (std::endian::native == std::endian::big);
-    std::string_view bytes(data);
-    size_t pos = lines.position();
-    for (size_t e = 0; e <= vertex_element; ++e) {
-      for (size_t r = 0; r < elements[e].count; ++r) {
-        values.assign(6, 0.0);
-        for (size_t p = 0; p < elements[e].properties.size(); ++p) {
-          const PlyProperty& prop = elements[e].properties[p];
-          double v = 0;
-          bool ok = true;
-          if (prop.is_list) {
-            double count = 0;
-            ok = ReadBinary(bytes, &pos, prop.count_type, swap, &count);
-            const size_t skip = static_cast<size_t>(std::max(0.0, count)) * PlySize(prop.type);
-            if (ok && pos + skip <= bytes.size())
-              pos += skip;
-            else
-              ok = false;
-          } else {
-            ok = ReadBinary(bytes, &pos, prop.type, swap, &v);
-          }
-          if (!ok)
-            throw InvalidInputError(AtLine(path, 0,
-                                           Str("truncated: ", elements[e].name, " record ", r + 1,
-                                               " of ", elements[e].count, " incomplete")));
-          if (e == vertex_element)
-            for (int s = 0; s < 6; ++s)
-              if (slot[s] == static_cast<int>(p)) values[s] = v;
-        }
-        if (e != vertex_element) continue;
-        // Binary records have no line: report the 1-based vertex record instead.
-        const long record = static_cast<long>(r) + 1;
-        for (int s = 0; s < (has_normals ? 6 : 3); ++s)
-          if (!std::isfinite(values[s]))
-            throw InvalidInputError(
-                AtLine(path, 0, Str("vertex record ", record, ": ", kNames[s], " is not finite")));
-        out->points.emplace_back(values[0], values[1], values[2]);
-        out->source_lines.push_back(record);
-        if (has_normals) out->normals.emplace_back(values[3], values[4], values[5]);
-      }
-    }
-    report->lines_read = static_cast<long>(vertex.count);
   }
+  report->lines_read = lines.number();
+}
+
+// Binary records: every element before the vertices is skipped record by record (lists by their
+// counts); a vertex is named by its 1-based record number, as binary records have no line.
+void ReadPlyBinary(const std::string& data, const PlyHeader& header, const VertexLayout& layout,
+                   const std::string& path, PointSet* out, PointSetReport* report) {
+  const bool swap =
+      (header.encoding == PlyEncoding::kBinaryBig) != (std::endian::native == std::endian::big);
+  const std::string_view bytes(data);
+  size_t pos = header.data_offset;
+  std::vector<double> values;
+  for (size_t e = 0; e <= layout.element; ++e) {
+    const PlyElement& element = header.elements[e];
+    for (size_t r = 0; r < element.count; ++r) {
+      values.assign(6, 0.0);
+      for (size_t p = 0; p < element.properties.size(); ++p) {
+        const PlyProperty& prop = element.properties[p];
+        double v = 0;
+        bool ok = true;
+        if (prop.is_list) {
+          double count = 0;
+          ok = ReadBinary(bytes, &pos, prop.count_type, swap, &count);
+          const size_t skip = static_cast<size_t>(std::max(0.0, count)) * PlySize(prop.type);
+          ok = ok && pos + skip <= bytes.size();
+          if (ok) pos += skip;
+        } else {
+          ok = ReadBinary(bytes, &pos, prop.type, swap, &v);
+        }
+        if (!ok)
+          throw InvalidInputError(AtLine(path, 0, Str("truncated: ", element.name, " record ",
+                                                      r + 1, " of ", element.count, " incomplete")));
+        if (e == layout.element)
+          for (int s = 0; s < 6; ++s)
+            if (layout.slot[s] == static_cast<int>(p)) values[s] = v;
+      }
+      if (e != layout.element) continue;
+      const long record = static_cast<long>(r) + 1;
+      for (int s = 0; s < (layout.has_normals ? 6 : 3); ++s)
+        if (!std::isfinite(values[s]))
+          throw InvalidInputError(AtLine(
+              path, 0, Str("vertex record ", record, ": ", kVertexNames[s], " is not finite")));
+      AddVertex(layout, values, record, out);
+    }
+  }
+  report->lines_read = static_cast<long>(header.elements[layout.element].count);
+}
+
+// Normals are stored as read; a zero normal cannot be made unit length.
+void NormaliseNormals(const std::string& path, bool ascii, PointSet* out) {
   for (size_t i = 0; i < out->normals.size(); ++i) {
     const double len = out->normals[i].norm();
     if (!(len > 0))
-      throw InvalidInputError(AtLine(path,
-                                     encoding == PlyEncoding::kAscii ? out->source_lines[i] : 0,
+      throw InvalidInputError(AtLine(path, ascii ? out->source_lines[i] : 0,
                                      Str("vertex ", i + 1, " has a zero normal")));
     out->normals[i] /= len;
   }
+}
+
+void ReadPly(const std::string& data, const std::string& path, PointSet* out,
+             PointSetReport* report) {
+  const PlyHeader header = ParsePlyHeader(data, path);
+  report->lines_read = header.lines;
+  const VertexLayout layout = FindVertexLayout(header, path);
+  // The header's count is the file's claim: every record takes at least one byte, so a file
+  // cannot hold more records than it has bytes (a claim of 4e9 vertices must not allocate 100 GB).
+  const size_t reserve = std::min<size_t>(header.elements[layout.element].count, data.size());
+  out->points.reserve(reserve);
+  out->source_lines.reserve(reserve);
+  if (layout.has_normals) out->normals.reserve(reserve);
+  const bool ascii = header.encoding == PlyEncoding::kAscii;
+  if (ascii) ReadPlyAscii(data, header, layout, path, out, report);
+  else ReadPlyBinary(data, header, layout, path, out, report);
+  NormaliseNormals(path, ascii, out);
 }
 
 PointFormat FormatFromExtension(const fs::path& path) {
@@ -509,7 +401,7 @@ PointFormat FormatFromExtension(const fs::path& path) {
   if (ext == ".csv") return PointFormat::kCsv;
   if (ext == ".ply") return PointFormat::kPly;
   throw InvalidInputError(Str(path.string(), ": cannot tell the point format from extension '", ext,
-                              "' (use .xyz/.txt/.asc, .csv or .ply, or choose the format)"));
+                              "' (name it .xyz, .txt, .asc, .csv or .ply)"));
 }
 
 std::string FirstLines(const std::vector<long>& lines) {

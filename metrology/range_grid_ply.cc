@@ -3,9 +3,11 @@
 #include <algorithm>
 #include <array>
 #include <cerrno>
+#include <charconv>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <iterator>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -13,7 +15,9 @@
 #include "core/errors.h"
 #include "core/input_file.h"
 #include "core/log.h"
+#include "core/text_lines.h"
 #include "core/timer.h"
+#include "metrology/ply_header.h"
 
 namespace lensqc::metrology {
 namespace {
@@ -29,74 +33,67 @@ struct Header {
   std::array<int, 3> xyz = {-1, -1, -1};   // their positions among the vertex properties
   std::vector<std::string> element_order;  // "vertex", "range_grid", others (must be empty)
   long lines = 0;                          // header lines, end_header included
+  size_t data_offset = 0;                  // byte offset of the first record
 };
 
-Header ReadHeader(std::istream& in, const std::string& path) {
+// The range-grid view of the shared PLY header: grid size from obj_info, vertex and grid counts,
+// where x, y, z are among the (scalar) vertex properties.
+Header FromPlyHeader(const PlyHeader& ply, const std::string& path) {
   Header h;
-  std::string line;
-  std::string current;
-  while (std::getline(in, line)) {
-    ++h.lines;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    std::istringstream words(line);
-    std::string key;
-    words >> key;
-    if (h.lines == 1) {
-      if (key != "ply") throw InvalidInputError(AtLine(path, 1, "not a PLY file (no 'ply' magic)"));
-      continue;
-    }
-    if (key == "format") {
-      std::string format;
-      words >> format;
-      h.ascii = format == "ascii";
-    } else if (key == "obj_info") {
-      std::string name;
-      long value = 0;
-      words >> name;
-      if (name == "num_cols" || name == "num_rows") {
-        if (!(words >> value) || value <= 0)
-          throw InvalidInputError(AtLine(path, h.lines, "bad " + name + " value"));
-        (name == "num_cols" ? h.num_cols : h.num_rows) = static_cast<int>(value);
-      }
-    } else if (key == "element") {
-      long count = -1;
-      words >> current >> count;
-      if (count < 0) throw InvalidInputError(AtLine(path, h.lines, "bad element count"));
-      h.element_order.push_back(current);
-      if (current == "vertex") h.num_vertices = count;
-      if (current == "range_grid") h.num_grid = count, h.has_range_grid = true;
-    } else if (key == "property") {
-      std::string type;
-      words >> type;
-      if (current == "vertex") {
-        if (type == "list")
-          throw InvalidInputError(AtLine(path, h.lines, "list property in the vertex element"));
-        std::string name;
-        words >> name;
-        for (int k = 0; k < 3; ++k)
-          if (name == std::string(1, char('x' + k))) h.xyz[k] = h.vertex_properties;
-        ++h.vertex_properties;
-      }
-    } else if (key == "end_header") {
-      return h;
+  h.ascii = ply.encoding == PlyEncoding::kAscii;
+  h.lines = ply.lines;
+  h.data_offset = ply.data_offset;
+  for (const auto& [name, value] : ply.obj_info) {
+    if (name != "num_cols" && name != "num_rows") continue;
+    long v = 0;
+    const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), v);
+    if (ec != std::errc() || end != value.data() + value.size() || v <= 0 || v > 1000000)
+      throw InvalidInputError(AtLine(path, h.lines, "bad " + name + " value"));
+    (name == "num_cols" ? h.num_cols : h.num_rows) = static_cast<int>(v);
+  }
+  for (const PlyElement& e : ply.elements) {
+    h.element_order.push_back(e.name);
+    if (e.name == "range_grid") h.num_grid = long(e.count), h.has_range_grid = true;
+    if (e.name != "vertex") continue;
+    h.num_vertices = long(e.count);
+    for (const PlyProperty& p : e.properties) {
+      if (p.is_list)
+        throw InvalidInputError(AtLine(path, h.lines, "list property in the vertex element"));
+      for (int k = 0; k < 3; ++k)
+        if (p.name == std::string(1, char('x' + k))) h.xyz[k] = h.vertex_properties;
+      ++h.vertex_properties;
     }
   }
-  throw InvalidInputError(AtLine(path, h.lines, "PLY header without end_header"));
+  return h;
+}
+
+// The header lines of a PLY file (up to end_header), read without the body.
+std::string ReadHeaderText(std::istream& in) {
+  std::string text, line;
+  while (text.size() < (1u << 20) && std::getline(in, line)) {
+    text += line + "\n";
+    if (line.rfind("end_header", 0) == 0) break;
+  }
+  return text;
 }
 
 // Parses the whitespace-separated numbers of one line into `out`; false on a bad token.
-bool ParseNumbers(const std::string& line, std::vector<double>& out) {
+bool ParseNumbers(std::string_view line, std::vector<double>& out) {
   out.clear();
-  const char* p = line.c_str();
+  size_t i = 0;
   while (true) {
-    while (*p == ' ' || *p == '\t' || *p == '\r') ++p;
-    if (*p == '\0') return true;
-    char* end = nullptr;
-    errno = 0;
-    const double v = std::strtod(p, &end);
-    if (end == p || errno == ERANGE || !std::isfinite(v)) return false;
+    while (i < line.size() && (line[i] == ' ' || line[i] == '\t')) ++i;
+    if (i == line.size()) return true;
+    size_t j = i;
+    while (j < line.size() && line[j] != ' ' && line[j] != '\t') ++j;
+    std::string_view word = line.substr(i, j - i);
+    if (word.front() == '+') word.remove_prefix(1);
+    // Decimal only (from_chars reads no hex); inf and nan are not coordinates.
+    double v = 0;
+    const auto [end, ec] = std::from_chars(word.data(), word.data() + word.size(), v);
+    if (ec != std::errc() || end != word.data() + word.size() || !std::isfinite(v)) return false;
     out.push_back(v);
-    p = end;
+    i = j;
   }
 }
 
@@ -113,7 +110,8 @@ void RangeGridOptions::Validate() const {
 bool IsRangeGridPly(const std::filesystem::path& path) {
   std::ifstream in = OpenForReading(path);
   try {
-    return ReadHeader(in, path.string()).has_range_grid;
+    const std::string text = ReadHeaderText(in);
+    return FromPlyHeader(ParsePlyHeader(text, path.string()), path.string()).has_range_grid;
   } catch (const InvalidInputError&) {
     return false;
   }
@@ -126,7 +124,9 @@ Mesh ReadRangeGridPly(const std::filesystem::path& path,
   const Timer timer;
   const std::string name = path.string();
   std::ifstream in = OpenForReading(path);
-  const Header h = ReadHeader(in, name);
+  const std::string data((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw IoError(name + ": read error");
+  const Header h = FromPlyHeader(ParsePlyHeader(data, name), name);
   if (!h.ascii)
     throw InvalidInputError(AtLine(name, 2, "only ASCII range-grid PLY files are supported"));
   if (!h.has_range_grid) throw InvalidInputError(AtLine(name, h.lines, "no range_grid element"));
@@ -146,21 +146,21 @@ Mesh ReadRangeGridPly(const std::filesystem::path& path,
 
   Mesh mesh;
   // Counts are the header's claim; a file cannot hold more records than it has bytes.
-  std::error_code size_ec;
-  const uintmax_t bytes = std::filesystem::file_size(path, size_ec);
-  const size_t cap = size_ec ? 0 : static_cast<size_t>(bytes);
+  const size_t cap = data.size();
   mesh.vertices.reserve(std::min(size_t(h.num_vertices), cap));
   std::vector<int64_t> grid;
   grid.reserve(std::min(size_t(h.num_grid), cap));
-  std::string line;
   std::vector<double> numbers;
+  TextLines lines(data, h.data_offset, h.lines);  // CR, LF and CRLF end lines
   long line_no = h.lines;
   auto next_line = [&](const char* what) {
-    if (!std::getline(in, line))
+    std::string_view line;
+    if (!lines.Next(&line))
       throw InvalidInputError(
           AtLine(name, line_no, Str("file ends before all ", what, " records")));
-    ++line_no;
-    if (!ParseNumbers(line, numbers)) throw InvalidInputError(AtLine(name, line_no, "bad number"));
+    line_no = lines.number();
+    if (!ParseNumbers(line, numbers))
+      throw InvalidInputError(AtLine(name, line_no, "bad number"));
   };
   for (const std::string& element : h.element_order) {
     if (element == "vertex") {

@@ -4,6 +4,8 @@
 #include <iostream>
 #include <sstream>
 
+#include "qc/options.h"
+
 namespace lensqc::cli {
 
 Args::Args(std::string command, std::string summary)
@@ -13,14 +15,20 @@ Args::Args(std::string command, std::string summary)
 
 Args& Args::Option(const std::string& name, const std::string& value_name, const std::string& help,
                    const std::string& default_value) {
-  specs_[name] = Spec{value_name, help, default_value, false};
+  specs_[name] = Spec{value_name, help, default_value, false, {}};
   order_.push_back(name);
   return *this;
 }
 
 Args& Args::Flag(const std::string& name, const std::string& help) {
-  specs_[name] = Spec{"", help, "", true};
+  specs_[name] = Spec{"", help, "", true, {}};
   order_.push_back(name);
+  return *this;
+}
+
+Args& Args::Alias(const std::string& alias, const std::string& name) {
+  alias_of_[alias] = name;
+  specs_.at(name).aliases.push_back(alias);
   return *this;
 }
 
@@ -41,9 +49,19 @@ bool Args::Parse(const std::vector<std::string>& argv) {
         name = name.substr(0, eq);
         inline_value = true;
       }
+      const std::string typed = name;
+      if (const auto alias = alias_of_.find(name); alias != alias_of_.end()) name = alias->second;
       const auto it = specs_.find(name);
       if (it == specs_.end())
-        throw UsageError("unknown option --" + name + " (see lensqc " + command_ + " --help)");
+        throw UsageError("unknown option --" + typed + " (see lensqc " + command_ + " --help)");
+      // A repeated option is a mistake (an edited command line, a pasted default): which value
+      // counts must not depend on the order.
+      if (const auto before = typed_.find(name); before != typed_.end())
+        throw UsageError(before->second == "--" + typed
+                             ? "option --" + typed + " given twice"
+                             : "options " + before->second + " and --" + typed +
+                                   " are the same option, given twice");
+      typed_[name] = "--" + typed;
       if (it->second.flag) {
         if (inline_value) throw UsageError("option --" + name + " takes no value");
         values_[name] = "1";
@@ -55,7 +73,7 @@ bool Args::Parse(const std::vector<std::string>& argv) {
       }
       if (!inline_value) {
         if (i + 1 >= argv.size())
-          throw UsageError("option --" + name + " needs a value " + it->second.value_name);
+          throw UsageError("option --" + typed + " needs a value " + it->second.value_name);
         value = argv[++i];
       }
       values_[name] = value;
@@ -84,7 +102,9 @@ std::string Args::Help() const {
   out << "\noptions:\n";
   for (const std::string& name : order_) {
     const Spec& s = specs_.at(name);
-    out << "  --" << name << (s.flag ? "" : " " + s.value_name) << "\n      " << s.help;
+    out << "  --" << name << (s.flag ? "" : " " + s.value_name);
+    for (const std::string& a : s.aliases) out << ", --" << a;
+    out << "\n      " << s.help;
     if (!s.default_value.empty()) out << " (default " << s.default_value << ")";
     out << "\n";
   }
@@ -107,30 +127,21 @@ std::optional<std::string> Args::GetOptional(const std::string& name) const {
 
 double Args::GetDouble(const std::string& name) const {
   const std::string s = Get(name);
-  size_t used = 0;
-  double v = 0;
-  try {
-    v = std::stod(s, &used);
-  } catch (...) {
-    used = 0;
-  }
-  if (s.empty() || used != s.size() || !std::isfinite(v))
-    throw UsageError("option --" + name + ": '" + s + "' is not a number");
-  return v;
+  const std::optional<double> v = qc::ParseDecimal(s);
+  if (!v) throw UsageError(Typed(name) + ": '" + s + "' is not a decimal number");
+  return *v;
 }
 
 int Args::GetInt(const std::string& name) const {
   const std::string s = Get(name);
-  size_t used = 0;
-  int v = 0;
-  try {
-    v = std::stoi(s, &used);
-  } catch (...) {
-    used = 0;
-  }
-  if (s.empty() || used != s.size())
-    throw UsageError("option --" + name + ": '" + s + "' is not an integer");
-  return v;
+  const std::optional<int> v = qc::ParseDecimalInt(s);
+  if (!v) throw UsageError(Typed(name) + ": '" + s + "' is not an integer");
+  return *v;
+}
+
+std::string Args::Typed(const std::string& name) const {
+  const auto it = typed_.find(name);
+  return it == typed_.end() ? "--" + name : it->second;
 }
 
 bool Args::GetFlag(const std::string& name) const { return values_.count(name) > 0; }

@@ -1,5 +1,6 @@
 // A small, strict command-line parser: every option is declared with its help text; anything
-// undeclared is an error (exit code 2), so a typo never silently changes a QC result.
+// undeclared, given twice (also under an old name) or of the wrong form is an error (exit code 2),
+// so a typo or a pasted-over command line never silently changes a QC result.
 #pragma once
 
 #include <map>
@@ -24,6 +25,8 @@ class Args {
   Args& Option(const std::string& name, const std::string& value_name, const std::string& help,
                const std::string& default_value = "");
   Args& Flag(const std::string& name, const std::string& help);
+  // Accepts "--alias" for the declared option `name` (an old name kept working); shown in help.
+  Args& Alias(const std::string& alias, const std::string& name);
   // Declares a positional argument (in order).
   Args& Positional(const std::string& name, const std::string& help, bool required = true);
 
@@ -34,14 +37,19 @@ class Args {
   bool Has(const std::string& name) const;
   std::string Get(const std::string& name) const;  // value or default; "" if neither
   std::optional<std::string> GetOptional(const std::string& name) const;
-  double GetDouble(const std::string& name) const;  // throws UsageError on a bad number
+  // Decimal numbers only (no hex, inf or nan; see qc::ParseDecimal); throw UsageError naming
+  // the option as typed.
+  double GetDouble(const std::string& name) const;
   int GetInt(const std::string& name) const;
+  // "--name" as the user typed it (an alias where one was used); "--name" if not given.
+  std::string Typed(const std::string& name) const;
   bool GetFlag(const std::string& name) const;
 
  private:
   struct Spec {
     std::string value_name, help, default_value;
     bool flag = false;
+    std::vector<std::string> aliases;
   };
   struct PositionalSpec {
     std::string name, help;
@@ -52,6 +60,9 @@ class Args {
   std::map<std::string, Spec> specs_;
   std::vector<PositionalSpec> positional_specs_;
   std::map<std::string, std::string> values_;
+  std::map<std::string, std::string> alias_of_;  // alias -> declared name
+  std::map<std::string, std::string> typed_;     // declared name -> spelling used
+
 };
 
 }  // namespace lensqc::cli

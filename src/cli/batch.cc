@@ -75,16 +75,33 @@ class ProgressReporter {
   bool drawn_ = false;
 };
 
+// The manifest's option columns from the options table, wrapped for the help text.
+std::string ManifestOptionColumns() {
+  std::string text, line;
+  for (const std::string& c : qc::ManifestColumns()) {
+    if (c == "lens_id" || c == "design" || c == "measured") continue;
+    const std::string item = line.empty() ? c : ", " + c;
+    if (line.size() + item.size() > 88) {
+      text += (text.empty() ? "" : ",\n") + line;
+      line = c;
+    } else {
+      line += item;
+    }
+  }
+  return text + (text.empty() ? "" : ",\n") + line;
+}
+
 }  // namespace
 
 int RunBatch(const std::vector<std::string>& argv) {
   Args args("batch",
             "Checks many lenses (see 'lensqc check') in parallel. Input: --manifest CSV with a\n"
-            "header and the columns lens_id, design, measured (required) and face,\n"
-            "probe_radius_mm, index, pv_um, rms_um, mean_sphere_dpt, cylinder_dpt, aperture_mm\n"
-            "(optional; empty cells take the options below; tolerances accept 'off'); relative\n"
-            "paths resolve against the manifest's folder. Or --folder DIR with one subfolder per\n"
-            "lens, DIR/<lens_id>/design.{step,stp,iges,igs} and measured.{xyz,csv,ply}.\n"
+            "header and the columns lens_id, design, measured (required) and, per lens,\n" +
+                ManifestOptionColumns() +
+                "\n(optional; empty cells take the options below; tolerances accept 'off');\n"
+                "relative paths resolve against the manifest's folder. Or --folder DIR with one\n"
+                "subfolder per lens, DIR/<lens_id>/design.{step,stp,iges,igs} and\n"
+                "measured.{xyz,csv,ply}.\n"
             "Each lens's outputs go to OUT/lenses/<lens_id>/; every check is a row of the\n"
             "history database. A lens already in the history with the same files (by SHA-256)\n"
             "and options is skipped unless --force, so an interrupted batch resumes where it\n"

@@ -7,56 +7,47 @@
 #include "core/log.h"
 #include "metrology/point_set_io.h"
 #include "qc/check.h"
+#include "qc/options.h"
 
 namespace lensqc::cli {
 
-namespace {
-double LimitOption(const Args& args, const std::string& name, double fallback) {
-  if (!args.Has(name)) return fallback;
-  if (args.Get(name) == "off") return qc::kUnset;
-  const double v = args.GetDouble(name);
-  if (!(v > 0)) throw UsageError("option --" + name + " must be positive or 'off'");
-  return v;
-}
-}  // namespace
-
+// The flags come from the options table (qc/options.h): one per row offered on the command line,
+// with the table's old names as aliases and its range and default in the help.
 void AddCheckSettingsOptions(Args& args) {
-  args.Option("face", "K", "force design face K (0-based) instead of the selection rule")
-      .Option("probe-radius", "MM", "probe ball radius (0: the points are surface points)", "0")
-      .Option("units", "U", "unit of the measured coordinates: um, mm or m", "mm")
-      .Option("index", "N", "refractive index for surface power", "1.5")
-      .Option("aperture-mm", "D", "clear aperture diameter about the design axis (0: all points)", "0")
-      .Option("pv-um", "L", "PV tolerance ('off' disables)", "10")
-      .Option("rms-um", "L", "RMS tolerance ('off' disables)", "2")
-      .Option("sphere-dpt", "L", "mean sphere deviation tolerance ('off' disables)", "0.25")
-      .Option("cylinder-dpt", "L", "cylinder deviation tolerance ('off' disables)", "0.25")
-      .Option("tolerances", "FILE", "JSON tolerance file (its values override the options above)")
-      .Option("uncertainty-um", "U", "expanded uncertainty for PV and RMS (default: estimated)")
-      .Option("outlier-sigmas", "K",
-              "outlier rule: |d - median of its 8 neighbours| > K robust sigmas (and > 1 um)", "5")
-      .Flag("no-depth-stage", "skip the depth-buffer registration stage (exact refinement only)");
+  const qc::CheckOptions defaults;
+  args.Option("options", "FILE",
+              "start from the options of an earlier result.json (or a JSON object of options by "
+              "name); the files and options below override it");
+  args.Option("tolerances", "FILE",
+              "JSON tolerance file (pv_um, rms_um, mean_sphere_dpt, cylinder_dpt, uncertainty_um, "
+              "power_uncertainty_dpt; null disables); options given here override it");
+  for (const qc::OptionSpec& o : qc::CheckOptionTable()) {
+    if (!(o.places & qc::kCommandLine)) continue;
+    const std::string flag = o.Flag().substr(2);
+    if (o.IsFlag()) {
+      const bool on = qc::OptionToText(defaults, o) == "true";
+      args.Flag(flag, (on ? "turn off the " : "turn on the ") + std::string(o.doc));
+    } else {
+      args.Option(flag, std::string(o.value_name),
+                  std::string(o.doc) + "; " + qc::OptionRule(o), qc::OptionToText(defaults, o));
+    }
+    for (std::string_view alias : o.aliases) args.Alias(std::string(alias), flag);
+  }
 }
 
 qc::CheckOptions CheckSettingsFrom(const Args& args) {
   qc::CheckOptions o;
-  if (args.Has("face")) o.face = args.GetInt("face");
-  o.probe_radius_mm = args.GetDouble("probe-radius");
-  o.units = metrology::ParseLengthUnit(args.Get("units"));
-  o.refractive_index = args.GetDouble("index");
-  o.aperture_mm = args.GetDouble("aperture-mm");
-  o.tolerances.pv_um = LimitOption(args, "pv-um", o.tolerances.pv_um);
-  o.tolerances.rms_um = LimitOption(args, "rms-um", o.tolerances.rms_um);
-  o.tolerances.mean_sphere_dpt = LimitOption(args, "sphere-dpt", o.tolerances.mean_sphere_dpt);
-  o.tolerances.cylinder_dpt = LimitOption(args, "cylinder-dpt", o.tolerances.cylinder_dpt);
-  if (args.Has("tolerances")) {
-    const qc::ToleranceFile t = qc::ReadToleranceFile(args.Get("tolerances"), o.tolerances);
-    o.tolerances = t.tolerances;
-    if (std::isfinite(t.uncertainty_um)) o.uncertainty_um = t.uncertainty_um;
-    if (std::isfinite(t.power_uncertainty_dpt)) o.power_uncertainty_dpt = t.power_uncertainty_dpt;
+  if (args.Has("options")) o = qc::ReadOptionsFile(args.Get("options"), o);
+  if (args.Has("tolerances")) qc::ApplyToleranceFile(args.Get("tolerances"), o);
+  for (const qc::OptionSpec& spec : qc::CheckOptionTable()) {
+    if (!(spec.places & qc::kCommandLine)) continue;
+    const std::string flag = spec.Flag().substr(2);
+    if (!args.Has(flag)) continue;
+    if (spec.IsFlag())
+      qc::SetOptionFromText(o, spec, flag.rfind("no-", 0) == 0 ? "false" : "true", args.Typed(flag));
+    else
+      qc::SetOptionFromText(o, spec, args.Get(flag), args.Typed(flag));
   }
-  if (args.Has("uncertainty-um")) o.uncertainty_um = args.GetDouble("uncertainty-um");
-  o.outlier_sigmas = args.GetDouble("outlier-sigmas");
-  o.depth_buffer_stage = !args.GetFlag("no-depth-stage");
   return o;
 }
 
@@ -70,12 +61,13 @@ void AddCheckOptions(Args& args) {
 }
 
 qc::CheckOptions CheckOptionsFrom(const Args& args) {
-  if (!args.Has("design") || !args.Has("measured"))
-    throw UsageError("check needs --design FILE and --measured FILE");
   qc::CheckOptions o = CheckSettingsFrom(args);
-  o.design_path = args.Get("design");
-  o.measured_path = args.Get("measured");
-  o.lens_id = args.Get("lens-id");
+  if (args.Has("design")) o.design_path = args.Get("design");
+  if (args.Has("measured")) o.measured_path = args.Get("measured");
+  if (args.Has("lens-id")) o.lens_id = args.Get("lens-id");
+  // An options file (an earlier result.json) may name the inputs; otherwise both are needed.
+  if (o.design_path.empty() || o.measured_path.empty())
+    throw UsageError("check needs --design FILE and --measured FILE");
   o.Validate();
   return o;
 }

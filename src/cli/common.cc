@@ -8,6 +8,7 @@
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "qc/options.h"
 
 namespace lensqc::cli {
 
@@ -27,16 +28,9 @@ std::vector<double> ParseNumberList(const std::string& option, const std::string
   std::stringstream in(text);
   std::string item;
   while (std::getline(in, item, ',')) {
-    size_t used = 0;
-    double v = 0;
-    try {
-      v = std::stod(item, &used);
-    } catch (...) {
-      used = 0;
-    }
-    if (item.empty() || used != item.size() || !std::isfinite(v))
-      throw UsageError("option --" + option + ": '" + item + "' is not a number");
-    values.push_back(v);
+    const std::optional<double> v = qc::ParseDecimal(item);
+    if (!v) throw UsageError("option --" + option + ": '" + item + "' is not a decimal number");
+    values.push_back(*v);
   }
   if (values.empty() || (count > 0 && values.size() != count))
     throw UsageError(Str("option --", option, ": expected ",

@@ -3,6 +3,7 @@ add_library(lensqc_qc
   batch.cc
   check.cc
   check_output.cc
+  options.cc
   history.cc
 )
 target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)

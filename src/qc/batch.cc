@@ -6,6 +6,7 @@
 #include <exception>
 #include <fstream>
 #include <future>
+#include <iterator>
 #include <iomanip>
 #include <map>
 #include <mutex>
@@ -17,8 +18,10 @@
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/text_lines.h"
 #include "core/timer.h"
 #include "metrology/triangulate.h"
+#include "qc/options.h"
 #include "reports/index_html.h"
 #include "reports/page.h"
 #include "render/depth_renderer.h"
@@ -64,22 +67,6 @@ std::vector<std::string> SplitCsvLine(const std::string& line, const std::string
   return fields;
 }
 
-double ParseNumber(const std::string& text, const std::string& column, const std::string& path,
-                   long line, bool allow_off) {
-  if (allow_off && text == "off") return kNaN;
-  size_t used = 0;
-  double v = kNaN;
-  try {
-    v = std::stod(text, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used != text.size() || !std::isfinite(v))
-    throw InvalidInputError(AtLine(path, line, Str("column ", column, ": '", text, "' is not a ",
-                                                   allow_off ? "number or 'off'" : "number")));
-  return v;
-}
-
 std::string Lower(std::string s) {
   for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
   return s;
@@ -103,11 +90,12 @@ std::string CsvNumber(double v) {
 }
 
 // The resolved options of a lens as stored and hashed: without the paths (their content is
-// identified by hash) and the lens id (a key column of its own).
+// identified by hash) and the lens id (a key column of its own); every row of the options table.
 std::string OptionsForHistory(const CheckOptions& o) {
   nlohmann::json j = nlohmann::json::parse(CheckOptionsJson(o));
   j.erase("design");
   j.erase("measured");
+  j.erase("lens_id");
   return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
@@ -260,93 +248,126 @@ void ValidateLensId(const std::string& id) {
                                   "', which is not safe in a folder name (", rule, ")"));
 }
 
+std::vector<std::string> ManifestColumns() {
+  std::vector<std::string> columns = {"lens_id", "design", "measured"};
+  for (const OptionSpec& o : CheckOptionTable())
+    if (o.places & kManifest) columns.emplace_back(o.name);
+  return columns;
+}
+
+namespace {
+
+// The manifest's header: the column of each required field and the option of every other.
+struct ManifestHeader {
+  size_t size = 0;
+  std::map<std::string, size_t> required;           // lens_id, design, measured -> column
+  std::vector<std::pair<size_t, const OptionSpec*>> options;  // column -> option
+  std::vector<std::string> names;                    // as written
+};
+
+ManifestHeader ReadManifestHeader(const std::vector<std::string>& fields, const std::string& path,
+                                  long n) {
+  ManifestHeader h;
+  h.size = fields.size();
+  h.names = fields;
+  std::map<std::string, size_t> seen;  // canonical name -> column
+  for (size_t i = 0; i < fields.size(); ++i) {
+    const std::string& name = fields[i];
+    std::string canonical = name;
+    const OptionSpec* option = nullptr;
+    if (name != "lens_id" && name != "design" && name != "measured") {
+      option = FindOption(name);
+      if (!option || !(option->places & kManifest)) {
+        std::string known;
+        for (const std::string& k : ManifestColumns()) known += (known.empty() ? "" : ", ") + k;
+        throw InvalidInputError(
+            AtLine(path, n, Str("unknown column '", name, "' (known: ", known, ")")));
+      }
+      canonical = std::string(option->name);
+    }
+    if (const auto [it, fresh] = seen.emplace(canonical, i); !fresh)
+      throw InvalidInputError(AtLine(
+          path, n, fields[it->second] == name
+                       ? Str("column '", name, "' appears twice")
+                       : Str("columns '", fields[it->second], "' and '", name, "' both set ",
+                             canonical)));
+    if (option) h.options.emplace_back(i, option);
+    else h.required[name] = i;
+  }
+  for (const char* required : {"lens_id", "design", "measured"})
+    if (!h.required.count(required))
+      throw InvalidInputError(AtLine(path, n, Str("missing required column '", required, "'")));
+  return h;
+}
+
+// One lens line of the manifest; its option cells are checked here, so that a bad value names
+// the manifest line and column.
+ManifestEntry ReadManifestEntry(const ManifestHeader& h, const std::vector<std::string>& fields,
+                                const std::string& path, long n, const fs::path& base) {
+  if (fields.size() != h.size)
+    throw InvalidInputError(AtLine(path, n, Str(fields.size(), " fields, but the header has ",
+                                                h.size)));
+  auto get = [&](const char* name) { return fields[h.required.at(name)]; };
+  ManifestEntry e;
+  e.line = n;
+  e.lens_id = get("lens_id");
+  try {
+    ValidateLensId(e.lens_id);
+  } catch (const InvalidInputError& err) {
+    throw InvalidInputError(AtLine(path, n, err.what()));
+  }
+  for (const char* required : {"design", "measured"})
+    if (get(required).empty())
+      throw InvalidInputError(
+          AtLine(path, n, Str("empty '", required, "' for lens '", e.lens_id, "'")));
+  e.design = fs::path(get("design")).is_absolute() ? fs::path(get("design")) : base / get("design");
+  e.measured =
+      fs::path(get("measured")).is_absolute() ? fs::path(get("measured")) : base / get("measured");
+  CheckOptions scratch;
+  for (const auto& [column, option] : h.options) {
+    const std::string& cell = fields[column];
+    if (cell.empty()) continue;
+    SetOptionFromText(scratch, *option, cell, AtLine(path, n, "column " + h.names[column]));
+    e.options[std::string(option->name)] = cell;
+  }
+  return e;
+}
+
+}  // namespace
+
 std::vector<ManifestEntry> ReadManifest(const fs::path& csv_path) {
   std::error_code ec;
   if (fs::is_directory(csv_path, ec))
     throw IoError(csv_path.string() + ": is a folder, not a manifest (use --folder for a layout)");
-  std::ifstream in(csv_path);
+  std::ifstream in(csv_path, std::ios::binary);
   if (!in) throw IoError(csv_path.string() + ": cannot open manifest");
+  const std::string data((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw IoError(csv_path.string() + ": read error");
   const std::string path = csv_path.string();
   const fs::path base = csv_path.has_parent_path() ? csv_path.parent_path() : fs::path(".");
-  std::vector<std::string> header;
-  std::map<std::string, int> column;
+  std::optional<ManifestHeader> header;
   std::vector<ManifestEntry> entries;
   std::map<std::string, long> seen;  // lower-case id -> line
-  std::string line;
-  long n = 0;
-  while (std::getline(in, line)) {
-    ++n;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (n == 1 && line.rfind("\xEF\xBB\xBF", 0) == 0) line.erase(0, 3);  // UTF-8 BOM
-    if (line.find_first_not_of(" \t") == std::string::npos || line[line.find_first_not_of(" \t")] == '#')
-      continue;
+  TextLines lines(data);  // skips a UTF-8 BOM; CR, LF and CRLF end lines
+  std::string_view text;
+  while (lines.Next(&text)) {
+    const long n = lines.number();
+    const std::string line(text);
+    const size_t first = line.find_first_not_of(" \t");
+    if (first == std::string::npos || line[first] == '#') continue;
     const std::vector<std::string> fields = SplitCsvLine(line, path, n);
-    if (header.empty()) {
-      header = fields;
-      for (size_t i = 0; i < header.size(); ++i) {
-        const std::string& name = header[i];
-        if (std::find(std::begin(kManifestColumns), std::end(kManifestColumns), name) ==
-            std::end(kManifestColumns)) {
-          std::string known;
-          for (const char* k : kManifestColumns) known += (known.empty() ? "" : ", ") + std::string(k);
-          throw InvalidInputError(
-              AtLine(path, n, Str("unknown column '", name, "' (known: ", known, ")")));
-        }
-        if (!column.emplace(name, static_cast<int>(i)).second)
-          throw InvalidInputError(AtLine(path, n, Str("column '", name, "' appears twice")));
-      }
-      for (const char* required : {"lens_id", "design", "measured"})
-        if (!column.count(required))
-          throw InvalidInputError(AtLine(path, n, Str("missing required column '", required, "'")));
+    if (!header) {
+      header = ReadManifestHeader(fields, path, n);
       continue;
     }
-    if (fields.size() != header.size())
-      throw InvalidInputError(AtLine(path, n, Str(fields.size(), " fields, but the header has ",
-                                                  header.size())));
-    auto get = [&](const char* name) -> std::string {
-      const auto it = column.find(name);
-      return it == column.end() ? std::string() : fields[it->second];
-    };
-    ManifestEntry e;
-    e.line = n;
-    e.lens_id = get("lens_id");
-    try {
-      ValidateLensId(e.lens_id);
-    } catch (const InvalidInputError& err) {
-      throw InvalidInputError(AtLine(path, n, err.what()));
-    }
+    ManifestEntry e = ReadManifestEntry(*header, fields, path, n, base);
     const auto [it, fresh] = seen.emplace(Lower(e.lens_id), n);
     if (!fresh)
       throw InvalidInputError(AtLine(path, n, Str("duplicate lens id '", e.lens_id,
                                                   "' (first at line ", it->second, ")")));
-    for (const char* required : {"design", "measured"})
-      if (get(required).empty())
-        throw InvalidInputError(AtLine(path, n, Str("empty '", required, "' for lens '", e.lens_id, "'")));
-    e.design = fs::path(get("design")).is_absolute() ? fs::path(get("design")) : base / get("design");
-    e.measured =
-        fs::path(get("measured")).is_absolute() ? fs::path(get("measured")) : base / get("measured");
-    auto number = [&](const char* name, bool allow_off) -> std::optional<double> {
-      const std::string v = get(name);
-      if (v.empty()) return std::nullopt;
-      return ParseNumber(v, name, path, n, allow_off);
-    };
-    if (const auto f = number("face", false)) {
-      if (*f < 0 || *f != std::floor(*f) || *f > 1e6)
-        throw InvalidInputError(AtLine(path, n, Str("column face: '", get("face"),
-                                                    "' is not a face index (0, 1, ...)")));
-      e.face = static_cast<int>(*f);
-    }
-    e.probe_radius_mm = number("probe_radius_mm", false);
-    e.refractive_index = number("index", false);
-    e.aperture_mm = number("aperture_mm", false);
-    e.pv_um = number("pv_um", true);
-    e.rms_um = number("rms_um", true);
-    e.mean_sphere_dpt = number("mean_sphere_dpt", true);
-    e.cylinder_dpt = number("cylinder_dpt", true);
     entries.push_back(std::move(e));
   }
-  if (in.bad()) throw IoError(path + ": read error");
-  if (header.empty()) throw InvalidInputError(path + ": empty manifest (no header line)");
+  if (!header) throw InvalidInputError(path + ": empty manifest (no header line)");
   if (entries.empty()) throw InvalidInputError(path + ": the manifest lists no lenses");
   return entries;
 }
@@ -396,22 +417,19 @@ CheckOptions OptionsForEntry(const ManifestEntry& e, const CheckOptions& default
   o.lens_id = e.lens_id;
   o.design_path = e.design;
   o.measured_path = e.measured;
-  if (e.face) o.face = e.face;
-  if (e.probe_radius_mm) o.probe_radius_mm = *e.probe_radius_mm;
-  if (e.refractive_index) o.refractive_index = *e.refractive_index;
-  if (e.aperture_mm) o.aperture_mm = *e.aperture_mm;
-  if (e.pv_um) o.tolerances.pv_um = *e.pv_um;
-  if (e.rms_um) o.tolerances.rms_um = *e.rms_um;
-  if (e.mean_sphere_dpt) o.tolerances.mean_sphere_dpt = *e.mean_sphere_dpt;
-  if (e.cylinder_dpt) o.tolerances.cylinder_dpt = *e.cylinder_dpt;
+  for (const auto& [name, text] : e.options) {
+    const OptionSpec* option = FindOption(name);
+    if (!option) throw InvalidInputError(Str("lens ", e.lens_id, ": unknown option '", name, "'"));
+    SetOptionFromText(o, *option, text, Str("lens ", e.lens_id, ": ", name));
+  }
   return o;
 }
 
 void BatchOptions::Validate() const {
-  if (out_dir.empty()) throw InvalidInputError("BatchOptions.out_dir: no output folder given");
-  if (jobs < 0) throw InvalidInputError(Str("BatchOptions.jobs must be >= 0, got ", jobs));
+  if (out_dir.empty()) throw InvalidInputError("batch: no output folder given (--out DIR)");
+  if (jobs < 0) throw InvalidInputError(Str("--jobs must be >= 0, got ", jobs));
   if (thumbnail_px < 16 || thumbnail_px > 1024)
-    throw InvalidInputError(Str("BatchOptions.thumbnail_px must be 16 to 1024, got ", thumbnail_px));
+    throw InvalidInputError(Str("--thumbnail-px must be in [16, 1024], got ", thumbnail_px));
 }
 
 const char* ToString(LensStatus s) {
@@ -624,7 +642,7 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   std::atomic<bool> abort{false};
   std::exception_ptr fatal;
   const Timer check_timer;
-  const bool want_renderer = options.defaults.depth_buffer_stage;
+  const bool want_renderer = options.defaults.registration.depth_buffer_stage;
 
   auto process = [&](size_t i, render::DepthRenderer* renderer) {
     const ManifestEntry& e = lenses[i];

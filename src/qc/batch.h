@@ -13,6 +13,7 @@
 #include <atomic>
 #include <filesystem>
 #include <functional>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -22,29 +23,29 @@
 
 namespace lensqc::qc {
 
-// One lens to check. Unset optional fields take the batch defaults.
+// One lens to check. Options the manifest does not set take the batch defaults.
 struct ManifestEntry {
   std::string lens_id;             // safe folder name (ValidateLensId)
   long line = 0;                   // line of the manifest (0 for a folder layout)
   std::filesystem::path design;    // resolved against the manifest's folder
   std::filesystem::path measured;  // resolved against the manifest's folder
-  std::optional<int> face;
-  std::optional<double> probe_radius_mm, refractive_index, aperture_mm;
-  // Tolerances; a value NaN ("off" in the manifest) disables the limit.
-  std::optional<double> pv_um, rms_um, mean_sphere_dpt, cylinder_dpt;
+  // Per-lens options: canonical option name (qc/options.h) -> the cell's text, already checked
+  // ("off" for a disabled tolerance).
+  std::map<std::string, std::string> options;
 };
 
-// The manifest's columns: the first three are required, in any order.
-inline constexpr const char* kManifestColumns[] = {
-    "lens_id", "design",  "measured", "face",   "probe_radius_mm", "index",
-    "pv_um",   "rms_um", "mean_sphere_dpt", "cylinder_dpt", "aperture_mm"};
+// The manifest's columns: lens_id, design and measured (required, in any order), then every
+// option the options table offers in a manifest (by canonical name; old names are accepted too).
+std::vector<std::string> ManifestColumns();
 
-// Reads a manifest: CSV with a header line naming columns of kManifestColumns; fields may be
-// double-quoted (RFC 4180); blank lines and lines starting with '#' are ignored; empty optional
-// cells take the defaults; tolerances accept "off". Relative paths resolve against the manifest's
-// folder. Throws IoError if unreadable; InvalidInputError "path:line: message" for unknown or
-// missing columns, a wrong number of fields, bad numbers, unsafe or duplicate lens ids (also ids
-// differing only in case, which collide on case-insensitive file systems), or no lenses.
+// Reads a manifest: CSV with a header line naming columns of ManifestColumns(); fields may be
+// double-quoted (RFC 4180); a UTF-8 byte-order mark is skipped and CR, LF or CRLF end lines; blank
+// lines and lines starting with '#' are ignored; empty option cells take the defaults; tolerances
+// accept "off". Numbers are decimal only. Relative paths resolve against the manifest's folder.
+// Throws IoError if unreadable; InvalidInputError "path:line: message" for unknown, missing or
+// repeated columns, a wrong number of fields, bad or out-of-range values (naming the column),
+// unsafe or duplicate lens ids (also ids differing only in case, which collide on
+// case-insensitive file systems), or no lenses.
 std::vector<ManifestEntry> ReadManifest(const std::filesystem::path& csv_path);
 
 // Reads a folder layout: every subfolder DIR/<lens_id>/ holding one design (design.step,

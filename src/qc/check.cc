@@ -19,6 +19,7 @@
 #include "metrology/neighbors.h"
 #include "metrology/probe.h"
 #include "qc/json_io.h"
+#include "qc/options.h"
 #include "registration/exact_refinement.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
@@ -36,11 +37,6 @@ double Median(std::vector<double> v) {
 }
 
 bool LimitSet(double limit) { return std::isfinite(limit); }
-
-void ValidateLimit(double v, const char* name) {
-  if (!std::isnan(v) && !(std::isfinite(v) && v > 0))
-    throw InvalidInputError(Str("tolerance ", name, " must be positive (or unset), got ", v));
-}
 
 // Sorted copy's value at quantile q in [0, 1] (nearest rank).
 double Quantile(std::vector<double> v, double q) {
@@ -158,60 +154,24 @@ registration::LensRegistrationOptions DefaultCheckRegistration() {
 }
 
 void Tolerances::Validate() const {
-  ValidateLimit(pv_um, "pv_um");
-  ValidateLimit(rms_um, "rms_um");
-  ValidateLimit(mean_sphere_dpt, "mean_sphere_dpt");
-  ValidateLimit(cylinder_dpt, "cylinder_dpt");
+  // The table checks whole options; the other fields keep their (valid) defaults.
+  CheckOptions o;
+  o.tolerances = *this;
+  ValidateOptionTable(o);
 }
 
 void CheckOptions::Validate() const {
   if (design_path.empty()) throw InvalidInputError("check: no design file given");
   if (measured_path.empty()) throw InvalidInputError("check: no measurement file given");
-  if (!(probe_radius_mm >= 0 && std::isfinite(probe_radius_mm)))
-    throw InvalidInputError(Str("probe radius must be >= 0 mm, got ", probe_radius_mm));
-  ValidateRefractiveIndex(refractive_index);
-  tolerances.Validate();
-  if (!(aperture_mm >= 0 && std::isfinite(aperture_mm)))
-    throw InvalidInputError(Str("aperture must be >= 0 mm, got ", aperture_mm));
-  if (!std::isnan(uncertainty_um) && !(uncertainty_um >= 0 && std::isfinite(uncertainty_um)))
-    throw InvalidInputError(Str("uncertainty_um must be >= 0, got ", uncertainty_um));
-  if (!std::isnan(power_uncertainty_dpt) &&
-      !(power_uncertainty_dpt >= 0 && std::isfinite(power_uncertainty_dpt)))
-    throw InvalidInputError(Str("power_uncertainty_dpt must be >= 0, got ", power_uncertainty_dpt));
-  if (!(outlier_sigmas >= 3)) throw InvalidInputError("outlier_sigmas must be >= 3");
-  if (!(outlier_floor_um >= 0)) throw InvalidInputError("outlier_floor_um must be >= 0");
-  if (jet_k < 10) throw InvalidInputError("jet_k must be >= 10");
-  if (!(power_radius_mm >= 0 && std::isfinite(power_radius_mm)))
-    throw InvalidInputError("power_radius_mm must be >= 0");
-  if (!(power_site_mm > 0 && std::isfinite(power_site_mm)))
-    throw InvalidInputError("power_site_mm must be > 0");
-  if (face && *face < 0) throw InvalidInputError("face must be >= 0");
-  registration.Validate();
+  ValidateOptionTable(*this);
+  registration.Validate();  // rules between fields (a bobyqa box larger than its first step)
 }
 
 ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Tolerances& defaults) {
-  const nlohmann::json j = ReadJsonFile(path);
-  if (!j.is_object()) throw InvalidInputError(path.string() + ": expected a JSON object");
-  ToleranceFile t{defaults, kNaN, kNaN};
-  for (const auto& [key, value] : j.items()) {
-    double* target = nullptr;
-    if (key == "pv_um") target = &t.tolerances.pv_um;
-    else if (key == "rms_um") target = &t.tolerances.rms_um;
-    else if (key == "mean_sphere_dpt") target = &t.tolerances.mean_sphere_dpt;
-    else if (key == "cylinder_dpt") target = &t.tolerances.cylinder_dpt;
-    else if (key == "uncertainty_um") target = &t.uncertainty_um;
-    else if (key == "power_uncertainty_dpt") target = &t.power_uncertainty_dpt;
-    else throw InvalidInputError(path.string() + ": unknown field '" + key + "'");
-    if (value.is_null()) *target = kNaN;
-    else if (value.is_number()) *target = value.get<double>();
-    else throw InvalidInputError(path.string() + ": field '" + key + "' must be a number or null");
-  }
-  try {
-    t.tolerances.Validate();
-  } catch (const InvalidInputError& e) {
-    throw InvalidInputError(path.string() + ": " + e.what());
-  }
-  return t;
+  CheckOptions o;
+  o.tolerances = defaults;
+  ApplyToleranceFile(path, o);
+  return ToleranceFile{o.tolerances, o.uncertainty_um, o.power_uncertainty_dpt};
 }
 
 namespace {
@@ -268,7 +228,7 @@ PreparedDesign PrepareDesign(const CheckOptions& options) {
   dro.face = options.face;
   p.design = std::make_shared<const nurbs::Design>(nurbs::ReadDesign(options.design_path, dro));
   p.sha256 = Sha256File(options.design_path);
-  if (options.depth_buffer_stage && options.registration.depth_buffer_stage)
+  if (options.registration.depth_buffer_stage)
     p.depth_levels = std::make_shared<const registration::DesignLevels>(
         registration::TessellateDesignLevels(*p.design->surface,
                                              options.registration.depth_buffer));
@@ -305,8 +265,7 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     // Without a batch's shared levels, tessellate the depth-buffer levels on a second thread while
     // the measurement is read, compensated and the GL context opened (they need none of it).
     std::future<registration::DesignLevels> levels_future;
-    if (!prepared->depth_levels && options.depth_buffer_stage &&
-        options.registration.depth_buffer_stage)
+    if (!prepared->depth_levels && options.registration.depth_buffer_stage)
       levels_future = std::async(std::launch::async, [&options, surface = design->surface] {
         return registration::TessellateDesignLevels(*surface, options.registration.depth_buffer);
       });
@@ -351,7 +310,7 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     // 3. Registration: initial guess -> depth buffer -> exact refinement.
     std::unique_ptr<render::EglContext> own_context;
     std::unique_ptr<render::DepthRenderer> own_renderer;
-    if (options.depth_buffer_stage && !renderer) {
+    if (options.registration.depth_buffer_stage && !renderer) {
       try {
         own_context = std::make_unique<render::EglContext>();
         own_renderer = std::make_unique<render::DepthRenderer>(*own_context);
@@ -362,7 +321,7 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
       }
     }
     registration::LensRegistrationOptions ro = options.registration;
-    ro.depth_buffer_stage = options.depth_buffer_stage && renderer;
+    ro.depth_buffer_stage = options.registration.depth_buffer_stage && renderer;
     std::optional<registration::DesignLevels> own_levels;
     if (levels_future.valid()) own_levels = levels_future.get();
     const registration::DesignLevels* levels =

@@ -27,20 +27,24 @@ namespace lensqc::qc {
 
 inline constexpr double kUnset = std::numeric_limits<double>::quiet_NaN();
 
-// Limits a lens must meet. A NaN limit is not checked. Defaults are stated in the README.
+// Limits a lens must meet. A NaN limit is not checked. Defaults are stated in the README; names,
+// ranges and the entry points that set them are in the options table (qc/options.h).
 struct Tolerances {
   double pv_um = 10.0;            // peak-to-valley of the deviation over the aperture
   double rms_um = 2.0;            // RMS of the deviation (root mean square, not std. deviation)
   double mean_sphere_dpt = 0.25;  // 95th percentile of |measured - design| mean sphere, inner aperture
   double cylinder_dpt = 0.25;     // 95th percentile of |measured - design| cylinder, inner aperture
 
-  // Throws InvalidInputError naming the field (limits must be NaN or positive).
+  // Throws InvalidInputError naming the option as the user types it ("--pv-um must be > 0 um or
+  // 'off', got -1").
   void Validate() const;
 };
 
-// Reads a tolerance file: JSON with any of "pv_um", "rms_um", "mean_sphere_dpt",
-// "cylinder_dpt", "uncertainty_um", "power_uncertainty_dpt" (numbers; null disables a limit).
-// Unknown keys are errors. Throws IoError / InvalidInputError naming the file (and line).
+// Reads a tolerance file: a JSON object whose keys are the options the table offers there
+// (pv_um, rms_um, mean_sphere_dpt, cylinder_dpt, uncertainty_um, power_uncertainty_dpt); null
+// disables a limit (or makes an uncertainty estimated). Unknown or repeated keys are errors.
+// Throws IoError / InvalidInputError naming the file (and key). ApplyToleranceFile (options.h)
+// reads it into whole CheckOptions.
 struct ToleranceFile {
   Tolerances tolerances;
   double uncertainty_um = kUnset;
@@ -54,6 +58,8 @@ ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Toleran
 // tessellation takes seconds).
 registration::LensRegistrationOptions DefaultCheckRegistration();
 
+// What a check reads and how. Every field but the paths and the lens id is a row of the options
+// table (qc/options.h), which gives its name, unit, range and the places it can be set.
 struct CheckOptions {
   std::filesystem::path design_path;    // STEP or IGES
   std::filesystem::path measured_path;  // XYZ, CSV or PLY point set
@@ -73,11 +79,12 @@ struct CheckOptions {
                                         // like a lens mapper's aperture), whatever the density
   double power_site_mm = 0.5;           // power is fitted once per cell of this size (dense
                                         // scans); a sparser raster keeps every point (> 0)
-  bool depth_buffer_stage = true;       // run the depth-buffer registration stage (needs EGL)
   registration::LensRegistrationOptions registration =
-      DefaultCheckRegistration();  // stages and their options
+      DefaultCheckRegistration();  // stages and their options; registration.depth_buffer_stage
+                                   // runs the depth-buffer stage (needs EGL)
 
-  // Throws InvalidInputError naming the field.
+  // Checks every option against the table's ranges (messages name the option as the user types
+  // it) and the registration's own cross-field rules. Throws InvalidInputError.
   void Validate() const;
 };
 
@@ -181,7 +188,7 @@ PreparedDesign PrepareDesign(const CheckOptions& options);
 // `prepared` may hold the design already read (a batch shares it; it must come from
 // PrepareDesign with the same design path, face and registration options); `renderer` (its
 // context current on this thread) is used for the depth-buffer stage, else one is made here when
-// depth_buffer_stage is on.
+// registration.depth_buffer_stage is on.
 CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared = nullptr,
                      render::DepthRenderer* renderer = nullptr);
 

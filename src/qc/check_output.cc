@@ -14,6 +14,7 @@
 #include "metrology/triangulate.h"
 #include "qc/check.h"
 #include "qc/json_io.h"
+#include "qc/options.h"
 #include "reports/csv.h"
 #include "reports/page.h"
 
@@ -41,29 +42,8 @@ std::string Fixed(double v, int decimals) {
   return out.str();
 }
 
-nlohmann::json OptionsJson(const CheckOptions& o) {
-  auto limit = [](double v) { return Num(v); };
-  return {{"design", o.design_path.string()},
-          {"measured", o.measured_path.string()},
-          {"face", o.face ? nlohmann::json(*o.face) : nlohmann::json()},
-          {"units_mm_per_unit", metrology::MillimetresPer(o.units)},
-          {"probe_radius_mm", o.probe_radius_mm},
-          {"refractive_index", o.refractive_index},
-          {"aperture_mm", o.aperture_mm},
-          {"tolerances",
-           {{"pv_um", limit(o.tolerances.pv_um)},
-            {"rms_um", limit(o.tolerances.rms_um)},
-            {"mean_sphere_dpt", limit(o.tolerances.mean_sphere_dpt)},
-            {"cylinder_dpt", limit(o.tolerances.cylinder_dpt)}}},
-          {"uncertainty_um", Num(o.uncertainty_um)},
-          {"power_uncertainty_dpt", Num(o.power_uncertainty_dpt)},
-          {"outlier_sigmas", o.outlier_sigmas},
-          {"outlier_floor_um", o.outlier_floor_um},
-          {"jet_k", o.jet_k},
-          {"power_radius_mm", o.power_radius_mm},
-          {"power_site_mm", o.power_site_mm},
-          {"depth_buffer_stage", o.depth_buffer_stage}};
-}
+// Every option by its canonical name, from the options table (so nothing is left out).
+nlohmann::json OptionsJson(const CheckOptions& o) { return CheckOptionsToJson(o); }
 
 nlohmann::json ResultJson(const CheckResult& r) {
   const auto& reg = r.registration;

@@ -2,8 +2,11 @@
 // qc): one 4x4 matrix writer, one JSON file reader with lensqc's errors.
 #pragma once
 #include <filesystem>
+#include <iterator>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <string>
+#include <vector>
 
 #include "core/errors.h"
 #include "core/input_file.h"
@@ -19,12 +22,32 @@ inline nlohmann::json RigidJson(const Rigid3d& t) {
   return rows;
 }
 
-// Parses a JSON file. Throws IoError naming it if it is missing, a folder or unreadable;
-// InvalidInputError naming it if it is not valid JSON (numbers beyond double range included).
+// Parses a JSON file. A leading UTF-8 byte-order mark (as some editors write) is skipped. A key
+// that appears twice in one object is an error (JSON parsers differ on which one wins, and a
+// tolerance or pose file must mean one thing). Throws IoError naming the file if it is missing,
+// a folder or unreadable; InvalidInputError naming it if it is not valid JSON (numbers beyond
+// double range included) or repeats a key.
 inline nlohmann::json ReadJsonFile(const std::filesystem::path& path) {
   std::ifstream in = OpenForReading(path);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw IoError(path.string() + ": read error");
+  if (text.rfind("\xEF\xBB\xBF", 0) == 0) text.erase(0, 3);
+  std::vector<std::set<std::string>> keys;  // of each object being parsed, innermost last
+  auto check_keys = [&](int, nlohmann::json::parse_event_t event, nlohmann::json& parsed) {
+    using Event = nlohmann::json::parse_event_t;
+    if (event == Event::object_start) {
+      keys.emplace_back();
+    } else if (event == Event::object_end) {
+      if (!keys.empty()) keys.pop_back();
+    } else if (event == Event::key && !keys.empty()) {
+      const std::string key = parsed.get<std::string>();
+      if (!keys.back().insert(key).second)
+        throw InvalidInputError(path.string() + ": key '" + key + "' appears twice");
+    }
+    return true;
+  };
   try {
-    return nlohmann::json::parse(in);
+    return nlohmann::json::parse(text, check_keys);
   } catch (const nlohmann::json::exception& e) {
     throw InvalidInputError(path.string() + ": not valid JSON: " + e.what());
   }

@@ -72,18 +72,18 @@ TEST(Manifest, ParsesColumnsQuotesOverridesAndRelativePaths) {
   EXPECT_EQ(e[0].line, 4);
   EXPECT_EQ(e[0].measured, dir / "meas/1.xyz");
   EXPECT_EQ(e[0].design, dir / "d.step");
-  EXPECT_FALSE(e[0].probe_radius_mm);
-  EXPECT_FALSE(e[0].face);
+  EXPECT_TRUE(e[0].options.empty());  // empty cells take the defaults
   EXPECT_EQ(e[1].measured, dir / "with, comma.xyz");
   EXPECT_EQ(e[1].design, fs::path("/abs/d.iges"));
-  EXPECT_DOUBLE_EQ(*e[1].probe_radius_mm, 0.5);
-  EXPECT_TRUE(std::isnan(*e[1].pv_um));
-  EXPECT_EQ(*e[1].face, 1);
+  EXPECT_EQ(e[1].options.at("probe_radius_mm"), "0.5");
+  EXPECT_EQ(e[1].options.at("pv_um"), "off");
+  EXPECT_EQ(e[1].options.at("face"), "1");
   CheckOptions defaults;
   defaults.probe_radius_mm = 1.0;
   const CheckOptions o = OptionsForEntry(e[1], defaults);
   EXPECT_DOUBLE_EQ(o.probe_radius_mm, 0.5);
   EXPECT_TRUE(std::isnan(o.tolerances.pv_um));
+  EXPECT_EQ(o.face, 1);
   EXPECT_DOUBLE_EQ(OptionsForEntry(e[0], defaults).probe_radius_mm, 1.0);
   EXPECT_EQ(o.lens_id, "L2");
 }

@@ -121,7 +121,7 @@ TEST(Check, MatchesTheIdealLeastSquaresFitOfTheNonOutliers) {
 TEST(Check, VerdictChangesAtTheToleranceWithAGuardBand) {
   const Case& c = PalCase();
   CheckOptions o = OptionsFor(c);
-  o.depth_buffer_stage = false;  // same figures, faster; the depth stage is tested above
+  o.registration.depth_buffer_stage = false;  // same figures, faster; the depth stage is tested above
   o.tolerances.mean_sphere_dpt = kUnset;
   o.tolerances.cylinder_dpt = kUnset;
   o.tolerances.rms_um = kUnset;
@@ -161,7 +161,7 @@ TEST(Check, AnUncheckableLensIsAnErrorWithItsReasonAndOnlyAResultFile) {
 TEST(Check, WritesTheThreeOutputsWithTheReliedOnFields) {
   const Case& c = PalCase();
   CheckOptions o = OptionsFor(c);
-  o.depth_buffer_stage = false;
+  o.registration.depth_buffer_stage = false;
   o.lens_id = "L-001";
   const CheckResult r = RunCheck(o);
   ASSERT_NE(r.verdict, Verdict::kError) << r.reason;

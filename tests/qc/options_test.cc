@@ -1,0 +1,325 @@
+// The options table: every option set to a non-default value through each of its entry points
+// (command line, manifest, tolerance file, JSON in) reaches the struct and comes back out in
+// result.json's "options"; names, aliases, ranges, strict numbers and repeated names.
+#include "qc/options.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <functional>
+#include <set>
+
+#include "cli/args.h"
+#include "cli/commands.h"
+#include "core/errors.h"
+#include "qc/batch.h"
+#include "qc/json_io.h"
+#include "test_util.h"
+
+namespace lensqc::qc {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+fs::path WriteText(const fs::path& path, const std::string& text) {
+  std::ofstream(path, std::ios::binary) << text;
+  return path;
+}
+
+// A number inside the row's range, away from `avoid`.
+double NumberInRange(const OptionSpec& s, double avoid, bool integer) {
+  const OptionRange& r = s.range;
+  std::vector<double> candidates;
+  if (std::isfinite(avoid)) candidates.push_back(integer ? avoid + 1 : avoid * 1.5 + 0.25);
+  if (std::isfinite(r.min) && std::isfinite(r.max)) {
+    candidates.push_back(integer ? std::floor((r.min + r.max) / 2) : (r.min + r.max) / 2);
+    candidates.push_back(integer ? std::floor((r.min + 3 * r.max) / 4) : (r.min + 3 * r.max) / 4);
+  }
+  if (std::isfinite(r.min)) candidates.push_back(r.min + (integer ? 2 : 1.75));
+  candidates.push_back(integer ? 7 : 0.375);
+  for (double c : candidates) {
+    const bool above = r.min_open ? c > r.min : c >= r.min;
+    const bool below = r.max_open ? c < r.max : c <= r.max;
+    if (above && below && c != avoid) return c;
+  }
+  ADD_FAILURE() << s.name << ": no test value in range";
+  return 0;
+}
+
+// A valid non-default value of the row, as JSON.
+json TestValue(const OptionSpec& s) {
+  const CheckOptions defaults;
+  const json current = OptionToJson(defaults, s);
+  if (const auto* c = std::get_if<OptionChoice>(&s.field)) {
+    for (std::string_view n : c->names)
+      if (n != current.get<std::string>() && n != "µm") return std::string(n);
+  }
+  if (s.IsFlag()) return !current.get<bool>();
+  if (current.is_array()) {
+    const bool integer = current[0].is_number_integer();
+    json list = json::array();
+    for (const json& v : current) {
+      const double d = NumberInRange(s, v.get<double>(), integer);
+      list.push_back(integer ? json(static_cast<int>(d)) : json(d));
+    }
+    return list;
+  }
+  const bool integer = current.is_number_integer() ||
+                       std::holds_alternative<std::optional<int>& (*)(CheckOptions&)>(s.field);
+  const double avoid = current.is_null() ? std::nan("") : current.get<double>();
+  const double d = NumberInRange(s, avoid, integer);
+  return integer ? json(static_cast<int>(d)) : json(d);
+}
+
+// The value as typed on a command line or in a manifest cell.
+std::string AsText(const json& v) {
+  if (v.is_string()) return v.get<std::string>();
+  if (v.is_boolean()) return v.get<bool>() ? "true" : "false";
+  if (v.is_array()) {
+    std::string out;
+    for (const json& x : v) out += (out.empty() ? "" : ",") + AsText(x);
+    return out;
+  }
+  return v.dump();
+}
+
+// The struct differs from the defaults in exactly the row's option, and shows `value` for it.
+void ExpectOnlyChanged(const CheckOptions& o, const OptionSpec& s, const json& value,
+                       const std::string& how) {
+  const json got = CheckOptionsToJson(o), base = CheckOptionsToJson(CheckOptions{});
+  for (const auto& [key, v] : got.items()) {
+    if (key == s.name) {
+      EXPECT_EQ(v, value) << how << ": " << s.name;
+    } else if (key != "design" && key != "measured" && key != "lens_id") {
+      EXPECT_EQ(v, base[key]) << how << ": setting " << s.name << " changed " << key;
+    }
+  }
+}
+
+CheckOptions FromCommandLine(const std::vector<std::string>& argv) {
+  cli::Args args("check", "test");
+  cli::AddCheckSettingsOptions(args);
+  EXPECT_TRUE(args.Parse(argv));
+  return cli::CheckSettingsFrom(args);
+}
+
+TEST(OptionTable, NamesAreUniqueSnakeCaseAndFlagsFollowThem) {
+  std::set<std::string> names;
+  for (const OptionSpec& s : CheckOptionTable()) {
+    EXPECT_TRUE(names.insert(std::string(s.name)).second) << s.name;
+    for (char c : s.name) EXPECT_TRUE(std::islower(c) || std::isdigit(c) || c == '_') << s.name;
+    EXPECT_FALSE(s.doc.empty()) << s.name;
+    EXPECT_EQ(FindOption(s.name), &s);
+    EXPECT_EQ(FindOption(s.Flag().substr(2)), &s);
+    for (std::string_view a : s.aliases) {
+      EXPECT_TRUE(names.insert(std::string(a)).second) << a;
+      EXPECT_EQ(FindOption(a), &s);
+    }
+  }
+  EXPECT_EQ(FindOption("refractive-index")->name, "refractive_index");
+  EXPECT_EQ(FindOption("index")->name, "refractive_index");
+  EXPECT_EQ(FindOption("sphere-dpt")->name, "mean_sphere_dpt");
+  EXPECT_EQ(FindOption("probe-radius")->name, "probe_radius_mm");
+  EXPECT_EQ(FindOption("depth_stage")->Flag(), "--no-depth-stage");
+  EXPECT_EQ(FindOption("colour"), nullptr);
+}
+
+TEST(OptionTable, DefaultsAreValid) {
+  CheckOptions o;
+  o.design_path = "d.step";
+  o.measured_path = "m.xyz";
+  EXPECT_NO_THROW(o.Validate());
+  for (const OptionSpec& s : CheckOptionTable()) {
+    CheckOptions t;
+    SetOptionFromJson(t, s, TestValue(s), "test");  // every test value is in range
+    EXPECT_NO_THROW(ValidateOptionTable(t)) << s.name;
+  }
+}
+
+// The round trip: every option through every entry point that offers it.
+TEST(OptionTable, EveryOptionRoundTripsThroughEveryEntryPoint) {
+  const fs::path dir = testing::ScratchDir();
+  size_t cli = 0, manifest = 0, tolerance = 0;
+  for (const OptionSpec& s : CheckOptionTable()) {
+    const json value = TestValue(s);
+    SCOPED_TRACE(std::string(s.name) + " = " + value.dump());
+    // JSON in (every option), and JSON out of a struct read back.
+    const CheckOptions from_json =
+        CheckOptionsFromJson(json{{std::string(s.name), value}}, CheckOptions{}, "test.json");
+    ExpectOnlyChanged(from_json, s, value, "JSON in");
+    const json out = CheckOptionsToJson(from_json);
+    EXPECT_EQ(CheckOptionsToJson(CheckOptionsFromJson(out, CheckOptions{}, "out")), out);
+    if (s.places & kCommandLine) {
+      ++cli;
+      std::vector<std::string> argv = {s.Flag()};
+      if (!s.IsFlag()) argv.push_back(AsText(value));
+      ExpectOnlyChanged(FromCommandLine(argv), s, value, "command line");
+      for (const std::string& alias : s.AliasFlags()) {
+        argv[0] = alias;
+        ExpectOnlyChanged(FromCommandLine(argv), s, value, "command line alias " + alias);
+      }
+    }
+    if (s.places & kManifest) {
+      ++manifest;
+      const fs::path csv = WriteText(dir / "m.csv", "lens_id,design,measured," +
+                                                        std::string(s.name) + "\nL1,d.step,m.xyz," +
+                                                        AsText(value) + "\nL2,d.step,m.xyz,\n");
+      const std::vector<ManifestEntry> e = ReadManifest(csv);
+      ASSERT_EQ(e.size(), 2u);
+      ExpectOnlyChanged(OptionsForEntry(e[0], CheckOptions{}), s, value, "manifest");
+      ExpectOnlyChanged(OptionsForEntry(e[1], CheckOptions{}), s, OptionToJson(CheckOptions{}, s),
+                        "manifest empty cell");
+    }
+    if (s.places & kToleranceFile) {
+      ++tolerance;
+      const fs::path file =
+          WriteText(dir / "t.json", json{{std::string(s.name), value}}.dump());
+      CheckOptions o;
+      ApplyToleranceFile(file, o);
+      ExpectOnlyChanged(o, s, value, "tolerance file");
+    }
+  }
+  EXPECT_GE(cli, 17u);
+  EXPECT_GE(manifest, 16u);
+  EXPECT_EQ(tolerance, 6u);
+}
+
+TEST(OptionTable, NamedFieldsReachTheirStructMembers) {
+  CheckOptions o = FromCommandLine({"--refractive-index", "1.6", "--sphere-dpt", "0.5",
+                                    "--probe-radius", "1", "--no-depth-stage", "--pv-um", "off",
+                                    "--face", "2", "--units", "um"});
+  EXPECT_EQ(o.refractive_index, 1.6);
+  EXPECT_EQ(o.tolerances.mean_sphere_dpt, 0.5);
+  EXPECT_EQ(o.probe_radius_mm, 1.0);
+  EXPECT_FALSE(o.registration.depth_buffer_stage);
+  EXPECT_TRUE(std::isnan(o.tolerances.pv_um));
+  EXPECT_EQ(o.face, 2);
+  EXPECT_EQ(o.units, metrology::LengthUnit::kMicrometre);
+  o = CheckOptionsFromJson(json{{"exact_robust_kernel", "tukey"},
+                                {"depth_algorithm", "praxis"},
+                                {"depth_pixels", {64, 128}},
+                                {"guess_coarse_angle_steps", 12},
+                                {"uncertainty_um", nullptr},
+                                {"exact_exclude_outside_face", false}},
+                           CheckOptions{}, "t");
+  EXPECT_EQ(o.registration.exact.robust_kernel, registration::RobustKernel::kTukey);
+  EXPECT_EQ(o.registration.depth_buffer.optimiser.algorithm,
+            registration::OptimiserAlgorithm::kPraxis);
+  EXPECT_EQ(o.registration.depth_buffer.pixels, (std::vector<int>{64, 128}));
+  EXPECT_EQ(o.registration.initial_guess.coarse_angle_steps, 12);
+  EXPECT_TRUE(std::isnan(o.uncertainty_um));
+  EXPECT_FALSE(o.registration.exact.exclude_outside_face);
+}
+
+TEST(OptionTable, ResultJsonHoldsEveryOptionIncludingRegistration) {
+  const json j = CheckOptionsToJson(CheckOptions{});
+  for (const OptionSpec& s : CheckOptionTable()) EXPECT_TRUE(j.contains(s.name)) << s.name;
+  EXPECT_EQ(j["depth_chords_mm"], json({0.05, 0.01, 0.002}));
+  EXPECT_EQ(j["exact_robust_kernel"], "huber");
+  EXPECT_EQ(j["units"], "mm");
+  EXPECT_TRUE(j["face"].is_null());
+  EXPECT_TRUE(j["uncertainty_um"].is_null());
+  EXPECT_EQ(j.size(), CheckOptionTable().size() + 3);  // + design, measured, lens_id
+  // CheckOptionsJson (result.json and the history) is this object.
+  EXPECT_EQ(json::parse(CheckOptionsJson(CheckOptions{})), j);
+}
+
+std::string Message(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(OptionTable, MessagesNameTheOptionAsTheUserTypesIt) {
+  CheckOptions o;
+  o.design_path = "d";
+  o.measured_path = "m";
+  o.refractive_index = 5;
+  EXPECT_EQ(Message([&] { o.Validate(); }), "--refractive-index must be in (1, 3), got 5");
+  o = CheckOptions{};
+  o.tolerances.pv_um = -1;
+  EXPECT_EQ(Message([&] { o.tolerances.Validate(); }), "--pv-um must be > 0 um or 'off', got -1");
+  o = CheckOptions{};
+  o.registration.depth_buffer.pixels = {4};
+  EXPECT_EQ(Message([&] { ValidateOptionTable(o); }), "depth_pixels must be in [8, 16384], got 4");
+  EXPECT_EQ(Message([] { FromCommandLine({"--index", "7"}); }),
+            "--index must be in (1, 3), got 7");
+  EXPECT_EQ(Message([] { FromCommandLine({"--pv-um", "0x10"}); }),
+            "--pv-um: '0x10' is not a decimal number or 'off'");
+  EXPECT_EQ(Message([] { FromCommandLine({"--units", "inch"}); }),
+            "--units: 'inch' is not one of mm, um, µm or m");
+  EXPECT_EQ(Message([] { FromCommandLine({"--pv-um", "5", "--pv-um", "6"}); }),
+            "option --pv-um given twice");
+  EXPECT_EQ(Message([] { FromCommandLine({"--index", "1.5", "--refractive-index", "1.6"}); }),
+            "options --index and --refractive-index are the same option, given twice");
+  EXPECT_EQ(Message([] { CheckOptionsFromJson(json{{"index", 1.5}}, CheckOptions{}, "r.json"); }),
+            "r.json: unknown option 'index' (its name is 'refractive_index')");
+}
+
+TEST(ParseDecimal, AcceptsDecimalNumbersOnly) {
+  for (const char* ok : {"1", "-2.5", "+3", ".5", "5.", "1e-3", "1E+2", "0"})
+    EXPECT_TRUE(ParseDecimal(ok).has_value()) << ok;
+  EXPECT_EQ(*ParseDecimal("-2.5e1"), -25.0);
+  for (const char* bad : {"0x10", "0x1p-2", "inf", "-inf", "nan", "1.5x", " 1", "1 ", "", "-",
+                          "e5", "1e", ".", "1e400", "1,5", "１"})
+    EXPECT_FALSE(ParseDecimal(bad).has_value()) << bad;
+  EXPECT_EQ(*ParseDecimalInt("12"), 12);
+  EXPECT_EQ(*ParseDecimalInt("-3"), -3);
+  EXPECT_EQ(*ParseDecimalInt("+4"), 4);
+  for (const char* bad : {"1.0", "1e3", "0x10", "99999999999", "", "-", "+-1", "3 "})
+    EXPECT_FALSE(ParseDecimalInt(bad).has_value()) << bad;
+}
+
+TEST(ToleranceFile, SkipsABomAndRejectsRepeatedKeys) {
+  const fs::path dir = testing::ScratchDir();
+  CheckOptions o;
+  ApplyToleranceFile(WriteText(dir / "bom.json", "\xEF\xBB\xBF{\"pv_um\": 4}"), o);
+  EXPECT_EQ(o.tolerances.pv_um, 4.0);
+  const fs::path twice = WriteText(dir / "twice.json", R"({"pv_um": 4, "rms_um": 1, "pv_um": 5})");
+  EXPECT_EQ(Message([&] { ApplyToleranceFile(twice, o); }),
+            twice.string() + ": key 'pv_um' appears twice");
+  const fs::path alias =
+      WriteText(dir / "alias.json", R"({"mean_sphere_dpt": 0.3, "sphere_dpt": 0.4})");
+  EXPECT_NE(Message([&] { ApplyToleranceFile(alias, o); }).find("both set mean_sphere_dpt"),
+            std::string::npos);
+  const fs::path nested = WriteText(dir / "nested.json", R"({"a": {"b": 1, "b": 2}})");
+  EXPECT_EQ(Message([&] { ReadJsonFile(nested); }), nested.string() + ": key 'b' appears twice");
+  // The same key in different objects is fine.
+  EXPECT_NO_THROW(ReadJsonFile(WriteText(dir / "ok.json", R"({"a": {"b": 1}, "c": {"b": 2}})")));
+}
+
+TEST(Manifest, BomCrLinesRepeatedColumnsAndStrictNumbers) {
+  const fs::path dir = testing::ScratchDir();
+  // A spreadsheet's CSV: BOM, CR-only line ends.
+  const std::vector<ManifestEntry> e = ReadManifest(
+      WriteText(dir / "cr.csv", "\xEF\xBB\xBFlens_id,design,measured,index\rL1,d,m,1.6\rL2,d,m,\r"));
+  ASSERT_EQ(e.size(), 2u);
+  EXPECT_EQ(e[0].lens_id, "L1");
+  EXPECT_EQ(e[1].line, 3);
+  EXPECT_EQ(OptionsForEntry(e[0], CheckOptions{}).refractive_index, 1.6);
+  auto error = [&](const std::string& text) {
+    const fs::path p = WriteText(dir / "bad.csv", text);
+    return Message([&] { ReadManifest(p); });
+  };
+  const std::string p = (dir / "bad.csv").string();
+  EXPECT_EQ(error("lens_id,design,measured,pv_um\nL1,d,m,5\nL2,d,m,0x10\n"),
+            p + ":3: column pv_um: '0x10' is not a decimal number or 'off'");
+  EXPECT_EQ(error("lens_id,design,measured,rms_um\nL1,d,m,0x1p-2\n"),
+            p + ":2: column rms_um: '0x1p-2' is not a decimal number or 'off'");
+  EXPECT_EQ(error("lens_id,design,measured,aperture_mm\nL1,d,m,-4\n"),
+            p + ":2: column aperture_mm must be >= 0 mm, got -4");
+  EXPECT_EQ(error("lens_id,design,measured,pv_um,pv_um\nL1,d,m,1,2\n"),
+            p + ":1: column 'pv_um' appears twice");
+  EXPECT_EQ(error("lens_id,design,measured,index,refractive_index\nL1,d,m,1.5,1.6\n"),
+            p + ":1: columns 'index' and 'refractive_index' both set refractive_index");
+  EXPECT_EQ(error("lens_id,design,lens_id,measured\nL1,d,L1,m\n"),
+            p + ":1: column 'lens_id' appears twice");
+}
+
+}  // namespace
+}  // namespace lensqc::qc
