@@ -255,6 +255,54 @@ TEST(PointSetIo, PlyTruncatedAndGarbage) {
             std::string::npos);
 }
 
+// Spreadsheet programs write a UTF-8 byte-order mark; old Mac and some instrument software end
+// lines with a lone CR. Neither may reach a field or a message, in any of the text formats.
+TEST(PointSetIo, ByteOrderMarkAndLoneCrLineEndsInEveryTextFormat) {
+  const fs::path dir = testing::ScratchDir();
+  PointSetReadOptions options;
+  options.check_units = false;
+  const std::string bom = "\xEF\xBB\xBF";
+  for (const std::string& eol : {std::string("\n"), std::string("\r\n"), std::string("\r")}) {
+    SCOPED_TRACE("line end " + std::to_string(eol.size()) + (eol == "\r" ? " CR" : ""));
+    const std::string xyz = bom + "1 2 3" + eol + "4 5 6" + eol + "7 8 10" + eol;
+    PointSet set = ReadPointSet(WriteText(dir, "b.xyz", xyz), options);
+    ASSERT_EQ(set.size(), 3u);
+    EXPECT_EQ(set.points[0], Vec3(1, 2, 3));
+    EXPECT_EQ(set.source_lines, (std::vector<long>{1, 2, 3}));
+    const std::string csv = bom + "x,y,z" + eol + "1,2,3" + eol + "4,5,6" + eol + "7,8,10" + eol;
+    set = ReadPointSet(WriteText(dir, "b.csv", csv), options);
+    ASSERT_EQ(set.size(), 3u);
+    EXPECT_EQ(set.points[2], Vec3(7, 8, 10));
+    const std::string ply = bom + "ply" + eol + "format ascii 1.0" + eol + "element vertex 3" + eol +
+                            "property float x" + eol + "property float y" + eol +
+                            "property float z" + eol + "end_header" + eol + "1 2 3" + eol +
+                            "4 5 6" + eol + "7 8 10" + eol;
+    set = ReadPointSet(WriteText(dir, "b.ply", ply), options);
+    ASSERT_EQ(set.size(), 3u);
+    EXPECT_EQ(set.points[1], Vec3(4, 5, 6));
+    EXPECT_EQ(set.source_lines, (std::vector<long>{8, 9, 10}));
+  }
+  // The error of a bad field after a BOM shows the field, not an invisible character.
+  const std::string msg = ReadError(WriteText(dir, "bad.xyz", bom + "1 2 x\n"));
+  EXPECT_NE(msg.find(":1: field 3 ('x') is not a number"), std::string::npos) << msg;
+  EXPECT_EQ(msg.find("\xEF"), std::string::npos);
+}
+
+TEST(PointSetIo, CsvColumnNamedTwiceIsAnError) {
+  const fs::path dir = testing::ScratchDir();
+  const fs::path path = WriteText(dir, "d.csv", "x,y,z,X\n1,2,3,4\n4,5,6,7\n7,8,9,1\n");
+  EXPECT_NE(ReadError(path).find(":1: CSV column 'X' appears twice (columns 1 and 4)"),
+            std::string::npos)
+      << ReadError(path);
+}
+
+TEST(PointSetIo, UnknownExtensionNamesTheExtensionsThatWork) {
+  const fs::path dir = testing::ScratchDir();
+  const std::string msg = ReadError(WriteText(dir, "m.dat", "1 2 3\n"));
+  EXPECT_NE(msg.find("name it .xyz, .txt, .asc, .csv or .ply"), std::string::npos) << msg;
+  EXPECT_EQ(msg.find("choose the format"), std::string::npos);
+}
+
 TEST(PointSetIo, UnitsScaleAndMixUpWarns) {
   const fs::path dir = testing::ScratchDir();
   // A 40 mm raster written in micrometres.
