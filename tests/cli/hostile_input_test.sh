@@ -224,4 +224,71 @@ run lens-id-sql-in-check 0 "" -- "$lensqc" check --quiet --design "$design" --me
 grep -qF '"lens_id": "Robert'"'"'); DROP TABLE lenses;--"' "$tmp/out-sql/result.json" &&
   ok "lens id kept verbatim in result.json" || bad "lens id not kept verbatim"
 
+# --- input and options (issue 12) ---
+# Numbers are decimal only; a value with junk, inf or nan is refused naming the option as typed.
+check_case hex-number "--pv-um: '0x10' is not a decimal number" "$measured" --pv-um 0x10
+check_case hex-float "--pv-um: '0x1p-2' is not a decimal number" "$measured" --pv-um 0x1p-2
+check_case inf-option "--rms-um: 'inf' is not a decimal number" "$measured" --rms-um inf
+check_case nan-option "--aperture-mm: 'nan' is not a decimal number" "$measured" --aperture-mm nan
+check_case trailing-junk "--outlier-sigmas: '5x' is not a decimal number" "$measured" --outlier-sigmas 5x
+check_case alias-out-of-range "--index must be in (1, 3), got 5" "$measured" --index 5
+run batch-hex-int 2 "--jobs: '0x4' is not an integer" -- "$lensqc" batch --quiet \
+  --manifest "$tmp/none.csv" --out "$tmp/out-hexjobs" --jobs 0x4
+run batch-option-name 2 "--thumbnail-px must be in [16, 1024], got 5" -- "$lensqc" batch --quiet \
+  --manifest "$tmp/none.csv" --out "$tmp/out-thumb" --thumbnail-px 5
+grep -q "BatchOptions" "$tmp/stderr" && bad "internal name in a message" || ok "no internal name in the message"
+# A repeated option, also under its old name, is an error, not "last one wins".
+check_case repeated-option "option --pv-um given twice" "$measured" --pv-um 5 --pv-um 6
+check_case repeated-alias "options --index and --refractive-index are the same option, given twice" \
+  "$measured" --index 1.5 --refractive-index 1.53
+# A JSON key given twice (tolerance file, register --init) is an error naming the key.
+printf '{"pv_um": 5, "pv_um": 50}\n' >"$tmp/twice.json"
+check_case tolerance-key-twice "twice.json: key 'pv_um' appears twice" "$measured" --tolerances "$tmp/twice.json"
+printf '{"fixed_from_moving": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "fixed_from_moving": []}\n' >"$tmp/init.json"
+{ printf 'ply\nformat ascii 1.0\nelement vertex %s\nproperty double x\nproperty double y\nproperty double z\nend_header\n' \
+  "$(points | wc -l)"; points; } >"$tmp/cloud.ply"
+run init-key-twice 2 "init.json: key 'fixed_from_moving' appears twice" -- "$lensqc" register --quiet \
+  "$tmp/cloud.ply" "$tmp/cloud.ply" --init "$tmp/init.json" --out "$tmp/out-init.json"
+# A UTF-8 byte-order mark (spreadsheet CSV, some editors' JSON) is skipped everywhere.
+printf '\357\273\277{"pv_um": 50, "rms_um": 20}\n' >"$tmp/bom.json"
+run tolerance-bom 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$measured" \
+  --probe-radius 1 --tolerances "$tmp/bom.json" --out "$tmp/out-tolbom"
+grep -q '"pv_um": 50.0' "$tmp/out-tolbom/result.json" && ok "tolerance file with a BOM read" || bad "tolerance file with a BOM not read"
+{ printf '\357\273\277x,y,z\n'; points | awk '{ print $1 "," $2 "," $3 }'; } >"$tmp/bom.csv"
+run point-csv-bom 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$tmp/bom.csv" \
+  --probe-radius 1 --out "$tmp/out-csvbom"
+{ printf '\357\273\2771 2 x\n'; } >"$tmp/bomfield.xyz"
+check_case bom-then-bad-field "bomfield.xyz:1: field 3 ('x') is not a number" "$tmp/bomfield.xyz"
+# A column named twice in a point CSV.
+{ printf 'x,y,z,x\n'; points | awk '{ print $1 "," $2 "," $3 "," $1 }'; } >"$tmp/twice.csv"
+check_case csv-column-twice "twice.csv:1: CSV column 'x' appears twice" "$tmp/twice.csv"
+# CR-only line ends (old Mac, some instrument exports) are line ends, not "only 1 points".
+points | awk '{ printf "%s\r", $0 }' >"$tmp/cr.xyz"
+run cr-only-lines 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$tmp/cr.xyz" \
+  --probe-radius 1 --out "$tmp/out-cr"
+grep -q '"points_read": 2821' "$tmp/out-cr/result.json" && ok "CR-only file: every point read" || bad "CR-only file: points lost"
+# The unknown-extension hint names what works (there is no option to choose a format).
+points >"$tmp/points.dat"
+check_case unknown-extension "(name it .xyz, .txt, .asc, .csv or .ply)" "$tmp/points.dat"
+# Manifests: a value error names the file, line and column; BOM and CR-only lines are read;
+# repeated columns (also an old and a new name) are errors.
+printf 'lens_id,design,measured,pv_um\nL1,%s,%s,5\nL2,%s,%s,0x10\n' "$design" "$measured" "$design" "$measured" >"$tmp/hex.csv"
+run manifest-hex 2 "hex.csv:3: column pv_um: '0x10' is not a decimal number" -- "$lensqc" batch \
+  --quiet --manifest "$tmp/hex.csv" --out "$tmp/out-mhex"
+printf 'lens_id,design,measured,rms_um\nL1,%s,%s,0x1p-2\n' "$design" "$measured" >"$tmp/hexf.csv"
+run manifest-hex-float 2 "hexf.csv:2: column rms_um: '0x1p-2' is not a decimal number" -- \
+  "$lensqc" batch --quiet --manifest "$tmp/hexf.csv" --out "$tmp/out-mhexf"
+printf 'lens_id,design,measured,aperture_mm\nL1,%s,%s,-4\n' "$design" "$measured" >"$tmp/range.csv"
+run manifest-range 2 "range.csv:2: column aperture_mm must be >= 0 mm, got -4" -- "$lensqc" batch \
+  --quiet --manifest "$tmp/range.csv" --out "$tmp/out-mrange"
+printf 'lens_id,design,measured,pv_um,pv_um\nL1,%s,%s,5,6\n' "$design" "$measured" >"$tmp/col2.csv"
+run manifest-column-twice 2 "col2.csv:1: column 'pv_um' appears twice" -- "$lensqc" batch --quiet \
+  --manifest "$tmp/col2.csv" --out "$tmp/out-mcol2"
+printf 'lens_id,design,measured,index,refractive_index\nL1,%s,%s,1.5,1.53\n' "$design" "$measured" >"$tmp/alias.csv"
+run manifest-alias-twice 2 "alias.csv:1: columns 'index' and 'refractive_index' both set refractive_index" \
+  -- "$lensqc" batch --quiet --manifest "$tmp/alias.csv" --out "$tmp/out-malias"
+printf '\357\273\277lens_id,design,measured,probe_radius_mm\rL1,%s,%s,1\r' "$design" "$measured" >"$tmp/bomcr.csv"
+run manifest-bom-cr 0 "" -- "$lensqc" batch --quiet --manifest "$tmp/bomcr.csv" --out "$tmp/out-mbomcr"
+[ -s "$tmp/out-mbomcr/lenses/L1/result.json" ] && ok "manifest with a BOM and CR lines checked its lens" || bad "manifest with a BOM and CR lines: no lens checked"
+
 finish
