@@ -254,6 +254,11 @@ printf '\357\273\277{"pv_um": 50, "rms_um": 20}\n' >"$tmp/bom.json"
 run tolerance-bom 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$measured" \
   --probe-radius 1 --tolerances "$tmp/bom.json" --out "$tmp/out-tolbom"
 grep -q '"pv_um": 50.0' "$tmp/out-tolbom/result.json" && ok "tolerance file with a BOM read" || bad "tolerance file with a BOM not read"
+# --options repeats a check from its result.json (inputs and every option), the command line on top.
+run options-from-result 0 "" -- "$lensqc" check --quiet --options "$tmp/out-tolbom/result.json" \
+  --rms-um 19 --out "$tmp/out-again"
+grep -q '"pv_um": 50.0' "$tmp/out-again/result.json" && grep -q '"rms_um": 19.0' "$tmp/out-again/result.json" &&
+  ok "options read back from result.json" || bad "options not read back from result.json"
 { printf '\357\273\277x,y,z\n'; points | awk '{ print $1 "," $2 "," $3 }'; } >"$tmp/bom.csv"
 run point-csv-bom 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$tmp/bom.csv" \
   --probe-radius 1 --out "$tmp/out-csvbom"

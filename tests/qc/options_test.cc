@@ -261,6 +261,34 @@ TEST(OptionTable, MessagesNameTheOptionAsTheUserTypesIt) {
             "r.json: unknown option 'index' (its name is 'refractive_index')");
 }
 
+// --options FILE repeats an earlier check: a result.json's "options" (or a plain object), then the
+// tolerance file, then the command line, each overriding the one before.
+TEST(OptionsFile, ResultJsonSeedsTheOptionsAndTheCommandLineOverrides) {
+  const fs::path dir = testing::ScratchDir();
+  CheckOptions earlier;
+  earlier.design_path = "d.step";
+  earlier.measured_path = "m.xyz";
+  earlier.tolerances.pv_um = 7;
+  earlier.tolerances.rms_um = 3;
+  earlier.registration.exact.max_iterations = 9;
+  const fs::path result = WriteText(
+      dir / "result.json",
+      json{{"verdict", "pass"}, {"options", CheckOptionsToJson(earlier)}}.dump(2));
+  const CheckOptions same = ReadOptionsFile(result, CheckOptions{});
+  EXPECT_EQ(CheckOptionsToJson(same), CheckOptionsToJson(earlier));
+  const fs::path tol = WriteText(dir / "t.json", R"({"rms_um": 4, "cylinder_dpt": 0.5})");
+  const CheckOptions o = FromCommandLine(
+      {"--options", result.string(), "--tolerances", tol.string(), "--cylinder-dpt", "0.6"});
+  EXPECT_EQ(o.tolerances.pv_um, 7.0);           // from the result.json
+  EXPECT_EQ(o.tolerances.rms_um, 4.0);          // the tolerance file over it
+  EXPECT_EQ(o.tolerances.cylinder_dpt, 0.6);    // the command line over both
+  EXPECT_EQ(o.registration.exact.max_iterations, 9);
+  EXPECT_EQ(o.design_path, "d.step");
+  const fs::path plain = WriteText(dir / "o.json", R"({"jet_k": 30, "colour": 1})");
+  EXPECT_EQ(Message([&] { ReadOptionsFile(plain, CheckOptions{}); }),
+            plain.string() + ": unknown option 'colour'");
+}
+
 TEST(ParseDecimal, AcceptsDecimalNumbersOnly) {
   for (const char* ok : {"1", "-2.5", "+3", ".5", "5.", "1e-3", "1E+2", "0"})
     EXPECT_TRUE(ParseDecimal(ok).has_value()) << ok;
