@@ -33,11 +33,9 @@ std::string UnitName(metrology::LengthUnit u) {
   return "mm";
 }
 
-std::vector<OptionSpec> MakeTable() {
-  using registration::ParseOptimiserAlgorithm;
-  using registration::ParseRobustKernel;
+// Rows: the lens and the measurement.
+std::vector<OptionSpec> LensRows() {
   return {
-      // --- the lens and the measurement -------------------------------------------------------
       {"face", {}, "", "K", Field(face), AtLeast(0), "auto", kAll,
        "design face (0-based) instead of the selection rule"},
       {"units", {}, "", "U",
@@ -53,7 +51,12 @@ std::vector<OptionSpec> MakeTable() {
        "refractive index for surface power"},
       {"aperture_mm", {}, "mm", "D", Field(aperture_mm), AtLeast(0), "", kAll,
        "clear aperture diameter about the design axis (0: all points)"},
-      // --- tolerances and uncertainty ---------------------------------------------------------
+  };
+}
+
+// Rows: tolerances and uncertainty.
+std::vector<OptionSpec> ToleranceRows() {
+  return {
       {"pv_um", {}, "um", "L", Field(tolerances.pv_um), Above(0), "off", kLimit,
        "PV tolerance of the deviation"},
       {"rms_um", {}, "um", "L", Field(tolerances.rms_um), Above(0), "off", kLimit,
@@ -66,7 +69,12 @@ std::vector<OptionSpec> MakeTable() {
        "expanded (k = 2) uncertainty of PV and RMS"},
       {"power_uncertainty_dpt", {}, "D", "U", Field(power_uncertainty_dpt), AtLeast(0), "auto",
        kLimit, "expanded (k = 2) uncertainty of the power deviations"},
-      // --- analysis -----------------------------------------------------------------------------
+  };
+}
+
+// Rows: analysis.
+std::vector<OptionSpec> AnalysisRows() {
+  return {
       {"outlier_sigmas", {}, "", "K", Field(outlier_sigmas), AtLeast(3), "", kAll,
        "outlier rule: |d - median of its 8 neighbours| > K robust sigmas (and > the floor)"},
       {"outlier_floor_um", {}, "um", "U", Field(outlier_floor_um), AtLeast(0), "", kAll,
@@ -79,7 +87,14 @@ std::vector<OptionSpec> MakeTable() {
        "power is fitted once per cell of this size (a sparser raster keeps every point)"},
       {"depth_stage", {}, "", "", Field(registration.depth_buffer_stage), {}, "", kCommandLine,
        "depth-buffer registration stage before the exact refinement (needs EGL)"},
-      // --- registration (JSON in and out only) ------------------------------------------------
+  };
+}
+
+// Rows: registration (JSON in and out only).
+std::vector<OptionSpec> RegistrationRows() {
+  using registration::ParseOptimiserAlgorithm;
+  using registration::ParseRobustKernel;
+  return {
       {"guess_coarse_angle_steps", {}, "", "N", Field(registration.initial_guess.coarse_angle_steps),
        AtLeast(1), "", 0, "rotations about the optical axis in the coarse scan (over 360 deg)"},
       {"guess_fine_angle_range_deg", {}, "deg", "A",
@@ -195,6 +210,16 @@ std::vector<OptionSpec> MakeTable() {
       {"exact_threads", {}, "", "N", Field(registration.exact.threads), AtLeast(0), "", 0,
        "foot-point threads of the refinement (0: all cores)"},
   };
+}
+
+// The table, in help order.
+std::vector<OptionSpec> MakeTable() {
+  std::vector<OptionSpec> table;
+  for (auto rows : {LensRows, ToleranceRows, AnalysisRows, RegistrationRows}) {
+    std::vector<OptionSpec> part = rows();
+    table.insert(table.end(), part.begin(), part.end());
+  }
+  return table;
 }
 
 #undef Field

@@ -5,8 +5,8 @@
 //
 // Adding an option (one row, nothing else):
 //   1. Add the field to CheckOptions (check.h) with its default and a comment.
-//   2. Add a row to the table in options.cc (CheckOptionTable), in the place its help should
-//      appear:
+//   2. Add a row to its group in options.cc (LensRows, ToleranceRows, AnalysisRows,
+//      RegistrationRows; the groups and their rows are in help order):
 //        {"coverage_fraction", {}, "", "F", Field(coverage_fraction), Closed(0, 1), "",
 //         kCommandLine | kManifest, "least share of the clear aperture the points must cover"},
 //      i.e. canonical name (snake_case with its unit suffix: _mm, _um, _dpt, _deg; it is the JSON
