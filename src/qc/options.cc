@@ -445,6 +445,9 @@ void SetOptionFromText(CheckOptions& o, const OptionSpec& s, std::string_view te
           if (text != "true" && text != "false")
             throw InvalidInputError(Str(label, ": '", Excerpt(text), "' is not true or false"));
           f(o) = text == "true";
+        } else if constexpr (std::is_same_v<F, std::string& (*)(CheckOptions&)> ||
+                             std::is_same_v<F, std::filesystem::path& (*)(CheckOptions&)>) {
+          f(o) = std::string(text);
         } else if constexpr (std::is_same_v<F, std::vector<double>& (*)(CheckOptions&)>) {
           std::vector<double> values;
           for (std::string_view item : SplitList(text)) values.push_back(DoubleFromText(s, item, label));
@@ -476,6 +479,10 @@ void SetOptionFromJson(CheckOptions& o, const OptionSpec& s, const nlohmann::jso
         } else if constexpr (std::is_same_v<F, bool& (*)(CheckOptions&)>) {
           if (!v.is_boolean()) throw InvalidInputError(Str(label, " must be true or false"));
           f(o) = v.get<bool>();
+        } else if constexpr (std::is_same_v<F, std::string& (*)(CheckOptions&)> ||
+                             std::is_same_v<F, std::filesystem::path& (*)(CheckOptions&)>) {
+          if (!v.is_string()) throw InvalidInputError(Str(label, " must be a string"));
+          f(o) = v.get<std::string>();
         } else {
           if (!v.is_array() || v.empty())
             throw InvalidInputError(Str(label, " must be a list of numbers, each ", OptionRule(s)));
@@ -502,6 +509,8 @@ nlohmann::json OptionToJson(const CheckOptions& options, const OptionSpec& s) {
           return std::isfinite(f(o)) ? nlohmann::json(f(o)) : nlohmann::json();
         } else if constexpr (std::is_same_v<F, std::optional<int>& (*)(CheckOptions&)>) {
           return f(o) ? nlohmann::json(*f(o)) : nlohmann::json();
+        } else if constexpr (std::is_same_v<F, std::filesystem::path& (*)(CheckOptions&)>) {
+          return f(o).string();
         } else {
           return f(o);
         }
@@ -524,6 +533,10 @@ std::string OptionToText(const CheckOptions& options, const OptionSpec& s) {
           return f(o) ? std::to_string(*f(o)) : std::string(s.unset_word);
         } else if constexpr (std::is_same_v<F, bool& (*)(CheckOptions&)>) {
           return f(o) ? "true" : "false";
+        } else if constexpr (std::is_same_v<F, std::string& (*)(CheckOptions&)>) {
+          return f(o);
+        } else if constexpr (std::is_same_v<F, std::filesystem::path& (*)(CheckOptions&)>) {
+          return f(o).string();
         } else {
           std::string out;
           for (const auto& v : f(o)) out += (out.empty() ? "" : ",") + NumberText(v);
@@ -550,7 +563,7 @@ void ValidateOptionTable(const CheckOptions& options) {
             if (f(o).empty()) throw InvalidInputError(Str(label, ": no values"));
             for (const auto& v : f(o)) CheckNumber(s, static_cast<double>(v), label);
           }
-          // Choices and bools hold valid values by their type.
+          // Choices, bools and text hold valid values by their type.
         },
         s.field);
   }

@@ -15,11 +15,12 @@
 //      and help, value name for help, the field, the allowed range, the word that means "unset"
 //      ("off" for a tolerance, "auto" for an estimated value, "" for none), where the option is
 //      offered, and one line of help. Field() takes the member path inside CheckOptions
-//      (e.g. Field(tolerances.pv_um)); bool, int, std::optional<int>, double and lists of double
-//      or int fields work as they are; an enum needs a Choice row (see the table).
+//      (e.g. Field(tolerances.pv_um)); bool, int, std::optional<int>, double, lists of double or
+//      int, std::string and std::filesystem::path fields (text as given; a range does not apply)
+//      work as they are; an enum needs an OptionChoice instead of Field() (see "units").
 //   3. Nothing more: the round-trip test (tests/qc/options_test.cc) sets every row through each
-//      of its entry points from the table itself; give the row a non-default test value there
-//      only if the generic one (see TestValue in the test) is not valid for it.
+//      of its entry points from the table itself; add the row to kTestValues there only if the
+//      generic non-default value (TestValue) is not valid for it.
 #pragma once
 
 #include <filesystem>
@@ -71,6 +72,7 @@ using OptionField =
     std::variant<double& (*)(CheckOptions&), int& (*)(CheckOptions&),
                  std::optional<int>& (*)(CheckOptions&), bool& (*)(CheckOptions&),
                  std::vector<double>& (*)(CheckOptions&), std::vector<int>& (*)(CheckOptions&),
+                 std::string& (*)(CheckOptions&), std::filesystem::path& (*)(CheckOptions&),
                  OptionChoice>;
 
 struct OptionSpec {

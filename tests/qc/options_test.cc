@@ -8,6 +8,7 @@
 #include <cmath>
 #include <fstream>
 #include <functional>
+#include <map>
 #include <set>
 
 #include "cli/args.h"
@@ -48,10 +49,17 @@ double NumberInRange(const OptionSpec& s, double avoid, bool integer) {
   return 0;
 }
 
+// Test values of rows whose generic one (below) would not be valid; empty while none needs one.
+const std::map<std::string, json> kTestValues = {};
+
 // A valid non-default value of the row, as JSON.
 json TestValue(const OptionSpec& s) {
+  if (const auto it = kTestValues.find(std::string(s.name)); it != kTestValues.end())
+    return it->second;
   const CheckOptions defaults;
   const json current = OptionToJson(defaults, s);
+  if (current.is_string() && !std::holds_alternative<OptionChoice>(s.field))
+    return current.get<std::string>() + "-test";
   if (const auto* c = std::get_if<OptionChoice>(&s.field)) {
     for (std::string_view n : c->names)
       if (n != current.get<std::string>() && n != "µm") return std::string(n);
@@ -287,6 +295,30 @@ TEST(OptionsFile, ResultJsonSeedsTheOptionsAndTheCommandLineOverrides) {
   const fs::path plain = WriteText(dir / "o.json", R"({"jet_k": 30, "colour": 1})");
   EXPECT_EQ(Message([&] { ReadOptionsFile(plain, CheckOptions{}); }),
             plain.string() + ": unknown option 'colour'");
+}
+
+// Text and path fields (for options still to come, such as a fixture file), on rows made here.
+TEST(OptionTable, TextAndPathFieldsReadAndWriteAsGiven) {
+  const OptionSpec text{"label", {}, "", "T",
+                        OptionField(+[](CheckOptions& o) -> std::string& { return o.lens_id; }),
+                        {}, "", 0, "a text"};
+  const OptionSpec path{
+      "file", {}, "", "FILE",
+      OptionField(+[](CheckOptions& o) -> std::filesystem::path& { return o.design_path; }),
+      {}, "", 0, "a path"};
+  CheckOptions o;
+  SetOptionFromText(o, text, "L 7", "--label");
+  SetOptionFromText(o, path, "a/b.step", "--file");
+  EXPECT_EQ(o.lens_id, "L 7");
+  EXPECT_EQ(o.design_path, "a/b.step");
+  EXPECT_EQ(OptionToJson(o, text), "L 7");
+  EXPECT_EQ(OptionToJson(o, path), "a/b.step");
+  EXPECT_EQ(OptionToText(o, path), "a/b.step");
+  SetOptionFromJson(o, path, "c.step", "f.json: file");
+  EXPECT_EQ(o.design_path, "c.step");
+  EXPECT_EQ(Message([&] { SetOptionFromJson(o, text, 5, "f.json: label"); }),
+            "f.json: label must be a string");
+  EXPECT_NO_THROW(ValidateOptionTable(o));
 }
 
 TEST(ParseDecimal, AcceptsDecimalNumbersOnly) {
