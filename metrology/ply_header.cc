@@ -39,7 +39,8 @@ bool ParsePlyType(std::string_view name, PlyType* type) {
   return false;
 }
 
-PlyEncoding ParseFormat(const std::vector<std::string_view>& words, const std::string& path,
+PlyEncoding ParseFormat(const std::vector<std::string_view>& words,
+                        const std::string& path,
                         long n) {
   if (words.size() < 2) throw InvalidInputError(AtLine(path, n, "PLY format line incomplete"));
   if (words[1] == "ascii") return PlyEncoding::kAscii;
@@ -48,7 +49,8 @@ PlyEncoding ParseFormat(const std::vector<std::string_view>& words, const std::s
   throw InvalidInputError(AtLine(path, n, Str("unknown PLY format '", Excerpt(words[1]), "'")));
 }
 
-PlyElement ParseElement(const std::vector<std::string_view>& words, const std::string& path,
+PlyElement ParseElement(const std::vector<std::string_view>& words,
+                        const std::string& path,
                         long n) {
   size_t count = 0;
   if (words.size() != 3 ||
@@ -58,7 +60,8 @@ PlyElement ParseElement(const std::vector<std::string_view>& words, const std::s
   return {std::string(words[1]), count, {}};
 }
 
-PlyProperty ParseProperty(const std::vector<std::string_view>& words, const std::string& path,
+PlyProperty ParseProperty(const std::vector<std::string_view>& words,
+                          const std::string& path,
                           long n) {
   PlyProperty prop;
   if (words.size() == 5 && words[1] == "list") {
@@ -79,7 +82,8 @@ PlyProperty ParseProperty(const std::vector<std::string_view>& words, const std:
 
 std::string Rest(const std::vector<std::string_view>& words, size_t from) {
   std::string out;
-  for (size_t i = from; i < words.size(); ++i) out += (out.empty() ? "" : " ") + std::string(words[i]);
+  for (size_t i = from; i < words.size(); ++i)
+    out += (out.empty() ? "" : " ") + std::string(words[i]);
   return out;
 }
 

@@ -33,7 +33,7 @@ class TextLines {
     ++number_;
     return true;
   }
-  long number() const { return number_; }  // of the line Next gave last
+  long number() const { return number_; }   // of the line Next gave last
   size_t position() const { return pos_; }  // byte offset after that line's end
 
  private:

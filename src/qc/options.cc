@@ -19,20 +19,25 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 // A row's field by its member path inside CheckOptions; the unary + makes the capture-less lambda
 // a plain function pointer, whose type (double&, int&, ...) picks the variant's alternative.
-#define Field(member) OptionField(+[](CheckOptions& o) -> auto& { return o.member; })
+#define Field(member) OptionField(+[](CheckOptions & o) -> auto& { return o.member; })
 
 constexpr unsigned kAll = kCommandLine | kManifest;
 constexpr unsigned kLimit = kCommandLine | kManifest | kToleranceFile;
 
 std::string UnitName(metrology::LengthUnit u) {
   switch (u) {
-    case metrology::LengthUnit::kMicrometre: return "um";
-    case metrology::LengthUnit::kMillimetre: return "mm";
-    case metrology::LengthUnit::kMetre: return "m";
+    case metrology::LengthUnit::kMicrometre:
+      return "um";
+    case metrology::LengthUnit::kMillimetre:
+      return "mm";
+    case metrology::LengthUnit::kMetre:
+      return "m";
   }
   return "mm";
 }
 
+// The rows, one option each (kept one row per option for reading: no automatic formatting).
+// clang-format off
 // Rows: the lens and the measurement.
 std::vector<OptionSpec> LensRows() {
   return {
@@ -95,8 +100,8 @@ std::vector<OptionSpec> RegistrationRows() {
   using registration::ParseOptimiserAlgorithm;
   using registration::ParseRobustKernel;
   return {
-      {"guess_coarse_angle_steps", {}, "", "N", Field(registration.initial_guess.coarse_angle_steps),
-       AtLeast(1), "", 0, "rotations about the optical axis in the coarse scan (over 360 deg)"},
+      {"guess_coarse_angle_steps", {}, "", "N",
+       Field(registration.initial_guess.coarse_angle_steps), AtLeast(1), "", 0, "rotations about the optical axis in the coarse scan (over 360 deg)"},
       {"guess_fine_angle_range_deg", {}, "deg", "A",
        Field(registration.initial_guess.fine_angle_range_deg), AtLeast(0), "", 0,
        "the fine scan covers +- this around the best coarse angle"},
@@ -202,8 +207,8 @@ std::vector<OptionSpec> RegistrationRows() {
       {"exact_characteristic_length_mm", {}, "mm", "L",
        Field(registration.exact.characteristic_length_mm), AtLeast(0), "", 0,
        "length scaling rotations (0: RMS distance of the points from the origin)"},
-      {"exact_max_step_rotation_rad", {}, "rad", "R", Field(registration.exact.max_step_rotation_rad),
-       Above(0), "", 0, "a longer Gauss-Newton step is shortened to this rotation"},
+      {"exact_max_step_rotation_rad", {}, "rad", "R",
+       Field(registration.exact.max_step_rotation_rad), Above(0), "", 0, "a longer Gauss-Newton step is shortened to this rotation"},
       {"exact_max_step_translation_mm", {}, "mm", "T",
        Field(registration.exact.max_step_translation_mm), Above(0), "", 0,
        "... and to this translation"},
@@ -211,6 +216,8 @@ std::vector<OptionSpec> RegistrationRows() {
        "foot-point threads of the refinement (0: all cores)"},
   };
 }
+
+// clang-format on
 
 // The table, in help order.
 std::vector<OptionSpec> MakeTable() {
@@ -256,7 +263,9 @@ bool InRange(double v, const OptionRange& r) {
   return true;
 }
 
-[[noreturn]] void OutOfRange(const OptionSpec& s, const std::string& label, const std::string& got) {
+[[noreturn]] void OutOfRange(const OptionSpec& s,
+                             const std::string& label,
+                             const std::string& got) {
   throw InvalidInputError(Str(label, " must be ", OptionRule(s), ", got ", got));
 }
 
@@ -265,10 +274,13 @@ void CheckNumber(const OptionSpec& s, double v, const std::string& label) {
   if (!InRange(v, s.range)) OutOfRange(s, label, NumberText(v));
 }
 
-[[noreturn]] void NotA(const OptionSpec& s, const std::string& label, std::string_view text,
+[[noreturn]] void NotA(const OptionSpec& s,
+                       const std::string& label,
+                       std::string_view text,
                        const char* what) {
-  throw InvalidInputError(Str(label, ": '", Excerpt(text), "' is not ", what,
-                              s.unset_word.empty() ? "" : " or '" + std::string(s.unset_word) + "'"));
+  throw InvalidInputError(
+      Str(label, ": '", Excerpt(text), "' is not ", what,
+          s.unset_word.empty() ? "" : " or '" + std::string(s.unset_word) + "'"));
 }
 
 double DoubleFromText(const OptionSpec& s, std::string_view text, const std::string& label) {
@@ -300,8 +312,9 @@ std::vector<std::string_view> SplitList(std::string_view text) {
 double DoubleFromJson(const OptionSpec& s, const nlohmann::json& v, const std::string& label) {
   if (v.is_null() && !s.unset_word.empty()) return kNaN;
   if (!v.is_number())
-    throw InvalidInputError(Str(label, " must be a number",
-                                s.unset_word.empty() ? "" : " or null (" + std::string(s.unset_word) + ")"));
+    throw InvalidInputError(
+        Str(label, " must be a number",
+            s.unset_word.empty() ? "" : " or null (" + std::string(s.unset_word) + ")"));
   const double d = v.get<double>();
   CheckNumber(s, d, label);
   return d;
@@ -323,7 +336,10 @@ std::string JoinNames(const std::vector<std::string_view>& names) {
   return out;
 }
 
-void SetChoice(CheckOptions& o, const OptionSpec& s, const OptionChoice& c, const std::string& name,
+void SetChoice(CheckOptions& o,
+               const OptionSpec& s,
+               const OptionChoice& c,
+               const std::string& name,
                const std::string& label) {
   for (std::string_view n : c.names)
     if (n == name) {
@@ -427,7 +443,9 @@ std::string OptionRule(const OptionSpec& s) {
   return rule;
 }
 
-void SetOptionFromText(CheckOptions& o, const OptionSpec& s, std::string_view text,
+void SetOptionFromText(CheckOptions& o,
+                       const OptionSpec& s,
+                       std::string_view text,
                        const std::string& label) {
   std::visit(
       [&](const auto& f) {
@@ -439,8 +457,10 @@ void SetOptionFromText(CheckOptions& o, const OptionSpec& s, std::string_view te
         } else if constexpr (std::is_same_v<F, int& (*)(CheckOptions&)>) {
           f(o) = IntFromText(s, text, label);
         } else if constexpr (std::is_same_v<F, std::optional<int>& (*)(CheckOptions&)>) {
-          if (!s.unset_word.empty() && text == s.unset_word) f(o).reset();
-          else f(o) = IntFromText(s, text, label);
+          if (!s.unset_word.empty() && text == s.unset_word)
+            f(o).reset();
+          else
+            f(o) = IntFromText(s, text, label);
         } else if constexpr (std::is_same_v<F, bool& (*)(CheckOptions&)>) {
           if (text != "true" && text != "false")
             throw InvalidInputError(Str(label, ": '", Excerpt(text), "' is not true or false"));
@@ -450,18 +470,22 @@ void SetOptionFromText(CheckOptions& o, const OptionSpec& s, std::string_view te
           f(o) = std::string(text);
         } else if constexpr (std::is_same_v<F, std::vector<double>& (*)(CheckOptions&)>) {
           std::vector<double> values;
-          for (std::string_view item : SplitList(text)) values.push_back(DoubleFromText(s, item, label));
+          for (std::string_view item : SplitList(text))
+            values.push_back(DoubleFromText(s, item, label));
           f(o) = values;
         } else {
           std::vector<int> values;
-          for (std::string_view item : SplitList(text)) values.push_back(IntFromText(s, item, label));
+          for (std::string_view item : SplitList(text))
+            values.push_back(IntFromText(s, item, label));
           f(o) = values;
         }
       },
       s.field);
 }
 
-void SetOptionFromJson(CheckOptions& o, const OptionSpec& s, const nlohmann::json& v,
+void SetOptionFromJson(CheckOptions& o,
+                       const OptionSpec& s,
+                       const nlohmann::json& v,
                        const std::string& label) {
   std::visit(
       [&](const auto& f) {
@@ -474,8 +498,10 @@ void SetOptionFromJson(CheckOptions& o, const OptionSpec& s, const nlohmann::jso
         } else if constexpr (std::is_same_v<F, int& (*)(CheckOptions&)>) {
           f(o) = IntFromJson(s, v, label);
         } else if constexpr (std::is_same_v<F, std::optional<int>& (*)(CheckOptions&)>) {
-          if (v.is_null()) f(o).reset();
-          else f(o) = IntFromJson(s, v, label);
+          if (v.is_null())
+            f(o).reset();
+          else
+            f(o) = IntFromJson(s, v, label);
         } else if constexpr (std::is_same_v<F, bool& (*)(CheckOptions&)>) {
           if (!v.is_boolean()) throw InvalidInputError(Str(label, " must be true or false"));
           f(o) = v.get<bool>();
@@ -489,8 +515,10 @@ void SetOptionFromJson(CheckOptions& o, const OptionSpec& s, const nlohmann::jso
           using Item = typename std::decay_t<decltype(f(o))>::value_type;
           std::vector<Item> values;
           for (const nlohmann::json& item : v) {
-            if constexpr (std::is_same_v<Item, double>) values.push_back(DoubleFromJson(s, item, label));
-            else values.push_back(IntFromJson(s, item, label));
+            if constexpr (std::is_same_v<Item, double>)
+              values.push_back(DoubleFromJson(s, item, label));
+            else
+              values.push_back(IntFromJson(s, item, label));
           }
           f(o) = values;
         }
@@ -577,7 +605,8 @@ nlohmann::json CheckOptionsToJson(const CheckOptions& o) {
   return j;
 }
 
-CheckOptions CheckOptionsFromJson(const nlohmann::json& object, const CheckOptions& base,
+CheckOptions CheckOptionsFromJson(const nlohmann::json& object,
+                                  const CheckOptions& base,
                                   const std::string& source) {
   if (!object.is_object()) throw InvalidInputError(source + ": options must be a JSON object");
   CheckOptions o = base;
@@ -586,9 +615,12 @@ CheckOptions CheckOptionsFromJson(const nlohmann::json& object, const CheckOptio
     if (key == "design" || key == "measured" || key == "lens_id") {
       if (!value.is_string()) throw InvalidInputError(label + " must be a string");
       const std::string text = value.get<std::string>();
-      if (key == "design") o.design_path = text;
-      else if (key == "measured") o.measured_path = text;
-      else o.lens_id = text;
+      if (key == "design")
+        o.design_path = text;
+      else if (key == "measured")
+        o.measured_path = text;
+      else
+        o.lens_id = text;
       continue;
     }
     const OptionSpec* s = FindOption(key);

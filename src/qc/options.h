@@ -68,12 +68,15 @@ struct OptionChoice {
 };
 
 // How a row reaches its field: a function returning a reference to it, or an enum's names.
-using OptionField =
-    std::variant<double& (*)(CheckOptions&), int& (*)(CheckOptions&),
-                 std::optional<int>& (*)(CheckOptions&), bool& (*)(CheckOptions&),
-                 std::vector<double>& (*)(CheckOptions&), std::vector<int>& (*)(CheckOptions&),
-                 std::string& (*)(CheckOptions&), std::filesystem::path& (*)(CheckOptions&),
-                 OptionChoice>;
+using OptionField = std::variant<double& (*)(CheckOptions&),
+                                 int& (*)(CheckOptions&),
+                                 std::optional<int>& (*)(CheckOptions&),
+                                 bool& (*)(CheckOptions&),
+                                 std::vector<double>& (*)(CheckOptions&),
+                                 std::vector<int>& (*)(CheckOptions&),
+                                 std::string& (*)(CheckOptions&),
+                                 std::filesystem::path& (*)(CheckOptions&),
+                                 OptionChoice>;
 
 struct OptionSpec {
   std::string_view name;                  // canonical: JSON key, manifest column, tolerance key
@@ -81,7 +84,7 @@ struct OptionSpec {
   std::string_view unit;                  // "um", "mm", "D", "deg", ... or "" (a pure number)
   std::string_view value_name;            // for the help: "L", "MM", "N"
   OptionField field;
-  OptionRange range;           // of the number (every element of a list)
+  OptionRange range;            // of the number (every element of a list)
   std::string_view unset_word;  // "off": a tolerance (NaN disables it); "auto": NaN estimates
   unsigned places = 0;          // OptionPlace bits
   std::string_view doc;         // one line of help
@@ -112,10 +115,14 @@ std::optional<int> ParseDecimalInt(std::string_view text);
 // The value is checked against the range. Throws InvalidInputError starting with `label` (how the
 // user named it: "--pv-um", "m.csv:3: column pv_um"): "<label>: '0x10' is not a decimal number",
 // "<label> must be > 0 um or 'off', got -1".
-void SetOptionFromText(CheckOptions& options, const OptionSpec& spec, std::string_view text,
+void SetOptionFromText(CheckOptions& options,
+                       const OptionSpec& spec,
+                       std::string_view text,
                        const std::string& label);
 // The same from a JSON value (null is the unset word; a bool for a flag). Throws as above.
-void SetOptionFromJson(CheckOptions& options, const OptionSpec& spec, const nlohmann::json& value,
+void SetOptionFromJson(CheckOptions& options,
+                       const OptionSpec& spec,
+                       const nlohmann::json& value,
                        const std::string& label);
 // The option's value as JSON (NaN and an unset face as null).
 nlohmann::json OptionToJson(const CheckOptions& options, const OptionSpec& spec);
@@ -133,7 +140,8 @@ nlohmann::json CheckOptionsToJson(const CheckOptions& options);
 // Reads such an object over `base`: known keys set their option (checked), "design", "measured"
 // and "lens_id" the inputs; an unknown key is an error. `source` names the origin in messages
 // ("run/result.json"). Throws InvalidInputError.
-CheckOptions CheckOptionsFromJson(const nlohmann::json& object, const CheckOptions& base,
+CheckOptions CheckOptionsFromJson(const nlohmann::json& object,
+                                  const CheckOptions& base,
                                   const std::string& source);
 
 // Reads a tolerance file (JSON object; keys: the options offered there, by canonical name or

@@ -94,7 +94,9 @@ std::string AsText(const json& v) {
 }
 
 // The struct differs from the defaults in exactly the row's option, and shows `value` for it.
-void ExpectOnlyChanged(const CheckOptions& o, const OptionSpec& s, const json& value,
+void ExpectOnlyChanged(const CheckOptions& o,
+                       const OptionSpec& s,
+                       const json& value,
                        const std::string& how) {
   const json got = CheckOptionsToJson(o), base = CheckOptionsToJson(CheckOptions{});
   for (const auto& [key, v] : got.items()) {
@@ -182,8 +184,7 @@ TEST(OptionTable, EveryOptionRoundTripsThroughEveryEntryPoint) {
     }
     if (s.places & kToleranceFile) {
       ++tolerance;
-      const fs::path file =
-          WriteText(dir / "t.json", json{{std::string(s.name), value}}.dump());
+      const fs::path file = WriteText(dir / "t.json", json{{std::string(s.name), value}}.dump());
       CheckOptions o;
       ApplyToleranceFile(file, o);
       ExpectOnlyChanged(o, s, value, "tolerance file");
@@ -195,9 +196,9 @@ TEST(OptionTable, EveryOptionRoundTripsThroughEveryEntryPoint) {
 }
 
 TEST(OptionTable, NamedFieldsReachTheirStructMembers) {
-  CheckOptions o = FromCommandLine({"--refractive-index", "1.6", "--sphere-dpt", "0.5",
-                                    "--probe-radius", "1", "--no-depth-stage", "--pv-um", "off",
-                                    "--face", "2", "--units", "um"});
+  CheckOptions o =
+      FromCommandLine({"--refractive-index", "1.6", "--sphere-dpt", "0.5", "--probe-radius", "1",
+                       "--no-depth-stage", "--pv-um", "off", "--face", "2", "--units", "um"});
   EXPECT_EQ(o.refractive_index, 1.6);
   EXPECT_EQ(o.tolerances.mean_sphere_dpt, 0.5);
   EXPECT_EQ(o.probe_radius_mm, 1.0);
@@ -255,17 +256,26 @@ TEST(OptionTable, MessagesNameTheOptionAsTheUserTypesIt) {
   o = CheckOptions{};
   o.registration.depth_buffer.pixels = {4};
   EXPECT_EQ(Message([&] { ValidateOptionTable(o); }), "depth_pixels must be in [8, 16384], got 4");
-  EXPECT_EQ(Message([] { FromCommandLine({"--index", "7"}); }),
-            "--index must be in (1, 3), got 7");
-  EXPECT_EQ(Message([] { FromCommandLine({"--pv-um", "0x10"}); }),
+  EXPECT_EQ(Message([] { FromCommandLine({"--index", "7"}); }), "--index must be in (1, 3), got 7");
+  EXPECT_EQ(Message([] {
+              FromCommandLine({"--pv-um", "0x10"});
+            }),
             "--pv-um: '0x10' is not a decimal number or 'off'");
-  EXPECT_EQ(Message([] { FromCommandLine({"--units", "inch"}); }),
+  EXPECT_EQ(Message([] {
+              FromCommandLine({"--units", "inch"});
+            }),
             "--units: 'inch' is not one of mm, um, µm or m");
-  EXPECT_EQ(Message([] { FromCommandLine({"--pv-um", "5", "--pv-um", "6"}); }),
+  EXPECT_EQ(Message([] {
+              FromCommandLine({"--pv-um", "5", "--pv-um", "6"});
+            }),
             "option --pv-um given twice");
-  EXPECT_EQ(Message([] { FromCommandLine({"--index", "1.5", "--refractive-index", "1.6"}); }),
+  EXPECT_EQ(Message([] {
+              FromCommandLine({"--index", "1.5", "--refractive-index", "1.6"});
+            }),
             "options --index and --refractive-index are the same option, given twice");
-  EXPECT_EQ(Message([] { CheckOptionsFromJson(json{{"index", 1.5}}, CheckOptions{}, "r.json"); }),
+  EXPECT_EQ(Message([] {
+              CheckOptionsFromJson(json{{"index", 1.5}}, CheckOptions{}, "r.json");
+            }),
             "r.json: unknown option 'index' (its name is 'refractive_index')");
 }
 
@@ -279,17 +289,17 @@ TEST(OptionsFile, ResultJsonSeedsTheOptionsAndTheCommandLineOverrides) {
   earlier.tolerances.pv_um = 7;
   earlier.tolerances.rms_um = 3;
   earlier.registration.exact.max_iterations = 9;
-  const fs::path result = WriteText(
-      dir / "result.json",
-      json{{"verdict", "pass"}, {"options", CheckOptionsToJson(earlier)}}.dump(2));
+  const fs::path result =
+      WriteText(dir / "result.json",
+                json{{"verdict", "pass"}, {"options", CheckOptionsToJson(earlier)}}.dump(2));
   const CheckOptions same = ReadOptionsFile(result, CheckOptions{});
   EXPECT_EQ(CheckOptionsToJson(same), CheckOptionsToJson(earlier));
   const fs::path tol = WriteText(dir / "t.json", R"({"rms_um": 4, "cylinder_dpt": 0.5})");
   const CheckOptions o = FromCommandLine(
       {"--options", result.string(), "--tolerances", tol.string(), "--cylinder-dpt", "0.6"});
-  EXPECT_EQ(o.tolerances.pv_um, 7.0);           // from the result.json
-  EXPECT_EQ(o.tolerances.rms_um, 4.0);          // the tolerance file over it
-  EXPECT_EQ(o.tolerances.cylinder_dpt, 0.6);    // the command line over both
+  EXPECT_EQ(o.tolerances.pv_um, 7.0);         // from the result.json
+  EXPECT_EQ(o.tolerances.rms_um, 4.0);        // the tolerance file over it
+  EXPECT_EQ(o.tolerances.cylinder_dpt, 0.6);  // the command line over both
   EXPECT_EQ(o.registration.exact.max_iterations, 9);
   EXPECT_EQ(o.design_path, "d.step");
   const fs::path plain = WriteText(dir / "o.json", R"({"jet_k": 30, "colour": 1})");
@@ -299,13 +309,25 @@ TEST(OptionsFile, ResultJsonSeedsTheOptionsAndTheCommandLineOverrides) {
 
 // Text and path fields (for options still to come, such as a fixture file), on rows made here.
 TEST(OptionTable, TextAndPathFieldsReadAndWriteAsGiven) {
-  const OptionSpec text{"label", {}, "", "T",
+  const OptionSpec text{"label",
+                        {},
+                        "",
+                        "T",
                         OptionField(+[](CheckOptions& o) -> std::string& { return o.lens_id; }),
-                        {}, "", 0, "a text"};
+                        {},
+                        "",
+                        0,
+                        "a text"};
   const OptionSpec path{
-      "file", {}, "", "FILE",
+      "file",
+      {},
+      "",
+      "FILE",
       OptionField(+[](CheckOptions& o) -> std::filesystem::path& { return o.design_path; }),
-      {}, "", 0, "a path"};
+      {},
+      "",
+      0,
+      "a path"};
   CheckOptions o;
   SetOptionFromText(o, text, "L 7", "--label");
   SetOptionFromText(o, path, "a/b.step", "--file");
@@ -325,8 +347,8 @@ TEST(ParseDecimal, AcceptsDecimalNumbersOnly) {
   for (const char* ok : {"1", "-2.5", "+3", ".5", "5.", "1e-3", "1E+2", "0"})
     EXPECT_TRUE(ParseDecimal(ok).has_value()) << ok;
   EXPECT_EQ(*ParseDecimal("-2.5e1"), -25.0);
-  for (const char* bad : {"0x10", "0x1p-2", "inf", "-inf", "nan", "1.5x", " 1", "1 ", "", "-",
-                          "e5", "1e", ".", "1e400", "1,5", "１"})
+  for (const char* bad : {"0x10", "0x1p-2", "inf", "-inf", "nan", "1.5x", " 1", "1 ", "", "-", "e5",
+                          "1e", ".", "1e400", "1,5", "１"})
     EXPECT_FALSE(ParseDecimal(bad).has_value()) << bad;
   EXPECT_EQ(*ParseDecimalInt("12"), 12);
   EXPECT_EQ(*ParseDecimalInt("-3"), -3);
@@ -356,8 +378,8 @@ TEST(ToleranceFile, SkipsABomAndRejectsRepeatedKeys) {
 TEST(Manifest, BomCrLinesRepeatedColumnsAndStrictNumbers) {
   const fs::path dir = testing::ScratchDir();
   // A spreadsheet's CSV: BOM, CR-only line ends.
-  const std::vector<ManifestEntry> e = ReadManifest(
-      WriteText(dir / "cr.csv", "\xEF\xBB\xBFlens_id,design,measured,index\rL1,d,m,1.6\rL2,d,m,\r"));
+  const std::vector<ManifestEntry> e = ReadManifest(WriteText(
+      dir / "cr.csv", "\xEF\xBB\xBFlens_id,design,measured,index\rL1,d,m,1.6\rL2,d,m,\r"));
   ASSERT_EQ(e.size(), 2u);
   EXPECT_EQ(e[0].lens_id, "L1");
   EXPECT_EQ(e[1].line, 3);
