@@ -6,6 +6,7 @@ add_library(lensqc_metrology
   mesh_io.cc
   neighbors.cc
   point_file_settings.cc
+  ply_header.cc
   point_set_io.cc
   probe.cc
   range_grid_ply.cc

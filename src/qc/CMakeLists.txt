@@ -5,6 +5,7 @@ add_library(lensqc_qc
   check_output.cc
   check_stages.cc
   criteria.cc
+  options.cc
   history.cc
   # Form language (issue 15): the generator's correction grid and the form JSON/columns.
   correction.cc

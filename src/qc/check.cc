@@ -20,6 +20,7 @@
 #include "metrology/probe.h"
 #include "qc/check_stages.h"
 #include "qc/json_io.h"
+#include "qc/options.h"
 #include "registration/exact_refinement.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
@@ -28,11 +29,6 @@ namespace lensqc::qc {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-void ValidateLimit(double v, const char* name) {
-  if (!std::isnan(v) && !(std::isfinite(v) && v > 0))
-    throw InvalidInputError(Str("tolerance ", name, " must be positive (or unset), got ", v));
-}
 
 }  // namespace
 
@@ -44,68 +40,24 @@ registration::LensRegistrationOptions DefaultCheckRegistration() {
 }
 
 void Tolerances::Validate() const {
-  ValidateLimit(pv_um, "pv_um");
-  ValidateLimit(rms_um, "rms_um");
-  ValidateLimit(mean_sphere_dpt, "mean_sphere_dpt");
-  ValidateLimit(cylinder_dpt, "cylinder_dpt");
+  // The table checks whole options; the other fields keep their (valid) defaults.
+  CheckOptions o;
+  o.tolerances = *this;
+  ValidateOptionTable(o);
 }
 
 void CheckOptions::Validate() const {
   if (design_path.empty()) throw InvalidInputError("check: no design file given");
   if (measured_path.empty()) throw InvalidInputError("check: no measurement file given");
-  if (!(probe_radius_mm >= 0 && std::isfinite(probe_radius_mm)))
-    throw InvalidInputError(Str("probe radius must be >= 0 mm, got ", probe_radius_mm));
-  ValidateRefractiveIndex(refractive_index);
-  tolerances.Validate();
-  if (!(aperture_mm >= 0 && std::isfinite(aperture_mm)))
-    throw InvalidInputError(Str("aperture must be >= 0 mm, got ", aperture_mm));
-  if (!std::isnan(uncertainty_um) && !(uncertainty_um >= 0 && std::isfinite(uncertainty_um)))
-    throw InvalidInputError(Str("uncertainty_um must be >= 0, got ", uncertainty_um));
-  if (!std::isnan(power_uncertainty_dpt) &&
-      !(power_uncertainty_dpt >= 0 && std::isfinite(power_uncertainty_dpt)))
-    throw InvalidInputError(Str("power_uncertainty_dpt must be >= 0, got ", power_uncertainty_dpt));
-  if (!(outlier_sigmas >= 3)) throw InvalidInputError("outlier_sigmas must be >= 3");
-  if (!(outlier_floor_um >= 0)) throw InvalidInputError("outlier_floor_um must be >= 0");
-  if (jet_k < 10) throw InvalidInputError("jet_k must be >= 10");
-  if (!(power_radius_mm >= 0 && std::isfinite(power_radius_mm)))
-    throw InvalidInputError("power_radius_mm must be >= 0");
-  if (!(power_site_mm > 0 && std::isfinite(power_site_mm)))
-    throw InvalidInputError("power_site_mm must be > 0");
-  if (face && *face < 0) throw InvalidInputError("face must be >= 0");
-  if (!(min_coverage > 0 && min_coverage <= 1))
-    throw InvalidInputError(Str("--min-coverage must be in (0, 1], got ", min_coverage));
-  if (zernike_order < 6 || zernike_order > 20)
-    throw InvalidInputError(Str("--zernike-order must be in 6..20, got ", zernike_order));
-  if (!(reference_radius_mm > 0 && reference_radius_mm <= 10))
-    throw InvalidInputError(Str("--reference-radius-mm must be in (0, 10] mm, got ", reference_radius_mm));
-  if (!(zone_radius_mm > 0 && zone_radius_mm <= 20))
-    throw InvalidInputError(Str("--zone-radius-mm must be in (0, 20] mm, got ", zone_radius_mm));
-  registration.Validate();
+  ValidateOptionTable(*this);
+  registration.Validate();  // rules between fields (a bobyqa box larger than its first step)
 }
 
 ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Tolerances& defaults) {
-  const nlohmann::json j = ReadJsonFile(path);
-  if (!j.is_object()) throw InvalidInputError(path.string() + ": expected a JSON object");
-  ToleranceFile t{defaults, kNaN, kNaN};
-  for (const auto& [key, value] : j.items()) {
-    double* target = nullptr;
-    if (key == "pv_um") target = &t.tolerances.pv_um;
-    else if (key == "rms_um") target = &t.tolerances.rms_um;
-    else if (key == "mean_sphere_dpt") target = &t.tolerances.mean_sphere_dpt;
-    else if (key == "cylinder_dpt") target = &t.tolerances.cylinder_dpt;
-    else if (key == "uncertainty_um") target = &t.uncertainty_um;
-    else if (key == "power_uncertainty_dpt") target = &t.power_uncertainty_dpt;
-    else throw InvalidInputError(path.string() + ": unknown field '" + key + "'");
-    if (value.is_null()) *target = kNaN;
-    else if (value.is_number()) *target = value.get<double>();
-    else throw InvalidInputError(path.string() + ": field '" + key + "' must be a number or null");
-  }
-  try {
-    t.tolerances.Validate();
-  } catch (const InvalidInputError& e) {
-    throw InvalidInputError(path.string() + ": " + e.what());
-  }
-  return t;
+  CheckOptions o;
+  o.tolerances = defaults;
+  ApplyToleranceFile(path, o);
+  return ToleranceFile{o.tolerances, o.uncertainty_um, o.power_uncertainty_dpt};
 }
 
 namespace {
@@ -173,7 +125,7 @@ class StageClock {
 };
 
 bool DepthStageOn(const CheckOptions& o) {
-  return o.depth_buffer_stage && o.registration.depth_buffer_stage;
+  return o.registration.depth_buffer_stage;
 }
 
 // The design read and hashed, without the depth-buffer levels (RunCheck tessellates those on a

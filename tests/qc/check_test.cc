@@ -122,7 +122,7 @@ TEST(Check, MatchesTheIdealLeastSquaresFitOfTheNonOutliers) {
 TEST(Check, VerdictChangesAtTheToleranceWithAGuardBand) {
   const Case& c = PalCase();
   CheckOptions o = OptionsFor(c);
-  o.depth_buffer_stage = false;  // same figures, faster; the depth stage is tested above
+  o.registration.depth_buffer_stage = false;  // same figures, faster; the depth stage is tested above
   o.tolerances.mean_sphere_dpt = kUnset;
   o.tolerances.cylinder_dpt = kUnset;
   o.tolerances.rms_um = kUnset;
@@ -162,7 +162,7 @@ TEST(Check, AnUncheckableLensIsAnErrorWithItsReasonAndOnlyAResultFile) {
 TEST(Check, WritesTheThreeOutputsWithTheReliedOnFields) {
   const Case& c = PalCase();
   CheckOptions o = OptionsFor(c);
-  o.depth_buffer_stage = false;
+  o.registration.depth_buffer_stage = false;
   o.lens_id = "L-001";
   const CheckResult r = RunCheck(o);
   ASSERT_NE(r.verdict, Verdict::kError) << r.reason;
@@ -211,7 +211,7 @@ fs::path WriteSubset(const Case& c, const std::string& name, const std::string& 
 TEST(Check, OnlyTheCentreOrHalfTheLensIsIndeterminateWithItsCoverage) {
   const Case& c = PalCase();
   CheckOptions o = OptionsFor(c);
-  o.depth_buffer_stage = false;
+  o.registration.depth_buffer_stage = false;
   o.measured_path = WriteSubset(c, "centre.xyz", "qc test", [](const Vec2& p) { return p.norm() < 5; });
   const CheckResult centre = RunCheck(o);
   EXPECT_EQ(centre.verdict, Verdict::kIndeterminate) << centre.reason;
@@ -242,7 +242,7 @@ TEST(Check, OnlyTheCentreOrHalfTheLensIsIndeterminateWithItsCoverage) {
 TEST(Check, EveryToleranceOffIsIndeterminateNeverPass) {
   const Case& c = PalCase();
   CheckOptions o = OptionsFor(c);
-  o.depth_buffer_stage = false;
+  o.registration.depth_buffer_stage = false;
   o.tolerances = Tolerances{kUnset, kUnset, kUnset, kUnset};
   const CheckResult r = RunCheck(o);
   EXPECT_EQ(r.verdict, Verdict::kIndeterminate);
@@ -252,7 +252,7 @@ TEST(Check, EveryToleranceOffIsIndeterminateNeverPass) {
 TEST(Check, AMillimetreFileReadAsMicrometresIsAnErrorNamingUnits) {
   const Case& c = PalCase();
   CheckOptions o = OptionsFor(c);
-  o.depth_buffer_stage = false;
+  o.registration.depth_buffer_stage = false;
   o.units = metrology::LengthUnit::kMicrometre;
   const CheckResult r = RunCheck(o);
   EXPECT_EQ(r.verdict, Verdict::kError);
@@ -269,7 +269,7 @@ TEST(Check, AMillimetreFileReadAsMicrometresIsAnErrorNamingUnits) {
 TEST(Check, ASmallApertureIsJudgedOverItsPointsNotCalledAMismatch) {
   const Case& c = PalCase();
   CheckOptions o = OptionsFor(c);
-  o.depth_buffer_stage = false;
+  o.registration.depth_buffer_stage = false;
   o.aperture_mm = 5;
   const CheckResult r = RunCheck(o);
   EXPECT_NE(r.verdict, Verdict::kError) << r.reason;
