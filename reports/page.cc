@@ -267,7 +267,9 @@ void WritePagePng(const Page& page, const std::filesystem::path& png_path) {
           else if constexpr (std::is_same_v<T, HistogramPanel>) DrawHistogram(cell, panel);
           else if constexpr (std::is_same_v<T, TextPanel>) DrawText(cell, panel);
           else if constexpr (std::is_same_v<T, ImagePanel>) DrawImage(cell, panel);
-          else DrawZernikeChart(panel.chart, cell, 0, 0, cell.cols, cell.rows);
+          else if constexpr (std::is_same_v<T, ZernikePanel>)
+            DrawZernikeChart(panel.chart, cell, 0, 0, cell.cols, cell.rows);
+          else DrawPlacementPanel(cell, PixelRegion{0, 0, cell.cols, cell.rows}, panel.data);
         },
         page.panels[i]);
   }

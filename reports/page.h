@@ -12,6 +12,7 @@
 
 #include "core/mesh.h"
 #include "reports/colormap.h"
+#include "reports/placement_panel.h"
 #include "reports/zernike_chart.h"
 
 namespace lensqc::reports {
@@ -57,7 +58,13 @@ struct ZernikePanel {
   ZernikeChart chart;
 };
 
-using Panel = std::variant<MapPanel, HistogramPanel, TextPanel, ImagePanel, ZernikePanel>;
+// The lens's placement against its fixture (reports/placement_panel.h).
+struct PlacementPanel {
+  PlacementPanelData data;
+};
+
+using Panel =
+    std::variant<MapPanel, HistogramPanel, TextPanel, ImagePanel, ZernikePanel, PlacementPanel>;
 
 struct Page {
   std::string title;                      // large text in the header band

@@ -5,10 +5,13 @@
 #include "cli/commands.h"
 #include "cli/common.h"
 #include "core/atomic_file.h"
+#include "core/errors.h"
+#include "core/sag_grid.h"
 #include "core/log.h"
 #include "metrology/point_set_io.h"
 #include "qc/check.h"
 #include "qc/check_output.h"
+#include "qc/correction.h"
 #include "qc/options.h"
 
 namespace lensqc::cli {
@@ -56,7 +59,7 @@ qc::CheckOptions CheckSettingsFrom(const Args& args) {
 namespace {
 
 void AddCheckOptions(Args& args) {
-  args.Option("design", "FILE", "STEP or IGES design")
+  args.Option("design", "FILE", "STEP, IGES or SDF (sag grid) design")
       .Option("measured", "FILE", "measured points (.xyz, .csv, .ply)")
       .Option("lens-id", "ID", "lens identifier for the report (default: measurement name)");
   AddCheckSettingsOptions(args);
@@ -85,6 +88,9 @@ int RunCheck(const std::vector<std::string>& argv) {
             "Exit code: 0 pass, 1 fail or indeterminate, 2 the lens could not be checked.");
   AddCheckOptions(args);
   args.Option("out", "DIR", "output folder (created)");
+  args.Option("correction-out", "FILE.sdf",
+              "also write a correction surface for the generator: the design's sag minus the "
+              "deviation's Zernike series, a DCS sag grid (0.5 mm) over the design's square");
   AddLoggingOptions(args);
   if (!args.Parse(argv)) return kExitOk;
   ApplyLoggingOptions(args);
@@ -95,12 +101,27 @@ int RunCheck(const std::vector<std::string>& argv) {
   std::vector<NamedInput> inputs = {{options.design_path, "--design"},
                                     {options.measured_path, "--measured"}};
   if (args.Has("tolerances")) inputs.push_back({args.Get("tolerances"), "--tolerances"});
-  RefuseOutputsOverInputs(qc::CheckOutputPaths(args.Get("out")), inputs);
+  for (const auto& [path, name] : {std::pair{options.reference_points_path, "--reference-points"},
+                                   std::pair{options.fixture_path, "--fixture"}})
+    if (!path.empty()) inputs.push_back({path, name});
+  std::vector<std::filesystem::path> outputs = qc::CheckOutputPaths(args.Get("out"));
+  if (args.Has("correction-out")) outputs.push_back(args.Get("correction-out"));
+  RefuseOutputsOverInputs(outputs, inputs);
   const qc::CheckResult r = qc::RunCheck(options);
   qc::WriteCheckOutputs(r, args.Get("out"));
   if (r.verdict == qc::Verdict::kError) {
     LogError(r.reason);
     return qc::ExitCode(r);
+  }
+  if (args.Has("correction-out")) {
+    if (!r.zernike || !r.design_surface)
+      throw InvalidInputError(Str("--correction-out: no Zernike fit of the deviation (", r.form_note,
+                                  "): no correction surface written"));
+    const qc::CorrectionGrid c = qc::MakeCorrectionGrid(*r.design_surface, *r.zernike);
+    WriteSagGrid(c.grid, args.Get("correction-out"));
+    LogInfo("correction surface ", args.Get("correction-out"), ": ", c.known_nodes, " nodes, ",
+            c.outside_radius_nodes, " beyond the measured area ('?'), largest correction ",
+            c.max_abs_correction_um, " um");
   }
   std::cout << std::fixed << std::setprecision(3) << r.lens_id << ": " << qc::ToString(r.verdict)
             << "  RMS " << r.deviation.rms_um << " um, PV " << r.deviation.pv_um << " um, "

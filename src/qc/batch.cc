@@ -483,10 +483,24 @@ void RefuseOutputsOverInputs(const std::vector<ManifestEntry>& lenses, const Bat
 }
 
 void WriteSummaries(BatchResult& b, const BatchOptions& options) {
+  // The lens-level figures (form language, reference points, placement) as further columns:
+  // every name any lens has, in the order they first appear.
+  std::vector<std::string> figure_names;
+  std::vector<nlohmann::json> figures(b.lenses.size(), nlohmann::json::object());
+  for (size_t i = 0; i < b.lenses.size(); ++i) {
+    figures[i] = nlohmann::json::parse(b.lenses[i].record.figures_json, nullptr, false);
+    if (!figures[i].is_object()) figures[i] = nlohmann::json::object();
+    for (const auto& [name, value] : figures[i].items())
+      if (std::find(figure_names.begin(), figure_names.end(), name) == figure_names.end())
+        figure_names.push_back(name);
+  }
   std::ostringstream csv;
   csv << "lens_id,status,verdict,rms_um,pv_um,mean_sphere_p95_dpt,cylinder_p95_dpt,outliers,"
          "points_used,points_read,check_seconds,reason,design,measured,design_sha256,"
-         "measured_sha256,folder\n";
+         "measured_sha256,folder";
+  for (const std::string& name : figure_names) csv << "," << CsvField(name);
+  csv << "\n";
+  size_t lens_index = 0;
   nlohmann::json lenses = nlohmann::json::array();
   for (const BatchLensResult& l : b.lenses) {
     const HistoryRecord& r = l.record;
@@ -500,7 +514,11 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
         << (ran ? Str(r.points_read) : "") << "," << (ran ? CsvNumber(r.check_seconds) : "")
         << "," << CsvField(r.reason) << "," << CsvField(r.design_path) << ","
         << CsvField(r.measured_path) << "," << r.key.design_sha256 << ","
-        << r.key.measured_sha256 << "," << CsvField(folder) << "\n";
+        << r.key.measured_sha256 << "," << CsvField(folder);
+    const nlohmann::json& f = figures[lens_index++];
+    for (const std::string& name : figure_names)
+      csv << "," << (f.contains(name) && f[name].is_number() ? CsvNumber(f[name].get<double>()) : "");
+    csv << "\n";
     lenses.push_back({{"lens_id", l.lens_id},
                       {"status", StatusText(l)},
                       {"verdict", verdict},
@@ -518,7 +536,8 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
                       {"lensqc_version", r.lensqc_version},
                       {"design", {{"path", r.design_path}, {"sha256", r.key.design_sha256}}},
                       {"measured", {{"path", r.measured_path}, {"sha256", r.key.measured_sha256}}},
-                      {"folder", folder}});
+                      {"folder", folder},
+                      {"figures", figures[lens_index - 1]}});
   }
   b.summary_csv = options.out_dir / "summary.csv";
   b.summary_json = options.out_dir / "summary.json";

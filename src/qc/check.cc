@@ -139,9 +139,12 @@ PreparedDesign ReadDesignOnly(const CheckOptions& options) {
   return p;
 }
 
+registration::ExactRefinementOptions FitOptionsFor(const CheckOptions& o, const CheckInputs& in);
+
 // Stage 3: initial guess -> depth buffer (when a renderer can be had) -> exact refinement. The
 // levels come from the batch, or from the background tessellation.
 registration::RegistrationResult RegisterStage(const CheckOptions& options,
+                                               const CheckInputs& in,
                                                const PreparedDesign& prepared,
                                                const PointSet& surface_guess,
                                                std::future<registration::DesignLevels>& levels_future,
@@ -161,6 +164,7 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
   }
   registration::LensRegistrationOptions ro = options.registration;
   ro.depth_buffer_stage = DepthStageOn(options) && renderer;
+  ro.exact = FitOptionsFor(options, in);
   std::optional<registration::DesignLevels> own_levels;
   if (levels_future.valid()) own_levels = levels_future.get();
   const registration::DesignLevels* levels =
@@ -169,13 +173,23 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
                                     ro.depth_buffer_stage ? renderer : nullptr, levels);
 }
 
+// The exact fit's options: the check's, with the held components of a fixture (--hold).
+registration::ExactRefinementOptions FitOptionsFor(const CheckOptions& o, const CheckInputs& in) {
+  registration::ExactRefinementOptions fit = o.registration.exact;
+  if (in.design_from_machine && in.hold.Any()) {
+    fit.hold = in.hold;
+    fit.hold_reference = *in.design_from_machine;
+  }
+  return fit;
+}
+
 DeviationOptions DeviationOptionsFor(const CheckOptions& o, const CheckInputs& in) {
   DeviationOptions d;
   d.probe_radius_mm = o.probe_radius_mm;
   d.aperture_diameter_mm = in.aperture_mm;
   d.outlier_sigmas = o.outlier_sigmas;
   d.outlier_floor_um = o.outlier_floor_um;
-  d.fit = o.registration.exact;
+  d.fit = FitOptionsFor(o, in);
   return d;
 }
 
@@ -280,7 +294,7 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
 
     // 3. Registration.
     r.registration =
-        RegisterStage(options, *prepared, surface_guess, levels_future, renderer, r.warnings);
+        RegisterStage(options, in, *prepared, surface_guess, levels_future, renderer, r.warnings);
     clock.Lap("registration");
 
     // 4. Deviation rounds: design-normal compensation, outliers and the ideal fit of the rest.
@@ -306,9 +320,21 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     }
     r.coverage = ComputeCoverage(covered_xy, {in.aperture_mm, 0.0, options.min_coverage});
     r.coverage.aperture_source = in.aperture_source;
-    r.plausibility = CheckPlausibility(field, in.aperture_mm);
+    r.plausibility = CheckPlausibility(field, in.aperture_mm, !in.design_from_machine);
     r.placement = MachinePlacement(field.design_from_measurement);
     clock.Lap("coverage");
+
+    // 5b. Placement against the fixture; the probe radius the ball centres fit best.
+    if (in.design_from_machine)
+      r.lens_placement = ComputePlacement(surface, FitOf(field.fit), *in.design_from_machine,
+                                          PlacementOptionsFor(options));
+    r.probe_radius_fit = DiagnoseProbeRadius(surface, in.centres.points,
+                                             field.design_from_measurement, options.probe_radius_mm);
+    if (!r.probe_radius_fit->warning.empty()) {
+      r.warnings.push_back(r.probe_radius_fit->warning);
+      LogWarning(r.probe_radius_fit->warning);
+    }
+    clock.Lap("placement");
 
     // 6. Statistics and form over the aperture, without outliers.
     r.deviation = ComputeDeviationStats(used_um);
@@ -359,6 +385,9 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     if (r.reference_power)
       r.criteria.insert(r.criteria.end(), r.reference_power->criteria.begin(),
                         r.reference_power->criteria.end());
+    if (r.lens_placement)
+      r.criteria.insert(r.criteria.end(), r.lens_placement->criteria.begin(),
+                        r.lens_placement->criteria.end());
     DecideVerdict(VerdictGates(r, r.plausibility), r);
     clock.Lap("verdict");
   } catch (const Error& e) {

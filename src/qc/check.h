@@ -20,6 +20,7 @@
 #include "core/iso10110_5.h"
 #include "core/zernike.h"
 #include "qc/criteria.h"
+#include "qc/placement.h"
 #include "qc/reference_points.h"
 #include "qc/standards.h"
 #include "registration/lens_registration.h"
@@ -98,6 +99,16 @@ struct CheckOptions {
   Standard standard = Standard::kAnsiZ80_1_2015;  // the tolerance tables judged against
   double reference_radius_mm = 2.5;     // circle each reference point's power is fitted over
   double zone_radius_mm = 5.0;          // zones around DRP and NRP whose maxima are judged
+  // Placement against a fixture (issue 13); no fixture: no placement figures or criteria.
+  std::filesystem::path fixture_path;   // {"design_from_machine": 4x4} (mm)
+  std::string hold;                     // "rx,ry,rz,tx,ty,tz" subset held at the fixture's values
+  std::vector<double> prp_mm;           // prism reference point [x, y] (mm); empty: the origin
+  // Placement limits; NaN ("off") disables one. axis_deg 0: the ANSI Z80.1-2015 axis table by
+  // the design's cylinder at the PRP (none below 0.12 D).
+  double axis_deg = 0.0;
+  double prism_dpt = 0.33;              // prism at the PRP, prism dioptres
+  double decentration_mm = 1.0;         // |decentration| of the design origin
+  double thickness_mm = 0.3;            // |thickness error| at the PRP
 
   // Checks every option against the table's ranges (messages name the option as the user types
   // it) and the registration's own cross-field rules. Throws InvalidInputError.
@@ -204,6 +215,10 @@ struct CheckResult {
   std::optional<ZernikeFit> zernike;
   std::optional<Iso10110Figures> iso10110;
   std::string form_note;
+  // Placement against the fixture (issue 13), when one was given.
+  std::optional<Placement> lens_placement;
+  // The probe radius the ball centres fit best, against the one given (issue 13).
+  std::optional<ProbeRadiusDiagnostic> probe_radius_fit;
   // Power at the reference points (issue 14), when reference points were given.
   std::optional<ReferencePowerResult> reference_power;
   // The design surface checked against (for outputs that need it: the correction grid).
@@ -240,6 +255,11 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
 // The resolved options as JSON text (what result.json records under "options"), so that a batch
 // can store and hash them.
 std::string CheckOptionsJson(const CheckOptions& options);
+
+// The lens-level figures by name for summaries and the history (form language, reference
+// points, placement): flat (name, value) pairs, NaN where not determined; empty when the stages
+// did not run.
+std::vector<std::pair<std::string, double>> CheckFigureColumns(const CheckResult& result);
 
 // SHA-256 of bytes as lowercase hex.
 std::string Sha256Hex(std::string_view bytes);

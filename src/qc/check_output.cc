@@ -18,6 +18,7 @@
 #include "qc/check.h"
 #include "qc/check_output.h"
 #include "qc/form_json.h"
+#include "qc/placement.h"
 #include "qc/reference_points.h"
 #include "qc/json_io.h"
 #include "qc/options.h"
@@ -173,6 +174,32 @@ nlohmann::json ResultJson(const CheckResult& r) {
   };
 }
 
+}  // namespace
+
+std::vector<std::pair<std::string, double>> CheckFigureColumns(const CheckResult& r) {
+  std::vector<std::pair<std::string, double>> out;
+  if (r.zernike && r.iso10110) out = FormColumns(*r.zernike, *r.iso10110);
+  if (r.reference_power)
+    for (auto& column : ReferencePointsFlat(*r.reference_power)) out.push_back(column);
+  if (r.lens_placement) {
+    const Placement& p = *r.lens_placement;
+    auto figure = [&](const char* name, const PlacementFigure& f) {
+      out.emplace_back(name, f.determined ? f.value : kNaN);
+    };
+    figure("placement_axis_error_deg", p.axis_error_deg);
+    figure("placement_decentration_x_mm", p.decentration_x_mm);
+    figure("placement_decentration_y_mm", p.decentration_y_mm);
+    figure("placement_thickness_error_mm", p.thickness_error_mm);
+    figure("placement_prism_dpt", p.prism_dpt);
+    figure("placement_prism_base_deg", p.prism_base_deg);
+  }
+  if (r.probe_radius_fit && r.probe_radius_fit->converged)
+    out.emplace_back("probe_radius_fit_mm", r.probe_radius_fit->radius_mm);
+  return out;
+}
+
+namespace {
+
 // The result with the lens-level stages' objects: form language, reference points.
 nlohmann::json FullResultJson(const CheckResult& r) {
   nlohmann::json j = ResultJson(r);
@@ -180,6 +207,8 @@ nlohmann::json FullResultJson(const CheckResult& r) {
   j["form"]["iso10110_5"] = r.iso10110 ? Iso10110Json(*r.iso10110) : nlohmann::json();
   if (!r.form_note.empty()) j["form"]["note"] = r.form_note;
   j["reference_points"] = r.reference_power ? ReferencePointsJson(*r.reference_power) : nlohmann::json();
+  j["placement"] = r.lens_placement ? PlacementJson(*r.lens_placement) : nlohmann::json();
+  j["probe_radius"] = r.probe_radius_fit ? ProbeRadiusJson(*r.probe_radius_fit) : nlohmann::json();
   return j;
 }
 
@@ -330,6 +359,7 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
       iso.rows.push_back({i ? "" : "notation", notation.substr(i, 34)});
     page.panels.push_back(iso);
   }
+  if (r.lens_placement) page.panels.push_back(reports::PlacementPanel{PanelDataOf(*r.lens_placement)});
   if (r.reference_power) {
     const reports::Image table = reports::RenderReferenceTable(ReferenceTableOf(*r.reference_power));
     page.panels.push_back(

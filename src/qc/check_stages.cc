@@ -112,6 +112,14 @@ CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& p
   LogDebug("clear aperture ", in.aperture_mm, " mm, from ", in.aperture_source);
   if (!options.reference_points_path.empty())
     in.reference_points = ReadReferencePoints(options.reference_points_path);
+  if (!options.fixture_path.empty()) in.design_from_machine = ReadFixtureFile(options.fixture_path);
+  if (!options.hold.empty()) {
+    if (!in.design_from_machine)
+      throw InvalidInputError("--hold needs --fixture: the held components are the fixture's");
+    in.hold = registration::ParseHeldDofs(options.hold, "--hold");
+  }
+  if (!(options.prp_mm.empty() || options.prp_mm.size() == 2))
+    throw InvalidInputError(Str("--prp-mm takes two numbers X,Y (mm), got ", options.prp_mm.size()));
   return in;
 }
 
@@ -292,7 +300,19 @@ Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& 
   return c;
 }
 
-Plausibility CheckPlausibility(const DeviationField& field, double aperture_mm) {
+PlacementOptions PlacementOptionsFor(const CheckOptions& o) {
+  PlacementOptions p;
+  if (o.prp_mm.size() == 2) p.prp_mm = Vec2(o.prp_mm[0], o.prp_mm[1]);
+  p.refractive_index = o.refractive_index;
+  if (!(o.axis_deg == 0.0)) p.axis_limit_deg = o.axis_deg;  // NaN: off; 0: the ANSI table
+  p.prism_limit_dpt = o.prism_dpt;
+  p.decentration_limit_mm = o.decentration_mm;
+  p.thickness_limit_mm = o.thickness_mm;
+  return p;
+}
+
+Plausibility CheckPlausibility(const DeviationField& field, double aperture_mm,
+                               bool check_origin) {
   Plausibility p;
   p.on_design_fraction = field.OnDesignFraction();
   p.origin_limit_mm = 0.25 * 0.5 * aperture_mm;
@@ -306,7 +326,7 @@ Plausibility CheckPlausibility(const DeviationField& field, double aperture_mm) 
     why.push_back(Str("the fit leaves ", Percent(1.0 - p.on_design_fraction),
                       " of the points off the design (at most ",
                       Percent(1.0 - kMinOnDesignFraction), " for a lens on a measuring machine)"));
-  if (!(p.origin_offset_mm <= p.origin_limit_mm))
+  if (check_origin && !(p.origin_offset_mm <= p.origin_limit_mm))
     why.push_back(Str("the design origin lies ", std::round(p.origin_offset_mm * 100) / 100,
                       " mm from the centre of the measured points (more than a quarter of the ",
                       0.5 * aperture_mm, " mm aperture radius)"));

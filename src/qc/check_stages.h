@@ -20,6 +20,7 @@
 #include "metrology/point_set_io.h"
 #include "nurbs/design.h"
 #include "qc/check.h"
+#include "qc/placement.h"
 #include "qc/reference_points.h"
 #include "registration/exact_refinement.h"
 
@@ -37,6 +38,8 @@ struct CheckInputs {
   std::vector<std::string> warnings;     // for the result: duplicates, far points, reader's
   metrology::PointFileSettings settings;  // what the point file declares in its comments
   std::optional<ReferencePoints> reference_points;  // options.reference_points_path, read
+  std::optional<Rigid3d> design_from_machine;       // options.fixture_path, read
+  registration::HeldDofs hold;                      // options.hold, parsed (needs the fixture)
   double aperture_mm = 0;                // the clear aperture the statistics and coverage use
   std::string aperture_source;           // where aperture_mm came from, in words
 };
@@ -125,7 +128,13 @@ struct CoverageOptions {
 Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& options);
 
 inline constexpr double kMinOnDesignFraction = 0.95;
-Plausibility CheckPlausibility(const DeviationField& field, double aperture_mm);
+// `check_origin` false (a fixture places the lens): only the on-design rule applies; where the
+// lens sat is then the placement's criteria's to judge.
+Plausibility CheckPlausibility(const DeviationField& field, double aperture_mm,
+                               bool check_origin = true);
+
+// The placement options of the check's options (issue 13): PRP, index and limits.
+PlacementOptions PlacementOptionsFor(const CheckOptions& options);
 
 // The fitted pose in machine terms: where the design apex sits in the machine's xy, the design
 // axis's tilt against machine z, and the twist about it (swing-twist decomposition).

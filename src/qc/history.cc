@@ -6,6 +6,7 @@
 #include <cmath>
 #include <ctime>
 #include <mutex>
+#include <nlohmann/json.hpp>
 
 #include "core/errors.h"
 #include "core/log.h"
@@ -14,7 +15,8 @@ namespace lensqc::qc {
 namespace {
 
 // 1: rows unique on the key (a re-check replaced its row). 2: append-only, with the version.
-constexpr int kSchemaVersion = 2;
+// 3: the lens-level figures (form language, reference points, placement) as a JSON object.
+constexpr int kSchemaVersion = 3;
 
 constexpr const char* kColumnDefinitions = R"sql(
   id INTEGER PRIMARY KEY,
@@ -34,7 +36,8 @@ constexpr const char* kColumnDefinitions = R"sql(
   points_read INTEGER NOT NULL, points_used INTEGER NOT NULL, outliers INTEGER NOT NULL,
   check_seconds REAL NOT NULL,
   output_dir TEXT NOT NULL,
-  lensqc_version TEXT NOT NULL DEFAULT ''
+  lensqc_version TEXT NOT NULL DEFAULT '',
+  figures_json TEXT NOT NULL DEFAULT '{}'
 )sql";
 
 // The key lookup and the folder lookup of a batch's skip test stay fast with many rows.
@@ -54,7 +57,7 @@ constexpr const char* kColumns =
     "lens_id, design_sha256, measured_sha256, options_sha256, started_utc, finished_utc, "
     "design_path, measured_path, options_json, verdict, reason, rms_um, pv_um, min_um, max_um, "
     "mean_sphere_p95_dpt, cylinder_p95_dpt, points_read, points_used, outliers, check_seconds, "
-    "output_dir, lensqc_version, id";
+    "output_dir, lensqc_version, figures_json, id";
 
 Verdict ParseVerdict(const std::string& s) {
   for (Verdict v : {Verdict::kPass, Verdict::kFail, Verdict::kIndeterminate, Verdict::kError})
@@ -127,7 +130,8 @@ struct History::Impl {
     r.check_seconds = sqlite3_column_double(s.stmt, 20);
     r.output_dir = Text(s, 21);
     r.lensqc_version = Text(s, 22);
-    r.row_id = sqlite3_column_int64(s.stmt, 23);
+    r.figures_json = Text(s, 23);
+    r.row_id = sqlite3_column_int64(s.stmt, 24);
     return r;
   }
 };
@@ -167,6 +171,10 @@ HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key
   r.outliers = static_cast<long>(result.outliers);
   r.check_seconds = result.seconds;
   r.output_dir = output_dir.string();
+  nlohmann::json figures = nlohmann::json::object();
+  for (const auto& [name, value] : CheckFigureColumns(result))
+    figures[name] = std::isfinite(value) ? nlohmann::json(value) : nlohmann::json();
+  r.figures_json = figures.dump();
   return r;
 }
 
@@ -211,7 +219,11 @@ History::History(const std::filesystem::path& path) : impl_(std::make_unique<Imp
         impl_->Prepare(version, "PRAGMA user_version");
         if (sqlite3_step(version.stmt) == SQLITE_ROW) now = sqlite3_column_int(version.stmt, 0);
       }
-      if (now < kSchemaVersion) {
+      if (now == 2 && has_table) {
+        // Version 2 lacks only the figures column: added in place, every row kept.
+        impl_->Exec("ALTER TABLE checks ADD COLUMN figures_json TEXT NOT NULL DEFAULT '{}';");
+        impl_->Exec(Str("PRAGMA user_version=", kSchemaVersion).c_str());
+      } else if (now < kSchemaVersion) {
         if (has_table) {
           // Version 1 (or an unversioned table of the same columns): SQLite cannot drop a UNIQUE
           // constraint, so the rows move to a new table with their ids.
@@ -247,9 +259,10 @@ long long History::Record(const HistoryRecord& r) {
       s, Str("INSERT INTO checks (lens_id, design_sha256, measured_sha256, options_sha256, "
              "started_utc, finished_utc, design_path, measured_path, options_json, verdict, "
              "reason, rms_um, pv_um, min_um, max_um, mean_sphere_p95_dpt, cylinder_p95_dpt, "
-             "points_read, points_used, outliers, check_seconds, output_dir, lensqc_version) "
+             "points_read, points_used, outliers, check_seconds, output_dir, lensqc_version, "
+             "figures_json) "
              "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, "
-             "?17, ?18, ?19, ?20, ?21, ?22, ?23)"));
+             "?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24)"));
   Impl::BindText(s, 1, r.key.lens_id);
   Impl::BindText(s, 2, r.key.design_sha256);
   Impl::BindText(s, 3, r.key.measured_sha256);
@@ -273,6 +286,7 @@ long long History::Record(const HistoryRecord& r) {
   sqlite3_bind_double(s.stmt, 21, r.check_seconds);
   Impl::BindText(s, 22, r.output_dir);
   Impl::BindText(s, 23, r.lensqc_version);
+  Impl::BindText(s, 24, r.figures_json.empty() ? std::string("{}") : r.figures_json);
   // One statement in its own transaction: the row is there whole or not at all.
   impl_->Exec("BEGIN IMMEDIATE");
   if (sqlite3_step(s.stmt) != SQLITE_DONE) {

@@ -49,6 +49,8 @@ struct HistoryRecord {
   long points_read = 0, points_used = 0, outliers = 0;
   double check_seconds = 0;                // the check alone
   std::string output_dir;                  // the lens's output folder (absolute)
+  // The lens-level figures by name (CheckFigureColumns): a JSON object of numbers or null.
+  std::string figures_json = "{}";
 };
 
 // A filled record for a check that ran (times are the caller's).

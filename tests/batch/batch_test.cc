@@ -230,7 +230,7 @@ TEST(History, Version1DatabaseMigratesWithEveryRowKept) {
     EXPECT_GT(h.Record(again), 7);
     EXPECT_EQ(h.Count(), 3u);
   }
-  History reopened(dir / "h.sqlite");  // version 2 now: opened as it is
+  History reopened(dir / "h.sqlite");  // version 3 now: opened as it is
   EXPECT_EQ(reopened.Count(), 3u);
   EXPECT_EQ(reopened.Find({"L1", "aa", "b1", "cc"})->verdict, Verdict::kFail);
   sqlite3* db = nullptr;
@@ -238,9 +238,42 @@ TEST(History, Version1DatabaseMigratesWithEveryRowKept) {
   sqlite3_stmt* st = nullptr;
   sqlite3_prepare_v2(db, "PRAGMA user_version", -1, &st, nullptr);
   ASSERT_EQ(sqlite3_step(st), SQLITE_ROW);
-  EXPECT_EQ(sqlite3_column_int(st, 0), 2);
+  EXPECT_EQ(sqlite3_column_int(st, 0), 3);
   sqlite3_finalize(st);
   sqlite3_close(db);
+}
+
+TEST(History, Version2DatabaseGainsTheFiguresColumnWithEveryRowKept) {
+  const fs::path dir = testing::ScratchDir();
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open((dir / "h.sqlite").c_str(), &db), SQLITE_OK);
+  const char* sql = R"sql(
+CREATE TABLE checks (
+  id INTEGER PRIMARY KEY, lens_id TEXT NOT NULL, started_utc TEXT NOT NULL,
+  finished_utc TEXT NOT NULL, design_path TEXT NOT NULL, design_sha256 TEXT NOT NULL,
+  measured_path TEXT NOT NULL, measured_sha256 TEXT NOT NULL, options_json TEXT NOT NULL,
+  options_sha256 TEXT NOT NULL, verdict TEXT NOT NULL, reason TEXT NOT NULL,
+  rms_um REAL, pv_um REAL, min_um REAL, max_um REAL, mean_sphere_p95_dpt REAL,
+  cylinder_p95_dpt REAL, points_read INTEGER NOT NULL, points_used INTEGER NOT NULL,
+  outliers INTEGER NOT NULL, check_seconds REAL NOT NULL, output_dir TEXT NOT NULL,
+  lensqc_version TEXT NOT NULL DEFAULT '');
+INSERT INTO checks VALUES (4, 'L1', 't0', 't1', '/d.step', 'aa', '/m1.xyz', 'b1', '{}', 'cc',
+  'pass', 'all criteria met', 1.5, 6.0, -3.0, 3.0, 0.01, 0.02, 100, 98, 2, 1.25, '/o/L1', '0.1.0');
+PRAGMA user_version=2;
+)sql";
+  char* message = nullptr;
+  ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, &message), SQLITE_OK) << message;
+  sqlite3_close(db);
+  History h(dir / "h.sqlite");
+  const std::vector<HistoryRecord> rows = h.All();
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(rows[0].row_id, 4);
+  EXPECT_EQ(rows[0].lensqc_version, "0.1.0");
+  EXPECT_EQ(rows[0].figures_json, "{}");
+  HistoryRecord next = rows[0];
+  next.figures_json = R"({"zernike_defocus_um":0.25})";
+  h.Record(next);
+  EXPECT_EQ(h.All().back().figures_json, R"({"zernike_defocus_um":0.25})");
 }
 
 // 8 lenses of one toric design on a coarse raster: 5 good, 1 with a bump, 2 broken files.

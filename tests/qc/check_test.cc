@@ -277,6 +277,70 @@ TEST(Check, ASmallApertureIsJudgedOverItsPointsNotCalledAMismatch) {
   EXPECT_LT(r.points_used, 30u);
 }
 
+// Issue 13: with the fixture known, a toric made with its axis 4 degrees off is judged on its
+// axis (ANSI Z80.1: +-3 deg at 1.25 D); holding rz turns the same error into a form failure.
+TEST(Check, AFixtureJudgesTheAxisAndHoldingRzMakesItAFormError) {
+  const fs::path dir = fs::temp_directory_path() / "lensqc-tests" /
+                       ("qc-fixture-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  nurbs::SampleDesignSpec spec;
+  spec.kind = nurbs::SampleDesignKind::kToric;
+  spec.radius_x_mm = 80;
+  spec.radius_y_mm = 100;
+  const auto surface = nurbs::MakeSampleDesign(spec);
+  metrology::MeasurementSpec m;
+  m.raster_step_mm = 1.0;
+  m.aperture_diameter_mm = 60;
+  m.probe_radius_mm = 1.0;
+  m.noise_sigma_um = 0.3;
+  m.measurement_from_design = Rigid3d::FromAxisAngle(Vec3::UnitZ(), 4.0 * M_PI / 180, Vec3::Zero());
+  m.seed = 21;
+  const metrology::SyntheticMeasurement truth = metrology::GenerateMeasurement(*surface, m);
+  nurbs::WriteDesign(*surface, dir / "design.step");
+  metrology::WriteXyz(truth.centres, dir / "measured.xyz", "fixture test\naperture_mm=60", 17);
+  std::ofstream(dir / "fixture.json")
+      << R"({"design_from_machine": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]})";
+  CheckOptions o;
+  o.design_path = dir / "design.step";
+  o.measured_path = dir / "measured.xyz";
+  o.probe_radius_mm = 1.0;
+  o.registration.depth_buffer_stage = false;
+  o.fixture_path = dir / "fixture.json";
+  const CheckResult free = RunCheck(o);
+  ASSERT_NE(free.verdict, Verdict::kError) << free.reason;
+  ASSERT_TRUE(free.lens_placement);
+  EXPECT_NEAR(std::abs(free.lens_placement->axis_error_deg.value), 4.0, 0.05);
+  EXPECT_LT(free.deviation.rms_um, 1.0);  // the form is fine...
+  EXPECT_EQ(free.verdict, Verdict::kFail) << free.reason;  // ...the axis is not
+  bool axis_failed = false;
+  for (const Criterion& c : free.criteria) axis_failed |= c.name == "axis_deg" && c.verdict == Verdict::kFail;
+  EXPECT_TRUE(axis_failed) << free.reason;
+  o.hold = "rz";
+  const CheckResult held = RunCheck(o);
+  ASSERT_NE(held.verdict, Verdict::kError) << held.reason;
+  EXPECT_GT(held.deviation.rms_um, 10.0);
+  EXPECT_NEAR(held.lens_placement->axis_error_deg.value, 0.0, 1e-6);
+  EXPECT_EQ(held.verdict, Verdict::kFail);
+  // Without a fixture --hold is refused.
+  o.fixture_path.clear();
+  EXPECT_EQ(RunCheck(o).verdict, Verdict::kError);
+}
+
+// Issue 13: a probe radius forgotten on the command line is named with the radius that fits.
+TEST(Check, AForgottenProbeRadiusIsNamedWithTheRadiusTheCentresFit) {
+  const Case& c = PalCase();
+  CheckOptions o = OptionsFor(c);
+  o.registration.depth_buffer_stage = false;
+  o.probe_radius_mm = 0;
+  const CheckResult r = RunCheck(o);
+  ASSERT_TRUE(r.probe_radius_fit);
+  EXPECT_NEAR(r.probe_radius_fit->radius_mm, 1.0, 0.01);
+  bool warned = false;
+  for (const std::string& w : r.warnings) warned |= w.find("check --probe-radius") != std::string::npos;
+  EXPECT_TRUE(warned);
+}
+
 TEST(ToleranceFile, ReadsOverridesAndRejectsUnknownFields) {
   const fs::path dir = testing::ScratchDir();
   {

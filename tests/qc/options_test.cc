@@ -50,7 +50,10 @@ double NumberInRange(const OptionSpec& s, double avoid, bool integer) {
 }
 
 // Test values of rows whose generic one (below) would not be valid; empty while none needs one.
-const std::map<std::string, json> kTestValues = {};
+const std::map<std::string, json> kTestValues = {
+    {"prp_mm", json::array({1.5, -2.0})},  // a point: two numbers
+    {"hold", "rz,tx"},                     // a valid subset of E's components
+};
 
 // A valid non-default value of the row, as JSON.
 json TestValue(const OptionSpec& s) {
