@@ -1,12 +1,18 @@
 add_library(lensqc_core
   atomic_file.cc
+  clock.cc
   exact_surface.cc
   log.cc
   mesh.cc
+  neighbor_index.cc
+  parallel.cc
   power.cc
   rigid3.cc
+  statistics.cc
+  text.cc
 )
 target_include_directories(lensqc_core PUBLIC ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(lensqc_core PUBLIC Eigen3::Eigen Threads::Threads)
+# nanoflann is header-only and stays inside neighbor_index.cc.
+target_link_libraries(lensqc_core PUBLIC Eigen3::Eigen Threads::Threads PRIVATE lensqc_nanoflann)
 target_compile_definitions(lensqc_core PUBLIC LENSQC_VERSION="${PROJECT_VERSION}")
 lensqc_target_options(lensqc_core)

@@ -1,1 +1,4 @@
-lensqc_add_test(core_test SOURCES atomic_file_test.cc errors_test.cc mesh_test.cc power_test.cc rigid3_test.cc LIBS lensqc_core)
+lensqc_add_test(core_test
+  SOURCES atomic_file_test.cc errors_test.cc mesh_test.cc neighbor_index_test.cc parallel_test.cc
+          power_test.cc rigid3_test.cc statistics_test.cc text_clock_test.cc
+  LIBS lensqc_core)

@@ -1,0 +1,42 @@
+// k-nearest-neighbour queries over a fixed point array (a k-d tree; nanoflann stays in the .cc).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "core/geometry.h"
+
+namespace lensqc {
+
+// Immutable after construction; every const method is thread-safe. The points are referenced, not
+// copied: they must outlive the index.
+class NeighborIndex {
+ public:
+  explicit NeighborIndex(const std::vector<Vec3>& points);
+  ~NeighborIndex();
+  NeighborIndex(const NeighborIndex&) = delete;
+  NeighborIndex& operator=(const NeighborIndex&) = delete;
+
+  // Indices of the min(k, size) points nearest to `query`, nearest first (a point of the set
+  // queried at its own position comes back first, at distance 0). Ties keep index order.
+  // `squared_distances_mm2`, if given, receives their squared distances.
+  std::vector<uint32_t> Nearest(const Vec3& query,
+                                int k,
+                                std::vector<double>* squared_distances_mm2 = nullptr) const;
+
+  // The index of a nearest point, without allocating (the hot path of foot-point seeding). Among
+  // exactly equidistant points which one comes back is unspecified. Requires a non-empty set.
+  uint32_t NearestOne(const Vec3& query) const;
+
+  // Indices of all points within `radius_mm` of `query` (inclusive), in increasing index order.
+  std::vector<uint32_t> WithinRadius(const Vec3& query, double radius_mm) const;
+
+  size_t size() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace lensqc

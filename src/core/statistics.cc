@@ -1,0 +1,28 @@
+#include "core/statistics.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace lensqc {
+
+double Median(std::vector<double> values) {
+  if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
+  const size_t mid = values.size() / 2;
+  std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(mid), values.end());
+  const double upper = values[mid];
+  if (values.size() % 2 == 1) return upper;
+  const double lower = *std::max_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(mid));
+  return 0.5 * (lower + upper);
+}
+
+double MadSigma(const std::vector<double>& values, double* median_out) {
+  const double med = Median(values);
+  if (median_out) *median_out = med;
+  if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::vector<double> deviations(values.size());
+  for (size_t i = 0; i < values.size(); ++i) deviations[i] = std::abs(values[i] - med);
+  return kMadToSigma * Median(std::move(deviations));
+}
+
+}  // namespace lensqc

@@ -1,0 +1,20 @@
+// Robust statistics shared by every module: one median, one MAD-based sigma.
+#pragma once
+
+#include <vector>
+
+namespace lensqc {
+
+// Scales the median absolute deviation to the standard deviation of a normal distribution
+// (1 / Phi^-1(3/4)): for Gaussian data MadSigma estimates sigma.
+inline constexpr double kMadToSigma = 1.4826;
+
+// The median of `values` (the mean of the two middle values for an even count); NaN when empty.
+// NaNs in the input are not filtered: callers pass finite values.
+double Median(std::vector<double> values);
+
+// The robust standard deviation kMadToSigma * median(|v - median(v)|); NaN when empty. If
+// `median_out` is given it receives median(v).
+double MadSigma(const std::vector<double>& values, double* median_out = nullptr);
+
+}  // namespace lensqc

@@ -1,0 +1,12 @@
+// ASCII text helpers: file extensions, column names and ids compare without regard to case.
+#pragma once
+
+#include <string>
+#include <string_view>
+
+namespace lensqc {
+
+// `text` with A-Z mapped to a-z; every other byte (UTF-8 included) unchanged, whatever the locale.
+std::string AsciiLower(std::string_view text);
+
+}  // namespace lensqc

@@ -1,0 +1,33 @@
+// ASCII lower-casing and the one ISO 8601 UTC time format.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <regex>
+
+#include "core/clock.h"
+#include "core/text.h"
+
+namespace lensqc {
+namespace {
+
+TEST(AsciiLower, MapsOnlyAsciiLetters) {
+  EXPECT_EQ(AsciiLower(".STEP"), ".step");
+  EXPECT_EQ(AsciiLower("Lens_ID-42 X"), "lens_id-42 x");
+  EXPECT_EQ(AsciiLower(""), "");
+  // UTF-8 bytes pass through unchanged ("Ä" stays "Ä").
+  EXPECT_EQ(AsciiLower("\xC3\x84Z"), "\xC3\x84z");
+}
+
+TEST(IsoUtc, FormatsAKnownInstant) {
+  // 2026-12-14 09:30:00 UTC is 1797240600 s after the epoch.
+  const auto t = std::chrono::system_clock::time_point(std::chrono::seconds(1797240600));
+  EXPECT_EQ(IsoUtc(t), "2026-12-14T09:30:00Z");
+  EXPECT_EQ(IsoUtc(std::chrono::system_clock::time_point{}), "1970-01-01T00:00:00Z");
+}
+
+TEST(IsoUtc, NowHasTheSameShape) {
+  EXPECT_TRUE(std::regex_match(UtcNowIso(), std::regex(R"(\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ)")));
+}
+
+}  // namespace
+}  // namespace lensqc
