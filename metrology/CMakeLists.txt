@@ -4,7 +4,6 @@
 add_library(lensqc_metrology
   jet_curvature.cc
   mesh_io.cc
-  neighbors.cc
   point_set_io.cc
   probe.cc
   range_grid_ply.cc

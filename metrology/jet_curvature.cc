@@ -153,7 +153,7 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
     }
   };
 
-  ParallelFor(at.size(), fit_range, static_cast<size_t>(options.threads));
+  ParallelFor(at.size(), fit_range, {.max_threads = static_cast<size_t>(options.threads)});
   return out;
 }
 

@@ -15,6 +15,7 @@
 #include "core/errors.h"
 #include "core/input_file.h"
 #include "core/log.h"
+#include "core/text.h"
 #include "core/atomic_file.h"
 
 namespace lensqc::metrology {
@@ -28,8 +29,7 @@ using Polygon = std::vector<std::size_t>;
 enum class MeshFormat { kPly, kObj, kStl, kOff };
 
 MeshFormat FormatOf(const fs::path& path) {
-  std::string ext = path.extension().string();
-  for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  const std::string ext = AsciiLower(path.extension().string());
   if (ext == ".ply") return MeshFormat::kPly;
   if (ext == ".obj") return MeshFormat::kObj;
   if (ext == ".stl") return MeshFormat::kStl;

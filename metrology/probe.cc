@@ -68,4 +68,16 @@ PointSet CompensateProbe(const PointSet& centres,
   return out;
 }
 
+PointSet CompensateProbeWithJetNormals(const PointSet& centres,
+                                       double probe_radius_mm,
+                                       const JetOptions& jet) {
+  if (!(probe_radius_mm >= 0) || !std::isfinite(probe_radius_mm))
+    throw InvalidInputError(
+        Str("CompensateProbe: probe radius must be >= 0 mm, got ", probe_radius_mm));
+  if (probe_radius_mm == 0) return centres;
+  std::vector<Vec3> normals;
+  JetCurvature(centres.points, jet, &normals);
+  return CompensateProbe(centres, probe_radius_mm, normals);
+}
+
 }  // namespace lensqc::metrology

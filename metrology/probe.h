@@ -6,6 +6,7 @@
 
 #include "core/geometry.h"
 #include "core/point_set.h"
+#include "metrology/jet_curvature.h"
 
 namespace lensqc::metrology {
 
@@ -27,5 +28,14 @@ std::vector<Vec3> EstimateNormals(const std::vector<Vec3>& points,
 PointSet CompensateProbe(const PointSet& centres,
                          double probe_radius_mm,
                          const std::vector<Vec3>& normals);
+
+// CompensateProbe with the normals of a jet fit to the centres themselves (`jet`: neighbours,
+// degree, probing side). The ball centres lie on the offset surface, which shares the surface's
+// normals; jet normals stay accurate up to the rim, where PCA normals of a one-sided
+// neighbourhood tilt. A radius of 0 returns the centres unchanged (no fit). Throws
+// InvalidInputError as CompensateProbe and JetCurvature do.
+PointSet CompensateProbeWithJetNormals(const PointSet& centres,
+                                       double probe_radius_mm,
+                                       const JetOptions& jet);
 
 }  // namespace lensqc::metrology

@@ -10,7 +10,6 @@ target_include_directories(lensqc_nurbs PUBLIC ${PROJECT_SOURCE_DIR})
 target_include_directories(lensqc_nurbs SYSTEM PRIVATE ${OpenCASCADE_INCLUDE_DIR})
 target_link_libraries(lensqc_nurbs
   PUBLIC lensqc_core
-  PRIVATE lensqc_nanoflann
-          TKernel TKMath TKG2d TKG3d TKGeomBase TKGeomAlgo TKBRep TKTopAlgo
+  PRIVATE TKernel TKMath TKG2d TKG3d TKGeomBase TKGeomAlgo TKBRep TKTopAlgo
           TKXSBase TKSTEP TKSTEPBase TKSTEPAttr TKSTEP209 TKIGES)
 lensqc_target_options(lensqc_nurbs)

@@ -48,6 +48,7 @@
 #include "core/errors.h"
 #include "core/input_file.h"
 #include "core/log.h"
+#include "core/text.h"
 #include "nurbs/design.h"
 #include "nurbs/face_surface.h"
 #include "nurbs/occt_guard.h"
@@ -102,9 +103,7 @@ std::string FirstOcctFailure() {
 }
 
 Format FormatOf(const std::filesystem::path& path) {
-  std::string ext = path.extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(),
-                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  const std::string ext = AsciiLower(path.extension().string());
   if (ext == ".step" || ext == ".stp") return Format::kStep;
   if (ext == ".iges" || ext == ".igs") return Format::kIges;
   return Format::kUnknown;

@@ -51,18 +51,18 @@
 #include <TopoDS_Face.hxx>
 #include <TopoDS_Wire.hxx>
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <gp_Pnt.hxx>
 #include <gp_Pnt2d.hxx>
 #include <gp_Vec.hxx>
 #include <limits>
 #include <mutex>
-#include <nanoflann.hpp>
 #include <thread>
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/neighbor_index.h"
+#include "core/parallel.h"
 #include "core/timer.h"
 
 namespace lensqc::nurbs::internal {
@@ -79,19 +79,6 @@ struct Derivs {
 
 Vec3 ToVec(const gp_XYZ& v) { return Vec3(v.X(), v.Y(), v.Z()); }
 
-// Points for nanoflann.
-struct Cloud {
-  std::vector<Vec3> pts;
-  size_t kdtree_get_point_count() const { return pts.size(); }
-  double kdtree_get_pt(size_t i, size_t d) const { return pts[i][static_cast<int>(d)]; }
-  template <class Box>
-  bool kdtree_get_bbox(Box&) const {
-    return false;
-  }
-};
-using KdTree =
-    nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, Cloud>, Cloud, 3>;
-
 // One sampled point of a trimming edge's pcurve.
 struct BoundarySample {
   int edge = 0;
@@ -105,32 +92,17 @@ struct TrimEdge {
   double t0 = 0, t1 = 0;
 };
 
-int ThreadCount(size_t work_items) {
-  const unsigned hw = std::max(1u, std::thread::hardware_concurrency());
-  const size_t by_work = std::max<size_t>(1, work_items / 2048);
-  return static_cast<int>(std::min<size_t>({hw, 8, by_work}));
-}
-
-// Runs body(begin, end) over fixed chunks of [0, n) on a few threads. Chunks do not depend on the
-// thread count, so results are identical however many threads run.
-template <class Body>
-void ParallelChunks(size_t n, size_t chunk, const Body& body) {
-  const size_t chunks = (n + chunk - 1) / chunk;
-  std::atomic<size_t> next{0};
-  auto worker = [&] {
-    for (size_t c = next++; c < chunks; c = next++) body(c * chunk, std::min(n, (c + 1) * chunk));
-  };
-  const int threads = ThreadCount(n);
-  std::vector<std::thread> pool;
-  for (int i = 1; i < threads; ++i) pool.emplace_back(worker);
-  worker();
-  for (auto& t : pool) t.join();
+// Foot points of many queries in parallel: at most 8 threads, one per 2048 items, in fixed chunks
+// (results per index, or per chunk, do not depend on the thread count).
+ParallelOptions Chunked(size_t chunk) {
+  const size_t threads = std::min<size_t>(8, std::max(1u, std::thread::hardware_concurrency()));
+  return {.max_threads = threads, .min_items_per_thread = 2048, .chunk = chunk};
 }
 
 class FaceSurface final : public ExactSurface {
  public:
   FaceSurface(const TopoDS_Face& face, const std::string& description);
-  // The kd-tree refers to seed_cloud_: the object stays where it was built.
+  // The kd-tree refers to seed_points_: the object stays where it was built.
   FaceSurface(const FaceSurface&) = delete;
   FaceSurface& operator=(const FaceSurface&) = delete;
 
@@ -181,9 +153,9 @@ class FaceSurface final : public ExactSurface {
   std::string describe_;
   Aabb bounds_;
   // Seeds for Project.
-  Cloud seed_cloud_;
+  std::vector<Vec3> seed_points_;
   std::vector<Vec2> seed_uv_;
-  std::unique_ptr<KdTree> seed_tree_;
+  std::unique_ptr<NeighborIndex> seed_tree_;
   // Trimming boundary (only for non-natural faces).
   std::vector<TrimEdge> edges_;
   std::vector<BoundarySample> boundary_;
@@ -292,17 +264,15 @@ FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description
   }
 
   // Seed samples and bounds.
-  seed_cloud_.pts.reserve(kSeedGrid * kSeedGrid);
+  seed_points_.reserve(kSeedGrid * kSeedGrid);
   for (int j = 0; j < kSeedGrid; ++j)
     for (int i = 0; i < kSeedGrid; ++i) {
       const Vec2 uv =
           domain_.min + Vec2(size.x() * i / (kSeedGrid - 1), size.y() * j / (kSeedGrid - 1));
       seed_uv_.push_back(uv);
-      seed_cloud_.pts.push_back(D0(uv));
+      seed_points_.push_back(D0(uv));
     }
-  seed_tree_ =
-      std::make_unique<KdTree>(3, seed_cloud_, nanoflann::KDTreeSingleIndexAdaptorParams(10));
-  seed_tree_->buildIndex();
+  seed_tree_ = std::make_unique<NeighborIndex>(seed_points_);
   // Bounds: OCCT's optimal box of the face (its optimiser finds the extremes), widened by samples.
   {
     Bnd_Box box;
@@ -463,10 +433,7 @@ SurfaceCurvature FaceSurface::Curvature(const Vec2& uv) const {
 }
 
 Vec2 FaceSurface::NearestSeed(const Vec3& q) const {
-  uint32_t index = 0;
-  double dist2 = 0;
-  seed_tree_->knnSearch(q.data(), 1, &index, &dist2);
-  return seed_uv_[index];
+  return seed_uv_[seed_tree_->NearestOne(q)];
 }
 
 // Projected (box-constrained) Newton on f(u, v) = |S(u, v) - q|^2 / 2 with a backtracking step.
@@ -620,9 +587,9 @@ FootPoint FaceSurface::Project(const Vec3& query, const Vec2* seed) const {
 
 std::vector<FootPoint> FaceSurface::ProjectAll(const std::vector<Vec3>& queries) const {
   std::vector<FootPoint> out(queries.size());
-  ParallelChunks(queries.size(), 1024, [&](size_t begin, size_t end) {
+  ParallelFor(queries.size(), [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) out[i] = Project(queries[i]);
-  });
+  }, Chunked(1024));
   return out;
 }
 
@@ -643,7 +610,7 @@ Mesh FaceSurface::GridMesh(int nu, int nv, std::vector<Vec2>* vertex_uv) const {
   // inside neighbour), so that the mesh reaches the trim instead of stopping a cell short.
   const std::vector<Vec2> grid_uv = uvs;
   if (!natural_) {
-    ParallelChunks(uvs.size(), 1024, [&](size_t b, size_t e) {
+    ParallelFor(uvs.size(), [&](size_t b, size_t e) {
       for (size_t k = b; k < e; ++k) {
         if (in[k]) continue;
         const int i = static_cast<int>(k % (nu + 1)), j = static_cast<int>(k / (nu + 1));
@@ -661,17 +628,17 @@ Mesh FaceSurface::GridMesh(int nu, int nv, std::vector<Vec2>* vertex_uv) const {
           break;
         }
       }
-    });
+    }, Chunked(1024));
   }
   // Vertices: evaluate all (in parallel), then keep those used by a triangle.
   std::vector<Vec3> pos(uvs.size()), nor(uvs.size());
-  ParallelChunks(uvs.size(), 4096, [&](size_t b, size_t e) {
+  ParallelFor(uvs.size(), [&](size_t b, size_t e) {
     for (size_t k = b; k < e; ++k) {
       const Derivs d = D2(uvs[k]);
       pos[k] = d.p;
       nor[k] = OrientedNormal(d, uvs[k]);
     }
-  });
+  }, Chunked(4096));
   std::vector<std::array<uint32_t, 3>> tris;
   for (int j = 0; j < nv; ++j)
     for (int i = 0; i < nu; ++i) {
@@ -727,7 +694,7 @@ double FaceSurface::MeasureChord(const Mesh& mesh, const std::vector<Vec2>& uvs)
   const size_t n = mesh.triangles.size();
   const size_t chunk = 2048;
   std::vector<double> chunk_max((n + chunk - 1) / chunk, 0.0);
-  ParallelChunks(n, chunk, [&](size_t b, size_t e) {
+  ParallelFor(n, [&](size_t b, size_t e) {
     double worst = 0;
     for (size_t k = b; k < e; ++k) {
       const auto& t = mesh.triangles[k];
@@ -740,7 +707,7 @@ double FaceSurface::MeasureChord(const Mesh& mesh, const std::vector<Vec2>& uvs)
       }
     }
     chunk_max[b / chunk] = worst;
-  });
+  }, Chunked(chunk));
   return chunk_max.empty() ? 0.0 : *std::max_element(chunk_max.begin(), chunk_max.end());
 }
 

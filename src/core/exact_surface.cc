@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "core/tessellation.h"
+
 namespace lensqc {
 
 std::vector<FootPoint> ExactSurface::ProjectAll(const std::vector<Vec3>& queries) const {
@@ -16,14 +18,19 @@ std::vector<FootPoint> ExactSurface::ProjectAll(const std::vector<Vec3>& queries
   return out;
 }
 
+std::vector<Tessellation> TessellateLevels(const ExactSurface& surface,
+                                           const std::vector<double>& chords_mm) {
+  std::vector<Tessellation> levels;
+  levels.reserve(chords_mm.size());
+  for (double chord : chords_mm) levels.push_back(surface.Tessellate(chord));
+  return levels;
+}
+
 std::vector<Tessellation> TessellatePyramid(const ExactSurface& surface,
                                             const std::vector<double>& chords_mm) {
   std::vector<double> sorted = chords_mm;
   std::sort(sorted.begin(), sorted.end(), std::greater<double>());  // coarse first
-  std::vector<Tessellation> levels;
-  levels.reserve(sorted.size());
-  for (double chord : sorted) levels.push_back(surface.Tessellate(chord));
-  return levels;
+  return TessellateLevels(surface, sorted);
 }
 
 }  // namespace lensqc

@@ -17,6 +17,7 @@
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/parallel.h"
 #include "core/timer.h"
 #include "metrology/triangulate.h"
 #include "reports/index_html.h"
@@ -501,22 +502,19 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
 std::string WriteThumbnails(BatchResult& b, const BatchOptions& options, int jobs) {
   std::vector<std::optional<MapData>> maps(b.lenses.size());
   std::vector<reports::ValueRange> ranges(b.lenses.size());
-  std::atomic<size_t> next{0};
+  // One lens per call on `jobs` threads; a lens whose map cannot be drawn is logged and left
+  // without a thumbnail.
   auto run = [&](const std::function<void(size_t)>& body) {
-    next = 0;
-    std::vector<std::thread> threads;
-    for (int t = 0; t < jobs; ++t)
-      threads.emplace_back([&] {
-        for (size_t i; (i = next++) < b.lenses.size();) {
-          try {
-            body(i);
-          } catch (const std::exception& e) {
-            LogWarning("lens ", b.lenses[i].lens_id, ": no thumbnail: ", e.what());
-            maps[i].reset();
-          }
-        }
-      });
-    for (std::thread& t : threads) t.join();
+    const ParallelOptions one_lens_each{
+        .max_threads = size_t(std::max(1, jobs)), .min_items_per_thread = 1, .chunk = 1};
+    ParallelFor(b.lenses.size(), [&](size_t i, size_t) {
+      try {
+        body(i);
+      } catch (const std::exception& e) {
+        LogWarning("lens ", b.lenses[i].lens_id, ": no thumbnail: ", e.what());
+        maps[i].reset();
+      }
+    }, one_lens_each);
   };
   run([&](size_t i) {
     if (b.lenses[i].status == LensStatus::kNotRun) return;

@@ -1,14 +1,13 @@
 // report.png, result.json and deviations.csv of a check.
 #include <unistd.h>
 
-#include <chrono>
 #include <cmath>
-#include <ctime>
 #include <iomanip>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "core/atomic_file.h"
+#include "core/clock.h"
 #include "core/errors.h"
 #include "core/log.h"
 #include "metrology/triangulate.h"
@@ -24,15 +23,6 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 // JSON has no NaN or infinity: write null.
 nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
-
-std::string UtcNow() {
-  const std::time_t t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%d %H:%M:%S UTC", &tm);
-  return buf;
-}
 
 std::string Fixed(double v, int decimals) {
   if (!std::isfinite(v)) return "-";
@@ -94,7 +84,7 @@ nlohmann::json ResultJson(const CheckResult& r) {
   return {
       {"lensqc_version", LENSQC_VERSION},
       {"lens_id", r.lens_id},
-      {"checked_at", UtcNow()},
+      {"checked_at", UtcNowIso()},
       {"design", {{"path", r.options.design_path.string()}, {"sha256", r.design_sha256},
                   {"face", r.face_index}}},
       {"measurement",
@@ -207,7 +197,7 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
   for (char& c : page.title) c = c == '\n' ? ' ' : c;
   page.header_color = VerdictColour(r.verdict);
   page.header_lines = {
-      Str(UtcNow(), "   lensqc ", LENSQC_VERSION, "   ", r.reason),
+      Str(UtcNowIso(), "   lensqc ", LENSQC_VERSION, "   ", r.reason),
       Str("design ", r.options.design_path.filename().string(), " (face ", r.face_index,
           ", sha256 ", Short(r.design_sha256), ")   measured ",
           r.options.measured_path.filename().string(), " (sha256 ", Short(r.measurement_sha256),

@@ -2,9 +2,7 @@
 
 #include <sqlite3.h>
 
-#include <chrono>
 #include <cmath>
-#include <ctime>
 #include <mutex>
 
 #include "core/errors.h"
@@ -117,15 +115,6 @@ struct History::Impl {
     return r;
   }
 };
-
-std::string UtcNowIso() {
-  const std::time_t t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
 
 HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key,
                                 const std::string& options_json, const std::string& started_utc,

@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "core/clock.h"  // UtcNowIso: the one time format of the history and the outputs
 #include "qc/check.h"
 
 namespace lensqc::qc {
@@ -50,9 +51,6 @@ HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key
                                 const std::string& options_json, const std::string& started_utc,
                                 const std::string& finished_utc,
                                 const std::filesystem::path& output_dir);
-
-// The current time as ISO 8601 UTC with seconds ("2026-12-14T09:30:00Z").
-std::string UtcNowIso();
 
 // An open history database. Thread-safe (one connection behind a mutex). Move-only.
 class History {

@@ -6,6 +6,7 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/tessellation.h"
 #include "core/timer.h"
 #include "render/depth_renderer.h"
 #include "render/view.h"
@@ -211,12 +212,9 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
   if (options.chords_mm.size() != options.pixels.size())
     throw InvalidInputError(Str("DepthRegistrationOptions: ", options.chords_mm.size(),
                                 " chords but ", options.pixels.size(), " viewport sizes"));
+  const std::vector<Tessellation> tessellations = TessellateLevels(design, options.chords_mm);
   std::vector<Mesh> meshes;
-  std::vector<Tessellation> tessellations;
-  for (double chord : options.chords_mm) {  // in the given order: coarse first by convention
-    tessellations.push_back(design.Tessellate(chord));
-    meshes.push_back(tessellations.back().mesh);
-  }
+  for (const Tessellation& t : tessellations) meshes.push_back(t.mesh);
   DepthRegistrationResult result = RegisterByDepthBuffer(renderer, meshes, points_in_measurement,
                                                          design_from_measurement_initial, options);
   for (size_t k = 0; k < result.levels.size(); ++k) {

@@ -6,6 +6,7 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/tessellation.h"
 #include "core/timer.h"
 
 namespace lensqc::registration {
@@ -48,8 +49,7 @@ DesignLevels TessellateDesignLevels(const ExactSurface& design,
                                     const DepthRegistrationOptions& options) {
   options.Validate();
   DesignLevels levels;
-  for (double chord : options.chords_mm) {  // in the given order: coarse first by convention
-    Tessellation t = design.Tessellate(chord);
+  for (Tessellation& t : TessellateLevels(design, options.chords_mm)) {
     levels.meshes.push_back(std::move(t.mesh));
     levels.chords_mm.push_back(t.requested_chord_mm);
     levels.achieved_chords_mm.push_back(t.achieved_chord_mm);

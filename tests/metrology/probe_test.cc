@@ -69,6 +69,21 @@ TEST(Probe, EstimatedNormalsCompensateWithinAFewNanometres) {
   std::printf("[ figures  ] jet-normal compensation: %.2e mm overall\n", worst_jet);
 }
 
+TEST(Probe, CompensateWithJetNormalsLandsOnTheSphere) {
+  const SyntheticMeasurement m = SphereRaster();
+  const PointSet surface = CompensateProbeWithJetNormals(m.centres, kBallR, JetOptions{});
+  ASSERT_EQ(surface.size(), m.centres.size());
+  double worst = 0;
+  for (const Vec3& p : surface.points) worst = std::max(worst, SphereDistance(p));
+  EXPECT_LT(worst, 1e-6);
+  EXPECT_EQ(surface.source_lines, m.centres.source_lines);
+  EXPECT_EQ(surface.normals.size(), surface.size());
+  // Radius 0: the centres come back as they are, without a fit.
+  const PointSet same = CompensateProbeWithJetNormals(m.centres, 0.0, JetOptions{});
+  EXPECT_EQ(same.points, m.centres.points);
+  EXPECT_THROW(CompensateProbeWithJetNormals(m.centres, -1.0, JetOptions{}), InvalidInputError);
+}
+
 TEST(Probe, NormalsFollowTheTowardsDirection) {
   const SyntheticMeasurement m = SphereRaster();
   const std::vector<Vec3> down = EstimateNormals(m.centres.points, 12, Vec3(0, 0, -3));
