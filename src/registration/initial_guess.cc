@@ -129,55 +129,171 @@ void InitialGuessOptions::Validate() const {
   if (threads < 0) fail("threads", threads, ">= 0");
 }
 
-InitialGuessResult GuessLensPose(const ExactSurface& design,
-                                 const std::vector<Vec3>& points_in_measurement,
-                                 const InitialGuessOptions& options) {
-  options.Validate();
-  if (points_in_measurement.size() < 10)
+namespace {
+
+void RequireGuessable(const std::vector<Vec3>& points) {
+  if (points.size() < 10)
     throw InvalidInputError(
-        Str("GuessLensPose: need at least 10 points (got ", points_in_measurement.size(), ")"));
-  for (size_t i = 0; i < points_in_measurement.size(); ++i)
-    if (!points_in_measurement[i].allFinite())
+        Str("GuessLensPose: need at least 10 points (got ", points.size(), ")"));
+  for (size_t i = 0; i < points.size(); ++i)
+    if (!points[i].allFinite())
       throw InvalidInputError(Str("GuessLensPose: point ", i, " is not finite"));
-  Timer timer;
-  InitialGuessResult result;
+}
 
-  // Measured lens frame (orientation of its axis decided below).
-  Vec3 m_centroid;
-  const Mat3 m_axes = RightHanded(PrincipalAxes(points_in_measurement, &m_centroid));
-  LensFrame measured = FitParaboloidFrame(points_in_measurement, m_axes, m_centroid);
-
-  // Design samples within the face, then again within the measured radius around the vertex so
-  // that both fits see the same region of the lens.
+// Design samples on a uv grid, those within the face.
+std::vector<Vec3> DesignSamples(const ExactSurface& design, int per_axis) {
   std::vector<Vec3> samples;
   const UvBox dom = design.Domain();
-  const int ns = options.design_samples_per_axis;
-  for (int j = 0; j < ns; ++j)
-    for (int i = 0; i < ns; ++i) {
-      const Vec2 uv = dom.min + Vec2((dom.max.x() - dom.min.x()) * i / (ns - 1),
-                                     (dom.max.y() - dom.min.y()) * j / (ns - 1));
+  for (int j = 0; j < per_axis; ++j)
+    for (int i = 0; i < per_axis; ++i) {
+      const Vec2 uv = dom.min + Vec2((dom.max.x() - dom.min.x()) * i / (per_axis - 1),
+                                     (dom.max.y() - dom.min.y()) * j / (per_axis - 1));
       if (design.Contains(uv)) samples.push_back(design.Evaluate(uv).position);
     }
   if (samples.size() < 10)
     throw SolverError(Str("GuessLensPose: only ", samples.size(),
                           " design samples inside the face of ", design.Describe()));
-  Vec3 d_centroid;
-  Mat3 d_axes = RightHanded(PrincipalAxes(samples, &d_centroid));
-  if (d_axes.col(2).z() < 0) d_axes = Flipped(d_axes);  // the design is measured from +z
-  LensFrame designed = FitParaboloidFrame(samples, d_axes, d_centroid);
-  {
-    std::vector<Vec3> near;
-    const Rigid3d frame_from_design = designed.world_from_frame.Inverse();
-    for (const Vec3& s : samples) {
-      const Vec3 l = frame_from_design * s;
-      if (std::hypot(l.x(), l.y()) <= measured.radius_mm) near.push_back(s);
+  return samples;
+}
+
+// The design's lens frame (the design is measured from +z), fitted to the samples within the
+// measured radius around the vertex so that both fits see the same region of the lens.
+LensFrame DesignFrame(const std::vector<Vec3>& samples, double measured_radius_mm) {
+  auto fit = [](const std::vector<Vec3>& points) {
+    Vec3 centroid;
+    Mat3 axes = RightHanded(PrincipalAxes(points, &centroid));
+    if (axes.col(2).z() < 0) axes = Flipped(axes);
+    return FitParaboloidFrame(points, axes, centroid);
+  };
+  const LensFrame whole = fit(samples);
+  std::vector<Vec3> near;
+  const Rigid3d frame_from_design = whole.world_from_frame.Inverse();
+  for (const Vec3& s : samples) {
+    const Vec3 l = frame_from_design * s;
+    if (std::hypot(l.x(), l.y()) <= measured_radius_mm) near.push_back(s);
+  }
+  return near.size() >= 10 ? fit(near) : whole;
+}
+
+// Candidate poses: the measured frame (or its flipped twin) spun about the axis by an angle and
+// laid onto the design frame; each scored candidate is recorded in the result.
+struct CandidatePoses {
+  const LensFrame& designed;
+  const LensFrame& measured;
+  const LensFrame& measured_flipped;
+  const Scorer& scorer;
+
+  Rigid3d Pose(double angle_deg, bool flipped) const {
+    const LensFrame& m = flipped ? measured_flipped : measured;
+    const Rigid3d spin = Rigid3d::FromAxisAngle(Vec3::UnitZ(), angle_deg * kDeg, Vec3::Zero());
+    return designed.world_from_frame * spin * m.world_from_frame.Inverse();
+  }
+  InitialGuessCandidate Score(double angle_deg, bool flipped, InitialGuessResult& result) const {
+    InitialGuessCandidate c{angle_deg, flipped, scorer.Score(Pose(angle_deg, flipped))};
+    result.candidates.push_back(c);
+    return c;
+  }
+};
+
+bool ByCost(const InitialGuessCandidate& a, const InitialGuessCandidate& b) {
+  return a.cost_um < b.cost_um;
+}
+
+// The coarse scan of rotation about the axis (both orientations when ambiguous), which also
+// decides whether the design is rotationally symmetric, then the fine scan around the best.
+void ScanAngles(const CandidatePoses& poses, const InitialGuessOptions& options,
+                InitialGuessResult& result) {
+  std::vector<bool> orientations = {false};
+  if (result.orientation_ambiguous) orientations.push_back(true);
+  double min_primary = std::numeric_limits<double>::infinity(), max_primary = 0;
+  for (bool flipped : orientations)
+    for (int k = 0; k < options.coarse_angle_steps; ++k) {
+      const InitialGuessCandidate c =
+          poses.Score(360.0 * k / options.coarse_angle_steps, flipped, result);
+      if (!flipped) {
+        min_primary = std::min(min_primary, c.cost_um);
+        max_primary = std::max(max_primary, c.cost_um);
+      }
     }
-    if (near.size() >= 10) {
-      d_axes = RightHanded(PrincipalAxes(near, &d_centroid));
-      if (d_axes.col(2).z() < 0) d_axes = Flipped(d_axes);
-      designed = FitParaboloidFrame(near, d_axes, d_centroid);
+  result.angle_cost_range_um = max_primary - min_primary;
+  result.rotationally_symmetric = std::isfinite(result.angle_cost_range_um) &&
+                                  result.angle_cost_range_um < options.symmetry_tolerance_um;
+  if (!result.rotationally_symmetric && options.fine_angle_range_deg > 0) {
+    const InitialGuessCandidate best =
+        *std::min_element(result.candidates.begin(), result.candidates.end(), ByCost);
+    const int m = int(std::floor(options.fine_angle_range_deg / options.fine_angle_step_deg));
+    for (int k = -m; k <= m; ++k)
+      if (k != 0) poses.Score(best.angle_deg + k * options.fine_angle_step_deg, best.flipped, result);
+  }
+  result.candidates_tried = int(result.candidates.size());
+}
+
+// The distinct best candidates (one for a rotationally symmetric design).
+std::vector<InitialGuessCandidate> DistinctBest(const InitialGuessResult& result,
+                                                const InitialGuessOptions& options) {
+  std::vector<InitialGuessCandidate> sorted = result.candidates;
+  std::sort(sorted.begin(), sorted.end(), ByCost);
+  std::vector<InitialGuessCandidate> picked;
+  const int wanted = result.rotationally_symmetric ? 1 : options.refine_candidates;
+  for (const InitialGuessCandidate& c : sorted) {
+    if (int(picked.size()) >= wanted || !std::isfinite(c.cost_um)) break;
+    bool distinct = true;
+    for (const InitialGuessCandidate& p : picked) {
+      double diff = std::fmod(std::abs(c.angle_deg - p.angle_deg), 360.0);
+      diff = std::min(diff, 360.0 - diff);
+      distinct =
+          distinct && (p.flipped != c.flipped || diff >= options.min_candidate_separation_deg);
+    }
+    if (distinct) picked.push_back(c);
+  }
+  return picked;
+}
+
+// Each picked candidate refined by a few Gauss-Newton steps on the subsample; the cheapest wins.
+void RefinePicked(const ExactSurface& design, const std::vector<Vec3>& sub,
+                  const std::vector<InitialGuessCandidate>& picked, const CandidatePoses& poses,
+                  const InitialGuessOptions& options, InitialGuessResult& result) {
+  ExactRefinementOptions refine;
+  refine.max_iterations = options.refine_iterations;
+  refine.threads = options.threads;
+  result.best_cost_um = std::numeric_limits<double>::infinity();
+  for (const InitialGuessCandidate& c : picked) {
+    Rigid3d pose = poses.Pose(c.angle_deg, c.flipped);
+    double cost = c.cost_um;
+    if (options.refine_iterations > 0) {
+      const ExactRefinementResult r = RefineExact(design, sub, pose, refine);
+      if (r.points_used >= 6) {
+        pose = r.design_from_measurement;
+        cost = poses.scorer.Score(pose);
+      }
+    }
+    ++result.candidates_refined;
+    LogDebug("initial guess candidate ", c.angle_deg, " deg", c.flipped ? " (flipped)" : "", ": ",
+             c.cost_um, " um -> ", cost, " um");
+    if (cost < result.best_cost_um) {
+      result.best_cost_um = cost;
+      result.design_from_measurement = pose;
+      result.best_angle_deg = c.angle_deg;
     }
   }
+}
+
+}  // namespace
+
+InitialGuessResult GuessLensPose(const ExactSurface& design,
+                                 const std::vector<Vec3>& points_in_measurement,
+                                 const InitialGuessOptions& options) {
+  options.Validate();
+  RequireGuessable(points_in_measurement);
+  Timer timer;
+  InitialGuessResult result;
+
+  // Measured lens frame (orientation of its axis decided below) and the design's.
+  Vec3 m_centroid;
+  const Mat3 m_axes = RightHanded(PrincipalAxes(points_in_measurement, &m_centroid));
+  LensFrame measured = FitParaboloidFrame(points_in_measurement, m_axes, m_centroid);
+  const LensFrame designed =
+      DesignFrame(DesignSamples(design, options.design_samples_per_axis), measured.radius_mm);
 
   // Orient the measured axis so that its curvature has the design's sign.
   LensFrame measured_flipped =
@@ -196,91 +312,18 @@ InitialGuessResult GuessLensPose(const ExactSurface& design,
   for (size_t i = 0; i < points_in_measurement.size(); i += stride)
     sub.push_back(points_in_measurement[i]);
   const Scorer scorer{&design, &sub, options.threads};
+  const CandidatePoses poses{designed, measured, measured_flipped, scorer};
 
-  auto pose_of = [&](double angle_deg, bool flipped) {
-    const LensFrame& m = flipped ? measured_flipped : measured;
-    const Rigid3d spin = Rigid3d::FromAxisAngle(Vec3::UnitZ(), angle_deg * kDeg, Vec3::Zero());
-    return designed.world_from_frame * spin * m.world_from_frame.Inverse();
-  };
-  auto score = [&](double angle_deg, bool flipped) {
-    InitialGuessCandidate c{angle_deg, flipped, scorer.Score(pose_of(angle_deg, flipped))};
-    result.candidates.push_back(c);
-    return c;
-  };
-
-  std::vector<bool> orientations = {false};
-  if (result.orientation_ambiguous) orientations.push_back(true);
-  double min_primary = std::numeric_limits<double>::infinity(), max_primary = 0;
-  for (bool flipped : orientations)
-    for (int k = 0; k < options.coarse_angle_steps; ++k) {
-      const InitialGuessCandidate c = score(360.0 * k / options.coarse_angle_steps, flipped);
-      if (!flipped) {
-        min_primary = std::min(min_primary, c.cost_um);
-        max_primary = std::max(max_primary, c.cost_um);
-      }
-    }
-  result.angle_cost_range_um = max_primary - min_primary;
-  result.rotationally_symmetric = std::isfinite(result.angle_cost_range_um) &&
-                                  result.angle_cost_range_um < options.symmetry_tolerance_um;
-
-  auto by_cost = [](const InitialGuessCandidate& a, const InitialGuessCandidate& b) {
-    return a.cost_um < b.cost_um;
-  };
-  if (!result.rotationally_symmetric && options.fine_angle_range_deg > 0) {
-    const InitialGuessCandidate best =
-        *std::min_element(result.candidates.begin(), result.candidates.end(), by_cost);
-    const int m = int(std::floor(options.fine_angle_range_deg / options.fine_angle_step_deg));
-    for (int k = -m; k <= m; ++k)
-      if (k != 0) score(best.angle_deg + k * options.fine_angle_step_deg, best.flipped);
-  }
-  result.candidates_tried = int(result.candidates.size());
-
-  // Distinct best candidates, refined by a few Gauss-Newton steps on the subsample.
-  std::vector<InitialGuessCandidate> sorted = result.candidates;
-  std::sort(sorted.begin(), sorted.end(), by_cost);
-  std::vector<InitialGuessCandidate> picked;
-  const int wanted = result.rotationally_symmetric ? 1 : options.refine_candidates;
-  for (const InitialGuessCandidate& c : sorted) {
-    if (int(picked.size()) >= wanted || !std::isfinite(c.cost_um)) break;
-    bool distinct = true;
-    for (const InitialGuessCandidate& p : picked) {
-      double diff = std::fmod(std::abs(c.angle_deg - p.angle_deg), 360.0);
-      diff = std::min(diff, 360.0 - diff);
-      distinct =
-          distinct && (p.flipped != c.flipped || diff >= options.min_candidate_separation_deg);
-    }
-    if (distinct) picked.push_back(c);
-  }
+  ScanAngles(poses, options, result);
+  const std::vector<InitialGuessCandidate> picked = DistinctBest(result, options);
   if (picked.empty()) {
-    result.design_from_measurement = pose_of(0.0, false);
+    result.design_from_measurement = poses.Pose(0.0, false);
     result.best_cost_um = std::numeric_limits<double>::infinity();
     result.message = "no candidate pose put the points onto the design's face";
     result.seconds = timer.Seconds();
     return result;
   }
-  ExactRefinementOptions refine;
-  refine.max_iterations = options.refine_iterations;
-  refine.threads = options.threads;
-  result.best_cost_um = std::numeric_limits<double>::infinity();
-  for (const InitialGuessCandidate& c : picked) {
-    Rigid3d pose = pose_of(c.angle_deg, c.flipped);
-    double cost = c.cost_um;
-    if (options.refine_iterations > 0) {
-      const ExactRefinementResult r = RefineExact(design, sub, pose, refine);
-      if (r.points_used >= 6) {
-        pose = r.design_from_measurement;
-        cost = scorer.Score(pose);
-      }
-    }
-    ++result.candidates_refined;
-    LogDebug("initial guess candidate ", c.angle_deg, " deg", c.flipped ? " (flipped)" : "", ": ",
-             c.cost_um, " um -> ", cost, " um");
-    if (cost < result.best_cost_um) {
-      result.best_cost_um = cost;
-      result.design_from_measurement = pose;
-      result.best_angle_deg = c.angle_deg;
-    }
-  }
+  RefinePicked(design, sub, picked, poses, options, result);
   result.message =
       Str(result.candidates_tried, " candidates scored, ", result.candidates_refined,
           " refined; best ", result.best_cost_um, " um RMS at ", result.best_angle_deg, " deg",

@@ -4,10 +4,12 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <memory>
 #include <unordered_map>
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/statistics.h"
 #include "core/timer.h"
 #include "registration/pose_params.h"
 #include "render/depth_renderer.h"
@@ -258,9 +260,7 @@ double MedianEdgeLength(const Mesh& mesh) {
     for (int k = 0; k < 3; ++k)
       lengths.push_back((mesh.vertices[f[k]] - mesh.vertices[f[(k + 1) % 3]]).norm());
   }
-  if (lengths.empty()) return 0.0;
-  std::nth_element(lengths.begin(), lengths.begin() + lengths.size() / 2, lengths.end());
-  return lengths[lengths.size() / 2];
+  return lengths.empty() ? 0.0 : Median(std::move(lengths));
 }
 
 double OverlapFraction(const Mesh& fixed,
@@ -275,11 +275,11 @@ double OverlapFraction(const Mesh& fixed,
   return double(near) / double(moving.vertices.size());
 }
 
-ScanRegistrationResult RegisterScans(render::DepthRenderer& renderer,
-                                     const Mesh& fixed,
-                                     const std::vector<Mesh>& moving_levels,
-                                     const Rigid3d& fixed_from_moving_initial,
-                                     const ScanRegistrationOptions& options) {
+namespace {
+
+void RequireRegistrable(const Mesh& fixed,
+                        const std::vector<Mesh>& moving_levels,
+                        const ScanRegistrationOptions& options) {
   options.Validate();
   if (moving_levels.size() != options.pixels.size())
     throw InvalidInputError(Str("RegisterScans: ", moving_levels.size(), " moving levels but ",
@@ -289,164 +289,245 @@ ScanRegistrationResult RegisterScans(render::DepthRenderer& renderer,
   for (const Mesh& m : moving_levels)
     if (m.triangles.empty())
       throw InvalidInputError("RegisterScans: a moving level of detail has no triangles");
+}
+
+// World frame: the fixed frame moved to the overlap's centroid, so the optimiser's rotations
+// turn about the overlap and are not coupled to translations by a long lever arm.
+struct WorldFrame {
+  Rigid3d world_from_fixed, fixed_from_world;
+  std::vector<Vec3> fixed_world;    // the fixed vertices in the world frame
+  std::vector<Vec3> fixed_normals;  // the fixed vertex normals (a rotation-free frame change)
+};
+
+WorldFrame MakeWorldFrame(const Mesh& fixed,
+                          const Mesh& finest,
+                          const Rigid3d& fixed_from_moving_initial,
+                          double overlap_distance) {
+  WorldFrame w;
+  w.fixed_normals = VertexNormals(fixed);
+  std::vector<Vec3> moving_in_fixed;
+  moving_in_fixed.reserve(finest.vertices.size());
+  for (const Vec3& p : finest.vertices) moving_in_fixed.push_back(fixed_from_moving_initial * p);
+  const Overlap initial_overlap =
+      FindOverlap(fixed.vertices, w.fixed_normals, moving_in_fixed, overlap_distance);
+  if (initial_overlap.points.empty() || initial_overlap.normals.empty())
+    throw InvalidInputError(
+        Str("RegisterScans: the surfaces do not overlap at the initial pose (no "
+            "vertex within ",
+            overlap_distance, " of the other surface)"));
+  w.world_from_fixed = Rigid3d(Eigen::Quaterniond::Identity(), -initial_overlap.centroid);
+  w.fixed_from_world = w.world_from_fixed.Inverse();
+  w.fixed_world.reserve(fixed.vertices.size());
+  for (const Vec3& p : fixed.vertices) w.fixed_world.push_back(w.world_from_fixed * p);
+  return w;
+}
+
+// The optimiser's initial steps and search box; they shrink from level to level.
+struct SearchBox {
+  double step_rot, step_tr, bound_rot, bound_tr;  // rad, input unit
+
+  void Shrink(double factor) {
+    step_rot *= factor;
+    step_tr *= factor;
+    bound_rot = std::max(bound_rot * factor, 4 * step_rot);
+    bound_tr = std::max(bound_tr * factor, 4 * step_tr);
+  }
+};
+
+// The meshes on the GPU for the whole registration: Release() at the end, and released by the
+// destructor too when an exception leaves the registration early.
+struct UploadedScans {
+  render::DepthRenderer& renderer;
+  render::MeshHandle fixed;
+  std::vector<render::MeshHandle> moving;
+  bool released = false;
+
+  UploadedScans(render::DepthRenderer& r, const Mesh& fixed_mesh, const std::vector<Mesh>& levels)
+      : renderer(r), fixed(r.Upload(fixed_mesh)) {
+    try {
+      for (const Mesh& m : levels) moving.push_back(r.Upload(m));
+    } catch (...) {
+      Release();
+      throw;
+    }
+  }
+  ~UploadedScans() {
+    try {
+      Release();
+    } catch (...) {  // already unwinding from the registration's own error
+    }
+  }
+  UploadedScans(const UploadedScans&) = delete;
+  UploadedScans& operator=(const UploadedScans&) = delete;
+
+  void Release() {
+    if (released) return;
+    released = true;
+    renderer.Release(fixed);
+    for (const render::MeshHandle h : moving) renderer.Release(h);
+  }
+};
+
+// The render views of one level (world frame) over the current overlap; the level report gets
+// them in the fixed frame and the largest pixel size.
+std::vector<render::View> LevelViews(const WorldFrame& w,
+                                     const std::vector<Vec3>& moving_world,
+                                     const ScanRegistrationOptions& options,
+                                     int pixels,
+                                     double spacing,
+                                     double overlap_distance,
+                                     const SearchBox& box,
+                                     ScanLevelReport& report) {
+  const Overlap overlap =
+      FindOverlap(w.fixed_world, w.fixed_normals, moving_world, overlap_distance);
+  if (overlap.points.empty() || overlap.normals.empty())
+    throw InvalidInputError("RegisterScans: the surfaces lost their overlap between levels");
+  std::vector<ScanViewSpec> specs;
+  if (options.views.empty()) {
+    specs = AutomaticViews(overlap, options.max_views, options.min_view_weight);
+  } else {
+    for (ScanViewSpec v : options.views) {  // given in the fixed frame
+      v.center = w.world_from_fixed * v.center;
+      specs.push_back(v);
+    }
+  }
+  std::vector<Vec3> all = w.fixed_world;
+  all.insert(all.end(), moving_world.begin(), moving_world.end());
+  // Depth margin: how far the search box can move the moving surface along the view.
+  double radius = 0;
+  for (const Vec3& p : moving_world) radius = std::max(radius, p.norm());
+  const double depth_margin = box.bound_tr + box.bound_rot * radius + 2 * spacing;
+  std::vector<render::View> views;
+  for (const ScanViewSpec& s : specs) {
+    views.push_back(MakeView(s, overlap, all, pixels, options.view_margin_spacings * spacing,
+                             depth_margin));
+    report.pixel_size =
+        std::max(report.pixel_size, 2 * views.back().half_width_mm / views.back().width_px);
+    ScanViewSpec in_fixed = s;
+    in_fixed.center = w.fixed_from_world * s.center;
+    in_fixed.direction = s.direction.normalized();
+    in_fixed.half_width = std::max(views.back().half_width_mm, views.back().half_height_mm);
+    report.views.push_back(in_fixed);
+  }
+  return views;
+}
+
+// One level: minimises the penalised mean truncated square depth difference over the level's
+// views from `world_from_moving`, which it updates. Returns the level's report.
+ScanLevelReport RegisterLevel(render::DepthRenderer& renderer,
+                              const UploadedScans& uploaded,
+                              const WorldFrame& w,
+                              const std::vector<Mesh>& moving_levels,
+                              size_t k,
+                              const ScanRegistrationOptions& options,
+                              double spacing,
+                              double overlap_distance,
+                              const SearchBox& box,
+                              Rigid3d& world_from_moving) {
+  const Timer level_timer;
+  const Mesh& finest = moving_levels.back();
+  ScanLevelReport report;
+  report.triangles = moving_levels[k].NumTriangles();
+  report.pixels = options.pixels[k];
+  const double tau = options.trim_spacings[k] * spacing;
+  report.trim_depth = tau;
+
+  std::vector<Vec3> moving_world;
+  moving_world.reserve(finest.vertices.size());
+  for (const Vec3& p : finest.vertices) moving_world.push_back(world_from_moving * p);
+  const std::vector<render::View> views = LevelViews(
+      w, moving_world, options, options.pixels[k], spacing, overlap_distance, box, report);
+
+  const Rigid3d reference = world_from_moving;
+  // The fixed surface sits at world_from_fixed in every view: Compare renders its depth image
+  // once per (mesh, pose, view) and reuses it for the whole level.
+  auto evaluate_world = [&](const Rigid3d& pose) {
+    Totals t;
+    for (const render::View& v : views) {
+      const render::DepthComparison c = renderer.Compare(uploaded.fixed, w.world_from_fixed,
+                                                         uploaded.moving[k], pose, v, tau);
+      t.sum_squared += c.sum_squared_mm2;
+      t.overlap += long(c.overlap_count);
+      t.trimmed += long(c.trimmed_count);
+    }
+    t.both = t.overlap + t.trimmed;
+    return t;
+  };
+  const Totals start = evaluate_world(reference);
+  if (start.both == 0)
+    throw InvalidInputError("RegisterScans: no pixel is covered by both surfaces in any view");
+  const double min_both = options.min_overlap_ratio * double(start.both);
+  auto cost_of = [&](const Totals& t) {
+    if (t.both == 0) return std::numeric_limits<double>::infinity();
+    double c = (t.sum_squared + tau * tau * double(t.trimmed)) / double(t.both);
+    if (double(t.both) < min_both) c *= (min_both / double(t.both)) * (min_both / double(t.both));
+    return c;
+  };
+  const auto f = [&](const Vec6& p) { return cost_of(evaluate_world(PoseFromParams(p, reference))); };
+
+  OptimiserOptions o;
+  o.algorithm = OptimiserAlgorithm::kBobyqa;
+  // The optimiser's translation fields are named in mm/um; here they carry the input unit.
+  o.initial_step_rotation_rad = box.step_rot;
+  o.initial_step_translation_mm = box.step_tr;
+  o.bound_rotation_rad = box.bound_rot;
+  o.bound_translation_mm = box.bound_tr;
+  const double xtol_factor = k + 1 < moving_levels.size() ? options.coarse_xtol_factor : 1.0;
+  o.xtol_rotation_urad = options.xtol_rotation_urad * xtol_factor;
+  o.xtol_translation_um = options.xtol_translation_spacings * spacing * 1e3 * xtol_factor;
+  o.max_evaluations = options.max_evaluations_per_level;
+  const OptimiserResult opt = Minimise(f, Vec6::Zero(), o);
+  world_from_moving = PoseFromParams(opt.x, reference);
+  const Totals final_totals = evaluate_world(world_from_moving);
+
+  report.evaluations = opt.evaluations;
+  report.cost = cost_of(final_totals);
+  report.residual_rms = final_totals.overlap > 0
+                            ? std::sqrt(final_totals.sum_squared / double(final_totals.overlap))
+                            : std::numeric_limits<double>::quiet_NaN();
+  report.overlap_pixels = final_totals.both;
+  report.trimmed_fraction =
+      final_totals.both > 0 ? double(final_totals.trimmed) / double(final_totals.both) : 1.0;
+  report.termination = Str("bobyqa: ", opt.message);
+  report.converged = IsConverged(opt.termination);
+  report.fixed_from_moving = w.fixed_from_world * world_from_moving;
+  report.seconds = level_timer.Seconds();
+  LogDebug("scan level ", k, ": ", report.triangles, " triangles, ", views.size(), " views, ",
+           report.pixels, " px (", report.pixel_size, " per px), tau ", tau, ", ",
+           report.evaluations, " evaluations, rms ", report.residual_rms, ", trimmed ",
+           report.trimmed_fraction, ", overlap px ", report.overlap_pixels, " (start ", start.both,
+           "), ", report.seconds, " s, ", report.termination);
+  return report;
+}
+
+}  // namespace
+
+ScanRegistrationResult RegisterScans(render::DepthRenderer& renderer,
+                                     const Mesh& fixed,
+                                     const std::vector<Mesh>& moving_levels,
+                                     const Rigid3d& fixed_from_moving_initial,
+                                     const ScanRegistrationOptions& options) {
+  RequireRegistrable(fixed, moving_levels, options);
   const Timer total;
   ScanRegistrationResult result;
   const double spacing = options.spacing > 0 ? options.spacing : MedianEdgeLength(fixed);
   result.spacing = spacing;
   const double overlap_distance = options.overlap_distance_spacings * spacing;
   const Mesh& finest = moving_levels.back();
-  const std::vector<Vec3> fixed_normals = VertexNormals(fixed);
+  const WorldFrame w = MakeWorldFrame(fixed, finest, fixed_from_moving_initial, overlap_distance);
 
-  // World frame: the fixed frame moved to the overlap's centroid, so the optimiser's rotations
-  // turn about the overlap and are not coupled to translations by a long lever arm.
-  std::vector<Vec3> moving_in_fixed;
-  moving_in_fixed.reserve(finest.vertices.size());
-  for (const Vec3& p : finest.vertices) moving_in_fixed.push_back(fixed_from_moving_initial * p);
-  const Overlap initial_overlap =
-      FindOverlap(fixed.vertices, fixed_normals, moving_in_fixed, overlap_distance);
-  if (initial_overlap.points.empty() || initial_overlap.normals.empty())
-    throw InvalidInputError(
-        Str("RegisterScans: the surfaces do not overlap at the initial pose (no "
-            "vertex within ",
-            overlap_distance, " of the other surface)"));
-  const Rigid3d world_from_fixed(Eigen::Quaterniond::Identity(), -initial_overlap.centroid);
-  const Rigid3d fixed_from_world = world_from_fixed.Inverse();
-  std::vector<Vec3> fixed_world;
-  fixed_world.reserve(fixed.vertices.size());
-  for (const Vec3& p : fixed.vertices) fixed_world.push_back(world_from_fixed * p);
-
-  const render::MeshHandle fixed_handle = renderer.Upload(fixed);
-  std::vector<render::MeshHandle> moving_handles;
-  auto release = [&] {
-    renderer.Release(fixed_handle);
-    for (const render::MeshHandle h : moving_handles) renderer.Release(h);
-  };
-  Rigid3d world_from_moving = world_from_fixed * fixed_from_moving_initial;
-  double step_rot = options.step_rotation_deg * kDeg;
-  double step_tr = options.step_translation_spacings * spacing;
-  double bound_rot = options.bound_rotation_deg * kDeg;
-  double bound_tr = options.bound_translation_spacings * spacing;
-  try {
-    for (const Mesh& m : moving_levels) moving_handles.push_back(renderer.Upload(m));
-    for (size_t k = 0; k < moving_levels.size(); ++k) {
-      const Timer level_timer;
-      ScanLevelReport report;
-      report.triangles = moving_levels[k].NumTriangles();
-      report.pixels = options.pixels[k];
-      const double tau = options.trim_spacings[k] * spacing;
-      report.trim_depth = tau;
-
-      std::vector<Vec3> moving_world;
-      moving_world.reserve(finest.vertices.size());
-      for (const Vec3& p : finest.vertices) moving_world.push_back(world_from_moving * p);
-      const Overlap overlap =
-          FindOverlap(fixed_world, fixed_normals, moving_world, overlap_distance);
-      if (overlap.points.empty() || overlap.normals.empty())
-        throw InvalidInputError("RegisterScans: the surfaces lost their overlap between levels");
-      std::vector<ScanViewSpec> specs;
-      if (options.views.empty()) {
-        specs = AutomaticViews(overlap, options.max_views, options.min_view_weight);
-      } else {
-        for (ScanViewSpec v : options.views) {  // given in the fixed frame
-          v.center = world_from_fixed * v.center;
-          specs.push_back(v);
-        }
-      }
-      std::vector<Vec3> all = fixed_world;
-      all.insert(all.end(), moving_world.begin(), moving_world.end());
-      // Depth margin: how far the search box can move the moving surface along the view.
-      double radius = 0;
-      for (const Vec3& p : moving_world) radius = std::max(radius, p.norm());
-      const double depth_margin = bound_tr + bound_rot * radius + 2 * spacing;
-      std::vector<render::View> views;
-      for (const ScanViewSpec& s : specs) {
-        views.push_back(MakeView(s, overlap, all, options.pixels[k],
-                                 options.view_margin_spacings * spacing, depth_margin));
-        report.pixel_size =
-            std::max(report.pixel_size, 2 * views.back().half_width_mm / views.back().width_px);
-        ScanViewSpec in_fixed = s;
-        in_fixed.center = fixed_from_world * s.center;
-        in_fixed.direction = s.direction.normalized();
-        in_fixed.half_width = std::max(views.back().half_width_mm, views.back().half_height_mm);
-        report.views.push_back(in_fixed);
-      }
-
-      const Rigid3d reference = world_from_moving;
-      // The fixed surface sits at world_from_fixed in every view: Compare renders its depth image
-      // once per (mesh, pose, view) and reuses it for the whole level.
-      auto evaluate_world = [&](const Rigid3d& pose) {
-        Totals t;
-        for (const render::View& v : views) {
-          const render::DepthComparison c =
-              renderer.Compare(fixed_handle, world_from_fixed, moving_handles[k], pose, v, tau);
-          t.sum_squared += c.sum_squared_mm2;
-          t.overlap += long(c.overlap_count);
-          t.trimmed += long(c.trimmed_count);
-        }
-        t.both = t.overlap + t.trimmed;
-        return t;
-      };
-      const Totals start = evaluate_world(reference);
-      if (start.both == 0)
-        throw InvalidInputError("RegisterScans: no pixel is covered by both surfaces in any view");
-      const double min_both = options.min_overlap_ratio * double(start.both);
-      auto cost_of = [&](const Totals& t) {
-        if (t.both == 0) return std::numeric_limits<double>::infinity();
-        double c = (t.sum_squared + tau * tau * double(t.trimmed)) / double(t.both);
-        if (double(t.both) < min_both)
-          c *= (min_both / double(t.both)) * (min_both / double(t.both));
-        return c;
-      };
-      const auto f = [&](const Vec6& p) {
-        return cost_of(evaluate_world(PoseFromParams(p, reference)));
-      };
-
-      OptimiserOptions o;
-      o.algorithm = OptimiserAlgorithm::kBobyqa;
-      // The optimiser's translation fields are named in mm/um; here they carry the input unit.
-      o.initial_step_rotation_rad = step_rot;
-      o.initial_step_translation_mm = step_tr;
-      o.bound_rotation_rad = bound_rot;
-      o.bound_translation_mm = bound_tr;
-      const double xtol_factor = k + 1 < moving_levels.size() ? options.coarse_xtol_factor : 1.0;
-      o.xtol_rotation_urad = options.xtol_rotation_urad * xtol_factor;
-      o.xtol_translation_um = options.xtol_translation_spacings * spacing * 1e3 * xtol_factor;
-      o.max_evaluations = options.max_evaluations_per_level;
-      const OptimiserResult opt = Minimise(f, Vec6::Zero(), o);
-      world_from_moving = PoseFromParams(opt.x, reference);
-      const Totals final_totals = evaluate_world(world_from_moving);
-
-      report.evaluations = opt.evaluations;
-      report.cost = cost_of(final_totals);
-      report.residual_rms = final_totals.overlap > 0
-                                ? std::sqrt(final_totals.sum_squared / double(final_totals.overlap))
-                                : std::numeric_limits<double>::quiet_NaN();
-      report.overlap_pixels = final_totals.both;
-      report.trimmed_fraction =
-          final_totals.both > 0 ? double(final_totals.trimmed) / double(final_totals.both) : 1.0;
-      report.termination = Str("bobyqa: ", opt.message);
-      report.converged = IsConverged(opt.termination);
-      report.fixed_from_moving = fixed_from_world * world_from_moving;
-      report.seconds = level_timer.Seconds();
-      result.evaluations += opt.evaluations;
-      LogDebug("scan level ", k, ": ", report.triangles, " triangles, ", views.size(), " views, ",
-               report.pixels, " px (", report.pixel_size, " per px), tau ", tau, ", ",
-               report.evaluations, " evaluations, rms ", report.residual_rms, ", trimmed ",
-               report.trimmed_fraction, ", overlap px ", report.overlap_pixels, " (start ",
-               start.both, "), ", report.seconds, " s, ", report.termination);
-      result.levels.push_back(report);
-
-      step_rot *= options.level_step_factor;
-      step_tr *= options.level_step_factor;
-      bound_rot = std::max(bound_rot * options.level_step_factor, 4 * step_rot);
-      bound_tr = std::max(bound_tr * options.level_step_factor, 4 * step_tr);
-    }
-  } catch (...) {
-    release();
-    throw;
+  UploadedScans uploaded(renderer, fixed, moving_levels);
+  Rigid3d world_from_moving = w.world_from_fixed * fixed_from_moving_initial;
+  SearchBox box{options.step_rotation_deg * kDeg, options.step_translation_spacings * spacing,
+                options.bound_rotation_deg * kDeg, options.bound_translation_spacings * spacing};
+  for (size_t k = 0; k < moving_levels.size(); ++k) {
+    result.levels.push_back(RegisterLevel(renderer, uploaded, w, moving_levels, k, options,
+                                          spacing, overlap_distance, box, world_from_moving));
+    result.evaluations += result.levels.back().evaluations;
+    box.Shrink(options.level_step_factor);
   }
-  release();
-  result.fixed_from_moving = fixed_from_world * world_from_moving;
+  uploaded.Release();
+  result.fixed_from_moving = w.fixed_from_world * world_from_moving;
   result.converged = result.levels.back().converged;
   result.termination = result.levels.back().termination;
   result.residual_rms = result.levels.back().residual_rms;
@@ -481,6 +562,190 @@ struct Scored {
   double score = 0;
 };
 
+void SortByScore(std::vector<Scored>& scored) {
+  std::stable_sort(scored.begin(), scored.end(),
+                   [](const Scored& a, const Scored& b) { return a.score > b.score; });
+}
+
+// Scores a pose by the share of moving samples that land near a fixed sample with a compatible
+// normal. Scans are oriented towards their scanners: a match counts only where the normals agree
+// within 60 deg, which rules out poses that lay one scan upside down onto the other.
+class ScanMatcher {
+ public:
+  ScanMatcher(const Mesh& fixed, const Mesh& finest, double radius,
+              const ScanInitialGuessOptions& options)
+      : radius_(radius), iterations_(options.translation_iterations) {
+    const std::vector<Vec3> fixed_normals = VertexNormals(fixed);
+    const std::vector<Vec3> moving_normals = VertexNormals(finest);
+    for (uint32_t i : Stride(fixed.vertices.size(), 8000)) {
+      fixed_sample_.push_back(fixed.vertices[i]);
+      fixed_sample_normals_.push_back(fixed_normals[i]);
+    }
+    for (uint32_t i : Stride(finest.vertices.size(), size_t(options.score_points))) {
+      moving_sample_.push_back(finest.vertices[i]);
+      moving_sample_normals_.push_back(moving_normals[i]);
+    }
+    for (uint32_t i : Stride(fixed.vertices.size(), 2000)) {  // sparser: the wide radius sees more
+      coarse_sample_.push_back(fixed.vertices[i]);
+      coarse_normals_.push_back(fixed_normals[i]);
+    }
+    coarse_hash_ = std::make_unique<VoxelHash>(coarse_sample_, 4 * radius);
+    fine_hash_ = std::make_unique<VoxelHash>(fixed_sample_, radius);
+  }
+  // The hashes refer to the samples: the matcher stays where it was built.
+  ScanMatcher(const ScanMatcher&) = delete;
+  ScanMatcher& operator=(const ScanMatcher&) = delete;
+
+  double Score(const Rigid3d& pose) const {
+    int inliers = 0;
+    for (size_t i = 0; i < moving_sample_.size(); ++i) {
+      const int64_t j = fine_hash_->Nearest(pose * moving_sample_[i], radius_);
+      if (j >= 0 &&
+          fixed_sample_normals_[size_t(j)].dot(pose.rotation * moving_sample_normals_[i]) > 0.5)
+        ++inliers;
+    }
+    return double(inliers) / double(moving_sample_.size());
+  }
+
+  // Shift onto the matches: the mean offset to the nearest compatible fixed sample, within a
+  // radius shrinking from 4 to 1 times the score radius.
+  Scored Settle(Rigid3d pose) const {
+    for (int it = 0; it < iterations_; ++it) {
+      const double rr = radius_ * (4.0 - 3.0 * it / std::max(1, iterations_ - 1));
+      Vec3 shift = Vec3::Zero();
+      int n = 0;
+      for (size_t i = 0; i < moving_sample_.size(); ++i) {
+        const Vec3 q = pose * moving_sample_[i];
+        const int64_t j = coarse_hash_->Nearest(q, rr);
+        if (j < 0 ||
+            coarse_normals_[size_t(j)].dot(pose.rotation * moving_sample_normals_[i]) <= 0.5)
+          continue;
+        shift += coarse_sample_[size_t(j)] - q;
+        ++n;
+      }
+      if (n == 0) break;
+      pose.translation += shift / n;
+    }
+    return Scored{pose, Score(pose)};
+  }
+
+ private:
+  double radius_;
+  int iterations_;
+  std::vector<Vec3> fixed_sample_, fixed_sample_normals_, moving_sample_, moving_sample_normals_;
+  std::vector<Vec3> coarse_sample_, coarse_normals_;
+  std::unique_ptr<VoxelHash> coarse_hash_, fine_hash_;
+};
+
+// Every pairing of the principal axes (right-handed sign flips), each also turned by the extra
+// angles about the fixed axes, settled and scored.
+std::vector<Scored> AxisPairings(const Principal& pf, const Principal& pm,
+                                 const ScanInitialGuessOptions& options,
+                                 const ScanMatcher& matcher) {
+  std::vector<Mat3> bases = {Mat3::Identity()};
+  for (int s = 0; s < 8; ++s) {
+    const Vec3 signs(s & 1 ? -1 : 1, s & 2 ? -1 : 1, s & 4 ? -1 : 1);
+    const Mat3 r = pf.axes * signs.asDiagonal() * pm.axes.transpose();
+    if (r.determinant() > 0) bases.push_back(r);
+  }
+  std::vector<Scored> scored;
+  for (const Mat3& base : bases) {
+    std::vector<Mat3> rotations = {base};
+    for (int a = 0; a < 3; ++a)
+      for (double angle : options.extra_angles_deg)
+        rotations.push_back(Eigen::AngleAxisd(angle * kDeg, pf.axes.col(a)).toRotationMatrix() *
+                            base);
+    for (const Mat3& r : rotations)
+      scored.push_back(
+          matcher.Settle(Rigid3d(Eigen::Quaterniond(r), pf.centroid - r * pm.centroid)));
+  }
+  return scored;
+}
+
+// Hill-climb the best: turns about the fixed principal axes through the moving centroid, in
+// shrinking steps, kept while the score improves. The scan grid is coarse; this closes the gap.
+// Returns the number of poses scored.
+int HillClimb(std::vector<Scored>& scored, const Principal& pf, const Principal& pm,
+              const ScanInitialGuessOptions& options, const ScanMatcher& matcher) {
+  int trials = 0;
+  const size_t climbers = std::min(scored.size(), size_t(options.climb_candidates));
+  for (size_t c = 0; c < climbers; ++c) {
+    Scored best = scored[c];
+    for (double step : options.climb_steps_deg) {
+      bool improved = true;
+      for (int round = 0; improved && round < 6; ++round) {
+        improved = false;
+        const Vec3 centre = best.fixed_from_moving * pm.centroid;
+        for (int a = 0; a < 3; ++a)
+          for (double sign : {1.0, -1.0}) {
+            const Eigen::Quaterniond q(Eigen::AngleAxisd(sign * step * kDeg, pf.axes.col(a)));
+            const Rigid3d turn(q, centre - q * centre);
+            const Scored trial = matcher.Settle(turn * best.fixed_from_moving);
+            ++trials;
+            if (trial.score > best.score) best = trial, improved = true;
+          }
+      }
+    }
+    scored[c] = best;
+  }
+  return trials;
+}
+
+// The best-scored poses that differ by at least the minimum separation, at most
+// options.refine_candidates of them.
+std::vector<Rigid3d> DistinctBest(const std::vector<Scored>& sorted,
+                                  const ScanInitialGuessOptions& options) {
+  std::vector<Rigid3d> chosen;
+  for (const Scored& s : sorted) {
+    if (int(chosen.size()) >= options.refine_candidates || s.score <= 0) break;
+    bool distinct = true;
+    for (const Rigid3d& c : chosen)
+      if (RotationAngleRad(c.Inverse() * s.fixed_from_moving) < options.min_separation_deg * kDeg)
+        distinct = false;
+    if (distinct) chosen.push_back(s.fixed_from_moving);
+  }
+  if (chosen.empty())
+    throw InvalidInputError("GuessScanPose: no candidate pose brings the scans into contact");
+  return chosen;
+}
+
+// Each candidate through the coarse levels (all but the finest) with a doubled search box; the
+// best score after refinement wins.
+void RefineCandidates(render::DepthRenderer& renderer, const Mesh& fixed,
+                      const std::vector<Mesh>& moving_levels,
+                      const ScanRegistrationOptions& registration,
+                      const std::vector<Rigid3d>& chosen, const ScanMatcher& matcher,
+                      ScanInitialGuessResult& result) {
+  ScanRegistrationOptions coarse = registration;
+  const size_t levels = std::max<size_t>(1, moving_levels.size() - 1);
+  coarse.pixels.resize(levels);
+  coarse.trim_spacings.resize(levels);
+  coarse.bound_rotation_deg = std::min(90.0, 2 * registration.bound_rotation_deg);
+  coarse.bound_translation_spacings = 2 * registration.bound_translation_spacings;
+  coarse.step_rotation_deg = 2 * registration.step_rotation_deg;
+  const std::vector<Mesh> coarse_levels(moving_levels.begin(),
+                                        moving_levels.begin() + long(levels));
+  result.best_score = -1;
+  for (const Rigid3d& start : chosen) {
+    try {
+      const ScanRegistrationResult r = RegisterScans(renderer, fixed, coarse_levels, start, coarse);
+      result.evaluations += r.evaluations;
+      ++result.candidates_refined;
+      const double score = matcher.Score(r.fixed_from_moving);
+      LogDebug("scan initial guess: candidate refined to overlap ", score, " (rms ", r.residual_rms,
+               ", ", r.evaluations, " evaluations)");
+      if (score > result.best_score) {
+        result.best_score = score;
+        result.fixed_from_moving = r.fixed_from_moving;
+      }
+    } catch (const InvalidInputError& e) {
+      LogDebug("scan initial guess: candidate dropped: ", e.what());
+    }
+  }
+  if (result.best_score < 0)
+    throw InvalidInputError("GuessScanPose: no candidate pose could be refined");
+}
+
 }  // namespace
 
 ScanInitialGuessResult GuessScanPose(render::DepthRenderer& renderer,
@@ -498,144 +763,15 @@ ScanInitialGuessResult GuessScanPose(render::DepthRenderer& renderer,
   const Principal pf = PrincipalAxes(fixed.vertices);
   const Principal pm = PrincipalAxes(finest.vertices);
   const double radius = options.score_radius_rel * fixed.Bounds().Diagonal();
+  const ScanMatcher matcher(fixed, finest, radius, options);
 
-  // Scans are oriented towards their scanners: a match counts only where the normals agree
-  // within 60 deg, which rules out poses that lay one scan upside down onto the other.
-  const std::vector<Vec3> fixed_normals = VertexNormals(fixed);
-  const std::vector<Vec3> moving_normals = VertexNormals(finest);
-  std::vector<Vec3> fixed_sample, fixed_sample_normals;
-  for (uint32_t i : Stride(fixed.vertices.size(), 8000)) {
-    fixed_sample.push_back(fixed.vertices[i]);
-    fixed_sample_normals.push_back(fixed_normals[i]);
-  }
-  std::vector<Vec3> moving_sample, moving_sample_normals;
-  for (uint32_t i : Stride(finest.vertices.size(), size_t(options.score_points))) {
-    moving_sample.push_back(finest.vertices[i]);
-    moving_sample_normals.push_back(moving_normals[i]);
-  }
-  std::vector<Vec3> coarse_sample, coarse_normals;  // sparser: the wide match radius sees more
-  for (uint32_t i : Stride(fixed.vertices.size(), 2000)) {
-    coarse_sample.push_back(fixed.vertices[i]);
-    coarse_normals.push_back(fixed_normals[i]);
-  }
-  const VoxelHash coarse_hash(coarse_sample, 4 * radius);
-  const VoxelHash fine_hash(fixed_sample, radius);
-  auto score_of = [&](const Rigid3d& pose) {
-    int inliers = 0;
-    for (size_t i = 0; i < moving_sample.size(); ++i) {
-      const int64_t j = fine_hash.Nearest(pose * moving_sample[i], radius);
-      if (j >= 0 &&
-          fixed_sample_normals[size_t(j)].dot(pose.rotation * moving_sample_normals[i]) > 0.5)
-        ++inliers;
-    }
-    return double(inliers) / double(moving_sample.size());
-  };
-
-  // Shift onto the matches: the mean offset to the nearest compatible fixed sample, within a
-  // radius shrinking from 4 to 1 times the score radius.
-  auto settle = [&](Rigid3d pose) {
-    for (int it = 0; it < options.translation_iterations; ++it) {
-      const double rr = radius * (4.0 - 3.0 * it / std::max(1, options.translation_iterations - 1));
-      Vec3 shift = Vec3::Zero();
-      int n = 0;
-      for (size_t i = 0; i < moving_sample.size(); ++i) {
-        const Vec3 q = pose * moving_sample[i];
-        const int64_t j = coarse_hash.Nearest(q, rr);
-        if (j < 0 || coarse_normals[size_t(j)].dot(pose.rotation * moving_sample_normals[i]) <= 0.5)
-          continue;
-        shift += coarse_sample[size_t(j)] - q;
-        ++n;
-      }
-      if (n == 0) break;
-      pose.translation += shift / n;
-    }
-    return Scored{pose, score_of(pose)};
-  };
-
-  std::vector<Mat3> bases = {Mat3::Identity()};
-  for (int s = 0; s < 8; ++s) {
-    const Vec3 signs(s & 1 ? -1 : 1, s & 2 ? -1 : 1, s & 4 ? -1 : 1);
-    const Mat3 r = pf.axes * signs.asDiagonal() * pm.axes.transpose();
-    if (r.determinant() > 0) bases.push_back(r);
-  }
-  std::vector<Scored> scored;
-  for (const Mat3& base : bases) {
-    std::vector<Mat3> rotations = {base};
-    for (int a = 0; a < 3; ++a)
-      for (double angle : options.extra_angles_deg)
-        rotations.push_back(Eigen::AngleAxisd(angle * kDeg, pf.axes.col(a)).toRotationMatrix() *
-                            base);
-    for (const Mat3& r : rotations)
-      scored.push_back(settle(Rigid3d(Eigen::Quaterniond(r), pf.centroid - r * pm.centroid)));
-  }
-  std::stable_sort(scored.begin(), scored.end(),
-                   [](const Scored& a, const Scored& b) { return a.score > b.score; });
-  // Hill-climb the best: turns about the fixed principal axes through the moving centroid, in
-  // shrinking steps, kept while the score improves. The scan grid is coarse; this closes the gap.
-  const size_t climbers = std::min(scored.size(), size_t(options.climb_candidates));
-  for (size_t c = 0; c < climbers; ++c) {
-    Scored best = scored[c];
-    for (double step : options.climb_steps_deg) {
-      bool improved = true;
-      for (int round = 0; improved && round < 6; ++round) {
-        improved = false;
-        const Vec3 centre = best.fixed_from_moving * pm.centroid;
-        for (int a = 0; a < 3; ++a)
-          for (double sign : {1.0, -1.0}) {
-            const Eigen::Quaterniond q(Eigen::AngleAxisd(sign * step * kDeg, pf.axes.col(a)));
-            const Rigid3d turn(q, centre - q * centre);
-            const Scored trial = settle(turn * best.fixed_from_moving);
-            ++result.candidates_scored;
-            if (trial.score > best.score) best = trial, improved = true;
-          }
-      }
-    }
-    scored[c] = best;
-  }
+  std::vector<Scored> scored = AxisPairings(pf, pm, options, matcher);
+  SortByScore(scored);
+  result.candidates_scored += HillClimb(scored, pf, pm, options, matcher);
   result.candidates_scored += int(scored.size());
-  std::stable_sort(scored.begin(), scored.end(),
-                   [](const Scored& a, const Scored& b) { return a.score > b.score; });
-  std::vector<Rigid3d> chosen;
-  for (const Scored& s : scored) {
-    if (int(chosen.size()) >= options.refine_candidates || s.score <= 0) break;
-    bool distinct = true;
-    for (const Rigid3d& c : chosen)
-      if (RotationAngleRad(c.Inverse() * s.fixed_from_moving) < options.min_separation_deg * kDeg)
-        distinct = false;
-    if (distinct) chosen.push_back(s.fixed_from_moving);
-  }
-  if (chosen.empty())
-    throw InvalidInputError("GuessScanPose: no candidate pose brings the scans into contact");
-
-  // Each candidate through the coarse levels (all but the finest) with a doubled search box.
-  ScanRegistrationOptions coarse = registration;
-  const size_t levels = std::max<size_t>(1, moving_levels.size() - 1);
-  coarse.pixels.resize(levels);
-  coarse.trim_spacings.resize(levels);
-  coarse.bound_rotation_deg = std::min(90.0, 2 * registration.bound_rotation_deg);
-  coarse.bound_translation_spacings = 2 * registration.bound_translation_spacings;
-  coarse.step_rotation_deg = 2 * registration.step_rotation_deg;
-  const std::vector<Mesh> coarse_levels(moving_levels.begin(),
-                                        moving_levels.begin() + long(levels));
-  result.best_score = -1;
-  for (const Rigid3d& start : chosen) {
-    try {
-      const ScanRegistrationResult r = RegisterScans(renderer, fixed, coarse_levels, start, coarse);
-      result.evaluations += r.evaluations;
-      ++result.candidates_refined;
-      const double score = score_of(r.fixed_from_moving);
-      LogDebug("scan initial guess: candidate refined to overlap ", score, " (rms ", r.residual_rms,
-               ", ", r.evaluations, " evaluations)");
-      if (score > result.best_score) {
-        result.best_score = score;
-        result.fixed_from_moving = r.fixed_from_moving;
-      }
-    } catch (const InvalidInputError& e) {
-      LogDebug("scan initial guess: candidate dropped: ", e.what());
-    }
-  }
-  if (result.best_score < 0)
-    throw InvalidInputError("GuessScanPose: no candidate pose could be refined");
+  SortByScore(scored);
+  const std::vector<Rigid3d> chosen = DistinctBest(scored, options);
+  RefineCandidates(renderer, fixed, moving_levels, registration, chosen, matcher, result);
   result.seconds = timer.Seconds();
   return result;
 }
