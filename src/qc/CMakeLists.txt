@@ -3,10 +3,13 @@ add_library(lensqc_qc
   batch.cc
   check.cc
   check_output.cc
+  curvature_maps.cc
   history.cc
+  register_scans.cc
 )
 target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc
   PUBLIC lensqc_core lensqc_nurbs lensqc_metrology lensqc_registration lensqc_reports
-  PRIVATE lensqc_render nlohmann_json::nlohmann_json OpenSSL::Crypto SQLite::SQLite3 Threads::Threads)
+         nlohmann_json::nlohmann_json
+  PRIVATE lensqc_render OpenSSL::Crypto SQLite::SQLite3 Threads::Threads)
 lensqc_target_options(lensqc_qc)

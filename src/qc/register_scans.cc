@@ -1,0 +1,157 @@
+#include "qc/register_scans.h"
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "core/text.h"
+#include "core/timer.h"
+#include "metrology/mesh_io.h"
+#include "metrology/simplify.h"
+#include "metrology/triangulate.h"
+#include "qc/json_io.h"
+#include "render/depth_renderer.h"
+#include "render/egl_context.h"
+
+namespace lensqc::qc {
+namespace {
+
+Mesh ReadSurface(const std::filesystem::path& path, const metrology::RangeGridOptions& grid) {
+  if (AsciiLower(path.extension().string()) == ".ply" && metrology::IsRangeGridPly(path)) {
+    metrology::RangeGridReport report;
+    Mesh m = metrology::ReadRangeGridPly(path, grid, &report);
+    LogInfo(path.string(), ": range grid ", report.num_cols, " x ", report.num_rows, ", ",
+            report.num_vertices, " points, ", report.triangles, " triangles (",
+            report.skipped_discontinuity, " left out at depth discontinuities)");
+    return m;
+  }
+  Mesh m = metrology::ReadMesh(path);
+  if (m.triangles.empty()) {
+    PointSet points;
+    points.points = m.vertices;
+    points.source_path = path.string();
+    m = metrology::Triangulate(points);
+    LogInfo(path.string(), ": point cloud of ", points.size(), " points, triangulated into ",
+            m.NumTriangles(), " triangles over its best-fit plane");
+  } else {
+    LogInfo(path.string(), ": ", m.NumVertices(), " vertices, ", m.NumTriangles(), " triangles");
+  }
+  return m;
+}
+
+std::vector<Mesh> LevelsOfDetail(const Mesh& moving, const std::vector<size_t>& triangles) {
+  std::vector<Mesh> levels;
+  for (size_t t : triangles) {
+    metrology::SimplifyOptions so;
+    so.target_triangles = t == 0 ? moving.NumTriangles() : t;
+    levels.push_back(metrology::Simplify(moving, so));
+  }
+  return levels;
+}
+
+nlohmann::json ViewJson(const registration::ScanViewSpec& v) {
+  return {{"direction", {v.direction.x(), v.direction.y(), v.direction.z()}},
+          {"center", {v.center.x(), v.center.y(), v.center.z()}},
+          {"half_width", v.half_width}};
+}
+
+nlohmann::json LevelJson(const registration::ScanLevelReport& l) {
+  nlohmann::json views = nlohmann::json::array();
+  for (const registration::ScanViewSpec& v : l.views) views.push_back(ViewJson(v));
+  return {{"triangles", l.triangles},
+          {"pixels", l.pixels},
+          {"pixel_size", l.pixel_size},
+          {"trim_depth", l.trim_depth},
+          {"views", views},
+          {"evaluations", l.evaluations},
+          {"cost", l.cost},
+          {"residual_rms", l.residual_rms},
+          {"overlap_pixels", l.overlap_pixels},
+          {"trimmed_fraction", l.trimmed_fraction},
+          {"termination", l.termination},
+          {"converged", l.converged},
+          {"seconds", l.seconds},
+          {"fixed_from_moving", RigidJson(l.fixed_from_moving)}};
+}
+
+}  // namespace
+
+void RegisterScansOptions::Validate() const {
+  registration.Validate();
+  if (level_triangles.size() != registration.pixels.size())
+    throw InvalidInputError(Str("levels: ", level_triangles.size(), " levels of detail for ",
+                                registration.pixels.size(), " viewports"));
+  grid.Validate();
+}
+
+RegisterScansResult RegisterScanFiles(const RegisterScansOptions& options) {
+  options.Validate();
+  const Timer total;
+  RegisterScansResult r;
+  r.fixed = ReadSurface(options.fixed_path, options.grid);
+  r.moving = ReadSurface(options.moving_path, options.grid);
+  r.levels = LevelsOfDetail(r.moving, options.level_triangles);
+
+  render::EglContext context;
+  render::DepthRenderer renderer(context);
+  r.gl_renderer = context.Info().gl_renderer;
+  Rigid3d initial = options.initial_fixed_from_moving;
+  if (options.automatic_initial_guess) {
+    r.guess = registration::GuessScanPose(renderer, r.fixed, r.levels, options.registration);
+    initial = r.guess->fixed_from_moving;
+    LogInfo("automatic initial guess: ", r.guess->candidates_scored, " candidates scored, ",
+            r.guess->candidates_refined, " refined, overlap ", r.guess->best_score, ", ",
+            r.guess->seconds, " s");
+  }
+  r.registration =
+      registration::RegisterScans(renderer, r.fixed, r.levels, initial, options.registration);
+  r.seconds = total.Seconds();
+  return r;
+}
+
+nlohmann::json RegisterScansJson(const RegisterScansResult& result,
+                                 const RegisterScansOptions& options) {
+  const registration::ScanRegistrationResult& r = result.registration;
+  const int guess_evaluations = result.guess ? result.guess->evaluations : 0;
+  nlohmann::json level_json = nlohmann::json::array();
+  for (const registration::ScanLevelReport& l : r.levels) level_json.push_back(LevelJson(l));
+  nlohmann::json j;
+  j["registration"] = {{"fixed_from_moving", RigidJson(r.fixed_from_moving)},
+                       {"converged", r.converged},
+                       {"termination", r.termination},
+                       {"evaluations", r.evaluations + guess_evaluations},
+                       {"seconds", result.seconds},
+                       {"registration_seconds", r.seconds},
+                       {"overlap_fraction", r.overlap_fraction},
+                       {"residual_rms", r.residual_rms},
+                       {"trimmed_fraction", r.trimmed_fraction},
+                       {"spacing", r.spacing},
+                       {"levels", level_json}};
+  if (result.guess)
+    j["initial_guess"] = {{"fixed_from_moving", RigidJson(result.guess->fixed_from_moving)},
+                          {"candidates_scored", result.guess->candidates_scored},
+                          {"candidates_refined", result.guess->candidates_refined},
+                          {"overlap_fraction", result.guess->best_score},
+                          {"evaluations", result.guess->evaluations},
+                          {"seconds", result.guess->seconds}};
+  nlohmann::json level_counts = nlohmann::json::array();
+  for (const Mesh& m : result.levels) level_counts.push_back(m.NumTriangles());
+  j["options"] = {{"fixed", options.fixed_path.string()},
+                  {"moving", options.moving_path.string()},
+                  {"init", options.init_description},
+                  {"views", options.views_description},
+                  {"level_triangles", level_counts},
+                  {"pixels", options.registration.pixels},
+                  {"trim_spacings", options.registration.trim_spacings},
+                  {"max_views", options.registration.max_views},
+                  {"edge_factor", options.grid.max_edge_factor},
+                  {"renderer", result.gl_renderer}};
+  return j;
+}
+
+Mesh AlignedMovingMesh(const RegisterScansResult& result) {
+  Mesh aligned = result.moving;
+  aligned.Transform(result.registration.fixed_from_moving);
+  aligned.normals.clear();
+  return aligned;
+}
+
+}  // namespace lensqc::qc

@@ -1,0 +1,58 @@
+// The pipeline behind `lensqc register`: reads two surfaces (meshes, Stanford range-grid PLY or
+// point clouds), decimates the moving one into levels of detail, opens a GL context, optionally
+// guesses the start pose, registers by the depth buffer, and writes the result JSON and the
+// aligned mesh.
+#pragma once
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/mesh.h"
+#include "core/rigid3.h"
+#include "metrology/range_grid_ply.h"
+#include "registration/scan_registration.h"
+
+namespace lensqc::qc {
+
+struct RegisterScansOptions {
+  std::filesystem::path fixed_path;   // the fixed surface
+  std::filesystem::path moving_path;  // the moving surface
+  metrology::RangeGridOptions grid;   // how range-grid PLY files are triangulated
+  // Triangles of the moving surface's levels of detail, coarse to fine, one per entry of
+  // registration.pixels; 0: the full mesh.
+  std::vector<size_t> level_triangles = {3000, 10000, 30000, 0};
+  registration::ScanRegistrationOptions registration;  // viewports, trims, views
+  bool automatic_initial_guess = false;  // search the start pose (GuessScanPose)
+  Rigid3d initial_fixed_from_moving;     // the start pose when not searched (identity by default)
+  std::string init_description = "identity";  // how the start pose was given, for the JSON
+  std::string views_description = "auto";     // how the views were given, for the JSON
+
+  // Throws InvalidInputError naming the field if a value is out of range.
+  void Validate() const;
+};
+
+struct RegisterScansResult {
+  Mesh fixed, moving;        // as read (range grids and point clouds triangulated)
+  std::vector<Mesh> levels;  // the moving surface's levels of detail
+  std::optional<registration::ScanInitialGuessResult> guess;  // when searched
+  registration::ScanRegistrationResult registration;
+  std::string gl_renderer;  // the OpenGL renderer that drew the depth images
+  double seconds = 0;       // reading to result, wall clock
+};
+
+// Runs the pipeline. Throws InvalidInputError and IoError for bad options and files, RenderError
+// when no GL context opens.
+RegisterScansResult RegisterScanFiles(const RegisterScansOptions& options);
+
+// The RESULT.json document: "registration" (pose, figures, one entry per level), "initial_guess"
+// when searched, and "options" as resolved.
+nlohmann::json RegisterScansJson(const RegisterScansResult& result,
+                                 const RegisterScansOptions& options);
+
+// The moving surface transformed into the fixed surface's frame (normals dropped).
+Mesh AlignedMovingMesh(const RegisterScansResult& result);
+
+}  // namespace lensqc::qc

@@ -1,0 +1,85 @@
+// qc::RegisterScanFiles, the pipeline behind `lensqc register`, at library level: two synthetic
+// height-field meshes written to PLY with a known transform between them.
+#include "qc/register_scans.h"
+
+#include <gtest/gtest.h>
+
+#include "core/errors.h"
+#include "height_field.h"
+#include "metrology/mesh_io.h"
+#include "test_util.h"
+
+namespace lensqc {
+namespace {
+
+class RegisterScanFiles : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = testing::ScratchDir();
+    truth_ = Rigid3d::FromAxisAngle(Vec3(0.2, 1, 0.3), 0.3, Vec3(10, -2, 4));
+    metrology::WriteMesh(
+        testing::HeightFieldMesh(testing::FreeformHeight, -40, 15, -25, 25, 1.0),
+        dir_ / "fixed.ply");
+    Mesh moving = testing::HeightFieldMesh(testing::FreeformHeight, -15, 40, -25, 25, 1.0);
+    moving.Transform(truth_.Inverse());
+    metrology::WriteMesh(moving, dir_ / "moving.ply");
+    options_.fixed_path = dir_ / "fixed.ply";
+    options_.moving_path = dir_ / "moving.ply";
+    options_.level_triangles = {1000, 0};
+    options_.registration.pixels = {96, 192};
+    options_.registration.trim_spacings = {8, 3};
+  }
+  std::filesystem::path dir_;
+  Rigid3d truth_;
+  qc::RegisterScansOptions options_;
+};
+
+TEST_F(RegisterScanFiles, RecoversTheTransformFromANearbyStart) {
+  options_.initial_fixed_from_moving =
+      Rigid3d::FromAxisAngle(Vec3(1, 0, 0), 0.03, Vec3(0.8, -0.5, 0.6)) * truth_;
+  options_.init_description = "init.json";
+  const qc::RegisterScansResult r = qc::RegisterScanFiles(options_);
+  EXPECT_TRUE(testing::PosesNear(r.registration.fixed_from_moving, truth_, 100, 1000));
+  EXPECT_TRUE(r.registration.converged);
+  EXPECT_FALSE(r.guess.has_value());
+  ASSERT_EQ(r.levels.size(), 2u);
+  EXPECT_LE(r.levels[0].NumTriangles(), 1100u);
+  EXPECT_EQ(r.levels[1].NumTriangles(), r.moving.NumTriangles());
+  EXPECT_FALSE(r.gl_renderer.empty());
+
+  const nlohmann::json j = qc::RegisterScansJson(r, options_);
+  EXPECT_EQ(j.at("registration").at("levels").size(), 2u);
+  EXPECT_EQ(j.at("registration").at("evaluations").get<int>(), r.registration.evaluations);
+  EXPECT_EQ(j.at("options").at("init").get<std::string>(), "init.json");
+  EXPECT_EQ(j.at("options").at("views").get<std::string>(), "auto");
+  EXPECT_EQ(j.at("options").at("level_triangles")[1].get<size_t>(), r.moving.NumTriangles());
+  EXPECT_FALSE(j.contains("initial_guess"));
+
+  const Mesh aligned = qc::AlignedMovingMesh(r);
+  ASSERT_EQ(aligned.NumVertices(), r.moving.NumVertices());
+  EXPECT_TRUE(aligned.normals.empty());
+  EXPECT_LT((aligned.vertices[0] - truth_ * r.moving.vertices[0]).norm(), 0.2);
+}
+
+TEST_F(RegisterScanFiles, AutomaticGuessFromIdentity) {
+  options_.automatic_initial_guess = true;
+  options_.init_description = "auto";
+  const qc::RegisterScansResult r = qc::RegisterScanFiles(options_);
+  ASSERT_TRUE(r.guess.has_value());
+  EXPECT_TRUE(testing::PosesNear(r.registration.fixed_from_moving, truth_, 100, 1000));
+  const nlohmann::json j = qc::RegisterScansJson(r, options_);
+  EXPECT_EQ(j.at("registration").at("evaluations").get<int>(),
+            r.registration.evaluations + r.guess->evaluations);
+  EXPECT_GT(j.at("initial_guess").at("candidates_scored").get<int>(), 10);
+}
+
+TEST_F(RegisterScanFiles, LevelsMustMatchTheViewports) {
+  options_.level_triangles = {1000};
+  EXPECT_THROW(qc::RegisterScanFiles(options_), InvalidInputError);
+  options_.level_triangles = {1000, 0};
+  options_.moving_path = dir_ / "missing.ply";
+  EXPECT_THROW(qc::RegisterScanFiles(options_), IoError);
+}
+
+}  // namespace
+}  // namespace lensqc
