@@ -4,17 +4,40 @@ target_link_libraries(lensqc_test_main PUBLIC GTest::gtest lensqc_core)
 target_include_directories(lensqc_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
 include(GoogleTest)
-# lensqc_add_test(NAME SOURCES... LIBS ...)
+# Tests are listed when CTest runs (PRE_TEST), not after each link: a build never runs a test
+# program (under the sanitizers that start-up alone costs seconds per program).
+set(CMAKE_GTEST_DISCOVER_TESTS_DISCOVERY_MODE PRE_TEST)
+# One variable only: GoogleTest's discovery splits a property value at ';', so a second variable
+# (and every property after it) would be lost. The shared data is found as ../shared/data from
+# the working directory, the source root (tests/register/stanford_data.h).
+set(lensqc_test_environment "LENSQC_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+
+# lensqc_add_test(NAME SOURCES... LIBS ... [RENDERER_ONLY gtest-filter])
+# RENDERER_ONLY names (a GoogleTest filter, "Suite.*:Other.Test") the tests that only check what
+# Mesa's software rasteriser draws; they get the CTest label `renderer`, which the sanitizer run
+# leaves out (ctest -LE renderer). Tests of our own buffers, caches, handles and threads keep only
+# the label every test gets: the name of its program (ctest -L render_test).
 function(lensqc_add_test name)
-  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(ARG "" "RENDERER_ONLY" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE lensqc_test_main ${ARG_LIBS})
   lensqc_target_options(${name})
-  gtest_discover_tests(${name}
-    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
-    PROPERTIES ENVIRONMENT "LENSQC_SOURCE_DIR=${PROJECT_SOURCE_DIR};LENSQC_SHARED_DATA=${PROJECT_SOURCE_DIR}/../shared/data"
-    DISCOVERY_TIMEOUT 60)
+  set(common WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} DISCOVERY_TIMEOUT 60)
+  if(ARG_RENDERER_ONLY)
+    gtest_discover_tests(${name} ${common} TEST_FILTER "${ARG_RENDERER_ONLY}"
+      PROPERTIES ENVIRONMENT "${lensqc_test_environment}" LABELS "${name};renderer")
+    gtest_discover_tests(${name} ${common} TEST_FILTER "-${ARG_RENDERER_ONLY}"
+      PROPERTIES ENVIRONMENT "${lensqc_test_environment}" LABELS ${name})
+  else()
+    gtest_discover_tests(${name} ${common}
+      PROPERTIES ENVIRONMENT "${lensqc_test_environment}" LABELS ${name})
+  endif()
 endfunction()
+
+# No function over 150 lines in our sources (scripts/long_functions.sh). The allowed names are
+# being split on other branches; drop each from the list when it lands.
+add_test(NAME long_functions
+  COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/long_functions.sh --allow RunCheck,ReadPly,RefineExact)
 
 foreach(dir core nurbs metrology render registration register reports qc cli batch fuzz)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)

@@ -2,13 +2,20 @@
 # LENSQC_BUILD_FUZZERS=ON (clang, scripts/fuzz.sh): each links libFuzzer and fuzzes.
 # Otherwise (every ordinary build and CI): each links replay_main.cc and CTest replays its seed
 # corpus once, so harnesses and seeds keep compiling and passing.
+# The replay driver is compiled once and linked into every harness.
+if(NOT LENSQC_BUILD_FUZZERS)
+  add_library(lensqc_fuzz_replay STATIC replay_main.cc)
+  lensqc_target_options(lensqc_fuzz_replay)
+endif()
+
 function(lensqc_add_fuzzer name)
   cmake_parse_arguments(ARG "" "" "LIBS" ${ARGN})
   if(LENSQC_BUILD_FUZZERS)
     add_executable(${name}_fuzzer ${name}_fuzzer.cc)
     target_link_options(${name}_fuzzer PRIVATE -fsanitize=fuzzer)
   else()
-    add_executable(${name}_fuzzer ${name}_fuzzer.cc replay_main.cc)
+    add_executable(${name}_fuzzer ${name}_fuzzer.cc)
+    target_link_libraries(${name}_fuzzer PRIVATE lensqc_fuzz_replay)
     add_test(NAME fuzz_corpus_${name}
       COMMAND ${name}_fuzzer ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name})
     set_tests_properties(fuzz_corpus_${name} PROPERTIES TIMEOUT 120)
