@@ -38,7 +38,7 @@ class DepthRegistration : public ::testing::Test {
   std::unique_ptr<render::DepthRenderer> renderer_;
 };
 
-// PITFALLS' set-up: a freeform started 0.5 mm / 1 deg off; the depth stage alone must come within
+// The set-up the depth-stage variants were compared on: a freeform started 0.5 mm / 1 deg off; the depth stage alone must come within
 // the sag of its pixels and triangles of the ideal fit.
 TEST_F(DepthRegistration, FreeformFromHalfAMillimetreAndOneDegree) {
   const auto design = testing::TestFreeform();
