@@ -13,6 +13,14 @@ option(LENSQC_WERROR "Treat compiler warnings as errors (on in CI)" OFF)
 option(LENSQC_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(LENSQC_BUILD_BENCH "Build the benchmarks in bench/" ON)
 option(LENSQC_BUILD_FUZZERS "Link tests/fuzz with libFuzzer (clang, scripts/fuzz.sh)" OFF)
+# Precompiled CGAL headers (metrology/CMakeLists.txt): on for plain builds such as CI's fresh
+# clone, off by default under ccache, which would stop caching those files.
+if(CMAKE_CXX_COMPILER_LAUNCHER MATCHES "ccache")
+  set(lensqc_pch_default OFF)
+else()
+  set(lensqc_pch_default ON)
+endif()
+option(LENSQC_PRECOMPILED_HEADERS "Precompile the CGAL headers of lensqc_metrology" ${lensqc_pch_default})
 
 list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 include(Dependencies)
