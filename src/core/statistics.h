@@ -9,8 +9,10 @@ namespace lensqc {
 // (1 / Phi^-1(3/4)): for Gaussian data MadSigma estimates sigma.
 inline constexpr double kMadToSigma = 1.4826;
 
-// The median of `values` (the mean of the two middle values for an even count); NaN when empty.
-// NaNs in the input are not filtered: callers pass finite values.
+// The median of `values`; for an even count the upper of the two middle values (always an element
+// of the data, as the check's statistics, the triangulation spacing and the scan registration's
+// sampling step have used it). NaN when empty. NaNs in the input are not filtered: callers pass
+// finite values.
 double Median(std::vector<double> values);
 
 // The robust standard deviation kMadToSigma * median(|v - median(v)|); NaN when empty. If

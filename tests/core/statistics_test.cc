@@ -14,7 +14,7 @@ namespace {
 
 TEST(Median, OddEvenAndEmpty) {
   EXPECT_EQ(Median({3.0, 1.0, 2.0}), 2.0);
-  EXPECT_EQ(Median({4.0, 1.0, 3.0, 2.0}), 2.5);  // the mean of the two middle values
+  EXPECT_EQ(Median({4.0, 1.0, 3.0, 2.0}), 3.0);  // the upper of the two middle values
   EXPECT_EQ(Median({7.0}), 7.0);
   EXPECT_TRUE(std::isnan(Median({})));
 }
@@ -24,7 +24,7 @@ TEST(Median, DoesNotDependOnOrderAndIgnoresOutliers) {
   const double m = Median(v);
   std::reverse(v.begin(), v.end());
   EXPECT_EQ(Median(v), m);
-  EXPECT_EQ(m, 3.5);
+  EXPECT_EQ(m, 4.0);
 }
 
 TEST(MadSigma, EstimatesTheSigmaOfGaussianData) {
