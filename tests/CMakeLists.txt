@@ -8,15 +8,15 @@ include(GoogleTest)
 # program (under the sanitizers that start-up alone costs seconds per program).
 set(CMAKE_GTEST_DISCOVER_TESTS_DISCOVERY_MODE PRE_TEST)
 # One variable only: GoogleTest's discovery splits a property value at ';', so a second variable
-# (and every property after it) would be lost. The shared data is found as ../shared/data from
+# would be dropped. The shared data is found as ../shared/data from
 # the working directory, the source root (tests/register/stanford_data.h).
 set(lensqc_test_environment "LENSQC_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 
 # lensqc_add_test(NAME SOURCES... LIBS ... [RENDERER_ONLY gtest-filter])
 # RENDERER_ONLY names (a GoogleTest filter, "Suite.*:Other.Test") the tests that only check what
 # Mesa's software rasteriser draws; they get the CTest label `renderer`, which the sanitizer run
-# leaves out (ctest -LE renderer). Tests of our own buffers, caches, handles and threads keep only
-# the label every test gets: the name of its program (ctest -L render_test).
+# leaves out (ctest -LE renderer). Every other test is labelled with the name of its program
+# (ctest -L render_test). One label each: discovery splits a property value at ';'.
 function(lensqc_add_test name)
   cmake_parse_arguments(ARG "" "RENDERER_ONLY" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
@@ -25,7 +25,7 @@ function(lensqc_add_test name)
   set(common WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} DISCOVERY_TIMEOUT 60)
   if(ARG_RENDERER_ONLY)
     gtest_discover_tests(${name} ${common} TEST_FILTER "${ARG_RENDERER_ONLY}"
-      PROPERTIES ENVIRONMENT "${lensqc_test_environment}" LABELS "${name};renderer")
+      PROPERTIES ENVIRONMENT "${lensqc_test_environment}" LABELS renderer)
     gtest_discover_tests(${name} ${common} TEST_FILTER "-${ARG_RENDERER_ONLY}"
       PROPERTIES ENVIRONMENT "${lensqc_test_environment}" LABELS ${name})
   else()
