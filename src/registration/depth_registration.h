@@ -1,6 +1,8 @@
-// The depth-buffer stage (Labsik, Sturm, Greiner), in the variant PITFALLS.md measured 30x faster
-// and more accurate than the paper's: the FIXED design is tessellated and rendered ONCE per level
-// into a depth image (orthographic, looking down the optical axis over the clear aperture, near/far
+// The depth-buffer stage (Labsik, Sturm, Greiner), in a variant 30x faster per evaluation (0.045
+// against 1.5 ms at 256 px on llvmpipe) and more accurate (0.20 against 3.0 um largest error on a
+// PAL lens) than the paper's, which renders the triangulated measurement: the FIXED design is
+// tessellated and rendered ONCE per level into a depth image (orthographic, looking down the
+// optical axis over the clear aperture, near/far
 // fixed from both surfaces' bounds), and each evaluation transforms the MOVING measured points by
 // the candidate pose and looks their depth up bilinearly in that image:
 //   f(pose) = mean over points landing on the surface of (depth(T p) - image(T p))^2,

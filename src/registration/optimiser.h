@@ -1,8 +1,9 @@
 // Derivative-free minimisation of a 6-parameter pose functional with NLopt (Powell's family).
 // The functional is a black box (a depth-image distance has no usable derivatives), so the
 // optimisers are PRAXIS (Brent's form of Powell's direction-set method, the paper's choice),
-// BOBYQA (Powell's later trust-region method; PITFALLS measured it 2-3x cheaper and never failing)
-// and Nelder-Mead for comparison.
+// BOBYQA (Powell's later trust-region method: on a PAL lens of 2 824 points started 0.5 mm / 1 deg
+// and 2 mm / 3 deg off it needed 2-3x fewer evaluations than PRAXIS and never failed, where PRAXIS
+// failed 2 runs of 3) and Nelder-Mead for comparison.
 //
 // Parameters are those of pose_params.h: three quaternion components (about half a rotation angle
 // in rad) and three translations in mm. Steps and tolerances are given in physical units (rad,
