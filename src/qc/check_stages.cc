@@ -5,10 +5,12 @@
 #include <unordered_map>
 
 #include "core/errors.h"
+#include "core/neighbor_index.h"
+#include "core/parallel.h"
+#include "core/statistics.h"
 #include "core/log.h"
 #include "core/power.h"
 #include "metrology/jet_curvature.h"
-#include "metrology/neighbors.h"
 #include "metrology/probe.h"
 #include "registration/exact_refinement.h"
 
@@ -16,15 +18,6 @@ namespace lensqc::qc {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-constexpr double kMadToSigma = 1.4826;  // MAD of a normal distribution times this is its sigma
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return kNaN;
-  const size_t m = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + m, v.end());
-  return v[m];
-}
-
 // Sorted copy's value at quantile q in [0, 1] (nearest rank); NaN for an empty set.
 double Quantile(std::vector<double> v, double q) {
   if (v.empty()) return kNaN;
@@ -126,12 +119,9 @@ CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& p
 // ---- 2. Probe compensation -------------------------------------------------------------------
 
 PointSet CompensateWithJetNormals(const PointSet& centres, double probe_radius_mm, int jet_k) {
-  if (!(probe_radius_mm > 0)) return centres;
   metrology::JetOptions jo;
   jo.k = jet_k;
-  std::vector<Vec3> normals;
-  metrology::JetCurvature(centres.points, jo, &normals);
-  return metrology::CompensateProbe(centres, probe_radius_mm, normals);
+  return metrology::CompensateProbeWithJetNormals(centres, probe_radius_mm, jo);
 }
 
 // ---- 4. Deviation rounds ---------------------------------------------------------------------
@@ -149,9 +139,9 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
     }
   std::vector<uint8_t> outlier(positions.size(), 0);
   if (valid.size() <= kNeighbours) return outlier;
-  metrology::NeighborIndex index(pos);
+  NeighborIndex index(pos);
   std::vector<double> local(valid.size());
-  metrology::ParallelFor(valid.size(), [&](size_t begin, size_t end) {
+  ParallelFor(valid.size(), [&](size_t begin, size_t end) {
     std::vector<double> ring;
     for (size_t v = begin; v < end; ++v) {
       const auto nn = index.Nearest(pos[v], kNeighbours + 1);
@@ -254,7 +244,7 @@ Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& 
   std::vector<Vec3> points;
   points.reserve(xy_mm.size());
   for (const Vec2& p : xy_mm) points.emplace_back(p.x(), p.y(), 0.0);
-  metrology::NeighborIndex index(points);
+  NeighborIndex index(points);
   c.spacing_mm = options.spacing_mm;
   if (!(c.spacing_mm > 0)) {
     // The point spacing: the median distance to the 4th nearest neighbour. On a raster or a hex
@@ -262,7 +252,7 @@ Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& 
     // twice the step along them apart); on random points it covers 97 % of a uniformly sampled
     // area (a plain nearest-neighbour distance would cover half of it).
     std::vector<double> fourth(points.size());
-    metrology::ParallelFor(points.size(), [&](size_t begin, size_t end) {
+    ParallelFor(points.size(), [&](size_t begin, size_t end) {
       std::vector<double> d2;
       for (size_t i = begin; i < end; ++i) {
         index.Nearest(points[i], 5, &d2);
@@ -279,7 +269,7 @@ Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& 
   const double step = 2.0 * r / across;
   const double reach2 = c.spacing_mm * c.spacing_mm;
   std::vector<size_t> inside(static_cast<size_t>(across), 0), covered(static_cast<size_t>(across), 0);
-  metrology::ParallelFor(static_cast<size_t>(across), [&](size_t begin, size_t end) {
+  ParallelFor(static_cast<size_t>(across), [&](size_t begin, size_t end) {
     std::vector<double> d2;
     for (size_t row = begin; row < end; ++row) {
       const double y = -r + (static_cast<double>(row) + 0.5) * step;
@@ -547,9 +537,9 @@ ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
 
 double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k) {
   if (positions.size() < static_cast<size_t>(k + 1)) return kNaN;
-  metrology::NeighborIndex index(positions);
+  NeighborIndex index(positions);
   std::vector<double> diffs(positions.size());
-  metrology::ParallelFor(positions.size(), [&](size_t begin, size_t end) {
+  ParallelFor(positions.size(), [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) {
       const auto nn = index.Nearest(positions[i], k + 1);
       double sum = 0;

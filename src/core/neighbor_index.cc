@@ -1,12 +1,9 @@
-#include "metrology/neighbors.h"
+#include "core/neighbor_index.h"
 
 #include <algorithm>
-#include <exception>
-#include <mutex>
 #include <nanoflann.hpp>
-#include <thread>
 
-namespace lensqc::metrology {
+namespace lensqc {
 namespace {
 
 // nanoflann's dataset adaptor over a std::vector<Vec3>.
@@ -70,6 +67,13 @@ std::vector<uint32_t> NeighborIndex::Nearest(const Vec3& query,
   return indices;
 }
 
+uint32_t NeighborIndex::NearestOne(const Vec3& query) const {
+  uint32_t index = 0;
+  double d2 = 0;
+  impl_->tree.knnSearch(query.data(), 1, &index, &d2);
+  return index;
+}
+
 std::vector<uint32_t> NeighborIndex::WithinRadius(const Vec3& query, double radius_mm) const {
   std::vector<std::pair<uint32_t, double>> matches;
   // nanoflann compares squared distances with <; nudge so that the radius is inclusive.
@@ -82,33 +86,4 @@ std::vector<uint32_t> NeighborIndex::WithinRadius(const Vec3& query, double radi
   return out;
 }
 
-void ParallelFor(size_t n, const std::function<void(size_t, size_t)>& body, size_t max_threads) {
-  if (n == 0) return;
-  const size_t hw =
-      max_threads > 0 ? max_threads : std::max(1u, std::thread::hardware_concurrency());
-  const size_t threads = std::min(hw, std::max<size_t>(1, n / 256));
-  if (threads <= 1) {
-    body(0, n);
-    return;
-  }
-  std::exception_ptr first_error;
-  std::mutex mutex;
-  std::vector<std::thread> pool;
-  const size_t chunk = (n + threads - 1) / threads;
-  for (size_t t = 0; t < threads; ++t) {
-    const size_t begin = t * chunk, end = std::min(n, begin + chunk);
-    if (begin >= end) break;
-    pool.emplace_back([&, begin, end] {
-      try {
-        body(begin, end);
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mutex);
-        if (!first_error) first_error = std::current_exception();
-      }
-    });
-  }
-  for (auto& th : pool) th.join();
-  if (first_error) std::rethrow_exception(first_error);
-}
-
-}  // namespace lensqc::metrology
+}  // namespace lensqc
