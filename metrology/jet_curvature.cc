@@ -11,7 +11,8 @@
 
 #include "core/errors.h"
 #include "core/log.h"
-#include "metrology/neighbors.h"
+#include "core/neighbor_index.h"
+#include "core/parallel.h"
 
 namespace lensqc::metrology {
 namespace {

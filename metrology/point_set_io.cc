@@ -15,12 +15,15 @@
 #include <system_error>
 
 #include "core/errors.h"
+#include "core/text.h"
+#include "core/statistics.h"
 #include "core/input_file.h"
 #include "core/log.h"
 #include "core/text_lines.h"
 #include "core/timer.h"
 #include "core/atomic_file.h"
-#include "metrology/neighbors.h"
+#include "core/neighbor_index.h"
+#include "core/parallel.h"
 #include "metrology/ply_header.h"
 
 namespace lensqc::metrology {
@@ -28,11 +31,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string Lower(std::string_view s) {
-  std::string out(s);
-  for (char& c : out) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return out;
-}
 
 std::string_view Trim(std::string_view s) {
   while (!s.empty() && (s.front() == ' ' || s.front() == '\t' || s.front() == '\r'))
@@ -181,15 +179,15 @@ void ReadCsv(const std::string& data,
   // A column named twice (any case) would make "which x" depend on the order: an error.
   for (size_t i = 0; i < num_columns; ++i)
     for (size_t j = 0; j < i; ++j)
-      if (!fields[i].empty() && Lower(fields[i]) == Lower(fields[j]))
+      if (!fields[i].empty() && AsciiLower(fields[i]) == AsciiLower(fields[j]))
         throw InvalidInputError(AtLine(path, header_line,
                                        Str("CSV column '", Excerpt(fields[i]), "' appears twice (",
                                            "columns ", j + 1, " and ", i + 1, ")")));
   for (int a = 0; a < 3; ++a) {
-    const std::string want = Lower(options.csv_columns[a]);
+    const std::string want = AsciiLower(options.csv_columns[a]);
     size_t found = num_columns;
     for (size_t i = 0; i < num_columns; ++i)
-      if (Lower(fields[i]) == want) {
+      if (AsciiLower(fields[i]) == want) {
         found = i;
         break;
       }
@@ -396,7 +394,7 @@ void ReadPly(const std::string& data, const std::string& path, PointSet* out,
 }
 
 PointFormat FormatFromExtension(const fs::path& path) {
-  const std::string ext = Lower(path.extension().string());
+  const std::string ext = AsciiLower(path.extension().string());
   if (ext == ".xyz" || ext == ".txt" || ext == ".asc") return PointFormat::kXyz;
   if (ext == ".csv") return PointFormat::kCsv;
   if (ext == ".ply") return PointFormat::kPly;
@@ -412,12 +410,6 @@ std::string FirstLines(const std::vector<long>& lines) {
   return s;
 }
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  const auto mid = v.begin() + static_cast<long>(v.size() / 2);
-  std::nth_element(v.begin(), mid, v.end());
-  return *mid;
-}
 
 void Warn(PointSetReport* report, const std::string& message) {
   LogWarning(message);
@@ -427,7 +419,7 @@ void Warn(PointSetReport* report, const std::string& message) {
 }  // namespace
 
 LengthUnit ParseLengthUnit(const std::string& text) {
-  const std::string t = Lower(text);
+  const std::string t = AsciiLower(text);
   if (t == "um" || t == "µm" || t == "micrometre" || t == "micron") return LengthUnit::kMicrometre;
   if (t == "mm") return LengthUnit::kMillimetre;
   if (t == "m") return LengthUnit::kMetre;
@@ -541,9 +533,9 @@ void CheckPointSet(const PointSet& set,
     }
     if (nn[i] > 0) spacings.push_back(nn[i]);
   }
-  report->median_spacing_mm = Median(spacings);
+  report->median_spacing_mm = spacings.empty() ? 0.0 : Median(spacings);
   if (n > static_cast<size_t>(k)) {
-    report->far_threshold_mm = options.far_factor * Median(kth);
+    report->far_threshold_mm = options.far_factor * (kth.empty() ? 0.0 : Median(kth));
     for (size_t i = 0; i < n; ++i)
       if (report->far_threshold_mm > 0 && kth[i] > report->far_threshold_mm) {
         report->far_indices.push_back(i);

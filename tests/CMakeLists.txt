@@ -34,10 +34,9 @@ function(lensqc_add_test name)
   endif()
 endfunction()
 
-# No function over 150 lines in our sources (scripts/long_functions.sh). The allowed names are
-# being split on other branches; drop each from the list when it lands.
+# No function over 150 lines in our sources (scripts/long_functions.sh), none allowed.
 add_test(NAME long_functions
-  COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/long_functions.sh --allow RunCheck,ReadPly,RefineExact)
+  COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/long_functions.sh)
 
 foreach(dir core nurbs metrology render registration register reports qc cli batch fuzz)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)

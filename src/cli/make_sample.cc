@@ -28,6 +28,17 @@ Rigid3d RandomMisplacement(uint64_t seed, double shift_mm, double tilt_deg, doub
   return Rigid3d::FromAxisAngle(Vec3::UnitZ(), rotate_z_deg * M_PI / 180, Vec3::Zero()) * tilt;
 }
 
+// The measured.xyz header: how it was made, and the settings line of what a measuring machine's
+// program knows about its measurement, read back by the check (metrology/point_file_settings.h)
+// when no option overrides it.
+std::string MeasuredHeader(const nurbs::SampleDesignSpec& design, const metrology::MeasurementSpec& m) {
+  std::string settings = Str("aperture_mm=", m.aperture_diameter_mm, " probe_radius_mm=", m.probe_radius_mm);
+  if (design.kind == nurbs::SampleDesignKind::kProgressive)
+    settings += Str(" refractive_index=", design.refractive_index);
+  return Str("lensqc make-sample --kind ", nurbs::ToString(design.kind), " --seed ", m.seed,
+             ": probe ball centres (mm), machine frame\n", settings);
+}
+
 nlohmann::json DesignJson(const nurbs::SampleDesignSpec& s) {
   nlohmann::json j = {{"kind", nurbs::ToString(s.kind)}, {"blank_diameter_mm", s.blank_diameter_mm}};
   switch (s.kind) {
@@ -145,14 +156,7 @@ int RunMakeSample(const std::vector<std::string>& argv) {
 
   nurbs::WriteDesign(*surface, out / "design.step");
   if (!args.GetFlag("no-iges")) nurbs::WriteDesign(*surface, out / "design.iges");
-  // The settings line: what a measuring machine's program knows about its measurement, read back
-  // by the check (metrology/point_file_settings.h) when no option overrides it.
-  std::string settings = Str("aperture_mm=", m.aperture_diameter_mm, " probe_radius_mm=", m.probe_radius_mm);
-  if (design.kind == nurbs::SampleDesignKind::kProgressive)
-    settings += Str(" refractive_index=", design.refractive_index);
-  metrology::WriteXyz(sm.centres, out / "measured.xyz",
-                      Str("lensqc make-sample --kind ", nurbs::ToString(design.kind), " --seed ",
-                          m.seed, ": probe ball centres (mm), machine frame\n", settings));
+  metrology::WriteXyz(sm.centres, out / "measured.xyz", MeasuredHeader(design, m));
 
   double sum2 = 0, sum2_clean = 0, lo = INFINITY, hi = -INFINITY;
   size_t outliers = 0;

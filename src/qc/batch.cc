@@ -20,6 +20,7 @@
 #include "core/log.h"
 #include "core/text_lines.h"
 #include "core/parallel.h"
+#include "core/text.h"
 #include "core/timer.h"
 #include "metrology/triangulate.h"
 #include "qc/json_io.h"
@@ -69,10 +70,6 @@ std::vector<std::string> SplitCsvLine(const std::string& line, const std::string
   return fields;
 }
 
-std::string Lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
 
 // JSON has no NaN or infinity: write null.
 nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
@@ -355,7 +352,7 @@ std::vector<ManifestEntry> ReadManifest(const fs::path& csv_path) {
       continue;
     }
     ManifestEntry e = ReadManifestEntry(*header, fields, path, n, base);
-    const auto [it, fresh] = seen.emplace(Lower(e.lens_id), n);
+    const auto [it, fresh] = seen.emplace(AsciiLower(e.lens_id), n);
     if (!fresh)
       throw InvalidInputError(AtLine(path, n, Str("duplicate lens id '", e.lens_id,
                                                   "' (first at line ", it->second, ")")));
@@ -385,8 +382,8 @@ std::vector<ManifestEntry> ReadLensFolder(const fs::path& dir) {
     } catch (const InvalidInputError& err) {
       throw InvalidInputError(f.string() + ": " + err.what());
     }
-    if (!seen.emplace(Lower(e.lens_id), e.lens_id).second)
-      throw InvalidInputError(Str(f.string(), ": lens id differs from '", seen[Lower(e.lens_id)],
+    if (!seen.emplace(AsciiLower(e.lens_id), e.lens_id).second)
+      throw InvalidInputError(Str(f.string(), ": lens id differs from '", seen[AsciiLower(e.lens_id)],
                                   "' only in case"));
     auto pick = [&](const std::vector<std::string>& names) {
       std::vector<fs::path> found;
@@ -667,6 +664,40 @@ void WriteIndex(const BatchResult& b, const BatchOptions& options, const std::st
 
 }  // namespace
 
+namespace {
+
+// Every lens id is a safe folder name, unique ignoring case, and every lens's options are valid,
+// before any lens runs.
+void ValidateLenses(const std::vector<ManifestEntry>& lenses, const BatchOptions& options) {
+  std::set<std::string> ids;
+  for (const ManifestEntry& e : lenses) {
+    ValidateLensId(e.lens_id);
+    if (!ids.insert(AsciiLower(e.lens_id)).second)
+      throw InvalidInputError(Str("duplicate lens id '", e.lens_id, "'"));
+    OptionsForEntry(e, options.defaults).Validate();
+  }
+}
+
+// The counts of the summary line from the lenses' statuses and verdicts.
+void CountOutcomes(BatchResult& b) {
+  for (const BatchLensResult& l : b.lenses) {
+    switch (l.status) {
+      case LensStatus::kChecked: ++b.checked; break;
+      case LensStatus::kSkipped: ++b.skipped; break;
+      case LensStatus::kNotRun: ++b.not_run; continue;
+    }
+    switch (l.record.verdict) {
+      case Verdict::kPass: ++b.pass; break;
+      case Verdict::kFail: ++b.fail; break;
+      case Verdict::kIndeterminate: ++b.indeterminate; break;
+      case Verdict::kError: ++b.errors; break;
+    }
+  }
+  b.stopped = b.not_run > 0;
+}
+
+}  // namespace
+
 BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOptions& options,
                      const ProgressCallback& progress) {
   options.Validate();
@@ -678,15 +709,7 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   if (b.jobs > cores) b.jobs_capped_from = b.jobs, b.jobs = cores;
   b.jobs = std::max(1, std::min<int>(b.jobs, static_cast<int>(std::max<size_t>(lenses.size(), 1))));
   b.reuse_older_results = options.reuse_older_results;
-  {
-    std::set<std::string> ids;
-    for (const ManifestEntry& e : lenses) {
-      ValidateLensId(e.lens_id);
-      if (!ids.insert(Lower(e.lens_id)).second)
-        throw InvalidInputError(Str("duplicate lens id '", e.lens_id, "'"));
-      OptionsForEntry(e, options.defaults).Validate();
-    }
-  }
+  ValidateLenses(lenses, options);
   b.db_path = options.db_path.empty() ? options.out_dir / "history.sqlite" : options.db_path;
   RefuseOutputsOverInputs(lenses, options, b.db_path);
   EnsureDirectory(options.out_dir);
@@ -808,20 +831,7 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   if (fatal) std::rethrow_exception(fatal);
 
   b.designs_prepared = designs.Prepared();
-  for (const BatchLensResult& l : b.lenses) {
-    switch (l.status) {
-      case LensStatus::kChecked: ++b.checked; break;
-      case LensStatus::kSkipped: ++b.skipped; break;
-      case LensStatus::kNotRun: ++b.not_run; continue;
-    }
-    switch (l.record.verdict) {
-      case Verdict::kPass: ++b.pass; break;
-      case Verdict::kFail: ++b.fail; break;
-      case Verdict::kIndeterminate: ++b.indeterminate; break;
-      case Verdict::kError: ++b.errors; break;
-    }
-  }
-  b.stopped = b.not_run > 0;
+  CountOutcomes(b);
   const std::string scale_line = WriteThumbnails(b, options, b.jobs);
   WriteSummaries(b, options);
   WriteIndex(b, options, scale_line);

@@ -102,7 +102,7 @@ struct CheckOptions {
   // Placement against a fixture (issue 13); no fixture: no placement figures or criteria.
   std::filesystem::path fixture_path;   // {"design_from_machine": 4x4} (mm)
   std::string hold;                     // "rx,ry,rz,tx,ty,tz" subset held at the fixture's values
-  std::vector<double> prp_mm;           // prism reference point [x, y] (mm); empty: the origin
+  std::vector<double> prp_mm = {0.0, 0.0};  // prism reference point [x, y] (mm, design frame)
   // Placement limits; NaN ("off") disables one. axis_deg 0: the ANSI Z80.1-2015 axis table by
   // the design's cylinder at the PRP (none below 0.12 D).
   double axis_deg = 0.0;

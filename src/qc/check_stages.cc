@@ -111,7 +111,7 @@ CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& p
       throw InvalidInputError("--hold needs --fixture: the held components are the fixture's");
     in.hold = registration::ParseHeldDofs(options.hold, "--hold");
   }
-  if (!(options.prp_mm.empty() || options.prp_mm.size() == 2))
+  if (options.prp_mm.size() != 2)
     throw InvalidInputError(Str("--prp-mm takes two numbers X,Y (mm), got ", options.prp_mm.size()));
   return in;
 }

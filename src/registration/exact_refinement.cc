@@ -10,19 +10,11 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/statistics.h"
 #include "core/timer.h"
 
 namespace lensqc::registration {
 namespace {
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  const size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + mid, v.end());
-  double m = v[mid];
-  if (v.size() % 2 == 0) m = 0.5 * (m + *std::max_element(v.begin(), v.begin() + mid));
-  return m;
-}
 
 double RobustWeight(RobustKernel kernel, double r, double scale, const ExactRefinementOptions& o) {
   const double a = std::abs(r);
@@ -168,10 +160,7 @@ class Lineariser {
       residuals.push_back(f.signed_distance_mm);
     }
     if (valid.empty()) return lin;
-    const double med = Median(residuals);
-    std::vector<double> dev(residuals.size());
-    for (size_t k = 0; k < residuals.size(); ++k) dev[k] = std::abs(residuals[k] - med);
-    lin.scale_um = std::max(options_.min_robust_scale_um, 1.4826 * Median(dev) * 1e3);
+    lin.scale_um = std::max(options_.min_robust_scale_um, MadSigma(residuals) * 1e3);
     Accumulate(feet, valid, residuals, lin);
     return lin;
   }

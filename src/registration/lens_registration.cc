@@ -158,7 +158,12 @@ RegistrationResult RegisterLens(const ExactSurface& design,
   result.undetermined = exact.undetermined;
   result.standard_uncertainty = exact.standard_uncertainty;
   result.seconds = total.Seconds();
-  LogInfo(result.BriefReport());
+  // One line at the default level (a check's error must stand out as its last stderr line); the
+  // stages' figures with --verbose.
+  const std::string report = result.BriefReport();
+  const size_t eol = report.find('\n');
+  LogInfo(report.substr(0, eol));
+  if (eol != std::string::npos) LogDebug(report.substr(eol + 1));
   return result;
 }
 

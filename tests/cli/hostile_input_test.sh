@@ -412,7 +412,7 @@ grep -q '"pv_um": 50.0' "$tmp/out-again/result.json" && grep -q '"rms_um": 19.0'
   ok "options read back from result.json" || bad "options not read back from result.json"
 { printf '\357\273\277x,y,z\n'; points | awk '{ print $1 "," $2 "," $3 }'; } >"$tmp/bom.csv"
 run point-csv-bom 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$tmp/bom.csv" \
-  --probe-radius 1 --out "$tmp/out-csvbom"
+  --probe-radius 1 --aperture-mm 60 --out "$tmp/out-csvbom"
 { printf '\357\273\2771 2 x\n'; } >"$tmp/bomfield.xyz"
 check_case bom-then-bad-field "bomfield.xyz:1: field 3 ('x') is not a number" "$tmp/bomfield.xyz"
 # A column named twice in a point CSV.
@@ -421,7 +421,7 @@ check_case csv-column-twice "twice.csv:1: CSV column 'x' appears twice" "$tmp/tw
 # CR-only line ends (old Mac, some instrument exports) are line ends, not "only 1 points".
 points | awk '{ printf "%s\r", $0 }' >"$tmp/cr.xyz"
 run cr-only-lines 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$tmp/cr.xyz" \
-  --probe-radius 1 --out "$tmp/out-cr"
+  --probe-radius 1 --aperture-mm 60 --out "$tmp/out-cr"
 grep -q '"points_read": 2821' "$tmp/out-cr/result.json" && ok "CR-only file: every point read" || bad "CR-only file: points lost"
 # The unknown-extension hint names what works (there is no option to choose a format).
 points >"$tmp/points.dat"

@@ -6,7 +6,8 @@
 
 #include "common/analytic_surfaces.h"
 #include "core/errors.h"
-#include "metrology/neighbors.h"
+#include "core/neighbor_index.h"
+#include "core/parallel.h"
 #include "test_util.h"
 
 namespace lensqc::metrology {

@@ -52,7 +52,7 @@ double NumberInRange(const OptionSpec& s, double avoid, bool integer) {
 // Test values of rows whose generic one (below) would not be valid; empty while none needs one.
 const std::map<std::string, json> kTestValues = {
     {"prp_mm", json::array({1.5, -2.0})},  // a point: two numbers
-    {"hold", "rz,tx"},                     // a valid subset of E's components
+    {"hold", "rz"},                        // a valid subset of E's components
 };
 
 // A valid non-default value of the row, as JSON.
@@ -195,7 +195,7 @@ TEST(OptionTable, EveryOptionRoundTripsThroughEveryEntryPoint) {
   }
   EXPECT_GE(cli, 17u);
   EXPECT_GE(manifest, 16u);
-  EXPECT_EQ(tolerance, 6u);
+  EXPECT_EQ(tolerance, 10u);  // 4 surface and power limits, 4 placement limits, 2 uncertainties
 }
 
 TEST(OptionTable, NamedFieldsReachTheirStructMembers) {
