@@ -174,6 +174,10 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
     cv::line(cell, {static_cast<int>(o.x()), static_cast<int>(o.y()) - 6},
              {static_cast<int>(o.x()), static_cast<int>(o.y()) + 6}, kInk, 1);
   }
+  if (!p.points.empty())
+    MarkReferencePoints(ImageView{cell.data, cell.cols, cell.rows, cell.step, true},
+                        MapFrame{scale, Vec2(c.x(), c.y()), Vec2(area.x + side / 2.0, area.y + side / 2.0)},
+                        p.points);
   const int bar_px = static_cast<int>(std::lround(10.0 * scale));
   const int by = area.y + side + 14;
   cv::line(cell, {area.x, by}, {area.x + bar_px, by}, kInk, 2);

@@ -13,6 +13,7 @@
 #include "core/mesh.h"
 #include "reports/colormap.h"
 #include "reports/placement_panel.h"
+#include "reports/reference_panel.h"
 #include "reports/zernike_chart.h"
 
 namespace lensqc::reports {
@@ -27,6 +28,7 @@ struct MapPanel {
   Palette palette = Palette::kViridis;
   double iso_step = 0.0;       // iso-lines every iso_step units; 0 draws none
   std::vector<double> marks;   // values marked across the colour bar (tolerance limits)
+  std::vector<MapMark> points;  // places marked on the map (reference points and their zones)
 };
 
 // A histogram of values with optional marks (tolerance limits).

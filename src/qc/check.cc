@@ -361,7 +361,8 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
       ro.standard = options.standard;
       ro.lens_type = options.lens_type;
       r.reference_power = ComputeReferencePower(*in.reference_points, surface, field, power,
-                                                options.refractive_index, ro);
+                                                options.refractive_index, ro, &r.corridor,
+                                                0.45 * in.aperture_mm);
       clock.Lap("reference_points");
     }
     const std::vector<Vec3> zone_positions = power.zone_positions;

@@ -219,8 +219,10 @@ struct CheckResult {
   std::optional<Placement> lens_placement;
   // The probe radius the ball centres fit best, against the one given (issue 13).
   std::optional<ProbeRadiusDiagnostic> probe_radius_fit;
-  // Power at the reference points (issue 14), when reference points were given.
+  // Power at the reference points (issue 14), when reference points were given; for a
+  // progressive lens also the corridor profile along the meridian through FC (or DRP).
   std::optional<ReferencePowerResult> reference_power;
+  std::optional<reports::CorridorProfile> corridor;
   // The design surface checked against (for outputs that need it: the correction grid).
   std::shared_ptr<const ExactSurface> design_surface;
 

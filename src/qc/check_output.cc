@@ -256,7 +256,7 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
   page.columns = 3;
 
   reports::MapPanel dmap{"deviation from design (um)", "um", &mesh, dev, dev_range,
-                         reports::Palette::kDiverging, 0.0, dev_marks};
+                         reports::Palette::kDiverging, 0.0, dev_marks, {}};
   page.panels.push_back(dmap);
   std::vector<double> hist_values;
   for (size_t i = 0; i < r.deviation_um.size(); ++i)
@@ -294,13 +294,13 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
   const std::vector<double> measured_s = field(r.measured_mean_sphere_dpt, true);
   const reports::ValueRange s_range = reports::CommonRange({&design_s, &measured_s}, 0.5, false, 0.25);
   page.panels.push_back(reports::MapPanel{"design mean sphere (D)", "D", &mesh, design_s, s_range,
-                                          reports::Palette::kViridis, 0.25, {}});
+                                          reports::Palette::kViridis, 0.25, {}, {}});
   page.panels.push_back(reports::MapPanel{"measured mean sphere (D)", "D", &mesh, measured_s,
-                                          s_range, reports::Palette::kViridis, 0.25, {}});
+                                          s_range, reports::Palette::kViridis, 0.25, {}, {}});
   // A power-deviation map: symmetric scale reaching past the tolerance, its band marked.
   auto deviation_map = [&](const std::string& title, const std::vector<double>& all, double limit) {
     reports::MapPanel panel{title, "D", &mesh, field(all, true), {}, reports::Palette::kDiverging,
-                            0.0, {}};
+                            0.0, {}, {}};
     panel.range = reports::CommonRange({&panel.values}, 0.5, true, 0.1);
     if (std::isfinite(limit)) {
       panel.range.max = std::max(panel.range.max, 1.2 * limit);
@@ -352,6 +352,17 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
     page.panels.push_back(iso);
   }
   if (r.lens_placement) page.panels.push_back(reports::PlacementPanel{PanelDataOf(*r.lens_placement)});
+  if (r.reference_power) {
+    // Every map shows where the reference points and their zones are.
+    const std::vector<reports::MapMark> marks = ReferenceMapMarks(*r.reference_power);
+    for (reports::Panel& panel : page.panels)
+      if (auto* map = std::get_if<reports::MapPanel>(&panel)) map->points = marks;
+  }
+  if (r.corridor) {
+    const reports::Image plot = reports::RenderCorridorProfile(*r.corridor);
+    page.panels.push_back(reports::ImagePanel{"corridor profile (meridian through FC)", plot.width,
+                                              plot.height, plot.rgb});
+  }
   if (r.reference_power) {
     const reports::Image table = reports::RenderReferenceTable(ReferenceTableOf(*r.reference_power));
     page.panels.push_back(

@@ -520,7 +520,9 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
 ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
                                            const ExactSurface& design, const DeviationField& field,
                                            const PowerField& power, double refractive_index,
-                                           const ReferencePowerOptions& options) {
+                                           const ReferencePowerOptions& options,
+                                           std::optional<reports::CorridorProfile>* corridor,
+                                           double half_span_mm) {
   std::vector<Vec3> good, feet;
   for (size_t i = 0; i < field.size(); ++i)
     if (std::isfinite(field.deviation_um[i]) && !field.is_outlier[i]) {
@@ -530,7 +532,11 @@ ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
   const PointPowerInput input{&good, &feet, &design, refractive_index};
   const SiteErrors sites =
       SiteErrorsFromCurvatures(power.site_xy, power.site_measured, power.site_design, refractive_index);
-  return EvaluateReferencePoints(points, input, sites, options);
+  ReferencePowerResult result = EvaluateReferencePoints(points, input, sites, options);
+  if (corridor && options.lens_type == LensType::kProgressive && (points.fc_mm || points.drp_mm) &&
+      half_span_mm > 0)
+    *corridor = CorridorProfileOf(result, input, -half_span_mm, half_span_mm, 0.5);
+  return result;
 }
 
 // ---- 8. Uncertainty --------------------------------------------------------------------------

@@ -200,10 +200,13 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
 
 // Power at the reference points and in the zones around DRP and NRP (issue 14), with the
 // standard's criteria. The fits use the good points (on the design, not outliers).
+// For a progressive lens (and `corridor` given) also the corridor profile over |y| <= `half_span_mm`.
 ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
                                            const ExactSurface& design, const DeviationField& field,
                                            const PowerField& power, double refractive_index,
-                                           const ReferencePowerOptions& options);
+                                           const ReferencePowerOptions& options,
+                                           std::optional<reports::CorridorProfile>* corridor = nullptr,
+                                           double half_span_mm = 0);
 
 // ---- 8. Uncertainty --------------------------------------------------------------------------
 

@@ -500,7 +500,7 @@ TEST(Thumbnail, WritesTheMapAloneAtTheGivenSize) {
   Mesh mesh;
   mesh.vertices = {Vec3(-1, -1, 0), Vec3(1, -1, 0), Vec3(1, 1, 0), Vec3(-1, 1, 0)};
   mesh.triangles = {{0, 1, 2}, {0, 2, 3}};
-  reports::MapPanel p{"d", "um", &mesh, {-1, 0, 1, 0}, {-1, 1}, reports::Palette::kDiverging, 0, {}};
+  reports::MapPanel p{"d", "um", &mesh, {-1, 0, 1, 0}, {-1, 1}, reports::Palette::kDiverging, 0, {}, {}};
   reports::WriteMapThumbnailPng(p, 40, dir / "t.png");
   const std::string png = ReadText(dir / "t.png");
   ASSERT_GT(png.size(), 24u);

@@ -63,7 +63,7 @@ TEST(Page, WritesAReadablePngWithMapsHistogramAndText) {
   Page page;
   page.title = "test page";
   page.header_lines = {"line one"};
-  page.panels.push_back(MapPanel{"ramp", "D", &mesh, values, {-3, 3}, Palette::kDiverging, 0.5, {1.0}});
+  page.panels.push_back(MapPanel{"ramp", "D", &mesh, values, {-3, 3}, Palette::kDiverging, 0.5, {1.0}, {}});
   page.panels.push_back(HistogramPanel{"hist", "um", values, {-3, 3}, 30, Palette::kDiverging, {-1, 1}});
   page.panels.push_back(TextPanel{"figures", {{"RMS", "1.0 um"}}});
   const auto path = testing::ScratchDir() / "page.png";
@@ -83,7 +83,7 @@ TEST(Page, WritesAReadablePngWithMapsHistogramAndText) {
 TEST(Page, MismatchedValuesAreRejected) {
   const Mesh mesh = Grid(2, 1.0);
   Page page;
-  page.panels.push_back(MapPanel{"bad", "D", &mesh, {1.0}, {0, 1}, Palette::kViridis, 0, {}});
+  page.panels.push_back(MapPanel{"bad", "D", &mesh, {1.0}, {0, 1}, Palette::kViridis, 0, {}, {}});
   EXPECT_THROW(WritePagePng(page, testing::ScratchDir() / "x.png"), InvalidInputError);
 }
 
