@@ -216,6 +216,64 @@ reports::Rgb VerdictColour(Verdict v) {
 
 std::string Short(const std::string& hash) { return hash.substr(0, 12); }
 
+// The report's statistics panel: the deviation figures over the aperture, without outliers.
+reports::TextPanel StatisticsPanel(const CheckResult& r) {
+  const DeviationStats& s = r.deviation;
+  reports::TextPanel stats{"statistics (aperture, without outliers)", {}};
+  stats.rows = {{"points used / read", Str(r.points_used, " / ", r.points_read)},
+                {"aperture covered", Fixed(100.0 * r.coverage.fraction, 1) + " % of " +
+                                         Fixed(r.coverage.aperture_mm, 1) + " mm (" +
+                                         Fixed(r.coverage.covered_area_mm2, 0) + " mm2)"},
+                {"outliers excluded", Str(r.outliers)},
+                {"RMS", Fixed(s.rms_um, 3) + " um"},
+                {"PV", Fixed(s.pv_um, 3) + " um"},
+                {"mean / std", Fixed(s.mean_um, 3) + " / " + Fixed(s.std_um, 3) + " um"},
+                {"min / max", Fixed(s.min_um, 3) + " / " + Fixed(s.max_um, 3) + " um"},
+                {"95 % of |d| below", Fixed(s.p95_abs_um, 3) + " um"},
+                {"sagitta error", Fixed(r.form.sagitta_error_um, 3) + " um"},
+                {"irregularity PV / RMS",
+                 Fixed(r.form.irregularity_pv_um, 3) + " / " + Fixed(r.form.irregularity_rms_um, 3) + " um"},
+                {"mean sphere dev. P95 / max",
+                 Fixed(r.power.mean_sphere_p95_abs_dpt, 3) + " / " + Fixed(r.power.mean_sphere_max_abs_dpt, 3) + " D"},
+                {"cylinder dev. P95 / max",
+                 Fixed(r.power.cylinder_p95_abs_dpt, 3) + " / " + Fixed(r.power.cylinder_max_abs_dpt, 3) + " D"},
+                {"noise (1 sigma)", Fixed(r.noise_um, 3) + " um"},
+                {"guard band U: PV / RMS / power",
+                 Fixed(r.uncertainty_um, 3) + " / " + Fixed(r.rms_uncertainty_um, 3) + " um / " +
+                     Fixed(r.power_uncertainty_dpt, 3) + " D"}};
+  return stats;
+}
+
+// The registration panel: convergence, each stage's cost, and the placement it found.
+reports::TextPanel RegistrationPanel(const CheckResult& r) {
+  const auto& reg = r.registration;
+  reports::TextPanel regp{"registration (design_from_measurement)", {}};
+  regp.rows.push_back({"converged", reg.converged ? "yes" : ("no: " + reg.termination)});
+  for (const auto& st : reg.stages)
+    regp.rows.push_back({st.name, Str(st.evaluations, " evals, ", Fixed(st.residual_rms_um, 3),
+                                      " um RMS, ", Fixed(st.seconds, 3), " s")});
+  regp.rows.push_back({"residual RMS", Fixed(reg.residual_rms_um, 3) + " um"});
+  regp.rows.push_back({"decentration", Fixed(r.placement.decentration_mm.x(), 3) + ", " +
+                                           Fixed(r.placement.decentration_mm.y(), 3) + " mm"});
+  regp.rows.push_back({"tilt", Fixed(r.placement.tilt_arcmin, 2) + " arcmin"});
+  regp.rows.push_back({"rotation about axis", Fixed(r.placement.rotation_about_axis_deg, 3) + " deg"});
+  regp.rows.push_back({"undetermined directions", Str(reg.undetermined.size(),
+                                                      reg.undetermined.empty() ? "" : " (held)")});
+  regp.rows.push_back({"check time", Fixed(r.seconds, 3) + " s"});
+  return regp;
+}
+
+// The verdict panel: every criterion against its limit and guard band, and the warnings.
+reports::TextPanel CriteriaPanel(const CheckResult& r) {
+  reports::TextPanel crit{"verdict: " + std::string(ToString(r.verdict)), {}};
+  for (const auto& c : r.criteria)
+    crit.rows.push_back({c.name, Str(Fixed(c.value, 3), " vs ", Fixed(c.limit, 3), " (U ",
+                                     Fixed(c.uncertainty, 3), "): ", ToString(c.verdict))});
+  crit.rows.push_back({"rule (ISO 14253-1)", "v<=L-U pass, v>L+U fail"});
+  for (const auto& w : r.warnings) crit.rows.push_back({"warning", w.substr(0, 48)});
+  return crit;
+}
+
 void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
   // The map geometry: the compensated points in the design frame, triangulated (non-outliers).
   PointSet pts;
@@ -265,30 +323,7 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
   page.panels.push_back(reports::HistogramPanel{"histogram of deviations", "um", hist_values,
                                                 dev_range, 40, reports::Palette::kDiverging,
                                                 dev_marks});
-  const DeviationStats& s = r.deviation;
-  reports::TextPanel stats{"statistics (aperture, without outliers)", {}};
-  stats.rows = {{"points used / read", Str(r.points_used, " / ", r.points_read)},
-                {"aperture covered", Fixed(100.0 * r.coverage.fraction, 1) + " % of " +
-                                         Fixed(r.coverage.aperture_mm, 1) + " mm (" +
-                                         Fixed(r.coverage.covered_area_mm2, 0) + " mm2)"},
-                {"outliers excluded", Str(r.outliers)},
-                {"RMS", Fixed(s.rms_um, 3) + " um"},
-                {"PV", Fixed(s.pv_um, 3) + " um"},
-                {"mean / std", Fixed(s.mean_um, 3) + " / " + Fixed(s.std_um, 3) + " um"},
-                {"min / max", Fixed(s.min_um, 3) + " / " + Fixed(s.max_um, 3) + " um"},
-                {"95 % of |d| below", Fixed(s.p95_abs_um, 3) + " um"},
-                {"sagitta error", Fixed(r.form.sagitta_error_um, 3) + " um"},
-                {"irregularity PV / RMS",
-                 Fixed(r.form.irregularity_pv_um, 3) + " / " + Fixed(r.form.irregularity_rms_um, 3) + " um"},
-                {"mean sphere dev. P95 / max",
-                 Fixed(r.power.mean_sphere_p95_abs_dpt, 3) + " / " + Fixed(r.power.mean_sphere_max_abs_dpt, 3) + " D"},
-                {"cylinder dev. P95 / max",
-                 Fixed(r.power.cylinder_p95_abs_dpt, 3) + " / " + Fixed(r.power.cylinder_max_abs_dpt, 3) + " D"},
-                {"noise (1 sigma)", Fixed(r.noise_um, 3) + " um"},
-                {"guard band U: PV / RMS / power",
-                 Fixed(r.uncertainty_um, 3) + " / " + Fixed(r.rms_uncertainty_um, 3) + " um / " +
-                     Fixed(r.power_uncertainty_dpt, 3) + " D"}};
-  page.panels.push_back(stats);
+  page.panels.push_back(StatisticsPanel(r));
 
   const std::vector<double> design_s = field(r.design_mean_sphere_dpt, true);
   const std::vector<double> measured_s = field(r.measured_mean_sphere_dpt, true);
@@ -312,28 +347,8 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
   page.panels.push_back(
       deviation_map("mean sphere: measured - design (D)", ds, tol.mean_sphere_dpt));
   page.panels.push_back(deviation_map("cylinder: measured - design (D)", dc, tol.cylinder_dpt));
-  const auto& reg = r.registration;
-  reports::TextPanel regp{"registration (design_from_measurement)", {}};
-  regp.rows.push_back({"converged", reg.converged ? "yes" : ("no: " + reg.termination)});
-  for (const auto& st : reg.stages)
-    regp.rows.push_back({st.name, Str(st.evaluations, " evals, ", Fixed(st.residual_rms_um, 3),
-                                      " um RMS, ", Fixed(st.seconds, 3), " s")});
-  regp.rows.push_back({"residual RMS", Fixed(reg.residual_rms_um, 3) + " um"});
-  regp.rows.push_back({"decentration", Fixed(r.placement.decentration_mm.x(), 3) + ", " +
-                                           Fixed(r.placement.decentration_mm.y(), 3) + " mm"});
-  regp.rows.push_back({"tilt", Fixed(r.placement.tilt_arcmin, 2) + " arcmin"});
-  regp.rows.push_back({"rotation about axis", Fixed(r.placement.rotation_about_axis_deg, 3) + " deg"});
-  regp.rows.push_back({"undetermined directions", Str(reg.undetermined.size(),
-                                                      reg.undetermined.empty() ? "" : " (held)")});
-  regp.rows.push_back({"check time", Fixed(r.seconds, 3) + " s"});
-  page.panels.push_back(regp);
-  reports::TextPanel crit{"verdict: " + std::string(ToString(r.verdict)), {}};
-  for (const auto& c : r.criteria)
-    crit.rows.push_back({c.name, Str(Fixed(c.value, 3), " vs ", Fixed(c.limit, 3), " (U ",
-                                     Fixed(c.uncertainty, 3), "): ", ToString(c.verdict))});
-  crit.rows.push_back({"rule (ISO 14253-1)", "v<=L-U pass, v>L+U fail"});
-  for (const auto& w : r.warnings) crit.rows.push_back({"warning", w.substr(0, 48)});
-  page.panels.push_back(crit);
+  page.panels.push_back(RegistrationPanel(r));
+  page.panels.push_back(CriteriaPanel(r));
   // The lens-level stages: the form's Zernike terms, the reference points' table.
   if (r.zernike) page.panels.push_back(reports::ZernikePanel{reports::MakeZernikeChart(*r.zernike)});
   if (r.iso10110) {
