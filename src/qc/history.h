@@ -42,6 +42,9 @@ struct HistoryRecord {
   std::string design_path, measured_path;  // as given (absolute)
   std::string options_json;                // resolved options without the paths and lens id
                                            // (registration options included)
+  // Who and where (--station, --operator, --job, --generator or the manifest's columns); "" when
+  // not given. Not part of the key: the same lens checked at two stations is the same check.
+  std::string station, operator_name, job, generator;
   Verdict verdict = Verdict::kError;
   std::string reason;                      // why the verdict (or why the lens could not be checked)
   double rms_um = kUnset, pv_um = kUnset;  // deviation statistics; NaN for an error
