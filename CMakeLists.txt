@@ -12,6 +12,8 @@ endif()
 option(LENSQC_WERROR "Treat compiler warnings as errors (on in CI)" OFF)
 option(LENSQC_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(LENSQC_BUILD_BENCH "Build the benchmarks in bench/" ON)
+# AddressSanitizer and UndefinedBehaviorSanitizer on every target (CI's one build: scripts/test.sh).
+option(LENSQC_SANITIZE "Build with -fsanitize=address,undefined (no recovery from UB)" OFF)
 option(LENSQC_BUILD_FUZZERS "Link tests/fuzz with libFuzzer (clang, scripts/fuzz.sh)" OFF)
 # Precompiled CGAL headers (metrology/CMakeLists.txt): on for plain builds such as CI's fresh
 # clone, off by default under ccache, which would stop caching those files.
@@ -21,6 +23,12 @@ else()
   set(lensqc_pch_default ON)
 endif()
 option(LENSQC_PRECOMPILED_HEADERS "Precompile the CGAL headers of lensqc_metrology" ${lensqc_pch_default})
+
+if(LENSQC_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 include(Dependencies)

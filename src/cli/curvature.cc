@@ -8,6 +8,7 @@
 #include "cli/common.h"
 #include "core/power.h"
 #include "metrology/point_set_io.h"
+#include "metrology/point_file_settings.h"
 #include "qc/curvature_maps.h"
 
 namespace lensqc::cli {
@@ -33,8 +34,14 @@ int RunCurvature(const std::vector<std::string>& argv) {
       .Option("face", "K", "force face K (0-based) instead of the selection rule")
       .Option("measured", "FILE", "measured points (.xyz, .csv, .ply)")
       .Option("units", "U", "unit of the measured coordinates: um, mm or m", "mm")
-      .Option("probe-radius", "MM", "probe ball radius to compensate (0: surface points)", "0")
-      .Option("index", "N", "refractive index (1.5, 1.53, 1.586, 1.6, 1.67, 1.74 or any)", "1.5")
+      .Option("probe-radius", "MM",
+              "probe ball radius to compensate (0: surface points; auto: the point file's "
+              "probe_radius_mm comment, else 0)",
+              "auto")
+      .Option("index", "N",
+              "refractive index (1.5, 1.53, 1.586, 1.6, 1.67, 1.74 or any; auto: the point "
+              "file's refractive_index comment, else 1.5)",
+              "auto")
       .Option("map", "M", "mean, cylinder, gauss or all", "all")
       .Option("iso-step", "D", "iso-line step of the power maps in dioptres (0: none)", "0.25")
       .Option("aperture-mm", "D", "limit the design map to this diameter (0: whole face)", "0")
@@ -56,15 +63,22 @@ int RunCurvature(const std::vector<std::string>& argv) {
     if (!(o.design_chord_mm > 0)) throw UsageError("option --chord-mm must be positive");
     o.design_aperture_mm = args.GetDouble("aperture-mm");
   }
+  // What the point file declares (`# probe_radius_mm=1 refractive_index=1.53`) fills an auto
+  // radius or index, as in `check`.
+  metrology::PointFileSettings settings;
   if (args.Has("measured")) {
     o.measured_path = args.Get("measured");
+    settings = metrology::ReadPointFileSettings(o.measured_path);
     o.read.unit = metrology::ParseLengthUnit(args.Get("units"));
-    o.probe_radius_mm = args.GetDouble("probe-radius");
+    o.probe_radius_mm = args.Get("probe-radius") == "auto" ? settings.probe_radius_mm.value_or(0.0)
+                                                           : args.GetDouble("probe-radius");
     if (o.probe_radius_mm < 0) throw UsageError("option --probe-radius must not be negative");
     o.jet_k = args.GetInt("k");
     o.jet_degree = args.GetInt("degree");
   }
-  o.refractive_index = args.GetDouble("index");
+  o.refractive_index = args.Get("index") == "auto"
+                           ? settings.refractive_index.value_or(kDefaultIndex)
+                           : args.GetDouble("index");
   ValidateRefractiveIndex(o.refractive_index);
   o.iso_step_dpt = args.GetDouble("iso-step");
   if (o.iso_step_dpt < 0) throw UsageError("option --iso-step must not be negative");

@@ -257,30 +257,36 @@ PreparedDesign PrepareDesign(const CheckOptions& options) {
   return p;
 }
 
-CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared,
+CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
                      render::DepthRenderer* renderer) {
   CheckResult r;
-  r.options = options;
+  r.options = given;
   const Timer total;
   StageClock clock(r.stage_seconds);
   try {
-    options.Validate();
-    r.lens_id = options.lens_id.empty() ? options.measured_path.stem().string() : options.lens_id;
+    given.Validate();
+    r.lens_id = given.lens_id.empty() ? DefaultLensId(given.measured_path) : given.lens_id;
 
     // 1. Inputs. Without a batch's shared levels, the depth-buffer levels are tessellated on a
     //    second thread while the measurement is read and compensated (they need none of it).
     PreparedDesign own;
-    if (!prepared) prepared = &(own = ReadDesignOnly(options));
+    if (!prepared) prepared = &(own = ReadDesignOnly(given));
     std::future<registration::DesignLevels> levels_future;
-    if (!prepared->depth_levels && DepthStageOn(options))
-      levels_future = std::async(std::launch::async, [&options, surface = prepared->design->surface] {
-        return registration::TessellateDesignLevels(*surface, options.registration.depth_buffer);
+    if (!prepared->depth_levels && DepthStageOn(given))
+      levels_future = std::async(std::launch::async, [&given, surface = prepared->design->surface] {
+        return registration::TessellateDesignLevels(*surface, given.registration.depth_buffer);
       });
     r.face_index = prepared->design->face_index;
     r.design_surface = prepared->design->surface;
     r.design_sha256 = prepared->sha256;
     clock.Lap("read_design");
-    const CheckInputs in = ReadCheckInputs(options, *prepared);
+    const CheckInputs in = ReadCheckInputs(given, *prepared);
+    // From here on the options are those used: the probe radius and index resolved.
+    const ResolvedOptions resolved = ResolvePointFileOptions(given, in.settings, in.source_name);
+    const CheckOptions& options = resolved.options;
+    r.options = options;
+    r.probe_radius_source = resolved.probe_radius_source;
+    r.refractive_index_source = resolved.refractive_index_source;
     r.measurement_sha256 = in.measurement_sha256;
     r.warnings = in.warnings;
     r.points_read = in.centres.size();

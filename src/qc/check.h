@@ -71,9 +71,14 @@ struct CheckOptions {
   std::filesystem::path measured_path;  // XYZ, CSV or PLY point set
   std::optional<int> face;              // design face; unset: nurbs' selection rule
   metrology::LengthUnit units = metrology::LengthUnit::kMillimetre;  // of the point file
-  double probe_radius_mm = 0.0;         // probe ball radius; 0: points are surface points
-  double refractive_index = 1.5;        // for surface power
-  std::string lens_id;                  // free text for reports; empty: the measurement's name
+  // Probe ball radius; 0: the points are surface points. NaN (auto): the point file's
+  // `probe_radius_mm` comment, else 0. A check resolves it (CheckResult::options holds the value
+  // used, CheckResult::probe_radius_source says where it came from).
+  double probe_radius_mm = kUnset;
+  // Refractive index for surface power. NaN (auto): the point file's `refractive_index`
+  // comment, else kDefaultIndex (core/power.h).
+  double refractive_index = kUnset;
+  std::string lens_id;                  // free text for reports; empty: DefaultLensId
   Tolerances tolerances;                // limits of the verdict
   double aperture_mm = 0.0;             // clear aperture diameter about the design axis; 0: the
                                         // design's (DesignApertureMm)
@@ -174,6 +179,9 @@ struct CheckResult {
   std::string reason;  // why the lens could not be checked, or what decided the verdict
   std::string lens_id;
   std::string design_sha256, measurement_sha256;
+  // Where options.probe_radius_mm and options.refractive_index came from, in words ("the
+  // option", "measured.xyz's probe_radius_mm comment", "the default").
+  std::string probe_radius_source, refractive_index_source;
   int face_index = 0;
   size_t points_read = 0, points_used = 0, outliers = 0, outside_aperture = 0, off_design = 0;
   registration::RegistrationResult registration;

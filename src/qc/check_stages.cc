@@ -8,6 +8,7 @@
 #include "core/neighbor_index.h"
 #include "core/parallel.h"
 #include "core/statistics.h"
+#include "core/text.h"
 #include "core/log.h"
 #include "core/power.h"
 #include "metrology/jet_curvature.h"
@@ -88,12 +89,13 @@ CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& p
         ") is ", ratio >= 10 ? Str(ratio, " times") : Str("1/", 1.0 / ratio, " of"),
         " the design's ", design_extent_mm, " mm, which suggests a unit mix-up: check --units"));
   in.settings = metrology::ReadPointFileSettings(options.measured_path);
+  in.source_name = options.measured_path.filename().string();
   if (options.aperture_mm > 0) {
     in.aperture_mm = options.aperture_mm;
     in.aperture_source = "the aperture option";
   } else if (in.settings.aperture_mm) {
     in.aperture_mm = *in.settings.aperture_mm;
-    in.aperture_source = options.measured_path.filename().string() + "'s aperture_mm comment";
+    in.aperture_source = in.source_name + "'s aperture_mm comment";
   } else {
     in.aperture_mm = DesignApertureMm(*in.design);
     in.aperture_source = "the design's face";
@@ -117,6 +119,45 @@ CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& p
 }
 
 // ---- 2. Probe compensation -------------------------------------------------------------------
+
+std::string DefaultLensId(const std::filesystem::path& measured_path) {
+  // Names that say what the file is rather than which lens it is.
+  static const char* const kGeneric[] = {
+      "measured", "measurement", "measure", "points", "point", "pointcloud", "cloud", "scan",
+      "data", "lens", "surface", "probe", "centres", "centers", "xyz", "back", "front",
+      "result", "output", "out", "file", "export", "sample"};
+  const std::string stem = measured_path.stem().string();
+  const std::string lower = AsciiLower(stem);
+  const bool generic =
+      std::find(std::begin(kGeneric), std::end(kGeneric), lower) != std::end(kGeneric);
+  if (!generic) return stem;
+  const std::string folder = std::filesystem::absolute(measured_path).parent_path().filename().string();
+  return folder.empty() ? stem : folder;
+}
+
+ResolvedOptions ResolvePointFileOptions(const CheckOptions& given,
+                                        const metrology::PointFileSettings& settings,
+                                        const std::string& file_name) {
+  ResolvedOptions r{given, "the option", "the option"};
+  auto resolve = [&](double& value, const std::optional<double>& declared, double fallback,
+                     const char* key, std::string& source) {
+    if (!std::isnan(value)) return;
+    if (declared) {
+      value = *declared;
+      source = Str(file_name, "'s ", key, " comment");
+    } else {
+      value = fallback;
+      source = "the default";
+    }
+  };
+  resolve(r.options.probe_radius_mm, settings.probe_radius_mm, 0.0, "probe_radius_mm",
+          r.probe_radius_source);
+  resolve(r.options.refractive_index, settings.refractive_index, kDefaultIndex,
+          "refractive_index", r.refractive_index_source);
+  LogInfo("probe radius ", r.options.probe_radius_mm, " mm (from ", r.probe_radius_source,
+          "), refractive index ", r.options.refractive_index, " (from ", r.refractive_index_source, ")");
+  return r;
+}
 
 PointSet CompensateWithJetNormals(const PointSet& centres, double probe_radius_mm, int jet_k) {
   metrology::JetOptions jo;

@@ -37,6 +37,7 @@ struct CheckInputs {
   std::string measurement_sha256;
   std::vector<std::string> warnings;     // for the result: duplicates, far points, reader's
   metrology::PointFileSettings settings;  // what the point file declares in its comments
+  std::string source_name;                // the point file's name, for messages ("measured.xyz")
   std::optional<ReferencePoints> reference_points;  // options.reference_points_path, read
   std::optional<Rigid3d> design_from_machine;       // options.fixture_path, read
   registration::HeldDofs hold;                      // options.hold, parsed (needs the fixture)
@@ -55,6 +56,25 @@ double DesignApertureMm(const nurbs::Design& design);
 // Throws InvalidInputError for a measurement that cannot be checked: too few points, no area,
 // or an extent that contradicts its unit by 10x or more against the design (naming --units).
 CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& prepared);
+
+// The lens id a check gives a measurement when none is set: the file's stem, unless that is a
+// generic name a machine writes for every lens ("measured", "scan", "points", ...: see the .cc),
+// then the name of the folder it is in ("job42/measured.xyz" -> "job42").
+std::string DefaultLensId(const std::filesystem::path& measured_path);
+
+// The options a check runs with: `given` with an auto (NaN) probe radius and refractive index
+// taken from the point file's comments (`# probe_radius_mm=1 refractive_index=1.53`), else their
+// defaults (0 mm: surface points; kDefaultIndex). A value given as an option always
+// wins. The sources are in words for the log and result.json.
+struct ResolvedOptions {
+  CheckOptions options;
+  std::string probe_radius_source;      // "the option", "<file>'s probe_radius_mm comment", ...
+  std::string refractive_index_source;
+};
+// `file_name` names the point file in the sources ("measured.xyz").
+ResolvedOptions ResolvePointFileOptions(const CheckOptions& given,
+                                        const metrology::PointFileSettings& settings,
+                                        const std::string& file_name);
 
 // ---- 2. Probe compensation before registration -----------------------------------------------
 
