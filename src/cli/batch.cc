@@ -61,8 +61,8 @@ class ProgressReporter {
     line << "\r\033[K[" << std::string(filled, '#') << std::string(kWidth - filled, '.') << "] "
          << p.done << "/" << p.total << "  " << std::fixed << std::setprecision(1)
          << p.lenses_per_minute << " lenses/min  left " << Duration(p.eta_seconds)
-         << "  failures " << p.failed + p.errors;
-    if (p.errors) line << " (" << p.errors << " not checkable)";
+         << "  fail " << p.failed << ", indeterminate " << p.indeterminate;
+    if (p.errors) line << ", not checkable " << p.errors;
     if (p.skipped) line << "  skipped " << p.skipped;
     std::cerr << line.str() << std::flush;
     drawn_ = true;

@@ -385,18 +385,33 @@ std::vector<ManifestEntry> ReadLensFolder(const fs::path& dir) {
     if (!seen.emplace(AsciiLower(e.lens_id), e.lens_id).second)
       throw InvalidInputError(Str(f.string(), ": lens id differs from '", seen[AsciiLower(e.lens_id)],
                                   "' only in case"));
-    auto pick = [&](const std::vector<std::string>& names) {
-      std::vector<fs::path> found;
-      for (const std::string& name : names)
-        if (fs::exists(f / name, ec)) found.push_back(f / name);
-      if (found.size() > 1)
-        throw InvalidInputError(Str(f.string(), ": several candidate files (",
-                                    found[0].filename().string(), ", ",
-                                    found[1].filename().string(), "): keep one"));
-      return found.empty() ? f / names.front() : found.front();
+    // The candidates of one file in groups of preference: two of one group are ambiguous; a
+    // later group is only taken when no earlier one is there.
+    auto pick = [&](const std::vector<std::vector<std::string>>& groups) {
+      std::optional<fs::path> chosen;
+      for (const std::vector<std::string>& names : groups) {
+        std::vector<fs::path> found;
+        for (const std::string& name : names)
+          if (fs::exists(f / name, ec)) found.push_back(f / name);
+        if (found.size() > 1)
+          throw InvalidInputError(Str(f.string(), ": several candidate files (",
+                                      found[0].filename().string(), ", ",
+                                      found[1].filename().string(), "): keep one"));
+        if (found.empty()) continue;
+        if (!chosen) {
+          chosen = found.front();
+        } else {
+          LogWarning(f.string(), ": ", chosen->filename().string(), " and ",
+                     found.front().filename().string(), " both present: using ",
+                     chosen->filename().string());
+        }
+      }
+      return chosen ? *chosen : f / groups.front().front();
     };
-    e.design = pick({"design.step", "design.stp", "design.iges", "design.igs"});
-    e.measured = pick({"measured.xyz", "measured.csv", "measured.ply"});
+    // STEP before IGES: STEP states its length unit and carries the exact B-rep; IGES is the
+    // older exchange format of the same surface.
+    e.design = pick({{"design.step", "design.stp"}, {"design.iges", "design.igs"}});
+    e.measured = pick({{"measured.xyz", "measured.csv", "measured.ply"}});
     entries.push_back(std::move(e));
   }
   if (entries.empty()) throw InvalidInputError(dir.string() + ": no lens folders in it");
@@ -804,7 +819,8 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
       ++state.done;
       if (l.status == LensStatus::kSkipped) ++state.skipped;
       else ++state.checked;
-      if (l.record.verdict == Verdict::kFail || l.record.verdict == Verdict::kIndeterminate) ++state.failed;
+      if (l.record.verdict == Verdict::kFail) ++state.failed;
+      if (l.record.verdict == Verdict::kIndeterminate) ++state.indeterminate;
       if (l.record.verdict == Verdict::kError) ++state.errors;
       state.elapsed_seconds = check_timer.Seconds();
       state.lenses_per_minute =

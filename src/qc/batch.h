@@ -55,7 +55,9 @@ std::vector<ManifestEntry> ReadManifest(const std::filesystem::path& csv_path);
 // design.stp, design.iges or design.igs) and one measurement (measured.xyz, measured.csv or
 // measured.ply), in name order. A subfolder without them still becomes a lens (it is reported as
 // not checkable, with the missing file named). Throws IoError if DIR is unreadable;
-// InvalidInputError for an unsafe folder name, several candidate files, or no subfolders.
+// InvalidInputError for an unsafe folder name, several candidate files of one kind (design.step
+// and design.stp, or two measurements), or no subfolders. A STEP design is taken before an IGES
+// one beside it, with a warning in the log.
 std::vector<ManifestEntry> ReadLensFolder(const std::filesystem::path& dir);
 
 // Throws InvalidInputError with a clear message unless `id` is a safe folder name: 1 to 64 of
@@ -113,7 +115,8 @@ struct BatchProgress {
   size_t total = 0;        // lenses in the batch
   size_t done = 0;         // checked + skipped so far
   size_t checked = 0, skipped = 0;
-  size_t failed = 0;       // fail or indeterminate so far
+  size_t failed = 0;         // verdict fail so far
+  size_t indeterminate = 0;  // verdict indeterminate so far
   size_t errors = 0;       // could not be checked so far
   double elapsed_seconds = 0;
   double lenses_per_minute = 0;  // checked lenses per minute of elapsed time

@@ -216,6 +216,10 @@ void AdoptFinalFit(const DeviationField& field, registration::RegistrationResult
                                   : "final least-squares fit did not converge: " + fit.message;
   reg.standard_uncertainty = fit.standard_uncertainty;
   reg.undetermined = fit.undetermined;
+  const Vec6& u = reg.standard_uncertainty;
+  LogDebug("final least-squares fit (the figures of result.json): residual RMS ",
+           reg.residual_rms_um, " um, standard uncertainty: rotation x y z ", u[0], " ", u[1], " ",
+           u[2], " urad, translation x y z ", u[3], " ", u[4], " ", u[5], " um");
 }
 
 // The per-point arrays and counts of the result.

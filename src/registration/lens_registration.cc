@@ -38,7 +38,7 @@ std::string RegistrationResult::BriefReport() const {
   }
   for (const UndeterminedDirection& d : undetermined)
     out << "  undetermined (held at the initial guess): " << d.description << "\n";
-  out << "  standard uncertainty: rotation x y z " << standard_uncertainty[0] << " "
+  out << "  standard uncertainty of this registration (a check refits after it): rotation x y z " << standard_uncertainty[0] << " "
       << standard_uncertainty[1] << " " << standard_uncertainty[2] << " urad, translation x y z "
       << standard_uncertainty[3] << " " << standard_uncertainty[4] << " " << standard_uncertainty[5]
       << " um";
