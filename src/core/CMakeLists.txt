@@ -8,6 +8,7 @@ add_library(lensqc_core
   parallel.cc
   power.cc
   rigid3.cc
+  spc.cc  # control charts and capability for `lensqc trend` (issue 19)
   statistics.cc
   text.cc
   # Form language (issue 15): Zernike fit, ISO 10110-5 figures, DCS sag-grid files.
