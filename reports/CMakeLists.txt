@@ -3,6 +3,7 @@ add_library(lensqc_reports
   csv.cc
   index_html.cc
   page.cc
+  trend_charts.cc  # lensqc trend: control charts, yield (issue 19)
   zernike_chart.cc  # the form's Zernike bar chart (issue 15)
   reference_panel.cc  # power at the reference points (issue 14)
   placement_panel.cc  # fixture placement (issue 13)

@@ -1,0 +1,44 @@
+// lensqc trend: SPC control charts, capability and yield from a QC history (qc/trend.h).
+#include <iostream>
+
+#include "cli/commands.h"
+#include "core/errors.h"
+#include "qc/trend.h"
+
+namespace lensqc::cli {
+
+int RunTrend(const std::vector<std::string>& argv) {
+  Args args("trend",
+            "Reads a QC history (the database batch writes) and writes, into --out, per group\n"
+            "and criterion (pv_um, rms_um, mean_sphere_p95_dpt, cylinder_p95_dpt and the\n"
+            "lens-level figures of summary.csv) an individuals / moving-range control chart\n"
+            "(charts/*.png, rule breaks in red), capability.csv (group, criterion, n, mean, s,\n"
+            "cp, cpk, pp, ppk; group 'all' for the whole selection; from 25 lenses on),\n"
+            "yield.png (yield per day, reasons for failure) and trend.html linking them.\n"
+            "A lens checked again with the same files counts once (its latest check).");
+  args.Option("db", "PATH", "history database (a batch's OUT/history.sqlite)")
+      .Option("out", "DIR", "output folder (created)")
+      .Option("by", "KEY", "groups: design, station, generator or day", "design")
+      .Option("since", "DATE", "first day (YYYY-MM-DD, UTC) of the checks taken")
+      .Option("until", "DATE", "last day (YYYY-MM-DD, UTC) of the checks taken");
+  AddLoggingOptions(args);
+  if (!args.Parse(argv)) return kExitOk;
+  ApplyLoggingOptions(args);
+  if (!args.Has("db")) throw UsageError("trend needs --db PATH");
+  if (!args.Has("out")) throw UsageError("trend needs --out DIR");
+  qc::TrendOptions options;
+  options.db = args.Get("db");
+  options.out_dir = args.Get("out");
+  options.by = qc::ParseTrendGrouping(args.Get("by"), "--by");
+  options.since = args.Get("since");
+  options.until = args.Get("until");
+  const qc::TrendResult r = qc::RunTrend(options);
+  std::cout << r.lenses << " lenses in " << r.groups.size() - 1 << " groups by "
+            << ToString(options.by) << " (" << r.rows_read << " history rows, "
+            << r.rows_superseded << " older checks of the same files left out)\n  "
+            << r.charts_written << " control charts, capability " << r.capability_csv.string()
+            << ", yield " << r.yield_png.string() << "\n  " << r.html.string() << "\n";
+  return kExitOk;
+}
+
+}  // namespace lensqc::cli
