@@ -1,0 +1,16 @@
+# lensqc trend (issue 19). A fixture makes one 60-lens history with a real batch (about a
+# minute); the tests read it: capability.csv against an independent computation from the batch's
+# summary.csv, trend.html in headless Chromium (skips, exit 77, without chromium), bad input.
+set(trend_fixture ${CMAKE_CURRENT_BINARY_DIR}/trend_history)
+add_test(NAME trend_history
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/make_history.sh $<TARGET_FILE:lensqc> ${trend_fixture})
+set_tests_properties(trend_history PROPERTIES TIMEOUT 400 FIXTURES_SETUP trend_history)
+add_test(NAME trend_capability
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/capability_test.sh $<TARGET_FILE:lensqc> ${trend_fixture})
+add_test(NAME trend_chromium
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/chromium_test.sh $<TARGET_FILE:lensqc> ${trend_fixture})
+add_test(NAME trend_errors
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/errors_test.sh $<TARGET_FILE:lensqc> ${trend_fixture})
+set_tests_properties(trend_capability trend_chromium trend_errors PROPERTIES
+  TIMEOUT 180 FIXTURES_REQUIRED trend_history)
+set_tests_properties(trend_chromium PROPERTIES SKIP_RETURN_CODE 77)
