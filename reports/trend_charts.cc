@@ -195,7 +195,10 @@ void WriteControlChartPng(const ControlChartPlot& plot, int width, int height,
   std::string off_scale;
   const Panel p = IndividualsRange(plot, i_area, off_scale);
   DrawIndividuals(img, plot, p, scale);
-  if (!off_scale.empty()) Text(img, "tolerance " + off_scale, left + 6, top + 16, scale, kTolerance);
+  if (!off_scale.empty()) {
+    const std::string note = "tolerance " + off_scale;
+    Text(img, note, right - TextWidth(note, scale), top - 8, scale, kTolerance);
+  }
   DrawMovingRange(img, plot, mr_area, scale);
   // The x axis: the lens number in check order, with the first and last days.
   const int y = bottom + 16;

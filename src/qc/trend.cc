@@ -480,7 +480,7 @@ std::string TrendHtml(const TrendResult& result, const TrendOptions& options) {
        "table{border-collapse:collapse;font-size:90%}td,th{border:1px solid #ccc;padding:2px 6px;"
        "text-align:right}td:first-child,td:nth-child(2),th{text-align:left}\n"
        ".charts{display:flex;flex-wrap:wrap;gap:12px}figure{margin:0}figcaption{font-size:85%}\n"
-       ".break{color:#c00}\n</style></head><body>\n<h1>lensqc trend</h1>\n<p>History "
+       "td:last-child{text-align:left}.break{color:#c00}\n</style></head><body>\n<h1>lensqc trend</h1>\n<p>History "
     << HtmlEscape(ShownLocation(options.db)) << ": " << result.rows_read << " rows, "
     << result.lenses << " lenses selected";
   if (!options.since.empty()) h << " from " << HtmlEscape(options.since);
@@ -547,7 +547,7 @@ void WriteTrend(TrendResult& result, const TrendOptions& options) {
   for (const TrendDay& d : result.days) yield.days.push_back({d.day, d.pass, d.indeterminate, d.fail, d.error});
   for (const TrendReason& r : result.reasons) yield.reasons.push_back({r.reason, r.verdict, r.lenses});
   result.yield_png = out / "yield.png";
-  reports::WriteYieldChartPng(yield, 1000, 640, result.yield_png);
+  reports::WriteYieldChartPng(yield, 1000, 580, result.yield_png);
   result.capability_csv = out / "capability.csv";
   WriteFileAtomically(result.capability_csv, CapabilityCsv(result));
   // Last: the page that links everything else.
@@ -564,15 +564,21 @@ TrendResult RunTrend(const TrendOptions& options) {
       throw IoError(Str("--db ", options.db, ": no such history database"));
     if (!fs::is_regular_file(options.db, ec))
       throw IoError(Str("--db ", options.db, ": not a file"));
+    // SQLite would take an empty file for an empty database and write a table into it.
+    if (fs::file_size(options.db, ec) == 0)
+      throw IoError(Str("--db ", options.db, ": an empty file, not a history database"));
     for (const char* name : {"capability.csv", "trend.html", "yield.png"})
       if (SameFile(options.out_dir / name, options.db))
         throw InvalidInputError(Str("--out ", options.out_dir.string(), ": ", name,
                                     " would replace the history --db ", options.db));
   }
   std::vector<HistoryRecord> rows;
-  {
+  try {
     const History history(options.db);
     rows = history.All();
+  } catch (const IoError& e) {
+    // The history's message names the file; say which option gave it.
+    throw IoError(IsUrl(options.db) ? e.what() : Str("--db ", e.what()));
   }
   TrendResult result = ComputeTrend(rows, options);
   WriteTrend(result, options);

@@ -1,0 +1,225 @@
+// lensqc trend's computations on history rows with known values: the selection (latest check of a
+// lens, dates), the groups ("(none)" for an empty station), what counts in capability and what
+// only in the yield, the tolerance taken from the rows' options, the failure reasons, and the
+// files RunTrend writes from a real history database.
+#include "qc/trend.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "test_util.h"
+
+namespace lensqc::qc {
+namespace {
+
+HistoryRecord Row(const std::string& lens, const std::string& day, Verdict verdict, double pv_um,
+                  const std::string& station = "", double pv_tolerance_um = 16) {
+  HistoryRecord r;
+  r.key = {lens, "design-hash", "measured-hash-" + lens, "options-hash"};
+  r.started_utc = r.finished_utc = day + "T10:00:00Z";
+  r.design_path = "/lab/designs/d1/design.step";
+  r.measured_path = "/lab/in/" + lens + ".xyz";
+  r.options_json = std::isfinite(pv_tolerance_um)
+                       ? Str("{\"pv_um\":", pv_tolerance_um, ",\"rms_um\":2}")
+                       : std::string("{\"pv_um\":null,\"rms_um\":2}");
+  r.station = station;
+  r.verdict = verdict;
+  r.reason = verdict == Verdict::kPass ? "all criteria met outside their guard bands"
+                                       : "pv_um 12.3 exceeds its limit 10 (U 0.8)";
+  if (verdict != Verdict::kError) {
+    r.pv_um = pv_um;
+    r.rms_um = pv_um / 5;
+    r.figures_json = Str("{\"zernike_rms_um\":", pv_um / 10, ",\"placement_prism_dpt\":null}");
+  } else {
+    r.reason = "/lab/in/" + lens + ".xyz:1: field 1 ('x') is not a number";
+  }
+  return r;
+}
+
+TrendOptions Options(TrendGrouping by = TrendGrouping::kStation) {
+  TrendOptions o;
+  o.db = "/lab/history.sqlite";
+  o.out_dir = "/lab/trend";
+  o.by = by;
+  return o;
+}
+
+const TrendSeries* Find(const TrendGroup& g, const std::string& criterion) {
+  for (const TrendSeries& s : g.series)
+    if (s.criterion == criterion) return &s;
+  return nullptr;
+}
+
+// Thirty lenses alternating PV 9 and 11 um with tolerance 16 um (upper only): Cpk = 1.128
+// (see the SPC unit's known answers); Cp and Pp do not apply.
+TEST(Trend, CapabilityFromTheChecksWithAnUpperTolerance) {
+  std::vector<HistoryRecord> rows;
+  for (int i = 0; i < 30; ++i)
+    rows.push_back(Row(Str("L", i), "2026-12-14", Verdict::kPass, i % 2 ? 11 : 9, "st1"));
+  rows.push_back(Row("E1", "2026-12-14", Verdict::kError, kUnset, "st1"));
+  const TrendResult r = ComputeTrend(rows, Options());
+  ASSERT_EQ(r.groups.size(), 2u);  // all, st1
+  EXPECT_EQ(r.groups[0].name, "all");
+  EXPECT_EQ(r.groups[0].lenses, 31u);
+  EXPECT_EQ(r.groups[0].error, 1u);
+  const TrendSeries* pv = Find(r.groups[1], "pv_um");
+  ASSERT_NE(pv, nullptr);
+  EXPECT_EQ(pv->values.size(), 30u);  // the error row counts in the yield only
+  EXPECT_DOUBLE_EQ(pv->spec.usl, 16);
+  EXPECT_TRUE(std::isnan(pv->spec.lsl));
+  EXPECT_NEAR(pv->capability.cpk, 1.128, 1e-12);
+  EXPECT_NEAR(pv->capability.ppk, 1.96638416050035, 1e-12);
+  EXPECT_TRUE(std::isnan(pv->capability.cp));
+  EXPECT_TRUE(std::isnan(pv->capability.pp));
+  // A figure of figures_json: a series of its own, without a tolerance; a null figure none.
+  const TrendSeries* zernike = Find(r.groups[1], "zernike_rms_um");
+  ASSERT_NE(zernike, nullptr);
+  EXPECT_FALSE(zernike->spec.Any());
+  EXPECT_TRUE(std::isnan(zernike->capability.cpk));
+  EXPECT_EQ(Find(r.groups[1], "placement_prism_dpt"), nullptr);
+  ASSERT_EQ(r.days.size(), 1u);
+  EXPECT_EQ(r.days[0].pass, 30u);
+  EXPECT_EQ(r.days[0].error, 1u);
+}
+
+TEST(Trend, GroupsEmptyValuesAsNoneAndCountsEachLensOnceByItsLatestCheck) {
+  std::vector<HistoryRecord> rows = {
+      Row("A", "2026-12-13", Verdict::kFail, 12, "st1"),
+      Row("B", "2026-12-13", Verdict::kPass, 3, ""),
+      Row("A", "2026-12-14", Verdict::kPass, 4, "st1"),  // A again, same files: this one counts
+      Row("C", "2026-12-15", Verdict::kIndeterminate, 9.9, "st2"),
+  };
+  const TrendResult r = ComputeTrend(rows, Options());
+  EXPECT_EQ(r.rows_read, 4u);
+  EXPECT_EQ(r.rows_superseded, 1u);
+  EXPECT_EQ(r.lenses, 3u);
+  ASSERT_EQ(r.groups.size(), 4u);
+  EXPECT_EQ(r.groups[1].name, "(none)");
+  EXPECT_EQ(r.groups[2].name, "st1");
+  EXPECT_EQ(r.groups[2].pass, 1u);
+  EXPECT_EQ(r.groups[2].fail, 0u);
+  EXPECT_EQ(Find(r.groups[2], "pv_um")->values, std::vector<double>{4});
+  EXPECT_EQ(r.groups[3].slug, "g03-st2");
+  // Days in date order; the latest check of A lies on the 14th.
+  ASSERT_EQ(r.days.size(), 3u);
+  EXPECT_EQ(r.days[0].day, "2026-12-13");
+  EXPECT_EQ(r.days[0].pass, 1u);
+  EXPECT_EQ(r.days[0].fail, 0u);
+  EXPECT_EQ(r.days[2].indeterminate, 1u);
+  // Fewer than 25 lenses: no capability.
+  EXPECT_FALSE(Find(r.groups[0], "pv_um")->capability.enough);
+  EXPECT_TRUE(std::isnan(Find(r.groups[0], "pv_um")->capability.cpk));
+}
+
+TEST(Trend, SelectsTheDatesInclusiveAndRefusesAnEmptySelection) {
+  std::vector<HistoryRecord> rows;
+  for (const char* day : {"2026-12-10", "2026-12-11", "2026-12-12", "2026-12-13"})
+    rows.push_back(Row(Str("L", day), day, Verdict::kPass, 2, "", 16));
+  TrendOptions o = Options(TrendGrouping::kDay);
+  o.since = "2026-12-11";
+  o.until = "2026-12-12";
+  const TrendResult r = ComputeTrend(rows, o);
+  EXPECT_EQ(r.lenses, 2u);
+  ASSERT_EQ(r.groups.size(), 3u);
+  EXPECT_EQ(r.groups[1].name, "2026-12-11");
+  EXPECT_EQ(r.groups[2].name, "2026-12-12");
+  o.since = "2026-12-14";
+  o.until = "";
+  EXPECT_THROW(ComputeTrend(rows, o), InvalidInputError);
+  EXPECT_THROW(ComputeTrend({}, Options()), InvalidInputError);
+}
+
+TEST(Trend, TolerancesThatDifferGiveNoIndices) {
+  std::vector<HistoryRecord> rows;
+  for (int i = 0; i < 30; ++i)
+    rows.push_back(Row(Str("L", i), "2026-12-14", Verdict::kPass, 5 + i % 3, "", i < 15 ? 10 : 12));
+  const TrendResult r = ComputeTrend(rows, Options());
+  const TrendSeries* pv = Find(r.groups[0], "pv_um");
+  EXPECT_TRUE(pv->tolerances_differ);
+  EXPECT_FALSE(pv->spec.Any());
+  EXPECT_TRUE(std::isnan(pv->capability.cpk));
+  EXPECT_TRUE(pv->capability.enough);
+  // rms_um's tolerance is the same in every row.
+  EXPECT_DOUBLE_EQ(Find(r.groups[0], "rms_um")->spec.usl, 2);
+}
+
+TEST(Trend, ReasonsLoseTheirNumbersPathsAndDetails) {
+  HistoryRecord r = Row("A", "2026-12-14", Verdict::kFail, 12);
+  r.reason = "pv_um 12.3 exceeds its limit 10 (U 0.8); rms_um 2.1 is within U of its limit 2 (U 0.3)";
+  EXPECT_EQ(ReasonCategories(r),
+            (std::vector<std::string>{"pv_um exceeds its limit", "rms_um is within U of its limit"}));
+  r.verdict = Verdict::kIndeterminate;
+  r.reason = "the measured points cover 71% of the 30 mm clear aperture (from the design; a "
+             "verdict needs 80%); zernike_j4 not judged: too few points";
+  EXPECT_EQ(ReasonCategories(r),
+            (std::vector<std::string>{"the measured points cover of the mm clear aperture",
+                                      "zernike_j4 not judged: too few points"}));
+  r.verdict = Verdict::kError;
+  r.reason = "/lab/in/L7.xyz:1: field 1 ('x') is not a number";
+  EXPECT_EQ(ReasonCategories(r), std::vector<std::string>{"FILE: field is not a number"});
+  r.verdict = Verdict::kPass;
+  EXPECT_TRUE(ReasonCategories(r).empty());
+}
+
+TEST(Trend, OptionsAreValidatedWithTheOptionNamed) {
+  EXPECT_EQ(ParseTrendGrouping("generator", "--by"), TrendGrouping::kGenerator);
+  try {
+    ParseTrendGrouping("shift", "--by");
+    FAIL() << "no error";
+  } catch (const InvalidInputError& e) {
+    EXPECT_NE(std::string(e.what()).find("--by: 'shift'"), std::string::npos) << e.what();
+  }
+  TrendOptions o = Options();
+  o.since = "2028-02-29";  // a leap day
+  EXPECT_NO_THROW(o.Validate());
+  o.since = "2026-02-29";
+  EXPECT_THROW(o.Validate(), InvalidInputError);
+  o.since = "2026-12-15";
+  o.until = "2026-12-14";
+  EXPECT_THROW(o.Validate(), InvalidInputError);
+}
+
+// Through a real database: History::Record, then RunTrend writes every file it promises.
+TEST(Trend, RunTrendWritesChartsCapabilityYieldAndThePage) {
+  const std::filesystem::path dir = testing::ScratchDir();
+  {
+    History history(dir / "history.sqlite");
+    for (int i = 0; i < 26; ++i)
+      history.Record(Row(Str("L", i), i < 13 ? "2026-12-14" : "2026-12-15",
+                         i == 5 ? Verdict::kFail : Verdict::kPass, 3 + (i * 7) % 5 * 0.5));
+  }
+  TrendOptions o;
+  o.db = (dir / "history.sqlite").string();
+  o.out_dir = dir / "trend";
+  o.by = TrendGrouping::kDay;
+  const TrendResult r = RunTrend(o);
+  EXPECT_EQ(r.lenses, 26u);
+  EXPECT_EQ(r.groups.size(), 3u);
+  // all, and two days: pv_um, rms_um and zernike_rms_um each.
+  EXPECT_EQ(r.charts_written, 9u);
+  for (const TrendGroup& g : r.groups)
+    for (const TrendSeries& s : g.series)
+      EXPECT_GT(std::filesystem::file_size(o.out_dir / s.chart_file), 1000u) << s.chart_file;
+  EXPECT_GT(std::filesystem::file_size(r.yield_png), 1000u);
+  std::ifstream csv(r.capability_csv);
+  std::string header;
+  std::getline(csv, header);
+  EXPECT_EQ(header, "group,criterion,n,mean,s,cp,cpk,pp,ppk");
+  std::string first;
+  std::getline(csv, first);
+  EXPECT_EQ(first.substr(0, 13), "all,pv_um,26,");
+  std::stringstream page;
+  page << std::ifstream(r.html).rdbuf();
+  EXPECT_NE(page.str().find("charts/g01-2026-12-14-pv_um.png"), std::string::npos);
+  EXPECT_EQ(page.str().find("<script"), std::string::npos);
+  ASSERT_EQ(r.reasons.size(), 1u);
+  EXPECT_EQ(r.reasons[0].reason, "pv_um exceeds its limit");
+}
+
+}  // namespace
+}  // namespace lensqc::qc
