@@ -33,7 +33,8 @@ int RunTrend(const std::vector<std::string>& argv) {
   options.since = args.Get("since");
   options.until = args.Get("until");
   const qc::TrendResult r = qc::RunTrend(options);
-  std::cout << r.lenses << " lenses in " << r.groups.size() - 1 << " groups by "
+  const size_t groups = r.groups.size() - 1;  // besides "all"
+  std::cout << r.lenses << " lenses in " << groups << (groups == 1 ? " group" : " groups") << " by "
             << ToString(options.by) << " (" << r.rows_read << " history rows, "
             << r.rows_superseded << " older checks of the same files left out)\n  "
             << r.charts_written << " control charts, capability " << r.capability_csv.string()
