@@ -196,7 +196,7 @@ std::vector<Lens> SelectLenses(const std::vector<HistoryRecord>& rows, const Tre
     l.row = &r;
     l.day = DayOf(r);
     if (!options.since.empty() && !(l.day >= options.since && l.day != "(no date)")) continue;
-    if (!options.until.empty() && !(l.day <= options.until)) continue;
+    if (!options.until.empty() && !(l.day <= options.until && l.day != "(no date)")) continue;
     l.figures = nlohmann::json::parse(r.figures_json, nullptr, false);
     if (!l.figures.is_object()) l.figures = nlohmann::json::object();
     l.options = nlohmann::json::parse(r.options_json, nullptr, false);

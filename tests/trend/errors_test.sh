@@ -28,6 +28,9 @@ expect_error() {  # what-the-message-must-name, then the trend arguments
   if [[ -e "$out" ]]; then echo "FAIL ($*): $out was made"; fails=$((fails + 1)); fi
   echo "  ok: $(cat "$dir/stderr")"
 }
+"$lensqc" trend --help > "$dir/help" || { echo "FAIL: trend --help exit code $?"; fails=$((fails + 1)); }
+grep -q "usage: lensqc trend" "$dir/help" || { echo "FAIL: no trend help text"; fails=$((fails + 1)); }
+"$lensqc" --help | grep -q "^  trend" || { echo "FAIL: trend not in lensqc --help"; fails=$((fails + 1)); }
 expect_error "--by" --db "$db" --by shift
 expect_error "--since" --db "$db" --since 2026-13-01
 expect_error "--until" --db "$db" --until 2026-02-30
