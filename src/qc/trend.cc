@@ -65,14 +65,22 @@ std::string DayOf(const HistoryRecord& r) {
 
 bool Checked(const HistoryRecord& r) { return r.verdict != Verdict::kError; }
 
-// Design paths shown without the folders they all share: ".../in/s1/design.step" and
-// ".../in/t1/design.step" read "s1/design.step" and "t1/design.step".
+// A design is its content: the same file at another path (another station's copy) is the same
+// design, a revised file under the same name another one. A design that could not be read has
+// no hash and is known by its path.
+std::string DesignKey(const HistoryRecord& r) {
+  return r.key.design_sha256.empty() ? "path " + r.design_path : r.key.design_sha256;
+}
+
+// Each design named by the path of its latest check without the folders all of them share
+// (".../in/s1/design.step" and ".../in/t1/design.step" read "s1/design.step" and
+// "t1/design.step"); two designs under the same name get the start of their hash added.
 std::map<std::string, std::string> DesignLabels(const std::vector<const HistoryRecord*>& rows) {
-  std::set<std::string> paths;
-  for (const HistoryRecord* r : rows) paths.insert(r->design_path);
+  std::map<std::string, std::string> path_of;  // design key -> path of its latest check
+  for (const HistoryRecord* r : rows) path_of[DesignKey(*r)] = r->design_path;
   std::vector<fs::path> common;
   bool first = true;
-  for (const std::string& p : paths) {
+  for (const auto& [key, p] : path_of) {
     std::vector<fs::path> parts;
     for (const fs::path& part : fs::path(p).parent_path()) parts.push_back(part);
     if (first) common = parts;
@@ -82,14 +90,19 @@ std::map<std::string, std::string> DesignLabels(const std::vector<const HistoryR
     first = false;
   }
   std::map<std::string, std::string> labels;
-  for (const std::string& p : paths) {
+  std::map<std::string, int> uses;
+  for (const auto& [key, p] : path_of) {
     fs::path label;
     size_t i = 0;
-    for (const fs::path& part : fs::path(p)) {
+    for (const fs::path& part : fs::path(p))
       if (i++ >= common.size()) label /= part;
-    }
-    labels[p] = p.empty() ? "(none)" : label.empty() ? fs::path(p).filename().string() : label.string();
+    labels[key] = p.empty()       ? "(none)"
+                  : label.empty() ? fs::path(p).filename().string()
+                                  : label.string();
+    ++uses[labels[key]];
   }
+  for (auto& [key, label] : labels)
+    if (uses[label] > 1 && key.rfind("path ", 0) != 0) label += " (" + key.substr(0, 8) + ")";
   return labels;
 }
 
@@ -97,7 +110,7 @@ std::string GroupOf(const HistoryRecord& r, TrendGrouping by,
                     const std::map<std::string, std::string>& design_labels) {
   const auto none = [](const std::string& s) { return s.empty() ? std::string("(none)") : s; };
   switch (by) {
-    case TrendGrouping::kDesign: return design_labels.at(r.design_path);
+    case TrendGrouping::kDesign: return design_labels.at(DesignKey(r));
     case TrendGrouping::kStation: return none(r.station);
     case TrendGrouping::kGenerator: return none(r.generator);
     case TrendGrouping::kDay: return DayOf(r);

@@ -116,6 +116,28 @@ TEST(Trend, GroupsEmptyValuesAsNoneAndCountsEachLensOnceByItsLatestCheck) {
   EXPECT_TRUE(std::isnan(Find(r.groups[0], "pv_um")->capability.cpk));
 }
 
+TEST(Trend, ADesignIsItsContentNamedByItsPath) {
+  auto row = [](const std::string& lens, const std::string& path, const std::string& hash) {
+    HistoryRecord r = Row(lens, "2026-12-14", Verdict::kPass, 2);
+    r.design_path = path;
+    r.key.design_sha256 = hash;
+    return r;
+  };
+  const std::vector<HistoryRecord> rows = {
+      row("A", "/st1/designs/sv/design.step", "aaaa1111"),
+      row("B", "/st2/copy/sv/design.step", "aaaa1111"),        // the same file elsewhere
+      row("C", "/st1/designs/pal/design.step", "bbbb2222"),
+      row("D", "/st1/designs/pal/design.step", "cccc3333"),    // revised under the same name
+  };
+  const TrendResult r = ComputeTrend(rows, Options(TrendGrouping::kDesign));
+  ASSERT_EQ(r.groups.size(), 4u);
+  // Named by the path of the design's latest check without the shared folder "/".
+  EXPECT_EQ(r.groups[1].name, "st1/designs/pal/design.step (bbbb2222)");
+  EXPECT_EQ(r.groups[2].name, "st1/designs/pal/design.step (cccc3333)");
+  EXPECT_EQ(r.groups[3].name, "st2/copy/sv/design.step");
+  EXPECT_EQ(r.groups[3].lenses, 2u);
+}
+
 TEST(Trend, SelectsTheDatesInclusiveAndRefusesAnEmptySelection) {
   std::vector<HistoryRecord> rows;
   for (const char* day : {"2026-12-10", "2026-12-11", "2026-12-12", "2026-12-13"})
