@@ -46,7 +46,11 @@ int TextWidth(const std::string& s, double scale) {
   return cv::getTextSize(s, kFont, scale, 1, &baseline).width;
 }
 
-void Text(cv::Mat& img, const std::string& s, int x, int y, double scale,
+void Text(cv::Mat& img,
+          const std::string& s,
+          int x,
+          int y,
+          double scale,
           const cv::Scalar& colour = kInk) {
   cv::putText(img, s, {x, y}, kFont, scale, colour, 1, cv::LINE_AA);
 }
@@ -85,12 +89,20 @@ void DrawValueAxis(cv::Mat& img, const Panel& p, const std::string& unit, double
 }
 
 // A horizontal line across the panel with its label right of it.
-void LabelledLine(cv::Mat& img, const Panel& p, double v, const std::string& label,
-                  const cv::Scalar& colour, bool dashed, int thickness, double scale) {
+void LabelledLine(cv::Mat& img,
+                  const Panel& p,
+                  double v,
+                  const std::string& label,
+                  const cv::Scalar& colour,
+                  bool dashed,
+                  int thickness,
+                  double scale) {
   if (!std::isfinite(v) || !p.Inside(v)) return;
   const int y = p.Y(v);
-  if (dashed) DashedHorizontal(img, p.area.x, p.area.x + p.area.width, y, colour);
-  else cv::line(img, {p.area.x, y}, {p.area.x + p.area.width, y}, colour, thickness);
+  if (dashed)
+    DashedHorizontal(img, p.area.x, p.area.x + p.area.width, y, colour);
+  else
+    cv::line(img, {p.area.x, y}, {p.area.x + p.area.width, y}, colour, thickness);
   Text(img, label, p.area.x + p.area.width + 6, y + 4, scale, colour);
 }
 
@@ -128,12 +140,14 @@ void DrawIndividuals(cv::Mat& img, const ControlChartPlot& plot, const Panel& p,
   LabelledLine(img, p, c.lcl, "LCL " + Fmt(c.lcl), kLimit, true, 1, scale);
   LabelledLine(img, p, c.centre, "CL " + Fmt(c.centre), kCentre, false, 1, scale);
   for (size_t i = 1; i < c.values.size(); ++i)
-    cv::line(img, {p.X(i - 1.0), p.Y(c.values[i - 1])}, {p.X(static_cast<double>(i)), p.Y(c.values[i])},
-             kPoint, 1, cv::LINE_AA);
+    cv::line(img, {p.X(i - 1.0), p.Y(c.values[i - 1])},
+             {p.X(static_cast<double>(i)), p.Y(c.values[i])}, kPoint, 1, cv::LINE_AA);
   for (size_t i = 0; i < c.values.size(); ++i) {
     const cv::Point at(p.X(static_cast<double>(i)), p.Y(c.values[i]));
-    if (c.beyond_limits[i] || c.run_of_eight[i]) cv::circle(img, at, 5, kBreak, cv::FILLED, cv::LINE_AA);
-    else cv::circle(img, at, 3, kPoint, cv::FILLED, cv::LINE_AA);
+    if (c.beyond_limits[i] || c.run_of_eight[i])
+      cv::circle(img, at, 5, kBreak, cv::FILLED, cv::LINE_AA);
+    else
+      cv::circle(img, at, 3, kPoint, cv::FILLED, cv::LINE_AA);
   }
 }
 
@@ -151,8 +165,10 @@ void DrawMovingRange(cv::Mat& img, const ControlChartPlot& plot, cv::Rect area, 
              {p.X(i + 1.0), p.Y(c.moving_ranges[i])}, kPoint, 1, cv::LINE_AA);
   for (size_t i = 0; i < c.moving_ranges.size(); ++i) {
     const cv::Point at(p.X(i + 1.0), p.Y(c.moving_ranges[i]));
-    if (c.mr_beyond_limit[i]) cv::circle(img, at, 5, kBreak, cv::FILLED, cv::LINE_AA);
-    else cv::circle(img, at, 2, kPoint, cv::FILLED, cv::LINE_AA);
+    if (c.mr_beyond_limit[i])
+      cv::circle(img, at, 5, kBreak, cv::FILLED, cv::LINE_AA);
+    else
+      cv::circle(img, at, 2, kPoint, cv::FILLED, cv::LINE_AA);
   }
 }
 
@@ -171,7 +187,9 @@ void WritePngFile(const cv::Mat& img, const std::filesystem::path& png_path) {
 
 }  // namespace
 
-void WriteControlChartPng(const ControlChartPlot& plot, int width, int height,
+void WriteControlChartPng(const ControlChartPlot& plot,
+                          int width,
+                          int height,
                           const std::filesystem::path& png_path) {
   RequireSize(width, height, 400, 300, "control chart");
   const spc::IndividualsChart& c = plot.chart;
@@ -185,8 +203,9 @@ void WriteControlChartPng(const ControlChartPlot& plot, int width, int height,
     runs += c.run_of_eight[i] ? 1 : 0;
   }
   for (bool b : c.mr_beyond_limit) mr_beyond += b ? 1 : 0;
-  Text(img, Str("n ", c.values.size(), "    rule breaks (red): beyond 3 sigma ", beyond,
-                ", 8th+ in a row on one side ", runs, ", moving range above its UCL ", mr_beyond),
+  Text(img,
+       Str("n ", c.values.size(), "    rule breaks (red): beyond 3 sigma ", beyond,
+           ", 8th+ in a row on one side ", runs, ", moving range above its UCL ", mr_beyond),
        10, 46, scale, beyond + runs + mr_beyond ? kBreak : kInk);
   const int left = 70, right = width - 110, top = 72, bottom = height - 44;
   const int i_height = static_cast<int>((bottom - top) * 0.62);
@@ -229,8 +248,9 @@ void DrawDays(cv::Mat& img, const YieldChart& chart, cv::Rect area, double scale
     const YieldBar& d = chart.days[i];
     const int x = p.X(static_cast<double>(i));
     double base = 0;
-    for (const auto& [count, colour] : {std::pair{d.pass, kPass}, std::pair{d.indeterminate, kIndeterminate},
-                                        std::pair{d.fail, kFail}, std::pair{d.error, kError}}) {
+    for (const auto& [count, colour] :
+         {std::pair{d.pass, kPass}, std::pair{d.indeterminate, kIndeterminate},
+          std::pair{d.fail, kFail}, std::pair{d.error, kError}}) {
       if (!count) continue;
       cv::rectangle(img, cv::Point(x - half, p.Y(base + count)), cv::Point(x + half, p.Y(base)),
                     colour, cv::FILLED);
@@ -239,7 +259,8 @@ void DrawDays(cv::Mat& img, const YieldChart& chart, cv::Rect area, double scale
     const size_t total = d.pass + d.indeterminate + d.fail + d.error;
     if (total)
       yield_line.emplace_back(
-          x, area.y + area.height - static_cast<int>(std::lround(area.height * d.pass / double(total))));
+          x, area.y + area.height -
+                 static_cast<int>(std::lround(area.height * d.pass / double(total))));
   }
   // The yield on its own 0..100 % axis at the right.
   for (int pct = 0; pct <= 100; pct += 25) {
@@ -275,15 +296,20 @@ void DrawReasons(cv::Mat& img, const YieldChart& chart, cv::Rect area, double sc
   const double row = std::min(34.0, static_cast<double>(area.height) / shown);
   for (size_t i = 0; i < shown; ++i) {
     const ReasonBar& r = chart.reasons[i];
-    const int y0 = area.y + static_cast<int>(i * row), y1 = area.y + static_cast<int>((i + 1) * row);
+    const int y0 = area.y + static_cast<int>(i * row),
+              y1 = area.y + static_cast<int>((i + 1) * row);
     std::string label = r.verdict + ": " + r.label;
-    while (label.size() > 4 && TextWidth(label, scale) > label_w - 10) label.resize(label.size() - 4), label += "...";
+    while (label.size() > 4 && TextWidth(label, scale) > label_w - 10)
+      label.resize(label.size() - 4), label += "...";
     const int cy = (y0 + y1) / 2 + 4;
     Text(img, label, area.x, cy, scale);
-    const cv::Scalar colour = r.verdict == "fail" ? kFail : r.verdict == "error" ? kError : kIndeterminate;
+    const cv::Scalar colour = r.verdict == "fail"    ? kFail
+                              : r.verdict == "error" ? kError
+                                                     : kIndeterminate;
     const int w = std::max(1, static_cast<int>(std::lround(bar_w * r.lenses / double(most))));
     const int pad = std::max(2, static_cast<int>(row * 0.2));
-    cv::rectangle(img, cv::Point(bar_x, y0 + pad), cv::Point(bar_x + w, y1 - pad), colour, cv::FILLED);
+    cv::rectangle(img, cv::Point(bar_x, y0 + pad), cv::Point(bar_x + w, y1 - pad), colour,
+                  cv::FILLED);
     Text(img, Str(r.lenses), bar_x + w + 6, cy, scale);
   }
   if (chart.reasons.size() > shown)
@@ -293,7 +319,9 @@ void DrawReasons(cv::Mat& img, const YieldChart& chart, cv::Rect area, double sc
 
 }  // namespace
 
-void WriteYieldChartPng(const YieldChart& chart, int width, int height,
+void WriteYieldChartPng(const YieldChart& chart,
+                        int width,
+                        int height,
                         const std::filesystem::path& png_path) {
   RequireSize(width, height, 400, 300, "yield chart");
   if (chart.days.empty()) throw InvalidInputError("yield chart: no days");
@@ -302,9 +330,10 @@ void WriteYieldChartPng(const YieldChart& chart, int width, int height,
   Text(img, chart.title, 10, 24, scale * 1.15);
   // The legend.
   int x = 10;
-  for (const auto& [name, colour] : {std::pair{"pass", kPass}, std::pair{"indeterminate", kIndeterminate},
-                                     std::pair{"fail", kFail}, std::pair{"error", kError},
-                                     std::pair{"yield (pass share)", kInk}}) {
+  for (const auto& [name, colour] :
+       {std::pair{"pass", kPass}, std::pair{"indeterminate", kIndeterminate},
+        std::pair{"fail", kFail}, std::pair{"error", kError},
+        std::pair{"yield (pass share)", kInk}}) {
     cv::rectangle(img, cv::Rect(x, 36, 12, 12), colour, cv::FILLED);
     Text(img, name, x + 16, 47, scale);
     x += 16 + TextWidth(name, scale) + 18;

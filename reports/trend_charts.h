@@ -15,8 +15,8 @@
 namespace lensqc::reports {
 
 struct ControlChartPlot {
-  std::string title;      // "pv_um  -  design s1/design.step"
-  std::string unit;       // of the values, for the axis: "um", "D", "mm", "deg" or ""
+  std::string title;  // "pv_um  -  design s1/design.step"
+  std::string unit;   // of the values, for the axis: "um", "D", "mm", "deg" or ""
   spc::IndividualsChart chart;
   double usl = std::numeric_limits<double>::quiet_NaN();  // tolerance drawn; NaN: none
   double lsl = std::numeric_limits<double>::quiet_NaN();
@@ -28,7 +28,9 @@ struct ControlChartPlot {
 // edge instead of drawn), points that break a rule in red with a legend of the counts.
 // width 400..4096, height 300..4096 px. Throws InvalidInputError for a size out of range or an
 // empty chart, IoError if the file cannot be written.
-void WriteControlChartPng(const ControlChartPlot& plot, int width_px, int height_px,
+void WriteControlChartPng(const ControlChartPlot& plot,
+                          int width_px,
+                          int height_px,
                           const std::filesystem::path& png_path);
 
 struct YieldBar {
@@ -37,7 +39,7 @@ struct YieldBar {
 };
 
 struct ReasonBar {
-  std::string label;  // ASCII reason
+  std::string label;    // ASCII reason
   std::string verdict;  // "fail", "indeterminate" or "error": the bar's colour
   size_t lenses = 0;
 };
@@ -51,7 +53,9 @@ struct YieldChart {
 // Stacked bars per day (pass, indeterminate, fail, error) with the day's yield (pass share) as a
 // line on a 0..100 % axis, and below them horizontal bars of the most frequent reasons.
 // Sizes and errors as WriteControlChartPng.
-void WriteYieldChartPng(const YieldChart& chart, int width_px, int height_px,
+void WriteYieldChartPng(const YieldChart& chart,
+                        int width_px,
+                        int height_px,
                         const std::filesystem::path& png_path);
 
 }  // namespace lensqc::reports

@@ -1,9 +1,10 @@
 // lensqc trend: SPC control charts, capability and yield from a QC history (qc/trend.h).
+#include "qc/trend.h"
+
 #include <iostream>
 
 #include "cli/commands.h"
 #include "core/errors.h"
-#include "qc/trend.h"
 
 namespace lensqc::cli {
 
@@ -35,10 +36,10 @@ int RunTrend(const std::vector<std::string>& argv) {
   const qc::TrendResult r = qc::RunTrend(options);
   const size_t groups = r.groups.size() - 1;  // besides "all"
   std::cout << r.lenses << " lenses in " << groups << (groups == 1 ? " group" : " groups") << " by "
-            << ToString(options.by) << " (" << r.rows_read << " history rows, "
-            << r.rows_superseded << " older checks of the same files left out)\n  "
-            << r.charts_written << " control charts, capability " << r.capability_csv.string()
-            << ", yield " << r.yield_png.string() << "\n  " << r.html.string() << "\n";
+            << ToString(options.by) << " (" << r.rows_read << " history rows, " << r.rows_superseded
+            << " older checks of the same files left out)\n  " << r.charts_written
+            << " control charts, capability " << r.capability_csv.string() << ", yield "
+            << r.yield_png.string() << "\n  " << r.html.string() << "\n";
   return kExitOk;
 }
 

@@ -61,7 +61,8 @@ size_t IndividualsChart::RuleBreaks() const {
   return n;
 }
 
-std::vector<bool> RunsOnOneSide(const std::vector<double>& values, double centre,
+std::vector<bool> RunsOnOneSide(const std::vector<double>& values,
+                                double centre,
                                 size_t run_length) {
   std::vector<bool> out(values.size(), false);
   int side = 0;    // +1 above, -1 below, 0 on the line
@@ -100,7 +101,8 @@ IndividualsChart MakeIndividualsChart(const std::vector<double>& values) {
 bool Specification::Any() const { return std::isfinite(lsl) || std::isfinite(usl); }
 bool Specification::TwoSided() const { return std::isfinite(lsl) && std::isfinite(usl); }
 
-Capability ComputeCapability(const std::vector<double>& values, const Specification& spec,
+Capability ComputeCapability(const std::vector<double>& values,
+                             const Specification& spec,
                              size_t min_n) {
   RequireFinite(values, "capability");
   if (min_n < 2) throw InvalidInputError("capability: the least count must be at least 2");

@@ -18,14 +18,15 @@ inline constexpr double kD4 = 3.267;  // D4: upper limit of the moving range = D
 // An individuals chart and its moving-range chart. With fewer than two values the moving range
 // and every limit are NaN (the centre line is the one value's own, or NaN with none).
 struct IndividualsChart {
-  std::vector<double> values;          // the points, in order
-  std::vector<double> moving_ranges;   // |x[i] - x[i-1]|, one fewer than values
-  double centre = std::numeric_limits<double>::quiet_NaN();   // mean of the values
-  double mr_bar = std::numeric_limits<double>::quiet_NaN();   // mean moving range
+  std::vector<double> values;         // the points, in order
+  std::vector<double> moving_ranges;  // |x[i] - x[i-1]|, one fewer than values
+  double centre = std::numeric_limits<double>::quiet_NaN();        // mean of the values
+  double mr_bar = std::numeric_limits<double>::quiet_NaN();        // mean moving range
   double sigma_within = std::numeric_limits<double>::quiet_NaN();  // MR-bar / d2
-  double ucl = std::numeric_limits<double>::quiet_NaN();     // centre + E2 * MR-bar
-  double lcl = std::numeric_limits<double>::quiet_NaN();     // centre - E2 * MR-bar
-  double mr_ucl = std::numeric_limits<double>::quiet_NaN();  // D4 * MR-bar (the MR chart's LCL is 0)
+  double ucl = std::numeric_limits<double>::quiet_NaN();           // centre + E2 * MR-bar
+  double lcl = std::numeric_limits<double>::quiet_NaN();           // centre - E2 * MR-bar
+  // D4 * MR-bar (the MR chart's LCL is 0).
+  double mr_ucl = std::numeric_limits<double>::quiet_NaN();
   // The run rules, per point (same length as values): a point outside [lcl, ucl] (beyond 3
   // sigma), and a point that is the 8th or later of consecutive points strictly on one side of
   // the centre line (a point on the line ends a run).
@@ -44,7 +45,8 @@ IndividualsChart MakeIndividualsChart(const std::vector<double>& values);
 
 // The run-of-eight rule alone: true for each point that is the `run_length`-th or later of
 // consecutive points strictly on one side of `centre`.
-std::vector<bool> RunsOnOneSide(const std::vector<double>& values, double centre,
+std::vector<bool> RunsOnOneSide(const std::vector<double>& values,
+                                double centre,
                                 size_t run_length = 8);
 
 // A tolerance: NaN for a side without a limit. PV, RMS and |power deviation| P95 are upper-only.
@@ -74,7 +76,8 @@ struct Capability {
 };
 
 // Throws InvalidInputError for a value that is not finite or min_n < 2.
-Capability ComputeCapability(const std::vector<double>& values, const Specification& spec,
+Capability ComputeCapability(const std::vector<double>& values,
+                             const Specification& spec,
                              size_t min_n = 25);
 
 }  // namespace lensqc::spc

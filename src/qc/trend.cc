@@ -106,14 +106,19 @@ std::map<std::string, std::string> DesignLabels(const std::vector<const HistoryR
   return labels;
 }
 
-std::string GroupOf(const HistoryRecord& r, TrendGrouping by,
+std::string GroupOf(const HistoryRecord& r,
+                    TrendGrouping by,
                     const std::map<std::string, std::string>& design_labels) {
   const auto none = [](const std::string& s) { return s.empty() ? std::string("(none)") : s; };
   switch (by) {
-    case TrendGrouping::kDesign: return design_labels.at(DesignKey(r));
-    case TrendGrouping::kStation: return none(r.station);
-    case TrendGrouping::kGenerator: return none(r.generator);
-    case TrendGrouping::kDay: return DayOf(r);
+    case TrendGrouping::kDesign:
+      return design_labels.at(DesignKey(r));
+    case TrendGrouping::kStation:
+      return none(r.station);
+    case TrendGrouping::kGenerator:
+      return none(r.generator);
+    case TrendGrouping::kDay:
+      return DayOf(r);
   }
   return "(none)";
 }
@@ -158,7 +163,8 @@ double UpperTolerance(const Lens& l, const std::string& criterion) {
   return kNaN;
 }
 
-TrendSeries MakeSeries(const std::string& criterion, const std::vector<const Lens*>& lenses,
+TrendSeries MakeSeries(const std::string& criterion,
+                       const std::vector<const Lens*>& lenses,
                        size_t min_n) {
   TrendSeries s;
   s.criterion = criterion;
@@ -171,8 +177,10 @@ TrendSeries MakeSeries(const std::string& criterion, const std::vector<const Len
     s.lens_ids.push_back(l->row->key.lens_id);
     s.days.push_back(l->day);
     const double t = UpperTolerance(*l, criterion);
-    if (first) usl = t;
-    else if (!(t == usl || (std::isnan(t) && std::isnan(usl)))) s.tolerances_differ = true;
+    if (first)
+      usl = t;
+    else if (!(t == usl || (std::isnan(t) && std::isnan(usl))))
+      s.tolerances_differ = true;
     first = false;
   }
   if (!s.tolerances_differ) s.spec.usl = usl;
@@ -184,16 +192,25 @@ TrendSeries MakeSeries(const std::string& criterion, const std::vector<const Len
 void Count(TrendGroup& g, Verdict v) {
   ++g.lenses;
   switch (v) {
-    case Verdict::kPass: ++g.pass; break;
-    case Verdict::kFail: ++g.fail; break;
-    case Verdict::kIndeterminate: ++g.indeterminate; break;
-    case Verdict::kError: ++g.error; break;
+    case Verdict::kPass:
+      ++g.pass;
+      break;
+    case Verdict::kFail:
+      ++g.fail;
+      break;
+    case Verdict::kIndeterminate:
+      ++g.indeterminate;
+      break;
+    case Verdict::kError:
+      ++g.error;
+      break;
   }
 }
 
 // The latest row of each lens (lens id and the two files' hashes) within the dates, in the
 // order the rows were recorded.
-std::vector<Lens> SelectLenses(const std::vector<HistoryRecord>& rows, const TrendOptions& options,
+std::vector<Lens> SelectLenses(const std::vector<HistoryRecord>& rows,
+                               const TrendOptions& options,
                                TrendResult& result) {
   std::map<std::tuple<std::string, std::string, std::string>, size_t> latest;
   for (size_t i = 0; i < rows.size(); ++i)
@@ -235,10 +252,18 @@ void CountDaysAndReasons(const std::vector<Lens>& lenses, TrendResult& result) {
     TrendDay& d = days[l.day];
     d.day = l.day;
     switch (l.row->verdict) {
-      case Verdict::kPass: ++d.pass; break;
-      case Verdict::kFail: ++d.fail; break;
-      case Verdict::kIndeterminate: ++d.indeterminate; break;
-      case Verdict::kError: ++d.error; break;
+      case Verdict::kPass:
+        ++d.pass;
+        break;
+      case Verdict::kFail:
+        ++d.fail;
+        break;
+      case Verdict::kIndeterminate:
+        ++d.indeterminate;
+        break;
+      case Verdict::kError:
+        ++d.error;
+        break;
     }
     for (const std::string& reason : ReasonCategories(*l.row))
       ++reasons[{reason, ToString(l.row->verdict)}];
@@ -253,10 +278,14 @@ void CountDaysAndReasons(const std::vector<Lens>& lenses, TrendResult& result) {
 
 const char* ToString(TrendGrouping g) {
   switch (g) {
-    case TrendGrouping::kDesign: return "design";
-    case TrendGrouping::kStation: return "station";
-    case TrendGrouping::kGenerator: return "generator";
-    case TrendGrouping::kDay: return "day";
+    case TrendGrouping::kDesign:
+      return "design";
+    case TrendGrouping::kStation:
+      return "station";
+    case TrendGrouping::kGenerator:
+      return "generator";
+    case TrendGrouping::kDay:
+      return "day";
   }
   return "design";
 }
@@ -307,9 +336,12 @@ std::vector<std::string> ReasonCategories(const HistoryRecord& row) {
     std::string plain;
     depth = 0;
     for (char c : part) {
-      if (c == '(') ++depth;
-      else if (c == ')') depth = std::max(0, depth - 1);
-      else if (depth == 0) plain += c;
+      if (c == '(')
+        ++depth;
+      else if (c == ')')
+        depth = std::max(0, depth - 1);
+      else if (depth == 0)
+        plain += c;
     }
     std::istringstream words(plain);
     std::string word, text;
@@ -323,7 +355,8 @@ std::vector<std::string> ReasonCategories(const HistoryRecord& row) {
       std::string kept = word;
       if (digit(0) || ((word[0] == '-' || word[0] == '+' || word[0] == '.') && digit(1))) {
         size_t k = 0;
-        while (k < word.size() && (digit(k) || (word[k] != '\0' && std::strchr(".+-eE", word[k])))) ++k;
+        while (k < word.size() && (digit(k) || (word[k] != '\0' && std::strchr(".+-eE", word[k]))))
+          ++k;
         kept = word.substr(k);
         if (kept.find_first_not_of("%:,.;") == std::string::npos) kept.clear();
       }
@@ -332,7 +365,8 @@ std::vector<std::string> ReasonCategories(const HistoryRecord& row) {
     while (!text.empty() && (text.back() == ':' || text.back() == ',' || text.back() == ' '))
       text.pop_back();
     if (text.size() > 80) text = Excerpt(text, 77);
-    if (text.empty()) text = row.verdict == Verdict::kError ? "could not be checked" : "(no reason)";
+    if (text.empty())
+      text = row.verdict == Verdict::kError ? "could not be checked" : "(no reason)";
     if (std::find(out.begin(), out.end(), text) == out.end()) out.push_back(text);
   }
   return out;
@@ -344,11 +378,10 @@ TrendResult ComputeTrend(const std::vector<HistoryRecord>& rows, const TrendOpti
   result.rows_read = rows.size();
   std::vector<Lens> lenses = SelectLenses(rows, options, result);
   if (lenses.empty())
-    throw InvalidInputError(Str(
-        "the history ", ShownLocation(options.db), " has no checks",
-        options.since.empty() ? "" : " from --since " + options.since,
-        options.until.empty() ? "" : " to --until " + options.until,
-        rows.empty() ? "" : Str(" (", rows.size(), " rows in all)")));
+    throw InvalidInputError(Str("the history ", ShownLocation(options.db), " has no checks",
+                                options.since.empty() ? "" : " from --since " + options.since,
+                                options.until.empty() ? "" : " to --until " + options.until,
+                                rows.empty() ? "" : Str(" (", rows.size(), " rows in all)")));
   result.lenses = lenses.size();
   std::vector<const HistoryRecord*> selected;
   for (const Lens& l : lenses) selected.push_back(l.row);
@@ -397,7 +430,8 @@ std::string CsvNumber(double v) {
 std::string UnitOf(const std::string& criterion) {
   const auto ends = [&](const char* suffix) {
     const std::string s = suffix;
-    return criterion.size() > s.size() && criterion.compare(criterion.size() - s.size(), s.size(), s) == 0;
+    return criterion.size() > s.size() &&
+           criterion.compare(criterion.size() - s.size(), s.size(), s) == 0;
   };
   if (ends("_um")) return "um";
   if (ends("_dpt")) return "D";
@@ -423,9 +457,9 @@ std::string CapabilityCsv(const TrendResult& result) {
       const spc::Capability& c = s.capability;
       // Below the least count the row gives n alone: no figure of a capability study.
       const auto figure = [&](double v) { return c.enough ? CsvNumber(v) : std::string(); };
-      csv << CsvText(g.name) << "," << CsvText(s.criterion) << "," << c.n << ","
-          << figure(c.mean) << "," << figure(c.s) << "," << figure(c.cp) << "," << figure(c.cpk)
-          << "," << figure(c.pp) << "," << figure(c.ppk) << "\n";
+      csv << CsvText(g.name) << "," << CsvText(s.criterion) << "," << c.n << "," << figure(c.mean)
+          << "," << figure(c.s) << "," << figure(c.cp) << "," << figure(c.cpk) << ","
+          << figure(c.pp) << "," << figure(c.ppk) << "\n";
     }
   return csv.str();
 }
@@ -474,9 +508,9 @@ void HtmlGroups(std::ostream& h, const TrendResult& result, const TrendOptions& 
       const size_t breaks = s.chart.RuleBreaks();
       h << "<figure><a href=\"" << HtmlEscape(s.chart_file) << "\"><img src=\""
         << HtmlEscape(s.chart_file) << "\" alt=\"" << HtmlEscape(s.criterion)
-        << " control chart\" width=\"450\"></a><figcaption>" << HtmlEscape(s.criterion)
-        << ": n " << s.values.size() << ", mean " << Html(s.chart.centre) << ", UCL "
-        << Html(s.chart.ucl) << ", LCL " << Html(s.chart.lcl)
+        << " control chart\" width=\"450\"></a><figcaption>" << HtmlEscape(s.criterion) << ": n "
+        << s.values.size() << ", mean " << Html(s.chart.centre) << ", UCL " << Html(s.chart.ucl)
+        << ", LCL " << Html(s.chart.lcl)
         << (breaks ? Str(", <b class=\"break\">", breaks, " rule breaks</b>") : std::string())
         << "</figcaption></figure>\n";
     }
@@ -493,14 +527,15 @@ std::string TrendHtml(const TrendResult& result, const TrendOptions& options) {
        "table{border-collapse:collapse;font-size:90%}td,th{border:1px solid #ccc;padding:2px 6px;"
        "text-align:right}td:first-child,td:nth-child(2),th{text-align:left}\n"
        ".charts{display:flex;flex-wrap:wrap;gap:12px}figure{margin:0}figcaption{font-size:85%}\n"
-       "td:last-child{text-align:left}.break{color:#c00}\n</style></head><body>\n<h1>lensqc trend</h1>\n<p>History "
+       "td:last-child{text-align:left}.break{color:#c00}\n</style></head><body>\n<h1>lensqc "
+       "trend</h1>\n<p>History "
     << HtmlEscape(ShownLocation(options.db)) << ": " << result.rows_read << " rows, "
     << result.lenses << " lenses selected";
   if (!options.since.empty()) h << " from " << HtmlEscape(options.since);
   if (!options.until.empty()) h << " to " << HtmlEscape(options.until);
   h << " (a lens checked again with the same files counts once, by its latest check; "
-    << result.rows_superseded << " earlier rows left out). Grouped by "
-    << ToString(options.by) << ". Written by lensqc " LENSQC_VERSION " at " << UtcNowIso()
+    << result.rows_superseded << " earlier rows left out). Grouped by " << ToString(options.by)
+    << ". Written by lensqc " LENSQC_VERSION " at " << UtcNowIso()
     << ".</p>\n<p>Control charts: individuals (I) and moving range (MR) of each criterion in "
        "check order; centre line, control limits mean &plusmn; 2.66&middot;MR&#772; and MR UCL "
        "3.267&middot;MR&#772; (dashed), the tolerance where the checks' options carry one "
@@ -521,8 +556,8 @@ std::string TrendHtml(const TrendResult& result, const TrendOptions& options) {
   }
   h << "</table>\n<table id=\"reasons\"><tr><th>reason</th><th>verdict</th><th>lenses</th></tr>\n";
   for (const TrendReason& r : result.reasons)
-    h << "<tr><td>" << HtmlEscape(r.reason) << "</td><td>" << r.verdict << "</td><td>"
-      << r.lenses << "</td></tr>\n";
+    h << "<tr><td>" << HtmlEscape(r.reason) << "</td><td>" << r.verdict << "</td><td>" << r.lenses
+      << "</td></tr>\n";
   h << "</table>\n";
   HtmlCapabilityTable(h, result, options);
   HtmlGroups(h, result, options);
@@ -542,9 +577,9 @@ void WriteTrend(TrendResult& result, const TrendOptions& options) {
   for (TrendGroup& g : result.groups)
     for (TrendSeries& s : g.series) {
       reports::ControlChartPlot plot;
-      plot.title = Str(s.criterion, "   ",
-                       g.name == "all" ? std::string("all lenses")
-                                       : Str(ToString(options.by), " ", g.name));
+      plot.title =
+          Str(s.criterion, "   ",
+              g.name == "all" ? std::string("all lenses") : Str(ToString(options.by), " ", g.name));
       plot.unit = UnitOf(s.criterion);
       plot.chart = s.chart;
       plot.usl = s.spec.usl;
@@ -557,8 +592,10 @@ void WriteTrend(TrendResult& result, const TrendOptions& options) {
       ++result.charts_written;
     }
   reports::YieldChart yield;
-  for (const TrendDay& d : result.days) yield.days.push_back({d.day, d.pass, d.indeterminate, d.fail, d.error});
-  for (const TrendReason& r : result.reasons) yield.reasons.push_back({r.reason, r.verdict, r.lenses});
+  for (const TrendDay& d : result.days)
+    yield.days.push_back({d.day, d.pass, d.indeterminate, d.fail, d.error});
+  for (const TrendReason& r : result.reasons)
+    yield.reasons.push_back({r.reason, r.verdict, r.lenses});
   result.yield_png = out / "yield.png";
   reports::WriteYieldChartPng(yield, 1000, 580, result.yield_png);
   result.capability_csv = out / "capability.csv";

@@ -30,7 +30,7 @@ struct TrendOptions {
   std::string db;                 // the history: an SQLite file (must exist) or a database URL
   std::filesystem::path out_dir;  // where the charts, capability.csv and trend.html go (created)
   TrendGrouping by = TrendGrouping::kDesign;  // the groups besides "all"
-  std::string since, until;  // YYYY-MM-DD (UTC, inclusive) of a check's start; "": open
+  std::string since, until;      // YYYY-MM-DD (UTC, inclusive) of a check's start; "": open
   size_t min_capability_n = 25;  // the least lenses a capability index is computed from
   int chart_width_px = 900, chart_height_px = 560;  // each control chart's PNG
 
@@ -41,11 +41,11 @@ struct TrendOptions {
 
 // One criterion's series in one group, in the order the checks were recorded.
 struct TrendSeries {
-  std::string criterion;      // "pv_um", "zernike_rms_um", ...
-  std::vector<double> values;  // finite values of checked lenses
+  std::string criterion;                    // "pv_um", "zernike_rms_um", ...
+  std::vector<double> values;               // finite values of checked lenses
   std::vector<std::string> lens_ids, days;  // per value
-  spc::Specification spec;     // the rows' common tolerance (NaN: none or they differ)
-  bool tolerances_differ = false;  // the rows carried different tolerances: none is used
+  spc::Specification spec;                  // the rows' common tolerance (NaN: none or they differ)
+  bool tolerances_differ = false;           // the rows carried different tolerances: none is used
   spc::IndividualsChart chart;
   spc::Capability capability;
   std::string chart_file;  // relative to the output folder; set when written
@@ -64,16 +64,16 @@ struct TrendDay {
 };
 
 struct TrendReason {
-  std::string reason;  // a failure reason with its numbers removed: "pv_um exceeds its limit"
+  std::string reason;   // a failure reason with its numbers removed: "pv_um exceeds its limit"
   std::string verdict;  // "fail", "indeterminate" or "error"
   size_t lenses = 0;
 };
 
 // What was computed (and, after WriteTrend, written).
 struct TrendResult {
-  size_t rows_read = 0;       // history rows
-  size_t rows_superseded = 0;  // older checks of a lens checked again with the same files
-  size_t lenses = 0;          // lenses in the selection (latest check each, within the dates)
+  size_t rows_read = 0;            // history rows
+  size_t rows_superseded = 0;      // older checks of a lens checked again with the same files
+  size_t lenses = 0;               // lenses in the selection (latest check each, within the dates)
   std::vector<TrendGroup> groups;  // "all" first, then the groups by name
   std::vector<TrendDay> days;      // in date order
   std::vector<TrendReason> reasons;  // most frequent first

@@ -17,8 +17,12 @@
 namespace lensqc::qc {
 namespace {
 
-HistoryRecord Row(const std::string& lens, const std::string& day, Verdict verdict, double pv_um,
-                  const std::string& station = "", double pv_tolerance_um = 16) {
+HistoryRecord Row(const std::string& lens,
+                  const std::string& day,
+                  Verdict verdict,
+                  double pv_um,
+                  const std::string& station = "",
+                  double pv_tolerance_um = 16) {
   HistoryRecord r;
   r.key = {lens, "design-hash", "measured-hash-" + lens, "options-hash"};
   r.started_utc = r.finished_utc = day + "T10:00:00Z";
@@ -125,9 +129,9 @@ TEST(Trend, ADesignIsItsContentNamedByItsPath) {
   };
   const std::vector<HistoryRecord> rows = {
       row("A", "/st1/designs/sv/design.step", "aaaa1111"),
-      row("B", "/st2/copy/sv/design.step", "aaaa1111"),        // the same file elsewhere
+      row("B", "/st2/copy/sv/design.step", "aaaa1111"),  // the same file elsewhere
       row("C", "/st1/designs/pal/design.step", "bbbb2222"),
-      row("D", "/st1/designs/pal/design.step", "cccc3333"),    // revised under the same name
+      row("D", "/st1/designs/pal/design.step", "cccc3333"),  // revised under the same name
   };
   const TrendResult r = ComputeTrend(rows, Options(TrendGrouping::kDesign));
   ASSERT_EQ(r.groups.size(), 4u);
@@ -172,12 +176,14 @@ TEST(Trend, TolerancesThatDifferGiveNoIndices) {
 
 TEST(Trend, ReasonsLoseTheirNumbersPathsAndDetails) {
   HistoryRecord r = Row("A", "2026-12-14", Verdict::kFail, 12);
-  r.reason = "pv_um 12.3 exceeds its limit 10 (U 0.8); rms_um 2.1 is within U of its limit 2 (U 0.3)";
-  EXPECT_EQ(ReasonCategories(r),
-            (std::vector<std::string>{"pv_um exceeds its limit", "rms_um is within U of its limit"}));
+  r.reason =
+      "pv_um 12.3 exceeds its limit 10 (U 0.8); rms_um 2.1 is within U of its limit 2 (U 0.3)";
+  EXPECT_EQ(ReasonCategories(r), (std::vector<std::string>{"pv_um exceeds its limit",
+                                                           "rms_um is within U of its limit"}));
   r.verdict = Verdict::kIndeterminate;
-  r.reason = "the measured points cover 71% of the 30 mm clear aperture (from the design; a "
-             "verdict needs 80%); zernike_j4 not judged: too few points";
+  r.reason =
+      "the measured points cover 71% of the 30 mm clear aperture (from the design; a "
+      "verdict needs 80%); zernike_j4 not judged: too few points";
   EXPECT_EQ(ReasonCategories(r),
             (std::vector<std::string>{"the measured points cover of the mm clear aperture",
                                       "zernike_j4 not judged: too few points"}));
