@@ -89,21 +89,34 @@ void DrawValueAxis(cv::Mat& img, const Panel& p, const std::string& unit, double
 }
 
 // A horizontal line across the panel with its label right of it.
-void LabelledLine(cv::Mat& img,
-                  const Panel& p,
-                  double v,
-                  const std::string& label,
-                  const cv::Scalar& colour,
-                  bool dashed,
-                  int thickness,
-                  double scale) {
-  if (!std::isfinite(v) || !p.Inside(v)) return;
-  const int y = p.Y(v);
-  if (dashed)
-    DashedHorizontal(img, p.area.x, p.area.x + p.area.width, y, colour);
-  else
-    cv::line(img, {p.area.x, y}, {p.area.x + p.area.width, y}, colour, thickness);
-  Text(img, label, p.area.x + p.area.width + 6, y + 4, scale, colour);
+// Horizontal lines across a panel, each labelled right of the panel; labels of lines that lie
+// close together are moved apart so that they never overlap (the lines stay where they are).
+struct PanelLine {
+  double value;
+  std::string label;
+  cv::Scalar colour;
+  bool dashed;
+  int thickness;
+};
+
+void DrawLines(cv::Mat& img, const Panel& p, std::vector<PanelLine> lines, double scale) {
+  std::vector<std::pair<int, const PanelLine*>> labels;
+  for (const PanelLine& l : lines) {
+    if (!std::isfinite(l.value) || !p.Inside(l.value)) continue;
+    const int y = p.Y(l.value);
+    if (l.dashed)
+      DashedHorizontal(img, p.area.x, p.area.x + p.area.width, y, l.colour);
+    else
+      cv::line(img, {p.area.x, y}, {p.area.x + p.area.width, y}, l.colour, l.thickness);
+    labels.emplace_back(y, &l);
+  }
+  std::sort(labels.begin(), labels.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
+  const int spacing = static_cast<int>(std::lround(30 * scale));
+  for (size_t i = 1; i < labels.size(); ++i)
+    labels[i].first = std::max(labels[i].first, labels[i - 1].first + spacing);
+  for (const auto& [y, l] : labels)
+    Text(img, l->label, p.area.x + p.area.width + 6, y + 4, scale, l->colour);
 }
 
 // The value range of the I chart: the points and control limits, and the tolerance where it is
@@ -134,11 +147,13 @@ Panel IndividualsRange(const ControlChartPlot& plot, cv::Rect area, std::string&
 void DrawIndividuals(cv::Mat& img, const ControlChartPlot& plot, const Panel& p, double scale) {
   const spc::IndividualsChart& c = plot.chart;
   DrawValueAxis(img, p, plot.unit, scale);
-  LabelledLine(img, p, plot.usl, "USL " + Fmt(plot.usl), kTolerance, false, 2, scale);
-  LabelledLine(img, p, plot.lsl, "LSL " + Fmt(plot.lsl), kTolerance, false, 2, scale);
-  LabelledLine(img, p, c.ucl, "UCL " + Fmt(c.ucl), kLimit, true, 1, scale);
-  LabelledLine(img, p, c.lcl, "LCL " + Fmt(c.lcl), kLimit, true, 1, scale);
-  LabelledLine(img, p, c.centre, "CL " + Fmt(c.centre), kCentre, false, 1, scale);
+  DrawLines(img, p,
+            {{plot.usl, "USL " + Fmt(plot.usl), kTolerance, false, 2},
+             {plot.lsl, "LSL " + Fmt(plot.lsl), kTolerance, false, 2},
+             {c.ucl, "UCL " + Fmt(c.ucl), kLimit, true, 1},
+             {c.lcl, "LCL " + Fmt(c.lcl), kLimit, true, 1},
+             {c.centre, "CL " + Fmt(c.centre), kCentre, false, 1}},
+            scale);
   for (size_t i = 1; i < c.values.size(); ++i)
     cv::line(img, {p.X(i - 1.0), p.Y(c.values[i - 1])},
              {p.X(static_cast<double>(i)), p.Y(c.values[i])}, kPoint, 1, cv::LINE_AA);
@@ -158,8 +173,10 @@ void DrawMovingRange(cv::Mat& img, const ControlChartPlot& plot, cv::Rect area, 
   if (!(hi > 0)) hi = 1;
   const Panel p{area, 0, hi * 1.08, c.values.size()};
   DrawValueAxis(img, p, "MR", scale);
-  LabelledLine(img, p, c.mr_ucl, "UCL " + Fmt(c.mr_ucl), kLimit, true, 1, scale);
-  LabelledLine(img, p, c.mr_bar, "MR " + Fmt(c.mr_bar), kCentre, false, 1, scale);
+  DrawLines(img, p,
+            {{c.mr_ucl, "UCL " + Fmt(c.mr_ucl), kLimit, true, 1},
+             {c.mr_bar, "MR " + Fmt(c.mr_bar), kCentre, false, 1}},
+            scale);
   for (size_t i = 1; i < c.moving_ranges.size(); ++i)
     cv::line(img, {p.X(static_cast<double>(i)), p.Y(c.moving_ranges[i - 1])},
              {p.X(i + 1.0), p.Y(c.moving_ranges[i])}, kPoint, 1, cv::LINE_AA);
