@@ -123,15 +123,23 @@ std::string GroupOf(const HistoryRecord& r,
   return "(none)";
 }
 
-std::string Slug(size_t index, const std::string& name) {
+// `name` as a piece of a file name: letters, digits, '.', '-' and '_' (others become '_'), at
+// most 40 characters, never "." or "..". Group names and figure names come from the database,
+// whose rows another program may have written: they never choose a path.
+std::string SafeName(const std::string& name) {
   std::string s;
   for (char c : name) {
     const bool ok = std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '-' || c == '_';
     s += ok ? c : '_';
     if (s.size() >= 40) break;
   }
+  if (s.empty() || s.find_first_not_of('.') == std::string::npos) s = "_" + s;
+  return s;
+}
+
+std::string Slug(size_t index, const std::string& name) {
   std::ostringstream out;
-  out << "g" << std::setw(2) << std::setfill('0') << index << "-" << s;
+  out << "g" << std::setw(2) << std::setfill('0') << index << "-" << SafeName(name);
   return out.str();
 }
 
@@ -586,7 +594,11 @@ void WriteTrend(TrendResult& result, const TrendOptions& options) {
       plot.lsl = s.spec.lsl;
       plot.first_label = s.days.front();
       plot.last_label = s.days.back();
-      s.chart_file = Str("charts/", g.slug, "-", s.criterion, ".png");
+      // A figure name that is not a plain file name gets its series number: two such names
+      // could otherwise become the same file.
+      const std::string name = SafeName(s.criterion);
+      s.chart_file = Str("charts/", g.slug, "-", name,
+                         name == s.criterion ? "" : Str("-", &s - g.series.data()), ".png");
       reports::WriteControlChartPng(plot, options.chart_width_px, options.chart_height_px,
                                     out / s.chart_file);
       ++result.charts_written;

@@ -249,5 +249,33 @@ TEST(Trend, RunTrendWritesChartsCapabilityYieldAndThePage) {
   EXPECT_EQ(r.reasons[0].reason, "pv_um exceeds its limit");
 }
 
+// Names in the database never choose a path: a figure or station named like a path stays a
+// file inside charts/.
+TEST(Trend, NamesFromTheDatabaseStayInsideTheOutputFolder) {
+  const std::filesystem::path dir = testing::ScratchDir();
+  std::vector<HistoryRecord> rows;
+  for (int i = 0; i < 3; ++i) {
+    rows.push_back(Row(Str("L", i), "2026-12-14", Verdict::kPass, 2 + i, "../../st"));
+    rows.back().figures_json = "{\"../../evil\":1,\"..\":2,\"a/b\":3}";
+  }
+  TrendOptions o = Options();
+  o.out_dir = dir / "trend";
+  TrendResult r = ComputeTrend(rows, o);
+  WriteTrend(r, o);
+  size_t files = 0;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir)) {
+    if (!e.is_regular_file()) continue;
+    ++files;
+    const std::string rel = std::filesystem::relative(e.path(), o.out_dir).string();
+    // One of the three files, or a file right inside charts/ (one slash).
+    const bool chart = rel.rfind("charts/", 0) == 0 && rel.find('/', 7) == std::string::npos;
+    EXPECT_TRUE(rel == "capability.csv" || rel == "trend.html" || rel == "yield.png" || chart)
+        << rel;
+  }
+  // all and the one station: pv_um, rms_um and the three figures each.
+  EXPECT_EQ(r.charts_written, 10u);
+  EXPECT_EQ(files, 13u);
+}
+
 }  // namespace
 }  // namespace lensqc::qc
