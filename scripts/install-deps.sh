@@ -13,7 +13,8 @@ packages=(
   # Headless OpenGL: libepoxy over EGL; Mesa's llvmpipe where there is no GPU.
   libepoxy-dev libegl-dev libegl-mesa0 libgl1-mesa-dri
   libgtest-dev googletest
-  chromium  # headless check of the batch index.html (tests/batch)
+  chromium  # headless check of the batch index.html and trend.html (tests/batch, tests/trend)
+  python3  # the independent capability computation of tests/trend
 )
 
 missing=()
