@@ -1,6 +1,7 @@
 # The pipelines on top of every module: the per-lens check (and later the batch runner).
 add_library(lensqc_qc
   batch.cc
+  station.cc  # the per-lens work of batch and watch
   check.cc
   check_output.cc
   curvature_maps.cc

@@ -5,7 +5,6 @@
 #include <cmath>
 #include <exception>
 #include <fstream>
-#include <future>
 #include <iterator>
 #include <iomanip>
 #include <map>
@@ -25,10 +24,9 @@
 #include "metrology/triangulate.h"
 #include "qc/json_io.h"
 #include "qc/options.h"
+#include "qc/station.h"
 #include "reports/index_html.h"
 #include "reports/page.h"
-#include "render/depth_renderer.h"
-#include "render/egl_context.h"
 
 namespace lensqc::qc {
 namespace {
@@ -88,58 +86,6 @@ std::string CsvNumber(double v) {
   return out.str();
 }
 
-std::string HashOrEmpty(const fs::path& path) {
-  try {
-    return Sha256File(path);
-  } catch (const IoError&) {
-    return "";  // the check reports why the file cannot be read
-  }
-}
-
-// Designs read and tessellated once per (path, face, SHA-256): the first lens that needs one
-// prepares it while later ones wait for the same result.
-class DesignCache {
- public:
-  // Null if the design cannot be prepared (the check then reports why).
-  std::shared_ptr<const PreparedDesign> Get(const CheckOptions& options, const std::string& sha) {
-    if (sha.empty()) return nullptr;
-    const std::string key = Str(fs::absolute(options.design_path).lexically_normal().string(), "|",
-                                options.face ? *options.face : -1, "|", sha);
-    std::promise<std::shared_ptr<const PreparedDesign>> promise;
-    std::shared_future<std::shared_ptr<const PreparedDesign>> future;
-    bool mine = false;
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      auto it = cache_.find(key);
-      if (it == cache_.end()) {
-        future = promise.get_future().share();
-        cache_.emplace(key, future);
-        mine = true;
-      } else {
-        future = it->second;
-      }
-    }
-    if (mine) {
-      std::shared_ptr<const PreparedDesign> prepared;
-      try {
-        PreparedDesign p = PrepareDesign(options);
-        if (p.sha256 == sha) prepared = std::make_shared<const PreparedDesign>(std::move(p));
-        ++prepared_;
-      } catch (const std::exception& e) {
-        LogDebug("design ", options.design_path.string(), " not prepared: ", e.what());
-      }
-      promise.set_value(prepared);
-    }
-    return future.get();
-  }
-  size_t Prepared() const { return prepared_; }
-
- private:
-  std::mutex mutex_;
-  std::map<std::string, std::shared_future<std::shared_ptr<const PreparedDesign>>> cache_;
-  std::atomic<size_t> prepared_{0};
-};
-
 // A lens's deviation map read back from its deviations.csv (so that skipped lenses and a common
 // scale need no re-check): design-frame points and deviations, outliers as NaN.
 struct MapData {
@@ -183,28 +129,6 @@ std::optional<MapData> ReadMap(const fs::path& csv) {
   m.values = std::move(values);
   return m;
 }
-
-// One worker's graphics: its own EGL context and renderer, made, used and destroyed on the
-// worker's thread. Without EGL the checks make their own attempt (and record the warning).
-struct WorkerRenderer {
-  std::unique_ptr<render::EglContext> context;
-  std::unique_ptr<render::DepthRenderer> renderer;
-  explicit WorkerRenderer(bool wanted) {
-    if (!wanted) return;
-    try {
-      context = std::make_unique<render::EglContext>();
-      renderer = std::make_unique<render::DepthRenderer>(*context);
-    } catch (const RenderError& e) {
-      LogWarning("batch worker has no depth renderer: ", e.what());
-      renderer.reset();
-      context.reset();
-    }
-  }
-  ~WorkerRenderer() {
-    renderer.reset();  // GL objects go before their context
-    context.reset();
-  }
-};
 
 }  // namespace
 
@@ -444,12 +368,6 @@ namespace {
 std::string StatusText(const BatchLensResult& l) {
   if (l.older_result) return "skipped (older result reused)";
   return ToString(l.status);
-}
-
-fs::path CanonicalPath(const fs::path& p) {
-  std::error_code ec;
-  const fs::path c = fs::weakly_canonical(fs::absolute(p), ec);
-  return ec ? fs::absolute(p).lexically_normal() : c;
 }
 
 // Before anything is written: no output of the batch may replace or lie over one of its inputs.
@@ -722,8 +640,7 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   for (size_t i = 0; i < lenses.size(); ++i) {
     b.lenses[i].lens_id = lenses[i].lens_id;
     b.lenses[i].record.key.lens_id = lenses[i].lens_id;
-    // Canonical: the history finds a folder's latest check by this text.
-    b.lenses[i].output_dir = CanonicalPath(lens_root / lenses[i].lens_id);
+    b.lenses[i].output_dir = LensOutputFolder(options.out_dir, lenses[i].lens_id);
   }
 
   DesignCache designs;
@@ -736,62 +653,19 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   const Timer check_timer;
   const bool want_renderer = options.defaults.registration.depth_buffer_stage;
 
+  const LensCheckRules rules{options.force, options.reuse_older_results, options.lensqc_version};
   auto process = [&](size_t i, render::DepthRenderer* renderer) {
-    const ManifestEntry& e = lenses[i];
-    BatchLensResult& out = b.lenses[i];
-    const CheckOptions o = OptionsForEntry(e, options.defaults);
-    const std::string options_json = OptionsForHistory(o);
-    const HistoryKey key{e.lens_id, HashOrEmpty(o.design_path), HashOrEmpty(o.measured_path),
-                         OptionsHash(options.lensqc_version, options_json)};
-    std::error_code ec;
-    // Also for a lens skipped now: a run killed while writing the thumbnails leaves them there.
-    RemoveStaleTemporaries(out.output_dir);
-    if (!options.force) {
-      // Skipped when the folder holds an earlier check of this key: its latest row (only that
-      // one describes the files there, so the summary and the index never link other outputs).
-      std::optional<HistoryRecord> latest = history.LatestInFolder(out.output_dir.string());
-      if (latest && fs::exists(out.output_dir / "result.json", ec) &&
-          latest->key.lens_id == key.lens_id && latest->key.design_sha256 == key.design_sha256 &&
-          latest->key.measured_sha256 == key.measured_sha256 &&
-          (latest->key.options_sha256 == key.options_sha256 || options.reuse_older_results)) {
-        out.older_result = latest->key.options_sha256 != key.options_sha256;
-        out.record = std::move(*latest);
-        out.status = LensStatus::kSkipped;
-        out.outputs_current = true;
-        return;
-      }
-    }
-    const std::string started = UtcNowIso();
-    const std::shared_ptr<const PreparedDesign> prepared = designs.Get(o, key.design_sha256);
-    CheckResult r = RunCheck(o, prepared.get(), renderer);
-    try {
-      // The thumbnail is the batch's: made again at the end for a lens with a deviation map.
-      RemoveAtomically(out.output_dir / "thumb.png");
-      WriteCheckOutputs(r, out.output_dir);
-      out.outputs_current = true;
-    } catch (const IoError& err) {
-      // The lens is recorded as not checkable; its folder may be unusable, the batch goes on.
-      // What it still holds is an earlier run's: not linked, removed where possible.
-      r.verdict = Verdict::kError;
-      r.reason = Str("outputs could not be written: ", err.what());
-      for (const char* name : {"report.png", "deviations.csv", "result.json"}) try {
-          RemoveAtomically(out.output_dir / name);
-        } catch (const IoError&) {
-        }
-    }
-    out.record = MakeHistoryRecord(r, key, options_json, started, UtcNowIso(), out.output_dir);
-    out.record.lensqc_version = options.lensqc_version;
-    out.record.row_id = history.Record(out.record);  // only now: the lens's files are complete
-    out.status = LensStatus::kChecked;
+    const CheckOptions o = OptionsForEntry(lenses[i], options.defaults);
+    CheckLensIntoHistory(o, rules, history, designs, renderer, b.lenses[i]);
   };
 
   auto worker = [&] {
-    WorkerRenderer gfx(want_renderer);
+    StationRenderer gfx(want_renderer);
     while (!abort && !(options.stop && options.stop->load())) {
       const size_t i = next++;
       if (i >= lenses.size()) break;
       try {
-        process(i, gfx.renderer.get());
+        process(i, gfx.renderer());
       } catch (...) {
         // The history or the output folder failed: nothing more can be recorded.
         std::lock_guard<std::mutex> lock(progress_mutex);
