@@ -26,6 +26,13 @@ Args& Args::Flag(const std::string& name, const std::string& help) {
   return *this;
 }
 
+Args& Args::RepeatedOption(const std::string& name, const std::string& value_name,
+                           const std::string& help) {
+  Option(name, value_name, help + " (may be given several times)");
+  specs_[name].repeated = true;
+  return *this;
+}
+
 Args& Args::Alias(const std::string& alias, const std::string& name) {
   alias_of_[alias] = name;
   specs_.at(name).aliases.push_back(alias);
@@ -56,7 +63,7 @@ bool Args::Parse(const std::vector<std::string>& argv) {
         throw UsageError("unknown option --" + typed + " (see lensqc " + command_ + " --help)");
       // A repeated option is a mistake (an edited command line, a pasted default): which value
       // counts must not depend on the order.
-      if (const auto before = typed_.find(name); before != typed_.end())
+      if (const auto before = typed_.find(name); before != typed_.end() && !it->second.repeated)
         throw UsageError(before->second == "--" + typed
                              ? "option --" + typed + " given twice"
                              : "options " + before->second + " and --" + typed +
@@ -77,6 +84,7 @@ bool Args::Parse(const std::vector<std::string>& argv) {
         value = argv[++i];
       }
       values_[name] = value;
+      repeated_values_[name].push_back(value);
     } else {
       if (next_positional >= positional_specs_.size())
         throw UsageError("unexpected argument '" + a + "' (see lensqc " + command_ + " --help)");
@@ -116,6 +124,11 @@ bool Args::Has(const std::string& name) const { return values_.count(name) > 0; 
 std::string Args::Get(const std::string& name) const {
   if (auto v = GetOptional(name)) return *v;
   return "";
+}
+
+std::vector<std::string> Args::GetAll(const std::string& name) const {
+  const auto it = repeated_values_.find(name);
+  return it == repeated_values_.end() ? std::vector<std::string>{} : it->second;
 }
 
 std::optional<std::string> Args::GetOptional(const std::string& name) const {

@@ -25,6 +25,9 @@ class Args {
   Args& Option(const std::string& name, const std::string& value_name, const std::string& help,
                const std::string& default_value = "");
   Args& Flag(const std::string& name, const std::string& help);
+  // Declares "--name VALUE" that may be given several times (every value counts, in order).
+  Args& RepeatedOption(const std::string& name, const std::string& value_name,
+                       const std::string& help);
   // Accepts "--alias" for the declared option `name` (an old name kept working); shown in help.
   Args& Alias(const std::string& alias, const std::string& name);
   // Declares a positional argument (in order).
@@ -44,12 +47,15 @@ class Args {
   // "--name" as the user typed it (an alias where one was used); "--name" if not given.
   std::string Typed(const std::string& name) const;
   bool GetFlag(const std::string& name) const;
+  // Every value of a RepeatedOption, in the order given; empty if none.
+  std::vector<std::string> GetAll(const std::string& name) const;
 
  private:
   struct Spec {
     std::string value_name, help, default_value;
     bool flag = false;
     std::vector<std::string> aliases;
+    bool repeated = false;
   };
   struct PositionalSpec {
     std::string name, help;
@@ -60,6 +66,7 @@ class Args {
   std::map<std::string, Spec> specs_;
   std::vector<PositionalSpec> positional_specs_;
   std::map<std::string, std::string> values_;
+  std::map<std::string, std::vector<std::string>> repeated_values_;
   std::map<std::string, std::string> alias_of_;  // alias -> declared name
   std::map<std::string, std::string> typed_;     // declared name -> spelling used
 
