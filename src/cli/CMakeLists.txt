@@ -8,6 +8,7 @@ add_library(lensqc_cli_commands STATIC
   make_sample.cc
   pose_files.cc
   register.cc
+  watch.cc
 )
 target_include_directories(lensqc_cli_commands PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_cli_commands

@@ -25,6 +25,8 @@ const std::vector<Command>& Commands() {
        lensqc::cli::RunCheck},
       {"batch", "factory QC of many lenses: parallel, resumable, history database, index.html",
        lensqc::cli::RunBatch},
+      {"watch", "measuring-station mode: check every measurement file that arrives in a folder",
+       lensqc::cli::RunWatch},
       {"curvature", "curvature and surface-power maps (PNG, CSV) of a design or a measurement",
        lensqc::cli::RunCurvature},
       {"info", "list the faces of a design file and the one lensqc would check",

@@ -2,6 +2,7 @@
 add_library(lensqc_qc
   batch.cc
   station.cc  # the per-lens work of batch and watch
+  watch.cc    # the station's hot folder (lensqc watch)
   check.cc
   check_output.cc
   curvature_maps.cc

@@ -13,3 +13,7 @@ set_tests_properties(batch_index_chromium PROPERTIES TIMEOUT 180 SKIP_RETURN_COD
 add_test(NAME batch_cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/batch_cli_test.sh $<TARGET_FILE:lensqc>)
 set_tests_properties(batch_cli PROPERTIES TIMEOUT 180)
+
+# The station's hot folder (lensqc watch): name mapping, files moved aside, a watch end to end.
+lensqc_add_test(watch_test SOURCES watch_test.cc
+  LIBS lensqc_qc lensqc_nurbs lensqc_metrology nlohmann_json::nlohmann_json)
