@@ -52,9 +52,11 @@ std::string ResultLine(const qc::WatchFileResult& f) {
          << Figure("cyl_p95_dpt", r.cylinder_p95_dpt, 3);
     if (r.verdict != qc::Verdict::kError) line << " points=" << r.points_used << "/" << r.points_read;
     if (f.outcome == qc::WatchOutcome::kRejected) line << " rejected";
-    if (f.outcome == qc::WatchOutcome::kChecked) line << Figure("check_s", r.check_seconds, 3);
+    if (f.outcome == qc::WatchOutcome::kChecked)
+      line << Figure("check_s", f.times.check_s, 3) << Figure("outputs_s", f.times.outputs_s, 3)
+           << Figure("record_s", f.times.record_s, 3);
   }
-  line << " file=" << qc::PrintableName(f.file_name) << Figure("station_s", f.check_s, 3)
+  line << " file=" << qc::PrintableName(f.file_name) << Figure("station_s", f.station_s, 3)
        << Figure("latency_s", f.latency_s, 3) << "\n";
   return line.str();
 }

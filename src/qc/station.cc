@@ -9,6 +9,7 @@
 #include "core/errors.h"
 #include "core/log.h"
 #include "core/text.h"
+#include "core/timer.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
 
@@ -86,10 +87,18 @@ fs::path LensOutputFolder(const fs::path& out_dir, const std::string& lens_id) {
 
 void CheckLensIntoHistory(const CheckOptions& o, const LensCheckRules& rules, History& history,
                           DesignCache& designs, render::DepthRenderer* renderer,
-                          BatchLensResult& out) {
+                          BatchLensResult& out, LensTimes* times) {
+  LensTimes t;
+  Timer timer;
+  auto lap = [&](double& field) {
+    field = timer.Seconds();
+    timer.Restart();
+    if (times) *times = t;
+  };
   const std::string options_json = OptionsForHistory(o);
   const HistoryKey key{o.lens_id, HashOrEmpty(o.design_path), HashOrEmpty(o.measured_path),
                        OptionsHash(rules.lensqc_version, options_json)};
+  lap(t.hash_s);
   std::error_code ec;
   // Also for a lens skipped now: a run killed while writing the thumbnails leaves them there.
   RemoveStaleTemporaries(out.output_dir);
@@ -97,6 +106,7 @@ void CheckLensIntoHistory(const CheckOptions& o, const LensCheckRules& rules, Hi
     // Skipped when the folder holds an earlier check of this key: its latest row (only that
     // one describes the files there, so the summary and the index never link other outputs).
     std::optional<HistoryRecord> latest = history.LatestInFolder(out.output_dir.string());
+    lap(t.lookup_s);
     if (latest && fs::exists(out.output_dir / "result.json", ec) &&
         latest->key.lens_id == key.lens_id && latest->key.design_sha256 == key.design_sha256 &&
         latest->key.measured_sha256 == key.measured_sha256 &&
@@ -111,6 +121,7 @@ void CheckLensIntoHistory(const CheckOptions& o, const LensCheckRules& rules, Hi
   const std::string started = UtcNowIso();
   const std::shared_ptr<const PreparedDesign> prepared = designs.Get(o, key.design_sha256);
   CheckResult r = RunCheck(o, prepared.get(), renderer);
+  lap(t.check_s);
   try {
     // The thumbnail is the batch's: made again at the end for a lens with a deviation map.
     RemoveAtomically(out.output_dir / "thumb.png");
@@ -126,9 +137,11 @@ void CheckLensIntoHistory(const CheckOptions& o, const LensCheckRules& rules, Hi
       } catch (const IoError&) {
       }
   }
+  lap(t.outputs_s);
   out.record = MakeHistoryRecord(r, key, options_json, started, UtcNowIso(), out.output_dir);
   out.record.lensqc_version = rules.lensqc_version;
   out.record.row_id = history.Record(out.record);  // only now: the lens's files are complete
+  lap(t.record_s);
   out.status = LensStatus::kChecked;
 }
 

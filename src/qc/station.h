@@ -70,15 +70,26 @@ struct LensCheckRules {
 std::filesystem::path LensOutputFolder(const std::filesystem::path& out_dir,
                                        const std::string& lens_id);
 
+// Where one lens's time went, seconds (for the watch's latency figures).
+struct LensTimes {
+  double hash_s = 0;     // SHA-256 of both files
+  double lookup_s = 0;   // the history's latest row of the folder
+  double check_s = 0;    // RunCheck
+  double outputs_s = 0;  // report.png, result.json, deviations.csv
+  double record_s = 0;   // the history row's transaction
+};
+
 // Checks one lens (options resolved, lens_id set) into `out.output_dir` (set by the caller, from
 // LensOutputFolder): skipped (kSkipped, the earlier row in `out.record`) when that folder holds
 // the outputs of an earlier check with the same key unless rules.force; else checked with the
 // cached design and `renderer`, the outputs written (a thumb.png of an earlier run removed), and
 // then, only then, the row appended to `history` in its own transaction (kChecked). A lens that
 // cannot be checked or whose outputs cannot be written is a row with verdict error and its
-// reason. Throws IoError only when the history cannot be written.
+// reason. `times`, if given, gets where the time went. Throws IoError only when the history
+// cannot be written.
 void CheckLensIntoHistory(const CheckOptions& options, const LensCheckRules& rules,
                           History& history, DesignCache& designs,
-                          render::DepthRenderer* renderer, BatchLensResult& out);
+                          render::DepthRenderer* renderer, BatchLensResult& out,
+                          LensTimes* times = nullptr);
 
 }  // namespace lensqc::qc

@@ -443,7 +443,7 @@ class Station {
     r.lens.record.key.lens_id = entry.lens_id;
     r.lens.output_dir = LensOutputFolder(o_.out_dir, entry.lens_id);
     const CheckOptions options = OptionsForEntry(entry, o_.defaults);
-    CheckLensIntoHistory(options, rules_, history_, designs_, gfx_.renderer(), r.lens);
+    CheckLensIntoHistory(options, rules_, history_, designs_, gfx_.renderer(), r.lens, &r.times);
     r.outcome = r.lens.status == LensStatus::kSkipped ? WatchOutcome::kSkipped
                                                        : WatchOutcome::kChecked;
     if (r.lens.record.verdict == Verdict::kError) return Reject(r, r.lens.record.reason);
@@ -476,7 +476,7 @@ class Station {
     } else {
       CheckLens(m.entry, r);
     }
-    r.check_s = timer.Seconds();
+    r.station_s = timer.Seconds();
     r.latency_s = std::max(0.0, SecondsBetween(arrival, WallClock::now()));
     if (on_file_) on_file_(r);
   }

@@ -25,6 +25,7 @@
 
 #include "qc/batch.h"
 #include "qc/check.h"
+#include "qc/station.h"
 
 namespace lensqc::qc {
 
@@ -109,7 +110,8 @@ struct WatchFileResult {
                                       // could not be moved, see reason)
   double latency_s = 0;               // from its arrival (last change, or the watch's start for
                                       // a file found there) to its verdict recorded
-  double check_s = 0;                 // the station's work on it (hash, check, outputs, row)
+  double station_s = 0;               // the station's work on it (hash, check, outputs, row)
+  LensTimes times;                    // where that went, for a lens that was looked up or checked
 };
 
 struct WatchResult {

@@ -17,3 +17,9 @@ set_tests_properties(batch_cli PROPERTIES TIMEOUT 180)
 # The station's hot folder (lensqc watch): name mapping, files moved aside, a watch end to end.
 lensqc_add_test(watch_test SOURCES watch_test.cc
   LIBS lensqc_qc lensqc_nurbs lensqc_metrology nlohmann_json::nlohmann_json)
+
+# lensqc watch in the background: files one by one (closed, renamed in, held open half-written),
+# a burst of 50, bad files moved aside, SIGTERM finishing the lens in progress, a restart.
+add_test(NAME watch_cli
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/watch_cli_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(watch_cli PROPERTIES TIMEOUT 600)
