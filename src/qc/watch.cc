@@ -158,6 +158,7 @@ std::vector<fs::path> LensMapper::Designs() const {
 fs::path MoveAside(const fs::path& dir, const std::string& name, const std::string& reason) {
   const fs::path rejected = dir / "rejected";
   EnsureDirectory(rejected);
+  RemoveStaleTemporaries(rejected);  // of reason files a killed watch was writing
   // Within NAME_MAX with the reason file's suffix and a counter, whatever the name's length.
   const std::string base = name.substr(0, 200);
   const fs::path from = dir / name;

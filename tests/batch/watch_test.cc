@@ -141,6 +141,32 @@ TEST(WatchOptions, RefusesOutputsInTheFolderAndInputsInIt) {
   EXPECT_FALSE(fs::exists(dir / "out" / "history.sqlite"));
 }
 
+// A file found at the start that changed just now may still be being written: it waits until it
+// has been quiet for settle_s, then is taken (here: rejected, it is not a measurement).
+TEST(Watch, AFileJustChangedAtTheStartWaitsUntilQuiet) {
+  const fs::path dir = testing::ScratchDir();
+  fs::create_directories(dir / "in");
+  WriteText(dir / "in" / "fresh.txt", "x");
+  WatchOptions o;
+  o.dir = dir / "in";
+  o.designs = {dir / "d.step"};
+  o.out_dir = dir / "out";
+  o.settle_s = 1.0;
+  o.defaults.registration.depth_buffer_stage = false;
+  std::atomic<bool> stop{false};
+  o.stop = &stop;
+  std::vector<WatchFileResult> seen;
+  RunWatch(o, [&](const WatchFileResult& r) {
+    seen.push_back(r);
+    stop = true;
+  });
+  ASSERT_EQ(seen.size(), 1u);
+  EXPECT_EQ(seen[0].outcome, WatchOutcome::kRejected);
+  // Not before it was quiet for settle_s (a lower bound, whatever the machine's speed).
+  EXPECT_GE(seen[0].latency_s, 0.9);
+  EXPECT_TRUE(fs::exists(dir / "in" / "rejected" / "fresh.txt"));
+}
+
 // A toric design and its measurements: a good lens and one with a 20 um bump.
 void WriteToricLens(const fs::path& design, const fs::path& measured, int seed, bool bump) {
   nurbs::SampleDesignSpec spec;

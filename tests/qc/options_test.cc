@@ -118,6 +118,23 @@ CheckOptions FromCommandLine(const std::vector<std::string>& argv) {
   return cli::CheckSettingsFrom(args);
 }
 
+// watch takes one --design per design: a repeated option keeps every value in order, while any
+// other option given twice is still an error.
+TEST(Args, RepeatedOptionKeepsEveryValueInOrder) {
+  cli::Args args("watch", "test");
+  args.RepeatedOption("design", "FILE", "a design").Option("out", "DIR", "output");
+  EXPECT_TRUE(args.Parse({"--design", "b.step", "--out", "o", "--design=a.step"}));
+  EXPECT_EQ(args.GetAll("design"), (std::vector<std::string>{"b.step", "a.step"}));
+  EXPECT_TRUE(args.GetAll("out").size() == 1);
+  cli::Args once("watch", "test");
+  once.RepeatedOption("design", "FILE", "a design").Option("out", "DIR", "output");
+  EXPECT_THROW(once.Parse({"--out", "a", "--out", "b"}), cli::UsageError);
+  cli::Args none("watch", "test");
+  none.RepeatedOption("design", "FILE", "a design");
+  EXPECT_TRUE(none.Parse({}));
+  EXPECT_TRUE(none.GetAll("design").empty());
+}
+
 TEST(OptionTable, NamesAreUniqueSnakeCaseAndFlagsFollowThem) {
   std::set<std::string> names;
   for (const OptionSpec& s : CheckOptionTable()) {
