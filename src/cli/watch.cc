@@ -120,8 +120,13 @@ int RunWatch(const std::vector<std::string>& argv) {
   };
   qc::WatchResult w;
   try {
-    if (level >= LogLevel::kInfo)
-      std::fprintf(stderr, "lensqc: info: watching %s (Ctrl-C to stop)\n", options.dir.c_str());
+    options.on_ready = [&](size_t designs, size_t files) {
+      // In the log's format; the library's own info lines are silenced while it runs.
+      if (level >= LogLevel::kInfo)
+        std::fputs(Str("lensqc: info: watching ", options.dir.string(), " (", designs,
+                       designs == 1 ? " design" : " designs", " prepared, ", files,
+                       " files there; Ctrl-C to stop)\n").c_str(), stderr);
+    };
     w = qc::RunWatch(options, [&](const qc::WatchFileResult& f) {
       std::cout << ResultLine(f) << std::flush;
       if (f.outcome == qc::WatchOutcome::kRejected)

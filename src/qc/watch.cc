@@ -343,7 +343,8 @@ class Station {
     // The watch before the listing: a file closed in between is seen by both, and queued once.
     Inotify inotify(o_.dir);
     start_ = WallClock::now();
-    Scan();
+    const size_t found = Scan();
+    if (o_.on_ready) o_.on_ready(w_.designs_prepared, found);
     auto stopped = [&] { return o_.stop && o_.stop->load(); };
     while (!stopped()) {
       Drain(inotify.fd());
@@ -382,8 +383,8 @@ class Station {
     w_.designs_prepared = designs_.Prepared();
   }
 
-  // The files there now, in name order; those changed within settle_s wait.
-  void Scan() {
+  // The files there now, in name order; those changed within settle_s wait. Returns how many.
+  size_t Scan() {
     std::error_code ec;
     std::vector<std::string> names;
     for (fs::directory_iterator it(o_.dir, ec), end; !ec && it != end; it.increment(ec))
@@ -398,6 +399,7 @@ class Station {
       if (SecondsBetween(*changed, WallClock::now()) < o_.settle_s) queue_.AddYoung(name, *changed);
       else queue_.Add(name, std::max(*changed, start_));
     }
+    return names.size();
   }
 
   // Reads the events there are, without waiting.

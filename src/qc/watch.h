@@ -89,6 +89,9 @@ struct WatchOptions {
   std::string lensqc_version = LENSQC_VERSION;  // goes into the history key
   const std::atomic<bool>* stop = nullptr;  // when set true, the watch ends after the lens in
                                             // progress
+  // Called once, when the designs are prepared and the folder is watched (before the files
+  // already there are taken), with how many designs were prepared and files found.
+  std::function<void(size_t designs_prepared, size_t files_found)> on_ready;
   // Throws InvalidInputError naming the option.
   void Validate() const;
 };

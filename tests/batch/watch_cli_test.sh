@@ -35,6 +35,24 @@ wait_lines() {  # wait_lines N [SECONDS]: until stdout has N lines
   fail "waited for $1 lines, have $(lines)"
 }
 
+# Usage errors: exit 2, one line on stderr, nothing written.
+usage_error() {  # usage_error MESSAGE_PART ARGS...
+  local part=$1
+  shift
+  "$lensqc" watch "$@" > "$dir/usage.out" 2> "$dir/usage.err"
+  local rc=$?
+  [[ $rc -eq 2 ]] || fail "watch $*: exit code $rc, expected 2"
+  [[ $(wc -l < "$dir/usage.err") -eq 1 ]] || fail "watch $*: $(cat "$dir/usage.err")"
+  grep -qF -- "$part" "$dir/usage.err" || fail "watch $*: stderr lacks '$part': $(cat "$dir/usage.err")"
+}
+mkdir -p "$dir/empty"
+usage_error "needs --out" "$dir/empty" --design "$dir/d.step"
+usage_error "exactly one of" "$dir/empty" --out "$dir/o" --design "$dir/d.step" --manifest "$dir/m.csv"
+usage_error "missing argument DIR" --out "$dir/o" --design "$dir/d.step"
+usage_error "or inside it" "$dir/empty" --out "$dir/empty/out" --design "$dir/d.step"
+usage_error "not a folder" "$dir/none" --out "$dir/o" --design "$dir/d.step"
+[[ ! -e "$dir/o" && ! -e "$dir/empty/out" ]] || fail "a usage error wrote an output folder"
+
 mk() {  # mk KIND NAME [make-sample options]: a small lens into $dir/gen/NAME
   local kind=$1 name=$2
   shift 2

@@ -19,7 +19,7 @@ one_line_error() {
 }
 
 expect 0 "lensqc --help" -- "$lensqc" --help
-for c in check batch register curvature info tessellate make-sample; do
+for c in check batch watch register curvature info tessellate make-sample; do
   expect 0 "lensqc $c --help" -- "$lensqc" "$c" --help
   grep -q "usage: lensqc $c" "$tmp/out" && ok "$c help text" || bad "$c help text"
 done
