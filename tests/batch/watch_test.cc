@@ -2,7 +2,8 @@
 // data: lens-id rules, hidden files, extensions), files moved aside with their reason and never
 // over another, and a watch run end to end on a toric design: files there at the start, one
 // renamed in while it runs (its writer's hidden temporary left alone), a good lens, a defect,
-// garbage and an unmapped name, each reported once, the results in the history.
+// garbage and an unmapped name, each reported once, the results in the history; with a manifest,
+// the line naming the file gives the lens id, design and per-lens options.
 #include "qc/watch.h"
 
 #include <gtest/gtest.h>
@@ -266,6 +267,46 @@ TEST(Watch, ChecksFilesThereAndArrivingOnceEachAndMovesTheBadOnesAside) {
   EXPECT_EQ(again.skipped, 3u);
   EXPECT_EQ(again.checked, 0u);
   EXPECT_EQ(History(out / "history.sqlite").Count(), 4u);
+}
+
+// With a manifest: the line naming the file gives the lens id, the design and that lens's own
+// options (here a PV limit the good lens cannot meet).
+TEST(Watch, ManifestLinesGiveLensIdDesignAndOptions) {
+  const fs::path dir = testing::ScratchDir();
+  fs::create_directories(dir / "in");
+  WriteToricLens(dir / "toric.step", dir / "in" / "scan-17.xyz", 1, false);
+  WriteToricLens({}, dir / "in" / "scan-18.xyz", 2, false);
+  WriteText(dir / "m.csv",
+            "lens_id,design,measured,pv_um\n"
+            "JOB17-L,toric.step,elsewhere/scan-17.xyz,\n"
+            "JOB18-R,toric.step,scan-18.xyz,0.5\n");
+  WatchOptions o;
+  o.dir = dir / "in";
+  o.manifest = ReadManifest(dir / "m.csv");
+  o.other_inputs = {{dir / "m.csv", "--manifest"}};
+  o.defaults.probe_radius_mm = 1.0;
+  o.out_dir = dir / "out";
+  o.settle_s = 0;
+  std::atomic<bool> stop{false};
+  o.stop = &stop;
+  std::map<std::string, WatchFileResult> seen;
+  size_t ready_designs = 0, ready_files = 0;
+  o.on_ready = [&](size_t designs, size_t files) { ready_designs = designs, ready_files = files; };
+  RunWatch(o, [&](const WatchFileResult& r) {
+    seen[r.lens.lens_id] = r;
+    if (seen.size() == 2) stop = true;
+  });
+  EXPECT_EQ(ready_designs, 1u);
+  EXPECT_EQ(ready_files, 2u);
+  ASSERT_EQ(seen.size(), 2u);
+  EXPECT_EQ(seen["JOB17-L"].file_name, "scan-17.xyz");
+  EXPECT_EQ(seen["JOB17-L"].lens.record.verdict, Verdict::kPass);
+  EXPECT_EQ(seen["JOB18-R"].lens.record.verdict, Verdict::kFail);
+  EXPECT_EQ(seen["JOB18-R"].lens.record.measured_path, (dir / "in" / "scan-18.xyz").string());
+  EXPECT_TRUE(fs::exists(dir / "out" / "lenses" / "JOB18-R" / "report.png"));
+  // The manifest may not lie in the watched folder.
+  o.other_inputs = {{dir / "in" / "scan-18.xyz", "--manifest"}};
+  EXPECT_THROW(RunWatch(o), InvalidInputError);
 }
 
 }  // namespace
