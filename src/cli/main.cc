@@ -27,6 +27,8 @@ const std::vector<Command>& Commands() {
        lensqc::cli::RunBatch},
       {"trend", "SPC control charts, capability and yield per day from a QC history",
        lensqc::cli::RunTrend},
+      {"watch", "measuring-station mode: check every measurement file that arrives in a folder",
+       lensqc::cli::RunWatch},
       {"curvature", "curvature and surface-power maps (PNG, CSV) of a design or a measurement",
        lensqc::cli::RunCurvature},
       {"info", "list the faces of a design file and the one lensqc would check",

@@ -1,6 +1,8 @@
 # The pipelines on top of every module: the per-lens check (and later the batch runner).
 add_library(lensqc_qc
   batch.cc
+  station.cc  # the per-lens work of batch and watch
+  watch.cc    # the station's hot folder (lensqc watch)
   check.cc
   check_output.cc
   curvature_maps.cc
