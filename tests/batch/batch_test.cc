@@ -127,8 +127,15 @@ TEST(LensFolder, OneLensPerSubfolder) {
   EXPECT_EQ(e[0].design, dir / "A1" / "design.iges");
   EXPECT_EQ(e[0].measured, dir / "A1" / "measured.ply");
   EXPECT_EQ(e[1].design, dir / "B2" / "design.step");  // missing: reported when checked
+  // STEP is taken before IGES beside it; two of one format, or two measurements, are ambiguous.
   WriteText(dir / "A1" / "design.step", "x");
+  EXPECT_EQ(ReadLensFolder(dir)[0].design, dir / "A1" / "design.step");
+  WriteText(dir / "A1" / "design.stp", "x");
   EXPECT_THROW(ReadLensFolder(dir), InvalidInputError);
+  fs::remove(dir / "A1" / "design.stp");
+  WriteText(dir / "A1" / "measured.xyz", "x");
+  EXPECT_THROW(ReadLensFolder(dir), InvalidInputError);
+  fs::remove(dir / "A1" / "measured.xyz");
   fs::create_directories(dir / "bad name");
   EXPECT_THROW(ReadLensFolder(dir), InvalidInputError);
 }

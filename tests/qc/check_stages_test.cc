@@ -8,6 +8,7 @@
 #include <random>
 
 #include "common/analytic_surfaces.h"
+#include "core/power.h"
 
 namespace lensqc::qc {
 namespace {
@@ -294,6 +295,35 @@ TEST(Inputs, TheDesignApertureIsTheInscribedCircleAboutItsOrigin) {
   EXPECT_DOUBLE_EQ(DesignApertureMm(d), 70.0);
   d.faces[0].bounds.min.x() = 1;  // origin outside
   EXPECT_DOUBLE_EQ(DesignApertureMm(d), 0.0);
+}
+
+TEST(ResolvePointFileOptions, AnOptionWinsThenTheFileThenTheDefault) {
+  metrology::PointFileSettings declared;
+  declared.probe_radius_mm = 1.0;
+  declared.refractive_index = 1.6;
+  CheckOptions given;  // both auto
+  ResolvedOptions r = ResolvePointFileOptions(given, declared, "m.xyz");
+  EXPECT_EQ(r.options.probe_radius_mm, 1.0);
+  EXPECT_EQ(r.options.refractive_index, 1.6);
+  EXPECT_EQ(r.probe_radius_source, "m.xyz's probe_radius_mm comment");
+  EXPECT_EQ(r.refractive_index_source, "m.xyz's refractive_index comment");
+  r = ResolvePointFileOptions(given, {}, "m.xyz");
+  EXPECT_EQ(r.options.probe_radius_mm, 0.0);
+  EXPECT_EQ(r.options.refractive_index, kDefaultIndex);
+  EXPECT_EQ(r.probe_radius_source, "the default");
+  given.probe_radius_mm = 0.0;  // an explicit 0 (surface points) is not auto
+  given.refractive_index = 1.5;
+  r = ResolvePointFileOptions(given, declared, "m.xyz");
+  EXPECT_EQ(r.options.probe_radius_mm, 0.0);
+  EXPECT_EQ(r.options.refractive_index, 1.5);
+  EXPECT_EQ(r.probe_radius_source, "the option");
+}
+
+TEST(DefaultLensId, TheStemUnlessItIsGenericThenTheFolder) {
+  EXPECT_EQ(DefaultLensId("/data/job7/L-0042.xyz"), "L-0042");
+  EXPECT_EQ(DefaultLensId("/data/job7/measured.xyz"), "job7");
+  EXPECT_EQ(DefaultLensId("/data/L-0042/Scan.ply"), "L-0042");
+  EXPECT_EQ(DefaultLensId("/data/L-0042/points.csv"), "L-0042");
 }
 
 }  // namespace
