@@ -10,6 +10,7 @@
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/text.h"
 
 namespace lensqc::reports {
 namespace {
@@ -25,12 +26,6 @@ cv::Scalar Bgr(const Rgb& c) { return cv::Scalar(c.b, c.g, c.r); }
 void Text(cv::Mat& img, const std::string& s, cv::Point at, double scale = 0.45,
           const cv::Scalar& color = kInk, int thickness = 1) {
   cv::putText(img, s, at, kFont, scale, color, thickness, cv::LINE_AA);
-}
-
-std::string Fixed(double v, int decimals) {
-  std::ostringstream out;
-  out << std::fixed << std::setprecision(decimals) << v;
-  return out.str();
 }
 
 // Pixel of a design-frame point (x right, y up) in a view centred at `c` with `scale` px per mm.

@@ -10,6 +10,7 @@
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/text.h"
 
 namespace lensqc::reports {
 namespace {
@@ -40,13 +41,6 @@ void Text(cv::Mat& img,
 int TextWidth(const std::string& s, double scale = 0.45, int thickness = 1) {
   int baseline = 0;
   return cv::getTextSize(s, kFont, scale, thickness, &baseline).width;
-}
-
-std::string Fixed(double v, int decimals) {
-  if (!std::isfinite(v)) return "-";
-  char b[32];
-  std::snprintf(b, sizeof b, "%.*f", decimals, v);
-  return b;
 }
 
 cv::Scalar VerdictColour(const std::string& verdict) {

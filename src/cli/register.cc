@@ -17,6 +17,7 @@
 #include "cli/common.h"
 #include "cli/pose_files.h"
 #include "core/errors.h"
+#include "core/log.h"
 #include "metrology/mesh_io.h"
 #include "qc/register_scans.h"
 
@@ -41,7 +42,12 @@ int RunRegister(const std::vector<std::string>& argv) {
       .Option("pixels", "P,P,..", "viewport per level (longer side)", "96,160,256,512")
       .Option("trim", "S,S,..", "trim depth per level in sampling steps", "12,6,4,2")
       .Option("max-views", "N", "automatic views at most", "4")
-      .Option("edge-factor", "F", "range grids: longest triangle edge in grid steps", "4");
+      .Option("edge-factor", "F", "range grids: longest triangle edge in grid steps", "4")
+      .Option("min-overlap", "F",
+              "a result with less of MOVING on FIXED is implausible (exit 1), in (0, 1]", "0.25")
+      .Option("max-residual-spacings", "K",
+              "a result whose residual RMS exceeds K sampling spacings is implausible (exit 1)",
+              "0.75");
   AddLoggingOptions(args);
   if (!args.Parse(argv)) return kExitOk;
   ApplyLoggingOptions(args);
@@ -52,6 +58,8 @@ int RunRegister(const std::vector<std::string>& argv) {
   o.moving_path = args.Get("moving");
   o.grid.max_edge_factor = args.GetDouble("edge-factor");
   o.grid.Validate();
+  o.min_overlap_fraction = args.GetDouble("min-overlap");
+  o.max_residual_spacings = args.GetDouble("max-residual-spacings");
   registration::ScanRegistrationOptions& reg = o.registration;
   reg.pixels.clear();
   for (double p : ParseNumberList("--pixels", args.Get("pixels"))) reg.pixels.push_back(int(p));
@@ -76,11 +84,14 @@ int RunRegister(const std::vector<std::string>& argv) {
   if (args.Has("aligned")) metrology::WriteMesh(qc::AlignedMovingMesh(result), args.Get("aligned"));
   const registration::ScanRegistrationResult& r = result.registration;
   std::cout << "registered " << args.Get("moving") << " to " << args.Get("fixed") << ": "
-            << (r.converged ? "converged" : "NOT converged") << ", "
-            << r.evaluations + (result.guess ? result.guess->evaluations : 0) << " evaluations, "
-            << result.seconds << " s, overlap " << r.overlap_fraction << ", residual RMS "
-            << r.residual_rms << "\n";
-  return r.converged ? kExitOk : kExitFail;
+            << (!r.converged ? "NOT converged" : result.plausible ? "converged" : "IMPLAUSIBLE")
+            << ", " << r.evaluations + (result.guess ? result.guess->evaluations : 0)
+            << " evaluations, " << result.seconds << " s, overlap " << r.overlap_fraction
+            << ", residual RMS " << r.residual_rms << " (the files' length unit; "
+            << (r.spacing > 0 ? r.residual_rms / r.spacing : 0.0) << " sampling spacings of "
+            << r.spacing << ")\n";
+  if (!result.plausible) LogWarning("the registration is implausible: ", result.implausible_reason);
+  return r.converged && result.plausible ? kExitOk : kExitFail;
 }
 
 }  // namespace lensqc::cli

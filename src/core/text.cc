@@ -1,5 +1,9 @@
 #include "core/text.h"
 
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+
 namespace lensqc {
 
 std::string AsciiLower(std::string_view text) {
@@ -7,6 +11,14 @@ std::string AsciiLower(std::string_view text) {
   for (char& c : out)
     if (c >= 'A' && c <= 'Z') c = static_cast<char>(c - 'A' + 'a');
   return out;
+}
+
+std::string Fixed(double v, int decimals) {
+  if (!std::isfinite(v)) return "-";
+  char buffer[400];  // 1e308 with 80 decimals fits
+  const auto [end, ec] = std::to_chars(buffer, buffer + sizeof buffer, v, std::chars_format::fixed,
+                                       std::clamp(decimals, 0, 80));
+  return ec == std::errc() ? std::string(buffer, end) : "-";
 }
 
 }  // namespace lensqc

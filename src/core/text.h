@@ -9,4 +9,8 @@ namespace lensqc {
 // `text` with A-Z mapped to a-z; every other byte (UTF-8 included) unchanged, whatever the locale.
 std::string AsciiLower(std::string_view text);
 
+// `v` with exactly `decimals` digits after the point ("0.388"), in the C locale; "-" for NaN or
+// infinity (a figure that was not computed), as reports and log lines show it.
+std::string Fixed(double v, int decimals);
+
 }  // namespace lensqc

@@ -15,6 +15,7 @@
 #include "core/clock.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/text.h"
 #include "metrology/triangulate.h"
 #include "qc/check.h"
 #include "qc/check_output.h"
@@ -34,12 +35,6 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 // JSON has no NaN or infinity: write null.
 nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
 
-std::string Fixed(double v, int decimals) {
-  if (!std::isfinite(v)) return "-";
-  std::ostringstream out;
-  out << std::fixed << std::setprecision(decimals) << v;
-  return out.str();
-}
 
 // Every option by its canonical name, from the options table (so nothing is left out).
 nlohmann::json OptionsJson(const CheckOptions& o) { return CheckOptionsToJson(o); }

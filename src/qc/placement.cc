@@ -12,6 +12,7 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/text.h"
 #include "qc/json_io.h"
 
 namespace lensqc::qc {
@@ -45,12 +46,6 @@ void RejectDuplicateKeys(const std::filesystem::path& path) {
   }
   if (!duplicate.empty())
     throw InvalidInputError(Str(path.string(), ": field '", Excerpt(duplicate), "' appears twice"));
-}
-
-std::string Fixed(double v, int decimals) {
-  std::ostringstream out;
-  out << std::fixed << std::setprecision(decimals) << v;
-  return out.str();
 }
 
 std::string Signed(double v, int decimals) { return (v >= 0 ? "+" : "") + Fixed(v, decimals); }

@@ -80,6 +80,23 @@ void RegisterScansOptions::Validate() const {
     throw InvalidInputError(Str("levels: ", level_triangles.size(), " levels of detail for ",
                                 registration.pixels.size(), " viewports"));
   grid.Validate();
+  if (!(min_overlap_fraction > 0 && min_overlap_fraction <= 1))
+    throw InvalidInputError(Str("--min-overlap must be in (0, 1], got ", min_overlap_fraction));
+  if (!(max_residual_spacings > 0 && std::isfinite(max_residual_spacings)))
+    throw InvalidInputError(
+        Str("--max-residual-spacings must be > 0, got ", max_residual_spacings));
+}
+
+std::string ImplausibleReason(const registration::ScanRegistrationResult& r,
+                              const RegisterScansOptions& options) {
+  if (!(r.overlap_fraction >= options.min_overlap_fraction))
+    return Str("only ", Fixed(100 * r.overlap_fraction, 1), " % of the moving surface lies on the fixed one (",
+               "at least ", Fixed(100 * options.min_overlap_fraction, 1), " % expected)");
+  const double spacings = r.spacing > 0 ? r.residual_rms / r.spacing : INFINITY;
+  if (!(spacings <= options.max_residual_spacings))
+    return Str("the residual RMS is ", Fixed(spacings, 2), " sampling spacings (at most ",
+               Fixed(options.max_residual_spacings, 2), " expected)");
+  return "";
 }
 
 RegisterScansResult RegisterScanFiles(const RegisterScansOptions& options) {
@@ -95,14 +112,19 @@ RegisterScansResult RegisterScanFiles(const RegisterScansOptions& options) {
   r.gl_renderer = context.Info().gl_renderer;
   Rigid3d initial = options.initial_fixed_from_moving;
   if (options.automatic_initial_guess) {
+    LogInfo("automatic initial guess: scoring rotations of the principal axes, then refining the ",
+            "best few on the coarse levels ...");
     r.guess = registration::GuessScanPose(renderer, r.fixed, r.levels, options.registration);
     initial = r.guess->fixed_from_moving;
     LogInfo("automatic initial guess: ", r.guess->candidates_scored, " candidates scored, ",
             r.guess->candidates_refined, " refined, overlap ", r.guess->best_score, ", ",
             r.guess->seconds, " s");
   }
+  LogInfo("registering on ", r.levels.size(), " levels of detail ...");
   r.registration =
       registration::RegisterScans(renderer, r.fixed, r.levels, initial, options.registration);
+  r.implausible_reason = ImplausibleReason(r.registration, options);
+  r.plausible = r.implausible_reason.empty();
   r.seconds = total.Seconds();
   return r;
 }
@@ -121,6 +143,8 @@ nlohmann::json RegisterScansJson(const RegisterScansResult& result,
                        {"seconds", result.seconds},
                        {"registration_seconds", r.seconds},
                        {"overlap_fraction", r.overlap_fraction},
+                       {"plausible", result.plausible},
+                       {"implausible_reason", result.implausible_reason},
                        {"residual_rms", r.residual_rms},
                        {"trimmed_fraction", r.trimmed_fraction},
                        {"spacing", r.spacing},
@@ -143,6 +167,8 @@ nlohmann::json RegisterScansJson(const RegisterScansResult& result,
                   {"trim_spacings", options.registration.trim_spacings},
                   {"max_views", options.registration.max_views},
                   {"edge_factor", options.grid.max_edge_factor},
+                  {"min_overlap", options.min_overlap_fraction},
+                  {"max_residual_spacings", options.max_residual_spacings},
                   {"renderer", result.gl_renderer}};
   return j;
 }

@@ -29,6 +29,12 @@ struct RegisterScansOptions {
   Rigid3d initial_fixed_from_moving;     // the start pose when not searched (identity by default)
   std::string init_description = "identity";  // how the start pose was given, for the JSON
   std::string views_description = "auto";     // how the views were given, for the JSON
+  // A result is implausible (reported, exit 1) when less of MOVING than this lies on FIXED at the
+  // final pose: a wrong pose that merely touches the other scan. In (0, 1].
+  double min_overlap_fraction = 0.25;
+  // ... or when its residual RMS exceeds this many sampling spacings: surfaces that overlap but
+  // do not coincide (a good pair of range scans stays near 0.3). > 0.
+  double max_residual_spacings = 0.75;
 
   // Throws InvalidInputError naming the field if a value is out of range.
   void Validate() const;
@@ -40,8 +46,15 @@ struct RegisterScansResult {
   std::optional<registration::ScanInitialGuessResult> guess;  // when searched
   registration::ScanRegistrationResult registration;
   std::string gl_renderer;  // the OpenGL renderer that drew the depth images
+  bool plausible = false;   // overlap and residual within RegisterScansOptions' limits
+  std::string implausible_reason;  // why not, in words; empty when plausible
   double seconds = 0;       // reading to result, wall clock
 };
+
+// Whether a registration's figures can be a right pose (RegisterScansOptions' limits); the reason
+// in words when not.
+std::string ImplausibleReason(const registration::ScanRegistrationResult& r,
+                              const RegisterScansOptions& options);
 
 // Runs the pipeline. Throws InvalidInputError and IoError for bad options and files, RenderError
 // when no GL context opens.

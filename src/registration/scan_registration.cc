@@ -732,8 +732,9 @@ void RefineCandidates(render::DepthRenderer& renderer, const Mesh& fixed,
       result.evaluations += r.evaluations;
       ++result.candidates_refined;
       const double score = matcher.Score(r.fixed_from_moving);
-      LogDebug("scan initial guess: candidate refined to overlap ", score, " (rms ", r.residual_rms,
-               ", ", r.evaluations, " evaluations)");
+      LogInfo("automatic initial guess: candidate ", result.candidates_refined, " of ", chosen.size(),
+              " refined: overlap ", score, " (residual RMS ", r.residual_rms, ", ", r.evaluations,
+              " evaluations)");
       if (score > result.best_score) {
         result.best_score = score;
         result.fixed_from_moving = r.fixed_from_moving;

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cmath>
 #include <regex>
 
 #include "core/clock.h"
@@ -16,6 +17,15 @@ TEST(AsciiLower, MapsOnlyAsciiLetters) {
   EXPECT_EQ(AsciiLower(""), "");
   // UTF-8 bytes pass through unchanged ("Ä" stays "Ä").
   EXPECT_EQ(AsciiLower("\xC3\x84Z"), "\xC3\x84z");
+}
+
+TEST(Fixed, DecimalsInTheCLocaleAndADashForNoFigure) {
+  EXPECT_EQ(Fixed(0.38849, 3), "0.388");
+  EXPECT_EQ(Fixed(-2.5, 1), "-2.5");
+  EXPECT_EQ(Fixed(12.0, 0), "12");
+  EXPECT_EQ(Fixed(std::nan(""), 3), "-");
+  EXPECT_EQ(Fixed(INFINITY, 2), "-");
+  EXPECT_EQ(Fixed(1e300, 2).size(), 304u);
 }
 
 TEST(IsoUtc, FormatsAKnownInstant) {

@@ -71,6 +71,28 @@ TEST_F(RegisterScanFiles, AutomaticGuessFromIdentity) {
   EXPECT_EQ(j.at("registration").at("evaluations").get<int>(),
             r.registration.evaluations + r.guess->evaluations);
   EXPECT_GT(j.at("initial_guess").at("candidates_scored").get<int>(), 10);
+  EXPECT_TRUE(r.plausible) << r.implausible_reason;
+  EXPECT_TRUE(j.at("registration").at("plausible").get<bool>());
+}
+
+TEST(ImplausibleReason, LowOverlapOrAResidualOfManySpacingsIsNoPose) {
+  qc::RegisterScansOptions o;  // at least 25 % overlap, at most 0.75 spacings
+  registration::ScanRegistrationResult r;
+  r.spacing = 0.001;
+  r.overlap_fraction = 0.6;
+  r.residual_rms = 0.0003;
+  EXPECT_EQ(qc::ImplausibleReason(r, o), "");
+  r.overlap_fraction = 0.05;  // the wrong pose that merely touches the other scan
+  EXPECT_EQ(qc::ImplausibleReason(r, o),
+            "only 5.0 % of the moving surface lies on the fixed one (at least 25.0 % expected)");
+  r.overlap_fraction = 0.6;
+  r.residual_rms = 0.002;
+  EXPECT_EQ(qc::ImplausibleReason(r, o),
+            "the residual RMS is 2.00 sampling spacings (at most 0.75 expected)");
+  r.residual_rms = std::nan("");
+  EXPECT_NE(qc::ImplausibleReason(r, o), "");
+  o.min_overlap_fraction = 0;
+  EXPECT_THROW(o.Validate(), InvalidInputError);
 }
 
 TEST_F(RegisterScanFiles, LevelsMustMatchTheViewports) {
