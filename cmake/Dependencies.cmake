@@ -17,6 +17,8 @@ find_package(SQLite3 REQUIRED)
 find_package(OpenSSL REQUIRED)  # SHA-256 of input files
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(EPOXY REQUIRED IMPORTED_TARGET epoxy)
+# libpq (Debian's libpq-dev): the history in a PostgreSQL database shared by many stations.
+pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
 
 if(LENSQC_BUILD_TESTS)
   find_package(GTest REQUIRED)

@@ -10,10 +10,12 @@ packages=(
   libocct-data-exchange-dev libocct-visualization-dev libocct-ocaf-dev
   libeigen3-dev libcgal-dev libopencv-dev libnlopt-dev libnlopt-cxx-dev
   nlohmann-json3-dev libnanoflann-dev libsqlite3-dev libssl-dev
+  libpq-dev  # the history in a PostgreSQL database (--db postgresql://...)
   # Headless OpenGL: libepoxy over EGL; Mesa's llvmpipe where there is no GPU.
   libepoxy-dev libegl-dev libegl-mesa0 libgl1-mesa-dri
   libgtest-dev googletest
   chromium  # headless check of the batch index.html (tests/batch)
+  postgresql-15  # a throwaway server for the many-stations test (tests/batch/postgres_test.sh)
 )
 
 missing=()

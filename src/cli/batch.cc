@@ -113,7 +113,9 @@ int RunBatch(const std::vector<std::string>& argv) {
   args.Option("manifest", "CSV", "manifest of the lenses")
       .Option("folder", "DIR", "folder layout instead of a manifest")
       .Option("out", "DIR", "output folder (created)")
-      .Option("db", "PATH", "history database (default: OUT/history.sqlite)")
+      .Option("db", "PATH|URL",
+              "history database: an SQLite file (default: OUT/history.sqlite) or "
+              "postgresql://USER@HOST:PORT/DB?sslmode=... for many stations (libpq)")
       .Option("jobs", "N", "lenses checked in parallel (0: all cores)", "0")
       .Flag("force", "check again lenses found in the history")
       .Flag("reuse-older-results",

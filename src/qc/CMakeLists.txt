@@ -8,6 +8,7 @@ add_library(lensqc_qc
   criteria.cc
   options.cc
   history.cc
+  history_postgres.cc  # issue 19: many stations writing into one PostgreSQL database
   # Form language (issue 15): the generator's correction grid and the form JSON/columns.
   correction.cc
   form_json.cc
@@ -21,5 +22,5 @@ target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc
   PUBLIC lensqc_core lensqc_nurbs lensqc_metrology lensqc_registration lensqc_reports
          nlohmann_json::nlohmann_json
-  PRIVATE lensqc_render OpenSSL::Crypto SQLite::SQLite3 Threads::Threads)
+  PRIVATE lensqc_render OpenSSL::Crypto SQLite::SQLite3 PkgConfig::LIBPQ Threads::Threads)
 lensqc_target_options(lensqc_qc)

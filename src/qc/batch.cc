@@ -217,6 +217,8 @@ std::string OptionsForHistory(const CheckOptions& o) {
   // same check.
   j.erase("guess_threads");
   j.erase("exact_threads");
+  // Who and where neither: the same lens checked at two stations is the same check.
+  for (const char* who : {"station", "operator", "job", "generator"}) j.erase(who);
   return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
@@ -475,8 +477,9 @@ void RefuseOutputsOverInputs(const std::vector<ManifestEntry>& lenses, const Bat
                                   " lies inside ", lens_root.string(),
                                   ", which this batch writes: choose another output folder"));
   std::vector<fs::path> outputs = {out / "summary.csv", out / "summary.json", out / "index.html"};
-  for (const char* suffix : {"", "-wal", "-shm", "-journal"})
-    outputs.push_back(fs::path(db_path.string() + suffix));
+  if (!IsDatabaseUrl(db_path.string()))
+    for (const char* suffix : {"", "-wal", "-shm", "-journal"})
+      outputs.push_back(fs::path(db_path.string() + suffix));
   lensqc::RefuseOutputsOverInputs(outputs, inputs);
 }
 
@@ -495,7 +498,7 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
   std::ostringstream csv;
   csv << "lens_id,status,verdict,rms_um,pv_um,mean_sphere_p95_dpt,cylinder_p95_dpt,outliers,"
          "points_used,points_read,check_seconds,reason,design,measured,design_sha256,"
-         "measured_sha256,folder";
+         "measured_sha256,folder,station,operator,job,generator,lensqc_version";
   for (const std::string& name : figure_names) csv << "," << CsvField(name);
   csv << "\n";
   size_t lens_index = 0;
@@ -512,7 +515,9 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
         << (ran ? Str(r.points_read) : "") << "," << (ran ? CsvNumber(r.check_seconds) : "")
         << "," << CsvField(r.reason) << "," << CsvField(r.design_path) << ","
         << CsvField(r.measured_path) << "," << r.key.design_sha256 << ","
-        << r.key.measured_sha256 << "," << CsvField(folder);
+        << r.key.measured_sha256 << "," << CsvField(folder) << "," << CsvField(r.station) << ","
+        << CsvField(r.operator_name) << "," << CsvField(r.job) << "," << CsvField(r.generator)
+        << "," << CsvField(r.lensqc_version);
     const nlohmann::json& f = figures[lens_index++];
     for (const std::string& name : figure_names)
       csv << "," << (f.contains(name) && f[name].is_number() ? CsvNumber(f[name].get<double>()) : "");
@@ -532,6 +537,10 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
                       {"started_utc", r.started_utc},
                       {"finished_utc", r.finished_utc},
                       {"lensqc_version", r.lensqc_version},
+                      {"station", r.station},
+                      {"operator", r.operator_name},
+                      {"job", r.job},
+                      {"generator", r.generator},
                       {"design", {{"path", r.design_path}, {"sha256", r.key.design_sha256}}},
                       {"measured", {{"path", r.measured_path}, {"sha256", r.key.measured_sha256}}},
                       {"folder", folder},
@@ -710,13 +719,16 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   b.jobs = std::max(1, std::min<int>(b.jobs, static_cast<int>(std::max<size_t>(lenses.size(), 1))));
   b.reuse_older_results = options.reuse_older_results;
   ValidateLenses(lenses, options);
-  b.db_path = options.db_path.empty() ? options.out_dir / "history.sqlite" : options.db_path;
-  RefuseOutputsOverInputs(lenses, options, b.db_path);
+  // A path (SQLite) or a postgresql:// URL; only its masked form is shown or written.
+  const fs::path db_location =
+      options.db_path.empty() ? options.out_dir / "history.sqlite" : options.db_path;
+  b.db_path = MaskedLocation(db_location.string());
+  RefuseOutputsOverInputs(lenses, options, db_location);
   EnsureDirectory(options.out_dir);
   RemoveStaleTemporaries(options.out_dir);  // of the summaries and the index
   const fs::path lens_root = options.out_dir / "lenses";
   EnsureDirectory(lens_root);
-  History history(b.db_path);
+  History history(db_location);
 
   b.lenses.resize(lenses.size());
   for (size_t i = 0; i < lenses.size(); ++i) {

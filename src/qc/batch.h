@@ -69,7 +69,9 @@ CheckOptions OptionsForEntry(const ManifestEntry& entry, const CheckOptions& def
 struct BatchOptions {
   CheckOptions defaults;             // options of every lens (paths and lens id are ignored)
   std::filesystem::path out_dir;     // output folder (created)
-  std::filesystem::path db_path;     // history database; empty: out_dir / "history.sqlite"
+  // History database: an SQLite file, or a postgresql:// (postgres://) URL for many stations;
+  // empty: out_dir / "history.sqlite".
+  std::filesystem::path db_path;
   int jobs = 0;                      // worker threads; 0 or more than the cores: all cores
   bool force = false;                // re-check lenses found in the history
   // Skip a lens whose folder holds an earlier check of the same lens id and files whatever the
@@ -133,7 +135,8 @@ struct BatchResult {
   bool reuse_older_results = false;  // as in the options
   double seconds = 0;             // whole batch
   double check_seconds = 0;       // checking (without summary, thumbnails, index)
-  std::filesystem::path summary_csv, summary_json, index_html, db_path;
+  std::filesystem::path summary_csv, summary_json, index_html;
+  std::filesystem::path db_path;  // the history's location, a URL's password masked
 
   // 0 all pass, 1 some fail or indeterminate, 2 some could not be checked or were not run.
   int ExitCode() const;

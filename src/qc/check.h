@@ -109,6 +109,13 @@ struct CheckOptions {
   double prism_dpt = 0.33;              // prism at the PRP, prism dioptres
   double decentration_mm = 1.0;         // |decentration| of the design origin
   double thickness_mm = 0.3;            // |thickness error| at the PRP
+  // Who and where (issue 19): free text recorded with the check (history, summaries,
+  // result.json); "" when not given. They never change a figure, so they are not part of the
+  // history key.
+  std::string station;                  // the measuring station
+  std::string operator_name;            // who measured
+  std::string job;                      // the lab's job or order number
+  std::string generator;                // the generator (machine) that cut the surface
 
   // Checks every option against the table's ranges (messages name the option as the user types
   // it) and the registration's own cross-field rules. Throws InvalidInputError.

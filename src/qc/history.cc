@@ -8,13 +8,86 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "qc/history_backend.h"
 
 namespace lensqc::qc {
+namespace history_internal {
+
+const std::vector<std::string>& RecordColumnNames() {
+  static const std::vector<std::string> names = {
+      "lens_id", "design_sha256", "measured_sha256", "options_sha256", "started_utc",
+      "finished_utc", "design_path", "measured_path", "options_json", "verdict", "reason",
+      "rms_um", "pv_um", "min_um", "max_um", "mean_sphere_p95_dpt", "cylinder_p95_dpt",
+      "points_read", "points_used", "outliers", "check_seconds", "output_dir", "lensqc_version",
+      "figures_json", "station", "operator_name", "job", "generator"};
+  return names;
+}
+
+std::vector<ColumnValue> RecordColumnValues(const HistoryRecord& r) {
+  return {r.key.lens_id, r.key.design_sha256, r.key.measured_sha256, r.key.options_sha256,
+          r.started_utc, r.finished_utc, r.design_path, r.measured_path, r.options_json,
+          std::string(ToString(r.verdict)), r.reason, r.rms_um, r.pv_um, r.min_um, r.max_um,
+          r.mean_sphere_p95_dpt, r.cylinder_p95_dpt, static_cast<long long>(r.points_read),
+          static_cast<long long>(r.points_used), static_cast<long long>(r.outliers),
+          r.check_seconds, r.output_dir, r.lensqc_version,
+          r.figures_json.empty() ? std::string("{}") : r.figures_json, r.station,
+          r.operator_name, r.job, r.generator};
+}
+
+std::string SelectedColumns() {
+  std::string out;
+  for (const std::string& n : RecordColumnNames()) out += n + ", ";
+  return out + "id";
+}
+
+namespace {
+Verdict ParseVerdict(const std::string& s) {
+  for (Verdict v : {Verdict::kPass, Verdict::kFail, Verdict::kIndeterminate, Verdict::kError})
+    if (s == ToString(v)) return v;
+  return Verdict::kError;
+}
+}  // namespace
+
+HistoryRecord RecordFromColumns(const std::function<std::string(int)>& text,
+                                const std::function<double(int)>& real,
+                                const std::function<long long(int)>& integer) {
+  HistoryRecord r;
+  r.key = {text(0), text(1), text(2), text(3)};
+  r.started_utc = text(4);
+  r.finished_utc = text(5);
+  r.design_path = text(6);
+  r.measured_path = text(7);
+  r.options_json = text(8);
+  r.verdict = ParseVerdict(text(9));
+  r.reason = text(10);
+  r.rms_um = real(11);
+  r.pv_um = real(12);
+  r.min_um = real(13);
+  r.max_um = real(14);
+  r.mean_sphere_p95_dpt = real(15);
+  r.cylinder_p95_dpt = real(16);
+  r.points_read = static_cast<long>(integer(17));
+  r.points_used = static_cast<long>(integer(18));
+  r.outliers = static_cast<long>(integer(19));
+  r.check_seconds = real(20);
+  if (!std::isfinite(r.check_seconds)) r.check_seconds = 0;
+  r.output_dir = text(21);
+  r.lensqc_version = text(22);
+  r.figures_json = text(23);
+  if (r.figures_json.empty()) r.figures_json = "{}";
+  r.station = text(24);
+  r.operator_name = text(25);
+  r.job = text(26);
+  r.generator = text(27);
+  r.row_id = integer(28);
+  return r;
+}
+
+}  // namespace history_internal
+
 namespace {
 
-// 1: rows unique on the key (a re-check replaced its row). 2: append-only, with the version.
-// 3: the lens-level figures (form language, reference points, placement) as a JSON object.
-constexpr int kSchemaVersion = 3;
+using namespace history_internal;
 
 constexpr const char* kColumnDefinitions = R"sql(
   id INTEGER PRIMARY KEY,
@@ -35,7 +108,11 @@ constexpr const char* kColumnDefinitions = R"sql(
   check_seconds REAL NOT NULL,
   output_dir TEXT NOT NULL,
   lensqc_version TEXT NOT NULL DEFAULT '',
-  figures_json TEXT NOT NULL DEFAULT '{}'
+  figures_json TEXT NOT NULL DEFAULT '{}',
+  station TEXT NOT NULL DEFAULT '',
+  operator_name TEXT NOT NULL DEFAULT '',
+  job TEXT NOT NULL DEFAULT '',
+  generator TEXT NOT NULL DEFAULT ''
 )sql";
 
 // The key lookup and the folder lookup of a batch's skip test stay fast with many rows.
@@ -44,95 +121,248 @@ constexpr const char* kIndexes =
     "options_sha256);\n"
     "CREATE INDEX IF NOT EXISTS checks_folder ON checks (output_dir);\n";
 
-// The version 1 columns, all kept by the migration (lensqc_version stays empty).
+// The version 1 columns, all kept by the migration (the later ones take their defaults).
 constexpr const char* kVersion1Columns =
     "id, lens_id, started_utc, finished_utc, design_path, design_sha256, measured_path, "
     "measured_sha256, options_json, options_sha256, verdict, reason, rms_um, pv_um, min_um, "
     "max_um, mean_sphere_p95_dpt, cylinder_p95_dpt, points_read, points_used, outliers, "
     "check_seconds, output_dir";
 
-constexpr const char* kColumns =
-    "lens_id, design_sha256, measured_sha256, options_sha256, started_utc, finished_utc, "
-    "design_path, measured_path, options_json, verdict, reason, rms_um, pv_um, min_um, max_um, "
-    "mean_sphere_p95_dpt, cylinder_p95_dpt, points_read, points_used, outliers, check_seconds, "
-    "output_dir, lensqc_version, figures_json, id";
-
-Verdict ParseVerdict(const std::string& s) {
-  for (Verdict v : {Verdict::kPass, Verdict::kFail, Verdict::kIndeterminate, Verdict::kError})
-    if (s == ToString(v)) return v;
-  return Verdict::kError;
-}
+// The columns each version after 2 added, in place (ALTER TABLE keeps every row).
+constexpr const char* kAddedInVersion3 =
+    "ALTER TABLE checks ADD COLUMN figures_json TEXT NOT NULL DEFAULT '{}';";
+constexpr const char* kAddedInVersion4 =
+    "ALTER TABLE checks ADD COLUMN station TEXT NOT NULL DEFAULT '';"
+    "ALTER TABLE checks ADD COLUMN operator_name TEXT NOT NULL DEFAULT '';"
+    "ALTER TABLE checks ADD COLUMN job TEXT NOT NULL DEFAULT '';"
+    "ALTER TABLE checks ADD COLUMN generator TEXT NOT NULL DEFAULT '';";
 
 struct Statement {
   sqlite3_stmt* stmt = nullptr;
   ~Statement() { sqlite3_finalize(stmt); }
 };
 
-}  // namespace
+// The SQLite store: one file, WAL, every write in its own immediate transaction.
+class SqliteStore : public Store {
+ public:
+  explicit SqliteStore(const std::filesystem::path& path);
+  ~SqliteStore() override { sqlite3_close(db_); }
+  long long Record(const HistoryRecord& record) override;
+  std::optional<HistoryRecord> Find(const HistoryKey& key) override;
+  std::optional<HistoryRecord> LatestInFolder(const std::string& output_dir) override;
+  size_t Count() override;
+  std::vector<HistoryRecord> All() override;
 
-struct History::Impl {
-  std::filesystem::path path;
-  sqlite3* db = nullptr;
-  mutable std::mutex mutex;
-
-  ~Impl() { sqlite3_close(db); }
-
+ private:
   [[noreturn]] void Fail(const std::string& what) const {
-    throw IoError(Str(path.string(), ": ", what, ": ", db ? sqlite3_errmsg(db) : "no database"));
+    throw IoError(Str(path_.string(), ": ", what, ": ", db_ ? sqlite3_errmsg(db_) : "no database"));
   }
   void Exec(const char* sql) const {
     char* message = nullptr;
-    if (sqlite3_exec(db, sql, nullptr, nullptr, &message) != SQLITE_OK) {
+    if (sqlite3_exec(db_, sql, nullptr, nullptr, &message) != SQLITE_OK) {
       const std::string m = message ? message : "unknown error";
       sqlite3_free(message);
-      throw IoError(Str(path.string(), ": ", m));
+      throw IoError(Str(path_.string(), ": ", m));
     }
   }
   void Prepare(Statement& s, const std::string& sql) const {
-    if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s.stmt, nullptr) != SQLITE_OK)
+    if (sqlite3_prepare_v2(db_, sql.c_str(), -1, &s.stmt, nullptr) != SQLITE_OK)
       Fail("cannot prepare a statement");
   }
-  static void BindText(Statement& s, int i, const std::string& v) {
-    sqlite3_bind_text(s.stmt, i, v.c_str(), static_cast<int>(v.size()), SQLITE_TRANSIENT);
+  int UserVersion() const {
+    Statement version;  // finalized at once (an open statement is a transaction)
+    Prepare(version, "PRAGMA user_version");
+    if (sqlite3_step(version.stmt) != SQLITE_ROW) Fail("not an SQLite database");
+    return sqlite3_column_int(version.stmt, 0);
   }
-  static void BindReal(Statement& s, int i, double v) {
-    if (std::isfinite(v)) sqlite3_bind_double(s.stmt, i, v);
-    else sqlite3_bind_null(s.stmt, i);
-  }
-  static std::string Text(Statement& s, int i) {
-    const unsigned char* t = sqlite3_column_text(s.stmt, i);
-    return t ? reinterpret_cast<const char*>(t) : "";
-  }
-  static double Real(Statement& s, int i) {
-    return sqlite3_column_type(s.stmt, i) == SQLITE_NULL ? kUnset : sqlite3_column_double(s.stmt, i);
-  }
+  void Migrate();
   static HistoryRecord Row(Statement& s) {
-    HistoryRecord r;
-    r.key = {Text(s, 0), Text(s, 1), Text(s, 2), Text(s, 3)};
-    r.started_utc = Text(s, 4);
-    r.finished_utc = Text(s, 5);
-    r.design_path = Text(s, 6);
-    r.measured_path = Text(s, 7);
-    r.options_json = Text(s, 8);
-    r.verdict = ParseVerdict(Text(s, 9));
-    r.reason = Text(s, 10);
-    r.rms_um = Real(s, 11);
-    r.pv_um = Real(s, 12);
-    r.min_um = Real(s, 13);
-    r.max_um = Real(s, 14);
-    r.mean_sphere_p95_dpt = Real(s, 15);
-    r.cylinder_p95_dpt = Real(s, 16);
-    r.points_read = sqlite3_column_int64(s.stmt, 17);
-    r.points_used = sqlite3_column_int64(s.stmt, 18);
-    r.outliers = sqlite3_column_int64(s.stmt, 19);
-    r.check_seconds = sqlite3_column_double(s.stmt, 20);
-    r.output_dir = Text(s, 21);
-    r.lensqc_version = Text(s, 22);
-    r.figures_json = Text(s, 23);
-    r.row_id = sqlite3_column_int64(s.stmt, 24);
-    return r;
+    sqlite3_stmt* st = s.stmt;
+    return RecordFromColumns(
+        [st](int i) {
+          const unsigned char* t = sqlite3_column_text(st, i);
+          return t ? std::string(reinterpret_cast<const char*>(t)) : std::string();
+        },
+        [st](int i) {
+          return sqlite3_column_type(st, i) == SQLITE_NULL ? kUnset : sqlite3_column_double(st, i);
+        },
+        [st](int i) { return static_cast<long long>(sqlite3_column_int64(st, i)); });
   }
+  std::optional<HistoryRecord> One(Statement& s) const {
+    const int rc = sqlite3_step(s.stmt);
+    if (rc == SQLITE_ROW) return Row(s);
+    if (rc != SQLITE_DONE) Fail("cannot query the history");
+    return std::nullopt;
+  }
+
+  std::filesystem::path path_;
+  sqlite3* db_ = nullptr;
 };
+
+SqliteStore::SqliteStore(const std::filesystem::path& path) : path_(path) {
+  std::error_code ec;
+  if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path(), ec);
+  if (sqlite3_open_v2(path.c_str(), &db_,
+                      SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
+                      nullptr) != SQLITE_OK)
+    Fail("cannot open the history database");
+  // Another process (a second batch on the same database) may hold the write lock briefly.
+  sqlite3_busy_timeout(db_, 10000);
+  const int v = UserVersion();
+  if (v > kSchemaVersion)
+    throw IoError(Str(path.string(), ": history schema version ", v,
+                      " is newer than this lensqc understands (", kSchemaVersion, ")"));
+  // WAL: a reader (a browser of the history, a second batch) never blocks the writer, and a
+  // killed process leaves every committed row intact. synchronous=FULL also survives power loss.
+  Exec("PRAGMA journal_mode=WAL");
+  Exec("PRAGMA synchronous=FULL");
+  if (v < kSchemaVersion) Migrate();
+}
+
+void SqliteStore::Migrate() {
+  // One transaction: a second process opening the database at the same time waits, then sees
+  // the new version; a failure leaves the old one untouched.
+  Exec("BEGIN IMMEDIATE");
+  try {
+    bool has_table = false;
+    {
+      Statement t;
+      Prepare(t, "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'checks'");
+      has_table = sqlite3_step(t.stmt) == SQLITE_ROW;
+    }
+    const int now = UserVersion();  // read again inside the transaction: another may have migrated
+    if (now < kSchemaVersion) {
+      if (has_table && now >= 2) {
+        // Versions 2 and 3 lack only columns: added in place, every row kept.
+        if (now < 3) Exec(kAddedInVersion3);
+        Exec(kAddedInVersion4);
+      } else if (has_table) {
+        // Version 1 (or an unversioned table of the same columns): SQLite cannot drop a UNIQUE
+        // constraint, so the rows move to a new table with their ids.
+        Exec(Str("CREATE TABLE checks_new (", kColumnDefinitions, ");").c_str());
+        Exec(Str("INSERT INTO checks_new (", kVersion1Columns, ") SELECT ", kVersion1Columns,
+                 " FROM checks ORDER BY id;").c_str());
+        Exec("DROP TABLE checks; ALTER TABLE checks_new RENAME TO checks;");
+      } else {
+        Exec(Str("CREATE TABLE checks (", kColumnDefinitions, ");").c_str());
+      }
+      Exec(kIndexes);
+      Exec(Str("PRAGMA user_version=", kSchemaVersion).c_str());
+    }
+    Exec("COMMIT");
+  } catch (...) {
+    sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+    throw;
+  }
+}
+
+long long SqliteStore::Record(const HistoryRecord& r) {
+  Statement s;
+  const std::vector<std::string>& names = RecordColumnNames();
+  std::string columns, params;
+  for (size_t i = 0; i < names.size(); ++i) {
+    columns += (i ? ", " : "") + names[i];
+    params += Str(i ? ", ?" : "?", i + 1);
+  }
+  // A plain insert: the history is append-only, a re-check of the same key is a row of its own.
+  Prepare(s, Str("INSERT INTO checks (", columns, ") VALUES (", params, ")"));
+  const std::vector<ColumnValue> values = RecordColumnValues(r);
+  for (size_t i = 0; i < values.size(); ++i) {
+    const int at = static_cast<int>(i + 1);
+    if (const auto* t = std::get_if<std::string>(&values[i]))
+      sqlite3_bind_text(s.stmt, at, t->c_str(), static_cast<int>(t->size()), SQLITE_TRANSIENT);
+    else if (const auto* d = std::get_if<double>(&values[i]))
+      std::isfinite(*d) ? sqlite3_bind_double(s.stmt, at, *d) : sqlite3_bind_null(s.stmt, at);
+    else
+      sqlite3_bind_int64(s.stmt, at, std::get<long long>(values[i]));
+  }
+  // One statement in its own transaction: the row is there whole or not at all.
+  Exec("BEGIN IMMEDIATE");
+  if (sqlite3_step(s.stmt) != SQLITE_DONE) {
+    const std::string message = sqlite3_errmsg(db_);
+    sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+    throw IoError(Str(path_.string(), ": cannot record lens '", r.key.lens_id, "': ", message));
+  }
+  const long long id = sqlite3_last_insert_rowid(db_);
+  Exec("COMMIT");
+  return id;
+}
+
+std::optional<HistoryRecord> SqliteStore::Find(const HistoryKey& key) {
+  Statement s;
+  Prepare(s, Str("SELECT ", SelectedColumns(),
+                 " FROM checks WHERE lens_id = ?1 AND design_sha256 = ?2 AND "
+                 "measured_sha256 = ?3 AND options_sha256 = ?4 ORDER BY id DESC LIMIT 1"));
+  int i = 1;
+  for (const std::string* v :
+       {&key.lens_id, &key.design_sha256, &key.measured_sha256, &key.options_sha256})
+    sqlite3_bind_text(s.stmt, i++, v->c_str(), static_cast<int>(v->size()), SQLITE_TRANSIENT);
+  return One(s);
+}
+
+std::optional<HistoryRecord> SqliteStore::LatestInFolder(const std::string& output_dir) {
+  Statement s;
+  Prepare(s, Str("SELECT ", SelectedColumns(),
+                 " FROM checks WHERE output_dir = ?1 ORDER BY id DESC LIMIT 1"));
+  sqlite3_bind_text(s.stmt, 1, output_dir.c_str(), static_cast<int>(output_dir.size()),
+                    SQLITE_TRANSIENT);
+  return One(s);
+}
+
+size_t SqliteStore::Count() {
+  Statement s;
+  Prepare(s, "SELECT COUNT(*) FROM checks");
+  if (sqlite3_step(s.stmt) != SQLITE_ROW) Fail("cannot count the history");
+  return static_cast<size_t>(sqlite3_column_int64(s.stmt, 0));
+}
+
+std::vector<HistoryRecord> SqliteStore::All() {
+  Statement s;
+  Prepare(s, Str("SELECT ", SelectedColumns(), " FROM checks ORDER BY id"));
+  std::vector<HistoryRecord> rows;
+  int rc;
+  while ((rc = sqlite3_step(s.stmt)) == SQLITE_ROW) rows.push_back(Row(s));
+  if (rc != SQLITE_DONE) Fail("cannot read the history");
+  return rows;
+}
+
+// The end of the URL's authority (user:password@host:port): the first '/', '?' or '#' after
+// the scheme.
+size_t AuthorityEnd(const std::string& url, size_t from) {
+  const size_t end = url.find_first_of("/?#", from);
+  return end == std::string::npos ? url.size() : end;
+}
+
+}  // namespace
+
+bool IsDatabaseUrl(const std::string& location) {
+  return location.rfind("postgresql://", 0) == 0 || location.rfind("postgres://", 0) == 0;
+}
+
+std::string MaskedLocation(const std::string& location) {
+  if (!IsDatabaseUrl(location)) return location;
+  std::string out = location;
+  const size_t from = out.find("://") + 3;
+  const size_t end = AuthorityEnd(out, from);
+  // user:password@host: the last '@' of the authority ends the user information.
+  const size_t at = out.rfind('@', end == 0 ? 0 : end - 1);
+  if (at != std::string::npos && at >= from) {
+    const size_t colon = out.find(':', from);
+    if (colon != std::string::npos && colon < at) out.replace(colon + 1, at - colon - 1, "***");
+  }
+  // A password=... parameter (libpq takes any connection keyword there).
+  for (size_t i = out.find('?'); i != std::string::npos;) {
+    ++i;
+    size_t stop = out.find('&', i);
+    if (stop == std::string::npos) stop = out.size();
+    if (out.compare(i, 9, "password=") == 0) {
+      out.replace(i + 9, stop - i - 9, "***");
+      stop = i + 12;
+    }
+    i = stop < out.size() ? stop : std::string::npos;
+  }
+  return out;
+}
 
 HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key,
                                 const std::string& options_json, const std::string& started_utc,
@@ -160,6 +390,10 @@ HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key
   r.outliers = static_cast<long>(result.outliers);
   r.check_seconds = result.seconds;
   r.output_dir = output_dir.string();
+  r.station = result.options.station;
+  r.operator_name = result.options.operator_name;
+  r.job = result.options.job;
+  r.generator = result.options.generator;
   nlohmann::json figures = nlohmann::json::object();
   for (const auto& [name, value] : CheckFigureColumns(result))
     figures[name] = std::isfinite(value) ? nlohmann::json(value) : nlohmann::json();
@@ -167,172 +401,50 @@ HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key
   return r;
 }
 
-History::History(const std::filesystem::path& path) : impl_(std::make_unique<Impl>()) {
-  impl_->path = path;
-  std::error_code ec;
-  if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path(), ec);
-  if (sqlite3_open_v2(path.c_str(), &impl_->db,
-                      SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
-                      nullptr) != SQLITE_OK)
-    impl_->Fail("cannot open the history database");
-  // Another process (a second batch on the same database) may hold the write lock briefly.
-  sqlite3_busy_timeout(impl_->db, 10000);
-  int v = 0;
-  {
-    Statement version;  // finalized before the pragmas below (an open statement is a transaction)
-    impl_->Prepare(version, "PRAGMA user_version");
-    if (sqlite3_step(version.stmt) != SQLITE_ROW) impl_->Fail("not an SQLite database");
-    v = sqlite3_column_int(version.stmt, 0);
-  }
-  if (v > kSchemaVersion)
-    throw IoError(Str(path.string(), ": history schema version ", v,
-                      " is newer than this lensqc understands (", kSchemaVersion, ")"));
-  // WAL: a reader (a browser of the history, a second batch) never blocks the writer, and a
-  // killed process leaves every committed row intact. synchronous=FULL also survives power loss.
-  impl_->Exec("PRAGMA journal_mode=WAL");
-  impl_->Exec("PRAGMA synchronous=FULL");
-  if (v < kSchemaVersion) {
-    // One transaction: a second process opening the database at the same time waits, then sees
-    // version 2; a failure leaves version 1 untouched.
-    impl_->Exec("BEGIN IMMEDIATE");
-    try {
-      bool has_table = false;
-      {
-        Statement t;
-        impl_->Prepare(t, "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'checks'");
-        has_table = sqlite3_step(t.stmt) == SQLITE_ROW;
-      }
-      int now = 0;  // read again inside the transaction: another process may have migrated
-      {
-        Statement version;
-        impl_->Prepare(version, "PRAGMA user_version");
-        if (sqlite3_step(version.stmt) == SQLITE_ROW) now = sqlite3_column_int(version.stmt, 0);
-      }
-      if (now == 2 && has_table) {
-        // Version 2 lacks only the figures column: added in place, every row kept.
-        impl_->Exec("ALTER TABLE checks ADD COLUMN figures_json TEXT NOT NULL DEFAULT '{}';");
-        impl_->Exec(Str("PRAGMA user_version=", kSchemaVersion).c_str());
-      } else if (now < kSchemaVersion) {
-        if (has_table) {
-          // Version 1 (or an unversioned table of the same columns): SQLite cannot drop a UNIQUE
-          // constraint, so the rows move to a new table with their ids.
-          impl_->Exec(Str("CREATE TABLE checks_v2 (", kColumnDefinitions, ");").c_str());
-          impl_->Exec(Str("INSERT INTO checks_v2 (", kVersion1Columns, ") SELECT ",
-                          kVersion1Columns, " FROM checks ORDER BY id;").c_str());
-          impl_->Exec("DROP TABLE checks; ALTER TABLE checks_v2 RENAME TO checks;");
-        } else {
-          impl_->Exec(Str("CREATE TABLE checks (", kColumnDefinitions, ");").c_str());
-        }
-        impl_->Exec(kIndexes);
-        impl_->Exec(Str("PRAGMA user_version=", kSchemaVersion).c_str());
-      }
-      impl_->Exec("COMMIT");
-    } catch (...) {
-      sqlite3_exec(impl_->db, "ROLLBACK", nullptr, nullptr, nullptr);
-      throw;
-    }
-  }
+struct History::Impl {
+  std::filesystem::path location;  // masked
+  std::unique_ptr<Store> store;
+  mutable std::mutex mutex;
+};
+
+History::History(const std::filesystem::path& location) : impl_(std::make_unique<Impl>()) {
+  const std::string given = location.string();
+  impl_->location = MaskedLocation(given);
+  if (IsDatabaseUrl(given))
+    impl_->store = OpenPostgres(given);
+  else
+    impl_->store = std::make_unique<SqliteStore>(location);
 }
 
 History::~History() = default;
 History::History(History&&) noexcept = default;
 History& History::operator=(History&&) noexcept = default;
 
-const std::filesystem::path& History::Path() const { return impl_->path; }
+const std::filesystem::path& History::Path() const { return impl_->location; }
 
 long long History::Record(const HistoryRecord& r) {
   std::lock_guard<std::mutex> lock(impl_->mutex);
-  Statement s;
-  // A plain insert: the history is append-only, a re-check of the same key is a row of its own.
-  impl_->Prepare(
-      s, Str("INSERT INTO checks (lens_id, design_sha256, measured_sha256, options_sha256, "
-             "started_utc, finished_utc, design_path, measured_path, options_json, verdict, "
-             "reason, rms_um, pv_um, min_um, max_um, mean_sphere_p95_dpt, cylinder_p95_dpt, "
-             "points_read, points_used, outliers, check_seconds, output_dir, lensqc_version, "
-             "figures_json) "
-             "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, "
-             "?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24)"));
-  Impl::BindText(s, 1, r.key.lens_id);
-  Impl::BindText(s, 2, r.key.design_sha256);
-  Impl::BindText(s, 3, r.key.measured_sha256);
-  Impl::BindText(s, 4, r.key.options_sha256);
-  Impl::BindText(s, 5, r.started_utc);
-  Impl::BindText(s, 6, r.finished_utc);
-  Impl::BindText(s, 7, r.design_path);
-  Impl::BindText(s, 8, r.measured_path);
-  Impl::BindText(s, 9, r.options_json);
-  Impl::BindText(s, 10, ToString(r.verdict));
-  Impl::BindText(s, 11, r.reason);
-  Impl::BindReal(s, 12, r.rms_um);
-  Impl::BindReal(s, 13, r.pv_um);
-  Impl::BindReal(s, 14, r.min_um);
-  Impl::BindReal(s, 15, r.max_um);
-  Impl::BindReal(s, 16, r.mean_sphere_p95_dpt);
-  Impl::BindReal(s, 17, r.cylinder_p95_dpt);
-  sqlite3_bind_int64(s.stmt, 18, r.points_read);
-  sqlite3_bind_int64(s.stmt, 19, r.points_used);
-  sqlite3_bind_int64(s.stmt, 20, r.outliers);
-  sqlite3_bind_double(s.stmt, 21, r.check_seconds);
-  Impl::BindText(s, 22, r.output_dir);
-  Impl::BindText(s, 23, r.lensqc_version);
-  Impl::BindText(s, 24, r.figures_json.empty() ? std::string("{}") : r.figures_json);
-  // One statement in its own transaction: the row is there whole or not at all.
-  impl_->Exec("BEGIN IMMEDIATE");
-  if (sqlite3_step(s.stmt) != SQLITE_DONE) {
-    const std::string message = sqlite3_errmsg(impl_->db);
-    sqlite3_exec(impl_->db, "ROLLBACK", nullptr, nullptr, nullptr);
-    throw IoError(Str(impl_->path.string(), ": cannot record lens '", r.key.lens_id, "': ", message));
-  }
-  const long long id = sqlite3_last_insert_rowid(impl_->db);
-  impl_->Exec("COMMIT");
-  return id;
+  return impl_->store->Record(r);
 }
 
 std::optional<HistoryRecord> History::Find(const HistoryKey& key) const {
   std::lock_guard<std::mutex> lock(impl_->mutex);
-  Statement s;
-  impl_->Prepare(s, Str("SELECT ", kColumns,
-                        " FROM checks WHERE lens_id = ?1 AND design_sha256 = ?2 AND "
-                        "measured_sha256 = ?3 AND options_sha256 = ?4 ORDER BY id DESC LIMIT 1"));
-  Impl::BindText(s, 1, key.lens_id);
-  Impl::BindText(s, 2, key.design_sha256);
-  Impl::BindText(s, 3, key.measured_sha256);
-  Impl::BindText(s, 4, key.options_sha256);
-  const int rc = sqlite3_step(s.stmt);
-  if (rc == SQLITE_ROW) return Impl::Row(s);
-  if (rc != SQLITE_DONE) impl_->Fail("cannot query the history");
-  return std::nullopt;
+  return impl_->store->Find(key);
 }
 
 std::optional<HistoryRecord> History::LatestInFolder(const std::string& output_dir) const {
   std::lock_guard<std::mutex> lock(impl_->mutex);
-  Statement s;
-  impl_->Prepare(s, Str("SELECT ", kColumns,
-                        " FROM checks WHERE output_dir = ?1 ORDER BY id DESC LIMIT 1"));
-  Impl::BindText(s, 1, output_dir);
-  const int rc = sqlite3_step(s.stmt);
-  if (rc == SQLITE_ROW) return Impl::Row(s);
-  if (rc != SQLITE_DONE) impl_->Fail("cannot query the history");
-  return std::nullopt;
+  return impl_->store->LatestInFolder(output_dir);
 }
 
 size_t History::Count() const {
   std::lock_guard<std::mutex> lock(impl_->mutex);
-  Statement s;
-  impl_->Prepare(s, "SELECT COUNT(*) FROM checks");
-  if (sqlite3_step(s.stmt) != SQLITE_ROW) impl_->Fail("cannot count the history");
-  return static_cast<size_t>(sqlite3_column_int64(s.stmt, 0));
+  return impl_->store->Count();
 }
 
 std::vector<HistoryRecord> History::All() const {
   std::lock_guard<std::mutex> lock(impl_->mutex);
-  Statement s;
-  impl_->Prepare(s, Str("SELECT ", kColumns, " FROM checks ORDER BY id"));
-  std::vector<HistoryRecord> rows;
-  int rc;
-  while ((rc = sqlite3_step(s.stmt)) == SQLITE_ROW) rows.push_back(Impl::Row(s));
-  if (rc != SQLITE_DONE) impl_->Fail("cannot read the history");
-  return rows;
+  return impl_->store->All();
 }
 
 }  // namespace lensqc::qc

@@ -1,14 +1,20 @@
-// The QC history: every check of a batch as one row of an SQLite database (time, input files and
-// their SHA-256, resolved options, figures, verdict, reason, output folder). A row is the proof
-// that a lens's outputs are complete: the batch writes it only after them, in its own
+// The QC history: every check of a batch as one row of a database (time, input files and their
+// SHA-256, resolved options, who and where, figures, verdict, reason, output folder). A row is the
+// proof that a lens's outputs are complete: the batch writes it only after them, in its own
 // transaction, so an interrupted batch resumes with exactly the lenses that have no row.
 //
 // The history is append-only: every check is a row, a forced re-check or another output folder
 // adds one and never replaces an earlier one. A check is identified by its key (lens id, the two
-// files' SHA-256 and the hash of the lensqc version and every resolved option); a batch skips a
-// lens whose folder holds the outputs of an earlier row with the same key. Schema version 2
-// (PRAGMA user_version); a version 1 database (rows unique on the key) is migrated on opening with
-// every row kept. SQLite types stay in history.cc.
+// files' SHA-256 and the hash of the lensqc version and every resolved option but who and where);
+// a batch skips a lens whose folder holds the outputs of an earlier row with the same key.
+//
+// Two stores behind one interface, chosen by the location: a path is an SQLite file (the
+// default, one machine; several processes may write it at once), a URL starting with
+// postgresql:// or postgres:// a PostgreSQL database (many stations writing into one; libpq reads
+// the URL, its parameters such as sslmode, PGPASSFILE and the PG* environment). Schema version 4
+// in both; an SQLite database of versions 1 to 3 is migrated on opening with every row kept.
+// A password (in the URL or from libpq's sources) never appears in a message or a row: the
+// location is shown by MaskedLocation. SQLite and libpq types stay in the .cc files.
 #pragma once
 
 #include <filesystem>
@@ -63,13 +69,21 @@ HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key
                                 const std::string& finished_utc,
                                 const std::filesystem::path& output_dir);
 
+// True when `location` names a PostgreSQL database (starts with postgresql:// or postgres://).
+bool IsDatabaseUrl(const std::string& location);
+// `location` fit to print: a URL's password (user:PASSWORD@ and a password= parameter) as "***";
+// a path as it is.
+std::string MaskedLocation(const std::string& location);
+
 // An open history database. Thread-safe (one connection behind a mutex). Move-only.
 class History {
  public:
-  // Opens or creates the database (and its folder) in WAL mode, creates the table if needed and
-  // migrates a version 1 table (in one transaction, every row kept). Throws IoError naming the
-  // file (not a database, locked, not writable, newer schema).
-  explicit History(const std::filesystem::path& path);
+  // Opens or creates the database. A path: an SQLite file (and its folder) in WAL mode, the table
+  // created if needed and a version 1 to 3 table migrated (in one transaction, every row kept).
+  // A URL (IsDatabaseUrl): a PostgreSQL connection, the table created on first use. Throws
+  // IoError naming the file or the masked URL (not a database, locked, not writable, cannot
+  // connect, newer schema).
+  explicit History(const std::filesystem::path& location);
   ~History();
   History(History&&) noexcept;
   History& operator=(History&&) noexcept;
@@ -87,6 +101,7 @@ class History {
   size_t Count() const;
   // Every row in insertion order. Throws IoError.
   std::vector<HistoryRecord> All() const;
+  // The location as given, a URL's password masked (MaskedLocation).
   const std::filesystem::path& Path() const;
 
  private:

@@ -79,6 +79,21 @@ std::vector<OptionSpec> LensRows() {
   };
 }
 
+// Rows: who and where, free text recorded with the check (never part of the history key).
+constexpr size_t kNameChars = 64;
+std::vector<OptionSpec> RecordRows() {
+  return {
+      {"station", {}, "", "NAME", Field(station), {}, "", kAll,
+       "measuring station, recorded in the history and the summaries", kNameChars},
+      {"operator", {}, "", "NAME", Field(operator_name), {}, "", kAll,
+       "who measured, recorded in the history and the summaries", kNameChars},
+      {"job", {}, "", "ID", Field(job), {}, "", kAll,
+       "the lab's job or order number, recorded in the history and the summaries", kNameChars},
+      {"generator", {}, "", "NAME", Field(generator), {}, "", kAll,
+       "generator that cut the surface, recorded in the history and the summaries", kNameChars},
+  };
+}
+
 // Rows: tolerances and uncertainty.
 std::vector<OptionSpec> ToleranceRows() {
   return {
@@ -256,7 +271,7 @@ std::vector<OptionSpec> RegistrationRows() {
 // The table, in help order.
 std::vector<OptionSpec> MakeTable() {
   std::vector<OptionSpec> table;
-  for (auto rows : {LensRows, ToleranceRows, AnalysisRows, RegistrationRows}) {
+  for (auto rows : {LensRows, RecordRows, ToleranceRows, AnalysisRows, RegistrationRows}) {
     std::vector<OptionSpec> part = rows();
     table.insert(table.end(), part.begin(), part.end());
   }
@@ -330,6 +345,31 @@ int IntFromText(const OptionSpec& s, std::string_view text, const std::string& l
   if (!v) NotA(s, label, text, "an integer");
   CheckNumber(s, *v, label);
   return *v;
+}
+
+// The one rule of free text (a station or operator name): valid UTF-8, no control character, at
+// most spec.max_text_chars characters. Such a text goes into CSV, HTML and the history as it is.
+void CheckText(const OptionSpec& s, std::string_view text, const std::string& label) {
+  if (s.max_text_chars == 0) return;
+  const std::string rule = Str(" (free text: at most ", s.max_text_chars,
+                               " printable characters)");
+  size_t chars = 0;
+  for (size_t i = 0; i < text.size(); ++chars) {
+    const unsigned char c = static_cast<unsigned char>(text[i]);
+    const size_t n = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xe ? 3 : (c >> 3) == 0x1e ? 4 : 0;
+    bool valid = n > 0 && i + n <= text.size();
+    for (size_t k = 1; valid && k < n; ++k)
+      valid = (static_cast<unsigned char>(text[i + k]) >> 6) == 0x2;
+    if (!valid)
+      throw InvalidInputError(Str(label, ": byte ", i + 1, " is not valid UTF-8", rule));
+    unsigned code = n == 1 ? c : c & (0x7f >> n);
+    for (size_t k = 1; k < n; ++k) code = (code << 6) | (static_cast<unsigned char>(text[i + k]) & 0x3f);
+    if (code < 0x20 || (code >= 0x7f && code < 0xa0))
+      throw InvalidInputError(Str(label, ": character ", chars + 1, " is a control character", rule));
+    i += n;
+  }
+  if (chars > s.max_text_chars)
+    throw InvalidInputError(Str(label, ": '", Excerpt(text), "' is ", chars, " characters long", rule));
 }
 
 std::vector<std::string_view> SplitList(std::string_view text) {
@@ -501,6 +541,7 @@ void SetOptionFromText(CheckOptions& o,
           f(o) = text == "true";
         } else if constexpr (std::is_same_v<F, std::string& (*)(CheckOptions&)> ||
                              std::is_same_v<F, std::filesystem::path& (*)(CheckOptions&)>) {
+          CheckText(s, text, label);
           f(o) = std::string(text);
         } else if constexpr (std::is_same_v<F, std::vector<double>& (*)(CheckOptions&)>) {
           std::vector<double> values;
@@ -542,6 +583,7 @@ void SetOptionFromJson(CheckOptions& o,
         } else if constexpr (std::is_same_v<F, std::string& (*)(CheckOptions&)> ||
                              std::is_same_v<F, std::filesystem::path& (*)(CheckOptions&)>) {
           if (!v.is_string()) throw InvalidInputError(Str(label, " must be a string"));
+          CheckText(s, v.get<std::string>(), label);
           f(o) = v.get<std::string>();
         } else {
           if (!v.is_array() || v.empty())
@@ -624,8 +666,10 @@ void ValidateOptionTable(const CheckOptions& options) {
                                std::is_same_v<F, std::vector<int>& (*)(CheckOptions&)>) {
             if (f(o).empty()) throw InvalidInputError(Str(label, ": no values"));
             for (const auto& v : f(o)) CheckNumber(s, static_cast<double>(v), label);
+          } else if constexpr (std::is_same_v<F, std::string& (*)(CheckOptions&)>) {
+            CheckText(s, f(o), label);
           }
-          // Choices, bools and text hold valid values by their type.
+          // Choices, bools, paths and other text hold valid values by their type.
         },
         s.field);
   }

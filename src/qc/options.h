@@ -17,7 +17,8 @@
 //      offered, and one line of help. Field() takes the member path inside CheckOptions
 //      (e.g. Field(tolerances.pv_um)); bool, int, std::optional<int>, double, lists of double or
 //      int, std::string and std::filesystem::path fields (text as given; a range does not apply)
-//      work as they are; an enum needs an OptionChoice instead of Field() (see "units").
+//      work as they are; an enum needs an OptionChoice instead of Field() (see "units"). A
+//      free-text field (a name, see "station") also gives max_text_chars after the help.
 //   3. Nothing more: the round-trip test (tests/qc/options_test.cc) sets every row through each
 //      of its entry points from the table itself; add the row to kTestValues there only if the
 //      generic non-default value (TestValue) is not valid for it.
@@ -88,6 +89,9 @@ struct OptionSpec {
   std::string_view unset_word;  // "off": a tolerance (NaN disables it); "auto": NaN estimates
   unsigned places = 0;          // OptionPlace bits
   std::string_view doc;         // one line of help
+  // A text field with a limit is free text: at most this many characters (UTF-8), none of them
+  // a control character. 0: text as given (paths, lists).
+  size_t max_text_chars = 0;
 
   bool IsTolerance() const { return unset_word == "off"; }
   bool IsFlag() const { return std::holds_alternative<bool& (*)(CheckOptions&)>(field); }

@@ -230,7 +230,7 @@ TEST(History, Version1DatabaseMigratesWithEveryRowKept) {
     EXPECT_GT(h.Record(again), 7);
     EXPECT_EQ(h.Count(), 3u);
   }
-  History reopened(dir / "h.sqlite");  // version 3 now: opened as it is
+  History reopened(dir / "h.sqlite");  // version 4 now: opened as it is
   EXPECT_EQ(reopened.Count(), 3u);
   EXPECT_EQ(reopened.Find({"L1", "aa", "b1", "cc"})->verdict, Verdict::kFail);
   sqlite3* db = nullptr;
@@ -238,9 +238,115 @@ TEST(History, Version1DatabaseMigratesWithEveryRowKept) {
   sqlite3_stmt* st = nullptr;
   sqlite3_prepare_v2(db, "PRAGMA user_version", -1, &st, nullptr);
   ASSERT_EQ(sqlite3_step(st), SQLITE_ROW);
-  EXPECT_EQ(sqlite3_column_int(st, 0), 3);
+  EXPECT_EQ(sqlite3_column_int(st, 0), 4);
   sqlite3_finalize(st);
   sqlite3_close(db);
+}
+
+int UserVersion(const fs::path& path) {
+  sqlite3* db = nullptr;
+  if (sqlite3_open(path.c_str(), &db) != SQLITE_OK) return -1;
+  sqlite3_stmt* st = nullptr;
+  sqlite3_prepare_v2(db, "PRAGMA user_version", -1, &st, nullptr);
+  const int v = sqlite3_step(st) == SQLITE_ROW ? sqlite3_column_int(st, 0) : -1;
+  sqlite3_finalize(st);
+  sqlite3_close(db);
+  return v;
+}
+
+// A version 3 database exactly as the code before schema 4 created it (its table and indexes),
+// with two rows: the one a station upgrading to who-and-where opens.
+void WriteVersion3Database(const fs::path& path) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  const char* sql = R"sql(
+PRAGMA journal_mode=WAL;
+CREATE TABLE checks (
+  id INTEGER PRIMARY KEY, lens_id TEXT NOT NULL, started_utc TEXT NOT NULL,
+  finished_utc TEXT NOT NULL, design_path TEXT NOT NULL, design_sha256 TEXT NOT NULL,
+  measured_path TEXT NOT NULL, measured_sha256 TEXT NOT NULL, options_json TEXT NOT NULL,
+  options_sha256 TEXT NOT NULL, verdict TEXT NOT NULL, reason TEXT NOT NULL,
+  rms_um REAL, pv_um REAL, min_um REAL, max_um REAL, mean_sphere_p95_dpt REAL,
+  cylinder_p95_dpt REAL, points_read INTEGER NOT NULL, points_used INTEGER NOT NULL,
+  outliers INTEGER NOT NULL, check_seconds REAL NOT NULL, output_dir TEXT NOT NULL,
+  lensqc_version TEXT NOT NULL DEFAULT '', figures_json TEXT NOT NULL DEFAULT '{}');
+CREATE INDEX checks_key ON checks (lens_id, design_sha256, measured_sha256, options_sha256);
+CREATE INDEX checks_folder ON checks (output_dir);
+INSERT INTO checks VALUES (5, 'L1', 't0', 't1', '/d.step', 'aa', '/m1.xyz', 'b1', '{}', 'cc',
+  'pass', 'all criteria met', 1.5, 6.0, -3.0, 3.0, 0.01, 0.02, 100, 98, 2, 1.25, '/o/L1',
+  '0.3.0', '{"zernike_defocus_um":0.5}');
+INSERT INTO checks VALUES (9, 'L2', 't0', 't1', '/d.step', 'aa', '/m2.xyz', 'b2', '{}', 'cc',
+  'error', 'm2.xyz: empty file', NULL, NULL, NULL, NULL, NULL, NULL, 0, 0, 0, 0.5, '/o/L2',
+  '0.3.0', '{}');
+PRAGMA user_version=3;
+)sql";
+  char* message = nullptr;
+  ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, &message), SQLITE_OK) << message;
+  sqlite3_close(db);
+}
+
+TEST(History, Version3DatabaseGainsWhoAndWhereWithEveryRowKept) {
+  const fs::path dir = testing::ScratchDir();
+  WriteVersion3Database(dir / "h.sqlite");
+  ASSERT_EQ(UserVersion(dir / "h.sqlite"), 3);
+  {
+    History h(dir / "h.sqlite");
+    const std::vector<HistoryRecord> rows = h.All();
+    ASSERT_EQ(rows.size(), 2u);
+    EXPECT_EQ(rows[0].row_id, 5);
+    EXPECT_EQ(rows[0].key, (HistoryKey{"L1", "aa", "b1", "cc"}));
+    EXPECT_DOUBLE_EQ(rows[0].pv_um, 6.0);
+    EXPECT_EQ(rows[0].lensqc_version, "0.3.0");
+    EXPECT_EQ(rows[0].figures_json, R"({"zernike_defocus_um":0.5})");
+    EXPECT_EQ(rows[0].station, "");
+    EXPECT_EQ(rows[0].operator_name, "");
+    EXPECT_EQ(rows[1].row_id, 9);
+    EXPECT_EQ(rows[1].reason, "m2.xyz: empty file");
+    EXPECT_TRUE(std::isnan(rows[1].rms_um));
+    HistoryRecord next = rows[0];
+    next.station = "Station A";
+    next.operator_name = "Jörg";
+    next.job = "J-2026-0042";
+    next.generator = "HSC-3";
+    EXPECT_GT(h.Record(next), 9);
+  }
+  EXPECT_EQ(UserVersion(dir / "h.sqlite"), 4);
+  History reopened(dir / "h.sqlite");
+  const std::vector<HistoryRecord> rows = reopened.All();
+  ASSERT_EQ(rows.size(), 3u);
+  EXPECT_EQ(rows[0].row_id, 5);  // the old rows kept with their ids
+  EXPECT_EQ(rows[1].row_id, 9);
+  EXPECT_EQ(rows[2].station, "Station A");
+  EXPECT_EQ(rows[2].operator_name, "Jörg");
+  EXPECT_EQ(rows[2].job, "J-2026-0042");
+  EXPECT_EQ(rows[2].generator, "HSC-3");
+  EXPECT_EQ(rows[2].lensqc_version, "0.3.0");
+  EXPECT_EQ(reopened.Find({"L1", "aa", "b1", "cc"})->station, "Station A");
+}
+
+TEST(History, LocationsAreSqlitePathsOrPostgresUrlsShownWithoutPassword) {
+  EXPECT_FALSE(IsDatabaseUrl("/var/lib/lensqc/history.sqlite"));
+  EXPECT_FALSE(IsDatabaseUrl("postgresql.sqlite"));
+  EXPECT_TRUE(IsDatabaseUrl("postgresql://qc@db:5432/lab"));
+  EXPECT_TRUE(IsDatabaseUrl("postgres://qc@db/lab"));
+  EXPECT_EQ(MaskedLocation("/x/h.sqlite"), "/x/h.sqlite");
+  EXPECT_EQ(MaskedLocation("postgresql://qc@db:5432/lab?sslmode=require"),
+            "postgresql://qc@db:5432/lab?sslmode=require");
+  EXPECT_EQ(MaskedLocation("postgresql://qc:s3cr%40t@db:5432/lab?sslmode=verify-full"),
+            "postgresql://qc:***@db:5432/lab?sslmode=verify-full");
+  EXPECT_EQ(MaskedLocation("postgres://qc:pw@db/lab?password=other&sslmode=require"),
+            "postgres://qc:***@db/lab?password=***&sslmode=require");
+  EXPECT_EQ(MaskedLocation("postgresql:///lab?host=/tmp&password=pw"),
+            "postgresql:///lab?host=/tmp&password=***");
+  // The password is never in the message of a history that cannot be opened.
+  try {
+    History h("postgresql://qc:Sup3rSecret@127.0.0.1:1/lab?connect_timeout=2");
+    ADD_FAILURE() << "no error";
+  } catch (const IoError& e) {
+    const std::string m = e.what();
+    EXPECT_EQ(m.find("Sup3rSecret"), std::string::npos) << m;
+    EXPECT_NE(m.find("postgresql://qc:***@127.0.0.1:1/lab"), std::string::npos) << m;
+  }
 }
 
 TEST(History, Version2DatabaseGainsTheFiguresColumnWithEveryRowKept) {
@@ -595,6 +701,84 @@ TEST(HistoryKey, CoversTheVersionAndEveryOptionUnlessOlderResultsAreReused) {
       << ReadText(out / "summary.csv");
   // Without the option the same run re-checks.
   EXPECT_EQ(RunBatch(lenses, Options(out, 2)).checked, 2u);
+}
+
+TEST(HistoryKey, WhoAndWhereAreRecordedButNotPartOfTheKey) {
+  CheckOptions a;
+  CheckOptions b = a;
+  b.station = "B";
+  b.operator_name = "Ann";
+  b.job = "J-7";
+  b.generator = "G-1";
+  EXPECT_EQ(OptionsForHistory(a), OptionsForHistory(b));
+  EXPECT_EQ(OptionsForHistory(b).find("\"station\""), std::string::npos);
+  EXPECT_EQ(OptionsForHistory(b).find("Ann"), std::string::npos);
+  // result.json's options carry them.
+  const nlohmann::json j = nlohmann::json::parse(CheckOptionsJson(b));
+  EXPECT_EQ(j["station"], "B");
+  EXPECT_EQ(j["operator"], "Ann");
+  EXPECT_EQ(j["job"], "J-7");
+  EXPECT_EQ(j["generator"], "G-1");
+
+  // A batch stores them (batch defaults, a manifest cell overriding one lens) in the history,
+  // summary.csv, summary.json and result.json; the same lenses from another station are skipped.
+  const fs::path out = testing::ScratchDir();
+  std::vector<ManifestEntry> lenses = TwoGoodLenses();
+  lenses[1].options["station"] = "B2";
+  BatchOptions o = Options(out, 2);
+  o.defaults.station = "A";
+  o.defaults.operator_name = "Ann, \"QC\"";
+  o.defaults.job = "J-7";
+  o.defaults.generator = "G-1";
+  ASSERT_EQ(RunBatch(lenses, o).checked, 2u);
+  const std::vector<HistoryRecord> rows = History(out / "history.sqlite").All();
+  ASSERT_EQ(rows.size(), 2u);
+  std::map<std::string, HistoryRecord> by_lens;
+  for (const HistoryRecord& r : rows) by_lens[r.key.lens_id] = r;
+  EXPECT_EQ(by_lens["L0"].station, "A");
+  EXPECT_EQ(by_lens["L1"].station, "B2");
+  EXPECT_EQ(by_lens["L0"].operator_name, "Ann, \"QC\"");
+  EXPECT_EQ(by_lens["L1"].job, "J-7");
+  EXPECT_EQ(by_lens["L1"].generator, "G-1");
+  EXPECT_EQ(by_lens["L0"].lensqc_version, LENSQC_VERSION);
+  const std::string csv = ReadText(out / "summary.csv");
+  EXPECT_NE(csv.find(",folder,station,operator,job,generator,lensqc_version"), std::string::npos)
+      << csv;
+  EXPECT_NE(csv.find(Str(",A,\"Ann, \"\"QC\"\"\",J-7,G-1,", LENSQC_VERSION)), std::string::npos) << csv;
+  EXPECT_NE(csv.find(",B2,"), std::string::npos) << csv;
+  const nlohmann::json summary = nlohmann::json::parse(ReadText(out / "summary.json"));
+  EXPECT_EQ(summary["lenses"][0]["station"], "A");
+  EXPECT_EQ(summary["lenses"][1]["station"], "B2");
+  EXPECT_EQ(summary["lenses"][0]["operator"], "Ann, \"QC\"");
+  EXPECT_EQ(summary["lenses"][0]["generator"], "G-1");
+  const nlohmann::json result =
+      nlohmann::json::parse(ReadText(out / "lenses" / "L1" / "result.json"));
+  EXPECT_EQ(result["options"]["station"], "B2");
+  EXPECT_EQ(result["options"]["job"], "J-7");
+  EXPECT_EQ(result["lensqc_version"], LENSQC_VERSION);
+  BatchOptions elsewhere = o;
+  elsewhere.defaults.station = "C";
+  lenses[1].options.erase("station");
+  EXPECT_EQ(RunBatch(lenses, elsewhere).skipped, 2u);
+}
+
+TEST(Manifest, WhoAndWhereColumnsAreCheckedFreeText) {
+  const fs::path dir = testing::ScratchDir();
+  WriteText(dir / "manifest.csv",
+            "lens_id,design,measured,station,operator,job,generator\n"
+            "L1,d.step,m.xyz,Line 3,Jörg,J-1,HSC-3\nL2,d.step,m.xyz,,,,\n");
+  const std::vector<ManifestEntry> e = ReadManifest(dir / "manifest.csv");
+  ASSERT_EQ(e.size(), 2u);
+  EXPECT_EQ(e[0].options.at("station"), "Line 3");
+  EXPECT_EQ(e[0].options.at("operator"), "Jörg");
+  EXPECT_EQ(OptionsForEntry(e[0], {}).operator_name, "Jörg");
+  EXPECT_FALSE(e[1].options.count("station"));
+  ExpectManifestError("lens_id,design,measured,station\nL1,d.step,m.xyz,A\x01B\n",
+                      {"manifest.csv:2", "column station", "control character"});
+  ExpectManifestError(Str("lens_id,design,measured,operator\nL1,d.step,m.xyz,", std::string(65, 'x'), "\n"),
+                      {"manifest.csv:2", "column operator", "65 characters", "at most 64"});
+  ExpectManifestError("lens_id,design,measured,job\nL1,d.step,m.xyz,\xff\xfe\n",
+                      {"manifest.csv:2", "column job", "not valid UTF-8"});
 }
 
 TEST(Batch, TwoOutputFoldersOnOneHistoryKeepEveryRow) {

@@ -408,3 +408,44 @@ TEST(Manifest, BomCrLinesRepeatedColumnsAndStrictNumbers) {
 
 }  // namespace
 }  // namespace lensqc::qc
+
+namespace lensqc::qc {
+namespace {
+
+TEST(OptionTable, WhoAndWhereAreBoundedPrintableText) {
+  for (const char* name : {"station", "operator", "job", "generator"}) {
+    const OptionSpec* s = FindOption(name);
+    ASSERT_NE(s, nullptr) << name;
+    EXPECT_EQ(s->Flag(), std::string("--") + name);
+    EXPECT_TRUE(s->places & kManifest) << name;
+    EXPECT_TRUE(s->places & kCommandLine) << name;
+    CheckOptions o;
+    SetOptionFromText(o, *s, "Line 3 / Süd", s->Flag());
+    EXPECT_EQ(OptionToText(o, *s), "Line 3 / Süd");
+    SetOptionFromText(o, *s, std::string(64, 'x'), s->Flag());  // 64 is allowed
+    auto message = [&](const std::string& text) {
+      try {
+        SetOptionFromText(o, *s, text, s->Flag());
+      } catch (const InvalidInputError& e) {
+        return std::string(e.what());
+      }
+      return std::string("no error");
+    };
+    const std::string long_text = message(std::string(65, 'x'));
+    EXPECT_EQ(long_text.rfind(s->Flag() + ":", 0), 0u) << long_text;
+    EXPECT_NE(long_text.find("65 characters"), std::string::npos) << long_text;
+    EXPECT_NE(message("a\tb").find("character 2 is a control character"), std::string::npos);
+    EXPECT_NE(message("a\nb").find("control character"), std::string::npos);
+    EXPECT_NE(message("\xc3").find("not valid UTF-8"), std::string::npos);
+    EXPECT_NE(message("\xc2\x85").find("control character"), std::string::npos);  // U+0085
+    // The same rule from JSON and on a struct set by code.
+    EXPECT_THROW(SetOptionFromJson(o, *s, std::string(65, 'y'), "r.json: station"),
+                 InvalidInputError);
+    CheckOptions bad;
+    bad.job = "a\x7f";
+    EXPECT_THROW(ValidateOptionTable(bad), InvalidInputError);
+  }
+}
+
+}  // namespace
+}  // namespace lensqc::qc
