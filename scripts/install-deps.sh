@@ -15,7 +15,8 @@ packages=(
   libepoxy-dev libegl-dev libegl-mesa0 libgl1-mesa-dri
   libgtest-dev googletest
   chromium  # headless check of the batch index.html (tests/batch)
-  postgresql-15  # a throwaway server for the many-stations test (tests/batch/postgres_test.sh)
+  postgresql-15  # a throwaway server for the many-stations test (tests/batch/stations_test.sh)
+  sqlite3  # the same test counts the rows of an SQLite history
 )
 
 missing=()

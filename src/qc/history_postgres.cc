@@ -163,9 +163,11 @@ class PostgresStore : public Store {
                          values.data(), nullptr, nullptr, 0);
     if (PQresultStatus(out.r) != expect) Fail(what);
   }
+  // A parameterless command (PQexec: it may hold several statements, as the schema does).
   void Command(const std::string& sql, const std::string& what) const {
     Result r;
-    Exec(r, sql, {}, PGRES_COMMAND_OK, what);
+    r.r = PQexec(conn_, sql.c_str());
+    if (PQresultStatus(r.r) != PGRES_COMMAND_OK) Fail(what);
   }
   static HistoryRecord Row(const PGresult* r, int row) {
     auto null = [r, row](int i) { return PQgetisnull(r, row, i) != 0; };
@@ -213,11 +215,16 @@ PostgresStore::PostgresStore(const std::string& url) : masked_(MaskedLocation(ur
 // 0 for a database without the history's tables. Reads only: a station whose user may not
 // create tables opens a database that is already set up.
 int PostgresStore::SchemaVersion() const {
+  {
+    // A query naming a missing table fails as it is parsed: ask for the table first.
+    Result exists;
+    Exec(exists, "SELECT to_regclass('lensqc_schema') IS NOT NULL", {}, PGRES_TUPLES_OK,
+         "cannot read the history's schema version");
+    if (std::string(PQgetvalue(exists.r, 0, 0)) != "t") return 0;
+  }
   Result r;
-  Exec(r,
-       "SELECT CASE WHEN to_regclass('lensqc_schema') IS NULL THEN 0 ELSE "
-       "(SELECT COALESCE(MAX(version), 0) FROM lensqc_schema) END",
-       {}, PGRES_TUPLES_OK, "cannot read the history's schema version");
+  Exec(r, "SELECT COALESCE(MAX(version), 0) FROM lensqc_schema", {}, PGRES_TUPLES_OK,
+       "cannot read the history's schema version");
   const int v = std::atoi(PQgetvalue(r.r, 0, 0));
   if (v > kSchemaVersion)
     throw IoError(Str(masked_, ": history schema version ", v,

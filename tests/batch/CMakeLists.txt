@@ -13,3 +13,15 @@ set_tests_properties(batch_index_chromium PROPERTIES TIMEOUT 180 SKIP_RETURN_COD
 add_test(NAME batch_cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/batch_cli_test.sh $<TARGET_FILE:lensqc>)
 set_tests_properties(batch_cli PROPERTIES TIMEOUT 180)
+
+# Many stations, one history: two batches at once into one database, a station killed halfway and
+# restarted, skip by hashes across stations. SQLite on this machine, and a throwaway PostgreSQL
+# server (Debian postgresql-15; skips, exit 77, without its binaries; label "postgres" to exclude
+# it with ctest -LE postgres), which also checks that a password never shows.
+add_test(NAME batch_stations_sqlite
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/stations_test.sh $<TARGET_FILE:lensqc> sqlite)
+add_test(NAME batch_stations_postgres
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/stations_test.sh $<TARGET_FILE:lensqc> postgres)
+set_tests_properties(batch_stations_sqlite batch_stations_postgres PROPERTIES TIMEOUT 240
+  SKIP_RETURN_CODE 77)
+set_tests_properties(batch_stations_postgres PROPERTIES LABELS postgres)

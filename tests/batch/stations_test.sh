@@ -1,0 +1,209 @@
+#!/usr/bin/env bash
+# Many stations, one history: two batches from two stations (--station A and B) run at the same
+# time into one database, and every lens is there exactly once; a station killed (SIGKILL) halfway
+# and restarted finishes without a duplicate; a lens another station checked into a shared output
+# folder is skipped by its hashes. Run with "sqlite" (one SQLite file on this machine) or
+# "postgres" (a throwaway PostgreSQL server: initdb into a temporary folder as an unprivileged
+# user, listening on a Unix socket in /tmp and on 127.0.0.1 only, on a free port; stopped whatever
+# happens). The postgres run also checks that a password never shows: not in a message, an output
+# or a history row, from the URL or from PGPASSFILE; and that the station's database user needs
+# only the rights README lists. Skips (exit 77) only when the PostgreSQL binaries are absent.
+#
+# usage: stations_test.sh LENSQC sqlite|postgres
+set -uo pipefail
+lensqc="$(realpath "$1")"
+mode="$2"
+fail() { echo "FAIL: $*"; exit 1; }
+
+pgbin=""
+if [[ $mode == postgres ]]; then
+  for d in $(ls -d /usr/lib/postgresql/*/bin 2>/dev/null | sort -V -r); do
+    [[ -x $d/initdb && -x $d/pg_ctl && -x $d/psql ]] && { pgbin=$d; break; }
+  done
+  if [[ -z $pgbin ]]; then
+    echo "SKIP: no PostgreSQL server binaries (initdb, pg_ctl, psql under /usr/lib/postgresql/*/bin);"
+    echo "      scripts/install-deps.sh installs postgresql-15"
+    exit 77
+  fi
+elif [[ $mode != sqlite ]]; then
+  fail "usage: stations_test.sh LENSQC sqlite|postgres"
+fi
+command -v sqlite3 > /dev/null || [[ $mode == postgres ]] || fail "the sqlite3 command is needed (Debian sqlite3)"
+
+dir="$(mktemp -d /tmp/lensqc-stations.XXXXXX)"
+chmod 755 "$dir"
+pg_started=0
+cleanup() {
+  if [[ $pg_started == 1 ]]; then
+    as_pg "$pgbin/pg_ctl" -D "$dir/pgdata" -m immediate -w stop > /dev/null 2>&1
+  fi
+  rm -rf "$dir"
+}
+trap cleanup EXIT
+trap 'exit 1' INT TERM
+
+# The server runs as an unprivileged user: "nobody" when this runs as root (as CI does).
+as_pg() {
+  if [[ $(id -u) == 0 ]]; then runuser -u nobody -- "$@"; else "$@"; fi
+}
+
+# Six measurements of one toric design; the lenses of a station reuse them under their own ids.
+for s in 1 2 3 4 5 6; do
+  "$lensqc" make-sample --kind toric --out "$dir/in/s$s" --seed "$s" --step-mm 2 \
+    --aperture-mm 30 --blank-mm 40 --no-iges --quiet || fail "make-sample"
+done
+manifest() {  # manifest FILE PREFIX COUNT
+  { echo "lens_id,design,measured"
+    for i in $(seq -w 1 "$3"); do echo "$2$i,in/s1/design.step,in/s$(( (10#$i - 1) % 6 + 1 ))/measured.xyz"; done
+  } > "$1"
+}
+manifest "$dir/a.csv" A 8
+manifest "$dir/b.csv" B 8
+manifest "$dir/k.csv" K 10
+manifest "$dir/c.csv" C 8
+
+secret="St4tion-S3cret"
+if [[ $mode == postgres ]]; then
+  mkdir -p "$dir/pgdata" "$dir/sock"
+  chown nobody "$dir/pgdata" "$dir/sock" 2> /dev/null || true
+  port=""
+  for try in $(seq 1 50); do
+    p=$(( 20000 + RANDOM % 40000 ))
+    (exec 3<> "/dev/tcp/127.0.0.1/$p") 2> /dev/null || { port=$p; break; }
+  done
+  [[ -n $port ]] || fail "no free port"
+  cd /tmp || fail "cd /tmp"  # the server's user may not enter the caller's folder
+  as_pg "$pgbin/initdb" -D "$dir/pgdata" -U lensqc_admin --auth-local=trust \
+    --auth-host=scram-sha-256 > "$dir/initdb.log" 2>&1 || fail "initdb: $(tail -5 "$dir/initdb.log")"
+  as_pg "$pgbin/pg_ctl" -D "$dir/pgdata" -l "$dir/sock/server.log" -w -t 30 \
+    -o "-c listen_addresses=127.0.0.1 -p $port -k $dir/sock -c fsync=off" start > /dev/null \
+    || fail "the server did not start: $(cat "$dir/sock/server.log" 2>/dev/null | tail -5)"
+  pg_started=1
+  sql() { "$pgbin/psql" -X -q -At -v ON_ERROR_STOP=1 -h "$dir/sock" -p "$port" -U lensqc_admin "$@"; }
+  # The owner creates the tables on first use; stations get only what README lists.
+  sql -d postgres -c "CREATE ROLE lensqc_owner LOGIN PASSWORD 'Own3r-S3cret'" \
+    -c "CREATE ROLE lensqc_station LOGIN PASSWORD '$secret'" \
+    -c "CREATE DATABASE lab OWNER lensqc_owner" || fail "roles"
+  sql -d lab -c "REVOKE ALL ON DATABASE lab FROM PUBLIC" \
+    -c "GRANT CONNECT ON DATABASE lab TO lensqc_station" \
+    -c "GRANT USAGE ON SCHEMA public TO lensqc_station" \
+    -c "ALTER DEFAULT PRIVILEGES FOR ROLE lensqc_owner IN SCHEMA public GRANT SELECT, INSERT ON TABLES TO lensqc_station" \
+    -c "ALTER DEFAULT PRIVILEGES FOR ROLE lensqc_owner IN SCHEMA public GRANT USAGE ON SEQUENCES TO lensqc_station" \
+    || fail "grants"
+  owner_db="postgresql://lensqc_owner:Own3r-S3cret@127.0.0.1:$port/lab?sslmode=disable"
+  db="postgresql://lensqc_station:$secret@127.0.0.1:$port/lab?sslmode=disable&connect_timeout=10"
+  # A station before the owner set the tables up: refused, saying why, password masked.
+  "$lensqc" batch --manifest "$dir/a.csv" --out "$dir/early" --db "$db" --probe-radius 1 \
+    --station A > "$dir/early.out" 2> "$dir/early.err" && fail "a station created the tables"
+  grep -q "needs CREATE" "$dir/early.err" || fail "first use without rights: $(cat "$dir/early.err")"
+  # The owner's first batch creates the tables (one lens, not counted below).
+  manifest "$dir/setup.csv" S 1
+  "$lensqc" batch --manifest "$dir/setup.csv" --out "$dir/setup" --db "$owner_db" --probe-radius 1 \
+    --quiet > /dev/null || fail "the owner's first batch"
+  rows() { sql -d lab -c "SELECT count(*) FROM checks WHERE station = '$1'"; }
+  lens_counts() { sql -d lab -c "SELECT lens_id || ' ' || count(*) FROM checks WHERE station = '$1' GROUP BY lens_id ORDER BY lens_id"; }
+  dump() { sql -d lab -c "COPY checks TO STDOUT"; }
+else
+  db="$dir/shared/history.sqlite"
+  rows() { sqlite3 "$db" "SELECT count(*) FROM checks WHERE station = '$1'"; }
+  lens_counts() { sqlite3 "$db" "SELECT lens_id || ' ' || count(*) FROM checks WHERE station = '$1' GROUP BY lens_id ORDER BY lens_id"; }
+  dump() { sqlite3 "$db" "SELECT * FROM checks"; }
+fi
+
+# Every lens of PREFIX (COUNT of them) is in the history exactly once, from STATION.
+expect_once() {  # expect_once STATION PREFIX COUNT
+  local got want
+  got="$(lens_counts "$1" | grep "^$2")"
+  want="$(for i in $(seq -w 1 "$3"); do echo "$2$i 1"; done)"
+  [[ $got == "$want" ]] || fail "station $1: lens counts differ from once each: $(diff <(echo "$want") <(echo "$got") | tr '\n' ' ')"
+}
+
+cd "$dir" || fail "cd"
+run() {  # run NAME STATION MANIFEST OUT [more options]: the batch in the background
+  local name=$1 station=$2 m=$3 out=$4
+  shift 4
+  "$lensqc" batch --manifest "$m" --out "$out" --db "$db" --probe-radius 1 --jobs 1 \
+    --station "$station" --operator "op $station" "$@" > "$dir/$name.out" 2> "$dir/$name.err" &
+}
+
+# 1. Two stations at once.
+t0=$(date +%s%N)
+run a A a.csv out-a; pa=$!
+run b B b.csv out-b; pb=$!
+wait $pa; ra=$?
+wait $pb; rb=$?
+t1=$(date +%s%N)
+[[ $ra == 0 && $rb == 0 ]] || fail "concurrent batches: exit codes $ra $rb: $(cat a.err b.err | tail -5)"
+grep -q "8 checked, 0 skipped" a.out || fail "station A: $(cat a.out)"
+grep -q "8 checked, 0 skipped" b.out || fail "station B: $(cat b.out)"
+expect_once A A 8
+expect_once B B 8
+[[ $(rows A) == 8 && $(rows B) == 8 ]] || fail "rows: A $(rows A), B $(rows B)"
+echo "two stations at once ($mode): 8 + 8 lenses, every one recorded once, $(( (t1 - t0) / 1000000 )) ms"
+
+# 2. Station A killed halfway (while B writes too) and restarted.
+run c B c.csv out-c; pc=$!
+run k A k.csv out-k; pk=$!
+for i in $(seq 1 600); do
+  [[ $(rows A) -ge 12 ]] && break  # 8 from step 1 and 4 of these 10
+  kill -0 $pk 2> /dev/null || break
+  sleep 0.1
+done
+kill -KILL $pk 2> /dev/null || fail "station A finished before it could be killed"
+wait $pk 2> /dev/null
+before=$(( $(rows A) - 8 ))
+(( before >= 4 && before < 10 )) || fail "killed with $before of 10 rows"
+wait $pc || fail "station B's batch beside the killed one: $(tail -3 c.err)"
+run k2 A k.csv out-k; wait $! || fail "restart: $(tail -5 k2.err)"
+grep -q "$(( 10 - before )) checked, $before skipped" k2.out || fail "restart: $(cat k2.out)"
+expect_once A K 10
+expect_once B C 8
+echo "killed after $before of 10 lenses, restarted: $(( 10 - before )) checked, $before skipped, no duplicate"
+
+# 3. Skip by hashes across stations: B on A's lenses in A's (shared) output folder records nothing.
+total_before=$(( $(rows A) + $(rows B) ))
+run again B a.csv out-a; wait $! || fail "station B on A's lenses: $(tail -3 again.err)"
+grep -q "0 checked, 8 skipped" again.out || fail "station B did not skip A's lenses: $(cat again.out)"
+[[ $(( $(rows A) + $(rows B) )) == "$total_before" ]] || fail "skipped lenses added rows"
+grep -q '"station": "A"' out-a/summary.json || fail "the skipped lenses' summary lost who checked them"
+
+if [[ $mode == postgres ]]; then
+  # The password never shows, from the URL or from PGPASSFILE.
+  printf '127.0.0.1:%s:lab:lensqc_station:%s\n' "$port" "$secret" > "$dir/pgpass"
+  chmod 600 "$dir/pgpass"
+  manifest "$dir/p.csv" P 2
+  PGPASSFILE="$dir/pgpass" "$lensqc" batch --manifest p.csv --out out-passfile --probe-radius 1 \
+    --db "postgresql://lensqc_station@127.0.0.1:$port/lab?sslmode=disable" --station P \
+    > passfile.out 2> passfile.err || fail "PGPASSFILE: $(cat passfile.err)"
+  expect_once P P 2
+  # A wrong password, a host that does not answer, an sslmode the server cannot meet: each
+  # error shows the URL with the password masked, and libpq's reason.
+  bad() {  # bad NAME URL MESSAGE_PART SECRET
+    "$lensqc" batch --manifest a.csv --out "out-$1" --db "$2" --probe-radius 1 > "$1.out" 2> "$1.err"
+    [[ $? == 2 ]] || fail "$1: expected exit 2"
+    grep -qF -- "$3" "$1.err" || fail "$1: stderr lacks '$3': $(cat "$1.err")"
+    grep -qF -- "$4" "$1.out" "$1.err" && fail "$1: the password shows: $(cat "$1.err")"
+    grep -rqF -- "$4" "out-$1" 2> /dev/null && fail "$1: the password is in an output"
+    true
+  }
+  bad wrongpw "postgresql://lensqc_station:Wr0ng-Passw0rd@127.0.0.1:$port/lab?sslmode=disable" \
+    "postgresql://lensqc_station:***@127.0.0.1:$port/lab?sslmode=disable" Wr0ng-Passw0rd
+  grep -q "password authentication failed" wrongpw.err || fail "wrong password: $(cat wrongpw.err)"
+  closed=$(( port == 65535 ? port - 1 : port + 1 ))
+  bad nohost "postgresql://lensqc_station:$secret@127.0.0.1:$closed/lab?connect_timeout=3" \
+    "postgresql://lensqc_station:***@127.0.0.1:$closed/lab" "$secret"
+  bad sslmode "postgresql://lensqc_station:$secret@127.0.0.1:$port/lab?sslmode=require" \
+    "sslmode=require" "$secret"
+  grep -qi "ssl" sslmode.err || fail "sslmode did not reach libpq: $(cat sslmode.err)"
+  bad param "postgresql://lensqc_station@127.0.0.1:$port/lab?sslmode=disable&password=Param-Passw0rd" \
+    "password=***" Param-Passw0rd
+  # Nowhere: not in stdout or stderr of any run, an output file or a history row.
+  grep -rlF -- "$secret" ./*.out ./*.err out-* 2> /dev/null && fail "the password is written above"
+  dump | grep -qF -- "$secret" && fail "the password is in a history row"
+  grep -q "history postgresql://lensqc_station:\*\*\*@127.0.0.1:$port/lab" a.out \
+    || fail "the batch's summary line does not show the masked URL: $(cat a.out)"
+  grep -q "\"history\": \"postgresql://lensqc_station:\*\*\*@" out-a/summary.json \
+    || fail "summary.json does not show the masked URL"
+  echo "password masked in every message, output and row (URL, password= and PGPASSFILE)"
+fi
+echo "OK ($mode)"
