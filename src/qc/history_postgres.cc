@@ -141,10 +141,14 @@ class PostgresStore : public Store {
       for (size_t p = m.find(secret); p != std::string::npos; p = m.find(secret, p + 3))
         m.replace(p, secret.size(), "***");
     }
-    for (char& c : m)
-      if (c == '\n' || c == '\r') c = ' ';
-    while (!m.empty() && m.back() == ' ') m.pop_back();
-    return m;
+    // One line: libpq's line breaks and tabs become single blanks.
+    std::string line;
+    for (char c : m) {
+      if (c == '\n' || c == '\r' || c == '\t') c = ' ';
+      if (c != ' ' || (!line.empty() && line.back() != ' ')) line += c;
+    }
+    while (!line.empty() && line.back() == ' ') line.pop_back();
+    return line;
   }
   [[noreturn]] void Fail(const std::string& what) const {
     throw IoError(Str(masked_, ": ", what, ": ", Scrub(PQerrorMessage(conn_))));

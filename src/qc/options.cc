@@ -501,6 +501,11 @@ std::optional<int> ParseDecimalInt(std::string_view t) {
 std::string OptionRule(const OptionSpec& s) {
   if (const auto* c = std::get_if<OptionChoice>(&s.field)) return "one of " + JoinNames(c->names);
   if (s.IsFlag()) return "true or false";
+  if (std::holds_alternative<std::filesystem::path& (*)(CheckOptions&)>(s.field))
+    return "a file path";
+  if (std::holds_alternative<std::string& (*)(CheckOptions&)>(s.field))
+    return s.max_text_chars ? Str("free text, at most ", s.max_text_chars, " printable characters")
+                            : "text";
   const OptionRange& r = s.range;
   const bool lo = std::isfinite(r.min), hi = std::isfinite(r.max);
   std::string rule;
