@@ -61,6 +61,7 @@ manifest "$dir/a.csv" A 8
 manifest "$dir/b.csv" B 8
 manifest "$dir/k.csv" K 10
 manifest "$dir/c.csv" C 8
+manifest "$dir/p.csv" P 2
 
 secret="St4tion-S3cret"
 if [[ $mode == postgres ]]; then
@@ -168,10 +169,22 @@ grep -q "0 checked, 8 skipped" again.out || fail "station B did not skip A's len
 grep -q '"station": "A"' out-a/summary.json || fail "the skipped lenses' summary lost who checked them"
 
 if [[ $mode == postgres ]]; then
+  # Two owners' first batches at once on an empty database: one sets the tables up, the other
+  # waits for it (an advisory lock) and writes into them.
+  sql -d postgres -c "CREATE DATABASE fresh OWNER lensqc_owner" || fail "second database"
+  fresh_db="postgresql://lensqc_owner:Own3r-S3cret@127.0.0.1:$port/fresh?sslmode=disable"
+  "$lensqc" batch --manifest p.csv --out out-fresh-1 --db "$fresh_db" --probe-radius 1 --quiet \
+    --station F1 > fresh1.out 2> fresh1.err &
+  pf=$!
+  "$lensqc" batch --manifest p.csv --out out-fresh-2 --db "$fresh_db" --probe-radius 1 --quiet \
+    --station F2 > fresh2.out 2> fresh2.err || fail "first use at once: $(cat fresh2.err)"
+  wait $pf || fail "first use at once: $(cat fresh1.err)"
+  [[ $(sql -d fresh -c "SELECT count(*) FROM checks") == 4 ]] || fail "first use at once: rows"
+  [[ $(sql -d fresh -c "SELECT count(*) || ' ' || max(version) FROM lensqc_schema") == "1 4" ]] \
+    || fail "first use at once: schema version rows"
   # The password never shows, from the URL or from PGPASSFILE.
   printf '127.0.0.1:%s:lab:lensqc_station:%s\n' "$port" "$secret" > "$dir/pgpass"
   chmod 600 "$dir/pgpass"
-  manifest "$dir/p.csv" P 2
   PGPASSFILE="$dir/pgpass" "$lensqc" batch --manifest p.csv --out out-passfile --probe-radius 1 \
     --db "postgresql://lensqc_station@127.0.0.1:$port/lab?sslmode=disable" --station P \
     > passfile.out 2> passfile.err || fail "PGPASSFILE: $(cat passfile.err)"
