@@ -10,11 +10,14 @@ packages=(
   libocct-data-exchange-dev libocct-visualization-dev libocct-ocaf-dev
   libeigen3-dev libcgal-dev libopencv-dev libnlopt-dev libnlopt-cxx-dev
   nlohmann-json3-dev libnanoflann-dev libsqlite3-dev libssl-dev
+  libpq-dev  # the history in a PostgreSQL database (--db postgresql://...)
   # Headless OpenGL: libepoxy over EGL; Mesa's llvmpipe where there is no GPU.
   libepoxy-dev libegl-dev libegl-mesa0 libgl1-mesa-dri
   libgtest-dev googletest
   chromium  # headless check of the batch index.html and trend.html (tests/batch, tests/trend)
   python3  # the independent capability computation of tests/trend
+  postgresql-15  # a throwaway server for the many-stations test (tests/batch/stations_test.sh)
+  sqlite3  # the same test counts the rows of an SQLite history
 )
 
 missing=()
