@@ -22,6 +22,10 @@ else()
 endif()
 option(LENSQC_PRECOMPILED_HEADERS "Precompile the CGAL headers of lensqc_metrology" ${lensqc_pch_default})
 
+# Only the shared libraries a binary really calls are recorded as its dependencies: some Debian
+# -dev packages' link lists name many more, and each one costs start-up time in the loader.
+add_link_options(LINKER:--as-needed)
+
 list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 include(Dependencies)
 include(LensqcTarget)

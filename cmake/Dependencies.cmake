@@ -10,7 +10,11 @@ find_package(Threads REQUIRED)
 find_package(OpenCASCADE REQUIRED)
 
 find_package(CGAL 5.5 REQUIRED)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+# OpenCV draws the report pages (core, imgproc); PNG files are written with libpng. Debian's
+# imgcodecs pulls GDAL, GDCM, poppler, HDF5 and more: about 130 shared libraries loaded by every
+# lensqc process for nothing.
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc)
+find_package(PNG REQUIRED)
 find_package(NLopt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(SQLite3 REQUIRED)

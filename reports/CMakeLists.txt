@@ -3,10 +3,11 @@ add_library(lensqc_reports
   csv.cc
   index_html.cc
   page.cc
+  png.cc  # PNG files through libpng (not imgcodecs: start-up time, issue 17)
   zernike_chart.cc  # the form's Zernike bar chart (issue 15)
   reference_panel.cc  # power at the reference points (issue 14)
   placement_panel.cc  # fixture placement (issue 13)
 )
 target_include_directories(lensqc_reports PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(lensqc_reports PUBLIC lensqc_core PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)
+target_link_libraries(lensqc_reports PUBLIC lensqc_core PRIVATE opencv_core opencv_imgproc PNG::PNG)
 lensqc_target_options(lensqc_reports)

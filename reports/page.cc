@@ -5,11 +5,10 @@
 #include <iomanip>
 #include <limits>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
-#include "core/atomic_file.h"
+#include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
 
@@ -277,10 +276,7 @@ void WritePagePng(const Page& page, const std::filesystem::path& png_path) {
         },
         page.panels[i]);
   }
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", img, png)) throw IoError(png_path.string() + ": PNG encoding failed");
-  WriteFileAtomically(png_path,
-                      std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  WritePngFile(PixelRows{img.data, img.cols, img.rows, img.step, ChannelOrder::kBgr}, png_path);
 }
 
 void WriteMapThumbnailPng(const MapPanel& panel, int size_px, const std::filesystem::path& png_path) {
@@ -305,10 +301,7 @@ void WriteMapThumbnailPng(const MapPanel& panel, int size_px, const std::filesys
         img.at<cv::Vec3b>(y, x) = cv::Vec3b(col.b, col.g, col.r);
       }
   }
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", img, png)) throw IoError(png_path.string() + ": PNG encoding failed");
-  WriteFileAtomically(png_path,
-                      std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  WritePngFile(PixelRows{img.data, img.cols, img.rows, img.step, ChannelOrder::kBgr}, png_path);
 }
 
 }  // namespace lensqc::reports

@@ -3,11 +3,10 @@
 #include <algorithm>
 #include <cmath>
 #include <iomanip>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
-#include "core/atomic_file.h"
+#include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
 
@@ -178,10 +177,7 @@ void WritePlacementPanelPng(const PlacementPanelData& data, int width_px, int he
         Str("placement panel size must be 200 to 8192 px, got ", width_px, "x", height_px));
   cv::Mat img(height_px, width_px, CV_8UC3, cv::Scalar(255, 255, 255));
   DrawPlacementPanel(img, PixelRegion{0, 0, width_px, height_px}, data);
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", img, png)) throw IoError(png_path.string() + ": PNG encoding failed");
-  WriteFileAtomically(png_path,
-                      std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  WritePngFile(PixelRows{img.data, img.cols, img.rows, img.step, ChannelOrder::kBgr}, png_path);
 }
 
 }  // namespace lensqc::reports

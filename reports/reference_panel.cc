@@ -4,10 +4,9 @@
 #include <cmath>
 #include <cstdio>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "core/atomic_file.h"
+#include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
 
@@ -107,13 +106,9 @@ void WritePng(const Image& image, const std::filesystem::path& path) {
   if (image.width <= 0 || image.height <= 0 ||
       image.rgb.size() != static_cast<size_t>(image.width) * image.height * 3)
     throw InvalidInputError(path.string() + ": image of inconsistent size");
-  cv::Mat rgb(image.height, image.width, CV_8UC3, const_cast<uint8_t*>(image.rgb.data()));
-  cv::Mat bgr;
-  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", bgr, png)) throw IoError(path.string() + ": PNG encoding failed");
-  WriteFileAtomically(path,
-                      std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  WritePngFile(PixelRows{image.rgb.data(), image.width, image.height,
+                         static_cast<size_t>(image.width) * 3, ChannelOrder::kRgb},
+               path);
 }
 
 void MarkReferencePoints(ImageView view, const MapFrame& frame, const std::vector<MapMark>& marks) {

@@ -4,10 +4,9 @@
 #include <cmath>
 #include <cstdio>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "core/atomic_file.h"
+#include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
 #include "reports/colormap.h"
@@ -135,10 +134,7 @@ void WriteZernikeChartPng(const ZernikeChart& chart,
         Str("Zernike chart: size ", width, " x ", height, " px outside 200..4096 x 120..4096"));
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   DrawZernikeChart(chart, img, 0, 0, width, height);
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", img, png)) throw IoError(png_path.string() + ": PNG encoding failed");
-  WriteFileAtomically(png_path,
-                      std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  WritePngFile(PixelRows{img.data, img.cols, img.rows, img.step, ChannelOrder::kBgr}, png_path);
 }
 
 }  // namespace lensqc::reports

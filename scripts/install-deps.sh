@@ -10,6 +10,7 @@ packages=(
   libocct-data-exchange-dev libocct-visualization-dev libocct-ocaf-dev
   libeigen3-dev libcgal-dev libopencv-dev libnlopt-dev libnlopt-cxx-dev
   nlohmann-json3-dev libnanoflann-dev libsqlite3-dev libssl-dev
+  libpng-dev  # report PNGs (OpenCV draws them; its imgcodecs is not linked)
   # Headless OpenGL: libepoxy over EGL; Mesa's llvmpipe where there is no GPU.
   libepoxy-dev libegl-dev libegl-mesa0 libgl1-mesa-dri
   libgtest-dev googletest

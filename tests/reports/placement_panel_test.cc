@@ -4,9 +4,9 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 
 #include "core/errors.h"
+#include "reports/png.h"
 #include "test_util.h"
 
 namespace lensqc::reports {
@@ -39,7 +39,8 @@ TEST(PlacementPanel, DrawsOnlyInsideItsRegion) {
   const cv::Mat inside = page(cv::Rect(300, 100, 500, 560));
   EXPECT_GT(cv::countNonZero(inside.clone().reshape(1) < 200), 1000);
   const auto png = testing::ScratchDir() / "page.png";
-  EXPECT_TRUE(cv::imwrite(png.string(), page));
+  WritePngFile(PixelRows{page.data, page.cols, page.rows, page.step, ChannelOrder::kBgr}, png);
+  EXPECT_EQ(ReadPngFile(png).width, 900);
 }
 
 TEST(PlacementPanel, RefusesARegionOutsideThePageOrTooSmall) {

@@ -2,13 +2,13 @@
 
 #include <cmath>
 #include <fstream>
-#include <opencv2/imgcodecs.hpp>
 #include <sstream>
 
 #include "core/errors.h"
 #include "reports/colormap.h"
 #include "reports/csv.h"
 #include "reports/page.h"
+#include "reports/png.h"
 #include "test_util.h"
 
 namespace lensqc::reports {
@@ -68,16 +68,16 @@ TEST(Page, WritesAReadablePngWithMapsHistogramAndText) {
   page.panels.push_back(TextPanel{"figures", {{"RMS", "1.0 um"}}});
   const auto path = testing::ScratchDir() / "page.png";
   WritePagePng(page, path);
-  const cv::Mat img = cv::imread(path.string());
-  ASSERT_FALSE(img.empty());
-  EXPECT_EQ(img.cols, 3 * page.panel_px);
+  const PngImage img = ReadPngFile(path);
+  ASSERT_GT(img.height, 0);
+  EXPECT_EQ(img.width, 3 * page.panel_px);
   // The ramp map: left side blue (negative), right side red (positive).
   const int side = std::min(page.panel_px - 120, page.panel_px - 60);
   const int header_h = 56 + 22;
-  const cv::Vec3b left = img.at<cv::Vec3b>(header_h + 40 + side / 2 + 3, 10 + 12);
-  const cv::Vec3b right = img.at<cv::Vec3b>(header_h + 40 + side / 2 + 3, 10 + side - 12);
-  EXPECT_GT(left[0], left[2]);    // B > R
-  EXPECT_GT(right[2], right[0]);  // R > B
+  const uint8_t* left = img.At(10 + 12, header_h + 40 + side / 2 + 3);  // RGB
+  const uint8_t* right = img.At(10 + side - 12, header_h + 40 + side / 2 + 3);
+  EXPECT_GT(left[2], left[0]);    // B > R
+  EXPECT_GT(right[0], right[2]);  // R > B
 }
 
 TEST(Page, MismatchedValuesAreRejected) {

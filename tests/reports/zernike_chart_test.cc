@@ -7,9 +7,9 @@
 #include <cmath>
 #include <cstdlib>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 
 #include "core/errors.h"
+#include "reports/png.h"
 #include "test_util.h"
 
 namespace lensqc::reports {
@@ -58,9 +58,9 @@ TEST(ZernikeChart, DrawsInsideTheRegionOnlyAndWritesPng) {
 
   const auto png = testing::ScratchDir() / "zernike.png";
   WriteZernikeChartPng(chart, 640, 520, png);
-  const cv::Mat back = cv::imread(png.string());
-  EXPECT_EQ(back.cols, 640);
-  EXPECT_EQ(back.rows, 520);
+  const PngImage back = ReadPngFile(png);
+  EXPECT_EQ(back.width, 640);
+  EXPECT_EQ(back.height, 520);
   if (const char* keep = std::getenv("LENSQC_KEEP_CHART"))
     WriteZernikeChartPng(chart, 640, 520, keep);
   EXPECT_THROW(WriteZernikeChartPng(chart, 50, 50, png), InvalidInputError);

@@ -1,0 +1,50 @@
+// PNG files of 8-bit colour images, written and read with libpng. OpenCV's imgcodecs is not used:
+// Debian builds it against GDAL, GDCM, poppler, HDF5 and more, which put about 130 extra shared
+// libraries into every lensqc process (a fifth of a second of start-up spent in the dynamic
+// loader) for the one format lensqc writes.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace lensqc::reports {
+
+// The order of the three bytes of a pixel in memory (OpenCV's drawing works in BGR).
+enum class ChannelOrder { kRgb, kBgr };
+
+// Pixel rows in memory: `height` rows of `width` three-byte pixels, `stride_bytes` apart.
+struct PixelRows {
+  const uint8_t* data = nullptr;
+  int width = 0;            // pixels, > 0
+  int height = 0;           // pixels, > 0
+  size_t stride_bytes = 0;  // from one row's start to the next, >= 3 * width
+  ChannelOrder order = ChannelOrder::kRgb;
+};
+
+// The PNG file's bytes (8-bit RGB, no alpha). Tuned for speed like OpenCV's default (zlib level 1,
+// run-length strategy, the "sub" row filter): report pages are mostly flat colour. Throws
+// InvalidInputError (naming `what`) for rows of inconsistent size, IoError if libpng fails.
+std::string EncodePng(const PixelRows& rows, const std::string& what);
+
+// EncodePng, then written atomically to `path` (a crash never leaves half a PNG).
+void WritePngFile(const PixelRows& rows, const std::filesystem::path& path);
+
+// A decoded PNG as packed 8-bit RGB rows (3 * width bytes each).
+struct PngImage {
+  int width = 0;
+  int height = 0;
+  std::vector<uint8_t> rgb;
+  // Bytes of pixel (x, y): [0] red, [1] green, [2] blue.
+  const uint8_t* At(int x, int y) const {
+    return rgb.data() + (static_cast<size_t>(y) * width + x) * 3;
+  }
+};
+
+// Reads any PNG (grey, palette, 16-bit and alpha are converted to 8-bit RGB; alpha is dropped).
+// Throws IoError naming `path` when it cannot be opened or is not a valid PNG.
+PngImage ReadPngFile(const std::filesystem::path& path);
+
+}  // namespace lensqc::reports
