@@ -13,6 +13,7 @@
 #include "qc/check_output.h"
 #include "qc/correction.h"
 #include "qc/options.h"
+#include "qc/tessellation_cache.h"
 
 namespace lensqc::cli {
 
@@ -38,6 +39,12 @@ void AddCheckSettingsOptions(Args& args) {
     }
     for (std::string_view alias : o.aliases) args.Alias(std::string(alias), flag);
   }
+  const std::filesystem::path cache = qc::DefaultTessellationCacheDir();
+  args.Option("cache-dir", "DIR",
+              "folder where design tessellations are kept between runs, keyed by the design "
+              "file's SHA-256 (a station's next lens of a design does not tessellate it again)",
+              cache.empty() ? std::string("none: $XDG_CACHE_HOME and $HOME unset") : cache.string());
+  args.Flag("no-cache", "neither read nor write the tessellation cache folder");
 }
 
 qc::CheckOptions CheckSettingsFrom(const Args& args) {
@@ -53,6 +60,9 @@ qc::CheckOptions CheckSettingsFrom(const Args& args) {
     else
       qc::SetOptionFromText(o, spec, args.Get(flag), args.Typed(flag));
   }
+  if (args.GetFlag("no-cache")) o.tessellation_cache_dir.clear();
+  else if (args.Has("cache-dir")) o.tessellation_cache_dir = args.Get("cache-dir");
+  else o.tessellation_cache_dir = qc::DefaultTessellationCacheDir();
   return o;
 }
 

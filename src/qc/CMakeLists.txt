@@ -16,6 +16,7 @@ add_library(lensqc_qc
   standards.cc
   placement.cc  # issue 13: fixture placement and the probe-radius diagnostic
   register_scans.cc
+  tessellation_cache.cc  # issue 17: depth-buffer tessellations kept between checks
 )
 target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc

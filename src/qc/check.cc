@@ -22,6 +22,7 @@
 #include "qc/check_stages.h"
 #include "qc/json_io.h"
 #include "qc/options.h"
+#include "qc/tessellation_cache.h"
 #include "registration/exact_refinement.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
@@ -142,6 +143,25 @@ PreparedDesign ReadDesignOnly(const CheckOptions& options) {
 
 registration::ExactRefinementOptions FitOptionsFor(const CheckOptions& o, const CheckInputs& in);
 
+// The depth-buffer levels through the tessellation cache (a station's second lens of a design,
+// in this process or a later one, reads them instead of tessellating again). A level's seconds
+// are what it cost here: the tessellation, the file read, or 0 from memory.
+registration::DesignLevels CachedDesignLevels(const ExactSurface& surface, const std::string& sha256,
+                                              int face_index, const CheckOptions& options) {
+  const registration::DepthRegistrationOptions& depth = options.registration.depth_buffer;
+  depth.Validate();
+  registration::DesignLevels levels;
+  for (double chord : depth.chords_mm) {
+    const CachedTessellation c =
+        CachedTessellate(surface, {sha256, face_index, chord}, options.tessellation_cache_dir);
+    levels.meshes.push_back(c.tessellation->mesh);
+    levels.chords_mm.push_back(chord);
+    levels.achieved_chords_mm.push_back(c.tessellation->achieved_chord_mm);
+    levels.seconds.push_back(c.source == TessellationSource::kMemory ? 0.0 : c.tessellation->seconds);
+  }
+  return levels;
+}
+
 // Stage 3: initial guess -> depth buffer (when a renderer can be had) -> exact refinement. The
 // levels come from the batch, or from the background tessellation.
 registration::RegistrationResult RegisterStage(const CheckOptions& options,
@@ -252,8 +272,7 @@ PreparedDesign PrepareDesign(const CheckOptions& options) {
   PreparedDesign p = ReadDesignOnly(options);
   if (DepthStageOn(options))
     p.depth_levels = std::make_shared<const registration::DesignLevels>(
-        registration::TessellateDesignLevels(*p.design->surface,
-                                             options.registration.depth_buffer));
+        CachedDesignLevels(*p.design->surface, p.sha256, p.design->face_index, options));
   return p;
 }
 
@@ -273,8 +292,10 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     if (!prepared) prepared = &(own = ReadDesignOnly(options));
     std::future<registration::DesignLevels> levels_future;
     if (!prepared->depth_levels && DepthStageOn(options))
-      levels_future = std::async(std::launch::async, [&options, surface = prepared->design->surface] {
-        return registration::TessellateDesignLevels(*surface, options.registration.depth_buffer);
+      levels_future = std::async(std::launch::async, [&options, surface = prepared->design->surface,
+                                                      sha = prepared->sha256,
+                                                      face = prepared->design->face_index] {
+        return CachedDesignLevels(*surface, sha, face, options);
       });
     r.face_index = prepared->design->face_index;
     r.design_surface = prepared->design->surface;

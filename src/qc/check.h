@@ -74,6 +74,11 @@ struct CheckOptions {
   double probe_radius_mm = 0.0;         // probe ball radius; 0: points are surface points
   double refractive_index = 1.5;        // for surface power
   std::string lens_id;                  // free text for reports; empty: the measurement's name
+  // Folder where the design's depth-buffer tessellations are kept between processes
+  // (qc/tessellation_cache.h); empty: this process's memory only. Not an option of the table:
+  // where a mesh is cached changes no result. The command line's default is
+  // DefaultTessellationCacheDir().
+  std::filesystem::path tessellation_cache_dir;
   Tolerances tolerances;                // limits of the verdict
   double aperture_mm = 0.0;             // clear aperture diameter about the design axis; 0: the
                                         // design's (DesignApertureMm)
@@ -241,7 +246,8 @@ struct PreparedDesign {
   std::shared_ptr<const registration::DesignLevels> depth_levels;
 };
 
-// Reads options.design_path with options.face, hashes it and tessellates the depth-buffer levels.
+// Reads options.design_path with options.face, hashes it and tessellates the depth-buffer levels
+// (or takes them from the tessellation cache: memory, then options.tessellation_cache_dir).
 // Throws IoError / InvalidInputError (the messages RunCheck would report).
 PreparedDesign PrepareDesign(const CheckOptions& options);
 
