@@ -162,22 +162,66 @@ registration::DesignLevels CachedDesignLevels(const ExactSurface& surface, const
   return levels;
 }
 
+// A check's own EGL context and depth renderer, made on a second thread while the inputs are
+// read (opening the device and compiling the shaders take a tenth of a second or more on Mesa's
+// llvmpipe) and handed to the check's thread for the registration. GL calls go to the context
+// current on the calling thread, so the maker releases the context, Take makes it current here,
+// and Destroy (also on this thread, from the destructor if need be) destroys the renderer while
+// its context is current.
+class BackgroundRenderer {
+ public:
+  void Start() {
+    made_ = std::async(std::launch::async, [] {
+      Made m;
+      m.context = std::make_unique<render::EglContext>();
+      m.renderer = std::make_unique<render::DepthRenderer>(*m.context);
+      m.context->ReleaseCurrent();
+      return m;
+    });
+  }
+  // The renderer, its context current on this thread; throws the RenderError (or other error)
+  // its making threw.
+  render::DepthRenderer* Take() {
+    if (made_.valid()) {
+      have_ = made_.get();
+      have_.context->MakeCurrent();
+    }
+    return have_.renderer.get();
+  }
+  void Destroy() {
+    try {
+      if (made_.valid()) Take();
+    } catch (const std::exception&) {
+      // Nothing was made, or it could not be made current (then it is freed with the context).
+    }
+    have_.renderer.reset();
+    have_.context.reset();
+  }
+  ~BackgroundRenderer() { Destroy(); }
+
+ private:
+  struct Made {
+    std::unique_ptr<render::EglContext> context;
+    std::unique_ptr<render::DepthRenderer> renderer;
+  };
+  std::future<Made> made_;
+  Made have_;
+};
+
 // Stage 3: initial guess -> depth buffer (when a renderer can be had) -> exact refinement. The
-// levels come from the batch, or from the background tessellation.
+// levels come from the batch, or from the background tessellation; the renderer from the batch,
+// or from the background maker.
 registration::RegistrationResult RegisterStage(const CheckOptions& options,
                                                const CheckInputs& in,
                                                const PreparedDesign& prepared,
                                                const PointSet& surface_guess,
                                                std::future<registration::DesignLevels>& levels_future,
                                                render::DepthRenderer* renderer,
+                                               BackgroundRenderer& own_renderer,
                                                std::vector<std::string>& warnings) {
-  std::unique_ptr<render::EglContext> own_context;
-  std::unique_ptr<render::DepthRenderer> own_renderer;
   if (DepthStageOn(options) && !renderer) {
     try {
-      own_context = std::make_unique<render::EglContext>();
-      own_renderer = std::make_unique<render::DepthRenderer>(*own_context);
-      renderer = own_renderer.get();
+      renderer = own_renderer.Take();
     } catch (const RenderError& e) {
       warnings.push_back(std::string("depth-buffer stage skipped: ") + e.what());
       LogWarning(warnings.back());
@@ -290,6 +334,10 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     //    second thread while the measurement is read and compensated (they need none of it).
     PreparedDesign own;
     if (!prepared) prepared = &(own = ReadDesignOnly(options));
+    // The EGL context is made while the measurement is read and compensated; only once the
+    // design has been read, so that a design that cannot be read is reported alone.
+    BackgroundRenderer own_renderer;
+    if (DepthStageOn(options) && !renderer) own_renderer.Start();
     std::future<registration::DesignLevels> levels_future;
     if (!prepared->depth_levels && DepthStageOn(options))
       levels_future = std::async(std::launch::async, [&options, surface = prepared->design->surface,
@@ -316,7 +364,9 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
 
     // 3. Registration.
     r.registration =
-        RegisterStage(options, in, *prepared, surface_guess, levels_future, renderer, r.warnings);
+        RegisterStage(options, in, *prepared, surface_guess, levels_future, renderer, own_renderer,
+                      r.warnings);
+    own_renderer.Destroy();  // the GL context's memory is not needed after the registration
     clock.Lap("registration");
 
     // 4. Deviation rounds: design-normal compensation, outliers and the ideal fit of the rest.

@@ -49,6 +49,21 @@ for f in report.png result.json deviations.csv; do
 done
 expect 1 "check pal fails a 1 um PV tolerance" -- "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --pv-um 1 --out "$tmp/pal-tight"
 grep -q '"verdict": "fail"' "$tmp/pal-tight/result.json" && ok "fail recorded" || bad "fail not recorded"
+# The tessellation cache: the default folder is filled; a corrupt file there is ignored (warning),
+# rewritten, and the figures are the same; --no-cache and --cache-dir are obeyed.
+tess="$XDG_CACHE_HOME/lensqc/tessellations"
+[ "$(ls "$tess"/*.tess 2>/dev/null | wc -l)" = 3 ] && ok "check filled the default cache (3 levels)" || bad "default cache not filled: $(ls "$tess" 2>&1)"
+for f in "$tess"/*.tess; do printf 'corrupt' > "$f"; done
+expect 0 "check pal with a corrupt cache" -- "$lensqc" check --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-corrupt"
+grep -q "tessellation cache: .* ignored" "$tmp/err" && ok "corrupt cache file named in a warning" || bad "no warning for a corrupt cache file"
+same_figures() { python3 -c "import json,sys; a,b=(json.load(open(p)) for p in sys.argv[1:]); k=('rms_um','pv_um'); sys.exit(0 if [a['deviation'][x] for x in k]==[b['deviation'][x] for x in k] else 1)" "$1" "$2"; }
+same_figures "$tmp/pal/result.json" "$tmp/pal-corrupt/result.json" && ok "same figures with a corrupt cache" || bad "figures differ with a corrupt cache"
+[ "$(head -c 20 "$(ls "$tess"/*.tess | head -1)")" = "LENSQC-TESSELLATION" ] && ok "corrupt cache file rewritten" || bad "corrupt cache file not rewritten"
+expect 0 "check pal --no-cache" -- "$lensqc" check --quiet --no-cache --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-nocache" --cache-dir "$tmp/unused-cache"
+[ ! -e "$tmp/unused-cache" ] && ok "--no-cache writes no cache" || bad "--no-cache wrote a cache"
+expect 0 "check pal --cache-dir" -- "$lensqc" check --quiet --cache-dir "$tmp/own-cache" --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-owncache"
+[ "$(ls "$tmp/own-cache"/*.tess 2>/dev/null | wc -l)" = 3 ] && ok "--cache-dir filled" || bad "--cache-dir not filled"
+same_figures "$tmp/pal/result.json" "$tmp/pal-owncache/result.json" && ok "same figures from --cache-dir" || bad "figures differ from --cache-dir"
 expect 0 "check from IGES" -- "$lensqc" check --quiet --design "$src/samples/toric/design.iges" --measured "$src/samples/toric/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/toric"
 
 expect 0 "curvature maps" -- "$lensqc" curvature --quiet --design "$src/samples/sphere/design.step" --measured "$src/samples/sphere/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/curv"

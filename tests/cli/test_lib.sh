@@ -7,6 +7,8 @@ src=$2
 tmp=$(mktemp -d)
 # Writable again before removal: the permission tests leave read-only files and folders.
 trap 'chmod -R u+rwX "$tmp" 2>/dev/null; rm -rf "$tmp"' EXIT
+# lensqc's default tessellation cache goes here, not into the user's ~/.cache.
+export XDG_CACHE_HOME="$tmp/xdg-cache"
 passed=0
 failed=0
 ok() { echo "ok: $1"; passed=$((passed + 1)); }
