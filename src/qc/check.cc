@@ -208,6 +208,17 @@ class BackgroundRenderer {
   Made have_;
 };
 
+// The depth-buffer levels on a second thread, unless the batch's prepared design has them (or
+// the options have no depth-buffer stage: then no future).
+std::future<registration::DesignLevels> StartLevels(const CheckOptions& options,
+                                                    const PreparedDesign& prepared) {
+  if (prepared.depth_levels || !DepthStageOn(options)) return {};
+  return std::async(std::launch::async, [&options, surface = prepared.design->surface,
+                                         sha = prepared.sha256, face = prepared.design->face_index] {
+    return CachedDesignLevels(*surface, sha, face, options);
+  });
+}
+
 // Stage 3: initial guess -> depth buffer (when a renderer can be had) -> exact refinement. The
 // levels come from the batch, or from the background tessellation; the renderer from the batch,
 // or from the background maker.
@@ -330,21 +341,15 @@ CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared
     options.Validate();
     r.lens_id = options.lens_id.empty() ? options.measured_path.stem().string() : options.lens_id;
 
-    // 1. Inputs. Without a batch's shared levels, the depth-buffer levels are tessellated on a
-    //    second thread while the measurement is read and compensated (they need none of it).
+    // 1. Inputs. Without a batch's shared levels and renderer, the depth-buffer levels (from the
+    //    cache or tessellated) and the EGL context are made on other threads while the
+    //    measurement is read and compensated; only once the design has been read, so that a
+    //    design that cannot be read is reported alone.
     PreparedDesign own;
     if (!prepared) prepared = &(own = ReadDesignOnly(options));
-    // The EGL context is made while the measurement is read and compensated; only once the
-    // design has been read, so that a design that cannot be read is reported alone.
     BackgroundRenderer own_renderer;
     if (DepthStageOn(options) && !renderer) own_renderer.Start();
-    std::future<registration::DesignLevels> levels_future;
-    if (!prepared->depth_levels && DepthStageOn(options))
-      levels_future = std::async(std::launch::async, [&options, surface = prepared->design->surface,
-                                                      sha = prepared->sha256,
-                                                      face = prepared->design->face_index] {
-        return CachedDesignLevels(*surface, sha, face, options);
-      });
+    std::future<registration::DesignLevels> levels_future = StartLevels(options, *prepared);
     r.face_index = prepared->design->face_index;
     r.design_surface = prepared->design->surface;
     r.design_sha256 = prepared->sha256;
