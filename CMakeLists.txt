@@ -29,6 +29,9 @@ if(LENSQC_SANITIZE)
                       -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
+# Only the shared libraries a binary really calls are recorded as its dependencies: some Debian
+# -dev packages' link lists name many more, and each one costs start-up time in the loader.
+add_link_options(LINKER:--as-needed)
 
 list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 include(Dependencies)

@@ -11,6 +11,7 @@ packages=(
   libeigen3-dev libcgal-dev libopencv-dev libnlopt-dev libnlopt-cxx-dev
   nlohmann-json3-dev libnanoflann-dev libsqlite3-dev libssl-dev
   libpq-dev  # the history in a PostgreSQL database (--db postgresql://...)
+  libpng-dev  # report PNGs (OpenCV draws them; its imgcodecs is not linked)
   # Headless OpenGL: libepoxy over EGL; Mesa's llvmpipe where there is no GPU.
   libepoxy-dev libegl-dev libegl-mesa0 libgl1-mesa-dri
   libgtest-dev googletest

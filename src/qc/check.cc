@@ -22,6 +22,7 @@
 #include "qc/check_stages.h"
 #include "qc/json_io.h"
 #include "qc/options.h"
+#include "qc/tessellation_cache.h"
 #include "registration/exact_refinement.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
@@ -142,22 +143,96 @@ PreparedDesign ReadDesignOnly(const CheckOptions& options) {
 
 registration::ExactRefinementOptions FitOptionsFor(const CheckOptions& o, const CheckInputs& in);
 
+// The depth-buffer levels through the tessellation cache (a station's second lens of a design,
+// in this process or a later one, reads them instead of tessellating again). A level's seconds
+// are what it cost here: the tessellation, the file read, or 0 from memory.
+registration::DesignLevels CachedDesignLevels(const ExactSurface& surface, const std::string& sha256,
+                                              int face_index, const CheckOptions& options) {
+  const registration::DepthRegistrationOptions& depth = options.registration.depth_buffer;
+  depth.Validate();
+  registration::DesignLevels levels;
+  for (double chord : depth.chords_mm) {
+    const CachedTessellation c =
+        CachedTessellate(surface, {sha256, face_index, chord}, options.tessellation_cache_dir);
+    levels.meshes.push_back(c.tessellation->mesh);
+    levels.chords_mm.push_back(chord);
+    levels.achieved_chords_mm.push_back(c.tessellation->achieved_chord_mm);
+    levels.seconds.push_back(c.source == TessellationSource::kMemory ? 0.0 : c.tessellation->seconds);
+  }
+  return levels;
+}
+
+// A check's own EGL context and depth renderer, made on a second thread while the inputs are
+// read (opening the device and compiling the shaders take a tenth of a second or more on Mesa's
+// llvmpipe) and handed to the check's thread for the registration. GL calls go to the context
+// current on the calling thread, so the maker releases the context, Take makes it current here,
+// and Destroy (also on this thread, from the destructor if need be) destroys the renderer while
+// its context is current.
+class BackgroundRenderer {
+ public:
+  void Start() {
+    made_ = std::async(std::launch::async, [] {
+      Made m;
+      m.context = std::make_unique<render::EglContext>();
+      m.renderer = std::make_unique<render::DepthRenderer>(*m.context);
+      m.context->ReleaseCurrent();
+      return m;
+    });
+  }
+  // The renderer, its context current on this thread; throws the RenderError (or other error)
+  // its making threw.
+  render::DepthRenderer* Take() {
+    if (made_.valid()) {
+      have_ = made_.get();
+      have_.context->MakeCurrent();
+    }
+    return have_.renderer.get();
+  }
+  void Destroy() {
+    try {
+      if (made_.valid()) Take();
+    } catch (const std::exception&) {
+      // Nothing was made, or it could not be made current (then it is freed with the context).
+    }
+    have_.renderer.reset();
+    have_.context.reset();
+  }
+  ~BackgroundRenderer() { Destroy(); }
+
+ private:
+  struct Made {
+    std::unique_ptr<render::EglContext> context;
+    std::unique_ptr<render::DepthRenderer> renderer;
+  };
+  std::future<Made> made_;
+  Made have_;
+};
+
+// The depth-buffer levels on a second thread, unless the batch's prepared design has them (or
+// the options have no depth-buffer stage: then no future).
+std::future<registration::DesignLevels> StartLevels(const CheckOptions& options,
+                                                    const PreparedDesign& prepared) {
+  if (prepared.depth_levels || !DepthStageOn(options)) return {};
+  return std::async(std::launch::async, [&options, surface = prepared.design->surface,
+                                         sha = prepared.sha256, face = prepared.design->face_index] {
+    return CachedDesignLevels(*surface, sha, face, options);
+  });
+}
+
 // Stage 3: initial guess -> depth buffer (when a renderer can be had) -> exact refinement. The
-// levels come from the batch, or from the background tessellation.
+// levels come from the batch, or from the background tessellation; the renderer from the batch,
+// or from the background maker.
 registration::RegistrationResult RegisterStage(const CheckOptions& options,
                                                const CheckInputs& in,
                                                const PreparedDesign& prepared,
                                                const PointSet& surface_guess,
                                                std::future<registration::DesignLevels>& levels_future,
                                                render::DepthRenderer* renderer,
+                                               BackgroundRenderer& own_renderer,
                                                std::vector<std::string>& warnings) {
-  std::unique_ptr<render::EglContext> own_context;
-  std::unique_ptr<render::DepthRenderer> own_renderer;
   if (DepthStageOn(options) && !renderer) {
     try {
-      own_context = std::make_unique<render::EglContext>();
-      own_renderer = std::make_unique<render::DepthRenderer>(*own_context);
-      renderer = own_renderer.get();
+      renderer = own_renderer.Take();
     } catch (const RenderError& e) {
       warnings.push_back(std::string("depth-buffer stage skipped: ") + e.what());
       LogWarning(warnings.back());
@@ -256,8 +331,7 @@ PreparedDesign PrepareDesign(const CheckOptions& options) {
   PreparedDesign p = ReadDesignOnly(options);
   if (DepthStageOn(options))
     p.depth_levels = std::make_shared<const registration::DesignLevels>(
-        registration::TessellateDesignLevels(*p.design->surface,
-                                             options.registration.depth_buffer));
+        CachedDesignLevels(*p.design->surface, p.sha256, p.design->face_index, options));
   return p;
 }
 
@@ -271,15 +345,15 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     given.Validate();
     r.lens_id = given.lens_id.empty() ? DefaultLensId(given.measured_path) : given.lens_id;
 
-    // 1. Inputs. Without a batch's shared levels, the depth-buffer levels are tessellated on a
-    //    second thread while the measurement is read and compensated (they need none of it).
+    // 1. Inputs. Without a batch's shared levels and renderer, the depth-buffer levels (from the
+    //    cache or tessellated) and the EGL context are made on other threads while the
+    //    measurement is read and compensated; only once the design has been read, so that a
+    //    design that cannot be read is reported alone.
     PreparedDesign own;
     if (!prepared) prepared = &(own = ReadDesignOnly(given));
-    std::future<registration::DesignLevels> levels_future;
-    if (!prepared->depth_levels && DepthStageOn(given))
-      levels_future = std::async(std::launch::async, [&given, surface = prepared->design->surface] {
-        return registration::TessellateDesignLevels(*surface, given.registration.depth_buffer);
-      });
+    BackgroundRenderer own_renderer;
+    if (DepthStageOn(given) && !renderer) own_renderer.Start();
+    std::future<registration::DesignLevels> levels_future = StartLevels(given, *prepared);
     r.face_index = prepared->design->face_index;
     r.design_surface = prepared->design->surface;
     r.design_sha256 = prepared->sha256;
@@ -305,7 +379,9 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
 
     // 3. Registration.
     r.registration =
-        RegisterStage(options, in, *prepared, surface_guess, levels_future, renderer, r.warnings);
+        RegisterStage(options, in, *prepared, surface_guess, levels_future, renderer, own_renderer,
+                      r.warnings);
+    own_renderer.Destroy();  // the GL context's memory is not needed after the registration
     clock.Lap("registration");
 
     // 4. Deviation rounds: design-normal compensation, outliers and the ideal fit of the rest.

@@ -79,6 +79,11 @@ struct CheckOptions {
   // comment, else kDefaultIndex (core/power.h).
   double refractive_index = kUnset;
   std::string lens_id;                  // free text for reports; empty: DefaultLensId
+  // Folder where the design's depth-buffer tessellations are kept between processes
+  // (qc/tessellation_cache.h); empty: this process's memory only. Not an option of the table:
+  // where a mesh is cached changes no result. The command line's default is
+  // DefaultTessellationCacheDir().
+  std::filesystem::path tessellation_cache_dir;
   Tolerances tolerances;                // limits of the verdict
   double aperture_mm = 0.0;             // clear aperture diameter about the design axis; 0: the
                                         // design's (DesignApertureMm)
@@ -256,7 +261,8 @@ struct PreparedDesign {
   std::shared_ptr<const registration::DesignLevels> depth_levels;
 };
 
-// Reads options.design_path with options.face, hashes it and tessellates the depth-buffer levels.
+// Reads options.design_path with options.face, hashes it and tessellates the depth-buffer levels
+// (or takes them from the tessellation cache: memory, then options.tessellation_cache_dir).
 // Throws IoError / InvalidInputError (the messages RunCheck would report).
 PreparedDesign PrepareDesign(const CheckOptions& options);
 
