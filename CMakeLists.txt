@@ -28,6 +28,10 @@ if(LENSQC_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
                       -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+  # The sanitizers' instrumentation defeats GCC 12's flow analysis: it reports "may be used
+  # uninitialized" inside libstdc++ (std::function in <regex>) that a plain build does not. Such
+  # warnings stay visible, they just do not fail this build.
+  add_compile_options(-Wno-error=maybe-uninitialized)
 endif()
 # Only the shared libraries a binary really calls are recorded as its dependencies: some Debian
 # -dev packages' link lists name many more, and each one costs start-up time in the loader.
