@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Configures and builds lensqc into build/ (Release, warnings as errors).
+# Configures and builds lensqc into build/ (Release). Warnings are shown but do not stop this
+# build (a newer compiler may warn where ours did not); CI's build (scripts/test.sh) treats them
+# as errors. LENSQC_WERROR=ON makes them errors here too.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 jobs=$(nproc)
-cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DLENSQC_WERROR=ON
+cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DLENSQC_WERROR="${LENSQC_WERROR:-OFF}"
 cmake --build build -j "$jobs"

@@ -1,13 +1,28 @@
 #!/usr/bin/env bash
-# The whole test suite from a fresh Debian 12 checkout: install what is missing, build with
-# warnings as errors, run CTest; then build again with AddressSanitizer and UndefinedBehavior-
-# Sanitizer and run the suite, an end-to-end check and a batch under them (scripts/sanitize.sh).
-# LENSQC_SKIP_SANITIZE=1 skips the sanitizer part (it roughly triples the time).
+# The whole test suite from a fresh Debian 12 checkout (what CI runs): install what is missing,
+# then one build checked three ways at once — every target (benchmarks included) compiled with
+# warnings as errors at the release optimisation and with AddressSanitizer and
+# UndefinedBehaviorSanitizer — and the whole CTest suite run under the sanitizers, the renderer's
+# tests included. One build instead of a plain and a sanitizer build keeps CI near 25 minutes on
+# 2 cores. scripts/build.sh is the plain build the other commands use; scripts/sanitize.sh builds
+# a separate -O1 sanitizer tree for a developer's quick look.
+# LENSQC_SANITIZE=0 makes it a plain build (faster tests, no sanitizers).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install-deps.sh
-bash scripts/build.sh
-ctest --test-dir build --output-on-failure -j "$(nproc)" --timeout 600
-if [ "${LENSQC_SKIP_SANITIZE:-0}" != 1 ]; then
-  bash scripts/sanitize.sh
+sanitize=${LENSQC_SANITIZE:-1}
+if [ "$sanitize" = 1 ]; then
+  # Leaks inside Mesa's llvmpipe and OpenCASCADE's static caches are reported by LeakSanitizer
+  # but are not ours: leak detection is off (ASan still catches use-after-free and overflows).
+  # Test programs are listed when CTest runs them (DISCOVERY_MODE PRE_TEST): set before it.
+  export ASAN_OPTIONS=detect_leaks=0:abort_on_error=1
+  export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+  build=build-ci
+  on=ON
+else
+  build=build-ci-plain
+  on=OFF
 fi
+cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DLENSQC_WERROR=ON -DLENSQC_SANITIZE=$on
+cmake --build "$build" -j "$(nproc)"
+ctest --test-dir "$build" --output-on-failure -j "$(nproc)" --timeout 1200
