@@ -2,12 +2,29 @@
 
 #include <cmath>
 #include <iomanip>
+#include <locale>
+#include <sstream>
 
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
 
 namespace lensqc::reports {
+
+std::string CsvField(std::string_view text) {
+  if (text.find_first_of(",\"\n\r") == std::string_view::npos) return std::string(text);
+  std::string out = "\"";
+  for (char c : text) out += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return out + "\"";
+}
+
+std::string CsvNumber(double v, int significant_digits) {
+  if (!std::isfinite(v)) return "";
+  std::ostringstream out;
+  out.imbue(std::locale::classic());
+  out << std::setprecision(significant_digits) << v;
+  return out.str();
+}
 
 void WriteCsv(const CsvTable& table, const std::filesystem::path& path) {
   for (const std::string& c : table.columns)

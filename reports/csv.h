@@ -3,6 +3,7 @@
 
 #include <filesystem>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace lensqc::reports {
@@ -12,6 +13,12 @@ struct CsvTable {
   std::vector<std::vector<double>> rows;  // each row has columns.size() values; NaN -> empty
   int significant_digits = 10;            // enough for 0.1 nm on 100 mm coordinates
 };
+
+// One CSV field (RFC 4180): as it is, or quoted with inner quotes doubled when it holds a comma,
+// a quote or a line break.
+std::string CsvField(std::string_view text);
+// A number with `significant_digits` digits in the C locale; "" for NaN or infinity.
+std::string CsvNumber(double v, int significant_digits = 10);
 
 // Throws InvalidInputError for a row of the wrong width or a bad column name, IoError on I/O.
 void WriteCsv(const CsvTable& table, const std::filesystem::path& path);

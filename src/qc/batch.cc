@@ -25,6 +25,7 @@
 #include "qc/json_io.h"
 #include "qc/options.h"
 #include "qc/station.h"
+#include "reports/csv.h"
 #include "reports/index_html.h"
 #include "reports/page.h"
 
@@ -69,22 +70,9 @@ std::vector<std::string> SplitCsvLine(const std::string& line, const std::string
 }
 
 
-// JSON has no NaN or infinity: write null.
-nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
 
-std::string CsvField(const std::string& s) {
-  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
-  std::string out = "\"";
-  for (char c : s) out += c == '"' ? std::string("\"\"") : std::string(1, c);
-  return out + "\"";
-}
-
-std::string CsvNumber(double v) {
-  if (!std::isfinite(v)) return "";
-  std::ostringstream out;
-  out << std::setprecision(10) << v;
-  return out.str();
-}
+using reports::CsvField;
+using reports::CsvNumber;
 
 // A lens's deviation map read back from its deviations.csv (so that skipped lenses and a common
 // scale need no re-check): design-frame points and deviations, outliers as NaN.

@@ -314,6 +314,8 @@ void RecordField(const DeviationField& field, CheckResult& r) {
 void RecordPower(PowerField&& p, CheckResult& r) {
   r.design_mean_sphere_dpt = std::move(p.design_mean_sphere_dpt);
   r.design_cylinder_dpt = std::move(p.design_cylinder_dpt);
+  r.design_fitted_mean_sphere_dpt = std::move(p.design_fitted_mean_sphere_dpt);
+  r.design_fitted_cylinder_dpt = std::move(p.design_fitted_cylinder_dpt);
   r.measured_mean_sphere_dpt = std::move(p.measured_mean_sphere_dpt);
   r.measured_cylinder_dpt = std::move(p.measured_cylinder_dpt);
   r.mean_sphere_deviation_dpt = std::move(p.mean_sphere_deviation_dpt);

@@ -217,7 +217,10 @@ struct CheckResult {
   std::vector<long> source_lines;
   std::vector<double> deviation_um;       // signed, along the design normal; NaN off the design
   std::vector<uint8_t> is_outlier, in_aperture;
-  std::vector<double> design_mean_sphere_dpt, design_cylinder_dpt;
+  std::vector<double> design_mean_sphere_dpt, design_cylinder_dpt;  // analytic, at the foot point
+  // The design by the measurement's jet operator: mean_sphere_deviation_dpt is exactly
+  // measured_mean_sphere_dpt - design_fitted_mean_sphere_dpt.
+  std::vector<double> design_fitted_mean_sphere_dpt, design_fitted_cylinder_dpt;
   std::vector<double> measured_mean_sphere_dpt, measured_cylinder_dpt;  // NaN for outliers
   // Measured minus design by the same jet operator (see RunCheck); NaN for outliers. The
   // cylinder deviation is the magnitude of the power-vector difference (J0, J45) as a cylinder,

@@ -32,8 +32,6 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-// JSON has no NaN or infinity: write null.
-nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
 
 
 // Every option by its canonical name, from the options table (so nothing is left out).
@@ -387,7 +385,8 @@ void WriteDeviationsCsv(const CheckResult& r, const std::filesystem::path& path)
                "x_design_mm", "y_design_mm", "z_design_mm", "deviation_um", "outlier",
                "in_aperture", "design_mean_sphere_dpt", "measured_mean_sphere_dpt",
                "design_cylinder_dpt", "measured_cylinder_dpt", "mean_sphere_deviation_dpt",
-               "cylinder_deviation_dpt"};
+               "cylinder_deviation_dpt", "design_fitted_mean_sphere_dpt",
+               "design_fitted_cylinder_dpt"};
   for (size_t i = 0; i < r.centres_measurement.size(); ++i) {
     const Vec3& c = r.centres_measurement[i];
     const Vec3& p = r.surface_design[i];
@@ -397,7 +396,8 @@ void WriteDeviationsCsv(const CheckResult& r, const std::filesystem::path& path)
                       static_cast<double>(r.is_outlier[i]), static_cast<double>(r.in_aperture[i]),
                       r.design_mean_sphere_dpt[i], r.measured_mean_sphere_dpt[i],
                       r.design_cylinder_dpt[i], r.measured_cylinder_dpt[i],
-                      r.mean_sphere_deviation_dpt[i], r.cylinder_deviation_dpt[i]});
+                      r.mean_sphere_deviation_dpt[i], r.cylinder_deviation_dpt[i],
+                      r.design_fitted_mean_sphere_dpt[i], r.design_fitted_cylinder_dpt[i]});
   }
   reports::WriteCsv(t, path);
 }

@@ -476,7 +476,9 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
                                  const PowerOptions& options) {
   const size_t n = field.size();
   PowerField p;
-  for (auto* v : {&p.design_mean_sphere_dpt, &p.design_cylinder_dpt, &p.measured_mean_sphere_dpt,
+  for (auto* v : {&p.design_mean_sphere_dpt, &p.design_cylinder_dpt,
+                  &p.design_fitted_mean_sphere_dpt, &p.design_fitted_cylinder_dpt,
+                  &p.measured_mean_sphere_dpt,
                   &p.measured_cylinder_dpt, &p.mean_sphere_deviation_dpt,
                   &p.cylinder_deviation_dpt, &p.j0_deviation_dpt, &p.j45_deviation_dpt})
     v->assign(n, kNaN);
@@ -520,6 +522,8 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
     const SurfacePower pj = PowerFromCurvature(design_jet[q], index);
     p.design_mean_sphere_dpt[i] = pd.mean_sphere_dpt;
     p.design_cylinder_dpt[i] = pd.cylinder_dpt;
+    p.design_fitted_mean_sphere_dpt[i] = pj.mean_sphere_dpt;
+    p.design_fitted_cylinder_dpt[i] = pj.cylinder_dpt;
     p.measured_mean_sphere_dpt[i] = pm.mean_sphere_dpt;
     p.measured_cylinder_dpt[i] = pm.cylinder_dpt;
     p.mean_sphere_deviation_dpt[i] = pm.mean_sphere_dpt - pj.mean_sphere_dpt;

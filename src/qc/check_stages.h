@@ -202,6 +202,9 @@ struct PowerOptions {
 // Per-point surface power (NaN where not computed) and the sites of the statistics.
 struct PowerField {
   std::vector<double> design_mean_sphere_dpt, design_cylinder_dpt;      // analytic, design
+  // The design as the measurement's jet operator sees it (fitted to the design surface under the
+  // same points): what the deviations subtract.
+  std::vector<double> design_fitted_mean_sphere_dpt, design_fitted_cylinder_dpt;
   std::vector<double> measured_mean_sphere_dpt, measured_cylinder_dpt;  // jet fit, measured
   std::vector<double> mean_sphere_deviation_dpt;  // measured - design, same jet operator
   std::vector<double> cylinder_deviation_dpt;     // power-vector difference as a cylinder >= 0

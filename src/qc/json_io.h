@@ -1,6 +1,7 @@
 // JSON forms shared by qc's result files and readers and by the command line (which sits above
-// qc): one 4x4 matrix writer, one JSON file reader with lensqc's errors.
+// qc): one figure and one 4x4 matrix writer, one JSON file reader with lensqc's errors.
 #pragma once
+#include <cmath>
 #include <filesystem>
 #include <iterator>
 #include <nlohmann/json.hpp>
@@ -13,6 +14,11 @@
 #include "core/rigid3.h"
 
 namespace lensqc::qc {
+
+// A figure: JSON has no NaN or infinity, so a figure that was not computed is null.
+inline nlohmann::json Num(double v) {
+  return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json();
+}
 
 // A transform as its 4x4 row-major matrix.
 inline nlohmann::json RigidJson(const Rigid3d& t) {

@@ -50,7 +50,6 @@ void RejectDuplicateKeys(const std::filesystem::path& path) {
 
 std::string Signed(double v, int decimals) { return (v >= 0 ? "+" : "") + Fixed(v, decimals); }
 
-nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
 
 Eigen::Quaterniond RotationFromVector(const Vec3& r) {
   const double angle = r.norm();

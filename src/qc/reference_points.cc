@@ -12,6 +12,7 @@
 #include "core/errors.h"
 #include "core/input_file.h"
 #include "core/log.h"
+#include "qc/json_io.h"
 
 namespace lensqc::qc {
 namespace {
@@ -19,7 +20,6 @@ namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr const char* kNames[] = {"DRP", "NRP", "PRP", "FC"};
 
-nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
 
 // The design surface point whose design-frame xy is `xy`: Newton on S(u, v).xy = xy from the
 // foot point of `seed`. Returns false if it does not converge inside the face.

@@ -13,6 +13,7 @@
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "reports/csv.h"
 #include "reports/index_html.h"
 #include "reports/trend_charts.h"
 
@@ -421,19 +422,7 @@ TrendResult ComputeTrend(const std::vector<HistoryRecord>& rows, const TrendOpti
 
 namespace {
 
-std::string CsvText(const std::string& s) {
-  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
-  std::string out = "\"";
-  for (char c : s) out += c == '"' ? std::string("\"\"") : std::string(1, c);
-  return out + "\"";
-}
-
-std::string CsvNumber(double v) {
-  if (!std::isfinite(v)) return "";
-  std::ostringstream out;
-  out << std::setprecision(10) << v;
-  return out.str();
-}
+using reports::CsvNumber;
 
 std::string UnitOf(const std::string& criterion) {
   const auto ends = [&](const char* suffix) {
@@ -465,7 +454,7 @@ std::string CapabilityCsv(const TrendResult& result) {
       const spc::Capability& c = s.capability;
       // Below the least count the row gives n alone: no figure of a capability study.
       const auto figure = [&](double v) { return c.enough ? CsvNumber(v) : std::string(); };
-      csv << CsvText(g.name) << "," << CsvText(s.criterion) << "," << c.n << "," << figure(c.mean)
+      csv << reports::CsvField(g.name) << "," << reports::CsvField(s.criterion) << "," << c.n << "," << figure(c.mean)
           << "," << figure(c.s) << "," << figure(c.cp) << "," << figure(c.cpk) << ","
           << figure(c.pp) << "," << figure(c.ppk) << "\n";
     }

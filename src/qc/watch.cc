@@ -22,6 +22,7 @@
 #include "core/text.h"
 #include "core/timer.h"
 #include "qc/station.h"
+#include "reports/csv.h"
 
 namespace lensqc::qc {
 namespace {
@@ -34,12 +35,7 @@ bool IsMeasurementExtension(const std::string& name) {
   return ext == ".xyz" || ext == ".csv" || ext == ".ply";
 }
 
-std::string CsvField(const std::string& s) {
-  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
-  std::string out = "\"";
-  for (char c : s) out += c == '"' ? std::string("\"\"") : std::string(1, c);
-  return out + "\"";
-}
+using reports::CsvField;
 
 WallClock::time_point FromTimespec(const struct timespec& t) {
   return WallClock::time_point(std::chrono::duration_cast<WallClock::duration>(

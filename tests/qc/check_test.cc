@@ -185,10 +185,22 @@ TEST(Check, WritesTheThreeOutputsWithTheReliedOnFields) {
   const Mat4 t = r.registration.design_from_measurement.ToMatrix4();
   EXPECT_DOUBLE_EQ(m[0][3].get<double>(), t(0, 3));
   EXPECT_DOUBLE_EQ(j["deviation"]["rms_um"].get<double>(), r.deviation.rms_um);
+  // The mean-sphere deviation is the measured minus the fitted design column, exactly.
+  size_t powered = 0;
+  for (size_t i = 0; i < r.mean_sphere_deviation_dpt.size(); ++i)
+    if (std::isfinite(r.mean_sphere_deviation_dpt[i])) {
+      ++powered;
+      EXPECT_EQ(r.mean_sphere_deviation_dpt[i],
+                r.measured_mean_sphere_dpt[i] - r.design_fitted_mean_sphere_dpt[i]);
+      EXPECT_TRUE(std::isfinite(r.design_fitted_cylinder_dpt[i]));
+    }
+  EXPECT_GT(powered, c.truth.centres.size() / 2);
   std::ifstream csv(out / "deviations.csv");
   std::string header;
   std::getline(csv, header);
   EXPECT_EQ(header.rfind("index,source_line,x_measured_mm", 0), 0u);
+  EXPECT_NE(header.find(",design_fitted_mean_sphere_dpt,design_fitted_cylinder_dpt"),
+            std::string::npos);
   size_t lines = 0;
   for (std::string line; std::getline(csv, line);) ++lines;
   EXPECT_EQ(lines, c.truth.centres.size());
