@@ -16,6 +16,7 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "nurbs/cubic_basis.h"
 #include "nurbs/face_surface.h"
 
 namespace lensqc::nurbs {
@@ -73,19 +74,6 @@ SagGridCoverage LargestKnownRectangle(const SagGrid& g) {
   best.nodes_used = static_cast<size_t>(best_area);
   best.nodes_known = g.KnownCount();
   return best;
-}
-
-// Cox-de Boor value of the cubic basis function i of the flat knot vector t at x (x below the
-// last knot).
-double CubicBasis(const std::vector<double>& t, int i, double x) {
-  double n[4][5] = {};
-  for (int k = 0; k < 4; ++k) n[0][k] = (t[i + k] <= x && x < t[i + k + 1]) ? 1.0 : 0.0;
-  const auto ratio = [](double a, double b) { return b > 0 ? a / b : 0.0; };
-  for (int p = 1; p <= 3; ++p)
-    for (int k = 0; k + p < 4; ++k)
-      n[p][k] = ratio(x - t[i + k], t[i + k + p] - t[i + k]) * n[p - 1][k] +
-                ratio(t[i + k + p + 1] - x, t[i + k + p + 1] - t[i + k + 1]) * n[p - 1][k + 1];
-  return n[3][0];
 }
 
 // The complete cubic spline through `nodes` equally spaced abscissae: poles from node values

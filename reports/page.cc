@@ -250,7 +250,7 @@ void DrawImage(cv::Mat& cell, const ImagePanel& p) {
 
 }  // namespace
 
-void WritePagePng(const Page& page, const std::filesystem::path& png_path) {
+Image RenderPage(const Page& page) {
   const int columns = std::max(1, page.columns);
   const int rows = static_cast<int>((page.panels.size() + columns - 1) / columns);
   const int header_h = 56 + 22 * static_cast<int>(page.header_lines.size());
@@ -276,7 +276,19 @@ void WritePagePng(const Page& page, const std::filesystem::path& png_path) {
         },
         page.panels[i]);
   }
-  WritePngFile(PixelRows{img.data, img.cols, img.rows, img.step, ChannelOrder::kBgr}, png_path);
+  Image out{img.cols, img.rows, std::vector<uint8_t>(3 * size_t(img.cols) * size_t(img.rows))};
+  cv::Mat rgb(img.rows, img.cols, CV_8UC3, out.rgb.data());
+  cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
+  return out;
+}
+
+PixelRows RowsOf(const Image& image) {
+  return PixelRows{image.rgb.data(), image.width, image.height, 3 * size_t(image.width),
+                   ChannelOrder::kRgb};
+}
+
+void WritePagePng(const Page& page, const std::filesystem::path& png_path) {
+  WritePngFile(RowsOf(RenderPage(page)), png_path);
 }
 
 void WriteMapThumbnailPng(const MapPanel& panel, int size_px, const std::filesystem::path& png_path) {

@@ -12,6 +12,7 @@
 
 #include "core/mesh.h"
 #include "reports/colormap.h"
+#include "reports/png.h"
 #include "reports/placement_panel.h"
 #include "reports/reference_panel.h"
 #include "reports/zernike_chart.h"
@@ -76,6 +77,13 @@ struct Page {
   int columns = 3;                        // panels per row
   int panel_px = 520;                     // width and height of one panel cell, pixels
 };
+
+// Renders the page: its pixels, to be written as PNG (WritePngFile) and PDF (WritePdfFile)
+// through RowsOf. Throws InvalidInputError for an inconsistent panel (map values not matching the
+// mesh).
+Image RenderPage(const Page& page);
+// The image's rows for the PNG and PDF writers.
+PixelRows RowsOf(const Image& image);
 
 // Renders and writes the page as PNG. Throws InvalidInputError for an inconsistent panel (map
 // values not matching the mesh) and IoError if the file cannot be written.

@@ -12,6 +12,7 @@ packages=(
   nlohmann-json3-dev libnanoflann-dev libsqlite3-dev libssl-dev
   libpq-dev  # the history in a PostgreSQL database (--db postgresql://...)
   libpng-dev  # report PNGs (OpenCV draws them; its imgcodecs is not linked)
+  libhpdf-dev  # the report as a one-page PDF (libharu)
   # Headless OpenGL: libepoxy over EGL; Mesa's llvmpipe where there is no GPU.
   libepoxy-dev libegl-dev libegl-mesa0 libgl1-mesa-dri
   libgtest-dev googletest

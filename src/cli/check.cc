@@ -1,4 +1,4 @@
-// lensqc check: one lens against its design; report.png, result.json and deviations.csv.
+// lensqc check: one lens against its design; report.png/.pdf, result.json and deviations.csv.
 #include <iomanip>
 #include <iostream>
 
@@ -94,7 +94,7 @@ int RunCheck(const std::vector<std::string>& argv) {
             "Checks one lens: registers the measurement to the design (depth buffer, then exact\n"
             "refinement), computes the deviation of every probe-compensated point from the exact\n"
             "design surface, statistics, form and power deviation, and a verdict with guard bands.\n"
-            "Writes report.png, result.json and deviations.csv into --out.\n"
+            "Writes report.png, report.pdf, result.json and deviations.csv into --out.\n"
             "Exit code: 0 pass, 1 fail or indeterminate, 2 the lens could not be checked.");
   AddCheckOptions(args);
   args.Option("out", "DIR", "output folder (created)");

@@ -1,4 +1,4 @@
-// report.png, result.json and deviations.csv of a check.
+// report.png, report.pdf, result.json and deviations.csv of a check.
 #include <unistd.h>
 
 #include <chrono>
@@ -26,6 +26,7 @@
 #include "qc/options.h"
 #include "reports/csv.h"
 #include "reports/page.h"
+#include "reports/pdf.h"
 
 namespace lensqc::qc {
 namespace {
@@ -267,7 +268,8 @@ reports::TextPanel CriteriaPanel(const CheckResult& r) {
   return crit;
 }
 
-void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
+// The report page's pixels (report.png and report.pdf show the same drawing).
+reports::Image RenderReport(const CheckResult& r) {
   // The map geometry: the compensated points in the design frame, triangulated (non-outliers).
   PointSet pts;
   std::vector<size_t> index;
@@ -376,7 +378,7 @@ void WriteReport(const CheckResult& r, const std::filesystem::path& png) {
     page.panels.push_back(
         reports::ImagePanel{"reference points (surface power model)", table.width, table.height, table.rgb});
   }
-  reports::WritePagePng(page, png);
+  return reports::RenderPage(page);
 }
 
 void WriteDeviationsCsv(const CheckResult& r, const std::filesystem::path& path) {
@@ -409,7 +411,7 @@ std::string CheckOptionsJson(const CheckOptions& options) {
 }
 
 std::vector<std::filesystem::path> CheckOutputPaths(const std::filesystem::path& dir) {
-  return {dir / "report.png", dir / "deviations.csv", dir / "result.json"};
+  return {dir / "report.png", dir / "report.pdf", dir / "deviations.csv", dir / "result.json"};
 }
 
 void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
@@ -441,7 +443,15 @@ void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
     }
   };
   if (maps) {
-    stage("report.png", [&](const fs::path& p) { WriteReport(r, p); });
+    // The page is drawn once and written twice: a PNG to look at, a one-page PDF to file.
+    const reports::Image page = RenderReport(r);
+    stage("report.png", [&](const fs::path& p) { reports::WritePngFile(reports::RowsOf(page), p); });
+    stage("report.pdf", [&](const fs::path& p) {
+      reports::WritePdfFile(reports::RowsOf(page),
+                            {Str("lensqc check ", r.lens_id, " ", ToString(r.verdict)),
+                             Str("lensqc ", LENSQC_VERSION)},
+                            p);
+    });
     stage("deviations.csv", [&](const fs::path& p) { WriteDeviationsCsv(r, p); });
   }
   stage("result.json", [&](const fs::path& p) {
@@ -464,7 +474,7 @@ void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
     }
   };
   if (!maps)
-    for (const char* name : {"report.png", "deviations.csv"}) {
+    for (const char* name : {"report.png", "report.pdf", "deviations.csv"}) {
       std::error_code ec;
       if (!fs::is_regular_file(fs::symlink_status(dir / name, ec))) continue;
       earlier.emplace_back(TemporaryFile(dir / name), dir / name);
