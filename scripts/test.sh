@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite from a fresh Debian 12 checkout (what CI runs): install what is missing,
 # then one build checked three ways at once — every target (benchmarks included) compiled with
-# warnings as errors at the release optimisation and with AddressSanitizer and
+# warnings as errors at -O2 and with AddressSanitizer and
 # UndefinedBehaviorSanitizer — and the whole CTest suite run under the sanitizers, the renderer's
 # tests included. One build instead of a plain and a sanitizer build keeps CI near 25 minutes on
 # 2 cores. scripts/build.sh is the plain build the other commands use; scripts/sanitize.sh builds
@@ -23,6 +23,9 @@ else
   build=build-ci-plain
   on=OFF
 fi
-cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DLENSQC_WERROR=ON -DLENSQC_SANITIZE=$on
+# -O2, not Release's -O3: a quarter less compile time under the sanitizers' instrumentation, and
+# the same arithmetic (ISO C++ mode contracts no floating-point expressions at either level).
+cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O2 -DNDEBUG" \
+  -DLENSQC_WERROR=ON -DLENSQC_SANITIZE=$on
 cmake --build "$build" -j "$(nproc)"
 ctest --test-dir "$build" --output-on-failure -j "$(nproc)" --timeout 1200
