@@ -23,7 +23,7 @@ else
   build=build-ci-plain
   on=OFF
 fi
-# -O2, not Release's -O3: a quarter less compile time under the sanitizers' instrumentation, and
+# -O2, not Release's -O3: less inlining to compile under the sanitizers' instrumentation, and
 # the same arithmetic (ISO C++ mode contracts no floating-point expressions at either level).
 cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O2 -DNDEBUG" \
   -DLENSQC_WERROR=ON -DLENSQC_SANITIZE=$on
