@@ -44,7 +44,7 @@ one_line_error "bad number"
 
 # The main job on the samples: pass, fail at a tight tolerance.
 expect 0 "check pal passes" -- "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal"
-for f in report.png result.json deviations.csv; do
+for f in report.png report.pdf result.json deviations.csv; do
   [ -s "$tmp/pal/$f" ] && ok "check wrote $f" || bad "check did not write $f"
 done
 expect 1 "check pal fails a 1 um PV tolerance" -- "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --pv-um 1 --out "$tmp/pal-tight"

@@ -42,7 +42,7 @@ run() {
 no_partial() {
   local name=$1 dir=$2
   if ls -A "$dir" 2>/dev/null | grep -q '\.tmp'; then bad "$name: temporary file left in $dir"; return; fi
-  for f in report.png deviations.csv; do
+  for f in report.png report.pdf deviations.csv; do
     if [ -e "$dir/$f" ]; then bad "$name: $f written for a lens that could not be checked"; return; fi
   done
   if [ -e "$dir/result.json" ]; then
@@ -349,7 +349,7 @@ printf 'keep' >"$tmp/stale/.lensqc.tmp-$$-0-report.png"  # this script is runnin
 printf 'keep' >"$tmp/stale/notes.tmp-1-2"
 run stale-temporaries-check 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$measured" \
   --probe-radius 1 --out "$tmp/stale"
-[ "$(ls -A "$tmp/stale" | LC_ALL=C sort | tr '\n' ' ')" = ".lensqc.tmp-$$-0-report.png deviations.csv notes.tmp-1-2 report.png result.json " ] &&
+[ "$(ls -A "$tmp/stale" | LC_ALL=C sort | tr '\n' ' ')" = ".lensqc.tmp-$$-0-report.png deviations.csv notes.tmp-1-2 report.pdf report.png result.json " ] &&
   ok "stale-temporaries-check: removed, the rest kept" || bad "stale-temporaries-check: $(ls -A "$tmp/stale" | tr '\n' ' ')"
 printf 'lens_id,design,measured\nL1,%s,%s\n' "$design" "$measured" >"$tmp/stale-tmp.csv"
 run stale-temporaries-batch 0 "" -- "$lensqc" batch --quiet --manifest "$tmp/stale-tmp.csv" \

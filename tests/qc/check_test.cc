@@ -169,6 +169,7 @@ TEST(Check, WritesTheThreeOutputsWithTheReliedOnFields) {
   const fs::path out = testing::ScratchDir();
   WriteCheckOutputs(r, out);
   EXPECT_TRUE(fs::file_size(out / "report.png") > 10000);
+  EXPECT_TRUE(fs::file_size(out / "report.pdf") > 10000);
   std::ifstream in(out / "result.json");
   const nlohmann::json j = nlohmann::json::parse(in);
   for (const char* key : {"lensqc_version", "lens_id", "design", "measurement", "registration",
