@@ -813,14 +813,14 @@ TEST(Batch, AnErrorAfterAPassLeavesNoStaleReportThumbnailOrLink) {
   const BatchResult pass = RunBatch({e}, Options(out, 1));
   ASSERT_EQ(pass.pass, 1u);
   const fs::path lens = out / "lenses" / e.lens_id;
-  for (const char* f : {"report.png", "deviations.csv", "thumb.png", "result.json"})
+  for (const char* f : {"report.png", "report.pdf", "deviations.csv", "thumb.png", "result.json"})
     ASSERT_TRUE(fs::exists(lens / f)) << f;
 
   WriteText(dir / "m.xyz", "1 2 3\nbroken\n");  // the same lens measured again, badly
   const BatchResult error = RunBatch({e}, Options(out, 1));
   EXPECT_EQ(error.errors, 1u);
   EXPECT_EQ(error.ExitCode(), 2);
-  for (const char* f : {"report.png", "deviations.csv", "thumb.png"})
+  for (const char* f : {"report.png", "report.pdf", "deviations.csv", "thumb.png"})
     EXPECT_FALSE(fs::exists(lens / f)) << f << " of the earlier pass left beside the error";
   EXPECT_NE(ReadText(lens / "result.json").find("\"verdict\": \"error\""), std::string::npos);
   const std::string html = ReadText(out / "index.html");
