@@ -246,11 +246,18 @@ reports::TextPanel RegistrationPanel(const CheckResult& r) {
   for (const auto& st : reg.stages)
     regp.rows.push_back({st.name, Str(st.evaluations, " evals, ", Fixed(st.residual_rms_um, 3),
                                       " um RMS, ", Fixed(st.seconds, 3), " s")});
-  regp.rows.push_back({"residual RMS", Fixed(reg.residual_rms_um, 3) + " um"});
+  regp.rows.push_back({"final fit RMS, all but outliers", Fixed(reg.residual_rms_um, 3) + " um"});
   regp.rows.push_back({"decentration", Fixed(r.placement.decentration_mm.x(), 3) + ", " +
                                            Fixed(r.placement.decentration_mm.y(), 3) + " mm"});
   regp.rows.push_back({"tilt", Fixed(r.placement.tilt_arcmin, 2) + " arcmin"});
-  regp.rows.push_back({"rotation about axis", Fixed(r.placement.rotation_about_axis_deg, 3) + " deg"});
+  // About a lens's axis of symmetry the fit cannot tell a rotation: the angle found is the
+  // start's, not a measurement.
+  bool rotation_free = false;
+  for (const registration::UndeterminedDirection& d : reg.undetermined)
+    rotation_free |= d.is_rotation && std::abs(d.axis_direction.z()) > 0.9;
+  regp.rows.push_back({"rotation about axis",
+                       rotation_free ? std::string("undetermined (symmetric design, held)")
+                                     : Fixed(r.placement.rotation_about_axis_deg, 3) + " deg"});
   regp.rows.push_back({"undetermined directions", Str(reg.undetermined.size(),
                                                       reg.undetermined.empty() ? "" : " (held)")});
   regp.rows.push_back({"check time", Fixed(r.seconds, 3) + " s"});
