@@ -1,6 +1,7 @@
 add_library(lensqc_reports
   colormap.cc
   csv.cc
+  draw_text.cc  # report text, with the signs the Hershey font lacks (µ, °)
   index_html.cc
   page.cc
   trend_charts.cc  # lensqc trend: control charts, yield (issue 19)

@@ -103,7 +103,7 @@ void WriteIndexHtml(const IndexPage& page, const std::filesystem::path& path) {
   for (const std::string& line : page.summary_lines)
     h << "<p class=\"summary\">" << HtmlEscape(line) << "</p>\n";
   h << "<table id=\"lenses\">\n<thead><tr><th>lens</th><th>verdict</th><th>map</th>"
-       "<th>RMS (um)</th><th>PV (um)</th><th>sphere dev. P95 (D)</th>"
+       "<th>RMS (&micro;m)</th><th>PV (&micro;m)</th><th>sphere dev. P95 (D)</th>"
        "<th>cylinder dev. P95 (D)</th><th>outliers</th><th>points</th><th>time (s)</th>"
        "<th>status</th><th>reason</th></tr></thead>\n<tbody>\n";
   for (const IndexRow& r : page.rows) {

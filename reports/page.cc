@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
+#include "reports/draw_text.h"
 #include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
@@ -15,7 +16,6 @@
 namespace lensqc::reports {
 namespace {
 
-constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
 const cv::Scalar kInk(30, 30, 30);
 const cv::Scalar kGrey(150, 150, 150);
 const cv::Scalar kWhite(255, 255, 255);
@@ -24,12 +24,11 @@ cv::Scalar Bgr(const Rgb& c) { return cv::Scalar(c.b, c.g, c.r); }
 
 void Text(cv::Mat& img, const std::string& s, cv::Point at, double scale = 0.5,
           const cv::Scalar& color = kInk, int thickness = 1) {
-  cv::putText(img, s, at, kFont, scale, color, thickness, cv::LINE_AA);
+  DrawLabel(img, s, at, scale, color, thickness);
 }
 
 int TextWidth(const std::string& s, double scale = 0.5, int thickness = 1) {
-  int baseline = 0;
-  return cv::getTextSize(s, kFont, scale, thickness, &baseline).width;
+  return LabelWidth(s, scale, thickness);
 }
 
 std::string Format(double v, double step) {

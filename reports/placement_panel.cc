@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
+#include "reports/draw_text.h"
 #include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
@@ -14,7 +15,6 @@
 namespace lensqc::reports {
 namespace {
 
-constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
 const cv::Scalar kInk(30, 30, 30);
 const cv::Scalar kGrey(150, 150, 150);
 const cv::Scalar kLight(225, 225, 225);
@@ -24,7 +24,7 @@ cv::Scalar Bgr(const Rgb& c) { return cv::Scalar(c.b, c.g, c.r); }
 
 void Text(cv::Mat& img, const std::string& s, cv::Point at, double scale = 0.45,
           const cv::Scalar& color = kInk, int thickness = 1) {
-  cv::putText(img, s, at, kFont, scale, color, thickness, cv::LINE_AA);
+  DrawLabel(img, s, at, scale, color, thickness);
 }
 
 // Pixel of a design-frame point (x right, y up) in a view centred at `c` with `scale` px per mm.
@@ -115,7 +115,7 @@ std::vector<std::string> WrapText(const std::vector<std::string>& paragraphs, do
     while (words >> word) {
       const std::string longer = line.empty() ? word : line + " " + word;
       int baseline = 0;
-      if (!line.empty() && cv::getTextSize(longer, kFont, scale, 1, &baseline).width > width_px) {
+      if (!line.empty() && LabelWidth(longer, scale) > width_px) {
         lines.push_back(line);
         line = word;
       } else {

@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "reports/draw_text.h"
 #include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
@@ -14,8 +15,7 @@
 namespace lensqc::reports {
 namespace {
 
-// Hershey fonts are ASCII only: labels say "dS", "deg", "um".
-constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
+// Labels say "dS" and "deg"; lengths are in µm (reports/draw_text.h draws the sign).
 const cv::Scalar kInk(30, 30, 30);
 const cv::Scalar kGrey(150, 150, 150);
 const cv::Scalar kLight(225, 225, 225);
@@ -34,12 +34,11 @@ void Text(cv::Mat& img,
           double scale = 0.45,
           const cv::Scalar& color = kInk,
           int thickness = 1) {
-  cv::putText(img, s, at, kFont, scale, color, thickness, cv::LINE_AA);
+  DrawLabel(img, s, at, scale, color, thickness);
 }
 
 int TextWidth(const std::string& s, double scale = 0.45, int thickness = 1) {
-  int baseline = 0;
-  return cv::getTextSize(s, kFont, scale, thickness, &baseline).width;
+  return LabelWidth(s, scale, thickness);
 }
 
 cv::Scalar VerdictColour(const std::string& verdict) {
@@ -127,7 +126,7 @@ void MarkReferencePoints(ImageView view, const MapFrame& frame, const std::vecto
       // The name beside the fit circle, right of it and a little up.
       const double off = std::max(8.0, m.point_radius_mm * frame.px_per_mm + 3);
       const cv::Point label(static_cast<int>(c.x + off), static_cast<int>(c.y - 4));
-      cv::putText(img, m.name, label, kFont, 0.45, colour, pass == 0 ? 4 : 1, cv::LINE_AA);
+      DrawLabel(img, m.name, label, 0.45, colour, pass == 0 ? 4 : 1);
     }
   }
 }

@@ -11,11 +11,11 @@
 #include "core/errors.h"
 #include "core/log.h"
 #include "reports/colormap.h"
+#include "reports/draw_text.h"
 
 namespace lensqc::reports {
 namespace {
 
-constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
 const cv::Scalar kInk(30, 30, 30);
 const cv::Scalar kGrid(225, 225, 225);
 const cv::Scalar kPoint(150, 90, 40);      // BGR: a dark steel blue
@@ -42,8 +42,7 @@ double NiceAbove(double v) {
 }
 
 int TextWidth(const std::string& s, double scale) {
-  int baseline = 0;
-  return cv::getTextSize(s, kFont, scale, 1, &baseline).width;
+  return LabelWidth(s, scale);
 }
 
 void Text(cv::Mat& img,
@@ -52,7 +51,7 @@ void Text(cv::Mat& img,
           int y,
           double scale,
           const cv::Scalar& colour = kInk) {
-  cv::putText(img, s, {x, y}, kFont, scale, colour, 1, cv::LINE_AA);
+  DrawLabel(img, s, {x, y}, scale, colour);
 }
 
 void DashedHorizontal(cv::Mat& img, int x0, int x1, int y, const cv::Scalar& colour) {

@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "reports/draw_text.h"
 #include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
@@ -14,7 +15,6 @@
 namespace lensqc::reports {
 namespace {
 
-constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
 const cv::Scalar kInk(30, 30, 30);
 const cv::Scalar kGrey(200, 200, 200);
 
@@ -44,8 +44,7 @@ double NiceAbove(double v) {
 }
 
 int TextWidth(const std::string& s, double scale) {
-  int baseline = 0;
-  return cv::getTextSize(s, kFont, scale, 1, &baseline).width;
+  return LabelWidth(s, scale);
 }
 
 }  // namespace
@@ -71,7 +70,7 @@ void DrawZernikeChart(
   img.setTo(cv::Scalar(255, 255, 255));
   const double scale = std::clamp(height / 900.0, 0.35, 0.55);
   const int line = static_cast<int>(std::round(30 * scale / 0.5));
-  cv::putText(img, chart.title, {8, line}, kFont, scale * 1.1, kInk, 1, cv::LINE_AA);
+  DrawLabel(img, chart.title, {8, line}, scale * 1.1, kInk, 1);
   double range = chart.range_um;
   if (!(range > 0)) {
     double largest = 0;
@@ -99,8 +98,8 @@ void DrawZernikeChart(
     cv::line(img, {xx, top}, {xx, bottom}, std::abs(t) < 1e-12 ? kInk : kGrey, 1);
     char text[32];
     std::snprintf(text, sizeof text, "%.*f", step < 0.1 ? 3 : step < 1 ? 2 : 1, t);
-    cv::putText(img, text, {xx - TextWidth(text, scale * 0.9) / 2, bottom + line - 4}, kFont,
-                scale * 0.9, kInk, 1, cv::LINE_AA);
+    DrawLabel(img, text, {xx - TextWidth(text, scale * 0.9) / 2, bottom + line - 4}, scale * 0.9,
+              kInk);
   }
   const int n = static_cast<int>(chart.bars.size());
   const double row = static_cast<double>(bottom - top) / n;
@@ -108,8 +107,7 @@ void DrawZernikeChart(
     const ZernikeChartBar& b = chart.bars[static_cast<size_t>(i)];
     const int y0 = static_cast<int>(top + i * row), y1 = static_cast<int>(top + (i + 1) * row);
     const int cy = (y0 + y1) / 2;
-    cv::putText(img, b.label, {8, cy + static_cast<int>(8 * scale / 0.5)}, kFont, scale, kInk, 1,
-                cv::LINE_AA);
+    DrawLabel(img, b.label, {8, cy + static_cast<int>(8 * scale / 0.5)}, scale, kInk);
     if (!std::isfinite(b.value_um)) continue;
     const Rgb c = PaletteColor(Palette::kDiverging, b.value_um >= 0 ? 0.85 : 0.15);
     const int x0 = px(0), x1 = px(b.value_um);
@@ -119,8 +117,7 @@ void DrawZernikeChart(
                     cv::Point(std::max(x0, x1), y1 - pad), cv::Scalar(c.b, c.g, c.r), cv::FILLED);
     char text[32];
     std::snprintf(text, sizeof text, "%.3f", b.value_um);
-    cv::putText(img, text, {right + 8, cy + static_cast<int>(8 * scale / 0.5)}, kFont, scale, kInk,
-                1, cv::LINE_AA);
+    DrawLabel(img, text, {right + 8, cy + static_cast<int>(8 * scale / 0.5)}, scale, kInk);
   }
   cv::rectangle(img, cv::Point(left, top), cv::Point(right, bottom), kInk, 1);
 }

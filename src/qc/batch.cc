@@ -533,7 +533,7 @@ std::string WriteThumbnails(BatchResult& b, const BatchOptions& options, int job
     }
   run([&](size_t i) {
     if (!maps[i]) return;
-    reports::MapPanel panel{"deviation", "um", &maps[i]->mesh, maps[i]->values,
+    reports::MapPanel panel{"deviation", "\u00b5m", &maps[i]->mesh, maps[i]->values,
                             options.common_scale ? common : ranges[i],
                             reports::Palette::kDiverging, 0.0, {}, {}};
     reports::WriteMapThumbnailPng(panel, options.thumbnail_px, b.lenses[i].output_dir / "thumb.png");

@@ -219,21 +219,21 @@ reports::TextPanel StatisticsPanel(const CheckResult& r) {
                                          Fixed(r.coverage.aperture_mm, 1) + " mm (" +
                                          Fixed(r.coverage.covered_area_mm2, 0) + " mm2)"},
                 {"outliers excluded", Str(r.outliers)},
-                {"RMS", Fixed(s.rms_um, 3) + " um"},
-                {"PV", Fixed(s.pv_um, 3) + " um"},
-                {"mean / std", Fixed(s.mean_um, 3) + " / " + Fixed(s.std_um, 3) + " um"},
-                {"min / max", Fixed(s.min_um, 3) + " / " + Fixed(s.max_um, 3) + " um"},
-                {"95 % of |d| below", Fixed(s.p95_abs_um, 3) + " um"},
-                {"sagitta error", Fixed(r.form.sagitta_error_um, 3) + " um"},
+                {"RMS", Fixed(s.rms_um, 3) + " \u00b5m"},
+                {"PV", Fixed(s.pv_um, 3) + " \u00b5m"},
+                {"mean / std", Fixed(s.mean_um, 3) + " / " + Fixed(s.std_um, 3) + " \u00b5m"},
+                {"min / max", Fixed(s.min_um, 3) + " / " + Fixed(s.max_um, 3) + " \u00b5m"},
+                {"95 % of |d| below", Fixed(s.p95_abs_um, 3) + " \u00b5m"},
+                {"sagitta error", Fixed(r.form.sagitta_error_um, 3) + " \u00b5m"},
                 {"irregularity PV / RMS",
-                 Fixed(r.form.irregularity_pv_um, 3) + " / " + Fixed(r.form.irregularity_rms_um, 3) + " um"},
+                 Fixed(r.form.irregularity_pv_um, 3) + " / " + Fixed(r.form.irregularity_rms_um, 3) + " \u00b5m"},
                 {"mean sphere dev. P95 / max",
                  Fixed(r.power.mean_sphere_p95_abs_dpt, 3) + " / " + Fixed(r.power.mean_sphere_max_abs_dpt, 3) + " D"},
                 {"cylinder dev. P95 / max",
                  Fixed(r.power.cylinder_p95_abs_dpt, 3) + " / " + Fixed(r.power.cylinder_max_abs_dpt, 3) + " D"},
-                {"noise (1 sigma)", Fixed(r.noise_um, 3) + " um"},
+                {"noise (1 sigma)", Fixed(r.noise_um, 3) + " \u00b5m"},
                 {"guard band U: PV / RMS / power",
-                 Fixed(r.uncertainty_um, 3) + " / " + Fixed(r.rms_uncertainty_um, 3) + " um / " +
+                 Fixed(r.uncertainty_um, 3) + " / " + Fixed(r.rms_uncertainty_um, 3) + " \u00b5m / " +
                      Fixed(r.power_uncertainty_dpt, 3) + " D"}};
   return stats;
 }
@@ -245,8 +245,8 @@ reports::TextPanel RegistrationPanel(const CheckResult& r) {
   regp.rows.push_back({"converged", reg.converged ? "yes" : ("no: " + reg.termination)});
   for (const auto& st : reg.stages)
     regp.rows.push_back({st.name, Str(st.evaluations, " evals, ", Fixed(st.residual_rms_um, 3),
-                                      " um RMS, ", Fixed(st.seconds, 3), " s")});
-  regp.rows.push_back({"final fit RMS, all but outliers", Fixed(reg.residual_rms_um, 3) + " um"});
+                                      " \u00b5m RMS, ", Fixed(st.seconds, 3), " s")});
+  regp.rows.push_back({"final fit RMS, all but outliers", Fixed(reg.residual_rms_um, 3) + " \u00b5m"});
   regp.rows.push_back({"decentration", Fixed(r.placement.decentration_mm.x(), 3) + ", " +
                                            Fixed(r.placement.decentration_mm.y(), 3) + " mm"});
   regp.rows.push_back({"tilt", Fixed(r.placement.tilt_arcmin, 2) + " arcmin"});
@@ -315,14 +315,14 @@ reports::Image RenderReport(const CheckResult& r) {
           ")")};
   page.columns = 3;
 
-  reports::MapPanel dmap{"deviation from design (um)", "um", &mesh, dev, dev_range,
+  reports::MapPanel dmap{"deviation from design (\u00b5m)", "\u00b5m", &mesh, dev, dev_range,
                          reports::Palette::kDiverging, 0.0, dev_marks, {}};
   page.panels.push_back(dmap);
   std::vector<double> hist_values;
   for (size_t i = 0; i < r.deviation_um.size(); ++i)
     if (std::isfinite(r.deviation_um[i]) && !r.is_outlier[i] && r.in_aperture[i])
       hist_values.push_back(r.deviation_um[i]);
-  page.panels.push_back(reports::HistogramPanel{"histogram of deviations", "um", hist_values,
+  page.panels.push_back(reports::HistogramPanel{"histogram of deviations", "\u00b5m", hist_values,
                                                 dev_range, 40, reports::Palette::kDiverging,
                                                 dev_marks});
   page.panels.push_back(StatisticsPanel(r));
@@ -355,7 +355,7 @@ reports::Image RenderReport(const CheckResult& r) {
   if (r.zernike) page.panels.push_back(reports::ZernikePanel{reports::MakeZernikeChart(*r.zernike)});
   if (r.iso10110) {
     const Iso10110Figures& f = *r.iso10110;
-    reports::TextPanel iso{"form, ISO 10110-5 (um)", {}};
+    reports::TextPanel iso{"form, ISO 10110-5 (\u00b5m)", {}};
     iso.rows = {{"sagitta error A", Fixed(f.sagitta_error_um, 3)},
                 {"irregularity B", Fixed(f.irregularity_pv_um, 3)},
                 {"rot. sym. irregularity C", Fixed(f.rotational_irregularity_pv_um, 3)},

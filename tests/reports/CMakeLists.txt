@@ -1,4 +1,5 @@
 lensqc_add_test(reports_test
   SOURCES reports_test.cc zernike_chart_test.cc reference_panel_test.cc
           placement_panel_test.cc trend_charts_test.cc png_test.cc pdf_test.cc
+          draw_text_test.cc
   LIBS lensqc_reports opencv_core opencv_imgproc ZLIB::ZLIB)

@@ -1,0 +1,83 @@
+#include "reports/draw_text.h"
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+#include <string>
+
+namespace lensqc::reports {
+namespace {
+
+enum class Piece { kAscii, kMicro, kDegree };
+
+// Calls `f(piece, ascii_text)` for the runs of `text`: ASCII text, or one special sign.
+template <typename F>
+void ForEachPiece(std::string_view text, F&& f) {
+  std::string run;
+  for (size_t i = 0; i < text.size(); ++i) {
+    const unsigned char c = static_cast<unsigned char>(text[i]);
+    if (c < 0x80) {
+      run += static_cast<char>(c);
+      continue;
+    }
+    if (!run.empty()) f(Piece::kAscii, run), run.clear();
+    if (c == 0xC2 && i + 1 < text.size() && (text[i + 1] == '\xB5' || text[i + 1] == '\xB0')) {
+      f(text[i + 1] == '\xB5' ? Piece::kMicro : Piece::kDegree, std::string());
+      ++i;
+      continue;
+    }
+    // The rest of a multi-byte character is skipped; the character shows as one '?'.
+    while (i + 1 < text.size() && (static_cast<unsigned char>(text[i + 1]) & 0xC0) == 0x80) ++i;
+    run += '?';
+  }
+  if (!run.empty()) f(Piece::kAscii, run);
+}
+
+cv::Size Extent(const std::string& s, double scale, int thickness) {
+  int baseline = 0;
+  return cv::getTextSize(s, kReportFont, scale, thickness, &baseline);
+}
+
+int PieceWidth(Piece piece, const std::string& ascii, double scale, int thickness) {
+  switch (piece) {
+    case Piece::kAscii: return Extent(ascii, scale, thickness).width;
+    case Piece::kMicro: return Extent("u", scale, thickness).width;
+    case Piece::kDegree: return Extent("o", scale, thickness).width * 2 / 3;
+  }
+  return 0;
+}
+
+}  // namespace
+
+void DrawLabel(cv::Mat& img, std::string_view text, cv::Point at, double scale,
+              const cv::Scalar& colour, int thickness) {
+  int x = at.x;
+  ForEachPiece(text, [&](Piece piece, const std::string& ascii) {
+    const int width = PieceWidth(piece, ascii, scale, thickness);
+    if (piece == Piece::kAscii) {
+      cv::putText(img, ascii, {x, at.y}, kReportFont, scale, colour, thickness, cv::LINE_AA);
+    } else if (piece == Piece::kMicro) {
+      // A 'u' whose left stem runs on below the baseline.
+      cv::putText(img, "u", {x, at.y}, kReportFont, scale, colour, thickness, cv::LINE_AA);
+      const cv::Size u = Extent("u", scale, thickness);
+      const int stem_x = x + std::max(1, static_cast<int>(std::lround(0.22 * u.width)));
+      cv::line(img, {stem_x, at.y - u.height / 2}, {stem_x, at.y + u.height / 2}, colour,
+               thickness, cv::LINE_AA);
+    } else {
+      const int cap = Extent("H", scale, thickness).height;
+      const int r = std::max(1, static_cast<int>(std::lround(0.18 * cap)));
+      cv::circle(img, {x + r + 1, at.y - cap + r}, r, colour, thickness, cv::LINE_AA);
+    }
+    x += width;
+  });
+}
+
+int LabelWidth(std::string_view text, double scale, int thickness) {
+  int width = 0;
+  ForEachPiece(text, [&](Piece piece, const std::string& ascii) {
+    width += PieceWidth(piece, ascii, scale, thickness);
+  });
+  return width;
+}
+
+}  // namespace lensqc::reports
