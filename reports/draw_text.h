@@ -5,6 +5,7 @@
 #pragma once
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>  // the Hershey font names
 #include <string_view>
 
 namespace lensqc::reports {
