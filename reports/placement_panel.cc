@@ -114,7 +114,6 @@ std::vector<std::string> WrapText(const std::vector<std::string>& paragraphs, do
     std::string word, line;
     while (words >> word) {
       const std::string longer = line.empty() ? word : line + " " + word;
-      int baseline = 0;
       if (!line.empty() && LabelWidth(longer, scale) > width_px) {
         lines.push_back(line);
         line = word;
