@@ -71,7 +71,7 @@ TEST(Pdf, ATallPageIsPortraitAndTheFileIsWrittenWhole) {
   bytes << in.rdbuf();
   const std::string pdf = bytes.str();
   EXPECT_NE(pdf.find("/MediaBox [ 0 0 595.28"), std::string::npos);
-  EXPECT_NE(pdf.find("(t???)"), std::string::npos);  // only printable ASCII in the title
+  EXPECT_NE(pdf.find("(t?" "?" "?)"), std::string::npos);  // only printable ASCII in the title
   EXPECT_EQ(ImageStream(pdf, rgb.size()), rgb);
 }
 
