@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstdio>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/atomic_file.h"
@@ -12,6 +11,7 @@
 #include "core/log.h"
 #include "reports/colormap.h"
 #include "reports/draw_text.h"
+#include "reports/png.h"
 
 namespace lensqc::reports {
 namespace {
@@ -194,11 +194,9 @@ void RequireSize(int width, int height, int min_w, int min_h, const char* what) 
                                 "..4096 x ", min_h, "..4096"));
 }
 
-void WritePngFile(const cv::Mat& img, const std::filesystem::path& png_path) {
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", img, png)) throw IoError(png_path.string() + ": PNG encoding failed");
-  WriteFileAtomically(png_path,
-                      std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+// Through libpng (reports/png.h), written atomically.
+void WriteChartPng(const cv::Mat& img, const std::filesystem::path& png_path) {
+  WritePngFile(PixelRows{img.data, img.cols, img.rows, img.step, ChannelOrder::kBgr}, png_path);
 }
 
 }  // namespace
@@ -245,7 +243,7 @@ void WriteControlChartPng(const ControlChartPlot& plot,
   if (!plot.first_label.empty()) Text(img, plot.first_label, left, y + 18, scale);
   if (!plot.last_label.empty())
     Text(img, plot.last_label, right - TextWidth(plot.last_label, scale), y + 18, scale);
-  WritePngFile(img, png_path);
+  WriteChartPng(img, png_path);
 }
 
 namespace {
@@ -359,7 +357,7 @@ void WriteYieldChartPng(const YieldChart& chart,
   DrawDays(img, chart, cv::Rect(left, top, right - left, days_h), scale);
   const int reasons_top = top + days_h + 56;
   DrawReasons(img, chart, cv::Rect(10, reasons_top, width - 20, height - reasons_top - 24), scale);
-  WritePngFile(img, png_path);
+  WriteChartPng(img, png_path);
 }
 
 }  // namespace lensqc::reports

@@ -6,9 +6,9 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 
 #include "core/errors.h"
+#include "reports/png.h"
 #include "test_util.h"
 
 namespace lensqc::reports {
@@ -19,11 +19,14 @@ const cv::Vec3b kToleranceBgr(0, 120, 230);
 const cv::Vec3b kFailBgr(50, 50, 210);
 
 size_t Pixels(const std::filesystem::path& png, const cv::Vec3b& bgr) {
-  const cv::Mat img = cv::imread(png.string(), cv::IMREAD_COLOR);
-  EXPECT_FALSE(img.empty()) << png;
+  const PngImage img = ReadPngFile(png);
+  EXPECT_GT(img.width, 0) << png;
   size_t n = 0;
-  for (int y = 0; y < img.rows; ++y)
-    for (int x = 0; x < img.cols; ++x) n += img.at<cv::Vec3b>(y, x) == bgr ? 1 : 0;
+  for (int y = 0; y < img.height; ++y)
+    for (int x = 0; x < img.width; ++x) {
+      const uint8_t* p = img.rgb.data() + 3 * (size_t(y) * img.width + x);
+      n += p[0] == bgr[2] && p[1] == bgr[1] && p[2] == bgr[0] ? 1 : 0;
+    }
   return n;
 }
 
