@@ -278,6 +278,17 @@ PowerOptions PowerOptionsFor(const CheckOptions& o) {
   return p;
 }
 
+// The options a check goes on with (the probe radius and index the point file gives, when they
+// are auto), kept in the result with where they came from; the reference is r.options.
+const CheckOptions& AdoptResolvedOptions(const CheckOptions& given, const CheckInputs& in,
+                                         CheckResult& r) {
+  ResolvedOptions resolved = ResolvePointFileOptions(given, in.settings, in.source_name);
+  r.options = std::move(resolved.options);
+  r.probe_radius_source = std::move(resolved.probe_radius_source);
+  r.refractive_index_source = std::move(resolved.refractive_index_source);
+  return r.options;
+}
+
 // The final least-squares fit is the registration's last word: its pose, residuals, covariance
 // and convergence (an earlier stage's message must not contradict it).
 void AdoptFinalFit(const DeviationField& field, registration::RegistrationResult& reg) {
@@ -362,11 +373,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     clock.Lap("read_design");
     const CheckInputs in = ReadCheckInputs(given, *prepared);
     // From here on the options are those used: the probe radius and index resolved.
-    const ResolvedOptions resolved = ResolvePointFileOptions(given, in.settings, in.source_name);
-    const CheckOptions& options = resolved.options;
-    r.options = options;
-    r.probe_radius_source = resolved.probe_radius_source;
-    r.refractive_index_source = resolved.refractive_index_source;
+    const CheckOptions& options = AdoptResolvedOptions(given, in, r);
     r.measurement_sha256 = in.measurement_sha256;
     r.warnings = in.warnings;
     r.points_read = in.centres.size();
