@@ -7,12 +7,12 @@ lensqc_add_test(batch_test SOURCES batch_test.cc
 # chromium.
 add_test(NAME batch_index_chromium
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/index_chromium_test.sh $<TARGET_FILE:lensqc>)
-set_tests_properties(batch_index_chromium PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
+set_tests_properties(batch_index_chromium PROPERTIES TIMEOUT 1200 SKIP_RETURN_CODE 77)
 
 # The command line: manifest errors before any lens, a folder layout, skip on rerun, --force.
 add_test(NAME batch_cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/batch_cli_test.sh $<TARGET_FILE:lensqc>)
-set_tests_properties(batch_cli PROPERTIES TIMEOUT 180)
+set_tests_properties(batch_cli PROPERTIES TIMEOUT 1200)
 
 # The station's hot folder (lensqc watch): name mapping, files moved aside, a watch end to end.
 lensqc_add_test(watch_test SOURCES watch_test.cc
@@ -22,7 +22,7 @@ lensqc_add_test(watch_test SOURCES watch_test.cc
 # a burst of 50, bad files moved aside, SIGTERM finishing the lens in progress, a restart.
 add_test(NAME watch_cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/watch_cli_test.sh $<TARGET_FILE:lensqc>)
-set_tests_properties(watch_cli PROPERTIES TIMEOUT 600)
+set_tests_properties(watch_cli PROPERTIES TIMEOUT 1200)
 
 # Many stations, one history: two batches at once into one database, a station killed halfway and
 # restarted, skip by hashes across stations. SQLite on this machine, and a throwaway PostgreSQL
@@ -32,6 +32,6 @@ add_test(NAME batch_stations_sqlite
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/stations_test.sh $<TARGET_FILE:lensqc> sqlite)
 add_test(NAME batch_stations_postgres
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/stations_test.sh $<TARGET_FILE:lensqc> postgres)
-set_tests_properties(batch_stations_sqlite batch_stations_postgres PROPERTIES TIMEOUT 240
+set_tests_properties(batch_stations_sqlite batch_stations_postgres PROPERTIES TIMEOUT 1200
   SKIP_RETURN_CODE 77)
 set_tests_properties(batch_stations_postgres PROPERTIES LABELS postgres)

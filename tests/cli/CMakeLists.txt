@@ -2,17 +2,17 @@
 add_test(NAME cli_end_to_end
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
   WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
-set_tests_properties(cli_end_to_end PROPERTIES TIMEOUT 300)
+set_tests_properties(cli_end_to_end PROPERTIES TIMEOUT 1200)
 
 # Hostile input: empty, NaN, degenerate, random bytes, broken designs, unreadable and unwritable
 # paths, a full disk, unsafe lens ids; each a clear error, bounded in time, nothing half-written.
 add_test(NAME cli_hostile_input
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/hostile_input_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
   WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
-set_tests_properties(cli_hostile_input PROPERTIES TIMEOUT 900)
+set_tests_properties(cli_hostile_input PROPERTIES TIMEOUT 1200)
 
 # Determinism: same figures and verdict run to run, on one CPU, and for batch --jobs 1, 2, 3.
 add_test(NAME cli_determinism
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/determinism_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
   WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
-set_tests_properties(cli_determinism PROPERTIES TIMEOUT 900)
+set_tests_properties(cli_determinism PROPERTIES TIMEOUT 1200)

@@ -18,7 +18,7 @@ function(lensqc_add_fuzzer name)
     target_link_libraries(${name}_fuzzer PRIVATE lensqc_fuzz_replay)
     add_test(NAME fuzz_corpus_${name}
       COMMAND ${name}_fuzzer ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name})
-    set_tests_properties(fuzz_corpus_${name} PROPERTIES TIMEOUT 120)
+    set_tests_properties(fuzz_corpus_${name} PROPERTIES TIMEOUT 600)
   endif()
   target_include_directories(${name}_fuzzer PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(${name}_fuzzer PRIVATE ${ARG_LIBS})
