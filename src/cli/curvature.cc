@@ -88,7 +88,7 @@ int RunCurvature(const std::vector<std::string>& argv) {
   const std::filesystem::path out = args.Get("out");
   qc::WriteCurvatureMaps(result, o, out);
   std::cout << std::fixed << std::setprecision(3);
-  for (const qc::PowerField& f : result.fields) {
+  for (const qc::SurfacePowerMap& f : result.fields) {
     const qc::FiniteSpan sphere = qc::FiniteSpanOf(f.mean_sphere_dpt);
     const qc::FiniteSpan cylinder = qc::FiniteSpanOf(f.cylinder_dpt);
     std::cout << f.label << ": mean sphere " << sphere.min << " .. " << sphere.max

@@ -17,7 +17,7 @@
 namespace lensqc::qc {
 namespace {
 
-void AddPower(PowerField& f, const SurfaceCurvature& c, double index, bool valid) {
+void AddPower(SurfacePowerMap& f, const SurfaceCurvature& c, double index, bool valid) {
   const SurfacePower p = PowerFromCurvature(c, index);
   const double nan = std::numeric_limits<double>::quiet_NaN();
   f.mean_sphere_dpt.push_back(valid ? p.mean_sphere_dpt : nan);
@@ -28,9 +28,9 @@ void AddPower(PowerField& f, const SurfaceCurvature& c, double index, bool valid
   f.k2_per_m.push_back(valid ? c.k2 * 1e3 : nan);
 }
 
-PowerField DesignPower(const CurvatureMapsOptions& o) {
+SurfacePowerMap DesignPower(const CurvatureMapsOptions& o) {
   const nurbs::Design d = nurbs::ReadDesign(o.design_path, o.design);
-  PowerField f{"design", d.surface->Tessellate(o.design_chord_mm).mesh, {}, {}, {}, {}, {}, {}};
+  SurfacePowerMap f{"design", d.surface->Tessellate(o.design_chord_mm).mesh, {}, {}, {}, {}, {}, {}};
   const std::vector<FootPoint> feet = d.surface->ProjectAll(f.mesh.vertices);
   for (size_t i = 0; i < feet.size(); ++i) {
     const Vec3& v = f.mesh.vertices[i];
@@ -43,7 +43,7 @@ PowerField DesignPower(const CurvatureMapsOptions& o) {
   return f;
 }
 
-PowerField MeasuredPower(const CurvatureMapsOptions& o) {
+SurfacePowerMap MeasuredPower(const CurvatureMapsOptions& o) {
   metrology::PointSetReport read_report;
   PointSet points = metrology::ReadPointSet(o.measured_path, o.read, &read_report);
   metrology::RequireAreaCoverage(o.measured_path, points.points,
@@ -61,14 +61,14 @@ PowerField MeasuredPower(const CurvatureMapsOptions& o) {
     mesh.vertices = points.points;
   }
   const std::vector<SurfaceCurvature> curv = metrology::JetCurvature(points.points, jo);
-  PowerField f{"measured", std::move(mesh), {}, {}, {}, {}, {}, {}};
+  SurfacePowerMap f{"measured", std::move(mesh), {}, {}, {}, {}, {}, {}};
   for (const SurfaceCurvature& c : curv) AddPower(f, c, o.refractive_index, true);
   LogInfo("measurement ", points.source_path, ": ", points.size(), " points, ",
           f.mesh.NumTriangles(), " triangles, jet k = ", jo.k, ", degree ", jo.fitting_degree);
   return f;
 }
 
-void WriteValues(const PowerField& f, const std::filesystem::path& path) {
+void WriteValues(const SurfacePowerMap& f, const std::filesystem::path& path) {
   reports::CsvTable t;
   t.columns = {"x_mm", "y_mm", "z_mm", "mean_sphere_dpt", "cylinder_dpt", "axis_deg",
                "gaussian_per_m2", "k1_per_m", "k2_per_m"};
@@ -83,7 +83,7 @@ void WriteValues(const PowerField& f, const std::filesystem::path& path) {
 struct MapKind {
   CurvatureMapSelection selection;
   std::string file, title, unit;
-  std::vector<double> PowerField::*values;
+  std::vector<double> SurfacePowerMap::*values;
   bool from_zero;  // cylinder: the scale starts at 0
 };
 
@@ -126,16 +126,16 @@ std::vector<std::filesystem::path> WriteCurvatureMaps(const CurvatureMapsResult&
   std::vector<std::filesystem::path> written;
   const std::vector<MapKind> kinds = {
       {CurvatureMapSelection::kMeanSphere, "mean_sphere", "mean sphere", "D",
-       &PowerField::mean_sphere_dpt, false},
-      {CurvatureMapSelection::kCylinder, "cylinder", "cylinder", "D", &PowerField::cylinder_dpt,
+       &SurfacePowerMap::mean_sphere_dpt, false},
+      {CurvatureMapSelection::kCylinder, "cylinder", "cylinder", "D", &SurfacePowerMap::cylinder_dpt,
        true},
       {CurvatureMapSelection::kGaussian, "gauss", "Gaussian curvature", "1/m^2",
-       &PowerField::gaussian_per_m2, false}};
+       &SurfacePowerMap::gaussian_per_m2, false}};
   const double iso = options.iso_step_dpt;
   for (const MapKind& kind : kinds) {
     if (options.maps != CurvatureMapSelection::kAll && options.maps != kind.selection) continue;
     std::vector<const std::vector<double>*> all;
-    for (const PowerField& f : result.fields) all.push_back(&(f.*kind.values));
+    for (const SurfacePowerMap& f : result.fields) all.push_back(&(f.*kind.values));
     reports::ValueRange range =
         reports::CommonRange(all, 0.5, false, kind.unit == "D" ? 0.25 : 1.0);
     if (kind.from_zero) range.min = 0.0;
@@ -145,7 +145,7 @@ std::vector<std::filesystem::path> WriteCurvatureMaps(const CurvatureMapsResult&
                              result.fields.size() > 1 ? "common colour scale; " : "",
                              kind.unit == "D" ? Str("iso-lines every ", iso, " D") : "")};
     page.columns = static_cast<int>(result.fields.size());
-    for (const PowerField& f : result.fields) {
+    for (const SurfacePowerMap& f : result.fields) {
       reports::MapPanel panel;
       panel.title = (f.label == "design" ? "design (design frame)" : "measured (machine frame)");
       panel.unit = kind.unit;
@@ -159,7 +159,7 @@ std::vector<std::filesystem::path> WriteCurvatureMaps(const CurvatureMapsResult&
     written.push_back(out_dir / (kind.file + ".png"));
     reports::WritePagePng(page, written.back());
   }
-  for (const PowerField& f : result.fields) {
+  for (const SurfacePowerMap& f : result.fields) {
     written.push_back(out_dir / (f.label + "_power.csv"));
     WriteValues(f, written.back());
   }

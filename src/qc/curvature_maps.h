@@ -34,15 +34,16 @@ struct CurvatureMapsOptions {
   void Validate() const;
 };
 
-// One surface's power per mesh vertex (NaN outside the design aperture).
-struct PowerField {
+// One surface's power per mesh vertex (NaN outside the design aperture). Not the check's
+// PowerField (check_stages.h): two types of one name in one namespace break the one-definition rule.
+struct SurfacePowerMap {
   std::string label;  // "design" or "measured"
   Mesh mesh;          // map geometry (design frame or measurement frame)
   std::vector<double> mean_sphere_dpt, cylinder_dpt, axis_deg, gaussian_per_m2, k1_per_m, k2_per_m;
 };
 
 struct CurvatureMapsResult {
-  std::vector<PowerField> fields;  // the design first when given, then the measurement
+  std::vector<SurfacePowerMap> fields;  // the design first when given, then the measurement
 };
 
 // The smallest and largest finite value of `values` (+inf, -inf when none is finite).

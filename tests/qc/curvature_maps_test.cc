@@ -39,7 +39,7 @@ TEST(CurvatureMaps, SphereHasItsPowerInDesignAndMeasurement) {
   ASSERT_EQ(r.fields.size(), 2u);
   EXPECT_EQ(r.fields[0].label, "design");
   EXPECT_EQ(r.fields[1].label, "measured");
-  for (const PowerField& f : r.fields) {
+  for (const SurfacePowerMap& f : r.fields) {
     ASSERT_EQ(f.mean_sphere_dpt.size(), f.mesh.NumVertices()) << f.label;
     const auto [sphere_off, finite] = WorstOff(f.mean_sphere_dpt, kSpherePowerDpt);
     EXPECT_EQ(finite, f.mesh.NumVertices()) << f.label;  // no aperture: every value is finite
@@ -60,7 +60,7 @@ TEST(CurvatureMaps, ApertureLeavesTheRimOutAndTheWriterWritesTheSelectedMaps) {
   o.maps = CurvatureMapSelection::kCylinder;
   const CurvatureMapsResult r = ComputeCurvatureMaps(o);
   ASSERT_EQ(r.fields.size(), 1u);
-  const PowerField& f = r.fields[0];
+  const SurfacePowerMap& f = r.fields[0];
   for (size_t i = 0; i < f.mesh.NumVertices(); ++i)
     EXPECT_EQ(std::isfinite(f.mean_sphere_dpt[i]), f.mesh.vertices[i].head<2>().norm() <= 20.0);
   const auto dir = testing::ScratchDir();

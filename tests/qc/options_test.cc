@@ -269,14 +269,14 @@ TEST(OptionTable, MessagesNameTheOptionAsTheUserTypesIt) {
   o.design_path = "d";
   o.measured_path = "m";
   o.refractive_index = 5;
-  EXPECT_EQ(Message([&] { o.Validate(); }), "--refractive-index must be in (1, 3), got 5");
+  EXPECT_EQ(Message([&] { o.Validate(); }), "--refractive-index must be in (1, 3) or 'auto', got 5");
   o = CheckOptions{};
   o.tolerances.pv_um = -1;
   EXPECT_EQ(Message([&] { o.tolerances.Validate(); }), "--pv-um must be > 0 um or 'off', got -1");
   o = CheckOptions{};
   o.registration.depth_buffer.pixels = {4};
   EXPECT_EQ(Message([&] { ValidateOptionTable(o); }), "depth_pixels must be in [8, 16384], got 4");
-  EXPECT_EQ(Message([] { FromCommandLine({"--index", "7"}); }), "--index must be in (1, 3), got 7");
+  EXPECT_EQ(Message([] { FromCommandLine({"--index", "7"}); }), "--index must be in (1, 3) or 'auto', got 7");
   EXPECT_EQ(Message([] {
               FromCommandLine({"--pv-um", "0x10"});
             }),
