@@ -382,7 +382,7 @@ check_case hex-float "--pv-um: '0x1p-2' is not a decimal number" "$measured" --p
 check_case inf-option "--rms-um: 'inf' is not a decimal number" "$measured" --rms-um inf
 check_case nan-option "--aperture-mm: 'nan' is not a decimal number" "$measured" --aperture-mm nan
 check_case trailing-junk "--outlier-sigmas: '5x' is not a decimal number" "$measured" --outlier-sigmas 5x
-check_case alias-out-of-range "--index must be in (1, 3), got 5" "$measured" --index 5
+check_case alias-out-of-range "--index must be in (1, 3) or 'auto', got 5" "$measured" --index 5
 run batch-hex-int 2 "--jobs: '0x4' is not an integer" -- "$lensqc" batch --quiet \
   --manifest "$tmp/none.csv" --out "$tmp/out-hexjobs" --jobs 0x4
 run batch-option-name 2 "--thumbnail-px must be in [16, 1024], got 5" -- "$lensqc" batch --quiet \

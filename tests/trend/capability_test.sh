@@ -23,7 +23,9 @@ with open(summary_path, newline="") as f:
 assert len(lenses) == 60, f"{len(lenses)} lenses in summary.csv"
 tolerance = {"pv_um": 8.0, "rms_um": 2.0, "mean_sphere_p95_dpt": 0.25, "cylinder_p95_dpt": 0.3}
 header = list(lenses[0].keys())
-figures = header[header.index("folder") + 1:]
+# The lens-level figures follow the fixed columns (the last of them lensqc_version).
+fixed_end = header.index("lensqc_version") if "lensqc_version" in header else header.index("folder")
+figures = header[fixed_end + 1:]
 criteria = ["pv_um", "rms_um", "mean_sphere_p95_dpt", "cylinder_p95_dpt"] + figures
 checked = [l for l in lenses if l["verdict"] in ("pass", "fail", "indeterminate")]
 designs = sorted({l["design"] for l in lenses})
