@@ -6,10 +6,13 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdint>
 #include <cstdlib>
 #include <filesystem>
 #include <random>
 #include <string>
+#include <vector>
 
 #include "core/rigid3.h"
 
@@ -34,6 +37,22 @@ inline std::filesystem::path ScratchDir() {
 inline std::filesystem::path SourceDir() {
   const char* dir = std::getenv("LENSQC_SOURCE_DIR");
   return dir ? std::filesystem::path(dir) : std::filesystem::current_path();
+}
+
+// A square raster of `step` mm clipped to a disk of `radius_mm` about the origin, as a tactile
+// machine measures a lens: the default, 1 mm over a 60 mm aperture, has 2 821 points.
+inline std::vector<Vec2> DiskRaster(double step = 1.0, double radius_mm = 30.0) {
+  std::vector<Vec2> p;
+  const int n = static_cast<int>(std::floor(radius_mm / step));
+  for (int i = -n; i <= n; ++i)
+    for (int j = -n; j <= n; ++j)
+      if (std::hypot(i * step, j * step) <= radius_mm) p.emplace_back(i * step, j * step);
+  return p;
+}
+
+// Byte c of pixel (x, y) of a test image in which neighbouring pixels and channels all differ.
+inline uint8_t PatternByte(int x, int y, int c) {
+  return static_cast<uint8_t>((x * 7 + y * 13 + c * 101) % 256);
 }
 
 // Poses compared in physical units; the tolerances appear in the failure message.

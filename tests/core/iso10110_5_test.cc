@@ -5,24 +5,17 @@
 #include <cmath>
 
 #include "core/errors.h"
+#include "test_util.h"
 
 namespace lensqc {
 namespace {
 
-constexpr double kR = 30.0;
-
-std::vector<Vec2> Raster() {
-  std::vector<Vec2> p;
-  for (int i = -30; i <= 30; ++i)
-    for (int j = -30; j <= 30; ++j)
-      if (std::hypot(i, j) <= kR) p.emplace_back(i, j);
-  return p;
-}
+constexpr double kRadiusMm = 30.0;  // the raster's radius: a 60 mm aperture
 
 template <class F>
-std::vector<double> Values(const std::vector<Vec2>& p, F f) {
+std::vector<double> UnitValues(const std::vector<Vec2>& p, F f) {
   std::vector<double> v;
-  for (const Vec2& q : p) v.push_back(f(q.x() / kR, q.y() / kR));
+  for (const Vec2& q : p) v.push_back(f(q.x() / kRadiusMm, q.y() / kRadiusMm));
   return v;
 }
 
@@ -41,11 +34,11 @@ double Rms(const std::vector<double>& v) {
 }
 
 TEST(Iso10110, PurePowerIsSagittaErrorOnly) {
-  const auto p = Raster();
+  const auto p = testing::DiskRaster();
   const double power = -1.7;  // µm at the edge relative to the centre, plus a piston and a tilt
-  const auto d = Values(
+  const auto d = UnitValues(
       p, [&](double x, double y) { return 0.3 + 0.2 * x - 0.4 * y + power * (x * x + y * y); });
-  const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kR});
+  const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kRadiusMm});
   EXPECT_NEAR(f.sagitta_error_um, power, 1e-12);
   EXPECT_LT(f.irregularity_pv_um, 1e-12);
   EXPECT_LT(f.rotational_irregularity_pv_um, 1e-12);
@@ -53,16 +46,16 @@ TEST(Iso10110, PurePowerIsSagittaErrorOnly) {
   EXPECT_LT(f.rms_asymmetric_um, 1e-12);
   // After piston and tilt, the power term about its mean (a symmetric raster: no tilt in it).
   EXPECT_NEAR(f.rms_total_um,
-              RmsAboutMean(Values(p, [&](double x, double y) { return power * (x * x + y * y); })),
+              RmsAboutMean(UnitValues(p, [&](double x, double y) { return power * (x * x + y * y); })),
               1e-12);
   EXPECT_EQ(f.count, 2821u);
 }
 
 TEST(Iso10110, PureAstigmatismIsNonRotationalIrregularity) {
-  const auto p = Raster();
+  const auto p = testing::DiskRaster();
   const double a = 0.9;
-  const auto d = Values(p, [&](double x, double y) { return a * (x * x - y * y); });
-  const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kR});
+  const auto d = UnitValues(p, [&](double x, double y) { return a * (x * x - y * y); });
+  const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kRadiusMm});
   EXPECT_NEAR(f.sagitta_error_um, 0.0, 1e-12);
   EXPECT_NEAR(f.irregularity_pv_um, 2 * a, 1e-12);  // +a on the x axis, -a on the y axis
   EXPECT_LT(f.rotational_irregularity_pv_um, 1e-12);
@@ -73,13 +66,13 @@ TEST(Iso10110, PureAstigmatismIsNonRotationalIrregularity) {
 }
 
 TEST(Iso10110, PureSphericalIsRotationalIrregularity) {
-  const auto p = Raster();
+  const auto p = testing::DiskRaster();
   const double s = 0.25;  // Z12 coefficient, µm
-  const auto d = Values(p, [&](double x, double y) {
+  const auto d = UnitValues(p, [&](double x, double y) {
     const double r2 = x * x + y * y;
     return s * std::sqrt(5) * (6 * r2 * r2 - 6 * r2 + 1);
   });
-  const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kR});
+  const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kRadiusMm});
   // Z12 is orthogonal to the sphere's 1 and rho^2 on the disk; on the 1 mm raster (its ragged
   // rim) only to 3 % of s: a power term of 0.027 s is taken out of it.
   EXPECT_NEAR(f.sagitta_error_um, 0.0, 0.04 * s);
@@ -91,14 +84,14 @@ TEST(Iso10110, PureSphericalIsRotationalIrregularity) {
 }
 
 TEST(Iso10110, SumsSeparate) {
-  const auto p = Raster();
+  const auto p = testing::DiskRaster();
   const double power = 1.0, a = 0.5, s = 0.2;
-  const auto astig = Values(p, [&](double x, double y) { return a * 2 * x * y; });
-  const auto d = Values(p, [&](double x, double y) {
+  const auto astig = UnitValues(p, [&](double x, double y) { return a * 2 * x * y; });
+  const auto d = UnitValues(p, [&](double x, double y) {
     const double r2 = x * x + y * y;
     return power * r2 + a * 2 * x * y + s * std::sqrt(5) * (6 * r2 * r2 - 6 * r2 + 1);
   });
-  const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kR});
+  const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kRadiusMm});
   EXPECT_NEAR(f.sagitta_error_um, power, 0.04 * s);    // the raster's share of Z12, as above
   EXPECT_NEAR(f.rms_asymmetric_um, Rms(astig), 1e-9);  // the oblique astigmatism alone
   EXPECT_NEAR(f.rotational_irregularity_pv_um, 1.5 * std::sqrt(5) * s, 0.02 * s);
@@ -119,7 +112,7 @@ TEST(Iso10110, NotationRoundsUp) {
 TEST(Iso10110, BadInputIsRefused) {
   EXPECT_THROW(ComputeIso10110Figures({Vec2(0, 0)}, {1.0, 2.0}), InvalidInputError);
   EXPECT_THROW(ComputeIso10110Figures({Vec2(0, 0), Vec2(1, 0)}, {1.0, 2.0}), InvalidInputError);
-  EXPECT_THROW(ComputeIso10110Figures(Raster(), std::vector<double>(2821), {.radial_order = 3}),
+  EXPECT_THROW(ComputeIso10110Figures(testing::DiskRaster(), std::vector<double>(2821), {.radial_order = 3}),
                InvalidInputError);
 }
 

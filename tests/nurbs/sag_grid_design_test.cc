@@ -51,7 +51,7 @@ TEST(SagGridDesign, SphereOnHalfMillimetreGridNodesExactBetweenNodesBounded) {
   // Between the nodes: every cell centre and random points, inside the 60 mm aperture and over
   // the whole square.
   double inner = 0, whole = 0;
-  std::mt19937_64 rng = testing::Rng(88);
+  std::mt19937_64 rng = lensqc::testing::Rng(88);
   std::uniform_real_distribution<double> u(-35.0, 35.0);
   for (int k = 0; k < 20000; ++k) {
     const double x = k < 19600 ? -35.0 + 0.25 + 0.5 * (k % 140) : u(rng);
@@ -75,7 +75,7 @@ TEST(SagGridDesign, ReadDesignKeepsTheConventions) {
   const auto f = [](double x, double y) { return 0.01 * x - 0.02 * y + 1e-4 * x * x * y; };
   SagGrid g = GridOf(f, 20.0, 1.0);
   g.eye = "L";
-  const auto path = testing::ScratchDir() / "plane.sdf";
+  const auto path = lensqc::testing::ScratchDir() / "plane.sdf";
   WriteSagGrid(g, path, {.decimals = 9});
   // Row 0 of the file is +y: its first value is f(-10, +10).
   const SagGrid back = ReadSagGrid(path);

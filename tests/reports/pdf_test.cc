@@ -15,8 +15,6 @@
 namespace lensqc::reports {
 namespace {
 
-uint8_t Channel(int x, int y, int c) { return static_cast<uint8_t>((x * 7 + y * 13 + c * 101) % 256); }
-
 // The first image XObject's stream, inflated.
 std::vector<uint8_t> ImageStream(const std::string& pdf, size_t expected_bytes) {
   const size_t image = pdf.find("/Subtype /Image");
@@ -42,8 +40,8 @@ TEST(Pdf, ThePixelsComeBackFromTheImageStreamInEitherChannelOrder) {
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x)
       for (int c = 0; c < 3; ++c) {
-        rgb[(size_t(y) * w + x) * 3 + c] = Channel(x, y, c);
-        bgr[(size_t(y) * w + x) * 3 + 2 - c] = Channel(x, y, c);
+        rgb[(size_t(y) * w + x) * 3 + c] = testing::PatternByte(x, y, c);
+        bgr[(size_t(y) * w + x) * 3 + 2 - c] = testing::PatternByte(x, y, c);
       }
   const PdfInfo info{"lensqc check L-001 pass", "lensqc test"};
   const std::string a = EncodePdf(PixelRows{rgb.data(), w, h, size_t(w) * 3, ChannelOrder::kRgb},
