@@ -15,24 +15,29 @@ option(LENSQC_BUILD_BENCH "Build the benchmarks in bench/" ON)
 # AddressSanitizer and UndefinedBehaviorSanitizer on every target (CI's one build: scripts/test.sh).
 option(LENSQC_SANITIZE "Build with -fsanitize=address,undefined (no recovery from UB)" OFF)
 option(LENSQC_BUILD_FUZZERS "Link tests/fuzz with libFuzzer (clang, scripts/fuzz.sh)" OFF)
-# Precompiled CGAL headers (metrology/CMakeLists.txt): on for plain builds such as CI's fresh
-# clone, off by default under ccache, which would stop caching those files.
+# Precompiled third-party headers (metrology/CMakeLists.txt, lensqc_precompile_common_headers):
+# on for builds from scratch such as CI's fresh clone, off by default under ccache, which would
+# stop caching those files.
 if(CMAKE_CXX_COMPILER_LAUNCHER MATCHES "ccache")
   set(lensqc_pch_default OFF)
 else()
   set(lensqc_pch_default ON)
 endif()
-option(LENSQC_PRECOMPILED_HEADERS "Precompile the CGAL headers of lensqc_metrology" ${lensqc_pch_default})
+option(LENSQC_PRECOMPILED_HEADERS "Precompile the heavy third-party headers (CGAL, nlohmann/json, Eigen)" ${lensqc_pch_default})
 
 if(LENSQC_SANITIZE)
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
-                      -fno-sanitize-recover=undefined)
+  # The link option is global, so every program carries the sanitizer runtime; the compile
+  # options are applied per target by lensqc_target_options (cmake/LensqcTarget.cmake): all of
+  # lensqc's own code is instrumented, test and benchmark drivers are not.
+  set(LENSQC_SANITIZER_COMPILE_OPTIONS -fsanitize=address,undefined -fno-omit-frame-pointer
+                                       -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
-  # The sanitizers' instrumentation defeats GCC 12's flow analysis: it reports "may be used
-  # uninitialized" inside libstdc++ (std::function in <regex>) that a plain build does not. Such
-  # warnings stay visible, they just do not fail this build.
-  add_compile_options(-Wno-error=maybe-uninitialized)
 endif()
+# Test programs compiled as unity builds (each test program's sources in batches of eight, one
+# parse of GoogleTest, nlohmann/json and the module headers per batch): on for builds from
+# scratch such as CI's fresh clone, off by default under ccache, where a one-file change would
+# recompile its whole batch.
+option(LENSQC_UNITY_TESTS "Compile each test program's sources as unity batches" ${lensqc_pch_default})
 # Only the shared libraries a binary really calls are recorded as its dependencies: some Debian
 # -dev packages' link lists name many more, and each one costs start-up time in the loader.
 add_link_options(LINKER:--as-needed)

@@ -5,5 +5,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 jobs=$(nproc)
-cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DLENSQC_WERROR="${LENSQC_WERROR:-OFF}"
+# Ninja keeps every core busy (Make waits for each library); a tree configured earlier keeps its
+# generator.
+generator=()
+[ -e build/CMakeCache.txt ] || generator=(-G Ninja)
+cmake "${generator[@]}" -S . -B build -DCMAKE_BUILD_TYPE=Release -DLENSQC_WERROR="${LENSQC_WERROR:-OFF}"
 cmake --build build -j "$jobs"

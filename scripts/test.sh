@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # The whole test suite from a fresh Debian 12 checkout (what CI runs): install what is missing,
-# then one build checked three ways at once — every target (benchmarks included) compiled with
-# warnings as errors at -O2 and with AddressSanitizer and
-# UndefinedBehaviorSanitizer — and the whole CTest suite run under the sanitizers, the renderer's
-# tests included. One build instead of a plain and a sanitizer build keeps CI near 25 minutes on
-# 2 cores. scripts/build.sh is the plain build the other commands use; scripts/sanitize.sh builds
-# a separate -O1 sanitizer tree for a developer's quick look.
+# then one build checked three ways at once -- every target (benchmarks included) compiled with
+# warnings as errors at -O2, and all of lensqc's own code with AddressSanitizer and
+# UndefinedBehaviorSanitizer (test and benchmark drivers link the sanitizer runtime but are not
+# instrumented themselves: cmake/LensqcTarget.cmake) -- and the whole CTest suite run under the
+# sanitizers, the renderer's tests included. Ninja, unity-built test programs and precompiled
+# third-party headers keep it near 30 minutes on CI's 2 cores (README, "Sanitizers").
+# scripts/build.sh is the plain build the other commands use; scripts/sanitize.sh builds a
+# separate -O1 sanitizer tree for a developer's quick look.
 # LENSQC_SANITIZE=0 makes it a plain build (faster tests, no sanitizers).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,7 +27,11 @@ else
 fi
 # -O2, not Release's -O3: less inlining to compile under the sanitizers' instrumentation, and
 # the same arithmetic (ISO C++ mode contracts no floating-point expressions at either level).
-cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O2 -DNDEBUG" \
+# Ninja starts a target's compiles before the libraries it links are built, which keeps both cores
+# of a CI machine busy (Make waits for each library); a tree configured earlier keeps its generator.
+generator=()
+[ -e "$build/CMakeCache.txt" ] || generator=(-G Ninja)
+cmake "${generator[@]}" -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O2 -DNDEBUG" \
   -DLENSQC_WERROR=ON -DLENSQC_SANITIZE=$on
 cmake --build "$build" -j "$(nproc)"
 ctest --test-dir "$build" --output-on-failure -j "$(nproc)" --timeout 1200

@@ -3,4 +3,4 @@ add_executable(metrology_bench metrology_bench.cc)
 target_link_libraries(metrology_bench PRIVATE lensqc_metrology)
 # The analytic sphere fixture of the tests is header only.
 target_include_directories(metrology_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests)
-lensqc_target_options(metrology_bench)
+lensqc_target_options(metrology_bench DRIVER)

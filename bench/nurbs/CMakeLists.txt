@@ -1,3 +1,3 @@
 add_executable(nurbs_bench nurbs_bench.cc)
 target_link_libraries(nurbs_bench PRIVATE lensqc_nurbs)
-lensqc_target_options(nurbs_bench)
+lensqc_target_options(nurbs_bench DRIVER)

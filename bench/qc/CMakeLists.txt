@@ -1,3 +1,3 @@
 add_executable(check_bench check_bench.cc)
 target_link_libraries(check_bench PRIVATE lensqc_qc lensqc_render)
-lensqc_target_options(check_bench)
+lensqc_target_options(check_bench DRIVER)

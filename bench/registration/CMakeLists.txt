@@ -3,4 +3,4 @@
 add_executable(registration_bench registration_bench.cc)
 target_link_libraries(registration_bench PRIVATE lensqc_registration lensqc_render)
 target_include_directories(registration_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests)
-lensqc_target_options(registration_bench)
+lensqc_target_options(registration_bench DRIVER)

@@ -1,3 +1,3 @@
 add_executable(render_bench render_bench.cc)
 target_link_libraries(render_bench PRIVATE lensqc_render)
-lensqc_target_options(render_bench)
+lensqc_target_options(render_bench DRIVER)

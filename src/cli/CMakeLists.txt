@@ -16,6 +16,7 @@ target_link_libraries(lensqc_cli_commands
   PUBLIC lensqc_core lensqc_nurbs lensqc_metrology lensqc_reports lensqc_qc
          nlohmann_json::nlohmann_json)
 lensqc_target_options(lensqc_cli_commands)
+lensqc_precompile_common_headers(lensqc_cli_commands)
 
 add_executable(lensqc main.cc)
 target_link_libraries(lensqc PRIVATE lensqc_cli_commands)

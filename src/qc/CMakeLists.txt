@@ -28,3 +28,4 @@ target_link_libraries(lensqc_qc
          nlohmann_json::nlohmann_json
   PRIVATE lensqc_render OpenSSL::Crypto SQLite::SQLite3 PkgConfig::LIBPQ Threads::Threads)
 lensqc_target_options(lensqc_qc)
+lensqc_precompile_common_headers(lensqc_qc)
