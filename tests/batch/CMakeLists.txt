@@ -22,7 +22,7 @@ lensqc_add_test(watch_test SOURCES watch_test.cc
 # a burst of 50, bad files moved aside, SIGTERM finishing the lens in progress, a restart.
 add_test(NAME watch_cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/watch_cli_test.sh $<TARGET_FILE:lensqc>)
-set_tests_properties(watch_cli PROPERTIES TIMEOUT 1200)
+set_tests_properties(watch_cli PROPERTIES TIMEOUT 1200 COST 80)  # COST: tests/cli/CMakeLists.txt
 
 # Many stations, one history: two batches at once into one database, a station killed halfway and
 # restarted, skip by hashes across stations. SQLite on this machine, and a throwaway PostgreSQL

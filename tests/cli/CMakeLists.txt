@@ -2,17 +2,19 @@
 add_test(NAME cli_end_to_end
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
   WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
-set_tests_properties(cli_end_to_end PROPERTIES TIMEOUT 1200)
+# COST (about the seconds each takes under the sanitizers) makes a fresh tree's CTest, which has
+# no timings yet, start the long scripts first, so that they do not run alone at the end.
+set_tests_properties(cli_end_to_end PROPERTIES TIMEOUT 1200 COST 80)
 
 # Hostile input: empty, NaN, degenerate, random bytes, broken designs, unreadable and unwritable
 # paths, a full disk, unsafe lens ids; each a clear error, bounded in time, nothing half-written.
 add_test(NAME cli_hostile_input
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/hostile_input_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
   WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
-set_tests_properties(cli_hostile_input PROPERTIES TIMEOUT 1200)
+set_tests_properties(cli_hostile_input PROPERTIES TIMEOUT 1200 COST 400)
 
-# Determinism: same figures and verdict run to run, on one CPU, and for batch --jobs 1, 2, 3.
+# Determinism: same figures and verdict run to run, on one CPU, and for batch --jobs 1 and 2.
 add_test(NAME cli_determinism
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/determinism_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
   WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
-set_tests_properties(cli_determinism PROPERTIES TIMEOUT 1200)
+set_tests_properties(cli_determinism PROPERTIES TIMEOUT 1200 COST 200)

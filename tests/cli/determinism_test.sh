@@ -48,13 +48,15 @@ printf 'lens_id,design,measured\n' >"$tmp/manifest.csv"
 for s in pal toric asphere sphere pal-40k; do
   printf '%s,%s,%s\n' "$s" "$src/samples/$s/design.step" "$src/samples/$s/measured.xyz" >>"$tmp/manifest.csv"
 done
-for jobs in 1 2 3; do
+# One worker against two: a batch never runs more workers than the machine has cores (a 2-core CI
+# machine would run --jobs 3 as 2), so two workers is the split every machine can show.
+for jobs in 1 2; do
   "$lensqc" batch --quiet --manifest "$tmp/manifest.csv" --probe-radius 1 --index 1.53 \
     --jobs "$jobs" --out "$tmp/batch$jobs" >/dev/null 2>&1
   normalise_summary "$tmp/batch$jobs/summary.json" >"$tmp/summary$jobs"
 done
 grep -q '"verdict": "pass"' "$tmp/summary1" && ok "batch ran" || bad "batch did not run"
-for jobs in 2 3; do
+for jobs in 2; do
   same "batch summary, --jobs 1 and $jobs" "$tmp/summary1" "$tmp/summary$jobs"
   for s in pal toric asphere sphere pal-40k; do
     a=$(find "$tmp/batch1" -path "*$s/result.json" | head -1)

@@ -316,8 +316,7 @@ no_partial stale-then-error "$tmp/stale"
 signal_case() {
   local sig=$1 out=$tmp/signal-$1 pid i
   LENSQC_TEST_PAUSE_BEFORE_RENAME_MS=20000 env --default-signal=INT "$lensqc" check --quiet \
-    --design "$src/samples/pal-40k/design.step" --measured "$src/samples/pal-40k/measured.xyz" \
-    --probe-radius 1 --out "$out" >/dev/null 2>&1 &
+    --design "$design" --measured "$measured" --probe-radius 1 --out "$out" >/dev/null 2>&1 &
   pid=$!
   for ((i = 0; i < 1200; i++)); do  # up to 120 s for the check to reach its writes
     [ -e "$out/result.json" ] || ls -A "$out" 2>/dev/null | grep -q '^\.lensqc.tmp-.*result\.json$' && break

@@ -4,7 +4,7 @@
 set(trend_fixture ${CMAKE_CURRENT_BINARY_DIR}/trend_history)
 add_test(NAME trend_history
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/make_history.sh $<TARGET_FILE:lensqc> ${trend_fixture})
-set_tests_properties(trend_history PROPERTIES TIMEOUT 1200 FIXTURES_SETUP trend_history)
+set_tests_properties(trend_history PROPERTIES TIMEOUT 1200 COST 80 FIXTURES_SETUP trend_history)
 add_test(NAME trend_capability
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/capability_test.sh $<TARGET_FILE:lensqc> ${trend_fixture})
 add_test(NAME trend_chromium
