@@ -45,6 +45,13 @@ Rgb Interpolate(const std::array<std::array<double, 3>, N>& table, double t) {
 
 }  // namespace
 
+Rgb VerdictRgb(std::string_view verdict) {
+  if (verdict == "pass") return {0, 128, 64};
+  if (verdict == "fail") return {190, 30, 30};
+  if (verdict == "indeterminate") return {200, 130, 0};
+  return {90, 90, 90};
+}
+
 Rgb PaletteColor(Palette palette, double t) {
   return palette == Palette::kViridis ? Interpolate(kViridis, t) : Interpolate(kRdBu, t);
 }

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string_view>
 #include <vector>
 
 namespace lensqc::reports {
@@ -15,6 +16,10 @@ enum class Palette {
 struct Rgb {
   uint8_t r = 0, g = 0, b = 0;
 };
+
+// The one colour of a verdict wherever it is drawn (report header, placement and reference-point
+// tables): "pass" green, "fail" red, "indeterminate" amber, anything else ("error") grey.
+Rgb VerdictRgb(std::string_view verdict);
 
 // Colour at t in [0, 1] (clamped).
 Rgb PaletteColor(Palette palette, double t);

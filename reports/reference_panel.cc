@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "reports/colormap.h"
 #include "reports/draw_text.h"
 #include "reports/png.h"
 #include "core/errors.h"
@@ -20,10 +21,6 @@ const cv::Scalar kInk(30, 30, 30);
 const cv::Scalar kGrey(150, 150, 150);
 const cv::Scalar kLight(225, 225, 225);
 const cv::Scalar kWhite(255, 255, 255);
-// BGR. Verdict colours of the check's header: green, red, amber.
-const cv::Scalar kPass(60, 140, 40);
-const cv::Scalar kFail(40, 40, 200);
-const cv::Scalar kIndeterminate(0, 140, 220);
 // Sphere in blue, cylinder in orange (colour-blind safe pair).
 const cv::Scalar kSphere(180, 100, 30);
 const cv::Scalar kCylinder(20, 120, 230);
@@ -41,11 +38,11 @@ int TextWidth(const std::string& s, double scale = 0.45, int thickness = 1) {
   return LabelWidth(s, scale, thickness);
 }
 
+// A judged figure in its verdict's colour (reports/colormap.h), one not judged in ink.
 cv::Scalar VerdictColour(const std::string& verdict) {
-  if (verdict == "pass") return kPass;
-  if (verdict == "fail") return kFail;
-  if (verdict == "indeterminate") return kIndeterminate;
-  return kInk;
+  if (verdict != "pass" && verdict != "fail" && verdict != "indeterminate") return kInk;
+  const Rgb c = VerdictRgb(verdict);
+  return cv::Scalar(c.b, c.g, c.r);
 }
 
 std::string Figure(const JudgedFigure& f, int decimals) {

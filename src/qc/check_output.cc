@@ -198,16 +198,6 @@ nlohmann::json FullResultJson(const CheckResult& r) {
   return j;
 }
 
-reports::Rgb VerdictColour(Verdict v) {
-  switch (v) {
-    case Verdict::kPass: return {0, 128, 64};
-    case Verdict::kFail: return {190, 30, 30};
-    case Verdict::kIndeterminate: return {200, 130, 0};
-    case Verdict::kError: return {90, 90, 90};
-  }
-  return {90, 90, 90};
-}
-
 std::string Short(const std::string& hash) { return hash.substr(0, 12); }
 
 // The report's statistics panel: the deviation figures over the aperture, without outliers.
@@ -306,7 +296,7 @@ reports::Image RenderReport(const CheckResult& r) {
   reports::Page page;
   page.title = Str("lensqc check   ", r.lens_id, "   ", ToString(r.verdict));
   for (char& c : page.title) c = c == '\n' ? ' ' : c;
-  page.header_color = VerdictColour(r.verdict);
+  page.header_color = reports::VerdictRgb(ToString(r.verdict));
   page.header_lines = {
       Str(UtcNowIso(), "   lensqc ", LENSQC_VERSION, "   ", r.reason),
       Str("design ", r.options.design_path.filename().string(), " (face ", r.face_index,

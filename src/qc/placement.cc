@@ -147,16 +147,6 @@ double MagnitudeU(const Eigen::VectorXd& v, const Eigen::MatrixXd& c) {
   return std::sqrt(std::max(0.0, eig.eigenvalues().maxCoeff()));
 }
 
-reports::Rgb VerdictRgb(Verdict v) {
-  switch (v) {
-    case Verdict::kPass: return {0, 128, 64};
-    case Verdict::kFail: return {190, 30, 30};
-    case Verdict::kIndeterminate: return {200, 130, 0};
-    case Verdict::kError: return {90, 90, 90};
-  }
-  return {90, 90, 90};
-}
-
 nlohmann::json FigureJson(const PlacementFigure& f) { return Num(f.value); }
 
 void PutFigure(nlohmann::json& j, const std::string& name, const PlacementFigure& f) {
@@ -408,7 +398,7 @@ reports::PlacementPanelData PanelDataOf(const Placement& p) {
     if (const Criterion* c = criterion(name)) {
       r.limit = Fixed(c->limit, c->limit < 1 ? 2 : 1) + unit;
       r.verdict = c->note.empty() ? ToString(c->verdict) : "not judged";
-      r.colour = VerdictRgb(c->verdict);
+      r.colour = reports::VerdictRgb(ToString(c->verdict));
     }
     d.rows.push_back(r);
   };
