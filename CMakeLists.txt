@@ -12,7 +12,8 @@ endif()
 option(LENSQC_WERROR "Treat compiler warnings as errors (on in CI)" OFF)
 option(LENSQC_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(LENSQC_BUILD_BENCH "Build the benchmarks in bench/" ON)
-# AddressSanitizer and UndefinedBehaviorSanitizer on every target (CI's one build: scripts/test.sh).
+# AddressSanitizer and UndefinedBehaviorSanitizer on lensqc's own code, their runtime in every
+# program (CI's one build: scripts/test.sh).
 option(LENSQC_SANITIZE "Build with -fsanitize=address,undefined (no recovery from UB)" OFF)
 option(LENSQC_BUILD_FUZZERS "Link tests/fuzz with libFuzzer (clang, scripts/fuzz.sh)" OFF)
 # Precompiled third-party headers (metrology/CMakeLists.txt, lensqc_precompile_common_headers):
