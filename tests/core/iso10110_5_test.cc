@@ -34,7 +34,7 @@ double Rms(const std::vector<double>& v) {
 }
 
 TEST(Iso10110, PurePowerIsSagittaErrorOnly) {
-  const auto p = testing::DiskRaster();
+  const auto p = testing::DiskRaster(1.0, kRadiusMm);
   const double power = -1.7;  // µm at the edge relative to the centre, plus a piston and a tilt
   const auto d = UnitValues(
       p, [&](double x, double y) { return 0.3 + 0.2 * x - 0.4 * y + power * (x * x + y * y); });
@@ -45,14 +45,15 @@ TEST(Iso10110, PurePowerIsSagittaErrorOnly) {
   EXPECT_LT(f.rms_irregularity_um, 1e-12);
   EXPECT_LT(f.rms_asymmetric_um, 1e-12);
   // After piston and tilt, the power term about its mean (a symmetric raster: no tilt in it).
-  EXPECT_NEAR(f.rms_total_um,
-              RmsAboutMean(UnitValues(p, [&](double x, double y) { return power * (x * x + y * y); })),
-              1e-12);
+  EXPECT_NEAR(
+      f.rms_total_um,
+      RmsAboutMean(UnitValues(p, [&](double x, double y) { return power * (x * x + y * y); })),
+      1e-12);
   EXPECT_EQ(f.count, 2821u);
 }
 
 TEST(Iso10110, PureAstigmatismIsNonRotationalIrregularity) {
-  const auto p = testing::DiskRaster();
+  const auto p = testing::DiskRaster(1.0, kRadiusMm);
   const double a = 0.9;
   const auto d = UnitValues(p, [&](double x, double y) { return a * (x * x - y * y); });
   const Iso10110Figures f = ComputeIso10110Figures(p, d, {.radius_mm = kRadiusMm});
@@ -66,7 +67,7 @@ TEST(Iso10110, PureAstigmatismIsNonRotationalIrregularity) {
 }
 
 TEST(Iso10110, PureSphericalIsRotationalIrregularity) {
-  const auto p = testing::DiskRaster();
+  const auto p = testing::DiskRaster(1.0, kRadiusMm);
   const double s = 0.25;  // Z12 coefficient, µm
   const auto d = UnitValues(p, [&](double x, double y) {
     const double r2 = x * x + y * y;
@@ -84,7 +85,7 @@ TEST(Iso10110, PureSphericalIsRotationalIrregularity) {
 }
 
 TEST(Iso10110, SumsSeparate) {
-  const auto p = testing::DiskRaster();
+  const auto p = testing::DiskRaster(1.0, kRadiusMm);
   const double power = 1.0, a = 0.5, s = 0.2;
   const auto astig = UnitValues(p, [&](double x, double y) { return a * 2 * x * y; });
   const auto d = UnitValues(p, [&](double x, double y) {
@@ -112,7 +113,8 @@ TEST(Iso10110, NotationRoundsUp) {
 TEST(Iso10110, BadInputIsRefused) {
   EXPECT_THROW(ComputeIso10110Figures({Vec2(0, 0)}, {1.0, 2.0}), InvalidInputError);
   EXPECT_THROW(ComputeIso10110Figures({Vec2(0, 0), Vec2(1, 0)}, {1.0, 2.0}), InvalidInputError);
-  EXPECT_THROW(ComputeIso10110Figures(testing::DiskRaster(), std::vector<double>(2821), {.radial_order = 3}),
+  EXPECT_THROW(ComputeIso10110Figures(testing::DiskRaster(1.0, kRadiusMm),
+                                      std::vector<double>(2821), {.radial_order = 3}),
                InvalidInputError);
 }
 

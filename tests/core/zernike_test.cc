@@ -98,7 +98,7 @@ void ExpectOnly(const ZernikeFit& fit, int j, double expected, double tol_j, dou
 
 TEST(Zernike, AstigmatismGivesC5OfASqrt6) {
   const double a = 2.5;  // µm at the aperture edge
-  const auto p = testing::DiskRaster();
+  const auto p = testing::DiskRaster(1.0, kR);
   EXPECT_EQ(p.size(), 2821u);
   const auto d = Values(p, [&](double x, double y) { return a * (x * x - y * y) / (kR * kR); });
   const ZernikeFit fit = FitZernike(p, d, {.order = 8, .radius_mm = kR});
@@ -119,7 +119,7 @@ TEST(Zernike, AstigmatismGivesC5OfASqrt6) {
 // so the 0.01 um for c5 is five standard errors.
 TEST(Zernike, AstigmatismWithNoiseStaysWithinTheNoiseBound) {
   const double a = 2.5, sigma = 0.1;
-  const auto p = testing::DiskRaster();
+  const auto p = testing::DiskRaster(1.0, kR);
   std::mt19937_64 rng = testing::Rng(15);
   std::normal_distribution<double> noise(0.0, sigma);
   const auto d =
@@ -143,7 +143,7 @@ TEST(Zernike, AstigmatismWithNoiseStaysWithinTheNoiseBound) {
 }
 
 TEST(Zernike, DefocusAndComa) {
-  const auto p = testing::DiskRaster();
+  const auto p = testing::DiskRaster(1.0, kR);
   const double dz = 1.2;  // µm: defocus rho^2 form = c0 + c4 Z4
   const auto d = Values(p, [&](double x, double y) { return dz * (x * x + y * y) / (kR * kR); });
   const ZernikeFit f = FitZernike(p, d, {.order = 8, .radius_mm = kR});
@@ -171,13 +171,14 @@ TEST(Zernike, PointsBeyondTheRadiusAreExcludedAndCounted) {
   EXPECT_EQ(f.excluded_outside_radius, p.size() - 2821u);
   EXPECT_NEAR(f.Coefficient(2), kR / 2, 1e-9);  // x = (R / 2) Z2
   // Radius 0: the largest point radius.
-  const ZernikeFit g = FitZernike(testing::DiskRaster(), Values(testing::DiskRaster(), [](double x, double) { return x; }),
-                                  {.order = 4, .radius_mm = 0.0});
+  const auto q = testing::DiskRaster(1.0, kR);
+  const ZernikeFit g =
+      FitZernike(q, Values(q, [](double x, double) { return x; }), {.order = 4, .radius_mm = 0.0});
   EXPECT_DOUBLE_EQ(g.radius_mm, 30.0);
 }
 
 TEST(Zernike, BadInputIsRefused) {
-  const auto p = testing::DiskRaster(5.0);
+  const auto p = testing::DiskRaster(5.0, kR);
   EXPECT_THROW(FitZernike(p, std::vector<double>(p.size() - 1), {}), InvalidInputError);
   EXPECT_THROW(FitZernike({Vec2(0, 0), Vec2(1, 0)}, {0.0, 1.0}, {.order = 2, .radius_mm = 1}),
                InvalidInputError);
@@ -204,7 +205,7 @@ TEST(Zernike, EqualsAnIndependentFitOfDeviationsCsv) {
     std::mt19937_64 rng = testing::Rng(7);
     std::normal_distribution<double> noise(0.0, 0.2);
     int i = 0;
-    for (const Vec2& q : testing::DiskRaster()) {
+    for (const Vec2& q : testing::DiskRaster(1.0, kR)) {
       const double x = q.x(), y = q.y(), rho2 = (x * x + y * y) / (kR * kR);
       const double d = 0.4 + 0.3 * x / kR + 1.5 * (x * x - y * y) / (kR * kR) + 0.8 * rho2 +
                        0.6 * rho2 * rho2 + 0.2 * x * y * y / (kR * kR * kR) + noise(rng);

@@ -19,7 +19,8 @@ TEST(Png, RgbRowsComeBackExactly) {
   std::vector<uint8_t> rgb(static_cast<size_t>(w) * h * 3);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x)
-      for (int c = 0; c < 3; ++c) rgb[(static_cast<size_t>(y) * w + x) * 3 + c] = testing::PatternByte(x, y, c);
+      for (int c = 0; c < 3; ++c)
+        rgb[(static_cast<size_t>(y) * w + x) * 3 + c] = testing::PatternByte(x, y, c);
   const auto path = testing::ScratchDir() / "rgb.png";
   WritePngFile(PixelRows{rgb.data(), w, h, static_cast<size_t>(w) * 3, ChannelOrder::kRgb}, path);
   const PngImage back = ReadPngFile(path);
@@ -34,7 +35,8 @@ TEST(Png, BgrRegionOfALargerImageIsWrittenAsRgb) {
   std::vector<uint8_t> bgr(static_cast<size_t>(stride) * full_h, 0);
   for (int y = 0; y < full_h; ++y)
     for (int x = 0; x < full_w; ++x)
-      for (int c = 0; c < 3; ++c) bgr[static_cast<size_t>(y) * stride + x * 3 + (2 - c)] = testing::PatternByte(x, y, c);
+      for (int c = 0; c < 3; ++c)
+        bgr[static_cast<size_t>(y) * stride + x * 3 + (2 - c)] = testing::PatternByte(x, y, c);
   const uint8_t* origin = bgr.data() + 3 * stride + 5 * 3;
   const std::string bytes =
       EncodePng(PixelRows{origin, 10, 6, static_cast<size_t>(stride), ChannelOrder::kBgr}, "window");
@@ -46,7 +48,8 @@ TEST(Png, BgrRegionOfALargerImageIsWrittenAsRgb) {
   ASSERT_EQ(back.height, 6);
   for (int y = 0; y < 6; ++y)
     for (int x = 0; x < 10; ++x)
-      for (int c = 0; c < 3; ++c) ASSERT_EQ(back.At(x, y)[c], testing::PatternByte(x + 5, y + 3, c)) << x << "," << y;
+      for (int c = 0; c < 3; ++c)
+        ASSERT_EQ(back.At(x, y)[c], testing::PatternByte(x + 5, y + 3, c)) << x << "," << y;
 }
 
 TEST(Png, InconsistentRowsAreRefused) {

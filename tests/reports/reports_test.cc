@@ -60,9 +60,9 @@ TEST(Colormap, OneColourPerVerdictAndGreyForAnythingElse) {
   auto same = [](Rgb a, Rgb b) { return a.r == b.r && a.g == b.g && a.b == b.b; };
   const Rgb pass = VerdictRgb("pass"), fail = VerdictRgb("fail");
   const Rgb indeterminate = VerdictRgb("indeterminate"), error = VerdictRgb("error");
-  EXPECT_GT(pass.g, pass.r);  // green
-  EXPECT_GT(fail.r, fail.g);  // red
-  EXPECT_GT(indeterminate.r, indeterminate.b);  // amber
+  EXPECT_GT(pass.g, pass.r);                              // green
+  EXPECT_GT(fail.r, fail.g);                              // red
+  EXPECT_GT(indeterminate.r, indeterminate.b);            // amber
   EXPECT_TRUE(error.r == error.g && error.g == error.b);  // grey
   EXPECT_TRUE(same(VerdictRgb(""), error));
   EXPECT_FALSE(same(pass, fail) || same(pass, indeterminate) || same(fail, indeterminate));
