@@ -15,12 +15,6 @@ find_package(CGAL 5.5 REQUIRED)
 # lensqc process for nothing.
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc)
 find_package(PNG REQUIRED)
-# libharu (Debian libhpdf-dev, no pkg-config file): the one-page PDF of a check's report.
-find_path(HPDF_INCLUDE_DIR hpdf.h REQUIRED)
-find_library(HPDF_LIBRARY hpdf REQUIRED)
-add_library(Hpdf::Hpdf UNKNOWN IMPORTED)
-set_target_properties(Hpdf::Hpdf PROPERTIES IMPORTED_LOCATION "${HPDF_LIBRARY}"
-                      INTERFACE_INCLUDE_DIRECTORIES "${HPDF_INCLUDE_DIR}")
 find_package(NLopt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(SQLite3 REQUIRED)

@@ -1,11 +1,9 @@
 #include "reports/pdf.h"
 
-#include <hpdf.h>
-
 #include <algorithm>
-#include <cstring>
-#include <memory>
-#include <type_traits>
+#include <charconv>
+#include <cstdint>
+#include <string_view>
 #include <vector>
 
 #include "core/atomic_file.h"
@@ -15,90 +13,120 @@
 namespace lensqc::reports {
 namespace {
 
-// libharu reports errors through a callback; the first one is kept and turned into an IoError.
-struct HpdfError {
-  HPDF_STATUS code = HPDF_OK;
-  HPDF_STATUS detail = 0;
+// A PDF literal string in PDFDocEncoding: printable ASCII kept, the rest replaced by '?', and the
+// three characters the syntax gives a meaning ('(', ')', '\') escaped.
+std::string PdfString(const std::string& text) {
+  std::string out = "(";
+  for (unsigned char c : text) {
+    if (c == '(' || c == ')' || c == '\\') out += '\\';
+    out += c >= 0x20 && c < 0x7f ? static_cast<char>(c) : '?';
+  }
+  return out + ")";
+}
+
+// A number as PDF writes it: fixed, two decimals, '.' whatever the locale.
+std::string PdfNumber(double v) {
+  char buf[32];
+  const auto end = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::fixed, 2).ptr;
+  return std::string(buf, end);
+}
+
+uint32_t BigEndian32(std::string_view bytes, size_t at) {
+  return static_cast<uint32_t>(static_cast<unsigned char>(bytes[at])) << 24 |
+         static_cast<uint32_t>(static_cast<unsigned char>(bytes[at + 1])) << 16 |
+         static_cast<uint32_t>(static_cast<unsigned char>(bytes[at + 2])) << 8 |
+         static_cast<uint32_t>(static_cast<unsigned char>(bytes[at + 3]));
+}
+
+// What the PDF needs of a PNG: its size and its IDAT chunks' data, which together are one zlib
+// stream of filtered rows, exactly what PDF's FlateDecode with PNG predictors reads.
+struct PngStream {
+  uint32_t width = 0, height = 0;
+  std::string zlib;
 };
 
-void OnHpdfError(HPDF_STATUS code, HPDF_STATUS detail, void* user) {
-  auto* error = static_cast<HpdfError*>(user);
-  if (error->code == HPDF_OK) *error = {code, detail};
+PngStream ParsePng(std::string_view png, const std::string& what) {
+  auto bad = [&](const std::string& why) {
+    return InvalidInputError(what + ": the page image is not a PNG lensqc wrote: " + why);
+  };
+  static constexpr std::string_view kSignature("\x89PNG\r\n\x1a\n", 8);
+  if (png.substr(0, 8) != kSignature) throw bad("no PNG signature");
+  PngStream s;
+  bool header = false, end = false;
+  for (size_t at = 8; !end;) {
+    if (at + 12 > png.size()) throw bad("truncated chunk");
+    const uint32_t length = BigEndian32(png, at);
+    const std::string_view type = png.substr(at + 4, 4);
+    if (length > png.size() - at - 12) throw bad("truncated chunk");
+    const std::string_view data = png.substr(at + 8, length);
+    if (type == "IHDR") {
+      // 8-bit RGB, deflate, adaptive filtering, not interlaced: what EncodePng writes.
+      if (length != 13 || data[8] != 8 || data[9] != 2 || data[10] != 0 || data[11] != 0 ||
+          data[12] != 0)
+        throw bad("not 8-bit RGB, non-interlaced");
+      s.width = BigEndian32(data, 0);
+      s.height = BigEndian32(data, 4);
+      header = true;
+    } else if (type == "IDAT") {
+      s.zlib.append(data);
+    } else if (type == "IEND") {
+      end = true;
+    }
+    at += 12 + length;
+  }
+  if (!header || s.zlib.empty() || s.width == 0 || s.height == 0) throw bad("no image data");
+  return s;
 }
-
-// PDF text strings here are PDFDocEncoding: keep printable ASCII, replace the rest.
-std::string PdfText(const std::string& text) {
-  std::string out;
-  for (unsigned char c : text) out += c >= 0x20 && c < 0x7f ? static_cast<char>(c) : '?';
-  return out;
-}
-
-using Document = std::unique_ptr<std::remove_pointer_t<HPDF_Doc>, decltype(&HPDF_Free)>;
 
 }  // namespace
+
+std::string EncodePdfOfPng(std::string_view png, const PdfInfo& info, const std::string& what) {
+  const PngStream image = ParsePng(png, what);
+  // A4 in points; a 1 cm margin; the image scaled to fit, its aspect kept.
+  const double w = image.width, h = image.height;
+  const bool landscape = w > h;
+  const double page_w = landscape ? 841.89 : 595.28, page_h = landscape ? 595.28 : 841.89;
+  const double margin = 28.35;
+  const double scale = std::min((page_w - 2 * margin) / w, (page_h - 2 * margin) / h);
+  const double draw_w = scale * w, draw_h = scale * h;
+  const std::string content = Str("q ", PdfNumber(draw_w), " 0 0 ", PdfNumber(draw_h), " ",
+                                  PdfNumber((page_w - draw_w) / 2), " ",
+                                  PdfNumber((page_h - draw_h) / 2), " cm /Im1 Do Q\n");
+  std::string pdf = "%PDF-1.4\n%\xe2\xe3\xcf\xd3\n";
+  std::vector<size_t> offsets;
+  auto object = [&](const std::string& body) {
+    offsets.push_back(pdf.size());
+    pdf += Str(offsets.size(), " 0 obj\n", body, "\nendobj\n");
+  };
+  object("<< /Type /Catalog /Pages 2 0 R >>");
+  object("<< /Type /Pages /Kids [ 3 0 R ] /Count 1 >>");
+  object(Str("<< /Type /Page /Parent 2 0 R /MediaBox [ 0 0 ", PdfNumber(page_w), " ",
+             PdfNumber(page_h),
+             " ] /Resources << /XObject << /Im1 4 0 R >> >> /Contents 5 0 R >>"));
+  object(Str("<< /Type /XObject /Subtype /Image /Width ", image.width, " /Height ", image.height,
+             " /ColorSpace /DeviceRGB /BitsPerComponent 8 /Filter /FlateDecode /DecodeParms",
+             " << /Predictor 15 /Colors 3 /BitsPerComponent 8 /Columns ", image.width,
+             " >> /Length ", image.zlib.size(), " >>\nstream\n", image.zlib, "\nendstream"));
+  object(Str("<< /Length ", content.size(), " >>\nstream\n", content, "endstream"));
+  object(Str("<< /Title ", PdfString(info.title), " /Creator ", PdfString(info.creator),
+             " /Producer (lensqc) >>"));
+  const size_t xref = pdf.size();
+  pdf += Str("xref\n0 ", offsets.size() + 1, "\n0000000000 65535 f \n");
+  for (size_t offset : offsets) {
+    std::string digits = std::to_string(offset);
+    pdf += std::string(10 - std::min<size_t>(10, digits.size()), '0') + digits + " 00000 n \n";
+  }
+  pdf += Str("trailer\n<< /Size ", offsets.size() + 1, " /Root 1 0 R /Info ", offsets.size(),
+             " 0 R >>\nstartxref\n", xref, "\n%%EOF\n");
+  return pdf;
+}
 
 std::string EncodePdf(const PixelRows& rows, const PdfInfo& info, const std::string& what) {
   if (!rows.data || rows.width <= 0 || rows.height <= 0 ||
       rows.stride_bytes < 3 * static_cast<size_t>(rows.width))
     throw InvalidInputError(Str(what, ": no image to write as PDF (", rows.width, " x ",
                                 rows.height, " px, ", rows.stride_bytes, " bytes a row)"));
-  // Packed RGB rows, as libharu's raw image wants them.
-  const size_t w = static_cast<size_t>(rows.width), h = static_cast<size_t>(rows.height);
-  std::vector<HPDF_BYTE> rgb(3 * w * h);
-  for (size_t y = 0; y < h; ++y) {
-    const uint8_t* in = rows.data + y * rows.stride_bytes;
-    HPDF_BYTE* out = rgb.data() + 3 * w * y;
-    if (rows.order == ChannelOrder::kRgb) {
-      std::memcpy(out, in, 3 * w);
-    } else {
-      for (size_t x = 0; x < w; ++x) {
-        out[3 * x] = in[3 * x + 2];
-        out[3 * x + 1] = in[3 * x + 1];
-        out[3 * x + 2] = in[3 * x];
-      }
-    }
-  }
-  HpdfError error;
-  const Document pdf(HPDF_New(OnHpdfError, &error), &HPDF_Free);
-  if (!pdf) throw IoError(what + ": libharu could not start a PDF document");
-  HPDF_SetCompressionMode(pdf.get(), HPDF_COMP_ALL);
-  HPDF_SetInfoAttr(pdf.get(), HPDF_INFO_TITLE, PdfText(info.title).c_str());
-  HPDF_SetInfoAttr(pdf.get(), HPDF_INFO_CREATOR, PdfText(info.creator).c_str());
-  HPDF_Page page = HPDF_AddPage(pdf.get());
-  // A4 in points; a 1 cm margin; the image scaled to fit, its aspect kept.
-  const bool landscape = w > h;
-  const double page_w = landscape ? 841.89 : 595.28, page_h = landscape ? 595.28 : 841.89;
-  const double margin = 28.35;
-  const double scale = std::min((page_w - 2 * margin) / double(w), (page_h - 2 * margin) / double(h));
-  const double draw_w = scale * double(w), draw_h = scale * double(h);
-  HPDF_STATUS status = HPDF_OK;
-  if (page) {
-    HPDF_Page_SetWidth(page, static_cast<HPDF_REAL>(page_w));
-    HPDF_Page_SetHeight(page, static_cast<HPDF_REAL>(page_h));
-    HPDF_Image image = HPDF_LoadRawImageFromMem(pdf.get(), rgb.data(), static_cast<HPDF_UINT>(w),
-                                                static_cast<HPDF_UINT>(h), HPDF_CS_DEVICE_RGB, 8);
-    if (image)
-      status = HPDF_Page_DrawImage(page, image, static_cast<HPDF_REAL>((page_w - draw_w) / 2),
-                                   static_cast<HPDF_REAL>((page_h - draw_h) / 2),
-                                   static_cast<HPDF_REAL>(draw_w), static_cast<HPDF_REAL>(draw_h));
-  }
-  if (error.code == HPDF_OK && status == HPDF_OK) HPDF_SaveToStream(pdf.get());
-  std::string bytes;
-  if (error.code == HPDF_OK) {
-    HPDF_UINT32 size = HPDF_GetStreamSize(pdf.get());
-    bytes.resize(size);
-    HPDF_ResetStream(pdf.get());
-    HPDF_UINT32 read = size;
-    const HPDF_STATUS r = HPDF_ReadFromStream(pdf.get(), reinterpret_cast<HPDF_BYTE*>(bytes.data()), &read);
-    // The stream's end is reported as HPDF_STREAM_EOF together with the last bytes.
-    if (r != HPDF_OK && r != HPDF_STREAM_EOF) error = {r, 0};
-    if (error.code == HPDF_STREAM_EOF) error = {};
-    bytes.resize(read);
-  }
-  if (error.code != HPDF_OK || bytes.rfind("%PDF-", 0) != 0)
-    throw IoError(Str(what, ": libharu could not write the PDF (error 0x", std::hex, error.code,
-                      ", detail ", std::dec, error.detail, ")"));
-  return bytes;
+  return EncodePdfOfPng(EncodePng(rows, what), info, what);
 }
 
 void WritePdfFile(const PixelRows& rows, const PdfInfo& info, const std::filesystem::path& path) {

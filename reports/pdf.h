@@ -1,11 +1,15 @@
 // One-page PDF files of a rendered page, for a lab that files its reports as PDF: the page's
-// pixels as one Flate-compressed image, centred on an A4 page (landscape when the image is wider
-// than tall), written through libharu (Debian libhpdf), whose only dependencies are zlib and
-// libpng. The PDF is drawn by the same code as the PNG, so the two never disagree.
+// pixels as one image centred on an A4 page (landscape when the image is wider than tall). The
+// image is the page's PNG itself: its IDAT data are one zlib stream of PNG-filtered rows, which a
+// PDF image reads as /FlateDecode with /Predictor 15, so the PDF costs no second compression
+// (libharu, used before, deflated the raw pixels again at zlib's default level: 0.12-0.20 s a
+// report page on the station's latency path) and its pixels are the PNG's, bit for bit. The file
+// is the few objects of a one-image page (PDF 1.4, ISO 32000-1 7.4.4.4 for the predictor).
 #pragma once
 
 #include <filesystem>
 #include <string>
+#include <string_view>
 
 #include "reports/png.h"  // PixelRows
 
@@ -16,8 +20,12 @@ struct PdfInfo {
   std::string creator;  // the program ("lensqc 0.1.0")
 };
 
-// The PDF file's bytes. Throws InvalidInputError (naming `what`) for rows of inconsistent size,
-// IoError if libharu fails.
+// The PDF file's bytes around a PNG that EncodePng wrote (8-bit RGB, not interlaced). Throws
+// InvalidInputError (naming `what`) for anything else.
+std::string EncodePdfOfPng(std::string_view png, const PdfInfo& info, const std::string& what);
+
+// EncodePng, then EncodePdfOfPng. Throws InvalidInputError (naming `what`) for rows of
+// inconsistent size, IoError if libpng fails.
 std::string EncodePdf(const PixelRows& rows, const PdfInfo& info, const std::string& what);
 
 // EncodePdf, then written atomically to `path`.

@@ -12,7 +12,6 @@ packages=(
   nlohmann-json3-dev libnanoflann-dev libsqlite3-dev libssl-dev
   libpq-dev  # the history in a PostgreSQL database (--db postgresql://...)
   libpng-dev  # report PNGs (OpenCV draws them; its imgcodecs is not linked)
-  libhpdf-dev  # the report as a one-page PDF (libharu)
   # Headless OpenGL: libepoxy over EGL; Mesa's llvmpipe where there is no GPU.
   libepoxy-dev libegl-dev libegl-mesa0 libgl1-mesa-dri
   libgtest-dev googletest
@@ -20,6 +19,7 @@ packages=(
   python3  # the independent capability computation of tests/trend
   postgresql-15  # a throwaway server for the many-stations test (tests/batch/stations_test.sh)
   sqlite3  # the same test counts the rows of an SQLite history
+  poppler-utils  # pdfimages reads report.pdf's image back independently of lensqc (tests/cli)
 )
 
 missing=()

@@ -1,11 +1,14 @@
-// The report as a one-page PDF through libharu: a known pattern's pixels come back exactly from
-// the PDF's image stream (inflated with zlib, independently of libharu), the page is A4 in the
-// image's orientation, the title is in the document information, and bad images are refused.
+// The report as a one-page PDF around its PNG's image data: a known pattern's pixels come back
+// exactly from the PDF's image stream (inflated with zlib and un-predicted here, independently of
+// the writer, and extracted by poppler's pdfimages where it is installed), the page is A4 in the
+// image's orientation, the title is in the document information, the cross-reference table points
+// at every object, and bad images are refused naming the file.
 #include "reports/pdf.h"
 
 #include <gtest/gtest.h>
 #include <zlib.h>
 
+#include <cstdlib>
 #include <fstream>
 #include <sstream>
 
@@ -15,23 +18,72 @@
 namespace lensqc::reports {
 namespace {
 
-// The first image XObject's stream, inflated.
-std::vector<uint8_t> ImageStream(const std::string& pdf, size_t expected_bytes) {
+// Undoes the PNG row filters (RFC 2083 6) of 3-byte pixels: `filtered` holds `h` rows of a
+// filter-type byte and 3 * w bytes.
+std::vector<uint8_t> Unfilter(const std::vector<uint8_t>& filtered, size_t w, size_t h) {
+  const size_t row = 3 * w;
+  std::vector<uint8_t> out(row * h);
+  for (size_t y = 0; y < h; ++y) {
+    const uint8_t type = filtered[y * (row + 1)];
+    const uint8_t* in = &filtered[y * (row + 1) + 1];
+    uint8_t* o = &out[y * row];
+    for (size_t i = 0; i < row; ++i) {
+      const int a = i >= 3 ? o[i - 3] : 0, b = y ? o[i - row] : 0;
+      const int c = i >= 3 && y ? o[i - row - 3] : 0;
+      int pred = 0;
+      if (type == 1) pred = a;
+      if (type == 2) pred = b;
+      if (type == 3) pred = (a + b) / 2;
+      if (type == 4) {
+        const int p = a + b - c, pa = std::abs(p - a), pb = std::abs(p - b), pc = std::abs(p - c);
+        pred = pa <= pb && pa <= pc ? a : pb <= pc ? b : c;
+      }
+      o[i] = static_cast<uint8_t>(in[i] + pred);
+    }
+  }
+  return out;
+}
+
+// The first image XObject's stream, inflated and un-predicted (/Predictor 15: PNG rows).
+std::vector<uint8_t> ImageStream(const std::string& pdf, size_t w, size_t h) {
   const size_t image = pdf.find("/Subtype /Image");
   EXPECT_NE(image, std::string::npos);
+  EXPECT_NE(pdf.find("/Predictor 15", image), std::string::npos);
   size_t begin = pdf.find("stream", image);
   EXPECT_NE(begin, std::string::npos);
   begin += 6;
   if (pdf[begin] == '\r') ++begin;
   if (pdf[begin] == '\n') ++begin;
   const size_t end = pdf.find("endstream", begin);
+  const size_t expected_bytes = h * (3 * w + 1);
   std::vector<uint8_t> out(expected_bytes);
   uLongf size = expected_bytes;
   const int status = uncompress(out.data(), &size,
                                 reinterpret_cast<const Bytef*>(pdf.data() + begin), end - begin);
   EXPECT_EQ(status, Z_OK);
   EXPECT_EQ(size, expected_bytes);
-  return out;
+  return Unfilter(out, w, h);
+}
+
+// Every object the cross-reference table names starts where it says ("N 0 obj").
+void ExpectCrossReferencesPointAtTheirObjects(const std::string& pdf) {
+  const size_t startxref = pdf.rfind("startxref\n");
+  ASSERT_NE(startxref, std::string::npos);
+  const size_t xref = std::stoul(pdf.substr(startxref + 10));
+  ASSERT_EQ(pdf.compare(xref, 5, "xref\n"), 0);
+  std::istringstream table(pdf.substr(xref + 5));
+  size_t first = 0, count = 0;
+  table >> first >> count;
+  ASSERT_GE(count, 6u);
+  for (size_t k = 0; k < count; ++k) {
+    std::string offset, generation, kind;
+    table >> offset >> generation >> kind;
+    ASSERT_EQ(offset.size(), 10u);
+    if (k == 0) continue;
+    EXPECT_EQ(kind, "n");
+    EXPECT_EQ(pdf.substr(std::stoul(offset), std::to_string(k).size() + 6),
+              std::to_string(k) + " 0 obj");
+  }
 }
 
 TEST(Pdf, ThePixelsComeBackFromTheImageStreamInEitherChannelOrder) {
@@ -54,23 +106,60 @@ TEST(Pdf, ThePixelsComeBackFromTheImageStreamInEitherChannelOrder) {
   EXPECT_NE(a.find("/Width 37"), std::string::npos);
   EXPECT_NE(a.find("/Height 23"), std::string::npos);
   EXPECT_NE(a.find("/MediaBox [ 0 0 841.89"), std::string::npos);  // wider than tall: landscape
-  EXPECT_EQ(ImageStream(a, rgb.size()), rgb);
-  EXPECT_EQ(ImageStream(b, rgb.size()), rgb);
+  EXPECT_EQ(ImageStream(a, w, h), rgb);
+  EXPECT_EQ(ImageStream(b, w, h), rgb);
+  ExpectCrossReferencesPointAtTheirObjects(a);
 }
 
 TEST(Pdf, ATallPageIsPortraitAndTheFileIsWrittenWhole) {
   const int w = 10, h = 30;
   std::vector<uint8_t> rgb(size_t(w) * h * 3, 200);
   const auto path = testing::ScratchDir() / "page.pdf";
-  WritePdfFile(PixelRows{rgb.data(), w, h, size_t(w) * 3, ChannelOrder::kRgb}, {"t\x01\xc3\xa9", "c"},
-               path);
+  WritePdfFile(PixelRows{rgb.data(), w, h, size_t(w) * 3, ChannelOrder::kRgb},
+               {"t\x01\xc3\xa9 (a\\b)", "c"}, path);
   std::ifstream in(path, std::ios::binary);
   std::stringstream bytes;
   bytes << in.rdbuf();
   const std::string pdf = bytes.str();
   EXPECT_NE(pdf.find("/MediaBox [ 0 0 595.28"), std::string::npos);
-  EXPECT_NE(pdf.find("(t?" "?" "?)"), std::string::npos);  // only printable ASCII in the title
-  EXPECT_EQ(ImageStream(pdf, rgb.size()), rgb);
+  // Only printable ASCII in the title, and the string syntax's own characters escaped.
+  EXPECT_NE(pdf.find("(t?" "?" "? \\(a\\\\b\\))"), std::string::npos);
+  EXPECT_EQ(ImageStream(pdf, w, h), rgb);
+  ExpectCrossReferencesPointAtTheirObjects(pdf);
+}
+
+// poppler's pdfimages, an independent reader, extracts the page image bit for bit.
+TEST(Pdf, PopplerExtractsThePixelsExactly) {
+  if (std::system("command -v pdfimages > /dev/null 2>&1") != 0)
+    GTEST_SKIP() << "pdfimages (Debian poppler-utils, installed by scripts/install-deps.sh) absent";
+  const int w = 53, h = 41;
+  std::vector<uint8_t> rgb(size_t(w) * h * 3);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      for (int c = 0; c < 3; ++c) rgb[(size_t(y) * w + x) * 3 + c] = testing::PatternByte(x, y, c);
+  const auto dir = testing::ScratchDir();
+  WritePdfFile(PixelRows{rgb.data(), w, h, size_t(w) * 3, ChannelOrder::kRgb}, {"p", "c"},
+               dir / "p.pdf");
+  const std::string command = "pdfimages -png '" + (dir / "p.pdf").string() + "' '" +
+                              (dir / "img").string() + "'";
+  ASSERT_EQ(std::system(command.c_str()), 0) << command;
+  const PngImage back = ReadPngFile(dir / "img-000.png");
+  ASSERT_EQ(back.width, w);
+  ASSERT_EQ(back.height, h);
+  EXPECT_EQ(back.rgb, rgb);
+}
+
+TEST(Pdf, APngOfAnotherKindIsRefusedNamingTheFile) {
+  EXPECT_THROW(EncodePdfOfPng("not a png", {}, "z.pdf"), InvalidInputError);
+  std::vector<uint8_t> rgb(12, 7);
+  std::string png = EncodePng(PixelRows{rgb.data(), 2, 2, 6, ChannelOrder::kRgb}, "z.png");
+  png.resize(png.size() / 2);  // truncated
+  try {
+    EncodePdfOfPng(png, {}, "z.pdf");
+    FAIL();
+  } catch (const InvalidInputError& e) {
+    EXPECT_NE(std::string(e.what()).find("z.pdf"), std::string::npos);
+  }
 }
 
 TEST(Pdf, NoImageIsRefusedNamingTheFile) {
