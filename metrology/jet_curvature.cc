@@ -1,10 +1,14 @@
-// The one translation unit with CGAL's jet fitting.
+// Jet fitting (Cazals and Pouget, "Estimating differential quantities using polynomial fitting of
+// osculating jets", 2005), as CGAL's Monge_via_jet_fitting computes it, written over Eigen: the
+// same PCA frame centred on the patch's first point, the same preconditioned monomial basis and
+// the same Weingarten map, but a Householder QR solve of the small least-squares system instead of
+// a Jacobi SVD, and monomials by products instead of std::pow. On a check's 2 800-point lens this
+// stage ran three fits per point (probe normals, measured and design power) and was its largest
+// cost; the results agree with CGAL's to rounding (tests/metrology/jet_curvature_test.cc).
 #include "metrology/jet_curvature.h"
 
-#include <CGAL/Monge_via_jet_fitting.h>
-#include <CGAL/Simple_cartesian.h>
-
 #include <Eigen/Eigenvalues>
+#include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -17,29 +21,7 @@
 namespace lensqc::metrology {
 namespace {
 
-using Kernel = CGAL::Simple_cartesian<double>;
-using Fitting = CGAL::Monge_via_jet_fitting<Kernel>;
-
-Vec3 ToVec(const Kernel::Vector_3& v) { return Vec3(v.x(), v.y(), v.z()); }
-
-
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-// Whether the patch spans no plane: all points coincide or lie on one line (repeated points, a
-// scan line). A jet fit there has no answer; the point's curvature is reported as not fitted.
-bool Degenerate(const std::vector<Kernel::Point_3>& patch) {
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& p : patch) mean += Eigen::Vector3d(p.x(), p.y(), p.z());
-  mean /= static_cast<double>(patch.size());
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  for (const auto& p : patch) {
-    const Eigen::Vector3d d = Eigen::Vector3d(p.x(), p.y(), p.z()) - mean;
-    cov += d * d.transpose();
-  }
-  const Eigen::Vector3d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(
-                                 cov, Eigen::EigenvaluesOnly).eigenvalues();  // ascending
-  return !(ev(2) > 0) || !(ev(1) > 1e-12 * ev(2));
-}
 
 // All NaN: no fit at this point (callers test std::isfinite(mean)).
 SurfaceCurvature NotFitted() {
@@ -48,6 +30,81 @@ SurfaceCurvature NotFitted() {
   c.dir1 = c.dir2 = Vec3::Constant(kNaN);
   return c;
 }
+
+// The second-order Monge form of a patch: the unit normal and the principal curvatures (with
+// respect to that normal, positive where the surface bends towards it) and their unit directions.
+struct MongeForm {
+  Vec3 normal;
+  double k_max = 0, k_min = 0;
+  Vec3 d_max, d_min;
+};
+
+// The fitting frame: the patch's principal axes (z along the least variance, right-handed). False
+// when the patch spans no plane: all points coincide or lie on one line (repeated points, a scan
+// line); a jet fit there has no answer.
+bool PcaFrame(const std::vector<Vec3>& patch, Eigen::Matrix3d& axes) {
+  Vec3 mean = Vec3::Zero();
+  for (const Vec3& p : patch) mean += p;
+  mean /= static_cast<double>(patch.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const Vec3& p : patch) cov += (p - mean) * (p - mean).transpose();
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);  // ascending eigenvalues
+  const Vec3 ev = eig.eigenvalues();
+  if (!(ev(2) > 0) || !(ev(1) > 1e-12 * ev(2))) return false;
+  axes.col(0) = eig.eigenvectors().col(2);
+  axes.col(2) = eig.eigenvectors().col(0);
+  axes.col(1) = axes.col(2).cross(axes.col(0));
+  return true;
+}
+
+// Fits the degree-d jet z = sum A_ij x^i y^j / (i! j!) to the patch in its PCA frame, origin at
+// the patch's first point, and returns its Monge form at the origin (world directions).
+MongeForm FitMonge(const std::vector<Vec3>& patch, const Eigen::Matrix3d& axes, int degree) {
+  const size_t n = patch.size();
+  const int terms = (degree + 1) * (degree + 2) / 2;
+  Eigen::MatrixX3d local(n, 3);
+  for (size_t r = 0; r < n; ++r) local.row(r) = (axes.transpose() * (patch[r] - patch[0])).transpose();
+  // Preconditioning as CGAL's: coordinates divided by the mean of |x| and |y|, so the monomials
+  // of every degree are of order one.
+  const double precond = (local.col(0).cwiseAbs().sum() + local.col(1).cwiseAbs().sum()) / (2.0 * n);
+  Eigen::MatrixXd m(n, terms);
+  for (size_t r = 0; r < n; ++r) {
+    const double u = local(r, 0) / precond, v = local(r, 1) / precond;
+    double u_pow[5] = {1, u, u * u, u * u * u, u * u * u * u};
+    double v_pow[5] = {1, v, v * v, v * v * v, v * v * v * v};
+    static constexpr double kFactorial[5] = {1, 1, 2, 6, 24};
+    for (int k = 0; k <= degree; ++k)
+      for (int i = 0; i <= k; ++i)
+        m(r, k * (k + 1) / 2 + i) = u_pow[k - i] * v_pow[i] / (kFactorial[k - i] * kFactorial[i]);
+  }
+  Eigen::VectorXd a = m.colPivHouseholderQr().solve(local.col(2));
+  for (int k = 0, at = 0; k <= degree; ++k)
+    for (int i = 0; i <= k; ++i) a(at++) /= std::pow(precond, k);
+  // Tangents Xu = (1, 0, a1), Xv = (0, 1, a2), normal Xu x Xv; second fundamental form
+  // (a3, a4, a5) / |normal|. In the orthonormal tangent basis (Y, Z) (Gram-Schmidt of Xu, Xv)
+  // the Weingarten map is symmetric: P^T II P with P the basis change.
+  const Vec3 xu(1, 0, a(1)), xv(0, 1, a(2));
+  const Vec3 normal = Vec3(-a(1), -a(2), 1).normalized();
+  const double w = std::sqrt(1 + a(1) * a(1) + a(2) * a(2));
+  Eigen::Matrix2d second;
+  second << a(3), a(4), a(4), a(5);
+  second /= w;
+  const double norm_xu = xu.norm();
+  const Vec3 z_raw = xv - xu.dot(xv) / (norm_xu * norm_xu) * xu;
+  const double norm_z = z_raw.norm();
+  Eigen::Matrix2d p;
+  p << 1 / norm_xu, -xu.dot(xv) / (norm_xu * norm_xu * norm_z), 0, 1 / norm_z;
+  const Vec3 y_axis = xu / norm_xu, z_axis = z_raw / norm_z;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(p.transpose() * second * p);
+  MongeForm f;
+  f.k_min = eig.eigenvalues()(0);
+  f.k_max = eig.eigenvalues()(1);
+  f.d_min = axes * (eig.eigenvectors()(0, 0) * y_axis + eig.eigenvectors()(1, 0) * z_axis);
+  f.d_max = axes * (eig.eigenvectors()(0, 1) * y_axis + eig.eigenvectors()(1, 1) * z_axis);
+  f.normal = axes * normal;
+  return f;
+}
+
 }  // namespace
 
 void JetOptions::Validate() const {
@@ -97,8 +154,8 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
   if (normals) normals->assign(at.size(), Vec3::UnitZ());
 
   auto fit_range = [&](size_t begin, size_t end) {
-    Fitting fitting;
-    std::vector<Kernel::Point_3> patch;
+    std::vector<Vec3> patch;
+    Eigen::Matrix3d axes;
     patch.reserve(static_cast<size_t>(options.k));
     std::vector<std::pair<double, uint32_t>> by_distance;
     const size_t cap = static_cast<size_t>(std::max(options.k, options.max_points));
@@ -122,25 +179,24 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
         chosen.clear();
         for (size_t q = 0; q < keep; ++q) chosen.push_back(by_distance[q * m / keep].second);
       }
-      for (uint32_t j : chosen) patch.emplace_back(points[j].x(), points[j].y(), points[j].z());
-      patch.front() = Kernel::Point_3(points[i].x(), points[i].y(), points[i].z());
-      if (Degenerate(patch)) {  // CGAL's fit divides by the patch's size: NaN, then a crash
+      for (uint32_t j : chosen) patch.push_back(points[j]);
+      patch.front() = points[i];  // the fit's origin
+      if (!PcaFrame(patch, axes)) {
         out[a] = NotFitted();
         if (normals) (*normals)[a] = Vec3::Constant(kNaN);
         continue;
       }
-      const Fitting::Monge_form monge =
-          fitting(patch.begin(), patch.end(), options.fitting_degree, options.monge_degree);
+      const MongeForm monge = FitMonge(patch, axes, options.fitting_degree);
       // Monge form: z = (k1 x^2 + k2 y^2)/2 + ... over (d1, d2, n), n of arbitrary sign. With n
       // turned towards the measured side (s = +-1), heights along it are s z; lensqc counts convex
       // (centre of curvature on the -normal side, z' = -x^2/2R) as positive: kappa = -s k.
-      Vec3 n = ToVec(monge.normal_direction());
+      Vec3 n = monge.normal;
       const double s = n.dot(towards) >= 0 ? 1.0 : -1.0;
       n *= s;
-      const double c1 = -s * monge.principal_curvatures(0);
-      const double c2 = -s * monge.principal_curvatures(1);
-      const Vec3 d1 = ToVec(monge.maximal_principal_direction()).normalized();
-      const Vec3 d2 = ToVec(monge.minimal_principal_direction()).normalized();
+      const double c1 = -s * monge.k_max;
+      const double c2 = -s * monge.k_min;
+      const Vec3 d1 = monge.d_max.normalized();
+      const Vec3 d2 = monge.d_min.normalized();
       SurfaceCurvature& c = out[a];
       if (c1 >= c2) {
         c.k1 = c1, c.k2 = c2, c.dir1 = d1, c.dir2 = d2;
