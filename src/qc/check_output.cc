@@ -6,9 +6,11 @@
 #include <cmath>
 #include <ctime>
 #include <functional>
+#include <future>
 #include <iomanip>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <string_view>
 #include <thread>
 
 #include "core/atomic_file.h"
@@ -27,6 +29,7 @@
 #include "reports/csv.h"
 #include "reports/page.h"
 #include "reports/pdf.h"
+#include "reports/png.h"
 
 namespace lensqc::qc {
 namespace {
@@ -428,34 +431,51 @@ void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
   // folder as it was.
   const bool maps = r.verdict != Verdict::kError;
   std::vector<std::pair<TemporaryFile, fs::path>> files;
-  // A write error names the file the user will look for, not its temporary name.
-  auto stage = [&](const char* name, const std::function<void(const fs::path&)>& write) {
-    files.emplace_back(TemporaryFile(dir / name), dir / name);
-    const std::string tmp = files.back().first.Path().string();
+  for (const char* name : {"report.png", "report.pdf", "deviations.csv", "result.json"})
+    if (maps || std::string_view(name) == "result.json")
+      files.emplace_back(TemporaryFile(dir / name), dir / name);
+  // Writes files[k]; a write error names the file the user will look for, not its temporary name.
+  auto write = [&](size_t k, const std::function<void(const fs::path&)>& into) {
+    const fs::path& tmp = files[k].first.Path();
     try {
-      write(files.back().first.Path());
+      into(tmp);
     } catch (const IoError& e) {
-      const std::string m = e.what();
-      throw IoError(m.rfind(tmp, 0) == 0 ? (dir / name).string() + m.substr(tmp.size()) : m);
+      const std::string m = e.what(), t = tmp.string();
+      throw IoError(m.rfind(t, 0) == 0 ? files[k].second.string() + m.substr(t.size()) : m);
     }
   };
-  if (maps) {
-    // The page is drawn once and written twice: a PNG to look at, a one-page PDF to file.
-    const reports::Image page = RenderReport(r);
-    stage("report.png", [&](const fs::path& p) { reports::WritePngFile(reports::RowsOf(page), p); });
-    stage("report.pdf", [&](const fs::path& p) {
-      reports::WritePdfFile(reports::RowsOf(page),
-                            {Str("lensqc check ", r.lens_id, " ", ToString(r.verdict)),
-                             Str("lensqc ", LENSQC_VERSION)},
-                            p);
+  const size_t json = files.size() - 1;
+  // deviations.csv and result.json are written on a second thread while the page is drawn and
+  // compressed on this one (the station's file-to-verdict time is the sum otherwise); the future
+  // is waited for, and its error rethrown, before anything is renamed.
+  std::future<void> tables = std::async(std::launch::async, [&] {
+    if (maps) write(2, [&](const fs::path& p) { WriteDeviationsCsv(r, p); });
+    write(json, [&](const fs::path& p) {
+      // Replace, not throw: paths and messages are the user's bytes, not always valid UTF-8.
+      WriteFileAtomically(
+          p, FullResultJson(r).dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
     });
-    stage("deviations.csv", [&](const fs::path& p) { WriteDeviationsCsv(r, p); });
-  }
-  stage("result.json", [&](const fs::path& p) {
-    // Replace, not throw: paths and messages are the user's bytes, not always valid UTF-8.
-    WriteFileAtomically(
-        p, FullResultJson(r).dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
   });
+  if (maps) {
+    try {
+      // The page is drawn and compressed once: report.png to look at, and report.pdf, a one-page
+      // PDF to file, around the same compressed pixels.
+      const reports::Image page = RenderReport(r);
+      const std::string png = reports::EncodePng(reports::RowsOf(page), files[0].second.string());
+      write(0, [&](const fs::path& p) { WriteFileAtomically(p, png); });
+      write(1, [&](const fs::path& p) {
+        WriteFileAtomically(p, reports::EncodePdfOfPng(
+                                   png,
+                                   {Str("lensqc check ", r.lens_id, " ", ToString(r.verdict)),
+                                    Str("lensqc ", LENSQC_VERSION)},
+                                   p.string()));
+      });
+    } catch (...) {
+      tables.wait();  // its files are this function's; it must not outlive them
+      throw;
+    }
+  }
+  tables.get();
   // Tests stop here to deliver a signal while the temporaries exist.
   if (const char* pause = std::getenv("LENSQC_TEST_PAUSE_BEFORE_RENAME_MS"))
     std::this_thread::sleep_for(std::chrono::milliseconds(std::atol(pause)));

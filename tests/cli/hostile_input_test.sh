@@ -319,7 +319,11 @@ signal_case() {
     --design "$design" --measured "$measured" --probe-radius 1 --out "$out" >/dev/null 2>&1 &
   pid=$!
   for ((i = 0; i < 1200; i++)); do  # up to 120 s for the check to reach its writes
-    [ -e "$out/result.json" ] || ls -A "$out" 2>/dev/null | grep -q '^\.lensqc.tmp-.*result\.json$' && break
+    # Every output's temporary is written before the pause (result.json's on a second thread,
+    # before the page is drawn).
+    [ -e "$out/result.json" ] && break
+    ls -A "$out" 2>/dev/null | grep -q '^\.lensqc.tmp-.*result\.json$' &&
+      ls -A "$out" 2>/dev/null | grep -q '^\.lensqc.tmp-.*report\.pdf$' && break
     kill -0 "$pid" 2>/dev/null || break
     sleep 0.1
   done
