@@ -1,7 +1,9 @@
 #include "reports/index_html.h"
 
 #include <cmath>
+#include <cstdio>
 #include <iomanip>
+#include <map>
 #include <sstream>
 
 #include "core/atomic_file.h"
@@ -24,17 +26,101 @@ std::string Number(double v, int decimals) {
 // Relative links are made of safe lens ids, but escape them anyway.
 std::string Href(const std::string& href) { return HtmlEscape(href); }
 
+// A verdict as a class name and a filter value: "not run" -> "not-run".
+std::string VerdictClass(const std::string& verdict) {
+  std::string c = verdict;
+  for (char& ch : c) ch = ch == ' ' ? '-' : ch;
+  return c;
+}
+
+// A tick value with as many decimals as its step needs (0.5 -> 1 decimal, 0.25 -> 2).
+std::string TickText(double v, double step) {
+  int decimals = 0;
+  while (decimals < 6 &&
+         std::abs(step * std::pow(10.0, decimals) - std::round(step * std::pow(10.0, decimals))) >
+             1e-6 * std::max(1.0, step * std::pow(10.0, decimals)))
+    ++decimals;
+  std::ostringstream out;
+  out << std::fixed << std::setprecision(decimals) << (std::abs(v) < 1e-12 ? 0.0 : v);
+  return out.str();
+}
+
+// The palette as a CSS gradient from left (t = 0) to right (t = 1).
+std::string Gradient(Palette palette) {
+  constexpr int kStops = 17;
+  std::ostringstream out;
+  out << "linear-gradient(to right";
+  for (int i = 0; i < kStops; ++i) {
+    const double t = static_cast<double>(i) / (kStops - 1);
+    const Rgb c = PaletteColor(palette, t);
+    out << ", rgb(" << int(c.r) << "," << int(c.g) << "," << int(c.b) << ") "
+        << std::setprecision(4) << 100.0 * t << "%";
+  }
+  out << ")";
+  return out.str();
+}
+
+// The page's colour bar: the gradient with its ticks placed along it and the unit.
+std::string ScaleBar(const IndexScale& s) {
+  std::ostringstream h;
+  h << "<div class=\"scale\"><div class=\"bar\" style=\"background: " << Gradient(s.palette)
+    << "\"></div><div class=\"ticks\">";
+  const ValueRange range{s.min, s.max};
+  const std::vector<double> ticks = NiceTicks(range, 6);
+  const double step = ticks.size() > 1 ? ticks[1] - ticks[0] : 1.0;
+  for (double v : ticks) {
+    const double at = s.max > s.min ? 100.0 * (v - s.min) / (s.max - s.min) : 50.0;
+    h << "<span style=\"left: " << std::setprecision(4) << at << "%\">"
+      << HtmlEscape(TickText(v, step)) << "</span>";
+  }
+  h << "</div><span class=\"unit\">" << HtmlEscape(s.unit) << "</span></div>\n";
+  return h.str();
+}
+
+// A thumbnail's own scale under it: the gradient with its two end values and the unit.
+std::string SmallScaleBar(const IndexScale& s) {
+  auto value = [](double v) {
+    char buffer[32];
+    std::snprintf(buffer, sizeof buffer, "%.3g", std::abs(v) < 1e-12 ? 0.0 : v);
+    return std::string(buffer);
+  };
+  std::ostringstream h;
+  h << "<div class=\"bar small\" style=\"background: " << Gradient(s.palette)
+    << "\"></div><div class=\"ends\"><span>" << HtmlEscape(value(s.min)) << "</span><span>"
+    << HtmlEscape(s.unit) << "</span><span>" << HtmlEscape(value(s.max)) << "</span></div>";
+  return h.str();
+}
+
+// "2026-12-14T09:30:00Z" -> "2026-12-14 09:30:00" (the heading says UTC).
+std::string CheckedText(const std::string& iso) {
+  std::string t = iso;
+  if (t.size() > 10 && t[10] == 'T') t[10] = ' ';
+  if (!t.empty() && t.back() == 'Z') t.pop_back();
+  return t;
+}
+
 constexpr const char* kStyle = R"css(
 body { font-family: sans-serif; margin: 1.5em; color: #222; }
 h1 { font-size: 1.4em; margin-bottom: 0.2em; }
 p.summary { margin: 0.2em 0; }
+div.scale { position: relative; width: 360px; margin: 0.8em 0 1.6em 0; }
+div.bar { height: 14px; border: 1px solid #888; }
+div.bar.small { height: 8px; width: 160px; margin-top: 2px; }
+div.ticks { position: relative; height: 1.2em; font-size: 0.8em; }
+div.ticks span { position: absolute; top: 2px; transform: translateX(-50%); white-space: nowrap; }
+div.scale span.unit { position: absolute; left: 370px; top: 0; font-size: 0.85em; }
+div.ends { display: flex; justify-content: space-between; width: 160px; font-size: 0.75em; }
+div.filter { margin: 0.8em 0; }
+div.filter label { margin-right: 1em; white-space: nowrap; }
 table { border-collapse: collapse; margin-top: 1em; }
 th, td { border: 1px solid #ccc; padding: 4px 8px; vertical-align: middle; }
 th { background: #eee; cursor: pointer; user-select: none; position: sticky; top: 0; }
 th.sorted-asc::after { content: " \25B2"; }
 th.sorted-desc::after { content: " \25BC"; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
-td.reason { max-width: 28em; font-size: 0.85em; }
+td.id, td.checked { white-space: nowrap; }
+td.reason { min-width: 16em; max-width: 28em; font-size: 0.85em; }
+td.reason div + div { margin-top: 0.25em; }
 img.thumb { width: 160px; height: 160px; display: block; }
 tr.pass td.verdict { background: #cfe8d8; }
 tr.fail td.verdict { background: #f3c6c6; }
@@ -44,7 +130,7 @@ tr.error td.verdict, tr.not-run td.verdict { background: #ddd; }
 
 // Sorts by the clicked column: numerically by data-v where the cells have it, else by text;
 // a second click reverses. Rows keep their relative order among equal keys (stable sort).
-constexpr const char* kScript = R"js(
+constexpr const char* kSortScript = R"js(
 (function () {
   var table = document.getElementById('lenses');
   var headers = table.tHead.rows[0].cells;
@@ -77,6 +163,107 @@ constexpr const char* kScript = R"js(
 })();
 )js";
 
+// Shows the rows whose verdict is ticked and whose lens id contains the typed text (ignoring
+// case). The filter starts from the address's fragment (#verdict=fail,error&id=B7; no verdict
+// part: every verdict) and is written back there as it changes.
+constexpr const char* kFilterScript = R"js(
+(function () {
+  var rows = document.getElementById('lenses').tBodies[0].rows;
+  var boxes = document.querySelectorAll('#filter input[name=verdict]');
+  var text = document.getElementById('id-filter');
+  var shown = document.getElementById('shown');
+  var params = {};
+  location.hash.replace(/^#/, '').split('&').forEach(function (part) {
+    var eq = part.indexOf('=');
+    if (eq > 0) params[part.slice(0, eq)] = decodeURIComponent(part.slice(eq + 1));
+  });
+  if ('verdict' in params) {
+    var wanted = params.verdict.split(',');
+    Array.prototype.forEach.call(boxes, function (b) {
+      b.checked = wanted.indexOf(b.value) >= 0;
+    });
+  }
+  if ('id' in params) text.value = params.id;
+  function apply(remember) {
+    var on = {}, ticked = [];
+    Array.prototype.forEach.call(boxes, function (b) {
+      on[b.value] = b.checked;
+      if (b.checked) ticked.push(b.value);
+    });
+    var needle = text.value.trim().toLowerCase();
+    var n = 0;
+    Array.prototype.forEach.call(rows, function (row) {
+      var id = row.getAttribute('data-id').toLowerCase();
+      var show = on[row.className] !== false && id.indexOf(needle) >= 0;
+      row.hidden = !show;
+      if (show) ++n;
+    });
+    shown.textContent = n + ' of ' + rows.length + ' lenses shown';
+    if (!remember) return;
+    var hash = ticked.length === boxes.length ? '' : 'verdict=' + ticked.join(',');
+    if (needle) hash += (hash ? '&' : '') + 'id=' + encodeURIComponent(text.value.trim());
+    try {
+      history.replaceState(null, '', hash ? '#' + hash : location.pathname);
+    } catch (e) {
+      // A browser that refuses it for file:// pages keeps the filter without the address.
+    }
+  }
+  Array.prototype.forEach.call(boxes, function (b) {
+    b.addEventListener('change', function () { apply(true); });
+  });
+  text.addEventListener('input', function () { apply(true); });
+  apply(false);
+})();
+)js";
+
+// The filter bar: a box per verdict the rows have (with its count) and the id text field.
+std::string FilterBar(const std::vector<IndexRow>& rows) {
+  const char* order[] = {"pass", "fail", "indeterminate", "error", "not run"};
+  std::map<std::string, int> count;
+  for (const IndexRow& r : rows) ++count[r.verdict];
+  std::ostringstream h;
+  h << "<div class=\"filter\" id=\"filter\">show ";
+  for (const char* v : order) {
+    if (!count.count(v)) continue;
+    h << "<label><input type=\"checkbox\" name=\"verdict\" value=\""
+      << HtmlEscape(VerdictClass(v)) << "\" checked> " << v << " (" << count[v] << ")</label>";
+  }
+  for (const auto& [v, n] : count) {  // a verdict of another name still gets its box
+    bool known = false;
+    for (const char* o : order) known = known || v == o;
+    if (known) continue;
+    h << "<label><input type=\"checkbox\" name=\"verdict\" value=\""
+      << HtmlEscape(VerdictClass(v)) << "\" checked> " << HtmlEscape(v) << " (" << n
+      << ")</label>";
+  }
+  h << "<label>lens id contains <input type=\"search\" id=\"id-filter\" size=\"12\" "
+       "autocomplete=\"off\"></label> <span id=\"shown\"></span></div>\n";
+  return h.str();
+}
+
+void WriteRow(std::ostringstream& h, const IndexRow& r) {
+  h << "<tr class=\"" << HtmlEscape(VerdictClass(r.verdict)) << "\" data-id=\""
+    << HtmlEscape(r.lens_id) << "\"><td class=\"id\">";
+  if (!r.report_href.empty())
+    h << "<a href=\"" << Href(r.report_href) << "\">" << HtmlEscape(r.lens_id) << "</a>";
+  else
+    h << HtmlEscape(r.lens_id);
+  if (!r.result_href.empty()) h << " <a href=\"" << Href(r.result_href) << "\">json</a>";
+  h << "</td><td class=\"verdict\">" << HtmlEscape(r.verdict) << "</td><td class=\"reason\">";
+  for (const std::string& line : r.reason_lines) h << "<div>" << HtmlEscape(line) << "</div>";
+  h << "</td><td>";
+  if (!r.thumbnail_href.empty()) {
+    h << "<img class=\"thumb\" src=\"" << Href(r.thumbnail_href) << "\" alt=\"deviation map of "
+      << HtmlEscape(r.lens_id) << "\">";
+    if (r.thumbnail_scale) h << SmallScaleBar(*r.thumbnail_scale);
+  }
+  h << "</td><td class=\"checked\">" << HtmlEscape(CheckedText(r.checked_utc)) << "</td>"
+    << Number(r.rms_um, 3) << Number(r.pv_um, 3) << Number(r.mean_sphere_p95_dpt, 3)
+    << Number(r.cylinder_p95_dpt, 3) << Number(static_cast<double>(r.outliers), 0)
+    << Number(static_cast<double>(r.points_used), 0) << Number(r.seconds, 2) << "<td>"
+    << HtmlEscape(r.status) << "</td></tr>\n";
+}
+
 }  // namespace
 
 std::string HtmlEscape(std::string_view text) {
@@ -102,30 +289,17 @@ void WriteIndexHtml(const IndexPage& page, const std::filesystem::path& path) {
     << HtmlEscape(page.title) << "</h1>\n";
   for (const std::string& line : page.summary_lines)
     h << "<p class=\"summary\">" << HtmlEscape(line) << "</p>\n";
-  h << "<table id=\"lenses\">\n<thead><tr><th>lens</th><th>verdict</th><th>map</th>"
-       "<th>RMS (&micro;m)</th><th>PV (&micro;m)</th><th>sphere dev. P95 (D)</th>"
-       "<th>cylinder dev. P95 (D)</th><th>outliers</th><th>points</th><th>time (s)</th>"
-       "<th>status</th><th>reason</th></tr></thead>\n<tbody>\n";
-  for (const IndexRow& r : page.rows) {
-    std::string row_class = r.verdict;
-    for (char& c : row_class) c = c == ' ' ? '-' : c;
-    h << "<tr class=\"" << HtmlEscape(row_class) << "\"><td>";
-    if (!r.report_href.empty())
-      h << "<a href=\"" << Href(r.report_href) << "\">" << HtmlEscape(r.lens_id) << "</a>";
-    else
-      h << HtmlEscape(r.lens_id);
-    if (!r.result_href.empty()) h << " <a href=\"" << Href(r.result_href) << "\">json</a>";
-    h << "</td><td class=\"verdict\">" << HtmlEscape(r.verdict) << "</td><td>";
-    if (!r.thumbnail_href.empty())
-      h << "<img class=\"thumb\" src=\"" << Href(r.thumbnail_href) << "\" alt=\"deviation map of "
-        << HtmlEscape(r.lens_id) << "\">";
-    h << "</td>" << Number(r.rms_um, 3) << Number(r.pv_um, 3) << Number(r.mean_sphere_p95_dpt, 3)
-      << Number(r.cylinder_p95_dpt, 3) << Number(static_cast<double>(r.outliers), 0)
-      << Number(static_cast<double>(r.points_used), 0) << Number(r.seconds, 2) << "<td>"
-      << HtmlEscape(r.status) << "</td><td class=\"reason\">" << HtmlEscape(r.reason)
-      << "</td></tr>\n";
-  }
-  h << "</tbody>\n</table>\n<script>" << kScript << "</script>\n</body>\n</html>\n";
+  if (!page.scale_caption.empty())
+    h << "<p class=\"summary\">" << HtmlEscape(page.scale_caption) << "</p>\n";
+  if (page.scale) h << ScaleBar(*page.scale);
+  h << FilterBar(page.rows);
+  h << "<table id=\"lenses\">\n<thead><tr><th>lens</th><th>verdict</th><th>reason</th>"
+       "<th>map</th><th>checked (UTC)</th><th>RMS (&micro;m)</th><th>PV (&micro;m)</th>"
+       "<th>sphere dev. P95 (D)</th><th>cylinder dev. P95 (D)</th><th>outliers</th>"
+       "<th>points</th><th>time (s)</th><th>status</th></tr></thead>\n<tbody>\n";
+  for (const IndexRow& r : page.rows) WriteRow(h, r);
+  h << "</tbody>\n</table>\n<script>" << kSortScript << kFilterScript
+    << "</script>\n</body>\n</html>\n";
   WriteFileAtomically(path, h.str());
 }
 

@@ -108,7 +108,9 @@ int RunBatch(const std::vector<std::string>& argv) {
             "history database. A lens already in the history with the same files (by SHA-256)\n"
             "and options is skipped unless --force, so an interrupted batch resumes where it\n"
             "stopped (Ctrl-C finishes the lenses in progress, then stops). Writes summary.csv,\n"
-            "summary.json and index.html (sortable, with a deviation-map thumbnail per lens).\n"
+            "summary.json and index.html (sortable, filtered by verdict and lens id, with a\n"
+            "deviation-map thumbnail per lens on one colour scale drawn above the table, when\n"
+            "each lens was checked and the reason for its verdict in words).\n"
             "Exit code: 0 all pass, 1 some fail or indeterminate, 2 some could not be checked.");
   args.Option("manifest", "CSV", "manifest of the lenses")
       .Option("folder", "DIR", "folder layout instead of a manifest")
@@ -121,7 +123,11 @@ int RunBatch(const std::vector<std::string>& argv) {
       .Flag("reuse-older-results",
             "skip a lens whose files match its earlier check, whatever that check's lensqc "
             "version and options")
-      .Flag("common-scale", "one deviation colour scale for all thumbnails")
+      .Flag("per-lens-scale",
+            "each thumbnail on its own deviation colour scale (default: one scale for the "
+            "batch, drawn in the index)")
+      .Flag("common-scale", "one colour scale for all thumbnails: the default now (kept so "
+                            "that older command lines still run)")
       .Option("thumbnail-px", "N", "thumbnail size", "160");
   AddCheckSettingsOptions(args);
   AddLoggingOptions(args);
@@ -138,7 +144,9 @@ int RunBatch(const std::vector<std::string>& argv) {
   options.jobs = args.GetInt("jobs");
   options.force = args.GetFlag("force");
   options.reuse_older_results = args.GetFlag("reuse-older-results");
-  options.common_scale = args.GetFlag("common-scale");
+  if (args.GetFlag("per-lens-scale") && args.GetFlag("common-scale"))
+    throw UsageError("--per-lens-scale and --common-scale contradict each other");
+  options.per_lens_scale = args.GetFlag("per-lens-scale");
   options.thumbnail_px = args.GetInt("thumbnail-px");
   options.stop = &g_stop;
   options.Validate();

@@ -10,6 +10,7 @@
 #include "metrology/point_set_io.h"
 #include "metrology/point_file_settings.h"
 #include "qc/curvature_maps.h"
+#include "qc/tessellation_cache.h"
 
 namespace lensqc::cli {
 namespace {
@@ -27,8 +28,11 @@ qc::CurvatureMapSelection ParseMapSelection(const std::string& which) {
 int RunCurvature(const std::vector<std::string>& argv) {
   Args args("curvature",
             "Curvature visualisation: maps of mean sphere, cylinder and Gaussian curvature of a\n"
-            "design (analytic) and/or a measurement (jet fitting), on a common colour scale when\n"
-            "both are given, with iso-lines, as PNG; the values per vertex or point as CSV.\n"
+            "design (analytic) and/or a measurement (jet fitting), with iso-lines, as PNG; the\n"
+            "values per vertex or point as CSV. With both, the measurement is first registered\n"
+            "to the design as 'lensqc check' does (unless --no-register), so that both maps are\n"
+            "in the design frame, over the same area and on one colour scale; the page and the\n"
+            "log say how many values the scale clips and their true range.\n"
             "Surface power uses S = (n-1) H, C = (n-1) |k1-k2|, curvatures in 1/m.");
   args.Option("design", "FILE", "STEP or IGES design")
       .Option("face", "K", "force face K (0-based) instead of the selection rule")
@@ -48,6 +52,13 @@ int RunCurvature(const std::vector<std::string>& argv) {
       .Option("chord-mm", "C", "design tessellation chord tolerance", "0.005")
       .Option("k", "K", "jet fitting: neighbours per fit", "25")
       .Option("degree", "D", "jet fitting: polynomial degree", "2")
+      .Flag("no-register",
+            "keep the measured map in the machine frame (no registration to the design)")
+      .Option("map-px", "N", "size of each map's cell in the PNG pages, pixels (300..2000)", "800")
+      .Option("cache-dir", "DIR",
+              "folder of the registration's design tessellations, as for 'lensqc check'",
+              qc::DefaultTessellationCacheDir().string())
+      .Flag("no-cache", "neither read nor write the tessellation cache folder")
       .Option("out", "DIR", "output folder (created)");
   AddLoggingOptions(args);
   if (!args.Parse(argv)) return kExitOk;
@@ -83,17 +94,33 @@ int RunCurvature(const std::vector<std::string>& argv) {
   o.iso_step_dpt = args.GetDouble("iso-step");
   if (o.iso_step_dpt < 0) throw UsageError("option --iso-step must not be negative");
   o.maps = ParseMapSelection(args.Get("map"));
+  o.register_measurement = !args.GetFlag("no-register");
+  o.map_px = args.GetInt("map-px");
+  // The registration's depth-buffer tessellations: where `lensqc check` keeps them.
+  if (!args.GetFlag("no-cache")) o.tessellation_cache_dir = args.Get("cache-dir");
 
   const qc::CurvatureMapsResult result = qc::ComputeCurvatureMaps(o);
   const std::filesystem::path out = args.Get("out");
-  qc::WriteCurvatureMaps(result, o, out);
+  const qc::CurvatureMapsWritten written = qc::WriteCurvatureMaps(result, o, out);
   std::cout << std::fixed << std::setprecision(3);
+  if (result.registration)
+    std::cout << "measured registered to the design: residual RMS "
+              << result.registration->residual_rms_um << " um, "
+              << qc::TwistText(*result.registration) << "\n";
   for (const qc::SurfacePowerMap& f : result.fields) {
     const qc::FiniteSpan sphere = qc::FiniteSpanOf(f.mean_sphere_dpt);
     const qc::FiniteSpan cylinder = qc::FiniteSpanOf(f.cylinder_dpt);
     std::cout << f.label << ": mean sphere " << sphere.min << " .. " << sphere.max
               << " D, cylinder " << cylinder.min << " .. " << cylinder.max << " D ("
               << f.mesh.NumVertices() << " values)\n";
+  }
+  for (const qc::CurvatureMapScale& scale : written.scales) {
+    std::cout << scale.title << " map: colour scale " << scale.range.min << " .. "
+              << scale.range.max << " " << scale.unit;
+    for (const qc::ClippedValues& c : scale.clipped)
+      std::cout << "; " << c.label << " " << c.below + c.above << " of " << c.finite
+                << " values beyond it";
+    std::cout << "\n";
   }
   std::cout << "maps and values written to " << out.string() << "\n";
   return kExitOk;

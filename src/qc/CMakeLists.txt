@@ -7,6 +7,7 @@ add_library(lensqc_qc
   check_output.cc
   curvature_maps.cc
   check_stages.cc
+  verdict_text.cc  # the reason of a verdict in words (the batch index)
   criteria.cc
   options.cc
   history.cc

@@ -22,9 +22,11 @@
 #include "core/text.h"
 #include "core/timer.h"
 #include "metrology/triangulate.h"
+#include "qc/check_stages.h"
 #include "qc/json_io.h"
 #include "qc/options.h"
 #include "qc/station.h"
+#include "qc/verdict_text.h"
 #include "reports/csv.h"
 #include "reports/index_html.h"
 #include "reports/page.h"
@@ -496,9 +498,16 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
                       j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 }
 
-// Thumbnails of every lens with a deviations.csv, in parallel, on one scale if asked. Returns
-// the scale line for the index.
-std::string WriteThumbnails(BatchResult& b, const BatchOptions& options, int jobs) {
+// The thumbnails' colour scale: one for the batch unless per_lens_scale (then each lens's own
+// range is in its BatchLensResult).
+struct ThumbnailScales {
+  bool any = false;                // some lens has a thumbnail
+  reports::ValueRange batch{0, 0};  // the batch's scale, deviation um
+};
+
+// Thumbnails of every lens with a deviations.csv, in parallel: on one scale for the batch (each
+// lens's range, symmetric and at least +-PV tolerance / 2, joined) unless per_lens_scale.
+ThumbnailScales WriteThumbnails(BatchResult& b, const BatchOptions& options, int jobs) {
   std::vector<std::optional<MapData>> maps(b.lenses.size());
   std::vector<reports::ValueRange> ranges(b.lenses.size());
   // One lens per call on `jobs` threads; a lens whose map cannot be drawn is logged and left
@@ -521,23 +530,27 @@ std::string WriteThumbnails(BatchResult& b, const BatchOptions& options, int job
     maps[i] = ReadMap(b.lenses[i].output_dir / "deviations.csv");
     // At least +-PV/2 of the batch tolerance: a good lens looks pale, a defect stands out.
     const double pv = options.defaults.tolerances.pv_um;
-    if (maps[i]) ranges[i] = reports::CommonRange({&maps[i]->values}, 0.0, true, std::isfinite(pv) ? pv : 1.0);
+    if (maps[i])
+      ranges[i] =
+          reports::CommonRange({&maps[i]->values}, 0.0, true, std::isfinite(pv) ? pv : 1.0);
   });
-  reports::ValueRange common{0, 0};
-  bool any = false;
+  ThumbnailScales scales;
   for (size_t i = 0; i < maps.size(); ++i)
     if (maps[i]) {
-      common.min = any ? std::min(common.min, ranges[i].min) : ranges[i].min;
-      common.max = any ? std::max(common.max, ranges[i].max) : ranges[i].max;
-      any = true;
+      scales.batch.min = scales.any ? std::min(scales.batch.min, ranges[i].min) : ranges[i].min;
+      scales.batch.max = scales.any ? std::max(scales.batch.max, ranges[i].max) : ranges[i].max;
+      scales.any = true;
     }
   run([&](size_t i) {
     if (!maps[i]) return;
-    reports::MapPanel panel{"deviation", "\u00b5m", &maps[i]->mesh, maps[i]->values,
-                            options.common_scale ? common : ranges[i],
+    BatchLensResult& l = b.lenses[i];
+    const reports::ValueRange range = options.per_lens_scale ? ranges[i] : scales.batch;
+    reports::MapPanel panel{"deviation", "\u00b5m", &maps[i]->mesh, maps[i]->values, range,
                             reports::Palette::kDiverging, 0.0, {}, {}};
-    reports::WriteMapThumbnailPng(panel, options.thumbnail_px, b.lenses[i].output_dir / "thumb.png");
-    b.lenses[i].has_thumbnail = true;
+    reports::WriteMapThumbnailPng(panel, options.thumbnail_px, l.output_dir / "thumb.png");
+    l.has_thumbnail = true;
+    l.thumbnail_min_um = range.min;
+    l.thumbnail_max_um = range.max;
   });
   // A lens that ran without a thumbnail keeps none of an earlier run.
   for (const BatchLensResult& l : b.lenses)
@@ -546,31 +559,95 @@ std::string WriteThumbnails(BatchResult& b, const BatchOptions& options, int job
       } catch (const IoError& e) {
         LogWarning("lens ", l.lens_id, ": ", e.what());
       }
-  if (!any) return "no deviation maps";
-  return options.common_scale
-             ? Str("thumbnails: one colour scale for the batch, ", common.min, " to ", common.max,
-                   " um (blue below the design, red above)")
-             : "thumbnails: each on its own symmetric scale, at least +-PV tolerance / 2 (blue "
-               "below the design, red above)";
+  return scales;
 }
 
-void WriteIndex(const BatchResult& b, const BatchOptions& options, const std::string& scale_line) {
+// What decided a verdict, rebuilt from the lens's result.json (also for a lens skipped as
+// already checked): the criteria with their fields and what VerdictGates reads. Nullopt when the
+// file is missing or not of this form (an error result has no criteria).
+std::optional<CheckResult> VerdictFromResultJson(const fs::path& path) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) return std::nullopt;
+  try {
+    const nlohmann::json j = ReadJsonFile(path);
+    auto num = [](const nlohmann::json& v) {
+      return v.is_number() ? v.get<double>() : kNaN;
+    };
+    CheckResult r;
+    for (const nlohmann::json& c : j.at("criteria")) {
+      Criterion k;
+      k.name = c.at("name").get<std::string>();
+      k.value = num(c.at("value"));
+      k.limit = num(c.at("limit"));
+      k.uncertainty = num(c.at("uncertainty"));
+      k.count = c.at("count").get<size_t>();
+      k.min_count = c.at("min_count").get<size_t>();
+      const std::string v = c.at("verdict").get<std::string>();
+      k.verdict = v == "pass" ? Verdict::kPass : v == "fail" ? Verdict::kFail
+                                                             : Verdict::kIndeterminate;
+      if (c.at("note").is_string()) k.note = c.at("note").get<std::string>();
+      r.criteria.push_back(std::move(k));
+    }
+    const nlohmann::json& cov = j.at("coverage");
+    r.coverage.sufficient = cov.at("sufficient").get<bool>();
+    r.coverage.fraction = num(cov.at("covered_fraction"));
+    r.coverage.aperture_mm = num(cov.at("aperture_mm"));
+    r.coverage.aperture_source = cov.at("aperture_source").get<std::string>();
+    r.coverage.min_fraction = num(cov.at("min_fraction"));
+    r.plausibility.plausible = j.at("plausibility").at("plausible").get<bool>();
+    r.plausibility.reason = j.at("plausibility").at("reason").get<std::string>();
+    r.registration.converged = j.at("registration").at("converged").get<bool>();
+    r.registration.termination = j.at("registration").at("termination").get<std::string>();
+    return r;
+  } catch (const std::exception& e) {  // an older or foreign result.json: the stored reason
+    LogDebug(path.string(), ": no criteria read (", e.what(), ")");
+    return std::nullopt;
+  }
+}
+
+// The index's reason column: the verdict's gates and criteria in words; the stored reason (the
+// error's message, or a result.json of another form) otherwise.
+std::vector<std::string> ReasonForPeople(const BatchLensResult& l) {
+  if (l.status == LensStatus::kNotRun) return {};
+  if (l.outputs_current && l.record.verdict != Verdict::kError)
+    if (const std::optional<CheckResult> r = VerdictFromResultJson(l.output_dir / "result.json"))
+      return ReasonLines(VerdictGates(*r, r->plausibility), r->criteria);
+  return {l.record.reason};
+}
+
+void WriteIndex(const BatchResult& b, const BatchOptions& options, const ThumbnailScales& scales) {
   reports::IndexPage page;
   page.title = "lensqc batch " + options.out_dir.filename().string();
   page.summary_lines = {
       Str(b.lenses.size(), " lenses: ", b.pass, " pass, ", b.fail, " fail, ", b.indeterminate,
-          " indeterminate, ", b.errors, " could not be checked", b.not_run ? Str(", ", b.not_run, " not run") : ""),
+          " indeterminate, ", b.errors, " could not be checked",
+          b.not_run ? Str(", ", b.not_run, " not run") : ""),
       Str("this run: ", b.checked, " checked, ", b.skipped, " skipped (already in the history), ",
           b.jobs, " workers, written ", UtcNowIso()),
-      scale_line,
-      "click a column heading to sort"};
+      "click a column heading to sort; tick verdicts or type part of a lens id to filter"};
+  const reports::IndexScale batch_scale{scales.batch.min, scales.batch.max, "\u00b5m",
+                                        reports::Palette::kDiverging};
+  if (!scales.any) {
+    page.scale_caption = "no deviation maps";
+  } else if (options.per_lens_scale) {
+    page.scale_caption =
+        "thumbnails: deviation from the design, each on its own scale (under it; symmetric, at "
+        "least \u00b1PV tolerance / 2): blue below the design, red above";
+  } else {
+    page.scale = batch_scale;
+    page.scale_caption = Str("thumbnails: deviation from the design, one colour scale for the "
+                             "batch, ", ThreeDigits(scales.batch.min), " to ",
+                             ThreeDigits(scales.batch.max), " \u00b5m: blue below the design, "
+                             "red above");
+  }
   for (const BatchLensResult& l : b.lenses) {
     const HistoryRecord& r = l.record;
     reports::IndexRow row;
     row.lens_id = l.lens_id;
     row.verdict = l.status == LensStatus::kNotRun ? "not run" : ToString(r.verdict);
     row.status = StatusText(l);
-    row.reason = r.reason;
+    row.reason_lines = ReasonForPeople(l);
+    if (l.status != LensStatus::kNotRun) row.checked_utc = r.started_utc;
     row.rms_um = r.rms_um;
     row.pv_um = r.pv_um;
     row.mean_sphere_p95_dpt = r.mean_sphere_p95_dpt;
@@ -582,7 +659,12 @@ void WriteIndex(const BatchResult& b, const BatchOptions& options, const std::st
     std::error_code ec;
     // Links only to the outputs of the row shown (a lens not run or whose outputs could not be
     // written may still hold an earlier run's files).
-    if (l.has_thumbnail) row.thumbnail_href = (rel / "thumb.png").generic_string();
+    if (l.has_thumbnail) {
+      row.thumbnail_href = (rel / "thumb.png").generic_string();
+      if (options.per_lens_scale)
+        row.thumbnail_scale = reports::IndexScale{l.thumbnail_min_um, l.thumbnail_max_um,
+                                                  "\u00b5m", reports::Palette::kDiverging};
+    }
     if (l.outputs_current && fs::exists(l.output_dir / "report.png", ec))
       row.report_href = (rel / "report.png").generic_string();
     if (l.outputs_current && fs::exists(l.output_dir / "result.json", ec))
@@ -722,9 +804,9 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
 
   b.designs_prepared = designs.Prepared();
   CountOutcomes(b);
-  const std::string scale_line = WriteThumbnails(b, options, b.jobs);
+  const ThumbnailScales scales = WriteThumbnails(b, options, b.jobs);
   WriteSummaries(b, options);
-  WriteIndex(b, options, scale_line);
+  WriteIndex(b, options, scales);
   b.index_html = options.out_dir / "index.html";
   b.seconds = total.Seconds();
   return b;

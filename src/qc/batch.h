@@ -8,13 +8,16 @@
 // outputs of an earlier check with the same key (lens id, both files' SHA-256, and the hash of the
 // lensqc version with every resolved option, registration options included), which is also how
 // an interrupted batch resumes; reuse_older_results skips on the lens id and files alone. At
-// the end: a thumbnail of every lens's deviation map, summary.csv, summary.json and index.html in
-// OUT. Results of a lens do not depend on the number of workers.
+// the end: a thumbnail of every lens's deviation map (one colour scale for the batch unless
+// per_lens_scale), summary.csv, summary.json and index.html in OUT (reports/index_html.h: the
+// scale drawn, the reason in words, when each lens was checked, a filter). Results of a lens do
+// not depend on the number of workers.
 #pragma once
 
 #include <atomic>
 #include <filesystem>
 #include <functional>
+#include <limits>
 #include <map>
 #include <optional>
 #include <string>
@@ -87,7 +90,9 @@ struct BatchOptions {
   // Other files the batch was made from (the manifest, a tolerance file), with how they were
   // given; like every lens's files, no output may replace one.
   std::vector<NamedInput> other_inputs;
-  bool common_scale = false;         // one deviation colour scale for every thumbnail
+  // Each thumbnail on its own deviation colour scale (at least +-PV tolerance / 2, symmetric)
+  // instead of one scale for the whole batch (the default: colours compare across lenses).
+  bool per_lens_scale = false;
   int thumbnail_px = 160;            // thumbnail width = height
   const std::atomic<bool>* stop = nullptr;  // when set true, no further lens is started
 
@@ -109,6 +114,9 @@ struct BatchLensResult {
   bool older_result = false;          // skipped by reuse_older_results: that row has another key
   std::filesystem::path output_dir;   // OUT/lenses/<lens_id>
   bool has_thumbnail = false;         // thumb.png written
+  // The thumbnail's colour scale, deviation um at its blue and red ends; NaN without thumbnail.
+  double thumbnail_min_um = std::numeric_limits<double>::quiet_NaN();
+  double thumbnail_max_um = std::numeric_limits<double>::quiet_NaN();
   bool outputs_current = false;       // the folder holds this row's outputs (the index links them)
 };
 

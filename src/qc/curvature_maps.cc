@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 
 #include "core/atomic_file.h"
 #include "core/errors.h"
@@ -11,10 +12,21 @@
 #include "metrology/jet_curvature.h"
 #include "metrology/probe.h"
 #include "metrology/triangulate.h"
+#include "qc/check.h"
 #include "reports/csv.h"
 #include "reports/page.h"
 
 namespace lensqc::qc {
+
+std::string TwistText(const CurvatureRegistration& g) {
+  if (g.undetermined.empty())
+    return Str("lens rotated ", std::round(g.rotation_about_axis_deg * 1000) / 1000,
+               "\u00b0 about the design axis on the machine");
+  return Str(g.undetermined.size(), " direction", g.undetermined.size() > 1 ? "s" : "",
+             " of the pose undetermined by the design's symmetry (held; the maps do not change "
+             "along ", g.undetermined.size() > 1 ? "them" : "it", ")");
+}
+
 namespace {
 
 void AddPower(SurfacePowerMap& f, const SurfaceCurvature& c, double index, bool valid) {
@@ -43,18 +55,56 @@ SurfacePowerMap DesignPower(const CurvatureMapsOptions& o) {
   return f;
 }
 
-SurfacePowerMap MeasuredPower(const CurvatureMapsOptions& o) {
+// The measurement registered to the design the way `lensqc check` does it: RunCheck with the
+// maps' reading options (its registration stages and final fit, outliers left out of the fit).
+// Throws InvalidInputError with the check's reason when the measurement cannot be registered.
+CurvatureRegistration RegisterToDesign(const CurvatureMapsOptions& o) {
+  CheckOptions c;
+  c.design_path = o.design_path;
+  c.measured_path = o.measured_path;
+  c.face = o.design.face;
+  c.units = o.read.unit;
+  c.probe_radius_mm = o.probe_radius_mm;
+  c.refractive_index = o.refractive_index;
+  c.jet_k = o.jet_k;
+  c.tessellation_cache_dir = o.tessellation_cache_dir;
+  const CheckResult r = RunCheck(c);
+  if (r.verdict == Verdict::kError)
+    throw InvalidInputError(Str("the measurement ", o.measured_path.string(),
+                                " cannot be registered to the design: ", r.reason,
+                                " (without registration its map stays in the machine frame)"));
+  if (!r.registration.converged)
+    LogWarning("registration to the design: ", r.registration.termination);
+  if (!r.plausibility.plausible)
+    LogWarning("registration to the design looks implausible: ", r.plausibility.reason);
+  CurvatureRegistration g;
+  g.design_from_measurement = r.registration.design_from_measurement;
+  g.residual_rms_um = r.registration.residual_rms_um;
+  g.rotation_about_axis_deg = r.placement.rotation_about_axis_deg;
+  g.points_used = r.points_used;
+  for (const auto& u : r.registration.undetermined) g.undetermined.push_back(u.description);
+  LogInfo("measurement registered to the design as 'lensqc check' does: residual RMS ",
+          g.residual_rms_um, " um over ", g.points_used, " points, ", TwistText(g));
+  return g;
+}
+
+// `design_from_machine` set: the points are moved into the design frame first, so that the map
+// (and the cylinder axis) is in that frame; curvature itself does not depend on the frame.
+SurfacePowerMap MeasuredPower(const CurvatureMapsOptions& o,
+                              const std::optional<Rigid3d>& design_from_machine) {
   metrology::PointSetReport read_report;
   PointSet points = metrology::ReadPointSet(o.measured_path, o.read, &read_report);
   metrology::RequireAreaCoverage(o.measured_path, points.points,
                                  read_report.duplicate_indices.size(),
                                  static_cast<size_t>(std::max(o.jet_k, 6)));
+  if (design_from_machine)
+    for (Vec3& p : points.points) p = *design_from_machine * p;
   metrology::TriangulationReport tri;
   Mesh mesh = metrology::Triangulate(points, {}, &tri);
   metrology::JetOptions jo;
   jo.k = o.jet_k;
   jo.fitting_degree = o.jet_degree;
-  jo.towards = tri.plane_normal;  // before registration the probing side is +z of the best-fit plane
+  jo.towards = tri.plane_normal;  // the probing side: +z of the best-fit plane (either frame)
   jo.Validate();
   if (o.probe_radius_mm > 0) {
     points = metrology::CompensateProbeWithJetNormals(points, o.probe_radius_mm, jo);
@@ -64,7 +114,8 @@ SurfacePowerMap MeasuredPower(const CurvatureMapsOptions& o) {
   SurfacePowerMap f{"measured", std::move(mesh), {}, {}, {}, {}, {}, {}};
   for (const SurfaceCurvature& c : curv) AddPower(f, c, o.refractive_index, true);
   LogInfo("measurement ", points.source_path, ": ", points.size(), " points, ",
-          f.mesh.NumTriangles(), " triangles, jet k = ", jo.k, ", degree ", jo.fitting_degree);
+          f.mesh.NumTriangles(), " triangles, jet k = ", jo.k, ", degree ", jo.fitting_degree,
+          design_from_machine ? ", design frame" : ", machine frame");
   return f;
 }
 
@@ -87,6 +138,95 @@ struct MapKind {
   bool from_zero;  // cylinder: the scale starts at 0
 };
 
+const std::vector<MapKind>& MapKinds() {
+  static const std::vector<MapKind> kinds = {
+      {CurvatureMapSelection::kMeanSphere, "mean_sphere", "mean sphere", "D",
+       &SurfacePowerMap::mean_sphere_dpt, false},
+      {CurvatureMapSelection::kCylinder, "cylinder", "cylinder", "D",
+       &SurfacePowerMap::cylinder_dpt, true},
+      {CurvatureMapSelection::kGaussian, "gauss", "Gaussian curvature", "1/m^2",
+       &SurfacePowerMap::gaussian_per_m2, false}};
+  return kinds;
+}
+
+// The xy box of a field's vertices that have a value (an aperture leaves the rim out).
+Aabb FiniteBounds(const Mesh& mesh, const std::vector<double>& values) {
+  Aabb box;
+  for (size_t i = 0; i < mesh.NumVertices(); ++i)
+    if (std::isfinite(values[i])) box.Extend(mesh.vertices[i]);
+  return box;
+}
+
+// The map as drawn: only the triangles with three values, and two vertices of no triangle (value
+// NaN) at the corners of `frame`. A map panel is drawn over its mesh's bounds (reports::MapPanel),
+// so maps drawn this way over one frame share the area of the plane and the pixels per mm.
+struct FramedMap {
+  Mesh mesh;
+  std::vector<double> values;
+};
+FramedMap Framed(const Mesh& mesh, const std::vector<double>& values, const Aabb& frame) {
+  FramedMap f;
+  std::vector<int64_t> index(mesh.NumVertices(), -1);
+  for (const auto& t : mesh.triangles) {
+    if (!std::isfinite(values[t[0]]) || !std::isfinite(values[t[1]]) ||
+        !std::isfinite(values[t[2]]))
+      continue;
+    std::array<uint32_t, 3> u{};
+    for (int k = 0; k < 3; ++k) {
+      if (index[t[k]] < 0) {
+        index[t[k]] = static_cast<int64_t>(f.mesh.vertices.size());
+        f.mesh.vertices.push_back(mesh.vertices[t[k]]);
+        f.values.push_back(values[t[k]]);
+      }
+      u[k] = static_cast<uint32_t>(index[t[k]]);
+    }
+    f.mesh.triangles.push_back(u);
+  }
+  if (!frame.Empty())
+    for (const Vec3& corner : {frame.min, frame.max}) {
+      f.mesh.vertices.push_back(corner);
+      f.values.push_back(std::numeric_limits<double>::quiet_NaN());
+    }
+  return f;
+}
+
+std::string Figure(double v) { return Str(std::round(v * 1000) / 1000); }
+
+// "measured: 14 of 2821 values (true range 5.71 .. 6.35 D)"; "" when nothing is clipped.
+std::string ClippedText(const ClippedValues& c, const std::string& unit) {
+  if (c.below + c.above == 0) return "";
+  return Str(c.label, ": ", c.below + c.above, " of ", c.finite, " values (", c.below,
+             " below, ", c.above, " above; true range ", Figure(c.min), " .. ", Figure(c.max), " ",
+             unit, ")");
+}
+
+// The header of a map page: index, iso-lines and the shared scale; the frame; what is clipped.
+std::vector<std::string> HeaderLines(const CurvatureMapScale& scale,
+                                     const CurvatureMapsResult& result,
+                                     const CurvatureMapsOptions& options) {
+  std::vector<std::string> lines;
+  lines.push_back(Str("refractive index ", options.refractive_index, "; ",
+                      scale.unit == "D" && options.iso_step_dpt > 0
+                          ? Str("iso-lines every ", options.iso_step_dpt, " D; ")
+                          : "",
+                      result.fields.size() > 1 ? "one colour scale for both maps: " : "scale ",
+                      Figure(scale.range.min), " .. ", Figure(scale.range.max), " ", scale.unit,
+                      result.fields.size() > 1 ? "; both drawn over the same area" : ""));
+  if (result.registration)
+    lines.push_back(Str("measurement registered to the design as 'lensqc check' does (residual "
+                        "RMS ", Figure(result.registration->residual_rms_um), " \u00b5m; ",
+                        TwistText(*result.registration), "): both maps in the design frame"));
+  std::string clipped;
+  for (const ClippedValues& c : scale.clipped) {
+    const std::string text = ClippedText(c, scale.unit);
+    if (!text.empty()) clipped += (clipped.empty() ? "" : "; ") + text;
+  }
+  lines.push_back(clipped.empty()
+                      ? "no value is beyond the colour scale"
+                      : "beyond the colour scale, drawn in its end colours: " + clipped);
+  return lines;
+}
+
 }  // namespace
 
 void CurvatureMapsOptions::Validate() const {
@@ -100,6 +240,8 @@ void CurvatureMapsOptions::Validate() const {
     throw InvalidInputError(Str("probe radius must not be negative, got ", probe_radius_mm));
   if (!(iso_step_dpt >= 0) || !std::isfinite(iso_step_dpt))
     throw InvalidInputError(Str("iso-line step must not be negative, got ", iso_step_dpt));
+  if (map_px < 300 || map_px > 2000)
+    throw InvalidInputError(Str("map size must be 300 to 2000 px, got ", map_px));
   ValidateRefractiveIndex(refractive_index);
   design.Validate();
 }
@@ -115,53 +257,88 @@ CurvatureMapsResult ComputeCurvatureMaps(const CurvatureMapsOptions& options) {
   options.Validate();
   CurvatureMapsResult r;
   if (!options.design_path.empty()) r.fields.push_back(DesignPower(options));
-  if (!options.measured_path.empty()) r.fields.push_back(MeasuredPower(options));
+  if (!options.measured_path.empty()) {
+    if (!options.design_path.empty() && options.register_measurement)
+      r.registration = RegisterToDesign(options);
+    r.fields.push_back(MeasuredPower(
+        options, r.registration ? std::optional<Rigid3d>(r.registration->design_from_measurement)
+                                : std::nullopt));
+  }
   return r;
 }
 
-std::vector<std::filesystem::path> WriteCurvatureMaps(const CurvatureMapsResult& result,
-                                                      const CurvatureMapsOptions& options,
-                                                      const std::filesystem::path& out_dir) {
-  EnsureDirectory(out_dir);
-  std::vector<std::filesystem::path> written;
-  const std::vector<MapKind> kinds = {
-      {CurvatureMapSelection::kMeanSphere, "mean_sphere", "mean sphere", "D",
-       &SurfacePowerMap::mean_sphere_dpt, false},
-      {CurvatureMapSelection::kCylinder, "cylinder", "cylinder", "D", &SurfacePowerMap::cylinder_dpt,
-       true},
-      {CurvatureMapSelection::kGaussian, "gauss", "Gaussian curvature", "1/m^2",
-       &SurfacePowerMap::gaussian_per_m2, false}};
-  const double iso = options.iso_step_dpt;
-  for (const MapKind& kind : kinds) {
+std::vector<CurvatureMapScale> CurvatureMapScales(const CurvatureMapsResult& result,
+                                                  const CurvatureMapsOptions& options) {
+  std::vector<CurvatureMapScale> scales;
+  for (const MapKind& kind : MapKinds()) {
     if (options.maps != CurvatureMapSelection::kAll && options.maps != kind.selection) continue;
     std::vector<const std::vector<double>*> all;
     for (const SurfacePowerMap& f : result.fields) all.push_back(&(f.*kind.values));
-    reports::ValueRange range =
-        reports::CommonRange(all, 0.5, false, kind.unit == "D" ? 0.25 : 1.0);
-    if (kind.from_zero) range.min = 0.0;
+    CurvatureMapScale s{kind.file, kind.title, kind.unit,
+                        reports::CommonRange(all, 0.5, false, kind.unit == "D" ? 0.25 : 1.0), {}};
+    if (kind.from_zero) s.range.min = 0.0;
+    for (const SurfacePowerMap& f : result.fields) {
+      const FiniteSpan span = FiniteSpanOf(f.*kind.values);
+      ClippedValues c{f.label, 0, 0, 0, span.min, span.max};
+      for (double v : f.*kind.values) {
+        if (!std::isfinite(v)) continue;
+        ++c.finite;
+        c.below += v < s.range.min;
+        c.above += v > s.range.max;
+      }
+      s.clipped.push_back(c);
+    }
+    scales.push_back(std::move(s));
+  }
+  return scales;
+}
+
+CurvatureMapsWritten WriteCurvatureMaps(const CurvatureMapsResult& result,
+                                        const CurvatureMapsOptions& options,
+                                        const std::filesystem::path& out_dir) {
+  EnsureDirectory(out_dir);
+  CurvatureMapsWritten written;
+  written.scales = CurvatureMapScales(result, options);
+  for (const CurvatureMapScale& scale : written.scales) {
+    const MapKind& kind = *std::find_if(MapKinds().begin(), MapKinds().end(),
+                                        [&](const MapKind& k) { return k.file == scale.file; });
+    // Both maps over one area: the union of the places either has a value.
+    Aabb frame;
+    for (const SurfacePowerMap& f : result.fields)
+      frame.Extend(FiniteBounds(f.mesh, f.*kind.values));
+    std::vector<FramedMap> framed;
+    for (const SurfacePowerMap& f : result.fields)
+      framed.push_back(Framed(f.mesh, f.*kind.values, frame));
     reports::Page page;
     page.title = "lensqc curvature: " + kind.title;
-    page.header_lines = {Str("refractive index ", options.refractive_index, "; ",
-                             result.fields.size() > 1 ? "common colour scale; " : "",
-                             kind.unit == "D" ? Str("iso-lines every ", iso, " D") : "")};
+    page.header_lines = HeaderLines(scale, result, options);
     page.columns = static_cast<int>(result.fields.size());
-    for (const SurfacePowerMap& f : result.fields) {
+    page.panel_px = options.map_px;
+    for (size_t i = 0; i < result.fields.size(); ++i) {
+      const SurfacePowerMap& f = result.fields[i];
       reports::MapPanel panel;
-      panel.title = (f.label == "design" ? "design (design frame)" : "measured (machine frame)");
+      panel.title = f.label == "design" ? "design (design frame)"
+                    : result.registration ? "measured (registered: design frame)"
+                                          : "measured (machine frame)";
       panel.unit = kind.unit;
-      panel.mesh = &f.mesh;
-      panel.values = f.*kind.values;
-      panel.range = range;
+      panel.mesh = &framed[i].mesh;
+      panel.values = framed[i].values;
+      panel.range = scale.range;
       panel.palette = reports::Palette::kViridis;
-      panel.iso_step = kind.unit == "D" ? iso : 0.0;
+      panel.iso_step = kind.unit == "D" ? options.iso_step_dpt : 0.0;
       page.panels.push_back(std::move(panel));
     }
-    written.push_back(out_dir / (kind.file + ".png"));
-    reports::WritePagePng(page, written.back());
+    for (const ClippedValues& c : scale.clipped)
+      if (const std::string text = ClippedText(c, scale.unit); !text.empty())
+        LogInfo(kind.title, " map: colour scale ", Figure(scale.range.min), " .. ",
+                Figure(scale.range.max), " ", scale.unit, "; beyond it, drawn in its end colours: ",
+                text);
+    written.files.push_back(out_dir / (kind.file + ".png"));
+    reports::WritePagePng(page, written.files.back());
   }
   for (const SurfacePowerMap& f : result.fields) {
-    written.push_back(out_dir / (f.label + "_power.csv"));
-    WriteValues(f, written.back());
+    written.files.push_back(out_dir / (f.label + "_power.csv"));
+    WriteValues(f, written.files.back());
   }
   return written;
 }

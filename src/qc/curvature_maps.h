@@ -1,15 +1,20 @@
 // Curvature and surface-power maps of a design (analytic curvature of the exact surface) and/or a
 // measurement (probe compensation, triangulation and jet fitting): the pipeline behind
-// `lensqc curvature`, with its PNG and CSV writer.
+// `lensqc curvature`, with its PNG and CSV writer. With both, the measurement is first registered
+// to the design as `lensqc check` registers it (RunCheck), so that both maps are in the design
+// frame, drawn over the same area on one colour scale; what the scale clips is said.
 #pragma once
 
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "core/mesh.h"
+#include "core/rigid3.h"
 #include "metrology/point_set_io.h"
 #include "nurbs/design.h"
+#include "reports/colormap.h"
 
 namespace lensqc::qc {
 
@@ -28,6 +33,13 @@ struct CurvatureMapsOptions {
   double refractive_index = 1.5;         // surface power uses S = (n-1) H, C = (n-1) |k1-k2|
   CurvatureMapSelection maps = CurvatureMapSelection::kAll;  // which PNG maps to write
   double iso_step_dpt = 0.25;            // iso-line step of the power maps (0: none)
+  // With a design and a measurement: register the measurement to the design as `lensqc check`
+  // does, so that the measured map is in the design frame; false: it stays in the machine frame.
+  bool register_measurement = true;
+  // Where the registration's depth-buffer tessellations are kept (CheckOptions); empty: memory.
+  std::filesystem::path tessellation_cache_dir;
+  int map_px = 800;                      // width and height of one map's cell in the PNG pages
+                                         // (300..2000)
 
   // Throws InvalidInputError naming the field if a value is out of range or neither surface is
   // given.
@@ -42,8 +54,26 @@ struct SurfacePowerMap {
   std::vector<double> mean_sphere_dpt, cylinder_dpt, axis_deg, gaussian_per_m2, k1_per_m, k2_per_m;
 };
 
+// How the measurement was registered to the design (RunCheck's final least-squares fit).
+struct CurvatureRegistration {
+  Rigid3d design_from_measurement;  // x_in_design = this * x_in_machine
+  double residual_rms_um = 0;       // RMS distance of the used points to the design after the fit
+  double rotation_about_axis_deg = 0;  // the lens's twist on the machine about the design axis
+  size_t points_used = 0;           // points the fit used (outliers and off-design left out)
+  // Directions of the pose the design's surface does not determine (a sphere's three rotations,
+  // a rotationally symmetric design's twist), held by the fit, in words; a map does not change
+  // along them, but the twist above means nothing when one of them is a rotation about z.
+  std::vector<std::string> undetermined;
+};
+
+// How the lens lay on the machine, in words: "lens rotated 12.003° about the design axis on the
+// machine", or, when the design leaves directions of the pose undetermined (where the fit held
+// the twist means nothing), how many.
+std::string TwistText(const CurvatureRegistration& registration);
+
 struct CurvatureMapsResult {
   std::vector<SurfacePowerMap> fields;  // the design first when given, then the measurement
+  std::optional<CurvatureRegistration> registration;  // set when the measurement was registered
 };
 
 // The smallest and largest finite value of `values` (+inf, -inf when none is finite).
@@ -52,15 +82,46 @@ struct FiniteSpan {
 };
 FiniteSpan FiniteSpanOf(const std::vector<double>& values);
 
-// Reads the design and/or the measurement and computes their power fields. Throws
-// InvalidInputError for invalid options or input, IoError for unreadable files.
+// Reads the design and/or the measurement and computes their power fields; with both (and
+// register_measurement) the measurement is registered first and its map is in the design frame.
+// Throws InvalidInputError for invalid options or input (a measurement that cannot be registered
+// to the design, with the check's reason), IoError for unreadable files.
 CurvatureMapsResult ComputeCurvatureMaps(const CurvatureMapsOptions& options);
 
-// Writes the selected maps as PNG (mean_sphere.png, cylinder.png, gauss.png: one panel per field
-// on a common colour scale) and each field's values as <label>_power.csv into `out_dir`
-// (created). Returns the files written.
-std::vector<std::filesystem::path> WriteCurvatureMaps(const CurvatureMapsResult& result,
-                                                      const CurvatureMapsOptions& options,
-                                                      const std::filesystem::path& out_dir);
+// What one map's colour scale leaves out of one field: values beyond its ends are drawn in the
+// end colours.
+struct ClippedValues {
+  std::string label;                 // the field's ("design", "measured")
+  size_t finite = 0;                 // values the field has
+  size_t below = 0, above = 0;       // of them, under the scale's low end, over its high end
+  double min = 0, max = 0;           // the field's true extremes (+inf, -inf when none)
+};
+
+// One map kind's colour scale over every field, and what it clips.
+struct CurvatureMapScale {
+  std::string file;                  // "mean_sphere", "cylinder", "gauss"
+  std::string title, unit;           // "mean sphere", "D"
+  reports::ValueRange range;         // the scale (both maps share it)
+  std::vector<ClippedValues> clipped;  // per field, in the order of result.fields
+};
+
+// The scales WriteCurvatureMaps draws the selected maps on: all fields' values with 0.5 % clipped
+// at each end (one wild jet fit does not wash out a map), at least 0.25 D (1 per m^2) wide;
+// cylinder from 0.
+std::vector<CurvatureMapScale> CurvatureMapScales(const CurvatureMapsResult& result,
+                                                  const CurvatureMapsOptions& options);
+
+struct CurvatureMapsWritten {
+  std::vector<std::filesystem::path> files;  // in the order written
+  std::vector<CurvatureMapScale> scales;     // of the PNG maps written
+};
+
+// Writes the selected maps as PNG (mean_sphere.png, cylinder.png, gauss.png: one panel per field,
+// same colour scale and the same area of the plane, the registration and what the scale clips in
+// the header) and each field's values as <label>_power.csv into `out_dir` (created); logs what
+// each scale clips.
+CurvatureMapsWritten WriteCurvatureMaps(const CurvatureMapsResult& result,
+                                        const CurvatureMapsOptions& options,
+                                        const std::filesystem::path& out_dir);
 
 }  // namespace lensqc::qc

@@ -1,10 +1,10 @@
-lensqc_add_test(batch_test SOURCES batch_test.cc
+lensqc_add_test(batch_test SOURCES batch_test.cc index_test.cc
   LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration lensqc_render lensqc_reports
        nlohmann_json::nlohmann_json SQLite::SQLite3)
 
 # The generated index.html opened in headless Chromium (Debian's chromium package): the table and
-# one row per lens must be in the DOM after the page's own script ran. Skips (exit 77) without
-# chromium.
+# one row per lens must be in the DOM after the page's own script ran, and the filter given in the
+# address's fragment must hide the rows it leaves out. Skips (exit 77) without chromium.
 add_test(NAME batch_index_chromium
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/index_chromium_test.sh $<TARGET_FILE:lensqc>)
 set_tests_properties(batch_index_chromium PROPERTIES TIMEOUT 1200 SKIP_RETURN_CODE 77)

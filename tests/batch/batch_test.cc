@@ -11,6 +11,7 @@
 
 #include <fstream>
 #include <map>
+#include <sstream>
 #include <thread>
 #include <nlohmann/json.hpp>
 
@@ -24,6 +25,7 @@
 #include "render/egl_context.h"
 #include "reports/index_html.h"
 #include "reports/page.h"
+#include "qc/verdict_text.h"
 #include "test_util.h"
 
 namespace lensqc::qc {
@@ -38,6 +40,12 @@ void WriteText(const fs::path& path, const std::string& text) {
 std::string ReadText(const fs::path& path) {
   std::ifstream in(path);
   return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+size_t Count(const std::string& text, const std::string& part) {
+  size_t n = 0;
+  for (size_t at = text.find(part); at != std::string::npos; at = text.find(part, at + 1)) ++n;
+  return n;
 }
 
 // A process id that belongs to no running process: a child that exited and was reaped.
@@ -503,7 +511,7 @@ TEST(Batch, RunsSkipsOnRerunAndForces) {
   // --force checks them again; every check is a row (the history is append-only).
   BatchOptions forced = Options(out, 2);
   forced.force = true;
-  forced.common_scale = true;
+  forced.per_lens_scale = true;
   const BatchResult f = RunBatch(c.lenses, forced);
   EXPECT_EQ(f.checked, 8u);
   EXPECT_EQ(History(out / "history.sqlite").Count(), 16u);
@@ -637,13 +645,13 @@ TEST(IndexHtml, EscapesTextAndHasNoExternalResources) {
   reports::IndexRow row;
   row.lens_id = "L1";
   row.verdict = "fail";
-  row.reason = "<script>alert(1)</script>";
+  row.reason_lines = {"<script>alert(1)</script>"};
   row.rms_um = std::numeric_limits<double>::quiet_NaN();
   page.rows.push_back(row);
   reports::WriteIndexHtml(page, dir / "index.html");
   const std::string html = ReadText(dir / "index.html");
   EXPECT_EQ(html.find("<script>alert"), std::string::npos);
-  EXPECT_NE(html.find("<tr class=\"fail\">"), std::string::npos);
+  EXPECT_NE(html.find("<tr class=\"fail\" data-id=\"L1\">"), std::string::npos);
   EXPECT_EQ(html.find("src=\"http"), std::string::npos);
   EXPECT_EQ(html.find("href=\"http"), std::string::npos);
 }
@@ -897,6 +905,81 @@ TEST(Batch, RefusesOutputsOverInputs) {
   BatchOptions beside = Options(dir / "layout-qc", 1);  // a name prefix is not inside
   beside.lens_folder = dir / "layout";
   EXPECT_NO_THROW(RunBatch({c.lenses[7]}, beside));
+}
+
+// The largest |deviation| of a lens's deviations.csv, outliers left out (what its thumbnail's
+// own symmetric scale covers when the PV tolerance is small).
+double MaxAbsDeviationUm(const fs::path& csv) {
+  std::ifstream in(csv);
+  std::string line;
+  std::getline(in, line);
+  std::vector<std::string> header;
+  for (std::stringstream h(line); std::getline(h, line, ',');) header.push_back(line);
+  const auto col = [&](const char* name) {
+    return std::find(header.begin(), header.end(), name) - header.begin();
+  };
+  const auto cd = col("deviation_um"), co = col("outlier");
+  double worst = 0;
+  while (std::getline(in, line)) {
+    std::vector<std::string> f;
+    for (std::stringstream r(line); std::getline(r, line, ',');) f.push_back(line);
+    if (static_cast<long>(f.size()) <= std::max(cd, co) || f[cd].empty() || f[co] != "0") continue;
+    worst = std::max(worst, std::abs(std::stod(f[cd])));
+  }
+  return worst;
+}
+
+TEST(Batch, ThumbnailsShareOneDrawnScaleUnlessPerLensAndTheIndexSpeaksToPeople) {
+  const fs::path out = testing::ScratchDir();
+  const std::vector<ManifestEntry> lenses = TwoGoodLenses();
+  // A 0.5 um PV tolerance: the scales are the maps' own extremes (not +-PV/2), and both fail.
+  BatchOptions o = Options(out, 2);
+  o.defaults.tolerances.pv_um = 0.5;
+  const BatchResult b = RunBatch(lenses, o);
+  ASSERT_EQ(b.lenses.size(), 2u);
+  const double m0 = MaxAbsDeviationUm(b.lenses[0].output_dir / "deviations.csv");
+  const double m1 = MaxAbsDeviationUm(b.lenses[1].output_dir / "deviations.csv");
+  ASSERT_GT(std::abs(m0 - m1), 0.01) << "the two lenses' noise differs";
+  for (const BatchLensResult& l : b.lenses) {
+    ASSERT_TRUE(l.has_thumbnail) << l.lens_id;
+    EXPECT_NEAR(l.thumbnail_min_um, -std::max(m0, m1), 1e-9) << l.lens_id;
+    EXPECT_NEAR(l.thumbnail_max_um, std::max(m0, m1), 1e-9) << l.lens_id;
+  }
+  const std::string html = ReadText(out / "index.html");
+  EXPECT_NE(html.find("<div class=\"scale\"><div class=\"bar\""), std::string::npos);
+  EXPECT_NE(html.find(Str("one colour scale for the batch, ", ThreeDigits(-std::max(m0, m1)),
+                          " to ", ThreeDigits(std::max(m0, m1)), " \u00b5m")),
+            std::string::npos);
+  // The reason in words from result.json's criteria; summary.csv keeps the machine's text.
+  for (const BatchLensResult& l : b.lenses) {
+    ASSERT_EQ(l.record.verdict, Verdict::kFail) << l.record.reason;
+    EXPECT_NE(html.find(Str("<td class=\"checked\">", l.record.started_utc.substr(0, 10), " ",
+                            l.record.started_utc.substr(11, 8), "</td>")),
+              std::string::npos)
+        << l.record.started_utc;
+    EXPECT_NE(html.find(Str("<div>PV ", ThreeDigits(l.record.pv_um), " \u00b5m over 0.5 \u00b5m, "
+                            "beyond the guard band")),
+              std::string::npos)
+        << l.lens_id;
+  }
+  EXPECT_EQ(html.find("pv_um "), std::string::npos);
+  const std::string csv = ReadText(out / "summary.csv");
+  EXPECT_NE(csv.find(b.lenses[0].record.reason), std::string::npos);
+  EXPECT_NE(b.lenses[0].record.reason.find("pv_um "), std::string::npos)
+      << b.lenses[0].record.reason;
+
+  // Per-lens scales: the same (skipped) checks, each thumbnail on its own range, shown under it.
+  o.per_lens_scale = true;
+  const BatchResult p = RunBatch(lenses, o);
+  EXPECT_EQ(p.skipped, 2u);
+  EXPECT_NEAR(p.lenses[0].thumbnail_max_um, m0, 1e-9);
+  EXPECT_NEAR(p.lenses[1].thumbnail_max_um, m1, 1e-9);
+  EXPECT_NEAR(p.lenses[0].thumbnail_min_um, -m0, 1e-9);
+  const std::string per_lens = ReadText(out / "index.html");
+  EXPECT_EQ(per_lens.find("<div class=\"scale\">"), std::string::npos);
+  EXPECT_EQ(Count(per_lens, "<div class=\"bar small\""), 2u);
+  // The skipped lenses' reasons still come from their result.json.
+  EXPECT_NE(per_lens.find("beyond the guard band"), std::string::npos);
 }
 
 TEST(Batch, JobsAreCappedAtTheCores) {

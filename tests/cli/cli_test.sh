@@ -70,6 +70,12 @@ expect 0 "curvature maps" -- "$lensqc" curvature --quiet --design "$src/samples/
 for f in mean_sphere.png cylinder.png gauss.png design_power.csv measured_power.csv; do
   [ -s "$tmp/curv/$f" ] && ok "curvature wrote $f" || bad "curvature did not write $f"
 done
+grep -q "^measured registered to the design: residual RMS" "$tmp/out" && ok "curvature registered the measurement" || bad "curvature did not register: $(cat "$tmp/out")"
+grep -q "^mean sphere map: colour scale .*; measured [0-9]* of 2821 values beyond it" "$tmp/out" && ok "curvature says what its scale clips" || bad "no clipping line: $(cat "$tmp/out")"
+expect 0 "curvature --no-register" -- "$lensqc" curvature --quiet --no-register --map mean --design "$src/samples/sphere/design.step" --measured "$src/samples/sphere/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/curv-machine"
+grep -q "registered" "$tmp/out" && bad "--no-register registered" || ok "--no-register keeps the machine frame"
+expect 2 "curvature --map-px 10" -- "$lensqc" curvature --quiet --map-px 10 --design "$src/samples/sphere/design.step" --out "$tmp/curv-small"
+grep -q "300 to 2000 px" "$tmp/err" && ok "--map-px range named" || bad "--map-px: $(cat "$tmp/err")"
 expect 0 "info" -- "$lensqc" info "$src/samples/pal/design.iges"
 grep -q "chosen: face 0" "$tmp/out" && ok "info names the face" || bad "info does not name the face"
 expect 0 "tessellate" -- "$lensqc" tessellate --design "$src/samples/sphere/design.step" --chord-mm 0.1,0.01 --out "$tmp/lod"
