@@ -23,8 +23,7 @@ std::string TwistText(const CurvatureRegistration& g) {
     return Str("lens rotated ", std::round(g.rotation_about_axis_deg * 1000) / 1000,
                "\u00b0 about the design axis on the machine");
   return Str(g.undetermined.size(), " direction", g.undetermined.size() > 1 ? "s" : "",
-             " of the pose undetermined by the design's symmetry (held; the maps do not change "
-             "along ", g.undetermined.size() > 1 ? "them" : "it", ")");
+             " of the pose held, undetermined by the design's symmetry");
 }
 
 namespace {
@@ -216,14 +215,13 @@ std::vector<std::string> HeaderLines(const CurvatureMapScale& scale,
     lines.push_back(Str("measurement registered to the design as 'lensqc check' does (residual "
                         "RMS ", Figure(result.registration->residual_rms_um), " \u00b5m; ",
                         TwistText(*result.registration), "): both maps in the design frame"));
-  std::string clipped;
-  for (const ClippedValues& c : scale.clipped) {
-    const std::string text = ClippedText(c, scale.unit);
-    if (!text.empty()) clipped += (clipped.empty() ? "" : "; ") + text;
-  }
-  lines.push_back(clipped.empty()
-                      ? "no value is beyond the colour scale"
-                      : "beyond the colour scale, drawn in its end colours: " + clipped);
+  bool any = false;
+  for (const ClippedValues& c : scale.clipped)
+    if (const std::string text = ClippedText(c, scale.unit); !text.empty()) {
+      lines.push_back("beyond the colour scale, drawn in its end colours: " + text);
+      any = true;
+    }
+  if (!any) lines.push_back("no value is beyond the colour scale");
   return lines;
 }
 

@@ -62,7 +62,7 @@ struct CurvatureRegistration {
   size_t points_used = 0;           // points the fit used (outliers and off-design left out)
   // Directions of the pose the design's surface does not determine (a sphere's three rotations,
   // a rotationally symmetric design's twist), held by the fit, in words; a map does not change
-  // along them, but the twist above means nothing when one of them is a rotation about z.
+  // along them (they are symmetries), but the twist above means nothing then.
   std::vector<std::string> undetermined;
 };
 

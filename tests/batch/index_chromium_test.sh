@@ -50,7 +50,9 @@ expect_filtered() {
     --dump-dom "file://$dir/out/index.html#$1" > "$dom" 2>"$dir/chromium.log" || {
     echo "FAIL: chromium failed"; cat "$dir/chromium.log"; exit 1; }
   local visible
-  visible=$(grep -o '<tr class="[a-z-]*" data-id="[A-Z0-9]*">' "$dom" | sed 's/.*data-id="\([A-Z0-9]*\)".*/\1/' | tr '\n' ' ')
+  # Hidden rows carry hidden="" after data-id; none visible is no match (not an error).
+  visible=$( (grep -o '<tr class="[a-z-]*" data-id="[A-Z0-9]*">' "$dom" || true) |
+    sed 's/.*data-id="\([A-Z0-9]*\)".*/\1/' | tr '\n' ' ')
   [[ "$visible" == "$2" ]] || { echo "FAIL: #$1 leaves '$visible' visible, expected '$2'"; exit 1; }
   local n
   n=$(echo "$2" | wc -w)
