@@ -41,4 +41,12 @@ grep -q "2 checked, 0 skipped" "$dir/run3.out" || fail "--force did not re-check
 for f in summary.csv summary.json index.html history.sqlite lenses/P1/report.png lenses/P1/thumb.png; do
   [[ -s "$dir/out/$f" ]] || fail "missing $f"
 done
+# One thumbnail scale for the batch by default, drawn above the table; --per-lens-scale draws
+# each under its thumbnail; asking for both is an error.
+grep -q '<div class="scale"><div class="bar"' "$dir/out/index.html" || fail "no batch colour bar in index.html"
+"$lensqc" batch --folder "$dir/layout" --out "$dir/out" --probe-radius 1 --per-lens-scale --quiet > /dev/null
+[[ $(grep -o '<div class="bar small"' "$dir/out/index.html" | wc -l) -eq 2 ]] || fail "--per-lens-scale: not one bar per thumbnail"
+grep -q '<div class="scale">' "$dir/out/index.html" && fail "--per-lens-scale still draws the batch bar"
+"$lensqc" batch --folder "$dir/layout" --out "$dir/out" --per-lens-scale --common-scale 2> "$dir/both-scales.err"
+[[ $? -eq 2 ]] && grep -q "contradict" "$dir/both-scales.err" || fail "--per-lens-scale --common-scale: $(cat "$dir/both-scales.err")"
 echo "PASS: batch command line"
