@@ -182,12 +182,13 @@ Handle(Geom_BSplineSurface) MakeInterpolated(const SampleDesignSpec& spec) {
   return new Geom_BSplineSurface(pts, knots, knots, mults, mults, 3, 3);
 }
 
-// Progressive: the corridor's smooth add in curvature (1/mm) and its double integral F.
+// Progressive: the corridor's add profile in curvature (1/mm) for a given c_max, the profile F
+// (F'' = c, F(y_fit) = F'(y_fit) = 0) as a polynomial in t = (y_fit - y) / L on each piece, and
+// its derivative F'.
 struct Corridor {
-  double c = 0, F = 0;
+  double c = 0, F = 0, dF = 0;
 };
-Corridor ProgressiveCorridor(const SampleDesignSpec& spec, double y) {
-  const double c_max = spec.add_dpt / (1000.0 * (spec.refractive_index - 1.0));
+Corridor ProgressiveCorridor(const SampleDesignSpec& spec, double c_max, double y) {
   const double len = spec.y_fit_mm - spec.y_near_mm;
   const double t_raw = (spec.y_fit_mm - y) / len;
   Corridor out;
@@ -196,12 +197,93 @@ Corridor ProgressiveCorridor(const SampleDesignSpec& spec, double y) {
     const double t = t_raw, t3 = t * t * t;
     out.c = c_max * t3 * (10 - 15 * t + 6 * t * t);
     out.F = len * len * c_max * t3 * t * t * (t * t / 7 - t / 2 + 0.5);
+    out.dF = -len * c_max * t3 * t * (t * t - 3 * t + 2.5);
   } else {
     const double d = t_raw - 1;
     out.c = c_max;
     out.F = len * len * c_max * (1.0 / 7 + 0.5 * d + 0.5 * d * d);
+    out.dF = -len * c_max * (0.5 + d);
   }
   return out;
+}
+
+// First and second derivatives on x = 0 of z_base - Phi (Phi_xx = Phi_yy = F'' = c there); x = 0 is
+// a mirror line, so the principal directions are x and y, the normal curvatures -z_xx / w and
+// -z_yy / w^3 with w^2 = 1 + slope^2.
+struct CorridorSection {
+  double slope = 0, z_xx = 0, z_yy = 0;
+};
+CorridorSection SectionAt(const SampleDesignSpec& spec, double c_max, double y) {
+  const double base_r = 1000.0 * (spec.refractive_index - 1) / spec.base_dpt;
+  const double rho = std::sqrt(base_r * base_r - y * y);
+  const Corridor k = ProgressiveCorridor(spec, c_max, y);
+  return {-y / rho - k.dF, -1 / rho - k.c, -base_r * base_r / (rho * rho * rho) - k.c};
+}
+
+// c_max such that the exact mean curvature of the corridor profile at y_near is the base's plus
+// add / (1000 (n - 1)): the slope there shortens a first-order add by about 4 %. Fixed-point
+// iteration (contraction factor about 0.05 for the defaults; 60 steps always reach it).
+double ProgressiveCMax(const SampleDesignSpec& spec) {
+  const double base_r = 1000.0 * (spec.refractive_index - 1) / spec.base_dpt;
+  const double target = 1 / base_r + spec.add_dpt / (1000.0 * (spec.refractive_index - 1));
+  double c_max = spec.add_dpt / (1000.0 * (spec.refractive_index - 1));
+  for (int i = 0; i < 60; ++i) {
+    const CorridorSection s = SectionAt(spec, c_max, spec.y_near_mm);
+    const double curvature = -s.z_yy / std::pow(1 + s.slope * s.slope, 1.5);
+    const double next = c_max + (target - curvature);
+    if (next == c_max) break;
+    c_max = next;
+  }
+  return c_max;
+}
+
+// Truncated moments m[k] = integral over [a, b] of z^k phi(z) dz, k = 0..7, phi the standard
+// normal density (a, b may be infinite): m[k] = a^(k-1) phi(a) - b^(k-1) phi(b) + (k-1) m[k-2].
+void NormalMoments(double a, double b, double m[8]) {
+  const auto phi = [](double z) {
+    return std::isinf(z) ? 0.0 : std::exp(-0.5 * z * z) / std::sqrt(2 * M_PI);
+  };
+  const double pa = phi(a), pb = phi(b);
+  m[0] = 0.5 * (std::erf(b / M_SQRT2) - std::erf(a / M_SQRT2));
+  m[1] = pa - pb;
+  double a_pow = 1, b_pow = 1;  // a^(k-1), b^(k-1) (only used where phi is not 0)
+  for (int k = 2; k < 8; ++k) {
+    a_pow *= pa == 0 ? 0 : a;
+    b_pow *= pb == 0 ? 0 : b;
+    m[k] = a_pow * pa - b_pow * pb + (k - 1) * m[k - 2];
+  }
+}
+
+// E[P(t0 - beta Z); a <= Z <= b] for Z standard normal and P(t) = sum p[j] t^j, degree <= 7:
+// P(t0 - beta z) = sum_k d_k (-beta z)^k with d_k = sum_j p_j C(j, k) t0^(j - k).
+double PolynomialExpectation(const double p[8], double t0, double beta, double a, double b) {
+  double m[8], d[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+  NormalMoments(a, b, m);
+  for (int j = 0; j < 8; ++j) {
+    double t_pow = 1, binom = 1;  // t0^(j - k), C(j, k), k from j down to 0
+    for (int k = j; k >= 0; --k) {
+      d[k] += p[j] * binom * t_pow;
+      t_pow *= t0;
+      binom = binom * k / (j - k + 1);
+    }
+  }
+  double sum = 0, scale = 1;
+  for (int k = 0; k < 8; ++k, scale *= -beta) sum += d[k] * scale * m[k];
+  return sum;
+}
+
+// Phi(x, y) = E[F(y + |x| Z)], F blurred along y by a Gaussian of standard deviation |x|, in
+// closed form on F's two polynomial pieces (F = 0 above y_fit).
+double BlurredCorridor(const SampleDesignSpec& spec, double c_max, double x, double y) {
+  if (x == 0) return ProgressiveCorridor(spec, c_max, y).F;
+  const double len = spec.y_fit_mm - spec.y_near_mm, s = len * len * c_max;
+  const double t0 = (spec.y_fit_mm - y) / len, beta = std::abs(x) / len;
+  // t = t0 - beta z: the corridor piece 0 <= t <= 1, the near piece t >= 1 (F in powers of t).
+  const double corridor[8] = {0, 0, 0, 0, 0, 0.5 * s, -0.5 * s, s / 7};
+  const double near_piece[8] = {s / 7, -0.5 * s, 0.5 * s, 0, 0, 0, 0, 0};
+  const double z_near = (t0 - 1) / beta;
+  return PolynomialExpectation(corridor, t0, beta, z_near, t0 / beta) +
+         PolynomialExpectation(near_piece, t0, beta, -INFINITY, z_near);
 }
 
 void Require(bool ok, const char* field, const std::string& why) {
@@ -299,8 +381,13 @@ double SampleDesignZ(const SampleDesignSpec& spec, double x, double y) {
     }
     case SampleDesignKind::kProgressive: {
       const double base_r = 1000.0 * (spec.refractive_index - 1) / spec.base_dpt;
-      const Corridor k = ProgressiveCorridor(spec, y);
-      return SphereZ(base_r, r2) - 0.5 * k.c * x * x - k.F;
+      const double c_max = ProgressiveCMax(spec);
+      // e(y) makes z_xx / w = z_yy / w^3 on x = 0 (w^2 = 1 + slope^2): an exact umbilic line.
+      const CorridorSection k = SectionAt(spec, c_max, y);
+      const double e = k.z_yy / (1 + k.slope * k.slope) - k.z_xx;
+      const double len = spec.y_fit_mm - spec.y_near_mm;
+      return SphereZ(base_r, r2) - BlurredCorridor(spec, c_max, x, y) +
+             0.5 * e * x * x * std::exp(-0.5 * x * x / (len * len));
     }
   }
   return 0;

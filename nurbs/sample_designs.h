@@ -2,7 +2,7 @@
 //
 // Every sample is a convex front surface: apex at the origin, optical axis +z, the surface below
 // the apex (z = -sag), its parameter patch covering at least the blank's circle (plus 1 mm).
-// (The progressive's F puts z(0, 0) = -F(0) = 0.26 um below the origin with the defaults.)
+// (The progressive's F puts z(0, 0) = -F(0), about 0.3 um below the origin with the defaults.)
 // Parameters (u, v) are close to millimetres, (0, 0) at the apex; u runs along x and v along y
 // except for a toric, whose u follows the meridian of the larger radius.
 //
@@ -17,17 +17,27 @@
 //   a bicubic polynomial B-spline interpolating z = -sag on a regular grid of grid_step_mm (a
 //   complete cubic spline: the formula's slopes at the edges), knots at the grid nodes.
 // - kProgressive: a progressive addition lens front surface, bicubic interpolation of
-//     z(x, y) = z_base(x, y) - 0.5 c(y) x^2 - F(y)
-//   where z_base is the sphere of radius R_b = 1000 (n - 1) / base_dpt,
-//     c(y) = A / (1000 (n - 1)) * s(t),  t = clamp((y_fit - y) / (y_fit - y_near), 0, 1),
-//     s(t) = 6 t^5 - 15 t^4 + 10 t^3 (C2 smoothstep),
-//   F'' = c with F(y_fit) = F'(y_fit) = 0, in closed form with L = y_fit - y_near:
+//     z(x, y) = z_base(x, y) - Phi(x, y) + 0.5 e(y) x^2 exp(-x^2 / (2 L^2)),
+//   z_base the sphere of radius R_b = 1000 (n - 1) / base_dpt, L = y_fit - y_near.
+//   The corridor profile: c(y) = c_max s(t), t = clamp((y_fit - y) / L, 0, 1),
+//   s(t) = 6 t^5 - 15 t^4 + 10 t^3 (C2 smoothstep), F'' = c with F(y_fit) = F'(y_fit) = 0:
 //     F = L^2 c_max (t^7/7 - t^6/2 + t^5/2)                       for 0 <= t <= 1,
 //     F = L^2 c_max (1/7 + (t - 1)/2 + (t - 1)^2/2), t unclamped   below y_near, 0 above y_fit.
-//   Along the corridor x = 0 the added curvature is umbilic and equals c(y), an add of A s(t)
-//   dioptres, to first order in the surface slope: the slope of the base and of F itself shorten
-//   it (defaults: 1.90 D instead of 2.00 at y_near, 1.66 D at y = -24 mm, with 0.1 D and 0.33 D
-//   of cylinder there).
+//   The lateral blend: Phi(x, y) = E[F(y + |x| Z)], Z standard normal, i.e. F smoothed along y by
+//   a Gaussian whose standard deviation is the distance |x| from the corridor (closed form from
+//   truncated normal moments of F's polynomial pieces). Phi(0, y) = F, Phi_x(0, y) = 0 and
+//   Phi_xx(0, y) = Phi_yy(0, y) = c(y): to first order the corridor x = 0 is umbilic with the
+//   add c(y); away from it the add's transition spreads over a width that grows with |x|, so the
+//   astigmatism grows off the corridor at twice the add's gradient (Minkwitz's theorem, G.
+//   Minkwitz, Optica Acta 10 (1963) 223-227; J. E. Sheedy et al., Optom. Vis. Sci. 82 (2005)
+//   916-922) but stays bounded (below 0.8 of the add in a 60 mm aperture), and far below y_near,
+//   where the blur sees only F's quadratic piece, the surface is again umbilic with the full add.
+//   Exact terms: e(y) = z_yy / w^2 - z_xx of z_base - Phi on x = 0 (w^2 = 1 + z_y^2) makes the
+//   corridor exactly umbilic (normal curvatures -z_xx / w = -z_yy / w^3), and c_max is solved
+//   (fixed point) so that the profile's exact curvature at y_near is base + add: the near point's
+//   mean surface power is base_dpt + add_dpt exactly, its cylinder 0. Elsewhere on the corridor
+//   the add is A s(t) to first order in the slope (c_max is 4 % above A / (1000 (n - 1)) for the
+//   defaults, so mid-corridor adds run up to 8 % above A s(t)).
 #pragma once
 
 #include <memory>

@@ -113,9 +113,9 @@ TEST(SampleDesigns, InterpolationErrorAgainstFormula) {
 }
 
 // Along the corridor x = 0 of z = f(x, y) (f_x = f_xy = 0 there) the principal curvatures are
-// -f_xx / sqrt(1 + f_y^2) across and -f_yy / (1 + f_y^2)^1.5 along; the formula's add c(y) is exact
-// to first order in the slope, so the add seen is A s(t) shortened by the slope (7 % at y_near)
-// and a little cylinder appears (0.1 D at y_near).
+// -f_xx / sqrt(1 + f_y^2) across and -f_yy / (1 + f_y^2)^1.5 along. The design makes them equal
+// (an exact umbilic line) and its near point y_near exactly base + add; to reach it there, c_max is
+// 4 % above the first-order A / (1000 (n - 1)), so between the ends the add is A s(t) within 9 %.
 TEST(SampleDesigns, ProgressiveCorridorShowsTheAdd) {
   SampleDesignSpec spec;
   spec.kind = SampleDesignKind::kProgressive;
@@ -132,23 +132,53 @@ TEST(SampleDesigns, ProgressiveCorridorShowsTheAdd) {
     const double fyy = (f(0, y + h) - 2 * f(0, y) + f(0, y - h)) / (h * h);
     const double k_across = -fxx / std::sqrt(1 + fy * fy);
     const double k_along = -fyy / std::pow(1 + fy * fy, 1.5);
+    // The formula: umbilic to the finite differences' error.
+    EXPECT_NEAR(k_across, k_along, 1e-4 / (1000 * (n - 1))) << "y " << y;
     const SurfaceCurvature c = s->Curvature(Vec2(0, y));
-    // The B-spline has the formula's curvatures to 0.001 D.
-    EXPECT_NEAR(c.k1 + c.k2, k_across + k_along, 2e-3 / (1000 * (n - 1))) << "y " << y;
-    EXPECT_NEAR(c.k1 - c.k2, std::abs(k_across - k_along), 2e-3 / (1000 * (n - 1))) << "y " << y;
+    // The B-spline (0.5 mm grid) has the formula's curvatures to 0.005 D.
+    EXPECT_NEAR(c.k1 + c.k2, k_across + k_along, 5e-3 / (1000 * (n - 1))) << "y " << y;
     const SurfacePower p = PowerFromCurvature(c, n);
+    EXPECT_LT(p.cylinder_dpt, 5e-3) << "y " << y;
     const double add = p.mean_sphere_dpt - spec.base_dpt;
-    if (y < spec.y_near_mm) continue;  // below, the growing slope shortens the add further
-    EXPECT_NEAR(add, nominal_add, 0.06 * nominal_add + 2e-3) << "y " << y;
-    EXPECT_LT(p.cylinder_dpt, 0.06 * spec.add_dpt) << "y " << y;  // umbilic to first order
+    if (y < spec.y_near_mm) continue;  // below, the growing slope shortens the add
+    EXPECT_NEAR(add, nominal_add, 0.09 * nominal_add + 5e-3) << "y " << y;
     if (y > spec.y_near_mm) {
       EXPECT_GE(add, previous_add - 2e-3);  // grows down the corridor
     }
     previous_add = add;
   }
-  // Distance zone: the base curve exactly; near zone: base plus the (slope-shortened) add.
+  // Distance zone: the base curve exactly; near point: base plus the add exactly.
   EXPECT_NEAR(PowerFromCurvature(s->Curvature(Vec2(0, 10)), n).mean_sphere_dpt, 5.0, 1e-3);
-  EXPECT_NEAR(PowerFromCurvature(s->Curvature(Vec2(0, -14)), n).mean_sphere_dpt, 7.0, 0.2);
+  EXPECT_NEAR(PowerFromCurvature(s->Curvature(Vec2(0, -14)), n).mean_sphere_dpt, 7.0, 5e-3);
+}
+
+// The lateral blend keeps the progressive's power maps those of a real lens: inside the 60 mm
+// aperture the cylinder stays below 3 D for a +2.00 D add (Minkwitz lets it grow off the corridor
+// at twice the add's gradient, not without bound) and the mean sphere between base and base + add
+// (plus 3 %: the corridor's c_max); the same, scaled, for the smallest and largest adds accepted.
+TEST(SampleDesigns, ProgressivePeripheralCylinderIsRealistic) {
+  for (double add_dpt : {1.0, 2.0, 3.0}) {
+    SCOPED_TRACE("add " + std::to_string(add_dpt));
+    SampleDesignSpec spec;
+    spec.kind = SampleDesignKind::kProgressive;
+    spec.add_dpt = add_dpt;
+    const auto s = MakeSampleDesign(spec);
+    double cyl_max = 0, ms_min = 1e9, ms_max = -1e9;
+    for (double x = -30; x <= 30; x += 1)
+      for (double y = -30; y <= 30; y += 1) {
+        if (x * x + y * y > 900) continue;
+        const SurfacePower p = PowerFromCurvature(s->Curvature(Vec2(x, y)), spec.refractive_index);
+        cyl_max = std::max(cyl_max, p.cylinder_dpt);
+        ms_min = std::min(ms_min, p.mean_sphere_dpt);
+        ms_max = std::max(ms_max, p.mean_sphere_dpt);
+      }
+    std::printf("[ info     ] add %.1f D: cylinder <= %.3f D, mean sphere %.3f..%.3f D\n", add_dpt,
+                cyl_max, ms_min, ms_max);
+    EXPECT_LT(cyl_max, 1.5 * add_dpt);
+    EXPECT_GT(cyl_max, 0.5 * add_dpt);  // Minkwitz: a progressive surface cannot avoid it
+    EXPECT_GT(ms_min, spec.base_dpt - 0.05);
+    EXPECT_LT(ms_max, spec.base_dpt + 1.03 * add_dpt);
+  }
 }
 
 TEST(SampleDesigns, InvalidSpecsAreRejected) {
