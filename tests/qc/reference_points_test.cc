@@ -183,7 +183,7 @@ void CheckAddition(double add_error_dpt, double noise_um, Verdict expected) {
   EXPECT_NEAR(r.addition_error_dpt, add_error_dpt, 0.02);
   // Noise-free the fit follows the truth to 2 mD; with noise within 3 u of it.
   EXPECT_NEAR(r.addition_error_dpt, truth, std::max(0.002, 3 * r.u_addition_error_dpt));
-  EXPECT_NEAR(r.design_addition_dpt, 1.90, 0.05);  // the sample's add, shortened by its slope
+  EXPECT_NEAR(r.design_addition_dpt, 2.00, 0.005);  // the sample design's add, exact at y_near
   const Criterion* add = Find(r, "addition_error_dpt");
   ASSERT_NE(add, nullptr);
   EXPECT_DOUBLE_EQ(add->limit, 0.12);  // ANSI Z80.1 progressive, addition up to 4 D
