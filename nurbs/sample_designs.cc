@@ -220,9 +220,11 @@ CorridorSection SectionAt(const SampleDesignSpec& spec, double c_max, double y) 
   return {-y / rho - k.dF, -1 / rho - k.c, -base_r * base_r / (rho * rho * rho) - k.c};
 }
 
-// c_max such that the exact mean curvature of the corridor profile at y_near is the base's plus
-// add / (1000 (n - 1)): the slope there shortens a first-order add by about 4 %. Fixed-point
-// iteration (contraction factor about 0.05 for the defaults; 60 steps always reach it).
+// c_max such that the exact curvature of the corridor profile at y_near (an umbilic point: the
+// mean curvature) is the base's plus add / (1000 (n - 1)); the slope there, which F' adds to,
+// shortens a first-order add, so c_max is 8.6 % above it for the defaults. Fixed-point iteration
+// (each step shrinks the error by 0.1 for the defaults, by 0.37 for base 10.3 D and add 3 D);
+// NaN where 60 steps do not reach the add to 1e-12 of the target curvature.
 double ProgressiveCMax(const SampleDesignSpec& spec) {
   const double base_r = 1000.0 * (spec.refractive_index - 1) / spec.base_dpt;
   const double target = 1 / base_r + spec.add_dpt / (1000.0 * (spec.refractive_index - 1));
@@ -230,11 +232,10 @@ double ProgressiveCMax(const SampleDesignSpec& spec) {
   for (int i = 0; i < 60; ++i) {
     const CorridorSection s = SectionAt(spec, c_max, spec.y_near_mm);
     const double curvature = -s.z_yy / std::pow(1 + s.slope * s.slope, 1.5);
-    const double next = c_max + (target - curvature);
-    if (next == c_max) break;
-    c_max = next;
+    if (std::abs(target - curvature) <= 1e-12 * target) return c_max;
+    c_max += target - curvature;
   }
-  return c_max;
+  return std::nan("");
 }
 
 // Truncated moments m[k] = integral over [a, b] of z^k phi(z) dz, k = 0..7, phi the standard
@@ -355,6 +356,8 @@ void SampleDesignSpec::Validate() const {
       const double r = GridHalfWidth(*this) * std::sqrt(2.0);
       Require(base_r > r, "base_dpt",
               Str("gives a base radius of ", base_r, " mm, below the patch corner r = ", r, " mm"));
+      Require(std::isfinite(ProgressiveCMax(*this)), "y_near_mm",
+              "puts the near point where the surface's slope leaves the add unreachable");
       break;
     }
   }

@@ -36,7 +36,7 @@
 //   corridor exactly umbilic (normal curvatures -z_xx / w = -z_yy / w^3), and c_max is solved
 //   (fixed point) so that the profile's exact curvature at y_near is base + add: the near point's
 //   mean surface power is base_dpt + add_dpt exactly, its cylinder 0. Elsewhere on the corridor
-//   the add is A s(t) to first order in the slope (c_max is 4 % above A / (1000 (n - 1)) for the
+//   the add is A s(t) to first order in the slope (c_max is 8.6 % above A / (1000 (n - 1)) for the
 //   defaults, so mid-corridor adds run up to 8 % above A s(t)).
 #pragma once
 

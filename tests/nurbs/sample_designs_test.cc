@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 #include "core/errors.h"
 #include "core/power.h"
@@ -115,7 +117,7 @@ TEST(SampleDesigns, InterpolationErrorAgainstFormula) {
 // Along the corridor x = 0 of z = f(x, y) (f_x = f_xy = 0 there) the principal curvatures are
 // -f_xx / sqrt(1 + f_y^2) across and -f_yy / (1 + f_y^2)^1.5 along. The design makes them equal
 // (an exact umbilic line) and its near point y_near exactly base + add; to reach it there, c_max is
-// 4 % above the first-order A / (1000 (n - 1)), so between the ends the add is A s(t) within 9 %.
+// 8.6 % above the first-order A / (1000 (n - 1)), so between the ends the add is A s(t) within 9 %.
 TEST(SampleDesigns, ProgressiveCorridorShowsTheAdd) {
   SampleDesignSpec spec;
   spec.kind = SampleDesignKind::kProgressive;
@@ -150,6 +152,59 @@ TEST(SampleDesigns, ProgressiveCorridorShowsTheAdd) {
   // Distance zone: the base curve exactly; near point: base plus the add exactly.
   EXPECT_NEAR(PowerFromCurvature(s->Curvature(Vec2(0, 10)), n).mean_sphere_dpt, 5.0, 1e-3);
   EXPECT_NEAR(PowerFromCurvature(s->Curvature(Vec2(0, -14)), n).mean_sphere_dpt, 7.0, 5e-3);
+}
+
+// The progressive's formula is the header's, term by term: on the corridor z(0, y) = z_base - F(y)
+// (which gives c_max), and off it z_base - E[F(y + |x| Z)] + e(y) x^2 / 2 exp(-x^2 / (2 L^2)), the
+// expectation here by Simpson's rule over z in [-9, 9] (its error is below 1e-12 mm) against the
+// sample's closed form from truncated normal moments.
+TEST(SampleDesigns, ProgressiveFormulaIsTheGaussianBlendOfTheCorridor) {
+  SampleDesignSpec spec;
+  spec.kind = SampleDesignKind::kProgressive;
+  const double base_r = 1000 * (spec.refractive_index - 1) / spec.base_dpt;
+  const double len = spec.y_fit_mm - spec.y_near_mm;
+  const auto z_base = [&](double x, double y) {
+    return -(base_r - std::sqrt(base_r * base_r - x * x - y * y));
+  };
+  // F / c_max and its first two derivatives / c_max, from the header's closed form.
+  const auto shape = [&](double y, int derivative) {
+    const double t = (spec.y_fit_mm - y) / len;
+    if (t <= 0) return 0.0;
+    if (t >= 1) {
+      const double d = t - 1;
+      const double v[3] = {len * len * (1.0 / 7 + d / 2 + d * d / 2), -len * (0.5 + d), 1.0};
+      return v[derivative];
+    }
+    const double v[3] = {len * len * std::pow(t, 5) * (t * t / 7 - t / 2 + 0.5),
+                         -len * std::pow(t, 4) * (t * t - 3 * t + 2.5),
+                         std::pow(t, 3) * (10 - 15 * t + 6 * t * t)};
+    return v[derivative];
+  };
+  const double y_low = -30;
+  const double c_max = (z_base(0, y_low) - SampleDesignZ(spec, 0, y_low)) / shape(y_low, 0);
+  // 8.6 % above the first-order c = A / (1000 (n - 1)), so that the near point has the add.
+  EXPECT_NEAR(c_max * 1000 * (spec.refractive_index - 1) / spec.add_dpt, 1.086, 0.001);
+  double worst = 0;
+  for (double x : {-30.0, -12.5, -3.0, -0.25, 0.0, 1e-3, 2.0, 7.5, 21.0, 35.0})
+    for (double y : {-35.0, -20.0, -14.0, -9.0, -2.5, 0.0, 3.75, 4.0, 11.0, 35.0}) {
+      const double rho = std::sqrt(base_r * base_r - y * y);
+      const double slope = -y / rho - c_max * shape(y, 1), c = c_max * shape(y, 2);
+      const double z_xx = -1 / rho - c, z_yy = -base_r * base_r / (rho * rho * rho) - c;
+      const double e = z_yy / (1 + slope * slope) - z_xx;
+      const int steps = 3600;
+      const double h = 18.0 / steps;
+      double blur = 0;
+      for (int i = 0; i <= steps; ++i) {
+        const double z = -9 + i * h, w = (i == 0 || i == steps) ? 1 : (i % 2 ? 4 : 2);
+        blur += w * c_max * shape(y + std::abs(x) * z, 0) * std::exp(-0.5 * z * z);
+      }
+      blur *= h / 3 / std::sqrt(2 * M_PI);
+      const double expected =
+          z_base(x, y) - blur + 0.5 * e * x * x * std::exp(-0.5 * x * x / (len * len));
+      worst = std::max(worst, std::abs(SampleDesignZ(spec, x, y) - expected));
+    }
+  EXPECT_LT(worst, 1e-10);
+  std::printf("[ info     ] progressive formula vs quadrature: %.1e mm\n", worst);
 }
 
 // The lateral blend keeps the progressive's power maps those of a real lens: inside the 60 mm
@@ -192,6 +247,19 @@ TEST(SampleDesigns, InvalidSpecsAreRejected) {
   spec = {};
   spec.grid_step_mm = 1.0 / 3;
   EXPECT_THROW(spec.Validate(), InvalidInputError);
+  // A 10 D base with the near point 30 mm down: the slope there (above 0.7) caps the profile's
+  // curvature below base + 3 D whatever c_max is.
+  spec = {};
+  spec.kind = SampleDesignKind::kProgressive;
+  spec.base_dpt = 10;
+  spec.add_dpt = 3;
+  spec.y_near_mm = -30;
+  try {
+    spec.Validate();
+    FAIL();
+  } catch (const InvalidInputError& e) {
+    EXPECT_NE(std::string(e.what()).find("y_near_mm"), std::string::npos) << e.what();
+  }
   EXPECT_THROW(ParseSampleDesignKind("cylinder"), InvalidInputError);
   EXPECT_EQ(ParseSampleDesignKind("progressive"), SampleDesignKind::kProgressive);
   try {
