@@ -512,26 +512,33 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
   for (uint32_t site : sites.sites) p.site_xy.push_back(good_points[site].head<2>());
   p.site_measured = measured;
   p.site_design = design_jet;
+  // Per point (the design's exact curvature under each is an evaluation of the surface: in
+  // parallel, each index written by one thread), then the zone in index order.
+  ParallelFor(good_index.size(), [&](size_t begin, size_t end) {
+    for (size_t g = begin; g < end; ++g) {
+      const size_t i = good_index[g];
+      const uint32_t q = sites.site_of[g];
+      const double index = options.refractive_index;
+      const SurfacePower pd = PowerFromCurvature(design.Curvature(field.feet[i].uv), index);
+      const SurfacePower pm = PowerFromCurvature(measured[q], index);
+      const SurfacePower pj = PowerFromCurvature(design_jet[q], index);
+      p.design_mean_sphere_dpt[i] = pd.mean_sphere_dpt;
+      p.design_cylinder_dpt[i] = pd.cylinder_dpt;
+      p.design_fitted_mean_sphere_dpt[i] = pj.mean_sphere_dpt;
+      p.design_fitted_cylinder_dpt[i] = pj.cylinder_dpt;
+      p.measured_mean_sphere_dpt[i] = pm.mean_sphere_dpt;
+      p.measured_cylinder_dpt[i] = pm.cylinder_dpt;
+      p.mean_sphere_deviation_dpt[i] = pm.mean_sphere_dpt - pj.mean_sphere_dpt;
+      const PowerError e = VectorDifference(ToPowerVector(pm), ToPowerVector(pj));
+      p.j0_deviation_dpt[i] = e.delta.j0_dpt;
+      p.j45_deviation_dpt[i] = e.delta.j45_dpt;
+      p.cylinder_deviation_dpt[i] = e.cylinder_error_dpt;
+    }
+  });
   std::vector<double> ds, dc;
   for (size_t g = 0; g < good_index.size(); ++g) {
     const size_t i = good_index[g];
-    const uint32_t q = sites.site_of[g];
-    const double index = options.refractive_index;
-    const SurfacePower pd = PowerFromCurvature(design.Curvature(field.feet[i].uv), index);
-    const SurfacePower pm = PowerFromCurvature(measured[q], index);
-    const SurfacePower pj = PowerFromCurvature(design_jet[q], index);
-    p.design_mean_sphere_dpt[i] = pd.mean_sphere_dpt;
-    p.design_cylinder_dpt[i] = pd.cylinder_dpt;
-    p.design_fitted_mean_sphere_dpt[i] = pj.mean_sphere_dpt;
-    p.design_fitted_cylinder_dpt[i] = pj.cylinder_dpt;
-    p.measured_mean_sphere_dpt[i] = pm.mean_sphere_dpt;
-    p.measured_cylinder_dpt[i] = pm.cylinder_dpt;
-    p.mean_sphere_deviation_dpt[i] = pm.mean_sphere_dpt - pj.mean_sphere_dpt;
-    const PowerError e = VectorDifference(ToPowerVector(pm), ToPowerVector(pj));
-    p.j0_deviation_dpt[i] = e.delta.j0_dpt;
-    p.j45_deviation_dpt[i] = e.delta.j45_dpt;
-    p.cylinder_deviation_dpt[i] = e.cylinder_error_dpt;
-    if (sites.sites[q] == g && field.in_aperture[i] &&
+    if (sites.sites[sites.site_of[g]] == g && field.in_aperture[i] &&
         field.surface_design[i].head<2>().norm() <= options.zone_fraction * r_max &&
         std::isfinite(p.mean_sphere_deviation_dpt[i]) &&
         std::isfinite(p.cylinder_deviation_dpt[i])) {  // NaN: no jet fit (degenerate patch)
