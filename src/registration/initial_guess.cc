@@ -7,6 +7,7 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/parallel.h"
 #include "core/timer.h"
 #include "registration/exact_refinement.h"
 
@@ -188,10 +189,15 @@ struct CandidatePoses {
     const Rigid3d spin = Rigid3d::FromAxisAngle(Vec3::UnitZ(), angle_deg * kDeg, Vec3::Zero());
     return designed.world_from_frame * spin * m.world_from_frame.Inverse();
   }
-  InitialGuessCandidate Score(double angle_deg, bool flipped, InitialGuessResult& result) const {
-    InitialGuessCandidate c{angle_deg, flipped, scorer.Score(Pose(angle_deg, flipped))};
-    result.candidates.push_back(c);
-    return c;
+  // Scores the candidates and appends them to the result's list in their order. Each candidate
+  // is scored on one thread (its subsample is too small to split), several in parallel.
+  void ScoreAll(std::vector<InitialGuessCandidate> candidates, int threads,
+                InitialGuessResult& result) const {
+    ParallelFor(candidates.size(), [&](size_t begin, size_t end) {
+      for (size_t i = begin; i < end; ++i)
+        candidates[i].cost_um = scorer.Score(Pose(candidates[i].angle_deg, candidates[i].flipped));
+    }, {.max_threads = static_cast<size_t>(threads), .min_items_per_thread = 1});
+    result.candidates.insert(result.candidates.end(), candidates.begin(), candidates.end());
   }
 };
 
@@ -205,15 +211,16 @@ void ScanAngles(const CandidatePoses& poses, const InitialGuessOptions& options,
                 InitialGuessResult& result) {
   std::vector<bool> orientations = {false};
   if (result.orientation_ambiguous) orientations.push_back(true);
-  double min_primary = std::numeric_limits<double>::infinity(), max_primary = 0;
+  std::vector<InitialGuessCandidate> coarse;
   for (bool flipped : orientations)
-    for (int k = 0; k < options.coarse_angle_steps; ++k) {
-      const InitialGuessCandidate c =
-          poses.Score(360.0 * k / options.coarse_angle_steps, flipped, result);
-      if (!flipped) {
-        min_primary = std::min(min_primary, c.cost_um);
-        max_primary = std::max(max_primary, c.cost_um);
-      }
+    for (int k = 0; k < options.coarse_angle_steps; ++k)
+      coarse.push_back({360.0 * k / options.coarse_angle_steps, flipped, 0.0});
+  poses.ScoreAll(coarse, options.threads, result);
+  double min_primary = std::numeric_limits<double>::infinity(), max_primary = 0;
+  for (const InitialGuessCandidate& c : result.candidates)
+    if (!c.flipped) {
+      min_primary = std::min(min_primary, c.cost_um);
+      max_primary = std::max(max_primary, c.cost_um);
     }
   result.angle_cost_range_um = max_primary - min_primary;
   result.rotationally_symmetric = std::isfinite(result.angle_cost_range_um) &&
@@ -222,8 +229,11 @@ void ScanAngles(const CandidatePoses& poses, const InitialGuessOptions& options,
     const InitialGuessCandidate best =
         *std::min_element(result.candidates.begin(), result.candidates.end(), ByCost);
     const int m = int(std::floor(options.fine_angle_range_deg / options.fine_angle_step_deg));
+    std::vector<InitialGuessCandidate> fine;
     for (int k = -m; k <= m; ++k)
-      if (k != 0) poses.Score(best.angle_deg + k * options.fine_angle_step_deg, best.flipped, result);
+      if (k != 0)
+        fine.push_back({best.angle_deg + k * options.fine_angle_step_deg, best.flipped, 0.0});
+    poses.ScoreAll(fine, options.threads, result);
   }
   result.candidates_tried = int(result.candidates.size());
 }
@@ -256,23 +266,31 @@ void RefinePicked(const ExactSurface& design, const std::vector<Vec3>& sub,
   ExactRefinementOptions refine;
   refine.max_iterations = options.refine_iterations;
   refine.threads = options.threads;
-  result.best_cost_um = std::numeric_limits<double>::infinity();
-  for (const InitialGuessCandidate& c : picked) {
-    Rigid3d pose = poses.Pose(c.angle_deg, c.flipped);
-    double cost = c.cost_um;
-    if (options.refine_iterations > 0) {
-      const ExactRefinementResult r = RefineExact(design, sub, pose, refine);
+  // The candidates are refined in parallel, then compared in their order (the same winner on
+  // any number of threads).
+  std::vector<Rigid3d> pose(picked.size());
+  std::vector<double> cost(picked.size());
+  ParallelFor(picked.size(), [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      pose[i] = poses.Pose(picked[i].angle_deg, picked[i].flipped);
+      cost[i] = picked[i].cost_um;
+      if (options.refine_iterations <= 0) continue;
+      const ExactRefinementResult r = RefineExact(design, sub, pose[i], refine);
       if (r.points_used >= 6) {
-        pose = r.design_from_measurement;
-        cost = poses.scorer.Score(pose);
+        pose[i] = r.design_from_measurement;
+        cost[i] = poses.scorer.Score(pose[i]);
       }
     }
+  }, {.max_threads = static_cast<size_t>(options.threads), .min_items_per_thread = 1});
+  result.best_cost_um = std::numeric_limits<double>::infinity();
+  for (size_t i = 0; i < picked.size(); ++i) {
+    const InitialGuessCandidate& c = picked[i];
     ++result.candidates_refined;
     LogDebug("initial guess candidate ", c.angle_deg, " deg", c.flipped ? " (flipped)" : "", ": ",
-             c.cost_um, " um -> ", cost, " um");
-    if (cost < result.best_cost_um) {
-      result.best_cost_um = cost;
-      result.design_from_measurement = pose;
+             c.cost_um, " um -> ", cost[i], " um");
+    if (cost[i] < result.best_cost_um) {
+      result.best_cost_um = cost[i];
+      result.design_from_measurement = pose[i];
       result.best_angle_deg = c.angle_deg;
     }
   }
