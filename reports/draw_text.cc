@@ -8,7 +8,10 @@
 namespace lensqc::reports {
 namespace {
 
-enum class Piece { kAscii, kMicro, kDegree };
+enum class Piece { kAscii, kMicro, kDegree, kSquared };
+
+// The size of the raised '2' of "²" against the text's scale.
+constexpr double kSuperscript = 0.6;
 
 // Calls `f(piece, ascii_text)` for the runs of `text`: ASCII text, or one special sign.
 template <typename F>
@@ -21,8 +24,12 @@ void ForEachPiece(std::string_view text, F&& f) {
       continue;
     }
     if (!run.empty()) f(Piece::kAscii, run), run.clear();
-    if (c == 0xC2 && i + 1 < text.size() && (text[i + 1] == '\xB5' || text[i + 1] == '\xB0')) {
-      f(text[i + 1] == '\xB5' ? Piece::kMicro : Piece::kDegree, std::string());
+    if (c == 0xC2 && i + 1 < text.size() &&
+        (text[i + 1] == '\xB5' || text[i + 1] == '\xB0' || text[i + 1] == '\xB2')) {
+      f(text[i + 1] == '\xB5'   ? Piece::kMicro
+        : text[i + 1] == '\xB0' ? Piece::kDegree
+                                : Piece::kSquared,
+        std::string());
       ++i;
       continue;
     }
@@ -43,6 +50,8 @@ int PieceWidth(Piece piece, const std::string& ascii, double scale, int thicknes
     case Piece::kAscii: return Extent(ascii, scale, thickness).width;
     case Piece::kMicro: return Extent("u", scale, thickness).width;
     case Piece::kDegree: return Extent("o", scale, thickness).width * 2 / 3;
+    case Piece::kSquared:
+      return Extent("2", kSuperscript * scale, thickness).width + 1;
   }
   return 0;
 }
@@ -63,6 +72,10 @@ void DrawLabel(cv::Mat& img, std::string_view text, cv::Point at, double scale,
       const int stem_x = x + std::max(1, static_cast<int>(std::lround(0.22 * u.width)));
       cv::line(img, {stem_x, at.y - u.height / 2}, {stem_x, at.y + u.height / 2}, colour,
                thickness, cv::LINE_AA);
+    } else if (piece == Piece::kSquared) {
+      const int cap = Extent("H", scale, thickness).height;
+      cv::putText(img, "2", {x, at.y - (cap * 9) / 20}, kReportFont, kSuperscript * scale, colour,
+                  thickness, cv::LINE_AA);
     } else {
       const int cap = Extent("H", scale, thickness).height;
       const int r = std::max(1, static_cast<int>(std::lround(0.18 * cap)));
@@ -78,6 +91,54 @@ int LabelWidth(std::string_view text, double scale, int thickness) {
     width += PieceWidth(piece, ascii, scale, thickness);
   });
   return width;
+}
+
+std::vector<std::string> WrapLabel(std::string_view text,
+                                   int max_width_px,
+                                   double scale,
+                                   int thickness) {
+  auto fits = [&](const std::string& s) { return LabelWidth(s, scale, thickness) <= max_width_px; };
+  if (fits(std::string(text))) return {std::string(text)};
+  std::vector<std::string> lines;
+  std::string line;
+  size_t i = 0;
+  while (i < text.size()) {
+    if (text[i] == ' ') {
+      ++i;
+      continue;
+    }
+    const size_t end = std::min(text.find(' ', i), text.size());
+    const std::string word(text.substr(i, end - i));
+    i = end;
+    if (fits(line.empty() ? word : line + " " + word)) {
+      line = line.empty() ? word : line + " " + word;
+      continue;
+    }
+    if (!line.empty()) lines.push_back(line), line.clear();
+    // A word wider than a line is broken between characters (a UTF-8 sequence stays whole), at
+    // least one character a line.
+    for (size_t k = 0; k < word.size();) {
+      size_t next = k + 1;
+      while (next < word.size() && (static_cast<unsigned char>(word[next]) & 0xC0) == 0x80) ++next;
+      const std::string character = word.substr(k, next - k);
+      if (!line.empty() && !fits(line + character)) lines.push_back(line), line.clear();
+      line += character;
+      k = next;
+    }
+  }
+  if (!line.empty() || lines.empty()) lines.push_back(line);
+  return lines;
+}
+
+double FitLabelScale(
+    std::string_view text, int max_width_px, double scale, double min_scale, int thickness) {
+  const int width = LabelWidth(text, scale, thickness);
+  if (width <= max_width_px || width <= 0) return scale;
+  // Hershey text width is close to proportional to the scale; step down until it fits.
+  double s = std::max(min_scale, scale * max_width_px / width);
+  while (s > min_scale && LabelWidth(text, s, thickness) > max_width_px)
+    s = std::max(min_scale, s - 0.01);
+  return s;
 }
 
 }  // namespace lensqc::reports

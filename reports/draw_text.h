@@ -1,12 +1,14 @@
 // Text on the report images (reports/ only). OpenCV's Hershey font draws ASCII only; lensqc's
-// labels need two more signs, drawn here as strokes of their own: "µ" (U+00B5, as in µm) as a
-// 'u' with a descender on its left stem, "°" (U+00B0) as a small ring. Any other byte outside
-// ASCII is drawn as '?'.
+// labels need three more signs, drawn here as strokes of their own: "µ" (U+00B5, as in µm) as a
+// 'u' with a descender on its left stem, "°" (U+00B0) as a small ring, "²" (U+00B2, as in mm²)
+// as a small raised '2'. Any other character outside ASCII is drawn as '?'.
 #pragma once
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>  // the Hershey font names
+#include <string>
 #include <string_view>
+#include <vector>
 
 namespace lensqc::reports {
 
@@ -16,7 +18,21 @@ inline constexpr int kReportFont = cv::FONT_HERSHEY_SIMPLEX;
 void DrawLabel(cv::Mat& img, std::string_view text, cv::Point at, double scale,
               const cv::Scalar& colour, int thickness = 1);
 
-// Width in pixels that DrawText takes for `text`.
+// Width in pixels that DrawLabel takes for `text`.
 int LabelWidth(std::string_view text, double scale, int thickness = 1);
+
+// `text` broken into lines that each take at most `max_width_px` (LabelWidth): at spaces where it
+// can, inside a word only where that word alone is wider, never inside a character. A text that
+// fits is its one line, unchanged; otherwise nothing is left out: the lines joined with spaces
+// give the text back (a run of spaces as one). An empty text gives one empty line.
+std::vector<std::string> WrapLabel(std::string_view text,
+                                   int max_width_px,
+                                   double scale,
+                                   int thickness = 1);
+
+// The largest scale, at most `scale` and at least `min_scale`, at which `text` takes at most
+// `max_width_px`; `min_scale` where even that is too wide (the caller wraps then).
+double FitLabelScale(
+    std::string_view text, int max_width_px, double scale, double min_scale, int thickness = 1);
 
 }  // namespace lensqc::reports

@@ -35,3 +35,61 @@ TEST(DrawLabel, DegreeIsARingAboveAndOtherCharactersAreOneQuestionMark) {
 
 }  // namespace
 }  // namespace lensqc::reports
+
+namespace lensqc::reports {
+namespace {
+
+TEST(WrapLabel, TextThatFitsIsOneLineUnchanged) {
+  const std::string text = "a  b   c";
+  const auto lines = WrapLabel(text, 1000, 0.5);
+  ASSERT_EQ(lines.size(), 1u);
+  EXPECT_EQ(lines[0], text);
+  EXPECT_EQ(WrapLabel("", 10, 0.5), std::vector<std::string>{""});
+}
+
+TEST(WrapLabel, LongTextBreaksAtSpacesWithinTheWidthAndLosesNothing) {
+  const std::string text =
+      "the measurement covers 87 % of the aperture: the points beyond 28.1 mm are missing";
+  const int width = 200;
+  const auto lines = WrapLabel(text, width, 0.5);
+  ASSERT_GT(lines.size(), 1u);
+  std::string joined;
+  for (const std::string& l : lines) {
+    EXPECT_LE(LabelWidth(l, 0.5), width) << l;
+    joined += (joined.empty() ? "" : " ") + l;
+  }
+  EXPECT_EQ(joined, text);
+}
+
+TEST(WrapLabel, AWordWiderThanALineIsBrokenBetweenCharactersNotInsideOne) {
+  const std::string word = "\xC2\xB5\xC2\xB5\xC2\xB5\xC2\xB5\xC2\xB5\xC2\xB5\xC2\xB5\xC2\xB5";
+  const int width = LabelWidth("\xC2\xB5\xC2\xB5\xC2\xB5", 0.5);
+  const auto lines = WrapLabel(word, width, 0.5);
+  ASSERT_GE(lines.size(), 3u);
+  std::string joined;
+  for (const std::string& l : lines) {
+    EXPECT_EQ(l.size() % 2, 0u) << "a two-byte sign was split";
+    EXPECT_LE(LabelWidth(l, 0.5), width);
+    joined += l;
+  }
+  EXPECT_EQ(joined, word);
+}
+
+TEST(FitLabelScale, ShrinksUntilTheTextFitsButNotBelowTheFloor) {
+  const std::string text = "registration (design_from_measurement)";
+  const int natural = LabelWidth(text, 0.6);
+  EXPECT_DOUBLE_EQ(FitLabelScale(text, natural + 5, 0.6, 0.3), 0.6);
+  const double s = FitLabelScale(text, natural / 2, 0.6, 0.1);
+  EXPECT_LT(s, 0.6);
+  EXPECT_LE(LabelWidth(text, s), natural / 2);
+  EXPECT_DOUBLE_EQ(FitLabelScale(text, 5, 0.6, 0.4), 0.4);
+}
+
+TEST(DrawLabel, SquaredIsARaisedSmallTwo) {
+  EXPECT_LT(LabelWidth("mm\xC2\xB2", 0.5), LabelWidth("mm2", 0.5));
+  EXPECT_GT(LabelWidth("mm\xC2\xB2", 0.5), LabelWidth("mm", 0.5));
+  EXPECT_LT(LowestInk("\xC2\xB2"), 35);  // above the baseline (40)
+}
+
+}  // namespace
+}  // namespace lensqc::reports
