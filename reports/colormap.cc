@@ -80,6 +80,19 @@ ValueRange CommonRange(const std::vector<const std::vector<double>*>& fields, do
   return r;
 }
 
+double IsoLineStep(double span, double noise) {
+  constexpr int kMaxLines = 10;
+  constexpr double kMinStepNoises = 3.0, kMinSpanNoises = 10.0;
+  noise = std::max(0.0, noise);
+  if (!std::isfinite(span) || !std::isfinite(noise) || !(span > 0) || span < kMinSpanNoises * noise)
+    return 0.0;
+  const double least = std::max(span / kMaxLines, kMinStepNoises * noise);
+  const double p = std::pow(10.0, std::floor(std::log10(least)));
+  for (double m : {1.0, 2.0, 5.0})
+    if (m * p >= least * (1 - 1e-12)) return m * p;
+  return 10 * p;
+}
+
 std::vector<double> NiceTicks(const ValueRange& range, int approximate_count) {
   const double span = range.max - range.min;
   if (!(span > 0) || approximate_count < 1) return {range.min};

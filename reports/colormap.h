@@ -35,6 +35,13 @@ struct ValueRange {
 ValueRange CommonRange(const std::vector<const std::vector<double>*>& fields, double clip_percent,
                        bool symmetric, double min_span);
 
+// The step of iso-lines over values that span `span` (their highest minus their lowest, in the
+// map's unit) with a noise of `noise` (1 sigma, same unit; 0 for an exact field): the smallest 1, 2
+// or 5 times a power of ten that gives at most 10 lines and is at least 3 noise, so lines are 4 to
+// 10 apart over the span and never trace the noise; 0 (no lines) where the span is under 10 noise
+// (flat relative to the noise), is not positive, or either is not finite. Range 0 to 12.6 D: 2 D.
+double IsoLineStep(double span, double noise);
+
 // Tick values at a "nice" step (1, 2, 2.5 or 5 times a power of ten) covering `range`.
 std::vector<double> NiceTicks(const ValueRange& range, int approximate_count);
 

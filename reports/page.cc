@@ -45,15 +45,45 @@ double Normalised(double v, const ValueRange& r) {
   return r.max > r.min ? (v - r.min) / (r.max - r.min) : 0.5;
 }
 
-// Vertical colour bar with ticks and marks, its top-left corner at `at`.
-void DrawColourBar(cv::Mat& img, cv::Rect bar, const ValueRange& range, Palette palette,
-                   const std::string& unit, const std::vector<double>& marks) {
+// A title along the top of a cell, shrunk to fit the cell's width (wrapped where even that is
+// too wide; the second line overlaps nothing as the drawing starts 40 px down).
+void Title(cv::Mat& cell, const std::string& title) {
+  const int width = cell.cols - 20;
+  const double scale = FitLabelScale(title, width, 0.6, 0.45);
+  const std::vector<std::string> lines = WrapLabel(title, width, scale);
+  for (size_t i = 0; i < lines.size() && i < 2; ++i)
+    Text(cell, lines[i], {10, (lines.size() > 1 ? 16 : 24) + 16 * static_cast<int>(i)}, scale);
+}
+
+// An up (or down) pointing triangle of the colour `fill`, outlined, its base on y = base.
+void EndTriangle(cv::Mat& img, int x0, int x1, int base, int tip, const cv::Scalar& fill) {
+  const std::vector<cv::Point> corners = {{x0, base}, {x1, base}, {(x0 + x1) / 2, tip}};
+  cv::fillConvexPoly(img, corners, fill, cv::LINE_AA);
+  cv::polylines(img, corners, true, kInk, 1, cv::LINE_AA);
+}
+
+// Vertical colour bar with ticks and marks in `bar`; a triangle over an end beyond which
+// `clipping` counts values. A mark stands out past both sides of the bar with a pointer on its
+// left, so a limit at the bar's end is seen as well as one inside it.
+void DrawColourBar(cv::Mat& img,
+                   cv::Rect bar,
+                   const ValueRange& range,
+                   Palette palette,
+                   const std::string& unit,
+                   const std::vector<double>& marks,
+                   const RangeClipping& clipping) {
   for (int y = 0; y < bar.height; ++y) {
     const double t = 1.0 - (y + 0.5) / bar.height;
     cv::line(img, {bar.x, bar.y + y}, {bar.x + bar.width - 1, bar.y + y},
              Bgr(PaletteColor(palette, t)));
   }
   cv::rectangle(img, bar, kInk, 1);
+  if (clipping.above > 0)
+    EndTriangle(img, bar.x, bar.x + bar.width - 1, bar.y - 2, bar.y - 12,
+                Bgr(PaletteColor(palette, 1.0)));
+  if (clipping.below > 0)
+    EndTriangle(img, bar.x, bar.x + bar.width - 1, bar.y + bar.height + 1, bar.y + bar.height + 11,
+                Bgr(PaletteColor(palette, 0.0)));
   const auto ticks = NiceTicks(range, 6);
   const double step = ticks.size() > 1 ? ticks[1] - ticks[0] : 1.0;
   auto y_of = [&](double v) {
@@ -67,9 +97,44 @@ void DrawColourBar(cv::Mat& img, cv::Rect bar, const ValueRange& range, Palette 
   for (double v : marks) {
     if (v < range.min || v > range.max) continue;
     const int y = y_of(v);
-    cv::line(img, {bar.x - 4, y}, {bar.x + bar.width + 3, y}, cv::Scalar(0, 0, 0), 2);
+    cv::line(img, {bar.x - 6, y}, {bar.x + bar.width + 5, y}, cv::Scalar(0, 0, 0), 2);
+    const std::vector<cv::Point> pointer = {
+        {bar.x - 13, y - 5}, {bar.x - 13, y + 5}, {bar.x - 6, y}};
+    cv::fillConvexPoly(img, pointer, cv::Scalar(0, 0, 0), cv::LINE_AA);
   }
-  Text(img, unit, {bar.x - 2, bar.y - 8}, 0.45);
+  Text(img, unit, {bar.x + bar.width + 6, bar.y - 14}, 0.45);
+}
+
+}  // namespace
+
+RangeClipping ClippingOf(const std::vector<double>& values, const ValueRange& range) {
+  RangeClipping c;
+  for (double v : values) {
+    if (!std::isfinite(v)) continue;
+    c.below += v < range.min;
+    c.above += v > range.max;
+    if (!(v >= c.lowest)) c.lowest = v;
+    if (!(v <= c.highest)) c.highest = v;
+  }
+  return c;
+}
+
+namespace {
+
+// Lines under a map or histogram naming what its scale leaves out, e.g. "above the scale: 12
+// points, highest 0.44 D".
+std::vector<std::string> ClippingLines(const RangeClipping& c,
+                                       const std::string& unit,
+                                       const char* what) {
+  std::vector<std::string> lines;
+  const double step = std::max(std::abs(c.highest), std::abs(c.lowest)) < 10 ? 0.001 : 0.1;
+  if (c.above > 0)
+    lines.push_back(Str("above the scale", what, ": ", c.above, c.above == 1 ? " point" : " points",
+                        ", highest ", Format(c.highest, step), " ", unit));
+  if (c.below > 0)
+    lines.push_back(Str("below the scale", what, ": ", c.below, c.below == 1 ? " point" : " points",
+                        ", lowest ", Format(c.lowest, step), " ", unit));
+  return lines;
 }
 
 // The field over the mesh at `scale` pixels per mm about the xy point `c`, into a side x side
@@ -106,87 +171,165 @@ cv::Mat RasteriseField(const Mesh& mesh, const std::vector<double>& values, int 
   return field;
 }
 
+// The field smoothed with a Gaussian of `sigma_px` that leaves holes out (each pixel the
+// weighted mean of its surface neighbours), NaN where there is no surface, so that iso-lines
+// follow the field and not the jitter of its vertices.
+cv::Mat SmoothedField(const cv::Mat& field, double sigma_px) {
+  cv::Mat value(field.size(), CV_32F), weight(field.size(), CV_32F);
+  for (int y = 0; y < field.rows; ++y)
+    for (int x = 0; x < field.cols; ++x) {
+      const double v = field.at<double>(y, x);
+      const bool on = std::isfinite(v);
+      value.at<float>(y, x) = on ? static_cast<float>(v) : 0.0f;
+      weight.at<float>(y, x) = on ? 1.0f : 0.0f;
+    }
+  cv::GaussianBlur(value, value, cv::Size(0, 0), sigma_px, sigma_px, cv::BORDER_CONSTANT);
+  cv::GaussianBlur(weight, weight, cv::Size(0, 0), sigma_px, sigma_px, cv::BORDER_CONSTANT);
+  cv::Mat out(field.size(), CV_64F);
+  for (int y = 0; y < field.rows; ++y)
+    for (int x = 0; x < field.cols; ++x)
+      out.at<double>(y, x) = std::isfinite(field.at<double>(y, x)) && weight.at<float>(y, x) > 1e-3f
+                                 ? value.at<float>(y, x) / weight.at<float>(y, x)
+                                 : std::numeric_limits<double>::quiet_NaN();
+  return out;
+}
+
+// The median edge length of the mesh, mm (0 for a mesh without triangles).
+double MedianEdgeMm(const Mesh& mesh) {
+  std::vector<double> edges;
+  edges.reserve(mesh.triangles.size());
+  for (const auto& t : mesh.triangles)
+    edges.push_back((mesh.vertices[t[0]] - mesh.vertices[t[1]]).head<2>().norm());
+  if (edges.empty()) return 0.0;
+  std::nth_element(edges.begin(), edges.begin() + edges.size() / 2, edges.end());
+  return edges[edges.size() / 2];
+}
+
+// Iso-lines every `step` into `roi`: a pixel is on one where the level index of the smoothed
+// field changes to its right or lower neighbour. Where the field is flat to within 2 % of the
+// step over a few pixels (a zone whose value sits on a level, like a spherical distance zone
+// exactly at 5.00 D) the crossing is numerical ripple, not a line: it is not drawn; nor where the
+// field's gradient is under 2 `noise` per mm (`px_per_mm` pixels), where the line's place would
+// be uncertain by more than half a mm.
+void DrawIsoLines(cv::Mat& roi, const cv::Mat& field, double step, double noise, double px_per_mm) {
+  const int side = field.rows;
+  auto level = [&](double v) { return static_cast<long>(std::floor(v / step)); };
+  auto at = [&](int y, int x) {
+    return (x >= 0 && y >= 0 && x < side && y < side) ? field.at<double>(y, x)
+                                                      : std::numeric_limits<double>::quiet_NaN();
+  };
+  for (int y = 0; y + 1 < side; ++y)
+    for (int x = 0; x + 1 < side; ++x) {
+      const double v = field.at<double>(y, x);
+      if (!std::isfinite(v)) continue;
+      const double r = at(y, x + 1), d = at(y + 1, x);
+      if (!((std::isfinite(r) && level(r) != level(v)) ||
+            (std::isfinite(d) && level(d) != level(v))))
+        continue;
+      double lo = v, hi = v;
+      for (int dy = -2; dy <= 2; ++dy)
+        for (int dx = -2; dx <= 2; ++dx) {
+          const double w = at(y + dy, x + dx);
+          if (std::isfinite(w)) lo = std::min(lo, w), hi = std::max(hi, w);
+        }
+      if (hi - lo < 0.02 * step) continue;
+      if (noise > 0) {
+        const double gx = 0.5 * (at(y, x + 1) - at(y, x - 1)),
+                     gy = 0.5 * (at(y + 1, x) - at(y - 1, x));
+        const double g = std::isfinite(gx) && std::isfinite(gy) ? std::hypot(gx, gy)
+                         : std::isfinite(gx)                    ? std::abs(gx)
+                                                                : std::abs(gy);
+        if (!(g * px_per_mm >= 2.0 * noise)) continue;
+      }
+      roi.at<cv::Vec3b>(y, x) = cv::Vec3b(40, 40, 40);
+    }
+}
+
+// The field's colours into `roi`; values beyond the range in the end colours, hatched with
+// diagonal lines in black or white (whichever stands out from that end's colour).
+void PaintField(cv::Mat& roi, const cv::Mat& field, const MapPanel& p) {
+  auto hatch = [&](double t) {
+    const Rgb c = PaletteColor(p.palette, t);
+    return 0.299 * c.r + 0.587 * c.g + 0.114 * c.b > 128 ? cv::Vec3b(0, 0, 0)
+                                                         : cv::Vec3b(255, 255, 255);
+  };
+  const cv::Vec3b hatch_high = hatch(1.0), hatch_low = hatch(0.0);
+  for (int y = 0; y < roi.rows; ++y)
+    for (int x = 0; x < roi.cols; ++x) {
+      const double v = field.at<double>(y, x);
+      if (!std::isfinite(v)) continue;
+      const bool out = v > p.range.max || v < p.range.min;
+      if (out && (x + y) % 6 == 0) {
+        roi.at<cv::Vec3b>(y, x) = v > p.range.max ? hatch_high : hatch_low;
+        continue;
+      }
+      const Rgb col = PaletteColor(p.palette, Normalised(v, p.range));
+      roi.at<cv::Vec3b>(y, x) = cv::Vec3b(col.b, col.g, col.r);
+    }
+}
+
 void DrawMap(cv::Mat& cell, const MapPanel& p) {
   if (!p.mesh) throw InvalidInputError("map panel '" + p.title + "' has no mesh");
   const Mesh& mesh = *p.mesh;
   if (p.values.size() != mesh.NumVertices())
     throw InvalidInputError(Str("map panel '", p.title, "': ", p.values.size(), " values for ",
                                 mesh.NumVertices(), " vertices"));
-  Text(cell, p.title, {10, 24}, 0.6, kInk, 1);
-  const int side = std::min(cell.cols - 120, cell.rows - 60);
+  Title(cell, p.title);
+  const int side = std::min(cell.cols - 120, cell.rows - 100);
   const cv::Rect area(10, 40, side, side);
   const Aabb box = mesh.Bounds();
   if (box.Empty()) return;
   const double extent = std::max({box.Extent().x(), box.Extent().y(), 1e-9});
   const double scale = (side - 8) / extent;  // pixels per mm
   const Vec3 c = box.Center();
-  auto to_px = [&](const Vec3& v) {
-    return Eigen::Vector2d(area.x + side / 2.0 + (v.x() - c.x()) * scale,
-                           area.y + side / 2.0 - (v.y() - c.y()) * scale);
-  };
+  const MapFrame frame{scale, Vec2(c.x(), c.y()), Vec2(area.x + side / 2.0, area.y + side / 2.0)};
   const cv::Mat field = RasteriseField(mesh, p.values, side, c, scale);
   cv::Mat roi = cell(area);
   roi.setTo(cv::Scalar(245, 245, 245));
-  for (int y = 0; y < side; ++y)
-    for (int x = 0; x < side; ++x) {
-      const double v = field.at<double>(y, x);
-      if (std::isfinite(v))
-        roi.at<cv::Vec3b>(y, x) = [&] {
-          const Rgb col = PaletteColor(p.palette, Normalised(v, p.range));
-          return cv::Vec3b(col.b, col.g, col.r);
-        }();
-    }
-  if (p.iso_step > 0) {
-    // A pixel is on an iso-line where the level index changes to its right or lower neighbour.
-    // Where the field is flat to within 2 % of the step over a few pixels (a zone whose value
-    // sits on a level, like a spherical distance zone exactly at 5.00 D) the crossing is
-    // numerical ripple, not a line: it is not drawn.
-    auto level = [&](double v) { return static_cast<long>(std::floor(v / p.iso_step)); };
-    auto at = [&](int y, int x) {
-      return (x < side && y < side) ? field.at<double>(y, x)
-                                    : std::numeric_limits<double>::quiet_NaN();
-    };
-    for (int y = 0; y + 1 < side; ++y)
-      for (int x = 0; x + 1 < side; ++x) {
-        const double v = field.at<double>(y, x);
-        if (!std::isfinite(v)) continue;
-        const double r = at(y, x + 1), d = at(y + 1, x);
-        if (!((std::isfinite(r) && level(r) != level(v)) || (std::isfinite(d) && level(d) != level(v))))
-          continue;
-        double lo = v, hi = v;
-        for (int dy = -2; dy <= 2; ++dy)
-          for (int dx = -2; dx <= 2; ++dx) {
-            const double w = (y + dy >= 0 && x + dx >= 0) ? at(y + dy, x + dx) : v;
-            if (std::isfinite(w)) lo = std::min(lo, w), hi = std::max(hi, w);
-          }
-        if (hi - lo < 0.02 * p.iso_step) continue;
-        roi.at<cv::Vec3b>(y, x) = cv::Vec3b(40, 40, 40);
-      }
-  }
+  PaintField(roi, field, p);
+  if (p.iso_step > 0)
+    DrawIsoLines(roi, SmoothedField(field, std::clamp(0.5 * MedianEdgeMm(mesh) * scale, 1.0, 6.0)),
+                 p.iso_step, p.noise, scale);
   cv::rectangle(cell, area, kGrey, 1);
   // Optical axis cross-hair and a 10 mm scale bar, so distances can be read off the map.
-  const Eigen::Vector2d o = to_px(Vec3(0, 0, 0));
-  if (area.contains(cv::Point(static_cast<int>(o.x()), static_cast<int>(o.y())))) {
-    cv::line(cell, {static_cast<int>(o.x()) - 6, static_cast<int>(o.y())},
-             {static_cast<int>(o.x()) + 6, static_cast<int>(o.y())}, kInk, 1);
-    cv::line(cell, {static_cast<int>(o.x()), static_cast<int>(o.y()) - 6},
-             {static_cast<int>(o.x()), static_cast<int>(o.y()) + 6}, kInk, 1);
+  const Vec2 o = frame.ToPixel(Vec2(0, 0));
+  const cv::Point oc(static_cast<int>(o.x()), static_cast<int>(o.y()));
+  if (area.contains(oc)) {
+    cv::line(cell, {oc.x - 6, oc.y}, {oc.x + 6, oc.y}, kInk, 1);
+    cv::line(cell, {oc.x, oc.y - 6}, {oc.x, oc.y + 6}, kInk, 1);
+  }
+  for (const Vec2& f : p.flagged_mm) {
+    const Vec2 q = frame.ToPixel(f);
+    const cv::Point fc(static_cast<int>(std::lround(q.x())), static_cast<int>(std::lround(q.y())));
+    cv::line(cell, {fc.x - 3, fc.y - 3}, {fc.x + 3, fc.y + 3}, kInk, 1, cv::LINE_AA);
+    cv::line(cell, {fc.x - 3, fc.y + 3}, {fc.x + 3, fc.y - 3}, kInk, 1, cv::LINE_AA);
   }
   if (!p.points.empty())
-    MarkReferencePoints(ImageView{cell.data, cell.cols, cell.rows, cell.step, true},
-                        MapFrame{scale, Vec2(c.x(), c.y()), Vec2(area.x + side / 2.0, area.y + side / 2.0)},
+    MarkReferencePoints(ImageView{cell.data, cell.cols, cell.rows, cell.step, true}, frame,
                         p.points);
   const int bar_px = static_cast<int>(std::lround(10.0 * scale));
-  const int by = area.y + side + 14;
-  cv::line(cell, {area.x, by}, {area.x + bar_px, by}, kInk, 2);
-  Text(cell, "10 mm   (seen from +z: x right, y up)", {area.x + bar_px + 8, by + 5}, 0.42);
-  DrawColourBar(cell, cv::Rect(area.x + side + 18, area.y + 10, 18, side - 20), p.range,
-                p.palette, p.unit, p.marks);
+  int y = area.y + side + 14;
+  cv::line(cell, {area.x, y}, {area.x + bar_px, y}, kInk, 2);
+  Text(cell, "10 mm   (seen from +z: x right, y up)", {area.x + bar_px + 8, y + 5}, 0.42);
+  const RangeClipping clipping = ClippingOf(p.values, p.range);
+  std::vector<std::string> notes = ClippingLines(clipping, p.unit, " (hatched)");
+  if (!p.flagged_mm.empty())
+    notes.push_back(Str("x: ", p.flagged_mm.size(), " ", p.flagged_label,
+                        p.flagged_mm.size() == 1 ? "" : "s",
+                        ", left out (no colour where a triangle touches one)"));
+  for (const std::string& note : notes)
+    for (const std::string& line : WrapLabel(note, cell.cols - 20, 0.42)) {
+      y += 19;
+      if (y > cell.rows - 4) break;
+      Text(cell, line, {area.x, y + 5}, 0.42);
+    }
+  DrawColourBar(cell, cv::Rect(area.x + side + 18, area.y + 16, 18, side - 32), p.range, p.palette,
+                p.unit, p.marks, clipping);
 }
 
 void DrawHistogram(cv::Mat& cell, const HistogramPanel& p) {
-  Text(cell, p.title, {10, 24}, 0.6);
-  const cv::Rect plot(50, 50, cell.cols - 70, cell.rows - 110);
+  Title(cell, p.title);
+  const cv::Rect plot(62, 50, cell.cols - 82, cell.rows - 130);
   const int bins = std::max(1, p.bins);
   std::vector<int> counts(bins, 0);
   for (double v : p.values) {
@@ -195,12 +338,30 @@ void DrawHistogram(cv::Mat& cell, const HistogramPanel& p) {
     ++counts[b];
   }
   const int peak = std::max(1, *std::max_element(counts.begin(), counts.end()));
+  // The count axis: ticks at a nice whole step up to at least the tallest bar.
+  std::vector<double> count_ticks = NiceTicks({0.0, static_cast<double>(peak)}, 4);
+  const double count_step =
+      std::max(1.0, count_ticks.size() > 1 ? count_ticks[1] - count_ticks[0] : 1.0);
+  const double top = std::max(static_cast<double>(peak), count_ticks.back());
+  auto y_of_count = [&](double n) {
+    return plot.y + plot.height - static_cast<int>(std::lround(n / top * plot.height));
+  };
+  for (double n = 0; n <= top + 1e-9; n += count_step) {
+    const int y = y_of_count(n);
+    cv::line(cell, {plot.x - 4, y}, {plot.x, y}, kInk);
+    cv::line(cell, {plot.x + 1, y}, {plot.x + plot.width - 1, y}, cv::Scalar(235, 235, 235));
+    const std::string label = Format(n, 1.0);
+    Text(cell, label, {plot.x - 7 - TextWidth(label, 0.42), y + 5}, 0.42);
+  }
+  Text(cell, "count", {plot.x - TextWidth("count", 0.42) / 2, plot.y - 10}, 0.42);
+  // Each bar in its value's colour, outlined so that bars near zero (white) show on white.
   for (int b = 0; b < bins; ++b) {
-    const int h = static_cast<int>(std::lround(static_cast<double>(counts[b]) / peak * plot.height));
+    const int y = y_of_count(counts[b]);
     const int x0 = plot.x + b * plot.width / bins, x1 = plot.x + (b + 1) * plot.width / bins - 1;
-    if (h > 0)
-      cv::rectangle(cell, cv::Rect(x0, plot.y + plot.height - h, std::max(1, x1 - x0), h),
-                    Bgr(PaletteColor(p.palette, (b + 0.5) / bins)), cv::FILLED);
+    if (counts[b] == 0) continue;
+    const cv::Rect bar(x0, y, std::max(1, x1 - x0), std::max(1, plot.y + plot.height - y));
+    cv::rectangle(cell, bar, Bgr(PaletteColor(p.palette, (b + 0.5) / bins)), cv::FILLED);
+    cv::rectangle(cell, bar, cv::Scalar(110, 110, 110), 1);
   }
   cv::rectangle(cell, plot, kGrey, 1);
   const auto ticks = NiceTicks(p.range, 6);
@@ -216,23 +377,71 @@ void DrawHistogram(cv::Mat& cell, const HistogramPanel& p) {
     const int x = plot.x + static_cast<int>(std::lround(Normalised(v, p.range) * plot.width));
     for (int y = plot.y; y < plot.y + plot.height; y += 8) cv::line(cell, {x, y}, {x, y + 4}, kInk, 2);
   }
-  Text(cell, p.unit, {plot.x + plot.width / 2 - 10, plot.y + plot.height + 42}, 0.45);
-  Text(cell, Str("tallest bar: ", peak), {plot.x + plot.width - TextWidth(Str("tallest bar: ", peak), 0.42), plot.y - 8}, 0.42, kGrey);
+  Text(cell, p.unit,
+       {plot.x + plot.width / 2 - TextWidth(p.unit, 0.45) / 2, plot.y + plot.height + 42}, 0.45);
+  int y = plot.y + plot.height + 42;
+  for (const std::string& note :
+       ClippingLines(ClippingOf(p.values, p.range), p.unit, " (counted in the end bin)"))
+    for (const std::string& line : WrapLabel(note, cell.cols - 20, 0.42)) {
+      y += 19;
+      if (y > cell.rows - 4) break;
+      Text(cell, line, {10, y}, 0.42);
+    }
 }
 
+// One row of a text panel, wrapped into its two columns.
+struct WrappedRow {
+  std::vector<std::string> label, value;
+  size_t Lines() const { return std::max(label.size(), value.size()); }
+};
+
 void DrawText(cv::Mat& cell, const TextPanel& p) {
-  Text(cell, p.title, {10, 24}, 0.6);
-  int y = 54;
-  for (const auto& [label, value] : p.rows) {
-    if (y > cell.rows - 8) break;
-    Text(cell, label, {14, y}, 0.48, cv::Scalar(90, 90, 90));
-    Text(cell, value, {cell.cols / 2 - 10, y}, 0.48);
-    y += 24;
+  Title(cell, p.title);
+  // The label column as wide as the widest label (at most 55 % of the cell), the values the rest.
+  int widest = 0;
+  for (const auto& row : p.rows) widest = std::max(widest, TextWidth(row.first, 0.48));
+  const int label_x = 14, top = 54;
+  const int value_x = label_x + std::min(widest + 14, static_cast<int>(0.55 * cell.cols));
+  // The largest of a few sizes at which every row fits; at the smallest, the rows that still do
+  // not fit are counted in the last line instead.
+  std::vector<WrappedRow> rows;
+  double scale = 0.48;
+  int line_h = 24;
+  for (double s : {0.48, 0.44, 0.40, 0.36}) {
+    scale = s;
+    line_h = static_cast<int>(std::lround(50 * s));
+    rows.clear();
+    size_t lines = 0;
+    for (const auto& [label, value] : p.rows) {
+      rows.push_back({WrapLabel(label, value_x - label_x - 8, s),
+                      WrapLabel(value, cell.cols - value_x - 8, s)});
+      lines += rows.back().Lines();
+    }
+    if (top + static_cast<int>(lines - 1) * line_h <= cell.rows - 8) break;
   }
+  // The rows that fit whole; when some do not, the last line that fits says how many.
+  const int bottom = cell.rows - 8;
+  std::vector<int> row_y(rows.size() + 1, top);
+  for (size_t r = 0; r < rows.size(); ++r)
+    row_y[r + 1] = row_y[r] + static_cast<int>(rows[r].Lines()) * line_h;
+  size_t shown = rows.size();
+  while (shown > 0 && row_y[shown] - line_h > bottom) --shown;
+  if (shown < rows.size())
+    while (shown > 0 && row_y[shown] > bottom) --shown;
+  for (size_t r = 0; r < shown; ++r) {
+    for (size_t i = 0; i < rows[r].label.size(); ++i)
+      Text(cell, rows[r].label[i], {label_x, row_y[r] + line_h * static_cast<int>(i)}, scale,
+           cv::Scalar(90, 90, 90));
+    for (size_t i = 0; i < rows[r].value.size(); ++i)
+      Text(cell, rows[r].value[i], {value_x, row_y[r] + line_h * static_cast<int>(i)}, scale);
+  }
+  if (shown < rows.size())
+    Text(cell, Str("... ", rows.size() - shown, " more rows not shown"), {label_x, row_y[shown]},
+         scale, kGrey);
 }
 
 void DrawImage(cv::Mat& cell, const ImagePanel& p) {
-  Text(cell, p.title, {10, 24}, 0.6);
+  Title(cell, p.title);
   if (p.width <= 0 || p.height <= 0 || p.rgb.size() != static_cast<size_t>(p.width) * p.height * 3)
     return;
   cv::Mat rgb(p.height, p.width, CV_8UC3, const_cast<uint8_t*>(p.rgb.data()));
@@ -252,12 +461,17 @@ void DrawImage(cv::Mat& cell, const ImagePanel& p) {
 Image RenderPage(const Page& page) {
   const int columns = std::max(1, page.columns);
   const int rows = static_cast<int>((page.panels.size() + columns - 1) / columns);
-  const int header_h = 56 + 22 * static_cast<int>(page.header_lines.size());
-  cv::Mat img(header_h + rows * page.panel_px + 10, columns * page.panel_px, CV_8UC3, kWhite);
+  const int width = columns * page.panel_px;
+  // Header lines too long for the page are wrapped, the title shrunk to fit its band.
+  std::vector<std::string> header;
+  for (const std::string& line : page.header_lines)
+    for (std::string& part : WrapLabel(line, width - 24, 0.5)) header.push_back(std::move(part));
+  const int header_h = 56 + 22 * static_cast<int>(header.size());
+  cv::Mat img(header_h + rows * page.panel_px + 10, width, CV_8UC3, kWhite);
   cv::rectangle(img, cv::Rect(0, 0, img.cols, 44), Bgr(page.header_color), cv::FILLED);
-  Text(img, page.title, {12, 31}, 0.85, kWhite, 2);
-  for (size_t i = 0; i < page.header_lines.size(); ++i)
-    Text(img, page.header_lines[i], {12, 66 + 22 * static_cast<int>(i)}, 0.5);
+  Text(img, page.title, {12, 31}, FitLabelScale(page.title, width - 24, 0.85, 0.4, 2), kWhite, 2);
+  for (size_t i = 0; i < header.size(); ++i)
+    Text(img, header[i], {12, 66 + 22 * static_cast<int>(i)}, 0.5);
   for (size_t i = 0; i < page.panels.size(); ++i) {
     const int r = static_cast<int>(i) / columns, c = static_cast<int>(i) % columns;
     cv::Mat cell = img(cv::Rect(c * page.panel_px, header_h + r * page.panel_px, page.panel_px,

@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <limits>
 #include <string>
 #include <utility>
 #include <variant>
@@ -12,27 +13,36 @@
 
 #include "core/mesh.h"
 #include "reports/colormap.h"
-#include "reports/png.h"
 #include "reports/placement_panel.h"
+#include "reports/png.h"
 #include "reports/reference_panel.h"
 #include "reports/zernike_chart.h"
 
 namespace lensqc::reports {
 
-// A scalar field over a mesh, drawn as a filled colour map with a colour bar.
+// A scalar field over a mesh, drawn as a filled colour map with a colour bar. Values beyond the
+// colour range are drawn in the end colours, hatched, and counted under the map with the true
+// extreme (ClippingOf); the colour bar shows a triangle at each end that has such values.
 struct MapPanel {
   std::string title;           // above the map, e.g. "Design mean sphere"
-  std::string unit;            // shown on the colour bar, e.g. "D" or "um"
+  std::string unit;            // shown on the colour bar, e.g. "D" or "µm"
   const Mesh* mesh = nullptr;  // the map's geometry: vertex x, y in mm (design frame)
   std::vector<double> values;  // one per mesh vertex; NaN leaves a hole
-  ValueRange range;            // colour scale; values outside are clamped to the end colours
+  ValueRange range;            // colour scale; values outside get the end colours, hatched
   Palette palette = Palette::kViridis;
-  double iso_step = 0.0;       // iso-lines every iso_step units; 0 draws none
+  double iso_step = 0.0;       // iso-lines every iso_step units (IsoLineStep); 0 draws none.
+                               // They are traced on the field smoothed over about half a mesh edge
   std::vector<double> marks;   // values marked across the colour bar (tolerance limits)
   std::vector<MapMark> points;  // places marked on the map (reference points and their zones)
+  double noise = 0.0;  // the values' noise, 1 sigma, same unit (0: exact). Iso-lines are left out
+                       // where the field changes by less than 2 noise per mm: their place there
+                       // would be uncertain by more than half a mm, the noise's, not the surface's
+  std::vector<Vec2> flagged_mm{};  // points drawn as small crosses (outliers), x, y in mm
+  std::string flagged_label{};     // what the crosses are, for the legend under the map ("outlier")
 };
 
-// A histogram of values with optional marks (tolerance limits).
+// A histogram of values with optional marks (tolerance limits), bars outlined, a count axis on
+// the left, and the values beyond its range counted under it (they fall into the end bins).
 struct HistogramPanel {
   std::string title;
   std::string unit;
@@ -43,7 +53,8 @@ struct HistogramPanel {
   std::vector<double> marks;
 };
 
-// Rows of "label  value" text.
+// Rows of "label  value" text. A label or value too wide for its column is wrapped; rows that do
+// not fit the cell are drawn smaller, and any that still do not fit are counted in a last line.
 struct TextPanel {
   std::string title;
   std::vector<std::pair<std::string, std::string>> rows;
@@ -70,13 +81,23 @@ using Panel =
     std::variant<MapPanel, HistogramPanel, TextPanel, ImagePanel, ZernikePanel, PlacementPanel>;
 
 struct Page {
-  std::string title;                      // large text in the header band
-  std::vector<std::string> header_lines;  // smaller lines under the title
+  std::string title;                      // large text in the header band (shrunk to fit)
+  std::vector<std::string> header_lines;  // smaller lines under the title (wrapped to fit)
   Rgb header_color{60, 60, 60};           // band colour (the verdict's colour on a check)
   std::vector<Panel> panels;              // laid out row by row
   int columns = 3;                        // panels per row
   int panel_px = 520;                     // width and height of one panel cell, pixels
 };
+
+// What a colour scale leaves out: the finite values beyond each end of `range`, and the true
+// extremes, which a map or histogram names under its drawing.
+struct RangeClipping {
+  int below = 0;                                              // finite values under range.min
+  int above = 0;                                              // finite values over range.max
+  double lowest = std::numeric_limits<double>::quiet_NaN();   // least finite value (NaN: none)
+  double highest = std::numeric_limits<double>::quiet_NaN();  // greatest finite value
+};
+RangeClipping ClippingOf(const std::vector<double>& values, const ValueRange& range);
 
 // Renders the page: its pixels, to be written as PNG (WritePngFile) and PDF (WritePdfFile)
 // through RowsOf. Throws InvalidInputError for an inconsistent panel (map values not matching the

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <random>
 #include <sstream>
 
 #include "core/errors.h"
@@ -76,8 +77,9 @@ TEST(Page, WritesAReadablePngWithMapsHistogramAndText) {
   page.title = "test page";
   page.header_lines = {"line one"};
   page.panels.push_back(MapPanel{"ramp", "D", &mesh, values, {-3, 3}, Palette::kDiverging, 0.5, {1.0}, {}});
-  page.panels.push_back(HistogramPanel{"hist", "um", values, {-3, 3}, 30, Palette::kDiverging, {-1, 1}});
-  page.panels.push_back(TextPanel{"figures", {{"RMS", "1.0 um"}}});
+  page.panels.push_back(
+      HistogramPanel{"hist", "\xC2\xB5m", values, {-3, 3}, 30, Palette::kDiverging, {-1, 1}});
+  page.panels.push_back(TextPanel{"figures", {{"RMS", "1.0 \xC2\xB5m"}}});
   const auto path = testing::ScratchDir() / "page.png";
   WritePagePng(page, path);
   const PngImage img = ReadPngFile(path);
@@ -90,6 +92,117 @@ TEST(Page, WritesAReadablePngWithMapsHistogramAndText) {
   const uint8_t* right = img.At(10 + side - 12, header_h + 40 + side / 2 + 3);
   EXPECT_GT(left[2], left[0]);    // B > R
   EXPECT_GT(right[0], right[2]);  // R > B
+}
+
+TEST(Colormap, IsoLineStepIsANiceStepGivingAtMostTenLinesAndNoneOnAFlatField) {
+  EXPECT_DOUBLE_EQ(IsoLineStep(12.6, 0.0), 2.0);  // 0 to 12.6 D: 6 lines, not 50 at 0.25 D
+  EXPECT_DOUBLE_EQ(IsoLineStep(10.0, 0.0), 1.0);  // exactly 10 lines
+  EXPECT_DOUBLE_EQ(IsoLineStep(2.5, 0.0), 0.5);   // 0.2 would give 12
+  EXPECT_DOUBLE_EQ(IsoLineStep(0.8, 0.0), 0.1);
+  EXPECT_DOUBLE_EQ(IsoLineStep(10.0, 0.5), 2.0);   // at least 3 noise: 1.5 -> 2
+  EXPECT_DOUBLE_EQ(IsoLineStep(0.15, 0.02), 0.0);  // a sphere: the span is the noise's
+  EXPECT_DOUBLE_EQ(IsoLineStep(0.0, 0.0), 0.0);
+  EXPECT_DOUBLE_EQ(IsoLineStep(std::nan(""), 0.0), 0.0);
+}
+
+TEST(Page, ClippingOfCountsTheValuesBeyondTheScaleAndTheirExtremes) {
+  const RangeClipping c = ClippingOf({-1.0, 0.1, 0.2, 0.44, 0.5, std::nan(""), 0.3}, {-0.3, 0.3});
+  EXPECT_EQ(c.below, 1);
+  EXPECT_EQ(c.above, 2);  // 0.3 is on the scale
+  EXPECT_DOUBLE_EQ(c.lowest, -1.0);
+  EXPECT_DOUBLE_EQ(c.highest, 0.5);
+  const RangeClipping none = ClippingOf({std::nan("")}, {0, 1});
+  EXPECT_EQ(none.below + none.above, 0);
+  EXPECT_TRUE(std::isnan(none.highest));
+}
+
+// Pixels of exactly `rgb` inside the first cell's map area of a one-map page.
+int MapPixels(const Page& page, Rgb rgb) {
+  const Image img = RenderPage(page);
+  const int header_h = 56 + 22 * static_cast<int>(page.header_lines.size());
+  const int side = std::min(page.panel_px - 120, page.panel_px - 100);
+  int n = 0;
+  for (int y = header_h + 41; y < header_h + 40 + side - 1; ++y)
+    for (int x = 11; x < 10 + side - 1; ++x) {
+      const uint8_t* p = &img.rgb[3 * (size_t(y) * img.width + x)];
+      n += p[0] == rgb.r && p[1] == rgb.g && p[2] == rgb.b;
+    }
+  return n;
+}
+
+TEST(Page, ValuesBeyondTheColourScaleAreHatched) {
+  const Mesh mesh = Grid(20, 30.0);
+  std::vector<double> ramp;
+  for (const Vec3& v : mesh.vertices) ramp.push_back(v.x() * 0.1);  // -3 to 3
+  Page page;
+  page.columns = 1;
+  page.panels.push_back(
+      MapPanel{"ramp", "D", &mesh, ramp, {-3.5, 3.5}, Palette::kDiverging, 0, {}, {}});
+  const Rgb white{255, 255, 255};  // the hatch on RdBu's dark ends
+  EXPECT_EQ(MapPixels(page, white), 0);
+  std::get<MapPanel>(page.panels[0]).range = {-1.0, 1.0};
+  EXPECT_GT(MapPixels(page, white), 500);  // a third of the map each side is beyond the scale
+}
+
+TEST(Page, IsoLinesAreLeftOutWhereTheFieldIsFlatToWithinItsNoise) {
+  const Mesh mesh = Grid(60, 30.0);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, 0.02);
+  std::vector<double> flat, ramp;
+  for (const Vec3& v : mesh.vertices) {
+    flat.push_back(5.0 + noise(rng));  // a sphere at 5.00 D, its distance zone on a level
+    ramp.push_back(5.0 + 0.1 * v.x() + noise(rng));
+  }
+  double lo = 1e9, hi = -1e9;
+  for (double v : flat) lo = std::min(lo, v), hi = std::max(hi, v);
+  EXPECT_EQ(IsoLineStep(hi - lo, 0.02), 0.0);  // the step the report would choose: none
+  Page page;
+  page.columns = 1;
+  MapPanel map{"flat", "D", &mesh, flat, {4.5, 5.5}, Palette::kViridis, 0.25, {}, {}};
+  map.noise = 0.02;
+  page.panels.push_back(map);
+  const Rgb iso{40, 40, 40};
+  EXPECT_EQ(MapPixels(page, iso), 0);  // even at a forced 0.25 D step through 5.00 D
+  map.values = ramp;
+  map.range = {2.0, 8.0};
+  page.panels[0] = map;
+  EXPECT_GT(MapPixels(page, iso), 6 * 250);  // 11 lines across a 400 px map, 5 in full
+}
+
+TEST(Page, LongTextIsWrappedInsideItsCellNeverCutAtTheEdge) {
+  Page page;
+  page.columns = 1;
+  page.panel_px = 300;
+  page.header_lines = {std::string(300, 'x')};  // wider than the page: wrapped
+  page.panels.push_back(
+      TextPanel{"verdict",
+                {{"warning",
+                  "the measurement covers 87 % of the aperture and its points beyond 28.1 mm "
+                  "are missing; the verdict holds for the covered part only"}}});
+  const Image img = RenderPage(page);
+  EXPECT_GT(img.height, 56 + 22 * 2 + 300);  // the header took more than one line
+  int ink_at_edge = 0, ink = 0;
+  for (int y = 0; y < img.height; ++y)
+    for (int x = 0; x < img.width; ++x) {
+      const uint8_t* p = &img.rgb[3 * (size_t(y) * img.width + x)];
+      const bool dark = p[0] < 200 && y > 44;  // below the header band
+      ink += dark;
+      ink_at_edge += dark && x >= img.width - 3;
+    }
+  EXPECT_GT(ink, 1000);
+  EXPECT_EQ(ink_at_edge, 0);
+}
+
+TEST(Page, HistogramBarsAreOutlinedSoThoseNearZeroShowOnWhite) {
+  Page page;
+  page.columns = 1;
+  page.panels.push_back(HistogramPanel{
+      "zeros", "\xC2\xB5m", std::vector<double>(100, 0.0), {-1, 1}, 20, Palette::kDiverging, {}});
+  const Image img = RenderPage(page);
+  int outline = 0;
+  for (size_t i = 0; i + 2 < img.rgb.size(); i += 3)
+    outline += img.rgb[i] == 110 && img.rgb[i + 1] == 110 && img.rgb[i + 2] == 110;
+  EXPECT_GT(outline, 2 * (page.panel_px - 130) - 20);  // both sides of the full-height bar
 }
 
 TEST(Page, MismatchedValuesAreRejected) {
