@@ -204,27 +204,28 @@ std::string Short(const std::string& hash) { return hash.substr(0, 12); }
 reports::TextPanel StatisticsPanel(const CheckResult& r) {
   const DeviationStats& s = r.deviation;
   reports::TextPanel stats{"statistics (aperture, without outliers)", {}};
-  stats.rows = {{"points used / read", Str(r.points_used, " / ", r.points_read)},
-                {"aperture covered", Fixed(100.0 * r.coverage.fraction, 1) + " % of " +
-                                         Fixed(r.coverage.aperture_mm, 1) + " mm (" +
-                                         Fixed(r.coverage.covered_area_mm2, 0) + " mm2)"},
-                {"outliers excluded", Str(r.outliers)},
-                {"RMS", Fixed(s.rms_um, 3) + " \u00b5m"},
-                {"PV", Fixed(s.pv_um, 3) + " \u00b5m"},
-                {"mean / std", Fixed(s.mean_um, 3) + " / " + Fixed(s.std_um, 3) + " \u00b5m"},
-                {"min / max", Fixed(s.min_um, 3) + " / " + Fixed(s.max_um, 3) + " \u00b5m"},
-                {"95 % of |d| below", Fixed(s.p95_abs_um, 3) + " \u00b5m"},
-                {"sagitta error", Fixed(r.form.sagitta_error_um, 3) + " \u00b5m"},
-                {"irregularity PV / RMS",
-                 Fixed(r.form.irregularity_pv_um, 3) + " / " + Fixed(r.form.irregularity_rms_um, 3) + " \u00b5m"},
-                {"mean sphere dev. P95 / max",
-                 Fixed(r.power.mean_sphere_p95_abs_dpt, 3) + " / " + Fixed(r.power.mean_sphere_max_abs_dpt, 3) + " D"},
-                {"cylinder dev. P95 / max",
-                 Fixed(r.power.cylinder_p95_abs_dpt, 3) + " / " + Fixed(r.power.cylinder_max_abs_dpt, 3) + " D"},
-                {"noise (1 sigma)", Fixed(r.noise_um, 3) + " \u00b5m"},
-                {"guard band U: PV / RMS / power",
-                 Fixed(r.uncertainty_um, 3) + " / " + Fixed(r.rms_uncertainty_um, 3) + " \u00b5m / " +
-                     Fixed(r.power_uncertainty_dpt, 3) + " D"}};
+  stats.rows = {
+      {"points used / read", Str(r.points_used, " / ", r.points_read)},
+      {"aperture covered", Fixed(100.0 * r.coverage.fraction, 1) + " % of " +
+                               Fixed(r.coverage.aperture_mm, 1) + " mm (" +
+                               Fixed(r.coverage.covered_area_mm2, 0) + " mm\u00b2)"},
+      {"outliers excluded", Str(r.outliers)},
+      {"RMS", Fixed(s.rms_um, 3) + " \u00b5m"},
+      {"PV", Fixed(s.pv_um, 3) + " \u00b5m"},
+      {"mean / std", Fixed(s.mean_um, 3) + " / " + Fixed(s.std_um, 3) + " \u00b5m"},
+      {"min / max", Fixed(s.min_um, 3) + " / " + Fixed(s.max_um, 3) + " \u00b5m"},
+      {"95 % of |d| below", Fixed(s.p95_abs_um, 3) + " \u00b5m"},
+      {"sagitta error", Fixed(r.form.sagitta_error_um, 3) + " \u00b5m"},
+      {"irregularity PV / RMS", Fixed(r.form.irregularity_pv_um, 3) + " / " +
+                                    Fixed(r.form.irregularity_rms_um, 3) + " \u00b5m"},
+      {"mean sphere dev. P95 / max", Fixed(r.power.mean_sphere_p95_abs_dpt, 3) + " / " +
+                                         Fixed(r.power.mean_sphere_max_abs_dpt, 3) + " D"},
+      {"cylinder dev. P95 / max", Fixed(r.power.cylinder_p95_abs_dpt, 3) + " / " +
+                                      Fixed(r.power.cylinder_max_abs_dpt, 3) + " D"},
+      {"noise (1 sigma)", Fixed(r.noise_um, 3) + " \u00b5m"},
+      {"guard band U: PV / RMS / power", Fixed(r.uncertainty_um, 3) + " / " +
+                                             Fixed(r.rms_uncertainty_um, 3) + " \u00b5m / " +
+                                             Fixed(r.power_uncertainty_dpt, 3) + " D"}};
   return stats;
 }
 
@@ -233,10 +234,15 @@ reports::TextPanel RegistrationPanel(const CheckResult& r) {
   const auto& reg = r.registration;
   reports::TextPanel regp{"registration (design_from_measurement)", {}};
   regp.rows.push_back({"converged", reg.converged ? "yes" : ("no: " + reg.termination)});
+  // The stages fit every point (a robust kernel weighs the outliers down); only the final fit,
+  // after the outliers are flagged, leaves them out: the two RMS figures say which they are.
   for (const auto& st : reg.stages)
-    regp.rows.push_back({st.name, Str(st.evaluations, " evals, ", Fixed(st.residual_rms_um, 3),
-                                      " \u00b5m RMS, ", Fixed(st.seconds, 3), " s")});
-  regp.rows.push_back({"final fit RMS, all but outliers", Fixed(reg.residual_rms_um, 3) + " \u00b5m"});
+    regp.rows.push_back(
+        {st.name, Str("RMS ", Fixed(st.residual_rms_um, 3), " \u00b5m with outliers; ",
+                      st.evaluations, " evals, ", Fixed(st.seconds, 3), " s")});
+  regp.rows.push_back(
+      {"final fit RMS", Str(Fixed(reg.residual_rms_um, 3), " \u00b5m without outliers (",
+                            r.outliers, " left out)")});
   regp.rows.push_back({"decentration", Fixed(r.placement.decentration_mm.x(), 3) + ", " +
                                            Fixed(r.placement.decentration_mm.y(), 3) + " mm"});
   regp.rows.push_back({"tilt", Fixed(r.placement.tilt_arcmin, 2) + " arcmin"});
@@ -247,7 +253,7 @@ reports::TextPanel RegistrationPanel(const CheckResult& r) {
     rotation_free |= d.is_rotation && std::abs(d.axis_direction.z()) > 0.9;
   regp.rows.push_back({"rotation about axis",
                        rotation_free ? std::string("undetermined (symmetric design, held)")
-                                     : Fixed(r.placement.rotation_about_axis_deg, 3) + " deg"});
+                                     : Fixed(r.placement.rotation_about_axis_deg, 3) + "\u00b0"});
   regp.rows.push_back({"undetermined directions", Str(reg.undetermined.size(),
                                                       reg.undetermined.empty() ? "" : " (held)")});
   regp.rows.push_back({"check time", Fixed(r.seconds, 3) + " s"});
@@ -257,11 +263,28 @@ reports::TextPanel RegistrationPanel(const CheckResult& r) {
 // The verdict panel: every criterion against its limit and guard band, and the warnings.
 reports::TextPanel CriteriaPanel(const CheckResult& r) {
   reports::TextPanel crit{"verdict: " + std::string(ToString(r.verdict)), {}};
+  // A criterion's key named for the reader: "pv_um" as "pv (\u00b5m)", "cylinder_dpt" as
+  // "cylinder (D)".
+  auto label = [](std::string name) {
+    std::string unit;
+    for (const auto& [suffix, sign] : {std::pair<std::string, std::string>{"_um", "\u00b5m"},
+                                       {"_dpt", "D"},
+                                       {"_mm", "mm"},
+                                       {"_deg", "\u00b0"}})
+      if (name.size() > suffix.size() &&
+          name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0) {
+        name.resize(name.size() - suffix.size());
+        unit = " (" + sign + ")";
+        break;
+      }
+    for (char& ch : name) ch = ch == '_' ? ' ' : ch;
+    return name + unit;
+  };
   for (const auto& c : r.criteria)
-    crit.rows.push_back({c.name, Str(Fixed(c.value, 3), " vs ", Fixed(c.limit, 3), " (U ",
-                                     Fixed(c.uncertainty, 3), "): ", ToString(c.verdict))});
+    crit.rows.push_back({label(c.name), Str(Fixed(c.value, 3), " vs ", Fixed(c.limit, 3), " (U ",
+                                            Fixed(c.uncertainty, 3), "): ", ToString(c.verdict))});
   crit.rows.push_back({"rule (ISO 14253-1)", "v<=L-U pass, v>L+U fail"});
-  for (const auto& w : r.warnings) crit.rows.push_back({"warning", w.substr(0, 48)});
+  for (const auto& w : r.warnings) crit.rows.push_back({"warning", w});  // wrapped, whole
   return crit;
 }
 
@@ -287,9 +310,11 @@ reports::Image RenderReport(const CheckResult& r) {
   const Tolerances& tol = r.options.tolerances;
   const double pv_half = std::isfinite(tol.pv_um) ? 0.5 * tol.pv_um : kNaN;
   reports::ValueRange dev_range = reports::CommonRange({&dev}, 0.0, true, 1.0);
-  // The scale reaches at least the PV tolerance's half band, so a lens well within tolerance looks
-  // pale at a glance and the band marks on the colour bar are always visible.
-  if (std::isfinite(pv_half)) dev_range.max = std::max(dev_range.max, pv_half), dev_range.min = -dev_range.max;
+  // The scale reaches past the PV tolerance's half band (1.2 times, as the power-deviation maps
+  // do), so a lens well within tolerance looks pale at a glance and the band marks on the colour
+  // bar and the histogram are always inside the scale, never hidden at its ends.
+  if (std::isfinite(pv_half))
+    dev_range.max = std::max(dev_range.max, 1.2 * pv_half), dev_range.min = -dev_range.max;
   std::vector<double> dev_marks;
   if (std::isfinite(pv_half)) dev_marks = {-pv_half, pv_half};
 
@@ -320,10 +345,40 @@ reports::Image RenderReport(const CheckResult& r) {
   const std::vector<double> design_s = field(r.design_mean_sphere_dpt, true);
   const std::vector<double> measured_s = field(r.measured_mean_sphere_dpt, true);
   const reports::ValueRange s_range = reports::CommonRange({&design_s, &measured_s}, 0.5, false, 0.25);
-  page.panels.push_back(reports::MapPanel{"design mean sphere (D)", "D", &mesh, design_s, s_range,
-                                          reports::Palette::kViridis, 0.25, {}, {}});
-  page.panels.push_back(reports::MapPanel{"measured mean sphere (D)", "D", &mesh, measured_s,
-                                          s_range, reports::Palette::kViridis, 0.25, {}, {}});
+  // One iso step for both maps, from the span of their values on the scale and the measured
+  // power's noise, taken as the spread of measured against design (the RMS of the mean-sphere
+  // deviation, which the local-noise U underestimates where the power fit's noise is correlated
+  // over its zone): a few lines on a progressive lens, none on a sphere.
+  const double power_noise_dpt =
+      std::isfinite(r.power.mean_sphere_rms_dpt) ? r.power.mean_sphere_rms_dpt : 0.0;
+  double lowest = s_range.max, highest = s_range.min;
+  for (const std::vector<double>* f : {&design_s, &measured_s})
+    for (double v : *f)
+      if (std::isfinite(v)) lowest = std::min(lowest, v), highest = std::max(highest, v);
+  const double iso_step = reports::IsoLineStep(
+      std::max(0.0, std::min(highest, s_range.max) - std::max(lowest, s_range.min)),
+      power_noise_dpt);
+  const std::string iso_title = iso_step > 0 ? Str(", iso-lines every ", iso_step, " D") : "";
+  page.panels.push_back(reports::MapPanel{"design mean sphere (D" + iso_title + ")",
+                                          "D",
+                                          &mesh,
+                                          design_s,
+                                          s_range,
+                                          reports::Palette::kViridis,
+                                          iso_step,
+                                          {},
+                                          {}});
+  reports::MapPanel measured_map{"measured mean sphere (D" + iso_title + ")",
+                                 "D",
+                                 &mesh,
+                                 measured_s,
+                                 s_range,
+                                 reports::Palette::kViridis,
+                                 iso_step,
+                                 {},
+                                 {}};
+  measured_map.noise = power_noise_dpt;
+  page.panels.push_back(std::move(measured_map));
   // A power-deviation map: symmetric scale reaching past the tolerance, its band marked.
   auto deviation_map = [&](const std::string& title, const std::vector<double>& all, double limit) {
     reports::MapPanel panel{title, "D", &mesh, field(all, true), {}, reports::Palette::kDiverging,
@@ -353,18 +408,23 @@ reports::Image RenderReport(const CheckResult& r) {
                                            Fixed(f.rms_irregularity_um, 3) + " / " +
                                            Fixed(f.rms_asymmetric_um, 3)},
                 {"aperture radius", Fixed(f.radius_mm, 2) + " mm"}};
-    const std::string notation = f.Notation();
-    for (size_t i = 0; i < notation.size(); i += 34)
-      iso.rows.push_back({i ? "" : "notation", notation.substr(i, 34)});
+    iso.rows.push_back({"notation", f.Notation()});  // the panel wraps it to its column
     page.panels.push_back(iso);
   }
   if (r.lens_placement) page.panels.push_back(reports::PlacementPanel{PanelDataOf(*r.lens_placement)});
-  if (r.reference_power) {
-    // Every map shows where the reference points and their zones are.
-    const std::vector<reports::MapMark> marks = ReferenceMapMarks(*r.reference_power);
-    for (reports::Panel& panel : page.panels)
-      if (auto* map = std::get_if<reports::MapPanel>(&panel)) map->points = marks;
-  }
+  // Every map shows where the outliers are (left out, so the holes around them are explained)
+  // and where the reference points and their zones are.
+  std::vector<Vec2> outliers_mm;
+  for (size_t i : index)
+    if (r.is_outlier[i]) outliers_mm.emplace_back(r.surface_design[i].x(), r.surface_design[i].y());
+  const std::vector<reports::MapMark> marks =
+      r.reference_power ? ReferenceMapMarks(*r.reference_power) : std::vector<reports::MapMark>{};
+  for (reports::Panel& panel : page.panels)
+    if (auto* map = std::get_if<reports::MapPanel>(&panel)) {
+      map->points = marks;
+      map->flagged_mm = outliers_mm;
+      map->flagged_label = "outlier";
+    }
   if (r.corridor) {
     const reports::Image plot = reports::RenderCorridorProfile(*r.corridor);
     page.panels.push_back(reports::ImagePanel{"corridor profile (meridian through FC)", plot.width,
