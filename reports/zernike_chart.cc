@@ -92,14 +92,19 @@ void DrawZernikeChart(
   // Axis: ticks and grid lines at a nice step.
   const std::vector<double> ticks = NiceTicks({-range, range}, 5);
   const double step = ticks.size() > 1 ? ticks[1] - ticks[0] : range;
+  // A tick's label is drawn only where it clears the one before: on a narrow chart labels that
+  // would run into each other are left out, not overprinted.
+  int labels_end = -1 << 20;
   for (double t : ticks) {
     if (t < -range * (1 + 1e-9) || t > range * (1 + 1e-9)) continue;
     const int xx = px(t);
     cv::line(img, {xx, top}, {xx, bottom}, std::abs(t) < 1e-12 ? kInk : kGrey, 1);
     char text[32];
     std::snprintf(text, sizeof text, "%.*f", step < 0.1 ? 3 : step < 1 ? 2 : 1, t);
-    DrawLabel(img, text, {xx - TextWidth(text, scale * 0.9) / 2, bottom + line - 4}, scale * 0.9,
-              kInk);
+    const int w = TextWidth(text, scale * 0.9);
+    if (xx - w / 2 < labels_end + 6 || xx - w / 2 < 0 || xx + w - w / 2 > width) continue;
+    DrawLabel(img, text, {xx - w / 2, bottom + line - 4}, scale * 0.9, kInk);
+    labels_end = xx - w / 2 + w;
   }
   const int n = static_cast<int>(chart.bars.size());
   const double row = static_cast<double>(bottom - top) / n;

@@ -21,7 +21,7 @@ struct ZernikeChartBar {
 };
 
 struct ZernikeChart {
-  std::string title = "Zernike terms (ANSI Z80.28), um";
+  std::string title = "Zernike terms (ANSI Z80.28), \u00b5m";
   std::vector<ZernikeChartBar> bars;  // top to bottom
   double range_um = 0.0;  // axis from -range to +range; 0: a nice number above the largest |value|
 };
