@@ -37,6 +37,7 @@
 #include <BRepTools.hxx>
 #include <BRepTools_WireExplorer.hxx>
 #include <BRep_Tool.hxx>
+#include <BSplSLib_Cache.hxx>
 #include <Bnd_Box.hxx>
 #include <Geom2d_Curve.hxx>
 #include <Geom_BSplineSurface.hxx>
@@ -51,6 +52,7 @@
 #include <TopoDS_Face.hxx>
 #include <TopoDS_Wire.hxx>
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <gp_Pnt.hxx>
 #include <gp_Pnt2d.hxx>
@@ -99,6 +101,60 @@ ParallelOptions Chunked(size_t chunk) {
   return {.max_threads = threads, .min_items_per_thread = 2048, .chunk = chunk};
 }
 
+// A non-periodic B-spline surface evaluated through OCCT's per-span polynomial caches
+// (BSplSLib_Cache, what GeomAdaptor_Surface keeps for one span at a time), one per knot span,
+// built on first use and kept. Geom_BSplineSurface::D2 locates the span and runs de Boor's
+// algorithm on every call; a foot point's Newton steps, the exact fits and the power maps call it
+// tens of thousands of times a lens, mostly in a few spans each. A built cache is never changed;
+// it is published with a compare-and-swap, so any thread may build one (a thread that loses the
+// race deletes its copy) and every const method stays thread-safe.
+class SpanCaches {
+ public:
+  explicit SpanCaches(const Handle(Geom_BSplineSurface)& surface) : surface_(surface) {
+    const TColStd_Array1OfReal& u = surface->UKnots();
+    const TColStd_Array1OfReal& v = surface->VKnots();
+    for (int i = u.Lower(); i <= u.Upper(); ++i) u_breaks_.push_back(u(i));
+    for (int i = v.Lower(); i <= v.Upper(); ++i) v_breaks_.push_back(v(i));
+    count_ = (u_breaks_.size() - 1) * (v_breaks_.size() - 1);
+    caches_ = std::make_unique<std::atomic<BSplSLib_Cache*>[]>(count_);
+    for (size_t k = 0; k < count_; ++k) caches_[k].store(nullptr, std::memory_order_relaxed);
+  }
+  SpanCaches(const SpanCaches&) = delete;
+  SpanCaches& operator=(const SpanCaches&) = delete;
+  ~SpanCaches() {
+    for (size_t k = 0; k < count_; ++k) delete caches_[k].load(std::memory_order_relaxed);
+  }
+
+  // The cache of the span holding uv (the first or last span beyond the knots, as OCCT does).
+  const BSplSLib_Cache& At(const Vec2& uv) const {
+    const size_t i = Span(u_breaks_, uv.x()), j = Span(v_breaks_, uv.y());
+    std::atomic<BSplSLib_Cache*>& slot = caches_[i * (v_breaks_.size() - 1) + j];
+    if (BSplSLib_Cache* built = slot.load(std::memory_order_acquire)) return *built;
+    auto* cache = new BSplSLib_Cache(surface_->UDegree(), Standard_False, surface_->UKnotSequence(),
+                                     surface_->VDegree(), Standard_False, surface_->VKnotSequence(),
+                                     surface_->Weights());
+    cache->BuildCache(0.5 * (u_breaks_[i] + u_breaks_[i + 1]),
+                      0.5 * (v_breaks_[j] + v_breaks_[j + 1]), surface_->UKnotSequence(), surface_->VKnotSequence(), surface_->Poles(),
+                      surface_->Weights());
+    BSplSLib_Cache* expected = nullptr;
+    if (slot.compare_exchange_strong(expected, cache, std::memory_order_acq_rel)) return *cache;
+    delete cache;
+    return *expected;
+  }
+
+ private:
+  static size_t Span(const std::vector<double>& breaks, double t) {
+    const size_t k = static_cast<size_t>(std::upper_bound(breaks.begin(), breaks.end(), t) -
+                                         breaks.begin());
+    return std::min(breaks.size() - 2, k == 0 ? 0 : k - 1);
+  }
+
+  Handle(Geom_BSplineSurface) surface_;
+  std::vector<double> u_breaks_, v_breaks_;  // the distinct knots
+  size_t count_ = 0;  // spans
+  std::unique_ptr<std::atomic<BSplSLib_Cache*>[]> caches_;
+};
+
 class FaceSurface final : public ExactSurface {
  public:
   FaceSurface(const TopoDS_Face& face, const std::string& description);
@@ -143,6 +199,7 @@ class FaceSurface final : public ExactSurface {
   // Offset, revolved and extruded surfaces evaluate through OCCT adaptors that cache spans, so
   // they are evaluated one thread at a time; B-spline, Bezier and elementary surfaces need no lock.
   std::unique_ptr<std::mutex> eval_mutex_;
+  std::unique_ptr<SpanCaches> spans_;  // a non-periodic B-spline surface's evaluation
   UvBox domain_;
   double sign_ = 1.0;
   bool natural_ = true;
@@ -173,6 +230,9 @@ FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description
       !surface_->IsKind(STANDARD_TYPE(Geom_BezierSurface)) &&
       !surface_->IsKind(STANDARD_TYPE(Geom_ElementarySurface)))
     eval_mutex_ = std::make_unique<std::mutex>();
+  if (auto bs = Handle(Geom_BSplineSurface)::DownCast(surface_);
+      !bs.IsNull() && !bs->IsUPeriodic() && !bs->IsVPeriodic())
+    spans_ = std::make_unique<SpanCaches>(bs);
   double u0, u1, v0, v1;
   BRepTools::UVBounds(face_, u0, u1, v0, v1);
   domain_.min = Vec2(u0, v0);
@@ -304,7 +364,9 @@ FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description
 Derivs FaceSurface::D2(const Vec2& uv) const {
   gp_Pnt p;
   gp_Vec du, dv, duu, dvv, duv;
-  if (eval_mutex_) {
+  if (spans_) {
+    spans_->At(uv).D2(uv.x(), uv.y(), p, du, dv, duu, dvv, duv);
+  } else if (eval_mutex_) {
     std::lock_guard<std::mutex> lock(*eval_mutex_);
     surface_->D2(uv.x(), uv.y(), p, du, dv, duu, dvv, duv);
   } else {
@@ -316,7 +378,9 @@ Derivs FaceSurface::D2(const Vec2& uv) const {
 
 Vec3 FaceSurface::D0(const Vec2& uv) const {
   gp_Pnt p;
-  if (eval_mutex_) {
+  if (spans_) {
+    spans_->At(uv).D0(uv.x(), uv.y(), p);
+  } else if (eval_mutex_) {
     std::lock_guard<std::mutex> lock(*eval_mutex_);
     surface_->D0(uv.x(), uv.y(), p);
   } else {

@@ -1,10 +1,17 @@
 // The ExactSurface of a face, on the sample designs: derivatives, foot points, tessellation.
+#include <BRep_Tool.hxx>
+#include <Geom_BSplineSurface.hxx>
+#include <TopoDS_Face.hxx>
+#include <gp_Pnt.hxx>
+#include <gp_Vec.hxx>
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <random>
 
 #include "core/errors.h"
+#include "core/parallel.h"
+#include "nurbs/face_surface.h"
 #include "nurbs/sample_designs.h"
 #include "nurbs_test_util.h"
 #include "test_util.h"
@@ -31,6 +38,44 @@ TEST(FaceSurface, DerivativesMatchFiniteDifferences) {
       EXPECT_GT(p.normal.z(), 0.0);
       EXPECT_LT(std::abs(p.normal.dot(p.du)), 1e-9 * p.du.norm());
     }
+  }
+}
+
+// The span caches (BSplSLib_Cache per knot span) give OCCT's own Geom_BSplineSurface::D2, on
+// every sample design (rational and not), at random points, on the knots themselves (where two
+// spans meet) and in the first and last spans; also from several threads at once.
+TEST(FaceSurface, SpanCachedEvaluationIsOcctsOwn) {
+  for (const auto& [name, spec] : testing::AllSampleSpecs()) {
+    SCOPED_TRACE(name);
+    const auto s = MakeSampleDesign(spec);
+    const TopoDS_Face* face = internal::FaceOf(*s);
+    ASSERT_NE(face, nullptr);
+    const Handle(Geom_BSplineSurface) bs =
+        Handle(Geom_BSplineSurface)::DownCast(BRep_Tool::Surface(*face));
+    ASSERT_FALSE(bs.IsNull());
+    std::vector<Vec2> uvs = testing::UvGrid(s->Domain(), 7);
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<double> u01(0.0, 1.0);
+    const UvBox box = s->Domain();
+    for (int k = 0; k < 200; ++k)
+      uvs.push_back(box.min + Vec2(u01(rng), u01(rng)).cwiseProduct(box.max - box.min));
+    for (int i = bs->UKnots().Lower(); i <= bs->UKnots().Upper(); i += 3)
+      uvs.push_back(box.Clamp(Vec2(bs->UKnot(i), bs->VKnot(std::min(i, bs->NbVKnots())))));
+    std::vector<double> worst(uvs.size(), 0.0);
+    ParallelFor(uvs.size(), [&](size_t begin, size_t end) {
+      for (size_t q = begin; q < end; ++q) {
+        const Vec2& uv = uvs[q];
+        gp_Pnt p;
+        gp_Vec du, dv, duu, dvv, duv;
+        bs->D2(uv.x(), uv.y(), p, du, dv, duu, dvv, duv);
+        const SurfacePoint e = s->Evaluate(uv);
+        const auto v = [](const gp_XYZ& x) { return Vec3(x.X(), x.Y(), x.Z()); };
+        worst[q] = std::max({(e.position - v(p.XYZ())).norm(), (e.du - v(du.XYZ())).norm(),
+                             (e.dv - v(dv.XYZ())).norm(), (e.duu - v(duu.XYZ())).norm(),
+                             (e.duv - v(duv.XYZ())).norm(), (e.dvv - v(dvv.XYZ())).norm()});
+      }
+    }, {.min_items_per_thread = 1, .chunk = 8});
+    EXPECT_LT(*std::max_element(worst.begin(), worst.end()), 1e-9);
   }
 }
 
