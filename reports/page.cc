@@ -12,6 +12,7 @@
 #include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/parallel.h"
 
 namespace lensqc::reports {
 namespace {
@@ -472,23 +473,27 @@ Image RenderPage(const Page& page) {
   Text(img, page.title, {12, 31}, FitLabelScale(page.title, width - 24, 0.85, 0.4, 2), kWhite, 2);
   for (size_t i = 0; i < header.size(); ++i)
     Text(img, header[i], {12, 66 + 22 * static_cast<int>(i)}, 0.5);
-  for (size_t i = 0; i < page.panels.size(); ++i) {
-    const int r = static_cast<int>(i) / columns, c = static_cast<int>(i) % columns;
-    cv::Mat cell = img(cv::Rect(c * page.panel_px, header_h + r * page.panel_px, page.panel_px,
-                                page.panel_px));
-    std::visit(
-        [&](const auto& panel) {
-          using T = std::decay_t<decltype(panel)>;
-          if constexpr (std::is_same_v<T, MapPanel>) DrawMap(cell, panel);
-          else if constexpr (std::is_same_v<T, HistogramPanel>) DrawHistogram(cell, panel);
-          else if constexpr (std::is_same_v<T, TextPanel>) DrawText(cell, panel);
-          else if constexpr (std::is_same_v<T, ImagePanel>) DrawImage(cell, panel);
-          else if constexpr (std::is_same_v<T, ZernikePanel>)
-            DrawZernikeChart(panel.chart, cell, 0, 0, cell.cols, cell.rows);
-          else DrawPlacementPanel(cell, PixelRegion{0, 0, cell.cols, cell.rows}, panel.data);
-        },
-        page.panels[i]);
-  }
+  // The panels are drawn in parallel, one per call: each into its own cell, a disjoint region of
+  // the page (OpenCV clips a drawing to the cell's view).
+  ParallelFor(page.panels.size(), [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      const int r = static_cast<int>(i) / columns, c = static_cast<int>(i) % columns;
+      cv::Mat cell = img(cv::Rect(c * page.panel_px, header_h + r * page.panel_px, page.panel_px,
+                                  page.panel_px));
+      std::visit(
+          [&](const auto& panel) {
+            using T = std::decay_t<decltype(panel)>;
+            if constexpr (std::is_same_v<T, MapPanel>) DrawMap(cell, panel);
+            else if constexpr (std::is_same_v<T, HistogramPanel>) DrawHistogram(cell, panel);
+            else if constexpr (std::is_same_v<T, TextPanel>) DrawText(cell, panel);
+            else if constexpr (std::is_same_v<T, ImagePanel>) DrawImage(cell, panel);
+            else if constexpr (std::is_same_v<T, ZernikePanel>)
+              DrawZernikeChart(panel.chart, cell, 0, 0, cell.cols, cell.rows);
+            else DrawPlacementPanel(cell, PixelRegion{0, 0, cell.cols, cell.rows}, panel.data);
+          },
+          page.panels[i]);
+    }
+  }, {.min_items_per_thread = 1, .chunk = 1});
   Image out{img.cols, img.rows, std::vector<uint8_t>(3 * size_t(img.cols) * size_t(img.rows))};
   cv::Mat rgb(img.rows, img.cols, CV_8UC3, out.rgb.data());
   cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
