@@ -91,8 +91,10 @@ def report(label, ids, dropped):
     for i in ids:
         for k, v in json.load(open(os.path.join(out, "lenses", i, "result.json")))["timing_seconds"].items():
             stages.setdefault(k, []).append(v)
+    p90 = sorted(lat)[min(len(lat) - 1, int(0.9 * len(lat)))]
     print(f"{label}: {len(ids)} lenses, file to verdict median {statistics.median(lat):.3f} s, "
-          f"max {max(lat):.3f} s (station's own figure: median {statistics.median(own):.3f} s, "
+          f"90th percentile {p90:.3f} s, max {max(lat):.3f} s "
+          f"(station's own figure: median {statistics.median(own):.3f} s, "
           f"max {max(own):.3f} s); per lens median check {split['check_s']:.3f} s, outputs "
           f"{split['outputs_s']:.3f} s, history row {split['record_s']:.3f} s; verdicts {verdicts}")
     print("  the check's stages, median s: " + ", ".join(
