@@ -23,6 +23,13 @@ inline constexpr const char* kSelectionRule =
 struct DesignReadOptions {
   // 0-based index of the face to use instead of the selection rule; unset: the rule.
   std::optional<int> face;
+  // A folder where the shape a STEP or IGES file translates to is kept as an OpenCASCADE binary
+  // BRep, keyed by `sha256`, and read back instead of translating the file again (a station's
+  // next process reading the same design: the translation is most of a small lens's start-up).
+  // Empty, or `sha256` empty: no cache. A cache file that cannot be read is ignored (translated
+  // again and rewritten); one that cannot be written is left out, at debug level.
+  std::filesystem::path cache_dir;
+  std::string sha256;  // the file's SHA-256 (hex) as the caller hashed it; the cache's key
 
   // Throws InvalidInputError naming the field if a value is out of range.
   void Validate() const;
@@ -53,6 +60,11 @@ struct Design {
 // file and, where OpenCASCADE reports them, the failing entity numbers) if it cannot be parsed,
 // holds no face, fails to transfer, has an unknown extension, or options.face is out of range.
 Design ReadDesign(const std::filesystem::path& path, const DesignReadOptions& options = {});
+
+// Removes the design cache's files for this key (options.cache_dir, options.sha256), if any: for
+// a caller that finds the file changed while it was read, so that the key never names a shape
+// of other bytes.
+void ForgetCachedDesign(const DesignReadOptions& options);
 
 // Writes the surface as one face to STEP or IGES, chosen by the extension, atomically (a
 // temporary in the same folder, then a rename). An untrimmed face goes out as a bare B-spline face

@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <BRepAdaptor_Surface.hxx>
+#include <BinTools.hxx>
 #include <BRepBuilderAPI_MakeFace.hxx>
 #include <BRepGProp.hxx>
 #include <BRep_Tool.hxx>
@@ -42,9 +43,11 @@
 #include <cctype>
 #include <fstream>
 #include <mutex>
+#include <optional>
 #include <sstream>
 #include <system_error>
 
+#include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/input_file.h"
 #include "core/log.h"
@@ -319,11 +322,73 @@ Loaded LoadShape(const std::string& where, Format format) {
   return out;
 }
 
+// The design cache: "LENSQC-DESIGN 1", the declared unit and the load failures on a line each,
+// then the shape as BinTools writes it (exact doubles: the same faces, the same surfaces).
+constexpr char kDesignCacheMagic[] = "LENSQC-DESIGN 1";
+
+std::filesystem::path DesignCacheFile(const DesignReadOptions& o, Format format) {
+  return o.cache_dir / Str("design-", o.sha256, format == Format::kStep ? ".step" : ".iges", ".brep");
+}
+
+std::optional<Loaded> ReadCachedShape(const std::filesystem::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) return std::nullopt;
+  Loaded out;
+  std::string magic;
+  if (!std::getline(in, magic) || magic != kDesignCacheMagic ||
+      !std::getline(in, out.declared_unit) || !std::getline(in, out.failures))
+    return std::nullopt;
+  try {
+    BinTools::Read(out.shape, in);
+  } catch (const Standard_Failure&) {
+    return std::nullopt;
+  }
+  if (out.shape.IsNull() || in.bad()) return std::nullopt;
+  return out;
+}
+
+void WriteCachedShape(const std::filesystem::path& file, const Loaded& loaded) {
+  std::ostringstream bytes(std::ios::binary);
+  auto one_line = [](std::string text) {
+    std::replace(text.begin(), text.end(), '\n', ' ');
+    return text;
+  };
+  bytes << kDesignCacheMagic << "\n" << one_line(loaded.declared_unit) << "\n"
+        << one_line(loaded.failures) << "\n";
+  try {
+    BinTools::Write(loaded.shape, bytes);
+    std::error_code ec;
+    std::filesystem::create_directories(file.parent_path(), ec);
+    WriteFileAtomically(file, bytes.str());
+  } catch (const std::exception& e) {
+    LogDebug(file.string(), ": design cache not written: ", e.what());
+  } catch (const Standard_Failure& e) {
+    LogDebug(file.string(), ": design cache not written: ", e.GetMessageString());
+  }
+}
+
+// LoadShape through the design cache when the options name one.
+Loaded LoadShapeCached(const std::string& where, Format format, const DesignReadOptions& o) {
+  if (o.cache_dir.empty() || o.sha256.empty()) return LoadShape(where, format);
+  const std::filesystem::path file = DesignCacheFile(o, format);
+  if (std::optional<Loaded> cached = ReadCachedShape(file)) {
+    LogDebug(where, ": shape read from the design cache ", file.string());
+    if (!cached->failures.empty()) LogWarning(where, ": ", cached->failures);
+    return std::move(*cached);
+  }
+  Loaded loaded = LoadShape(where, format);
+  WriteCachedShape(file, loaded);
+  return loaded;
+}
+
 }  // namespace
 
 void DesignReadOptions::Validate() const {
   if (face && *face < 0)
     throw InvalidInputError(Str("DesignReadOptions: face must be 0 or more, got ", *face));
+  if (!sha256.empty() && (sha256.size() != 64 ||
+                          sha256.find_first_not_of("0123456789abcdef") != std::string::npos))
+    throw InvalidInputError("DesignReadOptions: sha256 must be 64 lower-case hex digits");
 }
 
 Design ReadDesign(const std::filesystem::path& path, const DesignReadOptions& options) {
@@ -350,7 +415,7 @@ Design ReadDesign(const std::filesystem::path& path, const DesignReadOptions& op
     std::lock_guard<std::mutex> lock(ExchangeMutex());
     internal::RunContainingCrashes(where, [&] {
       QuietOcctMessages();
-      Loaded loaded = LoadShape(where, format);
+      Loaded loaded = LoadShapeCached(where, format, options);
       design.declared_unit = loaded.declared_unit;
       TopTools_IndexedMapOfShape faces;
       TopExp::MapShapes(loaded.shape, TopAbs_FACE, faces);
@@ -383,6 +448,14 @@ Design ReadDesign(const std::filesystem::path& path, const DesignReadOptions& op
   LogInfo("read ", where, " (", design.format, ", unit ", design.declared_unit,
           "): ", design.selection_rule);
   return design;
+}
+
+void ForgetCachedDesign(const DesignReadOptions& options) {
+  if (options.cache_dir.empty() || options.sha256.empty()) return;
+  for (Format format : {Format::kStep, Format::kIges}) {
+    std::error_code ec;
+    std::filesystem::remove(DesignCacheFile(options, format), ec);
+  }
 }
 
 void WriteDesign(const ExactSurface& surface, const std::filesystem::path& path) {

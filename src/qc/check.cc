@@ -136,8 +136,21 @@ PreparedDesign ReadDesignOnly(const CheckOptions& options) {
   PreparedDesign p;
   nurbs::DesignReadOptions dro;
   dro.face = options.face;
+  // The translated shape is cached beside the tessellations, keyed by the file's hash, taken
+  // before and after the read: a file that changed meanwhile is refused and its key forgotten.
+  dro.cache_dir = options.tessellation_cache_dir;
+  try {
+    dro.sha256 = Sha256File(options.design_path);
+  } catch (const IoError&) {
+    // ReadDesign says why the file cannot be read.
+  }
   p.design = std::make_shared<const nurbs::Design>(nurbs::ReadDesign(options.design_path, dro));
   p.sha256 = Sha256File(options.design_path);
+  if (p.sha256 != dro.sha256) {
+    nurbs::ForgetCachedDesign(dro);
+    throw InvalidInputError(options.design_path.string() +
+                            ": the design file changed while it was read; check again");
+  }
   return p;
 }
 

@@ -53,6 +53,7 @@ grep -q '"verdict": "fail"' "$tmp/pal-tight/result.json" && ok "fail recorded" |
 # rewritten, and the figures are the same; --no-cache and --cache-dir are obeyed.
 tess="$XDG_CACHE_HOME/lensqc/tessellations"
 [ "$(ls "$tess"/*.tess 2>/dev/null | wc -l)" = 3 ] && ok "check filled the default cache (3 levels)" || bad "default cache not filled: $(ls "$tess" 2>&1)"
+[ "$(ls "$tess"/design-*.step.brep 2>/dev/null | wc -l)" = 1 ] && ok "check kept the translated design" || bad "no design in the cache: $(ls "$tess" 2>&1)"
 for f in "$tess"/*.tess; do printf 'corrupt' > "$f"; done
 expect 0 "check pal with a corrupt cache" -- "$lensqc" check --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-corrupt"
 grep -q "tessellation cache: .* ignored" "$tmp/err" && ok "corrupt cache file named in a warning" || bad "no warning for a corrupt cache file"

@@ -101,6 +101,40 @@ void WriteShape(const TopoDS_Shape& shape, const std::filesystem::path& path) {
   }
 }
 
+// The design cache: the first read translates the file and keeps its shape under the caller's
+// key; the next reads it back with the same faces, unit and surface to the last bit; a damaged
+// cache file is ignored and rewritten; a bad key is refused; ForgetCachedDesign removes it.
+TEST(DesignIo, TheDesignCacheGivesTheSameDesignAndSurvivesADamagedFile) {
+  const auto dir = ScratchDir();
+  const auto original = MakeSampleDesign(testing::AllSampleSpecs().front().spec);
+  WriteDesign(*original, dir / "d.step");
+  const Design plain = ReadDesign(dir / "d.step");
+  DesignReadOptions o;
+  o.cache_dir = dir / "cache";
+  o.sha256 = std::string(64, 'a');
+  const auto cache_file = o.cache_dir / (std::string("design-") + o.sha256 + ".step.brep");
+  auto same = [&](const Design& d) {
+    ASSERT_EQ(d.faces.size(), plain.faces.size());
+    EXPECT_EQ(d.declared_unit, plain.declared_unit);
+    EXPECT_EQ(d.selection_rule, plain.selection_rule);
+    EXPECT_EQ(d.surface->Describe(), plain.surface->Describe());
+    EXPECT_EQ(MaxPositionDifference(*d.surface, *plain.surface), 0.0);
+  };
+  same(ReadDesign(dir / "d.step", o));  // translated, then written
+  ASSERT_TRUE(std::filesystem::exists(cache_file));
+  same(ReadDesign(dir / "d.step", o));  // from the cache
+  {
+    std::ofstream damaged(cache_file, std::ios::binary | std::ios::trunc);
+    damaged << "LENSQC-DESIGN 1\nmillimetre\n\nnot a shape";
+  }
+  same(ReadDesign(dir / "d.step", o));  // ignored, translated again
+  EXPECT_GT(std::filesystem::file_size(cache_file), 1000u);  // and rewritten
+  ForgetCachedDesign(o);
+  EXPECT_FALSE(std::filesystem::exists(cache_file));
+  o.sha256 = "../../etc/passwd";
+  EXPECT_THROW(ReadDesign(dir / "d.step", o), InvalidInputError);
+}
+
 TEST(DesignIo, LensSolidPicksTheFrontFaceAndFaceOverrides) {
   const auto dir = ScratchDir();
   const TopoDS_Shape lens = LensSolid();

@@ -97,7 +97,9 @@ TEST(SagGridDesign, ReadDesignKeepsTheConventions) {
   EXPECT_NEAR(b.max.y(), 10.0, 1e-6);
   // The normal faces +z (the measured side) whatever the slope.
   EXPECT_GT(d.surface->Evaluate(Vec2(0, 0)).normal.z(), 0.99);
-  EXPECT_THROW(ReadDesign(path, {.face = 1}), InvalidInputError);
+  DesignReadOptions second_face;
+  second_face.face = 1;
+  EXPECT_THROW(ReadDesign(path, second_face), InvalidInputError);
 }
 
 TEST(SagGridDesign, UnknownNodesLeaveTheLargestKnownRectangle) {
