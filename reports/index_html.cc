@@ -295,7 +295,7 @@ void WriteIndexHtml(const IndexPage& page, const std::filesystem::path& path) {
   h << FilterBar(page.rows);
   h << "<table id=\"lenses\">\n<thead><tr><th>lens</th><th>verdict</th><th>reason</th>"
        "<th>map</th><th>checked (UTC)</th><th>RMS (&micro;m)</th><th>PV (&micro;m)</th>"
-       "<th>sphere dev. P95 (D)</th><th>cylinder dev. P95 (D)</th><th>outliers</th>"
+       "<th>mean sphere dev. P95 (D)</th><th>cylinder dev. P95 (D)</th><th>outliers</th>"
        "<th>points</th><th>time (s)</th><th>status</th></tr></thead>\n<tbody>\n";
   for (const IndexRow& r : page.rows) WriteRow(h, r);
   h << "</tbody>\n</table>\n<script>" << kSortScript << kFilterScript

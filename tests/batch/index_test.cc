@@ -105,6 +105,8 @@ TEST(IndexHtml, DrawsTheBatchScaleDatesEachLensAndFiltersOffline) {
   EXPECT_NE(html.find("<tr class=\"not-run\" data-id=\"X&#39;1\">"), std::string::npos);
   // When each was checked, and the reason a line each, escaped.
   EXPECT_NE(html.find("<th>checked (UTC)</th>"), std::string::npos);
+  // The statistic by the name the report page and the check's summary line give it.
+  EXPECT_NE(html.find("<th>mean sphere dev. P95 (D)</th>"), std::string::npos);
   EXPECT_EQ(Count(html, "<td class=\"checked\">2026-12-14 09:30:05</td>"), 4u);
   EXPECT_NE(html.find("<td class=\"verdict\">pass</td><td class=\"reason\"><div>first "
                       "&lt;line&gt;</div><div>second line</div>"),
