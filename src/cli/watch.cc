@@ -48,8 +48,8 @@ std::string ResultLine(const qc::WatchFileResult& f) {
     line << f.lens.lens_id << " " << qc::ToString(r.verdict);
     if (f.outcome == qc::WatchOutcome::kSkipped) line << " skipped";
     line << Figure("pv_um", r.pv_um, 3) << Figure("rms_um", r.rms_um, 3)
-         << Figure("sphere_p95_dpt", r.mean_sphere_p95_dpt, 3)
-         << Figure("cyl_p95_dpt", r.cylinder_p95_dpt, 3);
+         << Figure("mean_sphere_p95_dpt", r.mean_sphere_p95_dpt, 3)
+         << Figure("cylinder_p95_dpt", r.cylinder_p95_dpt, 3);
     if (r.verdict != qc::Verdict::kError) line << " points=" << r.points_used << "/" << r.points_read;
     if (f.outcome == qc::WatchOutcome::kRejected) line << " rejected";
     if (f.outcome == qc::WatchOutcome::kChecked)

@@ -73,6 +73,9 @@ cp "$dir/gen/t1/measured.xyz" "$dir/in/toric-0001.xyz"  # there before the start
 pid=$!
 wait_lines 1
 grep -q "^toric-0001 pass .*file=toric-0001.xyz .*latency_s=" "$dir/watch.out" || fail "file there at the start"
+# The figures by the names of summary.csv and the history (one name per quantity).
+grep -q "^toric-0001 pass pv_um=[0-9.]* rms_um=[0-9.]* mean_sphere_p95_dpt=[0-9.]* cylinder_p95_dpt=[0-9.]* " \
+  "$dir/watch.out" || fail "the line's figures by their names: $(head -1 "$dir/watch.out")"
 
 phase "started, the file there at the start checked"
 # One by one: written and closed in place, renamed in, and one held open half-written.
