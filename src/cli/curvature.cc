@@ -38,14 +38,16 @@ int RunCurvature(const std::vector<std::string>& argv) {
       .Option("face", "K", "force face K (0-based) instead of the selection rule")
       .Option("measured", "FILE", "measured points (.xyz, .csv, .ply)")
       .Option("units", "U", "unit of the measured coordinates: um, mm or m", "mm")
-      .Option("probe-radius", "MM",
+      .Option("probe-radius-mm", "MM",
               "probe ball radius to compensate (0: surface points; auto: the point file's "
               "probe_radius_mm comment, else 0)",
               "auto")
-      .Option("index", "N",
+      .Alias("probe-radius", "probe-radius-mm")
+      .Option("refractive-index", "N",
               "refractive index (1.5, 1.53, 1.586, 1.6, 1.67, 1.74 or any; auto: the point "
               "file's refractive_index comment, else 1.5)",
               "auto")
+      .Alias("index", "refractive-index")
       .Option("map", "M", "mean, cylinder, gauss or all", "all")
       .Option("iso-step", "D", "iso-line step of the power maps in dioptres (0: none)", "0.25")
       .Option("aperture-mm", "D", "limit the design map to this diameter (0: whole face)", "0")
@@ -81,15 +83,17 @@ int RunCurvature(const std::vector<std::string>& argv) {
     o.measured_path = args.Get("measured");
     settings = metrology::ReadPointFileSettings(o.measured_path);
     o.read.unit = metrology::ParseLengthUnit(args.Get("units"));
-    o.probe_radius_mm = args.Get("probe-radius") == "auto" ? settings.probe_radius_mm.value_or(0.0)
-                                                           : args.GetDouble("probe-radius");
-    if (o.probe_radius_mm < 0) throw UsageError("option --probe-radius must not be negative");
+    o.probe_radius_mm = args.Get("probe-radius-mm") == "auto"
+                            ? settings.probe_radius_mm.value_or(0.0)
+                            : args.GetDouble("probe-radius-mm");
+    if (o.probe_radius_mm < 0)
+      throw UsageError("option " + args.Typed("probe-radius-mm") + " must not be negative");
     o.jet_k = args.GetInt("k");
     o.jet_degree = args.GetInt("degree");
   }
-  o.refractive_index = args.Get("index") == "auto"
+  o.refractive_index = args.Get("refractive-index") == "auto"
                            ? settings.refractive_index.value_or(kDefaultIndex)
-                           : args.GetDouble("index");
+                           : args.GetDouble("refractive-index");
   ValidateRefractiveIndex(o.refractive_index);
   o.iso_step_dpt = args.GetDouble("iso-step");
   if (o.iso_step_dpt < 0) throw UsageError("option --iso-step must not be negative");

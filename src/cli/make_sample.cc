@@ -1,5 +1,6 @@
 // lensqc make-sample: a synthetic lens design (STEP and IGES) and a tactile measurement of it with
 // every parameter known (truth.json), reproducibly from a seed.
+#include <cctype>
 #include <cmath>
 #include <random>
 
@@ -37,6 +38,69 @@ std::string MeasuredHeader(const nurbs::SampleDesignSpec& design, const metrolog
     settings += Str(" refractive_index=", design.refractive_index);
   return Str("lensqc make-sample --kind ", nurbs::ToString(design.kind), " --seed ", m.seed,
              ": probe ball centres (mm), machine frame\n", settings);
+}
+
+// The flag that sets each field the specs' checks name (nurbs::SampleDesignSpec::Validate says
+// "sample design: add_dpt must be in [1, 3] D", metrology::MeasurementSpec::Validate
+// "MeasurementSpec.noise_sigma_um must be >= 0"), so that an error names what the user typed.
+struct FieldFlag {
+  const char* field;
+  const char* flag;
+};
+constexpr FieldFlag kFieldFlags[] = {
+    {"blank_diameter_mm", "blank-mm"},       {"grid_step_mm", "grid-mm"},
+    {"radius_mm", "radius-mm"},              {"radius_x_mm", "rx-mm"},
+    {"radius_y_mm", "ry-mm"},                {"axis_deg", "axis-deg"},
+    {"conic_constant", "conic"},             {"add_dpt", "add-dpt"},
+    {"refractive_index", "refractive-index"}, {"base_dpt", "base-dpt"},
+    {"aperture_diameter_mm", "aperture-mm"}, {"raster_step_mm", "step-mm"},
+    {"spiral_spacing_mm", "step-mm"},        {"probe_radius_mm", "probe-radius-mm"},
+    {"noise_sigma_um", "noise-um"},          {"bump_amplitude_um", "bump"},
+    {"bump_sigma_mm", "bump"},               {"bump_centre_mm", "bump"},
+    {"astig_amplitude_um", "astig"},         {"astig_axis_deg", "astig"},
+    {"outlier_magnitude_um", "outliers"}};
+
+// `text` with every whole-word field name of kFieldFlags replaced by its flag as typed.
+std::string FieldsAsFlags(std::string text, const Args& args) {
+  auto word_char = [](char c) { return std::isalnum(static_cast<unsigned char>(c)) || c == '_'; };
+  for (const FieldFlag& f : kFieldFlags) {
+    const std::string field = f.field, flag = args.Typed(f.flag);
+    for (size_t at = text.find(field); at != std::string::npos; at = text.find(field, at)) {
+      const size_t end = at + field.size();
+      if ((at > 0 && word_char(text[at - 1])) || (end < text.size() && word_char(text[end]))) {
+        at = end;
+        continue;
+      }
+      text.replace(at, field.size(), flag);
+      at += flag.size();
+    }
+  }
+  return text;
+}
+
+// Runs a spec's Validate; an error about a field a flag sets is rethrown as a UsageError that
+// names the flag and the value given ("option --add-dpt must be in [1, 3] D, got 5").
+template <class Validate>
+void ValidateAsOptions(const Args& args, Validate validate) {
+  try {
+    validate();
+  } catch (const InvalidInputError& e) {
+    const std::string what = e.what();
+    for (const std::string prefix : {"sample design: ", "MeasurementSpec."}) {
+      if (what.rfind(prefix, 0) != 0) continue;
+      const std::string rest = what.substr(prefix.size());
+      for (const FieldFlag& f : kFieldFlags) {
+        const std::string field = f.field;
+        if (rest.rfind(field + " ", 0) != 0) continue;
+        // The value where the check states a range of its own ("must ..."), unless it says it.
+        const bool says_value = rest.rfind(field + " must", 0) != 0 ||
+                                rest.find(", got ") != std::string::npos;
+        throw UsageError(Str("option ", FieldsAsFlags(rest, args),
+                             says_value ? "" : ", got " + args.Get(f.flag)));
+      }
+    }
+    throw;
+  }
 }
 
 nlohmann::json DesignJson(const nurbs::SampleDesignSpec& s) {
@@ -82,13 +146,15 @@ int RunMakeSample(const std::vector<std::string>& argv) {
       .Option("conic", "K", "asphere conic constant", "-0.5")
       .Option("base-dpt", "D", "progressive base curve", "5")
       .Option("add-dpt", "D", "progressive addition (1 to 3)", "2")
-      .Option("index", "N", "refractive index used by the progressive design", "1.53")
+      .Option("refractive-index", "N", "refractive index used by the progressive design", "1.53")
+      .Alias("index", "refractive-index")
       .Option("blank-mm", "D", "blank diameter", "70")
       .Option("grid-mm", "S", "asphere/progressive B-spline interpolation grid step", "0.5")
       .Option("pattern", "P", "raster or spiral", "raster")
       .Option("step-mm", "S", "raster step or spiral spacing", "1")
       .Option("aperture-mm", "D", "clear aperture diameter measured", "60")
-      .Option("probe-radius", "MM", "probe ball radius (0: optical scanner)", "1")
+      .Option("probe-radius-mm", "MM", "probe ball radius (0: optical scanner)", "1")
+      .Alias("probe-radius", "probe-radius-mm")
       .Option("noise-um", "S", "Gaussian noise sigma along the normal", "0.3")
       .Option("shift-mm", "T", "misplacement: translation, random direction", "2")
       .Option("tilt-deg", "A", "misplacement: rotation about a random axis", "3")
@@ -112,10 +178,10 @@ int RunMakeSample(const std::vector<std::string>& argv) {
   design.conic_constant = args.GetDouble("conic");
   design.base_dpt = args.GetDouble("base-dpt");
   design.add_dpt = args.GetDouble("add-dpt");
-  design.refractive_index = args.GetDouble("index");
+  design.refractive_index = args.GetDouble("refractive-index");
   design.blank_diameter_mm = args.GetDouble("blank-mm");
   design.grid_step_mm = args.GetDouble("grid-mm");
-  design.Validate();
+  ValidateAsOptions(args, [&] { design.Validate(); });
 
   metrology::MeasurementSpec m;
   const std::string pattern = args.Get("pattern");
@@ -124,7 +190,7 @@ int RunMakeSample(const std::vector<std::string>& argv) {
   m.pattern = pattern == "raster" ? metrology::ScanPattern::kRaster : metrology::ScanPattern::kSpiral;
   m.raster_step_mm = m.spiral_spacing_mm = args.GetDouble("step-mm");
   m.aperture_diameter_mm = args.GetDouble("aperture-mm");
-  m.probe_radius_mm = args.GetDouble("probe-radius");
+  m.probe_radius_mm = args.GetDouble("probe-radius-mm");
   m.noise_sigma_um = args.GetDouble("noise-um");
   m.seed = static_cast<uint64_t>(args.GetInt("seed"));
   m.measurement_from_design = RandomMisplacement(m.seed, args.GetDouble("shift-mm"),
@@ -147,7 +213,7 @@ int RunMakeSample(const std::vector<std::string>& argv) {
     m.outlier_count = static_cast<int>(o[0]);
     m.outlier_magnitude_um = o[1];
   }
-  m.Validate();
+  ValidateAsOptions(args, [&] { m.Validate(); });
 
   const std::filesystem::path out = args.Get("out");
   EnsureDirectory(out);

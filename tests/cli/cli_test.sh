@@ -66,7 +66,7 @@ expect 0 "check pal --cache-dir" -- "$lensqc" check --quiet --cache-dir "$tmp/ow
 same_figures "$tmp/pal/result.json" "$tmp/pal-owncache/result.json" && ok "same figures from --cache-dir" || bad "figures differ from --cache-dir"
 expect 0 "check from IGES" -- "$lensqc" check --quiet --design "$src/samples/toric/design.iges" --measured "$src/samples/toric/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/toric"
 
-expect 0 "curvature maps" -- "$lensqc" curvature --quiet --design "$src/samples/sphere/design.step" --measured "$src/samples/sphere/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/curv"
+expect 0 "curvature maps" -- "$lensqc" curvature --quiet --design "$src/samples/sphere/design.step" --measured "$src/samples/sphere/measured.xyz" --probe-radius-mm 1 --refractive-index 1.53 --out "$tmp/curv"
 for f in mean_sphere.png cylinder.png gauss.png design_power.csv measured_power.csv; do
   [ -s "$tmp/curv/$f" ] && ok "curvature wrote $f" || bad "curvature did not write $f"
 done
@@ -74,6 +74,8 @@ grep -q "^measured registered to the design: residual RMS" "$tmp/out" && ok "cur
 grep -q "^mean sphere map: colour scale .*; measured [0-9]* of 2821 values beyond it" "$tmp/out" && ok "curvature says what its scale clips" || bad "no clipping line: $(cat "$tmp/out")"
 expect 0 "curvature --no-register" -- "$lensqc" curvature --quiet --no-register --map mean --design "$src/samples/sphere/design.step" --measured "$src/samples/sphere/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/curv-machine"
 grep -q "registered" "$tmp/out" && bad "--no-register registered" || ok "--no-register keeps the machine frame"
+expect 2 "curvature --probe-radius -1" -- "$lensqc" curvature --quiet --measured "$src/samples/sphere/measured.xyz" --probe-radius -1 --out "$tmp/curv-neg"
+grep -q "option --probe-radius must not be negative" "$tmp/err" && ok "curvature names the option as typed" || bad "curvature --probe-radius -1: $(cat "$tmp/err")"
 expect 2 "curvature --map-px 10" -- "$lensqc" curvature --quiet --map-px 10 --design "$src/samples/sphere/design.step" --out "$tmp/curv-small"
 grep -q "300 to 2000 px" "$tmp/err" && ok "--map-px range named" || bad "--map-px: $(cat "$tmp/err")"
 expect 0 "info" -- "$lensqc" info "$src/samples/pal/design.iges"
@@ -84,6 +86,18 @@ expect 0 "make-sample" -- "$lensqc" make-sample --quiet --kind toric --seed 3 --
 for f in design.step design.iges measured.xyz truth.json; do
   [ -s "$tmp/ms/$f" ] && ok "make-sample wrote $f" || bad "make-sample did not write $f"
 done
+# The check's option names (old names kept), and errors that name the option, not a spec field.
+ms_pal="--quiet --kind progressive --blank-mm 30 --aperture-mm 20 --grid-mm 1 --no-iges"
+expect 0 "make-sample --refractive-index --probe-radius-mm" -- "$lensqc" make-sample $ms_pal --refractive-index 1.6 --probe-radius-mm 0.5 --out "$tmp/ms-new"
+grep -q "^# aperture_mm=20 probe_radius_mm=0.5 refractive_index=1.6$" "$tmp/ms-new/measured.xyz" && ok "make-sample's settings line has the given values" || bad "make-sample settings: $(head -3 "$tmp/ms-new/measured.xyz")"
+expect 0 "make-sample --index --probe-radius (old names)" -- "$lensqc" make-sample $ms_pal --index 1.6 --probe-radius 0.5 --out "$tmp/ms-old"
+cmp -s "$tmp/ms-new/measured.xyz" "$tmp/ms-old/measured.xyz" && ok "old names do what the new ones do" || bad "old and new names differ"
+expect 2 "make-sample --add-dpt 5" -- "$lensqc" make-sample --quiet --kind progressive --add-dpt 5 --out "$tmp/ms-add"
+one_line_error "make-sample --add-dpt 5"
+grep -q "error: option --add-dpt must be in \[1, 3\] D, got 5$" "$tmp/err" && ok "the add's range names --add-dpt" || bad "--add-dpt 5: $(cat "$tmp/err")"
+[ ! -e "$tmp/ms-add" ] && ok "nothing written for a refused option" || bad "make-sample wrote for a refused option"
+expect 2 "make-sample --noise-um -1" -- "$lensqc" make-sample --quiet --kind sphere --noise-um -1 --out "$tmp/ms-noise"
+grep -q "error: option --noise-um must be >= 0, got -1$" "$tmp/err" && ok "the noise's range names --noise-um" || bad "--noise-um -1: $(cat "$tmp/err")"
 expect 2 "output folder that is a file" -- "$lensqc" make-sample --quiet --kind toric --out "$tmp/ms/truth.json"
 one_line_error "output folder that is a file"
 
