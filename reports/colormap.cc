@@ -80,10 +80,10 @@ ValueRange CommonRange(const std::vector<const std::vector<double>*>& fields, do
   return r;
 }
 
-double IsoLineStep(double span, double noise) {
+double IsoLineStep(double span, double noise, double least_count) {
   constexpr int kMaxLines = 10;
   constexpr double kMinStepNoises = 3.0, kMinSpanNoises = 10.0;
-  noise = std::max(0.0, noise);
+  noise = std::max({0.0, noise, least_count});
   if (!std::isfinite(span) || !std::isfinite(noise) || !(span > 0) || span < kMinSpanNoises * noise)
     return 0.0;
   const double least = std::max(span / kMaxLines, kMinStepNoises * noise);

@@ -40,7 +40,10 @@ ValueRange CommonRange(const std::vector<const std::vector<double>*>& fields, do
 // or 5 times a power of ten that gives at most 10 lines and is at least 3 noise, so lines are 4 to
 // 10 apart over the span and never trace the noise; 0 (no lines) where the span is under 10 noise
 // (flat relative to the noise), is not positive, or either is not finite. Range 0 to 12.6 D: 2 D.
-double IsoLineStep(double span, double noise);
+// `least_count` (same unit) is the resolution the values mean anything to (the page prints powers
+// to 0.001 D): the noise is taken as at least that, so a noise-free field whose values differ only
+// in digits nobody reads (a jet fit's edge effects on an exact sphere, 0.0005 D) gets no lines.
+double IsoLineStep(double span, double noise, double least_count = 0.0);
 
 // Tick values at a "nice" step (1, 2, 2.5 or 5 times a power of ten) covering `range`.
 std::vector<double> NiceTicks(const ValueRange& range, int approximate_count);

@@ -358,9 +358,12 @@ reports::Image RenderReport(const CheckResult& r) {
   for (const std::vector<double>* f : {&design_s, &measured_s})
     for (double v : *f)
       if (std::isfinite(v)) lowest = std::min(lowest, v), highest = std::max(highest, v);
+  // The noise taken as at least the 0.001 D the page prints powers to: a noise-free measurement
+  // (an exact sphere's jet-fit edge effects, 0.0005 D) has nothing to draw lines through.
+  constexpr double kPowerLeastCountDpt = 0.001;
   const double iso_step = reports::IsoLineStep(
       std::max(0.0, std::min(highest, s_range.max) - std::max(lowest, s_range.min)),
-      power_noise_dpt);
+      power_noise_dpt, kPowerLeastCountDpt);
   const std::string iso_title = iso_step > 0 ? Str(", iso-lines every ", iso_step, " D") : "";
   page.panels.push_back(reports::MapPanel{"design mean sphere (D" + iso_title + ")",
                                           "D",

@@ -103,6 +103,12 @@ TEST(Colormap, IsoLineStepIsANiceStepGivingAtMostTenLinesAndNoneOnAFlatField) {
   EXPECT_DOUBLE_EQ(IsoLineStep(0.15, 0.02), 0.0);  // a sphere: the span is the noise's
   EXPECT_DOUBLE_EQ(IsoLineStep(0.0, 0.0), 0.0);
   EXPECT_DOUBLE_EQ(IsoLineStep(std::nan(""), 0.0), 0.0);
+  // A least count floors the noise: a noise-free sphere whose fitted powers differ by 0.0005 D
+  // gets no lines (without it, lines every 0.00005 D), a progressive's 2 D span 0.2 D as before.
+  EXPECT_DOUBLE_EQ(IsoLineStep(0.0005, 0.0), 0.00005);
+  EXPECT_DOUBLE_EQ(IsoLineStep(0.0005, 0.0, 0.001), 0.0);
+  EXPECT_DOUBLE_EQ(IsoLineStep(2.0, 0.0, 0.001), 0.2);
+  EXPECT_DOUBLE_EQ(IsoLineStep(0.1, 0.0, 0.01), 0.05);  // at least 3 least counts: 0.03 -> 0.05
 }
 
 TEST(Page, ClippingOfCountsTheValuesBeyondTheScaleAndTheirExtremes) {
