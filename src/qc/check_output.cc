@@ -35,6 +35,9 @@ namespace lensqc::qc {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+// The page prints powers to 0.001 D: the iso-lines' noise is at least that, so a noise-free
+// measurement (an exact sphere's jet-fit edge effects, 0.0005 D) gets no lines.
+constexpr double kPowerLeastCountDpt = 0.001;
 
 
 
@@ -358,9 +361,6 @@ reports::Image RenderReport(const CheckResult& r) {
   for (const std::vector<double>* f : {&design_s, &measured_s})
     for (double v : *f)
       if (std::isfinite(v)) lowest = std::min(lowest, v), highest = std::max(highest, v);
-  // The noise taken as at least the 0.001 D the page prints powers to: a noise-free measurement
-  // (an exact sphere's jet-fit edge effects, 0.0005 D) has nothing to draw lines through.
-  constexpr double kPowerLeastCountDpt = 0.001;
   const double iso_step = reports::IsoLineStep(
       std::max(0.0, std::min(highest, s_range.max) - std::max(lowest, s_range.min)),
       power_noise_dpt, kPowerLeastCountDpt);
