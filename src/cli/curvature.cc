@@ -83,17 +83,17 @@ int RunCurvature(const std::vector<std::string>& argv) {
     o.measured_path = args.Get("measured");
     settings = metrology::ReadPointFileSettings(o.measured_path);
     o.read.unit = metrology::ParseLengthUnit(args.Get("units"));
-    o.probe_radius_mm = args.Get("probe-radius-mm") == "auto"
-                            ? settings.probe_radius_mm.value_or(0.0)
-                            : args.GetDouble("probe-radius-mm");
+    o.probe_radius_given = args.Get("probe-radius-mm") != "auto";
+    o.probe_radius_mm = o.probe_radius_given ? args.GetDouble("probe-radius-mm")
+                                             : settings.probe_radius_mm.value_or(0.0);
     if (o.probe_radius_mm < 0)
       throw UsageError("option " + args.Typed("probe-radius-mm") + " must not be negative");
     o.jet_k = args.GetInt("k");
     o.jet_degree = args.GetInt("degree");
   }
-  o.refractive_index = args.Get("refractive-index") == "auto"
-                           ? settings.refractive_index.value_or(kDefaultIndex)
-                           : args.GetDouble("refractive-index");
+  o.refractive_index_given = args.Get("refractive-index") != "auto";
+  o.refractive_index = o.refractive_index_given ? args.GetDouble("refractive-index")
+                                                : settings.refractive_index.value_or(kDefaultIndex);
   ValidateRefractiveIndex(o.refractive_index);
   o.iso_step_dpt = args.GetDouble("iso-step");
   if (o.iso_step_dpt < 0) throw UsageError("option --iso-step must not be negative");

@@ -63,8 +63,8 @@ CurvatureRegistration RegisterToDesign(const CurvatureMapsOptions& o) {
   c.measured_path = o.measured_path;
   c.face = o.design.face;
   c.units = o.read.unit;
-  c.probe_radius_mm = o.probe_radius_mm;
-  c.refractive_index = o.refractive_index;
+  c.probe_radius_mm = o.probe_radius_given ? o.probe_radius_mm : kUnset;
+  c.refractive_index = o.refractive_index_given ? o.refractive_index : kUnset;
   c.jet_k = o.jet_k;
   c.tessellation_cache_dir = o.tessellation_cache_dir;
   const CheckResult r = RunCheck(c);

@@ -31,6 +31,11 @@ struct CurvatureMapsOptions {
   int jet_k = 25;                        // jet fitting: neighbours per fit
   int jet_degree = 2;                    // jet fitting: polynomial degree
   double refractive_index = 1.5;         // surface power uses S = (n-1) H, C = (n-1) |k1-k2|
+  // Whether probe_radius_mm and refractive_index were given (true) or resolved from the point
+  // file's settings comment or the default (`auto`, false): the registration's check then
+  // resolves them itself, the same way, so that its log says where they came from.
+  bool probe_radius_given = true;
+  bool refractive_index_given = true;
   CurvatureMapSelection maps = CurvatureMapSelection::kAll;  // which PNG maps to write
   double iso_step_dpt = 0.25;            // iso-line step of the power maps (0: none)
   // With a design and a measurement: register the measurement to the design as `lensqc check`

@@ -74,6 +74,10 @@ grep -q "^measured registered to the design: residual RMS" "$tmp/out" && ok "cur
 grep -q "^mean sphere map: colour scale .*; measured [0-9]* of 2821 values beyond it" "$tmp/out" && ok "curvature says what its scale clips" || bad "no clipping line: $(cat "$tmp/out")"
 expect 0 "curvature --no-register" -- "$lensqc" curvature --quiet --no-register --map mean --design "$src/samples/sphere/design.step" --measured "$src/samples/sphere/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/curv-machine"
 grep -q "registered" "$tmp/out" && bad "--no-register registered" || ok "--no-register keeps the machine frame"
+# auto (the default): the registration's log says the values came from the point file's comment,
+# not "the option" (curvature resolved them before handing them on).
+expect 0 "curvature with the file's settings" -- "$lensqc" curvature --map mean --design "$src/samples/sphere/design.step" --measured "$src/samples/sphere/measured.xyz" --refractive-index 1.6 --out "$tmp/curv-auto"
+grep -q "probe radius 1 mm (from measured.xyz's probe_radius_mm comment), refractive index 1.6 (from the option)" "$tmp/err" && ok "curvature says where its radius and index came from" || bad "curvature sources: $(grep 'probe radius' "$tmp/err")"
 expect 2 "curvature --probe-radius -1" -- "$lensqc" curvature --quiet --measured "$src/samples/sphere/measured.xyz" --probe-radius -1 --out "$tmp/curv-neg"
 grep -q "option --probe-radius must not be negative" "$tmp/err" && ok "curvature names the option as typed" || bad "curvature --probe-radius -1: $(cat "$tmp/err")"
 expect 2 "curvature --map-px 10" -- "$lensqc" curvature --quiet --map-px 10 --design "$src/samples/sphere/design.step" --out "$tmp/curv-small"
