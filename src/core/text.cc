@@ -18,7 +18,11 @@ std::string Fixed(double v, int decimals) {
   char buffer[400];  // 1e308 with 80 decimals fits
   const auto [end, ec] = std::to_chars(buffer, buffer + sizeof buffer, v, std::chars_format::fixed,
                                        std::clamp(decimals, 0, 80));
-  return ec == std::errc() ? std::string(buffer, end) : "-";
+  if (ec != std::errc()) return "-";
+  std::string text(buffer, end);
+  // A negative value that rounds to zero reads as zero ("0.000", not "-0.000").
+  if (text[0] == '-' && text.find_first_not_of("0.", 1) == std::string::npos) text.erase(0, 1);
+  return text;
 }
 
 }  // namespace lensqc

@@ -10,7 +10,8 @@ namespace lensqc {
 std::string AsciiLower(std::string_view text);
 
 // `v` with exactly `decimals` digits after the point ("0.388"), in the C locale; "-" for NaN or
-// infinity (a figure that was not computed), as reports and log lines show it.
+// infinity (a figure that was not computed), as reports and log lines show it. A value that rounds
+// to zero has no sign ("0.000" for -0.0001).
 std::string Fixed(double v, int decimals);
 
 }  // namespace lensqc

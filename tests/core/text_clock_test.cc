@@ -23,6 +23,11 @@ TEST(Fixed, DecimalsInTheCLocaleAndADashForNoFigure) {
   EXPECT_EQ(Fixed(0.38849, 3), "0.388");
   EXPECT_EQ(Fixed(-2.5, 1), "-2.5");
   EXPECT_EQ(Fixed(12.0, 0), "12");
+  // No "-0.000" on a report page: a negative value that rounds to zero has no sign.
+  EXPECT_EQ(Fixed(-0.0001, 3), "0.000");
+  EXPECT_EQ(Fixed(-0.0, 1), "0.0");
+  EXPECT_EQ(Fixed(-0.4, 0), "0");
+  EXPECT_EQ(Fixed(-0.0005, 3), "-0.001");
   EXPECT_EQ(Fixed(std::nan(""), 3), "-");
   EXPECT_EQ(Fixed(INFINITY, 2), "-");
   EXPECT_EQ(Fixed(1e300, 2).size(), 304u);
