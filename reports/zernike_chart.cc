@@ -10,6 +10,7 @@
 #include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/text.h"
 #include "reports/colormap.h"
 
 namespace lensqc::reports {
@@ -58,6 +59,33 @@ ZernikeChart MakeZernikeChart(const ZernikeFit& fit) {
   return chart;
 }
 
+std::vector<size_t> TickLabelsShown(const std::vector<int>& centres_px,
+                                    const std::vector<int>& widths_px,
+                                    size_t zero,
+                                    int width_px,
+                                    int gap_px) {
+  const size_t n = std::min(centres_px.size(), widths_px.size());
+  if (zero >= n) return {};
+  const auto fits = [&](const std::vector<size_t>& shown) {
+    int end = 0;
+    for (size_t j = 0; j < shown.size(); ++j) {
+      const size_t i = shown[j];
+      const int left = centres_px[i] - widths_px[i] / 2, right = left + widths_px[i];
+      if (left < 0 || right > width_px || (j > 0 && left < end + gap_px)) return false;
+      end = right;
+    }
+    return true;
+  };
+  for (size_t k = 1; k < n; ++k) {
+    std::vector<size_t> shown;
+    for (size_t i = zero % k; i < n; i += k) shown.push_back(i);
+    if (shown.size() > 1 && fits(shown)) return shown;
+  }
+  if (n > 1 && fits({0, n - 1})) return {0, n - 1};  // the ends give the scale
+  if (fits({zero})) return {zero};
+  return {};
+}
+
 void DrawZernikeChart(
     const ZernikeChart& chart, cv::Mat& image, int x, int y, int width, int height) {
   if (image.type() != CV_8UC3) throw InvalidInputError("Zernike chart: the image is not 8-bit BGR");
@@ -92,20 +120,22 @@ void DrawZernikeChart(
   // Axis: ticks and grid lines at a nice step.
   const std::vector<double> ticks = NiceTicks({-range, range}, 5);
   const double step = ticks.size() > 1 ? ticks[1] - ticks[0] : range;
-  // A tick's label is drawn only where it clears the one before: on a narrow chart labels that
-  // would run into each other are left out, not overprinted.
-  int labels_end = -1 << 20;
+  // On a narrow chart labels that would run into each other are left out, not overprinted, every
+  // k-th from zero's so that they stay symmetric (TickLabelsShown).
+  std::vector<int> centres, widths;
+  std::vector<std::string> texts;
+  size_t zero = 0;
   for (double t : ticks) {
     if (t < -range * (1 + 1e-9) || t > range * (1 + 1e-9)) continue;
     const int xx = px(t);
     cv::line(img, {xx, top}, {xx, bottom}, std::abs(t) < 1e-12 ? kInk : kGrey, 1);
-    char text[32];
-    std::snprintf(text, sizeof text, "%.*f", step < 0.1 ? 3 : step < 1 ? 2 : 1, t);
-    const int w = TextWidth(text, scale * 0.9);
-    if (xx - w / 2 < labels_end + 6 || xx - w / 2 < 0 || xx + w - w / 2 > width) continue;
-    DrawLabel(img, text, {xx - w / 2, bottom + line - 4}, scale * 0.9, kInk);
-    labels_end = xx - w / 2 + w;
+    if (std::abs(t) < 1e-12) zero = centres.size();
+    texts.push_back(Fixed(t, step < 0.1 ? 3 : step < 1 ? 2 : 1));
+    centres.push_back(xx);
+    widths.push_back(TextWidth(texts.back(), scale * 0.9));
   }
+  for (size_t i : TickLabelsShown(centres, widths, zero, width, 6))
+    DrawLabel(img, texts[i], {centres[i] - widths[i] / 2, bottom + line - 4}, scale * 0.9, kInk);
   const int n = static_cast<int>(chart.bars.size());
   const double row = static_cast<double>(bottom - top) / n;
   for (int i = 0; i < n; ++i) {
@@ -120,9 +150,8 @@ void DrawZernikeChart(
     if (x1 != x0)
       cv::rectangle(img, cv::Point(std::min(x0, x1), y0 + pad),
                     cv::Point(std::max(x0, x1), y1 - pad), cv::Scalar(c.b, c.g, c.r), cv::FILLED);
-    char text[32];
-    std::snprintf(text, sizeof text, "%.3f", b.value_um);
-    DrawLabel(img, text, {right + 8, cy + static_cast<int>(8 * scale / 0.5)}, scale, kInk);
+    DrawLabel(img, Fixed(b.value_um, 3), {right + 8, cy + static_cast<int>(8 * scale / 0.5)}, scale,
+              kInk);
   }
   cv::rectangle(img, cv::Point(left, top), cv::Point(right, bottom), kInk, 1);
 }

@@ -30,6 +30,18 @@ struct ZernikeChart {
 // ASCII versions of ZernikeName.
 ZernikeChart MakeZernikeChart(const ZernikeFit& fit_um);
 
+// Which of an axis's tick labels to draw, as indices in order: every k-th tick counted from the one
+// at zero (index `zero`), k the smallest for which the labels, centred on their ticks
+// (`centres_px`, `widths_px`), lie within [0, width_px] and at least `gap_px` apart; so the labels
+// stay symmetric about zero on a narrow axis instead of the ones a left-to-right pass happens to
+// keep (-0.100 and 0.050 of -0.1 .. 0.1). Where no such k leaves more than zero's label, the two
+// end labels (the axis's extent), else zero's alone, else none.
+std::vector<size_t> TickLabelsShown(const std::vector<int>& centres_px,
+                                    const std::vector<int>& widths_px,
+                                    size_t zero,
+                                    int width_px,
+                                    int gap_px);
+
 // Draws the chart into the region (x, y, width, height) of an 8-bit 3-channel BGR image (the
 // report page), over a white background. Throws InvalidInputError if the region lies outside the
 // image, is smaller than 200 x 120 px, or the image is not 8-bit BGR.

@@ -38,6 +38,21 @@ TEST(ZernikeChart, LabelsTheNamedTerms) {
   EXPECT_DOUBLE_EQ(c.bars[4].value_um, 1.25);
 }
 
+TEST(ZernikeChart, TickLabelsStaySymmetricAboutZeroOnANarrowAxis) {
+  // Five ticks -0.1 .. 0.1, 20 px apart, in a 140 px region. A left-to-right pass kept -0.100
+  // and 0.050 where every label did not fit.
+  const std::vector<int> centres = {30, 50, 70, 90, 110};
+  const std::vector<size_t> all = {0, 1, 2, 3, 4}, every_second = {0, 2, 4}, ends = {0, 4};
+  EXPECT_EQ(TickLabelsShown(centres, std::vector<int>(5, 14), 2, 140, 6), all);
+  EXPECT_EQ(TickLabelsShown(centres, std::vector<int>(5, 30), 2, 140, 6), every_second);
+  // 46 px labels overprint every second one: the ends, the axis's extent.
+  EXPECT_EQ(TickLabelsShown(centres, std::vector<int>(5, 46), 2, 140, 6), ends);
+  // In a 120 px region 0.1's label runs over the edge: zero's alone, not a lopsided pair.
+  EXPECT_EQ(TickLabelsShown(centres, std::vector<int>(5, 30), 2, 120, 6),
+            (std::vector<size_t>{2}));
+  EXPECT_TRUE(TickLabelsShown(centres, std::vector<int>(5, 200), 2, 140, 6).empty());
+}
+
 TEST(ZernikeChart, DrawsInsideTheRegionOnlyAndWritesPng) {
   const ZernikeChart chart = MakeZernikeChart(SomeFit());
   cv::Mat page(700, 900, CV_8UC3, cv::Scalar(10, 20, 30));
