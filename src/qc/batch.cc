@@ -302,8 +302,8 @@ std::vector<ManifestEntry> ReadLensFolder(const fs::path& dir) {
       throw InvalidInputError(Str(f.string(), ": lens id differs from '", seen[AsciiLower(e.lens_id)],
                                   "' only in case"));
     // The candidates of one file in groups of preference: two of one group are ambiguous; a
-    // later group is only taken when no earlier one is there.
-    auto pick = [&](const std::vector<std::vector<std::string>>& groups) {
+    // later group is only taken when no earlier one is there, and the warning gives `rule`.
+    auto pick = [&](const std::vector<std::vector<std::string>>& groups, const char* rule) {
       std::optional<fs::path> chosen;
       for (const std::vector<std::string>& names : groups) {
         std::vector<fs::path> found;
@@ -319,15 +319,16 @@ std::vector<ManifestEntry> ReadLensFolder(const fs::path& dir) {
         } else {
           LogWarning(f.string(), ": ", chosen->filename().string(), " and ",
                      found.front().filename().string(), " both present: using ",
-                     chosen->filename().string());
+                     chosen->filename().string(), " (", rule, ")");
         }
       }
       return chosen ? *chosen : f / groups.front().front();
     };
     // STEP before IGES: STEP states its length unit and carries the exact B-rep; IGES is the
     // older exchange format of the same surface.
-    e.design = pick({{"design.step", "design.stp"}, {"design.iges", "design.igs"}});
-    e.measured = pick({{"measured.xyz", "measured.csv", "measured.ply"}});
+    e.design = pick({{"design.step", "design.stp"}, {"design.iges", "design.igs"}},
+                    "STEP before IGES: it states its length unit and carries the exact B-rep");
+    e.measured = pick({{"measured.xyz", "measured.csv", "measured.ply"}}, "");
     entries.push_back(std::move(e));
   }
   if (entries.empty()) throw InvalidInputError(dir.string() + ": no lens folders in it");

@@ -137,7 +137,17 @@ TEST(LensFolder, OneLensPerSubfolder) {
   EXPECT_EQ(e[1].design, dir / "B2" / "design.step");  // missing: reported when checked
   // STEP is taken before IGES beside it; two of one format, or two measurements, are ambiguous.
   WriteText(dir / "A1" / "design.step", "x");
+  const LogLevel level = GetLogLevel();
+  SetLogLevel(LogLevel::kWarning);
+  ::testing::internal::CaptureStderr();
   EXPECT_EQ(ReadLensFolder(dir)[0].design, dir / "A1" / "design.step");
+  const std::string warning = ::testing::internal::GetCapturedStderr();
+  SetLogLevel(level);
+  // The warning states the rule, as the README does.
+  EXPECT_NE(warning.find("design.step and design.iges both present: using design.step (STEP "
+                         "before IGES: it states its length unit and carries the exact B-rep)"),
+            std::string::npos)
+      << warning;
   WriteText(dir / "A1" / "design.stp", "x");
   EXPECT_THROW(ReadLensFolder(dir), InvalidInputError);
   fs::remove(dir / "A1" / "design.stp");
