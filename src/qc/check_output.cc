@@ -35,6 +35,9 @@ namespace lensqc::qc {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+// The page prints powers to 0.001 D: the iso-lines' noise is at least that, so a noise-free
+// measurement (an exact sphere's jet-fit edge effects, 0.0005 D) gets no lines.
+constexpr double kPowerLeastCountDpt = 0.001;
 
 
 
@@ -360,7 +363,7 @@ reports::Image RenderReport(const CheckResult& r) {
       if (std::isfinite(v)) lowest = std::min(lowest, v), highest = std::max(highest, v);
   const double iso_step = reports::IsoLineStep(
       std::max(0.0, std::min(highest, s_range.max) - std::max(lowest, s_range.min)),
-      power_noise_dpt);
+      power_noise_dpt, kPowerLeastCountDpt);
   const std::string iso_title = iso_step > 0 ? Str(", iso-lines every ", iso_step, " D") : "";
   page.panels.push_back(reports::MapPanel{"design mean sphere (D" + iso_title + ")",
                                           "D",
