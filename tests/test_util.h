@@ -10,6 +10,8 @@
 #include <cstdint>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <random>
 #include <string>
 #include <vector>
@@ -17,6 +19,19 @@
 #include "core/rigid3.h"
 
 namespace lensqc::testing {
+
+// A whole text file ("" if it cannot be read: the caller's expectation then fails).
+inline std::string ReadText(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+// How many times `part` occurs in `text`, overlapping occurrences counted.
+inline size_t Occurrences(const std::string& text, const std::string& part) {
+  size_t n = 0;
+  for (size_t at = text.find(part); at != std::string::npos; at = text.find(part, at + 1)) ++n;
+  return n;
+}
 
 // Every test that draws random numbers uses this generator with its own fixed seed.
 inline std::mt19937_64 Rng(uint64_t seed = 42) { return std::mt19937_64(seed); }

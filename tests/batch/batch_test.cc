@@ -37,16 +37,8 @@ void WriteText(const fs::path& path, const std::string& text) {
   out << text;
 }
 
-std::string ReadText(const fs::path& path) {
-  std::ifstream in(path);
-  return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
-size_t Count(const std::string& text, const std::string& part) {
-  size_t n = 0;
-  for (size_t at = text.find(part); at != std::string::npos; at = text.find(part, at + 1)) ++n;
-  return n;
-}
+using testing::Occurrences;
+using testing::ReadText;
 
 // A process id that belongs to no running process: a child that exited and was reaped.
 long DeadPid() {
@@ -987,7 +979,7 @@ TEST(Batch, ThumbnailsShareOneDrawnScaleUnlessPerLensAndTheIndexSpeaksToPeople) 
   EXPECT_NEAR(p.lenses[0].thumbnail_min_um, -m0, 1e-9);
   const std::string per_lens = ReadText(out / "index.html");
   EXPECT_EQ(per_lens.find("<div class=\"scale\">"), std::string::npos);
-  EXPECT_EQ(Count(per_lens, "<div class=\"bar small\""), 2u);
+  EXPECT_EQ(Occurrences(per_lens, "<div class=\"bar small\""), 2u);
   // The skipped lenses' reasons still come from their result.json.
   EXPECT_NE(per_lens.find("beyond the guard band"), std::string::npos);
 }

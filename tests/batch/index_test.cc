@@ -16,16 +16,8 @@ namespace lensqc {
 namespace {
 namespace fs = std::filesystem;
 
-std::string ReadText(const fs::path& path) {
-  std::ifstream in(path);
-  return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
-size_t Count(const std::string& text, const std::string& part) {
-  size_t n = 0;
-  for (size_t at = text.find(part); at != std::string::npos; at = text.find(part, at + 1)) ++n;
-  return n;
-}
+using testing::Occurrences;
+using testing::ReadText;
 
 using qc::CriterionSentence;
 using qc::Judge;
@@ -107,7 +99,7 @@ TEST(IndexHtml, DrawsTheBatchScaleDatesEachLensAndFiltersOffline) {
   EXPECT_NE(html.find("<th>checked (UTC)</th>"), std::string::npos);
   // The statistic by the name the report page and the check's summary line give it.
   EXPECT_NE(html.find("<th>mean sphere dev. P95 (D)</th>"), std::string::npos);
-  EXPECT_EQ(Count(html, "<td class=\"checked\">2026-12-14 09:30:05</td>"), 4u);
+  EXPECT_EQ(Occurrences(html, "<td class=\"checked\">2026-12-14 09:30:05</td>"), 4u);
   EXPECT_NE(html.find("<td class=\"verdict\">pass</td><td class=\"reason\"><div>first "
                       "&lt;line&gt;</div><div>second line</div>"),
             std::string::npos);
