@@ -229,9 +229,9 @@ reports::TextPanel StatisticsPanel(const CheckResult& r) {
       {"cylinder dev. P95 / max", Fixed(r.power.cylinder_p95_abs_dpt, 3) + " / " +
                                       Fixed(r.power.cylinder_max_abs_dpt, 3) + " D"},
       {"noise (1 sigma)", Fixed(r.noise_um, 3) + " \u00b5m"},
-      {"guard band U: PV / RMS / power", Fixed(r.uncertainty_um, 3) + " / " +
-                                             Fixed(r.rms_uncertainty_um, 3) + " \u00b5m / " +
-                                             Fixed(r.power_uncertainty_dpt, 3) + " D"}};
+      {"guard band U: PV / RMS",
+       Fixed(r.uncertainty_um, 3) + " / " + Fixed(r.rms_uncertainty_um, 3) + " \u00b5m"},
+      {"guard band U: power", Fixed(r.power_uncertainty_dpt, 3) + " D"}};
   return stats;
 }
 
