@@ -12,6 +12,6 @@ $lensqc check --design samples/pal/design.step --measured samples/pal/measured.x
   --probe-radius 1 --index 1.53 --lens-id PAL-sample --out out/pal || status=$?
 $lensqc curvature --quiet --design samples/pal/design.step --measured samples/pal/measured.xyz \
   --probe-radius 1 --index 1.53 --aperture-mm 60 --out out/pal/curvature
-echo "sample outputs: out/pal/report.png, out/pal/result.json, out/pal/deviations.csv," \
+echo "sample outputs: out/pal/report.png, report.pdf, result.json, deviations.csv," \
   "curvature maps in out/pal/curvature/ (check exit code $status: 0 pass, 1 fail/indeterminate)"
 exit "$status"
