@@ -112,6 +112,7 @@ RangeClipping ClippingOf(const std::vector<double>& values, const ValueRange& ra
   RangeClipping c;
   for (double v : values) {
     if (!std::isfinite(v)) continue;
+    ++c.finite;
     c.below += v < range.min;
     c.above += v > range.max;
     if (!(v >= c.lowest)) c.lowest = v;
@@ -170,6 +171,17 @@ cv::Mat RasteriseField(const Mesh& mesh, const std::vector<double>& values, int 
       }
   }
   return field;
+}
+
+// Notes under a map or histogram, wrapped to the cell, a line every 19 px below `y` (text drawn
+// `dy` px lower); what does not fit above the cell's bottom is left out.
+void DrawNotes(cv::Mat& cell, const std::vector<std::string>& notes, int x, int y, int dy) {
+  for (const std::string& note : notes)
+    for (const std::string& line : WrapLabel(note, cell.cols - 20, 0.42)) {
+      y += 19;
+      if (y > cell.rows - 4) return;
+      Text(cell, line, {x, y + dy}, 0.42);
+    }
 }
 
 // The field smoothed with a Gaussian of `sigma_px` that leaves holes out (each pixel the
@@ -318,12 +330,7 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
     notes.push_back(Str("x: ", p.flagged_mm.size(), " ", p.flagged_label,
                         p.flagged_mm.size() == 1 ? "" : "s",
                         ", left out (no colour where a triangle touches one)"));
-  for (const std::string& note : notes)
-    for (const std::string& line : WrapLabel(note, cell.cols - 20, 0.42)) {
-      y += 19;
-      if (y > cell.rows - 4) break;
-      Text(cell, line, {area.x, y + 5}, 0.42);
-    }
+  DrawNotes(cell, notes, area.x, y, 5);
   DrawColourBar(cell, cv::Rect(area.x + side + 18, area.y + 16, 18, side - 32), p.range, p.palette,
                 p.unit, p.marks, clipping);
 }
@@ -380,14 +387,8 @@ void DrawHistogram(cv::Mat& cell, const HistogramPanel& p) {
   }
   Text(cell, p.unit,
        {plot.x + plot.width / 2 - TextWidth(p.unit, 0.45) / 2, plot.y + plot.height + 42}, 0.45);
-  int y = plot.y + plot.height + 42;
-  for (const std::string& note :
-       ClippingLines(ClippingOf(p.values, p.range), p.unit, " (counted in the end bin)"))
-    for (const std::string& line : WrapLabel(note, cell.cols - 20, 0.42)) {
-      y += 19;
-      if (y > cell.rows - 4) break;
-      Text(cell, line, {10, y}, 0.42);
-    }
+  DrawNotes(cell, ClippingLines(ClippingOf(p.values, p.range), p.unit, " (counted in the end bin)"),
+            10, plot.y + plot.height + 42, 0);
 }
 
 // One row of a text panel, wrapped into its two columns.

@@ -92,6 +92,7 @@ struct Page {
 // What a colour scale leaves out: the finite values beyond each end of `range`, and the true
 // extremes, which a map or histogram names under its drawing.
 struct RangeClipping {
+  int finite = 0;                                             // finite values (the rest are holes)
   int below = 0;                                              // finite values under range.min
   int above = 0;                                              // finite values over range.max
   double lowest = std::numeric_limits<double>::quiet_NaN();   // least finite value (NaN: none)

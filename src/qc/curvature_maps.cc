@@ -277,14 +277,9 @@ std::vector<CurvatureMapScale> CurvatureMapScales(const CurvatureMapsResult& res
     if (kind.from_zero) s.range.min = 0.0;
     for (const SurfacePowerMap& f : result.fields) {
       const FiniteSpan span = FiniteSpanOf(f.*kind.values);
-      ClippedValues c{f.label, 0, 0, 0, span.min, span.max};
-      for (double v : f.*kind.values) {
-        if (!std::isfinite(v)) continue;
-        ++c.finite;
-        c.below += v < s.range.min;
-        c.above += v > s.range.max;
-      }
-      s.clipped.push_back(c);
+      const reports::RangeClipping k = reports::ClippingOf(f.*kind.values, s.range);
+      s.clipped.push_back({f.label, static_cast<size_t>(k.finite), static_cast<size_t>(k.below),
+                           static_cast<size_t>(k.above), span.min, span.max});
     }
     scales.push_back(std::move(s));
   }

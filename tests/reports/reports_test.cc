@@ -113,12 +113,13 @@ TEST(Colormap, IsoLineStepIsANiceStepGivingAtMostTenLinesAndNoneOnAFlatField) {
 
 TEST(Page, ClippingOfCountsTheValuesBeyondTheScaleAndTheirExtremes) {
   const RangeClipping c = ClippingOf({-1.0, 0.1, 0.2, 0.44, 0.5, std::nan(""), 0.3}, {-0.3, 0.3});
+  EXPECT_EQ(c.finite, 6);  // the NaN is a hole
   EXPECT_EQ(c.below, 1);
   EXPECT_EQ(c.above, 2);  // 0.3 is on the scale
   EXPECT_DOUBLE_EQ(c.lowest, -1.0);
   EXPECT_DOUBLE_EQ(c.highest, 0.5);
   const RangeClipping none = ClippingOf({std::nan("")}, {0, 1});
-  EXPECT_EQ(none.below + none.above, 0);
+  EXPECT_EQ(none.finite + none.below + none.above, 0);
   EXPECT_TRUE(std::isnan(none.highest));
 }
 
