@@ -583,9 +583,9 @@ std::optional<CheckResult> VerdictFromResultJson(const fs::path& path) {
       k.uncertainty = num(c.at("uncertainty"));
       k.count = c.at("count").get<size_t>();
       k.min_count = c.at("min_count").get<size_t>();
-      const std::string v = c.at("verdict").get<std::string>();
-      k.verdict = v == "pass" ? Verdict::kPass : v == "fail" ? Verdict::kFail
-                                                             : Verdict::kIndeterminate;
+      // A criterion is never an error: anything but pass or fail reads as indeterminate.
+      const Verdict v = VerdictFromString(c.at("verdict").get<std::string>());
+      k.verdict = v == Verdict::kPass || v == Verdict::kFail ? v : Verdict::kIndeterminate;
       if (c.at("note").is_string()) k.note = c.at("note").get<std::string>();
       r.criteria.push_back(std::move(k));
     }

@@ -16,6 +16,12 @@ const char* ToString(Verdict v) {
   return "error";
 }
 
+Verdict VerdictFromString(const std::string& text) {
+  for (Verdict v : {Verdict::kPass, Verdict::kFail, Verdict::kIndeterminate, Verdict::kError})
+    if (text == ToString(v)) return v;
+  return Verdict::kError;
+}
+
 Criterion Judge(std::string name, double value, double limit, double uncertainty, size_t count,
                 size_t min_count) {
   Criterion c;

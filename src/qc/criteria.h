@@ -14,6 +14,8 @@ namespace lensqc::qc {
 
 enum class Verdict { kPass, kFail, kIndeterminate, kError };
 const char* ToString(Verdict v);
+// ToString's inverse; any other text is kError.
+Verdict VerdictFromString(const std::string& text);
 
 // One criterion of the verdict: value against limit with the guard band U.
 struct Criterion {

@@ -40,14 +40,6 @@ std::string SelectedColumns() {
   return out + "id";
 }
 
-namespace {
-Verdict ParseVerdict(const std::string& s) {
-  for (Verdict v : {Verdict::kPass, Verdict::kFail, Verdict::kIndeterminate, Verdict::kError})
-    if (s == ToString(v)) return v;
-  return Verdict::kError;
-}
-}  // namespace
-
 HistoryRecord RecordFromColumns(const std::function<std::string(int)>& text,
                                 const std::function<double(int)>& real,
                                 const std::function<long long(int)>& integer) {
@@ -58,7 +50,7 @@ HistoryRecord RecordFromColumns(const std::function<std::string(int)>& text,
   r.design_path = text(6);
   r.measured_path = text(7);
   r.options_json = text(8);
-  r.verdict = ParseVerdict(text(9));
+  r.verdict = VerdictFromString(text(9));
   r.reason = text(10);
   r.rms_um = real(11);
   r.pv_um = real(12);

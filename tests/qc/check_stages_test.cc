@@ -277,6 +277,14 @@ TEST(Uncertainty, AnRmsIsKnownBetterThanAPvAndItsNoiseBiasIsCovered) {
   EXPECT_GE(within, 90);
 }
 
+// The verdict's text and back (result.json, the history and the index read it back).
+TEST(Criteria, VerdictTextRoundTripsAndAnythingElseIsAnError) {
+  for (Verdict v : {Verdict::kPass, Verdict::kFail, Verdict::kIndeterminate, Verdict::kError})
+    EXPECT_EQ(VerdictFromString(ToString(v)), v);
+  EXPECT_EQ(VerdictFromString("PASS"), Verdict::kError);
+  EXPECT_EQ(VerdictFromString(""), Verdict::kError);
+}
+
 TEST(Criteria, TheDecisionRuleAtItsBoundaries) {
   EXPECT_EQ(Judge("x", 9.0, 10, 1, 1, 1).verdict, Verdict::kPass);   // = L - U
   EXPECT_EQ(Judge("x", 9.5, 10, 1, 1, 1).verdict, Verdict::kIndeterminate);
