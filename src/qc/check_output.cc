@@ -24,6 +24,7 @@
 #include "qc/form_json.h"
 #include "qc/placement.h"
 #include "qc/reference_points.h"
+#include "qc/verdict_text.h"
 #include "qc/json_io.h"
 #include "qc/options.h"
 #include "reports/csv.h"
@@ -269,22 +270,11 @@ reports::TextPanel RegistrationPanel(const CheckResult& r) {
 // The verdict panel: every criterion against its limit and guard band, and the warnings.
 reports::TextPanel CriteriaPanel(const CheckResult& r) {
   reports::TextPanel crit{"verdict: " + std::string(ToString(r.verdict)), {}};
-  // A criterion's key named for the reader: "pv_um" as "pv (\u00b5m)", "cylinder_dpt" as
-  // "cylinder (D)".
-  auto label = [](std::string name) {
-    std::string unit;
-    for (const auto& [suffix, sign] : {std::pair<std::string, std::string>{"_um", "\u00b5m"},
-                                       {"_dpt", "D"},
-                                       {"_mm", "mm"},
-                                       {"_deg", "\u00b0"}})
-      if (name.size() > suffix.size() &&
-          name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0) {
-        name.resize(name.size() - suffix.size());
-        unit = " (" + sign + ")";
-        break;
-      }
-    for (char& ch : name) ch = ch == '_' ? ' ' : ch;
-    return name + unit;
+  // A criterion named for the reader as the batch index names it (qc/verdict_text.h):
+  // "PV, \u00b5m", "mean sphere deviation (P95), D".
+  auto label = [](const std::string& name) {
+    const std::string unit = CriterionUnit(name);
+    return CriterionLabel(name) + (unit.empty() ? "" : ", " + unit);
   };
   for (const auto& c : r.criteria)
     crit.rows.push_back({label(c.name), Str(Fixed(c.value, 3), " vs ", Fixed(c.limit, 3), " (U ",
