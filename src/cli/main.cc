@@ -10,6 +10,7 @@
 #include "cli/commands.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/process_heap.h"
 
 namespace {
 
@@ -63,6 +64,7 @@ int CheckedStdout(int code) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  lensqc::UseHugePageHeap();  // before any thread starts (core/process_heap.h says why)
   std::vector<std::string> args(argv + 1, argv + argc);
   if (args.empty()) {
     PrintHelp(std::cerr);

@@ -7,6 +7,7 @@ add_library(lensqc_core
   neighbor_index.cc
   parallel.cc
   power.cc
+  process_heap.cc  # the heap set for few page faults (issue 17)
   rigid3.cc
   spc.cc  # control charts and capability for `lensqc trend` (issue 19)
   statistics.cc

@@ -1,0 +1,50 @@
+#include "core/process_heap.h"
+
+#include <malloc.h>
+#include <sys/mman.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdint>
+#include <cstdlib>
+
+#include "core/log.h"
+
+namespace lensqc {
+
+HeapPolicy UseHugePageHeap(size_t reserve_bytes) {
+  HeapPolicy policy;
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  policy.note = "heap left as it is: a sanitizer's allocator is in use";
+  return policy;
+#else
+  if (std::getenv("GLIBC_TUNABLES")) {
+    policy.note = "heap left as it is: GLIBC_TUNABLES is set";
+    return policy;
+  }
+  constexpr uintptr_t kHugePage = uintptr_t{2} << 20;
+  mallopt(M_ARENA_MAX, 1);
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  mallopt(M_TRIM_THRESHOLD, 512 << 20);
+  policy.applied = true;
+  // One block beyond the heap's top makes malloc extend the heap by the block and the pad.
+  if (reserve_bytes > 0 && reserve_bytes < (size_t{1} << 40) &&
+      mallopt(M_TOP_PAD, static_cast<int>(std::min<size_t>(reserve_bytes, 1u << 30))) == 1) {
+    void* block = std::malloc(size_t{1} << 20);
+    const uintptr_t begin = (reinterpret_cast<uintptr_t>(block) + kHugePage - 1) & ~(kHugePage - 1);
+    std::free(block);
+    const uintptr_t end = reinterpret_cast<uintptr_t>(sbrk(0)) & ~(kHugePage - 1);
+    if (block && end > begin &&
+        madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE) == 0)
+      policy.huge_page_advised_bytes = end - begin;
+  }
+  mallopt(M_TOP_PAD, 64 << 20);
+  policy.note = policy.huge_page_advised_bytes > 0
+                    ? Str("heap: one arena, ", policy.huge_page_advised_bytes >> 20,
+                          " MiB advised for huge pages")
+                    : "heap: one arena; the kernel took no huge-page advice";
+  return policy;
+#endif
+}
+
+}  // namespace lensqc

@@ -1,0 +1,33 @@
+// The process's heap, set for how lensqc allocates: a check touches some 100 MB of fresh memory
+// (the page image, its fields, depth images, OCCT's and OpenCV's buffers) in short bursts from a
+// few threads. With glibc's defaults every 4 KiB of it is a page fault, and on a virtual machine a
+// fault costs about 10 us: 23 000 of them were a third of a 2 800-point check's 0.52 s.
+//
+// UseHugePageHeap, called first thing in main() (before any thread starts):
+// - one malloc arena for all threads (M_ARENA_MAX 1), so every block comes from the one heap;
+// - blocks up to 256 MiB from that heap rather than from their own mmap (M_MMAP_THRESHOLD), and
+//   freed memory kept for the next block rather than returned (M_TRIM_THRESHOLD), so a buffer
+//   freed and allocated again is not faulted in again;
+// - the heap extended once by `reserve_bytes` of address space (M_TOP_PAD; nothing is resident
+//   until it is touched) and that range advised for transparent huge pages (MADV_HUGEPAGE): a 2 MiB
+//   page is one fault where 512 small pages were 512. This is glibc's own `glibc.malloc.hugetlb=1`
+//   tunable, which can only be set from the environment before the process starts.
+// Nothing changes where the user set GLIBC_TUNABLES (theirs is the policy), under a sanitizer
+// (its allocator is not glibc's), or where the kernel has transparent huge pages disabled (the
+// madvise fails harmlessly). Memory beyond the reserve is allocated as before.
+#pragma once
+
+#include <cstddef>
+#include <string>
+
+namespace lensqc {
+
+struct HeapPolicy {
+  bool applied = false;            // the mallopt settings were made
+  size_t huge_page_advised_bytes = 0;  // heap address space advised for huge pages
+  std::string note;                // why not, or what was done (for --verbose)
+};
+
+HeapPolicy UseHugePageHeap(size_t reserve_bytes = size_t{1} << 30);
+
+}  // namespace lensqc
