@@ -10,6 +10,7 @@ namespace lensqc {
 namespace {
 std::atomic<int> g_level{static_cast<int>(LogLevel::kInfo)};
 std::mutex g_mutex;
+thread_local LogHold* t_hold = nullptr;
 const char* LevelName(LogLevel level) {
   switch (level) {
     case LogLevel::kError: return "error";
@@ -25,8 +26,21 @@ void SetLogLevel(LogLevel level) { g_level = static_cast<int>(level); }
 LogLevel GetLogLevel() { return static_cast<LogLevel>(g_level.load()); }
 bool LogEnabled(LogLevel level) { return static_cast<int>(level) <= g_level.load(); }
 
+LogHold::LogHold() : outer_(t_hold) { t_hold = this; }
+LogHold::~LogHold() { t_hold = outer_; }
+
+std::vector<LogHold::Line> LogHold::Take() { return std::exchange(lines_, {}); }
+
+void LogHold::Replay(const std::vector<Line>& lines) {
+  for (const Line& line : lines) Log(line.level, line.message);
+}
+
 void Log(LogLevel level, const std::string& message) {
   if (!LogEnabled(level)) return;
+  if (t_hold) {
+    t_hold->lines_.push_back({level, message});
+    return;
+  }
   const std::string line = std::string("lensqc: ") + LevelName(level) + ": " + message + "\n";
   std::lock_guard<std::mutex> lock(g_mutex);
   std::fputs(line.c_str(), stderr);

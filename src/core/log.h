@@ -9,6 +9,7 @@
 #include <sstream>
 #include <string>
 #include <utility>
+#include <vector>
 
 namespace lensqc {
 
@@ -21,6 +22,31 @@ bool LogEnabled(LogLevel level);
 
 // Writes one line "lensqc: <level>: message" to stderr (whole lines, never interleaved).
 void Log(LogLevel level, const std::string& message);
+
+// While one lives, the lines logged on its thread are kept in it instead of written: for work done
+// ahead on another thread whose messages belong to a later moment (a check's EGL context is made
+// while its design is read; what the context says is news only once the design has been read).
+// Replay writes them, from any thread, in order; lines never replayed are dropped. The innermost
+// of nested holds keeps the lines.
+class LogHold {
+ public:
+  struct Line {
+    LogLevel level;
+    std::string message;
+  };
+  LogHold();
+  ~LogHold();
+  LogHold(const LogHold&) = delete;
+  LogHold& operator=(const LogHold&) = delete;
+  // The lines kept so far, handed over (the hold keeps the ones that follow).
+  std::vector<Line> Take();
+  static void Replay(const std::vector<Line>& lines);
+
+ private:
+  friend void Log(LogLevel level, const std::string& message);
+  std::vector<Line> lines_;
+  LogHold* outer_;
+};
 
 // Concatenates anything streamable: Str("read ", n, " points").
 template <typename... Args>

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <exception>
 #include <fstream>
 #include <future>
 #include <nlohmann/json.hpp>
@@ -26,6 +27,7 @@
 #include "registration/exact_refinement.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
+#include "render/view.h"
 
 namespace lensqc::qc {
 namespace {
@@ -38,6 +40,7 @@ registration::LensRegistrationOptions DefaultCheckRegistration() {
   registration::LensRegistrationOptions o;
   o.depth_buffer.chords_mm = {0.05, 0.01, 0.002};
   o.depth_buffer.pixels = {128, 256, 512};
+  o.depth_buffer.coarse_xtol_factor = 30;  // see DefaultCheckRegistration's comment
   return o;
 }
 
@@ -175,37 +178,63 @@ registration::DesignLevels CachedDesignLevels(const ExactSurface& surface, const
   return levels;
 }
 
+// One small render, so that the driver compiles its pipeline here (Mesa's llvmpipe compiles the
+// shaders with LLVM at the first draw: 10 ms or more) rather than in the registration.
+void WarmUp(render::DepthRenderer& renderer) {
+  Mesh square;
+  square.vertices = {Vec3(-1, -1, 0), Vec3(1, -1, 0), Vec3(1, 1, 0.1), Vec3(-1, 1, 0.1)};
+  square.triangles = {{0, 1, 2}, {0, 2, 3}};
+  const render::MeshHandle handle = renderer.Upload(square);
+  try {
+    renderer.Render(handle, Rigid3d(),
+                    render::OrthographicViewAlong(square.Bounds(), Vec3(0, 0, -1), 32, 0.5));
+  } catch (...) {
+    renderer.Release(handle);
+    throw;
+  }
+  renderer.Release(handle);
+}
+
 // A check's own EGL context and depth renderer, made on a second thread while the inputs are
 // read (opening the device and compiling the shaders take a tenth of a second or more on Mesa's
 // llvmpipe) and handed to the check's thread for the registration. GL calls go to the context
 // current on the calling thread, so the maker releases the context, Take makes it current here,
 // and Destroy (also on this thread, from the destructor if need be) destroys the renderer while
-// its context is current.
+// its context is current. What the maker logs is held and written by Take: a check whose design
+// cannot be read says only that.
 class BackgroundRenderer {
  public:
   void Start() {
     made_ = std::async(std::launch::async, [] {
       Made m;
-      m.context = std::make_unique<render::EglContext>();
-      m.renderer = std::make_unique<render::DepthRenderer>(*m.context);
-      m.context->ReleaseCurrent();
+      LogHold hold;
+      try {
+        m.context = std::make_unique<render::EglContext>();
+        m.renderer = std::make_unique<render::DepthRenderer>(*m.context);
+        WarmUp(*m.renderer);
+        m.context->ReleaseCurrent();
+      } catch (...) {
+        m.error = std::current_exception();
+      }
+      m.log = hold.Take();
       return m;
     });
   }
-  // The renderer, its context current on this thread; throws the RenderError (or other error)
-  // its making threw.
+  // The renderer, its context current on this thread, after the maker's log lines; throws the
+  // RenderError (or other error) its making threw.
   render::DepthRenderer* Take() {
     if (made_.valid()) {
-      have_ = made_.get();
-      have_.context->MakeCurrent();
+      Receive();
+      LogHold::Replay(have_.log);
     }
+    if (have_.error) std::rethrow_exception(have_.error);
     return have_.renderer.get();
   }
   void Destroy() {
     try {
-      if (made_.valid()) Take();
+      if (made_.valid()) Receive();
     } catch (const std::exception&) {
-      // Nothing was made, or it could not be made current (then it is freed with the context).
+      // It could not be made current (then it is freed with the context).
     }
     have_.renderer.reset();
     have_.context.reset();
@@ -216,7 +245,13 @@ class BackgroundRenderer {
   struct Made {
     std::unique_ptr<render::EglContext> context;
     std::unique_ptr<render::DepthRenderer> renderer;
+    std::exception_ptr error;
+    std::vector<LogHold::Line> log;
   };
+  void Receive() {
+    have_ = made_.get();
+    if (!have_.error) have_.context->MakeCurrent();
+  }
   std::future<Made> made_;
   Made have_;
 };
@@ -371,14 +406,14 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     given.Validate();
     r.lens_id = given.lens_id.empty() ? DefaultLensId(given.measured_path) : given.lens_id;
 
-    // 1. Inputs. Without a batch's shared levels and renderer, the depth-buffer levels (from the
-    //    cache or tessellated) and the EGL context are made on other threads while the
-    //    measurement is read and compensated; only once the design has been read, so that a
-    //    design that cannot be read is reported alone.
-    PreparedDesign own;
-    if (!prepared) prepared = &(own = ReadDesignOnly(given));
+    // 1. Inputs. Without a batch's shared renderer and levels, the EGL context is made on another
+    //    thread while the design and the measurement are read and compensated (its failure is
+    //    only heard of in the registration, so a design that cannot be read is reported alone),
+    //    and the depth-buffer levels (from the cache or tessellated) once the design is read.
     BackgroundRenderer own_renderer;
     if (DepthStageOn(given) && !renderer) own_renderer.Start();
+    PreparedDesign own;
+    if (!prepared) prepared = &(own = ReadDesignOnly(given));
     std::future<registration::DesignLevels> levels_future = StartLevels(given, *prepared);
     r.face_index = prepared->design->face_index;
     r.design_surface = prepared->design->surface;

@@ -61,7 +61,9 @@ ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Toleran
 // The registration options a check starts from: the depth-buffer stage renders the design at
 // 0.05, 0.01 and 0.002 mm chord (128, 256, 512 px). The exact refinement that follows removes
 // the remaining tessellation sag, so finer levels would only cost time (a 0.0002 mm chord PAL
-// tessellation takes seconds).
+// tessellation takes seconds). The two coarse levels stop at 30 times the finest level's step
+// tolerance (30 urad, 15 um): the finest level then needs 200 evaluations in all instead of 510,
+// and the depth-buffer stage alone stays within 1.1-1.3 um of the ideal fit (LensAccuracy).
 registration::LensRegistrationOptions DefaultCheckRegistration();
 
 // What a check reads and how. Every field but the paths and the lens id is a row of the options
