@@ -23,7 +23,6 @@ HeapPolicy UseHugePageHeap(size_t reserve_bytes) {
     return policy;
   }
   constexpr uintptr_t kHugePage = uintptr_t{2} << 20;
-  mallopt(M_ARENA_MAX, 1);
   mallopt(M_MMAP_THRESHOLD, 256 << 20);
   mallopt(M_TRIM_THRESHOLD, 512 << 20);
   policy.applied = true;

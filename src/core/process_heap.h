@@ -4,14 +4,16 @@
 // fault costs about 10 us: 23 000 of them were a third of a 2 800-point check's 0.52 s.
 //
 // UseHugePageHeap, called first thing in main() (before any thread starts):
-// - one malloc arena for all threads (M_ARENA_MAX 1), so every block comes from the one heap;
-// - blocks up to 256 MiB from that heap rather than from their own mmap (M_MMAP_THRESHOLD), and
+// - blocks up to 256 MiB from the heap rather than from their own mmap (M_MMAP_THRESHOLD), and
 //   freed memory kept for the next block rather than returned (M_TRIM_THRESHOLD), so a buffer
 //   freed and allocated again is not faulted in again;
-// - the heap extended once by `reserve_bytes` of address space (M_TOP_PAD; nothing is resident
-//   until it is touched) and that range advised for transparent huge pages (MADV_HUGEPAGE): a 2 MiB
-//   page is one fault where 512 small pages were 512. This is glibc's own `glibc.malloc.hugetlb=1`
-//   tunable, which can only be set from the environment before the process starts.
+// - the main heap extended once by `reserve_bytes` of address space (M_TOP_PAD; nothing is
+//   resident until it is touched) and that range advised for transparent huge pages
+//   (MADV_HUGEPAGE): a 2 MiB page is one fault where 512 small pages were 512. This is what glibc's
+//   `glibc.malloc.hugetlb=1` tunable does, which can only be set from the environment before the
+//   process starts. The other threads keep their own arenas: with one arena for all (as
+//   glibc.malloc.arena_max=1 would give) the parallel loops of a 40 000-point check wait on its
+//   lock (1.70 against 1.42 s).
 // Nothing changes where the user set GLIBC_TUNABLES (theirs is the policy), under a sanitizer
 // (its allocator is not glibc's), or where the kernel has transparent huge pages disabled (the
 // madvise fails harmlessly). Memory beyond the reserve is allocated as before.
