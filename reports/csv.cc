@@ -1,9 +1,7 @@
 #include "reports/csv.h"
 
+#include <charconv>
 #include <cmath>
-#include <iomanip>
-#include <locale>
-#include <sstream>
 
 #include "core/atomic_file.h"
 #include "core/errors.h"
@@ -18,12 +16,20 @@ std::string CsvField(std::string_view text) {
   return out + "\"";
 }
 
+void AppendCsvNumber(std::string& out, double v, int significant_digits) {
+  if (!std::isfinite(v)) return;
+  char text[64];
+  // std::to_chars in the general format with a precision writes what printf's %.*g does, in no
+  // locale, at a tenth of an ostream's cost (deviations.csv of 40 000 points: 0.17 s before).
+  const std::to_chars_result r =
+      std::to_chars(text, text + sizeof text, v, std::chars_format::general, significant_digits);
+  out.append(text, r.ptr);
+}
+
 std::string CsvNumber(double v, int significant_digits) {
-  if (!std::isfinite(v)) return "";
-  std::ostringstream out;
-  out.imbue(std::locale::classic());
-  out << std::setprecision(significant_digits) << v;
-  return out.str();
+  std::string out;
+  AppendCsvNumber(out, v, significant_digits);
+  return out;
 }
 
 void WriteCsv(const CsvTable& table, const std::filesystem::path& path) {
@@ -34,16 +40,25 @@ void WriteCsv(const CsvTable& table, const std::filesystem::path& path) {
     if (table.rows[r].size() != table.columns.size())
       throw InvalidInputError(Str(path.string(), ": row ", r, " has ", table.rows[r].size(),
                                   " values for ", table.columns.size(), " columns"));
+  if (table.significant_digits < 1 || table.significant_digits > 17)
+    throw InvalidInputError(Str(path.string(), ": CSV significant digits ",
+                                table.significant_digits, " (must be in [1, 17])"));
   WriteFileAtomically(path, [&](std::ostream& out) {
-    for (size_t c = 0; c < table.columns.size(); ++c) out << (c ? "," : "") << table.columns[c];
-    out << '\n' << std::setprecision(table.significant_digits);
+    std::string text;
+    for (size_t c = 0; c < table.columns.size(); ++c) (text += c ? "," : "") += table.columns[c];
+    text += '\n';
     for (const auto& row : table.rows) {
       for (size_t c = 0; c < row.size(); ++c) {
-        if (c) out << ',';
-        if (std::isfinite(row[c])) out << row[c];
+        if (c) text += ',';
+        AppendCsvNumber(text, row[c], table.significant_digits);
       }
-      out << '\n';
+      text += '\n';
+      if (text.size() > (size_t{1} << 20)) {
+        out.write(text.data(), static_cast<std::streamsize>(text.size()));
+        text.clear();
+      }
     }
+    out.write(text.data(), static_cast<std::streamsize>(text.size()));
   });
 }
 

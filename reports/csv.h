@@ -17,8 +17,10 @@ struct CsvTable {
 // One CSV field (RFC 4180): as it is, or quoted with inner quotes doubled when it holds a comma,
 // a quote or a line break.
 std::string CsvField(std::string_view text);
-// A number with `significant_digits` digits in the C locale; "" for NaN or infinity.
+// A number with `significant_digits` digits (1 to 17) as printf's %.*g writes it in the C locale;
+// "" for NaN or infinity. AppendCsvNumber appends it to `out`.
 std::string CsvNumber(double v, int significant_digits = 10);
+void AppendCsvNumber(std::string& out, double v, int significant_digits);
 
 // Throws InvalidInputError for a row of the wrong width or a bad column name, IoError on I/O.
 void WriteCsv(const CsvTable& table, const std::filesystem::path& path);

@@ -1,6 +1,9 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <random>
 #include <sstream>
@@ -227,6 +230,26 @@ TEST(Csv, WritesHeaderRowsAndEmptyForNaN) {
   s << in.rdbuf();
   EXPECT_EQ(s.str(), "x_mm,d_um\n1.5,-0.25\n2,\n");
   EXPECT_THROW(WriteCsv({{"a"}, {{1.0, 2.0}}, 10}, path), InvalidInputError);
+}
+
+TEST(Csv, NumbersAreWhatPrintfsGeneralFormatWrites) {
+  std::vector<double> values = {0.0, -0.0, 1.0, -1.5, 0.1, 1.0 / 3, 123456789012.0, 1e21, 1e-300,
+                                5e-324, 1.7976931348623157e308, 99999.99999, 0.000123456789, 2.5e-5};
+  uint64_t bits = 0x9e3779b97f4a7c15ull;
+  for (int i = 0; i < 2000; ++i) {  // random doubles of every exponent
+    bits = bits * 6364136223846793005ull + 1442695040888963407ull;
+    double v;
+    std::memcpy(&v, &bits, sizeof v);
+    if (std::isfinite(v)) values.push_back(v);
+  }
+  for (int digits : {1, 6, 10, 15, 17})
+    for (double v : values) {
+      char expected[64];
+      std::snprintf(expected, sizeof expected, "%.*g", digits, v);
+      ASSERT_EQ(CsvNumber(v, digits), expected) << digits << " digits";
+    }
+  EXPECT_EQ(CsvNumber(std::nan(""), 10), "");
+  EXPECT_EQ(CsvNumber(-INFINITY, 10), "");
 }
 
 }  // namespace
