@@ -3,9 +3,12 @@
 #include <Eigen/QR>
 #include <cmath>
 #include <cstdlib>
+#include <utility>
+#include <vector>
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/parallel.h"
 
 namespace lensqc {
 namespace {
@@ -63,6 +66,54 @@ double Radial(int n, int m, double rho) {
   }
   return sum;
 }
+
+// The design matrix's rows, term by term as ZernikeValue computes them (the same operations in
+// the same order, so the same bits), with what a row shares worked out once: each term's signed
+// coefficients and norm, and per point the powers of rho and the cosines and sines of m theta.
+class ZernikeRows {
+ public:
+  explicit ZernikeRows(int order) : order_(order) {
+    for (int j = 0; j < ZernikeTermCount(order); ++j) {
+      const ZernikeIndex z = ZernikeNm(j);
+      Term t;
+      t.m = z.m;
+      t.norm = std::sqrt(2.0 * (z.n + 1) / (z.m == 0 ? 2.0 : 1.0));
+      const int am = std::abs(z.m);
+      for (int s = 0; s <= (z.n - am) / 2; ++s) {
+        const double c = Factorial(z.n - s) /
+                         (Factorial(s) * Factorial((z.n + am) / 2 - s) * Factorial((z.n - am) / 2 - s));
+        t.sum.push_back({s % 2 ? -c : c, z.n - 2 * s});
+      }
+      terms_.push_back(std::move(t));
+    }
+  }
+  // Row `row` of `a`: the terms at (rho, theta).
+  void Fill(double rho, double theta_rad, Eigen::MatrixXd& a, Eigen::Index row) const {
+    double power[kMaxOrder + 1], cosine[kMaxOrder + 1], sine[kMaxOrder + 1];
+    for (int k = 0; k <= order_; ++k) {
+      power[k] = std::pow(rho, k);
+      cosine[k] = std::cos(k * theta_rad);
+      sine[k] = std::sin(k * theta_rad);
+    }
+    for (size_t j = 0; j < terms_.size(); ++j) {
+      const Term& t = terms_[j];
+      double radial = 0.0;
+      for (const auto& [c, k] : t.sum) radial += c * power[k];
+      a(row, static_cast<Eigen::Index>(j)) = t.m > 0   ? t.norm * radial * cosine[t.m]
+                                             : t.m < 0 ? t.norm * radial * sine[-t.m]
+                                                       : t.norm * radial;
+    }
+  }
+
+ private:
+  struct Term {
+    int m = 0;
+    double norm = 0.0;
+    std::vector<std::pair<double, int>> sum;  // signed coefficient, power of rho
+  };
+  int order_;
+  std::vector<Term> terms_;
+};
 
 }  // namespace
 
@@ -159,13 +210,15 @@ ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm,
                                 options.order));
   Eigen::MatrixXd a(static_cast<Eigen::Index>(inside.size()), terms);
   Eigen::VectorXd b(static_cast<Eigen::Index>(inside.size()));
-  for (size_t r = 0; r < inside.size(); ++r) {
-    const Vec2& p = xy_mm[inside[r]];
-    const double rho = p.norm() / fit.radius_mm, theta = std::atan2(p.y(), p.x());
-    for (int j = 0; j < terms; ++j)
-      a(static_cast<Eigen::Index>(r), j) = ZernikeValue(j, rho, theta);
-    b(static_cast<Eigen::Index>(r)) = values[inside[r]];
-  }
+  const ZernikeRows rows(options.order);
+  ParallelFor(inside.size(), [&](size_t begin, size_t end) {
+    for (size_t r = begin; r < end; ++r) {
+      const Vec2& p = xy_mm[inside[r]];
+      const double rho = p.norm() / fit.radius_mm, theta = std::atan2(p.y(), p.x());
+      rows.Fill(rho, theta, a, static_cast<Eigen::Index>(r));
+      b(static_cast<Eigen::Index>(r)) = values[inside[r]];
+    }
+  });
   const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
   const Eigen::VectorXd diag = qr.matrixR().diagonal().cwiseAbs();
   fit.condition_estimate = diag.minCoeff() > 0 ? diag.maxCoeff() / diag.minCoeff() : INFINITY;

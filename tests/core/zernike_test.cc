@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
+#include <Eigen/QR>
 #include <cmath>
 #include <fstream>
 #include <random>
@@ -160,6 +161,38 @@ TEST(Zernike, DefocusAndComa) {
   for (int k = 0; k < 45; ++k) {
     const double expected = k == 7 ? cy : k == 8 ? cx : 0.0;
     EXPECT_NEAR(c.Coefficient(k), expected, 1e-9) << ZernikeName(k);
+  }
+}
+
+// The fit's design matrix is filled row by row with what the terms share worked out once, in
+// parallel: its coefficients are those of a fit on ZernikeValue's own matrix, to the last bit.
+TEST(Zernike, TheFitsMatrixIsZernikeValuesToTheLastBit) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-kR, kR), noise(-1, 1);
+  std::vector<Vec2> p;
+  std::vector<double> v;
+  while (p.size() < 3000) {
+    const Vec2 q(u(rng), u(rng));
+    if (q.norm() > kR) continue;
+    p.push_back(q);
+    v.push_back(0.3 * q.x() - 0.002 * q.squaredNorm() + 1e-5 * q.x() * q.y() * q.y() + noise(rng));
+  }
+  for (int order : {4, 10, 20}) {
+    ZernikeFitOptions o;
+    o.order = order;
+    o.radius_mm = kR;
+    const ZernikeFit fit = FitZernike(p, v, o);
+    const int terms = ZernikeTermCount(order);
+    Eigen::MatrixXd a(static_cast<Eigen::Index>(p.size()), terms);
+    Eigen::VectorXd b(static_cast<Eigen::Index>(p.size()));
+    for (size_t r = 0; r < p.size(); ++r) {
+      const double rho = p[r].norm() / kR, theta = std::atan2(p[r].y(), p[r].x());
+      for (int j = 0; j < terms; ++j) a(static_cast<Eigen::Index>(r), j) = ZernikeValue(j, rho, theta);
+      b(static_cast<Eigen::Index>(r)) = v[r];
+    }
+    const Eigen::VectorXd c = Eigen::ColPivHouseholderQR<Eigen::MatrixXd>(a).solve(b);
+    ASSERT_EQ(fit.coefficients.size(), static_cast<size_t>(terms));
+    for (int j = 0; j < terms; ++j) EXPECT_EQ(fit.coefficients[j], c(j)) << "order " << order << ", term " << j;
   }
 }
 
