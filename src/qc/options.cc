@@ -206,6 +206,8 @@ std::vector<OptionSpec> RegistrationRows() {
       {"depth_max_evaluations", {}, "", "N",
        Field(registration.depth_buffer.optimiser.max_evaluations), AtLeast(1), "", 0,
        "most cost evaluations of a level"},
+      {"depth_max_points", {}, "", "N", Field(registration.depth_buffer.max_points), AtLeast(0),
+       "", 0, "more measured points are thinned to every k-th for this stage (0: all)"},
       {"depth_bound_rotation_rad", {}, "rad", "R",
        Field(registration.depth_buffer.optimiser.bound_rotation_rad), AtLeast(0), "", 0,
        "half-width of the searched rotation box (bobyqa: > the initial step)"},

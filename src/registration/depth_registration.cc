@@ -96,6 +96,9 @@ void DepthRegistrationOptions::Validate() const {
   if (!(trim_fraction >= 0 && trim_fraction < 0.5))
     throw InvalidInputError(
         Str("DepthRegistrationOptions.trim_fraction: ", trim_fraction, " (must be in [0, 0.5))"));
+  if (max_points < 0)
+    throw InvalidInputError(
+        Str("DepthRegistrationOptions.max_points: ", max_points, " (must be 0 or more)"));
   if (!(view_margin_mm > 0) || !std::isfinite(view_margin_mm))
     throw InvalidInputError(
         Str("DepthRegistrationOptions.view_margin_mm: ", view_margin_mm, " (must be positive)"));
@@ -115,6 +118,17 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
   Timer total;
   DepthRegistrationResult result;
   Rigid3d pose = design_from_measurement_initial;
+  std::vector<Vec3> thinned;
+  const size_t max_points = static_cast<size_t>(options.max_points);
+  if (max_points > 0 && points_in_measurement.size() > max_points) {
+    const size_t stride = (points_in_measurement.size() + max_points - 1) / max_points;
+    for (size_t i = 0; i < points_in_measurement.size(); i += stride)
+      thinned.push_back(points_in_measurement[i]);
+    LogDebug("depth-buffer stage: one point in ", stride, " of ", points_in_measurement.size(),
+             ", ", thinned.size(), " in all");
+  }
+  const std::vector<Vec3>& points = thinned.empty() ? points_in_measurement : thinned;
+  result.points_used = points.size();
 
   // One view extent for every level: both surfaces' bounds at the start, widened by how far the
   // optimiser may move the points. Near and far stay fixed during each optimisation.
@@ -122,7 +136,7 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
   for (const Mesh& m : design_levels) bounds.Extend(m.Bounds());
   Aabb moving;
   double radius = 0;
-  for (const Vec3& p : points_in_measurement) {
+  for (const Vec3& p : points) {
     const Vec3 q = pose * p;
     moving.Extend(q);
     radius = std::max(radius, q.norm());
@@ -154,7 +168,7 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
     report.render_seconds = render_timer.Seconds();
 
     const LookupFunctional functional{
-        &view, &image, &points_in_measurement, options.min_overlap_fraction, options.trim_fraction,
+        &view, &image, &points, options.min_overlap_fraction, options.trim_fraction,
         {}};
     const Rigid3d reference = pose;
     const auto f = [&](const Vec6& p) {

@@ -42,6 +42,10 @@ struct DepthRegistrationOptions {
       0.8;                      // below this share of points on the surface the cost is penalised
   double trim_fraction = 0.0;   // share of the largest squared residuals left out, in [0, 0.5)
   double view_margin_mm = 2.0;  // margin of the view around both surfaces' bounds, mm
+  // More measured points than this are thinned to every k-th (k the smallest stride that leaves
+  // at most this many) for this stage; 0 keeps all. A million-point scan then costs what 20 000
+  // points do, and the exact refinement that follows still fits every point.
+  int max_points = 20000;
 
   // Throws InvalidInputError naming the field (the optimiser's fields included).
   void Validate() const;
@@ -71,6 +75,7 @@ struct DepthRegistrationResult {
   std::string termination;               // the finest level's termination
   std::vector<DepthLevelReport> levels;  // coarse to fine
   int evaluations = 0;                   // over all levels
+  size_t points_used = 0;                // measured points looked up in each evaluation
   double seconds = 0.0;                  // all levels
 };
 

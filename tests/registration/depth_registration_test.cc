@@ -62,6 +62,32 @@ TEST_F(DepthRegistration, FreeformFromHalfAMillimetreAndOneDegree) {
   EXPECT_LT(r.levels.back().rms_um, 0.5);
 }
 
+// A cloud larger than max_points is thinned to every k-th point for the stage: the same
+// accuracy from a few thousand points as from all of them.
+TEST_F(DepthRegistration, AThinnedCloudRegistersAsWell) {
+  const auto design = testing::TestFreeform();
+  const Rigid3d measurement_from_design = Misplacement(15, 10);
+  const auto points = SampleMeasurement(design, measurement_from_design, 0.3, 51);
+  const Rigid3d truth = measurement_from_design.Inverse();
+  const Rigid3d start =
+      Rigid3d::FromAxisAngle(Vec3(0.3, 1, 0.2), M_PI / 180, Vec3(0.3, -0.3, 0.25)) * truth;
+  DepthRegistrationOptions o;
+  o.max_points = static_cast<int>(points.size() / 4);
+  const DepthRegistrationResult thinned = RegisterByDepthBuffer(*renderer_, design, points, start, o);
+  EXPECT_LE(thinned.points_used, points.size() / 4);
+  EXPECT_GE(thinned.points_used, points.size() / 5);
+  o.max_points = 0;
+  const DepthRegistrationResult all = RegisterByDepthBuffer(*renderer_, design, points, start, o);
+  EXPECT_EQ(all.points_used, points.size());
+  const ExactRefinementResult ideal = RefineExact(design, points, truth, {});
+  EXPECT_LT(testing::MaxDistanceChangeUm(design, points, thinned.design_from_measurement,
+                                         ideal.design_from_measurement),
+            0.5);
+  EXPECT_LT(testing::MaxDistanceChangeUm(design, points, all.design_from_measurement,
+                                         ideal.design_from_measurement),
+            0.5);
+}
+
 TEST_F(DepthRegistration, RegisterLensRunsAndReportsTheDepthStage) {
   const auto design = testing::TestToric();
   const Rigid3d measurement_from_design = Misplacement(15, 10, Vec3(1, -1, 0.5));
@@ -95,6 +121,11 @@ TEST_F(DepthRegistration, MeshLevelsMustMatchTheViewports) {
 }
 
 TEST(DepthRegistrationOptions, ValidateNamesTheField) {
+  {
+    DepthRegistrationOptions m;
+    m.max_points = -1;
+    EXPECT_THROW(m.Validate(), InvalidInputError);
+  }
   DepthRegistrationOptions o;
   o.trim_fraction = 0.6;
   try {
