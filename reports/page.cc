@@ -469,7 +469,12 @@ Image RenderPage(const Page& page) {
   for (const std::string& line : page.header_lines)
     for (std::string& part : WrapLabel(line, width - 24, 0.5)) header.push_back(std::move(part));
   const int header_h = 56 + 22 * static_cast<int>(header.size());
-  cv::Mat img(header_h + rows * page.panel_px + 10, width, CV_8UC3, kWhite);
+  // Drawn (in OpenCV's BGR order) into the returned image's own pixels, turned to RGB in place at
+  // the end: one page-sized buffer, not two (10 MB each, fresh memory).
+  const int height = header_h + rows * page.panel_px + 10;
+  Image out{width, height, std::vector<uint8_t>(3 * size_t(width) * size_t(height))};
+  cv::Mat img(height, width, CV_8UC3, out.rgb.data());
+  img.setTo(kWhite);
   cv::rectangle(img, cv::Rect(0, 0, img.cols, 44), Bgr(page.header_color), cv::FILLED);
   Text(img, page.title, {12, 31}, FitLabelScale(page.title, width - 24, 0.85, 0.4, 2), kWhite, 2);
   for (size_t i = 0; i < header.size(); ++i)
@@ -495,9 +500,7 @@ Image RenderPage(const Page& page) {
           page.panels[i]);
     }
   }, {.min_items_per_thread = 1, .chunk = 1});
-  Image out{img.cols, img.rows, std::vector<uint8_t>(3 * size_t(img.cols) * size_t(img.rows))};
-  cv::Mat rgb(img.rows, img.cols, CV_8UC3, out.rgb.data());
-  cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
+  cv::cvtColor(img, img, cv::COLOR_BGR2RGB);
   return out;
 }
 
