@@ -3,12 +3,17 @@
 #include <png.h>
 #include <zlib.h>
 
+#include <algorithm>
 #include <csetjmp>
+#include <cstdint>
 #include <cstdio>
 #include <memory>
+#include <string_view>
+#include <vector>
 
 #include "core/atomic_file.h"
 #include "core/errors.h"
+#include "core/parallel.h"
 
 namespace lensqc::reports {
 namespace {
@@ -28,11 +33,70 @@ struct ErrorState {
 
 void OnWarning(png_structp, png_const_charp) {}  // warnings (e.g. a bad ancillary chunk) are not fatal
 
-void AppendBytes(png_structp png, png_bytep data, png_size_t size) {
-  static_cast<std::string*>(png_get_io_ptr(png))->append(reinterpret_cast<const char*>(data), size);
+}  // namespace
+
+namespace {
+
+void AppendBigEndian32(std::string& out, uint32_t v) {
+  for (int shift = 24; shift >= 0; shift -= 8) out += static_cast<char>((v >> shift) & 0xff);
 }
 
-void NoFlush(png_structp) {}
+// One chunk: length, type, data, CRC-32 of type and data.
+void AppendChunk(std::string& out, const char type[4], std::string_view data) {
+  AppendBigEndian32(out, static_cast<uint32_t>(data.size()));
+  const size_t at = out.size();
+  out.append(type, 4);
+  out.append(data);
+  const auto* bytes = reinterpret_cast<const Bytef*>(out.data() + at);
+  AppendBigEndian32(out, static_cast<uint32_t>(crc32(0L, bytes, static_cast<uInt>(out.size() - at))));
+}
+
+constexpr int kBandRows = 128;  // rows per independently deflated band
+
+// Rows [y0, y1) filtered ("sub": each byte minus the one three to its left, the filter byte 1
+// first) into RGB order, then raw-deflated (zlib level 1, run-length strategy) as a part of one
+// stream: flushed to a byte boundary if more follows, finished if it is the last.
+struct Band {
+  std::string deflated;
+  uLong adler = 0;
+  size_t filtered_bytes = 0;
+};
+
+Band DeflateBand(const PixelRows& rows, int y0, int y1, bool last) {
+  const size_t row_bytes = 1 + 3 * static_cast<size_t>(rows.width);
+  std::vector<uint8_t> filtered(row_bytes * static_cast<size_t>(y1 - y0));
+  const bool bgr = rows.order == ChannelOrder::kBgr;
+  for (int y = y0; y < y1; ++y) {
+    const uint8_t* in = rows.data + static_cast<size_t>(y) * rows.stride_bytes;
+    uint8_t* out = filtered.data() + static_cast<size_t>(y - y0) * row_bytes;
+    out[0] = 1;  // filter type "sub"
+    uint8_t left[3] = {0, 0, 0};
+    for (int x = 0; x < rows.width; ++x, in += 3, out += 3) {
+      const uint8_t px[3] = {bgr ? in[2] : in[0], in[1], bgr ? in[0] : in[2]};
+      for (int c = 0; c < 3; ++c) {
+        out[1 + c] = static_cast<uint8_t>(px[c] - left[c]);
+        left[c] = px[c];
+      }
+    }
+  }
+  Band band;
+  band.filtered_bytes = filtered.size();
+  band.adler = adler32(adler32(0L, Z_NULL, 0), filtered.data(), static_cast<uInt>(filtered.size()));
+  z_stream z{};
+  if (deflateInit2(&z, Z_BEST_SPEED, Z_DEFLATED, -15, 8, Z_RLE) != Z_OK)
+    throw IoError("PNG encoding: zlib could not start");
+  band.deflated.resize(deflateBound(&z, static_cast<uLong>(filtered.size())) + 16);
+  z.next_in = filtered.data();
+  z.avail_in = static_cast<uInt>(filtered.size());
+  z.next_out = reinterpret_cast<Bytef*>(band.deflated.data());
+  z.avail_out = static_cast<uInt>(band.deflated.size());
+  const int rc = deflate(&z, last ? Z_FINISH : Z_SYNC_FLUSH);
+  const bool done = last ? rc == Z_STREAM_END : rc == Z_OK && z.avail_in == 0;
+  band.deflated.resize(z.total_out);
+  deflateEnd(&z);
+  if (!done) throw IoError("PNG encoding: zlib failed");
+  return band;
+}
 
 }  // namespace
 
@@ -40,33 +104,41 @@ std::string EncodePng(const PixelRows& rows, const std::string& what) {
   if (!rows.data || rows.width <= 0 || rows.height <= 0 ||
       rows.stride_bytes < static_cast<size_t>(rows.width) * 3)
     throw InvalidInputError(what + ": image of inconsistent size");
-  ErrorState state;
-  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &state, OnError, OnWarning);
-  png_infop info = png ? png_create_info_struct(png) : nullptr;
-  if (!info) {
-    png_destroy_write_struct(&png, nullptr);
-    throw IoError(what + ": PNG encoding failed (out of memory)");
+  if (rows.width > (1 << 24) || rows.height > (1 << 24))
+    throw InvalidInputError(what + ": image too large for one PNG");
+  // The pixels as one zlib stream made of bands deflated in parallel (as pigz does): each band
+  // ends on a byte boundary, its Adler-32 combined with the others'. The bands are fixed row
+  // ranges, so the bytes do not depend on the number of threads; the run-length strategy looks
+  // only one byte back, so nothing is lost at a band's start.
+  const int bands = (rows.height + kBandRows - 1) / kBandRows;
+  std::vector<Band> parts(static_cast<size_t>(bands));
+  try {
+    ParallelFor(parts.size(), [&](size_t begin, size_t end) {
+      for (size_t b = begin; b < end; ++b) {
+        const int y0 = static_cast<int>(b) * kBandRows;
+        parts[b] = DeflateBand(rows, y0, std::min(rows.height, y0 + kBandRows),
+                               b + 1 == parts.size());
+      }
+    }, {.min_items_per_thread = 1, .chunk = 1});
+  } catch (const IoError& e) {
+    throw IoError(what + ": " + e.what());
   }
-  std::string out;
-  // Everything libpng may longjmp over is declared above this point and has a trivial or
-  // already-constructed state (no objects are created between setjmp and the calls).
-  if (setjmp(png_jmpbuf(png))) {
-    png_destroy_write_struct(&png, &info);
-    throw IoError(what + ": PNG encoding failed: " + state.message);
+  std::string idat = "\x78\x01";  // zlib header: deflate, 32 KiB window, fastest
+  uLong adler = adler32(0L, Z_NULL, 0);
+  for (const Band& band : parts) {
+    idat += band.deflated;
+    adler = adler32_combine(adler, band.adler, static_cast<z_off_t>(band.filtered_bytes));
   }
-  png_set_write_fn(png, &out, AppendBytes, NoFlush);
-  png_set_IHDR(png, info, static_cast<png_uint_32>(rows.width), static_cast<png_uint_32>(rows.height),
-               8, PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_BASE,
-               PNG_FILTER_TYPE_BASE);
-  png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_SUB);
-  png_set_compression_level(png, Z_BEST_SPEED);
-  png_set_compression_strategy(png, Z_RLE);
-  png_write_info(png, info);
-  if (rows.order == ChannelOrder::kBgr) png_set_bgr(png);
-  for (int y = 0; y < rows.height; ++y)
-    png_write_row(png, const_cast<png_bytep>(rows.data + static_cast<size_t>(y) * rows.stride_bytes));
-  png_write_end(png, nullptr);
-  png_destroy_write_struct(&png, &info);
+  AppendBigEndian32(idat, static_cast<uint32_t>(adler));
+
+  std::string out = "\x89PNG\r\n\x1a\n";
+  std::string ihdr;
+  AppendBigEndian32(ihdr, static_cast<uint32_t>(rows.width));
+  AppendBigEndian32(ihdr, static_cast<uint32_t>(rows.height));
+  ihdr += std::string("\x08\x02\x00\x00\x00", 5);  // 8 bits, RGB, deflate, filters, no interlace
+  AppendChunk(out, "IHDR", ihdr);
+  AppendChunk(out, "IDAT", idat);
+  AppendChunk(out, "IEND", {});
   return out;
 }
 

@@ -1,5 +1,5 @@
-// PNG files of 8-bit colour images, written and read with libpng. OpenCV's imgcodecs is not used:
-// Debian builds it against GDAL, GDCM, poppler, HDF5 and more, which put about 130 extra shared
+// PNG files of 8-bit colour images, written with zlib and read with libpng. OpenCV's imgcodecs is
+// not used: Debian builds it against GDAL, GDCM, poppler, HDF5 and more, which put about 130 extra shared
 // libraries into every lensqc process (a fifth of a second of start-up spent in the dynamic
 // loader) for the one format lensqc writes.
 #pragma once
@@ -24,9 +24,11 @@ struct PixelRows {
   ChannelOrder order = ChannelOrder::kRgb;
 };
 
-// The PNG file's bytes (8-bit RGB, no alpha). Tuned for speed like OpenCV's default (zlib level 1,
-// run-length strategy, the "sub" row filter): report pages are mostly flat colour. Throws
-// InvalidInputError (naming `what`) for rows of inconsistent size, IoError if libpng fails.
+// The PNG file's bytes (8-bit RGB, no alpha): IHDR, one IDAT, IEND. Tuned for speed like OpenCV's
+// default (zlib level 1, run-length strategy, the "sub" row filter; report pages are mostly flat
+// colour), with bands of 128 rows deflated in parallel into the one zlib stream. The same bytes
+// on any number of threads. Throws InvalidInputError (naming `what`) for rows of inconsistent
+// size, IoError if zlib fails.
 std::string EncodePng(const PixelRows& rows, const std::string& what);
 
 // EncodePng, then written atomically to `path` (a crash never leaves half a PNG).

@@ -1,4 +1,4 @@
-// PNG files through libpng: a known pattern written in either channel order and from a region of
+// PNG files written by EncodePng and read through libpng: a known pattern written in either channel order and from a region of
 // a larger image comes back pixel for pixel; bad images and files are refused with the file named.
 #include "reports/png.h"
 
@@ -23,6 +23,33 @@ TEST(Png, RgbRowsComeBackExactly) {
         rgb[(static_cast<size_t>(y) * w + x) * 3 + c] = testing::PatternByte(x, y, c);
   const auto path = testing::ScratchDir() / "rgb.png";
   WritePngFile(PixelRows{rgb.data(), w, h, static_cast<size_t>(w) * 3, ChannelOrder::kRgb}, path);
+  const PngImage back = ReadPngFile(path);
+  ASSERT_EQ(back.width, w);
+  ASSERT_EQ(back.height, h);
+  EXPECT_EQ(back.rgb, rgb);
+}
+
+// A page-like image taller than one band (128 rows are deflated per band, in parallel): libpng
+// reads the one zlib stream back exactly, in either channel order, and flat colour compresses.
+TEST(Png, ManyBandsMakeOneStreamThatComesBackExactly) {
+  const int w = 301, h = 1000;
+  std::vector<uint8_t> rgb(static_cast<size_t>(w) * h * 3), bgr(rgb.size());
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      for (int c = 0; c < 3; ++c) {
+        const size_t i = (static_cast<size_t>(y) * w + x) * 3;
+        rgb[i + c] = (y / 50 + x / 60) % 3 ? static_cast<uint8_t>(40 * c + 7)
+                                           : testing::PatternByte(x, y, c);
+        bgr[i + 2 - c] = rgb[i + c];
+      }
+  const std::string a = EncodePng(PixelRows{rgb.data(), w, h, size_t(w) * 3, ChannelOrder::kRgb}, "a");
+  const std::string b = EncodePng(PixelRows{bgr.data(), w, h, size_t(w) * 3, ChannelOrder::kBgr}, "b");
+  EXPECT_EQ(a, b);
+  EXPECT_LT(a.size(), rgb.size() / 2);
+  const auto path = testing::ScratchDir() / "bands.png";
+  {
+    std::ofstream(path, std::ios::binary) << a;
+  }
   const PngImage back = ReadPngFile(path);
   ASSERT_EQ(back.width, w);
   ASSERT_EQ(back.height, h);
