@@ -10,6 +10,8 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/QR>
 #include <algorithm>
+#include <cstdint>
+#include <cstring>
 #include <cmath>
 #include <limits>
 
@@ -20,6 +22,8 @@
 
 namespace lensqc::metrology {
 namespace {
+
+__extension__ typedef unsigned __int128 DistanceKey;  // GCC's 128-bit integer (a sort key)
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
@@ -157,7 +161,9 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
     std::vector<Vec3> patch;
     Eigen::Matrix3d axes;
     patch.reserve(static_cast<size_t>(options.k));
-    std::vector<std::pair<double, uint32_t>> by_distance;
+    // (squared distance, index) packed in one integer: the bits of a non-negative double order
+    // as its value does, so the keys sort as the pairs would, distance first, ties by index.
+    std::vector<DistanceKey> by_distance;
     const size_t cap = static_cast<size_t>(std::max(options.k, options.max_points));
     for (size_t a = begin; a < end; ++a) {
       const size_t i = at[a];
@@ -165,7 +171,7 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
       // is every point within it (nearest first, at least k, at most max_points).
       patch.clear();
       std::vector<uint32_t> chosen;
-      if (options.radius_mm > 0) chosen = index.WithinRadius(points[i], options.radius_mm);
+      if (options.radius_mm > 0) chosen = index.WithinRadius(points[i], options.radius_mm, false);
       if (chosen.size() < static_cast<size_t>(options.k)) {
         chosen = index.Nearest(points[i], options.k);  // sparse: the k nearest
       } else {
@@ -173,11 +179,17 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
         // in distance order, so the fit still spans the whole radius (its physical size, and so
         // its smoothing, must not shrink as the density grows).
         by_distance.clear();
-        for (uint32_t j : chosen) by_distance.emplace_back((points[j] - points[i]).squaredNorm(), j);
+        for (uint32_t j : chosen) {
+          const double d2 = (points[j] - points[i]).squaredNorm();
+          uint64_t bits;
+          std::memcpy(&bits, &d2, sizeof bits);
+          by_distance.push_back((static_cast<DistanceKey>(bits) << 32) | j);
+        }
         std::sort(by_distance.begin(), by_distance.end());
         const size_t m = by_distance.size(), keep = std::min(m, cap);
         chosen.clear();
-        for (size_t q = 0; q < keep; ++q) chosen.push_back(by_distance[q * m / keep].second);
+        for (size_t q = 0; q < keep; ++q)
+          chosen.push_back(static_cast<uint32_t>(by_distance[q * m / keep] & 0xffffffffu));
       }
       for (uint32_t j : chosen) patch.push_back(points[j]);
       patch.front() = points[i];  // the fit's origin

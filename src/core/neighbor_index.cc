@@ -74,7 +74,8 @@ uint32_t NeighborIndex::NearestOne(const Vec3& query) const {
   return index;
 }
 
-std::vector<uint32_t> NeighborIndex::WithinRadius(const Vec3& query, double radius_mm) const {
+std::vector<uint32_t> NeighborIndex::WithinRadius(const Vec3& query, double radius_mm,
+                                                   bool sorted) const {
   std::vector<std::pair<uint32_t, double>> matches;
   // nanoflann compares squared distances with <; nudge so that the radius is inclusive.
   const double r2 = radius_mm * radius_mm * (1.0 + 1e-12) + 1e-300;
@@ -82,7 +83,7 @@ std::vector<uint32_t> NeighborIndex::WithinRadius(const Vec3& query, double radi
   std::vector<uint32_t> out;
   out.reserve(matches.size());
   for (const auto& m : matches) out.push_back(m.first);
-  std::sort(out.begin(), out.end());
+  if (sorted) std::sort(out.begin(), out.end());
   return out;
 }
 

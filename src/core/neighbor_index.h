@@ -29,8 +29,9 @@ class NeighborIndex {
   // exactly equidistant points which one comes back is unspecified. Requires a non-empty set.
   uint32_t NearestOne(const Vec3& query) const;
 
-  // Indices of all points within `radius_mm` of `query` (inclusive), in increasing index order.
-  std::vector<uint32_t> WithinRadius(const Vec3& query, double radius_mm) const;
+  // Indices of all points within `radius_mm` of `query` (inclusive), in increasing index order;
+  // in no particular order with `sorted` false (for a caller that orders them itself).
+  std::vector<uint32_t> WithinRadius(const Vec3& query, double radius_mm, bool sorted = true) const;
 
   size_t size() const;
 
