@@ -87,8 +87,9 @@ class ZernikeRows {
       terms_.push_back(std::move(t));
     }
   }
-  // Row `row` of `a`: the terms at (rho, theta).
-  void Fill(double rho, double theta_rad, Eigen::MatrixXd& a, Eigen::Index row) const {
+  // Row `row` of `a` (a matrix or a block of one): the terms at (rho, theta).
+  template <class Matrix>
+  void Fill(double rho, double theta_rad, Matrix& a, Eigen::Index row) const {
     double power[kMaxOrder + 1], cosine[kMaxOrder + 1], sine[kMaxOrder + 1];
     for (int k = 0; k <= order_; ++k) {
       power[k] = std::pow(rho, k);
@@ -208,18 +209,36 @@ ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm,
     throw InvalidInputError(Str("Zernike fit: ", inside.size(), " points within ", fit.radius_mm,
                                 " mm, fewer than the ", terms, " terms of radial order ",
                                 options.order));
-  Eigen::MatrixXd a(static_cast<Eigen::Index>(inside.size()), terms);
-  Eigen::VectorXd b(static_cast<Eigen::Index>(inside.size()));
+  // Least squares by blocks of rows (TSQR): the triangular factor of [A | b] is accumulated
+  // block by block, each block's rows (filled in parallel) stacked under the factor so far and
+  // factorised again, so that memory stays at a block (A itself is 0.5 GB at a million points
+  // and 66 terms). The final factor [[R, z], [0, rho]] holds the fit: R x = z, |rho| the
+  // residual norm. R has A's column norms and A's pivoted QR in exact arithmetic, so its pivoted
+  // QR decides the rank and the condition as A's would.
+  const Eigen::Index n = terms;
+  const Eigen::Index block_rows = 8192;
   const ZernikeRows rows(options.order);
-  ParallelFor(inside.size(), [&](size_t begin, size_t end) {
-    for (size_t r = begin; r < end; ++r) {
-      const Vec2& p = xy_mm[inside[r]];
-      const double rho = p.norm() / fit.radius_mm, theta = std::atan2(p.y(), p.x());
-      rows.Fill(rho, theta, a, static_cast<Eigen::Index>(r));
-      b(static_cast<Eigen::Index>(r)) = values[inside[r]];
-    }
-  });
-  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
+  Eigen::MatrixXd stacked = Eigen::MatrixXd::Zero(n + 1 + block_rows, n + 1);
+  for (size_t first = 0; first < inside.size(); first += static_cast<size_t>(block_rows)) {
+    const size_t count = std::min(inside.size() - first, static_cast<size_t>(block_rows));
+    Eigen::Block<Eigen::MatrixXd> block = stacked.middleRows(n + 1, static_cast<Eigen::Index>(count));
+    ParallelFor(count, [&](size_t begin, size_t end) {
+      for (size_t r = begin; r < end; ++r) {
+        const Vec2& p = xy_mm[inside[first + r]];
+        const double rho = p.norm() / fit.radius_mm, theta = std::atan2(p.y(), p.x());
+        rows.Fill(rho, theta, block, static_cast<Eigen::Index>(r));
+        block(static_cast<Eigen::Index>(r), n) = values[inside[first + r]];
+      }
+    });
+    const Eigen::Index height = n + 1 + static_cast<Eigen::Index>(count);
+    auto top = stacked.topRows(height);
+    Eigen::Ref<Eigen::MatrixXd> in_place(top);
+    const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> factor(in_place);
+    stacked.topRows(n + 1) = stacked.topRows(n + 1).triangularView<Eigen::Upper>();
+  }
+  const Eigen::MatrixXd r_factor = stacked.topLeftCorner(n, n);
+  const Eigen::VectorXd z = stacked.col(n).head(n);
+  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(r_factor);
   const Eigen::VectorXd diag = qr.matrixR().diagonal().cwiseAbs();
   fit.condition_estimate = diag.minCoeff() > 0 ? diag.maxCoeff() / diag.minCoeff() : INFINITY;
   if (qr.rank() < terms || fit.condition_estimate > 1e8)
@@ -227,9 +246,9 @@ ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm,
                                 fit.radius_mm, " mm do not determine the ", terms,
                                 " terms of radial order ", options.order,
                                 " (not spread over the disk); use a lower order"));
-  const Eigen::VectorXd c = qr.solve(b);
+  const Eigen::VectorXd c = qr.solve(z);
   fit.coefficients.assign(c.data(), c.data() + c.size());
-  fit.residual_rms = std::sqrt((a * c - b).squaredNorm() / static_cast<double>(inside.size()));
+  fit.residual_rms = std::abs(stacked(n, n)) / std::sqrt(static_cast<double>(inside.size()));
   return fit;
 }
 

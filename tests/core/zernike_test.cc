@@ -164,20 +164,21 @@ TEST(Zernike, DefocusAndComa) {
   }
 }
 
-// The fit's design matrix is filled row by row with what the terms share worked out once, in
-// parallel: its coefficients are those of a fit on ZernikeValue's own matrix, to the last bit.
-TEST(Zernike, TheFitsMatrixIsZernikeValuesToTheLastBit) {
+// The fit fills its rows with what the terms share worked out once and solves by blocks of rows
+// (TSQR): its coefficients, residual and condition are those of a pivoted QR of ZernikeValue's
+// whole matrix, to rounding. 3 000 points make one block, 20 000 several.
+TEST(Zernike, BlockFitEqualsAPivotedQrOfTheWholeMatrix) {
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> u(-kR, kR), noise(-1, 1);
-  std::vector<Vec2> p;
-  std::vector<double> v;
-  while (p.size() < 3000) {
-    const Vec2 q(u(rng), u(rng));
-    if (q.norm() > kR) continue;
-    p.push_back(q);
-    v.push_back(0.3 * q.x() - 0.002 * q.squaredNorm() + 1e-5 * q.x() * q.y() * q.y() + noise(rng));
-  }
-  for (int order : {4, 10, 20}) {
+  for (const auto& [points, order] : {std::pair{3000, 4}, std::pair{3000, 20}, std::pair{20000, 10}}) {
+    std::vector<Vec2> p;
+    std::vector<double> v;
+    while (p.size() < static_cast<size_t>(points)) {
+      const Vec2 q(u(rng), u(rng));
+      if (q.norm() > kR) continue;
+      p.push_back(q);
+      v.push_back(0.3 * q.x() - 0.002 * q.squaredNorm() + 1e-5 * q.x() * q.y() * q.y() + noise(rng));
+    }
     ZernikeFitOptions o;
     o.order = order;
     o.radius_mm = kR;
@@ -190,9 +191,17 @@ TEST(Zernike, TheFitsMatrixIsZernikeValuesToTheLastBit) {
       for (int j = 0; j < terms; ++j) a(static_cast<Eigen::Index>(r), j) = ZernikeValue(j, rho, theta);
       b(static_cast<Eigen::Index>(r)) = v[r];
     }
-    const Eigen::VectorXd c = Eigen::ColPivHouseholderQR<Eigen::MatrixXd>(a).solve(b);
+    const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> whole(a);
+    const Eigen::VectorXd c = whole.solve(b);
+    const Eigen::VectorXd diag = whole.matrixR().diagonal().cwiseAbs();
     ASSERT_EQ(fit.coefficients.size(), static_cast<size_t>(terms));
-    for (int j = 0; j < terms; ++j) EXPECT_EQ(fit.coefficients[j], c(j)) << "order " << order << ", term " << j;
+    for (int j = 0; j < terms; ++j)
+      EXPECT_NEAR(fit.coefficients[j], c(j), 1e-12 * c.cwiseAbs().maxCoeff())
+          << points << " points, order " << order << ", term " << j;
+    const double residual = std::sqrt((a * c - b).squaredNorm() / static_cast<double>(p.size()));
+    EXPECT_NEAR(fit.residual_rms, residual, 1e-10 * residual) << points << " points";
+    const double condition = diag.maxCoeff() / diag.minCoeff();
+    EXPECT_NEAR(fit.condition_estimate, condition, 1e-6 * condition) << points << " points";
   }
 }
 
