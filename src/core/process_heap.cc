@@ -27,8 +27,8 @@ HeapPolicy UseHugePageHeap(size_t reserve_bytes) {
   mallopt(M_TRIM_THRESHOLD, 512 << 20);
   policy.applied = true;
   // One block beyond the heap's top makes malloc extend the heap by the block and the pad.
-  if (reserve_bytes > 0 && reserve_bytes < (size_t{1} << 40) &&
-      mallopt(M_TOP_PAD, static_cast<int>(std::min<size_t>(reserve_bytes, 1u << 30))) == 1) {
+  const int pad = static_cast<int>(std::min<size_t>(reserve_bytes, size_t{1} << 30));
+  if (pad > 0 && mallopt(M_TOP_PAD, pad) == 1) {
     void* block = std::malloc(size_t{1} << 20);
     const uintptr_t begin = (reinterpret_cast<uintptr_t>(block) + kHugePage - 1) & ~(kHugePage - 1);
     std::free(block);
@@ -39,9 +39,9 @@ HeapPolicy UseHugePageHeap(size_t reserve_bytes) {
   }
   mallopt(M_TOP_PAD, 64 << 20);
   policy.note = policy.huge_page_advised_bytes > 0
-                    ? Str("heap: one arena, ", policy.huge_page_advised_bytes >> 20,
-                          " MiB advised for huge pages")
-                    : "heap: one arena; the kernel took no huge-page advice";
+                    ? Str("heap: ", policy.huge_page_advised_bytes >> 20,
+                          " MiB advised for huge pages, freed memory kept")
+                    : "heap: freed memory kept; the kernel took no huge-page advice";
   return policy;
 #endif
 }

@@ -25,11 +25,12 @@
 namespace lensqc {
 
 struct HeapPolicy {
-  bool applied = false;            // the mallopt settings were made
+  bool applied = false;                // the mallopt settings were made
   size_t huge_page_advised_bytes = 0;  // heap address space advised for huge pages
-  std::string note;                // why not, or what was done (for --verbose)
+  std::string note;                    // what was done, or why nothing was
 };
 
+// `reserve_bytes` is capped at 1 GiB (a larger heap grows as before).
 HeapPolicy UseHugePageHeap(size_t reserve_bytes = size_t{1} << 30);
 
 }  // namespace lensqc

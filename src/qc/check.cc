@@ -215,6 +215,8 @@ class BackgroundRenderer {
         m.context->ReleaseCurrent();
       } catch (...) {
         m.error = std::current_exception();
+        m.renderer.reset();  // freed here, where their context is still current
+        m.context.reset();
       }
       m.log = hold.Take();
       return m;
