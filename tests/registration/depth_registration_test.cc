@@ -40,13 +40,20 @@ class DepthRegistration : public ::testing::Test {
 
 // The set-up the depth-stage variants were compared on: a freeform started 0.5 mm / 1 deg off; the depth stage alone must come within
 // the sag of its pixels and triangles of the ideal fit.
-TEST_F(DepthRegistration, FreeformFromHalfAMillimetreAndOneDegree) {
-  const auto design = testing::TestFreeform();
-  const Rigid3d measurement_from_design = Misplacement(15, 10);
-  const auto points = SampleMeasurement(design, measurement_from_design, 0.3, 51);
-  const Rigid3d truth = measurement_from_design.Inverse();
-  const Rigid3d start =
+// The freeform measured 15 deg / 10 mm misplaced with 0.3 um noise, and a start 0.5 mm / 1 deg
+// from the truth.
+struct FreeformCase {
+  decltype(testing::TestFreeform()) design = testing::TestFreeform();
+  Rigid3d measurement_from_design = Misplacement(15, 10);
+  std::vector<Vec3> points = SampleMeasurement(design, measurement_from_design, 0.3, 51);
+  Rigid3d truth = measurement_from_design.Inverse();
+  Rigid3d start =
       Rigid3d::FromAxisAngle(Vec3(0.3, 1, 0.2), M_PI / 180, Vec3(0.3, -0.3, 0.25)) * truth;
+};
+
+TEST_F(DepthRegistration, FreeformFromHalfAMillimetreAndOneDegree) {
+  const FreeformCase c;
+  const auto& [design, measurement_from_design, points, truth, start] = c;
   const DepthRegistrationResult r = RegisterByDepthBuffer(*renderer_, design, points, start, {});
   ASSERT_EQ(r.levels.size(), 3u);
   EXPECT_TRUE(r.converged) << r.termination;
@@ -65,12 +72,8 @@ TEST_F(DepthRegistration, FreeformFromHalfAMillimetreAndOneDegree) {
 // A cloud larger than max_points is thinned to every k-th point for the stage: the same
 // accuracy from a few thousand points as from all of them.
 TEST_F(DepthRegistration, AThinnedCloudRegistersAsWell) {
-  const auto design = testing::TestFreeform();
-  const Rigid3d measurement_from_design = Misplacement(15, 10);
-  const auto points = SampleMeasurement(design, measurement_from_design, 0.3, 51);
-  const Rigid3d truth = measurement_from_design.Inverse();
-  const Rigid3d start =
-      Rigid3d::FromAxisAngle(Vec3(0.3, 1, 0.2), M_PI / 180, Vec3(0.3, -0.3, 0.25)) * truth;
+  const FreeformCase c;
+  const auto& [design, measurement_from_design, points, truth, start] = c;
   DepthRegistrationOptions o;
   o.max_points = static_cast<int>(points.size() / 4);
   const DepthRegistrationResult thinned = RegisterByDepthBuffer(*renderer_, design, points, start, o);
