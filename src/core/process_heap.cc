@@ -15,6 +15,7 @@ namespace lensqc {
 HeapPolicy UseHugePageHeap(size_t reserve_bytes) {
   HeapPolicy policy;
 #if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  (void)reserve_bytes;
   policy.note = "heap left as it is: a sanitizer's allocator is in use";
   return policy;
 #else
