@@ -13,7 +13,7 @@ TEST(LogHold, KeepsThisThreadsLinesUntilReplayed) {
   const LogLevel before = GetLogLevel();
   SetLogLevel(LogLevel::kInfo);
   std::vector<LogHold::Line> kept;
-  testing::internal::CaptureStderr();
+  ::testing::internal::CaptureStderr();
   std::thread([&] {
     LogHold hold;
     LogInfo("first ", 1);
@@ -23,14 +23,14 @@ TEST(LogHold, KeepsThisThreadsLinesUntilReplayed) {
     kept = hold.Take();
     LogInfo("after the take, still held");
   }).join();
-  const std::string while_held = testing::internal::GetCapturedStderr();
+  const std::string while_held = ::testing::internal::GetCapturedStderr();
   EXPECT_EQ(while_held, "lensqc: info: another thread's line\n");
   ASSERT_EQ(kept.size(), 2u);
 
-  testing::internal::CaptureStderr();
+  ::testing::internal::CaptureStderr();
   LogHold::Replay(kept);
   LogInfo("not held");
-  EXPECT_EQ(testing::internal::GetCapturedStderr(),
+  EXPECT_EQ(::testing::internal::GetCapturedStderr(),
             "lensqc: info: first 1\nlensqc: warning: second\nlensqc: info: not held\n");
   SetLogLevel(before);
 }
@@ -38,7 +38,7 @@ TEST(LogHold, KeepsThisThreadsLinesUntilReplayed) {
 TEST(LogHold, NestedHoldsKeepLinesInTheInnermost) {
   const LogLevel before = GetLogLevel();
   SetLogLevel(LogLevel::kInfo);
-  testing::internal::CaptureStderr();
+  ::testing::internal::CaptureStderr();
   LogHold outer;
   LogInfo("outer");
   std::vector<LogHold::Line> inner_lines;
@@ -49,7 +49,7 @@ TEST(LogHold, NestedHoldsKeepLinesInTheInnermost) {
   }
   LogInfo("outer again");
   const std::vector<LogHold::Line> outer_lines = outer.Take();
-  EXPECT_EQ(testing::internal::GetCapturedStderr(), "");
+  EXPECT_EQ(::testing::internal::GetCapturedStderr(), "");
   ASSERT_EQ(inner_lines.size(), 1u);
   EXPECT_EQ(inner_lines[0].message, "inner");
   ASSERT_EQ(outer_lines.size(), 2u);
