@@ -33,10 +33,6 @@ struct ErrorState {
 
 void OnWarning(png_structp, png_const_charp) {}  // warnings (e.g. a bad ancillary chunk) are not fatal
 
-}  // namespace
-
-namespace {
-
 void AppendBigEndian32(std::string& out, uint32_t v) {
   for (int shift = 24; shift >= 0; shift -= 8) out += static_cast<char>((v >> shift) & 0xff);
 }
