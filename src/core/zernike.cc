@@ -55,21 +55,31 @@ double Factorial(int k) {
   return f;
 }
 
-// R_n^|m|(rho) by its explicit sum (exact coefficients up to order 20).
-double Radial(int n, int m, double rho) {
+// The terms of R_n^|m|(rho)'s explicit sum, in order: term(signed coefficient, power of rho)
+// (exact coefficients up to order 20).
+template <class Term>
+void ForEachRadialTerm(int n, int m, Term term) {
   m = std::abs(m);
-  double sum = 0.0;
   for (int s = 0; s <= (n - m) / 2; ++s) {
     const double c =
         Factorial(n - s) / (Factorial(s) * Factorial((n + m) / 2 - s) * Factorial((n - m) / 2 - s));
-    sum += (s % 2 ? -c : c) * std::pow(rho, n - 2 * s);
+    term(s % 2 ? -c : c, n - 2 * s);
   }
+}
+
+double Radial(int n, int m, double rho) {
+  double sum = 0.0;
+  ForEachRadialTerm(n, m, [&](double c, int k) { sum += c * std::pow(rho, k); });
   return sum;
 }
 
-// The design matrix's rows, term by term as ZernikeValue computes them (the same operations in
-// the same order, so the same bits), with what a row shares worked out once: each term's signed
-// coefficients and norm, and per point the powers of rho and the cosines and sines of m theta.
+// The normalisation of Z_n^m over the unit disk (ANSI Z80.28).
+double Norm(const ZernikeIndex& z) { return std::sqrt(2.0 * (z.n + 1) / (z.m == 0 ? 2.0 : 1.0)); }
+
+// The design matrix's rows, term by term as ZernikeValue computes them (the same radial terms and
+// norm, the same operations in the same order, so the same bits), with what a row shares worked
+// out once: each term's signed coefficients and norm, and per point the powers of rho and the
+// cosines and sines of m theta.
 class ZernikeRows {
  public:
   explicit ZernikeRows(int order) : order_(order) {
@@ -77,13 +87,8 @@ class ZernikeRows {
       const ZernikeIndex z = ZernikeNm(j);
       Term t;
       t.m = z.m;
-      t.norm = std::sqrt(2.0 * (z.n + 1) / (z.m == 0 ? 2.0 : 1.0));
-      const int am = std::abs(z.m);
-      for (int s = 0; s <= (z.n - am) / 2; ++s) {
-        const double c = Factorial(z.n - s) /
-                         (Factorial(s) * Factorial((z.n + am) / 2 - s) * Factorial((z.n - am) / 2 - s));
-        t.sum.push_back({s % 2 ? -c : c, z.n - 2 * s});
-      }
+      t.norm = Norm(z);
+      ForEachRadialTerm(z.n, z.m, [&t](double c, int k) { t.sum.push_back({c, k}); });
       terms_.push_back(std::move(t));
     }
   }
@@ -137,7 +142,7 @@ int ZernikeTermCount(int order) { return (order + 1) * (order + 2) / 2; }
 
 double ZernikeValue(int j, double rho, double theta_rad) {
   const ZernikeIndex z = ZernikeNm(j);
-  const double norm = std::sqrt(2.0 * (z.n + 1) / (z.m == 0 ? 2.0 : 1.0));
+  const double norm = Norm(z);
   const double radial = Radial(z.n, z.m, rho);
   if (z.m > 0) return norm * radial * std::cos(z.m * theta_rad);
   if (z.m < 0) return norm * radial * std::sin(-z.m * theta_rad);
