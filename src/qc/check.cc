@@ -184,15 +184,8 @@ void WarmUp(render::DepthRenderer& renderer) {
   Mesh square;
   square.vertices = {Vec3(-1, -1, 0), Vec3(1, -1, 0), Vec3(1, 1, 0.1), Vec3(-1, 1, 0.1)};
   square.triangles = {{0, 1, 2}, {0, 2, 3}};
-  const render::MeshHandle handle = renderer.Upload(square);
-  try {
-    renderer.Render(handle, Rigid3d(),
-                    render::OrthographicViewAlong(square.Bounds(), Vec3(0, 0, -1), 32, 0.5));
-  } catch (...) {
-    renderer.Release(handle);
-    throw;
-  }
-  renderer.Release(handle);
+  renderer.Render(square, Rigid3d(),
+                  render::OrthographicViewAlong(square.Bounds(), Vec3(0, 0, -1), 32, 0.5));
 }
 
 // A check's own EGL context and depth renderer, made on a second thread while the inputs are

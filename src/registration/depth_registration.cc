@@ -156,15 +156,7 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
     const render::View view =
         render::OrthographicViewAlong(bounds, Vec3(0, 0, -1), options.pixels[k], margin);
     report.pixel_mm = 2 * view.half_width_mm / view.width_px;
-    const render::MeshHandle handle = renderer.Upload(mesh);
-    render::DepthImage image;
-    try {
-      image = renderer.Render(handle, Rigid3d(), view);
-    } catch (...) {
-      renderer.Release(handle);
-      throw;
-    }
-    renderer.Release(handle);
+    const render::DepthImage image = renderer.Render(mesh, Rigid3d(), view);
     report.render_seconds = render_timer.Seconds();
 
     const LookupFunctional functional{

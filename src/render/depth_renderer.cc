@@ -707,6 +707,20 @@ DepthImage DepthRenderer::Render(MeshHandle mesh,
   return impl_->ReadBack(impl_->scratch_texture, view.width_px, view.height_px);
 }
 
+DepthImage DepthRenderer::Render(const Mesh& mesh, const Rigid3d& world_from_mesh,
+                                 const View& view) {
+  const MeshHandle handle = Upload(mesh);
+  DepthImage image;
+  try {
+    image = Render(handle, world_from_mesh, view);
+  } catch (...) {
+    Release(handle);
+    throw;
+  }
+  Release(handle);
+  return image;
+}
+
 DepthComparison DepthRenderer::Compare(MeshHandle fixed,
                                        const Rigid3d& world_from_fixed,
                                        MeshHandle moving,

@@ -111,6 +111,9 @@ class DepthRenderer {
   // InvalidInputError for an unknown handle or invalid view, RenderError for GL failures (a view
   // larger than the GL implementation's maximum framebuffer size, out of memory).
   DepthImage Render(MeshHandle mesh, const Rigid3d& world_from_mesh, const View& view);
+  // The same for a mesh rendered once: uploaded, rendered and released (also when rendering
+  // throws). Throws as Upload and Render do.
+  DepthImage Render(const Mesh& mesh, const Rigid3d& world_from_mesh, const View& view);
 
   // The registration functional for one view, evaluated on the GPU (see the file comment).
   // trim_depth_mm: pixels with |dz| > trim_depth_mm are outliers, counted in trimmed_count and

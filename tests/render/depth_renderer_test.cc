@@ -434,6 +434,29 @@ TEST_F(DepthRendererTest, FixedDepthIsCachedPerMeshPoseAndView) {
   EXPECT_THROW(DepthRenderer(context_, options), InvalidInputError);
 }
 
+// A mesh rendered once gives the image its handle gives, and leaves nothing uploaded, also when
+// the render throws.
+TEST_F(DepthRendererTest, RenderingAMeshOnceLeavesNothingUploaded) {
+  const Mesh cap = SphereCapMesh();
+  const View view = OrthographicViewAlong(cap.Bounds(), Vec3(0, 0, -1), 64, 1.0);
+  const MeshHandle handle = renderer_.Upload(cap);
+  const DepthImage by_handle = renderer_.Render(handle, Rigid3d(), view);
+  renderer_.Release(handle);
+  ASSERT_EQ(renderer_.NumMeshes(), 0u);
+  const DepthImage once = renderer_.Render(cap, Rigid3d(), view);
+  EXPECT_EQ(renderer_.NumMeshes(), 0u);
+  ASSERT_EQ(once.depth_mm.size(), by_handle.depth_mm.size());
+  for (size_t i = 0; i < once.depth_mm.size(); ++i)
+    ASSERT_TRUE(once.depth_mm[i] == by_handle.depth_mm[i] ||
+                (std::isnan(once.depth_mm[i]) && std::isnan(by_handle.depth_mm[i])))
+        << "pixel " << i;
+  View huge;
+  huge.width_px = 1 << 20;
+  huge.height_px = 4;
+  EXPECT_THROW(renderer_.Render(cap, Rigid3d(), huge), RenderError);
+  EXPECT_EQ(renderer_.NumMeshes(), 0u);
+}
+
 TEST_F(DepthRendererTest, ErrorsAreTypedAndSayWhat) {
   const MeshHandle cap = renderer_.Upload(SphereCapMesh());
   // Unknown handle and invalid input.
