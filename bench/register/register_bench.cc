@@ -3,7 +3,7 @@
 // reporting rotation error, centroid displacement, evaluations and time. Figures only, no
 // assertions. Usage:
 //   register_bench [DATA_DIR] [--angle-deg A] [--shift-mm S] [--auto] [--pair N]
-//                  [--levels T,T,..] [--pixels P,P,..] [--trims S,S,..] [--views N] [--verbose]
+//                  [--trims S,S,..] [--samples N,N,..] [--pixels P] [--views N] [--verbose]
 // DATA_DIR defaults to ../shared/data. Compare with bench/register/icp_open3d.py.
 #include <cmath>
 #include <cstdio>
@@ -14,9 +14,9 @@
 #include <vector>
 
 #include "core/log.h"
+#include "core/process_heap.h"
 #include "core/timer.h"
 #include "metrology/range_grid_ply.h"
-#include "metrology/simplify.h"
 #include "register_pairs.h"
 #include "registration/scan_registration.h"
 #include "render/depth_renderer.h"
@@ -25,14 +25,13 @@
 using namespace lensqc;
 
 int main(int argc, char** argv) {
+  lensqc::UseHugePageHeap();  // as lensqc's main() does: the renders' memory stays mapped
   std::filesystem::path data = "../shared/data";
   double angle_deg = 5, shift_mm = 5;
   bool automatic = false;
   int only = -1;
-  std::vector<size_t> levels = testing::BenchLevels();
-  std::vector<int> pixels = testing::BenchPixels();
-  std::vector<double> trims = testing::BenchTrims();
-  int max_views = 4;
+  registration::ScanRegistrationOptions o;  // the defaults are the bench's configuration
+  std::vector<double> trims, samples;
   auto list = [](const char* text) {
     std::vector<double> v;
     for (const char* p = text; *p;) {
@@ -53,20 +52,26 @@ int main(int argc, char** argv) {
       automatic = true;
     else if (a == "--pair" && i + 1 < argc)
       only = std::atoi(argv[++i]);
-    else if (a == "--levels" && i + 1 < argc) {
-      levels.clear();
-      for (double v : list(argv[++i])) levels.push_back(size_t(v));
-    } else if (a == "--pixels" && i + 1 < argc) {
-      pixels.clear();
-      for (double v : list(argv[++i])) pixels.push_back(int(v));
-    } else if (a == "--trims" && i + 1 < argc)
+    else if (a == "--pixels" && i + 1 < argc)
+      o.pixels = std::atoi(argv[++i]);
+    else if (a == "--trims" && i + 1 < argc)
       trims = list(argv[++i]);
+    else if (a == "--samples" && i + 1 < argc)
+      samples = list(argv[++i]);
     else if (a == "--views" && i + 1 < argc)
-      max_views = std::atoi(argv[++i]);
+      o.max_views = std::atoi(argv[++i]);
     else if (a == "--verbose")
       SetLogLevel(LogLevel::kDebug);
     else
       data = a;
+  }
+  if (!trims.empty() || !samples.empty()) {
+    if (trims.size() != samples.size()) {
+      std::fprintf(stderr, "register_bench: --trims and --samples need as many values\n");
+      return 2;
+    }
+    o.levels.clear();
+    for (size_t k = 0; k < trims.size(); ++k) o.levels.push_back({trims[k], int(samples[k])});
   }
   render::EglContext context;
   render::DepthRenderer renderer(context);
@@ -78,33 +83,28 @@ int main(int argc, char** argv) {
     if (only >= 0 && int(i) != only) continue;
     const testing::ScanPair& p = pairs[i];
     const Timer load;
-    testing::LoadedPair lp = testing::LoadPair(data, p, levels);
+    testing::LoadedPair lp = testing::LoadPair(data, p);
     const double load_s = load.Seconds();
     const Rigid3d start =
         automatic ? lp.truth
                   : testing::Perturb(lp.truth, lp.moving_centroid, angle_deg, shift_mm * 1e-3);
     const Timer t;
-    registration::ScanRegistrationOptions o;
-    o.pixels = pixels;
-    o.trim_spacings = trims;
-    o.max_views = max_views;
     int guess_evals = 0;
     Rigid3d init = start;
     if (automatic) {
       const registration::ScanInitialGuessResult g =
-          registration::GuessScanPose(renderer, lp.fixed, lp.moving_levels, o);
+          registration::GuessScanPose(renderer, lp.fixed, lp.moving, o);
       init = g.fixed_from_moving;
       guess_evals = g.evaluations;
     }
     const registration::ScanRegistrationResult r =
-        registration::RegisterScans(renderer, lp.fixed, lp.moving_levels, init, o);
+        registration::RegisterScans(renderer, lp.fixed, lp.moving, init, o);
     const double s = t.Seconds();
     const testing::PoseError e =
         testing::ErrorOf(r.fixed_from_moving, lp.truth, lp.moving_centroid);
-    std::printf("%-22s %8.3f %8.3f %8.2f %6d %7.3f %7.4f %6s  (load+decimate %.1f s)\n",
-                p.label.c_str(), e.rotation_deg, e.displacement * 1e3, s,
-                r.evaluations + guess_evals, r.overlap_fraction, r.residual_rms * 1e3,
-                r.converged ? "yes" : "no", load_s);
+    std::printf("%-22s %8.3f %8.3f %8.2f %6d %7.3f %7.4f %6s  (load %.1f s)\n", p.label.c_str(),
+                e.rotation_deg, e.displacement * 1e3, s, r.evaluations + guess_evals,
+                r.overlap_fraction, r.residual_rms * 1e3, r.converged ? "yes" : "no", load_s);
     std::fflush(stdout);
   }
   return 0;

@@ -1,8 +1,8 @@
 // lensqc register: registration of two surfaces or range scans by the depth buffer (the seed
 // paper's first application). Reads meshes (PLY, OBJ, STL, OFF), Stanford range-grid PLY files
-// (triangulated from the grid) or point clouds (triangulated over their best-fit plane), decimates
-// the moving surface into levels of detail, and writes the pose and its figures as JSON. The work
-// is qc::RegisterScanFiles; this file only parses the options.
+// (triangulated from the grid) or point clouds (triangulated over their best-fit plane), and
+// writes the pose and its figures as JSON. The work is qc::RegisterScanFiles; this file only
+// parses the options.
 //
 // --views FILE: JSON, either a list or {"views": [...]}, each view in FIXED's frame and length
 // unit:
@@ -26,9 +26,10 @@ namespace lensqc::cli {
 int RunRegister(const std::vector<std::string>& argv) {
   Args args(
       "register",
-      "Registers MOVING to FIXED by the depth buffer (Labsik, Sturm, Greiner): both surfaces\n"
-      "rendered in automatic views over their overlap, only pixels covered by both counted,\n"
-      "large depth differences trimmed, levels of detail of MOVING coarse to fine.\n"
+      "Registers MOVING to FIXED by the depth buffer (Labsik, Sturm, Greiner): FIXED rendered\n"
+      "once in automatic views over their overlap, MOVING's visible triangle centroids looked up\n"
+      "in those depth images, large depth differences trimmed; coarse levels searched by BOBYQA,\n"
+      "the finest refined by Gauss-Newton.\n"
       "Inputs: meshes (PLY, OBJ, STL, OFF), Stanford range-grid PLY, or point clouds.\n"
       "Lengths in RESULT.json are in the input files' unit.");
   args.Positional("fixed", "the fixed surface")
@@ -37,10 +38,9 @@ int RunRegister(const std::vector<std::string>& argv) {
       .Option("views", "auto|FILE", "views: automatic, or a JSON list (see the docs)", "auto")
       .Option("out", "RESULT.json", "result file")
       .Option("aligned", "OUT.ply", "write MOVING transformed into FIXED's frame")
-      .Option("levels", "T,T,..", "triangles of MOVING's levels of detail, coarse to fine; 0: full",
-              "3000,10000,30000,0")
-      .Option("pixels", "P,P,..", "viewport per level (longer side)", "96,160,256,512")
-      .Option("trim", "S,S,..", "trim depth per level in sampling steps", "12,6,4,2")
+      .Option("trim", "S,S,..", "trim depth per level, coarse to fine, in sampling steps", "8,2")
+      .Option("samples", "N,N,..", "samples of MOVING looked up per level at most", "10000,40000")
+      .Option("pixels", "P", "depth images' longer side", "512")
       .Option("max-views", "N", "automatic views at most", "4")
       .Option("edge-factor", "F", "range grids: longest triangle edge in grid steps", "4")
       .Option("min-overlap", "F",
@@ -61,15 +61,15 @@ int RunRegister(const std::vector<std::string>& argv) {
   o.min_overlap_fraction = args.GetDouble("min-overlap");
   o.max_residual_spacings = args.GetDouble("max-residual-spacings");
   registration::ScanRegistrationOptions& reg = o.registration;
-  reg.pixels.clear();
-  for (double p : ParseNumberList("--pixels", args.Get("pixels"))) reg.pixels.push_back(int(p));
-  reg.trim_spacings = ParseNumberList("--trim", args.Get("trim"), reg.pixels.size());
+  reg.pixels = args.GetInt("pixels");
   reg.max_views = args.GetInt("max-views");
-  o.level_triangles.clear();
-  for (double t : ParseNumberList("--levels", args.Get("levels"), reg.pixels.size())) {
-    if (t < 0 || t != std::floor(t))
-      throw UsageError("option --levels: counts must be whole numbers >= 0");
-    o.level_triangles.push_back(size_t(t));
+  const std::vector<double> trims = ParseNumberList("trim", args.Get("trim"));
+  const std::vector<double> samples = ParseNumberList("samples", args.Get("samples"), trims.size());
+  reg.levels.clear();
+  for (size_t k = 0; k < trims.size(); ++k) {
+    if (samples[k] < 100 || samples[k] > 1e9 || samples[k] != std::floor(samples[k]))
+      throw UsageError("option --samples: counts must be whole numbers from 100");
+    reg.levels.push_back({trims[k], int(samples[k])});
   }
   o.views_description = args.Get("views");
   if (o.views_description != "auto") reg.views = ReadViews(o.views_description);

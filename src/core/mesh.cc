@@ -18,17 +18,21 @@ double Mesh::Area() const {
   return area;
 }
 
-void Mesh::ComputeVertexNormals() {
-  normals.assign(vertices.size(), Vec3::Zero());
-  for (const auto& t : triangles) {
-    const Vec3 n = (vertices[t[1]] - vertices[t[0]]).cross(vertices[t[2]] - vertices[t[0]]);
+std::vector<Vec3> VertexNormals(const Mesh& mesh) {
+  std::vector<Vec3> normals(mesh.vertices.size(), Vec3::Zero());
+  for (const auto& t : mesh.triangles) {
+    const Vec3 n = (mesh.vertices[t[1]] - mesh.vertices[t[0]])
+                       .cross(mesh.vertices[t[2]] - mesh.vertices[t[0]]);
     for (uint32_t i : t) normals[i] += n;  // |n| = 2 * area: area weighting
   }
   for (Vec3& n : normals) {
     const double len = n.norm();
     n = len > 0 ? Vec3(n / len) : Vec3(0, 0, 1);
   }
+  return normals;
 }
+
+void Mesh::ComputeVertexNormals() { normals = VertexNormals(*this); }
 
 void Mesh::Transform(const Rigid3d& b_from_a) {
   for (Vec3& v : vertices) v = b_from_a * v;

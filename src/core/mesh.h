@@ -24,7 +24,7 @@ struct Mesh {
   Aabb Bounds() const;
   double Area() const;
 
-  // Area-weighted vertex normals from the triangles' winding.
+  // Area-weighted vertex normals from the triangles' winding (VertexNormals of this mesh).
   void ComputeVertexNormals();
   // Applies b_from_a to vertices and normals (the mesh moves from frame a into frame b).
   void Transform(const Rigid3d& b_from_a);
@@ -33,5 +33,9 @@ struct Mesh {
   // or attribute arrays whose size differs from the vertex count.
   void Validate(const std::string& what = "mesh") const;
 };
+
+// Area-weighted unit normals of a mesh's vertices from its triangles' winding; (0, 0, 1) at a
+// vertex no triangle with an area uses.
+std::vector<Vec3> VertexNormals(const Mesh& mesh);
 
 }  // namespace lensqc

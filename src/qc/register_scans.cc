@@ -5,7 +5,6 @@
 #include "core/text.h"
 #include "core/timer.h"
 #include "metrology/mesh_io.h"
-#include "metrology/simplify.h"
 #include "metrology/triangulate.h"
 #include "qc/json_io.h"
 #include "render/depth_renderer.h"
@@ -37,16 +36,6 @@ Mesh ReadSurface(const std::filesystem::path& path, const metrology::RangeGridOp
   return m;
 }
 
-std::vector<Mesh> LevelsOfDetail(const Mesh& moving, const std::vector<size_t>& triangles) {
-  std::vector<Mesh> levels;
-  for (size_t t : triangles) {
-    metrology::SimplifyOptions so;
-    so.target_triangles = t == 0 ? moving.NumTriangles() : t;
-    levels.push_back(metrology::Simplify(moving, so));
-  }
-  return levels;
-}
-
 nlohmann::json ViewJson(const registration::ScanViewSpec& v) {
   return {{"direction", {v.direction.x(), v.direction.y(), v.direction.z()}},
           {"center", {v.center.x(), v.center.y(), v.center.z()}},
@@ -54,17 +43,12 @@ nlohmann::json ViewJson(const registration::ScanViewSpec& v) {
 }
 
 nlohmann::json LevelJson(const registration::ScanLevelReport& l) {
-  nlohmann::json views = nlohmann::json::array();
-  for (const registration::ScanViewSpec& v : l.views) views.push_back(ViewJson(v));
-  return {{"triangles", l.triangles},
-          {"pixels", l.pixels},
-          {"pixel_size", l.pixel_size},
-          {"trim_depth", l.trim_depth},
-          {"views", views},
+  return {{"trim_depth", l.trim_depth},
+          {"samples", l.samples},
           {"evaluations", l.evaluations},
           {"cost", l.cost},
           {"residual_rms", l.residual_rms},
-          {"overlap_pixels", l.overlap_pixels},
+          {"overlap_samples", l.overlap_samples},
           {"trimmed_fraction", l.trimmed_fraction},
           {"termination", l.termination},
           {"converged", l.converged},
@@ -76,9 +60,6 @@ nlohmann::json LevelJson(const registration::ScanLevelReport& l) {
 
 void RegisterScansOptions::Validate() const {
   registration.Validate();
-  if (level_triangles.size() != registration.pixels.size())
-    throw InvalidInputError(Str("levels: ", level_triangles.size(), " levels of detail for ",
-                                registration.pixels.size(), " viewports"));
   grid.Validate();
   if (!(min_overlap_fraction > 0 && min_overlap_fraction <= 1))
     throw InvalidInputError(Str("--min-overlap must be in (0, 1], got ", min_overlap_fraction));
@@ -105,7 +86,6 @@ RegisterScansResult RegisterScanFiles(const RegisterScansOptions& options) {
   RegisterScansResult r;
   r.fixed = ReadSurface(options.fixed_path, options.grid);
   r.moving = ReadSurface(options.moving_path, options.grid);
-  r.levels = LevelsOfDetail(r.moving, options.level_triangles);
 
   render::EglContext context;
   render::DepthRenderer renderer(context);
@@ -114,15 +94,15 @@ RegisterScansResult RegisterScanFiles(const RegisterScansOptions& options) {
   if (options.automatic_initial_guess) {
     LogInfo("automatic initial guess: scoring rotations of the principal axes, then refining the ",
             "best few on the coarse levels ...");
-    r.guess = registration::GuessScanPose(renderer, r.fixed, r.levels, options.registration);
+    r.guess = registration::GuessScanPose(renderer, r.fixed, r.moving, options.registration);
     initial = r.guess->fixed_from_moving;
     LogInfo("automatic initial guess: ", r.guess->candidates_scored, " candidates scored, ",
             r.guess->candidates_refined, " refined, overlap ", r.guess->best_score, ", ",
             r.guess->seconds, " s");
   }
-  LogInfo("registering on ", r.levels.size(), " levels of detail ...");
+  LogInfo("registering on ", options.registration.levels.size(), " levels ...");
   r.registration =
-      registration::RegisterScans(renderer, r.fixed, r.levels, initial, options.registration);
+      registration::RegisterScans(renderer, r.fixed, r.moving, initial, options.registration);
   r.implausible_reason = ImplausibleReason(r.registration, options);
   r.plausible = r.implausible_reason.empty();
   r.seconds = total.Seconds();
@@ -135,6 +115,8 @@ nlohmann::json RegisterScansJson(const RegisterScansResult& result,
   const int guess_evaluations = result.guess ? result.guess->evaluations : 0;
   nlohmann::json level_json = nlohmann::json::array();
   for (const registration::ScanLevelReport& l : r.levels) level_json.push_back(LevelJson(l));
+  nlohmann::json views = nlohmann::json::array();
+  for (const registration::ScanViewSpec& v : r.views) views.push_back(ViewJson(v));
   nlohmann::json j;
   j["registration"] = {{"fixed_from_moving", RigidJson(r.fixed_from_moving)},
                        {"converged", r.converged},
@@ -148,6 +130,8 @@ nlohmann::json RegisterScansJson(const RegisterScansResult& result,
                        {"residual_rms", r.residual_rms},
                        {"trimmed_fraction", r.trimmed_fraction},
                        {"spacing", r.spacing},
+                       {"views", views},
+                       {"pixel_size", r.pixel_size},
                        {"levels", level_json}};
   if (result.guess)
     j["initial_guess"] = {{"fixed_from_moving", RigidJson(result.guess->fixed_from_moving)},
@@ -156,15 +140,18 @@ nlohmann::json RegisterScansJson(const RegisterScansResult& result,
                           {"overlap_fraction", result.guess->best_score},
                           {"evaluations", result.guess->evaluations},
                           {"seconds", result.guess->seconds}};
-  nlohmann::json level_counts = nlohmann::json::array();
-  for (const Mesh& m : result.levels) level_counts.push_back(m.NumTriangles());
+  nlohmann::json trims = nlohmann::json::array(), samples = nlohmann::json::array();
+  for (const registration::ScanLevel& l : options.registration.levels) {
+    trims.push_back(l.trim_spacings);
+    samples.push_back(l.max_samples);
+  }
   j["options"] = {{"fixed", options.fixed_path.string()},
                   {"moving", options.moving_path.string()},
                   {"init", options.init_description},
                   {"views", options.views_description},
-                  {"level_triangles", level_counts},
                   {"pixels", options.registration.pixels},
-                  {"trim_spacings", options.registration.trim_spacings},
+                  {"trim_spacings", trims},
+                  {"max_samples", samples},
                   {"max_views", options.registration.max_views},
                   {"edge_factor", options.grid.max_edge_factor},
                   {"min_overlap", options.min_overlap_fraction},

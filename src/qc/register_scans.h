@@ -1,7 +1,6 @@
 // The pipeline behind `lensqc register`: reads two surfaces (meshes, Stanford range-grid PLY or
-// point clouds), decimates the moving one into levels of detail, opens a GL context, optionally
-// guesses the start pose, registers by the depth buffer, and writes the result JSON and the
-// aligned mesh.
+// point clouds), opens a GL context, optionally guesses the start pose, registers by the depth
+// buffer, and writes the result JSON and the aligned mesh.
 #pragma once
 
 #include <filesystem>
@@ -21,10 +20,7 @@ struct RegisterScansOptions {
   std::filesystem::path fixed_path;   // the fixed surface
   std::filesystem::path moving_path;  // the moving surface
   metrology::RangeGridOptions grid;   // how range-grid PLY files are triangulated
-  // Triangles of the moving surface's levels of detail, coarse to fine, one per entry of
-  // registration.pixels; 0: the full mesh.
-  std::vector<size_t> level_triangles = {3000, 10000, 30000, 0};
-  registration::ScanRegistrationOptions registration;  // viewports, trims, views
+  registration::ScanRegistrationOptions registration;  // levels, viewport, views
   bool automatic_initial_guess = false;  // search the start pose (GuessScanPose)
   Rigid3d initial_fixed_from_moving;     // the start pose when not searched (identity by default)
   std::string init_description = "identity";  // how the start pose was given, for the JSON
@@ -41,8 +37,7 @@ struct RegisterScansOptions {
 };
 
 struct RegisterScansResult {
-  Mesh fixed, moving;        // as read (range grids and point clouds triangulated)
-  std::vector<Mesh> levels;  // the moving surface's levels of detail
+  Mesh fixed, moving;  // as read (range grids and point clouds triangulated)
   std::optional<registration::ScanInitialGuessResult> guess;  // when searched
   registration::ScanRegistrationResult registration;
   std::string gl_renderer;  // the OpenGL renderer that drew the depth images

@@ -31,25 +31,13 @@ struct LookupFunctional {
 
   Value Evaluate(const Rigid3d& design_from_measurement) const {
     squares.clear();
-    // One matrix per evaluation: view_from_measurement. For the orthographic views this stage
-    // uses, pixel coordinates are affine in the view frame (View::Project's formula, inlined: it
-    // is most of the evaluation's cost).
-    const Mat34 m = (view->view_from_world * design_from_measurement).ToMatrix3x4();
-    const bool ortho = view->projection == render::Projection::kOrthographic;
-    const double sx = 0.5 * view->width_px / view->half_width_mm;
-    const double sy = 0.5 * view->height_px / view->half_height_mm;
-    const double ox = 0.5 * view->width_px - 0.5, oy = 0.5 * view->height_px - 0.5;
+    // The stage's views are orthographic (OrthographicViewAlong).
+    const render::OrthographicMap to_pixels(*view, design_from_measurement);
     for (const Vec3& p : *points) {
-      const Vec3 x = m.leftCols<3>() * p + m.col(3);
-      Vec2 px;
-      if (ortho) {
-        px = Vec2(x.x() * sx + ox, x.y() * sy + oy);
-      } else {
-        px = view->Project(view->view_from_world.Inverse() * x);
-      }
-      const std::optional<double> fixed = image->SampleBilinear(px.x(), px.y());
+      const Vec3 q = to_pixels(p);  // (px, py, eye depth)
+      const std::optional<double> fixed = image->SampleBilinear(q.x(), q.y());
       if (!fixed) continue;
-      const double dz = -x.z() - *fixed;  // eye depth is -z in the view frame
+      const double dz = q.z() - *fixed;
       squares.push_back(dz * dz);
     }
     Value v;

@@ -5,10 +5,12 @@
 #include <cmath>
 #include <cstdint>
 #include <memory>
-#include <unordered_map>
+#include <optional>
+#include <utility>
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/parallel.h"
 #include "core/statistics.h"
 #include "core/timer.h"
 #include "registration/pose_params.h"
@@ -20,12 +22,35 @@ namespace {
 
 constexpr double kDeg = M_PI / 180.0;
 
-// Points bucketed in cubic cells of side `cell`: "is there a point within r <= cell" looks at the
-// 27 cells around the query only.
+// Points bucketed in cubic cells of side `cell`: sorted by cell, with an open-addressing table from
+// a cell to its run of points. "Is there a point within r <= cell" looks at the 27 cells around
+// the query only.
 class VoxelHash {
  public:
-  VoxelHash(const std::vector<Vec3>& points, double cell) : points_(points), cell_(cell) {
-    for (uint32_t i = 0; i < points.size(); ++i) cells_[Key(Cell(points[i]))].push_back(i);
+  VoxelHash(const std::vector<Vec3>& points, double cell) : cell_(cell) {
+    std::vector<std::pair<uint64_t, uint32_t>> keyed(points.size());
+    for (uint32_t i = 0; i < points.size(); ++i) keyed[i] = {Key(Cell(points[i])), i};
+    std::sort(keyed.begin(), keyed.end());
+    size_t cells = 0;
+    for (size_t i = 0; i < keyed.size(); ++i)
+      if (i == 0 || keyed[i].first != keyed[i - 1].first) ++cells;
+    size_t capacity = 16;
+    while (capacity < 2 * cells) capacity *= 2;
+    table_.assign(capacity, Run{kEmpty, 0, 0});
+    mask_ = capacity - 1;
+    sorted_.resize(keyed.size());
+    index_.resize(keyed.size());
+    size_t slot = 0;
+    for (size_t i = 0; i < keyed.size(); ++i) {
+      sorted_[i] = points[keyed[i].second];
+      index_[i] = keyed[i].second;
+      if (i == 0 || keyed[i].first != keyed[i - 1].first) {
+        slot = Hash(keyed[i].first) & mask_;
+        while (table_[slot].key != kEmpty) slot = (slot + 1) & mask_;
+        table_[slot] = Run{keyed[i].first, uint32_t(i), uint32_t(i)};
+      }
+      table_[slot].end = uint32_t(i + 1);
+    }
   }
   // Index of the nearest point within `r` (<= cell), or -1.
   int64_t Nearest(const Vec3& q, double r) const {
@@ -35,28 +60,67 @@ class VoxelHash {
     for (int dx = -1; dx <= 1; ++dx)
       for (int dy = -1; dy <= 1; ++dy)
         for (int dz = -1; dz <= 1; ++dz) {
-          const auto it = cells_.find(Key(c + Eigen::Vector3i(dx, dy, dz)));
-          if (it == cells_.end()) continue;
-          for (uint32_t i : it->second) {
-            const double d2 = (points_[i] - q).squaredNorm();
-            if (d2 <= best) best = d2, found = i;
+          const Run* run = Find(Key(c + Eigen::Vector3i(dx, dy, dz)));
+          if (run == nullptr) continue;
+          for (uint32_t i = run->begin; i < run->end; ++i) {
+            const double d2 = (sorted_[i] - q).squaredNorm();
+            if (d2 <= best) best = d2, found = index_[i];
           }
         }
     return found;
   }
+  // Whether some point lies within `r` (<= cell) of q: the query's own cell first, and done at
+  // the first one found.
+  bool AnyWithin(const Vec3& q, double r) const {
+    const Eigen::Vector3i c = Cell(q);
+    const double r2 = r * r;
+    static constexpr int kOrder[3] = {0, -1, 1};
+    for (int dx : kOrder)
+      for (int dy : kOrder)
+        for (int dz : kOrder) {
+          const Run* run = Find(Key(c + Eigen::Vector3i(dx, dy, dz)));
+          if (run == nullptr) continue;
+          for (uint32_t i = run->begin; i < run->end; ++i)
+            if ((sorted_[i] - q).squaredNorm() <= r2) return true;
+        }
+    return false;
+  }
 
  private:
+  struct Run {
+    uint64_t key;
+    uint32_t begin, end;  // of the cell's points in sorted_
+  };
+  static constexpr uint64_t kEmpty = ~uint64_t(0);  // Key() uses 63 bits: never a cell's key
+
   Eigen::Vector3i Cell(const Vec3& p) const {
     return Eigen::Vector3i(int(std::floor(p.x() / cell_)), int(std::floor(p.y() / cell_)),
                            int(std::floor(p.z() / cell_)));
   }
-  static int64_t Key(const Eigen::Vector3i& c) {
-    return (int64_t(c.x() & 0x1FFFFF) << 42) | (int64_t(c.y() & 0x1FFFFF) << 21) |
-           int64_t(c.z() & 0x1FFFFF);
+  static uint64_t Key(const Eigen::Vector3i& c) {
+    return (uint64_t(c.x() & 0x1FFFFF) << 42) | (uint64_t(c.y() & 0x1FFFFF) << 21) |
+           uint64_t(c.z() & 0x1FFFFF);
   }
-  const std::vector<Vec3>& points_;
+  static size_t Hash(uint64_t k) {  // a 64-bit finaliser (MurmurHash3's fmix64)
+    k ^= k >> 33;
+    k *= 0xff51afd7ed558ccdULL;
+    k ^= k >> 33;
+    k *= 0xc4ceb9fe1a85ec53ULL;
+    k ^= k >> 33;
+    return size_t(k);
+  }
+  const Run* Find(uint64_t key) const {
+    for (size_t slot = Hash(key) & mask_;; slot = (slot + 1) & mask_) {
+      if (table_[slot].key == key) return &table_[slot];
+      if (table_[slot].key == kEmpty) return nullptr;
+    }
+  }
+
   double cell_;
-  std::unordered_map<int64_t, std::vector<uint32_t>> cells_;
+  std::vector<Vec3> sorted_;     // the points, sorted by cell
+  std::vector<uint32_t> index_;  // their indices in the input
+  std::vector<Run> table_;       // open addressing, at most half full
+  size_t mask_ = 0;
 };
 
 // At most `n` points of `v`, evenly strided.
@@ -67,14 +131,6 @@ std::vector<uint32_t> Stride(size_t size, size_t n) {
   return idx;
 }
 
-std::vector<Vec3> VertexNormals(const Mesh& m) {
-  Mesh copy;
-  copy.vertices = m.vertices;
-  copy.triangles = m.triangles;
-  copy.ComputeVertexNormals();
-  return copy.normals;
-}
-
 // The overlap of the two surfaces in the world frame: vertices of each within `distance` of the
 // other, with their normals (fixed's normals as the fixed scan oriented them).
 struct Overlap {
@@ -83,25 +139,65 @@ struct Overlap {
   Vec3 centroid = Vec3::Zero();
 };
 
-Overlap FindOverlap(const std::vector<Vec3>& fixed_world,
+// Per query point (transformed by `pose`), whether `hash` holds a point within `distance`.
+std::vector<uint8_t> HasNeighbour(const VoxelHash& hash,
+                                  const std::vector<Vec3>& queries,
+                                  const Rigid3d& pose,
+                                  double distance) {
+  std::vector<uint8_t> near(queries.size(), 0);
+  ParallelFor(queries.size(), [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) near[i] = hash.AnyWithin(pose * queries[i], distance);
+  });
+  return near;
+}
+
+// The overlap: fixed vertices near a moving one and moving vertices near a fixed one (at most
+// 20 000 of each, strided), in the frame of the inputs. `fixed_hash` holds `fixed` with cells of
+// `distance`.
+Overlap FindOverlap(const std::vector<Vec3>& fixed,
+                    const VoxelHash& fixed_hash,
                     const std::vector<Vec3>& fixed_normals,
-                    const std::vector<Vec3>& moving_world,
+                    const std::vector<Vec3>& moving,
                     double distance) {
-  Overlap o;
   constexpr size_t kMaxPoints = 20000;
-  const VoxelHash moving_hash(moving_world, distance);
-  for (uint32_t i : Stride(fixed_world.size(), kMaxPoints))
-    if (moving_hash.Nearest(fixed_world[i], distance) >= 0) {
-      o.points.push_back(fixed_world[i]);
-      if (i < fixed_normals.size() && fixed_normals[i].allFinite() && fixed_normals[i].norm() > 0.5)
-        o.normals.push_back(fixed_normals[i]);
-    }
-  const VoxelHash fixed_hash(fixed_world, distance);
-  for (uint32_t i : Stride(moving_world.size(), kMaxPoints))
-    if (fixed_hash.Nearest(moving_world[i], distance) >= 0) o.points.push_back(moving_world[i]);
+  auto strided = [&](const std::vector<Vec3>& points, std::vector<uint32_t>& index) {
+    index = Stride(points.size(), kMaxPoints);
+    std::vector<Vec3> out;
+    out.reserve(index.size());
+    for (uint32_t i : index) out.push_back(points[i]);
+    return out;
+  };
+  std::vector<uint32_t> fixed_index, moving_index;
+  const std::vector<Vec3> fixed_queries = strided(fixed, fixed_index);
+  const std::vector<Vec3> moving_queries = strided(moving, moving_index);
+  const std::vector<uint8_t> fixed_near =
+      HasNeighbour(VoxelHash(moving, distance), fixed_queries, Rigid3d(), distance);
+  const std::vector<uint8_t> moving_near =
+      HasNeighbour(fixed_hash, moving_queries, Rigid3d(), distance);
+  Overlap o;
+  for (size_t k = 0; k < fixed_index.size(); ++k) {
+    if (!fixed_near[k]) continue;
+    const uint32_t i = fixed_index[k];
+    o.points.push_back(fixed[i]);
+    if (i < fixed_normals.size() && fixed_normals[i].allFinite() && fixed_normals[i].norm() > 0.5)
+      o.normals.push_back(fixed_normals[i]);
+  }
+  for (size_t k = 0; k < moving_index.size(); ++k)
+    if (moving_near[k]) o.points.push_back(moving[moving_index[k]]);
   for (const Vec3& p : o.points) o.centroid += p;
   if (!o.points.empty()) o.centroid /= double(o.points.size());
   return o;
+}
+
+// Share of `moving` within `distance` of a point of `fixed_hash` (cells of `distance`).
+double OverlapFractionIn(const VoxelHash& fixed_hash,
+                         const Mesh& moving,
+                         const Rigid3d& fixed_from_moving,
+                         double distance) {
+  if (moving.vertices.empty()) return 0.0;
+  const std::vector<uint8_t> near =
+      HasNeighbour(fixed_hash, moving.vertices, fixed_from_moving, distance);
+  return double(std::count(near.begin(), near.end(), uint8_t{1})) / double(near.size());
 }
 
 // Automatic views (world frame) along the principal directions of the overlap's normals.
@@ -196,13 +292,17 @@ void ScanRegistrationOptions::Validate() const {
   auto fail = [](const std::string& field, const std::string& why) {
     throw InvalidInputError("ScanRegistrationOptions." + field + ": " + why);
   };
-  if (pixels.empty()) fail("pixels", "at least one level");
-  for (int p : pixels)
-    if (p < 16 || p > 8192) fail("pixels", Str(p, " (must be 16..8192)"));
-  if (trim_spacings.size() != pixels.size())
-    fail("trim_spacings", Str(trim_spacings.size(), " values for ", pixels.size(), " levels"));
-  for (double t : trim_spacings)
-    if (!(t > 0)) fail("trim_spacings", Str(t, " (must be > 0; infinity keeps all)"));
+  if (pixels < 16 || pixels > 8192) fail("pixels", Str(pixels, " (must be 16..8192)"));
+  if (levels.empty()) fail("levels", "at least one level");
+  for (const ScanLevel& l : levels) {
+    if (!(l.trim_spacings > 0))
+      fail("levels", Str("trim ", l.trim_spacings, " (must be > 0; infinity keeps all)"));
+    if (l.max_samples < 100) fail("levels", Str(l.max_samples, " samples (must be >= 100)"));
+  }
+  if (gauss_newton_iterations < 1)
+    fail("gauss_newton_iterations", Str(gauss_newton_iterations, " (must be >= 1)"));
+  if (!(max_tilt_deg > 0 && max_tilt_deg < 90))
+    fail("max_tilt_deg", Str(max_tilt_deg, " (must be in (0, 90))"));
   for (const ScanViewSpec& v : views)
     if (!v.direction.allFinite() || v.direction.norm() == 0 || !v.center.allFinite() ||
         !(v.half_width >= 0) || !std::isfinite(v.half_width))
@@ -214,6 +314,7 @@ void ScanRegistrationOptions::Validate() const {
     if (!(v > 0) || !std::isfinite(v)) fail(name, Str(v, " (must be finite and > 0)"));
   };
   positive(overlap_distance_spacings, "overlap_distance_spacings");
+  positive(hidden_depth_spacings, "hidden_depth_spacings");
   positive(view_margin_spacings, "view_margin_spacings");
   positive(step_rotation_deg, "step_rotation_deg");
   positive(step_translation_spacings, "step_translation_spacings");
@@ -268,57 +369,53 @@ double OverlapFraction(const Mesh& fixed,
                        const Rigid3d& fixed_from_moving,
                        double distance) {
   if (fixed.vertices.empty() || moving.vertices.empty() || !(distance > 0)) return 0.0;
-  const VoxelHash hash(fixed.vertices, distance);
-  size_t near = 0;
-  for (const Vec3& p : moving.vertices)
-    if (hash.Nearest(fixed_from_moving * p, distance) >= 0) ++near;
-  return double(near) / double(moving.vertices.size());
+  return OverlapFractionIn(VoxelHash(fixed.vertices, distance), moving, fixed_from_moving,
+                           distance);
 }
 
 namespace {
 
 void RequireRegistrable(const Mesh& fixed,
-                        const std::vector<Mesh>& moving_levels,
+                        const Mesh& moving,
                         const ScanRegistrationOptions& options) {
   options.Validate();
-  if (moving_levels.size() != options.pixels.size())
-    throw InvalidInputError(Str("RegisterScans: ", moving_levels.size(), " moving levels but ",
-                                options.pixels.size(), " viewport sizes (options.pixels)"));
   if (fixed.triangles.empty())
     throw InvalidInputError("RegisterScans: the fixed mesh has no triangles");
-  for (const Mesh& m : moving_levels)
-    if (m.triangles.empty())
-      throw InvalidInputError("RegisterScans: a moving level of detail has no triangles");
+  if (moving.triangles.empty())
+    throw InvalidInputError("RegisterScans: the moving mesh has no triangles");
 }
 
 // World frame: the fixed frame moved to the overlap's centroid, so the optimiser's rotations
 // turn about the overlap and are not coupled to translations by a long lever arm.
 struct WorldFrame {
   Rigid3d world_from_fixed, fixed_from_world;
-  std::vector<Vec3> fixed_world;    // the fixed vertices in the world frame
-  std::vector<Vec3> fixed_normals;  // the fixed vertex normals (a rotation-free frame change)
+  std::vector<Vec3> fixed_world;  // the fixed vertices in the world frame
+  Overlap overlap;                // at the initial pose, world frame
 };
 
 WorldFrame MakeWorldFrame(const Mesh& fixed,
-                          const Mesh& finest,
+                          const VoxelHash& fixed_hash,
+                          const Mesh& moving,
                           const Rigid3d& fixed_from_moving_initial,
                           double overlap_distance) {
   WorldFrame w;
-  w.fixed_normals = VertexNormals(fixed);
   std::vector<Vec3> moving_in_fixed;
-  moving_in_fixed.reserve(finest.vertices.size());
-  for (const Vec3& p : finest.vertices) moving_in_fixed.push_back(fixed_from_moving_initial * p);
-  const Overlap initial_overlap =
-      FindOverlap(fixed.vertices, w.fixed_normals, moving_in_fixed, overlap_distance);
-  if (initial_overlap.points.empty() || initial_overlap.normals.empty())
+  moving_in_fixed.reserve(moving.vertices.size());
+  for (const Vec3& p : moving.vertices) moving_in_fixed.push_back(fixed_from_moving_initial * p);
+  w.overlap = FindOverlap(fixed.vertices, fixed_hash, VertexNormals(fixed), moving_in_fixed,
+                          overlap_distance);
+  if (w.overlap.points.empty() || w.overlap.normals.empty())
     throw InvalidInputError(
         Str("RegisterScans: the surfaces do not overlap at the initial pose (no "
             "vertex within ",
             overlap_distance, " of the other surface)"));
-  w.world_from_fixed = Rigid3d(Eigen::Quaterniond::Identity(), -initial_overlap.centroid);
+  const Vec3 centroid = w.overlap.centroid;
+  w.world_from_fixed = Rigid3d(Eigen::Quaterniond::Identity(), -centroid);
   w.fixed_from_world = w.world_from_fixed.Inverse();
   w.fixed_world.reserve(fixed.vertices.size());
-  for (const Vec3& p : fixed.vertices) w.fixed_world.push_back(w.world_from_fixed * p);
+  for (const Vec3& p : fixed.vertices) w.fixed_world.push_back(p - centroid);
+  for (Vec3& p : w.overlap.points) p -= centroid;  // normals: a rotation-free frame change
+  w.overlap.centroid = Vec3::Zero();
   return w;
 }
 
@@ -334,57 +431,77 @@ struct SearchBox {
   }
 };
 
-// The meshes on the GPU for the whole registration: Release() at the end, and released by the
-// destructor too when an exception leaves the registration early.
+// Both meshes on the GPU while the depth images are rendered: released by the destructor, also
+// when an exception leaves early.
 struct UploadedScans {
   render::DepthRenderer& renderer;
   render::MeshHandle fixed;
-  std::vector<render::MeshHandle> moving;
-  bool released = false;
+  std::optional<render::MeshHandle> moving;
 
-  UploadedScans(render::DepthRenderer& r, const Mesh& fixed_mesh, const std::vector<Mesh>& levels)
+  UploadedScans(render::DepthRenderer& r, const Mesh& fixed_mesh, const Mesh& moving_mesh)
       : renderer(r), fixed(r.Upload(fixed_mesh)) {
     try {
-      for (const Mesh& m : levels) moving.push_back(r.Upload(m));
+      moving = r.Upload(moving_mesh);
     } catch (...) {
-      Release();
+      r.Release(fixed);
       throw;
     }
   }
   ~UploadedScans() {
     try {
-      Release();
-    } catch (...) {  // already unwinding from the registration's own error
+      renderer.Release(fixed);
+      renderer.Release(*moving);
+    } catch (...) {  // a failing GL call while unwinding: nothing more to do
     }
   }
   UploadedScans(const UploadedScans&) = delete;
   UploadedScans& operator=(const UploadedScans&) = delete;
-
-  void Release() {
-    if (released) return;
-    released = true;
-    renderer.Release(fixed);
-    for (const render::MeshHandle h : moving) renderer.Release(h);
-  }
 };
 
-// The render views of one level (world frame) over the current overlap; the level report gets
-// them in the fixed frame and the largest pixel size.
-std::vector<render::View> LevelViews(const WorldFrame& w,
-                                     const std::vector<Vec3>& moving_world,
-                                     const ScanRegistrationOptions& options,
-                                     int pixels,
-                                     double spacing,
-                                     double overlap_distance,
-                                     const SearchBox& box,
-                                     ScanLevelReport& report) {
-  const Overlap overlap =
-      FindOverlap(w.fixed_world, w.fixed_normals, moving_world, overlap_distance);
-  if (overlap.points.empty() || overlap.normals.empty())
-    throw InvalidInputError("RegisterScans: the surfaces lost their overlap between levels");
+// The moving surface's samples: its triangles' centroids with their area-weighted normals
+// (moving frame).
+struct MovingSamples {
+  std::vector<Vec3> points;
+  std::vector<Vec3> area_normals;  // |n| = twice the triangle's area
+};
+
+MovingSamples Centroids(const Mesh& m) {
+  MovingSamples s;
+  s.points.reserve(m.triangles.size());
+  s.area_normals.reserve(m.triangles.size());
+  for (const auto& t : m.triangles) {
+    const Vec3 &a = m.vertices[t[0]], &b = m.vertices[t[1]], &c = m.vertices[t[2]];
+    s.points.push_back((a + b + c) / 3.0);
+    s.area_normals.push_back((b - a).cross(c - a));
+  }
+  return s;
+}
+
+// One view (world frame) with the fixed surface's depth image in it, rendered once.
+struct ScanView {
+  render::View view;
+  render::DepthImage fixed_depth;
+  std::vector<uint32_t> visible;  // the moving samples this view sees at the initial pose
+};
+
+// The views over the overlap at the initial pose, each with its fixed depth image; the result
+// gets them in the fixed frame, and the largest pixel size.
+std::vector<ScanView> MakeScanViews(render::DepthRenderer& renderer,
+                                    const UploadedScans& uploaded,
+                                    const WorldFrame& w,
+                                    const std::vector<Vec3>& moving_world,
+                                    const MovingSamples& samples,
+                                    const Rigid3d& world_from_moving,
+                                    const ScanRegistrationOptions& options,
+                                    double spacing,
+                                    const SearchBox& box,
+                                    ScanRegistrationResult& result) {
+  // Per view, the moving samples the view sees at the initial pose: within
+  // hidden_depth_spacings of the moving surface's own depth image (a sample farther behind it
+  // is hidden by another part of the moving surface).
   std::vector<ScanViewSpec> specs;
   if (options.views.empty()) {
-    specs = AutomaticViews(overlap, options.max_views, options.min_view_weight);
+    specs = AutomaticViews(w.overlap, options.max_views, options.min_view_weight);
   } else {
     for (ScanViewSpec v : options.views) {  // given in the fixed frame
       v.center = w.world_from_fixed * v.center;
@@ -397,65 +514,181 @@ std::vector<render::View> LevelViews(const WorldFrame& w,
   double radius = 0;
   for (const Vec3& p : moving_world) radius = std::max(radius, p.norm());
   const double depth_margin = box.bound_tr + box.bound_rot * radius + 2 * spacing;
-  std::vector<render::View> views;
+  std::vector<ScanView> views;
   for (const ScanViewSpec& s : specs) {
-    views.push_back(MakeView(s, overlap, all, pixels, options.view_margin_spacings * spacing,
-                             depth_margin));
-    report.pixel_size =
-        std::max(report.pixel_size, 2 * views.back().half_width_mm / views.back().width_px);
+    const render::View view = MakeView(s, w.overlap, all, options.pixels,
+                                       options.view_margin_spacings * spacing, depth_margin);
+    ScanView sv{view, renderer.Render(uploaded.fixed, w.world_from_fixed, view), {}};
+    const render::DepthImage own = renderer.Render(*uploaded.moving, world_from_moving, view);
+    const render::OrthographicMap to_pixels(view, world_from_moving);
+    const double hidden_depth = options.hidden_depth_spacings * spacing;
+    for (uint32_t i = 0; i < samples.points.size(); ++i) {
+      const Vec3 q = to_pixels(samples.points[i]);  // (px, py, eye depth)
+      const std::optional<double> d = own.SampleBilinear(q.x(), q.y());
+      if (d && std::abs(q.z() - *d) <= hidden_depth) sv.visible.push_back(i);
+    }
+    views.push_back(std::move(sv));
+    result.pixel_size = std::max(result.pixel_size, 2 * view.half_width_mm / view.width_px);
     ScanViewSpec in_fixed = s;
     in_fixed.center = w.fixed_from_world * s.center;
     in_fixed.direction = s.direction.normalized();
-    in_fixed.half_width = std::max(views.back().half_width_mm, views.back().half_height_mm);
-    report.views.push_back(in_fixed);
+    in_fixed.half_width = std::max(view.half_width_mm, view.half_height_mm);
+    result.views.push_back(in_fixed);
   }
   return views;
 }
 
-// One level: minimises the penalised mean truncated square depth difference over the level's
-// views from `world_from_moving`, which it updates. Returns the level's report.
-ScanLevelReport RegisterLevel(render::DepthRenderer& renderer,
-                              const UploadedScans& uploaded,
-                              const WorldFrame& w,
-                              const std::vector<Mesh>& moving_levels,
+// Per view, the samples (moving frame) that a level looks up: those the view saw at the initial
+// pose whose surface turns at most max_tilt_deg away from it at `world_from_moving` (either side
+// of the surface: the view's majority decides which side faces it), strided so that all views
+// together hold at most `max_samples`.
+std::vector<std::vector<Vec3>> LevelSamples(const std::vector<ScanView>& views,
+                                            const MovingSamples& samples,
+                                            const Rigid3d& world_from_moving,
+                                            double max_tilt_deg,
+                                            int max_samples) {
+  const double min_cos = std::cos(max_tilt_deg * kDeg);
+  std::vector<std::vector<uint32_t>> facing(views.size());
+  size_t total = 0;
+  for (size_t v = 0; v < views.size(); ++v) {
+    const Vec3 towards_camera =
+        (views[v].view.view_from_world.rotation * world_from_moving.rotation).conjugate() *
+        Vec3::UnitZ();  // in the moving frame
+    double sum = 0;
+    for (uint32_t i : views[v].visible) sum += samples.area_normals[i].dot(towards_camera);
+    const double side = sum >= 0 ? 1.0 : -1.0;
+    for (uint32_t i : views[v].visible) {
+      const Vec3& n = samples.area_normals[i];
+      if (side * n.dot(towards_camera) >= min_cos * n.norm()) facing[v].push_back(i);
+    }
+    total += facing[v].size();
+  }
+  const size_t stride =
+      std::max<size_t>(1, (total + size_t(max_samples) - 1) / size_t(max_samples));
+  std::vector<std::vector<Vec3>> out(views.size());
+  for (size_t v = 0; v < views.size(); ++v)
+    for (size_t j = 0; j < facing[v].size(); j += stride)
+      out[v].push_back(samples.points[facing[v][j]]);
+  return out;
+}
+
+// The finest level's refinement: Gauss-Newton on the point-to-plane distances of the samples to
+// the fixed depth images. A sample's depth difference dz, divided by the length of its gradient
+// with respect to the sample's world position (1 / cos of the fixed surface's tilt from the view),
+// is its distance to the fixed surface's tangent plane; samples beyond tau, or where the surface
+// is tilted more than max_tilt_deg from the view (its depth image says little there), are left out
+// of each iteration. Steps are small motions about the world origin (the overlap's centroid).
+struct GaussNewtonReport {
+  int iterations = 0;
+  bool converged = false;
+  std::string message;
+};
+
+GaussNewtonReport RefineByGaussNewton(const std::vector<ScanView>& views,
+                                      const std::vector<std::vector<Vec3>>& samples,
+                                      double tau,
+                                      double xtol_rotation_rad,
+                                      double xtol_translation,
+                                      const ScanRegistrationOptions& options,
+                                      Rigid3d& world_from_moving) {
+  GaussNewtonReport report;
+  const double max_gradient = 1.0 / std::cos(options.max_tilt_deg * kDeg);
+  for (report.iterations = 1; report.iterations <= options.gauss_newton_iterations;
+       ++report.iterations) {
+    Mat6 normal = Mat6::Zero();
+    Vec6 rhs = Vec6::Zero();
+    long used = 0;
+    for (size_t v = 0; v < views.size(); ++v) {
+      const render::OrthographicMap to_pixels(views[v].view, Rigid3d());  // of world points
+      const Mat3 linear = to_pixels.Linear();
+      for (const Vec3& p : samples[v]) {
+        const Vec3 y = world_from_moving * p;
+        const Vec3 q = to_pixels(y);  // (px, py, eye depth)
+        const std::optional<Vec3> d = views[v].fixed_depth.SampleBilinearWithGradient(q.x(), q.y());
+        if (!d) continue;
+        const Vec3 g = linear.transpose() * Vec3(-d->y(), -d->z(), 1.0);  // d(dz)/dy
+        const double length = g.norm();
+        const double distance = (q.z() - d->x()) / length;
+        if (!(length <= max_gradient) || !(std::abs(distance) <= tau)) continue;
+        Vec6 j;
+        j << y.cross(g) / length, g / length;
+        const double u = 1.0 - (distance / tau) * (distance / tau);  // Tukey's biweight
+        normal.selfadjointView<Eigen::Lower>().rankUpdate(j, u * u);
+        rhs += (u * u * distance) * j;
+        ++used;
+      }
+    }
+    if (used < 6) {
+      report.message = Str("gauss-newton: only ", used, " samples on the fixed surface");
+      return report;
+    }
+    const Eigen::LDLT<Mat6> ldlt(normal.selfadjointView<Eigen::Lower>());
+    if (ldlt.info() != Eigen::Success || !(ldlt.rcond() > 1e-12)) {
+      report.message = "gauss-newton: the samples do not pin the pose (singular normal equations)";
+      return report;
+    }
+    const Vec6 step = -ldlt.solve(rhs);
+    const Vec3 w = step.head<3>();
+    const double angle = w.norm();
+    const Rigid3d motion(angle > 0 ? Eigen::Quaterniond(Eigen::AngleAxisd(angle, w / angle))
+                                   : Eigen::Quaterniond::Identity(),
+                         step.tail<3>());
+    world_from_moving = motion * world_from_moving;
+    if (angle < xtol_rotation_rad && step.tail<3>().norm() < xtol_translation) {
+      report.converged = true;
+      report.message =
+          Str("gauss-newton: converged in ", report.iterations, " iterations (", used, " samples)");
+      return report;
+    }
+  }
+  report.iterations = options.gauss_newton_iterations;
+  report.message = Str("gauss-newton: no convergence in ", report.iterations, " iterations");
+  return report;
+}
+
+// One level: minimises the penalised mean truncated square depth difference over the views from
+// `world_from_moving`, which it updates. Returns the level's report.
+ScanLevelReport RegisterLevel(const std::vector<ScanView>& views,
+                              const MovingSamples& moving,
                               size_t k,
                               const ScanRegistrationOptions& options,
                               double spacing,
-                              double overlap_distance,
                               const SearchBox& box,
                               Rigid3d& world_from_moving) {
   const Timer level_timer;
-  const Mesh& finest = moving_levels.back();
+  const bool finest = k + 1 == options.levels.size();
   ScanLevelReport report;
-  report.triangles = moving_levels[k].NumTriangles();
-  report.pixels = options.pixels[k];
-  const double tau = options.trim_spacings[k] * spacing;
+  const double tau = options.levels[k].trim_spacings * spacing;
   report.trim_depth = tau;
-
-  std::vector<Vec3> moving_world;
-  moving_world.reserve(finest.vertices.size());
-  for (const Vec3& p : finest.vertices) moving_world.push_back(world_from_moving * p);
-  const std::vector<render::View> views = LevelViews(
-      w, moving_world, options, options.pixels[k], spacing, overlap_distance, box, report);
-
   const Rigid3d reference = world_from_moving;
-  // The fixed surface sits at world_from_fixed in every view: Compare renders its depth image
-  // once per (mesh, pose, view) and reuses it for the whole level.
+  const std::vector<std::vector<Vec3>> samples =
+      LevelSamples(views, moving, reference, options.max_tilt_deg, options.levels[k].max_samples);
+  for (const std::vector<Vec3>& s : samples) report.samples += long(s.size());
+
   auto evaluate_world = [&](const Rigid3d& pose) {
     Totals t;
-    for (const render::View& v : views) {
-      const render::DepthComparison c = renderer.Compare(uploaded.fixed, w.world_from_fixed,
-                                                         uploaded.moving[k], pose, v, tau);
-      t.sum_squared += c.sum_squared_mm2;
-      t.overlap += long(c.overlap_count);
-      t.trimmed += long(c.trimmed_count);
+    for (size_t v = 0; v < views.size(); ++v) {
+      const render::OrthographicMap to_pixels(views[v].view, pose);
+      for (const Vec3& p : samples[v]) {
+        const Vec3 q = to_pixels(p);  // (px, py, eye depth)
+        const std::optional<double> fixed = views[v].fixed_depth.SampleBilinear(q.x(), q.y());
+        if (!fixed) continue;
+        const double dz = q.z() - *fixed;
+        if (std::abs(dz) <= tau) {
+          t.sum_squared += dz * dz;
+          ++t.overlap;
+        } else {
+          ++t.trimmed;
+        }
+      }
     }
     t.both = t.overlap + t.trimmed;
     return t;
   };
   const Totals start = evaluate_world(reference);
   if (start.both == 0)
-    throw InvalidInputError("RegisterScans: no pixel is covered by both surfaces in any view");
+    throw InvalidInputError(
+        "RegisterScans: no moving vertex lands on the fixed surface in any view");
   const double min_both = options.min_overlap_ratio * double(start.both);
   auto cost_of = [&](const Totals& t) {
     if (t.both == 0) return std::numeric_limits<double>::infinity();
@@ -465,37 +698,49 @@ ScanLevelReport RegisterLevel(render::DepthRenderer& renderer,
   };
   const auto f = [&](const Vec6& p) { return cost_of(evaluate_world(PoseFromParams(p, reference))); };
 
-  OptimiserOptions o;
-  o.algorithm = OptimiserAlgorithm::kBobyqa;
-  // The optimiser's translation fields are named in mm/um; here they carry the input unit.
-  o.initial_step_rotation_rad = box.step_rot;
-  o.initial_step_translation_mm = box.step_tr;
-  o.bound_rotation_rad = box.bound_rot;
-  o.bound_translation_mm = box.bound_tr;
-  const double xtol_factor = k + 1 < moving_levels.size() ? options.coarse_xtol_factor : 1.0;
-  o.xtol_rotation_urad = options.xtol_rotation_urad * xtol_factor;
-  o.xtol_translation_um = options.xtol_translation_spacings * spacing * 1e3 * xtol_factor;
-  o.max_evaluations = options.max_evaluations_per_level;
-  const OptimiserResult opt = Minimise(f, Vec6::Zero(), o);
-  world_from_moving = PoseFromParams(opt.x, reference);
+  const double xtol_factor = finest ? 1.0 : options.coarse_xtol_factor;
+  const double xtol_rotation_rad = options.xtol_rotation_urad * 1e-6 * xtol_factor;
+  const double xtol_translation = options.xtol_translation_spacings * spacing * xtol_factor;
+  // Coarse levels (and a level that is the only one) search by BOBYQA; the finest is refined
+  // by Gauss-Newton from there.
+  if (!finest || k == 0) {
+    OptimiserOptions o;
+    o.algorithm = OptimiserAlgorithm::kBobyqa;
+    // The optimiser's translation fields are named in mm/um; here they carry the input unit.
+    o.initial_step_rotation_rad = box.step_rot;
+    o.initial_step_translation_mm = box.step_tr;
+    o.bound_rotation_rad = box.bound_rot;
+    o.bound_translation_mm = box.bound_tr;
+    o.xtol_rotation_urad = xtol_rotation_rad * 1e6;
+    o.xtol_translation_um = xtol_translation * 1e3;
+    o.max_evaluations = options.max_evaluations_per_level;
+    const OptimiserResult opt = Minimise(f, Vec6::Zero(), o);
+    world_from_moving = PoseFromParams(opt.x, reference);
+    report.evaluations = opt.evaluations;
+    report.termination = Str("bobyqa: ", opt.message);
+    report.converged = IsConverged(opt.termination);
+  }
+  if (finest) {
+    const GaussNewtonReport gn = RefineByGaussNewton(views, samples, tau, xtol_rotation_rad,
+                                                     xtol_translation, options, world_from_moving);
+    report.evaluations += gn.iterations;
+    report.termination =
+        report.termination.empty() ? gn.message : report.termination + "; " + gn.message;
+    report.converged = gn.converged && (k > 0 || report.converged);
+  }
   const Totals final_totals = evaluate_world(world_from_moving);
 
-  report.evaluations = opt.evaluations;
   report.cost = cost_of(final_totals);
   report.residual_rms = final_totals.overlap > 0
                             ? std::sqrt(final_totals.sum_squared / double(final_totals.overlap))
                             : std::numeric_limits<double>::quiet_NaN();
-  report.overlap_pixels = final_totals.both;
+  report.overlap_samples = final_totals.both;
   report.trimmed_fraction =
       final_totals.both > 0 ? double(final_totals.trimmed) / double(final_totals.both) : 1.0;
-  report.termination = Str("bobyqa: ", opt.message);
-  report.converged = IsConverged(opt.termination);
-  report.fixed_from_moving = w.fixed_from_world * world_from_moving;
   report.seconds = level_timer.Seconds();
-  LogDebug("scan level ", k, ": ", report.triangles, " triangles, ", views.size(), " views, ",
-           report.pixels, " px (", report.pixel_size, " per px), tau ", tau, ", ",
-           report.evaluations, " evaluations, rms ", report.residual_rms, ", trimmed ",
-           report.trimmed_fraction, ", overlap px ", report.overlap_pixels, " (start ", start.both,
+  LogDebug("scan level ", k, ": ", report.samples, " samples in ", views.size(), " views, tau ",
+           tau, ", ", report.evaluations, " evaluations, rms ", report.residual_rms, ", trimmed ",
+           report.trimmed_fraction, ", overlap ", report.overlap_samples, " (start ", start.both,
            "), ", report.seconds, " s, ", report.termination);
   return report;
 }
@@ -504,36 +749,46 @@ ScanLevelReport RegisterLevel(render::DepthRenderer& renderer,
 
 ScanRegistrationResult RegisterScans(render::DepthRenderer& renderer,
                                      const Mesh& fixed,
-                                     const std::vector<Mesh>& moving_levels,
+                                     const Mesh& moving,
                                      const Rigid3d& fixed_from_moving_initial,
                                      const ScanRegistrationOptions& options) {
-  RequireRegistrable(fixed, moving_levels, options);
+  RequireRegistrable(fixed, moving, options);
   const Timer total;
   ScanRegistrationResult result;
   const double spacing = options.spacing > 0 ? options.spacing : MedianEdgeLength(fixed);
   result.spacing = spacing;
   const double overlap_distance = options.overlap_distance_spacings * spacing;
-  const Mesh& finest = moving_levels.back();
-  const WorldFrame w = MakeWorldFrame(fixed, finest, fixed_from_moving_initial, overlap_distance);
-
-  UploadedScans uploaded(renderer, fixed, moving_levels);
+  const VoxelHash fixed_hash(fixed.vertices, overlap_distance);
+  const WorldFrame w =
+      MakeWorldFrame(fixed, fixed_hash, moving, fixed_from_moving_initial, overlap_distance);
   Rigid3d world_from_moving = w.world_from_fixed * fixed_from_moving_initial;
   SearchBox box{options.step_rotation_deg * kDeg, options.step_translation_spacings * spacing,
                 options.bound_rotation_deg * kDeg, options.bound_translation_spacings * spacing};
-  for (size_t k = 0; k < moving_levels.size(); ++k) {
-    result.levels.push_back(RegisterLevel(renderer, uploaded, w, moving_levels, k, options,
-                                          spacing, overlap_distance, box, world_from_moving));
-    result.evaluations += result.levels.back().evaluations;
+  std::vector<Vec3> moving_world;
+  moving_world.reserve(moving.vertices.size());
+  for (const Vec3& p : moving.vertices) moving_world.push_back(world_from_moving * p);
+  const MovingSamples samples = Centroids(moving);
+  std::vector<ScanView> views;
+  {
+    const UploadedScans uploaded(renderer, fixed, moving);
+    views = MakeScanViews(renderer, uploaded, w, moving_world, samples, world_from_moving, options,
+                          spacing, box, result);
+  }
+  for (size_t k = 0; k < options.levels.size(); ++k) {
+    ScanLevelReport level =
+        RegisterLevel(views, samples, k, options, spacing, box, world_from_moving);
+    level.fixed_from_moving = w.fixed_from_world * world_from_moving;
+    result.evaluations += level.evaluations;
+    result.levels.push_back(std::move(level));
     box.Shrink(options.level_step_factor);
   }
-  uploaded.Release();
   result.fixed_from_moving = w.fixed_from_world * world_from_moving;
   result.converged = result.levels.back().converged;
   result.termination = result.levels.back().termination;
   result.residual_rms = result.levels.back().residual_rms;
   result.trimmed_fraction = result.levels.back().trimmed_fraction;
   result.overlap_fraction =
-      OverlapFraction(fixed, finest, result.fixed_from_moving, overlap_distance);
+      OverlapFractionIn(fixed_hash, moving, result.fixed_from_moving, overlap_distance);
   result.seconds = total.Seconds();
   return result;
 }
@@ -572,17 +827,19 @@ void SortByScore(std::vector<Scored>& scored) {
 // within 60 deg, which rules out poses that lay one scan upside down onto the other.
 class ScanMatcher {
  public:
-  ScanMatcher(const Mesh& fixed, const Mesh& finest, double radius,
+  ScanMatcher(const Mesh& fixed,
+              const Mesh& moving,
+              double radius,
               const ScanInitialGuessOptions& options)
       : radius_(radius), iterations_(options.translation_iterations) {
     const std::vector<Vec3> fixed_normals = VertexNormals(fixed);
-    const std::vector<Vec3> moving_normals = VertexNormals(finest);
+    const std::vector<Vec3> moving_normals = VertexNormals(moving);
     for (uint32_t i : Stride(fixed.vertices.size(), 8000)) {
       fixed_sample_.push_back(fixed.vertices[i]);
       fixed_sample_normals_.push_back(fixed_normals[i]);
     }
-    for (uint32_t i : Stride(finest.vertices.size(), size_t(options.score_points))) {
-      moving_sample_.push_back(finest.vertices[i]);
+    for (uint32_t i : Stride(moving.vertices.size(), size_t(options.score_points))) {
+      moving_sample_.push_back(moving.vertices[i]);
       moving_sample_normals_.push_back(moving_normals[i]);
     }
     for (uint32_t i : Stride(fixed.vertices.size(), 2000)) {  // sparser: the wide radius sees more
@@ -711,24 +968,22 @@ std::vector<Rigid3d> DistinctBest(const std::vector<Scored>& sorted,
 
 // Each candidate through the coarse levels (all but the finest) with a doubled search box; the
 // best score after refinement wins.
-void RefineCandidates(render::DepthRenderer& renderer, const Mesh& fixed,
-                      const std::vector<Mesh>& moving_levels,
+void RefineCandidates(render::DepthRenderer& renderer,
+                      const Mesh& fixed,
+                      const Mesh& moving,
                       const ScanRegistrationOptions& registration,
-                      const std::vector<Rigid3d>& chosen, const ScanMatcher& matcher,
+                      const std::vector<Rigid3d>& chosen,
+                      const ScanMatcher& matcher,
                       ScanInitialGuessResult& result) {
   ScanRegistrationOptions coarse = registration;
-  const size_t levels = std::max<size_t>(1, moving_levels.size() - 1);
-  coarse.pixels.resize(levels);
-  coarse.trim_spacings.resize(levels);
+  coarse.levels.resize(std::max<size_t>(1, registration.levels.size() - 1));
   coarse.bound_rotation_deg = std::min(90.0, 2 * registration.bound_rotation_deg);
   coarse.bound_translation_spacings = 2 * registration.bound_translation_spacings;
   coarse.step_rotation_deg = 2 * registration.step_rotation_deg;
-  const std::vector<Mesh> coarse_levels(moving_levels.begin(),
-                                        moving_levels.begin() + long(levels));
   result.best_score = -1;
   for (const Rigid3d& start : chosen) {
     try {
-      const ScanRegistrationResult r = RegisterScans(renderer, fixed, coarse_levels, start, coarse);
+      const ScanRegistrationResult r = RegisterScans(renderer, fixed, moving, start, coarse);
       result.evaluations += r.evaluations;
       ++result.candidates_refined;
       const double score = matcher.Score(r.fixed_from_moving);
@@ -751,20 +1006,19 @@ void RefineCandidates(render::DepthRenderer& renderer, const Mesh& fixed,
 
 ScanInitialGuessResult GuessScanPose(render::DepthRenderer& renderer,
                                      const Mesh& fixed,
-                                     const std::vector<Mesh>& moving_levels,
+                                     const Mesh& moving,
                                      const ScanRegistrationOptions& registration,
                                      const ScanInitialGuessOptions& options) {
   options.Validate();
   registration.Validate();
-  if (moving_levels.empty() || moving_levels.back().vertices.empty() || fixed.vertices.empty())
+  if (moving.vertices.empty() || fixed.vertices.empty())
     throw InvalidInputError("GuessScanPose: empty mesh");
   const Timer timer;
   ScanInitialGuessResult result;
-  const Mesh& finest = moving_levels.back();
   const Principal pf = PrincipalAxes(fixed.vertices);
-  const Principal pm = PrincipalAxes(finest.vertices);
+  const Principal pm = PrincipalAxes(moving.vertices);
   const double radius = options.score_radius_rel * fixed.Bounds().Diagonal();
-  const ScanMatcher matcher(fixed, finest, radius, options);
+  const ScanMatcher matcher(fixed, moving, radius, options);
 
   std::vector<Scored> scored = AxisPairings(pf, pm, options, matcher);
   SortByScore(scored);
@@ -772,7 +1026,7 @@ ScanInitialGuessResult GuessScanPose(render::DepthRenderer& renderer,
   result.candidates_scored += int(scored.size());
   SortByScore(scored);
   const std::vector<Rigid3d> chosen = DistinctBest(scored, options);
-  RefineCandidates(renderer, fixed, moving_levels, registration, chosen, matcher, result);
+  RefineCandidates(renderer, fixed, moving, registration, chosen, matcher, result);
   result.seconds = timer.Seconds();
   return result;
 }

@@ -2,26 +2,35 @@
 // depth buffer: the paper's first application (Labsik, Sturm, Greiner, section 4.1), with the
 // views it chose by hand chosen automatically and the rough alignment it made by hand optional.
 //
-// Functional. In each view both surfaces are rendered (the fixed one once per view and level, the
-// moving one at every evaluation, DepthRenderer::Compare) and only pixels covered by BOTH count.
-// A pixel whose depth difference exceeds the level's trim depth tau is an outlier (the other scan
-// saw a different part of the object there) and costs tau^2 instead of dz^2: a truncated
-// quadratic, so that a pose gains nothing by pushing pixels into the trimmed set. Summed over the
-// views and divided by the number of pixels covered by both (the overlap), and multiplied by
-// (min_overlap_ratio * N0 / N)^2 when the overlap N falls below min_overlap_ratio times its value
-// N0 at the level's start, so that no pose wins by sliding the scans apart.
+// Functional. In each view the fixed surface is rendered ONCE for the whole registration, and
+// samples of the moving surface (its triangles' centroids) are looked up in that depth image at
+// every evaluation (as the lens path does: no render per evaluation). Only samples the view sees
+// count: the moving surface is rendered once in every view at the initial pose, and a sample off
+// that depth image by more than hidden_depth_spacings is hidden there (another part of the moving
+// surface lies in front); at each level, samples whose surface turns more than max_tilt_deg away
+// from the view are left out too. A looked-up sample whose depth difference exceeds the level's
+// trim depth tau is an outlier (the other scan saw a different part of the object there) and
+// costs tau^2 instead of dz^2: a truncated quadratic, so that a pose gains nothing by pushing
+// samples into the trimmed set. Summed over the views and divided by the number of samples that
+// land on the fixed surface (the overlap), and multiplied by (min_overlap_ratio * N0 / N)^2 when
+// the overlap N falls below min_overlap_ratio times its value N0 at the level's start, so that
+// no pose wins by sliding the scans apart. Centroids, not vertices: a mesh's creases run through
+// its vertices, where interpolating a depth image between pixel centres errs to one side.
 //
 // Views. Range scans overlap partly, so views frame the OVERLAP (vertices of each surface within
 // overlap_distance of the other): orthographic views along the principal directions of the
 // overlap's normals (the eigenvectors of sum n n^T, each taken from the side its normals face),
 // ranked by the overlap area they see (sum of max(0, n . d)), the weak ones dropped. A view along
 // the dominant normal pins the depth direction; oblique ones pin the lateral shifts through the
-// surface's slopes. Views are chosen again at the start of every level from the current pose, and
-// may instead be given explicitly.
+// surface's slopes. Views are chosen once, at the initial pose, and may instead be given
+// explicitly.
 //
-// Levels. The moving surface comes as levels of detail, coarse to fine (decimated by the caller,
-// e.g. metrology/simplify.h: this library does not depend on metrology), each with its own viewport
-// size and trim depth; each level starts from the previous result with smaller steps.
+// Levels, coarse to fine, each with its own trim depth and number of samples (a stride through
+// the visible centroids), each starting from the previous result with smaller steps. Every level
+// but the finest is searched by BOBYQA on the functional above; the finest is refined by
+// Gauss-Newton on the samples' point-to-plane distances to the fixed depth images (searched by
+// BOBYQA first when it is the only level). The rendering costs the same at every level, so the
+// levels refine by samples and trim, not by pixels, and need no decimated meshes.
 //
 // Units. Everything is in the input's length unit (metres for the Stanford scans): lengths in the
 // options are multiples of the fixed mesh's sampling step ("spacings": its median edge length), so
@@ -49,10 +58,16 @@ struct ScanViewSpec {
   double half_width = 0.0;          // half the image side, input unit; 0: fit the overlap
 };
 
+// One level of the registration.
+struct ScanLevel {
+  double trim_spacings = 2.0;  // trim depth tau, spacings
+  int max_samples = 40000;     // moving samples looked up per evaluation (all views) at most
+};
+
 struct ScanRegistrationOptions {
-  std::vector<int> pixels = {96, 160, 256,
-                             384};  // viewport (longer side) per level, one per moving LOD
-  std::vector<double> trim_spacings = {12.0, 6.0, 4.0, 2.0};  // trim depth tau per level, spacings
+  int pixels = 512;  // the depth images' longer side (rendered once per view)
+  std::vector<ScanLevel> levels = {{8.0, 10000}, {2.0, 40000}};  // coarse to fine
+  double hidden_depth_spacings = 1.0;  // a sample this far off its own depth image is hidden
   std::vector<ScanViewSpec> views;  // explicit views (fixed frame); empty: automatic
   int max_views = 4;                // automatic views at most
   double min_view_weight = 0.2;     // keep a view seeing at least this share of the best's area
@@ -68,6 +83,8 @@ struct ScanRegistrationOptions {
   double xtol_translation_spacings = 0.01;   // ... and this translation step, spacings
   double coarse_xtol_factor = 10.0;          // every level but the finest stops at xtol times this
   int max_evaluations_per_level = 600;       // cap on functional evaluations per level
+  int gauss_newton_iterations = 30;          // the finest level's Gauss-Newton iterations at most
+  double max_tilt_deg = 75.0;  // surface turned more than this from a view is left out of it
   double spacing = 0.0;  // the length unit of the fields above; 0: median edge of the fixed mesh
 
   // Throws InvalidInputError naming the field.
@@ -76,15 +93,12 @@ struct ScanRegistrationOptions {
 
 // One level as it ran.
 struct ScanLevelReport {
-  size_t triangles = 0;             // of the moving level of detail
-  int pixels = 0;                   // viewport's longer side
-  double pixel_size = 0.0;          // input unit per pixel (largest view)
   double trim_depth = 0.0;          // tau, input unit
-  std::vector<ScanViewSpec> views;  // used at this level (fixed frame)
+  long samples = 0;                 // moving samples looked up (all views: visible, strided)
   int evaluations = 0;              // functional evaluations
   double cost = 0.0;                // final penalised mean truncated square, input unit^2
-  double residual_rms = 0.0;        // RMS depth difference of the untrimmed overlap pixels
-  long overlap_pixels = 0;          // pixels covered by both surfaces (all views), final pose
+  double residual_rms = 0.0;        // RMS depth difference of the untrimmed overlap samples
+  long overlap_samples = 0;         // samples that land on the fixed surface, final pose
   double trimmed_fraction = 0.0;    // share of them beyond tau
   std::string termination;          // the optimiser's termination in words
   bool converged = false;           // the optimiser converged
@@ -99,21 +113,22 @@ struct ScanRegistrationResult {
   int evaluations = 0;        // over all levels
   double seconds = 0.0;       // all levels
   double spacing = 0.0;       // the spacing used (input unit)
-  // Share of the finest moving level's vertices within overlap_distance of the fixed mesh's
+  std::vector<ScanViewSpec> views;  // the views (fixed frame), chosen at the initial pose
+  double pixel_size = 0.0;          // input unit per pixel (largest view)
+  // Share of the moving mesh's vertices within overlap_distance of the fixed mesh's
   // vertices at the final pose: how much of the moving scan the fixed one also saw.
   double overlap_fraction = 0.0;
-  double residual_rms = 0.0;      // finest level: RMS depth difference, untrimmed overlap pixels
-  double trimmed_fraction = 0.0;  // finest level: share of overlap pixels beyond tau
+  double residual_rms = 0.0;      // finest level: RMS depth difference, untrimmed overlap samples
+  double trimmed_fraction = 0.0;  // finest level: share of overlap samples beyond tau
   std::vector<ScanLevelReport> levels;  // coarse to fine
 };
 
-// Registers `moving_levels` (the moving surface's levels of detail, coarse to fine, all in the
-// moving frame; the last is the finest) to `fixed`. The renderer's EGL context must be current.
-// Throws InvalidInputError for invalid options, empty meshes, a levels/pixels/trim count mismatch,
-// or no overlap at the initial pose (nothing to register); RenderError from the renderer.
+// Registers `moving` to `fixed`. The renderer's EGL context must be current. Throws
+// InvalidInputError for invalid options, meshes without triangles, or no overlap at the initial
+// pose (nothing to register); RenderError from the renderer.
 ScanRegistrationResult RegisterScans(render::DepthRenderer& renderer,
                                      const Mesh& fixed,
-                                     const std::vector<Mesh>& moving_levels,
+                                     const Mesh& moving,
                                      const Rigid3d& fixed_from_moving_initial,
                                      const ScanRegistrationOptions& options = {});
 
@@ -166,7 +181,7 @@ struct ScanInitialGuessResult {
 // Throws as RegisterScans does.
 ScanInitialGuessResult GuessScanPose(render::DepthRenderer& renderer,
                                      const Mesh& fixed,
-                                     const std::vector<Mesh>& moving_levels,
+                                     const Mesh& moving,
                                      const ScanRegistrationOptions& registration = {},
                                      const ScanInitialGuessOptions& options = {});
 

@@ -153,7 +153,20 @@ size_t DepthImage::CoveredCount() const {
   return n;
 }
 
-std::optional<double> DepthImage::SampleBilinear(double px, double py) const {
+OrthographicMap::OrthographicMap(const View& view, const Rigid3d& world_from_points) {
+  if (view.projection != Projection::kOrthographic)
+    throw InvalidInputError("OrthographicMap: the view is not orthographic");
+  const Mat34 view_from_points = (view.view_from_world * world_from_points).ToMatrix3x4();
+  const double sx = 0.5 * view.width_px / view.half_width_mm;
+  const double sy = 0.5 * view.height_px / view.half_height_mm;
+  m_.row(0) = sx * view_from_points.row(0);
+  m_.row(1) = sy * view_from_points.row(1);
+  m_.row(2) = -view_from_points.row(2);
+  m_(0, 3) += 0.5 * view.width_px - 0.5;
+  m_(1, 3) += 0.5 * view.height_px - 0.5;
+}
+
+std::optional<double> DepthImage::SampleBilinearAnyCase(double px, double py) const {
   if (!std::isfinite(px) || !std::isfinite(py)) return std::nullopt;
   const double x0 = std::floor(px), y0 = std::floor(py);
   const double fx = px - x0, fy = py - y0;
@@ -171,6 +184,17 @@ std::optional<double> DepthImage::SampleBilinear(double px, double py) const {
     value += weights[k] * static_cast<double>(d);
   }
   return value;
+}
+
+std::optional<Vec3> DepthImage::SampleBilinearWithGradient(double px, double py) const {
+  if (!(px >= 0 && py >= 0 && px < width - 1 && py < height - 1)) return std::nullopt;
+  const int ix = static_cast<int>(px), iy = static_cast<int>(py);
+  const double fx = px - ix, fy = py - iy;
+  const double d00 = At(ix, iy), d10 = At(ix + 1, iy), d01 = At(ix, iy + 1),
+               d11 = At(ix + 1, iy + 1);
+  if (std::isnan(d00 + d10 + d01 + d11)) return std::nullopt;
+  return Vec3((1 - fy) * ((1 - fx) * d00 + fx * d10) + fy * ((1 - fx) * d01 + fx * d11),
+              (1 - fy) * (d10 - d00) + fy * (d11 - d01), (1 - fx) * (d01 - d00) + fx * (d11 - d10));
 }
 
 }  // namespace lensqc::render

@@ -12,6 +12,7 @@
 // pixel centres).
 #pragma once
 
+#include <cmath>
 #include <cstddef>
 #include <optional>
 #include <vector>
@@ -66,6 +67,22 @@ View OrthographicViewAlong(const Aabb& world_bounds_of_both,
                            int pixels,
                            double margin_mm);
 
+// One orthographic view and one pose of a point set folded into a single affine map: a point of
+// the set goes to (px, py, eye depth) by View::Project's and EyeDepth's formulas with the pose
+// applied first. The inner loop of the registrations' depth lookups.
+class OrthographicMap {
+ public:
+  // Throws InvalidInputError for a perspective view.
+  OrthographicMap(const View& view, const Rigid3d& world_from_points);
+  // (px, py, eye depth in mm) of a point given in the set's frame.
+  Vec3 operator()(const Vec3& p) const { return m_.leftCols<3>() * p + m_.col(3); }
+  // The derivative of (px, py, eye depth) with respect to the point.
+  Mat3 Linear() const { return m_.leftCols<3>(); }
+
+ private:
+  Mat34 m_;
+};
+
 // A width x height image of linear eye depths in mm; NaN where no surface was rendered.
 struct DepthImage {
   int width = 0;                // pixels
@@ -81,7 +98,26 @@ struct DepthImage {
   // Bilinear interpolation at pixel coordinates (centre of pixel (i, j) at (i, j)), in double.
   // nullopt where a pixel that gets a non-zero weight lies outside the image or has no surface:
   // the surface must be known at all the pixels the value is made of.
-  std::optional<double> SampleBilinear(double px, double py) const;
+  std::optional<double> SampleBilinear(double px, double py) const {
+    // Inline for the common case, all four pixels inside and covered (the registrations' inner
+    // loops); the rest, where a zero weight may spare an uncovered pixel, out of line.
+    if (px >= 0 && py >= 0 && px < width - 1 && py < height - 1) {
+      const int ix = static_cast<int>(px), iy = static_cast<int>(py);
+      const double fx = px - ix, fy = py - iy;
+      const float* d = depth_mm.data() + static_cast<size_t>(iy) * width + ix;
+      const double d00 = d[0], d10 = d[1], d01 = d[width], d11 = d[width + 1];
+      if (!std::isnan(d00 + d10 + d01 + d11))
+        return (1 - fx) * (1 - fy) * d00 + fx * (1 - fy) * d10 + (1 - fx) * fy * d01 +
+               fx * fy * d11;
+    }
+    return SampleBilinearAnyCase(px, py);
+  }
+  // The bilinear value and its derivatives along px and py, (value, d/dpx, d/dpy), where all four
+  // pixels around (px, py) lie inside the image and have a surface; nullopt otherwise.
+  std::optional<Vec3> SampleBilinearWithGradient(double px, double py) const;
+
+ private:
+  std::optional<double> SampleBilinearAnyCase(double px, double py) const;
 };
 
 }  // namespace lensqc::render

@@ -48,10 +48,10 @@ class RegisterCli : public ::testing::Test {
             (dir_ / "moving.ply").string(),
             "--init",
             (dir_ / "init.json").string(),
-            "--levels",
-            "1000,0",
+            "--samples",
+            "1000,40000",
             "--pixels",
-            "96,192",
+            "192",
             "--trim",
             "8,3",
             "--out",
@@ -82,7 +82,8 @@ TEST_F(RegisterCli, WritesThePoseAndTheAlignedMesh) {
   EXPECT_GT(r.at("overlap_fraction").get<double>(), 0.5);
   EXPECT_LT(r.at("residual_rms").get<double>(), 0.05);
   EXPECT_EQ(r.at("levels").size(), 2u);
-  EXPECT_EQ(j.at("options").at("pixels").size(), 2u);
+  EXPECT_EQ(j.at("options").at("pixels").get<int>(), 192);
+  EXPECT_GT(r.at("levels")[1].at("samples").get<long>(), 0);
   const Mesh aligned = metrology::ReadMesh(dir_ / "aligned.ply");
   const Mesh moving = metrology::ReadMesh(dir_ / "moving.ply");
   ASSERT_EQ(aligned.NumVertices(), moving.NumVertices());
@@ -97,7 +98,7 @@ TEST_F(RegisterCli, ReadsExplicitViews) {
   argv.insert(argv.end(), {"--views", (dir_ / "views.json").string()});
   ASSERT_EQ(cli::RunRegister(argv), cli::kExitOk);
   const nlohmann::json r = Result().at("registration");
-  EXPECT_EQ(r.at("levels")[1].at("views").size(), 2u);
+  EXPECT_EQ(r.at("views").size(), 2u);
   const Rigid3d got = Rigid3d::FromMatrix4(RowMajor(r.at("fixed_from_moving")), "result", 1e-6);
   EXPECT_TRUE(testing::PosesNear(got, truth_, 150, 2000));
 }
@@ -118,7 +119,7 @@ TEST_F(RegisterCli, RejectsBadUsageAndFiles) {
   no_out.erase(no_out.end() - 3, no_out.end() - 1);  // drop --out FILE
   EXPECT_THROW(cli::RunRegister(no_out), cli::UsageError);
   std::vector<std::string> bad_levels = Base();
-  bad_levels[5] = "1000";  // one level for two viewports
+  bad_levels[5] = "1000";  // one sample count for two trim depths
   EXPECT_THROW(cli::RunRegister(bad_levels), cli::UsageError);
   std::ofstream(dir_ / "bad_init.json") << R"({"fixed_from_moving": [[1, 0, 0]]})";
   std::vector<std::string> bad_init = Base();

@@ -13,7 +13,6 @@
 #include "core/mesh.h"
 #include "core/rigid3.h"
 #include "metrology/range_grid_ply.h"
-#include "metrology/simplify.h"
 #include "stanford_data.h"
 
 namespace lensqc::testing {
@@ -45,14 +44,9 @@ inline std::vector<ScanPair> StanfordPairs() {
   };
 }
 
-// Levels of detail of the moving scan (triangles, coarse to fine), viewports and trim depths.
-inline std::vector<size_t> BenchLevels() { return {3000, 10000, 30000, 1000000}; }
-inline std::vector<int> BenchPixels() { return {96, 160, 256, 512}; }
-inline std::vector<double> BenchTrims() { return {12, 6, 4, 2}; }
-
 struct LoadedPair {
   Mesh fixed;                           // full resolution, fixed scan frame (metres)
-  std::vector<Mesh> moving_levels;      // coarse to fine, moving scan frame
+  Mesh moving;                          // full resolution, moving scan frame
   Rigid3d truth;                        // fixed_from_moving from the conf file
   Vec3 moving_centroid = Vec3::Zero();  // of the moving scan's vertices, moving frame
 };
@@ -61,18 +55,15 @@ inline Mesh LoadScan(const std::filesystem::path& path) {
   return metrology::ReadRangeGridPly(path);
 }
 
-inline LoadedPair LoadPair(const std::filesystem::path& data,
-                           const ScanPair& p,
-                           const std::vector<size_t>& levels) {
+inline LoadedPair LoadPair(const std::filesystem::path& data, const ScanPair& p) {
   LoadedPair lp;
   const std::filesystem::path dir = data / p.folder;
   const auto conf = ReadStanfordConf(dir / p.conf);
   lp.fixed = LoadScan(dir / p.fixed);
-  const Mesh moving = LoadScan(dir / p.moving);
-  lp.moving_levels = metrology::SimplifyLevels(moving, levels);
+  lp.moving = LoadScan(dir / p.moving);
   lp.truth = conf.at(p.fixed).Inverse() * conf.at(p.moving);
-  for (const Vec3& v : moving.vertices) lp.moving_centroid += v;
-  lp.moving_centroid /= double(moving.vertices.size());
+  for (const Vec3& v : lp.moving.vertices) lp.moving_centroid += v;
+  lp.moving_centroid /= double(lp.moving.vertices.size());
   return lp;
 }
 

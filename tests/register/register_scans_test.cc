@@ -25,9 +25,8 @@ class RegisterScanFiles : public ::testing::Test {
     metrology::WriteMesh(moving, dir_ / "moving.ply");
     options_.fixed_path = dir_ / "fixed.ply";
     options_.moving_path = dir_ / "moving.ply";
-    options_.level_triangles = {1000, 0};
-    options_.registration.pixels = {96, 192};
-    options_.registration.trim_spacings = {8, 3};
+    options_.registration.pixels = 192;
+    options_.registration.levels = {{8, 1000}, {3, 40000}};
   }
   std::filesystem::path dir_;
   Rigid3d truth_;
@@ -42,9 +41,8 @@ TEST_F(RegisterScanFiles, RecoversTheTransformFromANearbyStart) {
   EXPECT_TRUE(testing::PosesNear(r.registration.fixed_from_moving, truth_, 100, 1000));
   EXPECT_TRUE(r.registration.converged);
   EXPECT_FALSE(r.guess.has_value());
-  ASSERT_EQ(r.levels.size(), 2u);
-  EXPECT_LE(r.levels[0].NumTriangles(), 1100u);
-  EXPECT_EQ(r.levels[1].NumTriangles(), r.moving.NumTriangles());
+  ASSERT_EQ(r.registration.levels.size(), 2u);
+  EXPECT_LE(r.registration.levels[0].samples, 1000);
   EXPECT_FALSE(r.gl_renderer.empty());
 
   const nlohmann::json j = qc::RegisterScansJson(r, options_);
@@ -52,7 +50,8 @@ TEST_F(RegisterScanFiles, RecoversTheTransformFromANearbyStart) {
   EXPECT_EQ(j.at("registration").at("evaluations").get<int>(), r.registration.evaluations);
   EXPECT_EQ(j.at("options").at("init").get<std::string>(), "init.json");
   EXPECT_EQ(j.at("options").at("views").get<std::string>(), "auto");
-  EXPECT_EQ(j.at("options").at("level_triangles")[1].get<size_t>(), r.moving.NumTriangles());
+  EXPECT_EQ(j.at("options").at("max_samples")[1].get<int>(), 40000);
+  EXPECT_EQ(j.at("options").at("trim_spacings")[0].get<double>(), 8.0);
   EXPECT_FALSE(j.contains("initial_guess"));
 
   const Mesh aligned = qc::AlignedMovingMesh(r);
@@ -95,10 +94,10 @@ TEST(ImplausibleReason, LowOverlapOrAResidualOfManySpacingsIsNoPose) {
   EXPECT_THROW(o.Validate(), InvalidInputError);
 }
 
-TEST_F(RegisterScanFiles, LevelsMustMatchTheViewports) {
-  options_.level_triangles = {1000};
+TEST_F(RegisterScanFiles, RejectsInvalidLevelsAndMissingFiles) {
+  options_.registration.levels = {};
   EXPECT_THROW(qc::RegisterScanFiles(options_), InvalidInputError);
-  options_.level_triangles = {1000, 0};
+  options_.registration.levels = {{8, 1000}, {3, 40000}};
   options_.moving_path = dir_ / "missing.ply";
   EXPECT_THROW(qc::RegisterScanFiles(options_), IoError);
 }

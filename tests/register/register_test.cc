@@ -148,7 +148,7 @@ render::DepthRenderer* ScanRegistrationTest::renderer_ = nullptr;
 // moving [-15, 40], given in its own frame (moving = truth^-1 * world).
 struct SyntheticPair {
   Mesh fixed;
-  std::vector<Mesh> moving_levels;
+  Mesh moving;
   Rigid3d truth;  // fixed_from_moving
   Vec3 moving_centroid = Vec3::Zero();
 };
@@ -156,19 +156,18 @@ struct SyntheticPair {
 SyntheticPair MakeSyntheticPair() {
   SyntheticPair p;
   p.fixed = HeightFieldMesh(-40, 15, -25, 25, 1.0);
-  Mesh moving = HeightFieldMesh(-15, 40, -25, 25, 1.0);
+  p.moving = HeightFieldMesh(-15, 40, -25, 25, 1.0);
   p.truth = Rigid3d::FromAxisAngle(Vec3(0.2, 1, 0.3), 0.4, Vec3(12, -3, 5));
-  moving.Transform(p.truth.Inverse());
-  for (const Vec3& v : moving.vertices) p.moving_centroid += v;
-  p.moving_centroid /= double(moving.NumVertices());
-  p.moving_levels = metrology::SimplifyLevels(moving, {800, 1000000});
+  p.moving.Transform(p.truth.Inverse());
+  for (const Vec3& v : p.moving.vertices) p.moving_centroid += v;
+  p.moving_centroid /= double(p.moving.NumVertices());
   return p;
 }
 
 ScanRegistrationOptions TwoLevels() {
   ScanRegistrationOptions o;
-  o.pixels = {96, 192};
-  o.trim_spacings = {8, 3};
+  o.pixels = 192;
+  o.levels = {{8, 1000}, {3, 40000}};
   return o;
 }
 
@@ -176,7 +175,7 @@ TEST_F(ScanRegistrationTest, RecoversAKnownTransformOverAPartialOverlap) {
   const SyntheticPair p = MakeSyntheticPair();
   const Rigid3d start = testing::Perturb(p.truth, p.moving_centroid, 3.0, 3.0);
   const registration::ScanRegistrationResult r =
-      registration::RegisterScans(*renderer_, p.fixed, p.moving_levels, start, TwoLevels());
+      registration::RegisterScans(*renderer_, p.fixed, p.moving, start, TwoLevels());
   const testing::PoseError e = testing::ErrorOf(r.fixed_from_moving, p.truth, p.moving_centroid);
   EXPECT_TRUE(r.converged) << r.termination;
   EXPECT_LT(e.rotation_deg, 0.05);
@@ -186,8 +185,14 @@ TEST_F(ScanRegistrationTest, RecoversAKnownTransformOverAPartialOverlap) {
   EXPECT_NEAR(r.overlap_fraction, 35.0 / 56.0, 0.03);
   EXPECT_LT(r.residual_rms, 0.05);
   ASSERT_EQ(r.levels.size(), 2u);
-  EXPECT_GE(r.levels[0].views.size(), 1u);
+  EXPECT_GE(r.views.size(), 1u);
+  EXPECT_GT(r.levels[1].samples, 0);
+  EXPECT_LE(r.levels[0].samples, 1000);
+  EXPECT_LE(r.levels[1].samples, 40000);
   EXPECT_EQ(r.evaluations, r.levels[0].evaluations + r.levels[1].evaluations);
+  // The finest level is refined by Gauss-Newton, the coarse one searched by BOBYQA.
+  EXPECT_NE(r.levels[0].termination.find("bobyqa"), std::string::npos);
+  EXPECT_NE(r.levels[1].termination.find("gauss-newton: converged"), std::string::npos);
 }
 
 TEST_F(ScanRegistrationTest, AcceptsExplicitViews) {
@@ -196,26 +201,31 @@ TEST_F(ScanRegistrationTest, AcceptsExplicitViews) {
   o.views = {{Vec3(0, 0, -1), Vec3(0, 0, 0), 20.0}, {Vec3(0.5, 0, -1), Vec3(0, 0, 0), 0.0}};
   const Rigid3d start = testing::Perturb(p.truth, p.moving_centroid, 2.0, 2.0);
   const registration::ScanRegistrationResult r =
-      registration::RegisterScans(*renderer_, p.fixed, p.moving_levels, start, o);
+      registration::RegisterScans(*renderer_, p.fixed, p.moving, start, o);
   const testing::PoseError e = testing::ErrorOf(r.fixed_from_moving, p.truth, p.moving_centroid);
   EXPECT_LT(e.rotation_deg, 0.1);
   EXPECT_LT(e.displacement, 0.1);
-  ASSERT_EQ(r.levels.back().views.size(), 2u);
-  EXPECT_NEAR(r.levels.back().views[0].half_width, 20.0, 1e-9);
+  ASSERT_EQ(r.views.size(), 2u);
+  EXPECT_NEAR(r.views[0].half_width, 20.0, 1e-9);
 }
 
 TEST_F(ScanRegistrationTest, RejectsInvalidInput) {
   const SyntheticPair p = MakeSyntheticPair();
   ScanRegistrationOptions o = TwoLevels();
-  o.trim_spacings = {4};
+  o.levels = {};
   EXPECT_THROW(o.Validate(), InvalidInputError);
-  EXPECT_THROW(
-      registration::RegisterScans(*renderer_, p.fixed, {p.moving_levels[0]}, p.truth, TwoLevels()),
-      InvalidInputError);  // one level, two viewports
+  o.levels = {{0, 1000}};
+  EXPECT_THROW(o.Validate(), InvalidInputError);  // no trim depth
+  o.levels = {{4, 10}};
+  EXPECT_THROW(o.Validate(), InvalidInputError);  // too few samples
+  o = TwoLevels();
+  o.max_tilt_deg = 90;
+  EXPECT_THROW(o.Validate(), InvalidInputError);
+  EXPECT_THROW(registration::RegisterScans(*renderer_, p.fixed, Mesh{}, p.truth, TwoLevels()),
+               InvalidInputError);  // no triangles
   const Rigid3d far_away(Eigen::Quaterniond::Identity(), Vec3(1000, 0, 0));
-  EXPECT_THROW(
-      registration::RegisterScans(*renderer_, p.fixed, p.moving_levels, far_away, TwoLevels()),
-      InvalidInputError);  // no overlap: nothing to register
+  EXPECT_THROW(registration::RegisterScans(*renderer_, p.fixed, p.moving, far_away, TwoLevels()),
+               InvalidInputError);  // no overlap: nothing to register
 }
 
 TEST_F(ScanRegistrationTest, OverlapFractionAndMedianEdge) {
@@ -234,9 +244,9 @@ TEST_F(ScanRegistrationTest, OverlapFractionAndMedianEdge) {
 TEST_F(ScanRegistrationTest, AutomaticInitialGuessOnASyntheticPair) {
   const SyntheticPair p = MakeSyntheticPair();
   const registration::ScanInitialGuessResult g =
-      registration::GuessScanPose(*renderer_, p.fixed, p.moving_levels, TwoLevels());
-  const registration::ScanRegistrationResult r = registration::RegisterScans(
-      *renderer_, p.fixed, p.moving_levels, g.fixed_from_moving, TwoLevels());
+      registration::GuessScanPose(*renderer_, p.fixed, p.moving, TwoLevels());
+  const registration::ScanRegistrationResult r =
+      registration::RegisterScans(*renderer_, p.fixed, p.moving, g.fixed_from_moving, TwoLevels());
   const testing::PoseError e = testing::ErrorOf(r.fixed_from_moving, p.truth, p.moving_centroid);
   EXPECT_GT(g.candidates_scored, 10);
   EXPECT_GE(g.candidates_refined, 1);
@@ -279,13 +289,11 @@ class StanfordPairTest : public ScanRegistrationTest,
 TEST_P(StanfordPairTest, RecoversStanfordsAlignmentFrom5DegAnd5mm) {
   const auto data = DataOrSkip();
   SKIP_WITHOUT_DATA(data);
-  const testing::LoadedPair lp = testing::LoadPair(data, GetParam(), testing::BenchLevels());
+  const testing::LoadedPair lp = testing::LoadPair(data, GetParam());
   const Rigid3d start = testing::Perturb(lp.truth, lp.moving_centroid, 5.0, 5e-3);
-  ScanRegistrationOptions o;
-  o.pixels = testing::BenchPixels();
-  o.trim_spacings = testing::BenchTrims();
+  const ScanRegistrationOptions o;  // the defaults, as the bench runs
   const registration::ScanRegistrationResult r =
-      registration::RegisterScans(*renderer_, lp.fixed, lp.moving_levels, start, o);
+      registration::RegisterScans(*renderer_, lp.fixed, lp.moving, start, o);
   const testing::PoseError e = testing::ErrorOf(r.fixed_from_moving, lp.truth, lp.moving_centroid);
   RecordProperty("rotation_deg", std::to_string(e.rotation_deg));
   RecordProperty("displacement_mm", std::to_string(e.displacement * 1e3));
@@ -307,17 +315,14 @@ INSTANTIATE_TEST_SUITE_P(Stanford,
 TEST_F(ScanRegistrationTest, StanfordAutomaticInitialGuessBun045ToBun000) {
   const auto data = DataOrSkip();
   SKIP_WITHOUT_DATA(data);
-  const testing::LoadedPair lp =
-      testing::LoadPair(data, testing::StanfordPairs()[0], testing::BenchLevels());
-  ScanRegistrationOptions o;
-  o.pixels = testing::BenchPixels();
-  o.trim_spacings = testing::BenchTrims();
+  const testing::LoadedPair lp = testing::LoadPair(data, testing::StanfordPairs()[0]);
+  const ScanRegistrationOptions o;  // the defaults, as the bench runs
   registration::ScanInitialGuessOptions go;
   go.refine_candidates = 2;  // keeps the test fast; the bench refines the default 4
   const registration::ScanInitialGuessResult g =
-      registration::GuessScanPose(*renderer_, lp.fixed, lp.moving_levels, o, go);
+      registration::GuessScanPose(*renderer_, lp.fixed, lp.moving, o, go);
   const registration::ScanRegistrationResult r =
-      registration::RegisterScans(*renderer_, lp.fixed, lp.moving_levels, g.fixed_from_moving, o);
+      registration::RegisterScans(*renderer_, lp.fixed, lp.moving, g.fixed_from_moving, o);
   const testing::PoseError e = testing::ErrorOf(r.fixed_from_moving, lp.truth, lp.moving_centroid);
   EXPECT_LT(e.rotation_deg, 0.2);
   EXPECT_LT(e.displacement, 0.5e-3);

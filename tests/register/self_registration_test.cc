@@ -36,15 +36,15 @@ double SelfRegistrationErrorPercent(const Mesh& mesh, const std::string& label) 
   moving.Transform(motion);
   const Rigid3d truth = motion.Inverse();  // fixed_from_moving
   registration::ScanRegistrationOptions o;
-  o.pixels = {128, 256, 512};
-  o.trim_spacings = {8, 4, 2};
+  // All the centroids at the finest level, in 768 px images: the functional's own limit is
+  // interpolating the depth images (0.00007 % / 0.0004 % at the default 512 px).
+  o.levels = {{8, 5000}, {4, 20000}, {2, 200000}};
+  o.pixels = 768;
   o.xtol_rotation_urad = 0.5;
   o.xtol_translation_spacings = 1e-4;
   o.max_evaluations_per_level = 1500;
-  const std::vector<Mesh> levels =
-      metrology::SimplifyLevels(moving, {5000, 20000, moving.NumTriangles()});
   const registration::ScanRegistrationResult r =
-      registration::RegisterScans(renderer, mesh, levels, Rigid3d(), o);
+      registration::RegisterScans(renderer, mesh, moving, Rigid3d(), o);
   double worst = 0;
   for (const Vec3& v : moving.vertices)
     worst = std::max(worst, (r.fixed_from_moving * v - truth * v).norm());
