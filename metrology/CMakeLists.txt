@@ -9,7 +9,6 @@ add_library(lensqc_metrology
   point_set_io.cc
   probe.cc
   range_grid_ply.cc
-  simplify.cc
   synthetic_measurement.cc
   triangulate.cc
 )
@@ -21,13 +20,13 @@ target_link_libraries(lensqc_metrology
 target_compile_definitions(lensqc_metrology PRIVATE CGAL_EIGEN3_ENABLED)
 lensqc_target_options(lensqc_metrology)
 
-# CGAL's headers are most of the time of its translation units (GCC 12 -O3, simplify.cc: parsing
-# 43 of 73 s CPU). One precompiled header of the CGAL headers the four CGAL files use costs about
-# one parse (56 s CPU) and takes simplify.cc from 73 to 33 s CPU. ccache cannot cache compiles that
-# use a precompiled header without extra sloppiness settings, so the default is off when the
-# build already goes through ccache.
+# CGAL's headers are most of the time of its translation units (GCC 12 -O3, the former
+# simplify.cc: parsing 43 of 73 s CPU). One precompiled header of the CGAL headers the CGAL files
+# use costs about one parse (56 s CPU) and took simplify.cc from 73 to 33 s CPU. ccache cannot
+# cache compiles that use a precompiled header without extra sloppiness settings, so the default
+# is off when the build already goes through ccache.
 if(LENSQC_PRECOMPILED_HEADERS)
-  set(lensqc_cgal_sources jet_curvature.cc mesh_io.cc simplify.cc triangulate.cc)
+  set(lensqc_cgal_sources jet_curvature.cc mesh_io.cc triangulate.cc)
   target_precompile_headers(lensqc_metrology PRIVATE
     <CGAL/Delaunay_triangulation_2.h>
     <CGAL/Exact_predicates_inexact_constructions_kernel.h>
@@ -40,9 +39,6 @@ if(LENSQC_PRECOMPILED_HEADERS)
     <CGAL/Polygon_mesh_processing/polygon_soup_to_polygon_mesh.h>
     <CGAL/Polygon_mesh_processing/repair_polygon_soup.h>
     <CGAL/Simple_cartesian.h>
-    <CGAL/Surface_mesh.h>
-    <CGAL/Surface_mesh_simplification/Policies/Edge_collapse/Count_stop_predicate.h>
-    <CGAL/Surface_mesh_simplification/edge_collapse.h>
     <CGAL/Triangulation_face_base_with_info_2.h>
     <CGAL/Triangulation_vertex_base_with_info_2.h>)
   get_target_property(lensqc_metrology_sources lensqc_metrology SOURCES)

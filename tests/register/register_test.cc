@@ -1,6 +1,6 @@
-// Range-grid PLY reading, edge-collapse decimation, and depth-buffer scan registration: on
-// synthetic height fields with known transforms, and on the Stanford bunny and dragon scans
-// (../shared/data, skipped when absent) started 5 deg and 5 mm from Stanford's alignment.
+// Range-grid PLY reading and depth-buffer scan registration: on synthetic height fields with
+// known transforms, and on the Stanford bunny and dragon scans (../shared/data, skipped when
+// absent) started 5 deg and 5 mm from Stanford's alignment.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -8,7 +8,6 @@
 
 #include "core/errors.h"
 #include "metrology/range_grid_ply.h"
-#include "metrology/simplify.h"
 #include "height_field.h"
 #include "register_pairs.h"
 #include "registration/scan_registration.h"
@@ -99,33 +98,6 @@ TEST(RangeGridPly, RejectsInvalidFiles) {
   metrology::RangeGridOptions o;
   o.max_edge_factor = 1.0;
   EXPECT_THROW(o.Validate(), InvalidInputError);
-}
-
-TEST(Simplify, DecimatesToTheTargetAndStaysOnTheSurface) {
-  const Mesh grid = HeightFieldMesh(-30, 30, -30, 30, 0.5);  // 28 800 triangles
-  metrology::SimplifyOptions o;
-  o.target_triangles = 2000;
-  metrology::SimplifyReport report;
-  const Mesh coarse = metrology::Simplify(grid, o, &report);
-  EXPECT_EQ(report.input_triangles, grid.NumTriangles());
-  EXPECT_LE(coarse.NumTriangles(), 2100u);
-  EXPECT_GE(coarse.NumTriangles(), 1800u);
-  EXPECT_NO_THROW(coarse.Validate());
-  double worst = 0;
-  for (const Vec3& v : coarse.vertices)
-    worst = std::max(worst, std::abs(v.z() - Height(v.x(), v.y())));
-  EXPECT_LT(worst, 0.3);  // mm: the placement stays close to the height field
-  EXPECT_NEAR(coarse.Area(), grid.Area(), 0.01 * grid.Area());
-  EXPECT_GT(MeanNormal(coarse).dot(MeanNormal(grid)), 0.99);  // orientation kept
-  // At or below the target: unchanged.
-  o.target_triangles = grid.NumTriangles();
-  EXPECT_EQ(metrology::Simplify(grid, o).NumTriangles(), grid.NumTriangles());
-  const std::vector<Mesh> levels = metrology::SimplifyLevels(grid, {8000, 1000});
-  ASSERT_EQ(levels.size(), 2u);
-  EXPECT_LT(levels[0].NumTriangles(), levels[1].NumTriangles());
-  o.target_triangles = 3;
-  EXPECT_THROW(o.Validate(), InvalidInputError);
-  EXPECT_THROW(metrology::Simplify(Mesh{}, {}), InvalidInputError);
 }
 
 class ScanRegistrationTest : public ::testing::Test {

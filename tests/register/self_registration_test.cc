@@ -8,7 +8,6 @@
 
 #include "core/errors.h"
 #include "metrology/range_grid_ply.h"
-#include "metrology/simplify.h"
 #include "registration/scan_registration.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
