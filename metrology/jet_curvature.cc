@@ -138,10 +138,11 @@ std::vector<SurfaceCurvature> JetCurvature(const std::vector<Vec3>& points,
   return JetCurvatureAt(points, all, options, normals);
 }
 
-std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
-                                             const std::vector<uint32_t>& at,
-                                             const JetOptions& options,
-                                             std::vector<Vec3>* normals) {
+namespace {
+
+void RequireJetInputs(const std::vector<Vec3>& points,
+                      const std::vector<uint32_t>& at,
+                      const JetOptions& options) {
   options.Validate();
   for (uint32_t i : at)
     if (i >= points.size())
@@ -152,77 +153,147 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
   for (size_t i = 0; i < points.size(); ++i)
     if (!points[i].allFinite())
       throw InvalidInputError(Str("JetCurvature: point ", i, " is not finite"));
-  const NeighborIndex index(points);
+}
+
+// The neighbourhood of point i, nearest first (CGAL fits around the first point of the range).
+// With a radius, every point within it (at least k, at most max_points); otherwise the k nearest.
+class Neighbourhoods {
+ public:
+  Neighbourhoods(const std::vector<Vec3>& points, const JetOptions& options)
+      : points_(points), options_(options), index_(points) {}
+
+  // The neighbourhood of point i. `by_distance` is the caller's scratch, one per thread: the
+  // object itself is shared read-only.
+  std::vector<uint32_t> Of(size_t i, std::vector<DistanceKey>& by_distance) const {
+    std::vector<uint32_t> chosen;
+    if (options_.radius_mm > 0) chosen = index_.WithinRadius(points_[i], options_.radius_mm, false);
+    if (chosen.size() < static_cast<size_t>(options_.k))
+      return index_.Nearest(points_[i], options_.k);  // sparse: the k nearest
+    // Every point within the radius, nearest first; more than max_points: an even subsample in
+    // distance order, so the fit still spans the whole radius (its physical size, and so its
+    // smoothing, must not shrink as the density grows). (squared distance, index) packed in one
+    // integer: the bits of a non-negative double order as its value does, so the keys sort as
+    // the pairs would, distance first, ties by index.
+    by_distance.clear();
+    for (uint32_t j : chosen) {
+      const double d2 = (points_[j] - points_[i]).squaredNorm();
+      uint64_t bits;
+      std::memcpy(&bits, &d2, sizeof bits);
+      by_distance.push_back((static_cast<DistanceKey>(bits) << 32) | j);
+    }
+    std::sort(by_distance.begin(), by_distance.end());
+    const size_t cap = static_cast<size_t>(std::max(options_.k, options_.max_points));
+    const size_t m = by_distance.size(), keep = std::min(m, cap);
+    chosen.clear();
+    for (size_t q = 0; q < keep; ++q)
+      chosen.push_back(static_cast<uint32_t>(by_distance[q * m / keep] & 0xffffffffu));
+    return chosen;
+  }
+
+ private:
+  const std::vector<Vec3>& points_;
+  const JetOptions& options_;
+  const NeighborIndex index_;
+};
+
+// The jet of `points` over the neighbourhood `chosen` of point i (its origin), curvature in
+// lensqc's sign convention; `normal` receives the oriented unit normal (NaN without a fit).
+SurfaceCurvature FitJet(const std::vector<Vec3>& points,
+                        const std::vector<uint32_t>& chosen,
+                        size_t i,
+                        const Vec3& towards,
+                        int fitting_degree,
+                        std::vector<Vec3>& patch,
+                        Vec3& normal) {
+  patch.clear();
+  for (uint32_t j : chosen) patch.push_back(points[j]);
+  patch.front() = points[i];  // the fit's origin
+  Eigen::Matrix3d axes;
+  if (!PcaFrame(patch, axes)) {
+    normal = Vec3::Constant(kNaN);
+    return NotFitted();
+  }
+  const MongeForm monge = FitMonge(patch, axes, fitting_degree);
+  // Monge form: z = (k1 x^2 + k2 y^2)/2 + ... over (d1, d2, n), n of arbitrary sign. With n
+  // turned towards the measured side (s = +-1), heights along it are s z; lensqc counts convex
+  // (centre of curvature on the -normal side, z' = -x^2/2R) as positive: kappa = -s k.
+  Vec3 n = monge.normal;
+  const double s = n.dot(towards) >= 0 ? 1.0 : -1.0;
+  n *= s;
+  const double c1 = -s * monge.k_max;
+  const double c2 = -s * monge.k_min;
+  const Vec3 d1 = monge.d_max.normalized();
+  const Vec3 d2 = monge.d_min.normalized();
+  SurfaceCurvature c;
+  if (c1 >= c2) {
+    c.k1 = c1, c.k2 = c2, c.dir1 = d1, c.dir2 = d2;
+  } else {
+    c.k1 = c2, c.k2 = c1, c.dir1 = d2, c.dir2 = d1;
+  }
+  c.mean = 0.5 * (c.k1 + c.k2);
+  c.gaussian = c.k1 * c.k2;
+  c.umbilic = std::abs(c.k1 - c.k2) <= 1e-12;
+  normal = n.normalized();
+  return c;
+}
+
+}  // namespace
+
+std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
+                                             const std::vector<uint32_t>& at,
+                                             const JetOptions& options,
+                                             std::vector<Vec3>* normals) {
+  RequireJetInputs(points, at, options);
+  const Neighbourhoods neighbourhoods(points, options);
   const Vec3 towards = options.towards.normalized();
   std::vector<SurfaceCurvature> out(at.size());
   if (normals) normals->assign(at.size(), Vec3::UnitZ());
+  ParallelFor(at.size(),
+              [&](size_t begin, size_t end) {
+                std::vector<Vec3> patch;
+                patch.reserve(static_cast<size_t>(options.k));
+                std::vector<DistanceKey> by_distance;
+                Vec3 n;
+                for (size_t a = begin; a < end; ++a) {
+                  const std::vector<uint32_t> chosen = neighbourhoods.Of(at[a], by_distance);
+                  out[a] = FitJet(points, chosen, at[a], towards, options.fitting_degree, patch, n);
+                  if (normals) (*normals)[a] = n;
+                }
+              },
+              {.max_threads = static_cast<size_t>(options.threads)});
+  return out;
+}
 
-  auto fit_range = [&](size_t begin, size_t end) {
-    std::vector<Vec3> patch;
-    Eigen::Matrix3d axes;
-    patch.reserve(static_cast<size_t>(options.k));
-    // (squared distance, index) packed in one integer: the bits of a non-negative double order
-    // as its value does, so the keys sort as the pairs would, distance first, ties by index.
-    std::vector<DistanceKey> by_distance;
-    const size_t cap = static_cast<size_t>(std::max(options.k, options.max_points));
-    for (size_t a = begin; a < end; ++a) {
-      const size_t i = at[a];
-      // Nearest first: CGAL fits around the first point of the range. With a radius, the patch
-      // is every point within it (nearest first, at least k, at most max_points).
-      patch.clear();
-      std::vector<uint32_t> chosen;
-      if (options.radius_mm > 0) chosen = index.WithinRadius(points[i], options.radius_mm, false);
-      if (chosen.size() < static_cast<size_t>(options.k)) {
-        chosen = index.Nearest(points[i], options.k);  // sparse: the k nearest
-      } else {
-        // Every point within the radius, nearest first; more than max_points: an even subsample
-        // in distance order, so the fit still spans the whole radius (its physical size, and so
-        // its smoothing, must not shrink as the density grows).
-        by_distance.clear();
-        for (uint32_t j : chosen) {
-          const double d2 = (points[j] - points[i]).squaredNorm();
-          uint64_t bits;
-          std::memcpy(&bits, &d2, sizeof bits);
-          by_distance.push_back((static_cast<DistanceKey>(bits) << 32) | j);
+PairedJets JetCurvatureAtPaired(const std::vector<Vec3>& points,
+                                const std::vector<Vec3>& paired,
+                                const std::vector<uint32_t>& at,
+                                const JetOptions& options) {
+  RequireJetInputs(points, at, options);
+  if (paired.size() != points.size())
+    throw InvalidInputError(Str("JetCurvatureAtPaired: ", paired.size(), " paired points for ",
+                                points.size(), " points"));
+  for (size_t i = 0; i < paired.size(); ++i)
+    if (!paired[i].allFinite())
+      throw InvalidInputError(Str("JetCurvatureAtPaired: paired point ", i, " is not finite"));
+  const Neighbourhoods neighbourhoods(points, options);
+  const Vec3 towards = options.towards.normalized();
+  PairedJets out;
+  out.first.resize(at.size());
+  out.second.resize(at.size());
+  ParallelFor(
+      at.size(),
+      [&](size_t begin, size_t end) {
+        std::vector<Vec3> patch;
+        patch.reserve(static_cast<size_t>(options.k));
+        std::vector<DistanceKey> by_distance;
+        Vec3 n;
+        for (size_t a = begin; a < end; ++a) {
+          const std::vector<uint32_t> chosen = neighbourhoods.Of(at[a], by_distance);
+          out.first[a] = FitJet(points, chosen, at[a], towards, options.fitting_degree, patch, n);
+          out.second[a] = FitJet(paired, chosen, at[a], towards, options.fitting_degree, patch, n);
         }
-        std::sort(by_distance.begin(), by_distance.end());
-        const size_t m = by_distance.size(), keep = std::min(m, cap);
-        chosen.clear();
-        for (size_t q = 0; q < keep; ++q)
-          chosen.push_back(static_cast<uint32_t>(by_distance[q * m / keep] & 0xffffffffu));
-      }
-      for (uint32_t j : chosen) patch.push_back(points[j]);
-      patch.front() = points[i];  // the fit's origin
-      if (!PcaFrame(patch, axes)) {
-        out[a] = NotFitted();
-        if (normals) (*normals)[a] = Vec3::Constant(kNaN);
-        continue;
-      }
-      const MongeForm monge = FitMonge(patch, axes, options.fitting_degree);
-      // Monge form: z = (k1 x^2 + k2 y^2)/2 + ... over (d1, d2, n), n of arbitrary sign. With n
-      // turned towards the measured side (s = +-1), heights along it are s z; lensqc counts convex
-      // (centre of curvature on the -normal side, z' = -x^2/2R) as positive: kappa = -s k.
-      Vec3 n = monge.normal;
-      const double s = n.dot(towards) >= 0 ? 1.0 : -1.0;
-      n *= s;
-      const double c1 = -s * monge.k_max;
-      const double c2 = -s * monge.k_min;
-      const Vec3 d1 = monge.d_max.normalized();
-      const Vec3 d2 = monge.d_min.normalized();
-      SurfaceCurvature& c = out[a];
-      if (c1 >= c2) {
-        c.k1 = c1, c.k2 = c2, c.dir1 = d1, c.dir2 = d2;
-      } else {
-        c.k1 = c2, c.k2 = c1, c.dir1 = d2, c.dir2 = d1;
-      }
-      c.mean = 0.5 * (c.k1 + c.k2);
-      c.gaussian = c.k1 * c.k2;
-      c.umbilic = std::abs(c.k1 - c.k2) <= 1e-12;
-      if (normals) (*normals)[a] = n.normalized();
-    }
-  };
-
-  ParallelFor(at.size(), fit_range, {.max_threads = static_cast<size_t>(options.threads)});
+      },
+      {.max_threads = static_cast<size_t>(options.threads)});
   return out;
 }
 

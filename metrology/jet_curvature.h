@@ -48,4 +48,16 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
                                              const JetOptions& options = {},
                                              std::vector<Vec3>* normals = nullptr);
 
+// The same jets fitted to `points` (first) and to `paired` (second), a set matching `points`
+// index by index (e.g. the design points under measured ones), over the SAME neighbourhoods,
+// chosen on `points`: like compared with like, one neighbour search for both. Throws as
+// JetCurvatureAt does, and for a paired set of another size or with a non-finite point.
+struct PairedJets {
+  std::vector<SurfaceCurvature> first, second;  // in the order of `at`
+};
+PairedJets JetCurvatureAtPaired(const std::vector<Vec3>& points,
+                                const std::vector<Vec3>& paired,
+                                const std::vector<uint32_t>& at,
+                                const JetOptions& options = {});
+
 }  // namespace lensqc::metrology

@@ -425,8 +425,8 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     clock.Lap("read_measurement");
 
     // 2. Probe compensation with the points' own normals (for the registration only).
-    const PointSet surface_guess =
-        CompensateWithJetNormals(in.centres, options.probe_radius_mm, options.jet_k);
+    const PointSet surface_guess = CompensateWithJetNormals(
+        in.centres, options.probe_radius_mm, options.jet_k, options.registration.exact_max_points);
     clock.Lap("probe_compensation");
 
     // 3. Registration.

@@ -5,15 +5,16 @@
 #include <unordered_map>
 
 #include "core/errors.h"
+#include "core/log.h"
 #include "core/neighbor_index.h"
 #include "core/parallel.h"
+#include "core/power.h"
 #include "core/statistics.h"
 #include "core/text.h"
-#include "core/log.h"
-#include "core/power.h"
 #include "metrology/jet_curvature.h"
 #include "metrology/probe.h"
 #include "registration/exact_refinement.h"
+#include "registration/thinning.h"
 
 namespace lensqc::qc {
 namespace {
@@ -159,10 +160,24 @@ ResolvedOptions ResolvePointFileOptions(const CheckOptions& given,
   return r;
 }
 
-PointSet CompensateWithJetNormals(const PointSet& centres, double probe_radius_mm, int jet_k) {
+PointSet CompensateWithJetNormals(const PointSet& centres,
+                                  double probe_radius_mm,
+                                  int jet_k,
+                                  size_t max_points) {
   metrology::JetOptions jo;
   jo.k = jet_k;
-  return metrology::CompensateProbeWithJetNormals(centres, probe_radius_mm, jo);
+  size_t stride = 1;
+  PointSet thinned;
+  thinned.points = registration::ThinByStride(centres.points, max_points, &stride);
+  if (stride == 1) return metrology::CompensateProbeWithJetNormals(centres, probe_radius_mm, jo);
+  thinned.source_path = centres.source_path;
+  for (size_t i = 0; i < centres.size(); i += stride) {
+    if (!centres.source_lines.empty()) thinned.source_lines.push_back(centres.source_lines[i]);
+    if (!centres.normals.empty()) thinned.normals.push_back(centres.normals[i]);
+  }
+  LogDebug("probe compensation for the registration: one centre in ", stride, " of ",
+           centres.size(), ", ", thinned.size(), " in all");
+  return metrology::CompensateProbeWithJetNormals(thinned, probe_radius_mm, jo);
 }
 
 // ---- 4. Deviation rounds ---------------------------------------------------------------------
@@ -506,9 +521,11 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
   jo.max_points = std::max(jo.k, 150);
   const PowerSites sites = BinPowerSites(good_points, options.site_mm);
   p.sites = sites.sites.size();
-  const std::vector<SurfaceCurvature> measured = metrology::JetCurvatureAt(good_points, sites.sites, jo);
-  const std::vector<SurfaceCurvature> design_jet =
-      metrology::JetCurvatureAt(design_under, sites.sites, jo);
+  // One neighbourhood per site, chosen on the measured points, for both fits.
+  metrology::PairedJets jets =
+      metrology::JetCurvatureAtPaired(good_points, design_under, sites.sites, jo);
+  const std::vector<SurfaceCurvature> measured = std::move(jets.first);
+  const std::vector<SurfaceCurvature> design_jet = std::move(jets.second);
   for (uint32_t site : sites.sites) p.site_xy.push_back(good_points[site].head<2>());
   p.site_measured = measured;
   p.site_design = design_jet;

@@ -80,8 +80,13 @@ ResolvedOptions ResolvePointFileOptions(const CheckOptions& given,
 
 // The touched surface points estimated from the centres with the centres' own jet normals (the
 // offset surface shares the surface's normals), towards -normal by the ball radius. A zero radius
-// returns the centres.
-PointSet CompensateWithJetNormals(const PointSet& centres, double probe_radius_mm, int jet_k);
+// returns the centres. For the registration only, which uses no more than `max_points` of them
+// (LensRegistrationOptions::exact_max_points): a larger set is thinned to every k-th centre first
+// (0 keeps all).
+PointSet CompensateWithJetNormals(const PointSet& centres,
+                                  double probe_radius_mm,
+                                  int jet_k,
+                                  size_t max_points);
 
 // ---- 4. Deviation rounds ---------------------------------------------------------------------
 

@@ -226,6 +226,9 @@ std::vector<OptionSpec> RegistrationRows() {
        RightOpen(0, 0.5), "", 0, "share of the largest squared residuals left out"},
       {"depth_view_margin_mm", {}, "mm", "M", Field(registration.depth_buffer.view_margin_mm),
        Above(0), "", 0, "margin of the view around both surfaces"},
+      {"exact_max_points", {}, "", "N", Field(registration.exact_max_points), AtLeast(0), "", 0,
+       "more points are thinned to every k-th for the registration's exact stage (0: all); the "
+       "deviation rounds refit all"},
       {"exact_max_iterations", {}, "", "N", Field(registration.exact.max_iterations), AtLeast(0),
        "", 0, "Gauss-Newton steps at most"},
       {"exact_translation_tolerance_um", {}, "um", "T",

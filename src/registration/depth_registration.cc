@@ -8,6 +8,7 @@
 #include "core/log.h"
 #include "core/tessellation.h"
 #include "core/timer.h"
+#include "registration/thinning.h"
 #include "render/depth_renderer.h"
 #include "render/view.h"
 
@@ -106,15 +107,12 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
   Timer total;
   DepthRegistrationResult result;
   Rigid3d pose = design_from_measurement_initial;
-  std::vector<Vec3> thinned;
-  const size_t max_points = static_cast<size_t>(options.max_points);
-  if (max_points > 0 && points_in_measurement.size() > max_points) {
-    const size_t stride = (points_in_measurement.size() + max_points - 1) / max_points;
-    for (size_t i = 0; i < points_in_measurement.size(); i += stride)
-      thinned.push_back(points_in_measurement[i]);
+  size_t stride = 1;
+  const std::vector<Vec3> thinned =
+      ThinByStride(points_in_measurement, static_cast<size_t>(options.max_points), &stride);
+  if (stride > 1)
     LogDebug("depth-buffer stage: one point in ", stride, " of ", points_in_measurement.size(),
              ", ", thinned.size(), " in all");
-  }
   const std::vector<Vec3>& points = thinned.empty() ? points_in_measurement : thinned;
   result.points_used = points.size();
 

@@ -8,6 +8,7 @@
 #include "core/log.h"
 #include "core/tessellation.h"
 #include "core/timer.h"
+#include "registration/thinning.h"
 
 namespace lensqc::registration {
 
@@ -19,6 +20,9 @@ void LensRegistrationOptions::Validate() const {
   initial_guess.Validate();
   if (depth_buffer_stage) depth_buffer.Validate();
   exact.Validate();
+  if (exact_max_points < 0)
+    throw InvalidInputError(Str("LensRegistrationOptions.exact_max_points: ", exact_max_points,
+                                " (must be 0 or more)"));
 }
 
 std::string RegistrationResult::BriefReport() const {
@@ -85,10 +89,19 @@ RegistrationResult RegisterLens(const ExactSurface& design,
     result.stages.push_back(s);
   }
 
+  // The exact stage (and the stages' exact RMS) on every k-th point of a large set.
+  size_t stride = 1;
+  const std::vector<Vec3> thinned =
+      ThinByStride(points, static_cast<size_t>(options.exact_max_points), &stride);
+  const std::vector<Vec3>& exact_points = thinned.empty() ? points : thinned;
+  if (stride > 1)
+    LogDebug("exact refinement: one point in ", stride, " of ", points.size(), ", ",
+             exact_points.size(), " in all");
+
   // The exact RMS of a stage's pose, so that each stage can be judged on the same scale.
   const auto exact_rms_um = [&](const Rigid3d& t) {
-    std::vector<Vec3> q(points.size());
-    for (size_t i = 0; i < points.size(); ++i) q[i] = t * points[i];
+    std::vector<Vec3> q(exact_points.size());
+    for (size_t i = 0; i < exact_points.size(); ++i) q[i] = t * exact_points[i];
     const std::vector<FootPoint> feet =
         ProjectSeeded(design, q, std::vector<Vec2>(q.size()), std::vector<char>(q.size(), 0),
                       options.exact.threads);
@@ -135,7 +148,7 @@ RegistrationResult RegisterLens(const ExactSurface& design,
     result.stages.push_back(d);
   }
 
-  const ExactRefinementResult exact = RefineExact(design, points, pose, options.exact);
+  const ExactRefinementResult exact = RefineExact(design, exact_points, pose, options.exact);
   RegistrationStage s;
   s.name = "exact refinement";
   s.converged = exact.converged;
@@ -152,7 +165,7 @@ RegistrationResult RegisterLens(const ExactSurface& design,
   result.converged = exact.converged;
   result.termination = exact.message;
   result.final_cost = exact.cost;
-  result.overlap_fraction = double(exact.points_used) / double(points.size());
+  result.overlap_fraction = double(exact.points_used) / double(exact_points.size());
   result.residual_rms_um = exact.residual_rms_um;
   result.residual_max_abs_um = exact.residual_max_abs_um;
   result.undetermined = exact.undetermined;

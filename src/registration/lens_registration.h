@@ -24,6 +24,10 @@ struct LensRegistrationOptions {
   bool depth_buffer_stage = true;           // run the depth-buffer stage when a renderer is given
   DepthRegistrationOptions depth_buffer;    // the depth-buffer stage
   ExactRefinementOptions exact;             // the final stage
+  // More points than this are thinned to every k-th for the exact refinement and the stages'
+  // exact RMS figures (0 keeps all): a pose from 200 000 points is as good as a check needs to
+  // start its deviation rounds, which refit every point.
+  int exact_max_points = 200000;
 
   // Throws InvalidInputError naming the field (nested options included).
   void Validate() const;

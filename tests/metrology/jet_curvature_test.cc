@@ -166,6 +166,32 @@ TEST(JetCurvature, RadiusNeighbourhoodAndSubsetAgreeWithTheFullFit) {
   EXPECT_THROW(JetCurvatureAt(s.surface_points, {0}, options), InvalidInputError);
 }
 
+// Paired jets fit the second set over the first set's neighbourhoods: the same set twice gives
+// JetCurvatureAt's results exactly, and a shifted copy the same curvatures.
+TEST(JetCurvature, PairedJetsShareTheNeighbourhoods) {
+  const testing::SphereSurface sphere(88.33, 40.0);
+  const Surfaced s = Measure(sphere, Rigid3d());
+  JetOptions options;
+  options.radius_mm = 3.0;
+  options.max_points = 60;
+  const std::vector<uint32_t> at = {0, 17, 400, 1234};
+  const std::vector<SurfaceCurvature> single = JetCurvatureAt(s.surface_points, at, options);
+  std::vector<Vec3> shifted = s.surface_points;
+  for (Vec3& p : shifted) p += Vec3(0.1, -0.2, 0.3);
+  const PairedJets same = JetCurvatureAtPaired(s.surface_points, s.surface_points, at, options);
+  const PairedJets moved = JetCurvatureAtPaired(s.surface_points, shifted, at, options);
+  ASSERT_EQ(same.first.size(), at.size());
+  ASSERT_EQ(moved.second.size(), at.size());
+  for (size_t a = 0; a < at.size(); ++a) {
+    EXPECT_EQ(same.first[a].k1, single[a].k1);
+    EXPECT_EQ(same.second[a].k2, single[a].k2);
+    EXPECT_NEAR(moved.second[a].k1, single[a].k1, 1e-9);
+    EXPECT_NEAR(moved.second[a].k2, single[a].k2, 1e-9);
+  }
+  shifted.pop_back();
+  EXPECT_THROW(JetCurvatureAtPaired(s.surface_points, shifted, at, options), InvalidInputError);
+}
+
 // The fit's physical size is the radius, whatever the density: on z = c x^4 (curvature 12 c x^2,
 // zero at the origin) a quadric over radius r sees a curvature of order c r^2 at x = 0. With a
 // 0.25 mm and a 0.1 mm raster (about 310 and 1960 points within 2.5 mm, both beyond the 150-point

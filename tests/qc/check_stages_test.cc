@@ -123,6 +123,26 @@ TEST(PowerSites, ASparseRasterKeepsEveryPointADenseOneOnePerCell) {
   }
 }
 
+// For the registration only, so a large set is compensated on every k-th centre: each comes
+// back one ball radius from its centre, with its source line.
+TEST(ProbeCompensation, ALargeSetIsThinnedForTheRegistration) {
+  PointSet centres;
+  for (int i = 0; i < 60; ++i)
+    for (int j = 0; j < 50; ++j) {
+      centres.points.emplace_back(i * 0.5, j * 0.5, 0.002 * (i * i + j * j));
+      centres.source_lines.push_back(long(centres.points.size()) + 1);
+    }
+  const PointSet all = CompensateWithJetNormals(centres, 1.0, 25, 0);
+  EXPECT_EQ(all.size(), centres.size());
+  const PointSet thinned = CompensateWithJetNormals(centres, 1.0, 25, 1000);
+  ASSERT_EQ(thinned.size(), 1000u);  // every 3rd of 3 000
+  ASSERT_EQ(thinned.source_lines.size(), thinned.size());
+  for (size_t k = 0; k < thinned.size(); ++k) {
+    EXPECT_EQ(thinned.source_lines[k], centres.source_lines[3 * k]);
+    EXPECT_NEAR((thinned.points[k] - centres.points[3 * k]).norm(), 1.0, 1e-9);
+  }
+}
+
 TEST(Outliers, SpikesAreFlaggedASmoothBumpIsNot) {
   std::mt19937_64 rng(5);
   std::normal_distribution<double> noise(0, 0.3);

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include "core/errors.h"
+#include "registration/thinning.h"
 #include "registration_test_util.h"
 #include "test_util.h"
 
@@ -79,6 +80,37 @@ TEST(RegisterLens, StartsFromAGivenPoseWithoutTheGuess) {
             5.0)
       << r.BriefReport();
   EXPECT_NE(r.BriefReport().find("exact refinement"), std::string::npos);
+}
+
+// A large set's exact stage runs on every k-th point: the pose stays within the statistics of
+// the fewer points, and the stride is exactly what ThinByStride makes.
+TEST(RegisterLens, ThinsALargeSetForTheExactStage) {
+  const auto freeform = testing::TestFreeform();
+  const Rigid3d measurement_from_design = Misplacement(2, 1);
+  const auto points = SampleMeasurement(freeform, measurement_from_design, 0.3, 41);
+  LensRegistrationOptions o;
+  o.automatic_initial_guess = false;
+  o.initial_design_from_measurement =
+      Rigid3d::FromAxisAngle(Vec3(1, 0, 0), 0.003, Vec3(0.05, 0, 0)) *
+      measurement_from_design.Inverse();
+  o.exact_max_points = int(points.size() / 3);
+  const RegistrationResult thinned = RegisterLens(freeform, points, o);
+  EXPECT_TRUE(thinned.converged);
+  EXPECT_LT(
+      testing::MaxErrorInSigmas(thinned.design_from_measurement, measurement_from_design.Inverse(),
+                                thinned.standard_uncertainty),
+      5.0)
+      << thinned.BriefReport();
+  size_t stride = 0;
+  const std::vector<Vec3> every_kth = ThinByStride(points, points.size() / 3, &stride);
+  EXPECT_EQ(stride, 4u);  // ceil(n / floor(n / 3)) for n not a multiple of 3
+  EXPECT_EQ(every_kth.size(), (points.size() + 3) / 4);
+  EXPECT_EQ(every_kth[1], points[4]);
+  EXPECT_TRUE(ThinByStride(points, points.size(), &stride).empty());
+  EXPECT_EQ(stride, 1u);
+  EXPECT_TRUE(ThinByStride(points, 0).empty());  // 0 keeps all
+  o.exact_max_points = -1;
+  EXPECT_THROW(RegisterLens(freeform, points, o), InvalidInputError);
 }
 
 TEST(RegisterLens, InvalidInputThrows) {
