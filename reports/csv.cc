@@ -1,11 +1,13 @@
 #include "reports/csv.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/parallel.h"
 
 namespace lensqc::reports {
 
@@ -44,21 +46,38 @@ void WriteCsv(const CsvTable& table, const std::filesystem::path& path) {
     throw InvalidInputError(Str(path.string(), ": CSV significant digits ",
                                 table.significant_digits, " (must be in [1, 17])"));
   WriteFileAtomically(path, [&](std::ostream& out) {
-    std::string text;
-    for (size_t c = 0; c < table.columns.size(); ++c) (text += c ? "," : "") += table.columns[c];
-    text += '\n';
-    for (const auto& row : table.rows) {
-      for (size_t c = 0; c < row.size(); ++c) {
-        if (c) text += ',';
-        AppendCsvNumber(text, row[c], table.significant_digits);
-      }
-      text += '\n';
-      if (text.size() > (size_t{1} << 20)) {
-        out.write(text.data(), static_cast<std::streamsize>(text.size()));
-        text.clear();
-      }
+    std::string header;
+    for (size_t c = 0; c < table.columns.size(); ++c) (header += c ? "," : "") += table.columns[c];
+    header += '\n';
+    out.write(header.data(), static_cast<std::streamsize>(header.size()));
+    // Rows formatted in blocks on all cores, written in order: the same bytes on any machine. A
+    // batch of blocks at a time bounds the text held (a million-row table is 200 MB of it).
+    constexpr size_t kBlockRows = 8192, kBlocksPerBatch = 16;
+    const size_t blocks = (table.rows.size() + kBlockRows - 1) / kBlockRows;
+    std::vector<std::string> text(kBlocksPerBatch);
+    for (size_t first = 0; first < blocks; first += kBlocksPerBatch) {
+      const size_t count = std::min(kBlocksPerBatch, blocks - first);
+      ParallelFor(count,
+                  [&](size_t begin, size_t end) {
+                    for (size_t b = begin; b < end; ++b) {
+                      std::string& t = text[b];
+                      t.clear();
+                      const size_t r0 = (first + b) * kBlockRows;
+                      const size_t r1 = std::min(table.rows.size(), r0 + kBlockRows);
+                      for (size_t r = r0; r < r1; ++r) {
+                        const std::vector<double>& row = table.rows[r];
+                        for (size_t c = 0; c < row.size(); ++c) {
+                          if (c) t += ',';
+                          AppendCsvNumber(t, row[c], table.significant_digits);
+                        }
+                        t += '\n';
+                      }
+                    }
+                  },
+                  {.min_items_per_thread = 1});
+      for (size_t b = 0; b < count; ++b)
+        out.write(text[b].data(), static_cast<std::streamsize>(text[b].size()));
     }
-    out.write(text.data(), static_cast<std::streamsize>(text.size()));
   });
 }
 

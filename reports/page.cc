@@ -324,8 +324,9 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
   int y = area.y + side + 14;
   cv::line(cell, {area.x, y}, {area.x + bar_px, y}, kInk, 2);
   Text(cell, "10 mm   (seen from +z: x right, y up)", {area.x + bar_px + 8, y + 5}, 0.42);
-  const RangeClipping clipping = ClippingOf(p.values, p.range);
+  const RangeClipping clipping = p.clipping ? *p.clipping : ClippingOf(p.values, p.range);
   std::vector<std::string> notes = ClippingLines(clipping, p.unit, " (hatched)");
+  if (!p.subset_note.empty()) notes.push_back(p.subset_note);
   if (!p.flagged_mm.empty())
     notes.push_back(Str("x: ", p.flagged_mm.size(), " ", p.flagged_label,
                         p.flagged_mm.size() == 1 ? "" : "s",

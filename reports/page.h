@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <limits>
+#include <optional>
 #include <string>
 #include <utility>
 #include <variant>
@@ -19,6 +20,16 @@
 #include "reports/zernike_chart.h"
 
 namespace lensqc::reports {
+
+// What a colour scale leaves out: the finite values beyond each end of `range`, and the true
+// extremes, which a map or histogram names under its drawing.
+struct RangeClipping {
+  int finite = 0;                                             // finite values (the rest are holes)
+  int below = 0;                                              // finite values under range.min
+  int above = 0;                                              // finite values over range.max
+  double lowest = std::numeric_limits<double>::quiet_NaN();   // least finite value (NaN: none)
+  double highest = std::numeric_limits<double>::quiet_NaN();  // greatest finite value
+};
 
 // A scalar field over a mesh, drawn as a filled colour map with a colour bar. Values beyond the
 // colour range are drawn in the end colours, hatched, and counted under the map with the true
@@ -39,6 +50,10 @@ struct MapPanel {
                        // would be uncertain by more than half a mm, the noise's, not the surface's
   std::vector<Vec2> flagged_mm{};  // points drawn as small crosses (outliers), x, y in mm
   std::string flagged_label{};     // what the crosses are, for the legend under the map ("outlier")
+  // When the mesh holds a subset of the points: what the scale leaves out of ALL of them (the
+  // hatching note counts those), and a line saying which subset is drawn. Empty: from `values`.
+  std::optional<RangeClipping> clipping{};
+  std::string subset_note{};
 };
 
 // A histogram of values with optional marks (tolerance limits), bars outlined, a count axis on
@@ -89,15 +104,7 @@ struct Page {
   int panel_px = 520;                     // width and height of one panel cell, pixels
 };
 
-// What a colour scale leaves out: the finite values beyond each end of `range`, and the true
-// extremes, which a map or histogram names under its drawing.
-struct RangeClipping {
-  int finite = 0;                                             // finite values (the rest are holes)
-  int below = 0;                                              // finite values under range.min
-  int above = 0;                                              // finite values over range.max
-  double lowest = std::numeric_limits<double>::quiet_NaN();   // least finite value (NaN: none)
-  double highest = std::numeric_limits<double>::quiet_NaN();  // greatest finite value
-};
+// What `range` leaves out of `values`.
 RangeClipping ClippingOf(const std::vector<double>& values, const ValueRange& range);
 
 // Renders the page: its pixels, to be written as PNG (WritePngFile) and PDF (WritePdfFile)

@@ -284,28 +284,65 @@ reports::TextPanel CriteriaPanel(const CheckResult& r) {
   return crit;
 }
 
+// The report maps' geometry: the compensated points on the design (design frame), triangulated.
+// Above kMaxMapPoints of them the maps are drawn from every k-th (a page's map has fewer pixels;
+// triangulating a million points took 1.8 s); the scales, the histogram and the outlier marks
+// use them all.
+struct MapPoints {
+  std::vector<size_t> all;    // the points on the design
+  std::vector<size_t> drawn;  // the maps' vertices: all of them, or every stride-th
+  size_t stride = 1;
+  Mesh mesh;  // of the drawn points
+};
+
+MapPoints MapPointsOf(const CheckResult& r) {
+  constexpr size_t kMaxMapPoints = 250000;
+  MapPoints m;
+  for (size_t i = 0; i < r.surface_design.size(); ++i)
+    if (std::isfinite(r.deviation_um[i])) m.all.push_back(i);
+  m.stride = std::max<size_t>(1, (m.all.size() + kMaxMapPoints - 1) / kMaxMapPoints);
+  PointSet pts;
+  for (size_t j = 0; j < m.all.size(); j += m.stride) {
+    m.drawn.push_back(m.all[j]);
+    pts.points.push_back(r.surface_design[m.all[j]]);
+  }
+  m.mesh = metrology::Triangulate(pts);
+  return m;
+}
+
+// A per-point field at the points `which`, NaN at the outliers.
+std::vector<double> FieldAt(const CheckResult& r,
+                            const std::vector<double>& all,
+                            const std::vector<size_t>& which) {
+  std::vector<double> v;
+  v.reserve(which.size());
+  for (size_t i : which) v.push_back(r.is_outlier[i] ? kNaN : all[i]);
+  return v;
+}
+
+// A map of a subset says so, and counts what its scale leaves out of all the points.
+void OfAllPoints(const MapPoints& m,
+                 reports::MapPanel& map,
+                 const std::vector<double>& values_all) {
+  if (m.stride == 1) return;
+  map.clipping = reports::ClippingOf(values_all, map.range);
+  map.subset_note = Str("drawn from one point in ", m.stride, " (", m.drawn.size(), " of ",
+                        m.all.size(), "); the counts are of all");
+}
+
 // The report page's pixels (report.png and report.pdf show the same drawing).
 reports::Image RenderReport(const CheckResult& r) {
-  // The map geometry: the compensated points in the design frame, triangulated (non-outliers).
-  PointSet pts;
-  std::vector<size_t> index;
-  for (size_t i = 0; i < r.surface_design.size(); ++i)
-    if (std::isfinite(r.deviation_um[i])) {
-      pts.points.push_back(r.surface_design[i]);
-      index.push_back(i);
-    }
-  const Mesh mesh = metrology::Triangulate(pts);
-  auto field = [&](const std::vector<double>& all, bool skip_outliers) {
-    std::vector<double> v;
-    for (size_t i : index) v.push_back(skip_outliers && r.is_outlier[i] ? kNaN : all[i]);
-    return v;
-  };
-  const std::vector<double> dev = field(r.deviation_um, true);
+  const MapPoints map_points = MapPointsOf(r);
+  const Mesh& mesh = map_points.mesh;
+  const std::vector<size_t>& index = map_points.all;
+  auto field = [&](const std::vector<double>& all) { return FieldAt(r, all, map_points.drawn); };
+  const std::vector<double> dev = field(r.deviation_um);
+  const std::vector<double> dev_all = FieldAt(r, r.deviation_um, index);
   const std::vector<double>& ds = r.mean_sphere_deviation_dpt;
   const std::vector<double>& dc = r.cylinder_deviation_dpt;
   const Tolerances& tol = r.options.tolerances;
   const double pv_half = std::isfinite(tol.pv_um) ? 0.5 * tol.pv_um : kNaN;
-  reports::ValueRange dev_range = reports::CommonRange({&dev}, 0.0, true, 1.0);
+  reports::ValueRange dev_range = reports::CommonRange({&dev_all}, 0.0, true, 1.0);
   // The scale reaches past the PV tolerance's half band (1.2 times, as the power-deviation maps
   // do), so a lens well within tolerance looks pale at a glance and the band marks on the colour
   // bar and the histogram are always inside the scale, never hidden at its ends.
@@ -328,6 +365,7 @@ reports::Image RenderReport(const CheckResult& r) {
 
   reports::MapPanel dmap{"deviation from design (\u00b5m)", "\u00b5m", &mesh, dev, dev_range,
                          reports::Palette::kDiverging, 0.0, dev_marks, {}};
+  OfAllPoints(map_points, dmap, dev_all);
   page.panels.push_back(dmap);
   std::vector<double> hist_values;
   for (size_t i = 0; i < r.deviation_um.size(); ++i)
@@ -338,9 +376,12 @@ reports::Image RenderReport(const CheckResult& r) {
                                                 dev_marks});
   page.panels.push_back(StatisticsPanel(r));
 
-  const std::vector<double> design_s = field(r.design_mean_sphere_dpt, true);
-  const std::vector<double> measured_s = field(r.measured_mean_sphere_dpt, true);
-  const reports::ValueRange s_range = reports::CommonRange({&design_s, &measured_s}, 0.5, false, 0.25);
+  const std::vector<double> design_s = field(r.design_mean_sphere_dpt);
+  const std::vector<double> measured_s = field(r.measured_mean_sphere_dpt);
+  const std::vector<double> design_s_all = FieldAt(r, r.design_mean_sphere_dpt, index);
+  const std::vector<double> measured_s_all = FieldAt(r, r.measured_mean_sphere_dpt, index);
+  const reports::ValueRange s_range =
+      reports::CommonRange({&design_s_all, &measured_s_all}, 0.5, false, 0.25);
   // One iso step for both maps, from the span of their values on the scale and the measured
   // power's noise, taken as the spread of measured against design (the RMS of the mean-sphere
   // deviation, which the local-noise U underestimates where the power fit's noise is correlated
@@ -348,22 +389,24 @@ reports::Image RenderReport(const CheckResult& r) {
   const double power_noise_dpt =
       std::isfinite(r.power.mean_sphere_rms_dpt) ? r.power.mean_sphere_rms_dpt : 0.0;
   double lowest = s_range.max, highest = s_range.min;
-  for (const std::vector<double>* f : {&design_s, &measured_s})
+  for (const std::vector<double>* f : {&design_s_all, &measured_s_all})
     for (double v : *f)
       if (std::isfinite(v)) lowest = std::min(lowest, v), highest = std::max(highest, v);
   const double iso_step = reports::IsoLineStep(
       std::max(0.0, std::min(highest, s_range.max) - std::max(lowest, s_range.min)),
       power_noise_dpt, kPowerLeastCountDpt);
   const std::string iso_title = iso_step > 0 ? Str(", iso-lines every ", iso_step, " D") : "";
-  page.panels.push_back(reports::MapPanel{"design mean sphere (D" + iso_title + ")",
-                                          "D",
-                                          &mesh,
-                                          design_s,
-                                          s_range,
-                                          reports::Palette::kViridis,
-                                          iso_step,
-                                          {},
-                                          {}});
+  reports::MapPanel design_map{"design mean sphere (D" + iso_title + ")",
+                               "D",
+                               &mesh,
+                               design_s,
+                               s_range,
+                               reports::Palette::kViridis,
+                               iso_step,
+                               {},
+                               {}};
+  OfAllPoints(map_points, design_map, design_s_all);
+  page.panels.push_back(std::move(design_map));
   reports::MapPanel measured_map{"measured mean sphere (D" + iso_title + ")",
                                  "D",
                                  &mesh,
@@ -374,17 +417,20 @@ reports::Image RenderReport(const CheckResult& r) {
                                  {},
                                  {}};
   measured_map.noise = power_noise_dpt;
+  OfAllPoints(map_points, measured_map, measured_s_all);
   page.panels.push_back(std::move(measured_map));
   // A power-deviation map: symmetric scale reaching past the tolerance, its band marked.
   auto deviation_map = [&](const std::string& title, const std::vector<double>& all, double limit) {
-    reports::MapPanel panel{title, "D", &mesh, field(all, true), {}, reports::Palette::kDiverging,
-                            0.0, {}, {}};
-    panel.range = reports::CommonRange({&panel.values}, 0.5, true, 0.1);
+    reports::MapPanel panel{title, "D", &mesh, field(all), {}, reports::Palette::kDiverging,
+                            0.0,   {},  {}};
+    const std::vector<double> values_all = FieldAt(r, all, index);
+    panel.range = reports::CommonRange({&values_all}, 0.5, true, 0.1);
     if (std::isfinite(limit)) {
       panel.range.max = std::max(panel.range.max, 1.2 * limit);
       panel.range.min = -panel.range.max;
       panel.marks = {-limit, limit};
     }
+    OfAllPoints(map_points, panel, values_all);
     return panel;
   };
   page.panels.push_back(

@@ -232,6 +232,24 @@ TEST(Csv, WritesHeaderRowsAndEmptyForNaN) {
   EXPECT_THROW(WriteCsv({{"a"}, {{1.0, 2.0}}, 10}, path), InvalidInputError);
 }
 
+// Rows are formatted in parallel blocks of 8 192, sixteen blocks a batch: a table of more than a
+// batch comes out as one thread would write it.
+TEST(Csv, ALargeTableIsWrittenInOrder) {
+  CsvTable t{{"i", "v"}, {}, 10};
+  std::string expected = "i,v\n";
+  for (int i = 0; i < 140000; ++i) {
+    const double v = i % 7 == 0 ? std::nan("") : 0.001 * i - 3.5;
+    t.rows.push_back({double(i), v});
+    expected += std::to_string(i) + "," + CsvNumber(v, 10) + "\n";
+  }
+  const auto path = testing::ScratchDir() / "large.csv";
+  WriteCsv(t, path);
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  EXPECT_EQ(s.str(), expected);
+}
+
 TEST(Csv, NumbersAreWhatPrintfsGeneralFormatWrites) {
   std::vector<double> values = {0.0, -0.0, 1.0, -1.5, 0.1, 1.0 / 3, 123456789012.0, 1e21, 1e-300,
                                 5e-324, 1.7976931348623157e308, 99999.99999, 0.000123456789, 2.5e-5};
