@@ -115,7 +115,7 @@ def main():
         disp = np.linalg.norm((est[:3, :3] @ centroid + est[:3, 3]) - (truth[:3, :3] @ centroid + truth[:3, 3]))
         rots.append(rot)
         disps.append(disp * 1e3)
-        print(f"{label:22s} {rot:8.3f} {disp * 1e3:8.3f} {sec:8.2f} {res.fitness:8.3f}")
+        print(f"{label:22s} {rot:8.3f} {disp * 1e3:8.3f} {sec:8.3f} {res.fitness:8.3f}")
     print(f"median rotation {np.median(rots):.3f} deg, median displacement {np.median(disps):.3f} mm")
 
 

@@ -102,7 +102,7 @@ int main(int argc, char** argv) {
     const double s = t.Seconds();
     const testing::PoseError e =
         testing::ErrorOf(r.fixed_from_moving, lp.truth, lp.moving_centroid);
-    std::printf("%-22s %8.3f %8.3f %8.2f %6d %7.3f %7.4f %6s  (load %.1f s)\n", p.label.c_str(),
+    std::printf("%-22s %8.3f %8.3f %8.3f %6d %7.3f %7.4f %6s  (load %.1f s)\n", p.label.c_str(),
                 e.rotation_deg, e.displacement * 1e3, s, r.evaluations + guess_evals,
                 r.overlap_fraction, r.residual_rms * 1e3, r.converged ? "yes" : "no", load_s);
     std::fflush(stdout);
