@@ -237,6 +237,36 @@ SurfaceCurvature FitJet(const std::vector<Vec3>& points,
   return c;
 }
 
+// The jets at `at` over neighbourhoods chosen on `points`: fitted to `points` into `first` (and
+// their normals into `normals`, when given), and to `paired` into `second`, when given.
+void FitJetsAt(const std::vector<Vec3>& points,
+               const std::vector<Vec3>* paired,
+               const std::vector<uint32_t>& at,
+               const JetOptions& options,
+               std::vector<SurfaceCurvature>& first,
+               std::vector<SurfaceCurvature>* second,
+               std::vector<Vec3>* normals) {
+  const Neighbourhoods neighbourhoods(points, options);
+  const Vec3 towards = options.towards.normalized();
+  first.assign(at.size(), {});
+  if (second) second->assign(at.size(), {});
+  if (normals) normals->assign(at.size(), Vec3::UnitZ());
+  const auto fit_range = [&](size_t begin, size_t end) {
+    std::vector<Vec3> patch;
+    patch.reserve(static_cast<size_t>(options.k));
+    std::vector<DistanceKey> by_distance;
+    Vec3 n;
+    for (size_t a = begin; a < end; ++a) {
+      const std::vector<uint32_t> chosen = neighbourhoods.Of(at[a], by_distance);
+      first[a] = FitJet(points, chosen, at[a], towards, options.fitting_degree, patch, n);
+      if (normals) (*normals)[a] = n;
+      if (second)
+        (*second)[a] = FitJet(*paired, chosen, at[a], towards, options.fitting_degree, patch, n);
+    }
+  };
+  ParallelFor(at.size(), fit_range, {.max_threads = static_cast<size_t>(options.threads)});
+}
+
 }  // namespace
 
 std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
@@ -244,23 +274,8 @@ std::vector<SurfaceCurvature> JetCurvatureAt(const std::vector<Vec3>& points,
                                              const JetOptions& options,
                                              std::vector<Vec3>* normals) {
   RequireJetInputs(points, at, options);
-  const Neighbourhoods neighbourhoods(points, options);
-  const Vec3 towards = options.towards.normalized();
-  std::vector<SurfaceCurvature> out(at.size());
-  if (normals) normals->assign(at.size(), Vec3::UnitZ());
-  ParallelFor(at.size(),
-              [&](size_t begin, size_t end) {
-                std::vector<Vec3> patch;
-                patch.reserve(static_cast<size_t>(options.k));
-                std::vector<DistanceKey> by_distance;
-                Vec3 n;
-                for (size_t a = begin; a < end; ++a) {
-                  const std::vector<uint32_t> chosen = neighbourhoods.Of(at[a], by_distance);
-                  out[a] = FitJet(points, chosen, at[a], towards, options.fitting_degree, patch, n);
-                  if (normals) (*normals)[a] = n;
-                }
-              },
-              {.max_threads = static_cast<size_t>(options.threads)});
+  std::vector<SurfaceCurvature> out;
+  FitJetsAt(points, nullptr, at, options, out, nullptr, normals);
   return out;
 }
 
@@ -275,25 +290,8 @@ PairedJets JetCurvatureAtPaired(const std::vector<Vec3>& points,
   for (size_t i = 0; i < paired.size(); ++i)
     if (!paired[i].allFinite())
       throw InvalidInputError(Str("JetCurvatureAtPaired: paired point ", i, " is not finite"));
-  const Neighbourhoods neighbourhoods(points, options);
-  const Vec3 towards = options.towards.normalized();
   PairedJets out;
-  out.first.resize(at.size());
-  out.second.resize(at.size());
-  ParallelFor(
-      at.size(),
-      [&](size_t begin, size_t end) {
-        std::vector<Vec3> patch;
-        patch.reserve(static_cast<size_t>(options.k));
-        std::vector<DistanceKey> by_distance;
-        Vec3 n;
-        for (size_t a = begin; a < end; ++a) {
-          const std::vector<uint32_t> chosen = neighbourhoods.Of(at[a], by_distance);
-          out.first[a] = FitJet(points, chosen, at[a], towards, options.fitting_degree, patch, n);
-          out.second[a] = FitJet(paired, chosen, at[a], towards, options.fitting_degree, patch, n);
-        }
-      },
-      {.max_threads = static_cast<size_t>(options.threads)});
+  FitJetsAt(points, &paired, at, options, out.first, &out.second, nullptr);
   return out;
 }
 

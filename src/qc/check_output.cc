@@ -396,29 +396,17 @@ reports::Image RenderReport(const CheckResult& r) {
       std::max(0.0, std::min(highest, s_range.max) - std::max(lowest, s_range.min)),
       power_noise_dpt, kPowerLeastCountDpt);
   const std::string iso_title = iso_step > 0 ? Str(", iso-lines every ", iso_step, " D") : "";
-  reports::MapPanel design_map{"design mean sphere (D" + iso_title + ")",
-                               "D",
-                               &mesh,
-                               design_s,
-                               s_range,
-                               reports::Palette::kViridis,
-                               iso_step,
-                               {},
-                               {}};
-  OfAllPoints(map_points, design_map, design_s_all);
-  page.panels.push_back(std::move(design_map));
-  reports::MapPanel measured_map{"measured mean sphere (D" + iso_title + ")",
-                                 "D",
-                                 &mesh,
-                                 measured_s,
-                                 s_range,
-                                 reports::Palette::kViridis,
-                                 iso_step,
-                                 {},
-                                 {}};
-  measured_map.noise = power_noise_dpt;
-  OfAllPoints(map_points, measured_map, measured_s_all);
-  page.panels.push_back(std::move(measured_map));
+  // The design and measured mean-sphere maps: one scale, one iso step.
+  auto sphere_map = [&](const std::string& what, const std::vector<double>& values,
+                        const std::vector<double>& values_all, double noise) {
+    reports::MapPanel map{what + " mean sphere (D" + iso_title + ")", "D", &mesh, values, s_range,
+                          reports::Palette::kViridis, iso_step, {}, {}};
+    map.noise = noise;
+    OfAllPoints(map_points, map, values_all);
+    page.panels.push_back(std::move(map));
+  };
+  sphere_map("design", design_s, design_s_all, 0.0);
+  sphere_map("measured", measured_s, measured_s_all, power_noise_dpt);
   // A power-deviation map: symmetric scale reaching past the tolerance, its band marked.
   auto deviation_map = [&](const std::string& title, const std::vector<double>& all, double limit) {
     reports::MapPanel panel{title, "D", &mesh, field(all), {}, reports::Palette::kDiverging,

@@ -484,8 +484,10 @@ struct ScanView {
   std::vector<uint32_t> visible;  // the moving samples this view sees at the initial pose
 };
 
-// The views over the overlap at the initial pose, each with its fixed depth image; the result
-// gets them in the fixed frame, and the largest pixel size.
+// The views over the overlap at the initial pose, each with its fixed depth image and the moving
+// samples it sees there: within hidden_depth_spacings of the moving surface's own depth image (a
+// sample farther behind it is hidden by another part of the moving surface). The result gets the
+// views in the fixed frame, and the largest pixel size.
 std::vector<ScanView> MakeScanViews(render::DepthRenderer& renderer,
                                     const UploadedScans& uploaded,
                                     const WorldFrame& w,
@@ -496,9 +498,6 @@ std::vector<ScanView> MakeScanViews(render::DepthRenderer& renderer,
                                     double spacing,
                                     const SearchBox& box,
                                     ScanRegistrationResult& result) {
-  // Per view, the moving samples the view sees at the initial pose: within
-  // hidden_depth_spacings of the moving surface's own depth image (a sample farther behind it
-  // is hidden by another part of the moving surface).
   std::vector<ScanViewSpec> specs;
   if (options.views.empty()) {
     specs = AutomaticViews(w.overlap, options.max_views, options.min_view_weight);

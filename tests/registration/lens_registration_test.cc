@@ -63,15 +63,21 @@ TEST(RegisterLens, MatchesTheIdealFitOnEveryFixture) {
   }
 }
 
-TEST(RegisterLens, StartsFromAGivenPoseWithoutTheGuess) {
-  const auto freeform = testing::TestFreeform();
-  const Rigid3d measurement_from_design = Misplacement(2, 1);
-  const auto points = SampleMeasurement(freeform, measurement_from_design, 0.3, 41);
+// No guess: a start 3 mrad and 0.05 mm from the truth.
+LensRegistrationOptions StartNear(const Rigid3d& measurement_from_design) {
   LensRegistrationOptions o;
   o.automatic_initial_guess = false;
   o.initial_design_from_measurement =
       Rigid3d::FromAxisAngle(Vec3(1, 0, 0), 0.003, Vec3(0.05, 0, 0)) *
       measurement_from_design.Inverse();
+  return o;
+}
+
+TEST(RegisterLens, StartsFromAGivenPoseWithoutTheGuess) {
+  const auto freeform = testing::TestFreeform();
+  const Rigid3d measurement_from_design = Misplacement(2, 1);
+  const auto points = SampleMeasurement(freeform, measurement_from_design, 0.3, 41);
+  const LensRegistrationOptions o = StartNear(measurement_from_design);
   const RegistrationResult r = RegisterLens(freeform, points, o);
   ASSERT_EQ(r.stages.size(), 1u);
   EXPECT_TRUE(r.converged);
@@ -88,11 +94,7 @@ TEST(RegisterLens, ThinsALargeSetForTheExactStage) {
   const auto freeform = testing::TestFreeform();
   const Rigid3d measurement_from_design = Misplacement(2, 1);
   const auto points = SampleMeasurement(freeform, measurement_from_design, 0.3, 41);
-  LensRegistrationOptions o;
-  o.automatic_initial_guess = false;
-  o.initial_design_from_measurement =
-      Rigid3d::FromAxisAngle(Vec3(1, 0, 0), 0.003, Vec3(0.05, 0, 0)) *
-      measurement_from_design.Inverse();
+  LensRegistrationOptions o = StartNear(measurement_from_design);
   o.exact_max_points = int(points.size() / 3);
   const RegistrationResult thinned = RegisterLens(freeform, points, o);
   EXPECT_TRUE(thinned.converged);
