@@ -448,10 +448,11 @@ struct UploadedScans {
     }
   }
   ~UploadedScans() {
-    try {
-      renderer.Release(fixed);
-      renderer.Release(*moving);
-    } catch (...) {  // a failing GL call while unwinding: nothing more to do
+    for (const render::MeshHandle h : {fixed, *moving}) {
+      try {
+        renderer.Release(h);
+      } catch (...) {  // a failing GL call: the other mesh is still released
+      }
     }
   }
   UploadedScans(const UploadedScans&) = delete;
@@ -691,7 +692,9 @@ ScanLevelReport RegisterLevel(const std::vector<ScanView>& views,
   const double min_both = options.min_overlap_ratio * double(start.both);
   auto cost_of = [&](const Totals& t) {
     if (t.both == 0) return std::numeric_limits<double>::infinity();
-    double c = (t.sum_squared + tau * tau * double(t.trimmed)) / double(t.both);
+    // (No trimmed term when nothing is trimmed: an infinite tau keeps every sample.)
+    const double trimmed = t.trimmed > 0 ? tau * tau * double(t.trimmed) : 0.0;
+    double c = (t.sum_squared + trimmed) / double(t.both);
     if (double(t.both) < min_both) c *= (min_both / double(t.both)) * (min_both / double(t.both));
     return c;
   };
@@ -720,12 +723,21 @@ ScanLevelReport RegisterLevel(const std::vector<ScanView>& views,
     report.converged = IsConverged(opt.termination);
   }
   if (finest) {
+    const Rigid3d searched = world_from_moving;
     const GaussNewtonReport gn = RefineByGaussNewton(views, samples, tau, xtol_rotation_rad,
                                                      xtol_translation, options, world_from_moving);
     report.evaluations += gn.iterations;
     report.termination =
         report.termination.empty() ? gn.message : report.termination + "; " + gn.message;
     report.converged = gn.converged && (k > 0 || report.converged);
+    // Gauss-Newton knows no overlap penalty: a pose that lost the overlap (slid the scans
+    // apart) is not taken, and the level has not converged. (It may leave BOBYQA's box: from a
+    // rough candidate it often reaches the right pose beyond it.)
+    if (double(evaluate_world(world_from_moving).both) < min_both) {
+      world_from_moving = searched;
+      report.converged = false;
+      report.termination += "; its pose lost the overlap and was not taken";
+    }
   }
   const Totals final_totals = evaluate_world(world_from_moving);
 
@@ -755,6 +767,9 @@ ScanRegistrationResult RegisterScans(render::DepthRenderer& renderer,
   const Timer total;
   ScanRegistrationResult result;
   const double spacing = options.spacing > 0 ? options.spacing : MedianEdgeLength(fixed);
+  if (!(spacing > 0) || !std::isfinite(spacing))
+    throw InvalidInputError(Str("RegisterScans: the fixed mesh's median edge is ", spacing,
+                                " (degenerate triangles); give options.spacing"));
   result.spacing = spacing;
   const double overlap_distance = options.overlap_distance_spacings * spacing;
   const VoxelHash fixed_hash(fixed.vertices, overlap_distance);

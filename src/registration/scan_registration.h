@@ -29,8 +29,10 @@
 // the visible centroids), each starting from the previous result with smaller steps. Every level
 // but the finest is searched by BOBYQA on the functional above; the finest is refined by
 // Gauss-Newton on the samples' point-to-plane distances to the fixed depth images (searched by
-// BOBYQA first when it is the only level). The rendering costs the same at every level, so the
-// levels refine by samples and trim, not by pixels, and need no decimated meshes.
+// BOBYQA first when it is the only level). A Gauss-Newton pose that loses the overlap (below
+// min_overlap_ratio of the level's start) is not taken (the level then has not converged). The
+// rendering costs the same at every level, so the levels refine by samples and trim, not by
+// pixels, and need no decimated meshes.
 //
 // Units. Everything is in the input's length unit (metres for the Stanford scans): lengths in the
 // options are multiples of the fixed mesh's sampling step ("spacings": its median edge length), so

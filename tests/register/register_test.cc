@@ -200,6 +200,29 @@ TEST_F(ScanRegistrationTest, RejectsInvalidInput) {
                InvalidInputError);  // no overlap: nothing to register
 }
 
+TEST_F(ScanRegistrationTest, AnInfiniteTrimKeepsEverySample) {
+  const SyntheticPair p = MakeSyntheticPair();
+  const Rigid3d start = testing::Perturb(p.truth, p.moving_centroid, 1.0, 1.0);
+  ScanRegistrationOptions o = TwoLevels();
+  o.levels = {{INFINITY, 1000}, {INFINITY, 40000}};
+  const registration::ScanRegistrationResult r =
+      registration::RegisterScans(*renderer_, p.fixed, p.moving, start, o);
+  EXPECT_TRUE(std::isfinite(r.levels[0].cost));
+  EXPECT_EQ(r.trimmed_fraction, 0.0);
+  EXPECT_TRUE(r.converged) << r.termination;
+}
+
+// A fixed mesh of degenerate triangles has no sampling step to scale the options by.
+TEST_F(ScanRegistrationTest, ADegenerateFixedMeshIsRejected) {
+  const SyntheticPair p = MakeSyntheticPair();
+  Mesh degenerate;
+  degenerate.vertices = {Vec3(1, 2, 3), Vec3(1, 2, 3), Vec3(1, 2, 3)};
+  degenerate.triangles = {{0, 1, 2}};
+  EXPECT_THROW(
+      registration::RegisterScans(*renderer_, degenerate, p.moving, p.truth, TwoLevels()),
+      InvalidInputError);
+}
+
 TEST_F(ScanRegistrationTest, OverlapFractionAndMedianEdge) {
   Mesh a = HeightFieldMesh(0, 10, 0, 10, 1.0);
   for (Vec3& v : a.vertices) v.z() = 0;  // a flat unit grid: edges 1, 1 and sqrt(2)
