@@ -27,6 +27,7 @@
 #include "qc/verdict_text.h"
 #include "qc/json_io.h"
 #include "qc/options.h"
+#include "registration/thinning.h"
 #include "reports/csv.h"
 #include "reports/page.h"
 #include "reports/pdf.h"
@@ -300,7 +301,7 @@ MapPoints MapPointsOf(const CheckResult& r) {
   MapPoints m;
   for (size_t i = 0; i < r.surface_design.size(); ++i)
     if (std::isfinite(r.deviation_um[i])) m.all.push_back(i);
-  m.stride = std::max<size_t>(1, (m.all.size() + kMaxMapPoints - 1) / kMaxMapPoints);
+  m.stride = registration::ThinningStride(m.all.size(), kMaxMapPoints);
   PointSet pts;
   for (size_t j = 0; j < m.all.size(); j += m.stride) {
     m.drawn.push_back(m.all[j]);

@@ -14,6 +14,7 @@
 #include "core/statistics.h"
 #include "core/timer.h"
 #include "registration/pose_params.h"
+#include "registration/thinning.h"
 #include "render/depth_renderer.h"
 #include "render/view.h"
 
@@ -389,8 +390,9 @@ void RequireRegistrable(const Mesh& fixed,
 // turn about the overlap and are not coupled to translations by a long lever arm.
 struct WorldFrame {
   Rigid3d world_from_fixed, fixed_from_world;
-  std::vector<Vec3> fixed_world;  // the fixed vertices in the world frame
-  Overlap overlap;                // at the initial pose, world frame
+  std::vector<Vec3> fixed_world;   // the fixed vertices in the world frame
+  std::vector<Vec3> moving_world;  // the moving vertices at the initial pose, world frame
+  Overlap overlap;                 // at the initial pose, world frame
 };
 
 WorldFrame MakeWorldFrame(const Mesh& fixed,
@@ -414,6 +416,8 @@ WorldFrame MakeWorldFrame(const Mesh& fixed,
   w.fixed_from_world = w.world_from_fixed.Inverse();
   w.fixed_world.reserve(fixed.vertices.size());
   for (const Vec3& p : fixed.vertices) w.fixed_world.push_back(p - centroid);
+  w.moving_world = std::move(moving_in_fixed);
+  for (Vec3& p : w.moving_world) p -= centroid;
   for (Vec3& p : w.overlap.points) p -= centroid;  // normals: a rotation-free frame change
   w.overlap.centroid = Vec3::Zero();
   return w;
@@ -492,7 +496,6 @@ struct ScanView {
 std::vector<ScanView> MakeScanViews(render::DepthRenderer& renderer,
                                     const UploadedScans& uploaded,
                                     const WorldFrame& w,
-                                    const std::vector<Vec3>& moving_world,
                                     const MovingSamples& samples,
                                     const Rigid3d& world_from_moving,
                                     const ScanRegistrationOptions& options,
@@ -509,11 +512,12 @@ std::vector<ScanView> MakeScanViews(render::DepthRenderer& renderer,
     }
   }
   std::vector<Vec3> all = w.fixed_world;
-  all.insert(all.end(), moving_world.begin(), moving_world.end());
+  all.insert(all.end(), w.moving_world.begin(), w.moving_world.end());
   // Depth margin: how far the search box can move the moving surface along the view.
   double radius = 0;
-  for (const Vec3& p : moving_world) radius = std::max(radius, p.norm());
+  for (const Vec3& p : w.moving_world) radius = std::max(radius, p.norm());
   const double depth_margin = box.bound_tr + box.bound_rot * radius + 2 * spacing;
+  const double hidden_depth = options.hidden_depth_spacings * spacing;
   std::vector<ScanView> views;
   for (const ScanViewSpec& s : specs) {
     const render::View view = MakeView(s, w.overlap, all, options.pixels,
@@ -521,7 +525,6 @@ std::vector<ScanView> MakeScanViews(render::DepthRenderer& renderer,
     ScanView sv{view, renderer.Render(uploaded.fixed, w.world_from_fixed, view), {}};
     const render::DepthImage own = renderer.Render(*uploaded.moving, world_from_moving, view);
     const render::OrthographicMap to_pixels(view, world_from_moving);
-    const double hidden_depth = options.hidden_depth_spacings * spacing;
     for (uint32_t i = 0; i < samples.points.size(); ++i) {
       const Vec3 q = to_pixels(samples.points[i]);  // (px, py, eye depth)
       const std::optional<double> d = own.SampleBilinear(q.x(), q.y());
@@ -563,8 +566,7 @@ std::vector<std::vector<Vec3>> LevelSamples(const std::vector<ScanView>& views,
     }
     total += facing[v].size();
   }
-  const size_t stride =
-      std::max<size_t>(1, (total + size_t(max_samples) - 1) / size_t(max_samples));
+  const size_t stride = ThinningStride(total, size_t(max_samples));
   std::vector<std::vector<Vec3>> out(views.size());
   for (size_t v = 0; v < views.size(); ++v)
     for (size_t j = 0; j < facing[v].size(); j += stride)
@@ -778,15 +780,12 @@ ScanRegistrationResult RegisterScans(render::DepthRenderer& renderer,
   Rigid3d world_from_moving = w.world_from_fixed * fixed_from_moving_initial;
   SearchBox box{options.step_rotation_deg * kDeg, options.step_translation_spacings * spacing,
                 options.bound_rotation_deg * kDeg, options.bound_translation_spacings * spacing};
-  std::vector<Vec3> moving_world;
-  moving_world.reserve(moving.vertices.size());
-  for (const Vec3& p : moving.vertices) moving_world.push_back(world_from_moving * p);
   const MovingSamples samples = Centroids(moving);
   std::vector<ScanView> views;
   {
     const UploadedScans uploaded(renderer, fixed, moving);
-    views = MakeScanViews(renderer, uploaded, w, moving_world, samples, world_from_moving, options,
-                          spacing, box, result);
+    views = MakeScanViews(renderer, uploaded, w, samples, world_from_moving, options, spacing, box,
+                          result);
   }
   for (size_t k = 0; k < options.levels.size(); ++k) {
     ScanLevelReport level =

@@ -10,15 +10,20 @@
 
 namespace lensqc::registration {
 
+// The smallest stride k >= 1 that leaves at most max_points of `count` items (every k-th); 1 when
+// they are not more than max_points, or max_points is 0.
+inline size_t ThinningStride(size_t count, size_t max_points) {
+  return max_points > 0 && count > max_points ? (count + max_points - 1) / max_points : 1;
+}
+
 // Every k-th point of `points` when there are more than max_points (k >= 2); empty (use `points`
 // as they are) otherwise. *stride, when given, receives k (1 when nothing is thinned).
 inline std::vector<Vec3> ThinByStride(const std::vector<Vec3>& points,
                                       size_t max_points,
                                       size_t* stride = nullptr) {
   std::vector<Vec3> thinned;
-  size_t k = 1;
-  if (max_points > 0 && points.size() > max_points) {
-    k = (points.size() + max_points - 1) / max_points;
+  const size_t k = ThinningStride(points.size(), max_points);
+  if (k > 1) {
     thinned.reserve(points.size() / k + 1);
     for (size_t i = 0; i < points.size(); i += k) thinned.push_back(points[i]);
   }
