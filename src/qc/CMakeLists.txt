@@ -19,6 +19,7 @@ add_library(lensqc_qc
   reference_points.cc
   standards.cc
   placement.cc  # issue 13: fixture placement and the probe-radius diagnostic
+  design_symmetry.cc  # issue 26: motions that carry a design onto itself
   register_scans.cc
   trend.cc  # issue 19: SPC trends and capability from the history
   tessellation_cache.cc  # issue 17: depth-buffer tessellations kept between checks

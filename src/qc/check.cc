@@ -21,6 +21,7 @@
 #include "core/parallel.h"
 #include "metrology/probe.h"
 #include "qc/check_stages.h"
+#include "qc/design_symmetry.h"
 #include "qc/json_io.h"
 #include "qc/options.h"
 #include "qc/tessellation_cache.h"
@@ -33,6 +34,9 @@ namespace lensqc::qc {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+// A registration started from the fixture that ends above this residual RMS (um) is checked
+// against one from the registration's own guess: a good lens fits to its noise (0.1-1 um).
+constexpr double kFixtureStartTrustedRmsUm = 1.5;
 
 }  // namespace
 
@@ -284,12 +288,42 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
   registration::LensRegistrationOptions ro = options.registration;
   ro.depth_buffer_stage = DepthStageOn(options) && renderer;
   ro.exact = FitOptionsFor(options, in);
+  // A fixture says where the lens lies: the registration starts there, so that it ends in the
+  // pose nearest the fixture (of a symmetric design's equivalent poses, the made lens's). A
+  // fixture that does not put the measurement on the design at all starts nothing: the automatic
+  // guess finds the lens, and the placement then reports how far off the fixture is.
+  if (in.design_from_machine) {
+    if (FixtureOverlapsDesign(*prepared.design->surface, surface_guess.points,
+                              *in.design_from_machine)) {
+      ro.automatic_initial_guess = false;
+      ro.initial_design_from_measurement = *in.design_from_machine;
+      LogDebug("registration starts from the fixture's pose");
+    } else {
+      warnings.push_back("the fixture does not put the measured points on the design: the "
+                         "registration started from its own guess");
+      LogWarning(warnings.back());
+    }
+  }
   std::optional<registration::DesignLevels> own_levels;
   if (levels_future.valid()) own_levels = levels_future.get();
   const registration::DesignLevels* levels =
       prepared.depth_levels ? prepared.depth_levels.get() : (own_levels ? &*own_levels : nullptr);
-  return registration::RegisterLens(*prepared.design->surface, surface_guess.points, ro,
-                                    ro.depth_buffer_stage ? renderer : nullptr, levels);
+  render::DepthRenderer* stage_renderer = ro.depth_buffer_stage ? renderer : nullptr;
+  registration::RegistrationResult result = registration::RegisterLens(
+      *prepared.design->surface, surface_guess.points, ro, stage_renderer, levels);
+  // A lens far from where its fixture says (mounted upside down, turned, on the wrong fixture)
+  // can leave a fit from the fixture in a wrong minimum: then the registration's own guess is
+  // tried too, and the closer fit kept (the placement then says how far off the fixture is).
+  if (!ro.automatic_initial_guess &&
+      (!result.converged || !(result.residual_rms_um <= kFixtureStartTrustedRmsUm))) {
+    ro.automatic_initial_guess = true;
+    registration::RegistrationResult own = registration::RegisterLens(
+        *prepared.design->surface, surface_guess.points, ro, stage_renderer, levels);
+    LogDebug("fit from the fixture: residual RMS ", result.residual_rms_um,
+             " um; from the registration's own guess: ", own.residual_rms_um, " um");
+    if (own.converged && own.residual_rms_um < result.residual_rms_um) result = std::move(own);
+  }
+  return result;
 }
 
 // The exact fit's options: the check's, with the held components of a fixture (--hold).
@@ -434,10 +468,16 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
         RegisterStage(options, in, *prepared, surface_guess, levels_future, renderer, own_renderer,
                       r.warnings);
     own_renderer.Destroy();  // the GL context's memory is not needed after the registration
+    const ExactSurface& surface = *prepared->design->surface;
+    // 3b. Of a half-turn-symmetric design's two equivalent poses, the fixture's.
+    SymmetryTestOptions symmetry;
+    symmetry.radius_mm = 0.45 * in.aperture_mm;
+    if (in.design_from_machine && HasHalfTurnSymmetry(surface, symmetry))
+      r.registration.design_from_measurement =
+          NearestToFixture(r.registration.design_from_measurement, *in.design_from_machine);
     clock.Lap("registration");
 
     // 4. Deviation rounds: design-normal compensation, outliers and the ideal fit of the rest.
-    const ExactSurface& surface = *prepared->design->surface;
     const DeviationField field =
         RunDeviationRounds(surface, in.centres.points, r.registration.design_from_measurement,
                            DeviationOptionsFor(options, in), options.measured_path.string());
@@ -477,6 +517,15 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
 
     // 6. Statistics and form over the aperture, without outliers.
     r.deviation = ComputeDeviationStats(used_um);
+    // Points outside the judged area are not judged, but not silently dropped either: their
+    // largest deviation is reported, and a warning given when the PV over every point would break
+    // the form limit that the judged area keeps.
+    r.outside = OutsideJudgedAreaOf(field, options.tolerances.pv_um, in.aperture_mm,
+                                  in.aperture_source);
+    if (!r.outside.warning.empty()) {
+      r.warnings.push_back(r.outside.warning);
+      LogWarning(r.outside.warning);
+    }
     r.form = ComputeForm(used_positions, used_um);
     clock.Lap("statistics");
 
@@ -498,9 +547,22 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
       ro.zone_radius_mm = options.zone_radius_mm;
       ro.standard = options.standard;
       ro.lens_type = options.lens_type;
-      r.reference_power = ComputeReferencePower(*in.reference_points, surface, field, power,
-                                                options.refractive_index, ro, &r.corridor,
-                                                0.45 * in.aperture_mm);
+      // With a fixture the reference points are judged where the fixture puts them: the made
+      // surface at the design's coordinates in the fixture's frame (the best fit's outliers).
+      std::optional<DeviationField> at_fixture;
+      if (in.design_from_machine) {
+        at_fixture = DeviationAtPose(surface, in.centres.points, *in.design_from_machine,
+                                     DeviationOptionsFor(options, in));
+        at_fixture->is_outlier = field.is_outlier;
+      }
+      r.reference_power = ComputeReferencePower(
+          *in.reference_points, surface, at_fixture ? *at_fixture : field,
+          options.refractive_index, ro, &r.corridor, 0.45 * in.aperture_mm);
+      r.reference_power->frame = at_fixture ? "fixture" : "best fit";
+      for (const std::string& note : r.reference_power->notes) {
+        r.warnings.push_back(note);
+        LogWarning(note);
+      }
       clock.Lap("reference_points");
     }
     const std::vector<Vec3> zone_positions = power.zone_positions;

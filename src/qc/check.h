@@ -109,7 +109,7 @@ struct CheckOptions {
   std::filesystem::path reference_points_path;  // {"DRP": [x, y], ...} (mm, design frame)
   LensType lens_type = LensType::kSingleVision;  // selects the standard's tables
   Standard standard = Standard::kAnsiZ80_1_2015;  // the tolerance tables judged against
-  double reference_radius_mm = 2.5;     // circle each reference point's power is fitted over
+  double reference_radius_mm = 4.0;     // disc each reference point's power error is fitted over
   double zone_radius_mm = 5.0;          // zones around DRP and NRP whose maxima are judged
   // Placement against a fixture (issue 13); no fixture: no placement figures or criteria.
   std::filesystem::path fixture_path;   // {"design_from_machine": 4x4} (mm)
@@ -188,6 +188,15 @@ struct LensPlacement {
   double rotation_about_axis_deg = 0;  // twist about the optical axis, (-180, 180]
 };
 
+// The measured points outside the judged area (the clear aperture): not judged, but counted,
+// with their largest deviation, and a warning when they would break the PV limit.
+struct OutsideJudgedArea {
+  size_t count = 0;                    // on the design, not outliers, outside the aperture
+  double max_abs_deviation_um = kUnset;  // largest |deviation| among them; NaN when none
+  double pv_all_um = kUnset;           // PV over every good point, inside and outside
+  std::string warning;                 // empty unless pv_all_um exceeds the PV limit
+};
+
 struct CheckResult {
   Verdict verdict = Verdict::kError;
   std::string reason;  // why the lens could not be checked, or what decided the verdict
@@ -203,6 +212,7 @@ struct CheckResult {
   Coverage coverage;
   Plausibility plausibility;
   DeviationStats deviation;
+  OutsideJudgedArea outside;
   FormStats form;
   PowerStats power;
   double noise_um = kUnset;           // local noise estimate of the deviations (1 sigma)

@@ -180,6 +180,36 @@ PointSet CompensateWithJetNormals(const PointSet& centres,
   return metrology::CompensateProbeWithJetNormals(thinned, probe_radius_mm, jo);
 }
 
+// ---- 3. Registration against a fixture ------------------------------------------------------
+
+// True when most of the measured points (a subsample of at most 400), carried into the design
+// frame by the fixture, lie over the design's face and within 2 mm of it.
+bool FixtureOverlapsDesign(const ExactSurface& design, const std::vector<Vec3>& points,
+                           const Rigid3d& design_from_machine) {
+  if (points.empty()) return false;
+  const size_t stride = std::max<size_t>(1, points.size() / 400);
+  std::vector<Vec3> queries;
+  for (size_t i = 0; i < points.size(); i += stride) queries.push_back(design_from_machine * points[i]);
+  const std::vector<FootPoint> feet = design.ProjectAll(queries);
+  size_t near = 0;
+  for (const FootPoint& f : feet)
+    if (f.converged && f.inside && std::abs(f.signed_distance_mm) < 2.0) ++near;
+  return 2 * near > feet.size();
+}
+
+// Of the poses a half-turn-symmetric design cannot tell apart (D and Rz(pi) D), the one whose
+// placement against the fixture turns least about z: the made lens's pose.
+Rigid3d NearestToFixture(const Rigid3d& design_from_measurement, const Rigid3d& design_from_machine) {
+  const Rigid3d half_turn = Rigid3d::FromAxisAngle(Vec3::UnitZ(), M_PI, Vec3::Zero());
+  const Rigid3d flipped = half_turn * design_from_measurement;
+  auto twist = [&](const Rigid3d& d) {
+    const Eigen::Quaterniond e = (design_from_machine * d.Inverse()).rotation.normalized();
+    return std::abs(std::remainder(2.0 * std::atan2(e.z(), e.w()), 2 * M_PI));
+  };
+  return twist(flipped) < twist(design_from_measurement) ? flipped : design_from_measurement;
+}
+
+
 // ---- 4. Deviation rounds ---------------------------------------------------------------------
 
 std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
@@ -399,6 +429,30 @@ LensPlacement MachinePlacement(const Rigid3d& design_from_measurement) {
 
 // ---- 6. Statistics and form ------------------------------------------------------------------
 
+OutsideJudgedArea OutsideJudgedAreaOf(const DeviationField& field, double pv_limit_um,
+                                      double aperture_mm, const std::string& aperture_source) {
+  OutsideJudgedArea out;
+  double lo = kNaN, hi = kNaN, outside_max = kNaN;
+  for (size_t i = 0; i < field.size(); ++i) {
+    const double d = field.deviation_um[i];
+    if (!std::isfinite(d) || field.is_outlier[i]) continue;
+    lo = std::isnan(lo) ? d : std::min(lo, d);
+    hi = std::isnan(hi) ? d : std::max(hi, d);
+    if (field.in_aperture[i]) continue;
+    ++out.count;
+    outside_max = std::isnan(outside_max) ? std::abs(d) : std::max(outside_max, std::abs(d));
+  }
+  out.max_abs_deviation_um = outside_max;
+  out.pv_all_um = hi - lo;
+  if (out.count > 0 && std::isfinite(pv_limit_um) && out.pv_all_um > pv_limit_um)
+    out.warning = Str(out.count, " measured points lie outside the judged ", aperture_mm,
+                      " mm aperture (from ", aperture_source, ") and reach ",
+                      Fixed(outside_max, 2), " um; over every point the PV is ",
+                      Fixed(out.pv_all_um, 2), " um, above the ", pv_limit_um,
+                      " um PV limit: check that the aperture is the one the QC plan judges");
+  return out;
+}
+
 DeviationStats ComputeDeviationStats(const std::vector<double>& used) {
   DeviationStats s;
   s.count = used.size();
@@ -586,9 +640,45 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
   return p;
 }
 
+namespace {
+
+// The zones' sites: the reference-point operator on a `step_mm` grid over the zone discs around
+// DRP and NRP (the noise-debiased cylinder error of each, so that a zone's maximum is not the
+// noise's).
+SiteErrors ZoneSites(const ReferencePoints& points, const PointPowerInput& input,
+                     const ReferencePowerOptions& options, double step_mm) {
+  std::vector<Vec2> xy;
+  const double r = options.zone_radius_mm;
+  const int n = static_cast<int>(std::floor(r / step_mm));
+  for (const std::optional<Vec2>& centre : {points.drp_mm, points.nrp_mm}) {
+    if (!centre) continue;
+    for (int i = -n; i <= n; ++i)
+      for (int j = -n; j <= n; ++j) {
+        const Vec2 d(i * step_mm, j * step_mm);
+        if (d.squaredNorm() <= r * r) xy.push_back(*centre + d);
+      }
+  }
+  std::vector<PointPower> fits(xy.size());
+  ParallelFor(xy.size(), [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k) fits[k] = PowerAtPoint("site", xy[k], input, options);
+  });
+  SiteErrors s;
+  for (const PointPower& p : fits) {
+    if (!p.fitted) continue;
+    s.xy_mm.push_back(p.xy_mm);
+    s.mean_sphere_error_dpt.push_back(p.error.mean_sphere_error_dpt);
+    s.j0_error_dpt.push_back(p.error.delta.j0_dpt);
+    s.j45_error_dpt.push_back(p.error.delta.j45_dpt);
+    s.cylinder_error_dpt.push_back(p.error.cylinder_error_dpt);
+  }
+  return s;
+}
+
+}  // namespace
+
 ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
                                            const ExactSurface& design, const DeviationField& field,
-                                           const PowerField& power, double refractive_index,
+                                           double refractive_index,
                                            const ReferencePowerOptions& options,
                                            std::optional<reports::CorridorProfile>* corridor,
                                            double half_span_mm) {
@@ -599,8 +689,7 @@ ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
       feet.push_back(field.feet[i].position);
     }
   const PointPowerInput input{&good, &feet, &design, refractive_index};
-  const SiteErrors sites =
-      SiteErrorsFromCurvatures(power.site_xy, power.site_measured, power.site_design, refractive_index);
+  const SiteErrors sites = ZoneSites(points, input, options, 1.0);
   ReferencePowerResult result = EvaluateReferencePoints(points, input, sites, options);
   if (corridor && options.lens_type == LensType::kProgressive && (points.fc_mm || points.drp_mm) &&
       half_span_mm > 0)
@@ -683,7 +772,9 @@ std::vector<std::string> VerdictGates(const CheckResult& r, const Plausibility& 
     gates.push_back(Str("the measured points cover ", Percent(r.coverage.fraction), " of the ",
                         r.coverage.aperture_mm, " mm clear aperture (from ",
                         r.coverage.aperture_source, "; a verdict needs ",
-                        Percent(r.coverage.min_fraction), ")"));
+                        Percent(r.coverage.min_fraction),
+                        "): measure the whole aperture, or give the QC plan's clear aperture "
+                        "with --aperture-mm (or the point file's aperture_mm comment)"));
   if (!plausibility.plausible) gates.push_back("implausible registration: " + plausibility.reason);
   if (!r.registration.converged)
     gates.push_back("registration did not converge: " + r.registration.termination);

@@ -88,6 +88,19 @@ PointSet CompensateWithJetNormals(const PointSet& centres,
                                   int jet_k,
                                   size_t max_points);
 
+// ---- 3. Registration against a fixture ------------------------------------------------------
+
+// True when most of the measured points (a subsample of at most 400), carried into the design
+// frame by the fixture (design_from_machine), lie over the design's face and within 2 mm of it:
+// then the registration starts from the fixture's pose.
+bool FixtureOverlapsDesign(const ExactSurface& design, const std::vector<Vec3>& points,
+                           const Rigid3d& design_from_machine);
+
+// Of the two poses a half-turn-symmetric design cannot tell apart (D and Rz(pi) D, a toric's),
+// the one whose placement against the fixture turns least about z: the made lens's pose.
+Rigid3d NearestToFixture(const Rigid3d& design_from_measurement,
+                         const Rigid3d& design_from_machine);
+
 // ---- 4. Deviation rounds ---------------------------------------------------------------------
 
 // Gross outliers: points whose deviation differs from the median of their 8 nearest neighbours'
@@ -167,6 +180,13 @@ LensPlacement MachinePlacement(const Rigid3d& design_from_measurement);
 
 // ---- 6. Statistics and form ------------------------------------------------------------------
 
+// The good points (on the design, not outliers) outside the statistics aperture: their count and
+// largest |deviation|, the PV over every good point, and a warning when that PV exceeds
+// `pv_limit_um` (NaN: no PV limit, no warning) -- an aperture smaller than the lens must not
+// hide what the rest of the measurement shows.
+OutsideJudgedArea OutsideJudgedAreaOf(const DeviationField& field, double pv_limit_um,
+                                      double aperture_mm, const std::string& aperture_source);
+
 // Statistics of the used deviations (um). NaN figures for an empty set.
 DeviationStats ComputeDeviationStats(const std::vector<double>& used_um);
 
@@ -227,11 +247,15 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
                                  const PowerOptions& options);
 
 // Power at the reference points and in the zones around DRP and NRP (issue 14), with the
-// standard's criteria. The fits use the good points (on the design, not outliers).
-// For a progressive lens (and `corridor` given) also the corridor profile over |y| <= `half_span_mm`.
+// standard's criteria: the reference-point operator (qc/reference_points.h) over the good points
+// of `field` (on the design, not outliers), at the points and on a 1 mm grid over the zones. With
+// a fixture, `field` is the deviation at the fixture's pose (DeviationAtPose), so that the
+// reference points are where the fixture puts them on the made lens, and a turn or a shift shows
+// as the power error it makes there. For a progressive lens (and `corridor` given) also the
+// corridor profile over |y| <= `half_span_mm`.
 ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
                                            const ExactSurface& design, const DeviationField& field,
-                                           const PowerField& power, double refractive_index,
+                                           double refractive_index,
                                            const ReferencePowerOptions& options,
                                            std::optional<reports::CorridorProfile>* corridor = nullptr,
                                            double half_span_mm = 0);

@@ -82,6 +82,8 @@ CurvatureRegistration RegisterToDesign(const CurvatureMapsOptions& o) {
   g.rotation_about_axis_deg = r.placement.rotation_about_axis_deg;
   g.points_used = r.points_used;
   for (const auto& u : r.registration.undetermined) g.undetermined.push_back(u.description);
+  g.is_outlier = r.is_outlier;
+  g.outliers = r.outliers;
   LogInfo("measurement registered to the design as 'lensqc check' does: residual RMS ",
           g.residual_rms_um, " um over ", g.points_used, " points, ", TwistText(g));
   return g;
@@ -89,10 +91,26 @@ CurvatureRegistration RegisterToDesign(const CurvatureMapsOptions& o) {
 
 // `design_from_machine` set: the points are moved into the design frame first, so that the map
 // (and the cylinder axis) is in that frame; curvature itself does not depend on the frame.
+// `outliers` (the check's flags, one per point read; empty: none) are left out of the map.
 SurfacePowerMap MeasuredPower(const CurvatureMapsOptions& o,
-                              const std::optional<Rigid3d>& design_from_machine) {
+                              const std::optional<Rigid3d>& design_from_machine,
+                              const std::vector<uint8_t>& outliers) {
   metrology::PointSetReport read_report;
   PointSet points = metrology::ReadPointSet(o.measured_path, o.read, &read_report);
+  if (outliers.size() == points.size()) {
+    PointSet kept;
+    kept.source_path = points.source_path;
+    for (size_t i = 0; i < points.size(); ++i) {
+      if (outliers[i]) continue;
+      kept.points.push_back(points.points[i]);
+      if (!points.source_lines.empty()) kept.source_lines.push_back(points.source_lines[i]);
+      if (!points.normals.empty()) kept.normals.push_back(points.normals[i]);
+    }
+    if (kept.size() != points.size())
+      LogInfo("measured map: ", points.size() - kept.size(),
+              " gross outliers the check found are left out");
+    points = std::move(kept);
+  }
   metrology::RequireAreaCoverage(o.measured_path, points.points,
                                  read_report.duplicate_indices.size(),
                                  static_cast<size_t>(std::max(o.jet_k, 6)));
@@ -260,7 +278,8 @@ CurvatureMapsResult ComputeCurvatureMaps(const CurvatureMapsOptions& options) {
       r.registration = RegisterToDesign(options);
     r.fields.push_back(MeasuredPower(
         options, r.registration ? std::optional<Rigid3d>(r.registration->design_from_measurement)
-                                : std::nullopt));
+                                : std::nullopt,
+        r.registration ? r.registration->is_outlier : std::vector<uint8_t>{}));
   }
   return r;
 }

@@ -69,6 +69,10 @@ struct CurvatureRegistration {
   // a rotationally symmetric design's twist), held by the fit, in words; a map does not change
   // along them (they are symmetries), but the twist above means nothing then.
   std::vector<std::string> undetermined;
+  // The check's gross outliers, one flag per point of the file (as read): left out of the
+  // measured map, as the check's own power maps leave them out.
+  std::vector<uint8_t> is_outlier;
+  size_t outliers = 0;
 };
 
 // How the lens lay on the machine, in words: "lens rotated 12.003° about the design axis on the

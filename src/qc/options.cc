@@ -136,7 +136,7 @@ std::vector<OptionSpec> AnalysisRows() {
       {"zernike_order", {}, "", "N", Field(zernike_order), Closed(6, 20), "", kAll,
        "highest radial order of the deviation's Zernike fit (8: 45 terms)"},
       {"reference_radius_mm", {}, "mm", "MM", Field(reference_radius_mm), LeftOpen(0, 10), "", kAll,
-       "radius of the circle a reference point's power is fitted over"},
+       "radius of the disc a reference point's power error is fitted over (a cubic of the deviations)"},
       {"zone_radius_mm", {}, "mm", "MM", Field(zone_radius_mm), LeftOpen(0, 20), "", kAll,
        "radius of the zones around DRP and NRP whose largest power errors are judged"},
       {"depth_stage", {}, "", "", Field(registration.depth_buffer_stage), {}, "", kCommandLine,

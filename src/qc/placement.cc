@@ -13,6 +13,7 @@
 #include "core/errors.h"
 #include "core/log.h"
 #include "core/text.h"
+#include "qc/design_symmetry.h"
 #include "qc/json_io.h"
 
 namespace lensqc::qc {
@@ -102,19 +103,30 @@ struct PrpFrame {
   Vec2 uv = Vec2::Zero();   // design parameter at the PRP
   double z_mm = 0.0;        // design height there
   Vec3 normal = Vec3::UnitZ();
+  bool half_turn = false;   // the design is its own image under a half turn about z
 };
 
 Quantities QuantitiesOf(const ExactSurface& design, const PrpFrame& prp, const Rigid3d& e) {
   const PointAboveResult made = PointAbove(design, e, prp.xy, prp.uv);
   if (!made.found)
-    throw InvalidInputError(Str("--prp ", prp.xy.x(), ",", prp.xy.y(),
-                                ": the made surface has no point above the PRP"));
+    // With a fixture far from the measured lens the made surface (the fit carried into the
+    // fixture's frame) lies beside the design; the fixture is then what is wrong, not the PRP.
+    throw InvalidInputError(
+        e.translation.head<2>().norm() > 5.0 || RotationAngleRad(e) > 0.5
+            ? Str("--fixture: the fixture places the design ", Fixed(e.translation.norm(), 1),
+                  " mm and ", Fixed(RotationAngleRad(e) * kDeg, 1),
+                  " deg from the measured lens, which then has no point above the PRP (",
+                  prp.xy.x(), ", ", prp.xy.y(), "): is it this machine's fixture?")
+            : Str("--prp-mm ", prp.xy.x(), ",", prp.xy.y(),
+                  ": the made surface has no point above the PRP"));
   const Vec3 n_made = e.rotation * made.point.normal;
   const double cos_theta = n_made.dot(prp.normal);
   const Vec3 b = -(n_made - cos_theta * prp.normal);
   Quantities q;
   const Eigen::Quaterniond r = e.rotation.normalized();
   q[0] = WrapPi(2.0 * std::atan2(r.z(), r.w()));
+  // A half-turn-symmetric design's twist is a cylinder axis's: within (-90, 90] degrees.
+  if (prp.half_turn) q[0] = 0.5 * WrapPi(2.0 * q[0]);
   q[1] = e.translation.x();
   q[2] = e.translation.y();
   q[3] = (e * made.point.position).z() - prp.z_mm;
@@ -133,7 +145,7 @@ Quantities Derivative(const ExactSurface& design, const PrpFrame& prp, const Rig
   Quantities d = (QuantitiesOf(design, prp, Perturbed(e, h * direction)) -
                   QuantitiesOf(design, prp, Perturbed(e, -h * direction))) /
                  (2 * h);
-  d[0] = WrapPi(d[0] * 2 * h) / (2 * h);
+  d[0] = (prp.half_turn ? 0.5 * WrapPi(d[0] * 4 * h) : WrapPi(d[0] * 2 * h)) / (2 * h);
   return d;
 }
 
@@ -153,6 +165,7 @@ void PutFigure(nlohmann::json& j, const std::string& name, const PlacementFigure
   j[name] = Num(f.value);
   j[name + "_u"] = f.determined ? Num(f.u) : nlohmann::json();
   j[name + "_determined"] = f.determined;
+  j[name + "_applicable"] = f.applicable;
 }
 
 }  // namespace
@@ -225,6 +238,9 @@ void PlacementOptions::Validate() const {
   limit(prism_limit_dpt, "prism_dpt");
   limit(decentration_limit_mm, "decentration_mm");
   limit(thickness_limit_mm, "thickness_mm");
+  if (!(symmetry_radius_mm > 0) || !std::isfinite(symmetry_radius_mm))
+    throw InvalidInputError(
+        Str("placement symmetry radius must be positive (got ", symmetry_radius_mm, ")"));
   if (!(coverage_factor > 0) || !std::isfinite(coverage_factor))
     throw InvalidInputError(
         Str("placement coverage factor must be positive (got ", coverage_factor, ")"));
@@ -255,6 +271,11 @@ Placement ComputePlacement(const ExactSurface& design, const PlacementFit& fit,
   // The design at the PRP.
   PrpFrame prp;
   prp.xy = options.prp_mm;
+  {
+    SymmetryTestOptions symmetry;
+    symmetry.radius_mm = options.symmetry_radius_mm;
+    p.half_turn_symmetric = prp.half_turn = HasHalfTurnSymmetry(design, symmetry);
+  }
   const FootPoint seed = design.Project(Vec3(prp.xy.x(), prp.xy.y(), 0.0));
   const PointAboveResult at = PointAbove(design, Rigid3d(), prp.xy, seed.uv);
   if (!at.found || !design.Contains(at.point.uv))
@@ -279,37 +300,75 @@ Placement ComputePlacement(const ExactSurface& design, const PlacementFit& fit,
   for (int i = 0; i < 6; ++i) jac.col(i) = Derivative(design, prp, e, Vec6::Unit(i));
   const Eigen::Matrix<double, 7, 7> cov = jac * fit.covariance * jac.transpose();
   // A figure is undetermined when it changes along a direction the data cannot determine (per
-  // unit of the direction's scaled form: lengths in mm per mm, angles times L).
-  std::array<bool, 7> determined;
+  // unit of the direction's scaled form: lengths in mm per mm, angles times L); not applicable
+  // when that direction is a symmetry of the design (then no measurement could determine it).
+  std::array<bool, 7> determined, applicable;
   determined.fill(true);
+  applicable.fill(true);
+  std::vector<Vec2> symmetric_slides;  // decentration changes along the design's symmetries
+  SymmetryTestOptions symmetry;
+  symmetry.radius_mm = options.symmetry_radius_mm;
   const double length = fit.characteristic_length_mm;
   for (const registration::UndeterminedDirection& d : fit.undetermined) {
     Vec6 delta;
     delta << d.direction_scaled.head<3>() / length, d.direction_scaled.tail<3>();
     const Quantities dq = Derivative(design, prp, e, delta);
+    const bool symmetric =
+        IsSymmetryDirection(design, delta.head<3>(), delta.tail<3>(), symmetry);
     for (int i = 0; i < 7; ++i) {
       const double per_mm = std::abs(dq[i]) * ((i == 0 || i >= 4) ? length : 1.0);
-      if (per_mm > 1e-3) determined[i] = false;
+      if (per_mm > 1e-3) {
+        determined[i] = false;
+        if (symmetric) applicable[i] = false;
+      }
     }
+    if (symmetric && dq.segment<2>(1).norm() > 1e-3) symmetric_slides.push_back(dq.segment<2>(1));
   }
-  auto figure = [&](double value, double u, bool det) {
-    return PlacementFigure{value, det ? u : kNaN, det};
+  // The decentration a symmetric design leaves meaningful: the part across its slides (a
+  // torus: across its weaker meridian), none when the slides span the plane (a sphere).
+  Eigen::Matrix2d slides = Eigen::Matrix2d::Zero();
+  for (const Vec2& g : symmetric_slides) slides += g.normalized() * g.normalized().transpose();
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> slide_eig(slides);
+  const int slide_rank = symmetric_slides.empty() ? 0
+                         : slide_eig.eigenvalues()[0] > 1e-3 * slide_eig.eigenvalues()[1] ? 2
+                                                                                          : 1;
+  const Vec2 across = slide_eig.eigenvectors().col(0);  // smallest: across a single slide
+  auto figure = [&](double value, double u, bool det, bool app = true) {
+    return PlacementFigure{value, det ? u : kNaN, det, app};
   };
-  p.axis_error_deg = figure(q[0] * kDeg, std::sqrt(std::max(0.0, cov(0, 0))) * kDeg, determined[0]);
-  p.decentration_x_mm = figure(q[1], std::sqrt(std::max(0.0, cov(1, 1))), determined[1]);
-  p.decentration_y_mm = figure(q[2], std::sqrt(std::max(0.0, cov(2, 2))), determined[2]);
+  p.axis_error_deg = figure(q[0] * kDeg, std::sqrt(std::max(0.0, cov(0, 0))) * kDeg, determined[0],
+                            applicable[0]);
+  p.decentration_x_mm =
+      figure(q[1], std::sqrt(std::max(0.0, cov(1, 1))), determined[1], applicable[1]);
+  p.decentration_y_mm =
+      figure(q[2], std::sqrt(std::max(0.0, cov(2, 2))), determined[2], applicable[2]);
   const Vec2 dec = q.segment<2>(1);
-  p.decentration_mm = figure(dec.norm(), MagnitudeU(dec, cov.block<2, 2>(1, 1)),
-                             determined[1] && determined[2]);
-  p.thickness_error_mm = figure(q[3], std::sqrt(std::max(0.0, cov(3, 3))), determined[3]);
+  // The magnitude is judged only where both components apply: a torus's decentration along its
+  // weaker meridian is no error, so its decentration criterion is the stronger meridian's alone.
+  // An undetermined direction that is no symmetry leaves the decentration undetermined.
+  bool dec_det = true;
+  for (int i : {1, 2})
+    if (!determined[i] && applicable[i]) dec_det = false;
+  if (slide_rank == 1 && dec_det) {
+    p.decentration_mm = figure(std::abs(across.dot(dec)),
+                               std::sqrt(std::max(0.0, across.dot(cov.block<2, 2>(1, 1) * across))),
+                               true, true);
+    p.decentration_across_symmetry = true;
+  } else {
+    p.decentration_mm = figure(dec.norm(), MagnitudeU(dec, cov.block<2, 2>(1, 1)),
+                               dec_det && slide_rank == 0, slide_rank < 2);
+  }
+  p.thickness_error_mm =
+      figure(q[3], std::sqrt(std::max(0.0, cov(3, 3))), determined[3], applicable[3]);
   const Vec3 pv = q.tail<3>();
   const Eigen::Matrix3d pc = cov.block<3, 3>(4, 4);
   const bool prism_det = determined[4] && determined[5] && determined[6];
+  const bool prism_app = applicable[4] && applicable[5] && applicable[6];
   const double scale = 100.0 * (options.refractive_index - 1.0);
   const double tan_theta = pv.norm(), u_tan = MagnitudeU(pv, pc);
-  p.prism_dpt = figure(scale * tan_theta, scale * u_tan, prism_det);
+  p.prism_dpt = figure(scale * tan_theta, scale * u_tan, prism_det, prism_app);
   const double theta = std::atan(tan_theta), cos2 = std::cos(theta) * std::cos(theta);
-  p.tilt_arcmin = figure(theta * kDeg * 60.0, u_tan * cos2 * kDeg * 60.0, prism_det);
+  p.tilt_arcmin = figure(theta * kDeg * 60.0, u_tan * cos2 * kDeg * 60.0, prism_det, prism_app);
   double base = std::atan2(pv.y(), pv.x()) * kDeg;
   if (base < 0) base += 360.0;
   const Vec2 pxy = pv.head<2>();
@@ -320,15 +379,21 @@ Placement ComputePlacement(const ExactSurface& design, const PlacementFit& fit,
     base_u = std::min(180.0, std::sqrt(std::max(0.0, a.dot(pc.topLeftCorner<2, 2>() * a))) /
                                  pxy.norm() * kDeg);
   }
-  p.prism_base_deg = figure(pxy.norm() > 0 ? base : 0.0, base_u, prism_det);
+  p.prism_base_deg = figure(pxy.norm() > 0 ? base : 0.0, base_u, prism_det, prism_app);
 
   // Criteria.
   const double k_u = options.coverage_factor;
   auto judge = [&](const char* name, const PlacementFigure& f, double limit, const char* what) {
     if (std::isnan(limit)) return;
+    if (!f.applicable) {
+      p.notes.push_back(Str(name, " not applicable: the design is its own image under a motion "
+                                  "that changes the ", what, ", so no measurement determines it "
+                                  "and no lens can be out of it (no criterion)"));
+      return;
+    }
     if (!f.determined) {
-      p.criteria.push_back(Unjudged(name, limit, Str("the data cannot determine the ", what,
-                                                     " (a symmetry of the design)")));
+      p.criteria.push_back(Unjudged(name, limit, Str("these data cannot determine the ", what,
+                                                     ": measure more of the lens's area")));
       return;
     }
     p.criteria.push_back(Judge(name, std::abs(f.value), limit, k_u * f.u, 1, 1));
@@ -347,8 +412,10 @@ Placement ComputePlacement(const ExactSurface& design, const PlacementFit& fit,
   }
   judge("axis_deg", p.axis_error_deg, axis_limit, "axis (twist about z)");
   judge("prism_dpt", p.prism_dpt, options.prism_limit_dpt, "prism");
-  judge("decentration_mm", p.decentration_mm, options.decentration_limit_mm,
-        determined[1] ? "decentration along y" : "decentration along x");
+  if (p.decentration_across_symmetry)
+    p.notes.push_back("the design slides along itself in one direction (a torus along its "
+                      "weaker meridian): decentration_mm judges the decentration across it");
+  judge("decentration_mm", p.decentration_mm, options.decentration_limit_mm, "decentration");
   judge("thickness_mm", p.thickness_error_mm, options.thickness_limit_mm, "thickness");
   return p;
 }
@@ -367,6 +434,10 @@ nlohmann::json PlacementJson(const Placement& p) {
       p.decentration_y_mm.determined ? Num(p.decentration_y_mm.u) : nlohmann::json()};
   j["decentration_mm_determined"] = {p.decentration_x_mm.determined,
                                      p.decentration_y_mm.determined};
+  j["decentration_mm_applicable"] = {p.decentration_x_mm.applicable,
+                                     p.decentration_y_mm.applicable};
+  j["decentration_across_symmetry"] = p.decentration_across_symmetry;
+  j["half_turn_symmetric"] = p.half_turn_symmetric;
   PutFigure(j, "decentration_magnitude_mm", p.decentration_mm);
   PutFigure(j, "thickness_error_mm", p.thickness_error_mm);
   PutFigure(j, "prism_dpt", p.prism_dpt);
@@ -405,6 +476,7 @@ reports::PlacementPanelData PanelDataOf(const Placement& p) {
   // The value to the decimals its uncertainty needs for one significant digit (at least
   // `decimals`, at most 2 more).
   auto value = [](const PlacementFigure& f, int decimals, const std::string& unit) {
+    if (!f.applicable) return std::string("not applicable");
     if (!f.determined) return std::string("undetermined");
     if (f.u > 0 && std::isfinite(f.u))
       decimals = std::clamp(int(std::ceil(-std::log10(f.u) - 1e-9)), decimals, decimals + 2);
@@ -417,7 +489,8 @@ reports::PlacementPanelData PanelDataOf(const Placement& p) {
   row("thickness error", value(p.thickness_error_mm, 3, " mm"), "thickness_mm", " mm");
   row("prism", value(p.prism_dpt, 3, " pdpt"), "prism_dpt", " pdpt");
   row("prism base", p.prism_base_deg.determined ? Fixed(p.prism_base_deg.value, 0) + " deg TABO"
-                                                : "undetermined",
+                    : p.prism_base_deg.applicable ? "undetermined"
+                                                  : "not applicable",
       "", "");
   row("tilt", value(p.tilt_arcmin, 2, " arcmin"), "", "");
   for (const Criterion& c : p.criteria)
@@ -428,7 +501,7 @@ reports::PlacementPanelData PanelDataOf(const Placement& p) {
   d.axis_error_deg = p.axis_error_deg.value;
   d.design_axis_deg = p.design_axis_deg;
   d.face_radius_mm = p.face_radius_mm > 0 ? p.face_radius_mm : 30.0;
-  d.draw_decentration = p.decentration_mm.determined;
+  d.draw_decentration = p.decentration_x_mm.determined && p.decentration_y_mm.determined;
   d.decentration_mm = Vec2(p.decentration_x_mm.value, p.decentration_y_mm.value);
   d.decentration_limit_mm = 0.0;
   if (const Criterion* c = criterion("decentration_mm")) d.decentration_limit_mm = c->limit;

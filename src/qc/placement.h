@@ -60,6 +60,7 @@ struct PlacementOptions {
   double decentration_limit_mm = 1.0;  // |decentration| of the design origin, mm
   double thickness_limit_mm = 0.3;     // |thickness error| at the PRP, mm
   double coverage_factor = 2.0;        // guard band U = k * standard uncertainty
+  double symmetry_radius_mm = 25.0;    // the design's symmetries are tested within this radius
 
   // Throws InvalidInputError naming the option (--prp, --index, axis_deg, ...).
   void Validate() const;
@@ -67,10 +68,16 @@ struct PlacementOptions {
 
 // One figure of the placement: its value, standard uncertainty (k = 1) and whether the data
 // determine it. An undetermined figure keeps the value the fit started from and has u = NaN.
+// A figure that changes along a symmetry of the design (a motion that carries the design onto
+// itself: qc/design_symmetry.h) is not applicable to the design -- a sphere's axis and
+// decentration, an asphere's axis, a torus's decentration along its weaker meridian -- and is
+// also undetermined; one that changes along a direction only these data leave free is
+// applicable but undetermined, which keeps the lens from a verdict.
 struct PlacementFigure {
   double value = 0.0;
   double u = 0.0;
   bool determined = true;
+  bool applicable = true;
 };
 
 struct Placement {
@@ -83,17 +90,26 @@ struct Placement {
   double design_axis_deg = 0.0;  // its plus-cylinder axis (weaker meridian), TABO from +z, [0, 180)
   double face_radius_mm = 0.0;   // largest |x, y| of the design's bounds (for the drawing)
 
-  // Twist of E about the design's z (swing-twist), counter-clockwise seen from +z, (-180, 180].
+  // The design is its own image under a half turn about z (a toric): the axis error is then
+  // given as a cylinder axis is, in (-90, 90].
+  bool half_turn_symmetric = false;
+  // Twist of E about the design's z (swing-twist), counter-clockwise seen from +z, (-180, 180]
+  // ((-90, 90] when half_turn_symmetric).
   PlacementFigure axis_error_deg;
   PlacementFigure decentration_x_mm, decentration_y_mm;  // E * (0, 0, 0), x and y, design frame
-  PlacementFigure decentration_mm;                       // |(x, y)|
+  // |(x, y)|; for a design that slides along itself in one direction (a torus along its weaker
+  // meridian) the decentration across that direction (decentration_across_symmetry).
+  PlacementFigure decentration_mm;
+  bool decentration_across_symmetry = false;
   // z of the made surface minus z of the design at the PRP (x, y): + is more material.
   PlacementFigure thickness_error_mm;
   PlacementFigure prism_dpt;       // 100 (n - 1) tan(theta), theta between the normals at the PRP
   PlacementFigure prism_base_deg;  // towards the thicker edge, TABO angle seen from +z, [0, 360)
   PlacementFigure tilt_arcmin;     // theta
 
-  std::vector<Criterion> criteria;  // axis_deg (if any), prism_dpt, decentration_mm, thickness_mm
+  // axis_deg, prism_dpt, decentration_mm, thickness_mm: each where its limit is set and the
+  // figure applies to the design (not applicable: a note, no criterion).
+  std::vector<Criterion> criteria;
   std::vector<std::string> notes;   // e.g. why there is no axis criterion
 };
 
@@ -106,8 +122,10 @@ struct PlacementFit {
 };
 PlacementFit FitOf(const registration::ExactRefinementResult& refinement);
 
-// Computes E and its lens terms at options.prp_mm, and judges them. Throws InvalidInputError for
-// invalid options or a PRP with no design surface point (the message names --prp).
+// Computes E and its lens terms at options.prp_mm, and judges them. The design's symmetries are
+// found from the design over options.symmetry_radius_mm (qc/design_symmetry.h). Throws
+// InvalidInputError for invalid options or a PRP with no design surface point (the message names
+// --prp-mm), or a fixture that puts the design beside the measured lens (naming --fixture).
 Placement ComputePlacement(const ExactSurface& design, const PlacementFit& fit,
                            const Rigid3d& design_from_machine, const PlacementOptions& options);
 

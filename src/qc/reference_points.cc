@@ -45,83 +45,50 @@ bool DesignPointAbove(const ExactSurface& design,
   return false;
 }
 
-// A quadric's curvature at the origin of its (u, v, w) frame as a SurfaceCurvature in the design
-// frame (directions through the frame's axes e1, e2, n).
-SurfaceCurvature QuadricCurvature(double b,
-                                  double c,
-                                  double d,
-                                  double e,
-                                  double f,
-                                  const Vec3& e1,
-                                  const Vec3& e2,
-                                  const Vec3& n) {
-  Eigen::Matrix2d first, hess;
-  first << 1 + b * b, b * c, b * c, 1 + c * c;
-  hess << 2 * d, e, e, 2 * f;
-  const double w = std::sqrt(1 + b * b + c * c);
-  // Convex seen from +w (the centre of curvature below) is positive: II with the -w side.
-  const Eigen::Matrix2d shape = first.inverse() * (-hess / w);
-  Eigen::EigenSolver<Eigen::Matrix2d> es(shape);
-  double k[2] = {es.eigenvalues()[0].real(), es.eigenvalues()[1].real()};
-  Eigen::Vector2d dir[2] = {es.eigenvectors().col(0).real(), es.eigenvectors().col(1).real()};
-  if (k[1] > k[0]) {
-    std::swap(k[0], k[1]);
-    std::swap(dir[0], dir[1]);
-  }
-  SurfaceCurvature out;
-  out.k1 = k[0];
-  out.k2 = k[1];
-  out.mean = 0.5 * (k[0] + k[1]);
-  out.gaussian = k[0] * k[1];
-  out.umbilic = std::abs(k[0] - k[1]) < 1e-12;
-  auto tangent = [&](const Eigen::Vector2d& a) {
-    return Vec3((a.x() * (e1 + b * n) + a.y() * (e2 + c * n)).normalized());
-  };
-  out.dir1 = tangent(dir[0]);
-  out.dir2 = tangent(dir[1]);
-  return out;
-}
-
-struct QuadricFit {
+// The deviation operator's fit: least squares
+//   w = a + b u + c v + d u^2 + e u v + f v^2 + g u^3 + h u^2 v + i u v^2 + j v^3
+// of the normal deviations w over (u, v) in the tangent plane, in coordinates scaled by `radius`.
+// The cubic terms follow a curvature error that changes linearly across the disc (a progressive's
+// corridor) without biasing d, e, f, the curvature at the centre; on a disc they are orthogonal
+// to the even terms, so they add no noise to them. `normal_inverse` receives the (d, e, f) block
+// of (A^T A)^-1 in mm units.
+struct DeviationFit {
   bool ok = false;
-  Eigen::Matrix<double, 6, 1> coef;  // a, b, c, d, e, f in mm units
+  double d = 0, e = 0, f = 0;  // second-order coefficients, 1/mm
   std::vector<double> residuals;
 };
-
-// Least squares w = a + b u + c v + d u^2 + e u v + f v^2 in coordinates scaled by `radius`
-// (a well-conditioned normal matrix); `normal_inverse` receives (A^T A)^-1 in mm units.
-QuadricFit FitQuadric(const std::vector<Vec3>& local,
-                      double radius,
-                      Eigen::Matrix<double, 6, 6>* normal_inverse) {
-  QuadricFit fit;
-  Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
-  Eigen::Matrix<double, 6, 1> atb = Eigen::Matrix<double, 6, 1>::Zero();
+DeviationFit FitDeviationCubic(const std::vector<Vec3>& local, double radius,
+                               Eigen::Matrix3d* normal_inverse) {
+  using Row = Eigen::Matrix<double, 10, 1>;
+  using Mat10 = Eigen::Matrix<double, 10, 10>;
+  DeviationFit fit;
+  Mat10 ata = Mat10::Zero();
+  Row atb = Row::Zero();
   auto row = [&](const Vec3& p) {
     const double s = p.x() / radius, t = p.y() / radius;
-    Eigen::Matrix<double, 6, 1> r;
-    r << 1, s, t, s * s, s * t, t * t;
+    Row r;
+    r << 1, s, t, s * s, s * t, t * t, s * s * s, s * s * t, s * t * t, t * t * t;
     return r;
   };
   for (const Vec3& p : local) {
-    const auto r = row(p);
-    ata += r * r.transpose();
-    atb += r * p.z();
+    const Row r = row(p);
+    ata.noalias() += r * r.transpose();
+    atb.noalias() += r * p.z();
   }
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> eig(ata);
-  const double lmin = eig.eigenvalues()(0), lmax = eig.eigenvalues()(5);
-  // Points on a line or clustered in a corner of the circle span no quadric.
+  const Eigen::SelfAdjointEigenSolver<Mat10> eig(ata);
+  const double lmin = eig.eigenvalues()(0), lmax = eig.eigenvalues()(9);
+  // Points on a line or clustered in a corner of the circle span no cubic.
   if (!(lmin > 1e-9 * lmax)) return fit;
-  const Eigen::Matrix<double, 6, 6> inv = eig.eigenvectors() *
-                                          eig.eigenvalues().cwiseInverse().asDiagonal() *
-                                          eig.eigenvectors().transpose();
-  const Eigen::Matrix<double, 6, 1> scaled = inv * atb;
-  Eigen::Matrix<double, 6, 1> unscale;
-  unscale << 1, 1 / radius, 1 / radius, 1 / (radius * radius), 1 / (radius * radius),
-      1 / (radius * radius);
-  fit.coef = scaled.cwiseProduct(unscale);
+  const Mat10 inv = eig.eigenvectors() * eig.eigenvalues().cwiseInverse().asDiagonal() *
+                    eig.eigenvectors().transpose();
+  const Row scaled = inv * atb;
+  const double r2 = radius * radius;
+  fit.d = scaled(3) / r2;
+  fit.e = scaled(4) / r2;
+  fit.f = scaled(5) / r2;
   for (const Vec3& p : local) fit.residuals.push_back(p.z() - row(p).dot(scaled));
-  if (normal_inverse) *normal_inverse = unscale.asDiagonal() * inv * unscale.asDiagonal();
-  fit.ok = fit.coef.allFinite();
+  if (normal_inverse) *normal_inverse = inv.block<3, 3>(3, 3) / (r2 * r2);
+  fit.ok = std::isfinite(fit.d) && std::isfinite(fit.e) && std::isfinite(fit.f);
   return fit;
 }
 
@@ -240,48 +207,50 @@ PointPower PowerAtPoint(const std::string& name,
   Vec3 e1 = Vec3::UnitX() - Vec3::UnitX().dot(n) * n;
   e1.normalize();
   const Vec3 e2 = n.cross(e1);
-  auto to_local = [&](const Vec3& p) {
-    const Vec3 q = p - s0.position;
-    return Vec3(q.dot(e1), q.dot(e2), q.dot(n));
-  };
-  std::vector<Vec3> local_m, local_d;
+  // Each point's normal deviation (measured minus foot point, along the foot's normal, read
+  // along the normal here: the same to a part in 10^3 over the disc) at its foot point's place in
+  // the tangent plane.
+  std::vector<Vec3> local;
+  local.reserve(in_circle.size());
   for (size_t i : in_circle) {
-    local_m.push_back(to_local(measured[i]));
-    local_d.push_back(to_local(feet[i]));
+    const Vec3 q = feet[i] - s0.position;
+    local.emplace_back(q.dot(e1), q.dot(e2), (measured[i] - feet[i]).dot(n));
   }
-  Eigen::Matrix<double, 6, 6> inv;
-  const QuadricFit fm = FitQuadric(local_m, r, &inv);
-  const QuadricFit fd = FitQuadric(local_d, r, nullptr);
-  if (!fm.ok || !fd.ok) {
-    pp.note = "the points in the circle span no quadric (on a line or in one corner)";
+  Eigen::Matrix3d inv;
+  const DeviationFit fit = FitDeviationCubic(local, r, &inv);
+  if (!fit.ok) {
+    pp.note = "the points in the circle span no cubic (on a line or in one corner)";
     return pp;
   }
-  auto power = [&](const QuadricFit& f) {
-    return ToPowerVector(
-        QuadricCurvature(f.coef(1), f.coef(2), f.coef(3), f.coef(4), f.coef(5), e1, e2, n),
-        input.refractive_index);
-  };
-  const PowerVector m_fit = power(fm), d_fit = power(fd);
-  pp.error = VectorDifference(m_fit, d_fit);
-  pp.measured_vector = pp.design_vector + pp.error.delta;
-  pp.measured = FromPowerVector(pp.measured_vector);
-  pp.measured.gaussian_per_m2 = kNaN;
-  pp.axis_error_deg = AxisDifferenceDeg(pp.measured.axis_deg, pp.design.axis_deg);
-  // Noise: the residuals of the measured fit less those of the design fit (the design's own
-  // departure from a quadric is no noise), over n - 6 degrees of freedom.
-  double rss = 0;
-  for (size_t i = 0; i < fm.residuals.size(); ++i)
-    rss += std::pow(fm.residuals[i] - fd.residuals[i], 2);
-  const double sigma2 = rss / static_cast<double>(fm.residuals.size() - 6);
-  pp.residual_rms_um = std::sqrt(rss / fm.residuals.size()) * 1e3;
-  // Linearised at zero slope: M = -k (d + f), J0 = (P_xx - P_yy)/2 = -k (d - f), J45 = -k e.
+  // The power error is the deviation field's own curvature (to first order in the deviation):
+  // M = -k (d + f), J0 = (P_xx - P_yy) / 2 = -k (d - f), J45 = -k e, k = 1000 (n - 1).
   const double k = (input.refractive_index - 1.0) * 1000.0;
-  const double vdd = inv(3, 3), vff = inv(5, 5), vdf = inv(3, 5), vee = inv(4, 4);
+  PowerVector delta;
+  delta.m_dpt = -k * (fit.d + fit.f);
+  delta.j0_dpt = -k * (fit.d - fit.f);
+  delta.j45_dpt = -k * fit.e;
+  double rss = 0;
+  for (double v : fit.residuals) rss += v * v;
+  const double sigma2 = rss / static_cast<double>(fit.residuals.size() - 10);
+  pp.residual_rms_um = std::sqrt(rss / static_cast<double>(fit.residuals.size())) * 1e3;
+  const double vdd = inv(0, 0), vff = inv(2, 2), vdf = inv(0, 2), vee = inv(1, 1);
   pp.u_mean_sphere_dpt = k * std::sqrt(sigma2 * std::max(0.0, vdd + vff + 2 * vdf));
   pp.u_j0_dpt = k * std::sqrt(sigma2 * std::max(0.0, vdd + vff - 2 * vdf));
   pp.u_j45_dpt = k * std::sqrt(sigma2 * vee);
   const double u_j = std::sqrt(0.5 * (pp.u_j0_dpt * pp.u_j0_dpt + pp.u_j45_dpt * pp.u_j45_dpt));
   pp.u_cylinder_error_dpt = 2 * u_j;
+  pp.error = VectorDifference(pp.design_vector + delta, pp.design_vector);
+  // The length of a noisy vector is biased upwards by its noise (a perfect lens would read a
+  // cylinder error of about 2.5 u_J): the error's length less the noise's expected share,
+  // sqrt(max(0, |dJ|^2 - u_J0^2 - u_J45^2)), is the unbiased estimate that is judged.
+  const double j2 = delta.j0_dpt * delta.j0_dpt + delta.j45_dpt * delta.j45_dpt;
+  pp.cylinder_error_raw_dpt = pp.error.cylinder_error_dpt;
+  pp.error.cylinder_error_dpt =
+      2.0 * std::sqrt(std::max(0.0, j2 - pp.u_j0_dpt * pp.u_j0_dpt - pp.u_j45_dpt * pp.u_j45_dpt));
+  pp.measured_vector = pp.design_vector + delta;
+  pp.measured = FromPowerVector(pp.measured_vector);
+  pp.measured.gaussian_per_m2 = kNaN;
+  pp.axis_error_deg = AxisDifferenceDeg(pp.measured.axis_deg, pp.design.axis_deg);
   // An axis turned by da moves J by C da at right angles to it.
   pp.u_axis_error_deg = pp.design.cylinder_dpt > 1e-9 ? u_j / pp.design.cylinder_dpt * 180.0 / M_PI
                                                       : std::numeric_limits<double>::infinity();
@@ -328,7 +297,9 @@ ZoneErrors EvaluateZone(const std::string& name,
   for (size_t i = 0; i < n; ++i) {
     if ((sites.xy_mm[i] - centre_mm).squaredNorm() > radius_mm * radius_mm) continue;
     const double ds = sites.mean_sphere_error_dpt[i];
-    const double dc = 2.0 * std::hypot(sites.j0_error_dpt[i], sites.j45_error_dpt[i]);
+    const double dc = sites.cylinder_error_dpt.size() == n
+                          ? sites.cylinder_error_dpt[i]
+                          : 2.0 * std::hypot(sites.j0_error_dpt[i], sites.j45_error_dpt[i]);
     if (!std::isfinite(ds) || !std::isfinite(dc)) continue;
     ++z.count;
     if (std::abs(ds) > max_s) max_s = std::abs(ds), z.max_mean_sphere_at_mm = sites.xy_mm[i];
@@ -421,6 +392,10 @@ ReferencePowerResult EvaluateReferencePoints(const ReferencePoints& points,
                       options.min_fit_points, note, tables.name));
     }
   }
+  if (progressive && !(drp && nrp))
+    result.notes.push_back(Str("the addition is not judged: a progressive lens needs both DRP "
+                               "and NRP in the reference points (given: ",
+                               drp ? "DRP" : nrp ? "NRP" : "neither", ")"));
   if (!sites.xy_mm.empty()) {
     for (const PointPower* p : {drp, nrp}) {
       if (!p || (p == nrp && !progressive)) continue;
@@ -434,12 +409,15 @@ ReferencePowerResult EvaluateReferencePoints(const ReferencePoints& points,
       const double u_c = std::isnan(sites.cylinder_uncertainty_dpt)
                              ? 2 * p->u_cylinder_error_dpt
                              : sites.cylinder_uncertainty_dpt;
+      // A zone about a point the design has no surface at (or no fit) is that point's note, not
+      // a missing tolerance.
+      const std::string zone_note = fit_note(*p);
       result.criteria.push_back(JudgeOrNote(p->name + ".zone_mean_sphere_error_dpt",
                                             z.max_abs_mean_sphere_error_dpt, s_tol, u_s, z.count,
-                                            options.min_zone_sites, "", tables.name));
+                                            options.min_zone_sites, zone_note, tables.name));
       result.criteria.push_back(JudgeOrNote(p->name + ".zone_cylinder_error_dpt",
                                             z.max_cylinder_error_dpt, c_tol, u_c, z.count,
-                                            options.min_zone_sites, "", tables.name));
+                                            options.min_zone_sites, zone_note, tables.name));
       result.zones.push_back(std::move(z));
     }
   }
@@ -461,6 +439,7 @@ nlohmann::json ReferencePointsJson(const ReferencePowerResult& result) {
         {"design_cylinder_dpt", Num(p.design.cylinder_dpt)},
         {"measured_cylinder_dpt", Num(p.fitted ? p.measured.cylinder_dpt : kNaN)},
         {"cylinder_error_dpt", Num(p.fitted ? p.error.cylinder_error_dpt : kNaN)},
+        {"cylinder_error_raw_dpt", Num(p.fitted ? p.cylinder_error_raw_dpt : kNaN)},
         {"design_axis_deg", Num(p.design.axis_deg)},
         {"axis_deg", Num(p.fitted ? p.measured.axis_deg : kNaN)},
         {"axis_error_deg", Num(p.fitted ? p.axis_error_deg : kNaN)},
@@ -490,6 +469,12 @@ nlohmann::json ReferencePointsJson(const ReferencePowerResult& result) {
   j["standard"] = ToString(result.options.standard);
   j["lens_type"] = ToString(result.options.lens_type);
   j["point_radius_mm"] = result.options.point_radius_mm;
+  j["frame"] = result.frame;
+  j["notes"] = result.notes;
+  j["operator"] = Str("cubic least-squares fit of the normal deviations from the exact design, "
+                      "in the design's tangent plane, over a disc of radius ",
+                      result.options.point_radius_mm,
+                      " mm about each point; zones: the same on a 1 mm grid");
   j["zone_radius_mm"] = result.options.zone_radius_mm;
   return j;
 }

@@ -7,16 +7,20 @@
 // reading: a surface power error adds to the lens's power error). Surface power is (n - 1) times
 // the curvature (core/power.h).
 //
-// The fit: at each reference point one least-squares quadric
-//   w = a + b u + c v + d u^2 + e u v + f v^2
+// The operator: the power error is the curvature of the deviation field. At each reference point,
 // in the design's tangent frame there (origin the design surface point above the reference point's
-// xy, w along its normal, u along the projection of +x) over every measured point whose design-
-// frame xy lies within the circle of `point_radius_mm`; the same operator (same points, same
-// frame) on their foot points on the exact design. The difference of the two powers is the error,
-// the quadric's smoothing of the design's own variation over the circle cancelling in it. A
-// quadric of our own rather than the CGAL jet: the fit is over exactly the points in the circle
-// (no k-nearest padding, no subsample cap), and its residuals give each power component's
-// standard uncertainty through the coefficients' covariance, which the guard bands need.
+// xy, w along its normal, u along the projection of +x), one least-squares cubic
+//   w = a + b u + c v + d u^2 + e u v + f v^2 + (the four cubic terms)
+// of the measured points' normal deviations from the exact design (measured point minus its foot
+// point), at their foot points' (u, v), over every point whose design-frame xy lies within the
+// disc of `point_radius_mm`. Its second-order terms are the error's curvature at the centre; the
+// design's own variation over the disc never enters (the deviations are from the exact design),
+// the cubic terms take up an error that changes linearly across the disc without biasing the
+// centre, and the fit's residuals give each power component's standard uncertainty through the
+// coefficients' covariance, which the guard bands need. The disc's radius is the smoothness the
+// data are asked to justify: a 4 mm disc holds about 50 points of a 1 mm raster, for a standard
+// uncertainty of about 0.01 D in the mean-sphere error at 0.3 um of probe noise (a focimeter's
+// 2.5 mm would give 0.05 D). The zones' errors are the same operator on a 1 mm grid.
 #pragma once
 
 #include <filesystem>
@@ -63,15 +67,16 @@ struct PointPowerInput {
 };
 
 struct ReferencePowerOptions {
-  // Radius of the circle each reference point's power is fitted over (mm): 2.5 mm, a focimeter's
-  // 5 mm aperture. A larger circle lowers the noise and widens the operator (a progressive's
-  // corridor varies within it; the design fit cancels that to first order).
-  double point_radius_mm = 2.5;
+  // Radius of the disc each reference point's power error is fitted over (mm). A larger disc
+  // lowers the noise (as radius^-3 on a raster) and asks the error field to be smooth over it
+  // (the cubic terms follow a linear change of its curvature); the design's own variation never
+  // enters (the fit is of the deviations).
+  double point_radius_mm = 4.0;
   // Radius of the zones around DRP and NRP whose maximum errors are judged (mm).
   double zone_radius_mm = 5.0;
-  // Least measured points in a point's circle: 6 quadric coefficients plus 9 degrees of freedom
+  // Least measured points in a point's disc: 10 cubic coefficients plus 10 degrees of freedom
   // for the residuals that give the uncertainty.
-  size_t min_fit_points = 15;
+  size_t min_fit_points = 20;
   // Least power sites in a zone for its maximum to stand for the zone: a 1 mm raster puts about
   // 78 in a 5 mm circle, a 0.5 mm site grid about 300; 20 is a 2 mm raster.
   size_t min_zone_sites = 20;
@@ -92,11 +97,14 @@ struct PointPower {
   SurfacePower design;    // analytic, at the design point above xy
   SurfacePower measured;  // design + error
   PowerVector design_vector, measured_vector;
-  PowerError error;  // measured - design as power vectors
+  // measured - design as power vectors; its cylinder_error_dpt is the noise-debiased length
+  // 2 sqrt(max(0, |dJ|^2 - u_J0^2 - u_J45^2)) (the raw length is cylinder_error_raw_dpt).
+  PowerError error;
+  double cylinder_error_raw_dpt = std::numeric_limits<double>::quiet_NaN();
   double axis_error_deg = std::numeric_limits<double>::quiet_NaN();  // measured - design axis,
                                                                      // (-90, 90]
-  // Standard uncertainties (k = 1) of the error from the fit's residuals (measured minus design
-  // residuals: the probe noise and whatever error the quadric cannot follow).
+  // Standard uncertainties (k = 1) of the error from the fit's residuals (the probe noise and
+  // whatever error the cubic cannot follow).
   double u_mean_sphere_dpt = std::numeric_limits<double>::quiet_NaN();
   double u_j0_dpt = std::numeric_limits<double>::quiet_NaN();
   double u_j45_dpt = std::numeric_limits<double>::quiet_NaN();
@@ -118,6 +126,9 @@ struct SiteErrors {
   std::vector<double> mean_sphere_error_dpt;  // dM per site
   std::vector<double> j0_error_dpt;           // dJ0 per site
   std::vector<double> j45_error_dpt;          // dJ45 per site
+  // The cylinder error per site when the sites' fits give it (noise-debiased); empty: from
+  // 2 |(dJ0, dJ45)|.
+  std::vector<double> cylinder_error_dpt;
   // Expanded uncertainties (k = 2) of one site's |dM| and 2 |dJ|: the guard bands of the zone
   // criteria. NaN (the default): twice the zone's own reference-point fit's u, the same operator
   // size and point density and so the same noise per site. (The local noise of overlapping site
@@ -159,6 +170,10 @@ struct ReferencePowerResult {
   std::vector<ZoneErrors> zones;                                          // DRP, NRP where given
   std::vector<Criterion> criteria;
   ReferencePowerOptions options;
+  // Where the points were evaluated: "best fit" (the made surface in its best-fit pose) or
+  // "fixture" (the made surface where the fixture puts it).
+  std::string frame = "best fit";
+  std::vector<std::string> notes;  // what was not judged and why (a progressive without an NRP)
 };
 
 // Every reference point's power, the addition, the zones (from `sites`; none when it is empty)

@@ -63,10 +63,12 @@ std::string CriterionLabel(const std::string& name) {
   const std::string base = dot == std::string::npos ? name : name.substr(dot + 1);
   for (const Label& l : kLabels)
     if (base == l.name) return prefix + l.label;
+  // The name without its unit suffix (a substring: GCC 12 at -O2 warns, wrongly, of an
+  // overflow in the resize() this was).
   std::string words = base;
   for (const UnitSuffix& u : kUnits)
-    if (EndsWith(words, u.suffix)) {
-      words.resize(words.size() - std::string_view(u.suffix).size());
+    if (EndsWith(base, u.suffix)) {
+      words = base.substr(0, base.size() - std::string_view(u.suffix).size());
       break;
     }
   for (char& c : words)

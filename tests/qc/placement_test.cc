@@ -133,19 +133,52 @@ TEST(Placement, ToricFrontWithKnownAxisPrismAndThickness) {
   EXPECT_EQ(axis->verdict, Verdict::kFail);
   EXPECT_EQ(Find(p, "prism_dpt")->verdict, Verdict::kPass);
   EXPECT_EQ(Find(p, "thickness_mm")->verdict, Verdict::kPass);
+  // The slide is a symmetry of the torus: the decentration judged is the one across it.
   const Criterion* dec = Find(p, "decentration_mm");
-  EXPECT_EQ(dec->verdict, Verdict::kIndeterminate);
-  EXPECT_NE(dec->note.find("decentration along x"), std::string::npos) << dec->note;
+  ASSERT_NE(dec, nullptr);
+  EXPECT_TRUE(p.decentration_across_symmetry);
+  EXPECT_EQ(dec->verdict, Verdict::kPass) << Describe(*dec);
 }
 
 TEST(Placement, ToricDecentrationAcrossItsSweepIsDetermined) {
   const auto design = testing::TestToric();
   const Placement p = PlacementOf(design, MadeFromDesign(0, 0, Vec3(0, 0.35, 0)));
+  // The torus slides along itself in x (its weaker meridian): that component is not applicable
+  // to it, and the decentration judged is the one across the slide.
   EXPECT_FALSE(p.decentration_x_mm.determined);
+  EXPECT_FALSE(p.decentration_x_mm.applicable);
   EXPECT_TRUE(p.decentration_y_mm.determined);
   EXPECT_NEAR(p.decentration_y_mm.value, 0.35, 0.02);
   EXPECT_GT(p.decentration_y_mm.u, 0.0);
-  EXPECT_FALSE(p.decentration_mm.determined);
+  EXPECT_TRUE(p.decentration_across_symmetry);
+  EXPECT_TRUE(p.decentration_mm.determined);
+  EXPECT_NEAR(p.decentration_mm.value, 0.35, 0.02);
+  const Criterion* c = Find(p, "decentration_mm");
+  ASSERT_NE(c, nullptr);
+  EXPECT_EQ(c->verdict, Verdict::kPass);
+}
+
+TEST(Placement, ToricTurnedByAHalfTurnReadsItsAxisAsACylinderAxis) {
+  // A toric is its own image under a half turn about z: a lens made 0.5 deg off and held turned
+  // by 180 deg is the lens made 0.5 deg off.
+  const auto design = testing::TestToric();
+  const Placement p = PlacementOf(design, MadeFromDesign(180.5, 0, Vec3::Zero()));
+  EXPECT_TRUE(p.half_turn_symmetric);
+  EXPECT_NEAR(p.axis_error_deg.value, 0.5, 0.05);
+  const Criterion* axis = Find(p, "axis_deg");
+  ASSERT_NE(axis, nullptr);
+  EXPECT_EQ(axis->verdict, Verdict::kPass);
+  // A freeform without that symmetry keeps the whole circle (fitted from its true pose: the
+  // refinement alone does not turn 170 degrees).
+  const auto freeform = testing::TestFreeform();
+  const Rigid3d e = MadeFromDesign(170.0, 0, Vec3::Zero());
+  const auto points = testing::SampleMeasurement(freeform, Fixture().Inverse() * e, 0.3, 3);
+  registration::ExactRefinementOptions o;
+  o.robust_kernel = registration::RobustKernel::kNone;
+  const auto fit = registration::RefineExact(freeform, points, e.Inverse() * Fixture(), o);
+  const Placement f = ComputePlacement(freeform, FitOf(fit), Fixture(), {});
+  EXPECT_FALSE(f.half_turn_symmetric);
+  EXPECT_NEAR(f.axis_error_deg.value, 170.0, 0.05);
 }
 
 TEST(Placement, ConcaveToricBackSurface) {
@@ -205,25 +238,42 @@ TEST(Placement, ProgressiveWithKnownDecentration) {
   EXPECT_LT(p.prism_dpt.u, 0.005);
 }
 
-TEST(Placement, SphereDecentrationAndAsphereAxisAreUndetermined) {
+TEST(Placement, SphereDecentrationAndAsphereAxisAreNotApplicable) {
   const auto sphere = testing::TestSphere();
   PlacementOptions fixed_axis;
   fixed_axis.axis_limit_deg = 3.0;
   const Placement s = PlacementOf(sphere, MadeFromDesign(0, 0, Vec3(0, 0, 0.05)), 0.3, fixed_axis);
   EXPECT_FALSE(s.decentration_mm.determined);
+  EXPECT_FALSE(s.decentration_mm.applicable);
   EXPECT_FALSE(s.axis_error_deg.determined);
+  EXPECT_FALSE(s.axis_error_deg.applicable);
   EXPECT_TRUE(std::isnan(s.decentration_mm.u));
   EXPECT_TRUE(s.thickness_error_mm.determined);  // the same sphere, wherever it slid
   EXPECT_TRUE(s.prism_dpt.determined);
+  EXPECT_TRUE(s.prism_dpt.applicable);
   EXPECT_NEAR(s.thickness_error_mm.value, 0.05, 0.003);
   EXPECT_NEAR(s.prism_dpt.value, 0.0, 0.02);
-  EXPECT_EQ(Find(s, "decentration_mm")->verdict, Verdict::kIndeterminate);
-  EXPECT_FALSE(Find(s, "decentration_mm")->note.empty());
-  EXPECT_FALSE(Find(s, "axis_deg")->note.empty());
+  // Not applicable: no criterion (a note says so), so the sphere's verdict rests on what applies.
+  EXPECT_EQ(Find(s, "decentration_mm"), nullptr);
+  EXPECT_EQ(Find(s, "axis_deg"), nullptr);
+  ASSERT_NE(Find(s, "prism_dpt"), nullptr);
+  EXPECT_EQ(Find(s, "prism_dpt")->verdict, Verdict::kPass);
+  EXPECT_EQ(Find(s, "thickness_mm")->verdict, Verdict::kPass);
+  int notes = 0;
+  for (const std::string& n : s.notes) notes += n.find("not applicable") != std::string::npos;
+  EXPECT_EQ(notes, 2);
+
+  // A sphere made with prism: the made sphere's centre is determined, and so is its prism.
+  const double beta = std::atan(0.25 / 50.0) / kDeg;
+  const Placement w = PlacementOf(sphere, MadeFromDesign(0, beta, Vec3(0.4, 0, 0)), 0.3);
+  ASSERT_NE(Find(w, "prism_dpt"), nullptr);
+  EXPECT_TRUE(w.prism_dpt.determined);
+  std::cout << "sphere with prism: " << w.prism_dpt.value << " +- " << w.prism_dpt.u << "\n";
 
   const auto asphere = testing::TestAsphere();
   const Placement a = PlacementOf(asphere, MadeFromDesign(0, 0, Vec3(0.2, 0.1, 0)));
   EXPECT_FALSE(a.axis_error_deg.determined);
+  EXPECT_FALSE(a.axis_error_deg.applicable);
   EXPECT_TRUE(a.decentration_mm.determined);
   EXPECT_NEAR(a.decentration_x_mm.value, 0.2, 0.02);
   EXPECT_NEAR(a.decentration_y_mm.value, 0.1, 0.02);
@@ -335,7 +385,9 @@ TEST(Placement, JsonHasEveryFigureWithItsUncertaintyAndFlag) {
   EXPECT_NEAR(j["axis_error_deg"].get<double>(), 4.0, 0.05);
   EXPECT_TRUE(j["decentration_mm_u"][0].is_null());  // x undetermined on a torus
   EXPECT_FALSE(j["decentration_mm_determined"][0].get<bool>());
-  EXPECT_FALSE(j["decentration_magnitude_mm_determined"].get<bool>());
+  EXPECT_TRUE(j["decentration_magnitude_mm_determined"].get<bool>());  // across the slide
+  EXPECT_FALSE(j["decentration_mm_applicable"][0].get<bool>());
+  EXPECT_TRUE(j["half_turn_symmetric"].get<bool>());
   EXPECT_TRUE(j["thickness_error_mm_determined"].get<bool>());
   EXPECT_GT(j["prism_dpt_u"].get<double>(), 0.0);
   EXPECT_EQ(j["made_from_design"].size(), 4u);

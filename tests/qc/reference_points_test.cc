@@ -149,8 +149,8 @@ TEST(ReferencePower, ExactDesignHasNoErrorAndTheAnalyticPower) {
   EXPECT_NEAR(p.error.mean_sphere_error_dpt, 0.0, 1e-6);
   EXPECT_NEAR(p.error.cylinder_error_dpt, 0.0, 1e-6);
   EXPECT_NEAR(p.measured.mean_sphere_dpt, p.design.mean_sphere_dpt, 1e-6);
-  EXPECT_GT(p.count, 70u);  // pi 2.5^2 / 0.25 = 78.5
-  EXPECT_LT(p.count, 90u);
+  EXPECT_GT(p.count, 185u);  // pi 4^2 / 0.25 = 201
+  EXPECT_LT(p.count, 215u);
 }
 
 // A progressive made with its addition off by 0.15 D and by 0.04 D: a paraboloid term
@@ -288,7 +288,9 @@ TEST(ReferencePower, DistanceZoneBumpFailsTheZoneWhileTheWholeLensP95Passes) {
       z.max_mean_sphere_at_mm.y(), z.count, z.max_cylinder_error_dpt,
       FindPoint(r, "DRP")->error.mean_sphere_error_dpt);
   EXPECT_LT(p95, 0.25 - site_u);  // the whole-lens criterion passes
-  EXPECT_GT(z.max_abs_mean_sphere_error_dpt, 0.35);
+  // The 4 mm operator smooths the bump's 0.8 D peak curvature to about 0.32 D: still twice the
+  // zone's limit.
+  EXPECT_GT(z.max_abs_mean_sphere_error_dpt, 0.25);
   EXPECT_LT((z.max_mean_sphere_at_mm - bump).norm(), 1.5);
   EXPECT_EQ(z.count, 81u);  // 1 mm sites within 5 mm
   const Criterion* zs = Find(r, "DRP.zone_mean_sphere_error_dpt");
@@ -352,7 +354,7 @@ TEST(ReferencePower, TooFewPointsIsIndeterminateWithANote) {
   SampleDesignSpec spec;
   const MadeLens lens = Make(
       spec, [&](double x, double y) { return SampleDesignZ(spec, x, y); }, 0.1, 3,
-      2.0);  // a 2 mm raster: ~5 points in a 2.5 mm circle
+      2.0);  // a 2 mm raster: ~13 points in a 4 mm disc
   ReferencePoints points;
   points.drp_mm = Vec2(0.3, 0.2);
   const ReferencePowerResult r = EvaluateReferencePoints(points, lens.Input(), {}, {});
@@ -360,7 +362,7 @@ TEST(ReferencePower, TooFewPointsIsIndeterminateWithANote) {
   const Criterion* c = Find(r, "DRP.mean_sphere_error_dpt");
   ASSERT_NE(c, nullptr);
   EXPECT_EQ(c->verdict, Verdict::kIndeterminate);
-  EXPECT_NE(c->note.find("needs at least 15"), std::string::npos) << c->note;
+  EXPECT_NE(c->note.find("needs at least 20"), std::string::npos) << c->note;
   EXPECT_NEAR(r.points[0].design.mean_sphere_dpt, 530.0 / 88.33, 1e-3);  // still reported
 }
 
