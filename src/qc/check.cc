@@ -415,6 +415,52 @@ void RecordPower(PowerField&& p, CheckResult& r) {
   r.power = p.stats;
 }
 
+// The good points' design xy (on the design, not outliers: what covers the aperture), and the
+// used points' positions and deviations (in the aperture too: what the statistics use).
+struct UsedPoints {
+  std::vector<Vec2> covered_xy;
+  std::vector<Vec3> positions;
+  std::vector<double> deviation_um;
+};
+UsedPoints UsedPointsOf(const DeviationField& field) {
+  UsedPoints u;
+  for (size_t i = 0; i < field.size(); ++i) {
+    if (std::isfinite(field.deviation_um[i]) && !field.is_outlier[i])
+      u.covered_xy.push_back(field.surface_design[i].head<2>());
+    if (field.Used(i)) {
+      u.positions.push_back(field.surface_design[i]);
+      u.deviation_um.push_back(field.deviation_um[i]);
+    }
+  }
+  return u;
+}
+
+// Stage 7b: power at the reference points and in their zones. With a fixture they are judged
+// where the fixture puts them: the made surface at the design's coordinates in the fixture's
+// frame (with the best fit's outliers).
+void ReferencePowerStage(const CheckOptions& options, const CheckInputs& in,
+                         const ExactSurface& surface, const DeviationField& field, CheckResult& r) {
+  ReferencePowerOptions ro;
+  ro.point_radius_mm = options.reference_radius_mm;
+  ro.zone_radius_mm = options.zone_radius_mm;
+  ro.standard = options.standard;
+  ro.lens_type = options.lens_type;
+  std::optional<DeviationField> at_fixture;
+  if (in.design_from_machine) {
+    at_fixture = DeviationAtPose(surface, in.centres.points, *in.design_from_machine,
+                                 DeviationOptionsFor(options, in));
+    at_fixture->is_outlier = field.is_outlier;
+  }
+  r.reference_power =
+      ComputeReferencePower(*in.reference_points, surface, at_fixture ? *at_fixture : field,
+                            options.refractive_index, ro, &r.corridor, 0.45 * in.aperture_mm);
+  r.reference_power->frame = at_fixture ? "fixture" : "best fit";
+  for (const std::string& note : r.reference_power->notes) {
+    r.warnings.push_back(note);
+    LogWarning(note);
+  }
+}
+
 }  // namespace
 
 PreparedDesign PrepareDesign(const CheckOptions& options) {
@@ -486,18 +532,10 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     clock.Lap("deviation");
 
     // 5. Coverage of the clear aperture, and whether the fit can be a lens on a machine.
-    std::vector<Vec2> covered_xy;
-    std::vector<Vec3> used_positions;
-    std::vector<double> used_um;
-    for (size_t i = 0; i < field.size(); ++i) {
-      if (std::isfinite(field.deviation_um[i]) && !field.is_outlier[i])
-        covered_xy.push_back(field.surface_design[i].head<2>());
-      if (field.Used(i)) {
-        used_positions.push_back(field.surface_design[i]);
-        used_um.push_back(field.deviation_um[i]);
-      }
-    }
-    r.coverage = ComputeCoverage(covered_xy, {in.aperture_mm, 0.0, options.min_coverage});
+    const UsedPoints used = UsedPointsOf(field);
+    const std::vector<Vec3>& used_positions = used.positions;
+    const std::vector<double>& used_um = used.deviation_um;
+    r.coverage = ComputeCoverage(used.covered_xy, {in.aperture_mm, 0.0, options.min_coverage});
     r.coverage.aperture_source = in.aperture_source;
     r.plausibility = CheckPlausibility(field, in.aperture_mm, !in.design_from_machine);
     r.placement = MachinePlacement(field.design_from_measurement);
@@ -542,27 +580,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
 
     // 7b. Power at the reference points and in their zones, when they were given.
     if (in.reference_points) {
-      ReferencePowerOptions ro;
-      ro.point_radius_mm = options.reference_radius_mm;
-      ro.zone_radius_mm = options.zone_radius_mm;
-      ro.standard = options.standard;
-      ro.lens_type = options.lens_type;
-      // With a fixture the reference points are judged where the fixture puts them: the made
-      // surface at the design's coordinates in the fixture's frame (the best fit's outliers).
-      std::optional<DeviationField> at_fixture;
-      if (in.design_from_machine) {
-        at_fixture = DeviationAtPose(surface, in.centres.points, *in.design_from_machine,
-                                     DeviationOptionsFor(options, in));
-        at_fixture->is_outlier = field.is_outlier;
-      }
-      r.reference_power = ComputeReferencePower(
-          *in.reference_points, surface, at_fixture ? *at_fixture : field,
-          options.refractive_index, ro, &r.corridor, 0.45 * in.aperture_mm);
-      r.reference_power->frame = at_fixture ? "fixture" : "best fit";
-      for (const std::string& note : r.reference_power->notes) {
-        r.warnings.push_back(note);
-        LogWarning(note);
-      }
+      ReferencePowerStage(options, in, surface, field, r);
       clock.Lap("reference_points");
     }
     const std::vector<Vec3> zone_positions = power.zone_positions;

@@ -108,7 +108,7 @@ struct PrpFrame {
 
 Quantities QuantitiesOf(const ExactSurface& design, const PrpFrame& prp, const Rigid3d& e) {
   const PointAboveResult made = PointAbove(design, e, prp.xy, prp.uv);
-  if (!made.found)
+  if (!made.found || !design.Contains(made.point.uv))
     // With a fixture far from the measured lens the made surface (the fit carried into the
     // fixture's frame) lies beside the design; the fixture is then what is wrong, not the PRP.
     throw InvalidInputError(
@@ -166,6 +166,55 @@ void PutFigure(nlohmann::json& j, const std::string& name, const PlacementFigure
   j[name + "_u"] = f.determined ? Num(f.u) : nlohmann::json();
   j[name + "_determined"] = f.determined;
   j[name + "_applicable"] = f.applicable;
+}
+
+// Which figures the data determine, and which apply to the design at all (qc/design_symmetry.h),
+// from the fit's undetermined directions; and the decentration's slides along the design's
+// symmetries (rank 0: none, 1: one direction, `across` is perpendicular to it; 2: the plane).
+struct Determination {
+  std::array<bool, 7> determined{}, applicable{};
+  int slide_rank = 0;
+  Vec2 across = Vec2::UnitY();
+};
+Determination Classify(const ExactSurface& design, const PrpFrame& prp, const Rigid3d& e,
+                       const PlacementFit& fit, double symmetry_radius_mm) {
+  // A figure is undetermined when it changes along a direction the data cannot determine (per
+  // unit of the direction's scaled form: lengths in mm per mm, angles times L); not applicable
+  // when that direction is a symmetry of the design (then no measurement could determine it).
+  Determination out;
+  std::array<bool, 7>& determined = out.determined;
+  std::array<bool, 7>& applicable = out.applicable;
+  determined.fill(true);
+  applicable.fill(true);
+  std::vector<Vec2> symmetric_slides;  // decentration changes along the design's symmetries
+  SymmetryTestOptions symmetry;
+  symmetry.radius_mm = symmetry_radius_mm;
+  const double length = fit.characteristic_length_mm;
+  for (const registration::UndeterminedDirection& d : fit.undetermined) {
+    Vec6 delta;
+    delta << d.direction_scaled.head<3>() / length, d.direction_scaled.tail<3>();
+    const Quantities dq = Derivative(design, prp, e, delta);
+    const bool symmetric =
+        IsSymmetryDirection(design, delta.head<3>(), delta.tail<3>(), symmetry);
+    for (int i = 0; i < 7; ++i) {
+      const double per_mm = std::abs(dq[i]) * ((i == 0 || i >= 4) ? length : 1.0);
+      if (per_mm > 1e-3) {
+        determined[i] = false;
+        if (symmetric) applicable[i] = false;
+      }
+    }
+    if (symmetric && dq.segment<2>(1).norm() > 1e-3) symmetric_slides.push_back(dq.segment<2>(1));
+  }
+  // The decentration a symmetric design leaves meaningful: the part across its slides (a
+  // torus: across its weaker meridian), none when the slides span the plane (a sphere).
+  Eigen::Matrix2d slides = Eigen::Matrix2d::Zero();
+  for (const Vec2& g : symmetric_slides) slides += g.normalized() * g.normalized().transpose();
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> slide_eig(slides);
+  out.slide_rank = symmetric_slides.empty() ? 0
+                         : slide_eig.eigenvalues()[0] > 1e-3 * slide_eig.eigenvalues()[1] ? 2
+                                                                                          : 1;
+  out.across = slide_eig.eigenvectors().col(0);  // smallest: across a single slide
+  return out;
 }
 
 }  // namespace
@@ -299,40 +348,11 @@ Placement ComputePlacement(const ExactSurface& design, const PlacementFit& fit,
   Eigen::Matrix<double, 7, 6> jac;
   for (int i = 0; i < 6; ++i) jac.col(i) = Derivative(design, prp, e, Vec6::Unit(i));
   const Eigen::Matrix<double, 7, 7> cov = jac * fit.covariance * jac.transpose();
-  // A figure is undetermined when it changes along a direction the data cannot determine (per
-  // unit of the direction's scaled form: lengths in mm per mm, angles times L); not applicable
-  // when that direction is a symmetry of the design (then no measurement could determine it).
-  std::array<bool, 7> determined, applicable;
-  determined.fill(true);
-  applicable.fill(true);
-  std::vector<Vec2> symmetric_slides;  // decentration changes along the design's symmetries
-  SymmetryTestOptions symmetry;
-  symmetry.radius_mm = options.symmetry_radius_mm;
-  const double length = fit.characteristic_length_mm;
-  for (const registration::UndeterminedDirection& d : fit.undetermined) {
-    Vec6 delta;
-    delta << d.direction_scaled.head<3>() / length, d.direction_scaled.tail<3>();
-    const Quantities dq = Derivative(design, prp, e, delta);
-    const bool symmetric =
-        IsSymmetryDirection(design, delta.head<3>(), delta.tail<3>(), symmetry);
-    for (int i = 0; i < 7; ++i) {
-      const double per_mm = std::abs(dq[i]) * ((i == 0 || i >= 4) ? length : 1.0);
-      if (per_mm > 1e-3) {
-        determined[i] = false;
-        if (symmetric) applicable[i] = false;
-      }
-    }
-    if (symmetric && dq.segment<2>(1).norm() > 1e-3) symmetric_slides.push_back(dq.segment<2>(1));
-  }
-  // The decentration a symmetric design leaves meaningful: the part across its slides (a
-  // torus: across its weaker meridian), none when the slides span the plane (a sphere).
-  Eigen::Matrix2d slides = Eigen::Matrix2d::Zero();
-  for (const Vec2& g : symmetric_slides) slides += g.normalized() * g.normalized().transpose();
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> slide_eig(slides);
-  const int slide_rank = symmetric_slides.empty() ? 0
-                         : slide_eig.eigenvalues()[0] > 1e-3 * slide_eig.eigenvalues()[1] ? 2
-                                                                                          : 1;
-  const Vec2 across = slide_eig.eigenvectors().col(0);  // smallest: across a single slide
+  const Determination det = Classify(design, prp, e, fit, options.symmetry_radius_mm);
+  const std::array<bool, 7>& determined = det.determined;
+  const std::array<bool, 7>& applicable = det.applicable;
+  const int slide_rank = det.slide_rank;
+  const Vec2 across = det.across;
   auto figure = [&](double value, double u, bool det, bool app = true) {
     return PlacementFigure{value, det ? u : kNaN, det, app};
   };

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <iostream>
 
 #include <algorithm>
 
@@ -201,6 +202,29 @@ TEST(CurvatureMaps, MeasurementRotatedOnTheMachineIsMappedInTheDesignFrame) {
   ASSERT_EQ(w.scales.size(), 3u);
   for (const CurvatureMapScale& s : w.scales) EXPECT_EQ(s.clipped.size(), 2u) << s.file;
   EXPECT_GT(std::filesystem::file_size(dir / "maps" / "cylinder.png"), 1000u);
+}
+
+// Issue 26: the sample progressive's three gross outliers (40 um) are left out of the measured
+// map, as the check leaves them out of its own: no rings of +-2 D around them.
+TEST(CurvatureMaps, TheChecksOutliersAreLeftOutOfTheMeasuredMap) {
+  CurvatureMapsOptions o;
+  const auto dir = testing::SourceDir() / "samples" / "pal";
+  o.design_path = dir / "design.step";
+  o.measured_path = dir / "measured.xyz";
+  o.probe_radius_mm = 1.0;
+  o.refractive_index = 1.53;
+  const CurvatureMapsResult r = ComputeCurvatureMaps(o);
+  ASSERT_TRUE(r.registration);
+  EXPECT_EQ(r.registration->outliers, 3u);
+  ASSERT_EQ(r.fields.size(), 2u);
+  const SurfacePowerMap& measured = r.fields[1];
+  EXPECT_EQ(measured.mesh.NumVertices(), r.registration->is_outlier.size() - 3);
+  double lo = INFINITY, hi = -INFINITY;
+  for (double v : measured.mean_sphere_dpt)
+    if (std::isfinite(v)) lo = std::min(lo, v), hi = std::max(hi, v);
+  std::cout << "measured mean sphere " << lo << " .. " << hi << " D (design 5.0 .. 7.0 D)\n";
+  EXPECT_GT(lo, 4.5);
+  EXPECT_LT(hi, 7.5);
 }
 
 TEST(CurvatureMaps, TheScaleSaysWhatItClips) {

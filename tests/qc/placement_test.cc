@@ -341,6 +341,15 @@ TEST(Placement, PrpOffTheOriginAndInvalidOptions) {
   o.refractive_index = 1.5;
   o.decentration_limit_mm = -1;
   EXPECT_THROW(PlacementOf(design, Rigid3d(), 0.3, o), InvalidInputError);
+  // A fixture 10 m off (issue 27): the message names the fixture, not --prp-mm, never given.
+  const auto r = Fit(design, Rigid3d(), 0.3);
+  const Rigid3d far = Rigid3d(Eigen::Quaterniond::Identity(), Vec3(1e4, 0, 0)) * Fixture();
+  try {
+    ComputePlacement(design, FitOf(r), far, {});
+    ADD_FAILURE() << "no error";
+  } catch (const InvalidInputError& e) {
+    EXPECT_EQ(std::string(e.what()).rfind("--fixture:", 0), 0u) << e.what();
+  }
 }
 
 TEST(Placement, UncertaintyMatchesTheScatterOverNoiseDraws) {
