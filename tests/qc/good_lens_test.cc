@@ -7,6 +7,7 @@
 #include <cmath>
 #include <fstream>
 #include <iostream>
+#include <nlohmann/json.hpp>
 
 #include "metrology/point_set_io.h"
 #include "metrology/synthetic_measurement.h"
@@ -187,13 +188,10 @@ TEST(GoodLens, PointsOutsideASmallJudgedAreaAreCountedAndWarnedOf) {
   Lens lens;
   lens.design = Progressive();
   lens.bump_um = 30;  // at (10, -5): outside a 12 mm disc
-  const fs::path dir = fs::temp_directory_path();
   CheckResult r = CheckLens(lens, "small-aperture");
   ASSERT_NE(r.verdict, Verdict::kError) << r.reason;
   EXPECT_EQ(r.verdict, Verdict::kFail);  // the whole lens: the bump fails PV
   // The same lens judged over 24 mm: the bump lies outside, and the check says so.
-  Lens small = lens;
-  (void)small;
   CheckOptions o = r.options;
   o.aperture_mm = 24;
   const CheckResult s = RunCheck(o);
@@ -204,6 +202,13 @@ TEST(GoodLens, PointsOutsideASmallJudgedAreaAreCountedAndWarnedOf) {
   bool warned = false;
   for (const std::string& w : s.warnings) warned |= w == s.outside.warning;
   EXPECT_TRUE(warned);
+  const fs::path out = fs::path(o.measured_path).parent_path() / "out";
+  WriteCheckOutputs(s, out);
+  std::ifstream in(out / "result.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["outside_judged_area"]["points"].get<size_t>(), s.outside.count);
+  EXPECT_GT(j["outside_judged_area"]["max_abs_deviation_um"].get<double>(), 20.0);
+  EXPECT_EQ(j["outside_judged_area"]["warning"].get<std::string>(), s.outside.warning);
 }
 
 }  // namespace
