@@ -53,7 +53,7 @@ bool IsDataLine(const std::string& line, bool ply) {
 }  // namespace
 
 PointFileSettings ReadPointFileSettings(const std::filesystem::path& path) {
-  std::ifstream in = OpenForReading(path);
+  std::ifstream in = OpenForReading(path, input_kind::kPoints);
   std::string ext = path.extension().string();
   for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
   const bool ply = ext == ".ply";
@@ -92,7 +92,7 @@ PointFileSettings ReadPointFileSettings(const std::filesystem::path& path) {
       double v = 0;
       if (!ParsePlainDecimal(text, v) || !((k->lo_inclusive ? v >= k->lo : v > k->lo) && v < k->hi))
         throw InvalidInputError(Str(path.string(), ":", number, ": ", key, "=",
-                                    PrintableText(text.substr(0, 40)), " is not a number in ",
+                                    Excerpt(text), " is not a number in ",
                                     k->lo_inclusive ? "[" : "(", k->lo, ", ", k->hi, ")"));
       std::optional<double>* target = k->target;
       if (target->has_value())

@@ -317,15 +317,30 @@ bool InRange(double v, const OptionRange& r) {
   return true;
 }
 
-[[noreturn]] void OutOfRange(const OptionSpec& s,
-                             const std::string& label,
-                             const std::string& got) {
-  throw InvalidInputError(Str(label, " must be ", OptionRule(s), ", got ", got));
+// The rule as a JSON file (a tolerance file, --options) must follow it: there the unset value is
+// null, and the command line's word ('off', 'auto') is refused.
+std::string JsonRule(const OptionSpec& s) {
+  std::string rule = OptionRule(s);
+  if (s.unset_word.empty()) return rule;
+  const std::string word = " or '" + std::string(s.unset_word) + "'";
+  if (rule.size() >= word.size() && rule.compare(rule.size() - word.size(), word.size(), word) == 0)
+    rule.replace(rule.size() - word.size(), word.size(),
+                 " or null (" + std::string(s.unset_word) + ")");
+  return rule;
 }
 
-void CheckNumber(const OptionSpec& s, double v, const std::string& label) {
+// `json`: the value came from a JSON file, whose rule says null where the command line's says
+// 'off' (JsonRule).
+[[noreturn]] void OutOfRange(const OptionSpec& s,
+                             const std::string& label,
+                             const std::string& got,
+                             bool json = false) {
+  throw InvalidInputError(Str(label, " must be ", json ? JsonRule(s) : OptionRule(s), ", got ", got));
+}
+
+void CheckNumber(const OptionSpec& s, double v, const std::string& label, bool json = false) {
   if (std::isnan(v) && !s.unset_word.empty()) return;
-  if (!InRange(v, s.range)) OutOfRange(s, label, NumberText(v));
+  if (!InRange(v, s.range)) OutOfRange(s, label, NumberText(v), json);
 }
 
 [[noreturn]] void NotA(const OptionSpec& s,
@@ -395,7 +410,7 @@ double DoubleFromJson(const OptionSpec& s, const nlohmann::json& v, const std::s
         Str(label, " must be a number",
             s.unset_word.empty() ? "" : " or null (" + std::string(s.unset_word) + ")"));
   const double d = v.get<double>();
-  CheckNumber(s, d, label);
+  CheckNumber(s, d, label, true);
   return d;
 }
 
@@ -403,8 +418,8 @@ int IntFromJson(const OptionSpec& s, const nlohmann::json& v, const std::string&
   if (!v.is_number_integer()) throw InvalidInputError(Str(label, " must be an integer"));
   const long long i = v.get<long long>();
   if (i < std::numeric_limits<int>::min() || i > std::numeric_limits<int>::max())
-    OutOfRange(s, label, std::to_string(i));
-  CheckNumber(s, static_cast<double>(i), label);
+    OutOfRange(s, label, std::to_string(i), true);
+  CheckNumber(s, static_cast<double>(i), label, true);
   return static_cast<int>(i);
 }
 
@@ -576,7 +591,7 @@ void SetOptionFromJson(CheckOptions& o,
       [&](const auto& f) {
         using F = std::decay_t<decltype(f)>;
         if constexpr (std::is_same_v<F, OptionChoice>) {
-          if (!v.is_string()) throw InvalidInputError(Str(label, " must be ", OptionRule(s)));
+          if (!v.is_string()) throw InvalidInputError(Str(label, " must be ", JsonRule(s)));
           SetChoice(o, s, f, v.get<std::string>(), label);
         } else if constexpr (std::is_same_v<F, double& (*)(CheckOptions&)>) {
           f(o) = DoubleFromJson(s, v, label);
@@ -597,7 +612,7 @@ void SetOptionFromJson(CheckOptions& o,
           f(o) = v.get<std::string>();
         } else {
           if (!v.is_array() || v.empty())
-            throw InvalidInputError(Str(label, " must be a list of numbers, each ", OptionRule(s)));
+            throw InvalidInputError(Str(label, " must be a list of numbers, each ", JsonRule(s)));
           using Item = typename std::decay_t<decltype(f(o))>::value_type;
           std::vector<Item> values;
           for (const nlohmann::json& item : v) {
@@ -699,7 +714,7 @@ CheckOptions CheckOptionsFromJson(const nlohmann::json& object,
   if (!object.is_object()) throw InvalidInputError(source + ": options must be a JSON object");
   CheckOptions o = base;
   for (const auto& [key, value] : object.items()) {
-    const std::string label = source + ": " + key;
+    const std::string label = source + ": " + Excerpt(key);
     if (key == "design" || key == "measured" || key == "lens_id") {
       if (!value.is_string()) throw InvalidInputError(label + " must be a string");
       const std::string text = value.get<std::string>();
@@ -713,7 +728,7 @@ CheckOptions CheckOptionsFromJson(const nlohmann::json& object,
     }
     const OptionSpec* s = FindOption(key);
     if (!s || s->name != key)
-      throw InvalidInputError(Str(source, ": unknown option '", key, "'",
+      throw InvalidInputError(Str(source, ": unknown option '", Excerpt(key), "'",
                                   s ? " (its name is '" + std::string(s->name) + "')" : ""));
     SetOptionFromJson(o, *s, value, label);
   }
@@ -721,7 +736,7 @@ CheckOptions CheckOptionsFromJson(const nlohmann::json& object,
 }
 
 void ApplyToleranceFile(const std::filesystem::path& path, CheckOptions& options) {
-  const nlohmann::json j = ReadJsonFile(path);
+  const nlohmann::json j = ReadJsonFile(path, input_kind::kTolerances);
   const std::string name = path.string();
   if (!j.is_object()) throw InvalidInputError(name + ": expected a JSON object");
   CheckOptions o = options;
@@ -732,17 +747,18 @@ void ApplyToleranceFile(const std::filesystem::path& path, CheckOptions& options
       std::string known;
       for (const OptionSpec& t : CheckOptionTable())
         if (t.places & kToleranceFile) known += (known.empty() ? "" : ", ") + std::string(t.name);
-      throw InvalidInputError(Str(name, ": unknown field '", key, "' (known: ", known, ")"));
+      throw InvalidInputError(Str(name, ": unknown field '", Excerpt(key), "' (known: ", known, ")"));
     }
     if (const auto [it, fresh] = seen.emplace(s, key); !fresh)
-      throw InvalidInputError(Str(name, ": '", key, "' and '", it->second, "' both set ", s->name));
-    SetOptionFromJson(o, *s, value, name + ": " + key);
+      throw InvalidInputError(
+          Str(name, ": '", Excerpt(key), "' and '", Excerpt(it->second), "' both set ", s->name));
+    SetOptionFromJson(o, *s, value, name + ": " + Excerpt(key));
   }
   options = o;
 }
 
 CheckOptions ReadOptionsFile(const std::filesystem::path& path, const CheckOptions& base) {
-  const nlohmann::json j = ReadJsonFile(path);
+  const nlohmann::json j = ReadJsonFile(path, input_kind::kOptions);
   if (j.is_object() && j.contains("options") && j.contains("verdict"))
     return CheckOptionsFromJson(j["options"], base, path.string() + ": options");
   return CheckOptionsFromJson(j, base, path.string());

@@ -395,6 +395,47 @@ TEST(ToleranceFile, SkipsABomAndRejectsRepeatedKeys) {
   EXPECT_NO_THROW(ReadJsonFile(WriteText(dir / "ok.json", R"({"a": {"b": 1}, "c": {"b": 2}})")));
 }
 
+// Issue 27: a tolerance file's message said "or 'off'", which the file refuses (JSON has null);
+// quoted keys and tokens are cut to 40 bytes; a file over the kind's limit or a named pipe is
+// refused before it is read.
+TEST(ToleranceFile, MessagesSayNullCutQuotesAndLimitTheSize) {
+  const fs::path dir = testing::ScratchDir();
+  CheckOptions o;
+  const fs::path negative = WriteText(dir / "negative.json", R"({"pv_um": -1})");
+  EXPECT_EQ(Message([&] { ApplyToleranceFile(negative, o); }),
+            negative.string() + ": pv_um must be > 0 um or null (off), got -1");
+  const fs::path word = WriteText(dir / "word.json", R"({"pv_um": "off"})");
+  EXPECT_EQ(Message([&] { ApplyToleranceFile(word, o); }),
+            word.string() + ": pv_um must be a number or null (off)");
+  const std::string key(100000, 'k');
+  const fs::path long_key = WriteText(dir / "key.json", "{\"" + key + "\": 1}");
+  const std::string m = Message([&] { ApplyToleranceFile(long_key, o); });
+  EXPECT_EQ(m.substr(0, m.find(" (known")),
+            long_key.string() + ": unknown field '" + std::string(40, 'k') + "...'");
+  const fs::path long_number =
+      WriteText(dir / "number.json", "{\"pv_um\": 1" + std::string(500000, '1') + "}");
+  EXPECT_EQ(Message([&] { ApplyToleranceFile(long_number, o); }),
+            long_number.string() +
+                ": not valid JSON: [json.exception.out_of_range.406] number overflow parsing '" +
+                std::string(40, '1') + "...'");
+  const fs::path huge =
+      WriteText(dir / "huge.json", "{\"pv_um\": 1" + std::string(2 << 20, '1') + "}");
+  EXPECT_EQ(Message([&] { ApplyToleranceFile(huge, o); }),
+            huge.string() + ": 2097164 bytes, more than the 1 MiB a tolerance file may be");
+  const fs::path twice = WriteText(dir / "twice.json", "{\"" + key + "\": 1, \"" + key + "\": 2}");
+  EXPECT_EQ(Message([&] { ReadJsonFile(twice); }),
+            twice.string() + ": key '" + std::string(40, 'k') + "...' appears twice");
+  EXPECT_EQ(Message([&] { ReadOptionsFile(WriteText(dir / "opt.json", "{\"" + key + "\": 1}"), o); })
+                .substr(0, 200),
+            (dir / "opt.json").string() + ": unknown option '" + std::string(40, 'k') + "...'");
+  EXPECT_EQ(Message([&] { ReadJsonFile("/dev/zero"); }),
+            "/dev/zero: is not a regular file (a named pipe, a device or a socket); lensqc reads "
+            "only files");
+  EXPECT_EQ(JsonErrorText("syntax error; last read: '" + std::string(100, 'x') + "'"),
+            "syntax error; last read: '" + std::string(40, 'x') + "...'");
+  EXPECT_EQ(JsonErrorText("no quote"), "no quote");
+}
+
 TEST(Manifest, BomCrLinesRepeatedColumnsAndStrictNumbers) {
   const fs::path dir = testing::ScratchDir();
   // A spreadsheet's CSV: BOM, CR-only line ends.
