@@ -13,6 +13,7 @@
 #include <sstream>
 #include <string_view>
 #include <system_error>
+#include <unordered_map>
 
 #include "core/errors.h"
 #include "core/text.h"
@@ -411,6 +412,74 @@ std::string FirstLines(const std::vector<long>& lines) {
 }
 
 
+// A grid cell, by its integer coordinates (held as doubles: they stay exact as long as they are
+// below 2^53, and beyond that, coordinates 1 nm apart are equal doubles, in one cell).
+struct Cell {
+  double x, y, z;
+  bool operator==(const Cell& o) const { return x == o.x && y == o.y && z == o.z; }
+};
+struct CellHash {
+  size_t operator()(const Cell& c) const {
+    const std::hash<double> h;
+    return h(c.x) ^ (h(c.y) * 0x9e3779b97f4a7c15ull) ^ (h(c.z) * 0xc2b2ae3d27d4eb4full);
+  }
+};
+
+// For every point the index of an earlier point it repeats (within `tolerance_mm`), -1 if none.
+// Greedy in file order: a point that repeats none is a representative; a point within the
+// tolerance of a representative repeats the earliest such one. Representatives are more than the
+// tolerance apart, so a cell of twice the tolerance holds a few of them, and a point looks only at
+// the 2 x 2 x 2 cells its tolerance ball touches: linear in the points (expected, by hashing),
+// whatever the number of copies of one position (a search of neighbours was quadratic in it).
+// `copies[r]`: how many points repeat representative r.
+std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
+                                 double tolerance_mm,
+                                 std::vector<uint32_t>* copies) {
+  const size_t n = points.size();
+  std::vector<long> duplicate_of(n, -1);
+  copies->assign(n, 0);
+  // Cells of the representatives: the head of a list threaded through `next`.
+  std::unordered_map<Cell, uint32_t, CellHash> head;
+  head.reserve(n);
+  std::vector<uint32_t> next(n, UINT32_MAX);
+  const double cell = 2 * tolerance_mm;
+  const double tol2 = tolerance_mm * tolerance_mm;
+  for (size_t i = 0; i < n; ++i) {
+    const Vec3& p = points[i];
+    double key[3], other[3];
+    for (int a = 0; a < 3; ++a) {
+      if (cell > 0) {
+        const double q = p(a) / cell;
+        key[a] = std::floor(q) + 0.0;  // + 0.0: no -0 key
+        other[a] = q - key[a] < 0.5 ? key[a] - 1 : key[a] + 1;
+      } else {  // exact duplicates only: the coordinates are the cell
+        key[a] = other[a] = p(a) + 0.0;
+      }
+    }
+    long found = -1;
+    for (int corner = 0; corner < 8; ++corner) {
+      const Cell c{corner & 1 ? other[0] : key[0], corner & 2 ? other[1] : key[1],
+                   corner & 4 ? other[2] : key[2]};
+      if (corner && c == Cell{key[0], key[1], key[2]}) continue;  // tolerance 0: one cell
+      const auto it = head.find(c);
+      if (it == head.end()) continue;
+      for (uint32_t r = it->second; r != UINT32_MAX; r = next[r])
+        if ((points[r] - p).squaredNorm() <= tol2 && (found < 0 || r < found)) found = r;
+    }
+    if (found >= 0) {
+      duplicate_of[i] = found;
+      ++(*copies)[static_cast<size_t>(found)];
+      continue;
+    }
+    const auto [it, fresh] = head.try_emplace(Cell{key[0], key[1], key[2]}, static_cast<uint32_t>(i));
+    if (!fresh) {
+      next[i] = it->second;
+      it->second = static_cast<uint32_t>(i);
+    }
+  }
+  return duplicate_of;
+}
+
 void Warn(PointSetReport* report, const std::string& message) {
   LogWarning(message);
   report->warnings.push_back(message);
@@ -466,6 +535,8 @@ void PointSetReadOptions::Validate() const {
     throw InvalidInputError(Str("PointSetReadOptions.min_points must be >= 3, got ", min_points));
   if (!(duplicate_tolerance_mm >= 0) || !std::isfinite(duplicate_tolerance_mm))
     throw InvalidInputError("PointSetReadOptions.duplicate_tolerance_mm must be >= 0");
+  if (max_points_per_position < 2)
+    throw InvalidInputError("PointSetReadOptions.max_points_per_position must be >= 2");
   if (far_neighbour_k < 1)
     throw InvalidInputError("PointSetReadOptions.far_neighbour_k must be >= 1");
   if (!(far_factor > 1) || !std::isfinite(far_factor))
@@ -495,31 +566,32 @@ void CheckPointSet(const PointSet& set,
                      " mm, but a lens is 20-120 mm across: check the length unit (um, mm, m)"));
   if (n < 2) return;
 
+  // Duplicates first, without the neighbour search: thousands of copies of one position make
+  // every search around it visit them all.
+  std::vector<uint32_t> copies;
+  const std::vector<long> duplicate_of =
+      FindDuplicates(set.points, options.duplicate_tolerance_mm, &copies);
+  for (size_t r = 0; r < n; ++r)
+    if (copies[r] + size_t{1} > options.max_points_per_position)
+      throw InvalidInputError(AtLine(
+          set.source_path, line_of(r),
+          Str(copies[r] + size_t{1}, " of the ", n, " points lie at this line's position (within ",
+              options.duplicate_tolerance_mm, " mm), more than the ",
+              options.max_points_per_position,
+              " one position may have: a stuck probe or a file written in a loop, not a "
+              "measurement")));
   const NeighborIndex index(set.points);
   const int k = options.far_neighbour_k;
   const double tol2 = options.duplicate_tolerance_mm * options.duplicate_tolerance_mm;
   std::vector<double> nn(n, 0.0), kth(n, 0.0);
-  std::vector<long> duplicate_of(n, -1);
   ParallelFor(n, [&](size_t begin, size_t end) {
     std::vector<double> d2;
     for (size_t i = begin; i < end; ++i) {
-      const std::vector<uint32_t> nb = index.Nearest(set.points[i], k + 1, &d2);
-      // A point can have more duplicates than k: then an exact radius search decides.
+      index.Nearest(set.points[i], k + 1, &d2);
+      // The nearest point that is not a copy of this one (none among the k + 1: spacing unknown).
       size_t first_other = 0;
-      while (first_other < nb.size() && d2[first_other] <= tol2) ++first_other;
-      long dup = -1;
-      if (first_other == nb.size()) {
-        for (uint32_t j : index.WithinRadius(set.points[i], options.duplicate_tolerance_mm))
-          if (j < i) {
-            dup = j;
-            break;
-          }
-      } else {
-        for (size_t m = 0; m < first_other; ++m)
-          if (nb[m] < i && (dup < 0 || nb[m] < dup)) dup = nb[m];
-      }
-      duplicate_of[i] = dup;
-      nn[i] = first_other < nb.size() ? std::sqrt(d2[first_other]) : 0.0;
+      while (first_other < d2.size() && d2[first_other] <= tol2) ++first_other;
+      nn[i] = first_other < d2.size() ? std::sqrt(d2[first_other]) : 0.0;
       kth[i] = std::sqrt(d2.back());
     }
   });
@@ -560,7 +632,8 @@ PointSet ReadPointSet(const fs::path& path,
   PointSetReport local;
   PointSetReport& report = report_out ? *report_out : local;
   report = PointSetReport();
-  std::ifstream in = OpenForReading(path);  // a missing file or a folder: said before its extension
+  // A missing file, a folder or a pipe: said before its extension.
+  std::ifstream in = OpenForReading(path, input_kind::kPoints);
   const PointFormat format =
       options.format == PointFormat::kAuto ? FormatFromExtension(path) : options.format;
   report.format = format;

@@ -39,6 +39,10 @@ struct PointSetReadOptions {
   // Points closer than this are duplicates (>= 0). 1 nm: far below any probe's resolution
   // (0.1 um) and far above the round-off of coordinates of ~100 mm (1e-14 mm).
   double duplicate_tolerance_mm = 1e-6;
+  // More points than this within duplicate_tolerance_mm of one point is an error (>= 2): a stuck
+  // probe or a file written in a loop, not a measurement (each point measured twice is read, and
+  // a cluster of copies would make every neighbour search around it visit them all).
+  size_t max_points_per_position = 1000;
   int far_neighbour_k = 6;               // far-point rule uses the k-th nearest neighbour (>= 1)
   double far_factor = 8.0;               // ... flagged beyond this times its median (> 1)
   bool check_units = true;               // warn when the extent suggests a unit mix-up
@@ -79,7 +83,10 @@ PointSet ReadPointSet(const std::filesystem::path& path,
                       PointSetReport* report = nullptr);
 
 // The duplicate, far-point, spacing and unit checks that ReadPointSet runs, for point sets from
-// elsewhere. Fills the corresponding fields of `report` (and logs its warnings).
+// elsewhere. Fills the corresponding fields of `report` (and logs its warnings). Duplicates are
+// found in time linear in the points (a hash grid), however many copies of one position there
+// are. Throws InvalidInputError "SOURCE:LINE: ..." when more than max_points_per_position points
+// lie at one position.
 void CheckPointSet(const PointSet& points,
                    const PointSetReadOptions& options,
                    PointSetReport* report);

@@ -1,6 +1,7 @@
 #include "metrology/point_set_io.h"
 
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <cmath>
 #include <cstring>
@@ -8,6 +9,8 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/timer.h"
+#include "metrology/point_file_settings.h"
 #include "test_util.h"
 
 namespace lensqc::metrology {
@@ -351,6 +354,80 @@ TEST(PointSetIo, DuplicatesAndFarPointsAreReportedNotDropped) {
   EXPECT_EQ(report.far_lines, (std::vector<long>{444}));
   EXPECT_NEAR(report.median_spacing_mm, 1.0, 1e-12);
   EXPECT_EQ(report.warnings.size(), 2u);
+}
+
+// Issue 27: the duplicate search was quadratic in the copies of one position (10 k identical
+// points 1.0 s, 40 k 15.1 s, 3 million killed at 300 s). Now linear, and more than
+// max_points_per_position copies are refused naming the line.
+TEST(PointSetIo, ManyCopiesOfOnePositionAreRefusedQuickly) {
+  PointSet set;
+  set.source_path = "same.xyz";
+  for (int i = 0; i < 300000; ++i) {
+    set.points.emplace_back(1.5, -2.0, 3.25);
+    set.source_lines.push_back(i + 2);
+  }
+  PointSetReadOptions options;
+  options.check_units = false;
+  PointSetReport report;
+  const Timer timer;
+  try {
+    CheckPointSet(set, options, &report);
+    ADD_FAILURE() << "300000 copies accepted";
+  } catch (const InvalidInputError& e) {
+    EXPECT_EQ(std::string(e.what()),
+              "same.xyz:2: 300000 of the 300000 points lie at this line's position (within 1e-06 "
+              "mm), more than the 1000 one position may have: a stuck probe or a file written in "
+              "a loop, not a measurement");
+  }
+  EXPECT_LT(timer.Seconds(), 2.0);  // 0.03 s here; 300 k copies took minutes before
+  // Up to the limit they are read and reported: 1000 copies of 30 positions, found as fast.
+  set.points.clear();
+  set.source_lines.clear();
+  for (int i = 0; i < 30000; ++i) set.points.emplace_back(i % 29, 0.0, 0.0);  // 1034 or 1035 each
+  const Timer timer2;
+  EXPECT_THROW(CheckPointSet(set, options, &report), InvalidInputError);
+  set.points.clear();
+  for (int i = 0; i < 30000; ++i) set.points.emplace_back(i % 30, i % 31, 0.0);  // 930 positions
+  CheckPointSet(set, options, &report);
+  EXPECT_EQ(report.duplicate_indices.size(), 30000u - 930u);
+  EXPECT_LT(timer2.Seconds(), 2.0);
+}
+
+// Copies are within the tolerance of the earliest point they repeat, also across a cell border
+// of the hash grid, and points just beyond it are not copies.
+TEST(PointSetIo, DuplicatesAcrossCellBorders) {
+  PointSet set;
+  const double t = 1e-6;
+  set.points = {Vec3(0.0, 0.0, 0.0),    Vec3(-0.9 * t, 0, 0),       Vec3(0.9 * t, 0, 0),
+                Vec3(0, 0.6 * t, -0.6 * t), Vec3(2.5 * t, 0, 0),     Vec3(10.0, 10.0, 10.0),
+                Vec3(10.0, 10.0, 10.0 + 1.1 * t), Vec3(-5.0, 3.0, 1.0), Vec3(-5.0, 3.0, 1.0)};
+  PointSetReadOptions options;
+  options.check_units = false;
+  PointSetReport report;
+  CheckPointSet(set, options, &report);
+  EXPECT_EQ(report.duplicate_indices, (std::vector<size_t>{1, 2, 3, 8}));
+  EXPECT_EQ(report.duplicate_of_lines, (std::vector<long>{1, 1, 1, 8}));
+  options.duplicate_tolerance_mm = 0;  // exact copies only
+  CheckPointSet(set, options, &report);
+  EXPECT_EQ(report.duplicate_indices, (std::vector<size_t>{8}));
+}
+
+// A named pipe blocked the reader forever; a device never ends (issue 27).
+TEST(PointSetIo, OnlyRegularFilesAreRead) {
+  const fs::path fifo = testing::ScratchDir() / "pipe.xyz";
+  fs::remove(fifo);
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  try {
+    ReadPointSet(fifo);
+    ADD_FAILURE() << "a named pipe was read";
+  } catch (const IoError& e) {
+    EXPECT_EQ(std::string(e.what()), fifo.string() + ": is not a regular file (a named pipe, a "
+                                                     "device or a socket); lensqc reads only files");
+  }
+  EXPECT_THROW(ReadPointFileSettings(fifo), IoError);
+  PointSetReadOptions options;
+  options.format = PointFormat::kXyz;
+  EXPECT_THROW(ReadPointSet("/dev/zero", options), IoError);
 }
 
 TEST(PointSetIo, CleanRasterHasNoFindings) {
