@@ -15,6 +15,8 @@
 namespace lensqc {
 namespace {
 
+constexpr double kMaxSagGridSideMm = 1000.0;  // a lens blank is 20-120 mm across
+
 std::vector<std::string> Split(const std::string& text, char sep) {
   std::vector<std::string> out;
   size_t start = 0;
@@ -166,6 +168,15 @@ SagGrid ParseSagGrid(const std::string& text, const std::string& where) {
       } catch (const InvalidInputError& e) {
         throw InvalidInputError(AtLine(where, number, e.what()));
       }
+      // DCS sag grids are in mm; a blank is 20-120 mm across. A grid in micrometres reads as
+      // metres across: said here, not later as a design that cannot be tessellated or a
+      // measurement in the wrong unit.
+      if (grid.width_mm > kMaxSagGridSideMm || grid.height_mm > kMaxSagGridSideMm)
+        throw InvalidInputError(AtLine(
+            where, number,
+            Str("SURFMT grid ", grid.width_mm, " x ", grid.height_mm, " mm, more than the ",
+                kMaxSagGridSideMm, " mm a lens blank can be: DCS sag grids are in mm (is this "
+                "file in micrometres?)")));
       have_header = true;
       header_line = number;
     } else if (label == "ZZ") {
@@ -199,7 +210,7 @@ SagGrid ParseSagGrid(const std::string& text, const std::string& where) {
 }
 
 SagGrid ReadSagGrid(const std::filesystem::path& path) {
-  std::ifstream in = OpenForReading(path);
+  std::ifstream in = OpenForReading(path, input_kind::kSagGrid);
   std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   if (in.bad()) throw IoError(path.string() + ": read failed");
   return ParseSagGrid(text, path.string());

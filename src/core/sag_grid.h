@@ -56,8 +56,9 @@ void WriteSagGrid(const SagGrid& grid,
 
 // Parses the text (a UTF-8 byte order mark and CRLF line ends accepted). Strict: a missing or
 // repeated SURFMT, a ZZ record before it, a field that is not a number or '?', a record with the
-// wrong number of values, more or fewer ZZ records than rows, or a line without '=' is an
-// InvalidInputError "WHERE:LINE: what is wrong".
+// wrong number of values, more or fewer ZZ records than rows, a grid wider or higher than 1000 mm
+// (a file in micrometres), or a line without '=' is an InvalidInputError "WHERE:LINE: what is
+// wrong".
 SagGrid ParseSagGrid(const std::string& text, const std::string& where);
 // Reads a file. Throws IoError if it is missing or unreadable, InvalidInputError as ParseSagGrid.
 SagGrid ReadSagGrid(const std::filesystem::path& path);

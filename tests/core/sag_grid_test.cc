@@ -1,6 +1,7 @@
 #include "core/sag_grid.h"
 
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <cmath>
 #include <fstream>
@@ -117,6 +118,29 @@ TEST(SagGrid, StrictReaderNamesFileAndLine) {
   EXPECT_EQ(Errors("SURFMT=1;R;F;2;2;0;1\n"),
             "lab.sdf:1: SURFMT: grid width and height must be positive, got 0 x 1 mm");
   EXPECT_THROW(ReadSagGrid(testing::ScratchDir() / "missing.sdf"), IoError);
+  // A grid in micrometres (issue 27: it was reported as a design too large to tessellate, or as
+  // a measurement in the wrong unit, after a minute's work).
+  EXPECT_EQ(Errors("SURFMT=1;R;F;2;2;72000;72000\nZZ=1;2\nZZ=1;2\n"),
+            "lab.sdf:1: SURFMT grid 72000 x 72000 mm, more than the 1000 mm a lens blank can be: "
+            "DCS sag grids are in mm (is this file in micrometres?)");
+  EXPECT_EQ(Errors("SURFMT=1;R;F;2;2;1000;1000\nZZ=1;2\nZZ=1;2\n"), "");
+}
+
+// Only regular files are read (a named pipe blocked the reader forever), and none larger than a
+// sag grid file may be.
+TEST(SagGrid, ReadsOnlyRegularFiles) {
+  const auto fifo = testing::ScratchDir() / "grid-fifo.sdf";
+  std::filesystem::remove(fifo);
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  try {
+    ReadSagGrid(fifo);
+    ADD_FAILURE() << "a named pipe was read";
+  } catch (const IoError& e) {
+    EXPECT_EQ(std::string(e.what()),
+              fifo.string() + ": is not a regular file (a named pipe, a device or a socket); "
+                              "lensqc reads only files");
+  }
+  EXPECT_THROW(ReadSagGrid("/dev/zero"), IoError);
 }
 
 }  // namespace
