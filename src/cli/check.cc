@@ -1,11 +1,14 @@
 // lensqc check: one lens against its design; report.png/.pdf, result.json and deviations.csv.
 #include <iomanip>
 #include <iostream>
+#include <optional>
+#include <tuple>
 
 #include "cli/commands.h"
 #include "cli/common.h"
 #include "core/atomic_file.h"
 #include "core/errors.h"
+#include "core/input_file.h"
 #include "core/sag_grid.h"
 #include "core/log.h"
 #include "metrology/point_set_io.h"
@@ -83,8 +86,84 @@ qc::CheckOptions CheckOptionsFrom(const Args& args) {
   // An options file (an earlier result.json) may name the inputs; otherwise both are needed.
   if (o.design_path.empty() || o.measured_path.empty())
     throw UsageError("check needs --design FILE and --measured FILE");
+  // A file that the options file names is traced to it: "no such file" alone would send the
+  // user looking for a --design they never gave.
+  for (const auto& [flag, what, path] :
+       {std::tuple{"design", "design", o.design_path}, {"measured", "measurement", o.measured_path}})
+    if (args.Has("options") && !args.Has(flag)) {
+      try {
+        RequireInputFile(path);
+      } catch (const IoError& e) {
+        throw IoError(Str(e.what(), " (the ", what, " that --options ", args.Get("options"),
+                          " names; give --", flag, " to override it)"));
+      }
+    }
   o.Validate();
   return o;
+}
+
+// The inputs of a check with their kinds (InputKind: what a message calls them, how large one
+// may be).
+struct CheckInput {
+  NamedInput named;
+  InputKind kind;
+};
+
+std::vector<CheckInput> CheckInputsOf(const Args& args, const qc::CheckOptions& o) {
+  std::vector<CheckInput> inputs = {{{o.design_path, "--design"}, input_kind::kDesign},
+                                    {{o.measured_path, "--measured"}, input_kind::kPoints}};
+  if (args.Has("options")) inputs.push_back({{args.Get("options"), "--options"}, input_kind::kOptions});
+  if (args.Has("tolerances"))
+    inputs.push_back({{args.Get("tolerances"), "--tolerances"}, input_kind::kTolerances});
+  if (!o.reference_points_path.empty())
+    inputs.push_back({{o.reference_points_path, "--reference-points"}, input_kind::kReferencePoints});
+  if (!o.fixture_path.empty()) inputs.push_back({{o.fixture_path, "--fixture"}, input_kind::kFixture});
+  return inputs;
+}
+
+// Refuses, before the work, an input that is a named pipe or a device (a reader would block on
+// it or never reach its end) or larger than its kind may be. A missing or unreadable file is left
+// to the check, which reports it in result.json.
+void RequireReadableInputs(const std::vector<CheckInput>& inputs) {
+  for (const CheckInput& in : inputs) {
+    std::error_code ec;
+    if (!std::filesystem::exists(in.named.path, ec) ||
+        std::filesystem::is_directory(in.named.path, ec))
+      continue;
+    try {
+      RequireInputFile(in.named.path, in.kind);
+    } catch (const IoError& e) {
+      throw IoError(in.named.given_as + " " + e.what());
+    }
+  }
+}
+
+// Every output is a file of its own, none replaces an input (a measurement named deviations.csv
+// inside --out), and each can be written: all refused before the check runs, so that a run that
+// fails leaves nothing that looks like a result. Creates --out.
+void RequireOutputs(const Args& args,
+                    const std::filesystem::path& out,
+                    const std::vector<CheckInput>& inputs) {
+  std::vector<NamedOutput> folder_files, others, outputs;
+  for (const std::filesystem::path& p : qc::CheckOutputPaths(out))
+    folder_files.push_back({p, "--out's " + p.filename().string()});
+  if (args.Has("correction-out")) {
+    // Inside --out it is tried once that folder is made.
+    const NamedOutput c{args.Get("correction-out"), "--correction-out"};
+    const std::filesystem::path folder = c.path.parent_path().empty() ? "." : c.path.parent_path();
+    (SameFile(folder, out) ? folder_files : others).push_back(c);
+  }
+  outputs = folder_files;
+  outputs.insert(outputs.end(), others.begin(), others.end());
+  std::vector<NamedInput> named_inputs;
+  std::vector<std::filesystem::path> output_paths;
+  for (const CheckInput& in : inputs) named_inputs.push_back(in.named);
+  for (const NamedOutput& o : outputs) output_paths.push_back(o.path);
+  RefuseOutputsOverInputs(output_paths, named_inputs);
+  RequireDistinctOutputs(outputs);
+  RequireWritableOutputs(others);  // before --out is created: a refused run makes no folder
+  EnsureDirectory(out);
+  RequireWritableOutputs(folder_files);
 }
 
 }  // namespace
@@ -100,38 +179,37 @@ int RunCheck(const std::vector<std::string>& argv) {
   args.Option("out", "DIR", "output folder (created)");
   args.Option("correction-out", "FILE.sdf",
               "also write a correction surface for the generator: the design's sag minus the "
-              "deviation's Zernike series, a DCS sag grid (0.5 mm) over the design's square");
+              "deviation's Zernike series, a DCS sag grid (0.5 mm) over the design's square, '?' "
+              "where nothing was measured; only for a verdict on a sufficiently covered lens "
+              "(else none, and an earlier file there is removed)");
   AddLoggingOptions(args);
   if (!args.Parse(argv)) return kExitOk;
   ApplyLoggingOptions(args);
   if (!args.Has("out")) throw UsageError("check needs --out DIR");
   const qc::CheckOptions options = CheckOptionsFrom(args);
-  // No output may replace an input (a measurement named deviations.csv inside --out): refused
-  // before the check runs, by file identity (hard and symbolic links included).
-  std::vector<NamedInput> inputs = {{options.design_path, "--design"},
-                                    {options.measured_path, "--measured"}};
-  if (args.Has("tolerances")) inputs.push_back({args.Get("tolerances"), "--tolerances"});
-  for (const auto& [path, name] : {std::pair{options.reference_points_path, "--reference-points"},
-                                   std::pair{options.fixture_path, "--fixture"}})
-    if (!path.empty()) inputs.push_back({path, name});
-  std::vector<std::filesystem::path> outputs = qc::CheckOutputPaths(args.Get("out"));
-  if (args.Has("correction-out")) outputs.push_back(args.Get("correction-out"));
-  RefuseOutputsOverInputs(outputs, inputs);
+  const std::filesystem::path out = args.Get("out");
+  const std::vector<CheckInput> inputs = CheckInputsOf(args, options);
+  RequireReadableInputs(inputs);
+  RequireOutputs(args, out, inputs);
   const qc::CheckResult r = qc::RunCheck(options);
-  qc::WriteCheckOutputs(r, args.Get("out"));
+  std::optional<qc::CorrectionFile> correction;
+  if (args.Has("correction-out")) {
+    correction = qc::MakeCorrectionFile(r, args.Get("correction-out"));
+    if (!correction->text && r.verdict != qc::Verdict::kError)
+      LogWarning("--correction-out ", correction->path.string(),
+                 ": no correction surface written: ", correction->note);
+  }
+  qc::WriteCheckOutputs(r, out, correction ? &*correction : nullptr);
   if (r.verdict == qc::Verdict::kError) {
     LogError(r.reason);
     return qc::ExitCode(r);
   }
-  if (args.Has("correction-out")) {
-    if (!r.zernike || !r.design_surface)
-      throw InvalidInputError(Str("--correction-out: no Zernike fit of the deviation (", r.form_note,
-                                  "): no correction surface written"));
-    const qc::CorrectionGrid c = qc::MakeCorrectionGrid(*r.design_surface, *r.zernike);
-    WriteSagGrid(c.grid, args.Get("correction-out"));
-    LogInfo("correction surface ", args.Get("correction-out"), ": ", c.known_nodes, " nodes, ",
-            c.outside_radius_nodes, " beyond the measured area ('?'), largest correction ",
-            c.max_abs_correction_um, " um");
+  if (correction && correction->text) {
+    const qc::CorrectionGrid& c = correction->grid;
+    LogInfo("correction surface ", correction->path.string(), ": ", c.known_nodes, " nodes, ",
+            c.outside_radius_nodes + c.unmeasured_nodes,
+            " beyond the measured area ('?'), largest correction ", c.max_abs_correction_um,
+            " um");
   }
   std::cout << std::fixed << std::setprecision(3) << r.lens_id << ": " << qc::ToString(r.verdict)
             << "  RMS " << r.deviation.rms_um << " um, PV " << r.deviation.pv_um << " um, "

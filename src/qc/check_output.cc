@@ -194,9 +194,29 @@ std::vector<std::pair<std::string, double>> CheckFigureColumns(const CheckResult
 
 namespace {
 
-// The result with the lens-level stages' objects: form language, reference points.
-nlohmann::json FullResultJson(const CheckResult& r) {
+// What result.json says of the correction surface: where, whether written, and why not.
+nlohmann::json CorrectionJson(const CorrectionFile& c) {
+  nlohmann::json j = {{"path", c.path.string()}, {"written", c.text.has_value()}};
+  if (!c.text) {
+    j["note"] = c.note;
+    return j;
+  }
+  j["columns"] = c.grid.grid.columns;
+  j["rows"] = c.grid.grid.rows;
+  j["step_mm"] = c.grid.grid.columns > 1 ? c.grid.grid.width_mm / (c.grid.grid.columns - 1) : 0.0;
+  j["known_nodes"] = c.grid.known_nodes;
+  j["beyond_fit_radius_nodes"] = c.grid.outside_radius_nodes;
+  j["unmeasured_nodes"] = c.grid.unmeasured_nodes;
+  j["off_design_nodes"] = c.grid.off_design_nodes;
+  j["max_abs_correction_um"] = Num(c.grid.max_abs_correction_um);
+  return j;
+}
+
+// The result with the lens-level stages' objects: form language, reference points; the
+// correction surface when one was asked for.
+nlohmann::json FullResultJson(const CheckResult& r, const CorrectionFile* correction) {
   nlohmann::json j = ResultJson(r);
+  if (correction) j["correction"] = CorrectionJson(*correction);
   j["form"]["zernike"] = r.zernike ? ZernikeJson(*r.zernike) : nlohmann::json();
   j["form"]["iso10110_5"] = r.iso10110 ? Iso10110Json(*r.iso10110) : nlohmann::json();
   if (!r.form_note.empty()) j["form"]["note"] = r.form_note;
@@ -502,13 +522,93 @@ std::vector<std::filesystem::path> CheckOutputPaths(const std::filesystem::path&
   return {dir / "report.png", dir / "report.pdf", dir / "deviations.csv", dir / "result.json"};
 }
 
+CorrectionFile MakeCorrectionFile(const CheckResult& r,
+                                  const std::filesystem::path& path,
+                                  const CorrectionOptions& options) {
+  CorrectionFile c;
+  c.path = path;
+  // A correction rests on the registration and on the deviation over the lens: a run that did
+  // not reach a verdict, or whose verdict a gate withheld, has neither.
+  if (r.verdict == Verdict::kError)
+    c.note = "the lens could not be checked";
+  else if (!r.coverage.sufficient)
+    c.note = Str("the measurement covers ", Fixed(100.0 * r.coverage.fraction, 1), " % of the ",
+                 Fixed(r.coverage.aperture_mm, 1), " mm clear aperture, less than the ",
+                 Fixed(100.0 * r.coverage.min_fraction, 1), " % a verdict needs");
+  else if (!r.plausibility.plausible)
+    c.note = "the registration is not a plausible pose: " + r.plausibility.reason;
+  else if (!r.registration.converged)
+    c.note = "the final fit did not converge: " + r.registration.termination;
+  else if (!r.zernike || !r.design_surface)
+    c.note = "no Zernike fit of the deviation (" + r.form_note + ")";
+  if (!c.note.empty()) return c;
+  // The points the series was fitted to: on the design, in the statistics aperture, no outlier.
+  MeasuredArea area;
+  area.radius_mm = r.coverage.spacing_mm;
+  for (size_t i = 0; i < r.surface_design.size(); ++i)
+    if (std::isfinite(r.deviation_um[i]) && !r.is_outlier[i] && r.in_aperture[i])
+      area.points_mm.emplace_back(r.surface_design[i].x(), r.surface_design[i].y());
+  try {
+    c.grid = MakeCorrectionGrid(*r.design_surface, *r.zernike, options, &area);
+    if (c.grid.known_nodes == 0)
+      c.note = "no grid node lies on the design within the measured area";
+    else
+      c.text = FormatSagGrid(c.grid.grid);
+  } catch (const InvalidInputError& e) {
+    c.note = e.what();
+  }
+  return c;
+}
+
 void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
+  WriteCheckOutputs(r, dir, nullptr);
+}
+
+namespace {
+
+// Earlier files that this run does not rewrite, moved aside (so that they vanish from their
+// folders at once) and deleted when the object goes; Restore() puts them back.
+class MovedAside {
+ public:
+  // Moves `path` aside if it is a regular file (not a device, a link to a device, or missing).
+  void Add(const std::filesystem::path& path) {
+    namespace fs = std::filesystem;
+    std::error_code ec;
+    if (!fs::is_regular_file(fs::symlink_status(path, ec))) return;
+    files_.emplace_back(TemporaryFile(path), path);
+    fs::rename(path, files_.back().first.Path(), ec);
+    if (ec) {
+      files_.back().first.Release();  // still under its own name
+      files_.pop_back();
+      Restore();
+      throw IoError(path.string() + ": cannot remove the earlier file: " + ec.message());
+    }
+  }
+  void Restore() {
+    for (auto& [aside, original] : files_) {
+      std::error_code ec;
+      std::filesystem::rename(aside.Path(), original, ec);
+      if (!ec) aside.Release();
+    }
+  }
+
+ private:
+  std::vector<std::pair<TemporaryFile, std::filesystem::path>> files_;
+};
+
+}  // namespace
+
+void WriteCheckOutputs(const CheckResult& r,
+                       const std::filesystem::path& dir,
+                       const CorrectionFile* correction) {
   namespace fs = std::filesystem;
   // Never over an input (a measurement named deviations.csv inside the folder): the command line
   // refuses that before the check; this guards every other caller.
+  std::vector<fs::path> outputs = CheckOutputPaths(dir);
+  if (correction) outputs.push_back(correction->path);
   try {
-    RefuseOutputsOverInputs(CheckOutputPaths(dir), {{r.options.design_path, "design"},
-                                                    {r.options.measured_path, "measurement"}});
+    RefuseOutputsOverInputs(outputs, {{r.options.design_path, "design"},
+                                      {r.options.measured_path, "measurement"}});
   } catch (const InvalidInputError& e) {
     throw IoError(e.what());
   }
@@ -516,12 +616,19 @@ void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
   RemoveStaleTemporaries(dir);
   // Every file is written to a registered temporary name first (a SIGINT or SIGTERM removes
   // them); only when all are complete are they renamed into place, so a failure leaves the
-  // folder as it was.
+  // folder as it was. result.json is the last.
   const bool maps = r.verdict != Verdict::kError;
+  // A device (/dev/null) is written in place after the renames, never renamed over.
+  const bool correction_file = correction && correction->text;
+  std::error_code ec;
+  const bool correction_in_place =
+      correction_file && fs::exists(correction->path, ec) && !fs::is_regular_file(correction->path, ec);
   std::vector<std::pair<TemporaryFile, fs::path>> files;
-  for (const char* name : {"report.png", "report.pdf", "deviations.csv", "result.json"})
-    if (maps || std::string_view(name) == "result.json")
-      files.emplace_back(TemporaryFile(dir / name), dir / name);
+  for (const char* name : {"report.png", "report.pdf", "deviations.csv"})
+    if (maps) files.emplace_back(TemporaryFile(dir / name), dir / name);
+  if (correction_file && !correction_in_place)
+    files.emplace_back(TemporaryFile(correction->path), correction->path);
+  files.emplace_back(TemporaryFile(dir / "result.json"), dir / "result.json");
   // Writes files[k]; a write error names the file the user will look for, not its temporary name.
   auto write = [&](size_t k, const std::function<void(const fs::path&)>& into) {
     const fs::path& tmp = files[k].first.Path();
@@ -541,11 +648,13 @@ void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
     write(json, [&](const fs::path& p) {
       // Replace, not throw: paths and messages are the user's bytes, not always valid UTF-8.
       WriteFileAtomically(
-          p, FullResultJson(r).dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
+          p, FullResultJson(r, correction).dump(2, ' ', false,
+                                                nlohmann::json::error_handler_t::replace) +
+                 "\n");
     });
   });
-  if (maps) {
-    try {
+  try {
+    if (maps) {
       // The page is drawn and compressed once: report.png to look at, and report.pdf, a one-page
       // PDF to file, around the same compressed pixels.
       const reports::Image page = RenderReport(r);
@@ -558,49 +667,39 @@ void WriteCheckOutputs(const CheckResult& r, const std::filesystem::path& dir) {
                                     Str("lensqc ", LENSQC_VERSION)},
                                    p.string()));
       });
-    } catch (...) {
-      tables.wait();  // its files are this function's; it must not outlive them
-      throw;
     }
+    if (correction_file && !correction_in_place)
+      write(json - 1, [&](const fs::path& p) { WriteFileAtomically(p, *correction->text); });
+  } catch (...) {
+    tables.wait();  // its files are this function's; it must not outlive them
+    throw;
   }
   tables.get();
   // Tests stop here to deliver a signal while the temporaries exist.
   if (const char* pause = std::getenv("LENSQC_TEST_PAUSE_BEFORE_RENAME_MS"))
     std::this_thread::sleep_for(std::chrono::milliseconds(std::atol(pause)));
-  // An earlier run's maps that this result does not rewrite (an error after a pass) are moved
-  // aside before the new result.json appears, so that the folder never shows the new result beside
-  // an earlier report; they are deleted once the new files are in place.
-  std::vector<std::pair<TemporaryFile, fs::path>> earlier;
-  auto restore_earlier = [&] {
-    for (auto& [aside, original] : earlier) {
-      std::error_code ec;
-      fs::rename(aside.Path(), original, ec);
-      if (!ec) aside.Release();
-    }
-  };
+  // An earlier run's files that this result does not rewrite (the maps after an error, a
+  // correction surface this run has none of) are moved aside before the new result.json
+  // appears, so that it never stands beside an earlier report or correction; they are deleted
+  // once the new files are in place.
+  MovedAside earlier;
   if (!maps)
-    for (const char* name : {"report.png", "report.pdf", "deviations.csv"}) {
-      std::error_code ec;
-      if (!fs::is_regular_file(fs::symlink_status(dir / name, ec))) continue;
-      earlier.emplace_back(TemporaryFile(dir / name), dir / name);
-      fs::rename(dir / name, earlier.back().first.Path(), ec);
-      if (ec) {
-        earlier.back().first.Release();  // still under its own name
-        earlier.pop_back();
-        restore_earlier();
-        throw IoError((dir / name).string() + ": cannot remove the earlier file: " + ec.message());
-      }
-    }
+    for (const char* name : {"report.png", "report.pdf", "deviations.csv"}) earlier.Add(dir / name);
+  if (correction && !correction->text) earlier.Add(correction->path);
   for (size_t k = 0; k < files.size(); ++k) {
-    std::error_code ec;
     fs::rename(files[k].first.Path(), files[k].second, ec);
     if (ec) {
-      if (k == 0) restore_earlier();  // nothing of the new result is in place yet
+      if (k == 0) earlier.Restore();  // nothing of the new result is in place yet
       throw IoError(files[k].second.string() + ": cannot write: " + ec.message());
     }
     files[k].first.Release();
   }
+  if (correction_in_place) WriteFileAtomically(correction->path, *correction->text);
   SyncFolder(dir);
+  if (correction_file && !correction_in_place) {
+    const fs::path folder = correction->path.parent_path();
+    SyncFolder(folder.empty() ? fs::path(".") : folder);
+  }
 }  // `earlier` deletes the moved-aside files
 
 }  // namespace lensqc::qc

@@ -3,9 +3,11 @@
 #include <Eigen/LU>
 #include <cmath>
 #include <limits>
+#include <memory>
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/neighbor_index.h"
 
 namespace lensqc::qc {
 
@@ -56,10 +58,28 @@ bool DesignZAt(
 
 CorrectionGrid MakeCorrectionGrid(const ExactSurface& design,
                                   const ZernikeFit& deviation_um,
-                                  const CorrectionOptions& options) {
+                                  const CorrectionOptions& options,
+                                  const MeasuredArea* measured) {
   options.Validate();
   if (deviation_um.coefficients.empty() || !(deviation_um.radius_mm > 0))
     throw InvalidInputError("correction surface: the deviation's Zernike fit is empty");
+  std::vector<Vec3> measured_points;  // z = 0: distances in the design's xy
+  if (measured) {
+    if (measured->points_mm.empty() || !(measured->radius_mm > 0) ||
+        !std::isfinite(measured->radius_mm))
+      throw InvalidInputError(
+          Str("correction surface: the measured area needs points and a radius > 0, got ",
+              measured->points_mm.size(), " points and ", measured->radius_mm, " mm"));
+    measured_points.reserve(measured->points_mm.size());
+    for (const Vec2& p : measured->points_mm) measured_points.emplace_back(p.x(), p.y(), 0.0);
+  }
+  const std::unique_ptr<NeighborIndex> near =
+      measured ? std::make_unique<NeighborIndex>(measured_points) : nullptr;
+  auto is_measured = [&](double x, double y) {
+    if (!near) return true;
+    const Vec3 node(x, y, 0.0);
+    return (measured_points[near->NearestOne(node)] - node).norm() <= measured->radius_mm;
+  };
   double side = options.blank_diameter_mm;
   if (side == 0.0) {
     const Aabb b = design.Bounds();
@@ -85,6 +105,10 @@ CorrectionGrid MakeCorrectionGrid(const ExactSurface& design,
       const double x = g.X(c), y = g.Y(r);
       if (std::hypot(x, y) > radius) {
         ++out.outside_radius_nodes;
+        continue;
+      }
+      if (!is_measured(x, y)) {
+        ++out.unmeasured_nodes;
         continue;
       }
       double z = 0;

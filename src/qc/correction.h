@@ -5,7 +5,9 @@
 //   by default). It is the form the lab acts on: smooth, global, with the measurement noise and the
 //   outliers left out, and it is what result.json reports. Its residual (detail finer than the
 //   order resolves) is not corrected. Beyond the fit radius the series is an extrapolation that
-//   grows like rho^order, so those nodes are unknown ('?').
+//   grows like rho^order, so those nodes are unknown ('?'). So are the nodes inside the fit radius
+//   that no measured point is near (MeasuredArea): the series there is fitted to nothing (half a
+//   lens measured has the whole lens's fit radius).
 // - Direction: the deviation d is along the design normal n; the grid is along z. The corrected
 //   surface is the design moved by -d along n; over a node (x, y) its z is, to first order in d,
 //     z_correction(x, y) = z_design(x, y) - d(x, y) / n_z(x, y)
@@ -15,6 +17,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "core/exact_surface.h"
 #include "core/sag_grid.h"
@@ -33,10 +36,19 @@ struct CorrectionOptions {
   void Validate() const;
 };
 
+// Where the deviation was measured: a node is measured when one of `points_mm` (the design x, y
+// of the points the Zernike series was fitted to) lies within `radius_mm` of it, the rule by
+// which the check counts a place as covered (radius: the point spacing).
+struct MeasuredArea {
+  std::vector<Vec2> points_mm;
+  double radius_mm = 0;  // > 0
+};
+
 struct CorrectionGrid {
-  SagGrid grid;                      // z of the corrected surface, mm, NaN beyond the fit radius
-  size_t known_nodes = 0;            // nodes within the Zernike radius and on the design
+  SagGrid grid;                      // z of the corrected surface, mm, NaN where unknown
+  size_t known_nodes = 0;            // nodes within the Zernike radius, measured and on the design
   size_t outside_radius_nodes = 0;   // '?' because beyond the measured (fitted) area
+  size_t unmeasured_nodes = 0;       // '?' because inside the radius but no measured point near
   size_t off_design_nodes = 0;       // '?' because the design has no surface over the node
   double max_abs_correction_um = 0;  // largest |z_correction - z_design| over the known nodes
 };
@@ -51,10 +63,13 @@ bool DesignZAt(const ExactSurface& design,
                Vec3* normal = nullptr,
                Vec2* seed = nullptr);
 
-// Builds the grid. `deviation_um` is the Zernike fit of the deviation in µm (FitZernike). Throws
-// InvalidInputError for invalid options or a fit without coefficients or radius.
+// Builds the grid. `deviation_um` is the Zernike fit of the deviation in µm (FitZernike);
+// `measured`, if given, leaves the nodes it does not cover unknown. Throws InvalidInputError for
+// invalid options, a fit without coefficients or radius, or a measured area without points or
+// with a radius that is not positive.
 CorrectionGrid MakeCorrectionGrid(const ExactSurface& design,
                                   const ZernikeFit& deviation_um,
-                                  const CorrectionOptions& options = {});
+                                  const CorrectionOptions& options = {},
+                                  const MeasuredArea* measured = nullptr);
 
 }  // namespace lensqc::qc

@@ -450,4 +450,94 @@ printf '\357\273\277lens_id,design,measured,probe_radius_mm\rL1,%s,%s,1\r' "$des
 run manifest-bom-cr 0 "" -- "$lensqc" batch --quiet --manifest "$tmp/bomcr.csv" --out "$tmp/out-mbomcr"
 [ -s "$tmp/out-mbomcr/lenses/L1/result.json" ] && ok "manifest with a BOM and CR lines checked its lens" || bad "manifest with a BOM and CR lines: no lens checked"
 
+# --- the check's inputs and outputs (issue 27) -------------------------------------------------
+# Every output is a file of its own: --correction-out over the run's own result.json (or a link
+# to its deviations.csv) is refused before the check, the earlier outputs untouched.
+run own-first-pass 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$measured" \
+  --probe-radius 1 --out "$tmp/own"
+cp "$tmp/own/result.json" "$tmp/own-result.json"
+run correction-over-result-json 2 "--correction-out $tmp/own/result.json is --out's result.json" -- \
+  "$lensqc" check --quiet --design "$design" --measured "$measured" --probe-radius 1 \
+  --out "$tmp/own" --correction-out "$tmp/own/result.json"
+cmp -s "$tmp/own/result.json" "$tmp/own-result.json" && ok "correction-over-result-json: result.json untouched" ||
+  bad "correction-over-result-json: result.json replaced"
+ln -s "$tmp/own/deviations.csv" "$tmp/own-link.sdf"
+run correction-over-deviations-link 2 "is --out's deviations.csv" -- "$lensqc" check --quiet \
+  --design "$design" --measured "$measured" --probe-radius 1 --out "$tmp/own" \
+  --correction-out "$tmp/own-link.sdf"
+# Every output target is tried before the work: a folder, /proc/version, a missing folder. The
+# run fails with one story: nothing written, not even the --out folder.
+for target in "$tmp" /proc/version "$tmp/no-such-folder/corr.sdf"; do
+  rm -rf "$tmp/out-target"
+  run "correction-out-$(basename "$target")" 2 "--correction-out $target" -- "$lensqc" check --quiet \
+    --design "$design" --measured "$measured" --probe-radius 1 --out "$tmp/out-target" \
+    --correction-out "$target"
+  [ ! -e "$tmp/out-target" ] && ok "correction-out-$(basename "$target"): nothing written" ||
+    bad "correction-out-$(basename "$target"): wrote $(ls -A "$tmp/out-target" | tr '\n' ' ')"
+done
+# A correction only for a verdict on a covered lens: a pass writes one (result.json says so); an
+# error into the same folder removes it; half a lens (indeterminate) writes none.
+run correction-pass 0 "" -- "$lensqc" check --quiet --design "$design" --measured "$measured" \
+  --probe-radius 1 --out "$tmp/corr" --correction-out "$tmp/corr/corr.sdf"
+[ -s "$tmp/corr/corr.sdf" ] && grep -q '"written": true' "$tmp/corr/result.json" &&
+  ok "correction-pass: corr.sdf written and recorded" || bad "correction-pass: no corr.sdf"
+run correction-then-error 2 "stale-broken.xyz:2:" -- "$lensqc" check --quiet --design "$design" \
+  --measured "$tmp/stale-broken.xyz" --probe-radius 1 --out "$tmp/corr" \
+  --correction-out "$tmp/corr/corr.sdf"
+[ "$(ls -A "$tmp/corr")" = result.json ] && grep -q '"written": false' "$tmp/corr/result.json" &&
+  ok "correction-then-error: the earlier corr.sdf is gone" || bad "correction-then-error: left $(ls -A "$tmp/corr" | tr '\n' ' ')"
+run correction-half-lens 1 - -- "$lensqc" check --quiet --design "$design" --measured "$tmp/half.xyz" \
+  --probe-radius 1 --aperture-mm 60 --out "$tmp/corr-half" --correction-out "$tmp/corr-half/corr.sdf"
+[ ! -e "$tmp/corr-half/corr.sdf" ] && grep -q '"note": "the measurement covers' "$tmp/corr-half/result.json" &&
+  grep -q "no correction surface written: the measurement covers" "$tmp/stderr" &&
+  ok "correction-half-lens: no grid, the reason said" || bad "correction-half-lens: a grid or no reason"
+# 3 million copies of one point: refused in seconds (the duplicate search was quadratic).
+awk 'BEGIN { for (i = 0; i < 3000000; i++) print "1.5 -2 3.25" }' >"$tmp/same3m.xyz"
+start=$SECONDS
+check_case 3M-identical-points "same3m.xyz:1: 3000000 of the 3000000 points lie at this line's position" \
+  "$tmp/same3m.xyz"
+[ $((SECONDS - start)) -le 30 ] && ok "3M-identical-points: within 30 s" || bad "3M-identical-points: $((SECONDS - start)) s"
+rm -f "$tmp/same3m.xyz"
+# A named pipe blocked the check forever; /dev/zero as a fixture ended in std::bad_alloc.
+mkfifo "$tmp/pipe"
+for option in --fixture --tolerances --reference-points; do
+  run "fifo$option" 2 "$tmp/pipe: is not a regular file" -- "$lensqc" check --quiet --design "$design" \
+    --measured "$measured" --probe-radius 1 --out "$tmp/out-fifo" "$option" "$tmp/pipe"
+done
+check_case fifo-measured "$tmp/pipe: is not a regular file" "$tmp/pipe"
+run dev-zero-fixture 2 "--fixture /dev/zero: is not a regular file" -- "$lensqc" check --quiet \
+  --design "$design" --measured "$measured" --probe-radius 1 --out "$tmp/out-zero" --fixture /dev/zero
+# Long numbers: refused by size before they are read, or quoted to 40 bytes.
+big_number() { printf '1'; head -c "$1" /dev/zero | tr '\0' 1; }
+{ printf '{"design_from_machine": [['; big_number 20000000; printf ', 0, 0, 0]]}'; } >"$tmp/big-fixture.json"
+run fixture-20MB-number 2 "big-fixture.json: 20000039 bytes, more than the 1 MiB a fixture file may be" -- \
+  "$lensqc" check --quiet --design "$design" --measured "$measured" --probe-radius 1 \
+  --out "$tmp/out-bignum" --fixture "$tmp/big-fixture.json"
+{ printf '{"pv_um": '; big_number 5000000; printf '}'; } >"$tmp/tol-5MB.json"
+run tolerance-5MB-number 2 "tol-5MB.json: 5000012 bytes, more than the 1 MiB a tolerance file may be" -- \
+  "$lensqc" check --quiet --design "$design" --measured "$measured" --out "$tmp/out-bignum" \
+  --tolerances "$tmp/tol-5MB.json"
+{ printf '{"DRP": ['; big_number 5000000; printf ', 0]}'; } >"$tmp/ref-5MB.json"
+run reference-points-5MB-number 2 "ref-5MB.json: 5000015 bytes, more than the 1 MiB a reference-point file may be" -- \
+  "$lensqc" check --quiet --design "$design" --measured "$measured" --out "$tmp/out-bignum" \
+  --reference-points "$tmp/ref-5MB.json"
+{ printf '{"pv_um": '; big_number 500000; printf '}'; } >"$tmp/tol-500k.json"
+run tolerance-500k-number 2 "number overflow parsing '1111111111111111111111111111111111111111...'" -- \
+  "$lensqc" check --quiet --design "$design" --measured "$measured" --out "$tmp/out-bignum" \
+  --tolerances "$tmp/tol-500k.json"
+[ "$(wc -c <"$tmp/stderr")" -lt 400 ] && ok "tolerance-500k-number: one short line" || bad "tolerance-500k-number: $(wc -c <"$tmp/stderr") bytes"
+rm -f "$tmp/big-fixture.json" "$tmp/tol-5MB.json" "$tmp/ref-5MB.json" "$tmp/tol-500k.json"
+# Messages that pointed the wrong way: a sag grid in micrometres, a design that only --options
+# names, the tolerance file's unset value (null, not 'off').
+printf 'SURFMT=1;R;F;3;3;72000;72000\r\nZZ=1;2;3\r\nZZ=1;2;3\r\nZZ=1;2;3\r\n' >"$tmp/in-um.sdf"
+check_design sag-grid-in-um "in-um.sdf:1: SURFMT grid 72000 x 72000 mm, more than the 1000 mm a lens blank can be" \
+  "$tmp/in-um.sdf"
+sed "s|\"path\": \"$design\"|\"path\": \"$tmp/moved.step\"|; s|\"design\": \"$design\"|\"design\": \"$tmp/moved.step\"|" \
+  "$tmp/own/result.json" >"$tmp/moved-result.json"
+run options-names-missing-design 2 "moved.step: no such file (the design that --options $tmp/moved-result.json names; give --design to override it)" -- \
+  "$lensqc" check --quiet --options "$tmp/moved-result.json" --out "$tmp/out-moved"
+printf '{"pv_um": -1}\n' >"$tmp/negative.json"
+check_case tolerance-file-null-not-off "negative.json: pv_um must be > 0 um or null (off), got -1" "$measured" \
+  --tolerances "$tmp/negative.json"
+
 finish

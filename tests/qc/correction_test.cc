@@ -160,6 +160,36 @@ TEST(Correction, WrittenAndReadBackAsDesignReproducesTheCorrectedSag) {
   EXPECT_LT(loop, 0.1);
 }
 
+// Half a lens measured (y > 0): the series' radius is the whole lens's, but the nodes no measured
+// point is near stay unknown (issue 27: the half nobody measured was extrapolated).
+TEST(Correction, NodesOutsideTheMeasuredAreaAreUnknown) {
+  const Lens l = MakeLens();
+  MeasuredArea half;
+  half.radius_mm = 1.0;
+  for (const Vec3& p : l.measured.design_points)
+    if (p.y() > 0) half.points_mm.push_back(p.head<2>());
+  const CorrectionOptions o{.grid_step_mm = 0.5, .blank_diameter_mm = 70};
+  const CorrectionGrid whole = MakeCorrectionGrid(*l.design, l.fit, o);
+  const CorrectionGrid c = MakeCorrectionGrid(*l.design, l.fit, o, &half);
+  EXPECT_EQ(c.known_nodes + c.outside_radius_nodes + c.unmeasured_nodes, 141u * 141u);
+  EXPECT_EQ(c.outside_radius_nodes, whole.outside_radius_nodes);
+  // About half the disk's nodes, plus the seam within the coverage radius of the points.
+  EXPECT_GT(c.known_nodes, whole.known_nodes * 0.45);
+  EXPECT_LT(c.known_nodes, whole.known_nodes * 0.56);
+  for (int r = 0; r < c.grid.rows; ++r)
+    for (int col = 0; col < c.grid.columns; ++col) {
+      const double y = c.grid.Y(r);
+      if (y < -1.0) {
+        EXPECT_TRUE(std::isnan(c.grid.At(col, r))) << c.grid.X(col) << ", " << y;
+      }
+      if (std::isfinite(c.grid.At(col, r))) {
+        EXPECT_NEAR(c.grid.At(col, r), whole.grid.At(col, r), 1e-9);  // Newton from other seeds
+      }
+    }
+  MeasuredArea none;
+  EXPECT_THROW(MakeCorrectionGrid(*l.design, l.fit, o, &none), InvalidInputError);
+}
+
 TEST(Correction, OptionsAreValidated) {
   const Lens l = MakeLens();
   EXPECT_THROW(MakeCorrectionGrid(*l.design, l.fit, {.grid_step_mm = 0.0}), InvalidInputError);
