@@ -26,7 +26,7 @@ constexpr const char* kFixtureField = "design_from_machine";
 // nlohmann keeps the last of two equal keys without a word; a fixture with two matrices is
 // ambiguous, so the file is parsed once more with a callback that sees every key.
 void RejectDuplicateKeys(const std::filesystem::path& path) {
-  std::ifstream in = OpenForReading(path);
+  std::ifstream in = OpenForReading(path, input_kind::kFixture);
   std::vector<std::set<std::string>> open_objects;
   std::string duplicate;
   const nlohmann::json::parser_callback_t callback = [&](int, nlohmann::json::parse_event_t event,
@@ -43,7 +43,7 @@ void RejectDuplicateKeys(const std::filesystem::path& path) {
     const nlohmann::json again = nlohmann::json::parse(in, callback);
     if (again.is_discarded()) throw InvalidInputError(path.string() + ": not valid JSON");
   } catch (const nlohmann::json::exception& e) {
-    throw InvalidInputError(path.string() + ": not valid JSON: " + e.what());
+    throw InvalidInputError(path.string() + ": not valid JSON: " + JsonErrorText(e.what()));
   }
   if (!duplicate.empty())
     throw InvalidInputError(Str(path.string(), ": field '", Excerpt(duplicate), "' appears twice"));
@@ -220,7 +220,7 @@ Determination Classify(const ExactSurface& design, const PrpFrame& prp, const Ri
 }  // namespace
 
 Rigid3d ReadFixtureFile(const std::filesystem::path& path) {
-  const nlohmann::json j = ReadJsonFile(path);
+  const nlohmann::json j = ReadJsonFile(path, input_kind::kFixture);
   const std::string where = path.string();
   if (!j.is_object())
     throw InvalidInputError(

@@ -115,7 +115,7 @@ ReferencePoints ParseReferencePoints(const std::string& text, const std::string&
           return true;
         });
   } catch (const nlohmann::json::exception& e) {
-    throw InvalidInputError(source + ": not valid JSON: " + e.what());
+    throw InvalidInputError(source + ": not valid JSON: " + JsonErrorText(e.what()));
   }
   if (!j.is_object())
     throw InvalidInputError(source + ": must be one JSON object such as {\"DRP\": [0, 8]}");
@@ -139,7 +139,7 @@ ReferencePoints ParseReferencePoints(const std::string& text, const std::string&
 }
 
 ReferencePoints ReadReferencePoints(const std::filesystem::path& path) {
-  std::ifstream in = OpenForReading(path);
+  std::ifstream in = OpenForReading(path, input_kind::kReferencePoints);
   std::ostringstream text;
   text << in.rdbuf();
   if (in.bad()) throw IoError(path.string() + ": read failed");

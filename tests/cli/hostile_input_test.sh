@@ -526,7 +526,12 @@ run tolerance-500k-number 2 "number overflow parsing '11111111111111111111111111
   "$lensqc" check --quiet --design "$design" --measured "$measured" --out "$tmp/out-bignum" \
   --tolerances "$tmp/tol-500k.json"
 [ "$(wc -c <"$tmp/stderr")" -lt 400 ] && ok "tolerance-500k-number: one short line" || bad "tolerance-500k-number: $(wc -c <"$tmp/stderr") bytes"
-rm -f "$tmp/big-fixture.json" "$tmp/tol-5MB.json" "$tmp/ref-5MB.json" "$tmp/tol-500k.json"
+{ printf '{"DRP": ['; big_number 500000; printf 'x, 0]}'; } >"$tmp/ref-500k.json"
+run reference-points-500k-token 2 "not valid JSON" -- \
+  "$lensqc" check --quiet --design "$design" --measured "$measured" --out "$tmp/out-bignum" \
+  --reference-points "$tmp/ref-500k.json"
+[ "$(wc -c <"$tmp/stderr")" -lt 400 ] && ok "reference-points-500k-token: one short line" || bad "reference-points-500k-token: $(wc -c <"$tmp/stderr") bytes"
+rm -f "$tmp/big-fixture.json" "$tmp/tol-5MB.json" "$tmp/ref-5MB.json" "$tmp/tol-500k.json" "$tmp/ref-500k.json"
 # Messages that pointed the wrong way: a sag grid in micrometres, a design that only --options
 # names, the tolerance file's unset value (null, not 'off').
 printf 'SURFMT=1;R;F;3;3;72000;72000\r\nZZ=1;2;3\r\nZZ=1;2;3\r\nZZ=1;2;3\r\n' >"$tmp/in-um.sdf"
