@@ -16,6 +16,8 @@
 #include <TopoDS_Face.hxx>
 #include <algorithm>
 #include <cmath>
+#include <gp.hxx>
+#include <gp_Ax2.hxx>
 #include <gp_Ax3.hxx>
 #include <gp_Trsf.hxx>
 #include <vector>
@@ -307,6 +309,14 @@ std::string ToString(SampleDesignKind kind) {
   return "unknown";
 }
 
+std::string ToString(SampleSide side) { return side == SampleSide::kBack ? "back" : "front"; }
+
+SampleSide ParseSampleSide(const std::string& name) {
+  for (auto side : {SampleSide::kFront, SampleSide::kBack})
+    if (name == ToString(side)) return side;
+  throw InvalidInputError(Str("unknown sample side '", name, "' (expected front or back)"));
+}
+
 SampleDesignKind ParseSampleDesignKind(const std::string& name) {
   for (auto kind : {SampleDesignKind::kSphere, SampleDesignKind::kToric, SampleDesignKind::kAsphere,
                     SampleDesignKind::kProgressive})
@@ -364,6 +374,11 @@ void SampleDesignSpec::Validate() const {
 }
 
 double SampleDesignZ(const SampleDesignSpec& spec, double x, double y) {
+  if (spec.side == SampleSide::kBack) {
+    SampleDesignSpec front = spec;
+    front.side = SampleSide::kFront;
+    return -SampleDesignZ(front, x, y);
+  }
   const double r2 = x * x + y * y;
   switch (spec.kind) {
     case SampleDesignKind::kSphere:
@@ -416,6 +431,7 @@ std::shared_ptr<const ExactSurface> MakeSampleDesign(const SampleDesignSpec& spe
                  spec.refractive_index);
       break;
   }
+  if (spec.side == SampleSide::kBack) what += " (back surface: mirrored in z, concave from +z)";
   try {
     Handle(Geom_BSplineSurface) s;
     switch (spec.kind) {
@@ -426,10 +442,15 @@ std::shared_ptr<const ExactSurface> MakeSampleDesign(const SampleDesignSpec& spe
         s = MakeToric(spec, rho);
         break;
       case SampleDesignKind::kAsphere:
-      case SampleDesignKind::kProgressive:
-        s = MakeInterpolated(spec);
+      case SampleDesignKind::kProgressive: {
+        SampleDesignSpec front = spec;  // interpolates the front's z; a back is mirrored below
+        front.side = SampleSide::kFront;
+        s = MakeInterpolated(front);
         break;
+      }
     }
+    // The plane z = 0 (gp_Ax2's main direction is its normal): poles and weights mirrored.
+    if (spec.side == SampleSide::kBack) s->Mirror(gp_Ax2(gp::Origin(), gp::DZ()));
     BRepBuilderAPI_MakeFace make(s, Precision::Confusion());
     if (!make.IsDone()) throw SolverError("MakeSampleDesign: could not make a face of " + what);
     return internal::MakeFaceSurface(make.Face(), what);

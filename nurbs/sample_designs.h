@@ -1,7 +1,11 @@
 // Reproducible sample lens designs for tests, benches and `lensqc make-sample`.
 //
-// Every sample is a convex front surface: apex at the origin, optical axis +z, the surface below
-// the apex (z = -sag), its parameter patch covering at least the blank's circle (plus 1 mm).
+// Every sample is first a convex front surface: apex at the origin, optical axis +z, the surface
+// below the apex (z = -sag), its parameter patch covering at least the blank's circle (plus 1 mm).
+// With side = kBack it is then mirrored in z (z -> -z, poles mirrored, the same parameters): a
+// concave back surface measured from +z (the lens on its front, material below, z = +sag). x, y
+// and so a toric's axis and a progressive's reference points are unchanged; every curvature
+// changes sign, so a mirrored progressive's surface addition seen from +z is -add_dpt.
 // (The progressive's F puts z(0, 0) = -F(0), about 0.3 um below the origin with the defaults.)
 // Parameters (u, v) are close to millimetres, (0, 0) at the apex; u runs along x and v along y
 // except for a toric, whose u follows the meridian of the larger radius.
@@ -48,13 +52,18 @@
 namespace lensqc::nurbs {
 
 enum class SampleDesignKind { kSphere, kToric, kAsphere, kProgressive };
+enum class SampleSide { kFront, kBack };
 
 // "sphere", "toric", "asphere", "progressive"; the parser throws InvalidInputError on other names.
 std::string ToString(SampleDesignKind kind);
 SampleDesignKind ParseSampleDesignKind(const std::string& name);
+// "front", "back"; the parser throws InvalidInputError on other names.
+std::string ToString(SampleSide side);
+SampleSide ParseSampleSide(const std::string& name);
 
 struct SampleDesignSpec {
   SampleDesignKind kind = SampleDesignKind::kSphere;
+  SampleSide side = SampleSide::kFront;  // kBack: the front surface mirrored in z (see above)
   double blank_diameter_mm = 70.0;  // the patch covers this circle plus 1 mm
   double radius_mm = 88.33;         // sphere radius; asphere vertex radius
   double radius_x_mm = 80.0;        // toric: radius in the xz meridian
@@ -75,6 +84,7 @@ struct SampleDesignSpec {
 
 // Sag-type closed forms of the samples (z = -sag at (x, y)), for tests and for reporting the
 // interpolation error of the B-spline samples. Spheres and torics use their exact surface formula.
+// A back surface's z is the front's negated.
 double SampleDesignZ(const SampleDesignSpec& spec, double x_mm, double y_mm);
 
 // Builds the sample. Throws InvalidInputError (via Validate) for an invalid spec.

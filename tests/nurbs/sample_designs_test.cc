@@ -7,6 +7,7 @@
 #include <cstdio>
 
 #include "core/errors.h"
+#include "core/log.h"
 #include "core/power.h"
 #include "nurbs_test_util.h"
 
@@ -233,6 +234,45 @@ TEST(SampleDesigns, ProgressivePeripheralCylinderIsRealistic) {
     EXPECT_GT(cyl_max, 0.5 * add_dpt);  // Minkwitz: a progressive surface cannot avoid it
     EXPECT_GT(ms_min, spec.base_dpt - 0.05);
     EXPECT_LT(ms_max, spec.base_dpt + 1.03 * add_dpt);
+  }
+}
+
+// --side back: the front sample mirrored in z, a concave surface measured from +z. Its points are
+// the front's with z negated, its normal still points to +z (the measured side), so a probe ball
+// offset along it lies above the surface, and every curvature changes sign (concave from +z).
+TEST(SampleDesigns, BackSurfaceIsTheFrontMirroredInZ) {
+  for (auto [name, spec] : testing::AllSampleSpecs()) {
+    SCOPED_TRACE(name);
+    const auto front = MakeSampleDesign(spec);
+    spec.side = SampleSide::kBack;
+    const auto back = MakeSampleDesign(spec);
+    EXPECT_NE(back->Describe().find("back surface"), std::string::npos) << back->Describe();
+    SampleDesignSpec front_spec = spec;
+    front_spec.side = SampleSide::kFront;
+    for (const Vec2& xy : {Vec2(0, 0), Vec2(12, -7), Vec2(-20, 15), Vec2(0, -16), Vec2(29, 3)}) {
+      SCOPED_TRACE(Str(xy.x(), ", ", xy.y()));
+      const Vec3 on_back(xy.x(), xy.y(), SampleDesignZ(spec, xy.x(), xy.y()));
+      const Vec3 on_front(xy.x(), xy.y(), SampleDesignZ(front_spec, xy.x(), xy.y()));
+      EXPECT_EQ(on_back.z(), -on_front.z());
+      const FootPoint b = back->Project(on_back);
+      const FootPoint f = front->Project(on_front);
+      ASSERT_TRUE(b.inside && f.inside);
+      EXPECT_NEAR(b.signed_distance_mm, 0.0, 1e-6);
+      EXPECT_NEAR(f.signed_distance_mm, 0.0, 1e-6);
+      // The normal points to the measured side, +z: a point 1 mm above lies about 1 mm off it
+      // (less where the surface is steep).
+      EXPECT_GT(b.normal.z(), 0.8);
+      const double above = back->Project(on_back + Vec3::UnitZ()).signed_distance_mm;
+      EXPECT_GT(above, 0.9);
+      EXPECT_LE(above, 1.0 + 1e-9);
+      // The back's normal is the front's mirrored; k1, k2 are the front's -k2, -k1.
+      EXPECT_NEAR(b.normal.x(), -f.normal.x(), 1e-6);
+      EXPECT_NEAR(b.normal.y(), -f.normal.y(), 1e-6);
+      const SurfaceCurvature cb = back->Curvature(b.uv), cf = front->Curvature(f.uv);
+      EXPECT_NEAR(cb.k1, -cf.k2, 1e-7);
+      EXPECT_NEAR(cb.k2, -cf.k1, 1e-7);
+      EXPECT_LT(cb.mean, 0.0);
+    }
   }
 }
 
