@@ -2,6 +2,7 @@
 // every parameter known (truth.json), reproducibly from a seed.
 #include <cctype>
 #include <cmath>
+#include <optional>
 #include <random>
 
 #include "cli/commands.h"
@@ -36,7 +37,9 @@ std::string MeasuredHeader(const nurbs::SampleDesignSpec& design, const metrolog
   std::string settings = Str("aperture_mm=", m.aperture_diameter_mm, " probe_radius_mm=", m.probe_radius_mm);
   if (design.kind == nurbs::SampleDesignKind::kProgressive)
     settings += Str(" refractive_index=", design.refractive_index);
-  return Str("lensqc make-sample --kind ", nurbs::ToString(design.kind), " --seed ", m.seed,
+  const std::string side =
+      design.side == nurbs::SampleSide::kBack ? " --side back" : "";
+  return Str("lensqc make-sample --kind ", nurbs::ToString(design.kind), side, " --seed ", m.seed,
              ": probe ball centres (mm), machine frame\n", settings);
 }
 
@@ -104,7 +107,9 @@ void ValidateAsOptions(const Args& args, Validate validate) {
 }
 
 nlohmann::json DesignJson(const nurbs::SampleDesignSpec& s) {
-  nlohmann::json j = {{"kind", nurbs::ToString(s.kind)}, {"blank_diameter_mm", s.blank_diameter_mm}};
+  nlohmann::json j = {{"kind", nurbs::ToString(s.kind)},
+                      {"side", nurbs::ToString(s.side)},
+                      {"blank_diameter_mm", s.blank_diameter_mm}};
   switch (s.kind) {
     case nurbs::SampleDesignKind::kSphere: j["radius_mm"] = s.radius_mm; break;
     case nurbs::SampleDesignKind::kToric:
@@ -129,48 +134,31 @@ nlohmann::json DesignJson(const nurbs::SampleDesignSpec& s) {
   return j;
 }
 
-}  // namespace
+// The made lens's placement error against its fixture (--fixture-error), in the design frame:
+// E = translation * tilt * twist, made = E * design.
+struct FixtureError {
+  double axis_deg = 0.0;       // twist about the design's z, counter-clockwise seen from +z
+  double tilt_arcmin = 0.0;    // tilt of the made surface's axis against the design's
+  double tilt_base_deg = 0.0;  // TABO direction in which the tilt raises the made surface
+  Vec3 translation_mm = Vec3::Zero();  // then a shift: decentration x, y and thickness z
 
-int RunMakeSample(const std::vector<std::string>& argv) {
-  Args args("make-sample",
-            "Writes a synthetic lens design as design.step and design.iges, a simulated tactile\n"
-            "measurement of it (probe ball centres in machine coordinates) as measured.xyz, and\n"
-            "truth.json with every parameter and the true design_from_measurement transform.");
-  args.Option("kind", "KIND", "sphere, toric, asphere or progressive", "progressive")
-      .Option("out", "DIR", "output folder (created)")
-      .Option("seed", "N", "seed of the noise, outliers and misplacement direction", "1")
-      .Option("radius-mm", "R", "sphere radius or asphere vertex radius", "88.33")
-      .Option("rx-mm", "R", "toric radius in the xz meridian", "80")
-      .Option("ry-mm", "R", "toric radius in the yz meridian", "100")
-      .Option("axis-deg", "A", "toric rotation about z", "0")
-      .Option("conic", "K", "asphere conic constant", "-0.5")
-      .Option("base-dpt", "D", "progressive base curve", "5")
-      .Option("add-dpt", "D", "progressive addition (1 to 3)", "2")
-      .Option("refractive-index", "N", "refractive index used by the progressive design", "1.53")
-      .Alias("index", "refractive-index")
-      .Option("blank-mm", "D", "blank diameter", "70")
-      .Option("grid-mm", "S", "asphere/progressive B-spline interpolation grid step", "0.5")
-      .Option("pattern", "P", "raster or spiral", "raster")
-      .Option("step-mm", "S", "raster step or spiral spacing", "1")
-      .Option("aperture-mm", "D", "clear aperture diameter measured", "60")
-      .Option("probe-radius-mm", "MM", "probe ball radius (0: optical scanner)", "1")
-      .Alias("probe-radius", "probe-radius-mm")
-      .Option("noise-um", "S", "Gaussian noise sigma along the normal", "0.3")
-      .Option("shift-mm", "T", "misplacement: translation, random direction", "2")
-      .Option("tilt-deg", "A", "misplacement: rotation about a random axis", "3")
-      .Option("rotate-z-deg", "A", "misplacement: extra rotation about the machine z axis", "0")
-      .Option("bump", "X,Y,AMP_UM,SIGMA_MM", "add a Gaussian bump defect at design (x, y)")
-      .Option("astig", "AMP_UM,AXIS_DEG", "add an astigmatic form error")
-      .Option("outliers", "COUNT,MAG_UM", "add gross outliers of the given magnitude")
-      .Flag("truth-points", "also write truth_points.csv with each point's true deviation")
-      .Flag("no-iges", "write design.step only");
-  AddLoggingOptions(args);
-  if (!args.Parse(argv)) return kExitOk;
-  ApplyLoggingOptions(args);
-  if (!args.Has("out")) throw UsageError("make-sample needs --out DIR");
+  Rigid3d MadeFromDesign() const {
+    const double b = tilt_base_deg * M_PI / 180;
+    // Tilting by -theta about y raises the +x side; the axis turned by b raises the side at b.
+    const Eigen::Quaterniond tilt(Eigen::AngleAxisd(-tilt_arcmin / 60 * M_PI / 180,
+                                                    Vec3(-std::sin(b), std::cos(b), 0.0)));
+    const Eigen::Quaterniond twist(Eigen::AngleAxisd(axis_deg * M_PI / 180, Vec3::UnitZ()));
+    return Rigid3d(tilt * twist, translation_mm);
+  }
+};
 
+nurbs::SampleDesignSpec ParseDesignSpec(const Args& args) {
   nurbs::SampleDesignSpec design;
   design.kind = nurbs::ParseSampleDesignKind(args.Get("kind") == "pal" ? "progressive" : args.Get("kind"));
+  const std::string side = args.Get("side");
+  if (side != "front" && side != "back")
+    throw UsageError("option --side: expected front or back, got '" + side + "'");
+  design.side = nurbs::ParseSampleSide(side);
   design.radius_mm = args.GetDouble("radius-mm");
   design.radius_x_mm = args.GetDouble("rx-mm");
   design.radius_y_mm = args.GetDouble("ry-mm");
@@ -182,7 +170,41 @@ int RunMakeSample(const std::vector<std::string>& argv) {
   design.blank_diameter_mm = args.GetDouble("blank-mm");
   design.grid_step_mm = args.GetDouble("grid-mm");
   ValidateAsOptions(args, [&] { design.Validate(); });
+  return design;
+}
 
+// The progressive the lens was made as: the design with its addition off by --made-add-error-dpt.
+nurbs::SampleDesignSpec MadeSpec(const Args& args, const nurbs::SampleDesignSpec& design) {
+  nurbs::SampleDesignSpec made = design;
+  if (!args.Has("made-add-error-dpt")) return made;
+  if (design.kind != nurbs::SampleDesignKind::kProgressive)
+    throw UsageError("option --made-add-error-dpt needs --kind progressive");
+  made.add_dpt = design.add_dpt + args.GetDouble("made-add-error-dpt");
+  if (!(made.add_dpt >= 1.0 && made.add_dpt <= 3.0))
+    throw UsageError(Str("option --made-add-error-dpt: the made addition --add-dpt + error must be "
+                         "in [1, 3] D, got ", made.add_dpt));
+  made.Validate();
+  return made;
+}
+
+std::optional<FixtureError> ParseFixtureError(const Args& args) {
+  if (!args.Has("fixture-error")) {
+    if (args.Has("fixture-tilt-base-deg"))
+      throw UsageError("option --fixture-tilt-base-deg needs --fixture-error");
+    return std::nullopt;
+  }
+  const auto f = ParseNumberList("fixture-error", args.Get("fixture-error"), 5);
+  FixtureError e;
+  e.axis_deg = f[0];
+  e.tilt_arcmin = f[1];
+  e.translation_mm = Vec3(f[2], f[3], f[4]);
+  e.tilt_base_deg = args.GetDouble("fixture-tilt-base-deg");
+  if (!std::isfinite(e.tilt_base_deg))
+    throw UsageError("option --fixture-tilt-base-deg must be finite");
+  return e;
+}
+
+metrology::MeasurementSpec ParseMeasurementSpec(const Args& args) {
   metrology::MeasurementSpec m;
   const std::string pattern = args.Get("pattern");
   if (pattern != "raster" && pattern != "spiral")
@@ -214,16 +236,13 @@ int RunMakeSample(const std::vector<std::string>& argv) {
     m.outlier_magnitude_um = o[1];
   }
   ValidateAsOptions(args, [&] { m.Validate(); });
+  return m;
+}
 
-  const std::filesystem::path out = args.Get("out");
-  EnsureDirectory(out);
-  const auto surface = nurbs::MakeSampleDesign(design);
-  const metrology::SyntheticMeasurement sm = metrology::GenerateMeasurement(*surface, m);
-
-  nurbs::WriteDesign(*surface, out / "design.step");
-  if (!args.GetFlag("no-iges")) nurbs::WriteDesign(*surface, out / "design.iges");
-  metrology::WriteXyz(sm.centres, out / "measured.xyz", MeasuredHeader(design, m));
-
+nlohmann::json TruthJson(const Args& args, const nurbs::SampleDesignSpec& design,
+                         const nurbs::SampleDesignSpec& made,
+                         const metrology::SyntheticMeasurement& sm) {
+  const metrology::MeasurementSpec& m = sm.spec;
   double sum2 = 0, sum2_clean = 0, lo = INFINITY, hi = -INFINITY;
   size_t outliers = 0;
   std::vector<size_t> outlier_indices;
@@ -248,7 +267,7 @@ int RunMakeSample(const std::vector<std::string>& argv) {
       {"measurement",
        {{"file", "measured.xyz"},
         {"points", n},
-        {"pattern", pattern},
+        {"pattern", args.Get("pattern")},
         {"step_mm", m.raster_step_mm},
         {"aperture_diameter_mm", m.aperture_diameter_mm},
         {"probe_radius_mm", m.probe_radius_mm},
@@ -266,8 +285,106 @@ int RunMakeSample(const std::vector<std::string>& argv) {
         {"min_um_without_outliers", lo},
         {"max_um_without_outliers", hi}}},
   };
+  if (made.add_dpt != design.add_dpt)
+    truth["made"] = {{"add_dpt", made.add_dpt},
+                     {"add_error_dpt", made.add_dpt - design.add_dpt},
+                     {"note", "measured.xyz is of the progressive made with add_dpt; design.step "
+                              "is the nominal one; true_deviation is against the made surface"}};
+  return truth;
+}
+
+// fixture.json and truth.json's `fixture`: design_from_machine = E * D, D the true
+// design_from_measurement, so that a check's E = design_from_machine * D^-1 is the error given.
+void AddFixture(const FixtureError& e, const Rigid3d& design_from_measurement,
+                const std::filesystem::path& out, nlohmann::json* truth) {
+  const Rigid3d made_from_design = e.MadeFromDesign();
+  const Rigid3d design_from_machine = made_from_design * design_from_measurement;
+  WriteJson({{"design_from_machine", qc::RigidJson(design_from_machine)}}, out / "fixture.json");
+  (*truth)["fixture"] = {{"file", "fixture.json"},
+                         {"axis_error_deg", e.axis_deg},
+                         {"tilt_arcmin", e.tilt_arcmin},
+                         {"tilt_base_deg", e.tilt_base_deg},
+                         {"translation_mm", {e.translation_mm.x(), e.translation_mm.y(),
+                                             e.translation_mm.z()}},
+                         {"made_from_design", qc::RigidJson(made_from_design)},
+                         {"design_from_machine", qc::RigidJson(design_from_machine)}};
+}
+
+}  // namespace
+
+int RunMakeSample(const std::vector<std::string>& argv) {
+  Args args("make-sample",
+            "Writes a synthetic lens design as design.step and design.iges, a simulated tactile\n"
+            "measurement of it (probe ball centres in machine coordinates) as measured.xyz, and\n"
+            "truth.json with every parameter and the true design_from_measurement transform.\n"
+            "--side back mirrors the surface in z: a concave back surface measured from +z.\n"
+            "--fixture-error writes fixture.json (design_from_machine) so that a check with\n"
+            "--fixture finds the made lens off by that error: E = shift * tilt * twist, made =\n"
+            "E * design. A progressive also gets reference_points.json (DRP 0,8 NRP 0,-16 PRP 0,0).");
+  args.Option("kind", "KIND", "sphere, toric, asphere or progressive", "progressive")
+      .Option("side", "SIDE", "front (convex) or back (mirrored in z: concave seen from +z)", "front")
+      .Option("out", "DIR", "output folder (created)")
+      .Option("seed", "N", "seed of the noise, outliers and misplacement direction", "1")
+      .Option("radius-mm", "R", "sphere radius or asphere vertex radius", "88.33")
+      .Option("rx-mm", "R", "toric radius in the xz meridian", "80")
+      .Option("ry-mm", "R", "toric radius in the yz meridian", "100")
+      .Option("axis-deg", "A", "toric rotation about z", "0")
+      .Option("conic", "K", "asphere conic constant", "-0.5")
+      .Option("base-dpt", "D", "progressive base curve", "5")
+      .Option("add-dpt", "D", "progressive addition (1 to 3)", "2")
+      .Option("made-add-error-dpt", "D",
+              "progressive: measure the lens made with add + D (design.step keeps the add)")
+      .Option("refractive-index", "N", "refractive index used by the progressive design", "1.53")
+      .Alias("index", "refractive-index")
+      .Option("blank-mm", "D", "blank diameter", "70")
+      .Option("grid-mm", "S", "asphere/progressive B-spline interpolation grid step", "0.5")
+      .Option("pattern", "P", "raster or spiral", "raster")
+      .Option("step-mm", "S", "raster step or spiral spacing", "1")
+      .Option("aperture-mm", "D", "clear aperture diameter measured", "60")
+      .Option("probe-radius-mm", "MM", "probe ball radius (0: optical scanner)", "1")
+      .Alias("probe-radius", "probe-radius-mm")
+      .Option("noise-um", "S", "Gaussian noise sigma along the normal", "0.3")
+      .Option("shift-mm", "T", "misplacement: translation, random direction", "2")
+      .Option("tilt-deg", "A", "misplacement: rotation about a random axis", "3")
+      .Option("rotate-z-deg", "A", "misplacement: extra rotation about the machine z axis", "0")
+      .Option("fixture-error", "AXIS_DEG,TILT_ARCMIN,DX_MM,DY_MM,DZ_MM",
+              "made lens against its fixture: twist, tilt, shift; writes fixture.json")
+      .Option("fixture-tilt-base-deg", "A",
+              "direction (TABO) in which --fixture-error's tilt raises the made surface", "0")
+      .Option("bump", "X,Y,AMP_UM,SIGMA_MM", "add a Gaussian bump defect at design (x, y)")
+      .Option("astig", "AMP_UM,AXIS_DEG", "add an astigmatic form error")
+      .Option("outliers", "COUNT,MAG_UM", "add gross outliers of the given magnitude")
+      .Flag("truth-points", "also write truth_points.csv with each point's true deviation")
+      .Flag("no-iges", "write design.step only");
+  AddLoggingOptions(args);
+  if (!args.Parse(argv)) return kExitOk;
+  ApplyLoggingOptions(args);
+  if (!args.Has("out")) throw UsageError("make-sample needs --out DIR");
+
+  const nurbs::SampleDesignSpec design = ParseDesignSpec(args);
+  const nurbs::SampleDesignSpec made = MadeSpec(args, design);
+  const std::optional<FixtureError> fixture_error = ParseFixtureError(args);
+  const metrology::MeasurementSpec m = ParseMeasurementSpec(args);
+
+  const std::filesystem::path out = args.Get("out");
+  EnsureDirectory(out);
+  const auto surface = nurbs::MakeSampleDesign(design);
+  const auto made_surface = made.add_dpt == design.add_dpt ? surface : nurbs::MakeSampleDesign(made);
+  const metrology::SyntheticMeasurement sm = metrology::GenerateMeasurement(*made_surface, m);
+
+  nurbs::WriteDesign(*surface, out / "design.step");
+  if (!args.GetFlag("no-iges")) nurbs::WriteDesign(*surface, out / "design.iges");
+  metrology::WriteXyz(sm.centres, out / "measured.xyz", MeasuredHeader(design, m));
+  nlohmann::json truth = TruthJson(args, design, made, sm);
+  if (fixture_error) AddFixture(*fixture_error, sm.design_from_measurement, out, &truth);
+  if (design.kind == nurbs::SampleDesignKind::kProgressive) {
+    const nlohmann::json points = {{"DRP", {0, 8}}, {"NRP", {0, -16}}, {"PRP", {0, 0}}};
+    WriteJson(points, out / "reference_points.json");
+    truth["reference_points"] = {{"file", "reference_points.json"}, {"points", points}};
+  }
   WriteJson(truth, out / "truth.json");
   if (args.GetFlag("truth-points")) {
+    const size_t n = sm.true_deviation_um.size();
     reports::CsvTable t;
     t.columns = {"index", "design_x_mm", "design_y_mm", "design_z_mm", "true_deviation_um",
                  "defect_um", "noise_um", "is_outlier"};
@@ -277,7 +394,8 @@ int RunMakeSample(const std::vector<std::string>& argv) {
                         sm.noise_um[i], static_cast<double>(sm.is_outlier[i])});
     reports::WriteCsv(t, out / "truth_points.csv");
   }
-  LogInfo("wrote ", nurbs::ToString(design.kind), " sample with ", n, " points to ", out.string());
+  LogInfo("wrote ", nurbs::ToString(design.kind), " ", nurbs::ToString(design.side), " sample with ",
+          sm.true_deviation_um.size(), " points to ", out.string());
   return kExitOk;
 }
 
