@@ -18,3 +18,16 @@ add_test(NAME cli_determinism
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/determinism_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
   WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 set_tests_properties(cli_determinism PROPERTIES TIMEOUT 1200 COST 200)
+
+# make-sample's back surfaces, fixture errors and made addition errors, checked end to end.
+add_test(NAME cli_make_sample
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/make_sample_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
+  WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(cli_make_sample PROPERTIES TIMEOUT 600 COST 40)
+
+# The discrimination bench (bench/discrimination) on three lenses: it still runs end to end and
+# prints its table (its figures are the bench's, not asserted here).
+add_test(NAME discrimination_smoke
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/discrimination_smoke_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
+  WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(discrimination_smoke PROPERTIES TIMEOUT 600 COST 30)
