@@ -104,8 +104,13 @@ std::vector<double> NiceTicks(const ValueRange& range, int approximate_count) {
       step = m * p;
       break;
     }
+  // A step below the values' resolution (a span of a few ulps, as the mean of equal values
+  // gives) would never advance: one tick then, never an endless list.
+  const double first = std::ceil(range.min / step - 1e-9) * step;
+  if (!(first + step > first) || span < 1e-12 * std::max(std::abs(range.min), std::abs(range.max)))
+    return {range.min};
   std::vector<double> ticks;
-  for (double v = std::ceil(range.min / step - 1e-9) * step; v <= range.max + 1e-9 * step;
+  for (double v = first; v <= range.max + 1e-9 * step && ticks.size() <= 4u * approximate_count + 2;
        v += step)
     ticks.push_back(std::abs(v) < 1e-12 * step ? 0.0 : v);
   return ticks;

@@ -45,7 +45,8 @@ ValueRange CommonRange(const std::vector<const std::vector<double>*>& fields, do
 // in digits nobody reads (a jet fit's edge effects on an exact sphere, 0.0005 D) gets no lines.
 double IsoLineStep(double span, double noise, double least_count = 0.0);
 
-// Tick values at a "nice" step (1, 2, 2.5 or 5 times a power of ten) covering `range`.
+// Tick values at a "nice" step (1, 2, 2.5 or 5 times a power of ten) covering `range`; the
+// range's minimum alone where the span is zero or below the values' resolution.
 std::vector<double> NiceTicks(const ValueRange& range, int approximate_count);
 
 }  // namespace lensqc::reports

@@ -126,8 +126,13 @@ Panel IndividualsRange(const ControlChartPlot& plot, cv::Rect area, std::string&
   double hi = *std::max_element(c.values.begin(), c.values.end());
   for (double v : {c.ucl, c.lcl})
     if (std::isfinite(v)) lo = std::min(lo, v), hi = std::max(hi, v);
+  // Equal values give limits a few ulps from them (the mean of equal numbers is not always the
+  // number): such a span is none, and the scale is the values' own magnitude.
+  const auto negligible = [](double lo_v, double hi_v) {
+    return !(hi_v - lo_v > 1e-9 * std::max(std::abs(lo_v), std::abs(hi_v)));
+  };
   double span = hi - lo;
-  if (!(span > 0)) span = std::max(std::abs(hi) * 0.1, 1e-6);
+  if (negligible(lo, hi)) span = std::max(std::abs(hi) * 0.1, 1e-6);
   for (const auto& [limit, name] : {std::pair{plot.usl, "USL"}, std::pair{plot.lsl, "LSL"}}) {
     if (!std::isfinite(limit)) continue;
     if (limit >= lo - 3 * span && limit <= hi + 3 * span) {
@@ -139,7 +144,7 @@ Panel IndividualsRange(const ControlChartPlot& plot, cv::Rect area, std::string&
     }
   }
   span = hi - lo;
-  if (!(span > 0)) span = std::max(std::abs(hi) * 0.1, 1e-6);
+  if (negligible(lo, hi)) span = std::max(std::abs(hi) * 0.1, 1e-6);
   return Panel{area, lo - 0.06 * span, hi + 0.06 * span, c.values.size()};
 }
 
@@ -186,7 +191,21 @@ void DrawMovingRange(cv::Mat& img, const ControlChartPlot& plot, cv::Rect area, 
     else
       cv::circle(img, at, 2, kPoint, cv::FILLED, cv::LINE_AA);
   }
+  const std::string note = ChartNote(c);
+  if (!note.empty()) Text(img, note, area.x + 10, area.y + 20, scale);
 }
+
+}  // namespace
+
+std::string ChartNote(const spc::IndividualsChart& c) {
+  if (c.values.size() < 2)
+    return "one lens: no moving range and no control limits (they need two lenses or more)";
+  if (c.mr_bar == 0)
+    return "every value equal: moving range 0, the control limits are the centre line";
+  return "";
+}
+
+namespace {
 
 void RequireSize(int width, int height, int min_w, int min_h, const char* what) {
   if (width < min_w || height < min_h || width > 4096 || height > 4096)
@@ -235,11 +254,19 @@ void WriteControlChartPng(const ControlChartPlot& plot,
   DrawMovingRange(img, plot, mr_area, scale);
   // The x axis: the lens number in check order, with the first and last days.
   const int y = bottom + 16;
-  Text(img, "1", p.X(0) - 3, y, scale);
-  const std::string last = Str(c.values.size());
-  Text(img, last, p.X(c.values.size() - 1.0) - TextWidth(last, scale) / 2, y, scale);
   const std::string axis = "lens, in check order";
-  Text(img, axis, left + (right - left - TextWidth(axis, scale)) / 2, y, scale);
+  const int axis_x = left + (right - left - TextWidth(axis, scale)) / 2;
+  Text(img, axis, axis_x, y, scale);
+  // The first and last lens numbers, where they leave the caption free (one lens's point lies
+  // under it).
+  const std::string last = Str(c.values.size());
+  for (const auto& [label, at] : {std::pair<std::string, int>{"1", p.X(0) - 3},
+                                  {last, p.X(c.values.size() - 1.0) - TextWidth(last, scale) / 2}}) {
+    const int w = TextWidth(label, scale);
+    if ((at + w < axis_x - 6 || at > axis_x + TextWidth(axis, scale) + 6) &&
+        (label == "1" || c.values.size() > 1))
+      Text(img, label, at, y, scale);
+  }
   if (!plot.first_label.empty()) Text(img, plot.first_label, left, y + 18, scale);
   if (!plot.last_label.empty())
     Text(img, plot.last_label, right - TextWidth(plot.last_label, scale), y + 18, scale);

@@ -23,6 +23,10 @@ struct ControlChartPlot {
   std::string first_label, last_label;  // under the first and last point (their days)
 };
 
+// What a chart of `chart` says besides its points: why it has no limits (one lens) or why they
+// coincide with the centre line (every value equal); "" otherwise.
+std::string ChartNote(const spc::IndividualsChart& chart);
+
 // I chart above, MR chart below: points joined in order, centre lines, control limits (dashed),
 // the tolerance (solid, labelled USL / LSL; a limit far off the data's scale is named at the
 // edge instead of drawn), points that break a rule in red with a legend of the counts.

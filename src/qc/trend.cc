@@ -509,6 +509,7 @@ void HtmlGroups(std::ostream& h, const TrendResult& result, const TrendOptions& 
         << s.values.size() << ", mean " << Html(s.chart.centre) << ", UCL " << Html(s.chart.ucl)
         << ", LCL " << Html(s.chart.lcl)
         << (breaks ? Str(", <b class=\"break\">", breaks, " rule breaks</b>") : std::string())
+        << (reports::ChartNote(s.chart).empty() ? "" : "; " + HtmlEscape(reports::ChartNote(s.chart)))
         << "</figcaption></figure>\n";
     }
     h << "</div>\n";

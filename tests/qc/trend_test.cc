@@ -277,5 +277,34 @@ TEST(Trend, NamesFromTheDatabaseStayInsideTheOutputFolder) {
   EXPECT_EQ(files, 13u);
 }
 
+// Issue 26.4: the first day of a plant. Three checks with equal figures (the same files under
+// three lens ids) made the chart's value axis a few ulps wide, and its ticks an endless list
+// (std::bad_alloc); one lens has no moving range at all. Both give charts that say why their
+// limits are missing or coincide.
+TEST(Trend, OneLensOrEqualValuesGiveChartsThatSayWhyTheyHaveNoLimits) {
+  const std::filesystem::path dir = testing::ScratchDir();
+  for (const size_t n : {1u, 3u}) {
+    std::vector<HistoryRecord> rows;
+    for (size_t i = 0; i < n; ++i) {
+      rows.push_back(Row(Str("L", i), "2026-12-14", Verdict::kPass, 2.07384329134519));
+      rows.back().figures_json = "{\"zernike_rms_um\":0.3085839113929681}";
+    }
+    TrendOptions o = Options(TrendGrouping::kDesign);
+    o.out_dir = dir / Str("trend", n);
+    TrendResult r = ComputeTrend(rows, o);
+    WriteTrend(r, o);
+    EXPECT_EQ(r.charts_written, 6u);  // all and the design: pv_um, rms_um, zernike_rms_um
+    const TrendSeries* pv = Find(r.groups[0], "pv_um");
+    ASSERT_NE(pv, nullptr);
+    EXPECT_GT(std::filesystem::file_size(o.out_dir / pv->chart_file), 1000u);
+    std::stringstream page;
+    page << std::ifstream(r.html).rdbuf();
+    EXPECT_NE(page.str().find(n == 1 ? "one lens: no moving range and no control limits"
+                                     : "every value equal: moving range 0"),
+              std::string::npos)
+        << n;
+  }
+}
+
 }  // namespace
 }  // namespace lensqc::qc

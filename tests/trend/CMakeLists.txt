@@ -14,3 +14,8 @@ add_test(NAME trend_errors
 set_tests_properties(trend_capability trend_chromium trend_errors PROPERTIES
   TIMEOUT 1200 FIXTURES_REQUIRED trend_history)
 set_tests_properties(trend_chromium PROPERTIES SKIP_RETURN_CODE 77)
+# Issue 26.4: a first day's history (one lens checked three times, three equal lenses) gives
+# charts, not std::bad_alloc. Its own small batch, no fixture.
+add_test(NAME trend_first_day
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/first_day_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(trend_first_day PROPERTIES TIMEOUT 600)
