@@ -732,7 +732,9 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   RemoveStaleTemporaries(options.out_dir);  // of the summaries and the index
   const fs::path lens_root = options.out_dir / "lenses";
   EnsureDirectory(lens_root);
-  History history(db_location);
+  HistoryOptions history_options;
+  history_options.stop = options.stop;  // a server that does not answer never outlasts a stop
+  History history(db_location, history_options);
 
   b.lenses.resize(lenses.size());
   for (size_t i = 0; i < lenses.size(); ++i) {

@@ -134,11 +134,19 @@ struct Statement {
   ~Statement() { sqlite3_finalize(stmt); }
 };
 
+// What an SQLite store is opened for.
+enum class SqliteMode {
+  kWriter,   // batch, watch: created if missing, migrated
+  kReader,   // trend: read-only, the current schema only
+  kMigrate,  // lensqc history migrate: a writer that refuses a file without a history table
+};
+
 // The SQLite store: one file, WAL, every write in its own immediate transaction.
 class SqliteStore : public Store {
  public:
-  explicit SqliteStore(const std::filesystem::path& path);
+  SqliteStore(const std::filesystem::path& path, SqliteMode mode);
   ~SqliteStore() override { sqlite3_close(db_); }
+  int OpenedVersion() const { return opened_version_; }
   long long Record(const HistoryRecord& record) override;
   std::optional<HistoryRecord> Find(const HistoryKey& key) override;
   std::optional<HistoryRecord> LatestInFolder(const std::string& output_dir) override;
@@ -167,6 +175,12 @@ class SqliteStore : public Store {
     if (sqlite3_step(version.stmt) != SQLITE_ROW) Fail("not an SQLite database");
     return sqlite3_column_int(version.stmt, 0);
   }
+  void Open(SqliteMode mode);
+  bool HasTable() const {
+    Statement t;
+    Prepare(t, "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'checks'");
+    return sqlite3_step(t.stmt) == SQLITE_ROW;
+  }
   void Migrate();
   static HistoryRecord Row(Statement& s) {
     sqlite3_stmt* st = s.stmt;
@@ -189,21 +203,69 @@ class SqliteStore : public Store {
 
   std::filesystem::path path_;
   sqlite3* db_ = nullptr;
+  int opened_version_ = 0;  // the schema version the file had when opened
 };
 
-SqliteStore::SqliteStore(const std::filesystem::path& path) : path_(path) {
-  std::error_code ec;
-  if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path(), ec);
-  if (sqlite3_open_v2(path.c_str(), &db_,
-                      SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
-                      nullptr) != SQLITE_OK)
-    Fail("cannot open the history database");
+// `path` as the path of an SQLite file: URI ("file:..."), its '%', '?' and '#' escaped.
+std::string FileUri(const std::filesystem::path& path) {
+  std::string uri = "file:";
+  for (char c : path.string()) {
+    if (c == '%' || c == '?' || c == '#')
+      uri += Str("%", c == '%' ? "25" : c == '?' ? "3f" : "23");
+    else
+      uri += c;
+  }
+  return uri;
+}
+
+SqliteStore::SqliteStore(const std::filesystem::path& path, SqliteMode mode) : path_(path) {
+  try {
+    Open(mode);
+  } catch (...) {
+    // Closed here (no destructor runs): a refused database keeps no -wal or -shm of ours.
+    sqlite3_close(db_);
+    db_ = nullptr;
+    throw;
+  }
+}
+
+void SqliteStore::Open(SqliteMode mode) {
+  const std::filesystem::path& path = path_;
+  if (mode == SqliteMode::kReader) {
+    // No -wal and no -shm beside it: no writer has it open (a writer's last close removes both)
+    // and the file holds every committed row, read as immutable, which makes neither file.
+    // Otherwise through the writers' WAL, whose files are there already.
+    std::error_code ec;
+    const bool quiet = !std::filesystem::exists(path.string() + "-wal", ec) &&
+                       !std::filesystem::exists(path.string() + "-shm", ec);
+    const std::string uri = FileUri(path) + (quiet ? "?mode=ro&immutable=1" : "?mode=ro");
+    if (sqlite3_open_v2(uri.c_str(), &db_,
+                        SQLITE_OPEN_READONLY | SQLITE_OPEN_URI | SQLITE_OPEN_FULLMUTEX,
+                        nullptr) != SQLITE_OK)
+      Fail("cannot open the history database");
+  } else {
+    std::error_code ec;
+    if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path(), ec);
+    if (sqlite3_open_v2(path.c_str(), &db_,
+                        SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
+                        nullptr) != SQLITE_OK)
+      Fail("cannot open the history database");
+  }
   // Another process (a second batch on the same database) may hold the write lock briefly.
   sqlite3_busy_timeout(db_, 10000);
-  const int v = UserVersion();
+  const int v = opened_version_ = UserVersion();
   if (v > kSchemaVersion)
     throw IoError(Str(path.string(), ": history schema version ", v,
                       " is newer than this lensqc understands (", kSchemaVersion, ")"));
+  if (mode != SqliteMode::kWriter && !HasTable())
+    throw IoError(Str(path.string(), ": not a lensqc history (no table 'checks')"));
+  if (mode == SqliteMode::kReader) {
+    if (v < kSchemaVersion)
+      throw IoError(Str(path.string(), ": history schema version ", v, " is older than this "
+                        "lensqc's (", kSchemaVersion, "); a reader does not change it: "
+                        "'lensqc history migrate --db ", path.string(), "' migrates it"));
+    return;
+  }
   // WAL: a reader (a browser of the history, a second batch) never blocks the writer, and a
   // killed process leaves every committed row intact. synchronous=FULL also survives power loss.
   Exec("PRAGMA journal_mode=WAL");
@@ -216,12 +278,7 @@ void SqliteStore::Migrate() {
   // the new version; a failure leaves the old one untouched.
   Exec("BEGIN IMMEDIATE");
   try {
-    bool has_table = false;
-    {
-      Statement t;
-      Prepare(t, "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'checks'");
-      has_table = sqlite3_step(t.stmt) == SQLITE_ROW;
-    }
+    const bool has_table = HasTable();
     const int now = UserVersion();  // read again inside the transaction: another may have migrated
     if (now < kSchemaVersion) {
       if (has_table && now >= 2) {
@@ -318,14 +375,30 @@ std::vector<HistoryRecord> SqliteStore::All() {
   return rows;
 }
 
-// The end of the URL's authority (user:password@host:port): the first '/', '?' or '#' after
-// the scheme.
-size_t AuthorityEnd(const std::string& url, size_t from) {
-  const size_t end = url.find_first_of("/?#", from);
-  return end == std::string::npos ? url.size() : end;
+}  // namespace
+
+namespace history_internal {
+
+UserInfo FindUserInfo(const std::string& url) {
+  UserInfo u;
+  const size_t scheme = url.find("://");
+  if (scheme == std::string::npos) return u;
+  const size_t from = scheme + 3;
+  const size_t slash = std::min(url.find('/', from), url.size());
+  const size_t at = slash > from ? url.rfind('@', slash - 1) : std::string::npos;
+  if (at != std::string::npos && at >= from) u.begin = from, u.at = at;
+  return u;
 }
 
-}  // namespace
+std::string UrlForLibpq(const std::string& url) {
+  const UserInfo u = FindUserInfo(url);
+  if (!u.Present()) return url;
+  std::string out = url.substr(0, u.begin);
+  for (size_t i = u.begin; i < u.at; ++i) out += url[i] == '@' ? std::string("%40") : std::string(1, url[i]);
+  return out + url.substr(u.at);
+}
+
+}  // namespace history_internal
 
 bool IsDatabaseUrl(const std::string& location) {
   return location.rfind("postgresql://", 0) == 0 || location.rfind("postgres://", 0) == 0;
@@ -334,16 +407,11 @@ bool IsDatabaseUrl(const std::string& location) {
 std::string MaskedLocation(const std::string& location) {
   if (!IsDatabaseUrl(location)) return location;
   std::string out = location;
-  const size_t from = out.find("://") + 3;
-  const size_t end = AuthorityEnd(out, from);
-  // user:password@host: the last '@' of the authority ends the user information.
-  const size_t at = out.rfind('@', end == 0 ? 0 : end - 1);
-  if (at != std::string::npos && at >= from) {
-    const size_t colon = out.find(':', from);
-    if (colon != std::string::npos && colon < at) out.replace(colon + 1, at - colon - 1, "***");
-  }
+  // The whole user information: a user name may be a password typed in the wrong place.
+  const UserInfo u = FindUserInfo(out);
+  if (u.Present()) out.replace(u.begin, u.at - u.begin, "***");
   // A password=... parameter (libpq takes any connection keyword there).
-  for (size_t i = out.find('?'); i != std::string::npos;) {
+  for (size_t i = out.find('?', u.Present() ? u.begin + 3 : 0); i != std::string::npos;) {
     ++i;
     size_t stop = out.find('&', i);
     if (stop == std::string::npos) stop = out.size();
@@ -399,13 +467,30 @@ struct History::Impl {
   mutable std::mutex mutex;
 };
 
-History::History(const std::filesystem::path& location) : impl_(std::make_unique<Impl>()) {
+History::History(const std::filesystem::path& location, const HistoryOptions& options)
+    : impl_(std::make_unique<Impl>()) {
   const std::string given = location.string();
   impl_->location = MaskedLocation(given);
   if (IsDatabaseUrl(given))
-    impl_->store = OpenPostgres(given);
+    impl_->store = OpenPostgres(given, options);
   else
-    impl_->store = std::make_unique<SqliteStore>(location);
+    impl_->store = std::make_unique<SqliteStore>(
+        location, options.read_only ? SqliteMode::kReader : SqliteMode::kWriter);
+}
+
+MigrationResult MigrateHistory(const std::filesystem::path& path) {
+  if (IsDatabaseUrl(path.string()))
+    throw InvalidInputError(Str(MaskedLocation(path.string()), ": a PostgreSQL history has one "
+                                "schema version (", kSchemaVersion, "), made on first use: "
+                                "nothing to migrate"));
+  std::error_code ec;
+  // SQLite would make a missing file, and take an empty one for an empty database.
+  if (!std::filesystem::is_regular_file(path, ec))
+    throw IoError(Str(path.string(), ": no such history database"));
+  if (std::filesystem::file_size(path, ec) == 0)
+    throw IoError(Str(path.string(), ": an empty file, not a history database"));
+  SqliteStore store(path, SqliteMode::kMigrate);
+  return {store.OpenedVersion(), kSchemaVersion, store.Count()};
 }
 
 History::~History() = default;

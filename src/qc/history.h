@@ -12,11 +12,13 @@
 // default, one machine; several processes may write it at once), a URL starting with
 // postgresql:// or postgres:// a PostgreSQL database (many stations writing into one; libpq reads
 // the URL, its parameters such as sslmode, PGPASSFILE and the PG* environment). Schema version 4
-// in both; an SQLite database of versions 1 to 3 is migrated on opening with every row kept.
+// in both; an SQLite database of versions 1 to 3 is migrated when a writer (batch, watch, `lensqc
+// history migrate`) opens it, with every row kept; a reader (trend) opens it read-only.
 // A password (in the URL or from libpq's sources) never appears in a message or a row: the
 // location is shown by MaskedLocation. SQLite and libpq types stay in the .cc files.
 #pragma once
 
+#include <atomic>
 #include <filesystem>
 #include <limits>
 #include <memory>
@@ -71,19 +73,50 @@ HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key
 
 // True when `location` names a PostgreSQL database (starts with postgresql:// or postgres://).
 bool IsDatabaseUrl(const std::string& location);
-// `location` fit to print: a URL's password (user:PASSWORD@ and a password= parameter) as "***";
-// a path as it is.
+// `location` fit to print: a URL's whole user information (user:password@, which ends at the
+// last '@' before the first '/' after the scheme, since a password may hold an '@') as "***@",
+// and a password= parameter as "password=***"; a path as it is.
 std::string MaskedLocation(const std::string& location);
 
+// How a history is opened.
+struct HistoryOptions {
+  // A reader (lensqc trend): an SQLite file is opened read-only and must exist with the current
+  // schema (an older one is refused, naming `lensqc history migrate`); nothing is created,
+  // migrated or written, and no -wal or -shm file is left beside it by this process. A
+  // PostgreSQL history must have its tables, and the session is read-only.
+  bool read_only = false;
+  // PostgreSQL: the most seconds connecting may take, all of its hosts together (libpq's
+  // connect_timeout; a connect_timeout in the URL or PGCONNECT_TIMEOUT wins, 0 there: none).
+  int connect_timeout_s = 10;
+  // PostgreSQL: the most seconds one statement may take: the session's statement_timeout on the
+  // server, and the client's own wait for an answer (a server that accepts and never answers).
+  int statement_timeout_s = 60;
+  // When it becomes true (SIGTERM, Ctrl-C), a wait for the PostgreSQL server ends within
+  // stop_grace_s with IoError and the connection is given up.
+  const std::atomic<bool>* stop = nullptr;
+  double stop_grace_s = 2.0;  // seconds a statement in flight still gets after the stop
+};
+
 // An open history database. Thread-safe (one connection behind a mutex). Move-only.
+// An SQLite history: its schema version before and after `lensqc history migrate`, and its rows.
+struct MigrationResult {
+  int from_version = 0, to_version = 0;
+  size_t rows = 0;
+};
+// Migrates the SQLite history file `path` (which must exist) to the current schema in one
+// transaction, every row kept; a current one is left as it is. Throws IoError (InvalidInputError
+// for a URL: a PostgreSQL history has one schema version).
+MigrationResult MigrateHistory(const std::filesystem::path& path);
+
 class History {
  public:
   // Opens or creates the database. A path: an SQLite file (and its folder) in WAL mode, the table
   // created if needed and a version 1 to 3 table migrated (in one transaction, every row kept).
-  // A URL (IsDatabaseUrl): a PostgreSQL connection, the table created on first use. Throws
-  // IoError naming the file or the masked URL (not a database, locked, not writable, cannot
-  // connect, newer schema).
-  explicit History(const std::filesystem::path& location);
+  // A URL (IsDatabaseUrl): a PostgreSQL connection, the table created on first use. With
+  // options.read_only nothing is created or migrated (HistoryOptions). Throws IoError naming the
+  // file or the masked URL (not a database, locked, not writable, cannot connect, no answer in
+  // time, stopped, newer schema; older schema or no history when read-only).
+  explicit History(const std::filesystem::path& location, const HistoryOptions& options = {});
   ~History();
   History(History&&) noexcept;
   History& operator=(History&&) noexcept;

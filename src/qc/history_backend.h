@@ -44,8 +44,21 @@ class Store {
   virtual std::vector<HistoryRecord> All() = 0;
 };
 
-// A PostgreSQL database by its URL (postgresql://...). Creates the schema on first use. Throws
-// IoError with the URL's password masked.
-std::unique_ptr<Store> OpenPostgres(const std::string& url);
+// The user information of a database URL: [begin, at) with `at` the '@' that ends it, found as
+// libpq looks for it (before the first '/' after the scheme) but ended by the last '@' there,
+// not the first (a password may hold an '@'). begin == at == npos when there is none.
+struct UserInfo {
+  size_t begin = std::string::npos, at = std::string::npos;
+  bool Present() const { return at != std::string::npos; }
+};
+UserInfo FindUserInfo(const std::string& url);
+// `url` as libpq must read it: every '@' of the user information but the one ending it written
+// "%40" (libpq ends the user information at the first '@' and would take the rest of the
+// password for the host, and print it).
+std::string UrlForLibpq(const std::string& url);
+
+// A PostgreSQL database by its URL (postgresql://...). Creates the schema on first use (not when
+// read-only). Throws IoError with the URL's user information masked.
+std::unique_ptr<Store> OpenPostgres(const std::string& url, const HistoryOptions& options);
 
 }  // namespace lensqc::qc::history_internal

@@ -1,10 +1,14 @@
 // The PostgreSQL store of the history (libpq): many stations writing into one database. The
 // schema is the SQLite one in PostgreSQL types; every row is inserted in its own transaction.
 #include <libpq-fe.h>
+#include <poll.h>
 
+#include <algorithm>
 #include <charconv>
+#include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <optional>
 
 #include "core/errors.h"
@@ -100,16 +104,19 @@ std::string PercentDecoded(const std::string& s) {
   return out;
 }
 
-// Every password the URL carries (user:PASSWORD@ and password=...), raw and decoded.
-std::vector<std::string> UrlPasswords(const std::string& url) {
+// Every secret the URL carries, raw and decoded: the whole user information (a user name may be
+// a password typed in the wrong place), its part after the first ':' (the password), the form
+// libpq reads (UrlForLibpq), and password=... parameters.
+std::vector<std::string> UrlSecrets(const std::string& url) {
   std::vector<std::string> out;
-  const size_t from = url.find("://") + 3;
-  size_t end = url.find_first_of("/?#", from);
-  if (end == std::string::npos) end = url.size();
-  const size_t at = end > from ? url.rfind('@', end - 1) : std::string::npos;
-  if (at != std::string::npos && at >= from) {
-    const size_t colon = url.find(':', from);
-    if (colon != std::string::npos && colon < at) out.push_back(url.substr(colon + 1, at - colon - 1));
+  const UserInfo u = FindUserInfo(url);
+  if (u.Present()) {
+    const std::string info = url.substr(u.begin, u.at - u.begin);
+    out.push_back(info);
+    const std::string libpq = UrlForLibpq(url);
+    out.push_back(libpq.substr(u.begin, libpq.find('@', u.begin) - u.begin));
+    const size_t colon = info.find(':');
+    if (colon != std::string::npos) out.push_back(info.substr(colon + 1));
   }
   for (size_t i = url.find('?'); i != std::string::npos;) {
     ++i;
@@ -120,12 +127,28 @@ std::vector<std::string> UrlPasswords(const std::string& url) {
   }
   const size_t raw = out.size();
   for (size_t i = 0; i < raw; ++i) out.push_back(PercentDecoded(out[i]));
+  // The longest first: a secret that contains another is replaced whole.
+  std::sort(out.begin(), out.end(),
+            [](const std::string& a, const std::string& b) { return a.size() > b.size(); });
   return out;
+}
+
+using Clock = std::chrono::steady_clock;
+
+// A limit on a wait for the server.
+struct Limit {
+  Clock::time_point at;
+  int seconds = 0;          // 0: none
+  const char* name = "";    // the setting that gave it: "connect_timeout", "statement_timeout"
+};
+
+Limit LimitOf(int seconds, const char* name) {
+  return {Clock::now() + std::chrono::seconds(seconds), seconds, name};
 }
 
 class PostgresStore : public Store {
  public:
-  explicit PostgresStore(const std::string& url);
+  PostgresStore(const std::string& url, const HistoryOptions& options);
   ~PostgresStore() override { PQfinish(conn_); }
   long long Record(const HistoryRecord& record) override;
   std::optional<HistoryRecord> Find(const HistoryKey& key) override;
@@ -151,28 +174,95 @@ class PostgresStore : public Store {
     return line;
   }
   [[noreturn]] void Fail(const std::string& what) const {
-    throw IoError(Str(masked_, ": ", what, ": ", Scrub(PQerrorMessage(conn_))));
+    throw IoError(Str(masked_, ": ", what, ": ",
+                      conn_ ? Scrub(PQerrorMessage(conn_)) : std::string("no connection")));
   }
-  // Runs `sql` with text parameters; throws IoError unless the status is `expect`.
-  void Exec(Result& out, const std::string& sql, const std::vector<Param>& params,
-            ExecStatusType expect, const std::string& what) const {
-    std::vector<std::string> texts;
-    texts.reserve(params.size());
-    std::vector<const char*> values;
-    for (const Param& p : params) {
-      texts.push_back(p ? StorableText(*p) : std::string());
-      values.push_back(p ? texts.back().c_str() : nullptr);
+  // The server as messages name it: "127.0.0.1:5432", or the socket folder and port.
+  std::string Server() const {
+    const char* host = conn_ ? PQhost(conn_) : nullptr;
+    const char* port = conn_ ? PQport(conn_) : nullptr;
+    const std::string h = host && *host ? host : "localhost";
+    const std::string p = port && *port ? port : "5432";
+    return h[0] == '/' ? Str("on the socket in ", h, " port ", p) : Str(h, ":", p);
+  }
+  // Ends the connection (nothing more is sent or awaited on it) and throws IoError.
+  [[noreturn]] void GiveUp(const std::string& what, const std::string& why) {
+    const std::string server = Server();
+    PQfinish(conn_);
+    conn_ = nullptr;
+    throw IoError(Str(masked_, ": ", what, ": ", why, " from the server ", Scrub(server)));
+  }
+  // Waits at most 0.2 s for the socket to be ready for `events`; true when it is. Gives up once
+  // `limit` has passed, or stop_grace_s after the stop flag became true.
+  bool AwaitSocket(short events, const Limit& limit, const std::string& what) {
+    const Clock::time_point now = Clock::now();
+    if (limit.seconds > 0 && now >= limit.at)
+      GiveUp(what, Str("no answer within ", limit.seconds, " s (", limit.name, ")"));
+    if (options_.stop && options_.stop->load()) {
+      if (!stop_seen_) stop_seen_ = now;
+      if (std::chrono::duration<double>(now - *stop_seen_).count() >= options_.stop_grace_s)
+        GiveUp(what, "stopped (SIGTERM or Ctrl-C) while waiting for an answer");
     }
-    out.r = PQexecParams(conn_, sql.c_str(), static_cast<int>(params.size()), nullptr,
-                         values.data(), nullptr, nullptr, 0);
-    if (PQresultStatus(out.r) != expect) Fail(what);
+    struct pollfd p{PQsocket(conn_), events, 0};
+    if (p.fd < 0) Fail(what);
+    return ::poll(&p, 1, 200) > 0;
   }
-  // A parameterless command (PQexec: it may hold several statements, as the schema does).
-  void Command(const std::string& sql, const std::string& what) const {
+  // Sends `sql` (with text parameters, or without: then it may hold several statements) and
+  // waits for every result within the statement timeout; `out` gets the first that failed, or
+  // the last. Throws IoError unless its status is `expect`.
+  void Run(Result& out, const std::string& sql, const std::vector<Param>* params,
+           ExecStatusType expect, const std::string& what) {
+    if (!conn_) throw IoError(Str(masked_, ": ", what, ": the connection was given up before"));
+    std::vector<std::string> texts;
+    std::vector<const char*> values;
+    if (params) {
+      texts.reserve(params->size());
+      for (const Param& p : *params) {
+        texts.push_back(p ? StorableText(*p) : std::string());
+        values.push_back(p ? texts.back().c_str() : nullptr);
+      }
+    }
+    const int sent = params ? PQsendQueryParams(conn_, sql.c_str(), static_cast<int>(values.size()),
+                                                nullptr, values.data(), nullptr, nullptr, 0)
+                            : PQsendQuery(conn_, sql.c_str());
+    if (!sent) Fail(what);
+    const Limit limit = LimitOf(options_.statement_timeout_s, "statement_timeout");
+    for (;;) {
+      while (!PQisBusy(conn_)) {
+        PGresult* r = PQgetResult(conn_);
+        if (!r) {
+          if (PQresultStatus(out.r) != expect) Fail(what);
+          return;
+        }
+        if (out.r && PQresultStatus(out.r) == PGRES_FATAL_ERROR) {
+          PQclear(r);
+        } else {
+          PQclear(out.r);
+          out.r = r;
+        }
+      }
+      AwaitSocket(POLLIN, limit, what);
+      if (!PQconsumeInput(conn_)) Fail(what);
+    }
+  }
+  void Exec(Result& out, const std::string& sql, const std::vector<Param>& params,
+            ExecStatusType expect, const std::string& what) {
+    Run(out, sql, &params, expect, what);
+  }
+  // A parameterless command (it may hold several statements, as the schema does).
+  void Command(const std::string& sql, const std::string& what) {
     Result r;
-    r.r = PQexec(conn_, sql.c_str());
-    if (PQresultStatus(r.r) != PGRES_COMMAND_OK) Fail(what);
+    Run(r, sql, nullptr, PGRES_COMMAND_OK, what);
   }
+  // After a failure inside a transaction: ROLLBACK where the connection still answers.
+  void Rollback() {
+    if (!conn_ || PQstatus(conn_) != CONNECTION_OK) return;
+    try {
+      Command("ROLLBACK", "cannot roll back");
+    } catch (const IoError&) {
+    }
+  }
+  void Connect(const std::string& url);
   static HistoryRecord Row(const PGresult* r, int row) {
     auto null = [r, row](int i) { return PQgetisnull(r, row, i) != 0; };
     return RecordFromColumns(
@@ -188,22 +278,23 @@ class PostgresStore : public Store {
     if (PQntuples(r.r) == 0) return std::nullopt;
     return Row(r.r, 0);
   }
-  int SchemaVersion() const;
+  int SchemaVersion();
   void Setup();
 
   std::string masked_;
+  HistoryOptions options_;
   std::vector<std::string> secrets_;
-  PGconn* conn_ = nullptr;
+  PGconn* conn_ = nullptr;  // null once given up
+  std::optional<Clock::time_point> stop_seen_;  // when the stop flag was first seen
 };
 
-PostgresStore::PostgresStore(const std::string& url) : masked_(MaskedLocation(url)) {
-  secrets_ = UrlPasswords(url);
+PostgresStore::PostgresStore(const std::string& url, const HistoryOptions& options)
+    : masked_(MaskedLocation(url)), options_(options) {
+  secrets_ = UrlSecrets(url);
   if (const char* env = std::getenv("PGPASSWORD")) secrets_.push_back(env);
-  conn_ = PQconnectdb(url.c_str());
-  if (!conn_) throw IoError(masked_ + ": cannot connect: out of memory");
+  Connect(url);
   // The password libpq used, wherever it came from (URL, PGPASSWORD, PGPASSFILE, ~/.pgpass).
   if (const char* used = PQpass(conn_)) secrets_.push_back(used);
-  if (PQstatus(conn_) != CONNECTION_OK) Fail("cannot connect to the history database");
   // Notices ("relation already exists, skipping") go to the debug log, not to stderr.
   PQsetNoticeProcessor(
       conn_,
@@ -212,13 +303,52 @@ PostgresStore::PostgresStore(const std::string& url) : masked_(MaskedLocation(ur
                  static_cast<const PostgresStore*>(self)->Scrub(message));
       },
       this);
-  if (PQsetClientEncoding(conn_, "UTF8") != 0) Fail("cannot use UTF-8");
-  if (SchemaVersion() != kSchemaVersion) Setup();
+  // The server ends a statement that runs too long itself; the client's wait covers a server
+  // that does not answer at all.
+  Command(Str("SET statement_timeout = ", std::max(0, options_.statement_timeout_s) * 1000,
+              options_.read_only ? "; SET default_transaction_read_only = on" : ""),
+          "cannot set the statement timeout");
+  const int version = SchemaVersion();
+  if (version == kSchemaVersion) return;
+  if (options_.read_only)
+    throw IoError(Str(masked_, ": no lensqc history there (no table lensqc_schema)"));
+  Setup();
+}
+
+// Connects without blocking: the wait is bounded by connect_timeout and ends at the stop flag.
+void PostgresStore::Connect(const std::string& url) {
+  const std::string libpq_url = UrlForLibpq(url);
+  const std::string timeout = std::to_string(options_.connect_timeout_s);
+  // Earlier keywords yield to the URL's own parameters; PGCONNECT_TIMEOUT to none but the URL.
+  std::vector<const char*> keys, values;
+  if (!std::getenv("PGCONNECT_TIMEOUT")) keys.push_back("connect_timeout"), values.push_back(timeout.c_str());
+  // UTF-8 as a connection setting: PQsetClientEncoding would wait for the server unbounded.
+  keys.push_back("client_encoding"), values.push_back("UTF8");
+  keys.push_back("dbname"), values.push_back(libpq_url.c_str());
+  keys.push_back(nullptr), values.push_back(nullptr);
+  conn_ = PQconnectStartParams(keys.data(), values.data(), 1);
+  if (!conn_) throw IoError(masked_ + ": cannot connect: out of memory");
+  const std::string what = "cannot connect to the history database";
+  if (PQstatus(conn_) == CONNECTION_BAD) Fail(what);
+  int seconds = 0;  // libpq's connect_timeout as it took it (the URL's, the environment's, ours)
+  if (PQconninfoOption* info = PQconninfo(conn_)) {
+    for (const PQconninfoOption* o = info; o->keyword; ++o)
+      if (std::strcmp(o->keyword, "connect_timeout") == 0 && o->val) seconds = std::atoi(o->val);
+    PQconninfoFree(info);
+  }
+  if (seconds == 1) seconds = 2;  // libpq's own rule: 1 s is too short to mean it
+  const Limit limit = LimitOf(std::max(0, seconds), "connect_timeout");
+  for (PostgresPollingStatusType st = PGRES_POLLING_WRITING; st != PGRES_POLLING_OK;) {
+    if (st == PGRES_POLLING_FAILED) Fail(what);
+    while (!AwaitSocket(st == PGRES_POLLING_READING ? POLLIN : POLLOUT, limit, what)) {
+    }
+    st = PQconnectPoll(conn_);
+  }
 }
 
 // 0 for a database without the history's tables. Reads only: a station whose user may not
 // create tables opens a database that is already set up.
-int PostgresStore::SchemaVersion() const {
+int PostgresStore::SchemaVersion() {
   {
     // A query naming a missing table fails as it is parsed: ask for the table first.
     Result exists;
@@ -254,7 +384,7 @@ void PostgresStore::Setup() {
     }
     Command("COMMIT", "cannot commit the history tables");
   } catch (...) {
-    PQclear(PQexec(conn_, "ROLLBACK"));
+    Rollback();
     throw;
   }
 }
@@ -287,7 +417,7 @@ long long PostgresStore::Record(const HistoryRecord& record) {
     Command("COMMIT", Str("cannot record lens '", record.key.lens_id, "'"));
     return id;
   } catch (...) {
-    PQclear(PQexec(conn_, "ROLLBACK"));
+    Rollback();
     throw;
   }
 }
@@ -319,8 +449,8 @@ std::vector<HistoryRecord> PostgresStore::All() {
 
 }  // namespace
 
-std::unique_ptr<Store> OpenPostgres(const std::string& url) {
-  return std::make_unique<PostgresStore>(url);
+std::unique_ptr<Store> OpenPostgres(const std::string& url, const HistoryOptions& options) {
+  return std::make_unique<PostgresStore>(url, options);
 }
 
 }  // namespace lensqc::qc::history_internal

@@ -47,15 +47,14 @@ bool IsDate(const std::string& s) {
 
 bool IsUrl(const std::string& location) { return location.find("://") != std::string::npos; }
 
-// A database URL as it may be shown: no password, no query (it may carry one).
+// A database URL as it may be shown: no user information (MaskedLocation), no query (it may
+// carry a password).
 std::string ShownLocation(const std::string& location) {
   if (!IsUrl(location)) return location;
   std::string s = location.substr(0, location.find('?'));
-  const size_t scheme_end = s.find("://") + 3, at = s.find('@', scheme_end);
-  if (at != std::string::npos) {
-    const size_t colon = s.find(':', scheme_end);
-    if (colon != std::string::npos && colon < at) s.erase(colon, at - colon);
-  }
+  const size_t from = s.find("://") + 3;
+  const size_t at = s.rfind('@', std::min(s.find('/', from), s.size()) - 1);
+  if (at != std::string::npos && at >= from) s.replace(from, at - from, "***");
   return s;
 }
 
@@ -626,7 +625,9 @@ TrendResult RunTrend(const TrendOptions& options) {
   }
   std::vector<HistoryRecord> rows;
   try {
-    const History history(options.db);
+    HistoryOptions read_only;
+    read_only.read_only = true;  // a reader never writes its input (issue 27.7)
+    const History history(options.db, read_only);
     rows = history.All();
   } catch (const IoError& e) {
     // The history's message names the file; say which option gave it.

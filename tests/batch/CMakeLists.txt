@@ -1,4 +1,4 @@
-lensqc_add_test(batch_test SOURCES batch_test.cc index_test.cc
+lensqc_add_test(batch_test SOURCES batch_test.cc index_test.cc history_test.cc
   LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration lensqc_render lensqc_reports
        nlohmann_json::nlohmann_json SQLite::SQLite3)
 

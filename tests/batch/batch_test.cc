@@ -348,11 +348,11 @@ TEST(History, LocationsAreSqlitePathsOrPostgresUrlsShownWithoutPassword) {
   EXPECT_TRUE(IsDatabaseUrl("postgres://qc@db/lab"));
   EXPECT_EQ(MaskedLocation("/x/h.sqlite"), "/x/h.sqlite");
   EXPECT_EQ(MaskedLocation("postgresql://qc@db:5432/lab?sslmode=require"),
-            "postgresql://qc@db:5432/lab?sslmode=require");
+            "postgresql://***@db:5432/lab?sslmode=require");
   EXPECT_EQ(MaskedLocation("postgresql://qc:s3cr%40t@db:5432/lab?sslmode=verify-full"),
-            "postgresql://qc:***@db:5432/lab?sslmode=verify-full");
+            "postgresql://***@db:5432/lab?sslmode=verify-full");
   EXPECT_EQ(MaskedLocation("postgres://qc:pw@db/lab?password=other&sslmode=require"),
-            "postgres://qc:***@db/lab?password=***&sslmode=require");
+            "postgres://***@db/lab?password=***&sslmode=require");
   EXPECT_EQ(MaskedLocation("postgresql:///lab?host=/tmp&password=pw"),
             "postgresql:///lab?host=/tmp&password=***");
   // The password is never in the message of a history that cannot be opened.
@@ -362,7 +362,7 @@ TEST(History, LocationsAreSqlitePathsOrPostgresUrlsShownWithoutPassword) {
   } catch (const IoError& e) {
     const std::string m = e.what();
     EXPECT_EQ(m.find("Sup3rSecret"), std::string::npos) << m;
-    EXPECT_NE(m.find("postgresql://qc:***@127.0.0.1:1/lab"), std::string::npos) << m;
+    EXPECT_NE(m.find("postgresql://***@127.0.0.1:1/lab"), std::string::npos) << m;
   }
 }
 

@@ -200,11 +200,11 @@ if [[ $mode == postgres ]]; then
     true
   }
   bad wrongpw "postgresql://lensqc_station:Wr0ng-Passw0rd@127.0.0.1:$port/lab?sslmode=disable" \
-    "postgresql://lensqc_station:***@127.0.0.1:$port/lab?sslmode=disable" Wr0ng-Passw0rd
+    "postgresql://***@127.0.0.1:$port/lab?sslmode=disable" Wr0ng-Passw0rd
   grep -q "password authentication failed" wrongpw.err || fail "wrong password: $(cat wrongpw.err)"
   closed=$(( port == 65535 ? port - 1 : port + 1 ))
   bad nohost "postgresql://lensqc_station:$secret@127.0.0.1:$closed/lab?connect_timeout=3" \
-    "postgresql://lensqc_station:***@127.0.0.1:$closed/lab" "$secret"
+    "postgresql://***@127.0.0.1:$closed/lab" "$secret"
   bad sslmode "postgresql://lensqc_station:$secret@127.0.0.1:$port/lab?sslmode=require" \
     "sslmode=require" "$secret"
   grep -qi "ssl" sslmode.err || fail "sslmode did not reach libpq: $(cat sslmode.err)"
@@ -213,9 +213,9 @@ if [[ $mode == postgres ]]; then
   # Nowhere: not in stdout or stderr of any run, an output file or a history row.
   grep -rlF -- "$secret" ./*.out ./*.err out-* 2> /dev/null && fail "the password is written above"
   dump | grep -qF -- "$secret" && fail "the password is in a history row"
-  grep -q "history postgresql://lensqc_station:\*\*\*@127.0.0.1:$port/lab" a.out \
+  grep -q "history postgresql://\*\*\*@127.0.0.1:$port/lab" a.out \
     || fail "the batch's summary line does not show the masked URL: $(cat a.out)"
-  grep -q "\"history\": \"postgresql://lensqc_station:\*\*\*@" out-a/summary.json \
+  grep -q "\"history\": \"postgresql://\*\*\*@" out-a/summary.json \
     || fail "summary.json does not show the masked URL"
   echo "password masked in every message, output and row (URL, password= and PGPASSFILE)"
 fi
