@@ -82,8 +82,8 @@ int RunWatch(const std::vector<std::string>& argv) {
       .Option("out", "DIR", "output folder (created)")
       .Option("db", "PATH", "history database (default: OUT/history.sqlite)")
       .Option("settle-s", "S",
-              "a file found at the start that changed less than S seconds ago waits until it "
-              "has been quiet that long", "2");
+              "a file written in DIR, or found there at the start, is taken once its size and "
+              "last change have stayed the same for S seconds (a file renamed in: at once)", "2");
   AddCheckSettingsOptions(args);
   AddLoggingOptions(args);
   if (!args.Parse(argv)) return kExitOk;

@@ -247,8 +247,9 @@ void LogReject(const fs::path& log, const std::string& name, const fs::path& mov
     throw IoError(Str(log.string(), ": cannot write: ", std::strerror(err)));
 }
 
-// The files waiting to be checked, in arrival order, each once; and those found at the start
-// that must stay quiet a while first.
+// The files waiting to be checked, in arrival order, each once; and those not yet complete
+// (closed after a write, or found at the start): they wait until their size and last change
+// have stayed the same for settle_s.
 class ArrivalQueue {
  public:
   void Add(const std::string& name, WallClock::time_point arrival) {
@@ -256,23 +257,31 @@ class ArrivalQueue {
     if (queued_.insert(name).second) order_.push_back({name, arrival});
   }
   void AddYoung(const std::string& name, WallClock::time_point changed) {
-    if (!queued_.count(name)) young_[name] = changed;
+    if (queued_.count(name)) return;
+    Young& y = young_[name];
+    y.changed = std::max(y.changed, changed);
+    y.size_since = WallClock::now();  // a new write: the size is looked at again from now
   }
   // Young files quiet for `settle_s` join the queue; returns the seconds until the next may.
   double PromoteSettled(const fs::path& dir, double settle_s, WallClock::time_point start) {
     double wait = -1;
     const WallClock::time_point now = WallClock::now();
     for (auto it = young_.begin(); it != young_.end();) {
+      struct stat st{};
       const std::optional<WallClock::time_point> changed = LastChange(dir / it->first);
-      if (!changed) {
+      if (!changed || ::lstat((dir / it->first).c_str(), &st) != 0) {
         it = young_.erase(it);  // gone
         continue;
       }
-      const double quiet = SecondsBetween(*changed, now);
+      Young& y = it->second;
+      if (st.st_size != y.size) y.size = st.st_size, y.size_since = now;
+      y.changed = std::max(y.changed, *changed);
+      const double quiet = SecondsBetween(std::max(y.changed, y.size_since), now);
       if (quiet >= settle_s) {
         const std::string name = it->first;
+        const WallClock::time_point arrival = y.changed;
         it = young_.erase(it);
-        Add(name, std::max(*changed, start));
+        Add(name, std::max(arrival, start));
         continue;
       }
       wait = wait < 0 ? settle_s - quiet : std::min(wait, settle_s - quiet);
@@ -291,7 +300,12 @@ class ArrivalQueue {
  private:
   std::deque<std::pair<std::string, WallClock::time_point>> order_;
   std::set<std::string> queued_;
-  std::map<std::string, WallClock::time_point> young_;
+  struct Young {
+    WallClock::time_point changed{};     // its last change seen
+    off_t size = -1;                     // its size when last looked at
+    WallClock::time_point size_since{};  // since when it has had that size
+  };
+  std::map<std::string, Young> young_;
 };
 
 class Inotify {
@@ -316,12 +330,19 @@ class Inotify {
   int fd_ = -1;
 };
 
+// A server that does not answer never outlasts the watch's stop.
+HistoryOptions HistoryAt(const WatchOptions& o) {
+  HistoryOptions h;
+  h.stop = o.stop;
+  return h;
+}
+
 // The watch's state: what stays warm between lenses and the files waiting.
 class Station {
  public:
   Station(const WatchOptions& options, const LensMapper& mapper, const fs::path& db_path,
           const std::function<void(const WatchFileResult&)>& on_file)
-      : o_(options), mapper_(mapper), on_file_(on_file), history_(db_path),
+      : o_(options), mapper_(mapper), on_file_(on_file), history_(db_path, HistoryAt(options)),
         gfx_(options.defaults.registration.depth_buffer_stage),
         rules_{false, false, options.lensqc_version} {
     w_.db_path = db_path;
@@ -418,7 +439,13 @@ class Station {
         }
         if (ev->len == 0 || (ev->mask & IN_ISDIR)) continue;
         const std::string name(ev->name);
-        queue_.Add(name, LastChange(o_.dir / name).value_or(WallClock::now()));
+        const WallClock::time_point changed = LastChange(o_.dir / name).value_or(WallClock::now());
+        // Renamed in: complete (a writer renames a finished file). Closed after a write: it may
+        // be written again (appends), so it waits until quiet (issue 27.8).
+        if (ev->mask & IN_MOVED_TO)
+          queue_.Add(name, changed);
+        else
+          queue_.AddYoung(name, changed);
       }
     }
   }

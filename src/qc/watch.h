@@ -3,11 +3,12 @@
 // prepared designs live as long as the watch), into the same output layout and history as a
 // batch (station.h: one code path for both).
 //
-// Arrival: a file is taken when it is written and closed (inotify IN_CLOSE_WRITE) or renamed
-// into the folder (IN_MOVED_TO), and every file already there at the start; a file there at the
-// start that changed within the last `settle_s` seconds waits until it has been quiet that long
-// (it may still be being written), so no file is read while a writer has it open. Hidden files
-// (a writer's temporaries, names starting with '.') and folders are never taken.
+// Arrival: a file renamed into the folder (inotify IN_MOVED_TO) is complete and taken at once. A
+// file written and closed in the folder (IN_CLOSE_WRITE), and every file already there at the
+// start, is taken once its size and last change have stayed the same for `settle_s` seconds (a
+// writer may append to it again, or still have it open), so a file written in several appends is
+// checked once, whole. Hidden files (a writer's temporaries, names starting with '.') and
+// folders are never taken.
 //
 // Names are data. A file that cannot be checked (its name is no valid lens id or maps to no
 // design, it is not a regular file, not a measurement, or its check ends in verdict error) is
@@ -85,7 +86,8 @@ struct WatchOptions {
   // Other files the watch reads (the manifest, a tolerance file), with how they were given: none
   // may lie in the watched folder (it would be taken as a measurement).
   std::vector<NamedInput> other_inputs;
-  double settle_s = 2.0;              // quiet time a file found at the start needs (>= 0)
+  double settle_s = 2.0;              // quiet time (same size and last change) a file written
+                                      // in the folder or found at the start needs (>= 0)
   std::string lensqc_version = LENSQC_VERSION;  // goes into the history key
   const std::atomic<bool>* stop = nullptr;  // when set true, the watch ends after the lens in
                                             // progress

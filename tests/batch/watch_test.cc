@@ -12,6 +12,8 @@
 #include <algorithm>
 #include <fstream>
 #include <map>
+#include <sstream>
+#include <thread>
 
 #include "core/errors.h"
 #include "core/log.h"
@@ -190,6 +192,50 @@ void WriteToricLens(const fs::path& design, const fs::path& measured, int seed, 
   }
   const auto sm = metrology::GenerateMeasurement(*surface, m);
   metrology::WriteXyz(sm.centres, measured, "watch test\naperture_mm=40", 15);
+}
+
+// Issue 27.8: a file written in four appends (each opened, appended to and closed) was checked
+// after every close: three bogus indeterminate rows before its pass. A file closed in the
+// folder is taken once its size and last change stayed the same for settle_s: once, whole.
+TEST(Watch, AFileWrittenInSeveralAppendsIsCheckedOnceWhole) {
+  const fs::path dir = testing::ScratchDir();
+  const fs::path in = dir / "in", spare = dir / "spare";
+  fs::create_directories(in);
+  fs::create_directories(spare);
+  WriteToricLens(dir / "toric.step", spare / "toric-1.xyz", 1, false);
+  std::stringstream whole;
+  whole << std::ifstream(spare / "toric-1.xyz").rdbuf();
+  const std::string text = whole.str();
+  WatchOptions o;
+  o.dir = in;
+  o.designs = {dir / "toric.step"};
+  o.defaults.probe_radius_mm = 1.0;
+  o.out_dir = dir / "out";
+  o.settle_s = 1.0;
+  std::atomic<bool> stop{false}, ready{false};
+  o.stop = &stop;
+  o.on_ready = [&](size_t, size_t) { ready = true; };
+  std::vector<WatchFileResult> seen;
+  std::thread watch([&] { RunWatch(o, [&](const WatchFileResult& r) { seen.push_back(r); }); });
+  while (!ready) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  // Four appends at line ends, 0.2 s apart (each closed: an IN_CLOSE_WRITE each).
+  size_t from = 0;
+  for (int part = 1; part <= 4; ++part) {
+    const size_t to = part == 4 ? text.size() : text.find('\n', text.size() * part / 4) + 1;
+    std::ofstream(in / "toric-1.xyz", std::ios::app) << text.substr(from, to - from);
+    from = to;
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  for (int t = 0; t < 600 && seen.empty(); ++t)
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // no second check follows
+  stop = true;
+  watch.join();
+  ASSERT_EQ(seen.size(), 1u);
+  EXPECT_EQ(seen[0].outcome, WatchOutcome::kChecked);
+  EXPECT_EQ(seen[0].lens.record.verdict, Verdict::kPass) << seen[0].lens.record.reason;
+  EXPECT_EQ(seen[0].lens.record.points_read, seen[0].lens.record.points_used);
+  EXPECT_EQ(History(o.out_dir / "history.sqlite").Count(), 1u);
 }
 
 TEST(Watch, ChecksFilesThereAndArrivingOnceEachAndMovesTheBadOnesAside) {
