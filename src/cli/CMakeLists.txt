@@ -2,6 +2,7 @@ add_library(lensqc_cli_commands STATIC
   args.cc
   batch.cc
   check.cc
+  history.cc
   common.cc
   curvature.cc
   design_commands.cc

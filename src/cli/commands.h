@@ -31,6 +31,7 @@ int RunInfo(const std::vector<std::string>& argv);
 int RunRegister(const std::vector<std::string>& argv);
 int RunBatch(const std::vector<std::string>& argv);
 int RunTrend(const std::vector<std::string>& argv);
+int RunHistory(const std::vector<std::string>& argv);
 int RunWatch(const std::vector<std::string>& argv);
 
 // The options of a check other than its input files and lens id, shared by check and batch.

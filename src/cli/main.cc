@@ -28,6 +28,8 @@ const std::vector<Command>& Commands() {
        lensqc::cli::RunBatch},
       {"trend", "SPC control charts, capability and yield per day from a QC history",
        lensqc::cli::RunTrend},
+      {"history", "history migrate --db FILE: an older SQLite history to this lensqc's schema",
+       lensqc::cli::RunHistory},
       {"watch", "measuring-station mode: check every measurement file that arrives in a folder",
        lensqc::cli::RunWatch},
       {"curvature", "curvature and surface-power maps (PNG, CSV) of a design or a measurement",

@@ -19,3 +19,7 @@ set_tests_properties(trend_chromium PROPERTIES SKIP_RETURN_CODE 77)
 add_test(NAME trend_first_day
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/first_day_test.sh $<TARGET_FILE:lensqc>)
 set_tests_properties(trend_first_day PROPERTIES TIMEOUT 600)
+# Issue 27.7: trend never writes its input; lensqc history migrate is the migration.
+add_test(NAME trend_readonly
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/readonly_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(trend_readonly PROPERTIES TIMEOUT 300)
