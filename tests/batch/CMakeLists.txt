@@ -35,3 +35,10 @@ add_test(NAME batch_stations_postgres
 set_tests_properties(batch_stations_sqlite batch_stations_postgres PROPERTIES TIMEOUT 1200
   SKIP_RETURN_CODE 77)
 set_tests_properties(batch_stations_postgres PROPERTIES LABELS postgres)
+
+# Issues 27.4b, 27.6: a PostgreSQL server on 127.0.0.1 that accepts and never answers (a python3
+# listener): trend ends at the connect timeout, batch ends within seconds of SIGTERM, and a
+# password with an '@' never shows.
+add_test(NAME batch_history_server
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/history_server_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(batch_history_server PROPERTIES TIMEOUT 300)
