@@ -16,7 +16,8 @@ int RunTrend(const std::vector<std::string>& argv) {
             "(charts/*.png, rule breaks in red), capability.csv (group, criterion, n, mean, s,\n"
             "cp, cpk, pp, ppk; group 'all' for the whole selection; from 25 lenses on),\n"
             "yield.png (yield per day, reasons for failure) and trend.html linking them.\n"
-            "A lens checked again with the same files counts once (its latest check).");
+            "A lens checked again with the same files counts once (its latest check).\n"
+            "The history is only read (an older schema is refused: 'lensqc history migrate').");
   args.Option("db", "PATH", "history database (a batch's OUT/history.sqlite)")
       .Option("out", "DIR", "output folder (created)")
       .Option("by", "KEY", "groups: design, station, generator or day", "design")

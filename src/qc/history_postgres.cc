@@ -262,6 +262,7 @@ class PostgresStore : public Store {
     } catch (const IoError&) {
     }
   }
+  void Open(const std::string& url);  // connects, sets the session up, checks the schema
   void Connect(const std::string& url);
   static HistoryRecord Row(const PGresult* r, int row) {
     auto null = [r, row](int i) { return PQgetisnull(r, row, i) != 0; };
@@ -292,6 +293,16 @@ PostgresStore::PostgresStore(const std::string& url, const HistoryOptions& optio
     : masked_(MaskedLocation(url)), options_(options) {
   secrets_ = UrlSecrets(url);
   if (const char* env = std::getenv("PGPASSWORD")) secrets_.push_back(env);
+  try {
+    Open(url);
+  } catch (...) {
+    PQfinish(conn_);  // no destructor runs for a constructor that throws
+    conn_ = nullptr;
+    throw;
+  }
+}
+
+void PostgresStore::Open(const std::string& url) {
   Connect(url);
   // The password libpq used, wherever it came from (URL, PGPASSWORD, PGPASSFILE, ~/.pgpass).
   if (const char* used = PQpass(conn_)) secrets_.push_back(used);
@@ -339,7 +350,10 @@ void PostgresStore::Connect(const std::string& url) {
   if (seconds == 1) seconds = 2;  // libpq's own rule: 1 s is too short to mean it
   const Limit limit = LimitOf(std::max(0, seconds), "connect_timeout");
   for (PostgresPollingStatusType st = PGRES_POLLING_WRITING; st != PGRES_POLLING_OK;) {
-    if (st == PGRES_POLLING_FAILED) Fail(what);
+    if (st == PGRES_POLLING_FAILED) {
+      if (const char* used = PQpass(conn_)) secrets_.push_back(used);  // from any source
+      Fail(what);
+    }
     while (!AwaitSocket(st == PGRES_POLLING_READING ? POLLIN : POLLOUT, limit, what)) {
     }
     st = PQconnectPoll(conn_);
