@@ -609,6 +609,10 @@ void WriteTrend(TrendResult& result, const TrendOptions& options) {
 TrendResult RunTrend(const TrendOptions& options) {
   options.Validate();
   std::error_code ec;
+  // Another scheme would be taken for a file name, and printed whole.
+  if (IsUrl(options.db) && !IsDatabaseUrl(options.db))
+    throw InvalidInputError(Str("--db ", ShownLocation(options.db), ": not a history (an SQLite "
+                                "file, or a postgresql:// or postgres:// URL)"));
   if (!IsUrl(options.db)) {
     // History would create a missing database: a typo must not become an empty history.
     if (!fs::exists(options.db, ec))

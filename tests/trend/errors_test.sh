@@ -47,6 +47,9 @@ cp "$dir/corrupt.sqlite" "$dir/corrupt.copy"
 expect_error "$dir/corrupt.sqlite" --db "$dir/corrupt.sqlite"
 cmp -s "$dir/corrupt.sqlite" "$dir/corrupt.copy" || { echo "FAIL: the corrupt --db was changed"; fails=$((fails + 1)); }
 expect_error "--since 2999-01-01" --db "$db" --since 2999-01-01
+# Another scheme is no history, and its user information is not printed (issue 27.6).
+expect_error "--db mysql://***@db.lab/x: not a history" --db "mysql://qc:Secr3t@db.lab/x"
+grep -q "Secr3t" "$dir/stderr" && { echo "FAIL: the password shows"; fails=$((fails + 1)); }
 # A failing run over an earlier trend leaves it whole.
 "$lensqc" trend --db "$db" --out "$dir/kept" --quiet > /dev/null
 sum_before=$(cd "$dir/kept" && find . -type f | sort | xargs sha256sum | sha256sum)
