@@ -64,8 +64,11 @@ class MuteServer {
       for (;;) {  // SSLRequest: 'N'; the start-up message: AuthenticationOk, ReadyForQuery
         unsigned char head[8];
         if (::recv(c, head, 8, MSG_WAITALL) != 8) break;
-        const uint32_t length = ntohl(*reinterpret_cast<uint32_t*>(head));
-        const uint32_t code = ntohl(*reinterpret_cast<uint32_t*>(head + 4));
+        uint32_t length = 0, code = 0;
+        std::memcpy(&length, head, 4);
+        std::memcpy(&code, head + 4, 4);
+        length = ntohl(length), code = ntohl(code);
+        if (length < 8 || length > 10000) break;
         std::string rest(length - 8, '\0');
         if (length > 8 && ::recv(c, rest.data(), rest.size(), MSG_WAITALL) < 0) break;
         if (code == 80877103) {
