@@ -94,7 +94,8 @@ struct HistoryOptions {
   // When it becomes true (SIGTERM, Ctrl-C), a wait for the PostgreSQL server ends within
   // stop_grace_s with IoError and the connection is given up.
   const std::atomic<bool>* stop = nullptr;
-  double stop_grace_s = 2.0;  // seconds a statement in flight still gets after the stop
+  double stop_grace_s = 2.0;  // seconds each wait still gets after the stop (or after it began,
+                              // if later: a lens finished after the stop is still recorded)
 };
 
 // An open history database. Thread-safe (one connection behind a mutex). Move-only.

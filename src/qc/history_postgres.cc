@@ -137,13 +137,15 @@ using Clock = std::chrono::steady_clock;
 
 // A limit on a wait for the server.
 struct Limit {
+  Clock::time_point started;  // when the wait began
   Clock::time_point at;
   int seconds = 0;          // 0: none
   const char* name = "";    // the setting that gave it: "connect_timeout", "statement_timeout"
 };
 
 Limit LimitOf(int seconds, const char* name) {
-  return {Clock::now() + std::chrono::seconds(seconds), seconds, name};
+  const Clock::time_point now = Clock::now();
+  return {now, now + std::chrono::seconds(seconds), seconds, name};
 }
 
 class PostgresStore : public Store {
@@ -193,14 +195,16 @@ class PostgresStore : public Store {
     throw IoError(Str(masked_, ": ", what, ": ", why, " from the server ", Scrub(server)));
   }
   // Waits at most 0.2 s for the socket to be ready for `events`; true when it is. Gives up once
-  // `limit` has passed, or stop_grace_s after the stop flag became true.
+  // `limit` has passed, or stop_grace_s after the stop flag became true or this wait began,
+  // whichever is later (a lens finished after the stop still gets its row recorded).
   bool AwaitSocket(short events, const Limit& limit, const std::string& what) {
     const Clock::time_point now = Clock::now();
     if (limit.seconds > 0 && now >= limit.at)
       GiveUp(what, Str("no answer within ", limit.seconds, " s (", limit.name, ")"));
     if (options_.stop && options_.stop->load()) {
       if (!stop_seen_) stop_seen_ = now;
-      if (std::chrono::duration<double>(now - *stop_seen_).count() >= options_.stop_grace_s)
+      const Clock::time_point since = std::max(*stop_seen_, limit.started);
+      if (std::chrono::duration<double>(now - since).count() >= options_.stop_grace_s)
         GiveUp(what, "stopped (SIGTERM or Ctrl-C) while waiting for an answer");
     }
     struct pollfd p{PQsocket(conn_), events, 0};

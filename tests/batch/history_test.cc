@@ -145,6 +145,16 @@ TEST(HistoryServer, AStopEndsAnyWaitWithinTheGrace) {
     EXPECT_NE(m.find("stopped (SIGTERM or Ctrl-C)"), std::string::npos) << m;
     EXPECT_LT(seconds, 3.0) << silent;
   }
+  // A wait that begins after the stop still gets its grace (a lens finished after the stop is
+  // recorded): a stop set before opening ends the connection's wait stop_grace_s later.
+  MuteServer server(true);
+  std::atomic<bool> stop{true};
+  HistoryOptions o;
+  o.stop = &stop;
+  o.stop_grace_s = 1;
+  const auto [m, seconds] = OpenError(Str("postgresql://qc@127.0.0.1:", server.port(), "/lab"), o);
+  EXPECT_NE(m.find("stopped (SIGTERM or Ctrl-C)"), std::string::npos) << m;
+  EXPECT_GE(seconds, 0.9);
 }
 
 TEST(HistoryUrl, TheUserInformationEndsAtItsLastAtSignAndIsNeverShown) {
