@@ -47,15 +47,14 @@ bool IsDate(const std::string& s) {
 
 bool IsUrl(const std::string& location) { return location.find("://") != std::string::npos; }
 
-// A database URL as it may be shown: no password, no query (it may carry one).
+// A database URL as it may be shown: no user information (MaskedLocation), no query (it may
+// carry a password).
 std::string ShownLocation(const std::string& location) {
   if (!IsUrl(location)) return location;
   std::string s = location.substr(0, location.find('?'));
-  const size_t scheme_end = s.find("://") + 3, at = s.find('@', scheme_end);
-  if (at != std::string::npos) {
-    const size_t colon = s.find(':', scheme_end);
-    if (colon != std::string::npos && colon < at) s.erase(colon, at - colon);
-  }
+  const size_t from = s.find("://") + 3;
+  const size_t at = s.rfind('@', std::min(s.find('/', from), s.size()) - 1);
+  if (at != std::string::npos && at >= from) s.replace(from, at - from, "***");
   return s;
 }
 
@@ -509,6 +508,7 @@ void HtmlGroups(std::ostream& h, const TrendResult& result, const TrendOptions& 
         << s.values.size() << ", mean " << Html(s.chart.centre) << ", UCL " << Html(s.chart.ucl)
         << ", LCL " << Html(s.chart.lcl)
         << (breaks ? Str(", <b class=\"break\">", breaks, " rule breaks</b>") : std::string())
+        << (reports::ChartNote(s.chart).empty() ? "" : "; " + HtmlEscape(reports::ChartNote(s.chart)))
         << "</figcaption></figure>\n";
     }
     h << "</div>\n";
@@ -609,6 +609,10 @@ void WriteTrend(TrendResult& result, const TrendOptions& options) {
 TrendResult RunTrend(const TrendOptions& options) {
   options.Validate();
   std::error_code ec;
+  // Another scheme would be taken for a file name, and printed whole.
+  if (IsUrl(options.db) && !IsDatabaseUrl(options.db))
+    throw InvalidInputError(Str("--db ", ShownLocation(options.db), ": not a history (an SQLite "
+                                "file, or a postgresql:// or postgres:// URL)"));
   if (!IsUrl(options.db)) {
     // History would create a missing database: a typo must not become an empty history.
     if (!fs::exists(options.db, ec))
@@ -625,7 +629,9 @@ TrendResult RunTrend(const TrendOptions& options) {
   }
   std::vector<HistoryRecord> rows;
   try {
-    const History history(options.db);
+    HistoryOptions read_only;
+    read_only.read_only = true;  // a reader never writes its input (issue 27.7)
+    const History history(options.db, read_only);
     rows = history.All();
   } catch (const IoError& e) {
     // The history's message names the file; say which option gave it.

@@ -1,4 +1,4 @@
-lensqc_add_test(batch_test SOURCES batch_test.cc index_test.cc
+lensqc_add_test(batch_test SOURCES batch_test.cc index_test.cc history_test.cc
   LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration lensqc_render lensqc_reports
        nlohmann_json::nlohmann_json SQLite::SQLite3)
 
@@ -35,3 +35,10 @@ add_test(NAME batch_stations_postgres
 set_tests_properties(batch_stations_sqlite batch_stations_postgres PROPERTIES TIMEOUT 1200
   SKIP_RETURN_CODE 77)
 set_tests_properties(batch_stations_postgres PROPERTIES LABELS postgres)
+
+# Issues 27.4b, 27.6: a PostgreSQL server on 127.0.0.1 that accepts and never answers (a python3
+# listener): trend ends at the connect timeout, batch ends within seconds of SIGTERM, and a
+# password with an '@' never shows.
+add_test(NAME batch_history_server
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/history_server_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(batch_history_server PROPERTIES TIMEOUT 300)
