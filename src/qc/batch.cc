@@ -234,8 +234,13 @@ ManifestEntry ReadManifestEntry(const ManifestHeader& h, const std::vector<std::
   for (const auto& [column, option] : h.options) {
     const std::string& cell = fields[column];
     if (cell.empty()) continue;
-    SetOptionFromText(scratch, *option, cell, AtLine(path, n, "column " + h.names[column]));
-    e.options[std::string(option->name)] = cell;
+    // A file named in a cell (fixture, reference points) is found where design and measured
+    // are: beside the manifest when its path is relative.
+    const std::string value = option->value_name == "FILE" && !fs::path(cell).is_absolute()
+                                  ? (base / cell).string()
+                                  : cell;
+    SetOptionFromText(scratch, *option, value, AtLine(path, n, "column " + h.names[column]));
+    e.options[std::string(option->name)] = value;
   }
   return e;
 }

@@ -36,7 +36,8 @@ struct ManifestEntry {
   std::filesystem::path design;    // resolved against the manifest's folder
   std::filesystem::path measured;  // resolved against the manifest's folder
   // Per-lens options: canonical option name (qc/options.h) -> the cell's text, already checked
-  // ("off" for a disabled tolerance).
+  // ("off" for a disabled tolerance); a relative file (fixture, reference_points) resolved
+  // against the manifest's folder, as design and measured are.
   std::map<std::string, std::string> options;
 };
 
