@@ -435,6 +435,37 @@ UsedPoints UsedPointsOf(const DeviationField& field) {
   return u;
 }
 
+// True when a power P95 criterion is set and its value is not clear of its limit by its guard
+// band (then the noise-only statistics are worth their second pass of the power operator).
+bool PowerMayNotPass(const Tolerances& tol, const CheckResult& r) {
+  auto near = [&](double value, double limit) {
+    return std::isfinite(limit) && !(value <= limit - r.power_uncertainty_dpt);
+  };
+  return near(r.power.mean_sphere_p95_abs_dpt, tol.mean_sphere_dpt) ||
+         near(r.power.cylinder_p95_abs_dpt, tol.cylinder_dpt);
+}
+
+// Stage 8: the guard bands (expanded, k = 2), and the noise-only power statistics where a power
+// criterion would not pass.
+void UncertaintyStage(const CheckOptions& options, const ExactSurface& surface,
+                      const DeviationField& field, const UsedPoints& used,
+                      const std::vector<Vec3>& zone_positions, const std::vector<double>& zone_ds,
+                      CheckResult& r) {
+  r.noise_um = LocalNoise(used.positions, used.deviation_um, 8);
+  r.registration_u_um = RegistrationUncertaintyUm(field);
+  r.uncertainty_um = std::isnan(options.uncertainty_um)
+                         ? 2.0 * std::hypot(r.noise_um, r.registration_u_um)
+                         : options.uncertainty_um;
+  r.rms_uncertainty_um = std::isnan(options.uncertainty_um)
+                             ? RmsUncertaintyUm(r.deviation.rms_um, r.noise_um, r.deviation.count)
+                             : options.uncertainty_um;
+  r.power_uncertainty_dpt = std::isnan(options.power_uncertainty_dpt)
+                                ? 2.0 * LocalNoise(zone_positions, zone_ds, 8)
+                                : options.power_uncertainty_dpt;
+  if (PowerMayNotPass(options.tolerances, r))
+    r.noise_power = NoiseOnlyPowerStats(surface, field, PowerOptionsFor(options), r.noise_um);
+}
+
 // Stage 7b: power at the reference points and in their zones. With a fixture they are judged
 // where the fixture puts them: the made surface at the design's coordinates in the fixture's
 // frame (with the best fit's outliers).
@@ -587,18 +618,9 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     const std::vector<double> zone_ds = power.zone_mean_sphere_dpt;
     RecordPower(std::move(power), r);
 
-    // 8. Uncertainty: the guard bands (expanded, k = 2).
-    r.noise_um = LocalNoise(used_positions, used_um, 8);
-    r.registration_u_um = RegistrationUncertaintyUm(field);
-    r.uncertainty_um = std::isnan(options.uncertainty_um)
-                           ? 2.0 * std::hypot(r.noise_um, r.registration_u_um)
-                           : options.uncertainty_um;
-    r.rms_uncertainty_um = std::isnan(options.uncertainty_um)
-                               ? RmsUncertaintyUm(r.deviation.rms_um, r.noise_um, r.deviation.count)
-                               : options.uncertainty_um;
-    r.power_uncertainty_dpt = std::isnan(options.power_uncertainty_dpt)
-                                  ? 2.0 * LocalNoise(zone_positions, zone_ds, 8)
-                                  : options.power_uncertainty_dpt;
+    // 8. Uncertainty: the guard bands (expanded, k = 2); where a power criterion would not
+    //    pass, what the noise alone gives (issue 33.2).
+    UncertaintyStage(options, surface, field, used, zone_positions, zone_ds, r);
 
     // 9. Verdict (ISO 14253-1), unless coverage, plausibility or convergence rule one out.
     r.criteria = JudgeTolerances(options.tolerances, r);

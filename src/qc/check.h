@@ -215,6 +215,9 @@ struct CheckResult {
   OutsideJudgedArea outside;
   FormStats form;
   PowerStats power;
+  // The power statistics of a lens with no power error at this noise (NoiseOnlyPowerStats),
+  // computed when a power criterion did not pass; unset (count 0) otherwise.
+  PowerStats noise_power;
   double noise_um = kUnset;           // local noise estimate of the deviations (1 sigma)
   double registration_u_um = kUnset;  // RMS effect of the pose uncertainty on the deviations
   double uncertainty_um = kUnset;     // U used for PV (expanded, k = 2)

@@ -155,7 +155,11 @@ nlohmann::json ResultJson(const CheckResult& r) {
         {"cylinder_p95_dpt", Num(r.power.cylinder_p95_abs_dpt)},
         {"cylinder_deviation", "magnitude of the power-vector (J0, J45) difference, as a cylinder"},
         {"fit_radius_mm", r.options.power_radius_mm},
-        {"sites", r.power_sites}}},
+        {"sites", r.power_sites},
+        // What a lens with no power error shows at this noise (computed where a power
+        // criterion did not pass; null otherwise): issue 33.2.
+        {"noise_only_mean_sphere_p95_dpt", Num(r.noise_power.mean_sphere_p95_abs_dpt)},
+        {"noise_only_cylinder_p95_dpt", Num(r.noise_power.cylinder_p95_abs_dpt)}}},
       {"uncertainty",
        {{"form_U_um", Num(r.uncertainty_um)},
         {"pv_U_um", Num(r.uncertainty_um)},

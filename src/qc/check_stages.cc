@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <random>
 #include <unordered_map>
 
 #include "core/errors.h"
@@ -640,6 +641,21 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
   return p;
 }
 
+PowerStats NoiseOnlyPowerStats(const ExactSurface& design, const DeviationField& field,
+                               const PowerOptions& options, double noise_um) {
+  if (!(noise_um > 0) || !std::isfinite(noise_um)) return {};
+  DeviationField noise = field;
+  std::mt19937_64 rng(0x5eed);
+  std::normal_distribution<double> gauss(0.0, noise_um);
+  for (size_t i = 0; i < noise.size(); ++i) {
+    if (!std::isfinite(field.deviation_um[i])) continue;
+    const double d = gauss(rng);
+    noise.surface_design[i] = field.feet[i].position + d * 1e-3 * field.feet[i].normal;
+    noise.deviation_um[i] = d;
+  }
+  return ComputePowerDeviation(design, noise, options).stats;
+}
+
 namespace {
 
 // The zones' sites: the reference-point operator on a `step_mm` grid over the zone discs around
@@ -756,12 +772,28 @@ std::vector<Criterion> JudgeTolerances(const Tolerances& tol, const CheckResult&
   if (std::isfinite(tol.rms_um))
     out.push_back(Judge("rms_um", r.deviation.rms_um, tol.rms_um, r.rms_uncertainty_um, points,
                         kMinFormPoints));
+  // A power P95 the noise alone could bring to its limit is not the lens's (issue 33.2).
+  auto power = [&](const char* name, double value, double noise_p95, double limit) {
+    Criterion c = Judge(name, value, limit, r.power_uncertainty_dpt, sites, kMinPowerSites);
+    const double u = r.power_uncertainty_dpt;
+    // The part of the P95 beyond the noise's, combined in quadrature (noise and error add as
+    // independent vectors): an error that alone exceeds limit + U fails whatever the noise.
+    const double beyond_noise = std::sqrt(std::max(0.0, value * value - noise_p95 * noise_p95));
+    if (c.verdict == Verdict::kPass || !std::isfinite(noise_p95) || !(noise_p95 >= limit - u) ||
+        beyond_noise > limit + u)
+      return c;
+    c.verdict = Verdict::kIndeterminate;
+    c.note = Str("too noisy to judge power: the measurement's noise alone (", Fixed(r.noise_um, 2),
+                 " um) gives a P95 of ", Fixed(noise_p95, 3), " D against the ", limit,
+                 " D limit; remeasure, or a larger power radius");
+    return c;
+  };
   if (std::isfinite(tol.mean_sphere_dpt))
-    out.push_back(Judge("mean_sphere_dpt", r.power.mean_sphere_p95_abs_dpt, tol.mean_sphere_dpt,
-                        r.power_uncertainty_dpt, sites, kMinPowerSites));
+    out.push_back(power("mean_sphere_dpt", r.power.mean_sphere_p95_abs_dpt,
+                        r.noise_power.mean_sphere_p95_abs_dpt, tol.mean_sphere_dpt));
   if (std::isfinite(tol.cylinder_dpt))
-    out.push_back(Judge("cylinder_dpt", r.power.cylinder_p95_abs_dpt, tol.cylinder_dpt,
-                        r.power_uncertainty_dpt, sites, kMinPowerSites));
+    out.push_back(power("cylinder_dpt", r.power.cylinder_p95_abs_dpt,
+                        r.noise_power.cylinder_p95_abs_dpt, tol.cylinder_dpt));
   return out;
 }
 

@@ -246,6 +246,13 @@ struct PowerField {
 PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationField& field,
                                  const PowerOptions& options);
 
+// The power statistics a lens with no power error at all would show at this measurement's
+// noise: the same points' design foot points moved along their normals by Gaussian noise of
+// `noise_um` (a fixed seed: a check repeats exactly), through the same power operator. What the
+// noise alone gives a P95 is no error of the lens (issue 33.2).
+PowerStats NoiseOnlyPowerStats(const ExactSurface& design, const DeviationField& field,
+                               const PowerOptions& options, double noise_um);
+
 // Power at the reference points and in the zones around DRP and NRP (issue 14), with the
 // standard's criteria: the reference-point operator (qc/reference_points.h) over the good points
 // of `field` (on the design, not outliers), at the points and on a 1 mm grid over the zones. With
@@ -285,6 +292,10 @@ inline constexpr size_t kMinFormPoints = 20;  // PV and RMS: points used
 inline constexpr size_t kMinPowerSites = 20;  // power P95 criteria: sites in the power zone
 
 // The criteria of the tolerances that are set, each judged with its guard band and least count.
+// A power P95 criterion the noise alone could bring to its limit (r.noise_power: the noise-only
+// P95 at or above limit - U) does not pass and cannot fail on the noise: it is indeterminate with
+// "too noisy to judge power", unless the part beyond the noise, sqrt(P95^2 - noise P95^2),
+// alone exceeds limit + U.
 std::vector<Criterion> JudgeTolerances(const Tolerances& tolerances, const CheckResult& r);
 
 // What keeps a lens from a verdict whatever its criteria say, in words ("covers 12 % of the

@@ -39,6 +39,7 @@ struct Lens {
   double noise_um = 0.3;
   uint64_t seed = 1;
   double bump_um = 0;
+  double astig_um = 0;             // an astigmatic form error (make-sample's --astig), axis 30
   bool reference_points = false;   // a progressive's DRP 0,8; NRP 0,-16; PRP 0,0
 };
 
@@ -64,6 +65,8 @@ CheckResult CheckLens(const Lens& lens, const std::string& name) {
     m.bump_centre_mm = Vec2(10, -5);
     m.bump_sigma_mm = 3;
   }
+  m.astig_amplitude_um = lens.astig_um;
+  m.astig_axis_deg = 30;
   const metrology::SyntheticMeasurement truth = metrology::GenerateMeasurement(*surface, m);
   nurbs::WriteDesign(*surface, dir / "design.step");
   metrology::WriteXyz(truth.centres, dir / "measured.xyz", "good lens test", 17);
@@ -182,6 +185,41 @@ TEST(GoodLens, ReferencePointPowerOfANoiseOnlyProgressiveIsPreciseAndUnbiased) {
   }
   EXPECT_LE(r.reference_power->u_addition_error_dpt, 0.03);
   EXPECT_EQ(r.verdict, Verdict::kPass) << r.reason;
+}
+
+// Issue 33.2: a power P95 that the measurement's noise alone explains is never a fail: at 1 um
+// of noise and n = 1.67 a perfect progressive's cylinder P95 is noise; a real power error well
+// above the noise still fails.
+TEST(GoodLens, PowerTheNoiseAloneExplainsIsTooNoisyToJudgeNeverAFail) {
+  Lens lens;
+  lens.design = Progressive();
+  lens.design.refractive_index = 1.67;
+  lens.noise_um = 1.0;
+  lens.seed = 4;
+  const CheckResult r = CheckLens(lens, "noisy-pal");
+  ASSERT_NE(r.verdict, Verdict::kError) << r.reason;
+  EXPECT_NE(r.verdict, Verdict::kFail) << r.reason;
+  const Criterion* cyl = Find(r, "cylinder_dpt");
+  ASSERT_NE(cyl, nullptr);
+  std::cout << "cylinder P95 " << cyl->value << " D, noise alone "
+            << r.noise_power.cylinder_p95_abs_dpt << " D, U " << cyl->uncertainty << "\n";
+  if (cyl->verdict != Verdict::kPass) {
+    EXPECT_EQ(cyl->verdict, Verdict::kIndeterminate);
+    EXPECT_NE(cyl->note.find("too noisy to judge power"), std::string::npos) << cyl->note;
+  }
+  // The same noise over a 100 um astigmatic error (cylinder P95 about 0.7 D): a fail.
+  lens.astig_um = 100;
+  CheckResult bad = CheckLens(lens, "noisy-astigmatic-pal");
+  CheckOptions o = bad.options;
+  o.tolerances.pv_um = o.tolerances.rms_um = std::nan("");  // the power alone decides
+  o.reference_points_path.clear();
+  bad = RunCheck(o);
+  ASSERT_NE(bad.verdict, Verdict::kError) << bad.reason;
+  const Criterion* bad_cyl = Find(bad, "cylinder_dpt");
+  ASSERT_NE(bad_cyl, nullptr);
+  std::cout << "astigmatic: cylinder P95 " << bad_cyl->value << " D, noise alone "
+            << bad.noise_power.cylinder_p95_abs_dpt << " D\n";
+  EXPECT_EQ(bad_cyl->verdict, Verdict::kFail) << Describe(*bad_cyl);
 }
 
 TEST(GoodLens, PointsOutsideASmallJudgedAreaAreCountedAndWarnedOf) {

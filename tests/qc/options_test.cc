@@ -198,7 +198,10 @@ TEST(OptionTable, EveryOptionRoundTripsThroughEveryEntryPoint) {
                                                         AsText(value) + "\nL2,d.step,m.xyz,\n");
       const std::vector<ManifestEntry> e = ReadManifest(csv);
       ASSERT_EQ(e.size(), 2u);
-      ExpectOnlyChanged(OptionsForEntry(e[0], CheckOptions{}), s, value, "manifest");
+      // A file cell is found beside the manifest, as design and measured are.
+      const json in_manifest =
+          s.value_name == "FILE" ? json((dir / AsText(value)).string()) : value;
+      ExpectOnlyChanged(OptionsForEntry(e[0], CheckOptions{}), s, in_manifest, "manifest");
       ExpectOnlyChanged(OptionsForEntry(e[1], CheckOptions{}), s, OptionToJson(CheckOptions{}, s),
                         "manifest empty cell");
     }
