@@ -575,7 +575,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     // 5b. Placement against the fixture; the probe radius the ball centres fit best.
     if (in.design_from_machine)
       r.lens_placement = ComputePlacement(surface, FitOf(field.fit), *in.design_from_machine,
-                                          PlacementOptionsFor(options));
+                                          PlacementOptionsFor(options, in.prp_mm));
     r.probe_radius_fit = DiagnoseProbeRadius(surface, in.centres.points,
                                              field.design_from_measurement, options.probe_radius_mm);
     if (!r.probe_radius_fit->warning.empty()) {

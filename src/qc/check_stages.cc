@@ -117,6 +117,18 @@ CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& p
   }
   if (options.prp_mm.size() != 2)
     throw InvalidInputError(Str("--prp-mm takes two numbers X,Y (mm), got ", options.prp_mm.size()));
+  // One PRP (issue 33.7): the reference-point file's, unless --prp-mm names another one, which is
+  // an error rather than a silent choice.
+  in.prp_mm = Vec2(options.prp_mm[0], options.prp_mm[1]);
+  if (in.reference_points && in.reference_points->prp_mm) {
+    const Vec2 file = *in.reference_points->prp_mm;
+    if (!in.prp_mm.isZero() && (file - in.prp_mm).norm() > 1e-9)
+      throw InvalidInputError(Str("--prp-mm ", in.prp_mm.x(), ",", in.prp_mm.y(),
+                                  " disagrees with the PRP ", file.x(), ",", file.y(), " of ",
+                                  options.reference_points_path.string(),
+                                  ": give the PRP in one place"));
+    in.prp_mm = file;
+  }
   return in;
 }
 
@@ -377,9 +389,9 @@ Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& 
   return c;
 }
 
-PlacementOptions PlacementOptionsFor(const CheckOptions& o) {
+PlacementOptions PlacementOptionsFor(const CheckOptions& o, const Vec2& prp_mm) {
   PlacementOptions p;
-  if (o.prp_mm.size() == 2) p.prp_mm = Vec2(o.prp_mm[0], o.prp_mm[1]);
+  p.prp_mm = prp_mm;
   p.refractive_index = o.refractive_index;
   if (!(o.axis_deg == 0.0)) p.axis_limit_deg = o.axis_deg;  // NaN: off; 0: the ANSI table
   p.prism_limit_dpt = o.prism_dpt;

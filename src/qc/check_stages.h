@@ -41,6 +41,9 @@ struct CheckInputs {
   std::optional<ReferencePoints> reference_points;  // options.reference_points_path, read
   std::optional<Rigid3d> design_from_machine;       // options.fixture_path, read
   registration::HeldDofs hold;                      // options.hold, parsed (needs the fixture)
+  // The prism reference point (design frame, mm): the reference-point file's PRP when it has
+  // one (a different --prp-mm is refused), else --prp-mm.
+  Vec2 prp_mm = Vec2::Zero();
   double aperture_mm = 0;                // the clear aperture the statistics and coverage use
   std::string aperture_source;           // where aperture_mm came from, in words
 };
@@ -171,8 +174,9 @@ inline constexpr double kMinOnDesignFraction = 0.95;
 Plausibility CheckPlausibility(const DeviationField& field, double aperture_mm,
                                bool check_origin = true);
 
-// The placement options of the check's options (issue 13): PRP, index and limits.
-PlacementOptions PlacementOptionsFor(const CheckOptions& options);
+// The placement options of the check's options (issue 13): index and limits, and the PRP the
+// inputs resolved (CheckInputs::prp_mm).
+PlacementOptions PlacementOptionsFor(const CheckOptions& options, const Vec2& prp_mm);
 
 // The fitted pose in machine terms: where the design apex sits in the machine's xy, the design
 // axis's tilt against machine z, and the twist about it (swing-twist decomposition).

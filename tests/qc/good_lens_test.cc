@@ -222,6 +222,27 @@ TEST(GoodLens, PowerTheNoiseAloneExplainsIsTooNoisyToJudgeNeverAFail) {
   EXPECT_EQ(bad_cyl->verdict, Verdict::kFail) << Describe(*bad_cyl);
 }
 
+// Issue 33.7: one PRP. The reference-point file's is the placement's; a --prp-mm that names
+// another is an error, not a silent choice.
+TEST(GoodLens, ThePrpComesFromOnePlace) {
+  Lens lens;
+  lens.design = Progressive();
+  lens.reference_points = true;
+  const CheckResult first = CheckLens(lens, "one-prp");
+  ASSERT_NE(first.verdict, Verdict::kError) << first.reason;
+  CheckOptions o = first.options;
+  const fs::path points = fs::path(o.reference_points_path).parent_path() / "points2.json";
+  std::ofstream(points) << R"({"DRP": [0, 8], "NRP": [0, -16], "PRP": [0, 2]})";
+  o.reference_points_path = points;
+  const CheckResult from_file = RunCheck(o);
+  ASSERT_TRUE(from_file.lens_placement) << from_file.reason;
+  EXPECT_EQ(from_file.lens_placement->prp_mm, Vec2(0, 2));
+  o.prp_mm = {1, 1};
+  const CheckResult both = RunCheck(o);
+  EXPECT_EQ(both.verdict, Verdict::kError);
+  EXPECT_NE(both.reason.find("disagrees with the PRP"), std::string::npos) << both.reason;
+}
+
 TEST(GoodLens, PointsOutsideASmallJudgedAreaAreCountedAndWarnedOf) {
   Lens lens;
   lens.design = Progressive();
