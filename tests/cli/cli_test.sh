@@ -3,20 +3,6 @@
 # and "N passed, M failed" at the end; exits non-zero on any failure.
 set -u
 . "$(dirname "$0")/test_lib.sh" "$@"
-# expect CODE DESCRIPTION -- command...
-expect() {
-  local code=$1 what=$2
-  shift 3
-  "$@" >"$tmp/out" 2>"$tmp/err"
-  local got=$?
-  if [ "$got" = "$code" ]; then ok "$what (exit $got)"; else bad "$what: exit $got, expected $code"; cat "$tmp/err"; fi
-}
-# The error is one line on stderr.
-one_line_error() {
-  local n
-  n=$(grep -c . "$tmp/err")
-  if [ "$n" = 1 ] && grep -q "error" "$tmp/err"; then ok "$1: one line on stderr"; else bad "$1: stderr has $n lines"; cat "$tmp/err"; fi
-}
 
 expect 0 "lensqc --help" -- "$lensqc" --help
 for c in check batch watch register curvature info tessellate make-sample; do

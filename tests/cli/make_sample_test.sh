@@ -5,18 +5,6 @@
 # one-line errors (exit 2) that write nothing.
 set -u
 . "$(dirname "$0")/test_lib.sh" "$@"
-expect() {
-  local code=$1 what=$2
-  shift 3
-  "$@" >"$tmp/out" 2>"$tmp/err"
-  local got=$?
-  if [ "$got" = "$code" ]; then ok "$what (exit $got)"; else bad "$what: exit $got, expected $code"; cat "$tmp/err"; fi
-}
-one_line_error() {
-  local n
-  n=$(grep -c . "$tmp/err")
-  if [ "$n" = 1 ] && grep -q "error" "$tmp/err"; then ok "$1: one line on stderr"; else bad "$1: stderr has $n lines"; cat "$tmp/err"; fi
-}
 # near NAME VALUE EXPECTED TOLERANCE
 near() {
   if python3 -c "import sys; v, e, t = map(float, sys.argv[1:]); sys.exit(0 if abs(v - e) <= t else 1)" "$2" "$3" "$4"; then

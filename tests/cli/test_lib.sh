@@ -18,3 +18,18 @@ finish() {
   echo "$passed passed, $failed failed"
   [ "$failed" = 0 ]
 }
+# expect CODE DESCRIPTION -- command...: the command's exit code is CODE (stdout and stderr in
+# $tmp/out and $tmp/err).
+expect() {
+  local code=$1 what=$2
+  shift 3
+  "$@" >"$tmp/out" 2>"$tmp/err"
+  local got=$?
+  if [ "$got" = "$code" ]; then ok "$what (exit $got)"; else bad "$what: exit $got, expected $code"; cat "$tmp/err"; fi
+}
+# The error is one line on stderr.
+one_line_error() {
+  local n
+  n=$(grep -c . "$tmp/err")
+  if [ "$n" = 1 ] && grep -q "error" "$tmp/err"; then ok "$1: one line on stderr"; else bad "$1: stderr has $n lines"; cat "$tmp/err"; fi
+}
