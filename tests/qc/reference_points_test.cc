@@ -366,6 +366,34 @@ TEST(ReferencePower, TooFewPointsIsIndeterminateWithANote) {
   EXPECT_NEAR(r.points[0].design.mean_sphere_dpt, 530.0 / 88.33, 1e-3);  // still reported
 }
 
+// Issue 27.8: a DRP off the design says so in its zones too (not "no tolerance in ..."), and a
+// progressive without an NRP says that its addition is not judged.
+TEST(ReferencePower, ADrpOffTheDesignAndAMissingNrpSaySo) {
+  const SampleDesignSpec spec = Progressive();
+  const MadeLens lens = Make(
+      spec, [&](double x, double y) { return SampleDesignZ(spec, x, y); }, 0.1, 5, 1.0);
+  ReferencePowerOptions o;
+  o.lens_type = LensType::kProgressive;
+  ReferencePoints points;
+  points.drp_mm = Vec2(80, 0);  // beyond the 70 mm blank
+  const SiteErrors sites = Sites(lens, 1.0, 27.0, o);
+  const ReferencePowerResult r = EvaluateReferencePoints(points, lens.Input(), sites, o);
+  for (const char* name : {"DRP.mean_sphere_error_dpt", "DRP.zone_mean_sphere_error_dpt",
+                           "DRP.zone_cylinder_error_dpt"}) {
+    const Criterion* c = Find(r, name);
+    ASSERT_NE(c, nullptr) << name;
+    EXPECT_EQ(c->verdict, Verdict::kIndeterminate) << name;
+    EXPECT_NE(c->note.find("the design has no surface above this point"), std::string::npos)
+        << name << ": " << c->note;
+  }
+  ASSERT_EQ(r.notes.size(), 1u);
+  EXPECT_NE(r.notes[0].find("the addition is not judged"), std::string::npos) << r.notes[0];
+  EXPECT_EQ(Find(r, "addition_error_dpt"), nullptr);
+  // With both points there is no such note.
+  const ReferencePowerResult both = EvaluateReferencePoints(PalPoints(), lens.Input(), {}, o);
+  EXPECT_TRUE(both.notes.empty());
+}
+
 TEST(ReferencePower, JsonAndFlatPairsCarryEveryField) {
   const SampleDesignSpec spec = Progressive();
   const MadeLens lens = Make(
