@@ -93,7 +93,7 @@ void DrawDecentration(cv::Mat& img, cv::Rect box, const PlacementPanelData& d) {
   Text(img, (d.decentration_limit_mm > 0 ? "limit " : "") + Fixed(limit, 2) + " mm",
        c + cv::Point2d(4, -limit * scale - 4), 0.38, kGrey);
   if (!d.draw_decentration) {
-    Text(img, "undetermined", c + cv::Point2d(-45, ring_px * 0.5), 0.45, kGrey);
+    Text(img, d.decentration_missing, c + cv::Point2d(-45, ring_px * 0.5), 0.45, kGrey);
     return;
   }
   Vec2 v = d.decentration_mm;

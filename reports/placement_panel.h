@@ -42,6 +42,8 @@ struct PlacementPanelData {
   double design_axis_deg = 0.0;    // the design's cylinder axis at the PRP, TABO
   double axis_error_deg = 0.0;     // the made axis is design_axis_deg + axis_error_deg
   bool draw_decentration = false;  // determined in both x and y
+  // Why it is not drawn: "undetermined", or "not applicable" (a symmetry of the design).
+  std::string decentration_missing = "undetermined";
   Vec2 decentration_mm = Vec2::Zero();
   double decentration_limit_mm = 0.0;  // a circle of this radius about the design origin; 0: none
   bool draw_prism = false;

@@ -522,6 +522,8 @@ reports::PlacementPanelData PanelDataOf(const Placement& p) {
   d.design_axis_deg = p.design_axis_deg;
   d.face_radius_mm = p.face_radius_mm > 0 ? p.face_radius_mm : 30.0;
   d.draw_decentration = p.decentration_x_mm.determined && p.decentration_y_mm.determined;
+  if (!p.decentration_x_mm.applicable || !p.decentration_y_mm.applicable)
+    d.decentration_missing = "not applicable";
   d.decentration_mm = Vec2(p.decentration_x_mm.value, p.decentration_y_mm.value);
   d.decentration_limit_mm = 0.0;
   if (const Criterion* c = criterion("decentration_mm")) d.decentration_limit_mm = c->limit;

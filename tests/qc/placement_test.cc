@@ -546,7 +546,8 @@ TEST(PlacementPanel, RendersTheFiguresAndVerdicts) {
   const Placement p = PlacementOf(design, MadeFromDesign(4.0, beta, Vec3(0, 0.3, 0.12)));
   const reports::PlacementPanelData d = PanelDataOf(p);
   EXPECT_TRUE(d.draw_axis);
-  EXPECT_FALSE(d.draw_decentration);  // x is undetermined on a torus
+  EXPECT_FALSE(d.draw_decentration);  // x does not apply to a torus (its slide)
+  EXPECT_EQ(d.decentration_missing, "not applicable");
   EXPECT_TRUE(d.draw_prism);
   ASSERT_EQ(d.rows.size(), 8u);
   EXPECT_EQ(d.rows[0].verdict, "fail");
