@@ -57,7 +57,20 @@ std::string ResultLine(const qc::WatchFileResult& f) {
            << Figure("record_s", f.times.record_s, 3);
   }
   line << " file=" << qc::PrintableName(f.file_name) << Figure("station_s", f.station_s, 3)
-       << Figure("latency_s", f.latency_s, 3) << "\n";
+       << Figure("latency_s", f.latency_s, 3);
+  // Where the lens's outputs are, and why it did not pass (issue 33.4): the station's operator
+  // reads this line, not result.json. The reason last, quoted, its quotes doubled.
+  if (!f.lens.lens_id.empty() && !f.lens.output_dir.empty())
+    line << " out=" << qc::PrintableName(f.lens.output_dir.string());
+  const std::string why = f.outcome == qc::WatchOutcome::kRejected && f.lens.lens_id.empty()
+                              ? f.reason
+                              : r.verdict == qc::Verdict::kPass ? std::string() : r.reason;
+  if (!why.empty()) {
+    std::string quoted;
+    for (char c : why) quoted += c == '"' ? std::string("\"\"") : std::string(1, c == '\n' ? ' ' : c);
+    line << " reason=\"" << quoted << "\"";
+  }
+  line << "\n";
   return line.str();
 }
 

@@ -96,6 +96,10 @@ for id in toric-0002 sphere-0004; do
   [[ $(verdict "$id") == pass ]] || fail "$id: verdict $(verdict "$id"), expected pass"
 done
 [[ $(verdict sphere-0003) == fail ]] || fail "sphere-0003 (15 um bump): verdict $(verdict sphere-0003)"
+# A non-pass says why and where its outputs are (issue 33.4); a pass gives no reason.
+grep -q '^sphere-0003 fail .* out=.*/lenses/sphere-0003 reason="pv_um' "$dir/watch.out" ||
+  fail "the failed lens's reason and folder: $(grep '^sphere-0003' "$dir/watch.out")"
+grep '^toric-0002 pass' "$dir/watch.out" | grep -q 'reason=' && fail "a pass with a reason"
 
 phase "one by one checked"
 # Bad files: each reported, moved aside with its reason, never retried.
