@@ -548,7 +548,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     const ExactSurface& surface = *prepared->design->surface;
     // 3b. Of a half-turn-symmetric design's two equivalent poses, the fixture's.
     SymmetryTestOptions symmetry;
-    symmetry.radius_mm = 0.45 * in.aperture_mm;
+    symmetry.radius_mm = SymmetryRadiusMm(in);
     if (in.design_from_machine && HasHalfTurnSymmetry(surface, symmetry))
       r.registration.design_from_measurement =
           NearestToFixture(r.registration.design_from_measurement, *in.design_from_machine);
@@ -575,7 +575,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     // 5b. Placement against the fixture; the probe radius the ball centres fit best.
     if (in.design_from_machine)
       r.lens_placement = ComputePlacement(surface, FitOf(field.fit), *in.design_from_machine,
-                                          PlacementOptionsFor(options, in.prp_mm));
+                                          PlacementOptionsFor(options, in));
     r.probe_radius_fit = DiagnoseProbeRadius(surface, in.centres.points,
                                              field.design_from_measurement, options.probe_radius_mm);
     if (!r.probe_radius_fit->warning.empty()) {

@@ -389,9 +389,12 @@ Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& 
   return c;
 }
 
-PlacementOptions PlacementOptionsFor(const CheckOptions& o, const Vec2& prp_mm) {
+double SymmetryRadiusMm(const CheckInputs& in) { return 0.4 * in.aperture_mm; }
+
+PlacementOptions PlacementOptionsFor(const CheckOptions& o, const CheckInputs& in) {
   PlacementOptions p;
-  p.prp_mm = prp_mm;
+  p.prp_mm = in.prp_mm;
+  p.symmetry_radius_mm = SymmetryRadiusMm(in);
   p.refractive_index = o.refractive_index;
   if (!(o.axis_deg == 0.0)) p.axis_limit_deg = o.axis_deg;  // NaN: off; 0: the ANSI table
   p.prism_limit_dpt = o.prism_dpt;

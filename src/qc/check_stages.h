@@ -174,9 +174,13 @@ inline constexpr double kMinOnDesignFraction = 0.95;
 Plausibility CheckPlausibility(const DeviationField& field, double aperture_mm,
                                bool check_origin = true);
 
-// The placement options of the check's options (issue 13): index and limits, and the PRP the
-// inputs resolved (CheckInputs::prp_mm).
-PlacementOptions PlacementOptionsFor(const CheckOptions& options, const Vec2& prp_mm);
+// The radius within which a check tests the design's symmetries (qc/design_symmetry.h): 0.4 of
+// the clear aperture, so that face samples moved by a symmetry test's 2 mm stay on the face.
+double SymmetryRadiusMm(const CheckInputs& in);
+
+// The placement options of the check's options (issue 13): index and limits, the PRP the inputs
+// resolved (CheckInputs::prp_mm) and the symmetry radius (SymmetryRadiusMm).
+PlacementOptions PlacementOptionsFor(const CheckOptions& options, const CheckInputs& in);
 
 // The fitted pose in machine terms: where the design apex sits in the machine's xy, the design
 // axis's tilt against machine z, and the twist about it (swing-twist decomposition).

@@ -62,7 +62,7 @@ bool IsSymmetryDirection(const ExactSurface& design, const Vec3& omega, const Ve
   double largest = 0;
   for (const Vec3& p : samples) largest = std::max(largest, (omega.cross(p) + t).norm());
   if (!(largest > 0) || !std::isfinite(largest)) return false;
-  const double s = 3.0 / largest;  // no sample moves by more than 3 mm
+  const double s = 2.0 / largest;  // no sample moves by more than 2 mm
   // The motion exp(s (omega, t)) exactly (a screw): a first-order step would leave a rotation
   // about a far centre (a sphere's) off the face by its second-order term.
   const Vec3 w = s * omega, v = s * t;

@@ -33,7 +33,7 @@ bool HasHalfTurnSymmetry(const ExactSurface& design, const SymmetryTestOptions& 
 
 // True when the motion along a pose direction (omega, t) -- a left increment of a pose, rotation
 // about the design origin -- leaves the design on itself: the direction is scaled so that no
-// sample moves by more than 3 mm (a motion that is no symmetry then moves the face off itself by
+// sample moves by more than 2 mm (a motion that is no symmetry then moves the face off itself by
 // microns even where the data determine it only weakly), and that motion is tested with
 // SymmetryDefectUm.
 bool IsSymmetryDirection(const ExactSurface& design, const Vec3& omega, const Vec3& t,
