@@ -278,8 +278,16 @@ void CountDaysAndReasons(const std::vector<Lens>& lenses, TrendResult& result) {
   }
   for (auto& [day, d] : days) result.days.push_back(d);
   for (const auto& [key, n] : reasons) result.reasons.push_back({key.first, key.second, n});
+  // Fails first (what a supervisor acts on), then the lenses that could not be decided, then the
+  // ones that could not be checked; the most frequent first within each (issue 33.5).
+  auto rank = [](const std::string& verdict) {
+    return verdict == "fail" ? 0 : verdict == "indeterminate" ? 1 : verdict == "error" ? 2 : 3;
+  };
   std::stable_sort(result.reasons.begin(), result.reasons.end(),
-                   [](const TrendReason& a, const TrendReason& b) { return a.lenses > b.lenses; });
+                   [&](const TrendReason& a, const TrendReason& b) {
+                     if (rank(a.verdict) != rank(b.verdict)) return rank(a.verdict) < rank(b.verdict);
+                     return a.lenses > b.lenses;
+                   });
 }
 
 }  // namespace

@@ -76,7 +76,7 @@ struct TrendResult {
   size_t lenses = 0;               // lenses in the selection (latest check each, within the dates)
   std::vector<TrendGroup> groups;  // "all" first, then the groups by name
   std::vector<TrendDay> days;      // in date order
-  std::vector<TrendReason> reasons;  // most frequent first
+  std::vector<TrendReason> reasons;  // fails, then indeterminates, then errors; most frequent first
   std::filesystem::path capability_csv, yield_png, html;
   size_t charts_written = 0;
 };

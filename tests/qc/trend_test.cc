@@ -249,6 +249,29 @@ TEST(Trend, RunTrendWritesChartsCapabilityYieldAndThePage) {
   EXPECT_EQ(r.reasons[0].reason, "pv_um exceeds its limit");
 }
 
+// Issue 33.5: the reasons table lists the fails first, then what could not be decided, however
+// many more of those there are.
+TEST(Trend, ReasonsListFailsBeforeIndeterminates) {
+  const std::filesystem::path dir = testing::ScratchDir();
+  {
+    History history(dir / "history.sqlite");
+    for (int i = 0; i < 6; ++i) {
+      HistoryRecord r = Row(Str("L", i), "2026-12-14", i == 0 ? Verdict::kFail : Verdict::kIndeterminate, 3);
+      if (i > 0) r.reason = "cylinder_dpt 0.2 within its guard band of the limit 0.25 (U 0.07)";
+      history.Record(r);
+    }
+  }
+  TrendOptions o;
+  o.db = (dir / "history.sqlite").string();
+  o.out_dir = dir / "trend";
+  const TrendResult r = RunTrend(o);
+  ASSERT_EQ(r.reasons.size(), 2u);
+  EXPECT_EQ(r.reasons[0].verdict, "fail");
+  EXPECT_EQ(r.reasons[0].lenses, 1u);
+  EXPECT_EQ(r.reasons[1].verdict, "indeterminate");
+  EXPECT_EQ(r.reasons[1].lenses, 5u);
+}
+
 // Names in the database never choose a path: a figure or station named like a path stays a
 // file inside charts/.
 TEST(Trend, NamesFromTheDatabaseStayInsideTheOutputFolder) {
