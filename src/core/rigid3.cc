@@ -43,4 +43,12 @@ double RotationAngleRad(const Rigid3d& t) {
   return 2.0 * std::acos(w);
 }
 
+double TwistAboutZRad(const Rigid3d& t) {
+  const Eigen::Quaterniond q = t.rotation.normalized();
+  double a = 2.0 * std::atan2(q.z(), q.w());  // (-2 pi, 2 pi]
+  if (a > M_PI) a -= 2 * M_PI;
+  if (a <= -M_PI) a += 2 * M_PI;
+  return a;
+}
+
 }  // namespace lensqc

@@ -36,4 +36,8 @@ struct Rigid3d {
 // Rotation angle of the transform's rotation part, in [0, pi].
 double RotationAngleRad(const Rigid3d& t);
 
+// The twist of the rotation part about z (swing-twist decomposition: 2 atan2(q_z, q_w)),
+// counter-clockwise seen from +z, in (-pi, pi].
+double TwistAboutZRad(const Rigid3d& t);
+
 }  // namespace lensqc

@@ -32,23 +32,27 @@ std::vector<Vec3> FaceSamples(const ExactSurface& design, const SymmetryTestOpti
   return samples;
 }
 
-}  // namespace
-
-double SymmetryDefectUm(const ExactSurface& design, const Rigid3d& motion,
-                        const SymmetryTestOptions& options) {
-  const std::vector<Vec3> samples = FaceSamples(design, options);
+// SymmetryDefectUm over samples already taken.
+double DefectOver(const ExactSurface& design, const std::vector<Vec3>& samples,
+                  const Rigid3d& motion) {
   if (samples.empty()) return std::numeric_limits<double>::quiet_NaN();
   double worst = 0;
   size_t compared = 0;
   for (const Vec3& p : samples) {
-    const Vec3 moved = motion * p;
-    const FootPoint f = design.Project(moved);
+    const FootPoint f = design.Project(motion * p);
     if (!f.converged || !f.inside) continue;
     worst = std::max(worst, std::abs(f.signed_distance_mm));
     ++compared;
   }
   if (2 * compared < samples.size()) return std::numeric_limits<double>::quiet_NaN();
   return worst * 1e3;
+}
+
+}  // namespace
+
+double SymmetryDefectUm(const ExactSurface& design, const Rigid3d& motion,
+                        const SymmetryTestOptions& options) {
+  return DefectOver(design, FaceSamples(design, options), motion);
 }
 
 bool HasHalfTurnSymmetry(const ExactSurface& design, const SymmetryTestOptions& options) {
@@ -75,7 +79,7 @@ bool IsSymmetryDirection(const ExactSurface& design, const Vec3& omega, const Ve
          (theta - std::sin(theta)) / (theta * theta * theta) * wx * wx;
   const Rigid3d motion = theta > 0 ? Rigid3d::FromAxisAngle(w, theta, V * v)
                                    : Rigid3d(Eigen::Quaterniond::Identity(), v);
-  return SymmetryDefectUm(design, motion, options) <= options.tolerance_um;
+  return DefectOver(design, samples, motion) <= options.tolerance_um;
 }
 
 }  // namespace lensqc::qc

@@ -123,8 +123,7 @@ Quantities QuantitiesOf(const ExactSurface& design, const PrpFrame& prp, const R
   const double cos_theta = n_made.dot(prp.normal);
   const Vec3 b = -(n_made - cos_theta * prp.normal);
   Quantities q;
-  const Eigen::Quaterniond r = e.rotation.normalized();
-  q[0] = WrapPi(2.0 * std::atan2(r.z(), r.w()));
+  q[0] = TwistAboutZRad(e);
   // A half-turn-symmetric design's twist is a cylinder axis's: within (-90, 90] degrees.
   if (prp.half_turn) q[0] = 0.5 * WrapPi(2.0 * q[0]);
   q[1] = e.translation.x();
@@ -194,14 +193,19 @@ Determination Classify(const ExactSurface& design, const PrpFrame& prp, const Ri
     Vec6 delta;
     delta << d.direction_scaled.head<3>() / length, d.direction_scaled.tail<3>();
     const Quantities dq = Derivative(design, prp, e, delta);
+    std::array<bool, 7> changes;
+    bool any = dq.segment<2>(1).norm() > 1e-3;  // a slide of the decentration
+    for (int i = 0; i < 7; ++i) {
+      changes[i] = std::abs(dq[i]) * ((i == 0 || i >= 4) ? length : 1.0) > 1e-3;
+      any |= changes[i];
+    }
+    if (!any) continue;  // no figure moves along it: whether it is a symmetry does not matter
     const bool symmetric =
         IsSymmetryDirection(design, delta.head<3>(), delta.tail<3>(), symmetry);
     for (int i = 0; i < 7; ++i) {
-      const double per_mm = std::abs(dq[i]) * ((i == 0 || i >= 4) ? length : 1.0);
-      if (per_mm > 1e-3) {
-        determined[i] = false;
-        if (symmetric) applicable[i] = false;
-      }
+      if (!changes[i]) continue;
+      determined[i] = false;
+      if (symmetric) applicable[i] = false;
     }
     if (symmetric && dq.segment<2>(1).norm() > 1e-3) symmetric_slides.push_back(dq.segment<2>(1));
   }

@@ -46,5 +46,17 @@ TEST(Rigid3d, RotationAngle) {
               1e-12);
 }
 
+// The twist about z of a rotation that also tilts: the swing leaves it, the range is (-pi, pi].
+TEST(Rigid3d, TwistAboutZIgnoresTheSwingAndWraps) {
+  const Rigid3d tilt = Rigid3d::FromAxisAngle(Vec3::UnitX(), 0.05, Vec3(1, 2, 3));
+  for (double deg : {0.0, 30.0, 170.0, -179.0, 180.0}) {
+    const Rigid3d twist = Rigid3d::FromAxisAngle(Vec3::UnitZ(), deg * M_PI / 180, Vec3::Zero());
+    const double expected = deg == 180.0 ? M_PI : deg * M_PI / 180;
+    EXPECT_NEAR(TwistAboutZRad(tilt * twist), expected, 1e-12) << deg;
+  }
+  EXPECT_NEAR(TwistAboutZRad(Rigid3d::FromAxisAngle(Vec3::UnitZ(), 1.5 * M_PI, Vec3::Zero())),
+              -0.5 * M_PI, 1e-12);
+}
+
 }  // namespace
 }  // namespace lensqc
