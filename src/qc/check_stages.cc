@@ -216,12 +216,10 @@ Rigid3d NearestToFixture(const Rigid3d& design_from_measurement, const Rigid3d& 
   const Rigid3d half_turn = Rigid3d::FromAxisAngle(Vec3::UnitZ(), M_PI, Vec3::Zero());
   const Rigid3d flipped = half_turn * design_from_measurement;
   auto twist = [&](const Rigid3d& d) {
-    const Eigen::Quaterniond e = (design_from_machine * d.Inverse()).rotation.normalized();
-    return std::abs(std::remainder(2.0 * std::atan2(e.z(), e.w()), 2 * M_PI));
+    return std::abs(TwistAboutZRad(design_from_machine * d.Inverse()));
   };
   return twist(flipped) < twist(design_from_measurement) ? flipped : design_from_measurement;
 }
-
 
 // ---- 4. Deviation rounds ---------------------------------------------------------------------
 
@@ -434,12 +432,7 @@ LensPlacement MachinePlacement(const Rigid3d& design_from_measurement) {
   p.decentration_norm_mm = p.decentration_mm.norm();
   const Vec3 axis = m.rotation * Vec3::UnitZ();
   p.tilt_arcmin = std::acos(std::clamp(axis.z(), -1.0, 1.0)) * 180.0 / M_PI * 60.0;
-  // Swing-twist decomposition: the twist about z is the quaternion's (w, z) part.
-  const Eigen::Quaterniond q = m.rotation.normalized();
-  double twist = 2.0 * std::atan2(q.z(), q.w()) * 180.0 / M_PI;
-  while (twist > 180.0) twist -= 360.0;
-  while (twist <= -180.0) twist += 360.0;
-  p.rotation_about_axis_deg = twist;
+  p.rotation_about_axis_deg = TwistAboutZRad(m) * 180.0 / M_PI;
   return p;
 }
 
@@ -596,9 +589,6 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
       metrology::JetCurvatureAtPaired(good_points, design_under, sites.sites, jo);
   const std::vector<SurfaceCurvature> measured = std::move(jets.first);
   const std::vector<SurfaceCurvature> design_jet = std::move(jets.second);
-  for (uint32_t site : sites.sites) p.site_xy.push_back(good_points[site].head<2>());
-  p.site_measured = measured;
-  p.site_design = design_jet;
   // Per point (the design's exact curvature under each is an evaluation of the surface: in
   // parallel, each index written by one thread), then the zone in index order.
   ParallelFor(good_index.size(), [&](size_t begin, size_t end) {
@@ -689,9 +679,23 @@ SiteErrors ZoneSites(const ReferencePoints& points, const PointPowerInput& input
         if (d.squaredNorm() <= r * r) xy.push_back(*centre + d);
       }
   }
+  // Only points within a fit's reach of a zone can enter its fits: the others are left out once
+  // here rather than passed over by every fit (a scan has millions).
+  const double reach = r + options.point_radius_mm;
+  std::vector<Vec3> near_measured, near_feet;
+  for (size_t i = 0; i < input.measured->size(); ++i) {
+    const Vec2 p = (*input.measured)[i].head<2>();
+    for (const std::optional<Vec2>& centre : {points.drp_mm, points.nrp_mm})
+      if (centre && (p - *centre).squaredNorm() <= reach * reach) {
+        near_measured.push_back((*input.measured)[i]);
+        near_feet.push_back((*input.design_feet)[i]);
+        break;
+      }
+  }
+  const PointPowerInput near{&near_measured, &near_feet, input.design, input.refractive_index};
   std::vector<PointPower> fits(xy.size());
   ParallelFor(xy.size(), [&](size_t begin, size_t end) {
-    for (size_t k = begin; k < end; ++k) fits[k] = PowerAtPoint("site", xy[k], input, options);
+    for (size_t k = begin; k < end; ++k) fits[k] = PowerAtPoint("site", xy[k], near, options);
   });
   SiteErrors s;
   for (const PointPower& p : fits) {

@@ -247,9 +247,6 @@ struct PowerField {
   PowerStats stats;
   std::vector<Vec3> zone_positions;               // the statistics' sites (design frame)
   std::vector<double> zone_mean_sphere_dpt;       // their mean-sphere deviations
-  // Every site's fits (for the reference-point zones): design xy, measured and design jets.
-  std::vector<Vec2> site_xy;
-  std::vector<SurfaceCurvature> site_measured, site_design;
 };
 PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationField& field,
                                  const PowerOptions& options);

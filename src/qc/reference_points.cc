@@ -239,7 +239,8 @@ PointPower PowerAtPoint(const std::string& name,
   pp.u_j45_dpt = k * std::sqrt(sigma2 * vee);
   const double u_j = std::sqrt(0.5 * (pp.u_j0_dpt * pp.u_j0_dpt + pp.u_j45_dpt * pp.u_j45_dpt));
   pp.u_cylinder_error_dpt = 2 * u_j;
-  pp.error = VectorDifference(pp.design_vector + delta, pp.design_vector);
+  pp.measured_vector = pp.design_vector + delta;
+  pp.error = VectorDifference(pp.measured_vector, pp.design_vector);
   // The length of a noisy vector is biased upwards by its noise (a perfect lens would read a
   // cylinder error of about 2.5 u_J): the error's length less the noise's expected share,
   // sqrt(max(0, |dJ|^2 - u_J0^2 - u_J45^2)), is the unbiased estimate that is judged.
@@ -247,7 +248,6 @@ PointPower PowerAtPoint(const std::string& name,
   pp.cylinder_error_raw_dpt = pp.error.cylinder_error_dpt;
   pp.error.cylinder_error_dpt =
       2.0 * std::sqrt(std::max(0.0, j2 - pp.u_j0_dpt * pp.u_j0_dpt - pp.u_j45_dpt * pp.u_j45_dpt));
-  pp.measured_vector = pp.design_vector + delta;
   pp.measured = FromPowerVector(pp.measured_vector);
   pp.measured.gaussian_per_m2 = kNaN;
   pp.axis_error_deg = AxisDifferenceDeg(pp.measured.axis_deg, pp.design.axis_deg);
@@ -256,29 +256,6 @@ PointPower PowerAtPoint(const std::string& name,
                                                       : std::numeric_limits<double>::infinity();
   pp.fitted = true;
   return pp;
-}
-
-SiteErrors SiteErrorsFromCurvatures(const std::vector<Vec2>& xy_mm,
-                                    const std::vector<SurfaceCurvature>& measured,
-                                    const std::vector<SurfaceCurvature>& design,
-                                    double refractive_index) {
-  if (measured.size() != xy_mm.size() || design.size() != xy_mm.size())
-    throw InvalidInputError(Str("site errors: ", xy_mm.size(), " sites, ", measured.size(),
-                                " measured and ", design.size(), " design curvatures"));
-  ValidateRefractiveIndex(refractive_index);
-  SiteErrors s;
-  s.xy_mm = xy_mm;
-  for (size_t i = 0; i < xy_mm.size(); ++i) {
-    const bool ok = std::isfinite(measured[i].k1) && std::isfinite(measured[i].k2) &&
-                    std::isfinite(design[i].k1) && std::isfinite(design[i].k2);
-    const PowerVector d = ok ? ToPowerVector(measured[i], refractive_index) -
-                                   ToPowerVector(design[i], refractive_index)
-                             : PowerVector{kNaN, kNaN, kNaN};
-    s.mean_sphere_error_dpt.push_back(d.m_dpt);
-    s.j0_error_dpt.push_back(d.j0_dpt);
-    s.j45_error_dpt.push_back(d.j45_dpt);
-  }
-  return s;
 }
 
 ZoneErrors EvaluateZone(const std::string& name,

@@ -120,7 +120,7 @@ PointPower PowerAtPoint(const std::string& name,
                         const PointPowerInput& input,
                         const ReferencePowerOptions& options);
 
-// Per-site power errors the check already computes (one fit per power site), as power vectors.
+// Per-site power errors over the zones (the check: PowerAtPoint on a 1 mm grid), as power vectors.
 struct SiteErrors {
   std::vector<Vec2> xy_mm;                    // site positions, design frame
   std::vector<double> mean_sphere_error_dpt;  // dM per site
@@ -136,15 +136,6 @@ struct SiteErrors {
   double mean_sphere_uncertainty_dpt = std::numeric_limits<double>::quiet_NaN();
   double cylinder_uncertainty_dpt = std::numeric_limits<double>::quiet_NaN();
 };
-
-// SiteErrors from the check's per-site curvatures: the measured fit's and the design fit's
-// (the same jet operator) at each site, as power-vector differences. Sites where either
-// curvature is not finite get NaN errors (skipped by the zones). Throws InvalidInputError when
-// the lengths differ or for an invalid index.
-SiteErrors SiteErrorsFromCurvatures(const std::vector<Vec2>& xy_mm,
-                                    const std::vector<SurfaceCurvature>& measured,
-                                    const std::vector<SurfaceCurvature>& design,
-                                    double refractive_index);
 
 // The largest errors within a zone. A NaN site is skipped.
 struct ZoneErrors {

@@ -479,28 +479,23 @@ TEST(ReferencePower, ReportPiecesOfAMadeProgressive) {
   reports::WritePng(map, dir / "pal_marks.png");
 }
 
-TEST(ReferencePower, SiteErrorsFromTheChecksCurvatures) {
-  SurfaceCurvature design, measured;
-  design.k1 = 1 / 80.0;
-  design.k2 = 1 / 100.0;
-  design.dir1 = Vec3::UnitX();
-  design.dir2 = Vec3::UnitY();  // axis 90
-  measured = design;
-  measured.dir1 = Vec3(std::cos(0.1), std::sin(0.1), 0);  // turned by 0.1 rad
-  measured.dir2 = Vec3(-std::sin(0.1), std::cos(0.1), 0);
-  SurfaceCurvature missing = design;
-  missing.k1 = std::nan("");
-  const SiteErrors s = SiteErrorsFromCurvatures({Vec2(0, 0), Vec2(1, 0)}, {measured, missing},
-                                                {design, design}, 1.5);
-  ASSERT_EQ(s.j0_error_dpt.size(), 2u);
-  const double c = 500 * (1 / 80.0 - 1 / 100.0);
-  EXPECT_NEAR(2 * std::hypot(s.j0_error_dpt[0], s.j45_error_dpt[0]), 2 * c * std::sin(0.1), 1e-12);
-  EXPECT_NEAR(s.mean_sphere_error_dpt[0], 0.0, 1e-12);
-  EXPECT_TRUE(std::isnan(s.mean_sphere_error_dpt[1]));
-  EXPECT_TRUE(std::isnan(s.mean_sphere_uncertainty_dpt));  // the point fits' u by default
-  const ZoneErrors z = EvaluateZone("DRP", Vec2(0, 0), 5, s);
-  EXPECT_EQ(z.count, 1u);
-  EXPECT_THROW(SiteErrorsFromCurvatures({Vec2(0, 0)}, {}, {design}, 1.5), InvalidInputError);
+// A zone's maxima skip sites without a value, and take the sites' own (noise-debiased) cylinder
+// error when they give one, else 2 |(dJ0, dJ45)|.
+TEST(ReferencePower, ZoneMaximaSkipMissingSitesAndTakeTheSitesCylinder) {
+  SiteErrors s;
+  s.xy_mm = {Vec2(0, 0), Vec2(1, 0), Vec2(9, 0)};
+  s.mean_sphere_error_dpt = {0.02, std::nan(""), 0.5};
+  s.j0_error_dpt = {0.03, 0.0, 0.0};
+  s.j45_error_dpt = {0.04, 0.0, 0.0};
+  ZoneErrors z = EvaluateZone("DRP", Vec2(0, 0), 5, s);
+  EXPECT_EQ(z.count, 1u);  // the NaN site skipped, the far one outside
+  EXPECT_DOUBLE_EQ(z.max_abs_mean_sphere_error_dpt, 0.02);
+  EXPECT_DOUBLE_EQ(z.max_cylinder_error_dpt, 0.1);
+  s.cylinder_error_dpt = {0.07, 0.0, 0.0};
+  z = EvaluateZone("DRP", Vec2(0, 0), 5, s);
+  EXPECT_DOUBLE_EQ(z.max_cylinder_error_dpt, 0.07);
+  s.j0_error_dpt.pop_back();
+  EXPECT_THROW(EvaluateZone("DRP", Vec2(0, 0), 5, s), InvalidInputError);
 }
 
 class ReferencePointsFile : public ::testing::Test {
