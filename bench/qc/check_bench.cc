@@ -11,7 +11,7 @@
 
 #include "core/log.h"
 #include "core/timer.h"
-#include "qc/check.h"
+#include "qc/check/check.h"
 
 int main(int argc, char** argv) {
   using namespace lensqc;

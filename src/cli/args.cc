@@ -4,7 +4,7 @@
 #include <iostream>
 #include <sstream>
 
-#include "qc/options.h"
+#include "qc/check/options.h"
 
 namespace lensqc::cli {
 

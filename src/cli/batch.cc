@@ -16,7 +16,7 @@
 #include "cli/common.h"
 #include "core/errors.h"
 #include "core/log.h"
-#include "qc/batch.h"
+#include "qc/plant/batch.h"
 
 namespace lensqc::cli {
 namespace {

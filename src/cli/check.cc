@@ -12,15 +12,15 @@
 #include "core/sag_grid.h"
 #include "core/log.h"
 #include "metrology/point_set_io.h"
-#include "qc/check.h"
-#include "qc/check_output.h"
-#include "qc/correction.h"
-#include "qc/options.h"
-#include "qc/tessellation_cache.h"
+#include "qc/check/check.h"
+#include "qc/check/check_output.h"
+#include "qc/check/correction.h"
+#include "qc/check/options.h"
+#include "qc/check/tessellation_cache.h"
 
 namespace lensqc::cli {
 
-// The flags come from the options table (qc/options.h): one per row offered on the command line,
+// The flags come from the options table (qc/check/options.h): one per row offered on the command line,
 // with the table's old names as aliases and its range and default in the help.
 void AddCheckSettingsOptions(Args& args) {
   const qc::CheckOptions defaults;

@@ -14,7 +14,7 @@
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
-#include "qc/options.h"
+#include "qc/check/options.h"
 
 namespace lensqc::cli {
 

@@ -9,8 +9,8 @@
 #include "core/power.h"
 #include "metrology/point_set_io.h"
 #include "metrology/point_file_settings.h"
-#include "qc/curvature_maps.h"
-#include "qc/tessellation_cache.h"
+#include "qc/check/curvature_maps.h"
+#include "qc/check/tessellation_cache.h"
 
 namespace lensqc::cli {
 namespace {

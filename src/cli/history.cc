@@ -5,7 +5,7 @@
 #include "cli/commands.h"
 #include "core/errors.h"
 #include "core/log.h"
-#include "qc/history.h"
+#include "qc/plant/history.h"
 
 namespace lensqc::cli {
 

@@ -13,7 +13,7 @@
 #include "metrology/synthetic_measurement.h"
 #include "nurbs/design.h"
 #include "nurbs/sample_designs.h"
-#include "qc/json_io.h"
+#include "qc/lens/json_io.h"
 #include "reports/csv.h"
 
 namespace lensqc::cli {

@@ -6,7 +6,7 @@
 #include "cli/common.h"
 #include "core/errors.h"
 #include "core/log.h"
-#include "qc/json_io.h"
+#include "qc/lens/json_io.h"
 
 namespace lensqc::cli {
 

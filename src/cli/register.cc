@@ -19,7 +19,7 @@
 #include "core/errors.h"
 #include "core/log.h"
 #include "metrology/mesh_io.h"
-#include "qc/register_scans.h"
+#include "qc/check/register_scans.h"
 
 namespace lensqc::cli {
 

@@ -1,5 +1,5 @@
-// lensqc trend: SPC control charts, capability and yield from a QC history (qc/trend.h).
-#include "qc/trend.h"
+// lensqc trend: SPC control charts, capability and yield from a QC history (qc/plant/trend.h).
+#include "qc/plant/trend.h"
 
 #include <iostream>
 

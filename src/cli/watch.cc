@@ -14,7 +14,7 @@
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
-#include "qc/watch.h"
+#include "qc/plant/watch.h"
 
 namespace lensqc::cli {
 namespace {

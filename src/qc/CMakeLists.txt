@@ -1,33 +1,56 @@
-# The pipelines on top of every module: the per-lens check (and later the batch runner).
-add_library(lensqc_qc
-  batch.cc
-  station.cc  # the per-lens work of batch and watch
-  watch.cc    # the station's hot folder (lensqc watch)
-  check.cc
-  check_output.cc
-  curvature_maps.cc
-  check_stages.cc
-  verdict_text.cc  # the reason of a verdict in words (the batch index)
-  criteria.cc
-  options.cc
-  history.cc
-  history_postgres.cc  # issue 19: many stations writing into one PostgreSQL database
-  # Form language (issue 15): the generator's correction grid and the form JSON/columns.
-  correction.cc
-  form_json.cc
-  # Power at the reference points and the lens standards' tables (issue 14).
-  reference_points.cc
-  standards.cc
-  placement.cc  # issue 13: fixture placement and the probe-radius diagnostic
-  design_symmetry.cc  # issue 26: motions that carry a design onto itself
-  register_scans.cc
-  trend.cc  # issue 19: SPC trends and capability from the history
-  tessellation_cache.cc  # issue 17: depth-buffer tessellations kept between checks
+# The pipelines on top of every module, in three targets by concern, one direction of dependency:
+#   lens/  (lensqc_qc_lens)  the lens-level judgement: criteria and verdicts, placement against a
+#                            fixture, power at the reference points, the standards' tables, the
+#                            design's symmetries;
+#   check/ (lensqc_qc_check) the per-lens check pipeline, its options table, its outputs;
+#   plant/ (lensqc_qc_plant) the factory around it: batch, station, hot folder, history
+#                            (SQLite, PostgreSQL), trend.
+# lensqc_qc is all three, for the command line and the tests.
+add_library(lensqc_qc_lens
+  lens/criteria.cc
+  lens/placement.cc         # issue 13: fixture placement and the probe-radius diagnostic
+  lens/design_symmetry.cc   # issue 26: motions that carry a design onto itself
+  lens/reference_points.cc  # issue 14: power at the reference points
+  lens/standards.cc         # the lens standards' tables
 )
-target_include_directories(lensqc_qc PUBLIC ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(lensqc_qc
+target_include_directories(lensqc_qc_lens PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(lensqc_qc_lens
   PUBLIC lensqc_core lensqc_nurbs lensqc_metrology lensqc_registration lensqc_reports
-         nlohmann_json::nlohmann_json
-  PRIVATE lensqc_render OpenSSL::Crypto SQLite::SQLite3 PkgConfig::LIBPQ Threads::Threads)
-lensqc_target_options(lensqc_qc)
-lensqc_precompile_common_headers(lensqc_qc)
+         nlohmann_json::nlohmann_json)
+lensqc_target_options(lensqc_qc_lens)
+lensqc_precompile_common_headers(lensqc_qc_lens)
+
+add_library(lensqc_qc_check
+  check/check.cc
+  check/check_stages.cc
+  check/check_output.cc
+  check/curvature_maps.cc
+  check/verdict_text.cc         # the reason of a verdict in words (the batch index)
+  check/options.cc
+  check/correction.cc           # issue 15: the generator's correction grid
+  check/form_json.cc            # issue 15: the form JSON and columns
+  check/register_scans.cc
+  check/tessellation_cache.cc   # issue 17: depth-buffer tessellations kept between checks
+)
+target_link_libraries(lensqc_qc_check
+  PUBLIC lensqc_qc_lens
+  PRIVATE lensqc_render OpenSSL::Crypto Threads::Threads)
+lensqc_target_options(lensqc_qc_check)
+lensqc_precompile_common_headers(lensqc_qc_check)
+
+add_library(lensqc_qc_plant
+  plant/batch.cc
+  plant/station.cc          # the per-lens work of batch and watch
+  plant/watch.cc            # the station's hot folder (lensqc watch)
+  plant/history.cc
+  plant/history_postgres.cc # issue 19: many stations writing into one PostgreSQL database
+  plant/trend.cc            # issue 19: SPC trends and capability from the history
+)
+target_link_libraries(lensqc_qc_plant
+  PUBLIC lensqc_qc_check
+  PRIVATE lensqc_render SQLite::SQLite3 PkgConfig::LIBPQ Threads::Threads)
+lensqc_target_options(lensqc_qc_plant)
+lensqc_precompile_common_headers(lensqc_qc_plant)
+
+add_library(lensqc_qc INTERFACE)
+target_link_libraries(lensqc_qc INTERFACE lensqc_qc_plant lensqc_qc_check lensqc_qc_lens)

@@ -2,7 +2,7 @@
 // database, and small batches (a toric design shared by 8 lenses, one with a defect, two with
 // broken measurement files) run end to end: counts, skip on rerun, --force, an interrupted batch
 // resumed without redoing or losing a lens, and results independent of the number of workers.
-#include "qc/batch.h"
+#include "qc/plant/batch.h"
 
 #include <gtest/gtest.h>
 #include <sqlite3.h>
@@ -25,7 +25,7 @@
 #include "render/egl_context.h"
 #include "reports/index_html.h"
 #include "reports/page.h"
-#include "qc/verdict_text.h"
+#include "qc/check/verdict_text.h"
 #include "test_util.h"
 
 namespace lensqc::qc {

@@ -19,8 +19,8 @@
 
 #include "core/errors.h"
 #include "core/log.h"
-#include "qc/history.h"
-#include "qc/history_backend.h"
+#include "qc/plant/history.h"
+#include "qc/plant/history_backend.h"
 #include "test_util.h"
 
 namespace lensqc::qc {

@@ -8,7 +8,7 @@
 #include <iterator>
 #include <limits>
 
-#include "qc/verdict_text.h"
+#include "qc/check/verdict_text.h"
 #include "reports/index_html.h"
 #include "test_util.h"
 

@@ -1,10 +1,10 @@
-// The station's hot folder (qc/watch.h): how a file name maps to a lens and design (names are
+// The station's hot folder (qc/plant/watch.h): how a file name maps to a lens and design (names are
 // data: lens-id rules, hidden files, extensions), files moved aside with their reason and never
 // over another, and a watch run end to end on a toric design: files there at the start, one
 // renamed in while it runs (its writer's hidden temporary left alone), a good lens, a defect,
 // garbage and an unmapped name, each reported once, the results in the history; with a manifest,
 // the line naming the file gives the lens id, design and per-lens options.
-#include "qc/watch.h"
+#include "qc/plant/watch.h"
 
 #include <gtest/gtest.h>
 #include <sys/stat.h>
@@ -21,7 +21,7 @@
 #include "metrology/synthetic_measurement.h"
 #include "nurbs/design.h"
 #include "nurbs/sample_designs.h"
-#include "qc/history.h"
+#include "qc/plant/history.h"
 #include "test_util.h"
 
 namespace lensqc::qc {

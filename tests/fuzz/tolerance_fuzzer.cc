@@ -1,6 +1,6 @@
 // Fuzzes the tolerance file reader (JSON: limits, uncertainties).
 #include "fuzz_input.h"
-#include "qc/check.h"
+#include "qc/check/check.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace lensqc;

@@ -1,6 +1,6 @@
 // Each stage of the check alone, against a known answer: coverage of a disk, plausibility of a
 // pose, statistics, form, power sites, outliers, noise, the verdict's criteria and gates.
-#include "qc/check_stages.h"
+#include "qc/check/check_stages.h"
 
 #include <gtest/gtest.h>
 

@@ -1,7 +1,7 @@
 // The per-lens check against known answers: a progressive design with a known misplacement, probe
 // radius, noise, a bump and gross outliers. Its figures must match the ideal least-squares fit of
 // the exact design to the non-outlier points.
-#include "qc/check.h"
+#include "qc/check/check.h"
 
 #include <gtest/gtest.h>
 #include <unistd.h>

@@ -1,7 +1,7 @@
 // The generator's correction surface against known answers: a sphere design with a known
 // astigmatic form error measured (synthetic), its Zernike fit, the correction grid written as a
 // DCS file and read back as a design.
-#include "qc/correction.h"
+#include "qc/check/correction.h"
 
 #include <gtest/gtest.h>
 

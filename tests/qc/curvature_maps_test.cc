@@ -2,7 +2,7 @@
 // at n = 1.53 its surface power is (n - 1) / R = 6.000 D everywhere and its cylinder 0. A toric
 // measured rotated 12 degrees on the machine: registered first, its map is in the design frame
 // (cylinder axis and position as the design's). What a colour scale clips is counted.
-#include "qc/curvature_maps.h"
+#include "qc/check/curvature_maps.h"
 
 #include <gtest/gtest.h>
 

@@ -1,7 +1,7 @@
 // The design's symmetries found from the design alone: a toric's half turn, none for a
 // progressive or a freeform; a sphere's rotations about its centre and a torus's slide along its
 // weaker meridian are symmetry directions, a translation of either is not.
-#include "qc/design_symmetry.h"
+#include "qc/lens/design_symmetry.h"
 
 #include <gtest/gtest.h>
 

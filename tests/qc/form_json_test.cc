@@ -1,5 +1,5 @@
 // The form objects of result.json and the batch's flat columns.
-#include "qc/form_json.h"
+#include "qc/check/form_json.h"
 
 #include <gtest/gtest.h>
 

@@ -13,7 +13,7 @@
 #include "metrology/synthetic_measurement.h"
 #include "nurbs/design.h"
 #include "nurbs/sample_designs.h"
-#include "qc/check.h"
+#include "qc/check/check.h"
 
 namespace lensqc::qc {
 namespace {

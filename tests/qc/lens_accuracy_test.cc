@@ -10,7 +10,7 @@
 #include "core/errors.h"
 #include "metrology/synthetic_measurement.h"
 #include "nurbs/sample_designs.h"
-#include "qc/check.h"
+#include "qc/check/check.h"
 #include "registration/exact_refinement.h"
 #include "registration/lens_registration.h"
 #include "render/depth_renderer.h"

@@ -1,7 +1,7 @@
 // The options table: every option set to a non-default value through each of its entry points
 // (command line, manifest, tolerance file, JSON in) reaches the struct and comes back out in
 // result.json's "options"; names, aliases, ranges, strict numbers and repeated names.
-#include "qc/options.h"
+#include "qc/check/options.h"
 
 #include <gtest/gtest.h>
 
@@ -14,8 +14,8 @@
 #include "cli/args.h"
 #include "cli/commands.h"
 #include "core/errors.h"
-#include "qc/batch.h"
-#include "qc/json_io.h"
+#include "qc/plant/batch.h"
+#include "qc/lens/json_io.h"
 #include "test_util.h"
 
 namespace lensqc::qc {

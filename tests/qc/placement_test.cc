@@ -3,7 +3,7 @@
 // reported in lens terms. Also the fixture reader, the ANSI axis table, the verdicts on both sides
 // of each limit, the undetermined figures of symmetric designs, the probe-radius diagnostic and
 // the report panel.
-#include "qc/placement.h"
+#include "qc/lens/placement.h"
 
 #include <gtest/gtest.h>
 

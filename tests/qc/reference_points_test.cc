@@ -3,7 +3,7 @@
 // measured points are the design's closed form vertically below them (x, y, z_design(x, y)):
 // the same operator runs on both sets, which is what the check's foot points give too (a few um
 // apart from these on a lens of slope <= 0.3).
-#include "qc/reference_points.h"
+#include "qc/lens/reference_points.h"
 
 #include <gtest/gtest.h>
 

@@ -1,6 +1,6 @@
 // Every break of every table: just below, at and just above it (steps are "up to and including"
 // their bound unless the step says otherwise).
-#include "qc/standards.h"
+#include "qc/lens/standards.h"
 
 #include <gtest/gtest.h>
 

@@ -2,7 +2,7 @@
 // that is corrupt, truncated, foreign or for another key is ignored and rewritten, never used; a
 // cache folder that cannot be written costs nothing but a note; and a check against a design
 // whose levels come from the cache gives exactly the result of one that tessellated them.
-#include "qc/tessellation_cache.h"
+#include "qc/check/tessellation_cache.h"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -12,7 +12,7 @@
 #include <sstream>
 
 #include "common/analytic_surfaces.h"
-#include "qc/check.h"
+#include "qc/check/check.h"
 #include "test_util.h"
 
 namespace lensqc::qc {

@@ -2,7 +2,7 @@
 // lens, dates), the groups ("(none)" for an empty station), what counts in capability and what
 // only in the yield, the tolerance taken from the rows' options, the failure reasons, and the
 // files RunTrend writes from a real history database.
-#include "qc/trend.h"
+#include "qc/plant/trend.h"
 
 #include <gtest/gtest.h>
 

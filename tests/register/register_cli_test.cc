@@ -11,7 +11,7 @@
 #include "cli/common.h"
 #include "core/errors.h"
 #include "metrology/mesh_io.h"
-#include "qc/json_io.h"
+#include "qc/lens/json_io.h"
 #include "height_field.h"
 #include "test_util.h"
 

@@ -1,6 +1,6 @@
 // qc::RegisterScanFiles, the pipeline behind `lensqc register`, at library level: two synthetic
 // height-field meshes written to PLY with a known transform between them.
-#include "qc/register_scans.h"
+#include "qc/check/register_scans.h"
 
 #include <gtest/gtest.h>
 

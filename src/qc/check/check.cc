@@ -1,0 +1,646 @@
+#include "qc/check/check.h"
+
+#include <openssl/evp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <exception>
+#include <fstream>
+#include <future>
+#include <nlohmann/json.hpp>
+#include <numeric>
+#include <unordered_map>
+
+#include "core/errors.h"
+#include "core/input_file.h"
+#include "core/log.h"
+#include "core/power.h"
+#include "core/timer.h"
+#include "metrology/jet_curvature.h"
+#include "core/neighbor_index.h"
+#include "core/parallel.h"
+#include "metrology/probe.h"
+#include "qc/check/check_stages.h"
+#include "qc/lens/design_symmetry.h"
+#include "qc/lens/json_io.h"
+#include "qc/check/options.h"
+#include "qc/check/tessellation_cache.h"
+#include "registration/exact_refinement.h"
+#include "render/depth_renderer.h"
+#include "render/egl_context.h"
+#include "render/view.h"
+
+namespace lensqc::qc {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+// A registration started from the fixture that ends above this residual RMS (um) is checked
+// against one from the registration's own guess: a good lens fits to its noise (0.1-1 um).
+constexpr double kFixtureStartTrustedRmsUm = 1.5;
+
+}  // namespace
+
+registration::LensRegistrationOptions DefaultCheckRegistration() {
+  registration::LensRegistrationOptions o;
+  o.depth_buffer.chords_mm = {0.05, 0.01, 0.002};
+  o.depth_buffer.pixels = {128, 256, 512};
+  o.depth_buffer.coarse_xtol_factor = 30;  // see DefaultCheckRegistration's comment
+  return o;
+}
+
+void Tolerances::Validate() const {
+  // The table checks whole options; the other fields keep their (valid) defaults.
+  CheckOptions o;
+  o.tolerances = *this;
+  ValidateOptionTable(o);
+}
+
+void CheckOptions::Validate() const {
+  if (design_path.empty()) throw InvalidInputError("check: no design file given");
+  if (measured_path.empty()) throw InvalidInputError("check: no measurement file given");
+  ValidateOptionTable(*this);
+  registration.Validate();  // rules between fields (a bobyqa box larger than its first step)
+}
+
+ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Tolerances& defaults) {
+  CheckOptions o;
+  o.tolerances = defaults;
+  ApplyToleranceFile(path, o);
+  return ToleranceFile{o.tolerances, o.uncertainty_um, o.power_uncertainty_dpt};
+}
+
+namespace {
+// Lower-case hex of a digest.
+std::string HexDigest(const unsigned char* digest, unsigned int len) {
+  static const char* hex = "0123456789abcdef";
+  std::string out;
+  for (unsigned int i = 0; i < len; ++i) {
+    out += hex[digest[i] >> 4];
+    out += hex[digest[i] & 15];
+  }
+  return out;
+}
+}  // namespace
+
+std::string Sha256File(const std::filesystem::path& path) {
+  std::ifstream in = OpenForReading(path);
+  std::unique_ptr<EVP_MD_CTX, decltype(&EVP_MD_CTX_free)> ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free);
+  if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1)
+    throw IoError("SHA-256 is not available");
+  std::vector<char> buffer(1 << 16);
+  while (in) {
+    in.read(buffer.data(), static_cast<std::streamsize>(buffer.size()));
+    if (in.gcount() > 0) EVP_DigestUpdate(ctx.get(), buffer.data(), static_cast<size_t>(in.gcount()));
+  }
+  if (in.bad()) throw IoError(path.string() + ": read error");
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  EVP_DigestFinal_ex(ctx.get(), digest, &len);
+  return HexDigest(digest, len);
+}
+
+int ExitCode(const CheckResult& r) {
+  switch (r.verdict) {
+    case Verdict::kPass: return 0;
+    case Verdict::kFail:
+    case Verdict::kIndeterminate: return 1;
+    case Verdict::kError: return 2;
+  }
+  return 2;
+}
+
+std::string Sha256Hex(std::string_view bytes) {
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  if (EVP_Digest(bytes.data(), bytes.size(), digest, &len, EVP_sha256(), nullptr) != 1)
+    throw IoError("SHA-256 is not available");
+  return HexDigest(digest, len);
+}
+
+namespace {
+
+// Times the stages of a check into CheckResult::stage_seconds (snake_case names).
+class StageClock {
+ public:
+  explicit StageClock(std::vector<std::pair<std::string, double>>& out) : out_(out) {}
+  void Lap(const char* name) {
+    out_.emplace_back(name, timer_.Seconds());
+    timer_.Restart();
+  }
+
+ private:
+  std::vector<std::pair<std::string, double>>& out_;
+  Timer timer_;
+};
+
+bool DepthStageOn(const CheckOptions& o) {
+  return o.registration.depth_buffer_stage;
+}
+
+// The design read and hashed, without the depth-buffer levels (RunCheck tessellates those on a
+// second thread while the measurement is read).
+PreparedDesign ReadDesignOnly(const CheckOptions& options) {
+  PreparedDesign p;
+  nurbs::DesignReadOptions dro;
+  dro.face = options.face;
+  // The translated shape is cached beside the tessellations, keyed by the file's hash, taken
+  // before and after the read: a file that changed meanwhile is refused and its key forgotten.
+  dro.cache_dir = options.tessellation_cache_dir;
+  try {
+    dro.sha256 = Sha256File(options.design_path);
+  } catch (const IoError&) {
+    // ReadDesign says why the file cannot be read.
+  }
+  p.design = std::make_shared<const nurbs::Design>(nurbs::ReadDesign(options.design_path, dro));
+  p.sha256 = Sha256File(options.design_path);
+  if (p.sha256 != dro.sha256) {
+    nurbs::ForgetCachedDesign(dro);
+    throw InvalidInputError(options.design_path.string() +
+                            ": the design file changed while it was read; check again");
+  }
+  return p;
+}
+
+registration::ExactRefinementOptions FitOptionsFor(const CheckOptions& o, const CheckInputs& in);
+
+// The depth-buffer levels through the tessellation cache (a station's second lens of a design,
+// in this process or a later one, reads them instead of tessellating again). A level's seconds
+// are what it cost here: the tessellation, the file read, or 0 from memory.
+registration::DesignLevels CachedDesignLevels(const ExactSurface& surface, const std::string& sha256,
+                                              int face_index, const CheckOptions& options) {
+  const registration::DepthRegistrationOptions& depth = options.registration.depth_buffer;
+  depth.Validate();
+  registration::DesignLevels levels;
+  for (double chord : depth.chords_mm) {
+    const CachedTessellation c =
+        CachedTessellate(surface, {sha256, face_index, chord}, options.tessellation_cache_dir);
+    levels.meshes.push_back(c.tessellation->mesh);
+    levels.chords_mm.push_back(chord);
+    levels.achieved_chords_mm.push_back(c.tessellation->achieved_chord_mm);
+    levels.seconds.push_back(c.source == TessellationSource::kMemory ? 0.0 : c.tessellation->seconds);
+  }
+  return levels;
+}
+
+// One small render, so that the driver compiles its pipeline here (Mesa's llvmpipe compiles the
+// shaders with LLVM at the first draw: 10 ms or more) rather than in the registration.
+void WarmUp(render::DepthRenderer& renderer) {
+  Mesh square;
+  square.vertices = {Vec3(-1, -1, 0), Vec3(1, -1, 0), Vec3(1, 1, 0.1), Vec3(-1, 1, 0.1)};
+  square.triangles = {{0, 1, 2}, {0, 2, 3}};
+  renderer.Render(square, Rigid3d(),
+                  render::OrthographicViewAlong(square.Bounds(), Vec3(0, 0, -1), 32, 0.5));
+}
+
+// A check's own EGL context and depth renderer, made on a second thread while the inputs are
+// read (opening the device and compiling the shaders take a tenth of a second or more on Mesa's
+// llvmpipe) and handed to the check's thread for the registration. GL calls go to the context
+// current on the calling thread, so the maker releases the context, Take makes it current here,
+// and Destroy (also on this thread, from the destructor if need be) destroys the renderer while
+// its context is current. What the maker logs is held and written by Take: a check whose design
+// cannot be read says only that.
+class BackgroundRenderer {
+ public:
+  void Start() {
+    made_ = std::async(std::launch::async, [] {
+      Made m;
+      LogHold hold;
+      try {
+        m.context = std::make_unique<render::EglContext>();
+        m.renderer = std::make_unique<render::DepthRenderer>(*m.context);
+        WarmUp(*m.renderer);
+        m.context->ReleaseCurrent();
+      } catch (...) {
+        m.error = std::current_exception();
+        m.renderer.reset();  // freed here, where their context is still current
+        m.context.reset();
+      }
+      m.log = hold.Take();
+      return m;
+    });
+  }
+  // The renderer, its context current on this thread, after the maker's log lines; throws the
+  // RenderError (or other error) its making threw.
+  render::DepthRenderer* Take() {
+    if (made_.valid()) {
+      Receive();
+      LogHold::Replay(have_.log);
+    }
+    if (have_.error) std::rethrow_exception(have_.error);
+    return have_.renderer.get();
+  }
+  void Destroy() {
+    try {
+      if (made_.valid()) Receive();
+    } catch (const std::exception&) {
+      // It could not be made current (then it is freed with the context).
+    }
+    have_.renderer.reset();
+    have_.context.reset();
+  }
+  ~BackgroundRenderer() { Destroy(); }
+
+ private:
+  struct Made {
+    std::unique_ptr<render::EglContext> context;
+    std::unique_ptr<render::DepthRenderer> renderer;
+    std::exception_ptr error;
+    std::vector<LogHold::Line> log;
+  };
+  void Receive() {
+    have_ = made_.get();
+    if (!have_.error) have_.context->MakeCurrent();
+  }
+  std::future<Made> made_;
+  Made have_;
+};
+
+// The depth-buffer levels on a second thread, unless the batch's prepared design has them (or
+// the options have no depth-buffer stage: then no future).
+std::future<registration::DesignLevels> StartLevels(const CheckOptions& options,
+                                                    const PreparedDesign& prepared) {
+  if (prepared.depth_levels || !DepthStageOn(options)) return {};
+  return std::async(std::launch::async, [&options, surface = prepared.design->surface,
+                                         sha = prepared.sha256, face = prepared.design->face_index] {
+    return CachedDesignLevels(*surface, sha, face, options);
+  });
+}
+
+// Stage 3: initial guess -> depth buffer (when a renderer can be had) -> exact refinement. The
+// levels come from the batch, or from the background tessellation; the renderer from the batch,
+// or from the background maker.
+registration::RegistrationResult RegisterStage(const CheckOptions& options,
+                                               const CheckInputs& in,
+                                               const PreparedDesign& prepared,
+                                               const PointSet& surface_guess,
+                                               std::future<registration::DesignLevels>& levels_future,
+                                               render::DepthRenderer* renderer,
+                                               BackgroundRenderer& own_renderer,
+                                               std::vector<std::string>& warnings) {
+  if (DepthStageOn(options) && !renderer) {
+    try {
+      renderer = own_renderer.Take();
+    } catch (const RenderError& e) {
+      warnings.push_back(std::string("depth-buffer stage skipped: ") + e.what());
+      LogWarning(warnings.back());
+    }
+  }
+  registration::LensRegistrationOptions ro = options.registration;
+  ro.depth_buffer_stage = DepthStageOn(options) && renderer;
+  ro.exact = FitOptionsFor(options, in);
+  // A fixture says where the lens lies: the registration starts there, so that it ends in the
+  // pose nearest the fixture (of a symmetric design's equivalent poses, the made lens's). A
+  // fixture that does not put the measurement on the design at all starts nothing: the automatic
+  // guess finds the lens, and the placement then reports how far off the fixture is.
+  if (in.design_from_machine) {
+    if (FixtureOverlapsDesign(*prepared.design->surface, surface_guess.points,
+                              *in.design_from_machine)) {
+      ro.automatic_initial_guess = false;
+      ro.initial_design_from_measurement = *in.design_from_machine;
+      LogDebug("registration starts from the fixture's pose");
+    } else {
+      warnings.push_back("the fixture does not put the measured points on the design: the "
+                         "registration started from its own guess");
+      LogWarning(warnings.back());
+    }
+  }
+  std::optional<registration::DesignLevels> own_levels;
+  if (levels_future.valid()) own_levels = levels_future.get();
+  const registration::DesignLevels* levels =
+      prepared.depth_levels ? prepared.depth_levels.get() : (own_levels ? &*own_levels : nullptr);
+  render::DepthRenderer* stage_renderer = ro.depth_buffer_stage ? renderer : nullptr;
+  registration::RegistrationResult result = registration::RegisterLens(
+      *prepared.design->surface, surface_guess.points, ro, stage_renderer, levels);
+  // A lens far from where its fixture says (mounted upside down, turned, on the wrong fixture)
+  // can leave a fit from the fixture in a wrong minimum: then the registration's own guess is
+  // tried too, and the closer fit kept (the placement then says how far off the fixture is).
+  if (!ro.automatic_initial_guess &&
+      (!result.converged || !(result.residual_rms_um <= kFixtureStartTrustedRmsUm))) {
+    ro.automatic_initial_guess = true;
+    registration::RegistrationResult own = registration::RegisterLens(
+        *prepared.design->surface, surface_guess.points, ro, stage_renderer, levels);
+    LogDebug("fit from the fixture: residual RMS ", result.residual_rms_um,
+             " um; from the registration's own guess: ", own.residual_rms_um, " um");
+    if (own.converged && own.residual_rms_um < result.residual_rms_um) result = std::move(own);
+  }
+  return result;
+}
+
+// The exact fit's options: the check's, with the held components of a fixture (--hold).
+registration::ExactRefinementOptions FitOptionsFor(const CheckOptions& o, const CheckInputs& in) {
+  registration::ExactRefinementOptions fit = o.registration.exact;
+  if (in.design_from_machine && in.hold.Any()) {
+    fit.hold = in.hold;
+    fit.hold_reference = *in.design_from_machine;
+  }
+  return fit;
+}
+
+DeviationOptions DeviationOptionsFor(const CheckOptions& o, const CheckInputs& in) {
+  DeviationOptions d;
+  d.probe_radius_mm = o.probe_radius_mm;
+  d.aperture_diameter_mm = in.aperture_mm;
+  d.outlier_sigmas = o.outlier_sigmas;
+  d.outlier_floor_um = o.outlier_floor_um;
+  d.fit = FitOptionsFor(o, in);
+  return d;
+}
+
+PowerOptions PowerOptionsFor(const CheckOptions& o) {
+  PowerOptions p;
+  p.refractive_index = o.refractive_index;
+  p.jet_k = o.jet_k;
+  p.radius_mm = o.power_radius_mm;
+  p.site_mm = o.power_site_mm;
+  return p;
+}
+
+// The options a check goes on with (the probe radius and index the point file gives, when they
+// are auto), kept in the result with where they came from; the reference is r.options.
+const CheckOptions& AdoptResolvedOptions(const CheckOptions& given, const CheckInputs& in,
+                                         CheckResult& r) {
+  ResolvedOptions resolved = ResolvePointFileOptions(given, in.settings, in.source_name);
+  r.options = std::move(resolved.options);
+  r.probe_radius_source = std::move(resolved.probe_radius_source);
+  r.refractive_index_source = std::move(resolved.refractive_index_source);
+  return r.options;
+}
+
+// The final least-squares fit is the registration's last word: its pose, residuals, covariance
+// and convergence (an earlier stage's message must not contradict it).
+void AdoptFinalFit(const DeviationField& field, registration::RegistrationResult& reg) {
+  const registration::ExactRefinementResult& fit = field.fit;
+  reg.design_from_measurement = field.design_from_measurement;
+  if (field.rounds == 0) return;
+  reg.residual_rms_um = fit.residual_rms_um;
+  reg.residual_max_abs_um = fit.residual_max_abs_um;
+  reg.converged = fit.converged;
+  reg.termination = fit.converged ? "final least-squares fit converged: " + fit.message
+                                  : "final least-squares fit did not converge: " + fit.message;
+  reg.standard_uncertainty = fit.standard_uncertainty;
+  reg.undetermined = fit.undetermined;
+  const Vec6& u = reg.standard_uncertainty;
+  LogDebug("final least-squares fit (the figures of result.json): residual RMS ",
+           reg.residual_rms_um, " um, standard uncertainty: rotation x y z ", u[0], " ", u[1], " ",
+           u[2], " urad, translation x y z ", u[3], " ", u[4], " ", u[5], " um");
+}
+
+// The per-point arrays and counts of the result.
+void RecordField(const DeviationField& field, CheckResult& r) {
+  r.surface_design = field.surface_design;
+  r.deviation_um = field.deviation_um;
+  r.is_outlier = field.is_outlier;
+  r.in_aperture = field.in_aperture;
+  for (size_t i = 0; i < field.size(); ++i) {
+    if (!std::isfinite(field.deviation_um[i])) ++r.off_design;
+    else if (!field.in_aperture[i]) ++r.outside_aperture;
+    else if (field.is_outlier[i]) ++r.outliers;
+    else ++r.points_used;
+  }
+}
+
+void RecordPower(PowerField&& p, CheckResult& r) {
+  r.design_mean_sphere_dpt = std::move(p.design_mean_sphere_dpt);
+  r.design_cylinder_dpt = std::move(p.design_cylinder_dpt);
+  r.design_fitted_mean_sphere_dpt = std::move(p.design_fitted_mean_sphere_dpt);
+  r.design_fitted_cylinder_dpt = std::move(p.design_fitted_cylinder_dpt);
+  r.measured_mean_sphere_dpt = std::move(p.measured_mean_sphere_dpt);
+  r.measured_cylinder_dpt = std::move(p.measured_cylinder_dpt);
+  r.mean_sphere_deviation_dpt = std::move(p.mean_sphere_deviation_dpt);
+  r.cylinder_deviation_dpt = std::move(p.cylinder_deviation_dpt);
+  r.j0_deviation_dpt = std::move(p.j0_deviation_dpt);
+  r.j45_deviation_dpt = std::move(p.j45_deviation_dpt);
+  r.in_power_zone = std::move(p.in_power_zone);
+  r.power_sites = p.sites;
+  r.power = p.stats;
+}
+
+// The good points' design xy (on the design, not outliers: what covers the aperture), and the
+// used points' positions and deviations (in the aperture too: what the statistics use).
+struct UsedPoints {
+  std::vector<Vec2> covered_xy;
+  std::vector<Vec3> positions;
+  std::vector<double> deviation_um;
+};
+UsedPoints UsedPointsOf(const DeviationField& field) {
+  UsedPoints u;
+  for (size_t i = 0; i < field.size(); ++i) {
+    if (std::isfinite(field.deviation_um[i]) && !field.is_outlier[i])
+      u.covered_xy.push_back(field.surface_design[i].head<2>());
+    if (field.Used(i)) {
+      u.positions.push_back(field.surface_design[i]);
+      u.deviation_um.push_back(field.deviation_um[i]);
+    }
+  }
+  return u;
+}
+
+// True when a power P95 criterion is set and its value is not clear of its limit by its guard
+// band (then the noise-only statistics are worth their second pass of the power operator).
+bool PowerMayNotPass(const Tolerances& tol, const CheckResult& r) {
+  auto near = [&](double value, double limit) {
+    return std::isfinite(limit) && !(value <= limit - r.power_uncertainty_dpt);
+  };
+  return near(r.power.mean_sphere_p95_abs_dpt, tol.mean_sphere_dpt) ||
+         near(r.power.cylinder_p95_abs_dpt, tol.cylinder_dpt);
+}
+
+// Stage 8: the guard bands (expanded, k = 2), and the noise-only power statistics where a power
+// criterion would not pass.
+void UncertaintyStage(const CheckOptions& options, const ExactSurface& surface,
+                      const DeviationField& field, const UsedPoints& used,
+                      const std::vector<Vec3>& zone_positions, const std::vector<double>& zone_ds,
+                      CheckResult& r) {
+  r.noise_um = LocalNoise(used.positions, used.deviation_um, 8);
+  r.registration_u_um = RegistrationUncertaintyUm(field);
+  r.uncertainty_um = std::isnan(options.uncertainty_um)
+                         ? 2.0 * std::hypot(r.noise_um, r.registration_u_um)
+                         : options.uncertainty_um;
+  r.rms_uncertainty_um = std::isnan(options.uncertainty_um)
+                             ? RmsUncertaintyUm(r.deviation.rms_um, r.noise_um, r.deviation.count)
+                             : options.uncertainty_um;
+  r.power_uncertainty_dpt = std::isnan(options.power_uncertainty_dpt)
+                                ? 2.0 * LocalNoise(zone_positions, zone_ds, 8)
+                                : options.power_uncertainty_dpt;
+  if (PowerMayNotPass(options.tolerances, r))
+    r.noise_power = NoiseOnlyPowerStats(surface, field, PowerOptionsFor(options), r.noise_um);
+}
+
+// Stage 7b: power at the reference points and in their zones. With a fixture they are judged
+// where the fixture puts them: the made surface at the design's coordinates in the fixture's
+// frame (with the best fit's outliers).
+void ReferencePowerStage(const CheckOptions& options, const CheckInputs& in,
+                         const ExactSurface& surface, const DeviationField& field, CheckResult& r) {
+  ReferencePowerOptions ro;
+  ro.point_radius_mm = options.reference_radius_mm;
+  ro.zone_radius_mm = options.zone_radius_mm;
+  ro.standard = options.standard;
+  ro.lens_type = options.lens_type;
+  std::optional<DeviationField> at_fixture;
+  if (in.design_from_machine) {
+    at_fixture = DeviationAtPose(surface, in.centres.points, *in.design_from_machine,
+                                 DeviationOptionsFor(options, in));
+    at_fixture->is_outlier = field.is_outlier;
+  }
+  r.reference_power =
+      ComputeReferencePower(*in.reference_points, surface, at_fixture ? *at_fixture : field,
+                            options.refractive_index, ro, &r.corridor, 0.45 * in.aperture_mm);
+  r.reference_power->frame = at_fixture ? "fixture" : "best fit";
+  for (const std::string& note : r.reference_power->notes) {
+    r.warnings.push_back(note);
+    LogWarning(note);
+  }
+}
+
+}  // namespace
+
+PreparedDesign PrepareDesign(const CheckOptions& options) {
+  PreparedDesign p = ReadDesignOnly(options);
+  if (DepthStageOn(options))
+    p.depth_levels = std::make_shared<const registration::DesignLevels>(
+        CachedDesignLevels(*p.design->surface, p.sha256, p.design->face_index, options));
+  return p;
+}
+
+CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
+                     render::DepthRenderer* renderer) {
+  CheckResult r;
+  r.options = given;
+  const Timer total;
+  StageClock clock(r.stage_seconds);
+  try {
+    given.Validate();
+    r.lens_id = given.lens_id.empty() ? DefaultLensId(given.measured_path) : given.lens_id;
+
+    // 1. Inputs. Without a batch's shared renderer and levels, the EGL context is made on another
+    //    thread while the design and the measurement are read and compensated (its failure is
+    //    only heard of in the registration, so a design that cannot be read is reported alone),
+    //    and the depth-buffer levels (from the cache or tessellated) once the design is read.
+    BackgroundRenderer own_renderer;
+    if (DepthStageOn(given) && !renderer) own_renderer.Start();
+    PreparedDesign own;
+    if (!prepared) prepared = &(own = ReadDesignOnly(given));
+    std::future<registration::DesignLevels> levels_future = StartLevels(given, *prepared);
+    r.face_index = prepared->design->face_index;
+    r.design_surface = prepared->design->surface;
+    r.design_sha256 = prepared->sha256;
+    clock.Lap("read_design");
+    const CheckInputs in = ReadCheckInputs(given, *prepared);
+    // From here on the options are those used: the probe radius and index resolved.
+    const CheckOptions& options = AdoptResolvedOptions(given, in, r);
+    r.measurement_sha256 = in.measurement_sha256;
+    r.warnings = in.warnings;
+    r.points_read = in.centres.size();
+    r.centres_measurement = in.centres.points;
+    r.source_lines = in.centres.source_lines;
+    clock.Lap("read_measurement");
+
+    // 2. Probe compensation with the points' own normals (for the registration only).
+    const PointSet surface_guess = CompensateWithJetNormals(
+        in.centres, options.probe_radius_mm, options.jet_k, options.registration.exact_max_points);
+    clock.Lap("probe_compensation");
+
+    // 3. Registration.
+    r.registration =
+        RegisterStage(options, in, *prepared, surface_guess, levels_future, renderer, own_renderer,
+                      r.warnings);
+    own_renderer.Destroy();  // the GL context's memory is not needed after the registration
+    const ExactSurface& surface = *prepared->design->surface;
+    // 3b. Of a half-turn-symmetric design's two equivalent poses, the fixture's.
+    SymmetryTestOptions symmetry;
+    symmetry.radius_mm = SymmetryRadiusMm(in);
+    if (in.design_from_machine && HasHalfTurnSymmetry(surface, symmetry))
+      r.registration.design_from_measurement =
+          NearestToFixture(r.registration.design_from_measurement, *in.design_from_machine);
+    clock.Lap("registration");
+
+    // 4. Deviation rounds: design-normal compensation, outliers and the ideal fit of the rest.
+    const DeviationField field =
+        RunDeviationRounds(surface, in.centres.points, r.registration.design_from_measurement,
+                           DeviationOptionsFor(options, in), options.measured_path.string());
+    AdoptFinalFit(field, r.registration);
+    RecordField(field, r);
+    clock.Lap("deviation");
+
+    // 5. Coverage of the clear aperture, and whether the fit can be a lens on a machine.
+    const UsedPoints used = UsedPointsOf(field);
+    const std::vector<Vec3>& used_positions = used.positions;
+    const std::vector<double>& used_um = used.deviation_um;
+    r.coverage = ComputeCoverage(used.covered_xy, {in.aperture_mm, 0.0, options.min_coverage});
+    r.coverage.aperture_source = in.aperture_source;
+    r.plausibility = CheckPlausibility(field, in.aperture_mm, !in.design_from_machine);
+    r.placement = MachinePlacement(field.design_from_measurement);
+    clock.Lap("coverage");
+
+    // 5b. Placement against the fixture; the probe radius the ball centres fit best.
+    if (in.design_from_machine)
+      r.lens_placement = ComputePlacement(surface, FitOf(field.fit), *in.design_from_machine,
+                                          PlacementOptionsFor(options, in));
+    r.probe_radius_fit = DiagnoseProbeRadius(surface, in.centres.points,
+                                             field.design_from_measurement, options.probe_radius_mm);
+    if (!r.probe_radius_fit->warning.empty()) {
+      r.warnings.push_back(r.probe_radius_fit->warning);
+      LogWarning(r.probe_radius_fit->warning);
+    }
+    clock.Lap("placement");
+
+    // 6. Statistics and form over the aperture, without outliers.
+    r.deviation = ComputeDeviationStats(used_um);
+    // Points outside the judged area are not judged, but not silently dropped either: their
+    // largest deviation is reported, and a warning given when the PV over every point would break
+    // the form limit that the judged area keeps.
+    r.outside = OutsideJudgedAreaOf(field, options.tolerances.pv_um, in.aperture_mm,
+                                  in.aperture_source);
+    if (!r.outside.warning.empty()) {
+      r.warnings.push_back(r.outside.warning);
+      LogWarning(r.outside.warning);
+    }
+    r.form = ComputeForm(used_positions, used_um);
+    clock.Lap("statistics");
+
+    // 6b. The form in the lab's language: Zernike terms and ISO 10110-5 figures.
+    FormLanguage language = ComputeFormLanguage(used_positions, used_um, 0.0, options.zernike_order);
+    r.zernike = std::move(language.zernike);
+    r.iso10110 = std::move(language.iso10110);
+    r.form_note = std::move(language.note);
+    clock.Lap("form_language");
+
+    // 7. Surface power deviation.
+    PowerField power = ComputePowerDeviation(surface, field, PowerOptionsFor(options));
+    clock.Lap("surface_power");
+
+    // 7b. Power at the reference points and in their zones, when they were given.
+    if (in.reference_points) {
+      ReferencePowerStage(options, in, surface, field, r);
+      clock.Lap("reference_points");
+    }
+    const std::vector<Vec3> zone_positions = power.zone_positions;
+    const std::vector<double> zone_ds = power.zone_mean_sphere_dpt;
+    RecordPower(std::move(power), r);
+
+    // 8. Uncertainty: the guard bands (expanded, k = 2); where a power criterion would not
+    //    pass, what the noise alone gives (issue 33.2).
+    UncertaintyStage(options, surface, field, used, zone_positions, zone_ds, r);
+
+    // 9. Verdict (ISO 14253-1), unless coverage, plausibility or convergence rule one out.
+    r.criteria = JudgeTolerances(options.tolerances, r);
+    if (r.reference_power)
+      r.criteria.insert(r.criteria.end(), r.reference_power->criteria.begin(),
+                        r.reference_power->criteria.end());
+    if (r.lens_placement)
+      r.criteria.insert(r.criteria.end(), r.lens_placement->criteria.begin(),
+                        r.lens_placement->criteria.end());
+    DecideVerdict(VerdictGates(r, r.plausibility), r);
+    clock.Lap("verdict");
+  } catch (const Error& e) {
+    r.verdict = Verdict::kError;
+    r.reason = e.what();
+  } catch (const std::exception& e) {
+    r.verdict = Verdict::kError;
+    r.reason = std::string("internal error: ") + e.what();
+  }
+  r.seconds = total.Seconds();
+  return r;
+}
+
+}  // namespace lensqc::qc

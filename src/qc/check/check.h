@@ -1,0 +1,318 @@
+// The per-lens QC check, the product's main job:
+//   read design + measurement -> probe compensation -> registration (initial guess, depth buffer,
+//   exact refinement) -> deviation from the exact design -> outliers -> statistics, form, power
+//   deviation -> verdict (ISO 14253-1 guard bands).
+// RunCheck never writes files; WriteCheckOutputs does (report.png, result.json, deviations.csv).
+#pragma once
+
+#include <filesystem>
+#include <limits>
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/exact_surface.h"
+#include "core/rigid3.h"
+#include "metrology/point_set_io.h"
+#include "nurbs/design.h"
+#include "core/iso10110_5.h"
+#include "core/zernike.h"
+#include "qc/lens/criteria.h"
+#include "qc/lens/placement.h"
+#include "qc/lens/reference_points.h"
+#include "qc/lens/standards.h"
+#include "registration/lens_registration.h"
+
+namespace lensqc::render {
+class DepthRenderer;
+}
+
+namespace lensqc::qc {
+
+inline constexpr double kUnset = std::numeric_limits<double>::quiet_NaN();
+
+// Limits a lens must meet. A NaN limit is not checked. Defaults are stated in the README; names,
+// ranges and the entry points that set them are in the options table (qc/check/options.h).
+struct Tolerances {
+  double pv_um = 10.0;            // peak-to-valley of the deviation over the aperture
+  double rms_um = 2.0;            // RMS of the deviation (root mean square, not std. deviation)
+  double mean_sphere_dpt = 0.25;  // 95th percentile of |measured - design| mean sphere, inner aperture
+  double cylinder_dpt = 0.25;     // 95th percentile of |measured - design| cylinder, inner aperture
+
+  // Throws InvalidInputError naming the option as the user types it ("--pv-um must be > 0 um or
+  // 'off', got -1").
+  void Validate() const;
+};
+
+// Reads a tolerance file: a JSON object whose keys are the options the table offers there
+// (pv_um, rms_um, mean_sphere_dpt, cylinder_dpt, uncertainty_um, power_uncertainty_dpt); null
+// disables a limit (or makes an uncertainty estimated). Unknown or repeated keys are errors.
+// Throws IoError / InvalidInputError naming the file (and key). ApplyToleranceFile (options.h)
+// reads it into whole CheckOptions.
+struct ToleranceFile {
+  Tolerances tolerances;
+  double uncertainty_um = kUnset;
+  double power_uncertainty_dpt = kUnset;
+};
+ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Tolerances& defaults);
+
+// The registration options a check starts from: the depth-buffer stage renders the design at
+// 0.05, 0.01 and 0.002 mm chord (128, 256, 512 px). The exact refinement that follows removes
+// the remaining tessellation sag, so finer levels would only cost time (a 0.0002 mm chord PAL
+// tessellation takes seconds). The two coarse levels stop at 30 times the finest level's step
+// tolerance (30 urad, 15 um): the finest level then needs 200 evaluations in all instead of 510,
+// and the depth-buffer stage alone stays within 1.1-1.3 um of the ideal fit (LensAccuracy).
+registration::LensRegistrationOptions DefaultCheckRegistration();
+
+// What a check reads and how. Every field but the paths and the lens id is a row of the options
+// table (qc/check/options.h), which gives its name, unit, range and the places it can be set.
+struct CheckOptions {
+  std::filesystem::path design_path;    // STEP or IGES
+  std::filesystem::path measured_path;  // XYZ, CSV or PLY point set
+  std::optional<int> face;              // design face; unset: nurbs' selection rule
+  metrology::LengthUnit units = metrology::LengthUnit::kMillimetre;  // of the point file
+  // Probe ball radius; 0: the points are surface points. NaN (auto): the point file's
+  // `probe_radius_mm` comment, else 0. A check resolves it (CheckResult::options holds the value
+  // used, CheckResult::probe_radius_source says where it came from).
+  double probe_radius_mm = kUnset;
+  // Refractive index for surface power. NaN (auto): the point file's `refractive_index`
+  // comment, else kDefaultIndex (core/power.h).
+  double refractive_index = kUnset;
+  std::string lens_id;                  // free text for reports; empty: DefaultLensId
+  // Folder where the design's depth-buffer tessellations are kept between processes
+  // (qc/check/tessellation_cache.h); empty: this process's memory only. Not an option of the table:
+  // where a mesh is cached changes no result. The command line's default is
+  // DefaultTessellationCacheDir().
+  std::filesystem::path tessellation_cache_dir;
+  Tolerances tolerances;                // limits of the verdict
+  double aperture_mm = 0.0;             // clear aperture diameter about the design axis; 0: the
+                                        // design's (DesignApertureMm)
+  double min_coverage = 0.9;            // least fraction of the aperture's area the points must
+                                        // cover (within their spacing) for a verdict, (0, 1]
+  double uncertainty_um = kUnset;       // expanded (k = 2) uncertainty of PV and RMS; NaN: auto
+  double power_uncertainty_dpt = kUnset;  // expanded uncertainty of power deviation; NaN: auto
+  double outlier_sigmas = 5.0;          // |d - median| > this * 1.4826 MAD is an outlier (>= 3)
+  double outlier_floor_um = 1.0;        // ... and also more than this from the median, um
+  int jet_k = 25;                       // least neighbours of a curvature fit (normals, power)
+  double power_radius_mm = 2.5;         // surface power is fitted over this radius (a 5 mm zone,
+                                        // like a lens mapper's aperture), whatever the density
+  double power_site_mm = 0.5;           // power is fitted once per cell of this size (dense
+                                        // scans); a sparser raster keeps every point (> 0)
+  registration::LensRegistrationOptions registration =
+      DefaultCheckRegistration();  // stages and their options; registration.depth_buffer_stage
+                                   // runs the depth-buffer stage (needs EGL)
+  // The lab's form language (issue 15): the deviation as Zernike terms (ANSI Z80.28 / OSA j).
+  int zernike_order = 8;                // highest radial order fitted (6..20; 8: 45 terms)
+  // Power at the lens's reference points (issue 14); all unset: no reference-point criteria.
+  std::filesystem::path reference_points_path;  // {"DRP": [x, y], ...} (mm, design frame)
+  LensType lens_type = LensType::kSingleVision;  // selects the standard's tables
+  Standard standard = Standard::kAnsiZ80_1_2015;  // the tolerance tables judged against
+  double reference_radius_mm = 4.0;     // disc each reference point's power error is fitted over
+  double zone_radius_mm = 5.0;          // zones around DRP and NRP whose maxima are judged
+  // Placement against a fixture (issue 13); no fixture: no placement figures or criteria.
+  std::filesystem::path fixture_path;   // {"design_from_machine": 4x4} (mm)
+  std::string hold;                     // "rx,ry,rz,tx,ty,tz" subset held at the fixture's values
+  std::vector<double> prp_mm = {0.0, 0.0};  // prism reference point [x, y] (mm, design frame)
+  // Placement limits; NaN ("off") disables one. axis_deg 0: the ANSI Z80.1-2015 axis table by
+  // the design's cylinder at the PRP (none below 0.12 D).
+  double axis_deg = 0.0;
+  double prism_dpt = 0.33;              // prism at the PRP, prism dioptres
+  double decentration_mm = 1.0;         // |decentration| of the design origin
+  double thickness_mm = 0.3;            // |thickness error| at the PRP
+  // Who and where (issue 19): free text recorded with the check (history, summaries,
+  // result.json); "" when not given. They never change a figure, so they are not part of the
+  // history key.
+  std::string station;                  // the measuring station
+  std::string operator_name;            // who measured
+  std::string job;                      // the lab's job or order number
+  std::string generator;                // the generator (machine) that cut the surface
+
+  // Checks every option against the table's ranges (messages name the option as the user types
+  // it) and the registration's own cross-field rules. Throws InvalidInputError.
+  void Validate() const;
+};
+
+// Figures are NaN until computed: a lens that could not be checked reports none (null in JSON).
+struct DeviationStats {
+  size_t count = 0;  // points in the statistics (in aperture, not outliers)
+  double rms_um = kUnset, pv_um = kUnset, mean_um = kUnset, std_um = kUnset, min_um = kUnset,
+         max_um = kUnset, p95_abs_um = kUnset;
+};
+
+// Form after removing piston, tilt and a best-fit sphere from the deviation (ISO 10110-5 style).
+struct FormStats {
+  double sagitta_error_um = kUnset;     // the fitted sphere term's sag at the aperture edge
+  double irregularity_pv_um = kUnset;   // PV of what remains
+  double irregularity_rms_um = kUnset;
+  double aperture_radius_mm = kUnset;   // radius of the points used
+};
+
+struct PowerStats {
+  size_t count = 0;  // power sites in the inner aperture used
+  double mean_sphere_max_abs_dpt = kUnset, mean_sphere_rms_dpt = kUnset,
+         mean_sphere_mean_dpt = kUnset;
+  double cylinder_max_abs_dpt = kUnset, cylinder_rms_dpt = kUnset, cylinder_mean_dpt = kUnset;
+  // 95th percentiles of |deviation|: what the power criteria judge (the maximum of a noisy
+  // field over thousands of points measures the noise's tail more than the lens).
+  double mean_sphere_p95_abs_dpt = kUnset, cylinder_p95_abs_dpt = kUnset;
+};
+
+// How much of the clear aperture the used points cover (a verdict needs min_fraction of it).
+struct Coverage {
+  double aperture_mm = 0;            // clear aperture diameter judged, about the design origin
+  std::string aperture_source;       // where it came from ("--aperture-mm", "the design's face")
+  double aperture_area_mm2 = 0;      // its area
+  double covered_area_mm2 = 0;       // area within spacing_mm of a used point
+  double fraction = 0;               // covered / aperture area
+  double spacing_mm = 0;             // the distance that counts as covered: the point spacing
+  double min_fraction = 0.9;         // what a verdict needs
+  bool sufficient = false;           // fraction >= min_fraction
+};
+
+// Whether the registration can be a lens lying on a measuring machine.
+struct Plausibility {
+  bool plausible = true;
+  double on_design_fraction = kUnset;  // points whose foot point lies inside the design
+  double origin_offset_mm = kUnset;    // design origin to the used points' centroid, design xy
+  double origin_limit_mm = kUnset;     // a quarter of the aperture radius
+  std::string reason;                  // why not, in words; empty when plausible
+};
+
+// The registration expressed in lens terms: how the lens sat on the machine.
+struct LensPlacement {
+  Vec2 decentration_mm = Vec2::Zero();  // design apex in the machine's xy
+  double decentration_norm_mm = 0;
+  double tilt_arcmin = 0;        // angle between the design axis and the machine z axis
+  double rotation_about_axis_deg = 0;  // twist about the optical axis, (-180, 180]
+};
+
+// The measured points outside the judged area (the clear aperture): not judged, but counted,
+// with their largest deviation, and a warning when they would break the PV limit.
+struct OutsideJudgedArea {
+  size_t count = 0;                    // on the design, not outliers, outside the aperture
+  double max_abs_deviation_um = kUnset;  // largest |deviation| among them; NaN when none
+  double pv_all_um = kUnset;           // PV over every good point, inside and outside
+  std::string warning;                 // empty unless pv_all_um exceeds the PV limit
+};
+
+struct CheckResult {
+  Verdict verdict = Verdict::kError;
+  std::string reason;  // why the lens could not be checked, or what decided the verdict
+  std::string lens_id;
+  std::string design_sha256, measurement_sha256;
+  // Where options.probe_radius_mm and options.refractive_index came from, in words ("the
+  // option", "measured.xyz's probe_radius_mm comment", "the default").
+  std::string probe_radius_source, refractive_index_source;
+  int face_index = 0;
+  size_t points_read = 0, points_used = 0, outliers = 0, outside_aperture = 0, off_design = 0;
+  registration::RegistrationResult registration;
+  LensPlacement placement;
+  Coverage coverage;
+  Plausibility plausibility;
+  DeviationStats deviation;
+  OutsideJudgedArea outside;
+  FormStats form;
+  PowerStats power;
+  // The power statistics of a lens with no power error at this noise (NoiseOnlyPowerStats),
+  // computed when a power criterion did not pass; unset (count 0) otherwise.
+  PowerStats noise_power;
+  double noise_um = kUnset;           // local noise estimate of the deviations (1 sigma)
+  double registration_u_um = kUnset;  // RMS effect of the pose uncertainty on the deviations
+  double uncertainty_um = kUnset;     // U used for PV (expanded, k = 2)
+  double rms_uncertainty_um = kUnset; // U used for RMS (expanded, k = 2): see RmsUncertaintyUm
+  double power_uncertainty_dpt = kUnset;  // U used for power
+  std::vector<Criterion> criteria;
+  std::vector<std::string> warnings;  // duplicates, far points, unit suspicion, EGL missing, ...
+
+  // Per measured point (same order as the file).
+  std::vector<Vec3> centres_measurement;  // as read (mm, machine frame)
+  std::vector<Vec3> surface_design;       // probe-compensated, in the design frame
+  std::vector<long> source_lines;
+  std::vector<double> deviation_um;       // signed, along the design normal; NaN off the design
+  std::vector<uint8_t> is_outlier, in_aperture;
+  std::vector<double> design_mean_sphere_dpt, design_cylinder_dpt;  // analytic, at the foot point
+  // The design by the measurement's jet operator: mean_sphere_deviation_dpt is exactly
+  // measured_mean_sphere_dpt - design_fitted_mean_sphere_dpt.
+  std::vector<double> design_fitted_mean_sphere_dpt, design_fitted_cylinder_dpt;
+  std::vector<double> measured_mean_sphere_dpt, measured_cylinder_dpt;  // NaN for outliers
+  // Measured minus design by the same jet operator (see RunCheck); NaN for outliers. The
+  // cylinder deviation is the magnitude of the power-vector difference (J0, J45) as a cylinder,
+  // so noise does not bias it the way a difference of magnitudes does.
+  std::vector<double> mean_sphere_deviation_dpt, cylinder_deviation_dpt;
+  std::vector<double> j0_deviation_dpt, j45_deviation_dpt;
+  // Power sites used for the power statistics (inner 90 % radius). Power is fitted at the sites
+  // (CheckOptions::power_site_mm); the other points carry their cell's site's values.
+  std::vector<uint8_t> in_power_zone;
+  size_t power_sites = 0;  // jet fits made for the power maps and statistics
+
+  // The form language (issue 15): the deviation's Zernike fit (um) and ISO 10110-5 figures over
+  // the statistics aperture, without outliers; unset when the points cannot determine them
+  // (form_note says why).
+  std::optional<ZernikeFit> zernike;
+  std::optional<Iso10110Figures> iso10110;
+  std::string form_note;
+  // Placement against the fixture (issue 13), when one was given.
+  std::optional<Placement> lens_placement;
+  // The probe radius the ball centres fit best, against the one given (issue 13).
+  std::optional<ProbeRadiusDiagnostic> probe_radius_fit;
+  // Power at the reference points (issue 14), when reference points were given; for a
+  // progressive lens also the corridor profile along the meridian through FC (or DRP).
+  std::optional<ReferencePowerResult> reference_power;
+  std::optional<reports::CorridorProfile> corridor;
+  // The design surface checked against (for outputs that need it: the correction grid).
+  std::shared_ptr<const ExactSurface> design_surface;
+
+  CheckOptions options;  // as resolved
+  double seconds = 0;    // whole check
+  std::vector<std::pair<std::string, double>> stage_seconds;  // where the time went
+};
+
+// A design read, hashed and (for the depth-buffer stage) tessellated once, shared by every check
+// of a batch that uses it. Immutable after PrepareDesign; safe to share between threads.
+struct PreparedDesign {
+  std::shared_ptr<const nurbs::Design> design;  // the file as read with the options' face
+  std::string sha256;                           // of the design file
+  // The depth-buffer levels at options.registration.depth_buffer.chords_mm; null when the
+  // options have no depth-buffer stage.
+  std::shared_ptr<const registration::DesignLevels> depth_levels;
+};
+
+// Reads options.design_path with options.face, hashes it and tessellates the depth-buffer levels
+// (or takes them from the tessellation cache: memory, then options.tessellation_cache_dir).
+// Throws IoError / InvalidInputError (the messages RunCheck would report).
+PreparedDesign PrepareDesign(const CheckOptions& options);
+
+// Runs the check. Bad input (unreadable files, invalid options, a measurement that cannot be
+// registered) is reported as verdict kError with the reason; it never throws for those.
+// `prepared` may hold the design already read (a batch shares it; it must come from
+// PrepareDesign with the same design path, face and registration options); `renderer` (its
+// context current on this thread) is used for the depth-buffer stage, else one is made here when
+// registration.depth_buffer_stage is on.
+CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared = nullptr,
+                     render::DepthRenderer* renderer = nullptr);
+
+// The resolved options as JSON text (what result.json records under "options"), so that a batch
+// can store and hash them.
+std::string CheckOptionsJson(const CheckOptions& options);
+
+// The lens-level figures by name for summaries and the history (form language, reference
+// points, placement): flat (name, value) pairs, NaN where not determined; empty when the stages
+// did not run.
+std::vector<std::pair<std::string, double>> CheckFigureColumns(const CheckResult& result);
+
+// SHA-256 of bytes as lowercase hex.
+std::string Sha256Hex(std::string_view bytes);
+
+// Writes report.png, result.json and deviations.csv into `dir` (created), each atomically; for an
+// error result only result.json. Throws IoError.
+void WriteCheckOutputs(const CheckResult& result, const std::filesystem::path& dir);
+
+// SHA-256 of a file as lowercase hex. Throws IoError.
+std::string Sha256File(const std::filesystem::path& path);
+
+// Exit code of a result: 0 pass, 1 fail or indeterminate, 2 error.
+int ExitCode(const CheckResult& result);
+
+}  // namespace lensqc::qc

@@ -1,0 +1,474 @@
+// The PostgreSQL store of the history (libpq): many stations writing into one database. The
+// schema is the SQLite one in PostgreSQL types; every row is inserted in its own transaction.
+#include <libpq-fe.h>
+#include <poll.h>
+
+#include <algorithm>
+#include <charconv>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <optional>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "qc/plant/history_backend.h"
+
+namespace lensqc::qc::history_internal {
+namespace {
+
+constexpr const char* kTable = R"sql(
+CREATE TABLE IF NOT EXISTS checks (
+  id BIGSERIAL PRIMARY KEY,
+  lens_id TEXT NOT NULL,
+  started_utc TEXT NOT NULL,
+  finished_utc TEXT NOT NULL,
+  design_path TEXT NOT NULL,
+  design_sha256 TEXT NOT NULL,
+  measured_path TEXT NOT NULL,
+  measured_sha256 TEXT NOT NULL,
+  options_json TEXT NOT NULL,
+  options_sha256 TEXT NOT NULL,
+  verdict TEXT NOT NULL,
+  reason TEXT NOT NULL,
+  rms_um DOUBLE PRECISION, pv_um DOUBLE PRECISION, min_um DOUBLE PRECISION,
+  max_um DOUBLE PRECISION, mean_sphere_p95_dpt DOUBLE PRECISION,
+  cylinder_p95_dpt DOUBLE PRECISION,
+  points_read BIGINT NOT NULL, points_used BIGINT NOT NULL, outliers BIGINT NOT NULL,
+  check_seconds DOUBLE PRECISION NOT NULL,
+  output_dir TEXT NOT NULL,
+  lensqc_version TEXT NOT NULL DEFAULT '',
+  figures_json TEXT NOT NULL DEFAULT '{}',
+  station TEXT NOT NULL DEFAULT '',
+  operator_name TEXT NOT NULL DEFAULT '',
+  job TEXT NOT NULL DEFAULT '',
+  generator TEXT NOT NULL DEFAULT ''
+);
+CREATE INDEX IF NOT EXISTS checks_key ON checks (lens_id, design_sha256, measured_sha256,
+  options_sha256);
+CREATE INDEX IF NOT EXISTS checks_folder ON checks (output_dir);
+CREATE TABLE IF NOT EXISTS lensqc_schema (version INTEGER NOT NULL);
+)sql";
+
+// Any number: the key of the advisory lock that makes the first-use setup one station's at a
+// time (two stations starting together would otherwise both create the table).
+constexpr long long kSetupLock = 7419190019;
+
+// A parameter: text, or NULL.
+using Param = std::optional<std::string>;
+
+struct Result {
+  PGresult* r = nullptr;
+  ~Result() { PQclear(r); }
+  Result() = default;
+  Result(const Result&) = delete;
+  Result& operator=(const Result&) = delete;
+};
+
+// Text PostgreSQL stores: valid UTF-8 without NUL as it is, anything else escaped ("\xNN") the
+// same way every time, so that a folder written and looked up again still matches.
+std::string StorableText(const std::string& s) {
+  bool ok = s.find('\0') == std::string::npos;
+  for (size_t i = 0; ok && i < s.size();) {
+    const unsigned char c = static_cast<unsigned char>(s[i]);
+    const size_t n = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xe ? 3 : (c >> 3) == 0x1e ? 4 : 0;
+    ok = n > 0 && i + n <= s.size();
+    for (size_t k = 1; ok && k < n; ++k) ok = (static_cast<unsigned char>(s[i + k]) >> 6) == 0x2;
+    i += n;
+  }
+  return ok ? s : PrintableText(s);
+}
+
+std::string NumberParam(double v) {
+  char buf[64];
+  const auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);  // shortest exact
+  return std::string(buf, ec == std::errc() ? end : buf);
+}
+
+// "%41" -> "A": the password as libpq reads it from the URL.
+std::string PercentDecoded(const std::string& s) {
+  std::string out;
+  for (size_t i = 0; i < s.size(); ++i) {
+    if (s[i] == '%' && i + 2 < s.size()) {
+      int v = 0;
+      const auto [end, ec] = std::from_chars(s.data() + i + 1, s.data() + i + 3, v, 16);
+      if (ec == std::errc() && end == s.data() + i + 3) {
+        out += static_cast<char>(v);
+        i += 2;
+        continue;
+      }
+    }
+    out += s[i];
+  }
+  return out;
+}
+
+// Every secret the URL carries, raw and decoded: the whole user information (a user name may be
+// a password typed in the wrong place), its part after the first ':' (the password), the form
+// libpq reads (UrlForLibpq), and password=... parameters.
+std::vector<std::string> UrlSecrets(const std::string& url) {
+  std::vector<std::string> out;
+  const UserInfo u = FindUserInfo(url);
+  if (u.Present()) {
+    const std::string info = url.substr(u.begin, u.at - u.begin);
+    out.push_back(info);
+    const std::string libpq = UrlForLibpq(url);
+    out.push_back(libpq.substr(u.begin, libpq.find('@', u.begin) - u.begin));
+    const size_t colon = info.find(':');
+    if (colon != std::string::npos) out.push_back(info.substr(colon + 1));
+  }
+  for (size_t i = url.find('?'); i != std::string::npos;) {
+    ++i;
+    size_t stop = url.find('&', i);
+    if (stop == std::string::npos) stop = url.size();
+    if (url.compare(i, 9, "password=") == 0) out.push_back(url.substr(i + 9, stop - i - 9));
+    i = stop < url.size() ? stop : std::string::npos;
+  }
+  const size_t raw = out.size();
+  for (size_t i = 0; i < raw; ++i) out.push_back(PercentDecoded(out[i]));
+  // The longest first: a secret that contains another is replaced whole.
+  std::sort(out.begin(), out.end(),
+            [](const std::string& a, const std::string& b) { return a.size() > b.size(); });
+  return out;
+}
+
+using Clock = std::chrono::steady_clock;
+
+// A limit on a wait for the server.
+struct Limit {
+  Clock::time_point started;  // when the wait began
+  Clock::time_point at;
+  int seconds = 0;          // 0: none
+  const char* name = "";    // the setting that gave it: "connect_timeout", "statement_timeout"
+};
+
+Limit LimitOf(int seconds, const char* name) {
+  const Clock::time_point now = Clock::now();
+  return {now, now + std::chrono::seconds(seconds), seconds, name};
+}
+
+class PostgresStore : public Store {
+ public:
+  PostgresStore(const std::string& url, const HistoryOptions& options);
+  ~PostgresStore() override { PQfinish(conn_); }
+  long long Record(const HistoryRecord& record) override;
+  std::optional<HistoryRecord> Find(const HistoryKey& key) override;
+  std::optional<HistoryRecord> LatestInFolder(const std::string& output_dir) override;
+  size_t Count() override;
+  std::vector<HistoryRecord> All() override;
+
+ private:
+  // libpq's message on one line, every known password replaced by "***".
+  std::string Scrub(std::string m) const {
+    for (const std::string& secret : secrets_) {
+      if (secret.empty()) continue;
+      for (size_t p = m.find(secret); p != std::string::npos; p = m.find(secret, p + 3))
+        m.replace(p, secret.size(), "***");
+    }
+    // One line: libpq's line breaks and tabs become single blanks.
+    std::string line;
+    for (char c : m) {
+      if (c == '\n' || c == '\r' || c == '\t') c = ' ';
+      if (c != ' ' || (!line.empty() && line.back() != ' ')) line += c;
+    }
+    while (!line.empty() && line.back() == ' ') line.pop_back();
+    return line;
+  }
+  [[noreturn]] void Fail(const std::string& what) const {
+    throw IoError(Str(masked_, ": ", what, ": ",
+                      conn_ ? Scrub(PQerrorMessage(conn_)) : std::string("no connection")));
+  }
+  // The server as messages name it: "127.0.0.1:5432", or the socket folder and port.
+  std::string Server() const {
+    const char* host = conn_ ? PQhost(conn_) : nullptr;
+    const char* port = conn_ ? PQport(conn_) : nullptr;
+    const std::string h = host && *host ? host : "localhost";
+    const std::string p = port && *port ? port : "5432";
+    return h[0] == '/' ? Str("on the socket in ", h, " port ", p) : Str(h, ":", p);
+  }
+  // Ends the connection (nothing more is sent or awaited on it) and throws IoError.
+  [[noreturn]] void GiveUp(const std::string& what, const std::string& why) {
+    const std::string server = Server();
+    PQfinish(conn_);
+    conn_ = nullptr;
+    throw IoError(Str(masked_, ": ", what, ": ", why, " from the server ", Scrub(server)));
+  }
+  // Waits at most 0.2 s for the socket to be ready for `events`; true when it is. Gives up once
+  // `limit` has passed, or stop_grace_s after the stop flag became true or this wait began,
+  // whichever is later (a lens finished after the stop still gets its row recorded).
+  bool AwaitSocket(short events, const Limit& limit, const std::string& what) {
+    const Clock::time_point now = Clock::now();
+    if (limit.seconds > 0 && now >= limit.at)
+      GiveUp(what, Str("no answer within ", limit.seconds, " s (", limit.name, ")"));
+    if (options_.stop && options_.stop->load()) {
+      if (!stop_seen_) stop_seen_ = now;
+      const Clock::time_point since = std::max(*stop_seen_, limit.started);
+      if (std::chrono::duration<double>(now - since).count() >= options_.stop_grace_s)
+        GiveUp(what, "stopped (SIGTERM or Ctrl-C) while waiting for an answer");
+    }
+    struct pollfd p{PQsocket(conn_), events, 0};
+    if (p.fd < 0) Fail(what);
+    return ::poll(&p, 1, 200) > 0;
+  }
+  // Sends `sql` (with text parameters, or without: then it may hold several statements) and
+  // waits for every result within the statement timeout; `out` gets the first that failed, or
+  // the last. Throws IoError unless its status is `expect`.
+  void Run(Result& out, const std::string& sql, const std::vector<Param>* params,
+           ExecStatusType expect, const std::string& what) {
+    if (!conn_) throw IoError(Str(masked_, ": ", what, ": the connection was given up before"));
+    std::vector<std::string> texts;
+    std::vector<const char*> values;
+    if (params) {
+      texts.reserve(params->size());
+      for (const Param& p : *params) {
+        texts.push_back(p ? StorableText(*p) : std::string());
+        values.push_back(p ? texts.back().c_str() : nullptr);
+      }
+    }
+    const int sent = params ? PQsendQueryParams(conn_, sql.c_str(), static_cast<int>(values.size()),
+                                                nullptr, values.data(), nullptr, nullptr, 0)
+                            : PQsendQuery(conn_, sql.c_str());
+    if (!sent) Fail(what);
+    const Limit limit = LimitOf(options_.statement_timeout_s, "statement_timeout");
+    for (;;) {
+      while (!PQisBusy(conn_)) {
+        PGresult* r = PQgetResult(conn_);
+        if (!r) {
+          if (PQresultStatus(out.r) != expect) Fail(what);
+          return;
+        }
+        if (out.r && PQresultStatus(out.r) == PGRES_FATAL_ERROR) {
+          PQclear(r);
+        } else {
+          PQclear(out.r);
+          out.r = r;
+        }
+      }
+      AwaitSocket(POLLIN, limit, what);
+      if (!PQconsumeInput(conn_)) Fail(what);
+    }
+  }
+  void Exec(Result& out, const std::string& sql, const std::vector<Param>& params,
+            ExecStatusType expect, const std::string& what) {
+    Run(out, sql, &params, expect, what);
+  }
+  // A parameterless command (it may hold several statements, as the schema does).
+  void Command(const std::string& sql, const std::string& what) {
+    Result r;
+    Run(r, sql, nullptr, PGRES_COMMAND_OK, what);
+  }
+  // After a failure inside a transaction: ROLLBACK where the connection still answers.
+  void Rollback() {
+    if (!conn_ || PQstatus(conn_) != CONNECTION_OK) return;
+    try {
+      Command("ROLLBACK", "cannot roll back");
+    } catch (const IoError&) {
+    }
+  }
+  void Open(const std::string& url);  // connects, sets the session up, checks the schema
+  void Connect(const std::string& url);
+  static HistoryRecord Row(const PGresult* r, int row) {
+    auto null = [r, row](int i) { return PQgetisnull(r, row, i) != 0; };
+    return RecordFromColumns(
+        [r, row](int i) { return std::string(PQgetvalue(r, row, i)); },
+        [r, row, null](int i) { return null(i) ? kUnset : std::strtod(PQgetvalue(r, row, i), nullptr); },
+        [r, row, null](int i) { return null(i) ? 0LL : std::strtoll(PQgetvalue(r, row, i), nullptr, 10); });
+  }
+  std::optional<HistoryRecord> Latest(const std::string& where, const std::vector<Param>& params) {
+    Result r;
+    Exec(r, Str("SELECT ", SelectedColumns(), " FROM checks WHERE ", where,
+                " ORDER BY id DESC LIMIT 1"),
+         params, PGRES_TUPLES_OK, "cannot query the history");
+    if (PQntuples(r.r) == 0) return std::nullopt;
+    return Row(r.r, 0);
+  }
+  int SchemaVersion();
+  void Setup();
+
+  std::string masked_;
+  HistoryOptions options_;
+  std::vector<std::string> secrets_;
+  PGconn* conn_ = nullptr;  // null once given up
+  std::optional<Clock::time_point> stop_seen_;  // when the stop flag was first seen
+};
+
+PostgresStore::PostgresStore(const std::string& url, const HistoryOptions& options)
+    : masked_(MaskedLocation(url)), options_(options) {
+  secrets_ = UrlSecrets(url);
+  if (const char* env = std::getenv("PGPASSWORD")) secrets_.push_back(env);
+  try {
+    Open(url);
+  } catch (...) {
+    PQfinish(conn_);  // no destructor runs for a constructor that throws
+    conn_ = nullptr;
+    throw;
+  }
+}
+
+void PostgresStore::Open(const std::string& url) {
+  Connect(url);
+  // The password libpq used, wherever it came from (URL, PGPASSWORD, PGPASSFILE, ~/.pgpass).
+  if (const char* used = PQpass(conn_)) secrets_.push_back(used);
+  // Notices ("relation already exists, skipping") go to the debug log, not to stderr.
+  PQsetNoticeProcessor(
+      conn_,
+      [](void* self, const char* message) {
+        LogDebug(static_cast<const PostgresStore*>(self)->masked_, ": ",
+                 static_cast<const PostgresStore*>(self)->Scrub(message));
+      },
+      this);
+  // The server ends a statement that runs too long itself; the client's wait covers a server
+  // that does not answer at all.
+  Command(Str("SET statement_timeout = ", std::max(0, options_.statement_timeout_s) * 1000,
+              options_.read_only ? "; SET default_transaction_read_only = on" : ""),
+          "cannot set the statement timeout");
+  const int version = SchemaVersion();
+  if (version == kSchemaVersion) return;
+  if (options_.read_only)
+    throw IoError(Str(masked_, ": no lensqc history there (no table lensqc_schema)"));
+  Setup();
+}
+
+// Connects without blocking: the wait is bounded by connect_timeout and ends at the stop flag.
+void PostgresStore::Connect(const std::string& url) {
+  const std::string libpq_url = UrlForLibpq(url);
+  const std::string timeout = std::to_string(options_.connect_timeout_s);
+  // Earlier keywords yield to the URL's own parameters; PGCONNECT_TIMEOUT to none but the URL.
+  std::vector<const char*> keys, values;
+  if (!std::getenv("PGCONNECT_TIMEOUT")) keys.push_back("connect_timeout"), values.push_back(timeout.c_str());
+  // UTF-8 as a connection setting: PQsetClientEncoding would wait for the server unbounded.
+  keys.push_back("client_encoding"), values.push_back("UTF8");
+  keys.push_back("dbname"), values.push_back(libpq_url.c_str());
+  keys.push_back(nullptr), values.push_back(nullptr);
+  conn_ = PQconnectStartParams(keys.data(), values.data(), 1);
+  if (!conn_) throw IoError(masked_ + ": cannot connect: out of memory");
+  const std::string what = "cannot connect to the history database";
+  if (PQstatus(conn_) == CONNECTION_BAD) Fail(what);
+  int seconds = 0;  // libpq's connect_timeout as it took it (the URL's, the environment's, ours)
+  if (PQconninfoOption* info = PQconninfo(conn_)) {
+    for (const PQconninfoOption* o = info; o->keyword; ++o)
+      if (std::strcmp(o->keyword, "connect_timeout") == 0 && o->val) seconds = std::atoi(o->val);
+    PQconninfoFree(info);
+  }
+  if (seconds == 1) seconds = 2;  // libpq's own rule: 1 s is too short to mean it
+  const Limit limit = LimitOf(std::max(0, seconds), "connect_timeout");
+  for (PostgresPollingStatusType st = PGRES_POLLING_WRITING; st != PGRES_POLLING_OK;) {
+    if (st == PGRES_POLLING_FAILED) {
+      if (const char* used = PQpass(conn_)) secrets_.push_back(used);  // from any source
+      Fail(what);
+    }
+    while (!AwaitSocket(st == PGRES_POLLING_READING ? POLLIN : POLLOUT, limit, what)) {
+    }
+    st = PQconnectPoll(conn_);
+  }
+}
+
+// 0 for a database without the history's tables. Reads only: a station whose user may not
+// create tables opens a database that is already set up.
+int PostgresStore::SchemaVersion() {
+  {
+    // A query naming a missing table fails as it is parsed: ask for the table first.
+    Result exists;
+    Exec(exists, "SELECT to_regclass('lensqc_schema') IS NOT NULL", {}, PGRES_TUPLES_OK,
+         "cannot read the history's schema version");
+    if (std::string(PQgetvalue(exists.r, 0, 0)) != "t") return 0;
+  }
+  Result r;
+  Exec(r, "SELECT COALESCE(MAX(version), 0) FROM lensqc_schema", {}, PGRES_TUPLES_OK,
+       "cannot read the history's schema version");
+  const int v = std::atoi(PQgetvalue(r.r, 0, 0));
+  if (v > kSchemaVersion)
+    throw IoError(Str(masked_, ": history schema version ", v,
+                      " is newer than this lensqc understands (", kSchemaVersion, ")"));
+  return v;
+}
+
+// First use: the tables in one transaction, one station at a time.
+void PostgresStore::Setup() {
+  Command("BEGIN", "cannot begin a transaction");
+  try {
+    Result lock;
+    Exec(lock, "SELECT pg_advisory_xact_lock($1)", {std::to_string(kSetupLock)},
+         PGRES_TUPLES_OK, "cannot lock the setup");
+    Command(kTable, "cannot create the history tables (the user needs CREATE on the schema)");
+    Result version;
+    Exec(version, "SELECT COALESCE(MAX(version), 0) FROM lensqc_schema", {}, PGRES_TUPLES_OK,
+         "cannot read the history's schema version");
+    if (std::atoi(PQgetvalue(version.r, 0, 0)) == 0) {
+      Result insert;
+      Exec(insert, "INSERT INTO lensqc_schema (version) VALUES ($1)",
+           {std::to_string(kSchemaVersion)}, PGRES_COMMAND_OK, "cannot set the schema version");
+    }
+    Command("COMMIT", "cannot commit the history tables");
+  } catch (...) {
+    Rollback();
+    throw;
+  }
+}
+
+long long PostgresStore::Record(const HistoryRecord& record) {
+  const std::vector<std::string>& names = RecordColumnNames();
+  std::string columns, placeholders;
+  for (size_t i = 0; i < names.size(); ++i) {
+    columns += (i ? ", " : "") + names[i];
+    placeholders += Str(i ? ", $" : "$", i + 1);
+  }
+  std::vector<Param> params;
+  for (const ColumnValue& v : RecordColumnValues(record)) {
+    if (const auto* t = std::get_if<std::string>(&v))
+      params.emplace_back(*t);
+    else if (const auto* d = std::get_if<double>(&v))
+      params.push_back(std::isfinite(*d) ? Param(NumberParam(*d)) : std::nullopt);
+    else
+      params.emplace_back(std::to_string(std::get<long long>(v)));
+  }
+  // Its own transaction: the row is there whole or not at all. No retry after a lost
+  // connection: the commit may have arrived, and a second insert would be a duplicate; the batch
+  // stops and a rerun resumes from the rows that are there.
+  Command("BEGIN", Str("cannot record lens '", record.key.lens_id, "'"));
+  try {
+    Result r;
+    Exec(r, Str("INSERT INTO checks (", columns, ") VALUES (", placeholders, ") RETURNING id"),
+         params, PGRES_TUPLES_OK, Str("cannot record lens '", record.key.lens_id, "'"));
+    const long long id = std::strtoll(PQgetvalue(r.r, 0, 0), nullptr, 10);
+    Command("COMMIT", Str("cannot record lens '", record.key.lens_id, "'"));
+    return id;
+  } catch (...) {
+    Rollback();
+    throw;
+  }
+}
+
+std::optional<HistoryRecord> PostgresStore::Find(const HistoryKey& key) {
+  return Latest(
+      "lens_id = $1 AND design_sha256 = $2 AND measured_sha256 = $3 AND options_sha256 = $4",
+      {key.lens_id, key.design_sha256, key.measured_sha256, key.options_sha256});
+}
+
+std::optional<HistoryRecord> PostgresStore::LatestInFolder(const std::string& output_dir) {
+  return Latest("output_dir = $1", {output_dir});
+}
+
+size_t PostgresStore::Count() {
+  Result r;
+  Exec(r, "SELECT COUNT(*) FROM checks", {}, PGRES_TUPLES_OK, "cannot count the history");
+  return static_cast<size_t>(std::strtoull(PQgetvalue(r.r, 0, 0), nullptr, 10));
+}
+
+std::vector<HistoryRecord> PostgresStore::All() {
+  Result r;
+  Exec(r, Str("SELECT ", SelectedColumns(), " FROM checks ORDER BY id"), {}, PGRES_TUPLES_OK,
+       "cannot read the history");
+  std::vector<HistoryRecord> rows;
+  for (int i = 0; i < PQntuples(r.r); ++i) rows.push_back(Row(r.r, i));
+  return rows;
+}
+
+}  // namespace
+
+std::unique_ptr<Store> OpenPostgres(const std::string& url, const HistoryOptions& options) {
+  return std::make_unique<PostgresStore>(url, options);
+}
+
+}  // namespace lensqc::qc::history_internal
