@@ -2,11 +2,13 @@
 # and a synthetic measurement generator. CGAL is confined to triangulate.cc, jet_curvature.cc and
 # mesh_io.cc (it is slow to compile); no public header names a CGAL type.
 add_library(lensqc_metrology
+  deviation_field.cc  # the deviation field, outliers, coverage, statistics, noise
   jet_curvature.cc
   mesh_io.cc
   point_file_settings.cc
   ply_header.cc
   point_set_io.cc
+  power_deviation.cc  # surface power against the design by one jet operator
   probe.cc
   range_grid_ply.cc
   synthetic_measurement.cc

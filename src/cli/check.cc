@@ -213,8 +213,8 @@ int RunCheck(const std::vector<std::string>& argv) {
   }
   std::cout << std::fixed << std::setprecision(3) << r.lens_id << ": " << qc::ToString(r.verdict)
             << "  RMS " << r.deviation.rms_um << " um, PV " << r.deviation.pv_um << " um, "
-            << r.outliers << " outliers, mean sphere dev. P95 " << r.power.mean_sphere_p95_abs_dpt
-            << " D, cylinder dev. P95 " << r.power.cylinder_p95_abs_dpt << " D, " << r.seconds
+            << r.outliers << " outliers, mean sphere dev. P95 " << r.power.stats.mean_sphere.p95_abs_dpt
+            << " D, cylinder dev. P95 " << r.power.stats.cylinder.p95_abs_dpt << " D, " << r.seconds
             << " s\n  " << r.reason << "\n  outputs in " << args.Get("out") << "\n";
   return qc::ExitCode(r);
 }

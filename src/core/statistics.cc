@@ -22,4 +22,13 @@ double MadSigma(const std::vector<double>& values, double* median_out) {
   return kMadToSigma * Median(std::move(deviations));
 }
 
+double Quantile(std::vector<double> values, double q) {
+  if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
+  const size_t rank = std::min(values.size() - 1,
+                               static_cast<size_t>(std::ceil(q * values.size())) - (q > 0));
+  std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(rank),
+                   values.end());
+  return values[rank];
+}
+
 }  // namespace lensqc

@@ -1,4 +1,4 @@
-// Robust statistics shared by every module: one median, one MAD-based sigma.
+// Robust statistics shared by every module: one median, one MAD-based sigma, one quantile.
 #pragma once
 
 #include <vector>
@@ -18,5 +18,9 @@ double Median(std::vector<double> values);
 // The robust standard deviation kMadToSigma * median(|v - median(v)|); NaN when empty. If
 // `median_out` is given it receives median(v).
 double MadSigma(const std::vector<double>& values, double* median_out = nullptr);
+
+// The value at quantile q in [0, 1] by nearest rank (the ceil(q n)-th smallest; q = 0: the
+// smallest), so always an element of the data; NaN when empty. The check's P95 figures.
+double Quantile(std::vector<double> values, double q);
 
 }  // namespace lensqc

@@ -1,5 +1,6 @@
 lensqc_add_test(metrology_test
   SOURCES
+    deviation_field_test.cc
     jet_curvature_test.cc
     jet_cgal_test.cc
     mesh_io_test.cc

@@ -80,7 +80,7 @@ TEST(Check, MatchesTheIdealLeastSquaresFitOfTheNonOutliers) {
   EXPECT_TRUE(r.registration.converged);
   // The generated outliers, and only those, are flagged.
   ASSERT_EQ(r.outliers, 3u);
-  for (size_t i = 0; i < r.is_outlier.size(); ++i) EXPECT_EQ(r.is_outlier[i], c.truth.is_outlier[i]) << i;
+  for (size_t i = 0; i < r.field.is_outlier.size(); ++i) EXPECT_EQ(r.field.is_outlier[i], c.truth.is_outlier[i]) << i;
 
   // Ideal fit: the true surface points (centre - R n at the truth) of the non-outliers, least
   // squares from the true pose.
@@ -108,11 +108,11 @@ TEST(Check, MatchesTheIdealLeastSquaresFitOfTheNonOutliers) {
 
   // The bump shows where it was put: the largest deviation lies near (8, -6) mm.
   size_t worst = 0;
-  for (size_t i = 0; i < r.deviation_um.size(); ++i)
-    if (!r.is_outlier[i] && std::isfinite(r.deviation_um[i]) &&
-        r.deviation_um[i] > r.deviation_um[worst])
+  for (size_t i = 0; i < r.field.deviation_um.size(); ++i)
+    if (!r.field.is_outlier[i] && std::isfinite(r.field.deviation_um[i]) &&
+        r.field.deviation_um[i] > r.field.deviation_um[worst])
       worst = i;
-  EXPECT_LT((r.surface_design[worst].head<2>() - Vec2(8, -6)).norm(), 2.0);
+  EXPECT_LT((r.field.surface_design[worst].head<2>() - Vec2(8, -6)).norm(), 2.0);
   EXPECT_GT(r.deviation.max_um, 2.5);
   // The misplacement in lens terms: tilt 5 deg about an oblique axis has a tilt below 5 deg.
   EXPECT_GT(r.placement.tilt_arcmin, 60.0);
@@ -128,7 +128,7 @@ TEST(Check, VerdictChangesAtTheToleranceWithAGuardBand) {
   o.tolerances.rms_um = kUnset;
   const CheckResult base = RunCheck(o);
   ASSERT_NE(base.verdict, Verdict::kError) << base.reason;
-  const double pv = base.deviation.pv_um, u = base.uncertainty_um;
+  const double pv = base.deviation.pv_um, u = base.uncertainty.pv_um;
   ASSERT_GT(u, 0.0);
   o.tolerances.pv_um = pv + 2 * u;
   EXPECT_EQ(RunCheck(o).verdict, Verdict::kPass);
@@ -188,12 +188,12 @@ TEST(Check, WritesTheThreeOutputsWithTheReliedOnFields) {
   EXPECT_DOUBLE_EQ(j["deviation"]["rms_um"].get<double>(), r.deviation.rms_um);
   // The mean-sphere deviation is the measured minus the fitted design column, exactly.
   size_t powered = 0;
-  for (size_t i = 0; i < r.mean_sphere_deviation_dpt.size(); ++i)
-    if (std::isfinite(r.mean_sphere_deviation_dpt[i])) {
+  for (size_t i = 0; i < r.power.mean_sphere_deviation_dpt.size(); ++i)
+    if (std::isfinite(r.power.mean_sphere_deviation_dpt[i])) {
       ++powered;
-      EXPECT_EQ(r.mean_sphere_deviation_dpt[i],
-                r.measured_mean_sphere_dpt[i] - r.design_fitted_mean_sphere_dpt[i]);
-      EXPECT_TRUE(std::isfinite(r.design_fitted_cylinder_dpt[i]));
+      EXPECT_EQ(r.power.mean_sphere_deviation_dpt[i],
+                r.power.measured_mean_sphere_dpt[i] - r.power.design_fitted_mean_sphere_dpt[i]);
+      EXPECT_TRUE(std::isfinite(r.power.design_fitted_cylinder_dpt[i]));
     }
   EXPECT_GT(powered, c.truth.centres.size() / 2);
   std::ifstream csv(out / "deviations.csv");

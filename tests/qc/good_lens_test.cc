@@ -202,7 +202,7 @@ TEST(GoodLens, PowerTheNoiseAloneExplainsIsTooNoisyToJudgeNeverAFail) {
   const Criterion* cyl = Find(r, "cylinder_dpt");
   ASSERT_NE(cyl, nullptr);
   std::cout << "cylinder P95 " << cyl->value << " D, noise alone "
-            << r.noise_power.cylinder_p95_abs_dpt << " D, U " << cyl->uncertainty << "\n";
+            << r.uncertainty.noise_power.cylinder.p95_abs_dpt << " D, U " << cyl->uncertainty << "\n";
   if (cyl->verdict != Verdict::kPass) {
     EXPECT_EQ(cyl->verdict, Verdict::kIndeterminate);
     EXPECT_NE(cyl->note.find("too noisy to judge power"), std::string::npos) << cyl->note;
@@ -218,7 +218,7 @@ TEST(GoodLens, PowerTheNoiseAloneExplainsIsTooNoisyToJudgeNeverAFail) {
   const Criterion* bad_cyl = Find(bad, "cylinder_dpt");
   ASSERT_NE(bad_cyl, nullptr);
   std::cout << "astigmatic: cylinder P95 " << bad_cyl->value << " D, noise alone "
-            << bad.noise_power.cylinder_p95_abs_dpt << " D\n";
+            << bad.uncertainty.noise_power.cylinder.p95_abs_dpt << " D\n";
   EXPECT_EQ(bad_cyl->verdict, Verdict::kFail) << Describe(*bad_cyl);
 }
 

@@ -208,10 +208,10 @@ TEST(TessellationCache, ACheckFromCachedLevelsEqualsOneThatTessellated) {
               cold.registration.design_from_measurement.rotation.coeffs());
     EXPECT_EQ(r->registration.design_from_measurement.translation,
               cold.registration.design_from_measurement.translation);
-    ASSERT_EQ(r->deviation_um.size(), cold.deviation_um.size());
-    for (size_t i = 0; i < cold.deviation_um.size(); ++i)
-      if (std::isfinite(cold.deviation_um[i])) {
-        ASSERT_EQ(r->deviation_um[i], cold.deviation_um[i]) << i;
+    ASSERT_EQ(r->field.deviation_um.size(), cold.field.deviation_um.size());
+    for (size_t i = 0; i < cold.field.deviation_um.size(); ++i)
+      if (std::isfinite(cold.field.deviation_um[i])) {
+        ASSERT_EQ(r->field.deviation_um[i], cold.field.deviation_um[i]) << i;
       }
     EXPECT_EQ(r->deviation.rms_um, cold.deviation.rms_um);
     EXPECT_EQ(r->deviation.pv_um, cold.deviation.pv_um);

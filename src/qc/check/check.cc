@@ -336,18 +336,17 @@ registration::ExactRefinementOptions FitOptionsFor(const CheckOptions& o, const 
   return fit;
 }
 
-DeviationOptions DeviationOptionsFor(const CheckOptions& o, const CheckInputs& in) {
-  DeviationOptions d;
+metrology::DeviationOptions DeviationOptionsFor(const CheckOptions& o, const CheckInputs& in) {
+  metrology::DeviationOptions d;
   d.probe_radius_mm = o.probe_radius_mm;
   d.aperture_diameter_mm = in.aperture_mm;
   d.outlier_sigmas = o.outlier_sigmas;
   d.outlier_floor_um = o.outlier_floor_um;
-  d.fit = FitOptionsFor(o, in);
   return d;
 }
 
-PowerOptions PowerOptionsFor(const CheckOptions& o) {
-  PowerOptions p;
+metrology::PowerOptions PowerOptionsFor(const CheckOptions& o) {
+  metrology::PowerOptions p;
   p.refractive_index = o.refractive_index;
   p.jet_k = o.jet_k;
   p.radius_mm = o.power_radius_mm;
@@ -368,10 +367,10 @@ const CheckOptions& AdoptResolvedOptions(const CheckOptions& given, const CheckI
 
 // The final least-squares fit is the registration's last word: its pose, residuals, covariance
 // and convergence (an earlier stage's message must not contradict it).
-void AdoptFinalFit(const DeviationField& field, registration::RegistrationResult& reg) {
-  const registration::ExactRefinementResult& fit = field.fit;
-  reg.design_from_measurement = field.design_from_measurement;
-  if (field.rounds == 0) return;
+void AdoptFinalFit(const FittedDeviation& fitted, registration::RegistrationResult& reg) {
+  const registration::ExactRefinementResult& fit = fitted.fit;
+  reg.design_from_measurement = fitted.field.design_from_measurement;
+  if (fitted.field.rounds == 0) return;
   reg.residual_rms_um = fit.residual_rms_um;
   reg.residual_max_abs_um = fit.residual_max_abs_um;
   reg.converged = fit.converged;
@@ -385,34 +384,14 @@ void AdoptFinalFit(const DeviationField& field, registration::RegistrationResult
            u[2], " urad, translation x y z ", u[3], " ", u[4], " ", u[5], " um");
 }
 
-// The per-point arrays and counts of the result.
-void RecordField(const DeviationField& field, CheckResult& r) {
-  r.surface_design = field.surface_design;
-  r.deviation_um = field.deviation_um;
-  r.is_outlier = field.is_outlier;
-  r.in_aperture = field.in_aperture;
+// The result's counts: off the design, outside the aperture, outliers and used.
+void CountPoints(const DeviationField& field, CheckResult& r) {
   for (size_t i = 0; i < field.size(); ++i) {
     if (!std::isfinite(field.deviation_um[i])) ++r.off_design;
     else if (!field.in_aperture[i]) ++r.outside_aperture;
     else if (field.is_outlier[i]) ++r.outliers;
     else ++r.points_used;
   }
-}
-
-void RecordPower(PowerField&& p, CheckResult& r) {
-  r.design_mean_sphere_dpt = std::move(p.design_mean_sphere_dpt);
-  r.design_cylinder_dpt = std::move(p.design_cylinder_dpt);
-  r.design_fitted_mean_sphere_dpt = std::move(p.design_fitted_mean_sphere_dpt);
-  r.design_fitted_cylinder_dpt = std::move(p.design_fitted_cylinder_dpt);
-  r.measured_mean_sphere_dpt = std::move(p.measured_mean_sphere_dpt);
-  r.measured_cylinder_dpt = std::move(p.measured_cylinder_dpt);
-  r.mean_sphere_deviation_dpt = std::move(p.mean_sphere_deviation_dpt);
-  r.cylinder_deviation_dpt = std::move(p.cylinder_deviation_dpt);
-  r.j0_deviation_dpt = std::move(p.j0_deviation_dpt);
-  r.j45_deviation_dpt = std::move(p.j45_deviation_dpt);
-  r.in_power_zone = std::move(p.in_power_zone);
-  r.power_sites = p.sites;
-  r.power = p.stats;
 }
 
 // The good points' design xy (on the design, not outliers: what covers the aperture), and the
@@ -425,7 +404,7 @@ struct UsedPoints {
 UsedPoints UsedPointsOf(const DeviationField& field) {
   UsedPoints u;
   for (size_t i = 0; i < field.size(); ++i) {
-    if (std::isfinite(field.deviation_um[i]) && !field.is_outlier[i])
+    if (field.Good(i))
       u.covered_xy.push_back(field.surface_design[i].head<2>());
     if (field.Used(i)) {
       u.positions.push_back(field.surface_design[i]);
@@ -439,31 +418,32 @@ UsedPoints UsedPointsOf(const DeviationField& field) {
 // band (then the noise-only statistics are worth their second pass of the power operator).
 bool PowerMayNotPass(const Tolerances& tol, const CheckResult& r) {
   auto near = [&](double value, double limit) {
-    return std::isfinite(limit) && !(value <= limit - r.power_uncertainty_dpt);
+    return std::isfinite(limit) && !(value <= limit - r.uncertainty.power_dpt);
   };
-  return near(r.power.mean_sphere_p95_abs_dpt, tol.mean_sphere_dpt) ||
-         near(r.power.cylinder_p95_abs_dpt, tol.cylinder_dpt);
+  return near(r.power.stats.mean_sphere.p95_abs_dpt, tol.mean_sphere_dpt) ||
+         near(r.power.stats.cylinder.p95_abs_dpt, tol.cylinder_dpt);
 }
 
 // Stage 8: the guard bands (expanded, k = 2), and the noise-only power statistics where a power
 // criterion would not pass.
 void UncertaintyStage(const CheckOptions& options, const ExactSurface& surface,
-                      const DeviationField& field, const UsedPoints& used,
-                      const std::vector<Vec3>& zone_positions, const std::vector<double>& zone_ds,
+                      const DeviationField& field,
+                      const Eigen::Matrix<double, 6, 6>& pose_covariance, const UsedPoints& used,
                       CheckResult& r) {
-  r.noise_um = LocalNoise(used.positions, used.deviation_um, 8);
-  r.registration_u_um = RegistrationUncertaintyUm(field);
-  r.uncertainty_um = std::isnan(options.uncertainty_um)
-                         ? 2.0 * std::hypot(r.noise_um, r.registration_u_um)
+  r.uncertainty.noise_um = LocalNoise(used.positions, used.deviation_um, 8);
+  r.uncertainty.registration_um = PoseUncertaintyUm(field, pose_covariance);
+  r.uncertainty.pv_um = std::isnan(options.uncertainty_um)
+                         ? 2.0 * std::hypot(r.uncertainty.noise_um, r.uncertainty.registration_um)
                          : options.uncertainty_um;
-  r.rms_uncertainty_um = std::isnan(options.uncertainty_um)
-                             ? RmsUncertaintyUm(r.deviation.rms_um, r.noise_um, r.deviation.count)
+  r.uncertainty.rms_um = std::isnan(options.uncertainty_um)
+                             ? RmsUncertaintyUm(r.deviation.rms_um, r.uncertainty.noise_um, r.deviation.count)
                              : options.uncertainty_um;
-  r.power_uncertainty_dpt = std::isnan(options.power_uncertainty_dpt)
-                                ? 2.0 * LocalNoise(zone_positions, zone_ds, 8)
+  r.uncertainty.power_dpt = std::isnan(options.power_uncertainty_dpt)
+                                ? 2.0 * LocalNoise(r.power.zone_positions, r.power.zone_mean_sphere_dpt, 8)
                                 : options.power_uncertainty_dpt;
   if (PowerMayNotPass(options.tolerances, r))
-    r.noise_power = NoiseOnlyPowerStats(surface, field, PowerOptionsFor(options), r.noise_um);
+    r.uncertainty.noise_power =
+        NoiseOnlyPowerStats(surface, field, PowerOptionsFor(options), r.uncertainty.noise_um);
 }
 
 // Stage 7b: power at the reference points and in their zones. With a fixture they are judged
@@ -555,11 +535,14 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     clock.Lap("registration");
 
     // 4. Deviation rounds: design-normal compensation, outliers and the ideal fit of the rest.
-    const DeviationField field =
-        RunDeviationRounds(surface, in.centres.points, r.registration.design_from_measurement,
-                           DeviationOptionsFor(options, in), options.measured_path.string());
-    AdoptFinalFit(field, r.registration);
-    RecordField(field, r);
+    FittedDeviation fitted =
+        FitDeviation(surface, in.centres.points, r.registration.design_from_measurement,
+                     DeviationOptionsFor(options, in), FitOptionsFor(options, in),
+                     options.measured_path.string());
+    AdoptFinalFit(fitted, r.registration);
+    r.field = std::move(fitted.field);
+    const DeviationField& field = r.field;
+    CountPoints(field, r);
     clock.Lap("deviation");
 
     // 5. Coverage of the clear aperture, and whether the fit can be a lens on a machine.
@@ -574,7 +557,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
 
     // 5b. Placement against the fixture; the probe radius the ball centres fit best.
     if (in.design_from_machine)
-      r.lens_placement = ComputePlacement(surface, FitOf(field.fit), *in.design_from_machine,
+      r.lens_placement = ComputePlacement(surface, FitOf(fitted.fit), *in.design_from_machine,
                                           PlacementOptionsFor(options, in));
     r.probe_radius_fit = DiagnoseProbeRadius(surface, in.centres.points,
                                              field.design_from_measurement, options.probe_radius_mm);
@@ -599,14 +582,11 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     clock.Lap("statistics");
 
     // 6b. The form in the lab's language: Zernike terms and ISO 10110-5 figures.
-    FormLanguage language = ComputeFormLanguage(used_positions, used_um, 0.0, options.zernike_order);
-    r.zernike = std::move(language.zernike);
-    r.iso10110 = std::move(language.iso10110);
-    r.form_note = std::move(language.note);
+    r.form_language = ComputeFormLanguage(used_positions, used_um, 0.0, options.zernike_order);
     clock.Lap("form_language");
 
     // 7. Surface power deviation.
-    PowerField power = ComputePowerDeviation(surface, field, PowerOptionsFor(options));
+    r.power = ComputePowerDeviation(surface, field, PowerOptionsFor(options));
     clock.Lap("surface_power");
 
     // 7b. Power at the reference points and in their zones, when they were given.
@@ -614,16 +594,13 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
       ReferencePowerStage(options, in, surface, field, r);
       clock.Lap("reference_points");
     }
-    const std::vector<Vec3> zone_positions = power.zone_positions;
-    const std::vector<double> zone_ds = power.zone_mean_sphere_dpt;
-    RecordPower(std::move(power), r);
 
     // 8. Uncertainty: the guard bands (expanded, k = 2); where a power criterion would not
     //    pass, what the noise alone gives (issue 33.2).
-    UncertaintyStage(options, surface, field, used, zone_positions, zone_ds, r);
+    UncertaintyStage(options, surface, field, fitted.fit.covariance, used, r);
 
     // 9. Verdict (ISO 14253-1), unless coverage, plausibility or convergence rule one out.
-    r.criteria = JudgeTolerances(options.tolerances, r);
+    r.criteria = JudgeTolerances(options.tolerances, r.deviation, r.power.stats, r.uncertainty);
     if (r.reference_power)
       r.criteria.insert(r.criteria.end(), r.reference_power->criteria.begin(),
                         r.reference_power->criteria.end());

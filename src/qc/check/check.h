@@ -15,7 +15,9 @@
 
 #include "core/exact_surface.h"
 #include "core/rigid3.h"
+#include "metrology/deviation_field.h"
 #include "metrology/point_set_io.h"
+#include "metrology/power_deviation.h"
 #include "nurbs/design.h"
 #include "core/iso10110_5.h"
 #include "core/zernike.h"
@@ -32,6 +34,15 @@ class DepthRenderer;
 namespace lensqc::qc {
 
 inline constexpr double kUnset = std::numeric_limits<double>::quiet_NaN();
+
+// The metrology stages' outputs, which the check's result is composed of.
+using metrology::Coverage;
+using metrology::DeviationField;
+using metrology::DeviationStats;
+using metrology::FormStats;
+using metrology::PowerField;
+using metrology::PowerStats;
+using metrology::PowerSummary;
 
 // Limits a lens must meet. A NaN limit is not checked. Defaults are stated in the README; names,
 // ranges and the entry points that set them are in the options table (qc/check/options.h).
@@ -134,43 +145,6 @@ struct CheckOptions {
   void Validate() const;
 };
 
-// Figures are NaN until computed: a lens that could not be checked reports none (null in JSON).
-struct DeviationStats {
-  size_t count = 0;  // points in the statistics (in aperture, not outliers)
-  double rms_um = kUnset, pv_um = kUnset, mean_um = kUnset, std_um = kUnset, min_um = kUnset,
-         max_um = kUnset, p95_abs_um = kUnset;
-};
-
-// Form after removing piston, tilt and a best-fit sphere from the deviation (ISO 10110-5 style).
-struct FormStats {
-  double sagitta_error_um = kUnset;     // the fitted sphere term's sag at the aperture edge
-  double irregularity_pv_um = kUnset;   // PV of what remains
-  double irregularity_rms_um = kUnset;
-  double aperture_radius_mm = kUnset;   // radius of the points used
-};
-
-struct PowerStats {
-  size_t count = 0;  // power sites in the inner aperture used
-  double mean_sphere_max_abs_dpt = kUnset, mean_sphere_rms_dpt = kUnset,
-         mean_sphere_mean_dpt = kUnset;
-  double cylinder_max_abs_dpt = kUnset, cylinder_rms_dpt = kUnset, cylinder_mean_dpt = kUnset;
-  // 95th percentiles of |deviation|: what the power criteria judge (the maximum of a noisy
-  // field over thousands of points measures the noise's tail more than the lens).
-  double mean_sphere_p95_abs_dpt = kUnset, cylinder_p95_abs_dpt = kUnset;
-};
-
-// How much of the clear aperture the used points cover (a verdict needs min_fraction of it).
-struct Coverage {
-  double aperture_mm = 0;            // clear aperture diameter judged, about the design origin
-  std::string aperture_source;       // where it came from ("--aperture-mm", "the design's face")
-  double aperture_area_mm2 = 0;      // its area
-  double covered_area_mm2 = 0;       // area within spacing_mm of a used point
-  double fraction = 0;               // covered / aperture area
-  double spacing_mm = 0;             // the distance that counts as covered: the point spacing
-  double min_fraction = 0.9;         // what a verdict needs
-  bool sufficient = false;           // fraction >= min_fraction
-};
-
 // Whether the registration can be a lens lying on a measuring machine.
 struct Plausibility {
   bool plausible = true;
@@ -197,6 +171,28 @@ struct OutsideJudgedArea {
   std::string warning;                 // empty unless pv_all_um exceeds the PV limit
 };
 
+// The form in the lab's language (issue 15): the deviation's Zernike fit (um) and ISO 10110-5
+// figures over the statistics aperture, without outliers. A point set that cannot determine them
+// (too few points, not spread over the disk) leaves them unset with the reason in `note`: that
+// is a missing figure, not a failed check.
+struct FormLanguage {
+  std::optional<ZernikeFit> zernike;
+  std::optional<Iso10110Figures> iso10110;
+  std::string note;
+};
+
+// The guard bands of the verdict (ISO 14253-1) and what they come from.
+struct UncertaintyBudget {
+  double noise_um = kUnset;          // local noise estimate of the deviations (1 sigma)
+  double registration_um = kUnset;   // RMS effect of the pose uncertainty on the deviations
+  double pv_um = kUnset;             // U used for PV (expanded, k = 2)
+  double rms_um = kUnset;            // U used for RMS (expanded, k = 2): see RmsUncertaintyUm
+  double power_dpt = kUnset;         // U used for power (expanded, k = 2)
+  // The power statistics of a lens with no power error at this noise (NoiseOnlyPowerStats),
+  // computed when a power criterion did not pass; unset (count 0) otherwise.
+  PowerStats noise_power;
+};
+
 struct CheckResult {
   Verdict verdict = Verdict::kError;
   std::string reason;  // why the lens could not be checked, or what decided the verdict
@@ -214,45 +210,21 @@ struct CheckResult {
   DeviationStats deviation;
   OutsideJudgedArea outside;
   FormStats form;
-  PowerStats power;
-  // The power statistics of a lens with no power error at this noise (NoiseOnlyPowerStats),
-  // computed when a power criterion did not pass; unset (count 0) otherwise.
-  PowerStats noise_power;
-  double noise_um = kUnset;           // local noise estimate of the deviations (1 sigma)
-  double registration_u_um = kUnset;  // RMS effect of the pose uncertainty on the deviations
-  double uncertainty_um = kUnset;     // U used for PV (expanded, k = 2)
-  double rms_uncertainty_um = kUnset; // U used for RMS (expanded, k = 2): see RmsUncertaintyUm
-  double power_uncertainty_dpt = kUnset;  // U used for power
+  UncertaintyBudget uncertainty;
   std::vector<Criterion> criteria;
   std::vector<std::string> warnings;  // duplicates, far points, unit suspicion, EGL missing, ...
 
-  // Per measured point (same order as the file).
-  std::vector<Vec3> centres_measurement;  // as read (mm, machine frame)
-  std::vector<Vec3> surface_design;       // probe-compensated, in the design frame
+  // The measurement as read, per point (the order of the file).
+  std::vector<Vec3> centres_measurement;  // mm, machine frame
   std::vector<long> source_lines;
-  std::vector<double> deviation_um;       // signed, along the design normal; NaN off the design
-  std::vector<uint8_t> is_outlier, in_aperture;
-  std::vector<double> design_mean_sphere_dpt, design_cylinder_dpt;  // analytic, at the foot point
-  // The design by the measurement's jet operator: mean_sphere_deviation_dpt is exactly
-  // measured_mean_sphere_dpt - design_fitted_mean_sphere_dpt.
-  std::vector<double> design_fitted_mean_sphere_dpt, design_fitted_cylinder_dpt;
-  std::vector<double> measured_mean_sphere_dpt, measured_cylinder_dpt;  // NaN for outliers
-  // Measured minus design by the same jet operator (see RunCheck); NaN for outliers. The
-  // cylinder deviation is the magnitude of the power-vector difference (J0, J45) as a cylinder,
-  // so noise does not bias it the way a difference of magnitudes does.
-  std::vector<double> mean_sphere_deviation_dpt, cylinder_deviation_dpt;
-  std::vector<double> j0_deviation_dpt, j45_deviation_dpt;
-  // Power sites used for the power statistics (inner 90 % radius). Power is fitted at the sites
-  // (CheckOptions::power_site_mm); the other points carry their cell's site's values.
-  std::vector<uint8_t> in_power_zone;
-  size_t power_sites = 0;  // jet fits made for the power maps and statistics
+  // The stages' own outputs, per point in the same order: the deviation from the exact design at
+  // the final pose (probe-compensated points in the design frame, foot points, outliers, the
+  // aperture), and the surface power against the design's by one jet operator (NaN for
+  // outliers; its statistics are what the power criteria judge).
+  DeviationField field;
+  PowerField power;
 
-  // The form language (issue 15): the deviation's Zernike fit (um) and ISO 10110-5 figures over
-  // the statistics aperture, without outliers; unset when the points cannot determine them
-  // (form_note says why).
-  std::optional<ZernikeFit> zernike;
-  std::optional<Iso10110Figures> iso10110;
-  std::string form_note;
+  FormLanguage form_language;  // issue 15
   // Placement against the fixture (issue 13), when one was given.
   std::optional<Placement> lens_placement;
   // The probe radius the ball centres fit best, against the one given (issue 13).

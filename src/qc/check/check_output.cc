@@ -46,6 +46,33 @@ constexpr double kPowerLeastCountDpt = 0.001;
 // Every option by its canonical name, from the options table (so nothing is left out).
 nlohmann::json OptionsJson(const CheckOptions& o) { return CheckOptionsToJson(o); }
 
+// result.json "power": the statistics of each power quantity's deviation (mean sphere, cylinder)
+// under the same names, "<quantity>_<figure>_dpt".
+nlohmann::json PowerJson(const CheckResult& r) {
+  nlohmann::json j = {
+      {"refractive_index", r.options.refractive_index},
+      {"count", r.power.stats.count},
+      {"cylinder_deviation", "magnitude of the power-vector (J0, J45) difference, as a cylinder"},
+      {"fit_radius_mm", r.options.power_radius_mm},
+      {"sites", r.power.sites}};
+  const PowerStats& noise = r.uncertainty.noise_power;
+  const std::pair<const char*, const PowerSummary*> quantities[] = {
+      {"mean_sphere", &r.power.stats.mean_sphere}, {"cylinder", &r.power.stats.cylinder}};
+  const PowerSummary* noise_of[] = {&noise.mean_sphere, &noise.cylinder};
+  for (size_t q = 0; q < 2; ++q) {
+    const std::string name = quantities[q].first;
+    const PowerSummary& s = *quantities[q].second;
+    j[name + "_max_abs_dpt"] = Num(s.max_abs_dpt);
+    j[name + "_rms_dpt"] = Num(s.rms_dpt);
+    j[name + "_mean_dpt"] = Num(s.mean_dpt);
+    j[name + "_p95_dpt"] = Num(s.p95_abs_dpt);
+    // What a lens with no power error shows at this noise (computed where a power criterion did
+    // not pass; null otherwise): issue 33.2.
+    j["noise_only_" + name + "_p95_dpt"] = Num(noise_of[q]->p95_abs_dpt);
+  }
+  return j;
+}
+
 nlohmann::json ResultJson(const CheckResult& r) {
   const auto& reg = r.registration;
   nlohmann::json stages = nlohmann::json::array();
@@ -136,37 +163,20 @@ nlohmann::json ResultJson(const CheckResult& r) {
         {"min_um", Num(r.deviation.min_um)},
         {"max_um", Num(r.deviation.max_um)},
         {"p95_abs_um", Num(r.deviation.p95_abs_um)},
-        {"noise_um", Num(r.noise_um)}}},
+        {"noise_um", Num(r.uncertainty.noise_um)}}},
       {"form",
        {{"sagitta_error_um", Num(r.form.sagitta_error_um)},
         {"irregularity_pv_um", Num(r.form.irregularity_pv_um)},
         {"irregularity_rms_um", Num(r.form.irregularity_rms_um)},
         {"aperture_radius_mm", Num(r.form.aperture_radius_mm)}}},
-      {"power",
-       {{"refractive_index", r.options.refractive_index},
-        {"count", r.power.count},
-        {"mean_sphere_max_abs_dpt", Num(r.power.mean_sphere_max_abs_dpt)},
-        {"mean_sphere_rms_dpt", Num(r.power.mean_sphere_rms_dpt)},
-        {"mean_sphere_mean_dpt", Num(r.power.mean_sphere_mean_dpt)},
-        {"cylinder_max_abs_dpt", Num(r.power.cylinder_max_abs_dpt)},
-        {"cylinder_rms_dpt", Num(r.power.cylinder_rms_dpt)},
-        {"cylinder_mean_dpt", Num(r.power.cylinder_mean_dpt)},
-        {"mean_sphere_p95_dpt", Num(r.power.mean_sphere_p95_abs_dpt)},
-        {"cylinder_p95_dpt", Num(r.power.cylinder_p95_abs_dpt)},
-        {"cylinder_deviation", "magnitude of the power-vector (J0, J45) difference, as a cylinder"},
-        {"fit_radius_mm", r.options.power_radius_mm},
-        {"sites", r.power_sites},
-        // What a lens with no power error shows at this noise (computed where a power
-        // criterion did not pass; null otherwise): issue 33.2.
-        {"noise_only_mean_sphere_p95_dpt", Num(r.noise_power.mean_sphere_p95_abs_dpt)},
-        {"noise_only_cylinder_p95_dpt", Num(r.noise_power.cylinder_p95_abs_dpt)}}},
+      {"power", PowerJson(r)},
       {"uncertainty",
-       {{"form_U_um", Num(r.uncertainty_um)},
-        {"pv_U_um", Num(r.uncertainty_um)},
-        {"rms_U_um", Num(r.rms_uncertainty_um)},
-        {"power_U_dpt", Num(r.power_uncertainty_dpt)},
-        {"noise_um", Num(r.noise_um)},
-        {"registration_u_um", Num(r.registration_u_um)}}},
+       {{"form_U_um", Num(r.uncertainty.pv_um)},
+        {"pv_U_um", Num(r.uncertainty.pv_um)},
+        {"rms_U_um", Num(r.uncertainty.rms_um)},
+        {"power_U_dpt", Num(r.uncertainty.power_dpt)},
+        {"noise_um", Num(r.uncertainty.noise_um)},
+        {"registration_u_um", Num(r.uncertainty.registration_um)}}},
       {"criteria", criteria},
       {"verdict", ToString(r.verdict)},
       {"reason", r.reason},
@@ -181,7 +191,7 @@ nlohmann::json ResultJson(const CheckResult& r) {
 
 std::vector<std::pair<std::string, double>> CheckFigureColumns(const CheckResult& r) {
   std::vector<std::pair<std::string, double>> out;
-  if (r.zernike && r.iso10110) out = FormColumns(*r.zernike, *r.iso10110);
+  if (r.form_language.zernike && r.form_language.iso10110) out = FormColumns(*r.form_language.zernike, *r.form_language.iso10110);
   if (r.reference_power)
     for (auto& column : ReferencePointsFlat(*r.reference_power)) out.push_back(column);
   if (r.lens_placement) {
@@ -226,9 +236,9 @@ nlohmann::json CorrectionJson(const CorrectionFile& c) {
 nlohmann::json FullResultJson(const CheckResult& r, const CorrectionFile* correction) {
   nlohmann::json j = ResultJson(r);
   if (correction) j["correction"] = CorrectionJson(*correction);
-  j["form"]["zernike"] = r.zernike ? ZernikeJson(*r.zernike) : nlohmann::json();
-  j["form"]["iso10110_5"] = r.iso10110 ? Iso10110Json(*r.iso10110) : nlohmann::json();
-  if (!r.form_note.empty()) j["form"]["note"] = r.form_note;
+  j["form"]["zernike"] = r.form_language.zernike ? ZernikeJson(*r.form_language.zernike) : nlohmann::json();
+  j["form"]["iso10110_5"] = r.form_language.iso10110 ? Iso10110Json(*r.form_language.iso10110) : nlohmann::json();
+  if (!r.form_language.note.empty()) j["form"]["note"] = r.form_language.note;
   j["reference_points"] = r.reference_power ? ReferencePointsJson(*r.reference_power) : nlohmann::json();
   j["placement"] = r.lens_placement ? PlacementJson(*r.lens_placement) : nlohmann::json();
   j["probe_radius"] = r.probe_radius_fit ? ProbeRadiusJson(*r.probe_radius_fit) : nlohmann::json();
@@ -255,14 +265,14 @@ reports::TextPanel StatisticsPanel(const CheckResult& r) {
       {"sagitta error", Fixed(r.form.sagitta_error_um, 3) + " \u00b5m"},
       {"irregularity PV / RMS", Fixed(r.form.irregularity_pv_um, 3) + " / " +
                                     Fixed(r.form.irregularity_rms_um, 3) + " \u00b5m"},
-      {"mean sphere dev. P95 / max", Fixed(r.power.mean_sphere_p95_abs_dpt, 3) + " / " +
-                                         Fixed(r.power.mean_sphere_max_abs_dpt, 3) + " D"},
-      {"cylinder dev. P95 / max", Fixed(r.power.cylinder_p95_abs_dpt, 3) + " / " +
-                                      Fixed(r.power.cylinder_max_abs_dpt, 3) + " D"},
-      {"noise (1 sigma)", Fixed(r.noise_um, 3) + " \u00b5m"},
+      {"mean sphere dev. P95 / max", Fixed(r.power.stats.mean_sphere.p95_abs_dpt, 3) + " / " +
+                                         Fixed(r.power.stats.mean_sphere.max_abs_dpt, 3) + " D"},
+      {"cylinder dev. P95 / max", Fixed(r.power.stats.cylinder.p95_abs_dpt, 3) + " / " +
+                                      Fixed(r.power.stats.cylinder.max_abs_dpt, 3) + " D"},
+      {"noise (1 sigma)", Fixed(r.uncertainty.noise_um, 3) + " \u00b5m"},
       {"guard band U: PV / RMS",
-       Fixed(r.uncertainty_um, 3) + " / " + Fixed(r.rms_uncertainty_um, 3) + " \u00b5m"},
-      {"guard band U: power", Fixed(r.power_uncertainty_dpt, 3) + " D"}};
+       Fixed(r.uncertainty.pv_um, 3) + " / " + Fixed(r.uncertainty.rms_um, 3) + " \u00b5m"},
+      {"guard band U: power", Fixed(r.uncertainty.power_dpt, 3) + " D"}};
   return stats;
 }
 
@@ -328,13 +338,13 @@ struct MapPoints {
 MapPoints MapPointsOf(const CheckResult& r) {
   constexpr size_t kMaxMapPoints = 250000;
   MapPoints m;
-  for (size_t i = 0; i < r.surface_design.size(); ++i)
-    if (std::isfinite(r.deviation_um[i])) m.all.push_back(i);
+  for (size_t i = 0; i < r.field.surface_design.size(); ++i)
+    if (std::isfinite(r.field.deviation_um[i])) m.all.push_back(i);
   m.stride = registration::ThinningStride(m.all.size(), kMaxMapPoints);
   PointSet pts;
   for (size_t j = 0; j < m.all.size(); j += m.stride) {
     m.drawn.push_back(m.all[j]);
-    pts.points.push_back(r.surface_design[m.all[j]]);
+    pts.points.push_back(r.field.surface_design[m.all[j]]);
   }
   m.mesh = metrology::Triangulate(pts);
   return m;
@@ -346,7 +356,7 @@ std::vector<double> FieldAt(const CheckResult& r,
                             const std::vector<size_t>& which) {
   std::vector<double> v;
   v.reserve(which.size());
-  for (size_t i : which) v.push_back(r.is_outlier[i] ? kNaN : all[i]);
+  for (size_t i : which) v.push_back(r.field.is_outlier[i] ? kNaN : all[i]);
   return v;
 }
 
@@ -366,10 +376,10 @@ reports::Image RenderReport(const CheckResult& r) {
   const Mesh& mesh = map_points.mesh;
   const std::vector<size_t>& index = map_points.all;
   auto field = [&](const std::vector<double>& all) { return FieldAt(r, all, map_points.drawn); };
-  const std::vector<double> dev = field(r.deviation_um);
-  const std::vector<double> dev_all = FieldAt(r, r.deviation_um, index);
-  const std::vector<double>& ds = r.mean_sphere_deviation_dpt;
-  const std::vector<double>& dc = r.cylinder_deviation_dpt;
+  const std::vector<double> dev = field(r.field.deviation_um);
+  const std::vector<double> dev_all = FieldAt(r, r.field.deviation_um, index);
+  const std::vector<double>& ds = r.power.mean_sphere_deviation_dpt;
+  const std::vector<double>& dc = r.power.cylinder_deviation_dpt;
   const Tolerances& tol = r.options.tolerances;
   const double pv_half = std::isfinite(tol.pv_um) ? 0.5 * tol.pv_um : kNaN;
   reports::ValueRange dev_range = reports::CommonRange({&dev_all}, 0.0, true, 1.0);
@@ -398,18 +408,18 @@ reports::Image RenderReport(const CheckResult& r) {
   OfAllPoints(map_points, dmap, dev_all);
   page.panels.push_back(dmap);
   std::vector<double> hist_values;
-  for (size_t i = 0; i < r.deviation_um.size(); ++i)
-    if (std::isfinite(r.deviation_um[i]) && !r.is_outlier[i] && r.in_aperture[i])
-      hist_values.push_back(r.deviation_um[i]);
+  for (size_t i = 0; i < r.field.deviation_um.size(); ++i)
+    if (std::isfinite(r.field.deviation_um[i]) && !r.field.is_outlier[i] && r.field.in_aperture[i])
+      hist_values.push_back(r.field.deviation_um[i]);
   page.panels.push_back(reports::HistogramPanel{"histogram of deviations", "\u00b5m", hist_values,
                                                 dev_range, 40, reports::Palette::kDiverging,
                                                 dev_marks});
   page.panels.push_back(StatisticsPanel(r));
 
-  const std::vector<double> design_s = field(r.design_mean_sphere_dpt);
-  const std::vector<double> measured_s = field(r.measured_mean_sphere_dpt);
-  const std::vector<double> design_s_all = FieldAt(r, r.design_mean_sphere_dpt, index);
-  const std::vector<double> measured_s_all = FieldAt(r, r.measured_mean_sphere_dpt, index);
+  const std::vector<double> design_s = field(r.power.design_mean_sphere_dpt);
+  const std::vector<double> measured_s = field(r.power.measured_mean_sphere_dpt);
+  const std::vector<double> design_s_all = FieldAt(r, r.power.design_mean_sphere_dpt, index);
+  const std::vector<double> measured_s_all = FieldAt(r, r.power.measured_mean_sphere_dpt, index);
   const reports::ValueRange s_range =
       reports::CommonRange({&design_s_all, &measured_s_all}, 0.5, false, 0.25);
   // One iso step for both maps, from the span of their values on the scale and the measured
@@ -417,7 +427,7 @@ reports::Image RenderReport(const CheckResult& r) {
   // deviation, which the local-noise U underestimates where the power fit's noise is correlated
   // over its zone): a few lines on a progressive lens, none on a sphere.
   const double power_noise_dpt =
-      std::isfinite(r.power.mean_sphere_rms_dpt) ? r.power.mean_sphere_rms_dpt : 0.0;
+      std::isfinite(r.power.stats.mean_sphere.rms_dpt) ? r.power.stats.mean_sphere.rms_dpt : 0.0;
   double lowest = s_range.max, highest = s_range.min;
   for (const std::vector<double>* f : {&design_s_all, &measured_s_all})
     for (double v : *f)
@@ -457,9 +467,9 @@ reports::Image RenderReport(const CheckResult& r) {
   page.panels.push_back(RegistrationPanel(r));
   page.panels.push_back(CriteriaPanel(r));
   // The lens-level stages: the form's Zernike terms, the reference points' table.
-  if (r.zernike) page.panels.push_back(reports::ZernikePanel{reports::MakeZernikeChart(*r.zernike)});
-  if (r.iso10110) {
-    const Iso10110Figures& f = *r.iso10110;
+  if (r.form_language.zernike) page.panels.push_back(reports::ZernikePanel{reports::MakeZernikeChart(*r.form_language.zernike)});
+  if (r.form_language.iso10110) {
+    const Iso10110Figures& f = *r.form_language.iso10110;
     reports::TextPanel iso{"form, ISO 10110-5 (\u00b5m)", {}};
     iso.rows = {{"sagitta error A", Fixed(f.sagitta_error_um, 3)},
                 {"irregularity B", Fixed(f.irregularity_pv_um, 3)},
@@ -476,7 +486,7 @@ reports::Image RenderReport(const CheckResult& r) {
   // and where the reference points and their zones are.
   std::vector<Vec2> outliers_mm;
   for (size_t i : index)
-    if (r.is_outlier[i]) outliers_mm.emplace_back(r.surface_design[i].x(), r.surface_design[i].y());
+    if (r.field.is_outlier[i]) outliers_mm.emplace_back(r.field.surface_design[i].x(), r.field.surface_design[i].y());
   const std::vector<reports::MapMark> marks =
       r.reference_power ? ReferenceMapMarks(*r.reference_power) : std::vector<reports::MapMark>{};
   for (reports::Panel& panel : page.panels)
@@ -508,15 +518,15 @@ void WriteDeviationsCsv(const CheckResult& r, const std::filesystem::path& path)
                "design_fitted_cylinder_dpt"};
   for (size_t i = 0; i < r.centres_measurement.size(); ++i) {
     const Vec3& c = r.centres_measurement[i];
-    const Vec3& p = r.surface_design[i];
+    const Vec3& p = r.field.surface_design[i];
     t.rows.push_back({static_cast<double>(i),
                       i < r.source_lines.size() ? static_cast<double>(r.source_lines[i]) : kNaN,
-                      c.x(), c.y(), c.z(), p.x(), p.y(), p.z(), r.deviation_um[i],
-                      static_cast<double>(r.is_outlier[i]), static_cast<double>(r.in_aperture[i]),
-                      r.design_mean_sphere_dpt[i], r.measured_mean_sphere_dpt[i],
-                      r.design_cylinder_dpt[i], r.measured_cylinder_dpt[i],
-                      r.mean_sphere_deviation_dpt[i], r.cylinder_deviation_dpt[i],
-                      r.design_fitted_mean_sphere_dpt[i], r.design_fitted_cylinder_dpt[i]});
+                      c.x(), c.y(), c.z(), p.x(), p.y(), p.z(), r.field.deviation_um[i],
+                      static_cast<double>(r.field.is_outlier[i]), static_cast<double>(r.field.in_aperture[i]),
+                      r.power.design_mean_sphere_dpt[i], r.power.measured_mean_sphere_dpt[i],
+                      r.power.design_cylinder_dpt[i], r.power.measured_cylinder_dpt[i],
+                      r.power.mean_sphere_deviation_dpt[i], r.power.cylinder_deviation_dpt[i],
+                      r.power.design_fitted_mean_sphere_dpt[i], r.power.design_fitted_cylinder_dpt[i]});
   }
   reports::WriteCsv(t, path);
 }
@@ -548,17 +558,17 @@ CorrectionFile MakeCorrectionFile(const CheckResult& r,
     c.note = "the registration is not a plausible pose: " + r.plausibility.reason;
   else if (!r.registration.converged)
     c.note = "the final fit did not converge: " + r.registration.termination;
-  else if (!r.zernike || !r.design_surface)
-    c.note = "no Zernike fit of the deviation (" + r.form_note + ")";
+  else if (!r.form_language.zernike || !r.design_surface)
+    c.note = "no Zernike fit of the deviation (" + r.form_language.note + ")";
   if (!c.note.empty()) return c;
   // The points the series was fitted to: on the design, in the statistics aperture, no outlier.
   MeasuredArea area;
   area.radius_mm = r.coverage.spacing_mm;
-  for (size_t i = 0; i < r.surface_design.size(); ++i)
-    if (std::isfinite(r.deviation_um[i]) && !r.is_outlier[i] && r.in_aperture[i])
-      area.points_mm.emplace_back(r.surface_design[i].x(), r.surface_design[i].y());
+  for (size_t i = 0; i < r.field.surface_design.size(); ++i)
+    if (std::isfinite(r.field.deviation_um[i]) && !r.field.is_outlier[i] && r.field.in_aperture[i])
+      area.points_mm.emplace_back(r.field.surface_design[i].x(), r.field.surface_design[i].y());
   try {
-    c.grid = MakeCorrectionGrid(*r.design_surface, *r.zernike, options, &area);
+    c.grid = MakeCorrectionGrid(*r.design_surface, *r.form_language.zernike, options, &area);
     if (c.grid.known_nodes == 0)
       c.note = "no grid node lies on the design within the measured area";
     else

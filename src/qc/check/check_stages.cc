@@ -21,14 +21,6 @@ namespace lensqc::qc {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-// Sorted copy's value at quantile q in [0, 1] (nearest rank); NaN for an empty set.
-double Quantile(std::vector<double> v, double q) {
-  if (v.empty()) return kNaN;
-  std::sort(v.begin(), v.end());
-  const size_t i = std::min(v.size() - 1, static_cast<size_t>(std::ceil(q * v.size())) - (q > 0));
-  return v[i];
-}
-
 const char* UnitName(metrology::LengthUnit u) {
   switch (u) {
     case metrology::LengthUnit::kMicrometre: return "um";
@@ -223,169 +215,22 @@ Rigid3d NearestToFixture(const Rigid3d& design_from_measurement, const Rigid3d& 
 
 // ---- 4. Deviation rounds ---------------------------------------------------------------------
 
-std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
-                                   const std::vector<double>& deviation_um, double sigmas,
-                                   double floor_um) {
-  constexpr int kNeighbours = 8;
-  std::vector<size_t> valid;
-  std::vector<Vec3> pos;
-  for (size_t i = 0; i < positions.size(); ++i)
-    if (std::isfinite(deviation_um[i])) {
-      valid.push_back(i);
-      pos.push_back(positions[i]);
-    }
-  std::vector<uint8_t> outlier(positions.size(), 0);
-  if (valid.size() <= kNeighbours) return outlier;
-  NeighborIndex index(pos);
-  std::vector<double> local(valid.size());
-  ParallelFor(valid.size(), [&](size_t begin, size_t end) {
-    std::vector<double> ring;
-    for (size_t v = begin; v < end; ++v) {
-      const auto nn = index.Nearest(pos[v], kNeighbours + 1);
-      ring.clear();
-      for (size_t j = 1; j < nn.size(); ++j) ring.push_back(deviation_um[valid[nn[j]]]);
-      local[v] = deviation_um[valid[v]] - Median(ring);
-    }
-  });
-  const double med = Median(local);
-  std::vector<double> absdev(local.size());
-  for (size_t v = 0; v < local.size(); ++v) absdev[v] = std::abs(local[v] - med);
-  const double limit = std::max(sigmas * kMadToSigma * Median(absdev), floor_um);
-  for (size_t v = 0; v < local.size(); ++v) outlier[valid[v]] = std::abs(local[v] - med) > limit;
-  return outlier;
-}
-
-bool DeviationField::Used(size_t i) const {
-  return std::isfinite(deviation_um[i]) && in_aperture[i] && !is_outlier[i];
-}
-
-double DeviationField::OnDesignFraction() const {
-  if (deviation_um.empty()) return 0.0;
-  size_t on = 0;
-  for (double d : deviation_um) on += std::isfinite(d);
-  return static_cast<double>(on) / static_cast<double>(deviation_um.size());
-}
-
-DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec3>& centres,
-                               const Rigid3d& design_from_measurement,
-                               const DeviationOptions& options) {
-  const size_t n = centres.size();
-  DeviationField f;
-  f.design_from_measurement = design_from_measurement;
-  std::vector<Vec3> centres_design(n);
-  for (size_t i = 0; i < n; ++i) centres_design[i] = design_from_measurement * centres[i];
-  f.feet = design.ProjectAll(centres_design);
-  f.surface_design.resize(n);
-  f.deviation_um.assign(n, kNaN);
-  f.is_outlier.assign(n, 0);
-  f.in_aperture.assign(n, 0);
-  const double radius = options.probe_radius_mm;
-  // A raster laid out on the aperture puts points on its edge; 10 um of slack keeps them inside
-  // whatever the last micrometres of the fitted pose.
-  constexpr double kEdgeSlackMm = 0.01;
-  const double aperture_r = 0.5 * options.aperture_diameter_mm + kEdgeSlackMm;
-  for (size_t i = 0; i < n; ++i) {
-    const FootPoint& foot = f.feet[i];
-    // The touched point lies one ball radius below the centre along the design normal at the
-    // centre's foot point; its distance to the design is the centre's minus the radius.
-    f.surface_design[i] = centres_design[i] - radius * foot.normal;
-    if (foot.converged && foot.inside) f.deviation_um[i] = (foot.signed_distance_mm - radius) * 1e3;
-    f.in_aperture[i] = options.aperture_diameter_mm <= 0 ||
-                       f.surface_design[i].head<2>().norm() <= aperture_r;
-  }
-  return f;
-}
-
-DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<Vec3>& centres,
-                                  const Rigid3d& start, const DeviationOptions& options,
-                                  const std::string& path) {
-  registration::ExactRefinementOptions lsq = options.fit;
+FittedDeviation FitDeviation(const ExactSurface& design, const std::vector<Vec3>& centres,
+                             const Rigid3d& start, const metrology::DeviationOptions& options,
+                             const registration::ExactRefinementOptions& fit_options,
+                             const std::string& path) {
+  registration::ExactRefinementOptions lsq = fit_options;
   lsq.robust_kernel = registration::RobustKernel::kNone;  // the ideal fit of the good points
-  DeviationField field = DeviationAtPose(design, centres, start, options);
-  std::vector<uint8_t> outliers;
-  registration::ExactRefinementResult fit;
-  int rounds = 0;
-  for (int round = 0; round < options.max_rounds; ++round) {
-    if (field.OnDesignFraction() < 0.5)
-      throw InvalidInputError(Str(path, ": only ", Percent(field.OnDesignFraction()),
-                                  " of the points lie on the design after registration: the "
-                                  "measurement does not match this design"));
-    const std::vector<uint8_t> now = LocalOutliers(field.surface_design, field.deviation_um,
-                                                   options.outlier_sigmas, options.outlier_floor_um);
-    if (round > 0 && now == outliers) break;
-    outliers = now;
-    field.is_outlier = outliers;
-    std::vector<Vec3> fit_points;
-    const Rigid3d measurement_from_design = field.design_from_measurement.Inverse();
-    for (size_t i = 0; i < field.size(); ++i)
-      if (field.Used(i)) fit_points.push_back(measurement_from_design * field.surface_design[i]);
-    fit = registration::RefineExact(design, fit_points, field.design_from_measurement, lsq);
-    ++rounds;
-    field = DeviationAtPose(design, centres, fit.design_from_measurement, options);
-  }
-  field.is_outlier = outliers;
-  field.fit = fit;
-  field.rounds = rounds;
-  return field;
+  FittedDeviation out;
+  const metrology::PoseFit fit = [&](const std::vector<Vec3>& used, const Rigid3d& from) {
+    out.fit = registration::RefineExact(design, used, from, lsq);
+    return out.fit.design_from_measurement;
+  };
+  out.field = metrology::RunDeviationRounds(design, centres, start, options, fit, path);
+  return out;
 }
 
 // ---- 5. Coverage and plausibility ------------------------------------------------------------
-
-Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& options) {
-  Coverage c;
-  c.aperture_mm = options.aperture_mm;
-  c.min_fraction = options.min_fraction;
-  const double r = 0.5 * options.aperture_mm;
-  c.aperture_area_mm2 = M_PI * r * r;
-  if (!(r > 0) || xy_mm.size() < 5) return c;
-  std::vector<Vec3> points;
-  points.reserve(xy_mm.size());
-  for (const Vec2& p : xy_mm) points.emplace_back(p.x(), p.y(), 0.0);
-  NeighborIndex index(points);
-  c.spacing_mm = options.spacing_mm;
-  if (!(c.spacing_mm > 0)) {
-    // The point spacing: the median distance to the 4th nearest neighbour. On a raster or a hex
-    // pattern that is the step; on a spiral the distance across its arms (when they are less than
-    // twice the step along them apart); on random points it covers 97 % of a uniformly sampled
-    // area (a plain nearest-neighbour distance would cover half of it).
-    std::vector<double> fourth(points.size());
-    ParallelFor(points.size(), [&](size_t begin, size_t end) {
-      std::vector<double> d2;
-      for (size_t i = begin; i < end; ++i) {
-        index.Nearest(points[i], 5, &d2);
-        fourth[i] = std::sqrt(d2.back());
-      }
-    });
-    c.spacing_mm = Median(fourth);
-  }
-  // Samples on a regular grid over the disk; each is covered when a point lies within the
-  // spacing. The grid is at least 200 samples across and finer than half the spacing (up to 600
-  // across, 0.28 M samples), so the fraction is good to a fraction of a per cent.
-  const int across = std::clamp(static_cast<int>(std::ceil(2.0 * r / (0.5 * c.spacing_mm))),
-                                200, 600);
-  const double step = 2.0 * r / across;
-  const double reach2 = c.spacing_mm * c.spacing_mm;
-  std::vector<size_t> inside(static_cast<size_t>(across), 0), covered(static_cast<size_t>(across), 0);
-  ParallelFor(static_cast<size_t>(across), [&](size_t begin, size_t end) {
-    std::vector<double> d2;
-    for (size_t row = begin; row < end; ++row) {
-      const double y = -r + (static_cast<double>(row) + 0.5) * step;
-      for (int col = 0; col < across; ++col) {
-        const double x = -r + (col + 0.5) * step;
-        if (x * x + y * y > r * r) continue;
-        ++inside[row];
-        index.Nearest(Vec3(x, y, 0.0), 1, &d2);
-        if (!d2.empty() && d2[0] <= reach2) ++covered[row];
-      }
-    }
-  });
-  size_t n_inside = 0, n_covered = 0;
-  for (size_t row = 0; row < inside.size(); ++row) n_inside += inside[row], n_covered += covered[row];
-  c.fraction = n_inside ? static_cast<double>(n_covered) / static_cast<double>(n_inside) : 0.0;
-  c.covered_area_mm2 = c.fraction * c.aperture_area_mm2;
-  c.sufficient = c.fraction >= options.min_fraction;
-  return c;
-}
 
 double SymmetryRadiusMm(const CheckInputs& in) { return 0.4 * in.aperture_mm; }
 
@@ -462,48 +307,6 @@ OutsideJudgedArea OutsideJudgedAreaOf(const DeviationField& field, double pv_lim
   return out;
 }
 
-DeviationStats ComputeDeviationStats(const std::vector<double>& used) {
-  DeviationStats s;
-  s.count = used.size();
-  if (used.empty()) return s;
-  double sum = 0, sum2 = 0;
-  for (double d : used) sum += d, sum2 += d * d;
-  const double n = static_cast<double>(used.size());
-  s.min_um = *std::min_element(used.begin(), used.end());
-  s.max_um = *std::max_element(used.begin(), used.end());
-  s.mean_um = sum / n;
-  s.rms_um = std::sqrt(sum2 / n);
-  s.std_um = std::sqrt(std::max(0.0, sum2 / n - s.mean_um * s.mean_um));
-  s.pv_um = s.max_um - s.min_um;
-  std::vector<double> absd;
-  absd.reserve(used.size());
-  for (double d : used) absd.push_back(std::abs(d));
-  s.p95_abs_um = Quantile(absd, 0.95);
-  return s;
-}
-
-FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<double>& deviation_um) {
-  FormStats form;
-  const size_t n = positions.size();
-  if (n < 4) return form;
-  Eigen::MatrixXd a(n, 4);
-  Eigen::VectorXd b(n);
-  double r_max = 0;
-  for (size_t i = 0; i < n; ++i) {
-    const double x = positions[i].x(), y = positions[i].y();
-    a.row(static_cast<Eigen::Index>(i)) << 1.0, x, y, x * x + y * y;
-    b(static_cast<Eigen::Index>(i)) = deviation_um[i];
-    r_max = std::max(r_max, positions[i].head<2>().norm());
-  }
-  const Eigen::Vector4d c = a.colPivHouseholderQr().solve(b);
-  const Eigen::VectorXd rest = b - a * c;
-  form.aperture_radius_mm = r_max;
-  form.sagitta_error_um = c(3) * r_max * r_max;
-  form.irregularity_pv_um = rest.maxCoeff() - rest.minCoeff();
-  form.irregularity_rms_um = std::sqrt(rest.squaredNorm() / static_cast<double>(rest.size()));
-  return form;
-}
-
 FormLanguage ComputeFormLanguage(const std::vector<Vec3>& positions,
                                  const std::vector<double>& deviation_um, double radius_mm,
                                  int zernike_order) {
@@ -526,140 +329,6 @@ FormLanguage ComputeFormLanguage(const std::vector<Vec3>& positions,
 }
 
 // ---- 7. Surface power ------------------------------------------------------------------------
-
-PowerSites BinPowerSites(const std::vector<Vec3>& points, double cell_mm) {
-  PowerSites out;
-  out.site_of.resize(points.size());
-  std::unordered_map<int64_t, uint32_t> best;  // cell -> point nearest its centre
-  std::vector<int64_t> key(points.size());
-  for (uint32_t g = 0; g < points.size(); ++g) {
-    const int64_t cx = static_cast<int64_t>(std::floor(points[g].x() / cell_mm));
-    const int64_t cy = static_cast<int64_t>(std::floor(points[g].y() / cell_mm));
-    key[g] = (cx << 32) ^ (cy & 0xffffffff);
-    const Vec2 centre((static_cast<double>(cx) + 0.5) * cell_mm,
-                      (static_cast<double>(cy) + 0.5) * cell_mm);
-    auto [it, inserted] = best.try_emplace(key[g], g);
-    if (!inserted && (points[g].head<2>() - centre).squaredNorm() <
-                         (points[it->second].head<2>() - centre).squaredNorm())
-      it->second = g;
-  }
-  for (const auto& [cell, g] : best) out.sites.push_back(g);
-  std::sort(out.sites.begin(), out.sites.end());  // index order: independent of the hash map
-  for (uint32_t q = 0; q < out.sites.size(); ++q) best[key[out.sites[q]]] = q;  // cell -> site
-  for (uint32_t g = 0; g < points.size(); ++g) out.site_of[g] = best.at(key[g]);
-  return out;
-}
-
-PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationField& field,
-                                 const PowerOptions& options) {
-  const size_t n = field.size();
-  PowerField p;
-  for (auto* v : {&p.design_mean_sphere_dpt, &p.design_cylinder_dpt,
-                  &p.design_fitted_mean_sphere_dpt, &p.design_fitted_cylinder_dpt,
-                  &p.measured_mean_sphere_dpt,
-                  &p.measured_cylinder_dpt, &p.mean_sphere_deviation_dpt,
-                  &p.cylinder_deviation_dpt, &p.j0_deviation_dpt, &p.j45_deviation_dpt})
-    v->assign(n, kNaN);
-  p.in_power_zone.assign(n, 0);
-  // The fits use every good point (on the design, not an outlier), in or out of the aperture.
-  std::vector<size_t> good_index;
-  std::vector<Vec3> good_points, design_under;
-  double r_max = 0;
-  for (size_t i = 0; i < n; ++i) {
-    if (!std::isfinite(field.deviation_um[i]) || field.is_outlier[i]) continue;
-    good_index.push_back(i);
-    good_points.push_back(field.surface_design[i]);
-    design_under.push_back(field.feet[i].position);
-    if (field.in_aperture[i]) r_max = std::max(r_max, field.surface_design[i].head<2>().norm());
-  }
-  if (good_points.empty()) return p;
-  // Power deviation compares like with like: the same jet operator (same neighbourhoods, same
-  // smoothing) on the measured points and on the exact design points under them, so the fit's
-  // own smoothing of a fast-varying design (a progressive corridor's flanks) cancels and what
-  // remains is the surface's error. The design map itself shows the analytic power.
-  metrology::JetOptions jo;
-  jo.k = options.jet_k;
-  jo.towards = Vec3::UnitZ();
-  jo.radius_mm = options.radius_mm;
-  jo.max_points = std::max(jo.k, 150);
-  const PowerSites sites = BinPowerSites(good_points, options.site_mm);
-  p.sites = sites.sites.size();
-  // One neighbourhood per site, chosen on the measured points, for both fits.
-  metrology::PairedJets jets =
-      metrology::JetCurvatureAtPaired(good_points, design_under, sites.sites, jo);
-  const std::vector<SurfaceCurvature> measured = std::move(jets.first);
-  const std::vector<SurfaceCurvature> design_jet = std::move(jets.second);
-  // Per point (the design's exact curvature under each is an evaluation of the surface: in
-  // parallel, each index written by one thread), then the zone in index order.
-  ParallelFor(good_index.size(), [&](size_t begin, size_t end) {
-    for (size_t g = begin; g < end; ++g) {
-      const size_t i = good_index[g];
-      const uint32_t q = sites.site_of[g];
-      const double index = options.refractive_index;
-      const SurfacePower pd = PowerFromCurvature(design.Curvature(field.feet[i].uv), index);
-      const SurfacePower pm = PowerFromCurvature(measured[q], index);
-      const SurfacePower pj = PowerFromCurvature(design_jet[q], index);
-      p.design_mean_sphere_dpt[i] = pd.mean_sphere_dpt;
-      p.design_cylinder_dpt[i] = pd.cylinder_dpt;
-      p.design_fitted_mean_sphere_dpt[i] = pj.mean_sphere_dpt;
-      p.design_fitted_cylinder_dpt[i] = pj.cylinder_dpt;
-      p.measured_mean_sphere_dpt[i] = pm.mean_sphere_dpt;
-      p.measured_cylinder_dpt[i] = pm.cylinder_dpt;
-      p.mean_sphere_deviation_dpt[i] = pm.mean_sphere_dpt - pj.mean_sphere_dpt;
-      const PowerError e = VectorDifference(ToPowerVector(pm), ToPowerVector(pj));
-      p.j0_deviation_dpt[i] = e.delta.j0_dpt;
-      p.j45_deviation_dpt[i] = e.delta.j45_dpt;
-      p.cylinder_deviation_dpt[i] = e.cylinder_error_dpt;
-    }
-  });
-  std::vector<double> ds, dc;
-  for (size_t g = 0; g < good_index.size(); ++g) {
-    const size_t i = good_index[g];
-    if (sites.sites[sites.site_of[g]] == g && field.in_aperture[i] &&
-        field.surface_design[i].head<2>().norm() <= options.zone_fraction * r_max &&
-        std::isfinite(p.mean_sphere_deviation_dpt[i]) &&
-        std::isfinite(p.cylinder_deviation_dpt[i])) {  // NaN: no jet fit (degenerate patch)
-      p.in_power_zone[i] = 1;
-      ds.push_back(p.mean_sphere_deviation_dpt[i]);
-      dc.push_back(p.cylinder_deviation_dpt[i]);
-      p.zone_positions.push_back(field.surface_design[i]);
-    }
-  }
-  p.zone_mean_sphere_dpt = ds;
-  PowerStats& ps = p.stats;
-  ps.count = ds.size();
-  auto summarise = [](const std::vector<double>& v, double& max_abs, double& rms, double& mean,
-                      double& p95) {
-    if (v.empty()) return;
-    max_abs = rms = mean = 0;
-    std::vector<double> a;
-    for (double x : v) max_abs = std::max(max_abs, std::abs(x)), rms += x * x, mean += x,
-                       a.push_back(std::abs(x));
-    rms = std::sqrt(rms / static_cast<double>(v.size()));
-    mean /= static_cast<double>(v.size());
-    p95 = Quantile(a, 0.95);
-  };
-  summarise(ds, ps.mean_sphere_max_abs_dpt, ps.mean_sphere_rms_dpt, ps.mean_sphere_mean_dpt,
-            ps.mean_sphere_p95_abs_dpt);
-  summarise(dc, ps.cylinder_max_abs_dpt, ps.cylinder_rms_dpt, ps.cylinder_mean_dpt,
-            ps.cylinder_p95_abs_dpt);
-  return p;
-}
-
-PowerStats NoiseOnlyPowerStats(const ExactSurface& design, const DeviationField& field,
-                               const PowerOptions& options, double noise_um) {
-  if (!(noise_um > 0) || !std::isfinite(noise_um)) return {};
-  DeviationField noise = field;
-  std::mt19937_64 rng(0x5eed);
-  std::normal_distribution<double> gauss(0.0, noise_um);
-  for (size_t i = 0; i < noise.size(); ++i) {
-    if (!std::isfinite(field.deviation_um[i])) continue;
-    const double d = gauss(rng);
-    noise.surface_design[i] = field.feet[i].position + d * 1e-3 * field.feet[i].normal;
-    noise.deviation_um[i] = d;
-  }
-  return ComputePowerDeviation(design, noise, options).stats;
-}
 
 namespace {
 
@@ -734,85 +403,38 @@ ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
 
 // ---- 8. Uncertainty --------------------------------------------------------------------------
 
-double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k) {
-  if (positions.size() < static_cast<size_t>(k + 1)) return kNaN;
-  NeighborIndex index(positions);
-  std::vector<double> diffs(positions.size());
-  ParallelFor(positions.size(), [&](size_t begin, size_t end) {
-    for (size_t i = begin; i < end; ++i) {
-      const auto nn = index.Nearest(positions[i], k + 1);
-      double sum = 0;
-      for (size_t j = 1; j < nn.size(); ++j) sum += values[nn[j]];
-      diffs[i] = values[i] - sum / static_cast<double>(nn.size() - 1);
-    }
-  });
-  const double med = Median(diffs);
-  std::vector<double> dev(diffs.size());
-  for (size_t i = 0; i < diffs.size(); ++i) dev[i] = std::abs(diffs[i] - med);
-  return kMadToSigma * Median(dev) / std::sqrt(1.0 + 1.0 / k);
-}
-
-double RegistrationUncertaintyUm(const DeviationField& field) {
-  // Effect of the pose uncertainty on each deviation: d = n . (omega x p + t).
-  double var = 0;
-  size_t count = 0;
-  for (size_t i = 0; i < field.size(); ++i) {
-    if (!field.Used(i)) continue;
-    const Vec3& p = field.surface_design[i];
-    const Vec3& nn = field.feet[i].normal;
-    Eigen::Matrix<double, 6, 1> j;
-    j << p.cross(nn), nn;
-    var += j.dot(field.fit.covariance * j);
-    ++count;
-  }
-  return count ? std::sqrt(var / static_cast<double>(count)) * 1e3 : kNaN;
-}
-
-double RmsUncertaintyUm(double rms_um, double sigma_um, size_t count) {
-  if (!std::isfinite(rms_um) || !std::isfinite(sigma_um) || count == 0) return kNaN;
-  // Standard deviation of an RMS of N values d = s + e (e the noise): var(mean d^2) =
-  // (4 s^2 sigma^2 + 2 sigma^4) / N with s^2 ~ RMS^2 - sigma^2, divided by (2 RMS)^2.
-  const double s2 = std::max(0.0, rms_um * rms_um - sigma_um * sigma_um);
-  const double var_mean_square =
-      (4.0 * s2 * sigma_um * sigma_um + 2.0 * std::pow(sigma_um, 4)) / static_cast<double>(count);
-  const double spread = rms_um > 0 ? std::sqrt(var_mean_square) / (2.0 * rms_um) : sigma_um;
-  const double bias = std::sqrt(rms_um * rms_um + sigma_um * sigma_um) - rms_um;
-  return 2.0 * spread + bias;
-}
-
 // ---- 9. Verdict ------------------------------------------------------------------------------
 
-std::vector<Criterion> JudgeTolerances(const Tolerances& tol, const CheckResult& r) {
+std::vector<Criterion> JudgeTolerances(const Tolerances& tol, const DeviationStats& deviation,
+                                       const PowerStats& power, const UncertaintyBudget& u) {
   std::vector<Criterion> out;
-  const size_t points = r.deviation.count, sites = r.power.count;
+  const size_t points = deviation.count, sites = power.count;
   if (std::isfinite(tol.pv_um))
-    out.push_back(Judge("pv_um", r.deviation.pv_um, tol.pv_um, r.uncertainty_um, points,
-                        kMinFormPoints));
+    out.push_back(Judge("pv_um", deviation.pv_um, tol.pv_um, u.pv_um, points, kMinFormPoints));
   if (std::isfinite(tol.rms_um))
-    out.push_back(Judge("rms_um", r.deviation.rms_um, tol.rms_um, r.rms_uncertainty_um, points,
-                        kMinFormPoints));
+    out.push_back(Judge("rms_um", deviation.rms_um, tol.rms_um, u.rms_um, points, kMinFormPoints));
   // A power P95 the noise alone could bring to its limit is not the lens's (issue 33.2).
-  auto power = [&](const char* name, double value, double noise_p95, double limit) {
-    Criterion c = Judge(name, value, limit, r.power_uncertainty_dpt, sites, kMinPowerSites);
-    const double u = r.power_uncertainty_dpt;
+  auto judge_power = [&](const char* name, double value, double noise_p95, double limit) {
+    Criterion c = Judge(name, value, limit, u.power_dpt, sites, kMinPowerSites);
+    const double guard = u.power_dpt;
     // The part of the P95 beyond the noise's, combined in quadrature (noise and error add as
     // independent vectors): an error that alone exceeds limit + U fails whatever the noise.
     const double beyond_noise = std::sqrt(std::max(0.0, value * value - noise_p95 * noise_p95));
-    if (c.verdict == Verdict::kPass || !std::isfinite(noise_p95) || !(noise_p95 >= limit - u) ||
-        beyond_noise > limit + u)
+    if (c.verdict == Verdict::kPass || !std::isfinite(noise_p95) || !(noise_p95 >= limit - guard) ||
+        beyond_noise > limit + guard)
       return c;
     c.verdict = Verdict::kIndeterminate;
-    c.note = Str("too noisy to judge power: the measurement's noise alone (", Fixed(r.noise_um, 2),
+    c.note = Str("too noisy to judge power: the measurement's noise alone (", Fixed(u.noise_um, 2),
                  " um) gives a P95 of ", Fixed(noise_p95, 3), " D against the ", limit,
                  " D limit; remeasure, or a larger power radius");
     return c;
   };
   if (std::isfinite(tol.mean_sphere_dpt))
-    out.push_back(power("mean_sphere_dpt", r.power.mean_sphere_p95_abs_dpt,
-                        r.noise_power.mean_sphere_p95_abs_dpt, tol.mean_sphere_dpt));
+    out.push_back(judge_power("mean_sphere_dpt", power.mean_sphere.p95_abs_dpt,
+                              u.noise_power.mean_sphere.p95_abs_dpt, tol.mean_sphere_dpt));
   if (std::isfinite(tol.cylinder_dpt))
-    out.push_back(power("cylinder_dpt", r.power.cylinder_p95_abs_dpt,
-                        r.noise_power.cylinder_p95_abs_dpt, tol.cylinder_dpt));
+    out.push_back(judge_power("cylinder_dpt", power.cylinder.p95_abs_dpt,
+                              u.noise_power.cylinder.p95_abs_dpt, tol.cylinder_dpt));
   return out;
 }
 

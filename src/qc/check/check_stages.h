@@ -22,9 +22,27 @@
 #include "qc/check/check.h"
 #include "qc/lens/placement.h"
 #include "qc/lens/reference_points.h"
+#include "metrology/deviation_field.h"
+#include "metrology/power_deviation.h"
 #include "registration/exact_refinement.h"
 
 namespace lensqc::qc {
+
+// The metrology stages the check runs (metrology/deviation_field.h, metrology/power_deviation.h).
+using metrology::BinPowerSites;
+using metrology::ComputeCoverage;
+using metrology::ComputeDeviationStats;
+using metrology::ComputeForm;
+using metrology::ComputePowerDeviation;
+using metrology::CoverageOptions;
+using metrology::DeviationAtPose;
+using metrology::LocalNoise;
+using metrology::LocalOutliers;
+using metrology::NoiseOnlyPowerStats;
+using metrology::PoseUncertaintyUm;
+using metrology::PowerOptions;
+using metrology::PowerSites;
+using metrology::RmsUncertaintyUm;
 
 // ---- 1. Inputs -------------------------------------------------------------------------------
 
@@ -106,67 +124,19 @@ Rigid3d NearestToFixture(const Rigid3d& design_from_measurement,
 
 // ---- 4. Deviation rounds ---------------------------------------------------------------------
 
-// Gross outliers: points whose deviation differs from the median of their 8 nearest neighbours'
-// by more than `sigmas` robust standard deviations (1.4826 MAD) of those local residuals and by
-// more than `floor_um`. A smooth bump wider than the point spacing stays in. NaN deviations are
-// never outliers (they are off the design).
-std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
-                                   const std::vector<double>& deviation_um, double sigmas,
-                                   double floor_um);
-
-struct DeviationOptions {
-  double probe_radius_mm = 0;         // ball radius (0: the points are surface points)
-  double aperture_diameter_mm = 0;    // statistics aperture about the design axis; 0: all points
-  double outlier_sigmas = 5;          // see LocalOutliers
-  double outlier_floor_um = 1;        // see LocalOutliers
-  registration::ExactRefinementOptions fit;  // the ideal least-squares fit (no robust kernel)
-  int max_rounds = 4;                 // outlier / fit rounds until the outlier set settles
+// RunDeviationRounds with the check's ideal fit (the exact refinement without a robust kernel,
+// its held components): the deviation field at the fitted pose, and the last fit (its pose
+// covariance, convergence and residuals: the registration's last word).
+struct FittedDeviation {
+  metrology::DeviationField field;
+  registration::ExactRefinementResult fit;
 };
-
-// The deviation of every point from the exact design at one pose.
-struct DeviationField {
-  Rigid3d design_from_measurement;        // the pose the field was computed at
-  std::vector<Vec3> surface_design;       // probe-compensated points, design frame, mm
-  std::vector<FootPoint> feet;            // foot points of the centres on the design
-  std::vector<double> deviation_um;       // signed along the design normal; NaN off the design
-  std::vector<uint8_t> is_outlier;        // LocalOutliers
-  std::vector<uint8_t> in_aperture;       // within the statistics aperture
-  registration::ExactRefinementResult fit;  // the last least-squares fit of the good points
-  int rounds = 0;                         // fit rounds run
-
-  size_t size() const { return deviation_um.size(); }
-  // On the design, in the aperture and not an outlier: what the statistics use.
-  bool Used(size_t i) const;
-  // Fraction of all points whose foot point lies inside the design (converged, not on its edge).
-  double OnDesignFraction() const;
-};
-
-// One pass at `design_from_measurement` (no outliers, aperture from options).
-DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec3>& centres,
-                               const Rigid3d& design_from_measurement,
-                               const DeviationOptions& options);
-
-// Deviation passes from `start`: outliers, then the least-squares fit of the good points in the
-// aperture, repeated until the outlier set settles (at most options.max_rounds fits). Throws
-// InvalidInputError (naming `path`) when fewer than half the points lie on the design after
-// registration: the measurement does not belong to this design.
-DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<Vec3>& centres,
-                                  const Rigid3d& start, const DeviationOptions& options,
-                                  const std::string& path);
+FittedDeviation FitDeviation(const ExactSurface& design, const std::vector<Vec3>& centres,
+                             const Rigid3d& start, const metrology::DeviationOptions& options,
+                             const registration::ExactRefinementOptions& fit_options,
+                             const std::string& path);
 
 // ---- 5. Coverage and plausibility ------------------------------------------------------------
-
-struct CoverageOptions {
-  double aperture_mm = 0;         // clear aperture diameter about the design origin (> 0)
-  double spacing_mm = 0;          // a place is covered within this distance of a point; 0: the
-                                  // points' spacing (median distance to the 4th nearest neighbour)
-  double min_fraction = 0.9;      // least covered fraction of the aperture's area for a verdict
-};
-
-// The fraction of the aperture disk (about the design origin) within the spacing of a point,
-// from a regular sampling of the disk (at least 200 samples across, finer than spacing / 2 up to
-// 600). Points are xy in the design frame. Fewer than 5 points cover nothing.
-Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& options);
 
 inline constexpr double kMinOnDesignFraction = 0.95;
 // `check_origin` false (a fixture places the lens): only the on-design rule applies; where the
@@ -195,68 +165,13 @@ LensPlacement MachinePlacement(const Rigid3d& design_from_measurement);
 OutsideJudgedArea OutsideJudgedAreaOf(const DeviationField& field, double pv_limit_um,
                                       double aperture_mm, const std::string& aperture_source);
 
-// Statistics of the used deviations (um). NaN figures for an empty set.
-DeviationStats ComputeDeviationStats(const std::vector<double>& used_um);
-
-// Piston, tilt and a sphere term (x^2 + y^2) fitted to the deviations by least squares.
-FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<double>& deviation_um);
-
 // The form in the lab's language (issue 15): the deviations' Zernike fit (ANSI Z80.28 / OSA j,
-// orthonormal on the unit disk of `radius_mm`) and the ISO 10110-5 figures. A point set that
-// cannot determine them (too few points, not spread over the disk) leaves them unset with the
-// reason in `note`: that is a missing figure, not a failed check.
-struct FormLanguage {
-  std::optional<ZernikeFit> zernike;
-  std::optional<Iso10110Figures> iso10110;
-  std::string note;
-};
+// orthonormal on the unit disk of `radius_mm`) and the ISO 10110-5 figures (FormLanguage).
 FormLanguage ComputeFormLanguage(const std::vector<Vec3>& positions,
                                  const std::vector<double>& deviation_um, double radius_mm,
                                  int zernike_order);
 
 // ---- 7. Surface power ------------------------------------------------------------------------
-
-// Power sites: at most one per `cell_mm` square (the point nearest its centre), in index order;
-// site_of[i] is the position in `sites` of point i's cell's site.
-struct PowerSites {
-  std::vector<uint32_t> sites;
-  std::vector<uint32_t> site_of;
-};
-PowerSites BinPowerSites(const std::vector<Vec3>& points, double cell_mm);
-
-struct PowerOptions {
-  double refractive_index = 1.5;
-  int jet_k = 25;                 // least neighbours of a fit
-  double radius_mm = 2.5;         // the operator's radius
-  double site_mm = 0.5;           // power site cell
-  double zone_fraction = 0.9;     // statistics over sites within this fraction of the used radius
-};
-
-// Per-point surface power (NaN where not computed) and the sites of the statistics.
-struct PowerField {
-  std::vector<double> design_mean_sphere_dpt, design_cylinder_dpt;      // analytic, design
-  // The design as the measurement's jet operator sees it (fitted to the design surface under the
-  // same points): what the deviations subtract.
-  std::vector<double> design_fitted_mean_sphere_dpt, design_fitted_cylinder_dpt;
-  std::vector<double> measured_mean_sphere_dpt, measured_cylinder_dpt;  // jet fit, measured
-  std::vector<double> mean_sphere_deviation_dpt;  // measured - design, same jet operator
-  std::vector<double> cylinder_deviation_dpt;     // power-vector difference as a cylinder >= 0
-  std::vector<double> j0_deviation_dpt, j45_deviation_dpt;  // power-vector components of it
-  std::vector<uint8_t> in_power_zone;             // a site used by the statistics
-  size_t sites = 0;                               // jet fits made
-  PowerStats stats;
-  std::vector<Vec3> zone_positions;               // the statistics' sites (design frame)
-  std::vector<double> zone_mean_sphere_dpt;       // their mean-sphere deviations
-};
-PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationField& field,
-                                 const PowerOptions& options);
-
-// The power statistics a lens with no power error at all would show at this measurement's
-// noise: the same points' design foot points moved along their normals by Gaussian noise of
-// `noise_um` (a fixed seed: a check repeats exactly), through the same power operator. What the
-// noise alone gives a P95 is no error of the lens (issue 33.2).
-PowerStats NoiseOnlyPowerStats(const ExactSurface& design, const DeviationField& field,
-                               const PowerOptions& options, double noise_um);
 
 // Power at the reference points and in the zones around DRP and NRP (issue 14), with the
 // standard's criteria: the reference-point operator (qc/lens/reference_points.h) over the good points
@@ -272,24 +187,6 @@ ReferencePowerResult ComputeReferencePower(const ReferencePoints& points,
                                            std::optional<reports::CorridorProfile>* corridor = nullptr,
                                            double half_span_mm = 0);
 
-// ---- 8. Uncertainty --------------------------------------------------------------------------
-
-// Local noise (1 sigma) of values at positions: each value against the mean of its k nearest
-// neighbours, robustly (1.4826 MAD), corrected for the neighbour mean's own noise. NaN with fewer
-// than k + 1 values.
-double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k);
-
-// RMS over the used points of the pose covariance's effect on the deviations (1 sigma, um).
-double RegistrationUncertaintyUm(const DeviationField& field);
-
-// Expanded (k = 2) uncertainty of an RMS over `count` deviations with local noise sigma_um.
-// The RMS is known far better than a PV: at the least-squares pose it is stationary under small
-// pose changes (the registration uncertainty enters only to second order), its statistical
-// spread is between sigma / sqrt(2 count) (pure noise) and sigma / sqrt(count) (a form error well
-// above the noise), and noise biases it upwards by sqrt(RMS^2 + sigma^2) - RMS, which is added so
-// that a fail is never the noise's. NaN when sigma or the RMS is unknown.
-double RmsUncertaintyUm(double rms_um, double sigma_um, size_t count);
-
 // ---- 9. Verdict ------------------------------------------------------------------------------
 
 // The least counts a criterion needs (a verdict over fewer is indeterminate).
@@ -297,11 +194,13 @@ inline constexpr size_t kMinFormPoints = 20;  // PV and RMS: points used
 inline constexpr size_t kMinPowerSites = 20;  // power P95 criteria: sites in the power zone
 
 // The criteria of the tolerances that are set, each judged with its guard band and least count.
-// A power P95 criterion the noise alone could bring to its limit (r.noise_power: the noise-only
+// A power P95 criterion the noise alone could bring to its limit (u.noise_power: the noise-only
 // P95 at or above limit - U) does not pass and cannot fail on the noise: it is indeterminate with
 // "too noisy to judge power", unless the part beyond the noise, sqrt(P95^2 - noise P95^2),
 // alone exceeds limit + U.
-std::vector<Criterion> JudgeTolerances(const Tolerances& tolerances, const CheckResult& r);
+std::vector<Criterion> JudgeTolerances(const Tolerances& tolerances,
+                                       const DeviationStats& deviation, const PowerStats& power,
+                                       const UncertaintyBudget& u);
 
 // What keeps a lens from a verdict whatever its criteria say, in words ("covers 12 % of the
 // aperture", "registration did not converge: ...", "no criterion enabled"). Empty: none.

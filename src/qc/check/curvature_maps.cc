@@ -82,7 +82,7 @@ CurvatureRegistration RegisterToDesign(const CurvatureMapsOptions& o) {
   g.rotation_about_axis_deg = r.placement.rotation_about_axis_deg;
   g.points_used = r.points_used;
   for (const auto& u : r.registration.undetermined) g.undetermined.push_back(u.description);
-  g.is_outlier = r.is_outlier;
+  g.is_outlier = r.field.is_outlier;
   g.outliers = r.outliers;
   LogInfo("measurement registered to the design as 'lensqc check' does: residual RMS ",
           g.residual_rms_um, " um over ", g.points_used, " points, ", TwistText(g));

@@ -442,8 +442,8 @@ HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key
     r.pv_um = result.deviation.pv_um;
     r.min_um = result.deviation.min_um;
     r.max_um = result.deviation.max_um;
-    r.mean_sphere_p95_dpt = result.power.mean_sphere_p95_abs_dpt;
-    r.cylinder_p95_dpt = result.power.cylinder_p95_abs_dpt;
+    r.mean_sphere_p95_dpt = result.power.stats.mean_sphere.p95_abs_dpt;
+    r.cylinder_p95_dpt = result.power.stats.cylinder.p95_abs_dpt;
   }
   r.points_read = static_cast<long>(result.points_read);
   r.points_used = static_cast<long>(result.points_used);

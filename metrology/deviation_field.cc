@@ -1,0 +1,273 @@
+#include "metrology/deviation_field.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "core/neighbor_index.h"
+#include "core/parallel.h"
+#include "core/statistics.h"
+#include "core/text.h"
+
+namespace lensqc::metrology {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+std::string Percent(double fraction) {
+  return Str(std::round(fraction * 1000.0) / 10.0, " %");
+}
+
+}  // namespace
+
+std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
+                                   const std::vector<double>& deviation_um, double sigmas,
+                                   double floor_um) {
+  constexpr int kNeighbours = 8;
+  std::vector<size_t> valid;
+  std::vector<Vec3> pos;
+  for (size_t i = 0; i < positions.size(); ++i)
+    if (std::isfinite(deviation_um[i])) {
+      valid.push_back(i);
+      pos.push_back(positions[i]);
+    }
+  std::vector<uint8_t> outlier(positions.size(), 0);
+  if (valid.size() <= kNeighbours) return outlier;
+  NeighborIndex index(pos);
+  std::vector<double> local(valid.size());
+  ParallelFor(valid.size(), [&](size_t begin, size_t end) {
+    std::vector<double> ring;
+    for (size_t v = begin; v < end; ++v) {
+      const auto nn = index.Nearest(pos[v], kNeighbours + 1);
+      ring.clear();
+      for (size_t j = 1; j < nn.size(); ++j) ring.push_back(deviation_um[valid[nn[j]]]);
+      local[v] = deviation_um[valid[v]] - Median(ring);
+    }
+  });
+  const double med = Median(local);
+  std::vector<double> absdev(local.size());
+  for (size_t v = 0; v < local.size(); ++v) absdev[v] = std::abs(local[v] - med);
+  const double limit = std::max(sigmas * kMadToSigma * Median(absdev), floor_um);
+  for (size_t v = 0; v < local.size(); ++v) outlier[valid[v]] = std::abs(local[v] - med) > limit;
+  return outlier;
+}
+
+bool DeviationField::Good(size_t i) const {
+  return std::isfinite(deviation_um[i]) && !is_outlier[i];
+}
+
+bool DeviationField::Used(size_t i) const { return Good(i) && in_aperture[i]; }
+
+double DeviationField::OnDesignFraction() const {
+  if (deviation_um.empty()) return 0.0;
+  size_t on = 0;
+  for (double d : deviation_um) on += std::isfinite(d);
+  return static_cast<double>(on) / static_cast<double>(deviation_um.size());
+}
+
+DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec3>& centres,
+                               const Rigid3d& design_from_measurement,
+                               const DeviationOptions& options) {
+  const size_t n = centres.size();
+  DeviationField f;
+  f.design_from_measurement = design_from_measurement;
+  std::vector<Vec3> centres_design(n);
+  for (size_t i = 0; i < n; ++i) centres_design[i] = design_from_measurement * centres[i];
+  f.feet = design.ProjectAll(centres_design);
+  f.surface_design.resize(n);
+  f.deviation_um.assign(n, kNaN);
+  f.is_outlier.assign(n, 0);
+  f.in_aperture.assign(n, 0);
+  const double radius = options.probe_radius_mm;
+  // A raster laid out on the aperture puts points on its edge; 10 um of slack keeps them inside
+  // whatever the last micrometres of the fitted pose.
+  constexpr double kEdgeSlackMm = 0.01;
+  const double aperture_r = 0.5 * options.aperture_diameter_mm + kEdgeSlackMm;
+  for (size_t i = 0; i < n; ++i) {
+    const FootPoint& foot = f.feet[i];
+    // The touched point lies one ball radius below the centre along the design normal at the
+    // centre's foot point; its distance to the design is the centre's minus the radius.
+    f.surface_design[i] = centres_design[i] - radius * foot.normal;
+    if (foot.converged && foot.inside) f.deviation_um[i] = (foot.signed_distance_mm - radius) * 1e3;
+    f.in_aperture[i] = options.aperture_diameter_mm <= 0 ||
+                       f.surface_design[i].head<2>().norm() <= aperture_r;
+  }
+  return f;
+}
+
+DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<Vec3>& centres,
+                                  const Rigid3d& start, const DeviationOptions& options,
+                                  const PoseFit& fit, const std::string& path) {
+  DeviationField field = DeviationAtPose(design, centres, start, options);
+  std::vector<uint8_t> outliers;
+  int rounds = 0;
+  for (int round = 0; round < options.max_rounds; ++round) {
+    if (field.OnDesignFraction() < 0.5)
+      throw InvalidInputError(Str(path, ": only ", Percent(field.OnDesignFraction()),
+                                  " of the points lie on the design after registration: the "
+                                  "measurement does not match this design"));
+    const std::vector<uint8_t> now = LocalOutliers(field.surface_design, field.deviation_um,
+                                                   options.outlier_sigmas, options.outlier_floor_um);
+    if (round > 0 && now == outliers) break;
+    outliers = now;
+    field.is_outlier = outliers;
+    std::vector<Vec3> fit_points;
+    const Rigid3d measurement_from_design = field.design_from_measurement.Inverse();
+    for (size_t i = 0; i < field.size(); ++i)
+      if (field.Used(i)) fit_points.push_back(measurement_from_design * field.surface_design[i]);
+    const Rigid3d fitted = fit(fit_points, field.design_from_measurement);
+    ++rounds;
+    field = DeviationAtPose(design, centres, fitted, options);
+  }
+  field.is_outlier = outliers;
+  field.rounds = rounds;
+  return field;
+}
+
+Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& options) {
+  Coverage c;
+  c.aperture_mm = options.aperture_mm;
+  c.min_fraction = options.min_fraction;
+  const double r = 0.5 * options.aperture_mm;
+  c.aperture_area_mm2 = M_PI * r * r;
+  if (!(r > 0) || xy_mm.size() < 5) return c;
+  std::vector<Vec3> points;
+  points.reserve(xy_mm.size());
+  for (const Vec2& p : xy_mm) points.emplace_back(p.x(), p.y(), 0.0);
+  NeighborIndex index(points);
+  c.spacing_mm = options.spacing_mm;
+  if (!(c.spacing_mm > 0)) {
+    // The point spacing: the median distance to the 4th nearest neighbour. On a raster or a hex
+    // pattern that is the step; on a spiral the distance across its arms (when they are less than
+    // twice the step along them apart); on random points it covers 97 % of a uniformly sampled
+    // area (a plain nearest-neighbour distance would cover half of it).
+    std::vector<double> fourth(points.size());
+    ParallelFor(points.size(), [&](size_t begin, size_t end) {
+      std::vector<double> d2;
+      for (size_t i = begin; i < end; ++i) {
+        index.Nearest(points[i], 5, &d2);
+        fourth[i] = std::sqrt(d2.back());
+      }
+    });
+    c.spacing_mm = Median(fourth);
+  }
+  // Samples on a regular grid over the disk; each is covered when a point lies within the
+  // spacing. The grid is at least 200 samples across and finer than half the spacing (up to 600
+  // across, 0.28 M samples), so the fraction is good to a fraction of a per cent.
+  const int across = std::clamp(static_cast<int>(std::ceil(2.0 * r / (0.5 * c.spacing_mm))),
+                                200, 600);
+  const double step = 2.0 * r / across;
+  const double reach2 = c.spacing_mm * c.spacing_mm;
+  std::vector<size_t> inside(static_cast<size_t>(across), 0), covered(static_cast<size_t>(across), 0);
+  ParallelFor(static_cast<size_t>(across), [&](size_t begin, size_t end) {
+    std::vector<double> d2;
+    for (size_t row = begin; row < end; ++row) {
+      const double y = -r + (static_cast<double>(row) + 0.5) * step;
+      for (int col = 0; col < across; ++col) {
+        const double x = -r + (col + 0.5) * step;
+        if (x * x + y * y > r * r) continue;
+        ++inside[row];
+        index.Nearest(Vec3(x, y, 0.0), 1, &d2);
+        if (!d2.empty() && d2[0] <= reach2) ++covered[row];
+      }
+    }
+  });
+  size_t n_inside = 0, n_covered = 0;
+  for (size_t row = 0; row < inside.size(); ++row) n_inside += inside[row], n_covered += covered[row];
+  c.fraction = n_inside ? static_cast<double>(n_covered) / static_cast<double>(n_inside) : 0.0;
+  c.covered_area_mm2 = c.fraction * c.aperture_area_mm2;
+  c.sufficient = c.fraction >= options.min_fraction;
+  return c;
+}
+
+DeviationStats ComputeDeviationStats(const std::vector<double>& used) {
+  DeviationStats s;
+  s.count = used.size();
+  if (used.empty()) return s;
+  double sum = 0, sum2 = 0;
+  for (double d : used) sum += d, sum2 += d * d;
+  const double n = static_cast<double>(used.size());
+  s.min_um = *std::min_element(used.begin(), used.end());
+  s.max_um = *std::max_element(used.begin(), used.end());
+  s.mean_um = sum / n;
+  s.rms_um = std::sqrt(sum2 / n);
+  s.std_um = std::sqrt(std::max(0.0, sum2 / n - s.mean_um * s.mean_um));
+  s.pv_um = s.max_um - s.min_um;
+  std::vector<double> absd;
+  absd.reserve(used.size());
+  for (double d : used) absd.push_back(std::abs(d));
+  s.p95_abs_um = Quantile(absd, 0.95);
+  return s;
+}
+
+FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<double>& deviation_um) {
+  FormStats form;
+  const size_t n = positions.size();
+  if (n < 4) return form;
+  Eigen::MatrixXd a(n, 4);
+  Eigen::VectorXd b(n);
+  double r_max = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const double x = positions[i].x(), y = positions[i].y();
+    a.row(static_cast<Eigen::Index>(i)) << 1.0, x, y, x * x + y * y;
+    b(static_cast<Eigen::Index>(i)) = deviation_um[i];
+    r_max = std::max(r_max, positions[i].head<2>().norm());
+  }
+  const Eigen::Vector4d c = a.colPivHouseholderQr().solve(b);
+  const Eigen::VectorXd rest = b - a * c;
+  form.aperture_radius_mm = r_max;
+  form.sagitta_error_um = c(3) * r_max * r_max;
+  form.irregularity_pv_um = rest.maxCoeff() - rest.minCoeff();
+  form.irregularity_rms_um = std::sqrt(rest.squaredNorm() / static_cast<double>(rest.size()));
+  return form;
+}
+
+double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k) {
+  if (positions.size() < static_cast<size_t>(k + 1)) return kNaN;
+  NeighborIndex index(positions);
+  std::vector<double> diffs(positions.size());
+  ParallelFor(positions.size(), [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      const auto nn = index.Nearest(positions[i], k + 1);
+      double sum = 0;
+      for (size_t j = 1; j < nn.size(); ++j) sum += values[nn[j]];
+      diffs[i] = values[i] - sum / static_cast<double>(nn.size() - 1);
+    }
+  });
+  const double med = Median(diffs);
+  std::vector<double> dev(diffs.size());
+  for (size_t i = 0; i < diffs.size(); ++i) dev[i] = std::abs(diffs[i] - med);
+  return kMadToSigma * Median(dev) / std::sqrt(1.0 + 1.0 / k);
+}
+
+double PoseUncertaintyUm(const DeviationField& field,
+                         const Eigen::Matrix<double, 6, 6>& pose_covariance) {
+  // Effect of the pose uncertainty on each deviation: d = n . (omega x p + t).
+  double var = 0;
+  size_t count = 0;
+  for (size_t i = 0; i < field.size(); ++i) {
+    if (!field.Used(i)) continue;
+    const Vec3& p = field.surface_design[i];
+    const Vec3& nn = field.feet[i].normal;
+    Eigen::Matrix<double, 6, 1> j;
+    j << p.cross(nn), nn;
+    var += j.dot(pose_covariance * j);
+    ++count;
+  }
+  return count ? std::sqrt(var / static_cast<double>(count)) * 1e3 : kNaN;
+}
+
+double RmsUncertaintyUm(double rms_um, double sigma_um, size_t count) {
+  if (!std::isfinite(rms_um) || !std::isfinite(sigma_um) || count == 0) return kNaN;
+  // Standard deviation of an RMS of N values d = s + e (e the noise): var(mean d^2) =
+  // (4 s^2 sigma^2 + 2 sigma^4) / N with s^2 ~ RMS^2 - sigma^2, divided by (2 RMS)^2.
+  const double s2 = std::max(0.0, rms_um * rms_um - sigma_um * sigma_um);
+  const double var_mean_square =
+      (4.0 * s2 * sigma_um * sigma_um + 2.0 * std::pow(sigma_um, 4)) / static_cast<double>(count);
+  const double spread = rms_um > 0 ? std::sqrt(var_mean_square) / (2.0 * rms_um) : sigma_um;
+  const double bias = std::sqrt(rms_um * rms_um + sigma_um * sigma_um) - rms_um;
+  return 2.0 * spread + bias;
+}
+
+}  // namespace lensqc::metrology

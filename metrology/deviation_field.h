@@ -1,0 +1,147 @@
+// The deviation of a measured lens surface from its exact design, point by point, and what the
+// check derives from it: local outliers, the rounds of outliers and ideal fit, the coverage of
+// the clear aperture, the deviation's statistics and form, and the measurement's local noise.
+// Plain functions over plain structs; the least-squares fit itself is the caller's (a
+// registration module above this one), handed in as a function.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "core/exact_surface.h"
+#include "core/geometry.h"
+#include "core/rigid3.h"
+
+namespace lensqc::metrology {
+
+// ---- The field ------------------------------------------------------------------------------
+
+struct DeviationOptions {
+  double probe_radius_mm = 0;         // ball radius (0: the points are surface points)
+  double aperture_diameter_mm = 0;    // statistics aperture about the design axis; 0: all points
+  double outlier_sigmas = 5;          // see LocalOutliers
+  double outlier_floor_um = 1;        // see LocalOutliers
+  int max_rounds = 4;                 // outlier / fit rounds until the outlier set settles
+};
+
+// The deviation of every point from the exact design at one pose.
+struct DeviationField {
+  Rigid3d design_from_measurement;        // the pose the field was computed at
+  std::vector<Vec3> surface_design;       // probe-compensated points, design frame, mm
+  std::vector<FootPoint> feet;            // foot points of the centres on the design
+  std::vector<double> deviation_um;       // signed along the design normal; NaN off the design
+  std::vector<uint8_t> is_outlier;        // LocalOutliers
+  std::vector<uint8_t> in_aperture;       // within the statistics aperture
+  int rounds = 0;                         // outlier / fit rounds run (RunDeviationRounds)
+
+  size_t size() const { return deviation_um.size(); }
+  // On the design and not an outlier: what covers the aperture and what the power fits use.
+  bool Good(size_t i) const;
+  // Good and in the aperture: what the statistics use.
+  bool Used(size_t i) const;
+  // Fraction of all points whose foot point lies inside the design (converged, not on its edge).
+  double OnDesignFraction() const;
+};
+
+// Gross outliers: points whose deviation differs from the median of their 8 nearest neighbours'
+// by more than `sigmas` robust standard deviations (1.4826 MAD) of those local residuals and by
+// more than `floor_um`. A smooth bump wider than the point spacing stays in. NaN deviations are
+// never outliers (they are off the design).
+std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
+                                   const std::vector<double>& deviation_um, double sigmas,
+                                   double floor_um);
+
+// One pass at `design_from_measurement` (no outliers, aperture from options): each centre's foot
+// point on the design, the touched point one ball radius below it along the design normal.
+DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec3>& centres,
+                               const Rigid3d& design_from_measurement,
+                               const DeviationOptions& options);
+
+// The ideal fit of the used points (surface points in the measurement frame) from `start`: the
+// design_from_measurement that minimises their distances to the design.
+using PoseFit = std::function<Rigid3d(const std::vector<Vec3>& used_measurement,
+                                      const Rigid3d& start)>;
+
+// Deviation passes from `start`: outliers, then `fit` of the good points in the aperture,
+// repeated until the outlier set settles (at most options.max_rounds fits). Throws
+// InvalidInputError (naming `path`) when fewer than half the points lie on the design: the
+// measurement does not belong to this design.
+DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<Vec3>& centres,
+                                  const Rigid3d& start, const DeviationOptions& options,
+                                  const PoseFit& fit, const std::string& path);
+
+// ---- Coverage of the clear aperture ---------------------------------------------------------
+
+struct CoverageOptions {
+  double aperture_mm = 0;         // clear aperture diameter about the design origin (> 0)
+  double spacing_mm = 0;          // a place is covered within this distance of a point; 0: the
+                                  // points' spacing (median distance to the 4th nearest neighbour)
+  double min_fraction = 0.9;      // least covered fraction of the aperture's area for a verdict
+};
+
+// How much of the clear aperture the used points cover (a verdict needs min_fraction of it).
+struct Coverage {
+  double aperture_mm = 0;            // clear aperture diameter judged, about the design origin
+  std::string aperture_source;       // where it came from ("--aperture-mm", "the design's face")
+  double aperture_area_mm2 = 0;      // its area
+  double covered_area_mm2 = 0;       // area within spacing_mm of a used point
+  double fraction = 0;               // covered / aperture area
+  double spacing_mm = 0;             // the distance that counts as covered: the point spacing
+  double min_fraction = 0.9;         // what a verdict needs
+  bool sufficient = false;           // fraction >= min_fraction
+};
+
+// The fraction of the aperture disk (about the design origin) within the spacing of a point,
+// from a regular sampling of the disk (at least 200 samples across, finer than spacing / 2 up to
+// 600). Points are xy in the design frame. Fewer than 5 points cover nothing.
+Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& options);
+
+// ---- Statistics and form --------------------------------------------------------------------
+
+inline constexpr double kNotComputed = std::numeric_limits<double>::quiet_NaN();
+
+// Figures are NaN until computed: a lens that could not be checked reports none (null in JSON).
+struct DeviationStats {
+  size_t count = 0;  // points in the statistics (in aperture, not outliers)
+  double rms_um = kNotComputed, pv_um = kNotComputed, mean_um = kNotComputed,
+         std_um = kNotComputed, min_um = kNotComputed, max_um = kNotComputed,
+         p95_abs_um = kNotComputed;
+};
+
+// Statistics of the used deviations (um). NaN figures for an empty set.
+DeviationStats ComputeDeviationStats(const std::vector<double>& used_um);
+
+// Form after removing piston, tilt and a best-fit sphere from the deviation (ISO 10110-5 style).
+struct FormStats {
+  double sagitta_error_um = kNotComputed;     // the fitted sphere term's sag at the aperture edge
+  double irregularity_pv_um = kNotComputed;   // PV of what remains
+  double irregularity_rms_um = kNotComputed;
+  double aperture_radius_mm = kNotComputed;   // radius of the points used
+};
+
+// Piston, tilt and a sphere term (x^2 + y^2) fitted to the deviations by least squares.
+FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<double>& deviation_um);
+
+// ---- Noise ----------------------------------------------------------------------------------
+
+// Local noise (1 sigma) of values at positions: each value against the mean of its k nearest
+// neighbours, robustly (1.4826 MAD), corrected for the neighbour mean's own noise. NaN with fewer
+// than k + 1 values.
+double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k);
+
+// RMS over the used points of a pose covariance's effect on the deviations (1 sigma, um);
+// `pose_covariance` in the registration's units (rad, mm; rotation first).
+double PoseUncertaintyUm(const DeviationField& field, const Eigen::Matrix<double, 6, 6>& pose_covariance);
+
+// Expanded (k = 2) uncertainty of an RMS over `count` deviations with local noise sigma_um.
+// The RMS is known far better than a PV: at the least-squares pose it is stationary under small
+// pose changes (the registration uncertainty enters only to second order), its statistical
+// spread is between sigma / sqrt(2 count) (pure noise) and sigma / sqrt(count) (a form error well
+// above the noise), and noise biases it upwards by sqrt(RMS^2 + sigma^2) - RMS, which is added so
+// that a fail is never the noise's. NaN when sigma or the RMS is unknown.
+double RmsUncertaintyUm(double rms_um, double sigma_um, size_t count);
+
+}  // namespace lensqc::metrology
