@@ -5,7 +5,7 @@
 # UndefinedBehaviorSanitizer (test and benchmark drivers link the sanitizer runtime but are not
 # instrumented themselves: cmake/LensqcTarget.cmake) -- and the whole CTest suite run under the
 # sanitizers, the renderer's tests included. Ninja, unity-built test programs and precompiled
-# third-party headers keep it near 30 minutes on CI's 2 cores (README, "Sanitizers").
+# third-party headers keep it near 30 minutes on CI's 2 cores (docs/measurements.md).
 # scripts/build.sh is the plain build the other commands use; scripts/sanitize.sh builds a
 # separate -O1 sanitizer tree for a developer's quick look.
 # LENSQC_SANITIZE=0 makes it a plain build (faster tests, no sanitizers).

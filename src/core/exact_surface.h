@@ -1,7 +1,7 @@
 // The exact (analytic) surface of a design, as the rest of lensqc sees it. nurbs/ implements it for
 // OpenCASCADE faces; registration, metrology and reports consume it without knowing OCCT.
 //
-// Conventions (README "Frames and signs"):
+// Conventions (docs/frames.md):
 // - Lengths in mm, in the design frame; the optical axis is +z and the lens is measured from +z.
 // - normal() is the unit normal oriented to the measured side (n.z > 0 at the domain centre).
 // - Curvature is positive where the surface is convex seen from the normal side, i.e. the centre of

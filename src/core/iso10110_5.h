@@ -3,7 +3,7 @@
 // irregularity C, and the RMS figures RMSt, RMSi, RMSa.
 //
 // Definitions over the points within the aperture radius R (rho = r / R), deviation d in µm
-// (README "Form language"):
+// (docs/form.md):
 // - tilt fit T: least squares of d by 1, x, y; RMSt = RMS(d - T).
 // - best-fit sphere S: least squares of d by 1, x, y, x^2 + y^2. Its power term b rho^2 is the
 //   departure that a change of the sphere's radius makes (to first order in the deviation);

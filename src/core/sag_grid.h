@@ -4,7 +4,7 @@
 // File (one record per line, "LABEL=fields", fields separated by ';'):
 //   SURFMT=1;<eye R|L>;<surface>;<columns>;<rows>;<width mm>;<height mm>
 //   ZZ=<z>;<z>;...;<z>        one record per grid row, `columns` values, `?` for an unknown point
-// Conventions lensqc chose where the public text leaves them open (README "Form language"):
+// Conventions lensqc chose where the public text leaves them open (docs/form.md):
 // - Origin: the grid is centred on the design origin; node (c, r) lies at
 //     x = -width / 2 + c * width / (columns - 1),   y = +height / 2 - r * height / (rows - 1),
 //   so columns run from -x to +x and the FIRST ZZ record is the top row (+y), rows going to -y, as

@@ -1,7 +1,7 @@
 // Zernike decomposition of a form error over a circular aperture, in the ophthalmic convention of
 // ANSI Z80.28 / ISO 24157 (the OSA single index j), and the series it fits.
 //
-// Convention (README "Form language"):
+// Convention (docs/form.md):
 // - Polar coordinates in the design frame: rho = r / R with r = sqrt(x^2 + y^2) and R the fit
 //   radius; theta = atan2(y, x), counter-clockwise from +x seen from +z (the measured side).
 // - Z_j = N_n^m R_n^|m|(rho) cos(m theta) for m >= 0 and N_n^m R_n^|m|(rho) sin(|m| theta) for

@@ -135,7 +135,7 @@ TEST(LensFolder, OneLensPerSubfolder) {
   EXPECT_EQ(ReadLensFolder(dir)[0].design, dir / "A1" / "design.step");
   const std::string warning = ::testing::internal::GetCapturedStderr();
   SetLogLevel(level);
-  // The warning states the rule, as the README does.
+  // The warning states the rule, as docs/batch.md does.
   EXPECT_NE(warning.find("design.step and design.iges both present: using design.step (STEP "
                          "before IGES: it states its length unit and carries the exact B-rep)"),
             std::string::npos)

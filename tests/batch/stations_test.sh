@@ -7,7 +7,7 @@
 # user, listening on a Unix socket in /tmp and on 127.0.0.1 only, on a free port; stopped whatever
 # happens). The postgres run also checks that a password never shows: not in a message, an output
 # or a history row, from the URL or from PGPASSFILE; and that the station's database user needs
-# only the rights README lists. Skips (exit 77) only when the PostgreSQL binaries are absent.
+# only the rights docs/batch.md lists. Skips (exit 77) only when the PostgreSQL binaries are absent.
 #
 # usage: stations_test.sh LENSQC sqlite|postgres
 set -uo pipefail
@@ -81,7 +81,7 @@ if [[ $mode == postgres ]]; then
     || fail "the server did not start: $(cat "$dir/sock/server.log" 2>/dev/null | tail -5)"
   pg_started=1
   sql() { "$pgbin/psql" -X -q -At -v ON_ERROR_STOP=1 -h "$dir/sock" -p "$port" -U lensqc_admin "$@"; }
-  # The owner creates the tables on first use; stations get only what README lists.
+  # The owner creates the tables on first use; stations get only what docs/batch.md lists.
   sql -d postgres -c "CREATE ROLE lensqc_owner LOGIN PASSWORD 'Own3r-S3cret'" \
     -c "CREATE ROLE lensqc_station LOGIN PASSWORD '$secret'" \
     -c "CREATE DATABASE lab OWNER lensqc_owner" || fail "roles"

@@ -232,7 +232,7 @@ TEST(Zernike, BadInputIsRefused) {
                InvalidInputError);
 }
 
-// deviations.csv as `lensqc check` writes it (README "File formats"), read back by a plain
+// deviations.csv as `lensqc check` writes it (docs/file-formats.md), read back by a plain
 // parser here, fitted, and compared with an independent fit: normal equations over an explicitly
 // built design matrix of the monomials x^a y^b (a + b <= 4) and of the closed-form Zernike terms.
 TEST(Zernike, EqualsAnIndependentFitOfDeviationsCsv) {

@@ -3,7 +3,7 @@
 // uncertainty and judged against ANSI Z80.1-2015 style limits. And the probe-radius diagnostic: the
 // ball radius the measured centres fit best.
 //
-// Frames (README "Placement against a fixture"):
+// Frames (docs/placement.md):
 // - The fixture file gives design_from_machine: where the design should sit in the machine frame.
 //   The measurement frame is the machine frame.
 // - The check's best fit gives design_from_measurement (design ~ design_from_measurement * points).

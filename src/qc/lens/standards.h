@@ -6,7 +6,7 @@
 // covers |x| gives the tolerance. E.g. ANSI single vision sphere: |F| <= 6.50 D -> +-0.13 D,
 // |F| > 6.50 D -> +-2 % of |F|.
 //
-// Sources (README "Power at the reference points" lists them with what was verified):
+// Sources (docs/reference-points.md lists them with what was verified):
 // - ANSI Z80.1-2015, American National Standard for Ophthalmics - Prescription Ophthalmic
 //   Lenses - Recommendations, tables for single vision / multifocal and for progressive lenses,
 //   from public quick-reference summaries of the standard.
