@@ -27,9 +27,13 @@ void AddCheckSettingsOptions(Args& args) {
   args.Option("options", "FILE",
               "start from the options of an earlier result.json (or a JSON object of options by "
               "name); the files and options below override it");
+  std::string keys;  // from the table, so the help names every key the file takes
+  for (const qc::OptionSpec& o : qc::CheckOptionTable())
+    if (o.places & qc::kToleranceFile) keys += (keys.empty() ? "" : ", ") + std::string(o.name);
   args.Option("tolerances", "FILE",
-              "JSON tolerance file (pv_um, rms_um, mean_sphere_dpt, cylinder_dpt, uncertainty_um, "
-              "power_uncertainty_dpt; null disables); options given here override it");
+              "JSON tolerance file (" + keys +
+                  "; null disables a limit or estimates an uncertainty); options given here "
+                  "override it");
   for (const qc::OptionSpec& o : qc::CheckOptionTable()) {
     if (!(o.places & qc::kCommandLine)) continue;
     const std::string flag = o.Flag().substr(2);

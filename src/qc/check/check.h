@@ -33,7 +33,7 @@ namespace lensqc::qc {
 
 inline constexpr double kUnset = std::numeric_limits<double>::quiet_NaN();
 
-// Limits a lens must meet. A NaN limit is not checked. Defaults are stated in the README; names,
+// Limits a lens must meet. A NaN limit is not checked. Defaults are in docs/options.md; names,
 // ranges and the entry points that set them are in the options table (qc/check/options.h).
 struct Tolerances {
   double pv_um = 10.0;            // peak-to-valley of the deviation over the aperture
@@ -46,11 +46,13 @@ struct Tolerances {
   void Validate() const;
 };
 
-// Reads a tolerance file: a JSON object whose keys are the options the table offers there
-// (pv_um, rms_um, mean_sphere_dpt, cylinder_dpt, uncertainty_um, power_uncertainty_dpt); null
-// disables a limit (or makes an uncertainty estimated). Unknown or repeated keys are errors.
-// Throws IoError / InvalidInputError naming the file (and key). ApplyToleranceFile (options.h)
-// reads it into whole CheckOptions.
+// Reads a tolerance file: a JSON object whose keys are the options the options table offers
+// there (the rows with kToleranceFile in options.cc; `lensqc tables tolerances` lists them, so
+// no list is kept here); null disables a limit (or makes an uncertainty estimated). Unknown or
+// repeated keys are errors. Throws IoError / InvalidInputError naming the file (and key). The
+// result holds the deviation and power limits and their uncertainties; the placement limits the
+// file may also set reach a check through ApplyToleranceFile (options.h), which reads the file
+// into whole CheckOptions.
 struct ToleranceFile {
   Tolerances tolerances;
   double uncertainty_um = kUnset;

@@ -317,25 +317,13 @@ bool InRange(double v, const OptionRange& r) {
   return true;
 }
 
-// The rule as a JSON file (a tolerance file, --options) must follow it: there the unset value is
-// null, and the command line's word ('off', 'auto') is refused.
-std::string JsonRule(const OptionSpec& s) {
-  std::string rule = OptionRule(s);
-  if (s.unset_word.empty()) return rule;
-  const std::string word = " or '" + std::string(s.unset_word) + "'";
-  if (rule.size() >= word.size() && rule.compare(rule.size() - word.size(), word.size(), word) == 0)
-    rule.replace(rule.size() - word.size(), word.size(),
-                 " or null (" + std::string(s.unset_word) + ")");
-  return rule;
-}
-
 // `json`: the value came from a JSON file, whose rule says null where the command line's says
-// 'off' (JsonRule).
+// 'off' (OptionJsonRule).
 [[noreturn]] void OutOfRange(const OptionSpec& s,
                              const std::string& label,
                              const std::string& got,
                              bool json = false) {
-  throw InvalidInputError(Str(label, " must be ", json ? JsonRule(s) : OptionRule(s), ", got ", got));
+  throw InvalidInputError(Str(label, " must be ", json ? OptionJsonRule(s) : OptionRule(s), ", got ", got));
 }
 
 void CheckNumber(const OptionSpec& s, double v, const std::string& label, bool json = false) {
@@ -542,6 +530,17 @@ std::string OptionRule(const OptionSpec& s) {
   return rule;
 }
 
+// In a JSON file the unset value is null; the command line's word ('off', 'auto') is refused there.
+std::string OptionJsonRule(const OptionSpec& s) {
+  std::string rule = OptionRule(s);
+  if (s.unset_word.empty()) return rule;
+  const std::string word = " or '" + std::string(s.unset_word) + "'";
+  if (rule.size() >= word.size() && rule.compare(rule.size() - word.size(), word.size(), word) == 0)
+    rule.replace(rule.size() - word.size(), word.size(),
+                 " or null (" + std::string(s.unset_word) + ")");
+  return rule;
+}
+
 void SetOptionFromText(CheckOptions& o,
                        const OptionSpec& s,
                        std::string_view text,
@@ -591,7 +590,7 @@ void SetOptionFromJson(CheckOptions& o,
       [&](const auto& f) {
         using F = std::decay_t<decltype(f)>;
         if constexpr (std::is_same_v<F, OptionChoice>) {
-          if (!v.is_string()) throw InvalidInputError(Str(label, " must be ", JsonRule(s)));
+          if (!v.is_string()) throw InvalidInputError(Str(label, " must be ", OptionJsonRule(s)));
           SetChoice(o, s, f, v.get<std::string>(), label);
         } else if constexpr (std::is_same_v<F, double& (*)(CheckOptions&)>) {
           f(o) = DoubleFromJson(s, v, label);
@@ -612,7 +611,7 @@ void SetOptionFromJson(CheckOptions& o,
           f(o) = v.get<std::string>();
         } else {
           if (!v.is_array() || v.empty())
-            throw InvalidInputError(Str(label, " must be a list of numbers, each ", JsonRule(s)));
+            throw InvalidInputError(Str(label, " must be a list of numbers, each ", OptionJsonRule(s)));
           using Item = typename std::decay_t<decltype(f(o))>::value_type;
           std::vector<Item> values;
           for (const nlohmann::json& item : v) {

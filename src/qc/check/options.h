@@ -134,6 +134,8 @@ nlohmann::json OptionToJson(const CheckOptions& options, const OptionSpec& spec)
 std::string OptionToText(const CheckOptions& options, const OptionSpec& spec);
 // The allowed values in words: "> 0 um or 'off'", "in [1, 3]", "um, mm or m".
 std::string OptionRule(const OptionSpec& spec);
+// The same as a JSON file (a tolerance file, --options) must follow it: "> 0 um or null (off)".
+std::string OptionJsonRule(const OptionSpec& spec);
 
 // Checks every option against its row; messages name the flag ("--pv-um must be > 0 um or 'off',
 // got -1"), or the canonical name where an option has no flag.
