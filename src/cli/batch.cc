@@ -77,11 +77,21 @@ class ProgressReporter {
   bool drawn_ = false;
 };
 
+// The manifest's required columns, "lens_id, design, measured".
+std::string ManifestFileColumnNames() {
+  std::string names;
+  for (const qc::ManifestFileColumn& c : qc::ManifestFileColumns())
+    names += (names.empty() ? "" : ", ") + std::string(c.name);
+  return names;
+}
+
 // The manifest's option columns from the options table, wrapped for the help text.
 std::string ManifestOptionColumns() {
   std::string text, line;
-  for (const std::string& c : qc::ManifestColumns()) {
-    if (c == "lens_id" || c == "design" || c == "measured") continue;
+  const std::vector<std::string> columns = qc::ManifestColumns();
+  // The lens's own columns come first in the list; the help names them apart, as required.
+  for (size_t i = qc::ManifestFileColumns().size(); i < columns.size(); ++i) {
+    const std::string& c = columns[i];
     const std::string item = line.empty() ? c : ", " + c;
     if (line.size() + item.size() > 88) {
       text += (text.empty() ? "" : ",\n") + line;
@@ -98,7 +108,7 @@ std::string ManifestOptionColumns() {
 int RunBatch(const std::vector<std::string>& argv) {
   Args args("batch",
             "Checks many lenses (see 'lensqc check') in parallel. Input: --manifest CSV with a\n"
-            "header and the columns lens_id, design, measured (required) and, per lens,\n" +
+            "header and the columns " + ManifestFileColumnNames() + " (required) and, per lens,\n" +
                 ManifestOptionColumns() +
                 "\n(optional; empty cells take the options below; tolerances accept 'off');\n"
                 "relative paths resolve against the manifest's folder. Or --folder DIR with one\n"

@@ -155,14 +155,33 @@ void ValidateLensId(const std::string& id) {
                                   "', which is not safe in a folder name (", rule, ")"));
 }
 
+const std::vector<ManifestFileColumn>& ManifestFileColumns() {
+  static const std::vector<ManifestFileColumn> columns = {
+      {"lens_id", "1 to 64 letters, digits, '.', '_' or '-', starting with a letter or digit",
+       "the lens: its output folder OUT/lenses/<lens_id>/ and its id in the history"},
+      {"design", "a file path (STEP, IGES or SDF sag grid)",
+       "the lens's design, relative to the manifest's folder unless absolute"},
+      {"measured", "a file path (.xyz, .csv or .ply)",
+       "the lens's measured points, relative to the manifest's folder unless absolute"},
+  };
+  return columns;
+}
+
 std::vector<std::string> ManifestColumns() {
-  std::vector<std::string> columns = {"lens_id", "design", "measured"};
+  std::vector<std::string> columns;
+  for (const ManifestFileColumn& c : ManifestFileColumns()) columns.emplace_back(c.name);
   for (const OptionSpec& o : CheckOptionTable())
     if (o.places & kManifest) columns.emplace_back(o.name);
   return columns;
 }
 
 namespace {
+
+bool IsManifestFileColumn(std::string_view name) {
+  for (const ManifestFileColumn& c : ManifestFileColumns())
+    if (c.name == name) return true;
+  return false;
+}
 
 // The manifest's header: the column of each required field and the option of every other.
 struct ManifestHeader {
@@ -182,7 +201,7 @@ ManifestHeader ReadManifestHeader(const std::vector<std::string>& fields, const 
     const std::string& name = fields[i];
     std::string canonical = name;
     const OptionSpec* option = nullptr;
-    if (name != "lens_id" && name != "design" && name != "measured") {
+    if (!IsManifestFileColumn(name)) {
       option = FindOption(name);
       if (!option || !(option->places & kManifest)) {
         std::string known;
@@ -201,9 +220,9 @@ ManifestHeader ReadManifestHeader(const std::vector<std::string>& fields, const 
     if (option) h.options.emplace_back(i, option);
     else h.required[name] = i;
   }
-  for (const char* required : {"lens_id", "design", "measured"})
-    if (!h.required.count(required))
-      throw InvalidInputError(AtLine(path, n, Str("missing required column '", required, "'")));
+  for (const ManifestFileColumn& c : ManifestFileColumns())
+    if (!h.required.count(std::string(c.name)))
+      throw InvalidInputError(AtLine(path, n, Str("missing required column '", c.name, "'")));
   return h;
 }
 

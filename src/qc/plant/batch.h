@@ -21,6 +21,7 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/atomic_file.h"
@@ -41,8 +42,17 @@ struct ManifestEntry {
   std::map<std::string, std::string> options;
 };
 
-// The manifest's columns: lens_id, design and measured (required, in any order), then every
-// option the options table offers in a manifest (by canonical name; old names are accepted too).
+// The manifest's own columns, the lens and its two files: every one required, in any order. The
+// one list of them (the reader, the help and `lensqc tables manifest` read it).
+struct ManifestFileColumn {
+  std::string_view name;
+  std::string_view rule;  // the allowed values in words
+  std::string_view doc;   // one line of help
+};
+const std::vector<ManifestFileColumn>& ManifestFileColumns();
+
+// The manifest's columns: ManifestFileColumns(), then every option the options table offers in a
+// manifest (by canonical name; old names are accepted too).
 std::vector<std::string> ManifestColumns();
 
 // Reads a manifest: CSV with a header line naming columns of ManifestColumns(); fields may be
