@@ -9,6 +9,7 @@ add_library(lensqc_cli_commands STATIC
   make_sample.cc
   pose_files.cc
   register.cc
+  tables.cc
   trend.cc
   watch.cc
 )

@@ -33,6 +33,7 @@ int RunBatch(const std::vector<std::string>& argv);
 int RunTrend(const std::vector<std::string>& argv);
 int RunHistory(const std::vector<std::string>& argv);
 int RunWatch(const std::vector<std::string>& argv);
+int RunTables(const std::vector<std::string>& argv);
 
 // The options of a check other than its input files and lens id, shared by check and batch.
 void AddCheckSettingsOptions(Args& args);

@@ -42,6 +42,8 @@ const std::vector<Command>& Commands() {
        lensqc::cli::RunRegister},
       {"make-sample", "write synthetic sample designs and measurements with their truth",
        lensqc::cli::RunMakeSample},
+      {"tables", "reference tables of the docs: options, tolerance-file keys, manifest columns",
+       lensqc::cli::RunTables},
   };
   return commands;
 }
