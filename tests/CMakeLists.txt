@@ -39,7 +39,7 @@ endfunction()
 add_test(NAME long_functions
   COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/long_functions.sh)
 
-foreach(dir core nurbs metrology render registration register reports qc cli batch trend fuzz)
+foreach(dir core nurbs metrology render registration register reports qc cli batch trend fuzz docs)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()
