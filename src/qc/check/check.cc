@@ -505,7 +505,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     r.design_surface = prepared->design->surface;
     r.design_sha256 = prepared->sha256;
     clock.Lap("read_design");
-    const CheckInputs in = ReadCheckInputs(given, *prepared);
+    const CheckInputs in = ReadCheckInputs(InputOptionsFor(given), *prepared);
     // From here on the options are those used: the probe radius and index resolved.
     const CheckOptions& options = AdoptResolvedOptions(given, in, r);
     r.measurement_sha256 = in.measurement_sha256;

@@ -46,7 +46,21 @@ double DesignApertureMm(const nurbs::Design& design) {
   return r > 0 ? 2.0 * r : 0.0;
 }
 
-CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& prepared) {
+InputOptions InputOptionsFor(const CheckOptions& o) {
+  InputOptions in;
+  in.design_path = o.design_path;
+  in.measured_path = o.measured_path;
+  in.units = o.units;
+  in.min_points = static_cast<size_t>(o.jet_k) + 1;
+  in.aperture_mm = o.aperture_mm;
+  in.reference_points_path = o.reference_points_path;
+  in.fixture_path = o.fixture_path;
+  in.hold = o.hold;
+  in.prp_mm = o.prp_mm;
+  return in;
+}
+
+CheckInputs ReadCheckInputs(const InputOptions& options, const PreparedDesign& prepared) {
   CheckInputs in;
   in.design = prepared.design;
   in.design_sha256 = prepared.sha256;
@@ -65,11 +79,11 @@ CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& p
                               report.far_lines.front(), ")"));
   const std::string& path = options.measured_path.string();
   const size_t n = in.centres.size();
-  if (n < static_cast<size_t>(options.jet_k) + 1)
+  if (n < options.min_points)
     throw InvalidInputError(Str(path, ": ", n, " points are too few for a check (at least ",
-                                options.jet_k + 1, ")"));
+                                options.min_points, ")"));
   metrology::RequireAreaCoverage(options.measured_path, in.centres.points,
-                                 report.duplicate_indices.size(), options.jet_k + 1);
+                                 report.duplicate_indices.size(), options.min_points);
   // A unit read wrongly scales the whole measurement by 1000: compare its extent with the
   // design's. A lens measured over less than a tenth of its design's width, or ten times wider
   // than it, is not the lens in these units.

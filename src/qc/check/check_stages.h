@@ -66,6 +66,20 @@ struct CheckInputs {
   std::string aperture_source;           // where aperture_mm came from, in words
 };
 
+// What the inputs stage reads and how: the check options' inputs (InputOptionsFor).
+struct InputOptions {
+  std::filesystem::path design_path;    // the design, named in messages
+  std::filesystem::path measured_path;  // the point file
+  metrology::LengthUnit units = metrology::LengthUnit::kMillimetre;  // of the point file
+  size_t min_points = 26;               // least points of a check (a curvature fit's k + 1)
+  double aperture_mm = 0;               // clear aperture; 0: the file's comment, else the design's
+  std::filesystem::path reference_points_path;  // empty: none
+  std::filesystem::path fixture_path;           // empty: none
+  std::string hold;                     // components held at the fixture's values ("rz,tz")
+  std::vector<double> prp_mm = {0.0, 0.0};  // the prism reference point option, [x, y]
+};
+InputOptions InputOptionsFor(const CheckOptions& options);
+
 // The design's clear aperture: the diameter of the largest circle about the design origin inside
 // the chosen face's xy bounds (a round lens face: its diameter; a rectangular patch: its
 // inscribed circle). 0 when the origin lies outside the bounds.
@@ -76,7 +90,7 @@ double DesignApertureMm(const nurbs::Design& design);
 // point file declares (`# aperture_mm=60`), else the design's (DesignApertureMm).
 // Throws InvalidInputError for a measurement that cannot be checked: too few points, no area,
 // or an extent that contradicts its unit by 10x or more against the design (naming --units).
-CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& prepared);
+CheckInputs ReadCheckInputs(const InputOptions& options, const PreparedDesign& prepared);
 
 // The lens id a check gives a measurement when none is set: the file's stem, unless that is a
 // generic name a machine writes for every lens ("measured", "scan", "points", ...: see the .cc),
