@@ -6,10 +6,10 @@
 #include <iterator>
 #include <limits>
 #include <sstream>
-#include <thread>
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/parallel.h"
 #include "core/statistics.h"
 #include "core/timer.h"
 
@@ -451,24 +451,18 @@ std::vector<FootPoint> ProjectSeeded(const ExactSurface& design,
                                      const std::vector<char>& have_seed,
                                      int threads) {
   std::vector<FootPoint> out(queries.size());
-  const size_t n = queries.size();
-  auto work = [&](size_t begin, size_t end) {
-    for (size_t i = begin; i < end; ++i)
-      out[i] = have_seed[i] ? design.Project(queries[i], &seeds[i]) : design.Project(queries[i]);
-  };
-  size_t workers =
-      threads > 0 ? size_t(threads) : std::max(1u, std::thread::hardware_concurrency());
-  workers = std::min(workers, std::max<size_t>(1, n / 256));  // not worth a thread below that
-  if (workers <= 1) {
-    work(0, n);
-    return out;
-  }
-  std::vector<std::thread> pool;
-  const size_t chunk = (n + workers - 1) / workers;
-  for (size_t w = 1; w < workers; ++w)
-    pool.emplace_back(work, std::min(n, w * chunk), std::min(n, (w + 1) * chunk));
-  work(0, std::min(n, chunk));
-  for (std::thread& t : pool) t.join();
+  // ParallelFor rethrows a projection's exception on this thread (a std::thread of its own would
+  // terminate the process), with the same rule of at least 256 queries a thread.
+  ParallelOptions parallel;
+  parallel.max_threads = threads > 0 ? size_t(threads) : 0;
+  parallel.min_items_per_thread = 256;
+  ParallelFor(
+      queries.size(),
+      [&](size_t begin, size_t end) {
+        for (size_t i = begin; i < end; ++i)
+          out[i] = have_seed[i] ? design.Project(queries[i], &seeds[i]) : design.Project(queries[i]);
+      },
+      parallel);
   return out;
 }
 

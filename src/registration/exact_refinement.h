@@ -131,7 +131,7 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
 
 // Foot points of many queries with per-query seeds (`seeds[i]` used where `have_seed[i]`), spread
 // over `threads` threads (0 = hardware concurrency). The design must be thread-safe (it is, by the
-// ExactSurface contract).
+// ExactSurface contract). An exception of a projection on any thread is rethrown here.
 std::vector<FootPoint> ProjectSeeded(const ExactSurface& design,
                                      const std::vector<Vec3>& queries,
                                      const std::vector<Vec2>& seeds,

@@ -2,6 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <chrono>
+#include <thread>
+
 #include "core/errors.h"
 #include "registration_test_util.h"
 #include "test_util.h"
@@ -179,6 +183,36 @@ TEST(RefineExact, TooFewPointsIsAnOutcome) {
   EXPECT_FALSE(r.converged);
   EXPECT_EQ(r.points_used, 0);
   EXPECT_FALSE(r.message.empty());
+}
+
+// A sphere whose projection fails on every thread but the one that made it (as a design whose
+// solver gives up would), to see where a worker thread's failure goes. The maker's thread waits
+// in its first projection until another thread has failed, so that the failure is a worker's.
+class FailingOffItsThread : public testing::SphereSurface {
+ public:
+  FailingOffItsThread() : SphereSurface(88.0, 33.0) {}
+  FootPoint Project(const Vec3& query, const Vec2* seed) const override {
+    if (std::this_thread::get_id() != maker_) {
+      failed_ = true;
+      throw SolverError("projection failed");
+    }
+    for (int ms = 0; !failed_ && ms < 5000; ++ms)
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    return SphereSurface::Project(query, seed);
+  }
+
+ private:
+  std::thread::id maker_ = std::this_thread::get_id();
+  mutable std::atomic<bool> failed_{false};
+};
+
+TEST(ProjectSeeded, AWorkersExceptionReachesTheCaller) {
+  const FailingOffItsThread design;
+  std::vector<Vec3> queries;
+  for (int i = 0; i < 2000; ++i) queries.emplace_back(-20 + 40.0 * i / 1999, 0, 0);
+  const std::vector<Vec2> seeds(queries.size(), Vec2::Zero());
+  const std::vector<char> have_seed(queries.size(), 0);
+  EXPECT_THROW(ProjectSeeded(design, queries, seeds, have_seed, 2), SolverError);
 }
 
 }  // namespace
