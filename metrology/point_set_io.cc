@@ -495,6 +495,18 @@ LengthUnit ParseLengthUnit(const std::string& text) {
   throw InvalidInputError(Str("unknown length unit '", text, "' (use um, mm or m)"));
 }
 
+const char* UnitName(LengthUnit unit) {
+  switch (unit) {
+    case LengthUnit::kMicrometre:
+      return "um";
+    case LengthUnit::kMillimetre:
+      return "mm";
+    case LengthUnit::kMetre:
+      return "m";
+  }
+  return "mm";
+}
+
 double MillimetresPer(LengthUnit unit) {
   switch (unit) {
     case LengthUnit::kMicrometre:

@@ -26,6 +26,8 @@ enum class LengthUnit { kMicrometre, kMillimetre, kMetre };
 
 // "um" (or "µm"), "mm", "m"; throws InvalidInputError otherwise.
 LengthUnit ParseLengthUnit(const std::string& text);
+// "um", "mm" or "m": the name ParseLengthUnit reads back.
+const char* UnitName(LengthUnit unit);
 // Millimetres per unit: 1e-3, 1, 1e3.
 double MillimetresPer(LengthUnit unit);
 std::string ToString(PointFormat format);

@@ -15,6 +15,7 @@
 #include "core/errors.h"
 #include "core/input_file.h"
 #include "core/log.h"
+#include "core/statistics.h"
 #include "core/text_lines.h"
 #include "core/timer.h"
 #include "metrology/ply_header.h"
@@ -209,10 +210,7 @@ Mesh ReadRangeGridPly(const std::filesystem::path& path,
   rep.num_vertices = mesh.vertices.size();
   rep.valid_cells =
       size_t(std::count_if(grid.begin(), grid.end(), [](int64_t v) { return v >= 0; }));
-  if (!steps.empty()) {
-    std::nth_element(steps.begin(), steps.begin() + steps.size() / 2, steps.end());
-    rep.median_step = steps[steps.size() / 2];
-  }
+  if (!steps.empty()) rep.median_step = Median(std::move(steps));
   const double max_edge = options.max_edge_factor * rep.median_step;
   auto add = [&](int64_t a, int64_t b, int64_t c) {
     const double longest = std::max({dist(a, b), dist(b, c), dist(c, a)});

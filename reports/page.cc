@@ -12,6 +12,7 @@
 #include "reports/png.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/statistics.h"
 #include "core/parallel.h"
 
 namespace lensqc::reports {
@@ -213,9 +214,7 @@ double MedianEdgeMm(const Mesh& mesh) {
   edges.reserve(mesh.triangles.size());
   for (const auto& t : mesh.triangles)
     edges.push_back((mesh.vertices[t[0]] - mesh.vertices[t[1]]).head<2>().norm());
-  if (edges.empty()) return 0.0;
-  std::nth_element(edges.begin(), edges.begin() + edges.size() / 2, edges.end());
-  return edges[edges.size() / 2];
+  return edges.empty() ? 0.0 : Median(std::move(edges));
 }
 
 // Iso-lines every `step` into `roi`: a pixel is on one where the level index of the smoothed

@@ -13,6 +13,14 @@ double Median(std::vector<double> values) {
   return values[mid];
 }
 
+double Quantile(std::vector<double> values, double q) {
+  if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::sort(values.begin(), values.end());
+  const size_t i =
+      std::min(values.size() - 1, static_cast<size_t>(std::ceil(q * values.size())) - (q > 0));
+  return values[i];
+}
+
 double MadSigma(const std::vector<double>& values, double* median_out) {
   const double med = Median(values);
   if (median_out) *median_out = med;

@@ -1,4 +1,4 @@
-// Robust statistics shared by every module: one median, one MAD-based sigma.
+// Robust statistics shared by every module: one median, one quantile, one MAD-based sigma.
 #pragma once
 
 #include <vector>
@@ -14,6 +14,10 @@ inline constexpr double kMadToSigma = 1.4826;
 // sampling step have used it). NaN when empty. NaNs in the input are not filtered: callers pass
 // finite values.
 double Median(std::vector<double> values);
+
+// The value at quantile q in [0, 1] of `values` by nearest rank: the smallest element with at
+// least a share q of the data at or below it (q = 0: the minimum). NaN when empty.
+double Quantile(std::vector<double> values, double q);
 
 // The robust standard deviation kMadToSigma * median(|v - median(v)|); NaN when empty. If
 // `median_out` is given it receives median(v).

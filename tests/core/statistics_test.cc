@@ -1,4 +1,4 @@
-// The one median and the one MAD-based robust sigma.
+// The one median, the one quantile and the one MAD-based robust sigma.
 #include "core/statistics.h"
 
 #include <gtest/gtest.h>
@@ -25,6 +25,16 @@ TEST(Median, DoesNotDependOnOrderAndIgnoresOutliers) {
   std::reverse(v.begin(), v.end());
   EXPECT_EQ(Median(v), m);
   EXPECT_EQ(m, 4.0);
+}
+
+TEST(Quantile, NearestRank) {
+  const std::vector<double> v = {5, 1, 4, 2, 3, 6, 7, 8, 9, 10};
+  EXPECT_EQ(Quantile(v, 0.0), 1.0);
+  EXPECT_EQ(Quantile(v, 0.5), 5.0);
+  EXPECT_EQ(Quantile(v, 0.95), 10.0);  // rank ceil(9.5) = 10
+  EXPECT_EQ(Quantile(v, 0.9), 9.0);
+  EXPECT_EQ(Quantile(v, 1.0), 10.0);
+  EXPECT_TRUE(std::isnan(Quantile({}, 0.5)));
 }
 
 TEST(MadSigma, EstimatesTheSigmaOfGaussianData) {

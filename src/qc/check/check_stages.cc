@@ -21,23 +21,6 @@ namespace lensqc::qc {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-// Sorted copy's value at quantile q in [0, 1] (nearest rank); NaN for an empty set.
-double Quantile(std::vector<double> v, double q) {
-  if (v.empty()) return kNaN;
-  std::sort(v.begin(), v.end());
-  const size_t i = std::min(v.size() - 1, static_cast<size_t>(std::ceil(q * v.size())) - (q > 0));
-  return v[i];
-}
-
-const char* UnitName(metrology::LengthUnit u) {
-  switch (u) {
-    case metrology::LengthUnit::kMicrometre: return "um";
-    case metrology::LengthUnit::kMillimetre: return "mm";
-    case metrology::LengthUnit::kMetre: return "m";
-  }
-  return "mm";
-}
-
 std::string Percent(double fraction) {
   return Str(std::round(fraction * 1000.0) / 10.0, " %");
 }
@@ -87,7 +70,7 @@ CheckInputs ReadCheckInputs(const CheckOptions& options, const PreparedDesign& p
   const double ratio = report.extent_mm / design_extent_mm;
   if (design_extent_mm > 0 && (ratio >= 10.0 || ratio <= 0.1))
     throw InvalidInputError(Str(
-        path, ": its extent of ", report.extent_mm, " mm (read in ", UnitName(options.units),
+        path, ": its extent of ", report.extent_mm, " mm (read in ", metrology::UnitName(options.units),
         ") is ", ratio >= 10 ? Str(ratio, " times") : Str("1/", 1.0 / ratio, " of"),
         " the design's ", design_extent_mm, " mm, which suggests a unit mix-up: check --units"));
   in.settings = metrology::ReadPointFileSettings(options.measured_path);

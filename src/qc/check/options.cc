@@ -24,18 +24,6 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr unsigned kAll = kCommandLine | kManifest;
 constexpr unsigned kLimit = kCommandLine | kManifest | kToleranceFile;
 
-std::string UnitName(metrology::LengthUnit u) {
-  switch (u) {
-    case metrology::LengthUnit::kMicrometre:
-      return "um";
-    case metrology::LengthUnit::kMillimetre:
-      return "mm";
-    case metrology::LengthUnit::kMetre:
-      return "m";
-  }
-  return "mm";
-}
-
 // The rows, one option each (kept one row per option for reading: no automatic formatting).
 // clang-format off
 // Rows: the lens and the measurement.
@@ -45,7 +33,7 @@ std::vector<OptionSpec> LensRows() {
        "design face (0-based) instead of the selection rule"},
       {"units", {}, "", "U",
        OptionChoice{{"mm", "um", "µm", "m"},
-                    [](const CheckOptions& o) { return UnitName(o.units); },
+                    [](const CheckOptions& o) { return std::string(metrology::UnitName(o.units)); },
                     [](CheckOptions& o, const std::string& s) {
                       o.units = metrology::ParseLengthUnit(s);
                     }},

@@ -12,6 +12,7 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/statistics.h"
 #include "core/text.h"
 #include "qc/lens/design_symmetry.h"
 #include "qc/lens/json_io.h"
@@ -579,7 +580,7 @@ ProbeRadiusDiagnostic DiagnoseProbeRadius(const ExactSurface& design,
         registration::ProjectSeeded(design, queries, seeds, have_seed, 0);
     // Residuals of the usable points, and a 5-sigma (MAD) trim so a spike cannot pull rho.
     std::vector<size_t> used;
-    std::vector<double> r, dev;
+    std::vector<double> r;
     for (size_t i = 0; i < feet.size(); ++i) {
       have_seed[i] = feet[i].converged;
       seeds[i] = feet[i].uv;
@@ -594,12 +595,8 @@ ProbeRadiusDiagnostic DiagnoseProbeRadius(const ExactSurface& design,
                      " points lie on the design's face at the pose: no radius fitted");
       break;
     }
-    dev = r;
-    std::nth_element(dev.begin(), dev.begin() + long(dev.size() / 2), dev.end());
-    const double med = dev[dev.size() / 2];
-    for (double& v : dev) v = std::abs(v - med);
-    std::nth_element(dev.begin(), dev.begin() + long(dev.size() / 2), dev.end());
-    const double cut = std::max(5e-5, 5 * 1.4826 * dev[dev.size() / 2]);
+    double med = 0;
+    const double cut = std::max(5e-5, 5 * MadSigma(r, &med));
     Mat7 h = Mat7::Zero();
     Vec7 g = Vec7::Zero();
     double sq = 0;
