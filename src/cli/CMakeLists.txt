@@ -7,7 +7,6 @@ add_library(lensqc_cli_commands STATIC
   curvature.cc
   design_commands.cc
   make_sample.cc
-  pose_files.cc
   register.cc
   trend.cc
   watch.cc

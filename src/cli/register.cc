@@ -15,13 +15,25 @@
 
 #include "cli/commands.h"
 #include "cli/common.h"
-#include "cli/pose_files.h"
 #include "core/errors.h"
 #include "core/log.h"
 #include "metrology/mesh_io.h"
 #include "qc/check/register_scans.h"
 
 namespace lensqc::cli {
+namespace {
+
+// The levels' trims and sample counts as the options --trim and --samples write them ("8,2").
+std::string LevelList(const qc::RegisterScansOptions& o, bool trims) {
+  std::string list;
+  for (const auto& level : o.registration.levels) {
+    if (!list.empty()) list += ",";
+    list += trims ? Str(level.trim_spacings) : Str(level.max_samples);
+  }
+  return list;
+}
+
+}  // namespace
 
 int RunRegister(const std::vector<std::string>& argv) {
   Args args(
@@ -32,22 +44,28 @@ int RunRegister(const std::vector<std::string>& argv) {
       "the finest refined by Gauss-Newton.\n"
       "Inputs: meshes (PLY, OBJ, STL, OFF), Stanford range-grid PLY, or point clouds.\n"
       "Lengths in RESULT.json are in the input files' unit.");
+  // The defaults shown (and so used when an option is not given) are RegisterScansOptions'.
+  const qc::RegisterScansOptions defaults;
   args.Positional("fixed", "the fixed surface")
       .Positional("moving", "the moving surface")
       .Option("init", "FILE|auto", "start pose JSON {\"fixed_from_moving\": 4x4} or 'auto'", "")
       .Option("views", "auto|FILE", "views: automatic, or a JSON list (see the docs)", "auto")
       .Option("out", "RESULT.json", "result file")
       .Option("aligned", "OUT.ply", "write MOVING transformed into FIXED's frame")
-      .Option("trim", "S,S,..", "trim depth per level, coarse to fine, in sampling steps", "8,2")
-      .Option("samples", "N,N,..", "samples of MOVING looked up per level at most", "10000,40000")
-      .Option("pixels", "P", "depth images' longer side", "512")
-      .Option("max-views", "N", "automatic views at most", "4")
-      .Option("edge-factor", "F", "range grids: longest triangle edge in grid steps", "4")
+      .Option("trim", "S,S,..", "trim depth per level, coarse to fine, in sampling steps",
+              LevelList(defaults, true))
+      .Option("samples", "N,N,..", "samples of MOVING looked up per level at most",
+              LevelList(defaults, false))
+      .Option("pixels", "P", "depth images' longer side", Str(defaults.registration.pixels))
+      .Option("max-views", "N", "automatic views at most", Str(defaults.registration.max_views))
+      .Option("edge-factor", "F", "range grids: longest triangle edge in grid steps",
+              Str(defaults.grid.max_edge_factor))
       .Option("min-overlap", "F",
-              "a result with less of MOVING on FIXED is implausible (exit 1), in (0, 1]", "0.25")
+              "a result with less of MOVING on FIXED is implausible (exit 1), in (0, 1]",
+              Str(defaults.min_overlap_fraction))
       .Option("max-residual-spacings", "K",
               "a result whose residual RMS exceeds K sampling spacings is implausible (exit 1)",
-              "0.75");
+              Str(defaults.max_residual_spacings));
   AddLoggingOptions(args);
   if (!args.Parse(argv)) return kExitOk;
   ApplyLoggingOptions(args);
@@ -72,11 +90,11 @@ int RunRegister(const std::vector<std::string>& argv) {
     reg.levels.push_back({trims[k], int(samples[k])});
   }
   o.views_description = args.Get("views");
-  if (o.views_description != "auto") reg.views = ReadViews(o.views_description);
+  if (o.views_description != "auto") reg.views = qc::ReadViews(o.views_description);
   const std::string init = args.Get("init");
   o.automatic_initial_guess = init == "auto";
   if (!init.empty()) o.init_description = init;
-  if (!init.empty() && !o.automatic_initial_guess) o.initial_fixed_from_moving = ReadInitPose(init);
+  if (!init.empty() && !o.automatic_initial_guess) o.initial_fixed_from_moving = qc::ReadInitPose(init);
   o.Validate();
 
   const qc::RegisterScansResult result = qc::RegisterScanFiles(o);

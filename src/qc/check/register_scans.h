@@ -51,6 +51,16 @@ struct RegisterScansResult {
 std::string ImplausibleReason(const registration::ScanRegistrationResult& r,
                               const RegisterScansOptions& options);
 
+// The JSON files of a start pose (--init FILE) and of explicit views (--views FILE). Both throw
+// IoError for an unreadable file and InvalidInputError naming the file and the field for bad
+// content.
+// {"fixed_from_moving": 4x4 row-major}, or a previous RESULT.json ({"registration": {...}}).
+// The rotation part must be orthonormal within 1e-5.
+Rigid3d ReadInitPose(const std::filesystem::path& path);
+// A non-empty list of views, or {"views": [...]}; each
+// {"direction": [dx, dy, dz], "center": [x, y, z], "half_width": w} (half_width optional, >= 0).
+std::vector<registration::ScanViewSpec> ReadViews(const std::filesystem::path& path);
+
 // Runs the pipeline. Throws InvalidInputError and IoError for bad options and files, RenderError
 // when no GL context opens.
 RegisterScansResult RegisterScanFiles(const RegisterScansOptions& options);
