@@ -11,6 +11,7 @@
 #include "core/errors.h"
 #include "core/input_file.h"
 #include "core/log.h"
+#include "core/power.h"
 
 namespace lensqc::metrology {
 namespace {
@@ -102,6 +103,29 @@ PointFileSettings ReadPointFileSettings(const std::filesystem::path& path) {
   }
   if (in.bad()) throw IoError(path.string() + ": read error");
   return s;
+}
+
+PointFileValues ResolvePointFileValues(double given_probe_radius_mm,
+                                       double given_refractive_index,
+                                       const PointFileSettings& settings,
+                                       const std::string& file_name) {
+  PointFileValues r{given_probe_radius_mm, given_refractive_index, "the option", "the option"};
+  auto resolve = [&](double& value, const std::optional<double>& declared, double fallback,
+                     const char* key, std::string& source) {
+    if (!std::isnan(value)) return;
+    if (declared) {
+      value = *declared;
+      source = Str(file_name, "'s ", key, " comment");
+    } else {
+      value = fallback;
+      source = "the default";
+    }
+  };
+  resolve(r.probe_radius_mm, settings.probe_radius_mm, 0.0, "probe_radius_mm",
+          r.probe_radius_source);
+  resolve(r.refractive_index, settings.refractive_index, kDefaultIndex, "refractive_index",
+          r.refractive_index_source);
+  return r;
 }
 
 }  // namespace lensqc::metrology

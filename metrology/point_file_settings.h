@@ -8,6 +8,7 @@
 
 #include <filesystem>
 #include <optional>
+#include <string>
 
 namespace lensqc::metrology {
 
@@ -22,5 +23,20 @@ struct PointFileSettings {
 // a plain decimal number in its range (aperture and radius > 0 and < 1000 mm, index in (1, 3)),
 // or a key given twice.
 PointFileSettings ReadPointFileSettings(const std::filesystem::path& path);
+
+// The probe radius and refractive index a run uses, by the one rule of every command: a value
+// given as an option (not NaN; NaN is "auto") wins, then what the point file declares, then the
+// default (0 mm: surface points; kDefaultIndex). The sources in words, for the log and
+// result.json: "the option", "<file_name>'s probe_radius_mm comment" or "the default".
+struct PointFileValues {
+  double probe_radius_mm = 0;
+  double refractive_index = 0;
+  std::string probe_radius_source;
+  std::string refractive_index_source;
+};
+PointFileValues ResolvePointFileValues(double given_probe_radius_mm,
+                                       double given_refractive_index,
+                                       const PointFileSettings& settings,
+                                       const std::string& file_name);
 
 }  // namespace lensqc::metrology

@@ -1,7 +1,9 @@
 // lensqc curvature: colour-coded curvature and surface-power maps of a design (analytic curvature
 // of the exact surface) and/or a measurement (jet fitting over the triangulated points). The work
 // is qc::ComputeCurvatureMaps and qc::WriteCurvatureMaps; this file only parses the options.
+#include <cmath>
 #include <iomanip>
+#include <limits>
 #include <iostream>
 
 #include "cli/commands.h"
@@ -77,23 +79,30 @@ int RunCurvature(const std::vector<std::string>& argv) {
     o.design_aperture_mm = args.GetDouble("aperture-mm");
   }
   // What the point file declares (`# probe_radius_mm=1 refractive_index=1.53`) fills an auto
-  // radius or index, as in `check`.
+  // radius or index, by the rule of `check`.
+  const auto given = [&](const std::string& name) {
+    return args.Get(name) == "auto" ? std::numeric_limits<double>::quiet_NaN()
+                                    : args.GetDouble(name);
+  };
   metrology::PointFileSettings settings;
   if (args.Has("measured")) {
     o.measured_path = args.Get("measured");
     settings = metrology::ReadPointFileSettings(o.measured_path);
     o.read.unit = metrology::ParseLengthUnit(args.Get("units"));
-    o.probe_radius_given = args.Get("probe-radius-mm") != "auto";
-    o.probe_radius_mm = o.probe_radius_given ? args.GetDouble("probe-radius-mm")
-                                             : settings.probe_radius_mm.value_or(0.0);
-    if (o.probe_radius_mm < 0)
-      throw UsageError("option " + args.Typed("probe-radius-mm") + " must not be negative");
     o.jet_k = args.GetInt("k");
     o.jet_degree = args.GetInt("degree");
   }
-  o.refractive_index_given = args.Get("refractive-index") != "auto";
-  o.refractive_index = o.refractive_index_given ? args.GetDouble("refractive-index")
-                                                : settings.refractive_index.value_or(kDefaultIndex);
+  const double given_radius_mm = given("probe-radius-mm"), given_index = given("refractive-index");
+  const metrology::PointFileValues values = metrology::ResolvePointFileValues(
+      given_radius_mm, given_index, settings, o.measured_path.filename().string());
+  if (args.Has("measured")) {
+    o.probe_radius_given = !std::isnan(given_radius_mm);
+    o.probe_radius_mm = values.probe_radius_mm;
+    if (o.probe_radius_mm < 0)
+      throw UsageError("option " + args.Typed("probe-radius-mm") + " must not be negative");
+  }
+  o.refractive_index_given = !std::isnan(given_index);
+  o.refractive_index = values.refractive_index;
   ValidateRefractiveIndex(o.refractive_index);
   o.iso_step_dpt = args.GetDouble("iso-step");
   if (o.iso_step_dpt < 0) throw UsageError("option --iso-step must not be negative");

@@ -135,22 +135,12 @@ std::string DefaultLensId(const std::filesystem::path& measured_path) {
 ResolvedOptions ResolvePointFileOptions(const CheckOptions& given,
                                         const metrology::PointFileSettings& settings,
                                         const std::string& file_name) {
-  ResolvedOptions r{given, "the option", "the option"};
-  auto resolve = [&](double& value, const std::optional<double>& declared, double fallback,
-                     const char* key, std::string& source) {
-    if (!std::isnan(value)) return;
-    if (declared) {
-      value = *declared;
-      source = Str(file_name, "'s ", key, " comment");
-    } else {
-      value = fallback;
-      source = "the default";
-    }
-  };
-  resolve(r.options.probe_radius_mm, settings.probe_radius_mm, 0.0, "probe_radius_mm",
-          r.probe_radius_source);
-  resolve(r.options.refractive_index, settings.refractive_index, kDefaultIndex,
-          "refractive_index", r.refractive_index_source);
+  metrology::PointFileValues values = metrology::ResolvePointFileValues(
+      given.probe_radius_mm, given.refractive_index, settings, file_name);
+  ResolvedOptions r{given, std::move(values.probe_radius_source),
+                    std::move(values.refractive_index_source)};
+  r.options.probe_radius_mm = values.probe_radius_mm;
+  r.options.refractive_index = values.refractive_index;
   LogInfo("probe radius ", r.options.probe_radius_mm, " mm (from ", r.probe_radius_source,
           "), refractive index ", r.options.refractive_index, " (from ", r.refractive_index_source, ")");
   return r;

@@ -67,8 +67,8 @@ std::string DefaultLensId(const std::filesystem::path& measured_path);
 
 // The options a check runs with: `given` with an auto (NaN) probe radius and refractive index
 // taken from the point file's comments (`# probe_radius_mm=1 refractive_index=1.53`), else their
-// defaults (0 mm: surface points; kDefaultIndex). A value given as an option always
-// wins. The sources are in words for the log and result.json.
+// defaults, by metrology::ResolvePointFileValues (the rule of every command). A value given as
+// an option always wins. The sources are in words for the log and result.json.
 struct ResolvedOptions {
   CheckOptions options;
   std::string probe_radius_source;      // "the option", "<file>'s probe_radius_mm comment", ...
