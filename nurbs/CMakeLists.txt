@@ -1,6 +1,7 @@
 # OpenCASCADE lives only in this module's .cc files; the public headers expose lensqc, Eigen and std
 # types. Debian's OCCT targets carry no include directories, so add them here, as SYSTEM.
 add_library(lensqc_nurbs
+  complete_spline.cc  # the complete cubic spline of sag grids and sample designs
   design_io.cc
   occt_guard.cc
   face_surface.cc

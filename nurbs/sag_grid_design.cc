@@ -2,21 +2,17 @@
 
 #include <BRepBuilderAPI_MakeFace.hxx>
 #include <BRepGProp.hxx>
-#include <Eigen/LU>
 #include <GProp_GProps.hxx>
 #include <Geom_BSplineSurface.hxx>
 #include <Precision.hxx>
 #include <Standard_Failure.hxx>
-#include <TColStd_Array1OfInteger.hxx>
-#include <TColStd_Array1OfReal.hxx>
-#include <TColgp_Array2OfPnt.hxx>
 #include <TopoDS_Face.hxx>
 #include <cmath>
 #include <vector>
 
 #include "core/errors.h"
 #include "core/log.h"
-#include "nurbs/cubic_basis.h"
+#include "nurbs/complete_spline.h"
 #include "nurbs/face_surface.h"
 
 namespace lensqc::nurbs {
@@ -76,107 +72,35 @@ SagGridCoverage LargestKnownRectangle(const SagGrid& g) {
   return best;
 }
 
-// The complete cubic spline through `nodes` equally spaced abscissae: poles from node values
-// and the two end slopes. Knots at the nodes (end knots of multiplicity 4).
-class CompleteSpline {
- public:
-  CompleteSpline(double start, double step, int nodes) : step_(step), nodes_(nodes) {
-    for (int i = 0; i < nodes; ++i) node_.push_back(start + i * step);
-    for (int k = 0; k < 3; ++k) flat_.push_back(node_.front());
-    flat_.insert(flat_.end(), node_.begin(), node_.end());
-    for (int k = 0; k < 3; ++k) flat_.push_back(node_.back());
-    const int poles = nodes + 2;
-    Eigen::MatrixXd a = Eigen::MatrixXd::Zero(poles, poles);
-    a(0, 0) = 1;
-    a(1, 0) = -3 / step;
-    a(1, 1) = 3 / step;
-    for (int i = 1; i + 1 < nodes; ++i)
-      for (int j = std::max(0, i - 1); j <= std::min(poles - 1, i + 3); ++j)
-        a(i + 1, j) = CubicBasis(flat_, j, node_[static_cast<size_t>(i)]);
-    a(poles - 2, poles - 2) = -3 / step;
-    a(poles - 2, poles - 1) = 3 / step;
-    a(poles - 1, poles - 1) = 1;
-    lu_.compute(a);
-  }
-  int Poles() const { return nodes_ + 2; }
-  const std::vector<double>& Nodes() const { return node_; }
-
-  // Poles of the spline with `values` at the nodes and slopes `d0`, `d1` at the ends.
-  Eigen::VectorXd Solve(const Eigen::VectorXd& values, double d0, double d1) const {
-    Eigen::VectorXd b(Poles());
-    b(0) = values(0);
-    b(1) = d0;
-    for (int i = 1; i + 1 < nodes_; ++i) b(i + 1) = values(i);
-    b(Poles() - 2) = d1;
-    b(Poles() - 1) = values(nodes_ - 1);
-    return lu_.solve(b);
-  }
-  // One-sided four-point differences (error O(h^3)) for the end slopes of node values.
-  double StartSlope(const Eigen::VectorXd& f) const {
-    return (-11 * f(0) + 18 * f(1) - 9 * f(2) + 2 * f(3)) / (6 * step_);
-  }
-  double EndSlope(const Eigen::VectorXd& f) const {
-    const Eigen::Index n = f.size();
-    return (11 * f(n - 1) - 18 * f(n - 2) + 9 * f(n - 3) - 2 * f(n - 4)) / (6 * step_);
-  }
-
- private:
-  double step_;
-  int nodes_;
-  std::vector<double> node_, flat_;
-  Eigen::PartialPivLU<Eigen::MatrixXd> lu_;
-};
-
 TopoDS_Face InterpolatedFace(const SagGrid& g, const SagGridCoverage& cov) {
   const int nx = cov.last_column - cov.first_column + 1;
   const int ny = cov.last_row - cov.first_row + 1;
   const double hx = g.width_mm / (g.columns - 1), hy = g.height_mm / (g.rows - 1);
   // Parameters increase with x and y: i along x from first_column, j along y from last_row up.
-  const CompleteSpline sx(g.X(cov.first_column), hx, nx), sy(g.Y(cov.last_row), hy, ny);
-  Eigen::MatrixXd f(nx, ny);
+  const internal::CompleteSpline sx(g.X(cov.first_column), hx, nx), sy(g.Y(cov.last_row), hy, ny);
+  // The grid has values only: its end slopes and corner twists are one-sided differences.
+  internal::BicubicNodeData data;
+  data.z.resize(nx, ny);
   for (int i = 0; i < nx; ++i)
-    for (int j = 0; j < ny; ++j) f(i, j) = g.At(cov.first_column + i, cov.last_row - j);
-  // y-slopes along the first and last grid row of the rectangle (j = 0 and ny - 1).
-  Eigen::MatrixXd fy(nx, 2);
-  for (int i = 0; i < nx; ++i) {
-    const Eigen::VectorXd column = f.row(i).transpose();
-    fy(i, 0) = sy.StartSlope(column);
-    fy(i, 1) = sy.EndSlope(column);
-  }
-  Eigen::MatrixXd q(sx.Poles(), ny), qy(sx.Poles(), 2);
+    for (int j = 0; j < ny; ++j) data.z(i, j) = g.At(cov.first_column + i, cov.last_row - j);
+  data.zx.resize(2, ny);
   for (int j = 0; j < ny; ++j) {
-    const Eigen::VectorXd row = f.col(j);
-    q.col(j) = sx.Solve(row, sx.StartSlope(row), sx.EndSlope(row));
+    const Eigen::VectorXd row = data.z.col(j);
+    data.zx(0, j) = sx.StartSlope(row);
+    data.zx(1, j) = sx.EndSlope(row);
+  }
+  data.zy.resize(nx, 2);
+  for (int i = 0; i < nx; ++i) {
+    const Eigen::VectorXd column = data.z.row(i).transpose();
+    data.zy(i, 0) = sy.StartSlope(column);
+    data.zy(i, 1) = sy.EndSlope(column);
   }
   for (int end = 0; end < 2; ++end) {
-    const Eigen::VectorXd slopes = fy.col(end);
-    qy.col(end) = sx.Solve(slopes, sx.StartSlope(slopes), sx.EndSlope(slopes));
+    const Eigen::VectorXd slopes = data.zy.col(end);
+    data.zxy(0, end) = sx.StartSlope(slopes);
+    data.zxy(1, end) = sx.EndSlope(slopes);
   }
-  // Pole abscissae: the spline of x itself (slope 1) is x, so the parameters are x and y in mm.
-  const auto coords = [](const CompleteSpline& s) {
-    Eigen::VectorXd v(static_cast<Eigen::Index>(s.Nodes().size()));
-    for (size_t i = 0; i < s.Nodes().size(); ++i) v(static_cast<Eigen::Index>(i)) = s.Nodes()[i];
-    return s.Solve(v, 1.0, 1.0);
-  };
-  const Eigen::VectorXd cx = coords(sx), cy = coords(sy);
-  TColgp_Array2OfPnt poles(1, sx.Poles(), 1, sy.Poles());
-  for (int k = 0; k < sx.Poles(); ++k) {
-    const Eigen::VectorXd col = sy.Solve(q.row(k).transpose(), qy(k, 0), qy(k, 1));
-    for (int l = 0; l < sy.Poles(); ++l) poles(k + 1, l + 1) = gp_Pnt(cx(k), cy(l), col(l));
-  }
-  const auto knots = [](const CompleteSpline& s, TColStd_Array1OfReal& k,
-                        TColStd_Array1OfInteger& m) {
-    const int n = static_cast<int>(s.Nodes().size());
-    for (int i = 0; i < n; ++i) {
-      k(i + 1) = s.Nodes()[static_cast<size_t>(i)];
-      m(i + 1) = (i == 0 || i == n - 1) ? 4 : 1;
-    }
-  };
-  TColStd_Array1OfReal uk(1, nx), vk(1, ny);
-  TColStd_Array1OfInteger um(1, nx), vm(1, ny);
-  knots(sx, uk, um);
-  knots(sy, vk, vm);
-  Handle(Geom_BSplineSurface) s = new Geom_BSplineSurface(poles, uk, vk, um, vm, 3, 3);
+  Handle(Geom_BSplineSurface) s = internal::CompleteBicubicSurface(sx, sy, data);
   BRepBuilderAPI_MakeFace make(s, Precision::Confusion());
   if (!make.IsDone()) throw SolverError("sag grid: OpenCASCADE could not make a face");
   return make.Face();

@@ -1,7 +1,6 @@
 #include "nurbs/sample_designs.h"
 
 #include <BRepBuilderAPI_MakeFace.hxx>
-#include <Eigen/LU>
 #include <GeomConvert.hxx>
 #include <Geom_BSplineSurface.hxx>
 #include <Geom_RectangularTrimmedSurface.hxx>
@@ -25,7 +24,7 @@
 #include "core/errors.h"
 #include "core/log.h"
 #include "core/power.h"
-#include "nurbs/cubic_basis.h"
+#include "nurbs/complete_spline.h"
 #include "nurbs/face_surface.h"
 
 namespace lensqc::nurbs {
@@ -114,43 +113,15 @@ Handle(Geom_BSplineSurface) MakeToric(const SampleDesignSpec& spec, double rho) 
   return s;
 }
 
-// Bicubic "complete" spline interpolation of z = f(x, y) on a square grid: values at the nodes,
-// the formula's first derivatives along the edges and its twist at the corners as end conditions,
-// so that the error is O(h^4) up to the patch edges. Knots are the nodes (binary fractions).
-// (GeomAPI_PointsToBSplineSurface::Interpolate on z-values was tried first: its end conditions
-// leave errors of 0.1 mm and curvatures of 2/mm in the last grid cell.)
+// Bicubic "complete" spline interpolation (complete_spline.h) of z = f(x, y) on a square grid:
+// values at the nodes, the formula's first derivatives along the edges and its twist at the
+// corners as end conditions, so that the error is O(h^4) up to the patch edges. Knots are the
+// nodes (binary fractions).
 Handle(Geom_BSplineSurface) MakeInterpolated(const SampleDesignSpec& spec) {
   const double w = GridHalfWidth(spec), step = spec.grid_step_mm;
   const int nodes = static_cast<int>(std::lround(2 * w / step)) + 1;
-  const int poles = nodes + 2;
-  std::vector<double> node(nodes), flat;
-  for (int i = 0; i < nodes; ++i) node[i] = -w + i * step;
-  for (int k = 0; k < 3; ++k) flat.push_back(node.front());
-  flat.insert(flat.end(), node.begin(), node.end());
-  for (int k = 0; k < 3; ++k) flat.push_back(node.back());
-  // Collocation rows: value at node 0, slope at node 0, values at the interior nodes, slope and
-  // value at the last node.
-  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(poles, poles);
-  a(0, 0) = 1;
-  a(1, 0) = -3 / step;
-  a(1, 1) = 3 / step;
-  for (int i = 1; i + 1 < nodes; ++i)
-    for (int j = std::max(0, i - 1); j <= std::min(poles - 1, i + 3); ++j)
-      a(i + 1, j) = CubicBasis(flat, j, node[i], 0);
-  a(poles - 2, poles - 2) = -3 / step;
-  a(poles - 2, poles - 1) = 3 / step;
-  a(poles - 1, poles - 1) = 1;
-  const Eigen::PartialPivLU<Eigen::MatrixXd> lu(a);
-  // Right-hand side from node values and the two end slopes.
-  const auto rhs = [&](const auto& value, double slope0, double slope1) {
-    Eigen::VectorXd b(poles);
-    b(0) = value(0);
-    b(1) = slope0;
-    for (int i = 1; i + 1 < nodes; ++i) b(i + 1) = value(i);
-    b(poles - 2) = slope1;
-    b(poles - 1) = value(nodes - 1);
-    return b;
-  };
+  const internal::CompleteSpline spline(-w, step, nodes);
+  const std::vector<double>& node = spline.Nodes();
   const double e = 1e-3;  // central differences of the closed form
   const auto f = [&](double x, double y) { return SampleDesignZ(spec, x, y); };
   const auto fx = [&](double x, double y) { return (f(x + e, y) - f(x - e, y)) / (2 * e); };
@@ -158,30 +129,24 @@ Handle(Geom_BSplineSurface) MakeInterpolated(const SampleDesignSpec& spec) {
   const auto fxy = [&](double x, double y) {
     return (f(x + e, y + e) - f(x + e, y - e) - f(x - e, y + e) + f(x - e, y - e)) / (4 * e * e);
   };
-  // Along x for every grid row, and for the y-slopes of the two end rows.
-  Eigen::MatrixXd q(poles, nodes), qy(poles, 2);
-  for (int j = 0; j < nodes; ++j)
-    q.col(j) = lu.solve(rhs([&](int i) { return f(node[i], node[j]); }, fx(node[0], node[j]),
-                            fx(node[nodes - 1], node[j])));
+  const size_t last = node.size() - 1;
+  internal::BicubicNodeData data;
+  data.z.resize(nodes, nodes);
+  data.zx.resize(2, nodes);
+  data.zy.resize(nodes, 2);
+  for (size_t i = 0; i < node.size(); ++i) {
+    for (size_t j = 0; j < node.size(); ++j) data.z(i, j) = f(node[i], node[j]);
+    data.zx(0, i) = fx(node[0], node[i]);
+    data.zx(1, i) = fx(node[last], node[i]);
+    data.zy(i, 0) = fy(node[i], node[0]);
+    data.zy(i, 1) = fy(node[i], node[last]);
+  }
   for (int end = 0; end < 2; ++end) {
-    const double y = end == 0 ? node[0] : node[nodes - 1];
-    qy.col(end) = lu.solve(
-        rhs([&](int i) { return fy(node[i], y); }, fxy(node[0], y), fxy(node[nodes - 1], y)));
+    const double y = node[end == 0 ? 0 : last];
+    data.zxy(0, end) = fxy(node[0], y);
+    data.zxy(1, end) = fxy(node[last], y);
   }
-  // Along y for every pole column; pole abscissae from interpolating x itself (slope 1).
-  const Eigen::VectorXd coord = lu.solve(rhs([&](int i) { return node[i]; }, 1.0, 1.0));
-  TColgp_Array2OfPnt pts(1, poles, 1, poles);
-  for (int k = 0; k < poles; ++k) {
-    const Eigen::VectorXd col = lu.solve(rhs([&](int j) { return q(k, j); }, qy(k, 0), qy(k, 1)));
-    for (int l = 0; l < poles; ++l) pts(k + 1, l + 1) = gp_Pnt(coord(k), coord(l), col(l));
-  }
-  TColStd_Array1OfReal knots(1, nodes);
-  TColStd_Array1OfInteger mults(1, nodes);
-  for (int i = 0; i < nodes; ++i) {
-    knots(i + 1) = node[i];
-    mults(i + 1) = (i == 0 || i == nodes - 1) ? 4 : 1;
-  }
-  return new Geom_BSplineSurface(pts, knots, knots, mults, mults, 3, 3);
+  return internal::CompleteBicubicSurface(spline, spline, data);
 }
 
 // Progressive: the corridor's add profile in curvature (1/mm) for a given c_max, the profile F
