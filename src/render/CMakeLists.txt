@@ -3,6 +3,7 @@
 add_library(lensqc_render
   depth_renderer.cc
   egl_context.cc
+  render_session.cc  # one owner of a context and its renderer (issue 28)
   view.cc
 )
 target_include_directories(lensqc_render PUBLIC ${PROJECT_SOURCE_DIR})

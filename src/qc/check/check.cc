@@ -26,9 +26,7 @@
 #include "qc/check/options.h"
 #include "qc/check/tessellation_cache.h"
 #include "registration/exact_refinement.h"
-#include "render/depth_renderer.h"
-#include "render/egl_context.h"
-#include "render/view.h"
+#include "render/render_session.h"
 
 namespace lensqc::qc {
 namespace {
@@ -182,79 +180,6 @@ registration::DesignLevels CachedDesignLevels(const ExactSurface& surface, const
   return levels;
 }
 
-// One small render, so that the driver compiles its pipeline here (Mesa's llvmpipe compiles the
-// shaders with LLVM at the first draw: 10 ms or more) rather than in the registration.
-void WarmUp(render::DepthRenderer& renderer) {
-  Mesh square;
-  square.vertices = {Vec3(-1, -1, 0), Vec3(1, -1, 0), Vec3(1, 1, 0.1), Vec3(-1, 1, 0.1)};
-  square.triangles = {{0, 1, 2}, {0, 2, 3}};
-  renderer.Render(square, Rigid3d(),
-                  render::OrthographicViewAlong(square.Bounds(), Vec3(0, 0, -1), 32, 0.5));
-}
-
-// A check's own EGL context and depth renderer, made on a second thread while the inputs are
-// read (opening the device and compiling the shaders take a tenth of a second or more on Mesa's
-// llvmpipe) and handed to the check's thread for the registration. GL calls go to the context
-// current on the calling thread, so the maker releases the context, Take makes it current here,
-// and Destroy (also on this thread, from the destructor if need be) destroys the renderer while
-// its context is current. What the maker logs is held and written by Take: a check whose design
-// cannot be read says only that.
-class BackgroundRenderer {
- public:
-  void Start() {
-    made_ = std::async(std::launch::async, [] {
-      Made m;
-      LogHold hold;
-      try {
-        m.context = std::make_unique<render::EglContext>();
-        m.renderer = std::make_unique<render::DepthRenderer>(*m.context);
-        WarmUp(*m.renderer);
-        m.context->ReleaseCurrent();
-      } catch (...) {
-        m.error = std::current_exception();
-        m.renderer.reset();  // freed here, where their context is still current
-        m.context.reset();
-      }
-      m.log = hold.Take();
-      return m;
-    });
-  }
-  // The renderer, its context current on this thread, after the maker's log lines; throws the
-  // RenderError (or other error) its making threw.
-  render::DepthRenderer* Take() {
-    if (made_.valid()) {
-      Receive();
-      LogHold::Replay(have_.log);
-    }
-    if (have_.error) std::rethrow_exception(have_.error);
-    return have_.renderer.get();
-  }
-  void Destroy() {
-    try {
-      if (made_.valid()) Receive();
-    } catch (const std::exception&) {
-      // It could not be made current (then it is freed with the context).
-    }
-    have_.renderer.reset();
-    have_.context.reset();
-  }
-  ~BackgroundRenderer() { Destroy(); }
-
- private:
-  struct Made {
-    std::unique_ptr<render::EglContext> context;
-    std::unique_ptr<render::DepthRenderer> renderer;
-    std::exception_ptr error;
-    std::vector<LogHold::Line> log;
-  };
-  void Receive() {
-    have_ = made_.get();
-    if (!have_.error) have_.context->MakeCurrent();
-  }
-  std::future<Made> made_;
-  Made have_;
-};
-
 // The depth-buffer levels on a second thread, unless the batch's prepared design has them (or
 // the options have no depth-buffer stage: then no future).
 std::future<registration::DesignLevels> StartLevels(const CheckOptions& options,
@@ -275,11 +200,11 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
                                                const PointSet& surface_guess,
                                                std::future<registration::DesignLevels>& levels_future,
                                                render::DepthRenderer* renderer,
-                                               BackgroundRenderer& own_renderer,
+                                               render::BackgroundRenderSession& own_renderer,
                                                std::vector<std::string>& warnings) {
   if (DepthStageOn(options) && !renderer) {
     try {
-      renderer = own_renderer.Take();
+      renderer = &own_renderer.Take();
     } catch (const RenderError& e) {
       warnings.push_back(std::string("depth-buffer stage skipped: ") + e.what());
       LogWarning(warnings.back());
@@ -516,7 +441,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     //    thread while the design and the measurement are read and compensated (its failure is
     //    only heard of in the registration, so a design that cannot be read is reported alone),
     //    and the depth-buffer levels (from the cache or tessellated) once the design is read.
-    BackgroundRenderer own_renderer;
+    render::BackgroundRenderSession own_renderer;
     if (DepthStageOn(given) && !renderer) own_renderer.Start();
     PreparedDesign own;
     if (!prepared) prepared = &(own = ReadDesignOnly(given));

@@ -9,8 +9,7 @@
 #include "metrology/mesh_io.h"
 #include "metrology/triangulate.h"
 #include "qc/lens/json_io.h"
-#include "render/depth_renderer.h"
-#include "render/egl_context.h"
+#include "render/render_session.h"
 
 namespace lensqc::qc {
 namespace {
@@ -150,9 +149,9 @@ RegisterScansResult RegisterScanFiles(const RegisterScansOptions& options) {
   r.fixed = ReadSurface(options.fixed_path, options.grid);
   r.moving = ReadSurface(options.moving_path, options.grid);
 
-  render::EglContext context;
-  render::DepthRenderer renderer(context);
-  r.gl_renderer = context.Info().gl_renderer;
+  render::RenderSession session;
+  render::DepthRenderer& renderer = session.Renderer();
+  r.gl_renderer = session.Context().Info().gl_renderer;
   Rigid3d initial = options.initial_fixed_from_moving;
   if (options.automatic_initial_guess) {
     LogInfo("automatic initial guess: scoring rotations of the principal axes, then refining the ",

@@ -27,6 +27,7 @@
 #include "qc/check/options.h"
 #include "qc/plant/station.h"
 #include "qc/check/verdict_text.h"
+#include "render/render_session.h"
 #include "reports/csv.h"
 #include "reports/index_html.h"
 #include "reports/page.h"
@@ -765,12 +766,12 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   };
 
   auto worker = [&] {
-    StationRenderer gfx(want_renderer);
+    const std::unique_ptr<render::RenderSession> gfx = StationRenderSession(want_renderer);
     while (!abort && !(options.stop && options.stop->load())) {
       const size_t i = next++;
       if (i >= lenses.size()) break;
       try {
-        process(i, gfx.renderer());
+        process(i, RendererOf(gfx));
       } catch (...) {
         // The history or the output folder failed: nothing more can be recorded.
         std::lock_guard<std::mutex> lock(progress_mutex);

@@ -10,8 +10,7 @@
 #include "core/log.h"
 #include "core/text.h"
 #include "core/timer.h"
-#include "render/depth_renderer.h"
-#include "render/egl_context.h"
+#include "render/render_session.h"
 
 namespace lensqc::qc {
 namespace {
@@ -61,21 +60,18 @@ std::shared_ptr<const PreparedDesign> DesignCache::Get(const CheckOptions& optio
   return future.get();
 }
 
-StationRenderer::StationRenderer(bool wanted) {
-  if (!wanted) return;
+std::unique_ptr<render::RenderSession> StationRenderSession(bool wanted) {
+  if (!wanted) return nullptr;
   try {
-    context_ = std::make_unique<render::EglContext>();
-    renderer_ = std::make_unique<render::DepthRenderer>(*context_);
+    return std::make_unique<render::RenderSession>();
   } catch (const RenderError& e) {
     LogWarning("no depth renderer for the checks of this thread: ", e.what());
-    renderer_.reset();
-    context_.reset();
+    return nullptr;
   }
 }
 
-StationRenderer::~StationRenderer() {
-  renderer_.reset();  // GL objects go before their context
-  context_.reset();
+render::DepthRenderer* RendererOf(const std::unique_ptr<render::RenderSession>& session) {
+  return session ? &session->Renderer() : nullptr;
 }
 
 fs::path LensOutputFolder(const fs::path& out_dir, const std::string& lens_id) {

@@ -3,7 +3,7 @@
 // code path (the same skip rule, outputs, history row and its one transaction per lens).
 //
 // What lasts between lenses is kept warm: the designs already read, hashed and tessellated
-// (DesignCache) and a thread's EGL context and depth renderer (StationRenderer).
+// (DesignCache) and a thread's EGL context and depth renderer (StationRenderSession).
 #pragma once
 
 #include <atomic>
@@ -19,7 +19,7 @@
 #include "qc/plant/history.h"
 
 namespace lensqc::render {
-class EglContext;
+class RenderSession;
 }
 
 namespace lensqc::qc {
@@ -41,22 +41,11 @@ class DesignCache {
 };
 
 // A thread's graphics: its own EGL context and depth renderer, made, used and destroyed on that
-// thread. Without EGL `renderer` is null and the checks make their own attempt (and record the
-// warning). Not movable: the context belongs to the thread that made it.
-class StationRenderer {
- public:
-  // `wanted` false (no depth-buffer stage): nothing is made.
-  explicit StationRenderer(bool wanted);
-  ~StationRenderer();
-  StationRenderer(const StationRenderer&) = delete;
-  StationRenderer& operator=(const StationRenderer&) = delete;
-
-  render::DepthRenderer* renderer() const { return renderer_.get(); }
-
- private:
-  std::unique_ptr<render::EglContext> context_;
-  std::unique_ptr<render::DepthRenderer> renderer_;
-};
+// thread. Null when `wanted` is false (no depth-buffer stage) or EGL gives none (then with a
+// warning; the checks make their own attempt and record theirs).
+std::unique_ptr<render::RenderSession> StationRenderSession(bool wanted);
+// The session's renderer, or null for none (what CheckLensIntoHistory takes).
+render::DepthRenderer* RendererOf(const std::unique_ptr<render::RenderSession>& session);
 
 // How a lens already in the history is treated.
 struct LensCheckRules {

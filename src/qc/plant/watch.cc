@@ -22,6 +22,7 @@
 #include "core/text.h"
 #include "core/timer.h"
 #include "qc/plant/station.h"
+#include "render/render_session.h"
 #include "reports/csv.h"
 
 namespace lensqc::qc {
@@ -343,7 +344,7 @@ class Station {
   Station(const WatchOptions& options, const LensMapper& mapper, const fs::path& db_path,
           const std::function<void(const WatchFileResult&)>& on_file)
       : o_(options), mapper_(mapper), on_file_(on_file), history_(db_path, HistoryAt(options)),
-        gfx_(options.defaults.registration.depth_buffer_stage),
+        gfx_(StationRenderSession(options.defaults.registration.depth_buffer_stage)),
         rules_{false, false, options.lensqc_version} {
     w_.db_path = db_path;
     w_.rejects_log = o_.out_dir / "rejects.csv";
@@ -469,7 +470,7 @@ class Station {
     r.lens.record.key.lens_id = entry.lens_id;
     r.lens.output_dir = LensOutputFolder(o_.out_dir, entry.lens_id);
     const CheckOptions options = OptionsForEntry(entry, o_.defaults);
-    CheckLensIntoHistory(options, rules_, history_, designs_, gfx_.renderer(), r.lens, &r.times);
+    CheckLensIntoHistory(options, rules_, history_, designs_, RendererOf(gfx_), r.lens, &r.times);
     r.outcome = r.lens.status == LensStatus::kSkipped ? WatchOutcome::kSkipped
                                                        : WatchOutcome::kChecked;
     if (r.lens.record.verdict == Verdict::kError) return Reject(r, r.lens.record.reason);
@@ -512,7 +513,7 @@ class Station {
   const std::function<void(const WatchFileResult&)>& on_file_;
   History history_;
   DesignCache designs_;
-  StationRenderer gfx_;
+  std::unique_ptr<render::RenderSession> gfx_;
   const LensCheckRules rules_;
   std::map<std::string, std::string> ids_;
   ArrivalQueue queue_;
