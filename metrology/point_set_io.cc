@@ -496,15 +496,8 @@ LengthUnit ParseLengthUnit(const std::string& text) {
 }
 
 const char* UnitName(LengthUnit unit) {
-  switch (unit) {
-    case LengthUnit::kMicrometre:
-      return "um";
-    case LengthUnit::kMillimetre:
-      return "mm";
-    case LengthUnit::kMetre:
-      return "m";
-  }
-  return "mm";
+  if (unit == LengthUnit::kMicrometre) return "um";
+  return unit == LengthUnit::kMetre ? "m" : "mm";
 }
 
 double MillimetresPer(LengthUnit unit) {
