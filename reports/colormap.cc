@@ -45,10 +45,13 @@ Rgb Interpolate(const std::array<std::array<double, 3>, N>& table, double t) {
 
 }  // namespace
 
-Rgb VerdictRgb(std::string_view verdict) {
-  if (verdict == "pass") return {0, 128, 64};
-  if (verdict == "fail") return {190, 30, 30};
-  if (verdict == "indeterminate") return {200, 130, 0};
+Rgb VerdictRgb(Verdict verdict) {
+  switch (verdict) {
+    case Verdict::kPass: return {0, 128, 64};
+    case Verdict::kFail: return {190, 30, 30};
+    case Verdict::kIndeterminate: return {200, 130, 0};
+    case Verdict::kError: break;
+  }
   return {90, 90, 90};
 }
 

@@ -3,8 +3,9 @@
 #pragma once
 
 #include <cstdint>
-#include <string_view>
 #include <vector>
+
+#include "core/verdict.h"
 
 namespace lensqc::reports {
 
@@ -18,8 +19,8 @@ struct Rgb {
 };
 
 // The one colour of a verdict wherever it is drawn (report header, placement and reference-point
-// tables): "pass" green, "fail" red, "indeterminate" amber, anything else ("error") grey.
-Rgb VerdictRgb(std::string_view verdict);
+// tables): pass green, fail red, indeterminate amber, error grey.
+Rgb VerdictRgb(Verdict verdict);
 
 // Colour at t in [0, 1] (clamped).
 Rgb PaletteColor(Palette palette, double t);

@@ -1,9 +1,9 @@
 #include "reports/index_html.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <iomanip>
-#include <map>
 #include <sstream>
 
 #include "core/atomic_file.h"
@@ -26,9 +26,14 @@ std::string Number(double v, int decimals) {
 // Relative links are made of safe lens ids, but escape them anyway.
 std::string Href(const std::string& href) { return HtmlEscape(href); }
 
+// A row's verdict in words: its name, or "not run".
+std::string VerdictText(const std::optional<Verdict>& verdict) {
+  return verdict ? ToString(*verdict) : "not run";
+}
+
 // A verdict as a class name and a filter value: "not run" -> "not-run".
-std::string VerdictClass(const std::string& verdict) {
-  std::string c = verdict;
+std::string VerdictClass(const std::optional<Verdict>& verdict) {
+  std::string c = VerdictText(verdict);
   for (char& ch : c) ch = ch == ' ' ? '-' : ch;
   return c;
 }
@@ -218,22 +223,16 @@ constexpr const char* kFilterScript = R"js(
 
 // The filter bar: a box per verdict the rows have (with its count) and the id text field.
 std::string FilterBar(const std::vector<IndexRow>& rows) {
-  const char* order[] = {"pass", "fail", "indeterminate", "error", "not run"};
-  std::map<std::string, int> count;
-  for (const IndexRow& r : rows) ++count[r.verdict];
+  const std::optional<Verdict> order[] = {Verdict::kPass, Verdict::kFail, Verdict::kIndeterminate,
+                                          Verdict::kError, std::nullopt};
   std::ostringstream h;
   h << "<div class=\"filter\" id=\"filter\">show ";
-  for (const char* v : order) {
-    if (!count.count(v)) continue;
+  for (const std::optional<Verdict>& v : order) {
+    const auto n = std::count_if(rows.begin(), rows.end(),
+                                 [&](const IndexRow& r) { return r.verdict == v; });
+    if (n == 0) continue;
     h << "<label><input type=\"checkbox\" name=\"verdict\" value=\""
-      << HtmlEscape(VerdictClass(v)) << "\" checked> " << v << " (" << count[v] << ")</label>";
-  }
-  for (const auto& [v, n] : count) {  // a verdict of another name still gets its box
-    bool known = false;
-    for (const char* o : order) known = known || v == o;
-    if (known) continue;
-    h << "<label><input type=\"checkbox\" name=\"verdict\" value=\""
-      << HtmlEscape(VerdictClass(v)) << "\" checked> " << HtmlEscape(v) << " (" << n
+      << HtmlEscape(VerdictClass(v)) << "\" checked> " << VerdictText(v) << " (" << n
       << ")</label>";
   }
   h << "<label>lens id contains <input type=\"search\" id=\"id-filter\" size=\"12\" "
@@ -249,7 +248,7 @@ void WriteRow(std::ostringstream& h, const IndexRow& r) {
   else
     h << HtmlEscape(r.lens_id);
   if (!r.result_href.empty()) h << " <a href=\"" << Href(r.result_href) << "\">json</a>";
-  h << "</td><td class=\"verdict\">" << HtmlEscape(r.verdict) << "</td><td class=\"reason\">";
+  h << "</td><td class=\"verdict\">" << HtmlEscape(VerdictText(r.verdict)) << "</td><td class=\"reason\">";
   for (const std::string& line : r.reason_lines) h << "<div>" << HtmlEscape(line) << "</div>";
   h << "</td><td>";
   if (!r.thumbnail_href.empty()) {

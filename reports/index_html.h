@@ -28,7 +28,7 @@ struct IndexScale {
 // One table row. Figures are NaN where unknown (a lens that could not be checked).
 struct IndexRow {
   std::string lens_id;
-  std::string verdict;         // "pass", "fail", "indeterminate", "error" or "not run"
+  std::optional<Verdict> verdict;  // none: not run
   std::string status;          // "checked", "skipped (in history)", "not run"
   std::vector<std::string> reason_lines;  // why the verdict, in words, one line each
   std::string checked_utc;     // when it was checked, ISO 8601 ("2026-12-14T09:30:00Z"); "": never

@@ -155,7 +155,9 @@ void DrawPlacementPanel(cv::Mat& page, const PixelRegion& where, const Placement
     Text(img, r.label, {x_label, y}, 0.45);
     Text(img, r.value, {x_value, y}, 0.42);
     if (!r.limit.empty()) Text(img, r.limit, {x_limit, y}, 0.42, kGrey);
-    if (!r.verdict.empty()) Text(img, r.verdict, {x_verdict, y}, 0.5, Bgr(r.colour), 1);
+    if (r.verdict)
+      Text(img, r.evaluated ? ToString(*r.verdict) : "not judged", {x_verdict, y}, 0.5,
+           Bgr(VerdictRgb(*r.verdict)), 1);
     y += row_h;
   }
   for (const std::string& line : notes) {

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -28,8 +29,8 @@ struct PlacementPanelRow {
   std::string label;    // "axis error"
   std::string value;    // "+4.02 ± 0.01°", or "undetermined"
   std::string limit;    // "3°", "" when the figure is not judged
-  std::string verdict;  // "pass", "fail", "indeterminate", "" when not judged
-  Rgb colour{30, 30, 30};  // the verdict's colour
+  std::optional<Verdict> verdict;  // none when the figure is not judged; drawn in its colour
+  bool evaluated = true;  // false: its criterion could not be evaluated (drawn "not judged")
 };
 
 struct PlacementPanelData {

@@ -39,9 +39,9 @@ int TextWidth(const std::string& s, double scale = 0.45, int thickness = 1) {
 }
 
 // A judged figure in its verdict's colour (reports/colormap.h), one not judged in ink.
-cv::Scalar VerdictColour(const std::string& verdict) {
-  if (verdict != "pass" && verdict != "fail" && verdict != "indeterminate") return kInk;
-  const Rgb c = VerdictRgb(verdict);
+cv::Scalar VerdictColour(const std::optional<Verdict>& verdict) {
+  if (!verdict || *verdict == Verdict::kError) return kInk;
+  const Rgb c = VerdictRgb(*verdict);
   return cv::Scalar(c.b, c.g, c.r);
 }
 
@@ -187,8 +187,8 @@ Image RenderReferenceTable(const ReferenceTable& table, int width_px) {
     Text(img, label, {x[0], y + 17}, 0.45);
     std::string s = Figure(f, 3);
     if (std::isfinite(f.uncertainty)) s += "  (U " + Fixed(f.uncertainty, 3) + ")";
-    if (!f.verdict.empty()) s += "  " + f.verdict;
-    Text(img, s, {x[3], y + 17}, 0.45, VerdictColour(f.verdict), f.verdict.empty() ? 1 : 2);
+    if (f.verdict) s += "  " + std::string(ToString(*f.verdict));
+    Text(img, s, {x[3], y + 17}, 0.45, VerdictColour(f.verdict), f.verdict ? 2 : 1);
     y += row_h;
   }
   y += 8;

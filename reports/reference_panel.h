@@ -8,11 +8,13 @@
 #include <cstdint>
 #include <filesystem>
 #include <limits>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
 
 #include "core/geometry.h"
+#include "core/verdict.h"
 
 namespace lensqc::reports {
 
@@ -57,12 +59,12 @@ struct MapMark {
 // they read on any colour scale. Marks outside the view are clipped.
 void MarkReferencePoints(ImageView view, const MapFrame& frame, const std::vector<MapMark>& marks);
 
-// One figure judged against a limit: verdict "pass", "fail", "indeterminate" or "" (not judged).
+// One figure judged against a limit (no verdict: not judged).
 struct JudgedFigure {
   double value = std::numeric_limits<double>::quiet_NaN();
   double limit = std::numeric_limits<double>::quiet_NaN();
   double uncertainty = std::numeric_limits<double>::quiet_NaN();
-  std::string verdict;
+  std::optional<Verdict> verdict;
 };
 
 struct ReferenceTableRow {

@@ -339,14 +339,14 @@ void DrawReasons(cv::Mat& img, const YieldChart& chart, cv::Rect area, double sc
     const ReasonBar& r = chart.reasons[i];
     const int y0 = area.y + static_cast<int>(i * row),
               y1 = area.y + static_cast<int>((i + 1) * row);
-    std::string label = r.verdict + ": " + r.label;
+    std::string label = std::string(ToString(r.verdict)) + ": " + r.label;
     while (label.size() > 4 && TextWidth(label, scale) > label_w - 10)
       label.resize(label.size() - 4), label += "...";
     const int cy = (y0 + y1) / 2 + 4;
     Text(img, label, area.x, cy, scale);
-    const cv::Scalar colour = r.verdict == "fail"    ? kFail
-                              : r.verdict == "error" ? kError
-                                                     : kIndeterminate;
+    const cv::Scalar colour = r.verdict == Verdict::kFail    ? kFail
+                              : r.verdict == Verdict::kError ? kError
+                                                             : kIndeterminate;
     const int w = std::max(1, static_cast<int>(std::lround(bar_w * r.lenses / double(most))));
     const int pad = std::max(2, static_cast<int>(row * 0.2));
     cv::rectangle(img, cv::Point(bar_x, y0 + pad), cv::Point(bar_x + w, y1 - pad), colour,

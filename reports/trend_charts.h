@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "core/spc.h"
+#include "core/verdict.h"
 
 namespace lensqc::reports {
 
@@ -44,7 +45,7 @@ struct YieldBar {
 
 struct ReasonBar {
   std::string label;    // ASCII reason
-  std::string verdict;  // "fail", "indeterminate" or "error": the bar's colour
+  Verdict verdict = Verdict::kFail;  // fail, indeterminate or error: the bar's colour
   size_t lenses = 0;
 };
 

@@ -211,7 +211,7 @@ int RunCheck(const std::vector<std::string>& argv) {
             " beyond the measured area ('?'), largest correction ", c.max_abs_correction_um,
             " um");
   }
-  std::cout << std::fixed << std::setprecision(3) << r.lens_id << ": " << qc::ToString(r.verdict)
+  std::cout << std::fixed << std::setprecision(3) << r.lens_id << ": " << ToString(r.verdict)
             << "  RMS " << r.deviation.rms_um << " um, PV " << r.deviation.pv_um << " um, "
             << r.outliers << " outliers, mean sphere dev. P95 " << r.power.mean_sphere_p95_abs_dpt
             << " D, cylinder dev. P95 " << r.power.cylinder_p95_abs_dpt << " D, " << r.seconds

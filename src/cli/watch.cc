@@ -45,7 +45,7 @@ std::string ResultLine(const qc::WatchFileResult& f) {
   if (f.outcome == qc::WatchOutcome::kRejected && f.lens.lens_id.empty()) {
     line << qc::PrintableName(f.file_name) << " rejected";
   } else {
-    line << f.lens.lens_id << " " << qc::ToString(r.verdict);
+    line << f.lens.lens_id << " " << ToString(r.verdict);
     if (f.outcome == qc::WatchOutcome::kSkipped) line << " skipped";
     line << Figure("pv_um", r.pv_um, 3) << Figure("rms_um", r.rms_um, 3)
          << Figure("mean_sphere_p95_dpt", r.mean_sphere_p95_dpt, 3)

@@ -12,6 +12,7 @@ add_library(lensqc_core
   spc.cc  # control charts and capability for `lensqc trend` (issue 19)
   statistics.cc
   text.cc
+  verdict.cc  # the verdict type of qc and reports
   # Form language (issue 15): Zernike fit, ISO 10110-5 figures, DCS sag-grid files.
   iso10110_5.cc
   sag_grid.cc

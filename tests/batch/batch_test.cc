@@ -646,7 +646,7 @@ TEST(IndexHtml, EscapesTextAndHasNoExternalResources) {
   page.title = "t";
   reports::IndexRow row;
   row.lens_id = "L1";
-  row.verdict = "fail";
+  row.verdict = Verdict::kFail;
   row.reason_lines = {"<script>alert(1)</script>"};
   row.rms_um = std::numeric_limits<double>::quiet_NaN();
   page.rows.push_back(row);

@@ -61,7 +61,7 @@ TEST(VerdictText, ReasonLinesAreTheGatesThenWhatDidNotPass) {
             std::vector<std::string>{"no criterion enabled"});
 }
 
-reports::IndexRow Row(const std::string& id, const std::string& verdict) {
+reports::IndexRow Row(const std::string& id, std::optional<Verdict> verdict) {
   reports::IndexRow r;
   r.lens_id = id;
   r.verdict = verdict;
@@ -78,8 +78,8 @@ TEST(IndexHtml, DrawsTheBatchScaleDatesEachLensAndFiltersOffline) {
   page.title = "t";
   page.scale = reports::IndexScale{-5, 5, "\u00b5m", reports::Palette::kDiverging};
   page.scale_caption = "one colour scale";
-  page.rows = {Row("JOB-2026-0001", "pass"), Row("JOB-2026-0002", "fail"),
-               Row("JOB-2026-0003", "pass"), Row("X'1", "not run")};
+  page.rows = {Row("JOB-2026-0001", Verdict::kPass), Row("JOB-2026-0002", Verdict::kFail),
+               Row("JOB-2026-0003", Verdict::kPass), Row("X'1", std::nullopt)};
   reports::WriteIndexHtml(page, dir / "index.html");
   const std::string html = ReadText(dir / "index.html");
   // The scale: a gradient of the diverging palette with ticks -4 .. 4 at their places, the unit.

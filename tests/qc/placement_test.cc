@@ -550,7 +550,7 @@ TEST(PlacementPanel, RendersTheFiguresAndVerdicts) {
   EXPECT_EQ(d.decentration_missing, "not applicable");
   EXPECT_TRUE(d.draw_prism);
   ASSERT_EQ(d.rows.size(), 8u);
-  EXPECT_EQ(d.rows[0].verdict, "fail");
+  EXPECT_EQ(d.rows[0].verdict, Verdict::kFail);
   const auto png = testing::ScratchDir() / "placement_panel.png";
   reports::WritePlacementPanelPng(d, 520, 520, png);
   EXPECT_GT(std::filesystem::file_size(png), 1000u);

@@ -445,8 +445,8 @@ TEST(ReferencePower, ReportPiecesOfAMadeProgressive) {
   EXPECT_GT(r.addition_error_dpt, 0.15);
   const reports::ReferenceTable table = ReferenceTableOf(r);
   ASSERT_EQ(table.rows.size(), 4u);
-  EXPECT_EQ(table.rows[0].mean_sphere_error_dpt.verdict, "pass");
-  EXPECT_EQ(table.extra.at(0).second.verdict, "fail");  // the addition
+  EXPECT_EQ(table.rows[0].mean_sphere_error_dpt.verdict, Verdict::kPass);
+  EXPECT_EQ(table.extra.at(0).second.verdict, Verdict::kFail);  // the addition
   const auto marks = ReferenceMapMarks(r);
   ASSERT_EQ(marks.size(), 4u);
   EXPECT_EQ(marks[0].zone_radius_mm, 5.0);

@@ -266,9 +266,9 @@ TEST(Trend, ReasonsListFailsBeforeIndeterminates) {
   o.out_dir = dir / "trend";
   const TrendResult r = RunTrend(o);
   ASSERT_EQ(r.reasons.size(), 2u);
-  EXPECT_EQ(r.reasons[0].verdict, "fail");
+  EXPECT_EQ(r.reasons[0].verdict, Verdict::kFail);
   EXPECT_EQ(r.reasons[0].lenses, 1u);
-  EXPECT_EQ(r.reasons[1].verdict, "indeterminate");
+  EXPECT_EQ(r.reasons[1].verdict, Verdict::kIndeterminate);
   EXPECT_EQ(r.reasons[1].lenses, 5u);
 }
 

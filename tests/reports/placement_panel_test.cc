@@ -14,8 +14,8 @@ namespace {
 
 PlacementPanelData Sample() {
   PlacementPanelData d;
-  d.rows = {{"axis error", "+4.02 +- 0.01 deg", "3.0 deg", "fail", {190, 30, 30}},
-            {"prism", "+0.250 +- 0.001 pdpt", "0.33 pdpt", "pass", {0, 128, 64}}};
+  d.rows = {{"axis error", "+4.02 +- 0.01 deg", "3.0 deg", Verdict::kFail, true},
+            {"prism", "+0.250 +- 0.001 pdpt", "0.33 pdpt", Verdict::kPass, true}};
   d.notes = {"decentration_mm not judged: the data cannot determine the decentration along x"};
   d.draw_axis = true;
   d.design_axis_deg = 30;

@@ -57,27 +57,27 @@ TEST(ReferencePanel, TableRendersEveryRowWithVerdictColours) {
   drp.xy_mm = Vec2(0, 8);
   drp.design_mean_sphere_dpt = 5.02;
   drp.measured_mean_sphere_dpt = 5.03;
-  drp.mean_sphere_error_dpt = {0.012, 0.16, 0.006, "pass"};
+  drp.mean_sphere_error_dpt = {0.012, 0.16, 0.006, Verdict::kPass};
   drp.design_cylinder_dpt = 0.01;
   drp.measured_cylinder_dpt = 0.02;
-  drp.cylinder_error_dpt = {0.015, 0.16, 0.01, "pass"};
+  drp.cylinder_error_dpt = {0.015, 0.16, 0.01, Verdict::kPass};
   drp.count = 79;
   ReferenceTableRow nrp = drp;
   nrp.name = "NRP";
   nrp.xy_mm = Vec2(0, -14);
   nrp.design_mean_sphere_dpt = 6.92;
   nrp.measured_mean_sphere_dpt = 7.07;
-  nrp.mean_sphere_error_dpt = {0.15, std::nan(""), 0.006, ""};
-  nrp.cylinder_error_dpt = {0.02, std::nan(""), 0.01, ""};
+  nrp.mean_sphere_error_dpt = {0.15, std::nan(""), 0.006, std::nullopt};
+  nrp.cylinder_error_dpt = {0.02, std::nan(""), 0.01, std::nullopt};
   ReferenceTableRow prp = drp;
   prp.name = "PRP";
   prp.axis_deg = 93.9;
-  prp.axis_error_deg = {3.9, 3.0, 0.2, "fail"};
-  prp.cylinder_error_dpt = {0.18, 0.13, 0.01, "fail"};
-  prp.mean_sphere_error_dpt = {0.15, 0.16, 0.02, "indeterminate"};
+  prp.axis_error_deg = {3.9, 3.0, 0.2, Verdict::kFail};
+  prp.cylinder_error_dpt = {0.18, 0.13, 0.01, Verdict::kFail};
+  prp.mean_sphere_error_dpt = {0.15, 0.16, 0.02, Verdict::kIndeterminate};
   t.rows = {drp, nrp, prp};
-  t.extra = {{"Addition error (NRP - DRP)", {0.146, 0.12, 0.009, "fail"}},
-             {"DRP zone max |dS|", {0.53, 0.16, 0.01, "fail"}}};
+  t.extra = {{"Addition error (NRP - DRP)", {0.146, 0.12, 0.009, Verdict::kFail}},
+             {"DRP zone max |dS|", {0.53, 0.16, 0.01, Verdict::kFail}}};
   t.notes = {"Standard ansi-z80.1-2015 (progressive)", "second note"};
   const Image img = RenderReferenceTable(t, 1040);
   EXPECT_EQ(img.width, 1040);

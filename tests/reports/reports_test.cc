@@ -60,15 +60,15 @@ Mesh Grid(int n, double half) {
   return m;
 }
 
-TEST(Colormap, OneColourPerVerdictAndGreyForAnythingElse) {
+TEST(Colormap, OneColourPerVerdictAndGreyForError) {
   auto same = [](Rgb a, Rgb b) { return a.r == b.r && a.g == b.g && a.b == b.b; };
-  const Rgb pass = VerdictRgb("pass"), fail = VerdictRgb("fail");
-  const Rgb indeterminate = VerdictRgb("indeterminate"), error = VerdictRgb("error");
+  const Rgb pass = VerdictRgb(Verdict::kPass), fail = VerdictRgb(Verdict::kFail);
+  const Rgb indeterminate = VerdictRgb(Verdict::kIndeterminate);
+  const Rgb error = VerdictRgb(Verdict::kError);
   EXPECT_GT(pass.g, pass.r);                              // green
   EXPECT_GT(fail.r, fail.g);                              // red
   EXPECT_GT(indeterminate.r, indeterminate.b);            // amber
   EXPECT_TRUE(error.r == error.g && error.g == error.b);  // grey
-  EXPECT_TRUE(same(VerdictRgb(""), error));
   EXPECT_FALSE(same(pass, fail) || same(pass, indeterminate) || same(fail, indeterminate));
 }
 

@@ -73,7 +73,7 @@ TEST(TrendCharts, YieldChartColoursTheFailures) {
   WriteYieldChartPng(c, 1000, 580, dir / "pass.png");
   EXPECT_EQ(Pixels(dir / "pass.png", kFailBgr), 12u * 12u);  // the legend's square alone
   c.days[1].fail = 3;
-  c.reasons = {{"pv_um exceeds its limit", "fail", 3}};
+  c.reasons = {{"pv_um exceeds its limit", Verdict::kFail, 3}};
   WriteYieldChartPng(c, 1000, 580, dir / "fail.png");
   // The day's bar part and the reason bar besides the legend.
   EXPECT_GT(Pixels(dir / "fail.png", kFailBgr), 12u * 12u + 500u);

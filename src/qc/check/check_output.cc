@@ -384,7 +384,7 @@ reports::Image RenderReport(const CheckResult& r) {
   reports::Page page;
   page.title = Str("lensqc check   ", r.lens_id, "   ", ToString(r.verdict));
   for (char& c : page.title) c = c == '\n' ? ' ' : c;
-  page.header_color = reports::VerdictRgb(ToString(r.verdict));
+  page.header_color = reports::VerdictRgb(r.verdict);
   page.header_lines = {
       Str(UtcNowIso(), "   lensqc ", LENSQC_VERSION, "   ", r.reason),
       Str("design ", r.options.design_path.filename().string(), " (face ", r.face_index,

@@ -6,22 +6,6 @@
 
 namespace lensqc::qc {
 
-const char* ToString(Verdict v) {
-  switch (v) {
-    case Verdict::kPass: return "pass";
-    case Verdict::kFail: return "fail";
-    case Verdict::kIndeterminate: return "indeterminate";
-    case Verdict::kError: return "error";
-  }
-  return "error";
-}
-
-Verdict VerdictFromString(const std::string& text) {
-  for (Verdict v : {Verdict::kPass, Verdict::kFail, Verdict::kIndeterminate, Verdict::kError})
-    if (text == ToString(v)) return v;
-  return Verdict::kError;
-}
-
 Criterion Judge(std::string name, double value, double limit, double uncertainty, size_t count,
                 size_t min_count) {
   Criterion c;

@@ -10,12 +10,13 @@
 #include <string>
 #include <vector>
 
+#include "core/verdict.h"
+
 namespace lensqc::qc {
 
-enum class Verdict { kPass, kFail, kIndeterminate, kError };
-const char* ToString(Verdict v);
-// ToString's inverse; any other text is kError.
-Verdict VerdictFromString(const std::string& text);
+// The verdict type is core's (core/verdict.h: the reports draw it too); qc and its callers may
+// keep naming it qc::Verdict.
+using ::lensqc::Verdict;
 
 // One criterion of the verdict: value against limit with the guard band U.
 struct Criterion {

@@ -490,11 +490,11 @@ reports::PlacementPanelData PanelDataOf(const Placement& p) {
   };
   auto row = [&](const std::string& label, const std::string& value, const std::string& name,
                  const std::string& unit) {
-    reports::PlacementPanelRow r{label, value, "", "", {30, 30, 30}};
+    reports::PlacementPanelRow r{label, value, "", std::nullopt, true};
     if (const Criterion* c = criterion(name)) {
       r.limit = Fixed(c->limit, c->limit < 1 ? 2 : 1) + unit;
-      r.verdict = c->note.empty() ? ToString(c->verdict) : "not judged";
-      r.colour = reports::VerdictRgb(ToString(c->verdict));
+      r.verdict = c->verdict;
+      r.evaluated = c->note.empty();
     }
     d.rows.push_back(r);
   };

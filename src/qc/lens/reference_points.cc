@@ -495,7 +495,7 @@ reports::JudgedFigure Judged(const ReferencePowerResult& r, const std::string& n
     if (c.name == name) {
       f.limit = c.limit;
       f.uncertainty = c.uncertainty;
-      f.verdict = ToString(c.verdict);
+      f.verdict = c.verdict;
     }
   return f;
 }

@@ -651,7 +651,7 @@ void WriteIndex(const BatchResult& b, const BatchOptions& options, const Thumbna
     const HistoryRecord& r = l.record;
     reports::IndexRow row;
     row.lens_id = l.lens_id;
-    row.verdict = l.status == LensStatus::kNotRun ? "not run" : ToString(r.verdict);
+    if (l.status != LensStatus::kNotRun) row.verdict = r.verdict;
     row.status = StatusText(l);
     row.reason_lines = ReasonForPeople(l);
     if (l.status != LensStatus::kNotRun) row.checked_utc = r.started_utc;

@@ -255,7 +255,7 @@ std::vector<std::string> Criteria(const std::vector<Lens>& lenses) {
 
 void CountDaysAndReasons(const std::vector<Lens>& lenses, TrendResult& result) {
   std::map<std::string, TrendDay> days;
-  std::map<std::pair<std::string, std::string>, size_t> reasons;
+  std::map<std::pair<std::string, Verdict>, size_t> reasons;
   for (const Lens& l : lenses) {
     TrendDay& d = days[l.day];
     d.day = l.day;
@@ -274,14 +274,16 @@ void CountDaysAndReasons(const std::vector<Lens>& lenses, TrendResult& result) {
         break;
     }
     for (const std::string& reason : ReasonCategories(*l.row))
-      ++reasons[{reason, ToString(l.row->verdict)}];
+      ++reasons[{reason, l.row->verdict}];
   }
   for (auto& [day, d] : days) result.days.push_back(d);
   for (const auto& [key, n] : reasons) result.reasons.push_back({key.first, key.second, n});
   // Fails first (what a supervisor acts on), then the lenses that could not be decided, then the
   // ones that could not be checked; the most frequent first within each (issue 33.5).
-  auto rank = [](const std::string& verdict) {
-    return verdict == "fail" ? 0 : verdict == "indeterminate" ? 1 : verdict == "error" ? 2 : 3;
+  auto rank = [](Verdict verdict) {
+    return verdict == Verdict::kFail ? 0 : verdict == Verdict::kIndeterminate ? 1
+                                     : verdict == Verdict::kError         ? 2
+                                                                          : 3;
   };
   std::stable_sort(result.reasons.begin(), result.reasons.end(),
                    [&](const TrendReason& a, const TrendReason& b) {
@@ -561,7 +563,7 @@ std::string TrendHtml(const TrendResult& result, const TrendOptions& options) {
   }
   h << "</table>\n<table id=\"reasons\"><tr><th>reason</th><th>verdict</th><th>lenses</th></tr>\n";
   for (const TrendReason& r : result.reasons)
-    h << "<tr><td>" << HtmlEscape(r.reason) << "</td><td>" << r.verdict << "</td><td>" << r.lenses
+    h << "<tr><td>" << HtmlEscape(r.reason) << "</td><td>" << ToString(r.verdict) << "</td><td>" << r.lenses
       << "</td></tr>\n";
   h << "</table>\n";
   HtmlCapabilityTable(h, result, options);

@@ -65,7 +65,7 @@ struct TrendDay {
 
 struct TrendReason {
   std::string reason;   // a failure reason with its numbers removed: "pv_um exceeds its limit"
-  std::string verdict;  // "fail", "indeterminate" or "error"
+  Verdict verdict = Verdict::kFail;  // fail, indeterminate or error
   size_t lenses = 0;
 };
 
