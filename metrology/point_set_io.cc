@@ -495,6 +495,11 @@ LengthUnit ParseLengthUnit(const std::string& text) {
   throw InvalidInputError(Str("unknown length unit '", text, "' (use um, mm or m)"));
 }
 
+const char* UnitName(LengthUnit unit) {
+  if (unit == LengthUnit::kMicrometre) return "um";
+  return unit == LengthUnit::kMetre ? "m" : "mm";
+}
+
 double MillimetresPer(LengthUnit unit) {
   switch (unit) {
     case LengthUnit::kMicrometre:

@@ -13,6 +13,14 @@ double Median(std::vector<double> values) {
   return values[mid];
 }
 
+double Quantile(std::vector<double> values, double q) {
+  if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::sort(values.begin(), values.end());
+  const size_t i =
+      std::min(values.size() - 1, static_cast<size_t>(std::ceil(q * values.size())) - (q > 0));
+  return values[i];
+}
+
 double MadSigma(const std::vector<double>& values, double* median_out) {
   const double med = Median(values);
   if (median_out) *median_out = med;
@@ -20,15 +28,6 @@ double MadSigma(const std::vector<double>& values, double* median_out) {
   std::vector<double> deviations(values.size());
   for (size_t i = 0; i < values.size(); ++i) deviations[i] = std::abs(values[i] - med);
   return kMadToSigma * Median(std::move(deviations));
-}
-
-double Quantile(std::vector<double> values, double q) {
-  if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
-  const size_t rank = std::min(values.size() - 1,
-                               static_cast<size_t>(std::ceil(q * values.size())) - (q > 0));
-  std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(rank),
-                   values.end());
-  return values[rank];
 }
 
 }  // namespace lensqc

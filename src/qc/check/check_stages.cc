@@ -21,15 +21,6 @@ namespace lensqc::qc {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-const char* UnitName(metrology::LengthUnit u) {
-  switch (u) {
-    case metrology::LengthUnit::kMicrometre: return "um";
-    case metrology::LengthUnit::kMillimetre: return "mm";
-    case metrology::LengthUnit::kMetre: return "m";
-  }
-  return "mm";
-}
-
 std::string Percent(double fraction) {
   return Str(std::round(fraction * 1000.0) / 10.0, " %");
 }
@@ -93,7 +84,7 @@ CheckInputs ReadCheckInputs(const InputOptions& options, const PreparedDesign& p
   const double ratio = report.extent_mm / design_extent_mm;
   if (design_extent_mm > 0 && (ratio >= 10.0 || ratio <= 0.1))
     throw InvalidInputError(Str(
-        path, ": its extent of ", report.extent_mm, " mm (read in ", UnitName(options.units),
+        path, ": its extent of ", report.extent_mm, " mm (read in ", metrology::UnitName(options.units),
         ") is ", ratio >= 10 ? Str(ratio, " times") : Str("1/", 1.0 / ratio, " of"),
         " the design's ", design_extent_mm, " mm, which suggests a unit mix-up: check --units"));
   in.settings = metrology::ReadPointFileSettings(options.measured_path);
@@ -158,22 +149,12 @@ std::string DefaultLensId(const std::filesystem::path& measured_path) {
 ResolvedOptions ResolvePointFileOptions(const CheckOptions& given,
                                         const metrology::PointFileSettings& settings,
                                         const std::string& file_name) {
-  ResolvedOptions r{given, "the option", "the option"};
-  auto resolve = [&](double& value, const std::optional<double>& declared, double fallback,
-                     const char* key, std::string& source) {
-    if (!std::isnan(value)) return;
-    if (declared) {
-      value = *declared;
-      source = Str(file_name, "'s ", key, " comment");
-    } else {
-      value = fallback;
-      source = "the default";
-    }
-  };
-  resolve(r.options.probe_radius_mm, settings.probe_radius_mm, 0.0, "probe_radius_mm",
-          r.probe_radius_source);
-  resolve(r.options.refractive_index, settings.refractive_index, kDefaultIndex,
-          "refractive_index", r.refractive_index_source);
+  metrology::PointFileValues values = metrology::ResolvePointFileValues(
+      given.probe_radius_mm, given.refractive_index, settings, file_name);
+  ResolvedOptions r{given, std::move(values.probe_radius_source),
+                    std::move(values.refractive_index_source)};
+  r.options.probe_radius_mm = values.probe_radius_mm;
+  r.options.refractive_index = values.refractive_index;
   LogInfo("probe radius ", r.options.probe_radius_mm, " mm (from ", r.probe_radius_source,
           "), refractive index ", r.options.refractive_index, " (from ", r.refractive_index_source, ")");
   return r;

@@ -12,6 +12,7 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/statistics.h"
 #include "core/text.h"
 #include "qc/lens/design_symmetry.h"
 #include "qc/lens/json_io.h"
@@ -489,11 +490,11 @@ reports::PlacementPanelData PanelDataOf(const Placement& p) {
   };
   auto row = [&](const std::string& label, const std::string& value, const std::string& name,
                  const std::string& unit) {
-    reports::PlacementPanelRow r{label, value, "", "", {30, 30, 30}};
+    reports::PlacementPanelRow r{label, value, "", std::nullopt, true};
     if (const Criterion* c = criterion(name)) {
       r.limit = Fixed(c->limit, c->limit < 1 ? 2 : 1) + unit;
-      r.verdict = c->note.empty() ? ToString(c->verdict) : "not judged";
-      r.colour = reports::VerdictRgb(ToString(c->verdict));
+      r.verdict = c->verdict;
+      r.evaluated = c->note.empty();
     }
     d.rows.push_back(r);
   };
@@ -579,7 +580,7 @@ ProbeRadiusDiagnostic DiagnoseProbeRadius(const ExactSurface& design,
         registration::ProjectSeeded(design, queries, seeds, have_seed, 0);
     // Residuals of the usable points, and a 5-sigma (MAD) trim so a spike cannot pull rho.
     std::vector<size_t> used;
-    std::vector<double> r, dev;
+    std::vector<double> r;
     for (size_t i = 0; i < feet.size(); ++i) {
       have_seed[i] = feet[i].converged;
       seeds[i] = feet[i].uv;
@@ -594,12 +595,8 @@ ProbeRadiusDiagnostic DiagnoseProbeRadius(const ExactSurface& design,
                      " points lie on the design's face at the pose: no radius fitted");
       break;
     }
-    dev = r;
-    std::nth_element(dev.begin(), dev.begin() + long(dev.size() / 2), dev.end());
-    const double med = dev[dev.size() / 2];
-    for (double& v : dev) v = std::abs(v - med);
-    std::nth_element(dev.begin(), dev.begin() + long(dev.size() / 2), dev.end());
-    const double cut = std::max(5e-5, 5 * 1.4826 * dev[dev.size() / 2]);
+    double med = 0;
+    const double cut = std::max(5e-5, 5 * MadSigma(r, &med));
     Mat7 h = Mat7::Zero();
     Vec7 g = Vec7::Zero();
     double sq = 0;
