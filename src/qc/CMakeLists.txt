@@ -12,6 +12,7 @@ add_library(lensqc_qc_lens
   lens/design_symmetry.cc   # issue 26: motions that carry a design onto itself
   lens/reference_points.cc  # issue 14: power at the reference points
   lens/standards.cc         # the lens standards' tables
+  lens/lens_power.cc        # issue 29: the lens's back vertex power and prism from both surfaces
 )
 target_include_directories(lensqc_qc_lens PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc_lens

@@ -8,3 +8,6 @@ lensqc_add_test(qc_unit_test
   LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration lensqc_reports nlohmann_json::nlohmann_json)
 # The options table's round trip through every entry point (the command line's included).
 lensqc_add_test(options_test SOURCES options_test.cc LIBS lensqc_cli_commands lensqc_qc nlohmann_json::nlohmann_json)
+# issue 29: the lens's back vertex power and prism from both surfaces (qc/lens/lens_power), on
+# analytic surfaces only: its own small program, it needs nothing of the check.
+lensqc_add_test(lens_power_test SOURCES lens_power_test.cc LIBS lensqc_qc_lens)
