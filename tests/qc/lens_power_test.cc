@@ -14,6 +14,7 @@
 #include <string>
 
 #include "core/errors.h"
+#include "nurbs/sample_designs.h"
 
 namespace lensqc::qc {
 namespace {
@@ -213,7 +214,7 @@ TEST(LensPower, BackMeasuredFromItsOwnSideIsMirrored) {
   EXPECT_NEAR(MirrorAxisDeg(90), 90, 1e-12);
   const double k_along = -4.0 / (kN - 1.0), k_across = -6.0 / (kN - 1.0);  // 1/m, own convention
   const Mat2 k_own = ToricCurvatureMatrixPerM(k_along, k_across, 30);
-  const Mat2 f2 = BackPowerMatrixFromOwnSide(k_own, kN);
+  const Mat2 f2 = BackPowerMatrixFromOwnSide(k_own, kN, BackOwnFrame::kTurnedOverAboutY);
   EXPECT_NEAR(ToSphereCylinder(f2, CylinderForm::kMinus).axis_deg, 150.0, 1e-9);
   EXPECT_NEAR(ToSphereCylinder(f2, CylinderForm::kMinus).sphere_dpt, -4.0, 1e-12);
   const Mat2 f1 = FrontPowerMatrix(Sphere(6.0 / (kN - 1.0)), kN);
@@ -232,9 +233,58 @@ TEST(LensPower, BackMeasuredFromItsOwnSideIsMirrored) {
   EXPECT_NEAR(ToSphereCylinder(p.traced_dpt, CylinderForm::kMinus).axis_deg, 150.0, 1e-6);
   // A back turned by +4 deg in its own frame turns the lens's axis by -4 deg seen from the front.
   const Mat2 turned = BackVertexPower(
-      f1, BackPowerMatrixFromOwnSide(ToricCurvatureMatrixPerM(k_along, k_across, 34), kN), 4.0, kN);
+      f1, BackPowerMatrixFromOwnSide(ToricCurvatureMatrixPerM(k_along, k_across, 34), kN,
+                                    BackOwnFrame::kTurnedOverAboutY), 4.0, kN);
   EXPECT_NEAR(ComparePower(turned, ToSphereCylinder(fv, CylinderForm::kMinus)).axis_error_deg, -4.0,
               1e-9);
+  // A back frame mirrored in z only (x, y kept, nurbs' kBack): the axis is the lens's as it is.
+  const Mat2 kept = BackPowerMatrixFromOwnSide(k_own, kN, BackOwnFrame::kMirroredInZ);
+  EXPECT_NEAR(ToSphereCylinder(kept, CylinderForm::kMinus).axis_deg, 30.0, 1e-9);
+  EXPECT_NEAR(ToSphereCylinder(kept, CylinderForm::kMinus).sphere_dpt, -4.0, 1e-12);
+}
+
+// The same lenses from ExactSurfaces (nurbs' exact rational B-spline samples): a spherical front
+// in the lens frame and a toric back in nurbs' kBack convention (z mirrored, x and y kept).
+TEST(LensPowerExact, SampleDesignsGiveTheFormulaOnAxisAndThePencilOffAxis) {
+  const double n = 1.53, t = 4.0;
+  nurbs::SampleDesignSpec fs;
+  fs.kind = nurbs::SampleDesignKind::kSphere;
+  fs.radius_mm = 1000 * (n - 1) / 6.0;  // +6 D
+  nurbs::SampleDesignSpec bs;
+  bs.kind = nurbs::SampleDesignKind::kToric;
+  bs.side = nurbs::SampleSide::kBack;
+  bs.radius_x_mm = 1000 * (n - 1) / 4.0;  // -4 D in the meridian at 20 deg
+  bs.radius_y_mm = 1000 * (n - 1) / 6.0;  // -6 D at 110
+  bs.axis_deg = 20;
+  const auto front = nurbs::MakeSampleDesign(fs);
+  const auto back = nurbs::MakeSampleDesign(bs);
+  const SurfaceFrame front_frame;
+  SurfaceFrame back_frame;
+  back_frame.mirrored_in_z = true;
+  back_frame.lens_from_surface.translation = Vec3(0, 0, -t);
+  const ExactLensPoint c = PowerThroughLens(*front, front_frame, *back, back_frame, Vec2::Zero(), n);
+  const Mat2 f2 = BackPowerMatrix(ToricCurvatureMatrixPerM(1000 / bs.radius_x_mm, 1000 / bs.radius_y_mm, 20), n);
+  const Mat2 fv = BackVertexPower(Sphere(6.0), f2, t, n);
+  EXPECT_LT(MaxAbsEigen(c.power_dpt - fv), 1e-6);
+  EXPECT_NEAR(c.thickness_mm, t, 1e-6);
+  EXPECT_LT(c.prism.prism_dpt, 1e-6);
+  const SphereCylinder sc = ToSphereCylinder(c.power_dpt, CylinderForm::kMinus);
+  EXPECT_NEAR(sc.axis_deg, 20.0, 1e-4);
+  EXPECT_NEAR(sc.cylinder_dpt, -2.0, 1e-6);
+  // Off axis, two spheres: the ExactSurface reading equals the analytic lens's pencil and trace.
+  bs.kind = nurbs::SampleDesignKind::kSphere;
+  bs.radius_mm = bs.radius_x_mm;
+  const auto back_sphere = nurbs::MakeSampleDesign(bs);
+  const BiconicSurface af(1 / fs.radius_mm, 1 / fs.radius_mm), ab(1 / bs.radius_mm, 1 / bs.radius_mm);
+  for (const Vec2& xy : {Vec2(5, 3), Vec2(-12, 8), Vec2(0, -20)}) {
+    const ExactLensPoint e = PowerThroughLens(*front, front_frame, *back_sphere, back_frame, xy, n);
+    const LensPointPower a =
+        PowerThroughLens({&af, Place(Vec3::Zero())}, {&ab, Place(Vec3(0, 0, -t))}, xy, n);
+    EXPECT_LT(MaxAbsEigen(e.power_dpt - a.traced_dpt), 1e-6) << xy.transpose();
+    EXPECT_NEAR(e.prism.prism_dpt, a.prism.prism_dpt, 1e-6) << xy.transpose();
+    EXPECT_NEAR(e.prism.base_deg, a.prism.base_deg, 1e-4) << xy.transpose();
+    EXPECT_NEAR(e.thickness_mm, a.thickness_mm, 1e-6) << xy.transpose();
+  }
 }
 
 TEST(LensPower, PrescriptionTextErrorsNameTheOption) {

@@ -80,10 +80,13 @@ Mat2 BackPowerMatrix(const Mat2& k_back_per_m, double refractive_index) {
   return (1.0 - refractive_index) * Symmetric(k_back_per_m);
 }
 
-Mat2 BackPowerMatrixFromOwnSide(const Mat2& k_own_per_m, double refractive_index) {
-  // K in the lens convention is -MirrorX(K_own): the turn-over mirrors x and swaps the side the
-  // surface is seen from (convex from the eye is concave from the front).
-  return BackPowerMatrix(-MirrorX(k_own_per_m), refractive_index);
+Mat2 BackPowerMatrixFromOwnSide(const Mat2& k_own_per_m, double refractive_index,
+                                BackOwnFrame frame) {
+  // Either frame swaps the side the surface is seen from (convex from the eye is concave from the
+  // front): K = -K_own; the turn-over also mirrors x.
+  const Mat2 k_lens =
+      frame == BackOwnFrame::kTurnedOverAboutY ? Mat2(-MirrorX(k_own_per_m)) : Mat2(-k_own_per_m);
+  return BackPowerMatrix(k_lens, refractive_index);
 }
 
 Mat2 MirrorX(const Mat2& m) {
@@ -561,6 +564,87 @@ LensPointPower PowerThroughLens(const PlacedSurface& front, const PlacedSurface&
   const Mat2 v = (4.0 * v1 - v2) / 3.0;
   out.traced_asymmetry_dpt = 0.5 * std::abs(v(0, 1) - v(1, 0));
   out.traced_dpt = Symmetric(v);
+  return out;
+}
+
+// --- ExactSurfaces ---------------------------------------------------------------------------
+
+namespace {
+
+// The linear part of the frame's map, surface to lens (orthogonal; det -1 when mirrored).
+Mat3 LinearPart(const SurfaceFrame& frame) {
+  Mat3 m = frame.lens_from_surface.RotationMatrix();
+  if (frame.mirrored_in_z) m.col(2) *= -1.0;
+  return m;
+}
+
+Vec3 ToLens(const SurfaceFrame& frame, const Vec3& p) {
+  return LinearPart(frame) * p + frame.lens_from_surface.translation;
+}
+
+}  // namespace
+
+SurfaceSample SampleOf(const ExactSurface& surface, const Vec2& uv, const SurfaceFrame& frame) {
+  const Mat3 l = LinearPart(frame);
+  const SurfacePoint sp = surface.Evaluate(uv);
+  const SurfaceCurvature c = surface.Curvature(uv);
+  SurfaceSample out;
+  out.position_mm = ToLens(frame, sp.position);
+  // An orthogonal map carries the normal and keeps the sign of curvature relative to it (convex
+  // seen from the normal's side stays so); the lens convention then wants the normal to +z.
+  out.normal = (l * sp.normal).normalized();
+  const double side = out.normal.z() < 0 ? -1.0 : 1.0;
+  out.normal *= side;
+  out.t1 = (Vec3::UnitX() - Vec3::UnitX().dot(out.normal) * out.normal).normalized();
+  out.t2 = out.normal.cross(out.t1);
+  if (c.umbilic) {
+    out.curvature_per_mm = side * c.mean * Mat2::Identity();
+    return out;
+  }
+  const Vec3 d1 = l * c.dir1, d2 = l * c.dir2;
+  const Vec2 a(d1.dot(out.t1), d1.dot(out.t2)), b(d2.dot(out.t1), d2.dot(out.t2));
+  out.curvature_per_mm =
+      side * Symmetric(c.k1 * a * a.transpose() / a.squaredNorm() + c.k2 * b * b.transpose() / b.squaredNorm());
+  return out;
+}
+
+SurfaceHit IntersectSurface(const ExactSurface& surface, const SurfaceFrame& frame,
+                            const Vec3& origin_mm, const Vec3& direction, const Vec2* seed_uv) {
+  const Mat3 l = LinearPart(frame);
+  const Vec3 o = l.transpose() * (origin_mm - frame.lens_from_surface.translation);
+  const Vec3 e = l.transpose() * direction.normalized();
+  double s = 0;
+  Vec2 seed = seed_uv ? *seed_uv : Vec2::Zero();
+  bool seeded = seed_uv != nullptr;
+  for (int i = 0; i < 50; ++i) {
+    const FootPoint f = surface.Project(o + s * e, seeded ? &seed : nullptr);
+    const double along = e.dot(f.normal);
+    if (std::abs(along) < 1e-9) break;
+    seed = f.uv;
+    seeded = true;
+    if (std::abs(f.signed_distance_mm) < 1e-9)
+      return SurfaceHit{f.uv, ToLens(frame, f.position)};
+    s -= f.signed_distance_mm / along;
+  }
+  throw SolverError("the line does not meet the surface (foot-point Newton did not converge)");
+}
+
+ExactLensPoint PowerThroughLens(const ExactSurface& front, const SurfaceFrame& front_frame,
+                                const ExactSurface& back, const SurfaceFrame& back_frame,
+                                const Vec2& back_xy_mm, double refractive_index) {
+  ValidateRefractiveIndex(refractive_index);
+  ExactLensPoint out;
+  const SurfaceHit b = IntersectSurface(back, back_frame, Vec3(back_xy_mm.x(), back_xy_mm.y(), 0.0),
+                                        -Vec3::UnitZ());
+  out.back_uv = b.uv;
+  out.back = SampleOf(back, b.uv, back_frame);
+  const Vec3 u0 = out.back.normal;  // n.z > 0: into the glass towards the front
+  const SurfaceHit f = IntersectSurface(front, front_frame, out.back.position_mm, u0);
+  out.front_uv = f.uv;
+  out.front = SampleOf(front, f.uv, front_frame);
+  out.thickness_mm = (out.front.position_mm - out.back.position_mm).norm();
+  out.prism = PrismOfDirections(u0, Refract(u0, out.front.normal, refractive_index, 1.0));
+  out.power_dpt = PencilBackVertexPower(out.front, out.back, refractive_index);
   return out;
 }
 

@@ -58,9 +58,20 @@ Mat2 FrontPowerMatrix(const Mat2& k_front_per_m, double refractive_index);
 // F2 = (1 - n) K of a back surface (glass to air), K in the SAME convention as the front's (seen
 // from +z, through the glass): a concave back (seen from the eye) has K > 0 and a minus power.
 Mat2 BackPowerMatrix(const Mat2& k_back_per_m, double refractive_index);
-// F2 of a back surface whose curvature was measured from its own side (its own frame, see the file
-// comment): F2 = (n - 1) MirrorX(K_own). A back concave seen from the eye has K_own < 0.
-Mat2 BackPowerMatrixFromOwnSide(const Mat2& k_own_per_m, double refractive_index);
+// How a back surface's own frame (measured from its own +z, the eye side) lies on the lens frame.
+enum class BackOwnFrame {
+  // A physical turn-over about y: x_own = -x, y_own = y, z_own = -z (a machine's right-handed
+  // frame with the lens on its front): xy mirrored in x, axes a -> 180 - a.
+  kTurnedOverAboutY,
+  // z mirrored, x and y kept (nurbs::SampleSide::kBack's convention, a design exported with the
+  // lens's x and y; a left-handed view of the lens): no mirror in xy.
+  kMirroredInZ,
+};
+// F2 of a back surface whose curvature was given in its own frame with its own sign (convex seen
+// from the eye positive; a back concave seen from the eye has K_own < 0):
+// F2 = (n - 1) MirrorX(K_own) turned over, (n - 1) K_own mirrored in z.
+Mat2 BackPowerMatrixFromOwnSide(const Mat2& k_own_per_m, double refractive_index,
+                                BackOwnFrame frame);
 
 // The mirror in x (x -> -x) of a matrix in xy: M m M with M = diag(-1, 1). Carries a back surface's
 // own-frame matrix into the lens frame (and back: it is its own inverse).
@@ -267,6 +278,51 @@ struct LensPointPower {
 LensPointPower PowerThroughLens(const PlacedSurface& front, const PlacedSurface& back,
                                 const Vec2& back_xy_mm, double refractive_index, bool trace = true,
                                 double bundle_half_width_mm = 0.02);
+
+// ---------------------------------------------------------------------------------------------
+// The same from ExactSurfaces (the check's designs and made surfaces)
+
+// How a surface's own (design or measurement) frame lies on the lens frame:
+//   x_lens = lens_from_surface * (M x_surface), M = diag(1, 1, -1) when mirrored_in_z, else I.
+// A front in the lens's design frame: identity. A back design in nurbs::SampleSide::kBack's
+// convention (the lens on its front, measured from +z, x and y kept, z mirrored: a left-handed
+// view of the lens frame): mirrored_in_z with the back's apex at z = -t; its axes need no mirror.
+// A back whose frame is a physical turn-over of the lens (x_own = -x, y_own = y, z_own = -z, as a
+// machine's right-handed frame with the lens on its front): a rotation by 180 deg about y in
+// lens_from_surface, which mirrors its axes in x (MirrorAxisDeg).
+struct SurfaceFrame {
+  Rigid3d lens_from_surface;
+  bool mirrored_in_z = false;
+};
+
+// The sample (lens convention, SurfaceSample) of `surface` at `uv`.
+SurfaceSample SampleOf(const ExactSurface& surface, const Vec2& uv, const SurfaceFrame& frame);
+
+// Where the line origin + s direction (lens frame) meets `surface`: Newton on s with the foot
+// point's signed distance and normal (ExactSurface::Project), to 1e-9 mm. Throws SolverError when
+// it does not converge in 50 steps or the line runs along the surface.
+struct SurfaceHit {
+  Vec2 uv = Vec2::Zero();
+  Vec3 position_mm = Vec3::Zero();  // lens frame
+};
+SurfaceHit IntersectSurface(const ExactSurface& surface, const SurfaceFrame& frame,
+                            const Vec3& origin_mm, const Vec3& direction,
+                            const Vec2* seed_uv = nullptr);
+
+// The focimeter's reading at the back point above `back_xy_mm` (lens frame) of the lens made of
+// two ExactSurfaces: the chief ray along the back's normal, the front where it meets it, the
+// prism, the local thickness along the ray, and the back vertex power of the narrow pencil
+// (PencilBackVertexPower, D, in the back sample's (t1, t2)).
+struct ExactLensPoint {
+  SurfaceSample front, back;
+  Vec2 front_uv = Vec2::Zero(), back_uv = Vec2::Zero();
+  double thickness_mm = 0;
+  Prism prism;
+  Mat2 power_dpt = Mat2::Zero();
+};
+ExactLensPoint PowerThroughLens(const ExactSurface& front, const SurfaceFrame& front_frame,
+                                const ExactSurface& back, const SurfaceFrame& back_frame,
+                                const Vec2& back_xy_mm, double refractive_index);
 
 // ---------------------------------------------------------------------------------------------
 // Tolerances by the prescription's power (standards.h)
