@@ -8,7 +8,6 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Eigenvalues>
-
 #include <cmath>
 #include <cstdio>
 #include <string>
@@ -24,7 +23,9 @@ constexpr double kRad = M_PI / 180.0;
 
 // A placement: turned about z by `turn_deg`, then tilted by `tilt_deg` about `tilt_axis`, the own
 // origin at `origin_mm`.
-Rigid3d Place(const Vec3& origin_mm, double turn_deg = 0, double tilt_deg = 0,
+Rigid3d Place(const Vec3& origin_mm,
+              double turn_deg = 0,
+              double tilt_deg = 0,
               const Vec3& tilt_axis = Vec3::UnitX()) {
   const Eigen::Quaterniond q(Eigen::AngleAxisd(tilt_deg * kRad, tilt_axis.normalized()) *
                              Eigen::AngleAxisd(turn_deg * kRad, Vec3::UnitZ()));
@@ -55,7 +56,8 @@ TEST(LensPower, SphericalFrontToricBackOnAxisByHand) {
   // n 1.6. By hand: F1 / (1 - t/n F1) = 5 / (1 - 0.0025 * 5) = 5.0632911 D, added to each of the
   // back's principal powers: -1.9367089 D at 30, -3.9367089 D at 120.
   const Mat2 f1 = FrontPowerMatrix(Sphere(5.0 / (kN - 1.0)), kN);
-  const Mat2 f2 = BackPowerMatrix(ToricCurvatureMatrixPerM(-7.0 / (1 - kN), -9.0 / (1 - kN), 30), kN);
+  const Mat2 f2 =
+      BackPowerMatrix(ToricCurvatureMatrixPerM(-7.0 / (1 - kN), -9.0 / (1 - kN), 30), kN);
   const Mat2 fv = BackVertexPower(f1, f2, 4.0, kN);
   const double s = 5.0 / 0.9875;
   const SphereCylinder minus = ToSphereCylinder(fv, CylinderForm::kMinus);
@@ -69,9 +71,8 @@ TEST(LensPower, SphericalFrontToricBackOnAxisByHand) {
   // The same lens traced with real rays at its centre (the tracer's own check).
   const BiconicSurface front(FrontK(5.0), FrontK(5.0));
   const BiconicSurface back(BackK(-7.0), BackK(-9.0));
-  const LensPointPower p =
-      PowerThroughLens({&front, Place(Vec3::Zero())}, {&back, Place(Vec3(0, 0, -4.0), 30)},
-                       Vec2::Zero(), kN);
+  const LensPointPower p = PowerThroughLens({&front, Place(Vec3::Zero())},
+                                            {&back, Place(Vec3(0, 0, -4.0), 30)}, Vec2::Zero(), kN);
   EXPECT_LT(MaxAbsEigen(p.traced_dpt - fv), 1e-6);
   EXPECT_LT(MaxAbsEigen(p.local_formula_dpt - fv), 1e-6);
   EXPECT_NEAR(p.thickness_mm, 4.0, 1e-12);
@@ -83,7 +84,8 @@ TEST(LensPower, MadeBackTurnedFourDegreesTurnsTheLensAxis) {
   // turned by 4 degrees (counter-clockwise seen from the front). The lens's cylinder turns with it.
   const Mat2 f1 = FrontPowerMatrix(Sphere(6.0 / (kN - 1.0)), kN);
   auto back = [](double axis_deg) {
-    return BackPowerMatrix(ToricCurvatureMatrixPerM(-6.0 / (1 - kN), -8.0 / (1 - kN), axis_deg), kN);
+    return BackPowerMatrix(ToricCurvatureMatrixPerM(-6.0 / (1 - kN), -8.0 / (1 - kN), axis_deg),
+                           kN);
   };
   const Mat2 design = BackVertexPower(f1, back(30), 5.0, kN);
   const Mat2 made = BackVertexPower(f1, back(34), 5.0, kN);
@@ -96,9 +98,9 @@ TEST(LensPower, MadeBackTurnedFourDegreesTurnsTheLensAxis) {
   EXPECT_NEAR(c.vector_error.cylinder_error_dpt, 2 * 2.0 * std::sin(4 * kRad), 1e-12);
   // A toric front: the lens's axis is no longer the back's, and turning the back still shows.
   const Mat2 f1_toric = FrontPowerMatrix(ToricCurvatureMatrixPerM(6.0 / 0.6, 7.0 / 0.6, 0), kN);
-  const PowerComparison ct = ComparePower(BackVertexPower(f1_toric, back(34), 5.0, kN),
-                                          ToSphereCylinder(BackVertexPower(f1_toric, back(30), 5.0, kN),
-                                                           CylinderForm::kMinus));
+  const PowerComparison ct = ComparePower(
+      BackVertexPower(f1_toric, back(34), 5.0, kN),
+      ToSphereCylinder(BackVertexPower(f1_toric, back(30), 5.0, kN), CylinderForm::kMinus));
   EXPECT_GT(std::abs(ct.axis_error_deg), 1.0);
   EXPECT_GT(std::abs(ct.axis_error_deg - 4.0), 1e-3);
 }
@@ -106,9 +108,10 @@ TEST(LensPower, MadeBackTurnedFourDegreesTurnsTheLensAxis) {
 TEST(LensPower, ThicknessErrorChangesPowerByF1SquaredDtOverN) {
   const Mat2 f1 = Sphere(8.0), f2 = Sphere(-2.0);
   const double t = 5.0, dt = 0.3;
-  const double dfv = BackVertexPower(f1, f2, t + dt, kN)(0, 0) - BackVertexPower(f1, f2, t, kN)(0, 0);
+  const double dfv =
+      BackVertexPower(f1, f2, t + dt, kN)(0, 0) - BackVertexPower(f1, f2, t, kN)(0, 0);
   const double approx = 8.0 * 8.0 * dt * 1e-3 / kN;  // 0.012 D
-  EXPECT_NEAR(dfv / approx, 1.0, 0.06);  // (1 - tau F1)^-2 = 1.05 here
+  EXPECT_NEAR(dfv / approx, 1.0, 0.06);              // (1 - tau F1)^-2 = 1.05 here
   const double tau0 = t * 1e-3 / kN, tau1 = (t + dt) * 1e-3 / kN;
   EXPECT_NEAR(dfv, 64.0 * (tau1 - tau0) / ((1 - 8 * tau0) * (1 - 8 * tau1)), 1e-12);
   // A cylinder in the front: each meridian by its own F1^2.
@@ -159,9 +162,9 @@ TEST(LensPower, TiltBetweenTheSurfacesGivesThePrenticePrism) {
   // moves by R2 b along x, Prentice's c F2 = (n - 1) b; in prism dioptres 100 (n - 1) b.
   const BiconicSurface front(FrontK(6.0), FrontK(6.0)), back(BackK(-2.0), BackK(-2.0));
   const double b_deg = 0.5;
-  const LensPointPower p = PowerThroughLens({&front, Place(Vec3::Zero())},
-                                            {&back, Place(Vec3(0, 0, -4.0), 0, b_deg, Vec3::UnitY())},
-                                            Vec2::Zero(), kN);
+  const LensPointPower p =
+      PowerThroughLens({&front, Place(Vec3::Zero())},
+                       {&back, Place(Vec3(0, 0, -4.0), 0, b_deg, Vec3::UnitY())}, Vec2::Zero(), kN);
   // To first order the reversed ray meets the front t b off centre, where the front's normal
   // leans by t b K1 the same way: the wedge there is b (1 - t K1) (0.96 b for this 4 mm lens).
   const double expected = 100 * (kN - 1) * b_deg * kRad * (1 - 4.0 * FrontK(6.0));
@@ -180,13 +183,16 @@ TEST(LensPower, TiltBetweenTheSurfacesGivesThePrenticePrism) {
   EXPECT_NEAR(d.prism.base_deg, 270.0, 1e-6);
   EXPECT_NEAR(d.prism.prism_dpt / prentice.prism_dpt, 1.0, 0.03)
       << d.prism.prism_dpt << " vs " << prentice.prism_dpt;
-  std::printf("prism: tilt %.1f deg -> %.5f (100(n-1)b(1-tK1) %.5f); decentred 5 mm -> %.4f (Prentice %.4f)\n",
-              b_deg, p.prism.prism_dpt, expected, d.prism.prism_dpt, prentice.prism_dpt);
+  std::printf(
+      "prism: tilt %.1f deg -> %.5f (100(n-1)b(1-tK1) %.5f); decentred 5 mm -> %.4f (Prentice "
+      "%.4f)\n",
+      b_deg, p.prism.prism_dpt, expected, d.prism.prism_dpt, prentice.prism_dpt);
 }
 
 TEST(LensPower, MinusPlusCylinderTranspositionRoundTrip) {
-  for (const SphereCylinder& sc : {SphereCylinder{+1.25, -0.50, 180 - 1e-13}, SphereCylinder{-3.0, 1.75, 15},
-                                   SphereCylinder{0.0, -2.25, 90}, SphereCylinder{4.0, 0.0, 0}}) {
+  for (const SphereCylinder& sc :
+       {SphereCylinder{+1.25, -0.50, 180 - 1e-13}, SphereCylinder{-3.0, 1.75, 15},
+        SphereCylinder{0.0, -2.25, 90}, SphereCylinder{4.0, 0.0, 0}}) {
     const SphereCylinder t = Transpose(sc);
     const SphereCylinder back = Transpose(t);
     EXPECT_NEAR(back.sphere_dpt, sc.sphere_dpt, 1e-12);
@@ -232,9 +238,11 @@ TEST(LensPower, BackMeasuredFromItsOwnSideIsMirrored) {
   EXPECT_LT(MaxAbsEigen(p.traced_dpt - fv), 1e-6);
   EXPECT_NEAR(ToSphereCylinder(p.traced_dpt, CylinderForm::kMinus).axis_deg, 150.0, 1e-6);
   // A back turned by +4 deg in its own frame turns the lens's axis by -4 deg seen from the front.
-  const Mat2 turned = BackVertexPower(
-      f1, BackPowerMatrixFromOwnSide(ToricCurvatureMatrixPerM(k_along, k_across, 34), kN,
-                                    BackOwnFrame::kTurnedOverAboutY), 4.0, kN);
+  const Mat2 turned =
+      BackVertexPower(f1,
+                      BackPowerMatrixFromOwnSide(ToricCurvatureMatrixPerM(k_along, k_across, 34),
+                                                 kN, BackOwnFrame::kTurnedOverAboutY),
+                      4.0, kN);
   EXPECT_NEAR(ComparePower(turned, ToSphereCylinder(fv, CylinderForm::kMinus)).axis_error_deg, -4.0,
               1e-9);
   // A back frame mirrored in z only (x, y kept, nurbs' kBack): the axis is the lens's as it is.
@@ -262,8 +270,10 @@ TEST(LensPowerExact, SampleDesignsGiveTheFormulaOnAxisAndThePencilOffAxis) {
   SurfaceFrame back_frame;
   back_frame.mirrored_in_z = true;
   back_frame.lens_from_surface.translation = Vec3(0, 0, -t);
-  const ExactLensPoint c = PowerThroughLens(*front, front_frame, *back, back_frame, Vec2::Zero(), n);
-  const Mat2 f2 = BackPowerMatrix(ToricCurvatureMatrixPerM(1000 / bs.radius_x_mm, 1000 / bs.radius_y_mm, 20), n);
+  const ExactLensPoint c =
+      PowerThroughLens(*front, front_frame, *back, back_frame, Vec2::Zero(), n);
+  const Mat2 f2 = BackPowerMatrix(
+      ToricCurvatureMatrixPerM(1000 / bs.radius_x_mm, 1000 / bs.radius_y_mm, 20), n);
   const Mat2 fv = BackVertexPower(Sphere(6.0), f2, t, n);
   EXPECT_LT(MaxAbsEigen(c.power_dpt - fv), 1e-6);
   EXPECT_NEAR(c.thickness_mm, t, 1e-6);
@@ -275,7 +285,8 @@ TEST(LensPowerExact, SampleDesignsGiveTheFormulaOnAxisAndThePencilOffAxis) {
   bs.kind = nurbs::SampleDesignKind::kSphere;
   bs.radius_mm = bs.radius_x_mm;
   const auto back_sphere = nurbs::MakeSampleDesign(bs);
-  const BiconicSurface af(1 / fs.radius_mm, 1 / fs.radius_mm), ab(1 / bs.radius_mm, 1 / bs.radius_mm);
+  const BiconicSurface af(1 / fs.radius_mm, 1 / fs.radius_mm),
+      ab(1 / bs.radius_mm, 1 / bs.radius_mm);
   for (const Vec2& xy : {Vec2(5, 3), Vec2(-12, 8), Vec2(0, -20)}) {
     const ExactLensPoint e = PowerThroughLens(*front, front_frame, *back_sphere, back_frame, xy, n);
     const LensPointPower a =
@@ -288,9 +299,9 @@ TEST(LensPowerExact, SampleDesignsGiveTheFormulaOnAxisAndThePencilOffAxis) {
 }
 
 TEST(LensPower, PrescriptionTextErrorsNameTheOption) {
-  for (const char* bad : {"", "abc", "-1 -0.5", "-1 -0.5 90 1 2", "-1 -0.5 200", "31 0 0",
-                          "-1 -16 0", "1 -1 90 6", "1 -1 90 -1", "1 x -1 90", "1 -1 nan",
-                          "1 -1 x", "1 -1 90 2 x"}) {
+  for (const char* bad :
+       {"", "abc", "-1 -0.5", "-1 -0.5 90 1 2", "-1 -0.5 200", "31 0 0", "-1 -16 0", "1 -1 90 6",
+        "1 -1 90 -1", "1 x -1 90", "1 -1 nan", "1 -1 x", "1 -1 90 2 x"}) {
     try {
       ParsePrescription(bad);
       ADD_FAILURE() << "accepted '" << bad << "'";
@@ -319,6 +330,27 @@ TEST(LensPower, ComparisonWrapsTheAxisAndMatchesMeridians) {
   EXPECT_NEAR(same.meridian_error_dpt, 0.0, 1e-12);
   EXPECT_NEAR(same.axis_error_deg, 0.0, 1e-9);
   EXPECT_NEAR(same.vector_error.cylinder_error_dpt, 0.0, 1e-12);
+}
+
+TEST(LensPower, SensitivitiesToThicknessAndIndexAndTheirUncertainty) {
+  // Spheres: K1 for +8 D at n 1.6, K2 for -2 D; t 5 mm.
+  const double k1 = 8.0 / 0.6, k2 = 2.0 / 0.6, t = 5.0;
+  const BackVertexSensitivity s = BackVertexSensitivities(Sphere(k1), Sphere(k2), t, kN);
+  const double f1 = (kN - 1) * k1, tau = t * 1e-3 / kN, q = (1 - tau * f1) * (1 - tau * f1);
+  EXPECT_NEAR(s.per_mm(0, 0), f1 * f1 / (kN * q) * 1e-3, 1e-9);  // 0.0421 D/mm
+  EXPECT_NEAR(s.per_index(0, 0), (k1 - f1 * f1 * t * 1e-3 / (kN * kN)) / q - k2, 1e-6);
+  EXPECT_NEAR(s.per_mm(0, 1), 0.0, 1e-12);
+  EXPECT_NEAR(BackVertexSensitivities(Sphere(k1), Sphere(k2), 0.0, kN).per_mm(0, 0),
+              f1 * f1 / kN * 1e-3, 1e-9);  // one-sided at t = 0
+  // u_t 0.1 mm and u_n 0.001 on a surface u of 0.01 D (M) and 0.005 D (J): the mean sphere's u is
+  // sqrt(0.01^2 + (0.0421 * 0.1)^2 + (dFv/dn * 0.001)^2).
+  const LensPowerUncertainty u = LensPowerUncertaintyOf({0.01, 0.005, 0.004}, s, 0.1, 0.001, -1.0);
+  const double u_m = std::hypot(0.01, std::hypot(s.per_mm(0, 0) * 0.1, s.per_index(0, 0) * 0.001));
+  EXPECT_NEAR(u.sphere_dpt, std::hypot(u_m, 0.005), 1e-12);
+  EXPECT_NEAR(u.cylinder_dpt, 0.010, 1e-12);
+  EXPECT_NEAR(u.axis_deg, 0.005 / 1.0 * 180 / M_PI, 1e-12);
+  EXPECT_TRUE(std::isinf(LensPowerUncertaintyOf({0.01, 0.005, 0.004}, s, 0.1, 0.001, 0).axis_deg));
+  EXPECT_THROW(LensPowerUncertaintyOf({-0.01, 0, 0}, s, 0.1, 0.001, 0), InvalidInputError);
 }
 
 // The on-axis formula with the local curvatures and thickness where the focimeter's chief ray

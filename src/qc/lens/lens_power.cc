@@ -80,7 +80,8 @@ Mat2 BackPowerMatrix(const Mat2& k_back_per_m, double refractive_index) {
   return (1.0 - refractive_index) * Symmetric(k_back_per_m);
 }
 
-Mat2 BackPowerMatrixFromOwnSide(const Mat2& k_own_per_m, double refractive_index,
+Mat2 BackPowerMatrixFromOwnSide(const Mat2& k_own_per_m,
+                                double refractive_index,
                                 BackOwnFrame frame) {
   // Either frame swaps the side the surface is seen from (convex from the eye is concave from the
   // front): K = -K_own; the turn-over also mirrors x.
@@ -100,12 +101,16 @@ double MirrorAxisDeg(double axis_deg) { return WrapAxisDeg(180.0 - axis_deg); }
 
 // --- Vertex powers --------------------------------------------------------------------------
 
-Mat2 BackVertexPower(const Mat2& f1_dpt, const Mat2& f2_dpt, double thickness_mm,
+Mat2 BackVertexPower(const Mat2& f1_dpt,
+                     const Mat2& f2_dpt,
+                     double thickness_mm,
                      double refractive_index) {
   return Symmetric(f2_dpt + TransferredPower(f1_dpt, thickness_mm, refractive_index));
 }
 
-Mat2 FrontVertexPower(const Mat2& f1_dpt, const Mat2& f2_dpt, double thickness_mm,
+Mat2 FrontVertexPower(const Mat2& f1_dpt,
+                      const Mat2& f2_dpt,
+                      double thickness_mm,
                       double refractive_index) {
   return Symmetric(f1_dpt + TransferredPower(f2_dpt, thickness_mm, refractive_index));
 }
@@ -185,8 +190,8 @@ double RxNumber(const std::string& token, const std::string& text, const char* w
   return v;
 }
 
-void RxRange(double v, double lo, double hi, const std::string& text, const char* what,
-             const char* unit) {
+void RxRange(
+    double v, double lo, double hi, const std::string& text, const char* what, const char* unit) {
   if (v < lo || v > hi) BadRx(text, Str(what, " ", v, " ", unit, " is outside ", lo, "..", hi));
 }
 
@@ -250,8 +255,8 @@ PowerComparison ComparePower(const Mat2& measured_dpt, const SphereCylinder& pre
                              std::abs(c.prescribed.cylinder_dpt) < kNoCylinderDpt
                          ? kNaN
                          : AxisDifferenceDeg(c.measured.axis_deg, c.prescribed.axis_deg);
-  c.vector_error = VectorDifference(PowerVectorOf(measured_dpt),
-                                    PowerVectorOf(PowerMatrixOf(c.prescribed)));
+  c.vector_error =
+      VectorDifference(PowerVectorOf(measured_dpt), PowerVectorOf(PowerMatrixOf(c.prescribed)));
   return c;
 }
 
@@ -281,8 +286,8 @@ namespace {
 // the base lies along (-reversed_in) - (-reversed_out).
 Prism PrismOfDirections(const Vec3& reversed_in, const Vec3& reversed_out) {
   Prism p;
-  const double delta = std::atan2(reversed_in.cross(reversed_out).norm(),
-                                  reversed_in.dot(reversed_out));
+  const double delta =
+      std::atan2(reversed_in.cross(reversed_out).norm(), reversed_in.dot(reversed_out));
   p.prism_dpt = 100.0 * std::tan(delta);
   const Vec3 base = reversed_out - reversed_in;
   if (p.prism_dpt >= 1e-12) {
@@ -346,7 +351,8 @@ Mat2 SagSurface::Hessian(const Vec2& xy) const {
   return Symmetric(m);
 }
 
-BiconicSurface::BiconicSurface(double cx_per_mm, double cy_per_mm) : cx_(cx_per_mm), cy_(cy_per_mm) {
+BiconicSurface::BiconicSurface(double cx_per_mm, double cy_per_mm)
+    : cx_(cx_per_mm), cy_(cy_per_mm) {
   if (!std::isfinite(cx_) || !std::isfinite(cy_))
     throw InvalidInputError("biconic curvatures must be finite");
 }
@@ -419,8 +425,12 @@ struct ExitRay {
   Vec2 slope;        // transverse direction over longitudinal
 };
 
-ExitRay TraceOne(const PlacedSurface& front, const PlacedSurface& back, const Vec3& start,
-                 const Vec3& d_in, double n, const SurfaceSample& at_back) {
+ExitRay TraceOne(const PlacedSurface& front,
+                 const PlacedSurface& back,
+                 const Vec3& start,
+                 const Vec3& d_in,
+                 double n,
+                 const SurfaceSample& at_back) {
   const Vec3 q1 = Intersect(front, start, d_in);
   const Vec3 d1 = Refract(d_in, SampleAt(front, q1).normal, 1.0, n);
   const Vec3 q2 = Intersect(back, q1, d1);
@@ -437,8 +447,13 @@ ExitRay TraceOne(const PlacedSurface& front, const PlacedSurface& back, const Ve
 
 // The vergence (D) of the bundle of half width h: central differences of the slopes against the
 // positions, V = -dS dP^-1 (a converging bundle's rays turn towards the chief ray).
-Mat2 BundleVergence(const PlacedSurface& front, const PlacedSurface& back, const Vec3& front_point,
-                    const Vec3& d_in, double n, const SurfaceSample& at_back, double h) {
+Mat2 BundleVergence(const PlacedSurface& front,
+                    const PlacedSurface& back,
+                    const Vec3& front_point,
+                    const Vec3& d_in,
+                    double n,
+                    const SurfaceSample& at_back,
+                    double h) {
   const Vec3 a1 = (Vec3::UnitX() - Vec3::UnitX().dot(d_in) * d_in).normalized();
   const Vec3 a2 = d_in.cross(a1);
   const Vec3 start = front_point - 5.0 * d_in;  // 5 mm before the front, in air
@@ -499,7 +514,8 @@ Pencil RefractPencil(const Pencil& in, const SurfaceSample& at, double n_from, d
   const Mat2 p_in = Eigen::Vector2d(cos_i, 1.0).asDiagonal();
   const Mat2 p_out_inv = Eigen::Vector2d(1.0 / cos_r, 1.0).asDiagonal();
   const Mat2 l_in = w_in.transpose() * in.vergence_per_mm * w_in;
-  const Mat2 l_out = p_out_inv * (p_in * l_in * p_in + (n_to * cos_r - n_from * cos_i) * k) * p_out_inv;
+  const Mat2 l_out =
+      p_out_inv * (p_in * l_in * p_in + (n_to * cos_r - n_from * cos_i) * k) * p_out_inv;
   return Pencil{d2, w_out * Symmetric(l_out) * w_out.transpose()};
 }
 
@@ -515,7 +531,8 @@ Pencil TransferPencil(const Pencil& in, double distance_mm, double n) {
 
 }  // namespace
 
-Mat2 PencilBackVertexPower(const SurfaceSample& front_at, const SurfaceSample& back_at,
+Mat2 PencilBackVertexPower(const SurfaceSample& front_at,
+                           const SurfaceSample& back_at,
                            double refractive_index) {
   ValidateRefractiveIndex(refractive_index);
   const double n = refractive_index;
@@ -532,8 +549,11 @@ Mat2 PencilBackVertexPower(const SurfaceSample& front_at, const SurfaceSample& b
   return 1000.0 * Symmetric(basis.transpose() * p.vergence_per_mm * basis);
 }
 
-LensPointPower PowerThroughLens(const PlacedSurface& front, const PlacedSurface& back,
-                                const Vec2& back_xy_mm, double refractive_index, bool trace,
+LensPointPower PowerThroughLens(const PlacedSurface& front,
+                                const PlacedSurface& back,
+                                const Vec2& back_xy_mm,
+                                double refractive_index,
+                                bool trace,
                                 double bundle_half_width_mm) {
   ValidateRefractiveIndex(refractive_index);
   if (!front.shape || !back.shape) throw InvalidInputError("lens power: both surfaces needed");
@@ -558,7 +578,8 @@ LensPointPower PowerThroughLens(const PlacedSurface& front, const PlacedSurface&
   if (!trace) return out;
   // Richardson on h and 2h: the central differences' h^2 error cancels.
   const Vec3 d_in = -u2;
-  const Mat2 v1 = BundleVergence(front, back, out.front_point_mm, d_in, n, s2, bundle_half_width_mm);
+  const Mat2 v1 =
+      BundleVergence(front, back, out.front_point_mm, d_in, n, s2, bundle_half_width_mm);
   const Mat2 v2 =
       BundleVergence(front, back, out.front_point_mm, d_in, n, s2, 2 * bundle_half_width_mm);
   const Mat2 v = (4.0 * v1 - v2) / 3.0;
@@ -603,13 +624,16 @@ SurfaceSample SampleOf(const ExactSurface& surface, const Vec2& uv, const Surfac
   }
   const Vec3 d1 = l * c.dir1, d2 = l * c.dir2;
   const Vec2 a(d1.dot(out.t1), d1.dot(out.t2)), b(d2.dot(out.t1), d2.dot(out.t2));
-  out.curvature_per_mm =
-      side * Symmetric(c.k1 * a * a.transpose() / a.squaredNorm() + c.k2 * b * b.transpose() / b.squaredNorm());
+  out.curvature_per_mm = side * Symmetric(c.k1 * a * a.transpose() / a.squaredNorm() +
+                                          c.k2 * b * b.transpose() / b.squaredNorm());
   return out;
 }
 
-SurfaceHit IntersectSurface(const ExactSurface& surface, const SurfaceFrame& frame,
-                            const Vec3& origin_mm, const Vec3& direction, const Vec2* seed_uv) {
+SurfaceHit IntersectSurface(const ExactSurface& surface,
+                            const SurfaceFrame& frame,
+                            const Vec3& origin_mm,
+                            const Vec3& direction,
+                            const Vec2* seed_uv) {
   const Mat3 l = LinearPart(frame);
   const Vec3 o = l.transpose() * (origin_mm - frame.lens_from_surface.translation);
   const Vec3 e = l.transpose() * direction.normalized();
@@ -622,20 +646,22 @@ SurfaceHit IntersectSurface(const ExactSurface& surface, const SurfaceFrame& fra
     if (std::abs(along) < 1e-9) break;
     seed = f.uv;
     seeded = true;
-    if (std::abs(f.signed_distance_mm) < 1e-9)
-      return SurfaceHit{f.uv, ToLens(frame, f.position)};
+    if (std::abs(f.signed_distance_mm) < 1e-9) return SurfaceHit{f.uv, ToLens(frame, f.position)};
     s -= f.signed_distance_mm / along;
   }
   throw SolverError("the line does not meet the surface (foot-point Newton did not converge)");
 }
 
-ExactLensPoint PowerThroughLens(const ExactSurface& front, const SurfaceFrame& front_frame,
-                                const ExactSurface& back, const SurfaceFrame& back_frame,
-                                const Vec2& back_xy_mm, double refractive_index) {
+ExactLensPoint PowerThroughLens(const ExactSurface& front,
+                                const SurfaceFrame& front_frame,
+                                const ExactSurface& back,
+                                const SurfaceFrame& back_frame,
+                                const Vec2& back_xy_mm,
+                                double refractive_index) {
   ValidateRefractiveIndex(refractive_index);
   ExactLensPoint out;
-  const SurfaceHit b = IntersectSurface(back, back_frame, Vec3(back_xy_mm.x(), back_xy_mm.y(), 0.0),
-                                        -Vec3::UnitZ());
+  const SurfaceHit b =
+      IntersectSurface(back, back_frame, Vec3(back_xy_mm.x(), back_xy_mm.y(), 0.0), -Vec3::UnitZ());
   out.back_uv = b.uv;
   out.back = SampleOf(back, b.uv, back_frame);
   const Vec3 u0 = out.back.normal;  // n.z > 0: into the glass towards the front
@@ -648,18 +674,77 @@ ExactLensPoint PowerThroughLens(const ExactSurface& front, const SurfaceFrame& f
   return out;
 }
 
+// --- Uncertainties --------------------------------------------------------------------------
+
+BackVertexSensitivity BackVertexSensitivities(const Mat2& k_front_per_m,
+                                              const Mat2& k_back_per_m,
+                                              double thickness_mm,
+                                              double refractive_index) {
+  ValidateThickness(thickness_mm);
+  auto fv = [&](double t, double n) {
+    return BackVertexPower(FrontPowerMatrix(k_front_per_m, n), BackPowerMatrix(k_back_per_m, n), t,
+                           n);
+  };
+  constexpr double dt = 1e-3, dn = 1e-5;  // the differences' error ~ step^2 * third derivative
+  BackVertexSensitivity s;
+  // A one-sided difference at t = 0 (no negative thickness), second order all the same.
+  if (thickness_mm >= dt)
+    s.per_mm = (fv(thickness_mm + dt, refractive_index) - fv(thickness_mm - dt, refractive_index)) /
+               (2 * dt);
+  else
+    s.per_mm =
+        (-3 * fv(thickness_mm, refractive_index) + 4 * fv(thickness_mm + dt, refractive_index) -
+         fv(thickness_mm + 2 * dt, refractive_index)) /
+        (2 * dt);
+  s.per_index =
+      (fv(thickness_mm, refractive_index + dn) - fv(thickness_mm, refractive_index - dn)) /
+      (2 * dn);
+  return s;
+}
+
+LensPowerUncertainty LensPowerUncertaintyOf(const PowerVectorUncertainty& surface,
+                                            const BackVertexSensitivity& sensitivity,
+                                            double u_thickness_mm,
+                                            double u_index,
+                                            double rx_cylinder_dpt) {
+  for (double v : {surface.m_dpt, surface.j0_dpt, surface.j45_dpt, u_thickness_mm, u_index})
+    if (!(std::isfinite(v) && v >= 0))
+      throw InvalidInputError(Str("lens power uncertainties must be finite and >= 0, got ", v));
+  const PowerVector dt = PowerVectorOf(sensitivity.per_mm),
+                    dn = PowerVectorOf(sensitivity.per_index);
+  auto rss = [&](double own, double by_t, double by_n) {
+    return std::sqrt(own * own + by_t * by_t * u_thickness_mm * u_thickness_mm +
+                     by_n * by_n * u_index * u_index);
+  };
+  const double u_m = rss(surface.m_dpt, dt.m_dpt, dn.m_dpt);
+  const double u_j = std::max(rss(surface.j0_dpt, dt.j0_dpt, dn.j0_dpt),
+                              rss(surface.j45_dpt, dt.j45_dpt, dn.j45_dpt));
+  LensPowerUncertainty u;
+  u.sphere_dpt = std::sqrt(u_m * u_m + u_j * u_j);
+  u.cylinder_dpt = 2 * u_j;
+  // A cylinder C turned by da moves J by C da (at right angles): u_a = u_J / C.
+  u.axis_deg = std::abs(rx_cylinder_dpt) > kNoCylinderDpt
+                   ? u_j / std::abs(rx_cylinder_dpt) * kDegPerRad
+                   : std::numeric_limits<double>::infinity();
+  return u;
+}
+
 // --- Criteria -------------------------------------------------------------------------------
 
 namespace {
 
 void ValidateUncertainty(const LensPowerUncertainty& u) {
-  for (double v : {u.sphere_dpt, u.cylinder_dpt, u.axis_deg, u.addition_dpt, u.prism_dpt})
+  for (double v : {u.sphere_dpt, u.cylinder_dpt, u.addition_dpt, u.prism_dpt})
     if (!(std::isfinite(v) && v >= 0))
       throw InvalidInputError(Str("lens power uncertainties must be finite and >= 0, got ", v));
+  // An infinite axis u (no prescribed cylinder, LensPowerUncertaintyOf) is allowed: an axis
+  // criterion judged with it is indeterminate.
+  if (!(u.axis_deg >= 0))
+    throw InvalidInputError(Str("the axis uncertainty must be >= 0, got ", u.axis_deg));
 }
 
-Criterion JudgeOrNote(const std::string& name, double value, double limit, double u,
-                      const std::string& missing) {
+Criterion JudgeOrNote(
+    const std::string& name, double value, double limit, double u, const std::string& missing) {
   if (!std::isfinite(limit)) return Unjudged(name, limit, missing);
   return Judge(name, value, limit, 2.0 * u, 1, 1);
 }
@@ -673,17 +758,18 @@ std::vector<Criterion> LensPowerCriteria(const LensPowerJudgeInput& in) {
   const SphereCylinder rx = InForm(in.rx.distance, CylinderForm::kMinus);
   // The tables' rows go by the prescription's power, not the measured one: the same lens
   // prescription gets the same tolerance whatever was made.
-  const double meridian = std::max(std::abs(rx.sphere_dpt), std::abs(rx.sphere_dpt + rx.cylinder_dpt));
+  const double meridian =
+      std::max(std::abs(rx.sphere_dpt), std::abs(rx.sphere_dpt + rx.cylinder_dpt));
   const double cylinder = std::abs(rx.cylinder_dpt);
   const PowerComparison cmp = ComparePower(*in.drp_power_dpt, in.rx.distance);
   std::vector<Criterion> out;
   out.push_back(JudgeOrNote("DRP.sphere_error_dpt", cmp.meridian_error_dpt,
                             LookupTolerance(tables.sphere, meridian), in.u.sphere_dpt,
                             Str(tables.name, " has no sphere tolerance for ", meridian, " D")));
-  out.push_back(JudgeOrNote("DRP.cylinder_error_dpt", std::abs(cmp.cylinder_error_dpt),
-                            CylinderTolerance(tables, meridian, cylinder), in.u.cylinder_dpt,
-                            Str(tables.name, " has no cylinder tolerance for ", cylinder,
-                                " D at ", meridian, " D")));
+  out.push_back(JudgeOrNote(
+      "DRP.cylinder_error_dpt", std::abs(cmp.cylinder_error_dpt),
+      CylinderTolerance(tables, meridian, cylinder), in.u.cylinder_dpt,
+      Str(tables.name, " has no cylinder tolerance for ", cylinder, " D at ", meridian, " D")));
   const double axis_limit = LookupTolerance(tables.axis_deg, cylinder);
   if (std::isfinite(axis_limit))  // no axis below the table's first bound: nothing to promise
     out.push_back(Judge("DRP.axis_error_deg", std::abs(cmp.axis_error_deg), axis_limit,
@@ -693,7 +779,8 @@ std::vector<Criterion> LensPowerCriteria(const LensPowerJudgeInput& in) {
     if (!in.nrp_power_dpt) {
       out.push_back(Unjudged("addition_error_dpt", limit, "no power at the NRP"));
     } else {
-      const double add = PowerVectorOf(*in.nrp_power_dpt).m_dpt - PowerVectorOf(*in.drp_power_dpt).m_dpt;
+      const double add =
+          PowerVectorOf(*in.nrp_power_dpt).m_dpt - PowerVectorOf(*in.drp_power_dpt).m_dpt;
       out.push_back(Judge("addition_error_dpt", std::abs(add - *in.rx.addition_dpt), limit,
                           2.0 * in.u.addition_dpt, 1, 1));
     }
@@ -701,7 +788,8 @@ std::vector<Criterion> LensPowerCriteria(const LensPowerJudgeInput& in) {
   if (in.prp_prism) {
     const double error = (in.prp_prism->Components() - in.rx_prism.Components()).norm();
     if (in.standard == Standard::kAnsiZ80_1_2015)
-      out.push_back(Judge("PRP.prism_dpt", error, kAnsiPrismToleranceDpt, 2.0 * in.u.prism_dpt, 1, 1));
+      out.push_back(
+          Judge("PRP.prism_dpt", error, kAnsiPrismToleranceDpt, 2.0 * in.u.prism_dpt, 1, 1));
     else
       out.push_back(Unjudged("PRP.prism_dpt", kNaN,
                              Str(tables.name, "'s prism tolerance is not in lensqc's tables")));

@@ -70,7 +70,8 @@ enum class BackOwnFrame {
 // F2 of a back surface whose curvature was given in its own frame with its own sign (convex seen
 // from the eye positive; a back concave seen from the eye has K_own < 0):
 // F2 = (n - 1) MirrorX(K_own) turned over, (n - 1) K_own mirrored in z.
-Mat2 BackPowerMatrixFromOwnSide(const Mat2& k_own_per_m, double refractive_index,
+Mat2 BackPowerMatrixFromOwnSide(const Mat2& k_own_per_m,
+                                double refractive_index,
                                 BackOwnFrame frame);
 
 // The mirror in x (x -> -x) of a matrix in xy: M m M with M = diag(-1, 1). Carries a back surface's
@@ -84,11 +85,15 @@ double MirrorAxisDeg(double axis_deg);
 // t the centre thickness in m (the reduced thickness). Symmetrized against rounding. Throws
 // InvalidInputError for a thickness that is not a finite number >= 0, n outside (1, 3), or
 // tau F1 with an eigenvalue at 1 (the front's focus on the back: no finite vergence).
-Mat2 BackVertexPower(const Mat2& f1_dpt, const Mat2& f2_dpt, double thickness_mm,
+Mat2 BackVertexPower(const Mat2& f1_dpt,
+                     const Mat2& f2_dpt,
+                     double thickness_mm,
                      double refractive_index);
 // The front vertex power (the lens reversed, light from back to front):
 // F1 + (I - tau F2)^-1 F2. ISO 8598-1 reads a front-surface addition at the front vertex.
-Mat2 FrontVertexPower(const Mat2& f1_dpt, const Mat2& f2_dpt, double thickness_mm,
+Mat2 FrontVertexPower(const Mat2& f1_dpt,
+                      const Mat2& f2_dpt,
+                      double thickness_mm,
                       double refractive_index);
 
 // ---------------------------------------------------------------------------------------------
@@ -159,7 +164,7 @@ PowerComparison ComparePower(const Mat2& measured_dpt, const SphereCylinder& pre
 // deviated light goes, towards the thicker part) in TABO degrees seen from the front.
 struct Prism {
   double prism_dpt = 0;
-  double base_deg = 0;  // [0, 360): 90 base up, 270 base down; 0 when prism_dpt < 1e-12
+  double base_deg = 0;      // [0, 360): 90 base up, 270 base down; 0 when prism_dpt < 1e-12
   Vec2 Components() const;  // (horizontal, vertical) prism dioptres, +x and +y positive
 };
 
@@ -179,7 +184,7 @@ Prism PrismFromNormals(const Vec3& front_normal, const Vec3& back_normal, double
 // eye's nose is at +x, the left eye's at -x): horizontal "in" (base nasal) or "out", vertical "up"
 // or "down". Throws InvalidInputError for another eye.
 struct PrismParts {
-  double horizontal_dpt = 0;  // >= 0
+  double horizontal_dpt = 0;    // >= 0
   std::string horizontal_base;  // "in", "out" or "" when 0
   double vertical_dpt = 0;      // >= 0
   std::string vertical_base;    // "up", "down" or "" when 0
@@ -236,7 +241,8 @@ struct SurfaceSample {
 };
 
 // Where the line origin + s direction meets the surface: Newton on s from where the line crosses
-// the own frame's z = 0 plane (the apex plane), to 1e-13 mm. Throws SolverError when it does not converge in 50 steps.
+// the own frame's z = 0 plane (the apex plane), to 1e-13 mm. Throws SolverError when it does not
+// converge in 50 steps.
 Vec3 Intersect(const PlacedSurface& s, const Vec3& origin_mm, const Vec3& direction);
 SurfaceSample SampleAt(const PlacedSurface& s, const Vec3& point_mm);
 // The tangent-plane curvature matrix (1/m, lens convention) in (t1, t2) at a point: for a sloped
@@ -251,7 +257,8 @@ Mat2 TangentCurvatureMatrixPerM(const PlacedSurface& s, const Vec3& point_mm);
 // normals, tangent-plane curvatures in the lens convention), so any pair of surfaces (analytic or
 // ExactSurface) can be read this way. D, in (t1, t2) of `back_at`; at an apex pair on one axis it
 // is BackVertexPower. Throws SolverError at total internal reflection or a focus inside the glass.
-Mat2 PencilBackVertexPower(const SurfaceSample& front_at, const SurfaceSample& back_at,
+Mat2 PencilBackVertexPower(const SurfaceSample& front_at,
+                           const SurfaceSample& back_at,
                            double refractive_index);
 
 // The lens at one point of its back, the focimeter's way (file comment): the chief ray along the
@@ -275,8 +282,11 @@ struct LensPointPower {
   double traced_asymmetry_dpt = 0;  // |antisymmetric part| of the traced matrix (a check)
 };
 // Throws SolverError where a ray misses a surface or is reflected internally.
-LensPointPower PowerThroughLens(const PlacedSurface& front, const PlacedSurface& back,
-                                const Vec2& back_xy_mm, double refractive_index, bool trace = true,
+LensPointPower PowerThroughLens(const PlacedSurface& front,
+                                const PlacedSurface& back,
+                                const Vec2& back_xy_mm,
+                                double refractive_index,
+                                bool trace = true,
                                 double bundle_half_width_mm = 0.02);
 
 // ---------------------------------------------------------------------------------------------
@@ -305,8 +315,10 @@ struct SurfaceHit {
   Vec2 uv = Vec2::Zero();
   Vec3 position_mm = Vec3::Zero();  // lens frame
 };
-SurfaceHit IntersectSurface(const ExactSurface& surface, const SurfaceFrame& frame,
-                            const Vec3& origin_mm, const Vec3& direction,
+SurfaceHit IntersectSurface(const ExactSurface& surface,
+                            const SurfaceFrame& frame,
+                            const Vec3& origin_mm,
+                            const Vec3& direction,
                             const Vec2* seed_uv = nullptr);
 
 // The focimeter's reading at the back point above `back_xy_mm` (lens frame) of the lens made of
@@ -320,9 +332,12 @@ struct ExactLensPoint {
   Prism prism;
   Mat2 power_dpt = Mat2::Zero();
 };
-ExactLensPoint PowerThroughLens(const ExactSurface& front, const SurfaceFrame& front_frame,
-                                const ExactSurface& back, const SurfaceFrame& back_frame,
-                                const Vec2& back_xy_mm, double refractive_index);
+ExactLensPoint PowerThroughLens(const ExactSurface& front,
+                                const SurfaceFrame& front_frame,
+                                const ExactSurface& back,
+                                const SurfaceFrame& back_frame,
+                                const Vec2& back_xy_mm,
+                                double refractive_index);
 
 // ---------------------------------------------------------------------------------------------
 // Tolerances by the prescription's power (standards.h)
@@ -334,6 +349,41 @@ struct LensPowerUncertainty {  // standard uncertainties (k = 1); the guard band
   double addition_dpt = 0;
   double prism_dpt = 0;
 };
+
+// How the back vertex power moves with the thickness and the index, the surfaces' curvatures held
+// (K in the lens convention, 1/m): central differences of BackVertexPower (steps 1e-3 mm and
+// 1e-5; exact to about 1e-9 D per mm and per unit index). For spheres dFv/dt is
+// F1^2 / (n (1 - tau F1)^2) per m and dFv/dn = (K1 - F1^2 t / n^2) / (1 - tau F1)^2 - K2.
+struct BackVertexSensitivity {
+  Mat2 per_mm = Mat2::Zero();     // dFv / dt, D per mm
+  Mat2 per_index = Mat2::Zero();  // dFv / dn, D per unit of index
+};
+BackVertexSensitivity BackVertexSensitivities(const Mat2& k_front_per_m,
+                                              const Mat2& k_back_per_m,
+                                              double thickness_mm,
+                                              double refractive_index);
+
+// Standard uncertainties (k = 1) of a power as a power vector, D.
+struct PowerVectorUncertainty {
+  double m_dpt = 0;
+  double j0_dpt = 0;
+  double j45_dpt = 0;
+};
+
+// The criteria's uncertainties of the lens power at a point from the measured surface's power-
+// vector uncertainty as it enters Fv (one to one for a back surface: Fv is linear in F2; for a
+// front, (I - tau F1)^-1 dF1 (I - tau F1)^-1, 1 + 2 tau F1 in each meridian), the thickness's and
+// the index's (uncorrelated, summed in quadrature through `sensitivity`):
+//   u_M, u_J0, u_J45 each the root sum of squares of its three parts;
+//   sphere (a principal meridian, M +- the J along the cylinder) sqrt(u_M^2 + max(u_J0, u_J45)^2);
+//   cylinder 2 max(u_J0, u_J45); axis max(u_J0, u_J45) / |C_rx| in degrees (infinite without a
+//   prescribed cylinder, where no axis is judged). addition_dpt and prism_dpt are left 0: they
+//   come from two points and from the normals, for the caller to give.
+LensPowerUncertainty LensPowerUncertaintyOf(const PowerVectorUncertainty& surface,
+                                            const BackVertexSensitivity& sensitivity,
+                                            double u_thickness_mm,
+                                            double u_index,
+                                            double rx_cylinder_dpt);
 
 struct LensPowerJudgeInput {
   Prescription rx;
