@@ -197,7 +197,7 @@ PrismParts SplitPrism(const Prism& p, char eye);
 Prism PrenticePrism(const Mat2& power_dpt, const Vec2& decentration_mm);
 
 // ---------------------------------------------------------------------------------------------
-// Two analytic surfaces and the exact trace (off axis)
+// Off axis: two analytic surfaces, the narrow pencil and the real-ray trace
 
 // A surface as the tracer needs it: z = Sag(x, y) in its own frame (mm), +z its lens-convention
 // side (the front's side), with the analytic gradient. Implementations are immutable.
@@ -267,9 +267,11 @@ struct LensPointPower {
   Vec3 back_point_mm = Vec3::Zero(), front_point_mm = Vec3::Zero();
   double thickness_mm = 0;  // along the chief ray in the glass
   Prism prism;
-  // The on-axis formula at the point: the tangent-plane curvatures of both surfaces where the
-  // chief ray crosses them, the local thickness along it (what the lead can compute from any pair
-  // of ExactSurfaces). In (t1, t2) of the back point, D.
+  // The on-axis formula read at the point: the tangent-plane curvatures of both surfaces where
+  // the chief ray crosses them, the local thickness along it. An estimate only: it misses the
+  // obliquity at the front (0.002 to 0.017 D at 2 mm from the centre, 0.05 to 0.43 D at 10 mm on
+  // the test's lenses, docs/lens-power.md); pencil_dpt is the power. In (t1, t2) of the back
+  // point, D.
   Mat2 local_formula_dpt = Mat2::Zero();
   // The narrow pencil traced through both surfaces (generalized Coddington, PencilBackVertexPower):
   // the exact second-order vergence of the chief ray's neighbourhood. In the same basis, D.
