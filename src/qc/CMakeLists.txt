@@ -28,7 +28,8 @@ add_library(lensqc_qc_check
   check/verdict_text.cc         # the reason of a verdict in words (the batch index)
   check/options.cc
   check/correction.cc           # issue 15: the generator's correction grid
-  check/form_json.cc            # issue 15: the form JSON and columns
+  check/form_json.cc            # issue 15: the form JSON
+  check/figures.cc              # issue 28: the result figures, described once
   check/register_scans.cc
   check/tessellation_cache.cc   # issue 17: depth-buffer tessellations kept between checks
 )

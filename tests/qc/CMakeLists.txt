@@ -3,7 +3,7 @@ lensqc_add_test(qc_test SOURCES check_test.cc good_lens_test.cc curvature_maps_t
 # (issue 15: correction surface, form JSON) and power at the reference points with the standards'
 # tables (issue 14), placement against a fixture (issue 13). One executable: each test executable links OpenCASCADE and CGAL again.
 lensqc_add_test(qc_unit_test
-  SOURCES check_stages_test.cc correction_test.cc form_json_test.cc reference_points_test.cc
+  SOURCES check_stages_test.cc correction_test.cc figures_test.cc form_json_test.cc reference_points_test.cc
           standards_test.cc placement_test.cc trend_test.cc design_symmetry_test.cc
   LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration lensqc_reports nlohmann_json::nlohmann_json)
 # The options table's round trip through every entry point (the command line's included).

@@ -1,5 +1,6 @@
 // The form objects of result.json and the batch's flat columns.
 #include "qc/check/form_json.h"
+#include "qc/check/figures.h"
 
 #include <gtest/gtest.h>
 
@@ -60,8 +61,12 @@ TEST(FormJson, Iso10110ObjectInMicrometresAndNanometres) {
   EXPECT_EQ(j["notation_unit"], "um, each figure rounded up to 0.001 um");
 }
 
+// The form language's lens-level figures (the figures table's rows, CheckFigureColumns).
 TEST(FormJson, FlatColumnsHaveFixedNames) {
-  const auto cols = FormColumns(AstigmaticFit(), Iso10110Figures{});
+  CheckResult r;
+  r.zernike = AstigmaticFit();
+  r.iso10110 = Iso10110Figures{};
+  const auto cols = CheckFigureColumns(r);
   std::vector<std::string> names;
   for (const auto& c : cols) names.push_back(c.first);
   ASSERT_EQ(names.size(), 17u + 2u + 6u);

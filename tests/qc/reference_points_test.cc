@@ -4,6 +4,7 @@
 // the same operator runs on both sets, which is what the check's foot points give too (a few um
 // apart from these on a lens of slope <= 0.3).
 #include "qc/lens/reference_points.h"
+#include "qc/check/figures.h"
 
 #include <gtest/gtest.h>
 
@@ -411,7 +412,9 @@ TEST(ReferencePower, JsonAndFlatPairsCarryEveryField) {
   EXPECT_TRUE(j["addition_error_dpt"].is_number());
   EXPECT_EQ(j["standard"], "iso-21987-2017");
   EXPECT_NEAR(j["NRP"]["y_mm"].get<double>(), -14.0, 0);
-  const auto flat = ReferencePointsFlat(r);
+  CheckResult checked;  // the flat figures are the figures table's (CheckFigureColumns)
+  checked.reference_power = r;
+  const auto flat = CheckFigureColumns(checked);
   const auto it = std::find_if(flat.begin(), flat.end(),
                                [](const auto& p) { return p.first == "addition_error_dpt"; });
   ASSERT_NE(it, flat.end());

@@ -177,32 +177,6 @@ nlohmann::json ResultJson(const CheckResult& r) {
   };
 }
 
-}  // namespace
-
-std::vector<std::pair<std::string, double>> CheckFigureColumns(const CheckResult& r) {
-  std::vector<std::pair<std::string, double>> out;
-  if (r.zernike && r.iso10110) out = FormColumns(*r.zernike, *r.iso10110);
-  if (r.reference_power)
-    for (auto& column : ReferencePointsFlat(*r.reference_power)) out.push_back(column);
-  if (r.lens_placement) {
-    const Placement& p = *r.lens_placement;
-    auto figure = [&](const char* name, const PlacementFigure& f) {
-      out.emplace_back(name, f.determined ? f.value : kNaN);
-    };
-    figure("placement_axis_error_deg", p.axis_error_deg);
-    figure("placement_decentration_x_mm", p.decentration_x_mm);
-    figure("placement_decentration_y_mm", p.decentration_y_mm);
-    figure("placement_thickness_error_mm", p.thickness_error_mm);
-    figure("placement_prism_dpt", p.prism_dpt);
-    figure("placement_prism_base_deg", p.prism_base_deg);
-  }
-  if (r.probe_radius_fit && r.probe_radius_fit->converged)
-    out.emplace_back("probe_radius_fit_mm", r.probe_radius_fit->radius_mm);
-  return out;
-}
-
-namespace {
-
 // What result.json says of the correction surface: where, whether written, and why not.
 nlohmann::json CorrectionJson(const CorrectionFile& c) {
   nlohmann::json j = {{"path", c.path.string()}, {"written", c.text.has_value()}};

@@ -41,22 +41,4 @@ nlohmann::json Iso10110Json(const Iso10110Figures& f) {
   return j;
 }
 
-std::vector<std::pair<std::string, double>> FormColumns(const ZernikeFit& fit,
-                                                        const Iso10110Figures& f) {
-  std::vector<std::pair<std::string, double>> out;
-  for (int j = 0; j < static_cast<int>(fit.coefficients.size()); ++j)
-    if (ZernikeIsNamed(j))
-      out.emplace_back("zernike_" + ZernikeKey(j) + "_um",
-                       fit.coefficients[static_cast<size_t>(j)]);
-  out.emplace_back("zernike_residual_rms_um", fit.residual_rms);
-  out.emplace_back("zernike_radius_mm", fit.radius_mm);
-  out.emplace_back("iso10110_sagitta_error_um", f.sagitta_error_um);
-  out.emplace_back("iso10110_irregularity_um", f.irregularity_pv_um);
-  out.emplace_back("iso10110_rotational_irregularity_um", f.rotational_irregularity_pv_um);
-  out.emplace_back("iso10110_rmst_um", f.rms_total_um);
-  out.emplace_back("iso10110_rmsi_um", f.rms_irregularity_um);
-  out.emplace_back("iso10110_rmsa_um", f.rms_asymmetric_um);
-  return out;
-}
-
 }  // namespace lensqc::qc

@@ -22,12 +22,4 @@ nlohmann::json ZernikeJson(const ZernikeFit& fit_um);
 //  "rms_a_um"/"_nm", "notation", "notation_unit"}.
 nlohmann::json Iso10110Json(const Iso10110Figures& figures);
 
-// Flat columns, µm: "zernike_<key>_um" for the named terms of the fit (zernike_defocus_um, ...),
-// "zernike_residual_rms_um", "zernike_radius_mm", then "iso10110_sagitta_error_um",
-// "iso10110_irregularity_um", "iso10110_rotational_irregularity_um", "iso10110_rmst_um",
-// "iso10110_rmsi_um", "iso10110_rmsa_um". The names do not depend on the values, only on the
-// fit's order (a fixed set for order >= 4: j 0..14 and 24 from order 6, 40 from order 8).
-std::vector<std::pair<std::string, double>> FormColumns(const ZernikeFit& fit_um,
-                                                        const Iso10110Figures& figures);
-
 }  // namespace lensqc::qc

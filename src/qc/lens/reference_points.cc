@@ -456,36 +456,6 @@ nlohmann::json ReferencePointsJson(const ReferencePowerResult& result) {
   return j;
 }
 
-std::vector<std::pair<std::string, double>> ReferencePointsFlat(
-    const ReferencePowerResult& result) {
-  std::vector<std::pair<std::string, double>> out;
-  for (const PointPower& p : result.points) {
-    const double f = p.fitted ? 1.0 : kNaN;  // NaN-out the measured figures of a failed fit
-    auto add = [&](const char* field, double v) { out.emplace_back(p.name + "." + field, v); };
-    add("x_mm", p.xy_mm.x());
-    add("y_mm", p.xy_mm.y());
-    add("design_mean_sphere_dpt", p.design.mean_sphere_dpt);
-    add("measured_mean_sphere_dpt", f * p.measured.mean_sphere_dpt);
-    add("mean_sphere_error_dpt", f * p.error.mean_sphere_error_dpt);
-    add("design_cylinder_dpt", p.design.cylinder_dpt);
-    add("measured_cylinder_dpt", f * p.measured.cylinder_dpt);
-    add("cylinder_error_dpt", f * p.error.cylinder_error_dpt);
-    add("axis_deg", f * p.measured.axis_deg);
-    add("axis_error_deg", f * p.axis_error_deg);
-    add("j0_error_dpt", f * p.error.delta.j0_dpt);
-    add("j45_error_dpt", f * p.error.delta.j45_dpt);
-    add("count", static_cast<double>(p.count));
-  }
-  out.emplace_back("addition_error_dpt", result.addition_error_dpt);
-  for (const ZoneErrors& z : result.zones) {
-    out.emplace_back(z.name + ".zone_max_abs_mean_sphere_error_dpt",
-                     z.max_abs_mean_sphere_error_dpt);
-    out.emplace_back(z.name + ".zone_max_cylinder_error_dpt", z.max_cylinder_error_dpt);
-    out.emplace_back(z.name + ".zone_count", static_cast<double>(z.count));
-  }
-  return out;
-}
-
 namespace {
 
 reports::JudgedFigure Judged(const ReferencePowerResult& r, const std::string& name, double value) {

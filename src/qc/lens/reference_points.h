@@ -193,11 +193,6 @@ ReferencePowerResult EvaluateReferencePoints(const ReferencePoints& points,
 // "standard", "lens_type", the radii. Non-finite numbers are null.
 nlohmann::json ReferencePointsJson(const ReferencePowerResult& result);
 
-// The same figures as flat (name, value) pairs for summary.csv and history, e.g.
-// ("DRP.mean_sphere_error_dpt", 0.01), ("addition_error_dpt", 0.15),
-// ("DRP.zone_max_abs_mean_sphere_error_dpt", ...). Non-finite values are kept as NaN.
-std::vector<std::pair<std::string, double>> ReferencePointsFlat(const ReferencePowerResult& result);
-
 // Report pieces from a result (reports/reference_panel.h draws them):
 // the table of each point's figures with the verdicts of its criteria, the addition and zones;
 reports::ReferenceTable ReferenceTableOf(const ReferencePowerResult& result);
