@@ -241,7 +241,7 @@ std::string FilterBar(const std::vector<IndexRow>& rows) {
   return h.str();
 }
 
-void WriteRow(std::ostringstream& h, const IndexRow& r) {
+void WriteRow(std::ostringstream& h, const IndexRow& r, const std::vector<IndexColumn>& columns) {
   h << "<tr class=\"" << HtmlEscape(VerdictClass(r.verdict)) << "\" data-id=\""
     << HtmlEscape(r.lens_id) << "\"><td class=\"id\">";
   if (!r.report_href.empty())
@@ -257,11 +257,10 @@ void WriteRow(std::ostringstream& h, const IndexRow& r) {
       << HtmlEscape(r.lens_id) << "\">";
     if (r.thumbnail_scale) h << SmallScaleBar(*r.thumbnail_scale);
   }
-  h << "</td><td class=\"checked\">" << HtmlEscape(CheckedText(r.checked_utc)) << "</td>"
-    << Number(r.rms_um, 3) << Number(r.pv_um, 3) << Number(r.mean_sphere_p95_dpt, 3)
-    << Number(r.cylinder_p95_dpt, 3) << Number(static_cast<double>(r.outliers), 0)
-    << Number(static_cast<double>(r.points_used), 0) << Number(r.seconds, 2) << "<td>"
-    << HtmlEscape(r.status) << "</td></tr>\n";
+  h << "</td><td class=\"checked\">" << HtmlEscape(CheckedText(r.checked_utc)) << "</td>";
+  for (size_t i = 0; i < columns.size(); ++i)
+    h << Number(i < r.figures.size() ? r.figures[i] : std::nan(""), columns[i].decimals);
+  h << "<td>" << HtmlEscape(r.status) << "</td></tr>\n";
 }
 
 }  // namespace
@@ -294,10 +293,10 @@ void WriteIndexHtml(const IndexPage& page, const std::filesystem::path& path) {
   if (page.scale) h << ScaleBar(*page.scale);
   h << FilterBar(page.rows);
   h << "<table id=\"lenses\">\n<thead><tr><th>lens</th><th>verdict</th><th>reason</th>"
-       "<th>map</th><th>checked (UTC)</th><th>RMS (&micro;m)</th><th>PV (&micro;m)</th>"
-       "<th>mean sphere dev. P95 (D)</th><th>cylinder dev. P95 (D)</th><th>outliers</th>"
-       "<th>points</th><th>time (s)</th><th>status</th></tr></thead>\n<tbody>\n";
-  for (const IndexRow& r : page.rows) WriteRow(h, r);
+       "<th>map</th><th>checked (UTC)</th>";
+  for (const IndexColumn& c : page.figure_columns) h << "<th>" << HtmlEscape(c.heading) << "</th>";
+  h << "<th>status</th></tr></thead>\n<tbody>\n";
+  for (const IndexRow& r : page.rows) WriteRow(h, r, page.figure_columns);
   h << "</tbody>\n</table>\n<script>" << kSortScript << kFilterScript
     << "</script>\n</body>\n</html>\n";
   WriteFileAtomically(path, h.str());

@@ -25,6 +25,13 @@ struct IndexScale {
   Palette palette = Palette::kDiverging;
 };
 
+// A figure column of the table, as the caller describes it (the batch: from qc's figures
+// table; this module knows no figure).
+struct IndexColumn {
+  std::string heading;  // "RMS (µm)", "outliers" (escaped here)
+  int decimals = 3;     // shown; the sort compares the full value
+};
+
 // One table row. Figures are NaN where unknown (a lens that could not be checked).
 struct IndexRow {
   std::string lens_id;
@@ -32,9 +39,7 @@ struct IndexRow {
   std::string status;          // "checked", "skipped (in history)", "not run"
   std::vector<std::string> reason_lines;  // why the verdict, in words, one line each
   std::string checked_utc;     // when it was checked, ISO 8601 ("2026-12-14T09:30:00Z"); "": never
-  double rms_um = 0, pv_um = 0, mean_sphere_p95_dpt = 0, cylinder_p95_dpt = 0;
-  long outliers = 0, points_used = 0;
-  double seconds = 0;          // check time
+  std::vector<double> figures;  // one per IndexPage::figure_columns, in that order
   std::string thumbnail_href;  // relative to the index ("lenses/L1/thumb.png"); empty: none
   // The thumbnail's own colour scale (per-lens scales), drawn under it; unset: the page's scale.
   std::optional<IndexScale> thumbnail_scale;
@@ -49,6 +54,7 @@ struct IndexPage {
   // ("thumbnails: deviation from the design; blue below, red above"); unset: none.
   std::optional<IndexScale> scale;
   std::string scale_caption;
+  std::vector<IndexColumn> figure_columns;  // after "checked (UTC)", before "status"
   std::vector<IndexRow> rows;              // in the order shown before any sorting
 };
 

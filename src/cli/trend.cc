@@ -9,13 +9,15 @@
 namespace lensqc::cli {
 
 int RunTrend(const std::vector<std::string>& argv) {
+  // The criteria from the figures table (qc/check/figures.h), not a list of our own.
   Args args("trend",
             "Reads a QC history (the database batch writes) and writes, into --out, per group\n"
-            "and criterion (pv_um, rms_um, mean_sphere_p95_dpt, cylinder_p95_dpt and the\n"
-            "lens-level figures of summary.csv) an individuals / moving-range control chart\n"
-            "(charts/*.png, rule breaks in red), capability.csv (group, criterion, n, mean, s,\n"
-            "cp, cpk, pp, ppk; group 'all' for the whole selection; from 25 lenses on),\n"
-            "yield.png (yield per day, reasons for failure) and trend.html linking them.\n"
+            "and criterion (" + qc::TrendCoreCriteria() + "\n"
+            "and the lens-level figures of summary.csv) an individuals / moving-range\n"
+            "control chart (charts/*.png, rule breaks in red), capability.csv (group,\n"
+            "criterion, n, mean, s, cp, cpk, pp, ppk; group 'all' for the whole selection;\n"
+            "from 25 lenses on), yield.png (yield per day, reasons for failure) and\n"
+            "trend.html linking them.\n"
             "A lens checked again with the same files counts once (its latest check).\n"
             "The history is only read (an older schema is refused: 'lensqc history migrate').");
   args.Option("db", "PATH", "history database (a batch's OUT/history.sqlite)")

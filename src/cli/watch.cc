@@ -47,10 +47,13 @@ std::string ResultLine(const qc::WatchFileResult& f) {
   } else {
     line << f.lens.lens_id << " " << qc::ToString(r.verdict);
     if (f.outcome == qc::WatchOutcome::kSkipped) line << " skipped";
-    line << Figure("pv_um", r.pv_um, 3) << Figure("rms_um", r.rms_um, 3)
-         << Figure("mean_sphere_p95_dpt", r.mean_sphere_p95_dpt, 3)
-         << Figure("cylinder_p95_dpt", r.cylinder_p95_dpt, 3);
-    if (r.verdict != qc::Verdict::kError) line << " points=" << r.points_used << "/" << r.points_read;
+    // The key figures of the figures table, by the names of summary.csv and the history.
+    for (const qc::FigureSpec* figure : qc::FiguresOffered(qc::kInStationLine))
+      line << Figure(std::string(figure->name).c_str(), r.figures.Get(figure->name),
+                     figure->decimals);
+    if (r.verdict != qc::Verdict::kError)
+      line << " points=" << static_cast<long long>(r.figures.Get("points_used")) << "/"
+           << static_cast<long long>(r.figures.Get("points_read"));
     if (f.outcome == qc::WatchOutcome::kRejected) line << " rejected";
     if (f.outcome == qc::WatchOutcome::kChecked)
       line << Figure("check_s", f.times.check_s, 3) << Figure("outputs_s", f.times.outputs_s, 3)

@@ -156,8 +156,8 @@ TEST(History, AppendsEveryCheckFindsTheLatestAndPersists) {
   r.key = {"L1", "aa", "bb", "cc"};
   r.verdict = Verdict::kFail;
   r.reason = "pv_um 12 > 10";
-  r.rms_um = 1.25;
-  r.points_read = 100;
+  r.figures.Set("rms_um", 1.25);
+  r.figures.Set("points_read", 100);
   r.output_dir = "/x/L1";
   r.lensqc_version = "9.9.9";
   long long first = 0, third = 0;
@@ -181,9 +181,9 @@ TEST(History, AppendsEveryCheckFindsTheLatestAndPersists) {
   EXPECT_EQ(found->row_id, third);  // the latest of the key
   EXPECT_EQ(found->verdict, Verdict::kPass);
   EXPECT_EQ(found->reason, "pv_um 12 > 10");
-  EXPECT_DOUBLE_EQ(found->rms_um, 1.25);
-  EXPECT_TRUE(std::isnan(found->pv_um));
-  EXPECT_EQ(found->points_read, 100);
+  EXPECT_DOUBLE_EQ(found->figures.Get("rms_um"), 1.25);
+  EXPECT_TRUE(std::isnan(found->figures.Get("pv_um")));
+  EXPECT_EQ(found->figures.Get("points_read"), 100);
   EXPECT_EQ(found->lensqc_version, "9.9.9");
   EXPECT_FALSE(h.Find({"L1", "aa", "bb", "zz"}));
   const auto in_x = h.LatestInFolder("/x/L1");
@@ -234,13 +234,13 @@ TEST(History, Version1DatabaseMigratesWithEveryRowKept) {
     EXPECT_EQ(rows[0].row_id, 3);
     EXPECT_EQ(rows[0].key, (HistoryKey{"L1", "aa", "b1", "cc"}));
     EXPECT_EQ(rows[0].verdict, Verdict::kPass);
-    EXPECT_DOUBLE_EQ(rows[0].pv_um, 6.0);
-    EXPECT_EQ(rows[0].points_used, 98);
+    EXPECT_DOUBLE_EQ(rows[0].figures.Get("pv_um"), 6.0);
+    EXPECT_EQ(rows[0].figures.Get("points_used"), 98);
     EXPECT_EQ(rows[0].output_dir, "/o/L1");
     EXPECT_EQ(rows[0].lensqc_version, "");
     EXPECT_EQ(rows[1].row_id, 7);
     EXPECT_EQ(rows[1].reason, "m2.xyz: empty file");
-    EXPECT_TRUE(std::isnan(rows[1].rms_um));
+    EXPECT_TRUE(std::isnan(rows[1].figures.Get("rms_um")));
     // The same key again is a row of its own now (version 1 would have replaced row 3).
     HistoryRecord again = rows[0];
     again.verdict = Verdict::kFail;
@@ -312,14 +312,14 @@ TEST(History, Version3DatabaseGainsWhoAndWhereWithEveryRowKept) {
     ASSERT_EQ(rows.size(), 2u);
     EXPECT_EQ(rows[0].row_id, 5);
     EXPECT_EQ(rows[0].key, (HistoryKey{"L1", "aa", "b1", "cc"}));
-    EXPECT_DOUBLE_EQ(rows[0].pv_um, 6.0);
+    EXPECT_DOUBLE_EQ(rows[0].figures.Get("pv_um"), 6.0);
     EXPECT_EQ(rows[0].lensqc_version, "0.3.0");
     EXPECT_EQ(rows[0].figures_json, R"({"zernike_defocus_um":0.5})");
     EXPECT_EQ(rows[0].station, "");
     EXPECT_EQ(rows[0].operator_name, "");
     EXPECT_EQ(rows[1].row_id, 9);
     EXPECT_EQ(rows[1].reason, "m2.xyz: empty file");
-    EXPECT_TRUE(std::isnan(rows[1].rms_um));
+    EXPECT_TRUE(std::isnan(rows[1].figures.Get("rms_um")));
     HistoryRecord next = rows[0];
     next.station = "Station A";
     next.operator_name = "Jörg";
@@ -397,6 +397,67 @@ PRAGMA user_version=2;
   next.figures_json = R"({"zernike_defocus_um":0.25})";
   h.Record(next);
   EXPECT_EQ(h.All().back().figures_json, R"({"zernike_defocus_um":0.25})");
+}
+
+// A version 4 database exactly as the code before the figures table (issue 28) created it: its
+// columns in another order than the table's (the figures were written and read by position).
+// It opens without migration, reads by name and appends.
+TEST(History, Version4DatabaseOfTheEarlierColumnOrderReadsAndAppendsByName) {
+  const fs::path dir = testing::ScratchDir();
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open((dir / "h.sqlite").c_str(), &db), SQLITE_OK);
+  const char* sql = R"sql(
+PRAGMA journal_mode=WAL;
+CREATE TABLE checks (
+  id INTEGER PRIMARY KEY, lens_id TEXT NOT NULL, started_utc TEXT NOT NULL,
+  finished_utc TEXT NOT NULL, design_path TEXT NOT NULL, design_sha256 TEXT NOT NULL,
+  measured_path TEXT NOT NULL, measured_sha256 TEXT NOT NULL, options_json TEXT NOT NULL,
+  options_sha256 TEXT NOT NULL, verdict TEXT NOT NULL, reason TEXT NOT NULL,
+  rms_um REAL, pv_um REAL, min_um REAL, max_um REAL, mean_sphere_p95_dpt REAL,
+  cylinder_p95_dpt REAL, points_read INTEGER NOT NULL, points_used INTEGER NOT NULL,
+  outliers INTEGER NOT NULL, check_seconds REAL NOT NULL, output_dir TEXT NOT NULL,
+  lensqc_version TEXT NOT NULL DEFAULT '', figures_json TEXT NOT NULL DEFAULT '{}',
+  station TEXT NOT NULL DEFAULT '', operator_name TEXT NOT NULL DEFAULT '',
+  job TEXT NOT NULL DEFAULT '', generator TEXT NOT NULL DEFAULT '');
+CREATE INDEX checks_key ON checks (lens_id, design_sha256, measured_sha256, options_sha256);
+CREATE INDEX checks_folder ON checks (output_dir);
+INSERT INTO checks VALUES (3, 'L1', 't0', 't1', '/d.step', 'aa', '/m1.xyz', 'b1', '{}', 'cc',
+  'pass', 'all criteria met', 1.5, 6.0, -3.0, 3.0, 0.01, 0.02, 100, 98, 2, 1.25, '/o/L1',
+  '0.4.0', '{"zernike_defocus_um":0.5}', 'S1', 'op', 'J1', 'G1');
+PRAGMA user_version=4;
+)sql";
+  char* message = nullptr;
+  ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, &message), SQLITE_OK) << message;
+  sqlite3_close(db);
+  {
+    History h(dir / "h.sqlite");
+    const std::vector<HistoryRecord> rows = h.All();
+    ASSERT_EQ(rows.size(), 1u);
+    const FigureValues& f = rows[0].figures;
+    EXPECT_EQ(f.Get("rms_um"), 1.5);
+    EXPECT_EQ(f.Get("pv_um"), 6.0);
+    EXPECT_EQ(f.Get("min_um"), -3.0);
+    EXPECT_EQ(f.Get("max_um"), 3.0);
+    EXPECT_EQ(f.Get(FiguresOffered(kInTrend)[2]->name), 0.01);  // mean sphere dev. P95
+    EXPECT_EQ(f.Get("cylinder_p95_dpt"), 0.02);
+    EXPECT_EQ(f.Get("points_read"), 100);
+    EXPECT_EQ(f.Get("points_used"), 98);
+    EXPECT_EQ(f.Get("outliers"), 2);
+    EXPECT_EQ(f.Get("check_seconds"), 1.25);
+    EXPECT_EQ(rows[0].station, "S1");
+    EXPECT_EQ(rows[0].generator, "G1");
+    HistoryRecord next = rows[0];
+    next.figures.Set("outliers", 7);
+    next.figures.Set("pv_um", std::numeric_limits<double>::quiet_NaN());
+    EXPECT_GT(h.Record(next), 3);
+  }
+  EXPECT_EQ(UserVersion(dir / "h.sqlite"), 4);
+  const std::vector<HistoryRecord> rows = History(dir / "h.sqlite").All();
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[1].figures.Get("outliers"), 7);
+  EXPECT_EQ(rows[1].figures.Get("points_used"), 98);
+  EXPECT_TRUE(std::isnan(rows[1].figures.Get("pv_um")));
+  EXPECT_EQ(rows[1].figures.Get("rms_um"), 1.5);
 }
 
 // 8 lenses of one toric design on a coarse raster: 5 good, 1 with a bump, 2 broken files.
@@ -574,9 +635,10 @@ TEST(Batch, InterruptedBatchResumesWithoutRedoingAndResultsDoNotDependOnJobs) {
     const HistoryRecord& s = b.at(id);
     EXPECT_EQ(r.verdict, s.verdict) << id;
     if (r.verdict == Verdict::kError) continue;
-    EXPECT_DOUBLE_EQ(r.rms_um, s.rms_um) << id;
-    EXPECT_DOUBLE_EQ(r.pv_um, s.pv_um) << id;
-    EXPECT_DOUBLE_EQ(r.mean_sphere_p95_dpt, s.mean_sphere_p95_dpt) << id;
+    for (const FigureSpec* f : FiguresOffered(kInSummary)) {
+      if (f->name == "check_seconds") continue;  // the time differs, every figure of the lens not
+      EXPECT_DOUBLE_EQ(r.figures.Get(f->name), s.figures.Get(f->name)) << id << " " << f->name;
+    }
   }
 }
 
@@ -648,7 +710,8 @@ TEST(IndexHtml, EscapesTextAndHasNoExternalResources) {
   row.lens_id = "L1";
   row.verdict = "fail";
   row.reason_lines = {"<script>alert(1)</script>"};
-  row.rms_um = std::numeric_limits<double>::quiet_NaN();
+  page.figure_columns = {{"RMS (\u00b5m)", 3}};
+  row.figures = {std::numeric_limits<double>::quiet_NaN()};
   page.rows.push_back(row);
   reports::WriteIndexHtml(page, dir / "index.html");
   const std::string html = ReadText(dir / "index.html");
@@ -759,8 +822,25 @@ TEST(HistoryKey, WhoAndWhereAreRecordedButNotPartOfTheKey) {
   EXPECT_EQ(by_lens["L1"].generator, "G-1");
   EXPECT_EQ(by_lens["L0"].lensqc_version, LENSQC_VERSION);
   const std::string csv = ReadText(out / "summary.csv");
-  EXPECT_NE(csv.find(",folder,station,operator,job,generator,lensqc_version"), std::string::npos)
+  // The fixed columns as scripts read them (issue 28: derived from the figures table, the same
+  // names and order as before), then the lens-level figures.
+  EXPECT_EQ(csv.rfind("lens_id,status,verdict,rms_um,pv_um,mean_sphere_p95_dpt,cylinder_p95_dpt,"
+                      "outliers,points_used,points_read,check_seconds,reason,design,measured,"
+                      "design_sha256,measured_sha256,folder,station,operator,job,generator,"
+                      "lensqc_version",
+                      0),
+            0u)
       << csv;
+  // summary.json: a count a whole number, an undetermined figure null, the keys of the table.
+  {
+    const nlohmann::json lens = nlohmann::json::parse(ReadText(out / "summary.json"))["lenses"][0];
+    for (const FigureSpec* f : FiguresOffered(kInSummary)) {
+      ASSERT_TRUE(lens.contains(std::string(f->name))) << f->name;
+      if (f->kind == FigureKind::kCount) {
+        EXPECT_TRUE(lens[std::string(f->name)].is_number_integer()) << f->name;
+      }
+    }
+  }
   EXPECT_NE(csv.find(Str(",A,\"Ann, \"\"QC\"\"\",J-7,G-1,", LENSQC_VERSION)), std::string::npos) << csv;
   EXPECT_NE(csv.find(",B2,"), std::string::npos) << csv;
   const nlohmann::json summary = nlohmann::json::parse(ReadText(out / "summary.json"));
@@ -959,7 +1039,7 @@ TEST(Batch, ThumbnailsShareOneDrawnScaleUnlessPerLensAndTheIndexSpeaksToPeople) 
                             l.record.started_utc.substr(11, 8), "</td>")),
               std::string::npos)
         << l.record.started_utc;
-    EXPECT_NE(html.find(Str("<div>PV ", ThreeDigits(l.record.pv_um), " \u00b5m over 0.5 \u00b5m, "
+    EXPECT_NE(html.find(Str("<div>PV ", ThreeDigits(l.record.figures.Get("pv_um")), " \u00b5m over 0.5 \u00b5m, "
                             "beyond the guard band")),
               std::string::npos)
         << l.lens_id;

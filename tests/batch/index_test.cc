@@ -8,6 +8,7 @@
 #include <iterator>
 #include <limits>
 
+#include "qc/check/figures.h"
 #include "qc/check/verdict_text.h"
 #include "reports/index_html.h"
 #include "test_util.h"
@@ -78,6 +79,9 @@ TEST(IndexHtml, DrawsTheBatchScaleDatesEachLensAndFiltersOffline) {
   page.title = "t";
   page.scale = reports::IndexScale{-5, 5, "\u00b5m", reports::Palette::kDiverging};
   page.scale_caption = "one colour scale";
+  // The figure columns as the batch gives them, from the figures table.
+  for (const qc::FigureSpec* f : qc::FiguresOffered(qc::kInIndex))
+    page.figure_columns.push_back({f->Heading(), f->decimals});
   page.rows = {Row("JOB-2026-0001", "pass"), Row("JOB-2026-0002", "fail"),
                Row("JOB-2026-0003", "pass"), Row("X'1", "not run")};
   reports::WriteIndexHtml(page, dir / "index.html");

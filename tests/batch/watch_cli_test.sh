@@ -74,7 +74,8 @@ pid=$!
 wait_lines 1
 grep -q "^toric-0001 pass .*file=toric-0001.xyz .*latency_s=" "$dir/watch.out" || fail "file there at the start"
 # The figures by the names of summary.csv and the history (one name per quantity).
-grep -q "^toric-0001 pass pv_um=[0-9.]* rms_um=[0-9.]* mean_sphere_p95_dpt=[0-9.]* cylinder_p95_dpt=[0-9.]* " \
+# In the figures table's order (qc/check/figures.cc), the order of summary.csv.
+grep -q "^toric-0001 pass rms_um=[0-9.]* pv_um=[0-9.]* mean_sphere_p95_dpt=[0-9.]* cylinder_p95_dpt=[0-9.]* " \
   "$dir/watch.out" || fail "the line's figures by their names: $(head -1 "$dir/watch.out")"
 
 phase "started, the file there at the start checked"

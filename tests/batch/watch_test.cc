@@ -234,7 +234,8 @@ TEST(Watch, AFileWrittenInSeveralAppendsIsCheckedOnceWhole) {
   ASSERT_EQ(seen.size(), 1u);
   EXPECT_EQ(seen[0].outcome, WatchOutcome::kChecked);
   EXPECT_EQ(seen[0].lens.record.verdict, Verdict::kPass) << seen[0].lens.record.reason;
-  EXPECT_EQ(seen[0].lens.record.points_read, seen[0].lens.record.points_used);
+  EXPECT_EQ(seen[0].lens.record.figures.Get("points_read"),
+            seen[0].lens.record.figures.Get("points_used"));
   EXPECT_EQ(History(o.out_dir / "history.sqlite").Count(), 1u);
 }
 

@@ -36,8 +36,8 @@ HistoryRecord Row(const std::string& lens,
   r.reason = verdict == Verdict::kPass ? "all criteria met outside their guard bands"
                                        : "pv_um 12.3 exceeds its limit 10 (U 0.8)";
   if (verdict != Verdict::kError) {
-    r.pv_um = pv_um;
-    r.rms_um = pv_um / 5;
+    r.figures.Set("pv_um", pv_um);
+    r.figures.Set("rms_um", pv_um / 5);
     r.figures_json = Str("{\"zernike_rms_um\":", pv_um / 10, ",\"placement_prism_dpt\":null}");
   } else {
     r.reason = "/lab/in/" + lens + ".xyz:1: field 1 ('x') is not a number";
@@ -240,7 +240,8 @@ TEST(Trend, RunTrendWritesChartsCapabilityYieldAndThePage) {
   EXPECT_EQ(header, "group,criterion,n,mean,s,cp,cpk,pp,ppk");
   std::string first;
   std::getline(csv, first);
-  EXPECT_EQ(first.substr(0, 13), "all,pv_um,26,");
+  // The criteria in the figures table's order (rms_um before pv_um, as in summary.csv).
+  EXPECT_EQ(first.substr(0, 14), "all,rms_um,26,");
   std::stringstream page;
   page << std::ifstream(r.html).rdbuf();
   EXPECT_NE(page.str().find("charts/g01-2026-12-14-pv_um.png"), std::string::npos);

@@ -424,10 +424,13 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
       if (std::find(figure_names.begin(), figure_names.end(), name) == figure_names.end())
         figure_names.push_back(name);
   }
+  // The fixed figure columns: the figures table's kInSummary rows, in its order.
+  const std::vector<const FigureSpec*> summary_figures = FiguresOffered(kInSummary);
   std::ostringstream csv;
-  csv << "lens_id,status,verdict,rms_um,pv_um,mean_sphere_p95_dpt,cylinder_p95_dpt,outliers,"
-         "points_used,points_read,check_seconds,reason,design,measured,design_sha256,"
-         "measured_sha256,folder,station,operator,job,generator,lensqc_version";
+  csv << "lens_id,status,verdict";
+  for (const FigureSpec* f : summary_figures) csv << "," << f->name;
+  csv << ",reason,design,measured,design_sha256,measured_sha256,folder,station,operator,job,"
+         "generator,lensqc_version";
   for (const std::string& name : figure_names) csv << "," << CsvField(name);
   csv << "\n";
   size_t lens_index = 0;
@@ -437,12 +440,19 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
     const bool ran = l.status != LensStatus::kNotRun;
     const std::string verdict = ran ? ToString(r.verdict) : "not run";
     const std::string folder = fs::relative(l.output_dir, options.out_dir).string();
-    csv << CsvField(l.lens_id) << "," << CsvField(StatusText(l)) << "," << verdict << ","
-        << CsvNumber(r.rms_um) << "," << CsvNumber(r.pv_um) << ","
-        << CsvNumber(r.mean_sphere_p95_dpt) << "," << CsvNumber(r.cylinder_p95_dpt) << ","
-        << (ran ? Str(r.outliers) : "") << "," << (ran ? Str(r.points_used) : "") << ","
-        << (ran ? Str(r.points_read) : "") << "," << (ran ? CsvNumber(r.check_seconds) : "")
-        << "," << CsvField(r.reason) << "," << CsvField(r.design_path) << ","
+    csv << CsvField(l.lens_id) << "," << CsvField(StatusText(l)) << "," << verdict;
+    nlohmann::json lens = {{"lens_id", l.lens_id},
+                           {"status", StatusText(l)},
+                           {"verdict", verdict},
+                           {"reason", r.reason}};
+    // A lens not run has no figures (its counts are empty, not 0); a count is a whole number.
+    for (const FigureSpec* f : summary_figures) {
+      const double v = r.figures.Get(f->name);
+      const bool count = f->kind == FigureKind::kCount;
+      csv << "," << (!ran ? "" : count ? Str(static_cast<long long>(v)) : CsvNumber(v));
+      lens[std::string(f->name)] = count ? nlohmann::json(static_cast<long long>(v)) : Num(v);
+    }
+    csv << "," << CsvField(r.reason) << "," << CsvField(r.design_path) << ","
         << CsvField(r.measured_path) << "," << r.key.design_sha256 << ","
         << r.key.measured_sha256 << "," << CsvField(folder) << "," << CsvField(r.station) << ","
         << CsvField(r.operator_name) << "," << CsvField(r.job) << "," << CsvField(r.generator)
@@ -451,29 +461,18 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
     for (const std::string& name : figure_names)
       csv << "," << (f.contains(name) && f[name].is_number() ? CsvNumber(f[name].get<double>()) : "");
     csv << "\n";
-    lenses.push_back({{"lens_id", l.lens_id},
-                      {"status", StatusText(l)},
-                      {"verdict", verdict},
-                      {"reason", r.reason},
-                      {"rms_um", Num(r.rms_um)},
-                      {"pv_um", Num(r.pv_um)},
-                      {"mean_sphere_p95_dpt", Num(r.mean_sphere_p95_dpt)},
-                      {"cylinder_p95_dpt", Num(r.cylinder_p95_dpt)},
-                      {"outliers", r.outliers},
-                      {"points_used", r.points_used},
-                      {"points_read", r.points_read},
-                      {"check_seconds", r.check_seconds},
-                      {"started_utc", r.started_utc},
-                      {"finished_utc", r.finished_utc},
-                      {"lensqc_version", r.lensqc_version},
-                      {"station", r.station},
-                      {"operator", r.operator_name},
-                      {"job", r.job},
-                      {"generator", r.generator},
-                      {"design", {{"path", r.design_path}, {"sha256", r.key.design_sha256}}},
-                      {"measured", {{"path", r.measured_path}, {"sha256", r.key.measured_sha256}}},
-                      {"folder", folder},
-                      {"figures", figures[lens_index - 1]}});
+    lens.update({{"started_utc", r.started_utc},
+                 {"finished_utc", r.finished_utc},
+                 {"lensqc_version", r.lensqc_version},
+                 {"station", r.station},
+                 {"operator", r.operator_name},
+                 {"job", r.job},
+                 {"generator", r.generator},
+                 {"design", {{"path", r.design_path}, {"sha256", r.key.design_sha256}}},
+                 {"measured", {{"path", r.measured_path}, {"sha256", r.key.measured_sha256}}},
+                 {"folder", folder},
+                 {"figures", figures[lens_index - 1]}});
+    lenses.push_back(std::move(lens));
   }
   b.summary_csv = options.out_dir / "summary.csv";
   b.summary_json = options.out_dir / "summary.json";
@@ -646,6 +645,9 @@ void WriteIndex(const BatchResult& b, const BatchOptions& options, const Thumbna
                              ThreeDigits(scales.batch.max), " \u00b5m: blue below the design, "
                              "red above");
   }
+  // The figure columns: the figures table's kInIndex rows.
+  for (const FigureSpec* f : FiguresOffered(kInIndex))
+    page.figure_columns.push_back({f->Heading(), f->decimals});
   for (const BatchLensResult& l : b.lenses) {
     const HistoryRecord& r = l.record;
     reports::IndexRow row;
@@ -654,13 +656,8 @@ void WriteIndex(const BatchResult& b, const BatchOptions& options, const Thumbna
     row.status = StatusText(l);
     row.reason_lines = ReasonForPeople(l);
     if (l.status != LensStatus::kNotRun) row.checked_utc = r.started_utc;
-    row.rms_um = r.rms_um;
-    row.pv_um = r.pv_um;
-    row.mean_sphere_p95_dpt = r.mean_sphere_p95_dpt;
-    row.cylinder_p95_dpt = r.cylinder_p95_dpt;
-    row.outliers = r.outliers;
-    row.points_used = r.points_used;
-    row.seconds = r.check_seconds;
+    for (const FigureSpec* f : FiguresOffered(kInIndex))
+      row.figures.push_back(r.figures.Get(f->name));
     const fs::path rel = fs::relative(l.output_dir, options.out_dir);
     std::error_code ec;
     // Links only to the outputs of the row shown (a lens not run or whose outputs could not be

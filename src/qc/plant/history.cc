@@ -3,6 +3,8 @@
 #include <sqlite3.h>
 
 #include <cmath>
+#include <map>
+#include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
 
@@ -13,65 +15,117 @@
 namespace lensqc::qc {
 namespace history_internal {
 
-const std::vector<std::string>& RecordColumnNames() {
-  static const std::vector<std::string> names = {
-      "lens_id", "design_sha256", "measured_sha256", "options_sha256", "started_utc",
-      "finished_utc", "design_path", "measured_path", "options_json", "verdict", "reason",
-      "rms_um", "pv_um", "min_um", "max_um", "mean_sphere_p95_dpt", "cylinder_p95_dpt",
-      "points_read", "points_used", "outliers", "check_seconds", "output_dir", "lensqc_version",
-      "figures_json", "station", "operator_name", "job", "generator"};
-  return names;
+namespace {
+
+// A text column of the record: `field` read and written as it is.
+Column Text(const char* name, std::string HistoryRecord::*field, const char* constraint,
+            int since_version = 1) {
+  return {name, ColumnType::kText, constraint, since_version,
+          [field](const HistoryRecord& r) { return ColumnValue(r.*field); },
+          [field, column = std::string(name)](HistoryRecord& r, const ColumnReader& row) {
+            r.*field = row.text(column);
+          }};
 }
 
-std::vector<ColumnValue> RecordColumnValues(const HistoryRecord& r) {
-  return {r.key.lens_id, r.key.design_sha256, r.key.measured_sha256, r.key.options_sha256,
-          r.started_utc, r.finished_utc, r.design_path, r.measured_path, r.options_json,
-          std::string(ToString(r.verdict)), r.reason, r.rms_um, r.pv_um, r.min_um, r.max_um,
-          r.mean_sphere_p95_dpt, r.cylinder_p95_dpt, static_cast<long long>(r.points_read),
-          static_cast<long long>(r.points_used), static_cast<long long>(r.outliers),
-          r.check_seconds, r.output_dir, r.lensqc_version,
-          r.figures_json.empty() ? std::string("{}") : r.figures_json, r.station,
-          r.operator_name, r.job, r.generator};
+Column KeyText(const char* name, std::string HistoryKey::*field) {
+  return {name, ColumnType::kText, "NOT NULL", 1,
+          [field](const HistoryRecord& r) { return ColumnValue(r.key.*field); },
+          [field, column = std::string(name)](HistoryRecord& r, const ColumnReader& row) {
+            r.key.*field = row.text(column);
+          }};
 }
+
+// A figure of the figures table as a column: a count an INTEGER NOT NULL, a figure every row
+// has REAL NOT NULL (0 when NULL), any other real REAL (NULL: not determined).
+Column FigureColumn(const FigureSpec& f) {
+  const std::string name(f.name);
+  const bool count = f.kind == FigureKind::kCount;
+  const bool every_row = f.InEveryRow() || count;
+  Column c{name, count ? ColumnType::kInteger : ColumnType::kReal, every_row ? "NOT NULL" : "",
+           f.history_since_version, nullptr, nullptr};
+  c.get = [name, count](const HistoryRecord& r) {
+    const double v = r.figures.Get(name);
+    return count ? ColumnValue(static_cast<long long>(v)) : ColumnValue(v);
+  };
+  c.set = [name, count, every_row](HistoryRecord& r, const ColumnReader& row) {
+    double v = count ? static_cast<double>(row.integer(name)) : row.real(name);
+    if (every_row && !std::isfinite(v)) v = 0;
+    r.figures.Set(name, v);
+  };
+  return c;
+}
+
+std::vector<Column> MakeColumns() {
+  using R = HistoryRecord;
+  std::vector<Column> c = {
+      KeyText("lens_id", &HistoryKey::lens_id),
+      Text("started_utc", &R::started_utc, "NOT NULL"),
+      Text("finished_utc", &R::finished_utc, "NOT NULL"),
+      Text("design_path", &R::design_path, "NOT NULL"),
+      KeyText("design_sha256", &HistoryKey::design_sha256),
+      Text("measured_path", &R::measured_path, "NOT NULL"),
+      KeyText("measured_sha256", &HistoryKey::measured_sha256),
+      Text("options_json", &R::options_json, "NOT NULL"),
+      KeyText("options_sha256", &HistoryKey::options_sha256),
+      {"verdict", ColumnType::kText, "NOT NULL", 1,
+       [](const R& r) { return ColumnValue(std::string(ToString(r.verdict))); },
+       [](R& r, const ColumnReader& row) { r.verdict = VerdictFromString(row.text("verdict")); }},
+      Text("reason", &R::reason, "NOT NULL")};
+  for (const FigureSpec* f : FiguresOffered(kInHistoryColumn)) c.push_back(FigureColumn(*f));
+  c.push_back(Text("output_dir", &R::output_dir, "NOT NULL"));
+  c.push_back(Text("lensqc_version", &R::lensqc_version, "NOT NULL DEFAULT ''", 2));
+  c.push_back({"figures_json", ColumnType::kText, "NOT NULL DEFAULT '{}'", 3,
+               [](const R& r) {
+                 return ColumnValue(r.figures_json.empty() ? std::string("{}") : r.figures_json);
+               },
+               [](R& r, const ColumnReader& row) {
+                 r.figures_json = row.text("figures_json");
+                 if (r.figures_json.empty()) r.figures_json = "{}";
+               }});
+  c.push_back(Text("station", &R::station, "NOT NULL DEFAULT ''", 4));
+  c.push_back(Text("operator_name", &R::operator_name, "NOT NULL DEFAULT ''", 4));
+  c.push_back(Text("job", &R::job, "NOT NULL DEFAULT ''", 4));
+  c.push_back(Text("generator", &R::generator, "NOT NULL DEFAULT ''", 4));
+  return c;
+}
+
+}  // namespace
+
+const std::vector<Column>& HistoryColumns() {
+  static const std::vector<Column> columns = MakeColumns();
+  return columns;
+}
+
+std::string ColumnDefinition(const Column& c, Backend b) {
+  const bool pg = b == Backend::kPostgres;
+  const char* type = c.type == ColumnType::kText ? "TEXT"
+                     : c.type == ColumnType::kReal ? (pg ? "DOUBLE PRECISION" : "REAL")
+                                                   : (pg ? "BIGINT" : "INTEGER");
+  return c.constraint.empty() ? Str(c.name, " ", type) : Str(c.name, " ", type, " ", c.constraint);
+}
+
+std::string TableDefinition(Backend b) {
+  std::string out = b == Backend::kPostgres ? "id BIGSERIAL PRIMARY KEY" : "id INTEGER PRIMARY KEY";
+  for (const Column& c : HistoryColumns()) out += ",\n  " + ColumnDefinition(c, b);
+  return out;
+}
+
+// The key lookup and the folder lookup of a batch's skip test stay fast with many rows.
+const char* const kIndexes =
+    "CREATE INDEX IF NOT EXISTS checks_key ON checks (lens_id, design_sha256, measured_sha256, "
+    "options_sha256);\n"
+    "CREATE INDEX IF NOT EXISTS checks_folder ON checks (output_dir);\n";
 
 std::string SelectedColumns() {
   std::string out;
-  for (const std::string& n : RecordColumnNames()) out += n + ", ";
+  for (const Column& c : HistoryColumns()) out += c.name + ", ";
   return out + "id";
 }
 
-HistoryRecord RecordFromColumns(const std::function<std::string(int)>& text,
-                                const std::function<double(int)>& real,
-                                const std::function<long long(int)>& integer) {
+HistoryRecord RecordFromColumns(const ColumnReader& row) {
   HistoryRecord r;
-  r.key = {text(0), text(1), text(2), text(3)};
-  r.started_utc = text(4);
-  r.finished_utc = text(5);
-  r.design_path = text(6);
-  r.measured_path = text(7);
-  r.options_json = text(8);
-  r.verdict = VerdictFromString(text(9));
-  r.reason = text(10);
-  r.rms_um = real(11);
-  r.pv_um = real(12);
-  r.min_um = real(13);
-  r.max_um = real(14);
-  r.mean_sphere_p95_dpt = real(15);
-  r.cylinder_p95_dpt = real(16);
-  r.points_read = static_cast<long>(integer(17));
-  r.points_used = static_cast<long>(integer(18));
-  r.outliers = static_cast<long>(integer(19));
-  r.check_seconds = real(20);
-  if (!std::isfinite(r.check_seconds)) r.check_seconds = 0;
-  r.output_dir = text(21);
-  r.lensqc_version = text(22);
-  r.figures_json = text(23);
-  if (r.figures_json.empty()) r.figures_json = "{}";
-  r.station = text(24);
-  r.operator_name = text(25);
-  r.job = text(26);
-  r.generator = text(27);
-  r.row_id = integer(28);
+  for (const Column& c : HistoryColumns()) c.set(r, row);
+  r.row_id = row.integer("id");
   return r;
 }
 
@@ -81,53 +135,13 @@ namespace {
 
 using namespace history_internal;
 
-constexpr const char* kColumnDefinitions = R"sql(
-  id INTEGER PRIMARY KEY,
-  lens_id TEXT NOT NULL,
-  started_utc TEXT NOT NULL,
-  finished_utc TEXT NOT NULL,
-  design_path TEXT NOT NULL,
-  design_sha256 TEXT NOT NULL,
-  measured_path TEXT NOT NULL,
-  measured_sha256 TEXT NOT NULL,
-  options_json TEXT NOT NULL,
-  options_sha256 TEXT NOT NULL,
-  verdict TEXT NOT NULL,
-  reason TEXT NOT NULL,
-  rms_um REAL, pv_um REAL, min_um REAL, max_um REAL,
-  mean_sphere_p95_dpt REAL, cylinder_p95_dpt REAL,
-  points_read INTEGER NOT NULL, points_used INTEGER NOT NULL, outliers INTEGER NOT NULL,
-  check_seconds REAL NOT NULL,
-  output_dir TEXT NOT NULL,
-  lensqc_version TEXT NOT NULL DEFAULT '',
-  figures_json TEXT NOT NULL DEFAULT '{}',
-  station TEXT NOT NULL DEFAULT '',
-  operator_name TEXT NOT NULL DEFAULT '',
-  job TEXT NOT NULL DEFAULT '',
-  generator TEXT NOT NULL DEFAULT ''
-)sql";
-
-// The key lookup and the folder lookup of a batch's skip test stay fast with many rows.
-constexpr const char* kIndexes =
-    "CREATE INDEX IF NOT EXISTS checks_key ON checks (lens_id, design_sha256, measured_sha256, "
-    "options_sha256);\n"
-    "CREATE INDEX IF NOT EXISTS checks_folder ON checks (output_dir);\n";
-
 // The version 1 columns, all kept by the migration (the later ones take their defaults).
-constexpr const char* kVersion1Columns =
-    "id, lens_id, started_utc, finished_utc, design_path, design_sha256, measured_path, "
-    "measured_sha256, options_json, options_sha256, verdict, reason, rms_um, pv_um, min_um, "
-    "max_um, mean_sphere_p95_dpt, cylinder_p95_dpt, points_read, points_used, outliers, "
-    "check_seconds, output_dir";
-
-// The columns each version after 2 added, in place (ALTER TABLE keeps every row).
-constexpr const char* kAddedInVersion3 =
-    "ALTER TABLE checks ADD COLUMN figures_json TEXT NOT NULL DEFAULT '{}';";
-constexpr const char* kAddedInVersion4 =
-    "ALTER TABLE checks ADD COLUMN station TEXT NOT NULL DEFAULT '';"
-    "ALTER TABLE checks ADD COLUMN operator_name TEXT NOT NULL DEFAULT '';"
-    "ALTER TABLE checks ADD COLUMN job TEXT NOT NULL DEFAULT '';"
-    "ALTER TABLE checks ADD COLUMN generator TEXT NOT NULL DEFAULT '';";
+std::string Version1Columns() {
+  std::string out = "id";
+  for (const Column& c : HistoryColumns())
+    if (c.since_version == 1) out += ", " + c.name;
+  return out;
+}
 
 struct Statement {
   sqlite3_stmt* stmt = nullptr;
@@ -182,17 +196,29 @@ class SqliteStore : public Store {
     return sqlite3_step(t.stmt) == SQLITE_ROW;
   }
   void Migrate();
+  // A row read by column name (the statement's own names, not positions).
   static HistoryRecord Row(Statement& s) {
     sqlite3_stmt* st = s.stmt;
-    return RecordFromColumns(
-        [st](int i) {
-          const unsigned char* t = sqlite3_column_text(st, i);
-          return t ? std::string(reinterpret_cast<const char*>(t)) : std::string();
-        },
-        [st](int i) {
-          return sqlite3_column_type(st, i) == SQLITE_NULL ? kUnset : sqlite3_column_double(st, i);
-        },
-        [st](int i) { return static_cast<long long>(sqlite3_column_int64(st, i)); });
+    auto at = std::make_shared<std::map<std::string, int>>();
+    for (int i = 0; i < sqlite3_column_count(st); ++i) (*at)[sqlite3_column_name(st, i)] = i;
+    auto index = [at](const std::string& name) {
+      const auto it = at->find(name);
+      if (it == at->end()) throw IoError(Str("history: the query has no column '", name, "'"));
+      return it->second;
+    };
+    ColumnReader row;
+    row.text = [st, index](const std::string& name) {
+      const unsigned char* t = sqlite3_column_text(st, index(name));
+      return t ? std::string(reinterpret_cast<const char*>(t)) : std::string();
+    };
+    row.real = [st, index](const std::string& name) {
+      const int i = index(name);
+      return sqlite3_column_type(st, i) == SQLITE_NULL ? kUnset : sqlite3_column_double(st, i);
+    };
+    row.integer = [st, index](const std::string& name) {
+      return static_cast<long long>(sqlite3_column_int64(st, index(name)));
+    };
+    return RecordFromColumns(row);
   }
   std::optional<HistoryRecord> One(Statement& s) const {
     const int rc = sqlite3_step(s.stmt);
@@ -281,19 +307,24 @@ void SqliteStore::Migrate() {
     const bool has_table = HasTable();
     const int now = UserVersion();  // read again inside the transaction: another may have migrated
     if (now < kSchemaVersion) {
+      const std::string table = TableDefinition(Backend::kSqlite);
       if (has_table && now >= 2) {
-        // Versions 2 and 3 lack only columns: added in place, every row kept.
-        if (now < 3) Exec(kAddedInVersion3);
-        Exec(kAddedInVersion4);
+        // Versions 2 and up lack only columns: each added in place (with its default), every
+        // row kept.
+        for (const Column& c : HistoryColumns())
+          if (c.since_version > now)
+            Exec(Str("ALTER TABLE checks ADD COLUMN ", ColumnDefinition(c, Backend::kSqlite),
+                     ";").c_str());
       } else if (has_table) {
         // Version 1 (or an unversioned table of the same columns): SQLite cannot drop a UNIQUE
         // constraint, so the rows move to a new table with their ids.
-        Exec(Str("CREATE TABLE checks_new (", kColumnDefinitions, ");").c_str());
-        Exec(Str("INSERT INTO checks_new (", kVersion1Columns, ") SELECT ", kVersion1Columns,
-                 " FROM checks ORDER BY id;").c_str());
+        const std::string v1 = Version1Columns();
+        Exec(Str("CREATE TABLE checks_new (", table, ");").c_str());
+        Exec(Str("INSERT INTO checks_new (", v1, ") SELECT ", v1, " FROM checks ORDER BY id;")
+                 .c_str());
         Exec("DROP TABLE checks; ALTER TABLE checks_new RENAME TO checks;");
       } else {
-        Exec(Str("CREATE TABLE checks (", kColumnDefinitions, ");").c_str());
+        Exec(Str("CREATE TABLE checks (", table, ");").c_str());
       }
       Exec(kIndexes);
       Exec(Str("PRAGMA user_version=", kSchemaVersion).c_str());
@@ -307,23 +338,23 @@ void SqliteStore::Migrate() {
 
 long long SqliteStore::Record(const HistoryRecord& r) {
   Statement s;
-  const std::vector<std::string>& names = RecordColumnNames();
-  std::string columns, params;
-  for (size_t i = 0; i < names.size(); ++i) {
-    columns += (i ? ", " : "") + names[i];
+  const std::vector<Column>& columns = HistoryColumns();
+  std::string names, params;
+  for (size_t i = 0; i < columns.size(); ++i) {
+    names += (i ? ", " : "") + columns[i].name;
     params += Str(i ? ", ?" : "?", i + 1);
   }
   // A plain insert: the history is append-only, a re-check of the same key is a row of its own.
-  Prepare(s, Str("INSERT INTO checks (", columns, ") VALUES (", params, ")"));
-  const std::vector<ColumnValue> values = RecordColumnValues(r);
-  for (size_t i = 0; i < values.size(); ++i) {
+  Prepare(s, Str("INSERT INTO checks (", names, ") VALUES (", params, ")"));
+  for (size_t i = 0; i < columns.size(); ++i) {
     const int at = static_cast<int>(i + 1);
-    if (const auto* t = std::get_if<std::string>(&values[i]))
+    const ColumnValue value = columns[i].get(r);
+    if (const auto* t = std::get_if<std::string>(&value))
       sqlite3_bind_text(s.stmt, at, t->c_str(), static_cast<int>(t->size()), SQLITE_TRANSIENT);
-    else if (const auto* d = std::get_if<double>(&values[i]))
+    else if (const auto* d = std::get_if<double>(&value))
       std::isfinite(*d) ? sqlite3_bind_double(s.stmt, at, *d) : sqlite3_bind_null(s.stmt, at);
     else
-      sqlite3_bind_int64(s.stmt, at, std::get<long long>(values[i]));
+      sqlite3_bind_int64(s.stmt, at, std::get<long long>(value));
   }
   // One statement in its own transaction: the row is there whole or not at all.
   Exec("BEGIN IMMEDIATE");
@@ -437,18 +468,7 @@ HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key
   r.options_json = options_json;
   r.verdict = result.verdict;
   r.reason = result.reason;
-  if (result.verdict != Verdict::kError) {
-    r.rms_um = result.deviation.rms_um;
-    r.pv_um = result.deviation.pv_um;
-    r.min_um = result.deviation.min_um;
-    r.max_um = result.deviation.max_um;
-    r.mean_sphere_p95_dpt = result.power.mean_sphere_p95_abs_dpt;
-    r.cylinder_p95_dpt = result.power.cylinder_p95_abs_dpt;
-  }
-  r.points_read = static_cast<long>(result.points_read);
-  r.points_used = static_cast<long>(result.points_used);
-  r.outliers = static_cast<long>(result.outliers);
-  r.check_seconds = result.seconds;
+  r.figures = HistoryFigureValues(result);
   r.output_dir = output_dir.string();
   r.station = result.options.station;
   r.operator_name = result.options.operator_name;

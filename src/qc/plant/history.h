@@ -28,6 +28,7 @@
 
 #include "core/clock.h"  // UtcNowIso: the one time format of the history and the outputs
 #include "qc/check/check.h"
+#include "qc/check/figures.h"
 
 namespace lensqc::qc {
 
@@ -55,11 +56,10 @@ struct HistoryRecord {
   std::string station, operator_name, job, generator;
   Verdict verdict = Verdict::kError;
   std::string reason;                      // why the verdict (or why the lens could not be checked)
-  double rms_um = kUnset, pv_um = kUnset;  // deviation statistics; NaN for an error
-  double min_um = kUnset, max_um = kUnset;  // deviation extremes (outliers excluded)
-  double mean_sphere_p95_dpt = kUnset, cylinder_p95_dpt = kUnset;  // power deviation P95 |.|
-  long points_read = 0, points_used = 0, outliers = 0;
-  double check_seconds = 0;                // the check alone
+  // The figures the history holds as columns (the figures table's kInHistoryColumn rows:
+  // deviation statistics, power deviation, counts, the check's time), by the table's names;
+  // NaN for a real of an error.
+  FigureValues figures;
   std::string output_dir;                  // the lens's output folder (absolute)
   // The lens-level figures by name (CheckFigureColumns): a JSON object of numbers or null.
   std::string figures_json = "{}";

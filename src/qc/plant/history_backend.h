@@ -19,19 +19,46 @@ namespace lensqc::qc::history_internal {
 // generator).
 constexpr int kSchemaVersion = 4;
 
-// The columns a row is written with, in this order (the id is the store's).
-const std::vector<std::string>& RecordColumnNames();
+// A column's type, mapped per back end (ColumnDefinition).
+enum class ColumnType { kText, kReal, kInteger };
+enum class Backend { kSqlite, kPostgres };
+
 // A column's value: text, a real (NaN is NULL) or an integer.
 using ColumnValue = std::variant<std::string, double, long long>;
-std::vector<ColumnValue> RecordColumnValues(const HistoryRecord& record);
 
-// The columns every query selects, in this order: RecordColumnNames() then "id".
+// A row as a store read it, each column by its name: text ("" for NULL), real (NaN for NULL),
+// integer (0 for NULL).
+struct ColumnReader {
+  std::function<std::string(const std::string&)> text;
+  std::function<double(const std::string&)> real;
+  std::function<long long(const std::string&)> integer;
+};
+
+// One column of the table `checks` (the id aside, which is the store's).
+struct Column {
+  std::string name;
+  ColumnType type = ColumnType::kText;
+  std::string constraint;  // "NOT NULL", "NOT NULL DEFAULT ''", "" (NULL allowed)
+  int since_version = 1;   // the schema version that added it (migrations add it in place)
+  std::function<ColumnValue(const HistoryRecord&)> get;
+  std::function<void(HistoryRecord&, const ColumnReader&)> set;
+};
+
+// Every column in schema order: the record's own (key, times, paths, options, verdict, reason),
+// the history-column figures of the figures table (qc/check/figures.h), then the rest.
+const std::vector<Column>& HistoryColumns();
+// "name TYPE constraint" in the back end's types (SQLite REAL / PostgreSQL DOUBLE PRECISION).
+std::string ColumnDefinition(const Column& column, Backend backend);
+// The table's column definitions, the id first: the body of CREATE TABLE checks (...), the one
+// schema of both back ends.
+std::string TableDefinition(Backend backend);
+// The indexes on the key (a batch's skip test) and on the folder (SQL common to both).
+extern const char* const kIndexes;
+
+// The columns every query selects: every column then "id", comma-separated.
 std::string SelectedColumns();
-// A row from the selected columns, each read by its index in SelectedColumns(): text ("" for
-// NULL), real (NaN for NULL), integer.
-HistoryRecord RecordFromColumns(const std::function<std::string(int)>& text,
-                                const std::function<double(int)>& real,
-                                const std::function<long long(int)>& integer);
+// A record from a row read by column name.
+HistoryRecord RecordFromColumns(const ColumnReader& row);
 
 // What a store does; History serialises the calls (one connection, behind its mutex).
 class Store {

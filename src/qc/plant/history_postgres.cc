@@ -1,5 +1,6 @@
 // The PostgreSQL store of the history (libpq): many stations writing into one database. The
-// schema is the SQLite one in PostgreSQL types; every row is inserted in its own transaction.
+// schema is the SQLite one (history_backend.h's columns) in PostgreSQL types; every row is
+// inserted in its own transaction.
 #include <libpq-fe.h>
 #include <poll.h>
 
@@ -18,38 +19,13 @@
 namespace lensqc::qc::history_internal {
 namespace {
 
-constexpr const char* kTable = R"sql(
-CREATE TABLE IF NOT EXISTS checks (
-  id BIGSERIAL PRIMARY KEY,
-  lens_id TEXT NOT NULL,
-  started_utc TEXT NOT NULL,
-  finished_utc TEXT NOT NULL,
-  design_path TEXT NOT NULL,
-  design_sha256 TEXT NOT NULL,
-  measured_path TEXT NOT NULL,
-  measured_sha256 TEXT NOT NULL,
-  options_json TEXT NOT NULL,
-  options_sha256 TEXT NOT NULL,
-  verdict TEXT NOT NULL,
-  reason TEXT NOT NULL,
-  rms_um DOUBLE PRECISION, pv_um DOUBLE PRECISION, min_um DOUBLE PRECISION,
-  max_um DOUBLE PRECISION, mean_sphere_p95_dpt DOUBLE PRECISION,
-  cylinder_p95_dpt DOUBLE PRECISION,
-  points_read BIGINT NOT NULL, points_used BIGINT NOT NULL, outliers BIGINT NOT NULL,
-  check_seconds DOUBLE PRECISION NOT NULL,
-  output_dir TEXT NOT NULL,
-  lensqc_version TEXT NOT NULL DEFAULT '',
-  figures_json TEXT NOT NULL DEFAULT '{}',
-  station TEXT NOT NULL DEFAULT '',
-  operator_name TEXT NOT NULL DEFAULT '',
-  job TEXT NOT NULL DEFAULT '',
-  generator TEXT NOT NULL DEFAULT ''
-);
-CREATE INDEX IF NOT EXISTS checks_key ON checks (lens_id, design_sha256, measured_sha256,
-  options_sha256);
-CREATE INDEX IF NOT EXISTS checks_folder ON checks (output_dir);
-CREATE TABLE IF NOT EXISTS lensqc_schema (version INTEGER NOT NULL);
-)sql";
+// The tables of first use: the schema the SQLite store has (history.cc), in PostgreSQL types,
+// and the schema version.
+std::string TableSql() {
+  return Str("CREATE TABLE IF NOT EXISTS checks (\n  ", TableDefinition(Backend::kPostgres),
+             "\n);\n", kIndexes,
+             "CREATE TABLE IF NOT EXISTS lensqc_schema (version INTEGER NOT NULL);\n");
+}
 
 // Any number: the key of the advisory lock that makes the first-use setup one station's at a
 // time (two stations starting together would otherwise both create the table).
@@ -268,12 +244,26 @@ class PostgresStore : public Store {
   }
   void Open(const std::string& url);  // connects, sets the session up, checks the schema
   void Connect(const std::string& url);
+  // A row read by column name (PQfnumber), not by position.
   static HistoryRecord Row(const PGresult* r, int row) {
-    auto null = [r, row](int i) { return PQgetisnull(r, row, i) != 0; };
-    return RecordFromColumns(
-        [r, row](int i) { return std::string(PQgetvalue(r, row, i)); },
-        [r, row, null](int i) { return null(i) ? kUnset : std::strtod(PQgetvalue(r, row, i), nullptr); },
-        [r, row, null](int i) { return null(i) ? 0LL : std::strtoll(PQgetvalue(r, row, i), nullptr, 10); });
+    auto index = [r](const std::string& name) {
+      const int i = PQfnumber(r, Str("\"", name, "\"").c_str());
+      if (i < 0) throw IoError(Str("history: the query has no column '", name, "'"));
+      return i;
+    };
+    ColumnReader in;
+    in.text = [r, row, index](const std::string& name) {
+      return std::string(PQgetvalue(r, row, index(name)));
+    };
+    in.real = [r, row, index](const std::string& name) {
+      const int i = index(name);
+      return PQgetisnull(r, row, i) ? kUnset : std::strtod(PQgetvalue(r, row, i), nullptr);
+    };
+    in.integer = [r, row, index](const std::string& name) {
+      const int i = index(name);
+      return PQgetisnull(r, row, i) ? 0LL : std::strtoll(PQgetvalue(r, row, i), nullptr, 10);
+    };
+    return RecordFromColumns(in);
   }
   std::optional<HistoryRecord> Latest(const std::string& where, const std::vector<Param>& params) {
     Result r;
@@ -391,7 +381,7 @@ void PostgresStore::Setup() {
     Result lock;
     Exec(lock, "SELECT pg_advisory_xact_lock($1)", {std::to_string(kSetupLock)},
          PGRES_TUPLES_OK, "cannot lock the setup");
-    Command(kTable, "cannot create the history tables (the user needs CREATE on the schema)");
+    Command(TableSql(), "cannot create the history tables (the user needs CREATE on the schema)");
     Result version;
     Exec(version, "SELECT COALESCE(MAX(version), 0) FROM lensqc_schema", {}, PGRES_TUPLES_OK,
          "cannot read the history's schema version");
@@ -408,14 +398,13 @@ void PostgresStore::Setup() {
 }
 
 long long PostgresStore::Record(const HistoryRecord& record) {
-  const std::vector<std::string>& names = RecordColumnNames();
-  std::string columns, placeholders;
-  for (size_t i = 0; i < names.size(); ++i) {
-    columns += (i ? ", " : "") + names[i];
-    placeholders += Str(i ? ", $" : "$", i + 1);
-  }
+  const std::vector<Column>& columns = HistoryColumns();
+  std::string names, placeholders;
   std::vector<Param> params;
-  for (const ColumnValue& v : RecordColumnValues(record)) {
+  for (size_t i = 0; i < columns.size(); ++i) {
+    names += (i ? ", " : "") + columns[i].name;
+    placeholders += Str(i ? ", $" : "$", i + 1);
+    const ColumnValue v = columns[i].get(record);
     if (const auto* t = std::get_if<std::string>(&v))
       params.emplace_back(*t);
     else if (const auto* d = std::get_if<double>(&v))
@@ -429,7 +418,7 @@ long long PostgresStore::Record(const HistoryRecord& record) {
   Command("BEGIN", Str("cannot record lens '", record.key.lens_id, "'"));
   try {
     Result r;
-    Exec(r, Str("INSERT INTO checks (", columns, ") VALUES (", placeholders, ") RETURNING id"),
+    Exec(r, Str("INSERT INTO checks (", names, ") VALUES (", placeholders, ") RETURNING id"),
          params, PGRES_TUPLES_OK, Str("cannot record lens '", record.key.lens_id, "'"));
     const long long id = std::strtoll(PQgetvalue(r.r, 0, 0), nullptr, 10);
     Command("COMMIT", Str("cannot record lens '", record.key.lens_id, "'"));

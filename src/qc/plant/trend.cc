@@ -23,15 +23,15 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-// The criteria every check has, and the option holding each one's (upper) tolerance.
-struct CoreCriterion {
-  const char* name;
-  const char* tolerance_option;
-};
-constexpr CoreCriterion kCoreCriteria[] = {{"pv_um", "pv_um"},
-                                           {"rms_um", "rms_um"},
-                                           {"mean_sphere_p95_dpt", "mean_sphere_dpt"},
-                                           {"cylinder_p95_dpt", "cylinder_dpt"}};
+// The criteria every check has: the figures table's trend figures that are history columns
+// (each with the tolerance option that is its upper limit); the lens-level ones follow from
+// the rows' figures_json.
+std::vector<const FigureSpec*> CoreCriteria() {
+  std::vector<const FigureSpec*> out;
+  for (const FigureSpec* f : FiguresOffered(kInTrend))
+    if (f->Offered(kInHistoryColumn)) out.push_back(f);
+  return out;
+}
 
 bool IsDate(const std::string& s) {
   if (s.size() != 10 || s[4] != '-' || s[7] != '-') return false;
@@ -151,11 +151,8 @@ struct Lens {
 };
 
 double Figure(const Lens& l, const std::string& criterion) {
-  const HistoryRecord& r = *l.row;
-  if (criterion == "pv_um") return r.pv_um;
-  if (criterion == "rms_um") return r.rms_um;
-  if (criterion == "mean_sphere_p95_dpt") return r.mean_sphere_p95_dpt;
-  if (criterion == "cylinder_p95_dpt") return r.cylinder_p95_dpt;
+  for (const FigureSpec* f : CoreCriteria())
+    if (criterion == f->name) return l.row->figures.Get(f->name);
   const auto it = l.figures.find(criterion);
   return it != l.figures.end() && it->is_number() ? it->get<double>() : kNaN;
 }
@@ -163,9 +160,9 @@ double Figure(const Lens& l, const std::string& criterion) {
 // The upper tolerance of a criterion in a lens's options; NaN where none (off, or a figure
 // without a fixed tolerance).
 double UpperTolerance(const Lens& l, const std::string& criterion) {
-  for (const CoreCriterion& c : kCoreCriteria) {
-    if (criterion != c.name) continue;
-    const auto it = l.options.find(c.tolerance_option);
+  for (const FigureSpec* f : CoreCriteria()) {
+    if (criterion != f->name || f->tolerance.empty()) continue;
+    const auto it = l.options.find(std::string(f->tolerance));
     return it != l.options.end() && it->is_number() ? it->get<double>() : kNaN;
   }
   return kNaN;
@@ -246,7 +243,7 @@ std::vector<Lens> SelectLenses(const std::vector<HistoryRecord>& rows,
 
 std::vector<std::string> Criteria(const std::vector<Lens>& lenses) {
   std::vector<std::string> names;
-  for (const CoreCriterion& c : kCoreCriteria) names.push_back(c.name);
+  for (const FigureSpec* f : CoreCriteria()) names.emplace_back(f->name);
   for (const Lens& l : lenses)
     for (const auto& [name, value] : l.figures.items())
       if (std::find(names.begin(), names.end(), name) == names.end()) names.push_back(name);
@@ -291,6 +288,13 @@ void CountDaysAndReasons(const std::vector<Lens>& lenses, TrendResult& result) {
 }
 
 }  // namespace
+
+std::string TrendCoreCriteria() {
+  std::string out;
+  for (const FigureSpec* f : CoreCriteria())
+    out += (out.empty() ? "" : ", ") + std::string(f->name);
+  return out;
+}
 
 const char* ToString(TrendGrouping g) {
   switch (g) {

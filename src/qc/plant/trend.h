@@ -5,8 +5,9 @@
 // control chart, the capability table capability.csv, a yield-per-day and failure-reasons chart,
 // and trend.html tying them together (offline, relative links only).
 //
-// Criteria: pv_um, rms_um, mean_sphere_p95_dpt and cylinder_p95_dpt, then the lens-level figures
-// of HistoryRecord::figures_json, named as summary.csv names them. A value counts only for a lens
+// Criteria: the figures table's trend figures that are history columns (TrendCoreCriteria, in
+// the table's order), then the lens-level figures of HistoryRecord::figures_json, named as
+// summary.csv names them. A value counts only for a lens
 // that was checked (verdict pass, fail or indeterminate) and only when finite; a lens that could
 // not be checked (error) counts in the yield alone.
 #pragma once
@@ -19,6 +20,9 @@
 #include "qc/plant/history.h"
 
 namespace lensqc::qc {
+
+// The criteria every check has, comma-separated ("rms_um, pv_um, ..."), for the help text.
+std::string TrendCoreCriteria();
 
 enum class TrendGrouping { kDesign, kStation, kGenerator, kDay };
 const char* ToString(TrendGrouping g);
