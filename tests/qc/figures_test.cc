@@ -44,6 +44,10 @@ TEST(Figures, RowsAreUniqueAndComplete) {
       EXPECT_FALSE(f.label.empty()) << f.name;
     }
     EXPECT_GE(f.decimals, 0) << f.name;
+    // A history column that is a count is in every row (INTEGER NOT NULL).
+    if (f.Offered(kInHistoryColumn) && f.kind == FigureKind::kCount) {
+      EXPECT_TRUE(f.InEveryRow()) << f.name;
+    }
   }
 }
 

@@ -312,17 +312,25 @@ std::vector<std::pair<std::string, double>> CheckFigureColumns(const CheckResult
   return out;
 }
 
+namespace {
+
+// The history columns, once: a row's figures are looked up for every row a history reads.
+const std::vector<const FigureSpec*>& HistoryColumnFigures() {
+  static const std::vector<const FigureSpec*> columns = FiguresOffered(kInHistoryColumn);
+  return columns;
+}
+
+}  // namespace
+
 FigureValues::FigureValues() {
-  for (const FigureSpec* f : FiguresOffered(kInHistoryColumn))
-    values_.push_back(f->InEveryRow() ? 0.0 : kNaN);
+  for (const FigureSpec* f : HistoryColumnFigures())
+    values_.push_back(f->InEveryRow() || f->kind == FigureKind::kCount ? 0.0 : kNaN);
 }
 
 size_t FigureValues::IndexOf(std::string_view name) const {
-  size_t i = 0;
-  for (const FigureSpec* f : FiguresOffered(kInHistoryColumn)) {
-    if (f->name == name) return i;
-    ++i;
-  }
+  const std::vector<const FigureSpec*>& columns = HistoryColumnFigures();
+  for (size_t i = 0; i < columns.size(); ++i)
+    if (columns[i]->name == name) return i;
   throw std::logic_error(Str("figures table: '", name, "' is not a history column"));
 }
 
