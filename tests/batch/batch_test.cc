@@ -399,40 +399,31 @@ PRAGMA user_version=2;
   EXPECT_EQ(h.All().back().figures_json, R"({"zernike_defocus_um":0.25})");
 }
 
-// A version 4 database exactly as the code before the figures table (issue 28) created it: its
-// columns in another order than the table's (the figures were written and read by position).
-// It opens without migration, reads by name and appends.
+// A version 4 database as the code before the figures table (issue 28) made it: version 3's
+// table with the who-and-where columns added, the order of a version 4 table it created anew.
+// Its figure columns are in another order than the table's (the code wrote and read them by
+// position). It opens without migration, reads by name and appends.
 TEST(History, Version4DatabaseOfTheEarlierColumnOrderReadsAndAppendsByName) {
   const fs::path dir = testing::ScratchDir();
-  sqlite3* db = nullptr;
-  ASSERT_EQ(sqlite3_open((dir / "h.sqlite").c_str(), &db), SQLITE_OK);
-  const char* sql = R"sql(
-PRAGMA journal_mode=WAL;
-CREATE TABLE checks (
-  id INTEGER PRIMARY KEY, lens_id TEXT NOT NULL, started_utc TEXT NOT NULL,
-  finished_utc TEXT NOT NULL, design_path TEXT NOT NULL, design_sha256 TEXT NOT NULL,
-  measured_path TEXT NOT NULL, measured_sha256 TEXT NOT NULL, options_json TEXT NOT NULL,
-  options_sha256 TEXT NOT NULL, verdict TEXT NOT NULL, reason TEXT NOT NULL,
-  rms_um REAL, pv_um REAL, min_um REAL, max_um REAL, mean_sphere_p95_dpt REAL,
-  cylinder_p95_dpt REAL, points_read INTEGER NOT NULL, points_used INTEGER NOT NULL,
-  outliers INTEGER NOT NULL, check_seconds REAL NOT NULL, output_dir TEXT NOT NULL,
-  lensqc_version TEXT NOT NULL DEFAULT '', figures_json TEXT NOT NULL DEFAULT '{}',
-  station TEXT NOT NULL DEFAULT '', operator_name TEXT NOT NULL DEFAULT '',
-  job TEXT NOT NULL DEFAULT '', generator TEXT NOT NULL DEFAULT '');
-CREATE INDEX checks_key ON checks (lens_id, design_sha256, measured_sha256, options_sha256);
-CREATE INDEX checks_folder ON checks (output_dir);
-INSERT INTO checks VALUES (3, 'L1', 't0', 't1', '/d.step', 'aa', '/m1.xyz', 'b1', '{}', 'cc',
-  'pass', 'all criteria met', 1.5, 6.0, -3.0, 3.0, 0.01, 0.02, 100, 98, 2, 1.25, '/o/L1',
-  '0.4.0', '{"zernike_defocus_um":0.5}', 'S1', 'op', 'J1', 'G1');
-PRAGMA user_version=4;
-)sql";
-  char* message = nullptr;
-  ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, &message), SQLITE_OK) << message;
-  sqlite3_close(db);
+  WriteVersion3Database(dir / "h.sqlite");
+  sqlite3* db4 = nullptr;
+  // What the code before did to it on opening (its migration to version 4).
+  ASSERT_EQ(sqlite3_open((dir / "h.sqlite").c_str(), &db4), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db4,
+                         "ALTER TABLE checks ADD COLUMN station TEXT NOT NULL DEFAULT '';"
+                         "ALTER TABLE checks ADD COLUMN operator_name TEXT NOT NULL DEFAULT '';"
+                         "ALTER TABLE checks ADD COLUMN job TEXT NOT NULL DEFAULT '';"
+                         "ALTER TABLE checks ADD COLUMN generator TEXT NOT NULL DEFAULT '';"
+                         "UPDATE checks SET station = 'S1', generator = 'G1' WHERE id = 5;"
+                         "PRAGMA user_version=4;",
+                         nullptr, nullptr, nullptr),
+            SQLITE_OK)
+      << sqlite3_errmsg(db4);
+  sqlite3_close(db4);
   {
     History h(dir / "h.sqlite");
     const std::vector<HistoryRecord> rows = h.All();
-    ASSERT_EQ(rows.size(), 1u);
+    ASSERT_EQ(rows.size(), 2u);
     const FigureValues& f = rows[0].figures;
     EXPECT_EQ(f.Get("rms_um"), 1.5);
     EXPECT_EQ(f.Get("pv_um"), 6.0);
@@ -449,15 +440,18 @@ PRAGMA user_version=4;
     HistoryRecord next = rows[0];
     next.figures.Set("outliers", 7);
     next.figures.Set("pv_um", std::numeric_limits<double>::quiet_NaN());
-    EXPECT_GT(h.Record(next), 3);
+    EXPECT_TRUE(std::isnan(rows[1].figures.Get("rms_um")));  // the error row: NULL
+    EXPECT_EQ(rows[1].figures.Get("check_seconds"), 0.5);
+    EXPECT_GT(h.Record(next), 9);
   }
   EXPECT_EQ(UserVersion(dir / "h.sqlite"), 4);
   const std::vector<HistoryRecord> rows = History(dir / "h.sqlite").All();
-  ASSERT_EQ(rows.size(), 2u);
-  EXPECT_EQ(rows[1].figures.Get("outliers"), 7);
-  EXPECT_EQ(rows[1].figures.Get("points_used"), 98);
-  EXPECT_TRUE(std::isnan(rows[1].figures.Get("pv_um")));
-  EXPECT_EQ(rows[1].figures.Get("rms_um"), 1.5);
+  ASSERT_EQ(rows.size(), 3u);
+  EXPECT_EQ(rows[2].figures.Get("outliers"), 7);
+  EXPECT_EQ(rows[2].figures.Get("points_used"), 98);
+  EXPECT_TRUE(std::isnan(rows[2].figures.Get("pv_um")));
+  EXPECT_EQ(rows[2].figures.Get("rms_um"), 1.5);
+  EXPECT_EQ(rows[2].station, "S1");
 }
 
 // 8 lenses of one toric design on a coarse raster: 5 good, 1 with a bump, 2 broken files.

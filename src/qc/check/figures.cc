@@ -62,7 +62,12 @@ const ZoneErrors& Zone(R r, size_t i) { return r.reference_power->zones[i]; }
 bool HasForm(R r) { return r.zernike && r.iso10110; }
 bool HasReferencePoints(R r) { return r.reference_power.has_value(); }
 bool HasPlacement(R r) { return r.lens_placement.has_value(); }
-double Placed(const PlacementFigure& f) { return f.determined ? f.value : kNaN; }
+// A placement figure of `r`: NaN where the fit could not determine it.
+template <PlacementFigure Placement::*figure>
+double Placed(R r) {
+  const PlacementFigure& f = (*r.lens_placement).*figure;
+  return f.determined ? f.value : kNaN;
+}
 
 // Shorthands for the rows' offers.
 constexpr unsigned kColumn = kInHistoryColumn;
@@ -184,22 +189,22 @@ std::vector<FigureSpec> MakeTable() {
       // Placement against the fixture, and the probe radius the points fit best.
       Lens("placement_axis_error_deg", "\u00b0",
            "twist of the made surface about the design's z, counter-clockwise from +z",
-           [](R r) { return Placed(r.lens_placement->axis_error_deg); }, HasPlacement),
+           Placed<&Placement::axis_error_deg>, HasPlacement),
       Lens("placement_decentration_x_mm", "mm",
            "decentration of the made surface, x (design frame)",
-           [](R r) { return Placed(r.lens_placement->decentration_x_mm); }, HasPlacement),
+           Placed<&Placement::decentration_x_mm>, HasPlacement),
       Lens("placement_decentration_y_mm", "mm",
            "decentration of the made surface, y (design frame)",
-           [](R r) { return Placed(r.lens_placement->decentration_y_mm); }, HasPlacement),
+           Placed<&Placement::decentration_y_mm>, HasPlacement),
       Lens("placement_thickness_error_mm", "mm",
            "made minus design z at the prism reference point (+: more material)",
-           [](R r) { return Placed(r.lens_placement->thickness_error_mm); }, HasPlacement),
+           Placed<&Placement::thickness_error_mm>, HasPlacement),
       Lens("placement_prism_dpt", "D",
            "prism at the prism reference point, 100 (n - 1) tan(tilt between the normals)",
-           [](R r) { return Placed(r.lens_placement->prism_dpt); }, HasPlacement),
+           Placed<&Placement::prism_dpt>, HasPlacement),
       Lens("placement_prism_base_deg", "\u00b0",
            "prism base direction, towards the thicker edge (TABO)",
-           [](R r) { return Placed(r.lens_placement->prism_base_deg); }, HasPlacement),
+           Placed<&Placement::prism_base_deg>, HasPlacement),
       Lens("probe_radius_fit_mm", "mm", "probe ball radius the measured centres fit best",
            [](R r) { return r.probe_radius_fit->radius_mm; },
            [](R r) { return r.probe_radius_fit && r.probe_radius_fit->converged; }),
