@@ -9,6 +9,7 @@
 #include "cli/commands.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "qc/check/figures.h"
 #include "qc/check/options.h"
 #include "qc/plant/batch.h"
 
@@ -23,7 +24,7 @@ struct Table {
   std::vector<std::vector<std::string>> rows;
 };
 
-// One printable table. Another table (the result figures) is one more entry in kTables.
+// One printable table; a new table is one more entry in kTables.
 struct TableEntry {
   const char* name;
   const char* summary;
@@ -108,11 +109,24 @@ Table ManifestTable() {
   return t;
 }
 
+Table FiguresTable() {
+  Table t{{"name", "unit", "meaning", "offered in"}, {true, false, false, false}, {}};
+  for (const qc::FigureSpec& f : qc::ResultFigureTable()) {
+    std::string meaning(f.meaning);
+    if (f.family) meaning += Str("; for ", f.family->meaning);
+    t.rows.push_back({std::string(f.name), f.unit.empty() ? "count" : std::string(f.unit),
+                      meaning, qc::FigureOfferedText(f)});
+  }
+  return t;
+}
+
 const TableEntry kTables[] = {
     {"options", "every check option: flag, manifest column, tolerance-file key, --options key",
      OptionsTable},
     {"tolerances", "the keys of a --tolerances file", TolerancesTable},
     {"manifest", "the columns of a batch manifest", ManifestTable},
+    {"figures", "every result figure: history columns, summaries, index, trend, watch line",
+     FiguresTable},
 };
 
 // A Markdown cell: '|' would end the cell and '<' may open HTML, so both are escaped; a code
