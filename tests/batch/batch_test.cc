@@ -21,6 +21,7 @@
 #include "metrology/synthetic_measurement.h"
 #include "nurbs/design.h"
 #include "nurbs/sample_designs.h"
+#include "qc/plant/history_backend.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
 #include "reports/index_html.h"
@@ -247,7 +248,7 @@ TEST(History, Version1DatabaseMigratesWithEveryRowKept) {
     EXPECT_GT(h.Record(again), 7);
     EXPECT_EQ(h.Count(), 3u);
   }
-  History reopened(dir / "h.sqlite");  // version 4 now: opened as it is
+  History reopened(dir / "h.sqlite");  // the current version now: opened as it is
   EXPECT_EQ(reopened.Count(), 3u);
   EXPECT_EQ(reopened.Find({"L1", "aa", "b1", "cc"})->verdict, Verdict::kFail);
   sqlite3* db = nullptr;
@@ -255,7 +256,7 @@ TEST(History, Version1DatabaseMigratesWithEveryRowKept) {
   sqlite3_stmt* st = nullptr;
   sqlite3_prepare_v2(db, "PRAGMA user_version", -1, &st, nullptr);
   ASSERT_EQ(sqlite3_step(st), SQLITE_ROW);
-  EXPECT_EQ(sqlite3_column_int(st, 0), 4);
+  EXPECT_EQ(sqlite3_column_int(st, 0), history_internal::kSchemaVersion);
   sqlite3_finalize(st);
   sqlite3_close(db);
 }
@@ -327,7 +328,7 @@ TEST(History, Version3DatabaseGainsWhoAndWhereWithEveryRowKept) {
     next.generator = "HSC-3";
     EXPECT_GT(h.Record(next), 9);
   }
-  EXPECT_EQ(UserVersion(dir / "h.sqlite"), 4);
+  EXPECT_EQ(UserVersion(dir / "h.sqlite"), history_internal::kSchemaVersion);
   History reopened(dir / "h.sqlite");
   const std::vector<HistoryRecord> rows = reopened.All();
   ASSERT_EQ(rows.size(), 3u);
@@ -444,7 +445,7 @@ TEST(History, Version4DatabaseOfTheEarlierColumnOrderReadsAndAppendsByName) {
     EXPECT_EQ(rows[1].figures.Get("check_seconds"), 0.5);
     EXPECT_GT(h.Record(next), 9);
   }
-  EXPECT_EQ(UserVersion(dir / "h.sqlite"), 4);
+  EXPECT_EQ(UserVersion(dir / "h.sqlite"), history_internal::kSchemaVersion);
   const std::vector<HistoryRecord> rows = History(dir / "h.sqlite").All();
   ASSERT_EQ(rows.size(), 3u);
   EXPECT_EQ(rows[2].figures.Get("outliers"), 7);

@@ -180,8 +180,20 @@ if [[ $mode == postgres ]]; then
     --station F2 > fresh2.out 2> fresh2.err || fail "first use at once: $(cat fresh2.err)"
   wait $pf || fail "first use at once: $(cat fresh1.err)"
   [[ $(sql -d fresh -c "SELECT count(*) FROM checks") == 4 ]] || fail "first use at once: rows"
-  [[ $(sql -d fresh -c "SELECT count(*) || ' ' || max(version) FROM lensqc_schema") == "1 4" ]] \
+  [[ $(sql -d fresh -c "SELECT count(*) || ' ' || max(version) FROM lensqc_schema") == "1 5" ]] \
     || fail "first use at once: schema version rows"
+  # A history of the previous schema (4: no design_geometry_sha256) is migrated by the first
+  # writer: the column added with its default, every row kept, the new version recorded.
+  sql -d fresh -c "ALTER TABLE checks DROP COLUMN design_geometry_sha256" \
+    -c "DELETE FROM lensqc_schema" -c "INSERT INTO lensqc_schema (version) VALUES (4)" \
+    || fail "schema 4 by hand"
+  "$lensqc" batch --manifest p.csv --out out-fresh-3 --db "$fresh_db" --probe-radius 1 --quiet \
+    --station F3 --force > fresh3.out 2> fresh3.err || fail "schema 4 migrated: $(cat fresh3.err)"
+  [[ $(sql -d fresh -c "SELECT count(*) FROM checks") == 6 ]] || fail "schema 4 migrated: rows"
+  [[ $(sql -d fresh -c "SELECT max(version) FROM lensqc_schema") == 5 ]] \
+    || fail "schema 4 migrated: version"
+  [[ $(sql -d fresh -c "SELECT count(*) FROM checks WHERE design_geometry_sha256 = ''") == 4 ]] \
+    || fail "schema 4 migrated: the old rows' geometry hash is empty"
   # The password never shows, from the URL or from PGPASSFILE.
   printf '127.0.0.1:%s:lab:lensqc_station:%s\n' "$port" "$secret" > "$dir/pgpass"
   chmod 600 "$dir/pgpass"

@@ -119,6 +119,29 @@ TEST(Check, MatchesTheIdealLeastSquaresFitOfTheNonOutliers) {
   EXPECT_LT(r.placement.tilt_arcmin, 300.0);
 }
 
+// Issue 33.3: a CAD system writes a timestamp into a STEP file's header, so two exports of one
+// surface differ in their bytes (and file hashes) but not in their geometry hash; another surface
+// has another.
+TEST(Check, TheGeometryHashIgnoresTheFileHeader) {
+  const std::filesystem::path dir = testing::ScratchDir();
+  const std::filesystem::path source = testing::SourceDir() / "samples" / "toric" / "design.step";
+  std::string text = testing::ReadText(source);
+  const size_t stamp = text.find("'2026-12-14T09:28:43'");
+  ASSERT_NE(stamp, std::string::npos);
+  text.replace(stamp, 21, "'2026-12-24T13:00:01'");
+  std::ofstream(dir / "again.step", std::ios::binary) << text;
+  CheckOptions o;
+  o.design_path = source;
+  const PreparedDesign a = PrepareDesign(o);
+  o.design_path = dir / "again.step";
+  const PreparedDesign b = PrepareDesign(o);
+  EXPECT_NE(a.sha256, b.sha256);
+  EXPECT_EQ(a.geometry_sha256.size(), 64u);
+  EXPECT_EQ(a.geometry_sha256, b.geometry_sha256);
+  o.design_path = testing::SourceDir() / "samples" / "sphere" / "design.step";
+  EXPECT_NE(PrepareDesign(o).geometry_sha256, a.geometry_sha256);
+}
+
 TEST(Check, VerdictChangesAtTheToleranceWithAGuardBand) {
   const Case& c = PalCase();
   CheckOptions o = OptionsFor(c);

@@ -529,6 +529,36 @@ TEST(ProbeRadius, TheRightRadiusGivesNoWarning) {
   }
 }
 
+// Issue 33.1: a form error pulls the fitted offset too (a progressive with 2 um of astigmatism
+// at 30 deg, measured with exactly the radius given, fitted 1.038 mm), but leaves most of its
+// residual behind: no probe-radius warning, while the same freeform read with a radius 50 um off
+// is warned of, the offset explaining its residual.
+TEST(ProbeRadius, AFormErrorIsNoProbeRadiusAlarm) {
+  const auto design = testing::TestFreeform();
+  metrology::MeasurementSpec spec;
+  spec.probe_radius_mm = 1.0;
+  spec.noise_sigma_um = 0.3;
+  spec.astig_amplitude_um = 2.0;
+  spec.astig_axis_deg = 30.0;
+  spec.measurement_from_design = Fixture().Inverse();
+  const auto m = metrology::GenerateMeasurement(design, spec);
+  const ProbeRadiusDiagnostic astig = DiagnoseProbeRadius(design, m.centres.points, Fixture(), 1.0);
+  std::cout << "2 um astigmatism, radius 1 mm given: rho " << astig.radius_mm << " +- "
+            << astig.u_mm << " mm, offset explains " << astig.explained_fraction << "\n";
+  EXPECT_TRUE(astig.converged);
+  EXPECT_LT(astig.explained_fraction, 0.75);
+  EXPECT_TRUE(astig.warning.empty()) << astig.warning;
+  spec.astig_amplitude_um = 0.0;
+  spec.probe_radius_mm = 1.05;
+  const auto wrong = metrology::GenerateMeasurement(design, spec);
+  const ProbeRadiusDiagnostic d = DiagnoseProbeRadius(design, wrong.centres.points, Fixture(), 1.0);
+  std::cout << "radius 1.05 mm read as 1: rho " << d.radius_mm << ", offset explains "
+            << d.explained_fraction << "\n";
+  EXPECT_NEAR(d.radius_mm, 1.05, 0.003);
+  EXPECT_GT(d.explained_fraction, 0.9);
+  EXPECT_FALSE(d.warning.empty());
+}
+
 TEST(ProbeRadius, APoseOffTheFaceGivesNoRadius) {
   // A pose that leaves most points off the face gives no radius (and no warning).
   const auto design = testing::TestToric();

@@ -142,6 +142,34 @@ TEST(Trend, ADesignIsItsContentNamedByItsPath) {
   EXPECT_EQ(r.groups[3].lenses, 2u);
 }
 
+// Issue 33.3: six files of one surface written a second apart differ in their header's timestamp,
+// so in their bytes; grouped by the geometry hash they are one design. A row from before the
+// geometry hash is known by its file's hash.
+TEST(Trend, ADesignIsItsGeometryWhateverItsFileHeaderSays) {
+  std::vector<HistoryRecord> rows;
+  for (int i = 0; i < 6; ++i) {
+    HistoryRecord r = Row(Str("L", i), "2026-12-14", Verdict::kPass, 2);
+    r.design_path = Str("/lab/export/design-", i, ".step");
+    r.key.design_sha256 = Str("file", i);
+    r.design_geometry_sha256 = "geometry1";
+    rows.push_back(r);
+  }
+  HistoryRecord old = Row("L6", "2026-12-13", Verdict::kPass, 2);
+  old.key.design_sha256 = "file6";
+  rows.push_back(old);
+  const TrendResult r = ComputeTrend(rows, Options(TrendGrouping::kDesign));
+  ASSERT_EQ(r.groups.size(), 3u);  // all, the geometry, the old row's file
+  size_t six = 0;
+  for (const TrendGroup& g : r.groups) six += g.name != "all" && g.lenses == 6;
+  EXPECT_EQ(six, 1u);
+  // Below the least count for indices, capability still gives n, mean and s.
+  const TrendSeries* pv = Find(r.groups[0], "pv_um");
+  ASSERT_NE(pv, nullptr);
+  EXPECT_EQ(pv->capability.n, 7u);
+  EXPECT_FALSE(pv->capability.enough);
+  EXPECT_NEAR(pv->capability.mean, 2.0, 1e-12);
+}
+
 TEST(Trend, SelectsTheDatesInclusiveAndRefusesAnEmptySelection) {
   std::vector<HistoryRecord> rows;
   for (const char* day : {"2026-12-10", "2026-12-11", "2026-12-12", "2026-12-13"})
@@ -242,6 +270,17 @@ TEST(Trend, RunTrendWritesChartsCapabilityYieldAndThePage) {
   std::getline(csv, first);
   // The criteria in the figures table's order (rms_um before pv_um, as in summary.csv).
   EXPECT_EQ(first.substr(0, 14), "all,rms_um,26,");
+  // A day's 13 lenses are below the least count for indices: n, mean and s, no index.
+  bool day_row = false;
+  for (std::string line; std::getline(csv, line);)
+    if (line.rfind("2026-12-14,pv_um,13,", 0) == 0) {
+      day_row = true;
+      EXPECT_NE(line.substr(20, 1), ",") << line;  // the mean
+      EXPECT_EQ(line.substr(line.size() - 4), ",,,,") << line;
+    }
+  EXPECT_TRUE(day_row);
+  // The charts were staged and put in place: no staging folder is left.
+  EXPECT_FALSE(std::filesystem::exists(o.out_dir / ".charts.staging"));
   std::stringstream page;
   page << std::ifstream(r.html).rdbuf();
   EXPECT_NE(page.str().find("charts/g01-2026-12-14-pv_um.png"), std::string::npos);

@@ -36,10 +36,10 @@ def expected(rows, criterion):
     if not x:
         return None
     n = len(x)
-    if n < 25:
-        return {"n": n}
     mean = sum(x) / n
-    s = math.sqrt(sum((v - mean) ** 2 for v in x) / (n - 1))
+    s = math.sqrt(sum((v - mean) ** 2 for v in x) / (n - 1)) if n > 1 else None
+    if n < 25:
+        return {"n": n, "mean": mean, "s": s}  # no index below 25 lenses (issue 33.3)
     mr = [abs(x[i] - x[i - 1]) for i in range(1, n)]
     sigma_within = (sum(mr) / len(mr)) / 1.128
     e = {"n": n, "mean": mean, "s": s}

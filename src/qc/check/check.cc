@@ -115,6 +115,26 @@ std::string Sha256Hex(std::string_view bytes) {
   return HexDigest(digest, len);
 }
 
+std::string GeometrySha256(const ExactSurface& surface) {
+  constexpr int kGrid = 33;
+  const UvBox box = surface.Domain();
+  std::string bytes;
+  bytes.reserve(kGrid * kGrid * 25);
+  for (int j = 0; j < kGrid; ++j)
+    for (int i = 0; i < kGrid; ++i) {
+      const Vec2 uv(box.min.x() + (box.max.x() - box.min.x()) * i / (kGrid - 1),
+                    box.min.y() + (box.max.y() - box.min.y()) * j / (kGrid - 1));
+      if (!surface.Contains(uv)) {
+        bytes += 'o';
+        continue;
+      }
+      const Vec3 p = surface.Evaluate(uv).position;
+      bytes += Str('i', std::llround(p.x() * 1e6), ',', std::llround(p.y() * 1e6), ',',
+                   std::llround(p.z() * 1e6), ';');
+    }
+  return Sha256Hex(bytes);
+}
+
 namespace {
 
 // Times the stages of a check into CheckResult::stage_seconds (snake_case names).
@@ -156,6 +176,7 @@ PreparedDesign ReadDesignOnly(const CheckOptions& options) {
     throw InvalidInputError(options.design_path.string() +
                             ": the design file changed while it was read; check again");
   }
+  p.geometry_sha256 = GeometrySha256(*p.design->surface);
   return p;
 }
 
@@ -191,6 +212,13 @@ std::future<registration::DesignLevels> StartLevels(const CheckOptions& options,
   });
 }
 
+// A warning of the check: kept in the result, and logged with the lens it is about (a batch's
+// log interleaves many lenses).
+void Warn(std::vector<std::string>& warnings, const std::string& lens_id, std::string text) {
+  LogWarning("lens ", lens_id, ": ", text);
+  warnings.push_back(std::move(text));
+}
+
 // Stage 3: initial guess -> depth buffer (when a renderer can be had) -> exact refinement. The
 // levels come from the batch, or from the background tessellation; the renderer from the batch,
 // or from the background maker.
@@ -201,13 +229,13 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
                                                std::future<registration::DesignLevels>& levels_future,
                                                render::DepthRenderer* renderer,
                                                render::BackgroundRenderSession& own_renderer,
+                                               const std::string& lens_id,
                                                std::vector<std::string>& warnings) {
   if (DepthStageOn(options) && !renderer) {
     try {
       renderer = &own_renderer.Take();
     } catch (const RenderError& e) {
-      warnings.push_back(std::string("depth-buffer stage skipped: ") + e.what());
-      LogWarning(warnings.back());
+      Warn(warnings, lens_id, std::string("depth-buffer stage skipped: ") + e.what());
     }
   }
   registration::LensRegistrationOptions ro = options.registration;
@@ -224,9 +252,9 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
       ro.initial_design_from_measurement = *in.design_from_machine;
       LogDebug("registration starts from the fixture's pose");
     } else {
-      warnings.push_back("the fixture does not put the measured points on the design: the "
-                         "registration started from its own guess");
-      LogWarning(warnings.back());
+      Warn(warnings, lens_id,
+           "the fixture does not put the measured points on the design: the registration "
+           "started from its own guess");
     }
   }
   std::optional<registration::DesignLevels> own_levels;
@@ -391,10 +419,7 @@ void ReferencePowerStage(const CheckOptions& options, const CheckInputs& in,
       ComputeReferencePower(*in.reference_points, surface, at_fixture ? *at_fixture : field,
                             options.refractive_index, ro, &r.corridor, 0.45 * in.aperture_mm);
   r.reference_power->frame = at_fixture ? "fixture" : "best fit";
-  for (const std::string& note : r.reference_power->notes) {
-    r.warnings.push_back(note);
-    LogWarning(note);
-  }
+  for (const std::string& note : r.reference_power->notes) Warn(r.warnings, r.lens_id, note);
 }
 
 }  // namespace
@@ -429,6 +454,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     r.face_index = prepared->design->face_index;
     r.design_surface = prepared->design->surface;
     r.design_sha256 = prepared->sha256;
+    r.design_geometry_sha256 = prepared->geometry_sha256;
     clock.Lap("read_design");
     const CheckInputs in = ReadCheckInputs(InputOptionsFor(given), *prepared);
     // From here on the options are those used: the probe radius and index resolved.
@@ -448,7 +474,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     // 3. Registration.
     r.registration =
         RegisterStage(options, in, *prepared, surface_guess, levels_future, renderer, own_renderer,
-                      r.warnings);
+                      r.lens_id, r.warnings);
     own_renderer.Destroy();  // the GL context's memory is not needed after the registration
     const ExactSurface& surface = *prepared->design->surface;
     // 3b. Of a half-turn-symmetric design's two equivalent poses, the fixture's.
@@ -486,10 +512,8 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
                                           PlacementOptionsFor(options, in));
     r.probe_radius_fit = DiagnoseProbeRadius(surface, in.centres.points,
                                              field.design_from_measurement, options.probe_radius_mm);
-    if (!r.probe_radius_fit->warning.empty()) {
-      r.warnings.push_back(r.probe_radius_fit->warning);
-      LogWarning(r.probe_radius_fit->warning);
-    }
+    if (!r.probe_radius_fit->warning.empty())
+      Warn(r.warnings, r.lens_id, r.probe_radius_fit->warning);
     clock.Lap("placement");
 
     // 6. Statistics and form over the aperture, without outliers.
@@ -499,10 +523,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     // the form limit that the judged area keeps.
     r.outside = OutsideJudgedAreaOf(field, options.tolerances.pv_um, in.aperture_mm,
                                   in.aperture_source);
-    if (!r.outside.warning.empty()) {
-      r.warnings.push_back(r.outside.warning);
-      LogWarning(r.outside.warning);
-    }
+    if (!r.outside.warning.empty()) Warn(r.warnings, r.lens_id, r.outside.warning);
     r.form = ComputeForm(used_positions, used_um);
     clock.Lap("statistics");
 

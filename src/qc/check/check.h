@@ -200,6 +200,7 @@ struct CheckResult {
   std::string reason;  // why the lens could not be checked, or what decided the verdict
   std::string lens_id;
   std::string design_sha256, measurement_sha256;
+  std::string design_geometry_sha256;  // PreparedDesign::geometry_sha256
   // Where options.probe_radius_mm and options.refractive_index came from, in words ("the
   // option", "measured.xyz's probe_radius_mm comment", "the default").
   std::string probe_radius_source, refractive_index_source;
@@ -248,6 +249,9 @@ struct CheckResult {
 struct PreparedDesign {
   std::shared_ptr<const nurbs::Design> design;  // the file as read with the options' face
   std::string sha256;                           // of the design file
+  // Of the face's geometry (GeometrySha256): the same for two files that differ only in their
+  // headers (a CAD system's timestamp), so the plant groups lenses by the design they are.
+  std::string geometry_sha256;
   // The depth-buffer levels at options.registration.depth_buffer.chords_mm; null when the
   // options have no depth-buffer stage.
   std::shared_ptr<const registration::DesignLevels> depth_levels;
@@ -278,6 +282,12 @@ std::vector<std::pair<std::string, double>> CheckFigureColumns(const CheckResult
 
 // SHA-256 of bytes as lowercase hex.
 std::string Sha256Hex(std::string_view bytes);
+
+// SHA-256 of a face's geometry: its points on a 33 x 33 grid over the parameter domain (those
+// inside the trimming, then the trimming's membership of every grid point), rounded to 1 nm.
+// Two files holding one surface give one hash whatever their headers say; a surface changed by
+// more than a nanometre anywhere on the grid gives another.
+std::string GeometrySha256(const ExactSurface& surface);
 
 // Writes report.png, result.json and deviations.csv into `dir` (created), each atomically; for an
 // error result only result.json. Throws IoError.

@@ -14,6 +14,7 @@
 #include "core/log.h"
 #include "core/statistics.h"
 #include "core/text.h"
+#include "metrology/deviation_field.h"
 #include "qc/lens/design_symmetry.h"
 #include "qc/lens/json_io.h"
 
@@ -546,36 +547,69 @@ void ProbeRadiusOptions::Validate() const {
   if (!(warn_min_mm >= 0) || !std::isfinite(warn_min_mm))
     throw InvalidInputError(
         Str("ProbeRadiusOptions.warn_min_mm must be >= 0 (got ", warn_min_mm, ")"));
+  if (!(warn_min_explained >= 0 && warn_min_explained <= 1))
+    throw InvalidInputError(Str("ProbeRadiusOptions.warn_min_explained must be in [0, 1] (got ",
+                                warn_min_explained, ")"));
   if (max_iterations < 1)
     throw InvalidInputError(
         Str("ProbeRadiusOptions.max_iterations must be >= 1 (got ", max_iterations, ")"));
 }
 
-ProbeRadiusDiagnostic DiagnoseProbeRadius(const ExactSurface& design,
-                                          const std::vector<Vec3>& centres,
-                                          const Rigid3d& design_from_measurement,
-                                          double given_radius_mm,
-                                          const ProbeRadiusOptions& options) {
-  options.Validate();
-  if (centres.empty()) throw InvalidInputError("probe-radius diagnostic: no points");
-  for (const Vec3& c : centres)
-    if (!c.allFinite()) throw InvalidInputError("probe-radius diagnostic: a point is not finite");
+namespace {
+
+// The warning of a diagnostic: rho differs from the given radius by more than its uncertainty
+// allows and by more than the least difference worth a word, and the offset explains most of the
+// residual above the noise (else a form error pulled rho, and the form figures say so).
+std::string ProbeRadiusWarning(ProbeRadiusDiagnostic& d, const ProbeRadiusOptions& options) {
+  const double diff = std::abs(d.radius_mm - d.given_radius_mm);
+  const double noise2 = std::isfinite(d.noise_um) ? d.noise_um * d.noise_um : 0.0;
+  const double above_given = d.rms_given_um * d.rms_given_um - noise2;
+  const double above_fitted = std::max(0.0, d.rms_fitted_um * d.rms_fitted_um - noise2);
+  d.explained_fraction = above_given > 0 ? std::clamp(1.0 - above_fitted / above_given, 0.0, 1.0)
+                                         : 0.0;
+  if (!d.converged || !(diff > options.warn_sigmas * d.u_mm) || !(diff > options.warn_min_mm) ||
+      d.explained_fraction < options.warn_min_explained)
+    return {};
+  // Millimetres to three decimals, more when the uncertainty needs them to show a digit.
+  const int decimals = d.u_mm > 0 ? std::clamp(int(std::ceil(-std::log10(d.u_mm) - 1e-9)), 3, 6) : 3;
+  return Str("the points fit best with a probe radius of ", Fixed(d.radius_mm, decimals), " mm (±",
+             Fixed(d.u_mm, decimals), "), not ", d.given_radius_mm, ": check --probe-radius");
+}
+
+}  // namespace
+
+namespace {
+
+// One Gauss-Newton fit of the centres' signed distances to the design minus an offset rho: the
+// six pose DOFs, and rho too when `free_rho` (else rho stays the given radius).
+struct OffsetFit {
+  Rigid3d pose;
+  double rho = 0;
+  bool converged = false;
+  std::string note;               // why not, when not converged
+  int points_used = 0;
+  double sigma2 = 0;              // residual variance (mm^2)
+  double rho_variance_factor = 0; // (J^T J)^+ at rho: u(rho)^2 = sigma2 * this
+  double rms_um = 0;              // RMS of the kept residuals at the last iteration
+  std::vector<Vec3> kept_positions;
+  std::vector<double> kept_residuals_um;
+};
+
+OffsetFit FitOffset(const ExactSurface& design, const std::vector<Vec3>& centres,
+                    const Rigid3d& start, double rho, bool free_rho, int max_iterations) {
   using Vec7 = Eigen::Matrix<double, 7, 1>;
   using Mat7 = Eigen::Matrix<double, 7, 7>;
-  ProbeRadiusDiagnostic out;
-  out.given_radius_mm = given_radius_mm;
-  Rigid3d pose = design_from_measurement;
+  OffsetFit out;
+  out.pose = start;
+  out.rho = rho;
   double length = 0;
-  for (const Vec3& c : centres) length += (pose * c).squaredNorm();
+  for (const Vec3& c : centres) length += (start * c).squaredNorm();
   length = std::max(1.0, std::sqrt(length / double(centres.size())));
-  double rho = given_radius_mm;
   std::vector<Vec3> queries(centres.size());
   std::vector<Vec2> seeds(centres.size(), Vec2::Zero());
   std::vector<char> have_seed(centres.size(), 0);
-  Mat7 pinv = Mat7::Zero();
-  double sigma2 = 0;
-  for (int iter = 0; iter < options.max_iterations; ++iter) {
-    for (size_t i = 0; i < centres.size(); ++i) queries[i] = pose * centres[i];
+  for (int iter = 0; iter < max_iterations; ++iter) {
+    for (size_t i = 0; i < centres.size(); ++i) queries[i] = out.pose * centres[i];
     const std::vector<FootPoint> feet =
         registration::ProjectSeeded(design, queries, seeds, have_seed, 0);
     // Residuals of the usable points, and a 5-sigma (MAD) trim so a spike cannot pull rho.
@@ -586,14 +620,14 @@ ProbeRadiusDiagnostic DiagnoseProbeRadius(const ExactSurface& design,
       seeds[i] = feet[i].uv;
       if (!feet[i].converged || !feet[i].inside) continue;
       used.push_back(i);
-      r.push_back(feet[i].signed_distance_mm - rho);
+      r.push_back(feet[i].signed_distance_mm - out.rho);
     }
     // At least half the points on the face: a pose that slid off it cannot tell a radius.
     if (used.size() < 8 || 2 * used.size() < centres.size()) {
       out.converged = false;
       out.note = Str("only ", used.size(), " of ", centres.size(),
                      " points lie on the design's face at the pose: no radius fitted");
-      break;
+      return out;
     }
     double med = 0;
     const double cut = std::max(5e-5, 5 * MadSigma(r, &med));
@@ -601,20 +635,25 @@ ProbeRadiusDiagnostic DiagnoseProbeRadius(const ExactSurface& design,
     Vec7 g = Vec7::Zero();
     double sq = 0;
     int n = 0;
+    out.kept_positions.clear();
+    out.kept_residuals_um.clear();
     for (size_t k = 0; k < used.size(); ++k) {
       if (std::abs(r[k] - med) > cut) continue;
+      out.kept_positions.push_back(queries[used[k]]);
+      out.kept_residuals_um.push_back(r[k] * 1e3);
       const FootPoint& f = feet[used[k]];
       Vec7 j;
-      j << queries[used[k]].cross(f.normal) / length, f.normal, -1.0;
+      j << queries[used[k]].cross(f.normal) / length, f.normal, free_rho ? -1.0 : 0.0;
       h.noalias() += j * j.transpose();
       g.noalias() += r[k] * j;
       sq += r[k] * r[k];
       ++n;
     }
-    // Minimum-norm step: the pose directions a symmetric design leaves free stay where they are.
+    // Minimum-norm step: the pose directions a symmetric design leaves free stay where they are
+    // (and a fixed rho, whose column is zero).
     const Eigen::SelfAdjointEigenSolver<Mat7> eig(h);
     const double threshold = 1e-8 * std::max(eig.eigenvalues()[6], 0.0);
-    pinv.setZero();
+    Mat7 pinv = Mat7::Zero();
     int rank = 0;
     for (int k = 0; k < 7; ++k)
       if (eig.eigenvalues()[k] > threshold) {
@@ -623,28 +662,50 @@ ProbeRadiusDiagnostic DiagnoseProbeRadius(const ExactSurface& design,
         ++rank;
       }
     const Vec7 step = -pinv * g;
-    sigma2 = sq / std::max(1, n - rank);
+    out.sigma2 = sq / std::max(1, n - rank);
+    out.rho_variance_factor = pinv(6, 6);
     out.points_used = n;
-    pose = Rigid3d(RotationFromVector(step.head<3>() / length), step.segment<3>(3)) * pose;
-    rho += step[6];
+    out.rms_um = n > 0 ? std::sqrt(sq / n) * 1e3 : 0.0;
+    out.pose = Rigid3d(RotationFromVector(step.head<3>() / length), step.segment<3>(3)) * out.pose;
+    out.rho += step[6];
     if (step.norm() < 1e-9) {
       out.converged = true;
-      break;
+      return out;
     }
   }
-  if (!out.converged && out.note.empty())
-    out.note = Str("no convergence in ", options.max_iterations, " iterations");
-  out.radius_mm = rho;
-  out.u_mm = std::sqrt(std::max(0.0, sigma2 * pinv(6, 6)));
-  const double diff = std::abs(rho - given_radius_mm);
-  if (out.converged && diff > options.warn_sigmas * out.u_mm && diff > options.warn_min_mm) {
-    // Millimetres to three decimals, more when the uncertainty needs them to show a digit.
-    const int decimals =
-        out.u_mm > 0 ? std::clamp(int(std::ceil(-std::log10(out.u_mm) - 1e-9)), 3, 6) : 3;
-    out.warning = Str("the points fit best with a probe radius of ", Fixed(rho, decimals),
-                      " mm (±", Fixed(out.u_mm, decimals), "), not ", given_radius_mm,
-                      ": check --probe-radius");
-  }
+  out.note = Str("no convergence in ", max_iterations, " iterations");
+  return out;
+}
+
+}  // namespace
+
+ProbeRadiusDiagnostic DiagnoseProbeRadius(const ExactSurface& design,
+                                          const std::vector<Vec3>& centres,
+                                          const Rigid3d& design_from_measurement,
+                                          double given_radius_mm,
+                                          const ProbeRadiusOptions& options) {
+  options.Validate();
+  if (centres.empty()) throw InvalidInputError("probe-radius diagnostic: no points");
+  for (const Vec3& c : centres)
+    if (!c.allFinite()) throw InvalidInputError("probe-radius diagnostic: a point is not finite");
+  ProbeRadiusDiagnostic out;
+  out.given_radius_mm = given_radius_mm;
+  // The pose alone with the given radius (the check's own fit, redone on the centres so that
+  // both fits measure the same residuals), then the pose and the offset from there: what the
+  // offset adds to the pose is what it explains.
+  const OffsetFit pose_only = FitOffset(design, centres, design_from_measurement, given_radius_mm,
+                                        false, options.max_iterations);
+  const OffsetFit joint = FitOffset(design, centres, pose_only.pose, given_radius_mm, true,
+                                    options.max_iterations);
+  out.converged = joint.converged;
+  out.note = joint.note;
+  out.points_used = joint.points_used;
+  out.radius_mm = joint.rho;
+  out.u_mm = std::sqrt(std::max(0.0, joint.sigma2 * joint.rho_variance_factor));
+  out.rms_given_um = pose_only.rms_um;
+  out.rms_fitted_um = joint.rms_um;
+  out.noise_um = metrology::LocalNoise(joint.kept_positions, joint.kept_residuals_um, 8);
+  out.warning = ProbeRadiusWarning(out, options);
   return out;
 }
 
@@ -654,6 +715,10 @@ nlohmann::json ProbeRadiusJson(const ProbeRadiusDiagnostic& d) {
           {"given_radius_mm", d.given_radius_mm},
           {"points_used", d.points_used},
           {"converged", d.converged},
+          {"rms_given_radius_um", Num(d.rms_given_um)},
+          {"rms_fitted_radius_um", Num(d.rms_fitted_um)},
+          {"noise_um", Num(d.noise_um)},
+          {"explained_fraction", Num(d.explained_fraction)},
           {"note", d.note},
           {"warning", d.warning.empty() ? nlohmann::json() : nlohmann::json(d.warning)}};
 }

@@ -142,6 +142,8 @@ reports::PlacementPanelData PanelDataOf(const Placement& placement);
 struct ProbeRadiusOptions {
   double warn_sigmas = 3.0;  // warn when |rho - given| > warn_sigmas * u ...
   double warn_min_mm = 0.020;  // ... and > this
+  double warn_min_explained = 0.75;  // ... and the offset explains this much of the residual
+                                     // above the noise (a form error explains less)
   int max_iterations = 30;
   void Validate() const;  // throws InvalidInputError naming the field
 };
@@ -151,6 +153,13 @@ struct ProbeRadiusDiagnostic {
   double given_radius_mm = 0.0;
   int points_used = 0;
   bool converged = false;
+  // What the offset explains (issue 33.1): the RMS of the centres' distances to the design at the
+  // check's pose with the given radius, and after the joint fit of the pose and rho; the local
+  // noise of the latter. A form error (astigmatism, a wave) also pulls rho, but leaves most of
+  // its residual behind: the warning needs the offset to explain most of what lies above the
+  // noise.
+  double rms_given_um = 0.0, rms_fitted_um = 0.0, noise_um = 0.0;
+  double explained_fraction = 0.0;  // 1 - (rms_fitted^2 - noise^2) / (rms_given^2 - noise^2)
   std::string warning;  // empty unless rho differs from the given radius (see the options)
   std::string note;     // why no radius was fitted (converged = false); empty otherwise
 };

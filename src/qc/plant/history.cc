@@ -74,6 +74,7 @@ std::vector<Column> MakeColumns() {
   for (const FigureSpec* f : FiguresOffered(kInHistoryColumn)) c.push_back(FigureColumn(*f));
   c.push_back(Text("output_dir", &R::output_dir, "NOT NULL"));
   c.push_back(Text("lensqc_version", &R::lensqc_version, "NOT NULL DEFAULT ''", 2));
+  c.push_back(Text("design_geometry_sha256", &R::design_geometry_sha256, "NOT NULL DEFAULT ''", 5));
   c.push_back({"figures_json", ColumnType::kText, "NOT NULL DEFAULT '{}'", 3,
                [](const R& r) {
                  return ColumnValue(r.figures_json.empty() ? std::string("{}") : r.figures_json);
@@ -465,6 +466,7 @@ HistoryRecord MakeHistoryRecord(const CheckResult& result, const HistoryKey& key
   r.finished_utc = finished_utc;
   r.design_path = result.options.design_path.string();
   r.measured_path = result.options.measured_path.string();
+  r.design_geometry_sha256 = result.design_geometry_sha256;
   r.options_json = options_json;
   r.verdict = result.verdict;
   r.reason = result.reason;

@@ -49,6 +49,9 @@ struct HistoryRecord {
   std::string lensqc_version;             // that made the check ("" for rows before schema 2)
   std::string started_utc, finished_utc;  // ISO 8601, "2026-12-14T09:30:00Z"
   std::string design_path, measured_path;  // as given (absolute)
+  // The design face's geometry hash (GeometrySha256; "" for rows before schema 5): the design
+  // the lens is, whatever bytes its file's header holds.
+  std::string design_geometry_sha256;
   std::string options_json;                // resolved options without the paths and lens id
                                            // (registration options included)
   // Who and where (--station, --operator, --job, --generator or the manifest's columns); "" when

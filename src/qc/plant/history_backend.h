@@ -16,8 +16,8 @@ namespace lensqc::qc::history_internal {
 
 // 1: rows unique on the key (a re-check replaced its row). 2: append-only, with the version.
 // 3: the lens-level figures as a JSON object. 4: who and where (station, operator, job,
-// generator).
-constexpr int kSchemaVersion = 4;
+// generator). 5: the design's geometry hash (lenses grouped by the design they are, issue 33.3).
+constexpr int kSchemaVersion = 5;
 
 // A column's type, mapped per back end (ColumnDefinition).
 enum class ColumnType { kText, kReal, kInteger };

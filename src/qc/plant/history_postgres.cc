@@ -385,7 +385,16 @@ void PostgresStore::Setup() {
     Result version;
     Exec(version, "SELECT COALESCE(MAX(version), 0) FROM lensqc_schema", {}, PGRES_TUPLES_OK,
          "cannot read the history's schema version");
-    if (std::atoi(PQgetvalue(version.r, 0, 0)) == 0) {
+    const int stored = std::atoi(PQgetvalue(version.r, 0, 0));
+    // An older schema lacks only columns (as SQLite's from version 2): each added with its
+    // default, every row kept; then the new version is recorded.
+    if (stored > 0)
+      for (const Column& c : HistoryColumns())
+        if (c.since_version > stored)
+          Command(Str("ALTER TABLE checks ADD COLUMN IF NOT EXISTS ",
+                      ColumnDefinition(c, Backend::kPostgres)),
+                  "cannot migrate the history table (the user needs to own it)");
+    if (stored < kSchemaVersion) {
       Result insert;
       Exec(insert, "INSERT INTO lensqc_schema (version) VALUES ($1)",
            {std::to_string(kSchemaVersion)}, PGRES_COMMAND_OK, "cannot set the schema version");

@@ -65,10 +65,12 @@ std::string DayOf(const HistoryRecord& r) {
 
 bool Checked(const HistoryRecord& r) { return r.verdict != Verdict::kError; }
 
-// A design is its content: the same file at another path (another station's copy) is the same
-// design, a revised file under the same name another one. A design that could not be read has
-// no hash and is known by its path.
+// A design is its geometry: the same surface in another file (another station's copy, a CAD
+// export a second later with another timestamp in its header) is the same design, a revised
+// surface under the same name another one. Rows from before the geometry hash (schema 5) are
+// known by their file's hash; a design that could not be read by its path.
 std::string DesignKey(const HistoryRecord& r) {
+  if (!r.design_geometry_sha256.empty()) return "geometry " + r.design_geometry_sha256;
   return r.key.design_sha256.empty() ? "path " + r.design_path : r.key.design_sha256;
 }
 
@@ -102,7 +104,8 @@ std::map<std::string, std::string> DesignLabels(const std::vector<const HistoryR
     ++uses[labels[key]];
   }
   for (auto& [key, label] : labels)
-    if (uses[label] > 1 && key.rfind("path ", 0) != 0) label += " (" + key.substr(0, 8) + ")";
+    if (uses[label] > 1 && key.rfind("path ", 0) != 0)
+      label += " (" + key.substr(key.rfind(' ') + 1, 8) + ")";
   return labels;
 }
 
@@ -465,11 +468,12 @@ std::string CapabilityCsv(const TrendResult& result) {
   for (const TrendGroup& g : result.groups)
     for (const TrendSeries& s : g.series) {
       const spc::Capability& c = s.capability;
-      // Below the least count the row gives n alone: no figure of a capability study.
-      const auto figure = [&](double v) { return c.enough ? CsvNumber(v) : std::string(); };
-      csv << reports::CsvField(g.name) << "," << reports::CsvField(s.criterion) << "," << c.n << "," << figure(c.mean)
-          << "," << figure(c.s) << "," << figure(c.cp) << "," << figure(c.cpk) << ","
-          << figure(c.pp) << "," << figure(c.ppk) << "\n";
+      // Below the least count the row gives n, mean and s (issue 33.3: a first day's lenses
+      // still say where they lie), but no index of a capability study.
+      const auto index = [&](double v) { return c.enough ? CsvNumber(v) : std::string(); };
+      csv << reports::CsvField(g.name) << "," << reports::CsvField(s.criterion) << "," << c.n
+          << "," << CsvNumber(c.mean) << "," << CsvNumber(c.s) << "," << index(c.cp) << ","
+          << index(c.cpk) << "," << index(c.pp) << "," << index(c.ppk) << "\n";
     }
   return csv.str();
 }
@@ -486,7 +490,8 @@ void HtmlCapabilityTable(std::ostream& h, const TrendResult& result, const Trend
   h << "<h2 id=\"capability\">Capability</h2>\n<p>Within &sigma; = MR&#772;/1.128 for Cp and Cpk, "
        "the overall sample s for Pp and Ppk; from "
     << options.min_capability_n
-    << " lenses on. Also in <a href=\"capability.csv\">capability.csv</a>.</p>\n"
+    << " lenses on (n, mean and s for any count). Also in <a href=\"capability.csv\">"
+       "capability.csv</a>.</p>\n"
        "<table id=\"capability-table\"><tr><th>group</th><th>criterion</th><th>n</th>"
        "<th>mean</th><th>s</th><th>tolerance</th><th>Cp</th><th>Cpk</th><th>Pp</th><th>Ppk</th>"
        "<th>note</th></tr>\n";
@@ -496,7 +501,7 @@ void HtmlCapabilityTable(std::ostream& h, const TrendResult& result, const Trend
       const auto f = [&](double v) { return c.enough ? Html(v) : std::string(); };
       const std::string tol = std::isfinite(s.spec.usl) ? "&le; " + Html(s.spec.usl) : "";
       h << "<tr><td>" << HtmlEscape(g.name) << "</td><td>" << HtmlEscape(s.criterion) << "</td><td>"
-        << c.n << "</td><td>" << f(c.mean) << "</td><td>" << f(c.s) << "</td><td>" << tol
+        << c.n << "</td><td>" << Html(c.mean) << "</td><td>" << Html(c.s) << "</td><td>" << tol
         << "</td><td>" << f(c.cp) << "</td><td>" << f(c.cpk) << "</td><td>" << f(c.pp)
         << "</td><td>" << f(c.ppk) << "</td><td>"
         << HtmlEscape(CapabilityNote(s, options.min_capability_n)) << "</td></tr>\n";
@@ -578,12 +583,9 @@ std::string TrendHtml(const TrendResult& result, const TrendOptions& options) {
 
 }  // namespace
 
-void WriteTrend(TrendResult& result, const TrendOptions& options) {
-  const fs::path& out = options.out_dir;
-  EnsureDirectory(out);
-  EnsureDirectory(out / "charts");
-  RemoveStaleTemporaries(out);
-  RemoveStaleTemporaries(out / "charts");
+// The charts (control charts and the yield chart) drawn into `dir`; chart_file names stay
+// relative to the output folder ("charts/...").
+void DrawCharts(TrendResult& result, const TrendOptions& options, const fs::path& dir) {
   result.charts_written = 0;
   for (TrendGroup& g : result.groups)
     for (TrendSeries& s : g.series) {
@@ -600,10 +602,11 @@ void WriteTrend(TrendResult& result, const TrendOptions& options) {
       // A figure name that is not a plain file name gets its series number: two such names
       // could otherwise become the same file.
       const std::string name = SafeName(s.criterion);
-      s.chart_file = Str("charts/", g.slug, "-", name,
-                         name == s.criterion ? "" : Str("-", &s - g.series.data()), ".png");
+      const std::string file = Str(g.slug, "-", name,
+                                   name == s.criterion ? "" : Str("-", &s - g.series.data()), ".png");
+      s.chart_file = "charts/" + file;
       reports::WriteControlChartPng(plot, options.chart_width_px, options.chart_height_px,
-                                    out / s.chart_file);
+                                    dir / file);
       ++result.charts_written;
     }
   reports::YieldChart yield;
@@ -611,8 +614,38 @@ void WriteTrend(TrendResult& result, const TrendOptions& options) {
     yield.days.push_back({d.day, d.pass, d.indeterminate, d.fail, d.error});
   for (const TrendReason& r : result.reasons)
     yield.reasons.push_back({r.reason, r.verdict, r.lenses});
+  reports::WriteYieldChartPng(yield, 1000, 580, dir / "yield.png");
+}
+
+void WriteTrend(TrendResult& result, const TrendOptions& options) {
+  const fs::path& out = options.out_dir;
+  EnsureDirectory(out);
+  RemoveStaleTemporaries(out);
+  // The charts are drawn into a staging folder and put in place only when every one is written
+  // (issue 33.3): a run that fails (a full disk, a kill) leaves the last run's outputs and no
+  // half of a new one. A killed run's staging folder is removed here.
+  const fs::path staging = out / ".charts.staging", old = out / ".charts.old";
+  std::error_code ec;
+  fs::remove_all(staging, ec);
+  fs::remove_all(old, ec);
+  EnsureDirectory(staging);
+  try {
+    DrawCharts(result, options, staging);
+  } catch (...) {
+    fs::remove_all(staging, ec);
+    throw;
+  }
+  try {
+    fs::rename(staging / "yield.png", out / "yield.png");
+    if (fs::exists(out / "charts")) fs::rename(out / "charts", old);
+    fs::rename(staging, out / "charts");
+  } catch (const fs::filesystem_error& e) {
+    fs::remove_all(staging, ec);
+    throw IoError(Str(out.string(), ": cannot put the charts in place: ", e.code().message()));
+  }
+  fs::remove_all(old, ec);
+  SyncFolder(out);
   result.yield_png = out / "yield.png";
-  reports::WriteYieldChartPng(yield, 1000, 580, result.yield_png);
   result.capability_csv = out / "capability.csv";
   WriteFileAtomically(result.capability_csv, CapabilityCsv(result));
   // Last: the page that links everything else.
