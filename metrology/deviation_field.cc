@@ -125,60 +125,161 @@ DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<
   return field;
 }
 
-Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& options) {
-  Coverage c;
-  c.aperture_mm = options.aperture_mm;
-  c.min_fraction = options.min_fraction;
-  const double r = 0.5 * options.aperture_mm;
-  c.aperture_area_mm2 = M_PI * r * r;
-  if (!(r > 0) || xy_mm.size() < 5) return c;
+namespace {
+
+// The covering points as 3D points (z = 0) for a NeighborIndex.
+std::vector<Vec3> PlanarPoints(const std::vector<Vec2>& xy_mm) {
   std::vector<Vec3> points;
   points.reserve(xy_mm.size());
   for (const Vec2& p : xy_mm) points.emplace_back(p.x(), p.y(), 0.0);
-  NeighborIndex index(points);
-  c.spacing_mm = options.spacing_mm;
-  if (!(c.spacing_mm > 0)) {
-    // The point spacing: the median distance to the 4th nearest neighbour. On a raster or a hex
-    // pattern that is the step; on a spiral the distance across its arms (when they are less than
-    // twice the step along them apart); on random points it covers 97 % of a uniformly sampled
-    // area (a plain nearest-neighbour distance would cover half of it).
-    std::vector<double> fourth(points.size());
-    ParallelFor(points.size(), [&](size_t begin, size_t end) {
-      std::vector<double> d2;
-      for (size_t i = begin; i < end; ++i) {
-        index.Nearest(points[i], 5, &d2);
-        fourth[i] = std::sqrt(d2.back());
-      }
-    });
-    c.spacing_mm = Median(fourth);
-  }
-  // Samples on a regular grid over the disk; each is covered when a point lies within the
-  // spacing. The grid is at least 200 samples across and finer than half the spacing (up to 600
-  // across, 0.28 M samples), so the fraction is good to a fraction of a per cent.
-  const int across = std::clamp(static_cast<int>(std::ceil(2.0 * r / (0.5 * c.spacing_mm))),
-                                200, 600);
-  const double step = 2.0 * r / across;
-  const double reach2 = c.spacing_mm * c.spacing_mm;
-  std::vector<size_t> inside(static_cast<size_t>(across), 0), covered(static_cast<size_t>(across), 0);
-  ParallelFor(static_cast<size_t>(across), [&](size_t begin, size_t end) {
+  return points;
+}
+
+// The point spacing: the median distance to the 4th nearest neighbour. On a raster or a hex
+// pattern that is the step; on a spiral the distance across its arms (when they are less than
+// twice the step along them apart); on random points it covers 97 % of a uniformly sampled
+// area (a plain nearest-neighbour distance would cover half of it).
+double PointSpacing(const NeighborIndex& index, const std::vector<Vec3>& points) {
+  std::vector<double> fourth(points.size());
+  ParallelFor(points.size(), [&](size_t begin, size_t end) {
+    std::vector<double> d2;
+    for (size_t i = begin; i < end; ++i) {
+      index.Nearest(points[i], 5, &d2);
+      fourth[i] = std::sqrt(d2.back());
+    }
+  });
+  return Median(fourth);
+}
+
+// Samples along an extent: at least 200 and finer than half the spacing, up to 600 (0.36 M
+// samples over a square), so the fraction is good to a fraction of a per cent.
+int SamplesAcross(double extent_mm, double spacing_mm) {
+  return std::clamp(static_cast<int>(std::ceil(extent_mm / (0.5 * spacing_mm))), 200, 600);
+}
+
+// A regular grid of cols x rows samples at the centres of cells of `step` from `lo`: the
+// fraction of those inside(row, x, y) that lie within `reach` of a point.
+template <typename Inside>
+double SampledFraction(const NeighborIndex& index, double reach, const Vec2& lo, double step,
+                       int cols, int rows, const Inside& inside) {
+  const double reach2 = reach * reach;
+  std::vector<size_t> in(static_cast<size_t>(rows), 0), covered(static_cast<size_t>(rows), 0);
+  ParallelFor(static_cast<size_t>(rows), [&](size_t begin, size_t end) {
     std::vector<double> d2;
     for (size_t row = begin; row < end; ++row) {
-      const double y = -r + (static_cast<double>(row) + 0.5) * step;
-      for (int col = 0; col < across; ++col) {
-        const double x = -r + (col + 0.5) * step;
-        if (x * x + y * y > r * r) continue;
-        ++inside[row];
+      const double y = lo.y() + (static_cast<double>(row) + 0.5) * step;
+      for (int col = 0; col < cols; ++col) {
+        const double x = lo.x() + (col + 0.5) * step;
+        if (!inside(row, x, y)) continue;
+        ++in[row];
         index.Nearest(Vec3(x, y, 0.0), 1, &d2);
         if (!d2.empty() && d2[0] <= reach2) ++covered[row];
       }
     }
   });
   size_t n_inside = 0, n_covered = 0;
-  for (size_t row = 0; row < inside.size(); ++row) n_inside += inside[row], n_covered += covered[row];
-  c.fraction = n_inside ? static_cast<double>(n_covered) / static_cast<double>(n_inside) : 0.0;
+  for (size_t row = 0; row < in.size(); ++row) n_inside += in[row], n_covered += covered[row];
+  return n_inside ? static_cast<double>(n_covered) / static_cast<double>(n_inside) : 0.0;
+}
+
+// Samples each place of the area whose points `xy_mm` cover (Coverage's spacing, fraction and
+// verdict filled in); `sample(index, spacing)` returns the covered fraction.
+template <typename Sample>
+void Cover(const std::vector<Vec2>& xy_mm, const CoverageOptions& options, Coverage& c,
+           const Sample& sample) {
+  c.min_fraction = options.min_fraction;
+  if (xy_mm.size() < 5) return;
+  const std::vector<Vec3> points = PlanarPoints(xy_mm);
+  NeighborIndex index(points);
+  c.spacing_mm = options.spacing_mm > 0 ? options.spacing_mm : PointSpacing(index, points);
+  c.fraction = sample(index, c.spacing_mm);
   c.covered_area_mm2 = c.fraction * c.aperture_area_mm2;
   c.sufficient = c.fraction >= options.min_fraction;
+}
+
+// Where each row of samples at y = lo_y + (row + 0.5) step crosses the polygon's edges, sorted:
+// a sample is inside when an odd number of crossings lies left of it.
+std::vector<std::vector<double>> RowCrossings(const std::vector<Vec2>& polygon, double lo_y,
+                                              double step, int rows) {
+  std::vector<std::vector<double>> crossings(static_cast<size_t>(rows));
+  ParallelFor(static_cast<size_t>(rows), [&](size_t begin, size_t end) {
+    for (size_t row = begin; row < end; ++row) {
+      const double y = lo_y + (static_cast<double>(row) + 0.5) * step;
+      for (size_t i = 0, j = polygon.size() - 1; i < polygon.size(); j = i++) {
+        const Vec2& a = polygon[j];
+        const Vec2& b = polygon[i];
+        if ((a.y() > y) != (b.y() > y))
+          crossings[row].push_back(a.x() + (y - a.y()) * (b.x() - a.x()) / (b.y() - a.y()));
+      }
+      std::sort(crossings[row].begin(), crossings[row].end());
+    }
+  });
+  return crossings;
+}
+
+}  // namespace
+
+Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& options) {
+  Coverage c;
+  c.aperture_mm = options.aperture_mm;
+  const double r = 0.5 * options.aperture_mm;
+  c.aperture_area_mm2 = M_PI * r * r;
+  c.min_fraction = options.min_fraction;
+  if (!(r > 0)) return c;
+  // Samples on a regular grid over the disk; each is covered when a point lies within the
+  // spacing.
+  Cover(xy_mm, options, c, [&](const NeighborIndex& index, double spacing) {
+    const int across = SamplesAcross(2.0 * r, spacing);
+    const double step = 2.0 * r / across;
+    return SampledFraction(index, spacing, Vec2(-r, -r), step, across, across,
+                           [&](size_t, double x, double y) { return x * x + y * y <= r * r; });
+  });
   return c;
+}
+
+Coverage ComputeOutlineCoverage(const std::vector<Vec2>& xy_mm, const std::vector<Vec2>& outline_mm,
+                                const CoverageOptions& options) {
+  Coverage c;
+  c.aperture_area_mm2 = PolygonArea(outline_mm);
+  c.min_fraction = options.min_fraction;
+  if (outline_mm.size() < 3 || !(c.aperture_area_mm2 > 0)) return c;
+  Vec2 lo = outline_mm[0], hi = outline_mm[0];
+  for (const Vec2& p : outline_mm) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+  const Vec2 size = hi - lo;
+  Cover(xy_mm, options, c, [&](const NeighborIndex& index, double spacing) {
+    const double extent = size.maxCoeff();
+    const double step = extent / SamplesAcross(extent, spacing);
+    // The grid's last cell may reach past the box (its samples are outside the polygon).
+    const int cols = std::max(1, static_cast<int>(std::ceil(size.x() / step - 1e-9)));
+    const int rows = std::max(1, static_cast<int>(std::ceil(size.y() / step - 1e-9)));
+    const auto crossings = RowCrossings(outline_mm, lo.y(), step, rows);
+    return SampledFraction(index, spacing, lo, step, cols, rows,
+                           [&](size_t row, double x, double) {
+                             const auto& xs = crossings[row];
+                             return (std::upper_bound(xs.begin(), xs.end(), x) - xs.begin()) % 2 == 1;
+                           });
+  });
+  return c;
+}
+
+double PolygonArea(const std::vector<Vec2>& polygon) {
+  if (polygon.size() < 3) return 0.0;
+  double twice = 0;
+  for (size_t i = 0, j = polygon.size() - 1; i < polygon.size(); j = i++)
+    twice += polygon[j].x() * polygon[i].y() - polygon[i].x() * polygon[j].y();
+  return 0.5 * std::abs(twice);
+}
+
+bool InsidePolygon(const std::vector<Vec2>& polygon, const Vec2& p) {
+  bool inside = false;
+  for (size_t i = 0, j = polygon.size() - 1; i < polygon.size(); j = i++) {
+    const Vec2& a = polygon[j];
+    const Vec2& b = polygon[i];
+    if ((a.y() > p.y()) != (b.y() > p.y()) &&
+        p.x() < a.x() + (p.y() - a.y()) * (b.x() - a.x()) / (b.y() - a.y()))
+      inside = !inside;
+  }
+  return inside;
 }
 
 DeviationStats ComputeDeviationStats(const std::vector<double>& used) {

@@ -99,6 +99,21 @@ struct Coverage {
 // 600). Points are xy in the design frame. Fewer than 5 points cover nothing.
 Coverage ComputeCoverage(const std::vector<Vec2>& xy_mm, const CoverageOptions& options);
 
+// The same for a closed polygon (an edged lens's outline, issue 30; vertices in order, either
+// orientation, the last joined to the first): the fraction of its area within the spacing of a
+// point, from the same sampling over its bounding box (at least 200 samples along its longer
+// side, finer than spacing / 2 up to 600). options.aperture_mm is not used (the result's
+// aperture_mm is 0); aperture_area_mm2 is the polygon's area. A polygon of fewer than 3
+// vertices or points fewer than 5 cover nothing.
+Coverage ComputeOutlineCoverage(const std::vector<Vec2>& xy_mm, const std::vector<Vec2>& outline_mm,
+                                const CoverageOptions& options);
+
+// The area of a simple polygon (shoelace; positive whatever the orientation).
+double PolygonArea(const std::vector<Vec2>& polygon);
+
+// Whether `p` lies inside a simple polygon (crossing number; a point on an edge may go either way).
+bool InsidePolygon(const std::vector<Vec2>& polygon, const Vec2& p);
+
 // ---- Statistics and form --------------------------------------------------------------------
 
 inline constexpr double kNotComputed = std::numeric_limits<double>::quiet_NaN();
