@@ -13,6 +13,8 @@ add_library(lensqc_qc_lens
   lens/reference_points.cc  # issue 14: power at the reference points
   lens/standards.cc         # the lens standards' tables
   lens/lens_power.cc        # issue 29: the lens's back vertex power and prism from both surfaces
+  lens/dcs_job.cc           # issue 30: the VCA DCS job file and its frame trace
+  lens/frame_outline.cc     # issue 30: the frame trace as the outline of the edged lens
 )
 target_include_directories(lensqc_qc_lens PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lensqc_qc_lens
