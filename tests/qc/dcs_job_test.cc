@@ -241,6 +241,9 @@ TEST(DcsJob, MalformedRecordsNameTheFileTheLineAndTheLabel) {
        "job.dcs:3: A: angle 90.00 degrees ('9000') is not in [0, 360) and above the one before"},
       {"TRCFMT=1;4;U;R;F\nR=2500;2500;2500;2500\n",
        "job.dcs:1: TRCFMT: 4 angles declared (U), 0 given"},
+      {"TRCFMT=1;4;U;R;F\nR=2500;2500;2500;2500\nA=0;100;200;300\n",
+       "job.dcs:1: TRCFMT: the angles leave a gap of 357.00 degrees: the trace does not go round "
+       "its centre"},
       {trace4 + "A=0;1;2;3\n",
        "job.dcs:3: A: angles for a trace of equal angles (E) on line 1"},
       {trace4 + trace4, "job.dcs:3: TRCFMT: a second trace for the right eye (the first on line 1)"},
@@ -340,6 +343,20 @@ TEST(DcsTrace, BothEyesFromOneTraceAndUnequalAngles) {
   EXPECT_EQ(*bi.values.lens_type_code, "BI");
   EXPECT_FALSE(bi.values.lens_type);
   EXPECT_EQ(bi.notes.size(), 1u);
+}
+
+TEST(DcsJob, TheFuzzSeedsAreTheJobsTheyStandFor) {
+  const auto dir = testing::SourceDir() / "tests/fuzz/corpus/dcs_job";
+  const DcsJob both = ReadDcsJob(dir / "both_eyes.dcs", 'L');
+  EXPECT_DOUBLE_EQ(*both.values.sphere_dpt, 1.75);
+  EXPECT_EQ(both.values.trace->radius_mm.size(), 100u);
+  const DcsJob single = ReadDcsJob(dir / "single_eye_bom_lf.dcs");
+  EXPECT_EQ(single.eye, 'L');
+  EXPECT_EQ(single.values.trace->radius_mm.size(), 36u);
+  const DcsJob u = ReadDcsJob(dir / "unequal_angles_b_cr.dcs", 'L');
+  EXPECT_TRUE(u.values.trace->mirrored);
+  EXPECT_EQ(u.values.trace->kind, 'P');
+  EXPECT_THROW(ReadDcsJob(dir / "malformed.dcs", 'R'), InvalidInputError);
 }
 
 DcsTrace Equiangular(int n, const std::function<double(double)>& r) {

@@ -183,12 +183,19 @@ void FinishTrace(const std::string& path, RawTrace& t) {
   if (t.radius_mm.size() != t.count)
     Fail(path, *t.trcfmt, Str(t.count, " radii declared, ", t.radius_mm.size(), " given"));
   if (t.equiangular) {
-    t.angle_deg.resize(t.count);
+    t.angle_deg.resize(t.count);  // 360 i / N
     for (size_t i = 0; i < t.count; ++i)
       t.angle_deg[i] = 360.0 * static_cast<double>(i) / static_cast<double>(t.count);
-  } else if (t.angle_deg.size() != t.count) {
-    Fail(path, *t.trcfmt, Str(t.count, " angles declared (U), ", t.angle_deg.size(), " given"));
+    return;
   }
+  if (t.angle_deg.size() != t.count)
+    Fail(path, *t.trcfmt, Str(t.count, " angles declared (U), ", t.angle_deg.size(), " given"));
+  // The outline must go round its centre: no two neighbouring radii 180 degrees apart or more.
+  double gap = 360.0 - t.angle_deg.back() + t.angle_deg.front();
+  for (size_t i = 1; i < t.count; ++i) gap = std::max(gap, t.angle_deg[i] - t.angle_deg[i - 1]);
+  if (gap >= 180.0)
+    Fail(path, *t.trcfmt, Str("the angles leave a gap of ", Fixed(gap, 2),
+                              " degrees: the trace does not go round its centre"));
 }
 
 // The datasets: TRCFMT, then its R (and for U its A) records; REM records may come between, any
