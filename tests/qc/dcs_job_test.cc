@@ -273,6 +273,17 @@ class EndlessBuf : public std::streambuf {
   bool first_ = true;
 };
 
+// The message of the InvalidInputError that reading the stream `buf` throws ("" if none).
+std::string StreamError(std::streambuf& buf, const std::string& name) {
+  std::istream in(&buf);
+  try {
+    ParseDcsJob(in, name, 'R');
+  } catch (const InvalidInputError& e) {
+    return e.what();
+  }
+  return "";
+}
+
 TEST(DcsJob, A100MegabyteFileOrAMillionPointsAreRefusedWithoutHoldingThem) {
   // A sparse file of 100 MB: refused by its size, before a byte is read.
   const auto dir = testing::ScratchDir();
@@ -288,14 +299,8 @@ TEST(DcsJob, A100MegabyteFileOrAMillionPointsAreRefusedWithoutHoldingThem) {
   }
   // An endless stream: read no further than the limit.
   EndlessBuf endless("JOB=1\r\n", "REM=an endless job file\r\n");
-  std::istream in(&endless);
-  try {
-    ParseDcsJob(in, "pipe", 'R');
-    FAIL() << "no error";
-  } catch (const InvalidInputError& e) {
-    EXPECT_EQ(std::string(e.what()), "pipe: more than the 16 MiB a DCS job file may be; read no "
-                                     "further");
-  }
+  EXPECT_EQ(StreamError(endless, "pipe"),
+            "pipe: more than the 16 MiB a DCS job file may be; read no further");
   EXPECT_LT(endless.served, kDcsMaxBytes + (1u << 17));
   // 10^6 points declared: refused at the TRCFMT record.
   EXPECT_EQ(ErrorOf("TRCFMT=1;1000000;E;R;F\nR=2500\n"),
@@ -304,14 +309,9 @@ TEST(DcsJob, A100MegabyteFileOrAMillionPointsAreRefusedWithoutHoldingThem) {
   // interpreted, so the limit refuses it; from a file of 10^6 points given for 1000 declared, the
   // first radius too many.
   EndlessBuf radii("TRCFMT=1;1000;E;R;F\n", "R=2500;2500;2500;2500;2500;2500;2500;2500;2500;2500\n");
-  std::istream many(&radii);
-  try {
-    ParseDcsJob(many, "many", 'R');
-    FAIL() << "no error";
-  } catch (const InvalidInputError& e) {
-    EXPECT_EQ(std::string(e.what()), "many: more than the 16 MiB a DCS job file may be; read no "
-                                     "further");
-  }
+  EXPECT_EQ(StreamError(radii, "many"),
+            "many: more than the 16 MiB a DCS job file may be; read no further");
+  EXPECT_LT(radii.served, kDcsMaxBytes + (1u << 17));
   const std::string million = TraceRecords("1;1000;E;R;F", 1000000, [](double) { return 25.0; });
   EXPECT_EQ(ErrorOf(million), "job.dcs:102: R: more radii than the 1000 TRCFMT declares on line 1");
 }
