@@ -312,6 +312,10 @@ TEST(DcsJob, A100MegabyteFileOrAMillionPointsAreRefusedWithoutHoldingThem) {
   EXPECT_EQ(StreamError(radii, "many"),
             "many: more than the 16 MiB a DCS job file may be; read no further");
   EXPECT_LT(radii.served, kDcsMaxBytes + (1u << 17));
+  // More than 400 000 records (1.6 MB of them): refused at the first one too many.
+  std::string records;
+  for (size_t i = 0; i <= kDcsMaxRecords; ++i) records += "X=1\n";
+  EXPECT_EQ(ErrorOf(records), "job.dcs:400001: more than 400000 records: not a job file lensqc reads");
   const std::string million = TraceRecords("1;1000;E;R;F", 1000000, [](double) { return 25.0; });
   EXPECT_EQ(ErrorOf(million), "job.dcs:102: R: more radii than the 1000 TRCFMT declares on line 1");
 }
