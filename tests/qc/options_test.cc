@@ -53,6 +53,7 @@ double NumberInRange(const OptionSpec& s, double avoid, bool integer) {
 const std::map<std::string, json> kTestValues = {
     {"prp_mm", json::array({1.5, -2.0})},  // a point: two numbers
     {"hold", "rz"},                        // a valid subset of E's components
+    {"rx", "-1.00 -0.50 90"},              // a prescription ParsePrescription reads
 };
 
 // A valid non-default value of the row, as JSON.

@@ -397,6 +397,42 @@ void ReferencePowerStage(const CheckOptions& options, const CheckInputs& in,
   }
 }
 
+// The lens-power options' rules between fields (not in CheckOptions::Validate, which checks each
+// option alone as every entry point sets it): a spherical front carries no thickness, and the
+// thickness and the prescription mean nothing without the other surface.
+void ValidateLensPowerOptions(const CheckOptions& o) {
+  const bool front = !std::isnan(o.front_radius_mm);
+  if (front && std::isnan(o.centre_thickness_mm))
+    throw InvalidInputError("--front-radius-mm needs --centre-thickness-mm (a spherical front "
+                            "carries no thickness)");
+  if (!front && !std::isnan(o.centre_thickness_mm))
+    throw InvalidInputError("--centre-thickness-mm needs the other surface (--front-radius-mm)");
+  if (!front && !o.rx.empty())
+    throw InvalidInputError("--rx needs the other surface (--front-radius-mm): the prescription "
+                            "judges the lens's power");
+  if (!o.rx.empty()) ParsePrescription(o.rx);  // throws naming --rx
+}
+
+// Stage 7c: the lens's back vertex power at the reference points from the measured back (its
+// errors as ReferencePowerStage fitted them) and the other surface, judged against --rx.
+void LensPowerStage(const CheckOptions& options, const ExactSurface& surface, CheckResult& r) {
+  if (!r.reference_power)
+    throw InvalidInputError(
+        "--front-radius-mm needs --reference-points with a DRP (the lens's power is read there)");
+  LensPowerInput lp;
+  lp.back = &surface;
+  lp.reference_power = &*r.reference_power;
+  lp.front_radius_mm = options.front_radius_mm;
+  lp.thickness_mm = options.centre_thickness_mm;
+  lp.prp_mm = Vec2(options.prp_mm[0], options.prp_mm[1]);
+  lp.refractive_index = options.refractive_index;
+  if (!options.rx.empty()) lp.rx = ParsePrescription(options.rx);
+  lp.standard = options.standard;
+  lp.lens_type = options.lens_type;
+  r.lens_power = ComputeLensPower(lp);
+  for (const std::string& note : r.lens_power->notes) LogInfo("lens power: ", note);
+}
+
 }  // namespace
 
 PreparedDesign PrepareDesign(const CheckOptions& options) {
@@ -415,6 +451,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
   StageClock clock(r.stage_seconds);
   try {
     given.Validate();
+    ValidateLensPowerOptions(given);
     r.lens_id = given.lens_id.empty() ? DefaultLensId(given.measured_path) : given.lens_id;
 
     // 1. Inputs. Without a batch's shared renderer and levels, the EGL context is made on another
@@ -519,6 +556,11 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
       ReferencePowerStage(options, in, surface, field, r);
       clock.Lap("reference_points");
     }
+    // 7c. The lens's power from both surfaces, when the other surface was given.
+    if (!std::isnan(options.front_radius_mm)) {
+      LensPowerStage(options, surface, r);
+      clock.Lap("lens_power");
+    }
 
     // 8. Uncertainty: the guard bands (expanded, k = 2); where a power criterion would not
     //    pass, what the noise alone gives (issue 33.2).
@@ -532,6 +574,9 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     if (r.lens_placement)
       r.criteria.insert(r.criteria.end(), r.lens_placement->criteria.begin(),
                         r.lens_placement->criteria.end());
+    if (r.lens_power)
+      for (const auto* list : {&r.lens_power->design_criteria, &r.lens_power->criteria})
+        r.criteria.insert(r.criteria.end(), list->begin(), list->end());
     DecideVerdict(VerdictGates(r, r.plausibility), r);
     clock.Lap("verdict");
   } catch (const Error& e) {

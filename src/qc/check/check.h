@@ -21,6 +21,7 @@
 #include "nurbs/design.h"
 #include "core/iso10110_5.h"
 #include "core/zernike.h"
+#include "qc/check/lens_power_stage.h"
 #include "qc/lens/criteria.h"
 #include "qc/lens/placement.h"
 #include "qc/lens/reference_points.h"
@@ -134,6 +135,12 @@ struct CheckOptions {
   double prism_dpt = 0.33;              // prism at the PRP, prism dioptres
   double decentration_mm = 1.0;         // |decentration| of the design origin
   double thickness_mm = 0.3;            // |thickness error| at the PRP
+  // The lens's power from both surfaces (issue 29, docs/lens-power.md): the design's face is the
+  // back (make-sample --side back's frame); the other surface a sphere of this radius (mm, lens
+  // convention: > 0 convex seen from the front; NaN: none, no lens-power stage).
+  double front_radius_mm = kUnset;
+  double centre_thickness_mm = kUnset;  // the made lens's centre thickness at the PRP (a gauge's)
+  std::string rx;  // "SPH CYL AX [ADD]" (ParsePrescription); "": the power is not judged
   // Who and where (issue 19): free text recorded with the check (history, summaries,
   // result.json); "" when not given. They never change a figure, so they are not part of the
   // history key.
@@ -235,6 +242,8 @@ struct CheckResult {
   // progressive lens also the corridor profile along the meridian through FC (or DRP).
   std::optional<ReferencePowerResult> reference_power;
   std::optional<reports::CorridorProfile> corridor;
+  // The lens's back vertex power at the reference points (issue 29), with --front-radius-mm.
+  std::optional<LensPowerResult> lens_power;
   // The design surface checked against (for outputs that need it: the correction grid).
   std::shared_ptr<const ExactSurface> design_surface;
 

@@ -214,6 +214,7 @@ nlohmann::json FullResultJson(const CheckResult& r, const CorrectionFile* correc
   j["form"]["iso10110_5"] = r.form_language.iso10110 ? Iso10110Json(*r.form_language.iso10110) : nlohmann::json();
   if (!r.form_language.note.empty()) j["form"]["note"] = r.form_language.note;
   j["reference_points"] = r.reference_power ? ReferencePointsJson(*r.reference_power) : nlohmann::json();
+  j["lens_power"] = r.lens_power ? LensPowerJson(*r.lens_power) : nlohmann::json();
   j["placement"] = r.lens_placement ? PlacementJson(*r.lens_placement) : nlohmann::json();
   j["probe_radius"] = r.probe_radius_fit ? ProbeRadiusJson(*r.probe_radius_fit) : nlohmann::json();
   return j;

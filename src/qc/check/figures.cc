@@ -62,6 +62,17 @@ const ZoneErrors& Zone(R r, size_t i) { return r.reference_power->zones[i]; }
 bool HasForm(R r) { return r.form_language.zernike && r.form_language.iso10110; }
 bool HasReferencePoints(R r) { return r.reference_power.has_value(); }
 bool HasPlacement(R r) { return r.lens_placement.has_value(); }
+bool HasLensPower(R r) { return r.lens_power.has_value(); }
+// The made lens at the DRP against the prescription: NaN without --rx or a made power there.
+const PowerComparison* LensAtDrp(R r) {
+  const LensPointReading* p = r.lens_power->Find("DRP");
+  return p && p->made_vs_rx ? &*p->made_vs_rx : nullptr;
+}
+template <double PowerComparison::*figure>
+double LensDrp(R r) {
+  const PowerComparison* c = LensAtDrp(r);
+  return c ? c->*figure : kNaN;
+}
 // A placement figure of `r`: NaN where the fit could not determine it.
 template <PlacementFigure Placement::*figure>
 double Placed(R r) {
@@ -187,6 +198,22 @@ std::vector<FigureSpec> MakeTable() {
       Each("<zone>.zone_count", "", "power sites in the zone", kZones,
            [](R r, size_t i) { return static_cast<double>(Zone(r, i).count); },
            FigureKind::kCount),
+      // The lens's power from both surfaces (issue 29): the made lens against --rx.
+      Lens("lens_drp_sphere_error_dpt", "D",
+           "lens back vertex sphere at the DRP minus the prescription's (minus form)",
+           LensDrp<&PowerComparison::sphere_error_dpt>, HasLensPower),
+      Lens("lens_drp_cylinder_error_dpt", "D",
+           "lens back vertex cylinder at the DRP minus the prescription's (minus form)",
+           LensDrp<&PowerComparison::cylinder_error_dpt>, HasLensPower),
+      Lens("lens_drp_axis_error_deg", "\u00b0",
+           "lens cylinder axis at the DRP minus the prescription's (TABO, seen from the front)",
+           LensDrp<&PowerComparison::axis_error_deg>, HasLensPower),
+      Lens("lens_addition_error_dpt", "D",
+           "lens addition (NRP minus DRP back vertex mean sphere) minus the prescription's",
+           [](R r) { return r.lens_power->addition_error_dpt; }, HasLensPower),
+      Lens("lens_prism_dpt", "D", "the lens's prism at the PRP (both surfaces' normals)",
+           [](R r) { return r.lens_power->prp_prism ? r.lens_power->prp_prism->prism_dpt : kNaN; },
+           HasLensPower),
       // Placement against the fixture, and the probe radius the points fit best.
       Lens("placement_axis_error_deg", "\u00b0",
            "twist of the made surface about the design's z, counter-clockwise from +z",

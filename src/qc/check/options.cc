@@ -64,6 +64,12 @@ std::vector<OptionSpec> LensRows() {
                     [](const CheckOptions& o) { return std::string(ToString(o.standard)); },
                     [](CheckOptions& o, const std::string& s) { o.standard = ParseStandard(s); }},
        {}, "", kAll, "power tolerances at the reference points from this standard"},
+      {"front_radius_mm", {}, "mm", "R", Field(front_radius_mm), Closed(-10000, 10000), "none", kAll,
+       "the lens's spherical front, radius (+: convex), apex on the axis: judges the lens's power (the design is the back)"},
+      {"centre_thickness_mm", {}, "mm", "T", Field(centre_thickness_mm), Closed(0.1, 30), "none", kAll,
+       "the made lens's centre thickness at the PRP (needed with --front-radius-mm)"},
+      {"rx", {}, "", "\"SPH CYL AX [ADD]\"", Field(rx), {}, "", kAll,
+       "prescription the lens's power is judged against (minus or plus cylinder)", 40},
   };
 }
 
