@@ -9,6 +9,14 @@ for c in check batch watch register curvature info tessellate make-sample; do
   expect 0 "lensqc $c --help" -- "$lensqc" "$c" --help
   grep -q "usage: lensqc $c" "$tmp/out" && ok "$c help text" || bad "$c help text"
 done
+# The lens-power options (issue 29) are offered and their rule between fields is one line.
+"$lensqc" check --help > "$tmp/check-help" 2>&1
+for f in --front-radius-mm --centre-thickness-mm --rx; do
+  grep -q -- "$f" "$tmp/check-help" && ok "check --help offers $f" || bad "check --help lacks $f"
+done
+expect 2 "front radius without a thickness" -- "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --front-radius-mm 88 --out "$tmp/lp0"
+one_line_error "front radius without a thickness"
+grep -q -- "--centre-thickness-mm" "$tmp/err" && ok "the missing thickness named" || bad "the missing thickness not named"
 expect 2 "no command" -- "$lensqc"
 expect 2 "unknown command" -- "$lensqc" frobnicate
 one_line_error "unknown command"

@@ -1,4 +1,4 @@
-lensqc_add_test(qc_test SOURCES check_test.cc good_lens_test.cc curvature_maps_test.cc lens_accuracy_test.cc samples_test.cc tessellation_cache_test.cc LIBS lensqc_render nlohmann_json::nlohmann_json lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration)
+lensqc_add_test(qc_test SOURCES check_test.cc good_lens_test.cc lens_power_check_test.cc curvature_maps_test.cc lens_accuracy_test.cc samples_test.cc tessellation_cache_test.cc LIBS lensqc_render nlohmann_json::nlohmann_json lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration)
 # The check's stages alone (no end-to-end check): the stages themselves, the form language
 # (issue 15: correction surface, form JSON) and power at the reference points with the standards'
 # tables (issue 14), placement against a fixture (issue 13). One executable: each test executable links OpenCASCADE and CGAL again.

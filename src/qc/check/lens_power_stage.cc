@@ -128,7 +128,10 @@ void Judge(const LensPowerInput& in, LensPowerResult& r) {
   if (nrp && nrp->made_known) made.nrp_power_dpt = nrp->made_dpt;
   made.prp_prism = r.prp_prism;
   made.u = drp->u;
-  made.u.addition_dpt = in.reference_power->u_addition_error_dpt;
+  // The addition's u is the reference-point fit's (NaN without an NRP, where no addition is
+  // judged: 0 there).
+  const double u_add = in.reference_power->u_addition_error_dpt;
+  made.u.addition_dpt = std::isfinite(u_add) ? u_add : 0.0;
   for (Criterion c : LensPowerCriteria(made)) {
     c.name = "lens." + c.name;
     r.criteria.push_back(std::move(c));
@@ -212,15 +215,17 @@ LensPowerResult ComputeLensPower(const LensPowerInput& in) {
       r.made_addition_dpt = PowerVectorOf(nrp->made_dpt).m_dpt - PowerVectorOf(drp->made_dpt).m_dpt;
   }
   if (in.rx && in.rx->addition_dpt) r.addition_error_dpt = r.made_addition_dpt - *in.rx->addition_dpt;
+  // The judgement first, so that the design's finding is the first note: it says what the
+  // making cannot repair.
+  if (in.rx)
+    Judge(in, r);
+  else
+    r.notes.push_back("no prescription was given (--rx): the lens's power is reported, not judged");
   if (!prp)
     r.notes.push_back("no PRP among the reference points: the prism is the DRP's");
   r.notes.push_back(
       "the made lens's prism is the design lens's: a tilt made into the back shows under a fixture "
       "as the placement's prism, not here");
-  if (in.rx)
-    Judge(in, r);
-  else
-    r.notes.push_back("no prescription was given (--rx): the lens's power is reported, not judged");
   return r;
 }
 

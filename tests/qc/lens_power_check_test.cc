@@ -1,0 +1,192 @@
+// Issue 29 in the check: the lens's back vertex power from the measured back (a make-sample
+// --side back toric, measured as a lab measures it) and a spherical front (--front-radius-mm),
+// --centre-thickness-mm and --rx, judged against the prescription.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <fstream>
+#include <iostream>
+#include <nlohmann/json.hpp>
+
+#include "metrology/point_set_io.h"
+#include "metrology/synthetic_measurement.h"
+#include "nurbs/design.h"
+#include "nurbs/sample_designs.h"
+#include "qc/check/check.h"
+
+namespace lensqc::qc {
+// Named, not anonymous: the unity build puts this file beside good_lens_test.cc.
+namespace lens_power_check {
+namespace fs = std::filesystem;
+constexpr double kDeg = M_PI / 180.0;
+constexpr double kN = 1.53;
+constexpr double kThicknessMm = 4.0;
+// The front: +6 D; the back: -4 D in the meridian at 20 deg, -6 D at 110 deg (surface powers).
+const double kFrontRadiusMm = 1000 * (kN - 1) / 6.0;
+
+nurbs::SampleDesignSpec ToricBack() {
+  nurbs::SampleDesignSpec s;
+  s.kind = nurbs::SampleDesignKind::kToric;
+  s.side = nurbs::SampleSide::kBack;
+  s.radius_x_mm = 1000 * (kN - 1) / 4.0;
+  s.radius_y_mm = 1000 * (kN - 1) / 6.0;
+  s.axis_deg = 20;
+  return s;
+}
+
+// The fixture: where the design should sit on the machine.
+Rigid3d Fixture() {
+  return Rigid3d::FromAxisAngle(Vec3(0.1, -0.2, 1.0), 7 * kDeg, Vec3(1.2, -0.8, 3.0));
+}
+
+struct LensRun {
+  std::string rx;
+  double twist_deg = 0;     // the made back turned about the design's z (under the fixture)
+  bool fixture = false;
+  bool thickness = true;
+};
+
+CheckOptions WriteLens(const LensRun& run, const std::string& name) {
+  const fs::path dir = fs::temp_directory_path() / "lensqc-tests" /
+                       ("lens-power-" + name + "-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const auto surface = nurbs::MakeSampleDesign(ToricBack());
+  metrology::MeasurementSpec m;
+  m.raster_step_mm = 1.0;
+  m.aperture_diameter_mm = 50;
+  m.probe_radius_mm = 1.0;
+  m.noise_sigma_um = 0.1;
+  const Rigid3d made = Rigid3d::FromAxisAngle(Vec3::UnitZ(), run.twist_deg * kDeg, Vec3::Zero());
+  m.measurement_from_design = (run.fixture ? Fixture().Inverse() : Rigid3d()) * made;
+  const metrology::SyntheticMeasurement truth = metrology::GenerateMeasurement(*surface, m);
+  nurbs::WriteDesign(*surface, dir / "design.step");
+  metrology::WriteXyz(truth.centres, dir / "measured.xyz", "lens power test", 17);
+  std::ofstream(dir / "points.json") << R"({"DRP": [0, 0], "PRP": [0, 0]})";
+  CheckOptions o;
+  o.design_path = dir / "design.step";
+  o.measured_path = dir / "measured.xyz";
+  o.probe_radius_mm = 1.0;
+  o.refractive_index = kN;
+  o.aperture_mm = 50;
+  o.registration.depth_buffer_stage = false;
+  o.reference_points_path = dir / "points.json";
+  o.front_radius_mm = kFrontRadiusMm;
+  if (run.thickness) o.centre_thickness_mm = kThicknessMm;
+  o.rx = run.rx;
+  if (run.fixture) {
+    const Mat4 f = Fixture().ToMatrix4();
+    std::ofstream fixture(dir / "fixture.json");
+    fixture.precision(17);
+    fixture << "{\"design_from_machine\": [";
+    for (int r = 0; r < 4; ++r)
+      fixture << (r ? ", [" : "[") << f(r, 0) << ", " << f(r, 1) << ", " << f(r, 2) << ", "
+              << f(r, 3) << "]";
+    fixture << "]}";
+    o.fixture_path = dir / "fixture.json";
+    o.axis_deg = kUnset;  // the placement's own axis criterion is not what this test judges
+  }
+  return o;
+}
+
+const Criterion* Find(const CheckResult& r, const std::string& name) {
+  for (const Criterion& c : r.criteria)
+    if (c.name == name) return &c;
+  return nullptr;
+}
+
+// By hand: a spherical front commutes with the back, so each principal meridian is the scalar
+// thick-lens formula Fv = F2 + F1 / (1 - (t / n) F1).
+double ByHandDpt(double f2_dpt) {
+  const double f1 = 6.0, tau = kThicknessMm / 1000 / kN;
+  return f2_dpt + f1 / (1 - tau * f1);
+}
+
+TEST(CheckLensPower, AMadeToricBackGivesTheThickLensFormulaAndPassesItsPrescription) {
+  // +2.10 -2.00 x 20: the lens's 2.0956 -2.00 x 20 within 0.005 D.
+  const CheckResult r = RunCheck(WriteLens({"+2.10 -2.00 20"}, "exact"));
+  ASSERT_TRUE(r.lens_power) << r.reason;
+  const LensPointReading* drp = r.lens_power->Find("DRP");
+  ASSERT_TRUE(drp);
+  const double sphere = ByHandDpt(-4.0), across = ByHandDpt(-6.0);  // 2.0956, 0.0956
+  EXPECT_NEAR(drp->design.sphere_dpt, sphere, 1e-5);
+  EXPECT_NEAR(drp->design.cylinder_dpt, across - sphere, 1e-5);
+  // make-sample --side back keeps x and y (mirrored in z): the back's 20 deg is the lens's 20,
+  // not 160 as a turned-over frame would read.
+  EXPECT_NEAR(drp->design.axis_deg, 20.0, 1e-3);
+  ASSERT_TRUE(drp->made_known);
+  std::cout << "DRP design " << drp->design.sphere_dpt << " " << drp->design.cylinder_dpt << " x "
+            << drp->design.axis_deg << ", made " << drp->made.sphere_dpt << " "
+            << drp->made.cylinder_dpt << " x " << drp->made.axis_deg << ", by hand " << sphere
+            << " " << across - sphere << " x 20\n";
+  EXPECT_NEAR(drp->made.sphere_dpt, drp->design.sphere_dpt, 0.01);
+  EXPECT_NEAR(drp->made.cylinder_dpt, drp->design.cylinder_dpt, 0.01);
+  EXPECT_NEAR(drp->made.axis_deg, 20.0, 0.3);
+  EXPECT_NEAR(drp->thickness_mm, kThicknessMm, 1e-6);
+  EXPECT_LT(r.lens_power->prp_prism->prism_dpt, 1e-4);
+  EXPECT_TRUE(r.lens_power->design_gives_rx);
+  ASSERT_TRUE(Find(r, "lens.DRP.sphere_error_dpt"));
+  EXPECT_EQ(Find(r, "lens.DRP.sphere_error_dpt")->verdict, Verdict::kPass);
+  EXPECT_EQ(Find(r, "lens.DRP.axis_error_deg")->verdict, Verdict::kPass);
+  EXPECT_EQ(Find(r, "design_rx.DRP.sphere_error_dpt")->verdict, Verdict::kPass);
+  EXPECT_EQ(r.verdict, Verdict::kPass) << r.reason;
+  // result.json's lens_power object.
+  const nlohmann::json j = LensPowerJson(*r.lens_power);
+  EXPECT_NEAR(j["points"]["DRP"]["sphere_dpt"].get<double>(), sphere, 0.01);
+  EXPECT_EQ(j["thickness_source"], "--centre-thickness-mm");
+  EXPECT_TRUE(j["points"]["DRP"].contains("sphere_u_dpt"));
+}
+
+TEST(CheckLensPower, APrescriptionHalfADioptreOffFailsOnTheSphereAndTheDesign) {
+  const CheckResult r = RunCheck(WriteLens({"+2.60 -2.00 20"}, "rx-off"));
+  ASSERT_TRUE(r.lens_power) << r.reason;
+  EXPECT_EQ(r.verdict, Verdict::kFail);
+  EXPECT_FALSE(r.lens_power->design_gives_rx);
+  EXPECT_EQ(Find(r, "design_rx.DRP.sphere_error_dpt")->verdict, Verdict::kFail);
+  EXPECT_EQ(Find(r, "lens.DRP.sphere_error_dpt")->verdict, Verdict::kFail);
+  EXPECT_NEAR(Find(r, "lens.DRP.sphere_error_dpt")->value, 0.504, 0.01);
+  EXPECT_NE(r.lens_power->notes.front().find("the design does not give the prescription"),
+            std::string::npos);
+  EXPECT_NE(r.reason.find("sphere"), std::string::npos) << r.reason;
+}
+
+TEST(CheckLensPower, WithoutAPrescriptionTheFiguresAreGivenNotJudged) {
+  const CheckResult r = RunCheck(WriteLens({""}, "no-rx"));
+  ASSERT_TRUE(r.lens_power) << r.reason;
+  EXPECT_TRUE(r.lens_power->criteria.empty());
+  EXPECT_NE(r.lens_power->notes.front().find("no prescription"), std::string::npos);
+  EXPECT_EQ(r.verdict, Verdict::kPass) << r.reason;
+}
+
+// Under a fixture the made back sits where the fixture says: a back cut turned by 4 deg turns the
+// lens's cylinder (not only the surface's) by 4 deg.
+TEST(CheckLensPower, ABackTurnedFourDegreesUnderAFixtureTurnsTheLensAxis) {
+  LensRun run{"+2.10 -2.00 20"};
+  run.twist_deg = 4;
+  run.fixture = true;
+  const CheckResult r = RunCheck(WriteLens(run, "turned"));
+  ASSERT_TRUE(r.lens_power) << r.reason;
+  const LensPointReading* drp = r.lens_power->Find("DRP");
+  ASSERT_TRUE(drp && drp->made_vs_rx);
+  std::cout << "turned 4 deg: lens axis error " << drp->made_vs_rx->axis_error_deg << " deg\n";
+  EXPECT_NEAR(drp->made_vs_rx->axis_error_deg, 4.0, 0.3);
+  EXPECT_NEAR(drp->design_vs_rx->axis_error_deg, 0.0, 1e-3);
+  EXPECT_EQ(Find(r, "lens.DRP.axis_error_deg")->verdict, Verdict::kFail);  // ANSI: 2 deg at 2 D
+}
+
+TEST(CheckLensPower, AFrontRadiusWithoutAThicknessIsAOneLineError) {
+  LensRun run;
+  run.thickness = false;
+  const CheckResult r = RunCheck(WriteLens(run, "no-thickness"));
+  EXPECT_EQ(r.verdict, Verdict::kError);
+  EXPECT_EQ(r.reason,
+            "--front-radius-mm needs --centre-thickness-mm (a spherical front carries no thickness)");
+  CheckOptions o = WriteLens({"+2 -1"}, "bad-rx");
+  const CheckResult bad = RunCheck(o);
+  EXPECT_EQ(bad.verdict, Verdict::kError);
+  EXPECT_NE(bad.reason.find("--rx"), std::string::npos) << bad.reason;
+}
+
+}  // namespace lens_power_check
+}  // namespace lensqc::qc
