@@ -14,6 +14,7 @@
 #include "nurbs/design.h"
 #include "nurbs/sample_designs.h"
 #include "qc/check/check.h"
+#include "qc/lens/json_io.h"
 
 namespace lensqc::qc {
 // Named, not anonymous: the unity build puts this file beside good_lens_test.cc.
@@ -76,14 +77,9 @@ CheckOptions WriteLens(const LensRun& run, const std::string& name) {
   if (run.thickness) o.centre_thickness_mm = kThicknessMm;
   o.rx = run.rx;
   if (run.fixture) {
-    const Mat4 f = Fixture().ToMatrix4();
-    std::ofstream fixture(dir / "fixture.json");
-    fixture.precision(17);
-    fixture << "{\"design_from_machine\": [";
-    for (int r = 0; r < 4; ++r)
-      fixture << (r ? ", [" : "[") << f(r, 0) << ", " << f(r, 1) << ", " << f(r, 2) << ", "
-              << f(r, 3) << "]";
-    fixture << "]}";
+    // nlohmann writes doubles to round-trip precision.
+    std::ofstream(dir / "fixture.json")
+        << nlohmann::json{{"design_from_machine", RigidJson(Fixture())}}.dump();
     o.fixture_path = dir / "fixture.json";
     o.axis_deg = kUnset;  // the placement's own axis criterion is not what this test judges
   }

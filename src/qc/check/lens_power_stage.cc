@@ -42,7 +42,8 @@ std::shared_ptr<const ExactSurface> FrontSphere(double radius_mm) {
 SurfaceFrame BackFrame(const ExactSurface& front, const ExactSurface& back, const Vec2& prp_mm,
                        double thickness_mm) {
   const Vec3 above(prp_mm.x(), prp_mm.y(), 100.0);
-  const double front_z = IntersectSurface(front, SurfaceFrame{}, above, -Vec3::UnitZ()).position_mm.z();
+  const double front_z =
+      IntersectSurface(front, SurfaceFrame{}, above, -Vec3::UnitZ()).position_mm.z();
   SurfaceFrame frame;
   frame.mirrored_in_z = true;
   const double back_z = IntersectSurface(back, frame, above, -Vec3::UnitZ()).position_mm.z();
@@ -187,8 +188,8 @@ LensPowerResult ComputeLensPower(const LensPowerInput& in) {
   const std::shared_ptr<const ExactSurface> front = FrontSphere(in.front_radius_mm);
   // The thickness is the gauge's at the PRP: the reference points' PRP where given, else --prp.
   const PointPower* prp_point = ErrorAt(*in.reference_power, "PRP");
-  const SurfaceFrame back_frame = BackFrame(*front, *in.back, prp_point ? prp_point->xy_mm : in.prp_mm,
-                                            in.thickness_mm);
+  const Vec2 thickness_at_mm = prp_point ? prp_point->xy_mm : in.prp_mm;
+  const SurfaceFrame back_frame = BackFrame(*front, *in.back, thickness_at_mm, in.thickness_mm);
   LensPowerResult r;
   r.front_radius_mm = in.front_radius_mm;
   r.thickness_mm = in.thickness_mm;
@@ -209,12 +210,14 @@ LensPowerResult ComputeLensPower(const LensPowerInput& in) {
   const LensPointReading* nrp = r.Find("NRP");
   const LensPointReading* prp = r.Find("PRP");
   r.prp_prism = (prp ? prp : drp)->prism;
+  auto mean_dpt = [](const Mat2& f) { return PowerVectorOf(f).m_dpt; };
   if (nrp) {
-    r.design_addition_dpt = PowerVectorOf(nrp->design_dpt).m_dpt - PowerVectorOf(drp->design_dpt).m_dpt;
+    r.design_addition_dpt = mean_dpt(nrp->design_dpt) - mean_dpt(drp->design_dpt);
     if (nrp->made_known && drp->made_known)
-      r.made_addition_dpt = PowerVectorOf(nrp->made_dpt).m_dpt - PowerVectorOf(drp->made_dpt).m_dpt;
+      r.made_addition_dpt = mean_dpt(nrp->made_dpt) - mean_dpt(drp->made_dpt);
   }
-  if (in.rx && in.rx->addition_dpt) r.addition_error_dpt = r.made_addition_dpt - *in.rx->addition_dpt;
+  if (in.rx && in.rx->addition_dpt)
+    r.addition_error_dpt = r.made_addition_dpt - *in.rx->addition_dpt;
   // The judgement first, so that the design's finding is the first note: it says what the
   // making cannot repair.
   if (in.rx)
