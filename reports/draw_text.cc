@@ -56,10 +56,55 @@ int PieceWidth(Piece piece, const std::string& ascii, double scale, int thicknes
   return 0;
 }
 
+thread_local TextRecording* recording = nullptr;
+
+// Helvetica's cap height, em (its AFM's CapHeight 718): the PDF text layer's font size is the
+// drawn capital's height over it.
+constexpr double kHelveticaCapHeight = 0.718;
+
 }  // namespace
+
+TextRecording::TextRecording(std::vector<TextRun>& runs, const uint8_t* data, int width,
+                             int height, size_t row_bytes)
+    : runs_(runs), data_(data), width_(width), height_(height), row_bytes_(row_bytes),
+      outer_(recording) {
+  recording = this;
+}
+
+TextRecording::~TextRecording() { recording = outer_; }
+
+void TextRecording::Place(const cv::Mat& img, TextRun run) {
+  if (run.text.empty() || img.type() != CV_8UC3) return;
+  // Where `img` starts in the recorded image: from its pointer, as a cell may be a cv::Mat of
+  // its own over the page's pixels (an ImageView wrapped again).
+  const uint8_t* start = img.data;
+  const size_t bytes = row_bytes_ * static_cast<size_t>(height_);
+  if (start < data_ || start >= data_ + bytes) return;
+  const size_t offset = static_cast<size_t>(start - data_);
+  const int x0 = static_cast<int>(offset % row_bytes_ / 3);
+  const int y0 = static_cast<int>(offset / row_bytes_);
+  if (x0 + img.cols > width_ || y0 + img.rows > height_) return;
+  run.x += static_cast<float>(x0);
+  run.y += static_cast<float>(y0);
+  runs_.push_back(std::move(run));
+}
+
+void TextRecording::Record(const cv::Mat& img, std::string_view text, cv::Point at, double scale,
+                           int thickness) {
+  const double cap = Extent("H", scale, thickness).height;
+  Place(img, TextRun{std::string(text), static_cast<float>(at.x), static_cast<float>(at.y),
+                     static_cast<float>(cap / kHelveticaCapHeight),
+                     static_cast<float>(LabelWidth(text, scale, thickness))});
+}
+
+void RecordPlacedText(const cv::Mat& img, const std::vector<TextRun>& runs) {
+  if (recording)
+    for (const TextRun& run : runs) recording->Place(img, run);
+}
 
 void DrawLabel(cv::Mat& img, std::string_view text, cv::Point at, double scale,
               const cv::Scalar& colour, int thickness) {
+  if (recording) recording->Record(img, text, at, scale, thickness);
   int x = at.x;
   ForEachPiece(text, [&](Piece piece, const std::string& ascii) {
     const int width = PieceWidth(piece, ascii, scale, thickness);

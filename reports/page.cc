@@ -456,6 +456,14 @@ void DrawImage(cv::Mat& cell, const ImagePanel& p) {
                                    std::max(1, static_cast<int>(p.height * scale))),
              0, 0, cv::INTER_AREA);
   fitted.copyTo(cell(cv::Rect(4, top, fitted.cols, fitted.rows)));
+  // The picture's text, scaled with it, into the recording of the page (if any) as if drawn here.
+  if (p.text.empty()) return;
+  std::vector<TextRun> placed;
+  for (const TextRun& run : p.text) {
+    const float s = static_cast<float>(fitted.cols) / static_cast<float>(p.width);
+    placed.push_back({run.text, 4 + s * run.x, top + s * run.y, s * run.size, s * run.width});
+  }
+  RecordPlacedText(cell, placed);
 }
 
 }  // namespace
@@ -475,6 +483,10 @@ Image RenderPage(const Page& page) {
   Image out{width, height, std::vector<uint8_t>(3 * size_t(width) * size_t(height))};
   cv::Mat img(height, width, CV_8UC3, out.rgb.data());
   img.setTo(kWhite);
+  // The text drawn on the page, for the PDF's text layer: the header's here, each panel's on
+  // the thread that draws it, joined in the panels' order.
+  std::vector<std::vector<TextRun>> panel_text(page.panels.size());
+  const TextRecording header_text(out.text, out.rgb.data(), width, height, 3 * size_t(width));
   cv::rectangle(img, cv::Rect(0, 0, img.cols, 44), Bgr(page.header_color), cv::FILLED);
   Text(img, page.title, {12, 31}, FitLabelScale(page.title, width - 24, 0.85, 0.4, 2), kWhite, 2);
   for (size_t i = 0; i < header.size(); ++i)
@@ -486,6 +498,7 @@ Image RenderPage(const Page& page) {
       const int r = static_cast<int>(i) / columns, c = static_cast<int>(i) % columns;
       cv::Mat cell = img(cv::Rect(c * page.panel_px, header_h + r * page.panel_px, page.panel_px,
                                   page.panel_px));
+      const TextRecording text(panel_text[i], out.rgb.data(), width, height, 3 * size_t(width));
       std::visit(
           [&](const auto& panel) {
             using T = std::decay_t<decltype(panel)>;
@@ -500,13 +513,16 @@ Image RenderPage(const Page& page) {
           page.panels[i]);
     }
   }, {.min_items_per_thread = 1, .chunk = 1});
+  for (std::vector<TextRun>& runs : panel_text)
+    out.text.insert(out.text.end(), std::make_move_iterator(runs.begin()),
+                    std::make_move_iterator(runs.end()));
   cv::cvtColor(img, img, cv::COLOR_BGR2RGB);
   return out;
 }
 
 PixelRows RowsOf(const Image& image) {
   return PixelRows{image.rgb.data(), image.width, image.height, 3 * size_t(image.width),
-                   ChannelOrder::kRgb};
+                   ChannelOrder::kRgb, &image.text};
 }
 
 void WritePagePng(const Page& page, const std::filesystem::path& png_path) {

@@ -80,6 +80,7 @@ struct ImagePanel {
   std::string title;
   int width = 0, height = 0;
   std::vector<uint8_t> rgb;  // width * height * 3, R G B per pixel, rows top to bottom
+  std::vector<TextRun> text{};  // the picture's text (Image::text), placed with it on the page
 };
 
 // The named Zernike terms of the form as bars (reports/zernike_chart.h).
@@ -108,10 +109,12 @@ struct Page {
 RangeClipping ClippingOf(const std::vector<double>& values, const ValueRange& range);
 
 // Renders the page: its pixels, to be written as PNG (WritePngFile) and PDF (WritePdfFile)
-// through RowsOf. Throws InvalidInputError for an inconsistent panel (map values not matching the
+// through RowsOf, and the text drawn on them (Image::text: the header, the panels' titles, rows
+// and labels, an image panel's text), which RowsOf passes on for the PDF's text layer. Throws InvalidInputError for an inconsistent panel (map values not matching the
 // mesh).
 Image RenderPage(const Page& page);
-// The image's rows for the PNG and PDF writers.
+// The image's rows for the PNG and PDF writers, with its text (the PNG carries it to
+// EncodePdfOfPng in a chunk of its own).
 PixelRows RowsOf(const Image& image);
 
 // Renders and writes the page as PNG. Throws InvalidInputError for an inconsistent panel (map

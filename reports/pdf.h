@@ -5,6 +5,11 @@
 // (libharu, used before, deflated the raw pixels again at zlib's default level: 0.12-0.20 s a
 // report page on the station's latency path) and its pixels are the PNG's, bit for bit. The file
 // is the few objects of a one-image page (PDF 1.4, ISO 32000-1 7.4.4.4 for the predictor).
+// Over the image lies the page's text (the PNG's text-run chunk, EncodePng from RowsOf of a
+// rendered page) as invisible text in Helvetica (render mode 3, the way a scanned page is made
+// searchable): the look is the image's, and a reader finds, selects and copies the text where
+// it is drawn. Helvetica is one of the standard 14 fonts, not embedded; WinAnsiEncoding with a
+// ToUnicode map carries µ ° ± ² and Δ σ ≤ ≥ → (see pdf.cc); other signs become '?'.
 #pragma once
 
 #include <filesystem>
@@ -20,7 +25,8 @@ struct PdfInfo {
   std::string creator;  // the program ("lensqc 0.1.0")
 };
 
-// The PDF file's bytes around a PNG that EncodePng wrote (8-bit RGB, not interlaced). Throws
+// The PDF file's bytes around a PNG that EncodePng wrote (8-bit RGB, not interlaced), with the
+// text layer of its text-run chunk if it has one. Throws
 // InvalidInputError (naming `what`) for anything else.
 std::string EncodePdfOfPng(std::string_view png, const PdfInfo& info, const std::string& what);
 

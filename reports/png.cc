@@ -4,6 +4,8 @@
 #include <zlib.h>
 
 #include <algorithm>
+#include <charconv>
+#include <cmath>
 #include <csetjmp>
 #include <cstdint>
 #include <cstdio>
@@ -96,6 +98,47 @@ Band DeflateBand(const PixelRows& rows, int y0, int y1, bool last) {
 
 }  // namespace
 
+// Numbers with '.' whatever the locale (to_chars and from_chars, not printf and scanf).
+std::string SerializeTextRuns(const std::vector<TextRun>& runs) {
+  std::string out;
+  for (const TextRun& run : runs) {
+    for (float v : {run.x, run.y, run.size, run.width}) {
+      char buf[32];
+      out.append(buf, std::to_chars(buf, buf + sizeof buf, v, std::chars_format::fixed, 1).ptr);
+      out += ' ';
+    }
+    out.back() = '\t';
+    for (char c : run.text) out += c == '\n' || c == '\t' || c == '\r' ? ' ' : c;
+    out += '\n';
+  }
+  return out;
+}
+
+std::vector<TextRun> ParseTextRuns(std::string_view bytes) {
+  std::vector<TextRun> runs;
+  while (!bytes.empty()) {
+    const size_t end = std::min(bytes.find('\n'), bytes.size());
+    const std::string_view line = bytes.substr(0, end);
+    bytes.remove_prefix(std::min(bytes.size(), end + 1));
+    const size_t tab = line.find('\t');
+    if (tab == std::string_view::npos) continue;
+    TextRun run;
+    const char* at = line.data();
+    const char* const stop = line.data() + tab;
+    bool ok = true;
+    for (float* v : {&run.x, &run.y, &run.size, &run.width}) {
+      while (at < stop && *at == ' ') ++at;
+      const auto [next, ec] = std::from_chars(at, stop, *v);
+      ok = ok && ec == std::errc() && std::isfinite(*v);
+      at = next;
+    }
+    if (!ok) continue;
+    run.text = std::string(line.substr(tab + 1));
+    runs.push_back(std::move(run));
+  }
+  return runs;
+}
+
 std::string EncodePng(const PixelRows& rows, const std::string& what) {
   if (!rows.data || rows.width <= 0 || rows.height <= 0 ||
       rows.stride_bytes < static_cast<size_t>(rows.width) * 3)
@@ -134,6 +177,7 @@ std::string EncodePng(const PixelRows& rows, const std::string& what) {
   ihdr += std::string("\x08\x02\x00\x00\x00", 5);  // 8 bits, RGB, deflate, filters, no interlace
   AppendChunk(out, "IHDR", ihdr);
   AppendChunk(out, "IDAT", idat);
+  if (rows.text && !rows.text->empty()) AppendChunk(out, kTextRunChunk, SerializeTextRuns(*rows.text));
   AppendChunk(out, "IEND", {});
   return out;
 }

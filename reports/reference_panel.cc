@@ -51,8 +51,9 @@ std::string Figure(const JudgedFigure& f, int decimals) {
   return s;
 }
 
-Image FromMat(const cv::Mat& bgr) {
+Image FromMat(const cv::Mat& bgr, std::vector<TextRun> text = {}) {
   Image out;
+  out.text = std::move(text);
   out.width = bgr.cols;
   out.height = bgr.rows;
   out.rgb.resize(static_cast<size_t>(out.width) * out.height * 3);
@@ -137,6 +138,8 @@ Image RenderReferenceTable(const ReferenceTable& table, int width_px) {
   const int notes = static_cast<int>(table.notes.size());
   const int height = top + row_h * (rows + 1) + 10 + row_h * extra + 8 + 18 * notes + 10;
   cv::Mat img(height, width_px, CV_8UC3, kWhite);
+  std::vector<TextRun> text;  // the table's text, for a PDF's text layer (Image::text)
+  const TextRecording recording(text, img.data, img.cols, img.rows, img.step);
   Text(img, table.title, {10, 24}, 0.6, kInk, 1);
   // Columns: point, position, mean sphere design/measured, error/limit, cylinder design/measured,
   // error/limit, axis, axis error/limit, points.
@@ -196,7 +199,7 @@ Image RenderReferenceTable(const ReferenceTable& table, int width_px) {
     Text(img, n, {x[0], y + 12}, 0.38, kGrey);
     y += 18;
   }
-  return FromMat(img);
+  return FromMat(img, std::move(text));
 }
 
 Image RenderCorridorProfile(const CorridorProfile& profile, int width_px, int height_px) {
@@ -207,6 +210,8 @@ Image RenderCorridorProfile(const CorridorProfile& profile, int width_px, int he
   if (s.size() < 2) throw InvalidInputError("corridor profile needs at least 2 samples");
   std::sort(s.begin(), s.end(), [](const auto& a, const auto& b) { return a.y_mm < b.y_mm; });
   cv::Mat img(height_px, width_px, CV_8UC3, kWhite);
+  std::vector<TextRun> text;  // the plot's text, for a PDF's text layer (Image::text)
+  const TextRecording recording(text, img.data, img.cols, img.rows, img.step);
   Text(img, profile.title + "  (x = " + Fixed(profile.x_mm, 1) + " mm)", {10, 24}, 0.6);
   const cv::Rect plot(70, 50, width_px - 100, height_px - 130);
   double lo = std::numeric_limits<double>::infinity(), hi = -lo;
@@ -303,7 +308,7 @@ Image RenderCorridorProfile(const CorridorProfile& profile, int width_px, int he
   legend("measured", kSphere, true);
   legend("cylinder, design", kCylinder, false);
   legend("measured", kCylinder, true);
-  return FromMat(img);
+  return FromMat(img, std::move(text));
 }
 
 }  // namespace lensqc::reports

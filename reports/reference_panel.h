@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "core/geometry.h"
+#include "reports/png.h"  // TextRun
 #include "core/verdict.h"
 
 namespace lensqc::reports {
@@ -22,6 +23,8 @@ namespace lensqc::reports {
 struct Image {
   int width = 0, height = 0;
   std::vector<uint8_t> rgb;  // width * height * 3, R G B per pixel
+  std::vector<TextRun> text{};  // the text drawn on it and where (RenderPage, the reference
+                                // table and corridor profile record theirs)
 };
 
 // A writable view of someone else's pixels (e.g. a page's map cell): `bgr` for OpenCV's order.

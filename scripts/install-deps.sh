@@ -19,7 +19,7 @@ packages=(
   python3  # the independent capability computation of tests/trend
   postgresql-15  # a throwaway server for the many-stations test (tests/batch/stations_test.sh)
   sqlite3  # the same test counts the rows of an SQLite history
-  poppler-utils  # pdfimages reads report.pdf's image back independently of lensqc (tests/cli)
+  poppler-utils  # pdfimages and pdftotext read report.pdf's image and text back independently of lensqc (tests)
 )
 
 missing=()

@@ -2,17 +2,20 @@
 // exactly from the PDF's image stream (inflated with zlib and un-predicted here, independently of
 // the writer, and extracted by poppler's pdfimages where it is installed), the page is A4 in the
 // image's orientation, the title is in the document information, the cross-reference table points
-// at every object, and bad images are refused naming the file.
+// at every object, and bad images are refused naming the file. A rendered page's text lies over
+// its image as a text layer that poppler's pdftotext reads back, signs outside ASCII included.
 #include "reports/pdf.h"
 
 #include <gtest/gtest.h>
 #include <zlib.h>
 
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
 
 #include "core/errors.h"
+#include "reports/page.h"
 #include "test_util.h"
 
 namespace lensqc::reports {
@@ -147,6 +150,74 @@ TEST(Pdf, PopplerExtractsThePixelsExactly) {
   ASSERT_EQ(back.width, w);
   ASSERT_EQ(back.height, h);
   EXPECT_EQ(back.rgb, rgb);
+}
+
+// What `command` prints on stdout, and its exit status.
+std::pair<std::string, int> PdfToolOutput(const std::string& command) {
+  std::string out;
+  FILE* pipe = ::popen(command.c_str(), "r");
+  if (!pipe) return {"", -1};
+  char buf[4096];
+  for (size_t n; (n = std::fread(buf, 1, sizeof buf, pipe)) > 0;) out.append(buf, n);
+  return {out, ::pclose(pipe)};
+}
+
+TEST(PdfText, TextRunsComeBackFromTheirChunk) {
+  const std::vector<TextRun> runs = {{"PV 3.2 \xc2\xb5m", 10.5f, 20.25f, 14.0f, 80.0f},
+                                     {"tab\there\nand line", 1, 2, 3, 4}};
+  const std::vector<TextRun> back = ParseTextRuns(SerializeTextRuns(runs) + "junk line\n1 x\ty\n");
+  ASSERT_EQ(back.size(), 2u);
+  EXPECT_EQ(back[0].text, runs[0].text);
+  EXPECT_FLOAT_EQ(back[0].x, 10.5f);
+  EXPECT_NEAR(back[0].y, 20.25f, 0.051);  // one decimal
+  EXPECT_FLOAT_EQ(back[0].size, 14.0f);
+  EXPECT_FLOAT_EQ(back[0].width, 80.0f);
+  EXPECT_EQ(back[1].text, "tab here and line");
+}
+
+// A page like a check's: the header, the verdict and a criteria table set as text over the
+// image, found by pdftotext where it is drawn (issue 33.8), with µ, °, ± and Δ, in a valid file.
+TEST(PdfText, ARenderedPagesTextIsFoundByPdftotext) {
+  Page page;
+  page.title = "lensqc check L-TEXT-0042 fail";
+  page.header_lines = {"design pal.step, index 1.60, rotation 13.1\xc2\xb0 about the axis",
+                       "reason: PV 12.4 \xc2\xb5m exceeds its limit 10 \xc2\xb5m"};
+  page.panels.push_back(TextPanel{"criteria", {{"PV", "12.40 \xc2\xb5m (limit 10, U \xc2\xb1" "0.8)"},
+                                               {"\xce\x94 mean sphere P95", "0.071 D"}}});
+  page.panels.push_back(TextPanel{"statistics", {{"points used", "1834 of 1840"}}});
+  page.columns = 2;
+  page.panel_px = 300;
+  const Image image = RenderPage(page);
+  ASSERT_FALSE(image.text.empty());
+  const std::string png = EncodePng(RowsOf(image), "r.png");
+  const std::string pdf = EncodePdfOfPng(png, {"lensqc check L-TEXT-0042 fail", "c"}, "r.pdf");
+  EXPECT_NE(pdf.find("/BaseFont /Helvetica"), std::string::npos);
+  EXPECT_NE(pdf.find(" 3 Tr "), std::string::npos);  // invisible: the image is the look
+  ExpectCrossReferencesPointAtTheirObjects(pdf);
+  // The image is the same PNG's, the text chunk or not.
+  const std::string plain = EncodePng(PixelRows{image.rgb.data(), image.width, image.height,
+                                                3 * size_t(image.width), ChannelOrder::kRgb},
+                                      "p.png");
+  EXPECT_EQ(ImageStream(pdf, image.width, image.height), image.rgb);
+  EXPECT_LT(plain.size(), png.size());
+
+  if (std::system("command -v pdftotext > /dev/null 2>&1") != 0)
+    GTEST_SKIP() << "pdftotext (Debian poppler-utils, installed by scripts/install-deps.sh) absent";
+  const auto path = testing::ScratchDir() / "r.pdf";
+  {
+    std::ofstream out(path, std::ios::binary);
+    out << pdf;
+  }
+  const auto [text, rc] = PdfToolOutput("pdftotext -enc UTF-8 '" + path.string() + "' -");
+  ASSERT_EQ(rc, 0);
+  for (const char* want : {"L-TEXT-0042", "fail", "12.40 \xc2\xb5m", "\xc2\xb1" "0.8",
+                           "13.1\xc2\xb0", "\xce\x94 mean sphere P95", "0.071 D", "1834 of 1840",
+                           "criteria", "statistics"})
+    EXPECT_NE(text.find(want), std::string::npos) << want << " not in:\n" << text;
+  // poppler reads the file without a complaint.
+  const auto [complaints, info_rc] = PdfToolOutput("pdfinfo '" + path.string() + "' 2>&1 >/dev/null");
+  EXPECT_EQ(info_rc, 0);
+  EXPECT_EQ(complaints, "");
 }
 
 TEST(Pdf, APngOfAnotherKindIsRefusedNamingTheFile) {
