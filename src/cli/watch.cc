@@ -91,6 +91,9 @@ int RunWatch(const std::vector<std::string>& argv) {
             "(the one whose name without extension, followed by '-', '_' or '.', begins the file's\n"
             "name). A file that cannot be checked is moved to DIR/rejected/ with a .reason.txt and\n"
             "a line in OUT/rejects.csv. A file whose check is already in the history is skipped.\n"
+            "After each lens, OUT/summary.csv, summary.json and index.html show the lenses of\n"
+            "this watch (as 'lensqc batch' writes them), and its file is moved to DIR/done/ (or\n"
+            "--done-dir; '~2', ... appended to a name already there), unless --keep-measured.\n"
             "Ctrl-C or SIGTERM: the lens in progress is finished, then the watch ends (exit 0).");
   args.Positional("DIR", "the folder to watch")
       .Option("manifest", "CSV", "lenses by their measurement's file name")
@@ -99,7 +102,10 @@ int RunWatch(const std::vector<std::string>& argv) {
       .Option("db", "PATH", "history database (default: OUT/history.sqlite)")
       .Option("settle-s", "S",
               "a file written in DIR, or found there at the start, is taken once its size and "
-              "last change have stayed the same for S seconds (a file renamed in: at once)", "2");
+              "last change have stayed the same for S seconds (a file renamed in: at once)", "2")
+      .Option("done-dir", "DIR2",
+              "where a checked file is moved (default: DIR/done; created; never over a file)")
+      .Flag("keep-measured", "leave checked files in DIR (not moved to the done folder)");
   AddCheckSettingsOptions(args);
   AddLoggingOptions(args);
   if (!args.Parse(argv)) return kExitOk;
@@ -114,6 +120,8 @@ int RunWatch(const std::vector<std::string>& argv) {
   options.out_dir = args.Get("out");
   if (args.Has("db")) options.db_path = args.Get("db");
   options.settle_s = args.GetDouble("settle-s");
+  if (args.Has("done-dir")) options.done_dir = args.Get("done-dir");
+  options.keep_measured = args.GetFlag("keep-measured");
   for (const std::string& d : args.GetAll("design")) options.designs.emplace_back(d);
   if (args.Has("manifest")) {
     options.manifest = qc::ReadManifest(args.Get("manifest"));

@@ -149,6 +149,15 @@ for id in toric-0001 toric-0002 sphere-0003 sphere-0004; do
   [[ $(rows "$id") -eq 1 ]] || fail "$id: $(rows "$id") history rows"
 done
 
+# The checked files are in DIR/done, the hot folder holds none of them; OUT/summary.csv and
+# OUT/index.html are current after each lens, as batch writes them (issue 33.4).
+for id in toric-0001 toric-0002 sphere-0003 sphere-0004 toric-b001 toric-b050; do
+  [[ -f "$dir/in/done/$id.xyz" && ! -e "$dir/in/$id.xyz" ]] || fail "$id.xyz not moved to done/"
+  grep -q "^$id," "$dir/out/summary.csv" || fail "$id not in summary.csv"
+  grep -q ">$id<" "$dir/out/index.html" || grep -q "$id" "$dir/out/index.html" || fail "$id not in index.html"
+done
+[[ ! -e "$dir/in/done/toric-bad.xyz" ]] || fail "a rejected file went to done/"
+
 phase "burst verified"
 # SIGTERM while lenses wait: the one in progress is finished, the rest are left for later.
 before=$(lines)

@@ -303,8 +303,26 @@ TEST(Watch, ChecksFilesThereAndArrivingOnceEachAndMovesTheBadOnesAside) {
     EXPECT_TRUE(fs::exists(out / "lenses" / lens / "result.json")) << lens;
   const std::string rejects = ReadText(out / "rejects.csv");
   EXPECT_EQ(std::count(rejects.begin(), rejects.end(), '\n'), 4) << rejects;
+  // The checked files went to DIR/done (issue 33.4), the summary and the index are current: a
+  // line per lens checked (the garbage one as could not be checked), as batch writes them.
+  for (const char* lens : {"toric-1.xyz", "toric-2.xyz", "toric-3.xyz"}) {
+    EXPECT_FALSE(fs::exists(in / lens)) << lens;
+    EXPECT_TRUE(fs::exists(in / "done" / lens)) << lens;
+    EXPECT_EQ(seen[lens][0].done_to, in / "done" / lens);
+  }
+  const std::string summary = ReadText(out / "summary.csv");
+  EXPECT_EQ(std::count(summary.begin(), summary.end(), '\n'), 5) << summary;
+  for (const char* lens : {"toric-1,", "toric-2,", "toric-3,", "toric-junk,"})
+    EXPECT_NE(summary.find(std::string("\n") + lens), std::string::npos) << lens << summary;
+  const std::string index = ReadText(out / "index.html");
+  EXPECT_NE(index.find("lensqc watch in"), std::string::npos);
+  EXPECT_NE(index.find("toric-3"), std::string::npos);
+  EXPECT_TRUE(fs::exists(out / "lenses" / "toric-3" / "thumb.png"));
 
-  // Started again: the lenses still there are in the history already and skipped.
+  // Started again with the same files arriving again: they are in the history already and
+  // skipped, and go to done/ beside the first ones, never over them.
+  for (const char* lens : {"toric-1.xyz", "toric-2.xyz", "toric-3.xyz"})
+    fs::copy_file(in / "done" / lens, in / lens);
   stop = false;
   seen.clear();
   const WatchResult again = RunWatch(o, [&](const WatchFileResult& r) {
@@ -314,6 +332,33 @@ TEST(Watch, ChecksFilesThereAndArrivingOnceEachAndMovesTheBadOnesAside) {
   EXPECT_EQ(again.skipped, 3u);
   EXPECT_EQ(again.checked, 0u);
   EXPECT_EQ(History(out / "history.sqlite").Count(), 4u);
+  for (const char* lens : {"toric-1.xyz", "toric-2.xyz", "toric-3.xyz"}) {
+    EXPECT_TRUE(fs::exists(in / "done" / lens)) << lens;
+    EXPECT_EQ(seen[lens][0].done_to, in / "done" / (std::string(lens) + "~2"));
+  }
+  const std::string summary_again = ReadText(out / "summary.csv");
+  EXPECT_EQ(std::count(summary_again.begin(), summary_again.end(), '\n'), 4) << summary_again;
+}
+
+TEST(WatchMoveToDone, NeverReplacesAndAFailedMoveLeavesTheFile) {
+  const fs::path dir = testing::ScratchDir();
+  WriteText(dir / "a.xyz", "first");
+  EXPECT_EQ(MoveWithoutReplacing(dir / "a.xyz", dir / "done", "a.xyz"), dir / "done" / "a.xyz");
+  WriteText(dir / "a.xyz", "second");
+  EXPECT_EQ(MoveWithoutReplacing(dir / "a.xyz", dir / "done", "a.xyz"), dir / "done" / "a.xyz~2");
+  EXPECT_EQ(ReadText(dir / "done" / "a.xyz"), "first");
+  EXPECT_EQ(ReadText(dir / "done" / "a.xyz~2"), "second");
+  EXPECT_TRUE(MoveWithoutReplacing(dir / "gone.xyz", dir / "done", "gone.xyz").empty());
+  // A done folder that cannot be made (a file is in its place): the file stays where it was.
+  WriteText(dir / "b.xyz", "kept");
+  WriteText(dir / "blocked", "");
+  EXPECT_THROW(MoveWithoutReplacing(dir / "b.xyz", dir / "blocked" / "done", "b.xyz"), IoError);
+  EXPECT_EQ(ReadText(dir / "b.xyz"), "kept");
+  WatchOptions o;
+  o.dir = dir;
+  EXPECT_EQ(o.DoneDir(), dir / "done");
+  o.done_dir = dir / "elsewhere";
+  EXPECT_EQ(o.DoneDir(), dir / "elsewhere");
 }
 
 // With a manifest: the line naming the file gives the lens id, the design and that lens's own
@@ -334,6 +379,7 @@ TEST(Watch, ManifestLinesGiveLensIdDesignAndOptions) {
   o.defaults.probe_radius_mm = 1.0;
   o.out_dir = dir / "out";
   o.settle_s = 0;
+  o.keep_measured = true;  // the files stay where they were measured
   std::atomic<bool> stop{false};
   o.stop = &stop;
   std::map<std::string, WatchFileResult> seen;
@@ -351,6 +397,15 @@ TEST(Watch, ManifestLinesGiveLensIdDesignAndOptions) {
   EXPECT_EQ(seen["JOB18-R"].lens.record.verdict, Verdict::kFail);
   EXPECT_EQ(seen["JOB18-R"].lens.record.measured_path, (dir / "in" / "scan-18.xyz").string());
   EXPECT_TRUE(fs::exists(dir / "out" / "lenses" / "JOB18-R" / "report.png"));
+  EXPECT_TRUE(fs::exists(dir / "in" / "scan-17.xyz"));
+  EXPECT_TRUE(fs::exists(dir / "in" / "scan-18.xyz"));
+  EXPECT_FALSE(fs::exists(dir / "in" / "done"));
+  EXPECT_TRUE(seen["JOB18-R"].done_to.empty());
+  // A done folder that is the watched folder is refused (the files would arrive again).
+  o.keep_measured = false;
+  o.done_dir = dir / "in";
+  EXPECT_THROW(RunWatch(o), InvalidInputError);
+  o.done_dir.clear();
   // The manifest may not lie in the watched folder.
   o.other_inputs = {{dir / "in" / "scan-18.xyz", "--manifest"}};
   EXPECT_THROW(RunWatch(o), InvalidInputError);

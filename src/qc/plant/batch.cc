@@ -550,6 +550,7 @@ ThumbnailScales WriteThumbnails(BatchResult& b, const BatchOptions& options, int
     }, one_lens_each);
   };
   run([&](size_t i) {
+    if (options.per_lens_scale && b.lenses[i].has_thumbnail) return;  // drawn before
     if (!b.lenses[i].outputs_current) return;
     if (b.lenses[i].record.verdict == Verdict::kError) return;
     maps[i] = ReadMap(b.lenses[i].output_dir / "deviations.csv");
@@ -566,6 +567,8 @@ ThumbnailScales WriteThumbnails(BatchResult& b, const BatchOptions& options, int
       scales.batch.max = scales.any ? std::max(scales.batch.max, ranges[i].max) : ranges[i].max;
       scales.any = true;
     }
+  // Thumbnails kept from an earlier call (per_lens_scale) count as maps too.
+  for (const BatchLensResult& l : b.lenses) scales.any = scales.any || l.has_thumbnail;
   run([&](size_t i) {
     if (!maps[i]) return;
     BatchLensResult& l = b.lenses[i];
@@ -640,9 +643,10 @@ std::vector<std::string> ReasonForPeople(const BatchLensResult& l) {
   return {l.record.reason};
 }
 
-void WriteIndex(const BatchResult& b, const BatchOptions& options, const ThumbnailScales& scales) {
+void WriteIndex(const BatchResult& b, const BatchOptions& options, const ThumbnailScales& scales,
+                const std::string& title) {
   reports::IndexPage page;
-  page.title = "lensqc batch " + options.out_dir.filename().string();
+  page.title = title.empty() ? "lensqc batch " + options.out_dir.filename().string() : title;
   page.summary_lines = {
       Str(b.lenses.size(), " lenses: ", b.pass, " pass, ", b.fail, " fail, ", b.indeterminate,
           " indeterminate, ", b.errors, " could not be checked",
@@ -828,13 +832,19 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   if (fatal) std::rethrow_exception(fatal);
 
   b.designs_prepared = designs.Prepared();
+  WriteBatchOutputs(b, options);
+  b.seconds = total.Seconds();
+  return b;
+}
+
+void WriteBatchOutputs(BatchResult& b, const BatchOptions& options, const std::string& title) {
+  b.pass = b.fail = b.indeterminate = b.errors = 0;
+  b.checked = b.skipped = b.not_run = 0;
   CountOutcomes(b);
   const ThumbnailScales scales = WriteThumbnails(b, options, b.jobs);
   WriteSummaries(b, options);
-  WriteIndex(b, options, scales);
+  WriteIndex(b, options, scales, title);
   b.index_html = options.out_dir / "index.html";
-  b.seconds = total.Seconds();
-  return b;
 }
 
 }  // namespace lensqc::qc

@@ -179,4 +179,11 @@ std::string OptionsHash(const std::string& lensqc_version, const std::string& op
 BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOptions& options,
                      const ProgressCallback& progress = {});
 
+// What RunBatch writes at its end, from `b.lenses` (their rows and folders) and `b.jobs`: the
+// counts of `b` recomputed, the thumbnails, summary.csv, summary.json and index.html in
+// options.out_dir (b's paths set). With per_lens_scale, a lens that has a thumbnail already
+// (has_thumbnail) keeps it, so a station calling this after each lens draws only the new one.
+// `title` heads the index (empty: "lensqc batch <OUT's name>"). Throws IoError.
+void WriteBatchOutputs(BatchResult& b, const BatchOptions& options, const std::string& title = {});
+
 }  // namespace lensqc::qc

@@ -152,32 +152,42 @@ std::vector<fs::path> LensMapper::Designs() const {
   return out;
 }
 
-fs::path MoveAside(const fs::path& dir, const std::string& name, const std::string& reason) {
-  const fs::path rejected = dir / "rejected";
-  EnsureDirectory(rejected);
-  RemoveStaleTemporaries(rejected);  // of reason files a killed watch was writing
-  // Within NAME_MAX with the reason file's suffix and a counter, whatever the name's length.
+fs::path MoveWithoutReplacing(const fs::path& from, const fs::path& to_dir,
+                              const std::string& name) {
+  EnsureDirectory(to_dir);
+  // Within NAME_MAX with a reason file's suffix and a counter, whatever the name's length.
   const std::string base = name.substr(0, 200);
-  const fs::path from = dir / name;
   for (int n = 1; n < 10000; ++n) {
-    const std::string target = n == 1 ? base : Str(base, "~", n);
-    const fs::path to = rejected / target;
-    // Never over another rejected file, nor over one that appears meanwhile.
+    const fs::path to = to_dir / (n == 1 ? base : Str(base, "~", n));
+    // Never over another file, nor over one that appears meanwhile.
     if (::renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_NOREPLACE) == 0) {
-      WriteFileAtomically(rejected / (target + ".reason.txt"),
-                          Str("file: ", PrintableName(name), "\nrejected_utc: ", UtcNowIso(),
-                              "\nreason: ", reason, "\n"));
-      SyncFolder(rejected);
-      SyncFolder(dir);
+      SyncFolder(to_dir);
+      SyncFolder(from.parent_path());
       return to;
     }
     if (errno == ENOENT && ::access(from.c_str(), F_OK) != 0) return {};
     if (errno != EEXIST)
-      throw IoError(Str(from.string(), ": cannot be moved to ", rejected.string(), ": ",
+      throw IoError(Str(from.string(), ": cannot be moved to ", to_dir.string(), ": ",
                         std::strerror(errno)));
   }
-  throw IoError(Str(from.string(), ": cannot be moved aside: too many rejected files of that name"));
+  throw IoError(Str(from.string(), ": cannot be moved to ", to_dir.string(),
+                    ": too many files of that name there"));
 }
+
+fs::path MoveAside(const fs::path& dir, const std::string& name, const std::string& reason) {
+  const fs::path rejected = dir / "rejected";
+  EnsureDirectory(rejected);
+  RemoveStaleTemporaries(rejected);  // of reason files a killed watch was writing
+  const fs::path to = MoveWithoutReplacing(dir / name, rejected, name);
+  if (to.empty()) return to;
+  WriteFileAtomically(rejected / (to.filename().string() + ".reason.txt"),
+                      Str("file: ", PrintableName(name), "\nrejected_utc: ", UtcNowIso(),
+                          "\nreason: ", reason, "\n"));
+  SyncFolder(rejected);
+  return to;
+}
+
+fs::path WatchOptions::DoneDir() const { return done_dir.empty() ? dir / "done" : done_dir; }
 
 void WatchOptions::Validate() const {
   if (dir.empty()) throw InvalidInputError("watch: no folder to watch given");
@@ -186,6 +196,9 @@ void WatchOptions::Validate() const {
     throw InvalidInputError(Str("--settle-s must be in [0, 3600], got ", settle_s));
   if (manifest.empty() == designs.empty())
     throw InvalidInputError("watch needs exactly one of --manifest CSV and --design FILE...");
+  if (!keep_measured && !done_dir.empty() && fs::absolute(done_dir).lexically_normal() ==
+                                                 fs::absolute(dir).lexically_normal())
+    throw InvalidInputError("--done-dir is the watched folder: checked files would arrive again");
   // Each lens's options as it will be checked (a manifest line's own, or the defaults with a
   // design), so that a bad value stops the watch before the first file.
   for (const ManifestEntry& e : manifest) OptionsForEntry(e, defaults).Validate();
@@ -222,7 +235,14 @@ void RefuseOverlaps(const WatchOptions& o, const LensMapper& mapper, const fs::p
     throw InvalidInputError(Str("the watched folder ", o.dir.string(), " lies inside ",
                                 (o.out_dir / "lenses").string(),
                                 ", which the watch writes: choose another folder"));
+  if (!o.keep_measured && IsSameOrInside(o.DoneDir(), o.out_dir / "lenses"))
+    throw InvalidInputError(Str("the --done-dir ", o.DoneDir().string(), " lies inside ",
+                                (o.out_dir / "lenses").string(),
+                                ", which the watch writes: choose another folder"));
   std::vector<NamedInput> inputs = o.other_inputs;
+  // The summaries and the index the watch keeps (as batch's) replace no file it reads.
+  lensqc::RefuseOutputsOverInputs(
+      {o.out_dir / "summary.csv", o.out_dir / "summary.json", o.out_dir / "index.html"}, inputs);
   for (const fs::path& d : mapper.Designs()) inputs.push_back({d, "design"});
   for (const NamedInput& in : inputs)
     if (IsSameOrInside(in.path, o.dir))
@@ -347,6 +367,10 @@ class Station {
         gfx_(StationRenderSession(options.defaults.registration.depth_buffer_stage)),
         rules_{false, false, options.lensqc_version} {
     w_.db_path = db_path;
+    batch_options_.defaults = o_.defaults;
+    batch_options_.out_dir = o_.out_dir;
+    batch_options_.per_lens_scale = true;  // a scale for all would redraw every thumbnail
+    batch_.jobs = 1;
     w_.rejects_log = o_.out_dir / "rejects.csv";
     // Lens ids met so far, by lower case: folders differing only in case collide on a
     // case-insensitive file system, as batch refuses too.
@@ -474,12 +498,41 @@ class Station {
     r.outcome = r.lens.status == LensStatus::kSkipped ? WatchOutcome::kSkipped
                                                        : WatchOutcome::kChecked;
     if (r.lens.record.verdict == Verdict::kError) return Reject(r, r.lens.record.reason);
+    MoveToDone(r);
     ++(r.outcome == WatchOutcome::kSkipped ? w_.skipped : w_.checked);
     switch (r.lens.record.verdict) {
       case Verdict::kPass: ++w_.pass; break;
       case Verdict::kFail: ++w_.fail; break;
       case Verdict::kIndeterminate: ++w_.indeterminate; break;
       case Verdict::kError: break;
+    }
+  }
+
+  // OUT/summary.csv, summary.json and index.html of the lenses this watch has seen, with the
+  // lens just done (its latest check replacing an earlier one of the same id), written as batch
+  // writes them (WriteBatchOutputs: thumbnails each on its own scale, those made kept). A failure
+  // is a warning: the lens's outputs and row are in place, and the next lens writes them again.
+  void KeepBatchOutputs(const BatchLensResult& lens) {
+    const auto [it, fresh] = batch_index_.emplace(lens.lens_id, batch_.lenses.size());
+    if (fresh) batch_.lenses.push_back(lens);
+    else batch_.lenses[it->second] = lens;
+    try {
+      WriteBatchOutputs(batch_, batch_options_, Str("lensqc watch ", o_.dir.filename().string()));
+    } catch (const std::exception& e) {
+      LogWarning("watch: the summary and index in ", o_.out_dir.string(),
+                 " are not current: ", e.what());
+    }
+  }
+
+  // A checked file goes to the done folder (unless keep_measured), never over another; one that
+  // cannot be moved stays where it is, with a warning.
+  void MoveToDone(WatchFileResult& r) {
+    if (o_.keep_measured) return;
+    try {
+      r.done_to = MoveWithoutReplacing(o_.dir / r.file_name, o_.DoneDir(), r.file_name);
+    } catch (const IoError& e) {
+      LogWarning("watch: ", PrintableName(r.file_name), ": left in ", o_.dir.string(), ": ",
+                 e.what());
     }
   }
 
@@ -505,6 +558,9 @@ class Station {
     }
     r.station_s = timer.Seconds();
     r.latency_s = std::max(0.0, SecondsBetween(arrival, WallClock::now()));
+    // After the row (latency_s ends there) and before the lens's line: when the line is out, the
+    // summaries and the index show the lens, and a stop after it finds the next lens to finish.
+    if (!r.lens.lens_id.empty() && r.lens.status != LensStatus::kNotRun) KeepBatchOutputs(r.lens);
     if (on_file_) on_file_(r);
   }
 
@@ -518,6 +574,9 @@ class Station {
   std::map<std::string, std::string> ids_;
   ArrivalQueue queue_;
   WatchResult w_;
+  BatchResult batch_;                          // the lenses seen, for the summaries and index
+  std::map<std::string, size_t> batch_index_;  // lens id -> its place in batch_.lenses
+  BatchOptions batch_options_;
   WallClock::time_point start_ = WallClock::now();
   alignas(struct inotify_event) char buffer_[64 * 1024];
 };

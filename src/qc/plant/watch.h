@@ -13,8 +13,9 @@
 // Names are data. A file that cannot be checked (its name is no valid lens id or maps to no
 // design, it is not a regular file, not a measurement, or its check ends in verdict error) is
 // reported and moved into DIR/rejected/ beside a "<name>.reason.txt"; it is never retried unless
-// it arrives again. Nothing outside the watched folder and the output folder is written, moved
-// or removed.
+// it arrives again. A file checked is moved to DIR/done/ (or WatchOptions::done_dir; left in
+// place with keep_measured, or with a warning when it cannot be moved). Nothing outside the
+// watched folder, the output folder and the done folder is written, moved or removed.
 #pragma once
 
 #include <atomic>
@@ -69,6 +70,13 @@ class LensMapper {
 // `name` with every byte that is not printable ASCII written as \xNN, for messages and logs.
 std::string PrintableName(const std::string& name);
 
+// Moves `from` into `to_dir` (created) under `name`, or with "~2", "~3", ... appended when that
+// is taken (never replacing a file, nor one that appears meanwhile). Returns the new path; empty
+// when `from` vanished first. Throws IoError when it cannot be moved (then it is where it was).
+std::filesystem::path MoveWithoutReplacing(const std::filesystem::path& from,
+                                           const std::filesystem::path& to_dir,
+                                           const std::string& name);
+
 // Moves `dir`/`name` into `dir`/rejected/ (created) under its own name, or with "~2", "~3", ...
 // appended when that is taken (never replacing a file), and writes "<moved name>.reason.txt"
 // beside it with the original name, the time and the reason. Returns the new path; empty when
@@ -89,6 +97,12 @@ struct WatchOptions {
   double settle_s = 2.0;              // quiet time (same size and last change) a file written
                                       // in the folder or found at the start needs (>= 0)
   std::string lensqc_version = LENSQC_VERSION;  // goes into the history key
+  // A checked (or skipped, already checked) file is moved to done_dir (empty: dir / "done"),
+  // under its name or with "~2", ... appended (MoveWithoutReplacing); one that cannot be moved
+  // stays, with a warning. keep_measured leaves every checked file where it is.
+  std::filesystem::path done_dir;
+  bool keep_measured = false;
+  std::filesystem::path DoneDir() const;
   const std::atomic<bool>* stop = nullptr;  // when set true, the watch ends after the lens in
                                             // progress
   // Called once, when the designs are prepared and the folder is watched (before the files
@@ -113,6 +127,7 @@ struct WatchFileResult {
   std::string reason;                 // kRejected: why
   std::filesystem::path moved_to;     // kRejected: where the file went (empty: it vanished or
                                       // could not be moved, see reason)
+  std::filesystem::path done_to;      // checked or skipped: where the file went (empty: left)
   double latency_s = 0;               // from its arrival (last change, or the watch's start for
                                       // a file found there) to its verdict recorded
   double station_s = 0;               // the station's work on it (hash, check, outputs, row)
@@ -127,7 +142,9 @@ struct WatchResult {
 };
 
 // Watches until `options.stop` becomes true (checked between lenses and while idle, at least
-// every 0.25 s). `on_file` is called after each file, on the watch's thread. Every rejected file
+// every 0.25 s). `on_file` is called after each file, on the watch's thread. After each lens
+// checked or skipped, OUT/summary.csv, summary.json and index.html show the lenses of this watch
+// (WriteBatchOutputs), and its file is moved to the done folder (WatchOptions::done_dir). Every rejected file
 // also gets a line in OUT/rejects.csv (utc, file, moved_to, reason). Throws InvalidInputError for
 // invalid options or an output over an input (the history or output folder inside the watched
 // folder, the watched folder inside OUT/lenses, a design, manifest or tolerance file inside the
