@@ -9,12 +9,14 @@
 #include <gtest/gtest.h>
 #include <zlib.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
 
 #include "core/errors.h"
+#include "reports/draw_text.h"
 #include "reports/page.h"
 #include "test_util.h"
 
@@ -218,6 +220,35 @@ TEST(PdfText, ARenderedPagesTextIsFoundByPdftotext) {
   const auto [complaints, info_rc] = PdfToolOutput("pdfinfo '" + path.string() + "' 2>&1 >/dev/null");
   EXPECT_EQ(info_rc, 0);
   EXPECT_EQ(complaints, "");
+}
+
+// A picture scaled into its cell (the reference-point table) brings its text along, scaled and
+// placed with it; text drawn into a scratch image of no page is not recorded.
+TEST(PdfText, AnImagePanelsTextIsPlacedWithThePicture) {
+  Page page;
+  page.title = "t";
+  page.panel_px = 300;
+  page.columns = 2;
+  page.panels.push_back(TextPanel{"left", {}});
+  ImagePanel picture{"table", 600, 200, std::vector<uint8_t>(600 * 200 * 3, 255)};
+  picture.text = {{"DRP 1.23 D", 10, 20, 14, 80}};
+  page.panels.push_back(picture);
+  const Image image = RenderPage(page);
+  const auto it = std::find_if(image.text.begin(), image.text.end(),
+                               [](const TextRun& r) { return r.text == "DRP 1.23 D"; });
+  ASSERT_NE(it, image.text.end());
+  const float s = 292.0f / 600.0f;  // the picture fitted to the cell's width less 8 px
+  EXPECT_NEAR(it->x, 300 + 4 + s * 10, 1.0);
+  EXPECT_NEAR(it->width, s * 80, 0.5);
+  EXPECT_NEAR(it->size, s * 14, 0.5);
+  std::vector<TextRun> runs;
+  cv::Mat scratch(50, 50, CV_8UC3);
+  {
+    const TextRecording recording(runs, image.rgb.data(), image.width, image.height,
+                                  3 * size_t(image.width));
+    DrawLabel(scratch, "elsewhere", {2, 20}, 0.5, cv::Scalar(0, 0, 0));
+  }
+  EXPECT_TRUE(runs.empty());
 }
 
 TEST(Pdf, APngOfAnotherKindIsRefusedNamingTheFile) {
