@@ -473,12 +473,12 @@ reports::Image RenderReport(const CheckResult& r) {
   if (r.corridor) {
     const reports::Image plot = reports::RenderCorridorProfile(*r.corridor);
     page.panels.push_back(reports::ImagePanel{"corridor profile (meridian through FC)", plot.width,
-                                              plot.height, plot.rgb});
+                                              plot.height, plot.rgb, plot.text});
   }
   if (r.reference_power) {
     const reports::Image table = reports::RenderReferenceTable(ReferenceTableOf(*r.reference_power));
-    page.panels.push_back(
-        reports::ImagePanel{"reference points (surface power model)", table.width, table.height, table.rgb});
+    page.panels.push_back(reports::ImagePanel{"reference points (surface power model)",
+                                              table.width, table.height, table.rgb, table.text});
   }
   return reports::RenderPage(page);
 }
