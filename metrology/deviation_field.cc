@@ -15,10 +15,6 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-std::string Percent(double fraction) {
-  return Str(std::round(fraction * 1000.0) / 10.0, " %");
-}
-
 }  // namespace
 
 std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <locale>
+#include <sstream>
 
 namespace lensqc {
 
@@ -23,6 +25,13 @@ std::string Fixed(double v, int decimals) {
   // A negative value that rounds to zero reads as zero ("0.000", not "-0.000").
   if (text[0] == '-' && text.find_first_not_of("0.", 1) == std::string::npos) text.erase(0, 1);
   return text;
+}
+
+std::string Percent(double fraction) {
+  std::ostringstream out;
+  out.imbue(std::locale::classic());
+  out << std::round(fraction * 1000.0) / 10.0 << " %";
+  return out.str();
 }
 
 }  // namespace lensqc

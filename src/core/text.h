@@ -14,4 +14,8 @@ std::string AsciiLower(std::string_view text);
 // to zero has no sign ("0.000" for -0.0001).
 std::string Fixed(double v, int decimals);
 
+// A fraction as a percentage to 0.1 % without trailing zeros ("12.3 %", "95 %"), as the check's
+// messages give coverage and on-design shares.
+std::string Percent(double fraction);
+
 }  // namespace lensqc

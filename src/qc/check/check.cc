@@ -290,21 +290,13 @@ registration::ExactRefinementOptions FitOptionsFor(const CheckOptions& o, const 
 }
 
 metrology::DeviationOptions DeviationOptionsFor(const CheckOptions& o, const CheckInputs& in) {
-  metrology::DeviationOptions d;
-  d.probe_radius_mm = o.probe_radius_mm;
-  d.aperture_diameter_mm = in.aperture_mm;
-  d.outlier_sigmas = o.outlier_sigmas;
-  d.outlier_floor_um = o.outlier_floor_um;
-  return d;
+  return {.probe_radius_mm = o.probe_radius_mm, .aperture_diameter_mm = in.aperture_mm,
+          .outlier_sigmas = o.outlier_sigmas, .outlier_floor_um = o.outlier_floor_um};
 }
 
 metrology::PowerOptions PowerOptionsFor(const CheckOptions& o) {
-  metrology::PowerOptions p;
-  p.refractive_index = o.refractive_index;
-  p.jet_k = o.jet_k;
-  p.radius_mm = o.power_radius_mm;
-  p.site_mm = o.power_site_mm;
-  return p;
+  return {.refractive_index = o.refractive_index, .jet_k = o.jet_k,
+          .radius_mm = o.power_radius_mm, .site_mm = o.power_site_mm};
 }
 
 // The options a check goes on with (the probe radius and index the point file gives, when they

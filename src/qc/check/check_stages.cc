@@ -21,9 +21,6 @@ namespace lensqc::qc {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-std::string Percent(double fraction) {
-  return Str(std::round(fraction * 1000.0) / 10.0, " %");
-}
 
 }  // namespace
 
@@ -38,17 +35,15 @@ double DesignApertureMm(const nurbs::Design& design) {
 }
 
 InputOptions InputOptionsFor(const CheckOptions& o) {
-  InputOptions in;
-  in.design_path = o.design_path;
-  in.measured_path = o.measured_path;
-  in.units = o.units;
-  in.min_points = static_cast<size_t>(o.jet_k) + 1;
-  in.aperture_mm = o.aperture_mm;
-  in.reference_points_path = o.reference_points_path;
-  in.fixture_path = o.fixture_path;
-  in.hold = o.hold;
-  in.prp_mm = o.prp_mm;
-  return in;
+  return {.design_path = o.design_path,
+          .measured_path = o.measured_path,
+          .units = o.units,
+          .min_points = static_cast<size_t>(o.jet_k) + 1,
+          .aperture_mm = o.aperture_mm,
+          .reference_points_path = o.reference_points_path,
+          .fixture_path = o.fixture_path,
+          .hold = o.hold,
+          .prp_mm = o.prp_mm};
 }
 
 CheckInputs ReadCheckInputs(const InputOptions& options, const PreparedDesign& prepared) {
