@@ -105,6 +105,15 @@ std::string ColumnDefinition(const Column& c, Backend b) {
   return c.constraint.empty() ? Str(c.name, " ", type) : Str(c.name, " ", type, " ", c.constraint);
 }
 
+std::string AddedColumnsSql(int from_version, Backend b) {
+  std::string out;
+  for (const Column& c : HistoryColumns())
+    if (c.since_version > from_version)
+      out += Str("ALTER TABLE checks ADD COLUMN ", b == Backend::kPostgres ? "IF NOT EXISTS " : "",
+                 ColumnDefinition(c, b), ";\n");
+  return out;
+}
+
 std::string TableDefinition(Backend b) {
   std::string out = b == Backend::kPostgres ? "id BIGSERIAL PRIMARY KEY" : "id INTEGER PRIMARY KEY";
   for (const Column& c : HistoryColumns()) out += ",\n  " + ColumnDefinition(c, b);
@@ -312,10 +321,8 @@ void SqliteStore::Migrate() {
       if (has_table && now >= 2) {
         // Versions 2 and up lack only columns: each added in place (with its default), every
         // row kept.
-        for (const Column& c : HistoryColumns())
-          if (c.since_version > now)
-            Exec(Str("ALTER TABLE checks ADD COLUMN ", ColumnDefinition(c, Backend::kSqlite),
-                     ";").c_str());
+        const std::string added = AddedColumnsSql(now, Backend::kSqlite);
+        if (!added.empty()) Exec(added.c_str());
       } else if (has_table) {
         // Version 1 (or an unversioned table of the same columns): SQLite cannot drop a UNIQUE
         // constraint, so the rows move to a new table with their ids.

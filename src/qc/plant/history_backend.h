@@ -52,6 +52,10 @@ std::string ColumnDefinition(const Column& column, Backend backend);
 // The table's column definitions, the id first: the body of CREATE TABLE checks (...), the one
 // schema of both back ends.
 std::string TableDefinition(Backend backend);
+// The statements that bring a table of schema `from_version` (2 or later: it lacks only columns)
+// to this one: "ALTER TABLE checks ADD COLUMN ...;" for each column added since, with its default
+// (PostgreSQL: IF NOT EXISTS); "" when none is missing.
+std::string AddedColumnsSql(int from_version, Backend backend);
 // The indexes on the key (a batch's skip test) and on the folder (SQL common to both).
 extern const char* const kIndexes;
 

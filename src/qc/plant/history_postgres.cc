@@ -388,12 +388,9 @@ void PostgresStore::Setup() {
     const int stored = std::atoi(PQgetvalue(version.r, 0, 0));
     // An older schema lacks only columns (as SQLite's from version 2): each added with its
     // default, every row kept; then the new version is recorded.
-    if (stored > 0)
-      for (const Column& c : HistoryColumns())
-        if (c.since_version > stored)
-          Command(Str("ALTER TABLE checks ADD COLUMN IF NOT EXISTS ",
-                      ColumnDefinition(c, Backend::kPostgres)),
-                  "cannot migrate the history table (the user needs to own it)");
+    const std::string added = stored > 0 ? AddedColumnsSql(stored, Backend::kPostgres) : "";
+    if (!added.empty())
+      Command(added, "cannot migrate the history table (the user needs to own it)");
     if (stored < kSchemaVersion) {
       Result insert;
       Exec(insert, "INSERT INTO lensqc_schema (version) VALUES ($1)",
