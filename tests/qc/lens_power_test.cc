@@ -189,6 +189,17 @@ TEST(LensPower, TiltBetweenTheSurfacesGivesThePrenticePrism) {
       b_deg, p.prism.prism_dpt, expected, d.prism.prism_dpt, prentice.prism_dpt);
 }
 
+// A power vector's matrix and back: the made lens adds the back's power-vector error as a matrix.
+TEST(LensPower, PowerVectorAndMatrixAreInverse) {
+  const PowerVector v{1.25, -0.375, 0.5};
+  const Mat2 m = MatrixOfPowerVector(v);
+  EXPECT_DOUBLE_EQ(m(0, 1), m(1, 0));
+  const PowerVector back = PowerVectorOf(m);
+  EXPECT_DOUBLE_EQ(back.m_dpt, v.m_dpt);
+  EXPECT_DOUBLE_EQ(back.j0_dpt, v.j0_dpt);
+  EXPECT_DOUBLE_EQ(back.j45_dpt, v.j45_dpt);
+}
+
 TEST(LensPower, MinusPlusCylinderTranspositionRoundTrip) {
   for (const SphereCylinder& sc :
        {SphereCylinder{+1.25, -0.50, 180 - 1e-13}, SphereCylinder{-3.0, 1.75, 15},

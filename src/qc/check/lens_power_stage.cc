@@ -17,12 +17,6 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 // patch covers a blank of up to 80 mm, which holds every chief ray of a 70 mm lens.
 constexpr double kMinFrontRadiusMm = 25.0;
 
-Mat2 MatrixOf(const PowerVector& v) {
-  Mat2 m;
-  m << v.m_dpt + v.j0_dpt, v.j45_dpt, v.j45_dpt, v.m_dpt - v.j0_dpt;
-  return m;
-}
-
 // The front as an exact surface in the lens frame: nurbs' exact sphere, convex seen from +z for
 // R > 0; for R < 0 its mirror in z (concave seen from +z), which nurbs gives as a back sample.
 std::shared_ptr<const ExactSurface> FrontSphere(double radius_mm) {
@@ -73,7 +67,7 @@ LensPointReading ReadPoint(const std::string& name, const Vec2& xy, const ExactS
   out.thickness_mm = p.thickness_mm;
   out.made_known = error && error->fitted;
   // Fv is linear in F2, and the back's F2 is its own-side surface power as it is (header).
-  out.made_dpt = out.made_known ? Mat2(out.design_dpt + MatrixOf(error->error.delta))
+  out.made_dpt = out.made_known ? Mat2(out.design_dpt + MatrixOfPowerVector(error->error.delta))
                                 : Mat2::Constant(kNaN);
   out.made = out.made_known ? ToSphereCylinder(out.made_dpt, CylinderForm::kMinus)
                             : SphereCylinder{kNaN, kNaN, kNaN};
@@ -83,7 +77,7 @@ LensPointReading ReadPoint(const std::string& name, const Vec2& xy, const ExactS
   }
   if (out.made_known) {
     const Mat2 k1 = 1000.0 / in.front_radius_mm * Mat2::Identity();
-    const Mat2 k2 = MatrixOf(error->design_vector) / (1.0 - in.refractive_index);
+    const Mat2 k2 = MatrixOfPowerVector(error->design_vector) / (1.0 - in.refractive_index);
     const PowerVectorUncertainty u_surface{error->u_mean_sphere_dpt, error->u_j0_dpt,
                                            error->u_j45_dpt};
     out.u = LensPowerUncertaintyOf(

@@ -122,6 +122,12 @@ PowerVector PowerVectorOf(const Mat2& f) {
                      0.5 * (f(0, 1) + f(1, 0))};
 }
 
+Mat2 MatrixOfPowerVector(const PowerVector& v) {
+  Mat2 m;
+  m << v.m_dpt + v.j0_dpt, v.j45_dpt, v.j45_dpt, v.m_dpt - v.j0_dpt;
+  return m;
+}
+
 SphereCylinder ToSphereCylinder(const Mat2& f_dpt, CylinderForm form) {
   // The plus form through core/power.h's inverse power vector, so that both modules agree on
   // the axis to the last bit.

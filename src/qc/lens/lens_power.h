@@ -123,6 +123,8 @@ SphereCylinder InForm(const SphereCylinder& sc, CylinderForm form);
 // Thibos power vector (core/power.h) of a power matrix: M = (F_xx + F_yy)/2, J0 = (F_xx - F_yy)/2,
 // J45 = F_xy.
 PowerVector PowerVectorOf(const Mat2& f_dpt);
+// Its inverse: the power matrix [[M + J0, J45], [J45, M - J0]] of a power vector.
+Mat2 MatrixOfPowerVector(const PowerVector& v);
 
 // ---------------------------------------------------------------------------------------------
 // Prescription
