@@ -9,6 +9,7 @@ add_library(lensqc_reports
   pdf.cc  # one-page PDF of the report, around its PNG's image data (issue 16)
   zernike_chart.cc  # the form's Zernike bar chart (issue 15)
   reference_panel.cc  # power at the reference points (issue 14)
+  lens_power_panel.cc  # the lens's power error maps (issue 29)
   placement_panel.cc  # fixture placement (issue 13)
 )
 target_include_directories(lensqc_reports PUBLIC ${PROJECT_SOURCE_DIR})

@@ -122,6 +122,8 @@ std::vector<CheckInput> CheckInputsOf(const Args& args, const qc::CheckOptions& 
   if (!o.reference_points_path.empty())
     inputs.push_back({{o.reference_points_path, "--reference-points"}, input_kind::kReferencePoints});
   if (!o.fixture_path.empty()) inputs.push_back({{o.fixture_path, "--fixture"}, input_kind::kFixture});
+  if (!o.other_design_path.empty())
+    inputs.push_back({{o.other_design_path, "--other-design"}, input_kind::kDesign});
   return inputs;
 }
 

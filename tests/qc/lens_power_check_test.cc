@@ -9,6 +9,7 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
+#include "core/sag_grid.h"
 #include "metrology/point_set_io.h"
 #include "metrology/synthetic_measurement.h"
 #include "nurbs/design.h"
@@ -46,6 +47,7 @@ struct LensRun {
   double twist_deg = 0;     // the made back turned about the design's z (under the fixture)
   bool fixture = false;
   bool thickness = true;
+  bool other_file = false;  // the front as --other-design other.sdf (4 mm below), no gauge
 };
 
 CheckOptions WriteLens(const LensRun& run, const std::string& name) {
@@ -73,8 +75,23 @@ CheckOptions WriteLens(const LensRun& run, const std::string& name) {
   o.aperture_mm = 50;
   o.registration.depth_buffer_stage = false;
   o.reference_points_path = dir / "points.json";
-  o.front_radius_mm = kFrontRadiusMm;
-  if (run.thickness) o.centre_thickness_mm = kThicknessMm;
+  if (run.other_file) {
+    // The +6 D front in the back's design coordinates: a DCS sag grid, z = -t + sag.
+    SagGrid g;
+    g.columns = g.rows = 121;
+    g.width_mm = g.height_mm = 60;
+    g.z_mm.resize(static_cast<size_t>(g.columns * g.rows));
+    for (int row = 0; row < g.rows; ++row)
+      for (int c = 0; c < g.columns; ++c) {
+        const double r2 = g.X(c) * g.X(c) + g.Y(row) * g.Y(row), r = kFrontRadiusMm;
+        g.At(c, row) = -kThicknessMm + r2 / (r * (1 + std::sqrt(1 - r2 / (r * r))));
+      }
+    WriteSagGrid(g, dir / "other.sdf", SagGridWriteOptions{9});
+    o.other_design_path = dir / "other.sdf";
+  } else {
+    o.front_radius_mm = kFrontRadiusMm;
+    if (run.thickness) o.centre_thickness_mm = kThicknessMm;
+  }
   o.rx = run.rx;
   if (run.fixture) {
     // nlohmann writes doubles to round-trip precision.
@@ -130,7 +147,7 @@ TEST(CheckLensPower, AMadeToricBackGivesTheThickLensFormulaAndPassesItsPrescript
   // result.json's lens_power object.
   const nlohmann::json j = LensPowerJson(*r.lens_power);
   EXPECT_NEAR(j["points"]["DRP"]["sphere_dpt"].get<double>(), sphere, 0.01);
-  EXPECT_EQ(j["thickness_source"], "--centre-thickness-mm");
+  EXPECT_EQ(j["thickness_source"], "gauge");
   EXPECT_TRUE(j["points"]["DRP"].contains("sphere_u_dpt"));
 }
 
@@ -171,6 +188,38 @@ TEST(CheckLensPower, ABackTurnedFourDegreesUnderAFixtureTurnsTheLensAxis) {
   EXPECT_EQ(Find(r, "lens.DRP.axis_error_deg")->verdict, Verdict::kFail);  // ANSI: 2 deg at 2 D
 }
 
+// The same lens with its front from a file (--other-design, a DCS sag grid in the design's
+// coordinates) and no gauge: the design's 4 mm, the same power as --front-radius-mm; the report
+// gets the lens-power table and the error maps, result.json the grid.
+TEST(CheckLensPower, AnOtherDesignFileGivesTheLensOfItsFrontRadius) {
+  LensRun run{"+2.10 -2.00 20"};
+  run.other_file = true;
+  const CheckResult r = RunCheck(WriteLens(run, "other-design"));
+  ASSERT_TRUE(r.lens_power) << r.reason;
+  EXPECT_EQ(r.lens_power->thickness_source, "design");
+  EXPECT_NEAR(r.lens_power->thickness_mm, kThicknessMm, 1e-5);
+  const LensPointReading* drp = r.lens_power->Find("DRP");
+  ASSERT_TRUE(drp);
+  EXPECT_NEAR(drp->design.sphere_dpt, ByHandDpt(-4.0), 1e-4);
+  EXPECT_NEAR(drp->design.cylinder_dpt, ByHandDpt(-6.0) - ByHandDpt(-4.0), 1e-4);
+  EXPECT_NEAR(drp->design.axis_deg, 20.0, 1e-3);
+  EXPECT_EQ(r.verdict, Verdict::kPass) << r.reason;
+  ASSERT_TRUE(r.lens_power->grid);
+  const LensPowerGrid& g = *r.lens_power->grid;
+  std::cout << "grid: " << g.known << " of " << g.xy_mm.size() << " nodes, max |dS| "
+            << g.max_abs_sphere_error_dpt << " D, max |dC| " << g.max_abs_cylinder_error_dpt
+            << " D\n";
+  EXPECT_GT(g.known, 80u);
+  EXPECT_LT(g.max_abs_sphere_error_dpt, 0.03);
+  EXPECT_LT(g.max_abs_cylinder_error_dpt, 0.05);
+  const nlohmann::json j = LensPowerJson(*r.lens_power);
+  EXPECT_EQ(j["grid"]["x_mm"].size(), g.xy_mm.size());
+  EXPECT_NE(j["other_surface"].get<std::string>().find("other.sdf"), std::string::npos);
+  const fs::path out = r.options.measured_path.parent_path() / "out";
+  WriteCheckOutputs(r, out);
+  EXPECT_GT(fs::file_size(out / "report.png"), 1000u);
+}
+
 TEST(CheckLensPower, AFrontRadiusWithoutAThicknessIsAOneLineError) {
   LensRun run;
   run.thickness = false;
@@ -182,6 +231,12 @@ TEST(CheckLensPower, AFrontRadiusWithoutAThicknessIsAOneLineError) {
   const CheckResult bad = RunCheck(o);
   EXPECT_EQ(bad.verdict, Verdict::kError);
   EXPECT_NE(bad.reason.find("--rx"), std::string::npos) << bad.reason;
+  o = WriteLens({""}, "both");
+  o.other_design_path = o.design_path;
+  o.other_face = 0;
+  const CheckResult both = RunCheck(o);
+  EXPECT_EQ(both.verdict, Verdict::kError);
+  EXPECT_NE(both.reason.find("give one"), std::string::npos) << both.reason;
 }
 
 }  // namespace lens_power_check

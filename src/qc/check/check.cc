@@ -414,38 +414,55 @@ void ReferencePowerStage(const CheckOptions& options, const CheckInputs& in,
   for (const std::string& note : r.reference_power->notes) Warn(r.warnings, r.lens_id, note);
 }
 
+// Whether the check has the lens's other surface (and so a lens-power stage).
+bool HasOtherSurface(const CheckOptions& o) {
+  return !std::isnan(o.front_radius_mm) || !o.other_design_path.empty() || o.other_face;
+}
+
 // The lens-power options' rules between fields (not in CheckOptions::Validate, which checks each
-// option alone as every entry point sets it): a spherical front carries no thickness, and the
-// thickness and the prescription mean nothing without the other surface.
+// option alone as every entry point sets it): one other surface, a spherical front carries no
+// thickness, and the thickness and the prescription mean nothing without the other surface.
 void ValidateLensPowerOptions(const CheckOptions& o) {
   const bool front = !std::isnan(o.front_radius_mm);
+  if (front && (!o.other_design_path.empty() || o.other_face))
+    throw InvalidInputError("--front-radius-mm and --other-design/--other-face both give the "
+                            "lens's other surface: give one");
   if (front && std::isnan(o.centre_thickness_mm))
     throw InvalidInputError("--front-radius-mm needs --centre-thickness-mm (a spherical front "
                             "carries no thickness)");
-  if (!front && !std::isnan(o.centre_thickness_mm))
-    throw InvalidInputError("--centre-thickness-mm needs the other surface (--front-radius-mm)");
-  if (!front && !o.rx.empty())
-    throw InvalidInputError("--rx needs the other surface (--front-radius-mm): the prescription "
-                            "judges the lens's power");
+  if (!HasOtherSurface(o) && !std::isnan(o.centre_thickness_mm))
+    throw InvalidInputError("--centre-thickness-mm needs the other surface (--front-radius-mm or "
+                            "--other-design)");
+  if (!HasOtherSurface(o) && !o.rx.empty())
+    throw InvalidInputError("--rx needs the other surface (--front-radius-mm or --other-design): "
+                            "the prescription judges the lens's power");
+  if (!o.other_design_path.empty() && o.other_design_path == o.design_path && !o.other_face)
+    throw InvalidInputError("--other-design is the --design file: name its other face with "
+                            "--other-face K");
   if (!o.rx.empty()) ParsePrescription(o.rx);  // throws naming --rx
 }
 
 // Stage 7c: the lens's back vertex power at the reference points from the measured back (its
 // errors as ReferencePowerStage fitted them) and the other surface, judged against --rx.
-void LensPowerStage(const CheckOptions& options, const ExactSurface& surface, CheckResult& r) {
+void LensPowerStage(const CheckOptions& options, const PreparedDesign& design, CheckResult& r) {
   if (!r.reference_power)
     throw InvalidInputError(
-        "--front-radius-mm needs --reference-points with a DRP (the lens's power is read there)");
+        "the lens's power (the other surface given) needs --reference-points with a DRP");
   LensPowerInput lp;
-  lp.back = &surface;
+  lp.back = design.design->surface.get();
   lp.reference_power = &*r.reference_power;
-  lp.front_radius_mm = options.front_radius_mm;
-  lp.thickness_mm = options.centre_thickness_mm;
+  lp.other = ReadOtherSurface(options.front_radius_mm, options.other_design_path,
+                              options.other_face, *design.design);
+  if (!std::isnan(options.centre_thickness_mm)) lp.gauge_thickness_mm = options.centre_thickness_mm;
+  if (r.lens_placement) AdoptFixture(*r.lens_placement, lp);
   lp.prp_mm = Vec2(options.prp_mm[0], options.prp_mm[1]);
   lp.refractive_index = options.refractive_index;
   if (!options.rx.empty()) lp.rx = ParsePrescription(options.rx);
   lp.standard = options.standard;
   lp.lens_type = options.lens_type;
+  lp.surface_errors = SurfaceErrorField{&r.field.surface_design, &r.power.mean_sphere_deviation_dpt,
+                                        &r.power.j0_deviation_dpt, &r.power.j45_deviation_dpt};
+  lp.aperture_radius_mm = 0.5 * r.coverage.aperture_mm;
   r.lens_power = ComputeLensPower(lp);
   for (const std::string& note : r.lens_power->notes) LogInfo("lens power: ", note);
 }
@@ -570,8 +587,8 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
       clock.Lap("reference_points");
     }
     // 7c. The lens's power from both surfaces, when the other surface was given.
-    if (!std::isnan(options.front_radius_mm)) {
-      LensPowerStage(options, surface, r);
+    if (HasOtherSurface(options)) {
+      LensPowerStage(options, *prepared, r);
       clock.Lap("lens_power");
     }
 

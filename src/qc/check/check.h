@@ -139,7 +139,14 @@ struct CheckOptions {
   // back (make-sample --side back's frame); the other surface a sphere of this radius (mm, lens
   // convention: > 0 convex seen from the front; NaN: none, no lens-power stage).
   double front_radius_mm = kUnset;
-  double centre_thickness_mm = kUnset;  // the made lens's centre thickness at the PRP (a gauge's)
+  // Or the other surface from a design file (STEP, IGES, DCS .sdf) in the design files' one lens
+  // coordinate system; other_face: its face (unset: the selection rule), or without
+  // other_design_path the face of design_path that is the other surface (a solid, two faces).
+  std::filesystem::path other_design_path;
+  std::optional<int> other_face;
+  // The made lens's centre thickness at the PRP (a gauge's); unset: the design files' (plus the
+  // fixture's thickness error under a fixture); needed with front_radius_mm.
+  double centre_thickness_mm = kUnset;
   std::string rx;  // "SPH CYL AX [ADD]" (ParsePrescription); "": the power is not judged
   // Who and where (issue 19): free text recorded with the check (history, summaries,
   // result.json); "" when not given. They never change a figure, so they are not part of the

@@ -480,6 +480,7 @@ reports::Image RenderReport(const CheckResult& r) {
     page.panels.push_back(reports::ImagePanel{"reference points (surface power model)",
                                               table.width, table.height, table.rgb, table.text});
   }
+  if (r.lens_power) AddLensPowerPanels(*r.lens_power, page);
   return reports::RenderPage(page);
 }
 

@@ -67,9 +67,13 @@ std::vector<OptionSpec> LensRows() {
       {"front_radius_mm", {}, "mm", "R", Field(front_radius_mm), Closed(-10000, 10000), "none",
        kAll, "the lens's spherical front (+: convex, apex on the axis): judge the lens's power, the "
        "design being the back"},
+      {"other_design", {}, "", "FILE", Field(other_design_path), {}, "", kCommandLine | kManifest,
+       "the lens's other surface (STEP, IGES, .sdf) in the design's coordinates: judge the lens's power"},
+      {"other_face", {}, "", "K", Field(other_face), AtLeast(0), "none", kAll,
+       "face of --other-design (or, without it, of --design) that is the lens's other surface"},
       {"centre_thickness_mm", {}, "mm", "T", Field(centre_thickness_mm), Closed(0.1, 30), "none",
        kAll,
-       "the made lens's centre thickness at the PRP (needed with --front-radius-mm)"},
+       "the made lens's centre thickness at the PRP (needed with --front-radius-mm; else the design's)"},
       {"rx", {}, "", "\"SPH CYL AX [ADD]\"", Field(rx), {}, "", kAll,
        "prescription the lens's power is judged against (minus or plus cylinder)", 40},
   };

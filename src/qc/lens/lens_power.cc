@@ -1,5 +1,6 @@
 #include "qc/lens/lens_power.h"
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <array>
 #include <cctype>
@@ -757,6 +758,28 @@ Criterion JudgeOrNote(
 
 }  // namespace
 
+double AnsiPrismToleranceDpt(const Mat2& rx_power_dpt, const Vec2& error_dpt) {
+  const Eigen::SelfAdjointEigenSolver<Mat2> eig(0.5 * (rx_power_dpt + rx_power_dpt.transpose()));
+  const double norm = error_dpt.norm();
+  double within_1mm_dpt = 0;  // the prism a decentration of 1 mm gives in the error's direction
+  if (norm < 1e-12) {
+    within_1mm_dpt = 0.1 * eig.eigenvalues().cwiseAbs().minCoeff();
+  } else {
+    // |F^-1 e| for the unit error direction e: the decentration (cm) per prism dioptre.
+    double s = 0;
+    for (int i = 0; i < 2; ++i) {
+      const double along = eig.eigenvectors().col(i).dot(error_dpt / norm);
+      const double lambda = eig.eigenvalues()(i);
+      if (std::abs(along) < 1e-12) continue;
+      s = std::abs(lambda) < 1e-12 ? std::numeric_limits<double>::infinity()
+                                   : s + along * along / (lambda * lambda);
+      if (std::isinf(s)) break;
+    }
+    within_1mm_dpt = std::isinf(s) ? 0.0 : 0.1 / std::sqrt(s);
+  }
+  return std::max(kAnsiPrismToleranceDpt, within_1mm_dpt);
+}
+
 std::vector<Criterion> LensPowerCriteria(const LensPowerJudgeInput& in) {
   if (!in.drp_power_dpt) throw InvalidInputError("lens power criteria need the DRP's power");
   ValidateUncertainty(in.u);
@@ -793,9 +816,11 @@ std::vector<Criterion> LensPowerCriteria(const LensPowerJudgeInput& in) {
   }
   if (in.prp_prism) {
     const double error = (in.prp_prism->Components() - in.rx_prism.Components()).norm();
+    const Vec2 error_dpt = in.prp_prism->Components() - in.rx_prism.Components();
     if (in.standard == Standard::kAnsiZ80_1_2015)
-      out.push_back(
-          Judge("PRP.prism_dpt", error, kAnsiPrismToleranceDpt, 2.0 * in.u.prism_dpt, 1, 1));
+      out.push_back(Judge("PRP.prism_dpt", error,
+                          AnsiPrismToleranceDpt(PowerMatrixOf(in.rx.distance), error_dpt),
+                          2.0 * in.u.prism_dpt, 1, 1));
     else
       out.push_back(Unjudged("PRP.prism_dpt", kNaN,
                              Str(tables.name, "'s prism tolerance is not in lensqc's tables")));

@@ -401,10 +401,15 @@ struct LensPowerJudgeInput {
   LensPowerUncertainty u;
 };
 
-// ANSI Z80.1-2015's prism tolerance at the PRP (docs: 0.33 prism dioptres); ISO 21987's prism
-// table is not in lensqc's tables (standards.h), so under ISO the prism is not judged (a criterion
-// with a note).
+// ANSI Z80.1-2015's prism tolerance at the PRP: 0.33 prism dioptres, or the PRP within 1.0 mm of
+// its place (LENS-STANDARDS); ISO 21987's prism table is not in lensqc's tables (standards.h), so
+// under ISO the prism is not judged (a criterion with a note).
 inline constexpr double kAnsiPrismToleranceDpt = 0.33;
+// That tolerance for a prism error `error_dpt` (horizontal, vertical components) on a lens of the
+// prescription's power matrix F: the larger of 0.33 and the prism a 1.0 mm decentration gives in
+// the error's direction (Prentice, 0.1 cm / |F^-1 e|, e the error's unit direction): 0.33 up to
+// 3.30 D, 0.1 |F| prism dioptres above for a sphere; 0.33 where F has no power along e.
+double AnsiPrismToleranceDpt(const Mat2& rx_power_dpt, const Vec2& error_dpt);
 
 // The criteria (criteria.h, ISO 14253-1 decision rule, U = 2 u):
 // - "DRP.sphere_error_dpt": |meridian error| against the sphere table by the larger |principal
@@ -415,7 +420,8 @@ inline constexpr double kAnsiPrismToleranceDpt = 0.33;
 //   table has a tolerance for it (no axis below 0.12 D);
 // - "addition_error_dpt" with an addition in the prescription and both DRP and NRP powers (a
 //   prescribed addition without an NRP power is an unjudged criterion with a note);
-// - "PRP.prism_dpt": |measured - prescribed prism| as vectors, with a PRP prism.
+// - "PRP.prism_dpt": |measured - prescribed prism| as vectors, with a PRP prism, against
+//   AnsiPrismToleranceDpt by the prescription's power (ANSI; unjudged with a note under ISO).
 // Throws InvalidInputError without a DRP power.
 std::vector<Criterion> LensPowerCriteria(const LensPowerJudgeInput& in);
 

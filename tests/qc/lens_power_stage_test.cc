@@ -1,0 +1,313 @@
+// Issue 29, the check's lens-power stage (qc/check/lens_power_stage) on its own: the other surface
+// as any exact surface (a design file in the design's coordinates, --other-design / --other-face,
+// or a sphere, --front-radius-mm), the thickness's source, the made lens's prism under a fixture
+// and ANSI Z80.1's prism tolerance by the prescription's power. The back's measured errors are
+// given as zero (a made back that is its design), so every figure here is the lens's own,
+// against a known answer.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <iostream>
+#include <limits>
+#include <nlohmann/json.hpp>
+
+#include "core/errors.h"
+#include "core/sag_grid.h"
+#include "nurbs/design.h"
+#include "nurbs/sag_grid_design.h"
+#include "nurbs/sample_designs.h"
+#include "qc/check/lens_power_stage.h"
+
+namespace lensqc::qc {
+namespace {
+namespace fs = std::filesystem;
+constexpr double kDeg = M_PI / 180.0;
+constexpr double kN = 1.6;
+const double kUnset = std::numeric_limits<double>::quiet_NaN();  // no --front-radius-mm
+
+fs::path TempDir(const std::string& name) {
+  const fs::path dir = fs::temp_directory_path() / "lensqc-tests" /
+                       ("lens-power-stage-" + name + "-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  return dir;
+}
+
+// A made back that is its design: zero errors at the points, a small u.
+ReferencePowerResult ZeroErrors(std::initializer_list<std::pair<const char*, Vec2>> points) {
+  ReferencePowerResult r;
+  for (const auto& [name, xy] : points) {
+    PointPower p;
+    p.name = name;
+    p.xy_mm = xy;
+    p.fitted = true;
+    p.design_vector = PowerVector{-2.0, 0.0, 0.0};
+    p.u_mean_sphere_dpt = p.u_j0_dpt = p.u_j45_dpt = 0.005;
+    r.points.push_back(p);
+  }
+  return r;
+}
+
+// A DCS sag grid of z = f(x, y) (design coordinates), 0.5 mm nodes over 64 mm.
+template <class F>
+fs::path WriteGrid(const fs::path& path, F z_of) {
+  SagGrid g;
+  g.columns = g.rows = 129;
+  g.width_mm = g.height_mm = 64;
+  g.z_mm.resize(static_cast<size_t>(g.columns * g.rows));
+  for (int r = 0; r < g.rows; ++r)
+    for (int c = 0; c < g.columns; ++c) g.At(c, r) = z_of(g.X(c), g.Y(r));
+  WriteSagGrid(g, path, SagGridWriteOptions{9});
+  return path;
+}
+
+// The front of a lens, convex seen from the front, in the BACK's design coordinates (make-sample
+// --side back's frame: the back's apex at 0, the lens below it): z = -t + sag(x, y).
+double SphereSagMm(double radius_mm, double x, double y) {
+  const double r2 = x * x + y * y;
+  return r2 / (radius_mm * (1 + std::sqrt(1 - r2 / (radius_mm * radius_mm))));
+}
+
+std::shared_ptr<const ExactSurface> SphereBack(double radius_mm) {
+  nurbs::SampleDesignSpec s;
+  s.kind = nurbs::SampleDesignKind::kSphere;
+  s.side = nurbs::SampleSide::kBack;
+  s.radius_mm = radius_mm;
+  return nurbs::MakeSampleDesign(s);
+}
+
+nurbs::Design BackDesign(std::shared_ptr<const ExactSurface> s, const fs::path& path) {
+  nurbs::Design d;
+  d.surface = std::move(s);
+  d.path = path;
+  return d;
+}
+
+LensPowerResult ReadLens(const ExactSurface& back, const OtherSurface& other,
+                    const ReferencePowerResult& rp, std::optional<double> gauge = std::nullopt) {
+  LensPowerInput in;
+  in.back = &back;
+  in.reference_power = &rp;
+  in.other = other;
+  in.gauge_thickness_mm = gauge;
+  in.refractive_index = kN;
+  return ComputeLensPower(in);
+}
+
+double RadiusFor(double surface_dpt) { return 1000 * (kN - 1) / surface_dpt; }
+
+// On axis the thick-lens formula Fv = F2 + (I - tau F1)^-1 F1 on power matrices is exact: a toric
+// front (+6 D at 30 deg, +4 D at 120 deg), given as any exact surface placed 5 mm above a -3 D
+// spherical back.
+TEST(LensPowerStage, AToricOtherSurfaceGivesTheThickLensFormulaOnAxis) {
+  const double t = 5.0;
+  nurbs::SampleDesignSpec s;
+  s.kind = nurbs::SampleDesignKind::kToric;
+  s.radius_x_mm = RadiusFor(6.0);
+  s.radius_y_mm = RadiusFor(4.0);
+  s.axis_deg = 30;
+  OtherSurface front = OtherSurfaceFromDesign(nurbs::MakeSampleDesign(s), "toric");
+  front.frame.mirrored_in_z = false;  // written in the lens frame, its apex t above the back's
+  front.frame.lens_from_surface.translation = Vec3(0, 0, t);
+  const auto back = SphereBack(RadiusFor(3.0));
+  const ReferencePowerResult rp = ZeroErrors({{"DRP", Vec2(0, 0)}});
+  const LensPowerResult r = ReadLens(*back, front, rp);
+  EXPECT_EQ(r.thickness_source, "design");
+  EXPECT_NEAR(r.thickness_mm, t, 1e-9);
+  const Mat2 f1 = FrontPowerMatrix(ToricCurvatureMatrixPerM(6.0 / (kN - 1), 4.0 / (kN - 1), 30), kN);
+  const Mat2 f2 = -3.0 * Mat2::Identity();
+  const Mat2 expected = BackVertexPower(f1, f2, t, kN);
+  const LensPointReading* drp = r.Find("DRP");
+  ASSERT_TRUE(drp);
+  std::cout << "toric front: pencil " << drp->design.sphere_dpt << " " << drp->design.cylinder_dpt
+            << " x " << drp->design.axis_deg << ", formula error "
+            << (drp->design_dpt - expected).cwiseAbs().maxCoeff() << " D\n";
+  EXPECT_LT((drp->design_dpt - expected).cwiseAbs().maxCoeff(), 1e-6);
+  EXPECT_NEAR(drp->design.axis_deg, 30.0, 1e-3);  // minus form: the more plus meridian's, 6 D at 30
+  EXPECT_LT(drp->prism.prism_dpt, 1e-6);
+}
+
+// --other-design with a DCS sag grid of a sphere 4 mm below the back equals --front-radius-mm
+// with --centre-thickness-mm 4, at the centre and 15 mm off it (the pencil's obliquity included).
+TEST(LensPowerStage, ASphereByOtherDesignEqualsFrontRadius) {
+  const fs::path dir = TempDir("sphere");
+  const double t = 4.0, r1 = RadiusFor(5.0);
+  const fs::path file =
+      WriteGrid(dir / "front.sdf", [&](double x, double y) { return -t + SphereSagMm(r1, x, y); });
+  const auto back = SphereBack(RadiusFor(2.0));
+  const nurbs::Design design = BackDesign(back, dir / "back.step");
+  const OtherSurface from_file = ReadOtherSurface(kUnset, file, std::nullopt, design);
+  const ReferencePowerResult rp =
+      ZeroErrors({{"DRP", Vec2(0, 0)}, {"NRP", Vec2(5, -15)}, {"PRP", Vec2(0, 0)}});
+  const LensPowerResult a = ReadLens(*back, from_file, rp);
+  const LensPowerResult b = ReadLens(*back, SphericalFront(r1), rp, t);
+  EXPECT_EQ(a.thickness_source, "design");
+  EXPECT_EQ(b.thickness_source, "gauge");
+  EXPECT_NEAR(a.thickness_mm, t, 1e-6);
+  for (const char* name : {"DRP", "NRP"}) {
+    const double d = (a.Find(name)->design_dpt - b.Find(name)->design_dpt).cwiseAbs().maxCoeff();
+    std::cout << name << ": --other-design vs --front-radius-mm " << d << " D, prism "
+              << a.Find(name)->prism.prism_dpt << " vs " << b.Find(name)->prism.prism_dpt << "\n";
+    EXPECT_LT(d, 2e-4) << name;
+    EXPECT_NEAR(a.Find(name)->prism.prism_dpt, b.Find(name)->prism.prism_dpt, 1e-4) << name;
+  }
+  EXPECT_NE(a.other_source.find("--other-design"), std::string::npos);
+}
+
+// A plano-parallel plate (both faces planes, 3 mm apart, tilted 2 deg together): 0 D, 0 prism.
+TEST(LensPowerStage, APlanoParallelPlateHasNoPowerAndNoPrism) {
+  const fs::path dir = TempDir("plate");
+  const double slope = std::tan(2 * kDeg);
+  const fs::path back_file =
+      WriteGrid(dir / "back.sdf", [&](double x, double) { return slope * x; });
+  const fs::path front_file =
+      WriteGrid(dir / "front.sdf", [&](double x, double) { return slope * x - 3.0; });
+  const nurbs::Design design = nurbs::ReadDesign(back_file);
+  const OtherSurface front = ReadOtherSurface(kUnset, front_file, std::nullopt, design);
+  const ReferencePowerResult rp = ZeroErrors({{"DRP", Vec2(0, 0)}, {"PRP", Vec2(4, 3)}});
+  const LensPowerResult r = ReadLens(*design.surface, front, rp);
+  // Exactly 0 but for the files' rounding (z to 1e-9 mm on 0.5 mm nodes: about 1e-6 D, 1e-8).
+  for (const LensPointReading& p : r.points) {
+    EXPECT_LT(p.design_dpt.cwiseAbs().maxCoeff(), 1e-5) << p.name;
+    EXPECT_LT(p.prism.prism_dpt, 1e-7) << p.name;
+  }
+  EXPECT_NEAR(r.thickness_mm, 3.0, 1e-6);
+}
+
+// A front tilted by 1 deg about its apex against the back (a wedge made between the surfaces)
+// decentres its centre of curvature by R sin(1 deg): Prentice's prism of the front's power there.
+TEST(LensPowerStage, ATiltBetweenTheSurfacesGivesPrismByPrentice) {
+  const double t = 4.0, r1 = RadiusFor(6.0);
+  OtherSurface front = SphericalFront(r1);
+  const double a = 1.0 * kDeg;
+  front.frame.lens_from_surface = Rigid3d::FromAxisAngle(Vec3::UnitY(), a, Vec3::Zero());
+  const auto back = SphereBack(RadiusFor(6.0));
+  const LensPowerResult r = ReadLens(*back, front, ZeroErrors({{"DRP", Vec2(0, 0)}}), t);
+  // Turning about +y by a moves the centre (0, 0, -R) to (-R sin a, 0, ...): the optical centre
+  // to -x, so the prism at the origin is base towards -x (180 deg), F1 (R sin a / 10) prism
+  // dioptres.
+  const Prism prentice = PrenticePrism(6.0 * Mat2::Identity(), Vec2(r1 * std::sin(a), 0));
+  const Prism& p = *r.prp_prism;
+  std::cout << "front tilted 1 deg: " << p.prism_dpt << " prism base " << p.base_deg
+            << ", Prentice " << prentice.prism_dpt << " base " << prentice.base_deg << "\n";
+  EXPECT_NEAR(p.prism_dpt, prentice.prism_dpt, 0.01 * prentice.prism_dpt);
+  EXPECT_NEAR(p.base_deg, prentice.base_deg, 0.01);
+}
+
+// Without a gauge, the design's thickness plus the fixture's thickness error: 0.3 mm more glass
+// on a +8 D front changes Fv by about F1^2 dt / n (the exact formula's difference to 1e-6 D).
+TEST(LensPowerStage, AFixtureThicknessErrorMovesThePowerByF1SquaredDtOverN) {
+  const fs::path dir = TempDir("thickness");
+  const double t = 5.0, r1 = RadiusFor(8.0), dt = 0.3;
+  const fs::path file =
+      WriteGrid(dir / "front.sdf", [&](double x, double y) { return -t + SphereSagMm(r1, x, y); });
+  const auto back = SphereBack(RadiusFor(2.0));
+  const OtherSurface front =
+      ReadOtherSurface(kUnset, file, std::nullopt, BackDesign(back, dir / "back.step"));
+  const ReferencePowerResult rp = ZeroErrors({{"DRP", Vec2(0, 0)}, {"PRP", Vec2(0, 0)}});
+  LensPowerInput in;
+  in.back = back.get();
+  in.reference_power = &rp;
+  in.other = front;
+  in.refractive_index = kN;
+  in.made_from_design = Rigid3d(Eigen::Quaterniond::Identity(), Vec3(0, 0, dt));
+  in.fixture_thickness_error_mm = dt;
+  const LensPowerResult r = ComputeLensPower(in);
+  EXPECT_EQ(r.thickness_source, "design+fixture");
+  EXPECT_NEAR(r.design_thickness_mm, t, 1e-6);
+  EXPECT_NEAR(r.thickness_mm, t + dt, 1e-6);
+  const LensPointReading* drp = r.Find("DRP");
+  const double change = drp->made.sphere_dpt - drp->design.sphere_dpt;
+  const double approx = 64.0 * dt / 1000 / kN;
+  const Mat2 f1 = 8.0 * Mat2::Identity(), f2 = -2.0 * Mat2::Identity();
+  const double exact =
+      (BackVertexPower(f1, f2, t + dt, kN) - BackVertexPower(f1, f2, t, kN))(0, 0);
+  std::cout << "0.3 mm thicker: dFv " << change << " D, F1^2 dt / n " << approx << ", exact "
+            << exact << "\n";
+  EXPECT_NEAR(change, exact, 1e-5);
+  EXPECT_NEAR(change, approx, 0.08 * approx);
+  const nlohmann::json j = LensPowerJson(r);
+  EXPECT_EQ(j["thickness_source"], "design+fixture");
+  EXPECT_NEAR(j["thickness_mm"].get<double>(), t + dt, 1e-6);
+}
+
+// Under a fixture the made back sits where E puts it: a back tilted 0.5 deg about its apex gives
+// the made lens the prism of both surfaces' normals (the design lens has none); without a fixture
+// the design's prism is reported and a note says the best fit hides it.
+TEST(LensPowerStage, ATiltMadeIntoTheBackShowsAsTheMadeLensPrismUnderAFixture) {
+  const double t = 4.0, r1 = RadiusFor(4.0), b = 0.5 * kDeg;
+  const auto back = SphereBack(RadiusFor(4.0));
+  const ReferencePowerResult rp = ZeroErrors({{"DRP", Vec2(0, 0)}, {"PRP", Vec2(0, 0)}});
+  LensPowerInput in;
+  in.back = back.get();
+  in.reference_power = &rp;
+  in.other = SphericalFront(r1);
+  in.gauge_thickness_mm = t;
+  in.refractive_index = kN;
+  in.rx = ParsePrescription("+0.00 0 0");
+  const LensPowerResult hidden = ComputeLensPower(in);
+  EXPECT_LT(hidden.prp_prism->prism_dpt, 1e-6);
+  bool says = false;
+  for (const std::string& n : hidden.notes) says |= n.find("best fit hides") != std::string::npos;
+  EXPECT_TRUE(says);
+  in.made_from_design = Rigid3d::FromAxisAngle(Vec3::UnitY(), b, Vec3::Zero());
+  in.fixture_prism_u_dpt = 0.01;
+  const LensPowerResult r = ComputeLensPower(in);
+  const double k1 = 1.0 / r1;
+  const double first_order = 100 * (kN - 1) * b * (1 - t * k1);
+  std::cout << "back tilted 0.5 deg under a fixture: made prism " << r.prp_prism->prism_dpt
+            << " base " << r.prp_prism->base_deg << ", first order " << first_order << "\n";
+  EXPECT_NEAR(r.prp_prism->prism_dpt, first_order, 0.01 * first_order);
+  EXPECT_LT(r.design_prp_prism->prism_dpt, 1e-6);
+  const Criterion* prism = nullptr;
+  for (const Criterion& c : r.criteria)
+    if (c.name == "lens.PRP.prism_dpt") prism = &c;
+  ASSERT_TRUE(prism);
+  EXPECT_NEAR(prism->value, r.prp_prism->prism_dpt, 1e-12);
+  EXPECT_NEAR(prism->uncertainty, 0.02, 1e-12);
+  EXPECT_EQ(prism->verdict, Verdict::kFail);  // 0.5 prism dioptres against ANSI's 0.33
+}
+
+// ANSI Z80.1: 0.33 prism dioptres, or the PRP within 1 mm (Prentice by the prescription's power).
+TEST(LensPowerStage, AnsiPrismToleranceGoesByThePrescriptionsPower) {
+  EXPECT_DOUBLE_EQ(AnsiPrismToleranceDpt(2.0 * Mat2::Identity(), Vec2(0.1, 0.2)), 0.33);
+  EXPECT_NEAR(AnsiPrismToleranceDpt(-5.0 * Mat2::Identity(), Vec2(0.1, 0.2)), 0.5, 1e-12);
+  const Mat2 cyl = Vec2(0.0, 8.0).asDiagonal();  // plano in x, +8 D in y
+  EXPECT_DOUBLE_EQ(AnsiPrismToleranceDpt(cyl, Vec2(0.4, 0.0)), 0.33);  // no power along x
+  EXPECT_NEAR(AnsiPrismToleranceDpt(cyl, Vec2(0.0, 0.4)), 0.8, 1e-12);
+}
+
+// Errors name the flag and the file: a missing file, the design's own face, a surface above the
+// back.
+TEST(LensPowerStage, OtherSurfaceErrorsNameTheFlagAndTheFile) {
+  const fs::path dir = TempDir("errors");
+  const fs::path back_file = WriteGrid(dir / "back.sdf", [](double, double) { return 0.0; });
+  const nurbs::Design design = nurbs::ReadDesign(back_file);
+  try {
+    ReadOtherSurface(kUnset, dir / "missing.step", std::nullopt, design);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()).rfind("--other-design: ", 0), 0u) << e.what();
+    EXPECT_NE(std::string(e.what()).find("missing.step"), std::string::npos) << e.what();
+  }
+  try {
+    ReadOtherSurface(kUnset, {}, 0, design);
+    ADD_FAILURE() << "no error";
+  } catch (const InvalidInputError& e) {
+    EXPECT_NE(std::string(e.what()).find("the design's own face"), std::string::npos) << e.what();
+  }
+  const fs::path above = WriteGrid(dir / "above.sdf", [](double, double) { return 2.0; });
+  const OtherSurface wrong = ReadOtherSurface(kUnset, above, std::nullopt, design);
+  try {
+    ReadLens(*design.surface, wrong, ZeroErrors({{"DRP", Vec2(0, 0)}}));
+    ADD_FAILURE() << "no error";
+  } catch (const InvalidInputError& e) {
+    EXPECT_NE(std::string(e.what()).find("above.sdf"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("material side"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace lensqc::qc
