@@ -20,4 +20,9 @@ $lensqc make-sample $q --kind asphere --radius-mm 88.33 --conic -0.5 --seed 14 -
   --noise-um 0.4 --astig 2,30 --out samples/asphere
 # Sphere R = 88.33 mm (6.00 D at n = 1.53), noise-free: the curvature known answer.
 $lensqc make-sample $q --kind sphere --radius-mm 88.33 --seed 15 --noise-um 0 --out samples/sphere
+# A lens with both surfaces (issue 29): a toric back, -4.00 D at 20 deg and -6.00 D at 110 deg at
+# n = 1.53 (R 132.5 and 88.333 mm), and its +6.00 D spherical front 4 mm below it (other.sdf).
+$lensqc make-sample --quiet --kind toric --side back --rx-mm 132.5 --ry-mm 88.3333333 --axis-deg 20 \
+  --refractive-index 1.53 --lens-front-radius-mm 88.3333333 --lens-thickness-mm 4 --seed 16 \
+  --step-mm 1.5 --aperture-mm 50 --noise-um 0.3 --no-iges --out samples/lens
 du -sh samples

@@ -12,6 +12,17 @@ $lensqc check --design samples/pal/design.step --measured samples/pal/measured.x
   --probe-radius 1 --index 1.53 --lens-id PAL-sample --out out/pal || status=$?
 $lensqc curvature --quiet --design samples/pal/design.step --measured samples/pal/measured.xyz \
   --probe-radius 1 --index 1.53 --aperture-mm 60 --out out/pal/curvature
+# The lens with both surfaces (issue 29): the measured toric back, its front from other.sdf (the
+# design files' coordinates), the lens's power judged against the prescription.
+lens_status=0
+$lensqc check --quiet --design samples/lens/design.step --measured samples/lens/measured.xyz \
+  --probe-radius 1 --index 1.53 --reference-points samples/lens/reference_points.json \
+  --other-design samples/lens/other.sdf --rx "+2.10 -2.00 20" --lens-id lens-sample \
+  --out out/lens || lens_status=$?
+echo "lens sample (exit code $lens_status), result.json lens_power:"
+sed -n '/^  "lens_power": {/,/^  },\?$/p' out/lens/result.json | grep -E \
+  '"(DRP|NRP|PRP|grid|(sphere|cylinder)_(dpt|error_dpt)|axis_(deg|error_deg)|prism_dpt|prescription)":|"(thickness_mm|thickness_source|design_gives_prescription|max_abs_(sphere|cylinder)_error_dpt)":' \
+  | grep -v '\[$' || true
 echo "sample outputs: out/pal/report.png, report.pdf, result.json, deviations.csv," \
   "curvature maps in out/pal/curvature/ (check exit code $status: 0 pass, 1 fail/indeterminate)"
 exit "$status"

@@ -13,7 +13,9 @@
 #include "metrology/synthetic_measurement.h"
 #include "nurbs/design.h"
 #include "nurbs/sample_designs.h"
+#include "core/sag_grid.h"
 #include "qc/lens/json_io.h"
+#include "qc/lens/lens_power.h"
 #include "reports/csv.h"
 
 namespace lensqc::cli {
@@ -310,6 +312,61 @@ void AddFixture(const FixtureError& e, const Rigid3d& design_from_measurement,
                          {"design_from_machine", qc::RigidJson(design_from_machine)}};
 }
 
+// --lens-front-radius-mm R --lens-thickness-mm T (with --side back): the lens's other surface, a
+// sphere convex seen from the front (R > 0), T mm below the back's apex in the design's own
+// coordinates (the back's make-sample --side back frame), as a DCS sag grid other.sdf on 1 mm
+// nodes over the aperture plus 5 mm; reference_points.json (DRP and PRP at the apex) where the
+// kind has none; truth.json's `lens` with the design lens's on-axis back vertex power (the thick-
+// lens formula on the back's apex curvature, qc/lens/lens_power.h).
+void AddOtherSurface(const Args& args, const nurbs::SampleDesignSpec& design,
+                     const metrology::MeasurementSpec& m, const std::filesystem::path& out,
+                     nlohmann::json* truth) {
+  if (!args.Has("lens-front-radius-mm") && !args.Has("lens-thickness-mm")) return;
+  if (!args.Has("lens-front-radius-mm") || !args.Has("lens-thickness-mm"))
+    throw UsageError("options --lens-front-radius-mm and --lens-thickness-mm go together");
+  if (design.side != nurbs::SampleSide::kBack)
+    throw UsageError("option --lens-front-radius-mm needs --side back (the design is the back)");
+  const double r = args.GetDouble("lens-front-radius-mm"), t = args.GetDouble("lens-thickness-mm");
+  const double half = std::ceil(0.5 * m.aperture_diameter_mm) + 5.0;
+  if (!(r >= half + 1.0) || !(t > 0 && t <= 30))
+    throw UsageError(Str("option --lens-front-radius-mm must exceed the aperture's radius + 6 mm (",
+                         half + 1.0, ") and --lens-thickness-mm be in (0, 30], got ", r, ", ", t));
+  SagGrid g;
+  g.columns = g.rows = static_cast<int>(2 * half) + 1;
+  g.width_mm = g.height_mm = 2 * half;
+  g.surface = "F";
+  g.z_mm.resize(static_cast<size_t>(g.columns) * static_cast<size_t>(g.rows));
+  for (int row = 0; row < g.rows; ++row)
+    for (int c = 0; c < g.columns; ++c) {
+      const double r2 = g.X(c) * g.X(c) + g.Y(row) * g.Y(row);
+      g.At(c, row) = -t + r2 / (r * (1 + std::sqrt(1 - r2 / (r * r))));
+    }
+  WriteSagGrid(g, out / "other.sdf", SagGridWriteOptions{9});  // 1 nm: no rounding in its power
+  nlohmann::json lens = {{"other_file", "other.sdf"}, {"front_radius_mm", r},
+                         {"centre_thickness_mm", t}};
+  if (design.kind != nurbs::SampleDesignKind::kProgressive) {
+    const nlohmann::json points = {{"DRP", {0, 0}}, {"PRP", {0, 0}}};
+    WriteJson(points, out / "reference_points.json");
+    (*truth)["reference_points"] = {{"file", "reference_points.json"}, {"points", points}};
+    const double n = args.GetDouble("refractive-index");
+    const bool toric = design.kind == nurbs::SampleDesignKind::kToric;
+    const double kx = 1000 / (toric ? design.radius_x_mm : design.radius_mm);
+    const double ky = 1000 / (toric ? design.radius_y_mm : design.radius_mm);
+    // The back's own curvature is concave seen from +z (negative); mirrored in z, F2 = (n - 1) K.
+    const qc::Mat2 f2 = qc::BackPowerMatrixFromOwnSide(
+        -qc::ToricCurvatureMatrixPerM(kx, ky, toric ? design.axis_deg : 0.0), n,
+        qc::BackOwnFrame::kMirroredInZ);
+    const qc::Mat2 f1 = qc::FrontPowerMatrix(1000 / r * qc::Mat2::Identity(), n);
+    const qc::SphereCylinder sc =
+        qc::ToSphereCylinder(qc::BackVertexPower(f1, f2, t, n), qc::CylinderForm::kMinus);
+    lens["refractive_index"] = n;
+    lens["drp_design_lens"] = {{"sphere_dpt", sc.sphere_dpt}, {"cylinder_dpt", sc.cylinder_dpt},
+                               {"axis_deg", sc.axis_deg},
+                               {"how", "thick-lens formula on axis, minus form, TABO"}};
+  }
+  (*truth)["lens"] = lens;
+}
+
 }  // namespace
 
 int RunMakeSample(const std::vector<std::string>& argv) {
@@ -354,6 +411,9 @@ int RunMakeSample(const std::vector<std::string>& argv) {
       .Option("bump", "X,Y,AMP_UM,SIGMA_MM", "add a Gaussian bump defect at design (x, y)")
       .Option("astig", "AMP_UM,AXIS_DEG", "add an astigmatic form error")
       .Option("outliers", "COUNT,MAG_UM", "add gross outliers of the given magnitude")
+      .Option("lens-front-radius-mm", "R",
+              "with --side back: write other.sdf, the lens's spherical front (convex R)")
+      .Option("lens-thickness-mm", "T", "the lens's centre thickness for other.sdf")
       .Flag("truth-points", "also write truth_points.csv with each point's true deviation")
       .Flag("no-iges", "write design.step only");
   AddLoggingOptions(args);
@@ -382,6 +442,7 @@ int RunMakeSample(const std::vector<std::string>& argv) {
     WriteJson(points, out / "reference_points.json");
     truth["reference_points"] = {{"file", "reference_points.json"}, {"points", points}};
   }
+  AddOtherSurface(args, design, m, out, &truth);
   WriteJson(truth, out / "truth.json");
   if (args.GetFlag("truth-points")) {
     const size_t n = sm.true_deviation_um.size();

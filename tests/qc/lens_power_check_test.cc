@@ -16,6 +16,7 @@
 #include "nurbs/sample_designs.h"
 #include "qc/check/check.h"
 #include "qc/lens/json_io.h"
+#include "test_util.h"
 
 namespace lensqc::qc {
 // Named, not anonymous: the unity build puts this file beside good_lens_test.cc.
@@ -218,6 +219,40 @@ TEST(CheckLensPower, AnOtherDesignFileGivesTheLensOfItsFrontRadius) {
   const fs::path out = r.options.measured_path.parent_path() / "out";
   WriteCheckOutputs(r, out);
   EXPECT_GT(fs::file_size(out / "report.png"), 1000u);
+}
+
+// The bundled sample lens (samples/lens, scripts/make-samples.sh): its design lens reads the
+// thick-lens formula truth.json states, its made lens passes its prescription.
+TEST(CheckLensPower, TheBundledSampleLensReadsItsTruth) {
+  const fs::path dir = lensqc::testing::SourceDir() / "samples" / "lens";
+  std::ifstream in(dir / "truth.json");
+  ASSERT_TRUE(in) << dir;
+  const nlohmann::json truth = nlohmann::json::parse(in)["lens"];
+  CheckOptions o;
+  o.design_path = dir / "design.step";
+  o.measured_path = dir / "measured.xyz";
+  o.probe_radius_mm = 1.0;
+  o.refractive_index = truth["refractive_index"].get<double>();
+  o.reference_points_path = dir / "reference_points.json";
+  o.other_design_path = dir / truth["other_file"].get<std::string>();
+  o.rx = "+2.10 -2.00 20";
+  const CheckResult r = RunCheck(o);
+  ASSERT_TRUE(r.lens_power) << r.reason;
+  const LensPointReading* drp = r.lens_power->Find("DRP");
+  ASSERT_TRUE(drp);
+  const nlohmann::json& want = truth["drp_design_lens"];
+  std::cout << "sample lens: design " << drp->design.sphere_dpt << " " << drp->design.cylinder_dpt
+            << " x " << drp->design.axis_deg << " (truth " << want["sphere_dpt"] << " "
+            << want["cylinder_dpt"] << "), made " << drp->made.sphere_dpt << " "
+            << drp->made.cylinder_dpt << " x " << drp->made.axis_deg << "\n";
+  // The front is a sag grid on 1 mm nodes: its interpolation leaves about 2e-4 D.
+  EXPECT_NEAR(drp->design.sphere_dpt, want["sphere_dpt"].get<double>(), 5e-4);
+  EXPECT_NEAR(drp->design.cylinder_dpt, want["cylinder_dpt"].get<double>(), 5e-4);
+  EXPECT_NEAR(drp->design.axis_deg, want["axis_deg"].get<double>(), 1e-3);
+  EXPECT_NEAR(r.lens_power->thickness_mm, truth["centre_thickness_mm"].get<double>(), 1e-6);
+  EXPECT_EQ(r.lens_power->thickness_source, "design");
+  EXPECT_NEAR(drp->made.sphere_dpt, drp->design.sphere_dpt, 0.06);
+  EXPECT_EQ(r.verdict, Verdict::kPass) << r.reason;
 }
 
 TEST(CheckLensPower, AFrontRadiusWithoutAThicknessIsAOneLineError) {

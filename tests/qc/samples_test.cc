@@ -43,7 +43,7 @@ TEST_P(Samples, TriangulationStaysInsideTheClearAperture) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Committed, Samples,
-                         ::testing::Values("pal", "pal-40k", "toric", "asphere", "sphere"),
+                         ::testing::Values("pal", "pal-40k", "toric", "asphere", "sphere", "lens"),
                          [](const auto& info) {
                            std::string n = info.param;
                            for (char& c : n) c = c == '-' ? '_' : c;
