@@ -13,7 +13,11 @@ lensqc_add_test(options_test SOURCES options_test.cc LIBS lensqc_cli_commands le
 lensqc_add_test(lens_power_test SOURCES lens_power_test.cc LIBS lensqc_qc_lens)
 # issue 29: the check's lens-power stage alone (the other surface from a file, the thickness's
 # source, the made lens's prism under a fixture), the back's errors given as zero.
-lensqc_add_test(lens_power_stage_test SOURCES lens_power_stage_test.cc LIBS lensqc_qc lensqc_nurbs nlohmann_json::nlohmann_json)
+# It builds a lens solid with OCCT itself (--other-face), so it sees OCCT's headers too.
+lensqc_add_test(lens_power_stage_test SOURCES lens_power_stage_test.cc
+  LIBS lensqc_qc lensqc_nurbs nlohmann_json::nlohmann_json TKernel TKMath TKG3d TKGeomBase TKBRep
+       TKPrim TKBO TKTopAlgo TKXSBase TKSTEP)
+target_include_directories(lens_power_stage_test SYSTEM PRIVATE ${OpenCASCADE_INCLUDE_DIR})
 # issue 30: the VCA DCS job-file reader and the frame trace as an outline (qc/lens/dcs_job,
 # frame_outline): its own small program, it needs nothing of the check.
 lensqc_add_test(dcs_job_test SOURCES dcs_job_test.cc LIBS lensqc_qc_lens)

@@ -7,6 +7,14 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <BRepAlgoAPI_Common.hxx>
+#include <BRepAlgoAPI_Cut.hxx>
+#include <BRepPrimAPI_MakeCylinder.hxx>
+#include <BRepPrimAPI_MakeSphere.hxx>
+#include <STEPControl_Writer.hxx>
+#include <TopoDS_Shape.hxx>
+#include <gp_Ax2.hxx>
+
 #include <cmath>
 #include <filesystem>
 #include <iostream>
@@ -268,6 +276,44 @@ TEST(LensPowerStage, ATiltMadeIntoTheBackShowsAsTheMadeLensPrismUnderAFixture) {
   EXPECT_NEAR(prism->value, r.prp_prism->prism_dpt, 1e-12);
   EXPECT_NEAR(prism->uncertainty, 0.02, 1e-12);
   EXPECT_EQ(prism->verdict, Verdict::kFail);  // 0.5 prism dioptres against ANSI's 0.33
+}
+
+// One STEP file with the whole lens (a solid: back, front, edge) in the back's coordinates (the
+// lens on its front, back up): the selection rule picks the back, --other-face K the front; on
+// axis the thick-lens formula of the two spheres, the design's 4 mm.
+TEST(LensPowerStage, OtherFaceOfALensSolidIsItsFront) {
+  const fs::path dir = TempDir("solid");
+  const double r1 = 88.33, r2 = 120, t = 4;
+  // Glass above the front (inside its ball, apex at -t) and below the back (outside its ball,
+  // apex at 0), within a cylinder of 30 mm radius.
+  const TopoDS_Shape front_ball =
+      BRepPrimAPI_MakeSphere(gp_Ax2(gp_Pnt(0, 0, -t + r1), gp_Dir(0, 1, 0), gp_Dir(0, 0, 1)), r1)
+          .Shape();
+  const TopoDS_Shape back_ball = BRepPrimAPI_MakeSphere(gp_Pnt(0, 0, r2), r2).Shape();
+  const TopoDS_Shape cylinder =
+      BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(0, 0, -10), gp_Dir(0, 0, 1)), 30, 20).Shape();
+  const TopoDS_Shape lens =
+      BRepAlgoAPI_Cut(BRepAlgoAPI_Common(cylinder, front_ball).Shape(), back_ball).Shape();
+  STEPControl_Writer writer;
+  ASSERT_EQ(writer.Transfer(lens, STEPControl_AsIs), IFSelect_RetDone);
+  ASSERT_EQ(writer.Write((dir / "lens.step").string().c_str()), IFSelect_RetDone);
+  const nurbs::Design design = nurbs::ReadDesign(dir / "lens.step");
+  ASSERT_EQ(design.faces.size(), 3u);
+  int front_face = -1;
+  for (const nurbs::FaceInfo& f : design.faces)
+    if (f.index != design.face_index && f.surface_type == "SphericalSurface") front_face = f.index;
+  ASSERT_GE(front_face, 0);
+  const OtherSurface front = ReadOtherSurface(kUnset, {}, front_face, design);
+  EXPECT_NE(front.source.find("--other-face"), std::string::npos);
+  const LensPowerResult r = ReadLens(*design.surface, front, ZeroErrors({{"DRP", Vec2(0, 0)}}));
+  EXPECT_EQ(r.thickness_source, "design");
+  EXPECT_NEAR(r.thickness_mm, t, 1e-6);
+  const Mat2 expected = BackVertexPower(FrontPowerMatrix(1000 / r1 * Mat2::Identity(), kN),
+                                        BackPowerMatrix(1000 / r2 * Mat2::Identity(), kN), t, kN);
+  const LensPointReading* drp = r.Find("DRP");
+  std::cout << "lens solid, --other-face " << front_face << ": " << drp->design.sphere_dpt
+            << " D, formula " << expected(0, 0) << " D\n";
+  EXPECT_LT((drp->design_dpt - expected).cwiseAbs().maxCoeff(), 1e-6);
 }
 
 // ANSI Z80.1: 0.33 prism dioptres, or the PRP within 1 mm (Prentice by the prescription's power).
