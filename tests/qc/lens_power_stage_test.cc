@@ -15,6 +15,7 @@
 #include <TopoDS_Shape.hxx>
 #include <gp_Ax2.hxx>
 
+#include <array>
 #include <cmath>
 #include <filesystem>
 #include <iostream>
@@ -27,6 +28,7 @@
 #include "nurbs/sag_grid_design.h"
 #include "nurbs/sample_designs.h"
 #include "qc/check/lens_power_stage.h"
+#include "reports/lens_power_panel.h"
 
 namespace lensqc::qc {
 namespace {
@@ -314,6 +316,33 @@ TEST(LensPowerStage, OtherFaceOfALensSolidIsItsFront) {
   std::cout << "lens solid, --other-face " << front_face << ": " << drp->design.sphere_dpt
             << " D, formula " << expected(0, 0) << " D\n";
   EXPECT_LT((drp->design_dpt - expected).cwiseAbs().maxCoeff(), 1e-6);
+}
+
+// The report's maps: one square per node, a node without a value grey; inconsistent input refused.
+TEST(LensPowerStage, TheErrorMapsDrawEachNode) {
+  reports::LensPowerMaps maps;
+  maps.step_mm = 4;
+  maps.xy_mm = {Vec2(-4, 0), Vec2(0, 0), Vec2(4, 0)};
+  maps.sphere_error_dpt = {-0.1, 0.0, std::numeric_limits<double>::quiet_NaN()};
+  maps.cylinder_error_dpt = {0.05, 0.0, 0.2};
+  maps.limit_sphere_dpt = 0.13;
+  const reports::Image image = reports::RenderLensPowerMaps(maps, 800);
+  EXPECT_EQ(image.width, 800);
+  ASSERT_EQ(image.rgb.size(), static_cast<size_t>(image.width) * image.height * 3);
+  bool titled = false;
+  for (const reports::TextRun& t : image.text) titled |= t.text == "sphere error (D)";
+  EXPECT_TRUE(titled);
+  // The left map's centre node (0 D) is the scale's white, its right node (no value) grey.
+  const int cell = 400, top = 34 + 30, side = cell - 20;
+  auto pixel = [&](int x, int y) {
+    const size_t i = (static_cast<size_t>(y) * image.width + x) * 3;
+    return std::array<int, 3>{image.rgb[i], image.rgb[i + 1], image.rgb[i + 2]};
+  };
+  const int y = top + side / 2, x_centre = cell / 2, x_right = cell / 2 + side / 3;
+  EXPECT_EQ(pixel(x_right, y), (std::array<int, 3>{205, 205, 205}));
+  EXPECT_GT(pixel(x_centre, y)[0], 240);
+  maps.cylinder_error_dpt.pop_back();
+  EXPECT_THROW(reports::RenderLensPowerMaps(maps), InvalidInputError);
 }
 
 // ANSI Z80.1: 0.33 prism dioptres, or the PRP within 1 mm (Prentice by the prescription's power).
