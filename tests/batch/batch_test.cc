@@ -778,6 +778,23 @@ TEST(HistoryKey, CoversTheVersionAndEveryOptionUnlessOlderResultsAreReused) {
   EXPECT_EQ(RunBatch(lenses, Options(out, 2)).checked, 2u);
 }
 
+TEST(HistoryKey, AFileAnOptionNamesIsPartOfTheKeyByItsContents) {
+  const fs::path dir = fs::temp_directory_path() / ("lensqc_key_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const fs::path fixture = dir / "fixture.json";
+  std::ofstream(fixture) << "{\"a\": 1}";
+  CheckOptions o;
+  o.fixture_path = fixture;
+  const std::string before = OptionsForHistory(o);
+  std::ofstream(fixture) << "{\"a\": 2}";  // the same path, other contents
+  const std::string after = OptionsForHistory(o);
+  EXPECT_NE(before, after);
+  EXPECT_NE(after.find("\"fixture_sha256\""), std::string::npos) << after;
+  // No file named: no hash entry.
+  EXPECT_EQ(OptionsForHistory(CheckOptions{}).find("_sha256"), std::string::npos);
+  fs::remove_all(dir);
+}
+
 TEST(HistoryKey, WhoAndWhereAreRecordedButNotPartOfTheKey) {
   CheckOptions a;
   CheckOptions b = a;

@@ -134,6 +134,21 @@ std::string OptionsForHistory(const CheckOptions& o) {
   j.erase("exact_threads");
   // Who and where neither: the same lens checked at two stations is the same check.
   for (const char* who : {"station", "operator", "job", "generator"}) j.erase(who);
+  // A file an option names (fixture, reference points, the other surface, a job file) is part of
+  // the check by its contents, not only its path: the same path with other contents is another
+  // check, and an older result must not be reused for it.
+  CheckOptions fields = o;  // the table reaches a field through a non-const reference
+  for (const OptionSpec& spec : CheckOptionTable()) {
+    const auto* path_of = std::get_if<std::filesystem::path& (*)(CheckOptions&)>(&spec.field);
+    if (path_of == nullptr || !j.contains(spec.name)) continue;
+    const std::filesystem::path& path = (*path_of)(fields);
+    if (path.empty()) continue;
+    try {
+      j[std::string(spec.name) + "_sha256"] = Sha256File(path);
+    } catch (const IoError&) {
+      j[std::string(spec.name) + "_sha256"] = "";  // the check says why the file cannot be read
+    }
+  }
   return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
