@@ -50,11 +50,11 @@ std::string TickText(double v, double step) {
   return out.str();
 }
 
-// The palette as a CSS gradient from left (t = 0) to right (t = 1).
-std::string Gradient(Palette palette) {
+// The palette as a CSS gradient from t = 0 to t = 1 towards `to` ("right", "top").
+std::string Gradient(Palette palette, const char* to = "right") {
   constexpr int kStops = 17;
   std::ostringstream out;
-  out << "linear-gradient(to right";
+  out << "linear-gradient(to " << to;
   for (int i = 0; i < kStops; ++i) {
     const double t = static_cast<double>(i) / (kStops - 1);
     const Rgb c = PaletteColor(palette, t);
@@ -82,7 +82,7 @@ std::string ScaleBar(const IndexScale& s) {
   return h.str();
 }
 
-// A thumbnail's own scale under it: the gradient with its two end values and the unit.
+// A thumbnail's own scale beside it: the gradient upwards, its two end values and the unit.
 std::string SmallScaleBar(const IndexScale& s) {
   auto value = [](double v) {
     char buffer[32];
@@ -90,43 +90,51 @@ std::string SmallScaleBar(const IndexScale& s) {
     return std::string(buffer);
   };
   std::ostringstream h;
-  h << "<div class=\"bar small\" style=\"background: " << Gradient(s.palette)
-    << "\"></div><div class=\"ends\"><span>" << HtmlEscape(value(s.min)) << "</span><span>"
-    << HtmlEscape(s.unit) << "</span><span>" << HtmlEscape(value(s.max)) << "</span></div>";
+  h << "<div class=\"bar small\" style=\"background: " << Gradient(s.palette, "top")
+    << "\"></div><div class=\"ends\"><span>" << HtmlEscape(value(s.max)) << "</span><span>"
+    << HtmlEscape(s.unit) << "</span><span>" << HtmlEscape(value(s.min)) << "</span></div>";
   return h.str();
 }
 
-// "2026-12-14T09:30:00Z" -> "2026-12-14 09:30:00" (the heading says UTC).
-std::string CheckedText(const std::string& iso) {
+// "2026-12-14T09:30:00Z" -> "2026-12-14<br>09:30:00" (the heading says UTC), escaped: the date
+// over the time, a narrow column.
+std::string CheckedHtml(const std::string& iso) {
   std::string t = iso;
-  if (t.size() > 10 && t[10] == 'T') t[10] = ' ';
   if (!t.empty() && t.back() == 'Z') t.pop_back();
-  return t;
+  if (t.size() > 10 && t[10] == 'T') return HtmlEscape(t.substr(0, 10)) + "<br>" + HtmlEscape(t.substr(11));
+  return HtmlEscape(t);
 }
 
+// Laid out to fit a 1 400 px screen without sideways scrolling and to show many lenses a screen
+// (issue 33.5): small thumbnails with their scale beside them, the reason in small type over a
+// wide column, headings that wrap, the check time on two lines.
 constexpr const char* kStyle = R"css(
-body { font-family: sans-serif; margin: 1.5em; color: #222; }
-h1 { font-size: 1.4em; margin-bottom: 0.2em; }
-p.summary { margin: 0.2em 0; }
-div.scale { position: relative; width: 360px; margin: 0.8em 0 1.6em 0; }
+body { font-family: sans-serif; margin: 1em; color: #222; }
+h1 { font-size: 1.3em; margin: 0 0 0.2em 0; }
+p.summary { margin: 0.1em 0; font-size: 0.9em; }
+div.scale { position: relative; width: 360px; margin: 0.5em 0 1.2em 0; }
 div.bar { height: 14px; border: 1px solid #888; }
-div.bar.small { height: 8px; width: 160px; margin-top: 2px; }
 div.ticks { position: relative; height: 1.2em; font-size: 0.8em; }
 div.ticks span { position: absolute; top: 2px; transform: translateX(-50%); white-space: nowrap; }
 div.scale span.unit { position: absolute; left: 370px; top: 0; font-size: 0.85em; }
-div.ends { display: flex; justify-content: space-between; width: 160px; font-size: 0.75em; }
-div.filter { margin: 0.8em 0; }
+div.thumb { display: flex; align-items: stretch; gap: 3px; }
+div.bar.small { width: 6px; height: auto; }
+div.ends { display: flex; flex-direction: column; justify-content: space-between;
+           font-size: 0.7em; line-height: 1; white-space: nowrap; }
+div.filter { margin: 0.5em 0; font-size: 0.9em; }
 div.filter label { margin-right: 1em; white-space: nowrap; }
-table { border-collapse: collapse; margin-top: 1em; }
-th, td { border: 1px solid #ccc; padding: 4px 8px; vertical-align: middle; }
-th { background: #eee; cursor: pointer; user-select: none; position: sticky; top: 0; }
+table { border-collapse: collapse; margin-top: 0.5em; font-size: 0.85em; }
+th, td { border: 1px solid #ccc; padding: 2px 5px; vertical-align: middle; }
+th { background: #eee; cursor: pointer; user-select: none; position: sticky; top: 0;
+     font-size: 0.9em; }
 th.sorted-asc::after { content: " \25B2"; }
 th.sorted-desc::after { content: " \25BC"; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
-td.id, td.checked { white-space: nowrap; }
-td.reason { min-width: 16em; max-width: 28em; font-size: 0.85em; }
-td.reason div + div { margin-top: 0.25em; }
-img.thumb { width: 160px; height: 160px; display: block; }
+td.id { white-space: nowrap; }
+td.checked { font-size: 0.9em; line-height: 1.15; }
+td.reason { min-width: 14em; max-width: 34em; font-size: 0.9em; line-height: 1.2; }
+td.reason div + div { margin-top: 0.1em; }
+img.thumb { width: 52px; height: 52px; display: block; }
 tr.pass td.verdict { background: #cfe8d8; }
 tr.fail td.verdict { background: #f3c6c6; }
 tr.indeterminate td.verdict { background: #f7e0b0; }
@@ -252,11 +260,12 @@ void WriteRow(std::ostringstream& h, const IndexRow& r, const std::vector<IndexC
   for (const std::string& line : r.reason_lines) h << "<div>" << HtmlEscape(line) << "</div>";
   h << "</td><td>";
   if (!r.thumbnail_href.empty()) {
-    h << "<img class=\"thumb\" src=\"" << Href(r.thumbnail_href) << "\" alt=\"deviation map of "
-      << HtmlEscape(r.lens_id) << "\">";
+    h << "<div class=\"thumb\"><img class=\"thumb\" src=\"" << Href(r.thumbnail_href)
+      << "\" alt=\"deviation map of " << HtmlEscape(r.lens_id) << "\">";
     if (r.thumbnail_scale) h << SmallScaleBar(*r.thumbnail_scale);
+    h << "</div>";
   }
-  h << "</td><td class=\"checked\">" << HtmlEscape(CheckedText(r.checked_utc)) << "</td>";
+  h << "</td><td class=\"checked\">" << CheckedHtml(r.checked_utc) << "</td>";
   for (size_t i = 0; i < columns.size(); ++i)
     h << Number(i < r.figures.size() ? r.figures[i] : std::nan(""), columns[i].decimals);
   h << "<td>" << HtmlEscape(r.status) << "</td></tr>\n";

@@ -280,6 +280,70 @@ void PaintField(cv::Mat& roi, const cv::Mat& field, const MapPanel& p) {
     }
 }
 
+// The field inside the outline `clip_mm` only, the pixels inside it that no triangle reached
+// filled from their drawn neighbours (each pass one pixel further, up to `fill_px` passes).
+void ClipField(cv::Mat& field, const MapPanel& p, const MapFrame& frame, const cv::Point& offset,
+               int fill_px) {
+  if (p.clip_mm.size() < 3) return;
+  std::vector<cv::Point> outline;
+  for (const Vec2& q : p.clip_mm) {
+    const Vec2 px = frame.ToPixel(q);
+    // Sub-pixel outline (4 fractional bits), in the field's pixels.
+    outline.emplace_back(static_cast<int>(std::lround((px.x() - offset.x - 0.5) * 16)),
+                         static_cast<int>(std::lround((px.y() - offset.y - 0.5) * 16)));
+  }
+  cv::Mat inside(field.size(), CV_8U, cv::Scalar(0));
+  cv::fillPoly(inside, std::vector<std::vector<cv::Point>>{outline}, cv::Scalar(255), cv::LINE_8,
+               4);
+  for (int pass = 0; pass < fill_px; ++pass) {
+    cv::Mat next = field.clone();
+    int filled = 0;
+    for (int y = 0; y < field.rows; ++y)
+      for (int x = 0; x < field.cols; ++x) {
+        if (!inside.at<uint8_t>(y, x) || std::isfinite(field.at<double>(y, x))) continue;
+        double sum = 0;
+        int n = 0;
+        static constexpr int kDx[4] = {-1, 1, 0, 0}, kDy[4] = {0, 0, -1, 1};
+        for (int k = 0; k < 4; ++k) {
+          const int xx = x + kDx[k], yy = y + kDy[k];
+          if (xx < 0 || yy < 0 || xx >= field.cols || yy >= field.rows) continue;
+          const double v = field.at<double>(yy, xx);
+          if (std::isfinite(v)) sum += v, ++n;
+        }
+        if (n > 0) next.at<double>(y, x) = sum / n, ++filled;
+      }
+    field = next;
+    if (filled == 0) break;
+  }
+  field.setTo(cv::Scalar(std::numeric_limits<double>::quiet_NaN()), inside == 0);
+}
+
+// Ticks and labels in mm along the bottom and left edges of the map's `area` (a nice step of
+// about 6 ticks), x to the right and y up; the labels outside the area.
+void DrawMmAxes(cv::Mat& cell, const cv::Rect& area, const MapFrame& frame) {
+  const double x0 = frame.centre_mm.x() - (frame.centre_px.x() - area.x) / frame.px_per_mm;
+  const double x1 = x0 + area.width / frame.px_per_mm;
+  const double y1 = frame.centre_mm.y() + (frame.centre_px.y() - area.y) / frame.px_per_mm;
+  const double y0 = y1 - area.height / frame.px_per_mm;
+  const std::vector<double> xs = NiceTicks({x0, x1}, 7), ys = NiceTicks({y0, y1}, 7);
+  const double step = xs.size() > 1 ? xs[1] - xs[0] : 1.0;
+  for (double x : xs) {
+    if (x < x0 || x > x1) continue;
+    const int px = static_cast<int>(std::lround(frame.ToPixel(Vec2(x, 0)).x()));
+    cv::line(cell, {px, area.y + area.height}, {px, area.y + area.height + 4}, kInk);
+    const std::string label = Format(std::abs(x) < 1e-9 ? 0.0 : x, step);
+    Text(cell, label, {px - TextWidth(label, 0.4) / 2, area.y + area.height + 17}, 0.4);
+  }
+  for (double y : ys) {
+    if (y < y0 || y > y1) continue;
+    const int py = static_cast<int>(std::lround(frame.ToPixel(Vec2(0, y)).y()));
+    cv::line(cell, {area.x - 4, py}, {area.x, py}, kInk);
+    const std::string label = Format(std::abs(y) < 1e-9 ? 0.0 : y, step);
+    Text(cell, label, {area.x - 6 - TextWidth(label, 0.4), py + 5}, 0.4);
+  }
+  Text(cell, "mm", {area.x + area.width + 14, area.y + area.height + 17}, 0.4);
+}
+
 void DrawMap(cv::Mat& cell, const MapPanel& p) {
   if (!p.mesh) throw InvalidInputError("map panel '" + p.title + "' has no mesh");
   const Mesh& mesh = *p.mesh;
@@ -287,15 +351,19 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
     throw InvalidInputError(Str("map panel '", p.title, "': ", p.values.size(), " values for ",
                                 mesh.NumVertices(), " vertices"));
   Title(cell, p.title);
-  const int side = std::min(cell.cols - 120, cell.rows - 100);
-  const cv::Rect area(10, 40, side, side);
+  // Room for the mm axes' labels on the left and below when drawn.
+  const int left = p.mm_axes ? 44 : 10, below = p.mm_axes ? 20 : 0;
+  const int side = std::min(cell.cols - 110 - left, cell.rows - 100 - below);
+  const cv::Rect area(left, 40, side, side);
   const Aabb box = mesh.Bounds();
   if (box.Empty()) return;
   const double extent = std::max({box.Extent().x(), box.Extent().y(), 1e-9});
   const double scale = (side - 8) / extent;  // pixels per mm
   const Vec3 c = box.Center();
   const MapFrame frame{scale, Vec2(c.x(), c.y()), Vec2(area.x + side / 2.0, area.y + side / 2.0)};
-  const cv::Mat field = RasteriseField(mesh, p.values, side, c, scale);
+  cv::Mat field = RasteriseField(mesh, p.values, side, c, scale);
+  ClipField(field, p, frame, area.tl(),
+            static_cast<int>(std::ceil(p.clip_fill_mm * scale)) + 1);
   cv::Mat roi = cell(area);
   roi.setTo(cv::Scalar(245, 245, 245));
   PaintField(roi, field, p);
@@ -303,6 +371,7 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
     DrawIsoLines(roi, SmoothedField(field, std::clamp(0.5 * MedianEdgeMm(mesh) * scale, 1.0, 6.0)),
                  p.iso_step, p.noise, scale);
   cv::rectangle(cell, area, kGrey, 1);
+  if (p.mm_axes) DrawMmAxes(cell, area, frame);
   // Optical axis cross-hair and a 10 mm scale bar, so distances can be read off the map.
   const Vec2 o = frame.ToPixel(Vec2(0, 0));
   const cv::Point oc(static_cast<int>(o.x()), static_cast<int>(o.y()));
@@ -320,7 +389,7 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
     MarkReferencePoints(ImageView{cell.data, cell.cols, cell.rows, cell.step, true}, frame,
                         p.points);
   const int bar_px = static_cast<int>(std::lround(10.0 * scale));
-  int y = area.y + side + 14;
+  int y = area.y + side + 14 + below;
   cv::line(cell, {area.x, y}, {area.x + bar_px, y}, kInk, 2);
   Text(cell, "10 mm   (seen from +z: x right, y up)", {area.x + bar_px + 8, y + 5}, 0.42);
   const RangeClipping clipping = p.clipping ? *p.clipping : ClippingOf(p.values, p.range);
@@ -401,15 +470,15 @@ void DrawText(cv::Mat& cell, const TextPanel& p) {
   Title(cell, p.title);
   // The label column as wide as the widest label (at most 55 % of the cell), the values the rest.
   int widest = 0;
-  for (const auto& row : p.rows) widest = std::max(widest, TextWidth(row.first, 0.48));
+  for (const auto& row : p.rows) widest = std::max(widest, TextWidth(row.first, kBodyTextScale));
   const int label_x = 14, top = 54;
   const int value_x = label_x + std::min(widest + 14, static_cast<int>(0.55 * cell.cols));
   // The largest of a few sizes at which every row fits; at the smallest, the rows that still do
   // not fit are counted in the last line instead.
   std::vector<WrappedRow> rows;
-  double scale = 0.48;
+  double scale = kBodyTextScale;
   int line_h = 24;
-  for (double s : {0.48, 0.44, 0.40, 0.36}) {
+  for (double s : {kBodyTextScale, 0.44, 0.40, 0.36}) {
     scale = s;
     line_h = static_cast<int>(std::lround(50 * s));
     rows.clear();
@@ -468,9 +537,24 @@ void DrawImage(cv::Mat& cell, const ImagePanel& p) {
 
 }  // namespace
 
+std::vector<PanelPlace> PanelPlaces(const Page& page) {
+  const int columns = std::max(1, page.columns);
+  std::vector<PanelPlace> places;
+  int column = 0, row = 0;
+  for (const Panel& panel : page.panels) {
+    const auto* image = std::get_if<ImagePanel>(&panel);
+    const int span = std::clamp(image ? image->columns : 1, 1, columns);
+    if (column + span > columns) column = 0, ++row;
+    places.push_back({column, row, span});
+    column += span;
+  }
+  return places;
+}
+
 Image RenderPage(const Page& page) {
   const int columns = std::max(1, page.columns);
-  const int rows = static_cast<int>((page.panels.size() + columns - 1) / columns);
+  const std::vector<PanelPlace> places = PanelPlaces(page);
+  const int rows = places.empty() ? 0 : places.back().row + 1;
   const int width = columns * page.panel_px;
   // Header lines too long for the page are wrapped, the title shrunk to fit its band.
   std::vector<std::string> header;
@@ -495,9 +579,9 @@ Image RenderPage(const Page& page) {
   // the page (OpenCV clips a drawing to the cell's view).
   ParallelFor(page.panels.size(), [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) {
-      const int r = static_cast<int>(i) / columns, c = static_cast<int>(i) % columns;
-      cv::Mat cell = img(cv::Rect(c * page.panel_px, header_h + r * page.panel_px, page.panel_px,
-                                  page.panel_px));
+      const PanelPlace& at = places[i];
+      cv::Mat cell = img(cv::Rect(at.column * page.panel_px, header_h + at.row * page.panel_px,
+                                  at.span * page.panel_px, page.panel_px));
       const TextRecording text(panel_text[i], out.rgb.data(), width, height, 3 * size_t(width));
       std::visit(
           [&](const auto& panel) {

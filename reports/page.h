@@ -54,6 +54,12 @@ struct MapPanel {
   // hatching note counts those), and a line saying which subset is drawn. Empty: from `values`.
   std::optional<RangeClipping> clipping{};
   std::string subset_note{};
+  // A closed outline (x, y in mm, the mesh's frame) the map is drawn inside, exactly (no staircase
+  // of the mesh's cells): pixels outside it are left blank, and pixels inside it that no triangle
+  // covers, within `clip_fill_mm` of one that does, take the nearest drawn value. Empty: none.
+  std::vector<Vec2> clip_mm{};
+  double clip_fill_mm = 0.0;
+  bool mm_axes = false;  // x and y axes in mm along the map's bottom and left edges
 };
 
 // A histogram of values with optional marks (tolerance limits), bars outlined, a count axis on
@@ -81,6 +87,8 @@ struct ImagePanel {
   int width = 0, height = 0;
   std::vector<uint8_t> rgb;  // width * height * 3, R G B per pixel, rows top to bottom
   std::vector<TextRun> text{};  // the picture's text (Image::text), placed with it on the page
+  int columns = 1;  // cells it spans side by side (a wide table drawn at the page's text size);
+                    // it starts a new row where the rest of its row is narrower
 };
 
 // The named Zernike terms of the form as bars (reports/zernike_chart.h).
@@ -100,10 +108,18 @@ struct Page {
   std::string title;                      // large text in the header band (shrunk to fit)
   std::vector<std::string> header_lines;  // smaller lines under the title (wrapped to fit)
   Rgb header_color{60, 60, 60};           // band colour (the verdict's colour on a check)
-  std::vector<Panel> panels;              // laid out row by row
-  int columns = 3;                        // panels per row
+  std::vector<Panel> panels;              // laid out row by row (an ImagePanel may span cells)
+  int columns = 3;                        // cells per row
   int panel_px = 520;                     // width and height of one panel cell, pixels
 };
+
+// Where RenderPage puts a panel: its cell's column and row and how many columns it spans.
+struct PanelPlace {
+  int column = 0, row = 0, span = 1;
+};
+// The places of the page's panels in order: row by row, a panel that spans more columns than its
+// row has left starting the next row.
+std::vector<PanelPlace> PanelPlaces(const Page& page);
 
 // What `range` leaves out of `values`.
 RangeClipping ClippingOf(const std::vector<double>& values, const ValueRange& range);

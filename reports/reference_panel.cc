@@ -132,15 +132,19 @@ void MarkReferencePoints(ImageView view, const MapFrame& frame, const std::vecto
 Image RenderReferenceTable(const ReferenceTable& table, int width_px) {
   if (width_px < 400 || width_px > 4096)
     throw InvalidInputError(Str("reference table width must be 400 to 4096 px, got ", width_px));
-  const int row_h = 24, top = 36;
+  // Body text size or larger (kBodyTextScale): the table decides a progressive's verdict, and a
+  // page draws it unscaled across its width (issue 33.5).
+  const double head_scale = kBodyTextScale, cell_scale = kBodyTextScale + 0.04;
+  const int row_h = 30, top = 40;
   const int rows = static_cast<int>(table.rows.size());
   const int extra = static_cast<int>(table.extra.size());
   const int notes = static_cast<int>(table.notes.size());
-  const int height = top + row_h * (rows + 1) + 10 + row_h * extra + 8 + 18 * notes + 10;
+  const int note_h = 24;
+  const int height = top + row_h * (rows + 1) + 10 + row_h * extra + 8 + note_h * notes + 10;
   cv::Mat img(height, width_px, CV_8UC3, kWhite);
   std::vector<TextRun> text;  // the table's text, for a PDF's text layer (Image::text)
   const TextRecording recording(text, img.data, img.cols, img.rows, img.step);
-  Text(img, table.title, {10, 24}, 0.6, kInk, 1);
+  Text(img, table.title, {10, 26}, 0.62, kInk, 1);
   // Columns: point, position, mean sphere design/measured, error/limit, cylinder design/measured,
   // error/limit, axis, axis error/limit, points.
   const char* heads[] = {"point",      "x, y mm",      "S design", "S meas.",
@@ -155,7 +159,7 @@ Image RenderReferenceTable(const ReferenceTable& table, int width_px) {
     x[i + 1] = x[i] + static_cast<int>((width_px - 20) * weights[i] / sum);
   int y = top;
   cv::rectangle(img, cv::Rect(6, y, width_px - 12, row_h), kLight, cv::FILLED);
-  for (int i = 0; i < 11; ++i) Text(img, heads[i], {x[i], y + 17}, 0.42);
+  for (int i = 0; i < 11; ++i) Text(img, heads[i], {x[i], y + 21}, head_scale);
   y += row_h;
   for (const ReferenceTableRow& r : table.rows) {
     const std::string cells[] = {r.name,
@@ -181,23 +185,24 @@ Image RenderReferenceTable(const ReferenceTable& table, int width_px) {
                                   VerdictColour(r.axis_error_deg.verdict),
                                   kInk};
     for (int i = 0; i < 11; ++i)
-      Text(img, cells[i], {x[i], y + 17}, 0.45, colours[i], colours[i] == kInk ? 1 : 2);
+      Text(img, cells[i], {x[i], y + 21}, cell_scale, colours[i], colours[i] == kInk ? 1 : 2);
     cv::line(img, {6, y + row_h}, {width_px - 6, y + row_h}, kLight, 1);
     y += row_h;
   }
   y += 10;
   for (const auto& [label, f] : table.extra) {
-    Text(img, label, {x[0], y + 17}, 0.45);
+    Text(img, label, {x[0], y + 21}, cell_scale);
     std::string s = Figure(f, 3);
     if (std::isfinite(f.uncertainty)) s += "  (U " + Fixed(f.uncertainty, 3) + ")";
     if (f.verdict) s += "  " + std::string(ToString(*f.verdict));
-    Text(img, s, {x[3], y + 17}, 0.45, VerdictColour(f.verdict), f.verdict ? 2 : 1);
+    Text(img, s, {std::max(x[3], x[0] + TextWidth(label, cell_scale) + 16), y + 21}, cell_scale,
+         VerdictColour(f.verdict), f.verdict ? 2 : 1);
     y += row_h;
   }
   y += 8;
   for (const std::string& n : table.notes) {
-    Text(img, n, {x[0], y + 12}, 0.38, kGrey);
-    y += 18;
+    Text(img, n, {x[0], y + 16}, kBodyTextScale, cv::Scalar(90, 90, 90));
+    y += note_h;
   }
   return FromMat(img, std::move(text));
 }

@@ -19,6 +19,10 @@
 
 namespace lensqc::reports {
 
+// The text size (scale of reports/draw_text.h) of a page's body text, a text panel's rows: the
+// tables drawn as pictures (the reference-point table) use at least this, drawn unscaled.
+inline constexpr double kBodyTextScale = 0.48;
+
 // An 8-bit, 3-channel image in memory, rows top to bottom.
 struct Image {
   int width = 0, height = 0;
@@ -94,7 +98,9 @@ struct ReferenceTable {
 
 // The table as an image `width_px` wide (the height follows from the rows). Each judged figure is
 // printed as "value / limit" in its verdict's colour (green pass, red fail, amber indeterminate).
-Image RenderReferenceTable(const ReferenceTable& table, int width_px = 1040);
+// Its text is at least the page's body size (kBodyTextScale); the default width is a page of three
+// 520 px cells less a margin, where the report draws it unscaled.
+Image RenderReferenceTable(const ReferenceTable& table, int width_px = 1552);
 
 struct CorridorSample {
   double y_mm = 0;

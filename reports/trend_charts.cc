@@ -220,10 +220,10 @@ void WriteChartPng(const cv::Mat& img, const std::filesystem::path& png_path) {
 
 }  // namespace
 
-void WriteControlChartPng(const ControlChartPlot& plot,
-                          int width,
-                          int height,
-                          const std::filesystem::path& png_path) {
+std::vector<ChartPointPx> WriteControlChartPng(const ControlChartPlot& plot,
+                                               int width,
+                                               int height,
+                                               const std::filesystem::path& png_path) {
   RequireSize(width, height, 400, 300, "control chart");
   const spc::IndividualsChart& c = plot.chart;
   if (c.values.empty()) throw InvalidInputError("control chart: no points");
@@ -271,6 +271,10 @@ void WriteControlChartPng(const ControlChartPlot& plot,
   if (!plot.last_label.empty())
     Text(img, plot.last_label, right - TextWidth(plot.last_label, scale), y + 18, scale);
   WriteChartPng(img, png_path);
+  std::vector<ChartPointPx> points;
+  for (size_t i = 0; i < c.values.size(); ++i)
+    points.push_back({p.X(static_cast<double>(i)), p.Y(c.values[i])});
+  return points;
 }
 
 namespace {

@@ -31,9 +31,14 @@ std::string ChartNote(const spc::IndividualsChart& chart);
 // I chart above, MR chart below: points joined in order, centre lines, control limits (dashed),
 // the tolerance (solid, labelled USL / LSL; a limit far off the data's scale is named at the
 // edge instead of drawn), points that break a rule in red with a legend of the counts.
-// width 400..4096, height 300..4096 px. Throws InvalidInputError for a size out of range or an
-// empty chart, IoError if the file cannot be written.
-void WriteControlChartPng(const ControlChartPlot& plot,
+// width 400..4096, height 300..4096 px. Returns where each point of the I chart is drawn (pixels
+// of the PNG, in the chart's order), for a page's hover titles over the picture. Throws
+// InvalidInputError for a size out of range or an empty chart, IoError if the file cannot be
+// written.
+struct ChartPointPx {
+  int x = 0, y = 0;
+};
+std::vector<ChartPointPx> WriteControlChartPng(const ControlChartPlot& plot,
                           int width_px,
                           int height_px,
                           const std::filesystem::path& png_path);

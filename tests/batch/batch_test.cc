@@ -1030,7 +1030,7 @@ TEST(Batch, ThumbnailsShareOneDrawnScaleUnlessPerLensAndTheIndexSpeaksToPeople) 
   // The reason in words from result.json's criteria; summary.csv keeps the machine's text.
   for (const BatchLensResult& l : b.lenses) {
     ASSERT_EQ(l.record.verdict, Verdict::kFail) << l.record.reason;
-    EXPECT_NE(html.find(Str("<td class=\"checked\">", l.record.started_utc.substr(0, 10), " ",
+    EXPECT_NE(html.find(Str("<td class=\"checked\">", l.record.started_utc.substr(0, 10), "<br>",
                             l.record.started_utc.substr(11, 8), "</td>")),
               std::string::npos)
         << l.record.started_utc;

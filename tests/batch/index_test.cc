@@ -95,7 +95,7 @@ TEST(IndexHtml, DrawsTheBatchScaleDatesEachLensAndFiltersOffline) {
   EXPECT_NE(html.find("<span style=\"left: 90%\">4</span>"), std::string::npos);
   EXPECT_NE(html.find("<span class=\"unit\">\u00b5m</span>"), std::string::npos);
   // Ids never wrap at their hyphens, and are data (escaped) in the cell and the filter's key.
-  EXPECT_NE(html.find("td.id, td.checked { white-space: nowrap; }"), std::string::npos);
+  EXPECT_NE(html.find("td.id { white-space: nowrap; }"), std::string::npos);
   EXPECT_NE(html.find("<tr class=\"pass\" data-id=\"JOB-2026-0001\"><td class=\"id\">"),
             std::string::npos);
   EXPECT_NE(html.find("<tr class=\"not-run\" data-id=\"X&#39;1\">"), std::string::npos);
@@ -103,7 +103,7 @@ TEST(IndexHtml, DrawsTheBatchScaleDatesEachLensAndFiltersOffline) {
   EXPECT_NE(html.find("<th>checked (UTC)</th>"), std::string::npos);
   // The statistic by the name the report page and the check's summary line give it.
   EXPECT_NE(html.find("<th>mean sphere dev. P95 (D)</th>"), std::string::npos);
-  EXPECT_EQ(Occurrences(html, "<td class=\"checked\">2026-12-14 09:30:05</td>"), 4u);
+  EXPECT_EQ(Occurrences(html, "<td class=\"checked\">2026-12-14<br>09:30:05</td>"), 4u);
   EXPECT_NE(html.find("<td class=\"verdict\">pass</td><td class=\"reason\"><div>first "
                       "&lt;line&gt;</div><div>second line</div>"),
             std::string::npos);
@@ -118,15 +118,15 @@ TEST(IndexHtml, DrawsTheBatchScaleDatesEachLensAndFiltersOffline) {
   EXPECT_EQ(html.find("http"), std::string::npos);
   EXPECT_EQ(html.find("<div class=\"bar small\""), std::string::npos);  // no per-lens scales
 
-  // Per-lens scales: no page bar, each thumbnail's range under it.
+  // Per-lens scales: no page bar, each thumbnail's range beside it, the highest on top.
   page.scale.reset();
   page.rows[0].thumbnail_scale = reports::IndexScale{-1.25, 1.25, "\u00b5m",
                                                      reports::Palette::kDiverging};
   reports::WriteIndexHtml(page, dir / "per-lens.html");
   const std::string per_lens = ReadText(dir / "per-lens.html");
   EXPECT_EQ(per_lens.find("<div class=\"scale\">"), std::string::npos);
-  EXPECT_NE(per_lens.find("<div class=\"ends\"><span>-1.25</span><span>\u00b5m</span>"
-                          "<span>1.25</span></div>"),
+  EXPECT_NE(per_lens.find("<div class=\"ends\"><span>1.25</span><span>\u00b5m</span>"
+                          "<span>-1.25</span></div>"),
             std::string::npos);
 }
 

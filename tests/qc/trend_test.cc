@@ -312,6 +312,37 @@ TEST(Trend, ReasonsListFailsBeforeIndeterminates) {
   EXPECT_EQ(r.reasons[1].lenses, 5u);
 }
 
+// Issue 33.5: each control chart's point carries its lens in trend.html, a hover title over the
+// chart as shown (an image map), at the place the PNG has the point.
+TEST(Trend, ControlChartPointsNameTheirLenses) {
+  const std::filesystem::path dir = testing::ScratchDir();
+  std::vector<HistoryRecord> rows;
+  for (int i = 0; i < 4; ++i) rows.push_back(Row(Str("LENS-", i), "2026-12-14", Verdict::kPass, 2 + i));
+  TrendOptions o = Options();
+  o.out_dir = dir / "trend";
+  TrendResult r = ComputeTrend(rows, o);
+  WriteTrend(r, o);
+  const TrendSeries* pv = Find(r.groups.front(), "pv_um");
+  ASSERT_NE(pv, nullptr);
+  ASSERT_EQ(pv->chart_points_px.size(), 4u);
+  // In check order left to right; the largest value highest (smallest y).
+  for (size_t i = 1; i < 4; ++i) EXPECT_GT(pv->chart_points_px[i].first, pv->chart_points_px[i - 1].first);
+  EXPECT_LT(pv->chart_points_px[3].second, pv->chart_points_px[0].second);
+  std::stringstream page;
+  page << std::ifstream(o.out_dir / "trend.html").rdbuf();
+  const std::string html = page.str();
+  for (int i = 0; i < 4; ++i)
+    EXPECT_NE(html.find(Str("title=\"LENS-", i, " (2026-12-14): pv_um ", 2 + i, "\"")),
+              std::string::npos)
+        << i;
+  EXPECT_NE(html.find("usemap=\"#points-"), std::string::npos);
+  // The area sits where the point is in the picture shown at 450 of chart_width_px.
+  const double k = 450.0 / o.chart_width_px;
+  EXPECT_NE(html.find(Str("coords=\"", std::lround(k * pv->chart_points_px[0].first), ",",
+                          std::lround(k * pv->chart_points_px[0].second), ",5\"")),
+            std::string::npos);
+}
+
 // Names in the database never choose a path: a figure or station named like a path stays a
 // file inside charts/.
 TEST(Trend, NamesFromTheDatabaseStayInsideTheOutputFolder) {

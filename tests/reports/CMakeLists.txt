@@ -7,3 +7,9 @@ lensqc_add_test(reports_test
 add_test(NAME report_pdf_text
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/report_pdf_text_test.sh $<TARGET_FILE:lensqc>)
 set_tests_properties(report_pdf_text PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+
+# index.html at 1 400 px in headless Chromium: no sideways scrolling, compact rows (issue 33.5).
+# Skips (exit 77) without chromium.
+add_test(NAME index_layout_chromium
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/index_layout_chromium_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(index_layout_chromium PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)

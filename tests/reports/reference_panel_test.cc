@@ -1,6 +1,7 @@
 // The reference-point report pieces render, put marks where the mapping says and write PNGs
 // (kept under the temp folder's lensqc_reference_panel/ for a person to look at).
 #include "reports/reference_panel.h"
+#include "reports/page.h"
 
 #include <gtest/gtest.h>
 
@@ -89,6 +90,24 @@ TEST(ReferencePanel, TableRendersEveryRowWithVerdictColours) {
   EXPECT_TRUE(red);
   WritePng(img, OutDir() / "table.png");
   EXPECT_THROW(RenderReferenceTable(t, 100), InvalidInputError);
+  // Issue 33.5: the table's text is at least the page's body text (a text panel's rows), and a
+  // page draws it across its three cells unscaled.
+  Page page;
+  page.panels.push_back(TextPanel{"figures", {{"RMS", "0.958 um"}}});
+  const Image wide = RenderReferenceTable(t, 3 * page.panel_px - 8);
+  page.panels.push_back(ImagePanel{"reference points", wide.width, wide.height, wide.rgb, wide.text, 3});
+  const Image rendered = RenderPage(page);
+  float body = 0;
+  for (const TextRun& run : rendered.text)
+    if (run.text == "0.958 um") body = run.size;
+  ASSERT_GT(body, 0);
+  size_t table_runs = 0;
+  for (const TextRun& run : rendered.text)
+    if (run.y > 56 + page.panel_px) {  // the second row: the table
+      ++table_runs;
+      EXPECT_GE(run.size, body - 1e-3f) << run.text;
+    }
+  EXPECT_GT(table_runs, 30u);
 }
 
 TEST(ReferencePanel, CorridorProfileDrawsDesignAndMeasured) {

@@ -48,4 +48,16 @@ done
 ((found)) || fail "PV $pv not in the text: $(grep -i pv "$tmp/text.txt" | head -5)"
 complaints=$(pdfinfo "$tmp/c/report.pdf" 2>&1 > /dev/null)
 [[ -z $complaints ]] || fail "pdfinfo: $complaints"
-echo "PASS: report.pdf text layer (lens id, verdict $verdict, PV $pv)"
+# Issue 33.5: the header's reason is in the index's words (criterion names and units), not the
+# snake_case keys of result.json: a lens with a large form error fails on PV and RMS.
+"$lensqc" make-sample --kind toric --out "$tmp/bad" --step-mm 2 --aperture-mm 30 --blank-mm 40 \
+  --no-iges --quiet --seed 2 --astig 30,30 || fail "make-sample (form error)"
+"$lensqc" check --quiet --design "$tmp/bad/design.step" --measured "$tmp/bad/measured.xyz" \
+  --probe-radius 1 --lens-id JOB-7732-R --out "$tmp/bad-c"
+(($? == 1)) || fail "check of the form error: expected exit 1"
+pdftotext -enc UTF-8 "$tmp/bad-c/report.pdf" "$tmp/bad.txt" || fail "pdftotext (form error)"
+grep -q "RMS .* µm over 2 µm" "$tmp/bad.txt" || fail "no reason in words: $(head -c 800 "$tmp/bad.txt")"
+if grep -q "exceeds its limit\|rms_um\|pv_um" "$tmp/bad.txt"; then
+  fail "snake_case reason keys on the page: $(grep "exceeds its limit\|rms_um\|pv_um" "$tmp/bad.txt" | head -3)"
+fi
+echo "PASS: report.pdf text layer (lens id, verdict $verdict, PV $pv; a failing lens's reason in words)"

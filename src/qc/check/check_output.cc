@@ -21,6 +21,7 @@
 #include "metrology/triangulate.h"
 #include "qc/check/check.h"
 #include "qc/check/check_output.h"
+#include "qc/check/check_stages.h"
 #include "qc/check/form_json.h"
 #include "qc/lens/placement.h"
 #include "qc/lens/reference_points.h"
@@ -370,12 +371,20 @@ reports::Image RenderReport(const CheckResult& r) {
   page.title = Str("lensqc check   ", r.lens_id, "   ", ToString(r.verdict));
   for (char& c : page.title) c = c == '\n' ? ' ' : c;
   page.header_color = reports::VerdictRgb(r.verdict);
-  page.header_lines = {
-      Str(UtcNowIso(), "   lensqc ", LENSQC_VERSION, "   ", r.reason),
+  // The reason in the batch index's words (criterion names and units, one line each, ReasonLines),
+  // not the snake_case keys of result.json (issue 33.5); an error's message as it is.
+  const std::vector<std::string> reason =
+      r.verdict == Verdict::kError ? std::vector<std::string>{r.reason}
+                                   : ReasonLines(VerdictGates(r, r.plausibility), r.criteria);
+  page.header_lines = {Str(UtcNowIso(), "   lensqc ", LENSQC_VERSION, "   ",
+                           reason.empty() ? std::string() : reason.front())};
+  page.header_lines.insert(page.header_lines.end(), reason.begin() + (reason.empty() ? 0 : 1),
+                           reason.end());
+  page.header_lines.push_back(
       Str("design ", r.options.design_path.filename().string(), " (face ", r.face_index,
           ", sha256 ", Short(r.design_sha256), ")   measured ",
           r.options.measured_path.filename().string(), " (sha256 ", Short(r.measurement_sha256),
-          ")")};
+          ")"));
   page.columns = 3;
 
   reports::MapPanel dmap{"deviation from design (\u00b5m)", "\u00b5m", &mesh, dev, dev_range,
@@ -476,9 +485,12 @@ reports::Image RenderReport(const CheckResult& r) {
                                               plot.height, plot.rgb, plot.text});
   }
   if (r.reference_power) {
-    const reports::Image table = reports::RenderReferenceTable(ReferenceTableOf(*r.reference_power));
+    // Across the page at the body text's size, not scaled into one cell (issue 33.5).
+    const reports::Image table = reports::RenderReferenceTable(
+        ReferenceTableOf(*r.reference_power), page.columns * page.panel_px - 8);
     page.panels.push_back(reports::ImagePanel{"reference points (surface power model)",
-                                              table.width, table.height, table.rgb, table.text});
+                                              table.width, table.height, table.rgb, table.text,
+                                              page.columns});
   }
   return reports::RenderPage(page);
 }

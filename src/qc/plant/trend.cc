@@ -509,6 +509,28 @@ void HtmlCapabilityTable(std::ostream& h, const TrendResult& result, const Trend
   h << "</table>\n";
 }
 
+// The width trend.html shows a control chart at (its PNG is chart_width_px wide).
+constexpr int kChartShownPx = 450;
+
+// An image map over a control chart as shown: a circle per point whose hover title names its
+// lens, day and value (issue 33.5), so a point that breaks a rule can be traced to its lens.
+std::string PointTitles(const TrendSeries& s, const std::string& map, const TrendOptions& options) {
+  using reports::HtmlEscape;
+  const double k = static_cast<double>(kChartShownPx) / options.chart_width_px;
+  std::ostringstream h;
+  h << "<map name=\"" << HtmlEscape(map) << "\">";
+  for (size_t i = 0; i < s.chart_points_px.size() && i < s.values.size(); ++i) {
+    const std::string title = Str(i < s.lens_ids.size() ? s.lens_ids[i] : std::string("?"), " (",
+                                  i < s.days.size() ? s.days[i] : std::string(), "): ",
+                                  s.criterion, " ", Html(s.values[i]));
+    h << "<area shape=\"circle\" coords=\"" << std::lround(k * s.chart_points_px[i].first) << ","
+      << std::lround(k * s.chart_points_px[i].second) << ",5\" href=\"" << HtmlEscape(s.chart_file)
+      << "\" title=\"" << HtmlEscape(title) << "\" alt=\"" << HtmlEscape(title) << "\">";
+  }
+  h << "</map>";
+  return h.str();
+}
+
 void HtmlGroups(std::ostream& h, const TrendResult& result, const TrendOptions& options) {
   using reports::HtmlEscape;
   for (const TrendGroup& g : result.groups) {
@@ -521,9 +543,11 @@ void HtmlGroups(std::ostream& h, const TrendResult& result, const TrendOptions& 
     for (const TrendSeries& s : g.series) {
       if (s.chart_file.empty()) continue;
       const size_t breaks = s.chart.RuleBreaks();
+      const std::string map = Str("points-", g.slug, "-", &s - g.series.data());
       h << "<figure><a href=\"" << HtmlEscape(s.chart_file) << "\"><img src=\""
         << HtmlEscape(s.chart_file) << "\" alt=\"" << HtmlEscape(s.criterion)
-        << " control chart\" width=\"450\"></a><figcaption>" << HtmlEscape(s.criterion) << ": n "
+        << " control chart\" width=\"" << kChartShownPx << "\" usemap=\"#" << HtmlEscape(map)
+        << "\"></a>" << PointTitles(s, map, options) << "<figcaption>" << HtmlEscape(s.criterion) << ": n "
         << s.values.size() << ", mean " << Html(s.chart.centre) << ", UCL " << Html(s.chart.ucl)
         << ", LCL " << Html(s.chart.lcl)
         << (breaks ? Str(", <b class=\"break\">", breaks, " rule breaks</b>") : std::string())
@@ -605,8 +629,10 @@ void DrawCharts(TrendResult& result, const TrendOptions& options, const fs::path
       const std::string file = Str(g.slug, "-", name,
                                    name == s.criterion ? "" : Str("-", &s - g.series.data()), ".png");
       s.chart_file = "charts/" + file;
-      reports::WriteControlChartPng(plot, options.chart_width_px, options.chart_height_px,
-                                    dir / file);
+      s.chart_points_px.clear();
+      for (const reports::ChartPointPx& at : reports::WriteControlChartPng(
+               plot, options.chart_width_px, options.chart_height_px, dir / file))
+        s.chart_points_px.emplace_back(at.x, at.y);
       ++result.charts_written;
     }
   reports::YieldChart yield;

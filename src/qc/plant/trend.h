@@ -53,6 +53,9 @@ struct TrendSeries {
   spc::IndividualsChart chart;
   spc::Capability capability;
   std::string chart_file;  // relative to the output folder; set when written
+  // Where each value's point is in the chart's PNG (pixels), for trend.html's hover titles; set
+  // when written.
+  std::vector<std::pair<int, int>> chart_points_px;
 };
 
 struct TrendGroup {
