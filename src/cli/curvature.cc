@@ -30,8 +30,9 @@ qc::CurvatureMapSelection ParseMapSelection(const std::string& which) {
 int RunCurvature(const std::vector<std::string>& argv) {
   Args args("curvature",
             "Curvature visualisation: maps of mean sphere, cylinder and Gaussian curvature of a\n"
-            "design (analytic) and/or a measurement (jet fitting), with iso-lines, as PNG; the\n"
-            "values per vertex or point as CSV. With both, the measurement is first registered\n"
+            "design (the exact surface on a regular grid) and/or a measurement (jet fitting),\n"
+            "with iso-lines, mm axes and any reference points, as PNG; the values per grid node\n"
+            "or point as CSV. With both, the measurement is first registered\n"
             "to the design as 'lensqc check' does (unless --no-register), so that both maps are\n"
             "in the design frame, over the same area and on one colour scale; the page and the\n"
             "log say how many values the scale clips and their true range.\n"
@@ -53,7 +54,14 @@ int RunCurvature(const std::vector<std::string>& argv) {
       .Option("map", "M", "mean, cylinder, gauss or all", "all")
       .Option("iso-step", "D", "iso-line step of the power maps in dioptres (0: none)", "0.25")
       .Option("aperture-mm", "D", "limit the design map to this diameter (0: whole face)", "0")
-      .Option("chord-mm", "C", "design tessellation chord tolerance", "0.005")
+      .Option("grid-mm", "S",
+              "step of the regular x, y grid the exact design is evaluated on (0.05..5 mm)", "0.5")
+      .Option("scale-clip-percent", "P",
+              "percent of the values each colour scale leaves out at each end (0: the data's own "
+              "range; 0..10)",
+              "0")
+      .Option("reference-points", "FILE",
+              "JSON {\"DRP\": [x, y], ...} (mm, design frame) of points marked on the maps")
       .Option("k", "K", "jet fitting: neighbours per fit", "25")
       .Option("degree", "D", "jet fitting: polynomial degree", "2")
       .Flag("no-register",
@@ -74,8 +82,9 @@ int RunCurvature(const std::vector<std::string>& argv) {
   if (args.Has("design")) {
     o.design_path = args.Get("design");
     o.design = DesignOptionsFrom(args);
-    o.design_chord_mm = args.GetDouble("chord-mm");
-    if (!(o.design_chord_mm > 0)) throw UsageError("option --chord-mm must be positive");
+    o.design_grid_mm = args.GetDouble("grid-mm");
+    if (!(o.design_grid_mm >= 0.05 && o.design_grid_mm <= 5))
+      throw UsageError("option --grid-mm must be 0.05 to 5 mm");
     o.design_aperture_mm = args.GetDouble("aperture-mm");
   }
   // What the point file declares (`# probe_radius_mm=1 refractive_index=1.53`) fills an auto
@@ -107,6 +116,10 @@ int RunCurvature(const std::vector<std::string>& argv) {
   o.iso_step_dpt = args.GetDouble("iso-step");
   if (o.iso_step_dpt < 0) throw UsageError("option --iso-step must not be negative");
   o.maps = ParseMapSelection(args.Get("map"));
+  o.scale_clip_percent = args.GetDouble("scale-clip-percent");
+  if (!(o.scale_clip_percent >= 0 && o.scale_clip_percent <= 10))
+    throw UsageError("option --scale-clip-percent must be 0 to 10");
+  if (args.Has("reference-points")) o.reference_points_path = args.Get("reference-points");
   o.register_measurement = !args.GetFlag("no-register");
   o.map_px = args.GetInt("map-px");
   // The registration's depth-buffer tessellations: where `lensqc check` keeps them.

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <fstream>
 #include <iostream>
 
 #include <algorithm>
@@ -27,7 +28,7 @@ CurvatureMapsOptions SphereOptions() {
   CurvatureMapsOptions o;
   const auto dir = testing::SourceDir() / "samples" / "sphere";
   o.design_path = dir / "design.step";
-  o.design_chord_mm = 0.05;
+  o.design_grid_mm = 1.0;
   o.measured_path = dir / "measured.xyz";
   o.probe_radius_mm = 1.0;
   o.refractive_index = 1.53;
@@ -70,8 +71,14 @@ TEST(CurvatureMaps, ApertureLeavesTheRimOutAndTheWriterWritesTheSelectedMaps) {
   const CurvatureMapsResult r = ComputeCurvatureMaps(o);
   ASSERT_EQ(r.fields.size(), 1u);
   const SurfacePowerMap& f = r.fields[0];
-  for (size_t i = 0; i < f.mesh.NumVertices(); ++i)
-    EXPECT_EQ(std::isfinite(f.mean_sphere_dpt[i]), f.mesh.vertices[i].head<2>().norm() <= 20.0);
+  // Every node has its value; those beyond the aperture (one ring, so that the map is drawn to
+  // its edge) are not inside.
+  ASSERT_EQ(f.inside.size(), f.mesh.NumVertices());
+  for (size_t i = 0; i < f.mesh.NumVertices(); ++i) {
+    EXPECT_TRUE(std::isfinite(f.mean_sphere_dpt[i]));
+    EXPECT_EQ(f.inside[i] != 0, f.mesh.vertices[i].head<2>().norm() <= 20.0);
+    EXPECT_LE(f.mesh.vertices[i].head<2>().norm(), 20.0 + 1.5 * o.design_grid_mm);
+  }
   const auto dir = testing::ScratchDir();
   const std::vector<std::filesystem::path> written = WriteCurvatureMaps(r, o, dir / "maps").files;
   EXPECT_EQ(written, (std::vector<std::filesystem::path>{dir / "maps" / "cylinder.png",
@@ -90,7 +97,10 @@ TEST(CurvatureMaps, InvalidOptionsSayWhich) {
   o.refractive_index = 0.9;
   EXPECT_THROW(ComputeCurvatureMaps(o), InvalidInputError);
   o = SphereOptions();
-  o.design_chord_mm = 0;
+  o.design_grid_mm = 0;
+  EXPECT_THROW(ComputeCurvatureMaps(o), InvalidInputError);
+  o = SphereOptions();
+  o.scale_clip_percent = 20;
   EXPECT_THROW(ComputeCurvatureMaps(o), InvalidInputError);
   EXPECT_EQ(FiniteSpanOf({NAN, 2.0, -1.0}).min, -1.0);
   EXPECT_EQ(FiniteSpanOf({NAN, 2.0, -1.0}).max, 2.0);
@@ -145,7 +155,7 @@ const RotatedToric& MakeRotatedToric() {
 CurvatureMapsOptions ToricOptions(const RotatedToric& t) {
   CurvatureMapsOptions o;
   o.design_path = t.design;
-  o.design_chord_mm = 0.05;
+  o.design_grid_mm = 1.0;
   o.design_aperture_mm = 40;
   o.measured_path = t.measured;
   o.probe_radius_mm = 1.0;
@@ -227,9 +237,120 @@ TEST(CurvatureMaps, TheChecksOutliersAreLeftOutOfTheMeasuredMap) {
   EXPECT_LT(hi, 7.5);
 }
 
+// Issue 33.6: the design map is the exact surface on a regular grid of the chosen step (a node on
+// the axis), its values exact: the sphere's power at every node, the sag over the node.
+TEST(CurvatureMaps, TheDesignIsEvaluatedExactlyOnARegularGrid) {
+  CurvatureMapsOptions o = SphereOptions();
+  o.measured_path.clear();
+  o.design_grid_mm = 0.5;
+  o.design_aperture_mm = 30;
+  const CurvatureMapsResult r = ComputeCurvatureMaps(o);
+  ASSERT_EQ(r.fields.size(), 1u);
+  const SurfacePowerMap& f = r.fields[0];
+  EXPECT_EQ(f.grid_mm, 0.5);
+  size_t inside = 0;
+  const double radius_mm = 88.33;
+  for (size_t i = 0; i < f.mesh.NumVertices(); ++i) {
+    const Vec3& v = f.mesh.vertices[i];
+    EXPECT_NEAR(v.x() / 0.5, std::round(v.x() / 0.5), 1e-6) << v.transpose();
+    EXPECT_NEAR(v.y() / 0.5, std::round(v.y() / 0.5), 1e-6) << v.transpose();
+    EXPECT_NEAR(std::abs(f.mean_sphere_dpt[i]), kSpherePowerDpt, 1e-3);
+    inside += f.inside[i];
+    // The sphere's sag between nodes: z differences as the sphere has them.
+    const auto sag = [&](const Vec3& p) {
+      return radius_mm - std::sqrt(radius_mm * radius_mm - p.head<2>().squaredNorm());
+    };
+    const Vec3& first = f.mesh.vertices[0];
+    EXPECT_NEAR(std::abs(v.z() - first.z()), std::abs(sag(v) - sag(first)), 1e-3);
+  }
+  // The 30 mm disc on a 0.5 mm grid: about pi 30^2 / 4 / 0.25 = 2 827 nodes.
+  EXPECT_NEAR(static_cast<double>(inside), M_PI * 900 / 4 / 0.25, 60);
+  ASSERT_EQ(f.outline_mm.size(), 720u);
+  for (const Vec2& q : f.outline_mm) EXPECT_NEAR(q.norm(), 15.0, 1e-9);
+  // The CSV has the nodes inside the aperture only.
+  const auto dir = testing::ScratchDir();
+  WriteCurvatureMaps(r, o, dir / "maps");
+  std::ifstream csv(dir / "maps" / "design_power.csv");
+  size_t lines = 0;
+  for (std::string line; std::getline(csv, line);) ++lines;
+  EXPECT_EQ(lines, inside + 1);
+  // A coarser grid is coarser.
+  o.design_grid_mm = 1.0;
+  const CurvatureMapsResult coarse = ComputeCurvatureMaps(o);
+  EXPECT_LT(coarse.fields[0].mesh.NumVertices(), f.mesh.NumVertices() / 3);
+}
+
+// Issue 33.6: an axis is in [0, 180), and none is given where the cylinder is below the map's
+// noise: a sphere's design has no axis anywhere, its measurement none where its cylinder is
+// noise; a toric of 1.3 D has its axis everywhere.
+TEST(CurvatureMaps, NoAxisWhereTheCylinderIsBelowItsNoise) {
+  const CurvatureMapsResult sphere = ComputeCurvatureMaps(SphereOptions());
+  ASSERT_EQ(sphere.fields.size(), 2u);
+  const SurfacePowerMap& design = sphere.fields[0];
+  EXPECT_EQ(design.axis_noise_dpt, kAxisLeastCylinderDpt);
+  for (double a : design.axis_deg) EXPECT_TRUE(std::isnan(a));
+  const SurfacePowerMap& measured = sphere.fields[1];
+  EXPECT_GE(measured.axis_noise_dpt, kAxisLeastCylinderDpt);
+  size_t with_axis = 0;
+  for (size_t i = 0; i < measured.axis_deg.size(); ++i) {
+    EXPECT_EQ(std::isfinite(measured.axis_deg[i]), measured.cylinder_dpt[i] > measured.axis_noise_dpt);
+    with_axis += std::isfinite(measured.axis_deg[i]);
+  }
+  // The sample's noise-free points: no cylinder above the least count, no axis (noise alone, the
+  // 95th percentile would leave about 5 % of the points one).
+  EXPECT_LT(with_axis, measured.axis_deg.size() / 5) << "noise " << measured.axis_noise_dpt << " D";
+  std::cout << "sphere measured: axis noise " << measured.axis_noise_dpt << " D, " << with_axis
+            << " of " << measured.axis_deg.size() << " points with an axis\n";
+  const RotatedToric& t = MakeRotatedToric();
+  CurvatureMapsOptions o = ToricOptions(t);
+  o.measured_path.clear();
+  const CurvatureMapsResult toric = ComputeCurvatureMaps(o);
+  for (double a : toric.fields[0].axis_deg) {
+    ASSERT_TRUE(std::isfinite(a));
+    EXPECT_GE(a, 0.0);
+    EXPECT_LT(a, 180.0);
+  }
+  // One axis over the whole toric (the spec's 30 deg meridian or its perpendicular, by the plus
+  // cylinder convention), never written 180.
+  const double axis = Median(toric.fields[0].axis_deg);
+  EXPECT_LT(std::min(AxisDifferenceDeg(axis, 30.0), AxisDifferenceDeg(axis, 120.0)), 0.5) << axis;
+  for (double a : toric.fields[0].axis_deg) EXPECT_LT(AxisDifferenceDeg(a, axis), 0.5);
+  // Its measurement (0.3 um noise, a 1.5 mm raster): a noise level of its own, far under the
+  // 1.3 D cylinder, which keeps its axis nearly everywhere.
+  o.measured_path = t.measured;
+  o.register_measurement = false;
+  const CurvatureMapsResult measured_toric = ComputeCurvatureMaps(o);
+  const SurfacePowerMap& m = measured_toric.fields[1];
+  size_t m_axes = 0;
+  for (double a : m.axis_deg) m_axes += std::isfinite(a);
+  std::cout << "toric measured: axis noise " << m.axis_noise_dpt << " D, " << m_axes << " of "
+            << m.axis_deg.size() << " points with an axis\n";
+  EXPECT_LT(m.axis_noise_dpt, 0.5);
+  EXPECT_GT(m_axes, m.axis_deg.size() * 95 / 100);
+}
+
+// Issue 33.6: reference points given are read and marked on every map.
+TEST(CurvatureMaps, ReferencePointsAreMarkedOnTheMaps) {
+  const auto dir = testing::ScratchDir();
+  {
+    std::ofstream f(dir / "points.json");
+    f << R"({"DRP": [0, 8], "NRP": [0, -14]})";
+  }
+  CurvatureMapsOptions o = SphereOptions();
+  o.measured_path.clear();
+  o.reference_points_path = dir / "points.json";
+  const CurvatureMapsResult r = ComputeCurvatureMaps(o);
+  ASSERT_EQ(r.reference_points.size(), 2u);
+  EXPECT_EQ(r.reference_points[0].first, "DRP");
+  EXPECT_EQ(r.reference_points[1].second, Vec2(0, -14));
+  o.reference_points_path = dir / "absent.json";
+  EXPECT_ANY_THROW(ComputeCurvatureMaps(o));
+}
+
 TEST(CurvatureMaps, TheScaleSaysWhatItClips) {
-  // 999 values from 5.000 to 5.998 D and one wild 100 D: the 0.5 % clipped at each end puts the
-  // wild value (and a few of the highest) beyond the scale; the count and true range say so.
+  // 999 values from 5.000 to 5.998 D and one wild 100 D: told to clip 0.5 % at each end, the
+  // scale puts the wild value (and a few of the highest) beyond it; the count and true range say
+  // so.
   CurvatureMapsResult r;
   SurfacePowerMap f;
   f.label = "measured";
@@ -239,6 +360,13 @@ TEST(CurvatureMaps, TheScaleSaysWhatItClips) {
   r.fields.push_back(f);
   CurvatureMapsOptions o;
   o.maps = CurvatureMapSelection::kMeanSphere;
+  // By default the scale is the data's: nothing beyond it (issue 33.6).
+  const std::vector<CurvatureMapScale> to_data = CurvatureMapScales(r, o);
+  ASSERT_EQ(to_data.size(), 1u);
+  EXPECT_EQ(to_data[0].clipped[0].below + to_data[0].clipped[0].above, 0u);
+  EXPECT_EQ(to_data[0].range.min, 5.0);
+  EXPECT_EQ(to_data[0].range.max, 100.0);
+  o.scale_clip_percent = 0.5;  // told to clip
   const std::vector<CurvatureMapScale> scales = CurvatureMapScales(r, o);
   ASSERT_EQ(scales.size(), 1u);
   const CurvatureMapScale& s = scales[0];

@@ -6,6 +6,7 @@
 #include <cstring>
 #include <fstream>
 #include <random>
+#include <set>
 #include <sstream>
 
 #include "core/errors.h"
@@ -213,6 +214,86 @@ TEST(Page, HistogramBarsAreOutlinedSoThoseNearZeroShowOnWhite) {
   for (size_t i = 0; i + 2 < img.rgb.size(); i += 3)
     outline += img.rgb[i] == 110 && img.rgb[i + 1] == 110 && img.rgb[i + 2] == 110;
   EXPECT_GT(outline, 2 * (page.panel_px - 130) - 20);  // both sides of the full-height bar
+}
+
+// Issue 33.6: a map with a clip outline is drawn to it exactly, not to the staircase of its mesh's
+// cells: on a 4 mm grid whose nodes beyond r = 12 mm have no value, a 12 mm circle with the fill
+// of a cell gives a disc of coloured pixels, round to a pixel and a half.
+TEST(Page, AClipOutlineDrawsTheMapToItsEdgeExactly) {
+  const Mesh mesh = Grid(8, 16.0);  // 4 mm cells over [-16, 16] mm
+  std::vector<double> values;
+  for (const Vec3& v : mesh.vertices) values.push_back(v.head<2>().norm() <= 12.0 ? 1.0 : NAN);
+  MapPanel map{"disc", "D", &mesh, values, {0, 2}, Palette::kViridis, 0.0, {}, {}};
+  for (int k = 0; k < 360; ++k)
+    map.clip_mm.emplace_back(12 * std::cos(k * M_PI / 180), 12 * std::sin(k * M_PI / 180));
+  map.clip_fill_mm = 6;
+  Page page;
+  page.title = "clip";
+  page.columns = 1;
+  page.panels.push_back(map);
+  const Image img = RenderPage(page);
+  const Rgb mid = PaletteColor(Palette::kViridis, 0.5);
+  std::vector<std::pair<int, int>> coloured;
+  for (int y = 0; y < img.height; ++y)
+    for (int x = 0; x < 10 + page.panel_px - 120; ++x) {  // the map's area, not its colour bar
+      const uint8_t* p = &img.rgb[3 * (static_cast<size_t>(y) * img.width + x)];
+      if (p[0] == mid.r && p[1] == mid.g && p[2] == mid.b) coloured.emplace_back(x, y);
+    }
+  ASSERT_GT(coloured.size(), 1000u);
+  double cx = 0, cy = 0;
+  for (const auto& [x, y] : coloured) cx += x, cy += y;
+  cx /= coloured.size(), cy /= coloured.size();
+  const double radius = std::sqrt(coloured.size() / M_PI);
+  // Every coloured pixel within the disc of that area, and every pixel well inside it coloured.
+  size_t inside_disc = 0;
+  for (const auto& [x, y] : coloured) {
+    EXPECT_LE(std::hypot(x - cx, y - cy), radius + 1.5);
+    inside_disc += std::hypot(x - cx, y - cy) <= radius - 1.5;
+  }
+  size_t should = 0;
+  for (int y = static_cast<int>(cy - radius); y <= cy + radius; ++y)
+    for (int x = static_cast<int>(cx - radius); x <= cx + radius; ++x)
+      should += std::hypot(x - cx, y - cy) <= radius - 1.5;
+  EXPECT_GE(inside_disc + 40, should);  // the optical axis cross-hair (25 px) aside
+}
+
+// Issue 33.6: mm axes along a map's edges, their labels in the page's text.
+TEST(Page, MmAxesLabelTheMapInMillimetres) {
+  const Mesh mesh = Grid(10, 20.0);
+  std::vector<double> values(mesh.NumVertices(), 1.0);
+  MapPanel map{"axes", "D", &mesh, values, {0, 2}, Palette::kViridis, 0.0, {}, {}};
+  map.mm_axes = true;
+  Page page;
+  page.columns = 1;
+  page.panels.push_back(map);
+  const Image img = RenderPage(page);
+  std::set<std::string> text;
+  for (const TextRun& run : img.text) text.insert(run.text);
+  for (const char* label : {"mm", "-20", "-10", "0", "10", "20"}) EXPECT_TRUE(text.count(label)) << label;
+  map.mm_axes = false;
+  page.panels = {map};
+  std::set<std::string> none;
+  for (const TextRun& run : RenderPage(page).text) none.insert(run.text);
+  EXPECT_FALSE(none.count("-10"));
+}
+
+// Issue 33.5: a wide picture (the reference-point table) spans the cells it asks for, and panels
+// after it start the next row.
+TEST(Page, AWideImagePanelSpansItsColumns) {
+  Page page;
+  page.columns = 3;
+  page.panels.push_back(TextPanel{"a", {}});
+  page.panels.push_back(TextPanel{"b", {}});
+  page.panels.push_back(ImagePanel{"wide", 10, 10, std::vector<uint8_t>(300, 0), {}, 3});
+  page.panels.push_back(TextPanel{"c", {}});
+  const std::vector<PanelPlace> at = PanelPlaces(page);
+  ASSERT_EQ(at.size(), 4u);
+  EXPECT_EQ(at[1].column, 1);
+  EXPECT_EQ(at[2].row, 1);
+  EXPECT_EQ(at[2].column, 0);
+  EXPECT_EQ(at[2].span, 3);
+  EXPECT_EQ(at[3].row, 2);
+  EXPECT_EQ(RenderPage(page).height, 56 + 3 * page.panel_px + 10);
 }
 
 TEST(Page, MismatchedValuesAreRejected) {

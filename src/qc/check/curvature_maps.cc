@@ -8,10 +8,13 @@
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/parallel.h"
 #include "core/power.h"
+#include "core/statistics.h"
 #include "metrology/jet_curvature.h"
 #include "metrology/probe.h"
 #include "metrology/triangulate.h"
+#include "qc/lens/reference_points.h"
 #include "qc/check/check.h"
 #include "reports/csv.h"
 #include "reports/page.h"
@@ -31,26 +34,112 @@ namespace {
 void AddPower(SurfacePowerMap& f, const SurfaceCurvature& c, double index, bool valid) {
   const SurfacePower p = PowerFromCurvature(c, index);
   const double nan = std::numeric_limits<double>::quiet_NaN();
+  // [0, 180): an axis a hair under 180 (a direction's rounding) is 0, as the CSV's 10 digits
+  // would otherwise print it as 180.
+  const double axis = p.axis_deg >= 180.0 - 1e-7 ? 0.0 : p.axis_deg;
   f.mean_sphere_dpt.push_back(valid ? p.mean_sphere_dpt : nan);
   f.cylinder_dpt.push_back(valid ? p.cylinder_dpt : nan);
-  f.axis_deg.push_back(valid ? p.axis_deg : nan);
+  f.axis_deg.push_back(valid ? axis : nan);
   f.gaussian_per_m2.push_back(valid ? p.gaussian_per_m2 : nan);
   f.k1_per_m.push_back(valid ? c.k1 * 1e3 : nan);
   f.k2_per_m.push_back(valid ? c.k2 * 1e3 : nan);
 }
 
+// No axis where the cylinder is at or below the map's noise: there the axis is the noise's.
+void DropNoiseAxes(SurfacePowerMap& f) {
+  for (size_t i = 0; i < f.axis_deg.size(); ++i)
+    if (!(f.cylinder_dpt[i] > f.axis_noise_dpt)) f.axis_deg[i] = std::numeric_limits<double>::quiet_NaN();
+}
+
+// The (u, v) whose point lies over (x, y): Newton on the surface's x and y from `uv`; nullopt when
+// it does not converge to 1e-9 mm inside the face (the node is off the face).
+std::optional<Vec2> ParameterOver(const ExactSurface& surface, const Vec2& xy, Vec2 uv) {
+  const UvBox box = surface.Domain();
+  for (int iteration = 0; iteration < 30; ++iteration) {
+    const SurfacePoint p = surface.Evaluate(uv);
+    const Vec2 miss = p.position.head<2>() - xy;
+    if (miss.norm() < 1e-9) return surface.Contains(uv) ? std::optional<Vec2>(uv) : std::nullopt;
+    Eigen::Matrix2d j;
+    j << p.du.x(), p.dv.x(), p.du.y(), p.dv.y();
+    if (!(std::abs(j.determinant()) > 1e-14)) return std::nullopt;
+    uv = box.Clamp(uv - j.inverse() * miss);  // off the face: stays on its edge, never converges
+  }
+  return std::nullopt;
+}
+
+// The outline of the face in the plane: its parameter box's edges, 256 points each.
+std::vector<Vec2> FaceOutline(const ExactSurface& surface) {
+  const UvBox b = surface.Domain();
+  std::vector<Vec2> out;
+  const Vec2 corners[] = {b.min, Vec2(b.max.x(), b.min.y()), b.max, Vec2(b.min.x(), b.max.y())};
+  for (int e = 0; e < 4; ++e)
+    for (int i = 0; i < 256; ++i) {
+      const Vec2 uv = corners[e] + (corners[(e + 1) % 4] - corners[e]) * (i / 256.0);
+      out.push_back(surface.Evaluate(uv).position.head<2>());
+    }
+  return out;
+}
+
 SurfacePowerMap DesignPower(const CurvatureMapsOptions& o) {
   const nurbs::Design d = nurbs::ReadDesign(o.design_path, o.design);
-  SurfacePowerMap f{"design", d.surface->Tessellate(o.design_chord_mm).mesh, {}, {}, {}, {}, {}, {}};
-  const std::vector<FootPoint> feet = d.surface->ProjectAll(f.mesh.vertices);
-  for (size_t i = 0; i < feet.size(); ++i) {
-    const Vec3& v = f.mesh.vertices[i];
-    const bool inside =
-        o.design_aperture_mm <= 0 || v.head<2>().norm() <= 0.5 * o.design_aperture_mm;
-    AddPower(f, d.surface->Curvature(feet[i].uv), o.refractive_index, inside);
+  const ExactSurface& surface = *d.surface;
+  const double step = o.design_grid_mm, radius = 0.5 * o.design_aperture_mm;
+  // Nodes at whole multiples of the step over the face's box, or the aperture's and one step
+  // beyond it (so that the map is drawn to the aperture's edge).
+  const Aabb bounds = surface.Bounds();
+  const double x0 = radius > 0 ? -radius - step : bounds.min.x(), x1 = radius > 0 ? radius + step : bounds.max.x();
+  const double y0 = radius > 0 ? -radius - step : bounds.min.y(), y1 = radius > 0 ? radius + step : bounds.max.y();
+  const int i0 = static_cast<int>(std::floor(x0 / step)), i1 = static_cast<int>(std::ceil(x1 / step));
+  const int j0 = static_cast<int>(std::floor(y0 / step)), j1 = static_cast<int>(std::ceil(y1 / step));
+  const int nx = i1 - i0 + 1, ny = j1 - j0 + 1;
+  std::vector<Vec3> queries;
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i)
+      queries.emplace_back((i0 + i) * step, (j0 + j) * step, bounds.Center().z());
+  const std::vector<FootPoint> seeds = surface.ProjectAll(queries);
+  std::vector<std::optional<Vec2>> uv(queries.size());
+  ParallelFor(queries.size(), [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k) uv[k] = ParameterOver(surface, queries[k].head<2>(), seeds[k].uv);
+  });
+  SurfacePowerMap f{"design", {}, {}, {}, {}, {}, {}, {}};
+  f.grid_mm = step;
+  std::vector<int64_t> vertex(queries.size(), -1);
+  for (size_t k = 0; k < queries.size(); ++k) {
+    if (!uv[k]) continue;
+    const Vec3 at = surface.Evaluate(*uv[k]).position;
+    // Beyond the aperture's edge by more than a cell's diagonal: not drawn.
+    if (radius > 0 && at.head<2>().norm() > radius + 1.5 * step) continue;
+    vertex[k] = static_cast<int64_t>(f.mesh.vertices.size());
+    f.mesh.vertices.push_back(at);
+    f.inside.push_back(radius <= 0 || at.head<2>().norm() <= radius);
+    AddPower(f, surface.Curvature(*uv[k]), o.refractive_index, true);
   }
-  LogInfo("design ", d.path.string(), " face ", d.face_index, ": ", f.mesh.NumTriangles(),
-          " triangles at ", o.design_chord_mm, " mm chord");
+  // Two triangles a cell, or the one of three nodes where the fourth is off the face.
+  for (int j = 0; j + 1 < ny; ++j)
+    for (int i = 0; i + 1 < nx; ++i) {
+      const int64_t a = vertex[j * nx + i], b = vertex[j * nx + i + 1],
+                    c = vertex[(j + 1) * nx + i + 1], e = vertex[(j + 1) * nx + i];
+      auto add = [&](int64_t p, int64_t q, int64_t r) {
+        if (p >= 0 && q >= 0 && r >= 0)
+          f.mesh.triangles.push_back({static_cast<uint32_t>(p), static_cast<uint32_t>(q),
+                                      static_cast<uint32_t>(r)});
+      };
+      if (a >= 0 && b >= 0 && c >= 0 && e >= 0) {
+        add(a, b, c), add(a, c, e);
+      } else {
+        add(a, b, c), add(a, b, e), add(a, c, e), add(b, c, e);
+      }
+    }
+  if (radius > 0)
+    for (int k = 0; k < 720; ++k)
+      f.outline_mm.emplace_back(radius * std::cos(k * M_PI / 360), radius * std::sin(k * M_PI / 360));
+  else
+    f.outline_mm = FaceOutline(surface);
+  f.axis_noise_dpt = kAxisLeastCylinderDpt;
+  DropNoiseAxes(f);
+  LogInfo("design ", d.path.string(), " face ", d.face_index, ": exact surface on a ", step,
+          " mm grid, ", std::count(f.inside.begin(), f.inside.end(), uint8_t{1}), " nodes",
+          radius > 0 ? Str(" inside the ", o.design_aperture_mm, " mm aperture") : std::string());
   return f;
 }
 
@@ -130,6 +219,8 @@ SurfacePowerMap MeasuredPower(const CurvatureMapsOptions& o,
   const std::vector<SurfaceCurvature> curv = metrology::JetCurvature(points.points, jo);
   SurfacePowerMap f{"measured", std::move(mesh), {}, {}, {}, {}, {}, {}};
   for (const SurfaceCurvature& c : curv) AddPower(f, c, o.refractive_index, true);
+  f.axis_noise_dpt = MeasuredAxisNoiseDpt(f.mesh, f.cylinder_dpt, f.axis_deg);
+  DropNoiseAxes(f);
   LogInfo("measurement ", points.source_path, ": ", points.size(), " points, ",
           f.mesh.NumTriangles(), " triangles, jet k = ", jo.k, ", degree ", jo.fitting_degree,
           design_from_machine ? ", design frame" : ", machine frame");
@@ -141,6 +232,7 @@ void WriteValues(const SurfacePowerMap& f, const std::filesystem::path& path) {
   t.columns = {"x_mm", "y_mm", "z_mm", "mean_sphere_dpt", "cylinder_dpt", "axis_deg",
                "gaussian_per_m2", "k1_per_m", "k2_per_m"};
   for (size_t i = 0; i < f.mesh.NumVertices(); ++i) {
+    if (!f.inside.empty() && !f.inside[i]) continue;
     const Vec3& v = f.mesh.vertices[i];
     t.rows.push_back({v.x(), v.y(), v.z(), f.mean_sphere_dpt[i], f.cylinder_dpt[i], f.axis_deg[i],
                       f.gaussian_per_m2[i], f.k1_per_m[i], f.k2_per_m[i]});
@@ -229,6 +321,17 @@ std::vector<std::string> HeaderLines(const CurvatureMapScale& scale,
                       result.fields.size() > 1 ? "one colour scale for both maps: " : "scale ",
                       Figure(scale.range.min), " .. ", Figure(scale.range.max), " ", scale.unit,
                       result.fields.size() > 1 ? "; both drawn over the same area" : ""));
+  std::string fields;
+  for (const SurfacePowerMap& f : result.fields)
+    fields += Str(fields.empty() ? "" : "; ", f.label,
+                  f.grid_mm > 0 ? Str(": the exact surface on a ", f.grid_mm,
+                                      " mm grid, drawn to its edge exactly")
+                                : std::string(": jet fits at the points"),
+                  scale.file == "cylinder"
+                      ? Str(", no axis where the cylinder is ", Figure(f.axis_noise_dpt),
+                            " D or less (", f.grid_mm > 0 ? "least count" : "its noise", ")")
+                      : std::string());
+  lines.push_back(fields);
   if (result.registration)
     lines.push_back(Str("measurement registered to the design as 'lensqc check' does (residual "
                         "RMS ", Figure(result.registration->residual_rms_um), " \u00b5m; ",
@@ -248,8 +351,11 @@ std::vector<std::string> HeaderLines(const CurvatureMapScale& scale,
 void CurvatureMapsOptions::Validate() const {
   if (design_path.empty() && measured_path.empty())
     throw InvalidInputError("curvature maps need a design and/or a measured file");
-  if (!(design_chord_mm > 0) || !std::isfinite(design_chord_mm))
-    throw InvalidInputError(Str("design chord must be positive, got ", design_chord_mm, " mm"));
+  if (!(design_grid_mm >= 0.05 && design_grid_mm <= 5))
+    throw InvalidInputError(Str("design grid step must be 0.05 to 5 mm, got ", design_grid_mm));
+  if (!(scale_clip_percent >= 0 && scale_clip_percent <= 10))
+    throw InvalidInputError(
+        Str("colour scale clip must be 0 to 10 %, got ", scale_clip_percent));
   if (!(design_aperture_mm >= 0) || !std::isfinite(design_aperture_mm))
     throw InvalidInputError(Str("aperture must be >= 0 mm, got ", design_aperture_mm));
   if (!(probe_radius_mm >= 0) || !std::isfinite(probe_radius_mm))
@@ -262,6 +368,31 @@ void CurvatureMapsOptions::Validate() const {
   design.Validate();
 }
 
+double MeasuredAxisNoiseDpt(const Mesh& mesh, const std::vector<double>& cylinder_dpt,
+                            const std::vector<double>& axis_deg) {
+  // The power vector's astigmatic components (J0, J45) = -C/2 (cos 2a, sin 2a) per point, their
+  // differences along every edge: two points' noise each, so sigma is theirs over sqrt 2.
+  auto j = [&](size_t i) {
+    const double a = 2 * axis_deg[i] * M_PI / 180, h = -0.5 * cylinder_dpt[i];
+    return Vec2(h * std::cos(a), h * std::sin(a));
+  };
+  std::vector<double> differences;
+  for (const auto& t : mesh.triangles)
+    for (int k = 0; k < 3; ++k) {
+      const size_t a = t[k], b = t[(k + 1) % 3];
+      if (a >= cylinder_dpt.size() || b >= cylinder_dpt.size() || !std::isfinite(cylinder_dpt[a]) ||
+          !std::isfinite(cylinder_dpt[b]) || !std::isfinite(axis_deg[a]) || !std::isfinite(axis_deg[b]))
+        continue;
+      const Vec2 d = j(a) - j(b);
+      differences.push_back(d.x());
+      differences.push_back(d.y());
+    }
+  if (differences.size() < 8) return kAxisLeastCylinderDpt;
+  const double sigma_j = MadSigma(differences) / std::sqrt(2.0);
+  // |J| of noise alone is Rayleigh(sigma_j): its 95th percentile sigma_j sqrt(-2 ln 0.05); C = 2|J|.
+  return std::max(kAxisLeastCylinderDpt, 2 * sigma_j * std::sqrt(-2 * std::log(0.05)));
+}
+
 FiniteSpan FiniteSpanOf(const std::vector<double>& values) {
   FiniteSpan s{INFINITY, -INFINITY};
   for (double x : values)
@@ -272,6 +403,8 @@ FiniteSpan FiniteSpanOf(const std::vector<double>& values) {
 CurvatureMapsResult ComputeCurvatureMaps(const CurvatureMapsOptions& options) {
   options.Validate();
   CurvatureMapsResult r;
+  if (!options.reference_points_path.empty())
+    r.reference_points = ReadReferencePoints(options.reference_points_path).Named();
   if (!options.design_path.empty()) r.fields.push_back(DesignPower(options));
   if (!options.measured_path.empty()) {
     if (!options.design_path.empty() && options.register_measurement)
@@ -292,7 +425,9 @@ std::vector<CurvatureMapScale> CurvatureMapScales(const CurvatureMapsResult& res
     std::vector<const std::vector<double>*> all;
     for (const SurfacePowerMap& f : result.fields) all.push_back(&(f.*kind.values));
     CurvatureMapScale s{kind.file, kind.title, kind.unit,
-                        reports::CommonRange(all, 0.5, false, kind.unit == "D" ? 0.25 : 1.0), {}};
+                        reports::CommonRange(all, options.scale_clip_percent, false,
+                                             kind.unit == "D" ? 0.25 : 1.0),
+                        {}};
     if (kind.from_zero) s.range.min = 0.0;
     for (const SurfacePowerMap& f : result.fields) {
       const FiniteSpan span = FiniteSpanOf(f.*kind.values);
@@ -338,6 +473,11 @@ CurvatureMapsWritten WriteCurvatureMaps(const CurvatureMapsResult& result,
       panel.range = scale.range;
       panel.palette = reports::Palette::kViridis;
       panel.iso_step = kind.unit == "D" ? options.iso_step_dpt : 0.0;
+      panel.clip_mm = f.outline_mm;
+      panel.clip_fill_mm = f.grid_mm;
+      panel.mm_axes = true;
+      for (const auto& [name, xy] : result.reference_points)
+        panel.points.push_back({name, xy, 0.0, 0.0});
       page.panels.push_back(std::move(panel));
     }
     for (const ClippedValues& c : scale.clipped)

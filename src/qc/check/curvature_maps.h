@@ -23,8 +23,17 @@ enum class CurvatureMapSelection { kAll, kMeanSphere, kCylinder, kGaussian };
 struct CurvatureMapsOptions {
   std::filesystem::path design_path;     // STEP or IGES design; empty: no design map
   nurbs::DesignReadOptions design;       // face selection of the design
-  double design_chord_mm = 0.005;        // tessellation chord of the design map (> 0)
-  double design_aperture_mm = 0;         // design map limited to this diameter (0: whole face)
+  // The design map: the exact surface evaluated on a regular grid of this step in x and y
+  // (design frame, a node at the axis), in (0.05, 5] mm.
+  double design_grid_mm = 0.5;
+  // The design map limited to this diameter, its edge drawn exactly (0: the whole face).
+  double design_aperture_mm = 0;
+  // Percent of the values each colour scale leaves out at each end, in [0, 10]: 0 scales to the
+  // data (every value on the scale); more keeps a few wild jet fits from washing out a map.
+  double scale_clip_percent = 0;
+  // Reference points marked on the maps (JSON as for `lensqc check --reference-points`); empty:
+  // none.
+  std::filesystem::path reference_points_path;
   std::filesystem::path measured_path;   // measured points (.xyz, .csv, .ply); empty: none
   metrology::PointSetReadOptions read;   // how the measured file is read (unit, columns)
   double probe_radius_mm = 0;            // probe ball radius compensated before the fit (>= 0)
@@ -56,7 +65,16 @@ struct CurvatureMapsOptions {
 struct SurfacePowerMap {
   std::string label;  // "design" or "measured"
   Mesh mesh;          // map geometry (design frame or measurement frame)
+  // axis_deg in [0, 180), NaN where the cylinder is at or below `axis_noise_dpt` (no axis there).
   std::vector<double> mean_sphere_dpt, cylinder_dpt, axis_deg, gaussian_per_m2, k1_per_m, k2_per_m;
+  // Per vertex: inside the map's area (the aperture). A design grid keeps one ring of nodes beyond
+  // the aperture so that the map is drawn up to its edge; they are left out of the CSV. Empty: all.
+  std::vector<uint8_t> inside{};
+  // The outline the map is drawn inside exactly (mm; the aperture's circle, or the face's edge);
+  // empty: the mesh's own edge.
+  std::vector<Vec2> outline_mm{};
+  double grid_mm = 0;          // the design grid's step (0: a measurement's points)
+  double axis_noise_dpt = 0;   // the cylinder below which the map gives no axis (its noise)
 };
 
 // How the measurement was registered to the design (RunCheck's final least-squares fit).
@@ -83,7 +101,17 @@ std::string TwistText(const CurvatureRegistration& registration);
 struct CurvatureMapsResult {
   std::vector<SurfacePowerMap> fields;  // the design first when given, then the measurement
   std::optional<CurvatureRegistration> registration;  // set when the measurement was registered
+  std::vector<std::pair<std::string, Vec2>> reference_points;  // marked on the maps ("DRP", xy)
 };
+
+// The least cylinder a map gives an axis for: a design's is exact (0.01 D, a lensmeter's least
+// count); a measurement's is what its jet fits read on noise alone, 95 % of the time: the
+// power-vector components' scatter between neighbouring points (median absolute difference over
+// the mesh's edges, as 1 sigma of one point) as a Rayleigh cylinder's 95th percentile, at least
+// 0.01 D.
+inline constexpr double kAxisLeastCylinderDpt = 0.01;
+double MeasuredAxisNoiseDpt(const Mesh& mesh, const std::vector<double>& cylinder_dpt,
+                            const std::vector<double>& axis_deg);
 
 // The smallest and largest finite value of `values` (+inf, -inf when none is finite).
 struct FiniteSpan {
@@ -114,9 +142,9 @@ struct CurvatureMapScale {
   std::vector<ClippedValues> clipped;  // per field, in the order of result.fields
 };
 
-// The scales WriteCurvatureMaps draws the selected maps on: all fields' values with 0.5 % clipped
-// at each end (one wild jet fit does not wash out a map), at least 0.25 D (1 per m^2) wide;
-// cylinder from 0.
+// The scales WriteCurvatureMaps draws the selected maps on: all fields' values (every value the
+// maps draw) with scale_clip_percent clipped at each end (0 by default: the data's own range), at
+// least 0.25 D (1 per m^2) wide; cylinder from 0.
 std::vector<CurvatureMapScale> CurvatureMapScales(const CurvatureMapsResult& result,
                                                   const CurvatureMapsOptions& options);
 
