@@ -511,6 +511,16 @@ void DrawText(cv::Mat& cell, const TextPanel& p) {
          scale, kGrey);
 }
 
+// The top of an image panel's picture in its cell, and the height the picture is drawn at in a
+// cell `width` x `height` (scaled down to fit, never up).
+constexpr int kImageTop = 36;
+int ImageDrawnHeight(const ImagePanel& p, int width, int height) {
+  if (p.width <= 0 || p.height <= 0) return 0;
+  const double scale =
+      std::min({1.0, (width - 8.0) / p.width, (height - kImageTop - 4.0) / p.height});
+  return std::max(1, static_cast<int>(p.height * scale));
+}
+
 void DrawImage(cv::Mat& cell, const ImagePanel& p) {
   Title(cell, p.title);
   if (p.width <= 0 || p.height <= 0 || p.rgb.size() != static_cast<size_t>(p.width) * p.height * 3)
@@ -518,7 +528,7 @@ void DrawImage(cv::Mat& cell, const ImagePanel& p) {
   cv::Mat rgb(p.height, p.width, CV_8UC3, const_cast<uint8_t*>(p.rgb.data()));
   cv::Mat bgr;
   cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  const int top = 36;
+  const int top = kImageTop;
   const double scale = std::min({1.0, (cell.cols - 8.0) / p.width, (cell.rows - top - 4.0) / p.height});
   cv::Mat fitted;
   cv::resize(bgr, fitted, cv::Size(std::max(1, static_cast<int>(p.width * scale)),
@@ -545,16 +555,36 @@ std::vector<PanelPlace> PanelPlaces(const Page& page) {
     const auto* image = std::get_if<ImagePanel>(&panel);
     const int span = std::clamp(image ? image->columns : 1, 1, columns);
     if (column + span > columns) column = 0, ++row;
-    places.push_back({column, row, span});
+    places.push_back({column, row, span, 0, 0});
     column += span;
   }
+  // Each row's height, then its top.
+  std::vector<int> height(places.empty() ? 0 : places.back().row + 1, 0);
+  std::vector<bool> pictures_only(height.size(), true);
+  for (size_t i = 0; i < places.size(); ++i) {
+    const auto* image = std::get_if<ImagePanel>(&page.panels[i]);
+    int& h = height[places[i].row];
+    if (!image) {
+      pictures_only[places[i].row] = false;
+      continue;
+    }
+    h = std::max(h, kImageTop + ImageDrawnHeight(*image, places[i].span * page.panel_px,
+                                                 page.panel_px) + 8);
+  }
+  std::vector<int> top(height.size(), 0);
+  for (size_t r = 0; r < height.size(); ++r) {
+    if (!pictures_only[r]) height[r] = page.panel_px;
+    height[r] = std::min(height[r], page.panel_px);
+    if (r > 0) top[r] = top[r - 1] + height[r - 1];
+  }
+  for (PanelPlace& p : places) p.y = top[p.row], p.height = height[p.row];
   return places;
 }
 
 Image RenderPage(const Page& page) {
   const int columns = std::max(1, page.columns);
   const std::vector<PanelPlace> places = PanelPlaces(page);
-  const int rows = places.empty() ? 0 : places.back().row + 1;
+  const int panels_h = places.empty() ? 0 : places.back().y + places.back().height;
   const int width = columns * page.panel_px;
   // Header lines too long for the page are wrapped, the title shrunk to fit its band.
   std::vector<std::string> header;
@@ -563,7 +593,7 @@ Image RenderPage(const Page& page) {
   const int header_h = 56 + 22 * static_cast<int>(header.size());
   // Drawn (in OpenCV's BGR order) into the returned image's own pixels, turned to RGB in place at
   // the end: one page-sized buffer, not two (10 MB each, fresh memory).
-  const int height = header_h + rows * page.panel_px + 10;
+  const int height = header_h + panels_h + 10;
   Image out{width, height, std::vector<uint8_t>(3 * size_t(width) * size_t(height))};
   cv::Mat img(height, width, CV_8UC3, out.rgb.data());
   img.setTo(kWhite);
@@ -580,8 +610,8 @@ Image RenderPage(const Page& page) {
   ParallelFor(page.panels.size(), [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) {
       const PanelPlace& at = places[i];
-      cv::Mat cell = img(cv::Rect(at.column * page.panel_px, header_h + at.row * page.panel_px,
-                                  at.span * page.panel_px, page.panel_px));
+      cv::Mat cell = img(cv::Rect(at.column * page.panel_px, header_h + at.y,
+                                  at.span * page.panel_px, at.height));
       const TextRecording text(panel_text[i], out.rgb.data(), width, height, 3 * size_t(width));
       std::visit(
           [&](const auto& panel) {

@@ -113,12 +113,15 @@ struct Page {
   int panel_px = 520;                     // width and height of one panel cell, pixels
 };
 
-// Where RenderPage puts a panel: its cell's column and row and how many columns it spans.
+// Where RenderPage puts a panel: its cell's column and row, how many columns it spans, and the
+// row's top (pixels under the header) and height.
 struct PanelPlace {
   int column = 0, row = 0, span = 1;
+  int y = 0, height = 0;
 };
 // The places of the page's panels in order: row by row, a panel that spans more columns than its
-// row has left starting the next row.
+// row has left starting the next row. A row is panel_px high, or where it holds pictures only
+// (ImagePanel), as high as its tallest picture drawn (a wide table leaves no blank cell below).
 std::vector<PanelPlace> PanelPlaces(const Page& page);
 
 // What `range` leaves out of `values`.

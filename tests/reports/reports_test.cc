@@ -293,7 +293,11 @@ TEST(Page, AWideImagePanelSpansItsColumns) {
   EXPECT_EQ(at[2].column, 0);
   EXPECT_EQ(at[2].span, 3);
   EXPECT_EQ(at[3].row, 2);
-  EXPECT_EQ(RenderPage(page).height, 56 + 3 * page.panel_px + 10);
+  // The picture's row is as high as the picture drawn (10 px under its title), no more.
+  EXPECT_EQ(at[2].y, page.panel_px);
+  EXPECT_EQ(at[2].height, 36 + 10 + 8);
+  EXPECT_EQ(at[3].y, page.panel_px + 54);
+  EXPECT_EQ(RenderPage(page).height, 56 + 2 * page.panel_px + 54 + 10);
 }
 
 TEST(Page, MismatchedValuesAreRejected) {
