@@ -86,8 +86,10 @@ DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec
     // centre's foot point; its distance to the design is the centre's minus the radius.
     f.surface_design[i] = centres_design[i] - radius * foot.normal;
     if (foot.converged && foot.inside) f.deviation_um[i] = (foot.signed_distance_mm - radius) * 1e3;
-    f.in_aperture[i] = options.aperture_diameter_mm <= 0 ||
-                       f.surface_design[i].head<2>().norm() <= aperture_r;
+    f.in_aperture[i] = !options.judged_outline_mm.empty()
+                           ? InsidePolygon(options.judged_outline_mm, f.surface_design[i].head<2>())
+                           : options.aperture_diameter_mm <= 0 ||
+                                 f.surface_design[i].head<2>().norm() <= aperture_r;
   }
   return f;
 }

@@ -22,6 +22,9 @@ namespace lensqc::metrology {
 struct DeviationOptions {
   double probe_radius_mm = 0;         // ball radius (0: the points are surface points)
   double aperture_diameter_mm = 0;    // statistics aperture about the design axis; 0: all points
+  // The judged area as a closed polygon (design xy, mm; an edged lens's outline, issue 30):
+  // when not empty it replaces the aperture disc.
+  std::vector<Vec2> judged_outline_mm;
   double outlier_sigmas = 5;          // see LocalOutliers
   double outlier_floor_um = 1;        // see LocalOutliers
   int max_rounds = 4;                 // outlier / fit rounds until the outlier set settles

@@ -280,6 +280,16 @@ void PaintField(cv::Mat& roi, const cv::Mat& field, const MapPanel& p) {
     }
 }
 
+// The edged lens's outline (issue 30) over a map: a closed dark-blue polygon.
+void DrawOutline(cv::Mat& cell, const MapFrame& frame, const std::vector<Vec2>& outline_mm) {
+  std::vector<cv::Point> px;
+  for (const Vec2& v : outline_mm) {
+    const Vec2 q = frame.ToPixel(v);
+    px.emplace_back(static_cast<int>(std::lround(q.x())), static_cast<int>(std::lround(q.y())));
+  }
+  cv::polylines(cell, px, true, cv::Scalar(140, 40, 0), 2, cv::LINE_AA);
+}
+
 void DrawMap(cv::Mat& cell, const MapPanel& p) {
   if (!p.mesh) throw InvalidInputError("map panel '" + p.title + "' has no mesh");
   const Mesh& mesh = *p.mesh;
@@ -316,6 +326,7 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
     cv::line(cell, {fc.x - 3, fc.y - 3}, {fc.x + 3, fc.y + 3}, kInk, 1, cv::LINE_AA);
     cv::line(cell, {fc.x - 3, fc.y + 3}, {fc.x + 3, fc.y - 3}, kInk, 1, cv::LINE_AA);
   }
+  if (!p.outline_mm.empty()) DrawOutline(cell, frame, p.outline_mm);
   if (!p.points.empty())
     MarkReferencePoints(ImageView{cell.data, cell.cols, cell.rows, cell.step, true}, frame,
                         p.points);
@@ -326,6 +337,7 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
   const RangeClipping clipping = p.clipping ? *p.clipping : ClippingOf(p.values, p.range);
   std::vector<std::string> notes = ClippingLines(clipping, p.unit, " (hatched)");
   if (!p.subset_note.empty()) notes.push_back(p.subset_note);
+  if (!p.outline_mm.empty()) notes.push_back("blue line: the edged lens (the judged area)");
   if (!p.flagged_mm.empty())
     notes.push_back(Str("x: ", p.flagged_mm.size(), " ", p.flagged_label,
                         p.flagged_mm.size() == 1 ? "" : "s",

@@ -54,6 +54,8 @@ struct MapPanel {
   // hatching note counts those), and a line saying which subset is drawn. Empty: from `values`.
   std::optional<RangeClipping> clipping{};
   std::string subset_note{};
+  // A closed outline drawn over the map (x, y in mm; the edged lens's, issue 30); empty: none.
+  std::vector<Vec2> outline_mm{};
 };
 
 // A histogram of values with optional marks (tolerance limits), bars outlined, a count axis on

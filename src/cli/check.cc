@@ -56,6 +56,9 @@ void AddCheckSettingsOptions(Args& args) {
 
 qc::CheckOptions CheckSettingsFrom(const Args& args) {
   qc::CheckOptions o;
+  // The job file first: --options, the tolerance file and the flags override what it sets.
+  if (args.Has("job-file"))
+    qc::ApplyJobFile(args.Get("job-file"), args.Has("eye") ? qc::EyeLetter(args.Get("eye")) : 0, o);
   if (args.Has("options")) o = qc::ReadOptionsFile(args.Get("options"), o);
   if (args.Has("tolerances")) qc::ApplyToleranceFile(args.Get("tolerances"), o);
   for (const qc::OptionSpec& spec : qc::CheckOptionTable()) {

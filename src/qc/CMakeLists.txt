@@ -28,6 +28,7 @@ add_library(lensqc_qc_check
   check/check_stages.cc
   check/check_output.cc
   check/lens_power_stage.cc     # issue 29: the lens's back vertex power in the check
+  check/job_stage.cc            # issue 30: the DCS job file and the edged lens in the check
   check/curvature_maps.cc
   check/verdict_text.cc         # the reason of a verdict in words (the batch index)
   check/options.cc

@@ -4,6 +4,7 @@
 #include "qc/check/options.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <fstream>
@@ -54,12 +55,25 @@ const std::map<std::string, json> kTestValues = {
     {"prp_mm", json::array({1.5, -2.0})},  // a point: two numbers
     {"hold", "rz"},                        // a valid subset of E's components
     {"rx", "-1.00 -0.50 90"},              // a prescription ParsePrescription reads
+    {"fitting_mm", json::array({3.0, -1.5})},  // a point: two numbers
 };
+
+// A job file that sets no option (the command line and a manifest read it at once).
+std::string TestJobFile() {
+  static const std::string path = [] {
+    const fs::path p = fs::temp_directory_path() /
+                       ("lensqc-options-test-" + std::to_string(::getpid()) + ".dcs");
+    std::ofstream(p) << "DO=R\n";
+    return p.string();
+  }();
+  return path;
+}
 
 // A valid non-default value of the row, as JSON.
 json TestValue(const OptionSpec& s) {
   if (const auto it = kTestValues.find(std::string(s.name)); it != kTestValues.end())
     return it->second;
+  if (s.name == "job_file") return TestJobFile();
   const CheckOptions defaults;
   const json current = OptionToJson(defaults, s);
   if (current.is_string() && !std::holds_alternative<OptionChoice>(s.field))

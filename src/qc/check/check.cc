@@ -291,7 +291,36 @@ registration::ExactRefinementOptions FitOptionsFor(const CheckOptions& o, const 
 
 metrology::DeviationOptions DeviationOptionsFor(const CheckOptions& o, const CheckInputs& in) {
   return {.probe_radius_mm = o.probe_radius_mm, .aperture_diameter_mm = in.aperture_mm,
-          .outlier_sigmas = o.outlier_sigmas, .outlier_floor_um = o.outlier_floor_um};
+          .judged_outline_mm = in.judged_outline_mm, .outlier_sigmas = o.outlier_sigmas,
+          .outlier_floor_um = o.outlier_floor_um};
+}
+
+// The job stage (issue 30): what the job file gives, and the edged lens's outline as the judged
+// area (the inputs stage resolved the PRP it may be placed at).
+CheckInputs WithJob(CheckInputs in, const CheckOptions& o, CheckResult& r) {
+  if (o.job_file.empty()) return in;
+  r.job = JobStage(o, in.prp_mm);
+  if (r.job->outline) {
+    in.judged_outline_mm = r.job->outline->vertices_mm;
+    in.aperture_source = Str("the frame trace of ", r.job->path, " for eye ", r.job->eye, " (",
+                             r.job->outline->edge_margin_mm, " mm edge margin, fitting point at ",
+                             r.job->fitting_source, ")");
+  }
+  return in;
+}
+
+// Stage 5: coverage of the judged area: the edged lens's outline when the job gives one, else
+// the clear aperture disc.
+void CoverageStage(const std::vector<Vec2>& covered_xy, const CheckInputs& in,
+                   double min_coverage, CheckResult& r) {
+  if (in.judged_outline_mm.empty()) {
+    r.coverage = ComputeCoverage(covered_xy, {in.aperture_mm, 0.0, min_coverage});
+  } else {
+    r.coverage = metrology::ComputeOutlineCoverage(covered_xy, in.judged_outline_mm,
+                                                   {in.aperture_mm, 0.0, min_coverage});
+    r.job->covered_fraction = r.coverage.fraction;
+  }
+  r.coverage.aperture_source = in.aperture_source;
 }
 
 metrology::PowerOptions PowerOptionsFor(const CheckOptions& o) {
@@ -444,6 +473,7 @@ void LensPowerStage(const CheckOptions& options, const ExactSurface& surface, Ch
   lp.prp_mm = Vec2(options.prp_mm[0], options.prp_mm[1]);
   lp.refractive_index = options.refractive_index;
   if (!options.rx.empty()) lp.rx = ParsePrescription(options.rx);
+  else if (r.job && r.job->prescription_used) lp.rx = *r.job->prescription;  // issue 30
   lp.standard = options.standard;
   lp.lens_type = options.lens_type;
   r.lens_power = ComputeLensPower(lp);
@@ -485,7 +515,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     r.design_sha256 = prepared->sha256;
     r.design_geometry_sha256 = prepared->geometry_sha256;
     clock.Lap("read_design");
-    const CheckInputs in = ReadCheckInputs(InputOptionsFor(given), *prepared);
+    const CheckInputs in = WithJob(ReadCheckInputs(InputOptionsFor(given), *prepared), given, r);
     // From here on the options are those used: the probe radius and index resolved.
     const CheckOptions& options = AdoptResolvedOptions(given, in, r);
     r.measurement_sha256 = in.measurement_sha256;
@@ -529,8 +559,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     const UsedPoints used = UsedPointsOf(field);
     const std::vector<Vec3>& used_positions = used.positions;
     const std::vector<double>& used_um = used.deviation_um;
-    r.coverage = ComputeCoverage(used.covered_xy, {in.aperture_mm, 0.0, options.min_coverage});
-    r.coverage.aperture_source = in.aperture_source;
+    CoverageStage(used.covered_xy, in, options.min_coverage, r);
     r.plausibility = CheckPlausibility(field, in.aperture_mm, !in.design_from_machine);
     r.placement = MachinePlacement(field.design_from_measurement);
     clock.Lap("coverage");
@@ -550,8 +579,9 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     // Points outside the judged area are not judged, but not silently dropped either: their
     // largest deviation is reported, and a warning given when the PV over every point would break
     // the form limit that the judged area keeps.
-    r.outside = OutsideJudgedAreaOf(field, options.tolerances.pv_um, in.aperture_mm,
-                                  in.aperture_source);
+    r.outside = OutsideJudgedAreaOf(field, options.tolerances.pv_um,
+                                    in.judged_outline_mm.empty() ? in.aperture_mm : 0.0,
+                                    in.aperture_source);
     if (!r.outside.warning.empty()) Warn(r.warnings, r.lens_id, r.outside.warning);
     r.form = ComputeForm(used_positions, used_um);
     clock.Lap("statistics");

@@ -21,6 +21,7 @@
 #include "nurbs/design.h"
 #include "core/iso10110_5.h"
 #include "core/zernike.h"
+#include "qc/check/job_stage.h"
 #include "qc/check/lens_power_stage.h"
 #include "qc/lens/criteria.h"
 #include "qc/lens/placement.h"
@@ -141,6 +142,15 @@ struct CheckOptions {
   double front_radius_mm = kUnset;
   double centre_thickness_mm = kUnset;  // the made lens's centre thickness at the PRP (a gauge's)
   std::string rx;  // "SPH CYL AX [ADD]" (ParsePrescription); "": the power is not judged
+  // The lab's job (issue 30, docs/job-files.md): a VCA DCS job file read for one eye. An entry
+  // point applies it first (ApplyJobFile, qc/check/job_stage.h: job id, index, lens type); the
+  // check records its prescription and judges the edged lens (the frame trace placed at the
+  // fitting position, grown by the edge margin) instead of the clear aperture.
+  std::filesystem::path job_file;       // empty: no job file
+  std::string eye;                      // "R" or "L"; "": the eye the job's DO names
+  std::vector<double> fitting_mm;       // the design's fitting point [x, y] (mm, design frame)
+                                        // the trace is placed at; empty: the PRP
+  double edge_margin_mm = 1.0;          // the judged outline's growth beyond the trace (mm, >= 0)
   // Who and where (issue 19): free text recorded with the check (history, summaries,
   // result.json); "" when not given. They never change a figure, so they are not part of the
   // history key.
@@ -245,6 +255,9 @@ struct CheckResult {
   std::optional<reports::CorridorProfile> corridor;
   // The lens's back vertex power at the reference points (issue 29), with --front-radius-mm.
   std::optional<LensPowerResult> lens_power;
+  // What the check took from the job file (issue 30), with the edged lens's outline, when one
+  // was given.
+  std::optional<JobResult> job;
   // The design surface checked against (for outputs that need it: the correction grid).
   std::shared_ptr<const ExactSurface> design_surface;
 

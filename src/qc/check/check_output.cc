@@ -215,6 +215,7 @@ nlohmann::json FullResultJson(const CheckResult& r, const CorrectionFile* correc
   if (!r.form_language.note.empty()) j["form"]["note"] = r.form_language.note;
   j["reference_points"] = r.reference_power ? ReferencePointsJson(*r.reference_power) : nlohmann::json();
   j["lens_power"] = r.lens_power ? LensPowerJson(*r.lens_power) : nlohmann::json();
+  j["job"] = r.job ? JobJson(*r.job) : nlohmann::json();
   j["placement"] = r.lens_placement ? PlacementJson(*r.lens_placement) : nlohmann::json();
   j["probe_radius"] = r.probe_radius_fit ? ProbeRadiusJson(*r.probe_radius_fit) : nlohmann::json();
   return j;
@@ -469,6 +470,7 @@ reports::Image RenderReport(const CheckResult& r) {
       map->points = marks;
       map->flagged_mm = outliers_mm;
       map->flagged_label = "outlier";
+      if (r.job && r.job->outline) map->outline_mm = r.job->outline->vertices_mm;
     }
   if (r.corridor) {
     const reports::Image plot = reports::RenderCorridorProfile(*r.corridor);

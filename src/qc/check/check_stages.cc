@@ -289,8 +289,9 @@ OutsideJudgedArea OutsideJudgedAreaOf(const DeviationField& field, double pv_lim
   out.max_abs_deviation_um = outside_max;
   out.pv_all_um = hi - lo;
   if (out.count > 0 && std::isfinite(pv_limit_um) && out.pv_all_um > pv_limit_um)
-    out.warning = Str(out.count, " measured points lie outside the judged ", aperture_mm,
-                      " mm aperture (from ", aperture_source, ") and reach ",
+    out.warning = Str(out.count, " measured points lie outside the judged ",
+                      aperture_mm > 0 ? Str(aperture_mm, " mm aperture") : "area",
+                      " (from ", aperture_source, ") and reach ",
                       Fixed(outside_max, 2), " um; over every point the PV is ",
                       Fixed(out.pv_all_um, 2), " um, above the ", pv_limit_um,
                       " um PV limit: check that the aperture is the one the QC plan judges");
@@ -432,12 +433,16 @@ std::vector<std::string> VerdictGates(const CheckResult& r, const Plausibility& 
   std::vector<std::string> gates;
   if (r.criteria.empty()) gates.push_back("no criterion enabled");
   if (!r.coverage.sufficient)
-    gates.push_back(Str("the measured points cover ", Percent(r.coverage.fraction), " of the ",
-                        r.coverage.aperture_mm, " mm clear aperture (from ",
-                        r.coverage.aperture_source, "; a verdict needs ",
-                        Percent(r.coverage.min_fraction),
-                        "): measure the whole aperture, or give the QC plan's clear aperture "
-                        "with --aperture-mm (or the point file's aperture_mm comment)"));
+    gates.push_back(
+        r.job && r.job->outline
+            ? Str("the measured points cover ", Percent(r.coverage.fraction),
+                  " of the edged lens (", r.coverage.aperture_source, "; a verdict needs ",
+                  Percent(r.coverage.min_fraction), "): measure the whole edged lens")
+            : Str("the measured points cover ", Percent(r.coverage.fraction), " of the ",
+                  r.coverage.aperture_mm, " mm clear aperture (from ", r.coverage.aperture_source,
+                  "; a verdict needs ", Percent(r.coverage.min_fraction),
+                  "): measure the whole aperture, or give the QC plan's clear aperture "
+                  "with --aperture-mm (or the point file's aperture_mm comment)"));
   if (!plausibility.plausible) gates.push_back("implausible registration: " + plausibility.reason);
   if (!r.registration.converged)
     gates.push_back("registration did not converge: " + r.registration.termination);

@@ -64,6 +64,9 @@ struct CheckInputs {
   Vec2 prp_mm = Vec2::Zero();
   double aperture_mm = 0;                // the clear aperture the statistics and coverage use
   std::string aperture_source;           // where aperture_mm came from, in words
+  // The edged lens's outline (design frame, mm; issue 30's job stage): the judged area instead
+  // of the aperture disc when not empty.
+  std::vector<Vec2> judged_outline_mm;
 };
 
 // What the inputs stage reads and how: the check options' inputs (InputOptionsFor).

@@ -72,6 +72,18 @@ std::vector<OptionSpec> LensRows() {
        "the made lens's centre thickness at the PRP (needed with --front-radius-mm)"},
       {"rx", {}, "", "\"SPH CYL AX [ADD]\"", Field(rx), {}, "", kAll,
        "prescription the lens's power is judged against (minus or plus cylinder)", 40},
+      {"job_file", {}, "", "FILE", Field(job_file), {}, "", kAll,
+       "VCA DCS job file: job id, index, lens type, prescription and the frame trace as the judged "
+       "area (docs/job-files.md)"},
+      {"eye", {}, "", "E",
+       OptionChoice{{"do", "R", "L"},
+                    [](const CheckOptions& o) { return o.eye.empty() ? std::string("do") : o.eye; },
+                    [](CheckOptions& o, const std::string& s) { o.eye = s == "do" ? "" : s; }},
+       {}, "", kAll, "the job file's eye: R, L, or do (the one the job's DO names)"},
+      {"fitting_mm", {}, "mm", "X,Y", Field(fitting_mm), {}, "prp", kCommandLine,
+       "the design's fitting point the frame trace is placed at (design frame; default: the PRP)"},
+      {"edge_margin_mm", {}, "mm", "MM", Field(edge_margin_mm), Closed(0, 10), "", kAll,
+       "growth of the frame trace's outline for the judged area"},
   };
 }
 
@@ -564,6 +576,10 @@ void SetOptionFromText(CheckOptions& o,
           CheckText(s, text, label);
           f(o) = std::string(text);
         } else if constexpr (std::is_same_v<F, std::vector<double>& (*)(CheckOptions&)>) {
+          if (!s.unset_word.empty() && text == s.unset_word) {  // an unset list is empty
+            f(o).clear();
+            return;
+          }
           std::vector<double> values;
           for (std::string_view item : SplitList(text))
             values.push_back(DoubleFromText(s, item, label));
@@ -606,6 +622,10 @@ void SetOptionFromJson(CheckOptions& o,
           CheckText(s, v.get<std::string>(), label);
           f(o) = v.get<std::string>();
         } else {
+          if (v.is_null() && !s.unset_word.empty()) {  // an unset list is empty
+            f(o).clear();
+            return;
+          }
           if (!v.is_array() || v.empty())
             throw InvalidInputError(Str(label, " must be a list of numbers, each ", OptionJsonRule(s)));
           using Item = typename std::decay_t<decltype(f(o))>::value_type;
@@ -635,6 +655,9 @@ nlohmann::json OptionToJson(const CheckOptions& options, const OptionSpec& s) {
           return f(o) ? nlohmann::json(*f(o)) : nlohmann::json();
         } else if constexpr (std::is_same_v<F, std::filesystem::path& (*)(CheckOptions&)>) {
           return f(o).string();
+        } else if constexpr (std::is_same_v<F, std::vector<double>& (*)(CheckOptions&)> ||
+                             std::is_same_v<F, std::vector<int>& (*)(CheckOptions&)>) {
+          return f(o).empty() && !s.unset_word.empty() ? nlohmann::json() : nlohmann::json(f(o));
         } else {
           return f(o);
         }
@@ -662,6 +685,7 @@ std::string OptionToText(const CheckOptions& options, const OptionSpec& s) {
         } else if constexpr (std::is_same_v<F, std::filesystem::path& (*)(CheckOptions&)>) {
           return f(o).string();
         } else {
+          if (f(o).empty()) return std::string(s.unset_word);
           std::string out;
           for (const auto& v : f(o)) out += (out.empty() ? "" : ",") + NumberText(v);
           return out;
@@ -684,7 +708,8 @@ void ValidateOptionTable(const CheckOptions& options) {
             if (f(o)) CheckNumber(s, *f(o), label);
           } else if constexpr (std::is_same_v<F, std::vector<double>& (*)(CheckOptions&)> ||
                                std::is_same_v<F, std::vector<int>& (*)(CheckOptions&)>) {
-            if (f(o).empty()) throw InvalidInputError(Str(label, ": no values"));
+            if (f(o).empty() && s.unset_word.empty())
+              throw InvalidInputError(Str(label, ": no values"));
             for (const auto& v : f(o)) CheckNumber(s, static_cast<double>(v), label);
           } else if constexpr (std::is_same_v<F, std::string& (*)(CheckOptions&)>) {
             CheckText(s, f(o), label);

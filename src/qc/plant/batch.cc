@@ -23,6 +23,7 @@
 #include "core/timer.h"
 #include "metrology/triangulate.h"
 #include "qc/check/check_stages.h"
+#include "qc/check/job_stage.h"
 #include "qc/lens/json_io.h"
 #include "qc/check/options.h"
 #include "qc/plant/station.h"
@@ -360,8 +361,23 @@ std::vector<ManifestEntry> ReadLensFolder(const fs::path& dir) {
   return entries;
 }
 
+// A lens's job file (issue 30: its manifest cell, else the command line's --job-file) sets what
+// the command line left at its defaults; the lens's cells, applied next, override it.
+void ApplyEntryJob(const ManifestEntry& e, CheckOptions& o) {
+  const auto cell = [&](const char* name) {
+    const auto it = e.options.find(name);
+    return it == e.options.end() ? std::optional<std::string>() : it->second;
+  };
+  const std::filesystem::path job = cell("job_file") ? fs::path(*cell("job_file")) : o.job_file;
+  if (job.empty()) return;
+  const char eye = cell("eye") ? EyeLetter(*cell("eye"), Str("lens ", e.lens_id, ": eye"))
+                               : EyeOf(o);
+  ApplyJobFile(job, eye, o, /*only_defaults=*/true);
+}
+
 CheckOptions OptionsForEntry(const ManifestEntry& e, const CheckOptions& defaults) {
   CheckOptions o = defaults;
+  ApplyEntryJob(e, o);
   o.lens_id = e.lens_id;
   o.design_path = e.design;
   o.measured_path = e.measured;

@@ -93,9 +93,37 @@ LensMapper::LensMapper(std::vector<ManifestEntry> manifest, std::vector<fs::path
   }
 }
 
+namespace {
+
+// A DCS job file (issue 30): the name ends in .dcs (any case).
+bool IsJobFileName(const std::string& name) {
+  const std::string lower = AsciiLower(name);
+  return lower.size() > 4 && lower.compare(lower.size() - 4, 4, ".dcs") == 0;
+}
+
+// The job file beside a measurement: its name with .dcs (or .DCS) for its extension
+// ("lens42.xyz" -> "lens42.dcs"), unless the manifest's line names one.
+void AttachJobFile(ManifestEntry& e, const fs::path& dir) {
+  if (e.options.count("job_file")) return;
+  for (const char* ext : {".dcs", ".DCS"}) {
+    const fs::path job = dir / (e.measured.stem().string() + ext);
+    std::error_code ec;
+    if (fs::is_regular_file(job, ec)) {
+      e.options["job_file"] = job.string();
+      return;
+    }
+  }
+}
+
+}  // namespace
+
 LensMapper::Mapping LensMapper::Map(const std::string& name, const fs::path& dir) const {
   Mapping m;
   if (name.empty() || name[0] == '.') {
+    m.kind = Kind::kIgnore;
+    return m;
+  }
+  if (IsJobFileName(name)) {  // a job file waits beside its measurement (AttachJobFile)
     m.kind = Kind::kIgnore;
     return m;
   }
@@ -140,6 +168,7 @@ LensMapper::Mapping LensMapper::Map(const std::string& name, const fs::path& dir
     }
   }
   m.entry.measured = dir / name;
+  AttachJobFile(m.entry, dir);
   m.entry.line = 0;
   m.kind = Kind::kLens;
   return m;
