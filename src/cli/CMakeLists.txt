@@ -7,6 +7,7 @@ add_library(lensqc_cli_commands STATIC
   curvature.cc
   design_commands.cc
   make_sample.cc
+  pair.cc
   register.cc
   tables.cc
   trend.cc

@@ -34,6 +34,7 @@ int RunTrend(const std::vector<std::string>& argv);
 int RunHistory(const std::vector<std::string>& argv);
 int RunWatch(const std::vector<std::string>& argv);
 int RunTables(const std::vector<std::string>& argv);
+int RunPair(const std::vector<std::string>& argv);  // issue 30
 
 // The options of a check other than its input files and lens id, shared by check and batch.
 void AddCheckSettingsOptions(Args& args);

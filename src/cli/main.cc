@@ -30,6 +30,8 @@ const std::vector<Command>& Commands() {
        lensqc::cli::RunTrend},
       {"history", "history migrate --db FILE: an older SQLite history to this lensqc's schema",
        lensqc::cli::RunHistory},
+      {"pair", "a right and a left lens of one job: prism imbalance at their PRPs (ANSI Z80.1)",
+       lensqc::cli::RunPair},
       {"watch", "measuring-station mode: check every measurement file that arrives in a folder",
        lensqc::cli::RunWatch},
       {"curvature", "curvature and surface-power maps (PNG, CSV) of a design or a measurement",

@@ -51,6 +51,7 @@ add_library(lensqc_qc_plant
   plant/history.cc
   plant/history_postgres.cc # issue 19: many stations writing into one PostgreSQL database
   plant/trend.cc            # issue 19: SPC trends and capability from the history
+  plant/pair.cc             # issue 30: a right and a left lens judged as a pair
 )
 target_link_libraries(lensqc_qc_plant
   PUBLIC lensqc_qc_check

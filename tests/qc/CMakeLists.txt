@@ -14,6 +14,8 @@ lensqc_add_test(lens_power_test SOURCES lens_power_test.cc LIBS lensqc_qc_lens)
 # issue 30: the VCA DCS job-file reader and the frame trace as an outline (qc/lens/dcs_job,
 # frame_outline): its own small program, it needs nothing of the check.
 lensqc_add_test(dcs_job_test SOURCES dcs_job_test.cc LIBS lensqc_qc_lens)
+# issue 30: a right and a left lens judged as a pair (qc/plant/pair), known answers.
+lensqc_add_test(pair_test SOURCES pair_test.cc LIBS lensqc_qc nlohmann_json::nlohmann_json)
 # issue 30 in the check: the job file's options, the edged lens as the judged area, the outline on
 # the maps.
 lensqc_add_test(job_check_test SOURCES job_check_test.cc

@@ -1,0 +1,120 @@
+#include "qc/plant/pair.h"
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "core/atomic_file.h"
+#include "core/errors.h"
+#include "core/log.h"
+#include "core/text.h"
+#include "qc/lens/json_io.h"
+
+namespace lensqc::qc {
+namespace {
+
+// A prism from a JSON object's magnitude and base angle keys; none when either is null/absent.
+std::optional<Prism> PrismOf(const nlohmann::json& object, const char* magnitude,
+                             const char* base, const std::string& source) {
+  if (!object.is_object() || !object.contains(magnitude) || !object.contains(base) ||
+      object[magnitude].is_null() || object[base].is_null())
+    return std::nullopt;
+  if (!object[magnitude].is_number() || !object[base].is_number())
+    throw InvalidInputError(Str(source, ": ", magnitude, " and ", base, " must be numbers"));
+  return Prism{object[magnitude].get<double>(), object[base].get<double>()};
+}
+
+std::string StringOr(const nlohmann::json& object, const char* key, std::string fallback) {
+  return object.is_object() && object.contains(key) && object[key].is_string()
+             ? object[key].get<std::string>()
+             : fallback;
+}
+
+nlohmann::json LensJson(const PairLens& l, const std::optional<Vec2>& error) {
+  return {{"dir", l.dir.string()},
+          {"lens_id", l.lens_id},
+          {"eye", std::string(1, l.eye)},
+          {"verdict", ToString(l.verdict)},
+          {"prism_dpt", l.prism ? Num(l.prism->prism_dpt) : nlohmann::json()},
+          {"prism_base_deg", l.prism ? Num(l.prism->base_deg) : nlohmann::json()},
+          {"prescribed_prism_dpt", l.prescribed.prism_dpt},
+          {"prescribed_prism_base_deg", l.prescribed.base_deg},
+          {"error_base_in_dpt", error ? Num(error->x()) : nlohmann::json()},
+          {"error_base_up_dpt", error ? Num(error->y()) : nlohmann::json()}};
+}
+
+}  // namespace
+
+Vec2 BaseInUpError(const Prism& made, const Prism& prescribed, char eye) {
+  const Vec2 e = made.Components() - prescribed.Components();
+  return Vec2(eye == 'R' ? e.x() : -e.x(), e.y());
+}
+
+PairResult JudgePair(const PairLens& right, const PairLens& left, const PairOptions& limits) {
+  if (right.eye != 'R' || left.eye != 'L')
+    throw InvalidInputError(Str("pair: ", right.dir.string(), " is eye ", right.eye, " and ",
+                                left.dir.string(), " eye ", left.eye, ": a pair needs R and L"));
+  if (!right.job.empty() && !left.job.empty() && right.job != left.job)
+    throw InvalidInputError(Str("pair: the lenses are of two jobs (", right.job, ", ", left.job,
+                                ")"));
+  PairResult p;
+  p.job = right.job.empty() ? left.job : right.job;
+  p.right = right;
+  p.left = left;
+  p.limits = limits;
+  if (!right.prism || !left.prism) {
+    p.verdict = Verdict::kIndeterminate;
+    p.reason = Str("the prism at the PRP of ", !right.prism ? "the right" : "the left",
+                   " lens was not determined (its check needs the other surface: "
+                   "--front-radius-mm, and reference points with a PRP)");
+    return p;
+  }
+  p.right_error_dpt = BaseInUpError(*right.prism, right.prescribed, 'R');
+  p.left_error_dpt = BaseInUpError(*left.prism, left.prescribed, 'L');
+  p.vertical_imbalance_dpt = std::abs(p.right_error_dpt->y() - p.left_error_dpt->y());
+  p.horizontal_imbalance_dpt = std::abs(p.right_error_dpt->x() + p.left_error_dpt->x());
+  const bool vertical = p.vertical_imbalance_dpt <= limits.vertical_limit_dpt;
+  const bool horizontal = p.horizontal_imbalance_dpt <= limits.horizontal_limit_dpt;
+  p.verdict = vertical && horizontal ? Verdict::kPass : Verdict::kFail;
+  p.reason = Str("vertical prism imbalance ", Fixed(p.vertical_imbalance_dpt, 3), " (limit ",
+                 limits.vertical_limit_dpt, "), horizontal ", Fixed(p.horizontal_imbalance_dpt, 3),
+                 " (limit ", limits.horizontal_limit_dpt, ") prism dioptres");
+  return p;
+}
+
+PairLens ReadPairLens(const std::filesystem::path& dir, char eye) {
+  const std::filesystem::path file = dir / "result.json";
+  const nlohmann::json j = ReadJsonFile(file);
+  if (!j.is_object()) throw InvalidInputError(file.string() + ": not a check's result.json");
+  PairLens l;
+  l.dir = dir;
+  l.lens_id = StringOr(j, "lens_id", dir.filename().string());
+  l.verdict = VerdictFromString(StringOr(j, "verdict", "error"));
+  const nlohmann::json none;
+  const nlohmann::json& job = j.contains("job") ? j["job"] : none;
+  const nlohmann::json& options = j.contains("options") ? j["options"] : none;
+  l.job = StringOr(job, "job", StringOr(options, "job", ""));
+  const std::string job_eye = StringOr(job, "eye", "");
+  l.eye = job_eye == "R" || job_eye == "L" ? job_eye[0] : eye;
+  l.prism = PrismOf(j.contains("lens_power") ? j["lens_power"] : none, "prism_dpt",
+                    "prism_base_deg", file.string());
+  l.prescribed = PrismOf(job, "prism_dpt", "prism_base_deg", file.string()).value_or(Prism{});
+  return l;
+}
+
+void WritePairJson(const PairResult& p, const std::filesystem::path& path) {
+  const nlohmann::json j = {
+      {"job", p.job},
+      {"verdict", ToString(p.verdict)},
+      {"reason", p.reason},
+      {"vertical_imbalance_dpt", p.right_error_dpt ? Num(p.vertical_imbalance_dpt) : nlohmann::json()},
+      {"horizontal_imbalance_dpt",
+       p.right_error_dpt ? Num(p.horizontal_imbalance_dpt) : nlohmann::json()},
+      {"vertical_limit_dpt", p.limits.vertical_limit_dpt},
+      {"horizontal_limit_dpt", p.limits.horizontal_limit_dpt},
+      {"standard", "ANSI Z80.1-2015 (pair: vertical imbalance, horizontal prism in all)"},
+      {"right", LensJson(p.right, p.right_error_dpt)},
+      {"left", LensJson(p.left, p.left_error_dpt)}};
+  WriteFileAtomically(path, j.dump(2) + "\n");
+}
+
+}  // namespace lensqc::qc
