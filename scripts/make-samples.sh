@@ -20,4 +20,13 @@ $lensqc make-sample $q --kind asphere --radius-mm 88.33 --conic -0.5 --seed 14 -
   --noise-um 0.4 --astig 2,30 --out samples/asphere
 # Sphere R = 88.33 mm (6.00 D at n = 1.53), noise-free: the curvature known answer.
 $lensqc make-sample $q --kind sphere --radius-mm 88.33 --seed 15 --noise-um 0 --out samples/sphere
+# Issue 30: the two lenses of one job (samples/job/job.dcs, written by hand: R -2.00 -0.50 x 90,
+# L -1.75 -0.25 x 85 at n = 1.53, an elliptical 40 x 30 mm frame trace). Each is a toric back
+# (--side back) that makes the eye's prescription with a +6 D spherical front 4 mm away:
+# back meridian power = Rx meridian - 6 / (1 - 0.004 / 1.53 * 6) = Rx - 6.0956 D, radius
+# 530 / |power| mm (the sphere's meridian at the axis). Measured over 50 mm of the 70 mm blank,
+# 1.5 mm raster: indeterminate as a blank, judged as the edged lens.
+j="--kind toric --side back --aperture-mm 50 --step-mm 1.5 --noise-um 0.2 --no-iges"
+$lensqc make-sample $q $j --rx-mm 65.468 --ry-mm 61.659 --axis-deg 90 --seed 16 --out samples/job/right
+$lensqc make-sample $q $j --rx-mm 67.553 --ry-mm 65.468 --axis-deg 85 --seed 17 --out samples/job/left
 du -sh samples
