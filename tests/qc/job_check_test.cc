@@ -118,6 +118,8 @@ TEST(CheckJobFile, TheJobSetsTheOptionsAndIsRecorded) {
   EXPECT_EQ(ValueOf(*r.job, "refractive_index")->label, "lind");  // as written
   EXPECT_EQ(ValueOf(*r.job, "refractive_index")->line, 6);
   EXPECT_DOUBLE_EQ(r.options.refractive_index, 1.6);
+  EXPECT_NE(r.refractive_index_source.find("job.dcs's lind (line 6)"), std::string::npos)
+      << r.refractive_index_source;
   // The left eye's prescription, recorded, not judged (no other surface), with a note.
   ASSERT_TRUE(r.job->prescription);
   EXPECT_EQ(FormatPrescription(*r.job->prescription), "-1.75 -0.25 85");

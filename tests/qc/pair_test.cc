@@ -110,5 +110,45 @@ TEST(Pair, ReadsChecksResultsAndWritesPairJson) {
   EXPECT_THROW(ReadPairLens(dir / "missing", 'R'), IoError);
 }
 
+// A batch's lenses: result.json files with a job section; one R and one L of a job pair.
+void WriteResult(const fs::path& dir, const std::string& job, const std::string& eye,
+                 double prism_up_dpt) {
+  fs::create_directories(dir);
+  std::ofstream(dir / "result.json")
+      << nlohmann::json{{"lens_id", dir.filename().string()},
+                        {"verdict", "pass"},
+                        {"lens_power", {{"prism_dpt", prism_up_dpt}, {"prism_base_deg", 90}}},
+                        {"job", job.empty() ? nlohmann::json()
+                                            : nlohmann::json{{"job", job}, {"eye", eye}}}}
+             .dump();
+}
+
+TEST(Pair, ABatchPairsOneRightAndOneLeftLensOfAJob) {
+  const fs::path dir = fs::temp_directory_path() / "lensqc-tests" /
+                       ("pair-batch-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  WriteResult(dir / "A1", "4711", "R", 0.5);
+  WriteResult(dir / "B1", "", "", 0);          // no job: left out
+  WriteResult(dir / "A2", "4711", "L", 0.1);
+  WriteResult(dir / "C1", "4712", "R", 0);     // two right lenses of one job: no pair
+  WriteResult(dir / "C2", "4712", "R", 0);
+  WriteResult(dir / "D1", "4713", "L", 0);     // one lens alone: no pair, no note
+  std::vector<std::string> notes;
+  const std::vector<PairResult> pairs =
+      FindPairs({dir / "A1", dir / "B1", dir / "A2", dir / "C1", dir / "C2", dir / "D1",
+                 dir / "missing"},
+                notes);
+  ASSERT_EQ(pairs.size(), 1u);
+  EXPECT_EQ(pairs[0].right.lens_id, "A1");
+  EXPECT_EQ(pairs[0].left.lens_id, "A2");
+  EXPECT_NEAR(pairs[0].vertical_imbalance_dpt, 0.4, 1e-12);
+  EXPECT_EQ(pairs[0].verdict, Verdict::kFail);
+  ASSERT_EQ(notes.size(), 1u);
+  EXPECT_NE(notes[0].find("job 4712: 2 right and 0 left"), std::string::npos) << notes[0];
+  EXPECT_EQ(PairLine(pairs[0]).rfind("pair 4711 (A1 R, A2 L): fail, vertical prism imbalance 0.400", 0),
+            0u)
+      << PairLine(pairs[0]);
+}
+
 }  // namespace
 }  // namespace lensqc::qc

@@ -336,6 +336,11 @@ const CheckOptions& AdoptResolvedOptions(const CheckOptions& given, const CheckI
   r.options = std::move(resolved.options);
   r.probe_radius_source = std::move(resolved.probe_radius_source);
   r.refractive_index_source = std::move(resolved.refractive_index_source);
+  // An index the job file set (and nothing after it overrode) is the job's (issue 30).
+  if (r.job)
+    for (const JobValue& v : r.job->values)
+      if (v.option == "refractive_index" && v.kept)
+        r.refractive_index_source = Str(r.job->path, "'s ", v.label, " (line ", v.line, ")");
   return r.options;
 }
 

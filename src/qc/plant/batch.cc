@@ -24,6 +24,7 @@
 #include "metrology/triangulate.h"
 #include "qc/check/check_stages.h"
 #include "qc/check/job_stage.h"
+#include "qc/plant/pair.h"
 #include "qc/lens/json_io.h"
 #include "qc/check/options.h"
 #include "qc/plant/station.h"
@@ -670,6 +671,7 @@ void WriteIndex(const BatchResult& b, const BatchOptions& options, const Thumbna
       Str("this run: ", b.checked, " checked, ", b.skipped, " skipped (already in the history), ",
           b.jobs, " workers, written ", UtcNowIso()),
       "click a column heading to sort; tick verdicts or type part of a lens id to filter"};
+  page.summary_lines.insert(page.summary_lines.end(), b.pair_lines.begin(), b.pair_lines.end());
   const reports::IndexScale batch_scale{scales.batch.min, scales.batch.max, "\u00b5m",
                                         reports::Palette::kDiverging};
   if (!scales.any) {
@@ -853,12 +855,36 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   return b;
 }
 
+namespace {
+
+// The batch's pairs (issue 30): the lenses with current outputs whose jobs name one R and one L
+// lens, judged, each pair's pair.json written, a line each for the index.
+void WritePairs(BatchResult& b, const BatchOptions& options) {
+  std::vector<fs::path> dirs;
+  for (const BatchLensResult& l : b.lenses)
+    if (l.outputs_current && l.status != LensStatus::kNotRun) dirs.push_back(l.output_dir);
+  std::vector<std::string> notes;
+  b.pair_lines.clear();
+  for (const PairResult& p : FindPairs(dirs, notes)) {
+    const fs::path dir = options.out_dir / "pairs" / (p.right.lens_id + "+" + p.left.lens_id);
+    EnsureDirectory(dir);
+    WritePairJson(p, dir / "pair.json");
+    b.pair_lines.push_back(PairLine(p));
+    LogInfo(b.pair_lines.back());
+  }
+  for (const std::string& n : notes) LogWarning(n);
+  b.pair_lines.insert(b.pair_lines.end(), notes.begin(), notes.end());
+}
+
+}  // namespace
+
 void WriteBatchOutputs(BatchResult& b, const BatchOptions& options, const std::string& title) {
   b.pass = b.fail = b.indeterminate = b.errors = 0;
   b.checked = b.skipped = b.not_run = 0;
   CountOutcomes(b);
   const ThumbnailScales scales = WriteThumbnails(b, options, b.jobs);
   WriteSummaries(b, options);
+  WritePairs(b, options);
   WriteIndex(b, options, scales, title);
   b.index_html = options.out_dir / "index.html";
 }

@@ -159,6 +159,9 @@ struct BatchResult {
   double check_seconds = 0;       // checking (without summary, thumbnails, index)
   std::filesystem::path summary_csv, summary_json, index_html;
   std::filesystem::path db_path;  // the history's location, a URL's password masked
+  // Issue 30: the pairs of R and L lenses of one job (qc/plant/pair.h FindPairs), one line each
+  // for the index, and their pair.json files (OUT/pairs/<R lens>+<L lens>/pair.json).
+  std::vector<std::string> pair_lines;
 
   // 0 all pass, 1 some fail or indeterminate, 2 some could not be checked or were not run.
   int ExitCode() const;

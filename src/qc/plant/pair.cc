@@ -1,6 +1,7 @@
 #include "qc/plant/pair.h"
 
 #include <cmath>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "core/atomic_file.h"
@@ -94,7 +95,7 @@ PairLens ReadPairLens(const std::filesystem::path& dir, char eye) {
   const nlohmann::json& options = j.contains("options") ? j["options"] : none;
   l.job = StringOr(job, "job", StringOr(options, "job", ""));
   const std::string job_eye = StringOr(job, "eye", "");
-  l.eye = job_eye == "R" || job_eye == "L" ? job_eye[0] : eye;
+  l.eye = job_eye == "R" || job_eye == "L" ? job_eye[0] : eye;  // 0: not known
   l.prism = PrismOf(j.contains("lens_power") ? j["lens_power"] : none, "prism_dpt",
                     "prism_base_deg", file.string());
   l.prescribed = PrismOf(job, "prism_dpt", "prism_base_deg", file.string()).value_or(Prism{});
@@ -115,6 +116,48 @@ void WritePairJson(const PairResult& p, const std::filesystem::path& path) {
       {"right", LensJson(p.right, p.right_error_dpt)},
       {"left", LensJson(p.left, p.left_error_dpt)}};
   WriteFileAtomically(path, j.dump(2) + "\n");
+}
+
+std::vector<PairResult> FindPairs(const std::vector<std::filesystem::path>& dirs,
+                                  std::vector<std::string>& notes) {
+  std::vector<std::string> jobs;  // in the order first seen
+  std::map<std::string, std::vector<PairLens>> by_job;
+  for (const std::filesystem::path& dir : dirs) {
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(dir / "result.json", ec)) continue;
+    PairLens l;
+    try {
+      l = ReadPairLens(dir, 0);
+    } catch (const Error& e) {
+      notes.push_back(Str("pairs: ", e.what()));
+      continue;
+    }
+    if (l.job.empty() || (l.eye != 'R' && l.eye != 'L')) continue;
+    if (!by_job.count(l.job)) jobs.push_back(l.job);
+    by_job[l.job].push_back(std::move(l));
+  }
+  std::vector<PairResult> pairs;
+  for (const std::string& job : jobs) {
+    const std::vector<PairLens>& lenses = by_job[job];
+    const PairLens* right = nullptr;
+    const PairLens* left = nullptr;
+    size_t rights = 0, lefts = 0;
+    for (const PairLens& l : lenses) {
+      (l.eye == 'R' ? right : left) = &l;
+      ++(l.eye == 'R' ? rights : lefts);
+    }
+    if (rights == 1 && lefts == 1)
+      pairs.push_back(JudgePair(*right, *left));
+    else if (rights > 1 || lefts > 1)
+      notes.push_back(Str("job ", job, ": ", rights, " right and ", lefts,
+                          " left lenses, not one pair: not paired"));
+  }
+  return pairs;
+}
+
+std::string PairLine(const PairResult& p) {
+  return Str("pair ", p.job, " (", p.right.lens_id, " R, ", p.left.lens_id, " L): ",
+             ToString(p.verdict), ", ", p.reason);
 }
 
 }  // namespace lensqc::qc

@@ -15,6 +15,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "qc/lens/criteria.h"
 #include "qc/lens/lens_power.h"
@@ -60,11 +61,21 @@ Vec2 BaseInUpError(const Prism& made, const Prism& prescribed, char eye);
 // that are not a pair: not one R and one L, or of two different jobs.
 PairResult JudgePair(const PairLens& right, const PairLens& left, const PairOptions& limits = {});
 
-// Reads `dir`/result.json of a check (the eye: the job's, else `eye`). Throws IoError /
+// Reads `dir`/result.json of a check (the eye: the job's, else `eye`, which may be 0). Throws IoError /
 // InvalidInputError naming the file.
 PairLens ReadPairLens(const std::filesystem::path& dir, char eye);
 
 // pair.json, written atomically. Throws IoError.
 void WritePairJson(const PairResult& pair, const std::filesystem::path& path);
+
+// The pairs among check outputs (a batch's lens folders): a folder whose result.json has a job
+// section naming eye R or L and a job id joins that job; a job with exactly one R and one L lens
+// is judged as a pair (ReadPairLens with eye 0: the job's eye only). A job with more lenses of
+// one eye is no pair (a note says so); folders without a job are left out. In folder order.
+std::vector<PairResult> FindPairs(const std::vector<std::filesystem::path>& dirs,
+                                  std::vector<std::string>& notes);
+
+// One line for the batch index: "pair 4711 (L1 R, L2 L): pass, vertical imbalance 0.000 ...".
+std::string PairLine(const PairResult& pair);
 
 }  // namespace lensqc::qc

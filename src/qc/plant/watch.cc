@@ -522,7 +522,12 @@ class Station {
     r.lens.lens_id = entry.lens_id;
     r.lens.record.key.lens_id = entry.lens_id;
     r.lens.output_dir = LensOutputFolder(o_.out_dir, entry.lens_id);
-    const CheckOptions options = OptionsForEntry(entry, o_.defaults);
+    CheckOptions options;
+    try {
+      options = OptionsForEntry(entry, o_.defaults);
+    } catch (const Error& e) {  // a job file beside the measurement that cannot be read (issue 30)
+      return Reject(r, e.what());
+    }
     CheckLensIntoHistory(options, rules_, history_, designs_, RendererOf(gfx_), r.lens, &r.times);
     r.outcome = r.lens.status == LensStatus::kSkipped ? WatchOutcome::kSkipped
                                                        : WatchOutcome::kChecked;
