@@ -25,7 +25,7 @@ $lensqc make-sample $q --kind sphere --radius-mm 88.33 --seed 15 --noise-um 0 --
 # (--side back) that makes the eye's prescription with a +6 D spherical front 4 mm away:
 # back meridian power = Rx meridian - 6 / (1 - 0.004 / 1.53 * 6) = Rx - 6.0956 D, radius
 # 530 / |power| mm (the sphere's meridian at the axis). Measured over 50 mm of the 70 mm blank,
-# 1.5 mm raster: indeterminate as a blank, judged as the edged lens.
+# 1.5 mm raster (the point file declares aperture_mm=50); with the job the edged lens is judged.
 j="--kind toric --side back --aperture-mm 50 --step-mm 1.5 --noise-um 0.2 --no-iges"
 $lensqc make-sample $q $j --rx-mm 65.468 --ry-mm 61.659 --axis-deg 90 --seed 16 --out samples/job/right
 $lensqc make-sample $q $j --rx-mm 67.553 --ry-mm 65.468 --axis-deg 85 --seed 17 --out samples/job/left
