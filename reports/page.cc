@@ -280,14 +280,18 @@ void PaintField(cv::Mat& roi, const cv::Mat& field, const MapPanel& p) {
     }
 }
 
-// The edged lens's outline (issue 30) over a map: a closed dark-blue polygon.
-void DrawOutline(cv::Mat& cell, const MapFrame& frame, const std::vector<Vec2>& outline_mm) {
+// The edged lens's outline (issue 30) over a map: a closed dark-blue polygon, clipped to the
+// map's area.
+void DrawOutline(cv::Mat& cell, const cv::Rect& area, const MapFrame& frame,
+                 const std::vector<Vec2>& outline_mm) {
   std::vector<cv::Point> px;
   for (const Vec2& v : outline_mm) {
     const Vec2 q = frame.ToPixel(v);
-    px.emplace_back(static_cast<int>(std::lround(q.x())), static_cast<int>(std::lround(q.y())));
+    px.emplace_back(static_cast<int>(std::lround(q.x())) - area.x,
+                    static_cast<int>(std::lround(q.y())) - area.y);
   }
-  cv::polylines(cell, px, true, cv::Scalar(140, 40, 0), 2, cv::LINE_AA);
+  cv::Mat roi = cell(area);
+  cv::polylines(roi, px, true, cv::Scalar(140, 40, 0), 2, cv::LINE_AA);
 }
 
 void DrawMap(cv::Mat& cell, const MapPanel& p) {
@@ -326,7 +330,7 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
     cv::line(cell, {fc.x - 3, fc.y - 3}, {fc.x + 3, fc.y + 3}, kInk, 1, cv::LINE_AA);
     cv::line(cell, {fc.x - 3, fc.y + 3}, {fc.x + 3, fc.y - 3}, kInk, 1, cv::LINE_AA);
   }
-  if (!p.outline_mm.empty()) DrawOutline(cell, frame, p.outline_mm);
+  if (!p.outline_mm.empty()) DrawOutline(cell, area, frame, p.outline_mm);
   if (!p.points.empty())
     MarkReferencePoints(ImageView{cell.data, cell.cols, cell.rows, cell.step, true}, frame,
                         p.points);

@@ -230,8 +230,10 @@ reports::TextPanel StatisticsPanel(const CheckResult& r) {
   stats.rows = {
       {"points used / read", Str(r.points_used, " / ", r.points_read)},
       {"aperture covered", Fixed(100.0 * r.coverage.fraction, 1) + " % of " +
-                               Fixed(r.coverage.aperture_mm, 1) + " mm (" +
-                               Fixed(r.coverage.covered_area_mm2, 0) + " mm\u00b2)"},
+                               (r.job && r.job->outline
+                                    ? std::string("the edged lens")
+                                    : Fixed(r.coverage.aperture_mm, 1) + " mm") +
+                               " (" + Fixed(r.coverage.covered_area_mm2, 0) + " mm\u00b2)"},
       {"outliers excluded", Str(r.outliers)},
       {"RMS", Fixed(s.rms_um, 3) + " \u00b5m"},
       {"PV", Fixed(s.pv_um, 3) + " \u00b5m"},
