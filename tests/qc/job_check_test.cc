@@ -241,6 +241,16 @@ TEST(CheckJobFile, WatchTakesTheJobFileBesideAMeasurement) {
   EXPECT_EQ(m.entry.options.at("job_file"), (lens.dir / "L7.dcs").string());
   EXPECT_EQ(mapper.Map("L7.dcs", lens.dir).kind, LensMapper::Kind::kIgnore);  // never a lens
   EXPECT_EQ(mapper.Map("L7.DCS", lens.dir).kind, LensMapper::Kind::kIgnore);
+  // One job file for both eyes: "4711.dcs" beside "4711-L.xyz" and "4711_r.xyz", read for the
+  // eye the name ends in.
+  fs::copy_file(lens.dir / "job.dcs", lens.dir / "4711.dcs");
+  fs::copy_file(lens.options.measured_path, lens.dir / "4711-L.xyz");
+  fs::copy_file(lens.options.measured_path, lens.dir / "4711_r.xyz");
+  const LensMapper::Mapping left = mapper.Map("4711-L.xyz", lens.dir);
+  EXPECT_EQ(left.entry.options.at("job_file"), (lens.dir / "4711.dcs").string());
+  EXPECT_EQ(left.entry.options.at("eye"), "L");
+  EXPECT_EQ(mapper.Map("4711_r.xyz", lens.dir).entry.options.at("eye"), "R");
+  EXPECT_EQ(OptionsForEntry(left.entry, CheckOptions{}).eye, "L");
 }
 
 // Every map draws the outline: a blue line over the map (and none without an outline).

@@ -101,18 +101,26 @@ bool IsJobFileName(const std::string& name) {
   return lower.size() > 4 && lower.compare(lower.size() - 4, 4, ".dcs") == 0;
 }
 
-// The job file beside a measurement: its name with .dcs (or .DCS) for its extension
-// ("lens42.xyz" -> "lens42.dcs"), unless the manifest's line names one.
+// The job file beside a measurement, unless the manifest's line names one: the measurement's
+// name with .dcs (or .DCS) for its extension ("lens42.xyz" -> "lens42.dcs"); else, for a name
+// ending in an eye ("4711-R.xyz", "4711_l.csv": '-', '_' or '.' and R or L), the name without it
+// ("4711.dcs"), read for that eye (unless the manifest's line gives the eye).
 void AttachJobFile(ManifestEntry& e, const fs::path& dir) {
   if (e.options.count("job_file")) return;
-  for (const char* ext : {".dcs", ".DCS"}) {
-    const fs::path job = dir / (e.measured.stem().string() + ext);
-    std::error_code ec;
-    if (fs::is_regular_file(job, ec)) {
+  const std::string stem = e.measured.stem().string();
+  std::vector<std::pair<std::string, std::string>> names = {{stem, ""}};  // name, eye
+  const size_t n = stem.size();
+  if (n > 2 && std::strchr("-_.", stem[n - 2]) && std::strchr("RrLl", stem[n - 1]))
+    names.emplace_back(stem.substr(0, n - 2), std::strchr("Rr", stem[n - 1]) ? "R" : "L");
+  for (const auto& [name, eye] : names)
+    for (const char* ext : {".dcs", ".DCS"}) {
+      const fs::path job = dir / (name + ext);
+      std::error_code ec;
+      if (!fs::is_regular_file(job, ec)) continue;
       e.options["job_file"] = job.string();
+      if (!eye.empty() && !e.options.count("eye")) e.options["eye"] = eye;
       return;
     }
-  }
 }
 
 }  // namespace
