@@ -228,6 +228,11 @@ TEST(CheckJobFile, AManifestCellFillsWhatTheCommandLeftAtItsDefaults) {
   EXPECT_EQ(o.job_file, lens.dir / "job.dcs");
   e.options["eye"] = "X";
   EXPECT_THROW(OptionsForEntry(e, base), InvalidInputError);
+  // The history key follows the job file's content: an edited job is checked again.
+  const std::string before = OptionsForHistory(o);
+  std::ofstream(lens.dir / "job.dcs", std::ios::app) << "REM=edited\n";
+  EXPECT_NE(OptionsForHistory(o), before);
+  EXPECT_EQ(OptionsForHistory(o), OptionsForHistory(o));
 }
 
 TEST(CheckJobFile, WatchTakesTheJobFileBesideAMeasurement) {

@@ -136,6 +136,15 @@ std::string OptionsForHistory(const CheckOptions& o) {
   j.erase("exact_threads");
   // Who and where neither: the same lens checked at two stations is the same check.
   for (const char* who : {"station", "operator", "job", "generator"}) j.erase(who);
+  // The job file's content, not only its name, changes a check (issue 30): an edited job is
+  // checked again.
+  if (!o.job_file.empty()) {
+    try {
+      j["job_file_sha256"] = Sha256File(o.job_file);
+    } catch (const IoError&) {
+      j["job_file_sha256"] = nullptr;  // the check reports the file
+    }
+  }
   return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
