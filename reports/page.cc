@@ -344,6 +344,20 @@ void DrawMmAxes(cv::Mat& cell, const cv::Rect& area, const MapFrame& frame) {
   Text(cell, "mm", {area.x + area.width + 14, area.y + area.height + 17}, 0.4);
 }
 
+// The edged lens's outline (issue 30) over a map: a closed dark-blue polygon, clipped to the
+// map's area.
+void DrawOutline(cv::Mat& cell, const cv::Rect& area, const MapFrame& frame,
+                 const std::vector<Vec2>& outline_mm) {
+  std::vector<cv::Point> px;
+  for (const Vec2& v : outline_mm) {
+    const Vec2 q = frame.ToPixel(v);
+    px.emplace_back(static_cast<int>(std::lround(q.x())) - area.x,
+                    static_cast<int>(std::lround(q.y())) - area.y);
+  }
+  cv::Mat roi = cell(area);
+  cv::polylines(roi, px, true, cv::Scalar(140, 40, 0), 2, cv::LINE_AA);
+}
+
 void DrawMap(cv::Mat& cell, const MapPanel& p) {
   if (!p.mesh) throw InvalidInputError("map panel '" + p.title + "' has no mesh");
   const Mesh& mesh = *p.mesh;
@@ -385,6 +399,7 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
     cv::line(cell, {fc.x - 3, fc.y - 3}, {fc.x + 3, fc.y + 3}, kInk, 1, cv::LINE_AA);
     cv::line(cell, {fc.x - 3, fc.y + 3}, {fc.x + 3, fc.y - 3}, kInk, 1, cv::LINE_AA);
   }
+  if (!p.outline_mm.empty()) DrawOutline(cell, area, frame, p.outline_mm);
   if (!p.points.empty())
     MarkReferencePoints(ImageView{cell.data, cell.cols, cell.rows, cell.step, true}, frame,
                         p.points);
@@ -395,6 +410,7 @@ void DrawMap(cv::Mat& cell, const MapPanel& p) {
   const RangeClipping clipping = p.clipping ? *p.clipping : ClippingOf(p.values, p.range);
   std::vector<std::string> notes = ClippingLines(clipping, p.unit, " (hatched)");
   if (!p.subset_note.empty()) notes.push_back(p.subset_note);
+  if (!p.outline_mm.empty()) notes.push_back("blue line: the edged lens (the judged area)");
   if (!p.flagged_mm.empty())
     notes.push_back(Str("x: ", p.flagged_mm.size(), " ", p.flagged_label,
                         p.flagged_mm.size() == 1 ? "" : "s",

@@ -60,6 +60,8 @@ struct MapPanel {
   std::vector<Vec2> clip_mm{};
   double clip_fill_mm = 0.0;
   bool mm_axes = false;  // x and y axes in mm along the map's bottom and left edges
+  // A closed outline drawn over the map (x, y in mm; the edged lens's, issue 30); empty: none.
+  std::vector<Vec2> outline_mm{};
 };
 
 // A histogram of values with optional marks (tolerance limits), bars outlined, a count axis on

@@ -216,6 +216,7 @@ nlohmann::json FullResultJson(const CheckResult& r, const CorrectionFile* correc
   if (!r.form_language.note.empty()) j["form"]["note"] = r.form_language.note;
   j["reference_points"] = r.reference_power ? ReferencePointsJson(*r.reference_power) : nlohmann::json();
   j["lens_power"] = r.lens_power ? LensPowerJson(*r.lens_power) : nlohmann::json();
+  j["job"] = r.job ? JobJson(*r.job) : nlohmann::json();
   j["placement"] = r.lens_placement ? PlacementJson(*r.lens_placement) : nlohmann::json();
   j["probe_radius"] = r.probe_radius_fit ? ProbeRadiusJson(*r.probe_radius_fit) : nlohmann::json();
   return j;
@@ -230,8 +231,10 @@ reports::TextPanel StatisticsPanel(const CheckResult& r) {
   stats.rows = {
       {"points used / read", Str(r.points_used, " / ", r.points_read)},
       {"aperture covered", Fixed(100.0 * r.coverage.fraction, 1) + " % of " +
-                               Fixed(r.coverage.aperture_mm, 1) + " mm (" +
-                               Fixed(r.coverage.covered_area_mm2, 0) + " mm\u00b2)"},
+                               (r.job && r.job->outline
+                                    ? std::string("the edged lens")
+                                    : Fixed(r.coverage.aperture_mm, 1) + " mm") +
+                               " (" + Fixed(r.coverage.covered_area_mm2, 0) + " mm\u00b2)"},
       {"outliers excluded", Str(r.outliers)},
       {"RMS", Fixed(s.rms_um, 3) + " \u00b5m"},
       {"PV", Fixed(s.pv_um, 3) + " \u00b5m"},
@@ -478,6 +481,7 @@ reports::Image RenderReport(const CheckResult& r) {
       map->points = marks;
       map->flagged_mm = outliers_mm;
       map->flagged_label = "outlier";
+      if (r.job && r.job->outline) map->outline_mm = r.job->outline->vertices_mm;
     }
   if (r.corridor) {
     const reports::Image plot = reports::RenderCorridorProfile(*r.corridor);

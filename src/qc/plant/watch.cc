@@ -93,9 +93,45 @@ LensMapper::LensMapper(std::vector<ManifestEntry> manifest, std::vector<fs::path
   }
 }
 
+namespace {
+
+// A DCS job file (issue 30): the name ends in .dcs (any case).
+bool IsJobFileName(const std::string& name) {
+  const std::string lower = AsciiLower(name);
+  return lower.size() > 4 && lower.compare(lower.size() - 4, 4, ".dcs") == 0;
+}
+
+// The job file beside a measurement, unless the manifest's line names one: the measurement's
+// name with .dcs (or .DCS) for its extension ("lens42.xyz" -> "lens42.dcs"); else, for a name
+// ending in an eye ("4711-R.xyz", "4711_l.csv": '-', '_' or '.' and R or L), the name without it
+// ("4711.dcs"), read for that eye (unless the manifest's line gives the eye).
+void AttachJobFile(ManifestEntry& e, const fs::path& dir) {
+  if (e.options.count("job_file")) return;
+  const std::string stem = e.measured.stem().string();
+  std::vector<std::pair<std::string, std::string>> names = {{stem, ""}};  // name, eye
+  const size_t n = stem.size();
+  if (n > 2 && std::strchr("-_.", stem[n - 2]) && std::strchr("RrLl", stem[n - 1]))
+    names.emplace_back(stem.substr(0, n - 2), std::strchr("Rr", stem[n - 1]) ? "R" : "L");
+  for (const auto& [name, eye] : names)
+    for (const char* ext : {".dcs", ".DCS"}) {
+      const fs::path job = dir / (name + ext);
+      std::error_code ec;
+      if (!fs::is_regular_file(job, ec)) continue;
+      e.options["job_file"] = job.string();
+      if (!eye.empty() && !e.options.count("eye")) e.options["eye"] = eye;
+      return;
+    }
+}
+
+}  // namespace
+
 LensMapper::Mapping LensMapper::Map(const std::string& name, const fs::path& dir) const {
   Mapping m;
   if (name.empty() || name[0] == '.') {
+    m.kind = Kind::kIgnore;
+    return m;
+  }
+  if (IsJobFileName(name)) {  // a job file waits beside its measurement (AttachJobFile)
     m.kind = Kind::kIgnore;
     return m;
   }
@@ -140,6 +176,7 @@ LensMapper::Mapping LensMapper::Map(const std::string& name, const fs::path& dir
     }
   }
   m.entry.measured = dir / name;
+  AttachJobFile(m.entry, dir);
   m.entry.line = 0;
   m.kind = Kind::kLens;
   return m;
@@ -493,7 +530,12 @@ class Station {
     r.lens.lens_id = entry.lens_id;
     r.lens.record.key.lens_id = entry.lens_id;
     r.lens.output_dir = LensOutputFolder(o_.out_dir, entry.lens_id);
-    const CheckOptions options = OptionsForEntry(entry, o_.defaults);
+    CheckOptions options;
+    try {
+      options = OptionsForEntry(entry, o_.defaults);
+    } catch (const Error& e) {  // a job file beside the measurement that cannot be read (issue 30)
+      return Reject(r, e.what());
+    }
     CheckLensIntoHistory(options, rules_, history_, designs_, RendererOf(gfx_), r.lens, &r.times);
     r.outcome = r.lens.status == LensStatus::kSkipped ? WatchOutcome::kSkipped
                                                        : WatchOutcome::kChecked;
