@@ -32,6 +32,8 @@ int RunRegister(const std::vector<std::string>& argv);
 int RunBatch(const std::vector<std::string>& argv);
 int RunTrend(const std::vector<std::string>& argv);
 int RunHistory(const std::vector<std::string>& argv);
+int RunVerify(const std::vector<std::string>& argv);
+int RunDisposition(const std::vector<std::string>& argv);
 int RunWatch(const std::vector<std::string>& argv);
 int RunTables(const std::vector<std::string>& argv);
 

@@ -5,6 +5,7 @@
 
 #include "cli/commands.h"
 #include "core/errors.h"
+#include "core/text.h"
 
 namespace lensqc::cli {
 
@@ -43,6 +44,10 @@ int RunTrend(const std::vector<std::string>& argv) {
             << " older checks of the same files left out)\n  " << r.charts_written
             << " control charts, capability " << r.capability_csv.string() << ", yield "
             << r.yield_png.string() << "\n  " << r.html.string() << "\n";
+  if (r.dispositions_applied)
+    std::cout << "  yield " << Percent(static_cast<double>(r.pass) / r.lenses) << " as checked, "
+              << Percent(static_cast<double>(r.pass_after_disposition) / r.lenses) << " after the dispositions of "
+              << r.dispositions_applied << (r.dispositions_applied == 1 ? " lens\n" : " lenses\n");
   return kExitOk;
 }
 

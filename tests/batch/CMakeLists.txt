@@ -42,3 +42,15 @@ set_tests_properties(batch_stations_postgres PROPERTIES LABELS postgres)
 add_test(NAME batch_history_server
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/history_server_test.sh $<TARGET_FILE:lensqc>)
 set_tests_properties(batch_history_server PROPERTIES TIMEOUT 300)
+
+# Issue 32: two stations on one new SQLite history, started together (4 tiny lenses each,
+# --jobs 1), 20 times: every run checks every lens, one row each, and the chain verifies.
+add_test(NAME batch_two_stations_sqlite
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/sqlite_two_stations_test.sh $<TARGET_FILE:lensqc> 20)
+set_tests_properties(batch_two_stations_sqlite PROPERTIES TIMEOUT 600)
+
+# Issue 32: lensqc verify DIR and lensqc history verify on a batch's history, files and rows
+# changed or deleted behind lensqc's back, a schema 5 history chained at its migration.
+add_test(NAME history_verify_cli
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/history_verify_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(history_verify_cli PROPERTIES TIMEOUT 300)

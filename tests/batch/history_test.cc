@@ -8,10 +8,13 @@
 #include <netinet/in.h>
 #include <sqlite3.h>
 #include <sys/socket.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <chrono>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -238,6 +241,149 @@ TEST(HistoryReader, OpensReadOnlyRefusesAnOlderSchemaAndLeavesNoFilesBeside) {
     EXPECT_FALSE(fs::exists(dir / beside)) << beside;
   // A second migration has nothing to do.
   EXPECT_EQ(MigrateHistory(db).from_version, history_internal::kSchemaVersion);
+  // Issue 32: the row it had is chained at the migration, and the rows after it follow it.
+  {
+    History h(db);
+    EXPECT_EQ(h.All()[0].chain_schema, history_internal::kSchemaVersion);
+    HistoryRecord next = h.All()[0];
+    next.key.lens_id = "L2";
+    h.Record(next);
+    const ChainVerification v = h.VerifyChain();
+    EXPECT_TRUE(v.intact) << v.problem;
+    EXPECT_EQ(v.rows, 2u);
+  }
+}
+
+// Issue 32: stations opening one new SQLite history at the same moment. Converting a new file to
+// WAL needs it to itself and SQLite runs no busy handler for it: 6 processes at once, 30 times,
+// made about 3 % of them stop at once with "database is locked" before the fix. Each process here
+// opens the history and records a row; every one must succeed, every row be there, the chain hold.
+TEST(HistorySqlite, ProcessesOpeningANewHistoryAtOnceWaitForEachOtherNeverFail) {
+  const fs::path dir = testing::ScratchDir();
+  constexpr int kTries = 20, kProcesses = 6;
+  int failed = 0;
+  for (int t = 0; t < kTries; ++t) {
+    const fs::path db = dir / Str("h", t, ".sqlite");
+    const auto start = SteadyClock::now() + std::chrono::milliseconds(100);
+    std::vector<pid_t> children;
+    for (int p = 0; p < kProcesses; ++p) {
+      const pid_t pid = ::fork();
+      ASSERT_GE(pid, 0);
+      if (pid == 0) {
+        std::this_thread::sleep_until(start);  // all at once
+        int rc = 0;
+        try {
+          History h(db);
+          HistoryRecord r;
+          r.key = {Str("P", p), "aa", "bb", "cc"};
+          r.output_dir = Str("/out/P", p);
+          h.Record(r);
+        } catch (const std::exception& e) {
+          std::fprintf(stderr, "process %d: %s\n", p, e.what());
+          rc = 1;
+        }
+        std::_Exit(rc);
+      }
+      children.push_back(pid);
+    }
+    for (pid_t pid : children) {
+      int status = 0;
+      ::waitpid(pid, &status, 0);
+      failed += !(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+    }
+    const History h(db);
+    EXPECT_EQ(h.Count(), static_cast<size_t>(kProcesses)) << db;
+    EXPECT_TRUE(h.VerifyChain().intact) << db;
+  }
+  EXPECT_EQ(failed, 0) << "of " << kTries * kProcesses << " processes";
+}
+
+// Issue 32: one statement run on the SQLite file `db` as something other than lensqc would.
+void Tamper(const fs::path& db, const std::string& sql) {
+  sqlite3* h = nullptr;
+  ASSERT_EQ(sqlite3_open(db.c_str(), &h), SQLITE_OK);
+  char* message = nullptr;
+  EXPECT_EQ(sqlite3_exec(h, sql.c_str(), nullptr, nullptr, &message), SQLITE_OK)
+      << (message ? message : "");
+  sqlite3_free(message);
+  sqlite3_close(h);
+}
+
+HistoryRecord ChainedLens(int i) {
+  HistoryRecord r;
+  r.key = {Str("L", i), "aa", Str("m", i), "oo"};
+  r.verdict = i % 2 ? Verdict::kPass : Verdict::kFail;
+  r.reason = Str("reason ", i);
+  r.figures.Set("rms_um", 0.25 * i);
+  r.figures.Set("points_read", 100 + i);
+  r.output_dir = Str("/out/lenses/L", i);
+  r.outputs_json = Str(R"({"result.json":")", std::string(64, static_cast<char>('0' + i)), R"("})");
+  return r;
+}
+
+TEST(HistoryChain, NamesTheFirstRowChangedDeletedOrInsertedOutOfOrder) {
+  const fs::path dir = testing::ScratchDir();
+  const fs::path db = dir / "h.sqlite";
+  std::vector<std::string> hashes = {""};
+  {
+    History h(db);
+    for (int i = 1; i <= 4; ++i) EXPECT_EQ(h.Record(ChainedLens(i)), i);
+    for (const HistoryRecord& r : h.All()) {
+      EXPECT_EQ(r.prev_sha256, hashes.back()) << r.row_id;  // each follows the one before
+      EXPECT_EQ(r.row_sha256.size(), 64u);
+      hashes.push_back(r.row_sha256);
+    }
+    const ChainVerification v = h.VerifyChain();
+    EXPECT_TRUE(v.intact) << v.problem;
+    EXPECT_EQ(v.rows, 4u);
+    EXPECT_EQ(v.head_sha256, hashes[4]);
+  }
+  HistoryOptions reader;
+  reader.read_only = true;
+  int copies = 0;
+  auto verify = [&](const std::string& sql) {
+    const fs::path copy = dir / Str("copy", ++copies, ".sqlite");
+    fs::copy_file(db, copy);
+    Tamper(copy, sql);
+    return History(copy, reader).VerifyChain();
+  };
+  // A verdict, a figure, an output hash changed: that row is named.
+  for (const auto& [sql, row] :
+       {std::pair<std::string, long long>{"UPDATE checks SET verdict = 'pass' WHERE id = 2", 2},
+        {"UPDATE checks SET rms_um = 0.5 WHERE id = 3", 3},
+        {"UPDATE checks SET outputs_json = '{}' WHERE id = 4", 4},
+        {"UPDATE checks SET operator_name = 'someone' WHERE id = 1", 1}}) {
+    const ChainVerification v = verify(sql);
+    EXPECT_FALSE(v.intact) << sql;
+    EXPECT_EQ(v.row_id, row) << sql;
+    EXPECT_NE(v.problem.find("changed"), std::string::npos) << v.problem;
+    EXPECT_EQ(v.rows, static_cast<size_t>(row - 1)) << sql;
+  }
+  // A row deleted: the row after it is named as following a row that is gone.
+  ChainVerification v = verify("DELETE FROM checks WHERE id = 2");
+  EXPECT_EQ(v.row_id, 3);
+  EXPECT_EQ(v.lens_id, "L3");
+  EXPECT_NE(v.problem.find("deleted"), std::string::npos) << v.problem;
+  v = verify("DELETE FROM checks WHERE id = 1");
+  EXPECT_EQ(v.row_id, 2);
+  // A row whose hash was removed, or made again to follow another row (a row inserted out of
+  // order: its hash is right, its place is not).
+  v = verify("UPDATE checks SET chain_schema = 0, row_sha256 = '' WHERE id = 3");
+  EXPECT_EQ(v.row_id, 3);
+  history_internal::StoredRow forged = history_internal::StoredRowOf(ChainedLens(4));
+  history_internal::ChainRow(4, hashes[2], forged);
+  v = verify(Str("UPDATE checks SET prev_sha256 = '", hashes[2], "', row_sha256 = '",
+                 std::get<std::string>(forged[history_internal::ColumnIndex("row_sha256")]),
+                 "' WHERE id = 4"));
+  EXPECT_EQ(v.row_id, 4);
+  EXPECT_NE(v.problem.find("out of order: it follows row 2, not row 3"), std::string::npos)
+      << v.problem;
+  // The ids are part of the content: renumbered rows are changed rows.
+  v = verify("UPDATE checks SET id = id * 10");
+  EXPECT_EQ(v.row_id, 10);
+  EXPECT_NE(v.problem.find("changed"), std::string::npos) << v.problem;
+  // The original file is untouched and still verifies.
+  EXPECT_TRUE(History(db, reader).VerifyChain().intact);
 }
 
 TEST(HistoryReader, RefusesANewerSchemaOrAnotherDatabaseWithoutWritingOrLeavingFiles) {

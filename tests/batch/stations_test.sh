@@ -101,6 +101,7 @@ if [[ $mode == postgres ]]; then
   manifest "$dir/setup.csv" S 1
   "$lensqc" batch --manifest "$dir/setup.csv" --out "$dir/setup" --db "$owner_db" --probe-radius 1 \
     --quiet > /dev/null || fail "the owner's first batch"
+  extra_rows=1  # that lens's row, of no station
   rows() { sql -d lab -c "SELECT count(*) FROM checks WHERE station = '$1'"; }
   lens_counts() { sql -d lab -c "SELECT lens_id || ' ' || count(*) FROM checks WHERE station = '$1' GROUP BY lens_id ORDER BY lens_id"; }
   dump() { sql -d lab -c "COPY checks TO STDOUT"; }
@@ -168,7 +169,57 @@ grep -q "0 checked, 8 skipped" again.out || fail "station B did not skip A's len
 [[ $(( $(rows A) + $(rows B) )) == "$total_before" ]] || fail "skipped lenses added rows"
 grep -q '"station": "A"' out-a/summary.json || fail "the skipped lenses' summary lost who checked them"
 
+# 4. Issue 32: the chain verifies after two stations at once and one killed (SIGKILL) halfway.
+"$lensqc" history verify --db "$db" > verify.out 2> verify.err || fail "chain: $(cat verify.out verify.err)"
+grep -q ": $(( $(rows A) + $(rows B) + ${extra_rows:-0} )) rows verified" verify.out || fail "chain: $(cat verify.out)"
+echo "chain verified after two stations at once and a SIGKILL: $(cut -d: -f2- verify.out | cut -c1-40)"
+
 if [[ $mode == postgres ]]; then
+  # Issue 32: history init sets up a database with the two roles' grants; a station (a member of
+  # the station role) records and may neither change nor delete a row; a reader only reads.
+  sql -d postgres -c "ALTER ROLE lensqc_owner CREATEROLE" \
+    -c "CREATE DATABASE least OWNER lensqc_owner" || fail "least: database"
+  least_owner="postgresql://lensqc_owner:Own3r-S3cret@127.0.0.1:$port/least?sslmode=disable"
+  "$lensqc" history init --db "$least_owner" --station-role lab_station --reader-role lab_reader \
+    > init.out 2> init.err || fail "history init: $(cat init.err)"
+  grep -q "lab_station: SELECT, INSERT; lab_reader: SELECT; created role lab_station; created role lab_reader" init.out \
+    || fail "history init: $(cat init.out)"
+  grep -q "Own3r-S3cret" init.out init.err && fail "history init shows the password"
+  "$lensqc" history init --db "$least_owner" --station-role lab_station --reader-role lab_reader \
+    > init2.out 2>&1 || fail "history init again: $(cat init2.out)"
+  sql -d postgres -c "CREATE ROLE st1 LOGIN PASSWORD 'St1-Passw0rd' IN ROLE lab_station" \
+    -c "CREATE ROLE rd1 LOGIN PASSWORD 'Rd1-Passw0rd' IN ROLE lab_reader" || fail "least: users"
+  st1="postgresql://st1:St1-Passw0rd@127.0.0.1:$port/least?sslmode=disable"
+  rd1="postgresql://rd1:Rd1-Passw0rd@127.0.0.1:$port/least?sslmode=disable"
+  as_user() {  # as_user USER PASSWORD SQL: psql over TCP as that user; prints the error
+    PGPASSWORD="$2" "$pgbin/psql" -X -q -At -v ON_ERROR_STOP=1 -h 127.0.0.1 -p "$port" -U "$1" -d least -c "$3" 2>&1
+  }
+  "$lensqc" batch --manifest p.csv --out out-least --db "$st1" --probe-radius 1 --quiet \
+    --station L > least.out 2> least.err || fail "a station of the role: $(cat least.err)"
+  "$lensqc" disposition --db "$st1" --lens-id P1 --decision recheck --reason "scratch seen" \
+    --operator "op L" > least-d.out 2>&1 || fail "a station's disposition: $(cat least-d.out)"
+  for stmt in "UPDATE checks SET verdict = 'pass'" "DELETE FROM checks" "DELETE FROM dispositions" \
+      "UPDATE dispositions SET decision = 'accept'" "TRUNCATE checks" "DROP TABLE checks"; do
+    as_user st1 St1-Passw0rd "$stmt" > /dev/null && fail "a station may: $stmt"
+  done
+  for stmt in "INSERT INTO dispositions (check_id, check_sha256, lens_id, decision, reason, operator_name, decided_utc, lensqc_version, prev_sha256, row_sha256) VALUES (1, '', '', 'accept', '', '', '', '', '', '')" \
+      "UPDATE checks SET verdict = 'pass'" "DELETE FROM checks"; do
+    as_user rd1 Rd1-Passw0rd "$stmt" > /dev/null && fail "a reader may: $stmt"
+  done
+  [[ $(as_user rd1 Rd1-Passw0rd "SELECT count(*) FROM checks") == 2 ]] || fail "a reader cannot read"
+  "$lensqc" trend --db "$rd1" --out trend-least > trend-least.out 2>&1 || fail "a reader's trend: $(cat trend-least.out)"
+  "$lensqc" history verify --db "$rd1" > least-v.out 2>&1 || fail "a reader's verify: $(cat least-v.out)"
+  grep -q "2 rows verified.*1 dispositions verified" least-v.out || fail "least: $(cat least-v.out)"
+  "$lensqc" batch --manifest p.csv --out out-least-rd --db "$rd1" --probe-radius 1 --quiet --force \
+    > least-rd.out 2> least-rd.err && fail "a reader recorded a check"
+  grep -q "permission denied" least-rd.err || fail "a reader's batch: $(cat least-rd.err)"
+  grep -qE "St1-Passw0rd|Rd1-Passw0rd|Own3r-S3cret" ./*.out ./*.err && fail "a password shows"
+  echo "history init: stations SELECT and INSERT only, readers SELECT only (checked as each user)"
+  # The chain names a row an administrator changed behind lensqc's back.
+  sql -d least -c "UPDATE checks SET reason = 'edited' WHERE id = 2" || fail "tamper"
+  "$lensqc" history verify --db "$rd1" > least-t.out 2>&1 && fail "a changed row verified"
+  grep -q "row 2 was changed after it was recorded" least-t.out || fail "tampered: $(cat least-t.out)"
+
   # Two owners' first batches at once on an empty database: one sets the tables up, the other
   # waits for it (an advisory lock) and writes into them.
   sql -d postgres -c "CREATE DATABASE fresh OWNER lensqc_owner" || fail "second database"
@@ -180,18 +231,23 @@ if [[ $mode == postgres ]]; then
     --station F2 > fresh2.out 2> fresh2.err || fail "first use at once: $(cat fresh2.err)"
   wait $pf || fail "first use at once: $(cat fresh1.err)"
   [[ $(sql -d fresh -c "SELECT count(*) FROM checks") == 4 ]] || fail "first use at once: rows"
-  [[ $(sql -d fresh -c "SELECT count(*) || ' ' || max(version) FROM lensqc_schema") == "1 5" ]] \
+  [[ $(sql -d fresh -c "SELECT count(*) || ' ' || max(version) FROM lensqc_schema") == "1 6" ]] \
     || fail "first use at once: schema version rows"
-  # A history of the previous schema (4: no design_geometry_sha256) is migrated by the first
-  # writer: the column added with its default, every row kept, the new version recorded.
+  # A history of an older schema (4: no design_geometry_sha256, nor the chain of 6) is migrated
+  # by the first writer: the columns added with their defaults, every row kept and chained (the
+  # chain starts at the migration), the new version recorded.
   sql -d fresh -c "ALTER TABLE checks DROP COLUMN design_geometry_sha256" \
+    -c "ALTER TABLE checks DROP COLUMN outputs_json, DROP COLUMN chain_schema, DROP COLUMN prev_sha256, DROP COLUMN row_sha256" \
+    -c "DROP TABLE dispositions" \
     -c "DELETE FROM lensqc_schema" -c "INSERT INTO lensqc_schema (version) VALUES (4)" \
     || fail "schema 4 by hand"
   "$lensqc" batch --manifest p.csv --out out-fresh-3 --db "$fresh_db" --probe-radius 1 --quiet \
     --station F3 --force > fresh3.out 2> fresh3.err || fail "schema 4 migrated: $(cat fresh3.err)"
   [[ $(sql -d fresh -c "SELECT count(*) FROM checks") == 6 ]] || fail "schema 4 migrated: rows"
-  [[ $(sql -d fresh -c "SELECT max(version) FROM lensqc_schema") == 5 ]] \
+  [[ $(sql -d fresh -c "SELECT max(version) FROM lensqc_schema") == 6 ]] \
     || fail "schema 4 migrated: version"
+  "$lensqc" history verify --db "$fresh_db" > fresh-v.out 2>&1 || fail "schema 4 migrated: chain: $(cat fresh-v.out)"
+  grep -q ": 6 rows verified" fresh-v.out || fail "schema 4 migrated: chain: $(cat fresh-v.out)"
   [[ $(sql -d fresh -c "SELECT count(*) FROM checks WHERE design_geometry_sha256 = ''") == 4 ]] \
     || fail "schema 4 migrated: the old rows' geometry hash is empty"
   # The password never shows, from the URL or from PGPASSFILE.

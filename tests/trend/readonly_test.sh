@@ -33,7 +33,7 @@ grep -qF "lensqc history migrate --db $db" "$dir/err" || { echo "FAIL: no migrat
 [[ ! -e "$dir/t1" ]] || { echo "FAIL: --out made for a refused history"; exit 1; }
 echo "  ok: $(cat "$dir/err")"
 "$lensqc" history migrate --db "$db" > "$dir/migrate.out"
-grep -q "migrated from schema version 3 to 5, 1 rows kept" "$dir/migrate.out" \
+grep -q "migrated from schema version 3 to 6, 1 rows kept" "$dir/migrate.out" \
   || { echo "FAIL: migrate said: $(cat "$dir/migrate.out")"; exit 1; }
 "$lensqc" history migrate --db "$db" | grep -q "nothing to migrate" || { echo "FAIL: second migrate"; exit 1; }
 sum=$(sha256sum < "$db")

@@ -679,6 +679,9 @@ void WriteIndex(const BatchResult& b, const BatchOptions& options, const Thumbna
     if (l.status != LensStatus::kNotRun) row.verdict = r.verdict;
     row.status = StatusText(l);
     row.reason_lines = ReasonForPeople(l);
+    if (const std::optional<Disposition>& d = l.disposition)  // beside the verdict, never for it
+      row.reason_lines.push_back(Str("disposition: ", ToString(d->decision), " by ",
+                                     d->operator_name, " (", d->reason, ")"));
     if (l.status != LensStatus::kNotRun) row.checked_utc = r.started_utc;
     for (const FigureSpec* f : FiguresOffered(kInIndex))
       row.figures.push_back(r.figures.Get(f->name));
@@ -715,6 +718,15 @@ void ValidateLenses(const std::vector<ManifestEntry>& lenses, const BatchOptions
       throw InvalidInputError(Str("duplicate lens id '", e.lens_id, "'"));
     OptionsForEntry(e, options.defaults).Validate();
   }
+}
+
+// The latest disposition of each lens's row, for the index (issue 32).
+void AttachDispositions(const History& history, BatchResult& b) {
+  std::map<long long, Disposition> latest;
+  for (Disposition& d : history.Dispositions()) latest[d.check_id] = std::move(d);
+  for (BatchLensResult& l : b.lenses)
+    if (const auto it = latest.find(l.record.row_id); l.record.row_id && it != latest.end())
+      l.disposition = it->second;
 }
 
 // The counts of the summary line from the lenses' statuses and verdicts.
@@ -832,6 +844,7 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   if (fatal) std::rethrow_exception(fatal);
 
   b.designs_prepared = designs.Prepared();
+  AttachDispositions(history, b);
   WriteBatchOutputs(b, options);
   b.seconds = total.Seconds();
   return b;

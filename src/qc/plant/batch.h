@@ -129,6 +129,7 @@ struct BatchLensResult {
   double thumbnail_min_um = std::numeric_limits<double>::quiet_NaN();
   double thumbnail_max_um = std::numeric_limits<double>::quiet_NaN();
   bool outputs_current = false;       // the folder holds this row's outputs (the index links them)
+  std::optional<Disposition> disposition;  // the row's latest disposition (issue 32), if any
 };
 
 // Progress after each lens, for a progress bar or log lines.

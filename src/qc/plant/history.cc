@@ -2,14 +2,19 @@
 
 #include <sqlite3.h>
 
+#include <charconv>
+#include <chrono>
 #include <cmath>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <thread>
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/text.h"
+#include "qc/check/check_output.h"
 #include "qc/plant/history_backend.h"
 
 namespace lensqc::qc {
@@ -87,6 +92,21 @@ std::vector<Column> MakeColumns() {
   c.push_back(Text("operator_name", &R::operator_name, "NOT NULL DEFAULT ''", 4));
   c.push_back(Text("job", &R::job, "NOT NULL DEFAULT ''", 4));
   c.push_back(Text("generator", &R::generator, "NOT NULL DEFAULT ''", 4));
+  c.push_back({"outputs_json", ColumnType::kText, "NOT NULL DEFAULT '{}'", 6,
+               [](const R& r) {
+                 return ColumnValue(r.outputs_json.empty() ? std::string("{}") : r.outputs_json);
+               },
+               [](R& r, const ColumnReader& row) {
+                 r.outputs_json = row.text("outputs_json");
+                 if (r.outputs_json.empty()) r.outputs_json = "{}";
+               }});
+  c.push_back({"chain_schema", ColumnType::kInteger, "NOT NULL DEFAULT 0", 6,
+               [](const R& r) { return ColumnValue(static_cast<long long>(r.chain_schema)); },
+               [](R& r, const ColumnReader& row) {
+                 r.chain_schema = static_cast<int>(row.integer("chain_schema"));
+               }});
+  c.push_back(Text("prev_sha256", &R::prev_sha256, "NOT NULL DEFAULT ''", 6));
+  c.push_back(Text("row_sha256", &R::row_sha256, "NOT NULL DEFAULT ''", 6));
   return c;
 }
 
@@ -132,6 +152,220 @@ std::string SelectedColumns() {
   return out + "id";
 }
 
+std::string StorableText(const std::string& s) {
+  bool ok = s.find('\0') == std::string::npos;
+  for (size_t i = 0; ok && i < s.size();) {
+    const unsigned char c = static_cast<unsigned char>(s[i]);
+    const size_t n = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xe ? 3 : (c >> 3) == 0x1e ? 4 : 0;
+    ok = n > 0 && i + n <= s.size();
+    for (size_t k = 1; ok && k < n; ++k) ok = (static_cast<unsigned char>(s[i + k]) >> 6) == 0x2;
+    i += n;
+  }
+  return ok ? s : PrintableText(s);
+}
+
+std::string ExactNumber(double v) {
+  if (v == 0) return "0";  // SQLite keeps an integral real as an integer: -0 reads back as 0
+  char buf[64];
+  const auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);  // shortest exact
+  return std::string(buf, ec == std::errc() ? end : buf);
+}
+
+namespace {
+
+ColumnValue Stored(ColumnValue v) {
+  if (auto* t = std::get_if<std::string>(&v)) *t = StorableText(*t);
+  if (auto* d = std::get_if<double>(&v); d && !std::isfinite(*d)) *d = kUnset;
+  return v;
+}
+
+}  // namespace
+
+StoredRow StoredRowOf(const HistoryRecord& record) {
+  StoredRow row;
+  for (const Column& c : HistoryColumns()) row.push_back(Stored(c.get(record)));
+  return row;
+}
+
+StoredRow StoredRowOf(const ColumnReader& in) {
+  StoredRow row;
+  for (const Column& c : HistoryColumns())
+    row.push_back(Stored(c.type == ColumnType::kText   ? ColumnValue(in.text(c.name))
+                         : c.type == ColumnType::kReal ? ColumnValue(in.real(c.name))
+                                                       : ColumnValue(in.integer(c.name))));
+  return row;
+}
+
+size_t ColumnIndex(const std::string& name) {
+  const std::vector<Column>& columns = HistoryColumns();
+  for (size_t i = 0; i < columns.size(); ++i)
+    if (columns[i].name == name) return i;
+  throw IoError(Str("history: no column '", name, "'"));
+}
+
+std::string RowContent(long long id, const StoredRow& row) {
+  const std::vector<Column>& columns = HistoryColumns();
+  const long long schema = std::get<long long>(row.at(ColumnIndex("chain_schema")));
+  // Keys sorted (nlohmann's object), reals as exact text: the same bytes in any store.
+  nlohmann::json content = {{"format", "lensqc-history-row/1"}, {"id", id}};
+  for (size_t i = 0; i < columns.size(); ++i) {
+    if (columns[i].since_version > schema || columns[i].name == "row_sha256") continue;
+    const ColumnValue& v = row.at(i);
+    if (const auto* t = std::get_if<std::string>(&v))
+      content[columns[i].name] = *t;
+    else if (const auto* d = std::get_if<double>(&v))
+      content[columns[i].name] = std::isfinite(*d) ? nlohmann::json(ExactNumber(*d)) : nlohmann::json();
+    else
+      content[columns[i].name] = std::get<long long>(v);
+  }
+  return content.dump();
+}
+
+void ChainRow(long long id, const std::string& prev_sha256, StoredRow& row) {
+  row.at(ColumnIndex("chain_schema")) = static_cast<long long>(kSchemaVersion);
+  row.at(ColumnIndex("prev_sha256")) = prev_sha256;
+  row.at(ColumnIndex("row_sha256")) = Sha256Hex(RowContent(id, row));
+}
+
+ChainVerification VerifyRows(const std::vector<std::pair<long long, StoredRow>>& rows) {
+  const size_t lens = ColumnIndex("lens_id"), prev = ColumnIndex("prev_sha256"),
+               hash = ColumnIndex("row_sha256"), schema = ColumnIndex("chain_schema");
+  auto text = [](const StoredRow& r, size_t i) { return std::get<std::string>(r.at(i)); };
+  ChainVerification v;
+  std::map<std::string, long long> seen;  // hash -> id of the rows verified so far
+  for (size_t k = 0; k < rows.size(); ++k) {
+    const auto& [id, row] = rows[k];
+    auto broken = [&](std::string problem, long long at) {
+      v.intact = false;
+      v.row_id = at;
+      v.problem = std::move(problem);
+      for (const auto& [i, r] : rows)
+        if (i == at) v.lens_id = text(r, lens);
+      return v;
+    };
+    if (std::get<long long>(row.at(schema)) == 0)
+      return broken(Str("row ", id, " has no chain hash (it was inserted by something other "
+                        "than lensqc, or its hash was removed)"), id);
+    if (Sha256Hex(RowContent(id, row)) != text(row, hash))
+      return broken(Str("row ", id, " was changed after it was recorded (its content no longer "
+                        "matches its hash)"), id);
+    if (text(row, prev) != v.head_sha256) {
+      // This row's link is broken. It was inserted between two rows when the next one follows
+      // the row before it; it names an earlier row: it, or the rows between, are out of order;
+      // it names no row: the row it follows is gone.
+      if (k + 1 < rows.size() && text(rows[k + 1].second, prev) == v.head_sha256)
+        return broken(Str("row ", id, " was inserted out of order (the row after it follows "
+                          "the row before it)"), id);
+      if (const auto it = seen.find(text(row, prev)); it != seen.end())
+        return broken(Str("row ", id, " is out of order: it follows row ", it->second,
+                          ", not row ", rows[k - 1].first, " before it (row ", id, ", or the rows "
+                          "after row ", it->second, ", were inserted out of order)"), id);
+      return broken(Str("the row before row ", id, " was deleted, or changed and its hash made "
+                        "again (row ", id, " follows a row that is not in the history)"), id);
+    }
+    v.head_sha256 = text(row, hash);
+    seen[v.head_sha256] = id;
+    ++v.rows;
+  }
+  return v;
+}
+
+const char* const kDispositionColumns =
+    "check_id, check_sha256, lens_id, decision, reason, operator_name, decided_utc, "
+    "lensqc_version, prev_sha256, row_sha256";
+
+std::string DispositionsTableSql(Backend b) {
+  const bool pg = b == Backend::kPostgres;
+  std::string columns;
+  for (const char* text : {"check_sha256", "lens_id", "decision", "reason", "operator_name",
+                           "decided_utc", "lensqc_version", "prev_sha256", "row_sha256"})
+    columns += Str(",\n  ", text, " TEXT NOT NULL");
+  return Str("CREATE TABLE IF NOT EXISTS dispositions (\n  id ",
+             pg ? "BIGSERIAL PRIMARY KEY" : "INTEGER PRIMARY KEY", ",\n  check_id ",
+             pg ? "BIGINT" : "INTEGER", " NOT NULL", columns,
+             "\n);\nCREATE INDEX IF NOT EXISTS dispositions_check ON dispositions (check_id);\n");
+}
+
+Disposition DispositionFromColumns(const ColumnReader& in) {
+  Disposition d;
+  d.row_id = in.integer("id");
+  d.check_id = in.integer("check_id");
+  d.check_sha256 = in.text("check_sha256");
+  d.lens_id = in.text("lens_id");
+  try {
+    d.decision = DecisionFromString(in.text("decision"));
+  } catch (const InvalidInputError& e) {
+    throw IoError(Str("history: disposition ", d.row_id, ": ", e.what(),
+                      " (changed behind lensqc's back?)"));
+  }
+  d.reason = in.text("reason");
+  d.operator_name = in.text("operator_name");
+  d.decided_utc = in.text("decided_utc");
+  d.lensqc_version = in.text("lensqc_version");
+  d.prev_sha256 = in.text("prev_sha256");
+  d.row_sha256 = in.text("row_sha256");
+  return d;
+}
+
+std::vector<ColumnValue> DispositionValues(const Disposition& d) {
+  std::vector<ColumnValue> v = {d.check_id};
+  for (const std::string* t : {&d.check_sha256, &d.lens_id})
+    v.emplace_back(StorableText(*t));
+  v.emplace_back(std::string(ToString(d.decision)));
+  for (const std::string* t : {&d.reason, &d.operator_name, &d.decided_utc, &d.lensqc_version,
+                               &d.prev_sha256, &d.row_sha256})
+    v.emplace_back(StorableText(*t));
+  return v;
+}
+
+std::string DispositionContent(const Disposition& d) {
+  const std::vector<ColumnValue> v = DispositionValues(d);
+  nlohmann::json content = {{"format", "lensqc-disposition/1"}, {"id", d.row_id},
+                            {"check_id", d.check_id}};
+  const char* names[] = {"check_sha256", "lens_id", "decision", "reason", "operator_name",
+                         "decided_utc", "lensqc_version", "prev_sha256"};  // row_sha256 aside
+  for (size_t i = 0; i < std::size(names); ++i) content[names[i]] = std::get<std::string>(v[i + 1]);
+  return content.dump();
+}
+
+void ChainDisposition(long long id, const std::string& prev, Disposition& d) {
+  d.row_id = id;
+  d.prev_sha256 = prev;
+  d.row_sha256 = Sha256Hex(DispositionContent(d));
+}
+
+namespace {
+
+// The dispositions' chain walked after the rows' (`row_hashes`: id -> hash of every row).
+void VerifyDispositions(const std::vector<Disposition>& dispositions,
+                        const std::map<long long, std::string>& row_hashes, ChainVerification& v) {
+  std::string head;
+  for (const Disposition& d : dispositions) {
+    std::string problem;
+    const auto row = row_hashes.find(d.check_id);
+    if (Sha256Hex(DispositionContent(d)) != d.row_sha256)
+      problem = Str("disposition ", d.row_id, " was changed after it was recorded");
+    else if (d.prev_sha256 != head)
+      problem = Str("disposition ", d.row_id, " does not follow the disposition before it (one "
+                    "was deleted, or it was inserted out of order)");
+    else if (row == row_hashes.end() || row->second != d.check_sha256)
+      problem = Str("disposition ", d.row_id, " decides on row ", d.check_id,
+                    ", which is not in the history as it was decided on");
+    if (!problem.empty()) {
+      v.intact = false;
+      v.row_id = d.row_id;
+      v.lens_id = d.lens_id;
+      v.problem = problem;
+      return;
+    }
+    head = d.row_sha256;
+    ++v.dispositions;
+  }
+  v.dispositions_head_sha256 = head;
+}
+
+}  // namespace
+
 HistoryRecord RecordFromColumns(const ColumnReader& row) {
   HistoryRecord r;
   for (const Column& c : HistoryColumns()) c.set(r, row);
@@ -144,6 +378,10 @@ HistoryRecord RecordFromColumns(const ColumnReader& row) {
 namespace {
 
 using namespace history_internal;
+
+// The most milliseconds a writer waits for another process's lock on an SQLite history (its
+// transactions are single inserts, a migration the longest).
+constexpr int kBusyTimeoutMs = 30000;
 
 // The version 1 columns, all kept by the migration (the later ones take their defaults).
 std::string Version1Columns() {
@@ -176,6 +414,9 @@ class SqliteStore : public Store {
   std::optional<HistoryRecord> LatestInFolder(const std::string& output_dir) override;
   size_t Count() override;
   std::vector<HistoryRecord> All() override;
+  std::vector<std::pair<long long, StoredRow>> StoredRows() override;
+  long long RecordDisposition(const Disposition& d) override;
+  std::vector<Disposition> Dispositions() override;
 
  private:
   [[noreturn]] void Fail(const std::string& what) const {
@@ -206,8 +447,10 @@ class SqliteStore : public Store {
     return sqlite3_step(t.stmt) == SQLITE_ROW;
   }
   void Migrate();
-  // A row read by column name (the statement's own names, not positions).
-  static HistoryRecord Row(Statement& s) {
+  void UseWal();  // the file in WAL mode, waiting for a second opener's conversion
+  // A row read by column name (the statement's own names, not positions); valid while the
+  // statement is on that row.
+  static ColumnReader Reader(Statement& s) {
     sqlite3_stmt* st = s.stmt;
     auto at = std::make_shared<std::map<std::string, int>>();
     for (int i = 0; i < sqlite3_column_count(st); ++i) (*at)[sqlite3_column_name(st, i)] = i;
@@ -228,8 +471,28 @@ class SqliteStore : public Store {
     row.integer = [st, index](const std::string& name) {
       return static_cast<long long>(sqlite3_column_int64(st, index(name)));
     };
-    return RecordFromColumns(row);
+    return row;
   }
+  static HistoryRecord Row(Statement& s) { return RecordFromColumns(Reader(s)); }
+  static void Bind(Statement& s, int at, const ColumnValue& value) {
+    if (const auto* t = std::get_if<std::string>(&value))
+      sqlite3_bind_text(s.stmt, at, t->c_str(), static_cast<int>(t->size()), SQLITE_TRANSIENT);
+    else if (const auto* d = std::get_if<double>(&value))
+      std::isfinite(*d) ? sqlite3_bind_double(s.stmt, at, *d) : sqlite3_bind_null(s.stmt, at);
+    else
+      sqlite3_bind_int64(s.stmt, at, std::get<long long>(value));
+  }
+  // The latest row's id and hash in `table` (0 and "" when empty).
+  std::pair<long long, std::string> Head(const char* table = "checks") const {
+    Statement s;
+    Prepare(s, Str("SELECT id, row_sha256 FROM ", table, " ORDER BY id DESC LIMIT 1"));
+    const int rc = sqlite3_step(s.stmt);
+    if (rc == SQLITE_DONE) return {0, ""};
+    if (rc != SQLITE_ROW) Fail("cannot read the history's latest row");
+    const unsigned char* h = sqlite3_column_text(s.stmt, 1);
+    return {sqlite3_column_int64(s.stmt, 0), h ? reinterpret_cast<const char*>(h) : ""};
+  }
+  void ChainExistingRows();
   std::optional<HistoryRecord> One(Statement& s) const {
     const int rc = sqlite3_step(s.stmt);
     if (rc == SQLITE_ROW) return Row(s);
@@ -288,7 +551,7 @@ void SqliteStore::Open(SqliteMode mode) {
       Fail("cannot open the history database");
   }
   // Another process (a second batch on the same database) may hold the write lock briefly.
-  sqlite3_busy_timeout(db_, 10000);
+  sqlite3_busy_timeout(db_, kBusyTimeoutMs);
   const int v = opened_version_ = UserVersion();
   if (v > kSchemaVersion)
     throw IoError(Str(path.string(), ": history schema version ", v,
@@ -304,9 +567,36 @@ void SqliteStore::Open(SqliteMode mode) {
   }
   // WAL: a reader (a browser of the history, a second batch) never blocks the writer, and a
   // killed process leaves every committed row intact. synchronous=FULL also survives power loss.
-  Exec("PRAGMA journal_mode=WAL");
+  UseWal();
   Exec("PRAGMA synchronous=FULL");
   if (v < kSchemaVersion) Migrate();
+}
+
+void SqliteStore::UseWal() {
+  // The conversion needs the file to itself, and SQLite runs no busy handler for it: a second
+  // station opening a new history at the same moment got "database is locked" at once (issue
+  // 32). WAL is the file's own lasting mode, so once any process converted it there is nothing
+  // to do; until then the conversion is tried again with a growing pause, within the same
+  // budget as every other wait for the lock.
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::milliseconds(kBusyTimeoutMs);
+  for (int pause_ms = 2;; pause_ms = std::min(2 * pause_ms, 100)) {
+    for (const char* sql : {"PRAGMA journal_mode", "PRAGMA journal_mode=WAL"}) {
+      Statement s;
+      if (sqlite3_prepare_v2(db_, sql, -1, &s.stmt, nullptr) != SQLITE_OK) break;
+      const int rc = sqlite3_step(s.stmt);
+      if (rc == SQLITE_ROW) {
+        const unsigned char* mode = sqlite3_column_text(s.stmt, 0);
+        if (mode && AsciiLower(reinterpret_cast<const char*>(mode)) == "wal") return;
+      } else if ((rc & 0xff) != SQLITE_BUSY && (rc & 0xff) != SQLITE_LOCKED) {
+        Fail("cannot switch the history to WAL");
+      }
+    }
+    if (std::chrono::steady_clock::now() >= give_up)
+      throw IoError(Str(path_.string(), ": cannot switch the history to WAL within ",
+                        kBusyTimeoutMs / 1000, " s: the database is locked by another process, "
+                        "or its file system cannot share memory between processes"));
+    std::this_thread::sleep_for(std::chrono::milliseconds(pause_ms));
+  }
 }
 
 void SqliteStore::Migrate() {
@@ -335,6 +625,8 @@ void SqliteStore::Migrate() {
         Exec(Str("CREATE TABLE checks (", table, ");").c_str());
       }
       Exec(kIndexes);
+      Exec(DispositionsTableSql(Backend::kSqlite).c_str());
+      if (now < 6) ChainExistingRows();  // the chain starts at this migration
       Exec(Str("PRAGMA user_version=", kSchemaVersion).c_str());
     }
     Exec("COMMIT");
@@ -347,33 +639,104 @@ void SqliteStore::Migrate() {
 long long SqliteStore::Record(const HistoryRecord& r) {
   Statement s;
   const std::vector<Column>& columns = HistoryColumns();
-  std::string names, params;
+  std::string names = "id", params = "?1";
   for (size_t i = 0; i < columns.size(); ++i) {
-    names += (i ? ", " : "") + columns[i].name;
-    params += Str(i ? ", ?" : "?", i + 1);
+    names += ", " + columns[i].name;
+    params += Str(", ?", i + 2);
   }
   // A plain insert: the history is append-only, a re-check of the same key is a row of its own.
   Prepare(s, Str("INSERT INTO checks (", names, ") VALUES (", params, ")"));
-  for (size_t i = 0; i < columns.size(); ++i) {
-    const int at = static_cast<int>(i + 1);
-    const ColumnValue value = columns[i].get(r);
-    if (const auto* t = std::get_if<std::string>(&value))
-      sqlite3_bind_text(s.stmt, at, t->c_str(), static_cast<int>(t->size()), SQLITE_TRANSIENT);
-    else if (const auto* d = std::get_if<double>(&value))
-      std::isfinite(*d) ? sqlite3_bind_double(s.stmt, at, *d) : sqlite3_bind_null(s.stmt, at);
-    else
-      sqlite3_bind_int64(s.stmt, at, std::get<long long>(value));
-  }
-  // One statement in its own transaction: the row is there whole or not at all.
+  StoredRow row = StoredRowOf(r);
+  // One transaction, the write lock held from its start (IMMEDIATE: one writer at a time, the
+  // others wait for it): the latest row read, this one chained to it and inserted, whole or not
+  // at all. It lasts one read and one insert; the check itself ran before.
   Exec("BEGIN IMMEDIATE");
-  if (sqlite3_step(s.stmt) != SQLITE_DONE) {
-    const std::string message = sqlite3_errmsg(db_);
+  try {
+    const auto [last_id, last_hash] = Head();
+    const long long id = last_id + 1;
+    ChainRow(id, last_hash, row);
+    Bind(s, 1, id);
+    for (size_t i = 0; i < row.size(); ++i) Bind(s, static_cast<int>(i + 2), row[i]);
+    if (sqlite3_step(s.stmt) != SQLITE_DONE)
+      throw IoError(Str(path_.string(), ": cannot record lens '", r.key.lens_id, "': ",
+                        sqlite3_errmsg(db_)));
+    Exec("COMMIT");
+    return id;
+  } catch (...) {
     sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
-    throw IoError(Str(path_.string(), ": cannot record lens '", r.key.lens_id, "': ", message));
+    throw;
   }
-  const long long id = sqlite3_last_insert_rowid(db_);
-  Exec("COMMIT");
-  return id;
+}
+
+std::vector<std::pair<long long, StoredRow>> SqliteStore::StoredRows() {
+  Statement s;
+  Prepare(s, Str("SELECT ", SelectedColumns(), " FROM checks ORDER BY id"));
+  std::vector<std::pair<long long, StoredRow>> rows;
+  int rc;
+  while ((rc = sqlite3_step(s.stmt)) == SQLITE_ROW) {
+    const ColumnReader in = Reader(s);
+    rows.emplace_back(in.integer("id"), StoredRowOf(in));
+  }
+  if (rc != SQLITE_DONE) Fail("cannot read the history");
+  return rows;
+}
+
+long long SqliteStore::RecordDisposition(const Disposition& d) {
+  Statement s;
+  Prepare(s, Str("INSERT INTO dispositions (id, ", kDispositionColumns,
+                 ") VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)"));
+  Exec("BEGIN IMMEDIATE");  // one writer at a time, as Record
+  try {
+    {
+      Statement c;
+      Prepare(c, "SELECT row_sha256 FROM checks WHERE id = ?1");
+      Bind(c, 1, d.check_id);
+      const unsigned char* h = sqlite3_step(c.stmt) == SQLITE_ROW ? sqlite3_column_text(c.stmt, 0) : nullptr;
+      if (!h || reinterpret_cast<const char*>(h) != d.check_sha256)
+        throw InvalidInputError(Str(path_.string(), ": no row ", d.check_id, " with hash ",
+                                    d.check_sha256, " to decide on"));
+    }
+    const auto [last_id, last_hash] = Head("dispositions");
+    Disposition x = d;
+    ChainDisposition(last_id + 1, last_hash, x);
+    Bind(s, 1, x.row_id);
+    const std::vector<ColumnValue> values = DispositionValues(x);
+    for (size_t i = 0; i < values.size(); ++i) Bind(s, static_cast<int>(i + 2), values[i]);
+    if (sqlite3_step(s.stmt) != SQLITE_DONE)
+      throw IoError(Str(path_.string(), ": cannot record the disposition of lens '", d.lens_id,
+                        "': ", sqlite3_errmsg(db_)));
+    Exec("COMMIT");
+    return x.row_id;
+  } catch (...) {
+    sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+    throw;
+  }
+}
+
+std::vector<Disposition> SqliteStore::Dispositions() {
+  Statement s;
+  Prepare(s, Str("SELECT id, ", kDispositionColumns, " FROM dispositions ORDER BY id"));
+  std::vector<Disposition> out;
+  int rc;
+  while ((rc = sqlite3_step(s.stmt)) == SQLITE_ROW) out.push_back(DispositionFromColumns(Reader(s)));
+  if (rc != SQLITE_DONE) Fail("cannot read the dispositions");
+  return out;
+}
+
+// Migration to schema 6: the rows there, in id order, each chained to the one before.
+void SqliteStore::ChainExistingRows() {
+  std::string prev;
+  for (auto& [id, row] : StoredRows()) {
+    ChainRow(id, prev, row);
+    Statement u;
+    Prepare(u, "UPDATE checks SET chain_schema = ?1, prev_sha256 = ?2, row_sha256 = ?3 WHERE id = ?4");
+    Bind(u, 1, row[ColumnIndex("chain_schema")]);
+    Bind(u, 2, row[ColumnIndex("prev_sha256")]);
+    Bind(u, 3, row[ColumnIndex("row_sha256")]);
+    Bind(u, 4, id);
+    if (sqlite3_step(u.stmt) != SQLITE_DONE) Fail("cannot chain the history's rows");
+    prev = std::get<std::string>(row[ColumnIndex("row_sha256")]);
+  }
 }
 
 std::optional<HistoryRecord> SqliteStore::Find(const HistoryKey& key) {
@@ -384,7 +747,7 @@ std::optional<HistoryRecord> SqliteStore::Find(const HistoryKey& key) {
   int i = 1;
   for (const std::string* v :
        {&key.lens_id, &key.design_sha256, &key.measured_sha256, &key.options_sha256})
-    sqlite3_bind_text(s.stmt, i++, v->c_str(), static_cast<int>(v->size()), SQLITE_TRANSIENT);
+    Bind(s, i++, StorableText(*v));  // as Record stored it
   return One(s);
 }
 
@@ -392,8 +755,7 @@ std::optional<HistoryRecord> SqliteStore::LatestInFolder(const std::string& outp
   Statement s;
   Prepare(s, Str("SELECT ", SelectedColumns(),
                  " FROM checks WHERE output_dir = ?1 ORDER BY id DESC LIMIT 1"));
-  sqlite3_bind_text(s.stmt, 1, output_dir.c_str(), static_cast<int>(output_dir.size()),
-                    SQLITE_TRANSIENT);
+  Bind(s, 1, StorableText(output_dir));  // as Record stored it
   return One(s);
 }
 
@@ -507,6 +869,14 @@ History::History(const std::filesystem::path& location, const HistoryOptions& op
         location, options.read_only ? SqliteMode::kReader : SqliteMode::kWriter);
 }
 
+InitResult InitHistory(const std::filesystem::path& location, const HistoryRoles& roles,
+                       const HistoryOptions& options) {
+  if (IsDatabaseUrl(location.string())) return InitPostgres(location.string(), roles, options);
+  InitResult r;
+  r.rows = History(location, options).Count();
+  return r;
+}
+
 MigrationResult MigrateHistory(const std::filesystem::path& path) {
   if (IsDatabaseUrl(path.string()))
     throw InvalidInputError(Str(MaskedLocation(path.string()), ": a PostgreSQL history has one "
@@ -551,6 +921,51 @@ size_t History::Count() const {
 std::vector<HistoryRecord> History::All() const {
   std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->store->All();
+}
+
+ChainVerification History::VerifyChain() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  const std::vector<std::pair<long long, StoredRow>> rows = impl_->store->StoredRows();
+  ChainVerification v = VerifyRows(rows);
+  if (!v.intact) return v;
+  std::map<long long, std::string> hashes;
+  const size_t hash = ColumnIndex("row_sha256");
+  for (const auto& [id, row] : rows) hashes[id] = std::get<std::string>(row[hash]);
+  VerifyDispositions(impl_->store->Dispositions(), hashes, v);
+  return v;
+}
+
+long long History::RecordDisposition(const Disposition& d) {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return impl_->store->RecordDisposition(d);
+}
+
+std::vector<Disposition> History::Dispositions() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return impl_->store->Dispositions();
+}
+
+const char* ToString(Decision d) {
+  switch (d) {
+    case Decision::kAccept: return "accept";
+    case Decision::kReject: return "reject";
+    case Decision::kRecheck: return "recheck";
+  }
+  return "recheck";
+}
+
+Decision DecisionFromString(const std::string& text) {
+  for (Decision d : {Decision::kAccept, Decision::kReject, Decision::kRecheck})
+    if (text == ToString(d)) return d;
+  throw InvalidInputError(Str("decision '", PrintableText(text), "' is none of accept, reject, recheck"));
+}
+
+std::string OutputFileHashes(const std::filesystem::path& dir) {
+  nlohmann::json hashes = nlohmann::json::object();
+  std::error_code ec;
+  for (const std::filesystem::path& p : CheckOutputPaths(dir))
+    if (std::filesystem::is_regular_file(p, ec)) hashes[p.filename().string()] = Sha256File(p);
+  return hashes.dump();
 }
 
 }  // namespace lensqc::qc

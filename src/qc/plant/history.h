@@ -11,9 +11,14 @@
 // Two stores behind one interface, chosen by the location: a path is an SQLite file (the
 // default, one machine; several processes may write it at once), a URL starting with
 // postgresql:// or postgres:// a PostgreSQL database (many stations writing into one; libpq reads
-// the URL, its parameters such as sslmode, PGPASSFILE and the PG* environment). Schema version 4
-// in both; an SQLite database of versions 1 to 3 is migrated when a writer (batch, watch, `lensqc
+// the URL, its parameters such as sslmode, PGPASSFILE and the PG* environment). Schema version 6
+// in both; an SQLite database of versions 1 to 5 is migrated when a writer (batch, watch, `lensqc
 // history migrate`) opens it, with every row kept; a reader (trend) opens it read-only.
+//
+// Tamper evidence (schema 6): each row holds the SHA-256 of its content (every stored field, the
+// hashes of the lens's output files) chained to the previous row's hash, in insertion order, one
+// chain per database. The rows an older history had are chained when it is migrated: the chain
+// shows they were not changed since, not before. VerifyChain walks it.
 // A password (in the URL or from libpq's sources) never appears in a message or a row: the
 // location is shown by MaskedLocation. SQLite and libpq types stay in the .cc files.
 #pragma once
@@ -66,6 +71,48 @@ struct HistoryRecord {
   std::string output_dir;                  // the lens's output folder (absolute)
   // The lens-level figures by name (CheckFigureColumns): a JSON object of numbers or null.
   std::string figures_json = "{}";
+  // The SHA-256 of the lens's output files as the check left them (OutputFileHashes): a JSON
+  // object, file name to hash; "{}" for rows before schema 6 and a lens without outputs.
+  std::string outputs_json = "{}";
+  // The chain (filled by History::Record): the schema the row was hashed under (0: never),
+  // the previous row's hash ("" for the first) and the hash of this row's content.
+  int chain_schema = 0;
+  std::string prev_sha256, row_sha256;
+};
+
+// The output files of a check in `dir` that exist (report.png, report.pdf, deviations.csv,
+// result.json) with their SHA-256, as the JSON object HistoryRecord::outputs_json holds.
+std::string OutputFileHashes(const std::filesystem::path& dir);
+
+// An operator's decision on a check (issue 32): recorded beside it, never changing it.
+enum class Decision { kAccept, kReject, kRecheck };
+const char* ToString(Decision decision);  // "accept", "reject", "recheck"
+// Throws InvalidInputError for anything else.
+Decision DecisionFromString(const std::string& text);
+
+// One disposition: an appended row of its own (table dispositions), chained like the checks.
+struct Disposition {
+  long long row_id = 0;       // its id among the dispositions (History::RecordDisposition)
+  long long check_id = 0;     // the check row it decides on
+  std::string check_sha256;   // that row's hash: the very content decided on
+  std::string lens_id;        // that row's lens
+  Decision decision = Decision::kRecheck;
+  std::string reason, operator_name;  // why, and who decided (both required)
+  std::string decided_utc;            // ISO 8601
+  std::string lensqc_version;
+  std::string prev_sha256, row_sha256;  // the chain of the dispositions (filled when recorded)
+};
+
+// What walking a history's chain found.
+struct ChainVerification {
+  size_t dispositions = 0;   // dispositions verified (their own chain, after the rows')
+  size_t rows = 0;           // rows verified (all of them when intact)
+  bool intact = true;
+  long long row_id = 0;      // the first row where the chain breaks (when not intact)
+  std::string lens_id;       // its lens
+  std::string problem;       // what is wrong there, one sentence
+  std::string head_sha256;   // the last verified row's hash: the whole history's fingerprint
+  std::string dispositions_head_sha256;  // the last verified disposition's ("" if none)
 };
 
 // A filled record for a check that ran (times are the caller's).
@@ -112,6 +159,27 @@ struct MigrationResult {
 // for a URL: a PostgreSQL history has one schema version).
 MigrationResult MigrateHistory(const std::filesystem::path& path);
 
+// The two roles `lensqc history init` grants to on PostgreSQL (issue 32): stations record
+// checks and dispositions and read what they need (SELECT, INSERT; never UPDATE or DELETE),
+// readers (trend, auditors) only SELECT. Login users become members (GRANT role TO user).
+struct HistoryRoles {
+  std::string station = "lensqc_station";  // an SQL identifier: [a-z_][a-z0-9_]*
+  std::string reader = "lensqc_reader";    // likewise
+};
+// What InitHistory did.
+struct InitResult {
+  bool postgres = false;
+  std::vector<std::string> roles_created;  // the roles that did not exist before (NOLOGIN)
+  size_t rows = 0;                         // rows the history already held
+};
+// Makes the history at `location` ready: its tables (as a writer's first use does; an older
+// schema migrated) and, on PostgreSQL, the roles' grants (the roles created NOLOGIN if missing,
+// which needs CREATEROLE; their earlier rights on the tables revoked first), in one transaction.
+// The URL's user must own the tables. An SQLite file is created or migrated; its rights are the
+// file system's. Throws IoError, InvalidInputError for a role name that is no identifier.
+InitResult InitHistory(const std::filesystem::path& location, const HistoryRoles& roles,
+                       const HistoryOptions& options = {});
+
 class History {
  public:
   // Opens or creates the database. A path: an SQLite file (and its folder) in WAL mode, the table
@@ -138,6 +206,15 @@ class History {
   size_t Count() const;
   // Every row in insertion order. Throws IoError.
   std::vector<HistoryRecord> All() const;
+  // Every row's hash recomputed and its link to the previous row checked, then the
+  // dispositions' the same way and each against the row it decides on. Throws IoError.
+  ChainVerification VerifyChain() const;
+  // Appends a disposition (decided_utc and lensqc_version as given) chained to the latest one;
+  // its check_id must be a row of this history whose hash is check_sha256. Returns its id.
+  // Throws IoError (InvalidInputError for a check that is not there).
+  long long RecordDisposition(const Disposition& disposition);
+  // Every disposition in insertion order. Throws IoError.
+  std::vector<Disposition> Dispositions() const;
   // The location as given, a URL's password masked (MaskedLocation).
   const std::filesystem::path& Path() const;
 

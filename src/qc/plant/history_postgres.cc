@@ -5,6 +5,7 @@
 #include <poll.h>
 
 #include <algorithm>
+#include <cctype>
 #include <charconv>
 #include <chrono>
 #include <cmath>
@@ -23,13 +24,15 @@ namespace {
 // and the schema version.
 std::string TableSql() {
   return Str("CREATE TABLE IF NOT EXISTS checks (\n  ", TableDefinition(Backend::kPostgres),
-             "\n);\n", kIndexes,
+             "\n);\n", kIndexes, DispositionsTableSql(Backend::kPostgres),
              "CREATE TABLE IF NOT EXISTS lensqc_schema (version INTEGER NOT NULL);\n");
 }
 
 // Any number: the key of the advisory lock that makes the first-use setup one station's at a
 // time (two stations starting together would otherwise both create the table).
 constexpr long long kSetupLock = 7419190019;
+// The chain's: one writer at a time from reading the latest row to the commit of the next.
+constexpr long long kChainLock = 7419190032;
 
 // A parameter: text, or NULL.
 using Param = std::optional<std::string>;
@@ -41,26 +44,6 @@ struct Result {
   Result(const Result&) = delete;
   Result& operator=(const Result&) = delete;
 };
-
-// Text PostgreSQL stores: valid UTF-8 without NUL as it is, anything else escaped ("\xNN") the
-// same way every time, so that a folder written and looked up again still matches.
-std::string StorableText(const std::string& s) {
-  bool ok = s.find('\0') == std::string::npos;
-  for (size_t i = 0; ok && i < s.size();) {
-    const unsigned char c = static_cast<unsigned char>(s[i]);
-    const size_t n = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xe ? 3 : (c >> 3) == 0x1e ? 4 : 0;
-    ok = n > 0 && i + n <= s.size();
-    for (size_t k = 1; ok && k < n; ++k) ok = (static_cast<unsigned char>(s[i + k]) >> 6) == 0x2;
-    i += n;
-  }
-  return ok ? s : PrintableText(s);
-}
-
-std::string NumberParam(double v) {
-  char buf[64];
-  const auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);  // shortest exact
-  return std::string(buf, ec == std::errc() ? end : buf);
-}
 
 // "%41" -> "A": the password as libpq reads it from the URL.
 std::string PercentDecoded(const std::string& s) {
@@ -133,6 +116,11 @@ class PostgresStore : public Store {
   std::optional<HistoryRecord> LatestInFolder(const std::string& output_dir) override;
   size_t Count() override;
   std::vector<HistoryRecord> All() override;
+  std::vector<std::pair<long long, StoredRow>> StoredRows() override;
+  long long RecordDisposition(const Disposition& d) override;
+  std::vector<Disposition> Dispositions() override;
+  // history init: the roles' grants on the tables (the roles made if missing); their names.
+  std::vector<std::string> Grant(const HistoryRoles& roles);
 
  private:
   // libpq's message on one line, every known password replaced by "***".
@@ -244,8 +232,8 @@ class PostgresStore : public Store {
   }
   void Open(const std::string& url);  // connects, sets the session up, checks the schema
   void Connect(const std::string& url);
-  // A row read by column name (PQfnumber), not by position.
-  static HistoryRecord Row(const PGresult* r, int row) {
+  // A row read by column name (PQfnumber), not by position; valid while `r` is.
+  static ColumnReader Reader(const PGresult* r, int row) {
     auto index = [r](const std::string& name) {
       const int i = PQfnumber(r, Str("\"", name, "\"").c_str());
       if (i < 0) throw IoError(Str("history: the query has no column '", name, "'"));
@@ -263,8 +251,10 @@ class PostgresStore : public Store {
       const int i = index(name);
       return PQgetisnull(r, row, i) ? 0LL : std::strtoll(PQgetvalue(r, row, i), nullptr, 10);
     };
-    return RecordFromColumns(in);
+    return in;
   }
+  static HistoryRecord Row(const PGresult* r, int row) { return RecordFromColumns(Reader(r, row)); }
+  void ChainExistingRows();
   std::optional<HistoryRecord> Latest(const std::string& where, const std::vector<Param>& params) {
     Result r;
     Exec(r, Str("SELECT ", SelectedColumns(), " FROM checks WHERE ", where,
@@ -391,6 +381,7 @@ void PostgresStore::Setup() {
     const std::string added = stored > 0 ? AddedColumnsSql(stored, Backend::kPostgres) : "";
     if (!added.empty())
       Command(added, "cannot migrate the history table (the user needs to own it)");
+    if (stored > 0 && stored < 6) ChainExistingRows();  // the chain starts at this migration
     if (stored < kSchemaVersion) {
       Result insert;
       Exec(insert, "INSERT INTO lensqc_schema (version) VALUES ($1)",
@@ -403,35 +394,119 @@ void PostgresStore::Setup() {
   }
 }
 
+// A stored value as a text parameter (NULL for a real that is not finite).
+Param ParamOf(const ColumnValue& v) {
+  if (const auto* t = std::get_if<std::string>(&v)) return *t;
+  if (const auto* d = std::get_if<double>(&v))
+    return std::isfinite(*d) ? Param(ExactNumber(*d)) : std::nullopt;
+  return std::to_string(std::get<long long>(v));
+}
+
 long long PostgresStore::Record(const HistoryRecord& record) {
   const std::vector<Column>& columns = HistoryColumns();
-  std::string names, placeholders;
-  std::vector<Param> params;
+  std::string names = "id", placeholders = "$1";
   for (size_t i = 0; i < columns.size(); ++i) {
-    names += (i ? ", " : "") + columns[i].name;
-    placeholders += Str(i ? ", $" : "$", i + 1);
-    const ColumnValue v = columns[i].get(record);
-    if (const auto* t = std::get_if<std::string>(&v))
-      params.emplace_back(*t);
-    else if (const auto* d = std::get_if<double>(&v))
-      params.push_back(std::isfinite(*d) ? Param(NumberParam(*d)) : std::nullopt);
-    else
-      params.emplace_back(std::to_string(std::get<long long>(v)));
+    names += ", " + columns[i].name;
+    placeholders += Str(", $", i + 2);
   }
-  // Its own transaction: the row is there whole or not at all. No retry after a lost
+  StoredRow row = StoredRowOf(record);
+  const std::string what = Str("cannot record lens '", record.key.lens_id, "'");
+  // Its own transaction: the row is there whole or not at all. The chain's lock (an advisory
+  // lock, which needs no right on the table) makes the writers one at a time from reading the
+  // latest row to the commit, so ids and the chain keep one order. No retry after a lost
   // connection: the commit may have arrived, and a second insert would be a duplicate; the batch
   // stops and a rerun resumes from the rows that are there.
-  Command("BEGIN", Str("cannot record lens '", record.key.lens_id, "'"));
+  Command("BEGIN", what);
   try {
-    Result r;
-    Exec(r, Str("INSERT INTO checks (", names, ") VALUES (", placeholders, ") RETURNING id"),
-         params, PGRES_TUPLES_OK, Str("cannot record lens '", record.key.lens_id, "'"));
-    const long long id = std::strtoll(PQgetvalue(r.r, 0, 0), nullptr, 10);
-    Command("COMMIT", Str("cannot record lens '", record.key.lens_id, "'"));
+    Result lock, head, next, r;
+    Exec(lock, "SELECT pg_advisory_xact_lock($1)", {std::to_string(kChainLock)}, PGRES_TUPLES_OK,
+         what);
+    Exec(head, "SELECT row_sha256 FROM checks ORDER BY id DESC LIMIT 1", {}, PGRES_TUPLES_OK,
+         what);
+    Exec(next, "SELECT nextval(pg_get_serial_sequence('checks', 'id'))", {}, PGRES_TUPLES_OK,
+         what);
+    const long long id = std::strtoll(PQgetvalue(next.r, 0, 0), nullptr, 10);
+    ChainRow(id, PQntuples(head.r) ? PQgetvalue(head.r, 0, 0) : "", row);
+    std::vector<Param> params = {std::to_string(id)};
+    for (const ColumnValue& v : row) params.push_back(ParamOf(v));
+    Exec(r, Str("INSERT INTO checks (", names, ") VALUES (", placeholders, ")"), params,
+         PGRES_COMMAND_OK, what);
+    Command("COMMIT", what);
     return id;
   } catch (...) {
     Rollback();
     throw;
+  }
+}
+
+std::vector<std::pair<long long, StoredRow>> PostgresStore::StoredRows() {
+  Result r;
+  Exec(r, Str("SELECT ", SelectedColumns(), " FROM checks ORDER BY id"), {}, PGRES_TUPLES_OK,
+       "cannot read the history");
+  std::vector<std::pair<long long, StoredRow>> rows;
+  for (int i = 0; i < PQntuples(r.r); ++i) {
+    const ColumnReader in = Reader(r.r, i);
+    rows.emplace_back(in.integer("id"), StoredRowOf(in));
+  }
+  return rows;
+}
+
+long long PostgresStore::RecordDisposition(const Disposition& d) {
+  const std::string what = Str("cannot record the disposition of lens '", d.lens_id, "'");
+  Command("BEGIN", what);  // under the chain's lock, as Record
+  try {
+    Result lock, check, head, next, r;
+    Exec(lock, "SELECT pg_advisory_xact_lock($1)", {std::to_string(kChainLock)}, PGRES_TUPLES_OK,
+         what);
+    Exec(check, "SELECT row_sha256 FROM checks WHERE id = $1", {std::to_string(d.check_id)},
+         PGRES_TUPLES_OK, what);
+    if (PQntuples(check.r) == 0 || d.check_sha256 != PQgetvalue(check.r, 0, 0))
+      throw InvalidInputError(Str(masked_, ": no row ", d.check_id, " with hash ", d.check_sha256,
+                                  " to decide on"));
+    Exec(head, "SELECT row_sha256 FROM dispositions ORDER BY id DESC LIMIT 1", {},
+         PGRES_TUPLES_OK, what);
+    Exec(next, "SELECT nextval(pg_get_serial_sequence('dispositions', 'id'))", {},
+         PGRES_TUPLES_OK, what);
+    Disposition x = d;
+    ChainDisposition(std::strtoll(PQgetvalue(next.r, 0, 0), nullptr, 10),
+                     PQntuples(head.r) ? PQgetvalue(head.r, 0, 0) : "", x);
+    std::vector<Param> params = {std::to_string(x.row_id)};
+    std::string placeholders = "$1";
+    for (const ColumnValue& v : DispositionValues(x)) {
+      params.push_back(ParamOf(v));
+      placeholders += Str(", $", params.size());
+    }
+    Exec(r, Str("INSERT INTO dispositions (id, ", kDispositionColumns, ") VALUES (", placeholders,
+                ")"),
+         params, PGRES_COMMAND_OK, what);
+    Command("COMMIT", what);
+    return x.row_id;
+  } catch (...) {
+    Rollback();
+    throw;
+  }
+}
+
+std::vector<Disposition> PostgresStore::Dispositions() {
+  Result r;
+  Exec(r, Str("SELECT id, ", kDispositionColumns, " FROM dispositions ORDER BY id"), {},
+       PGRES_TUPLES_OK, "cannot read the dispositions");
+  std::vector<Disposition> out;
+  for (int i = 0; i < PQntuples(r.r); ++i) out.push_back(DispositionFromColumns(Reader(r.r, i)));
+  return out;
+}
+
+// Migration to schema 6 (inside Setup's transaction): the rows there chained in id order.
+void PostgresStore::ChainExistingRows() {
+  std::string prev;
+  for (auto& [id, row] : StoredRows()) {
+    ChainRow(id, prev, row);
+    prev = std::get<std::string>(row[ColumnIndex("row_sha256")]);
+    Result u;
+    Exec(u, "UPDATE checks SET chain_schema = $1, prev_sha256 = $2, row_sha256 = $3 WHERE id = $4",
+         {ParamOf(row[ColumnIndex("chain_schema")]), ParamOf(row[ColumnIndex("prev_sha256")]),
+          prev, std::to_string(id)},
+         PGRES_COMMAND_OK, "cannot chain the history's rows (the user needs to own the table)");
   }
 }
 
@@ -460,7 +535,63 @@ std::vector<HistoryRecord> PostgresStore::All() {
   return rows;
 }
 
+// `name` as a quoted SQL identifier, refused unless a plain lower-case one.
+std::string RoleIdentifier(const std::string& name, const char* which) {
+  bool ok = !name.empty() && name.size() <= 63 && (std::islower(static_cast<unsigned char>(name[0])) || name[0] == '_');
+  for (char c : name) ok = ok && (std::islower(static_cast<unsigned char>(c)) || std::isdigit(static_cast<unsigned char>(c)) || c == '_');
+  if (!ok)
+    throw InvalidInputError(Str("--", which, "-role '", PrintableText(name), "': not a role name "
+                                "(lower-case letters, digits and '_', at most 63)"));
+  return Str("\"", name, "\"");
+}
+
+std::vector<std::string> PostgresStore::Grant(const HistoryRoles& roles) {
+  const std::string station = RoleIdentifier(roles.station, "station");
+  const std::string reader = RoleIdentifier(roles.reader, "reader");
+  const std::string what = "cannot grant the roles their rights";
+  std::vector<std::string> created;
+  Command("BEGIN", what);
+  try {
+    for (const std::string* role : {&roles.station, &roles.reader}) {
+      Result exists;
+      Exec(exists, "SELECT 1 FROM pg_roles WHERE rolname = $1", {*role}, PGRES_TUPLES_OK, what);
+      if (PQntuples(exists.r) > 0) continue;
+      Command(Str("CREATE ROLE \"", *role, "\" NOLOGIN"),
+              Str("cannot create the role '", *role, "' (the user needs CREATEROLE, or create it first)"));
+      created.push_back(*role);
+    }
+    Result schema;
+    Exec(schema, "SELECT quote_ident(current_schema())", {}, PGRES_TUPLES_OK, what);
+    const std::string tables = "checks, dispositions, lensqc_schema";
+    const std::string sequences = "checks_id_seq, dispositions_id_seq";
+    // Whatever they had before goes: the rights below are all they have on the history.
+    Command(Str("REVOKE ALL ON ", tables, " FROM ", station, ", ", reader, ";\n",
+                "REVOKE ALL ON SEQUENCE ", sequences, " FROM ", station, ", ", reader, ";\n",
+                "GRANT USAGE ON SCHEMA ", PQgetvalue(schema.r, 0, 0), " TO ", station, ", ", reader, ";\n",
+                "GRANT SELECT, INSERT ON checks, dispositions TO ", station, ";\n",
+                "GRANT SELECT ON lensqc_schema TO ", station, ";\n",
+                "GRANT USAGE ON SEQUENCE ", sequences, " TO ", station, ";\n",
+                "GRANT SELECT ON ", tables, " TO ", reader, ";\n"),
+            Str(what, " (the user needs to own the history's tables)"));
+    Command("COMMIT", what);
+  } catch (...) {
+    Rollback();
+    throw;
+  }
+  return created;
+}
+
 }  // namespace
+
+InitResult InitPostgres(const std::string& url, const HistoryRoles& roles,
+                        const HistoryOptions& options) {
+  PostgresStore store(url, options);
+  InitResult r;
+  r.postgres = true;
+  r.roles_created = store.Grant(roles);
+  r.rows = store.Count();
+  return r;
+}
 
 std::unique_ptr<Store> OpenPostgres(const std::string& url, const HistoryOptions& options) {
   return std::make_unique<PostgresStore>(url, options);

@@ -136,6 +136,7 @@ void CheckLensIntoHistory(const CheckOptions& o, const LensCheckRules& rules, Hi
   lap(t.outputs_s);
   out.record = MakeHistoryRecord(r, key, options_json, started, UtcNowIso(), out.output_dir);
   out.record.lensqc_version = rules.lensqc_version;
+  out.record.outputs_json = OutputFileHashes(out.output_dir);  // what `lensqc verify` compares
   out.record.row_id = history.Record(out.record);  // only now: the lens's files are complete
   lap(t.record_s);
   out.status = LensStatus::kChecked;

@@ -7,6 +7,7 @@
 #include <iomanip>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -149,6 +150,7 @@ std::string Slug(size_t index, const std::string& name) {
 // One selected lens: its row and the parsed JSON columns.
 struct Lens {
   const HistoryRecord* row = nullptr;
+  std::optional<Decision> decision;  // the latest disposition of its check, if any
   nlohmann::json figures, options;
   std::string group, day;
 };
@@ -275,6 +277,12 @@ void CountDaysAndReasons(const std::vector<Lens>& lenses, TrendResult& result) {
     }
     for (const std::string& reason : ReasonCategories(*l.row))
       ++reasons[{reason, l.row->verdict}];
+    const bool pass_after =
+        l.decision ? *l.decision == Decision::kAccept : l.row->verdict == Verdict::kPass;
+    d.pass_after_disposition += pass_after;
+    result.pass += l.row->verdict == Verdict::kPass;
+    result.pass_after_disposition += pass_after;
+    result.dispositions_applied += l.decision.has_value();
   }
   for (auto& [day, d] : days) result.days.push_back(d);
   for (const auto& [key, n] : reasons) result.reasons.push_back({key.first, key.second, n});
@@ -397,11 +405,16 @@ std::vector<std::string> ReasonCategories(const HistoryRecord& row) {
   return out;
 }
 
-TrendResult ComputeTrend(const std::vector<HistoryRecord>& rows, const TrendOptions& options) {
+TrendResult ComputeTrend(const std::vector<HistoryRecord>& rows, const TrendOptions& options,
+                         const std::vector<Disposition>& dispositions) {
   options.Validate();
   TrendResult result;
   result.rows_read = rows.size();
   std::vector<Lens> lenses = SelectLenses(rows, options, result);
+  std::map<long long, Decision> decided;  // check row -> its latest disposition
+  for (const Disposition& d : dispositions) decided[d.check_id] = d.decision;
+  for (Lens& l : lenses)
+    if (const auto it = decided.find(l.row->row_id); it != decided.end()) l.decision = it->second;
   if (lenses.empty())
     throw InvalidInputError(Str("the history ", ShownLocation(options.db), " has no checks",
                                 options.since.empty() ? "" : " from --since " + options.since,
@@ -563,12 +576,14 @@ std::string TrendHtml(const TrendResult& result, const TrendOptions& options) {
       << g.lenses << " lenses)</li>\n";
   h << "</ul>\n<h2 id=\"yield\">Yield per day and reasons</h2>\n<p><img src=\"yield.png\" "
        "alt=\"yield per day\" width=\"900\"></p>\n<table id=\"days\"><tr><th>day</th><th>lenses"
-       "</th><th>pass</th><th>fail</th><th>indeterminate</th><th>error</th><th>yield</th></tr>\n";
+       "</th><th>pass</th><th>fail</th><th>indeterminate</th><th>error</th><th>yield</th>"
+       "<th>yield after disposition</th></tr>\n";
   for (const TrendDay& d : result.days) {
     const size_t n = d.pass + d.fail + d.indeterminate + d.error;
     h << "<tr><td>" << HtmlEscape(d.day) << "</td><td>" << n << "</td><td>" << d.pass << "</td><td>"
       << d.fail << "</td><td>" << d.indeterminate << "</td><td>" << d.error << "</td><td>"
-      << Html(100.0 * d.pass / n) << " %</td></tr>\n";
+      << Html(100.0 * d.pass / n) << " %</td><td>" << Html(100.0 * d.pass_after_disposition / n)
+      << " %</td></tr>\n";
   }
   h << "</table>\n<table id=\"reasons\"><tr><th>reason</th><th>verdict</th><th>lenses</th></tr>\n";
   for (const TrendReason& r : result.reasons)
@@ -675,16 +690,18 @@ TrendResult RunTrend(const TrendOptions& options) {
                                     " would replace the history --db ", options.db));
   }
   std::vector<HistoryRecord> rows;
+  std::vector<Disposition> dispositions;
   try {
     HistoryOptions read_only;
     read_only.read_only = true;  // a reader never writes its input (issue 27.7)
     const History history(options.db, read_only);
     rows = history.All();
+    dispositions = history.Dispositions();
   } catch (const IoError& e) {
     // The history's message names the file; say which option gave it.
     throw IoError(IsUrl(options.db) ? e.what() : Str("--db ", e.what()));
   }
-  TrendResult result = ComputeTrend(rows, options);
+  TrendResult result = ComputeTrend(rows, options, dispositions);
   WriteTrend(result, options);
   return result;
 }

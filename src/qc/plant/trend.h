@@ -64,7 +64,10 @@ struct TrendGroup {
 
 struct TrendDay {
   std::string day;  // YYYY-MM-DD
-  size_t pass = 0, fail = 0, indeterminate = 0, error = 0;
+  size_t pass = 0, fail = 0, indeterminate = 0, error = 0;  // as checked
+  // After the dispositions (issue 32): a lens whose check's latest disposition is accept counts
+  // as a pass, reject or recheck as none; a lens without one as its verdict.
+  size_t pass_after_disposition = 0;
 };
 
 struct TrendReason {
@@ -80,6 +83,8 @@ struct TrendResult {
   size_t lenses = 0;               // lenses in the selection (latest check each, within the dates)
   std::vector<TrendGroup> groups;  // "all" first, then the groups by name
   std::vector<TrendDay> days;      // in date order
+  size_t dispositions_applied = 0;  // selected lenses whose check has a disposition
+  size_t pass = 0, pass_after_disposition = 0;  // over the selection (yield as checked, after)
   std::vector<TrendReason> reasons;  // fails, then indeterminates, then errors; most frequent first
   std::filesystem::path capability_csv, yield_png, html;
   size_t charts_written = 0;
@@ -91,7 +96,9 @@ std::vector<std::string> ReasonCategories(const HistoryRecord& row);
 
 // Everything computed from rows (as History::All returns them). Throws InvalidInputError if no
 // lens lies in the selection.
-TrendResult ComputeTrend(const std::vector<HistoryRecord>& rows, const TrendOptions& options);
+// `dispositions` (History::Dispositions, in their order): the latest of a check decides after.
+TrendResult ComputeTrend(const std::vector<HistoryRecord>& rows, const TrendOptions& options,
+                         const std::vector<Disposition>& dispositions = {});
 
 // Writes the charts, capability.csv, yield.png and trend.html into options.out_dir (every file
 // atomically). Throws IoError.
