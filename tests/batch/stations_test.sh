@@ -7,7 +7,10 @@
 # user, listening on a Unix socket in /tmp and on 127.0.0.1 only, on a free port; stopped whatever
 # happens). The postgres run also checks that a password never shows: not in a message, an output
 # or a history row, from the URL or from PGPASSFILE; and that the station's database user needs
-# only the rights docs/batch.md lists. Skips (exit 77) only when the PostgreSQL binaries are absent.
+# only the rights docs/batch.md lists. Issue 32 (postgres): history init's two roles checked as
+# each user, the server stopped mid-batch and restarted (no row lost or doubled), TLS with
+# sslmode=verify-full against a self-signed certificate (openssl); both: the chain verifies after
+# the kill. Skips (exit 77) only when the PostgreSQL binaries are absent.
 #
 # usage: stations_test.sh LENSQC sqlite|postgres
 set -uo pipefail
@@ -220,6 +223,33 @@ if [[ $mode == postgres ]]; then
   "$lensqc" history verify --db "$rd1" > least-t.out 2>&1 && fail "a changed row verified"
   grep -q "row 2 was changed after it was recorded" least-t.out || fail "tampered: $(cat least-t.out)"
 
+  # Issue 32 fault: the server stopped in the middle of a batch (fast shutdown: the connection
+  # ends) and started again. The batch stops with exit 2 and a line saying the server went away
+  # (a row in flight is not retried: its commit may have arrived); the rerun resumes; every lens
+  # is there once (none lost, none doubled) and the chain verifies.
+  manifest "$dir/r.csv" R 10
+  "$lensqc" batch --manifest r.csv --out out-r --db "$db" --probe-radius 1 --jobs 1 --station R \
+    > r.out 2> r.err &
+  pr=$!
+  for i in $(seq 1 600); do [[ $(rows R) -ge 3 ]] && break; sleep 0.05; done
+  as_pg "$pgbin/pg_ctl" -D "$dir/pgdata" -m fast -w stop > /dev/null || fail "server stop"
+  wait $pr; rr=$?
+  stopped_at=$(grep -c . <(ls out-r/lenses 2> /dev/null))
+  as_pg "$pgbin/pg_ctl" -D "$dir/pgdata" -l "$dir/sock/server.log" -w -t 30 \
+    -o "-c listen_addresses=127.0.0.1 -p $port -k $dir/sock -c fsync=off" start > /dev/null \
+    || fail "the server did not start again"
+  [[ $rr == 2 ]] || fail "batch across a server stop: exit $rr: $(tail -3 r.err)"
+  grep -qiE "server|connection" r.err || fail "batch across a server stop: $(tail -3 r.err)"
+  grep -qF "$secret" r.err && fail "the password shows in the stop message"
+  before=$(rows R)
+  "$lensqc" batch --manifest r.csv --out out-r --db "$db" --probe-radius 1 --jobs 1 --station R \
+    > r2.out 2> r2.err || fail "resume after the server came back: $(tail -3 r2.err)"
+  grep -q "$(( 10 - before )) checked, $before skipped" r2.out || fail "resume: $(cat r2.out)"
+  expect_once R R 10
+  "$lensqc" history verify --db "$db" > r-v.out 2>&1 || fail "chain after the server stop: $(cat r-v.out)"
+  echo "fault: server stopped after $before of 10 rows ($stopped_at folders), batch exit 2: $(grep -oiE '[^:]*(server|connection)[^:]*' r.err | head -1 | cut -c1-80);" \
+    "restarted, resumed: 10 rows, lost 0, doubled 0, chain verified"
+
   # Two owners' first batches at once on an empty database: one sets the tables up, the other
   # waits for it (an advisory lock) and writes into them.
   sql -d postgres -c "CREATE DATABASE fresh OWNER lensqc_owner" || fail "second database"
@@ -286,5 +316,36 @@ if [[ $mode == postgres ]]; then
   grep -q "\"history\": \"postgresql://\*\*\*@" out-a/summary.json \
     || fail "summary.json does not show the masked URL"
   echo "password masked in every message, output and row (URL, password= and PGPASSFILE)"
+
+  # Issue 32: TLS is libpq's own. The server restarted with a self-signed certificate (for
+  # 127.0.0.1 and localhost); sslmode=verify-full with that certificate as sslrootcert connects
+  # and records, with another root it is refused (the certificate named, no password shown).
+  if command -v openssl > /dev/null; then
+    mkdir -p "$dir/tls"
+    for name in server other; do
+      openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj "/CN=localhost" \
+        -addext "subjectAltName=DNS:localhost,IP:127.0.0.1" -keyout "$dir/tls/$name.key" \
+        -out "$dir/tls/$name.crt" > /dev/null 2>&1 || fail "openssl req"
+    done
+    chown nobody "$dir/tls/server.key" 2> /dev/null || true
+    chmod 600 "$dir/tls/server.key"
+    as_pg "$pgbin/pg_ctl" -D "$dir/pgdata" -m fast -w stop > /dev/null || fail "server stop for TLS"
+    as_pg "$pgbin/pg_ctl" -D "$dir/pgdata" -l "$dir/sock/server.log" -w -t 30 \
+      -o "-c listen_addresses=127.0.0.1 -p $port -k $dir/sock -c fsync=off -c ssl=on -c ssl_cert_file=$dir/tls/server.crt -c ssl_key_file=$dir/tls/server.key" \
+      start > /dev/null || fail "the server did not start with TLS: $(tail -3 "$dir/sock/server.log")"
+    tls="postgresql://lensqc_station:$secret@127.0.0.1:$port/lab?sslmode=verify-full&sslrootcert=$dir/tls"
+    manifest "$dir/t.csv" T 2
+    "$lensqc" batch --manifest t.csv --out out-tls --db "$tls/server.crt" --probe-radius 1 --quiet \
+      --station T > tls.out 2> tls.err || fail "verify-full: $(cat tls.err)"
+    expect_once T T 2
+    "$lensqc" history verify --db "$tls/server.crt" > tls-v.out 2>&1 || fail "verify-full: $(cat tls-v.out)"
+    "$lensqc" batch --manifest t.csv --out out-tls2 --db "$tls/other.crt" --probe-radius 1 \
+      --quiet > tls2.out 2> tls2.err && fail "verify-full with another root connected"
+    grep -qi "certificate" tls2.err || fail "another root: $(cat tls2.err)"
+    grep -qF -- "$secret" tls.out tls.err tls-v.out tls2.out tls2.err && fail "the password shows (TLS)"
+    echo "TLS: sslmode=verify-full with the self-signed root connects; another root refused: $(cut -c1-60 tls2.err | head -1)..."
+  else
+    echo "TLS not tested: no openssl command"
+  fi
 fi
 echo "OK ($mode)"

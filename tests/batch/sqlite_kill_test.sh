@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# Issue 32 fault: kill -9 of a batch at the moment a lens's outputs are complete and its history
+# row is being written (a python3 watcher polls every 0.2 ms for the lens's result.json, the last
+# output renamed into place before the row, and sends SIGKILL at once). FAULTS times on one SQLite
+# history, each time on the resumed batch: the file passes PRAGMA integrity_check, the chain
+# verifies, and the lens killed before its row (its outputs there, no row) is checked again on
+# resume. At the end every lens has exactly one row: none lost, none doubled.
+#
+# usage: sqlite_kill_test.sh LENSQC [FAULTS]
+set -uo pipefail
+lensqc="$(realpath "$1")"
+faults="${2:-6}"
+source "$(dirname "$0")/tiny_lens_setup.sh" kill
+command -v python3 > /dev/null || fail "python3 is needed"
+n=$(( 2 * faults + 2 ))
+{ echo "lens_id,design,measured"
+  for i in $(seq -w 1 "$n"); do echo "K$i,in/s1/design.step,in/s1/measured.xyz"; done; } > k.csv
+db="$dir/h.sqlite"
+cat > killer.py <<'PY'
+import os, signal, subprocess, sys, time
+target, cmd = sys.argv[1], sys.argv[2:]
+p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+end = time.time() + 120
+while time.time() < end and p.poll() is None:
+    if os.path.exists(target):
+        os.kill(p.pid, signal.SIGKILL)
+        break
+    time.sleep(0.0002)
+p.wait()
+print("killed" if p.returncode == -signal.SIGKILL else "finished %d" % p.returncode)
+PY
+rows() { sqlite3 "$db" "SELECT count(*) FROM checks"; }
+between=0 verified=0
+for k in $(seq 1 "$faults"); do
+  lens=$(printf "K%0${#n}d" $(( 2 * k )))
+  got=$(python3 killer.py "out/lenses/$lens/result.json" "$lensqc" batch --manifest k.csv \
+    --out out --db "$db" --probe-radius 1 --jobs 1 --quiet)
+  [[ $got == killed ]] || fail "fault $k: the batch was not killed ($got)"
+  [[ $(sqlite3 "$db" "PRAGMA integrity_check") == ok ]] || fail "fault $k: integrity_check"
+  "$lensqc" history verify --db "$db" > "v$k.out" || fail "fault $k: chain: $(cat "v$k.out")"
+  verified=$(( verified + 1 ))
+  if [[ $(sqlite3 "$db" "SELECT count(*) FROM checks WHERE lens_id = '$lens'") == 0 ]]; then
+    between=$(( between + 1 ))  # outputs complete, row not written: checked again below
+    echo "$lens $(sqlite3 "$db" "SELECT coalesce(max(id), 0) FROM checks")" >> unrecorded.txt
+  fi
+done
+"$lensqc" batch --manifest k.csv --out out --db "$db" --probe-radius 1 --jobs 1 > last.out 2>&1 \
+  || fail "the resumed batch: $(tail -3 last.out)"
+# A lens killed before its row was checked again by the next run: its one row came after the kill.
+while read -r lens last_id; do
+  id=$(sqlite3 "$db" "SELECT min(id) FROM checks WHERE lens_id = '$lens'")
+  [[ -n $id ]] && (( id > last_id )) || fail "$lens, killed before its row, was not checked again"
+done < <(cat unrecorded.txt 2> /dev/null)
+lost=$(( n - $(sqlite3 "$db" "SELECT count(DISTINCT lens_id) FROM checks") ))
+doubled=$(sqlite3 "$db" "SELECT count(*) FROM (SELECT lens_id FROM checks GROUP BY lens_id HAVING count(*) > 1)")
+"$lensqc" history verify --db "$db" > v.out || fail "final chain: $(cat v.out)"
+verified=$(( verified + 1 ))
+[[ $lost == 0 && $doubled == 0 ]] || fail "rows lost $lost, doubled $doubled"
+echo "PASS: kill -9 at a lens's history write: faults injected $faults ($between between the" \
+  "outputs and the row), rows lost $lost, rows doubled $doubled, chains verified $verified," \
+  "integrity_check ok each time ($n lenses, one row each)"
