@@ -347,5 +347,10 @@ if [[ $mode == postgres ]]; then
   else
     echo "TLS not tested: no openssl command"
   fi
+  # Issue 32: the station's password, given in URLs above, is in no file lensqc wrote or printed
+  # (every file of the scratch folder but the server's own data and the password file made for
+  # PGPASSFILE).
+  leaks="$(grep -rlF --exclude-dir=pgdata --exclude=pgpass -- "$secret" "$dir" 2> /dev/null)"
+  [[ -z $leaks ]] || fail "the password is in: $leaks"
 fi
 echo "OK ($mode)"
