@@ -10,30 +10,18 @@
 set -uo pipefail
 lensqc="$(realpath "$1")"
 faults="${2:-6}"
-source "$(dirname "$0")/tiny_lens_setup.sh" kill
+here="$(realpath "$(dirname "$0")")"
+source "$here/tiny_lens_setup.sh" kill
 command -v python3 > /dev/null || fail "python3 is needed"
 n=$(( 2 * faults + 2 ))
 { echo "lens_id,design,measured"
   for i in $(seq -w 1 "$n"); do echo "K$i,in/s1/design.step,in/s1/measured.xyz"; done; } > k.csv
 db="$dir/h.sqlite"
-cat > killer.py <<'PY'
-import os, signal, subprocess, sys, time
-target, cmd = sys.argv[1], sys.argv[2:]
-p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-end = time.time() + 120
-while time.time() < end and p.poll() is None:
-    if os.path.exists(target):
-        os.kill(p.pid, signal.SIGKILL)
-        break
-    time.sleep(0.0002)
-p.wait()
-print("killed" if p.returncode == -signal.SIGKILL else "finished %d" % p.returncode)
-PY
 rows() { sqlite3 "$db" "SELECT count(*) FROM checks"; }
 between=0 verified=0
 for k in $(seq 1 "$faults"); do
   lens=$(printf "K%0${#n}d" $(( 2 * k )))
-  got=$(python3 killer.py "out/lenses/$lens/result.json" "$lensqc" batch --manifest k.csv \
+  got=$(python3 "$here/kill_when_file.py" "out/lenses/$lens/result.json" "$lensqc" batch --manifest k.csv \
     --out out --db "$db" --probe-radius 1 --jobs 1 --quiet)
   [[ $got == killed ]] || fail "fault $k: the batch was not killed ($got)"
   [[ $(sqlite3 "$db" "PRAGMA integrity_check") == ok ]] || fail "fault $k: integrity_check"

@@ -16,6 +16,7 @@
 set -uo pipefail
 lensqc="$(realpath "$1")"
 mode="$2"
+here="$(realpath "$(dirname "$0")")"
 fail() { echo "FAIL: $*"; exit 1; }
 
 pgbin=""
@@ -249,6 +250,26 @@ if [[ $mode == postgres ]]; then
   "$lensqc" history verify --db "$db" > r-v.out 2>&1 || fail "chain after the server stop: $(cat r-v.out)"
   echo "fault: server stopped after $before of 10 rows ($stopped_at folders), batch exit 2: $(grep -oiE '[^:]*(server|connection)[^:]*' r.err | head -1 | cut -c1-80);" \
     "restarted, resumed: 10 rows, lost 0, doubled 0, chain verified"
+
+  # Issue 32 fault: kill -9 of a station the moment a lens's outputs are complete, as its row is
+  # being written (kill_when_file.py), 3 times: the chain verifies after each, the lens killed
+  # before its row is checked again by the next run, every lens has one row at the end.
+  manifest "$dir/w.csv" W 8
+  unrecorded=0
+  for k in 1 2 3; do
+    got=$(python3 "$here/kill_when_file.py" "out-w/lenses/W$(( 2 * k ))/result.json" "$lensqc" \
+      batch --manifest w.csv --out out-w --db "$db" --probe-radius 1 --jobs 1 --station W --quiet)
+    [[ $got == killed ]] || fail "PostgreSQL kill $k: not killed ($got)"
+    "$lensqc" history verify --db "$db" > "w$k.out" 2>&1 || fail "chain after kill $k: $(cat "w$k.out")"
+    [[ $(sql -d lab -c "SELECT count(*) FROM checks WHERE lens_id = 'W$(( 2 * k ))'") == 0 ]] \
+      && unrecorded=$(( unrecorded + 1 ))
+  done
+  "$lensqc" batch --manifest w.csv --out out-w --db "$db" --probe-radius 1 --jobs 1 --station W \
+    --quiet > w.out 2>&1 || fail "resume after the kills: $(tail -3 w.out)"
+  expect_once W W 8
+  "$lensqc" history verify --db "$db" > w-v.out 2>&1 || fail "chain after the kills: $(cat w-v.out)"
+  echo "fault: kill -9 at the history write (PostgreSQL): faults injected 3 ($unrecorded between" \
+    "the outputs and the row), rows lost 0, rows doubled 0, chains verified 4"
 
   # Two owners' first batches at once on an empty database: one sets the tables up, the other
   # waits for it (an advisory lock) and writes into them.
