@@ -55,7 +55,7 @@ add_test(NAME history_verify_cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/history_verify_test.sh $<TARGET_FILE:lensqc>)
 set_tests_properties(history_verify_cli PROPERTIES TIMEOUT 300)
 
-# Issue 32 fault: kill -9 of a batch at a lens's history write, 6 times on one SQLite history:
+# Issue 32 fault: kill -9 of a batch at a lens's history write, 6 times on one SQLite history, then of watch once:
 # the file intact, the chain verifying, the lens re-checked on resume, no row lost or doubled.
 add_test(NAME batch_kill_sqlite
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/sqlite_kill_test.sh $<TARGET_FILE:lensqc> 6)

@@ -4,7 +4,8 @@
 # output renamed into place before the row, and sends SIGKILL at once). FAULTS times on one SQLite
 # history, each time on the resumed batch: the file passes PRAGMA integrity_check, the chain
 # verifies, and the lens killed before its row (its outputs there, no row) is checked again on
-# resume. At the end every lens has exactly one row: none lost, none doubled.
+# resume. At the end every lens has exactly one row: none lost, none doubled. Then once for
+# lensqc watch (killed at a row's write, restarted: the file still in its folder checked).
 #
 # usage: sqlite_kill_test.sh LENSQC [FAULTS]
 set -uo pipefail
@@ -44,6 +45,30 @@ doubled=$(sqlite3 "$db" "SELECT count(*) FROM (SELECT lens_id FROM checks GROUP 
 "$lensqc" history verify --db "$db" > v.out || fail "final chain: $(cat v.out)"
 verified=$(( verified + 1 ))
 [[ $lost == 0 && $doubled == 0 ]] || fail "rows lost $lost, doubled $doubled"
-echo "PASS: kill -9 at a lens's history write: faults injected $faults ($between between the" \
+
+# The same for lensqc watch: killed as W2's row is written; restarted, it finds W2.xyz still in
+# its folder (a file is moved to done/ only after its row) and checks it; every lens once.
+mkdir -p hot
+for i in 1 2 3; do cp in/s1/measured.xyz "hot/W$i.xyz"; done
+watch=("$lensqc" watch hot --design in/s1/design.step --out outw --probe-radius 1 --settle-s 0 --quiet)
+got=$(python3 "$here/kill_when_file.py" outw/lenses/W2/result.json "${watch[@]}")
+[[ $got == killed ]] || fail "watch: not killed ($got)"
+wdb=outw/history.sqlite
+[[ $(sqlite3 "$wdb" "PRAGMA integrity_check") == ok ]] || fail "watch: integrity_check"
+"$lensqc" history verify --db "$wdb" > wv.out || fail "watch: chain after the kill: $(cat wv.out)"
+w_between=$(sqlite3 "$wdb" "SELECT count(*) = 0 FROM checks WHERE lens_id = 'W2'")
+"${watch[@]}" > watch2.out 2>&1 &
+wpid=$!
+for t in $(seq 1 600); do
+  [[ $(sqlite3 "$wdb" "SELECT count(DISTINCT lens_id) FROM checks" 2> /dev/null) == 3 ]] && break
+  sleep 0.1
+done
+kill -TERM "$wpid"; wait "$wpid"
+[[ $(sqlite3 "$wdb" "SELECT group_concat(lens_id || ':' || n, ' ') FROM (SELECT lens_id, count(*) n FROM checks GROUP BY lens_id ORDER BY lens_id)") == "W1:1 W2:1 W3:1" ]] \
+  || fail "watch: rows $(sqlite3 "$wdb" "SELECT lens_id FROM checks")"
+"$lensqc" history verify --db "$wdb" > wv2.out || fail "watch: chain: $(cat wv2.out)"
+verified=$(( verified + 2 ))
+faults=$(( faults + 1 )) between=$(( between + w_between ))
+echo "PASS: kill -9 at a lens's history write (batch, and watch once): faults injected $faults ($between between the" \
   "outputs and the row), rows lost $lost, rows doubled $doubled, chains verified $verified," \
-  "integrity_check ok each time ($n lenses, one row each)"
+  "integrity_check ok each time ($n batch lenses and 3 watch lenses, one row each)"
