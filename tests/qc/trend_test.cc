@@ -120,6 +120,38 @@ TEST(Trend, GroupsEmptyValuesAsNoneAndCountsEachLensOnceByItsLatestCheck) {
   EXPECT_TRUE(std::isnan(Find(r.groups[0], "pv_um")->capability.cpk));
 }
 
+// Issue 32: the yield after the dispositions: a lens's latest check decided by its latest
+// disposition (accept a pass, reject or recheck none); a disposition of a superseded check of the
+// same files, or none, leaves the verdict as it was.
+TEST(Trend, TheYieldAfterDispositionTakesEachSelectedCheckSLatestDecision) {
+  std::vector<HistoryRecord> rows = {
+      Row("A", "2026-12-14", Verdict::kFail, 12), Row("B", "2026-12-14", Verdict::kPass, 3),
+      Row("C", "2026-12-14", Verdict::kIndeterminate, 9), Row("D", "2026-12-14", Verdict::kFail, 20),
+      Row("E", "2026-12-14", Verdict::kFail, 12), Row("E", "2026-12-14", Verdict::kPass, 4)};
+  for (size_t i = 0; i < rows.size(); ++i) rows[i].row_id = static_cast<long long>(i + 1);
+  auto decide = [](long long check, Decision d) {
+    Disposition x;
+    x.check_id = check;
+    x.decision = d;
+    return x;
+  };
+  const std::vector<Disposition> dispositions = {
+      decide(1, Decision::kRecheck), decide(1, Decision::kAccept),  // A: accepted at last
+      decide(2, Decision::kReject),                                  // B: a pass rejected
+      decide(3, Decision::kAccept),                                  // C: accepted
+      decide(5, Decision::kReject)};  // E's superseded check: E counts as its latest, a pass
+  const TrendResult r = ComputeTrend(rows, Options(), dispositions);
+  EXPECT_EQ(r.lenses, 5u);
+  EXPECT_EQ(r.pass, 2u);                    // B, E as checked
+  EXPECT_EQ(r.pass_after_disposition, 3u);  // A, C, E
+  EXPECT_EQ(r.dispositions_applied, 3u);
+  ASSERT_EQ(r.days.size(), 1u);
+  EXPECT_EQ(r.days[0].pass, 2u);  // the verdicts as recorded
+  EXPECT_EQ(r.days[0].fail, 2u);
+  EXPECT_EQ(r.days[0].pass_after_disposition, 3u);
+  EXPECT_EQ(ComputeTrend(rows, Options()).pass_after_disposition, 2u);  // none: as checked
+}
+
 TEST(Trend, ADesignIsItsContentNamedByItsPath) {
   auto row = [](const std::string& lens, const std::string& path, const std::string& hash) {
     HistoryRecord r = Row(lens, "2026-12-14", Verdict::kPass, 2);
