@@ -533,9 +533,11 @@ reports::ReferenceTable LensPowerTableOf(const LensPowerResult& r) {
 }  // namespace
 
 void AddLensPowerPanels(const LensPowerResult& r, reports::Page& page) {
-  const reports::Image table = reports::RenderReferenceTable(LensPowerTableOf(r));
+  // Across the page at the body text's size, as the surface's reference table (issue 33.5).
+  const reports::Image table =
+      reports::RenderReferenceTable(LensPowerTableOf(r), page.columns * page.panel_px - 8);
   page.panels.push_back(reports::ImagePanel{"lens power (both surfaces)", table.width,
-                                            table.height, table.rgb, table.text});
+                                            table.height, table.rgb, table.text, page.columns});
   if (!r.grid || !r.grid->known) return;
   reports::LensPowerMaps maps;
   maps.title = Str("made lens - design lens (max |dS| ", Fixed(r.grid->max_abs_sphere_error_dpt, 3),
@@ -549,9 +551,10 @@ void AddLensPowerPanels(const LensPowerResult& r, reports::Page& page) {
     if (c.name == "lens.DRP.sphere_error_dpt") maps.limit_sphere_dpt = c.limit;
     if (c.name == "lens.DRP.cylinder_error_dpt") maps.limit_cylinder_dpt = c.limit;
   }
-  const reports::Image image = reports::RenderLensPowerMaps(maps);
+  const int span = std::min(2, page.columns);  // two maps side by side over two cells
+  const reports::Image image = reports::RenderLensPowerMaps(maps, span * page.panel_px - 8);
   page.panels.push_back(reports::ImagePanel{"lens power error maps", image.width, image.height,
-                                            image.rgb, image.text});
+                                            image.rgb, image.text, span});
 }
 
 }  // namespace lensqc::qc
