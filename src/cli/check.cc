@@ -1,4 +1,5 @@
 // lensqc check: one lens against its design; report.png/.pdf, result.json and deviations.csv.
+#include <cstdlib>
 #include <iomanip>
 #include <iostream>
 #include <optional>
@@ -11,10 +12,12 @@
 #include "core/input_file.h"
 #include "core/sag_grid.h"
 #include "core/log.h"
+#include "core/progress.h"
 #include "metrology/point_set_io.h"
 #include "qc/check/check.h"
 #include "qc/check/check_output.h"
 #include "qc/check/correction.h"
+#include "qc/check/memory_estimate.h"
 #include "qc/check/options.h"
 #include "qc/check/tessellation_cache.h"
 
@@ -175,6 +178,19 @@ void RequireOutputs(const Args& args,
   RequireWritableOutputs(folder_files);
 }
 
+// --max-memory-mb's value: a whole number of MB >= 0 (0: no limit).
+double MaxMemoryMb(const std::string& text) {
+  size_t used = 0;
+  long mb = -1;
+  try {
+    mb = std::stol(text, &used);
+  } catch (const std::exception&) {
+  }
+  if (used != text.size() || mb < 0)
+    throw UsageError("--max-memory-mb '" + text + "' is not a whole number of MB >= 0");
+  return static_cast<double>(mb);
+}
+
 }  // namespace
 
 int RunCheck(const std::vector<std::string>& argv) {
@@ -182,7 +198,8 @@ int RunCheck(const std::vector<std::string>& argv) {
             "Checks one lens: registers the measurement to the design (depth buffer, then exact\n"
             "refinement), computes the deviation of every probe-compensated point from the exact\n"
             "design surface, statistics, form and power deviation, and a verdict with guard bands.\n"
-            "Writes report.png, report.pdf, result.json and deviations.csv into --out.\n"
+            "Writes report.png, report.pdf, result.json and deviations.csv (or deviations.ply,\n"
+            "--deviations-format) into --out.\n"
             "Exit code: 0 pass, 1 fail or indeterminate, 2 the lens could not be checked.");
   AddCheckOptions(args);
   args.Option("out", "DIR", "output folder (created)");
@@ -191,6 +208,12 @@ int RunCheck(const std::vector<std::string>& argv) {
               "deviation's Zernike series, a DCS sag grid (0.5 mm) over the design's square, '?' "
               "where nothing was measured; only for a verdict on a sufficiently covered lens "
               "(else none, and an earlier file there is removed)");
+  args.Option("max-memory-mb", "MB",
+              "refuse, before reading it, a point file whose check would need more memory than "
+              "this (estimated from its point count; no outputs, exit 2)", "0 (no limit)");
+  args.Flag("progress",
+            "print a progress line on stderr (stage, points read, elapsed) for a check longer "
+            "than 2 s (on by itself when stderr is a terminal)");
   AddLoggingOptions(args);
   if (!args.Parse(argv)) return kExitOk;
   ApplyLoggingOptions(args);
@@ -199,7 +222,13 @@ int RunCheck(const std::vector<std::string>& argv) {
   const std::filesystem::path out = args.Get("out");
   const std::vector<CheckInput> inputs = CheckInputsOf(args, options);
   RequireReadableInputs(inputs);
+  if (args.Has("max-memory-mb"))
+    qc::RequireMemoryWithin(options.measured_path, MaxMemoryMb(args.Get("max-memory-mb")));
   RequireOutputs(args, out, inputs);
+  std::optional<ProgressLine> progress;
+  // Tests shorten the 2 s a check runs before the line appears.
+  const char* after = std::getenv("LENSQC_TEST_PROGRESS_AFTER_S");
+  if (args.GetFlag("progress") || StderrIsTerminal()) progress.emplace(after ? std::atof(after) : 2.0);
   const qc::CheckResult r = qc::RunCheck(options);
   std::optional<qc::CorrectionFile> correction;
   if (args.Has("correction-out")) {
@@ -208,7 +237,9 @@ int RunCheck(const std::vector<std::string>& argv) {
       LogWarning("--correction-out ", correction->path.string(),
                  ": no correction surface written: ", correction->note);
   }
+  ProgressStage("writing the outputs");
   qc::WriteCheckOutputs(r, out, correction ? &*correction : nullptr);
+  progress.reset();  // its last line ends before the summary
   if (r.verdict == qc::Verdict::kError) {
     LogError(r.reason);
     return qc::ExitCode(r);

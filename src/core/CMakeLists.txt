@@ -8,6 +8,7 @@ add_library(lensqc_core
   parallel.cc
   power.cc
   process_heap.cc  # the heap set for few page faults (issue 17)
+  progress.cc  # the progress line on stderr (issue 31)
   rigid3.cc
   spc.cc  # control charts and capability for `lensqc trend` (issue 19)
   statistics.cc

@@ -27,6 +27,8 @@ add_library(lensqc_qc_check
   check/check.cc
   check/check_stages.cc
   check/check_output.cc
+  check/deviations_file.cc      # issue 31: deviations.csv and the binary deviations.ply
+  check/memory_estimate.cc      # issue 31: --max-memory-mb, the memory a point file needs
   check/lens_power_stage.cc     # issue 29: the lens's back vertex power in the check
   check/job_stage.cc            # issue 30: the DCS job file and the edged lens in the check
   check/curvature_maps.cc

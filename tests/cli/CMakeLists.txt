@@ -31,3 +31,9 @@ add_test(NAME discrimination_smoke
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/discrimination_smoke_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
   WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 set_tests_properties(discrimination_smoke PROPERTIES TIMEOUT 600 COST 30)
+
+# issue 31: --deviations-format (deviations.ply), the progress line, --max-memory-mb.
+add_test(NAME cli_scan_scale
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/scan_scale_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
+  WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(cli_scan_scale PROPERTIES TIMEOUT 600 COST 20)

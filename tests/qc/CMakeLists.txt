@@ -5,6 +5,7 @@ lensqc_add_test(qc_test SOURCES check_test.cc good_lens_test.cc lens_power_check
 lensqc_add_test(qc_unit_test
   SOURCES check_stages_test.cc correction_test.cc figures_test.cc form_json_test.cc reference_points_test.cc
           standards_test.cc placement_test.cc trend_test.cc design_symmetry_test.cc
+          deviations_file_test.cc  # issue 31: deviations.ply against deviations.csv
   LIBS lensqc_qc lensqc_nurbs lensqc_metrology lensqc_registration lensqc_reports nlohmann_json::nlohmann_json)
 # The options table's round trip through every entry point (the command line's included).
 lensqc_add_test(options_test SOURCES options_test.cc LIBS lensqc_cli_commands lensqc_qc nlohmann_json::nlohmann_json)

@@ -9,12 +9,14 @@
 #include <future>
 #include <nlohmann/json.hpp>
 #include <numeric>
+#include <string_view>
 #include <unordered_map>
 
 #include "core/errors.h"
 #include "core/input_file.h"
 #include "core/log.h"
 #include "core/power.h"
+#include "core/progress.h"
 #include "core/timer.h"
 #include "metrology/jet_curvature.h"
 #include "core/neighbor_index.h"
@@ -141,17 +143,38 @@ std::string GeometrySha256(const ExactSurface& surface) {
 
 namespace {
 
-// Times the stages of a check into CheckResult::stage_seconds (snake_case names).
+// The stage that follows a timed one, in words for the progress line (core/progress.h).
+const char* StageAfter(std::string_view done) {
+  static constexpr std::pair<std::string_view, const char*> kNext[] = {
+      {"read_design", "reading the measurement"},
+      {"read_measurement", "probe compensation"},
+      {"probe_compensation", "registration"},
+      {"registration", "deviation rounds"},
+      {"deviation", "coverage"},
+      {"coverage", "placement"},
+      {"placement", "statistics"},
+      {"statistics", "form (Zernike)"},
+      {"form_language", "surface power"},
+      {"surface_power", "reference points, uncertainty, verdict"},
+  };
+  for (const auto& [name, next] : kNext)
+    if (name == done) return next;
+  return "verdict";
+}
+
+// Times the stages of a check into CheckResult::stage_seconds (snake_case names), and names the
+// next one (with the points read) to the progress line.
 class StageClock {
  public:
-  explicit StageClock(std::vector<std::pair<std::string, double>>& out) : out_(out) {}
+  explicit StageClock(CheckResult& r) : r_(r) { ProgressStage("reading the design"); }
   void Lap(const char* name) {
-    out_.emplace_back(name, timer_.Seconds());
+    r_.stage_seconds.emplace_back(name, timer_.Seconds());
+    ProgressStage(StageAfter(name), r_.points_read);
     timer_.Restart();
   }
 
  private:
-  std::vector<std::pair<std::string, double>>& out_;
+  CheckResult& r_;
   Timer timer_;
 };
 
@@ -516,7 +539,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
   CheckResult r;
   r.options = given;
   const Timer total;
-  StageClock clock(r.stage_seconds);
+  StageClock clock(r);
   try {
     given.Validate();
     ValidateLensPowerOptions(given);

@@ -81,6 +81,20 @@ ToleranceFile ReadToleranceFile(const std::filesystem::path& path, const Toleran
 // and the depth-buffer stage alone stays within 1.1-1.3 um of the ideal fit (LensAccuracy).
 registration::LensRegistrationOptions DefaultCheckRegistration();
 
+// The per-point output of a check (issue 31): deviations.csv (text, every column), deviations.ply
+// (binary little-endian PLY: x y z and the same columns as vertex properties, which CloudCompare
+// and MeshLab open), both, or auto: the PLY above kDeviationsPlyAbovePoints points, else the CSV.
+enum class DeviationsFormat { kCsv, kPly, kBoth, kAuto };
+constexpr size_t kDeviationsPlyAbovePoints = 200000;
+const char* ToString(DeviationsFormat format);
+// "csv", "ply", "both", "auto"; throws InvalidInputError otherwise.
+DeviationsFormat ParseDeviationsFormat(const std::string& text);
+// Which files a check of `points` points writes: {csv, ply}.
+struct DeviationsFiles {
+  bool csv = true, ply = false;
+};
+DeviationsFiles DeviationsFilesFor(DeviationsFormat format, size_t points);
+
 // What a check reads and how. Every field but the paths and the lens id is a row of the options
 // table (qc/check/options.h), which gives its name, unit, range and the places it can be set.
 struct CheckOptions {
@@ -165,6 +179,9 @@ struct CheckOptions {
   std::string operator_name;            // who measured
   std::string job;                      // the lab's job or order number
   std::string generator;                // the generator (machine) that cut the surface
+  // The per-point output (deviations.csv, deviations.ply, both, or auto by the point count).
+  // Not part of the history key's figures, but of its options: another format is other files.
+  DeviationsFormat deviations_format = DeviationsFormat::kCsv;
 
   // Checks every option against the table's ranges (messages name the option as the user types
   // it) and the registration's own cross-field rules. Throws InvalidInputError.

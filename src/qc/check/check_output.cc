@@ -18,10 +18,12 @@
 #include "core/errors.h"
 #include "core/log.h"
 #include "core/text.h"
+#include "core/timer.h"
 #include "metrology/triangulate.h"
 #include "qc/check/check.h"
 #include "qc/check/check_output.h"
 #include "qc/check/check_stages.h"
+#include "qc/check/deviations_file.h"
 #include "qc/check/form_json.h"
 #include "qc/lens/placement.h"
 #include "qc/lens/reference_points.h"
@@ -500,29 +502,6 @@ reports::Image RenderReport(const CheckResult& r) {
   return reports::RenderPage(page);
 }
 
-void WriteDeviationsCsv(const CheckResult& r, const std::filesystem::path& path) {
-  reports::CsvTable t;
-  t.columns = {"index", "source_line", "x_measured_mm", "y_measured_mm", "z_measured_mm",
-               "x_design_mm", "y_design_mm", "z_design_mm", "deviation_um", "outlier",
-               "in_aperture", "design_mean_sphere_dpt", "measured_mean_sphere_dpt",
-               "design_cylinder_dpt", "measured_cylinder_dpt", "mean_sphere_deviation_dpt",
-               "cylinder_deviation_dpt", "design_fitted_mean_sphere_dpt",
-               "design_fitted_cylinder_dpt"};
-  for (size_t i = 0; i < r.centres_measurement.size(); ++i) {
-    const Vec3& c = r.centres_measurement[i];
-    const Vec3& p = r.field.surface_design[i];
-    t.rows.push_back({static_cast<double>(i),
-                      i < r.source_lines.size() ? static_cast<double>(r.source_lines[i]) : kNaN,
-                      c.x(), c.y(), c.z(), p.x(), p.y(), p.z(), r.field.deviation_um[i],
-                      static_cast<double>(r.field.is_outlier[i]), static_cast<double>(r.field.in_aperture[i]),
-                      r.power.design_mean_sphere_dpt[i], r.power.measured_mean_sphere_dpt[i],
-                      r.power.design_cylinder_dpt[i], r.power.measured_cylinder_dpt[i],
-                      r.power.mean_sphere_deviation_dpt[i], r.power.cylinder_deviation_dpt[i],
-                      r.power.design_fitted_mean_sphere_dpt[i], r.power.design_fitted_cylinder_dpt[i]});
-  }
-  reports::WriteCsv(t, path);
-}
-
 }  // namespace
 
 std::string CheckOptionsJson(const CheckOptions& options) {
@@ -530,7 +509,32 @@ std::string CheckOptionsJson(const CheckOptions& options) {
 }
 
 std::vector<std::filesystem::path> CheckOutputPaths(const std::filesystem::path& dir) {
-  return {dir / "report.png", dir / "report.pdf", dir / "deviations.csv", dir / "result.json"};
+  return {dir / "report.png", dir / "report.pdf", dir / "deviations.csv", dir / "deviations.ply",
+          dir / "result.json"};
+}
+
+const char* ToString(DeviationsFormat format) {
+  switch (format) {
+    case DeviationsFormat::kCsv: return "csv";
+    case DeviationsFormat::kPly: return "ply";
+    case DeviationsFormat::kBoth: return "both";
+    case DeviationsFormat::kAuto: return "auto";
+  }
+  return "csv";
+}
+
+DeviationsFormat ParseDeviationsFormat(const std::string& text) {
+  for (DeviationsFormat f : {DeviationsFormat::kCsv, DeviationsFormat::kPly,
+                             DeviationsFormat::kBoth, DeviationsFormat::kAuto})
+    if (text == ToString(f)) return f;
+  throw InvalidInputError(Str("deviations format '", PrintableText(text),
+                              "' is none of csv, ply, both, auto"));
+}
+
+DeviationsFiles DeviationsFilesFor(DeviationsFormat format, size_t points) {
+  const bool ply = format == DeviationsFormat::kPly ||
+                   (format == DeviationsFormat::kAuto && points > kDeviationsPlyAbovePoints);
+  return {format == DeviationsFormat::kBoth || !ply, ply || format == DeviationsFormat::kBoth};
 }
 
 CorrectionFile MakeCorrectionFile(const CheckResult& r,
@@ -635,8 +639,15 @@ void WriteCheckOutputs(const CheckResult& r,
   const bool correction_in_place =
       correction_file && fs::exists(correction->path, ec) && !fs::is_regular_file(correction->path, ec);
   std::vector<std::pair<TemporaryFile, fs::path>> files;
-  for (const char* name : {"report.png", "report.pdf", "deviations.csv"})
-    if (maps) files.emplace_back(TemporaryFile(dir / name), dir / name);
+  // The per-point files this result has (--deviations-format); the other one is moved aside.
+  const DeviationsFiles per_point =
+      DeviationsFilesFor(r.options.deviations_format, r.centres_measurement.size());
+  std::vector<const char*> written, not_written;
+  for (const auto& [name, on] : {std::pair{"report.png", true}, std::pair{"report.pdf", true},
+                                 std::pair{"deviations.csv", per_point.csv},
+                                 std::pair{"deviations.ply", per_point.ply}})
+    (maps && on ? written : not_written).push_back(name);
+  for (const char* name : written) files.emplace_back(TemporaryFile(dir / name), dir / name);
   if (correction_file && !correction_in_place)
     files.emplace_back(TemporaryFile(correction->path), correction->path);
   files.emplace_back(TemporaryFile(dir / "result.json"), dir / "result.json");
@@ -651,11 +662,18 @@ void WriteCheckOutputs(const CheckResult& r,
     }
   };
   const size_t json = files.size() - 1;
-  // deviations.csv and result.json are written on a second thread while the page is drawn and
+  // The per-point files and result.json are written on a second thread while the page is drawn and
   // compressed on this one (the station's file-to-verdict time is the sum otherwise); the future
   // is waited for, and its error rethrown, before anything is renamed.
   std::future<void> tables = std::async(std::launch::async, [&] {
-    if (maps) write(2, [&](const fs::path& p) { WriteDeviationsCsv(r, p); });
+    for (size_t k = 2; k < written.size(); ++k)
+      write(k, [&](const fs::path& p) {
+        const Timer timer;
+        (std::string_view(written[k]) == "deviations.csv" ? WriteDeviationsCsv
+                                                          : WriteDeviationsPly)(r, p);
+        std::error_code size_ec;
+        LogDebug(written[k], ": ", fs::file_size(p, size_ec) / 1e6, " MB in ", timer.Seconds(), " s");
+      });
     write(json, [&](const fs::path& p) {
       // Replace, not throw: paths and messages are the user's bytes, not always valid UTF-8.
       WriteFileAtomically(
@@ -694,8 +712,7 @@ void WriteCheckOutputs(const CheckResult& r,
   // appears, so that it never stands beside an earlier report or correction; they are deleted
   // once the new files are in place.
   MovedAside earlier;
-  if (!maps)
-    for (const char* name : {"report.png", "report.pdf", "deviations.csv"}) earlier.Add(dir / name);
+  for (const char* name : not_written) earlier.Add(dir / name);
   if (correction && !correction->text) earlier.Add(correction->path);
   for (size_t k = 0; k < files.size(); ++k) {
     fs::rename(files[k].first.Path(), files[k].second, ec);

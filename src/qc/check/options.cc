@@ -151,6 +151,14 @@ std::vector<OptionSpec> AnalysisRows() {
        "radius of the disc a reference point's power error is fitted over (a cubic of the deviations)"},
       {"zone_radius_mm", {}, "mm", "MM", Field(zone_radius_mm), LeftOpen(0, 20), "", kAll,
        "radius of the zones around DRP and NRP whose largest power errors are judged"},
+      {"deviations_format", {}, "", "F",
+       OptionChoice{{"csv", "ply", "both", "auto"},
+                    [](const CheckOptions& o) { return std::string(ToString(o.deviations_format)); },
+                    [](CheckOptions& o, const std::string& s) {
+                      o.deviations_format = ParseDeviationsFormat(s);
+                    }},
+       {}, "", kAll, "per-point output: deviations.csv, deviations.ply (binary PLY), both, or auto "
+       "(the PLY above 200000 points, else the CSV)"},
       {"depth_stage", {}, "", "", Field(registration.depth_buffer_stage), {}, "", kCommandLine,
        "depth-buffer registration stage before the exact refinement (needs EGL)"},
   };

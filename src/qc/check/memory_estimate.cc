@@ -1,0 +1,71 @@
+#include "qc/check/memory_estimate.h"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "core/errors.h"
+#include "core/log.h"
+#include "core/text.h"
+#include "metrology/ply_header.h"
+
+namespace lensqc::qc {
+namespace {
+
+// The model's constants, from peak RSS measured at 2 821, 40 253 and 1 002 693 points
+// (docs/performance.md, issue 31): a fixed part (the program, the design, its tessellations, the
+// renderer) and a part per point (the points, the deviation field, power, the report's maps and
+// the per-point output), rounded up.
+constexpr double kBaseMb = 160;
+constexpr double kBytesPerPoint = 800;
+
+bool IsPly(const std::filesystem::path& p) {
+  std::string ext = p.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext == ".ply";
+}
+
+}  // namespace
+
+MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured) {
+  std::ifstream in(measured, std::ios::binary);
+  if (!in) throw IoError(measured.string() + ": cannot read");
+  MemoryEstimate e;
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(measured, ec);
+  e.file_mb = ec ? 0.0 : static_cast<double>(size) / 1048576.0;
+  std::vector<char> buffer(1 << 20);
+  if (IsPly(measured)) {
+    // The header is at the start; 64 KiB holds any header lensqc reads.
+    in.read(buffer.data(), 65536);
+    const metrology::PlyHeader h = metrology::ParsePlyHeader(
+        std::string_view(buffer.data(), static_cast<size_t>(in.gcount())), measured.string());
+    const size_t v = h.Find("vertex");
+    e.points = v < h.elements.size() ? h.elements[v].count : 0;
+  } else {
+    size_t lines = 0;
+    char last = '\n';
+    while (in.read(buffer.data(), static_cast<std::streamsize>(buffer.size())) || in.gcount() > 0) {
+      const size_t got = static_cast<size_t>(in.gcount());
+      lines += static_cast<size_t>(std::count(buffer.data(), buffer.data() + got, '\n'));
+      last = buffer[got - 1];
+    }
+    if (in.bad()) throw IoError(measured.string() + ": cannot read");
+    e.points = lines + (last != '\n');
+  }
+  e.estimate_mb = kBaseMb + static_cast<double>(e.points) * kBytesPerPoint / 1048576.0;
+  return e;
+}
+
+void RequireMemoryWithin(const std::filesystem::path& measured, double limit_mb) {
+  if (!(limit_mb > 0)) return;
+  const MemoryEstimate e = EstimateCheckMemory(measured);
+  if (e.estimate_mb > limit_mb)
+    throw InvalidInputError(Str(measured.string(), ": a check of ", e.points, " points needs about ",
+                                static_cast<long>(std::ceil(e.estimate_mb)), " MB, more than --max-memory-mb ",
+                                static_cast<long>(limit_mb)));
+}
+
+}  // namespace lensqc::qc
