@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "core/errors.h"
 #include "metrology/ply_header.h"
 #include "metrology/point_set_io.h"
 #include "test_util.h"

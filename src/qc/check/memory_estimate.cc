@@ -14,12 +14,13 @@
 namespace lensqc::qc {
 namespace {
 
-// The model's constants, from peak RSS measured at 2 821, 40 253 and 1 002 693 points
-// (docs/performance.md, issue 31): a fixed part (the program, the design, its tessellations, the
-// renderer) and a part per point (the points, the deviation field, power, the report's maps and
-// the per-point output), rounded up.
-constexpr double kBaseMb = 160;
-constexpr double kBytesPerPoint = 800;
+// The model's constants (MiB), from peak RSS measured with deviations.csv on the progressive
+// sample at 2 821, 40 253 and 1 002 693 points: 169, 186 and 817 MiB (docs/performance.md,
+// issue 31), a slope of 688 bytes a point: a fixed part (the program, the design, its
+// tessellations, the renderer) and a part per point (the points, the deviation field, power, the
+// report's maps and the per-point output), each rounded up (the model gives 172, 197, 840).
+constexpr double kBaseMb = 170;
+constexpr double kBytesPerPoint = 700;
 
 bool IsPly(const std::filesystem::path& p) {
   std::string ext = p.extension().string();

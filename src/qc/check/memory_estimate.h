@@ -10,12 +10,12 @@ namespace lensqc::qc {
 
 struct MemoryEstimate {
   size_t points = 0;      // the file's points (an upper bound for a text file)
-  double file_mb = 0;     // the file's size
-  double estimate_mb = 0; // peak resident memory a check of it is expected to need
+  double file_mb = 0;     // the file's size (MiB)
+  double estimate_mb = 0; // peak resident memory a check of it is expected to need (MiB)
 };
 
 // Counts the file's points without holding it (a PLY's header, a text file's lines) and applies
-// the model kBaseMb + points * kBytesPerPoint (docs/performance.md gives its measurements).
+// the model 170 MiB + 700 bytes a point (docs/performance.md gives its measurements).
 // Throws IoError naming the file when it cannot be read, InvalidInputError for a bad PLY header.
 MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured);
 
