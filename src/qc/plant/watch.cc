@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <poll.h>
 #include <stdio.h>  // renameat2
+#include <sys/file.h>  // flock
 #include <sys/inotify.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -388,6 +389,49 @@ class Inotify {
   int fd_ = -1;
 };
 
+// A claim on one file of the watched folder, between stations watching the same folder (issue
+// 32): the lock file DIR/.lensqc-claims/<name>, held with flock(LOCK_EX) while the file is
+// checked and moved to done/ or rejected/, then removed. The kernel releases a lock when its
+// holder ends (kill -9 included), so the claim file a dead station left is taken over by the
+// next station that tries: a stale claim never blocks a file. A lock taken on a claim file that
+// another station removed meanwhile (its inode no longer the name's) is dropped and taken again.
+// flock is between processes of one machine (a local file system; not NFS).
+class FileClaim {
+ public:
+  FileClaim(const fs::path& claims_dir, const std::string& name) : path_(claims_dir / name) {
+    for (;;) {
+      fd_ = ::open(path_.c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0644);
+      if (fd_ < 0) throw IoError(Str(path_.string(), ": cannot claim: ", std::strerror(errno)));
+      if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+        const int err = errno;
+        Drop();
+        if (err == EWOULDBLOCK) return;  // another station checks it now
+        throw IoError(Str(path_.string(), ": cannot claim: ", std::strerror(err)));
+      }
+      struct stat held{}, named{};
+      if (::fstat(fd_, &held) == 0 && ::lstat(path_.c_str(), &named) == 0 &&
+          held.st_dev == named.st_dev && held.st_ino == named.st_ino)
+        return;  // ours
+      Drop();  // removed by its holder after we opened it: claim the name again
+    }
+  }
+  ~FileClaim() {
+    if (fd_ >= 0) ::unlink(path_.c_str());  // while the lock is held: no one else has it
+    Drop();
+  }
+  FileClaim(const FileClaim&) = delete;
+  FileClaim& operator=(const FileClaim&) = delete;
+  bool Held() const { return fd_ >= 0; }
+
+ private:
+  void Drop() {
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = -1;
+  }
+  fs::path path_;
+  int fd_ = -1;
+};
+
 // A server that does not answer never outlasts the watch's stop.
 HistoryOptions HistoryAt(const WatchOptions& o) {
   HistoryOptions h;
@@ -415,6 +459,12 @@ class Station {
     for (const auto& e : fs::directory_iterator(o_.out_dir / "lenses", ec))
       if (e.is_directory(ec))
         ids_.emplace(AsciiLower(e.path().filename().string()), e.path().filename().string());
+    try {
+      EnsureDirectory(claims_dir_);
+    } catch (const IoError& e) {
+      throw IoError(Str(e.what(), " (the claims of stations watching ", o_.dir.string(),
+                        " live there)"));
+    }
     PrepareDesigns();
   }
 
@@ -433,6 +483,7 @@ class Station {
         Process(name, arrival);
         continue;
       }
+      if (RetryClaimedElsewhere()) continue;
       // Idle: wake on an event, a signal (EINTR), a young file's time, or to look at the flag.
       int timeout_ms = 250;
       if (settle_wait >= 0)
@@ -578,12 +629,38 @@ class Station {
     }
   }
 
+  // A file another station had claimed is tried again every second while it is still in the
+  // folder: done or rejected there, it is gone; its station dead, its claim is free (FileClaim).
+  // Returns whether one was queued.
+  bool RetryClaimedElsewhere() {
+    const WallClock::time_point now = WallClock::now();
+    if (elsewhere_.empty() || SecondsBetween(elsewhere_since_, now) < 1.0) return false;
+    elsewhere_since_ = now;
+    bool queued = false;
+    for (const std::string& name : elsewhere_) {
+      struct stat st{};
+      if (::lstat((o_.dir / name).c_str(), &st) != 0) continue;
+      queue_.Add(name, now);
+      queued = true;
+    }
+    elsewhere_.clear();
+    return queued;
+  }
+
   void Process(const std::string& name, WallClock::time_point arrival) {
     const Timer timer;
     WatchFileResult r;
     r.file_name = name;
+    if (name.empty() || name[0] == '.') return;  // hidden: never taken (LensMapper::Map)
+    const FileClaim claim(claims_dir_, name);  // held until the file is done or moved aside
+    if (!claim.Held()) {
+      if (elsewhere_.empty()) elsewhere_since_ = WallClock::now();
+      elsewhere_.insert(name);
+      return;
+    }
     struct stat st{};
-    if (::lstat((o_.dir / name).c_str(), &st) != 0) return;  // gone again (renamed or removed)
+    if (::lstat((o_.dir / name).c_str(), &st) != 0) return;  // gone (renamed, removed, or done
+                                                              // by another station)
     if (S_ISDIR(st.st_mode)) return;
     const LensMapper::Mapping m = mapper_.Map(name, o_.dir);
     if (m.kind == LensMapper::Kind::kIgnore) return;
@@ -620,6 +697,9 @@ class Station {
   std::map<std::string, size_t> batch_index_;  // lens id -> its place in batch_.lenses
   BatchOptions batch_options_;
   WallClock::time_point start_ = WallClock::now();
+  const fs::path claims_dir_ = o_.dir / ".lensqc-claims";  // FileClaim
+  std::set<std::string> elsewhere_;  // files claimed by another station, tried again
+  WallClock::time_point elsewhere_since_{};
   alignas(struct inotify_event) char buffer_[64 * 1024];
 };
 
