@@ -244,6 +244,16 @@ int RunVerify(const std::vector<std::string>& argv) {
   const std::optional<qc::HistoryRecord> row = history.LatestInFolder(dir.string());
   if (!row) throw IoError(Str(dir.string(), ": no row of ", history.Path().string(), " recorded this folder"));
   const nlohmann::json hashes = nlohmann::json::parse(row->outputs_json, nullptr, false);
+  if (hashes.is_object() && hashes.empty() && row->chain_schema >= 6) {
+    // A lens whose outputs could not be written (a full disk, issue 32): its row hashed none,
+    // and the folder must hold none of a check's outputs.
+    const bool none = qc::OutputFileHashes(dir) == "{}";
+    std::cout << dir.string() << ": row " << row->row_id << " recorded no output files (lens '"
+              << row->key.lens_id << "', " << ToString(row->verdict) << ": " << row->reason << ")"
+              << (none ? "" : ", but the folder holds some: not that row's") << "\n";
+    const bool chain = ReportChain(history);
+    return none && chain ? kExitOk : kExitFail;
+  }
   if (!hashes.is_object() || hashes.empty()) {
     std::cout << dir.string() << ": row " << row->row_id << " holds no hashes of its files (it "
               << "was recorded before schema 6)\n";
