@@ -60,3 +60,16 @@ set_tests_properties(history_verify_cli PROPERTIES TIMEOUT 300)
 add_test(NAME batch_kill_sqlite
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/sqlite_kill_test.sh $<TARGET_FILE:lensqc> 6)
 set_tests_properties(batch_kill_sqlite PROPERTIES TIMEOUT 300)
+
+# Issue 32 fault: two lensqc watch stations on one hot folder (12 tiny lenses, a stale claim, a
+# claim holder killed -9): every file checked exactly once, one row each, the chain verifying.
+add_test(NAME watch_two_stations
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/watch_two_stations_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(watch_two_stations PROPERTIES TIMEOUT 300)
+
+# Issue 32 fault: a full disk while a batch writes its outputs (a file size limit, SIGXFSZ
+# ignored: EFBIG in every report's write): no half file, no row naming an output that is not
+# there, every lens checked again once the space is back.
+add_test(NAME batch_full_disk
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/full_disk_test.sh $<TARGET_FILE:lensqc>)
+set_tests_properties(batch_full_disk PROPERTIES TIMEOUT 300)
