@@ -225,31 +225,30 @@ if [[ $mode == postgres ]]; then
   grep -q "row 2 was changed after it was recorded" least-t.out || fail "tampered: $(cat least-t.out)"
 
   # Issue 32 fault: the server stopped in the middle of a batch (fast shutdown: the connection
-  # ends) and started again. The batch stops with exit 2 and a line saying the server went away
-  # (a row in flight is not retried: its commit may have arrived); the rerun resumes; every lens
-  # is there once (none lost, none doubled) and the chain verifies.
+  # ends) and started again 2 s later. The batch connects again (a back-off, up to 30 s) and goes
+  # on: the row in flight is looked for on the new connection before it is written again (its
+  # commit may have arrived). The batch ends with exit 0; every lens is there once (none lost,
+  # none doubled) and the chain verifies; the password shows in no message.
   manifest "$dir/r.csv" R 10
   "$lensqc" batch --manifest r.csv --out out-r --db "$db" --probe-radius 1 --jobs 1 --station R \
     > r.out 2> r.err &
   pr=$!
   for i in $(seq 1 600); do [[ $(rows R) -ge 3 ]] && break; sleep 0.05; done
   as_pg "$pgbin/pg_ctl" -D "$dir/pgdata" -m fast -w stop > /dev/null || fail "server stop"
-  wait $pr; rr=$?
-  stopped_at=$(grep -c . <(ls out-r/lenses 2> /dev/null))
+  before=$(ls out-r/lenses 2> /dev/null | wc -l)
+  sleep 2
   as_pg "$pgbin/pg_ctl" -D "$dir/pgdata" -l "$dir/sock/server.log" -w -t 30 \
     -o "-c listen_addresses=127.0.0.1 -p $port -k $dir/sock -c fsync=off" start > /dev/null \
     || fail "the server did not start again"
-  [[ $rr == 2 ]] || fail "batch across a server stop: exit $rr: $(tail -3 r.err)"
-  grep -qiE "server|connection" r.err || fail "batch across a server stop: $(tail -3 r.err)"
-  grep -qF "$secret" r.err && fail "the password shows in the stop message"
-  before=$(rows R)
-  "$lensqc" batch --manifest r.csv --out out-r --db "$db" --probe-radius 1 --jobs 1 --station R \
-    > r2.out 2> r2.err || fail "resume after the server came back: $(tail -3 r2.err)"
-  grep -q "$(( 10 - before )) checked, $before skipped" r2.out || fail "resume: $(cat r2.out)"
+  wait $pr || fail "batch across a server restart: exit $?: $(tail -3 r.err)"
+  grep -q "connecting again" r.err || fail "batch across a server restart: no reconnection: $(cat r.err)"
+  grep -q "connected again" r.err || fail "batch across a server restart: $(cat r.err)"
+  grep -qF "$secret" r.err && fail "the password shows in the reconnection message"
   expect_once R R 10
-  "$lensqc" history verify --db "$db" > r-v.out 2>&1 || fail "chain after the server stop: $(cat r-v.out)"
-  echo "fault: server stopped after $before of 10 rows ($stopped_at folders), batch exit 2: $(grep -oiE '[^:]*(server|connection)[^:]*' r.err | head -1 | cut -c1-80);" \
-    "restarted, resumed: 10 rows, lost 0, doubled 0, chain verified"
+  "$lensqc" history verify --db "$db" > r-v.out 2>&1 || fail "chain after the server restart: $(cat r-v.out)"
+  lost_in=$(grep -m1 -oE "cannot (record lens '[^']*'|query the history)" r.err)
+  echo "fault: server stopped for 2 s with $before of 10 lens folders written (lost in: $lost_in);" \
+    "the batch connected again and finished (exit 0): 10 rows, lost 0, doubled 0, chain verified"
 
   # Issue 32 fault: kill -9 of a station the moment a lens's outputs are complete, as its row is
   # being written (kill_when_file.py), 3 times: the chain verifies after each, the lens killed
@@ -270,6 +269,26 @@ if [[ $mode == postgres ]]; then
   "$lensqc" history verify --db "$db" > w-v.out 2>&1 || fail "chain after the kills: $(cat w-v.out)"
   echo "fault: kill -9 at the history write (PostgreSQL): faults injected 3 ($unrecorded between" \
     "the outputs and the row), rows lost 0, rows doubled 0, chains verified 4"
+
+  # Issue 32 fault: kill -9 of lensqc watch the same way, as PW2's row is written (PostgreSQL);
+  # restarted, it finds PW2.xyz still in its folder (moved to done/ only after its row) and
+  # checks it: every file once, the chain verifying after the kill and at the end.
+  mkdir -p hot-pw
+  for i in 1 2 3; do cp in/s$i/measured.xyz "hot-pw/PW$i.xyz"; done
+  watch=("$lensqc" watch hot-pw --design in/s1/design.step --out out-pw --db "$db" --station PW
+    --probe-radius 1 --settle-s 0 --quiet)
+  got=$(python3 "$here/kill_when_file.py" out-pw/lenses/PW2/result.json "${watch[@]}")
+  [[ $got == killed ]] || fail "watch on PostgreSQL: not killed ($got)"
+  "$lensqc" history verify --db "$db" > pw1.out 2>&1 || fail "chain after the watch's kill: $(cat pw1.out)"
+  pw_between=$(sql -d lab -c "SELECT (count(*) = 0)::int FROM checks WHERE station = 'PW' AND lens_id = 'PW2'")
+  "${watch[@]}" > pw.out 2>&1 &
+  wpid=$!
+  for t in $(seq 1 600); do [[ $(ls hot-pw/done 2> /dev/null | wc -l) == 3 ]] && break; sleep 0.1; done
+  kill -TERM "$wpid"; wait "$wpid" || fail "the restarted watch: $(tail -3 pw.out)"
+  expect_once PW PW 3
+  "$lensqc" history verify --db "$db" > pw2.out 2>&1 || fail "chain after the watch: $(cat pw2.out)"
+  echo "fault: kill -9 of watch at the history write (PostgreSQL): faults injected 1 (between the" \
+    "outputs and the row: $pw_between), restarted: rows lost 0, rows doubled 0, chains verified 2"
 
   # Two owners' first batches at once on an empty database: one sets the tables up, the other
   # waits for it (an advisory lock) and writes into them.

@@ -12,6 +12,8 @@
 #include <cstdlib>
 #include <cstring>
 #include <optional>
+#include <set>
+#include <thread>
 
 #include "core/errors.h"
 #include "core/log.h"
@@ -93,6 +95,12 @@ std::vector<std::string> UrlSecrets(const std::string& url) {
 }
 
 using Clock = std::chrono::steady_clock;
+
+// Issue 32: how long a station tries to connect again after its connection was lost (the server
+// stopped or restarted) before the loss ends the command (Reconnecting).
+constexpr double kReconnectBudgetS = 30;
+
+Param ParamOf(const ColumnValue& v);
 
 // A limit on a wait for the server.
 struct Limit {
@@ -256,16 +264,92 @@ class PostgresStore : public Store {
   static HistoryRecord Row(const PGresult* r, int row) { return RecordFromColumns(Reader(r, row)); }
   void ChainExistingRows();
   std::optional<HistoryRecord> Latest(const std::string& where, const std::vector<Param>& params) {
+    return Reconnecting([&](bool) -> std::optional<HistoryRecord> {
+      Result r;
+      Exec(r, Str("SELECT ", SelectedColumns(), " FROM checks WHERE ", where,
+                  " ORDER BY id DESC LIMIT 1"),
+           params, PGRES_TUPLES_OK, "cannot query the history");
+      if (PQntuples(r.r) == 0) return std::nullopt;
+      return Row(r.r, 0);
+    });
+  }
+  // Issue 32: an operation whose connection was lost (the server stopped or restarted, the
+  // connection reset) runs again on a new connection, tried after 0.5, 1, 2, 4, 8, 8, ... s
+  // until kReconnectBudgetS have passed since the loss (or at the stop flag): then the loss is
+  // thrown, as without the retry. `attempt(again)` runs the operation; `again` is true on a new
+  // connection (Record looks there for the row whose commit may have arrived). Not for a wait
+  // given up (connect_timeout, statement_timeout, the stop): that connection is not lost.
+  template <class F>
+  auto Reconnecting(F&& attempt) -> decltype(attempt(false)) {
+    std::optional<Clock::time_point> lost;
+    double pause_s = 0.5;
+    for (bool again = false;; again = true) {
+      try {
+        return attempt(again);
+      } catch (const IoError& e) {
+        if (!conn_ || PQstatus(conn_) != CONNECTION_BAD) throw;
+        if (!lost) lost = Clock::now();
+        Reconnect(*lost, pause_s, e.what());
+      }
+    }
+  }
+  // Connects again after a loss at `lost` (pauses doubling from `pause_s`, at most 8 s), or
+  // throws IoError with `error` once the budget is spent or the stop flag is set.
+  void Reconnect(Clock::time_point lost, double& pause_s, const std::string& error) {
+    LogWarning(error, " (connecting again for up to ", kReconnectBudgetS, " s)");
+    for (;;) {
+      const double spent = std::chrono::duration<double>(Clock::now() - lost).count();
+      if (spent + pause_s > kReconnectBudgetS)
+        throw IoError(Str(error, " (no connection again within ", kReconnectBudgetS, " s)"));
+      const Clock::time_point until =
+          Clock::now() + std::chrono::milliseconds(static_cast<long long>(pause_s * 1000));
+      while (Clock::now() < until) {
+        if (options_.stop && options_.stop->load())
+          throw IoError(Str(error, " (stopped while connecting again)"));
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      }
+      pause_s = std::min(2 * pause_s, 8.0);
+      PQfinish(conn_);
+      conn_ = nullptr;
+      try {
+        Open(url_);
+        LogWarning(masked_, ": connected again");
+        return;
+      } catch (const IoError& e) {
+        LogDebug(e.what());
+      }
+    }
+  }
+  // After a lost connection, under the chain's lock (so a transaction of the lost connection has
+  // ended): the id of the row with exactly `row`'s content (its chain fields aside) when the lost
+  // commit had arrived; none when it had not.
+  std::optional<long long> RecordedBefore(const StoredRow& row, const std::string& what) {
     Result r;
-    Exec(r, Str("SELECT ", SelectedColumns(), " FROM checks WHERE ", where,
-                " ORDER BY id DESC LIMIT 1"),
-         params, PGRES_TUPLES_OK, "cannot query the history");
-    if (PQntuples(r.r) == 0) return std::nullopt;
-    return Row(r.r, 0);
+    Exec(r, Str("SELECT ", SelectedColumns(), " FROM checks WHERE lens_id = $1 AND ",
+                "started_utc = $2 AND finished_utc = $3 ORDER BY id"),
+         {ParamOf(row[ColumnIndex("lens_id")]), ParamOf(row[ColumnIndex("started_utc")]),
+          ParamOf(row[ColumnIndex("finished_utc")])},
+         PGRES_TUPLES_OK, what);
+    const std::set<size_t> chain = {ColumnIndex("chain_schema"), ColumnIndex("prev_sha256"),
+                                    ColumnIndex("row_sha256")};
+    auto same = [](const ColumnValue& a, const ColumnValue& b) {
+      const auto* x = std::get_if<double>(&a);
+      const auto* y = std::get_if<double>(&b);
+      return a == b || (x && y && std::isnan(*x) && std::isnan(*y));
+    };
+    for (int i = 0; i < PQntuples(r.r); ++i) {
+      const ColumnReader in = Reader(r.r, i);
+      const StoredRow there = StoredRowOf(in);
+      bool equal = there.size() == row.size();
+      for (size_t c = 0; equal && c < row.size(); ++c) equal = chain.count(c) || same(there[c], row[c]);
+      if (equal) return in.integer("id");
+    }
+    return std::nullopt;
   }
   int SchemaVersion();
   void Setup();
 
+  std::string url_;  // as given (for a new connection after a lost one)
   std::string masked_;
   HistoryOptions options_;
   std::vector<std::string> secrets_;
@@ -274,7 +358,7 @@ class PostgresStore : public Store {
 };
 
 PostgresStore::PostgresStore(const std::string& url, const HistoryOptions& options)
-    : masked_(MaskedLocation(url)), options_(options) {
+    : url_(url), masked_(MaskedLocation(url)), options_(options) {
   secrets_ = UrlSecrets(url);
   if (const char* env = std::getenv("PGPASSWORD")) secrets_.push_back(env);
   try {
@@ -409,34 +493,39 @@ long long PostgresStore::Record(const HistoryRecord& record) {
     names += ", " + columns[i].name;
     placeholders += Str(", $", i + 2);
   }
-  StoredRow row = StoredRowOf(record);
   const std::string what = Str("cannot record lens '", record.key.lens_id, "'");
   // Its own transaction: the row is there whole or not at all. The chain's lock (an advisory
   // lock, which needs no right on the table) makes the writers one at a time from reading the
-  // latest row to the commit, so ids and the chain keep one order. No retry after a lost
-  // connection: the commit may have arrived, and a second insert would be a duplicate; the batch
-  // stops and a rerun resumes from the rows that are there.
-  Command("BEGIN", what);
-  try {
-    Result lock, head, next, r;
-    Exec(lock, "SELECT pg_advisory_xact_lock($1)", {std::to_string(kChainLock)}, PGRES_TUPLES_OK,
-         what);
-    Exec(head, "SELECT row_sha256 FROM checks ORDER BY id DESC LIMIT 1", {}, PGRES_TUPLES_OK,
-         what);
-    Exec(next, "SELECT nextval(pg_get_serial_sequence('checks', 'id'))", {}, PGRES_TUPLES_OK,
-         what);
-    const long long id = std::strtoll(PQgetvalue(next.r, 0, 0), nullptr, 10);
-    ChainRow(id, PQntuples(head.r) ? PQgetvalue(head.r, 0, 0) : "", row);
-    std::vector<Param> params = {std::to_string(id)};
-    for (const ColumnValue& v : row) params.push_back(ParamOf(v));
-    Exec(r, Str("INSERT INTO checks (", names, ") VALUES (", placeholders, ")"), params,
-         PGRES_COMMAND_OK, what);
-    Command("COMMIT", what);
-    return id;
-  } catch (...) {
-    Rollback();
-    throw;
-  }
+  // latest row to the commit, so ids and the chain keep one order. After a lost connection
+  // (Reconnecting) the row is looked for first: its commit may have arrived (never a second row).
+  return Reconnecting([&](bool again) {
+    StoredRow row = StoredRowOf(record);
+    Command("BEGIN", what);
+    try {
+      Result lock, head, next, r;
+      Exec(lock, "SELECT pg_advisory_xact_lock($1)", {std::to_string(kChainLock)},
+           PGRES_TUPLES_OK, what);
+      if (const std::optional<long long> had = again ? RecordedBefore(row, what) : std::nullopt) {
+        Command("COMMIT", what);
+        return *had;
+      }
+      Exec(head, "SELECT row_sha256 FROM checks ORDER BY id DESC LIMIT 1", {}, PGRES_TUPLES_OK,
+           what);
+      Exec(next, "SELECT nextval(pg_get_serial_sequence('checks', 'id'))", {}, PGRES_TUPLES_OK,
+           what);
+      const long long id = std::strtoll(PQgetvalue(next.r, 0, 0), nullptr, 10);
+      ChainRow(id, PQntuples(head.r) ? PQgetvalue(head.r, 0, 0) : "", row);
+      std::vector<Param> params = {std::to_string(id)};
+      for (const ColumnValue& v : row) params.push_back(ParamOf(v));
+      Exec(r, Str("INSERT INTO checks (", names, ") VALUES (", placeholders, ")"), params,
+           PGRES_COMMAND_OK, what);
+      Command("COMMIT", what);
+      return id;
+    } catch (...) {
+      Rollback();
+      throw;
+    }
+  });
 }
 
 std::vector<std::pair<long long, StoredRow>> PostgresStore::StoredRows() {
@@ -521,9 +610,11 @@ std::optional<HistoryRecord> PostgresStore::LatestInFolder(const std::string& ou
 }
 
 size_t PostgresStore::Count() {
-  Result r;
-  Exec(r, "SELECT COUNT(*) FROM checks", {}, PGRES_TUPLES_OK, "cannot count the history");
-  return static_cast<size_t>(std::strtoull(PQgetvalue(r.r, 0, 0), nullptr, 10));
+  return Reconnecting([&](bool) {
+    Result r;
+    Exec(r, "SELECT COUNT(*) FROM checks", {}, PGRES_TUPLES_OK, "cannot count the history");
+    return static_cast<size_t>(std::strtoull(PQgetvalue(r.r, 0, 0), nullptr, 10));
+  });
 }
 
 std::vector<HistoryRecord> PostgresStore::All() {
