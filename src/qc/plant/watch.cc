@@ -518,7 +518,7 @@ class Station {
     std::error_code ec;
     std::vector<std::string> names;
     for (fs::directory_iterator it(o_.dir, ec), end; !ec && it != end; it.increment(ec))
-      names.push_back(it->path().filename().string());
+      if (it->path() != claims_dir_) names.push_back(it->path().filename().string());
     if (ec) throw IoError(Str(o_.dir.string(), ": cannot list: ", ec.message()));
     std::sort(names.begin(), names.end());
     for (const std::string& name : names) {
