@@ -128,8 +128,8 @@ void CheckLensIntoHistory(const CheckOptions& o, const LensCheckRules& rules, Hi
     // What it still holds is an earlier run's: not linked, removed where possible.
     r.verdict = Verdict::kError;
     r.reason = Str("outputs could not be written: ", err.what());
-    for (const char* name : {"report.png", "report.pdf", "deviations.csv", "result.json"}) try {
-        RemoveAtomically(out.output_dir / name);
+    for (const std::filesystem::path& p : CheckOutputPaths(out.output_dir)) try {
+        RemoveAtomically(p);
       } catch (const IoError&) {
       }
   }
