@@ -10,6 +10,7 @@
 #include "core/log.h"
 #include "core/text.h"
 #include "core/timer.h"
+#include "qc/check/check_output.h"
 #include "render/render_session.h"
 
 namespace lensqc::qc {
