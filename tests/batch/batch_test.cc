@@ -13,6 +13,7 @@
 #include <map>
 #include <sstream>
 #include <thread>
+#include <tuple>
 #include <nlohmann/json.hpp>
 
 #include "core/errors.h"
@@ -1074,6 +1075,76 @@ TEST(Batch, ThumbnailsShareOneDrawnScaleUnlessPerLensAndTheIndexSpeaksToPeople) 
   EXPECT_EQ(Occurrences(per_lens, "<div class=\"bar small\""), 2u);
   // The skipped lenses' reasons still come from their result.json.
   EXPECT_NE(per_lens.find("beyond the guard band"), std::string::npos);
+}
+
+// Issue 30: a batch's pairs in its records. Two lenses of job 4711 (R, L) whose checks' result.json
+// give the made prism (R 0.5 base up, L 0.1 base up): a vertical imbalance of 0.4 against 0.33,
+// fail, in summary.json's "pairs", in pairs.csv and in pair.json; a lens without a job in none.
+TEST(Batch, PairsAreInSummaryJsonAndPairsCsv) {
+  const fs::path out = testing::ScratchDir();
+  BatchResult b;
+  for (const auto& [id, eye, up_dpt] : std::vector<std::tuple<std::string, std::string, double>>{
+           {"A1", "R", 0.5}, {"B1", "", 0.0}, {"A2", "L", 0.1}}) {
+    BatchLensResult l;
+    l.lens_id = id;
+    l.status = LensStatus::kChecked;
+    l.record.verdict = Verdict::kPass;
+    l.record.key.lens_id = id;
+    l.output_dir = out / "lenses" / id;
+    l.outputs_current = true;
+    fs::create_directories(l.output_dir);
+    WriteText(l.output_dir / "result.json",
+              nlohmann::json{{"lens_id", id},
+                             {"verdict", "pass"},
+                             {"lens_power", {{"prism_dpt", up_dpt}, {"prism_base_deg", 90}}},
+                             {"job", eye.empty() ? nlohmann::json()
+                                                 : nlohmann::json{{"job", "4711"}, {"eye", eye}}}}
+                  .dump());
+    b.lenses.push_back(std::move(l));
+  }
+  BatchOptions o;
+  o.out_dir = out;
+  WriteBatchOutputs(b, o);
+  ASSERT_EQ(b.pairs.size(), 1u);
+  EXPECT_EQ(b.pairs_csv, out / "pairs.csv");
+
+  std::ifstream in(out / "summary.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  ASSERT_TRUE(j["pairs"].is_array());
+  ASSERT_EQ(j["pairs"].size(), 1u);
+  const nlohmann::json& p = j["pairs"][0];
+  EXPECT_EQ(p["job"], "4711");
+  EXPECT_EQ(p["right"]["lens_id"], "A1");
+  EXPECT_EQ(p["left"]["lens_id"], "A2");
+  EXPECT_EQ(p["verdict"], "fail");
+  EXPECT_NEAR(p["vertical_imbalance_dpt"].get<double>(), 0.4, 1e-12);
+  EXPECT_NEAR(p["horizontal_imbalance_dpt"].get<double>(), 0, 1e-12);
+  EXPECT_DOUBLE_EQ(p["vertical_limit_dpt"].get<double>(), 0.33);
+  EXPECT_DOUBLE_EQ(p["horizontal_limit_dpt"].get<double>(), 0.67);
+  EXPECT_EQ(p["folder"], "pairs/A1+A2");
+  EXPECT_TRUE(fs::is_regular_file(out / "pairs" / "A1+A2" / "pair.json"));
+
+  const std::string csv = ReadText(out / "pairs.csv");
+  std::istringstream lines(csv);
+  std::string header, row, extra;
+  std::getline(lines, header);
+  std::getline(lines, row);
+  EXPECT_FALSE(std::getline(lines, extra)) << csv;
+  EXPECT_EQ(header.rfind("job,right_lens_id,left_lens_id,verdict,vertical_imbalance_dpt,"
+                         "vertical_limit_dpt,horizontal_imbalance_dpt,horizontal_limit_dpt,",
+                         0),
+            0u)
+      << header;
+  EXPECT_EQ(row.rfind("4711,A1,A2,fail,0.4,0.33,0,0.67,", 0), 0u) << row;
+  EXPECT_NE(row.find(",pairs/A1+A2"), std::string::npos) << row;
+  EXPECT_NE(ReadText(out / "index.html").find("pair 4711 (A1 R, A2 L): fail"), std::string::npos);
+
+  // Without pairs: an empty array and a pairs.csv of its header alone.
+  b.lenses.erase(b.lenses.begin() + 2);
+  WriteBatchOutputs(b, o);
+  std::ifstream again(out / "summary.json");
+  EXPECT_TRUE(nlohmann::json::parse(again)["pairs"].empty());
+  EXPECT_EQ(ReadText(out / "pairs.csv"), header + "\n");
 }
 
 TEST(Batch, JobsAreCappedAtTheCores) {

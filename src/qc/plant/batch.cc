@@ -457,11 +457,23 @@ void RefuseOutputsOverInputs(const std::vector<ManifestEntry>& lenses, const Bat
       throw InvalidInputError(Str("the input ", in.given_as, " ", in.path.string(),
                                   " lies inside ", lens_root.string(),
                                   ", which this batch writes: choose another output folder"));
-  std::vector<fs::path> outputs = {out / "summary.csv", out / "summary.json", out / "index.html"};
+  std::vector<fs::path> outputs = {out / "summary.csv", out / "summary.json", out / "pairs.csv",
+                                   out / "index.html"};
   if (!IsDatabaseUrl(db_path.string()))
     for (const char* suffix : {"", "-wal", "-shm", "-journal"})
       outputs.push_back(fs::path(db_path.string() + suffix));
   lensqc::RefuseOutputsOverInputs(outputs, inputs);
+}
+
+// summary.json's "pairs": each pair as its pair.json has it, with its folder (relative).
+nlohmann::json PairsJson(const std::vector<PairResult>& pairs) {
+  nlohmann::json j = nlohmann::json::array();
+  for (const PairResult& p : pairs) {
+    nlohmann::json pair = PairJson(p);
+    pair["folder"] = PairFolder(p).string();
+    j.push_back(std::move(pair));
+  }
+  return j;
 }
 
 void WriteSummaries(BatchResult& b, const BatchOptions& options) {
@@ -529,6 +541,8 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
   b.summary_csv = options.out_dir / "summary.csv";
   b.summary_json = options.out_dir / "summary.json";
   WriteFileAtomically(b.summary_csv, csv.str());
+  b.pairs_csv = options.out_dir / "pairs.csv";
+  WriteFileAtomically(b.pairs_csv, PairsCsv(b.pairs));
   const nlohmann::json j = {
       {"lensqc_version", LENSQC_VERSION},
       {"written_utc", UtcNowIso()},
@@ -549,7 +563,8 @@ void WriteSummaries(BatchResult& b, const BatchOptions& options) {
       {"check_seconds", b.check_seconds},
       {"lenses_per_minute", b.check_seconds > 0 ? Num(60.0 * b.checked / b.check_seconds) : nlohmann::json()},
       {"exit_code", b.ExitCode()},
-      {"lenses", lenses}};
+      {"lenses", lenses},
+      {"pairs", PairsJson(b.pairs)}};
   // Replace, not throw: ids and paths are the user's bytes and need not be valid UTF-8.
   WriteFileAtomically(b.summary_json,
                       j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
@@ -893,8 +908,9 @@ void WritePairs(BatchResult& b, const BatchOptions& options) {
     if (l.outputs_current && l.status != LensStatus::kNotRun) dirs.push_back(l.output_dir);
   std::vector<std::string> notes;
   b.pair_lines.clear();
-  for (const PairResult& p : FindPairs(dirs, notes)) {
-    const fs::path dir = options.out_dir / "pairs" / (p.right.lens_id + "+" + p.left.lens_id);
+  b.pairs = FindPairs(dirs, notes);
+  for (const PairResult& p : b.pairs) {
+    const fs::path dir = options.out_dir / PairFolder(p);
     EnsureDirectory(dir);
     WritePairJson(p, dir / "pair.json");
     b.pair_lines.push_back(PairLine(p));
@@ -911,8 +927,8 @@ void WriteBatchOutputs(BatchResult& b, const BatchOptions& options, const std::s
   b.checked = b.skipped = b.not_run = 0;
   CountOutcomes(b);
   const ThumbnailScales scales = WriteThumbnails(b, options, b.jobs);
+  WritePairs(b, options);  // before the summaries, which list the pairs
   WriteSummaries(b, options);
-  WritePairs(b, options);
   WriteIndex(b, options, scales, title);
   b.index_html = options.out_dir / "index.html";
 }

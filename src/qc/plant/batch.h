@@ -27,6 +27,7 @@
 #include "core/atomic_file.h"
 #include "qc/check/check.h"
 #include "qc/plant/history.h"
+#include "qc/plant/pair.h"
 
 namespace lensqc::qc {
 
@@ -160,9 +161,12 @@ struct BatchResult {
   double check_seconds = 0;       // checking (without summary, thumbnails, index)
   std::filesystem::path summary_csv, summary_json, index_html;
   std::filesystem::path db_path;  // the history's location, a URL's password masked
-  // Issue 30: the pairs of R and L lenses of one job (qc/plant/pair.h FindPairs), one line each
-  // for the index, and their pair.json files (OUT/pairs/<R lens>+<L lens>/pair.json).
+  // Issue 30: the pairs of R and L lenses of one job (qc/plant/pair.h FindPairs), judged; one
+  // line each (and FindPairs's notes) for the index; their pair.json files (OUT/pairs/<R lens>+<L
+  // lens>/pair.json), summary.json's "pairs" and OUT/pairs.csv.
+  std::vector<PairResult> pairs;
   std::vector<std::string> pair_lines;
+  std::filesystem::path pairs_csv;
 
   // 0 all pass, 1 some fail or indeterminate, 2 some could not be checked or were not run.
   int ExitCode() const;

@@ -9,6 +9,7 @@
 #include "core/log.h"
 #include "core/text.h"
 #include "qc/lens/json_io.h"
+#include "reports/csv.h"
 
 namespace lensqc::qc {
 namespace {
@@ -102,20 +103,50 @@ PairLens ReadPairLens(const std::filesystem::path& dir, char eye) {
   return l;
 }
 
+nlohmann::json PairJson(const PairResult& p) {
+  return {{"job", p.job},
+          {"verdict", ToString(p.verdict)},
+          {"reason", p.reason},
+          {"vertical_imbalance_dpt",
+           p.right_error_dpt ? Num(p.vertical_imbalance_dpt) : nlohmann::json()},
+          {"horizontal_imbalance_dpt",
+           p.right_error_dpt ? Num(p.horizontal_imbalance_dpt) : nlohmann::json()},
+          {"vertical_limit_dpt", p.limits.vertical_limit_dpt},
+          {"horizontal_limit_dpt", p.limits.horizontal_limit_dpt},
+          {"standard", "ANSI Z80.1-2015 (pair: vertical imbalance, horizontal prism in all)"},
+          {"right", LensJson(p.right, p.right_error_dpt)},
+          {"left", LensJson(p.left, p.left_error_dpt)}};
+}
+
 void WritePairJson(const PairResult& p, const std::filesystem::path& path) {
-  const nlohmann::json j = {
-      {"job", p.job},
-      {"verdict", ToString(p.verdict)},
-      {"reason", p.reason},
-      {"vertical_imbalance_dpt", p.right_error_dpt ? Num(p.vertical_imbalance_dpt) : nlohmann::json()},
-      {"horizontal_imbalance_dpt",
-       p.right_error_dpt ? Num(p.horizontal_imbalance_dpt) : nlohmann::json()},
-      {"vertical_limit_dpt", p.limits.vertical_limit_dpt},
-      {"horizontal_limit_dpt", p.limits.horizontal_limit_dpt},
-      {"standard", "ANSI Z80.1-2015 (pair: vertical imbalance, horizontal prism in all)"},
-      {"right", LensJson(p.right, p.right_error_dpt)},
-      {"left", LensJson(p.left, p.left_error_dpt)}};
-  WriteFileAtomically(path, j.dump(2) + "\n");
+  WriteFileAtomically(path, PairJson(p).dump(2) + "\n");
+}
+
+std::filesystem::path PairFolder(const PairResult& p) {
+  return std::filesystem::path("pairs") / (p.right.lens_id + "+" + p.left.lens_id);
+}
+
+std::string PairsCsv(const std::vector<PairResult>& pairs) {
+  using reports::CsvField;
+  using reports::CsvNumber;
+  std::string csv =
+      "job,right_lens_id,left_lens_id,verdict,vertical_imbalance_dpt,vertical_limit_dpt,"
+      "horizontal_imbalance_dpt,horizontal_limit_dpt,right_error_base_in_dpt,"
+      "right_error_base_up_dpt,left_error_base_in_dpt,left_error_base_up_dpt,reason,folder\n";
+  for (const PairResult& p : pairs) {
+    const bool judged = p.right_error_dpt && p.left_error_dpt;
+    const auto number = [&](double v) { return judged ? CsvNumber(v) : std::string(); };
+    csv += Str(CsvField(p.job), ",", CsvField(p.right.lens_id), ",", CsvField(p.left.lens_id), ",",
+               ToString(p.verdict), ",", number(p.vertical_imbalance_dpt), ",",
+               CsvNumber(p.limits.vertical_limit_dpt), ",", number(p.horizontal_imbalance_dpt), ",",
+               CsvNumber(p.limits.horizontal_limit_dpt), ",",
+               judged ? CsvNumber(p.right_error_dpt->x()) : "", ",",
+               judged ? CsvNumber(p.right_error_dpt->y()) : "", ",",
+               judged ? CsvNumber(p.left_error_dpt->x()) : "", ",",
+               judged ? CsvNumber(p.left_error_dpt->y()) : "", ",", CsvField(p.reason), ",",
+               CsvField(PairFolder(p).string()), "\n");
+  }
+  return csv;
 }
 
 std::vector<PairResult> FindPairs(const std::vector<std::filesystem::path>& dirs,

@@ -16,6 +16,7 @@
 #include <optional>
 #include <string>
 #include <vector>
+#include <nlohmann/json_fwd.hpp>
 
 #include "qc/lens/criteria.h"
 #include "qc/lens/lens_power.h"
@@ -65,8 +66,21 @@ PairResult JudgePair(const PairLens& right, const PairLens& left, const PairOpti
 // InvalidInputError naming the file.
 PairLens ReadPairLens(const std::filesystem::path& dir, char eye);
 
+// The pair as JSON: job, verdict, reason, the imbalances (null when a prism was not determined),
+// the limits, the standard, and "right"/"left" (lens id, eye, verdict, prism, prescribed prism,
+// error). pair.json's content and a batch's summary.json "pairs" entry.
+nlohmann::json PairJson(const PairResult& pair);
+
 // pair.json, written atomically. Throws IoError.
 void WritePairJson(const PairResult& pair, const std::filesystem::path& path);
+
+// A batch's pairs.csv: a header and one row per pair (job, both lens ids, verdict, the two
+// imbalances and their limits, each lens's base-in and base-up error, reason, folder relative to
+// the batch's output folder: pairs/<R>+<L>). An empty imbalance: a prism not determined.
+std::string PairsCsv(const std::vector<PairResult>& pairs);
+
+// A pair's folder relative to a batch's output folder: pairs/<R lens id>+<L lens id>.
+std::filesystem::path PairFolder(const PairResult& pair);
 
 // The pairs among check outputs (a batch's lens folders): a folder whose result.json has a job
 // section naming eye R or L and a job id joins that job; a job with exactly one R and one L lens
