@@ -224,7 +224,10 @@ int RunCheck(const std::vector<std::string>& argv) {
             << "  RMS " << r.deviation.rms_um << " um, PV " << r.deviation.pv_um << " um, "
             << r.outliers << " outliers, mean sphere dev. P95 " << r.power.stats.mean_sphere.p95_abs_dpt
             << " D, cylinder dev. P95 " << r.power.stats.cylinder.p95_abs_dpt << " D, " << r.seconds
-            << " s\n  " << r.reason << "\n  outputs in " << args.Get("out") << "\n";
+            << " s\n";
+  // The reason in the report header's and the batch index's words (criterion names and units).
+  for (const std::string& line : qc::ReasonInWords(r)) std::cout << "  " << line << "\n";
+  std::cout << "  outputs in " << args.Get("out") << "\n";
   return qc::ExitCode(r);
 }
 

@@ -43,6 +43,11 @@ for f in report.png report.pdf result.json deviations.csv; do
 done
 expect 1 "check pal fails a 1 um PV tolerance" -- "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --pv-um 1 --out "$tmp/pal-tight"
 grep -q '"verdict": "fail"' "$tmp/pal-tight/result.json" && ok "fail recorded" || bad "fail not recorded"
+# The console's reason in the report header's words (issue 33.5), not result.json's keys.
+grep -q '^  PV [0-9.]* µm over 1 µm, beyond the guard band (U [0-9.]* µm): fail$' "$tmp/out" &&
+  ok "the console names the criterion with its unit" || bad "console reason: $(sed -n 2p "$tmp/out")"
+grep -q 'pv_um\|exceeds its limit' "$tmp/out" && bad "snake_case reason on the console" ||
+  ok "no snake_case reason on the console"
 # The tessellation cache: the default folder is filled; a corrupt file there is ignored (warning),
 # rewritten, and the figures are the same; --no-cache and --cache-dir are obeyed.
 tess="$XDG_CACHE_HOME/lensqc/tessellations"

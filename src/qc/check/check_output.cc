@@ -374,11 +374,8 @@ reports::Image RenderReport(const CheckResult& r) {
   page.title = Str("lensqc check   ", r.lens_id, "   ", ToString(r.verdict));
   for (char& c : page.title) c = c == '\n' ? ' ' : c;
   page.header_color = reports::VerdictRgb(r.verdict);
-  // The reason in the batch index's words (criterion names and units, one line each, ReasonLines),
-  // not the snake_case keys of result.json (issue 33.5); an error's message as it is.
-  const std::vector<std::string> reason =
-      r.verdict == Verdict::kError ? std::vector<std::string>{r.reason}
-                                   : ReasonLines(VerdictGates(r, r.plausibility), r.criteria);
+  // The reason in the batch index's words, not the snake_case keys of result.json (issue 33.5).
+  const std::vector<std::string> reason = ReasonInWords(r);
   page.header_lines = {Str(UtcNowIso(), "   lensqc ", LENSQC_VERSION, "   ",
                            reason.empty() ? std::string() : reason.front())};
   page.header_lines.insert(page.header_lines.end(), reason.begin() + (reason.empty() ? 0 : 1),
@@ -527,6 +524,11 @@ void WriteDeviationsCsv(const CheckResult& r, const std::filesystem::path& path)
 
 std::string CheckOptionsJson(const CheckOptions& options) {
   return OptionsJson(options).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
+std::vector<std::string> ReasonInWords(const CheckResult& r) {
+  if (r.verdict == Verdict::kError) return {r.reason};
+  return ReasonLines(VerdictGates(r, r.plausibility), r.criteria);
 }
 
 std::vector<std::filesystem::path> CheckOutputPaths(const std::filesystem::path& dir) {

@@ -17,6 +17,12 @@ namespace lensqc::qc {
 // output folder where one of them is an input before the check runs.
 std::vector<std::filesystem::path> CheckOutputPaths(const std::filesystem::path& dir);
 
+// The reason of a check's verdict in people's words, one line each: the gates that rule a verdict
+// out and every criterion that did not pass, with criterion names and units (ReasonLines,
+// verdict_text.h: the batch index's words, issue 33.5), never result.json's snake_case keys; an
+// error's message as it is. The report's header and the check's console line.
+std::vector<std::string> ReasonInWords(const CheckResult& r);
+
 // The correction surface of one check (`--correction-out`), as WriteCheckOutputs writes it with
 // the folder's files and records it in result.json under "correction".
 struct CorrectionFile {
