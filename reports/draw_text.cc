@@ -8,7 +8,7 @@
 namespace lensqc::reports {
 namespace {
 
-enum class Piece { kAscii, kMicro, kDegree, kSquared };
+enum class Piece { kAscii, kMicro, kDegree, kSquared, kEmDash };
 
 // The size of the raised '2' of "²" against the text's scale.
 constexpr double kSuperscript = 0.6;
@@ -33,6 +33,11 @@ void ForEachPiece(std::string_view text, F&& f) {
       ++i;
       continue;
     }
+    if (text.substr(i, 3) == "\u2014") {
+      f(Piece::kEmDash, std::string());
+      i += 2;
+      continue;
+    }
     // The rest of a multi-byte character is skipped; the character shows as one '?'.
     while (i + 1 < text.size() && (static_cast<unsigned char>(text[i + 1]) & 0xC0) == 0x80) ++i;
     run += '?';
@@ -52,6 +57,7 @@ int PieceWidth(Piece piece, const std::string& ascii, double scale, int thicknes
     case Piece::kDegree: return Extent("o", scale, thickness).width * 2 / 3;
     case Piece::kSquared:
       return Extent("2", kSuperscript * scale, thickness).width + 1;
+    case Piece::kEmDash: return Extent("M", scale, thickness).width;
   }
   return 0;
 }
@@ -121,6 +127,11 @@ void DrawLabel(cv::Mat& img, std::string_view text, cv::Point at, double scale,
       const int cap = Extent("H", scale, thickness).height;
       cv::putText(img, "2", {x, at.y - (cap * 9) / 20}, kReportFont, kSuperscript * scale, colour,
                   thickness, cv::LINE_AA);
+    } else if (piece == Piece::kEmDash) {
+      // A line at half an 'x' high, a stroke's width in from each end.
+      const int y = at.y - Extent("x", scale, thickness).height / 2;
+      cv::line(img, {x + thickness, y}, {x + width - 1 - thickness, y}, colour, thickness,
+               cv::LINE_AA);
     } else {
       const int cap = Extent("H", scale, thickness).height;
       const int r = std::max(1, static_cast<int>(std::lround(0.18 * cap)));

@@ -1,7 +1,8 @@
 // Text on the report images (reports/ only). OpenCV's Hershey font draws ASCII only; lensqc's
 // labels need three more signs, drawn here as strokes of their own: "µ" (U+00B5, as in µm) as a
 // 'u' with a descender on its left stem, "°" (U+00B0) as a small ring, "²" (U+00B2, as in mm²)
-// as a small raised '2'. Any other character outside ASCII is drawn as '?'.
+// as a small raised '2', "—" (U+2014, an em dash: nothing there) as a dash an 'M' wide. Any other
+// character outside ASCII is drawn as '?'.
 #pragma once
 
 #include <opencv2/core.hpp>

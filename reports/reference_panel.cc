@@ -170,7 +170,7 @@ Image RenderReferenceTable(const ReferenceTable& table, int width_px) {
                                  Fixed(r.design_cylinder_dpt, 2),
                                  Fixed(r.measured_cylinder_dpt, 2),
                                  Figure(r.cylinder_error_dpt, 3),
-                                 Fixed(r.axis_deg, 1),
+                                 r.no_axis ? std::string("\u2014") : Fixed(r.axis_deg, 1),
                                  Figure(r.axis_error_deg, 1),
                                  std::to_string(r.count)};
     const cv::Scalar colours[] = {kInk,

@@ -84,6 +84,10 @@ struct ReferenceTableRow {
   double measured_cylinder_dpt = std::numeric_limits<double>::quiet_NaN();
   JudgedFigure cylinder_error_dpt;  // the power-vector difference as a cylinder
   double axis_deg = std::numeric_limits<double>::quiet_NaN();  // measured
+  // The measured cylinder is below the axis criterion's lower bound (ANSI Z80.1: no axis
+  // tolerance below 0.12 D) or below its noise: the lens has no axis there, and the axis column
+  // reads "—" whatever axis_deg holds (a direction of ~0 D of cylinder is noise).
+  bool no_axis = false;
   JudgedFigure axis_error_deg;
   size_t count = 0;  // points in the fit's circle
 };

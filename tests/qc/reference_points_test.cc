@@ -450,6 +450,13 @@ TEST(ReferencePower, ReportPiecesOfAMadeProgressive) {
   ASSERT_EQ(table.rows.size(), 4u);
   EXPECT_EQ(table.rows[0].mean_sphere_error_dpt.verdict, Verdict::kPass);
   EXPECT_EQ(table.extra.at(0).second.verdict, Verdict::kFail);  // the addition
+  // Issue 33.6: no axis where the measured cylinder is below the axis table's lower bound (ANSI
+  // Z80.1: 0.12 D); the DRP of this progressive has next to none.
+  EXPECT_LT(table.rows[0].measured_cylinder_dpt, 0.12);
+  for (const reports::ReferenceTableRow& row : table.rows)
+    if (row.measured_cylinder_dpt < 0.12) {
+      EXPECT_TRUE(row.no_axis) << row.name;
+    }
   const auto marks = ReferenceMapMarks(r);
   ASSERT_EQ(marks.size(), 4u);
   EXPECT_EQ(marks[0].zone_radius_mm, 5.0);

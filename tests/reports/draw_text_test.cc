@@ -33,6 +33,25 @@ TEST(DrawLabel, DegreeIsARingAboveAndOtherCharactersAreOneQuestionMark) {
   EXPECT_LT(LowestInk("\xC2\xB0"), 30);  // all above the baseline
 }
 
+// Ink rows of one label drawn at baseline y = 40 on white: the highest row with any ink.
+int HighestInk(const std::string& text) {
+  cv::Mat img(60, 120, CV_8UC3, cv::Scalar(255, 255, 255));
+  DrawLabel(img, text, {10, 40}, 0.8, cv::Scalar(0, 0, 0));
+  for (int y = 0; y < img.rows; ++y)
+    for (int x = 0; x < img.cols; ++x)
+      if (img.at<cv::Vec3b>(y, x)[0] < 128) return y;
+  return -1;
+}
+
+TEST(DrawLabel, AnEmDashIsADashAnMWideNotAQuestionMark) {
+  EXPECT_EQ(LabelWidth("\u2014", 0.5), LabelWidth("M", 0.5));
+  EXPECT_NE(LabelWidth("\u2014", 0.5), LabelWidth("?", 0.5));
+  // A stroke between the baseline and the top of an 'x', which a '?' is not.
+  EXPECT_GT(HighestInk("\u2014"), HighestInk("x"));
+  EXPECT_LT(LowestInk("\u2014"), 40);
+  EXPECT_LT(HighestInk("?"), HighestInk("x"));
+}
+
 }  // namespace
 }  // namespace lensqc::reports
 

@@ -110,6 +110,34 @@ TEST(ReferencePanel, TableRendersEveryRowWithVerdictColours) {
   EXPECT_GT(table_runs, 30u);
 }
 
+// Issue 33.6: a point whose cylinder is below the axis criterion's lower bound (0.01 D, an axis
+// of 101.7 that is noise) shows "—" in the axis column, one above it its axis.
+TEST(ReferencePanel, NoAxisIsShownWhereTheCylinderHasNone) {
+  ReferenceTable t;
+  t.title = "Power at the reference points";
+  ReferenceTableRow drp;
+  drp.name = "DRP";
+  drp.measured_cylinder_dpt = 0.01;
+  drp.axis_deg = 101.7;
+  drp.no_axis = true;
+  ReferenceTableRow prp = drp;
+  prp.name = "PRP";
+  prp.measured_cylinder_dpt = 1.0;
+  prp.axis_deg = 93.9;
+  prp.no_axis = false;
+  t.rows = {drp, prp};
+  const Image img = RenderReferenceTable(t, 1040);
+  size_t dashes = 0;
+  bool axis = false;
+  for (const TextRun& run : img.text) {
+    EXPECT_NE(run.text, "101.7");
+    dashes += run.text == "\u2014";
+    axis = axis || run.text == "93.9";
+  }
+  EXPECT_EQ(dashes, 1u);
+  EXPECT_TRUE(axis);
+}
+
 TEST(ReferencePanel, CorridorProfileDrawsDesignAndMeasured) {
   CorridorProfile p;
   p.drp_y_mm = 8;

@@ -486,6 +486,12 @@ reports::ReferenceTable ReferenceTableOf(const ReferencePowerResult& result) {
       row.measured_mean_sphere_dpt = p.measured.mean_sphere_dpt;
       row.measured_cylinder_dpt = p.measured.cylinder_dpt;
       row.axis_deg = p.measured.axis_deg;
+      // No axis where the measured cylinder has no axis tolerance (below the table's lower
+      // bound) or is within its own noise (the expanded uncertainty the cylinder is judged by).
+      row.no_axis = !std::isfinite(LookupTolerance(
+                        Tables(result.options.standard, result.options.lens_type).axis_deg,
+                        p.measured.cylinder_dpt)) ||
+                    !(p.measured.cylinder_dpt > 2 * p.u_cylinder_error_dpt);
     }
     const double f = p.fitted ? 1.0 : kNaN;
     row.mean_sphere_error_dpt =
