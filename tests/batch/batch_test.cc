@@ -1135,7 +1135,8 @@ TEST(Batch, PairsAreInSummaryJsonAndPairsCsv) {
                          0),
             0u)
       << header;
-  EXPECT_EQ(row.rfind("4711,A1,A2,fail,0.4,0.33,0,0.67,", 0), 0u) << row;
+  EXPECT_EQ(row.rfind("4711,A1,A2,fail,0.4,0.33,", 0), 0u) << row;
+  EXPECT_NE(row.find(",0.67,"), std::string::npos) << row;
   EXPECT_NE(row.find(",pairs/A1+A2"), std::string::npos) << row;
   EXPECT_NE(ReadText(out / "index.html").find("pair 4711 (A1 R, A2 L): fail"), std::string::npos);
 

@@ -451,12 +451,20 @@ TEST(ReferencePower, ReportPiecesOfAMadeProgressive) {
   EXPECT_EQ(table.rows[0].mean_sphere_error_dpt.verdict, Verdict::kPass);
   EXPECT_EQ(table.extra.at(0).second.verdict, Verdict::kFail);  // the addition
   // Issue 33.6: no axis where the measured cylinder is below the axis table's lower bound (ANSI
-  // Z80.1: 0.12 D); the DRP of this progressive has next to none.
-  EXPECT_LT(table.rows[0].measured_cylinder_dpt, 0.12);
-  for (const reports::ReferenceTableRow& row : table.rows)
+  // Z80.1: 0.12 D), an axis where it is well above it and its noise.
+  size_t without = 0, with = 0;
+  for (const reports::ReferenceTableRow& row : table.rows) {
     if (row.measured_cylinder_dpt < 0.12) {
-      EXPECT_TRUE(row.no_axis) << row.name;
+      EXPECT_TRUE(row.no_axis) << row.name << " " << row.measured_cylinder_dpt;
+      ++without;
     }
+    if (row.measured_cylinder_dpt > 0.2) {
+      EXPECT_FALSE(row.no_axis) << row.name << " " << row.measured_cylinder_dpt;
+      ++with;
+    }
+  }
+  EXPECT_GT(without, 0u);
+  EXPECT_GT(with, 0u);
   const auto marks = ReferenceMapMarks(r);
   ASSERT_EQ(marks.size(), 4u);
   EXPECT_EQ(marks[0].zone_radius_mm, 5.0);
