@@ -347,6 +347,46 @@ TEST(CurvatureMaps, ReferencePointsAreMarkedOnTheMaps) {
   EXPECT_ANY_THROW(ComputeCurvatureMaps(o));
 }
 
+// The measured map, registered into the design frame, is clipped to the design map's outline as
+// the design map is: the sphere's 1 mm raster with a 40 mm aperture: the points inside the circle
+// are inside (and have their values), those beyond the ring of triangles that cross the edge have
+// none, and the CSV holds the inside points only.
+TEST(CurvatureMaps, TheMeasuredMapIsClippedToTheDesignsAperture) {
+  CurvatureMapsOptions o = SphereOptions();
+  o.design_aperture_mm = 40;
+  const CurvatureMapsResult r = ComputeCurvatureMaps(o);
+  ASSERT_TRUE(r.registration.has_value());
+  ASSERT_EQ(r.fields.size(), 2u);
+  const SurfacePowerMap& m = r.fields[1];
+  EXPECT_EQ(m.outline_mm, r.fields[0].outline_mm);
+  ASSERT_EQ(m.inside.size(), m.mesh.NumVertices());
+  size_t inside = 0, beyond = 0;
+  for (size_t i = 0; i < m.mesh.NumVertices(); ++i) {
+    const double radius = m.mesh.vertices[i].head<2>().norm();
+    inside += m.inside[i];
+    if (std::abs(radius - 20.0) > 0.01) {
+      EXPECT_EQ(m.inside[i] != 0, radius < 20.0) << radius;
+    }
+    if (m.inside[i]) {
+      EXPECT_TRUE(std::isfinite(m.mean_sphere_dpt[i])) << radius;
+    }
+    if (radius > 22.0) {
+      EXPECT_FALSE(std::isfinite(m.mean_sphere_dpt[i])) << radius;
+      EXPECT_FALSE(std::isfinite(m.cylinder_dpt[i])) << radius;
+      ++beyond;
+    }
+  }
+  EXPECT_GT(inside, 1000u);  // a 40 mm circle on a 1 mm raster: about 1 257 points
+  EXPECT_GT(beyond, 1000u);  // of the 2 821 on the 60 mm disc
+  const auto dir = testing::ScratchDir();
+  WriteCurvatureMaps(r, o, dir / "maps");
+  std::ifstream csv(dir / "maps" / "measured_power.csv");
+  size_t rows = 0;
+  for (std::string line; std::getline(csv, line);) ++rows;
+  EXPECT_EQ(rows, inside + 1);  // and the header
+  EXPECT_GT(std::filesystem::file_size(dir / "maps" / "mean_sphere.png"), 1000u);
+}
+
 TEST(CurvatureMaps, TheScaleSaysWhatItClips) {
   // 999 values from 5.000 to 5.998 D and one wild 100 D: told to clip 0.5 % at each end, the
   // scale puts the wild value (and a few of the highest) beyond it; the count and true range say

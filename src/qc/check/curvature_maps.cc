@@ -11,6 +11,7 @@
 #include "core/parallel.h"
 #include "core/power.h"
 #include "core/statistics.h"
+#include "metrology/deviation_field.h"
 #include "metrology/jet_curvature.h"
 #include "metrology/probe.h"
 #include "metrology/triangulate.h"
@@ -393,6 +394,37 @@ double MeasuredAxisNoiseDpt(const Mesh& mesh, const std::vector<double>& cylinde
   return std::max(kAxisLeastCylinderDpt, 2 * sigma_j * std::sqrt(-2 * std::log(0.05)));
 }
 
+namespace {
+
+// The measured map (in the design frame) clipped to the design map's outline, as the design map
+// is: a vertex inside the outline is `inside` (the CSV's rows); the values of a vertex that is in
+// no triangle with a vertex inside become NaN, so that the map is drawn up to the outline, where
+// the page clips it exactly (reports::MapPanel::clip_mm), and no further.
+void ClipToOutline(SurfacePowerMap& f, const std::vector<Vec2>& outline_mm) {
+  f.outline_mm = outline_mm;
+  f.inside.assign(f.mesh.NumVertices(), 0);
+  for (size_t i = 0; i < f.mesh.NumVertices(); ++i)
+    f.inside[i] = metrology::InsidePolygon(outline_mm, f.mesh.vertices[i].head<2>());
+  std::vector<uint8_t> drawn(f.inside);
+  for (const auto& t : f.mesh.triangles)
+    if (f.inside[t[0]] || f.inside[t[1]] || f.inside[t[2]])
+      for (uint32_t v : t) drawn[v] = 1;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  size_t left_out = 0;
+  for (size_t i = 0; i < drawn.size(); ++i) {
+    if (drawn[i]) continue;
+    ++left_out;
+    for (std::vector<double>* v : {&f.mean_sphere_dpt, &f.cylinder_dpt, &f.axis_deg,
+                                   &f.gaussian_per_m2, &f.k1_per_m, &f.k2_per_m})
+      (*v)[i] = nan;
+  }
+  LogInfo("measured map: clipped to the design map's outline, ",
+          std::count(f.inside.begin(), f.inside.end(), uint8_t{1}), " points inside, ", left_out,
+          " beyond it left out");
+}
+
+}  // namespace
+
 FiniteSpan FiniteSpanOf(const std::vector<double>& values) {
   FiniteSpan s{INFINITY, -INFINITY};
   for (double x : values)
@@ -413,6 +445,10 @@ CurvatureMapsResult ComputeCurvatureMaps(const CurvatureMapsOptions& options) {
         options, r.registration ? std::optional<Rigid3d>(r.registration->design_from_measurement)
                                 : std::nullopt,
         r.registration ? r.registration->is_outlier : std::vector<uint8_t>{}));
+    // In the design frame the measured map is drawn inside the design map's outline too.
+    if (r.registration && r.fields.front().label == "design" &&
+        r.fields.front().outline_mm.size() >= 3)
+      ClipToOutline(r.fields.back(), r.fields.front().outline_mm);
   }
   return r;
 }
