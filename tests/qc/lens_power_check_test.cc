@@ -274,5 +274,26 @@ TEST(CheckLensPower, AFrontRadiusWithoutAThicknessIsAOneLineError) {
   EXPECT_NE(both.reason.find("give one"), std::string::npos) << both.reason;
 }
 
+
+// --rx-compensated (the lab's as-worn prescription) judges the lens when given, --rx recorded; its
+// errors name it.
+TEST(CheckLensPower, TheCompensatedPrescriptionJudgesTheLens) {
+  CheckOptions o = WriteLens({"+2.60 -2.00 20"}, "compensated");
+  o.rx_compensated = "+0.10 +2.00 110";  // +2.10 -2.00 x 20 in plus-cylinder form
+  const CheckResult r = RunCheck(o);
+  ASSERT_TRUE(r.lens_power) << r.reason;
+  EXPECT_EQ(r.lens_power->judged_against, "compensated");
+  EXPECT_TRUE(r.lens_power->design_gives_rx);
+  EXPECT_EQ(Find(r, "lens.DRP.sphere_error_dpt")->verdict, Verdict::kPass);
+  EXPECT_EQ(r.verdict, Verdict::kPass) << r.reason;
+  const nlohmann::json j = LensPowerJson(*r.lens_power);
+  EXPECT_EQ(j["prescription"], "+2.60 -2.00 20");
+  EXPECT_EQ(j["compensated_prescription"], "+2.10 -2.00 20");
+  o.rx_compensated = "+2 -1";
+  const CheckResult bad = RunCheck(o);
+  EXPECT_EQ(bad.verdict, Verdict::kError);
+  EXPECT_EQ(bad.reason.rfind("--rx-compensated must be", 0), 0u) << bad.reason;
+}
+
 }  // namespace lens_power_check
 }  // namespace lensqc::qc

@@ -23,6 +23,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/errors.h"
+#include "core/log.h"
 #include "core/sag_grid.h"
 #include "nurbs/design.h"
 #include "nurbs/sag_grid_design.h"
@@ -382,6 +383,171 @@ TEST(LensPowerStage, OtherSurfaceErrorsNameTheFlagAndTheFile) {
     EXPECT_NE(std::string(e.what()).find("above.sdf"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("material side"), std::string::npos) << e.what();
   }
+}
+
+
+// The thickness's and the index's own uncertainty enter each lens-power figure's u by the on-axis
+// formula's derivatives (dFv/dt = F1^2 / (n (1 - tau F1)^2), dFv/dn = (K1 - F1^2 t / n^2) /
+// (1 - tau F1)^2 - K2 for spheres), in quadrature with the surface's (0.005 D per power-vector
+// component here); the guard band U = 2u widens until a pass becomes indeterminate.
+LensPowerInput PlusEightLens(const ExactSurface& back, const ReferencePowerResult& rp) {
+  LensPowerInput in;
+  in.back = &back;
+  in.reference_power = &rp;
+  in.other = SphericalFront(RadiusFor(8.0));
+  in.gauge_thickness_mm = 5.0;
+  in.refractive_index = kN;
+  return in;
+}
+
+const Criterion* Named(const std::vector<Criterion>& list, const std::string& name) {
+  for (const Criterion& c : list)
+    if (c.name == name) return &c;
+  return nullptr;
+}
+
+TEST(LensPowerStage, TheThicknessAndIndexUncertaintiesWidenTheGuardBand) {
+  const auto back = SphereBack(RadiusFor(2.0));
+  const ReferencePowerResult rp = ZeroErrors({{"DRP", Vec2(0, 0)}, {"PRP", Vec2(0, 0)}});
+  LensPowerInput in = PlusEightLens(*back, rp);
+  const double t_m = 0.005, f1 = 8.0, k1 = f1 / (kN - 1), k2 = -2.0 / (1 - kN);
+  const double g = 1 - t_m / kN * f1;
+  const double per_mm = f1 * f1 / (kN * g * g) / 1000, per_index = (k1 - f1 * f1 * t_m / (kN * kN)) / (g * g) - k2;
+  const double u_s = 0.005;  // ZeroErrors' u of each power-vector component
+  auto expected_sphere_u = [&](double u_t, double u_n) {
+    const double u_m2 = u_s * u_s + per_mm * per_mm * u_t * u_t + per_index * per_index * u_n * u_n;
+    return std::sqrt(u_m2 + u_s * u_s);
+  };
+  // The default with a gauge: 0.01 mm, the index exact.
+  const LensPowerResult by_default = ComputeLensPower(in);
+  EXPECT_EQ(by_default.thickness_u_source, "gauge (default)");
+  EXPECT_DOUBLE_EQ(by_default.thickness_u_mm, kGaugeThicknessUMm);
+  EXPECT_NEAR(by_default.Find("DRP")->u.sphere_dpt, expected_sphere_u(0.01, 0), 1e-7);
+  // The rx 0.095 D below the design lens (ANSI: 0.13 D up to 6.50 D).
+  const double design_sphere = by_default.Find("DRP")->design.sphere_dpt;
+  in.rx = ParsePrescription(Str(design_sphere - 0.095, " 0 0"));
+  in.thickness_u_mm = 0.0;
+  const LensPowerResult exact = ComputeLensPower(in);
+  in.thickness_u_mm = 0.5;
+  const LensPowerResult thick = ComputeLensPower(in);
+  in.thickness_u_mm = 0.0;
+  in.refractive_index_u = 0.002;
+  const LensPowerResult index = ComputeLensPower(in);
+  const double u_thick = thick.Find("DRP")->u.sphere_dpt;
+  std::cout << "+8 D front, t 5 mm: dFv/dt " << per_mm << " D/mm, dFv/dn " << per_index
+            << " D; sphere u " << exact.Find("DRP")->u.sphere_dpt << " D (t, n exact), "
+            << u_thick << " D (u_t 0.5 mm), " << index.Find("DRP")->u.sphere_dpt
+            << " D (u_n 0.002)\n";
+  EXPECT_NEAR(exact.Find("DRP")->u.sphere_dpt, expected_sphere_u(0, 0), 1e-9);
+  EXPECT_NEAR(u_thick, expected_sphere_u(0.5, 0), 1e-7);
+  EXPECT_NEAR(index.Find("DRP")->u.sphere_dpt, expected_sphere_u(0, 0.002), 1e-6);
+  // dFv/dt within 6 % of F1^2 / n (per m) at this thickness.
+  EXPECT_NEAR(per_mm, f1 * f1 / kN / 1000, 0.06 * f1 * f1 / kN / 1000);
+  const Criterion* pass = Named(exact.criteria, "lens.DRP.sphere_error_dpt");
+  const Criterion* wide = Named(thick.criteria, "lens.DRP.sphere_error_dpt");
+  ASSERT_TRUE(pass && wide);
+  EXPECT_NEAR(pass->value, 0.095, 1e-4);
+  EXPECT_NEAR(wide->uncertainty, 2 * u_thick, 1e-12);
+  EXPECT_GT(wide->uncertainty, 2 * pass->uncertainty);
+  EXPECT_EQ(pass->verdict, Verdict::kPass);
+  EXPECT_EQ(wide->verdict, Verdict::kIndeterminate);
+  const nlohmann::json j = LensPowerJson(thick);
+  EXPECT_EQ(j["thickness_u_source"], "given");
+  EXPECT_DOUBLE_EQ(j["thickness_u_mm"].get<double>(), 0.5);
+  EXPECT_NEAR(j["points"]["DRP"]["sphere_u_dpt"].get<double>(), u_thick, 1e-12);
+  // Without a gauge or a fixture nothing measured the made thickness: the tolerance / sqrt 3.
+  const fs::path dir = TempDir("thickness-u");
+  const fs::path file = WriteGrid(
+      dir / "front.sdf", [&](double x, double y) { return -5.0 + SphereSagMm(RadiusFor(8.0), x, y); });
+  in.other = ReadOtherSurface(kUnset, file, std::nullopt, BackDesign(back, dir / "back.step"));
+  in.gauge_thickness_mm.reset();
+  in.thickness_u_mm = kUnset;
+  in.thickness_tolerance_mm = 0.3;
+  const LensPowerResult design = ComputeLensPower(in);
+  EXPECT_EQ(design.thickness_u_source, "thickness tolerance / sqrt 3");
+  EXPECT_NEAR(design.thickness_u_mm, 0.3 / std::sqrt(3.0), 1e-12);
+  // Under a fixture, its thickness error's u.
+  in.made_from_design = Rigid3d(Eigen::Quaterniond::Identity(), Vec3(0, 0, 0.1));
+  in.fixture_thickness_error_mm = 0.1;
+  in.fixture_thickness_u_mm = 0.004;
+  const LensPowerResult fixture = ComputeLensPower(in);
+  EXPECT_EQ(fixture.thickness_u_source, "fixture");
+  EXPECT_DOUBLE_EQ(fixture.thickness_u_mm, 0.004);
+  in.thickness_u_mm = -1;
+  EXPECT_THROW(ComputeLensPower(in), InvalidInputError);
+}
+
+// The compensated prescription (the lab's, as worn) judges the lens when given: the design lens
+// is checked against it and the made lens judged against it; the prescription is recorded.
+TEST(LensPowerStage, TheCompensatedPrescriptionJudgesWhenGiven) {
+  const auto back = SphereBack(RadiusFor(2.0));
+  const ReferencePowerResult rp = ZeroErrors({{"DRP", Vec2(0, 0)}, {"PRP", Vec2(0, 0)}});
+  LensPowerInput in = PlusEightLens(*back, rp);
+  const double design_sphere = ComputeLensPower(in).Find("DRP")->design.sphere_dpt;
+  // The refraction 0.50 D below what the lens gives; the compensated Rx is what it gives.
+  in.rx = ParsePrescription(Str(design_sphere - 0.5, " 0 0"));
+  const LensPowerResult by_rx = ComputeLensPower(in);
+  EXPECT_EQ(by_rx.judged_against, "prescription");
+  EXPECT_FALSE(by_rx.design_gives_rx);
+  EXPECT_EQ(Named(by_rx.criteria, "lens.DRP.sphere_error_dpt")->verdict, Verdict::kFail);
+  in.rx_compensated = ParsePrescription(Str(design_sphere, " 0 0"));
+  const LensPowerResult r = ComputeLensPower(in);
+  EXPECT_EQ(r.judged_against, "compensated");
+  EXPECT_TRUE(r.design_gives_rx);
+  EXPECT_NEAR(r.Find("DRP")->design_vs_rx->sphere_error_dpt, 0.0, 0.005);
+  EXPECT_EQ(Named(r.criteria, "lens.DRP.sphere_error_dpt")->verdict, Verdict::kPass);
+  EXPECT_EQ(Named(r.design_criteria, "design_rx.DRP.sphere_error_dpt")->verdict, Verdict::kPass);
+  const nlohmann::json j = LensPowerJson(r);
+  EXPECT_EQ(j["judged_against"], "compensated");
+  EXPECT_EQ(j["prescription"], FormatPrescription(*in.rx));
+  EXPECT_EQ(j["compensated_prescription"], FormatPrescription(*in.rx_compensated));
+  // A compensated Rx the design does not give: the design's finding names it.
+  in.rx_compensated = ParsePrescription(Str(design_sphere + 0.5, " 0 0"));
+  const LensPowerResult wrong = ComputeLensPower(in);
+  EXPECT_FALSE(wrong.design_gives_rx);
+  bool named = false;
+  for (const std::string& n : wrong.notes)
+    named |= n.find("does not give the compensated prescription") != std::string::npos;
+  EXPECT_TRUE(named);
+  EXPECT_EQ(Named(wrong.criteria, "lens.DRP.sphere_error_dpt")->verdict, Verdict::kFail);
+  // Alone (no --rx): judged against it, no prescription recorded.
+  in.rx.reset();
+  const nlohmann::json alone = LensPowerJson(ComputeLensPower(in));
+  EXPECT_EQ(alone["judged_against"], "compensated");
+  EXPECT_TRUE(alone["prescription"].is_null());
+}
+
+
+// The grid against the DRP's tolerances: a made back 0.20 D too strong in mean sphere everywhere
+// gives every known node a sphere error of 0.20 D, over ANSI's 0.13 D: counted, not judged.
+TEST(LensPowerStage, TheGridIsSetAgainstTheReferencePointsTolerances) {
+  const auto back = SphereBack(RadiusFor(2.0));
+  const ReferencePowerResult rp = ZeroErrors({{"DRP", Vec2(0, 0)}, {"PRP", Vec2(0, 0)}});
+  LensPowerInput in = PlusEightLens(*back, rp);
+  std::vector<Vec3> xyz;
+  std::vector<double> m, j0, j45;
+  for (double y = -20; y <= 20; y += 1)
+    for (double x = -20; x <= 20; x += 1)
+      xyz.emplace_back(x, y, 0), m.push_back(0.2), j0.push_back(0), j45.push_back(0);
+  in.surface_errors = SurfaceErrorField{&xyz, &m, &j0, &j45};
+  in.aperture_radius_mm = 16;
+  const LensPowerResult unjudged = ComputeLensPower(in);
+  ASSERT_TRUE(unjudged.grid);
+  EXPECT_TRUE(std::isnan(unjudged.grid->sphere_limit_dpt));
+  EXPECT_EQ(unjudged.grid->nodes_over_sphere_limit, 0u);
+  in.rx = ParsePrescription(Str(unjudged.Find("DRP")->design.sphere_dpt, " 0 0"));
+  const LensPowerResult r = ComputeLensPower(in);
+  const LensPowerGrid& g = *r.grid;
+  EXPECT_EQ(g.known, g.xy_mm.size());
+  EXPECT_NEAR(g.max_abs_sphere_error_dpt, 0.2, 1e-6);
+  EXPECT_DOUBLE_EQ(g.sphere_limit_dpt, 0.13);
+  EXPECT_EQ(g.nodes_over_sphere_limit, g.known);
+  EXPECT_EQ(g.nodes_over_cylinder_limit, 0u);
+  const nlohmann::json j = LensPowerJson(r);
+  EXPECT_NEAR(j["grid"]["max_abs_sphere_error_over_limit"].get<double>(), 0.2 / 0.13, 1e-5);
+  EXPECT_EQ(j["grid"]["nodes_over_sphere_limit"].get<size_t>(), g.known);
+  // The reference points' own criteria are untouched by the grid (the DRP's error is zero).
+  EXPECT_EQ(Named(r.criteria, "lens.DRP.sphere_error_dpt")->verdict, Verdict::kPass);
 }
 
 }  // namespace

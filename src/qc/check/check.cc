@@ -452,6 +452,17 @@ void ReferencePowerStage(const CheckOptions& options, const CheckInputs& in,
   for (const std::string& note : r.reference_power->notes) Warn(r.warnings, r.lens_id, note);
 }
 
+// --rx-compensated's prescription; its errors name that flag (ParsePrescription's name --rx).
+Prescription CompensatedPrescription(const std::string& text) {
+  try {
+    return ParsePrescription(text);
+  } catch (const InvalidInputError& e) {
+    const std::string what = e.what();
+    throw InvalidInputError("--rx-compensated" +
+                            (what.rfind("--rx", 0) == 0 ? what.substr(4) : ": " + what));
+  }
+}
+
 // The lens-power options' rules between fields (not in CheckOptions::Validate, which checks each
 // option alone as every entry point sets it): one other surface, a spherical front carries no
 // thickness, and the thickness and the prescription mean nothing without the other surface.
@@ -472,7 +483,14 @@ void ValidateLensPowerOptions(const CheckOptions& o) {
   if (!o.other_design_path.empty() && o.other_design_path == o.design_path && !o.other_face)
     throw InvalidInputError("--other-design is the --design file: name its other face with "
                             "--other-face K");
+  if (!HasOtherSurface(o) && !o.rx_compensated.empty())
+    throw InvalidInputError("--rx-compensated needs the other surface (--front-radius-mm or "
+                            "--other-design): the prescription judges the lens's power");
+  if (!HasOtherSurface(o) && (!std::isnan(o.centre_thickness_u_mm) || o.refractive_index_u > 0))
+    throw InvalidInputError("--centre-thickness-u-mm and --refractive-index-u need the other "
+                            "surface (--front-radius-mm or --other-design)");
   if (!o.rx.empty()) ParsePrescription(o.rx);  // throws naming --rx
+  if (!o.rx_compensated.empty()) CompensatedPrescription(o.rx_compensated);
 }
 
 // Stage 7c: the lens's back vertex power at the reference points from the measured back (its
@@ -487,11 +505,16 @@ void LensPowerStage(const CheckOptions& options, const PreparedDesign& design, C
   lp.other = ReadOtherSurface(options.front_radius_mm, options.other_design_path,
                               options.other_face, *design.design);
   if (!std::isnan(options.centre_thickness_mm)) lp.gauge_thickness_mm = options.centre_thickness_mm;
+  lp.thickness_u_mm = options.centre_thickness_u_mm;
+  lp.thickness_tolerance_mm = std::isnan(options.thickness_mm) ? 0.3 : options.thickness_mm;
+  lp.refractive_index_u = options.refractive_index_u;
   if (r.lens_placement) AdoptFixture(*r.lens_placement, lp);
   lp.prp_mm = Vec2(options.prp_mm[0], options.prp_mm[1]);
   lp.refractive_index = options.refractive_index;
   if (!options.rx.empty()) lp.rx = ParsePrescription(options.rx);
-  else if (r.job && r.job->prescription_used) lp.rx = *r.job->prescription;  // issue 30
+  else if (r.job && r.job->prescription) lp.rx = *r.job->prescription;  // issue 30
+  if (!options.rx_compensated.empty())
+    lp.rx_compensated = CompensatedPrescription(options.rx_compensated);
   lp.standard = options.standard;
   lp.lens_type = options.lens_type;
   lp.surface_errors = SurfaceErrorField{&r.field.surface_design, &r.power.mean_sphere_deviation_dpt,

@@ -148,7 +148,19 @@ struct CheckOptions {
   // The made lens's centre thickness at the PRP (a gauge's); unset: the design files' (plus the
   // fixture's thickness error under a fixture); needed with front_radius_mm.
   double centre_thickness_mm = kUnset;
+  // The standard uncertainty (k = 1, mm) of the made lens's thickness at the PRP; unset (auto):
+  // 0.01 mm with a gauge (a lens thickness gauge's), the fixture's thickness error u under a
+  // fixture, else the placement's thickness tolerance (thickness_mm) / sqrt 3 (the made lens
+  // anywhere within it). Propagated into the lens power's u (docs/lens-power.md).
+  double centre_thickness_u_mm = kUnset;
+  // The standard uncertainty (k = 1) of the refractive index in the lens's power; 0: the index
+  // taken as exact (the material's stated value).
+  double refractive_index_u = 0.0;
   std::string rx;  // "SPH CYL AX [ADD]" (ParsePrescription); "": the power is not judged
+  // The compensated prescription the lab's software computed for the as-worn position (freeform):
+  // when given, the lens's power (design and made) is judged against it instead of rx / the
+  // job's; "": none.
+  std::string rx_compensated;
   // The lab's job (issue 30, docs/job-files.md): a VCA DCS job file read for one eye. An entry
   // point applies it first (ApplyJobFile, qc/check/job_stage.h: job id, index, lens type); the
   // check records its prescription and judges the edged lens (the frame trace placed at the

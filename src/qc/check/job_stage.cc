@@ -152,14 +152,18 @@ JobResult JobStage(const CheckOptions& options, const Vec2& prp_mm) {
   j.prescription = PrescriptionOf(job, j.notes);
   j.prism_dpt = job.values.prism_dpt;
   j.prism_base_deg = job.values.prism_base_deg;
-  j.prescription_used = j.prescription && options.rx.empty() && HasOtherSurface(options);
+  j.prescription_used = j.prescription && options.rx.empty() && options.rx_compensated.empty() &&
+                        HasOtherSurface(options);
   if (j.prescription && !j.prescription_used)
     j.notes.push_back(
         !HasOtherSurface(options)
             ? Str("the job's prescription ", FormatPrescription(*j.prescription),
                   " is recorded; the lens's power was not judged (no other surface: "
                   "--other-design or --front-radius-mm); the verdict is not affected")
-            : Str("the job's prescription is recorded; --rx ", options.rx, " is judged instead"));
+            : !options.rx_compensated.empty()
+                ? Str("the job's prescription is recorded; --rx-compensated ",
+                      options.rx_compensated, " is judged instead")
+                : Str("the job's prescription is recorded; --rx ", options.rx, " is judged instead"));
   for (const DcsRecord& r : job.records)
     if (!r.used) j.unused.push_back(r);
   j.unused_labels = job.unused_labels;

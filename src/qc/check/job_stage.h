@@ -41,7 +41,7 @@ struct JobResult {
   std::string job_id;   // JOB
   std::vector<JobValue> values;
   // SPH CYL AX [ADD] for the eye (the struct --rx fills); the lens's power is judged against it
-  // only with the other surface (--front-radius-mm) and no --rx.
+  // only with the other surface (--front-radius-mm) and no --rx or --rx-compensated.
   std::optional<Prescription> prescription;
   bool prescription_used = false;    // the lens-power stage judges against it
   std::optional<double> prism_dpt, prism_base_deg;  // PRVM, PRVA: the prescribed prism

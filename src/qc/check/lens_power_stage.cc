@@ -76,6 +76,11 @@ SphereCylinder RxAt(const Prescription& rx, const std::string& point) {
   return sc;
 }
 
+// The prescription the lens is judged against: the compensated one where given (header).
+const std::optional<Prescription>& JudgedRx(const LensPowerInput& in) {
+  return in.rx_compensated ? in.rx_compensated : in.rx;
+}
+
 // The two lenses the stage reads: the design lens (the files' thickness, else the gauge's) and
 // the made lens (the made thickness; for its prism the back where the fixture's E puts it).
 struct LensGeometry {
@@ -83,6 +88,7 @@ struct LensGeometry {
   const ExactSurface* back = nullptr;
   SurfaceFrame design_back, made_back, made_back_posed;
   double made_thickness_mm = 0;
+  double made_thickness_u_mm = 0;  // its standard uncertainty (k = 1)
 };
 
 // The reading at one reference point; `error` the made back's surface power error there.
@@ -110,9 +116,10 @@ LensPointReading ReadPoint(const std::string& name, const Vec2& xy, const LensGe
                                 : Mat2::Constant(kNaN);
   out.made = out.made_known ? ToSphereCylinder(out.made_dpt, CylinderForm::kMinus)
                             : SphereCylinder{kNaN, kNaN, kNaN};
-  if (in.rx) {
-    out.design_vs_rx = ComparePower(out.design_dpt, RxAt(*in.rx, name));
-    if (out.made_known) out.made_vs_rx = ComparePower(out.made_dpt, RxAt(*in.rx, name));
+  const std::optional<Prescription>& rx = JudgedRx(in);
+  if (rx) {
+    out.design_vs_rx = ComparePower(out.design_dpt, RxAt(*rx, name));
+    if (out.made_known) out.made_vs_rx = ComparePower(out.made_dpt, RxAt(*rx, name));
   }
   if (out.made_known) {
     // The front's tangent-plane curvature where the chief ray meets it (1/m, lens convention).
@@ -120,9 +127,11 @@ LensPointReading ReadPoint(const std::string& name, const Vec2& xy, const LensGe
     const Mat2 k2 = MatrixOfPowerVector(error->design_vector) / (1.0 - n);
     const PowerVectorUncertainty u_surface{error->u_mean_sphere_dpt, error->u_j0_dpt,
                                            error->u_j45_dpt};
+    // The thickness's and the index's shares by the on-axis formula's derivatives with the
+    // local curvatures (BackVertexSensitivities), in quadrature with the surface's.
     out.u = LensPowerUncertaintyOf(
-        u_surface, BackVertexSensitivities(k1, k2, g.made_thickness_mm, n), 0.0, 0.0,
-        in.rx ? in.rx->distance.cylinder_dpt : 0.0);
+        u_surface, BackVertexSensitivities(k1, k2, g.made_thickness_mm, n), g.made_thickness_u_mm,
+        in.refractive_index_u, rx ? rx->distance.cylinder_dpt : 0.0);
   }
   return out;
 }
@@ -138,8 +147,9 @@ const PointPower* ErrorAt(const ReferencePowerResult& rp, const std::string& nam
 void Judge(const LensPowerInput& in, LensPowerResult& r) {
   const LensPointReading* drp = r.Find("DRP");
   const LensPointReading* nrp = r.Find("NRP");
+  const Prescription& rx = *JudgedRx(in);
   LensPowerJudgeInput design;
-  design.rx = *in.rx;
+  design.rx = rx;
   design.standard = in.standard;
   design.lens_type = in.lens_type;
   design.drp_power_dpt = drp->design_dpt;
@@ -150,7 +160,9 @@ void Judge(const LensPowerInput& in, LensPowerResult& r) {
     r.design_criteria.push_back(std::move(c));
   }
   if (!r.design_gives_rx)
-    r.notes.push_back(Str("the design does not give the prescription ", FormatPrescription(*in.rx),
+    r.notes.push_back(Str("the design does not give the ",
+                          in.rx_compensated ? "compensated prescription " : "prescription ",
+                          FormatPrescription(rx),
                           ": the design lens reads ", drp->design.sphere_dpt, " ",
                           drp->design.cylinder_dpt, " x ", drp->design.axis_deg, " at the DRP"));
   if (!drp->made_known) {
@@ -262,9 +274,33 @@ void AdoptFixture(const Placement& placement, LensPowerInput& in) {
   in.fixture_thickness_error_mm =
       placement.thickness_error_mm.determined ? placement.thickness_error_mm.value : kNaN;
   in.fixture_prism_u_dpt = placement.prism_dpt.u;
+  in.fixture_thickness_u_mm = placement.thickness_error_mm.u;
 }
 
 namespace {
+
+// The made thickness's standard uncertainty and its source (LensPowerInput::thickness_u_mm).
+void ThicknessUncertaintyOf(const LensPowerInput& in, LensPowerResult& r) {
+  for (double v : {in.thickness_u_mm, in.refractive_index_u, in.thickness_tolerance_mm})
+    if (!std::isnan(v) && !(std::isfinite(v) && v >= 0))
+      throw InvalidInputError(Str("lens power: thickness and index uncertainties must be finite "
+                                  "and >= 0, got ", v));
+  r.refractive_index_u = in.refractive_index_u;
+  if (!std::isnan(in.thickness_u_mm)) {
+    r.thickness_u_mm = in.thickness_u_mm;
+    r.thickness_u_source = "given";
+  } else if (r.thickness_source == "gauge") {
+    r.thickness_u_mm = kGaugeThicknessUMm;
+    r.thickness_u_source = "gauge (default)";
+  } else if (r.thickness_source == "design+fixture") {
+    r.thickness_u_mm = in.fixture_thickness_u_mm;
+    r.thickness_u_source = "fixture";
+  } else {
+    // Nothing measured the made thickness: anywhere within the tolerance, uniformly.
+    r.thickness_u_mm = in.thickness_tolerance_mm / std::sqrt(3.0);
+    r.thickness_u_source = "thickness tolerance / sqrt 3";
+  }
+}
 
 // The design's thickness, the made lens's and where it came from (header).
 void ThicknessOf(const LensPowerInput& in, const Vec2& at_mm, LensPowerResult& r) {
@@ -298,6 +334,7 @@ void ThicknessOf(const LensPowerInput& in, const Vec2& at_mm, LensPowerResult& r
   if (!(r.thickness_mm > 0))
     throw InvalidInputError(Str("the made lens would be ", r.thickness_mm, " mm thick at the PRP (",
                                 r.thickness_source, ")"));
+  ThicknessUncertaintyOf(in, r);
 }
 
 // The mean power-vector error of the back's points within `radius_mm` of `xy` (NaN m_dpt with
@@ -363,6 +400,20 @@ LensPowerGrid ComputeGrid(const LensPowerInput& in, const LensGeometry& g) {
   return grid;
 }
 
+// The grid against the DRP's tolerances (LensPowerGrid::sphere_limit_dpt), after the judgement.
+void GridAgainstLimits(const std::vector<Criterion>& criteria, LensPowerGrid& grid) {
+  for (const Criterion& c : criteria) {
+    if (c.name == "lens.DRP.sphere_error_dpt") grid.sphere_limit_dpt = c.limit;
+    if (c.name == "lens.DRP.cylinder_error_dpt") grid.cylinder_limit_dpt = c.limit;
+  }
+  for (size_t i = 0; i < grid.xy_mm.size(); ++i) {
+    // NaN compares false: unknown nodes and absent limits count nothing.
+    if (std::abs(grid.sphere_error_dpt[i]) > grid.sphere_limit_dpt) ++grid.nodes_over_sphere_limit;
+    if (std::abs(grid.cylinder_error_dpt[i]) > grid.cylinder_limit_dpt)
+      ++grid.nodes_over_cylinder_limit;
+  }
+}
+
 }  // namespace
 
 LensPowerResult ComputeLensPower(const LensPowerInput& in) {
@@ -381,6 +432,7 @@ LensPowerResult ComputeLensPower(const LensPowerInput& in) {
   g.front = &in.other;
   g.back = in.back;
   g.made_thickness_mm = r.thickness_mm;
+  g.made_thickness_u_mm = r.thickness_u_mm;
   g.design_back = BackFrame(in.other, *in.back, thickness_at_mm,
                             in.other.carries_thickness ? kNaN : r.thickness_mm, std::nullopt);
   g.made_back = BackFrame(in.other, *in.back, thickness_at_mm, r.thickness_mm, std::nullopt);
@@ -391,6 +443,8 @@ LensPowerResult ComputeLensPower(const LensPowerInput& in) {
   r.front_radius_mm = in.other.front_radius_mm;
   r.refractive_index = in.refractive_index;
   r.rx = in.rx;
+  r.rx_compensated = in.rx_compensated;
+  r.judged_against = in.rx_compensated ? "compensated" : in.rx ? "prescription" : "";
   r.made_pose_known = in.made_from_design.has_value();
   r.convention =
       "back vertex power of a narrow pencil, the focimeter's way (the back on the stop, the beam "
@@ -413,15 +467,23 @@ LensPowerResult ComputeLensPower(const LensPowerInput& in) {
     if (nrp->made_known && drp->made_known)
       r.made_addition_dpt = mean_dpt(nrp->made_dpt) - mean_dpt(drp->made_dpt);
   }
-  if (in.rx && in.rx->addition_dpt)
-    r.addition_error_dpt = r.made_addition_dpt - *in.rx->addition_dpt;
+  const std::optional<Prescription>& rx = JudgedRx(in);
+  if (rx && rx->addition_dpt) r.addition_error_dpt = r.made_addition_dpt - *rx->addition_dpt;
   if (in.surface_errors) r.grid = ComputeGrid(in, g);
   // The judgement first, so that the design's finding is the first note: it says what the
   // making cannot repair.
-  if (in.rx)
+  if (rx) {
     Judge(in, r);
-  else
+    if (r.grid) GridAgainstLimits(r.criteria, *r.grid);
+  } else {
     r.notes.push_back("no prescription was given (--rx): the lens's power is reported, not judged");
+  }
+  if (in.rx_compensated)
+    r.notes.push_back(Str("judged against the compensated prescription ",
+                          FormatPrescription(*in.rx_compensated),
+                          in.rx ? Str(" (the prescription ", FormatPrescription(*in.rx),
+                                      " is recorded)")
+                                : std::string()));
   if (!prp)
     r.notes.push_back("no PRP among the reference points: the prism is the DRP's");
   if (!in.made_from_design)
@@ -448,9 +510,16 @@ nlohmann::json LensPowerJson(const LensPowerResult& r) {
   j["design_thickness_mm"] = Num(r.design_thickness_mm);
   j["thickness_mm"] = Num(r.thickness_mm);
   j["thickness_source"] = r.thickness_source;
+  j["thickness_u_mm"] = Num(r.thickness_u_mm);
+  j["thickness_u_source"] = r.thickness_u_source;
   j["refractive_index"] = Num(r.refractive_index);
+  j["refractive_index_u"] = Num(r.refractive_index_u);
   j["prescription"] = r.rx ? nlohmann::json(FormatPrescription(*r.rx)) : nlohmann::json();
-  j["design_gives_prescription"] = r.rx ? nlohmann::json(r.design_gives_rx) : nlohmann::json();
+  j["compensated_prescription"] =
+      r.rx_compensated ? nlohmann::json(FormatPrescription(*r.rx_compensated)) : nlohmann::json();
+  j["judged_against"] = r.judged_against.empty() ? nlohmann::json() : nlohmann::json(r.judged_against);
+  j["design_gives_prescription"] =
+      r.judged_against.empty() ? nlohmann::json() : nlohmann::json(r.design_gives_rx);
   j["convention"] = r.convention;
   j["notes"] = r.notes;
   if (r.grid) {
@@ -461,6 +530,15 @@ nlohmann::json LensPowerJson(const LensPowerResult& r) {
     g["known"] = r.grid->known;
     g["max_abs_sphere_error_dpt"] = Num(r.grid->max_abs_sphere_error_dpt);
     g["max_abs_cylinder_error_dpt"] = Num(r.grid->max_abs_cylinder_error_dpt);
+    // Against the DRP's tolerances: figures, not verdicts (LensPowerGrid).
+    g["sphere_limit_dpt"] = Num(r.grid->sphere_limit_dpt);
+    g["cylinder_limit_dpt"] = Num(r.grid->cylinder_limit_dpt);
+    g["max_abs_sphere_error_over_limit"] =
+        Num(r.grid->max_abs_sphere_error_dpt / r.grid->sphere_limit_dpt);
+    g["max_abs_cylinder_error_over_limit"] =
+        Num(r.grid->max_abs_cylinder_error_dpt / r.grid->cylinder_limit_dpt);
+    g["nodes_over_sphere_limit"] = r.grid->nodes_over_sphere_limit;
+    g["nodes_over_cylinder_limit"] = r.grid->nodes_over_cylinder_limit;
     auto column = [](const std::vector<double>& v, double scale) {
       nlohmann::json a = nlohmann::json::array();
       for (double x : v) a.push_back(std::isfinite(x) ? nlohmann::json(std::round(x * scale) / scale)
@@ -519,11 +597,14 @@ reports::ReferenceTable LensPowerTableOf(const LensPowerResult& r) {
   if (r.prp_prism)
     t.extra.emplace_back(Str("Prism at the PRP (base ", Fixed(r.prp_prism->base_deg, 0), " deg)"),
                          JudgedIn(r, "lens.PRP.prism_dpt", r.prp_prism->prism_dpt));
-  t.notes.push_back(Str("Rx ", r.rx ? FormatPrescription(*r.rx) : std::string("none"),
+  const std::optional<Prescription>& judged = r.rx_compensated ? r.rx_compensated : r.rx;
+  t.notes.push_back(Str(r.rx_compensated ? "Compensated Rx " : "Rx ",
+                        judged ? FormatPrescription(*judged) : std::string("none"),
                         "; errors against it (dS: the meridian error), minus form, TABO axes; "
                         "other surface ", r.other_source, "."));
   t.notes.push_back(Str("Thickness at the PRP ", Fixed(r.thickness_mm, 3), " mm (",
-                        r.thickness_source, "), n ", r.refractive_index,
+                        r.thickness_source, ", u ", Fixed(r.thickness_u_mm, 3), " mm), n ",
+                        r.refractive_index, " (u ", r.refractive_index_u, ")",
                         r.design_gives_rx ? "." : "; the design does not give the prescription."));
   if (!r.made_pose_known)
     t.notes.push_back("No fixture: the best fit hides a prism or an axis made into the lens.");

@@ -75,6 +75,13 @@ struct LensPowerGrid {
   double max_abs_sphere_error_dpt = std::numeric_limits<double>::quiet_NaN();
   double max_abs_cylinder_error_dpt = std::numeric_limits<double>::quiet_NaN();
   size_t known = 0;  // nodes with a value
+  // Against the reference point's tolerances (the lens.DRP.sphere_error_dpt and
+  // lens.DRP.cylinder_error_dpt criteria's limits; NaN without a prescription): how many known
+  // nodes' |error| exceeds each. A figure, not a verdict: the standards tolerance the lens's power
+  // at the reference points, not over the aperture.
+  double sphere_limit_dpt = std::numeric_limits<double>::quiet_NaN();
+  double cylinder_limit_dpt = std::numeric_limits<double>::quiet_NaN();
+  size_t nodes_over_sphere_limit = 0, nodes_over_cylinder_limit = 0;
 };
 
 // The back's measured surface power error at its points (the check's power field), for the grid.
@@ -93,9 +100,17 @@ struct LensPowerResult {
   double thickness_mm = 0;       // the made lens's, at the PRP
   // "gauge" (--centre-thickness-mm), "design+fixture" or "design"
   std::string thickness_source;
+  // The made thickness's standard uncertainty (k = 1) and where it came from: "given"
+  // (--centre-thickness-u-mm), "gauge (default)", "fixture" or "thickness tolerance / sqrt 3".
+  double thickness_u_mm = 0;
+  std::string thickness_u_source;
   double refractive_index = 0;
+  double refractive_index_u = 0;  // its standard uncertainty (k = 1)
   std::string convention;        // in words, for result.json
-  std::optional<Prescription> rx;
+  std::optional<Prescription> rx;              // the prescription (--rx or the job's)
+  std::optional<Prescription> rx_compensated;  // --rx-compensated
+  // Which one the lens was judged against: "compensated", "prescription" or "" (none).
+  std::string judged_against;
   // Mean-sphere difference NRP - DRP of the back vertex powers; NaN without both points.
   double design_addition_dpt = std::numeric_limits<double>::quiet_NaN();
   double made_addition_dpt = std::numeric_limits<double>::quiet_NaN();
@@ -149,15 +164,25 @@ struct LensPowerInput {
   // The made lens's centre thickness at the PRP from a gauge (--centre-thickness-mm); unset: the
   // design's (other.carries_thickness) plus the fixture's thickness error when one is given.
   std::optional<double> gauge_thickness_mm;
+  // The made thickness's standard uncertainty (k = 1, mm; --centre-thickness-u-mm); NaN: by its
+  // source, 0.01 mm for a gauge (kGaugeThicknessUMm), the fixture's thickness error u under a
+  // fixture, else thickness_tolerance_mm / sqrt 3 (the made lens anywhere within the tolerance).
+  double thickness_u_mm = std::numeric_limits<double>::quiet_NaN();
+  double thickness_tolerance_mm = 0.3;  // the placement's |thickness error| limit (--thickness-mm)
+  double refractive_index_u = 0;        // the index's standard uncertainty (k = 1)
   // Under a fixture: E (made = E * design, the placement's made_from_design, design frame), its
   // thickness error at the PRP (mm, + more material) and the u of its prism (k = 1, prism
   // dioptres). Unset without a fixture: the best fit hides the made-in prism and axis.
   std::optional<Rigid3d> made_from_design;
   double fixture_thickness_error_mm = 0;  // NaN: undetermined (the design's thickness alone)
   double fixture_prism_u_dpt = 0;
+  double fixture_thickness_u_mm = 0;  // the u (k = 1) of that thickness error
   Vec2 prp_mm = Vec2::Zero();  // where the thickness is
   double refractive_index = 1.5;
   std::optional<Prescription> rx;
+  // The compensated prescription (as worn, the lab's software's): when given, the design lens and
+  // the made lens are judged against it instead of rx (which is recorded).
+  std::optional<Prescription> rx_compensated;
   Standard standard = Standard::kAnsiZ80_1_2015;
   LensType lens_type = LensType::kSingleVision;
   // The grid over the aperture (LensPowerGrid): the back's errors at its points (the best fit's
@@ -167,6 +192,10 @@ struct LensPowerInput {
   double grid_step_mm = 4.0;
   double aperture_radius_mm = 0;
 };
+
+// A lens thickness gauge's typical standard uncertainty (k = 1): a reading to 0.01 mm with a
+// maximum permissible error of +-0.02 mm gives 0.02 / sqrt 3 = 0.012 mm; 0.01 mm is the default.
+inline constexpr double kGaugeThicknessUMm = 0.01;
 
 // The fixture's E, thickness error and prism u from the placement (where the thickness error is
 // undetermined, the design's thickness alone).

@@ -74,8 +74,15 @@ std::vector<OptionSpec> LensRows() {
       {"centre_thickness_mm", {}, "mm", "T", Field(centre_thickness_mm), Closed(0.1, 30), "none",
        kAll,
        "the made lens's centre thickness at the PRP (needed with --front-radius-mm; else the design's)"},
+      {"centre_thickness_u_mm", {}, "mm", "U", Field(centre_thickness_u_mm), Closed(0, 5), "auto",
+       kAll, "standard uncertainty of that thickness (auto: 0.01 a gauge's, the fixture's, or "
+       "--thickness-mm / sqrt 3)"},
+      {"refractive_index_u", {}, "", "U", Field(refractive_index_u), Closed(0, 0.1), "", kAll,
+       "standard uncertainty of the refractive index in the lens's power (0: the index as given)"},
       {"rx", {}, "", "\"SPH CYL AX [ADD]\"", Field(rx), {}, "", kAll,
        "prescription the lens's power is judged against (minus or plus cylinder)", 40},
+      {"rx_compensated", {}, "", "\"SPH CYL AX [ADD]\"", Field(rx_compensated), {}, "", kAll,
+       "the lab's compensated (as-worn) prescription: the lens's power is judged against it", 40},
       {"job_file", {}, "", "FILE", Field(job_file), {}, "", kAll,
        "VCA DCS job file: job id, index, lens type, prescription and the frame trace as the judged "
        "area (docs/job-files.md)"},
