@@ -31,7 +31,10 @@ $lensqc make-sample --quiet --kind toric --side back --rx-mm 132.5 --ry-mm 88.33
 # back meridian power = Rx meridian - 6 / (1 - 0.004 / 1.53 * 6) = Rx - 6.0956 D, radius
 # 530 / |power| mm (the sphere's meridian at the axis). Measured over 50 mm of the 70 mm blank,
 # 1.5 mm raster (the point file declares aperture_mm=50); with the job the edged lens is judged.
+# Each eye's other.sdf is that front, 4 mm below the back in the back's coordinates (issue 29):
+# the job's check judges the job's prescription with the lens's power from both surfaces.
 j="--kind toric --side back --aperture-mm 50 --step-mm 1.5 --noise-um 0.2 --no-iges"
+j="$j --refractive-index 1.53 --lens-front-radius-mm 88.3333333 --lens-thickness-mm 4"
 $lensqc make-sample $q $j --rx-mm 65.468 --ry-mm 61.659 --axis-deg 90 --seed 16 --out samples/job/right
 $lensqc make-sample $q $j --rx-mm 67.553 --ry-mm 65.468 --axis-deg 85 --seed 17 --out samples/job/left
 du -sh samples

@@ -26,13 +26,17 @@ sed -n '/^  "lens_power": {/,/^  },\?$/p' out/lens/result.json | grep -E \
 echo "sample outputs: out/pal/report.png, report.pdf, result.json, deviations.csv," \
   "curvature maps in out/pal/curvature/ (check exit code $status: 0 pass, 1 fail/indeterminate)"
 # Issue 30: the job's two lenses checked as the job file says (eye, prescription, index, the
-# edged lens as the judged area) with their +6 D fronts, then judged as a pair (prism imbalance).
+# edged lens as the judged area) with their +6 D fronts (other.sdf: the job's prescription is judged
+# with the lens's power), then judged as a pair (prism imbalance).
 for eye in right left; do
   E=$(echo "$eye" | cut -c1 | tr rl RL)
   $lensqc check --quiet --design samples/job/$eye/design.step --measured samples/job/$eye/measured.xyz \
     --job-file samples/job/job.dcs --eye "$E" --reference-points samples/job/reference-points.json \
-    --front-radius-mm 88.333 --centre-thickness-mm 4 --lens-id "job-$eye" --out "out/job/$eye" \
+    --other-design samples/job/$eye/other.sdf --lens-id "job-$eye" --out "out/job/$eye" \
     || status=$?
+  echo "job $eye: result.json lens_power (the job's prescription judged with the lens's power):"
+  sed -n '/^  "lens_power": {/,/^  },\?$/p' "out/job/$eye/result.json" | grep -E \
+    '"(judged_against|prescription|design_gives_prescription|thickness_source)":' || true
 done
 $lensqc pair --quiet --right out/job/right --left out/job/left --out out/job || status=$?
 echo "job sample: out/job/right, out/job/left (result.json job section), out/job/pair.json"
