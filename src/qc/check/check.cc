@@ -493,6 +493,32 @@ void ValidateLensPowerOptions(const CheckOptions& o) {
   if (!o.rx_compensated.empty()) CompensatedPrescription(o.rx_compensated);
 }
 
+// The made back's errors the lens-power grid reads: the check's power field, and with a job's
+// edged lens (the judged area) only its points within the outline, the grid spanning the
+// outline's circumscribed circle about the design origin (LensPowerInput::aperture_radius_mm).
+struct GridErrors {
+  std::vector<Vec3> xyz;
+  std::vector<double> m, j0, j45;
+};
+void SetGridErrors(const CheckResult& r, LensPowerInput& lp, GridErrors& kept) {
+  lp.surface_errors = SurfaceErrorField{&r.field.surface_design, &r.power.mean_sphere_deviation_dpt,
+                                        &r.power.j0_deviation_dpt, &r.power.j45_deviation_dpt};
+  lp.aperture_radius_mm = 0.5 * r.coverage.aperture_mm;
+  if (!r.job || !r.job->outline) return;
+  const Outline& outline = *r.job->outline;
+  lp.aperture_radius_mm = 0;
+  for (const Vec2& v : outline.vertices_mm) lp.aperture_radius_mm = std::max(lp.aperture_radius_mm, v.norm());
+  const std::vector<Vec3>& xyz = r.field.surface_design;
+  for (size_t i = 0; i < xyz.size() && i < r.power.mean_sphere_deviation_dpt.size(); ++i) {
+    if (!outline.Contains(Vec2(xyz[i].x(), xyz[i].y()))) continue;
+    kept.xyz.push_back(xyz[i]);
+    kept.m.push_back(r.power.mean_sphere_deviation_dpt[i]);
+    kept.j0.push_back(r.power.j0_deviation_dpt[i]);
+    kept.j45.push_back(r.power.j45_deviation_dpt[i]);
+  }
+  lp.surface_errors = SurfaceErrorField{&kept.xyz, &kept.m, &kept.j0, &kept.j45};
+}
+
 // Stage 7c: the lens's back vertex power at the reference points from the measured back (its
 // errors as ReferencePowerStage fitted them) and the other surface, judged against --rx.
 void LensPowerStage(const CheckOptions& options, const PreparedDesign& design, CheckResult& r) {
@@ -517,9 +543,8 @@ void LensPowerStage(const CheckOptions& options, const PreparedDesign& design, C
     lp.rx_compensated = CompensatedPrescription(options.rx_compensated);
   lp.standard = options.standard;
   lp.lens_type = options.lens_type;
-  lp.surface_errors = SurfaceErrorField{&r.field.surface_design, &r.power.mean_sphere_deviation_dpt,
-                                        &r.power.j0_deviation_dpt, &r.power.j45_deviation_dpt};
-  lp.aperture_radius_mm = 0.5 * r.coverage.aperture_mm;
+  GridErrors kept;
+  SetGridErrors(r, lp, kept);
   r.lens_power = ComputeLensPower(lp);
   for (const std::string& note : r.lens_power->notes) LogInfo("lens power: ", note);
 }
