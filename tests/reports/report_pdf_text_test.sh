@@ -60,4 +60,15 @@ grep -q "RMS .* µm over 2 µm" "$tmp/bad.txt" || fail "no reason in words: $(he
 if grep -q "exceeds its limit\|rms_um\|pv_um" "$tmp/bad.txt"; then
   fail "snake_case reason keys on the page: $(grep "exceeds its limit\|rms_um\|pv_um" "$tmp/bad.txt" | head -3)"
 fi
+# Issue 33.7: the page says where default limits come from, that the reference points were not
+# given, and that the pose without a fixture is how the lens lay.
+for phrase in "lensqc's default limits" "#default-limits" "DRP, NRP and PRP are not" "how the lens lay"; do
+  grep -qF "$phrase" "$tmp/text.txt" || fail "'$phrase' not on the page"
+done
+# Limits the user set are not called defaults.
+"$lensqc" check --quiet --design "$tmp/gen/design.step" --measured "$tmp/gen/measured.xyz" \
+  --probe-radius 1 --lens-id JOB-7733-R --pv-um 12 --rms-um 3 --mean-sphere-dpt 0.3 \
+  --cylinder-dpt 0.3 --out "$tmp/set" > /dev/null
+pdftotext -enc UTF-8 "$tmp/set/report.pdf" "$tmp/set.txt" || fail "pdftotext (limits set)"
+! grep -qF "default limits" "$tmp/set.txt" || fail "limits given on the command line called defaults"
 echo "PASS: report.pdf text layer (lens id, verdict $verdict, PV $pv; a failing lens's reason in words)"

@@ -9,6 +9,7 @@
 #include <future>
 #include <iomanip>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 #include <string_view>
 #include <thread>
@@ -279,13 +280,37 @@ reports::TextPanel RegistrationPanel(const CheckResult& r) {
   bool rotation_free = false;
   for (const registration::UndeterminedDirection& d : reg.undetermined)
     rotation_free |= d.is_rotation && std::abs(d.axis_direction.z()) > 0.9;
+  // Without a fixture the pose is how the lens lay on the machine, not a property of the lens
+  // (issue 33.7); under a fixture it is judged against the fixture's (the placement criteria).
+  const char* how = r.options.fixture_path.empty() ? " (how the lens lay on the machine)" : "";
   regp.rows.push_back({"rotation about axis",
                        rotation_free ? std::string("undetermined (symmetric design, held)")
-                                     : Fixed(r.placement.rotation_about_axis_deg, 3) + "\u00b0"});
+                                     : Fixed(r.placement.rotation_about_axis_deg, 3) + "\u00b0" + how});
   regp.rows.push_back({"undetermined directions", Str(reg.undetermined.size(),
                                                       reg.undetermined.empty() ? "" : " (held)")});
   regp.rows.push_back({"check time", Fixed(r.seconds, 3) + " s"});
   return regp;
+}
+
+// Which of the criteria judge against lensqc's own default limits rather than limits the user
+// set (options, tolerances, command line), in words; empty: none (issue 33.7: say where a limit
+// comes from).
+std::string DefaultLimitsNote(const CheckResult& r) {
+  // The placement defaults are ANSI Z80.1's (axis table, 0.33 prism, 0.3 mm, 1 mm); these four
+  // are lensqc's.
+  static const std::set<std::string> own = {"pv_um", "rms_um", "mean_sphere_dpt", "cylinder_dpt"};
+  const CheckOptions defaults;
+  std::vector<std::string> names;
+  for (const auto& c : r.criteria) {
+    const OptionSpec* spec = own.count(c.name) ? FindOption(c.name) : nullptr;
+    if (spec && OptionToText(r.options, *spec) == OptionToText(defaults, *spec))
+      names.push_back(CriterionLabel(c.name));
+  }
+  if (names.empty()) return "";
+  std::string list;
+  for (size_t i = 0; i < names.size(); ++i) list += (i ? ", " : "") + names[i];
+  return Str(list, ": lensqc's default limits, not a standard's (docs/check.md#default-limits); ",
+             "a lab sets its own with --tolerances");
 }
 
 // The verdict panel: every criterion against its limit and guard band, and the warnings.
@@ -301,6 +326,11 @@ reports::TextPanel CriteriaPanel(const CheckResult& r) {
     crit.rows.push_back({label(c.name), Str(Fixed(c.value, 3), " vs ", Fixed(c.limit, 3), " (U ",
                                             Fixed(c.uncertainty, 3), "): ", ToString(c.verdict))});
   crit.rows.push_back({"rule (ISO 14253-1)", "v<=L-U pass, v>L+U fail"});
+  if (const std::string d = DefaultLimitsNote(r); !d.empty()) crit.rows.push_back({"limits", d});
+  if (!r.reference_power)
+    crit.rows.push_back({"reference points",
+                         "none given: the powers at the DRP, NRP and PRP are not judged "
+                         "(--reference-points FILE, docs/reference-points.md)"});
   for (const auto& w : r.warnings) crit.rows.push_back({"warning", w});  // wrapped, whole
   return crit;
 }
