@@ -145,11 +145,7 @@ std::string OptionsForHistory(const CheckOptions& o) {
     if (path_of == nullptr || !j.contains(spec.name)) continue;
     const std::filesystem::path& path = (*path_of)(fields);
     if (path.empty()) continue;
-    try {
-      j[std::string(spec.name) + "_sha256"] = Sha256File(path);
-    } catch (const IoError&) {
-      j[std::string(spec.name) + "_sha256"] = "";  // the check says why the file cannot be read
-    }
+    j[std::string(spec.name) + "_sha256"] = HashOrEmpty(path);
   }
   return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }

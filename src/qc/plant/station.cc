@@ -17,16 +17,15 @@ namespace lensqc::qc {
 namespace {
 
 namespace fs = std::filesystem;
+}  // namespace
 
-std::string HashOrEmpty(const fs::path& path) {
+std::string HashOrEmpty(const std::filesystem::path& path) {
   try {
     return Sha256File(path);
   } catch (const IoError&) {
     return "";  // the check reports why the file cannot be read
   }
 }
-
-}  // namespace
 
 std::shared_ptr<const PreparedDesign> DesignCache::Get(const CheckOptions& options,
                                                        const std::string& sha) {

@@ -81,4 +81,7 @@ void CheckLensIntoHistory(const CheckOptions& options, const LensCheckRules& rul
                           render::DepthRenderer* renderer, BatchLensResult& out,
                           LensTimes* times = nullptr);
 
+// A file's SHA-256 as lowercase hex, or "" where it cannot be read (the check then says why).
+std::string HashOrEmpty(const std::filesystem::path& path);
+
 }  // namespace lensqc::qc
