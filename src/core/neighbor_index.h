@@ -25,6 +25,15 @@ class NeighborIndex {
                                 int k,
                                 std::vector<double>* squared_distances_mm2 = nullptr) const;
 
+  // Nearest's answer written to `indices` and `squared_distances_mm2` (room for k each), without
+  // allocating; returns how many were written (min(k, size)).
+  size_t NearestInto(const Vec3& query, int k, uint32_t* indices,
+                     double* squared_distances_mm2) const;
+
+  // For every indexed point i, Nearest(point i, k) at [i * m, (i + 1) * m) of one array, m =
+  // min(k, size): the neighbourhoods of a whole set at once, on all cores.
+  std::vector<uint32_t> NearestTable(int k) const;
+
   // The index of a nearest point, without allocating (the hot path of foot-point seeding). Among
   // exactly equidistant points which one comes back is unspecified. Requires a non-empty set.
   uint32_t NearestOne(const Vec3& query) const;

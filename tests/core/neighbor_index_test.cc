@@ -55,5 +55,28 @@ TEST(NeighborIndex, TiesComeInIndexOrderAndTheRadiusIsInclusive) {
   EXPECT_TRUE(index.Nearest(pts[0], 0).empty());
 }
 
+// The whole set's neighbourhoods at once are each point's Nearest, copies and ties included.
+TEST(NeighborIndex, NearestTableIsEveryPointsNearest) {
+  std::vector<Vec3> pts = Raster(40, 0.5);
+  for (int i = 0; i < 30; ++i) pts.push_back(pts[static_cast<size_t>(i * 37)]);  // copies
+  const NeighborIndex index(pts);
+  const std::vector<uint32_t> table = index.NearestTable(9);
+  ASSERT_EQ(table.size(), pts.size() * 9);
+  std::vector<uint32_t> into(9);
+  std::vector<double> d2(9), d2_nearest;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    const std::vector<uint32_t> one = index.Nearest(pts[i], 9, &d2_nearest);
+    EXPECT_EQ(std::vector<uint32_t>(table.begin() + static_cast<long>(i * 9),
+                                    table.begin() + static_cast<long>(i * 9 + 9)),
+              one)
+        << "point " << i;
+    ASSERT_EQ(index.NearestInto(pts[i], 9, into.data(), d2.data()), 9u);
+    EXPECT_EQ(into, one);
+    EXPECT_EQ(d2, d2_nearest);
+  }
+  EXPECT_EQ(NeighborIndex(std::vector<Vec3>(pts.begin(), pts.begin() + 4)).NearestTable(9).size(),
+            16u);  // k beyond the size: all of them, each row
+}
+
 }  // namespace
 }  // namespace lensqc
