@@ -418,11 +418,48 @@ struct Cell {
   double x, y, z;
   bool operator==(const Cell& o) const { return x == o.x && y == o.y && z == o.z; }
 };
-struct CellHash {
-  size_t operator()(const Cell& c) const {
-    const std::hash<double> h;
-    return h(c.x) ^ (h(c.y) * 0x9e3779b97f4a7c15ull) ^ (h(c.z) * 0xc2b2ae3d27d4eb4full);
+
+uint64_t Fmix64(uint64_t k) {  // MurmurHash3's 64-bit finaliser
+  k ^= k >> 33;
+  k *= 0xff51afd7ed558ccdULL;
+  k ^= k >> 33;
+  k *= 0xc4ceb9fe1a85ec53ULL;
+  k ^= k >> 33;
+  return k;
+}
+
+uint64_t HashOf(const Cell& c) {
+  uint64_t b[3];
+  std::memcpy(&b[0], &c.x, 8);
+  std::memcpy(&b[1], &c.y, 8);
+  std::memcpy(&b[2], &c.z, 8);
+  return Fmix64(b[0] ^ Fmix64(b[1] ^ Fmix64(b[2])));
+}
+
+// The cells of the representatives, each to the head of its list of representatives: an
+// open-addressing table of point indices (at most half full), a slot's cell recomputed from its
+// point (a flat array: a node-based map's allocations and cache misses were a second of a
+// million-point read).
+template <class CellOf>  // Cell(uint32_t point)
+class RepresentativeCells {
+ public:
+  RepresentativeCells(size_t n, CellOf cell_of) : cell_of_(std::move(cell_of)) {
+    size_t capacity = 16;
+    while (capacity < 2 * n) capacity *= 2;
+    slots_.assign(capacity, kEmpty);
+    mask_ = capacity - 1;
   }
+  // The slot of cell c: holding a representative of c, or empty (where c would go).
+  uint32_t& Slot(const Cell& c) {
+    for (size_t slot = HashOf(c) & mask_;; slot = (slot + 1) & mask_)
+      if (slots_[slot] == kEmpty || cell_of_(slots_[slot]) == c) return slots_[slot];
+  }
+  static constexpr uint32_t kEmpty = UINT32_MAX;
+
+ private:
+  CellOf cell_of_;
+  std::vector<uint32_t> slots_;
+  size_t mask_ = 0;
 };
 
 // For every point the index of an earlier point it repeats (within `tolerance_mm`), -1 if none.
@@ -438,32 +475,37 @@ std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
   const size_t n = points.size();
   std::vector<long> duplicate_of(n, -1);
   copies->assign(n, 0);
-  // Cells of the representatives: the head of a list threaded through `next`.
-  std::unordered_map<Cell, uint32_t, CellHash> head;
-  head.reserve(n);
-  std::vector<uint32_t> next(n, UINT32_MAX);
   const double cell = 2 * tolerance_mm;
   const double tol2 = tolerance_mm * tolerance_mm;
-  for (size_t i = 0; i < n; ++i) {
-    const Vec3& p = points[i];
-    double key[3], other[3];
+  const auto key_of = [&](const Vec3& p, double* key, double* other) {
     for (int a = 0; a < 3; ++a) {
       if (cell > 0) {
         const double q = p(a) / cell;
         key[a] = std::floor(q) + 0.0;  // + 0.0: no -0 key
-        other[a] = q - key[a] < 0.5 ? key[a] - 1 : key[a] + 1;
+        if (other) other[a] = q - key[a] < 0.5 ? key[a] - 1 : key[a] + 1;
       } else {  // exact duplicates only: the coordinates are the cell
-        key[a] = other[a] = p(a) + 0.0;
+        key[a] = p(a) + 0.0;
+        if (other) other[a] = key[a];
       }
     }
+  };
+  // Cells of the representatives: the head of a list threaded through `next`.
+  RepresentativeCells head(n, [&](uint32_t r) {
+    double key[3];
+    key_of(points[r], key, nullptr);
+    return Cell{key[0], key[1], key[2]};
+  });
+  std::vector<uint32_t> next(n, UINT32_MAX);
+  for (size_t i = 0; i < n; ++i) {
+    const Vec3& p = points[i];
+    double key[3], other[3];
+    key_of(p, key, other);
     long found = -1;
     for (int corner = 0; corner < 8; ++corner) {
       const Cell c{corner & 1 ? other[0] : key[0], corner & 2 ? other[1] : key[1],
                    corner & 4 ? other[2] : key[2]};
       if (corner && c == Cell{key[0], key[1], key[2]}) continue;  // tolerance 0: one cell
-      const auto it = head.find(c);
-      if (it == head.end()) continue;
-      for (uint32_t r = it->second; r != UINT32_MAX; r = next[r])
+      for (uint32_t r = head.Slot(c); r != UINT32_MAX; r = next[r])
         if ((points[r] - p).squaredNorm() <= tol2 && (found < 0 || r < found)) found = r;
     }
     if (found >= 0) {
@@ -471,11 +513,9 @@ std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
       ++(*copies)[static_cast<size_t>(found)];
       continue;
     }
-    const auto [it, fresh] = head.try_emplace(Cell{key[0], key[1], key[2]}, static_cast<uint32_t>(i));
-    if (!fresh) {
-      next[i] = it->second;
-      it->second = static_cast<uint32_t>(i);
-    }
+    uint32_t& slot = head.Slot(Cell{key[0], key[1], key[2]});
+    next[i] = slot;  // UINT32_MAX (the end of the list) for a cell's first representative
+    slot = static_cast<uint32_t>(i);
   }
   return duplicate_of;
 }
