@@ -14,6 +14,8 @@
 #include <cstring>
 #include <cmath>
 #include <limits>
+#include <memory>
+#include <tuple>
 
 #include "core/errors.h"
 #include "core/log.h"
@@ -160,27 +162,39 @@ void RequireJetInputs(const std::vector<Vec3>& points,
 class Neighbourhoods {
  public:
   Neighbourhoods(const std::vector<Vec3>& points, const JetOptions& options)
-      : points_(points), options_(options), index_(points) {}
+      : points_(points), options_(options), index_(points) {
+    if (options_.radius_mm > 0) ThinIfDense();
+  }
 
   // The neighbourhood of point i. `by_distance` is the caller's scratch, one per thread: the
   // object itself is shared read-only.
   std::vector<uint32_t> Of(size_t i, std::vector<DistanceKey>& by_distance) const {
     std::vector<uint32_t> chosen;
-    if (options_.radius_mm > 0) chosen = index_.WithinRadius(points_[i], options_.radius_mm, false);
+    if (options_.radius_mm > 0) {
+      if (thinned_index_) {
+        chosen = thinned_index_->WithinRadius(points_[i], options_.radius_mm, false);
+        for (uint32_t& j : chosen) j = thinned_[j];
+      } else {
+        chosen = index_.WithinRadius(points_[i], options_.radius_mm, false);
+      }
+    }
     if (chosen.size() < static_cast<size_t>(options_.k))
       return index_.Nearest(points_[i], options_.k);  // sparse: the k nearest
     // Every point within the radius, nearest first; more than max_points: an even subsample in
     // distance order, so the fit still spans the whole radius (its physical size, and so its
     // smoothing, must not shrink as the density grows). (squared distance, index) packed in one
     // integer: the bits of a non-negative double order as its value does, so the keys sort as
-    // the pairs would, distance first, ties by index.
+    // the pairs would, distance first, ties by index. From the thinned points, point i itself
+    // leads (the fit's origin) whether or not it was kept.
     by_distance.clear();
     for (uint32_t j : chosen) {
+      if (thinned_index_ && j == i) continue;
       const double d2 = (points_[j] - points_[i]).squaredNorm();
       uint64_t bits;
       std::memcpy(&bits, &d2, sizeof bits);
       by_distance.push_back((static_cast<DistanceKey>(bits) << 32) | j);
     }
+    if (thinned_index_) by_distance.push_back(static_cast<DistanceKey>(i));  // distance 0: first
     std::sort(by_distance.begin(), by_distance.end());
     const size_t cap = static_cast<size_t>(std::max(options_.k, options_.max_points));
     const size_t m = by_distance.size(), keep = std::min(m, cap);
@@ -191,9 +205,54 @@ class Neighbourhoods {
   }
 
  private:
+  // A radius holding many times max_points (a scanner's million points put some 7 000 in a
+  // 2.5 mm radius, to be sorted and cut to 150 at every fit): the radius neighbourhoods are drawn
+  // from one point per cube of a side that leaves about 4 * max_points within the radius (the
+  // first point of each, in index order), the same even subsample in distance order of a sparser
+  // but as even a set. Tactile densities are left as they are.
+  void ThinIfDense() {
+    const size_t cap = static_cast<size_t>(std::max(options_.k, options_.max_points));
+    constexpr size_t kProbes = 32;
+    std::vector<size_t> counts;
+    const size_t step = std::max<size_t>(1, points_.size() / kProbes);
+    for (size_t i = step / 2; i < points_.size() && counts.size() < kProbes; i += step)
+      counts.push_back(index_.WithinRadius(points_[i], options_.radius_mm, false).size());
+    if (counts.empty()) return;
+    std::nth_element(counts.begin(), counts.begin() + counts.size() / 2, counts.end());
+    if (counts[counts.size() / 2] <= 8 * cap) return;
+    const double side = options_.radius_mm * std::sqrt(M_PI / (4.0 * static_cast<double>(cap)));
+    struct Keyed {
+      int32_t x, y, z;
+      uint32_t i;
+      bool operator<(const Keyed& o) const {
+        return std::tie(x, y, z, i) < std::tie(o.x, o.y, o.z, o.i);
+      }
+    };
+    std::vector<Keyed> keyed(points_.size());
+    for (uint32_t i = 0; i < points_.size(); ++i) {
+      const Vec3 c = (points_[i] / side).array().floor();
+      keyed[i] = {static_cast<int32_t>(c.x()), static_cast<int32_t>(c.y()),
+                  static_cast<int32_t>(c.z()), i};
+    }
+    std::sort(keyed.begin(), keyed.end());
+    for (size_t q = 0; q < keyed.size(); ++q)
+      if (q == 0 || keyed[q].x != keyed[q - 1].x || keyed[q].y != keyed[q - 1].y ||
+          keyed[q].z != keyed[q - 1].z)
+        thinned_.push_back(keyed[q].i);
+    std::sort(thinned_.begin(), thinned_.end());
+    thinned_points_.reserve(thinned_.size());
+    for (uint32_t i : thinned_) thinned_points_.push_back(points_[i]);
+    thinned_index_ = std::make_unique<NeighborIndex>(thinned_points_);
+    LogDebug("jet neighbourhoods of radius ", options_.radius_mm, " mm drawn from one point in ",
+             side, " mm cubes: ", thinned_.size(), " of ", points_.size());
+  }
+
   const std::vector<Vec3>& points_;
   const JetOptions& options_;
   const NeighborIndex index_;
+  std::vector<uint32_t> thinned_;       // the kept points' indices, in order
+  std::vector<Vec3> thinned_points_;
+  std::unique_ptr<NeighborIndex> thinned_index_;
 };
 
 // The jet of `points` over the neighbourhood `chosen` of point i (its origin), curvature in

@@ -225,6 +225,52 @@ TEST(JetCurvature, RadiusFitDoesNotShrinkWithDensity) {
   EXPECT_NEAR(fine.k2 / coarse.k2, 1.0, 0.05) << coarse.k2 << " " << fine.k2;
 }
 
+// A scanner's density (a 0.04 mm raster: some 12 000 points within a 2.5 mm radius, 80 times
+// the 150-point cap) draws the radius neighbourhoods from one point per cube. The fit of a
+// sphere is what a 0.2 mm raster's (490 points within the radius, not thinned) is at the same
+// places: the jet's own bias (a quadric over 2.5 mm of a sphere's quartic sag, 1e-3 D), not a
+// change of the thinning.
+TEST(JetCurvature, ADenseRadiusNeighbourhoodIsThinnedToTheSameFit) {
+  const double radius = 88.33;
+  auto raster = [&](double step) {
+    std::vector<Vec3> p;
+    const int n = static_cast<int>(std::round(4.0 / step));
+    for (int i = -n; i <= n; ++i)
+      for (int j = -n; j <= n; ++j) {
+        const double x = i * step, y = j * step;
+        p.emplace_back(x, y, -(x * x + y * y) / (radius + std::sqrt(radius * radius - x * x - y * y)));
+      }
+    return p;
+  };
+  JetOptions options;
+  options.radius_mm = 2.5;
+  options.max_points = 150;
+  // Places on both rasters (multiples of 0.2 mm) whose whole 2.5 mm disc lies on the 8 mm square.
+  const std::vector<Vec3> dense = raster(0.04), sparse = raster(0.2);
+  std::vector<uint32_t> at_dense, at_sparse;
+  for (uint32_t i = 0; i < sparse.size(); i += 7) {
+    if (sparse[i].head<2>().cwiseAbs().maxCoeff() > 1.5) continue;
+    at_sparse.push_back(i);
+    for (uint32_t j = 0; j < dense.size(); ++j)
+      if ((dense[j] - sparse[i]).norm() < 1e-9) at_dense.push_back(j);
+  }
+  ASSERT_EQ(at_dense.size(), at_sparse.size());
+  ASSERT_GT(at_dense.size(), 20u);
+  const std::vector<SurfaceCurvature> kd = JetCurvatureAt(dense, at_dense, options);
+  const std::vector<SurfaceCurvature> ks = JetCurvatureAt(sparse, at_sparse, options);
+  const double expected = (kIndex - 1) * 1000.0 / radius;
+  double worst = 0;
+  for (size_t a = 0; a < at_dense.size(); ++a) {
+    const SurfacePower pd = PowerFromCurvature(kd[a], kIndex), ps = PowerFromCurvature(ks[a], kIndex);
+    EXPECT_NEAR(pd.mean_sphere_dpt, expected, 2e-3) << "point " << at_dense[a];
+    EXPECT_NEAR(pd.mean_sphere_dpt, ps.mean_sphere_dpt, 2e-4) << "point " << at_dense[a];
+    EXPECT_LT(pd.cylinder_dpt, 5e-4) << "point " << at_dense[a];
+    worst = std::max(worst, std::abs(pd.mean_sphere_dpt - ps.mean_sphere_dpt));
+  }
+  std::printf("[ figures  ] thinned 0.04 mm raster vs 0.2 mm raster: max |mean sphere diff| %.2e D\n",
+              worst);
+}
+
 TEST(JetCurvature, RepeatedPointsGiveNoFitInsteadOfACrash) {
   std::vector<Vec3> p(40, Vec3(1.0, 2.0, 3.0));  // one position, 40 times
   const std::vector<Vec3> q = p;
