@@ -1,5 +1,6 @@
 #include "core/iso10110_5.h"
 
+#include <Eigen/Cholesky>
 #include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
@@ -7,6 +8,7 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/parallel.h"
 #include "core/zernike.h"
 
 namespace lensqc {
@@ -19,8 +21,35 @@ double Rms(const Eigen::VectorXd& v) {
 double Pv(const Eigen::VectorXd& v) { return v.size() ? v.maxCoeff() - v.minCoeff() : 0.0; }
 
 // Least-squares coefficients of b by the columns of a (pivoted QR); throws if they are not
-// determined by the points.
+// determined by the points. A scanner's hundreds of thousands of rows go through the Gram matrix
+// (its columns are a few polynomials scaled to the unit disc, so it is well conditioned; one
+// whose Cholesky factor's condition exceeds 1e4 goes through the QR after all): the QR's
+// column-by-column Householder steps were most of this stage's 0.4 s at a million points.
 Eigen::VectorXd Solve(const Eigen::MatrixXd& a, const Eigen::VectorXd& b, const char* what) {
+  constexpr Eigen::Index kGramRows = 131072, kBlock = 8192;
+  if (a.rows() > kGramRows) {
+    const Eigen::Index cols = a.cols();
+    const size_t blocks = static_cast<size_t>((a.rows() + kBlock - 1) / kBlock);
+    std::vector<Eigen::MatrixXd> grams(blocks);
+    std::vector<Eigen::VectorXd> rhs(blocks);
+    ParallelFor(blocks, [&](size_t begin, size_t end) {
+      for (size_t k = begin; k < end; ++k) {
+        const Eigen::Index first = static_cast<Eigen::Index>(k) * kBlock;
+        const Eigen::Index m = std::min(kBlock, a.rows() - first);
+        grams[k] = Eigen::MatrixXd::Zero(cols, cols);
+        grams[k].selfadjointView<Eigen::Lower>().rankUpdate(a.middleRows(first, m).transpose());
+        rhs[k] = a.middleRows(first, m).transpose() * b.segment(first, m);
+      }
+    }, {.chunk = 1});
+    Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(cols, cols);
+    Eigen::VectorXd atb = Eigen::VectorXd::Zero(cols);
+    for (size_t k = 0; k < blocks; ++k) gram += grams[k], atb += rhs[k];  // in order: any machine
+    const Eigen::LLT<Eigen::MatrixXd> llt(gram.selfadjointView<Eigen::Lower>());
+    if (llt.info() == Eigen::Success) {
+      const Eigen::VectorXd d = llt.matrixU().toDenseMatrix().diagonal().cwiseAbs();
+      if (d.minCoeff() > 0 && d.maxCoeff() <= 1e4 * d.minCoeff()) return llt.solve(atb);
+    }
+  }
   const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
   if (qr.rank() < a.cols())
     throw InvalidInputError(Str("ISO 10110-5 figures: the ", a.rows(),
@@ -77,17 +106,22 @@ Iso10110Figures ComputeIso10110Figures(const std::vector<Vec2>& xy_mm,
   if (!(f.radius_mm > 0) || n < radial_terms + 3)
     throw InvalidInputError(
         Str("ISO 10110-5 figures: ", n, " points within ", f.radius_mm, " mm, too few"));
+  // ZernikeRadial(2k, 0, .)'s sums, their coefficients worked out once.
+  std::vector<ZernikeRadialSum> radial_terms_of;
+  for (int k = 0; k < radial_terms; ++k) radial_terms_of.emplace_back(2 * k, 0);
   // Columns 1, x/R, y/R, rho^2 (scaled so that the fits are well conditioned).
   Eigen::MatrixXd sphere(n, 4);
   Eigen::MatrixXd radial(n, radial_terms);
   Eigen::VectorXd d(n);
-  for (Eigen::Index r = 0; r < n; ++r) {
-    const Vec2 p = xy_mm[inside[static_cast<size_t>(r)]] / f.radius_mm;
-    const double rho = p.norm();
-    sphere.row(r) << 1.0, p.x(), p.y(), rho * rho;
-    for (int k = 0; k < radial_terms; ++k) radial(r, k) = ZernikeRadial(2 * k, 0, rho);
-    d(r) = values_um[inside[static_cast<size_t>(r)]];
-  }
+  ParallelFor(inside.size(), [&](size_t begin, size_t end) {
+    for (Eigen::Index r = static_cast<Eigen::Index>(begin); r < static_cast<Eigen::Index>(end); ++r) {
+      const Vec2 p = xy_mm[inside[static_cast<size_t>(r)]] / f.radius_mm;
+      const double rho = p.norm();
+      sphere.row(r) << 1.0, p.x(), p.y(), rho * rho;
+      for (int k = 0; k < radial_terms; ++k) radial(r, k) = radial_terms_of[static_cast<size_t>(k)](rho);
+      d(r) = values_um[inside[static_cast<size_t>(r)]];
+    }
+  });
   const Eigen::MatrixXd tilt = sphere.leftCols(3);
   const Eigen::VectorXd t = d - tilt * Solve(tilt, d, "piston and tilt");
   const Eigen::VectorXd s_coef = Solve(sphere, d, "best-fit sphere");

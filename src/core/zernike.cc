@@ -1,7 +1,9 @@
 #include "core/zernike.h"
 
+#include <Eigen/Cholesky>
 #include <Eigen/QR>
 #include <cmath>
+#include <optional>
 #include <cstdlib>
 #include <utility>
 #include <vector>
@@ -92,6 +94,7 @@ class ZernikeRows {
       terms_.push_back(std::move(t));
     }
   }
+  Eigen::Index Terms() const { return static_cast<Eigen::Index>(terms_.size()); }
   // Row `row` of `a` (a matrix or a block of one): the terms at (rho, theta).
   template <class Matrix>
   void Fill(double rho, double theta_rad, Matrix& a, Eigen::Index row) const {
@@ -124,6 +127,10 @@ class ZernikeRows {
 }  // namespace
 
 double ZernikeRadial(int n, int m, double rho) { return Radial(n, m, rho); }
+
+ZernikeRadialSum::ZernikeRadialSum(int n, int m) {
+  ForEachRadialTerm(n, m, [&](double c, int k) { terms_.emplace_back(c, k); });
+}
 
 ZernikeIndex ZernikeNm(int j) {
   if (j < 0) throw InvalidInputError(Str("Zernike index j must be 0 or more, got ", j));
@@ -187,6 +194,113 @@ double ZernikeFit::Evaluate(double x_mm, double y_mm) const {
   return sum;
 }
 
+namespace {
+
+// The (terms + 1)-square triangular factor of [A | b] over the rows inside[first, first +
+// count) (TSQR): the rows are filled block by block (in parallel when `parallel_rows`), each block
+// stacked under the factor so far and factorised again, so that memory stays at a block (A itself
+// is 0.5 GB at a million points and 66 terms). The factor [[R, z], [0, rho]] holds the fit: R x =
+// z, |rho| the residual norm. R has A's column norms and A's pivoted QR in exact arithmetic, so
+// its pivoted QR decides the rank and the condition as A's would.
+constexpr size_t kBlockRows = 8192;
+constexpr size_t kGroupRows = 16 * kBlockRows;  // GroupedTsqr's groups
+Eigen::MatrixXd TriangularFactor(const ZernikeRows& rows, const std::vector<Vec2>& xy_mm,
+                                 const std::vector<double>& values,
+                                 const std::vector<size_t>& inside, size_t first_row, size_t count,
+                                 double radius_mm, bool parallel_rows) {
+  const Eigen::Index n = rows.Terms();
+  Eigen::MatrixXd stacked =
+      Eigen::MatrixXd::Zero(n + 1 + static_cast<Eigen::Index>(std::min(count, kBlockRows)), n + 1);
+  for (size_t first = first_row; first < first_row + count; first += kBlockRows) {
+    const size_t m = std::min(first_row + count - first, kBlockRows);
+    Eigen::Block<Eigen::MatrixXd> block = stacked.middleRows(n + 1, static_cast<Eigen::Index>(m));
+    const auto fill = [&](size_t begin, size_t end) {
+      for (size_t r = begin; r < end; ++r) {
+        const Vec2& p = xy_mm[inside[first + r]];
+        const double rho = p.norm() / radius_mm, theta = std::atan2(p.y(), p.x());
+        rows.Fill(rho, theta, block, static_cast<Eigen::Index>(r));
+        block(static_cast<Eigen::Index>(r), n) = values[inside[first + r]];
+      }
+    };
+    if (parallel_rows) ParallelFor(m, fill);
+    else fill(0, m);
+    const Eigen::Index height = n + 1 + static_cast<Eigen::Index>(m);
+    auto top = stacked.topRows(height);
+    Eigen::Ref<Eigen::MatrixXd> in_place(top);
+    const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> factor(in_place);
+    stacked.topRows(n + 1) = stacked.topRows(n + 1).triangularView<Eigen::Upper>();
+  }
+  return stacked.topRows(n + 1);
+}
+
+// The same factor from the Gram matrix of [A | b] (its Cholesky factor is the triangular factor
+// up to row signs), accumulated over fixed blocks on all cores: a rank update is matrix-matrix
+// work, where Householder steps on 46 columns are matrix-vector work (1.0 s of a million-point
+// check's 0.6 s Zernike fit). Squaring the condition is harmless for a basis orthogonal over the
+// disc; nullopt when the factor's condition exceeds 1e4 (points not spread over the disc) or
+// the residual is too small to be told from the Gram's rounding: then TSQR decides.
+std::optional<Eigen::MatrixXd> GramFactor(const ZernikeRows& rows, const std::vector<Vec2>& xy_mm,
+                                          const std::vector<double>& values,
+                                          const std::vector<size_t>& inside, double radius_mm) {
+  const Eigen::Index n = rows.Terms();
+  const size_t blocks = (inside.size() + kBlockRows - 1) / kBlockRows;
+  std::vector<Eigen::MatrixXd> grams(blocks);
+  ParallelFor(blocks, [&](size_t begin, size_t end) {
+    Eigen::MatrixXd block(static_cast<Eigen::Index>(kBlockRows), n + 1);
+    for (size_t k = begin; k < end; ++k) {
+      const size_t first = k * kBlockRows, m = std::min(inside.size() - first, kBlockRows);
+      for (size_t r = 0; r < m; ++r) {
+        const Vec2& p = xy_mm[inside[first + r]];
+        const double rho = p.norm() / radius_mm, theta = std::atan2(p.y(), p.x());
+        rows.Fill(rho, theta, block, static_cast<Eigen::Index>(r));
+        block(static_cast<Eigen::Index>(r), n) = values[inside[first + r]];
+      }
+      const auto used = block.topRows(static_cast<Eigen::Index>(m));
+      grams[k] = Eigen::MatrixXd::Zero(n + 1, n + 1);
+      grams[k].selfadjointView<Eigen::Lower>().rankUpdate(used.transpose());
+    }
+  }, {.chunk = 1});
+  Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(n + 1, n + 1);
+  for (const Eigen::MatrixXd& g : grams) gram += g;  // in block order: the same on any machine
+  const Eigen::LLT<Eigen::MatrixXd> llt(gram.selfadjointView<Eigen::Lower>());
+  if (llt.info() != Eigen::Success) return std::nullopt;
+  Eigen::MatrixXd factor = llt.matrixU();
+  const Eigen::VectorXd diag = factor.diagonal().head(n).cwiseAbs();
+  if (!(diag.minCoeff() > 0) || diag.maxCoeff() > 1e4 * diag.minCoeff()) return std::nullopt;
+  const double b2 = gram(n, n);
+  if (!(factor(n, n) * factor(n, n) >= 1e-8 * b2)) return std::nullopt;
+  return factor;
+}
+
+// TSQR over groups of 16 blocks, each factorised on its own, on all cores, their factors then
+// merged in order the same way (the groups are fixed by the row count, not the thread count, so
+// the result is the same on any machine; up to 131 072 points, one group: TriangularFactor alone).
+Eigen::MatrixXd GroupedTsqr(const ZernikeRows& rows, const std::vector<Vec2>& xy_mm,
+                            const std::vector<double>& values, const std::vector<size_t>& inside,
+                            double radius_mm) {
+  const Eigen::Index n = rows.Terms();
+  const size_t groups = (inside.size() + kGroupRows - 1) / kGroupRows;
+  std::vector<Eigen::MatrixXd> factors(groups);
+  ParallelFor(groups, [&](size_t begin, size_t end) {
+    for (size_t g = begin; g < end; ++g) {
+      const size_t first = g * kGroupRows;
+      factors[g] = TriangularFactor(rows, xy_mm, values, inside, first,
+                                    std::min(inside.size() - first, kGroupRows), radius_mm,
+                                    /*parallel_rows=*/groups == 1);
+    }
+  }, {.chunk = 1});
+  Eigen::MatrixXd stacked = std::move(factors.front());
+  for (size_t g = 1; g < groups; ++g) {
+    Eigen::MatrixXd pair(2 * (n + 1), n + 1);
+    pair << stacked, factors[g];
+    const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> factor(pair);
+    stacked = pair.topRows(n + 1).triangularView<Eigen::Upper>();
+  }
+  return stacked;
+}
+
+}  // namespace
+
 ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm,
                       const std::vector<double>& values,
                       const ZernikeFitOptions& options) {
@@ -214,33 +328,15 @@ ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm,
     throw InvalidInputError(Str("Zernike fit: ", inside.size(), " points within ", fit.radius_mm,
                                 " mm, fewer than the ", terms, " terms of radial order ",
                                 options.order));
-  // Least squares by blocks of rows (TSQR): the triangular factor of [A | b] is accumulated
-  // block by block, each block's rows (filled in parallel) stacked under the factor so far and
-  // factorised again, so that memory stays at a block (A itself is 0.5 GB at a million points
-  // and 66 terms). The final factor [[R, z], [0, rho]] holds the fit: R x = z, |rho| the
-  // residual norm. R has A's column norms and A's pivoted QR in exact arithmetic, so its pivoted
-  // QR decides the rank and the condition as A's would.
+  // Least squares through the triangular factor of [A | b]: from the Gram matrix where that is
+  // well conditioned, else by TSQR.
   const Eigen::Index n = terms;
-  const Eigen::Index block_rows = 8192;
   const ZernikeRows rows(options.order);
-  Eigen::MatrixXd stacked = Eigen::MatrixXd::Zero(n + 1 + block_rows, n + 1);
-  for (size_t first = 0; first < inside.size(); first += static_cast<size_t>(block_rows)) {
-    const size_t count = std::min(inside.size() - first, static_cast<size_t>(block_rows));
-    Eigen::Block<Eigen::MatrixXd> block = stacked.middleRows(n + 1, static_cast<Eigen::Index>(count));
-    ParallelFor(count, [&](size_t begin, size_t end) {
-      for (size_t r = begin; r < end; ++r) {
-        const Vec2& p = xy_mm[inside[first + r]];
-        const double rho = p.norm() / fit.radius_mm, theta = std::atan2(p.y(), p.x());
-        rows.Fill(rho, theta, block, static_cast<Eigen::Index>(r));
-        block(static_cast<Eigen::Index>(r), n) = values[inside[first + r]];
-      }
-    });
-    const Eigen::Index height = n + 1 + static_cast<Eigen::Index>(count);
-    auto top = stacked.topRows(height);
-    Eigen::Ref<Eigen::MatrixXd> in_place(top);
-    const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> factor(in_place);
-    stacked.topRows(n + 1) = stacked.topRows(n + 1).triangularView<Eigen::Upper>();
-  }
+  // (Up to kGroupRows points, TSQR alone: what a tactile lens gets, to the last bit as before.)
+  std::optional<Eigen::MatrixXd> gram_factor;
+  if (inside.size() > kGroupRows) gram_factor = GramFactor(rows, xy_mm, values, inside, fit.radius_mm);
+  Eigen::MatrixXd stacked =
+      gram_factor ? std::move(*gram_factor) : GroupedTsqr(rows, xy_mm, values, inside, fit.radius_mm);
   const Eigen::MatrixXd r_factor = stacked.topLeftCorner(n, n);
   const Eigen::VectorXd z = stacked.col(n).head(n);
   const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(r_factor);

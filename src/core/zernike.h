@@ -13,7 +13,9 @@
 // The coefficients are in the unit of the values fitted (µm for deviations).
 #pragma once
 
+#include <cmath>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "core/geometry.h"
@@ -35,6 +37,20 @@ int ZernikeTermCount(int order);
 
 // The radial polynomial R_n^|m|(rho) (n - |m| even, 0 <= |m| <= n), unnormalised: R_n^m(1) = 1.
 double ZernikeRadial(int n, int m, double rho);
+// ZernikeRadial(n, m, .) with its sum's coefficients worked out once (the same bits, for the
+// many points of a fit).
+class ZernikeRadialSum {
+ public:
+  ZernikeRadialSum(int n, int m);
+  double operator()(double rho) const {
+    double sum = 0.0;
+    for (const auto& [c, k] : terms_) sum += c * std::pow(rho, k);
+    return sum;
+  }
+
+ private:
+  std::vector<std::pair<double, int>> terms_;
+};
 // Z_j at (rho, theta) (any rho, the polynomial is extrapolated beyond 1).
 double ZernikeValue(int j, double rho, double theta_rad);
 

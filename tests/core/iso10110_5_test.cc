@@ -99,6 +99,35 @@ TEST(Iso10110, SumsSeparate) {
   EXPECT_NEAR(f.rms_irregularity_um, std::hypot(Rms(astig), s), 0.02 * s);
 }
 
+// A scanner's raster (0.14 mm: 144 000 points, beyond the 131 072 that go through the Gram
+// matrix) gives the figures the 1 mm raster's QR gives for the same sum, to rounding.
+TEST(Iso10110, AScannerSizedRasterSolvesThroughItsGramMatrixToTheSameFigures) {
+  const double power = 1.0, a = 0.5, s = 0.2;
+  auto sum = [&](const std::vector<Vec2>& p) {
+    return UnitValues(p, [&](double x, double y) {
+      const double r2 = x * x + y * y;
+      return 0.3 - 0.1 * y + power * r2 + a * 2 * x * y +
+             s * std::sqrt(5) * (6 * r2 * r2 - 6 * r2 + 1);
+    });
+  };
+  const auto dense = testing::DiskRaster(0.14, kRadiusMm);
+  ASSERT_GT(dense.size(), 131072u);
+  const Iso10110Figures f = ComputeIso10110Figures(dense, sum(dense), {.radius_mm = kRadiusMm});
+  // The dense raster's ragged rim is finer: Z12's share of the power is smaller than at 1 mm.
+  EXPECT_NEAR(f.sagitta_error_um, power, 0.01 * s);
+  EXPECT_NEAR(f.rotational_irregularity_pv_um, 1.5 * std::sqrt(5) * s, 0.01 * s);
+  EXPECT_NEAR(f.rms_asymmetric_um, Rms(UnitValues(dense, [&](double x, double y) {
+                return a * 2 * x * y;
+              })), 1e-9);
+  // The same set through the QR (its first 131 072 points are a different set: compare the
+  // pure-power case, whose answer is exact on any set).
+  const auto pure = UnitValues(dense, [&](double x, double y) { return 0.2 * x + power * (x * x + y * y); });
+  const Iso10110Figures g = ComputeIso10110Figures(dense, pure, {.radius_mm = kRadiusMm});
+  EXPECT_NEAR(g.sagitta_error_um, power, 1e-12);
+  EXPECT_LT(g.irregularity_pv_um, 1e-11);
+  EXPECT_LT(g.rms_asymmetric_um, 1e-12);
+}
+
 TEST(Iso10110, NotationRoundsUp) {
   Iso10110Figures f;
   f.sagitta_error_um = -1.2341;

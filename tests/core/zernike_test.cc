@@ -205,6 +205,44 @@ TEST(Zernike, BlockFitEqualsAPivotedQrOfTheWholeMatrix) {
   }
 }
 
+// Beyond 131 072 points the fit goes through the Gram matrix of [A | b], summed over fixed
+// blocks on all cores: a known sum of terms comes back to rounding, and the residual is the
+// points' own.
+TEST(Zernike, AScannerSizedFitThroughTheGramMatrixRecoversKnownTerms) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-kR, kR), noise(-1e-3, 1e-3);
+  std::vector<Vec2> p;
+  std::vector<double> v;
+  const std::vector<std::pair<int, double>> terms = {{4, 0.8}, {5, -0.3}, {7, 0.05}, {12, 0.2}, {24, -0.01}};
+  while (p.size() < 140000) {
+    const Vec2 q(u(rng), u(rng));
+    if (q.norm() > kR) continue;
+    const double rho = q.norm() / kR, theta = std::atan2(q.y(), q.x());
+    double value = noise(rng);
+    for (const auto& [j, c] : terms) value += c * ZernikeValue(j, rho, theta);
+    p.push_back(q);
+    v.push_back(value);
+  }
+  ZernikeFitOptions o;
+  o.order = 8;
+  o.radius_mm = kR;
+  const ZernikeFit fit = FitZernike(p, v, o);
+  for (int j = 0; j < ZernikeTermCount(8); ++j) {
+    double expected = 0;
+    for (const auto& [k, c] : terms) expected += k == j ? c : 0.0;
+    EXPECT_NEAR(fit.coefficients[static_cast<size_t>(j)], expected, 2e-5) << "term " << j;
+  }
+  double sum2 = 0;
+  for (size_t i = 0; i < p.size(); ++i) {
+    const double r = v[i] - fit.Evaluate(p[i].x(), p[i].y());
+    sum2 += r * r;
+  }
+  const double residual = std::sqrt(sum2 / static_cast<double>(p.size()));
+  EXPECT_NEAR(fit.residual_rms, residual, 1e-6 * residual);
+  EXPECT_NEAR(residual, 1e-3 / std::sqrt(3.0), 2e-5);  // the uniform noise's RMS
+  EXPECT_LT(fit.condition_estimate, 10.0);
+}
+
 TEST(Zernike, PointsBeyondTheRadiusAreExcludedAndCounted) {
   auto p = testing::DiskRaster(1.0, 32.0);
   const auto d = Values(p, [](double x, double) { return x; });
