@@ -557,6 +557,16 @@ TEST(ProbeRadius, AFormErrorIsNoProbeRadiusAlarm) {
   EXPECT_NEAR(d.radius_mm, 1.05, 0.003);
   EXPECT_GT(d.explained_fraction, 0.9);
   EXPECT_FALSE(d.warning.empty());
+  // A scanner's million is thinned to every k-th centre (max_points): the same finding from
+  // fewer points, its uncertainty larger by about the square root of k.
+  ProbeRadiusOptions thin;
+  thin.max_points = wrong.centres.size() / 4;
+  const ProbeRadiusDiagnostic t =
+      DiagnoseProbeRadius(design, wrong.centres.points, Fixture(), 1.0, thin);
+  EXPECT_LE(static_cast<size_t>(t.points_used), thin.max_points + 1);
+  EXPECT_NEAR(t.radius_mm, d.radius_mm, 5 * t.u_mm);
+  EXPECT_NEAR(t.u_mm / d.u_mm, 2.0, 0.5);
+  EXPECT_FALSE(t.warning.empty());
 }
 
 TEST(ProbeRadius, APoseOffTheFaceGivesNoRadius) {

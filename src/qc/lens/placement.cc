@@ -17,6 +17,7 @@
 #include "metrology/deviation_field.h"
 #include "qc/lens/design_symmetry.h"
 #include "qc/lens/json_io.h"
+#include "registration/thinning.h"
 
 namespace lensqc::qc {
 namespace {
@@ -680,16 +681,21 @@ OffsetFit FitOffset(const ExactSurface& design, const std::vector<Vec3>& centres
 }  // namespace
 
 ProbeRadiusDiagnostic DiagnoseProbeRadius(const ExactSurface& design,
-                                          const std::vector<Vec3>& centres,
+                                          const std::vector<Vec3>& all_centres,
                                           const Rigid3d& design_from_measurement,
                                           double given_radius_mm,
                                           const ProbeRadiusOptions& options) {
   options.Validate();
-  if (centres.empty()) throw InvalidInputError("probe-radius diagnostic: no points");
-  for (const Vec3& c : centres)
+  if (all_centres.empty()) throw InvalidInputError("probe-radius diagnostic: no points");
+  for (const Vec3& c : all_centres)
     if (!c.allFinite()) throw InvalidInputError("probe-radius diagnostic: a point is not finite");
   ProbeRadiusDiagnostic out;
   out.given_radius_mm = given_radius_mm;
+  size_t stride = 1;
+  const std::vector<Vec3> thinned = registration::ThinByStride(all_centres, options.max_points, &stride);
+  const std::vector<Vec3>& centres = stride == 1 ? all_centres : thinned;
+  if (stride > 1)
+    LogDebug("probe-radius diagnostic: one centre in ", stride, " of ", all_centres.size());
   // The pose alone with the given radius (the check's own fit, redone on the centres so that
   // both fits measure the same residuals), then the pose and the offset from there: what the
   // offset adds to the pose is what it explains.

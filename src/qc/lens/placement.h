@@ -145,6 +145,9 @@ struct ProbeRadiusOptions {
   double warn_min_explained = 0.75;  // ... and the offset explains this much of the residual
                                      // above the noise (a form error explains less)
   int max_iterations = 30;
+  // At most this many centres are fitted: a larger set (a scanner's million) is thinned to every
+  // k-th centre first, which leaves rho's uncertainty far below warn_min_mm (0: fit every centre).
+  size_t max_points = 200000;
   void Validate() const;  // throws InvalidInputError naming the field
 };
 struct ProbeRadiusDiagnostic {
