@@ -19,33 +19,38 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
                                    const std::vector<double>& deviation_um, double sigmas,
-                                   double floor_um) {
+                                   double floor_um, OutlierNeighbourhoods* neighbourhoods) {
   constexpr int kNeighbours = 8;
+  constexpr size_t kRow = kNeighbours + 1;
   std::vector<size_t> valid;
-  std::vector<Vec3> pos;
   for (size_t i = 0; i < positions.size(); ++i)
-    if (std::isfinite(deviation_um[i])) {
-      valid.push_back(i);
-      pos.push_back(positions[i]);
-    }
+    if (std::isfinite(deviation_um[i])) valid.push_back(i);
   std::vector<uint8_t> outlier(positions.size(), 0);
   if (valid.size() <= kNeighbours) return outlier;
-  NeighborIndex index(pos);
-  std::vector<double> local(valid.size());
-  ParallelFor(valid.size(), [&](size_t begin, size_t end) {
-    std::vector<double> ring;
+  OutlierNeighbourhoods own;
+  OutlierNeighbourhoods& nb = neighbourhoods ? *neighbourhoods : own;
+  if (nb.valid != valid || nb.table.size() != valid.size() * kRow) {
+    std::vector<Vec3> pos(valid.size());
+    for (size_t v = 0; v < valid.size(); ++v) pos[v] = positions[valid[v]];
+    nb.table = NeighborIndex(pos).NearestTable(kNeighbours + 1);
+    nb.valid = std::move(valid);
+  }
+  const std::vector<size_t>& on = nb.valid;
+  std::vector<double> local(on.size());
+  ParallelFor(on.size(), [&](size_t begin, size_t end) {
+    double ring[kNeighbours];
     for (size_t v = begin; v < end; ++v) {
-      const auto nn = index.Nearest(pos[v], kNeighbours + 1);
-      ring.clear();
-      for (size_t j = 1; j < nn.size(); ++j) ring.push_back(deviation_um[valid[nn[j]]]);
-      local[v] = deviation_um[valid[v]] - Median(ring);
+      const uint32_t* row = &nb.table[v * kRow];
+      for (size_t j = 1; j < kRow; ++j) ring[j - 1] = deviation_um[on[row[j]]];
+      std::nth_element(ring, ring + kNeighbours / 2, ring + kNeighbours);
+      local[v] = deviation_um[on[v]] - ring[kNeighbours / 2];  // Median's (the upper middle)
     }
   });
   const double med = Median(local);
   std::vector<double> absdev(local.size());
   for (size_t v = 0; v < local.size(); ++v) absdev[v] = std::abs(local[v] - med);
   const double limit = std::max(sigmas * kMadToSigma * Median(absdev), floor_um);
-  for (size_t v = 0; v < local.size(); ++v) outlier[valid[v]] = std::abs(local[v] - med) > limit;
+  for (size_t v = 0; v < local.size(); ++v) outlier[on[v]] = std::abs(local[v] - med) > limit;
   return outlier;
 }
 
@@ -64,13 +69,25 @@ double DeviationField::OnDesignFraction() const {
 
 DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec3>& centres,
                                const Rigid3d& design_from_measurement,
-                               const DeviationOptions& options) {
+                               const DeviationOptions& options,
+                               const std::vector<FootPoint>* seeds) {
   const size_t n = centres.size();
   DeviationField f;
   f.design_from_measurement = design_from_measurement;
   std::vector<Vec3> centres_design(n);
   for (size_t i = 0; i < n; ++i) centres_design[i] = design_from_measurement * centres[i];
-  f.feet = design.ProjectAll(centres_design);
+  if (seeds && seeds->size() == n) {
+    f.feet.resize(n);
+    ParallelFor(n, [&](size_t begin, size_t end) {
+      for (size_t i = begin; i < end; ++i) {
+        const FootPoint& s = (*seeds)[i];
+        f.feet[i] = s.converged ? design.Project(centres_design[i], &s.uv)
+                                : design.Project(centres_design[i]);
+      }
+    }, {.chunk = 1024});  // chunks: the threads share the work however long each point takes
+  } else {
+    f.feet = design.ProjectAll(centres_design);
+  }
   f.surface_design.resize(n);
   f.deviation_um.assign(n, kNaN);
   f.is_outlier.assign(n, 0);
@@ -99,27 +116,34 @@ DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<
                                   const PoseFit& fit, const std::string& path) {
   DeviationField field = DeviationAtPose(design, centres, start, options);
   std::vector<uint8_t> outliers;
+  OutlierNeighbourhoods neighbourhoods;
   int rounds = 0;
   for (int round = 0; round < options.max_rounds; ++round) {
     if (field.OnDesignFraction() < 0.5)
       throw InvalidInputError(Str(path, ": only ", Percent(field.OnDesignFraction()),
                                   " of the points lie on the design after registration: the "
                                   "measurement does not match this design"));
-    const std::vector<uint8_t> now = LocalOutliers(field.surface_design, field.deviation_um,
-                                                   options.outlier_sigmas, options.outlier_floor_um);
+    const std::vector<uint8_t> now =
+        LocalOutliers(field.surface_design, field.deviation_um, options.outlier_sigmas,
+                      options.outlier_floor_um, &neighbourhoods);
     if (round > 0 && now == outliers) break;
     outliers = now;
     field.is_outlier = outliers;
     std::vector<Vec3> fit_points;
+    std::vector<Vec2> seeds_uv;  // a touched point's foot point is its centre's
     const Rigid3d measurement_from_design = field.design_from_measurement.Inverse();
     for (size_t i = 0; i < field.size(); ++i)
-      if (field.Used(i)) fit_points.push_back(measurement_from_design * field.surface_design[i]);
-    const Rigid3d fitted = fit(fit_points, field.design_from_measurement);
+      if (field.Used(i)) {
+        fit_points.push_back(measurement_from_design * field.surface_design[i]);
+        seeds_uv.push_back(field.feet[i].uv);
+      }
+    const Rigid3d fitted = fit(fit_points, seeds_uv, field.design_from_measurement);
     ++rounds;
-    field = DeviationAtPose(design, centres, fitted, options);
+    field = DeviationAtPose(design, centres, fitted, options, &field.feet);
   }
   field.is_outlier = outliers;
   field.rounds = rounds;
+  field.neighbourhoods = std::make_shared<const OutlierNeighbourhoods>(std::move(neighbourhoods));
   return field;
 }
 
@@ -322,16 +346,20 @@ FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<doub
   return form;
 }
 
-double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k) {
+double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k,
+                  const std::vector<uint32_t>* table) {
   if (positions.size() < static_cast<size_t>(k + 1)) return kNaN;
-  NeighborIndex index(positions);
+  const size_t row = static_cast<size_t>(k) + 1;
+  std::vector<uint32_t> own;
+  if (!table || table->size() != positions.size() * row)
+    table = &(own = NeighborIndex(positions).NearestTable(k + 1));
   std::vector<double> diffs(positions.size());
   ParallelFor(positions.size(), [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) {
-      const auto nn = index.Nearest(positions[i], k + 1);
+      const uint32_t* nn = &(*table)[i * row];
       double sum = 0;
-      for (size_t j = 1; j < nn.size(); ++j) sum += values[nn[j]];
-      diffs[i] = values[i] - sum / static_cast<double>(nn.size() - 1);
+      for (size_t j = 1; j < row; ++j) sum += values[nn[j]];
+      diffs[i] = values[i] - sum / static_cast<double>(row - 1);
     }
   });
   const double med = Median(diffs);

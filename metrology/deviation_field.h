@@ -9,6 +9,7 @@
 #include <functional>
 #include <limits>
 #include <string>
+#include <memory>
 #include <vector>
 
 #include "core/exact_surface.h"
@@ -30,6 +31,12 @@ struct DeviationOptions {
   int max_rounds = 4;                 // outlier / fit rounds until the outlier set settles
 };
 
+// The 8 nearest neighbours of each point on the design, as LocalOutliers found them.
+struct OutlierNeighbourhoods {
+  std::vector<size_t> valid;     // the points with a finite deviation, in order
+  std::vector<uint32_t> table;   // of each, itself and its 8 nearest among `valid` (9 a row)
+};
+
 // The deviation of every point from the exact design at one pose.
 struct DeviationField {
   Rigid3d design_from_measurement;        // the pose the field was computed at
@@ -39,6 +46,9 @@ struct DeviationField {
   std::vector<uint8_t> is_outlier;        // LocalOutliers
   std::vector<uint8_t> in_aperture;       // within the statistics aperture
   int rounds = 0;                         // outlier / fit rounds run (RunDeviationRounds)
+  // The last outlier pass's neighbourhoods (RunDeviationRounds; shared by copies), for LocalNoise
+  // over the same points.
+  std::shared_ptr<const OutlierNeighbourhoods> neighbourhoods;
 
   size_t size() const { return deviation_um.size(); }
   // On the design and not an outlier: what covers the aperture and what the power fits use.
@@ -53,20 +63,29 @@ struct DeviationField {
 // by more than `sigmas` robust standard deviations (1.4826 MAD) of those local residuals and by
 // more than `floor_um`. A smooth bump wider than the point spacing stays in. NaN deviations are
 // never outliers (they are off the design).
+//
+// `neighbourhoods`, when given, keeps the neighbours found for a later call on the same points
+// as a refit moved them (micrometres, far below their spacing): with the same points on the
+// design it uses them again instead of searching anew (the deviation rounds' second pass).
 std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
                                    const std::vector<double>& deviation_um, double sigmas,
-                                   double floor_um);
+                                   double floor_um,
+                                   OutlierNeighbourhoods* neighbourhoods = nullptr);
 
 // One pass at `design_from_measurement` (no outliers, aperture from options): each centre's foot
 // point on the design, the touched point one ball radius below it along the design normal.
+// `seeds`, when given (one per centre, as an earlier pass at a nearby pose found them), start
+// each foot-point search where the earlier one ended; an unconverged one is searched afresh.
 DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec3>& centres,
                                const Rigid3d& design_from_measurement,
-                               const DeviationOptions& options);
+                               const DeviationOptions& options,
+                               const std::vector<FootPoint>* seeds = nullptr);
 
 // The ideal fit of the used points (surface points in the measurement frame) from `start`: the
-// design_from_measurement that minimises their distances to the design.
+// design_from_measurement that minimises their distances to the design. `seeds_uv`: each
+// point's foot point (u, v) at `start`, to start its searches from.
 using PoseFit = std::function<Rigid3d(const std::vector<Vec3>& used_measurement,
-                                      const Rigid3d& start)>;
+                                      const std::vector<Vec2>& seeds_uv, const Rigid3d& start)>;
 
 // Deviation passes from `start`: outliers, then `fit` of the good points in the aperture,
 // repeated until the outlier set settles (at most options.max_rounds fits). Throws
@@ -148,7 +167,10 @@ FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<doub
 // Local noise (1 sigma) of values at positions: each value against the mean of its k nearest
 // neighbours, robustly (1.4826 MAD), corrected for the neighbour mean's own noise. NaN with fewer
 // than k + 1 values.
-double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k);
+// `table`, when given, holds each point's k + 1 nearest (itself first) as rows of
+// NeighborIndex::NearestTable, found earlier for these points.
+double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k,
+                  const std::vector<uint32_t>* table = nullptr);
 
 // RMS over the used points of a pose covariance's effect on the deviations (1 sigma, um);
 // `pose_covariance` in the registration's units (rad, mm; rotation first).

@@ -130,9 +130,13 @@ struct Linearisation {
 class Lineariser {
  public:
   Lineariser(const ExactSurface& design, const std::vector<Vec3>& points, double length_mm,
-             const ExactRefinementOptions& options)
+             const ExactRefinementOptions& options, const std::vector<Vec2>* seeds_uv)
       : design_(design), points_(points), length_(length_mm), options_(options),
-        seeds_(points.size(), Vec2::Zero()), have_seed_(points.size(), 0), queries_(points.size()) {}
+        seeds_(points.size(), Vec2::Zero()), have_seed_(points.size(), 0), queries_(points.size()) {
+    if (!seeds_uv || seeds_uv->size() != points.size()) return;
+    for (size_t i = 0; i < points.size(); ++i)
+      if ((*seeds_uv)[i].allFinite()) seeds_[i] = (*seeds_uv)[i], have_seed_[i] = 1;
+  }
 
   Linearisation At(const Rigid3d& pose) {
     const size_t n = points_.size();
@@ -469,7 +473,8 @@ std::vector<FootPoint> ProjectSeeded(const ExactSurface& design,
 ExactRefinementResult RefineExact(const ExactSurface& design,
                                   const std::vector<Vec3>& points_in_measurement,
                                   const Rigid3d& design_from_measurement_initial,
-                                  const ExactRefinementOptions& options) {
+                                  const ExactRefinementOptions& options,
+                                  const std::vector<Vec2>* seeds_uv) {
   options.Validate();
   if (points_in_measurement.empty()) throw InvalidInputError("RefineExact: no points");
   for (size_t i = 0; i < points_in_measurement.size(); ++i)
@@ -483,7 +488,7 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
       CharacteristicLength(points_in_measurement, design_from_measurement_initial, options);
   result.characteristic_length_mm = length;
   PoseChart chart(options, length, design_from_measurement_initial);
-  Lineariser linearise(design, points_in_measurement, length, options);
+  Lineariser linearise(design, points_in_measurement, length, options, seeds_uv);
 
   Linearisation lin;
   Mat6 basis = Mat6::Identity(), h;

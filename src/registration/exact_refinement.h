@@ -124,10 +124,13 @@ struct ExactRefinementResult {
 
 // Refines design_from_measurement. Throws InvalidInputError for invalid options, no points or
 // non-finite input. Too few usable points (< 6) is an outcome: converged = false, with a message.
+// `seeds_uv`, when given (one per point; a non-finite one is none), start the first iteration's
+// foot-point searches: a refit from a nearby pose (the deviation rounds) needs no fresh search.
 ExactRefinementResult RefineExact(const ExactSurface& design,
                                   const std::vector<Vec3>& points_in_measurement,
                                   const Rigid3d& design_from_measurement_initial,
-                                  const ExactRefinementOptions& options);
+                                  const ExactRefinementOptions& options,
+                                  const std::vector<Vec2>* seeds_uv = nullptr);
 
 // Foot points of many queries with per-query seeds (`seeds[i]` used where `have_seed[i]`), spread
 // over `threads` threads (0 = hardware concurrency). The design must be thread-safe (it is, by the

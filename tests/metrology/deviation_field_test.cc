@@ -5,8 +5,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
 
+#include "common/analytic_surfaces.h"
 #include "common/raster.h"
 #include "metrology/power_deviation.h"
 
@@ -130,6 +132,65 @@ TEST(Outliers, SpikesAreFlaggedASmoothBumpIsNot) {
   EXPECT_TRUE(o[500]);
   // And the noise is measured as it was made, the bump cancelling in the local differences.
   EXPECT_NEAR(LocalNoise(pos, d, 8), 0.3, 0.03);
+}
+
+// The deviation rounds' second outlier pass keeps the first pass's neighbourhoods while the
+// same points lie on the design (a refit moves them by micrometres): the same verdicts as a
+// fresh search, and a fresh search when the points on the design change.
+TEST(Outliers, KeptNeighbourhoodsGiveTheFreshSearchsAnswer) {
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> noise(0, 0.3);
+  std::vector<Vec3> pos;
+  std::vector<double> d;
+  for (const Vec2& p : Raster(30)) {
+    pos.emplace_back(p.x(), p.y(), 0);
+    d.push_back(noise(rng));
+  }
+  d[77] += 25;
+  OutlierNeighbourhoods kept;
+  const std::vector<uint8_t> first = LocalOutliers(pos, d, 5, 1, &kept);
+  ASSERT_EQ(kept.valid.size(), pos.size());
+  ASSERT_EQ(kept.table.size(), pos.size() * 9);
+  const std::vector<uint32_t> table = kept.table;
+  std::vector<Vec3> moved = pos;
+  for (Vec3& p : moved) p += Vec3(1e-4, -2e-4, 3e-4);
+  EXPECT_EQ(LocalOutliers(moved, d, 5, 1, &kept), first);
+  EXPECT_EQ(LocalOutliers(moved, d, 5, 1), first);
+  EXPECT_EQ(kept.table, table);  // used again, not searched again
+  d[3] = std::numeric_limits<double>::quiet_NaN();  // one point off the design: searched anew
+  const std::vector<uint8_t> fresh = LocalOutliers(pos, d, 5, 1);
+  EXPECT_EQ(LocalOutliers(pos, d, 5, 1, &kept), fresh);
+  EXPECT_EQ(kept.valid.size(), pos.size() - 1);
+  // LocalNoise over the same points through the kept table: the same figure.
+  std::vector<double> finite;
+  std::vector<Vec3> on;
+  for (size_t i = 0; i < pos.size(); ++i)
+    if (std::isfinite(d[i])) finite.push_back(d[i]), on.push_back(pos[i]);
+  EXPECT_EQ(LocalNoise(on, finite, 8, &kept.table), LocalNoise(on, finite, 8));
+}
+
+// A pass seeded with an earlier pass's foot points (a refit's pose, micrometres away) finds the
+// foot points a fresh search finds.
+TEST(DeviationAtPose, SeedsFromANearbyPassGiveTheFreshSearchsFeet) {
+  const testing::SphereSurface sphere(88.33, 30.0);
+  std::vector<Vec3> centres;
+  for (const Vec2& p : Raster(50)) {
+    const Vec2 xy = 0.5 * p;
+    const double z = -xy.squaredNorm() / (88.33 + std::sqrt(88.33 * 88.33 - xy.squaredNorm()));
+    centres.emplace_back(xy.x(), xy.y(), z + 1.0);
+  }
+  DeviationOptions o;
+  o.probe_radius_mm = 1.0;
+  const Rigid3d a = Rigid3d::FromAxisAngle(Vec3(1, 0, 0), 1e-3, Vec3(0.01, 0, 0));
+  const Rigid3d b = Rigid3d::FromAxisAngle(Vec3(1, 0.2, 0).normalized(), 1.001e-3, Vec3(0.0101, 1e-4, 0));
+  const DeviationField first = DeviationAtPose(sphere, centres, a, o);
+  const DeviationField fresh = DeviationAtPose(sphere, centres, b, o);
+  const DeviationField seeded = DeviationAtPose(sphere, centres, b, o, &first.feet);
+  ASSERT_EQ(seeded.size(), fresh.size());
+  for (size_t i = 0; i < fresh.size(); ++i) {
+    EXPECT_NEAR(seeded.deviation_um[i], fresh.deviation_um[i], 1e-9) << i;
+    EXPECT_LT((seeded.feet[i].uv - fresh.feet[i].uv).norm(), 1e-9) << i;
+  }
 }
 
 TEST(Uncertainty, AnRmsIsKnownBetterThanAPvAndItsNoiseBiasIsCovered) {

@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <limits>
 #include <thread>
 
 #include "core/errors.h"
@@ -34,6 +35,26 @@ TEST(RefineExact, RecoversTheFreeformPoseWithoutNoise) {
   EXPECT_EQ(r.points_used, r.points_total);
   EXPECT_TRUE(r.undetermined.empty());
   EXPECT_LT(r.iterations, 15);
+}
+
+// Seeds from a pass at a nearby pose (the deviation rounds' refit) start each search where the
+// last ended: the same fit, with fewer Newton steps; a non-finite seed is no seed.
+TEST(RefineExact, SeedsFromANearbyPoseGiveTheSameFit) {
+  const auto design = testing::TestFreeform();
+  const Rigid3d measurement_from_design = Misplacement(15, 10);
+  const auto points = SampleMeasurement(design, measurement_from_design, 0.3, 12);
+  const Rigid3d start = Perturbed(measurement_from_design.Inverse());
+  ExactRefinementOptions o;
+  o.robust_kernel = RobustKernel::kNone;
+  std::vector<Vec2> seeds(points.size());
+  for (size_t i = 0; i < points.size(); ++i) seeds[i] = design.Project(start * points[i]).uv;
+  seeds[3] = Vec2::Constant(std::numeric_limits<double>::quiet_NaN());
+  const ExactRefinementResult plain = RefineExact(design, points, start, o);
+  const ExactRefinementResult seeded = RefineExact(design, points, start, o, &seeds);
+  ASSERT_TRUE(plain.converged && seeded.converged) << plain.message << " / " << seeded.message;
+  EXPECT_TRUE(testing::PosesNear(seeded.design_from_measurement, plain.design_from_measurement,
+                                 1e-6, 1e-6));
+  EXPECT_NEAR(seeded.residual_rms_um, plain.residual_rms_um, 1e-9);
 }
 
 TEST(RefineExact, NoiseGivesResidualAndUncertaintyOfTheRightSize) {

@@ -436,7 +436,16 @@ void UncertaintyStage(const CheckOptions& options, const ExactSurface& surface,
                       const DeviationField& field,
                       const Eigen::Matrix<double, 6, 6>& pose_covariance, const UsedPoints& used,
                       CheckResult& r) {
-  r.uncertainty.noise_um = LocalNoise(used.positions, used.deviation_um, 8);
+  // The deviation rounds' neighbourhoods serve when every point they had is used (no outliers,
+  // none outside the aperture), else the used points' own are found.
+  const std::vector<uint32_t>* table = nullptr;
+  if (field.neighbourhoods && field.neighbourhoods->valid.size() == used.positions.size()) {
+    bool same = true;
+    for (size_t v = 0; v < field.neighbourhoods->valid.size() && same; ++v)
+      same = field.Used(field.neighbourhoods->valid[v]);
+    if (same) table = &field.neighbourhoods->table;
+  }
+  r.uncertainty.noise_um = LocalNoise(used.positions, used.deviation_um, 8, table);
   r.uncertainty.registration_um = PoseUncertaintyUm(field, pose_covariance);
   r.uncertainty.pv_um = std::isnan(options.uncertainty_um)
                          ? 2.0 * std::hypot(r.uncertainty.noise_um, r.uncertainty.registration_um)
@@ -660,8 +669,11 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     if (in.design_from_machine)
       r.lens_placement = ComputePlacement(surface, FitOf(fitted.fit), *in.design_from_machine,
                                           PlacementOptionsFor(options, in));
+    ProbeRadiusOptions probe_fit;
+    probe_fit.max_points = options.registration.exact_max_points;  // a scanner's million: thinned
     r.probe_radius_fit = DiagnoseProbeRadius(surface, in.centres.points,
-                                             field.design_from_measurement, options.probe_radius_mm);
+                                             field.design_from_measurement, options.probe_radius_mm,
+                                             probe_fit);
     if (!r.probe_radius_fit->warning.empty())
       Warn(r.warnings, r.lens_id, r.probe_radius_fit->warning);
     clock.Lap("placement");

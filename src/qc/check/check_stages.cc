@@ -212,8 +212,9 @@ FittedDeviation FitDeviation(const ExactSurface& design, const std::vector<Vec3>
   registration::ExactRefinementOptions lsq = fit_options;
   lsq.robust_kernel = registration::RobustKernel::kNone;  // the ideal fit of the good points
   FittedDeviation out;
-  const metrology::PoseFit fit = [&](const std::vector<Vec3>& used, const Rigid3d& from) {
-    out.fit = registration::RefineExact(design, used, from, lsq);
+  const metrology::PoseFit fit = [&](const std::vector<Vec3>& used,
+                                     const std::vector<Vec2>& seeds_uv, const Rigid3d& from) {
+    out.fit = registration::RefineExact(design, used, from, lsq, &seeds_uv);
     return out.fit.design_from_measurement;
   };
   out.field = metrology::RunDeviationRounds(design, centres, start, options, fit, path);
