@@ -9,4 +9,8 @@ add_test(NAME docs_front_door
 add_test(NAME docs_flags_documented
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/flags_documented_test.sh $<TARGET_FILE:lensqc> ${PROJECT_SOURCE_DIR}
   WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
-set_tests_properties(docs_tables_current docs_front_door docs_flags_documented PROPERTIES TIMEOUT 120)
+add_test(NAME docs_bench_markers
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_markers_test.sh ${PROJECT_SOURCE_DIR}
+  WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(docs_tables_current docs_front_door docs_flags_documented docs_bench_markers
+  PROPERTIES TIMEOUT 120)
