@@ -12,9 +12,9 @@ is timed. Rows, on whatever machine it runs on (the targets are for this project
     --deviations-format auto (the binary PLY above 200 000 points), warm tessellation cache, best
     and median of --runs, <= 3 s; peak RSS (/usr/bin/time %M) <= 500 MB; beside them the
     deviation's RMS and PV against truth.json's true deviation without the planted outliers.
-  - with --with-10m, one run of ~10 M points (step 0.0168 mm) under --max-memory-mb 6000 and
-    `ulimit -v` (--ulimit-v-mb, 12000 by default), <= 30 s and <= 4 GB: what happens is reported
-    (a refusal by the memory limit, a kill, or the figures).
+  - with --with-10m, one run of ~10 M points (step 0.0168 mm) under lensqc's --max-memory-mb
+    (--max-memory-mb-10m, default 6000) and `ulimit -v` (--ulimit-v-mb, default 12000), <= 30 s
+    and <= 4 GB: what happens is reported (a refusal by the memory limit, a kill, or the figures).
   - samples/pal (2 821 points): cold (a fresh --cache-dir each run) <= 0.25 s and warm <= 0.15 s,
     best and median of --runs, with the registration's residual RMS beside the truth's.
   - its registration (sum of result.json registration.stages[*].seconds) <= half of Open3D's
@@ -243,6 +243,8 @@ def main():
                                                      "/tmp/lensqc-memory-bench"))
     ap.add_argument("--ulimit-v-mb", type=int, default=12000,
                     help="virtual memory limit of the 10 M-point check")
+    ap.add_argument("--max-memory-mb-10m", type=int, default=6000,
+                    help="lensqc's --max-memory-mb for the 10 M-point check")
     args = ap.parse_args()
     os.chdir(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
     if not os.access("/usr/bin/time", os.X_OK):
@@ -262,7 +264,8 @@ def main():
                              3, 500, ["--deviations-format", "auto"], 0)
         if args.with_10m:
             rows += big_rows(args, work, os.path.join(args.data, "pal-10M"), STEP_10M_MM, 1, 30,
-                             4096, ["--deviations-format", "auto", "--max-memory-mb", "6000",
+                             4096, ["--deviations-format", "auto", "--max-memory-mb",
+                                    str(args.max_memory_mb_10m),
                                     "--progress"], args.ulimit_v_mb * 1024, warm=False)
         else:
             rows.append(("`lensqc check`, ~10 M points: ≤ 30 s and ≤ 4 GB", "not run (`--with-10m`)",
