@@ -72,6 +72,8 @@ def timed_check(lensqc, sample_dir, out, cache, extra=(), limit_kb=0):
 
 
 def best_median(values):
+    if len(values) == 1:
+        return "%.3f s" % values[0]
     return "best %.3f s, median %.3f s" % (min(values), statistics.median(values))
 
 
@@ -127,7 +129,8 @@ def big_rows(args, work, sample_dir, step_mm, runs, target_s, target_mb, extra, 
         last = result
     acc = deviation_vs_truth(last, sample_dir)
     return [(label + ", process start to every output written: ≤ %g s" % target_s,
-             "%s (%d run%s); %s" % (best_median(walls), runs, "s" if runs > 1 else "", acc), "—",
+             "%s (%d run%s%s); %s" % (best_median(walls), runs, "s" if runs > 1 else "",
+                                       "" if warm else ", cold cache", acc), "—",
              met(walls, target_s)),
             ("… its peak RSS: ≤ %g MB" % target_mb, "%.0f MB" % max(rss), "—",
              "met" if max(rss) <= target_mb else "NOT met")]
