@@ -29,10 +29,11 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
   if (valid.size() <= kNeighbours) return outlier;
   OutlierNeighbourhoods own;
   OutlierNeighbourhoods& nb = neighbourhoods ? *neighbourhoods : own;
-  if (nb.valid != valid || nb.table.size() != valid.size() * kRow) {
+  if (nb.valid != valid || !nb.table || nb.table->size() != valid.size() * kRow) {
     std::vector<Vec3> pos(valid.size());
     for (size_t v = 0; v < valid.size(); ++v) pos[v] = positions[valid[v]];
-    nb.table = NeighborIndex(pos).NearestTable(kNeighbours + 1);
+    nb.table = std::make_shared<const std::vector<uint32_t>>(
+        NeighborIndex(pos).NearestTable(kNeighbours + 1));
     nb.valid = std::move(valid);
   }
   const std::vector<size_t>& on = nb.valid;
@@ -40,7 +41,7 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
   ParallelFor(on.size(), [&](size_t begin, size_t end) {
     double ring[kNeighbours];
     for (size_t v = begin; v < end; ++v) {
-      const uint32_t* row = &nb.table[v * kRow];
+      const uint32_t* row = &(*nb.table)[v * kRow];
       for (size_t j = 1; j < kRow; ++j) ring[j - 1] = deviation_um[on[row[j]]];
       std::nth_element(ring, ring + kNeighbours / 2, ring + kNeighbours);
       local[v] = deviation_um[on[v]] - ring[kNeighbours / 2];  // Median's (the upper middle)
@@ -52,6 +53,25 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
   const double limit = std::max(sigmas * kMadToSigma * Median(absdev), floor_um);
   for (size_t v = 0; v < local.size(); ++v) outlier[on[v]] = std::abs(local[v] - med) > limit;
   return outlier;
+}
+
+OutlierNeighbourhoods NeighbourhoodsOfAll(
+    const std::shared_ptr<const std::vector<uint32_t>>& rows, size_t row, size_t n) {
+  constexpr size_t kRow = 9;
+  OutlierNeighbourhoods nb;
+  if (!rows || row < kRow || rows->size() != n * row) return nb;
+  nb.valid.resize(n);
+  for (size_t i = 0; i < n; ++i) nb.valid[i] = i;
+  if (row == kRow) {
+    nb.table = rows;
+    return nb;
+  }
+  auto table = std::make_shared<std::vector<uint32_t>>(n * kRow);
+  for (size_t i = 0; i < n; ++i)
+    std::copy_n(rows->begin() + static_cast<std::ptrdiff_t>(i * row), kRow,
+                table->begin() + static_cast<std::ptrdiff_t>(i * kRow));
+  nb.table = std::move(table);
+  return nb;
 }
 
 bool DeviationField::Good(size_t i) const {
@@ -76,18 +96,23 @@ DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec
   f.design_from_measurement = design_from_measurement;
   std::vector<Vec3> centres_design(n);
   for (size_t i = 0; i < n; ++i) centres_design[i] = design_from_measurement * centres[i];
-  if (seeds && seeds->size() == n) {
-    f.feet.resize(n);
-    ParallelFor(n, [&](size_t begin, size_t end) {
-      for (size_t i = begin; i < end; ++i) {
-        const FootPoint& s = (*seeds)[i];
-        f.feet[i] = s.converged ? design.Project(centres_design[i], &s.uv)
-                                : design.Project(centres_design[i]);
-      }
-    }, {.chunk = 1024});  // chunks: the threads share the work however long each point takes
-  } else {
-    f.feet = design.ProjectAll(centres_design);
-  }
+  // Each search starts from the seed given, else from the previous point's foot where that
+  // point lies within 0.5 mm (a scanner's raster order: a neighbour's foot is a far better start
+  // than the design's sampled nearest), else from the design's own search. In chunks of 1024
+  // whatever the thread count, so the starts, and the feet, are the same on any machine.
+  constexpr double kNeighbourSeedMm = 0.5;
+  const bool seeded = seeds && seeds->size() == n;
+  f.feet.resize(n);
+  ParallelFor(n, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      const Vec3& q = centres_design[i];
+      const FootPoint* from = seeded ? &(*seeds)[i]
+                              : i > begin && (q - centres_design[i - 1]).norm() < kNeighbourSeedMm
+                                  ? &f.feet[i - 1]
+                                  : nullptr;
+      f.feet[i] = from && from->converged ? design.Project(q, &from->uv) : design.Project(q);
+    }
+  }, {.chunk = 1024});
   f.surface_design.resize(n);
   f.deviation_um.assign(n, kNaN);
   f.is_outlier.assign(n, 0);
@@ -113,10 +138,10 @@ DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec
 
 DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<Vec3>& centres,
                                   const Rigid3d& start, const DeviationOptions& options,
-                                  const PoseFit& fit, const std::string& path) {
+                                  const PoseFit& fit, const std::string& path,
+                                  OutlierNeighbourhoods neighbourhoods) {
   DeviationField field = DeviationAtPose(design, centres, start, options);
   std::vector<uint8_t> outliers;
-  OutlierNeighbourhoods neighbourhoods;
   int rounds = 0;
   for (int round = 0; round < options.max_rounds; ++round) {
     if (field.OnDesignFraction() < 0.5)
@@ -161,13 +186,17 @@ std::vector<Vec3> PlanarPoints(const std::vector<Vec2>& xy_mm) {
 // pattern that is the step; on a spiral the distance across its arms (when they are less than
 // twice the step along them apart); on random points it covers 97 % of a uniformly sampled
 // area (a plain nearest-neighbour distance would cover half of it).
+// A scanner's hundreds of thousands of points give it from an even stride of 20 000 of them.
 double PointSpacing(const NeighborIndex& index, const std::vector<Vec3>& points) {
-  std::vector<double> fourth(points.size());
-  ParallelFor(points.size(), [&](size_t begin, size_t end) {
-    std::vector<double> d2;
-    for (size_t i = begin; i < end; ++i) {
-      index.Nearest(points[i], 5, &d2);
-      fourth[i] = std::sqrt(d2.back());
+  constexpr size_t kMaxQueries = 20000;
+  const size_t stride = std::max<size_t>(1, (points.size() + kMaxQueries - 1) / kMaxQueries);
+  std::vector<double> fourth((points.size() + stride - 1) / stride);
+  ParallelFor(fourth.size(), [&](size_t begin, size_t end) {
+    uint32_t nn[5];
+    double d2[5];
+    for (size_t q = begin; q < end; ++q) {
+      const size_t m = index.NearestInto(points[q * stride], 5, nn, d2);
+      fourth[q] = std::sqrt(d2[m - 1]);
     }
   });
   return Median(fourth);

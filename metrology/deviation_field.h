@@ -33,8 +33,10 @@ struct DeviationOptions {
 
 // The 8 nearest neighbours of each point on the design, as LocalOutliers found them.
 struct OutlierNeighbourhoods {
-  std::vector<size_t> valid;     // the points with a finite deviation, in order
-  std::vector<uint32_t> table;   // of each, itself and its 8 nearest among `valid` (9 a row)
+  std::vector<size_t> valid;  // the points with a finite deviation, in order
+  // Of each, itself and its 8 nearest among `valid` (9 a row); shared, not copied, with the
+  // reader's (PointSetReport::nearest) when that has rows of 9.
+  std::shared_ptr<const std::vector<uint32_t>> table;
 };
 
 // The deviation of every point from the exact design at one pose.
@@ -91,9 +93,18 @@ using PoseFit = std::function<Rigid3d(const std::vector<Vec3>& used_measurement,
 // repeated until the outlier set settles (at most options.max_rounds fits). Throws
 // InvalidInputError (naming `path`) when fewer than half the points lie on the design: the
 // measurement does not belong to this design.
+// `neighbourhoods`: where known, the centres' own (OutlierNeighbourhoods of them all, e.g. the
+// reader's, PointSetReport::nearest): used while every point lies on the design (a rigid pose
+// keeps the centres' distances, and the touched points lie a ball radius below them), else found.
 DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<Vec3>& centres,
                                   const Rigid3d& start, const DeviationOptions& options,
-                                  const PoseFit& fit, const std::string& path);
+                                  const PoseFit& fit, const std::string& path,
+                                  OutlierNeighbourhoods neighbourhoods = {});
+
+// The reader's neighbourhoods (rows of `row` >= 9, PointSetReport::nearest) as LocalOutliers
+// keeps them: every point valid, each row's first 9. Empty when there are none.
+OutlierNeighbourhoods NeighbourhoodsOfAll(
+    const std::shared_ptr<const std::vector<uint32_t>>& rows, size_t row, size_t n);
 
 // ---- Coverage of the clear aperture ---------------------------------------------------------
 

@@ -602,6 +602,8 @@ void CheckPointSet(const PointSet& set,
   report->duplicate_of_lines.clear();
   report->far_indices.clear();
   report->far_lines.clear();
+  report->nearest.reset();
+  report->nearest_row = 0;
   const Vec3 extent = set.Bounds().Extent();
   report->extent_mm = extent.maxCoeff();
   report->unit_suspect =
@@ -629,17 +631,24 @@ void CheckPointSet(const PointSet& set,
   const int k = options.far_neighbour_k;
   const double tol2 = options.duplicate_tolerance_mm * options.duplicate_tolerance_mm;
   std::vector<double> nn(n, 0.0), kth(n, 0.0);
+  // The k + 1 nearest for the far-point rule, at least 9 (kept in the report for a check's
+  // local outliers: one search of a scanner's million points instead of two).
+  const size_t row = std::min(n, static_cast<size_t>(std::max(k + 1, 9)));
+  const size_t far = std::min(row, static_cast<size_t>(k + 1));
+  auto nearest = std::make_shared<std::vector<uint32_t>>(n * row);
   ParallelFor(n, [&](size_t begin, size_t end) {
-    std::vector<double> d2;
+    std::vector<double> d2(row);
     for (size_t i = begin; i < end; ++i) {
-      index.Nearest(set.points[i], k + 1, &d2);
+      index.NearestInto(set.points[i], static_cast<int>(row), &(*nearest)[i * row], d2.data());
       // The nearest point that is not a copy of this one (none among the k + 1: spacing unknown).
       size_t first_other = 0;
-      while (first_other < d2.size() && d2[first_other] <= tol2) ++first_other;
-      nn[i] = first_other < d2.size() ? std::sqrt(d2[first_other]) : 0.0;
-      kth[i] = std::sqrt(d2.back());
+      while (first_other < far && d2[first_other] <= tol2) ++first_other;
+      nn[i] = first_other < far ? std::sqrt(d2[first_other]) : 0.0;
+      kth[i] = std::sqrt(d2[far - 1]);
     }
-  });
+  }, {.chunk = 4096});
+  report->nearest = std::move(nearest);
+  report->nearest_row = row;
   std::vector<double> spacings;
   spacings.reserve(n);
   for (size_t i = 0; i < n; ++i) {

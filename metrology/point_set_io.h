@@ -7,6 +7,7 @@
 #include <array>
 #include <cstddef>
 #include <filesystem>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -71,6 +72,11 @@ struct PointSetReport {
   double far_threshold_mm = 0;
   std::vector<size_t> far_indices;
   std::vector<long> far_lines;
+  // Each point's nearest points, itself (or an earlier copy) first, ties by index: rows of
+  // `nearest_row` (NeighborIndex::Nearest, at least 9 = itself and 8), found for the far-point
+  // rule and kept for what looks at the same neighbourhoods later (a check's local outliers).
+  std::shared_ptr<const std::vector<uint32_t>> nearest;
+  size_t nearest_row = 0;
   std::vector<std::string> warnings;  // each also logged with LogWarning
   double seconds = 0;
 };

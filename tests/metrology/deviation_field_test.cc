@@ -10,6 +10,7 @@
 
 #include "common/analytic_surfaces.h"
 #include "common/raster.h"
+#include "core/neighbor_index.h"
 #include "metrology/power_deviation.h"
 
 namespace lensqc::metrology {
@@ -150,13 +151,13 @@ TEST(Outliers, KeptNeighbourhoodsGiveTheFreshSearchsAnswer) {
   OutlierNeighbourhoods kept;
   const std::vector<uint8_t> first = LocalOutliers(pos, d, 5, 1, &kept);
   ASSERT_EQ(kept.valid.size(), pos.size());
-  ASSERT_EQ(kept.table.size(), pos.size() * 9);
-  const std::vector<uint32_t> table = kept.table;
+  ASSERT_EQ(kept.table->size(), pos.size() * 9);
+  const auto table = kept.table;
   std::vector<Vec3> moved = pos;
   for (Vec3& p : moved) p += Vec3(1e-4, -2e-4, 3e-4);
   EXPECT_EQ(LocalOutliers(moved, d, 5, 1, &kept), first);
   EXPECT_EQ(LocalOutliers(moved, d, 5, 1), first);
-  EXPECT_EQ(kept.table, table);  // used again, not searched again
+  EXPECT_EQ(kept.table, table);  // the same table used again, not searched again
   d[3] = std::numeric_limits<double>::quiet_NaN();  // one point off the design: searched anew
   const std::vector<uint8_t> fresh = LocalOutliers(pos, d, 5, 1);
   EXPECT_EQ(LocalOutliers(pos, d, 5, 1, &kept), fresh);
@@ -166,7 +167,14 @@ TEST(Outliers, KeptNeighbourhoodsGiveTheFreshSearchsAnswer) {
   std::vector<Vec3> on;
   for (size_t i = 0; i < pos.size(); ++i)
     if (std::isfinite(d[i])) finite.push_back(d[i]), on.push_back(pos[i]);
-  EXPECT_EQ(LocalNoise(on, finite, 8, &kept.table), LocalNoise(on, finite, 8));
+  EXPECT_EQ(LocalNoise(on, finite, 8, kept.table.get()), LocalNoise(on, finite, 8));
+  // The reader's neighbourhoods (rows of 11 here: a far-point k of 10) serve all points alike.
+  d[3] = 0.1;
+  const auto rows = std::make_shared<const std::vector<uint32_t>>(NeighborIndex(pos).NearestTable(11));
+  OutlierNeighbourhoods all = NeighbourhoodsOfAll(rows, 11, pos.size());
+  ASSERT_EQ(all.valid.size(), pos.size());
+  EXPECT_EQ(LocalOutliers(pos, d, 5, 1, &all), LocalOutliers(pos, d, 5, 1));
+  EXPECT_TRUE(NeighbourhoodsOfAll(rows, 8, pos.size()).valid.empty());  // rows too short: none
 }
 
 // A pass seeded with an earlier pass's foot points (a refit's pose, micrometres away) finds the

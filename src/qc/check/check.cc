@@ -443,7 +443,7 @@ void UncertaintyStage(const CheckOptions& options, const ExactSurface& surface,
     bool same = true;
     for (size_t v = 0; v < field.neighbourhoods->valid.size() && same; ++v)
       same = field.Used(field.neighbourhoods->valid[v]);
-    if (same) table = &field.neighbourhoods->table;
+    if (same) table = field.neighbourhoods->table.get();
   }
   r.uncertainty.noise_um = LocalNoise(used.positions, used.deviation_um, 8, table);
   r.uncertainty.registration_um = PoseUncertaintyUm(field, pose_covariance);
@@ -649,7 +649,9 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     FittedDeviation fitted =
         FitDeviation(surface, in.centres.points, r.registration.design_from_measurement,
                      DeviationOptionsFor(options, in), FitOptionsFor(options, in),
-                     options.measured_path.string());
+                     options.measured_path.string(),
+                     metrology::NeighbourhoodsOfAll(in.read_report.nearest,
+                                                    in.read_report.nearest_row, in.centres.size()));
     AdoptFinalFit(fitted, r.registration);
     r.field = std::move(fitted.field);
     const DeviationField& field = r.field;

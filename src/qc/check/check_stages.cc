@@ -208,7 +208,8 @@ Rigid3d NearestToFixture(const Rigid3d& design_from_measurement, const Rigid3d& 
 FittedDeviation FitDeviation(const ExactSurface& design, const std::vector<Vec3>& centres,
                              const Rigid3d& start, const metrology::DeviationOptions& options,
                              const registration::ExactRefinementOptions& fit_options,
-                             const std::string& path) {
+                             const std::string& path,
+                             metrology::OutlierNeighbourhoods centres_neighbourhoods) {
   registration::ExactRefinementOptions lsq = fit_options;
   lsq.robust_kernel = registration::RobustKernel::kNone;  // the ideal fit of the good points
   FittedDeviation out;
@@ -217,7 +218,8 @@ FittedDeviation FitDeviation(const ExactSurface& design, const std::vector<Vec3>
     out.fit = registration::RefineExact(design, used, from, lsq, &seeds_uv);
     return out.fit.design_from_measurement;
   };
-  out.field = metrology::RunDeviationRounds(design, centres, start, options, fit, path);
+  out.field = metrology::RunDeviationRounds(design, centres, start, options, fit, path,
+                                           std::move(centres_neighbourhoods));
   return out;
 }
 

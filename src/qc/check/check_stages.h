@@ -151,7 +151,8 @@ struct FittedDeviation {
 FittedDeviation FitDeviation(const ExactSurface& design, const std::vector<Vec3>& centres,
                              const Rigid3d& start, const metrology::DeviationOptions& options,
                              const registration::ExactRefinementOptions& fit_options,
-                             const std::string& path);
+                             const std::string& path,
+                             metrology::OutlierNeighbourhoods centres_neighbourhoods = {});
 
 // ---- 5. Coverage and plausibility ------------------------------------------------------------
 
