@@ -147,7 +147,7 @@ struct ProbeRadiusOptions {
   int max_iterations = 30;
   // At most this many centres are fitted: a larger set (a scanner's million) is thinned to every
   // k-th centre first, which leaves rho's uncertainty far below warn_min_mm (0: fit every centre).
-  size_t max_points = 200000;
+  size_t max_points = 50000;
   void Validate() const;  // throws InvalidInputError naming the field
 };
 struct ProbeRadiusDiagnostic {
