@@ -15,6 +15,7 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <mutex>
 #include <tuple>
 
 #include "core/errors.h"
@@ -162,7 +163,7 @@ void RequireJetInputs(const std::vector<Vec3>& points,
 class Neighbourhoods {
  public:
   Neighbourhoods(const std::vector<Vec3>& points, const JetOptions& options)
-      : points_(points), options_(options), index_(points) {
+      : points_(points), options_(options) {
     if (options_.radius_mm > 0) ThinIfDense();
   }
 
@@ -175,11 +176,11 @@ class Neighbourhoods {
         chosen = thinned_index_->WithinRadius(points_[i], options_.radius_mm, false);
         for (uint32_t& j : chosen) j = thinned_[j];
       } else {
-        chosen = index_.WithinRadius(points_[i], options_.radius_mm, false);
+        chosen = Full().WithinRadius(points_[i], options_.radius_mm, false);
       }
     }
     if (chosen.size() < static_cast<size_t>(options_.k))
-      return index_.Nearest(points_[i], options_.k);  // sparse: the k nearest
+      return Full().Nearest(points_[i], options_.k);  // sparse: the k nearest
     // Every point within the radius, nearest first; more than max_points: an even subsample in
     // distance order, so the fit still spans the whole radius (its physical size, and so its
     // smoothing, must not shrink as the density grows). (squared distance, index) packed in one
@@ -209,17 +210,11 @@ class Neighbourhoods {
   // 2.5 mm radius, to be sorted and cut to 150 at every fit): the radius neighbourhoods are drawn
   // from one point per cube of a side that leaves about 4 * max_points within the radius (the
   // first point of each, in index order), the same even subsample in distance order of a sparser
-  // but as even a set. Tactile densities are left as they are.
+  // but as even a set. Thinned when the occupied cubes hold more than 2 points on average (the
+  // radius then about 8 * max_points); tactile densities are left as they are.
   void ThinIfDense() {
     const size_t cap = static_cast<size_t>(std::max(options_.k, options_.max_points));
-    constexpr size_t kProbes = 32;
-    std::vector<size_t> counts;
-    const size_t step = std::max<size_t>(1, points_.size() / kProbes);
-    for (size_t i = step / 2; i < points_.size() && counts.size() < kProbes; i += step)
-      counts.push_back(index_.WithinRadius(points_[i], options_.radius_mm, false).size());
-    if (counts.empty()) return;
-    std::nth_element(counts.begin(), counts.begin() + counts.size() / 2, counts.end());
-    if (counts[counts.size() / 2] <= 8 * cap) return;
+    if (points_.size() <= 8 * cap) return;
     const double side = options_.radius_mm * std::sqrt(M_PI / (4.0 * static_cast<double>(cap)));
     struct Keyed {
       int32_t x, y, z;
@@ -227,6 +222,7 @@ class Neighbourhoods {
       bool operator<(const Keyed& o) const {
         return std::tie(x, y, z, i) < std::tie(o.x, o.y, o.z, o.i);
       }
+      bool SameCube(const Keyed& o) const { return x == o.x && y == o.y && z == o.z; }
     };
     std::vector<Keyed> keyed(points_.size());
     for (uint32_t i = 0; i < points_.size(); ++i) {
@@ -235,10 +231,11 @@ class Neighbourhoods {
                   static_cast<int32_t>(c.z()), i};
     }
     std::sort(keyed.begin(), keyed.end());
+    std::vector<uint32_t> first;
     for (size_t q = 0; q < keyed.size(); ++q)
-      if (q == 0 || keyed[q].x != keyed[q - 1].x || keyed[q].y != keyed[q - 1].y ||
-          keyed[q].z != keyed[q - 1].z)
-        thinned_.push_back(keyed[q].i);
+      if (q == 0 || !keyed[q].SameCube(keyed[q - 1])) first.push_back(keyed[q].i);
+    if (points_.size() <= 2 * first.size()) return;
+    thinned_ = std::move(first);
     std::sort(thinned_.begin(), thinned_.end());
     thinned_points_.reserve(thinned_.size());
     for (uint32_t i : thinned_) thinned_points_.push_back(points_[i]);
@@ -247,9 +244,18 @@ class Neighbourhoods {
              side, " mm cubes: ", thinned_.size(), " of ", points_.size());
   }
 
+  // The index of every point: built here unless thinned, then only if a sparse place asks for it.
+  const NeighborIndex& Full() const {
+    std::call_once(full_once_, [this] {
+      if (!index_) index_ = std::make_unique<NeighborIndex>(points_);
+    });
+    return *index_;
+  }
+
   const std::vector<Vec3>& points_;
   const JetOptions& options_;
-  const NeighborIndex index_;
+  mutable std::once_flag full_once_;
+  mutable std::unique_ptr<NeighborIndex> index_;
   std::vector<uint32_t> thinned_;       // the kept points' indices, in order
   std::vector<Vec3> thinned_points_;
   std::unique_ptr<NeighborIndex> thinned_index_;
