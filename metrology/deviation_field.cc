@@ -382,19 +382,48 @@ double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>&
   std::vector<uint32_t> own;
   if (!table || table->size() != positions.size() * row)
     table = &(own = NeighborIndex(positions).NearestTable(k + 1));
-  std::vector<double> diffs(positions.size());
+  // A row with m < k neighbours (kNoNeighbour entries) has its difference scaled to the full
+  // rows' variance, sigma^2 (1 + 1/k) against sigma^2 (1 + 1/m); one with none counts not.
+  std::vector<double> diffs(positions.size(), kNaN);
   ParallelFor(positions.size(), [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) {
       const uint32_t* nn = &(*table)[i * row];
       double sum = 0;
-      for (size_t j = 1; j < row; ++j) sum += values[nn[j]];
-      diffs[i] = values[i] - sum / static_cast<double>(row - 1);
+      size_t m = 0;
+      for (size_t j = 1; j < row; ++j)
+        if (nn[j] != kNoNeighbour) sum += values[nn[j]], ++m;
+      if (m == 0) continue;
+      diffs[i] = values[i] - sum / static_cast<double>(m);
+      if (m + 1 < row)
+        diffs[i] *= std::sqrt((1.0 + 1.0 / k) / (1.0 + 1.0 / static_cast<double>(m)));
     }
   });
+  diffs.erase(std::remove_if(diffs.begin(), diffs.end(), [](double d) { return std::isnan(d); }),
+              diffs.end());
+  if (diffs.empty()) return kNaN;
   const double med = Median(diffs);
   std::vector<double> dev(diffs.size());
   for (size_t i = 0; i < diffs.size(); ++i) dev[i] = std::abs(diffs[i] - med);
   return kMadToSigma * Median(dev) / std::sqrt(1.0 + 1.0 / k);
+}
+
+std::vector<uint32_t> NeighboursAmong(const OutlierNeighbourhoods& all,
+                                      const std::vector<uint8_t>& keep, size_t kept) {
+  constexpr size_t kRow = 9;
+  std::vector<uint32_t> at(all.valid.size(), kNoNeighbour);  // valid index -> kept index
+  uint32_t next = 0;
+  for (size_t v = 0; v < all.valid.size(); ++v)
+    if (keep[all.valid[v]]) at[v] = next++;
+  if (next != kept || !all.table || all.table->size() != all.valid.size() * kRow) return {};
+  std::vector<uint32_t> rows(static_cast<size_t>(next) * kRow);
+  for (size_t v = 0; v < all.valid.size(); ++v) {
+    if (at[v] == kNoNeighbour) continue;
+    uint32_t* out = &rows[static_cast<size_t>(at[v]) * kRow];
+    const uint32_t* in = &(*all.table)[v * kRow];
+    out[0] = at[v];
+    for (size_t j = 1; j < kRow; ++j) out[j] = at[in[j]];
+  }
+  return rows;
 }
 
 double PoseUncertaintyUm(const DeviationField& field,

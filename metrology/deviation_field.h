@@ -179,9 +179,19 @@ FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<doub
 // neighbours, robustly (1.4826 MAD), corrected for the neighbour mean's own noise. NaN with fewer
 // than k + 1 values.
 // `table`, when given, holds each point's k + 1 nearest (itself first) as rows of
-// NeighborIndex::NearestTable, found earlier for these points.
+// NeighborIndex::NearestTable, found earlier for these points; a kNoNeighbour entry is none (a
+// neighbour of a larger set that is not among these points: NeighboursAmong).
+constexpr uint32_t kNoNeighbour = UINT32_MAX;
 double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k,
                   const std::vector<uint32_t>* table = nullptr);
+
+// The rows of `all` (9 a row) for the points kept (keep[i] of every point i; `kept` of them, in
+// index order) with their neighbours renumbered among them, those not kept kNoNeighbour: the
+// deviation rounds' neighbourhoods for the points the statistics use (a million points less the
+// outliers and the rim) without a second search. Empty when `all` has no table or the counts
+// disagree.
+std::vector<uint32_t> NeighboursAmong(const OutlierNeighbourhoods& all,
+                                      const std::vector<uint8_t>& keep, size_t kept);
 
 // RMS over the used points of a pose covariance's effect on the deviations (1 sigma, um);
 // `pose_covariance` in the registration's units (rad, mm; rotation first).

@@ -223,7 +223,8 @@ int RunCheck(const std::vector<std::string>& argv) {
   const std::vector<CheckInput> inputs = CheckInputsOf(args, options);
   RequireReadableInputs(inputs);
   if (args.Has("max-memory-mb"))
-    qc::RequireMemoryWithin(options.measured_path, MaxMemoryMb(args.Get("max-memory-mb")));
+    qc::RequireMemoryWithin(options.measured_path, MaxMemoryMb(args.Get("max-memory-mb")),
+                            options.deviations_format);
   RequireOutputs(args, out, inputs);
   std::optional<ProgressLine> progress;
   // Tests shorten the 2 s a check runs before the line appears.

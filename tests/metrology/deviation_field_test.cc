@@ -201,6 +201,35 @@ TEST(DeviationAtPose, SeedsFromANearbyPassGiveTheFreshSearchsFeet) {
   }
 }
 
+// The noise of the used points (the rounds' points less outliers and a rim outside the judged
+// area) through the rounds' neighbourhoods renumbered among them: the figure a fresh search of
+// the used points gives, to the estimate's own scatter, and the noise as it was made.
+TEST(Uncertainty, TheRoundsNeighbourhoodsAmongTheUsedPointsGiveTheirNoise) {
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> noise(0, 0.3);
+  std::vector<Vec3> pos;
+  std::vector<double> d;
+  for (const Vec2& p : Raster(60)) {
+    pos.emplace_back(p.x(), p.y(), 0);
+    d.push_back(noise(rng));
+  }
+  OutlierNeighbourhoods all;
+  LocalOutliers(pos, d, 5, 1, &all);
+  std::vector<uint8_t> keep(pos.size());
+  std::vector<Vec3> used;
+  std::vector<double> used_d;
+  for (size_t i = 0; i < pos.size(); ++i) {
+    keep[i] = pos[i].head<2>().norm() < 25.0 && i % 97 != 5;  // a rim and scattered outliers out
+    if (keep[i]) used.push_back(pos[i]), used_d.push_back(d[i]);
+  }
+  const std::vector<uint32_t> rows = NeighboursAmong(all, keep, used.size());
+  ASSERT_EQ(rows.size(), used.size() * 9);
+  const double kept = LocalNoise(used, used_d, 8, &rows), fresh = LocalNoise(used, used_d, 8);
+  EXPECT_NEAR(kept, fresh, 0.02 * fresh);
+  EXPECT_NEAR(kept, 0.3, 0.03);
+  EXPECT_TRUE(NeighboursAmong(all, keep, used.size() + 1).empty());  // counts disagree: none
+}
+
 TEST(Uncertainty, AnRmsIsKnownBetterThanAPvAndItsNoiseBiasIsCovered) {
   // 2 800 points with 0.3 um noise on an RMS of 1 um: spread sqrt(4 * 0.91 * 0.09 + 2 * 0.0081)
   // / sqrt(2800) / 2 = 0.0055 um, bias sqrt(1.09) - 1 = 0.044 um.

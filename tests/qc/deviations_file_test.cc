@@ -3,6 +3,7 @@
 // written both ways; the PLY is read back with the project's PLY header parser and point reader
 // and compared, column by column, with the CSV.
 #include "qc/check/deviations_file.h"
+#include "qc/check/memory_estimate.h"
 
 #include <gtest/gtest.h>
 
@@ -141,6 +142,36 @@ TEST(DeviationsFile, FormatRule) {
   EXPECT_EQ(files(F::kAuto, kDeviationsPlyAbovePoints + 1), std::pair(false, true));
   for (F f : {F::kCsv, F::kPly, F::kBoth, F::kAuto}) EXPECT_EQ(ParseDeviationsFormat(ToString(f)), f);
   EXPECT_THROW(ParseDeviationsFormat("xyz"), InvalidInputError);
+}
+
+}  // namespace
+}  // namespace lensqc::qc
+
+namespace lensqc::qc {
+namespace {
+
+// --max-memory-mb's estimate: the CSV's table of doubles costs more per point than the PLY, and
+// `auto` writes the CSV up to 200 000 points and the PLY beyond.
+TEST(MemoryEstimate, TheCsvCostsMorePerPointAndAutoFollowsTheFileItWrites) {
+  const std::filesystem::path dir = testing::ScratchDir();
+  auto xyz = [&](size_t n) {
+    const auto path = dir / ("m" + std::to_string(n) + ".xyz");
+    std::ofstream out(path);
+    for (size_t i = 0; i < n; ++i) out << i << " 0 0\n";
+    return path;
+  };
+  const auto small = xyz(1000), big = xyz(250000);
+  const MemoryEstimate csv = EstimateCheckMemory(big, DeviationsFormat::kCsv);
+  const MemoryEstimate ply = EstimateCheckMemory(big, DeviationsFormat::kPly);
+  EXPECT_EQ(csv.points, 250000u);
+  EXPECT_NEAR(csv.estimate_mb, 175 + 250000 * 740 / 1048576.0, 1e-9);
+  EXPECT_NEAR(ply.estimate_mb, 175 + 250000 * 520 / 1048576.0, 1e-9);
+  EXPECT_EQ(EstimateCheckMemory(big, DeviationsFormat::kAuto).estimate_mb, ply.estimate_mb);
+  EXPECT_EQ(EstimateCheckMemory(big, DeviationsFormat::kBoth).estimate_mb, csv.estimate_mb);
+  EXPECT_EQ(EstimateCheckMemory(small, DeviationsFormat::kAuto).estimate_mb,
+            EstimateCheckMemory(small, DeviationsFormat::kCsv).estimate_mb);
+  EXPECT_THROW(RequireMemoryWithin(big, 300, DeviationsFormat::kCsv), InvalidInputError);
+  EXPECT_NO_THROW(RequireMemoryWithin(big, 320, DeviationsFormat::kAuto));
 }
 
 }  // namespace

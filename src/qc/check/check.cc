@@ -436,16 +436,16 @@ void UncertaintyStage(const CheckOptions& options, const ExactSurface& surface,
                       const DeviationField& field,
                       const Eigen::Matrix<double, 6, 6>& pose_covariance, const UsedPoints& used,
                       CheckResult& r) {
-  // The deviation rounds' neighbourhoods serve when every point they had is used (no outliers,
-  // none outside the aperture), else the used points' own are found.
-  const std::vector<uint32_t>* table = nullptr;
-  if (field.neighbourhoods && field.neighbourhoods->valid.size() == used.positions.size()) {
-    bool same = true;
-    for (size_t v = 0; v < field.neighbourhoods->valid.size() && same; ++v)
-      same = field.Used(field.neighbourhoods->valid[v]);
-    if (same) table = field.neighbourhoods->table.get();
+  // The deviation rounds' neighbourhoods, renumbered among the used points (without the
+  // outliers and the points outside the judged area), else the used points' own are found.
+  std::vector<uint32_t> table;
+  if (field.neighbourhoods) {
+    std::vector<uint8_t> used_mask(field.size());
+    for (size_t i = 0; i < field.size(); ++i) used_mask[i] = field.Used(i);
+    table = metrology::NeighboursAmong(*field.neighbourhoods, used_mask, used.positions.size());
   }
-  r.uncertainty.noise_um = LocalNoise(used.positions, used.deviation_um, 8, table);
+  r.uncertainty.noise_um =
+      LocalNoise(used.positions, used.deviation_um, 8, table.empty() ? nullptr : &table);
   r.uncertainty.registration_um = PoseUncertaintyUm(field, pose_covariance);
   r.uncertainty.pv_um = std::isnan(options.uncertainty_um)
                          ? 2.0 * std::hypot(r.uncertainty.noise_um, r.uncertainty.registration_um)

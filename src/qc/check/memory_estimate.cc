@@ -14,13 +14,16 @@
 namespace lensqc::qc {
 namespace {
 
-// The model's constants (MiB), from peak RSS measured with deviations.csv on the progressive
-// sample at 2 821, 40 253 and 1 002 693 points: 169, 186 and 817 MiB (docs/performance.md,
-// issue 31), a slope of 688 bytes a point: a fixed part (the program, the design, its
-// tessellations, the renderer) and a part per point (the points, the deviation field, power, the
-// report's maps and the per-point output), each rounded up (the model gives 172, 197, 840).
-constexpr double kBaseMb = 170;
-constexpr double kBytesPerPoint = 700;
+// The model's constants, from peak RSS measured on the progressive sample (docs/performance.md,
+// issue 31; session 12's build): with deviations.csv, 2 821, 40 253 and 1 002 693 points took 168,
+// 199 and 787 MiB; with the binary PLY alone, 1 002 693 and 10 017 792 points took 587 and 4 891
+// MiB (501 bytes a point between them; the CSV's table of doubles adds about 210). A fixed part
+// (the program, the design, its tessellations, the renderer) and a part per point (the points,
+// the deviation field, power, the report's maps, the per-point output), each rounded up: the
+// model gives 177, 203 and 883 MiB with the CSV and 672 and 5 143 MiB without.
+constexpr double kBaseMb = 175;
+constexpr double kBytesPerPointWithCsv = 740;
+constexpr double kBytesPerPoint = 520;
 
 bool IsPly(const std::filesystem::path& p) {
   std::string ext = p.extension().string();
@@ -30,7 +33,7 @@ bool IsPly(const std::filesystem::path& p) {
 
 }  // namespace
 
-MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured) {
+MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, DeviationsFormat format) {
   std::ifstream in(measured, std::ios::binary);
   if (!in) throw IoError(measured.string() + ": cannot read");
   MemoryEstimate e;
@@ -56,13 +59,16 @@ MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured) {
     if (in.bad()) throw IoError(measured.string() + ": cannot read");
     e.points = lines + (last != '\n');
   }
-  e.estimate_mb = kBaseMb + static_cast<double>(e.points) * kBytesPerPoint / 1048576.0;
+  const bool csv = DeviationsFilesFor(format, e.points).csv;
+  e.estimate_mb = kBaseMb + static_cast<double>(e.points) *
+                                (csv ? kBytesPerPointWithCsv : kBytesPerPoint) / 1048576.0;
   return e;
 }
 
-void RequireMemoryWithin(const std::filesystem::path& measured, double limit_mb) {
+void RequireMemoryWithin(const std::filesystem::path& measured, double limit_mb,
+                         DeviationsFormat format) {
   if (!(limit_mb > 0)) return;
-  const MemoryEstimate e = EstimateCheckMemory(measured);
+  const MemoryEstimate e = EstimateCheckMemory(measured, format);
   if (e.estimate_mb > limit_mb)
     throw InvalidInputError(Str(measured.string(), ": a check of ", e.points, " points needs about ",
                                 static_cast<long>(std::ceil(e.estimate_mb)), " MB, more than --max-memory-mb ",

@@ -6,6 +6,8 @@
 #include <cstddef>
 #include <filesystem>
 
+#include "qc/check/check.h"
+
 namespace lensqc::qc {
 
 struct MemoryEstimate {
@@ -15,12 +17,15 @@ struct MemoryEstimate {
 };
 
 // Counts the file's points without holding it (a PLY's header, a text file's lines) and applies
-// the model 170 MiB + 700 bytes a point (docs/performance.md gives its measurements).
+// the model 175 MiB + 740 bytes a point where deviations.csv is written (`format`, as
+// DeviationsFilesFor decides it), 175 MiB + 520 bytes a point where it is not
+// (docs/performance.md gives its measurements).
 // Throws IoError naming the file when it cannot be read, InvalidInputError for a bad PLY header.
-MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured);
+MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, DeviationsFormat format);
 
 // Throws InvalidInputError "FILE: a check of N points needs about M MB, more than
 // --max-memory-mb L" when the estimate is over `limit_mb` (> 0; 0 is no limit).
-void RequireMemoryWithin(const std::filesystem::path& measured, double limit_mb);
+void RequireMemoryWithin(const std::filesystem::path& measured, double limit_mb,
+                         DeviationsFormat format);
 
 }  // namespace lensqc::qc
