@@ -43,9 +43,11 @@ struct DepthRegistrationOptions {
   double trim_fraction = 0.0;   // share of the largest squared residuals left out, in [0, 0.5)
   double view_margin_mm = 2.0;  // margin of the view around both surfaces' bounds, mm
   // More measured points than this are thinned to every k-th (k the smallest stride that leaves
-  // at most this many) for this stage; 0 keeps all. A million-point scan then costs what 20 000
-  // points do, and the exact refinement that follows still fits every point.
-  int max_points = 20000;
+  // at most this many) for this stage; 0 keeps all. A 40 000-point or a million-point scan then
+  // costs what 5 000 points do (the stage's micrometre start is the exact refinement's, which
+  // fits its own subsample, and the check's deviation rounds every point: 40 253 points, the same
+  // RMS and PV to 1e-10 um as from 20 000, the stage 0.05 -> 0.01 s).
+  int max_points = 5000;
 
   // Throws InvalidInputError naming the field (the optimiser's fields included).
   void Validate() const;

@@ -25,11 +25,12 @@ struct LensRegistrationOptions {
   DepthRegistrationOptions depth_buffer;    // the depth-buffer stage
   ExactRefinementOptions exact;             // the final stage
   // More points than this are thinned to every k-th for the exact refinement and the stages'
-  // exact RMS figures (0 keeps all): a pose from 50 000 points (u about 1 urad, 0.1 um) is as good
+  // exact RMS figures (0 keeps all): a pose from 10 000 points (u a few urad, 0.1 um) is as good
   // as a check needs to start its deviation rounds, which refit every point in the same 2 steps
-  // (a million points: the same RMS and PV to 1e-12 um as from 200 000, 0.8 s sooner with the
-  // probe compensation and the probe-radius diagnostic, which take the same subsample).
-  int exact_max_points = 50000;
+  // (a million points: the same RMS and PV to 1e-10 um as from 200 000, 1.2 s sooner with the
+  // probe compensation and the probe-radius diagnostic, which take the same subsample; 40 253
+  // points: the exact stage 0.08 -> 0.02 s).
+  int exact_max_points = 10000;
 
   // Throws InvalidInputError naming the field (nested options included).
   void Validate() const;
