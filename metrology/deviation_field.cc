@@ -17,6 +17,19 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 }  // namespace
 
+double OutlierSigmasFor(double sigmas, size_t count) {
+  // Chauvenet: a Gaussian residual beyond t sigmas has the chance erfc(t / sqrt 2); the t at
+  // which `count` of them expect half a point, by bisection (erfc falls monotonically).
+  if (count < 2) return sigmas;
+  const double p = 0.5 / static_cast<double>(count);
+  double lo = 0, hi = 40;
+  for (int it = 0; it < 100; ++it) {
+    const double mid = 0.5 * (lo + hi);
+    (std::erfc(mid / std::sqrt(2.0)) > p ? lo : hi) = mid;
+  }
+  return std::max(sigmas, 0.5 * (lo + hi));
+}
+
 std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
                                    const std::vector<double>& deviation_um, double sigmas,
                                    double floor_um, OutlierNeighbourhoods* neighbourhoods) {
@@ -50,7 +63,8 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
   const double med = Median(local);
   std::vector<double> absdev(local.size());
   for (size_t v = 0; v < local.size(); ++v) absdev[v] = std::abs(local[v] - med);
-  const double limit = std::max(sigmas * kMadToSigma * Median(absdev), floor_um);
+  const double limit = std::max(OutlierSigmasFor(sigmas, local.size()) * kMadToSigma * Median(absdev),
+                                floor_um);
   for (size_t v = 0; v < local.size(); ++v) outlier[on[v]] = std::abs(local[v] - med) > limit;
   return outlier;
 }

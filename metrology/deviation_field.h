@@ -32,6 +32,12 @@ struct DeviationOptions {
 };
 
 // The 8 nearest neighbours of each point on the design, as LocalOutliers found them.
+// `sigmas`, or Chauvenet's criterion for `count` residuals where that is larger: the t beyond
+// which noise alone (Gaussian) would put half a point, erfc(t / sqrt 2) = 0.5 / count (5.0 at
+// 872 000 points, 5.45 at 10^7, 5.65 at 10^7.5): a scanner's ten million points would otherwise
+// lose their own noise's extremes to the outliers (8 of 10 M at 5 sigma, the PV 3.15 against 3.28 um).
+double OutlierSigmasFor(double sigmas, size_t count);
+
 struct OutlierNeighbourhoods {
   std::vector<size_t> valid;  // the points with a finite deviation, in order
   // Of each, itself and its 8 nearest among `valid` (9 a row); shared, not copied, with the
@@ -62,8 +68,9 @@ struct DeviationField {
 };
 
 // Gross outliers: points whose deviation differs from the median of their 8 nearest neighbours'
-// by more than `sigmas` robust standard deviations (1.4826 MAD) of those local residuals and by
-// more than `floor_um`. A smooth bump wider than the point spacing stays in. NaN deviations are
+// by more than `sigmas` robust standard deviations (1.4826 MAD) of those local residuals
+// (OutlierSigmasFor: more where the points are so many that noise alone would reach `sigmas`)
+// and by more than `floor_um`. A smooth bump wider than the point spacing stays in. NaN deviations are
 // never outliers (they are off the design).
 //
 // `neighbourhoods`, when given, keeps the neighbours found for a later call on the same points

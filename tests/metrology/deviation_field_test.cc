@@ -230,6 +230,16 @@ TEST(Uncertainty, TheRoundsNeighbourhoodsAmongTheUsedPointsGiveTheirNoise) {
   EXPECT_TRUE(NeighboursAmong(all, keep, used.size() + 1).empty());  // counts disagree: none
 }
 
+// Chauvenet's criterion raises the outlier rule's sigmas only where noise alone would pass them.
+TEST(Outliers, TheSigmasGrowWithTheCountOnlyBeyondNoiseAlone) {
+  EXPECT_EQ(OutlierSigmasFor(5, 2821), 5.0);
+  EXPECT_EQ(OutlierSigmasFor(5, 800000), 5.0);
+  EXPECT_NEAR(OutlierSigmasFor(5, 1000000), 5.026, 1e-3);
+  EXPECT_NEAR(OutlierSigmasFor(5, 10000000), 5.451, 1e-3);
+  EXPECT_NEAR(OutlierSigmasFor(3, 40253), 4.370, 1e-3);
+  EXPECT_NEAR(std::erfc(OutlierSigmasFor(0, 10000000) / std::sqrt(2.0)) * 1e7, 0.5, 1e-9);
+}
+
 TEST(Uncertainty, AnRmsIsKnownBetterThanAPvAndItsNoiseBiasIsCovered) {
   // 2 800 points with 0.3 um noise on an RMS of 1 um: spread sqrt(4 * 0.91 * 0.09 + 2 * 0.0081)
   // / sqrt(2800) / 2 = 0.0055 um, bias sqrt(1.09) - 1 = 0.044 um.

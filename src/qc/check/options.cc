@@ -143,7 +143,8 @@ std::vector<OptionSpec> ToleranceRows() {
 std::vector<OptionSpec> AnalysisRows() {
   return {
       {"outlier_sigmas", {}, "", "K", Field(outlier_sigmas), AtLeast(3), "", kAll,
-       "outlier rule: |d - median of its 8 neighbours| > K robust sigmas (and > the floor)"},
+       "outlier rule: |d - median of its 8 neighbours| > K robust sigmas (and > the floor); K "
+       "grows where so many points would put noise alone beyond it (Chauvenet)"},
       {"outlier_floor_um", {}, "um", "U", Field(outlier_floor_um), AtLeast(0), "", kAll,
        "an outlier is also more than this from the median"},
       {"jet_k", {}, "", "N", Field(jet_k), AtLeast(10), "", kAll,
