@@ -63,9 +63,13 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
   const double med = Median(local);
   std::vector<double> absdev(local.size());
   for (size_t v = 0; v < local.size(); ++v) absdev[v] = std::abs(local[v] - med);
-  const double limit = std::max(OutlierSigmasFor(sigmas, local.size()) * kMadToSigma * Median(absdev),
-                                floor_um);
-  for (size_t v = 0; v < local.size(); ++v) outlier[on[v]] = std::abs(local[v] - med) > limit;
+  const double k = OutlierSigmasFor(sigmas, local.size()), scale_um = kMadToSigma * Median(absdev);
+  const double limit = std::max(k * scale_um, floor_um);
+  size_t flagged = 0;
+  for (size_t v = 0; v < local.size(); ++v)
+    flagged += outlier[on[v]] = std::abs(local[v] - med) > limit;
+  LogDebug("local outliers: ", flagged, " of ", local.size(), " beyond ", limit, " um (", k,
+           " x the local residuals' robust sigma ", scale_um, " um, floor ", floor_um, " um)");
   return outlier;
 }
 
