@@ -34,6 +34,8 @@ import tempfile
 import time
 
 import numpy as np
+
+from pose_points import apply, read_xyz, rotation_urad
 import open3d as o3d
 
 REG = o3d.pipelines.registration
@@ -44,20 +46,6 @@ ICP_RELATIVE = 1e-10
 PERTURB_MM = 0.5
 PERTURB_DEG = 1.0
 MAX_SPACING_MM = 0.3
-
-
-def read_xyz(path):
-    rows = []
-    with open(path) as f:
-        for line in f:
-            line = line.strip()
-            if line and not line.startswith("#"):
-                rows.append([float(v) for v in line.replace(",", " ").split()[:3]])
-    return np.array(rows)
-
-
-def apply(t, p):
-    return p @ t[:3, :3].T + t[:3, 3]
 
 
 def tessellate(lensqc, design, out_dir):
@@ -98,11 +86,6 @@ class DesignDistance:
         q = o3d.core.Tensor(p.astype(np.float32))
         ids = self.scene.compute_closest_points(q)["primitive_ids"].numpy().astype(np.int64)
         return np.einsum("ij,ij->i", p - self.v[self.f[ids, 0]], self.n[ids])
-
-
-def rotation_urad(a, b):
-    r = a[:3, :3] @ b[:3, :3].T
-    return float(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1)) * 1e6)
 
 
 def compare(a, b, points, dist):

@@ -37,24 +37,11 @@ import time
 
 import numpy as np
 
+from pose_points import apply, read_xyz, rotation_urad
+
 GRID_MM = 0.25
 ICP_DISTANCES_MM = (2.0, 0.2)
 ICP_MAX_ITERATIONS = 200
-
-
-def read_xyz(path):
-    """The x y z columns of a point file (comments '#', comma or blank separated)."""
-    rows = []
-    with open(path) as f:
-        for line in f:
-            line = line.strip()
-            if line and not line.startswith("#"):
-                rows.append([float(v) for v in line.replace(",", " ").split()[:3]])
-    return np.array(rows)
-
-
-def apply(t, p):
-    return p @ t[:3, :3].T + t[:3, 3]
 
 
 class DesignGrid:
@@ -122,11 +109,6 @@ class DesignGrid:
             foot = centres - d[:, None] * n
             u, v = foot[:, 0], foot[:, 1]
         return (d - probe_radius_mm) * 1e3
-
-
-def rotation_urad(a, b):
-    r = a[:3, :3] @ b[:3, :3].T
-    return float(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1)) * 1e6)
 
 
 def accuracy(pose, truth, points, grid, probe_radius_mm, good):
