@@ -16,6 +16,7 @@
 #include <unordered_map>
 
 #include "core/errors.h"
+#include "core/hash.h"
 #include "core/text.h"
 #include "core/statistics.h"
 #include "core/input_file.h"
@@ -418,15 +419,6 @@ struct Cell {
   double x, y, z;
   bool operator==(const Cell& o) const { return x == o.x && y == o.y && z == o.z; }
 };
-
-uint64_t Fmix64(uint64_t k) {  // MurmurHash3's 64-bit finaliser
-  k ^= k >> 33;
-  k *= 0xff51afd7ed558ccdULL;
-  k ^= k >> 33;
-  k *= 0xc4ceb9fe1a85ec53ULL;
-  k ^= k >> 33;
-  return k;
-}
 
 uint64_t HashOf(const Cell& c) {
   uint64_t b[3];

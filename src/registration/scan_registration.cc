@@ -9,6 +9,7 @@
 #include <utility>
 
 #include "core/errors.h"
+#include "core/hash.h"
 #include "core/log.h"
 #include "core/parallel.h"
 #include "core/statistics.h"
@@ -46,7 +47,7 @@ class VoxelHash {
       sorted_[i] = points[keyed[i].second];
       index_[i] = keyed[i].second;
       if (i == 0 || keyed[i].first != keyed[i - 1].first) {
-        slot = Hash(keyed[i].first) & mask_;
+        slot = Fmix64(keyed[i].first) & mask_;
         while (table_[slot].key != kEmpty) slot = (slot + 1) & mask_;
         table_[slot] = Run{keyed[i].first, uint32_t(i), uint32_t(i)};
       }
@@ -102,16 +103,8 @@ class VoxelHash {
     return (uint64_t(c.x() & 0x1FFFFF) << 42) | (uint64_t(c.y() & 0x1FFFFF) << 21) |
            uint64_t(c.z() & 0x1FFFFF);
   }
-  static size_t Hash(uint64_t k) {  // a 64-bit finaliser (MurmurHash3's fmix64)
-    k ^= k >> 33;
-    k *= 0xff51afd7ed558ccdULL;
-    k ^= k >> 33;
-    k *= 0xc4ceb9fe1a85ec53ULL;
-    k ^= k >> 33;
-    return size_t(k);
-  }
   const Run* Find(uint64_t key) const {
-    for (size_t slot = Hash(key) & mask_;; slot = (slot + 1) & mask_) {
+    for (size_t slot = Fmix64(key) & mask_;; slot = (slot + 1) & mask_) {
       if (table_[slot].key == key) return &table_[slot];
       if (table_[slot].key == kEmpty) return nullptr;
     }
