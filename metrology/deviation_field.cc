@@ -56,8 +56,7 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
     for (size_t v = begin; v < end; ++v) {
       const uint32_t* row = &(*nb.table)[v * kRow];
       for (size_t j = 1; j < kRow; ++j) ring[j - 1] = deviation_um[on[row[j]]];
-      std::nth_element(ring, ring + kNeighbours / 2, ring + kNeighbours);
-      local[v] = deviation_um[on[v]] - ring[kNeighbours / 2];  // Median's (the upper middle)
+      local[v] = deviation_um[on[v]] - MedianInPlace(ring, ring + kNeighbours);
     }
   });
   const double med = Median(local);

@@ -7,10 +7,14 @@
 namespace lensqc {
 
 double Median(std::vector<double> values) {
-  if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
-  const size_t mid = values.size() / 2;
-  std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(mid), values.end());
-  return values[mid];
+  return MedianInPlace(values.data(), values.data() + values.size());
+}
+
+double MedianInPlace(double* first, double* last) {
+  if (first == last) return std::numeric_limits<double>::quiet_NaN();
+  double* mid = first + (last - first) / 2;
+  std::nth_element(first, mid, last);
+  return *mid;
 }
 
 double Quantile(std::vector<double> values, double q) {

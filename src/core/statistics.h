@@ -14,6 +14,8 @@ inline constexpr double kMadToSigma = 1.4826;
 // sampling step have used it). NaN when empty. NaNs in the input are not filtered: callers pass
 // finite values.
 double Median(std::vector<double> values);
+// The same median of [first, last), reordering it in place (a hot loop's small buffer, no copy).
+double MedianInPlace(double* first, double* last);
 
 // The value at quantile q in [0, 1] of `values` by nearest rank: the smallest element with at
 // least a share q of the data at or below it (q = 0: the minimum). NaN when empty.
