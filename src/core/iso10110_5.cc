@@ -1,6 +1,5 @@
 #include "core/iso10110_5.h"
 
-#include <Eigen/Cholesky>
 #include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
@@ -22,33 +21,24 @@ double Pv(const Eigen::VectorXd& v) { return v.size() ? v.maxCoeff() - v.minCoef
 
 // Least-squares coefficients of b by the columns of a (pivoted QR); throws if they are not
 // determined by the points. A scanner's hundreds of thousands of rows go through the Gram matrix
-// (its columns are a few polynomials scaled to the unit disc, so it is well conditioned; one
-// whose Cholesky factor's condition exceeds 1e4 goes through the QR after all): the QR's
-// column-by-column Householder steps were most of this stage's 0.4 s at a million points.
+// of [a | b] (BlockedGramFactor; its columns are a few polynomials scaled to the unit disc, so it
+// is well conditioned; one whose factor's condition exceeds 1e4, or an exact fit, whose Gram is
+// only semidefinite, goes through the QR after all): the QR's column-by-column Householder steps
+// were most of this stage's 0.4 s at a million points.
 Eigen::VectorXd Solve(const Eigen::MatrixXd& a, const Eigen::VectorXd& b, const char* what) {
-  constexpr Eigen::Index kGramRows = 131072, kBlock = 8192;
+  constexpr Eigen::Index kGramRows = 131072;
   if (a.rows() > kGramRows) {
     const Eigen::Index cols = a.cols();
-    const size_t blocks = static_cast<size_t>((a.rows() + kBlock - 1) / kBlock);
-    std::vector<Eigen::MatrixXd> grams(blocks);
-    std::vector<Eigen::VectorXd> rhs(blocks);
-    ParallelFor(blocks, [&](size_t begin, size_t end) {
-      for (size_t k = begin; k < end; ++k) {
-        const Eigen::Index first = static_cast<Eigen::Index>(k) * kBlock;
-        const Eigen::Index m = std::min(kBlock, a.rows() - first);
-        grams[k] = Eigen::MatrixXd::Zero(cols, cols);
-        grams[k].selfadjointView<Eigen::Lower>().rankUpdate(a.middleRows(first, m).transpose());
-        rhs[k] = a.middleRows(first, m).transpose() * b.segment(first, m);
-      }
-    }, {.chunk = 1});
-    Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(cols, cols);
-    Eigen::VectorXd atb = Eigen::VectorXd::Zero(cols);
-    for (size_t k = 0; k < blocks; ++k) gram += grams[k], atb += rhs[k];  // in order: any machine
-    const Eigen::LLT<Eigen::MatrixXd> llt(gram.selfadjointView<Eigen::Lower>());
-    if (llt.info() == Eigen::Success) {
-      const Eigen::VectorXd d = llt.matrixU().toDenseMatrix().diagonal().cwiseAbs();
-      if (d.minCoeff() > 0 && d.maxCoeff() <= 1e4 * d.minCoeff()) return llt.solve(atb);
-    }
+    const std::optional<Eigen::MatrixXd> factor = BlockedGramFactor(
+        static_cast<size_t>(a.rows()), cols + 1, cols,
+        [&](size_t first, size_t count, Eigen::MatrixXd& block) {
+          const auto f = static_cast<Eigen::Index>(first), m = static_cast<Eigen::Index>(count);
+          block.topLeftCorner(m, cols) = a.middleRows(f, m);
+          block.col(cols).head(m) = b.segment(f, m);
+        });
+    if (factor)  // [[R, z], [0, rho]] of [a | b]: R x = z
+      return factor->topLeftCorner(cols, cols).triangularView<Eigen::Upper>().solve(
+          factor->col(cols).head(cols));
   }
   const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
   if (qr.rank() < a.cols())

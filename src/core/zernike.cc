@@ -233,42 +233,26 @@ Eigen::MatrixXd TriangularFactor(const ZernikeRows& rows, const std::vector<Vec2
   return stacked.topRows(n + 1);
 }
 
-// The same factor from the Gram matrix of [A | b] (its Cholesky factor is the triangular factor
-// up to row signs), accumulated over fixed blocks on all cores: a rank update is matrix-matrix
-// work, where Householder steps on 46 columns are matrix-vector work (1.0 s of a million-point
-// check's 0.6 s Zernike fit). Squaring the condition is harmless for a basis orthogonal over the
-// disc; nullopt when the factor's condition exceeds 1e4 (points not spread over the disc) or
-// the residual is too small to be told from the Gram's rounding: then TSQR decides.
+// The same factor from the Gram matrix of [A | b] (BlockedGramFactor: its Cholesky factor is the
+// triangular factor up to row signs), 1.0 s of a million-point check's Zernike fit as TSQR;
+// squaring the condition is harmless for a basis orthogonal over the disc. nullopt also where the
+// residual is too small to be told from the Gram's rounding: then TSQR decides.
 std::optional<Eigen::MatrixXd> GramFactor(const ZernikeRows& rows, const std::vector<Vec2>& xy_mm,
                                           const std::vector<double>& values,
                                           const std::vector<size_t>& inside, double radius_mm) {
   const Eigen::Index n = rows.Terms();
-  const size_t blocks = (inside.size() + kBlockRows - 1) / kBlockRows;
-  std::vector<Eigen::MatrixXd> grams(blocks);
-  ParallelFor(blocks, [&](size_t begin, size_t end) {
-    Eigen::MatrixXd block(static_cast<Eigen::Index>(kBlockRows), n + 1);
-    for (size_t k = begin; k < end; ++k) {
-      const size_t first = k * kBlockRows, m = std::min(inside.size() - first, kBlockRows);
-      for (size_t r = 0; r < m; ++r) {
-        const Vec2& p = xy_mm[inside[first + r]];
-        const double rho = p.norm() / radius_mm, theta = std::atan2(p.y(), p.x());
-        rows.Fill(rho, theta, block, static_cast<Eigen::Index>(r));
-        block(static_cast<Eigen::Index>(r), n) = values[inside[first + r]];
-      }
-      const auto used = block.topRows(static_cast<Eigen::Index>(m));
-      grams[k] = Eigen::MatrixXd::Zero(n + 1, n + 1);
-      grams[k].selfadjointView<Eigen::Lower>().rankUpdate(used.transpose());
-    }
-  }, {.chunk = 1});
-  Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(n + 1, n + 1);
-  for (const Eigen::MatrixXd& g : grams) gram += g;  // in block order: the same on any machine
-  const Eigen::LLT<Eigen::MatrixXd> llt(gram.selfadjointView<Eigen::Lower>());
-  if (llt.info() != Eigen::Success) return std::nullopt;
-  Eigen::MatrixXd factor = llt.matrixU();
-  const Eigen::VectorXd diag = factor.diagonal().head(n).cwiseAbs();
-  if (!(diag.minCoeff() > 0) || diag.maxCoeff() > 1e4 * diag.minCoeff()) return std::nullopt;
-  const double b2 = gram(n, n);
-  if (!(factor(n, n) * factor(n, n) >= 1e-8 * b2)) return std::nullopt;
+  std::optional<Eigen::MatrixXd> factor = BlockedGramFactor(
+      inside.size(), n + 1, n, [&](size_t first, size_t count, Eigen::MatrixXd& block) {
+        for (size_t r = 0; r < count; ++r) {
+          const Vec2& p = xy_mm[inside[first + r]];
+          const double rho = p.norm() / radius_mm, theta = std::atan2(p.y(), p.x());
+          rows.Fill(rho, theta, block, static_cast<Eigen::Index>(r));
+          block(static_cast<Eigen::Index>(r), n) = values[inside[first + r]];
+        }
+      });
+  if (!factor) return std::nullopt;
+  const double b2 = factor->col(n).squaredNorm();  // b'b: the last column's norm in the factor
+  if (!((*factor)(n, n) * (*factor)(n, n) >= 1e-8 * b2)) return std::nullopt;
   return factor;
 }
 
@@ -300,6 +284,30 @@ Eigen::MatrixXd GroupedTsqr(const ZernikeRows& rows, const std::vector<Vec2>& xy
 }
 
 }  // namespace
+
+std::optional<Eigen::MatrixXd> BlockedGramFactor(size_t rows, Eigen::Index cols,
+                                                 Eigen::Index judged, const RowBlockFill& fill) {
+  const size_t blocks = (rows + kBlockRows - 1) / kBlockRows;
+  std::vector<Eigen::MatrixXd> grams(blocks);
+  ParallelFor(blocks, [&](size_t begin, size_t end) {
+    Eigen::MatrixXd block(static_cast<Eigen::Index>(kBlockRows), cols);
+    for (size_t k = begin; k < end; ++k) {
+      const size_t first = k * kBlockRows, m = std::min(rows - first, kBlockRows);
+      fill(first, m, block);
+      grams[k] = Eigen::MatrixXd::Zero(cols, cols);
+      grams[k].selfadjointView<Eigen::Lower>().rankUpdate(
+          block.topRows(static_cast<Eigen::Index>(m)).transpose());
+    }
+  }, {.chunk = 1});
+  Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(cols, cols);
+  for (const Eigen::MatrixXd& g : grams) gram += g;  // in block order: the same on any machine
+  const Eigen::LLT<Eigen::MatrixXd> llt(gram.selfadjointView<Eigen::Lower>());
+  if (llt.info() != Eigen::Success) return std::nullopt;
+  Eigen::MatrixXd factor = llt.matrixU();
+  const Eigen::VectorXd diag = factor.diagonal().head(judged).cwiseAbs();
+  if (!(diag.minCoeff() > 0) || diag.maxCoeff() > 1e4 * diag.minCoeff()) return std::nullopt;
+  return factor;
+}
 
 ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm,
                       const std::vector<double>& values,

@@ -14,6 +14,8 @@
 #pragma once
 
 #include <cmath>
+#include <functional>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -37,6 +39,19 @@ int ZernikeTermCount(int order);
 
 // The radial polynomial R_n^|m|(rho) (n - |m| even, 0 <= |m| <= n), unnormalised: R_n^m(1) = 1.
 double ZernikeRadial(int n, int m, double rho);
+// Least squares of a scanner's tall systems (the Zernike and the ISO 10110-5 fits): the upper
+// Cholesky factor of the Gram matrix of the `rows` x `cols` matrix M, summed over fixed blocks
+// of 8 192 rows on all cores (`fill(first, count, block)` writes rows [first, first + count) of
+// M into the top rows of `block`, which has 8 192 rows and `cols` columns) in block order, so the
+// same on any machine: a rank update is matrix-matrix work, where Householder steps on a few
+// dozen columns are matrix-vector work. For M = [A | b] the factor is [[R, z], [0, rho]]: R x = z
+// solves the least squares, |rho| is the residual norm. nullopt where the Cholesky fails or the
+// factor's first `judged` diagonal entries span more than a factor 1e4 (the points not spread
+// over the aperture): then a QR decides.
+using RowBlockFill = std::function<void(size_t first, size_t count, Eigen::MatrixXd& block)>;
+std::optional<Eigen::MatrixXd> BlockedGramFactor(size_t rows, Eigen::Index cols,
+                                                 Eigen::Index judged, const RowBlockFill& fill);
+
 // ZernikeRadial(n, m, .) with its sum's coefficients worked out once (the same bits, for the
 // many points of a fit).
 class ZernikeRadialSum {
