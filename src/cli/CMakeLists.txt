@@ -20,6 +20,6 @@ target_link_libraries(lensqc_cli_commands
 lensqc_target_options(lensqc_cli_commands)
 lensqc_precompile_common_headers(lensqc_cli_commands)
 
-add_executable(lensqc main.cc)
+add_executable(lensqc main.cc large_pages.cc)
 target_link_libraries(lensqc PRIVATE lensqc_cli_commands)
 lensqc_target_options(lensqc)
