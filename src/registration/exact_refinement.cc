@@ -494,7 +494,6 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
   Mat6 basis = Mat6::Identity(), h;
   Vec6 g;
   Eigen::SelfAdjointEigenSolver<Mat6> eig;
-  bool last_step_small = false;
   double threshold = 0;
   for (int iter = 0;; ++iter) {
     lin = linearise.At(chart.Pose());
@@ -507,11 +506,6 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
     ChartNormalEquations(lin, basis, options.hold, &h, &g);
     eig.compute(h);
     threshold = options.undetermined_relative_eigenvalue * std::max(eig.eigenvalues()[5], 0.0);
-    if (last_step_small) {
-      result.converged = true;
-      result.message = Str("converged after ", result.iterations, " steps");
-      break;
-    }
     if (iter == options.max_iterations) {
       result.message = Str("stopped at max_iterations (", options.max_iterations, ")");
       break;
@@ -525,10 +519,16 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
     chart.Apply(step, shrink);
     ++result.iterations;
     const double angle_urad = omega.norm() / shrink * 1e6, shift_um = t.norm() / shrink * 1e3;
-    last_step_small = shrink == 1.0 && shift_um < options.translation_tolerance_um &&
-                      angle_urad < options.rotation_tolerance_urad;
     LogDebug("exact refinement step ", result.iterations, ": rms ", lin.rms_um, " um, ", lin.used,
              " points, step ", shift_um, " um / ", angle_urad, " urad");
+    // A step below both tolerances ends the fit without projecting every point once more: the
+    // figures below are the last linearisation's, at a pose less than the tolerances away.
+    if (shrink == 1.0 && shift_um < options.translation_tolerance_um &&
+        angle_urad < options.rotation_tolerance_urad) {
+      result.converged = true;
+      result.message = Str("converged after ", result.iterations, " steps");
+      break;
+    }
   }
 
   result.design_from_measurement = chart.Pose();

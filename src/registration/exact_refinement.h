@@ -95,10 +95,12 @@ struct ExactRefinementResult {
   int iterations = 0;                // Gauss-Newton steps taken
   bool converged = false;            // the last step was below both tolerances
   std::string message;               // why it stopped
-  double residual_rms_um = 0.0;      // RMS signed distance of the used points at the final pose
+  // The figures below are those of the last linearisation: at the final pose, or, when the last
+  // step moved less than the tolerances, at the pose before it (no further pass over the points).
+  double residual_rms_um = 0.0;      // RMS signed distance of the used points
   double residual_max_abs_um = 0.0;  // largest |signed distance| of the used points
   double robust_scale_um = 0.0;      // MAD scale of the final residuals
-  double cost = 0.0;                 // sum of w_i r_i^2 / sum w_i at the final pose, mm^2
+  double cost = 0.0;                 // sum of w_i r_i^2 / sum w_i, mm^2
   int points_total = 0;              // points given
   int points_used = 0;           // points with a converged foot point inside the face, weight > 0
   int points_outside = 0;        // foot point outside the trimmed face (excluded if so set)
