@@ -37,6 +37,7 @@
 #include <BRepTools.hxx>
 #include <BRepTools_WireExplorer.hxx>
 #include <BRep_Tool.hxx>
+#include <BSplCLib.hxx>
 #include <BSplSLib_Cache.hxx>
 #include <Bnd_Box.hxx>
 #include <Geom2d_Curve.hxx>
@@ -46,6 +47,7 @@
 #include <Geom_RectangularTrimmedSurface.hxx>
 #include <Geom_Surface.hxx>
 #include <Standard_Failure.hxx>
+#include <TColgp_Array2OfPnt.hxx>
 #include <TopExp_Explorer.hxx>
 #include <TopoDS.hxx>
 #include <TopoDS_Edge.hxx>
@@ -55,6 +57,7 @@
 #include <atomic>
 #include <cmath>
 #include <gp_Pnt.hxx>
+#include <math_Matrix.hxx>
 #include <gp_Pnt2d.hxx>
 #include <gp_Vec.hxx>
 #include <limits>
@@ -155,6 +158,143 @@ class SpanCaches {
   std::unique_ptr<std::atomic<BSplSLib_Cache*>[]> caches_;
 };
 
+// A non-rational, non-periodic B-spline surface as one polynomial per knot span: its Taylor
+// coefficients at the span's centre in the span's scaled parameters (s, t in [-1, 1] over the
+// span), from the derivatives of its basis functions there (BSplCLib::EvalBsplineBasis) and its
+// poles, built on first use and kept, published as SpanCaches publishes its caches. What
+// BSplSLib_Cache holds too, evaluated here by Horner's rule for the point and its first and second
+// derivatives at once: the foot points' Newton steps spend most of their time in this evaluation,
+// and OCCT's general one (any dimension, any order, rational or not) takes about twice as long.
+class SpanPolynomials {
+ public:
+  static constexpr int kMaxDegree = 25;  // Geom_BSplineSurface::MaxDegree()
+
+  explicit SpanPolynomials(const Handle(Geom_BSplineSurface)& surface)
+      : surface_(surface), p_(surface->UDegree()), q_(surface->VDegree()) {
+    const TColStd_Array1OfReal& u = surface->UKnots();
+    const TColStd_Array1OfReal& v = surface->VKnots();
+    for (int i = u.Lower(); i <= u.Upper(); ++i) u_breaks_.push_back(u(i));
+    for (int i = v.Lower(); i <= v.Upper(); ++i) v_breaks_.push_back(v(i));
+    count_ = (u_breaks_.size() - 1) * (v_breaks_.size() - 1);
+    spans_ = std::make_unique<std::atomic<const Span*>[]>(count_);
+    for (size_t k = 0; k < count_; ++k) spans_[k].store(nullptr, std::memory_order_relaxed);
+  }
+  SpanPolynomials(const SpanPolynomials&) = delete;
+  SpanPolynomials& operator=(const SpanPolynomials&) = delete;
+  ~SpanPolynomials() {
+    for (size_t k = 0; k < count_; ++k) delete spans_[k].load(std::memory_order_relaxed);
+  }
+
+  static bool Serves(const Handle(Geom_BSplineSurface)& s) {
+    return !s->IsUPeriodic() && !s->IsVPeriodic() && !s->IsURational() && !s->IsVRational() &&
+           s->UDegree() <= kMaxDegree && s->VDegree() <= kMaxDegree;
+  }
+
+  Derivs D2(const Vec2& uv) const {
+    const Span& span = At(uv);
+    const double s = (uv.x() - span.centre.x()) * span.inverse_half.x();
+    const double t = (uv.y() - span.centre.y()) * span.inverse_half.y();
+    // Each row j (a power of t): its polynomial in s and the first two s-derivatives.
+    Vec3 a[kMaxDegree + 1], a1[kMaxDegree + 1], a2[kMaxDegree + 1];
+    const Vec3* c = span.coefficients.data();  // c[j * (p + 1) + i]: the s^i t^j coefficient
+    for (int j = 0; j <= q_; ++j) {
+      const Vec3* row = c + j * (p_ + 1);
+      Vec3 v = row[p_], d1 = Vec3::Zero(), d2 = Vec3::Zero();
+      for (int i = p_ - 1; i >= 0; --i) {
+        d2 = d2 * s + d1;
+        d1 = d1 * s + v;
+        v = v * s + row[i];
+      }
+      a[j] = v, a1[j] = d1, a2[j] = 2.0 * d2;
+    }
+    // The rows' sums over t: the value with two t-derivatives, the s-derivative with one.
+    Vec3 pv = a[q_], pt = Vec3::Zero(), ptt = Vec3::Zero();
+    Vec3 ps = a1[q_], pst = Vec3::Zero(), pss = a2[q_];
+    for (int j = q_ - 1; j >= 0; --j) {
+      ptt = ptt * t + pt;
+      pt = pt * t + pv;
+      pv = pv * t + a[j];
+      pst = pst * t + ps;
+      ps = ps * t + a1[j];
+      pss = pss * t + a2[j];
+    }
+    const double hu = span.inverse_half.x(), hv = span.inverse_half.y();
+    return {pv, ps * hu, pt * hv, pss * (hu * hu), pst * (hu * hv), 2.0 * ptt * (hv * hv)};
+  }
+
+  Vec3 D0(const Vec2& uv) const {
+    const Span& span = At(uv);
+    const double s = (uv.x() - span.centre.x()) * span.inverse_half.x();
+    const double t = (uv.y() - span.centre.y()) * span.inverse_half.y();
+    const Vec3* c = span.coefficients.data();
+    Vec3 out = Vec3::Zero();
+    for (int j = q_; j >= 0; --j) {
+      const Vec3* row = c + j * (p_ + 1);
+      Vec3 v = row[p_];
+      for (int i = p_ - 1; i >= 0; --i) v = v * s + row[i];
+      out = out * t + v;
+    }
+    return out;
+  }
+
+ private:
+  struct Span {
+    Vec2 centre, inverse_half;     // the span's centre and 1 / its half-lengths
+    std::vector<Vec3> coefficients;  // (p + 1) (q + 1), row j (t^j) after row j - 1
+  };
+
+  const Span& At(const Vec2& uv) const {
+    const size_t i = Index(u_breaks_, uv.x()), j = Index(v_breaks_, uv.y());
+    std::atomic<const Span*>& slot = spans_[i * (v_breaks_.size() - 1) + j];
+    if (const Span* built = slot.load(std::memory_order_acquire)) return *built;
+    auto span = std::make_unique<Span>();
+    const Vec2 lo(u_breaks_[i], v_breaks_[j]), hi(u_breaks_[i + 1], v_breaks_[j + 1]);
+    span->centre = 0.5 * (lo + hi);
+    const Vec2 half = 0.5 * (hi - lo);
+    span->inverse_half = half.cwiseInverse();
+    // The non-zero basis functions of the span and their derivatives at its centre (rows: the
+    // derivative order, columns: the functions from the first one's index on) give the Taylor
+    // coefficients of S = sum P_kl N_k(u) M_l(v): c_ij = sum_kl P_kl N_k^(i) hu^i / i! M_l^(j) hv^j / j!
+    math_Matrix nu(1, p_ + 1, 1, p_ + 1), nv(1, q_ + 1, 1, q_ + 1);
+    int first_u = 0, first_v = 0;
+    if (BSplCLib::EvalBsplineBasis(p_, p_ + 1, surface_->UKnotSequence(), span->centre.x(),
+                                   first_u, nu) != 0 ||
+        BSplCLib::EvalBsplineBasis(q_, q_ + 1, surface_->VKnotSequence(), span->centre.y(),
+                                   first_v, nv) != 0)
+      throw InvalidInputError("B-spline surface: the basis of a knot span cannot be evaluated");
+    for (int d = 1; d <= p_; ++d)  // scale row d by hu^d / d!
+      for (int k = 1; k <= p_ + 1; ++k) nu(d + 1, k) *= std::pow(half.x(), d) / std::tgamma(d + 1);
+    for (int d = 1; d <= q_; ++d)
+      for (int k = 1; k <= q_ + 1; ++k) nv(d + 1, k) *= std::pow(half.y(), d) / std::tgamma(d + 1);
+    const TColgp_Array2OfPnt& poles = surface_->Poles();
+    span->coefficients.assign(static_cast<size_t>((p_ + 1) * (q_ + 1)), Vec3::Zero());
+    for (int l = 0; l <= q_; ++l)
+      for (int k = 0; k <= p_; ++k) {
+        const Vec3 pole = ToVec(poles(first_u + k, first_v + l).XYZ());
+        for (int j = 0; j <= q_; ++j)
+          for (int i = 0; i <= p_; ++i)
+            span->coefficients[static_cast<size_t>(j * (p_ + 1) + i)] +=
+                (nu(i + 1, k + 1) * nv(j + 1, l + 1)) * pole;
+      }
+    const Span* expected = nullptr;
+    if (slot.compare_exchange_strong(expected, span.get(), std::memory_order_acq_rel))
+      return *span.release();
+    return *expected;
+  }
+
+  static size_t Index(const std::vector<double>& breaks, double t) {
+    const size_t k = static_cast<size_t>(std::upper_bound(breaks.begin(), breaks.end(), t) -
+                                         breaks.begin());
+    return std::min(breaks.size() - 2, k == 0 ? 0 : k - 1);
+  }
+
+  Handle(Geom_BSplineSurface) surface_;
+  int p_ = 0, q_ = 0;  // degrees in u and v
+  std::vector<double> u_breaks_, v_breaks_;  // the distinct knots
+  size_t count_ = 0;                         // spans
+  std::unique_ptr<std::atomic<const Span*>[]> spans_;
+};
+
 class FaceSurface final : public ExactSurface {
  public:
   FaceSurface(const TopoDS_Face& face, const std::string& description);
@@ -199,7 +339,8 @@ class FaceSurface final : public ExactSurface {
   // Offset, revolved and extruded surfaces evaluate through OCCT adaptors that cache spans, so
   // they are evaluated one thread at a time; B-spline, Bezier and elementary surfaces need no lock.
   std::unique_ptr<std::mutex> eval_mutex_;
-  std::unique_ptr<SpanCaches> spans_;  // a non-periodic B-spline surface's evaluation
+  std::unique_ptr<SpanPolynomials> polynomials_;  // a non-rational one's (SpanPolynomials::Serves)
+  std::unique_ptr<SpanCaches> spans_;  // another non-periodic B-spline surface's evaluation
   UvBox domain_;
   double sign_ = 1.0;
   bool natural_ = true;
@@ -230,9 +371,12 @@ FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description
       !surface_->IsKind(STANDARD_TYPE(Geom_BezierSurface)) &&
       !surface_->IsKind(STANDARD_TYPE(Geom_ElementarySurface)))
     eval_mutex_ = std::make_unique<std::mutex>();
-  if (auto bs = Handle(Geom_BSplineSurface)::DownCast(surface_);
-      !bs.IsNull() && !bs->IsUPeriodic() && !bs->IsVPeriodic())
-    spans_ = std::make_unique<SpanCaches>(bs);
+  if (auto bs = Handle(Geom_BSplineSurface)::DownCast(surface_); !bs.IsNull()) {
+    if (SpanPolynomials::Serves(bs))
+      polynomials_ = std::make_unique<SpanPolynomials>(bs);
+    else if (!bs->IsUPeriodic() && !bs->IsVPeriodic())
+      spans_ = std::make_unique<SpanCaches>(bs);
+  }
   double u0, u1, v0, v1;
   BRepTools::UVBounds(face_, u0, u1, v0, v1);
   domain_.min = Vec2(u0, v0);
@@ -362,6 +506,7 @@ FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description
 }
 
 Derivs FaceSurface::D2(const Vec2& uv) const {
+  if (polynomials_) return polynomials_->D2(uv);
   gp_Pnt p;
   gp_Vec du, dv, duu, dvv, duv;
   if (spans_) {
@@ -377,6 +522,7 @@ Derivs FaceSurface::D2(const Vec2& uv) const {
 }
 
 Vec3 FaceSurface::D0(const Vec2& uv) const {
+  if (polynomials_) return polynomials_->D0(uv);
   gp_Pnt p;
   if (spans_) {
     spans_->At(uv).D0(uv.x(), uv.y(), p);

@@ -1,6 +1,11 @@
 // The ExactSurface of a face, on the sample designs: derivatives, foot points, tessellation.
+#include <BRepBuilderAPI_MakeFace.hxx>
 #include <BRep_Tool.hxx>
 #include <Geom_BSplineSurface.hxx>
+#include <TColStd_Array1OfInteger.hxx>
+#include <TColStd_Array1OfReal.hxx>
+#include <TColStd_Array2OfReal.hxx>
+#include <TColgp_Array2OfPnt.hxx>
 #include <TopoDS_Face.hxx>
 #include <gp_Pnt.hxx>
 #include <gp_Vec.hxx>
@@ -41,8 +46,8 @@ TEST(FaceSurface, DerivativesMatchFiniteDifferences) {
   }
 }
 
-// The span caches (BSplSLib_Cache per knot span) give OCCT's own Geom_BSplineSurface::D2, on
-// every sample design (rational and not), at random points, on the knots themselves (where two
+// The span polynomials (a non-rational surface) and span caches (BSplSLib_Cache per knot span, a
+// rational one) give OCCT's own Geom_BSplineSurface::D2, on every sample design, at random points, on the knots themselves (where two
 // spans meet) and in the first and last spans; also from several threads at once.
 TEST(FaceSurface, SpanCachedEvaluationIsOcctsOwn) {
   for (const auto& [name, spec] : testing::AllSampleSpecs()) {
@@ -76,6 +81,56 @@ TEST(FaceSurface, SpanCachedEvaluationIsOcctsOwn) {
       }
     }, {.min_items_per_thread = 1, .chunk = 8});
     EXPECT_LT(*std::max_element(worst.begin(), worst.end()), 1e-9);
+  }
+}
+
+// Degrees other than the sample designs' 3 x 3, uneven knots with a double interior knot (a span
+// where the surface is only C1), rational and not: the evaluation is Geom_BSplineSurface::D2's,
+// in the spans and beyond the knots (a foot point's Newton steps may look there).
+TEST(FaceSurface, SpanEvaluationOfAnyDegreeAndKnotsIsOcctsOwn) {
+  for (const bool rational : {false, true}) {
+    SCOPED_TRACE(rational ? "rational" : "polynomial");
+    const int p = 5, q = 2;
+    TColStd_Array1OfReal uk(1, 4), vk(1, 5);
+    TColStd_Array1OfInteger um(1, 4), vm(1, 5);
+    const double ukv[] = {-3.0, -0.4, 1.1, 4.0}, vkv[] = {0.0, 0.7, 1.0, 2.6, 3.0};
+    const int umv[] = {p + 1, 2, 1, p + 1}, vmv[] = {q + 1, 1, 2, 1, q + 1};
+    for (int i = 0; i < 4; ++i) uk(i + 1) = ukv[i], um(i + 1) = umv[i];
+    for (int i = 0; i < 5; ++i) vk(i + 1) = vkv[i], vm(i + 1) = vmv[i];
+    const int nu = (p + 1 + 2 + 1 + p + 1) - p - 1, nv = (q + 1 + 1 + 2 + 1 + q + 1) - q - 1;
+    TColgp_Array2OfPnt poles(1, nu, 1, nv);
+    TColStd_Array2OfReal weights(1, nu, 1, nv);
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> jitter(-0.3, 0.3), w(0.6, 1.6);
+    for (int i = 1; i <= nu; ++i)
+      for (int j = 1; j <= nv; ++j) {
+        poles(i, j) = gp_Pnt(10.0 * i + jitter(rng), 7.0 * j + jitter(rng),
+                             0.02 * (i * i - j * j) + jitter(rng));
+        weights(i, j) = rational ? w(rng) : 1.0;
+      }
+    const Handle(Geom_BSplineSurface) bs =
+        rational ? new Geom_BSplineSurface(poles, weights, uk, vk, um, vm, p, q)
+                 : new Geom_BSplineSurface(poles, uk, vk, um, vm, p, q);
+    const TopoDS_Face face = BRepBuilderAPI_MakeFace(bs, 1e-7);
+    const auto s = internal::MakeFaceSurface(face, "test face");
+    std::vector<Vec2> uvs = testing::UvGrid(s->Domain(), 9);
+    std::mt19937 pick(5);
+    std::uniform_real_distribution<double> u(-3.2, 4.2), v(-0.2, 3.2);
+    for (int k = 0; k < 300; ++k) uvs.emplace_back(u(pick), v(pick));
+    for (const Vec2& uv : uvs) {
+      gp_Pnt pt;
+      gp_Vec du, dv, duu, dvv, duv;
+      bs->D2(uv.x(), uv.y(), pt, du, dv, duu, dvv, duv);
+      const SurfacePoint e = s->Evaluate(uv);
+      const auto x = [](const gp_XYZ& c) { return Vec3(c.X(), c.Y(), c.Z()); };
+      const auto near = [](const Vec3& a, const Vec3& b) {
+        return (a - b).norm() <= 1e-10 * std::max(1.0, b.norm());
+      };
+      EXPECT_TRUE(near(e.position, x(pt.XYZ())) && near(e.du, x(du.XYZ())) &&
+                  near(e.dv, x(dv.XYZ())) && near(e.duu, x(duu.XYZ())) &&
+                  near(e.duv, x(duv.XYZ())) && near(e.dvv, x(dvv.XYZ())))
+          << "at (" << uv.x() << ", " << uv.y() << ")";
+    }
   }
 }
 
