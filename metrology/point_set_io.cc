@@ -457,9 +457,11 @@ class RepresentativeCells {
 // For every point the index of an earlier point it repeats (within `tolerance_mm`), -1 if none.
 // Greedy in file order: a point that repeats none is a representative; a point within the
 // tolerance of a representative repeats the earliest such one. Representatives are more than the
-// tolerance apart, so a cell of twice the tolerance holds a few of them, and a point looks only at
-// the 2 x 2 x 2 cells its tolerance ball touches: linear in the points (expected, by hashing),
-// whatever the number of copies of one position (a search of neighbours was quadratic in it).
+// tolerance apart, so a cell of 8 tolerances holds a bounded number of them, and a point looks
+// only at the cells its tolerance ball touches (its own, and a neighbour along an axis where it
+// lies within the tolerance of the cell's side: 2 cells on average, not the 8 that cells of twice
+// the tolerance would touch): linear in the points (expected, by hashing), whatever the number of
+// copies of one position (a search of neighbours was quadratic in it).
 // `copies[r]`: how many points repeat representative r.
 std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
                                  double tolerance_mm,
@@ -467,39 +469,46 @@ std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
   const size_t n = points.size();
   std::vector<long> duplicate_of(n, -1);
   copies->assign(n, 0);
-  const double cell = 2 * tolerance_mm;
+  const double cell = 8 * tolerance_mm;
+  constexpr double kReach = 0.125 * (1 + 1e-9);  // the tolerance in cells, and the quotient's rounding
   const double tol2 = tolerance_mm * tolerance_mm;
-  const auto key_of = [&](const Vec3& p, double* key, double* other) {
+  // The point's own cell; with `near`, the keys along each axis whose cells the ball touches
+  // (count[a] of them, its own first).
+  const auto key_of = [&](const Vec3& p, double* key, double (*near)[2], int* count) {
     for (int a = 0; a < 3; ++a) {
       if (cell > 0) {
         const double q = p(a) / cell;
         key[a] = std::floor(q) + 0.0;  // + 0.0: no -0 key
-        if (other) other[a] = q - key[a] < 0.5 ? key[a] - 1 : key[a] + 1;
+        if (!near) continue;
+        near[a][0] = key[a];
+        count[a] = 1;
+        if (q - key[a] < kReach) near[a][count[a]++] = key[a] - 1;
+        else if (q - key[a] > 1 - kReach) near[a][count[a]++] = key[a] + 1;
       } else {  // exact duplicates only: the coordinates are the cell
         key[a] = p(a) + 0.0;
-        if (other) other[a] = key[a];
+        if (near) near[a][0] = key[a], count[a] = 1;
       }
     }
   };
   // Cells of the representatives: the head of a list threaded through `next`.
   RepresentativeCells head(n, [&](uint32_t r) {
     double key[3];
-    key_of(points[r], key, nullptr);
+    key_of(points[r], key, nullptr, nullptr);
     return Cell{key[0], key[1], key[2]};
   });
   std::vector<uint32_t> next(n, UINT32_MAX);
   for (size_t i = 0; i < n; ++i) {
     const Vec3& p = points[i];
-    double key[3], other[3];
-    key_of(p, key, other);
+    double key[3], near[3][2];
+    int count[3];
+    key_of(p, key, near, count);
     long found = -1;
-    for (int corner = 0; corner < 8; ++corner) {
-      const Cell c{corner & 1 ? other[0] : key[0], corner & 2 ? other[1] : key[1],
-                   corner & 4 ? other[2] : key[2]};
-      if (corner && c == Cell{key[0], key[1], key[2]}) continue;  // tolerance 0: one cell
-      for (uint32_t r = head.Slot(c); r != UINT32_MAX; r = next[r])
-        if ((points[r] - p).squaredNorm() <= tol2 && (found < 0 || r < found)) found = r;
-    }
+    for (int x = 0; x < count[0]; ++x)
+      for (int y = 0; y < count[1]; ++y)
+        for (int z = 0; z < count[2]; ++z)
+          for (uint32_t r = head.Slot(Cell{near[0][x], near[1][y], near[2][z]}); r != UINT32_MAX;
+               r = next[r])
+            if ((points[r] - p).squaredNorm() <= tol2 && (found < 0 || r < found)) found = r;
     if (found >= 0) {
       duplicate_of[i] = found;
       ++(*copies)[static_cast<size_t>(found)];

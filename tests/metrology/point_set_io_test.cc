@@ -1,6 +1,8 @@
 #include "metrology/point_set_io.h"
 
 #include <gtest/gtest.h>
+
+#include <random>
 #include <sys/stat.h>
 
 #include <cmath>
@@ -410,6 +412,43 @@ TEST(PointSetIo, DuplicatesAcrossCellBorders) {
   options.duplicate_tolerance_mm = 0;  // exact copies only
   CheckPointSet(set, options, &report);
   EXPECT_EQ(report.duplicate_indices, (std::vector<size_t>{8}));
+}
+
+// Clusters of copies scattered about cell corners at every offset within twice the tolerance:
+// the duplicates are the greedy brute-force search's (each point repeats the earliest earlier
+// point within the tolerance that repeats none).
+TEST(PointSetIo, DuplicatesAreTheBruteForceGreedyAnswer) {
+  const double t = 1e-6;
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<double> off(-2 * t, 2 * t);
+  std::uniform_int_distribution<int> corner(-3, 3);
+  PointSet set;
+  for (int c = 0; c < 300; ++c) {
+    const Vec3 centre = 8 * t * Vec3(corner(rng), corner(rng), corner(rng));  // a cell corner
+    for (int k = 0; k < 20; ++k) set.points.push_back(centre + Vec3(off(rng), off(rng), off(rng)));
+  }
+  std::vector<size_t> expected;
+  std::vector<long> expected_of;
+  std::vector<char> representative(set.size(), 0);
+  for (size_t i = 0; i < set.size(); ++i) {
+    long of = -1;
+    for (size_t r = 0; r < i && of < 0; ++r)
+      if (representative[r] && (set.points[r] - set.points[i]).squaredNorm() <= t * t) of = long(r);
+    if (of < 0) {
+      representative[i] = 1;
+    } else {
+      expected.push_back(i);
+      expected_of.push_back(of + 1);  // lines are 1-based
+    }
+  }
+  ASSERT_GT(expected.size(), 100u);
+  PointSetReadOptions options;
+  options.check_units = false;
+  options.max_points_per_position = 1000;
+  PointSetReport report;
+  CheckPointSet(set, options, &report);
+  EXPECT_EQ(report.duplicate_indices, expected);
+  EXPECT_EQ(report.duplicate_of_lines, expected_of);
 }
 
 // A named pipe blocked the reader forever; a device never ends (issue 27).
