@@ -1,6 +1,7 @@
 #include "core/neighbor_index.h"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 #include <nanoflann.hpp>
 
@@ -57,18 +58,138 @@ class IndexOrderedKnn {
 
 }  // namespace
 
+// A uniform grid over the points' xy extent: each cell a column along z holding the points over
+// it, in index order. A lens surface seen along its axis (a scanner's raster, a tactile pattern)
+// puts a few points in every column, and a query visits the columns around it in rings until no
+// unvisited column can hold a point nearer than its k-th: exact, in 3D distance (a column's
+// points are no nearer in 3D than in xy). Chosen only where it pays (TryBuild): a set whose
+// points crowd a few columns (a vertical wall, both sides of a lens, clusters) keeps the k-d tree.
+class ColumnGrid {
+ public:
+  static std::unique_ptr<ColumnGrid> TryBuild(const std::vector<Vec3>& points) {
+    const size_t n = points.size();
+    if (n < 2) return nullptr;
+    double x0 = points[0].x(), x1 = x0, y0 = points[0].y(), y1 = y0;
+    for (const Vec3& p : points) {
+      if (!p.allFinite()) return nullptr;
+      x0 = std::min(x0, p.x()), x1 = std::max(x1, p.x());
+      y0 = std::min(y0, p.y()), y1 = std::max(y1, p.y());
+    }
+    const double area = (x1 - x0) * (y1 - y0);
+    if (!(area > 0)) return nullptr;
+    // About 3 points a column where the points lie (a disc fills pi/4 of its box).
+    auto grid = std::make_unique<ColumnGrid>();
+    grid->h_ = std::sqrt(area * 3.0 / static_cast<double>(n));
+    grid->x0_ = x0, grid->y0_ = y0, grid->inv_h_ = 1.0 / grid->h_;
+    const double nx = std::floor((x1 - x0) * grid->inv_h_) + 1;
+    const double ny = std::floor((y1 - y0) * grid->inv_h_) + 1;
+    if (!(nx * ny <= 4.0 * static_cast<double>(n) + 16)) return nullptr;
+    grid->nx_ = static_cast<int>(nx), grid->ny_ = static_cast<int>(ny);
+    const size_t cells = static_cast<size_t>(grid->nx_) * static_cast<size_t>(grid->ny_);
+    grid->start_.assign(cells + 1, 0);
+    std::vector<uint32_t> cell_of(n);
+    for (size_t i = 0; i < n; ++i) {
+      cell_of[i] = grid->CellOf(points[i]);
+      ++grid->start_[cell_of[i] + 1];
+    }
+    // The work of a query is about the points of the 9 columns around it: keep the grid only if
+    // a point's own column holds few on average (sum of squared counts / n).
+    double seen = 0;
+    for (size_t c = 1; c <= cells; ++c) seen += double(grid->start_[c]) * double(grid->start_[c]);
+    if (seen > kMaxMeanColumn * static_cast<double>(n)) return nullptr;
+    for (size_t c = 0; c < cells; ++c) grid->start_[c + 1] += grid->start_[c];
+    grid->ids_.resize(n);
+    std::vector<uint32_t> fill(grid->start_.begin(), grid->start_.end() - 1);
+    for (size_t i = 0; i < n; ++i) grid->ids_[fill[cell_of[i]]++] = static_cast<uint32_t>(i);
+    grid->points_ = &points;
+    return grid;
+  }
+
+  // The k nearest into `result` (IndexOrderedKnn: the k smallest (distance, index)).
+  template <class Result>
+  void Nearest(const Vec3& q, Result& result) const {
+    const int cx = std::clamp(static_cast<int>(std::floor((q.x() - x0_) * inv_h_)), 0, nx_ - 1);
+    const int cy = std::clamp(static_cast<int>(std::floor((q.y() - y0_) * inv_h_)), 0, ny_ - 1);
+    const std::vector<Vec3>& pts = *points_;
+    const auto visit = [&](int i, int j) {
+      const size_t c = static_cast<size_t>(j) * static_cast<size_t>(nx_) + static_cast<size_t>(i);
+      for (uint32_t k = start_[c]; k < start_[c + 1]; ++k) {
+        const uint32_t id = ids_[k];
+        const double d2 = (pts[id] - q).squaredNorm();
+        if (!result.full() || d2 <= result.worstDist()) result.addPoint(d2, id);
+      }
+    };
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    for (int r = 0;; ++r) {
+      const int i0 = cx - r, i1 = cx + r, j0 = cy - r, j1 = cy + r;
+      for (int j = std::max(j0, 0); j <= std::min(j1, ny_ - 1); ++j) {
+        if (j == j0 || j == j1) {
+          for (int i = std::max(i0, 0); i <= std::min(i1, nx_ - 1); ++i) visit(i, j);
+        } else {
+          if (i0 >= 0) visit(i0, j);
+          if (i1 < nx_) visit(i1, j);
+        }
+      }
+      // The nearest any unvisited column can be: beyond a side of the visited block that is not
+      // the grid's own edge.
+      const double gap = std::min({i0 > 0 ? q.x() - (x0_ + i0 * h_) : kInf,
+                                   i1 < nx_ - 1 ? x0_ + (i1 + 1) * h_ - q.x() : kInf,
+                                   j0 > 0 ? q.y() - (y0_ + j0 * h_) : kInf,
+                                   j1 < ny_ - 1 ? y0_ + (j1 + 1) * h_ - q.y() : kInf});
+      if (gap == kInf) return;  // every column visited
+      if (result.full() && gap > 0 && gap * gap > result.worstDist()) return;
+    }
+  }
+
+  // The points within sqrt(r2) of q, in no particular order, appended to `out`.
+  void Within(const Vec3& q, double radius, double r2, std::vector<uint32_t>& out) const {
+    const auto cell = [&](double v, double v0, int count) {
+      return std::clamp(static_cast<int>(std::floor((v - v0) * inv_h_)), 0, count - 1);
+    };
+    const int i0 = cell(q.x() - radius, x0_, nx_), i1 = cell(q.x() + radius, x0_, nx_);
+    const int j0 = cell(q.y() - radius, y0_, ny_), j1 = cell(q.y() + radius, y0_, ny_);
+    const std::vector<Vec3>& pts = *points_;
+    for (int j = j0; j <= j1; ++j)
+      for (int i = i0; i <= i1; ++i) {
+        const size_t c = static_cast<size_t>(j) * static_cast<size_t>(nx_) + static_cast<size_t>(i);
+        for (uint32_t k = start_[c]; k < start_[c + 1]; ++k)
+          if ((pts[ids_[k]] - q).squaredNorm() < r2) out.push_back(ids_[k]);
+      }
+  }
+
+ private:
+  static constexpr double kMaxMeanColumn = 12;  // points in a point's own column, on average
+
+  uint32_t CellOf(const Vec3& p) const {
+    const int i = std::min(static_cast<int>((p.x() - x0_) * inv_h_), nx_ - 1);
+    const int j = std::min(static_cast<int>((p.y() - y0_) * inv_h_), ny_ - 1);
+    return static_cast<uint32_t>(j) * static_cast<uint32_t>(nx_) + static_cast<uint32_t>(i);
+  }
+
+  const std::vector<Vec3>* points_ = nullptr;
+  double x0_ = 0, y0_ = 0, h_ = 1, inv_h_ = 1;
+  int nx_ = 1, ny_ = 1;
+  std::vector<uint32_t> start_;  // column c's points are ids_[start_[c], start_[c + 1])
+  std::vector<uint32_t> ids_;
+};
+
 struct NeighborIndex::Impl {
   Cloud cloud;
-  Tree tree;
-  explicit Impl(const std::vector<Vec3>& points)
-      : cloud{&points}, tree(3, cloud, nanoflann::KDTreeSingleIndexAdaptorParams(16)) {
-    tree.buildIndex();
+  std::unique_ptr<ColumnGrid> grid;
+  std::unique_ptr<Tree> tree;
+  Impl(const std::vector<Vec3>& points, size_t grid_from_points) : cloud{&points} {
+    if (points.size() >= grid_from_points) grid = ColumnGrid::TryBuild(points);
+    if (grid) return;
+    tree = std::make_unique<Tree>(3, cloud, nanoflann::KDTreeSingleIndexAdaptorParams(16));
+    tree->buildIndex();
   }
 };
 
-NeighborIndex::NeighborIndex(const std::vector<Vec3>& points)
-    : impl_(std::make_unique<Impl>(points)) {}
+NeighborIndex::NeighborIndex(const std::vector<Vec3>& points, size_t grid_from_points)
+    : impl_(std::make_unique<Impl>(points, grid_from_points)) {}
 NeighborIndex::~NeighborIndex() = default;
+
+bool NeighborIndex::UsesColumnGrid() const { return impl_->grid != nullptr; }
 
 size_t NeighborIndex::size() const { return impl_->cloud.points->size(); }
 
@@ -89,7 +210,10 @@ size_t NeighborIndex::NearestInto(const Vec3& query, int k, uint32_t* indices,
   const size_t n = std::min<size_t>(static_cast<size_t>(std::max(k, 0)), size());
   if (n == 0) return 0;
   IndexOrderedKnn result(n, indices, squared_distances_mm2);
-  impl_->tree.findNeighbors(result, query.data(), nanoflann::SearchParams());
+  if (impl_->grid)
+    impl_->grid->Nearest(query, result);
+  else
+    impl_->tree->findNeighbors(result, query.data(), nanoflann::SearchParams());
   return result.size();
 }
 
@@ -108,17 +232,27 @@ std::vector<uint32_t> NeighborIndex::NearestTable(int k) const {
 uint32_t NeighborIndex::NearestOne(const Vec3& query) const {
   uint32_t index = 0;
   double d2 = 0;
-  impl_->tree.knnSearch(query.data(), 1, &index, &d2);
+  if (impl_->grid) {
+    IndexOrderedKnn result(1, &index, &d2);
+    impl_->grid->Nearest(query, result);
+  } else {
+    impl_->tree->knnSearch(query.data(), 1, &index, &d2);
+  }
   return index;
 }
 
 std::vector<uint32_t> NeighborIndex::WithinRadius(const Vec3& query, double radius_mm,
                                                    bool sorted) const {
-  std::vector<std::pair<uint32_t, double>> matches;
-  // nanoflann compares squared distances with <; nudge so that the radius is inclusive.
+  // Squared distances compared with <, nudged so that the radius is inclusive (nanoflann's rule).
   const double r2 = radius_mm * radius_mm * (1.0 + 1e-12) + 1e-300;
-  impl_->tree.radiusSearch(query.data(), r2, matches, nanoflann::SearchParams(32, 0, false));
   std::vector<uint32_t> out;
+  if (impl_->grid) {
+    impl_->grid->Within(query, radius_mm * (1.0 + 1e-12), r2, out);
+    if (sorted) std::sort(out.begin(), out.end());
+    return out;
+  }
+  std::vector<std::pair<uint32_t, double>> matches;
+  impl_->tree->radiusSearch(query.data(), r2, matches, nanoflann::SearchParams(32, 0, false));
   out.reserve(matches.size());
   for (const auto& m : matches) out.push_back(m.first);
   if (sorted) std::sort(out.begin(), out.end());

@@ -1,4 +1,7 @@
-// k-nearest-neighbour queries over a fixed point array (a k-d tree; nanoflann stays in the .cc).
+// k-nearest-neighbour queries over a fixed point array: a k-d tree (nanoflann, inside the .cc),
+// or, for a large set seen along z as a surface (a few points over every place of its xy
+// extent: a lens scan), a grid of xy columns, several times faster to build and to search. Both
+// give the same answers.
 #pragma once
 
 #include <cstdint>
@@ -13,7 +16,11 @@ namespace lensqc {
 // copied: they must outlive the index.
 class NeighborIndex {
  public:
-  explicit NeighborIndex(const std::vector<Vec3>& points);
+  // From this many points a set that suits the column grid gets one (see the .cc).
+  static constexpr size_t kColumnGridFromPoints = 50000;
+
+  explicit NeighborIndex(const std::vector<Vec3>& points,
+                         size_t grid_from_points = kColumnGridFromPoints);
   ~NeighborIndex();
   NeighborIndex(const NeighborIndex&) = delete;
   NeighborIndex& operator=(const NeighborIndex&) = delete;
@@ -43,6 +50,7 @@ class NeighborIndex {
   std::vector<uint32_t> WithinRadius(const Vec3& query, double radius_mm, bool sorted = true) const;
 
   size_t size() const;
+  bool UsesColumnGrid() const;  // the column grid rather than the k-d tree
 
  private:
   struct Impl;
