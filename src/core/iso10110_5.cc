@@ -31,7 +31,7 @@ Eigen::VectorXd Solve(const Eigen::MatrixXd& a, const Eigen::VectorXd& b, const 
     const Eigen::Index cols = a.cols();
     const std::optional<Eigen::MatrixXd> factor = BlockedGramFactor(
         static_cast<size_t>(a.rows()), cols + 1, cols,
-        [&](size_t first, size_t count, Eigen::MatrixXd& block) {
+        [&](size_t first, size_t count, RowBlock& block) {
           const auto f = static_cast<Eigen::Index>(first), m = static_cast<Eigen::Index>(count);
           block.topLeftCorner(m, cols) = a.middleRows(f, m);
           block.col(cols).head(m) = b.segment(f, m);

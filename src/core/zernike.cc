@@ -95,14 +95,20 @@ class ZernikeRows {
     }
   }
   Eigen::Index Terms() const { return static_cast<Eigen::Index>(terms_.size()); }
-  // Row `row` of `a` (a matrix or a block of one): the terms at (rho, theta).
+  // Row `row` of `a` (a matrix or a block of one): the terms at the point (x, y) of the unit disc
+  // (x = rho cos theta, y = rho sin theta). The powers of rho by products, cos and sin of k theta
+  // by the angle-sum recurrence from cos and sin of theta (no pow, atan2, cos or sin: they were
+  // most of a million-point fit's rows); the recurrence's rounding grows as k, 1e-15 at order 20.
   template <class Matrix>
-  void Fill(double rho, double theta_rad, Matrix& a, Eigen::Index row) const {
+  void Fill(const Vec2& unit_xy, Matrix& a, Eigen::Index row) const {
     double power[kMaxOrder + 1], cosine[kMaxOrder + 1], sine[kMaxOrder + 1];
-    for (int k = 0; k <= order_; ++k) {
-      power[k] = std::pow(rho, k);
-      cosine[k] = std::cos(k * theta_rad);
-      sine[k] = std::sin(k * theta_rad);
+    const double rho = unit_xy.norm();
+    const double c1 = rho > 0 ? unit_xy.x() / rho : 1.0, s1 = rho > 0 ? unit_xy.y() / rho : 0.0;
+    power[0] = 1.0, cosine[0] = 1.0, sine[0] = 0.0;
+    for (int k = 1; k <= order_; ++k) {
+      power[k] = power[k - 1] * rho;
+      cosine[k] = cosine[k - 1] * c1 - sine[k - 1] * s1;
+      sine[k] = sine[k - 1] * c1 + cosine[k - 1] * s1;
     }
     for (size_t j = 0; j < terms_.size(); ++j) {
       const Term& t = terms_[j];
@@ -216,9 +222,7 @@ Eigen::MatrixXd TriangularFactor(const ZernikeRows& rows, const std::vector<Vec2
     Eigen::Block<Eigen::MatrixXd> block = stacked.middleRows(n + 1, static_cast<Eigen::Index>(m));
     const auto fill = [&](size_t begin, size_t end) {
       for (size_t r = begin; r < end; ++r) {
-        const Vec2& p = xy_mm[inside[first + r]];
-        const double rho = p.norm() / radius_mm, theta = std::atan2(p.y(), p.x());
-        rows.Fill(rho, theta, block, static_cast<Eigen::Index>(r));
+        rows.Fill(xy_mm[inside[first + r]] / radius_mm, block, static_cast<Eigen::Index>(r));
         block(static_cast<Eigen::Index>(r), n) = values[inside[first + r]];
       }
     };
@@ -242,11 +246,9 @@ std::optional<Eigen::MatrixXd> GramFactor(const ZernikeRows& rows, const std::ve
                                           const std::vector<size_t>& inside, double radius_mm) {
   const Eigen::Index n = rows.Terms();
   std::optional<Eigen::MatrixXd> factor = BlockedGramFactor(
-      inside.size(), n + 1, n, [&](size_t first, size_t count, Eigen::MatrixXd& block) {
+      inside.size(), n + 1, n, [&](size_t first, size_t count, RowBlock& block) {
         for (size_t r = 0; r < count; ++r) {
-          const Vec2& p = xy_mm[inside[first + r]];
-          const double rho = p.norm() / radius_mm, theta = std::atan2(p.y(), p.x());
-          rows.Fill(rho, theta, block, static_cast<Eigen::Index>(r));
+          rows.Fill(xy_mm[inside[first + r]] / radius_mm, block, static_cast<Eigen::Index>(r));
           block(static_cast<Eigen::Index>(r), n) = values[inside[first + r]];
         }
       });
@@ -290,7 +292,7 @@ std::optional<Eigen::MatrixXd> BlockedGramFactor(size_t rows, Eigen::Index cols,
   const size_t blocks = (rows + kBlockRows - 1) / kBlockRows;
   std::vector<Eigen::MatrixXd> grams(blocks);
   ParallelFor(blocks, [&](size_t begin, size_t end) {
-    Eigen::MatrixXd block(static_cast<Eigen::Index>(kBlockRows), cols);
+    RowBlock block(static_cast<Eigen::Index>(kBlockRows), cols);
     for (size_t k = begin; k < end; ++k) {
       const size_t first = k * kBlockRows, m = std::min(rows - first, kBlockRows);
       fill(first, m, block);

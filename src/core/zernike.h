@@ -42,13 +42,15 @@ double ZernikeRadial(int n, int m, double rho);
 // Least squares of a scanner's tall systems (the Zernike and the ISO 10110-5 fits): the upper
 // Cholesky factor of the Gram matrix of the `rows` x `cols` matrix M, summed over fixed blocks
 // of 8 192 rows on all cores (`fill(first, count, block)` writes rows [first, first + count) of
-// M into the top rows of `block`, which has 8 192 rows and `cols` columns) in block order, so the
+// M into the top rows of `block`, which has 8 192 rows and `cols` columns, row-major: a point's
+// row is filled in one place, not across `cols` pages) in block order, so the
 // same on any machine: a rank update is matrix-matrix work, where Householder steps on a few
 // dozen columns are matrix-vector work. For M = [A | b] the factor is [[R, z], [0, rho]]: R x = z
 // solves the least squares, |rho| is the residual norm. nullopt where the Cholesky fails or the
 // factor's first `judged` diagonal entries span more than a factor 1e4 (the points not spread
 // over the aperture): then a QR decides.
-using RowBlockFill = std::function<void(size_t first, size_t count, Eigen::MatrixXd& block)>;
+using RowBlock = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using RowBlockFill = std::function<void(size_t first, size_t count, RowBlock& block)>;
 std::optional<Eigen::MatrixXd> BlockedGramFactor(size_t rows, Eigen::Index cols,
                                                  Eigen::Index judged, const RowBlockFill& fill);
 

@@ -166,7 +166,9 @@ TEST(Zernike, DefocusAndComa) {
 
 // The fit fills its rows with what the terms share worked out once and solves by blocks of rows
 // (TSQR): its coefficients, residual and condition are those of a pivoted QR of ZernikeValue's
-// whole matrix, to rounding. 3 000 points make one block, 20 000 several.
+// whole matrix, to rounding (the rows' cos and sin of k theta come by the angle-sum recurrence,
+// ZernikeValue's from cos(k theta): both good to some k ulp, which order 20's 231 terms on 3 000
+// points amplify to 1e-11 of the coefficients). 3 000 points make one block, 20 000 several.
 TEST(Zernike, BlockFitEqualsAPivotedQrOfTheWholeMatrix) {
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> u(-kR, kR), noise(-1, 1);
@@ -196,7 +198,7 @@ TEST(Zernike, BlockFitEqualsAPivotedQrOfTheWholeMatrix) {
     const Eigen::VectorXd diag = whole.matrixR().diagonal().cwiseAbs();
     ASSERT_EQ(fit.coefficients.size(), static_cast<size_t>(terms));
     for (int j = 0; j < terms; ++j)
-      EXPECT_NEAR(fit.coefficients[j], c(j), 1e-12 * c.cwiseAbs().maxCoeff())
+      EXPECT_NEAR(fit.coefficients[j], c(j), 1e-11 * c.cwiseAbs().maxCoeff())
           << points << " points, order " << order << ", term " << j;
     const double residual = std::sqrt((a * c - b).squaredNorm() / static_cast<double>(p.size()));
     EXPECT_NEAR(fit.residual_rms, residual, 1e-10 * residual) << points << " points";
