@@ -68,9 +68,13 @@ ValueRange CommonRange(const std::vector<const std::vector<double>*>& fields, do
         if (std::isfinite(v)) all.push_back(v);
   ValueRange r{0.0, 0.0};
   if (!all.empty()) {
-    std::sort(all.begin(), all.end());
+    // The clip-th smallest and largest values (two selections, not a sort of a scan's million).
     const size_t clip = static_cast<size_t>(all.size() * std::clamp(clip_percent, 0.0, 49.0) / 100);
-    r = {all[clip], all[all.size() - 1 - clip]};
+    const auto lo = all.begin() + static_cast<std::ptrdiff_t>(clip);
+    const auto hi = all.end() - 1 - static_cast<std::ptrdiff_t>(clip);
+    std::nth_element(all.begin(), lo, all.end());
+    if (hi > lo) std::nth_element(lo + 1, hi, all.end());  // among those at or above *lo
+    r = {*lo, *hi};
   }
   if (symmetric) {
     const double m = std::max(std::abs(r.min), std::abs(r.max));

@@ -19,9 +19,9 @@ double MedianInPlace(double* first, double* last) {
 
 double Quantile(std::vector<double> values, double q) {
   if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::sort(values.begin(), values.end());
   const size_t i =
       std::min(values.size() - 1, static_cast<size_t>(std::ceil(q * values.size())) - (q > 0));
+  std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(i), values.end());
   return values[i];
 }
 
