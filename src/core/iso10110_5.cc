@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
+#include <optional>
 
 #include "core/errors.h"
 #include "core/log.h"
@@ -13,39 +15,24 @@
 namespace lensqc {
 namespace {
 
-double Rms(const Eigen::VectorXd& v) {
-  return v.size() ? std::sqrt(v.squaredNorm() / static_cast<double>(v.size())) : 0.0;
-}
+// A residual's range and RMS, gathered point by point.
+struct Spread {
+  double lo = std::numeric_limits<double>::infinity(), hi = -lo, sum2 = 0;
+  size_t n = 0;
+  void Add(double v) { lo = std::min(lo, v), hi = std::max(hi, v), sum2 += v * v, ++n; }
+  double Pv() const { return n ? hi - lo : 0.0; }
+  double Rms() const { return n ? std::sqrt(sum2 / static_cast<double>(n)) : 0.0; }
+};
 
-double Pv(const Eigen::VectorXd& v) { return v.size() ? v.maxCoeff() - v.minCoeff() : 0.0; }
-
-// Least-squares coefficients of b by the columns of a (pivoted QR); throws if they are not
-// determined by the points. A scanner's hundreds of thousands of rows go through the Gram matrix
-// of [a | b] (BlockedGramFactor; its columns are a few polynomials scaled to the unit disc, so it
-// is well conditioned; one whose factor's condition exceeds 1e4, or an exact fit, whose Gram is
-// only semidefinite, goes through the QR after all): the QR's column-by-column Householder steps
-// were most of this stage's 0.4 s at a million points.
-Eigen::VectorXd Solve(const Eigen::MatrixXd& a, const Eigen::VectorXd& b, const char* what) {
-  constexpr Eigen::Index kGramRows = 131072;
-  if (a.rows() > kGramRows) {
-    const Eigen::Index cols = a.cols();
-    const std::optional<Eigen::MatrixXd> factor = BlockedGramFactor(
-        static_cast<size_t>(a.rows()), cols + 1, cols,
-        [&](size_t first, size_t count, RowBlock& block) {
-          const auto f = static_cast<Eigen::Index>(first), m = static_cast<Eigen::Index>(count);
-          block.topLeftCorner(m, cols) = a.middleRows(f, m);
-          block.col(cols).head(m) = b.segment(f, m);
-        });
-    if (factor)  // [[R, z], [0, rho]] of [a | b]: R x = z
-      return factor->topLeftCorner(cols, cols).triangularView<Eigen::Upper>().solve(
-          factor->col(cols).head(cols));
-  }
-  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
-  if (qr.rank() < a.cols())
-    throw InvalidInputError(Str("ISO 10110-5 figures: the ", a.rows(),
-                                " points do not determine the ", what,
-                                " (too few or not spread over the aperture)"));
-  return qr.solve(b);
+// The least-squares coefficients of a fit given row by row (SolveTallLeastSquares: a scanner's
+// million points go through the Gram matrix, never a matrix of all rows); throws if they are not
+// determined by the points.
+Eigen::VectorXd Solve(size_t rows, int cols, const TallRow& row, const char* what) {
+  std::optional<Eigen::VectorXd> x = SolveTallLeastSquares(rows, cols, row);
+  if (!x)
+    throw InvalidInputError(Str("ISO 10110-5 figures: the ", rows, " points do not determine the ",
+                                what, " (too few or not spread over the aperture)"));
+  return *x;
 }
 
 // Rounds up to 0.001 (1 nm in µm), with a margin for the binary representation of the value.
@@ -99,30 +86,58 @@ Iso10110Figures ComputeIso10110Figures(const std::vector<Vec2>& xy_mm,
   // ZernikeRadial(2k, 0, .)'s sums, their coefficients worked out once.
   std::vector<ZernikeRadialSum> radial_terms_of;
   for (int k = 0; k < radial_terms; ++k) radial_terms_of.emplace_back(2 * k, 0);
-  // Columns 1, x/R, y/R, rho^2 (scaled so that the fits are well conditioned).
-  Eigen::MatrixXd sphere(n, 4);
-  Eigen::MatrixXd radial(n, radial_terms);
-  Eigen::VectorXd d(n);
-  ParallelFor(inside.size(), [&](size_t begin, size_t end) {
-    for (Eigen::Index r = static_cast<Eigen::Index>(begin); r < static_cast<Eigen::Index>(end); ++r) {
-      const Vec2 p = xy_mm[inside[static_cast<size_t>(r)]] / f.radius_mm;
-      const double rho = p.norm();
-      sphere.row(r) << 1.0, p.x(), p.y(), rho * rho;
-      for (int k = 0; k < radial_terms; ++k) radial(r, k) = radial_terms_of[static_cast<size_t>(k)](rho);
-      d(r) = values_um[inside[static_cast<size_t>(r)]];
-    }
-  });
-  const Eigen::MatrixXd tilt = sphere.leftCols(3);
-  const Eigen::VectorXd t = d - tilt * Solve(tilt, d, "piston and tilt");
-  const Eigen::VectorXd s_coef = Solve(sphere, d, "best-fit sphere");
-  const Eigen::VectorXd e = d - sphere * s_coef;
-  const Eigen::VectorXd sym = radial * Solve(radial, e, "rotationally symmetric part");
+  // Columns 1, x/R, y/R, rho^2 (scaled so that the fits are well conditioned), made for each row
+  // as a fit asks for it.
+  const auto point = [&](size_t r) { return Vec2(xy_mm[inside[r]] / f.radius_mm); };
+  const auto value = [&](size_t r) { return values_um[inside[r]]; };
+  const auto sphere_row = [&](size_t r, double* a) {
+    const Vec2 p = point(r);
+    a[0] = 1.0, a[1] = p.x(), a[2] = p.y(), a[3] = p.squaredNorm();
+    return value(r);
+  };
+  const auto radial_row = [&](size_t r, double* a) {
+    const double rho = point(r).norm();
+    for (int k = 0; k < radial_terms; ++k) a[k] = radial_terms_of[static_cast<size_t>(k)](rho);
+  };
+  const size_t rows = inside.size();
+  const Eigen::VectorXd tilt = Solve(
+      rows, 3,
+      [&](size_t r, double* a) {
+        const Vec2 p = point(r);
+        a[0] = 1.0, a[1] = p.x(), a[2] = p.y();
+        return value(r);
+      },
+      "piston and tilt");
+  const Eigen::VectorXd s_coef = Solve(rows, 4, sphere_row, "best-fit sphere");
+  const auto irregular = [&](size_t r) {  // e: the value less the best-fit sphere
+    double a[4];
+    const double d = sphere_row(r, a);
+    return d - (a[0] * s_coef(0) + a[1] * s_coef(1) + a[2] * s_coef(2) + a[3] * s_coef(3));
+  };
+  const Eigen::VectorXd r_coef = Solve(
+      rows, radial_terms,
+      [&](size_t r, double* a) {
+        radial_row(r, a);
+        return irregular(r);
+      },
+      "rotationally symmetric part");
+  Spread t, e, sym, asym;
+  std::vector<double> a(static_cast<size_t>(std::max(4, radial_terms)));
+  for (size_t r = 0; r < rows; ++r) {
+    const double d = sphere_row(r, a.data());
+    t.Add(d - (a[0] * tilt(0) + a[1] * tilt(1) + a[2] * tilt(2)));
+    const double er = irregular(r);
+    radial_row(r, a.data());
+    double sr = 0;
+    for (int k = 0; k < radial_terms; ++k) sr += a[static_cast<size_t>(k)] * r_coef(k);
+    e.Add(er), sym.Add(sr), asym.Add(er - sr);
+  }
   f.sagitta_error_um = s_coef(3);
-  f.irregularity_pv_um = Pv(e);
-  f.rotational_irregularity_pv_um = Pv(sym);
-  f.rms_total_um = Rms(t);
-  f.rms_irregularity_um = Rms(e);
-  f.rms_asymmetric_um = Rms(e - sym);
+  f.irregularity_pv_um = e.Pv();
+  f.rotational_irregularity_pv_um = sym.Pv();
+  f.rms_total_um = t.Rms();
+  f.rms_irregularity_um = e.Rms();
+  f.rms_asymmetric_um = asym.Rms();
   return f;
 }
 

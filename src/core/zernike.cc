@@ -2,6 +2,7 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/QR>
+#include <algorithm>
 #include <cmath>
 #include <optional>
 #include <cstdlib>
@@ -136,6 +137,8 @@ double ZernikeRadial(int n, int m, double rho) { return Radial(n, m, rho); }
 
 ZernikeRadialSum::ZernikeRadialSum(int n, int m) {
   ForEachRadialTerm(n, m, [&](double c, int k) { terms_.emplace_back(c, k); });
+  std::sort(terms_.begin(), terms_.end(),
+            [](const auto& a, const auto& b) { return a.second < b.second; });
 }
 
 ZernikeIndex ZernikeNm(int j) {
@@ -309,6 +312,33 @@ std::optional<Eigen::MatrixXd> BlockedGramFactor(size_t rows, Eigen::Index cols,
   const Eigen::VectorXd diag = factor.diagonal().head(judged).cwiseAbs();
   if (!(diag.minCoeff() > 0) || diag.maxCoeff() > 1e4 * diag.minCoeff()) return std::nullopt;
   return factor;
+}
+
+std::optional<Eigen::VectorXd> SolveTallLeastSquares(size_t rows, Eigen::Index cols,
+                                                     const TallRow& row) {
+  constexpr size_t kGramRows = 131072;
+  if (rows > kGramRows) {
+    const std::optional<Eigen::MatrixXd> factor = BlockedGramFactor(
+        rows, cols + 1, cols, [&](size_t first, size_t count, RowBlock& block) {
+          for (size_t r = 0; r < count; ++r) {
+            double* a = block.row(static_cast<Eigen::Index>(r)).data();
+            a[cols] = row(first + r, a);
+          }
+        });
+    if (factor)  // [[R, z], [0, rho]] of [A | b]: R x = z
+      return Eigen::VectorXd(factor->topLeftCorner(cols, cols).triangularView<Eigen::Upper>().solve(
+          factor->col(cols).head(cols)));
+  }
+  Eigen::MatrixXd a(static_cast<Eigen::Index>(rows), cols);
+  Eigen::VectorXd b(static_cast<Eigen::Index>(rows));
+  std::vector<double> buffer(static_cast<size_t>(cols));
+  for (size_t r = 0; r < rows; ++r) {
+    b(static_cast<Eigen::Index>(r)) = row(r, buffer.data());
+    for (Eigen::Index c = 0; c < cols; ++c) a(static_cast<Eigen::Index>(r), c) = buffer[static_cast<size_t>(c)];
+  }
+  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
+  if (qr.rank() < cols) return std::nullopt;
+  return Eigen::VectorXd(qr.solve(b));
 }
 
 ZernikeFit FitZernike(const std::vector<Vec2>& xy_mm,

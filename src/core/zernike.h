@@ -54,19 +54,34 @@ using RowBlockFill = std::function<void(size_t first, size_t count, RowBlock& bl
 std::optional<Eigen::MatrixXd> BlockedGramFactor(size_t rows, Eigen::Index cols,
                                                  Eigen::Index judged, const RowBlockFill& fill);
 
-// ZernikeRadial(n, m, .) with its sum's coefficients worked out once (the same bits, for the
-// many points of a fit).
+// The least-squares x of a tall system A x = b given row by row (`row(r, a)` writes row r of A,
+// `cols` values, into a and returns b_r; it may be called from several threads at once): beyond
+// 131 072 rows through BlockedGramFactor, the rows made on the fly and none held (a scanner's
+// million rows of a few columns were a matrix of tens of MB and its QR's copy); at or below
+// that, or where the Gram's factor is singular or its condition exceeds 1e4, a pivoted QR of the
+// whole matrix. nullopt where the QR finds the rank below `cols`.
+using TallRow = std::function<double(size_t r, double* a)>;
+std::optional<Eigen::VectorXd> SolveTallLeastSquares(size_t rows, Eigen::Index cols,
+                                                     const TallRow& row);
+
+// ZernikeRadial(n, m, .) with its sum's coefficients worked out once, for the many points of a
+// fit (the same value to rounding: the powers of rho by products rather than pow).
 class ZernikeRadialSum {
  public:
   ZernikeRadialSum(int n, int m);
-  double operator()(double rho) const {
-    double sum = 0.0;
-    for (const auto& [c, k] : terms_) sum += c * std::pow(rho, k);
+  double operator()(double rho) const {  // the powers of rho by products, lowest first
+    if (terms_.empty()) return 0.0;
+    double sum = 0.0, power = std::pow(rho, terms_.front().second);
+    int at = terms_.front().second;
+    for (const auto& [c, k] : terms_) {
+      for (; at < k; ++at) power *= rho;
+      sum += c * power;
+    }
     return sum;
   }
 
  private:
-  std::vector<std::pair<double, int>> terms_;
+  std::vector<std::pair<double, int>> terms_;  // coefficient and power, by increasing power
 };
 // Z_j at (rho, theta) (any rho, the polynomial is extrapolated beyond 1).
 double ZernikeValue(int j, double rho, double theta_rad);
