@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <optional>
 
 #include "core/errors.h"
 #include "core/log.h"
@@ -9,6 +11,7 @@
 #include "core/parallel.h"
 #include "core/statistics.h"
 #include "core/text.h"
+#include "core/zernike.h"
 
 namespace lensqc::metrology {
 namespace {
@@ -91,6 +94,13 @@ OutlierNeighbourhoods NeighbourhoodsOfAll(
   return nb;
 }
 
+std::vector<Vec2> SeedsOf(const std::vector<FootPoint>& feet) {
+  std::vector<Vec2> seeds(feet.size());
+  for (size_t i = 0; i < feet.size(); ++i)
+    seeds[i] = feet[i].converged ? feet[i].uv : Vec2::Constant(kNaN);
+  return seeds;
+}
+
 bool DeviationField::Good(size_t i) const {
   return std::isfinite(deviation_um[i]) && !is_outlier[i];
 }
@@ -107,7 +117,7 @@ double DeviationField::OnDesignFraction() const {
 DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec3>& centres,
                                const Rigid3d& design_from_measurement,
                                const DeviationOptions& options,
-                               const std::vector<FootPoint>* seeds) {
+                               const std::vector<Vec2>* seeds_uv) {
   const size_t n = centres.size();
   DeviationField f;
   f.design_from_measurement = design_from_measurement;
@@ -118,16 +128,18 @@ DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec
   // than the design's sampled nearest), else from the design's own search. In chunks of 1024
   // whatever the thread count, so the starts, and the feet, are the same on any machine.
   constexpr double kNeighbourSeedMm = 0.5;
-  const bool seeded = seeds && seeds->size() == n;
+  const bool seeded = seeds_uv && seeds_uv->size() == n;
   f.feet.resize(n);
   ParallelFor(n, [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) {
       const Vec3& q = centres_design[i];
-      const FootPoint* from = seeded ? &(*seeds)[i]
-                              : i > begin && (q - centres_design[i - 1]).norm() < kNeighbourSeedMm
-                                  ? &f.feet[i - 1]
-                                  : nullptr;
-      f.feet[i] = from && from->converged ? design.Project(q, &from->uv) : design.Project(q);
+      const Vec2* from =
+          seeded ? &(*seeds_uv)[i]
+          : i > begin && f.feet[i - 1].converged &&
+                  (q - centres_design[i - 1]).norm() < kNeighbourSeedMm
+              ? &f.feet[i - 1].uv
+              : nullptr;
+      f.feet[i] = from && from->allFinite() ? design.Project(q, from) : design.Project(q);
     }
   }, {.chunk = 1024});
   f.surface_design.resize(n);
@@ -172,16 +184,22 @@ DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<
     outliers = now;
     field.is_outlier = outliers;
     std::vector<Vec3> fit_points;
-    std::vector<Vec2> seeds_uv;  // a touched point's foot point is its centre's
+    std::vector<Vec2> fit_seeds;  // a touched point's foot point is its centre's
     const Rigid3d measurement_from_design = field.design_from_measurement.Inverse();
     for (size_t i = 0; i < field.size(); ++i)
       if (field.Used(i)) {
         fit_points.push_back(measurement_from_design * field.surface_design[i]);
-        seeds_uv.push_back(field.feet[i].uv);
+        fit_seeds.push_back(field.feet[i].uv);
       }
-    const Rigid3d fitted = fit(fit_points, seeds_uv, field.design_from_measurement);
+    // The pass is let go before the fit: only its pose and its (u, v) seeds are needed on (a
+    // scanner's million foot points are 80 MB, held beside the fit's own otherwise).
+    const Rigid3d from = field.design_from_measurement;
+    const std::vector<Vec2> seeds = SeedsOf(field.feet);
+    field = DeviationField();
+    const Rigid3d fitted = fit(fit_points, fit_seeds, from);
     ++rounds;
-    field = DeviationAtPose(design, centres, fitted, options, &field.feet);
+    fit_points = {}, fit_seeds = {};
+    field = DeviationAtPose(design, centres, fitted, options, &seeds);
   }
   field.is_outlier = outliers;
   field.rounds = rounds;
@@ -374,47 +392,33 @@ FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<doub
   FormStats form;
   const size_t n = positions.size();
   if (n < 4) return form;
-  Eigen::MatrixXd a(n, 4);
-  Eigen::VectorXd b(n);
-  double r_max = 0;
-  for (size_t i = 0; i < n; ++i) {
+  // Rows 1, x, y, x^2 + y^2 made as the fit asks for them (SolveTallLeastSquares: a scanner's
+  // million points through the Gram matrix, no matrix of them all).
+  const auto row = [&](size_t i, double* a) {
     const double x = positions[i].x(), y = positions[i].y();
-    a.row(static_cast<Eigen::Index>(i)) << 1.0, x, y, x * x + y * y;
-    b(static_cast<Eigen::Index>(i)) = deviation_um[i];
+    a[0] = 1.0, a[1] = x, a[2] = y, a[3] = x * x + y * y;
+    return deviation_um[i];
+  };
+  const std::optional<Eigen::VectorXd> c = SolveTallLeastSquares(n, 4, row);
+  if (!c) return form;
+  double r_max = 0, lo = std::numeric_limits<double>::infinity(), hi = -lo, sum2 = 0;
+  for (size_t i = 0; i < n; ++i) {
+    double a[4];
+    const double rest = row(i, a) - (a[0] * (*c)(0) + a[1] * (*c)(1) + a[2] * (*c)(2) + a[3] * (*c)(3));
+    lo = std::min(lo, rest), hi = std::max(hi, rest), sum2 += rest * rest;
     r_max = std::max(r_max, positions[i].head<2>().norm());
   }
-  const Eigen::Vector4d c = a.colPivHouseholderQr().solve(b);
-  const Eigen::VectorXd rest = b - a * c;
   form.aperture_radius_mm = r_max;
-  form.sagitta_error_um = c(3) * r_max * r_max;
-  form.irregularity_pv_um = rest.maxCoeff() - rest.minCoeff();
-  form.irregularity_rms_um = std::sqrt(rest.squaredNorm() / static_cast<double>(rest.size()));
+  form.sagitta_error_um = (*c)(3) * r_max * r_max;
+  form.irregularity_pv_um = hi - lo;
+  form.irregularity_rms_um = std::sqrt(sum2 / static_cast<double>(n));
   return form;
 }
 
-double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k,
-                  const std::vector<uint32_t>* table) {
-  if (positions.size() < static_cast<size_t>(k + 1)) return kNaN;
-  const size_t row = static_cast<size_t>(k) + 1;
-  std::vector<uint32_t> own;
-  if (!table || table->size() != positions.size() * row)
-    table = &(own = NeighborIndex(positions).NearestTable(k + 1));
-  // A row with m < k neighbours (kNoNeighbour entries) has its difference scaled to the full
-  // rows' variance, sigma^2 (1 + 1/k) against sigma^2 (1 + 1/m); one with none counts not.
-  std::vector<double> diffs(positions.size(), kNaN);
-  ParallelFor(positions.size(), [&](size_t begin, size_t end) {
-    for (size_t i = begin; i < end; ++i) {
-      const uint32_t* nn = &(*table)[i * row];
-      double sum = 0;
-      size_t m = 0;
-      for (size_t j = 1; j < row; ++j)
-        if (nn[j] != kNoNeighbour) sum += values[nn[j]], ++m;
-      if (m == 0) continue;
-      diffs[i] = values[i] - sum / static_cast<double>(m);
-      if (m + 1 < row)
-        diffs[i] *= std::sqrt((1.0 + 1.0 / k) / (1.0 + 1.0 / static_cast<double>(m)));
-    }
-  });
+namespace {
+
+// LocalNoise's figure from each row's difference against its neighbours' mean (NaN: no row).
+double NoiseOfDifferences(std::vector<double> diffs, int k) {
   diffs.erase(std::remove_if(diffs.begin(), diffs.end(), [](double d) { return std::isnan(d); }),
               diffs.end());
   if (diffs.empty()) return kNaN;
@@ -424,23 +428,62 @@ double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>&
   return kMadToSigma * Median(dev) / std::sqrt(1.0 + 1.0 / k);
 }
 
-std::vector<uint32_t> NeighboursAmong(const OutlierNeighbourhoods& all,
-                                      const std::vector<uint8_t>& keep, size_t kept) {
-  constexpr size_t kRow = 9;
-  std::vector<uint32_t> at(all.valid.size(), kNoNeighbour);  // valid index -> kept index
-  uint32_t next = 0;
-  for (size_t v = 0; v < all.valid.size(); ++v)
-    if (keep[all.valid[v]]) at[v] = next++;
-  if (next != kept || !all.table || all.table->size() != all.valid.size() * kRow) return {};
-  std::vector<uint32_t> rows(static_cast<size_t>(next) * kRow);
-  for (size_t v = 0; v < all.valid.size(); ++v) {
-    if (at[v] == kNoNeighbour) continue;
-    uint32_t* out = &rows[static_cast<size_t>(at[v]) * kRow];
-    const uint32_t* in = &(*all.table)[v * kRow];
-    out[0] = at[v];
-    for (size_t j = 1; j < kRow; ++j) out[j] = at[in[j]];
-  }
-  return rows;
+// A value against the mean of its m of k neighbours (sum over m): a row with m < k has its
+// difference scaled to the full rows' variance, sigma^2 (1 + 1/k) against sigma^2 (1 + 1/m);
+// one with none counts not (NaN).
+double RowDifference(double value, double sum, size_t m, int k) {
+  if (m == 0) return kNaN;
+  double d = value - sum / static_cast<double>(m);
+  if (m < static_cast<size_t>(k)) d *= std::sqrt((1.0 + 1.0 / k) / (1.0 + 1.0 / static_cast<double>(m)));
+  return d;
+}
+
+}  // namespace
+
+double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k,
+                  const std::vector<uint32_t>* table) {
+  if (positions.size() < static_cast<size_t>(k + 1)) return kNaN;
+  const size_t row = static_cast<size_t>(k) + 1;
+  std::vector<uint32_t> own;
+  if (!table || table->size() != positions.size() * row)
+    table = &(own = NeighborIndex(positions).NearestTable(k + 1));
+  std::vector<double> diffs(positions.size(), kNaN);
+  ParallelFor(positions.size(), [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      const uint32_t* nn = &(*table)[i * row];
+      double sum = 0;
+      size_t m = 0;
+      for (size_t j = 1; j < row; ++j)
+        if (nn[j] != kNoNeighbour) sum += values[nn[j]], ++m;
+      diffs[i] = RowDifference(values[i], sum, m, k);
+    }
+  });
+  return NoiseOfDifferences(std::move(diffs), k);
+}
+
+double LocalNoiseAmong(const OutlierNeighbourhoods& all, const std::vector<double>& values,
+                       const std::vector<uint8_t>& keep) {
+  constexpr int k = 8;
+  constexpr size_t kRow = k + 1;
+  const size_t n = all.valid.size();
+  if (!all.table || all.table->size() != n * kRow) return kNaN;
+  size_t kept = 0;
+  for (size_t v = 0; v < n; ++v) kept += keep[all.valid[v]] != 0;
+  if (kept < kRow) return kNaN;
+  std::vector<double> diffs(n, kNaN);  // a row per valid point, NaN where it is not kept
+  ParallelFor(n, [&](size_t begin, size_t end) {
+    for (size_t v = begin; v < end; ++v) {
+      const size_t i = all.valid[v];
+      if (!keep[i]) continue;
+      const uint32_t* nn = &(*all.table)[v * kRow];
+      double sum = 0;
+      size_t m = 0;
+      for (size_t j = 1; j < kRow; ++j)
+        if (const size_t u = all.valid[nn[j]]; keep[u]) sum += values[u], ++m;
+      diffs[v] = RowDifference(values[i], sum, m, k);
+    }
+  });
+  return NoiseOfDifferences(std::move(diffs), k);
 }
 
 double PoseUncertaintyUm(const DeviationField& field,

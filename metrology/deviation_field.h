@@ -83,12 +83,15 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
 
 // One pass at `design_from_measurement` (no outliers, aperture from options): each centre's foot
 // point on the design, the touched point one ball radius below it along the design normal.
-// `seeds`, when given (one per centre, as an earlier pass at a nearby pose found them), start
-// each foot-point search where the earlier one ended; an unconverged one is searched afresh.
+// `seeds_uv`, when given (one per centre: the (u, v) an earlier pass at a nearby pose found, NaN
+// where it found none; SeedsOf), start each foot-point search there.
 DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec3>& centres,
                                const Rigid3d& design_from_measurement,
                                const DeviationOptions& options,
-                               const std::vector<FootPoint>* seeds = nullptr);
+                               const std::vector<Vec2>* seeds_uv = nullptr);
+
+// Each foot point's (u, v), NaN for one that did not converge: a later pass's seeds.
+std::vector<Vec2> SeedsOf(const std::vector<FootPoint>& feet);
 
 // The ideal fit of the used points (surface points in the measurement frame) from `start`: the
 // design_from_measurement that minimises their distances to the design. `seeds_uv`: each
@@ -186,19 +189,17 @@ FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<doub
 // neighbours, robustly (1.4826 MAD), corrected for the neighbour mean's own noise. NaN with fewer
 // than k + 1 values.
 // `table`, when given, holds each point's k + 1 nearest (itself first) as rows of
-// NeighborIndex::NearestTable, found earlier for these points; a kNoNeighbour entry is none (a
-// neighbour of a larger set that is not among these points: NeighboursAmong).
+// NeighborIndex::NearestTable, found earlier for these points; a kNoNeighbour entry is none.
 constexpr uint32_t kNoNeighbour = UINT32_MAX;
 double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>& values, int k,
                   const std::vector<uint32_t>* table = nullptr);
 
-// The rows of `all` (9 a row) for the points kept (keep[i] of every point i; `kept` of them, in
-// index order) with their neighbours renumbered among them, those not kept kNoNeighbour: the
-// deviation rounds' neighbourhoods for the points the statistics use (a million points less the
-// outliers and the rim) without a second search. Empty when `all` has no table or the counts
-// disagree.
-std::vector<uint32_t> NeighboursAmong(const OutlierNeighbourhoods& all,
-                                      const std::vector<uint8_t>& keep, size_t kept);
+// LocalNoise (k = 8) of the points kept (keep[i] of every point i, values[i] of each) with the
+// deviation rounds' neighbourhoods of `all` (9 a row), among the kept points only: the
+// statistics' points (a million less the outliers and the rim) without a second search, nor a
+// renumbered copy of the table. NaN when `all` has no table.
+double LocalNoiseAmong(const OutlierNeighbourhoods& all, const std::vector<double>& values,
+                       const std::vector<uint8_t>& keep);
 
 // RMS over the used points of a pose covariance's effect on the deviations (1 sigma, um);
 // `pose_covariance` in the registration's units (rad, mm; rotation first).

@@ -105,6 +105,19 @@ std::string ReadWholeFile(const fs::path& path, std::ifstream& in) {
   return data;
 }
 
+// Room for a point a line (CR, LF or CRLF ends one; a point's line has at least 6 bytes), so that
+// a scanner's million points are not copied through every doubling of the arrays, nor left with
+// up to twice their room.
+void ReserveALinePerPoint(const std::string& data, PointSet* out) {
+  const auto count = [&](char c) {
+    return static_cast<size_t>(std::count(data.begin(), data.end(), c));
+  };
+  const size_t lf = count('\n');
+  const size_t lines = std::min(1 + (lf > 0 ? lf : count('\r')), data.size() / 6 + 1);
+  out->points.reserve(lines);
+  out->source_lines.reserve(lines);
+}
+
 bool IsSkippable(std::string_view line) {
   const std::string_view t = Trim(line);
   return t.empty() || t.front() == '#';
@@ -116,6 +129,7 @@ void ReadXyz(const std::string& data,
              PointSet* out,
              PointSetReport* report) {
   TextLines lines(data);  // skips a UTF-8 BOM; CR, LF and CRLF end lines
+  ReserveALinePerPoint(data, out);
   std::string_view line;
   std::vector<std::string_view> fields;
   size_t expected_columns = 0;
@@ -157,6 +171,7 @@ void ReadCsv(const std::string& data,
              PointSet* out,
              PointSetReport* report) {
   TextLines lines(data);  // skips a UTF-8 BOM; CR, LF and CRLF end lines
+  ReserveALinePerPoint(data, out);
   std::string_view line;
   std::vector<std::string_view> fields;
   // Header: the first line that is neither blank nor a '#' comment.

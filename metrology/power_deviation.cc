@@ -57,8 +57,12 @@ PowerSites BinPowerSites(const std::vector<Vec3>& points, double cell_mm) {
   return out;
 }
 
-PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationField& field,
-                                 const PowerOptions& options) {
+namespace {
+
+// ComputePowerDeviation of the field's good points, whose surface points are `surface_design`
+// (the field's own, or the noise-only pass's).
+PowerField PowerDeviationOf(const ExactSurface& design, const DeviationField& field,
+                            const std::vector<Vec3>& surface_design, const PowerOptions& options) {
   const size_t n = field.size();
   PowerField p;
   for (auto* v : {&p.design_mean_sphere_dpt, &p.design_cylinder_dpt,
@@ -71,13 +75,18 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
   // The fits use every good point (on the design, not an outlier), in or out of the aperture.
   std::vector<size_t> good_index;
   std::vector<Vec3> good_points, design_under;
+  size_t good = 0;
+  for (size_t i = 0; i < n; ++i) good += field.Good(i);
+  good_index.reserve(good);
+  good_points.reserve(good);
+  design_under.reserve(good);
   double r_max = 0;
   for (size_t i = 0; i < n; ++i) {
     if (!field.Good(i)) continue;
     good_index.push_back(i);
-    good_points.push_back(field.surface_design[i]);
+    good_points.push_back(surface_design[i]);
     design_under.push_back(field.feet[i].position);
-    if (field.in_aperture[i]) r_max = std::max(r_max, field.surface_design[i].head<2>().norm());
+    if (field.in_aperture[i]) r_max = std::max(r_max, surface_design[i].head<2>().norm());
   }
   if (good_points.empty()) return p;
   // Power deviation compares like with like: the same jet operator (same neighbourhoods, same
@@ -123,13 +132,13 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
   for (size_t g = 0; g < good_index.size(); ++g) {
     const size_t i = good_index[g];
     if (sites.sites[sites.site_of[g]] == g && field.in_aperture[i] &&
-        field.surface_design[i].head<2>().norm() <= options.zone_fraction * r_max &&
+        surface_design[i].head<2>().norm() <= options.zone_fraction * r_max &&
         std::isfinite(p.mean_sphere_deviation_dpt[i]) &&
         std::isfinite(p.cylinder_deviation_dpt[i])) {  // NaN: no jet fit (degenerate patch)
       p.in_power_zone[i] = 1;
       ds.push_back(p.mean_sphere_deviation_dpt[i]);
       dc.push_back(p.cylinder_deviation_dpt[i]);
-      p.zone_positions.push_back(field.surface_design[i]);
+      p.zone_positions.push_back(surface_design[i]);
     }
   }
   p.zone_mean_sphere_dpt = ds;
@@ -139,19 +148,27 @@ PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationFiel
   return p;
 }
 
+}  // namespace
+
+PowerField ComputePowerDeviation(const ExactSurface& design, const DeviationField& field,
+                                 const PowerOptions& options) {
+  return PowerDeviationOf(design, field, field.surface_design, options);
+}
+
 PowerStats NoiseOnlyPowerStats(const ExactSurface& design, const DeviationField& field,
                                const PowerOptions& options, double noise_um) {
   if (!(noise_um > 0) || !std::isfinite(noise_um)) return {};
-  DeviationField noise = field;
+  // Only the surface points change (the power reads no deviation): the field's foot points and
+  // flags are its own, not a copy.
+  std::vector<Vec3> noisy = field.surface_design;
   std::mt19937_64 rng(0x5eed);
   std::normal_distribution<double> gauss(0.0, noise_um);
-  for (size_t i = 0; i < noise.size(); ++i) {
+  for (size_t i = 0; i < field.size(); ++i) {
     if (!std::isfinite(field.deviation_um[i])) continue;
     const double d = gauss(rng);
-    noise.surface_design[i] = field.feet[i].position + d * 1e-3 * field.feet[i].normal;
-    noise.deviation_um[i] = d;
+    noisy[i] = field.feet[i].position + d * 1e-3 * field.feet[i].normal;
   }
-  return ComputePowerDeviation(design, noise, options).stats;
+  return PowerDeviationOf(design, field, noisy, options).stats;
 }
 
 }  // namespace lensqc::metrology

@@ -132,7 +132,8 @@ class Lineariser {
   Lineariser(const ExactSurface& design, const std::vector<Vec3>& points, double length_mm,
              const ExactRefinementOptions& options, const std::vector<Vec2>* seeds_uv)
       : design_(design), points_(points), length_(length_mm), options_(options),
-        seeds_(points.size(), Vec2::Zero()), have_seed_(points.size(), 0), queries_(points.size()) {
+        seeds_(points.size(), Vec2::Zero()), have_seed_(points.size(), 0), queries_(points.size()),
+        normals_(points.size()), distances_(points.size()), state_(points.size()) {
     if (!seeds_uv || seeds_uv->size() != points.size()) return;
     for (size_t i = 0; i < points.size(); ++i)
       if ((*seeds_uv)[i].allFinite()) seeds_[i] = (*seeds_uv)[i], have_seed_[i] = 1;
@@ -141,38 +142,52 @@ class Lineariser {
   Linearisation At(const Rigid3d& pose) {
     const size_t n = points_.size();
     for (size_t i = 0; i < n; ++i) queries_[i] = pose * points_[i];
-    const std::vector<FootPoint> feet =
-        ProjectSeeded(design_, queries_, seeds_, have_seed_, options_.threads);
+    // Each foot point leaves only what the step needs (its normal, its signed distance, whether
+    // it converged inside the face), in arrays kept across iterations: 33 bytes a point, not a
+    // FootPoint's 80 (a million points' projections are held at once).
+    ParallelOptions parallel;
+    parallel.max_threads = options_.threads > 0 ? size_t(options_.threads) : 0;
+    parallel.min_items_per_thread = 256;
+    ParallelFor(n, [&](size_t begin, size_t end) {
+      for (size_t i = begin; i < end; ++i) {
+        const FootPoint f =
+            have_seed_[i] ? design_.Project(queries_[i], &seeds_[i]) : design_.Project(queries_[i]);
+        state_[i] = !f.converged ? kNotConverged : f.inside ? kInside : kOutside;
+        normals_[i] = f.normal;
+        distances_[i] = f.signed_distance_mm;
+        if (f.converged) seeds_[i] = f.uv;
+        have_seed_[i] = f.converged;  // else searched afresh next time
+      }
+    }, parallel);
     Linearisation lin;
-    std::vector<size_t> valid;
+    std::vector<uint32_t> valid;
     std::vector<double> residuals;
     valid.reserve(n);
+    residuals.reserve(n);
     for (size_t i = 0; i < n; ++i) {
-      const FootPoint& f = feet[i];
-      if (!f.converged) {
+      if (state_[i] == kNotConverged) {
         ++lin.not_converged;
-        have_seed_[i] = 0;  // search afresh next time
         continue;
       }
-      seeds_[i] = f.uv;
-      have_seed_[i] = 1;
-      if (!f.inside) {
+      if (state_[i] == kOutside) {
         ++lin.outside;
         if (options_.exclude_outside_face) continue;
       }
-      valid.push_back(i);
-      residuals.push_back(f.signed_distance_mm);
+      valid.push_back(static_cast<uint32_t>(i));
+      residuals.push_back(distances_[i]);
     }
     if (valid.empty()) return lin;
     lin.scale_um = std::max(options_.min_robust_scale_um, MadSigma(residuals) * 1e3);
-    Accumulate(feet, valid, residuals, lin);
+    Accumulate(valid, residuals, lin);
     return lin;
   }
 
  private:
+  enum : uint8_t { kNotConverged, kOutside, kInside };
+
   // Weighted normal equations of the point-to-plane residuals.
-  void Accumulate(const std::vector<FootPoint>& feet, const std::vector<size_t>& valid,
-                  const std::vector<double>& residuals, Linearisation& lin) const {
+  void Accumulate(const std::vector<uint32_t>& valid, const std::vector<double>& residuals,
+                  Linearisation& lin) const {
     const double scale_mm = lin.scale_um * 1e-3;
     double sq = 0;
     for (size_t k = 0; k < valid.size(); ++k) {
@@ -184,7 +199,7 @@ class Lineariser {
         continue;
       }
       const Vec3& q = queries_[i];
-      const Vec3& nrm = feet[i].normal;
+      const Vec3& nrm = normals_[i];
       Vec6 j;
       j.head<3>() = q.cross(nrm) / length_;
       j.tail<3>() = nrm;
@@ -206,6 +221,9 @@ class Lineariser {
   std::vector<Vec2> seeds_;
   std::vector<char> have_seed_;
   std::vector<Vec3> queries_;
+  std::vector<Vec3> normals_;       // the last projection's, per point
+  std::vector<double> distances_;  // its signed distances, mm
+  std::vector<uint8_t> state_;     // kNotConverged, kOutside, kInside
 };
 
 Eigen::Quaterniond RotationFromVector(const Vec3& r) {

@@ -193,7 +193,8 @@ TEST(DeviationAtPose, SeedsFromANearbyPassGiveTheFreshSearchsFeet) {
   const Rigid3d b = Rigid3d::FromAxisAngle(Vec3(1, 0.2, 0).normalized(), 1.001e-3, Vec3(0.0101, 1e-4, 0));
   const DeviationField first = DeviationAtPose(sphere, centres, a, o);
   const DeviationField fresh = DeviationAtPose(sphere, centres, b, o);
-  const DeviationField seeded = DeviationAtPose(sphere, centres, b, o, &first.feet);
+  const std::vector<Vec2> seeds = SeedsOf(first.feet);
+  const DeviationField seeded = DeviationAtPose(sphere, centres, b, o, &seeds);
   ASSERT_EQ(seeded.size(), fresh.size());
   for (size_t i = 0; i < fresh.size(); ++i) {
     EXPECT_NEAR(seeded.deviation_um[i], fresh.deviation_um[i], 1e-9) << i;
@@ -222,12 +223,18 @@ TEST(Uncertainty, TheRoundsNeighbourhoodsAmongTheUsedPointsGiveTheirNoise) {
     keep[i] = pos[i].head<2>().norm() < 25.0 && i % 97 != 5;  // a rim and scattered outliers out
     if (keep[i]) used.push_back(pos[i]), used_d.push_back(d[i]);
   }
-  const std::vector<uint32_t> rows = NeighboursAmong(all, keep, used.size());
-  ASSERT_EQ(rows.size(), used.size() * 9);
-  const double kept = LocalNoise(used, used_d, 8, &rows), fresh = LocalNoise(used, used_d, 8);
+  const double kept = LocalNoiseAmong(all, d, keep), fresh = LocalNoise(used, used_d, 8);
   EXPECT_NEAR(kept, fresh, 0.02 * fresh);
   EXPECT_NEAR(kept, 0.3, 0.03);
-  EXPECT_TRUE(NeighboursAmong(all, keep, used.size() + 1).empty());  // counts disagree: none
+  // Rows renumbered among the kept points by hand give LocalNoise the same figure, to the bit.
+  std::vector<uint32_t> at(pos.size(), kNoNeighbour), rows;
+  for (uint32_t i = 0, next = 0; i < pos.size(); ++i)
+    if (keep[i]) at[i] = next++;
+  for (size_t i = 0; i < pos.size(); ++i)
+    if (keep[i])
+      for (size_t j = 0; j < 9; ++j) rows.push_back(at[all.valid[(*all.table)[i * 9 + j]]]);
+  EXPECT_EQ(LocalNoise(used, used_d, 8, &rows), kept);
+  EXPECT_TRUE(std::isnan(LocalNoiseAmong(OutlierNeighbourhoods{}, d, keep)));  // no table
 }
 
 // Chauvenet's criterion raises the outlier rule's sigmas only where noise alone would pass them.

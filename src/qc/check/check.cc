@@ -409,6 +409,11 @@ struct UsedPoints {
 };
 UsedPoints UsedPointsOf(const DeviationField& field) {
   UsedPoints u;
+  size_t good = 0, used = 0;
+  for (size_t i = 0; i < field.size(); ++i) good += field.Good(i), used += field.Used(i);
+  u.covered_xy.reserve(good);
+  u.positions.reserve(used);
+  u.deviation_um.reserve(used);
   for (size_t i = 0; i < field.size(); ++i) {
     if (field.Good(i))
       u.covered_xy.push_back(field.surface_design[i].head<2>());
@@ -436,16 +441,16 @@ void UncertaintyStage(const CheckOptions& options, const ExactSurface& surface,
                       const DeviationField& field,
                       const Eigen::Matrix<double, 6, 6>& pose_covariance, const UsedPoints& used,
                       CheckResult& r) {
-  // The deviation rounds' neighbourhoods, renumbered among the used points (without the
-  // outliers and the points outside the judged area), else the used points' own are found.
-  std::vector<uint32_t> table;
+  // Through the deviation rounds' neighbourhoods among the used points (without the outliers and
+  // the points outside the judged area), else from the used points' own.
+  double noise_um = kNaN;
   if (field.neighbourhoods) {
     std::vector<uint8_t> used_mask(field.size());
     for (size_t i = 0; i < field.size(); ++i) used_mask[i] = field.Used(i);
-    table = metrology::NeighboursAmong(*field.neighbourhoods, used_mask, used.positions.size());
+    noise_um = metrology::LocalNoiseAmong(*field.neighbourhoods, field.deviation_um, used_mask);
   }
   r.uncertainty.noise_um =
-      LocalNoise(used.positions, used.deviation_um, 8, table.empty() ? nullptr : &table);
+      std::isnan(noise_um) ? LocalNoise(used.positions, used.deviation_um, 8) : noise_um;
   r.uncertainty.registration_um = PoseUncertaintyUm(field, pose_covariance);
   r.uncertainty.pv_um = std::isnan(options.uncertainty_um)
                          ? 2.0 * std::hypot(r.uncertainty.noise_um, r.uncertainty.registration_um)
@@ -616,14 +621,12 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     r.design_sha256 = prepared->sha256;
     r.design_geometry_sha256 = prepared->geometry_sha256;
     clock.Lap("read_design");
-    const CheckInputs in = WithJob(ReadCheckInputs(InputOptionsFor(given), *prepared), given, r);
+    CheckInputs in = WithJob(ReadCheckInputs(InputOptionsFor(given), *prepared), given, r);
     // From here on the options are those used: the probe radius and index resolved.
     const CheckOptions& options = AdoptResolvedOptions(given, in, r);
     r.measurement_sha256 = in.measurement_sha256;
     r.warnings = in.warnings;
     r.points_read = in.centres.size();
-    r.centres_measurement = in.centres.points;
-    r.source_lines = in.centres.source_lines;
     clock.Lap("read_measurement");
 
     // 2. Probe compensation with the points' own normals (for the registration only).
@@ -727,6 +730,10 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
       for (const auto* list : {&r.lens_power->design_criteria, &r.lens_power->criteria})
         r.criteria.insert(r.criteria.end(), list->begin(), list->end());
     DecideVerdict(VerdictGates(r, r.plausibility), r);
+    // The measured points go to the result for its per-point files, moved rather than copied
+    // (a scanner's million are 32 MB).
+    r.centres_measurement = std::move(in.centres.points);
+    r.source_lines = std::move(in.centres.source_lines);
     clock.Lap("verdict");
   } catch (const Error& e) {
     r.verdict = Verdict::kError;
