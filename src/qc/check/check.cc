@@ -435,22 +435,28 @@ bool PowerMayNotPass(const Tolerances& tol, const CheckResult& r) {
          near(r.power.stats.cylinder.p95_abs_dpt, tol.cylinder_dpt);
 }
 
-// Stage 8: the guard bands (expanded, k = 2), and the noise-only power statistics where a power
-// criterion would not pass.
-void UncertaintyStage(const CheckOptions& options, const ExactSurface& surface,
-                      const DeviationField& field,
-                      const Eigen::Matrix<double, 6, 6>& pose_covariance, const UsedPoints& used,
-                      CheckResult& r) {
-  // Through the deviation rounds' neighbourhoods among the used points (without the outliers and
-  // the points outside the judged area), else from the used points' own.
+// Stage 6c: the local noise of the used points' deviations, through the deviation rounds'
+// neighbourhoods among them (without the outliers and the points outside the judged area), else
+// from the used points' own; then the neighbourhoods are let go (a scanner's million are 36 MB,
+// not needed by the power stage, whose peak they would add to).
+void LocalNoiseStage(const UsedPoints& used, CheckInputs& in, CheckResult& r) {
   double noise_um = kNaN;
-  if (field.neighbourhoods) {
-    std::vector<uint8_t> used_mask(field.size());
-    for (size_t i = 0; i < field.size(); ++i) used_mask[i] = field.Used(i);
-    noise_um = metrology::LocalNoiseAmong(*field.neighbourhoods, field.deviation_um, used_mask);
+  if (r.field.neighbourhoods) {
+    std::vector<uint8_t> used_mask(r.field.size());
+    for (size_t i = 0; i < r.field.size(); ++i) used_mask[i] = r.field.Used(i);
+    noise_um = metrology::LocalNoiseAmong(*r.field.neighbourhoods, r.field.deviation_um, used_mask);
   }
   r.uncertainty.noise_um =
       std::isnan(noise_um) ? LocalNoise(used.positions, used.deviation_um, 8) : noise_um;
+  r.field.neighbourhoods.reset();
+  in.read_report.nearest.reset();
+}
+
+// Stage 8: the guard bands (expanded, k = 2), and the noise-only power statistics where a power
+// criterion would not pass (the local noise is stage 6c's).
+void UncertaintyStage(const CheckOptions& options, const ExactSurface& surface,
+                      const DeviationField& field,
+                      const Eigen::Matrix<double, 6, 6>& pose_covariance, CheckResult& r) {
   r.uncertainty.registration_um = PoseUncertaintyUm(field, pose_covariance);
   r.uncertainty.pv_um = std::isnan(options.uncertainty_um)
                          ? 2.0 * std::hypot(r.uncertainty.noise_um, r.uncertainty.registration_um)
@@ -662,10 +668,11 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     clock.Lap("deviation");
 
     // 5. Coverage of the clear aperture, and whether the fit can be a lens on a machine.
-    const UsedPoints used = UsedPointsOf(field);
+    UsedPoints used = UsedPointsOf(field);
     const std::vector<Vec3>& used_positions = used.positions;
     const std::vector<double>& used_um = used.deviation_um;
     CoverageStage(used.covered_xy, in, options.min_coverage, r);
+    used.covered_xy = {};  // the coverage's alone
     r.plausibility = CheckPlausibility(field, in.aperture_mm, !in.design_from_machine);
     r.placement = MachinePlacement(field.design_from_measurement);
     clock.Lap("coverage");
@@ -697,6 +704,10 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
 
     // 6b. The form in the lab's language: Zernike terms and ISO 10110-5 figures.
     r.form_language = ComputeFormLanguage(used_positions, used_um, 0.0, options.zernike_order);
+    // 6c. The deviations' local noise, for the guard bands of stage 8; the used points' copies
+    //     are not needed after it.
+    LocalNoiseStage(used, in, r);
+    used = {};
     clock.Lap("form_language");
 
     // 7. Surface power deviation.
@@ -716,7 +727,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
 
     // 8. Uncertainty: the guard bands (expanded, k = 2); where a power criterion would not
     //    pass, what the noise alone gives (issue 33.2).
-    UncertaintyStage(options, surface, field, fitted.fit.covariance, used, r);
+    UncertaintyStage(options, surface, field, fitted.fit.covariance, r);
 
     // 9. Verdict (ISO 14253-1), unless coverage, plausibility or convergence rule one out.
     r.criteria = JudgeTolerances(options.tolerances, r.deviation, r.power.stats, r.uncertainty);
