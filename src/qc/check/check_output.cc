@@ -336,9 +336,10 @@ reports::TextPanel CriteriaPanel(const CheckResult& r) {
 }
 
 // The report maps' geometry: the compensated points on the design (design frame), triangulated.
-// Above kMaxMapPoints of them the maps are drawn from every k-th (a page's map has fewer pixels;
-// triangulating a million points took 1.8 s); the scales, the histogram and the outlier marks
-// use them all.
+// Above kMaxMapPoints of them the maps are drawn from every k-th: a page's map is at most 400
+// pixels square, some 126 000 over the lens's disc, so 150 000 points are one or more a pixel
+// (triangulating a million points took 1.8 s, 200 000 0.22 s); the scales, the histogram and the
+// outlier marks use them all.
 struct MapPoints {
   std::vector<size_t> all;    // the points on the design
   std::vector<size_t> drawn;  // the maps' vertices: all of them, or every stride-th
@@ -347,7 +348,7 @@ struct MapPoints {
 };
 
 MapPoints MapPointsOf(const CheckResult& r) {
-  constexpr size_t kMaxMapPoints = 250000;
+  constexpr size_t kMaxMapPoints = 150000;
   MapPoints m;
   for (size_t i = 0; i < r.field.surface_design.size(); ++i)
     if (std::isfinite(r.field.deviation_um[i])) m.all.push_back(i);
