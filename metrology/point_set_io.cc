@@ -2,6 +2,8 @@
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <exception>
+#include <thread>
 #include <bit>
 #include <charconv>
 #include <cerrno>
@@ -123,21 +125,33 @@ bool IsSkippable(std::string_view line) {
   return t.empty() || t.front() == '#';
 }
 
-void ReadXyz(const std::string& data,
-             const std::string& path,
-             const PointSetReadOptions& options,
-             PointSet* out,
-             PointSetReport* report) {
-  TextLines lines(data);  // skips a UTF-8 BOM; CR, LF and CRLF end lines
-  ReserveALinePerPoint(data, out);
+// The line ends (as TextLines counts them: "\n", "\r\n", a lone "\r") in data[begin, end).
+long LineEnds(std::string_view data, size_t begin, size_t end) {
+  long n = static_cast<long>(std::count(data.begin() + static_cast<std::ptrdiff_t>(begin),
+                                        data.begin() + static_cast<std::ptrdiff_t>(end), '\n'));
+  for (size_t i = data.find('\r', begin); i < end; i = data.find('\r', i + 1))
+    n += i + 1 >= data.size() || data[i + 1] != '\n';  // a lone "\r"
+  return n;
+}
+
+// XYZ lines from `lines` to its end: the points, their line numbers, the lines read and skipped.
+// `expected_columns` 0: the first data line fixes the layout (and is set); else every data line
+// must have that many fields.
+struct XyzPart {
+  Vec3* points = nullptr;  // room for `room` points and their line numbers
+  long* lines = nullptr;
+  size_t room = 0, count = 0;
+  long read = 0, skipped = 0;
+};
+void ParseXyzLines(TextLines& lines, const std::string& path, const PointSetReadOptions& options,
+                   size_t& expected_columns, XyzPart& part, bool stop_after_first = false) {
   std::string_view line;
   std::vector<std::string_view> fields;
-  size_t expected_columns = 0;
   const int needed = *std::max_element(options.xyz_columns.begin(), options.xyz_columns.end()) + 1;
   while (lines.Next(&line)) {
-    ++report->lines_read;
+    ++part.read;
     if (IsSkippable(line)) {
-      ++report->lines_skipped;
+      ++part.skipped;
       continue;
     }
     SplitWhitespace(line, &fields);
@@ -160,9 +174,82 @@ void ReadXyz(const std::string& data,
       const int c = options.xyz_columns[a];
       p[a] = ParseField(fields[c], false, path, lines.number(), c + 1);
     }
-    out->points.push_back(p);
-    out->source_lines.push_back(lines.number());
+    if (part.count == part.room)  // the caller's bound (a point a line) is never passed
+      throw InvalidInputError(AtLine(path, lines.number(), "more points than lines"));
+    part.points[part.count] = p;
+    part.lines[part.count++] = lines.number();
+    if (stop_after_first) return;
   }
+}
+
+void ReadXyz(const std::string& data,
+             const std::string& path,
+             const PointSetReadOptions& options,
+             PointSet* out,
+             PointSetReport* report) {
+  TextLines lines(data);  // skips a UTF-8 BOM; CR, LF and CRLF end lines
+  size_t expected_columns = 0;
+  Vec3 first_point;
+  long first_line = 0;
+  XyzPart head{&first_point, &first_line, 1};
+  ParseXyzLines(lines, path, options, expected_columns, head, true);  // up to the first point
+  report->lines_read += head.read, report->lines_skipped += head.skipped;
+  // A scanner's file is parsed in pieces on all cores, cut after a "\n" (so never inside a
+  // CRLF), each numbering its lines from the line ends before it and writing its points into
+  // its own stretch of the arrays (room for a point a line); the stretches are then closed up in
+  // order, and the first bad line of the file is the one reported, as a sequential reading
+  // would.
+  constexpr size_t kPieceBytes = size_t{4} << 20;
+  const size_t start = lines.position();
+  const size_t threads = std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 8);
+  const size_t pieces = std::min(threads, (data.size() - std::min(start, data.size())) / kPieceBytes + 1);
+  std::vector<size_t> cut{start};
+  for (size_t k = 1; k < pieces; ++k) {
+    const size_t at = data.find('\n', std::max(cut.back(), start + (data.size() - start) * k / pieces));
+    if (at == std::string::npos) break;
+    cut.push_back(at + 1);
+  }
+  cut.push_back(std::max(start, data.size()));
+  std::vector<XyzPart> parts(cut.size() - 1);
+  std::vector<long> ends(parts.size()), before(parts.size(), lines.number());
+  const ParallelOptions each{.min_items_per_thread = 1, .chunk = 1};
+  ParallelFor(parts.size(), [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k) ends[k] = LineEnds(data, cut[k], cut[k + 1]);
+  }, each);
+  size_t room = head.count;
+  for (size_t k = 0; k < parts.size(); ++k) {
+    if (k > 0) before[k] = before[k - 1] + ends[k - 1];
+    parts[k].room = static_cast<size_t>(ends[k]) + 1;
+    room += parts[k].room;
+  }
+  out->points.resize(room);
+  out->source_lines.resize(room);
+  if (head.count) out->points[0] = first_point, out->source_lines[0] = first_line;
+  for (size_t k = 0, at = head.count; k < parts.size(); at += parts[k++].room)
+    parts[k].points = &out->points[at], parts[k].lines = &out->source_lines[at];
+  std::vector<std::exception_ptr> failed(parts.size());
+  ParallelFor(parts.size(), [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k) {
+      try {
+        TextLines piece(std::string_view(data).substr(0, cut[k + 1]), cut[k], before[k]);
+        size_t columns = expected_columns;
+        ParseXyzLines(piece, path, options, columns, parts[k]);
+      } catch (...) {
+        failed[k] = std::current_exception();
+      }
+    }
+  }, each);
+  for (const std::exception_ptr& e : failed)
+    if (e) std::rethrow_exception(e);
+  size_t n = head.count;
+  for (const XyzPart& part : parts) {
+    report->lines_read += part.read, report->lines_skipped += part.skipped;
+    std::copy_n(part.points, part.count, out->points.begin() + static_cast<std::ptrdiff_t>(n));
+    std::copy_n(part.lines, part.count, out->source_lines.begin() + static_cast<std::ptrdiff_t>(n));
+    n += part.count;  // a stretch moves down, never onto a later one
+  }
+  out->points.resize(n);
+  out->source_lines.resize(n);
 }
 
 void ReadCsv(const std::string& data,

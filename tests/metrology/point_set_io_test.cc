@@ -5,12 +5,14 @@
 #include <random>
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <fstream>
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/text.h"
 #include "core/timer.h"
 #include "metrology/point_file_settings.h"
 #include "test_util.h"
@@ -412,6 +414,62 @@ TEST(PointSetIo, DuplicatesAcrossCellBorders) {
   options.duplicate_tolerance_mm = 0;  // exact copies only
   CheckPointSet(set, options, &report);
   EXPECT_EQ(report.duplicate_indices, (std::vector<size_t>{8}));
+}
+
+// A file of several pieces (a scanner's size: parsed on all cores) with comments, blank lines,
+// CRLF and lone CR line ends: every point and its line number as a reading line by line gives
+// them; a bad line in a later piece, and two bad lines in different pieces, name the first.
+TEST(PointSetIo, ALargeFileIsReadInPiecesAsLineByLine) {
+  const fs::path dir = testing::ScratchDir();
+  std::string text = "# scanner export\n";
+  std::vector<Vec3> expected;
+  std::vector<long> expected_lines;
+  long line = 1;
+  for (int i = 0; i < 400000; ++i) {
+    const char* end = i % 7 == 3 ? "\r\n" : i % 11 == 5 ? "\r" : "\n";
+    if (i % 1000 == 17) text += "# a comment\n", ++line;
+    if (i % 5000 == 9) text += " \n", ++line;  // blank (a space: never a CRLF after a lone CR)
+    const Vec3 p(0.001 * (i % 731), 0.002 * (i / 731), 1e-4 * i);
+    text += Str(p.x(), " ", p.y(), " ", p.z(), end);
+    expected.push_back(p);
+    expected_lines.push_back(++line);
+  }
+  ASSERT_GT(text.size(), size_t{4} << 20);  // two pieces or more on two cores or more
+  PointSetReadOptions options;
+  options.check_units = false;
+  const PointSet set = ReadPointSet(WriteText(dir, "big.xyz", text), options);
+  ASSERT_EQ(set.size(), expected.size());
+  const auto first_difference = std::mismatch(set.source_lines.begin(), set.source_lines.end(),
+                                               expected_lines.begin());
+  EXPECT_TRUE(first_difference.first == set.source_lines.end())
+      << "point " << first_difference.first - set.source_lines.begin() << ": line "
+      << *first_difference.first << ", expected " << *first_difference.second;
+  for (size_t i = 0; i < expected.size(); i += 997)
+    EXPECT_LT((set.points[i] - expected[i]).norm(), 1e-9) << i;  // as written with Str
+  EXPECT_LT((set.points.back() - expected.back()).norm(), 1e-9);
+  // Bad lines: one near the end; then one more near the start, which is the one named.
+  const size_t late = text.rfind("\n", text.size() - 1000) + 1;
+  std::string bad = text;
+  bad.insert(late, "1 2 x\n");
+  const auto message = [&](const std::string& t) {
+    try {
+      ReadPointSet(WriteText(dir, "bad.xyz", t), options);
+    } catch (const InvalidInputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  // Line numbers as TextLines counts them (CRLF one end, a lone CR one).
+  const auto line_at = [](const std::string& t, size_t offset) {
+    long n = 1;
+    for (size_t i = 0; i < offset; ++i)
+      n += t[i] == '\n' || (t[i] == '\r' && (i + 1 >= t.size() || t[i + 1] != '\n'));
+    return n;
+  };
+  EXPECT_NE(message(bad).find(Str(":", line_at(bad, late), ":")), std::string::npos) << message(bad);
+  const size_t early = bad.find("\n", 5000) + 1;
+  bad.insert(early, "1 2 3 4\n");
+  EXPECT_NE(message(bad).find(Str(":", line_at(bad, early), ":")), std::string::npos) << message(bad);
 }
 
 // Clusters of copies scattered about cell corners at every offset within twice the tolerance:
