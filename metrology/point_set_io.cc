@@ -548,6 +548,8 @@ class RepresentativeCells {
     for (size_t slot = HashOf(c) & mask_;; slot = (slot + 1) & mask_)
       if (slots_[slot] == kEmpty || cell_of_(slots_[slot]) == c) return slots_[slot];
   }
+  // Asks for cell c's first slot ahead of its Slot (the table outgrows the caches at millions).
+  void Prefetch(const Cell& c) const { __builtin_prefetch(&slots_[HashOf(c) & mask_]); }
   static constexpr uint32_t kEmpty = UINT32_MAX;
 
  private:
@@ -599,7 +601,13 @@ std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
     return Cell{key[0], key[1], key[2]};
   });
   std::vector<uint32_t> next(n, UINT32_MAX);
+  constexpr size_t kAhead = 16;  // points whose own cell's slot is asked for ahead
   for (size_t i = 0; i < n; ++i) {
+    if (i + kAhead < n) {
+      double ahead[3];
+      key_of(points[i + kAhead], ahead, nullptr, nullptr);
+      head.Prefetch(Cell{ahead[0], ahead[1], ahead[2]});
+    }
     const Vec3& p = points[i];
     double key[3], near[3][2];
     int count[3];
