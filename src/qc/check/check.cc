@@ -435,6 +435,20 @@ bool PowerMayNotPass(const Tolerances& tol, const CheckResult& r) {
          near(r.power.stats.cylinder.p95_abs_dpt, tol.cylinder_dpt);
 }
 
+// Stage 6: the statistics and the form over the aperture, without outliers. Points outside the
+// judged area are not judged, but not silently dropped either: their largest deviation is
+// reported, and a warning given when the PV over every point would break the form limit that the
+// judged area keeps.
+void StatisticsStage(const CheckOptions& options, const CheckInputs& in, const UsedPoints& used,
+                     CheckResult& r) {
+  r.deviation = ComputeDeviationStats(used.deviation_um);
+  r.outside = OutsideJudgedAreaOf(r.field, options.tolerances.pv_um,
+                                  in.judged_outline_mm.empty() ? in.aperture_mm : 0.0,
+                                  in.aperture_source);
+  if (!r.outside.warning.empty()) Warn(r.warnings, r.lens_id, r.outside.warning);
+  r.form = ComputeForm(used.positions, used.deviation_um);
+}
+
 // Stage 6c: the local noise of the used points' deviations, through the deviation rounds'
 // neighbourhoods among them (without the outliers and the points outside the judged area), else
 // from the used points' own; then the neighbourhoods are let go (a scanner's million are 36 MB,
@@ -669,8 +683,6 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
 
     // 5. Coverage of the clear aperture, and whether the fit can be a lens on a machine.
     UsedPoints used = UsedPointsOf(field);
-    const std::vector<Vec3>& used_positions = used.positions;
-    const std::vector<double>& used_um = used.deviation_um;
     CoverageStage(used.covered_xy, in, options.min_coverage, r);
     used.covered_xy = {};  // the coverage's alone
     r.plausibility = CheckPlausibility(field, in.aperture_mm, !in.design_from_machine);
@@ -691,19 +703,12 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     clock.Lap("placement");
 
     // 6. Statistics and form over the aperture, without outliers.
-    r.deviation = ComputeDeviationStats(used_um);
-    // Points outside the judged area are not judged, but not silently dropped either: their
-    // largest deviation is reported, and a warning given when the PV over every point would break
-    // the form limit that the judged area keeps.
-    r.outside = OutsideJudgedAreaOf(field, options.tolerances.pv_um,
-                                    in.judged_outline_mm.empty() ? in.aperture_mm : 0.0,
-                                    in.aperture_source);
-    if (!r.outside.warning.empty()) Warn(r.warnings, r.lens_id, r.outside.warning);
-    r.form = ComputeForm(used_positions, used_um);
+    StatisticsStage(options, in, used, r);
     clock.Lap("statistics");
 
     // 6b. The form in the lab's language: Zernike terms and ISO 10110-5 figures.
-    r.form_language = ComputeFormLanguage(used_positions, used_um, 0.0, options.zernike_order);
+    r.form_language =
+        ComputeFormLanguage(used.positions, used.deviation_um, 0.0, options.zernike_order);
     // 6c. The deviations' local noise, for the guard bands of stage 8; the used points' copies
     //     are not needed after it.
     LocalNoiseStage(used, in, r);
