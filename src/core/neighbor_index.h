@@ -17,7 +17,7 @@ namespace lensqc {
 class NeighborIndex {
  public:
   // From this many points a set that suits the column grid gets one (see the .cc).
-  static constexpr size_t kColumnGridFromPoints = 50000;
+  static constexpr size_t kColumnGridFromPoints = 10000;
 
   explicit NeighborIndex(const std::vector<Vec3>& points,
                          size_t grid_from_points = kColumnGridFromPoints);

@@ -136,7 +136,7 @@ TEST(NeighborIndex, SetsThatCrowdAFewColumnsKeepTheTree) {
   for (int i = 0; i < 5000; ++i) cluster.emplace_back(1e-4 * (i % 70), 1e-4 * (i / 70), 0.0);
   EXPECT_FALSE(NeighborIndex(cluster, 0).UsesColumnGrid());
   EXPECT_TRUE(NeighborIndex(Raster(100, 0.1), 0).UsesColumnGrid());
-  EXPECT_FALSE(NeighborIndex(Raster(100, 0.1)).UsesColumnGrid());  // below the default size
+  EXPECT_FALSE(NeighborIndex(Raster(99, 0.1)).UsesColumnGrid());  // below the default size
 }
 
 }  // namespace
