@@ -164,8 +164,8 @@ TEST(MemoryEstimate, TheCsvCostsMorePerPointAndAutoFollowsTheFileItWrites) {
   const MemoryEstimate csv = EstimateCheckMemory(big, DeviationsFormat::kCsv);
   const MemoryEstimate ply = EstimateCheckMemory(big, DeviationsFormat::kPly);
   EXPECT_EQ(csv.points, 250000u);
-  EXPECT_NEAR(csv.estimate_mb, 175 + 250000 * 740 / 1048576.0, 1e-9);
-  EXPECT_NEAR(ply.estimate_mb, 175 + 250000 * 520 / 1048576.0, 1e-9);
+  EXPECT_NEAR(csv.estimate_mb, 175 + 250000 * 530 / 1048576.0, 1e-9);
+  EXPECT_NEAR(ply.estimate_mb, 175 + 250000 * 340 / 1048576.0, 1e-9);
   EXPECT_EQ(EstimateCheckMemory(big, DeviationsFormat::kAuto).estimate_mb, ply.estimate_mb);
   EXPECT_EQ(EstimateCheckMemory(big, DeviationsFormat::kBoth).estimate_mb, csv.estimate_mb);
   EXPECT_EQ(EstimateCheckMemory(small, DeviationsFormat::kAuto).estimate_mb,

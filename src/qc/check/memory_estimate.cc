@@ -15,15 +15,15 @@ namespace lensqc::qc {
 namespace {
 
 // The model's constants, from peak RSS measured on the progressive sample (docs/performance.md,
-// issue 31; session 12's build): with deviations.csv, 2 821, 40 253 and 1 002 693 points took 168,
-// 199 and 787 MiB; with the binary PLY alone, 1 002 693 and 10 017 792 points took 587 and 4 891
-// MiB (501 bytes a point between them; the CSV's table of doubles adds about 210). A fixed part
-// (the program, the design, its tessellations, the renderer) and a part per point (the points,
-// the deviation field, power, the report's maps, the per-point output), each rounded up: the
-// model gives 177, 203 and 883 MiB with the CSV and 672 and 5 143 MiB without.
+// issue 31; session 13's build): with deviations.csv, 2 821, 40 253, 1 002 693 and 10 017 789
+// points took 167, 190, 673 and 4 165 MiB; with the binary PLY alone, 1 002 693 and 10 017 789
+// points took 460 and 3 224 MiB (322 bytes a point between them). A fixed part (the program, the
+// design, its tessellations, the renderer) and a part per point (the points, the deviation
+// field, power, the report's maps, the per-point output), each rounded up: the model gives 176,
+// 195, 682 and 5 238 MiB with the CSV and 500 and 3 423 MiB without.
 constexpr double kBaseMb = 175;
-constexpr double kBytesPerPointWithCsv = 740;
-constexpr double kBytesPerPoint = 520;
+constexpr double kBytesPerPointWithCsv = 530;
+constexpr double kBytesPerPoint = 340;
 
 bool IsPly(const std::filesystem::path& p) {
   std::string ext = p.extension().string();

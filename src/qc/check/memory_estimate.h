@@ -17,8 +17,8 @@ struct MemoryEstimate {
 };
 
 // Counts the file's points without holding it (a PLY's header, a text file's lines) and applies
-// the model 175 MiB + 740 bytes a point where deviations.csv is written (`format`, as
-// DeviationsFilesFor decides it), 175 MiB + 520 bytes a point where it is not
+// the model 175 MiB + 530 bytes a point where deviations.csv is written (`format`, as
+// DeviationsFilesFor decides it), 175 MiB + 340 bytes a point where it is not
 // (docs/performance.md gives its measurements).
 // Throws IoError naming the file when it cannot be read, InvalidInputError for a bad PLY header.
 MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, DeviationsFormat format);
