@@ -1,5 +1,6 @@
 #include "metrology/deviation_field.h"
 
+#include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -248,18 +249,15 @@ int SamplesAcross(double extent_mm, double spacing_mm) {
 template <typename Inside>
 double SampledFraction(const NeighborIndex& index, double reach, const Vec2& lo, double step,
                        int cols, int rows, const Inside& inside) {
-  const double reach2 = reach * reach;
   std::vector<size_t> in(static_cast<size_t>(rows), 0), covered(static_cast<size_t>(rows), 0);
   ParallelFor(static_cast<size_t>(rows), [&](size_t begin, size_t end) {
-    std::vector<double> d2;
     for (size_t row = begin; row < end; ++row) {
       const double y = lo.y() + (static_cast<double>(row) + 0.5) * step;
       for (int col = 0; col < cols; ++col) {
         const double x = lo.x() + (col + 0.5) * step;
         if (!inside(row, x, y)) continue;
         ++in[row];
-        index.Nearest(Vec3(x, y, 0.0), 1, &d2);
-        if (!d2.empty() && d2[0] <= reach2) ++covered[row];
+        covered[row] += index.AnyWithin(Vec3(x, y, 0.0), reach);
       }
     }
   });
@@ -399,8 +397,17 @@ FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<doub
     a[0] = 1.0, a[1] = x, a[2] = y, a[3] = x * x + y * y;
     return deviation_um[i];
   };
-  const std::optional<Eigen::VectorXd> c = SolveTallLeastSquares(n, 4, row);
-  if (!c) return form;
+  std::optional<Eigen::VectorXd> c = SolveTallLeastSquares(n, 4, row);
+  if (!c) {  // rank below 4 (a line profile, one ring): the pivoted QR's basic solution, as ever
+    Eigen::MatrixXd a(static_cast<Eigen::Index>(n), 4);
+    Eigen::VectorXd b(static_cast<Eigen::Index>(n));
+    for (size_t i = 0; i < n; ++i) {
+      double r[4];
+      b(static_cast<Eigen::Index>(i)) = row(i, r);
+      a.row(static_cast<Eigen::Index>(i)) << r[0], r[1], r[2], r[3];
+    }
+    c = a.colPivHouseholderQr().solve(b);
+  }
   double r_max = 0, lo = std::numeric_limits<double>::infinity(), hi = -lo, sum2 = 0;
   for (size_t i = 0; i < n; ++i) {
     double a[4];
@@ -467,9 +474,11 @@ double LocalNoiseAmong(const OutlierNeighbourhoods& all, const std::vector<doubl
   constexpr size_t kRow = k + 1;
   const size_t n = all.valid.size();
   if (!all.table || all.table->size() != n * kRow) return kNaN;
-  size_t kept = 0;
+  size_t kept = 0, kept_anywhere = 0;
   for (size_t v = 0; v < n; ++v) kept += keep[all.valid[v]] != 0;
-  if (kept < kRow) return kNaN;
+  for (uint8_t k : keep) kept_anywhere += k != 0;
+  // A kept point the neighbourhoods do not hold (they are an earlier pass's): NaN, searched afresh.
+  if (kept < kRow || kept != kept_anywhere) return kNaN;
   std::vector<double> diffs(n, kNaN);  // a row per valid point, NaN where it is not kept
   ParallelFor(n, [&](size_t begin, size_t end) {
     for (size_t v = begin; v < end; ++v) {

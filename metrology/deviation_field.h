@@ -197,7 +197,7 @@ double LocalNoise(const std::vector<Vec3>& positions, const std::vector<double>&
 // LocalNoise (k = 8) of the points kept (keep[i] of every point i, values[i] of each) with the
 // deviation rounds' neighbourhoods of `all` (9 a row), among the kept points only: the
 // statistics' points (a million less the outliers and the rim) without a second search, nor a
-// renumbered copy of the table. NaN when `all` has no table.
+// renumbered copy of the table. NaN when `all` has no table or does not hold every kept point.
 double LocalNoiseAmong(const OutlierNeighbourhoods& all, const std::vector<double>& values,
                        const std::vector<uint8_t>& keep);
 

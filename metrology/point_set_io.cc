@@ -3,6 +3,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <exception>
+#include <limits>
 #include <thread>
 #include <bit>
 #include <charconv>
@@ -244,9 +245,11 @@ void ReadXyz(const std::string& data,
   size_t n = head.count;
   for (const XyzPart& part : parts) {
     report->lines_read += part.read, report->lines_skipped += part.skipped;
-    std::copy_n(part.points, part.count, out->points.begin() + static_cast<std::ptrdiff_t>(n));
-    std::copy_n(part.lines, part.count, out->source_lines.begin() + static_cast<std::ptrdiff_t>(n));
-    n += part.count;  // a stretch moves down, never onto a later one
+    if (part.points != &out->points[n]) {  // a stretch moves down, never onto a later one
+      std::copy_n(part.points, part.count, out->points.begin() + static_cast<std::ptrdiff_t>(n));
+      std::copy_n(part.lines, part.count, out->source_lines.begin() + static_cast<std::ptrdiff_t>(n));
+    }
+    n += part.count;
   }
   out->points.resize(n);
   out->source_lines.resize(n);
@@ -574,7 +577,7 @@ std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
   std::vector<long> duplicate_of(n, -1);
   copies->assign(n, 0);
   const double cell = 8 * tolerance_mm;
-  constexpr double kReach = 0.125 * (1 + 1e-9);  // the tolerance in cells, and the quotient's rounding
+  constexpr double kReach = 0.125;  // the tolerance in cells
   const double tol2 = tolerance_mm * tolerance_mm;
   // The point's own cell; with `near`, the keys along each axis whose cells the ball touches
   // (count[a] of them, its own first).
@@ -586,8 +589,10 @@ std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
         if (!near) continue;
         near[a][0] = key[a];
         count[a] = 1;
-        if (q - key[a] < kReach) near[a][count[a]++] = key[a] - 1;
-        else if (q - key[a] > 1 - kReach) near[a][count[a]++] = key[a] + 1;
+        // The reach widened by the quotient's rounding (a few ulp of q, far from the origin).
+        const double reach = kReach + 8 * std::numeric_limits<double>::epsilon() * std::abs(q);
+        if (q - key[a] < reach) near[a][count[a]++] = key[a] - 1;
+        else if (q - key[a] > 1 - reach) near[a][count[a]++] = key[a] + 1;
       } else {  // exact duplicates only: the coordinates are the cell
         key[a] = p(a) + 0.0;
         if (near) near[a][0] = key[a], count[a] = 1;

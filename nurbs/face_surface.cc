@@ -187,7 +187,9 @@ class SpanPolynomials {
 
   static bool Serves(const Handle(Geom_BSplineSurface)& s) {
     return !s->IsUPeriodic() && !s->IsVPeriodic() && !s->IsURational() && !s->IsVRational() &&
-           s->UDegree() <= kMaxDegree && s->VDegree() <= kMaxDegree;
+           s->UDegree() <= kMaxDegree && s->VDegree() <= kMaxDegree &&
+           s->FirstUKnotIndex() == 1 && s->LastUKnotIndex() == s->NbUKnots() &&
+           s->FirstVKnotIndex() == 1 && s->LastVKnotIndex() == s->NbVKnots();  // clamped
   }
 
   Derivs D2(const Vec2& uv) const {

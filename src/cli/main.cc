@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "cli/commands.h"
+#include "cli/large_pages.h"
 #include "core/errors.h"
 #include "core/log.h"
 #include "core/process_heap.h"
@@ -74,7 +75,9 @@ int CheckedStdout(int code) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  lensqc::UseHugePageHeap();  // before any thread starts (core/process_heap.h says why)
+  // Before any thread starts (core/process_heap.h says why); the large blocks' advice where the
+  // heap's policy applies (cli/large_pages.h).
+  lensqc::cli::AdviseLargeBlocks(lensqc::UseHugePageHeap().applied);
   std::vector<std::string> args(argv + 1, argv + argc);
   if (args.empty()) {
     PrintHelp(std::cerr);

@@ -108,8 +108,10 @@ class ColumnGrid {
   // The k nearest into `result` (IndexOrderedKnn: the k smallest (distance, index)).
   template <class Result>
   void Nearest(const Vec3& q, Result& result) const {
-    const int cx = std::clamp(static_cast<int>(std::floor((q.x() - x0_) * inv_h_)), 0, nx_ - 1);
-    const int cy = std::clamp(static_cast<int>(std::floor((q.y() - y0_) * inv_h_)), 0, ny_ - 1);
+    const int cx = Column(q.x(), x0_, nx_), cy = Column(q.y(), y0_, ny_);
+    // How far q lies outside the grid's box along x and along y (0 inside).
+    const double ox = std::max({0.0, x0_ - q.x(), q.x() - (x0_ + nx_ * h_)});
+    const double oy = std::max({0.0, y0_ - q.y(), q.y() - (y0_ + ny_ * h_)});
     const std::vector<Vec3>& pts = *points_;
     const auto visit = [&](int i, int j) {
       const size_t c = static_cast<size_t>(j) * static_cast<size_t>(nx_) + static_cast<size_t>(i);
@@ -130,24 +132,42 @@ class ColumnGrid {
           if (i1 < nx_) visit(i1, j);
         }
       }
-      // The nearest any unvisited column can be: beyond a side of the visited block that is not
-      // the grid's own edge.
-      const double gap = std::min({i0 > 0 ? q.x() - (x0_ + i0 * h_) : kInf,
-                                   i1 < nx_ - 1 ? x0_ + (i1 + 1) * h_ - q.x() : kInf,
-                                   j0 > 0 ? q.y() - (y0_ + j0 * h_) : kInf,
-                                   j1 < ny_ - 1 ? y0_ + (j1 + 1) * h_ - q.y() : kInf});
-      if (gap == kInf) return;  // every column visited
-      if (result.full() && gap > 0 && gap * gap > result.worstDist()) return;
+      // The nearest any unvisited column can be (squared): the unvisited columns lie in the
+      // slabs beyond the sides of the visited block that are not the grid's own edges, each as
+      // far as its side across and q's distance outside the box along it (a query beyond the
+      // grid stops as soon as the near side is passed, not when the block spans that distance).
+      const auto square = [](double v) { return v * v; };
+      const double bound = std::min({i0 > 0 ? square(q.x() - (x0_ + i0 * h_)) + square(oy) : kInf,
+                                     i1 < nx_ - 1 ? square(x0_ + (i1 + 1) * h_ - q.x()) + square(oy) : kInf,
+                                     j0 > 0 ? square(q.y() - (y0_ + j0 * h_)) + square(ox) : kInf,
+                                     j1 < ny_ - 1 ? square(y0_ + (j1 + 1) * h_ - q.y()) + square(ox) : kInf});
+      if (bound == kInf) return;  // every column visited
+      // (1 - 1e-9): the columns' sides and the points' assignment to them round apart by an ulp.
+      if (result.full() && bound * (1 - 1e-9) > result.worstDist()) return;
     }
+  }
+
+  // Whether a point lies within sqrt(r2) of q (the cells of q +- radius, the first found ends it).
+  bool Any(const Vec3& q, double radius, double r2) const {
+    if (!(q.x() + radius >= x0_ && q.x() - radius <= x0_ + nx_ * h_ && q.y() + radius >= y0_ &&
+          q.y() - radius <= y0_ + ny_ * h_))
+      return false;  // the query's square misses the grid (or q is not finite)
+    const int i0 = Column(q.x() - radius, x0_, nx_), i1 = Column(q.x() + radius, x0_, nx_);
+    const int j0 = Column(q.y() - radius, y0_, ny_), j1 = Column(q.y() + radius, y0_, ny_);
+    const std::vector<Vec3>& pts = *points_;
+    for (int j = j0; j <= j1; ++j)
+      for (int i = i0; i <= i1; ++i) {
+        const size_t c = static_cast<size_t>(j) * static_cast<size_t>(nx_) + static_cast<size_t>(i);
+        for (uint32_t k = start_[c]; k < start_[c + 1]; ++k)
+          if ((pts[ids_[k]] - q).squaredNorm() <= r2) return true;
+      }
+    return false;
   }
 
   // The points within sqrt(r2) of q, in no particular order, appended to `out`.
   void Within(const Vec3& q, double radius, double r2, std::vector<uint32_t>& out) const {
-    const auto cell = [&](double v, double v0, int count) {
-      return std::clamp(static_cast<int>(std::floor((v - v0) * inv_h_)), 0, count - 1);
-    };
-    const int i0 = cell(q.x() - radius, x0_, nx_), i1 = cell(q.x() + radius, x0_, nx_);
-    const int j0 = cell(q.y() - radius, y0_, ny_), j1 = cell(q.y() + radius, y0_, ny_);
+    const int i0 = Column(q.x() - radius, x0_, nx_), i1 = Column(q.x() + radius, x0_, nx_);
+    const int j0 = Column(q.y() - radius, y0_, ny_), j1 = Column(q.y() + radius, y0_, ny_);
     const std::vector<Vec3>& pts = *points_;
     for (int j = j0; j <= j1; ++j)
       for (int i = i0; i <= i1; ++i) {
@@ -159,6 +179,14 @@ class ColumnGrid {
 
  private:
   static constexpr double kMaxMeanColumn = 12;  // points in a point's own column, on average
+
+  // The column index of coordinate v along an axis from v0 with `count` columns, clamped to
+  // them in double before the cast (a NaN, an infinity or a far coordinate gives an end column).
+  int Column(double v, double v0, int count) const {
+    const double t = std::floor((v - v0) * inv_h_);
+    if (!(t > 0)) return 0;
+    return t >= count - 1 ? count - 1 : static_cast<int>(t);
+  }
 
   uint32_t CellOf(const Vec3& p) const {
     const int i = std::min(static_cast<int>((p.x() - x0_) * inv_h_), nx_ - 1);
@@ -239,6 +267,16 @@ uint32_t NeighborIndex::NearestOne(const Vec3& query) const {
     impl_->tree->knnSearch(query.data(), 1, &index, &d2);
   }
   return index;
+}
+
+bool NeighborIndex::AnyWithin(const Vec3& query, double radius_mm) const {
+  if (size() == 0 || !(radius_mm >= 0)) return false;
+  const double r2 = radius_mm * radius_mm;
+  if (impl_->grid) return impl_->grid->Any(query, radius_mm * (1.0 + 1e-12), r2);
+  uint32_t index = 0;
+  double d2 = 0;
+  impl_->tree->knnSearch(query.data(), 1, &index, &d2);
+  return d2 <= r2;
 }
 
 std::vector<uint32_t> NeighborIndex::WithinRadius(const Vec3& query, double radius_mm,

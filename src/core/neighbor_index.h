@@ -1,7 +1,10 @@
 // k-nearest-neighbour queries over a fixed point array: a k-d tree (nanoflann, inside the .cc),
 // or, for a large set seen along z as a surface (a few points over every place of its xy
 // extent: a lens scan), a grid of xy columns, several times faster to build and to search. Both
-// give the same answers.
+// give the k nearest, the grid with exact ties in index order (the brute force's answer; the
+// tree may keep another of equally distant points). The grid is for queries near the points: a
+// query far from them (above the surface, or beyond its edge where no point is near) is answered
+// right but slowly; AnyWithin answers a query near or far at once.
 #pragma once
 
 #include <cstdint>
@@ -44,6 +47,11 @@ class NeighborIndex {
   // The index of a nearest point, without allocating (the hot path of foot-point seeding). Among
   // exactly equidistant points which one comes back is unspecified. Requires a non-empty set.
   uint32_t NearestOne(const Vec3& query) const;
+
+  // Whether a point lies within `radius_mm` of `query` (inclusive, as the squared distances of
+  // Nearest compare): a coverage sample's question, answered from the cells around the query
+  // alone (a far query's nearest point is not looked for).
+  bool AnyWithin(const Vec3& query, double radius_mm) const;
 
   // Indices of all points within `radius_mm` of `query` (inclusive), in increasing index order;
   // in no particular order with `sorted` false (for a caller that orders them itself).

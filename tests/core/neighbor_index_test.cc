@@ -121,8 +121,15 @@ TEST(NeighborIndex, ColumnGridAnswersAreTheBruteForcesAndTheTrees) {
       if ((pts[i] - q).norm() <= r) within.push_back(i);
     EXPECT_EQ(grid.WithinRadius(q, r), within);
     EXPECT_EQ(tree.WithinRadius(q, r), within);
+    EXPECT_EQ(grid.AnyWithin(q, r), !within.empty());
+    EXPECT_EQ(tree.AnyWithin(q, r), !within.empty());
+    const double nearest = std::sqrt(d2[0]) * (1 + 1e-12);  // just reaching the nearest point
+    EXPECT_TRUE(grid.AnyWithin(q, nearest) && tree.AnyWithin(q, nearest));
+    if (d2[0] > 0) EXPECT_FALSE(grid.AnyWithin(q, 0.999 * std::sqrt(d2[0])));
   }
   EXPECT_EQ(grid.NearestTable(9), tree.NearestTable(9));
+  EXPECT_EQ(grid.WithinRadius(Vec3(0, 0, 0), 1e9).size(), pts.size());  // beyond any column index
+  EXPECT_EQ(grid.Nearest(Vec3(1e300, -1e300, 0), 3), tree.Nearest(Vec3(1e300, -1e300, 0), 3));
   EXPECT_EQ(grid.Nearest(pts[0], 5000).size(), pts.size());  // k beyond the size: all
 }
 

@@ -235,6 +235,15 @@ TEST(Uncertainty, TheRoundsNeighbourhoodsAmongTheUsedPointsGiveTheirNoise) {
       for (size_t j = 0; j < 9; ++j) rows.push_back(at[all.valid[(*all.table)[i * 9 + j]]]);
   EXPECT_EQ(LocalNoise(used, used_d, 8, &rows), kept);
   EXPECT_TRUE(std::isnan(LocalNoiseAmong(OutlierNeighbourhoods{}, d, keep)));  // no table
+  // A kept point the neighbourhoods do not hold (theirs an earlier pass's): NaN, not a figure
+  // that silently leaves it out.
+  OutlierNeighbourhoods fewer = all;
+  fewer.valid.pop_back();
+  fewer.table = std::make_shared<const std::vector<uint32_t>>(all.table->begin(),
+                                                              all.table->end() - 9);
+  std::vector<uint8_t> keep_last = keep;
+  keep_last.back() = 1;
+  EXPECT_TRUE(std::isnan(LocalNoiseAmong(fewer, d, keep_last)));
 }
 
 // Chauvenet's criterion raises the outlier rule's sigmas only where noise alone would pass them.

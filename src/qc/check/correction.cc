@@ -78,7 +78,7 @@ CorrectionGrid MakeCorrectionGrid(const ExactSurface& design,
   auto is_measured = [&](double x, double y) {
     if (!near) return true;
     const Vec3 node(x, y, 0.0);
-    return (measured_points[near->NearestOne(node)] - node).norm() <= measured->radius_mm;
+    return near->AnyWithin(node, measured->radius_mm);
   };
   double side = options.blank_diameter_mm;
   if (side == 0.0) {
