@@ -147,38 +147,40 @@ class ColumnGrid {
     }
   }
 
-  // Whether a point lies within sqrt(r2) of q (the cells of q +- radius, the first found ends it).
+  // Whether a point lies within sqrt(r2) of q (inclusive; the first found ends the search).
   bool Any(const Vec3& q, double radius, double r2) const {
     if (!(q.x() + radius >= x0_ && q.x() - radius <= x0_ + nx_ * h_ && q.y() + radius >= y0_ &&
           q.y() - radius <= y0_ + ny_ * h_))
       return false;  // the query's square misses the grid (or q is not finite)
-    const int i0 = Column(q.x() - radius, x0_, nx_), i1 = Column(q.x() + radius, x0_, nx_);
-    const int j0 = Column(q.y() - radius, y0_, ny_), j1 = Column(q.y() + radius, y0_, ny_);
-    const std::vector<Vec3>& pts = *points_;
-    for (int j = j0; j <= j1; ++j)
-      for (int i = i0; i <= i1; ++i) {
-        const size_t c = static_cast<size_t>(j) * static_cast<size_t>(nx_) + static_cast<size_t>(i);
-        for (uint32_t k = start_[c]; k < start_[c + 1]; ++k)
-          if ((pts[ids_[k]] - q).squaredNorm() <= r2) return true;
-      }
-    return false;
+    return !EachAround(q, radius, [&](uint32_t, double d2) { return !(d2 <= r2); });
   }
 
-  // The points within sqrt(r2) of q, in no particular order, appended to `out`.
+  // The points within sqrt(r2) of q (r2 already nudged: <), in no particular order, into `out`.
   void Within(const Vec3& q, double radius, double r2, std::vector<uint32_t>& out) const {
-    const int i0 = Column(q.x() - radius, x0_, nx_), i1 = Column(q.x() + radius, x0_, nx_);
-    const int j0 = Column(q.y() - radius, y0_, ny_), j1 = Column(q.y() + radius, y0_, ny_);
-    const std::vector<Vec3>& pts = *points_;
-    for (int j = j0; j <= j1; ++j)
-      for (int i = i0; i <= i1; ++i) {
-        const size_t c = static_cast<size_t>(j) * static_cast<size_t>(nx_) + static_cast<size_t>(i);
-        for (uint32_t k = start_[c]; k < start_[c + 1]; ++k)
-          if ((pts[ids_[k]] - q).squaredNorm() < r2) out.push_back(ids_[k]);
-      }
+    EachAround(q, radius, [&](uint32_t id, double d2) {
+      if (d2 < r2) out.push_back(id);
+      return true;
+    });
   }
 
  private:
   static constexpr double kMaxMeanColumn = 12;  // points in a point's own column, on average
+
+  // visit(id, squared distance) for each point of the columns that q +- radius (in x and y)
+  // touches, while it returns true; false if a visit stopped it.
+  template <class Visit>
+  bool EachAround(const Vec3& q, double radius, const Visit& visit) const {
+    const int i0 = Column(q.x() - radius, x0_, nx_), i1 = Column(q.x() + radius, x0_, nx_);
+    const int j0 = Column(q.y() - radius, y0_, ny_), j1 = Column(q.y() + radius, y0_, ny_);
+    const std::vector<Vec3>& pts = *points_;
+    for (int j = j0; j <= j1; ++j)
+      for (int i = i0; i <= i1; ++i) {
+        const size_t c = static_cast<size_t>(j) * static_cast<size_t>(nx_) + static_cast<size_t>(i);
+        for (uint32_t k = start_[c]; k < start_[c + 1]; ++k)
+          if (!visit(ids_[k], (pts[ids_[k]] - q).squaredNorm())) return false;
+      }
+    return true;
+  }
 
   // The column index of coordinate v along an axis from v0 with `count` columns, clamped to
   // them in double before the cast (a NaN, an infinity or a far coordinate gives an end column).
