@@ -125,7 +125,9 @@ TEST(NeighborIndex, ColumnGridAnswersAreTheBruteForcesAndTheTrees) {
     EXPECT_EQ(tree.AnyWithin(q, r), !within.empty());
     const double nearest = std::sqrt(d2[0]) * (1 + 1e-12);  // just reaching the nearest point
     EXPECT_TRUE(grid.AnyWithin(q, nearest) && tree.AnyWithin(q, nearest));
-    if (d2[0] > 0) EXPECT_FALSE(grid.AnyWithin(q, 0.999 * std::sqrt(d2[0])));
+    if (d2[0] > 0) {
+      EXPECT_FALSE(grid.AnyWithin(q, 0.999 * std::sqrt(d2[0])));
+    }
   }
   EXPECT_EQ(grid.NearestTable(9), tree.NearestTable(9));
   EXPECT_EQ(grid.WithinRadius(Vec3(0, 0, 0), 1e9).size(), pts.size());  // beyond any column index
