@@ -24,15 +24,39 @@ struct Spread {
   double Rms() const { return n ? std::sqrt(sum2 / static_cast<double>(n)) : 0.0; }
 };
 
-// The least-squares coefficients of a fit given row by row (SolveTallLeastSquares: a scanner's
-// million points go through the Gram matrix, never a matrix of all rows); throws if they are not
-// determined by the points.
-Eigen::VectorXd Solve(size_t rows, int cols, const TallRow& row, const char* what) {
-  std::optional<Eigen::VectorXd> x = SolveTallLeastSquares(rows, cols, row);
-  if (!x)
-    throw InvalidInputError(Str("ISO 10110-5 figures: the ", rows, " points do not determine the ",
-                                what, " (too few or not spread over the aperture)"));
-  return *x;
+double Rms(const Eigen::VectorXd& v) {
+  return v.size() ? std::sqrt(v.squaredNorm() / static_cast<double>(v.size())) : 0.0;
+}
+
+double Pv(const Eigen::VectorXd& v) { return v.size() ? v.maxCoeff() - v.minCoeff() : 0.0; }
+
+// Least-squares coefficients of b by the columns of a (pivoted QR); throws if they are not
+// determined by the points. A scanner's hundreds of thousands of rows go through the Gram matrix
+// of [a | b] (BlockedGramFactor; its columns are a few polynomials scaled to the unit disc, so it
+// is well conditioned; one whose factor's condition exceeds 1e4, or an exact fit, whose Gram is
+// only semidefinite, goes through the QR after all): the QR's column-by-column Householder steps
+// were most of this stage's 0.4 s at a million points.
+Eigen::VectorXd SolveMatrix(const Eigen::MatrixXd& a, const Eigen::VectorXd& b, const char* what) {
+  constexpr Eigen::Index kGramRows = 131072;
+  if (a.rows() > kGramRows) {
+    const Eigen::Index cols = a.cols();
+    const std::optional<Eigen::MatrixXd> factor = BlockedGramFactor(
+        static_cast<size_t>(a.rows()), cols + 1, cols,
+        [&](size_t first, size_t count, RowBlock& block) {
+          const auto f = static_cast<Eigen::Index>(first), m = static_cast<Eigen::Index>(count);
+          block.topLeftCorner(m, cols) = a.middleRows(f, m);
+          block.col(cols).head(m) = b.segment(f, m);
+        });
+    if (factor)  // [[R, z], [0, rho]] of [a | b]: R x = z
+      return factor->topLeftCorner(cols, cols).triangularView<Eigen::Upper>().solve(
+          factor->col(cols).head(cols));
+  }
+  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
+  if (qr.rank() < a.cols())
+    throw InvalidInputError(Str("ISO 10110-5 figures: the ", a.rows(),
+                                " points do not determine the ", what,
+                                " (too few or not spread over the aperture)"));
+  return qr.solve(b);
 }
 
 // Rounds up to 0.001 (1 nm in µm), with a margin for the binary representation of the value.
@@ -59,6 +83,45 @@ std::string Iso10110Figures::Notation() const {
          Up3(rotational_irregularity_pv_um) + ") RMSt<" + Up3(rms_total_um) + "; RMSi<" +
          Up3(rms_irregularity_um) + "; RMSa<" + Up3(rms_asymmetric_um);
 }
+
+namespace {
+
+// The figures from the fits' whole matrices (pivoted QR, or the Gram beyond 131 072 rows):
+// tactile point counts, and a scanner's exact fits.
+Iso10110Figures FiguresOfMatrices(const std::vector<Vec2>& xy_mm, const std::vector<double>& values_um,
+                                  const std::vector<size_t>& inside,
+                                  const std::vector<ZernikeRadialSum>& radial_terms_of,
+                                  Iso10110Figures f) {
+  const Eigen::Index n = static_cast<Eigen::Index>(inside.size());
+  const int radial_terms = static_cast<int>(radial_terms_of.size());
+  // Columns 1, x/R, y/R, rho^2 (scaled so that the fits are well conditioned).
+  Eigen::MatrixXd sphere(n, 4);
+  Eigen::MatrixXd radial(n, radial_terms);
+  Eigen::VectorXd d(n);
+  ParallelFor(inside.size(), [&](size_t begin, size_t end) {
+    for (Eigen::Index r = static_cast<Eigen::Index>(begin); r < static_cast<Eigen::Index>(end); ++r) {
+      const Vec2 p = xy_mm[inside[static_cast<size_t>(r)]] / f.radius_mm;
+      const double rho = p.norm();
+      sphere.row(r) << 1.0, p.x(), p.y(), rho * rho;
+      for (int k = 0; k < radial_terms; ++k) radial(r, k) = radial_terms_of[static_cast<size_t>(k)](rho);
+      d(r) = values_um[inside[static_cast<size_t>(r)]];
+    }
+  });
+  const Eigen::MatrixXd tilt = sphere.leftCols(3);
+  const Eigen::VectorXd t = d - tilt * SolveMatrix(tilt, d, "piston and tilt");
+  const Eigen::VectorXd s_coef = SolveMatrix(sphere, d, "best-fit sphere");
+  const Eigen::VectorXd e = d - sphere * s_coef;
+  const Eigen::VectorXd sym = radial * SolveMatrix(radial, e, "rotationally symmetric part");
+  f.sagitta_error_um = s_coef(3);
+  f.irregularity_pv_um = Pv(e);
+  f.rotational_irregularity_pv_um = Pv(sym);
+  f.rms_total_um = Rms(t);
+  f.rms_irregularity_um = Rms(e);
+  f.rms_asymmetric_um = Rms(e - sym);
+  return f;
+}
+
+}  // namespace
 
 Iso10110Figures ComputeIso10110Figures(const std::vector<Vec2>& xy_mm,
                                        const std::vector<double>& values_um,
@@ -100,27 +163,37 @@ Iso10110Figures ComputeIso10110Figures(const std::vector<Vec2>& xy_mm,
     for (int k = 0; k < radial_terms; ++k) a[k] = radial_terms_of[static_cast<size_t>(k)](rho);
   };
   const size_t rows = inside.size();
-  const Eigen::VectorXd tilt = Solve(
-      rows, 3,
+  // A scanner's points (beyond 131 072) row by row through the Gram matrices, none held; where a
+  // Gram is singular or ill-conditioned (an exact fit), and at tactile sizes, the matrices below.
+  constexpr size_t kStreamedRows = 131072;
+  const auto gram = [&](int cols, const TallRow& row) {
+    return rows > kStreamedRows ? SolveTallLeastSquares(rows, cols, row, false) : std::nullopt;
+  };
+  const std::optional<Eigen::VectorXd> tilt_fit = gram(
+      3,
       [&](size_t r, double* a) {
         const Vec2 p = point(r);
         a[0] = 1.0, a[1] = p.x(), a[2] = p.y();
         return value(r);
-      },
-      "piston and tilt");
-  const Eigen::VectorXd s_coef = Solve(rows, 4, sphere_row, "best-fit sphere");
+      });
+  const std::optional<Eigen::VectorXd> sphere_fit = tilt_fit ? gram(4, sphere_row) : std::nullopt;
+  std::optional<Eigen::VectorXd> radial_fit;
+  if (sphere_fit) {
+    const Eigen::VectorXd& s_coef = *sphere_fit;
+    radial_fit = gram(radial_terms, [&](size_t r, double* a) {
+      radial_row(r, a);
+      double s[4];
+      const double d = sphere_row(r, s);
+      return d - (s[0] * s_coef(0) + s[1] * s_coef(1) + s[2] * s_coef(2) + s[3] * s_coef(3));
+    });
+  }
+  if (!radial_fit) return FiguresOfMatrices(xy_mm, values_um, inside, radial_terms_of, f);
+  const Eigen::VectorXd &tilt = *tilt_fit, &s_coef = *sphere_fit, &r_coef = *radial_fit;
   const auto irregular = [&](size_t r) {  // e: the value less the best-fit sphere
     double a[4];
     const double d = sphere_row(r, a);
     return d - (a[0] * s_coef(0) + a[1] * s_coef(1) + a[2] * s_coef(2) + a[3] * s_coef(3));
   };
-  const Eigen::VectorXd r_coef = Solve(
-      rows, radial_terms,
-      [&](size_t r, double* a) {
-        radial_row(r, a);
-        return irregular(r);
-      },
-      "rotationally symmetric part");
   Spread t, e, sym, asym;
   std::vector<double> a(static_cast<size_t>(std::max(4, radial_terms)));
   for (size_t r = 0; r < rows; ++r) {

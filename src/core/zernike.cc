@@ -315,7 +315,7 @@ std::optional<Eigen::MatrixXd> BlockedGramFactor(size_t rows, Eigen::Index cols,
 }
 
 std::optional<Eigen::VectorXd> SolveTallLeastSquares(size_t rows, Eigen::Index cols,
-                                                     const TallRow& row) {
+                                                     const TallRow& row, bool qr_fallback) {
   constexpr size_t kGramRows = 131072;
   if (rows > kGramRows) {
     const std::optional<Eigen::MatrixXd> factor = BlockedGramFactor(
@@ -329,6 +329,7 @@ std::optional<Eigen::VectorXd> SolveTallLeastSquares(size_t rows, Eigen::Index c
       return Eigen::VectorXd(factor->topLeftCorner(cols, cols).triangularView<Eigen::Upper>().solve(
           factor->col(cols).head(cols)));
   }
+  if (!qr_fallback) return std::nullopt;
   Eigen::MatrixXd a(static_cast<Eigen::Index>(rows), cols);
   Eigen::VectorXd b(static_cast<Eigen::Index>(rows));
   std::vector<double> buffer(static_cast<size_t>(cols));

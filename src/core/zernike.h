@@ -60,9 +60,11 @@ std::optional<Eigen::MatrixXd> BlockedGramFactor(size_t rows, Eigen::Index cols,
 // million rows of a few columns were a matrix of tens of MB and its QR's copy); at or below
 // that, or where the Gram's factor is singular or its condition exceeds 1e4, a pivoted QR of the
 // whole matrix. nullopt where the QR finds the rank below `cols`.
+// With `qr_fallback` false, nullopt instead of the QR (at or below 131 072 rows, or where the
+// Gram's factor is singular or ill-conditioned): the caller decides.
 using TallRow = std::function<double(size_t r, double* a)>;
 std::optional<Eigen::VectorXd> SolveTallLeastSquares(size_t rows, Eigen::Index cols,
-                                                     const TallRow& row);
+                                                     const TallRow& row, bool qr_fallback = true);
 
 // ZernikeRadial(n, m, .) with its sum's coefficients worked out once, for the many points of a
 // fit (the same value to rounding: the powers of rho by products rather than pow).
