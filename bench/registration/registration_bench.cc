@@ -100,7 +100,7 @@ int Run(bool quick) {
         o.optimiser.bound_translation_mm = 3.0;
         o.optimiser.max_evaluations = 5000;
         const registration::DepthRegistrationResult r =
-            registration::RegisterByDepthBuffer(*renderer, *d.surface, points, s.offset * truth, o);
+            registration::RegisterByDepthBuffer(renderer.get(), *d.surface, points, s.offset * truth, o);
         std::string per_level;
         for (const auto& level : r.levels)
           per_level += (per_level.empty() ? "" : "+") + std::to_string(level.evaluations);
@@ -120,7 +120,7 @@ int Run(bool quick) {
     // The level details of one BOBYQA run (render cost, pixel size, chord).
     if (renderer && d.surface == &freeform) {
       const registration::DepthRegistrationResult r = registration::RegisterByDepthBuffer(
-          *renderer, *d.surface, points, starts[0].offset * truth, {});
+          renderer.get(), *d.surface, points, starts[0].offset * truth, {});
       for (size_t k = 0; k < r.levels.size(); ++k) {
         const auto& l = r.levels[k];
         std::printf(

@@ -10,6 +10,7 @@
 #include "core/timer.h"
 #include "registration/thinning.h"
 #include "render/depth_renderer.h"
+#include "render/software_depth.h"
 #include "render/view.h"
 
 namespace lensqc::registration {
@@ -93,7 +94,7 @@ void DepthRegistrationOptions::Validate() const {
         Str("DepthRegistrationOptions.view_margin_mm: ", view_margin_mm, " (must be positive)"));
 }
 
-DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
+DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const std::vector<Mesh>& design_levels,
                                               const std::vector<Vec3>& points_in_measurement,
                                               const Rigid3d& design_from_measurement_initial,
@@ -142,7 +143,8 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
     const render::View view =
         render::OrthographicViewAlong(bounds, Vec3(0, 0, -1), options.pixels[k], margin);
     report.pixel_mm = 2 * view.half_width_mm / view.width_px;
-    const render::DepthImage image = renderer.Render(mesh, Rigid3d(), view);
+    const render::DepthImage image = renderer ? renderer->Render(mesh, Rigid3d(), view)
+                                              : render::RasteriseDepth(mesh, Rigid3d(), view);
     report.render_seconds = render_timer.Seconds();
 
     const LookupFunctional functional{
@@ -195,7 +197,7 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
   return result;
 }
 
-DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
+DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const ExactSurface& design,
                                               const std::vector<Vec3>& points_in_measurement,
                                               const Rigid3d& design_from_measurement_initial,

@@ -82,16 +82,19 @@ struct DepthRegistrationResult {
 };
 
 // Registers measured points to design meshes given coarse to fine (one level per mesh; the
-// viewport of level k is options.pixels[k], the chords are not used). Throws InvalidInputError for
-// invalid options, no points, or levels/pixels count mismatch; RenderError from the renderer.
-DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
+// viewport of level k is options.pixels[k], the chords are not used). Each level's image is drawn
+// by `renderer` (its EGL context current on this thread) or, where it is null, by the CPU
+// rasteriser (render/software_depth.h: the same pixels and depths to float rounding, without a
+// GPU context's start). Throws InvalidInputError for invalid options, no points, or levels/pixels
+// count mismatch; RenderError from the renderer.
+DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const std::vector<Mesh>& design_levels,
                                               const std::vector<Vec3>& points_in_measurement,
                                               const Rigid3d& design_from_measurement_initial,
                                               const DepthRegistrationOptions& options);
 
 // The same with the levels tessellated from the exact design at options.chords_mm.
-DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer& renderer,
+DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const ExactSurface& design,
                                               const std::vector<Vec3>& points_in_measurement,
                                               const Rigid3d& design_from_measurement_initial,

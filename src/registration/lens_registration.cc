@@ -115,14 +115,14 @@ RegistrationResult RegisterLens(const ExactSurface& design,
     return n > 0 ? std::sqrt(sq / n) * 1e3 : std::numeric_limits<double>::infinity();
   };
 
-  if (renderer != nullptr && options.depth_buffer_stage) {
+  if (options.depth_buffer_stage) {
     DepthRegistrationResult depth;
     if (levels != nullptr) {
       if (levels->chords_mm != options.depth_buffer.chords_mm)
         throw InvalidInputError(
             "RegisterLens: the precomputed design levels were tessellated at other chords than "
             "options.depth_buffer.chords_mm");
-      depth = RegisterByDepthBuffer(*renderer, levels->meshes, points, pose, options.depth_buffer);
+      depth = RegisterByDepthBuffer(renderer, levels->meshes, points, pose, options.depth_buffer);
       // Report the levels as the tessellating overload does; the tessellation time was spent once
       // for all registrations and is not charged to this one.
       for (size_t k = 0; k < depth.levels.size(); ++k) {
@@ -130,7 +130,7 @@ RegistrationResult RegisterLens(const ExactSurface& design,
         depth.levels[k].achieved_chord_mm = levels->achieved_chords_mm[k];
       }
     } else {
-      depth = RegisterByDepthBuffer(*renderer, design, points, pose, options.depth_buffer);
+      depth = RegisterByDepthBuffer(renderer, design, points, pose, options.depth_buffer);
     }
     RegistrationStage d;
     d.name = "depth buffer";

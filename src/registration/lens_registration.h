@@ -21,7 +21,7 @@ struct LensRegistrationOptions {
   bool automatic_initial_guess = true;      // false: start from initial_design_from_measurement
   Rigid3d initial_design_from_measurement;  // start pose when automatic_initial_guess is false
   InitialGuessOptions initial_guess;        // the automatic guess
-  bool depth_buffer_stage = true;           // run the depth-buffer stage when a renderer is given
+  bool depth_buffer_stage = true;           // run the depth-buffer stage (see RegisterLens)
   DepthRegistrationOptions depth_buffer;    // the depth-buffer stage
   ExactRefinementOptions exact;             // the final stage
   // More points than this are thinned to every k-th for the exact refinement and the stages'
@@ -84,8 +84,9 @@ DesignLevels TessellateDesignLevels(const ExactSurface& design,
                                     const DepthRegistrationOptions& options);
 
 // Registers measured points (measurement frame) to an exact design. The depth-buffer stage runs
-// when `renderer` is given (its EGL context current on this thread) and depth_buffer_stage is set;
-// without it the exact refinement starts from the initial guess. `levels`, if given, are the
+// when depth_buffer_stage is set, its images drawn by `renderer` where one is given (its EGL
+// context current on this thread), else by the CPU rasteriser (render/software_depth.h); without
+// the stage the exact refinement starts from the initial guess. `levels`, if given, are the
 // design's depth-buffer levels made by TessellateDesignLevels with the same chords (checked) and
 // are used instead of tessellating here. Throws InvalidInputError for invalid options or points or
 // levels of other chords, RenderError from the renderer; expected outcomes (not converged, little

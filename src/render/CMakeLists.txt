@@ -4,6 +4,7 @@ add_library(lensqc_render
   depth_renderer.cc
   egl_context.cc
   render_session.cc  # one owner of a context and its renderer (issue 28)
+  software_depth.cc  # the lens check's depth images on the CPU (no EGL start)
   view.cc
 )
 target_include_directories(lensqc_render PUBLIC ${PROJECT_SOURCE_DIR})

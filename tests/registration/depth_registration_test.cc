@@ -1,9 +1,10 @@
-// The depth-buffer stage on the machine's EGL (llvmpipe without a GPU). Skipped, with the reason,
-// where no EGL context can be created at all.
+// The depth-buffer stage on the machine's EGL (llvmpipe without a GPU) and on the CPU rasteriser.
+// The EGL tests are skipped, with the reason, where no EGL context can be created at all.
 #include "registration/depth_registration.h"
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <memory>
 
 #include "core/errors.h"
@@ -54,7 +55,7 @@ struct FreeformCase {
 TEST_F(DepthRegistration, FreeformFromHalfAMillimetreAndOneDegree) {
   const FreeformCase c;
   const auto& [design, measurement_from_design, points, truth, start] = c;
-  const DepthRegistrationResult r = RegisterByDepthBuffer(*renderer_, design, points, start, {});
+  const DepthRegistrationResult r = RegisterByDepthBuffer(renderer_.get(), design, points, start, {});
   ASSERT_EQ(r.levels.size(), 3u);
   EXPECT_TRUE(r.converged) << r.termination;
   for (const DepthLevelReport& level : r.levels) {
@@ -76,11 +77,11 @@ TEST_F(DepthRegistration, AThinnedCloudRegistersAsWell) {
   const auto& [design, measurement_from_design, points, truth, start] = c;
   DepthRegistrationOptions o;
   o.max_points = static_cast<int>(points.size() / 4);
-  const DepthRegistrationResult thinned = RegisterByDepthBuffer(*renderer_, design, points, start, o);
+  const DepthRegistrationResult thinned = RegisterByDepthBuffer(renderer_.get(), design, points, start, o);
   EXPECT_LE(thinned.points_used, points.size() / 4);
   EXPECT_GE(thinned.points_used, points.size() / 5);
   o.max_points = 0;
-  const DepthRegistrationResult all = RegisterByDepthBuffer(*renderer_, design, points, start, o);
+  const DepthRegistrationResult all = RegisterByDepthBuffer(renderer_.get(), design, points, start, o);
   EXPECT_EQ(all.points_used, points.size());
   const ExactRefinementResult ideal = RefineExact(design, points, truth, {});
   EXPECT_LT(testing::MaxDistanceChangeUm(design, points, thinned.design_from_measurement,
@@ -110,14 +111,46 @@ TEST_F(DepthRegistration, RegisterLensRunsAndReportsTheDepthStage) {
       << r.BriefReport();
 }
 
+// The CPU rasteriser (no renderer given) draws the same images as the EGL renderer to float
+// rounding: the same evaluations, the same pose to far below the stage's own accuracy, and the
+// same accuracy against the ideal fit. Runs without EGL too (the second half is then skipped).
+TEST(DepthRegistrationOnTheCpu, FreeformAsAccurateAsOnTheGpu) {
+  const FreeformCase c;
+  const auto& [design, measurement_from_design, points, truth, start] = c;
+  const DepthRegistrationResult cpu = RegisterByDepthBuffer(nullptr, design, points, start, {});
+  EXPECT_TRUE(cpu.converged) << cpu.termination;
+  const ExactRefinementResult ideal = RefineExact(design, points, truth, {});
+  EXPECT_LT(testing::MaxDistanceChangeUm(design, points, cpu.design_from_measurement,
+                                         ideal.design_from_measurement),
+            0.5);
+  EXPECT_LT(cpu.levels.back().rms_um, 0.5);
+  std::unique_ptr<render::EglContext> context;
+  try {
+    context = std::make_unique<render::EglContext>();
+  } catch (const RenderError& e) {
+    GTEST_SKIP() << "no EGL context to compare with: " << e.what();
+  }
+  render::DepthRenderer renderer(*context);
+  const DepthRegistrationResult gpu = RegisterByDepthBuffer(&renderer, design, points, start, {});
+  // Float-rounding differences of the images send the derivative-free optimiser along other
+  // paths, which end within its stopping tolerance (1 urad, 0.5 um) of each other.
+  const double apart_um = testing::MaxDistanceChangeUm(design, points, cpu.design_from_measurement,
+                                                       gpu.design_from_measurement);
+  EXPECT_LT(apart_um, 0.5);
+  for (size_t k = 0; k < cpu.levels.size(); ++k)
+    EXPECT_NEAR(cpu.levels[k].rms_um, gpu.levels[k].rms_um, 0.1) << "level " << k;
+  std::printf("CPU and EGL poses %.3f um apart; finest level RMS %.4f / %.4f um\n", apart_um,
+              cpu.levels.back().rms_um, gpu.levels.back().rms_um);
+}
+
 TEST_F(DepthRegistration, MeshLevelsMustMatchTheViewports) {
   const auto design = testing::TestSphere();
   const auto points = SampleMeasurement(design, Rigid3d(), 0.0, 53);
   const std::vector<Mesh> one_level = {design.Tessellate(0.002).mesh};
-  EXPECT_THROW(RegisterByDepthBuffer(*renderer_, one_level, points, Rigid3d(), {}), InvalidInputError);
+  EXPECT_THROW(RegisterByDepthBuffer(renderer_.get(), one_level, points, Rigid3d(), {}), InvalidInputError);
   DepthRegistrationOptions o;
   o.pixels = {256};
-  const DepthRegistrationResult r = RegisterByDepthBuffer(*renderer_, one_level, points, Rigid3d(), o);
+  const DepthRegistrationResult r = RegisterByDepthBuffer(renderer_.get(), one_level, points, Rigid3d(), o);
   ASSERT_EQ(r.levels.size(), 1u);
   EXPECT_EQ(r.levels[0].chord_mm, 0.0);  // not known for given meshes
   EXPECT_LT(r.levels[0].rms_um, 1.0);

@@ -48,9 +48,11 @@ TEST(RegisterLens, MatchesTheIdealFitOnEveryFixture) {
         << c.name << ": " << r.BriefReport();
     EXPECT_NEAR(r.residual_rms_um, 0.5, 0.06) << c.name;
     EXPECT_GT(r.overlap_fraction, 0.99) << c.name;
-    ASSERT_EQ(r.stages.size(), 2u);
+    // Without an EGL renderer the depth-buffer stage draws its images on the CPU.
+    ASSERT_EQ(r.stages.size(), 3u);
     EXPECT_EQ(r.stages[0].name, "initial guess");
-    EXPECT_EQ(r.stages[1].name, "exact refinement");
+    EXPECT_EQ(r.stages[1].name, "depth buffer");
+    EXPECT_EQ(r.stages[2].name, "exact refinement");
     EXPECT_EQ(r.rotationally_symmetric, c.undetermined > 0 && c.design != &toric) << c.name;
     // Where the pose is fully determined, it is the true one to within the noise's effect.
     if (c.undetermined == 0) {
@@ -79,7 +81,7 @@ TEST(RegisterLens, StartsFromAGivenPoseWithoutTheGuess) {
   const auto points = SampleMeasurement(freeform, measurement_from_design, 0.3, 41);
   const LensRegistrationOptions o = StartNear(measurement_from_design);
   const RegistrationResult r = RegisterLens(freeform, points, o);
-  ASSERT_EQ(r.stages.size(), 1u);
+  ASSERT_EQ(r.stages.size(), 2u);  // the depth buffer (on the CPU), the exact refinement
   EXPECT_TRUE(r.converged);
   EXPECT_LT(testing::MaxErrorInSigmas(r.design_from_measurement, measurement_from_design.Inverse(),
                                       r.standard_uncertainty),

@@ -22,7 +22,7 @@ EglContextOptions Surfaceless() {
 }
 
 // A small mesh whose depth image has covered pixels.
-Mesh Square() {
+Mesh UnitSquare() {
   Mesh m;
   m.vertices = {Vec3(-1, -1, 0), Vec3(1, -1, 0), Vec3(1, 1, 0.1), Vec3(-1, 1, 0.1)};
   m.triangles = {{0, 1, 2}, {0, 2, 3}};
@@ -30,7 +30,7 @@ Mesh Square() {
 }
 
 size_t CoveredPixels(DepthRenderer& renderer) {
-  const Mesh m = Square();
+  const Mesh m = UnitSquare();
   return renderer.Render(m, Rigid3d(), OrthographicViewAlong(m.Bounds(), Vec3(0, 0, -1), 16, 0.1))
       .CoveredCount();
 }

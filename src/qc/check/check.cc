@@ -258,15 +258,19 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
                                                render::BackgroundRenderSession& own_renderer,
                                                const std::string& lens_id,
                                                std::vector<std::string>& warnings) {
-  if (DepthStageOn(options) && !renderer) {
+  if (!WantsEglRenderer(options)) {
+    renderer = nullptr;  // the CPU rasteriser draws
+  } else if (!renderer) {
     try {
       renderer = &own_renderer.Take();
     } catch (const RenderError& e) {
-      Warn(warnings, lens_id, std::string("depth-buffer stage skipped: ") + e.what());
+      Warn(warnings, lens_id,
+           std::string("no EGL renderer: the depth-buffer images were drawn on the CPU (") +
+               e.what() + ")");
     }
   }
   registration::LensRegistrationOptions ro = options.registration;
-  ro.depth_buffer_stage = DepthStageOn(options) && renderer;
+  ro.depth_buffer_stage = DepthStageOn(options);
   ro.exact = FitOptionsFor(options, in);
   // A fixture says where the lens lies: the registration starts there, so that it ends in the
   // pose nearest the fixture (of a symmetric design's equivalent poses, the made lens's). A
@@ -288,7 +292,7 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
   if (levels_future.valid()) own_levels = levels_future.get();
   const registration::DesignLevels* levels =
       prepared.depth_levels ? prepared.depth_levels.get() : (own_levels ? &*own_levels : nullptr);
-  render::DepthRenderer* stage_renderer = ro.depth_buffer_stage ? renderer : nullptr;
+  render::DepthRenderer* stage_renderer = renderer;
   registration::RegistrationResult result = registration::RegisterLens(
       *prepared.design->surface, surface_guess.points, ro, stage_renderer, levels);
   // A lens far from where its fixture says (mounted upside down, turned, on the wrong fixture)
@@ -616,6 +620,10 @@ PreparedDesign PrepareDesign(const CheckOptions& options) {
   return p;
 }
 
+bool WantsEglRenderer(const CheckOptions& o) {
+  return o.registration.depth_buffer_stage && o.depth_rendering == DepthRendering::kEgl;
+}
+
 CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
                      render::DepthRenderer* renderer) {
   CheckResult r;
@@ -627,12 +635,12 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     ValidateLensPowerOptions(given);
     r.lens_id = given.lens_id.empty() ? DefaultLensId(given.measured_path) : given.lens_id;
 
-    // 1. Inputs. Without a batch's shared renderer and levels, the EGL context is made on another
-    //    thread while the design and the measurement are read and compensated (its failure is
+    // 1. Inputs. Where the options draw through EGL and no batch's renderer is given, the EGL
+    //    context is made on another thread while the design and the measurement are read and compensated (its failure is
     //    only heard of in the registration, so a design that cannot be read is reported alone),
     //    and the depth-buffer levels (from the cache or tessellated) once the design is read.
     render::BackgroundRenderSession own_renderer;
-    if (DepthStageOn(given) && !renderer) own_renderer.Start();
+    if (WantsEglRenderer(given) && !renderer) own_renderer.Start();
     PreparedDesign own;
     if (!prepared) prepared = &(own = ReadDesignOnly(given));
     std::future<registration::DesignLevels> levels_future = StartLevels(given, *prepared);

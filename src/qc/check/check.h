@@ -95,6 +95,16 @@ struct DeviationsFiles {
 };
 DeviationsFiles DeviationsFilesFor(DeviationsFormat format, size_t points);
 
+// Who draws the depth-buffer stage's three design images: the CPU rasteriser (the same pixels
+// and depths as Mesa's llvmpipe to float rounding, tests/render; no GPU context to open, which
+// costs a 2-core machine about 0.1 s a process), or the EGL renderer (a GPU through the device
+// platform, else llvmpipe); an EGL context that cannot be had falls back to the CPU, with a
+// warning. The registration's result is the same either way (tests/qc).
+enum class DepthRendering { kSoftware, kEgl };
+const char* ToString(DepthRendering rendering);
+// "software", "egl"; throws InvalidInputError otherwise.
+DepthRendering ParseDepthRendering(const std::string& text);
+
 // What a check reads and how. Every field but the paths and the lens id is a row of the options
 // table (qc/check/options.h), which gives its name, unit, range and the places it can be set.
 struct CheckOptions {
@@ -131,7 +141,8 @@ struct CheckOptions {
                                         // scans); a sparser raster keeps every point (> 0)
   registration::LensRegistrationOptions registration =
       DefaultCheckRegistration();  // stages and their options; registration.depth_buffer_stage
-                                   // runs the depth-buffer stage (needs EGL)
+                                   // runs the depth-buffer stage
+  DepthRendering depth_rendering = DepthRendering::kSoftware;  // who draws its images
   // The lab's form language (issue 15): the deviation as Zernike terms (ANSI Z80.28 / OSA j).
   int zernike_order = 8;                // highest radial order fitted (6..20; 8: 45 terms)
   // Power at the lens's reference points (issue 14); all unset: no reference-point criteria.
@@ -324,8 +335,9 @@ PreparedDesign PrepareDesign(const CheckOptions& options);
 // registered) is reported as verdict kError with the reason; it never throws for those.
 // `prepared` may hold the design already read (a batch shares it; it must come from
 // PrepareDesign with the same design path, face and registration options); `renderer` (its
-// context current on this thread) is used for the depth-buffer stage, else one is made here when
-// registration.depth_buffer_stage is on.
+// context current on this thread) draws the depth-buffer stage's images where the options want
+// EGL (WantsEglRenderer), else one is made here; with depth_rendering software the CPU draws.
+bool WantsEglRenderer(const CheckOptions& options);
 CheckResult RunCheck(const CheckOptions& options, const PreparedDesign* prepared = nullptr,
                      render::DepthRenderer* renderer = nullptr);
 

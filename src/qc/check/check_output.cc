@@ -564,6 +564,17 @@ DeviationsFormat ParseDeviationsFormat(const std::string& text) {
                               "' is none of csv, ply, both, auto"));
 }
 
+const char* ToString(DepthRendering rendering) {
+  return rendering == DepthRendering::kEgl ? "egl" : "software";
+}
+
+DepthRendering ParseDepthRendering(const std::string& text) {
+  for (DepthRendering r : {DepthRendering::kSoftware, DepthRendering::kEgl})
+    if (text == ToString(r)) return r;
+  throw InvalidInputError(
+      Str("depth rendering '", PrintableText(text), "' is none of software, egl"));
+}
+
 DeviationsFiles DeviationsFilesFor(DeviationsFormat format, size_t points) {
   const bool ply = format == DeviationsFormat::kPly ||
                    (format == DeviationsFormat::kAuto && points > kDeviationsPlyAbovePoints);

@@ -168,7 +168,15 @@ std::vector<OptionSpec> AnalysisRows() {
        {}, "", kAll, "per-point output: deviations.csv, deviations.ply (binary PLY), both, or auto "
        "(the PLY above 200000 points, else the CSV)"},
       {"depth_stage", {}, "", "", Field(registration.depth_buffer_stage), {}, "", kCommandLine,
-       "depth-buffer registration stage before the exact refinement (needs EGL)"},
+       "depth-buffer registration stage before the exact refinement"},
+      {"depth_rendering", {}, "", "R",
+       OptionChoice{{"software", "egl"},
+                    [](const CheckOptions& o) { return std::string(ToString(o.depth_rendering)); },
+                    [](CheckOptions& o, const std::string& s) {
+                      o.depth_rendering = ParseDepthRendering(s);
+                    }},
+       {}, "", kAll, "who draws the depth-buffer stage's design images: the CPU rasteriser "
+       "(software) or the EGL renderer (a GPU, else Mesa's llvmpipe)"},
   };
 }
 

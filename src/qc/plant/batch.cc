@@ -833,7 +833,7 @@ BatchResult RunBatch(const std::vector<ManifestEntry>& lenses, const BatchOption
   std::atomic<bool> abort{false};
   std::exception_ptr fatal;
   const Timer check_timer;
-  const bool want_renderer = options.defaults.registration.depth_buffer_stage;
+  const bool want_renderer = WantsEglRenderer(options.defaults);
 
   const LensCheckRules rules{options.force, options.reuse_older_results, options.lensqc_version};
   auto process = [&](size_t i, render::DepthRenderer* renderer) {

@@ -445,7 +445,7 @@ class Station {
   Station(const WatchOptions& options, const LensMapper& mapper, const fs::path& db_path,
           const std::function<void(const WatchFileResult&)>& on_file)
       : o_(options), mapper_(mapper), on_file_(on_file), history_(db_path, HistoryAt(options)),
-        gfx_(StationRenderSession(options.defaults.registration.depth_buffer_stage)),
+        gfx_(StationRenderSession(WantsEglRenderer(options.defaults))),
         rules_{false, false, options.lensqc_version} {
     w_.db_path = db_path;
     batch_options_.defaults = o_.defaults;
