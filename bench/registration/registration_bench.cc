@@ -66,7 +66,8 @@ int Run(bool quick) {
     std::printf("renderer: %s (%s)\n", context->Info().gl_renderer.c_str(),
                 context->Info().gl_version.c_str());
   } catch (const Error& e) {
-    std::printf("no renderer (%s): depth-buffer rows skipped\n", e.what());
+    std::printf("no EGL renderer (%s): its depth-buffer rows skipped, the pipeline's depth stage "
+                "drawn on the CPU\n", e.what());
   }
 
   const Rigid3d measurement_from_design = Rigid3d::FromAxisAngle(
@@ -137,8 +138,9 @@ int Run(bool quick) {
         registration::RegisterLens(*d.surface, points, lens, renderer.get());
     const DistanceError full_error = DistanceChange(
         *d.surface, points, full.design_from_measurement, ideal.design_from_measurement);
-    std::printf("%-9s automatic guess + %s exact: %.3f s total, error max %.4f / rms %.4f um\n",
-                d.name, renderer ? "depth +" : "", full.seconds, full_error.max_um,
+    std::printf("%-9s automatic guess + depth (%s) + exact: %.3f s total, error max %.4f / rms "
+                "%.4f um\n",
+                d.name, renderer ? "EGL" : "CPU", full.seconds, full_error.max_um,
                 full_error.rms_um);
     for (const auto& stage : full.stages) {
       std::string per_level;

@@ -17,73 +17,131 @@ struct ScreenVertex {
   double px = 0, py = 0, depth = 0;
 };
 
-// The edge function of (a, b) at p, positive where p lies left of a -> b, computed from the edge's
-// two ends in their canonical (lexicographic) order so that both triangles of a shared edge get
-// the same number; `sign` says whether that order is a -> b (+1) or b -> a (-1). fma keeps the
-// value independent of how the compiler contracts multiplications.
-struct Edge {
-  double ax = 0, ay = 0, dx = 0, dy = 0;  // canonical first end and direction
-  double sign = 1;                        // +1: interior on the canonical edge's left
-  double tie = 0;                         // sign of the function's change along (e, e^2)
+// Coverage in fixed point, as GPUs decide it: pixel coordinates snapped to 1/65536 px, edge
+// functions in 128-bit integers, so that they are exact: the two triangles of an edge get the
+// same value with opposite signs, and 0 exactly at both its ends. The snapping moves an edge by at
+// most 2^-17 px (1 nm at the lens check's 0.17 mm pixels); depths are interpolated with the same
+// exact weights.
+__extension__ typedef __int128 Wide;
+constexpr int kSubpixelBits = 16;
+constexpr double kSubpixel = 65536.0;
+// Beyond this many pixels from the image a vertex is not drawn (the products must fit 127 bits).
+constexpr double kMaxPixels = 17592186044416.0;  // 2^44
+constexpr double kMaxImagePixels = 16384.0 * 16384.0;  // the views' own limit (options: 16384 px)
 
-  Edge(const ScreenVertex& from, const ScreenVertex& to, double orientation) {
-    const bool forward = from.px < to.px || (from.px == to.px && from.py < to.py);
-    const ScreenVertex& a = forward ? from : to;
-    const ScreenVertex& b = forward ? to : from;
-    ax = a.px;
-    ay = a.py;
-    dx = b.px - a.px;
-    dy = b.py - a.py;
-    sign = forward ? orientation : -orientation;
-    // d/dx of the canonical function is -dy, d/dy is dx: the displaced point decides a tie.
-    tie = sign * (dy != 0 ? -dy : dx);
+struct Snapped {
+  int64_t x = 0, y = 0;
+};
+
+bool Snap(const ScreenVertex& v, Snapped& s) {
+  if (!(std::abs(v.px) < kMaxPixels) || !(std::abs(v.py) < kMaxPixels)) return false;  // NaN too
+  s.x = static_cast<int64_t>(std::llround(v.px * kSubpixel));
+  s.y = static_cast<int64_t>(std::llround(v.py * kSubpixel));
+  return true;
+}
+
+// The edge a -> b of a counter-clockwise triangle: its function, positive on the interior side,
+// at pixel centre (col, row), stepped along a row; `tie` decides a centre exactly on the edge: it
+// counts as inside where the centre displaced by an infinitesimal (e, e^2) is (OpenGL's top-left
+// rule, in effect), so a centre on an edge or at a vertex shared by triangles that cover its
+// neighbourhood without overlap belongs to exactly one of them.
+// `Int` holds the products: int64_t where every snapped coordinate is below 2^30 (16384 px, the
+// common case: each product then below 2^62), else 128 bits.
+template <typename Int>
+struct Edge {
+  int64_t ax = 0, ay = 0, dx = 0, dy = 0;
+  bool tie = false;
+  Edge(const Snapped& a, const Snapped& b)
+      : ax(a.x), ay(a.y), dx(b.x - a.x), dy(b.y - a.y), tie(dy != 0 ? dy < 0 : dx > 0) {}
+  Int At(int col, int row) const {
+    const int64_t x = (static_cast<int64_t>(col) << kSubpixelBits) - ax;
+    const int64_t y = (static_cast<int64_t>(row) << kSubpixelBits) - ay;
+    return static_cast<Int>(dx) * y - static_cast<Int>(dy) * x;
   }
-  // The function with the interior positive.
-  double At(double x, double y) const { return sign * std::fma(dx, y - ay, -(dy * (x - ax))); }
-  // Whether a point whose function value is `v` counts as inside this edge.
-  bool Inside(double v) const { return v > 0 || (v == 0 && tie > 0); }
+  // The change of At per pixel along a row.
+  Int Step() const { return -static_cast<Int>(dy) * (int64_t{1} << kSubpixelBits); }
+  bool Inside(Int e) const { return e > 0 || (e == 0 && tie); }
 };
 
 struct Target {
   const View* view = nullptr;
-  std::vector<double>* depth = nullptr;  // nearest eye depth per pixel, +inf where none
+  std::vector<float>* depth = nullptr;  // nearest eye depth per pixel, +inf where none
   bool perspective = false;
 };
 
-void DrawTriangle(const Target& t, const ScreenVertex& v0, const ScreenVertex& v1,
-                  const ScreenVertex& v2) {
-  const double area2 = (v1.px - v0.px) * (v2.py - v0.py) - (v1.py - v0.py) * (v2.px - v0.px);
-  if (!(area2 != 0) || !std::isfinite(area2)) return;  // degenerate in the view: draws nothing
-  const double orientation = area2 > 0 ? 1.0 : -1.0;
-  const Edge e0(v1, v2, orientation), e1(v2, v0, orientation), e2(v0, v1, orientation);
+template <typename Int>
+void DrawSnapped(const Target& t, const ScreenVertex& v0, const ScreenVertex& w1,
+                 const ScreenVertex& w2, Snapped s0, Snapped s1, Snapped s2) {
+  const Int area2 = static_cast<Int>(s1.x - s0.x) * (s2.y - s0.y) -
+                    static_cast<Int>(s1.y - s0.y) * (s2.x - s0.x);
+  if (area2 == 0) return;  // degenerate in the view: draws nothing
+  // Counter-clockwise in pixel coordinates: the interior on every edge's left.
+  const bool ccw = area2 > 0;
+  const ScreenVertex& v1 = ccw ? w1 : w2;
+  const ScreenVertex& v2 = ccw ? w2 : w1;
+  if (!ccw) std::swap(s1, s2);
+  const Edge<Int> e0(s1, s2), e1(s2, s0), e2(s0, s1);  // e_k faces vertex k
   const int width = t.view->width_px, height = t.view->height_px;
   const double min_x = std::max(std::min({v0.px, v1.px, v2.px}), 0.0);
   const double max_x = std::min(std::max({v0.px, v1.px, v2.px}), width - 1.0);
   const double min_y = std::max(std::min({v0.py, v1.py, v2.py}), 0.0);
   const double max_y = std::min(std::max({v0.py, v1.py, v2.py}), height - 1.0);
   if (!(min_x <= max_x) || !(min_y <= max_y)) return;
-  const int col0 = static_cast<int>(std::ceil(min_x)), col1 = static_cast<int>(std::floor(max_x));
-  const int row0 = static_cast<int>(std::ceil(min_y)), row1 = static_cast<int>(std::floor(max_y));
-  const double inv_area = 1.0 / std::abs(area2);
+  // One pixel of slack each way: the snapped corners may lie a hair outside the unsnapped box.
+  const int col0 = std::max(0, static_cast<int>(std::floor(min_x)) - 1);
+  const int col1 = std::min(width - 1, static_cast<int>(std::ceil(max_x)) + 1);
+  const int row0 = std::max(0, static_cast<int>(std::floor(min_y)) - 1);
+  const int row1 = std::min(height - 1, static_cast<int>(std::ceil(max_y)) + 1);
+  const double inv_area = 1.0 / static_cast<double>(ccw ? area2 : -area2);
   // Orthographic: the eye depth is linear in the image; perspective: its reciprocal is.
   const double q0 = t.perspective ? 1.0 / v0.depth : v0.depth;
   const double q1 = t.perspective ? 1.0 / v1.depth : v1.depth;
   const double q2 = t.perspective ? 1.0 / v2.depth : v2.depth;
   const double near = t.view->near_mm, far = t.view->far_mm;
-  double* depth = t.depth->data();
+  const Int step0 = e0.Step(), step1 = e1.Step(), step2 = e2.Step();
+  float* depth = t.depth->data();
   for (int row = row0; row <= row1; ++row) {
-    const double y = row;
-    for (int col = col0; col <= col1; ++col) {
-      const double x = col;
-      const double w0 = e0.At(x, y), w1 = e1.At(x, y), w2 = e2.At(x, y);
+    Int w0 = e0.At(col0, row), w1 = e1.At(col0, row), w2 = e2.At(col0, row);
+    // The columns each edge can hold, from its value's zero along the row (in double, a pixel
+    // wider each way; the exact test below decides), so that a thin triangle's box is not scanned
+    // whole.
+    double lo = 0, hi = col1 - col0;
+    for (const auto& [w, step] : {std::pair{w0, step0}, std::pair{w1, step1}, std::pair{w2, step2}}) {
+      if (step == 0) {
+        if (w < 0) hi = -1;  // never inside on this row (0: the tie decides, per pixel)
+        continue;
+      }
+      const double zero = -static_cast<double>(w) / static_cast<double>(step);
+      if (step > 0) lo = std::max(lo, std::floor(zero) - 1);
+      else hi = std::min(hi, std::ceil(zero) + 1);
+    }
+    if (!(lo <= hi)) continue;
+    const int skip = static_cast<int>(lo);
+    w0 += step0 * skip, w1 += step1 * skip, w2 += step2 * skip;
+    const int last = col0 + static_cast<int>(hi);
+    for (int col = col0 + skip; col <= last; ++col, w0 += step0, w1 += step1, w2 += step2) {
       if (!e0.Inside(w0) || !e1.Inside(w1) || !e2.Inside(w2)) continue;
-      const double q = (w0 * q0 + w1 * q1 + w2 * q2) * inv_area;
+      const double q = (static_cast<double>(w0) * q0 + static_cast<double>(w1) * q1 +
+                        static_cast<double>(w2) * q2) *
+                       inv_area;
       const double d = t.perspective ? 1.0 / q : q;
       if (!(d >= near && d <= far)) continue;  // OpenGL's clip volume, boundaries included
-      double& z = depth[static_cast<size_t>(row) * width + col];
-      if (d < z) z = d;  // GL_LESS: the first of equal depths stays
+      float& z = depth[static_cast<size_t>(row) * width + col];
+      const float df = static_cast<float>(d);
+      if (df < z) z = df;  // GL_LESS on a float depth: the first of equal depths stays
     }
   }
+}
+
+void DrawTriangle(const Target& t, const ScreenVertex& v0, const ScreenVertex& v1,
+                  const ScreenVertex& v2) {
+  Snapped s0, s1, s2;
+  if (!Snap(v0, s0) || !Snap(v1, s1) || !Snap(v2, s2)) return;
+  constexpr int64_t kSmall = int64_t{1} << 30;
+  const bool small = std::max({std::abs(s0.x), std::abs(s0.y), std::abs(s1.x), std::abs(s1.y),
+                               std::abs(s2.x), std::abs(s2.y)}) < kSmall;
+  if (small) DrawSnapped<int64_t>(t, v0, v1, v2, s0, s1, s2);
+  else DrawSnapped<Wide>(t, v0, v1, v2, s0, s1, s2);
 }
 
 ScreenVertex ToScreen(const View& view, const Vec3& x_in_view, double tan_half_fov) {
@@ -113,7 +171,16 @@ void DrawClipped(const Target& t, const std::array<Vec3, 3>& in_view, double tan
     const Vec3& b = in_view[(i + 1) % 3];
     const double da = -a.z() - near, db = -b.z() - near;
     if (da >= 0) kept.push_back(a);
-    if ((da >= 0) != (db >= 0)) kept.push_back(a + (b - a) * (da / (da - db)));
+    if ((da >= 0) != (db >= 0)) {
+      // From the inside end towards the outside one, whichever order the edge has here, so that
+      // the two triangles of a shared edge cut it at the same point; on the plane exactly.
+      const Vec3& in = da >= 0 ? a : b;
+      const Vec3& out = da >= 0 ? b : a;
+      const double d_in = std::max(da, db), d_out = std::min(da, db);
+      Vec3 cut = in + (out - in) * (d_in / (d_in - d_out));
+      cut.z() = -near;
+      kept.push_back(cut);
+    }
   }
   if (kept.size() < 3) return;
   std::vector<ScreenVertex> s;
@@ -125,11 +192,11 @@ void DrawClipped(const Target& t, const std::array<Vec3, 3>& in_view, double tan
 
 DepthImage RasteriseDepth(const Mesh& mesh, const Rigid3d& world_from_mesh, const View& view) {
   view.Validate();
+  mesh.Validate("RasteriseDepth mesh");
+  if (static_cast<double>(view.width_px) * view.height_px > kMaxImagePixels)
+    throw InvalidInputError(Str("RasteriseDepth: a ", view.width_px, " x ", view.height_px,
+                                " px image is larger than 16384 x 16384 px"));
   const size_t n = mesh.vertices.size();
-  for (const auto& tri : mesh.triangles)
-    for (uint32_t v : tri)
-      if (v >= n)
-        throw InvalidInputError(Str("RasteriseDepth: a triangle names vertex ", v, " of ", n));
   const Rigid3d view_from_mesh = view.view_from_world * world_from_mesh;
   const bool perspective = view.projection == Projection::kPerspective;
   const double tan_half_fov = std::tan(0.5 * view.vertical_fov_deg * M_PI / 180.0);
@@ -140,7 +207,7 @@ DepthImage RasteriseDepth(const Mesh& mesh, const Rigid3d& world_from_mesh, cons
     screen[i] = ToScreen(view, in_view[i], tan_half_fov);  // not used where depth < near (below)
   }
   const size_t pixels = static_cast<size_t>(view.width_px) * view.height_px;
-  std::vector<double> depth(pixels, std::numeric_limits<double>::infinity());
+  std::vector<float> depth(pixels, std::numeric_limits<float>::infinity());
   const Target target{&view, &depth, perspective};
   for (const auto& tri : mesh.triangles) {
     const ScreenVertex &a = screen[tri[0]], &b = screen[tri[1]], &c = screen[tri[2]];
@@ -154,10 +221,9 @@ DepthImage RasteriseDepth(const Mesh& mesh, const Rigid3d& world_from_mesh, cons
   DepthImage image;
   image.width = view.width_px;
   image.height = view.height_px;
-  image.depth_mm.resize(pixels);
-  for (size_t i = 0; i < pixels; ++i)
-    image.depth_mm[i] = std::isfinite(depth[i]) ? static_cast<float>(depth[i])
-                                                : std::numeric_limits<float>::quiet_NaN();
+  for (float& d : depth)
+    if (!std::isfinite(d)) d = std::numeric_limits<float>::quiet_NaN();
+  image.depth_mm = std::move(depth);
   return image;
 }
 

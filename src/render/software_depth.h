@@ -11,13 +11,15 @@
 // level (about 70 000 triangles at 512^2 px) in a few milliseconds. Registrations that render
 // in every evaluation (lensqc register: the GPU's comparison shaders) keep the EGL renderer.
 //
-// Coverage is exact and watertight: each edge's function is computed in double from the two
-// vertices in one canonical order (so two triangles sharing the edge get the same number with
-// opposite signs), and a pixel centre on an edge or vertex belongs to the triangle that holds the
-// point displaced by an infinitesimal (e, e^2) (OpenGL's top-left rule, in effect): a mesh
-// without gaps or overlaps covers every pixel centre inside it exactly once. Depths are
-// interpolated in double from the vertices' exact eye depths and stored as float (the GPU path
-// interpolates in float: the two agree to float rounding, tests/render).
+// Coverage is exact and watertight, decided as GPUs decide it: vertices snapped to 1/65536 px and
+// edge functions in 128-bit integers (two triangles sharing an edge get the same value with
+// opposite signs, 0 at its ends), and a pixel centre on an edge or vertex belongs to the triangle
+// that holds the point displaced by an infinitesimal (e, e^2) (OpenGL's top-left rule, in effect):
+// a mesh without gaps or overlaps covers every pixel centre inside it exactly once. The depths
+// are interpolated in double with those exact weights from the vertices' exact eye depths and
+// stored as float (the GPU path interpolates in float: the two agree to float rounding,
+// tests/render). Images up to 16384 x 16384 px; vertices beyond 2^44 px of the image are not
+// drawn.
 #pragma once
 
 #include "core/mesh.h"
@@ -27,7 +29,8 @@
 namespace lensqc::render {
 
 // The eye depth of `mesh` (placed by world_from_mesh) seen in `view`. Throws InvalidInputError
-// for an invalid view or a triangle naming a vertex the mesh does not have.
+// for an invalid view or mesh (Mesh::Validate: a triangle naming a vertex the mesh does not have,
+// a coordinate not finite) or an image beyond 16384 x 16384 px.
 DepthImage RasteriseDepth(const Mesh& mesh, const Rigid3d& world_from_mesh, const View& view);
 
 }  // namespace lensqc::render

@@ -86,6 +86,18 @@ expect 0 "info" -- "$lensqc" info "$src/samples/pal/design.iges"
 grep -q "chosen: face 0" "$tmp/out" && ok "info names the face" || bad "info does not name the face"
 expect 0 "tessellate" -- "$lensqc" tessellate --design "$src/samples/sphere/design.step" --chord-mm 0.1,0.01 --out "$tmp/lod"
 [ -s "$tmp/lod/lod_0.01mm.ply" ] && ok "tessellate wrote a level" || bad "tessellate wrote no level"
+# The depth-buffer images drawn through EGL give the CPU rasteriser's figures; where no EGL
+# driver can be loaded the check falls back to the CPU with a warning, and still passes.
+expect 0 "check pal --depth-rendering egl" -- "$lensqc" check --quiet --depth-rendering egl --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-egl"
+# (the final fit refits every point from the stage's pose: the same figures to rounding)
+close_figures() { python3 -c "import json,sys; a,b=(json.load(open(p)) for p in sys.argv[1:]); sys.exit(0 if all(abs(a['deviation'][x]-b['deviation'][x])<=1e-9*abs(a['deviation'][x]) for x in ('rms_um','pv_um')) else 1)" "$1" "$2"; }
+close_figures "$tmp/pal/result.json" "$tmp/pal-egl/result.json" && ok "the same figures drawn through EGL" || bad "figures differ through EGL"
+expect 0 "check pal --depth-rendering egl without a driver" -- env __EGL_VENDOR_LIBRARY_FILENAMES=/nonexistent.json "$lensqc" check --quiet --depth-rendering egl --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-noegl"
+grep -q "no EGL renderer: the depth-buffer images were drawn on the CPU" "$tmp/err" && ok "the fallback to the CPU is a warning" || bad "no fallback warning: $(cat "$tmp/err")"
+grep -q '"depth buffer"' "$tmp/pal-noegl/result.json" && ok "the depth-buffer stage ran on the CPU" || bad "the depth-buffer stage did not run"
+same_figures "$tmp/pal/result.json" "$tmp/pal-noegl/result.json" && ok "same figures after the fallback" || bad "figures differ after the fallback"
+expect 2 "check --depth-rendering gpu" -- "$lensqc" check --quiet --depth-rendering gpu --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --out "$tmp/pal-gpu"
+one_line_error "check --depth-rendering gpu"
 expect 0 "make-sample" -- "$lensqc" make-sample --quiet --kind toric --seed 3 --out "$tmp/ms"
 for f in design.step design.iges measured.xyz truth.json; do
   [ -s "$tmp/ms/$f" ] && ok "make-sample wrote $f" || bad "make-sample did not write $f"

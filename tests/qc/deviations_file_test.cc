@@ -144,6 +144,20 @@ TEST(DeviationsFile, FormatRule) {
   EXPECT_THROW(ParseDeviationsFormat("xyz"), InvalidInputError);
 }
 
+// --depth-rendering: its two words both ways, anything else refused; only egl asks for a context.
+TEST(DepthRendering, ParsesItsWordsAndSaysWhoDraws) {
+  for (DepthRendering r : {DepthRendering::kSoftware, DepthRendering::kEgl})
+    EXPECT_EQ(ParseDepthRendering(ToString(r)), r);
+  EXPECT_THROW(ParseDepthRendering("gpu"), InvalidInputError);
+  CheckOptions o;
+  EXPECT_EQ(o.depth_rendering, DepthRendering::kSoftware);
+  EXPECT_FALSE(WantsEglRenderer(o));
+  o.depth_rendering = DepthRendering::kEgl;
+  EXPECT_TRUE(WantsEglRenderer(o));
+  o.registration.depth_buffer_stage = false;
+  EXPECT_FALSE(WantsEglRenderer(o));
+}
+
 }  // namespace
 }  // namespace lensqc::qc
 

@@ -65,10 +65,12 @@ TEST(RegisterLens, MatchesTheIdealFitOnEveryFixture) {
   }
 }
 
-// No guess: a start 3 mrad and 0.05 mm from the truth.
+// No guess and no depth-buffer stage: the exact refinement from a start 3 mrad and 0.05 mm from
+// the truth.
 LensRegistrationOptions StartNear(const Rigid3d& measurement_from_design) {
   LensRegistrationOptions o;
   o.automatic_initial_guess = false;
+  o.depth_buffer_stage = false;  // the exact refinement alone
   o.initial_design_from_measurement =
       Rigid3d::FromAxisAngle(Vec3(1, 0, 0), 0.003, Vec3(0.05, 0, 0)) *
       measurement_from_design.Inverse();
@@ -81,7 +83,7 @@ TEST(RegisterLens, StartsFromAGivenPoseWithoutTheGuess) {
   const auto points = SampleMeasurement(freeform, measurement_from_design, 0.3, 41);
   const LensRegistrationOptions o = StartNear(measurement_from_design);
   const RegistrationResult r = RegisterLens(freeform, points, o);
-  ASSERT_EQ(r.stages.size(), 2u);  // the depth buffer (on the CPU), the exact refinement
+  ASSERT_EQ(r.stages.size(), 1u);
   EXPECT_TRUE(r.converged);
   EXPECT_LT(testing::MaxErrorInSigmas(r.design_from_measurement, measurement_from_design.Inverse(),
                                       r.standard_uncertainty),

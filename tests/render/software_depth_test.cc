@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <random>
 
 #include "core/errors.h"
 #include "render/depth_renderer.h"
@@ -102,6 +103,49 @@ TEST(SoftwareDepth, CoverageIsHalfOpenAndWatertightOnPixelCentres) {
   }
 }
 
+// A pixel centre exactly on a vertex or an edge shared by triangles around it, their other
+// corners anywhere (off the pixel grid): it is covered (the old floating-point edge functions
+// left some such centres in no triangle).
+TEST(SoftwareDepth, ACentreOnASharedVertexOrEdgeIsNeverAHole) {
+  const View view = PixelAlignedView(64, 64);
+  std::mt19937_64 rng(14);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const Vec3 centre(32, 32, 1.0);
+  int fans = 0, edges = 0;
+  for (int trial = 0; trial < 2000; ++trial) {
+    // A fan of 3 to 8 triangles around a vertex on pixel centre (32, 32).
+    const int k = 3 + trial % 6;
+    Mesh fan;
+    fan.vertices.push_back(centre);
+    std::vector<double> angles;
+    // Gaps under 180 deg (at most 1.3 of 120 deg for three), so that the fan surrounds the vertex.
+    for (int i = 0; i < k; ++i) angles.push_back((i + 0.3 * unit(rng)) * 2 * M_PI / k);
+    for (double a : angles) {
+      const double r = 0.7 + 9 * unit(rng);
+      fan.vertices.emplace_back(32 + r * std::cos(a), 32 + r * std::sin(a), 1.0 + unit(rng));
+    }
+    for (int i = 0; i < k; ++i)
+      fan.triangles.push_back({0u, static_cast<uint32_t>(1 + i), static_cast<uint32_t>(1 + (i + 1) % k)});
+    if (trial % 2) for (auto& t : fan.triangles) std::swap(t[1], t[2]);  // either winding
+    fans += RasteriseDepth(fan, Rigid3d(), view).Covered(32, 32);
+    // Two triangles on either side of an edge through pixel centre (32, 32), the edge's ends on
+    // the 1/65536 px grid (so that the centre lies on it exactly) but off the pixel grid.
+    const double dx = std::floor(1 + 60000 * unit(rng)) / 65536.0,
+                 dy = std::floor(-30000 + 60000 * unit(rng)) / 65536.0;
+    const double s = 1 + std::floor(5 * unit(rng)), t = 1 + std::floor(5 * unit(rng));
+    Mesh pair;
+    const double len = std::hypot(dx, dy), along = unit(rng) - 0.5;
+    const double nx = -dy / len, ny = dx / len;  // the edge's left
+    pair.vertices = {Vec3(32 - s * dx, 32 - s * dy, 1), Vec3(32 + t * dx, 32 + t * dy, 1),
+                     Vec3(32 + 3 * nx + along * dx, 32 + 3 * ny + along * dy, 2),
+                     Vec3(32 - 3 * nx - along * dx, 32 - 3 * ny - along * dy, 2)};
+    pair.triangles = {{0, 1, 2}, {1, 0, 3}};
+    edges += RasteriseDepth(pair, Rigid3d(), view).Covered(32, 32);
+  }
+  EXPECT_EQ(fans, 2000);
+  EXPECT_EQ(edges, 2000);
+}
+
 TEST(SoftwareDepth, NearestSurfaceWinsAndClippingIsOpenGls) {
   const View view = PixelAlignedView(16, 16);
   Mesh two = Square(-10, 30, -10, 30, 0.0);
@@ -129,13 +173,21 @@ TEST(SoftwareDepth, NearestSurfaceWinsAndClippingIsOpenGls) {
   const DepthImage seen = RasteriseDepth(floor, Rigid3d(), persp);
   EXPECT_GT(seen.CoveredCount(), 64u * 10u);
   double worst = 0;
+  int holes = 0;
   for (int row = 0; row < 64; ++row)
     for (int col = 0; col < 64; ++col) {
-      if (!seen.Covered(col, row)) continue;
       const double d = RayDepth(persp, col, row, [](const Vec3& p) { return p.z(); });
+      if (!seen.Covered(col, row)) {
+        // Where the ray meets the floor well inside the clip volume and the square, a hole.
+        const Vec3 hit = persp.UnprojectDepth(Vec2(col, row), d);
+        holes += d > persp.near_mm * 1.001 && d < persp.far_mm * 0.999 &&
+                 std::abs(hit.x()) < 499 && std::abs(hit.y()) < 499;
+        continue;
+      }
       worst = std::max(worst, std::abs(seen.At(col, row) - d) / d);
     }
   EXPECT_LT(worst, 1e-6);
+  EXPECT_EQ(holes, 0);
 }
 
 TEST(SoftwareDepth, EmptyMeshBadIndicesAndBadViews) {
@@ -144,6 +196,10 @@ TEST(SoftwareDepth, EmptyMeshBadIndicesAndBadViews) {
   Mesh bad = Square(0, 1, 0, 1, 0);
   bad.triangles.push_back({0, 1, 7});
   EXPECT_THROW(RasteriseDepth(bad, Rigid3d(), view), InvalidInputError);
+  // A square far larger than the view (corners a million pixels out: the 128-bit edge path).
+  const DepthImage huge = RasteriseDepth(Square(-1e6, 1e6, -1e6, 1e6, 3.0), Rigid3d(), view);
+  EXPECT_EQ(huge.CoveredCount(), 64u);
+  EXPECT_FLOAT_EQ(huge.At(3, 5), 47.0f);
   View zero = view;
   zero.width_px = 0;
   EXPECT_THROW(RasteriseDepth(Square(0, 1, 0, 1, 0), Rigid3d(), zero), InvalidInputError);

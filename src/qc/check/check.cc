@@ -246,9 +246,9 @@ void Warn(std::vector<std::string>& warnings, const std::string& lens_id, std::s
   warnings.push_back(std::move(text));
 }
 
-// Stage 3: initial guess -> depth buffer (when a renderer can be had) -> exact refinement. The
-// levels come from the batch, or from the background tessellation; the renderer from the batch,
-// or from the background maker.
+// Stage 3: initial guess -> depth buffer -> exact refinement. The levels come from the batch, or
+// from the background tessellation; the depth images are drawn on the CPU, or (depth_rendering
+// egl) by the batch's renderer or the background maker's, on the CPU where EGL gives none.
 registration::RegistrationResult RegisterStage(const CheckOptions& options,
                                                const CheckInputs& in,
                                                const PreparedDesign& prepared,

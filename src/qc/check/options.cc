@@ -175,7 +175,7 @@ std::vector<OptionSpec> AnalysisRows() {
                     [](CheckOptions& o, const std::string& s) {
                       o.depth_rendering = ParseDepthRendering(s);
                     }},
-       {}, "", kAll, "who draws the depth-buffer stage's design images: the CPU rasteriser "
+       {}, "", kCommandLine, "who draws the depth-buffer stage's design images: the CPU rasteriser "
        "(software) or the EGL renderer (a GPU, else Mesa's llvmpipe)"},
   };
 }

@@ -41,8 +41,9 @@ class DesignCache {
 };
 
 // A thread's graphics: its own EGL context and depth renderer, made, used and destroyed on that
-// thread. Null when `wanted` is false (no depth-buffer stage) or EGL gives none (then with a
-// warning; the checks make their own attempt and record theirs).
+// thread. Null when `wanted` is false (no depth-buffer stage, or its images drawn on the CPU:
+// WantsEglRenderer) or EGL gives none (then with a warning; the checks make their own attempt and
+// record theirs).
 std::unique_ptr<render::RenderSession> StationRenderSession(bool wanted);
 // The session's renderer, or null for none (what CheckLensIntoHistory takes).
 render::DepthRenderer* RendererOf(const std::unique_ptr<render::RenderSession>& session);
