@@ -1,6 +1,7 @@
 // The PostgreSQL store of the history (libpq): many stations writing into one database. The
 // schema is the SQLite one (history_backend.h's columns) in PostgreSQL types; every row is
 // inserted in its own transaction.
+#include <dlfcn.h>
 #include <libpq-fe.h>
 #include <poll.h>
 
@@ -36,12 +37,65 @@ constexpr long long kSetupLock = 7419190019;
 // The chain's: one writer at a time from reading the latest row to the commit of the next.
 constexpr long long kChainLock = 7419190032;
 
+// libpq, loaded on the first use of a PostgreSQL history (dlopen), not by every lensqc process:
+// linked, it brought twenty more libraries (OpenSSL, Kerberos, LDAP, GnuTLS, ...) into every
+// process's start and into the search of each of its symbol lookups, some 10 ms of a tactile
+// check that never touches a database.
+#define LENSQC_LIBPQ_FUNCTIONS(X) \
+  X(PQclear) \
+  X(PQconnectPoll) \
+  X(PQconnectStartParams) \
+  X(PQconninfo) \
+  X(PQconninfoFree) \
+  X(PQconsumeInput) \
+  X(PQerrorMessage) \
+  X(PQfinish) \
+  X(PQfnumber) \
+  X(PQgetResult) \
+  X(PQgetisnull) \
+  X(PQgetvalue) \
+  X(PQhost) \
+  X(PQisBusy) \
+  X(PQntuples) \
+  X(PQpass) \
+  X(PQport) \
+  X(PQresultStatus) \
+  X(PQsendQuery) \
+  X(PQsendQueryParams) \
+  X(PQsetNoticeProcessor) \
+  X(PQsocket) \
+  X(PQstatus)
+
+struct Libpq {
+#define LENSQC_LIBPQ_POINTER(name) decltype(&::name) name = nullptr;
+  LENSQC_LIBPQ_FUNCTIONS(LENSQC_LIBPQ_POINTER)
+#undef LENSQC_LIBPQ_POINTER
+};
+
+// The library's functions; throws IoError (once per attempt) where libpq cannot be loaded.
+const Libpq& Pq() {
+  static const Libpq pq = [] {
+    void* lib = ::dlopen("libpq.so.5", RTLD_NOW | RTLD_LOCAL);
+    if (!lib)
+      throw IoError(Str("a PostgreSQL history needs libpq (libpq.so.5, Debian package libpq5): ",
+                        ::dlerror()));
+    Libpq loaded;
+#define LENSQC_LIBPQ_LOAD(name)                                                              \
+  loaded.name = reinterpret_cast<decltype(&::name)>(::dlsym(lib, #name));                    \
+  if (!loaded.name) throw IoError("libpq.so.5 lacks " #name " (too old a libpq?)");
+    LENSQC_LIBPQ_FUNCTIONS(LENSQC_LIBPQ_LOAD)
+#undef LENSQC_LIBPQ_LOAD
+    return loaded;  // the library stays loaded for the process's life
+  }();
+  return pq;
+}
+
 // A parameter: text, or NULL.
 using Param = std::optional<std::string>;
 
 struct Result {
   PGresult* r = nullptr;
-  ~Result() { PQclear(r); }
+  ~Result() { Pq().PQclear(r); }
   Result() = default;
   Result(const Result&) = delete;
   Result& operator=(const Result&) = delete;
@@ -118,7 +172,7 @@ Limit LimitOf(int seconds, const char* name) {
 class PostgresStore : public Store {
  public:
   PostgresStore(const std::string& url, const HistoryOptions& options);
-  ~PostgresStore() override { PQfinish(conn_); }
+  ~PostgresStore() override { Pq().PQfinish(conn_); }
   long long Record(const HistoryRecord& record) override;
   std::optional<HistoryRecord> Find(const HistoryKey& key) override;
   std::optional<HistoryRecord> LatestInFolder(const std::string& output_dir) override;
@@ -149,12 +203,12 @@ class PostgresStore : public Store {
   }
   [[noreturn]] void Fail(const std::string& what) const {
     throw IoError(Str(masked_, ": ", what, ": ",
-                      conn_ ? Scrub(PQerrorMessage(conn_)) : std::string("no connection")));
+                      conn_ ? Scrub(Pq().PQerrorMessage(conn_)) : std::string("no connection")));
   }
   // The server as messages name it: "127.0.0.1:5432", or the socket folder and port.
   std::string Server() const {
-    const char* host = conn_ ? PQhost(conn_) : nullptr;
-    const char* port = conn_ ? PQport(conn_) : nullptr;
+    const char* host = conn_ ? Pq().PQhost(conn_) : nullptr;
+    const char* port = conn_ ? Pq().PQport(conn_) : nullptr;
     const std::string h = host && *host ? host : "localhost";
     const std::string p = port && *port ? port : "5432";
     return h[0] == '/' ? Str("on the socket in ", h, " port ", p) : Str(h, ":", p);
@@ -162,7 +216,7 @@ class PostgresStore : public Store {
   // Ends the connection (nothing more is sent or awaited on it) and throws IoError.
   [[noreturn]] void GiveUp(const std::string& what, const std::string& why) {
     const std::string server = Server();
-    PQfinish(conn_);
+    Pq().PQfinish(conn_);
     conn_ = nullptr;
     throw IoError(Str(masked_, ": ", what, ": ", why, " from the server ", Scrub(server)));
   }
@@ -179,7 +233,7 @@ class PostgresStore : public Store {
       if (std::chrono::duration<double>(now - since).count() >= options_.stop_grace_s)
         GiveUp(what, "stopped (SIGTERM or Ctrl-C) while waiting for an answer");
     }
-    struct pollfd p{PQsocket(conn_), events, 0};
+    struct pollfd p{Pq().PQsocket(conn_), events, 0};
     if (p.fd < 0) Fail(what);
     return ::poll(&p, 1, 200) > 0;
   }
@@ -198,27 +252,27 @@ class PostgresStore : public Store {
         values.push_back(p ? texts.back().c_str() : nullptr);
       }
     }
-    const int sent = params ? PQsendQueryParams(conn_, sql.c_str(), static_cast<int>(values.size()),
+    const int sent = params ? Pq().PQsendQueryParams(conn_, sql.c_str(), static_cast<int>(values.size()),
                                                 nullptr, values.data(), nullptr, nullptr, 0)
-                            : PQsendQuery(conn_, sql.c_str());
+                            : Pq().PQsendQuery(conn_, sql.c_str());
     if (!sent) Fail(what);
     const Limit limit = LimitOf(options_.statement_timeout_s, "statement_timeout");
     for (;;) {
-      while (!PQisBusy(conn_)) {
-        PGresult* r = PQgetResult(conn_);
+      while (!Pq().PQisBusy(conn_)) {
+        PGresult* r = Pq().PQgetResult(conn_);
         if (!r) {
-          if (PQresultStatus(out.r) != expect) Fail(what);
+          if (Pq().PQresultStatus(out.r) != expect) Fail(what);
           return;
         }
-        if (out.r && PQresultStatus(out.r) == PGRES_FATAL_ERROR) {
-          PQclear(r);
+        if (out.r && Pq().PQresultStatus(out.r) == PGRES_FATAL_ERROR) {
+          Pq().PQclear(r);
         } else {
-          PQclear(out.r);
+          Pq().PQclear(out.r);
           out.r = r;
         }
       }
       AwaitSocket(POLLIN, limit, what);
-      if (!PQconsumeInput(conn_)) Fail(what);
+      if (!Pq().PQconsumeInput(conn_)) Fail(what);
     }
   }
   void Exec(Result& out, const std::string& sql, const std::vector<Param>& params,
@@ -232,7 +286,7 @@ class PostgresStore : public Store {
   }
   // After a failure inside a transaction: ROLLBACK where the connection still answers.
   void Rollback() {
-    if (!conn_ || PQstatus(conn_) != CONNECTION_OK) return;
+    if (!conn_ || Pq().PQstatus(conn_) != CONNECTION_OK) return;
     try {
       Command("ROLLBACK", "cannot roll back");
     } catch (const IoError&) {
@@ -243,21 +297,21 @@ class PostgresStore : public Store {
   // A row read by column name (PQfnumber), not by position; valid while `r` is.
   static ColumnReader Reader(const PGresult* r, int row) {
     auto index = [r](const std::string& name) {
-      const int i = PQfnumber(r, Str("\"", name, "\"").c_str());
+      const int i = Pq().PQfnumber(r, Str("\"", name, "\"").c_str());
       if (i < 0) throw IoError(Str("history: the query has no column '", name, "'"));
       return i;
     };
     ColumnReader in;
     in.text = [r, row, index](const std::string& name) {
-      return std::string(PQgetvalue(r, row, index(name)));
+      return std::string(Pq().PQgetvalue(r, row, index(name)));
     };
     in.real = [r, row, index](const std::string& name) {
       const int i = index(name);
-      return PQgetisnull(r, row, i) ? kUnset : std::strtod(PQgetvalue(r, row, i), nullptr);
+      return Pq().PQgetisnull(r, row, i) ? kUnset : std::strtod(Pq().PQgetvalue(r, row, i), nullptr);
     };
     in.integer = [r, row, index](const std::string& name) {
       const int i = index(name);
-      return PQgetisnull(r, row, i) ? 0LL : std::strtoll(PQgetvalue(r, row, i), nullptr, 10);
+      return Pq().PQgetisnull(r, row, i) ? 0LL : std::strtoll(Pq().PQgetvalue(r, row, i), nullptr, 10);
     };
     return in;
   }
@@ -269,7 +323,7 @@ class PostgresStore : public Store {
       Exec(r, Str("SELECT ", SelectedColumns(), " FROM checks WHERE ", where,
                   " ORDER BY id DESC LIMIT 1"),
            params, PGRES_TUPLES_OK, "cannot query the history");
-      if (PQntuples(r.r) == 0) return std::nullopt;
+      if (Pq().PQntuples(r.r) == 0) return std::nullopt;
       return Row(r.r, 0);
     });
   }
@@ -287,7 +341,7 @@ class PostgresStore : public Store {
       try {
         return attempt(again);
       } catch (const IoError& e) {
-        if (!conn_ || PQstatus(conn_) != CONNECTION_BAD) throw;
+        if (!conn_ || Pq().PQstatus(conn_) != CONNECTION_BAD) throw;
         if (!lost) lost = Clock::now();
         Reconnect(*lost, pause_s, e.what());
       }
@@ -309,7 +363,7 @@ class PostgresStore : public Store {
         std::this_thread::sleep_for(std::chrono::milliseconds(50));
       }
       pause_s = std::min(2 * pause_s, 8.0);
-      PQfinish(conn_);
+      Pq().PQfinish(conn_);
       conn_ = nullptr;
       try {
         Open(url_);
@@ -337,7 +391,7 @@ class PostgresStore : public Store {
       const auto* y = std::get_if<double>(&b);
       return a == b || (x && y && std::isnan(*x) && std::isnan(*y));
     };
-    for (int i = 0; i < PQntuples(r.r); ++i) {
+    for (int i = 0; i < Pq().PQntuples(r.r); ++i) {
       const ColumnReader in = Reader(r.r, i);
       const StoredRow there = StoredRowOf(in);
       bool equal = there.size() == row.size();
@@ -364,7 +418,7 @@ PostgresStore::PostgresStore(const std::string& url, const HistoryOptions& optio
   try {
     Open(url);
   } catch (...) {
-    PQfinish(conn_);  // no destructor runs for a constructor that throws
+    Pq().PQfinish(conn_);  // no destructor runs for a constructor that throws
     conn_ = nullptr;
     throw;
   }
@@ -373,9 +427,9 @@ PostgresStore::PostgresStore(const std::string& url, const HistoryOptions& optio
 void PostgresStore::Open(const std::string& url) {
   Connect(url);
   // The password libpq used, wherever it came from (URL, PGPASSWORD, PGPASSFILE, ~/.pgpass).
-  if (const char* used = PQpass(conn_)) secrets_.push_back(used);
+  if (const char* used = Pq().PQpass(conn_)) secrets_.push_back(used);
   // Notices ("relation already exists, skipping") go to the debug log, not to stderr.
-  PQsetNoticeProcessor(
+  Pq().PQsetNoticeProcessor(
       conn_,
       [](void* self, const char* message) {
         LogDebug(static_cast<const PostgresStore*>(self)->masked_, ": ",
@@ -405,26 +459,26 @@ void PostgresStore::Connect(const std::string& url) {
   keys.push_back("client_encoding"), values.push_back("UTF8");
   keys.push_back("dbname"), values.push_back(libpq_url.c_str());
   keys.push_back(nullptr), values.push_back(nullptr);
-  conn_ = PQconnectStartParams(keys.data(), values.data(), 1);
+  conn_ = Pq().PQconnectStartParams(keys.data(), values.data(), 1);
   if (!conn_) throw IoError(masked_ + ": cannot connect: out of memory");
   const std::string what = "cannot connect to the history database";
-  if (PQstatus(conn_) == CONNECTION_BAD) Fail(what);
+  if (Pq().PQstatus(conn_) == CONNECTION_BAD) Fail(what);
   int seconds = 0;  // libpq's connect_timeout as it took it (the URL's, the environment's, ours)
-  if (PQconninfoOption* info = PQconninfo(conn_)) {
+  if (PQconninfoOption* info = Pq().PQconninfo(conn_)) {
     for (const PQconninfoOption* o = info; o->keyword; ++o)
       if (std::strcmp(o->keyword, "connect_timeout") == 0 && o->val) seconds = std::atoi(o->val);
-    PQconninfoFree(info);
+    Pq().PQconninfoFree(info);
   }
   if (seconds == 1) seconds = 2;  // libpq's own rule: 1 s is too short to mean it
   const Limit limit = LimitOf(std::max(0, seconds), "connect_timeout");
   for (PostgresPollingStatusType st = PGRES_POLLING_WRITING; st != PGRES_POLLING_OK;) {
     if (st == PGRES_POLLING_FAILED) {
-      if (const char* used = PQpass(conn_)) secrets_.push_back(used);  // from any source
+      if (const char* used = Pq().PQpass(conn_)) secrets_.push_back(used);  // from any source
       Fail(what);
     }
     while (!AwaitSocket(st == PGRES_POLLING_READING ? POLLIN : POLLOUT, limit, what)) {
     }
-    st = PQconnectPoll(conn_);
+    st = Pq().PQconnectPoll(conn_);
   }
 }
 
@@ -436,12 +490,12 @@ int PostgresStore::SchemaVersion() {
     Result exists;
     Exec(exists, "SELECT to_regclass('lensqc_schema') IS NOT NULL", {}, PGRES_TUPLES_OK,
          "cannot read the history's schema version");
-    if (std::string(PQgetvalue(exists.r, 0, 0)) != "t") return 0;
+    if (std::string(Pq().PQgetvalue(exists.r, 0, 0)) != "t") return 0;
   }
   Result r;
   Exec(r, "SELECT COALESCE(MAX(version), 0) FROM lensqc_schema", {}, PGRES_TUPLES_OK,
        "cannot read the history's schema version");
-  const int v = std::atoi(PQgetvalue(r.r, 0, 0));
+  const int v = std::atoi(Pq().PQgetvalue(r.r, 0, 0));
   if (v > kSchemaVersion)
     throw IoError(Str(masked_, ": history schema version ", v,
                       " is newer than this lensqc understands (", kSchemaVersion, ")"));
@@ -459,7 +513,7 @@ void PostgresStore::Setup() {
     Result version;
     Exec(version, "SELECT COALESCE(MAX(version), 0) FROM lensqc_schema", {}, PGRES_TUPLES_OK,
          "cannot read the history's schema version");
-    const int stored = std::atoi(PQgetvalue(version.r, 0, 0));
+    const int stored = std::atoi(Pq().PQgetvalue(version.r, 0, 0));
     // An older schema lacks only columns (as SQLite's from version 2): each added with its
     // default, every row kept; then the new version is recorded.
     const std::string added = stored > 0 ? AddedColumnsSql(stored, Backend::kPostgres) : "";
@@ -513,8 +567,8 @@ long long PostgresStore::Record(const HistoryRecord& record) {
            what);
       Exec(next, "SELECT nextval(pg_get_serial_sequence('checks', 'id'))", {}, PGRES_TUPLES_OK,
            what);
-      const long long id = std::strtoll(PQgetvalue(next.r, 0, 0), nullptr, 10);
-      ChainRow(id, PQntuples(head.r) ? PQgetvalue(head.r, 0, 0) : "", row);
+      const long long id = std::strtoll(Pq().PQgetvalue(next.r, 0, 0), nullptr, 10);
+      ChainRow(id, Pq().PQntuples(head.r) ? Pq().PQgetvalue(head.r, 0, 0) : "", row);
       std::vector<Param> params = {std::to_string(id)};
       for (const ColumnValue& v : row) params.push_back(ParamOf(v));
       Exec(r, Str("INSERT INTO checks (", names, ") VALUES (", placeholders, ")"), params,
@@ -533,7 +587,7 @@ std::vector<std::pair<long long, StoredRow>> PostgresStore::StoredRows() {
   Exec(r, Str("SELECT ", SelectedColumns(), " FROM checks ORDER BY id"), {}, PGRES_TUPLES_OK,
        "cannot read the history");
   std::vector<std::pair<long long, StoredRow>> rows;
-  for (int i = 0; i < PQntuples(r.r); ++i) {
+  for (int i = 0; i < Pq().PQntuples(r.r); ++i) {
     const ColumnReader in = Reader(r.r, i);
     rows.emplace_back(in.integer("id"), StoredRowOf(in));
   }
@@ -549,7 +603,7 @@ long long PostgresStore::RecordDisposition(const Disposition& d) {
          what);
     Exec(check, "SELECT row_sha256 FROM checks WHERE id = $1", {std::to_string(d.check_id)},
          PGRES_TUPLES_OK, what);
-    if (PQntuples(check.r) == 0 || d.check_sha256 != PQgetvalue(check.r, 0, 0))
+    if (Pq().PQntuples(check.r) == 0 || d.check_sha256 != Pq().PQgetvalue(check.r, 0, 0))
       throw InvalidInputError(Str(masked_, ": no row ", d.check_id, " with hash ", d.check_sha256,
                                   " to decide on"));
     Exec(head, "SELECT row_sha256 FROM dispositions ORDER BY id DESC LIMIT 1", {},
@@ -557,8 +611,8 @@ long long PostgresStore::RecordDisposition(const Disposition& d) {
     Exec(next, "SELECT nextval(pg_get_serial_sequence('dispositions', 'id'))", {},
          PGRES_TUPLES_OK, what);
     Disposition x = d;
-    ChainDisposition(std::strtoll(PQgetvalue(next.r, 0, 0), nullptr, 10),
-                     PQntuples(head.r) ? PQgetvalue(head.r, 0, 0) : "", x);
+    ChainDisposition(std::strtoll(Pq().PQgetvalue(next.r, 0, 0), nullptr, 10),
+                     Pq().PQntuples(head.r) ? Pq().PQgetvalue(head.r, 0, 0) : "", x);
     std::vector<Param> params = {std::to_string(x.row_id)};
     std::string placeholders = "$1";
     for (const ColumnValue& v : DispositionValues(x)) {
@@ -581,7 +635,7 @@ std::vector<Disposition> PostgresStore::Dispositions() {
   Exec(r, Str("SELECT id, ", kDispositionColumns, " FROM dispositions ORDER BY id"), {},
        PGRES_TUPLES_OK, "cannot read the dispositions");
   std::vector<Disposition> out;
-  for (int i = 0; i < PQntuples(r.r); ++i) out.push_back(DispositionFromColumns(Reader(r.r, i)));
+  for (int i = 0; i < Pq().PQntuples(r.r); ++i) out.push_back(DispositionFromColumns(Reader(r.r, i)));
   return out;
 }
 
@@ -613,7 +667,7 @@ size_t PostgresStore::Count() {
   return Reconnecting([&](bool) {
     Result r;
     Exec(r, "SELECT COUNT(*) FROM checks", {}, PGRES_TUPLES_OK, "cannot count the history");
-    return static_cast<size_t>(std::strtoull(PQgetvalue(r.r, 0, 0), nullptr, 10));
+    return static_cast<size_t>(std::strtoull(Pq().PQgetvalue(r.r, 0, 0), nullptr, 10));
   });
 }
 
@@ -622,7 +676,7 @@ std::vector<HistoryRecord> PostgresStore::All() {
   Exec(r, Str("SELECT ", SelectedColumns(), " FROM checks ORDER BY id"), {}, PGRES_TUPLES_OK,
        "cannot read the history");
   std::vector<HistoryRecord> rows;
-  for (int i = 0; i < PQntuples(r.r); ++i) rows.push_back(Row(r.r, i));
+  for (int i = 0; i < Pq().PQntuples(r.r); ++i) rows.push_back(Row(r.r, i));
   return rows;
 }
 
@@ -646,7 +700,7 @@ std::vector<std::string> PostgresStore::Grant(const HistoryRoles& roles) {
     for (const std::string* role : {&roles.station, &roles.reader}) {
       Result exists;
       Exec(exists, "SELECT 1 FROM pg_roles WHERE rolname = $1", {*role}, PGRES_TUPLES_OK, what);
-      if (PQntuples(exists.r) > 0) continue;
+      if (Pq().PQntuples(exists.r) > 0) continue;
       Command(Str("CREATE ROLE \"", *role, "\" NOLOGIN"),
               Str("cannot create the role '", *role, "' (the user needs CREATEROLE, or create it first)"));
       created.push_back(*role);
@@ -658,7 +712,7 @@ std::vector<std::string> PostgresStore::Grant(const HistoryRoles& roles) {
     // Whatever they had before goes: the rights below are all they have on the history.
     Command(Str("REVOKE ALL ON ", tables, " FROM ", station, ", ", reader, ";\n",
                 "REVOKE ALL ON SEQUENCE ", sequences, " FROM ", station, ", ", reader, ";\n",
-                "GRANT USAGE ON SCHEMA ", PQgetvalue(schema.r, 0, 0), " TO ", station, ", ", reader, ";\n",
+                "GRANT USAGE ON SCHEMA ", Pq().PQgetvalue(schema.r, 0, 0), " TO ", station, ", ", reader, ";\n",
                 "GRANT SELECT, INSERT ON checks, dispositions TO ", station, ";\n",
                 "GRANT SELECT ON lensqc_schema TO ", station, ";\n",
                 "GRANT USAGE ON SEQUENCE ", sequences, " TO ", station, ";\n",
