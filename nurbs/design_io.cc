@@ -1,5 +1,7 @@
-// STEP and IGES reading and writing. OpenCASCADE's data-exchange layer keeps its settings in
-// process-wide statics (Interface_Static), so every read and write holds one mutex.
+// STEP and IGES reading and writing, through the translators' module (nurbs/exchange_module.h).
+// OpenCASCADE's data-exchange layer keeps its settings in process-wide statics
+// (Interface_Static), so every read and write holds one mutex.
+#include <dlfcn.h>
 #include <unistd.h>
 
 #include <BRepAdaptor_Surface.hxx>
@@ -11,25 +13,12 @@
 #include <GeomConvert.hxx>
 #include <Geom_BSplineSurface.hxx>
 #include <Geom_RectangularTrimmedSurface.hxx>
-#include <IFSelect_ReturnStatus.hxx>
-#include <IGESControl_Controller.hxx>
-#include <IGESControl_Reader.hxx>
-#include <IGESControl_Writer.hxx>
-#include <IGESData_GlobalSection.hxx>
-#include <IGESData_IGESModel.hxx>
-#include <Interface_Check.hxx>
-#include <Interface_CheckIterator.hxx>
-#include <Interface_InterfaceModel.hxx>
-#include <Interface_Static.hxx>
 #include <Message.hxx>
 #include <Message_Messenger.hxx>
 #include <Message_Printer.hxx>
 #include <Message_SequenceOfPrinters.hxx>
 #include <Precision.hxx>
-#include <STEPControl_Reader.hxx>
-#include <STEPControl_Writer.hxx>
 #include <Standard_Failure.hxx>
-#include <TColStd_SequenceOfAsciiString.hxx>
 #include <TCollection_AsciiString.hxx>
 #include <TCollection_HAsciiString.hxx>
 #include <TopExp.hxx>
@@ -37,9 +26,8 @@
 #include <TopoDS.hxx>
 #include <TopoDS_Face.hxx>
 #include <TopoDS_Shape.hxx>
-#include <XSControl_TransferReader.hxx>
-#include <XSControl_WorkSession.hxx>
 #include <algorithm>
+#include <cstdlib>
 #include <cctype>
 #include <fstream>
 #include <mutex>
@@ -53,6 +41,7 @@
 #include "core/log.h"
 #include "core/text.h"
 #include "nurbs/design.h"
+#include "nurbs/exchange_module.h"
 #include "nurbs/face_surface.h"
 #include "nurbs/occt_guard.h"
 #include "nurbs/sag_grid_design.h"
@@ -112,36 +101,6 @@ Format FormatOf(const std::filesystem::path& path) {
   if (ext == ".iges" || ext == ".igs") return Format::kIges;
   if (ext == ".sdf") return Format::kSdf;  // a DCS sag grid (nurbs/sag_grid_design.h)
   return Format::kUnknown;
-}
-
-// "entities #12, #40 failed: <first message>" from a check list, or "" when nothing failed.
-std::string FailedEntities(const Interface_CheckIterator& checks,
-                           const Handle(Interface_InterfaceModel) & model) {
-  std::vector<std::string> labels;
-  std::string first;
-  for (Interface_CheckIterator it = checks; it.More(); it.Next()) {
-    const Handle(Interface_Check)& check = it.Value();
-    if (check.IsNull() || !check->HasFailed()) continue;
-    std::string label = Str(it.Number());
-    if (!model.IsNull() && !check->Entity().IsNull()) {
-      Handle(TCollection_HAsciiString) s = model->StringLabel(check->Entity());
-      if (!s.IsNull()) label = s->ToCString();
-    }
-    labels.push_back(label);
-    if (first.empty() && check->NbFails() > 0) {
-      first = check->CFail(1);
-      const size_t a = first.find_first_not_of(" \t");
-      first = a == std::string::npos ? "" : first.substr(a);
-    }
-  }
-  if (labels.empty()) return "";
-  std::ostringstream out;
-  out << (labels.size() == 1 ? "entity " : "entities ");
-  for (size_t i = 0; i < labels.size() && i < 10; ++i) out << (i ? ", " : "") << labels[i];
-  if (labels.size() > 10) out << " and " << labels.size() - 10 << " more";
-  out << " failed";
-  if (!first.empty()) out << ": " << first;
-  return out.str();
 }
 
 const char* SurfaceTypeName(const TopoDS_Face& face) {
@@ -278,46 +237,73 @@ struct Loaded {
   std::string failures;  // entities OCCT failed to load or transfer, "" if none
 };
 
+// The translators' module (nurbs/exchange_module.h), loaded on first use: the path the build put
+// it at, else beside the executable or in ../lib/lensqc of it (an installed tree);
+// LENSQC_EXCHANGE_MODULE names it explicitly. Throws IoError naming every place tried.
+const internal::ExchangeApi& Exchange(const std::string& where) {
+  static const internal::ExchangeApi* api = nullptr;  // under ExchangeMutex
+  if (api) return *api;
+  std::vector<std::string> candidates;
+  if (const char* env = std::getenv("LENSQC_EXCHANGE_MODULE"); env && *env) {
+    candidates.push_back(env);
+  } else {
+    candidates.push_back(LENSQC_EXCHANGE_MODULE_PATH);
+    std::error_code ec;
+    const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+    if (!ec) {
+      candidates.push_back((exe.parent_path() / "liblensqc_exchange.so").string());
+      candidates.push_back((exe.parent_path() / ".." / "lib" / "lensqc" / "liblensqc_exchange.so")
+                               .lexically_normal()
+                               .string());
+    }
+  }
+  std::string tried;
+  for (const std::string& file : candidates) {
+    void* lib = ::dlopen(file.c_str(), RTLD_NOW | RTLD_LOCAL);
+    if (!lib) {
+      const char* why = ::dlerror();
+      tried += Str(tried.empty() ? "" : "; ", why ? why : file.c_str());
+      continue;
+    }
+    using Entry = const internal::ExchangeApi* (*)();
+    const auto entry = reinterpret_cast<Entry>(::dlsym(lib, "lensqc_exchange_api"));
+    const internal::ExchangeApi* found = entry ? entry() : nullptr;
+    if (!found || found->abi != internal::kExchangeAbi ||
+        found->api_size != sizeof(internal::ExchangeApi) ||
+        found->read_size != sizeof(internal::ExchangeRead) || !found->read || !found->write) {
+      tried += Str(tried.empty() ? "" : "; ", file, ": not this build's translator module");
+      ::dlclose(lib);
+      continue;
+    }
+    api = found;  // kept loaded for the process's life
+    return *api;
+  }
+  throw IoError(Str(where, ": cannot load lensqc's STEP/IGES translator module (", tried,
+                    "); set LENSQC_EXCHANGE_MODULE to its path"));
+}
+
 Loaded LoadShape(const std::string& where, Format format) {
-  Loaded out;
-  std::unique_ptr<XSControl_Reader> reader;
-  if (format == Format::kStep)
-    reader = std::make_unique<STEPControl_Reader>();
-  else
-    reader = std::make_unique<IGESControl_Reader>();
-  if (!Interface_Static::SetCVal("xstep.cascade.unit", "MM"))
-    throw SolverError("OpenCASCADE refused xstep.cascade.unit = MM");
-  const IFSelect_ReturnStatus status = reader->ReadFile(where.c_str());
-  Handle(Interface_InterfaceModel) model = reader->Model();
-  if (status != IFSelect_RetDone || model.IsNull() || model->NbEntities() == 0) {
-    std::string failed =
-        model.IsNull() ? "" : FailedEntities(reader->WS()->ModelCheckList(), model);
+  const bool step = format == Format::kStep;
+  internal::ExchangeRead read;
+  Exchange(where).read(where.c_str(), step, &read);
+  if (!read.refused_setting.empty())
+    throw SolverError("OpenCASCADE refused " + read.refused_setting);
+  if (!read.readable) {
+    std::string failed = read.read_failures;
     if (failed.empty()) failed = FirstOcctFailure();
-    throw InvalidInputError(Str(where, ": not a readable ",
-                                format == Format::kStep ? "STEP" : "IGES", " file",
+    throw InvalidInputError(Str(where, ": not a readable ", step ? "STEP" : "IGES", " file",
                                 failed.empty() ? "" : " (" + failed + ")"));
   }
-  if (format == Format::kStep) {
-    TColStd_SequenceOfAsciiString lengths, angles, solid_angles;
-    static_cast<STEPControl_Reader*>(reader.get())->FileUnits(lengths, angles, solid_angles);
-    out.declared_unit = lengths.IsEmpty() ? "unknown" : lengths.First().ToCString();
-  } else {
-    Handle(IGESData_IGESModel) iges = Handle(IGESData_IGESModel)::DownCast(model);
-    const Handle(TCollection_HAsciiString) name =
-        iges.IsNull() ? nullptr : iges->GlobalSection().UnitName();
-    out.declared_unit = name.IsNull() ? "unknown" : name->ToCString();
-  }
-  const std::string load_failures = FailedEntities(reader->WS()->ModelCheckList(), model);
-  const int roots = reader->TransferRoots();
-  const std::string transfer_failures =
-      FailedEntities(reader->WS()->TransferReader()->LastCheckList(), model);
-  out.shape = roots > 0 ? reader->OneShape() : TopoDS_Shape();
+  Loaded out;
+  out.declared_unit = read.declared_unit;
+  out.shape = read.shape;
   if (out.shape.IsNull()) {
-    std::string why = !transfer_failures.empty() ? transfer_failures : load_failures;
-    throw InvalidInputError(Str(where, ": no shape could be transferred from ", model->NbEntities(),
+    const std::string why =
+        !read.transfer_failures.empty() ? read.transfer_failures : read.load_failures;
+    throw InvalidInputError(Str(where, ": no shape could be transferred from ", read.entities,
                                 " entities", why.empty() ? "" : " (" + why + ")"));
   }
-  out.failures = !transfer_failures.empty() ? transfer_failures : load_failures;
+  out.failures = !read.transfer_failures.empty() ? read.transfer_failures : read.load_failures;
   if (!out.failures.empty()) LogWarning(where, ": ", out.failures);
   return out;
 }
@@ -492,20 +478,7 @@ void WriteDesign(const ExactSurface& surface, const std::filesystem::path& path)
       if (!make.IsDone()) throw InvalidInputError(where + ": could not make a face to write");
       out = make.Face();
     }
-    bool ok = false;
-    if (format == Format::kStep) {
-      STEPControl_Writer writer;
-      Interface_Static::SetCVal("write.step.unit", "MM");
-      ok = writer.Transfer(out, STEPControl_AsIs) == IFSelect_RetDone &&
-           writer.Write(tmp.string().c_str()) == IFSelect_RetDone;
-    } else {
-      IGESControl_Controller::Init();
-      IGESControl_Writer writer("MM", 0);
-      if (writer.AddShape(out)) {
-        writer.ComputeModel();
-        ok = writer.Write(tmp.string().c_str());
-      }
-    }
+    const bool ok = Exchange(where).write(out, tmp.string().c_str(), format == Format::kStep);
     if (!ok) {
       std::filesystem::remove(tmp, ec);
       throw IoError(where + ": OpenCASCADE could not write the file");

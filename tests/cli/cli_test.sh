@@ -98,6 +98,13 @@ grep -q '"depth buffer"' "$tmp/pal-noegl/result.json" && ok "the depth-buffer st
 same_figures "$tmp/pal/result.json" "$tmp/pal-noegl/result.json" && ok "same figures after the fallback" || bad "figures differ after the fallback"
 expect 2 "check --depth-rendering gpu" -- "$lensqc" check --quiet --depth-rendering gpu --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --out "$tmp/pal-gpu"
 one_line_error "check --depth-rendering gpu"
+# The STEP/IGES translators are a module loaded on the first translation: without it a STEP
+# design cannot be read (one line naming the design and the module), but one from the design
+# cache can.
+expect 2 "check without the translator module" -- env LENSQC_EXCHANGE_MODULE=/nonexistent/liblensqc_exchange.so "$lensqc" check --quiet --no-cache --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --out "$tmp/pal-nomodule"
+one_line_error "check without the translator module"
+grep -q "design.step: cannot load lensqc's STEP/IGES translator module" "$tmp/err" && ok "the missing module is named with the design" || bad "missing module: $(cat "$tmp/err")"
+expect 0 "check from the design cache without the translator module" -- env LENSQC_EXCHANGE_MODULE=/nonexistent/liblensqc_exchange.so "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-cached"
 expect 0 "make-sample" -- "$lensqc" make-sample --quiet --kind toric --seed 3 --out "$tmp/ms"
 for f in design.step design.iges measured.xyz truth.json; do
   [ -s "$tmp/ms/$f" ] && ok "make-sample wrote $f" || bad "make-sample did not write $f"
