@@ -17,14 +17,14 @@ lensqc_target_options(lensqc_nurbs)
 
 # The STEP and IGES translators, loaded (dlopen) on the first translation only: linked, their
 # libraries cost every process 25 ms to load (nurbs/exchange_module.h). design_io.cc looks for
-# the module at the path it is built to, then beside the executable and in ../lib/lensqc.
+# the module beside the executable, in its ../lib/lensqc, or in nurbs/ of the build tree the
+# executable lies in; never at a path fixed at build time.
 add_library(lensqc_exchange MODULE exchange_module.cc)
 target_include_directories(lensqc_exchange PRIVATE ${PROJECT_SOURCE_DIR})
 target_include_directories(lensqc_exchange SYSTEM PRIVATE ${OpenCASCADE_INCLUDE_DIR})
+target_compile_definitions(lensqc_exchange PRIVATE LENSQC_VERSION="${PROJECT_VERSION}")
 target_link_libraries(lensqc_exchange
   PRIVATE TKernel TKMath TKG3d TKBRep TKXSBase TKSTEP TKSTEPBase TKSTEPAttr TKSTEP209 TKIGES)
 set_target_properties(lensqc_exchange PROPERTIES CXX_VISIBILITY_PRESET hidden)
 lensqc_target_options(lensqc_exchange)
 add_dependencies(lensqc_nurbs lensqc_exchange)
-set_source_files_properties(design_io.cc PROPERTIES
-  COMPILE_DEFINITIONS "LENSQC_EXCHANGE_MODULE_PATH=\"$<TARGET_FILE:lensqc_exchange>\"")

@@ -237,28 +237,44 @@ struct Loaded {
   std::string failures;  // entities OCCT failed to load or transfer, "" if none
 };
 
-// The translators' module (nurbs/exchange_module.h), loaded on first use: the path the build put
-// it at, else beside the executable or in ../lib/lensqc of it (an installed tree);
-// LENSQC_EXCHANGE_MODULE names it explicitly. Throws IoError naming every place tried.
+// The translators' module (nurbs/exchange_module.h), loaded on first use, found from where the
+// running program is (never from a path fixed at build time: a moved or copied build tree uses
+// its own module, and no other folder is trusted): beside the executable, in ../lib/lensqc of it
+// (an installed tree), or in the build tree the executable lies in (the nearest folder above it
+// with a CMakeCache.txt, then nurbs/); LENSQC_EXCHANGE_MODULE names it explicitly. The module
+// must be this build's (the same layout and lensqc version). Throws IoError naming every place
+// tried. Called under ExchangeMutex.
 const internal::ExchangeApi& Exchange(const std::string& where) {
-  static const internal::ExchangeApi* api = nullptr;  // under ExchangeMutex
+  static const internal::ExchangeApi* api = nullptr;
   if (api) return *api;
-  std::vector<std::string> candidates;
+  namespace fs = std::filesystem;
+  constexpr char kModule[] = "liblensqc_exchange.so";
+  std::vector<fs::path> candidates;
   if (const char* env = std::getenv("LENSQC_EXCHANGE_MODULE"); env && *env) {
-    candidates.push_back(env);
+    candidates.emplace_back(env);
   } else {
-    candidates.push_back(LENSQC_EXCHANGE_MODULE_PATH);
     std::error_code ec;
-    const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+    const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
     if (!ec) {
-      candidates.push_back((exe.parent_path() / "liblensqc_exchange.so").string());
-      candidates.push_back((exe.parent_path() / ".." / "lib" / "lensqc" / "liblensqc_exchange.so")
-                               .lexically_normal()
-                               .string());
+      const fs::path dir = exe.parent_path();
+      candidates.push_back(dir / kModule);
+      candidates.push_back((dir / ".." / "lib" / "lensqc" / kModule).lexically_normal());
+      for (fs::path up = dir; !up.empty(); up = up.parent_path()) {
+        if (fs::exists(up / "CMakeCache.txt", ec)) {
+          candidates.push_back(up / "nurbs" / kModule);
+          break;
+        }
+        if (up == up.root_path()) break;
+      }
     }
   }
   std::string tried;
-  for (const std::string& file : candidates) {
+  for (const fs::path& file : candidates) {
+    std::error_code ec;
+    if (!fs::exists(file, ec)) {
+      tried += Str(tried.empty() ? "" : "; ", file.string(), ": no such file");
+      continue;
+    }
     void* lib = ::dlopen(file.c_str(), RTLD_NOW | RTLD_LOCAL);
     if (!lib) {
       const char* why = ::dlerror();
@@ -270,8 +286,9 @@ const internal::ExchangeApi& Exchange(const std::string& where) {
     const internal::ExchangeApi* found = entry ? entry() : nullptr;
     if (!found || found->abi != internal::kExchangeAbi ||
         found->api_size != sizeof(internal::ExchangeApi) ||
-        found->read_size != sizeof(internal::ExchangeRead) || !found->read || !found->write) {
-      tried += Str(tried.empty() ? "" : "; ", file, ": not this build's translator module");
+        found->read_size != sizeof(internal::ExchangeRead) || !found->version ||
+        std::string(found->version) != LENSQC_VERSION || !found->read || !found->write) {
+      tried += Str(tried.empty() ? "" : "; ", file.string(), ": not this build's translator module");
       ::dlclose(lib);
       continue;
     }

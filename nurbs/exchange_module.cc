@@ -113,6 +113,7 @@ extern "C" __attribute__((visibility("default"))) const lensqc::nurbs::internal:
 lensqc_exchange_api() {
   static const lensqc::nurbs::internal::ExchangeApi api = [] {
     lensqc::nurbs::internal::ExchangeApi a;
+    a.version = LENSQC_VERSION;
     a.read = &lensqc::nurbs::internal::Read;
     a.write = &lensqc::nurbs::internal::Write;
     return a;

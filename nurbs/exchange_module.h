@@ -4,7 +4,8 @@
 // TKXSBase and what they need) took 25 ms of every lensqc process's start to load and relocate,
 // while a station's checks read their designs from the design cache (nurbs/design_io.cc) and
 // never translate. Internal to lensqc_nurbs (OpenCASCADE types): the module and the loader are
-// built from one tree, and the loader refuses a module of another layout (kExchangeAbi, sizes).
+// built from one tree, and the loader refuses a module of another layout (kExchangeAbi, sizes)
+// or another lensqc version.
 //
 // Nothing of lensqc's own libraries is in the module (their static state and exception types
 // would be a second copy): it reports in plain fields, and OpenCASCADE's own exceptions
@@ -36,6 +37,7 @@ struct ExchangeApi {
   int abi = kExchangeAbi;
   size_t api_size = sizeof(ExchangeApi);
   size_t read_size = sizeof(ExchangeRead);
+  const char* version = nullptr;  // the module's LENSQC_VERSION
   // Reads `path` (STEP if `step`, else IGES) into `out`, lengths in millimetres.
   void (*read)(const char* path, bool step, ExchangeRead* out) = nullptr;
   // Writes `face` to `path` (STEP if `step`, else IGES) in millimetres; false if OpenCASCADE

@@ -366,6 +366,31 @@ class FaceSurface final : public ExactSurface {
   double row_height_ = 1;
 };
 
+// Whether every edge of `face` has a straight pcurve lying on a side of the parameter box `box`
+// (to `tol`): then the face is the whole box, untrimmed, as sampling its edges would find.
+bool BoundedByBoxSides(const TopoDS_Face& face, const UvBox& box, double tol) {
+  const auto on_box_side = [&](const Handle(Geom2d_Curve)& curve) {
+    Handle(Geom2d_Curve) c = curve;
+    while (auto t = Handle(Geom2d_TrimmedCurve)::DownCast(c)) c = t->BasisCurve();
+    const auto line = Handle(Geom2d_Line)::DownCast(c);
+    if (line.IsNull()) return false;
+    const gp_Pnt2d o = line->Location();
+    const gp_Dir2d d = line->Direction();
+    if (std::abs(d.Y()) == 0.0)  // along u: on the bottom or top side
+      return std::abs(o.Y() - box.min.y()) < tol || std::abs(o.Y() - box.max.y()) < tol;
+    if (std::abs(d.X()) == 0.0)  // along v: on the left or right side
+      return std::abs(o.X() - box.min.x()) < tol || std::abs(o.X() - box.max.x()) < tol;
+    return false;
+  };
+  for (TopExp_Explorer edges(face, TopAbs_EDGE); edges.More(); edges.Next()) {
+    double t0, t1;
+    const Handle(Geom2d_Curve) pcurve =
+        BRep_Tool::CurveOnSurface(TopoDS::Edge(edges.Current()), face, t0, t1);
+    if (pcurve.IsNull() || !on_box_side(pcurve)) return false;
+  }
+  return true;
+}
+
 FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description) : face_(face) {
   surface_ = BRep_Tool::Surface(face_);  // location applied
   if (surface_.IsNull()) throw InvalidInputError(description + ": face has no surface");
@@ -428,26 +453,7 @@ FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description
   // A face bounded by straight pcurves along the box's sides alone is natural without sampling
   // its edges (16 000 pcurve and surface evaluations, 9 ms of a warm tactile check, that would
   // only be thrown away).
-  const auto on_box_side = [&](const Handle(Geom2d_Curve)& curve) {
-    Handle(Geom2d_Curve) c = curve;
-    while (auto t = Handle(Geom2d_TrimmedCurve)::DownCast(c)) c = t->BasisCurve();
-    const auto line = Handle(Geom2d_Line)::DownCast(c);
-    if (line.IsNull()) return false;
-    const gp_Pnt2d o = line->Location();
-    const gp_Dir2d d = line->Direction();
-    if (std::abs(d.Y()) == 0.0)  // along u: on the bottom or top side
-      return std::abs(o.Y() - v0) < box_tol || std::abs(o.Y() - v1) < box_tol;
-    if (std::abs(d.X()) == 0.0)  // along v: on the left or right side
-      return std::abs(o.X() - u0) < box_tol || std::abs(o.X() - u1) < box_tol;
-    return false;
-  };
-  bool box_sides_only = true;
-  for (TopExp_Explorer edges(face_, TopAbs_EDGE); edges.More() && box_sides_only; edges.Next()) {
-    double t0, t1;
-    const Handle(Geom2d_Curve) pcurve =
-        BRep_Tool::CurveOnSurface(TopoDS::Edge(edges.Current()), face_, t0, t1);
-    box_sides_only = !pcurve.IsNull() && on_box_side(pcurve);
-  }
+  const bool box_sides_only = BoundedByBoxSides(face_, domain_, box_tol);
   for (TopExp_Explorer wires(face_, TopAbs_WIRE); wires.More() && !box_sides_only; wires.Next()) {
     std::vector<Vec2> loop;
     for (BRepTools_WireExplorer ex(TopoDS::Wire(wires.Current()), face_); ex.More(); ex.Next()) {
@@ -495,18 +501,14 @@ FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description
   }
 
   // Seed samples and bounds.
-  // (Each grid evaluated on all cores, each sample written by one thread: the same values.)
-  seed_uv_.resize(kSeedGrid * kSeedGrid);
-  seed_points_.resize(kSeedGrid * kSeedGrid);
-  ParallelFor(kSeedGrid, [&](size_t begin, size_t end) {
-    for (size_t j = begin; j < end; ++j)
-      for (int i = 0; i < kSeedGrid; ++i) {
-        const size_t k = j * kSeedGrid + static_cast<size_t>(i);
-        seed_uv_[k] = domain_.min + Vec2(size.x() * i / (kSeedGrid - 1),
-                                         size.y() * static_cast<double>(j) / (kSeedGrid - 1));
-        seed_points_[k] = D0(seed_uv_[k]);
-      }
-  });
+  seed_points_.reserve(kSeedGrid * kSeedGrid);
+  for (int j = 0; j < kSeedGrid; ++j)
+    for (int i = 0; i < kSeedGrid; ++i) {
+      const Vec2 uv =
+          domain_.min + Vec2(size.x() * i / (kSeedGrid - 1), size.y() * j / (kSeedGrid - 1));
+      seed_uv_.push_back(uv);
+      seed_points_.push_back(D0(uv));
+    }
   seed_tree_ = std::make_unique<NeighborIndex>(seed_points_);
   // Bounds: OCCT's optimal box of the face (its optimiser finds the extremes), widened by samples.
   {
@@ -520,17 +522,12 @@ FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description
     }
   }
   constexpr int kBoundsGrid = 129;
-  std::vector<Aabb> row_bounds(kBoundsGrid);
-  ParallelFor(kBoundsGrid, [&](size_t begin, size_t end) {
-    for (size_t j = begin; j < end; ++j)
-      for (int i = 0; i < kBoundsGrid; ++i) {
-        const Vec2 uv = domain_.min + Vec2(size.x() * i / (kBoundsGrid - 1),
-                                           size.y() * static_cast<double>(j) / (kBoundsGrid - 1));
-        if (Contains(uv)) row_bounds[j].Extend(D0(uv));
-      }
-  });
-  for (const Aabb& b : row_bounds)
-    if (!b.Empty()) bounds_.Extend(b);
+  for (int j = 0; j < kBoundsGrid; ++j)
+    for (int i = 0; i < kBoundsGrid; ++i) {
+      const Vec2 uv =
+          domain_.min + Vec2(size.x() * i / (kBoundsGrid - 1), size.y() * j / (kBoundsGrid - 1));
+      if (Contains(uv)) bounds_.Extend(D0(uv));
+    }
   for (const BoundarySample& s : boundary_) bounds_.Extend(s.p);
 
   std::string kind = surface_->DynamicType()->Name();
@@ -1050,21 +1047,14 @@ const TopoDS_Face* FaceOf(const ExactSurface& surface) {
 double ProjectedAreaXy(const ExactSurface& surface, int n) {
   const UvBox box = surface.Domain();
   const Vec2 cell = (box.max - box.min) / n;
-  // A row's sum on each thread (65 536 evaluations at n = 256: a tenth of a warm check's design
-  // reading on one core), the rows added in order.
-  std::vector<double> rows(static_cast<size_t>(n), 0.0);
-  ParallelFor(rows.size(), [&](size_t begin, size_t end) {
-    for (size_t j = begin; j < end; ++j)
-      for (int i = 0; i < n; ++i) {
-        const Vec2 uv =
-            box.min + Vec2((i + 0.5) * cell.x(), (static_cast<double>(j) + 0.5) * cell.y());
-        if (!surface.Contains(uv)) continue;
-        const SurfacePoint p = surface.Evaluate(uv);
-        rows[j] += std::abs(p.du.x() * p.dv.y() - p.du.y() * p.dv.x());
-      }
-  });
   double area = 0;
-  for (double r : rows) area += r;
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < n; ++i) {
+      const Vec2 uv = box.min + Vec2((i + 0.5) * cell.x(), (j + 0.5) * cell.y());
+      if (!surface.Contains(uv)) continue;
+      const SurfacePoint p = surface.Evaluate(uv);
+      area += std::abs(p.du.x() * p.dv.y() - p.du.y() * p.dv.x());
+    }
   return area * cell.x() * cell.y();
 }
 

@@ -57,7 +57,10 @@ add_library(lensqc_qc_plant
 )
 target_link_libraries(lensqc_qc_plant
   PUBLIC lensqc_qc_check
-  PRIVATE lensqc_render SQLite::SQLite3 PkgConfig::LIBPQ Threads::Threads)
+  PRIVATE lensqc_render SQLite::SQLite3 Threads::Threads)
+# libpq's headers only: history_postgres.cc opens the library with dlopen on first use.
+target_include_directories(lensqc_qc_plant SYSTEM PRIVATE
+  $<TARGET_PROPERTY:PkgConfig::LIBPQ,INTERFACE_INCLUDE_DIRECTORIES>)
 lensqc_target_options(lensqc_qc_plant)
 lensqc_precompile_common_headers(lensqc_qc_plant)
 

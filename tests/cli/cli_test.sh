@@ -104,6 +104,14 @@ one_line_error "check --depth-rendering gpu"
 expect 2 "check without the translator module" -- env LENSQC_EXCHANGE_MODULE=/nonexistent/liblensqc_exchange.so "$lensqc" check --quiet --no-cache --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --out "$tmp/pal-nomodule"
 one_line_error "check without the translator module"
 grep -q "design.step: cannot load lensqc's STEP/IGES translator module" "$tmp/err" && ok "the missing module is named with the design" || bad "missing module: $(cat "$tmp/err")"
+# Found from where the program is, never from a path fixed at build time: a build tree moved
+# elsewhere uses its own module; a lone copy of the program finds none and says so.
+module="$(dirname "$lensqc")/../../nurbs/liblensqc_exchange.so"
+mkdir -p "$tmp/moved/src/cli" "$tmp/moved/nurbs" "$tmp/lone"
+cp "$lensqc" "$tmp/moved/src/cli/lensqc" && cp "$module" "$tmp/moved/nurbs/" && touch "$tmp/moved/CMakeCache.txt" && cp "$lensqc" "$tmp/lone/lensqc"
+expect 0 "a moved build tree reads STEP with its own module" -- "$tmp/moved/src/cli/lensqc" info "$src/samples/pal/design.step"
+expect 2 "a lone copy of the program finds no module" -- "$tmp/lone/lensqc" info "$src/samples/pal/design.step"
+one_line_error "a lone copy of the program finds no module"
 expect 0 "check from the design cache without the translator module" -- env LENSQC_EXCHANGE_MODULE=/nonexistent/liblensqc_exchange.so "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-cached"
 expect 0 "make-sample" -- "$lensqc" make-sample --quiet --kind toric --seed 3 --out "$tmp/ms"
 for f in design.step design.iges measured.xyz truth.json; do
