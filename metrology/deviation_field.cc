@@ -1,6 +1,5 @@
 #include "metrology/deviation_field.h"
 
-#include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -397,17 +396,9 @@ FormStats ComputeForm(const std::vector<Vec3>& positions, const std::vector<doub
     a[0] = 1.0, a[1] = x, a[2] = y, a[3] = x * x + y * y;
     return deviation_um[i];
   };
-  std::optional<Eigen::VectorXd> c = SolveTallLeastSquares(n, 4, row);
-  if (!c) {  // rank below 4 (a line profile, one ring): the pivoted QR's basic solution, as ever
-    Eigen::MatrixXd a(static_cast<Eigen::Index>(n), 4);
-    Eigen::VectorXd b(static_cast<Eigen::Index>(n));
-    for (size_t i = 0; i < n; ++i) {
-      double r[4];
-      b(static_cast<Eigen::Index>(i)) = row(i, r);
-      a.row(static_cast<Eigen::Index>(i)) << r[0], r[1], r[2], r[3];
-    }
-    c = a.colPivHouseholderQr().solve(b);
-  }
+  // Rank below 4 (a line profile, one ring): the pivoted QR's basic solution, as ever.
+  const std::optional<Eigen::VectorXd> c =
+      SolveTallLeastSquares(n, 4, row, TallFallback::kBasicSolution);
   double r_max = 0, lo = std::numeric_limits<double>::infinity(), hi = -lo, sum2 = 0;
   for (size_t i = 0; i < n; ++i) {
     double a[4];

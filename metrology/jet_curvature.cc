@@ -2,9 +2,10 @@
 // osculating jets", 2005), as CGAL's Monge_via_jet_fitting computes it, written over Eigen: the
 // same PCA frame centred on the patch's first point, the same preconditioned monomial basis and
 // the same Weingarten map, but the small least-squares system solved by its normal equations
-// (pivoted Householder QR where they are not well conditioned) instead of a Jacobi SVD, and monomials by products instead of std::pow. On a check's 2 800-point lens this
-// stage ran three fits per point (probe normals, measured and design power) and was its largest
-// cost; the results agree with CGAL's to rounding (tests/metrology/jet_curvature_test.cc).
+// (pivoted Householder QR where they are not well conditioned) instead of a Jacobi SVD, and
+// monomials by products instead of std::pow. On a check's 2 800-point lens this stage ran three
+// fits per point (probe normals, measured and design power) and was its largest cost; the
+// results agree with CGAL's to rounding (tests/metrology/jet_curvature_test.cc).
 #include "metrology/jet_curvature.h"
 
 #include <Eigen/Cholesky>

@@ -288,7 +288,8 @@ const internal::ExchangeApi& Exchange(const std::string& where) {
         found->api_size != sizeof(internal::ExchangeApi) ||
         found->read_size != sizeof(internal::ExchangeRead) || !found->version ||
         std::string(found->version) != LENSQC_VERSION || !found->read || !found->write) {
-      tried += Str(tried.empty() ? "" : "; ", file.string(), ": not this build's translator module");
+      tried += Str(tried.empty() ? "" : "; ", file.string(),
+                   ": not this build's translator module");
       ::dlclose(lib);
       continue;
     }

@@ -30,29 +30,25 @@ double Rms(const Eigen::VectorXd& v) {
 
 double Pv(const Eigen::VectorXd& v) { return v.size() ? v.maxCoeff() - v.minCoeff() : 0.0; }
 
-// Least-squares coefficients of b by the columns of a (pivoted QR); throws if they are not
-// determined by the points. A scanner's hundreds of thousands of rows go through the Gram matrix
-// of [a | b] (BlockedGramFactor; its columns are a few polynomials scaled to the unit disc, so it
-// is well conditioned; one whose factor's condition exceeds 1e4, or an exact fit, whose Gram is
-// only semidefinite, goes through the QR after all): the QR's column-by-column Householder steps
-// were most of this stage's 0.4 s at a million points.
+// Least-squares coefficients of b by the columns of a; throws if they are not determined by the
+// points. Beyond 131 072 rows through the Gram matrix of [a | b] (SolveTallLeastSquares: its
+// columns are a few polynomials scaled to the unit disc, so it is well conditioned); at tactile
+// sizes, and where that factor is singular or ill-conditioned (an exact fit, whose Gram is only
+// semidefinite), a pivoted QR here: the QR's column-by-column Householder steps were most of
+// this stage's 0.4 s at a million points.
 Eigen::VectorXd SolveMatrix(const Eigen::MatrixXd& a, const Eigen::VectorXd& b, const char* what) {
-  constexpr Eigen::Index kGramRows = 131072;
-  if (a.rows() > kGramRows) {
-    const Eigen::Index cols = a.cols();
-    const std::optional<Eigen::MatrixXd> factor = BlockedGramFactor(
-        static_cast<size_t>(a.rows()), cols + 1, cols,
-        [&](size_t first, size_t count, RowBlock& block) {
-          const auto f = static_cast<Eigen::Index>(first), m = static_cast<Eigen::Index>(count);
-          block.topLeftCorner(m, cols) = a.middleRows(f, m);
-          block.col(cols).head(m) = b.segment(f, m);
-        });
-    if (factor)  // [[R, z], [0, rho]] of [a | b]: R x = z
-      return factor->topLeftCorner(cols, cols).triangularView<Eigen::Upper>().solve(
-          factor->col(cols).head(cols));
-  }
+  const Eigen::Index cols = a.cols();
+  const std::optional<Eigen::VectorXd> gram = SolveTallLeastSquares(
+      static_cast<size_t>(a.rows()), cols,
+      [&](size_t r, double* row) {
+        const auto i = static_cast<Eigen::Index>(r);
+        Eigen::Map<Eigen::RowVectorXd>(row, cols) = a.row(i);
+        return b(i);
+      },
+      TallFallback::kNone);
+  if (gram) return *gram;
   const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
-  if (qr.rank() < a.cols())
+  if (qr.rank() < cols)
     throw InvalidInputError(Str("ISO 10110-5 figures: the ", a.rows(),
                                 " points do not determine the ", what,
                                 " (too few or not spread over the aperture)"));
@@ -163,11 +159,11 @@ Iso10110Figures ComputeIso10110Figures(const std::vector<Vec2>& xy_mm,
     for (int k = 0; k < radial_terms; ++k) a[k] = radial_terms_of[static_cast<size_t>(k)](rho);
   };
   const size_t rows = inside.size();
-  // A scanner's points (beyond 131 072) row by row through the Gram matrices, none held; where a
-  // Gram is singular or ill-conditioned (an exact fit), and at tactile sizes, the matrices below.
-  constexpr size_t kStreamedRows = 131072;
+  // A scanner's points (beyond 131 072) row by row through the Gram matrices, none held
+  // (SolveTallLeastSquares); where a Gram is singular or ill-conditioned (an exact fit), and at
+  // tactile sizes, which it leaves to the caller, the matrices below.
   const auto gram = [&](int cols, const TallRow& row) {
-    return rows > kStreamedRows ? SolveTallLeastSquares(rows, cols, row, false) : std::nullopt;
+    return SolveTallLeastSquares(rows, cols, row, TallFallback::kNone);
   };
   const std::optional<Eigen::VectorXd> tilt_fit = gram(
       3,

@@ -315,7 +315,7 @@ std::optional<Eigen::MatrixXd> BlockedGramFactor(size_t rows, Eigen::Index cols,
 }
 
 std::optional<Eigen::VectorXd> SolveTallLeastSquares(size_t rows, Eigen::Index cols,
-                                                     const TallRow& row, bool qr_fallback) {
+                                                     const TallRow& row, TallFallback fallback) {
   constexpr size_t kGramRows = 131072;
   if (rows > kGramRows) {
     const std::optional<Eigen::MatrixXd> factor = BlockedGramFactor(
@@ -329,7 +329,7 @@ std::optional<Eigen::VectorXd> SolveTallLeastSquares(size_t rows, Eigen::Index c
       return Eigen::VectorXd(factor->topLeftCorner(cols, cols).triangularView<Eigen::Upper>().solve(
           factor->col(cols).head(cols)));
   }
-  if (!qr_fallback) return std::nullopt;
+  if (fallback == TallFallback::kNone) return std::nullopt;
   Eigen::MatrixXd a(static_cast<Eigen::Index>(rows), cols);
   Eigen::VectorXd b(static_cast<Eigen::Index>(rows));
   std::vector<double> buffer(static_cast<size_t>(cols));
@@ -338,7 +338,7 @@ std::optional<Eigen::VectorXd> SolveTallLeastSquares(size_t rows, Eigen::Index c
     for (Eigen::Index c = 0; c < cols; ++c) a(static_cast<Eigen::Index>(r), c) = buffer[static_cast<size_t>(c)];
   }
   const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(a);
-  if (qr.rank() < cols) return std::nullopt;
+  if (qr.rank() < cols && fallback == TallFallback::kDetermined) return std::nullopt;
   return Eigen::VectorXd(qr.solve(b));
 }
 

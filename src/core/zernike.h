@@ -59,12 +59,16 @@ std::optional<Eigen::MatrixXd> BlockedGramFactor(size_t rows, Eigen::Index cols,
 // 131 072 rows through BlockedGramFactor, the rows made on the fly and none held (a scanner's
 // million rows of a few columns were a matrix of tens of MB and its QR's copy); at or below
 // that, or where the Gram's factor is singular or its condition exceeds 1e4, a pivoted QR of the
-// whole matrix. nullopt where the QR finds the rank below `cols`.
-// With `qr_fallback` false, nullopt instead of the QR (at or below 131 072 rows, or where the
-// Gram's factor is singular or ill-conditioned): the caller decides.
+// whole matrix, as `fallback` says.
 using TallRow = std::function<double(size_t r, double* a)>;
-std::optional<Eigen::VectorXd> SolveTallLeastSquares(size_t rows, Eigen::Index cols,
-                                                     const TallRow& row, bool qr_fallback = true);
+enum class TallFallback {
+  kDetermined,     // the QR's solution; nullopt where it finds the rank below `cols`
+  kBasicSolution,  // the QR's solution, its basic solution where the rank is below `cols`
+  kNone,           // no QR: nullopt (the caller decides)
+};
+std::optional<Eigen::VectorXd> SolveTallLeastSquares(
+    size_t rows, Eigen::Index cols, const TallRow& row,
+    TallFallback fallback = TallFallback::kDetermined);
 
 // ZernikeRadial(n, m, .) with its sum's coefficients worked out once, for the many points of a
 // fit (the same value to rounding: the powers of rho by products rather than pow).

@@ -106,7 +106,8 @@ void DrawSnapped(const Target& t, const ScreenVertex& v0, const ScreenVertex& w1
     // wider each way; the exact test below decides), so that a thin triangle's box is not scanned
     // whole.
     double lo = 0, hi = col1 - col0;
-    for (const auto& [w, step] : {std::pair{w0, step0}, std::pair{w1, step1}, std::pair{w2, step2}}) {
+    for (const auto& [w, step] :
+         {std::pair{w0, step0}, std::pair{w1, step1}, std::pair{w2, step2}}) {
       if (step == 0) {
         if (w < 0) hi = -1;  // never inside on this row (0: the tie decides, per pixel)
         continue;
@@ -144,26 +145,16 @@ void DrawTriangle(const Target& t, const ScreenVertex& v0, const ScreenVertex& v
   else DrawSnapped<Wide>(t, v0, v1, v2, s0, s1, s2);
 }
 
-ScreenVertex ToScreen(const View& view, const Vec3& x_in_view, double tan_half_fov) {
-  ScreenVertex s;
-  s.depth = -x_in_view.z();
-  double ndc_x, ndc_y;
-  if (view.projection == Projection::kOrthographic) {
-    ndc_x = x_in_view.x() / view.half_width_mm;
-    ndc_y = x_in_view.y() / view.half_height_mm;
-  } else {
-    const double aspect = static_cast<double>(view.width_px) / view.height_px;
-    ndc_x = x_in_view.x() / (s.depth * aspect * tan_half_fov);
-    ndc_y = x_in_view.y() / (s.depth * tan_half_fov);
-  }
-  s.px = 0.5 * (ndc_x + 1.0) * view.width_px - 0.5;  // as View::Project
-  s.py = 0.5 * (ndc_y + 1.0) * view.height_px - 0.5;
-  return s;
+// Pixel coordinates by View's own formula; NaN for a perspective point at or behind the camera
+// plane (such a triangle is clipped first, DrawClipped).
+ScreenVertex ToScreen(const View& view, const Vec3& x_in_view) {
+  const Vec2 pixel = view.ProjectFromView(x_in_view);
+  return {pixel.x(), pixel.y(), -x_in_view.z()};
 }
 
 // A perspective triangle reaching in front of the near plane: the part behind it (eye depth at
 // least near_mm), as OpenGL clips, drawn as a fan.
-void DrawClipped(const Target& t, const std::array<Vec3, 3>& in_view, double tan_half_fov) {
+void DrawClipped(const Target& t, const std::array<Vec3, 3>& in_view) {
   const double near = t.view->near_mm;
   std::vector<Vec3> kept;
   for (int i = 0; i < 3; ++i) {
@@ -184,7 +175,7 @@ void DrawClipped(const Target& t, const std::array<Vec3, 3>& in_view, double tan
   }
   if (kept.size() < 3) return;
   std::vector<ScreenVertex> s;
-  for (const Vec3& x : kept) s.push_back(ToScreen(*t.view, x, tan_half_fov));
+  for (const Vec3& x : kept) s.push_back(ToScreen(*t.view, x));
   for (size_t i = 1; i + 1 < s.size(); ++i) DrawTriangle(t, s[0], s[i], s[i + 1]);
 }
 
@@ -199,12 +190,11 @@ DepthImage RasteriseDepth(const Mesh& mesh, const Rigid3d& world_from_mesh, cons
   const size_t n = mesh.vertices.size();
   const Rigid3d view_from_mesh = view.view_from_world * world_from_mesh;
   const bool perspective = view.projection == Projection::kPerspective;
-  const double tan_half_fov = std::tan(0.5 * view.vertical_fov_deg * M_PI / 180.0);
   std::vector<Vec3> in_view(n);
   std::vector<ScreenVertex> screen(n);
   for (size_t i = 0; i < n; ++i) {
     in_view[i] = view_from_mesh * mesh.vertices[i];
-    screen[i] = ToScreen(view, in_view[i], tan_half_fov);  // not used where depth < near (below)
+    screen[i] = ToScreen(view, in_view[i]);  // not used where depth < near (below)
   }
   const size_t pixels = static_cast<size_t>(view.width_px) * view.height_px;
   std::vector<float> depth(pixels, std::numeric_limits<float>::infinity());
@@ -213,7 +203,7 @@ DepthImage RasteriseDepth(const Mesh& mesh, const Rigid3d& world_from_mesh, cons
     const ScreenVertex &a = screen[tri[0]], &b = screen[tri[1]], &c = screen[tri[2]];
     if (perspective && !(a.depth >= view.near_mm && b.depth >= view.near_mm &&
                          c.depth >= view.near_mm)) {
-      DrawClipped(target, {in_view[tri[0]], in_view[tri[1]], in_view[tri[2]]}, tan_half_fov);
+      DrawClipped(target, {in_view[tri[0]], in_view[tri[1]], in_view[tri[2]]});
       continue;
     }
     DrawTriangle(target, a, b, c);

@@ -61,7 +61,10 @@ Mat4 View::ClipFromView() const {
 }
 
 Vec2 View::Project(const Vec3& x_in_world) const {
-  const Vec3 x = view_from_world * x_in_world;
+  return ProjectFromView(view_from_world * x_in_world);
+}
+
+Vec2 View::ProjectFromView(const Vec3& x) const {
   Vec2 ndc;
   if (projection == Projection::kOrthographic) {
     ndc = Vec2(x.x() / half_width_mm, x.y() / half_height_mm);

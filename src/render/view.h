@@ -49,6 +49,8 @@ struct View {
   // Pixel coordinates of a world point (see the pixel convention above). Perspective: NaN for a
   // point at or behind the camera plane. Points outside the image get coordinates outside it.
   Vec2 Project(const Vec3& x_in_world) const;
+  // The same of a point given in the view frame (view_from_world already applied).
+  Vec2 ProjectFromView(const Vec3& x_in_view) const;
   // Linear eye depth of a world point in mm (-z in the view frame).
   double EyeDepth(const Vec3& x_in_world) const;
   // The world point at pixel coordinates `pixel` and eye depth `depth_mm`: the inverse of

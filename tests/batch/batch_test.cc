@@ -23,8 +23,6 @@
 #include "nurbs/design.h"
 #include "nurbs/sample_designs.h"
 #include "qc/plant/history_backend.h"
-#include "render/depth_renderer.h"
-#include "render/egl_context.h"
 #include "reports/index_html.h"
 #include "reports/page.h"
 #include "qc/check/verdict_text.h"
@@ -663,16 +661,10 @@ TEST(Batch, PrecomputedLevelsOfOtherChordsAreRejected) {
   ASSERT_EQ(levels.meshes.size(), 3u);
   EXPECT_EQ(levels.chords_mm, o.depth_buffer.chords_mm);
   for (size_t k = 0; k < 3; ++k) EXPECT_LE(levels.achieved_chords_mm[k], levels.chords_mm[k] * 1.001);
-  std::unique_ptr<render::EglContext> context;
-  try {
-    context = std::make_unique<render::EglContext>();
-  } catch (const RenderError& e) {
-    GTEST_SKIP() << "no EGL: " << e.what();
-  }
-  render::DepthRenderer renderer(*context);
   const PointSet points = metrology::ReadPointSet(c.lenses[0].measured);
   levels.chords_mm[1] = 0.02;
-  EXPECT_THROW(registration::RegisterLens(*design.surface, points.points, o, &renderer, &levels),
+  // (No EGL renderer needed: without one the CPU draws the levels' images.)
+  EXPECT_THROW(registration::RegisterLens(*design.surface, points.points, o, nullptr, &levels),
                InvalidInputError);
 }
 

@@ -47,18 +47,12 @@ TEST_F(DepthRendererTest, FlatPlaneHasConstantDepthInBothProjections) {
 }
 
 TEST_F(DepthRendererTest, TiltedPlaneMatchesAnalyticEyeDepth) {
-  auto z = [](double x, double y) { return 1.0 + 0.3 * x - 0.2 * y; };
-  const MeshHandle plane = renderer_.Upload(HeightField(z, -40, 40, -40, 40, 8, 8));
-  auto g = [&](const Vec3& p) { return p.z() - z(p.x(), p.y()); };
-  const View ortho = OrthographicViewAlong(CapBox(), Vec3(0.2, -0.1, -1), 96, 2.0);
-  for (const View& view : {ortho, PerspectiveAbove(60.0, 96, 35.0)}) {
+  const MeshHandle plane = renderer_.Upload(TiltedPlaneMesh());
+  for (const View& view : TiltedPlaneViews()) {
     const DepthImage image = renderer_.Render(plane, Rigid3d(), view);
     EXPECT_EQ(image.CoveredCount(), 96u * 96u);
-    double worst = 0;
-    for (int row = 0; row < image.height; ++row)
-      for (int col = 0; col < image.width; ++col)
-        worst = std::max(worst, std::abs(image.At(col, row) - RayDepth(view, col, row, g)));
-    EXPECT_LT(worst, 1e-4) << "projection " << static_cast<int>(view.projection);
+    EXPECT_LT(WorstTiltedPlaneDepthError(image, view), 1e-4)
+        << "projection " << static_cast<int>(view.projection);
   }
 }
 

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <vector>
 
 #include "core/mesh.h"
 #include "render/view.h"
@@ -92,6 +93,24 @@ inline Aabb CapBox() {
   box.Extend(Vec3(-kCapHalf, -kCapHalf, -5.0));
   box.Extend(Vec3(kCapHalf, kCapHalf, 6.0));
   return box;
+}
+
+// The tilted plane z = 1 + 0.3 x - 0.2 y over +-40 mm (8 x 8 cells), which both renderers' tests
+// draw in an oblique orthographic and a perspective view of 96 px: the views, and the largest
+// difference of a drawn image from the plane's exact eye depth at each pixel centre.
+inline double TiltedPlaneZ(double x, double y) { return 1.0 + 0.3 * x - 0.2 * y; }
+inline Mesh TiltedPlaneMesh() { return HeightField(TiltedPlaneZ, -40, 40, -40, 40, 8, 8); }
+inline std::vector<View> TiltedPlaneViews() {
+  return {OrthographicViewAlong(CapBox(), Vec3(0.2, -0.1, -1), 96, 2.0),
+          PerspectiveAbove(60.0, 96, 35.0)};
+}
+inline double WorstTiltedPlaneDepthError(const DepthImage& image, const View& view) {
+  const auto g = [](const Vec3& p) { return p.z() - TiltedPlaneZ(p.x(), p.y()); };
+  double worst = 0;
+  for (int row = 0; row < image.height; ++row)
+    for (int col = 0; col < image.width; ++col)
+      worst = std::max(worst, std::abs(image.At(col, row) - RayDepth(view, col, row, g)));
+  return worst;
 }
 
 }  // namespace lensqc::render

@@ -292,9 +292,8 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
   if (levels_future.valid()) own_levels = levels_future.get();
   const registration::DesignLevels* levels =
       prepared.depth_levels ? prepared.depth_levels.get() : (own_levels ? &*own_levels : nullptr);
-  render::DepthRenderer* stage_renderer = renderer;
   registration::RegistrationResult result = registration::RegisterLens(
-      *prepared.design->surface, surface_guess.points, ro, stage_renderer, levels);
+      *prepared.design->surface, surface_guess.points, ro, renderer, levels);
   // A lens far from where its fixture says (mounted upside down, turned, on the wrong fixture)
   // can leave a fit from the fixture in a wrong minimum: then the registration's own guess is
   // tried too, and the closer fit kept (the placement then says how far off the fixture is).
@@ -302,7 +301,7 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
       (!result.converged || !(result.residual_rms_um <= kFixtureStartTrustedRmsUm))) {
     ro.automatic_initial_guess = true;
     registration::RegistrationResult own = registration::RegisterLens(
-        *prepared.design->surface, surface_guess.points, ro, stage_renderer, levels);
+        *prepared.design->surface, surface_guess.points, ro, renderer, levels);
     LogDebug("fit from the fixture: residual RMS ", result.residual_rms_um,
              " um; from the registration's own guess: ", own.residual_rms_um, " um");
     if (own.converged && own.residual_rms_um < result.residual_rms_um) result = std::move(own);
@@ -621,7 +620,7 @@ PreparedDesign PrepareDesign(const CheckOptions& options) {
 }
 
 bool WantsEglRenderer(const CheckOptions& o) {
-  return o.registration.depth_buffer_stage && o.depth_rendering == DepthRendering::kEgl;
+  return DepthStageOn(o) && o.depth_rendering == DepthRendering::kEgl;
 }
 
 CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
@@ -636,9 +635,10 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     r.lens_id = given.lens_id.empty() ? DefaultLensId(given.measured_path) : given.lens_id;
 
     // 1. Inputs. Where the options draw through EGL and no batch's renderer is given, the EGL
-    //    context is made on another thread while the design and the measurement are read and compensated (its failure is
-    //    only heard of in the registration, so a design that cannot be read is reported alone),
-    //    and the depth-buffer levels (from the cache or tessellated) once the design is read.
+    //    context is made on another thread while the design and the measurement are read and
+    //    compensated (its failure is only heard of in the registration, so a design that cannot
+    //    be read is reported alone), and the depth-buffer levels (from the cache or tessellated)
+    //    once the design is read.
     render::BackgroundRenderSession own_renderer;
     if (WantsEglRenderer(given) && !renderer) own_renderer.Start();
     PreparedDesign own;

@@ -252,9 +252,10 @@ class PostgresStore : public Store {
         values.push_back(p ? texts.back().c_str() : nullptr);
       }
     }
-    const int sent = params ? Pq().PQsendQueryParams(conn_, sql.c_str(), static_cast<int>(values.size()),
-                                                nullptr, values.data(), nullptr, nullptr, 0)
-                            : Pq().PQsendQuery(conn_, sql.c_str());
+    const int sent =
+        params ? Pq().PQsendQueryParams(conn_, sql.c_str(), static_cast<int>(values.size()),
+                                        nullptr, values.data(), nullptr, nullptr, 0)
+               : Pq().PQsendQuery(conn_, sql.c_str());
     if (!sent) Fail(what);
     const Limit limit = LimitOf(options_.statement_timeout_s, "statement_timeout");
     for (;;) {
@@ -307,11 +308,13 @@ class PostgresStore : public Store {
     };
     in.real = [r, row, index](const std::string& name) {
       const int i = index(name);
-      return Pq().PQgetisnull(r, row, i) ? kUnset : std::strtod(Pq().PQgetvalue(r, row, i), nullptr);
+      return Pq().PQgetisnull(r, row, i) ? kUnset
+                                         : std::strtod(Pq().PQgetvalue(r, row, i), nullptr);
     };
     in.integer = [r, row, index](const std::string& name) {
       const int i = index(name);
-      return Pq().PQgetisnull(r, row, i) ? 0LL : std::strtoll(Pq().PQgetvalue(r, row, i), nullptr, 10);
+      return Pq().PQgetisnull(r, row, i) ? 0LL
+                                         : std::strtoll(Pq().PQgetvalue(r, row, i), nullptr, 10);
     };
     return in;
   }
@@ -635,7 +638,8 @@ std::vector<Disposition> PostgresStore::Dispositions() {
   Exec(r, Str("SELECT id, ", kDispositionColumns, " FROM dispositions ORDER BY id"), {},
        PGRES_TUPLES_OK, "cannot read the dispositions");
   std::vector<Disposition> out;
-  for (int i = 0; i < Pq().PQntuples(r.r); ++i) out.push_back(DispositionFromColumns(Reader(r.r, i)));
+  for (int i = 0; i < Pq().PQntuples(r.r); ++i)
+    out.push_back(DispositionFromColumns(Reader(r.r, i)));
   return out;
 }
 
@@ -712,7 +716,8 @@ std::vector<std::string> PostgresStore::Grant(const HistoryRoles& roles) {
     // Whatever they had before goes: the rights below are all they have on the history.
     Command(Str("REVOKE ALL ON ", tables, " FROM ", station, ", ", reader, ";\n",
                 "REVOKE ALL ON SEQUENCE ", sequences, " FROM ", station, ", ", reader, ";\n",
-                "GRANT USAGE ON SCHEMA ", Pq().PQgetvalue(schema.r, 0, 0), " TO ", station, ", ", reader, ";\n",
+                "GRANT USAGE ON SCHEMA ", Pq().PQgetvalue(schema.r, 0, 0), " TO ", station, ", ",
+                reader, ";\n",
                 "GRANT SELECT, INSERT ON checks, dispositions TO ", station, ";\n",
                 "GRANT SELECT ON lensqc_schema TO ", station, ";\n",
                 "GRANT USAGE ON SEQUENCE ", sequences, " TO ", station, ";\n",
