@@ -27,6 +27,7 @@
 #include <TopoDS_Face.hxx>
 #include <TopoDS_Shape.hxx>
 #include <algorithm>
+#include <charconv>
 #include <cstdlib>
 #include <cctype>
 #include <fstream>
@@ -133,25 +134,39 @@ const char* SurfaceTypeName(const TopoDS_Face& face) {
 // Area and centroid from OCCT; bounds and the xy-projected area from each face's ExactSurface
 // (built for every face; the chosen one is kept). A face that cannot be built is listed with a
 // projected area of 0, so the rule never picks it.
+// Every face's FaceInfo and ExactSurface (null where it has none usable, with a warning).
+// `known`, if it has one entry per face, is what an earlier call found for the same shape (the
+// design cache keeps it): its areas, centroids and bounds are taken instead of integrated and
+// searched for again (half of a warm design read).
 std::vector<FaceInfo> DescribeFaces(const std::string& where,
                                     const TopTools_IndexedMapOfShape& faces,
+                                    const std::vector<FaceInfo>* known,
                                     std::vector<std::shared_ptr<const ExactSurface>>* surfaces) {
+  if (known && known->size() != static_cast<size_t>(faces.Extent())) known = nullptr;
   std::vector<FaceInfo> infos;
   for (int i = 1; i <= faces.Extent(); ++i) {
     const TopoDS_Face& face = TopoDS::Face(faces(i));
+    const FaceInfo* facts = known ? &(*known)[static_cast<size_t>(i - 1)] : nullptr;
     FaceInfo info;
     info.index = i - 1;
     info.surface_type = SurfaceTypeName(face);
-    GProp_GProps props;
-    BRepGProp::SurfaceProperties(face, props);
-    info.area_mm2 = props.Mass();
-    const gp_Pnt c = props.CentreOfMass();
-    info.centroid = Vec3(c.X(), c.Y(), c.Z());
+    if (facts) {
+      info.area_mm2 = facts->area_mm2;
+      info.centroid = facts->centroid;
+    } else {
+      GProp_GProps props;
+      BRepGProp::SurfaceProperties(face, props);
+      info.area_mm2 = props.Mass();
+      const gp_Pnt c = props.CentreOfMass();
+      info.centroid = Vec3(c.X(), c.Y(), c.Z());
+    }
     std::shared_ptr<const ExactSurface> surface;
     try {
-      surface = internal::MakeFaceSurface(face, Str("face ", info.index, " of ", where));
+      surface = internal::MakeFaceSurface(face, Str("face ", info.index, " of ", where),
+                                          facts ? &facts->bounds : nullptr);
       info.bounds = surface->Bounds();
-      info.projected_area_xy_mm2 = internal::ProjectedAreaXy(*surface);
+      info.projected_area_xy_mm2 =
+          facts ? facts->projected_area_xy_mm2 : internal::ProjectedAreaXy(*surface);
     } catch (const Error& e) {
       LogWarning(where, ": face ", info.index, " is skipped: ", e.what());
     }
@@ -235,6 +250,8 @@ struct Loaded {
   TopoDS_Shape shape;
   std::string declared_unit;
   std::string failures;  // entities OCCT failed to load or transfer, "" if none
+  std::optional<std::vector<FaceInfo>> faces;  // from the design cache, if read from it
+  std::filesystem::path cache_to_write;        // where the design cache is missing, if anywhere
 };
 
 // The translators' module (nurbs/exchange_module.h), loaded on first use, found from where the
@@ -326,22 +343,67 @@ Loaded LoadShape(const std::string& where, Format format) {
   return out;
 }
 
-// The design cache: "LENSQC-DESIGN 1", the declared unit and the load failures on a line each,
-// then the shape as BinTools writes it (exact doubles: the same faces, the same surfaces).
-constexpr char kDesignCacheMagic[] = "LENSQC-DESIGN 1";
+// The design cache: "LENSQC-DESIGN 2", the declared unit and the load failures on a line each,
+// "faces N" and one line per face (its FaceInfo's numbers as exact hexadecimal floats), then the
+// shape as BinTools writes it (exact doubles: the same faces, the same surfaces, the same facts).
+constexpr char kDesignCacheMagic[] = "LENSQC-DESIGN 2";
 
 std::filesystem::path DesignCacheFile(const DesignReadOptions& o, Format format) {
   return o.cache_dir / Str("design-", o.sha256, format == Format::kStep ? ".step" : ".iges", ".brep");
+}
+
+// A face's cached numbers: area, projected area, centroid, bounds (min, max).
+std::string FaceFactsLine(const FaceInfo& f) {
+  std::string out;
+  for (double v : {f.area_mm2, f.projected_area_xy_mm2, f.centroid.x(), f.centroid.y(),
+                   f.centroid.z(), f.bounds.min.x(), f.bounds.min.y(), f.bounds.min.z(),
+                   f.bounds.max.x(), f.bounds.max.y(), f.bounds.max.z()}) {
+    char buf[40];
+    out.append(buf, std::to_chars(buf, buf + sizeof buf, v, std::chars_format::hex).ptr);
+    out += ' ';
+  }
+  out.back() = '\n';
+  return out;
+}
+
+std::optional<FaceInfo> ParseFaceFacts(const std::string& line) {
+  double v[11];
+  const char* at = line.data();
+  const char* const end = line.data() + line.size();
+  for (double& x : v) {
+    while (at < end && *at == ' ') ++at;
+    const auto [next, ec] = std::from_chars(at, end, x, std::chars_format::hex);
+    if (ec != std::errc()) return std::nullopt;
+    at = next;
+  }
+  if (at != end) return std::nullopt;
+  FaceInfo f;
+  f.area_mm2 = v[0];
+  f.projected_area_xy_mm2 = v[1];
+  f.centroid = Vec3(v[2], v[3], v[4]);
+  f.bounds.min = Vec3(v[5], v[6], v[7]);
+  f.bounds.max = Vec3(v[8], v[9], v[10]);
+  return f;
 }
 
 std::optional<Loaded> ReadCachedShape(const std::filesystem::path& file) {
   std::ifstream in(file, std::ios::binary);
   if (!in) return std::nullopt;
   Loaded out;
-  std::string magic;
+  std::string magic, count;
   if (!std::getline(in, magic) || magic != kDesignCacheMagic ||
-      !std::getline(in, out.declared_unit) || !std::getline(in, out.failures))
+      !std::getline(in, out.declared_unit) || !std::getline(in, out.failures) ||
+      !std::getline(in, count) || count.rfind("faces ", 0) != 0)
     return std::nullopt;
+  const long n = std::strtol(count.c_str() + 6, nullptr, 10);
+  if (n < 0 || n > 1'000'000) return std::nullopt;
+  out.faces.emplace();
+  for (long i = 0; i < n; ++i) {
+    std::string line;
+    std::optional<FaceInfo> f;
+    if (!std::getline(in, line) || !(f = ParseFaceFacts(line))) return std::nullopt;
+    out.faces->push_back(*f);
+  }
   try {
     BinTools::Read(out.shape, in);
   } catch (const Standard_Failure&) {
@@ -351,14 +413,16 @@ std::optional<Loaded> ReadCachedShape(const std::filesystem::path& file) {
   return out;
 }
 
-void WriteCachedShape(const std::filesystem::path& file, const Loaded& loaded) {
+void WriteCachedShape(const std::filesystem::path& file, const Loaded& loaded,
+                      const std::vector<FaceInfo>& faces) {
   std::ostringstream bytes(std::ios::binary);
   auto one_line = [](std::string text) {
     std::replace(text.begin(), text.end(), '\n', ' ');
     return text;
   };
   bytes << kDesignCacheMagic << "\n" << one_line(loaded.declared_unit) << "\n"
-        << one_line(loaded.failures) << "\n";
+        << one_line(loaded.failures) << "\nfaces " << faces.size() << "\n";
+  for (const FaceInfo& f : faces) bytes << FaceFactsLine(f);
   try {
     BinTools::Write(loaded.shape, bytes);
     std::error_code ec;
@@ -371,7 +435,8 @@ void WriteCachedShape(const std::filesystem::path& file, const Loaded& loaded) {
   }
 }
 
-// LoadShape through the design cache when the options name one.
+// The shape from the design cache, or translated (then Loaded::cache_to_write says where the
+// cache is to be written, once its faces are described).
 Loaded LoadShapeCached(const std::string& where, Format format, const DesignReadOptions& o) {
   if (o.cache_dir.empty() || o.sha256.empty()) return LoadShape(where, format);
   const std::filesystem::path file = DesignCacheFile(o, format);
@@ -381,7 +446,7 @@ Loaded LoadShapeCached(const std::string& where, Format format, const DesignRead
     return std::move(*cached);
   }
   Loaded loaded = LoadShape(where, format);
-  WriteCachedShape(file, loaded);
+  loaded.cache_to_write = file;
   return loaded;
 }
 
@@ -426,7 +491,10 @@ Design ReadDesign(const std::filesystem::path& path, const DesignReadOptions& op
       if (faces.IsEmpty())
         throw InvalidInputError(where + ": the file holds no face" +
                                 (loaded.failures.empty() ? "" : " (" + loaded.failures + ")"));
-      design.faces = DescribeFaces(where, faces, &surfaces);
+      design.faces =
+          DescribeFaces(where, faces, loaded.faces ? &*loaded.faces : nullptr, &surfaces);
+      if (!loaded.cache_to_write.empty())
+        WriteCachedShape(loaded.cache_to_write, loaded, design.faces);
     });
   }
   const int n = static_cast<int>(design.faces.size());

@@ -106,6 +106,46 @@ ParallelOptions Chunked(size_t chunk) {
   return {.max_threads = threads, .min_items_per_thread = 2048, .chunk = chunk};
 }
 
+// The distinct knots of one direction and the span of a parameter among them: the span k with
+// breaks[k] <= t < breaks[k + 1], the first or last one beyond the knots (what a binary search
+// for the first break above t gives). A table over equal cells of the knot range gives each cell's
+// first span, so that a lookup steps past at most the few breaks within one cell: the binary
+// search's unpredictable branches cost more than a foot point's Newton step evaluates.
+class KnotBreaks {
+ public:
+  explicit KnotBreaks(const TColStd_Array1OfReal& knots) {
+    for (int i = knots.Lower(); i <= knots.Upper(); ++i) breaks_.push_back(knots(i));
+    const size_t spans = breaks_.size() - 1;
+    const double range = breaks_.back() - breaks_.front();
+    cells_.resize(4 * spans);
+    inverse_cell_ = range > 0 ? static_cast<double>(cells_.size()) / range : 0.0;
+    size_t k = 0;
+    for (size_t c = 0; c < cells_.size(); ++c) {
+      const double start = breaks_.front() + static_cast<double>(c) / inverse_cell_;
+      while (k + 1 < spans && breaks_[k + 1] <= start) ++k;
+      cells_[c] = static_cast<uint32_t>(k);
+    }
+  }
+  size_t Spans() const { return breaks_.size() - 1; }
+  double operator[](size_t i) const { return breaks_[i]; }
+  const std::vector<double>& Breaks() const { return breaks_; }
+
+  size_t SpanOf(double t) const {
+    const double f = (t - breaks_.front()) * inverse_cell_;
+    const size_t last_cell = cells_.size() - 1;
+    const size_t c = f >= 1.0 ? std::min(last_cell, static_cast<size_t>(std::min(f, 1e18))) : 0;
+    size_t k = cells_[c];
+    while (k + 1 < Spans() && breaks_[k + 1] <= t) ++k;  // t within the cell, past its first span
+    while (k > 0 && breaks_[k] > t) --k;                 // the cell's start rounded above t
+    return k;
+  }
+
+ private:
+  std::vector<double> breaks_;
+  std::vector<uint32_t> cells_;  // each cell's first span
+  double inverse_cell_ = 0;      // cells per unit of the parameter
+};
+
 // A non-periodic B-spline surface evaluated through OCCT's per-span polynomial caches
 // (BSplSLib_Cache, what GeomAdaptor_Surface keeps for one span at a time), one per knot span,
 // built on first use and kept. Geom_BSplineSurface::D2 locates the span and runs de Boor's
@@ -115,12 +155,9 @@ ParallelOptions Chunked(size_t chunk) {
 // race deletes its copy) and every const method stays thread-safe.
 class SpanCaches {
  public:
-  explicit SpanCaches(const Handle(Geom_BSplineSurface)& surface) : surface_(surface) {
-    const TColStd_Array1OfReal& u = surface->UKnots();
-    const TColStd_Array1OfReal& v = surface->VKnots();
-    for (int i = u.Lower(); i <= u.Upper(); ++i) u_breaks_.push_back(u(i));
-    for (int i = v.Lower(); i <= v.Upper(); ++i) v_breaks_.push_back(v(i));
-    count_ = (u_breaks_.size() - 1) * (v_breaks_.size() - 1);
+  explicit SpanCaches(const Handle(Geom_BSplineSurface)& surface)
+      : surface_(surface), u_breaks_(surface->UKnots()), v_breaks_(surface->VKnots()) {
+    count_ = u_breaks_.Spans() * v_breaks_.Spans();
     caches_ = std::make_unique<std::atomic<BSplSLib_Cache*>[]>(count_);
     for (size_t k = 0; k < count_; ++k) caches_[k].store(nullptr, std::memory_order_relaxed);
   }
@@ -132,8 +169,8 @@ class SpanCaches {
 
   // The cache of the span holding uv (the first or last span beyond the knots, as OCCT does).
   const BSplSLib_Cache& At(const Vec2& uv) const {
-    const size_t i = Span(u_breaks_, uv.x()), j = Span(v_breaks_, uv.y());
-    std::atomic<BSplSLib_Cache*>& slot = caches_[i * (v_breaks_.size() - 1) + j];
+    const size_t i = u_breaks_.SpanOf(uv.x()), j = v_breaks_.SpanOf(uv.y());
+    std::atomic<BSplSLib_Cache*>& slot = caches_[i * v_breaks_.Spans() + j];
     if (BSplSLib_Cache* built = slot.load(std::memory_order_acquire)) return *built;
     auto* cache = new BSplSLib_Cache(surface_->UDegree(), Standard_False, surface_->UKnotSequence(),
                                      surface_->VDegree(), Standard_False, surface_->VKnotSequence(),
@@ -148,14 +185,8 @@ class SpanCaches {
   }
 
  private:
-  static size_t Span(const std::vector<double>& breaks, double t) {
-    const size_t k = static_cast<size_t>(std::upper_bound(breaks.begin(), breaks.end(), t) -
-                                         breaks.begin());
-    return std::min(breaks.size() - 2, k == 0 ? 0 : k - 1);
-  }
-
   Handle(Geom_BSplineSurface) surface_;
-  std::vector<double> u_breaks_, v_breaks_;  // the distinct knots
+  KnotBreaks u_breaks_, v_breaks_;  // the distinct knots
   size_t count_ = 0;  // spans
   std::unique_ptr<std::atomic<BSplSLib_Cache*>[]> caches_;
 };
@@ -172,14 +203,13 @@ class SpanPolynomials {
   static constexpr int kMaxDegree = 25;  // Geom_BSplineSurface::MaxDegree()
 
   explicit SpanPolynomials(const Handle(Geom_BSplineSurface)& surface)
-      : surface_(surface), p_(surface->UDegree()), q_(surface->VDegree()) {
-    const TColStd_Array1OfReal& u = surface->UKnots();
-    const TColStd_Array1OfReal& v = surface->VKnots();
-    for (int i = u.Lower(); i <= u.Upper(); ++i) u_breaks_.push_back(u(i));
-    for (int i = v.Lower(); i <= v.Upper(); ++i) v_breaks_.push_back(v(i));
-    count_ = (u_breaks_.size() - 1) * (v_breaks_.size() - 1);
+      : surface_(surface), p_(surface->UDegree()), q_(surface->VDegree()),
+        u_breaks_(surface->UKnots()), v_breaks_(surface->VKnots()) {
+    count_ = u_breaks_.Spans() * v_breaks_.Spans();
     spans_ = std::make_unique<std::atomic<const Span*>[]>(count_);
     for (size_t k = 0; k < count_; ++k) spans_[k].store(nullptr, std::memory_order_relaxed);
+    u_bases_ = Bases(p_, surface->UKnotSequence(), u_breaks_.Breaks());
+    v_bases_ = Bases(q_, surface->VKnotSequence(), v_breaks_.Breaks());
   }
   SpanPolynomials(const SpanPolynomials&) = delete;
   SpanPolynomials& operator=(const SpanPolynomials&) = delete;
@@ -247,38 +277,61 @@ class SpanPolynomials {
     std::vector<Vec3> coefficients;  // (p + 1) (q + 1), row j (t^j) after row j - 1
   };
 
+  // One direction's basis at each span's centre (the Taylor rows, see At), the same for every
+  // span of a row or column of spans: computed once, not once a span.
+  struct Basis {
+    int first = 0;                 // the first non-zero function's pole index
+    std::vector<double> scaled;    // (degree + 1)^2: [d * (degree + 1) + k] = N_k^(d) h^d / d!
+  };
+  static std::vector<Basis> Bases(int degree, const TColStd_Array1OfReal& knots,
+                                  const std::vector<double>& breaks) {
+    std::vector<Basis> out(breaks.size() - 1);
+    math_Matrix n(1, degree + 1, 1, degree + 1);
+    for (size_t i = 0; i + 1 < breaks.size(); ++i) {
+      const double centre = 0.5 * (breaks[i] + breaks[i + 1]), half = 0.5 * (breaks[i + 1] - breaks[i]);
+      if (BSplCLib::EvalBsplineBasis(degree, degree + 1, knots, centre, out[i].first, n) != 0)
+        throw InvalidInputError("B-spline surface: the basis of a knot span cannot be evaluated");
+      out[i].scaled.resize(static_cast<size_t>((degree + 1) * (degree + 1)));
+      double scale = 1;  // h^d / d!
+      for (int d = 0; d <= degree; ++d) {
+        if (d > 0) scale *= half / d;
+        for (int k = 0; k <= degree; ++k)
+          out[i].scaled[static_cast<size_t>(d * (degree + 1) + k)] = n(d + 1, k + 1) * scale;
+      }
+    }
+    return out;
+  }
+
   const Span& At(const Vec2& uv) const {
-    const size_t i = Index(u_breaks_, uv.x()), j = Index(v_breaks_, uv.y());
-    std::atomic<const Span*>& slot = spans_[i * (v_breaks_.size() - 1) + j];
+    const size_t i = u_breaks_.SpanOf(uv.x()), j = v_breaks_.SpanOf(uv.y());
+    std::atomic<const Span*>& slot = spans_[i * v_breaks_.Spans() + j];
     if (const Span* built = slot.load(std::memory_order_acquire)) return *built;
     auto span = std::make_unique<Span>();
     const Vec2 lo(u_breaks_[i], v_breaks_[j]), hi(u_breaks_[i + 1], v_breaks_[j + 1]);
     span->centre = 0.5 * (lo + hi);
-    const Vec2 half = 0.5 * (hi - lo);
-    span->inverse_half = half.cwiseInverse();
-    // The non-zero basis functions of the span and their derivatives at its centre (rows: the
-    // derivative order, columns: the functions from the first one's index on) give the Taylor
-    // coefficients of S = sum P_kl N_k(u) M_l(v): c_ij = sum_kl P_kl N_k^(i) hu^i / i! M_l^(j) hv^j / j!
-    math_Matrix nu(1, p_ + 1, 1, p_ + 1), nv(1, q_ + 1, 1, q_ + 1);
-    int first_u = 0, first_v = 0;
-    if (BSplCLib::EvalBsplineBasis(p_, p_ + 1, surface_->UKnotSequence(), span->centre.x(),
-                                   first_u, nu) != 0 ||
-        BSplCLib::EvalBsplineBasis(q_, q_ + 1, surface_->VKnotSequence(), span->centre.y(),
-                                   first_v, nv) != 0)
-      throw InvalidInputError("B-spline surface: the basis of a knot span cannot be evaluated");
-    for (int d = 1; d <= p_; ++d)  // scale row d by hu^d / d!
-      for (int k = 1; k <= p_ + 1; ++k) nu(d + 1, k) *= std::pow(half.x(), d) / std::tgamma(d + 1);
-    for (int d = 1; d <= q_; ++d)
-      for (int k = 1; k <= q_ + 1; ++k) nv(d + 1, k) *= std::pow(half.y(), d) / std::tgamma(d + 1);
+    span->inverse_half = (0.5 * (hi - lo)).cwiseInverse();
+    // The non-zero basis functions of the span and their derivatives at its centre give the
+    // Taylor coefficients of S = sum P_kl N_k(u) M_l(v): c_ij = sum_kl P_kl N_k^(i) hu^i / i!
+    // M_l^(j) hv^j / j!, summed over k first (row l of poles into powers of s), then over l.
+    const Basis& bu = u_bases_[i];
+    const Basis& bv = v_bases_[j];
+    const int nu = p_ + 1, nv = q_ + 1;
     const TColgp_Array2OfPnt& poles = surface_->Poles();
-    span->coefficients.assign(static_cast<size_t>((p_ + 1) * (q_ + 1)), Vec3::Zero());
-    for (int l = 0; l <= q_; ++l)
-      for (int k = 0; k <= p_; ++k) {
-        const Vec3 pole = ToVec(poles(first_u + k, first_v + l).XYZ());
-        for (int j = 0; j <= q_; ++j)
-          for (int i = 0; i <= p_; ++i)
-            span->coefficients[static_cast<size_t>(j * (p_ + 1) + i)] +=
-                (nu(i + 1, k + 1) * nv(j + 1, l + 1)) * pole;
+    Vec3 rows[(kMaxDegree + 1) * (kMaxDegree + 1)];  // [l * nu + i]: sum_k P_kl N_k^(i) ...
+    for (int l = 0; l < nv; ++l)
+      for (int ii = 0; ii < nu; ++ii) {
+        Vec3 sum = Vec3::Zero();
+        for (int k = 0; k < nu; ++k)
+          sum += bu.scaled[static_cast<size_t>(ii * nu + k)] *
+                 ToVec(poles(bu.first + k, bv.first + l).XYZ());
+        rows[l * nu + ii] = sum;
+      }
+    span->coefficients.assign(static_cast<size_t>(nu * nv), Vec3::Zero());
+    for (int jj = 0; jj < nv; ++jj)
+      for (int ii = 0; ii < nu; ++ii) {
+        Vec3 sum = Vec3::Zero();
+        for (int l = 0; l < nv; ++l) sum += bv.scaled[static_cast<size_t>(jj * nv + l)] * rows[l * nu + ii];
+        span->coefficients[static_cast<size_t>(jj * nu + ii)] = sum;
       }
     const Span* expected = nullptr;
     if (slot.compare_exchange_strong(expected, span.get(), std::memory_order_acq_rel))
@@ -286,22 +339,17 @@ class SpanPolynomials {
     return *expected;
   }
 
-  static size_t Index(const std::vector<double>& breaks, double t) {
-    const size_t k = static_cast<size_t>(std::upper_bound(breaks.begin(), breaks.end(), t) -
-                                         breaks.begin());
-    return std::min(breaks.size() - 2, k == 0 ? 0 : k - 1);
-  }
-
   Handle(Geom_BSplineSurface) surface_;
   int p_ = 0, q_ = 0;  // degrees in u and v
-  std::vector<double> u_breaks_, v_breaks_;  // the distinct knots
+  KnotBreaks u_breaks_, v_breaks_;  // the distinct knots
   size_t count_ = 0;                         // spans
+  std::vector<Basis> u_bases_, v_bases_;     // by span column and row
   std::unique_ptr<std::atomic<const Span*>[]> spans_;
 };
 
 class FaceSurface final : public ExactSurface {
  public:
-  FaceSurface(const TopoDS_Face& face, const std::string& description);
+  FaceSurface(const TopoDS_Face& face, const std::string& description, const Aabb* known_bounds);
   // The kd-tree refers to seed_points_: the object stays where it was built.
   FaceSurface(const FaceSurface&) = delete;
   FaceSurface& operator=(const FaceSurface&) = delete;
@@ -322,6 +370,7 @@ class FaceSurface final : public ExactSurface {
  private:
   Derivs D2(const Vec2& uv) const;
   Vec3 D0(const Vec2& uv) const;
+  Aabb SearchBounds() const;  // once the domain, the trim and its samples are known
   // At a singular point (a pole) the normal and curvature come from a point nudged 1e-7 of the
   // box towards its centre.
   Vec3 OrientedNormal(const Derivs& d, const Vec2& uv) const;
@@ -391,7 +440,32 @@ bool BoundedByBoxSides(const TopoDS_Face& face, const UvBox& box, double tol) {
   return true;
 }
 
-FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description) : face_(face) {
+// OCCT's optimal box of the face (its optimiser finds the extremes), widened by samples.
+Aabb FaceSurface::SearchBounds() const {
+  Aabb bounds;
+  Bnd_Box box;
+  BRepBndLib::AddOptimal(face_, box, false, false);
+  if (!box.IsVoid()) {
+    double x0, y0, z0, x1, y1, z1;
+    box.Get(x0, y0, z0, x1, y1, z1);
+    bounds.Extend(Vec3(x0, y0, z0));
+    bounds.Extend(Vec3(x1, y1, z1));
+  }
+  constexpr int kBoundsGrid = 129;
+  const Vec2 size = domain_.max - domain_.min;
+  for (int j = 0; j < kBoundsGrid; ++j)
+    for (int i = 0; i < kBoundsGrid; ++i) {
+      const Vec2 uv =
+          domain_.min + Vec2(size.x() * i / (kBoundsGrid - 1), size.y() * j / (kBoundsGrid - 1));
+      if (Contains(uv)) bounds.Extend(D0(uv));
+    }
+  for (const BoundarySample& s : boundary_) bounds.Extend(s.p);
+  return bounds;
+}
+
+FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description,
+                         const Aabb* known_bounds)
+    : face_(face) {
   surface_ = BRep_Tool::Surface(face_);  // location applied
   if (surface_.IsNull()) throw InvalidInputError(description + ": face has no surface");
   while (auto trimmed = Handle(Geom_RectangularTrimmedSurface)::DownCast(surface_))
@@ -510,26 +584,7 @@ FaceSurface::FaceSurface(const TopoDS_Face& face, const std::string& description
       seed_points_.push_back(D0(uv));
     }
   seed_tree_ = std::make_unique<NeighborIndex>(seed_points_);
-  // Bounds: OCCT's optimal box of the face (its optimiser finds the extremes), widened by samples.
-  {
-    Bnd_Box box;
-    BRepBndLib::AddOptimal(face_, box, false, false);
-    if (!box.IsVoid()) {
-      double x0, y0, z0, x1, y1, z1;
-      box.Get(x0, y0, z0, x1, y1, z1);
-      bounds_.Extend(Vec3(x0, y0, z0));
-      bounds_.Extend(Vec3(x1, y1, z1));
-    }
-  }
-  constexpr int kBoundsGrid = 129;
-  for (int j = 0; j < kBoundsGrid; ++j)
-    for (int i = 0; i < kBoundsGrid; ++i) {
-      const Vec2 uv =
-          domain_.min + Vec2(size.x() * i / (kBoundsGrid - 1), size.y() * j / (kBoundsGrid - 1));
-      if (Contains(uv)) bounds_.Extend(D0(uv));
-    }
-  for (const BoundarySample& s : boundary_) bounds_.Extend(s.p);
-
+  bounds_ = known_bounds ? *known_bounds : SearchBounds();
   std::string kind = surface_->DynamicType()->Name();
   if (auto bs = Handle(Geom_BSplineSurface)::DownCast(surface_); !bs.IsNull())
     kind = Str("B-spline ", bs->NbUPoles(), "x", bs->NbVPoles(), " poles, degree ", bs->UDegree(),
@@ -1030,9 +1085,10 @@ Tessellation FaceSurface::Tessellate(double chord_mm) const {
 }  // namespace
 
 std::shared_ptr<const ExactSurface> MakeFaceSurface(const TopoDS_Face& face,
-                                                    const std::string& description) {
+                                                    const std::string& description,
+                                                    const Aabb* known_bounds) {
   try {
-    return std::make_shared<const FaceSurface>(face, description);
+    return std::make_shared<const FaceSurface>(face, description, known_bounds);
   } catch (const Standard_Failure& e) {
     throw InvalidInputError(
         Str(description, ": OpenCASCADE failed on the face: ", e.GetMessageString()));

@@ -12,9 +12,12 @@ class TopoDS_Face;
 namespace lensqc::nurbs::internal {
 
 // The ExactSurface of `face` (a copy is kept). `description` ends Describe() ("face 0 of a.step").
+// `known_bounds`, if given, are its Bounds() as an earlier MakeFaceSurface of the same face found
+// them (the design cache keeps them): taken as they are instead of searched for again.
 // Throws InvalidInputError if the face has no surface or a degenerate parameter box.
 std::shared_ptr<const ExactSurface> MakeFaceSurface(const TopoDS_Face& face,
-                                                    const std::string& description);
+                                                    const std::string& description,
+                                                    const Aabb* known_bounds = nullptr);
 
 // The face behind a surface made by MakeFaceSurface; nullptr for any other ExactSurface.
 const TopoDS_Face* FaceOf(const ExactSurface& surface);

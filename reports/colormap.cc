@@ -35,12 +35,12 @@ Rgb Interpolate(const std::array<std::array<double, 3>, N>& table, double t) {
   t = std::clamp(std::isfinite(t) ? t : 0.0, 0.0, 1.0) * (N - 1);
   const size_t i = std::min(static_cast<size_t>(t), N - 2);
   const double f = t - static_cast<double>(i);
-  Rgb out;
-  uint8_t* channels[3] = {&out.r, &out.g, &out.b};
-  for (int c = 0; c < 3; ++c)
-    *channels[c] =
-        static_cast<uint8_t>(std::lround(255.0 * ((1 - f) * table[i][c] + f * table[i + 1][c])));
-  return out;
+  // Rounded to nearest as lround does (the values lie in [0, 255]), without its library call:
+  // a report's maps colour some 800 000 pixels.
+  auto channel = [&](int c) {
+    return static_cast<uint8_t>(255.0 * ((1 - f) * table[i][c] + f * table[i + 1][c]) + 0.5);
+  };
+  return Rgb{channel(0), channel(1), channel(2)};
 }
 
 }  // namespace

@@ -49,7 +49,10 @@ void AppendChunk(std::string& out, const char type[4], std::string_view data) {
   AppendBigEndian32(out, static_cast<uint32_t>(crc32(0L, bytes, static_cast<uInt>(out.size() - at))));
 }
 
-constexpr int kBandRows = 128;  // rows per independently deflated band
+// Rows per independently deflated band: small enough that a band's buffers (its filtered rows
+// and the deflater's output, some 150 KB each for the report page) are the same few pages again
+// from band to band, not fresh memory (a page's first touch is the costly part of a small check).
+constexpr int kBandRows = 32;
 
 // Rows [y0, y1) filtered ("sub": each byte minus the one three to its left, the filter byte 1
 // first) into RGB order, then raw-deflated (zlib level 1, run-length strategy) as a part of one
@@ -62,11 +65,13 @@ struct Band {
 
 Band DeflateBand(const PixelRows& rows, int y0, int y1, bool last) {
   const size_t row_bytes = 1 + 3 * static_cast<size_t>(rows.width);
-  std::vector<uint8_t> filtered(row_bytes * static_cast<size_t>(y1 - y0));
+  const size_t filtered_bytes = row_bytes * static_cast<size_t>(y1 - y0);
+  // Not zero-filled: every byte is written before it is read.
+  const std::unique_ptr<uint8_t[]> filtered(new uint8_t[filtered_bytes]);
   const bool bgr = rows.order == ChannelOrder::kBgr;
   for (int y = y0; y < y1; ++y) {
     const uint8_t* in = rows.data + static_cast<size_t>(y) * rows.stride_bytes;
-    uint8_t* out = filtered.data() + static_cast<size_t>(y - y0) * row_bytes;
+    uint8_t* out = filtered.get() + static_cast<size_t>(y - y0) * row_bytes;
     out[0] = 1;  // filter type "sub"
     uint8_t left[3] = {0, 0, 0};
     for (int x = 0; x < rows.width; ++x, in += 3, out += 3) {
@@ -78,19 +83,20 @@ Band DeflateBand(const PixelRows& rows, int y0, int y1, bool last) {
     }
   }
   Band band;
-  band.filtered_bytes = filtered.size();
-  band.adler = adler32(adler32(0L, Z_NULL, 0), filtered.data(), static_cast<uInt>(filtered.size()));
+  band.filtered_bytes = filtered_bytes;
+  band.adler = adler32(adler32(0L, Z_NULL, 0), filtered.get(), static_cast<uInt>(filtered_bytes));
   z_stream z{};
   if (deflateInit2(&z, Z_BEST_SPEED, Z_DEFLATED, -15, 8, Z_RLE) != Z_OK)
     throw IoError("PNG encoding: zlib could not start");
-  band.deflated.resize(deflateBound(&z, static_cast<uLong>(filtered.size())) + 16);
-  z.next_in = filtered.data();
-  z.avail_in = static_cast<uInt>(filtered.size());
-  z.next_out = reinterpret_cast<Bytef*>(band.deflated.data());
-  z.avail_out = static_cast<uInt>(band.deflated.size());
+  const size_t bound = deflateBound(&z, static_cast<uLong>(filtered_bytes)) + 16;
+  const std::unique_ptr<uint8_t[]> deflated(new uint8_t[bound]);  // only its output is touched
+  z.next_in = filtered.get();
+  z.avail_in = static_cast<uInt>(filtered_bytes);
+  z.next_out = deflated.get();
+  z.avail_out = static_cast<uInt>(bound);
   const int rc = deflate(&z, last ? Z_FINISH : Z_SYNC_FLUSH);
   const bool done = last ? rc == Z_STREAM_END : rc == Z_OK && z.avail_in == 0;
-  band.deflated.resize(z.total_out);
+  band.deflated.assign(reinterpret_cast<const char*>(deflated.get()), z.total_out);
   deflateEnd(&z);
   if (!done) throw IoError("PNG encoding: zlib failed");
   return band;
@@ -162,7 +168,10 @@ std::string EncodePng(const PixelRows& rows, const std::string& what) {
   } catch (const IoError& e) {
     throw IoError(what + ": " + e.what());
   }
+  size_t deflated_bytes = 0;
+  for (const Band& band : parts) deflated_bytes += band.deflated.size();
   std::string idat = "\x78\x01";  // zlib header: deflate, 32 KiB window, fastest
+  idat.reserve(deflated_bytes + 6);
   uLong adler = adler32(0L, Z_NULL, 0);
   for (const Band& band : parts) {
     idat += band.deflated;
@@ -171,6 +180,7 @@ std::string EncodePng(const PixelRows& rows, const std::string& what) {
   AppendBigEndian32(idat, static_cast<uint32_t>(adler));
 
   std::string out = "\x89PNG\r\n\x1a\n";
+  out.reserve(idat.size() + (rows.text ? 2 * rows.text->size() * 32 : 0) + 1024);
   std::string ihdr;
   AppendBigEndian32(ihdr, static_cast<uint32_t>(rows.width));
   AppendBigEndian32(ihdr, static_cast<uint32_t>(rows.height));

@@ -101,9 +101,26 @@ void WriteShape(const TopoDS_Shape& shape, const std::filesystem::path& path) {
   }
 }
 
+// Every face's figures to the last bit.
+void ExpectSameFaces(const Design& a, const Design& b) {
+  ASSERT_EQ(a.faces.size(), b.faces.size());
+  for (size_t i = 0; i < a.faces.size(); ++i) {
+    SCOPED_TRACE(i);
+    const FaceInfo &f = a.faces[i], &g = b.faces[i];
+    EXPECT_EQ(f.index, g.index);
+    EXPECT_EQ(f.surface_type, g.surface_type);
+    EXPECT_EQ(f.area_mm2, g.area_mm2);
+    EXPECT_EQ(f.projected_area_xy_mm2, g.projected_area_xy_mm2);
+    EXPECT_EQ(f.centroid, g.centroid);
+    EXPECT_EQ(f.bounds.min, g.bounds.min);
+    EXPECT_EQ(f.bounds.max, g.bounds.max);
+  }
+}
+
 // The design cache: the first read translates the file and keeps its shape under the caller's
-// key; the next reads it back with the same faces, unit and surface to the last bit; a damaged
-// cache file is ignored and rewritten; a bad key is refused; ForgetCachedDesign removes it.
+// key; the next reads it back with the same faces (their figures too, which it keeps rather than
+// computes again), unit and surface to the last bit; a damaged cache file is ignored and
+// rewritten; a bad key is refused; ForgetCachedDesign removes it.
 TEST(DesignIo, TheDesignCacheGivesTheSameDesignAndSurvivesADamagedFile) {
   const auto dir = ScratchDir();
   const auto original = MakeSampleDesign(testing::AllSampleSpecs().front().spec);
@@ -119,6 +136,9 @@ TEST(DesignIo, TheDesignCacheGivesTheSameDesignAndSurvivesADamagedFile) {
     EXPECT_EQ(d.selection_rule, plain.selection_rule);
     EXPECT_EQ(d.surface->Describe(), plain.surface->Describe());
     EXPECT_EQ(MaxPositionDifference(*d.surface, *plain.surface), 0.0);
+    EXPECT_EQ(d.surface->Bounds().min, plain.surface->Bounds().min);
+    EXPECT_EQ(d.surface->Bounds().max, plain.surface->Bounds().max);
+    ExpectSameFaces(d, plain);
   };
   same(ReadDesign(dir / "d.step", o));  // translated, then written
   ASSERT_TRUE(std::filesystem::exists(cache_file));
@@ -129,10 +149,35 @@ TEST(DesignIo, TheDesignCacheGivesTheSameDesignAndSurvivesADamagedFile) {
   }
   same(ReadDesign(dir / "d.step", o));  // ignored, translated again
   EXPECT_GT(std::filesystem::file_size(cache_file), 1000u);  // and rewritten
+  {
+    std::ofstream damaged(cache_file, std::ios::binary | std::ios::trunc);
+    damaged << "LENSQC-DESIGN 2\nmillimetre\n\nfaces 1\n0x1p+0 not a number\n";
+  }
+  same(ReadDesign(dir / "d.step", o));  // a face's figures damaged: ignored too
   ForgetCachedDesign(o);
   EXPECT_FALSE(std::filesystem::exists(cache_file));
   o.sha256 = "../../etc/passwd";
   EXPECT_THROW(ReadDesign(dir / "d.step", o), InvalidInputError);
+}
+
+// A solid's faces, trimmed ones among them, keep their figures and their choice through the cache.
+TEST(DesignIo, TheDesignCacheKeepsEveryFacesFigures) {
+  const auto dir = ScratchDir();
+  WriteShape(LensSolid(), dir / "lens.step");
+  DesignReadOptions o;
+  o.cache_dir = dir / "cache";
+  o.sha256 = std::string(64, 'b');
+  const Design plain = ReadDesign(dir / "lens.step");
+  const Design first = ReadDesign(dir / "lens.step", o);
+  const Design cached = ReadDesign(dir / "lens.step", o);
+  ASSERT_EQ(plain.faces.size(), 3u);
+  ExpectSameFaces(first, plain);
+  ExpectSameFaces(cached, plain);
+  EXPECT_EQ(cached.face_index, plain.face_index);
+  EXPECT_EQ(cached.selection_rule, plain.selection_rule);
+  EXPECT_EQ(cached.surface->Bounds().min, plain.surface->Bounds().min);
+  EXPECT_EQ(cached.surface->Bounds().max, plain.surface->Bounds().max);
+  EXPECT_EQ(MaxPositionDifference(*cached.surface, *plain.surface), 0.0);
 }
 
 TEST(DesignIo, LensSolidPicksTheFrontFaceAndFaceOverrides) {

@@ -117,6 +117,8 @@ TEST(FaceSurface, SpanEvaluationOfAnyDegreeAndKnotsIsOcctsOwn) {
     std::mt19937 pick(5);
     std::uniform_real_distribution<double> u(-3.2, 4.2), v(-0.2, 3.2);
     for (int k = 0; k < 300; ++k) uvs.emplace_back(u(pick), v(pick));
+    for (double ku : ukv)  // on the knots themselves, where the span is the one they begin
+      for (double kv : vkv) uvs.emplace_back(ku, kv);
     for (const Vec2& uv : uvs) {
       gp_Pnt pt;
       gp_Vec du, dv, duu, dvv, duv;
