@@ -9,6 +9,7 @@
 #include <csetjmp>
 #include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <memory>
 #include <string_view>
 #include <vector>
@@ -69,18 +70,22 @@ Band DeflateBand(const PixelRows& rows, int y0, int y1, bool last) {
   // Not zero-filled: every byte is written before it is read.
   const std::unique_ptr<uint8_t[]> filtered(new uint8_t[filtered_bytes]);
   const bool bgr = rows.order == ChannelOrder::kBgr;
+  const size_t row_values = 3 * static_cast<size_t>(rows.width);
   for (int y = y0; y < y1; ++y) {
     const uint8_t* in = rows.data + static_cast<size_t>(y) * rows.stride_bytes;
     uint8_t* out = filtered.get() + static_cast<size_t>(y - y0) * row_bytes;
-    out[0] = 1;  // filter type "sub"
-    uint8_t left[3] = {0, 0, 0};
-    for (int x = 0; x < rows.width; ++x, in += 3, out += 3) {
-      const uint8_t px[3] = {bgr ? in[2] : in[0], in[1], bgr ? in[0] : in[2]};
-      for (int c = 0; c < 3; ++c) {
-        out[1 + c] = static_cast<uint8_t>(px[c] - left[c]);
-        left[c] = px[c];
+    out[0] = 1;  // filter type "sub": each byte minus the one a pixel to its left
+    uint8_t* sub = out + 1;
+    if (bgr) {  // swapped to RGB on the way
+      for (size_t i = 0; i < row_values; i += 3) {
+        sub[i] = in[i + 2], sub[i + 1] = in[i + 1], sub[i + 2] = in[i];
       }
+    } else {
+      std::memcpy(sub, in, row_values);
     }
+    // From the right, so that each byte's left neighbour is still the pixel's value (a loop the
+    // compiler vectorises: 10 MB of page filtered in a few ms, not 30).
+    for (size_t i = row_values; i-- > 3;) sub[i] = static_cast<uint8_t>(sub[i] - sub[i - 3]);
   }
   Band band;
   band.filtered_bytes = filtered_bytes;

@@ -33,7 +33,9 @@ struct Slot {
   char path[PATH_MAX];
 };
 constexpr int kSlots = 256;  // a batch worker holds at most 4 at a time
-Slot g_slots[kSlots];
+// Constant-initialised (all zero: in .bss, untouched until used), not by a loop at start-up that
+// wrote its 1 MB: 256 page faults, some 2 ms of every lensqc command on a virtual machine.
+constinit Slot g_slots[kSlots];
 static_assert(std::atomic<int>::is_always_lock_free, "the signal handler needs lock-free atomics");
 
 int Register(const fs::path& path) {

@@ -25,6 +25,7 @@ HeapPolicy UseHugePageHeap(size_t reserve_bytes) {
   }
   constexpr uintptr_t kHugePage = uintptr_t{2} << 20;
   mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  mallopt(M_ARENA_MAX, 1);
   mallopt(M_TRIM_THRESHOLD, 512 << 20);
   policy.applied = true;
   // One block beyond the heap's top makes malloc extend the heap by the block and the pad.
@@ -40,9 +41,9 @@ HeapPolicy UseHugePageHeap(size_t reserve_bytes) {
   }
   mallopt(M_TOP_PAD, 64 << 20);
   policy.note = policy.huge_page_advised_bytes > 0
-                    ? Str("heap: ", policy.huge_page_advised_bytes >> 20,
+                    ? Str("heap: one arena, ", policy.huge_page_advised_bytes >> 20,
                           " MiB advised for huge pages, freed memory kept")
-                    : "heap: freed memory kept; the kernel took no huge-page advice";
+                    : "heap: one arena, freed memory kept; the kernel took no huge-page advice";
   return policy;
 #endif
 }

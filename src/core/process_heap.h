@@ -11,9 +11,15 @@
 //   resident until it is touched) and that range advised for transparent huge pages
 //   (MADV_HUGEPAGE): a 2 MiB page is one fault where 512 small pages were 512. This is what glibc's
 //   `glibc.malloc.hugetlb=1` tunable does, which can only be set from the environment before the
-//   process starts. The other threads keep their own arenas: with one arena for all (as
-//   glibc.malloc.arena_max=1 would give) the parallel loops of a 40 000-point check wait on its
-//   lock (1.70 against 1.42 s).
+//   process starts;
+// - one arena for every thread (M_ARENA_MAX 1, as glibc.malloc.arena_max=1 gives): memory one
+//   thread freed is the next thread's, not fresh pages of another arena. The measurement read on
+//   a thread of its own, the parallel loops' workers (new threads each time) and the output
+//   writer otherwise each faulted in arenas of their own: a 2 800-point check 175 -> 156 ms, a
+//   40 000-point one 0.49 -> 0.45 s, a million-point one 2.9 s / 496 MB -> 2.65 s / 361 MB. The
+//   threads' small blocks come from their own caches (glibc's tcache), so its lock is rarely
+//   waited on (an earlier build's 40 000-point check did wait on it, 1.70 against 1.42 s; this
+//   one's is faster with it, as above).
 // Nothing changes where the user set GLIBC_TUNABLES (theirs is the policy), under a sanitizer
 // (its allocator is not glibc's), or where the kernel has transparent huge pages disabled (the
 // madvise fails harmlessly). Memory beyond the reserve is allocated as before.

@@ -61,6 +61,48 @@ struct LookupFunctional {
   }
 };
 
+// One level: the design mesh drawn once, the pose minimised from `pose` (which becomes the
+// level's result). A coarse level (not the finest) stops earlier (coarse_xtol_factor).
+DepthLevelReport RunLevel(render::DepthRenderer* renderer, const Mesh& mesh, int pixels,
+                          const std::vector<Vec3>& points, const Aabb& bounds, double margin,
+                          const DepthRegistrationOptions& options, bool coarse,
+                          const OptimiserOptions& level_optimiser, Rigid3d& pose) {
+  DepthLevelReport report;
+  Timer render_timer;
+  report.triangles = mesh.NumTriangles();
+  report.pixels = pixels;
+  const render::View view = render::OrthographicViewAlong(bounds, Vec3(0, 0, -1), pixels, margin);
+  report.pixel_mm = 2 * view.half_width_mm / view.width_px;
+  const render::DepthImage image = renderer ? renderer->Render(mesh, Rigid3d(), view)
+                                            : render::RasteriseDepth(mesh, Rigid3d(), view);
+  report.render_seconds = render_timer.Seconds();
+
+  const LookupFunctional functional{
+      &view, &image, &points, options.min_overlap_fraction, options.trim_fraction, {}};
+  const Rigid3d reference = pose;
+  const auto f = [&](const Vec6& p) {
+    return functional.Evaluate(PoseFromParams(p, reference)).cost;
+  };
+  // A coarse level cannot be more accurate than its pixels and triangles: stop it earlier.
+  OptimiserOptions this_level = level_optimiser;
+  if (coarse) {
+    this_level.xtol_rotation_urad *= options.coarse_xtol_factor;
+    this_level.xtol_translation_um *= options.coarse_xtol_factor;
+  }
+  const OptimiserResult opt = Minimise(f, Vec6::Zero(), this_level);
+  pose = PoseFromParams(opt.x, reference);
+  const LookupFunctional::Value final_value = functional.Evaluate(pose);
+  report.evaluations = opt.evaluations;
+  report.cost_mm2 = final_value.cost;
+  report.rms_um = std::sqrt(final_value.mean_square) * 1e3;
+  report.overlap_fraction = final_value.overlap_fraction;
+  report.termination = Str(ToString(level_optimiser.algorithm), ": ", opt.message);
+  report.converged = IsConverged(opt.termination);
+  report.optimise_seconds = opt.seconds;
+  report.design_from_measurement = pose;
+  return report;
+}
+
 }  // namespace
 
 void DepthRegistrationOptions::Validate() const {
@@ -98,7 +140,8 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const std::vector<Mesh>& design_levels,
                                               const std::vector<Vec3>& points_in_measurement,
                                               const Rigid3d& design_from_measurement_initial,
-                                              const DepthRegistrationOptions& options) {
+                                              const DepthRegistrationOptions& options,
+                                              double initial_rms_um) {
   options.Validate();
   if (points_in_measurement.empty()) throw InvalidInputError("RegisterByDepthBuffer: no points");
   if (design_levels.size() != options.pixels.size())
@@ -135,48 +178,33 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
 
   OptimiserOptions level_optimiser = options.optimiser;
   for (size_t k = 0; k < design_levels.size(); ++k) {
-    DepthLevelReport report;
-    Timer render_timer;
-    const Mesh& mesh = design_levels[k];
-    report.triangles = mesh.NumTriangles();
-    report.pixels = options.pixels[k];
-    const render::View view =
-        render::OrthographicViewAlong(bounds, Vec3(0, 0, -1), options.pixels[k], margin);
-    report.pixel_mm = 2 * view.half_width_mm / view.width_px;
-    const render::DepthImage image = renderer ? renderer->Render(mesh, Rigid3d(), view)
-                                              : render::RasteriseDepth(mesh, Rigid3d(), view);
-    report.render_seconds = render_timer.Seconds();
-
-    const LookupFunctional functional{
-        &view, &image, &points, options.min_overlap_fraction, options.trim_fraction,
-        {}};
-    const Rigid3d reference = pose;
-    const auto f = [&](const Vec6& p) {
-      return functional.Evaluate(PoseFromParams(p, reference)).cost;
-    };
-    // A coarse level cannot be more accurate than its pixels and triangles: stop it earlier.
-    OptimiserOptions this_level = level_optimiser;
-    if (k + 1 < design_levels.size()) {
-      this_level.xtol_rotation_urad *= options.coarse_xtol_factor;
-      this_level.xtol_translation_um *= options.coarse_xtol_factor;
+    const double chord_mm = k < options.chords_mm.size() ? options.chords_mm[k] : 0.0;
+    if (options.skip_coarse_levels && k + 1 < design_levels.size() &&
+        chord_mm * 1e3 > initial_rms_um) {
+      DepthLevelReport report;
+      report.triangles = design_levels[k].NumTriangles();
+      report.pixels = options.pixels[k];
+      report.skipped = true;
+      report.converged = true;
+      report.termination = Str("skipped: its chord ", chord_mm,
+                               " mm is coarser than the starting pose's residual RMS ",
+                               initial_rms_um, " um");
+      report.design_from_measurement = pose;
+      LogDebug("depth level ", k, ": ", report.termination);
+      result.levels.push_back(report);
+    } else {
+      result.levels.push_back(RunLevel(renderer, design_levels[k], options.pixels[k], points,
+                                       bounds, margin, options, k + 1 < design_levels.size(),
+                                       level_optimiser, pose));
+      result.evaluations += result.levels.back().evaluations;
+      LogDebug("depth level ", k, ": ", result.levels.back().triangles, " triangles, ",
+               result.levels.back().pixels, " px (", result.levels.back().pixel_mm, " mm), ",
+               result.levels.back().evaluations, " evaluations, rms ",
+               result.levels.back().rms_um, " um, overlap ",
+               result.levels.back().overlap_fraction, ", render ",
+               result.levels.back().render_seconds, " s, optimise ",
+               result.levels.back().optimise_seconds, " s, ", result.levels.back().termination);
     }
-    const OptimiserResult opt = Minimise(f, Vec6::Zero(), this_level);
-    pose = PoseFromParams(opt.x, reference);
-    const LookupFunctional::Value final_value = functional.Evaluate(pose);
-    report.evaluations = opt.evaluations;
-    report.cost_mm2 = final_value.cost;
-    report.rms_um = std::sqrt(final_value.mean_square) * 1e3;
-    report.overlap_fraction = final_value.overlap_fraction;
-    report.termination = Str(ToString(level_optimiser.algorithm), ": ", opt.message);
-    report.converged = IsConverged(opt.termination);
-    report.optimise_seconds = opt.seconds;
-    report.design_from_measurement = pose;
-    result.evaluations += opt.evaluations;
-    LogDebug("depth level ", k, ": ", report.triangles, " triangles, ", report.pixels, " px (",
-             report.pixel_mm, " mm), ", report.evaluations, " evaluations, rms ", report.rms_um,
-             " um, overlap ", report.overlap_fraction, ", render ", report.render_seconds,
-             " s, optimise ", report.optimise_seconds, " s, ", report.termination);
-    result.levels.push_back(report);
 
     // The next level starts where this one ended, with steps and box shrunk accordingly.
     level_optimiser.initial_step_rotation_rad *= options.level_step_factor;
@@ -201,7 +229,8 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const ExactSurface& design,
                                               const std::vector<Vec3>& points_in_measurement,
                                               const Rigid3d& design_from_measurement_initial,
-                                              const DepthRegistrationOptions& options) {
+                                              const DepthRegistrationOptions& options,
+                                              double initial_rms_um) {
   options.Validate();
   if (options.chords_mm.size() != options.pixels.size())
     throw InvalidInputError(Str("DepthRegistrationOptions: ", options.chords_mm.size(),
@@ -209,8 +238,9 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
   const std::vector<Tessellation> tessellations = TessellateLevels(design, options.chords_mm);
   std::vector<Mesh> meshes;
   for (const Tessellation& t : tessellations) meshes.push_back(t.mesh);
-  DepthRegistrationResult result = RegisterByDepthBuffer(renderer, meshes, points_in_measurement,
-                                                         design_from_measurement_initial, options);
+  DepthRegistrationResult result =
+      RegisterByDepthBuffer(renderer, meshes, points_in_measurement,
+                            design_from_measurement_initial, options, initial_rms_um);
   for (size_t k = 0; k < result.levels.size(); ++k) {
     result.levels[k].chord_mm = tessellations[k].requested_chord_mm;
     result.levels[k].achieved_chord_mm = tessellations[k].achieved_chord_mm;

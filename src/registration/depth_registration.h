@@ -15,6 +15,7 @@
 // 0.13 mm pixels); the exact refinement removes it.
 #pragma once
 
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -48,6 +49,11 @@ struct DepthRegistrationOptions {
   // fits its own subsample, and the check's deviation rounds every point: 40 253 points, the same
   // RMS and PV to 1e-10 um as from 20 000, the stage 0.05 -> 0.01 s).
   int max_points = 5000;
+  // A level whose tessellation chord is coarser than the starting pose's residual RMS (when the
+  // caller knows it: RegisterLens after its initial guess) is skipped, since its mesh is further
+  // from the design than the points already are: a coarse level serves a start it can improve
+  // on (a fixture's, a poor guess), and the finest level always runs. false: every level runs.
+  bool skip_coarse_levels = true;
 
   // Throws InvalidInputError naming the field (the optimiser's fields included).
   void Validate() const;
@@ -64,8 +70,9 @@ struct DepthLevelReport {
   double cost_mm2 = 0.0;            // final mean squared depth difference (penalised), mm^2
   double rms_um = 0.0;              // sqrt of the unpenalised mean square, um
   double overlap_fraction = 0.0;    // points landing on the rendered surface at the final pose
-  std::string termination;          // the optimiser's termination in words
+  std::string termination;          // the optimiser's termination in words, or why it was skipped
   bool converged = false;           // the optimiser converged
+  bool skipped = false;             // not run (skip_coarse_levels): its chord exceeds the start's RMS
   double render_seconds = 0.0;      // tessellation + the one render of the level
   double optimise_seconds = 0.0;    // the minimisation
   Rigid3d design_from_measurement;  // pose at the end of the level
@@ -82,7 +89,9 @@ struct DepthRegistrationResult {
 };
 
 // Registers measured points to design meshes given coarse to fine (one level per mesh; the
-// viewport of level k is options.pixels[k], the chords are not used). Each level's image is drawn
+// viewport of level k is options.pixels[k], its chord options.chords_mm[k] where given, used only
+// to skip a level coarser than `initial_rms_um`, the residual RMS of the starting pose if known
+// (infinite: unknown, no level skipped)). Each level's image is drawn
 // by `renderer` (its EGL context current on this thread) or, where it is null, by the CPU
 // rasteriser (render/software_depth.h: the same pixels and depths to float rounding, without a
 // GPU context's start). Throws InvalidInputError for invalid options, no points, or levels/pixels
@@ -91,13 +100,17 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const std::vector<Mesh>& design_levels,
                                               const std::vector<Vec3>& points_in_measurement,
                                               const Rigid3d& design_from_measurement_initial,
-                                              const DepthRegistrationOptions& options);
+                                              const DepthRegistrationOptions& options,
+                                              double initial_rms_um =
+                                                  std::numeric_limits<double>::infinity());
 
 // The same with the levels tessellated from the exact design at options.chords_mm.
 DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const ExactSurface& design,
                                               const std::vector<Vec3>& points_in_measurement,
                                               const Rigid3d& design_from_measurement_initial,
-                                              const DepthRegistrationOptions& options);
+                                              const DepthRegistrationOptions& options,
+                                              double initial_rms_um =
+                                                  std::numeric_limits<double>::infinity());
 
 }  // namespace lensqc::registration

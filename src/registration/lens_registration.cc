@@ -71,6 +71,9 @@ RegistrationResult RegisterLens(const ExactSurface& design,
   Timer total;
   RegistrationResult result;
   Rigid3d pose = options.initial_design_from_measurement;
+  // The residual RMS of the pose the depth-buffer stage starts from, where known (the guess's
+  // refined subsample), against which it skips levels too coarse to improve it.
+  double start_rms_um = std::numeric_limits<double>::infinity();
 
   if (options.automatic_initial_guess) {
     const InitialGuessResult guess = GuessLensPose(design, points, options.initial_guess);
@@ -86,6 +89,8 @@ RegistrationResult RegisterLens(const ExactSurface& design,
     s.design_from_measurement = guess.design_from_measurement;
     result.rotationally_symmetric = guess.rotationally_symmetric;
     pose = guess.design_from_measurement;
+    if (guess.candidates_refined > 0 && std::isfinite(guess.best_cost_um))
+      start_rms_um = guess.best_cost_um;
     result.stages.push_back(s);
   }
 
@@ -122,7 +127,8 @@ RegistrationResult RegisterLens(const ExactSurface& design,
         throw InvalidInputError(
             "RegisterLens: the precomputed design levels were tessellated at other chords than "
             "options.depth_buffer.chords_mm");
-      depth = RegisterByDepthBuffer(renderer, levels->meshes, points, pose, options.depth_buffer);
+      depth = RegisterByDepthBuffer(renderer, levels->meshes, points, pose, options.depth_buffer,
+                                    start_rms_um);
       // Report the levels as the tessellating overload does; the tessellation time was spent once
       // for all registrations and is not charged to this one.
       for (size_t k = 0; k < depth.levels.size(); ++k) {
@@ -130,7 +136,8 @@ RegistrationResult RegisterLens(const ExactSurface& design,
         depth.levels[k].achieved_chord_mm = levels->achieved_chords_mm[k];
       }
     } else {
-      depth = RegisterByDepthBuffer(renderer, design, points, pose, options.depth_buffer);
+      depth = RegisterByDepthBuffer(renderer, design, points, pose, options.depth_buffer,
+                                    start_rms_um);
     }
     RegistrationStage d;
     d.name = "depth buffer";

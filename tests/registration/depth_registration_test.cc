@@ -143,6 +143,46 @@ TEST(DepthRegistrationOnTheCpu, FreeformAsAccurateAsOnTheGpu) {
               cpu.levels.back().rms_um, gpu.levels.back().rms_um);
 }
 
+// A start known to lie within a few micrometres (RegisterLens after its refined guess): the levels
+// whose chord is coarser than its residual RMS are skipped, said so, and the finest level alone
+// reaches the same accuracy; with skip_coarse_levels off, or no RMS known, every level runs.
+TEST(DepthRegistrationOnTheCpu, LevelsCoarserThanAKnownStartAreSkipped) {
+  const FreeformCase c;
+  const auto& [design, measurement_from_design, points, truth, start] = c;
+  const Rigid3d near_start =
+      Rigid3d::FromAxisAngle(Vec3(0.3, 1, 0.2), 2e-5, Vec3(0.001, -0.001, 0.0005)) * truth;
+  const ExactRefinementResult ideal = RefineExact(design, points, truth, {});
+  const DepthRegistrationResult skipped =
+      RegisterByDepthBuffer(nullptr, design, points, near_start, {}, 1.5);
+  ASSERT_EQ(skipped.levels.size(), 3u);
+  for (int k : {0, 1}) {
+    EXPECT_TRUE(skipped.levels[k].skipped) << k;
+    EXPECT_EQ(skipped.levels[k].evaluations, 0) << k;
+    EXPECT_NE(skipped.levels[k].termination.find("coarser than the starting pose"),
+              std::string::npos)
+        << skipped.levels[k].termination;
+  }
+  EXPECT_FALSE(skipped.levels[2].skipped);
+  EXPECT_GT(skipped.levels[2].evaluations, 10);
+  EXPECT_TRUE(skipped.converged) << skipped.termination;
+  EXPECT_LT(testing::MaxDistanceChangeUm(design, points, skipped.design_from_measurement,
+                                         ideal.design_from_measurement),
+            0.5);
+  // Even a start said to be exact keeps the finest level.
+  const DepthRegistrationResult exact_start =
+      RegisterByDepthBuffer(nullptr, design, points, near_start, {}, 0.0);
+  EXPECT_FALSE(exact_start.levels.back().skipped);
+  DepthRegistrationOptions every;
+  every.skip_coarse_levels = false;
+  for (const DepthRegistrationResult& r :
+       {RegisterByDepthBuffer(nullptr, design, points, near_start, every, 1.5),
+        RegisterByDepthBuffer(nullptr, design, points, near_start, {})})
+    for (const DepthLevelReport& level : r.levels) {
+      EXPECT_FALSE(level.skipped);
+      EXPECT_GT(level.evaluations, 0);
+    }
+}
+
 TEST_F(DepthRegistration, MeshLevelsMustMatchTheViewports) {
   const auto design = testing::TestSphere();
   const auto points = SampleMeasurement(design, Rigid3d(), 0.0, 53);

@@ -611,6 +611,26 @@ void LensPowerStage(const CheckOptions& options, const PreparedDesign& design, C
 
 }  // namespace
 
+namespace {
+
+// Stage 5b: the placement against the fixture (where there is one), and the probe radius the
+// ball centres fit best (a warning where it is not the one given).
+void PlacementStage(const CheckOptions& options, const CheckInputs& in,
+                    const ExactSurface& surface, const FittedDeviation& fitted, CheckResult& r) {
+  if (in.design_from_machine)
+    r.lens_placement = ComputePlacement(surface, FitOf(fitted.fit), *in.design_from_machine,
+                                        PlacementOptionsFor(options, in));
+  ProbeRadiusOptions probe_fit;
+  probe_fit.max_points = options.registration.exact_max_points;  // a scanner's million: thinned
+  r.probe_radius_fit =
+      DiagnoseProbeRadius(surface, in.centres.points, r.field.design_from_measurement,
+                          options.probe_radius_mm, probe_fit);
+  if (!r.probe_radius_fit->warning.empty())
+    Warn(r.warnings, r.lens_id, r.probe_radius_fit->warning);
+}
+
+}  // namespace
+
 PreparedDesign PrepareDesign(const CheckOptions& options) {
   PreparedDesign p = ReadDesignOnly(options);
   if (DepthStageOn(options))
@@ -641,15 +661,27 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     //    once the design is read.
     render::BackgroundRenderSession own_renderer;
     if (WantsEglRenderer(given) && !renderer) own_renderer.Start();
+    // The measurement is read on another thread while this one reads the design (the design's
+    // error, if it has one, is reported alone: the future is waited for and its own dropped).
+    const InputOptions input_options = InputOptionsFor(given);
+    std::future<MeasuredPoints> measured;
     PreparedDesign own;
-    if (!prepared) prepared = &(own = ReadDesignOnly(given));
+    if (!prepared) {
+      measured = std::async(std::launch::async, [&input_options] {
+        return ReadMeasuredPoints(input_options);
+      });
+      prepared = &(own = ReadDesignOnly(given));
+    }
     std::future<registration::DesignLevels> levels_future = StartLevels(given, *prepared);
     r.face_index = prepared->design->face_index;
     r.design_surface = prepared->design->surface;
     r.design_sha256 = prepared->sha256;
     r.design_geometry_sha256 = prepared->geometry_sha256;
     clock.Lap("read_design");
-    CheckInputs in = WithJob(ReadCheckInputs(InputOptionsFor(given), *prepared), given, r);
+    CheckInputs in = WithJob(
+        ReadCheckInputs(input_options, *prepared,
+                        measured.valid() ? measured.get() : ReadMeasuredPoints(input_options)),
+        given, r);
     // From here on the options are those used: the probe radius and index resolved.
     const CheckOptions& options = AdoptResolvedOptions(given, in, r);
     r.measurement_sha256 = in.measurement_sha256;
@@ -698,16 +730,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     clock.Lap("coverage");
 
     // 5b. Placement against the fixture; the probe radius the ball centres fit best.
-    if (in.design_from_machine)
-      r.lens_placement = ComputePlacement(surface, FitOf(fitted.fit), *in.design_from_machine,
-                                          PlacementOptionsFor(options, in));
-    ProbeRadiusOptions probe_fit;
-    probe_fit.max_points = options.registration.exact_max_points;  // a scanner's million: thinned
-    r.probe_radius_fit = DiagnoseProbeRadius(surface, in.centres.points,
-                                             field.design_from_measurement, options.probe_radius_mm,
-                                             probe_fit);
-    if (!r.probe_radius_fit->warning.empty())
-      Warn(r.warnings, r.lens_id, r.probe_radius_fit->warning);
+    PlacementStage(options, in, surface, fitted, r);
     clock.Lap("placement");
 
     // 6. Statistics and form over the aperture, without outliers.

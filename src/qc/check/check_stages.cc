@@ -46,14 +46,27 @@ InputOptions InputOptionsFor(const CheckOptions& o) {
           .prp_mm = o.prp_mm};
 }
 
+MeasuredPoints ReadMeasuredPoints(const InputOptions& options) {
+  MeasuredPoints m;
+  metrology::PointSetReadOptions pro;
+  pro.unit = options.units;
+  m.centres = metrology::ReadPointSet(options.measured_path, pro, &m.read_report);
+  m.sha256 = Sha256File(options.measured_path);
+  return m;
+}
+
 CheckInputs ReadCheckInputs(const InputOptions& options, const PreparedDesign& prepared) {
+  return ReadCheckInputs(options, prepared, ReadMeasuredPoints(options));
+}
+
+CheckInputs ReadCheckInputs(const InputOptions& options, const PreparedDesign& prepared,
+                            MeasuredPoints measured) {
   CheckInputs in;
   in.design = prepared.design;
   in.design_sha256 = prepared.sha256;
-  metrology::PointSetReadOptions pro;
-  pro.unit = options.units;
-  in.centres = metrology::ReadPointSet(options.measured_path, pro, &in.read_report);
-  in.measurement_sha256 = Sha256File(options.measured_path);
+  in.centres = std::move(measured.centres);
+  in.read_report = std::move(measured.read_report);
+  in.measurement_sha256 = std::move(measured.sha256);
   const metrology::PointSetReport& report = in.read_report;
   in.warnings = report.warnings;
   if (!report.duplicate_indices.empty())

@@ -88,11 +88,25 @@ InputOptions InputOptionsFor(const CheckOptions& options);
 // inscribed circle). 0 when the origin lies outside the bounds.
 double DesignApertureMm(const nurbs::Design& design);
 
-// Reads the measurement (the design comes from `prepared`), hashes it, collects the reader's
-// warnings and resolves the clear aperture: options.aperture_mm when > 0, else the aperture the
-// point file declares (`# aperture_mm=60`), else the design's (DesignApertureMm).
-// Throws InvalidInputError for a measurement that cannot be checked: too few points, no area,
-// or an extent that contradicts its unit by 10x or more against the design (naming --units).
+// The measured ball centres as read and hashed, before anything of the design is known (so
+// that a check reads them while it reads the design).
+struct MeasuredPoints {
+  PointSet centres;                       // as read, measurement (machine) frame, mm
+  metrology::PointSetReport read_report;  // duplicates, far points, spacing
+  std::string sha256;                     // of the file's bytes
+};
+// Throws what metrology::ReadPointSet throws (IoError, InvalidInputError naming file and line).
+MeasuredPoints ReadMeasuredPoints(const InputOptions& options);
+
+// The inputs of a check from the read measurement (the design comes from `prepared`): the
+// reader's warnings collected and the clear aperture resolved: options.aperture_mm when > 0,
+// else the aperture the point file declares (`# aperture_mm=60`), else the design's
+// (DesignApertureMm). Throws InvalidInputError for a measurement that cannot be checked: too
+// few points, no area, or an extent that contradicts its unit by 10x or more against the design
+// (naming --units).
+CheckInputs ReadCheckInputs(const InputOptions& options, const PreparedDesign& prepared,
+                            MeasuredPoints measured);
+// The same, reading the measurement first.
 CheckInputs ReadCheckInputs(const InputOptions& options, const PreparedDesign& prepared);
 
 // The lens id a check gives a measurement when none is set: the file's stem, unless that is a

@@ -255,6 +255,10 @@ std::vector<OptionSpec> RegistrationRows() {
       {"depth_coarse_xtol_factor", {}, "", "F",
        Field(registration.depth_buffer.coarse_xtol_factor), AtLeast(1), "", 0,
        "xtol of every level but the finest = the optimiser's times this"},
+      {"depth_skip_coarse_levels", {}, "", "", Field(registration.depth_buffer.skip_coarse_levels),
+       {}, "", 0,
+       "skip a level whose chord is coarser than the initial guess's residual RMS (the finest "
+       "level always runs)"},
       {"depth_min_overlap_fraction", {}, "", "F",
        Field(registration.depth_buffer.min_overlap_fraction), LeftOpen(0, 1), "", 0,
        "below this share of points on the surface the cost is penalised"},
