@@ -122,6 +122,7 @@ struct Linearisation {
   Vec6 g = Vec6::Zero();  // scaled gradient J^T W r
   double weighted_sq = 0, weight_sum = 0;
   double rms_um = 0, max_abs_um = 0, scale_um = 0;
+  double rms_unweighted_um = 0;  // over every valid point, whatever its weight
   int used = 0, outside = 0, not_converged = 0, zero_weight = 0;
 };
 
@@ -177,6 +178,9 @@ class Lineariser {
       residuals.push_back(distances_[i]);
     }
     if (valid.empty()) return lin;
+    double sq = 0;
+    for (double r : residuals) sq += r * r;
+    lin.rms_unweighted_um = std::sqrt(sq / static_cast<double>(residuals.size())) * 1e3;
     lin.scale_um = std::max(options_.min_robust_scale_um, MadSigma(residuals) * 1e3);
     Accumulate(valid, residuals, lin);
     return lin;
@@ -515,6 +519,7 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
   double threshold = 0;
   for (int iter = 0;; ++iter) {
     lin = linearise.At(chart.Pose());
+    if (iter == 0) result.initial_rms_um = lin.rms_unweighted_um;
     if (lin.used < 6) {
       result.message = Str("only ", lin.used, " usable points (", lin.outside,
                            " outside the face, ", lin.not_converged, " without foot point)");

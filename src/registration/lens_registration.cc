@@ -66,6 +66,14 @@ RegistrationResult RegisterLens(const ExactSurface& design,
                                 const std::vector<Vec3>& points,
                                 const LensRegistrationOptions& options,
                                 render::DepthRenderer* renderer, const DesignLevels* levels) {
+  return RegisterLens(design, points, options, renderer, [levels] { return levels; });
+}
+
+RegistrationResult RegisterLens(const ExactSurface& design,
+                                const std::vector<Vec3>& points,
+                                const LensRegistrationOptions& options,
+                                render::DepthRenderer* renderer,
+                                const std::function<const DesignLevels*()>& levels_when_needed) {
   options.Validate();
   if (points.empty()) throw InvalidInputError("RegisterLens: no points");
   Timer total;
@@ -122,6 +130,7 @@ RegistrationResult RegisterLens(const ExactSurface& design,
 
   if (options.depth_buffer_stage) {
     DepthRegistrationResult depth;
+    const DesignLevels* levels = levels_when_needed ? levels_when_needed() : nullptr;
     if (levels != nullptr) {
       if (levels->chords_mm != options.depth_buffer.chords_mm)
         throw InvalidInputError(
@@ -148,7 +157,10 @@ RegistrationResult RegisterLens(const ExactSurface& design,
       d.evaluations_per_level.push_back(level.evaluations);
     d.cost = depth.levels.back().cost_mm2;
     d.cost_units = "mm^2 (mean squared depth difference, finest level)";
-    d.residual_rms_um = exact_rms_um(depth.design_from_measurement);
+    // The exact stage's first pass measures this pose on the same points (below), unless its
+    // start differs (held components) or it counts points outside the face.
+    if (options.exact.hold.Any() || !options.exact.exclude_outside_face)
+      d.residual_rms_um = exact_rms_um(depth.design_from_measurement);
     d.seconds = depth.seconds;
     d.design_from_measurement = depth.design_from_measurement;
     pose = depth.design_from_measurement;
@@ -156,6 +168,8 @@ RegistrationResult RegisterLens(const ExactSurface& design,
   }
 
   const ExactRefinementResult exact = RefineExact(design, exact_points, pose, options.exact);
+  if (options.depth_buffer_stage && !options.exact.hold.Any() && options.exact.exclude_outside_face)
+    result.stages.back().residual_rms_um = exact.initial_rms_um;
   RegistrationStage s;
   s.name = "exact refinement";
   s.converged = exact.converged;

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <string>
+#include <functional>
 #include <vector>
 
 #include "core/exact_surface.h"
@@ -96,5 +97,14 @@ RegistrationResult RegisterLens(const ExactSurface& design,
                                 const LensRegistrationOptions& options,
                                 render::DepthRenderer* renderer = nullptr,
                                 const DesignLevels* levels = nullptr);
+
+// The same with the levels asked for only when the depth-buffer stage starts (after the initial
+// guess): `levels()` may wait for them (a check tessellates them on another thread meanwhile) and
+// returns null where this function is to tessellate them itself.
+RegistrationResult RegisterLens(const ExactSurface& design,
+                                const std::vector<Vec3>& points,
+                                const LensRegistrationOptions& options,
+                                render::DepthRenderer* renderer,
+                                const std::function<const DesignLevels*()>& levels);
 
 }  // namespace lensqc::registration

@@ -92,6 +92,30 @@ TEST(RegisterLens, StartsFromAGivenPoseWithoutTheGuess) {
   EXPECT_NE(r.BriefReport().find("exact refinement"), std::string::npos);
 }
 
+// Each stage's exact RMS is the RMS of the points' signed distances at its pose (those with a
+// converged foot point inside the face): the depth-buffer stage's as the exact stage's first pass
+// measures it, the same figure as projecting every point at that pose anew.
+TEST(RegisterLens, TheDepthStagesExactRmsIsItsPosesOwn) {
+  const auto freeform = testing::TestFreeform();
+  const Rigid3d measurement_from_design = Misplacement(2, 1);
+  const auto points = SampleMeasurement(freeform, measurement_from_design, 0.3, 41);
+  LensRegistrationOptions o = StartNear(measurement_from_design);
+  o.depth_buffer_stage = true;
+  const RegistrationResult r = RegisterLens(freeform, points, o);
+  ASSERT_EQ(r.stages.size(), 2u);
+  ASSERT_EQ(r.stages[0].name, "depth buffer");
+  double sq = 0;
+  int n = 0;
+  for (const Vec3& p : points) {
+    const FootPoint f = freeform.Project(r.stages[0].design_from_measurement * p);
+    if (!f.converged || !f.inside) continue;
+    sq += f.signed_distance_mm * f.signed_distance_mm;
+    ++n;
+  }
+  ASSERT_GT(n, 0);
+  EXPECT_NEAR(r.stages[0].residual_rms_um, std::sqrt(sq / n) * 1e3, 1e-9);
+}
+
 // A large set's exact stage runs on every k-th point: the pose stays within the statistics of
 // the fewer points, and the stride is exactly what ThinByStride makes.
 TEST(RegisterLens, ThinsALargeSetForTheExactStage) {

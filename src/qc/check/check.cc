@@ -288,10 +288,15 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
            "started from its own guess");
     }
   }
+  // The levels are waited for only when the depth-buffer stage starts: the guess runs while the
+  // background tessellates them.
   std::optional<registration::DesignLevels> own_levels;
-  if (levels_future.valid()) own_levels = levels_future.get();
-  const registration::DesignLevels* levels =
-      prepared.depth_levels ? prepared.depth_levels.get() : (own_levels ? &*own_levels : nullptr);
+  const std::function<const registration::DesignLevels*()> levels =
+      [&]() -> const registration::DesignLevels* {
+    if (prepared.depth_levels) return prepared.depth_levels.get();
+    if (!own_levels && levels_future.valid()) own_levels = levels_future.get();
+    return own_levels ? &*own_levels : nullptr;
+  };
   registration::RegistrationResult result = registration::RegisterLens(
       *prepared.design->surface, surface_guess.points, ro, renderer, levels);
   // A lens far from where its fixture says (mounted upside down, turned, on the wrong fixture)

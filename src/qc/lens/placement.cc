@@ -669,7 +669,9 @@ OffsetFit FitOffset(const ExactSurface& design, const std::vector<Vec3>& centres
     out.rms_um = n > 0 ? std::sqrt(sq / n) * 1e3 : 0.0;
     out.pose = Rigid3d(RotationFromVector(step.head<3>() / length), step.segment<3>(3)) * out.pose;
     out.rho += step[6];
-    if (step.norm() < 1e-9) {
+    // Converged on a step below 0.1 nm (the Gauss-Newton steps shrink quadratically here: one
+    // more pass over every point only confirmed the last).
+    if (step.norm() < 1e-7) {
       out.converged = true;
       return out;
     }
