@@ -136,6 +136,15 @@ void DepthRegistrationOptions::Validate() const {
         Str("DepthRegistrationOptions.view_margin_mm: ", view_margin_mm, " (must be positive)"));
 }
 
+std::vector<bool> DepthLevelsRun(const DepthRegistrationOptions& options, double initial_rms_um) {
+  const size_t n = options.pixels.size();
+  std::vector<bool> run(n, true);
+  if (!options.skip_coarse_levels) return run;
+  for (size_t k = 0; k + 1 < n && k < options.chords_mm.size(); ++k)
+    run[k] = !(options.chords_mm[k] * 1e3 > initial_rms_um);
+  return run;
+}
+
 DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const std::vector<Mesh>& design_levels,
                                               const std::vector<Vec3>& points_in_measurement,
@@ -162,8 +171,10 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
 
   // One view extent for every level: both surfaces' bounds at the start, widened by how far the
   // optimiser may move the points. Near and far stay fixed during each optimisation.
+  const std::vector<bool> run = DepthLevelsRun(options, initial_rms_um);
   Aabb bounds;
-  for (const Mesh& m : design_levels) bounds.Extend(m.Bounds());
+  for (size_t k = 0; k < design_levels.size(); ++k)
+    if (run[k]) bounds.Extend(design_levels[k].Bounds());
   Aabb moving;
   double radius = 0;
   for (const Vec3& p : points) {
@@ -178,9 +189,8 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
 
   OptimiserOptions level_optimiser = options.optimiser;
   for (size_t k = 0; k < design_levels.size(); ++k) {
-    const double chord_mm = k < options.chords_mm.size() ? options.chords_mm[k] : 0.0;
-    if (options.skip_coarse_levels && k + 1 < design_levels.size() &&
-        chord_mm * 1e3 > initial_rms_um) {
+    if (!run[k]) {
+      const double chord_mm = options.chords_mm[k];
       DepthLevelReport report;
       report.triangles = design_levels[k].NumTriangles();
       report.pixels = options.pixels[k];

@@ -88,10 +88,15 @@ struct DepthRegistrationResult {
   double seconds = 0.0;                  // all levels
 };
 
+// Which levels RegisterByDepthBuffer runs from a start of residual RMS `initial_rms_um`
+// (infinite: unknown): all but those skip_coarse_levels skips; the finest always.
+std::vector<bool> DepthLevelsRun(const DepthRegistrationOptions& options, double initial_rms_um);
+
 // Registers measured points to design meshes given coarse to fine (one level per mesh; the
 // viewport of level k is options.pixels[k], its chord options.chords_mm[k] where given, used only
 // to skip a level coarser than `initial_rms_um`, the residual RMS of the starting pose if known
-// (infinite: unknown, no level skipped)). Each level's image is drawn
+// (infinite: unknown, no level skipped); a skipped level's mesh may be empty, and the view is
+// fitted to the meshes of the levels run). Each level's image is drawn
 // by `renderer` (its EGL context current on this thread) or, where it is null, by the CPU
 // rasteriser (render/software_depth.h: the same pixels and depths to float rounding, without a
 // GPU context's start). Throws InvalidInputError for invalid options, no points, or levels/pixels

@@ -66,14 +66,15 @@ RegistrationResult RegisterLens(const ExactSurface& design,
                                 const std::vector<Vec3>& points,
                                 const LensRegistrationOptions& options,
                                 render::DepthRenderer* renderer, const DesignLevels* levels) {
-  return RegisterLens(design, points, options, renderer, [levels] { return levels; });
+  return RegisterLens(design, points, options, renderer,
+                      [levels](const std::vector<bool>&) { return levels; });
 }
 
 RegistrationResult RegisterLens(const ExactSurface& design,
                                 const std::vector<Vec3>& points,
                                 const LensRegistrationOptions& options,
                                 render::DepthRenderer* renderer,
-                                const std::function<const DesignLevels*()>& levels_when_needed) {
+                                const DesignLevelsSource& levels_when_needed) {
   options.Validate();
   if (points.empty()) throw InvalidInputError("RegisterLens: no points");
   Timer total;
@@ -130,7 +131,9 @@ RegistrationResult RegisterLens(const ExactSurface& design,
 
   if (options.depth_buffer_stage) {
     DepthRegistrationResult depth;
-    const DesignLevels* levels = levels_when_needed ? levels_when_needed() : nullptr;
+    const DesignLevels* levels =
+        levels_when_needed ? levels_when_needed(DepthLevelsRun(options.depth_buffer, start_rms_um))
+                           : nullptr;
     if (levels != nullptr) {
       if (levels->chords_mm != options.depth_buffer.chords_mm)
         throw InvalidInputError(

@@ -99,12 +99,15 @@ RegistrationResult RegisterLens(const ExactSurface& design,
                                 const DesignLevels* levels = nullptr);
 
 // The same with the levels asked for only when the depth-buffer stage starts (after the initial
-// guess): `levels()` may wait for them (a check tessellates them on another thread meanwhile) and
-// returns null where this function is to tessellate them itself.
+// guess), and only those it runs: `levels(run)` gets DepthLevelsRun's answer (true for each level
+// the stage runs) and may wait for those (a check makes them on another thread meanwhile); the
+// other levels' meshes may be empty. It returns null where this function is to tessellate them
+// itself.
+using DesignLevelsSource = std::function<const DesignLevels*(const std::vector<bool>& run)>;
 RegistrationResult RegisterLens(const ExactSurface& design,
                                 const std::vector<Vec3>& points,
                                 const LensRegistrationOptions& options,
                                 render::DepthRenderer* renderer,
-                                const std::function<const DesignLevels*()>& levels);
+                                const DesignLevelsSource& levels);
 
 }  // namespace lensqc::registration

@@ -48,10 +48,12 @@ grep -q '^  PV [0-9.]* µm over 1 µm, beyond the guard band (U [0-9.]* µm): fa
   ok "the console names the criterion with its unit" || bad "console reason: $(sed -n 2p "$tmp/out")"
 grep -q 'pv_um\|exceeds its limit' "$tmp/out" && bad "snake_case reason on the console" ||
   ok "no snake_case reason on the console"
-# The tessellation cache: the default folder is filled; a corrupt file there is ignored (warning),
-# rewritten, and the figures are the same; --no-cache and --cache-dir are obeyed.
+# The tessellation cache: the default folder is filled with the levels the check ran (on pal the
+# finest alone: the guess's pose is closer than the coarse levels' chords); a corrupt file there
+# is ignored (warning), rewritten, and the figures are the same; --no-cache and --cache-dir are
+# obeyed.
 tess="$XDG_CACHE_HOME/lensqc/tessellations"
-[ "$(ls "$tess"/*.tess 2>/dev/null | wc -l)" = 3 ] && ok "check filled the default cache (3 levels)" || bad "default cache not filled: $(ls "$tess" 2>&1)"
+[ "$(ls "$tess"/*.tess 2>/dev/null | wc -l)" = 1 ] && ok "check filled the default cache (the level it ran)" || bad "default cache not filled: $(ls "$tess" 2>&1)"
 [ "$(ls "$tess"/design-*.step.brep 2>/dev/null | wc -l)" = 1 ] && ok "check kept the translated design" || bad "no design in the cache: $(ls "$tess" 2>&1)"
 for f in "$tess"/*.tess; do printf 'corrupt' > "$f"; done
 expect 0 "check pal with a corrupt cache" -- "$lensqc" check --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-corrupt"
@@ -62,7 +64,7 @@ same_figures "$tmp/pal/result.json" "$tmp/pal-corrupt/result.json" && ok "same f
 expect 0 "check pal --no-cache" -- "$lensqc" check --quiet --no-cache --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-nocache" --cache-dir "$tmp/unused-cache"
 [ ! -e "$tmp/unused-cache" ] && ok "--no-cache writes no cache" || bad "--no-cache wrote a cache"
 expect 0 "check pal --cache-dir" -- "$lensqc" check --quiet --cache-dir "$tmp/own-cache" --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-owncache"
-[ "$(ls "$tmp/own-cache"/*.tess 2>/dev/null | wc -l)" = 3 ] && ok "--cache-dir filled" || bad "--cache-dir not filled"
+[ "$(ls "$tmp/own-cache"/*.tess 2>/dev/null | wc -l)" = 1 ] && ok "--cache-dir filled" || bad "--cache-dir not filled"
 same_figures "$tmp/pal/result.json" "$tmp/pal-owncache/result.json" && ok "same figures from --cache-dir" || bad "figures differ from --cache-dir"
 expect 0 "check from IGES" -- "$lensqc" check --quiet --design "$src/samples/toric/design.iges" --measured "$src/samples/toric/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/toric"
 

@@ -199,9 +199,14 @@ TEST(TessellationCache, ACheckFromCachedLevelsEqualsOneThatTessellated) {
   ClearTessellationMemoryCache();
   const CheckResult from_disk = RunCheck(o);
   const CheckResult from_memory = RunCheck(o);
+  // The levels the checks ran are cached, and only those: on pal the finest alone (the guess's
+  // pose is closer than the coarse levels' chords, registration/depth_registration.h).
   int files = 0;
   for (const auto& e : fs::directory_iterator(dir / "cache")) files += e.path().extension() == ".tess";
-  EXPECT_EQ(files, static_cast<int>(o.registration.depth_buffer.chords_mm.size()));
+  int ran = 0;
+  for (int evaluations : cold.registration.stages.at(1).evaluations_per_level) ran += evaluations > 0;
+  EXPECT_EQ(ran, 1);
+  EXPECT_EQ(files, ran);
   for (const CheckResult* r : {&writes, &from_disk, &from_memory}) {
     EXPECT_EQ(r->verdict, cold.verdict);
     EXPECT_EQ(r->registration.design_from_measurement.rotation.coeffs(),

@@ -7,6 +7,9 @@
 #include <exception>
 #include <fstream>
 #include <future>
+#include <thread>
+#include <mutex>
+#include <condition_variable>
 #include <nlohmann/json.hpp>
 #include <numeric>
 #include <string_view>
@@ -228,15 +231,174 @@ registration::DesignLevels CachedDesignLevels(const ExactSurface& surface, const
   return levels;
 }
 
-// The depth-buffer levels on a second thread, unless the batch's prepared design has them (or
-// the options have no depth-buffer stage: then no future).
-std::future<registration::DesignLevels> StartLevels(const CheckOptions& options,
-                                                    const PreparedDesign& prepared) {
-  if (prepared.depth_levels || !DepthStageOn(options)) return {};
-  return std::async(std::launch::async, [&options, surface = prepared.design->surface,
-                                         sha = prepared.sha256, face = prepared.design->face_index] {
-    return CachedDesignLevels(*surface, sha, face, options);
-  });
+// The measurement as read, and compensated for the registration (stage 2) where the options
+// give the probe radius (no point file's comment can change it then): what a check does on a
+// second thread while it reads the design. A compensation that fails is left to stage 2, which
+// then says why in its turn.
+struct EarlyMeasurement {
+  MeasuredPoints points;
+  std::optional<PointSet> compensated;  // with options.probe_radius_mm, jet_k, exact_max_points
+};
+
+EarlyMeasurement ReadEarly(const InputOptions& input_options, const CheckOptions& given) {
+  EarlyMeasurement early{ReadMeasuredPoints(input_options), {}};
+  if (std::isfinite(given.probe_radius_mm) &&
+      early.points.centres.size() >= input_options.min_points) {
+    try {
+      early.compensated =
+          CompensateWithJetNormals(early.points.centres, given.probe_radius_mm, given.jet_k,
+                                   given.registration.exact_max_points);
+    } catch (const Error&) {
+    }
+  }
+  return early;
+}
+
+// Stage 2: the centres compensated for the registration, as the early read did where it used
+// the radius, k and thinning resolved, else now.
+PointSet SurfaceGuess(EarlyMeasurement& early, const CheckOptions& given,
+                      const CheckOptions& options, const CheckInputs& in) {
+  if (early.compensated && options.probe_radius_mm == given.probe_radius_mm &&
+      options.jet_k == given.jet_k &&
+      options.registration.exact_max_points == given.registration.exact_max_points)
+    return std::move(*early.compensated);
+  return CompensateWithJetNormals(in.centres, options.probe_radius_mm, options.jet_k,
+                                  options.registration.exact_max_points);
+}
+
+// Stage 9's criteria: the tolerances', then the reference points', the placement's and the lens
+// power's, each where it ran.
+std::vector<Criterion> AllCriteria(const CheckOptions& options, const CheckResult& r) {
+  std::vector<Criterion> all =
+      JudgeTolerances(options.tolerances, r.deviation, r.power.stats, r.uncertainty);
+  if (r.reference_power)
+    all.insert(all.end(), r.reference_power->criteria.begin(), r.reference_power->criteria.end());
+  if (r.lens_placement)
+    all.insert(all.end(), r.lens_placement->criteria.begin(), r.lens_placement->criteria.end());
+  if (r.lens_power)
+    for (const auto* list : {&r.lens_power->design_criteria, &r.lens_power->criteria})
+      all.insert(all.end(), list->begin(), list->end());
+  return all;
+}
+
+// The depth-buffer levels made (from the tessellation cache, or tessellated) on a thread of its
+// own while the check reads the measurement and guesses the pose: the finest, which always runs,
+// at once; the coarser ones once the registration has asked for the levels it runs (after its
+// guess the coarse ones may be skipped, registration/depth_registration.h), so that a check makes
+// and caches exactly the levels it runs (a later lens that needs the others makes them then).
+class BackgroundLevels {
+ public:
+  BackgroundLevels(std::shared_ptr<const ExactSurface> surface, std::string sha256, int face,
+                   const CheckOptions& options)
+      : surface_(std::move(surface)), sha256_(std::move(sha256)), face_(face),
+        options_(options) {
+    const std::vector<double>& chords = options.registration.depth_buffer.chords_mm;
+    levels_.chords_mm = chords;
+    levels_.meshes.resize(chords.size());
+    levels_.achieved_chords_mm.assign(chords.size(), 0.0);
+    levels_.seconds.assign(chords.size(), 0.0);
+    made_.assign(chords.size(), false);
+    wanted_.assign(chords.size(), true);
+    thread_ = std::thread([this] { Run(); });
+  }
+  BackgroundLevels(const BackgroundLevels&) = delete;
+  BackgroundLevels& operator=(const BackgroundLevels&) = delete;
+  ~BackgroundLevels() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      wanted_.assign(wanted_.size(), false);  // nothing more is started
+      asked_ = true;
+    }
+    changed_.notify_all();
+    thread_.join();
+  }
+
+  // The levels `run` names, waited for (the others' meshes as they are, maybe empty); rethrows
+  // what the thread threw. Once it returns, the thread writes nothing until the next call (it
+  // starts only levels asked for, and all of them are made); a level the thread passed over
+  // before it was asked for is made here.
+  const registration::DesignLevels* Get(const std::vector<bool>& run) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    for (size_t k = 0; k < wanted_.size(); ++k) wanted_[k] = k < run.size() && run[k];
+    asked_ = true;
+    changed_.notify_all();
+    const auto all_made = [&] {
+      for (size_t k = 0; k < made_.size(); ++k)
+        if (wanted_[k] && !made_[k]) return false;
+      return true;
+    };
+    changed_.wait(lock, [&] { return error_ || finished_ || (!busy_ && all_made()); });
+    if (error_) std::rethrow_exception(error_);
+    if (!all_made()) {  // the thread has finished: nothing else writes
+      lock.unlock();
+      for (size_t k = 0; k < made_.size(); ++k)
+        if (wanted_[k] && !made_[k]) Make(k);
+    }
+    return &levels_;
+  }
+
+ private:
+  void Run() {
+    const registration::DepthRegistrationOptions& depth = options_.registration.depth_buffer;
+    try {
+      depth.Validate();
+      for (size_t k = levels_.chords_mm.size(); k-- > 0;) {
+        {
+          // The finest level at once; a coarser one only once the registration has said whether
+          // it runs it (after its guess), so that none is made in vain.
+          std::unique_lock<std::mutex> lock(mutex_);
+          if (k + 1 < levels_.chords_mm.size()) changed_.wait(lock, [&] { return asked_; });
+          if (!wanted_[k]) continue;
+          busy_ = true;
+        }
+        Make(k);
+        std::lock_guard<std::mutex> lock(mutex_);
+        busy_ = false;
+        changed_.notify_all();
+      }
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      error_ = std::current_exception();
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    busy_ = false;
+    finished_ = true;
+    changed_.notify_all();
+  }
+
+  // Level k from the cache or tessellated; its entries written under the lock.
+  void Make(size_t k) {
+    const CachedTessellation c = CachedTessellate(
+        *surface_, {sha256_, face_, levels_.chords_mm[k]}, options_.tessellation_cache_dir);
+    std::lock_guard<std::mutex> lock(mutex_);
+    levels_.meshes[k] = c.tessellation->mesh;
+    levels_.achieved_chords_mm[k] = c.tessellation->achieved_chord_mm;
+    levels_.seconds[k] = c.source == TessellationSource::kMemory ? 0.0 : c.tessellation->seconds;
+    made_[k] = true;
+  }
+
+  std::shared_ptr<const ExactSurface> surface_;
+  std::string sha256_;
+  int face_ = 0;
+  const CheckOptions& options_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  registration::DesignLevels levels_;  // coarse to fine; a mesh is written once, before made_
+  std::vector<bool> made_, wanted_;
+  std::exception_ptr error_;
+  bool asked_ = false;     // Get (or the destructor) has said which levels are wanted
+  bool busy_ = false;      // the thread is making a level
+  bool finished_ = false;  // the thread has made or passed over every level
+  std::thread thread_;
+};
+
+// The levels on a second thread, unless the batch's prepared design has them (or the options
+// have no depth-buffer stage: then none).
+std::unique_ptr<BackgroundLevels> StartLevels(const CheckOptions& options,
+                                              const PreparedDesign& prepared) {
+  if (prepared.depth_levels || !DepthStageOn(options)) return nullptr;
+  return std::make_unique<BackgroundLevels>(prepared.design->surface, prepared.sha256,
+                                            prepared.design->face_index, options);
 }
 
 // A warning of the check: kept in the result, and logged with the lens it is about (a batch's
@@ -253,7 +415,7 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
                                                const CheckInputs& in,
                                                const PreparedDesign& prepared,
                                                const PointSet& surface_guess,
-                                               std::future<registration::DesignLevels>& levels_future,
+                                               BackgroundLevels* background_levels,
                                                render::DepthRenderer* renderer,
                                                render::BackgroundRenderSession& own_renderer,
                                                const std::string& lens_id,
@@ -288,14 +450,12 @@ registration::RegistrationResult RegisterStage(const CheckOptions& options,
            "started from its own guess");
     }
   }
-  // The levels are waited for only when the depth-buffer stage starts: the guess runs while the
-  // background tessellates them.
-  std::optional<registration::DesignLevels> own_levels;
-  const std::function<const registration::DesignLevels*()> levels =
-      [&]() -> const registration::DesignLevels* {
+  // The levels are waited for only when the depth-buffer stage starts, and only those it runs:
+  // the guess runs while the background makes them, the finest first.
+  const registration::DesignLevelsSource levels =
+      [&](const std::vector<bool>& run) -> const registration::DesignLevels* {
     if (prepared.depth_levels) return prepared.depth_levels.get();
-    if (!own_levels && levels_future.valid()) own_levels = levels_future.get();
-    return own_levels ? &*own_levels : nullptr;
+    return background_levels ? background_levels->Get(run) : nullptr;
   };
   registration::RegistrationResult result = registration::RegisterLens(
       *prepared.design->surface, surface_guess.points, ro, renderer, levels);
@@ -666,26 +826,31 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     //    once the design is read.
     render::BackgroundRenderSession own_renderer;
     if (WantsEglRenderer(given) && !renderer) own_renderer.Start();
-    // The measurement is read on another thread while this one reads the design (the design's
-    // error, if it has one, is reported alone: the future is waited for and its own dropped).
+    // The measurement is read (and, with the option's probe radius, compensated) on another
+    // thread while this one reads the design (the design's error, if it has one, is reported
+    // alone: the future is waited for and its own dropped).
     const InputOptions input_options = InputOptionsFor(given);
-    std::future<MeasuredPoints> measured;
+    std::future<EarlyMeasurement> early;
     PreparedDesign own;
     if (!prepared) {
-      measured = std::async(std::launch::async, [&input_options] {
-        return ReadMeasuredPoints(input_options);
+      early = std::async(std::launch::async, [&input_options, &given] {
+        return ReadEarly(input_options, given);
       });
       prepared = &(own = ReadDesignOnly(given));
     }
-    std::future<registration::DesignLevels> levels_future = StartLevels(given, *prepared);
+    const std::unique_ptr<BackgroundLevels> background_levels = StartLevels(given, *prepared);
     r.face_index = prepared->design->face_index;
     r.design_surface = prepared->design->surface;
     r.design_sha256 = prepared->sha256;
     r.design_geometry_sha256 = prepared->geometry_sha256;
     clock.Lap("read_design");
+    // (After the design's figures are in the result: a measurement that cannot be read leaves
+    // them there.)
+    EarlyMeasurement measured =
+        early.valid() ? early.get() : EarlyMeasurement{ReadMeasuredPoints(input_options), {}};
     CheckInputs in = WithJob(
         ReadCheckInputs(input_options, *prepared,
-                        measured.valid() ? measured.get() : ReadMeasuredPoints(input_options)),
+                        std::move(measured.points)),
         given, r);
     // From here on the options are those used: the probe radius and index resolved.
     const CheckOptions& options = AdoptResolvedOptions(given, in, r);
@@ -695,13 +860,13 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     clock.Lap("read_measurement");
 
     // 2. Probe compensation with the points' own normals (for the registration only).
-    const PointSet surface_guess = CompensateWithJetNormals(
-        in.centres, options.probe_radius_mm, options.jet_k, options.registration.exact_max_points);
+    const PointSet surface_guess = SurfaceGuess(measured, given, options, in);
     clock.Lap("probe_compensation");
 
     // 3. Registration.
     r.registration =
-        RegisterStage(options, in, *prepared, surface_guess, levels_future, renderer, own_renderer,
+        RegisterStage(options, in, *prepared, surface_guess, background_levels.get(), renderer,
+                      own_renderer,
                       r.lens_id, r.warnings);
     own_renderer.Destroy();  // the GL context's memory is not needed after the registration
     const ExactSurface& surface = *prepared->design->surface;
@@ -771,16 +936,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     UncertaintyStage(options, surface, field, fitted.fit.covariance, r);
 
     // 9. Verdict (ISO 14253-1), unless coverage, plausibility or convergence rule one out.
-    r.criteria = JudgeTolerances(options.tolerances, r.deviation, r.power.stats, r.uncertainty);
-    if (r.reference_power)
-      r.criteria.insert(r.criteria.end(), r.reference_power->criteria.begin(),
-                        r.reference_power->criteria.end());
-    if (r.lens_placement)
-      r.criteria.insert(r.criteria.end(), r.lens_placement->criteria.begin(),
-                        r.lens_placement->criteria.end());
-    if (r.lens_power)
-      for (const auto* list : {&r.lens_power->design_criteria, &r.lens_power->criteria})
-        r.criteria.insert(r.criteria.end(), list->begin(), list->end());
+    r.criteria = AllCriteria(options, r);
     DecideVerdict(VerdictGates(r, r.plausibility), r);
     // The measured points go to the result for its per-point files, moved rather than copied
     // (a scanner's million are 32 MB).
