@@ -346,6 +346,9 @@ Loaded LoadShape(const std::string& where, Format format) {
 // The design cache: "LENSQC-DESIGN 2", the declared unit and the load failures on a line each,
 // "faces N" and one line per face (its FaceInfo's numbers as exact hexadecimal floats), then the
 // shape as BinTools writes it (exact doubles: the same faces, the same surfaces, the same facts).
+// The number is the format's and the facts' version: it changes with the way they are computed
+// (GProp's area and centroid, ProjectedAreaXy, FaceSurface's bounds), so that a later build never
+// takes an earlier one's figures for its own.
 constexpr char kDesignCacheMagic[] = "LENSQC-DESIGN 2";
 
 std::filesystem::path DesignCacheFile(const DesignReadOptions& o, Format format) {

@@ -63,7 +63,7 @@ struct DepthRegistrationOptions {
 struct DepthLevelReport {
   double chord_mm = 0.0;            // requested tessellation chord
   double achieved_chord_mm = 0.0;   // measured chord of the tessellation (0 for given meshes)
-  size_t triangles = 0;             // of the rendered design mesh
+  size_t triangles = 0;             // of the rendered design mesh (0: skipped before it was made)
   int pixels = 0;                   // viewport width = height
   double pixel_mm = 0.0;            // pixel size
   int evaluations = 0;              // functional evaluations of this level

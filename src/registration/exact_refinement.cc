@@ -122,7 +122,9 @@ struct Linearisation {
   Vec6 g = Vec6::Zero();  // scaled gradient J^T W r
   double weighted_sq = 0, weight_sum = 0;
   double rms_um = 0, max_abs_um = 0, scale_um = 0;
-  double rms_unweighted_um = 0;  // over every valid point, whatever its weight
+  // Over every valid point, whatever its weight; +inf where none is valid (as RMS figures of no
+  // point are reported: null, not a perfect 0).
+  double rms_unweighted_um = std::numeric_limits<double>::infinity();
   int used = 0, outside = 0, not_converged = 0, zero_weight = 0;
 };
 

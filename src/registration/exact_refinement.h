@@ -27,6 +27,7 @@
 #pragma once
 
 #include <array>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -97,8 +98,9 @@ struct ExactRefinementResult {
   std::string message;               // why it stopped
   // RMS signed distance at the starting pose (as the chart starts it: held components moved to
   // the reference's) of the points whose foot point converged (inside the face where
-  // exclude_outside_face), unweighted: the start's quality on the scale every stage reports.
-  double initial_rms_um = 0.0;
+  // exclude_outside_face), unweighted: the start's quality on the scale every stage reports;
+  // +inf where no point has one.
+  double initial_rms_um = std::numeric_limits<double>::infinity();
   // The figures below are those of the last linearisation: at the final pose, or, when the last
   // step moved less than the tolerances, at the pose before it (no further pass over the points).
   double residual_rms_um = 0.0;      // RMS signed distance of the used points

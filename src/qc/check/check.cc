@@ -248,7 +248,7 @@ EarlyMeasurement ReadEarly(const InputOptions& input_options, const CheckOptions
       early.compensated =
           CompensateWithJetNormals(early.points.centres, given.probe_radius_mm, given.jet_k,
                                    given.registration.exact_max_points);
-    } catch (const Error&) {
+    } catch (...) {  // whatever it was, stage 2 meets it again in its turn, after the inputs' checks
     }
   }
   return early;
