@@ -161,15 +161,21 @@ cv::Mat RasteriseField(const Mesh& mesh, const std::vector<double>& values, int 
     const int x1 = std::min(side - 1, static_cast<int>(std::ceil(std::max({a.x(), b.x(), d.x()}))));
     const int y0 = std::max(0, static_cast<int>(std::floor(std::min({a.y(), b.y(), d.y()}))));
     const int y1 = std::min(side - 1, static_cast<int>(std::ceil(std::max({a.y(), b.y(), d.y()}))));
-    for (int y = y0; y <= y1; ++y)
-      for (int x = x0; x <= x1; ++x) {
-        const Eigen::Vector2d q(x + 0.5, y + 0.5);
-        const double l1 = ((q - a).x() * (d - a).y() - (q - a).y() * (d - a).x()) / det;
-        const double l2 = ((b - a).x() * (q - a).y() - (b - a).y() * (q - a).x()) / det;
+    // The barycentric weights are linear in the pixel: stepped along a row instead of solved at
+    // every pixel (five maps of some 160 000 pixels each).
+    const double inv = 1.0 / det;
+    const double l1_dx = (d - a).y() * inv, l1_dy = -(d - a).x() * inv;
+    const double l2_dx = -(b - a).y() * inv, l2_dy = (b - a).x() * inv;
+    for (int y = y0; y <= y1; ++y) {
+      const double qx = x0 + 0.5 - a.x(), qy = y + 0.5 - a.y();
+      double l1 = qx * l1_dx + qy * l1_dy, l2 = qx * l2_dx + qy * l2_dy;
+      double* row = field.ptr<double>(y);
+      for (int x = x0; x <= x1; ++x, l1 += l1_dx, l2 += l2_dx) {
         const double l0 = 1.0 - l1 - l2;
         if (l0 < -1e-9 || l1 < -1e-9 || l2 < -1e-9) continue;
-        field.at<double>(y, x) = l0 * v0 + l1 * v1 + l2 * v2;
+        row[x] = l0 * v0 + l1 * v1 + l2 * v2;
       }
+    }
   }
   return field;
 }
