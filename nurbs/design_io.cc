@@ -131,13 +131,12 @@ const char* SurfaceTypeName(const TopoDS_Face& face) {
   }
 }
 
-// Area and centroid from OCCT; bounds and the xy-projected area from each face's ExactSurface
-// (built for every face; the chosen one is kept). A face that cannot be built is listed with a
-// projected area of 0, so the rule never picks it.
-// Every face's FaceInfo and ExactSurface (null where it has none usable, with a warning).
-// `known`, if it has one entry per face, is what an earlier call found for the same shape (the
-// design cache keeps it): its areas, centroids and bounds are taken instead of integrated and
-// searched for again (half of a warm design read).
+// Every face's FaceInfo and ExactSurface: area and centroid from OCCT, bounds and the xy-projected
+// area from the face's ExactSurface (built for every face; the chosen one is kept). A face that
+// cannot be built has a null surface (with a warning) and a projected area of 0, so the rule never
+// picks it. `known`, if it has one entry per face, is what an earlier call found for the same
+// shape (the design cache keeps it): its areas, centroids, projected areas and bounds are taken
+// instead of integrated and searched for again (half of a warm design read).
 std::vector<FaceInfo> DescribeFaces(const std::string& where,
                                     const TopTools_IndexedMapOfShape& faces,
                                     const std::vector<FaceInfo>* known,

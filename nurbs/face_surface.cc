@@ -326,7 +326,7 @@ class SpanPolynomials {
                  ToVec(poles(bu.first + k, bv.first + l).XYZ());
         rows[l * nu + ii] = sum;
       }
-    span->coefficients.assign(static_cast<size_t>(nu * nv), Vec3::Zero());
+    span->coefficients.resize(static_cast<size_t>(nu * nv));  // every entry set below
     for (int jj = 0; jj < nv; ++jj)
       for (int ii = 0; ii < nu; ++ii) {
         Vec3 sum = Vec3::Zero();

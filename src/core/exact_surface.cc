@@ -19,10 +19,17 @@ std::vector<FootPoint> ExactSurface::ProjectAll(const std::vector<Vec3>& queries
 }
 
 std::vector<Tessellation> TessellateLevels(const ExactSurface& surface,
-                                           const std::vector<double>& chords_mm) {
+                                           const std::vector<double>& chords_mm,
+                                           const std::vector<bool>& make) {
   std::vector<Tessellation> levels;
   levels.reserve(chords_mm.size());
-  for (double chord : chords_mm) levels.push_back(surface.Tessellate(chord));
+  for (size_t k = 0; k < chords_mm.size(); ++k) {
+    if (k < make.size() && !make[k]) {
+      levels.emplace_back().requested_chord_mm = chords_mm[k];
+      continue;
+    }
+    levels.push_back(surface.Tessellate(chords_mm[k]));
+  }
   return levels;
 }
 

@@ -203,17 +203,14 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
       LogDebug("depth level ", k, ": ", report.termination);
       result.levels.push_back(report);
     } else {
-      result.levels.push_back(RunLevel(renderer, design_levels[k], options.pixels[k], points,
-                                       bounds, margin, options, k + 1 < design_levels.size(),
-                                       level_optimiser, pose));
-      result.evaluations += result.levels.back().evaluations;
-      LogDebug("depth level ", k, ": ", result.levels.back().triangles, " triangles, ",
-               result.levels.back().pixels, " px (", result.levels.back().pixel_mm, " mm), ",
-               result.levels.back().evaluations, " evaluations, rms ",
-               result.levels.back().rms_um, " um, overlap ",
-               result.levels.back().overlap_fraction, ", render ",
-               result.levels.back().render_seconds, " s, optimise ",
-               result.levels.back().optimise_seconds, " s, ", result.levels.back().termination);
+      const DepthLevelReport& ran = result.levels.emplace_back(
+          RunLevel(renderer, design_levels[k], options.pixels[k], points, bounds, margin, options,
+                   k + 1 < design_levels.size(), level_optimiser, pose));
+      result.evaluations += ran.evaluations;
+      LogDebug("depth level ", k, ": ", ran.triangles, " triangles, ", ran.pixels, " px (",
+               ran.pixel_mm, " mm), ", ran.evaluations, " evaluations, rms ", ran.rms_um,
+               " um, overlap ", ran.overlap_fraction, ", render ", ran.render_seconds,
+               " s, optimise ", ran.optimise_seconds, " s, ", ran.termination);
     }
 
     // The next level starts where this one ended, with steps and box shrunk accordingly.
@@ -245,7 +242,9 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
   if (options.chords_mm.size() != options.pixels.size())
     throw InvalidInputError(Str("DepthRegistrationOptions: ", options.chords_mm.size(),
                                 " chords but ", options.pixels.size(), " viewport sizes"));
-  const std::vector<Tessellation> tessellations = TessellateLevels(design, options.chords_mm);
+  // Only the levels that run are tessellated (a skipped one's mesh stays empty).
+  const std::vector<Tessellation> tessellations =
+      TessellateLevels(design, options.chords_mm, DepthLevelsRun(options, initial_rms_um));
   std::vector<Mesh> meshes;
   for (const Tessellation& t : tessellations) meshes.push_back(t.mesh);
   DepthRegistrationResult result =

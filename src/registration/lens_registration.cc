@@ -129,6 +129,11 @@ RegistrationResult RegisterLens(const ExactSurface& design,
     return n > 0 ? std::sqrt(sq / n) * 1e3 : std::numeric_limits<double>::infinity();
   };
 
+  // The exact stage's first pass measures the depth-buffer stage's pose on the same points, so
+  // its initial RMS is that stage's exact RMS, unless its start differs (held components) or it
+  // counts points outside the face.
+  const bool exact_start_is_depth_rms =
+      !options.exact.hold.Any() && options.exact.exclude_outside_face;
   if (options.depth_buffer_stage) {
     DepthRegistrationResult depth;
     const DesignLevels* levels =
@@ -160,10 +165,7 @@ RegistrationResult RegisterLens(const ExactSurface& design,
       d.evaluations_per_level.push_back(level.evaluations);
     d.cost = depth.levels.back().cost_mm2;
     d.cost_units = "mm^2 (mean squared depth difference, finest level)";
-    // The exact stage's first pass measures this pose on the same points (below), unless its
-    // start differs (held components) or it counts points outside the face.
-    if (options.exact.hold.Any() || !options.exact.exclude_outside_face)
-      d.residual_rms_um = exact_rms_um(depth.design_from_measurement);
+    if (!exact_start_is_depth_rms) d.residual_rms_um = exact_rms_um(depth.design_from_measurement);
     d.seconds = depth.seconds;
     d.design_from_measurement = depth.design_from_measurement;
     pose = depth.design_from_measurement;
@@ -171,7 +173,7 @@ RegistrationResult RegisterLens(const ExactSurface& design,
   }
 
   const ExactRefinementResult exact = RefineExact(design, exact_points, pose, options.exact);
-  if (options.depth_buffer_stage && !options.exact.hold.Any() && options.exact.exclude_outside_face)
+  if (options.depth_buffer_stage && exact_start_is_depth_rms)
     result.stages.back().residual_rms_um = exact.initial_rms_um;
   RegistrationStage s;
   s.name = "exact refinement";

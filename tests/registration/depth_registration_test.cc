@@ -158,6 +158,8 @@ TEST(DepthRegistrationOnTheCpu, LevelsCoarserThanAKnownStartAreSkipped) {
   for (int k : {0, 1}) {
     EXPECT_TRUE(skipped.levels[k].skipped) << k;
     EXPECT_EQ(skipped.levels[k].evaluations, 0) << k;
+    EXPECT_EQ(skipped.levels[k].triangles, 0u) << k;  // not tessellated at all
+    EXPECT_EQ(skipped.levels[k].chord_mm, DepthRegistrationOptions{}.chords_mm[k]) << k;
     EXPECT_NE(skipped.levels[k].termination.find("coarser than the starting pose"),
               std::string::npos)
         << skipped.levels[k].termination;

@@ -4,15 +4,15 @@
 
 #include <algorithm>
 #include <cmath>
+#include <condition_variable>
 #include <exception>
 #include <fstream>
 #include <future>
-#include <thread>
 #include <mutex>
-#include <condition_variable>
 #include <nlohmann/json.hpp>
 #include <numeric>
 #include <string_view>
+#include <thread>
 #include <unordered_map>
 
 #include "core/errors.h"
@@ -212,22 +212,41 @@ PreparedDesign ReadDesignOnly(const CheckOptions& options) {
 
 registration::ExactRefinementOptions FitOptionsFor(const CheckOptions& o, const CheckInputs& in);
 
-// The depth-buffer levels through the tessellation cache (a station's second lens of a design,
-// in this process or a later one, reads them instead of tessellating again). A level's seconds
-// are what it cost here: the tessellation, the file read, or 0 from memory.
+// The levels of `chords`, none made yet (empty meshes).
+registration::DesignLevels UnmadeLevels(const std::vector<double>& chords) {
+  registration::DesignLevels levels;
+  levels.chords_mm = chords;
+  levels.meshes.resize(chords.size());
+  levels.achieved_chords_mm.assign(chords.size(), 0.0);
+  levels.seconds.assign(chords.size(), 0.0);
+  return levels;
+}
+
+// Level k through the tessellation cache (a station's second lens of a design, in this process
+// or a later one, reads it instead of tessellating again).
+CachedTessellation CachedLevel(const ExactSurface& surface, const std::string& sha256,
+                               int face_index, const registration::DesignLevels& levels, size_t k,
+                               const CheckOptions& options) {
+  return CachedTessellate(surface, {sha256, face_index, levels.chords_mm[k]},
+                          options.tessellation_cache_dir);
+}
+
+// Level k's entries from what the cache gave; its seconds are what it cost here: the
+// tessellation, the file read, or 0 from memory.
+void PutLevel(const CachedTessellation& c, size_t k, registration::DesignLevels& levels) {
+  levels.meshes[k] = c.tessellation->mesh;
+  levels.achieved_chords_mm[k] = c.tessellation->achieved_chord_mm;
+  levels.seconds[k] = c.source == TessellationSource::kMemory ? 0.0 : c.tessellation->seconds;
+}
+
+// Every depth-buffer level (a batch's prepared design).
 registration::DesignLevels CachedDesignLevels(const ExactSurface& surface, const std::string& sha256,
                                               int face_index, const CheckOptions& options) {
   const registration::DepthRegistrationOptions& depth = options.registration.depth_buffer;
   depth.Validate();
-  registration::DesignLevels levels;
-  for (double chord : depth.chords_mm) {
-    const CachedTessellation c =
-        CachedTessellate(surface, {sha256, face_index, chord}, options.tessellation_cache_dir);
-    levels.meshes.push_back(c.tessellation->mesh);
-    levels.chords_mm.push_back(chord);
-    levels.achieved_chords_mm.push_back(c.tessellation->achieved_chord_mm);
-    levels.seconds.push_back(c.source == TessellationSource::kMemory ? 0.0 : c.tessellation->seconds);
-  }
+  registration::DesignLevels levels = UnmadeLevels(depth.chords_mm);
+  for (size_t k = 0; k < levels.chords_mm.size(); ++k)
+    PutLevel(CachedLevel(surface, sha256, face_index, levels, k, options), k, levels);
   return levels;
 }
 
@@ -292,13 +311,9 @@ class BackgroundLevels {
                    const CheckOptions& options)
       : surface_(std::move(surface)), sha256_(std::move(sha256)), face_(face),
         options_(options) {
-    const std::vector<double>& chords = options.registration.depth_buffer.chords_mm;
-    levels_.chords_mm = chords;
-    levels_.meshes.resize(chords.size());
-    levels_.achieved_chords_mm.assign(chords.size(), 0.0);
-    levels_.seconds.assign(chords.size(), 0.0);
-    made_.assign(chords.size(), false);
-    wanted_.assign(chords.size(), true);
+    levels_ = UnmadeLevels(options.registration.depth_buffer.chords_mm);
+    made_.assign(levels_.chords_mm.size(), false);
+    wanted_.assign(levels_.chords_mm.size(), true);
     thread_ = std::thread([this] { Run(); });
   }
   BackgroundLevels(const BackgroundLevels&) = delete;
@@ -368,12 +383,9 @@ class BackgroundLevels {
 
   // Level k from the cache or tessellated; its entries written under the lock.
   void Make(size_t k) {
-    const CachedTessellation c = CachedTessellate(
-        *surface_, {sha256_, face_, levels_.chords_mm[k]}, options_.tessellation_cache_dir);
+    const CachedTessellation c = CachedLevel(*surface_, sha256_, face_, levels_, k, options_);
     std::lock_guard<std::mutex> lock(mutex_);
-    levels_.meshes[k] = c.tessellation->mesh;
-    levels_.achieved_chords_mm[k] = c.tessellation->achieved_chord_mm;
-    levels_.seconds[k] = c.source == TessellationSource::kMemory ? 0.0 : c.tessellation->seconds;
+    PutLevel(c, k, levels_);
     made_[k] = true;
   }
 
@@ -848,10 +860,8 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     // them there.)
     EarlyMeasurement measured =
         early.valid() ? early.get() : EarlyMeasurement{ReadMeasuredPoints(input_options), {}};
-    CheckInputs in = WithJob(
-        ReadCheckInputs(input_options, *prepared,
-                        std::move(measured.points)),
-        given, r);
+    CheckInputs in =
+        WithJob(ReadCheckInputs(input_options, *prepared, std::move(measured.points)), given, r);
     // From here on the options are those used: the probe radius and index resolved.
     const CheckOptions& options = AdoptResolvedOptions(given, in, r);
     r.measurement_sha256 = in.measurement_sha256;
@@ -866,8 +876,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     // 3. Registration.
     r.registration =
         RegisterStage(options, in, *prepared, surface_guess, background_levels.get(), renderer,
-                      own_renderer,
-                      r.lens_id, r.warnings);
+                      own_renderer, r.lens_id, r.warnings);
     own_renderer.Destroy();  // the GL context's memory is not needed after the registration
     const ExactSurface& surface = *prepared->design->surface;
     // 3b. Of a half-turn-symmetric design's two equivalent poses, the fixture's.
