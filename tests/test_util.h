@@ -36,16 +36,28 @@ inline size_t Occurrences(const std::string& text, const std::string& part) {
 // Every test that draws random numbers uses this generator with its own fixed seed.
 inline std::mt19937_64 Rng(uint64_t seed = 42) { return std::mt19937_64(seed); }
 
-// A fresh, empty scratch folder under the build's temporary directory, unique per test.
-inline std::filesystem::path ScratchDir() {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  // The process id keeps two runs of the same test (two checkouts, two CTest runs) apart.
-  std::filesystem::path dir = std::filesystem::temp_directory_path() / "lensqc-tests" /
-                              (std::string(info->test_suite_name()) + "." + info->name() + "-" +
-                               std::to_string(::getpid()));
+// This process's scratch folder: every file a test writes lies under it, one folder per process
+// (CTest runs each test as its own process, in parallel). The shared main (test_main.cc) removes
+// it when every test passed, and keeps it and says where when one failed; LENSQC_TEST_KEEP set
+// keeps it always. A suite's runs thus leave nothing behind in the temporary folder.
+inline const std::filesystem::path& ScratchRoot() {
+  static const std::filesystem::path root = std::filesystem::temp_directory_path() /
+                                            "lensqc-tests" / ("run-" + std::to_string(::getpid()));
+  return root;
+}
+
+// A fresh, empty scratch folder `name` under ScratchRoot().
+inline std::filesystem::path ScratchDir(const std::string& name) {
+  const std::filesystem::path dir = ScratchRoot() / name;
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
   return dir;
+}
+
+// A fresh, empty scratch folder for the running test, named after it.
+inline std::filesystem::path ScratchDir() {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  return ScratchDir(std::string(info->test_suite_name()) + "." + info->name());
 }
 
 // Root of the source tree (samples/ lives there).

@@ -464,7 +464,7 @@ const BatchCase& SmallBatch() {
   static const BatchCase c = [] {
     BatchCase k;
     // Per process: CTest runs the tests of this file as parallel processes.
-    k.dir = fs::temp_directory_path() / "lensqc-tests" / Str("batch-case-", ::getpid());
+    k.dir = lensqc::testing::ScratchRoot() / "batch-case";
     fs::remove_all(k.dir);
     fs::create_directories(k.dir / "in");
     nurbs::SampleDesignSpec spec;
@@ -772,7 +772,7 @@ TEST(HistoryKey, CoversTheVersionAndEveryOptionUnlessOlderResultsAreReused) {
 }
 
 TEST(HistoryKey, AFileAnOptionNamesIsPartOfTheKeyByItsContents) {
-  const fs::path dir = fs::temp_directory_path() / ("lensqc_key_" + std::to_string(::getpid()));
+  const fs::path dir = lensqc::testing::ScratchRoot() / "key";
   fs::create_directories(dir);
   const fs::path fixture = dir / "fixture.json";
   std::ofstream(fixture) << "{\"a\": 1}";

@@ -18,17 +18,26 @@
 namespace lensqc::fuzz {
 
 // One scratch file per process and extension, overwritten by every input: in /dev/shm where there
-// is one (no disk writes at thousands of inputs a second), else the temporary folder.
+// is one (no disk writes at thousands of inputs a second), else the temporary folder. The folder
+// is removed when the process exits.
 inline std::filesystem::path WriteInput(const uint8_t* data, size_t size, const std::string& ext) {
-  static const std::filesystem::path dir = [] {
-    std::error_code ec;
-    std::filesystem::path base = std::filesystem::is_directory("/dev/shm", ec)
-                                     ? std::filesystem::path("/dev/shm")
-                                     : std::filesystem::temp_directory_path();
-    std::filesystem::path d = base / ("lensqc-fuzz-" + std::to_string(::getpid()));
-    std::filesystem::create_directories(d);
-    return d;
-  }();
+  struct Folder {
+    std::filesystem::path path;
+    Folder() {
+      std::error_code ec;
+      const std::filesystem::path base = std::filesystem::is_directory("/dev/shm", ec)
+                                             ? std::filesystem::path("/dev/shm")
+                                             : std::filesystem::temp_directory_path();
+      path = base / ("lensqc-fuzz-" + std::to_string(::getpid()));
+      std::filesystem::create_directories(path);
+    }
+    ~Folder() {
+      std::error_code ec;
+      std::filesystem::remove_all(path, ec);
+    }
+  };
+  static const Folder folder;
+  const std::filesystem::path& dir = folder.path;
   const std::filesystem::path path = dir / ("input" + ext);
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));

@@ -35,7 +35,7 @@ const Case& PalCase() {
   static const Case c = [] {
     Case k;
     // One folder per process: CTest runs each test as its own process, in parallel.
-    k.dir = fs::temp_directory_path() / "lensqc-tests" / ("qc-pal-case-" + std::to_string(::getpid()));
+    k.dir = lensqc::testing::ScratchRoot() / "qc-pal-case";
     fs::remove_all(k.dir);
     fs::create_directories(k.dir);
     nurbs::SampleDesignSpec spec;
@@ -316,8 +316,7 @@ TEST(Check, ASmallApertureIsJudgedOverItsPointsNotCalledAMismatch) {
 // Issue 13: with the fixture known, a toric made with its axis 4 degrees off is judged on its
 // axis (ANSI Z80.1: +-3 deg at 1.25 D); holding rz turns the same error into a form failure.
 TEST(Check, AFixtureJudgesTheAxisAndHoldingRzMakesItAFormError) {
-  const fs::path dir = fs::temp_directory_path() / "lensqc-tests" /
-                       ("qc-fixture-" + std::to_string(::getpid()));
+  const fs::path dir = lensqc::testing::ScratchRoot() / "qc-fixture";
   fs::remove_all(dir);
   fs::create_directories(dir);
   nurbs::SampleDesignSpec spec;

@@ -14,6 +14,7 @@
 #include "nurbs/design.h"
 #include "nurbs/sample_designs.h"
 #include "qc/check/check.h"
+#include "test_util.h"
 
 namespace lensqc::qc {
 namespace {
@@ -45,8 +46,7 @@ struct Lens {
 
 // Writes the lens (design, measurement, fixture) and checks it as a lab would.
 CheckResult CheckLens(const Lens& lens, const std::string& name) {
-  const fs::path dir = fs::temp_directory_path() / "lensqc-tests" /
-                       ("good-lens-" + name + "-" + std::to_string(::getpid()));
+  const fs::path dir = lensqc::testing::ScratchRoot() / ("good-lens-" + name);
   fs::remove_all(dir);
   fs::create_directories(dir);
   const auto surface = nurbs::MakeSampleDesign(lens.design);

@@ -23,6 +23,7 @@
 #include "qc/plant/batch.h"
 #include "qc/plant/watch.h"
 #include "reports/page.h"
+#include "test_util.h"
 
 namespace lensqc::qc {
 // Named, not anonymous: the unity build puts this file beside the other check tests.
@@ -57,8 +58,7 @@ struct Lens {
 
 Lens WriteLens(const std::string& name, const std::string& job_text) {
   Lens lens;
-  lens.dir = fs::temp_directory_path() / "lensqc-tests" /
-             ("job-check-" + name + "-" + std::to_string(::getpid()));
+  lens.dir = lensqc::testing::ScratchRoot() / ("job-check-" + name);
   fs::remove_all(lens.dir);
   fs::create_directories(lens.dir);
   const auto surface = nurbs::MakeSampleDesign(nurbs::SampleDesignSpec{});  // 70 mm sphere

@@ -52,8 +52,7 @@ struct LensRun {
 };
 
 CheckOptions WriteLens(const LensRun& run, const std::string& name) {
-  const fs::path dir = fs::temp_directory_path() / "lensqc-tests" /
-                       ("lens-power-" + name + "-" + std::to_string(::getpid()));
+  const fs::path dir = lensqc::testing::ScratchRoot() / ("lens-power-" + name);
   fs::remove_all(dir);
   fs::create_directories(dir);
   const auto surface = nurbs::MakeSampleDesign(ToricBack());

@@ -30,6 +30,7 @@
 #include "nurbs/sample_designs.h"
 #include "qc/check/lens_power_stage.h"
 #include "reports/lens_power_panel.h"
+#include "test_util.h"
 
 namespace lensqc::qc {
 namespace {
@@ -39,8 +40,7 @@ constexpr double kN = 1.6;
 const double kUnset = std::numeric_limits<double>::quiet_NaN();  // no --front-radius-mm
 
 fs::path TempDir(const std::string& name) {
-  const fs::path dir = fs::temp_directory_path() / "lensqc-tests" /
-                       ("lens-power-stage-" + name + "-" + std::to_string(::getpid()));
+  const fs::path dir = lensqc::testing::ScratchRoot() / ("lens-power-stage-" + name);
   fs::remove_all(dir);
   fs::create_directories(dir);
   return dir;

@@ -61,8 +61,7 @@ const std::map<std::string, json> kTestValues = {
 // A job file that sets no option (the command line and a manifest read it at once).
 std::string TestJobFile() {
   static const std::string path = [] {
-    const fs::path p = fs::temp_directory_path() /
-                       ("lensqc-options-test-" + std::to_string(::getpid()) + ".dcs");
+    const fs::path p = lensqc::testing::ScratchDir("options") / "job.dcs";
     std::ofstream(p) << "DO=R\n";
     return p.string();
   }();

@@ -9,6 +9,7 @@
 
 #include "core/errors.h"
 #include "qc/plant/pair.h"
+#include "test_util.h"
 
 namespace lensqc::qc {
 namespace {
@@ -74,8 +75,7 @@ TEST(Pair, AnUndeterminedPrismIsIndeterminateAndNotAPairIsAnError) {
 }
 
 TEST(Pair, ReadsChecksResultsAndWritesPairJson) {
-  const fs::path dir = fs::temp_directory_path() / "lensqc-tests" /
-                       ("pair-" + std::to_string(::getpid()));
+  const fs::path dir = lensqc::testing::ScratchRoot() / "pair";
   fs::remove_all(dir);
   fs::create_directories(dir / "r");
   fs::create_directories(dir / "l");
@@ -124,8 +124,7 @@ void WriteResult(const fs::path& dir, const std::string& job, const std::string&
 }
 
 TEST(Pair, ABatchPairsOneRightAndOneLeftLensOfAJob) {
-  const fs::path dir = fs::temp_directory_path() / "lensqc-tests" /
-                       ("pair-batch-" + std::to_string(::getpid()));
+  const fs::path dir = lensqc::testing::ScratchRoot() / "pair-batch";
   fs::remove_all(dir);
   WriteResult(dir / "A1", "4711", "R", 0.5);
   WriteResult(dir / "B1", "", "", 0);          // no job: left out

@@ -18,6 +18,7 @@
 
 #include "core/errors.h"
 #include "nurbs/sample_designs.h"
+#include "test_util.h"
 
 namespace lensqc::qc {
 namespace {
@@ -424,7 +425,8 @@ TEST(ReferencePower, JsonAndFlatPairsCarryEveryField) {
 }
 
 // The report pieces of a made progressive (addition +0.15 D and a 6 um bump in the distance
-// zone), written under the temp folder's lensqc_reference_panel/ for a person to look at.
+// zone), written under the test's scratch folder (LENSQC_TEST_KEEP=1 keeps it for a person to
+// look at).
 TEST(ReferencePower, ReportPiecesOfAMadeProgressive) {
   const SampleDesignSpec spec = Progressive();
   const ReferencePoints points = PalPoints();
@@ -469,8 +471,7 @@ TEST(ReferencePower, ReportPiecesOfAMadeProgressive) {
   ASSERT_EQ(marks.size(), 4u);
   EXPECT_EQ(marks[0].zone_radius_mm, 5.0);
   EXPECT_EQ(marks[3].point_radius_mm, 0.0);  // FC: a cross only
-  const auto dir = std::filesystem::temp_directory_path() / "lensqc_reference_panel";
-  std::filesystem::create_directories(dir);
+  const auto dir = lensqc::testing::ScratchDir();
   reports::WritePng(reports::RenderCorridorProfile(profile), dir / "pal_corridor.png");
   reports::WritePng(reports::RenderReferenceTable(table), dir / "pal_table.png");
   // The sites' mean-sphere error as a grey map with the marks on it.
@@ -519,7 +520,7 @@ TEST(ReferencePower, ZoneMaximaSkipMissingSitesAndTakeTheSitesCylinder) {
 class ReferencePointsFile : public ::testing::Test {
  protected:
   std::filesystem::path Write(const std::string& text) {
-    const auto dir = std::filesystem::temp_directory_path() / "lensqc_reference_points_test";
+    const auto dir = lensqc::testing::ScratchRoot() / "reference-points";
     std::filesystem::create_directories(dir);
     const auto path = dir / ("points_" + std::to_string(counter_++) + ".json");
     std::ofstream(path) << text;

@@ -1,5 +1,5 @@
 // The reference-point report pieces render, put marks where the mapping says and write PNGs
-// (kept under the temp folder's lensqc_reference_panel/ for a person to look at).
+// (under the test's scratch folder, kept for a person to look at with LENSQC_TEST_KEEP=1).
 #include "reports/reference_panel.h"
 #include "reports/page.h"
 
@@ -9,14 +9,13 @@
 #include <filesystem>
 
 #include "core/errors.h"
+#include "test_util.h"
 
 namespace lensqc::reports {
 namespace {
 
 std::filesystem::path OutDir() {
-  const auto dir = std::filesystem::temp_directory_path() / "lensqc_reference_panel";
-  std::filesystem::create_directories(dir);
-  return dir;
+  return lensqc::testing::ScratchDir();
 }
 
 const uint8_t* Pixel(const Image& img, int x, int y) {
