@@ -37,6 +37,7 @@
 #include <system_error>
 
 #include "core/atomic_file.h"
+#include "core/cache_folder.h"
 #include "core/errors.h"
 #include "core/input_file.h"
 #include "core/log.h"
@@ -430,6 +431,7 @@ void WriteCachedShape(const std::filesystem::path& file, const Loaded& loaded,
     std::error_code ec;
     std::filesystem::create_directories(file.parent_path(), ec);
     WriteFileAtomically(file, bytes.str());
+    TrimCacheFolderNowAndThen(file.parent_path());
   } catch (const std::exception& e) {
     LogDebug(file.string(), ": design cache not written: ", e.what());
   } catch (const Standard_Failure& e) {
@@ -443,6 +445,7 @@ Loaded LoadShapeCached(const std::string& where, Format format, const DesignRead
   if (o.cache_dir.empty() || o.sha256.empty()) return LoadShape(where, format);
   const std::filesystem::path file = DesignCacheFile(o, format);
   if (std::optional<Loaded> cached = ReadCachedShape(file)) {
+    MarkCacheFileUsed(file);
     LogDebug(where, ": shape read from the design cache ", file.string());
     if (!cached->failures.empty()) LogWarning(where, ": ", cached->failures);
     return std::move(*cached);

@@ -1,5 +1,6 @@
 add_library(lensqc_core
   atomic_file.cc
+  cache_folder.cc  # the cache folder held to a size budget
   clock.cc
   exact_surface.cc
   log.cc

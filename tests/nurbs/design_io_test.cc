@@ -14,6 +14,7 @@
 #include <TopoDS.hxx>
 #include <TopoDS_Shape.hxx>
 #include <algorithm>
+#include <chrono>
 #include <fstream>
 #include <gp_Ax2.hxx>
 #include <gp_Trsf.hxx>
@@ -142,7 +143,10 @@ TEST(DesignIo, TheDesignCacheGivesTheSameDesignAndSurvivesADamagedFile) {
   };
   same(ReadDesign(dir / "d.step", o));  // translated, then written
   ASSERT_TRUE(std::filesystem::exists(cache_file));
-  same(ReadDesign(dir / "d.step", o));  // from the cache
+  const auto long_ago = std::filesystem::file_time_type::clock::now() - std::chrono::hours(24);
+  std::filesystem::last_write_time(cache_file, long_ago);
+  same(ReadDesign(dir / "d.step", o));  // from the cache, which marks the file used
+  EXPECT_GT(std::filesystem::last_write_time(cache_file), long_ago + std::chrono::hours(23));
   {
     std::ofstream damaged(cache_file, std::ios::binary | std::ios::trunc);
     damaged << "LENSQC-DESIGN 1\nmillimetre\n\nnot a shape";

@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <chrono>
 #include <fstream>
 #include <sstream>
 
@@ -103,8 +104,12 @@ TEST(TessellationCache, MemoryThenDiskThenMemoryWithoutTessellatingAgain) {
 
   EXPECT_EQ(CachedTessellate(sphere, key, dir).source, TessellationSource::kMemory);
   ClearTessellationMemoryCache();
+  // A file read is marked used, so that the folder's trim (core/cache_folder.h) keeps it.
+  const auto long_ago = fs::file_time_type::clock::now() - std::chrono::hours(24);
+  fs::last_write_time(dir / key.FileName(), long_ago);
   const CachedTessellation read = CachedTessellate(sphere, key, dir);
   EXPECT_EQ(read.source, TessellationSource::kDisk);
+  EXPECT_GT(fs::last_write_time(dir / key.FileName()), long_ago + std::chrono::hours(23));
   ExpectSameMesh(*made.tessellation, *read.tessellation);
   EXPECT_EQ(CachedTessellate(sphere, key, dir).source, TessellationSource::kMemory);
   EXPECT_EQ(sphere.calls, 1);

@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "core/atomic_file.h"
+#include "core/cache_folder.h"
 #include "core/errors.h"
 #include "core/log.h"
 #include "core/timer.h"
@@ -199,6 +200,7 @@ CachedTessellation CachedTessellate(const ExactSurface& surface, const Tessellat
         out.tessellation = std::make_shared<const Tessellation>(std::move(*t));
         out.source = TessellationSource::kDisk;
         ToMemory(text, out.tessellation);
+        MarkCacheFileUsed(file);
         LogDebug("tessellation cache: read ", file.string());
         return out;
       }
@@ -213,6 +215,7 @@ CachedTessellation CachedTessellate(const ExactSurface& surface, const Tessellat
     try {
       EnsureDirectory(cache_dir);
       WriteFileAtomically(file, EncodeTessellation(*out.tessellation, key));
+      TrimCacheFolderNowAndThen(cache_dir);
     } catch (const IoError& e) {
       out.note = std::string("not written: ") + e.what();
       LogWarning("tessellation cache: ", out.note);
