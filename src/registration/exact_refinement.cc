@@ -136,7 +136,10 @@ class Lineariser {
              const ExactRefinementOptions& options, const std::vector<Vec2>* seeds_uv)
       : design_(design), points_(points), length_(length_mm), options_(options),
         seeds_(points.size(), Vec2::Zero()), have_seed_(points.size(), 0), queries_(points.size()),
-        normals_(points.size()), distances_(points.size()), state_(points.size()) {
+        normals_(points.size()), distances_(points.size()), state_(points.size()),
+        plane_offsets_(points.size()) {
+    valid_.reserve(points.size());
+    residuals_.reserve(points.size());
     if (!seeds_uv || seeds_uv->size() != points.size()) return;
     for (size_t i = 0; i < points.size(); ++i)
       if ((*seeds_uv)[i].allFinite()) seeds_[i] = (*seeds_uv)[i], have_seed_[i] = 1;
@@ -163,10 +166,8 @@ class Lineariser {
       }
     }, parallel);
     Linearisation lin;
-    std::vector<uint32_t> valid;
-    std::vector<double> residuals;
-    valid.reserve(n);
-    residuals.reserve(n);
+    valid_.clear();
+    residuals_.clear();
     for (size_t i = 0; i < n; ++i) {
       if (state_[i] == kNotConverged) {
         ++lin.not_converged;
@@ -176,20 +177,47 @@ class Lineariser {
         ++lin.outside;
         if (options_.exclude_outside_face) continue;
       }
-      valid.push_back(static_cast<uint32_t>(i));
-      residuals.push_back(distances_[i]);
+      valid_.push_back(static_cast<uint32_t>(i));
+      residuals_.push_back(distances_[i]);
+      // The foot point's tangent plane: n . x = n . q - r.
+      plane_offsets_[i] = normals_[i].dot(queries_[i]) - distances_[i];
     }
-    if (valid.empty()) return lin;
-    double sq = 0;
-    for (double r : residuals) sq += r * r;
-    lin.rms_unweighted_um = std::sqrt(sq / static_cast<double>(residuals.size())) * 1e3;
-    lin.scale_um = std::max(options_.min_robust_scale_um, MadSigma(residuals) * 1e3);
-    Accumulate(valid, residuals, lin);
+    outside_ = lin.outside;
+    not_converged_ = lin.not_converged;
+    Weigh(lin);
+    return lin;
+  }
+
+  // The linearisation at `pose` with every point's residual its distance from the tangent plane
+  // at its foot point of the last At(): no projection. Where the pose has moved by d from that
+  // of At(), a plane residual differs from the true distance by about d^2 times the surface's
+  // curvature (1 nm for 10 um on a 50 mm radius), so steps on the planes go most of the way to
+  // the fit; the next At() corrects the rest.
+  Linearisation OnPlanes(const Rigid3d& pose) {
+    Linearisation lin;
+    lin.outside = outside_;
+    lin.not_converged = not_converged_;
+    for (size_t k = 0; k < valid_.size(); ++k) {
+      const uint32_t i = valid_[k];
+      queries_[i] = pose * points_[i];
+      residuals_[k] = normals_[i].dot(queries_[i]) - plane_offsets_[i];
+    }
+    Weigh(lin);
     return lin;
   }
 
  private:
   enum : uint8_t { kNotConverged, kOutside, kInside };
+
+  // The unweighted RMS, the robust scale and the normal equations of the valid points' residuals.
+  void Weigh(Linearisation& lin) const {
+    if (valid_.empty()) return;
+    double sq = 0;
+    for (double r : residuals_) sq += r * r;
+    lin.rms_unweighted_um = std::sqrt(sq / static_cast<double>(residuals_.size())) * 1e3;
+    lin.scale_um = std::max(options_.min_robust_scale_um, MadSigma(residuals_) * 1e3);
+    Accumulate(valid_, residuals_, lin);
+  }
 
   // Weighted normal equations of the point-to-plane residuals.
   void Accumulate(const std::vector<uint32_t>& valid, const std::vector<double>& residuals,
@@ -230,6 +258,10 @@ class Lineariser {
   std::vector<Vec3> normals_;       // the last projection's, per point
   std::vector<double> distances_;  // its signed distances, mm
   std::vector<uint8_t> state_;     // kNotConverged, kOutside, kInside
+  std::vector<double> plane_offsets_;  // n . foot point, per point, of the last At()
+  std::vector<uint32_t> valid_;        // the points the last At() found valid
+  std::vector<double> residuals_;      // their residuals (At's distances, or OnPlanes')
+  int outside_ = 0, not_converged_ = 0;  // the last At()'s counts
 };
 
 Eigen::Quaterniond RotationFromVector(const Vec3& r) {
@@ -452,6 +484,9 @@ void ExactRefinementOptions::Validate() const {
     throw InvalidInputError(
         Str("ExactRefinementOptions.max_iterations must be >= 0 (got ", max_iterations, ")"));
   positive(translation_tolerance_um, "translation_tolerance_um");
+  if (plane_steps < 0)
+    throw InvalidInputError(
+        Str("ExactRefinementOptions.plane_steps must be >= 0 (got ", plane_steps, ")"));
   positive(rotation_tolerance_urad, "rotation_tolerance_urad");
   positive(huber_k_sigmas, "huber_k_sigmas");
   positive(tukey_c_sigmas, "tukey_c_sigmas");
@@ -493,6 +528,47 @@ std::vector<FootPoint> ProjectSeeded(const ExactSurface& design,
       parallel);
   return out;
 }
+
+namespace {
+
+// Up to options.plane_steps Gauss-Newton steps on the tangent planes of the last projection's
+// foot points (Lineariser::OnPlanes), each no longer than the one before it (the first no longer
+// than the projection's own step, `last_motion`: the scaled motion's norm) and all together at
+// most twice that step, until one is below the tolerances. The planes stand for the surface only near where they touch it: where
+// large residuals leave a direction constrained by the surface's curvature alone (a toric sliding
+// along itself under a form error), a step on them runs off and the contraction test stops it.
+// The convergence test is never taken on the planes: the next projection's step decides it, so
+// the fit is the one every step projecting would reach, at a fraction of the projections.
+// Returns the steps taken.
+int StepOnPlanes(Lineariser& linearise, const ExactRefinementOptions& options, double length,
+                 double last_motion, PoseChart& chart) {
+  Mat6 h;
+  Vec6 g;
+  Eigen::SelfAdjointEigenSolver<Mat6> eig;
+  const double budget = 2 * last_motion;
+  double travelled = 0;
+  for (int k = 0; k < options.plane_steps; ++k) {
+    const Linearisation lin = linearise.OnPlanes(chart.Pose());
+    if (lin.used < 6) return k;
+    const Mat6 basis = chart.Basis();
+    ChartNormalEquations(lin, basis, options.hold, &h, &g);
+    eig.compute(h);
+    const double threshold =
+        options.undetermined_relative_eigenvalue * std::max(eig.eigenvalues()[5], 0.0);
+    const Vec6 step = MinimumNormStep(eig, g, threshold);
+    const Vec6 motion = basis * step;
+    travelled += motion.norm();
+    if (!(motion.norm() <= last_motion) || !(travelled <= budget)) return k;
+    last_motion = motion.norm();
+    chart.Apply(step, 1.0);
+    if (motion.tail<3>().norm() * 1e3 < options.translation_tolerance_um &&
+        motion.head<3>().norm() / length * 1e6 < options.rotation_tolerance_urad)
+      return k + 1;
+  }
+  return options.plane_steps;
+}
+
+}  // namespace
 
 ExactRefinementResult RefineExact(const ExactSurface& design,
                                   const std::vector<Vec3>& points_in_measurement,
@@ -554,6 +630,9 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
       result.message = Str("converged after ", result.iterations, " steps");
       break;
     }
+    // A full step: near the fit, where the foot points' tangent planes stand for the surface.
+    if (shrink == 1.0)
+      result.plane_steps += StepOnPlanes(linearise, options, length, motion.norm(), chart);
   }
 
   result.design_from_measurement = chart.Pose();

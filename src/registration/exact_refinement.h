@@ -60,6 +60,9 @@ HeldDofs ParseHeldDofs(const std::string& text, const std::string& what);
 
 struct ExactRefinementOptions {
   int max_iterations = 50;                 // Gauss-Newton steps at most
+  // Steps on the last foot points' tangent planes after each full step (no projection; each
+  // costs a tenth of one), at most; 0: every step projects every point.
+  int plane_steps = 20;
   double translation_tolerance_um = 1e-3;  // converged when a step moves less than this, um
   double rotation_tolerance_urad = 1e-2;   // ... and turns less than this, urad
   RobustKernel robust_kernel = RobustKernel::kHuber;  // weighting of large residuals
@@ -93,7 +96,8 @@ struct UndeterminedDirection {
 
 struct ExactRefinementResult {
   Rigid3d design_from_measurement;   // refined pose
-  int iterations = 0;                // Gauss-Newton steps taken
+  int iterations = 0;                // Gauss-Newton steps taken, each after projecting every point
+  int plane_steps = 0;               // steps taken on tangent planes between them (plane_steps)
   bool converged = false;            // the last step was below both tolerances
   std::string message;               // why it stopped
   // RMS signed distance at the starting pose (as the chart starts it: held components moved to
