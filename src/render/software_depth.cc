@@ -8,6 +8,7 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/parallel.h"
 
 namespace lensqc::render {
 namespace {
@@ -28,6 +29,12 @@ constexpr double kSubpixel = 65536.0;
 // Beyond this many pixels from the image a vertex is not drawn (the products must fit 127 bits).
 constexpr double kMaxPixels = 17592186044416.0;  // 2^44
 constexpr double kMaxImagePixels = 16384.0 * 16384.0;  // the views' own limit (options: 16384 px)
+
+// Bands of rows drawn in parallel (RasteriseDepth): a few per thread of a small machine, so that
+// a lens in the middle of the image leaves no thread idle for long.
+constexpr int kBands = 4;
+// Boxes narrower than this many pixels are scanned whole on each row (DrawSnapped).
+constexpr int kNarrowBoxPx = 16;
 
 struct Snapped {
   int64_t x = 0, y = 0;
@@ -67,6 +74,7 @@ struct Target {
   const View* view = nullptr;
   std::vector<float>* depth = nullptr;  // nearest eye depth per pixel, +inf where none
   bool perspective = false;
+  int row_begin = 0, row_end = 0;  // the band of rows drawn, [begin, end)
 };
 
 template <typename Int>
@@ -90,8 +98,9 @@ void DrawSnapped(const Target& t, const ScreenVertex& v0, const ScreenVertex& w1
   // One pixel of slack each way: the snapped corners may lie a hair outside the unsnapped box.
   const int col0 = std::max(0, static_cast<int>(std::floor(min_x)) - 1);
   const int col1 = std::min(width - 1, static_cast<int>(std::ceil(max_x)) + 1);
-  const int row0 = std::max(0, static_cast<int>(std::floor(min_y)) - 1);
-  const int row1 = std::min(height - 1, static_cast<int>(std::ceil(max_y)) + 1);
+  const int row0 = std::max(t.row_begin, static_cast<int>(std::floor(min_y)) - 1);
+  const int row1 = std::min(t.row_end - 1, static_cast<int>(std::ceil(max_y)) + 1);
+  if (row0 > row1) return;
   const double inv_area = 1.0 / static_cast<double>(ccw ? area2 : -area2);
   // Orthographic: the eye depth is linear in the image; perspective: its reciprocal is.
   const double q0 = t.perspective ? 1.0 / v0.depth : v0.depth;
@@ -106,15 +115,19 @@ void DrawSnapped(const Target& t, const ScreenVertex& v0, const ScreenVertex& w1
     // wider each way; the exact test below decides), so that a thin triangle's box is not scanned
     // whole.
     double lo = 0, hi = col1 - col0;
-    for (const auto& [w, step] :
-         {std::pair{w0, step0}, std::pair{w1, step1}, std::pair{w2, step2}}) {
-      if (step == 0) {
-        if (w < 0) hi = -1;  // never inside on this row (0: the tie decides, per pixel)
-        continue;
+    // A narrow box (most triangles of a fine mesh) is scanned whole: three divisions a row cost
+    // more than the few pixels they would spare.
+    if (col1 - col0 >= kNarrowBoxPx) {
+      for (const auto& [w, step] :
+           {std::pair{w0, step0}, std::pair{w1, step1}, std::pair{w2, step2}}) {
+        if (step == 0) {
+          if (w < 0) hi = -1;  // never inside on this row (0: the tie decides, per pixel)
+          continue;
+        }
+        const double zero = -static_cast<double>(w) / static_cast<double>(step);
+        if (step > 0) lo = std::max(lo, std::floor(zero) - 1);
+        else hi = std::min(hi, std::ceil(zero) + 1);
       }
-      const double zero = -static_cast<double>(w) / static_cast<double>(step);
-      if (step > 0) lo = std::max(lo, std::floor(zero) - 1);
-      else hi = std::min(hi, std::ceil(zero) + 1);
     }
     if (!(lo <= hi)) continue;
     const int skip = static_cast<int>(lo);
@@ -198,16 +211,31 @@ DepthImage RasteriseDepth(const Mesh& mesh, const Rigid3d& world_from_mesh, cons
   }
   const size_t pixels = static_cast<size_t>(view.width_px) * view.height_px;
   std::vector<float> depth(pixels, std::numeric_limits<float>::infinity());
-  const Target target{&view, &depth, perspective};
-  for (const auto& tri : mesh.triangles) {
-    const ScreenVertex &a = screen[tri[0]], &b = screen[tri[1]], &c = screen[tri[2]];
-    if (perspective && !(a.depth >= view.near_mm && b.depth >= view.near_mm &&
-                         c.depth >= view.near_mm)) {
-      DrawClipped(target, {in_view[tri[0]], in_view[tri[1]], in_view[tri[2]]});
-      continue;
+  // Bands of rows drawn in parallel, each by one thread over every triangle in the mesh's order:
+  // a pixel is written by its band's thread alone, in the same order as by one thread, so the
+  // image is the same on any number of threads. A triangle whose vertices all lie on one side of
+  // a band (with a pixel of slack, as DrawSnapped's box) is passed over without being set up.
+  const int bands = view.height_px >= 64 ? kBands : 1;
+  ParallelFor(static_cast<size_t>(bands), [&](size_t begin, size_t end) {
+    for (size_t band = begin; band < end; ++band) {
+      Target target{&view, &depth, perspective};
+      target.row_begin = static_cast<int>(band * view.height_px / bands);
+      target.row_end = static_cast<int>((band + 1) * view.height_px / bands);
+      const double above = target.row_begin - 2.0, below = target.row_end + 1.0;
+      for (const auto& tri : mesh.triangles) {
+        const ScreenVertex &a = screen[tri[0]], &b = screen[tri[1]], &c = screen[tri[2]];
+        if (perspective && !(a.depth >= view.near_mm && b.depth >= view.near_mm &&
+                             c.depth >= view.near_mm)) {
+          DrawClipped(target, {in_view[tri[0]], in_view[tri[1]], in_view[tri[2]]});
+          continue;
+        }
+        if ((a.py < above && b.py < above && c.py < above) ||
+            (a.py > below && b.py > below && c.py > below))
+          continue;
+        DrawTriangle(target, a, b, c);
+      }
     }
-    DrawTriangle(target, a, b, c);
-  }
+  }, {.min_items_per_thread = 1});
   DepthImage image;
   image.width = view.width_px;
   image.height = view.height_px;
