@@ -178,19 +178,6 @@ void RequireOutputs(const Args& args,
   RequireWritableOutputs(folder_files);
 }
 
-// --max-memory-mb's value: a whole number of MB >= 0 (0: no limit).
-double MaxMemoryMb(const std::string& text) {
-  size_t used = 0;
-  long mb = -1;
-  try {
-    mb = std::stol(text, &used);
-  } catch (const std::exception&) {
-  }
-  if (used != text.size() || mb < 0)
-    throw UsageError("--max-memory-mb '" + text + "' is not a whole number of MB >= 0");
-  return static_cast<double>(mb);
-}
-
 }  // namespace
 
 int RunCheck(const std::vector<std::string>& argv) {
@@ -208,9 +195,6 @@ int RunCheck(const std::vector<std::string>& argv) {
               "deviation's Zernike series, a DCS sag grid (0.5 mm) over the design's square, '?' "
               "where nothing was measured; only for a verdict on a sufficiently covered lens "
               "(else none, and an earlier file there is removed)");
-  args.Option("max-memory-mb", "MB",
-              "refuse, before reading it, a point file whose check would need more memory than "
-              "this (estimated from its point count; no outputs, exit 2)", "0 (no limit)");
   args.Flag("progress",
             "print a progress line on stderr (stage, points read, elapsed) for a check longer "
             "than 2 s (on by itself when stderr is a terminal)");
@@ -222,9 +206,9 @@ int RunCheck(const std::vector<std::string>& argv) {
   const std::filesystem::path out = args.Get("out");
   const std::vector<CheckInput> inputs = CheckInputsOf(args, options);
   RequireReadableInputs(inputs);
-  if (args.Has("max-memory-mb"))
-    qc::RequireMemoryWithin(options.measured_path, MaxMemoryMb(args.Get("max-memory-mb")),
-                            options.deviations_format);
+  // Before any output: a refused file leaves no folder (RunCheck holds it to the limit too, for
+  // a batch's lenses; the file's count is kept, so it is counted once).
+  qc::RequireMemoryWithin(options.measured_path, options.max_memory_mb, options.deviations_format);
   RequireOutputs(args, out, inputs);
   std::optional<ProgressLine> progress;
   // Tests shorten the 2 s a check runs before the line appears.

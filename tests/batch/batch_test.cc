@@ -883,6 +883,23 @@ TEST(Manifest, WhoAndWhereColumnsAreCheckedFreeText) {
                       {"manifest.csv:2", "column job", "not valid UTF-8"});
 }
 
+// Issue 31: a lens whose point file would need more memory than max_memory_mb (a manifest cell
+// here) is an error of its own, said in its reason, and the batch goes on with the next.
+TEST(Batch, ALensOverTheMemoryLimitIsAnErrorAndTheBatchGoesOn) {
+  const fs::path out = testing::ScratchDir();
+  std::vector<ManifestEntry> lenses = TwoGoodLenses();
+  lenses[0].options["max_memory_mb"] = "1";
+  const BatchResult b = RunBatch(lenses, Options(out, 2));
+  EXPECT_EQ(b.checked, 2u);
+  EXPECT_EQ(b.errors, 1u);
+  EXPECT_EQ(b.pass, 1u);
+  const auto rows = ByLens(b);
+  EXPECT_EQ(rows.at("L0").verdict, Verdict::kError);
+  EXPECT_NE(rows.at("L0").reason.find("needs about"), std::string::npos) << rows.at("L0").reason;
+  EXPECT_NE(rows.at("L0").reason.find("more than --max-memory-mb 1"), std::string::npos);
+  EXPECT_EQ(rows.at("L1").verdict, Verdict::kPass) << rows.at("L1").reason;
+}
+
 TEST(Batch, TwoOutputFoldersOnOneHistoryKeepEveryRow) {
   const fs::path dir = testing::ScratchDir();
   const std::vector<ManifestEntry> lenses = TwoGoodLenses();

@@ -26,6 +26,7 @@
 #include "core/parallel.h"
 #include "metrology/probe.h"
 #include "qc/check/check_stages.h"
+#include "qc/check/memory_estimate.h"
 #include "qc/lens/design_symmetry.h"
 #include "qc/lens/json_io.h"
 #include "qc/check/options.h"
@@ -830,6 +831,7 @@ CheckResult RunCheck(const CheckOptions& given, const PreparedDesign* prepared,
     given.Validate();
     ValidateLensPowerOptions(given);
     r.lens_id = given.lens_id.empty() ? DefaultLensId(given.measured_path) : given.lens_id;
+    RequireMemoryWithin(given.measured_path, given.max_memory_mb, given.deviations_format);
 
     // 1. Inputs. Where the options draw through EGL and no batch's renderer is given, the EGL
     //    context is made on another thread while the design and the measurement are read and

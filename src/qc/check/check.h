@@ -205,6 +205,10 @@ struct CheckOptions {
   // The per-point output (deviations.csv, deviations.ply, both, or auto by the point count).
   // Not part of the history key's figures, but of its options: another format is other files.
   DeviationsFormat deviations_format = DeviationsFormat::kCsv;
+  // A point file whose check would need more memory than this (MiB, estimated from its point
+  // count before it is read: qc/check/memory_estimate.h) is refused, an error verdict, not an
+  // out-of-memory kill; 0: no limit. A batch with --jobs N may hold N such lenses at once.
+  int max_memory_mb = 0;
 
   // Checks every option against the table's ranges (messages name the option as the user types
   // it) and the registration's own cross-field rules. Throws InvalidInputError.

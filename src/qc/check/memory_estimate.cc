@@ -3,7 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <map>
+#include <mutex>
+#include <optional>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "core/errors.h"
@@ -31,15 +35,19 @@ bool IsPly(const std::filesystem::path& p) {
   return ext == ".ply";
 }
 
-}  // namespace
+// A text file's count is a pass over it: `check` holds a file to the limit before it makes its
+// outputs and RunCheck again, so the counts are kept per file (its path, size and time) for the
+// process's life.
+struct CountKey {
+  std::string path;
+  std::uintmax_t bytes = 0;
+  std::filesystem::file_time_type written;
+  bool operator<(const CountKey& o) const {
+    return std::tie(path, bytes, written) < std::tie(o.path, o.bytes, o.written);
+  }
+};
 
-MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, DeviationsFormat format) {
-  std::ifstream in(measured, std::ios::binary);
-  if (!in) throw IoError(measured.string() + ": cannot read");
-  MemoryEstimate e;
-  std::error_code ec;
-  const auto size = std::filesystem::file_size(measured, ec);
-  e.file_mb = ec ? 0.0 : static_cast<double>(size) / 1048576.0;
+size_t CountPoints(const std::filesystem::path& measured, std::ifstream& in) {
   std::vector<char> buffer(1 << 20);
   if (IsPly(measured)) {
     // The header is at the start; 64 KiB holds any header lensqc reads.
@@ -47,17 +55,44 @@ MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, Deviat
     const metrology::PlyHeader h = metrology::ParsePlyHeader(
         std::string_view(buffer.data(), static_cast<size_t>(in.gcount())), measured.string());
     const size_t v = h.Find("vertex");
-    e.points = v < h.elements.size() ? h.elements[v].count : 0;
-  } else {
-    size_t lines = 0;
-    char last = '\n';
-    while (in.read(buffer.data(), static_cast<std::streamsize>(buffer.size())) || in.gcount() > 0) {
-      const size_t got = static_cast<size_t>(in.gcount());
-      lines += static_cast<size_t>(std::count(buffer.data(), buffer.data() + got, '\n'));
-      last = buffer[got - 1];
-    }
-    if (in.bad()) throw IoError(measured.string() + ": cannot read");
-    e.points = lines + (last != '\n');
+    return v < h.elements.size() ? h.elements[v].count : 0;
+  }
+  size_t lines = 0;
+  char last = '\n';
+  while (in.read(buffer.data(), static_cast<std::streamsize>(buffer.size())) || in.gcount() > 0) {
+    const size_t got = static_cast<size_t>(in.gcount());
+    lines += static_cast<size_t>(std::count(buffer.data(), buffer.data() + got, '\n'));
+    last = buffer[got - 1];
+  }
+  if (in.bad()) throw IoError(measured.string() + ": cannot read");
+  return lines + (last != '\n');
+}
+
+}  // namespace
+
+MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, DeviationsFormat format) {
+  std::ifstream in(measured, std::ios::binary);
+  if (!in) throw IoError(measured.string() + ": cannot read");
+  MemoryEstimate e;
+  std::error_code size_ec, path_ec, time_ec;
+  const auto size = std::filesystem::file_size(measured, size_ec);
+  e.file_mb = size_ec ? 0.0 : static_cast<double>(size) / 1048576.0;
+  CountKey key;
+  key.path = std::filesystem::absolute(measured, path_ec).string();
+  key.bytes = size;
+  key.written = std::filesystem::last_write_time(measured, time_ec);
+  const bool keyed = !size_ec && !path_ec && !time_ec;
+  static std::mutex mutex;
+  static std::map<CountKey, size_t> counted;
+  std::optional<size_t> known;
+  if (keyed) {
+    const std::lock_guard<std::mutex> lock(mutex);
+    if (const auto it = counted.find(key); it != counted.end()) known = it->second;
+  }
+  e.points = known ? *known : CountPoints(measured, in);
+  if (keyed && !known) {
+    const std::lock_guard<std::mutex> lock(mutex);
+    counted[key] = e.points;
   }
   const bool csv = DeviationsFilesFor(format, e.points).csv;
   e.estimate_mb = kBaseMb + static_cast<double>(e.points) *

@@ -167,6 +167,10 @@ std::vector<OptionSpec> AnalysisRows() {
                     }},
        {}, "", kAll, "per-point output: deviations.csv, deviations.ply (binary PLY), both, or auto "
        "(the PLY above 200000 points, else the CSV)"},
+      {"max_memory_mb", {}, "MB", "MB", Field(max_memory_mb), AtLeast(0), "",
+       kCommandLine | kManifest,
+       "refuse, before reading it, a point file whose check would need more memory than this "
+       "(estimated from its point count; an error verdict, exit 2; 0: no limit)"},
       {"depth_stage", {}, "", "", Field(registration.depth_buffer_stage), {}, "", kCommandLine,
        "depth-buffer registration stage before the exact refinement"},
       {"depth_rendering", {}, "", "R",
