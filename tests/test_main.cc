@@ -8,6 +8,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <random>
+#include <string>
 
 #include "core/log.h"
 #include "test_util.h"
@@ -23,7 +24,8 @@ int main(int argc, char** argv) {
   const int failed = RUN_ALL_TESTS();
   std::error_code ec;
   if (!std::filesystem::exists(lensqc::testing::ScratchRoot(), ec)) return failed;
-  if (failed == 0 && !std::getenv("LENSQC_TEST_KEEP"))
+  const char* keep = std::getenv("LENSQC_TEST_KEEP");
+  if (failed == 0 && !(keep && *keep && std::string(keep) != "0"))
     std::filesystem::remove_all(lensqc::testing::ScratchRoot(), ec);
   else
     std::fprintf(stderr, "test files kept in %s\n", lensqc::testing::ScratchRoot().c_str());

@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
@@ -41,8 +42,12 @@ inline std::mt19937_64 Rng(uint64_t seed = 42) { return std::mt19937_64(seed); }
 // it when every test passed, and keeps it and says where when one failed; LENSQC_TEST_KEEP set
 // keeps it always. A suite's runs thus leave nothing behind in the temporary folder.
 inline const std::filesystem::path& ScratchRoot() {
-  static const std::filesystem::path root = std::filesystem::temp_directory_path() /
-                                            "lensqc-tests" / ("run-" + std::to_string(::getpid()));
+  // The process id and the start's nanoseconds: containers sharing a temporary folder may run
+  // processes of the same id.
+  static const std::filesystem::path root =
+      std::filesystem::temp_directory_path() / "lensqc-tests" /
+      ("run-" + std::to_string(::getpid()) + "-" +
+       std::to_string(std::chrono::steady_clock::now().time_since_epoch().count() % 1000000007));
   return root;
 }
 

@@ -7,6 +7,7 @@
 #include <cstring>
 #include <fstream>
 #include <string>
+#include <string_view>
 #include <system_error>
 #include <vector>
 
@@ -19,9 +20,30 @@ namespace fs = std::filesystem;
 
 constexpr char kTrimMarker[] = ".lensqc-trimmed";
 
-bool EndsWith(const std::string& s, const char* tail) {
-  const size_t n = std::strlen(tail);
-  return s.size() >= n && s.compare(s.size() - n, n, tail) == 0;
+bool IsLowerHex(char c) { return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'); }
+
+// Takes `n` characters that all satisfy `ok` from the front of `rest`.
+bool Take(std::string_view& rest, size_t n, bool (*ok)(char)) {
+  if (rest.size() < n) return false;
+  for (size_t i = 0; i < n; ++i)
+    if (!ok(rest[i])) return false;
+  rest.remove_prefix(n);
+  return true;
+}
+
+// Takes `word` from the front of `rest`.
+bool Take(std::string_view& rest, std::string_view word) {
+  if (rest.substr(0, word.size()) != word) return false;
+  rest.remove_prefix(word.size());
+  return true;
+}
+
+// Takes one or more decimal digits from the front of `rest`.
+bool TakeDigits(std::string_view& rest) {
+  size_t n = 0;
+  while (n < rest.size() && rest[n] >= '0' && rest[n] <= '9') ++n;
+  rest.remove_prefix(n);
+  return n > 0;
 }
 
 }  // namespace
@@ -37,8 +59,9 @@ std::uintmax_t CacheBudgetBytes() {
       if (ec == std::errc() && at == end && v >= 1 && v <= 10'000'000)
         mb = v;
       else
-        LogWarning("LENSQC_CACHE_MAX_MB=", text, " is not a whole number of MiB from 1 to 10000000; ",
-                   "the cache folder keeps to ", kDefaultCacheBudgetMb, " MiB");
+        LogWarning("LENSQC_CACHE_MAX_MB=", text,
+                   " is not a whole number of MiB from 1 to 10000000; the cache folder keeps to ",
+                   kDefaultCacheBudgetMb, " MiB");
     }
     return mb << 20;
   }();
@@ -47,7 +70,15 @@ std::uintmax_t CacheBudgetBytes() {
 
 bool IsCacheFileName(const fs::path& name) {
   const std::string s = name.filename().string();
-  return EndsWith(s, ".tess") || (s.rfind("design-", 0) == 0 && EndsWith(s, ".brep"));
+  std::string_view rest = s;
+  // A tessellation: "<16 hex>-face<K>-<16 hex>.tess" (TessellationKey::FileName).
+  if (Take(rest, 16, IsLowerHex) && Take(rest, "-face") && TakeDigits(rest) && Take(rest, "-") &&
+      Take(rest, 16, IsLowerHex) && rest == ".tess")
+    return true;
+  // A translated design: "design-<64 hex>.step.brep" or ".iges.brep" (nurbs/design_io.cc).
+  rest = s;
+  return Take(rest, "design-") && Take(rest, 64, IsLowerHex) &&
+         (rest == ".step.brep" || rest == ".iges.brep");
 }
 
 void MarkCacheFileUsed(const fs::path& file) {
@@ -82,10 +113,12 @@ CacheTrimResult TrimCacheFolder(const fs::path& dir, std::uintmax_t budget_bytes
   for (const Entry& e : entries) {
     if (r.bytes_kept <= target) break;
     std::error_code re;
-    if (!fs::remove(e.path, re) || re) continue;
+    const bool removed = fs::remove(e.path, re);
+    if (re) continue;  // not removable: still there, still counted
+    r.bytes_kept -= e.bytes;  // removed now, or by another process's trim meanwhile
+    if (!removed) continue;
     ++r.files_removed;
     r.bytes_removed += e.bytes;
-    r.bytes_kept -= e.bytes;
   }
   LogDebug(dir.string(), ": cache over its ", budget_bytes >> 20, " MiB: removed ", r.files_removed,
            " files used least recently (", r.bytes_removed >> 20, " MiB)");

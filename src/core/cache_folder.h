@@ -2,8 +2,9 @@
 // budget, so that a station that checks a new freeform design with every lens never fills its
 // disk: past the budget the files used least recently are removed. A file read from the cache is
 // marked used (its modification time set to now), so what a station keeps using stays. Only the
-// cache's own files are ever removed ("*.tess", "design-*.brep"); anything else in the folder is
-// left alone and not counted.
+// cache's own files are ever removed, by their exact names ("<16 hex>-face<K>-<16 hex>.tess",
+// "design-<64 hex>.step.brep" or ".iges.brep"); anything else in the folder (a writer's
+// temporary, a user's own file) is left alone and not counted.
 #pragma once
 
 #include <cstddef>

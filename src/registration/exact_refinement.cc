@@ -150,7 +150,8 @@ class Lineariser {
     for (size_t i = 0; i < n; ++i) queries_[i] = pose * points_[i];
     // Each foot point leaves only what the step needs (its normal, its signed distance, whether
     // it converged inside the face), in arrays kept across iterations: 33 bytes a point, not a
-    // FootPoint's 80 (a million points' projections are held at once).
+    // FootPoint's 80 (a million points' projections are held at once), and 20 more for the steps
+    // on the tangent planes (OnPlanes: the plane's offset, the valid list, the residuals).
     ParallelOptions parallel;
     parallel.max_threads = options_.threads > 0 ? size_t(options_.threads) : 0;
     parallel.min_items_per_thread = 256;
@@ -534,9 +535,10 @@ namespace {
 // Up to options.plane_steps Gauss-Newton steps on the tangent planes of the last projection's
 // foot points (Lineariser::OnPlanes), each no longer than the one before it (the first no longer
 // than the projection's own step, `last_motion`: the scaled motion's norm) and all together at
-// most twice that step, until one is below the tolerances. The planes stand for the surface only near where they touch it: where
-// large residuals leave a direction constrained by the surface's curvature alone (a toric sliding
-// along itself under a form error), a step on them runs off and the contraction test stops it.
+// most twice that step, until one is below the tolerances. The planes stand for the surface only
+// near where they touch it: where large residuals leave a direction constrained by the surface's
+// curvature alone (a toric sliding along itself under a form error), a step on them runs off and
+// the contraction test stops it.
 // The convergence test is never taken on the planes: the next projection's step decides it, so
 // the fit is the one every step projecting would reach, at a fraction of the projections.
 // Returns the steps taken.
@@ -630,8 +632,9 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
       result.message = Str("converged after ", result.iterations, " steps");
       break;
     }
-    // A full step: near the fit, where the foot points' tangent planes stand for the surface.
-    if (shrink == 1.0)
+    // A full step: near the fit, where the foot points' tangent planes stand for the surface
+    // (not after the last projection allowed: the pose returned is one a projection measured).
+    if (shrink == 1.0 && iter + 1 < options.max_iterations)
       result.plane_steps += StepOnPlanes(linearise, options, length, motion.norm(), chart);
   }
 

@@ -59,7 +59,7 @@ struct HeldDofs {
 HeldDofs ParseHeldDofs(const std::string& text, const std::string& what);
 
 struct ExactRefinementOptions {
-  int max_iterations = 50;                 // Gauss-Newton steps at most
+  int max_iterations = 50;                 // Gauss-Newton steps that project every point, at most
   // Steps on the last foot points' tangent planes after each full step (no projection; each
   // costs a tenth of one), at most; 0: every step projects every point.
   int plane_steps = 20;

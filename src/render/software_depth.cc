@@ -30,8 +30,8 @@ constexpr double kSubpixel = 65536.0;
 constexpr double kMaxPixels = 17592186044416.0;  // 2^44
 constexpr double kMaxImagePixels = 16384.0 * 16384.0;  // the views' own limit (options: 16384 px)
 
-// Bands of rows drawn in parallel (RasteriseDepth): a few per thread of a small machine, so that
-// a lens in the middle of the image leaves no thread idle for long.
+// Bands of rows drawn in parallel (RasteriseDepth), one thread each at most: two a thread on the
+// project's 2-core machine, so that a lens in the middle of the image keeps both busy.
 constexpr int kBands = 4;
 // Boxes narrower than this many pixels are scanned whole on each row (DrawSnapped).
 constexpr int kNarrowBoxPx = 16;

@@ -59,10 +59,10 @@ TEST(RefineExact, SeedsFromANearbyPoseGiveTheSameFit) {
 }
 
 // Steps on the foot points' tangent planes between projections (plane_steps) reach the fit that
-// projecting at every step reaches, with half the projections or fewer (3 against 7 here): a Huber fit of a noisy
-// freeform with a bump (IRLS converges linearly, every step a projection before), and a held
-// toric with tens of micrometres of form error, where the planes would slide along the torus
-// and the contraction test stops them.
+// projecting at every step reaches, with half the projections or fewer (3 against 7 here), on a
+// Huber fit of a noisy freeform with outliers (IRLS converges linearly, every step a projection
+// before). Where the planes would slide along a held toric under tens of micrometres of form
+// error, the contraction test stops them: RefineExactHold.HoldingRzTurnsTheAxisErrorIntoFormError.
 TEST(RefineExact, StepsOnTangentPlanesReachTheSameFitWithFewerProjections) {
   const auto design = testing::TestFreeform();
   const Rigid3d measurement_from_design = Misplacement(15, 10);

@@ -36,8 +36,9 @@ bool IsPly(const std::filesystem::path& p) {
 }
 
 // A text file's count is a pass over it: `check` holds a file to the limit before it makes its
-// outputs and RunCheck again, so the counts are kept per file (its path, size and time) for the
-// process's life.
+// outputs and RunCheck again, so the counts are kept per file (its path, size and time), the
+// last kKeptCounts files' at most.
+constexpr size_t kKeptCounts = 64;
 struct CountKey {
   std::string path;
   std::uintmax_t bytes = 0;
@@ -92,6 +93,7 @@ MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, Deviat
   e.points = known ? *known : CountPoints(measured, in);
   if (keyed && !known) {
     const std::lock_guard<std::mutex> lock(mutex);
+    if (counted.size() >= kKeptCounts) counted.clear();  // a watcher's stream of new files
     counted[key] = e.points;
   }
   const bool csv = DeviationsFilesFor(format, e.points).csv;

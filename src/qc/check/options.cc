@@ -274,7 +274,8 @@ std::vector<OptionSpec> RegistrationRows() {
        "more points are thinned to every k-th for the registration's exact stage (0: all); the "
        "deviation rounds refit all"},
       {"exact_max_iterations", {}, "", "N", Field(registration.exact.max_iterations), AtLeast(0),
-       "", 0, "Gauss-Newton steps at most"},
+       "", 0, "Gauss-Newton steps that project every point, at most (each followed by up to 20 "
+       "on the foot points' tangent planes)"},
       {"exact_translation_tolerance_um", {}, "um", "T",
        Field(registration.exact.translation_tolerance_um), Above(0), "", 0,
        "converged when a step moves less than this"},

@@ -134,6 +134,8 @@ std::string OptionsForHistory(const CheckOptions& o) {
   // same check.
   j.erase("guess_threads");
   j.erase("exact_threads");
+  // max_memory_mb stays: it changes no figure of a check, but it may refuse the lens, and a
+  // refusal is a row a later run reuses like any other; another limit is another check.
   // Who and where neither: the same lens checked at two stations is the same check.
   for (const char* who : {"station", "operator", "job", "generator"}) j.erase(who);
   // A file an option names (fixture, reference points, the other surface, a job file) is part of
