@@ -532,6 +532,34 @@ std::vector<FootPoint> ProjectSeeded(const ExactSurface& design,
 
 namespace {
 
+// The minimum-norm Gauss-Newton step of a linearisation, in the chart's coordinates.
+struct ChartStep {
+  Mat6 basis = Mat6::Identity();            // the chart's basis at the pose (PoseChart::Basis)
+  Eigen::SelfAdjointEigenSolver<Mat6> eig;  // of the normal matrix in chart coordinates
+  double threshold = 0;                     // eigenvalues up to this are undetermined directions
+  Vec6 step = Vec6::Zero();                 // chart coordinates, scaled
+  Vec6 motion = Vec6::Zero();               // the design-frame increment it makes, (L omega, t)
+};
+
+void SolveChartStep(const Linearisation& lin, const PoseChart& chart,
+                    const ExactRefinementOptions& options, ChartStep& s) {
+  s.basis = chart.Basis();
+  Mat6 h;
+  Vec6 g;
+  ChartNormalEquations(lin, s.basis, options.hold, &h, &g);
+  s.eig.compute(h);
+  s.threshold = options.undetermined_relative_eigenvalue * std::max(s.eig.eigenvalues()[5], 0.0);
+  s.step = MinimumNormStep(s.eig, g, s.threshold);
+  s.motion = s.basis * s.step;
+}
+
+// Whether a motion (ChartStep::motion, taken whole) moves less than the translation tolerance
+// and turns less than the rotation tolerance.
+bool BelowTolerances(const Vec6& motion, double length, const ExactRefinementOptions& options) {
+  return motion.tail<3>().norm() * 1e3 < options.translation_tolerance_um &&
+         (motion.head<3>() / length).norm() * 1e6 < options.rotation_tolerance_urad;
+}
+
 // Up to options.plane_steps Gauss-Newton steps on the tangent planes of the last projection's
 // foot points (Lineariser::OnPlanes), each no longer than the one before it (the first no longer
 // than the projection's own step, `last_motion`: the scaled motion's norm) and all together at
@@ -544,28 +572,18 @@ namespace {
 // Returns the steps taken.
 int StepOnPlanes(Lineariser& linearise, const ExactRefinementOptions& options, double length,
                  double last_motion, PoseChart& chart) {
-  Mat6 h;
-  Vec6 g;
-  Eigen::SelfAdjointEigenSolver<Mat6> eig;
+  ChartStep s;
   const double budget = 2 * last_motion;
   double travelled = 0;
   for (int k = 0; k < options.plane_steps; ++k) {
     const Linearisation lin = linearise.OnPlanes(chart.Pose());
     if (lin.used < 6) return k;
-    const Mat6 basis = chart.Basis();
-    ChartNormalEquations(lin, basis, options.hold, &h, &g);
-    eig.compute(h);
-    const double threshold =
-        options.undetermined_relative_eigenvalue * std::max(eig.eigenvalues()[5], 0.0);
-    const Vec6 step = MinimumNormStep(eig, g, threshold);
-    const Vec6 motion = basis * step;
-    travelled += motion.norm();
-    if (!(motion.norm() <= last_motion) || !(travelled <= budget)) return k;
-    last_motion = motion.norm();
-    chart.Apply(step, 1.0);
-    if (motion.tail<3>().norm() * 1e3 < options.translation_tolerance_um &&
-        motion.head<3>().norm() / length * 1e6 < options.rotation_tolerance_urad)
-      return k + 1;
+    SolveChartStep(lin, chart, options, s);
+    travelled += s.motion.norm();
+    if (!(s.motion.norm() <= last_motion) || !(travelled <= budget)) return k;
+    last_motion = s.motion.norm();
+    chart.Apply(s.step, 1.0);
+    if (BelowTolerances(s.motion, length, options)) return k + 1;
   }
   return options.plane_steps;
 }
@@ -593,10 +611,7 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
   Lineariser linearise(design, points_in_measurement, length, options, seeds_uv);
 
   Linearisation lin;
-  Mat6 basis = Mat6::Identity(), h;
-  Vec6 g;
-  Eigen::SelfAdjointEigenSolver<Mat6> eig;
-  double threshold = 0;
+  ChartStep s;
   for (int iter = 0;; ++iter) {
     lin = linearise.At(chart.Pose());
     if (iter == 0) result.initial_rms_um = lin.rms_unweighted_um;
@@ -605,29 +620,23 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
                            " outside the face, ", lin.not_converged, " without foot point)");
       break;
     }
-    basis = chart.Basis();
-    ChartNormalEquations(lin, basis, options.hold, &h, &g);
-    eig.compute(h);
-    threshold = options.undetermined_relative_eigenvalue * std::max(eig.eigenvalues()[5], 0.0);
+    SolveChartStep(lin, chart, options, s);
     if (iter == options.max_iterations) {
       result.message = Str("stopped at max_iterations (", options.max_iterations, ")");
       break;
     }
-    const Vec6 step = MinimumNormStep(eig, g, threshold);
-    const Vec6 motion = basis * step;  // the design-frame increment the step makes, scaled
-    const Vec3 omega = motion.head<3>() / length;
-    const Vec3 t = motion.tail<3>();
+    const Vec3 omega = s.motion.head<3>() / length;
+    const Vec3 t = s.motion.tail<3>();
     const double shrink = std::max({1.0, omega.norm() / options.max_step_rotation_rad,
                                     t.norm() / options.max_step_translation_mm});
-    chart.Apply(step, shrink);
+    chart.Apply(s.step, shrink);
     ++result.iterations;
     const double angle_urad = omega.norm() / shrink * 1e6, shift_um = t.norm() / shrink * 1e3;
     LogDebug("exact refinement step ", result.iterations, ": rms ", lin.rms_um, " um, ", lin.used,
              " points, step ", shift_um, " um / ", angle_urad, " urad");
     // A step below both tolerances ends the fit without projecting every point once more: the
     // figures below are the last linearisation's, at a pose less than the tolerances away.
-    if (shrink == 1.0 && shift_um < options.translation_tolerance_um &&
-        angle_urad < options.rotation_tolerance_urad) {
+    if (shrink == 1.0 && BelowTolerances(s.motion, length, options)) {
       result.converged = true;
       result.message = Str("converged after ", result.iterations, " steps");
       break;
@@ -635,7 +644,7 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
     // A full step: near the fit, where the foot points' tangent planes stand for the surface
     // (not after the last projection allowed: the pose returned is one a projection measured).
     if (shrink == 1.0 && iter + 1 < options.max_iterations)
-      result.plane_steps += StepOnPlanes(linearise, options, length, motion.norm(), chart);
+      result.plane_steps += StepOnPlanes(linearise, options, length, s.motion.norm(), chart);
   }
 
   result.design_from_measurement = chart.Pose();
@@ -647,7 +656,7 @@ ExactRefinementResult RefineExact(const ExactSurface& design,
   result.points_outside = lin.outside;
   result.points_not_converged = lin.not_converged;
   result.points_zero_weight = lin.zero_weight;
-  if (lin.used >= 6) FinalUncertainty(lin, eig, basis, threshold, result);
+  if (lin.used >= 6) FinalUncertainty(lin, s.eig, s.basis, s.threshold, result);
   result.seconds = timer.Seconds();
   LogDebug("exact refinement: ", result.message, ", rms ", result.residual_rms_um, " um, ",
            result.points_used, " of ", result.points_total, " points, ",

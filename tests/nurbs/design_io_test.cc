@@ -20,6 +20,7 @@
 #include <gp_Trsf.hxx>
 #include <random>
 
+#include "core/cache_folder.h"
 #include "core/errors.h"
 #include "nurbs/design.h"
 #include "nurbs/sample_designs.h"
@@ -143,6 +144,7 @@ TEST(DesignIo, TheDesignCacheGivesTheSameDesignAndSurvivesADamagedFile) {
   };
   same(ReadDesign(dir / "d.step", o));  // translated, then written
   ASSERT_TRUE(std::filesystem::exists(cache_file));
+  EXPECT_TRUE(IsCacheFileName(cache_file));  // the folder's trim knows the name (cache_folder.h)
   const auto long_ago = std::filesystem::file_time_type::clock::now() - std::chrono::hours(24);
   std::filesystem::last_write_time(cache_file, long_ago);
   same(ReadDesign(dir / "d.step", o));  // from the cache, which marks the file used

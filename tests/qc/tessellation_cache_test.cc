@@ -13,6 +13,7 @@
 #include <sstream>
 
 #include "common/analytic_surfaces.h"
+#include "core/cache_folder.h"
 #include "qc/check/check.h"
 #include "test_util.h"
 
@@ -101,6 +102,7 @@ TEST(TessellationCache, MemoryThenDiskThenMemoryWithoutTessellatingAgain) {
   EXPECT_EQ(made.note, "");
   EXPECT_EQ(sphere.calls, 1);
   EXPECT_TRUE(fs::exists(dir / key.FileName()));
+  EXPECT_TRUE(IsCacheFileName(key.FileName()));  // the folder's trim knows the name (cache_folder.h)
 
   EXPECT_EQ(CachedTessellate(sphere, key, dir).source, TessellationSource::kMemory);
   ClearTessellationMemoryCache();
