@@ -254,31 +254,34 @@ struct Loaded {
   std::filesystem::path cache_to_write;        // where the design cache is missing, if anywhere
 };
 
-// The translators' module (nurbs/exchange_module.h), loaded on first use, found from where the
-// running program is (never from a path fixed at build time: a moved or copied build tree uses
-// its own module, and no other folder is trusted): beside the executable, in ../lib/lensqc of it
-// (an installed tree), or in the build tree the executable lies in (the nearest folder above it
-// with a CMakeCache.txt, then nurbs/); LENSQC_EXCHANGE_MODULE names it explicitly. The module
-// must be this build's (the same layout and lensqc version). Throws IoError naming every place
-// tried. Called under ExchangeMutex.
-const internal::ExchangeApi& Exchange(const std::string& where) {
-  static const internal::ExchangeApi* api = nullptr;
+// The translator module of a format (nurbs/exchange_module.h), loaded on its first use, found
+// from where the running program is (never from a path fixed at build time: a moved or copied
+// build tree uses its own modules, and no other folder is trusted): beside the executable, in
+// ../lib/lensqc of it (an installed tree), or in the build tree the executable lies in (the
+// nearest folder above it with a CMakeCache.txt, then nurbs/); LENSQC_EXCHANGE_DIR names the
+// folder explicitly. The module must be this build's (the same layout, lensqc version and
+// format). Throws IoError naming every place tried. Called under ExchangeMutex.
+const internal::ExchangeApi& Exchange(const std::string& where, Format format) {
+  const bool step = format == Format::kStep;
+  static const internal::ExchangeApi* apis[2] = {nullptr, nullptr};
+  const internal::ExchangeApi*& api = apis[step ? 0 : 1];
   if (api) return *api;
   namespace fs = std::filesystem;
-  constexpr char kModule[] = "liblensqc_exchange.so";
+  const char* format_name = step ? "STEP" : "IGES";
+  const std::string module = step ? "liblensqc_exchange_step.so" : "liblensqc_exchange_iges.so";
   std::vector<fs::path> candidates;
-  if (const char* env = std::getenv("LENSQC_EXCHANGE_MODULE"); env && *env) {
-    candidates.emplace_back(env);
+  if (const char* env = std::getenv("LENSQC_EXCHANGE_DIR"); env && *env) {
+    candidates.push_back(fs::path(env) / module);
   } else {
     std::error_code ec;
     const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
     if (!ec) {
       const fs::path dir = exe.parent_path();
-      candidates.push_back(dir / kModule);
-      candidates.push_back((dir / ".." / "lib" / "lensqc" / kModule).lexically_normal());
+      candidates.push_back(dir / module);
+      candidates.push_back((dir / ".." / "lib" / "lensqc" / module).lexically_normal());
       for (fs::path up = dir; !up.empty(); up = up.parent_path()) {
         if (fs::exists(up / "CMakeCache.txt", ec)) {
-          candidates.push_back(up / "nurbs" / kModule);
+          candidates.push_back(up / "nurbs" / module);
           break;
         }
         if (up == up.root_path()) break;
@@ -304,23 +307,24 @@ const internal::ExchangeApi& Exchange(const std::string& where) {
     if (!found || found->abi != internal::kExchangeAbi ||
         found->api_size != sizeof(internal::ExchangeApi) ||
         found->read_size != sizeof(internal::ExchangeRead) || !found->version ||
-        std::string(found->version) != LENSQC_VERSION || !found->read || !found->write) {
+        std::string(found->version) != LENSQC_VERSION || !found->format ||
+        std::string(found->format) != format_name || !found->read || !found->write) {
       tried += Str(tried.empty() ? "" : "; ", file.string(),
-                   ": not this build's translator module");
+                   ": not this build's ", format_name, " translator module");
       ::dlclose(lib);
       continue;
     }
     api = found;  // kept loaded for the process's life
     return *api;
   }
-  throw IoError(Str(where, ": cannot load lensqc's STEP/IGES translator module (", tried,
-                    "); set LENSQC_EXCHANGE_MODULE to its path"));
+  throw IoError(Str(where, ": cannot load lensqc's ", format_name, " translator module (", tried,
+                    "); set LENSQC_EXCHANGE_DIR to the folder that holds it"));
 }
 
 Loaded LoadShape(const std::string& where, Format format) {
   const bool step = format == Format::kStep;
   internal::ExchangeRead read;
-  Exchange(where).read(where.c_str(), step, &read);
+  Exchange(where, format).read(where.c_str(), &read);
   if (!read.refused_setting.empty())
     throw SolverError("OpenCASCADE refused " + read.refused_setting);
   if (!read.readable) {
@@ -569,7 +573,7 @@ void WriteDesign(const ExactSurface& surface, const std::filesystem::path& path)
       if (!make.IsDone()) throw InvalidInputError(where + ": could not make a face to write");
       out = make.Face();
     }
-    const bool ok = Exchange(where).write(out, tmp.string().c_str(), format == Format::kStep);
+    const bool ok = Exchange(where, format).write(out, tmp.string().c_str());
     if (!ok) {
       std::filesystem::remove(tmp, ec);
       throw IoError(where + ": OpenCASCADE could not write the file");

@@ -1,21 +1,25 @@
-// liblensqc_exchange.so: OpenCASCADE's STEP and IGES translators behind nurbs/exchange_module.h.
-// Called by nurbs/design_io.cc under its exchange mutex (the translators keep their settings in
-// process-wide statics). Uses nothing of lensqc's libraries.
+// liblensqc_exchange_step.so and liblensqc_exchange_iges.so: OpenCASCADE's STEP or IGES
+// translator behind nurbs/exchange_module.h, one module a format (LENSQC_EXCHANGE_STEP says which
+// this build is). Called by nurbs/design_io.cc under its exchange mutex (the translators keep their
+// settings in process-wide statics). Uses nothing of lensqc's libraries.
 #include "nurbs/exchange_module.h"
 
 #include <IFSelect_ReturnStatus.hxx>
+#include <Interface_Check.hxx>
+#include <Interface_CheckIterator.hxx>
+#include <Interface_InterfaceModel.hxx>
+#include <Interface_Static.hxx>
+#if LENSQC_EXCHANGE_STEP
+#include <STEPControl_Reader.hxx>
+#include <STEPControl_Writer.hxx>
+#include <TColStd_SequenceOfAsciiString.hxx>
+#else
 #include <IGESControl_Controller.hxx>
 #include <IGESControl_Reader.hxx>
 #include <IGESControl_Writer.hxx>
 #include <IGESData_GlobalSection.hxx>
 #include <IGESData_IGESModel.hxx>
-#include <Interface_Check.hxx>
-#include <Interface_CheckIterator.hxx>
-#include <Interface_InterfaceModel.hxx>
-#include <Interface_Static.hxx>
-#include <STEPControl_Reader.hxx>
-#include <STEPControl_Writer.hxx>
-#include <TColStd_SequenceOfAsciiString.hxx>
+#endif
 #include <TCollection_HAsciiString.hxx>
 #include <XSControl_TransferReader.hxx>
 #include <XSControl_WorkSession.hxx>
@@ -57,53 +61,63 @@ std::string FailedEntities(const Interface_CheckIterator& checks,
   return out.str();
 }
 
-void Read(const char* path, bool step, ExchangeRead* out) {
-  std::unique_ptr<XSControl_Reader> reader;
-  if (step)
-    reader = std::make_unique<STEPControl_Reader>();
-  else
-    reader = std::make_unique<IGESControl_Reader>();
+#if LENSQC_EXCHANGE_STEP
+using Reader = STEPControl_Reader;
+constexpr const char* kFormat = "STEP";
+#else
+using Reader = IGESControl_Reader;
+constexpr const char* kFormat = "IGES";
+#endif
+
+// The file's declared length unit, "unknown" if it declares none.
+std::string DeclaredUnit(Reader& reader) {
+#if LENSQC_EXCHANGE_STEP
+  TColStd_SequenceOfAsciiString lengths, angles, solid_angles;
+  reader.FileUnits(lengths, angles, solid_angles);
+  return lengths.IsEmpty() ? "unknown" : lengths.First().ToCString();
+#else
+  Handle(IGESData_IGESModel) iges = Handle(IGESData_IGESModel)::DownCast(reader.Model());
+  const Handle(TCollection_HAsciiString) name =
+      iges.IsNull() ? nullptr : iges->GlobalSection().UnitName();
+  return name.IsNull() ? "unknown" : name->ToCString();
+#endif
+}
+
+void Read(const char* path, ExchangeRead* out) {
+  Reader reader;
   if (!Interface_Static::SetCVal("xstep.cascade.unit", "MM")) {
     out->refused_setting = "xstep.cascade.unit = MM";
     return;
   }
-  const IFSelect_ReturnStatus status = reader->ReadFile(path);
-  Handle(Interface_InterfaceModel) model = reader->Model();
+  const IFSelect_ReturnStatus status = reader.ReadFile(path);
+  Handle(Interface_InterfaceModel) model = reader.Model();
   out->entities = model.IsNull() ? 0 : model->NbEntities();
   if (status != IFSelect_RetDone || model.IsNull() || model->NbEntities() == 0) {
     out->read_failures =
-        model.IsNull() ? "" : FailedEntities(reader->WS()->ModelCheckList(), model);
+        model.IsNull() ? "" : FailedEntities(reader.WS()->ModelCheckList(), model);
     return;
   }
   out->readable = true;
-  if (step) {
-    TColStd_SequenceOfAsciiString lengths, angles, solid_angles;
-    static_cast<STEPControl_Reader*>(reader.get())->FileUnits(lengths, angles, solid_angles);
-    out->declared_unit = lengths.IsEmpty() ? "unknown" : lengths.First().ToCString();
-  } else {
-    Handle(IGESData_IGESModel) iges = Handle(IGESData_IGESModel)::DownCast(model);
-    const Handle(TCollection_HAsciiString) name =
-        iges.IsNull() ? nullptr : iges->GlobalSection().UnitName();
-    out->declared_unit = name.IsNull() ? "unknown" : name->ToCString();
-  }
-  out->load_failures = FailedEntities(reader->WS()->ModelCheckList(), model);
-  const int roots = reader->TransferRoots();
-  out->transfer_failures = FailedEntities(reader->WS()->TransferReader()->LastCheckList(), model);
-  out->shape = roots > 0 ? reader->OneShape() : TopoDS_Shape();
+  out->declared_unit = DeclaredUnit(reader);
+  out->load_failures = FailedEntities(reader.WS()->ModelCheckList(), model);
+  const int roots = reader.TransferRoots();
+  out->transfer_failures = FailedEntities(reader.WS()->TransferReader()->LastCheckList(), model);
+  out->shape = roots > 0 ? reader.OneShape() : TopoDS_Shape();
 }
 
-bool Write(const TopoDS_Shape& face, const char* path, bool step) {
-  if (step) {
-    STEPControl_Writer writer;
-    Interface_Static::SetCVal("write.step.unit", "MM");
-    return writer.Transfer(face, STEPControl_AsIs) == IFSelect_RetDone &&
-           writer.Write(path) == IFSelect_RetDone;
-  }
+bool Write(const TopoDS_Shape& face, const char* path) {
+#if LENSQC_EXCHANGE_STEP
+  STEPControl_Writer writer;
+  Interface_Static::SetCVal("write.step.unit", "MM");
+  return writer.Transfer(face, STEPControl_AsIs) == IFSelect_RetDone &&
+         writer.Write(path) == IFSelect_RetDone;
+#else
   IGESControl_Controller::Init();
   IGESControl_Writer writer("MM", 0);
   if (!writer.AddShape(face)) return false;
   writer.ComputeModel();
   return writer.Write(path);
+#endif
 }
 
 }  // namespace
@@ -114,6 +128,7 @@ lensqc_exchange_api() {
   static const lensqc::nurbs::internal::ExchangeApi api = [] {
     lensqc::nurbs::internal::ExchangeApi a;
     a.version = LENSQC_VERSION;
+    a.format = lensqc::nurbs::internal::kFormat;
     a.read = &lensqc::nurbs::internal::Read;
     a.write = &lensqc::nurbs::internal::Write;
     return a;

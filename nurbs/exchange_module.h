@@ -1,11 +1,14 @@
-// The STEP and IGES translators as a module of their own (liblensqc_exchange.so), loaded by
-// dlopen on the first design read from (or written to) a STEP or IGES file rather than linked:
-// OpenCASCADE's translator libraries (TKSTEP, TKSTEPBase, TKSTEPAttr, TKSTEP209, TKIGES,
-// TKXSBase and what they need) took 25 ms of every lensqc process's start to load and relocate,
-// while a station's checks read their designs from the design cache (nurbs/design_io.cc) and
-// never translate. Internal to lensqc_nurbs (OpenCASCADE types): the module and the loader are
-// built from one tree, and the loader refuses a module of another layout (kExchangeAbi, sizes)
-// or another lensqc version.
+// The STEP and the IGES translator as modules of their own (liblensqc_exchange_step.so,
+// liblensqc_exchange_iges.so), each loaded by dlopen on the first design read from (or written
+// to) a file of its format rather than linked: OpenCASCADE's translator libraries (TKSTEP,
+// TKSTEPBase, TKSTEPAttr, TKSTEP209, TKIGES, TKXSBase and what they need) took 25 ms of every
+// lensqc process's start to load and relocate, while a station's checks read their designs from
+// the design cache (nurbs/design_io.cc) and never translate. One module a format, because a
+// STEP design's first read loads and relocates the STEP libraries only: TKIGES with the TKBool,
+// TKBO and TKPrim it needs are 25 000 of the 64 000 relocations the two formats' libraries
+// make. Internal to lensqc_nurbs (OpenCASCADE types): the modules and the loader are built from
+// one tree, and the loader refuses a module of another layout (kExchangeAbi, sizes), another
+// lensqc version or the other format.
 //
 // Nothing of lensqc's own libraries is in the module (their static state and exception types
 // would be a second copy): it reports in plain fields, and OpenCASCADE's own exceptions
@@ -19,7 +22,7 @@
 
 namespace lensqc::nurbs::internal {
 
-constexpr int kExchangeAbi = 1;
+constexpr int kExchangeAbi = 2;
 
 // What a read found; the caller turns it into lensqc's errors and warnings.
 struct ExchangeRead {
@@ -38,11 +41,12 @@ struct ExchangeApi {
   size_t api_size = sizeof(ExchangeApi);
   size_t read_size = sizeof(ExchangeRead);
   const char* version = nullptr;  // the module's LENSQC_VERSION
-  // Reads `path` (STEP if `step`, else IGES) into `out`, lengths in millimetres.
-  void (*read)(const char* path, bool step, ExchangeRead* out) = nullptr;
-  // Writes `face` to `path` (STEP if `step`, else IGES) in millimetres; false if OpenCASCADE
-  // could not.
-  bool (*write)(const TopoDS_Shape& face, const char* path, bool step) = nullptr;
+  const char* format = nullptr;   // "STEP" or "IGES": the one format the module translates
+  // Reads `path`, a file of the module's format, into `out`, lengths in millimetres.
+  void (*read)(const char* path, ExchangeRead* out) = nullptr;
+  // Writes `face` to `path` in the module's format, in millimetres; false if OpenCASCADE could
+  // not.
+  bool (*write)(const TopoDS_Shape& face, const char* path) = nullptr;
 };
 
 }  // namespace lensqc::nurbs::internal

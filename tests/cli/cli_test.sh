@@ -100,21 +100,28 @@ grep -q '"depth buffer"' "$tmp/pal-noegl/result.json" && ok "the depth-buffer st
 same_figures "$tmp/pal/result.json" "$tmp/pal-noegl/result.json" && ok "same figures after the fallback" || bad "figures differ after the fallback"
 expect 2 "check --depth-rendering gpu" -- "$lensqc" check --quiet --depth-rendering gpu --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --out "$tmp/pal-gpu"
 one_line_error "check --depth-rendering gpu"
-# The STEP/IGES translators are a module loaded on the first translation: without it a STEP
-# design cannot be read (one line naming the design and the module), but one from the design
-# cache can.
-expect 2 "check without the translator module" -- env LENSQC_EXCHANGE_MODULE=/nonexistent/liblensqc_exchange.so "$lensqc" check --quiet --no-cache --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --out "$tmp/pal-nomodule"
+# The STEP and IGES translators are a module each, loaded on the first translation of its format:
+# without it a STEP design cannot be read (one line naming the design and the module), but one
+# from the design cache can.
+expect 2 "check without the translator module" -- env LENSQC_EXCHANGE_DIR=/nonexistent "$lensqc" check --quiet --no-cache --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --out "$tmp/pal-nomodule"
 one_line_error "check without the translator module"
-grep -q "design.step: cannot load lensqc's STEP/IGES translator module" "$tmp/err" && ok "the missing module is named with the design" || bad "missing module: $(cat "$tmp/err")"
+grep -q "design.step: cannot load lensqc's STEP translator module (/nonexistent/liblensqc_exchange_step.so: no such file)" "$tmp/err" && ok "the missing module is named with the design" || bad "missing module: $(cat "$tmp/err")"
 # Found from where the program is, never from a path fixed at build time: a build tree moved
 # elsewhere uses its own module; a lone copy of the program finds none and says so.
-module="$(dirname "$lensqc")/../../nurbs/liblensqc_exchange.so"
+module="$(dirname "$lensqc")/../../nurbs/liblensqc_exchange_step.so"
 mkdir -p "$tmp/moved/src/cli" "$tmp/moved/nurbs" "$tmp/lone"
 cp "$lensqc" "$tmp/moved/src/cli/lensqc" && cp "$module" "$tmp/moved/nurbs/" && touch "$tmp/moved/CMakeCache.txt" && cp "$lensqc" "$tmp/lone/lensqc"
 expect 0 "a moved build tree reads STEP with its own module" -- "$tmp/moved/src/cli/lensqc" info "$src/samples/pal/design.step"
 expect 2 "a lone copy of the program finds no module" -- "$tmp/lone/lensqc" info "$src/samples/pal/design.step"
 one_line_error "a lone copy of the program finds no module"
-expect 0 "check from the design cache without the translator module" -- env LENSQC_EXCHANGE_MODULE=/nonexistent/liblensqc_exchange.so "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-cached"
+# One module a format: reading a STEP design loads the STEP translator's libraries and not the
+# IGES translator's (TKIGES with TKBool, TKBO and TKPrim: 40 % of the relocations), and the other
+# way round.
+step_inits=$(LD_DEBUG=libs "$lensqc" info "$src/samples/pal/design.step" 2>&1 >/dev/null | grep -c "calling init:.*/libTK\(IGES\|STEP\)\.so" || true)
+step_iges=$(LD_DEBUG=libs "$lensqc" info "$src/samples/pal/design.step" 2>&1 >/dev/null | grep -c "calling init:.*/libTKIGES\.so" || true)
+iges_step=$(LD_DEBUG=libs "$lensqc" info "$src/samples/pal/design.iges" 2>&1 >/dev/null | grep -c "calling init:.*/libTKSTEP\.so" || true)
+[ "$step_inits" = 1 ] && [ "$step_iges" = 0 ] && [ "$iges_step" = 0 ] && ok "a STEP read loads the STEP translator only, an IGES read the IGES one only" || bad "translator libraries loaded: STEP read $step_inits (IGES among them: $step_iges), IGES read loaded TKSTEP: $iges_step"
+expect 0 "check from the design cache without the translator module" -- env LENSQC_EXCHANGE_DIR=/nonexistent "$lensqc" check --quiet --design "$src/samples/pal/design.step" --measured "$src/samples/pal/measured.xyz" --probe-radius 1 --index 1.53 --out "$tmp/pal-cached"
 expect 0 "make-sample" -- "$lensqc" make-sample --quiet --kind toric --seed 3 --out "$tmp/ms"
 for f in design.step design.iges measured.xyz truth.json; do
   [ -s "$tmp/ms/$f" ] && ok "make-sample wrote $f" || bad "make-sample did not write $f"
