@@ -385,7 +385,7 @@ class FaceSurface final : public ExactSurface {
   // A uv grid of nu x nv cells, triangles kept where the trim contains all three corners; the
   // vertices' (u, v) go to *vertex_uv.
   Mesh GridMesh(int nu, int nv, std::vector<Vec2>* vertex_uv) const;
-  double MeasureChord(const Mesh& mesh, const std::vector<Vec2>& uvs) const;
+  double MeasureChord(const Mesh& mesh, const std::vector<Vec2>& uvs, double kappa) const;
 
   TopoDS_Face face_;
   Handle(Geom_Surface) surface_;
@@ -980,8 +980,16 @@ Mesh FaceSurface::GridMesh(int nu, int nv, std::vector<Vec2>* vertex_uv) const {
 }
 
 // Largest distance to the surface over 7 barycentric points per triangle (centroid, edge midpoints,
-// and the midpoints between centroid and corners), each projected exactly from its triangle's uv.
-double FaceSurface::MeasureChord(const Mesh& mesh, const std::vector<Vec2>& uvs) const {
+// and the midpoints between centroid and corners). A point is measured along the surface's normal
+// at its triangle's interpolated (u, v), one evaluation where a foot point's Newton iterations
+// cost two to four: it lies a tangential offset a from that normal (the parametrisation's
+// departure from linear over the cell, second order in the cell size), so the figure differs
+// from the exact foot-point distance by at most about kappa a^2 / 2 (`kappa`: the surface's
+// largest normal curvature). Where that bound exceeds 1 nm (near a pole, where cells are wedges)
+// the point is projected exactly instead.
+double FaceSurface::MeasureChord(const Mesh& mesh, const std::vector<Vec2>& uvs,
+                                 double kappa) const {
+  constexpr double kNormalErrorMm = 1e-6;
   static const double kBary[7][3] = {{1. / 3, 1. / 3, 1. / 3},
                                      {0.5, 0.5, 0},
                                      {0, 0.5, 0.5},
@@ -999,9 +1007,16 @@ double FaceSurface::MeasureChord(const Mesh& mesh, const std::vector<Vec2>& uvs)
       for (const auto& w : kBary) {
         const Vec3 x =
             w[0] * mesh.vertices[t[0]] + w[1] * mesh.vertices[t[1]] + w[2] * mesh.vertices[t[2]];
-        const Vec2 uv = w[0] * uvs[t[0]] + w[1] * uvs[t[1]] + w[2] * uvs[t[2]];
-        const FootPoint fp = NewtonFoot(x, domain_.Clamp(uv));
-        worst = std::max(worst, (fp.position - x).norm());
+        const Vec2 uv = domain_.Clamp(w[0] * uvs[t[0]] + w[1] * uvs[t[1]] + w[2] * uvs[t[2]]);
+        const Derivs d = D2(uv);
+        const Vec3 r = x - d.p;
+        const Vec3 n = OrientedNormal(d, uv);
+        const double along = r.dot(n);
+        const double tangential_sq = std::max(r.squaredNorm() - along * along, 0.0);
+        const double distance = 0.5 * kappa * tangential_sq <= kNormalErrorMm
+                                    ? std::abs(along)
+                                    : (NewtonFoot(x, uv).position - x).norm();
+        worst = std::max(worst, distance);
       }
     }
     chunk_max[b / chunk] = worst;
@@ -1038,7 +1053,7 @@ Tessellation FaceSurface::Tessellate(double chord_mm) const {
     Tessellation t;
     std::vector<Vec2> uvs;
     t.mesh = GridMesh(nu, nv, &uvs);
-    t.achieved_chord_mm = MeasureChord(t.mesh, uvs);
+    t.achieved_chord_mm = MeasureChord(t.mesh, uvs, kappa);
     LogDebug("tessellate ", chord_mm, " mm: ", nu, "x", nv, " cells, ", t.mesh.NumTriangles(),
              " triangles, measured chord ", t.achieved_chord_mm, " mm");
     return t;
