@@ -119,6 +119,7 @@ void InitialGuessOptions::Validate() const {
   if (!(fine_angle_step_deg > 0) || !std::isfinite(fine_angle_step_deg))
     fail("fine_angle_step_deg", fine_angle_step_deg, "positive");
   if (subsample_points < 10) fail("subsample_points", subsample_points, ">= 10");
+  if (scan_points < 10) fail("scan_points", scan_points, ">= 10");
   if (refine_candidates < 1) fail("refine_candidates", refine_candidates, ">= 1");
   if (refine_iterations < 0) fail("refine_iterations", refine_iterations, ">= 0");
   if (!(min_candidate_separation_deg >= 0))
@@ -177,12 +178,15 @@ LensFrame DesignFrame(const std::vector<Vec3>& samples, double measured_radius_m
 }
 
 // Candidate poses: the measured frame (or its flipped twin) spun about the axis by an angle and
-// laid onto the design frame; each scored candidate is recorded in the result.
+// laid onto the design frame; each scored candidate is recorded in the result. The scan's many
+// candidates are scored on a few points (`scorer`: the scan points), the few picked ones refined
+// and judged on the whole subsample (`judge`).
 struct CandidatePoses {
   const LensFrame& designed;
   const LensFrame& measured;
   const LensFrame& measured_flipped;
   const Scorer& scorer;
+  const Scorer& judge;
 
   Rigid3d Pose(double angle_deg, bool flipped) const {
     const LensFrame& m = flipped ? measured_flipped : measured;
@@ -259,7 +263,8 @@ std::vector<InitialGuessCandidate> DistinctBest(const InitialGuessResult& result
   return picked;
 }
 
-// Each picked candidate refined by a few Gauss-Newton steps on the subsample; the cheapest wins.
+// Each picked candidate refined by a few Gauss-Newton steps on the subsample and judged on it; the
+// cheapest wins.
 void RefinePicked(const ExactSurface& design, const std::vector<Vec3>& sub,
                   const std::vector<InitialGuessCandidate>& picked, const CandidatePoses& poses,
                   const InitialGuessOptions& options, InitialGuessResult& result) {
@@ -273,13 +278,11 @@ void RefinePicked(const ExactSurface& design, const std::vector<Vec3>& sub,
   ParallelFor(picked.size(), [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) {
       pose[i] = poses.Pose(picked[i].angle_deg, picked[i].flipped);
-      cost[i] = picked[i].cost_um;
-      if (options.refine_iterations <= 0) continue;
-      const ExactRefinementResult r = RefineExact(design, sub, pose[i], refine);
-      if (r.points_used >= 6) {
-        pose[i] = r.design_from_measurement;
-        cost[i] = poses.scorer.Score(pose[i]);
+      if (options.refine_iterations > 0) {
+        const ExactRefinementResult r = RefineExact(design, sub, pose[i], refine);
+        if (r.points_used >= 6) pose[i] = r.design_from_measurement;
       }
+      cost[i] = poses.judge.Score(pose[i]);
     }
   }, {.max_threads = static_cast<size_t>(options.threads), .min_items_per_thread = 1});
   result.best_cost_um = std::numeric_limits<double>::infinity();
@@ -323,14 +326,21 @@ InitialGuessResult GuessLensPose(const ExactSurface& design,
   result.measured_apex_mm = measured.world_from_frame.translation;
   result.design_apex_mm = designed.world_from_frame.translation;
 
-  // Subsample for scoring: every k-th point.
-  std::vector<Vec3> sub;
-  const size_t stride =
-      std::max<size_t>(1, points_in_measurement.size() / size_t(options.subsample_points));
-  for (size_t i = 0; i < points_in_measurement.size(); i += stride)
-    sub.push_back(points_in_measurement[i]);
-  const Scorer scorer{&design, &sub, options.threads};
-  const CandidatePoses poses{designed, measured, measured_flipped, scorer};
+  // The subsample: every k-th point; the scan points: every k-th of those. The scan's ranking
+  // needs only the big differences between wrong and right angles (tens of micrometres on a
+  // freeform lens), which a few points show as well as many, at a third of the projections.
+  const auto every = [](const std::vector<Vec3>& from, int wanted) {
+    std::vector<Vec3> out;
+    const size_t stride = std::max<size_t>(1, from.size() / size_t(wanted));
+    for (size_t i = 0; i < from.size(); i += stride) out.push_back(from[i]);
+    return out;
+  };
+  const std::vector<Vec3> sub = every(points_in_measurement, options.subsample_points);
+  const std::vector<Vec3> scan = every(sub, options.scan_points);
+  const Scorer scorer{&design, &scan, options.threads};
+  const Scorer judge{&design, &sub, options.threads};
+  const CandidatePoses poses{designed, measured, measured_flipped, scorer, judge};
+
 
   ScanAngles(poses, options, result);
   const std::vector<InitialGuessCandidate> picked = DistinctBest(result, options);

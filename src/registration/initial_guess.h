@@ -7,9 +7,10 @@
 //    oriented so that its paraboloid curvature d has the sign of the design's (the design is
 //    measured from +z); nearly plane surfaces, whose sign says nothing, are tried both ways.
 // 2. A scan over the rotation about the optical axis (coarse steps, then finer around the best),
-//    each candidate scored by the RMS foot-point distance of a subsample of the points.
-// 3. The best few distinct candidates are refined with a few exact Gauss-Newton steps on the
-//    subsample; the lowest RMS wins.
+//    each candidate scored by the RMS foot-point distance of a few points (the scan points).
+// 3. The best few distinct candidates are refined with a few exact Gauss-Newton steps on a larger
+//    subsample of the points (the scan points are a part of it) and judged by its RMS; the lowest
+//    wins.
 // A cost that does not change over the scan marks a rotationally symmetric design.
 #pragma once
 
@@ -25,7 +26,8 @@ struct InitialGuessOptions {
   int coarse_angle_steps = 36;  // rotations about the optical axis in the coarse scan (360 deg)
   double fine_angle_range_deg = 10.0;  // the fine scan covers +- this around the best coarse angle
   double fine_angle_step_deg = 1.0;    // fine scan step, deg
-  int subsample_points = 200;          // points used for scoring and refining candidates
+  int subsample_points = 200;  // points used for refining and judging the picked candidates
+  int scan_points = 64;  // of those, points each scan candidate is scored on (at most all of them)
   int refine_candidates = 3;           // distinct best candidates refined by Gauss-Newton
   int refine_iterations = 8;           // Gauss-Newton steps per refined candidate
   double min_candidate_separation_deg = 15.0;  // refined candidates differ at least this much
@@ -43,7 +45,7 @@ struct InitialGuessOptions {
 struct InitialGuessCandidate {
   double angle_deg = 0.0;  // rotation of the measured lens frame about its optical axis
   bool flipped = false;    // the measured optical axis taken the other way round
-  double cost_um = 0.0;    // RMS foot-point distance of the subsample (inf if it misses the face)
+  double cost_um = 0.0;    // RMS foot-point distance of the scan points (inf if they miss the face)
 };
 
 struct InitialGuessResult {

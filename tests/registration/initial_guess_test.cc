@@ -86,6 +86,9 @@ TEST(GuessLensPose, InvalidInputThrows) {
   InitialGuessOptions o;
   o.coarse_angle_steps = 0;
   EXPECT_THROW(o.Validate(), InvalidInputError);
+  o = {};
+  o.scan_points = 9;
+  EXPECT_THROW(o.Validate(), InvalidInputError);
 }
 
 }  // namespace
