@@ -150,25 +150,33 @@ std::vector<FaceInfo> DescribeFaces(const std::string& where,
     FaceInfo info;
     info.index = i - 1;
     info.surface_type = SurfaceTypeName(face);
+    std::shared_ptr<const ExactSurface> surface;
+    try {
+      surface = internal::MakeFaceSurface(face, Str("face ", info.index, " of ", where),
+                                          facts ? &facts->bounds : nullptr);
+      info.bounds = surface->Bounds();
+    } catch (const Error& e) {
+      LogWarning(where, ": face ", info.index, " is skipped: ", e.what());
+    }
+    // The figures: from the design cache, by quadrature over an untrimmed B-spline's knot spans,
+    // or by OCCT's GProp and the sampled projected area.
+    const std::optional<internal::FaceIntegrals> integrals =
+        facts || !surface ? std::nullopt : internal::NaturalSplineIntegrals(*surface);
     if (facts) {
       info.area_mm2 = facts->area_mm2;
       info.centroid = facts->centroid;
+      info.projected_area_xy_mm2 = surface ? facts->projected_area_xy_mm2 : 0.0;
+    } else if (integrals) {
+      info.area_mm2 = integrals->area_mm2;
+      info.centroid = integrals->centroid;
+      info.projected_area_xy_mm2 = integrals->projected_area_xy_mm2;
     } else {
       GProp_GProps props;
       BRepGProp::SurfaceProperties(face, props);
       info.area_mm2 = props.Mass();
       const gp_Pnt c = props.CentreOfMass();
       info.centroid = Vec3(c.X(), c.Y(), c.Z());
-    }
-    std::shared_ptr<const ExactSurface> surface;
-    try {
-      surface = internal::MakeFaceSurface(face, Str("face ", info.index, " of ", where),
-                                          facts ? &facts->bounds : nullptr);
-      info.bounds = surface->Bounds();
-      info.projected_area_xy_mm2 =
-          facts ? facts->projected_area_xy_mm2 : internal::ProjectedAreaXy(*surface);
-    } catch (const Error& e) {
-      LogWarning(where, ": face ", info.index, " is skipped: ", e.what());
+      if (surface) info.projected_area_xy_mm2 = internal::ProjectedAreaXy(*surface);
     }
     surfaces->push_back(surface);
     infos.push_back(info);

@@ -256,6 +256,9 @@ class SpanPolynomials {
     return {pv, ps * hu, pt * hv, pss * (hu * hu), pst * (hu * hv), 2.0 * ptt * (hv * hv)};
   }
 
+  const KnotBreaks& UBreaks() const { return u_breaks_; }
+  const KnotBreaks& VBreaks() const { return v_breaks_; }
+
   Vec3 D0(const Vec2& uv) const {
     const Span& span = At(uv);
     const double s = (uv.x() - span.centre.x()) * span.inverse_half.x();
@@ -366,6 +369,7 @@ class FaceSurface final : public ExactSurface {
 
   const TopoDS_Face& face() const { return face_; }
   bool natural() const { return natural_; }
+  std::optional<FaceIntegrals> NaturalSplineIntegrals() const;
 
  private:
   Derivs D2(const Vec2& uv) const;
@@ -1113,6 +1117,56 @@ std::shared_ptr<const ExactSurface> MakeFaceSurface(const TopoDS_Face& face,
 const TopoDS_Face* FaceOf(const ExactSurface& surface) {
   const auto* fs = dynamic_cast<const FaceSurface*>(&surface);
   return fs ? &fs->face() : nullptr;
+}
+
+// 4-point Gauss-Legendre over every knot span: exact for polynomials of degree 7 in each
+// parameter, and |Su x Sv| is a smooth function within a span. Each span row's sums are kept apart
+// and added in order, so that the figures do not depend on the thread count.
+std::optional<FaceIntegrals> FaceSurface::NaturalSplineIntegrals() const {
+  if (!natural_ || !polynomials_) return std::nullopt;
+  static constexpr double kNode[4] = {-0.8611363115940526, -0.3399810435848563,
+                                      0.3399810435848563, 0.8611363115940526};
+  static constexpr double kWeight[4] = {0.3478548451374538, 0.6521451548625461,
+                                        0.6521451548625461, 0.3478548451374538};
+  const KnotBreaks& ub = polynomials_->UBreaks();
+  const KnotBreaks& vb = polynomials_->VBreaks();
+  struct Sums {
+    double area = 0, projected = 0;
+    Vec3 moment = Vec3::Zero();
+  };
+  std::vector<Sums> rows(vb.Spans());
+  ParallelFor(vb.Spans(), [&](size_t begin, size_t end) {
+    for (size_t j = begin; j < end; ++j) {
+      const double vh = 0.5 * (vb[j + 1] - vb[j]), vm = 0.5 * (vb[j + 1] + vb[j]);
+      Sums& row = rows[j];
+      for (size_t i = 0; i < ub.Spans(); ++i) {
+        const double uh = 0.5 * (ub[i + 1] - ub[i]), um = 0.5 * (ub[i + 1] + ub[i]);
+        for (int b = 0; b < 4; ++b)
+          for (int a = 0; a < 4; ++a) {
+            const Derivs d = D2(Vec2(um + uh * kNode[a], vm + vh * kNode[b]));
+            const Vec3 n = d.du.cross(d.dv);
+            const double w = kWeight[a] * kWeight[b] * uh * vh;
+            const double da = w * n.norm();
+            row.area += da;
+            row.projected += w * std::abs(n.z());
+            row.moment += da * d.p;
+          }
+      }
+    }
+  }, Chunked(1));
+  Sums total;
+  for (const Sums& row : rows) {
+    total.area += row.area;
+    total.projected += row.projected;
+    total.moment += row.moment;
+  }
+  if (!(total.area > 0)) return std::nullopt;
+  return FaceIntegrals{total.area, total.moment / total.area, total.projected};
+}
+
+std::optional<FaceIntegrals> NaturalSplineIntegrals(const ExactSurface& surface) {
+  const auto* fs = dynamic_cast<const FaceSurface*>(&surface);
+  return fs ? fs->NaturalSplineIntegrals() : std::nullopt;
 }
 
 double ProjectedAreaXy(const ExactSurface& surface, int n) {

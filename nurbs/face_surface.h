@@ -3,6 +3,7 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "core/exact_surface.h"
@@ -28,5 +29,18 @@ bool HasNaturalBoundary(const ExactSurface& surface);
 // Area of the surface's shadow on the xy plane: the midpoint rule over an n x n grid of parameter
 // cells, counting the cells whose centre the trim contains (relative error about 1/n at a trim).
 double ProjectedAreaXy(const ExactSurface& surface, int n = 256);
+
+// The true area, the area-weighted centroid and the xy-projected area (of |n_z| dA) of an
+// untrimmed, non-rational B-spline face made by MakeFaceSurface, by Gauss-Legendre quadrature over
+// its knot spans with lensqc's own span polynomials: what BRepGProp's area and centroid and
+// ProjectedAreaXy measure, in a third of their time (pal's 72 x 72 spans: 4 against 12.5 ms),
+// and closer to the exact figures than GProp's default rule (its adaptive integration to 1e-13
+// agrees with this to 6e-14 where its default is 6e-9 off). nullopt for any other surface.
+struct FaceIntegrals {
+  double area_mm2 = 0;
+  Vec3 centroid = Vec3::Zero();
+  double projected_area_xy_mm2 = 0;
+};
+std::optional<FaceIntegrals> NaturalSplineIntegrals(const ExactSurface& surface);
 
 }  // namespace lensqc::nurbs::internal

@@ -1,5 +1,7 @@
 // The ExactSurface of a face, on the sample designs: derivatives, foot points, tessellation.
 #include <BRepBuilderAPI_MakeFace.hxx>
+#include <BRepGProp.hxx>
+#include <GProp_GProps.hxx>
 #include <BRep_Tool.hxx>
 #include <Geom_BSplineSurface.hxx>
 #include <TColStd_Array1OfInteger.hxx>
@@ -283,6 +285,34 @@ TEST(FaceSurface, TessellateRejectsBadChord) {
   EXPECT_THROW(s->Tessellate(0.0), InvalidInputError);
   EXPECT_THROW(s->Tessellate(-1.0), InvalidInputError);
   EXPECT_THROW(s->Tessellate(std::nan("")), InvalidInputError);
+}
+
+// An untrimmed B-spline face's area, centroid and projected area by quadrature over its knot
+// spans are OCCT's GProp figures (integrated to 1e-11) and the densely sampled projected area;
+// other surfaces are left to those.
+TEST(FaceSurface, NaturalSplineIntegralsAreGPropsFigures) {
+  int served = 0;
+  for (const auto& [name, spec] : testing::AllSampleSpecs()) {
+    SCOPED_TRACE(name);
+    const auto s = MakeSampleDesign(spec);
+    const std::optional<internal::FaceIntegrals> q = internal::NaturalSplineIntegrals(*s);
+    if (s->Describe().find("rational") != std::string::npos ||
+        s->Describe().find("B-spline") == std::string::npos) {
+      EXPECT_FALSE(q.has_value());
+      continue;
+    }
+    ASSERT_TRUE(q.has_value());
+    ++served;
+    // GProp's adaptive integration to 1e-11 (its default fixed rule is 6e-9 off on progressive).
+    GProp_GProps props;
+    BRepGProp::SurfaceProperties(*internal::FaceOf(*s), props, 1e-11);
+    const gp_Pnt c = props.CentreOfMass();
+    EXPECT_NEAR(q->area_mm2, props.Mass(), 1e-10 * props.Mass());
+    EXPECT_LT((q->centroid - Vec3(c.X(), c.Y(), c.Z())).norm(), 1e-10 * std::sqrt(props.Mass()));
+    const double sampled = internal::ProjectedAreaXy(*s, 512);
+    EXPECT_NEAR(q->projected_area_xy_mm2, sampled, 1e-5 * sampled);
+  }
+  EXPECT_GT(served, 0);
 }
 
 TEST(FaceSurface, DescribeNamesTheSurface) {
