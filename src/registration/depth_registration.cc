@@ -61,20 +61,28 @@ struct LookupFunctional {
   }
 };
 
-// One level: the design mesh drawn once, the pose minimised from `pose` (which becomes the
-// level's result). A coarse level (not the finest) stops earlier (coarse_xtol_factor).
+// One level: the design mesh drawn once (or `drawn` beforehand), the pose minimised from `pose`
+// (which becomes the level's result). A coarse level (not the finest) stops earlier
+// (coarse_xtol_factor).
 DepthLevelReport RunLevel(render::DepthRenderer* renderer, const Mesh& mesh, int pixels,
-                          const std::vector<Vec3>& points, const Aabb& bounds, double margin,
+                          const render::DepthImage* drawn, const std::vector<Vec3>& points,
                           const DepthRegistrationOptions& options, bool coarse,
                           const OptimiserOptions& level_optimiser, Rigid3d& pose) {
   DepthLevelReport report;
   Timer render_timer;
   report.triangles = mesh.NumTriangles();
   report.pixels = pixels;
-  const render::View view = render::OrthographicViewAlong(bounds, Vec3(0, 0, -1), pixels, margin);
+  const render::View view = DepthLevelView(mesh, pixels, options);
   report.pixel_mm = 2 * view.half_width_mm / view.width_px;
-  const render::DepthImage image = renderer ? renderer->Render(mesh, Rigid3d(), view)
-                                            : render::RasteriseDepth(mesh, Rigid3d(), view);
+  if (drawn && (drawn->width != view.width_px || drawn->height != view.height_px))
+    throw InvalidInputError(Str("RegisterByDepthBuffer: an image drawn beforehand is ",
+                                drawn->width, " x ", drawn->height, " pixels, its level's view ",
+                                view.width_px, " x ", view.height_px));
+  render::DepthImage own;
+  if (!drawn)
+    own = renderer ? renderer->Render(mesh, Rigid3d(), view)
+                   : render::RasteriseDepth(mesh, Rigid3d(), view);
+  const render::DepthImage& image = drawn ? *drawn : own;
   report.render_seconds = render_timer.Seconds();
 
   const LookupFunctional functional{
@@ -104,6 +112,16 @@ DepthLevelReport RunLevel(render::DepthRenderer* renderer, const Mesh& mesh, int
 }
 
 }  // namespace
+
+render::View DepthLevelView(const Mesh& mesh, int pixels, const DepthRegistrationOptions& options) {
+  return render::OrthographicViewAlong(mesh.Bounds(), Vec3(0, 0, -1), pixels,
+                                       options.view_margin_mm);
+}
+
+render::DepthImage DrawDepthLevel(const Mesh& mesh, int pixels,
+                                  const DepthRegistrationOptions& options) {
+  return render::RasteriseDepth(mesh, Rigid3d(), DepthLevelView(mesh, pixels, options));
+}
 
 void DepthRegistrationOptions::Validate() const {
   if (pixels.empty()) throw InvalidInputError("DepthRegistrationOptions.pixels: no levels");
@@ -150,13 +168,17 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const std::vector<Vec3>& points_in_measurement,
                                               const Rigid3d& design_from_measurement_initial,
                                               const DepthRegistrationOptions& options,
-                                              double initial_rms_um) {
+                                              double initial_rms_um,
+                                              const std::vector<std::shared_ptr<const render::DepthImage>>& drawn) {
   options.Validate();
   if (points_in_measurement.empty()) throw InvalidInputError("RegisterByDepthBuffer: no points");
   if (design_levels.size() != options.pixels.size())
     throw InvalidInputError(Str("RegisterByDepthBuffer: ", design_levels.size(),
                                 " design levels but ", options.pixels.size(),
                                 " viewport sizes (DepthRegistrationOptions.pixels)"));
+  if (!drawn.empty() && drawn.size() != design_levels.size())
+    throw InvalidInputError(Str("RegisterByDepthBuffer: ", drawn.size(),
+                                " images drawn beforehand for ", design_levels.size(), " levels"));
   Timer total;
   DepthRegistrationResult result;
   Rigid3d pose = design_from_measurement_initial;
@@ -169,23 +191,7 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
   const std::vector<Vec3>& points = thinned.empty() ? points_in_measurement : thinned;
   result.points_used = points.size();
 
-  // One view extent for every level: both surfaces' bounds at the start, widened by how far the
-  // optimiser may move the points. Near and far stay fixed during each optimisation.
   const std::vector<bool> run = DepthLevelsRun(options, initial_rms_um);
-  Aabb bounds;
-  for (size_t k = 0; k < design_levels.size(); ++k)
-    if (run[k]) bounds.Extend(design_levels[k].Bounds());
-  Aabb moving;
-  double radius = 0;
-  for (const Vec3& p : points) {
-    const Vec3 q = pose * p;
-    moving.Extend(q);
-    radius = std::max(radius, q.norm());
-  }
-  bounds.Extend(moving);
-  const double motion_mm =
-      options.optimiser.bound_translation_mm + options.optimiser.bound_rotation_rad * radius;
-  const double margin = options.view_margin_mm + motion_mm;
 
   OptimiserOptions level_optimiser = options.optimiser;
   for (size_t k = 0; k < design_levels.size(); ++k) {
@@ -204,7 +210,8 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
       result.levels.push_back(report);
     } else {
       const DepthLevelReport& ran = result.levels.emplace_back(
-          RunLevel(renderer, design_levels[k], options.pixels[k], points, bounds, margin, options,
+          RunLevel(renderer, design_levels[k], options.pixels[k],
+                   drawn.empty() ? nullptr : drawn[k].get(), points, options,
                    k + 1 < design_levels.size(), level_optimiser, pose));
       result.evaluations += ran.evaluations;
       LogDebug("depth level ", k, ": ", ran.triangles, " triangles, ", ran.pixels, " px (",

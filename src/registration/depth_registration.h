@@ -2,8 +2,8 @@
 // against 1.5 ms at 256 px on llvmpipe) and more accurate (0.20 against 3.0 um largest error on a
 // PAL lens) than the paper's, which renders the triangulated measurement: the FIXED design is
 // tessellated and rendered ONCE per level into a depth image (orthographic, looking down the
-// optical axis over the clear aperture, near/far
-// fixed from both surfaces' bounds), and each evaluation transforms the MOVING measured points by
+// optical axis over the design, near/far fixed from its bounds: DepthLevelView), and each
+// evaluation transforms the MOVING measured points by
 // the candidate pose and looks their depth up bilinearly in that image:
 //   f(pose) = mean over points landing on the surface of (depth(T p) - image(T p))^2,
 // multiplied by (min_overlap_fraction / overlap)^2 when the overlap shrinks below the minimum, with
@@ -16,6 +16,7 @@
 #pragma once
 
 #include <limits>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -26,6 +27,8 @@
 
 namespace lensqc::render {
 class DepthRenderer;
+struct DepthImage;
+struct View;
 }
 
 namespace lensqc::registration {
@@ -42,7 +45,7 @@ struct DepthRegistrationOptions {
   double min_overlap_fraction =
       0.8;                      // below this share of points on the surface the cost is penalised
   double trim_fraction = 0.0;   // share of the largest squared residuals left out, in [0, 0.5)
-  double view_margin_mm = 2.0;  // margin of the view around both surfaces' bounds, mm
+  double view_margin_mm = 2.0;  // margin of the view around the design's bounds, mm
   // More measured points than this are thinned to every k-th (k the smallest stride that leaves
   // at most this many) for this stage; 0 keeps all. A 40 000-point or a million-point scan then
   // costs what 5 000 points do (the stage's micrometre start is the exact refinement's, which
@@ -73,7 +76,8 @@ struct DepthLevelReport {
   std::string termination;          // the optimiser's termination in words, or why it was skipped
   bool converged = false;           // the optimiser converged
   bool skipped = false;             // not run (skip_coarse_levels): its chord exceeds the start's RMS
-  double render_seconds = 0.0;      // tessellation + the one render of the level
+  double render_seconds = 0.0;      // tessellation + the one render of the level (neither where
+                                    // the mesh and image were made beforehand)
   double optimise_seconds = 0.0;    // the minimisation
   Rigid3d design_from_measurement;  // pose at the end of the level
 };
@@ -92,22 +96,32 @@ struct DepthRegistrationResult {
 // (infinite: unknown): all but those skip_coarse_levels skips; the finest always.
 std::vector<bool> DepthLevelsRun(const DepthRegistrationOptions& options, double initial_rms_um);
 
+// The view level `mesh` is drawn in: orthographic along -z over the mesh's bounds widened by
+// options.view_margin_mm, pixels x pixels. It depends on the design alone (a point the optimiser
+// moves beyond the design's bounds would find no surface there in any view), so a level's image can
+// be drawn before the registration starts, and once for every lens of a design.
+render::View DepthLevelView(const Mesh& mesh, int pixels, const DepthRegistrationOptions& options);
+
+// Level k's image drawn by the CPU rasteriser in DepthLevelView (what RegisterByDepthBuffer draws
+// without a renderer).
+render::DepthImage DrawDepthLevel(const Mesh& mesh, int pixels,
+                                  const DepthRegistrationOptions& options);
+
 // Registers measured points to design meshes given coarse to fine (one level per mesh; the
 // viewport of level k is options.pixels[k], its chord options.chords_mm[k] where given, used only
 // to skip a level coarser than `initial_rms_um`, the residual RMS of the starting pose if known
-// (infinite: unknown, no level skipped); a skipped level's mesh may be empty, and the view is
-// fitted to the meshes of the levels run). Each level's image is drawn
+// (infinite: unknown, no level skipped); a skipped level's mesh may be empty). Each level's image
+// is `drawn[k]` where given (DrawDepthLevel's, drawn beforehand: its size is checked), else drawn
 // by `renderer` (its EGL context current on this thread) or, where it is null, by the CPU
 // rasteriser (render/software_depth.h: the same pixels and depths to float rounding, without a
-// GPU context's start). Throws InvalidInputError for invalid options, no points, or levels/pixels
-// count mismatch; RenderError from the renderer.
-DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
-                                              const std::vector<Mesh>& design_levels,
-                                              const std::vector<Vec3>& points_in_measurement,
-                                              const Rigid3d& design_from_measurement_initial,
-                                              const DepthRegistrationOptions& options,
-                                              double initial_rms_um =
-                                                  std::numeric_limits<double>::infinity());
+// GPU context's start). Throws InvalidInputError for invalid options, no points, a levels/pixels
+// count mismatch or a drawn image of another size; RenderError from the renderer.
+DepthRegistrationResult RegisterByDepthBuffer(
+    render::DepthRenderer* renderer, const std::vector<Mesh>& design_levels,
+    const std::vector<Vec3>& points_in_measurement, const Rigid3d& design_from_measurement_initial,
+    const DepthRegistrationOptions& options,
+    double initial_rms_um = std::numeric_limits<double>::infinity(),
+    const std::vector<std::shared_ptr<const render::DepthImage>>& drawn = {});
 
 // The same with the levels tessellated from the exact design at options.chords_mm.
 DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,

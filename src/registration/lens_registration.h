@@ -7,6 +7,7 @@
 
 #include <string>
 #include <functional>
+#include <memory>
 #include <vector>
 
 #include "core/exact_surface.h"
@@ -78,6 +79,9 @@ struct DesignLevels {
   std::vector<double> chords_mm;           // requested chord of each level
   std::vector<double> achieved_chords_mm;  // measured chord of each level
   std::vector<double> seconds;             // tessellation time of each level
+  // Each level's image drawn beforehand by DrawDepthLevel (null, or no entries: not drawn), used
+  // where the CPU rasteriser would draw it.
+  std::vector<std::shared_ptr<const render::DepthImage>> images;
 };
 
 // Tessellates `design` at options.chords_mm. Throws InvalidInputError for invalid options.

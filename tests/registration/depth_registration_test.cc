@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <limits>
 #include <memory>
 
 #include "core/errors.h"
@@ -13,6 +14,7 @@
 #include "registration_test_util.h"
 #include "render/depth_renderer.h"
 #include "render/egl_context.h"
+#include "render/view.h"
 #include "test_util.h"
 
 namespace lensqc::registration {
@@ -183,6 +185,43 @@ TEST(DepthRegistrationOnTheCpu, LevelsCoarserThanAKnownStartAreSkipped) {
       EXPECT_FALSE(level.skipped);
       EXPECT_GT(level.evaluations, 0);
     }
+}
+
+// A level's view depends on the design alone, so its image can be drawn before the registration
+// (a check draws it beside the guess, a batch once for all its lenses of a design): the stage with
+// images drawn beforehand is the stage that draws them, pose for pose; an image of another size
+// is refused.
+TEST(DepthRegistrationOnTheCpu, ImagesDrawnBeforehandGiveTheSameRegistration) {
+  const FreeformCase c;
+  const auto& [design, measurement_from_design, points, truth, start] = c;
+  const DepthRegistrationOptions o;
+  std::vector<Mesh> meshes;
+  std::vector<std::shared_ptr<const render::DepthImage>> drawn;
+  for (size_t k = 0; k < o.chords_mm.size(); ++k) {
+    meshes.push_back(design.Tessellate(o.chords_mm[k]).mesh);
+    drawn.push_back(
+        std::make_shared<const render::DepthImage>(DrawDepthLevel(meshes[k], o.pixels[k], o)));
+  }
+  const DepthRegistrationResult own = RegisterByDepthBuffer(nullptr, meshes, points, start, o);
+  const DepthRegistrationResult given =
+      RegisterByDepthBuffer(nullptr, meshes, points, start, o,
+                            std::numeric_limits<double>::infinity(), drawn);
+  EXPECT_TRUE(given.converged) << given.termination;
+  EXPECT_EQ(given.evaluations, own.evaluations);
+  EXPECT_TRUE(given.design_from_measurement.rotation.isApprox(own.design_from_measurement.rotation,
+                                                              0.0));
+  EXPECT_EQ(given.design_from_measurement.translation, own.design_from_measurement.translation);
+  const render::View view = DepthLevelView(meshes.back(), o.pixels.back(), o);
+  EXPECT_EQ(view.width_px, o.pixels.back());
+  drawn.back() = std::make_shared<const render::DepthImage>(
+      DrawDepthLevel(meshes.back(), o.pixels.back() / 2, o));
+  EXPECT_THROW(RegisterByDepthBuffer(nullptr, meshes, points, start, o,
+                                     std::numeric_limits<double>::infinity(), drawn),
+               InvalidInputError);
+  drawn.pop_back();
+  EXPECT_THROW(RegisterByDepthBuffer(nullptr, meshes, points, start, o,
+                                     std::numeric_limits<double>::infinity(), drawn),
+               InvalidInputError);
 }
 
 TEST_F(DepthRegistration, MeshLevelsMustMatchTheViewports) {

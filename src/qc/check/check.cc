@@ -33,6 +33,7 @@
 #include "qc/check/tessellation_cache.h"
 #include "registration/exact_refinement.h"
 #include "render/render_session.h"
+#include "render/view.h"
 
 namespace lensqc::qc {
 namespace {
@@ -220,7 +221,19 @@ registration::DesignLevels UnmadeLevels(const std::vector<double>& chords) {
   levels.meshes.resize(chords.size());
   levels.achieved_chords_mm.assign(chords.size(), 0.0);
   levels.seconds.assign(chords.size(), 0.0);
+  levels.images.resize(chords.size());
   return levels;
+}
+
+// Level k's depth image drawn now, where the CPU rasteriser would draw it in the registration: it
+// depends on the design alone (registration::DepthLevelView), so it is drawn beside the guess, and
+// once for all of a batch's lenses of the design.
+std::shared_ptr<const render::DepthImage> DrawnLevel(const Mesh& mesh, size_t k,
+                                                     const CheckOptions& options) {
+  if (WantsEglRenderer(options) || mesh.NumTriangles() == 0) return nullptr;
+  const registration::DepthRegistrationOptions& depth = options.registration.depth_buffer;
+  return std::make_shared<const render::DepthImage>(
+      registration::DrawDepthLevel(mesh, depth.pixels[k], depth));
 }
 
 // Level k through the tessellation cache (a station's second lens of a design, in this process
@@ -246,8 +259,10 @@ registration::DesignLevels CachedDesignLevels(const ExactSurface& surface, const
   const registration::DepthRegistrationOptions& depth = options.registration.depth_buffer;
   depth.Validate();
   registration::DesignLevels levels = UnmadeLevels(depth.chords_mm);
-  for (size_t k = 0; k < levels.chords_mm.size(); ++k)
+  for (size_t k = 0; k < levels.chords_mm.size(); ++k) {
     PutLevel(CachedLevel(surface, sha256, face_index, levels, k, options), k, levels);
+    levels.images[k] = DrawnLevel(levels.meshes[k], k, options);
+  }
   return levels;
 }
 
@@ -385,8 +400,10 @@ class BackgroundLevels {
   // Level k from the cache or tessellated; its entries written under the lock.
   void Make(size_t k) {
     const CachedTessellation c = CachedLevel(*surface_, sha256_, face_, levels_, k, options_);
+    std::shared_ptr<const render::DepthImage> image = DrawnLevel(c.tessellation->mesh, k, options_);
     std::lock_guard<std::mutex> lock(mutex_);
     PutLevel(c, k, levels_);
+    levels_.images[k] = std::move(image);
     made_[k] = true;
   }
 

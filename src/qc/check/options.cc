@@ -271,7 +271,7 @@ std::vector<OptionSpec> RegistrationRows() {
       {"depth_trim_fraction", {}, "", "F", Field(registration.depth_buffer.trim_fraction),
        RightOpen(0, 0.5), "", 0, "share of the largest squared residuals left out"},
       {"depth_view_margin_mm", {}, "mm", "M", Field(registration.depth_buffer.view_margin_mm),
-       Above(0), "", 0, "margin of the view around both surfaces"},
+       Above(0), "", 0, "margin of the view around the design"},
       {"exact_max_points", {}, "", "N", Field(registration.exact_max_points), AtLeast(0), "", 0,
        "more points are thinned to every k-th for the registration's exact stage (0: all); the "
        "deviation rounds refit all"},
