@@ -122,6 +122,7 @@ void InitialGuessOptions::Validate() const {
   if (scan_points < 10) fail("scan_points", scan_points, ">= 10");
   if (refine_candidates < 1) fail("refine_candidates", refine_candidates, ">= 1");
   if (refine_iterations < 0) fail("refine_iterations", refine_iterations, ">= 0");
+  if (race_iterations < 1) fail("race_iterations", race_iterations, ">= 1");
   if (!(min_candidate_separation_deg >= 0))
     fail("min_candidate_separation_deg", min_candidate_separation_deg, ">= 0");
   if (!(symmetry_tolerance_um > 0))
@@ -263,29 +264,35 @@ std::vector<InitialGuessCandidate> DistinctBest(const InitialGuessResult& result
   return picked;
 }
 
-// Each picked candidate refined by a few Gauss-Newton steps on the subsample and judged on it; the
-// cheapest wins.
+// Each picked candidate refined by race_iterations Gauss-Newton steps on the subsample and judged
+// on it; the cheapest wins and, unless it has converged, takes the rest of refine_iterations
+// alone.
 void RefinePicked(const ExactSurface& design, const std::vector<Vec3>& sub,
                   const std::vector<InitialGuessCandidate>& picked, const CandidatePoses& poses,
                   const InitialGuessOptions& options, InitialGuessResult& result) {
   ExactRefinementOptions refine;
-  refine.max_iterations = options.refine_iterations;
+  refine.max_iterations = std::min(options.refine_iterations, options.race_iterations);
   refine.threads = options.threads;
   // The candidates are refined in parallel, then compared in their order (the same winner on
   // any number of threads).
   std::vector<Rigid3d> pose(picked.size());
   std::vector<double> cost(picked.size());
+  std::vector<char> converged(picked.size(), 0);
   ParallelFor(picked.size(), [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) {
       pose[i] = poses.Pose(picked[i].angle_deg, picked[i].flipped);
-      if (options.refine_iterations > 0) {
+      if (refine.max_iterations > 0) {
         const ExactRefinementResult r = RefineExact(design, sub, pose[i], refine);
-        if (r.points_used >= 6) pose[i] = r.design_from_measurement;
+        if (r.points_used >= 6) {
+          pose[i] = r.design_from_measurement;
+          converged[i] = r.converged;
+        }
       }
       cost[i] = poses.judge.Score(pose[i]);
     }
   }, {.max_threads = static_cast<size_t>(options.threads), .min_items_per_thread = 1});
   result.best_cost_um = std::numeric_limits<double>::infinity();
+  size_t best = 0;
   for (size_t i = 0; i < picked.size(); ++i) {
     const InitialGuessCandidate& c = picked[i];
     ++result.candidates_refined;
@@ -295,7 +302,20 @@ void RefinePicked(const ExactSurface& design, const std::vector<Vec3>& sub,
       result.best_cost_um = cost[i];
       result.design_from_measurement = pose[i];
       result.best_angle_deg = c.angle_deg;
+      best = i;
     }
+  }
+  const int rest = options.refine_iterations - refine.max_iterations;
+  if (rest <= 0 || converged[best] || !std::isfinite(result.best_cost_um)) return;
+  refine.max_iterations = rest;
+  const ExactRefinementResult r = RefineExact(design, sub, pose[best], refine);
+  if (r.points_used < 6) return;
+  const double further = poses.judge.Score(r.design_from_measurement);
+  LogDebug("initial guess winner at ", result.best_angle_deg, " deg, ", rest, " more steps: ",
+           result.best_cost_um, " um -> ", further, " um");
+  if (further < result.best_cost_um) {
+    result.best_cost_um = further;
+    result.design_from_measurement = r.design_from_measurement;
   }
 }
 

@@ -10,7 +10,8 @@
 //    each candidate scored by the RMS foot-point distance of a few points (the scan points).
 // 3. The best few distinct candidates are refined with a few exact Gauss-Newton steps on a larger
 //    subsample of the points (the scan points are a part of it) and judged by its RMS; the lowest
-//    wins.
+//    wins and alone takes the rest of its steps (a candidate far from its minimum walks there in
+//    capped steps: eight for pal's 20 degrees off, three for the one that wins).
 // A cost that does not change over the scan marks a rotationally symmetric design.
 #pragma once
 
@@ -29,7 +30,8 @@ struct InitialGuessOptions {
   int subsample_points = 200;  // points used for refining and judging the picked candidates
   int scan_points = 64;  // of those, points each scan candidate is scored on (at most all of them)
   int refine_candidates = 3;           // distinct best candidates refined by Gauss-Newton
-  int refine_iterations = 8;           // Gauss-Newton steps per refined candidate
+  int refine_iterations = 8;           // Gauss-Newton steps of the winning candidate, at most
+  int race_iterations = 3;  // steps every picked candidate takes before the cheapest goes on alone
   double min_candidate_separation_deg = 15.0;  // refined candidates differ at least this much
   double symmetry_tolerance_um = 0.5;  // coarse-scan cost range below this: rotationally symmetric
   double plane_sag_mm = 0.02;  // paraboloid sag over the aperture below this: try both sides

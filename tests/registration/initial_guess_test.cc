@@ -89,6 +89,9 @@ TEST(GuessLensPose, InvalidInputThrows) {
   o = {};
   o.scan_points = 9;
   EXPECT_THROW(o.Validate(), InvalidInputError);
+  o = {};
+  o.race_iterations = 0;
+  EXPECT_THROW(o.Validate(), InvalidInputError);
 }
 
 }  // namespace
