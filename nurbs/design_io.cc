@@ -132,8 +132,10 @@ const char* SurfaceTypeName(const TopoDS_Face& face) {
   }
 }
 
-// Every face's FaceInfo and ExactSurface: area and centroid from OCCT, bounds and the xy-projected
-// area from the face's ExactSurface (built for every face; the chosen one is kept). A face that
+// Every face's FaceInfo and ExactSurface: area, centroid and the xy-projected area by quadrature
+// over an untrimmed B-spline face's knot spans (NaturalSplineIntegrals), else the area and
+// centroid from OCCT's GProp and the projected area sampled on the face's ExactSurface; bounds
+// from the ExactSurface (built for every face; the chosen one is kept). A face that
 // cannot be built has a null surface (with a warning) and a projected area of 0, so the rule never
 // picks it. `known`, if it has one entry per face, is what an earlier call found for the same
 // shape (the design cache keeps it): its areas, centroids, projected areas and bounds are taken
@@ -325,8 +327,12 @@ const internal::ExchangeApi& Exchange(const std::string& where, Format format) {
     api = found;  // kept loaded for the process's life
     return *api;
   }
+  const char* old_variable = std::getenv("LENSQC_EXCHANGE_MODULE");
   throw IoError(Str(where, ": cannot load lensqc's ", format_name, " translator module (", tried,
-                    "); set LENSQC_EXCHANGE_DIR to the folder that holds it"));
+                    "); set LENSQC_EXCHANGE_DIR to the folder that holds it",
+                    old_variable && *old_variable
+                        ? " (LENSQC_EXCHANGE_MODULE, which named one module file, is no longer read)"
+                        : ""));
 }
 
 Loaded LoadShape(const std::string& where, Format format) {
@@ -355,13 +361,13 @@ Loaded LoadShape(const std::string& where, Format format) {
   return out;
 }
 
-// The design cache: "LENSQC-DESIGN 2", the declared unit and the load failures on a line each,
+// The design cache: "LENSQC-DESIGN 3", the declared unit and the load failures on a line each,
 // "faces N" and one line per face (its FaceInfo's numbers as exact hexadecimal floats), then the
 // shape as BinTools writes it (exact doubles: the same faces, the same surfaces, the same facts).
 // The number is the format's and the facts' version: it changes with the way they are computed
-// (GProp's area and centroid, ProjectedAreaXy, FaceSurface's bounds), so that a later build never
-// takes an earlier one's figures for its own.
-constexpr char kDesignCacheMagic[] = "LENSQC-DESIGN 2";
+// (NaturalSplineIntegrals, GProp's area and centroid, ProjectedAreaXy, FaceSurface's bounds), so
+// that a later build never takes an earlier one's figures for its own (3: the quadrature).
+constexpr char kDesignCacheMagic[] = "LENSQC-DESIGN 3";
 
 std::filesystem::path DesignCacheFile(const DesignReadOptions& o, Format format) {
   return o.cache_dir / Str("design-", o.sha256, format == Format::kStep ? ".step" : ".iges", ".brep");

@@ -989,8 +989,9 @@ Mesh FaceSurface::GridMesh(int nu, int nv, std::vector<Vec2>* vertex_uv) const {
 // cost two to four: it lies a tangential offset a from that normal (the parametrisation's
 // departure from linear over the cell, second order in the cell size), so the figure differs
 // from the exact foot-point distance by at most about kappa a^2 / 2 (`kappa`: the surface's
-// largest normal curvature). Where that bound exceeds 1 nm (near a pole, where cells are wedges)
-// the point is projected exactly instead.
+// largest normal curvature, as the estimate's grid found it). Where twice that bound (a margin for
+// a curvature the grid missed) exceeds 1 nm (near a pole, where cells are wedges) the point is
+// projected exactly instead.
 double FaceSurface::MeasureChord(const Mesh& mesh, const std::vector<Vec2>& uvs,
                                  double kappa) const {
   constexpr double kNormalErrorMm = 1e-6;
@@ -1017,7 +1018,7 @@ double FaceSurface::MeasureChord(const Mesh& mesh, const std::vector<Vec2>& uvs,
         const Vec3 n = OrientedNormal(d, uv);
         const double along = r.dot(n);
         const double tangential_sq = std::max(r.squaredNorm() - along * along, 0.0);
-        const double distance = 0.5 * kappa * tangential_sq <= kNormalErrorMm
+        const double distance = kappa * tangential_sq <= kNormalErrorMm  // twice the bound
                                     ? std::abs(along)
                                     : (NewtonFoot(x, uv).position - x).norm();
         worst = std::max(worst, distance);
@@ -1119,28 +1120,41 @@ const TopoDS_Face* FaceOf(const ExactSurface& surface) {
   return fs ? &fs->face() : nullptr;
 }
 
-// 4-point Gauss-Legendre over every knot span: exact for polynomials of degree 7 in each
-// parameter, and |Su x Sv| is a smooth function within a span. Each span row's sums are kept apart
-// and added in order, so that the figures do not depend on the thread count.
+// 4-point Gauss-Legendre over every knot span within the face's box: exact for polynomials of
+// degree 7 in each parameter, and |Su x Sv| is a smooth function within a span. Each span row's
+// sums are kept apart and added in order, so that the figures do not depend on the thread count.
 std::optional<FaceIntegrals> FaceSurface::NaturalSplineIntegrals() const {
   if (!natural_ || !polynomials_) return std::nullopt;
   static constexpr double kNode[4] = {-0.8611363115940526, -0.3399810435848563,
                                       0.3399810435848563, 0.8611363115940526};
   static constexpr double kWeight[4] = {0.3478548451374538, 0.6521451548625461,
                                         0.6521451548625461, 0.3478548451374538};
-  const KnotBreaks& ub = polynomials_->UBreaks();
-  const KnotBreaks& vb = polynomials_->VBreaks();
+  // The knot spans clipped to the face's parameter box (a face may cover part of its surface:
+  // a trimmed-rectangle face, or one WriteDesign made over a box), those outside it dropped.
+  const auto clipped = [](const KnotBreaks& breaks, double lo, double hi) {
+    std::vector<std::pair<double, double>> spans;
+    for (size_t i = 0; i < breaks.Spans(); ++i) {
+      const double a = std::max(breaks[i], lo), b = std::min(breaks[i + 1], hi);
+      if (b > a) spans.emplace_back(a, b);
+    }
+    return spans;
+  };
+  const auto us = clipped(polynomials_->UBreaks(), domain_.min.x(), domain_.max.x());
+  const auto vs = clipped(polynomials_->VBreaks(), domain_.min.y(), domain_.max.y());
   struct Sums {
     double area = 0, projected = 0;
     Vec3 moment = Vec3::Zero();
   };
-  std::vector<Sums> rows(vb.Spans());
-  ParallelFor(vb.Spans(), [&](size_t begin, size_t end) {
+  std::vector<Sums> rows(vs.size());
+  ParallelOptions per_row;
+  per_row.min_items_per_thread = 8;
+  per_row.chunk = 1;
+  ParallelFor(vs.size(), [&](size_t begin, size_t end) {
     for (size_t j = begin; j < end; ++j) {
-      const double vh = 0.5 * (vb[j + 1] - vb[j]), vm = 0.5 * (vb[j + 1] + vb[j]);
+      const double vh = 0.5 * (vs[j].second - vs[j].first), vm = 0.5 * (vs[j].second + vs[j].first);
       Sums& row = rows[j];
-      for (size_t i = 0; i < ub.Spans(); ++i) {
-        const double uh = 0.5 * (ub[i + 1] - ub[i]), um = 0.5 * (ub[i + 1] + ub[i]);
+      for (const auto& [u0, u1] : us) {
+        const double uh = 0.5 * (u1 - u0), um = 0.5 * (u1 + u0);
         for (int b = 0; b < 4; ++b)
           for (int a = 0; a < 4; ++a) {
             const Derivs d = D2(Vec2(um + uh * kNode[a], vm + vh * kNode[b]));
@@ -1153,7 +1167,7 @@ std::optional<FaceIntegrals> FaceSurface::NaturalSplineIntegrals() const {
           }
       }
     }
-  }, Chunked(1));
+  }, per_row);
   Sums total;
   for (const Sums& row : rows) {
     total.area += row.area;

@@ -32,7 +32,7 @@ double ProjectedAreaXy(const ExactSurface& surface, int n = 256);
 
 // The true area, the area-weighted centroid and the xy-projected area (of |n_z| dA) of an
 // untrimmed, non-rational B-spline face made by MakeFaceSurface, by Gauss-Legendre quadrature over
-// its knot spans with lensqc's own span polynomials: what BRepGProp's area and centroid and
+// its knot spans (clipped to its parameter box) with lensqc's own span polynomials: what BRepGProp's area and centroid and
 // ProjectedAreaXy measure, in a third of their time (pal's 72 x 72 spans: 4 against 12.5 ms),
 // and closer to the exact figures than GProp's default rule (its adaptive integration to 1e-13
 // agrees with this to 6e-14 where its default is 6e-9 off). nullopt for any other surface.

@@ -65,7 +65,7 @@ struct LookupFunctional {
 // (which becomes the level's result). A coarse level (not the finest) stops earlier
 // (coarse_xtol_factor).
 DepthLevelReport RunLevel(render::DepthRenderer* renderer, const Mesh& mesh, int pixels,
-                          const render::DepthImage* drawn, const std::vector<Vec3>& points,
+                          const DrawnDepthLevel* drawn, const std::vector<Vec3>& points,
                           const DepthRegistrationOptions& options, bool coarse,
                           const OptimiserOptions& level_optimiser, Rigid3d& pose) {
   DepthLevelReport report;
@@ -74,16 +74,12 @@ DepthLevelReport RunLevel(render::DepthRenderer* renderer, const Mesh& mesh, int
   report.pixels = pixels;
   const render::View view = DepthLevelView(mesh, pixels, options);
   report.pixel_mm = 2 * view.half_width_mm / view.width_px;
-  if (drawn && (drawn->width != view.width_px || drawn->height != view.height_px))
-    throw InvalidInputError(Str("RegisterByDepthBuffer: an image drawn beforehand is ",
-                                drawn->width, " x ", drawn->height, " pixels, its level's view ",
-                                view.width_px, " x ", view.height_px));
   render::DepthImage own;
   if (!drawn)
     own = renderer ? renderer->Render(mesh, Rigid3d(), view)
                    : render::RasteriseDepth(mesh, Rigid3d(), view);
-  const render::DepthImage& image = drawn ? *drawn : own;
-  report.render_seconds = render_timer.Seconds();
+  const render::DepthImage& image = drawn ? drawn->image : own;
+  report.render_seconds = drawn ? drawn->seconds : render_timer.Seconds();
 
   const LookupFunctional functional{
       &view, &image, &points, options.min_overlap_fraction, options.trim_fraction, {}};
@@ -118,10 +114,45 @@ render::View DepthLevelView(const Mesh& mesh, int pixels, const DepthRegistratio
                                        options.view_margin_mm);
 }
 
-render::DepthImage DrawDepthLevel(const Mesh& mesh, int pixels,
-                                  const DepthRegistrationOptions& options) {
-  return render::RasteriseDepth(mesh, Rigid3d(), DepthLevelView(mesh, pixels, options));
+DrawnDepthLevel DrawDepthLevel(const Mesh& mesh, int pixels,
+                               const DepthRegistrationOptions& options) {
+  const Timer timer;
+  DrawnDepthLevel d;
+  d.view = DepthLevelView(mesh, pixels, options);
+  d.image = render::RasteriseDepth(mesh, Rigid3d(), d.view);
+  d.seconds = timer.Seconds();
+  return d;
 }
+
+namespace {
+
+bool SameView(const render::View& a, const render::View& b) {
+  return a.projection == b.projection && a.half_width_mm == b.half_width_mm &&
+         a.half_height_mm == b.half_height_mm && a.vertical_fov_deg == b.vertical_fov_deg &&
+         a.width_px == b.width_px && a.height_px == b.height_px && a.near_mm == b.near_mm &&
+         a.far_mm == b.far_mm && a.view_from_world.translation == b.view_from_world.translation &&
+         a.view_from_world.rotation.coeffs() == b.view_from_world.rotation.coeffs();
+}
+
+// Every level that runs has a mesh, and an image drawn beforehand was drawn in its level's view
+// and is as large; said before any level runs.
+void CheckLevels(const std::vector<Mesh>& design_levels, const std::vector<bool>& run,
+                 const std::vector<std::shared_ptr<const DrawnDepthLevel>>& drawn,
+                 const DepthRegistrationOptions& options) {
+  for (size_t k = 0; k < design_levels.size(); ++k) {
+    if (!run[k]) continue;
+    if (design_levels[k].NumTriangles() == 0)
+      throw InvalidInputError(Str("RegisterByDepthBuffer: level ", k, "'s mesh is empty"));
+    const DrawnDepthLevel* d = drawn.empty() ? nullptr : drawn[k].get();
+    if (d && (!SameView(d->view, DepthLevelView(design_levels[k], options.pixels[k], options)) ||
+              d->image.width != d->view.width_px || d->image.height != d->view.height_px))
+      throw InvalidInputError(Str("RegisterByDepthBuffer: level ", k,
+                                  "'s image drawn beforehand is not of its view (",
+                                  d->image.width, " x ", d->image.height, " pixels)"));
+  }
+}
+
+}  // namespace
 
 void DepthRegistrationOptions::Validate() const {
   if (pixels.empty()) throw InvalidInputError("DepthRegistrationOptions.pixels: no levels");
@@ -169,7 +200,7 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
                                               const Rigid3d& design_from_measurement_initial,
                                               const DepthRegistrationOptions& options,
                                               double initial_rms_um,
-                                              const std::vector<std::shared_ptr<const render::DepthImage>>& drawn) {
+    const std::vector<std::shared_ptr<const DrawnDepthLevel>>& drawn) {
   options.Validate();
   if (points_in_measurement.empty()) throw InvalidInputError("RegisterByDepthBuffer: no points");
   if (design_levels.size() != options.pixels.size())
@@ -192,6 +223,7 @@ DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,
   result.points_used = points.size();
 
   const std::vector<bool> run = DepthLevelsRun(options, initial_rms_um);
+  CheckLevels(design_levels, run, drawn, options);
 
   OptimiserOptions level_optimiser = options.optimiser;
   for (size_t k = 0; k < design_levels.size(); ++k) {

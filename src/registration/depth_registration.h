@@ -24,11 +24,10 @@
 #include "core/mesh.h"
 #include "core/rigid3.h"
 #include "registration/optimiser.h"
+#include "render/view.h"
 
 namespace lensqc::render {
 class DepthRenderer;
-struct DepthImage;
-struct View;
 }
 
 namespace lensqc::registration {
@@ -102,26 +101,35 @@ std::vector<bool> DepthLevelsRun(const DepthRegistrationOptions& options, double
 // be drawn before the registration starts, and once for every lens of a design.
 render::View DepthLevelView(const Mesh& mesh, int pixels, const DepthRegistrationOptions& options);
 
-// Level k's image drawn by the CPU rasteriser in DepthLevelView (what RegisterByDepthBuffer draws
+// A level's image drawn beforehand, with the view it was drawn in and what drawing it cost.
+struct DrawnDepthLevel {
+  render::View view;
+  render::DepthImage image;
+  double seconds = 0.0;  // the drawing's wall time
+};
+
+// A level's image drawn by the CPU rasteriser in DepthLevelView (what RegisterByDepthBuffer draws
 // without a renderer).
-render::DepthImage DrawDepthLevel(const Mesh& mesh, int pixels,
-                                  const DepthRegistrationOptions& options);
+DrawnDepthLevel DrawDepthLevel(const Mesh& mesh, int pixels,
+                               const DepthRegistrationOptions& options);
 
 // Registers measured points to design meshes given coarse to fine (one level per mesh; the
 // viewport of level k is options.pixels[k], its chord options.chords_mm[k] where given, used only
 // to skip a level coarser than `initial_rms_um`, the residual RMS of the starting pose if known
 // (infinite: unknown, no level skipped); a skipped level's mesh may be empty). Each level's image
-// is `drawn[k]` where given (DrawDepthLevel's, drawn beforehand: its size is checked), else drawn
-// by `renderer` (its EGL context current on this thread) or, where it is null, by the CPU
+// is `drawn[k]` where given (DrawDepthLevel's, drawn beforehand in the level's view: checked; the
+// level's render_seconds are then the drawing's, the stage's seconds do not include them), else
+// drawn by `renderer` (its EGL context current on this thread) or, where it is null, by the CPU
 // rasteriser (render/software_depth.h: the same pixels and depths to float rounding, without a
 // GPU context's start). Throws InvalidInputError for invalid options, no points, a levels/pixels
-// count mismatch or a drawn image of another size; RenderError from the renderer.
+// count mismatch, a level run with an empty mesh, or an image drawn in another view than its
+// level's; RenderError from the renderer.
 DepthRegistrationResult RegisterByDepthBuffer(
     render::DepthRenderer* renderer, const std::vector<Mesh>& design_levels,
     const std::vector<Vec3>& points_in_measurement, const Rigid3d& design_from_measurement_initial,
     const DepthRegistrationOptions& options,
     double initial_rms_um = std::numeric_limits<double>::infinity(),
-    const std::vector<std::shared_ptr<const render::DepthImage>>& drawn = {});
+    const std::vector<std::shared_ptr<const DrawnDepthLevel>>& drawn = {});
 
 // The same with the levels tessellated from the exact design at options.chords_mm.
 DepthRegistrationResult RegisterByDepthBuffer(render::DepthRenderer* renderer,

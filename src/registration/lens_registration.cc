@@ -146,7 +146,7 @@ RegistrationResult RegisterLens(const ExactSurface& design,
             "options.depth_buffer.chords_mm");
       depth = RegisterByDepthBuffer(
           renderer, levels->meshes, points, pose, options.depth_buffer, start_rms_um,
-          renderer ? std::vector<std::shared_ptr<const render::DepthImage>>{} : levels->images);
+          renderer ? std::vector<std::shared_ptr<const DrawnDepthLevel>>{} : levels->images);
       // Report the levels as the tessellating overload does; the tessellation time was spent once
       // for all registrations and is not charged to this one.
       for (size_t k = 0; k < depth.levels.size(); ++k) {

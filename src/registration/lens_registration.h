@@ -81,7 +81,7 @@ struct DesignLevels {
   std::vector<double> seconds;             // tessellation time of each level
   // Each level's image drawn beforehand by DrawDepthLevel (null, or no entries: not drawn), used
   // where the CPU rasteriser would draw it.
-  std::vector<std::shared_ptr<const render::DepthImage>> images;
+  std::vector<std::shared_ptr<const DrawnDepthLevel>> images;
 };
 
 // Tessellates `design` at options.chords_mm. Throws InvalidInputError for invalid options.

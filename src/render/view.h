@@ -27,8 +27,9 @@ enum class Projection {
   kPerspective,   // rays through the view frame's origin; vertical_fov_deg wide vertically
 };
 
-// Fixed by the caller for a whole optimisation (from the bounds of both surfaces): never adapt the
-// near and far planes between evaluations, depths would not be comparable.
+// Fixed by the caller for a whole optimisation (from the bounds of the surfaces it draws and
+// compares): never adapt the near and far planes between evaluations, depths would not be
+// comparable.
 struct View {
   Rigid3d view_from_world;  // x_in_view = view_from_world * x_in_world
   Projection projection = Projection::kOrthographic;

@@ -157,7 +157,7 @@ TEST(DesignIo, TheDesignCacheGivesTheSameDesignAndSurvivesADamagedFile) {
   EXPECT_GT(std::filesystem::file_size(cache_file), 1000u);  // and rewritten
   {
     std::ofstream damaged(cache_file, std::ios::binary | std::ios::trunc);
-    damaged << "LENSQC-DESIGN 2\nmillimetre\n\nfaces 1\n0x1p+0 not a number\n";
+    damaged << "LENSQC-DESIGN 3\nmillimetre\n\nfaces 1\n0x1p+0 not a number\n";
   }
   same(ReadDesign(dir / "d.step", o));  // a face's figures damaged: ignored too
   ForgetCachedDesign(o);

@@ -315,6 +315,34 @@ TEST(FaceSurface, NaturalSplineIntegralsAreGPropsFigures) {
   EXPECT_GT(served, 0);
 }
 
+// A face over part of its B-spline's parameter box (a rectangle cut out of it, as WriteDesign
+// writes a box): the spans are clipped to the face's box, the figures are the face's.
+TEST(FaceSurface, NaturalSplineIntegralsOfAFaceOverPartOfItsSurface) {
+  SampleDesignSpec spec;
+  spec.kind = SampleDesignKind::kProgressive;
+  const auto whole = MakeSampleDesign(spec);
+  Handle(Geom_BSplineSurface) bs =
+      Handle(Geom_BSplineSurface)::DownCast(BRep_Tool::Surface(*internal::FaceOf(*whole)));
+  ASSERT_FALSE(bs.IsNull());
+  double u0, u1, v0, v1;
+  bs->Bounds(u0, u1, v0, v1);
+  // Cut through spans (not on knots), off-centre.
+  const double a = u0 + 0.137 * (u1 - u0), b = u1 - 0.291 * (u1 - u0);
+  const double c = v0 + 0.203 * (v1 - v0), d = v1 - 0.089 * (v1 - v0);
+  const TopoDS_Face face = BRepBuilderAPI_MakeFace(bs, a, b, c, d, 1e-7).Face();
+  const auto part = internal::MakeFaceSurface(face, "part", nullptr);
+  const std::optional<internal::FaceIntegrals> q = internal::NaturalSplineIntegrals(*part);
+  ASSERT_TRUE(q.has_value()) << part->Describe();
+  GProp_GProps props;
+  BRepGProp::SurfaceProperties(face, props, 1e-11);
+  const gp_Pnt m = props.CentreOfMass();
+  EXPECT_NEAR(q->area_mm2, props.Mass(), 1e-10 * props.Mass());
+  EXPECT_LT((q->centroid - Vec3(m.X(), m.Y(), m.Z())).norm(), 1e-10 * std::sqrt(props.Mass()));
+  const double sampled = internal::ProjectedAreaXy(*part, 512);
+  EXPECT_NEAR(q->projected_area_xy_mm2, sampled, 1e-5 * sampled);
+  EXPECT_LT(q->area_mm2, 0.7 * internal::NaturalSplineIntegrals(*whole)->area_mm2);
+}
+
 TEST(FaceSurface, DescribeNamesTheSurface) {
   const auto s = MakeSampleDesign({});
   EXPECT_NE(s->Describe().find("B-spline"), std::string::npos) << s->Describe();

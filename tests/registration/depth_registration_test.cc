@@ -196,11 +196,11 @@ TEST(DepthRegistrationOnTheCpu, ImagesDrawnBeforehandGiveTheSameRegistration) {
   const auto& [design, measurement_from_design, points, truth, start] = c;
   const DepthRegistrationOptions o;
   std::vector<Mesh> meshes;
-  std::vector<std::shared_ptr<const render::DepthImage>> drawn;
+  std::vector<std::shared_ptr<const DrawnDepthLevel>> drawn;
   for (size_t k = 0; k < o.chords_mm.size(); ++k) {
     meshes.push_back(design.Tessellate(o.chords_mm[k]).mesh);
     drawn.push_back(
-        std::make_shared<const render::DepthImage>(DrawDepthLevel(meshes[k], o.pixels[k], o)));
+        std::make_shared<const DrawnDepthLevel>(DrawDepthLevel(meshes[k], o.pixels[k], o)));
   }
   const DepthRegistrationResult own = RegisterByDepthBuffer(nullptr, meshes, points, start, o);
   const DepthRegistrationResult given =
@@ -213,11 +213,20 @@ TEST(DepthRegistrationOnTheCpu, ImagesDrawnBeforehandGiveTheSameRegistration) {
   EXPECT_EQ(given.design_from_measurement.translation, own.design_from_measurement.translation);
   const render::View view = DepthLevelView(meshes.back(), o.pixels.back(), o);
   EXPECT_EQ(view.width_px, o.pixels.back());
-  drawn.back() = std::make_shared<const render::DepthImage>(
-      DrawDepthLevel(meshes.back(), o.pixels.back() / 2, o));
-  EXPECT_THROW(RegisterByDepthBuffer(nullptr, meshes, points, start, o,
-                                     std::numeric_limits<double>::infinity(), drawn),
-               InvalidInputError);
+  // Another size, another margin, another level's mesh: each refused before any level runs.
+  const std::shared_ptr<const DrawnDepthLevel> right = drawn.back();
+  DepthRegistrationOptions wider = o;
+  wider.view_margin_mm = 3.0;
+  for (const DrawnDepthLevel& wrong :
+       {DrawDepthLevel(meshes.back(), o.pixels.back() / 2, o),
+        DrawDepthLevel(meshes.back(), o.pixels.back(), wider),
+        DrawDepthLevel(meshes[0], o.pixels.back(), o)}) {
+    drawn.back() = std::make_shared<const DrawnDepthLevel>(wrong);
+    EXPECT_THROW(RegisterByDepthBuffer(nullptr, meshes, points, start, o,
+                                       std::numeric_limits<double>::infinity(), drawn),
+                 InvalidInputError);
+  }
+  drawn.back() = right;
   drawn.pop_back();
   EXPECT_THROW(RegisterByDepthBuffer(nullptr, meshes, points, start, o,
                                      std::numeric_limits<double>::infinity(), drawn),

@@ -228,11 +228,11 @@ registration::DesignLevels UnmadeLevels(const std::vector<double>& chords) {
 // Level k's depth image drawn now, where the CPU rasteriser would draw it in the registration: it
 // depends on the design alone (registration::DepthLevelView), so it is drawn beside the guess, and
 // once for all of a batch's lenses of the design.
-std::shared_ptr<const render::DepthImage> DrawnLevel(const Mesh& mesh, size_t k,
-                                                     const CheckOptions& options) {
+std::shared_ptr<const registration::DrawnDepthLevel> DrawnLevel(const Mesh& mesh, size_t k,
+                                                                const CheckOptions& options) {
   if (WantsEglRenderer(options) || mesh.NumTriangles() == 0) return nullptr;
   const registration::DepthRegistrationOptions& depth = options.registration.depth_buffer;
-  return std::make_shared<const render::DepthImage>(
+  return std::make_shared<const registration::DrawnDepthLevel>(
       registration::DrawDepthLevel(mesh, depth.pixels[k], depth));
 }
 
@@ -400,7 +400,8 @@ class BackgroundLevels {
   // Level k from the cache or tessellated; its entries written under the lock.
   void Make(size_t k) {
     const CachedTessellation c = CachedLevel(*surface_, sha256_, face_, levels_, k, options_);
-    std::shared_ptr<const render::DepthImage> image = DrawnLevel(c.tessellation->mesh, k, options_);
+    std::shared_ptr<const registration::DrawnDepthLevel> image =
+        DrawnLevel(c.tessellation->mesh, k, options_);
     std::lock_guard<std::mutex> lock(mutex_);
     PutLevel(c, k, levels_);
     levels_.images[k] = std::move(image);

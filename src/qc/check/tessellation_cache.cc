@@ -24,7 +24,7 @@ namespace {
 // FaceSurface::Tessellate (nurbs/face_surface.cc) would make a different mesh for the same
 // surface and chord: both are part of every key, so old files are then simply not found.
 constexpr uint32_t kFormatVersion = 1;
-constexpr int kTessellatorVersion = 2;
+constexpr int kTessellatorVersion = 3;
 constexpr char kMagic[] = "LENSQC-TESSELLATION\n";  // 20 bytes, without the terminating zero
 constexpr size_t kMagicSize = sizeof(kMagic) - 1;
 constexpr uint32_t kByteOrderMark = 0x01020304;  // read back in another order on a foreign host
