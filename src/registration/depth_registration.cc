@@ -69,17 +69,22 @@ DepthLevelReport RunLevel(render::DepthRenderer* renderer, const Mesh& mesh, int
                           const DepthRegistrationOptions& options, bool coarse,
                           const OptimiserOptions& level_optimiser, Rigid3d& pose) {
   DepthLevelReport report;
-  Timer render_timer;
   report.triangles = mesh.NumTriangles();
   report.pixels = pixels;
-  const render::View view = DepthLevelView(mesh, pixels, options);
+  DrawnDepthLevel own;
+  if (!drawn && renderer) {
+    const Timer render_timer;
+    own.view = DepthLevelView(mesh, pixels, options);
+    own.image = renderer->Render(mesh, Rigid3d(), own.view);
+    own.seconds = render_timer.Seconds();
+  } else if (!drawn) {
+    own = DrawDepthLevel(mesh, pixels, options);
+  }
+  const DrawnDepthLevel& level = drawn ? *drawn : own;
+  const render::View& view = level.view;
+  const render::DepthImage& image = level.image;
   report.pixel_mm = 2 * view.half_width_mm / view.width_px;
-  render::DepthImage own;
-  if (!drawn)
-    own = renderer ? renderer->Render(mesh, Rigid3d(), view)
-                   : render::RasteriseDepth(mesh, Rigid3d(), view);
-  const render::DepthImage& image = drawn ? drawn->image : own;
-  report.render_seconds = drawn ? drawn->seconds : render_timer.Seconds();
+  report.render_seconds = level.seconds;
 
   const LookupFunctional functional{
       &view, &image, &points, options.min_overlap_fraction, options.trim_fraction, {}};
@@ -126,14 +131,6 @@ DrawnDepthLevel DrawDepthLevel(const Mesh& mesh, int pixels,
 
 namespace {
 
-bool SameView(const render::View& a, const render::View& b) {
-  return a.projection == b.projection && a.half_width_mm == b.half_width_mm &&
-         a.half_height_mm == b.half_height_mm && a.vertical_fov_deg == b.vertical_fov_deg &&
-         a.width_px == b.width_px && a.height_px == b.height_px && a.near_mm == b.near_mm &&
-         a.far_mm == b.far_mm && a.view_from_world.translation == b.view_from_world.translation &&
-         a.view_from_world.rotation.coeffs() == b.view_from_world.rotation.coeffs();
-}
-
 // Every level that runs has a mesh, and an image drawn beforehand was drawn in its level's view
 // and is as large; said before any level runs.
 void CheckLevels(const std::vector<Mesh>& design_levels, const std::vector<bool>& run,
@@ -144,7 +141,7 @@ void CheckLevels(const std::vector<Mesh>& design_levels, const std::vector<bool>
     if (design_levels[k].NumTriangles() == 0)
       throw InvalidInputError(Str("RegisterByDepthBuffer: level ", k, "'s mesh is empty"));
     const DrawnDepthLevel* d = drawn.empty() ? nullptr : drawn[k].get();
-    if (d && (!SameView(d->view, DepthLevelView(design_levels[k], options.pixels[k], options)) ||
+    if (d && (!render::SameView(d->view, DepthLevelView(design_levels[k], options.pixels[k], options)) ||
               d->image.width != d->view.width_px || d->image.height != d->view.height_px))
       throw InvalidInputError(Str("RegisterByDepthBuffer: level ", k,
                                   "'s image drawn beforehand is not of its view (",

@@ -238,13 +238,6 @@ bool SamePose(const Rigid3d& a, const Rigid3d& b) {
   return a.rotation.coeffs() == b.rotation.coeffs() && a.translation == b.translation;
 }
 
-bool SameView(const View& a, const View& b) {
-  return SamePose(a.view_from_world, b.view_from_world) && a.projection == b.projection &&
-         a.half_width_mm == b.half_width_mm && a.half_height_mm == b.half_height_mm &&
-         a.vertical_fov_deg == b.vertical_fov_deg && a.width_px == b.width_px &&
-         a.height_px == b.height_px && a.near_mm == b.near_mm && a.far_mm == b.far_mm;
-}
-
 void ValidateTrim(double trim_depth_mm) {
   if (!(trim_depth_mm > 0))
     throw InvalidInputError(

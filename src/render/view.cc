@@ -93,6 +93,15 @@ Vec3 View::UnprojectDepth(const Vec2& pixel, double depth_mm) const {
   return view_from_world.Inverse() * x_in_view;
 }
 
+bool SameView(const View& a, const View& b) {
+  return a.view_from_world.rotation.coeffs() == b.view_from_world.rotation.coeffs() &&
+         a.view_from_world.translation == b.view_from_world.translation &&
+         a.projection == b.projection && a.half_width_mm == b.half_width_mm &&
+         a.half_height_mm == b.half_height_mm && a.vertical_fov_deg == b.vertical_fov_deg &&
+         a.width_px == b.width_px && a.height_px == b.height_px && a.near_mm == b.near_mm &&
+         a.far_mm == b.far_mm;
+}
+
 View OrthographicViewAlong(const Aabb& world_bounds_of_both,
                            const Vec3& direction,
                            int pixels,

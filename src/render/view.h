@@ -59,6 +59,10 @@ struct View {
   Vec3 UnprojectDepth(const Vec2& pixel, double depth_mm) const;
 };
 
+// Whether two views are the same in every field, exactly: an image drawn in one is an image of
+// the other (the renderer's cache of drawn meshes, the registration's images drawn beforehand).
+bool SameView(const View& a, const View& b);
+
 // An orthographic view looking along `direction` (world frame, need not be unit) that shows the
 // whole box with `margin_mm` to spare on every side, square pixels, `pixels` x `pixels`. Near and
 // far enclose the box with margin_mm beyond its front and back faces (the box occupies depths
