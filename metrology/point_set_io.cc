@@ -183,56 +183,59 @@ void ParseXyzLines(TextLines& lines, const std::string& path, const PointSetRead
   }
 }
 
-void ReadXyz(const std::string& data,
-             const std::string& path,
-             const PointSetReadOptions& options,
-             PointSet* out,
-             PointSetReport* report) {
-  TextLines lines(data);  // skips a UTF-8 BOM; CR, LF and CRLF end lines
-  size_t expected_columns = 0;
-  Vec3 first_point;
-  long first_line = 0;
-  XyzPart head{&first_point, &first_line, 1};
-  ParseXyzLines(lines, path, options, expected_columns, head, true);  // up to the first point
-  report->lines_read += head.read, report->lines_skipped += head.skipped;
-  // A scanner's file is parsed in pieces on all cores, cut after a "\n" (so never inside a
-  // CRLF), each numbering its lines from the line ends before it and writing its points into
-  // its own stretch of the arrays (room for a point a line); the stretches are then closed up in
-  // order, and the first bad line of the file is the one reported, as a sequential reading
-  // would.
+// The points of one window of an XYZ file: whole lines, numbered from `lines_before` + 1, from
+// window[start, end) (start is 0 only at the file's start, where TextLines skips a BOM; a later
+// window keeps the line end before it at [0, 1) and starts at 1). The first data line of the
+// file fixes the layout (`expected_columns` 0 until then). A window of a scanner's size is parsed
+// in pieces on all cores, cut after a "\n" (so never inside a CRLF), each numbering its lines from
+// the line ends before it and writing its points into its own stretch of the arrays (room for a
+// point a line); the stretches are then closed up in order, and the first bad line of the window
+// is the one reported, as a sequential reading would. Returns the line ends in the window.
+long ReadXyzWindow(std::string_view window, size_t start, long lines_before,
+                   const std::string& path, const PointSetReadOptions& options,
+                   size_t& expected_columns, PointSet* out, PointSetReport* report) {
+  TextLines lines(window, start, lines_before);  // CR, LF and CRLF end lines
+  if (expected_columns == 0) {  // up to the first point of the file
+    Vec3 first_point;
+    long first_line = 0;
+    XyzPart head{&first_point, &first_line, 1};
+    ParseXyzLines(lines, path, options, expected_columns, head, true);
+    report->lines_read += head.read, report->lines_skipped += head.skipped;
+    if (head.count) out->points.push_back(first_point), out->source_lines.push_back(first_line);
+  }
   constexpr size_t kPieceBytes = size_t{4} << 20;
-  const size_t start = lines.position();
+  const size_t from = std::min(lines.position(), window.size());
   const size_t threads = std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 8);
-  const size_t pieces = std::min(threads, (data.size() - std::min(start, data.size())) / kPieceBytes + 1);
-  std::vector<size_t> cut{start};
+  const size_t pieces = std::min(threads, (window.size() - from) / kPieceBytes + 1);
+  std::vector<size_t> cut{from};
   for (size_t k = 1; k < pieces; ++k) {
-    const size_t at = data.find('\n', std::max(cut.back(), start + (data.size() - start) * k / pieces));
-    if (at == std::string::npos) break;
+    const size_t at = window.find('\n', std::max(cut.back(), from + (window.size() - from) * k / pieces));
+    if (at == std::string_view::npos) break;
     cut.push_back(at + 1);
   }
-  cut.push_back(std::max(start, data.size()));
+  cut.push_back(window.size());
   std::vector<XyzPart> parts(cut.size() - 1);
   std::vector<long> ends(parts.size()), before(parts.size(), lines.number());
   const ParallelOptions each{.min_items_per_thread = 1, .chunk = 1};
   ParallelFor(parts.size(), [&](size_t begin, size_t end) {
-    for (size_t k = begin; k < end; ++k) ends[k] = LineEnds(data, cut[k], cut[k + 1]);
+    for (size_t k = begin; k < end; ++k) ends[k] = LineEnds(window, cut[k], cut[k + 1]);
   }, each);
-  size_t room = head.count;
+  size_t room = 0;
   for (size_t k = 0; k < parts.size(); ++k) {
     if (k > 0) before[k] = before[k - 1] + ends[k - 1];
     parts[k].room = static_cast<size_t>(ends[k]) + 1;
     room += parts[k].room;
   }
-  out->points.resize(room);
-  out->source_lines.resize(room);
-  if (head.count) out->points[0] = first_point, out->source_lines[0] = first_line;
-  for (size_t k = 0, at = head.count; k < parts.size(); at += parts[k++].room)
+  const size_t n0 = out->points.size();
+  out->points.resize(n0 + room);
+  out->source_lines.resize(n0 + room);
+  for (size_t k = 0, at = n0; k < parts.size(); at += parts[k++].room)
     parts[k].points = &out->points[at], parts[k].lines = &out->source_lines[at];
   std::vector<std::exception_ptr> failed(parts.size());
   ParallelFor(parts.size(), [&](size_t begin, size_t end) {
     for (size_t k = begin; k < end; ++k) {
       try {
-        TextLines piece(std::string_view(data).substr(0, cut[k + 1]), cut[k], before[k]);
+        TextLines piece(window.substr(0, cut[k + 1]), cut[k], before[k]);
         size_t columns = expected_columns;
         ParseXyzLines(piece, path, options, columns, parts[k]);
       } catch (...) {
@@ -242,7 +245,7 @@ void ReadXyz(const std::string& data,
   }, each);
   for (const std::exception_ptr& e : failed)
     if (e) std::rethrow_exception(e);
-  size_t n = head.count;
+  size_t n = n0;
   for (const XyzPart& part : parts) {
     report->lines_read += part.read, report->lines_skipped += part.skipped;
     if (part.points != &out->points[n]) {  // a stretch moves down, never onto a later one
@@ -253,6 +256,64 @@ void ReadXyz(const std::string& data,
   }
   out->points.resize(n);
   out->source_lines.resize(n);
+  long line_ends = LineEnds(window, start, from);
+  for (const long e : ends) line_ends += e;
+  return line_ends;
+}
+
+// An XYZ file read as a stream of windows of `window_bytes` (whole lines: a window ends after
+// its last line end, the rest starts the next), so that a scanner's 10 million points are never
+// held as text beside their numbers: one buffer, reused. Every byte goes to `on_bytes` in order
+// (a hash of what was parsed). Returns the file's size in bytes.
+size_t ReadXyzStream(std::ifstream& in, const std::string& path, const PointSetReadOptions& options,
+                     size_t file_bytes, size_t window_bytes, PointSet* out,
+                     PointSetReport* report) {
+  // Room for a point a line from the file's size and its first window's bytes a line (a
+  // reservation is address space: only what is written counts).
+  std::vector<char> buffer(std::min(window_bytes, file_bytes) + 1);
+  size_t held = 0;           // bytes in the buffer: [0, keep) context, then unparsed ones
+  size_t keep = 0;           // 1 after the first window: the line end before the unparsed bytes
+  size_t total = 0;
+  long lines_before = 0;
+  size_t expected_columns = 0;
+  bool reserved = false;
+  for (bool end_of_file = false; !end_of_file;) {
+    if (held == buffer.size()) buffer.resize(2 * buffer.size());  // a line longer than a window
+    in.read(buffer.data() + held, static_cast<std::streamsize>(buffer.size() - held));
+    const size_t got = static_cast<size_t>(in.gcount());
+    if (in.bad()) throw IoError(Str(path, ": read failed"));
+    end_of_file = held + got < buffer.size();
+    if (options.on_bytes && got > 0) options.on_bytes(std::string_view(buffer.data() + held, got));
+    total += got;
+    held += got;
+    std::string_view window(buffer.data(), held);
+    size_t cut = held;  // at the end of the file, everything
+    if (!end_of_file) {
+      // After the last "\n"; failing that after a lone "\r" known not to start a CRLF.
+      cut = window.rfind('\n');
+      if (cut == std::string_view::npos || cut < keep) {
+        cut = held >= 2 ? window.rfind('\r', held - 2) : std::string_view::npos;
+        if (cut == std::string_view::npos || cut < keep) continue;  // no line ends: read on
+      }
+      ++cut;
+    }
+    if (!reserved && !end_of_file) {
+      const long lines = std::max<long>(1, LineEnds(window, keep, cut));
+      const double bytes_a_line = static_cast<double>(cut - keep) / static_cast<double>(lines);
+      const size_t guess = static_cast<size_t>(1.05 * static_cast<double>(file_bytes) / bytes_a_line) + 16;
+      out->points.reserve(guess);
+      out->source_lines.reserve(guess);
+    }
+    reserved = true;
+    lines_before += ReadXyzWindow(window.substr(0, cut), keep, lines_before, path, options,
+                                  expected_columns, out, report);
+    if (end_of_file) break;
+    // The line end before the unparsed bytes stays as the next window's context.
+    std::memmove(buffer.data(), buffer.data() + cut - 1, held - cut + 1);
+    held = held - cut + 1;
+    keep = 1;
+  }
+  return total;
 }
 
 void ReadCsv(const std::string& data,
@@ -561,21 +622,31 @@ class RepresentativeCells {
   size_t mask_ = 0;
 };
 
-// For every point the index of an earlier point it repeats (within `tolerance_mm`), -1 if none.
-// Greedy in file order: a point that repeats none is a representative; a point within the
-// tolerance of a representative repeats the earliest such one. Representatives are more than the
-// tolerance apart, so a cell of 8 tolerances holds a bounded number of them, and a point looks
-// only at the cells its tolerance ball touches (its own, and a neighbour along an axis where it
-// lies within the tolerance of the cell's side: 2 cells on average, not the 8 that cells of twice
-// the tolerance would touch): linear in the points (expected, by hashing), whatever the number of
-// copies of one position (a search of neighbours was quadratic in it).
-// `copies[r]`: how many points repeat representative r.
-std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
-                                 double tolerance_mm,
-                                 std::vector<uint32_t>* copies) {
-  const size_t n = points.size();
-  std::vector<long> duplicate_of(n, -1);
-  copies->assign(n, 0);
+// The points that repeat an earlier point (within `tolerance_mm`), in increasing order, each with
+// the earlier point it repeats. Greedy in file order: a point that repeats none is a
+// representative; a point within the tolerance of a representative repeats the earliest such
+// one. Representatives are more than the tolerance apart, so a cell of 8 tolerances holds a
+// bounded number of them, and a point looks only at the cells its tolerance ball touches (its
+// own, and a neighbour along an axis where it lies within the tolerance of the cell's side: 2
+// cells on average, not the 8 that cells of twice the tolerance would touch): linear in the
+// points (expected, by hashing), whatever the number of copies of one position (a search of
+// neighbours was quadratic in it).
+// `candidates` (increasing; null: every point) limits the pass to the points that have another
+// point within the tolerance: the others are representatives that nothing repeats, so leaving
+// them out changes no answer (a point within the tolerance of a candidate is a candidate).
+struct Duplicates {
+  std::vector<uint32_t> index, of;  // point index[j] repeats the earlier point of[j]
+  // Representatives that more than `max_copies` points repeat, and how many, in index order.
+  std::vector<std::pair<uint32_t, uint32_t>> crowded;
+};
+Duplicates FindDuplicates(const std::vector<Vec3>& points, double tolerance_mm,
+                          const std::vector<uint32_t>* candidates, size_t max_copies) {
+  const size_t n = candidates ? candidates->size() : points.size();
+  const auto at = [&](size_t j) -> uint32_t {
+    return candidates ? (*candidates)[j] : static_cast<uint32_t>(j);
+  };
+  Duplicates out;
+  std::vector<uint32_t> copies(n, 0);  // by a representative's place j among the candidates
   const double cell = 8 * tolerance_mm;
   constexpr double kReach = 0.125;  // the tolerance in cells
   const double tol2 = tolerance_mm * tolerance_mm;
@@ -599,10 +670,10 @@ std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
       }
     }
   };
-  // Cells of the representatives: the head of a list threaded through `next`.
+  // Cells of the representatives (by their place j): the head of a list threaded through `next`.
   RepresentativeCells head(n, [&](uint32_t r) {
     double key[3];
-    key_of(points[r], key, nullptr, nullptr);
+    key_of(points[at(r)], key, nullptr, nullptr);
     return Cell{key[0], key[1], key[2]};
   });
   std::vector<uint32_t> next(n, UINT32_MAX);
@@ -610,10 +681,10 @@ std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
   for (size_t i = 0; i < n; ++i) {
     if (i + kAhead < n) {
       double ahead[3];
-      key_of(points[i + kAhead], ahead, nullptr, nullptr);
+      key_of(points[at(i + kAhead)], ahead, nullptr, nullptr);
       head.Prefetch(Cell{ahead[0], ahead[1], ahead[2]});
     }
-    const Vec3& p = points[i];
+    const Vec3& p = points[at(i)];
     double key[3], near[3][2];
     int count[3];
     key_of(p, key, near, count);
@@ -623,17 +694,20 @@ std::vector<long> FindDuplicates(const std::vector<Vec3>& points,
         for (int z = 0; z < count[2]; ++z)
           for (uint32_t r = head.Slot(Cell{near[0][x], near[1][y], near[2][z]}); r != UINT32_MAX;
                r = next[r])
-            if ((points[r] - p).squaredNorm() <= tol2 && (found < 0 || r < found)) found = r;
+            if ((points[at(r)] - p).squaredNorm() <= tol2 && (found < 0 || r < found)) found = r;
     if (found >= 0) {
-      duplicate_of[i] = found;
-      ++(*copies)[static_cast<size_t>(found)];
+      out.index.push_back(at(i));
+      out.of.push_back(at(static_cast<size_t>(found)));
+      ++copies[static_cast<size_t>(found)];
       continue;
     }
     uint32_t& slot = head.Slot(Cell{key[0], key[1], key[2]});
     next[i] = slot;  // UINT32_MAX (the end of the list) for a cell's first representative
     slot = static_cast<uint32_t>(i);
   }
-  return duplicate_of;
+  for (size_t j = 0; j < n; ++j)
+    if (copies[j] > max_copies) out.crowded.emplace_back(at(j), copies[j]);
+  return out;
 }
 
 void Warn(PointSetReport* report, const std::string& message) {
@@ -698,6 +772,8 @@ void PointSetReadOptions::Validate() const {
     throw InvalidInputError("PointSetReadOptions.duplicate_tolerance_mm must be >= 0");
   if (max_points_per_position < 2)
     throw InvalidInputError("PointSetReadOptions.max_points_per_position must be >= 2");
+  if (window_bytes < 1)
+    throw InvalidInputError("PointSetReadOptions.window_bytes must be >= 1");
   if (far_neighbour_k < 1)
     throw InvalidInputError("PointSetReadOptions.far_neighbour_k must be >= 1");
   if (!(far_factor > 1) || !std::isfinite(far_factor))
@@ -729,29 +805,39 @@ void CheckPointSet(const PointSet& set,
                      " mm, but a lens is 20-120 mm across: check the length unit (um, mm, m)"));
   if (n < 2) return;
 
-  // Duplicates first, without the neighbour search: thousands of copies of one position make
-  // every search around it visit them all.
-  std::vector<uint32_t> copies;
-  const std::vector<long> duplicate_of =
-      FindDuplicates(set.points, options.duplicate_tolerance_mm, &copies);
-  for (size_t r = 0; r < n; ++r)
-    if (copies[r] + size_t{1} > options.max_points_per_position)
-      throw InvalidInputError(AtLine(
-          set.source_path, line_of(r),
-          Str(copies[r] + size_t{1}, " of the ", n, " points lie at this line's position (within ",
-              options.duplicate_tolerance_mm, " mm), more than the ",
-              options.max_points_per_position,
-              " one position may have: a stuck probe or a file written in a loop, not a "
-              "measurement")));
-  const NeighborIndex index(set.points);
-  const int k = options.far_neighbour_k;
   const double tol2 = options.duplicate_tolerance_mm * options.duplicate_tolerance_mm;
+  const size_t max_copies = options.max_points_per_position - 1;
+  Duplicates duplicates;
+  const auto refuse_crowded = [&] {
+    if (duplicates.crowded.empty()) return;
+    const auto [r, copies] = duplicates.crowded.front();
+    throw InvalidInputError(AtLine(
+        set.source_path, line_of(r),
+        Str(copies + size_t{1}, " of the ", n, " points lie at this line's position (within ",
+            options.duplicate_tolerance_mm, " mm), more than the ",
+            options.max_points_per_position,
+            " one position may have: a stuck probe or a file written in a loop, not a "
+            "measurement")));
+  };
+  const NeighborIndex index(set.points);
+  // A k-d tree's search around thousands of copies of one position visits them all, for each of
+  // them: its duplicates are found first, over every point, without the neighbour search. The
+  // column grid is built only where its columns hold few points on average (bounded searches),
+  // and its neighbour table then names the points to look at: those with another point within
+  // the tolerance (a scan has next to none, so the duplicates pass is not a second hashing of
+  // millions of points).
+  if (!index.UsesColumnGrid()) {
+    duplicates = FindDuplicates(set.points, options.duplicate_tolerance_mm, nullptr, max_copies);
+    refuse_crowded();
+  }
+  const int k = options.far_neighbour_k;
   std::vector<double> nn(n, 0.0), kth(n, 0.0);
   // The k + 1 nearest for the far-point rule, at least 9 (kept in the report for a check's
   // local outliers: one search of a scanner's million points instead of two).
   const size_t row = std::min(n, static_cast<size_t>(std::max(k + 1, 9)));
   const size_t far = std::min(row, static_cast<size_t>(k + 1));
   auto nearest = std::make_shared<std::vector<uint32_t>>(n * row);
+  std::vector<uint8_t> has_copy(n, 0);  // another point within the tolerance
   ParallelFor(n, [&](size_t begin, size_t end) {
     std::vector<double> d2(row);
     for (size_t i = begin; i < end; ++i) {
@@ -761,19 +847,28 @@ void CheckPointSet(const PointSet& set,
       while (first_other < far && d2[first_other] <= tol2) ++first_other;
       nn[i] = first_other < far ? std::sqrt(d2[first_other]) : 0.0;
       kth[i] = std::sqrt(d2[far - 1]);
+      has_copy[i] = row > 1 && d2[1] <= tol2;  // the point itself and another
     }
   }, {.chunk = 4096});
   report->nearest = std::move(nearest);
   report->nearest_row = row;
+  if (index.UsesColumnGrid()) {
+    std::vector<uint32_t> candidates;
+    for (size_t i = 0; i < n; ++i)
+      if (has_copy[i]) candidates.push_back(static_cast<uint32_t>(i));
+    duplicates =
+        FindDuplicates(set.points, options.duplicate_tolerance_mm, &candidates, max_copies);
+    refuse_crowded();
+  }
+  has_copy = {};
   std::vector<double> spacings;
   spacings.reserve(n);
-  for (size_t i = 0; i < n; ++i) {
-    if (duplicate_of[i] >= 0) {
-      report->duplicate_indices.push_back(i);
-      report->duplicate_lines.push_back(line_of(i));
-      report->duplicate_of_lines.push_back(line_of(static_cast<size_t>(duplicate_of[i])));
-    }
+  for (size_t i = 0; i < n; ++i)
     if (nn[i] > 0) spacings.push_back(nn[i]);
+  for (size_t j = 0; j < duplicates.index.size(); ++j) {
+    report->duplicate_indices.push_back(duplicates.index[j]);
+    report->duplicate_lines.push_back(line_of(duplicates.index[j]));
+    report->duplicate_of_lines.push_back(line_of(duplicates.of[j]));
   }
   report->median_spacing_mm = spacings.empty() ? 0.0 : Median(spacings);
   if (n > static_cast<size_t>(k)) {
@@ -808,27 +903,26 @@ PointSet ReadPointSet(const fs::path& path,
       options.format == PointFormat::kAuto ? FormatFromExtension(path) : options.format;
   report.format = format;
   const std::string name = path.string();
-  const std::string data = ReadWholeFile(path, in);
   PointSet set;
   set.source_path = name;
-  switch (format) {
-    case PointFormat::kXyz:
-      ReadXyz(data, name, options, &set, &report);
-      break;
-    case PointFormat::kCsv:
-      ReadCsv(data, name, options, &set, &report);
-      break;
-    case PointFormat::kPly:
-      ReadPly(data, name, &set, &report);
-      break;
-    case PointFormat::kAuto:
-      break;
+  size_t bytes = 0;
+  if (format == PointFormat::kXyz) {
+    std::error_code ec;
+    const std::uintmax_t size = fs::file_size(path, ec);
+    bytes = ReadXyzStream(in, name, options, ec ? 0 : static_cast<size_t>(size),
+                          options.window_bytes, &set, &report);
+  } else {
+    const std::string data = ReadWholeFile(path, in);
+    if (options.on_bytes && !data.empty()) options.on_bytes(data);
+    bytes = data.size();
+    if (format == PointFormat::kCsv) ReadCsv(data, name, options, &set, &report);
+    if (format == PointFormat::kPly) ReadPly(data, name, &set, &report);
   }
   if (set.points.size() < options.min_points)
     throw InvalidInputError(AtLine(
         name, 0,
-        set.points.empty() ? std::string(data.empty() ? "empty file: no points"
-                                                      : "no points (only comments or blank lines)")
+        set.points.empty() ? std::string(bytes == 0 ? "empty file: no points"
+                                                    : "no points (only comments or blank lines)")
                            : Str("only ", set.points.size(), " points, at least ",
                                  options.min_points, " needed")));
   const double scale = MillimetresPer(options.unit);

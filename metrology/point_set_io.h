@@ -5,6 +5,8 @@
 #pragma once
 
 #include <array>
+#include <functional>
+#include <string_view>
 #include <cstddef>
 #include <filesystem>
 #include <memory>
@@ -49,6 +51,12 @@ struct PointSetReadOptions {
   int far_neighbour_k = 6;               // far-point rule uses the k-th nearest neighbour (>= 1)
   double far_factor = 8.0;               // ... flagged beyond this times its median (> 1)
   bool check_units = true;               // warn when the extent suggests a unit mix-up
+  // XYZ files are read in windows of this many bytes (whole lines; >= 1), one buffer reused, so
+  // that a scanner's file is never held as text beside its points; CSV and PLY are read whole.
+  size_t window_bytes = size_t{64} << 20;
+  // Given every byte of the file, in order, as it is read (a hash of exactly what was parsed,
+  // without a second reading of the file).
+  std::function<void(std::string_view bytes)> on_bytes;
   void Validate() const;                 // throws InvalidInputError naming the field
 };
 

@@ -12,6 +12,8 @@
 
 #include "core/errors.h"
 #include "core/log.h"
+#include "core/neighbor_index.h"
+#include "core/text_lines.h"
 #include "core/text.h"
 #include "core/timer.h"
 #include "metrology/point_file_settings.h"
@@ -472,6 +474,57 @@ TEST(PointSetIo, ALargeFileIsReadInPiecesAsLineByLine) {
   EXPECT_NE(message(bad).find(Str(":", line_at(bad, early), ":")), std::string::npos) << message(bad);
 }
 
+// An XYZ file is read in windows of whole lines (a buffer reused, not the file held): at every
+// window size, down to one byte, the same points, line numbers, counts and first bad line as
+// one window, with a BOM, comments, blank lines, CRLF and lone CR ends cut anywhere, a line
+// longer than the window, and every byte handed to on_bytes once, in order.
+TEST(PointSetIo, XyzWindowsOfAnySizeGiveTheSameReading) {
+  const fs::path dir = testing::ScratchDir();
+  std::string text = std::string(kUtf8Bom) + "# header comment\r\n\r\n";
+  for (int i = 0; i < 300; ++i) {
+    const char* end = i % 5 == 1 ? "\r\n" : i % 7 == 2 ? "\r" : "\n";
+    if (i % 40 == 3) text += "   # " + std::string(i % 80 == 3 ? 200 : 3, 'c') + "\n";
+    text += Str(0.25 * (i % 17), "\t", 0.5 * (i / 17), "  ", 1e-3 * i, " 7", end);
+  }
+  text += "1.5 2.5 3.5 7";  // no line end at the end of the file
+  const fs::path path = WriteText(dir, "w.xyz", text);
+  PointSetReadOptions options;
+  options.check_units = false;
+  PointSetReport whole_report;
+  const PointSet whole = ReadPointSet(path, options, &whole_report);
+  ASSERT_EQ(whole.size(), 301u);
+  EXPECT_EQ(whole.source_lines.back(), 2 + 8 + 300 + 1);  // header, comments, points, last
+  for (const size_t window : {size_t{1}, size_t{2}, size_t{3}, size_t{7}, size_t{64}, size_t{1000}}) {
+    options.window_bytes = window;
+    std::string seen;
+    options.on_bytes = [&](std::string_view bytes) { seen += bytes; };
+    PointSetReport report;
+    const PointSet set = ReadPointSet(path, options, &report);
+    EXPECT_EQ(seen, text) << window;
+    EXPECT_EQ(set.points, whole.points) << window;
+    EXPECT_EQ(set.source_lines, whole.source_lines) << window;
+    EXPECT_EQ(report.lines_read, whole_report.lines_read) << window;
+    EXPECT_EQ(report.lines_skipped, whole_report.lines_skipped) << window;
+  }
+  // A BOM is a BOM only at the file's start, and a bad line is named at any window size.
+  std::string bad = text;
+  bad.insert(bad.find("0.25\t0.5"), std::string(kUtf8Bom));
+  const fs::path bad_path = WriteText(dir, "bad.xyz", bad);
+  std::string first;
+  for (const size_t window : {size_t{64} << 20, size_t{1}, size_t{5}, size_t{100}}) {
+    options.window_bytes = window;
+    options.on_bytes = nullptr;
+    try {
+      ReadPointSet(bad_path, options);
+      ADD_FAILURE() << "a BOM inside the file was skipped at window " << window;
+    } catch (const InvalidInputError& e) {
+      if (first.empty()) first = e.what();
+      EXPECT_EQ(std::string(e.what()), first) << window;
+    }
+  }
+  EXPECT_NE(first.find("bad.xyz:"), std::string::npos) << first;
+}
+
 // Clusters of copies scattered about cell corners at every offset within twice the tolerance:
 // the duplicates are the greedy brute-force search's (each point repeats the earliest earlier
 // point within the tolerance that repeats none).
@@ -507,6 +560,71 @@ TEST(PointSetIo, DuplicatesAreTheBruteForceGreedyAnswer) {
   CheckPointSet(set, options, &report);
   EXPECT_EQ(report.duplicate_indices, expected);
   EXPECT_EQ(report.duplicate_of_lines, expected_of);
+}
+
+// A scan's size (the column grid's neighbour table names the points to look at): a raster with
+// clusters of copies about some of its points, written later in the file, and points just
+// beyond the tolerance: the greedy brute-force answer of each cluster (clusters are 0.1 mm apart,
+// so no copy is within the tolerance of another cluster's points).
+TEST(PointSetIo, DuplicatesOfAScanAreTheBruteForceGreedyAnswer) {
+  const double t = 1e-6;
+  std::mt19937 rng(5);
+  PointSet set;
+  for (int j = 0; j < 150; ++j)
+    for (int i = 0; i < 150; ++i) set.points.emplace_back(0.1 * i, 0.1 * j, 0.01 * std::sin(i + j));
+  std::uniform_int_distribution<size_t> base(0, set.size() - 1);
+  std::uniform_int_distribution<int> members(1, 14);
+  std::uniform_real_distribution<double> off(-1.5 * t, 1.5 * t);
+  std::vector<std::vector<size_t>> clusters;
+  for (int c = 0; c < 200; ++c) {
+    const size_t b = base(rng);
+    if (std::any_of(clusters.begin(), clusters.end(), [&](const auto& k) { return k[0] == b; }))
+      continue;
+    clusters.push_back({b});
+    for (int m = members(rng); m > 0; --m) {
+      clusters.back().push_back(set.size());
+      set.points.push_back(set.points[b] + Vec3(off(rng), off(rng), off(rng)));
+    }
+  }
+  ASSERT_TRUE(NeighborIndex(set.points).UsesColumnGrid());
+  std::vector<std::pair<size_t, long>> expected;  // (index, line of the point it repeats)
+  for (const std::vector<size_t>& k : clusters) {
+    std::vector<size_t> representatives;
+    for (const size_t i : k) {
+      long of = -1;
+      for (const size_t r : representatives)
+        if ((set.points[r] - set.points[i]).squaredNorm() <= t * t) {
+          of = long(r);
+          break;  // representatives are in index order: the earliest
+        }
+      if (of < 0) representatives.push_back(i);
+      else expected.emplace_back(i, of + 1);
+    }
+  }
+  std::sort(expected.begin(), expected.end());
+  ASSERT_GT(expected.size(), 300u);
+  PointSetReadOptions options;
+  options.check_units = false;
+  PointSetReport report;
+  CheckPointSet(set, options, &report);
+  ASSERT_EQ(report.duplicate_indices.size(), expected.size());
+  for (size_t j = 0; j < expected.size(); ++j) {
+    EXPECT_EQ(report.duplicate_indices[j], expected[j].first);
+    EXPECT_EQ(report.duplicate_of_lines[j], expected[j].second);
+  }
+  // One position with more copies than allowed is refused on the grid's path too, naming it.
+  options.max_points_per_position = 10;
+  set.source_path = "scan.xyz";
+  ASSERT_TRUE(std::none_of(clusters.begin(), clusters.end(), [](auto& k) { return k[0] == 7; }));
+  for (int c = 0; c < 10; ++c) set.points.push_back(set.points[7]);
+  ASSERT_TRUE(NeighborIndex(set.points).UsesColumnGrid());
+  try {
+    CheckPointSet(set, options, &report);
+    ADD_FAILURE() << "11 copies accepted";
+  } catch (const InvalidInputError& e) {
+    const std::string head = Str("scan.xyz:8: 11 of the ", set.size(), " points lie at this");
+    EXPECT_EQ(std::string(e.what()).substr(0, head.size()), head) << e.what();
+  }
 }
 
 // A named pipe blocked the reader forever; a device never ends (issue 27).

@@ -91,21 +91,37 @@ bool HasOtherSurface(const CheckOptions& o) {
   return !std::isnan(o.front_radius_mm) || !o.other_design_path.empty() || o.other_face;
 }
 
+struct Sha256Stream::Context {
+  std::unique_ptr<EVP_MD_CTX, decltype(&EVP_MD_CTX_free)> ctx{EVP_MD_CTX_new(), EVP_MD_CTX_free};
+};
+
+Sha256Stream::Sha256Stream() : context_(std::make_unique<Context>()) {
+  if (!context_->ctx || EVP_DigestInit_ex(context_->ctx.get(), EVP_sha256(), nullptr) != 1)
+    throw IoError("SHA-256 is not available");
+}
+Sha256Stream::~Sha256Stream() = default;
+
+void Sha256Stream::Update(std::string_view bytes) {
+  EVP_DigestUpdate(context_->ctx.get(), bytes.data(), bytes.size());
+}
+
+std::string Sha256Stream::Hex() {
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  EVP_DigestFinal_ex(context_->ctx.get(), digest, &len);
+  return HexDigest(digest, len);
+}
+
 std::string Sha256File(const std::filesystem::path& path) {
   std::ifstream in = OpenForReading(path);
-  std::unique_ptr<EVP_MD_CTX, decltype(&EVP_MD_CTX_free)> ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free);
-  if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1)
-    throw IoError("SHA-256 is not available");
+  Sha256Stream hash;
   std::vector<char> buffer(1 << 16);
   while (in) {
     in.read(buffer.data(), static_cast<std::streamsize>(buffer.size()));
-    if (in.gcount() > 0) EVP_DigestUpdate(ctx.get(), buffer.data(), static_cast<size_t>(in.gcount()));
+    if (in.gcount() > 0) hash.Update(std::string_view(buffer.data(), static_cast<size_t>(in.gcount())));
   }
   if (in.bad()) throw IoError(path.string() + ": read error");
-  unsigned char digest[EVP_MAX_MD_SIZE];
-  unsigned int len = 0;
-  EVP_DigestFinal_ex(ctx.get(), digest, &len);
-  return HexDigest(digest, len);
+  return hash.Hex();
 }
 
 int ExitCode(const CheckResult& r) {

@@ -374,6 +374,22 @@ void WriteCheckOutputs(const CheckResult& result, const std::filesystem::path& d
 // SHA-256 of a file as lowercase hex. Throws IoError.
 std::string Sha256File(const std::filesystem::path& path);
 
+// SHA-256 of bytes handed over piece by piece (a reader's PointSetReadOptions::on_bytes): the
+// hash of exactly what was parsed, without reading the file twice.
+class Sha256Stream {
+ public:
+  Sha256Stream();  // throws IoError when SHA-256 is not available
+  ~Sha256Stream();
+  Sha256Stream(const Sha256Stream&) = delete;
+  Sha256Stream& operator=(const Sha256Stream&) = delete;
+  void Update(std::string_view bytes);
+  std::string Hex();  // of every byte so far, as lowercase hex; once
+
+ private:
+  struct Context;
+  std::unique_ptr<Context> context_;
+};
+
 // Exit code of a result: 0 pass, 1 fail or indeterminate, 2 error.
 int ExitCode(const CheckResult& result);
 

@@ -50,8 +50,10 @@ MeasuredPoints ReadMeasuredPoints(const InputOptions& options) {
   MeasuredPoints m;
   metrology::PointSetReadOptions pro;
   pro.unit = options.units;
+  Sha256Stream hash;  // of the bytes the reader parsed, as it reads them
+  pro.on_bytes = [&](std::string_view bytes) { hash.Update(bytes); };
   m.centres = metrology::ReadPointSet(options.measured_path, pro, &m.read_report);
-  m.sha256 = Sha256File(options.measured_path);
+  m.sha256 = hash.Hex();
   return m;
 }
 
