@@ -45,7 +45,13 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
   if (valid.size() <= kNeighbours) return outlier;
   OutlierNeighbourhoods own;
   OutlierNeighbourhoods& nb = neighbourhoods ? *neighbourhoods : own;
-  if (nb.valid != valid || !nb.table || nb.table->size() != valid.size() * kRow) {
+  // Every point's neighbourhood among them all (the reader's) serves any subset on the design:
+  // a ring's members off the design are left out of its median. A scan always has points
+  // beyond the face's edge, and a second search of its millions of neighbourhoods cost more
+  // than the rest of the pass.
+  const bool of_all = nb.table && nb.valid.size() == positions.size() &&
+                      nb.table->size() == positions.size() * kRow;
+  if (!of_all && (nb.valid != valid || !nb.table || nb.table->size() != valid.size() * kRow)) {
     std::vector<Vec3> pos(valid.size());
     for (size_t v = 0; v < valid.size(); ++v) pos[v] = positions[valid[v]];
     nb.table = std::make_shared<const std::vector<uint32_t>>(
@@ -53,24 +59,32 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
     nb.valid = std::move(valid);
   }
   const std::vector<size_t>& on = nb.valid;
-  std::vector<double> local(on.size());
+  std::vector<double> local(on.size(), kNaN);
   ParallelFor(on.size(), [&](size_t begin, size_t end) {
     double ring[kNeighbours];
     for (size_t v = begin; v < end; ++v) {
+      const double own_um = deviation_um[on[v]];
+      if (!std::isfinite(own_um)) continue;  // off the design: never an outlier
       const uint32_t* row = &(*nb.table)[v * kRow];
-      for (size_t j = 1; j < kRow; ++j) ring[j - 1] = deviation_um[on[row[j]]];
-      local[v] = deviation_um[on[v]] - MedianInPlace(ring, ring + kNeighbours);
+      int members = 0;
+      for (size_t j = 1; j < kRow; ++j)
+        if (const double d = deviation_um[on[row[j]]]; std::isfinite(d)) ring[members++] = d;
+      if (members > 0) local[v] = own_um - MedianInPlace(ring, ring + members);
     }
   });
-  const double med = Median(local);
-  std::vector<double> absdev(local.size());
-  for (size_t v = 0; v < local.size(); ++v) absdev[v] = std::abs(local[v] - med);
-  const double k = OutlierSigmasFor(sigmas, local.size()), scale_um = kMadToSigma * Median(absdev);
+  std::vector<double> finite;
+  finite.reserve(local.size());
+  for (const double l : local)
+    if (std::isfinite(l)) finite.push_back(l);
+  if (finite.empty()) return outlier;
+  const double med = Median(finite);
+  for (double& l : finite) l = std::abs(l - med);
+  const double k = OutlierSigmasFor(sigmas, finite.size()), scale_um = kMadToSigma * Median(finite);
   const double limit = std::max(k * scale_um, floor_um);
   size_t flagged = 0;
   for (size_t v = 0; v < local.size(); ++v)
-    flagged += outlier[on[v]] = std::abs(local[v] - med) > limit;
-  LogDebug("local outliers: ", flagged, " of ", local.size(), " beyond ", limit, " um (", k,
+    flagged += outlier[on[v]] = std::abs(local[v] - med) > limit;  // false for NaN
+  LogDebug("local outliers: ", flagged, " of ", finite.size(), " beyond ", limit, " um (", k,
            " x the local residuals' robust sigma ", scale_um, " um, floor ", floor_um, " um)");
   return outlier;
 }

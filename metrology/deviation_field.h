@@ -76,6 +76,9 @@ struct DeviationField {
 // `neighbourhoods`, when given, keeps the neighbours found for a later call on the same points
 // as a refit moved them (micrometres, far below their spacing): with the same points on the
 // design it uses them again instead of searching anew (the deviation rounds' second pass).
+// Neighbourhoods of every point (NeighbourhoodsOfAll: `valid` all of them) serve whichever
+// points lie on the design: a ring's members off the design are left out of its median (a point
+// with none on the design among its 8 is not judged).
 std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
                                    const std::vector<double>& deviation_um, double sigmas,
                                    double floor_um,
@@ -104,8 +107,8 @@ using PoseFit = std::function<Rigid3d(const std::vector<Vec3>& used_measurement,
 // InvalidInputError (naming `path`) when fewer than half the points lie on the design: the
 // measurement does not belong to this design.
 // `neighbourhoods`: where known, the centres' own (OutlierNeighbourhoods of them all, e.g. the
-// reader's, PointSetReport::nearest): used while every point lies on the design (a rigid pose
-// keeps the centres' distances, and the touched points lie a ball radius below them), else found.
+// reader's, PointSetReport::nearest; a rigid pose keeps the centres' distances, and the touched
+// points lie a ball radius below them), else found among the points on the design.
 DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<Vec3>& centres,
                                   const Rigid3d& start, const DeviationOptions& options,
                                   const PoseFit& fit, const std::string& path,

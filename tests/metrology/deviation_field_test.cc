@@ -135,9 +135,8 @@ TEST(Outliers, SpikesAreFlaggedASmoothBumpIsNot) {
   EXPECT_NEAR(LocalNoise(pos, d, 8), 0.3, 0.03);
 }
 
-// The deviation rounds' second outlier pass keeps the first pass's neighbourhoods while the
-// same points lie on the design (a refit moves them by micrometres): the same verdicts as a
-// fresh search, and a fresh search when the points on the design change.
+// The deviation rounds' second outlier pass keeps the first pass's neighbourhoods (a refit moves
+// the points by micrometres): the same verdicts as a fresh search.
 TEST(Outliers, KeptNeighbourhoodsGiveTheFreshSearchsAnswer) {
   std::mt19937_64 rng(7);
   std::normal_distribution<double> noise(0, 0.3);
@@ -158,16 +157,24 @@ TEST(Outliers, KeptNeighbourhoodsGiveTheFreshSearchsAnswer) {
   EXPECT_EQ(LocalOutliers(moved, d, 5, 1, &kept), first);
   EXPECT_EQ(LocalOutliers(moved, d, 5, 1), first);
   EXPECT_EQ(kept.table, table);  // the same table used again, not searched again
-  d[3] = std::numeric_limits<double>::quiet_NaN();  // one point off the design: searched anew
+  // One point off the design: the neighbourhoods of all points serve still, that point left
+  // out of its neighbours' rings (a scan always has points beyond the face's edge), with the
+  // verdicts of a fresh search among the points on the design.
+  d[3] = std::numeric_limits<double>::quiet_NaN();
   const std::vector<uint8_t> fresh = LocalOutliers(pos, d, 5, 1);
   EXPECT_EQ(LocalOutliers(pos, d, 5, 1, &kept), fresh);
-  EXPECT_EQ(kept.valid.size(), pos.size() - 1);
-  // LocalNoise over the same points through the kept table: the same figure.
+  EXPECT_EQ(kept.table, table);
+  EXPECT_EQ(kept.valid.size(), pos.size());
+  // Neighbourhoods found among the points on the design (none kept before) serve LocalNoise over
+  // the same points: the same figure.
+  OutlierNeighbourhoods among;
+  EXPECT_EQ(LocalOutliers(pos, d, 5, 1, &among), fresh);
+  EXPECT_EQ(among.valid.size(), pos.size() - 1);
   std::vector<double> finite;
   std::vector<Vec3> on;
   for (size_t i = 0; i < pos.size(); ++i)
     if (std::isfinite(d[i])) finite.push_back(d[i]), on.push_back(pos[i]);
-  EXPECT_EQ(LocalNoise(on, finite, 8, kept.table.get()), LocalNoise(on, finite, 8));
+  EXPECT_EQ(LocalNoise(on, finite, 8, among.table.get()), LocalNoise(on, finite, 8));
   // The reader's neighbourhoods (rows of 11 here: a far-point k of 10) serve all points alike.
   d[3] = 0.1;
   const auto rows = std::make_shared<const std::vector<uint32_t>>(NeighborIndex(pos).NearestTable(11));
