@@ -10,6 +10,7 @@
 #include "core/atomic_file.h"
 #include "core/errors.h"
 #include "core/input_file.h"
+#include "core/process_heap.h"
 #include "core/sag_grid.h"
 #include "core/log.h"
 #include "core/progress.h"
@@ -209,6 +210,13 @@ int RunCheck(const std::vector<std::string>& argv) {
   // Before any output: a refused file leaves no folder (RunCheck holds it to the limit too, for
   // a batch's lenses; the file's count is kept, so it is counted once).
   qc::RequireMemoryWithin(options.measured_path, options.max_memory_mb, options.deviations_format);
+  // A scanner's check (a file of 32 MB and more, some 0.7 M points) touches gigabytes: the heap's
+  // huge-page range is made as large as the check is expected to need (core/process_heap.h).
+  std::error_code size_ec;
+  if (std::filesystem::file_size(options.measured_path, size_ec) >= (size_t{32} << 20) && !size_ec)
+    LogDebug("heap: ", GrowHugePageHeap(static_cast<size_t>(
+        qc::EstimateCheckMemory(options.measured_path, options.deviations_format).estimate_mb *
+        1048576.0)) >> 20, " MiB advised for huge pages");
   RequireOutputs(args, out, inputs);
   std::optional<ProgressLine> progress;
   // Tests shorten the 2 s a check runs before the line appears.

@@ -4,14 +4,17 @@
 // fault costs about 10 us: 23 000 of them were a third of a 2 800-point check's 0.52 s.
 //
 // UseHugePageHeap, called first thing in main() (before any thread starts):
-// - blocks up to 256 MiB from the heap rather than from their own mmap (M_MMAP_THRESHOLD), and
-//   freed memory kept for the next block rather than returned (M_TRIM_THRESHOLD), so a buffer
-//   freed and allocated again is not faulted in again;
+// - every block from the heap, never from a mmap of its own (M_MMAP_MAX 0), and freed memory
+//   kept for the next block, never returned (M_TRIM_THRESHOLD -1), so a buffer freed and
+//   allocated again is not faulted in again. On this project's virtual machine a page the
+//   process gave back costs its first touch again, and that is the host's fault: 0.45 GB/s (a
+//   10 M-point check's scanner-sized arrays, each a mmap of its own, came and went a dozen times);
 // - the main heap extended once by `reserve_bytes` of address space (M_TOP_PAD; nothing is
 //   resident until it is touched) and that range advised for transparent huge pages
 //   (MADV_HUGEPAGE): a 2 MiB page is one fault where 512 small pages were 512. This is what glibc's
 //   `glibc.malloc.hugetlb=1` tunable does, which can only be set from the environment before the
-//   process starts;
+//   process starts; GrowHugePageHeap extends the advised range where a command knows it will
+//   need more (a scanner's check);
 // - one arena for every thread (M_ARENA_MAX 1, as glibc.malloc.arena_max=1 gives): memory one
 //   thread freed is the next thread's, not fresh pages of another arena. The measurement read on
 //   a thread of its own, the parallel loops' workers (new threads each time) and the output
@@ -38,5 +41,11 @@ struct HeapPolicy {
 
 // `reserve_bytes` is capped at 1 GiB (a larger heap grows as before).
 HeapPolicy UseHugePageHeap(size_t reserve_bytes = size_t{1} << 30);
+
+// Extends the heap's advised range to `total_bytes` (more address space, nothing resident) where
+// UseHugePageHeap applied, by at most half of what a limit on the address space (ulimit -v)
+// leaves; returns the heap's advised bytes (0 where the policy did not apply). Call it before
+// other threads allocate (a check's, before it starts).
+size_t GrowHugePageHeap(size_t total_bytes);
 
 }  // namespace lensqc

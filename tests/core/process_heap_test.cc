@@ -35,6 +35,23 @@ TEST(ProcessHeap, BlocksOfEverySizeWorkAfterThePolicyFromSeveralThreads) {
   for (std::thread& t : threads) t.join();
 }
 
+// The advised range grows on request, by address space alone, and blocks in it work.
+TEST(ProcessHeap, TheAdvisedRangeGrowsOnRequest) {
+  const HeapPolicy policy = UseHugePageHeap(size_t{64} << 20);
+  const size_t before = GrowHugePageHeap(0);
+  if (!policy.applied) {
+    EXPECT_EQ(GrowHugePageHeap(size_t{256} << 20), 0u);
+    return;
+  }
+  if (policy.huge_page_advised_bytes == 0) GTEST_SKIP() << policy.note;  // THP off here
+  const size_t after = GrowHugePageHeap(before + (size_t{192} << 20));
+  EXPECT_GE(after, before + (size_t{190} << 20));
+  EXPECT_LE(after, before + (size_t{200} << 20));
+  EXPECT_EQ(GrowHugePageHeap(after / 2), after);  // never shrinks
+  std::vector<unsigned char> big(size_t{150} << 20, 3);
+  EXPECT_EQ(big[big.size() / 2], 3);
+}
+
 TEST(ProcessHeap, AUsersGlibcTunablesAreLeftAlone) {
   setenv("GLIBC_TUNABLES", "glibc.malloc.arena_max=2", 1);
   const HeapPolicy policy = UseHugePageHeap();
