@@ -136,7 +136,9 @@ DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec
   DeviationField f;
   f.design_from_measurement = design_from_measurement;
   std::vector<Vec3> centres_design(n);
-  for (size_t i = 0; i < n; ++i) centres_design[i] = design_from_measurement * centres[i];
+  ParallelFor(n, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) centres_design[i] = design_from_measurement * centres[i];
+  }, {.min_items_per_thread = 16384, .chunk = 65536});
   // Each search starts from the seed given, else from the previous point's foot where that
   // point lies within 0.5 mm (a scanner's raster order: a neighbour's foot is a far better start
   // than the design's sampled nearest), else from the design's own search. In chunks of 1024
@@ -165,17 +167,21 @@ DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec
   // whatever the last micrometres of the fitted pose.
   constexpr double kEdgeSlackMm = 0.01;
   const double aperture_r = 0.5 * options.aperture_diameter_mm + kEdgeSlackMm;
-  for (size_t i = 0; i < n; ++i) {
-    const FootPoint& foot = f.feet[i];
-    // The touched point lies one ball radius below the centre along the design normal at the
-    // centre's foot point; its distance to the design is the centre's minus the radius.
-    f.surface_design[i] = centres_design[i] - radius * foot.normal;
-    if (foot.converged && foot.inside) f.deviation_um[i] = (foot.signed_distance_mm - radius) * 1e3;
-    f.in_aperture[i] = !options.judged_outline_mm.empty()
-                           ? InsidePolygon(options.judged_outline_mm, f.surface_design[i].head<2>())
-                           : options.aperture_diameter_mm <= 0 ||
-                                 f.surface_design[i].head<2>().norm() <= aperture_r;
-  }
+  ParallelFor(n, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      const FootPoint& foot = f.feet[i];
+      // The touched point lies one ball radius below the centre along the design normal at the
+      // centre's foot point; its distance to the design is the centre's minus the radius.
+      f.surface_design[i] = centres_design[i] - radius * foot.normal;
+      if (foot.converged && foot.inside)
+        f.deviation_um[i] = (foot.signed_distance_mm - radius) * 1e3;
+      f.in_aperture[i] =
+          !options.judged_outline_mm.empty()
+              ? InsidePolygon(options.judged_outline_mm, f.surface_design[i].head<2>())
+              : options.aperture_diameter_mm <= 0 ||
+                    f.surface_design[i].head<2>().norm() <= aperture_r;
+    }
+  }, {.min_items_per_thread = 16384, .chunk = 65536});
   return f;
 }
 
@@ -200,6 +206,10 @@ DeviationField RunDeviationRounds(const ExactSurface& design, const std::vector<
     std::vector<Vec3> fit_points;
     std::vector<Vec2> fit_seeds;  // a touched point's foot point is its centre's
     const Rigid3d measurement_from_design = field.design_from_measurement.Inverse();
+    size_t used = 0;
+    for (size_t i = 0; i < field.size(); ++i) used += field.Used(i);
+    fit_points.reserve(used);  // a scanner's millions, not copied through every doubling
+    fit_seeds.reserve(used);
     for (size_t i = 0; i < field.size(); ++i)
       if (field.Used(i)) {
         fit_points.push_back(measurement_from_design * field.surface_design[i]);
