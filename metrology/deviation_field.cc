@@ -135,29 +135,15 @@ DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec
   const size_t n = centres.size();
   DeviationField f;
   f.design_from_measurement = design_from_measurement;
-  std::vector<Vec3> centres_design(n);
-  ParallelFor(n, [&](size_t begin, size_t end) {
-    for (size_t i = begin; i < end; ++i) centres_design[i] = design_from_measurement * centres[i];
-  }, {.min_items_per_thread = 16384, .chunk = 65536});
   // Each search starts from the seed given, else from the previous point's foot where that
   // point lies within 0.5 mm (a scanner's raster order: a neighbour's foot is a far better start
   // than the design's sampled nearest), else from the design's own search. In chunks of 1024
-  // whatever the thread count, so the starts, and the feet, are the same on any machine.
+  // whatever the thread count, so the starts, and the feet, are the same on any machine. Each
+  // centre is carried into the design frame where it is used (not into an array of them all: a
+  // scanner's ten million are 240 MB more to fault in).
   constexpr double kNeighbourSeedMm = 0.5;
   const bool seeded = seeds_uv && seeds_uv->size() == n;
   f.feet.resize(n);
-  ParallelFor(n, [&](size_t begin, size_t end) {
-    for (size_t i = begin; i < end; ++i) {
-      const Vec3& q = centres_design[i];
-      const Vec2* from =
-          seeded ? &(*seeds_uv)[i]
-          : i > begin && f.feet[i - 1].converged &&
-                  (q - centres_design[i - 1]).norm() < kNeighbourSeedMm
-              ? &f.feet[i - 1].uv
-              : nullptr;
-      f.feet[i] = from && from->allFinite() ? design.Project(q, from) : design.Project(q);
-    }
-  }, {.chunk = 1024});
   f.surface_design.resize(n);
   f.deviation_um.assign(n, kNaN);
   f.is_outlier.assign(n, 0);
@@ -168,11 +154,20 @@ DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec
   constexpr double kEdgeSlackMm = 0.01;
   const double aperture_r = 0.5 * options.aperture_diameter_mm + kEdgeSlackMm;
   ParallelFor(n, [&](size_t begin, size_t end) {
+    Vec3 previous = Vec3::Zero();  // the centre before, in the design frame
     for (size_t i = begin; i < end; ++i) {
-      const FootPoint& foot = f.feet[i];
+      const Vec3 q = design_from_measurement * centres[i];
+      const Vec2* from = seeded ? &(*seeds_uv)[i]
+                         : i > begin && f.feet[i - 1].converged &&
+                                 (q - previous).norm() < kNeighbourSeedMm
+                             ? &f.feet[i - 1].uv
+                             : nullptr;
+      previous = q;
+      const FootPoint& foot = f.feet[i] =
+          from && from->allFinite() ? design.Project(q, from) : design.Project(q);
       // The touched point lies one ball radius below the centre along the design normal at the
       // centre's foot point; its distance to the design is the centre's minus the radius.
-      f.surface_design[i] = centres_design[i] - radius * foot.normal;
+      f.surface_design[i] = q - radius * foot.normal;
       if (foot.converged && foot.inside)
         f.deviation_um[i] = (foot.signed_distance_mm - radius) * 1e3;
       f.in_aperture[i] =
@@ -181,7 +176,7 @@ DeviationField DeviationAtPose(const ExactSurface& design, const std::vector<Vec
               : options.aperture_diameter_mm <= 0 ||
                     f.surface_design[i].head<2>().norm() <= aperture_r;
     }
-  }, {.min_items_per_thread = 16384, .chunk = 65536});
+  }, {.chunk = 1024});
   return f;
 }
 
