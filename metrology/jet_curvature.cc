@@ -274,12 +274,14 @@ class Neighbourhoods {
       bool SameCube(const Keyed& o) const { return x == o.x && y == o.y && z == o.z; }
     };
     std::vector<Keyed> keyed(points_.size());
-    for (uint32_t i = 0; i < points_.size(); ++i) {
-      const Vec3 c = (points_[i] / side).array().floor();
-      keyed[i] = {static_cast<int32_t>(c.x()), static_cast<int32_t>(c.y()),
-                  static_cast<int32_t>(c.z()), i};
-    }
-    std::sort(keyed.begin(), keyed.end());
+    ParallelFor(points_.size(), [&](size_t begin, size_t end) {
+      for (size_t i = begin; i < end; ++i) {
+        const Vec3 c = (points_[i] / side).array().floor();
+        keyed[i] = {static_cast<int32_t>(c.x()), static_cast<int32_t>(c.y()),
+                    static_cast<int32_t>(c.z()), static_cast<uint32_t>(i)};
+      }
+    }, {.min_items_per_thread = 16384});
+    ParallelSort(keyed);  // a total order (the index breaks ties): std::sort's answer
     std::vector<uint32_t> first;
     for (size_t q = 0; q < keyed.size(); ++q)
       if (q == 0 || !keyed[q].SameCube(keyed[q - 1])) first.push_back(keyed[q].i);

@@ -3,8 +3,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <mutex>
+#include <random>
 #include <set>
 #include <stdexcept>
 #include <thread>
@@ -72,6 +74,29 @@ TEST(ParallelFor, RethrowsFromTheOnlyThreadToo) {
   EXPECT_THROW(ParallelFor(10, [](size_t, size_t) { throw std::logic_error("x"); },
                            {.max_threads = 1}),
                std::logic_error);
+}
+
+// A scanner's millions sorted on all cores: std::sort's order for a total order, at any size
+// around the stretches' threshold and with an odd count; equivalent elements (a partial key)
+// keep one order, the same from one call to the next.
+TEST(ParallelSort, GivesStdSortsOrder) {
+  std::mt19937_64 rng(3);
+  for (const size_t n : {size_t{1000}, size_t{8} * 65536 - 1, size_t{8} * 65536 + 7, size_t{1} << 21}) {
+    std::vector<uint64_t> v(n);
+    for (uint64_t& x : v) x = rng() % (n / 3 + 1);  // many equal values
+    std::vector<uint64_t> expected = v;
+    std::sort(expected.begin(), expected.end());
+    ParallelSort(v);
+    EXPECT_EQ(v, expected) << n;
+  }
+  std::vector<std::pair<int, int>> pairs(size_t{1} << 20);
+  for (size_t i = 0; i < pairs.size(); ++i) pairs[i] = {static_cast<int>(rng() % 100), static_cast<int>(i)};
+  const auto by_first = [](const auto& a, const auto& b) { return a.first < b.first; };
+  std::vector<std::pair<int, int>> again = pairs;
+  ParallelSort(pairs, by_first);
+  ParallelSort(again, by_first);
+  EXPECT_EQ(pairs, again);
+  EXPECT_TRUE(std::is_sorted(pairs.begin(), pairs.end(), by_first));
 }
 
 }  // namespace
