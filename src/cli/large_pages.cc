@@ -2,10 +2,12 @@
 // points, their foot points, per-point fields) are advised to the kernel as transparent huge
 // pages before they are first touched, so a million points fault in 2 MiB pages instead of 4 KiB
 // ones (the kernel's default "madvise" mode gives huge pages only where asked). Everything else
-// is plain malloc, and every block, advised or not, goes back with free.
+// is plain malloc, and every block, advised or not, goes back with free (to the heap, which keeps
+// it: core/process_heap.h).
 //
 // Why here: a check of a million points allocates and first touches about 1.5 GB over its run,
-// beyond the main heap's advised first GiB (core/process_heap.h); at 4 KiB a page that was some 400 000 page faults, 0.4-0.5 s of a 5.8 s check on a
+// beyond the main heap's advised range (its first GiB, or a scanner's check's estimate:
+// core/process_heap.h); at 4 KiB a page that was some 400 000 page faults, 0.4-0.5 s of a 5.8 s check on a
 // 2-core machine (glibc's own switch, GLIBC_TUNABLES=glibc.malloc.hugetlb=1, does the same but
 // can only be set before the process starts). Only the executable carries it: the libraries and
 // their tests allocate as usual. It is on only where main() turns it on, after the heap policy

@@ -15,6 +15,7 @@
 #include "core/log.h"
 
 namespace lensqc {
+#if !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
 namespace {
 
 constexpr uintptr_t kHugePage = uintptr_t{2} << 20;
@@ -46,6 +47,7 @@ std::pair<uintptr_t, uintptr_t> ExtendHeapTop(size_t bytes) {
 }
 
 }  // namespace
+#endif  // a sanitizer's allocator is its own: none of the above is used
 
 HeapPolicy UseHugePageHeap(size_t reserve_bytes) {
   HeapPolicy policy;

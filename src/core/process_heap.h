@@ -25,7 +25,9 @@
 //   one's is faster with it, as above).
 // Nothing changes where the user set GLIBC_TUNABLES (theirs is the policy), under a sanitizer
 // (its allocator is not glibc's), or where the kernel has transparent huge pages disabled (the
-// madvise fails harmlessly). Memory beyond the reserve is allocated as before.
+// madvise fails harmlessly). Memory beyond the advised range comes from the same heap in ordinary
+// pages (the executable's operator new advises its blocks of 2 MiB and more, cli/large_pages.h).
+// A long-running process (watch, batch) keeps its largest lens's memory for the next one.
 #pragma once
 
 #include <cstddef>
@@ -39,7 +41,8 @@ struct HeapPolicy {
   std::string note;                    // what was done, or why nothing was
 };
 
-// `reserve_bytes` is capped at 1 GiB (a larger heap grows as before).
+// `reserve_bytes` is capped at 1 GiB (beyond it the heap grows in ordinary pages, or by
+// GrowHugePageHeap).
 HeapPolicy UseHugePageHeap(size_t reserve_bytes = size_t{1} << 30);
 
 // Extends the heap's advised range to `total_bytes` (more address space, nothing resident) where
