@@ -35,40 +35,50 @@ std::string CsvNumber(double v, int significant_digits) {
 }
 
 void WriteCsv(const CsvTable& table, const std::filesystem::path& path) {
-  for (const std::string& c : table.columns)
-    if (c.empty() || c.find_first_of(",\"\n\r") != std::string::npos)
-      throw InvalidInputError(Str(path.string(), ": bad CSV column name '", c, "'"));
   for (size_t r = 0; r < table.rows.size(); ++r)
     if (table.rows[r].size() != table.columns.size())
       throw InvalidInputError(Str(path.string(), ": row ", r, " has ", table.rows[r].size(),
                                   " values for ", table.columns.size(), " columns"));
-  if (table.significant_digits < 1 || table.significant_digits > 17)
-    throw InvalidInputError(Str(path.string(), ": CSV significant digits ",
-                                table.significant_digits, " (must be in [1, 17])"));
+  WriteCsvRows(table.columns, table.rows.size(),
+               [&](size_t r, double* values) {
+                 std::copy(table.rows[r].begin(), table.rows[r].end(), values);
+               },
+               path, table.significant_digits);
+}
+
+void WriteCsvRows(const std::vector<std::string>& columns, size_t rows, const CsvRowFill& fill,
+                  const std::filesystem::path& path, int significant_digits) {
+  for (const std::string& c : columns)
+    if (c.empty() || c.find_first_of(",\"\n\r") != std::string::npos)
+      throw InvalidInputError(Str(path.string(), ": bad CSV column name '", c, "'"));
+  if (significant_digits < 1 || significant_digits > 17)
+    throw InvalidInputError(Str(path.string(), ": CSV significant digits ", significant_digits,
+                                " (must be in [1, 17])"));
   WriteFileAtomically(path, [&](std::ostream& out) {
     std::string header;
-    for (size_t c = 0; c < table.columns.size(); ++c) (header += c ? "," : "") += table.columns[c];
+    for (size_t c = 0; c < columns.size(); ++c) (header += c ? "," : "") += columns[c];
     header += '\n';
     out.write(header.data(), static_cast<std::streamsize>(header.size()));
-    // Rows formatted in blocks on all cores, written in order: the same bytes on any machine. A
-    // batch of blocks at a time bounds the text held (a million-row table is 200 MB of it).
+    // Rows made and formatted in blocks on all cores, written in order: the same bytes on any
+    // machine. A batch of blocks at a time bounds the text held (a million rows are 200 MB of it).
     constexpr size_t kBlockRows = 8192, kBlocksPerBatch = 16;
-    const size_t blocks = (table.rows.size() + kBlockRows - 1) / kBlockRows;
+    const size_t blocks = (rows + kBlockRows - 1) / kBlockRows;
     std::vector<std::string> text(kBlocksPerBatch);
     for (size_t first = 0; first < blocks; first += kBlocksPerBatch) {
       const size_t count = std::min(kBlocksPerBatch, blocks - first);
       ParallelFor(count,
                   [&](size_t begin, size_t end) {
+                    std::vector<double> row(columns.size());
                     for (size_t b = begin; b < end; ++b) {
                       std::string& t = text[b];
                       t.clear();
                       const size_t r0 = (first + b) * kBlockRows;
-                      const size_t r1 = std::min(table.rows.size(), r0 + kBlockRows);
+                      const size_t r1 = std::min(rows, r0 + kBlockRows);
                       for (size_t r = r0; r < r1; ++r) {
-                        const std::vector<double>& row = table.rows[r];
+                        fill(r, row.data());
                         for (size_t c = 0; c < row.size(); ++c) {
                           if (c) t += ',';
-                          AppendCsvNumber(t, row[c], table.significant_digits);
+                          AppendCsvNumber(t, row[c], significant_digits);
                         }
                         t += '\n';
                       }

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -24,5 +25,13 @@ void AppendCsvNumber(std::string& out, double v, int significant_digits);
 
 // Throws InvalidInputError for a row of the wrong width or a bad column name, IoError on I/O.
 void WriteCsv(const CsvTable& table, const std::filesystem::path& path);
+
+// The same file from rows made as they are written, so that a scanner's millions are never held
+// as a table (a row of 20 values is 184 bytes held, against the 160 it is made from):
+// fill(r, values) writes row r's columns.size() values (NaN -> empty); it is called on all
+// cores, once per row, and must be thread-safe.
+using CsvRowFill = std::function<void(size_t row, double* values)>;
+void WriteCsvRows(const std::vector<std::string>& columns, size_t rows, const CsvRowFill& fill,
+                  const std::filesystem::path& path, int significant_digits = 10);
 
 }  // namespace lensqc::reports

@@ -214,9 +214,15 @@ int RunCheck(const std::vector<std::string>& argv) {
   // huge-page range is made as large as the check is expected to need (core/process_heap.h).
   std::error_code size_ec;
   if (std::filesystem::file_size(options.measured_path, size_ec) >= (size_t{32} << 20) && !size_ec)
-    LogDebug("heap: ", GrowHugePageHeap(static_cast<size_t>(
-        qc::EstimateCheckMemory(options.measured_path, options.deviations_format).estimate_mb *
-        1048576.0)) >> 20, " MiB advised for huge pages");
+    LogDebug("heap: ",
+             GrowHugePageHeap(static_cast<size_t>(
+                 (options.max_memory_mb > 0  // counted above
+                      ? qc::EstimateCheckMemory(options.measured_path, options.deviations_format)
+                      : qc::SampledCheckMemoryEstimate(options.measured_path,
+                                                       options.deviations_format))
+                     .estimate_mb *
+                 1048576.0)) >> 20,
+             " MiB advised for huge pages");
   RequireOutputs(args, out, inputs);
   std::optional<ProgressLine> progress;
   // Tests shorten the 2 s a check runs before the line appears.

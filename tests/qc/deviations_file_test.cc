@@ -164,8 +164,8 @@ TEST(DepthRendering, ParsesItsWordsAndSaysWhoDraws) {
 namespace lensqc::qc {
 namespace {
 
-// --max-memory-mb's estimate: the CSV's table of doubles costs more per point than the PLY, and
-// `auto` writes the CSV up to 200 000 points and the PLY beyond.
+// --max-memory-mb's estimate: the CSV's blocks of text cost a fixed 64 MiB more than the PLY,
+// and `auto` writes the CSV up to 200 000 points and the PLY beyond.
 TEST(MemoryEstimate, TheCsvCostsMorePerPointAndAutoFollowsTheFileItWrites) {
   const std::filesystem::path dir = testing::ScratchDir();
   auto xyz = [&](size_t n) {
@@ -178,13 +178,14 @@ TEST(MemoryEstimate, TheCsvCostsMorePerPointAndAutoFollowsTheFileItWrites) {
   const MemoryEstimate csv = EstimateCheckMemory(big, DeviationsFormat::kCsv);
   const MemoryEstimate ply = EstimateCheckMemory(big, DeviationsFormat::kPly);
   EXPECT_EQ(csv.points, 250000u);
-  EXPECT_NEAR(csv.estimate_mb, 175 + 250000 * 530 / 1048576.0, 1e-9);
+  EXPECT_NEAR(csv.estimate_mb, 175 + 64 + 250000 * 340 / 1048576.0, 1e-9);
   EXPECT_NEAR(ply.estimate_mb, 175 + 250000 * 340 / 1048576.0, 1e-9);
   EXPECT_EQ(EstimateCheckMemory(big, DeviationsFormat::kAuto).estimate_mb, ply.estimate_mb);
   EXPECT_EQ(EstimateCheckMemory(big, DeviationsFormat::kBoth).estimate_mb, csv.estimate_mb);
   EXPECT_EQ(EstimateCheckMemory(small, DeviationsFormat::kAuto).estimate_mb,
             EstimateCheckMemory(small, DeviationsFormat::kCsv).estimate_mb);
   EXPECT_THROW(RequireMemoryWithin(big, 300, DeviationsFormat::kCsv), InvalidInputError);
+  EXPECT_THROW(RequireMemoryWithin(big, 250, DeviationsFormat::kAuto), InvalidInputError);
   EXPECT_NO_THROW(RequireMemoryWithin(big, 320, DeviationsFormat::kAuto));
 }
 

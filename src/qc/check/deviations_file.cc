@@ -1,5 +1,6 @@
 #include "qc/check/deviations_file.h"
 
+#include <algorithm>
 #include <array>
 #include <bit>
 #include <cmath>
@@ -109,14 +110,14 @@ char* PutValue(char* at, Store s, double v) {
 }  // namespace
 
 void WriteDeviationsCsv(const CheckResult& r, const std::filesystem::path& path) {
-  reports::CsvTable t;
-  for (const Column& c : kColumns) t.columns.emplace_back(c.csv_name);
-  t.rows.reserve(r.centres_measurement.size());
-  for (size_t i = 0; i < r.centres_measurement.size(); ++i) {
-    const Row row = RowOf(r, i);
-    t.rows.emplace_back(row.begin(), row.end());
-  }
-  reports::WriteCsv(t, path);
+  std::vector<std::string> columns;
+  for (const Column& c : kColumns) columns.emplace_back(c.csv_name);
+  reports::WriteCsvRows(columns, r.centres_measurement.size(),
+                        [&](size_t i, double* values) {
+                          const Row row = RowOf(r, i);
+                          std::copy(row.begin(), row.end(), values);
+                        },
+                        path, reports::CsvTable().significant_digits);
 }
 
 void WriteDeviationsPly(const CheckResult& r, const std::filesystem::path& path) {

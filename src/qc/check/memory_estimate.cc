@@ -19,14 +19,15 @@ namespace lensqc::qc {
 namespace {
 
 // The model's constants, from peak RSS measured on the progressive sample (docs/performance.md,
-// issue 31; session 13's build): with deviations.csv, 2 821, 40 253, 1 002 693 and 10 017 789
-// points took 167, 190, 673 and 4 165 MiB; with the binary PLY alone, 1 002 693 and 10 017 789
-// points took 460 and 3 224 MiB (322 bytes a point between them). A fixed part (the program, the
-// design, its tessellations, the renderer) and a part per point (the points, the deviation
-// field, power, the report's maps, the per-point output), each rounded up: the model gives 176,
-// 195, 682 and 5 238 MiB with the CSV and 500 and 3 423 MiB without.
+// issue 31): with the binary PLY alone, 1 002 693 and 10 017 789 points took 460 and 3 224 MiB in
+// session 13's build (322 bytes a point between them); session 18's, 360 and 3 228 MiB. A fixed
+// part (the program, the design, its tessellations, the renderer) and a part per point (the
+// points, the deviation field, power, the report's maps, the per-point output), each rounded up:
+// 500 and 3 423 MiB. deviations.csv's rows have been made as they are written since session 18
+// (its table of doubles was 190 bytes a point): 16 blocks of 8 192 rows of text at a time, at
+// most 64 MiB more (1 002 693 points: 388 MiB with the CSV, 360 without).
 constexpr double kBaseMb = 175;
-constexpr double kBytesPerPointWithCsv = 530;
+constexpr double kCsvTextMb = 64;
 constexpr double kBytesPerPoint = 340;
 
 bool IsPly(const std::filesystem::path& p) {
@@ -97,8 +98,35 @@ MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, Deviat
     counted[key] = e.points;
   }
   const bool csv = DeviationsFilesFor(format, e.points).csv;
-  e.estimate_mb = kBaseMb + static_cast<double>(e.points) *
-                                (csv ? kBytesPerPointWithCsv : kBytesPerPoint) / 1048576.0;
+  e.estimate_mb = kBaseMb + (csv ? kCsvTextMb : 0.0) +
+                  static_cast<double>(e.points) * kBytesPerPoint / 1048576.0;
+  return e;
+}
+
+MemoryEstimate SampledCheckMemoryEstimate(const std::filesystem::path& measured,
+                                          DeviationsFormat format) {
+  std::ifstream in(measured, std::ios::binary);
+  if (!in) throw IoError(measured.string() + ": cannot read");
+  MemoryEstimate e;
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(measured, ec);
+  if (ec) throw IoError(measured.string() + ": cannot read its size");
+  e.file_mb = static_cast<double>(size) / 1048576.0;
+  if (IsPly(measured)) {
+    e.points = CountPoints(measured, in);
+  } else {
+    std::vector<char> sample(1 << 20);
+    in.read(sample.data(), static_cast<std::streamsize>(sample.size()));
+    const size_t got = static_cast<size_t>(in.gcount());
+    const size_t lines = static_cast<size_t>(std::count(sample.data(), sample.data() + got, '\n'));
+    e.points = got == 0 ? 0
+                        : static_cast<size_t>(static_cast<double>(size) *
+                                              static_cast<double>(std::max<size_t>(lines, 1)) /
+                                              static_cast<double>(got));
+  }
+  const bool csv = DeviationsFilesFor(format, e.points).csv;
+  e.estimate_mb = kBaseMb + (csv ? kCsvTextMb : 0.0) +
+                  static_cast<double>(e.points) * kBytesPerPoint / 1048576.0;
   return e;
 }
 

@@ -17,11 +17,16 @@ struct MemoryEstimate {
 };
 
 // Counts the file's points without holding it (a PLY's header, a text file's lines) and applies
-// the model 175 MiB + 530 bytes a point where deviations.csv is written (`format`, as
-// DeviationsFilesFor decides it), 175 MiB + 340 bytes a point where it is not
+// the model 175 MiB + 340 bytes a point, and 64 MiB more where deviations.csv is written
+// (`format`, as DeviationsFilesFor decides it: its text is formatted in blocks)
 // (docs/performance.md gives its measurements).
 // Throws IoError naming the file when it cannot be read, InvalidInputError for a bad PLY header.
 MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, DeviationsFormat format);
+
+// The same model from a cheaper count, for sizing rather than refusing: a PLY's header, or a
+// text file's size over the bytes a line of its first MiB (no pass over a scanner's file).
+MemoryEstimate SampledCheckMemoryEstimate(const std::filesystem::path& measured,
+                                          DeviationsFormat format);
 
 // Throws InvalidInputError "FILE: a check of N points needs about M MB, more than
 // --max-memory-mb L" when the estimate is over `limit_mb` (> 0; 0 is no limit).
