@@ -45,11 +45,14 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
   if (valid.size() <= kNeighbours) return outlier;
   OutlierNeighbourhoods own;
   OutlierNeighbourhoods& nb = neighbourhoods ? *neighbourhoods : own;
-  // Every point's neighbourhood among them all (the reader's) serves any subset on the design:
-  // a ring's members off the design are left out of its median. A scan always has points
-  // beyond the face's edge, and a second search of its millions of neighbourhoods cost more
-  // than the rest of the pass.
-  const bool of_all = nb.table && nb.valid.size() == positions.size() &&
+  // Every point's neighbourhood among them all (the reader's) serves the points on the design
+  // whose 8 neighbours all lie on it too (they are then its 8 nearest on the design); a point
+  // with a neighbour off the design (at the face's edge) has its ring searched again among the
+  // points on the design, alone. A scan always has points beyond the edge, and a second search
+  // of its millions of neighbourhoods cost more than the rest of the pass.
+  const bool finite_positions = std::all_of(positions.begin(), positions.end(),
+                                            [](const Vec3& p) { return p.allFinite(); });
+  const bool of_all = finite_positions && nb.table && nb.valid.size() == positions.size() &&
                       nb.table->size() == positions.size() * kRow;
   if (!of_all && (nb.valid != valid || !nb.table || nb.table->size() != valid.size() * kRow)) {
     std::vector<Vec3> pos(valid.size());
@@ -60,6 +63,7 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
   }
   const std::vector<size_t>& on = nb.valid;
   std::vector<double> local(on.size(), kNaN);
+  std::vector<uint8_t> again(of_all ? on.size() : 0, 0);  // its ring searched again
   ParallelFor(on.size(), [&](size_t begin, size_t end) {
     double ring[kNeighbours];
     for (size_t v = begin; v < end; ++v) {
@@ -69,9 +73,38 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
       int members = 0;
       for (size_t j = 1; j < kRow; ++j)
         if (const double d = deviation_um[on[row[j]]]; std::isfinite(d)) ring[members++] = d;
-      if (members > 0) local[v] = own_um - MedianInPlace(ring, ring + members);
+      if (of_all && members < kNeighbours) again[v] = 1;  // on `on`'s identity: v is the point
+      else if (members > 0) local[v] = own_um - MedianInPlace(ring, ring + members);
     }
   });
+  std::vector<uint32_t> edge;
+  for (size_t v = 0; v < again.size(); ++v)
+    if (again[v]) edge.push_back(static_cast<uint32_t>(v));
+  if (!edge.empty()) {
+    // The k nearest among all points, in (distance, index) order, until 9 on the design: the
+    // row a search among the points on the design alone gives (itself first, its 8 nearest).
+    const NeighborIndex index(positions);
+    ParallelFor(edge.size(), [&](size_t begin, size_t end) {
+      std::vector<uint32_t> ids;
+      std::vector<double> d2;
+      double ring[kNeighbours];
+      for (size_t e = begin; e < end; ++e) {
+        const size_t i = edge[e];
+        int found = 0, members = 0;
+        for (size_t k = 2 * kRow;; k *= 2) {
+          const size_t m = std::min(k, positions.size());
+          ids.resize(m), d2.resize(m);
+          const size_t got = index.NearestInto(positions[i], static_cast<int>(m), ids.data(), d2.data());
+          found = 0, members = 0;
+          for (size_t j = 0; j < got && found < static_cast<int>(kRow); ++j)
+            if (const double d = deviation_um[ids[j]]; std::isfinite(d) && found++ > 0)
+              ring[members++] = d;
+          if (found == static_cast<int>(kRow) || m == positions.size()) break;
+        }
+        if (members > 0) local[i] = deviation_um[i] - MedianInPlace(ring, ring + members);
+      }
+    }, {.min_items_per_thread = 64});
+  }
   std::vector<double> finite;
   finite.reserve(local.size());
   for (const double l : local)

@@ -76,9 +76,10 @@ struct DeviationField {
 // `neighbourhoods`, when given, keeps the neighbours found for a later call on the same points
 // as a refit moved them (micrometres, far below their spacing): with the same points on the
 // design it uses them again instead of searching anew (the deviation rounds' second pass).
-// Neighbourhoods of every point (NeighbourhoodsOfAll: `valid` all of them) serve whichever
-// points lie on the design: a ring's members off the design are left out of its median (a point
-// with none on the design among its 8 is not judged).
+// Neighbourhoods of every point (NeighbourhoodsOfAll: `valid` all of them) serve the points on
+// the design whose 8 neighbours lie on it too; a point with a neighbour off the design (at the
+// face's edge) has its 8 nearest on the design searched among `positions` alone, as a search
+// among the points on the design would find them.
 std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
                                    const std::vector<double>& deviation_um, double sigmas,
                                    double floor_um,

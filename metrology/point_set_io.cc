@@ -270,7 +270,7 @@ size_t ReadXyzStream(std::ifstream& in, const std::string& path, const PointSetR
                      PointSetReport* report) {
   // Room for a point a line from the file's size and its first window's bytes a line (a
   // reservation is address space: only what is written counts).
-  std::vector<char> buffer(std::min(window_bytes, file_bytes) + 1);
+  std::vector<char> buffer(std::min(window_bytes, std::max<size_t>(file_bytes, 1)) + 1);
   size_t held = 0;           // bytes in the buffer: [0, keep) context, then unparsed ones
   size_t keep = 0;           // 1 after the first window: the line end before the unparsed bytes
   size_t total = 0;
@@ -279,6 +279,7 @@ size_t ReadXyzStream(std::ifstream& in, const std::string& path, const PointSetR
   bool reserved = false;
   for (bool end_of_file = false; !end_of_file;) {
     if (held == buffer.size()) buffer.resize(2 * buffer.size());  // a line longer than a window
+    else if (total > 0 && buffer.size() < window_bytes + 1) buffer.resize(window_bytes + 1);  // grew
     in.read(buffer.data() + held, static_cast<std::streamsize>(buffer.size() - held));
     const size_t got = static_cast<size_t>(in.gcount());
     if (in.bad()) throw IoError(Str(path, ": read failed"));
@@ -286,6 +287,9 @@ size_t ReadXyzStream(std::ifstream& in, const std::string& path, const PointSetR
     if (options.on_bytes && got > 0) options.on_bytes(std::string_view(buffer.data() + held, got));
     total += got;
     held += got;
+    if (total > input_kind::kPoints.max_bytes)  // a file that grows while it is read
+      throw InvalidInputError(Str(path, ": grew past the ", ByteCountText(input_kind::kPoints.max_bytes),
+                                  " a point file may be while it was read"));
     std::string_view window(buffer.data(), held);
     size_t cut = held;  // at the end of the file, everything
     if (!end_of_file) {
@@ -300,7 +304,10 @@ size_t ReadXyzStream(std::ifstream& in, const std::string& path, const PointSetR
     if (!reserved && !end_of_file) {
       const long lines = std::max<long>(1, LineEnds(window, keep, cut));
       const double bytes_a_line = static_cast<double>(cut - keep) / static_cast<double>(lines);
-      const size_t guess = static_cast<size_t>(1.05 * static_cast<double>(file_bytes) / bytes_a_line) + 16;
+      // At most a point a 6 bytes (a point's line has at least 6): blank lines first ask no more.
+      const size_t guess = std::min(
+          static_cast<size_t>(1.05 * static_cast<double>(file_bytes) / bytes_a_line) + 16,
+          file_bytes / 6 + 16);
       out->points.reserve(guess);
       out->source_lines.reserve(guess);
     }

@@ -157,14 +157,30 @@ TEST(Outliers, KeptNeighbourhoodsGiveTheFreshSearchsAnswer) {
   EXPECT_EQ(LocalOutliers(moved, d, 5, 1, &kept), first);
   EXPECT_EQ(LocalOutliers(moved, d, 5, 1), first);
   EXPECT_EQ(kept.table, table);  // the same table used again, not searched again
-  // One point off the design: the neighbourhoods of all points serve still, that point left
-  // out of its neighbours' rings (a scan always has points beyond the face's edge), with the
-  // verdicts of a fresh search among the points on the design.
+  // One point off the design: the neighbourhoods of all points serve still, the rings that held
+  // it searched again among the points on the design (a scan always has points beyond the face's
+  // edge): the verdicts of a fresh search among the points on the design, and with the search
+  // over the same positions, the same rings.
   d[3] = std::numeric_limits<double>::quiet_NaN();
   const std::vector<uint8_t> fresh = LocalOutliers(pos, d, 5, 1);
   EXPECT_EQ(LocalOutliers(pos, d, 5, 1, &kept), fresh);
   EXPECT_EQ(kept.table, table);
   EXPECT_EQ(kept.valid.size(), pos.size());
+  // A band of the points off the design (a face's edge across the measurement) and bumps at its
+  // edge: the kept neighbourhoods of all points give the fresh search's verdicts still.
+  std::vector<double> banded = d;
+  std::mt19937_64 band_rng(11);
+  std::normal_distribution<double> edge_bump(0, 1.5);
+  for (size_t i = 0; i < pos.size(); ++i) {
+    if (pos[i].x() > 0.6 * pos.back().x()) banded[i] = std::numeric_limits<double>::quiet_NaN();
+    else if (pos[i].x() > 0.5 * pos.back().x()) banded[i] += edge_bump(band_rng);
+  }
+  const auto off = std::count_if(banded.begin(), banded.end(), [](double v) { return std::isnan(v); });
+  ASSERT_GT(off, static_cast<long>(pos.size() / 10));
+  ASSERT_LT(off, static_cast<long>(pos.size() / 2));
+  OutlierNeighbourhoods all_points = kept;
+  EXPECT_EQ(LocalOutliers(pos, banded, 5, 0.5, &all_points), LocalOutliers(pos, banded, 5, 0.5));
+  EXPECT_EQ(all_points.table, table);
   // Neighbourhoods found among the points on the design (none kept before) serve LocalNoise over
   // the same points: the same figure.
   OutlierNeighbourhoods among;
