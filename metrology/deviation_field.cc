@@ -1,6 +1,7 @@
 #include "metrology/deviation_field.h"
 
 #include <algorithm>
+#include <stdexcept>
 #include <cmath>
 #include <limits>
 #include <optional>
@@ -64,6 +65,8 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
   const std::vector<size_t>& on = nb.valid;
   std::vector<double> local(on.size(), kNaN);
   std::vector<uint8_t> again(of_all ? on.size() : 0, 0);  // its ring searched again
+  if (of_all && (on.front() != 0 || on.back() + 1 != on.size()))
+    throw std::logic_error("LocalOutliers: neighbourhoods of all points are not in index order");
   ParallelFor(on.size(), [&](size_t begin, size_t end) {
     double ring[kNeighbours];
     for (size_t v = begin; v < end; ++v) {
@@ -73,7 +76,10 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
       int members = 0;
       for (size_t j = 1; j < kRow; ++j)
         if (const double d = deviation_um[on[row[j]]]; std::isfinite(d)) ring[members++] = d;
-      if (of_all && members < kNeighbours) again[v] = 1;  // on `on`'s identity: v is the point
+      // (Its first entry too: an earlier exact copy of it off the design would leave it in its
+      // own ring.) On `on`'s identity (of_all), v is the point.
+      if (of_all && (members < kNeighbours || !std::isfinite(deviation_um[on[row[0]]])))
+        again[v] = 1;
       else if (members > 0) local[v] = own_um - MedianInPlace(ring, ring + members);
     }
   });
@@ -82,7 +88,11 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
     if (again[v]) edge.push_back(static_cast<uint32_t>(v));
   if (!edge.empty()) {
     // The k nearest among all points, in (distance, index) order, until 9 on the design: the
-    // row a search among the points on the design alone gives (itself first, its 8 nearest).
+    // row a search among the points on the design alone gives (itself first, its 8 nearest; up
+    // to exact ties, which the k-d tree of a small set breaks by its visiting order). A point
+    // cut off from the rest by more than 1 024 points off the design is judged on the members
+    // found among its 1 024 nearest.
+    constexpr size_t kMaxSearch = 1024;
     const NeighborIndex index(positions);
     ParallelFor(edge.size(), [&](size_t begin, size_t end) {
       std::vector<uint32_t> ids;
@@ -99,7 +109,7 @@ std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
           for (size_t j = 0; j < got && found < static_cast<int>(kRow); ++j)
             if (const double d = deviation_um[ids[j]]; std::isfinite(d) && found++ > 0)
               ring[members++] = d;
-          if (found == static_cast<int>(kRow) || m == positions.size()) break;
+          if (found == static_cast<int>(kRow) || m == positions.size() || m >= kMaxSearch) break;
         }
         if (members > 0) local[i] = deviation_um[i] - MedianInPlace(ring, ring + members);
       }

@@ -79,7 +79,7 @@ struct DeviationField {
 // Neighbourhoods of every point (NeighbourhoodsOfAll: `valid` all of them) serve the points on
 // the design whose 8 neighbours lie on it too; a point with a neighbour off the design (at the
 // face's edge) has its 8 nearest on the design searched among `positions` alone, as a search
-// among the points on the design would find them.
+// among the points on the design would find them (up to exact ties).
 std::vector<uint8_t> LocalOutliers(const std::vector<Vec3>& positions,
                                    const std::vector<double>& deviation_um, double sigmas,
                                    double floor_um,

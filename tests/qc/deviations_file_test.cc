@@ -164,9 +164,11 @@ TEST(DepthRendering, ParsesItsWordsAndSaysWhoDraws) {
 namespace lensqc::qc {
 namespace {
 
-// --max-memory-mb's estimate: the CSV's blocks of text cost a fixed 64 MiB more than the PLY,
-// and `auto` writes the CSV up to 200 000 points and the PLY beyond.
-TEST(MemoryEstimate, TheCsvCostsMorePerPointAndAutoFollowsTheFileItWrites) {
+// --max-memory-mb's estimate: the CSV's blocks of text cost up to 64 MiB more than the PLY (512
+// bytes a row where the rows are fewer), and `auto` writes the CSV up to 200 000 points and the
+// PLY beyond. The sampled estimate (for sizing the heap) agrees with the count; line ends are
+// counted as the reader counts them (CRLF one, a lone CR one).
+TEST(MemoryEstimate, TheCsvsTextIsAnAllowanceAndAutoFollowsTheFileItWrites) {
   const std::filesystem::path dir = testing::ScratchDir();
   auto xyz = [&](size_t n) {
     const auto path = dir / ("m" + std::to_string(n) + ".xyz");
@@ -186,6 +188,21 @@ TEST(MemoryEstimate, TheCsvCostsMorePerPointAndAutoFollowsTheFileItWrites) {
             EstimateCheckMemory(small, DeviationsFormat::kCsv).estimate_mb);
   EXPECT_THROW(RequireMemoryWithin(big, 300, DeviationsFormat::kCsv), InvalidInputError);
   EXPECT_THROW(RequireMemoryWithin(big, 250, DeviationsFormat::kAuto), InvalidInputError);
+  EXPECT_NEAR(EstimateCheckMemory(small, DeviationsFormat::kCsv).estimate_mb,
+              175 + 1000 * (512 + 340) / 1048576.0, 1e-9);
+  const MemoryEstimate sampled = SampledCheckMemoryEstimate(big, DeviationsFormat::kCsv);
+  // (This file's first MiB has its shortest lines: the sample counts some 6 % more.)
+  EXPECT_NEAR(static_cast<double>(sampled.points), 250000.0, 25000.0);
+  EXPECT_NEAR(sampled.estimate_mb, csv.estimate_mb, 0.05 * csv.estimate_mb);
+  const auto lone_cr = dir / "cr.xyz", crlf = dir / "crlf.xyz";
+  {
+    std::ofstream a(lone_cr, std::ios::binary), b(crlf, std::ios::binary);
+    for (int i = 0; i < 3000; ++i) a << i << " 0 0\r", b << i << " 0 0\r\n";
+  }
+  EXPECT_EQ(EstimateCheckMemory(lone_cr, DeviationsFormat::kPly).points, 3000u);
+  EXPECT_EQ(EstimateCheckMemory(crlf, DeviationsFormat::kPly).points, 3000u);
+  EXPECT_NEAR(static_cast<double>(SampledCheckMemoryEstimate(lone_cr, DeviationsFormat::kPly).points),
+              3000.0, 1.0);
   EXPECT_NO_THROW(RequireMemoryWithin(big, 320, DeviationsFormat::kAuto));
 }
 

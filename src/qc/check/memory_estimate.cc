@@ -25,9 +25,27 @@ namespace {
 // points, the deviation field, power, the report's maps, the per-point output), each rounded up:
 // 500 and 3 423 MiB. deviations.csv's rows have been made as they are written since session 18
 // (its table of doubles was 190 bytes a point): 16 blocks of 8 192 rows of text at a time, at
-// most 64 MiB more (1 002 693 points: 388 MiB with the CSV, 360 without).
+// most 64 MiB more, or 512 bytes a row where the rows are fewer (1 002 693 points: 388 MiB with
+// the CSV, 354 without, in one run).
 constexpr double kBaseMb = 175;
 constexpr double kCsvTextMb = 64;
+constexpr double kCsvTextBytesPerRow = 512;
+
+double CsvTextMb(size_t points) {
+  return std::min(kCsvTextMb, static_cast<double>(points) * kCsvTextBytesPerRow / 1048576.0);
+}
+
+// Line ends as TextLines counts them ("\n", "\r\n" and a lone "\r"), over a file read in pieces
+// (`previous_cr`: the piece before ended in a "\r").
+size_t LineEndsIn(const char* data, size_t size, bool& previous_cr) {
+  size_t ends = 0;
+  for (size_t i = 0; i < size; ++i) {
+    if (data[i] == '\n') ends += !previous_cr;  // a CRLF's "\n" was counted at its "\r"
+    else if (data[i] == '\r') ++ends;
+    previous_cr = data[i] == '\r';
+  }
+  return ends;
+}
 constexpr double kBytesPerPoint = 340;
 
 bool IsPly(const std::filesystem::path& p) {
@@ -61,13 +79,14 @@ size_t CountPoints(const std::filesystem::path& measured, std::ifstream& in) {
   }
   size_t lines = 0;
   char last = '\n';
+  bool previous_cr = false;
   while (in.read(buffer.data(), static_cast<std::streamsize>(buffer.size())) || in.gcount() > 0) {
     const size_t got = static_cast<size_t>(in.gcount());
-    lines += static_cast<size_t>(std::count(buffer.data(), buffer.data() + got, '\n'));
+    lines += LineEndsIn(buffer.data(), got, previous_cr);
     last = buffer[got - 1];
   }
   if (in.bad()) throw IoError(measured.string() + ": cannot read");
-  return lines + (last != '\n');
+  return lines + (last != '\n' && last != '\r');
 }
 
 }  // namespace
@@ -98,7 +117,7 @@ MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, Deviat
     counted[key] = e.points;
   }
   const bool csv = DeviationsFilesFor(format, e.points).csv;
-  e.estimate_mb = kBaseMb + (csv ? kCsvTextMb : 0.0) +
+  e.estimate_mb = kBaseMb + (csv ? CsvTextMb(e.points) : 0.0) +
                   static_cast<double>(e.points) * kBytesPerPoint / 1048576.0;
   return e;
 }
@@ -118,14 +137,15 @@ MemoryEstimate SampledCheckMemoryEstimate(const std::filesystem::path& measured,
     std::vector<char> sample(1 << 20);
     in.read(sample.data(), static_cast<std::streamsize>(sample.size()));
     const size_t got = static_cast<size_t>(in.gcount());
-    const size_t lines = static_cast<size_t>(std::count(sample.data(), sample.data() + got, '\n'));
+    bool previous_cr = false;
+    const size_t lines = LineEndsIn(sample.data(), got, previous_cr);
     e.points = got == 0 ? 0
                         : static_cast<size_t>(static_cast<double>(size) *
                                               static_cast<double>(std::max<size_t>(lines, 1)) /
                                               static_cast<double>(got));
   }
   const bool csv = DeviationsFilesFor(format, e.points).csv;
-  e.estimate_mb = kBaseMb + (csv ? kCsvTextMb : 0.0) +
+  e.estimate_mb = kBaseMb + (csv ? CsvTextMb(e.points) : 0.0) +
                   static_cast<double>(e.points) * kBytesPerPoint / 1048576.0;
   return e;
 }
