@@ -261,13 +261,13 @@ long ReadXyzWindow(std::string_view window, size_t start, long lines_before,
   return line_ends;
 }
 
-// An XYZ file read as a stream of windows of `window_bytes` (whole lines: a window ends after
+// An XYZ file read as a stream of windows of options.window_bytes (whole lines: a window ends after
 // its last line end, the rest starts the next), so that a scanner's 10 million points are never
 // held as text beside their numbers: one buffer, reused. Every byte goes to `on_bytes` in order
 // (a hash of what was parsed). Returns the file's size in bytes.
 size_t ReadXyzStream(std::ifstream& in, const std::string& path, const PointSetReadOptions& options,
-                     size_t file_bytes, size_t window_bytes, PointSet* out,
-                     PointSetReport* report) {
+                     size_t file_bytes, PointSet* out, PointSetReport* report) {
+  const size_t window_bytes = options.window_bytes;
   // Room for a point a line from the file's size and its first window's bytes a line (a
   // reservation is address space: only what is written counts).
   std::vector<char> buffer(std::min(window_bytes, std::max<size_t>(file_bytes, 1)) + 1);
@@ -916,8 +916,7 @@ PointSet ReadPointSet(const fs::path& path,
   if (format == PointFormat::kXyz) {
     std::error_code ec;
     const std::uintmax_t size = fs::file_size(path, ec);
-    bytes = ReadXyzStream(in, name, options, ec ? 0 : static_cast<size_t>(size),
-                          options.window_bytes, &set, &report);
+    bytes = ReadXyzStream(in, name, options, ec ? 0 : static_cast<size_t>(size), &set, &report);
   } else {
     const std::string data = ReadWholeFile(path, in);
     if (options.on_bytes && !data.empty()) options.on_bytes(data);

@@ -28,11 +28,19 @@ namespace {
 // most 64 MiB more, or 512 bytes a row where the rows are fewer (1 002 693 points: 388 MiB with
 // the CSV, 354 without, in one run).
 constexpr double kBaseMb = 175;
+constexpr double kBytesPerPoint = 340;
 constexpr double kCsvTextMb = 64;
 constexpr double kCsvTextBytesPerRow = 512;
 
 double CsvTextMb(size_t points) {
   return std::min(kCsvTextMb, static_cast<double>(points) * kCsvTextBytesPerRow / 1048576.0);
+}
+
+// The model: the fixed part, the part per point, and the CSV's text where it is written.
+double ModelMb(size_t points, DeviationsFormat format) {
+  const bool csv = DeviationsFilesFor(format, points).csv;
+  return kBaseMb + (csv ? CsvTextMb(points) : 0.0) +
+         static_cast<double>(points) * kBytesPerPoint / 1048576.0;
 }
 
 // Line ends as TextLines counts them ("\n", "\r\n" and a lone "\r"), over a file read in pieces
@@ -46,7 +54,6 @@ size_t LineEndsIn(const char* data, size_t size, bool& previous_cr) {
   }
   return ends;
 }
-constexpr double kBytesPerPoint = 340;
 
 bool IsPly(const std::filesystem::path& p) {
   std::string ext = p.extension().string();
@@ -116,9 +123,7 @@ MemoryEstimate EstimateCheckMemory(const std::filesystem::path& measured, Deviat
     if (counted.size() >= kKeptCounts) counted.clear();  // a watcher's stream of new files
     counted[key] = e.points;
   }
-  const bool csv = DeviationsFilesFor(format, e.points).csv;
-  e.estimate_mb = kBaseMb + (csv ? CsvTextMb(e.points) : 0.0) +
-                  static_cast<double>(e.points) * kBytesPerPoint / 1048576.0;
+  e.estimate_mb = ModelMb(e.points, format);
   return e;
 }
 
@@ -144,9 +149,7 @@ MemoryEstimate SampledCheckMemoryEstimate(const std::filesystem::path& measured,
                                               static_cast<double>(std::max<size_t>(lines, 1)) /
                                               static_cast<double>(got));
   }
-  const bool csv = DeviationsFilesFor(format, e.points).csv;
-  e.estimate_mb = kBaseMb + (csv ? CsvTextMb(e.points) : 0.0) +
-                  static_cast<double>(e.points) * kBytesPerPoint / 1048576.0;
+  e.estimate_mb = ModelMb(e.points, format);
   return e;
 }
 
